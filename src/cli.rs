@@ -1,0 +1,171 @@
+//! Command-line definitions (clap derive) and nothing else.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::preprocess::ShiftMode;
+
+const EXIT_CODES: &str = "\
+Exit status: 0 success, 1 error (the message names the file, row or option), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
+/// Compress measured heterogeneous subsurface scattering (Rd datasets) into
+/// compact factored files, and measure what that costs.
+///
+/// Typical use:
+///   sssfactor compress marble.npy -o marble.sssf -T 15 -P 4
+///   sssfactor eval marble.sssf --against marble.npy
+///   sssfactor inspect marble.sssf
+///   sssfactor decode marble.sssf -o marble-decoded.npy
+///
+/// Datasets are .npy files of shape (H, W, KH, KW, C): Rd from light point
+/// (iy, ix) to offset (dy, dx) in a KH x KW window, channel c. They are
+/// streamed under --mem-budget, so they may be far larger than memory.
+#[derive(Parser, Debug)]
+#[command(name = "sssfactor", version, after_help = EXIT_CODES, verbatim_doc_comment)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
+    /// No progress bars.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Factor an Rd dataset into a .sssf file (the paper's Tucker model).
+    #[command(after_help = EXIT_CODES)]
+    Compress(CompressArgs),
+    /// Reconstruct the full Rd dataset (.npy) from a .sssf file.
+    #[command(after_help = EXIT_CODES)]
+    Decode(DecodeArgs),
+    /// Measure a .sssf file's error against the dataset it models.
+    #[command(after_help = EXIT_CODES)]
+    Eval(EvalArgs),
+    /// Show what a .sssf file holds: shape, T, P, solver, sections.
+    #[command(after_help = EXIT_CODES)]
+    Inspect(InspectArgs),
+    /// Generate a small built-in dataset, compress it, evaluate, print a table.
+    #[command(after_help = EXIT_CODES)]
+    Demo(DemoArgs),
+    /// Write a procedural two-material dataset of any size (for benchmarks).
+    #[command(after_help = EXIT_CODES)]
+    Generate(GenerateArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct Budget {
+    /// Memory the command may keep resident: row blocks plus the model being
+    /// built. Accepts 512M, 2G, 1.5GiB or bytes.
+    #[arg(long, default_value = "1G", value_name = "SIZE")]
+    pub mem_budget: String,
+}
+
+#[derive(Args, Debug)]
+pub struct CompressArgs {
+    /// The Rd dataset (.npy, (H, W, KH, KW, C), <f4, <f8 or <f2).
+    pub input: PathBuf,
+    /// The factored file to write.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Number of Tucker terms T (the rank of the mean's factorization).
+    #[arg(short = 'T', long = "terms", default_value_t = 15)]
+    pub terms: usize,
+    /// Degree P of the per-row, per-channel colour polynomials.
+    #[arg(short = 'P', long = "degree", default_value_t = 4)]
+    pub degree: usize,
+    #[command(flatten)]
+    pub budget: Budget,
+    /// Power-iteration tolerance: a term stops when successive unit h vectors
+    /// differ by at most this.
+    #[arg(long, default_value_t = 1e-6)]
+    pub tolerance: f64,
+    /// Cap on power iterations (passes over the data) per term.
+    #[arg(long, default_value_t = 300)]
+    pub max_iterations: usize,
+    /// Seed of the power iteration's start vectors.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// How a row is rotated to bring its maximum first.
+    #[arg(long, value_enum, default_value_t = ShiftMode::TwoD)]
+    pub shift: ShiftMode,
+    /// Overwrite OUTPUT if it exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct DecodeArgs {
+    /// The factored file.
+    pub model: PathBuf,
+    /// The .npy dataset to write (same shape as the original, float32).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[command(flatten)]
+    pub budget: Budget,
+    /// Overwrite OUTPUT if it exists.
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// The factored file.
+    pub model: PathBuf,
+    /// The dataset it was made from.
+    #[arg(long)]
+    pub against: PathBuf,
+    #[command(flatten)]
+    pub budget: Budget,
+    /// Print rmse, psnr, relative_rmse, max_abs_err, compression_ratio,
+    /// original_bytes, factored_bytes as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    /// The factored file.
+    pub model: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Directory for the demo's dataset and factored files.
+    #[arg(short, long, default_value = "sssfactor-demo")]
+    pub output: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct GenerateArgs {
+    /// The .npy dataset to write.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Light grid, H x W (e.g. 256x256, or 256 for square).
+    #[arg(long, default_value = "64x64")]
+    pub grid: String,
+    /// Kernel size, KH x KW (odd), or one number for square.
+    #[arg(long, default_value = "21")]
+    pub kernel: String,
+    /// Channels (3 for RGB).
+    #[arg(long, default_value_t = 3)]
+    pub channels: usize,
+    /// Material layout: uniform, chessboard<N> (e.g. chessboard8), veins.
+    #[arg(long, default_value = "chessboard4")]
+    pub layout: String,
+    #[command(flatten)]
+    pub budget: Budget,
+    #[arg(long)]
+    pub force: bool,
+}

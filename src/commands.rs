@@ -1,0 +1,246 @@
+//! What each subcommand does: validated options in, library calls, a summary
+//! out (human text, or JSON with `--json`). Kept apart from `main.rs` so the
+//! binary only parses, runs and maps errors to exit codes.
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde_json::json;
+
+use crate::budget::{self, human, parse_size};
+use crate::cli::{Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs};
+use crate::dataset::{NpyDataset, RowSource, write_npy};
+use crate::error::{Error, Result};
+use crate::model::Model;
+use crate::pipeline::{self, CompressOptions};
+use crate::progress::rows_bar;
+use crate::solve::rank1::Rank1Options;
+use crate::synth::{Layout, Synthetic};
+
+/// Runs one parsed command line.
+pub fn run(cli: &Cli) -> Result<()> {
+    match &cli.command {
+        Command::Compress(a) => compress(a, cli.quiet),
+        Command::Decode(a) => decode(a, cli.quiet),
+        Command::Eval(a) => eval(a, cli.quiet),
+        Command::Inspect(a) => inspect(a),
+        Command::Demo(a) => demo(a, cli.quiet),
+        Command::Generate(a) => generate(a, cli.quiet),
+    }
+}
+
+fn file_len(path: &Path) -> Result<u64> {
+    std::fs::metadata(path).map(|m| m.len()).map_err(|e| Error::io(path, e))
+}
+
+fn print_json(value: &serde_json::Value) {
+    println!("{}", serde_json::to_string_pretty(value).expect("JSON values serialize"));
+}
+
+fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
+    let opts = CompressOptions {
+        terms: a.terms,
+        degree: a.degree,
+        mem_budget: parse_size(&a.budget.mem_budget)?,
+        shift: a.shift,
+        rank1: Rank1Options {
+            tolerance: a.tolerance,
+            max_iterations: a.max_iterations,
+            seed: a.seed,
+        },
+    };
+    crate::output::check_destination(&a.output, a.force)?;
+    let data = NpyDataset::open(&a.input)?;
+    let bar = rows_bar(quiet || a.json);
+    let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
+    bar.set_message("writing");
+    model.save(&a.output, a.force)?;
+    bar.finish_and_clear();
+    let factored = file_len(&a.output)?;
+    let h = &model.header;
+    let original = data.shape().f32_bytes();
+    let gbps = stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9;
+    let summary = json!({
+        "input": a.input, "output": a.output, "shape": h.shape, "T": h.terms, "P": h.degree,
+        "method": h.method, "solver": h.solver.name, "passes": stats.passes, "seconds": stats.seconds,
+        "bytes_read": stats.bytes_read, "throughput_gb_s": gbps,
+        "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
+        "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,
+        "original_bytes": original, "factored_bytes": factored,
+        "effective_terms": h.solver.effective_terms,
+        "all_terms_converged": h.solver.terms.iter().all(|t| t.converged),
+        "terms": h.solver.terms, "mem_budget": opts.mem_budget, "resident_bytes": stats.resident_bytes,
+        "block_rows": stats.block_rows, "block_buffer_bytes": stats.block_buffer_bytes,
+        "zero_rows": h.fit.zero_rows,
+    });
+    if a.json {
+        print_json(&summary);
+    } else {
+        println!("wrote {} ({})", a.output.display(), human(factored));
+        println!(
+            "  {:.2} s, {} passes over the data ({} read, {:.2} GB/s)",
+            stats.seconds,
+            stats.passes,
+            human(stats.bytes_read),
+            gbps
+        );
+        println!(
+            "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
+            h.fit.rmse,
+            h.fit.psnr,
+            h.fit.relative_rmse,
+            original as f64 / factored as f64
+        );
+        let unconverged: Vec<usize> = h.solver.terms.iter().enumerate().filter(|(_, t)| !t.converged).map(|(j, _)| j + 1).collect();
+        if !unconverged.is_empty() {
+            println!(
+                "  note: terms {unconverged:?} stopped at --max-iterations {} before --tolerance {:e}",
+                h.solver.max_iterations, h.solver.tolerance
+            );
+        }
+        if h.solver.effective_terms < h.terms {
+            println!(
+                "  note: the data's aligned mean has rank {} < T = {}; the remaining terms are zero",
+                h.solver.effective_terms, h.terms
+            );
+        }
+    }
+    Ok(())
+}
+
+fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
+    let start = Instant::now();
+    let model = Model::open(&a.model)?;
+    let bar = rows_bar(quiet || a.json);
+    let bytes = pipeline::decode(&model, &a.output, a.force, parse_size(&a.budget.mem_budget)?, &bar)?;
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    if a.json {
+        print_json(&json!({"output": a.output, "shape": model.header.shape, "bytes": bytes, "seconds": secs}));
+    } else {
+        println!("wrote {} ({}, shape {}) in {secs:.2} s", a.output.display(), human(bytes), model.shape());
+    }
+    Ok(())
+}
+
+fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
+    let model = Model::open(&a.model)?;
+    let data = NpyDataset::open(&a.against)?;
+    let bar = rows_bar(quiet || a.json);
+    let report = pipeline::evaluate(&model, &data, file_len(&a.model)?, parse_size(&a.budget.mem_budget)?, &bar)?;
+    bar.finish_and_clear();
+    if a.json {
+        print_json(&serde_json::to_value(&report).expect("reports serialize"));
+    } else {
+        println!("{} against {}", a.model.display(), a.against.display());
+        println!("  RMSE           {:.6e}", report.rmse);
+        println!("  PSNR           {:.2} dB (peak {:.4e})", report.psnr, report.data_max);
+        println!("  relative RMSE  {:.6e}", report.relative_rmse);
+        println!("  max abs error  {:.6e}", report.max_abs_err);
+        println!(
+            "  compression    {:.1}x ({} -> {})",
+            report.compression_ratio,
+            human(report.original_bytes),
+            human(report.factored_bytes)
+        );
+    }
+    Ok(())
+}
+
+fn inspect(a: &InspectArgs) -> Result<()> {
+    let model = Model::open(&a.model)?;
+    let h = &model.header;
+    let file_bytes = file_len(&a.model)?;
+    if a.json {
+        print_json(&json!({
+            "format": h.format, "format_version": format!("{}.{}", crate::model::file::MAJOR, crate::model::file::MINOR),
+            "method": h.method, "T": h.terms, "P": h.degree, "shape": h.shape, "shift": h.shift, "basis": h.basis,
+            "solver": h.solver.name, "passes": h.passes, "solver_report": h.solver,
+            "fit": h.fit, "input": h.input, "created_by": h.created_by,
+            "file_bytes": file_bytes, "sections": model.section_sizes,
+        }));
+    } else {
+        println!("{}: {} bytes, {}", a.model.display(), file_bytes, h.created_by);
+        println!("  method {}  T {}  P {}  shape {}  shift {:?}", h.method, h.terms, h.degree, model.shape(), h.shift);
+        println!(
+            "  solver {} (tolerance {:e}, max {} iterations), {} passes, {} effective terms",
+            h.solver.name, h.solver.tolerance, h.solver.max_iterations, h.passes, h.solver.effective_terms
+        );
+        println!("  fit: RMSE {:.4e}  PSNR {:.2} dB  relative {:.4e}", h.fit.rmse, h.fit.psnr, h.fit.relative_rmse);
+        println!("  {:<10} {:>12} {:>12}", "section", "stored", "raw");
+        for s in &model.section_sizes {
+            println!("  {:<10} {:>12} {:>12}", s.name, s.stored_bytes, s.raw_bytes);
+        }
+    }
+    Ok(())
+}
+
+fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
+    std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
+    let data_path = a.output.join("demo.npy");
+    let synth = Synthetic::demo();
+    let bar = rows_bar(quiet);
+    bar.set_message("generating demo.npy");
+    write_npy(&data_path, &synth, true, budget::DEFAULT_BUDGET, &bar)?;
+    let data = NpyDataset::open(&data_path)?;
+    println!(
+        "demo dataset: {} ({}), a 4x4 chessboard of two materials, shape {}",
+        data_path.display(),
+        human(data.shape().f32_bytes()),
+        data.shape()
+    );
+    println!("{:>3} {:>3} {:>11} {:>9} {:>11} {:>9} {:>7} {:>8}", "T", "P", "file bytes", "ratio", "RMSE", "PSNR dB", "passes", "seconds");
+    for (t, p) in [(1, 1), (4, 2), (8, 4), (15, 4)] {
+        let opts = CompressOptions { terms: t, degree: p, ..Default::default() };
+        let out = a.output.join(format!("demo-T{t}-P{p}.sssf"));
+        let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
+        model.save(&out, true)?;
+        let report = pipeline::evaluate(&Model::open(&out)?, &data, file_len(&out)?, budget::DEFAULT_BUDGET, &bar)?;
+        bar.finish_and_clear();
+        println!(
+            "{t:>3} {p:>3} {:>11} {:>9.1} {:>11.4e} {:>9.2} {:>7} {:>8.2}",
+            report.factored_bytes, report.compression_ratio, report.rmse, report.psnr, stats.passes, stats.seconds
+        );
+    }
+    println!("files are in {}; try: sssfactor inspect {}", a.output.display(), a.output.join("demo-T15-P4.sssf").display());
+    Ok(())
+}
+
+fn parse_pair(text: &str, option: &'static str) -> Result<(usize, usize)> {
+    let bad = || Error::Option { option, reason: format!("'{text}' is not N or HxW") };
+    let mut parts = text.split(['x', 'X']);
+    let a: usize = parts.next().ok_or_else(bad)?.trim().parse().map_err(|_| bad())?;
+    let b: usize = match parts.next() {
+        Some(p) => p.trim().parse().map_err(|_| bad())?,
+        None => a,
+    };
+    if parts.next().is_some() {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
+    let grid = parse_pair(&a.grid, "--grid")?;
+    let kernel = parse_pair(&a.kernel, "--kernel")?;
+    let layout = match a.layout.as_str() {
+        "uniform" => Layout::Uniform,
+        "veins" => Layout::Veins(24.0),
+        s if s.starts_with("chessboard") => Layout::Chessboard(s["chessboard".len()..].parse().map_err(|_| Error::Option {
+            option: "--layout",
+            reason: format!("'{s}': expected chessboardN, e.g. chessboard8"),
+        })?),
+        s => {
+            return Err(Error::Option { option: "--layout", reason: format!("'{s}' is not uniform, chessboardN or veins") });
+        }
+    };
+    let synth = Synthetic::new(grid, kernel, a.channels, layout);
+    synth.shape().validate().map_err(|reason| Error::Option { option: "--grid/--kernel/--channels", reason })?;
+    let bar = rows_bar(quiet);
+    bar.set_message("generating");
+    let start = Instant::now();
+    let bytes = write_npy(&a.output, &synth, a.force, parse_size(&a.budget.mem_budget)?, &bar)?;
+    bar.finish_and_clear();
+    println!("wrote {} ({}, shape {}) in {:.1} s", a.output.display(), human(bytes), synth.shape(), start.elapsed().as_secs_f64());
+    Ok(())
+}

@@ -1,0 +1,319 @@
+//! Rd datasets: the shape of one, and sources that yield its rows.
+//!
+//! A *row* is everything measured for one illuminated point xi = (iy, ix):
+//! `KH * KW * C` values in `[dy][dx][c]` order. A [`RowSource`] copies any run
+//! of consecutive rows into a caller's `f32` buffer; the streaming driver in
+//! [`crate::stream`] turns that into bounded row blocks. Sources:
+//! [`NpyDataset`] (a memory-mapped `.npy`, any size) and [`MemoryDataset`]
+//! (an array already in memory, for tests and synthetic data). Both must give
+//! bit-identical results, and a test checks that they do.
+
+mod mapped;
+pub mod npy;
+mod writer;
+
+pub use writer::write_npy;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+pub use npy::DType;
+
+/// Shape of an Rd dataset `rd[iy, ix, dy, dx, c]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shape {
+    pub h: u64,
+    pub w: u64,
+    pub kh: u64,
+    pub kw: u64,
+    pub c: u64,
+}
+
+impl Shape {
+    pub fn new(h: usize, w: usize, kh: usize, kw: usize, c: usize) -> Self {
+        Shape {
+            h: h as u64,
+            w: w as u64,
+            kh: kh as u64,
+            kw: kw as u64,
+            c: c as u64,
+        }
+    }
+    /// Checks the constraints of `../shared/spec/inputs.md` §2.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.h == 0 || self.w == 0 || self.kh == 0 || self.kw == 0 || self.c == 0 {
+            return Err("every dimension must be at least 1".into());
+        }
+        if self.kh % 2 == 0 || self.kw % 2 == 0 {
+            return Err(format!(
+                "kernel {}x{} must have odd sides (the centre is xo = xi)",
+                self.kh, self.kw
+            ));
+        }
+        let row = self.kh.checked_mul(self.kw).and_then(|k| k.checked_mul(self.c));
+        match row {
+            Some(r) if r <= (1u64 << 31) => {}
+            _ => return Err("one row (KH*KW*C values) is larger than 2^31 values".into()),
+        }
+        if self.h.checked_mul(self.w).is_none_or(|n| n > (1u64 << 40)) {
+            return Err("more than 2^40 rows".into());
+        }
+        Ok(())
+    }
+    /// Number of rows (illuminated points), H * W.
+    pub fn rows(&self) -> usize {
+        (self.h * self.w) as usize
+    }
+    /// Offsets per row, KH * KW.
+    pub fn offsets(&self) -> usize {
+        (self.kh * self.kw) as usize
+    }
+    pub fn channels(&self) -> usize {
+        self.c as usize
+    }
+    /// Values per row, KH * KW * C.
+    pub fn row_len(&self) -> usize {
+        self.offsets() * self.channels()
+    }
+    /// All values, or `None` on overflow.
+    pub fn element_count(&self) -> Option<u64> {
+        self.h
+            .checked_mul(self.w)?
+            .checked_mul(self.kh)?
+            .checked_mul(self.kw)?
+            .checked_mul(self.c)
+    }
+    /// Bytes of the whole dataset as float32 (the "original size").
+    pub fn f32_bytes(&self) -> u64 {
+        self.element_count().unwrap_or(u64::MAX).saturating_mul(4)
+    }
+    pub fn as_array(&self) -> [u64; 5] {
+        [self.h, self.w, self.kh, self.kw, self.c]
+    }
+    /// (iy, ix) of a row index.
+    pub fn row_coords(&self, row: usize) -> (usize, usize) {
+        (row / self.w as usize, row % self.w as usize)
+    }
+}
+
+impl std::fmt::Display for Shape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "({}, {}, {}, {}, {})", self.h, self.w, self.kh, self.kw, self.c)
+    }
+}
+
+/// What identifies an input: enough to notice that a file changed.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Fingerprint {
+    pub bytes: u64,
+    /// Modification time in nanoseconds since the Unix epoch, where known.
+    pub modified_ns: Option<u128>,
+    /// xxh3-64 of the `.npy` header bytes.
+    pub header_xxh3: String,
+    /// xxh3-64 of 64 evenly spaced 4 KiB pieces of the data.
+    pub sample_xxh3: String,
+}
+
+/// A source of dataset rows. Implementations must be deterministic: the same
+/// rows always give the same values.
+pub trait RowSource: Sync {
+    fn shape(&self) -> Shape;
+    /// A name for messages: the file path, or a description.
+    fn name(&self) -> String;
+    /// Copies rows `first .. first + out.len() / row_len` into `out` as f32.
+    fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()>;
+    /// Hint: rows `first .. first + count` will be read soon.
+    fn will_need(&self, _first: usize, _count: usize) {}
+    /// Hint: rows `first .. first + count` have been consumed.
+    fn done_with(&self, _first: usize, _count: usize) {}
+    fn fingerprint(&self) -> Option<Fingerprint> {
+        None
+    }
+}
+
+/// A dataset held in memory (row-major, the `.npy` element order).
+pub struct MemoryDataset {
+    shape: Shape,
+    data: Vec<f32>,
+}
+
+impl MemoryDataset {
+    pub fn new(shape: Shape, data: Vec<f32>) -> Result<Self> {
+        shape.validate().map_err(|reason| Error::Option {
+            option: "shape",
+            reason,
+        })?;
+        if shape.element_count() != Some(data.len() as u64) {
+            return Err(Error::Mismatch {
+                what: "in-memory dataset",
+                left: format!("{} values", data.len()),
+                right: format!("shape {shape}"),
+            });
+        }
+        Ok(MemoryDataset { shape, data })
+    }
+    pub fn data(&self) -> &[f32] {
+        &self.data
+    }
+    /// Writes the dataset as a `.npy` file (atomically).
+    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
+        let bar = indicatif::ProgressBar::hidden();
+        writer::write_npy(path, self, overwrite, crate::budget::DEFAULT_BUDGET, &bar).map(|_| ())
+    }
+}
+
+impl RowSource for MemoryDataset {
+    fn shape(&self) -> Shape {
+        self.shape
+    }
+    fn name(&self) -> String {
+        "<in-memory dataset>".into()
+    }
+    fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
+        let start = first * self.shape.row_len();
+        out.copy_from_slice(&self.data[start..start + out.len()]);
+        Ok(())
+    }
+}
+
+/// A `.npy` Rd dataset, memory-mapped and read row block by row block.
+pub struct NpyDataset {
+    path: PathBuf,
+    map: mapped::MappedFile,
+    header: npy::NpyHeader,
+    modified_ns: Option<u128>,
+}
+
+impl NpyDataset {
+    /// Opens and validates `path`; nothing is read beyond the header.
+    pub fn open(path: &Path) -> Result<Self> {
+        let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+        if !meta.is_file() {
+            return Err(Error::Npy {
+                path: path.into(),
+                reason: "not a regular file".into(),
+            });
+        }
+        if meta.len() == 0 {
+            return Err(Error::Npy {
+                path: path.into(),
+                reason: "the file is empty".into(),
+            });
+        }
+        let map = mapped::MappedFile::map(&file).map_err(|e| Error::io(path, e))?;
+        let header = npy::parse_header(map.bytes(), meta.len()).map_err(|reason| Error::Npy {
+            path: path.into(),
+            reason,
+        })?;
+        let modified_ns = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map(|d| d.as_nanos());
+        map.advise_sequential();
+        Ok(NpyDataset {
+            path: path.into(),
+            map,
+            header,
+            modified_ns,
+        })
+    }
+    pub fn dtype(&self) -> DType {
+        self.header.dtype
+    }
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+    fn row_bytes(&self) -> usize {
+        self.header.shape.row_len() * self.header.dtype.size()
+    }
+    fn row_range(&self, first: usize, count: usize) -> (usize, usize) {
+        let rb = self.row_bytes();
+        (self.header.data_offset + first * rb, count * rb)
+    }
+}
+
+impl RowSource for NpyDataset {
+    fn shape(&self) -> Shape {
+        self.header.shape
+    }
+    fn name(&self) -> String {
+        self.path.display().to_string()
+    }
+    fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
+        let row_len = self.header.shape.row_len();
+        let count = out.len() / row_len;
+        let (start, len) = self.row_range(first, count);
+        let bytes = &self.map.bytes()[start..start + len];
+        match self.header.dtype {
+            DType::F32 => {
+                for (o, b) in out.iter_mut().zip(bytes.chunks_exact(4)) {
+                    *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                }
+            }
+            DType::F16 => {
+                for (o, b) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                    *o = half::f16::from_bits(u16::from_le_bytes([b[0], b[1]])).to_f32();
+                }
+            }
+            DType::F64 => {
+                for (i, (o, b)) in out.iter_mut().zip(bytes.chunks_exact(8)).enumerate() {
+                    let v = f64::from_le_bytes(b.try_into().expect("8 bytes"));
+                    if v.is_finite() && v.abs() > f32::MAX as f64 {
+                        let shape = self.header.shape;
+                        let (iy, ix) = shape.row_coords(first + i / row_len);
+                        let within = i % row_len;
+                        let c = within % shape.channels();
+                        let d = within / shape.channels();
+                        return Err(Error::BadValue {
+                            source_name: self.name(),
+                            what: format!("float64 value {v:e} beyond float32's range"),
+                            iy,
+                            ix,
+                            dy: d / shape.kw as usize,
+                            dx: d % shape.kw as usize,
+                            channel: c,
+                        });
+                    }
+                    *o = v as f32;
+                }
+            }
+        }
+        Ok(())
+    }
+    fn will_need(&self, first: usize, count: usize) {
+        let (start, len) = self.row_range(first, count);
+        self.map.will_need(start, len);
+    }
+    fn done_with(&self, first: usize, count: usize) {
+        let (start, len) = self.row_range(first, count);
+        self.map.release(start, len);
+    }
+    fn fingerprint(&self) -> Option<Fingerprint> {
+        let bytes = self.map.bytes();
+        let data = &bytes[self.header.data_offset..];
+        let mut sampler = xxhash_rust::xxh3::Xxh3::new();
+        const PIECES: usize = 64;
+        const PIECE: usize = 4096;
+        if data.len() <= PIECES * PIECE {
+            sampler.update(data);
+        } else {
+            let stride = (data.len() - PIECE) / (PIECES - 1);
+            for i in 0..PIECES {
+                sampler.update(&data[i * stride..i * stride + PIECE]);
+            }
+        }
+        Some(Fingerprint {
+            bytes: bytes.len() as u64,
+            modified_ns: self.modified_ns,
+            header_xxh3: format!(
+                "{:016x}",
+                xxhash_rust::xxh3::xxh3_64(&bytes[..self.header.data_offset])
+            ),
+            sample_xxh3: format!("{:016x}", sampler.digest()),
+        })
+    }
+}

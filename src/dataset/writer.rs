@@ -1,0 +1,42 @@
+//! Writing datasets: any [`RowSource`] streamed into a float32 `.npy` file,
+//! row block by row block, atomically (see [`crate::output`]).
+
+use std::path::Path;
+
+use indicatif::ProgressBar;
+
+use super::{RowSource, npy};
+use crate::error::{Error, Result};
+use crate::stream::{BlockPlan, run_pass};
+
+/// Streams every row of `source` into `path` within `budget` bytes of buffers.
+pub fn write_npy(
+    path: &Path,
+    source: &dyn RowSource,
+    overwrite: bool,
+    budget: u64,
+    progress: &ProgressBar,
+) -> Result<u64> {
+    let shape = source.shape();
+    // each row is held once more as bytes on its way to the file
+    let plan = BlockPlan::new(&shape, budget, shape.row_len() as u64 * 4)?;
+    let mut written = 0u64;
+    crate::output::write_atomic(path, overwrite, |w| {
+        let io = |e| Error::io(path, e);
+        let header = npy::write_header_f32(&shape);
+        w.write_all(&header).map_err(io)?;
+        written += header.len() as u64;
+        run_pass(
+            source,
+            &plan,
+            progress,
+            |chunk| Ok(chunk.data.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()),
+            |bytes| {
+                written += bytes.len() as u64;
+                w.write_all(&bytes).map_err(io)
+            },
+        )?;
+        Ok(())
+    })?;
+    Ok(written)
+}

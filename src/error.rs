@@ -1,0 +1,76 @@
+//! The library's error type: every variant names the file, row, key or option
+//! it is about, so that a message is enough to find the problem.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the library.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An operating-system error on a named file.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// A `.npy` file whose header or size is not an Rd dataset we can read.
+    #[error("{}: not a readable Rd dataset: {reason}", path.display())]
+    Npy { path: PathBuf, reason: String },
+
+    /// A value in the data that the model cannot represent.
+    #[error(
+        "{source_name}: {what} at row (iy={iy}, ix={ix}), offset (dy={dy}, dx={dx}), channel {channel}"
+    )]
+    BadValue {
+        source_name: String,
+        what: String,
+        iy: usize,
+        ix: usize,
+        dy: usize,
+        dx: usize,
+        channel: usize,
+    },
+
+    /// A `.sssf` file that is truncated, corrupted or of an unknown version.
+    #[error("{}: not a valid .sssf file: {reason}", path.display())]
+    Format { path: PathBuf, reason: String },
+
+    /// An option value that cannot be used.
+    #[error("invalid {option}: {reason}")]
+    Option { option: &'static str, reason: String },
+
+    /// The memory budget cannot hold what a stage must keep resident.
+    #[error(
+        "--mem-budget {budget} bytes is too small: this stage needs at least {needed} bytes ({what})"
+    )]
+    Budget {
+        budget: u64,
+        needed: u64,
+        what: String,
+    },
+
+    /// Two inputs that must describe the same data do not.
+    #[error("{what}: {left} does not match {right}")]
+    Mismatch {
+        what: &'static str,
+        left: String,
+        right: String,
+    },
+
+    /// A dense linear-algebra routine failed to converge.
+    #[error("linear algebra failure in {stage}: {detail}")]
+    Numeric { stage: &'static str, detail: String },
+}
+
+impl Error {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}
+
+/// The library's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

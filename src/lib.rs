@@ -1,0 +1,59 @@
+//! sssfactor: measured heterogeneous subsurface scattering (Rd) in, compact
+//! factored models out, streamed so that datasets larger than memory work.
+//!
+//! # Stages
+//!
+//! Data flows through five stages; each is a module:
+//!
+//! 1. **Row source** ([`dataset`]): an Rd dataset `rd[iy, ix, dy, dx, c]`
+//!    yields *rows* (everything lit from one point xi). A `.npy` file is
+//!    memory-mapped ([`dataset::NpyDataset`]); [`stream`] cuts it into row
+//!    blocks under a memory budget, read ahead by a reader thread and handed
+//!    to rayon workers.
+//! 2. **Preprocessing** ([`preprocess`]): each row's channel mean is shifted so
+//!    its maximum comes first and divided by it (the paper's §4.1), on the fly
+//!    in every pass.
+//! 3. **Solver** ([`solve`]): the aligned matrix R''(xi, d), seen only as an
+//!    operator over row blocks ([`solve::AlignedOperator`]), is factored into
+//!    T terms g_j f_j(xi) h_j(d) (§4.2).
+//! 4. **Colour fit** ([`fit`]): per row and channel, a degree-P polynomial of
+//!    the reconstructed mean (§4.3).
+//! 5. **Model** ([`model`]): the factored model, its `.sssf` file (written
+//!    atomically, every byte checksummed), and what renderers ask of it.
+//!
+//! [`pipeline`] strings the stages together for the commands.
+//!
+//! # Example
+//!
+//! ```
+//! use sssfactor::{pipeline, synth::Synthetic};
+//! let data = Synthetic::new((16, 16), (9, 9), 3, sssfactor::synth::Layout::Chessboard(2));
+//! let opts = pipeline::CompressOptions { terms: 6, degree: 3, ..Default::default() };
+//! let bar = indicatif::ProgressBar::hidden();
+//! let (model, stats) = pipeline::compress(&data, &opts, &bar).unwrap();
+//! assert!(model.header.fit.relative_rmse < 0.05);
+//! let rd = model.rd((3, 4), (3, 5), 0); // Rd from xi = (3, 4) to xo = (3, 5), red
+//! assert!(rd > 0.0);
+//! let albedo = model.albedo(); // [H, W, C]
+//! assert_eq!(albedo.shape(), &[16, 16, 3]);
+//! # let _ = stats;
+//! ```
+
+#![deny(unsafe_code)]
+
+pub mod budget;
+pub mod cli;
+pub mod commands;
+pub mod dataset;
+pub mod error;
+pub mod fit;
+pub mod model;
+pub mod output;
+pub mod pipeline;
+pub mod preprocess;
+pub mod progress;
+pub mod solve;
+pub mod stream;
+pub mod synth;
+
+pub use error::{Error, Result};

@@ -1,0 +1,268 @@
+//! The `.sssf` container: a preamble, a JSON header, a section table and
+//! zstd-compressed sections, every byte covered by a checksum. The layout is
+//! specified byte by byte in docs/format.md; this file is its only
+//! implementation.
+
+use std::io::Write;
+use std::path::Path;
+
+use xxhash_rust::xxh3::xxh3_64;
+
+use crate::error::{Error, Result};
+
+pub const MAGIC: [u8; 8] = *b"\x89SSSF\r\n\x1a";
+pub const MAJOR: u16 = 1;
+pub const MINOR: u16 = 0;
+pub const PREAMBLE_LEN: usize = 32;
+pub const ENTRY_LEN: usize = 64;
+const MAX_HEADER_LEN: u32 = 16 << 20;
+const MAX_SECTIONS: u32 = 64;
+
+/// Element type of a section.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ElemType {
+    F32 = 1,
+    F64 = 2,
+    U32 = 3,
+}
+
+impl ElemType {
+    pub fn size(self) -> usize {
+        match self {
+            ElemType::F32 | ElemType::U32 => 4,
+            ElemType::F64 => 8,
+        }
+    }
+    fn from_code(c: u8) -> Option<Self> {
+        match c {
+            1 => Some(ElemType::F32),
+            2 => Some(ElemType::F64),
+            3 => Some(ElemType::U32),
+            _ => None,
+        }
+    }
+}
+
+/// How a section's bytes are stored.
+pub const CODEC_ZSTD: u8 = 1;
+/// Byte-shuffled (all first bytes of the elements, then all second bytes, ...)
+/// before zstd: floats of similar magnitude share exponent bytes, which
+/// compress far better once gathered.
+pub const CODEC_SHUFFLE_ZSTD: u8 = 2;
+
+/// A section's name, type and little-endian raw bytes.
+pub struct Section {
+    pub name: &'static str,
+    pub elem: ElemType,
+    pub raw: Vec<u8>,
+}
+
+fn shuffle(raw: &[u8], size: usize) -> Vec<u8> {
+    let n = raw.len() / size;
+    let mut out = vec![0u8; raw.len()];
+    for (i, e) in raw.chunks_exact(size).enumerate() {
+        for (b, &byte) in e.iter().enumerate() {
+            out[b * n + i] = byte;
+        }
+    }
+    out
+}
+
+fn unshuffle(data: &[u8], size: usize) -> Vec<u8> {
+    let n = data.len() / size;
+    let mut out = vec![0u8; data.len()];
+    for b in 0..size {
+        for i in 0..n {
+            out[i * size + b] = data[b * n + i];
+        }
+    }
+    out
+}
+
+/// Serializes a container to `w`. Sections are compressed first, so the
+/// table can hold their final offsets; the whole file is a few percent of
+/// the data it models.
+pub fn write_container(w: &mut dyn Write, header_json: &[u8], sections: &[Section]) -> std::io::Result<()> {
+    let mut stored: Vec<(u8, Vec<u8>)> = Vec::with_capacity(sections.len());
+    for s in sections {
+        let (codec, input) = match s.elem {
+            ElemType::U32 => (CODEC_ZSTD, None),
+            _ => (CODEC_SHUFFLE_ZSTD, Some(shuffle(&s.raw, s.elem.size()))),
+        };
+        let bytes = zstd::bulk::compress(input.as_deref().unwrap_or(&s.raw), 9)?;
+        stored.push((codec, bytes));
+    }
+    let table_len = sections.len() * ENTRY_LEN;
+    let mut offset = (PREAMBLE_LEN + header_json.len() + table_len) as u64;
+    let mut table = Vec::with_capacity(table_len);
+    for (s, (codec, bytes)) in sections.iter().zip(&stored) {
+        let mut name = [0u8; 16];
+        name[..s.name.len()].copy_from_slice(s.name.as_bytes());
+        table.extend_from_slice(&name);
+        table.push(s.elem as u8);
+        table.push(*codec);
+        table.extend_from_slice(&[0u8; 6]);
+        table.extend_from_slice(&offset.to_le_bytes());
+        table.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
+        table.extend_from_slice(&(s.raw.len() as u64).to_le_bytes());
+        table.extend_from_slice(&xxh3_64(&s.raw).to_le_bytes());
+        table.extend_from_slice(&xxh3_64(bytes).to_le_bytes());
+        offset += bytes.len() as u64;
+    }
+    let mut pre = Vec::with_capacity(PREAMBLE_LEN);
+    pre.extend_from_slice(&MAGIC);
+    pre.extend_from_slice(&MAJOR.to_le_bytes());
+    pre.extend_from_slice(&MINOR.to_le_bytes());
+    pre.extend_from_slice(&(header_json.len() as u32).to_le_bytes());
+    pre.extend_from_slice(&(sections.len() as u32).to_le_bytes());
+    pre.extend_from_slice(&0u32.to_le_bytes());
+    let mut hasher = xxhash_rust::xxh3::Xxh3::new();
+    hasher.update(&pre);
+    hasher.update(header_json);
+    hasher.update(&table);
+    pre.extend_from_slice(&hasher.digest().to_le_bytes());
+    w.write_all(&pre)?;
+    w.write_all(header_json)?;
+    w.write_all(&table)?;
+    for (_, bytes) in &stored {
+        w.write_all(bytes)?;
+    }
+    Ok(())
+}
+
+/// A parsed container: the header JSON and the decoded sections.
+pub struct Container {
+    pub header_json: Vec<u8>,
+    pub sections: Vec<(String, ElemType, Vec<u8>)>,
+    /// Stored (compressed) size of each section, in table order.
+    pub stored_sizes: Vec<u64>,
+}
+
+/// Reads and verifies a container. `expected_raw` maps a section name to the
+/// byte length it must have (from the header), checked before decompressing
+/// so a hostile length is refused before any allocation.
+pub fn read_container(
+    path: &Path,
+    bytes: &[u8],
+    expected_raw: &dyn Fn(&[u8], &str) -> std::result::Result<u64, String>,
+) -> Result<Container> {
+    let bad = |reason: String| Error::Format {
+        path: path.into(),
+        reason,
+    };
+    if bytes.len() < PREAMBLE_LEN {
+        return Err(bad(format!("file is {} bytes, shorter than the 32-byte preamble", bytes.len())));
+    }
+    if bytes[..8] != MAGIC {
+        return Err(bad("missing the \\x89SSSF magic (not an .sssf file)".into()));
+    }
+    let major = u16::from_le_bytes([bytes[8], bytes[9]]);
+    let minor = u16::from_le_bytes([bytes[10], bytes[11]]);
+    if major != MAJOR {
+        return Err(bad(format!(
+            "format version {major}.{minor}; this build reads version {MAJOR}.x"
+        )));
+    }
+    let header_len = u32::from_le_bytes(bytes[12..16].try_into().expect("4"));
+    let count = u32::from_le_bytes(bytes[16..20].try_into().expect("4"));
+    if header_len > MAX_HEADER_LEN {
+        return Err(bad(format!("header length {header_len} exceeds {MAX_HEADER_LEN}")));
+    }
+    if count > MAX_SECTIONS {
+        return Err(bad(format!("{count} sections exceed the limit of {MAX_SECTIONS}")));
+    }
+    let table_start = PREAMBLE_LEN + header_len as usize;
+    let table_end = table_start + count as usize * ENTRY_LEN;
+    if bytes.len() < table_end {
+        return Err(bad(format!(
+            "truncated: header and section table need {table_end} bytes, the file has {}",
+            bytes.len()
+        )));
+    }
+    let mut hasher = xxhash_rust::xxh3::Xxh3::new();
+    hasher.update(&bytes[..24]);
+    hasher.update(&bytes[PREAMBLE_LEN..table_end]);
+    let want = u64::from_le_bytes(bytes[24..32].try_into().expect("8"));
+    if hasher.digest() != want {
+        return Err(bad("header checksum mismatch (the preamble, header or section table is corrupted)".into()));
+    }
+    let header_json = bytes[PREAMBLE_LEN..table_start].to_vec();
+    let mut sections = Vec::with_capacity(count as usize);
+    let mut stored_sizes = Vec::with_capacity(count as usize);
+    let mut expected_offset = table_end as u64;
+    for i in 0..count as usize {
+        let e = &bytes[table_start + i * ENTRY_LEN..][..ENTRY_LEN];
+        let name_end = e[..16].iter().position(|&b| b == 0).unwrap_or(16);
+        let name = std::str::from_utf8(&e[..name_end])
+            .map_err(|_| bad(format!("section {i} has a non-UTF-8 name")))?
+            .to_string();
+        let elem = ElemType::from_code(e[16])
+            .ok_or_else(|| bad(format!("section '{name}' has unknown element type {}", e[16])))?;
+        let codec = e[17];
+        let le = |r: std::ops::Range<usize>| u64::from_le_bytes(e[r].try_into().expect("8"));
+        let (offset, stored_len, raw_len) = (le(24..32), le(32..40), le(40..48));
+        let (raw_sum, stored_sum) = (le(48..56), le(56..64));
+        if offset != expected_offset {
+            return Err(bad(format!("section '{name}' starts at {offset}, expected {expected_offset}")));
+        }
+        let end = offset
+            .checked_add(stored_len)
+            .filter(|&end| end <= bytes.len() as u64)
+            .ok_or_else(|| {
+                bad(format!(
+                    "truncated: section '{name}' needs bytes {offset}..{} but the file has {}",
+                    offset.saturating_add(stored_len),
+                    bytes.len()
+                ))
+            })?;
+        let want_raw = expected_raw(&header_json, &name).map_err(|r| bad(format!("section '{name}': {r}")))?;
+        if raw_len != want_raw {
+            return Err(bad(format!(
+                "section '{name}' holds {raw_len} bytes, the header's shape needs {want_raw}"
+            )));
+        }
+        let data = &bytes[offset as usize..end as usize];
+        if xxh3_64(data) != stored_sum {
+            return Err(bad(format!("section '{name}' is corrupted (stored checksum mismatch)")));
+        }
+        let decoded = zstd::bulk::decompress(data, raw_len as usize)
+            .map_err(|e| bad(format!("section '{name}' does not decompress: {e}")))?;
+        if decoded.len() as u64 != raw_len {
+            return Err(bad(format!("section '{name}' decompresses to {} bytes, expected {raw_len}", decoded.len())));
+        }
+        let raw = match codec {
+            CODEC_ZSTD => decoded,
+            CODEC_SHUFFLE_ZSTD => unshuffle(&decoded, elem.size()),
+            other => return Err(bad(format!("section '{name}' has unknown codec {other}"))),
+        };
+        if xxh3_64(&raw) != raw_sum {
+            return Err(bad(format!("section '{name}' is corrupted (checksum mismatch)")));
+        }
+        expected_offset = end;
+        stored_sizes.push(stored_len);
+        sections.push((name, elem, raw));
+    }
+    if expected_offset != bytes.len() as u64 {
+        return Err(bad(format!(
+            "{} unexpected bytes after the last section",
+            bytes.len() as u64 - expected_offset
+        )));
+    }
+    Ok(Container {
+        header_json,
+        sections,
+        stored_sizes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shuffle_round_trips() {
+        let raw: Vec<u8> = (0..48u8).collect();
+        assert_eq!(unshuffle(&shuffle(&raw, 4), 4), raw);
+        assert_eq!(unshuffle(&shuffle(&raw, 8), 8), raw);
+    }
+}

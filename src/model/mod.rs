@@ -1,0 +1,326 @@
+//! The factored model: what a `.sssf` file holds, and what a renderer asks of
+//! it (Rd for a pair of points, a decoded row, the albedo of every point).
+
+pub mod file;
+mod header;
+pub mod reconstruct;
+
+use std::path::Path;
+
+use ndarray::{Array3, Array5};
+use rayon::prelude::*;
+
+pub use header::{FitStats, Header};
+use reconstruct::{Terms, colour_row};
+
+use crate::dataset::Shape;
+use crate::error::{Error, Result};
+use crate::preprocess::{Aligner, RowAlign};
+use file::{ElemType, Section};
+
+/// A factored Rd model held in memory.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub header: Header,
+    /// Per row: maximum of the channel mean (0 = zero row).
+    pub row_max: Vec<f32>,
+    /// Per row: (sy, sx) of the maximum.
+    pub row_shift: Vec<[u32; 2]>,
+    /// rows x T.
+    pub f: Vec<f32>,
+    /// T.
+    pub g: Vec<f64>,
+    /// T x offsets.
+    pub h: Vec<f32>,
+    /// rows x C x (P+1), Chebyshev coefficients on [0, 1].
+    pub beta: Vec<f32>,
+    terms: Terms,
+    aligner: Aligner,
+    /// Stored bytes of each section, for `inspect`.
+    pub section_sizes: Vec<SectionSize>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SectionSize {
+    pub name: String,
+    pub stored_bytes: u64,
+    pub raw_bytes: u64,
+}
+
+/// Names, element types and lengths (in elements) of the sections.
+fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
+    let s = h.shape();
+    let n = s.rows() as u64;
+    let t = h.terms as u64;
+    let k = s.offsets() as u64;
+    let np = h.degree as u64 + 1;
+    vec![
+        ("row_max", ElemType::F32, n),
+        ("row_shift", ElemType::U32, n * 2),
+        ("f", ElemType::F32, n * t),
+        ("g", ElemType::F64, t),
+        ("h", ElemType::F32, t * k),
+        ("beta", ElemType::F32, n * s.c * np),
+    ]
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+impl Model {
+    /// Assembles a model from its parts, checking their lengths.
+    pub fn from_parts(
+        header: Header,
+        row_max: Vec<f32>,
+        row_shift: Vec<[u32; 2]>,
+        f: Vec<f32>,
+        g: Vec<f64>,
+        h: Vec<f32>,
+        beta: Vec<f32>,
+    ) -> Result<Self> {
+        let layout = section_layout(&header);
+        let lens = [
+            row_max.len() as u64,
+            row_shift.len() as u64 * 2,
+            f.len() as u64,
+            g.len() as u64,
+            h.len() as u64,
+            beta.len() as u64,
+        ];
+        for ((name, _, want), got) in layout.iter().zip(lens) {
+            if *want != got {
+                return Err(Error::Mismatch {
+                    what: "model section length",
+                    left: format!("{name}: {got} values"),
+                    right: format!("{want} from the header"),
+                });
+            }
+        }
+        let shape = header.shape();
+        let terms = Terms::new(header.terms, shape.offsets(), &h, &g);
+        let aligner = Aligner::new(&shape, header.shift);
+        Ok(Model {
+            header,
+            row_max,
+            row_shift,
+            f,
+            g,
+            h,
+            beta,
+            terms,
+            aligner,
+            section_sizes: Vec::new(),
+        })
+    }
+
+    pub fn shape(&self) -> Shape {
+        self.header.shape()
+    }
+
+    /// Writes the model to `path` atomically.
+    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
+        let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
+        let shifts: Vec<u8> = self
+            .row_shift
+            .iter()
+            .flat_map(|s| s.iter().flat_map(|v| v.to_le_bytes()))
+            .collect();
+        let sections = vec![
+            Section { name: "row_max", elem: ElemType::F32, raw: f32_bytes(&self.row_max) },
+            Section { name: "row_shift", elem: ElemType::U32, raw: shifts },
+            Section { name: "f", elem: ElemType::F32, raw: f32_bytes(&self.f) },
+            Section {
+                name: "g",
+                elem: ElemType::F64,
+                raw: self.g.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            },
+            Section { name: "h", elem: ElemType::F32, raw: f32_bytes(&self.h) },
+            Section { name: "beta", elem: ElemType::F32, raw: f32_bytes(&self.beta) },
+        ];
+        crate::output::write_atomic(path, overwrite, |w| {
+            file::write_container(w, &header_json, &sections).map_err(|e| Error::io(path, e))
+        })
+    }
+
+    /// Reads and verifies a `.sssf` file.
+    pub fn open(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bad = |reason: String| Error::Format { path: path.into(), reason };
+        let expected = |json: &[u8], name: &str| -> std::result::Result<u64, String> {
+            let header: Header = serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
+            validate_header(&header)?;
+            section_layout(&header)
+                .into_iter()
+                .find(|(n, _, _)| *n == name)
+                .map(|(_, elem, len)| len.saturating_mul(elem.size() as u64))
+                .ok_or_else(|| "unknown section".to_string())
+        };
+        let container = file::read_container(path, &bytes, &expected)?;
+        let header: Header = serde_json::from_slice(&container.header_json).map_err(|e| bad(format!("header: {e}")))?;
+        validate_header(&header).map_err(bad)?;
+        let layout = section_layout(&header);
+        let names: Vec<&str> = container.sections.iter().map(|s| s.0.as_str()).collect();
+        let want: Vec<&str> = layout.iter().map(|l| l.0).collect();
+        if names != want {
+            return Err(bad(format!("sections {names:?}, expected {want:?}")));
+        }
+        let mut it = container.sections.into_iter().map(|s| s.2);
+        let mut next = || it.next().expect("section count checked");
+        let as_f32 = |b: Vec<u8>| -> Vec<f32> {
+            b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4"))).collect()
+        };
+        let row_max = as_f32(next());
+        let row_shift: Vec<[u32; 2]> = next()
+            .chunks_exact(8)
+            .map(|c| {
+                [
+                    u32::from_le_bytes(c[..4].try_into().expect("4")),
+                    u32::from_le_bytes(c[4..].try_into().expect("4")),
+                ]
+            })
+            .collect();
+        let f = as_f32(next());
+        let g: Vec<f64> = next().chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8"))).collect();
+        let h = as_f32(next());
+        let beta = as_f32(next());
+        let shape = header.shape();
+        if let Some(i) = row_shift
+            .iter()
+            .position(|s| s[0] as u64 >= shape.kh || s[1] as u64 >= shape.kw)
+        {
+            return Err(bad(format!("row {i} has a shift outside the {}x{} kernel", shape.kh, shape.kw)));
+        }
+        let mut model = Model::from_parts(header, row_max, row_shift, f, g, h, beta)?;
+        model.section_sizes = layout
+            .iter()
+            .zip(&container.stored_sizes)
+            .map(|((name, elem, len), &stored)| SectionSize {
+                name: name.to_string(),
+                stored_bytes: stored,
+                raw_bytes: len * elem.size() as u64,
+            })
+            .collect();
+        Ok(model)
+    }
+
+    fn row_align(&self, row: usize) -> RowAlign {
+        RowAlign { max: self.row_max[row], shift: self.row_shift[row] }
+    }
+
+    /// Reconstructs row `row` (iy * W + ix) into `out` (`[dy][dx][c]`);
+    /// `mean` is scratch of KH * KW values.
+    pub fn reconstruct_row(&self, row: usize, mean: &mut [f64], out: &mut [f32]) {
+        let t = self.header.terms;
+        let c = self.shape().channels();
+        let np = self.header.degree + 1;
+        self.terms.mean_row(&self.f[row * t..(row + 1) * t], mean);
+        colour_row(&self.aligner, self.row_align(row), mean, &self.beta[row * c * np..(row + 1) * c * np], c, out);
+    }
+
+    /// The decoded row of light (iy, ix) as an array [KH, KW, C].
+    pub fn decode_row(&self, iy: usize, ix: usize) -> Array3<f32> {
+        let s = self.shape();
+        let mut mean = vec![0.0; s.offsets()];
+        let mut out = vec![0.0f32; s.row_len()];
+        self.reconstruct_row(iy * s.w as usize + ix, &mut mean, &mut out);
+        Array3::from_shape_vec((s.kh as usize, s.kw as usize, s.channels()), out).expect("row shape")
+    }
+
+    /// Rd(xi, xo) for channel `c`, with xi = (iy, ix) a light-grid point and
+    /// xo = (oy, ox) in the same grid; 0 outside the kernel window.
+    pub fn rd(&self, xi: (usize, usize), xo: (i64, i64), c: usize) -> f32 {
+        let s = self.shape();
+        let (kh, kw) = (s.kh as i64, s.kw as i64);
+        let dy = xo.0 - xi.0 as i64 + kh / 2;
+        let dx = xo.1 - xi.1 as i64 + kw / 2;
+        if dy < 0 || dx < 0 || dy >= kh || dx >= kw || c >= s.channels() {
+            return 0.0;
+        }
+        let row = xi.0 * s.w as usize + xi.1;
+        let align = self.row_align(row);
+        if align.is_zero() {
+            return 0.0;
+        }
+        let orig = (dy * kw + dx) as usize;
+        let mut aligned = 0;
+        self.aligner.for_each_pair(align.shift, |k, o| {
+            if o == orig {
+                aligned = k;
+            }
+        });
+        let t = self.header.terms;
+        let np = self.header.degree + 1;
+        let x = self.terms.mean_at(&self.f[row * t..(row + 1) * t], aligned);
+        let beta = &self.beta[(row * s.channels() + c) * np..][..np];
+        (align.max as f64 * crate::fit::poly::evaluate(beta, x)) as f32
+    }
+
+    /// Albedo of every light point: the sum of Rd over the kernel window,
+    /// per channel, as [H, W, C] (multiply by the pixel area for physical units).
+    pub fn albedo(&self) -> Array3<f32> {
+        let s = self.shape();
+        let c = s.channels();
+        let sums: Vec<f32> = (0..s.rows())
+            .into_par_iter()
+            .map_init(
+                || (vec![0.0f64; s.offsets()], vec![0.0f32; s.row_len()]),
+                |(mean, row), r| {
+                    self.reconstruct_row(r, mean, row);
+                    let mut acc = vec![0.0f64; c];
+                    for px in row.chunks_exact(c) {
+                        for (a, v) in acc.iter_mut().zip(px) {
+                            *a += *v as f64;
+                        }
+                    }
+                    acc.into_iter().map(|a| a as f32).collect::<Vec<f32>>()
+                },
+            )
+            .flatten()
+            .collect();
+        Array3::from_shape_vec((s.h as usize, s.w as usize, c), sums).expect("albedo shape")
+    }
+
+    /// Decodes everything into memory (small models only; `decode` streams).
+    pub fn decode_all(&self) -> Array5<f32> {
+        let s = self.shape();
+        let mut data = vec![0.0f32; s.rows() * s.row_len()];
+        data.par_chunks_mut(s.row_len()).enumerate().for_each_init(
+            || vec![0.0f64; s.offsets()],
+            |mean, (r, out)| self.reconstruct_row(r, mean, out),
+        );
+        Array5::from_shape_vec(
+            (s.h as usize, s.w as usize, s.kh as usize, s.kw as usize, s.channels()),
+            data,
+        )
+        .expect("dataset shape")
+    }
+}
+
+/// Checks a header read from a file before anything is allocated from it.
+fn validate_header(h: &Header) -> std::result::Result<(), String> {
+    if h.format != "sssf" {
+        return Err(format!("header format is '{}', not 'sssf'", h.format));
+    }
+    if h.method != "tucker" {
+        return Err(format!("method '{}' is not supported by this build", h.method));
+    }
+    if h.basis != "chebyshev01" {
+        return Err(format!("polynomial basis '{}' is unknown", h.basis));
+    }
+    h.shape().validate()?;
+    if h.terms > 100_000 || h.degree > 64 {
+        return Err(format!("T = {} or P = {} is out of range", h.terms, h.degree));
+    }
+    if h.solver.terms.len() > h.terms {
+        return Err("more term reports than terms".into());
+    }
+    let s = h.shape();
+    let n = s.rows() as u128;
+    let total = n * (h.terms as u128 + 3 + s.c as u128 * (h.degree as u128 + 1)) * 4
+        + h.terms as u128 * s.offsets() as u128 * 4;
+    if total > 1u128 << 38 {
+        return Err(format!("the header's shape {s} would need {total} bytes of sections"));
+    }
+    Ok(())
+}

@@ -1,0 +1,37 @@
+//! `decode`: a model back into an Rd dataset, streamed.
+
+use std::path::Path;
+
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+
+use crate::dataset::{RowSource, Shape, write_npy};
+use crate::error::Result;
+use crate::model::Model;
+
+/// A model seen as a source of rows: rows are reconstructed on demand, in
+/// parallel, so that anything that reads datasets can read a model.
+pub struct ModelRows<'a>(pub &'a Model);
+
+impl RowSource for ModelRows<'_> {
+    fn shape(&self) -> Shape {
+        self.0.shape()
+    }
+    fn name(&self) -> String {
+        "<decoded model>".into()
+    }
+    fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
+        let shape = self.0.shape();
+        out.par_chunks_mut(shape.row_len()).enumerate().for_each_init(
+            || vec![0.0f64; shape.offsets()],
+            |mean, (i, row)| self.0.reconstruct_row(first + i, mean, row),
+        );
+        Ok(())
+    }
+}
+
+/// Writes the decoded dataset to `path`; returns the bytes written.
+pub fn decode(model: &Model, path: &Path, overwrite: bool, mem_budget: u64, progress: &ProgressBar) -> Result<u64> {
+    progress.set_message("decode");
+    write_npy(path, &ModelRows(model), overwrite, mem_budget, progress)
+}

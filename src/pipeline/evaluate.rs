@@ -1,0 +1,102 @@
+//! `eval`: one pass over the data beside the model's reconstruction.
+
+use std::time::Instant;
+
+use indicatif::ProgressBar;
+use serde::Serialize;
+
+use crate::budget;
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::{FitStats, Model};
+use crate::stream::{BlockPlan, run_pass};
+
+/// Accuracy of a model against a dataset (the JSON of `eval`).
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// Over all entries (xi, d, channel).
+    pub rmse: f64,
+    /// dB, with the dataset's maximum as peak.
+    pub psnr: f64,
+    /// RMSE / RMS of the data.
+    pub relative_rmse: f64,
+    pub max_abs_err: f64,
+    /// Bytes of the data as float32 / bytes of the file.
+    pub compression_ratio: f64,
+    pub original_bytes: u64,
+    pub factored_bytes: u64,
+    pub data_max: f64,
+    pub data_rms: f64,
+    pub entries: u64,
+    pub passes: usize,
+    pub seconds: f64,
+}
+
+struct Sums {
+    sse: f64,
+    sumsq: f64,
+    max: f64,
+    max_err: f64,
+}
+
+/// Measures `model` against `data`; `factored_bytes` is the model file's size.
+pub fn evaluate(model: &Model, data: &dyn RowSource, factored_bytes: u64, mem_budget: u64, progress: &ProgressBar) -> Result<EvalReport> {
+    let start = Instant::now();
+    let shape = data.shape();
+    if shape != model.shape() {
+        return Err(Error::Mismatch {
+            what: "eval: dataset and model shapes",
+            left: format!("dataset {shape} ({})", data.name()),
+            right: format!("model {}", model.shape()),
+        });
+    }
+    let row_len = shape.row_len();
+    let plan = BlockPlan::new(&shape, budget::for_blocks(mem_budget, 0, "eval")?, row_len as u64 * 4 + shape.offsets() as u64 * 8)?;
+    let mut acc = Sums { sse: 0.0, sumsq: 0.0, max: f64::NEG_INFINITY, max_err: 0.0 };
+    progress.set_message("eval");
+    run_pass(
+        data,
+        &plan,
+        progress,
+        |chunk| {
+            let mut s = Sums { sse: 0.0, sumsq: 0.0, max: f64::NEG_INFINITY, max_err: 0.0 };
+            let mut mean = vec![0.0f64; shape.offsets()];
+            let mut recon = vec![0.0f32; row_len];
+            for (row, raw) in chunk.iter() {
+                model.reconstruct_row(row, &mut mean, &mut recon);
+                for (&x, &y) in raw.iter().zip(&recon) {
+                    let (x, e) = (x as f64, y as f64 - x as f64);
+                    s.sse += e * e;
+                    s.sumsq += x * x;
+                    s.max = s.max.max(x);
+                    s.max_err = s.max_err.max(e.abs());
+                }
+            }
+            Ok(s)
+        },
+        |s| {
+            acc.sse += s.sse;
+            acc.sumsq += s.sumsq;
+            acc.max = acc.max.max(s.max);
+            acc.max_err = acc.max_err.max(s.max_err);
+            Ok(())
+        },
+    )?;
+    let entries = shape.element_count().unwrap_or(0);
+    let stats = FitStats::from_sums(acc.sse, acc.sumsq, acc.max, acc.max_err, entries as f64, 0);
+    let original_bytes = shape.f32_bytes();
+    Ok(EvalReport {
+        rmse: stats.rmse,
+        psnr: stats.psnr,
+        relative_rmse: stats.relative_rmse,
+        max_abs_err: stats.max_abs_err,
+        compression_ratio: original_bytes as f64 / factored_bytes.max(1) as f64,
+        original_bytes,
+        factored_bytes,
+        data_max: stats.data_max,
+        data_rms: stats.data_rms,
+        entries,
+        passes: 1,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,199 @@
+//! Alignment of a row: the channel mean is shifted cyclically so that its
+//! maximum comes first, and divided by that maximum.
+//!
+//! Two shifts are offered. [`ShiftMode::TwoD`] (the default) rotates the
+//! KH x KW window in both directions, so a response whose peak moved by
+//! (sy, sx) keeps its 2-D shape; [`ShiftMode::Linear`] rotates the linearized
+//! row as the paper describes, which also wraps columns into neighbouring
+//! window rows. docs/method.md says why 2-D is the default.
+
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::Shape;
+use crate::error::{Error, Result};
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ShiftMode {
+    /// Rotate the window in y and x so the maximum lands at (0, 0).
+    #[default]
+    #[value(name = "2d")]
+    #[serde(rename = "2d")]
+    TwoD,
+    /// Rotate the linearized row (the paper's wording).
+    Linear,
+}
+
+/// What alignment keeps of a row: its maximum and where it was.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RowAlign {
+    /// The maximum of the channel mean, rounded to f32; 0 marks a zero row
+    /// (maximum <= 0), which is excluded from the fit and decodes as zeros.
+    pub max: f32,
+    /// (sy, sx): the offset of the maximum in the window.
+    pub shift: [u32; 2],
+}
+
+impl RowAlign {
+    pub fn is_zero(&self) -> bool {
+        self.max <= 0.0
+    }
+}
+
+/// Aligns rows of a given shape.
+#[derive(Clone, Copy, Debug)]
+pub struct Aligner {
+    kh: usize,
+    kw: usize,
+    channels: usize,
+    mode: ShiftMode,
+}
+
+impl Aligner {
+    pub fn new(shape: &Shape, mode: ShiftMode) -> Self {
+        Aligner {
+            kh: shape.kh as usize,
+            kw: shape.kw as usize,
+            channels: shape.channels(),
+            mode,
+        }
+    }
+
+    pub fn offsets(&self) -> usize {
+        self.kh * self.kw
+    }
+
+    /// Aligns `raw` (one row, `[dy][dx][c]`) into `out` (KH*KW values) and
+    /// returns its maximum and shift. `mean` is scratch of KH*KW values.
+    /// A NaN or infinite value is an error naming row, offset and channel.
+    pub fn align(
+        &self,
+        source_name: &dyn Fn() -> String,
+        row: (usize, usize),
+        raw: &[f32],
+        mean: &mut [f64],
+        out: &mut [f64],
+    ) -> Result<RowAlign> {
+        let c = self.channels;
+        let inv_c = 1.0 / c as f64;
+        let mut all_finite = true;
+        for (m, px) in mean.iter_mut().zip(raw.chunks_exact(c)) {
+            let mut s = 0.0f64;
+            for &v in px {
+                all_finite &= v.is_finite();
+                s += v as f64;
+            }
+            *m = s * inv_c;
+        }
+        if !all_finite {
+            let bad = raw.iter().position(|v| !v.is_finite()).expect("a non-finite value");
+            let d = bad / c;
+            return Err(Error::BadValue {
+                source_name: source_name(),
+                what: format!("{} value", if raw[bad].is_nan() { "NaN" } else { "infinite" }),
+                iy: row.0,
+                ix: row.1,
+                dy: d / self.kw,
+                dx: d % self.kw,
+                channel: bad % c,
+            });
+        }
+        let mut best = 0usize;
+        for (i, &m) in mean.iter().enumerate() {
+            if m > mean[best] {
+                best = i;
+            }
+        }
+        let max = mean[best] as f32;
+        let shift = [(best / self.kw) as u32, (best % self.kw) as u32];
+        if max <= 0.0 || !max.is_finite() {
+            out.fill(0.0);
+            return Ok(RowAlign { max: 0.0, shift });
+        }
+        let inv = 1.0 / max as f64;
+        self.for_each_pair(shift, |aligned, orig| out[aligned] = mean[orig] * inv);
+        Ok(RowAlign { max, shift })
+    }
+
+    /// Calls `f(aligned_index, original_index)` for every offset, in aligned order.
+    #[inline]
+    pub fn for_each_pair(&self, shift: [u32; 2], mut f: impl FnMut(usize, usize)) {
+        let (kh, kw) = (self.kh, self.kw);
+        let (sy, sx) = (shift[0] as usize, shift[1] as usize);
+        match self.mode {
+            ShiftMode::TwoD => {
+                let mut k = 0;
+                for ay in 0..kh {
+                    let oy = (ay + sy) % kh;
+                    let base = oy * kw;
+                    for ox in (sx..kw).chain(0..sx) {
+                        f(k, base + ox);
+                        k += 1;
+                    }
+                }
+            }
+            ShiftMode::Linear => {
+                let m = sy * kw + sx;
+                let n = kh * kw;
+                for (k, o) in (m..n).chain(0..m).enumerate() {
+                    f(k, o);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn name() -> String {
+        "test".into()
+    }
+
+    #[test]
+    fn maximum_moves_first_and_becomes_one() {
+        let shape = Shape::new(1, 1, 3, 3, 2);
+        // channel mean: offset 5 (dy=1, dx=2) is the maximum, 4.0
+        let mut raw = vec![0.0f32; 18];
+        for d in 0..9 {
+            raw[d * 2] = d as f32 * 0.25;
+            raw[d * 2 + 1] = d as f32 * 0.25;
+        }
+        raw[10] = 3.0;
+        raw[11] = 5.0;
+        for mode in [ShiftMode::TwoD, ShiftMode::Linear] {
+            let a = Aligner::new(&shape, mode);
+            let (mut mean, mut out) = (vec![0.0; 9], vec![0.0; 9]);
+            let r = a.align(&name, (0, 0), &raw, &mut mean, &mut out).unwrap();
+            assert_eq!(r.max, 4.0);
+            assert_eq!(r.shift, [1, 2]);
+            assert_eq!(out[0], 1.0);
+            // every value is moved exactly once
+            let mut seen = [false; 9];
+            a.for_each_pair(r.shift, |_, o| seen[o] = true);
+            assert!(seen.iter().all(|&s| s));
+        }
+    }
+
+    #[test]
+    fn non_finite_values_are_named() {
+        let shape = Shape::new(1, 1, 3, 3, 3);
+        let mut raw = vec![1.0f32; 27];
+        raw[3 * 4 + 2] = f32::NAN; // offset 4 = (1,1), channel 2
+        let a = Aligner::new(&shape, ShiftMode::TwoD);
+        let (mut mean, mut out) = (vec![0.0; 9], vec![0.0; 9]);
+        let e = a.align(&name, (7, 8), &raw, &mut mean, &mut out).unwrap_err().to_string();
+        assert!(e.contains("NaN") && e.contains("iy=7") && e.contains("dy=1, dx=1") && e.contains("channel 2"), "{e}");
+    }
+
+    #[test]
+    fn non_positive_rows_are_zero_rows() {
+        let shape = Shape::new(1, 1, 1, 3, 1);
+        let a = Aligner::new(&shape, ShiftMode::TwoD);
+        let (mut mean, mut out) = (vec![0.0; 3], vec![9.0; 3]);
+        let r = a.align(&name, (0, 0), &[-1.0, 0.0, -2.0], &mut mean, &mut out).unwrap();
+        assert!(r.is_zero());
+        assert!(out.iter().all(|&v| v == 0.0));
+    }
+}

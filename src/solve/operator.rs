@@ -1,0 +1,118 @@
+//! The operator the solvers see: the aligned, normalized mean matrix
+//! R''(xi, d), available only as a stream of row chunks.
+//!
+//! A solver never sees a file. It asks for a *pass*: a map over chunks of
+//! aligned rows (run in parallel) and a fold of the results (in row order).
+//! The operator counts passes and bytes, so every solver reports them the
+//! same way.
+
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+use indicatif::ProgressBar;
+
+use crate::dataset::RowSource;
+use crate::error::Result;
+use crate::preprocess::{Aligner, RowAlign};
+use crate::stream::{BlockPlan, Chunk, run_pass};
+
+/// Aligned rows of one chunk.
+pub struct AlignedChunk<'a> {
+    pub first_row: usize,
+    /// `rows * offsets` values: R''(xi, d) for each row, d in aligned order.
+    pub aligned: &'a [f64],
+    /// Maximum and shift of each row.
+    pub align: &'a [RowAlign],
+    /// The raw rows (`rows * offsets * channels`), for stages needing colour.
+    pub raw: &'a [f32],
+}
+
+impl AlignedChunk<'_> {
+    pub fn rows(&self) -> usize {
+        self.align.len()
+    }
+}
+
+/// The streamed matrix R'' with its pass accounting.
+pub struct AlignedOperator<'a> {
+    source: &'a dyn RowSource,
+    plan: BlockPlan,
+    aligner: Aligner,
+    progress: ProgressBar,
+    passes: AtomicUsize,
+    bytes: AtomicU64,
+}
+
+impl<'a> AlignedOperator<'a> {
+    pub fn new(source: &'a dyn RowSource, plan: BlockPlan, aligner: Aligner, progress: ProgressBar) -> Self {
+        AlignedOperator {
+            source,
+            plan,
+            aligner,
+            progress,
+            passes: AtomicUsize::new(0),
+            bytes: AtomicU64::new(0),
+        }
+    }
+
+    /// Rows (illuminated points).
+    pub fn rows(&self) -> usize {
+        self.plan.rows
+    }
+    /// Columns (offsets, KH * KW).
+    pub fn cols(&self) -> usize {
+        self.aligner.offsets()
+    }
+    pub fn aligner(&self) -> &Aligner {
+        &self.aligner
+    }
+    pub fn passes(&self) -> usize {
+        self.passes.load(Ordering::Relaxed)
+    }
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes.load(Ordering::Relaxed)
+    }
+    pub fn progress(&self) -> &ProgressBar {
+        &self.progress
+    }
+
+    /// Scratch bytes per row a pass needs beyond the block buffers.
+    pub fn scratch_per_row(offsets: usize) -> u64 {
+        (offsets as u64) * 8 + 16
+    }
+
+    /// One pass over R''. `map` gets each chunk's aligned rows.
+    pub fn pass<P, M, F>(&self, map: M, fold: F) -> Result<()>
+    where
+        P: Send,
+        M: Fn(&AlignedChunk<'_>) -> Result<P> + Sync,
+        F: FnMut(P) -> Result<()>,
+    {
+        let k = self.cols();
+        let shape = self.source.shape();
+        let name = || self.source.name();
+        let bytes = run_pass(
+            self.source,
+            &self.plan,
+            &self.progress,
+            |chunk: &Chunk<'_>| {
+                let n = chunk.rows();
+                let mut aligned = vec![0.0f64; n * k];
+                let mut mean = vec![0.0f64; k];
+                let mut align = Vec::with_capacity(n);
+                for ((row, raw), out) in chunk.iter().zip(aligned.chunks_exact_mut(k)) {
+                    align.push(self.aligner.align(&name, shape.row_coords(row), raw, &mut mean, out)?);
+                }
+                map(&AlignedChunk {
+                    first_row: chunk.first_row,
+                    aligned: &aligned,
+                    align: &align,
+                    raw: chunk.data,
+                })
+            },
+            fold,
+        )?;
+        self.passes.fetch_add(1, Ordering::Relaxed);
+        self.bytes.fetch_add(bytes, Ordering::Relaxed);
+        Ok(())
+    }
+}

@@ -1,0 +1,175 @@
+//! Streaming row blocks: one reader thread, bounded buffers, parallel chunks.
+//!
+//! A *pass* reads every row of a [`RowSource`] once, in order. A reader thread
+//! copies row blocks into a small pool of buffers (read-ahead hints before,
+//! page release after), and hands them to the caller's thread over a bounded
+//! crossbeam channel; there, rayon maps every *chunk* of a block in parallel
+//! and the results are folded strictly in row order.
+//!
+//! Chunks have a fixed number of rows that depends only on the row length,
+//! and blocks are whole numbers of chunks, so the sequence of chunks, and
+//! therefore every floating-point sum folded over them, is the same whatever
+//! the memory budget (block size) and the number of threads.
+
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+
+use crate::dataset::{RowSource, Shape};
+use crate::error::{Error, Result};
+
+/// Buffers in flight: one being filled, one queued, one being processed.
+pub const BUFFERS: usize = 3;
+
+/// How a pass cuts the rows into blocks and chunks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BlockPlan {
+    pub rows: usize,
+    pub row_len: usize,
+    pub chunk_rows: usize,
+    pub block_rows: usize,
+}
+
+impl BlockPlan {
+    /// Rows per chunk for rows of `row_len` values: the largest power of two
+    /// keeping a chunk near 256 KiB, between 1 and 256.
+    pub fn chunk_rows_for(row_len: usize) -> usize {
+        let target = (256 * 1024) / (row_len.max(1) * 4);
+        let rows = target.clamp(1, 256);
+        1 << (usize::BITS - 1 - rows.leading_zeros())
+    }
+
+    /// Plans blocks so that the [`BUFFERS`] block buffers, plus per-chunk
+    /// scratch of `scratch_per_row` bytes, fit in `budget` bytes.
+    pub fn new(shape: &Shape, budget: u64, scratch_per_row: u64) -> Result<Self> {
+        let row_len = shape.row_len();
+        let rows = shape.rows();
+        let chunk_rows = Self::chunk_rows_for(row_len);
+        let per_row = (row_len as u64 * 4) * BUFFERS as u64 + scratch_per_row;
+        let min_bytes = per_row * chunk_rows as u64;
+        if budget < min_bytes {
+            return Err(Error::Budget {
+                budget,
+                needed: min_bytes,
+                what: format!(
+                    "{BUFFERS} row buffers of {chunk_rows} rows of {row_len} values"
+                ),
+            });
+        }
+        let fit = (budget / per_row) as usize;
+        let whole_chunks = (fit / chunk_rows).max(1);
+        let needed_chunks = rows.div_ceil(chunk_rows);
+        let block_rows = whole_chunks.min(needed_chunks) * chunk_rows;
+        Ok(BlockPlan {
+            rows,
+            row_len,
+            chunk_rows,
+            block_rows,
+        })
+    }
+
+    /// Bytes the block buffers occupy.
+    pub fn buffer_bytes(&self) -> u64 {
+        let blocks = self.rows.div_ceil(self.block_rows).min(BUFFERS);
+        (blocks * self.block_rows.min(self.rows) * self.row_len * 4) as u64
+    }
+}
+
+/// Consecutive rows handed to a map function.
+pub struct Chunk<'a> {
+    /// Index of the first row (iy * W + ix).
+    pub first_row: usize,
+    /// `rows * row_len` values.
+    pub data: &'a [f32],
+    pub row_len: usize,
+}
+
+impl<'a> Chunk<'a> {
+    pub fn rows(&self) -> usize {
+        self.data.len() / self.row_len
+    }
+    /// (row index, row values) for every row.
+    pub fn iter(&self) -> impl Iterator<Item = (usize, &'a [f32])> + 'a {
+        let first = self.first_row;
+        self.data
+            .chunks_exact(self.row_len)
+            .enumerate()
+            .map(move |(i, r)| (first + i, r))
+    }
+}
+
+/// Reads every row of `source` once. `map` runs on chunks in parallel; `fold`
+/// receives its results in row order. Returns the bytes read (as f32).
+pub fn run_pass<P, M, F>(
+    source: &dyn RowSource,
+    plan: &BlockPlan,
+    progress: &ProgressBar,
+    map: M,
+    mut fold: F,
+) -> Result<u64>
+where
+    P: Send,
+    M: Fn(&Chunk<'_>) -> Result<P> + Sync,
+    F: FnMut(P) -> Result<()>,
+{
+    let rows = plan.rows;
+    let row_len = plan.row_len;
+    progress.set_length(rows as u64);
+    progress.set_position(0);
+    let block_starts: Vec<usize> = (0..rows).step_by(plan.block_rows).collect();
+    let (free_tx, free_rx) = crossbeam_channel::bounded::<Vec<f32>>(BUFFERS);
+    let (full_tx, full_rx) = crossbeam_channel::bounded::<Result<(usize, Vec<f32>)>>(1);
+    for _ in 0..BUFFERS.min(block_starts.len()) {
+        free_tx
+            .send(Vec::new())
+            .expect("the pool channel has room for every buffer");
+    }
+    std::thread::scope(|scope| {
+        let reader_blocks = &block_starts;
+        scope.spawn(move || {
+            for (b, &first) in reader_blocks.iter().enumerate() {
+                let Ok(mut buf) = free_rx.recv() else { return };
+                let count = plan.block_rows.min(rows - first);
+                if let Some(&next) = reader_blocks.get(b + 1) {
+                    source.will_need(next, plan.block_rows.min(rows - next));
+                }
+                buf.resize(count * row_len, 0.0);
+                let read = source.read_rows(first, &mut buf);
+                source.done_with(first, count);
+                let failed = read.is_err();
+                if full_tx.send(read.map(|()| (first, buf))).is_err() || failed {
+                    return;
+                }
+            }
+        });
+        let mut bytes = 0u64;
+        let result = (|| {
+            for _ in 0..block_starts.len() {
+                let (first, buf) = full_rx
+                    .recv()
+                    .expect("the reader sends one message per block or an error")?;
+                let results: Vec<Result<P>> = buf
+                    .par_chunks(plan.chunk_rows * row_len)
+                    .enumerate()
+                    .map(|(i, data)| {
+                        map(&Chunk {
+                            first_row: first + i * plan.chunk_rows,
+                            data,
+                            row_len,
+                        })
+                    })
+                    .collect();
+                for r in results {
+                    fold(r?)?;
+                }
+                bytes += buf.len() as u64 * 4;
+                progress.inc((buf.len() / row_len) as u64);
+                let _ = free_tx.send(buf);
+            }
+            Ok(bytes)
+        })();
+        // Dropping our ends unblocks the reader if we stopped early.
+        drop(full_rx);
+        drop(free_tx);
+        result
+    })
+}
