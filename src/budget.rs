@@ -18,7 +18,9 @@ pub fn parse_size(text: &str) -> Result<u64> {
         reason: format!("'{text}' {reason} (examples: 512M, 2G, 1073741824)"),
     };
     let t = text.trim();
-    let split = t.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(t.len());
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
     let (num, suffix) = t.split_at(split);
     let value: f64 = num.parse().map_err(|_| bad("is not a number"))?;
     let unit: u64 = match suffix.trim().to_ascii_uppercase().as_str() {
@@ -53,11 +55,14 @@ pub fn human(bytes: u64) -> String {
 /// What is left for block buffers after `resident` bytes of stage state.
 pub fn for_blocks(budget: u64, resident: u64, what: &str) -> Result<u64> {
     let reserved = resident + BASELINE;
-    budget.checked_sub(reserved).filter(|&left| left > 0).ok_or_else(|| Error::Budget {
-        budget,
-        needed: reserved,
-        what: what.to_string(),
-    })
+    budget
+        .checked_sub(reserved)
+        .filter(|&left| left > 0)
+        .ok_or_else(|| Error::Budget {
+            budget,
+            needed: reserved,
+            what: what.to_string(),
+        })
 }
 
 #[cfg(test)]

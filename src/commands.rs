@@ -8,7 +8,9 @@ use std::time::Instant;
 use serde_json::json;
 
 use crate::budget::{self, human, parse_size};
-use crate::cli::{Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs};
+use crate::cli::{
+    Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs,
+};
 use crate::dataset::{NpyDataset, RowSource, write_npy};
 use crate::error::{Error, Result};
 use crate::model::Model;
@@ -30,11 +32,16 @@ pub fn run(cli: &Cli) -> Result<()> {
 }
 
 fn file_len(path: &Path) -> Result<u64> {
-    std::fs::metadata(path).map(|m| m.len()).map_err(|e| Error::io(path, e))
+    std::fs::metadata(path)
+        .map(|m| m.len())
+        .map_err(|e| Error::io(path, e))
 }
 
 fn print_json(value: &serde_json::Value) {
-    println!("{}", serde_json::to_string_pretty(value).expect("JSON values serialize"));
+    println!(
+        "{}",
+        serde_json::to_string_pretty(value).expect("JSON values serialize")
+    );
 }
 
 fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
@@ -91,7 +98,14 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             h.fit.relative_rmse,
             original as f64 / factored as f64
         );
-        let unconverged: Vec<usize> = h.solver.terms.iter().enumerate().filter(|(_, t)| !t.converged).map(|(j, _)| j + 1).collect();
+        let unconverged: Vec<usize> = h
+            .solver
+            .terms
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| !t.converged)
+            .map(|(j, _)| j + 1)
+            .collect();
         if !unconverged.is_empty() {
             println!(
                 "  note: terms {unconverged:?} stopped at --max-iterations {} before --tolerance {:e}",
@@ -112,13 +126,26 @@ fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let model = Model::open(&a.model)?;
     let bar = rows_bar(quiet || a.json);
-    let bytes = pipeline::decode(&model, &a.output, a.force, parse_size(&a.budget.mem_budget)?, &bar)?;
+    let bytes = pipeline::decode(
+        &model,
+        &a.output,
+        a.force,
+        parse_size(&a.budget.mem_budget)?,
+        &bar,
+    )?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     if a.json {
-        print_json(&json!({"output": a.output, "shape": model.header.shape, "bytes": bytes, "seconds": secs}));
+        print_json(
+            &json!({"output": a.output, "shape": model.header.shape, "bytes": bytes, "seconds": secs}),
+        );
     } else {
-        println!("wrote {} ({}, shape {}) in {secs:.2} s", a.output.display(), human(bytes), model.shape());
+        println!(
+            "wrote {} ({}, shape {}) in {secs:.2} s",
+            a.output.display(),
+            human(bytes),
+            model.shape()
+        );
     }
     Ok(())
 }
@@ -127,14 +154,23 @@ fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
     let model = Model::open(&a.model)?;
     let data = NpyDataset::open(&a.against)?;
     let bar = rows_bar(quiet || a.json);
-    let report = pipeline::evaluate(&model, &data, file_len(&a.model)?, parse_size(&a.budget.mem_budget)?, &bar)?;
+    let report = pipeline::evaluate(
+        &model,
+        &data,
+        file_len(&a.model)?,
+        parse_size(&a.budget.mem_budget)?,
+        &bar,
+    )?;
     bar.finish_and_clear();
     if a.json {
         print_json(&serde_json::to_value(&report).expect("reports serialize"));
     } else {
         println!("{} against {}", a.model.display(), a.against.display());
         println!("  RMSE           {:.6e}", report.rmse);
-        println!("  PSNR           {:.2} dB (peak {:.4e})", report.psnr, report.data_max);
+        println!(
+            "  PSNR           {:.2} dB (peak {:.4e})",
+            report.psnr, report.data_max
+        );
         println!("  relative RMSE  {:.6e}", report.relative_rmse);
         println!("  max abs error  {:.6e}", report.max_abs_err);
         println!(
@@ -160,16 +196,38 @@ fn inspect(a: &InspectArgs) -> Result<()> {
             "file_bytes": file_bytes, "sections": model.section_sizes,
         }));
     } else {
-        println!("{}: {} bytes, {}", a.model.display(), file_bytes, h.created_by);
-        println!("  method {}  T {}  P {}  shape {}  shift {:?}", h.method, h.terms, h.degree, model.shape(), h.shift);
+        println!(
+            "{}: {} bytes, {}",
+            a.model.display(),
+            file_bytes,
+            h.created_by
+        );
+        println!(
+            "  method {}  T {}  P {}  shape {}  shift {:?}",
+            h.method,
+            h.terms,
+            h.degree,
+            model.shape(),
+            h.shift
+        );
         println!(
             "  solver {} (tolerance {:e}, max {} iterations), {} passes, {} effective terms",
-            h.solver.name, h.solver.tolerance, h.solver.max_iterations, h.passes, h.solver.effective_terms
+            h.solver.name,
+            h.solver.tolerance,
+            h.solver.max_iterations,
+            h.passes,
+            h.solver.effective_terms
         );
-        println!("  fit: RMSE {:.4e}  PSNR {:.2} dB  relative {:.4e}", h.fit.rmse, h.fit.psnr, h.fit.relative_rmse);
+        println!(
+            "  fit: RMSE {:.4e}  PSNR {:.2} dB  relative {:.4e}",
+            h.fit.rmse, h.fit.psnr, h.fit.relative_rmse
+        );
         println!("  {:<10} {:>12} {:>12}", "section", "stored", "raw");
         for s in &model.section_sizes {
-            println!("  {:<10} {:>12} {:>12}", s.name, s.stored_bytes, s.raw_bytes);
+            println!(
+                "  {:<10} {:>12} {:>12}",
+                s.name, s.stored_bytes, s.raw_bytes
+            );
         }
     }
     Ok(())
@@ -189,27 +247,57 @@ fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         human(data.shape().f32_bytes()),
         data.shape()
     );
-    println!("{:>3} {:>3} {:>11} {:>9} {:>11} {:>9} {:>7} {:>8}", "T", "P", "file bytes", "ratio", "RMSE", "PSNR dB", "passes", "seconds");
+    println!(
+        "{:>3} {:>3} {:>11} {:>9} {:>11} {:>9} {:>7} {:>8}",
+        "T", "P", "file bytes", "ratio", "RMSE", "PSNR dB", "passes", "seconds"
+    );
     for (t, p) in [(1, 1), (4, 2), (8, 4), (15, 4)] {
-        let opts = CompressOptions { terms: t, degree: p, ..Default::default() };
+        let opts = CompressOptions {
+            terms: t,
+            degree: p,
+            ..Default::default()
+        };
         let out = a.output.join(format!("demo-T{t}-P{p}.sssf"));
         let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
         model.save(&out, true)?;
-        let report = pipeline::evaluate(&Model::open(&out)?, &data, file_len(&out)?, budget::DEFAULT_BUDGET, &bar)?;
+        let report = pipeline::evaluate(
+            &Model::open(&out)?,
+            &data,
+            file_len(&out)?,
+            budget::DEFAULT_BUDGET,
+            &bar,
+        )?;
         bar.finish_and_clear();
         println!(
             "{t:>3} {p:>3} {:>11} {:>9.1} {:>11.4e} {:>9.2} {:>7} {:>8.2}",
-            report.factored_bytes, report.compression_ratio, report.rmse, report.psnr, stats.passes, stats.seconds
+            report.factored_bytes,
+            report.compression_ratio,
+            report.rmse,
+            report.psnr,
+            stats.passes,
+            stats.seconds
         );
     }
-    println!("files are in {}; try: sssfactor inspect {}", a.output.display(), a.output.join("demo-T15-P4.sssf").display());
+    println!(
+        "files are in {}; try: sssfactor inspect {}",
+        a.output.display(),
+        a.output.join("demo-T15-P4.sssf").display()
+    );
     Ok(())
 }
 
 fn parse_pair(text: &str, option: &'static str) -> Result<(usize, usize)> {
-    let bad = || Error::Option { option, reason: format!("'{text}' is not N or HxW") };
+    let bad = || Error::Option {
+        option,
+        reason: format!("'{text}' is not N or HxW"),
+    };
     let mut parts = text.split(['x', 'X']);
-    let a: usize = parts.next().ok_or_else(bad)?.trim().parse().map_err(|_| bad())?;
+    let a: usize = parts
+        .next()
+        .ok_or_else(bad)?
+        .trim()
+        .parse()
+        .map_err(|_| bad())?;
     let b: usize = match parts.next() {
         Some(p) => p.trim().parse().map_err(|_| bad())?,
         None => a,
@@ -226,21 +314,41 @@ fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
     let layout = match a.layout.as_str() {
         "uniform" => Layout::Uniform,
         "veins" => Layout::Veins(24.0),
-        s if s.starts_with("chessboard") => Layout::Chessboard(s["chessboard".len()..].parse().map_err(|_| Error::Option {
-            option: "--layout",
-            reason: format!("'{s}': expected chessboardN, e.g. chessboard8"),
-        })?),
+        s if s.starts_with("chessboard") => {
+            Layout::Chessboard(s["chessboard".len()..].parse().map_err(|_| Error::Option {
+                option: "--layout",
+                reason: format!("'{s}': expected chessboardN, e.g. chessboard8"),
+            })?)
+        }
         s => {
-            return Err(Error::Option { option: "--layout", reason: format!("'{s}' is not uniform, chessboardN or veins") });
+            return Err(Error::Option {
+                option: "--layout",
+                reason: format!("'{s}' is not uniform, chessboardN or veins"),
+            });
         }
     };
     let synth = Synthetic::new(grid, kernel, a.channels, layout);
-    synth.shape().validate().map_err(|reason| Error::Option { option: "--grid/--kernel/--channels", reason })?;
+    synth.shape().validate().map_err(|reason| Error::Option {
+        option: "--grid/--kernel/--channels",
+        reason,
+    })?;
     let bar = rows_bar(quiet);
     bar.set_message("generating");
     let start = Instant::now();
-    let bytes = write_npy(&a.output, &synth, a.force, parse_size(&a.budget.mem_budget)?, &bar)?;
+    let bytes = write_npy(
+        &a.output,
+        &synth,
+        a.force,
+        parse_size(&a.budget.mem_budget)?,
+        &bar,
+    )?;
     bar.finish_and_clear();
-    println!("wrote {} ({}, shape {}) in {:.1} s", a.output.display(), human(bytes), synth.shape(), start.elapsed().as_secs_f64());
+    println!(
+        "wrote {} ({}, shape {}) in {:.1} s",
+        a.output.display(),
+        human(bytes),
+        synth.shape(),
+        start.elapsed().as_secs_f64()
+    );
     Ok(())
 }

@@ -38,7 +38,10 @@ pub enum Error {
 
     /// An option value that cannot be used.
     #[error("invalid {option}: {reason}")]
-    Option { option: &'static str, reason: String },
+    Option {
+        option: &'static str,
+        reason: String,
+    },
 
     /// The memory budget cannot hold what a stage must keep resident.
     #[error(

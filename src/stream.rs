@@ -20,6 +20,13 @@ use crate::error::{Error, Result};
 /// Buffers in flight: one being filled, one queued, one being processed.
 pub const BUFFERS: usize = 3;
 
+/// Blocks never exceed this, whatever the budget: a block that stays within
+/// the last-level cache between the reader's copy and the workers' pass is
+/// about twice as fast per pass as a 300 MB one (measured on the 1.1 GB
+/// benchmark dataset, docs/benchmarks.md). The budget bounds memory; it is
+/// not a target.
+pub const MAX_BLOCK_BYTES: u64 = 8 << 20;
+
 /// How a pass cuts the rows into blocks and chunks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BlockPlan {
@@ -39,7 +46,8 @@ impl BlockPlan {
     }
 
     /// Plans blocks so that the [`BUFFERS`] block buffers, plus per-chunk
-    /// scratch of `scratch_per_row` bytes, fit in `budget` bytes.
+    /// scratch of `scratch_per_row` bytes, fit in `budget` bytes, and no block
+    /// is larger than [`MAX_BLOCK_BYTES`] (or one chunk, if rows are wider).
     pub fn new(shape: &Shape, budget: u64, scratch_per_row: u64) -> Result<Self> {
         let row_len = shape.row_len();
         let rows = shape.rows();
@@ -50,12 +58,11 @@ impl BlockPlan {
             return Err(Error::Budget {
                 budget,
                 needed: min_bytes,
-                what: format!(
-                    "{BUFFERS} row buffers of {chunk_rows} rows of {row_len} values"
-                ),
+                what: format!("{BUFFERS} row buffers of {chunk_rows} rows of {row_len} values"),
             });
         }
-        let fit = (budget / per_row) as usize;
+        let cap = (MAX_BLOCK_BYTES / (row_len as u64 * 4)).max(1) as usize;
+        let fit = ((budget / per_row) as usize).min(cap);
         let whole_chunks = (fit / chunk_rows).max(1);
         let needed_chunks = rows.div_ceil(chunk_rows);
         let block_rows = whole_chunks.min(needed_chunks) * chunk_rows;

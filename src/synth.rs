@@ -49,7 +49,12 @@ pub struct Synthetic {
 
 impl Synthetic {
     /// `channels` may be any number: channel c uses the RGB parameters of c % 3.
-    pub fn new(grid: (usize, usize), kernel: (usize, usize), channels: usize, layout: Layout) -> Self {
+    pub fn new(
+        grid: (usize, usize),
+        kernel: (usize, usize),
+        channels: usize,
+        layout: Layout,
+    ) -> Self {
         Synthetic {
             shape: Shape::new(grid.0, grid.1, kernel.0, kernel.1, channels),
             layout,
@@ -97,7 +102,8 @@ impl Synthetic {
                     let ch = c % 3;
                     let l = 0.5 * (mi.length[ch] + mo.length[ch]);
                     let a = (mi.albedo[ch] * mo.albedo[ch]).sqrt();
-                    out[base + c] = (a * (-r / l).exp() / (2.0 * std::f64::consts::PI * l * l)) as f32;
+                    out[base + c] =
+                        (a * (-r / l).exp() / (2.0 * std::f64::consts::PI * l * l)) as f32;
                 }
             }
         }

@@ -56,7 +56,10 @@ impl MappedFile {
         if let Some((s, l)) = self.clamp(start, len) {
             // SAFETY: a read-only shared file mapping; DONTNEED changes
             // residency only (module documentation).
-            let _ = unsafe { self.map.unchecked_advise_range(UncheckedAdvice::DontNeed, s, l) };
+            let _ = unsafe {
+                self.map
+                    .unchecked_advise_range(UncheckedAdvice::DontNeed, s, l)
+            };
         }
     }
 }

@@ -52,7 +52,10 @@ impl Shape {
                 self.kh, self.kw
             ));
         }
-        let row = self.kh.checked_mul(self.kw).and_then(|k| k.checked_mul(self.c));
+        let row = self
+            .kh
+            .checked_mul(self.kw)
+            .and_then(|k| k.checked_mul(self.c));
         match row {
             Some(r) if r <= (1u64 << 31) => {}
             _ => return Err("one row (KH*KW*C values) is larger than 2^31 values".into()),
@@ -100,20 +103,48 @@ impl Shape {
 
 impl std::fmt::Display for Shape {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "({}, {}, {}, {}, {})", self.h, self.w, self.kh, self.kw, self.c)
+        write!(
+            f,
+            "({}, {}, {}, {}, {})",
+            self.h, self.w, self.kh, self.kw, self.c
+        )
     }
 }
 
-/// What identifies an input: enough to notice that a file changed.
+/// What identifies an input's content: its size as a `.npy` file, a hash of
+/// its header and a hash of a sample of its data. An in-memory dataset has
+/// the fingerprint of the `.npy` file it would be saved as, so the two give
+/// identical model files.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Fingerprint {
     pub bytes: u64,
-    /// Modification time in nanoseconds since the Unix epoch, where known.
-    pub modified_ns: Option<u128>,
     /// xxh3-64 of the `.npy` header bytes.
     pub header_xxh3: String,
     /// xxh3-64 of 64 evenly spaced 4 KiB pieces of the data.
     pub sample_xxh3: String,
+}
+
+impl Fingerprint {
+    /// The fingerprint of a `.npy` file with `header` bytes followed by
+    /// `data_len` data bytes, `piece(start, len)` giving data bytes.
+    fn compute(header: &[u8], data_len: usize, piece: &dyn Fn(usize, usize) -> Vec<u8>) -> Self {
+        const PIECES: usize = 64;
+        const PIECE: usize = 4096;
+        let mut sampler = xxhash_rust::xxh3::Xxh3::new();
+        if data_len <= PIECES * PIECE {
+            sampler.update(&piece(0, data_len));
+        } else {
+            let stride = (data_len - PIECE) / (PIECES - 1);
+            for i in 0..PIECES {
+                sampler.update(&piece(i * stride, PIECE));
+            }
+        }
+        Fingerprint {
+            bytes: (header.len() + data_len) as u64,
+            header_xxh3: format!("{:016x}", xxhash_rust::xxh3::xxh3_64(header)),
+            sample_xxh3: format!("{:016x}", sampler.digest()),
+        }
+    }
 }
 
 /// A source of dataset rows. Implementations must be deterministic: the same
@@ -176,6 +207,18 @@ impl RowSource for MemoryDataset {
         out.copy_from_slice(&self.data[start..start + out.len()]);
         Ok(())
     }
+    fn fingerprint(&self) -> Option<Fingerprint> {
+        let header = npy::write_header_f32(&self.shape);
+        let piece = |start: usize, len: usize| -> Vec<u8> {
+            let (first, last) = (start / 4, (start + len).div_ceil(4));
+            let bytes: Vec<u8> = self.data[first..last]
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
+            bytes[start - first * 4..start - first * 4 + len].to_vec()
+        };
+        Some(Fingerprint::compute(&header, self.data.len() * 4, &piece))
+    }
 }
 
 /// A `.npy` Rd dataset, memory-mapped and read row block by row block.
@@ -183,7 +226,6 @@ pub struct NpyDataset {
     path: PathBuf,
     map: mapped::MappedFile,
     header: npy::NpyHeader,
-    modified_ns: Option<u128>,
 }
 
 impl NpyDataset {
@@ -208,17 +250,11 @@ impl NpyDataset {
             path: path.into(),
             reason,
         })?;
-        let modified_ns = meta
-            .modified()
-            .ok()
-            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
-            .map(|d| d.as_nanos());
         map.advise_sequential();
         Ok(NpyDataset {
             path: path.into(),
             map,
             header,
-            modified_ns,
         })
     }
     pub fn dtype(&self) -> DType {
@@ -294,26 +330,9 @@ impl RowSource for NpyDataset {
     }
     fn fingerprint(&self) -> Option<Fingerprint> {
         let bytes = self.map.bytes();
-        let data = &bytes[self.header.data_offset..];
-        let mut sampler = xxhash_rust::xxh3::Xxh3::new();
-        const PIECES: usize = 64;
-        const PIECE: usize = 4096;
-        if data.len() <= PIECES * PIECE {
-            sampler.update(data);
-        } else {
-            let stride = (data.len() - PIECE) / (PIECES - 1);
-            for i in 0..PIECES {
-                sampler.update(&data[i * stride..i * stride + PIECE]);
-            }
-        }
-        Some(Fingerprint {
-            bytes: bytes.len() as u64,
-            modified_ns: self.modified_ns,
-            header_xxh3: format!(
-                "{:016x}",
-                xxhash_rust::xxh3::xxh3_64(&bytes[..self.header.data_offset])
-            ),
-            sample_xxh3: format!("{:016x}", sampler.digest()),
-        })
+        let (header, data) = bytes.split_at(self.header.data_offset);
+        Some(Fingerprint::compute(header, data.len(), &|s, l| {
+            data[s..s + l].to_vec()
+        }))
     }
 }

@@ -74,7 +74,9 @@ pub fn parse_header(bytes: &[u8], file_len: u64) -> Result<NpyHeader, String> {
         u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize
     };
     if header_len > MAX_HEADER_LEN {
-        return Err(format!("header claims {header_len} bytes, more than any numpy header"));
+        return Err(format!(
+            "header claims {header_len} bytes, more than any numpy header"
+        ));
     }
     let data_offset = prefix + header_len;
     if bytes.len() < data_offset {
@@ -94,14 +96,18 @@ pub fn parse_header(bytes: &[u8], file_len: u64) -> Result<NpyHeader, String> {
     };
     let dict = parse_dict(text)?;
     let descr = dict.descr.ok_or("header has no 'descr' key")?;
-    let fortran = dict.fortran_order.ok_or("header has no 'fortran_order' key")?;
+    let fortran = dict
+        .fortran_order
+        .ok_or("header has no 'fortran_order' key")?;
     let dims = dict.shape.ok_or("header has no 'shape' key")?;
     let dtype = match descr.as_str() {
         "<f4" => DType::F32,
         "<f8" => DType::F64,
         "<f2" => DType::F16,
         ">f4" | ">f8" | ">f2" => {
-            return Err(format!("dtype '{descr}' is big-endian; only little-endian is supported"));
+            return Err(format!(
+                "dtype '{descr}' is big-endian; only little-endian is supported"
+            ));
         }
         other => {
             return Err(format!(
@@ -126,7 +132,9 @@ pub fn parse_header(bytes: &[u8], file_len: u64) -> Result<NpyHeader, String> {
         kw: dims[3],
         c: dims[4],
     };
-    shape.validate().map_err(|e| format!("shape {}: {e}", fmt_dims(&dims)))?;
+    shape
+        .validate()
+        .map_err(|e| format!("shape {}: {e}", fmt_dims(&dims)))?;
     let data_bytes = shape
         .element_count()
         .and_then(|n| n.checked_mul(dtype.size() as u64))
@@ -139,7 +147,11 @@ pub fn parse_header(bytes: &[u8], file_len: u64) -> Result<NpyHeader, String> {
             "shape {} of {} needs {expected} bytes but the file has {file_len}{}",
             fmt_dims(&dims),
             descr,
-            if file_len < expected { " (truncated?)" } else { " (trailing bytes)" }
+            if file_len < expected {
+                " (truncated?)"
+            } else {
+                " (trailing bytes)"
+            }
         ));
     }
     Ok(NpyHeader {
@@ -194,7 +206,12 @@ impl Cursor<'_> {
     fn string(&mut self) -> Result<String, String> {
         let quote = match self.peek() {
             Some(q @ (b'\'' | b'"')) => q,
-            _ => return Err(format!("header: expected a quoted string at byte {}", self.pos)),
+            _ => {
+                return Err(format!(
+                    "header: expected a quoted string at byte {}",
+                    self.pos
+                ));
+            }
         };
         self.pos += 1;
         let start = self.pos;
@@ -211,7 +228,9 @@ impl Cursor<'_> {
     fn word(&mut self) -> &str {
         self.skip_ws();
         let start = self.pos;
-        while self.pos < self.s.len() && (self.s[self.pos].is_ascii_alphanumeric() || self.s[self.pos] == b'_') {
+        while self.pos < self.s.len()
+            && (self.s[self.pos].is_ascii_alphanumeric() || self.s[self.pos] == b'_')
+        {
             self.pos += 1;
         }
         std::str::from_utf8(&self.s[start..self.pos]).unwrap_or("")
@@ -236,7 +255,12 @@ impl Cursor<'_> {
             match self.peek() {
                 Some(b',') => self.pos += 1,
                 Some(b')') => {}
-                _ => return Err(format!("header: malformed shape tuple at byte {}", self.pos)),
+                _ => {
+                    return Err(format!(
+                        "header: malformed shape tuple at byte {}",
+                        self.pos
+                    ));
+                }
             }
         }
     }
@@ -262,7 +286,11 @@ fn parse_dict(text: &str) -> Result<Dict, String> {
                 dict.fortran_order = Some(match cur.word() {
                     "True" => true,
                     "False" => false,
-                    other => return Err(format!("header: fortran_order is '{other}', not True/False")),
+                    other => {
+                        return Err(format!(
+                            "header: fortran_order is '{other}', not True/False"
+                        ));
+                    }
                 })
             }
             "shape" => dict.shape = Some(cur.tuple()?),
@@ -275,7 +303,10 @@ fn parse_dict(text: &str) -> Result<Dict, String> {
         }
     }
     if cur.peek().is_some() {
-        return Err(format!("header: unexpected text after the dictionary at byte {}", cur.pos));
+        return Err(format!(
+            "header: unexpected text after the dictionary at byte {}",
+            cur.pos
+        ));
     }
     Ok(dict)
 }
@@ -312,7 +343,13 @@ mod tests {
 
     #[test]
     fn written_headers_parse_back() {
-        let shape = Shape { h: 3, w: 5, kh: 7, kw: 9, c: 3 };
+        let shape = Shape {
+            h: 3,
+            w: 5,
+            kh: 7,
+            kw: 9,
+            c: 3,
+        };
         let (h, len) = file_for(&shape);
         assert_eq!(h.len() % 64, 0);
         let parsed = parse_header(&h, len).unwrap();
@@ -323,18 +360,26 @@ mod tests {
 
     #[test]
     fn refuses_wrong_size_and_big_endian() {
-        let shape = Shape { h: 2, w: 2, kh: 3, kw: 3, c: 1 };
+        let shape = Shape {
+            h: 2,
+            w: 2,
+            kh: 3,
+            kw: 3,
+            c: 1,
+        };
         let (h, len) = file_for(&shape);
         let err = parse_header(&h, len - 1).unwrap_err();
         assert!(err.contains("truncated"), "{err}");
-        let be = String::from_utf8(h.clone()).unwrap().replace("<f4", ">f4");
-        let err = parse_header(be.as_bytes(), len).unwrap_err();
+        let mut be = h.clone();
+        let at = be.windows(3).position(|w| w == b"<f4").unwrap();
+        be[at] = b'>';
+        let err = parse_header(&be, len).unwrap_err();
         assert!(err.contains("big-endian"), "{err}");
     }
 
     #[test]
     fn refuses_overflowing_shape_before_allocating() {
-        let dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (18446744073709551615, 9999999999, 3, 3, 3), }\n";
+        let dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (1048576, 1048576, 46339, 46339, 1), }\n";
         let mut h = b"\x93NUMPY\x01\x00".to_vec();
         h.extend_from_slice(&(dict.len() as u16).to_le_bytes());
         h.extend_from_slice(dict.as_bytes());

@@ -30,7 +30,13 @@ pub fn write_npy(
             source,
             &plan,
             progress,
-            |chunk| Ok(chunk.data.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()),
+            |chunk| {
+                Ok(chunk
+                    .data
+                    .iter()
+                    .flat_map(|v| v.to_le_bytes())
+                    .collect::<Vec<u8>>())
+            },
             |bytes| {
                 written += bytes.len() as u64;
                 w.write_all(&bytes).map_err(io)

@@ -1,53 +1,140 @@
-//! One row's least-squares problem, solved stably: Householder QR of the
-//! K x (P+1) design matrix (faer), then an SVD of the small triangular factor
-//! for the minimum-norm solution when the design is rank deficient (a row
-//! whose reconstructed mean takes fewer than P + 1 distinct values).
-//! Never the normal equations.
+//! One row's least-squares problem, solved stably: Householder QR (faer) of
+//! the design matrix with the targets appended, then an SVD of the small
+//! triangular factor for the minimum-norm solution when the design is rank
+//! deficient (a row whose reconstructed mean takes fewer than P + 1 distinct
+//! values). Never the normal equations.
 
-use faer::Mat;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::qr::no_pivoting::factor;
+use faer::{Mat, Par};
 
-use super::poly::basis;
 use crate::error::{Error, Result};
 
-/// Fits `targets` (K x C, row-major) as degree-`degree` polynomials of `x`
-/// (K values). Returns beta (C x (P+1), row-major), f64.
-pub fn fit_row(x: &[f64], targets: &[f64], channels: usize, degree: usize) -> Result<Vec<f64>> {
-    let k = x.len();
-    let np = degree + 1;
-    let mut design = Mat::<f64>::zeros(k, np);
-    let mut phi = vec![0.0; np];
-    for (i, &xi) in x.iter().enumerate() {
-        basis(xi, &mut phi);
-        for (p, &v) in phi.iter().enumerate() {
-            design[(i, p)] = v;
+/// Scratch for fitting many rows of one shape: the augmented matrix, the
+/// Householder coefficients and faer's workspace, allocated once.
+///
+/// The QR is faer's unblocked Householder (block size 1): on these tall,
+/// narrow matrices (K x (P+1+C), e.g. 961 x 8) it is about 4x faster than the
+/// blocked default, which pays for block reflectors it never amortizes
+/// (measured: 16 us against 58 us per row).
+pub struct RowFitter {
+    channels: usize,
+    degree: usize,
+    aug: Mat<f64>,
+    coeff: Mat<f64>,
+    buffer: MemBuffer,
+}
+
+impl RowFitter {
+    pub fn new(offsets: usize, channels: usize, degree: usize) -> Self {
+        let ncols = degree + 1 + channels;
+        let scratch =
+            factor::qr_in_place_scratch::<f64>(offsets, ncols, 1, Par::Seq, Default::default());
+        RowFitter {
+            channels,
+            degree,
+            aug: Mat::zeros(offsets, ncols),
+            coeff: Mat::zeros(1, offsets.min(ncols)),
+            buffer: MemBuffer::new(scratch),
         }
     }
-    let rhs = Mat::<f64>::from_fn(k, channels, |i, c| targets[i * channels + c]);
-    let qr = design.qr();
-    let q = qr.compute_thin_Q();
-    let r = qr.thin_R().to_owned();
-    let qty = q.transpose() * &rhs;
-    let svd = r.thin_svd().map_err(|e| Error::Numeric {
-        stage: "colour regression",
-        detail: format!("{e:?}"),
-    })?;
-    let s = svd.S().column_vector();
-    let smax = if s.nrows() > 0 { s[0] } else { 0.0 };
-    let cutoff = smax * (k.max(np) as f64) * f64::EPSILON * 16.0;
-    let uty = svd.U().transpose() * &qty;
-    let v = svd.V();
-    let mut beta = vec![0.0f64; channels * np];
-    for (idx, sv) in s.iter().enumerate() {
-        if *sv <= cutoff || *sv == 0.0 {
-            continue;
-        }
-        for c in 0..channels {
-            let coef = uty[(idx, c)] / sv;
-            for p in 0..np {
-                beta[c * np + p] += v[(p, idx)] * coef;
+
+    /// Fits `targets` (K x C, row-major) as degree-P polynomials of `x`
+    /// (K values) into `beta` (C x (P+1), row-major).
+    ///
+    /// One Householder QR of the augmented matrix [X | Y] gives
+    /// R = [[R11, R12], [0, R22]] with R12 = Q1^T Y, so beta = R11^+ R12
+    /// without forming Q. When R11's diagonal spans less than six orders of
+    /// magnitude, back-substitution solves it; otherwise R11^+ comes from the
+    /// SVD of the (P+1) x (P+1) factor, singular values below
+    /// `16 max(K, P+1) eps s_max` dropped (the minimum-norm solution of a
+    /// rank-deficient row).
+    pub fn fit(&mut self, x: &[f64], targets: &[f64], beta: &mut [f64]) -> Result<()> {
+        let (c, np) = (self.channels, self.degree + 1);
+        let k = x.len();
+        // Column by column (faer matrices are column-major): the Chebyshev
+        // recurrence phi_p = 2 t phi_{p-1} - phi_{p-2}, then the targets.
+        for p in 0..np {
+            for i in 0..k {
+                let t = 2.0 * x[i] - 1.0;
+                let v = match p {
+                    0 => 1.0,
+                    1 => t,
+                    _ => 2.0 * t * self.aug[(i, p - 1)] - self.aug[(i, p - 2)],
+                };
+                self.aug[(i, p)] = v;
             }
         }
+        for ch in 0..c {
+            let col = self.aug.col_as_slice_mut(np + ch);
+            for (i, v) in col.iter_mut().enumerate() {
+                *v = targets[i * c + ch];
+            }
+        }
+        factor::qr_in_place(
+            self.aug.as_mut(),
+            self.coeff.as_mut(),
+            Par::Seq,
+            MemStack::new(&mut self.buffer),
+            Default::default(),
+        );
+        // R is the upper triangle of the factored matrix; with K < P + 1
+        // rows only its first K rows exist.
+        let m = k.min(np);
+        beta.fill(0.0);
+        let diag_max = (0..m).map(|i| self.aug[(i, i)].abs()).fold(0.0, f64::max);
+        let diag_min = (0..m)
+            .map(|i| self.aug[(i, i)].abs())
+            .fold(f64::INFINITY, f64::min);
+        if m == np && diag_min > diag_max * 1e-6 {
+            // Well conditioned: back-substitution R11 beta = R12.
+            for ch in 0..c {
+                for i in (0..np).rev() {
+                    let mut acc = self.aug[(i, np + ch)];
+                    for j in i + 1..np {
+                        acc -= self.aug[(i, j)] * beta[ch * np + j];
+                    }
+                    beta[ch * np + i] = acc / self.aug[(i, i)];
+                }
+            }
+            return Ok(());
+        }
+        let r11 = Mat::<f64>::from_fn(m, np, |i, j| if j >= i { self.aug[(i, j)] } else { 0.0 });
+        let r12 = Mat::<f64>::from_fn(m, c, |i, j| {
+            if np + j >= i {
+                self.aug[(i, np + j)]
+            } else {
+                0.0
+            }
+        });
+        let svd = r11.thin_svd().map_err(|e| Error::Numeric {
+            stage: "colour regression",
+            detail: format!("{e:?}"),
+        })?;
+        let s = svd.S().column_vector();
+        let smax = if s.nrows() > 0 { s[0] } else { 0.0 };
+        let cutoff = smax * (k.max(np) as f64) * f64::EPSILON * 16.0;
+        let uty = svd.U().transpose() * &r12;
+        let v = svd.V();
+        for (idx, sv) in s.iter().enumerate() {
+            if *sv <= cutoff || *sv == 0.0 {
+                continue;
+            }
+            for ch in 0..c {
+                let coef = uty[(idx, ch)] / sv;
+                for p in 0..np {
+                    beta[ch * np + p] += v[(p, idx)] * coef;
+                }
+            }
+        }
+        Ok(())
     }
+}
+
+/// Fits one row with fresh scratch (see [`RowFitter::fit`]).
+pub fn fit_row(x: &[f64], targets: &[f64], channels: usize, degree: usize) -> Result<Vec<f64>> {
+    let mut beta = vec![0.0; channels * (degree + 1)];
+    RowFitter::new(x.len(), channels, degree).fit(x, targets, &mut beta)?;
     Ok(beta)
 }
 
@@ -79,7 +166,9 @@ mod tests {
     #[test]
     fn rank_deficient_rows_give_finite_minimum_norm_fits() {
         // two distinct x values, degree 12: 13 unknowns, rank 2
-        let x: Vec<f64> = (0..30).map(|i| if i % 2 == 0 { 0.0 } else { 1.0 }).collect();
+        let x: Vec<f64> = (0..30)
+            .map(|i| if i % 2 == 0 { 0.0 } else { 1.0 })
+            .collect();
         let targets: Vec<f64> = x.iter().map(|&v| 0.2 + 0.6 * v).collect();
         let beta = fit_row(&x, &targets, 1, 12).unwrap();
         assert!(beta.iter().all(|b| b.is_finite()));

@@ -5,4 +5,4 @@
 mod lstsq;
 pub mod poly;
 
-pub use lstsq::fit_row;
+pub use lstsq::{RowFitter, fit_row};

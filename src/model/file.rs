@@ -82,7 +82,11 @@ fn unshuffle(data: &[u8], size: usize) -> Vec<u8> {
 /// Serializes a container to `w`. Sections are compressed first, so the
 /// table can hold their final offsets; the whole file is a few percent of
 /// the data it models.
-pub fn write_container(w: &mut dyn Write, header_json: &[u8], sections: &[Section]) -> std::io::Result<()> {
+pub fn write_container(
+    w: &mut dyn Write,
+    header_json: &[u8],
+    sections: &[Section],
+) -> std::io::Result<()> {
     let mut stored: Vec<(u8, Vec<u8>)> = Vec::with_capacity(sections.len());
     for s in sections {
         let (codec, input) = match s.elem {
@@ -151,7 +155,10 @@ pub fn read_container(
         reason,
     };
     if bytes.len() < PREAMBLE_LEN {
-        return Err(bad(format!("file is {} bytes, shorter than the 32-byte preamble", bytes.len())));
+        return Err(bad(format!(
+            "file is {} bytes, shorter than the 32-byte preamble",
+            bytes.len()
+        )));
     }
     if bytes[..8] != MAGIC {
         return Err(bad("missing the \\x89SSSF magic (not an .sssf file)".into()));
@@ -166,10 +173,14 @@ pub fn read_container(
     let header_len = u32::from_le_bytes(bytes[12..16].try_into().expect("4"));
     let count = u32::from_le_bytes(bytes[16..20].try_into().expect("4"));
     if header_len > MAX_HEADER_LEN {
-        return Err(bad(format!("header length {header_len} exceeds {MAX_HEADER_LEN}")));
+        return Err(bad(format!(
+            "header length {header_len} exceeds {MAX_HEADER_LEN}"
+        )));
     }
     if count > MAX_SECTIONS {
-        return Err(bad(format!("{count} sections exceed the limit of {MAX_SECTIONS}")));
+        return Err(bad(format!(
+            "{count} sections exceed the limit of {MAX_SECTIONS}"
+        )));
     }
     let table_start = PREAMBLE_LEN + header_len as usize;
     let table_end = table_start + count as usize * ENTRY_LEN;
@@ -184,7 +195,9 @@ pub fn read_container(
     hasher.update(&bytes[PREAMBLE_LEN..table_end]);
     let want = u64::from_le_bytes(bytes[24..32].try_into().expect("8"));
     if hasher.digest() != want {
-        return Err(bad("header checksum mismatch (the preamble, header or section table is corrupted)".into()));
+        return Err(bad(
+            "header checksum mismatch (the preamble, header or section table is corrupted)".into(),
+        ));
     }
     let header_json = bytes[PREAMBLE_LEN..table_start].to_vec();
     let mut sections = Vec::with_capacity(count as usize);
@@ -196,14 +209,20 @@ pub fn read_container(
         let name = std::str::from_utf8(&e[..name_end])
             .map_err(|_| bad(format!("section {i} has a non-UTF-8 name")))?
             .to_string();
-        let elem = ElemType::from_code(e[16])
-            .ok_or_else(|| bad(format!("section '{name}' has unknown element type {}", e[16])))?;
+        let elem = ElemType::from_code(e[16]).ok_or_else(|| {
+            bad(format!(
+                "section '{name}' has unknown element type {}",
+                e[16]
+            ))
+        })?;
         let codec = e[17];
         let le = |r: std::ops::Range<usize>| u64::from_le_bytes(e[r].try_into().expect("8"));
         let (offset, stored_len, raw_len) = (le(24..32), le(32..40), le(40..48));
         let (raw_sum, stored_sum) = (le(48..56), le(56..64));
         if offset != expected_offset {
-            return Err(bad(format!("section '{name}' starts at {offset}, expected {expected_offset}")));
+            return Err(bad(format!(
+                "section '{name}' starts at {offset}, expected {expected_offset}"
+            )));
         }
         let end = offset
             .checked_add(stored_len)
@@ -215,7 +234,8 @@ pub fn read_container(
                     bytes.len()
                 ))
             })?;
-        let want_raw = expected_raw(&header_json, &name).map_err(|r| bad(format!("section '{name}': {r}")))?;
+        let want_raw =
+            expected_raw(&header_json, &name).map_err(|r| bad(format!("section '{name}': {r}")))?;
         if raw_len != want_raw {
             return Err(bad(format!(
                 "section '{name}' holds {raw_len} bytes, the header's shape needs {want_raw}"
@@ -223,12 +243,17 @@ pub fn read_container(
         }
         let data = &bytes[offset as usize..end as usize];
         if xxh3_64(data) != stored_sum {
-            return Err(bad(format!("section '{name}' is corrupted (stored checksum mismatch)")));
+            return Err(bad(format!(
+                "section '{name}' is corrupted (stored checksum mismatch)"
+            )));
         }
         let decoded = zstd::bulk::decompress(data, raw_len as usize)
             .map_err(|e| bad(format!("section '{name}' does not decompress: {e}")))?;
         if decoded.len() as u64 != raw_len {
-            return Err(bad(format!("section '{name}' decompresses to {} bytes, expected {raw_len}", decoded.len())));
+            return Err(bad(format!(
+                "section '{name}' decompresses to {} bytes, expected {raw_len}",
+                decoded.len()
+            )));
         }
         let raw = match codec {
             CODEC_ZSTD => decoded,
@@ -236,7 +261,9 @@ pub fn read_container(
             other => return Err(bad(format!("section '{name}' has unknown codec {other}"))),
         };
         if xxh3_64(&raw) != raw_sum {
-            return Err(bad(format!("section '{name}' is corrupted (checksum mismatch)")));
+            return Err(bad(format!(
+                "section '{name}' is corrupted (checksum mismatch)"
+            )));
         }
         expected_offset = end;
         stored_sizes.push(stored_len);

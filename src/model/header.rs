@@ -55,7 +55,14 @@ impl Header {
 impl FitStats {
     /// Statistics from the sums of one pass: squared error, squared data,
     /// data maximum, largest absolute error, number of entries.
-    pub fn from_sums(sse: f64, sumsq: f64, data_max: f64, max_abs_err: f64, count: f64, zero_rows: u64) -> Self {
+    pub fn from_sums(
+        sse: f64,
+        sumsq: f64,
+        data_max: f64,
+        max_abs_err: f64,
+        count: f64,
+        zero_rows: u64,
+    ) -> Self {
         let rmse = (sse / count).sqrt();
         let data_rms = (sumsq / count).sqrt();
         FitStats {

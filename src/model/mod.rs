@@ -127,16 +127,36 @@ impl Model {
             .flat_map(|s| s.iter().flat_map(|v| v.to_le_bytes()))
             .collect();
         let sections = vec![
-            Section { name: "row_max", elem: ElemType::F32, raw: f32_bytes(&self.row_max) },
-            Section { name: "row_shift", elem: ElemType::U32, raw: shifts },
-            Section { name: "f", elem: ElemType::F32, raw: f32_bytes(&self.f) },
+            Section {
+                name: "row_max",
+                elem: ElemType::F32,
+                raw: f32_bytes(&self.row_max),
+            },
+            Section {
+                name: "row_shift",
+                elem: ElemType::U32,
+                raw: shifts,
+            },
+            Section {
+                name: "f",
+                elem: ElemType::F32,
+                raw: f32_bytes(&self.f),
+            },
             Section {
                 name: "g",
                 elem: ElemType::F64,
                 raw: self.g.iter().flat_map(|x| x.to_le_bytes()).collect(),
             },
-            Section { name: "h", elem: ElemType::F32, raw: f32_bytes(&self.h) },
-            Section { name: "beta", elem: ElemType::F32, raw: f32_bytes(&self.beta) },
+            Section {
+                name: "h",
+                elem: ElemType::F32,
+                raw: f32_bytes(&self.h),
+            },
+            Section {
+                name: "beta",
+                elem: ElemType::F32,
+                raw: f32_bytes(&self.beta),
+            },
         ];
         crate::output::write_atomic(path, overwrite, |w| {
             file::write_container(w, &header_json, &sections).map_err(|e| Error::io(path, e))
@@ -146,9 +166,13 @@ impl Model {
     /// Reads and verifies a `.sssf` file.
     pub fn open(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let bad = |reason: String| Error::Format { path: path.into(), reason };
+        let bad = |reason: String| Error::Format {
+            path: path.into(),
+            reason,
+        };
         let expected = |json: &[u8], name: &str| -> std::result::Result<u64, String> {
-            let header: Header = serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
+            let header: Header =
+                serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
             validate_header(&header)?;
             section_layout(&header)
                 .into_iter()
@@ -157,7 +181,8 @@ impl Model {
                 .ok_or_else(|| "unknown section".to_string())
         };
         let container = file::read_container(path, &bytes, &expected)?;
-        let header: Header = serde_json::from_slice(&container.header_json).map_err(|e| bad(format!("header: {e}")))?;
+        let header: Header = serde_json::from_slice(&container.header_json)
+            .map_err(|e| bad(format!("header: {e}")))?;
         validate_header(&header).map_err(bad)?;
         let layout = section_layout(&header);
         let names: Vec<&str> = container.sections.iter().map(|s| s.0.as_str()).collect();
@@ -168,7 +193,9 @@ impl Model {
         let mut it = container.sections.into_iter().map(|s| s.2);
         let mut next = || it.next().expect("section count checked");
         let as_f32 = |b: Vec<u8>| -> Vec<f32> {
-            b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4"))).collect()
+            b.chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
+                .collect()
         };
         let row_max = as_f32(next());
         let row_shift: Vec<[u32; 2]> = next()
@@ -181,7 +208,10 @@ impl Model {
             })
             .collect();
         let f = as_f32(next());
-        let g: Vec<f64> = next().chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8"))).collect();
+        let g: Vec<f64> = next()
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8")))
+            .collect();
         let h = as_f32(next());
         let beta = as_f32(next());
         let shape = header.shape();
@@ -189,7 +219,10 @@ impl Model {
             .iter()
             .position(|s| s[0] as u64 >= shape.kh || s[1] as u64 >= shape.kw)
         {
-            return Err(bad(format!("row {i} has a shift outside the {}x{} kernel", shape.kh, shape.kw)));
+            return Err(bad(format!(
+                "row {i} has a shift outside the {}x{} kernel",
+                shape.kh, shape.kw
+            )));
         }
         let mut model = Model::from_parts(header, row_max, row_shift, f, g, h, beta)?;
         model.section_sizes = layout
@@ -205,7 +238,10 @@ impl Model {
     }
 
     fn row_align(&self, row: usize) -> RowAlign {
-        RowAlign { max: self.row_max[row], shift: self.row_shift[row] }
+        RowAlign {
+            max: self.row_max[row],
+            shift: self.row_shift[row],
+        }
     }
 
     /// Reconstructs row `row` (iy * W + ix) into `out` (`[dy][dx][c]`);
@@ -215,7 +251,14 @@ impl Model {
         let c = self.shape().channels();
         let np = self.header.degree + 1;
         self.terms.mean_row(&self.f[row * t..(row + 1) * t], mean);
-        colour_row(&self.aligner, self.row_align(row), mean, &self.beta[row * c * np..(row + 1) * c * np], c, out);
+        colour_row(
+            &self.aligner,
+            self.row_align(row),
+            mean,
+            &self.beta[row * c * np..(row + 1) * c * np],
+            c,
+            out,
+        );
     }
 
     /// The decoded row of light (iy, ix) as an array [KH, KW, C].
@@ -224,7 +267,8 @@ impl Model {
         let mut mean = vec![0.0; s.offsets()];
         let mut out = vec![0.0f32; s.row_len()];
         self.reconstruct_row(iy * s.w as usize + ix, &mut mean, &mut out);
-        Array3::from_shape_vec((s.kh as usize, s.kw as usize, s.channels()), out).expect("row shape")
+        Array3::from_shape_vec((s.kh as usize, s.kw as usize, s.channels()), out)
+            .expect("row shape")
     }
 
     /// Rd(xi, xo) for channel `c`, with xi = (iy, ix) a light-grid point and
@@ -290,7 +334,13 @@ impl Model {
             |mean, (r, out)| self.reconstruct_row(r, mean, out),
         );
         Array5::from_shape_vec(
-            (s.h as usize, s.w as usize, s.kh as usize, s.kw as usize, s.channels()),
+            (
+                s.h as usize,
+                s.w as usize,
+                s.kh as usize,
+                s.kw as usize,
+                s.channels(),
+            ),
             data,
         )
         .expect("dataset shape")
@@ -303,14 +353,20 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
         return Err(format!("header format is '{}', not 'sssf'", h.format));
     }
     if h.method != "tucker" {
-        return Err(format!("method '{}' is not supported by this build", h.method));
+        return Err(format!(
+            "method '{}' is not supported by this build",
+            h.method
+        ));
     }
     if h.basis != "chebyshev01" {
         return Err(format!("polynomial basis '{}' is unknown", h.basis));
     }
     h.shape().validate()?;
     if h.terms > 100_000 || h.degree > 64 {
-        return Err(format!("T = {} or P = {} is out of range", h.terms, h.degree));
+        return Err(format!(
+            "T = {} or P = {} is out of range",
+            h.terms, h.degree
+        ));
     }
     if h.solver.terms.len() > h.terms {
         return Err("more term reports than terms".into());
@@ -320,7 +376,9 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
     let total = n * (h.terms as u128 + 3 + s.c as u128 * (h.degree as u128 + 1)) * 4
         + h.terms as u128 * s.offsets() as u128 * 4;
     if total > 1u128 << 38 {
-        return Err(format!("the header's shape {s} would need {total} bytes of sections"));
+        return Err(format!(
+            "the header's shape {s} would need {total} bytes of sections"
+        ));
     }
     Ok(())
 }

@@ -34,7 +34,10 @@ impl Terms {
             if coef == 0.0 {
                 continue;
             }
-            for (o, &hk) in out.iter_mut().zip(&self.h[j * self.offsets..(j + 1) * self.offsets]) {
+            for (o, &hk) in out
+                .iter_mut()
+                .zip(&self.h[j * self.offsets..(j + 1) * self.offsets])
+            {
                 *o += coef * hk;
             }
         }
@@ -51,17 +54,27 @@ impl Terms {
 /// Writes the raw-order row (`[dy][dx][c]`) reconstructed from the aligned
 /// mean `mean` (see [`Terms::mean_row`]) and the row's colour coefficients
 /// `beta` (C x (P+1)). A zero row decodes as zeros.
-pub fn colour_row(aligner: &Aligner, align: RowAlign, mean: &[f64], beta: &[f32], channels: usize, out: &mut [f32]) {
+pub fn colour_row(
+    aligner: &Aligner,
+    align: RowAlign,
+    mean: &[f64],
+    beta: &[f32],
+    channels: usize,
+    out: &mut [f32],
+) {
     if align.is_zero() {
         out.fill(0.0);
         return;
     }
     let np = beta.len() / channels;
     let scale = align.max as f64;
+    // scale folded into the coefficients once per row
+    let coef: Vec<f64> = beta.iter().map(|&b| b as f64 * scale).collect();
+    let mut phi = vec![0.0f64; np];
     aligner.for_each_pair(align.shift, |k, o| {
-        let x = mean[k];
-        for c in 0..channels {
-            out[o * channels + c] = (scale * poly::evaluate(&beta[c * np..(c + 1) * np], x)) as f32;
+        poly::basis(mean[k], &mut phi);
+        for (c, cf) in coef.chunks_exact(np).enumerate() {
+            out[o * channels + c] = phi.iter().zip(cf).map(|(p, b)| p * b).sum::<f64>() as f32;
         }
     });
 }

@@ -11,7 +11,7 @@ use indicatif::ProgressBar;
 use crate::budget;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
-use crate::fit::fit_row;
+use crate::fit::RowFitter;
 use crate::model::reconstruct::{Terms, colour_row};
 use crate::model::{FitStats, Header, Model};
 use crate::preprocess::{Aligner, RowAlign, ShiftMode};
@@ -45,7 +45,12 @@ impl Default for CompressOptions {
 
 impl CompressOptions {
     fn check(&self) -> Result<()> {
-        let bad = |option, reason: &str| Err(Error::Option { option, reason: reason.into() });
+        let bad = |option, reason: &str| {
+            Err(Error::Option {
+                option,
+                reason: reason.into(),
+            })
+        };
         if self.terms == 0 || self.terms > 10_000 {
             return bad("-T", "the number of terms must be between 1 and 10000");
         }
@@ -75,7 +80,11 @@ pub struct CompressStats {
 }
 
 /// Compresses `source` into a model.
-pub fn compress(source: &dyn RowSource, opts: &CompressOptions, progress: &ProgressBar) -> Result<(Model, CompressStats)> {
+pub fn compress(
+    source: &dyn RowSource,
+    opts: &CompressOptions,
+    progress: &ProgressBar,
+) -> Result<(Model, CompressStats)> {
     opts.check()?;
     let start = Instant::now();
     let shape = source.shape();
@@ -84,7 +93,11 @@ pub fn compress(source: &dyn RowSource, opts: &CompressOptions, progress: &Progr
     // F (f64 while solving, then f32), E h, colour coefficients, max and shift.
     let resident = n * (t * 12 + 8 + c * np * 4 + 12) + k * t * 16;
     let for_blocks = budget::for_blocks(opts.mem_budget, resident, "the model being built")?;
-    let plan = BlockPlan::new(&shape, for_blocks, AlignedOperator::scratch_per_row(k as usize) + c * np * 4 + 64)?;
+    let plan = BlockPlan::new(
+        &shape,
+        for_blocks,
+        AlignedOperator::scratch_per_row(k as usize) + c * np * 4 + 64,
+    )?;
     let aligner = Aligner::new(&shape, opts.shift);
     let op = AlignedOperator::new(source, plan, aligner, progress.clone());
 
@@ -114,10 +127,20 @@ struct FitChunk {
 
 /// The fitting pass: per row, the colour coefficients; with them, the error
 /// of the stored (f32) model, exactly as `eval` will measure it.
-fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOptions, source: &dyn RowSource) -> Result<Model> {
+fn fit_colours(
+    op: &AlignedOperator<'_>,
+    factors: Factors,
+    opts: &CompressOptions,
+    source: &dyn RowSource,
+) -> Result<Model> {
     faer::set_global_parallelism(faer::Par::Seq);
     let shape = source.shape();
-    let (k, c, np, t) = (shape.offsets(), shape.channels(), opts.degree + 1, opts.terms);
+    let (k, c, np, t) = (
+        shape.offsets(),
+        shape.channels(),
+        opts.degree + 1,
+        opts.terms,
+    );
     let f32_f: Vec<f32> = factors.f.iter().map(|&x| x as f32).collect();
     drop(factors.f);
     let h32: Vec<f32> = factors.h.iter().map(|&x| x as f32).collect();
@@ -127,7 +150,15 @@ fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOption
     let mut beta = Vec::with_capacity(n * c * np);
     let mut row_max = Vec::with_capacity(n);
     let mut row_shift = Vec::with_capacity(n);
-    let mut acc = FitChunk { beta: vec![], align: vec![], sse: 0.0, sumsq: 0.0, data_max: f64::NEG_INFINITY, max_abs_err: 0.0, zero_rows: 0 };
+    let mut acc = FitChunk {
+        beta: vec![],
+        align: vec![],
+        sse: 0.0,
+        sumsq: 0.0,
+        data_max: f64::NEG_INFINITY,
+        max_abs_err: 0.0,
+        zero_rows: 0,
+    };
     op.pass(
         |chunk| {
             let rows = chunk.rows();
@@ -143,6 +174,8 @@ fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOption
             let mut mean = vec![0.0f64; k];
             let mut targets = vec![0.0f64; k * c];
             let mut recon = vec![0.0f32; k * c];
+            let mut fitter = RowFitter::new(k, c, opts.degree);
+            let mut fitted = vec![0.0f64; c * np];
             for r in 0..rows {
                 let row = chunk.first_row + r;
                 let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
@@ -158,7 +191,7 @@ fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOption
                             targets[a * c + ch] = raw[o * c + ch] as f64 * inv;
                         }
                     });
-                    let fitted = fit_row(&mean, &targets, c, opts.degree)?;
+                    fitter.fit(&mean, &targets, &mut fitted)?;
                     for (dst, src) in b.iter_mut().zip(&fitted) {
                         *dst = *src as f32;
                     }
@@ -189,7 +222,14 @@ fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOption
         },
     )?;
     let count = shape.element_count().unwrap_or(1) as f64;
-    let fit = FitStats::from_sums(acc.sse, acc.sumsq, acc.data_max, acc.max_abs_err, count, acc.zero_rows);
+    let fit = FitStats::from_sums(
+        acc.sse,
+        acc.sumsq,
+        acc.data_max,
+        acc.max_abs_err,
+        count,
+        acc.zero_rows,
+    );
     let mut report = factors.report;
     let header = Header {
         format: "sssf".into(),

@@ -22,16 +22,24 @@ impl RowSource for ModelRows<'_> {
     }
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
         let shape = self.0.shape();
-        out.par_chunks_mut(shape.row_len()).enumerate().for_each_init(
-            || vec![0.0f64; shape.offsets()],
-            |mean, (i, row)| self.0.reconstruct_row(first + i, mean, row),
-        );
+        out.par_chunks_mut(shape.row_len())
+            .enumerate()
+            .for_each_init(
+                || vec![0.0f64; shape.offsets()],
+                |mean, (i, row)| self.0.reconstruct_row(first + i, mean, row),
+            );
         Ok(())
     }
 }
 
 /// Writes the decoded dataset to `path`; returns the bytes written.
-pub fn decode(model: &Model, path: &Path, overwrite: bool, mem_budget: u64, progress: &ProgressBar) -> Result<u64> {
+pub fn decode(
+    model: &Model,
+    path: &Path,
+    overwrite: bool,
+    mem_budget: u64,
+    progress: &ProgressBar,
+) -> Result<u64> {
     progress.set_message("decode");
     write_npy(path, &ModelRows(model), overwrite, mem_budget, progress)
 }

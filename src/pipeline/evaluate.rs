@@ -40,7 +40,13 @@ struct Sums {
 }
 
 /// Measures `model` against `data`; `factored_bytes` is the model file's size.
-pub fn evaluate(model: &Model, data: &dyn RowSource, factored_bytes: u64, mem_budget: u64, progress: &ProgressBar) -> Result<EvalReport> {
+pub fn evaluate(
+    model: &Model,
+    data: &dyn RowSource,
+    factored_bytes: u64,
+    mem_budget: u64,
+    progress: &ProgressBar,
+) -> Result<EvalReport> {
     let start = Instant::now();
     let shape = data.shape();
     if shape != model.shape() {
@@ -51,15 +57,29 @@ pub fn evaluate(model: &Model, data: &dyn RowSource, factored_bytes: u64, mem_bu
         });
     }
     let row_len = shape.row_len();
-    let plan = BlockPlan::new(&shape, budget::for_blocks(mem_budget, 0, "eval")?, row_len as u64 * 4 + shape.offsets() as u64 * 8)?;
-    let mut acc = Sums { sse: 0.0, sumsq: 0.0, max: f64::NEG_INFINITY, max_err: 0.0 };
+    let plan = BlockPlan::new(
+        &shape,
+        budget::for_blocks(mem_budget, 0, "eval")?,
+        row_len as u64 * 4 + shape.offsets() as u64 * 8,
+    )?;
+    let mut acc = Sums {
+        sse: 0.0,
+        sumsq: 0.0,
+        max: f64::NEG_INFINITY,
+        max_err: 0.0,
+    };
     progress.set_message("eval");
     run_pass(
         data,
         &plan,
         progress,
         |chunk| {
-            let mut s = Sums { sse: 0.0, sumsq: 0.0, max: f64::NEG_INFINITY, max_err: 0.0 };
+            let mut s = Sums {
+                sse: 0.0,
+                sumsq: 0.0,
+                max: f64::NEG_INFINITY,
+                max_err: 0.0,
+            };
             let mut mean = vec![0.0f64; shape.offsets()];
             let mut recon = vec![0.0f32; row_len];
             for (row, raw) in chunk.iter() {

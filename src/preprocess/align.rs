@@ -86,11 +86,17 @@ impl Aligner {
             *m = s * inv_c;
         }
         if !all_finite {
-            let bad = raw.iter().position(|v| !v.is_finite()).expect("a non-finite value");
+            let bad = raw
+                .iter()
+                .position(|v| !v.is_finite())
+                .expect("a non-finite value");
             let d = bad / c;
             return Err(Error::BadValue {
                 source_name: source_name(),
-                what: format!("{} value", if raw[bad].is_nan() { "NaN" } else { "infinite" }),
+                what: format!(
+                    "{} value",
+                    if raw[bad].is_nan() { "NaN" } else { "infinite" }
+                ),
                 iy: row.0,
                 ix: row.1,
                 dy: d / self.kw,
@@ -122,11 +128,14 @@ impl Aligner {
         let (sy, sx) = (shift[0] as usize, shift[1] as usize);
         match self.mode {
             ShiftMode::TwoD => {
-                let mut k = 0;
                 for ay in 0..kh {
-                    let oy = (ay + sy) % kh;
-                    let base = oy * kw;
-                    for ox in (sx..kw).chain(0..sx) {
+                    let base = ((ay + sy) % kh) * kw;
+                    let mut k = ay * kw;
+                    for ox in sx..kw {
+                        f(k, base + ox);
+                        k += 1;
+                    }
+                    for ox in 0..sx {
                         f(k, base + ox);
                         k += 1;
                     }
@@ -135,8 +144,11 @@ impl Aligner {
             ShiftMode::Linear => {
                 let m = sy * kw + sx;
                 let n = kh * kw;
-                for (k, o) in (m..n).chain(0..m).enumerate() {
-                    f(k, o);
+                for o in m..n {
+                    f(o - m, o);
+                }
+                for o in 0..m {
+                    f(n - m + o, o);
                 }
             }
         }
@@ -183,8 +195,17 @@ mod tests {
         raw[3 * 4 + 2] = f32::NAN; // offset 4 = (1,1), channel 2
         let a = Aligner::new(&shape, ShiftMode::TwoD);
         let (mut mean, mut out) = (vec![0.0; 9], vec![0.0; 9]);
-        let e = a.align(&name, (7, 8), &raw, &mut mean, &mut out).unwrap_err().to_string();
-        assert!(e.contains("NaN") && e.contains("iy=7") && e.contains("dy=1, dx=1") && e.contains("channel 2"), "{e}");
+        let e = a
+            .align(&name, (7, 8), &raw, &mut mean, &mut out)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("NaN")
+                && e.contains("iy=7")
+                && e.contains("dy=1, dx=1")
+                && e.contains("channel 2"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -192,7 +213,9 @@ mod tests {
         let shape = Shape::new(1, 1, 1, 3, 1);
         let a = Aligner::new(&shape, ShiftMode::TwoD);
         let (mut mean, mut out) = (vec![0.0; 3], vec![9.0; 3]);
-        let r = a.align(&name, (0, 0), &[-1.0, 0.0, -2.0], &mut mean, &mut out).unwrap();
+        let r = a
+            .align(&name, (0, 0), &[-1.0, 0.0, -2.0], &mut mean, &mut out)
+            .unwrap();
         assert!(r.is_zero());
         assert!(out.iter().all(|&v| v == 0.0));
     }

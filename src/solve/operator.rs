@@ -43,7 +43,12 @@ pub struct AlignedOperator<'a> {
 }
 
 impl<'a> AlignedOperator<'a> {
-    pub fn new(source: &'a dyn RowSource, plan: BlockPlan, aligner: Aligner, progress: ProgressBar) -> Self {
+    pub fn new(
+        source: &'a dyn RowSource,
+        plan: BlockPlan,
+        aligner: Aligner,
+        progress: ProgressBar,
+    ) -> Self {
         AlignedOperator {
             source,
             plan,
@@ -100,7 +105,13 @@ impl<'a> AlignedOperator<'a> {
                 let mut mean = vec![0.0f64; k];
                 let mut align = Vec::with_capacity(n);
                 for ((row, raw), out) in chunk.iter().zip(aligned.chunks_exact_mut(k)) {
-                    align.push(self.aligner.align(&name, shape.row_coords(row), raw, &mut mean, out)?);
+                    align.push(self.aligner.align(
+                        &name,
+                        shape.row_coords(row),
+                        raw,
+                        &mut mean,
+                        out,
+                    )?);
                 }
                 map(&AlignedChunk {
                     first_row: chunk.first_row,

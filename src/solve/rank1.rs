@@ -41,7 +41,8 @@ impl Default for Rank1Options {
 
 /// A deterministic unit start vector (splitmix64).
 pub fn start_vector(len: usize, seed: u64, term: usize) -> Vec<f64> {
-    let mut state = seed ^ (term as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03;
+    let mut state =
+        seed ^ (term as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03;
     let mut next = || {
         state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = state;
@@ -88,9 +89,12 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &Rank1Options) -> Res
         let mut it = 0;
         loop {
             it += 1;
-            op.progress().set_message(format!("term {}/{terms}, iteration {it}", j + 1));
+            op.progress()
+                .set_message(format!("term {}/{terms}, iteration {it}", j + 1));
             // c_l = g_l (h_l . h): the residual's correction for term l.
-            let c: Vec<f64> = (0..j).map(|l| g[l] * dot(&h[l * k..(l + 1) * k], &hj)).collect();
+            let c: Vec<f64> = (0..j)
+                .map(|l| g[l] * dot(&h[l * k..(l + 1) * k], &hj))
+                .collect();
             let mut v = vec![0.0f64; k];
             let mut w = vec![0.0f64; j];
             let mut frob2 = 0.0f64;
@@ -154,20 +158,36 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &Rank1Options) -> Res
                     last_change: 0.0,
                 });
                 for _ in j + 1..terms {
-                    reports.push(TermReport { converged: true, ..Default::default() });
+                    reports.push(TermReport {
+                        converged: true,
+                        ..Default::default()
+                    });
                 }
                 break 'terms;
             }
             let h_new: Vec<f64> = v.iter().map(|x| x / norm_v).collect();
-            let change = h_new.iter().zip(&hj).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+            let change = h_new
+                .iter()
+                .zip(&hj)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
             let converged = change <= opts.tolerance;
             if converged || it >= opts.max_iterations {
                 // u = E h for the h of this pass: the best f_j g_j for it.
                 let sigma = norm(&u);
                 if sigma <= floor {
-                    reports.push(TermReport { iterations: it, converged, sigma: 0.0, last_change: change });
+                    reports.push(TermReport {
+                        iterations: it,
+                        converged,
+                        sigma: 0.0,
+                        last_change: change,
+                    });
                     for _ in j + 1..terms {
-                        reports.push(TermReport { converged: true, ..Default::default() });
+                        reports.push(TermReport {
+                            converged: true,
+                            ..Default::default()
+                        });
                     }
                     break 'terms;
                 }
@@ -176,7 +196,12 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &Rank1Options) -> Res
                     f[i * terms + j] = u[i] / sigma;
                 }
                 h[j * k..(j + 1) * k].copy_from_slice(&hj);
-                reports.push(TermReport { iterations: it, converged, sigma, last_change: change });
+                reports.push(TermReport {
+                    iterations: it,
+                    converged,
+                    sigma,
+                    last_change: change,
+                });
                 break;
             }
             hj = h_new;

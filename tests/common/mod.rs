@@ -1,0 +1,177 @@
+//! Shared test helpers: datasets with known structure, and an independent
+//! dense f64 implementation of the paper's model to measure against.
+#![allow(dead_code)]
+
+use faer::Mat;
+use sssfactor::dataset::{MemoryDataset, RowSource, Shape};
+use sssfactor::model::Model;
+use sssfactor::pipeline::{self, CompressOptions};
+
+pub fn hidden() -> indicatif::ProgressBar {
+    indicatif::ProgressBar::hidden()
+}
+
+/// Deterministic pseudo-random numbers in [-1, 1).
+pub struct Rng(pub u64);
+impl Rng {
+    pub fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+/// Reads a whole source into memory.
+pub fn read_all(src: &dyn RowSource) -> Vec<f32> {
+    let s = src.shape();
+    let mut v = vec![0.0f32; s.rows() * s.row_len()];
+    src.read_rows(0, &mut v).unwrap();
+    v
+}
+
+pub fn compress(src: &dyn RowSource, t: usize, p: usize) -> Model {
+    let opts = CompressOptions {
+        terms: t,
+        degree: p,
+        ..Default::default()
+    };
+    pipeline::compress(src, &opts, &hidden()).unwrap().0
+}
+
+/// RMSE between two equally long arrays, in f64.
+pub fn rmse(a: &[f32], b: &[f32]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let s: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+        .sum();
+    (s / a.len() as f64).sqrt()
+}
+
+/// A dataset whose aligned normalized mean is exactly rank `rank` and whose
+/// channels are exact quadratics of the mean: the model with T >= rank and
+/// P >= 2 represents it exactly.
+pub fn low_rank_dataset(h: usize, w: usize, k: usize, rank: usize) -> MemoryDataset {
+    let shape = Shape::new(h, w, k, k, 3);
+    let mut rng = Rng(7);
+    let c0 = (k / 2) as f64;
+    // profiles peaked at the centre with value 1 there
+    let profiles: Vec<Vec<f64>> = (0..rank)
+        .map(|j| {
+            let width = 0.8 + 1.7 * j as f64;
+            (0..k * k)
+                .map(|d| {
+                    let (dy, dx) = ((d / k) as f64 - c0, (d % k) as f64 - c0);
+                    (-(dy * dy + 0.7 * dx * dx) / (2.0 * width * width)).exp()
+                })
+                .collect()
+        })
+        .collect();
+    let mut data = Vec::with_capacity(shape.rows() * shape.row_len());
+    for _ in 0..h * w {
+        let mut weights: Vec<f64> = (0..rank).map(|_| rng.next().abs() + 0.05).collect();
+        let sum: f64 = weights.iter().sum();
+        weights.iter_mut().for_each(|x| *x /= sum);
+        let scale = 0.2 + rng.next().abs();
+        let alpha = 0.3 * rng.next();
+        for d in 0..k * k {
+            let m: f64 = (0..rank).map(|j| weights[j] * profiles[j][d]).sum();
+            // channel mean = m; red and green deviate as +- alpha m^2
+            let q = [m + alpha * m * m, m - alpha * m * m, m];
+            data.extend(q.iter().map(|v| (scale * v) as f32));
+        }
+    }
+    MemoryDataset::new(shape, data).unwrap()
+}
+
+/// The paper's model computed densely in f64, independently of the library:
+/// 2-D shift of the maximum, exact truncated SVD (faer), per-row monomial
+/// least squares by SVD. Returns the reconstruction in the input's layout.
+pub fn reference_model(shape: &Shape, data: &[f32], t: usize, p: usize) -> Vec<f32> {
+    let (n, kh, kw, c) = (
+        shape.rows(),
+        shape.kh as usize,
+        shape.kw as usize,
+        shape.channels(),
+    );
+    let k = kh * kw;
+    let mut aligned = Mat::<f64>::zeros(n, k);
+    let mut info = vec![(0.0f64, 0usize, 0usize); n];
+    for i in 0..n {
+        let row = &data[i * k * c..(i + 1) * k * c];
+        let mean: Vec<f64> = (0..k)
+            .map(|d| (0..c).map(|ch| row[d * c + ch] as f64).sum::<f64>() / c as f64)
+            .collect();
+        let mut best = 0;
+        for d in 0..k {
+            if mean[d] > mean[best] {
+                best = d;
+            }
+        }
+        let mx = mean[best] as f32 as f64;
+        let (sy, sx) = (best / kw, best % kw);
+        info[i] = (mx, sy, sx);
+        if mx <= 0.0 {
+            continue;
+        }
+        for ay in 0..kh {
+            for ax in 0..kw {
+                let (oy, ox) = ((ay + sy) % kh, (ax + sx) % kw);
+                aligned[(i, ay * kw + ax)] = mean[oy * kw + ox] / mx;
+            }
+        }
+    }
+    let svd = aligned.thin_svd().unwrap();
+    let r = t.min(k).min(n);
+    let mut approx = Mat::<f64>::zeros(n, k);
+    for j in 0..r {
+        let s = svd.S().column_vector()[j];
+        for i in 0..n {
+            for d in 0..k {
+                approx[(i, d)] += svd.U()[(i, j)] * s * svd.V()[(d, j)];
+            }
+        }
+    }
+    let mut out = vec![0.0f32; data.len()];
+    for i in 0..n {
+        let (mx, sy, sx) = info[i];
+        if mx <= 0.0 {
+            continue;
+        }
+        let row = &data[i * k * c..(i + 1) * k * c];
+        let design = Mat::<f64>::from_fn(k, p + 1, |a, q| approx[(i, a)].powi(q as i32));
+        let dsvd = design.thin_svd().unwrap();
+        let smax = dsvd.S().column_vector()[0];
+        for ch in 0..c {
+            let y: Vec<f64> = (0..k)
+                .map(|a| {
+                    let (ay, ax) = (a / kw, a % kw);
+                    let (oy, ox) = ((ay + sy) % kh, (ax + sx) % kw);
+                    row[(oy * kw + ox) * c + ch] as f64 / mx
+                })
+                .collect();
+            let mut beta = vec![0.0; p + 1];
+            for j in 0..dsvd.S().column_vector().nrows() {
+                let s = dsvd.S().column_vector()[j];
+                if s <= smax * 1e-13 {
+                    continue;
+                }
+                let uty: f64 = (0..k).map(|a| dsvd.U()[(a, j)] * y[a]).sum();
+                for q in 0..=p {
+                    beta[q] += dsvd.V()[(q, j)] * uty / s;
+                }
+            }
+            for a in 0..k {
+                let (ay, ax) = (a / kw, a % kw);
+                let (oy, ox) = ((ay + sy) % kh, (ax + sx) % kw);
+                let x = approx[(i, a)];
+                let v: f64 = (0..=p).map(|q| beta[q] * x.powi(q as i32)).sum();
+                out[i * k * c + (oy * kw + ox) * c + ch] = (v * mx) as f32;
+            }
+        }
+    }
+    out
+}

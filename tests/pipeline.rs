@@ -1,0 +1,256 @@
+//! The core pipeline against independent computations.
+
+mod common;
+
+use common::*;
+use sssfactor::dataset::{MemoryDataset, NpyDataset, RowSource, Shape};
+use sssfactor::model::Model;
+use sssfactor::pipeline::{self, CompressOptions, ModelRows};
+use sssfactor::synth::{Layout, Synthetic};
+
+/// The synthetic veins material with a little deterministic noise.
+fn noisy_veins(grid: usize, k: usize) -> MemoryDataset {
+    let synth = Synthetic::new((grid, grid), (k, k), 3, Layout::Veins(7.0));
+    let mut data = read_all(&synth);
+    let mut rng = Rng(3);
+    for v in data.iter_mut() {
+        *v += (rng.next() * 2e-4) as f32;
+    }
+    MemoryDataset::new(synth.shape(), data).unwrap()
+}
+
+#[test]
+fn exact_low_rank_structure_is_recovered() {
+    let data = low_rank_dataset(12, 10, 9, 3);
+    let model = compress(&data, 3, 2);
+    let decoded = read_all(&ModelRows(&model));
+    let truth = data.data();
+    let rel = rmse(&decoded, truth) / rmse(truth, &vec![0.0; truth.len()]);
+    assert!(rel < 1e-5, "relative error {rel:e}");
+    // T larger than the rank stops at the rank and stays exact
+    let model = compress(&data, 8, 2);
+    assert_eq!(
+        model.header.solver.effective_terms, 3,
+        "{:?}",
+        model.header.solver
+    );
+    let decoded = read_all(&ModelRows(&model));
+    assert!(rmse(&decoded, truth) / rmse(truth, &vec![0.0; truth.len()]) < 1e-5);
+}
+
+#[test]
+fn rmse_is_within_two_percent_of_an_exact_f64_implementation() {
+    let data = noisy_veins(20, 9);
+    for (t, p) in [(2, 1), (5, 3), (10, 4)] {
+        let model = compress(&data, t, p);
+        let ours = rmse(&read_all(&ModelRows(&model)), data.data());
+        let reference = rmse(
+            &reference_model(&data.shape(), data.data(), t, p),
+            data.data(),
+        );
+        eprintln!(
+            "T={t} P={p}: ours {ours:e} reference {reference:e} ratio {:.4}",
+            ours / reference
+        );
+        assert!(
+            ours <= 1.02 * reference,
+            "T={t} P={p}: ours {ours:e} vs reference {reference:e}"
+        );
+        // and the header's measured RMSE is the decoded one
+        assert!(
+            (model.header.fit.rmse - ours).abs() <= 1e-9 + 1e-6 * ours,
+            "{} vs {ours}",
+            model.header.fit.rmse
+        );
+    }
+}
+
+#[test]
+fn eval_agrees_with_an_independent_measurement_of_the_decoded_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = noisy_veins(16, 7);
+    let npy = dir.path().join("d.npy");
+    data.save(&npy, false).unwrap();
+    let src = NpyDataset::open(&npy).unwrap();
+    let model = compress(&src, 4, 2);
+    let sssf = dir.path().join("m.sssf");
+    model.save(&sssf, false).unwrap();
+    let reopened = Model::open(&sssf).unwrap();
+    let out = dir.path().join("decoded.npy");
+    pipeline::decode(&reopened, &out, false, 1 << 30, &hidden()).unwrap();
+    let decoded = read_all(&NpyDataset::open(&out).unwrap());
+    let independent = rmse(&decoded, data.data());
+    let bytes = std::fs::metadata(&sssf).unwrap().len();
+    let report = pipeline::evaluate(&reopened, &src, bytes, 1 << 30, &hidden()).unwrap();
+    assert!(
+        (report.rmse - independent).abs() <= 0.01 * independent,
+        "{} vs {independent}",
+        report.rmse
+    );
+    let peak = data.data().iter().cloned().fold(f32::MIN, f32::max) as f64;
+    assert!((report.psnr - 20.0 * (peak / independent).log10()).abs() < 0.05);
+    assert_eq!(report.original_bytes, data.shape().f32_bytes());
+    assert_eq!(report.factored_bytes, bytes);
+}
+
+fn round_trip(data: &MemoryDataset, t: usize, p: usize) -> Vec<f32> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.sssf");
+    compress(data, t, p).save(&path, false).unwrap();
+    let model = Model::open(&path).unwrap();
+    assert_eq!(model.shape(), data.shape());
+    read_all(&ModelRows(&model))
+}
+
+#[test]
+fn zero_dataset_round_trips_to_zeros() {
+    let data = MemoryDataset::new(Shape::new(4, 5, 3, 3, 3), vec![0.0; 4 * 5 * 27]).unwrap();
+    let out = round_trip(&data, 15, 4);
+    assert!(out.iter().all(|&v| v == 0.0));
+}
+
+#[test]
+fn one_row_dataset_round_trips() {
+    let full = Synthetic::new((1, 1), (7, 7), 3, Layout::Uniform);
+    let data = MemoryDataset::new(full.shape(), read_all(&full)).unwrap();
+    let out = round_trip(&data, 3, 2);
+    let rel = rmse(&out, data.data()) / rmse(data.data(), &vec![0.0; out.len()]);
+    assert!(rel < 1e-3, "{rel}");
+}
+
+#[test]
+fn one_by_one_kernel_round_trips() {
+    let shape = Shape::new(6, 7, 1, 1, 3);
+    let mut rng = Rng(11);
+    let values: Vec<f32> = (0..42 * 3)
+        .map(|_| (rng.next().abs() + 0.1) as f32)
+        .collect();
+    let data = MemoryDataset::new(shape, values).unwrap();
+    let out = round_trip(&data, 2, 4);
+    // one offset per row: the max and P=0 term already give every channel exactly
+    assert!(
+        rmse(&out, data.data()) < 1e-6,
+        "{}",
+        rmse(&out, data.data())
+    );
+}
+
+#[test]
+fn mapped_and_in_memory_sources_give_identical_files_for_any_budget_and_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = noisy_veins(24, 9);
+    let npy = dir.path().join("d.npy");
+    data.save(&npy, false).unwrap();
+    let mapped = NpyDataset::open(&npy).unwrap();
+    let bytes_of = |src: &dyn RowSource, budget: u64, threads: usize, name: &str| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let opts = CompressOptions {
+            terms: 4,
+            degree: 3,
+            mem_budget: budget,
+            ..Default::default()
+        };
+        let (model, stats) = pool
+            .install(|| pipeline::compress(src, &opts, &hidden()))
+            .unwrap();
+        let path = dir.path().join(name);
+        model.save(&path, false).unwrap();
+        (std::fs::read(&path).unwrap(), stats.block_rows)
+    };
+    let (reference, big_blocks) = bytes_of(&data, 1 << 30, 2, "a.sssf");
+    let (mapped_bytes, _) = bytes_of(&mapped, 1 << 30, 2, "b.sssf");
+    assert_eq!(
+        reference, mapped_bytes,
+        "memory-mapped and in-memory sources differ"
+    );
+    let (small, small_blocks) = bytes_of(&mapped, 13 << 20, 1, "c.sssf");
+    assert!(
+        small_blocks < big_blocks,
+        "the small budget should split the data into more blocks"
+    );
+    assert_eq!(
+        reference, small,
+        "results depend on the block size or thread count"
+    );
+}
+
+#[test]
+fn float16_and_float64_inputs_are_read_as_float32() {
+    let dir = tempfile::tempdir().unwrap();
+    let shape = Shape::new(3, 4, 3, 3, 2);
+    let n = shape.element_count().unwrap() as usize;
+    let values: Vec<f32> = (0..n).map(|i| (i % 17) as f32 * 0.25).collect();
+    for (descr, size) in [("<f2", 2usize), ("<f8", 8)] {
+        let dict =
+            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': (3, 4, 3, 3, 2), }}");
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        let pad = (64 - (10 + dict.len() + 1) % 64) % 64;
+        bytes.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
+        bytes.extend_from_slice(dict.as_bytes());
+        bytes.extend(std::iter::repeat_n(b' ', pad));
+        bytes.push(b'\n');
+        for v in &values {
+            match size {
+                2 => bytes.extend_from_slice(&half::f16::from_f32(*v).to_le_bytes()),
+                _ => bytes.extend_from_slice(&(*v as f64).to_le_bytes()),
+            }
+        }
+        let path = dir.path().join(format!("d{size}.npy"));
+        std::fs::write(&path, &bytes).unwrap();
+        let src = NpyDataset::open(&path).unwrap();
+        assert_eq!(read_all(&src), values, "{descr}");
+    }
+}
+
+#[test]
+fn non_finite_input_is_an_error_naming_row_offset_and_channel() {
+    let shape = Shape::new(3, 4, 3, 3, 3);
+    let mut values = vec![0.5f32; shape.element_count().unwrap() as usize];
+    // row (iy=2, ix=1) = 9, offset (dy=0, dx=2) = 2, channel 1
+    values[9 * 27 + 2 * 3 + 1] = f32::INFINITY;
+    let data = MemoryDataset::new(shape, values).unwrap();
+    let err = pipeline::compress(&data, &CompressOptions::default(), &hidden())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("infinite")
+            && err.contains("iy=2, ix=1")
+            && err.contains("dy=0, dx=2")
+            && err.contains("channel 1"),
+        "{err}"
+    );
+}
+
+#[test]
+fn truncated_or_corrupted_files_are_refused_with_a_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.sssf");
+    compress(&noisy_veins(8, 5), 3, 2)
+        .save(&path, false)
+        .unwrap();
+    let good = std::fs::read(&path).unwrap();
+    let bad = dir.path().join("bad.sssf");
+    let mut rng = Rng(5);
+    let mut cuts: Vec<usize> = (0..good.len()).step_by(good.len() / 97 + 1).collect();
+    cuts.extend([0, 7, 31, 32, good.len() - 1]);
+    for cut in cuts {
+        std::fs::write(&bad, &good[..cut]).unwrap();
+        let err = Model::open(&bad)
+            .expect_err("a truncated file must not open")
+            .to_string();
+        assert!(err.contains("bad.sssf"), "{err}");
+    }
+    for _ in 0..300 {
+        let mut flipped = good.clone();
+        let at = (rng.next().abs() * good.len() as f64) as usize % good.len();
+        flipped[at] ^= 1 << ((rng.next().abs() * 8.0) as u32 % 8);
+        std::fs::write(&bad, &flipped).unwrap();
+        assert!(
+            Model::open(&bad).is_err(),
+            "a bit flip at byte {at} went unnoticed"
+        );
+    }
+}
