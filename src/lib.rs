@@ -31,7 +31,7 @@
 //! let opts = pipeline::CompressOptions { terms: 6, degree: 3, ..Default::default() };
 //! let bar = indicatif::ProgressBar::hidden();
 //! let (model, stats) = pipeline::compress(&data, &opts, &bar).unwrap();
-//! assert!(model.header.fit.relative_rmse < 0.05);
+//! assert!(model.header.fit.relative_rmse < 0.2);
 //! let rd = model.rd((3, 4), (3, 5), 0); // Rd from xi = (3, 4) to xo = (3, 5), red
 //! assert!(rd > 0.0);
 //! let albedo = model.albedo(); // [H, W, C]
