@@ -8,38 +8,96 @@ use std::process::{Command, Output};
 use serde_json::Value;
 
 fn sssfactor(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sssfactor")).args(args).output().expect("the binary runs")
+    Command::new(env!("CARGO_BIN_EXE_sssfactor"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
 }
 
 fn json_of(out: &Output) -> Value {
-    assert!(out.status.success(), "failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("stdout is JSON")
 }
 
 fn generate(path: &Path, grid: &str, kernel: &str) {
-    let out = sssfactor(&["generate", "-o", path.to_str().unwrap(), "--grid", grid, "--kernel", kernel, "-q"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = sssfactor(&[
+        "generate",
+        "-o",
+        path.to_str().unwrap(),
+        "--grid",
+        grid,
+        "--kernel",
+        kernel,
+        "-q",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
 fn compress_eval_inspect_decode_report_the_documented_keys() {
     let dir = tempfile::tempdir().unwrap();
-    let (npy, sssf, dec) = (dir.path().join("d.npy"), dir.path().join("m.sssf"), dir.path().join("out.npy"));
+    let (npy, sssf, dec) = (
+        dir.path().join("d.npy"),
+        dir.path().join("m.sssf"),
+        dir.path().join("out.npy"),
+    );
     let s = |p: &Path| p.to_str().unwrap().to_string();
     generate(&npy, "24x20", "9");
-    let c = json_of(&sssfactor(&["compress", &s(&npy), "-o", &s(&sssf), "-T", "5", "-P", "3", "--json"]));
-    for key in ["passes", "seconds", "bytes_read", "solver", "rmse", "compression_ratio"] {
+    let c = json_of(&sssfactor(&[
+        "compress",
+        &s(&npy),
+        "-o",
+        &s(&sssf),
+        "-T",
+        "5",
+        "-P",
+        "3",
+        "--json",
+    ]));
+    for key in [
+        "passes",
+        "seconds",
+        "bytes_read",
+        "solver",
+        "rmse",
+        "compression_ratio",
+    ] {
         assert!(c.get(key).is_some(), "compress --json lacks {key}");
     }
-    let e = json_of(&sssfactor(&["eval", &s(&sssf), "--against", &s(&npy), "--json"]));
-    for key in ["rmse", "psnr", "relative_rmse", "max_abs_err", "compression_ratio", "original_bytes", "factored_bytes"] {
+    let e = json_of(&sssfactor(&[
+        "eval",
+        &s(&sssf),
+        "--against",
+        &s(&npy),
+        "--json",
+    ]));
+    for key in [
+        "rmse",
+        "psnr",
+        "relative_rmse",
+        "max_abs_err",
+        "compression_ratio",
+        "original_bytes",
+        "factored_bytes",
+    ] {
         assert!(e[key].is_number(), "eval --json lacks {key}: {e}");
     }
     // the fitting pass measured the same error that eval measures independently
     let (fit, ev) = (c["rmse"].as_f64().unwrap(), e["rmse"].as_f64().unwrap());
     assert!((fit - ev).abs() <= 1e-6 * ev, "{fit} vs {ev}");
     assert_eq!(e["original_bytes"].as_u64().unwrap(), 24 * 20 * 81 * 3 * 4);
-    assert_eq!(e["factored_bytes"].as_u64().unwrap(), std::fs::metadata(&sssf).unwrap().len());
+    assert_eq!(
+        e["factored_bytes"].as_u64().unwrap(),
+        std::fs::metadata(&sssf).unwrap().len()
+    );
     let i = json_of(&sssfactor(&["inspect", &s(&sssf), "--json"]));
     assert_eq!(i["method"], "tucker");
     assert_eq!(i["T"], 5);
@@ -47,7 +105,12 @@ fn compress_eval_inspect_decode_report_the_documented_keys() {
     assert_eq!(i["shape"], serde_json::json!([24, 20, 9, 9, 3]));
     assert_eq!(i["solver"], "rank1");
     assert!(i["passes"].as_u64().unwrap() >= 2);
-    let names: Vec<&str> = i["sections"].as_array().unwrap().iter().map(|x| x["name"].as_str().unwrap()).collect();
+    let names: Vec<&str> = i["sections"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["name"].as_str().unwrap())
+        .collect();
     assert_eq!(names, ["row_max", "row_shift", "f", "g", "h", "beta"]);
     let d = sssfactor(&["decode", &s(&sssf), "-o", &s(&dec), "-q"]);
     assert!(d.status.success());
@@ -67,13 +130,23 @@ fn bad_inputs_are_errors_naming_the_file_with_exit_code_one() {
     assert_eq!(r.status.code(), Some(1));
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains("junk.npy") && err.contains("magic"), "{err}");
-    assert!(!out_path.exists(), "nothing is written when compression fails");
+    assert!(
+        !out_path.exists(),
+        "nothing is written when compression fails"
+    );
     let r = sssfactor(&["compress", "/nonexistent/x.npy", "-o", o]);
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stderr).contains("/nonexistent/x.npy"));
     let r = sssfactor(&["inspect", junk.to_str().unwrap()]);
     assert_eq!(r.status.code(), Some(1));
-    let r = sssfactor(&["compress", "--mem-budget", "lots", junk.to_str().unwrap(), "-o", o]);
+    let r = sssfactor(&[
+        "compress",
+        "--mem-budget",
+        "lots",
+        junk.to_str().unwrap(),
+        "-o",
+        o,
+    ]);
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stderr).contains("--mem-budget"));
     let r = sssfactor(&["compress", "--no-such-flag"]);
@@ -87,7 +160,15 @@ fn an_existing_output_is_kept_without_force() {
     generate(&npy, "8", "5");
     let out = dir.path().join("m.sssf");
     std::fs::write(&out, b"precious").unwrap();
-    let args = ["compress", npy.to_str().unwrap(), "-o", out.to_str().unwrap(), "-T", "2", "-q"];
+    let args = [
+        "compress",
+        npy.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "-T",
+        "2",
+        "-q",
+    ];
     let r = sssfactor(&args);
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stderr).contains("--force"));
@@ -96,6 +177,10 @@ fn an_existing_output_is_kept_without_force() {
     forced.push("--force");
     assert!(sssfactor(&forced).status.success());
     assert!(sssfactor::model::Model::open(&out).is_ok());
-    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
     assert!(leftovers.is_empty(), "temporary files left behind");
 }
