@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::preprocess::ShiftMode;
+use crate::solve::Solver;
 
 const EXIT_CODES: &str = "\
 Exit status: 0 success, 1 error (the message names the file, row or option), \
@@ -80,14 +81,23 @@ pub struct CompressArgs {
     pub degree: usize,
     #[command(flatten)]
     pub budget: Budget,
-    /// Power-iteration tolerance: a term stops when successive unit h vectors
-    /// differ by at most this.
+    /// Factorization solver. auto: gram when its K x K matrices fit a quarter
+    /// of --mem-budget, else subspace. rank1 is the paper's method (one pass
+    /// per power iteration); gram is exact in two passes; subspace is
+    /// randomized block iteration for very wide rows.
+    #[arg(long, value_enum, default_value_t = Solver::Auto)]
+    pub solver: Solver,
+    /// Subspace solver: columns beyond T in the iterated block.
+    #[arg(long, default_value_t = 10)]
+    pub oversampling: usize,
+    /// rank1 solver: a term stops when successive unit h vectors differ by at
+    /// most this.
     #[arg(long, default_value_t = 1e-6)]
     pub tolerance: f64,
-    /// Cap on power iterations (passes over the data) per term.
+    /// rank1 solver: cap on power iterations (passes over the data) per term.
     #[arg(long, default_value_t = 300)]
     pub max_iterations: usize,
-    /// Seed of the power iteration's start vectors.
+    /// Seed of the rank1 and subspace solvers' start vectors.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// How a row is rotated to bring its maximum first.

@@ -17,6 +17,7 @@ use crate::model::Model;
 use crate::pipeline::{self, CompressOptions};
 use crate::progress::rows_bar;
 use crate::solve::rank1::Rank1Options;
+use crate::solve::subspace::SubspaceOptions;
 use crate::synth::{Layout, Synthetic};
 
 /// Runs one parsed command line.
@@ -50,10 +51,16 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         degree: a.degree,
         mem_budget: parse_size(&a.budget.mem_budget)?,
         shift: a.shift,
+        solver: a.solver,
         rank1: Rank1Options {
             tolerance: a.tolerance,
             max_iterations: a.max_iterations,
             seed: a.seed,
+        },
+        subspace: SubspaceOptions {
+            oversampling: a.oversampling,
+            seed: a.seed,
+            ..Default::default()
         },
     };
     crate::output::check_destination(&a.output, a.force)?;

@@ -47,6 +47,8 @@ pub mod commands;
 pub mod dataset;
 pub mod error;
 pub mod fit;
+pub mod kernels;
+pub mod metrics;
 pub mod model;
 pub mod output;
 pub mod pipeline;

@@ -166,7 +166,7 @@ fn mapped_and_in_memory_sources_give_identical_files_for_any_budget_and_threads(
         reference, mapped_bytes,
         "memory-mapped and in-memory sources differ"
     );
-    let (small, small_blocks) = bytes_of(&mapped, 13 << 20, 1, "c.sssf");
+    let (small, small_blocks) = bytes_of(&mapped, 14 << 20, 1, "c.sssf");
     assert!(
         small_blocks < big_blocks,
         "the small budget should split the data into more blocks"

@@ -8,7 +8,8 @@ use serde::Serialize;
 use crate::budget;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
-use crate::model::{FitStats, Model};
+use crate::metrics::ErrorSums;
+use crate::model::Model;
 use crate::stream::{BlockPlan, run_pass};
 
 /// Accuracy of a model against a dataset (the JSON of `eval`).
@@ -32,12 +33,6 @@ pub struct EvalReport {
     pub seconds: f64,
 }
 
-struct Sums {
-    sse: f64,
-    sumsq: f64,
-    max: f64,
-    max_err: f64,
-}
 
 /// Measures `model` against `data`; `factored_bytes` is the model file's size.
 pub fn evaluate(
@@ -62,48 +57,29 @@ pub fn evaluate(
         budget::for_blocks(mem_budget, 0, "eval")?,
         row_len as u64 * 4 + shape.offsets() as u64 * 8,
     )?;
-    let mut acc = Sums {
-        sse: 0.0,
-        sumsq: 0.0,
-        max: f64::NEG_INFINITY,
-        max_err: 0.0,
-    };
+    let mut acc = ErrorSums::default();
     progress.set_message("eval");
     run_pass(
         data,
         &plan,
         progress,
         |chunk| {
-            let mut s = Sums {
-                sse: 0.0,
-                sumsq: 0.0,
-                max: f64::NEG_INFINITY,
-                max_err: 0.0,
-            };
+            let mut s = ErrorSums::default();
             let mut mean = vec![0.0f64; shape.offsets()];
             let mut recon = vec![0.0f32; row_len];
             for (row, raw) in chunk.iter() {
                 model.reconstruct_row(row, &mut mean, &mut recon);
-                for (&x, &y) in raw.iter().zip(&recon) {
-                    let (x, e) = (x as f64, y as f64 - x as f64);
-                    s.sse += e * e;
-                    s.sumsq += x * x;
-                    s.max = s.max.max(x);
-                    s.max_err = s.max_err.max(e.abs());
-                }
+                s.add_row(raw, &recon);
             }
             Ok(s)
         },
         |s| {
-            acc.sse += s.sse;
-            acc.sumsq += s.sumsq;
-            acc.max = acc.max.max(s.max);
-            acc.max_err = acc.max_err.max(s.max_err);
+            acc.merge(&s);
             Ok(())
         },
     )?;
     let entries = shape.element_count().unwrap_or(0);
-    let stats = FitStats::from_sums(acc.sse, acc.sumsq, acc.max, acc.max_err, entries as f64, 0);
+    let stats = acc.stats(entries, 0);
     let original_bytes = shape.f32_bytes();
     Ok(EvalReport {
         rmse: stats.rmse,

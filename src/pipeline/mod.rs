@@ -2,6 +2,7 @@
 //! model, evaluate a model against data, decode a model into a dataset.
 
 mod compress;
+mod fit_pass;
 mod decode;
 mod evaluate;
 

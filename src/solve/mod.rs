@@ -1,33 +1,104 @@
 //! Factorization of the aligned matrix R'' into T terms g_j f_j(xi) h_j(d).
 //!
 //! Solvers consume an [`AlignedOperator`] (a streamed matrix) and produce
-//! [`Factors`]. [`rank1`] is the paper's error-modelling solver: one rank-1
-//! Tucker term at a time, fitted to the residual by power iteration.
+//! [`Factors`]:
+//!
+//! * [`rank1`]: the paper's error-modelling solver, one rank-1 Tucker term at a
+//!   time fitted to the residual by power iteration (one pass per iteration);
+//! * [`gram`]: the Gram matrix in one pass and its eigendecomposition: the
+//!   same terms, exactly, in two passes whatever T;
+//! * [`subspace`]: randomized block subspace iteration, for rows so wide that
+//!   the K x K Gram matrix does not fit the memory budget.
+//!
+//! [`Solver::Auto`] picks gram when its K x K matrices fit a quarter of the
+//! budget, else subspace.
 
+pub mod gram;
 pub mod operator;
 pub mod rank1;
+pub mod subspace;
+mod tiles;
 
 use serde::{Deserialize, Serialize};
 
 pub use operator::{AlignedChunk, AlignedOperator};
 
-/// T terms: `f` is rows x T (row-major), `h` is T x offsets (term-major),
-/// `g` holds the T scalars. f_j and h_j have unit norm; a term that was not
-/// needed (the data's rank was exhausted) has g_j = 0 and f_j = h_j = 0.
+/// Which solver `compress` uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Solver {
+    /// gram when its K x K matrices fit a quarter of --mem-budget, else subspace.
+    #[default]
+    Auto,
+    /// The paper's error-modelling power iteration: one pass per iteration.
+    Rank1,
+    /// Gram matrix + eigendecomposition: two passes, exact.
+    Gram,
+    /// Randomized block subspace iteration: for very wide rows.
+    Subspace,
+}
+
+impl Solver {
+    /// The solver `Auto` resolves to for rows of `offsets` values under `budget`.
+    pub fn resolve(self, offsets: usize, budget: u64) -> Solver {
+        match self {
+            Solver::Auto if gram::resident_bytes(offsets) <= budget / 4 => Solver::Gram,
+            Solver::Auto => Solver::Subspace,
+            other => other,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Auto => "auto",
+            Solver::Rank1 => "rank1",
+            Solver::Gram => "gram",
+            Solver::Subspace => "subspace",
+        }
+    }
+}
+
+/// Where each row's coefficients g_j f_j(xi) come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RowCoefficients {
+    /// Computed by the solver: rows x T, row-major (f_j, unit norm).
+    Stored(Vec<f64>),
+    /// Projections: g_j f_j(xi) = a_i . h_j, computed in the fitting pass
+    /// (h orthonormal), f_j(xi) = (a_i . h_j) / g_j.
+    Project,
+}
+
+/// T terms: `h` is T x offsets (term-major), `g` holds the T scalars, and
+/// the row coefficients f are stored or projected. h_j has unit norm; a term
+/// that was not needed (the data's rank was exhausted) has g_j = 0, h_j = 0.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Factors {
     pub terms: usize,
     pub rows: usize,
     pub offsets: usize,
-    pub f: Vec<f64>,
+    pub coefficients: RowCoefficients,
     pub g: Vec<f64>,
     pub h: Vec<f64>,
     pub report: SolverReport,
 }
 
+/// Makes the sign of a singular vector deterministic: its entry of largest
+/// magnitude (the first, on ties) is positive.
+pub(crate) fn fix_sign(v: &mut [f64]) {
+    let mut best = 0;
+    for (i, x) in v.iter().enumerate() {
+        if x.abs() > v[best].abs() {
+            best = i;
+        }
+    }
+    if v.get(best).is_some_and(|&x| x < 0.0) {
+        v.iter_mut().for_each(|x| *x = -*x);
+    }
+}
+
 /// How a solver ran, for the summary and the file header.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SolverReport {
+    /// The solver that ran (`auto` resolved).
     pub name: String,
     pub tolerance: f64,
     pub max_iterations: usize,

@@ -15,11 +15,11 @@ use crate::error::Result;
 use crate::preprocess::{Aligner, RowAlign};
 use crate::stream::{BlockPlan, Chunk, run_pass};
 
-/// Aligned rows of one chunk.
+/// Aligned rows of one chunk. `aligned` is owned, so a map may keep it.
 pub struct AlignedChunk<'a> {
     pub first_row: usize,
     /// `rows * offsets` values: R''(xi, d) for each row, d in aligned order.
-    pub aligned: &'a [f64],
+    pub aligned: Vec<f64>,
     /// Maximum and shift of each row.
     pub align: &'a [RowAlign],
     /// The raw rows (`rows * offsets * channels`), for stages needing colour.
@@ -89,7 +89,7 @@ impl<'a> AlignedOperator<'a> {
     pub fn pass<P, M, F>(&self, map: M, fold: F) -> Result<()>
     where
         P: Send,
-        M: Fn(&AlignedChunk<'_>) -> Result<P> + Sync,
+        M: Fn(AlignedChunk<'_>) -> Result<P> + Sync,
         F: FnMut(P) -> Result<()>,
     {
         let k = self.cols();
@@ -113,9 +113,9 @@ impl<'a> AlignedOperator<'a> {
                         out,
                     )?);
                 }
-                map(&AlignedChunk {
+                map(AlignedChunk {
                     first_row: chunk.first_row,
-                    aligned: &aligned,
+                    aligned,
                     align: &align,
                     raw: chunk.data,
                 })

@@ -12,8 +12,9 @@
 //! `RANK_FLOOR * ||R''||_F` is not fitted: the data's rank is exhausted, and
 //! it and all later terms are stored as zeros.
 
-use super::{AlignedOperator, Factors, SolverReport, TermReport};
+use super::{AlignedOperator, Factors, RowCoefficients, SolverReport, TermReport};
 use crate::error::Result;
+use crate::kernels::{axpy, dot, norm, sum_sq};
 
 /// Relative singular-value floor below which the residual is treated as zero.
 pub const RANK_FLOOR: f64 = 1e-7;
@@ -57,13 +58,6 @@ pub fn start_vector(len: usize, seed: u64, term: usize) -> Vec<f64> {
     v
 }
 
-pub(crate) fn norm(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
-}
-
-pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
 
 struct ChunkSums {
     first_row: usize,
@@ -120,13 +114,11 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &Rank1Options) -> Res
                             ui -= fi[l] * c_ref[l];
                         }
                         s.u[r] = ui;
-                        for (vk, ak) in s.v.iter_mut().zip(a) {
-                            *vk += ui * ak;
-                        }
+                        axpy(ui, a, &mut s.v);
                         for l in 0..j {
                             s.w[l] += fi[l] * ui;
                         }
-                        s.frob2 += dot(a, a);
+                        s.frob2 += sum_sq(a);
                     }
                     Ok(s)
                 },
@@ -212,7 +204,7 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &Rank1Options) -> Res
         terms,
         rows: n,
         offsets: k,
-        f,
+        coefficients: RowCoefficients::Stored(f),
         g,
         h,
         report: SolverReport {

@@ -1,0 +1,55 @@
+//! Small numeric kernels shared by the stages: reductions with four
+//! independent f64 accumulators. A plain `iter().sum()` of f64 cannot be
+//! vectorized (the compiler may not reassociate); four fixed lanes, combined
+//! in a fixed order, vectorize and stay deterministic.
+
+/// a . b in f64.
+#[inline]
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// ||a||^2 in f64.
+#[inline]
+pub fn sum_sq(a: &[f64]) -> f64 {
+    dot(a, a)
+}
+
+/// y += alpha x.
+#[inline]
+pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += alpha * xi;
+    }
+}
+
+/// ||v||.
+#[inline]
+pub fn norm(v: &[f64]) -> f64 {
+    sum_sq(v).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dot_matches_a_plain_sum() {
+        let a: Vec<f64> = (0..37).map(|i| i as f64 * 0.5 - 3.0).collect();
+        let b: Vec<f64> = (0..37).map(|i| (i as f64).sin()).collect();
+        let plain: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        assert!((dot(&a, &b) - plain).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,98 @@
+//! The two-pass solver (`--solver gram`): the Gram matrix of the aligned rows
+//! in one pass, its eigendecomposition, then the coefficients f_j(xi) in the
+//! fitting pass.
+//!
+//! G = sum_i a_i a_i^T (K x K, f64, lower triangle, tile by tile: see
+//! [`super::tiles`]). Its top T eigenpairs (lambda_j, h_j) give exactly the
+//! truncated SVD of R'' that converged rank-1 deflation reaches:
+//! g_j = sqrt(lambda_j) and g_j f_j(xi) = a_i . h_j, computed per row in the
+//! fitting pass. Eigenvalues below (RANK_FLOOR ||R''||_F)^2 are the rank
+//! floor of [`super::rank1`]: those terms are zero.
+
+use faer::{Mat, Side};
+
+use super::rank1::RANK_FLOOR;
+use super::tiles::{TileBuffer, add_transpose_product};
+use super::{AlignedOperator, Factors, RowCoefficients, SolverReport, TermReport, fix_sign};
+use crate::error::{Error, Result};
+
+/// Bytes the solver keeps resident for `offsets` columns: G and the
+/// eigendecomposition's matrices and workspace.
+pub fn resident_bytes(offsets: usize) -> u64 {
+    (offsets as u64).pow(2) * 8 * 4
+}
+
+/// Runs the solver for `terms` terms.
+pub fn solve(op: &AlignedOperator<'_>, terms: usize) -> Result<Factors> {
+    let k = op.cols();
+    let start_passes = op.passes();
+    let mut gram = vec![0.0f64; k * k];
+    let mut tile = TileBuffer::new(k);
+    {
+        let mut flush = |t: faer::MatRef<'_, f64>| add_transpose_product(&mut gram, k, t, t, true);
+        op.progress().set_message("gram pass");
+        op.pass(
+            |chunk| {
+                // zero rows are already all zeros in `aligned`
+                Ok(chunk.aligned)
+            },
+            |aligned| {
+                tile.push(&aligned, &mut flush);
+                Ok(())
+            },
+        )?;
+        tile.finish(&mut flush);
+    }
+    let g_mat = Mat::<f64>::from_fn(k, k, |i, j| if i >= j { gram[j * k + i] } else { gram[i * k + j] });
+    drop(gram);
+    let trace: f64 = (0..k).map(|i| g_mat[(i, i)]).sum();
+    let frob = trace.max(0.0).sqrt();
+    op.progress().set_message("eigendecomposition");
+    let eig = g_mat.self_adjoint_eigen(Side::Lower).map_err(|e| Error::Numeric {
+        stage: "gram eigendecomposition",
+        detail: format!("{e:?}"),
+    })?;
+    let values = eig.S().column_vector();
+    let vectors = eig.U();
+    let floor = RANK_FLOOR * frob;
+    let mut g = vec![0.0f64; terms];
+    let mut h = vec![0.0f64; terms * k];
+    let mut reports = Vec::with_capacity(terms);
+    for j in 0..terms {
+        // eigenvalues ascend: term j is the (j+1)-th largest
+        let sigma = if j < k { values[k - 1 - j].max(0.0).sqrt() } else { 0.0 };
+        if sigma > floor && j < k {
+            g[j] = sigma;
+            let col = k - 1 - j;
+            for d in 0..k {
+                h[j * k + d] = vectors[(d, col)];
+            }
+            fix_sign(&mut h[j * k..(j + 1) * k]);
+        }
+        reports.push(TermReport {
+            iterations: 0,
+            converged: true,
+            sigma: g[j],
+            last_change: 0.0,
+        });
+    }
+    let effective_terms = g.iter().filter(|&&x| x > 0.0).count();
+    Ok(Factors {
+        terms,
+        rows: op.rows(),
+        offsets: k,
+        coefficients: RowCoefficients::Project,
+        g,
+        h,
+        report: SolverReport {
+            name: "gram".into(),
+            tolerance: 0.0,
+            max_iterations: 0,
+            seed: 0,
+            passes: op.passes() - start_passes,
+            effective_terms,
+            frobenius_norm: frob,
+            terms: reports,
+        },
+    })
+}

@@ -1,0 +1,135 @@
+//! The three solvers against the exact truncated SVD (Eckart–Young) of the
+//! aligned matrix, computed independently in f64.
+
+mod common;
+
+use common::*;
+use faer::Mat;
+use sssfactor::dataset::{MemoryDataset, RowSource};
+use sssfactor::model::Model;
+use sssfactor::pipeline::{self, CompressOptions, ModelRows};
+use sssfactor::solve::Solver;
+use sssfactor::synth::{Layout, Synthetic};
+
+fn dataset() -> MemoryDataset {
+    let synth = Synthetic::new((22, 18), (9, 11), 3, Layout::Veins(6.0));
+    let mut data = read_all(&synth);
+    let mut rng = Rng(17);
+    for v in data.iter_mut() {
+        *v += (rng.next() * 1e-4) as f32;
+    }
+    MemoryDataset::new(synth.shape(), data).unwrap()
+}
+
+/// The aligned normalized mean matrix, computed here (2-D shift).
+fn aligned(data: &MemoryDataset) -> Mat<f64> {
+    let s = data.shape();
+    let (n, kh, kw, c) = (s.rows(), s.kh as usize, s.kw as usize, s.channels());
+    let k = kh * kw;
+    let mut a = Mat::<f64>::zeros(n, k);
+    for i in 0..n {
+        let row = &data.data()[i * k * c..(i + 1) * k * c];
+        let mean: Vec<f64> = (0..k).map(|d| (0..c).map(|ch| row[d * c + ch] as f64).sum::<f64>() / c as f64).collect();
+        let best = (0..k).fold(0, |b, d| if mean[d] > mean[b] { d } else { b });
+        let mx = mean[best] as f32 as f64;
+        if mx <= 0.0 {
+            continue;
+        }
+        let (sy, sx) = (best / kw, best % kw);
+        for ay in 0..kh {
+            for ax in 0..kw {
+                a[(i, ay * kw + ax)] = mean[((ay + sy) % kh) * kw + (ax + sx) % kw] / mx;
+            }
+        }
+    }
+    a
+}
+
+/// ||A - sum_j g_j f_j h_j^T||_F from a model's stored terms.
+fn factorization_error(a: &Mat<f64>, model: &Model) -> f64 {
+    let (n, k, t) = (a.nrows(), a.ncols(), model.header.terms);
+    let mut err = 0.0;
+    for i in 0..n {
+        for d in 0..k {
+            let x: f64 = (0..t).map(|j| model.g[j] * model.f[i * t + j] as f64 * model.h[j * k + d] as f64).sum();
+            err += (a[(i, d)] - x).powi(2);
+        }
+    }
+    err.sqrt()
+}
+
+fn optimal_error(a: &Mat<f64>, t: usize) -> f64 {
+    let s = a.thin_svd().unwrap();
+    let sv = s.S().column_vector();
+    (t..sv.nrows()).map(|j| sv[j] * sv[j]).sum::<f64>().sqrt()
+}
+
+fn run(data: &MemoryDataset, solver: Solver, t: usize) -> Model {
+    let opts = CompressOptions { terms: t, degree: 3, solver, ..Default::default() };
+    pipeline::compress(data, &opts, &hidden()).unwrap().0
+}
+
+#[test]
+fn each_solver_reaches_the_eckart_young_optimum() {
+    let data = dataset();
+    let a = aligned(&data);
+    for t in [1, 4, 10] {
+        let best = optimal_error(&a, t);
+        for (solver, tol) in [(Solver::Gram, 1e-6), (Solver::Subspace, 1e-6), (Solver::Rank1, 1e-3)] {
+            let model = run(&data, solver, t);
+            let err = factorization_error(&a, &model);
+            eprintln!("{solver:?} T={t}: excess {:e} passes {}", err / best - 1.0, model.header.passes);
+            assert!(err <= best * (1.0 + tol), "{solver:?} T={t}: {err:e} vs optimum {best:e}");
+            assert_eq!(model.header.solver.name, solver.name());
+        }
+    }
+}
+
+#[test]
+fn gram_and_subspace_take_the_passes_they_promise() {
+    let data = dataset();
+    let gram = run(&data, Solver::Gram, 10);
+    assert_eq!(gram.header.passes, 2, "gram: one Gram pass and one fitting pass");
+    let sub = run(&data, Solver::Subspace, 10);
+    assert!(sub.header.passes >= 3 && sub.header.passes <= 31, "{}", sub.header.passes);
+    let rank1 = run(&data, Solver::Rank1, 10);
+    assert!(rank1.header.passes > 10);
+}
+
+#[test]
+fn all_solvers_decode_to_the_same_data() {
+    let data = dataset();
+    let decoded: Vec<Vec<f32>> = [Solver::Gram, Solver::Subspace, Solver::Rank1]
+        .into_iter()
+        .map(|s| read_all(&ModelRows(&run(&data, s, 8))))
+        .collect();
+    let scale = rmse(data.data(), &vec![0.0; data.data().len()]);
+    let truth = rmse(&decoded[0], data.data());
+    for d in &decoded[1..] {
+        assert!(rmse(d, &decoded[0]) <= 1e-3 * scale, "solvers disagree by {:e}", rmse(d, &decoded[0]));
+        assert!((rmse(d, data.data()) - truth).abs() <= 0.01 * truth);
+    }
+}
+
+#[test]
+fn exact_low_rank_data_is_recovered_by_every_solver() {
+    let data = low_rank_dataset(10, 9, 7, 2);
+    let scale = rmse(data.data(), &vec![0.0; data.data().len()]);
+    for solver in [Solver::Gram, Solver::Subspace, Solver::Rank1] {
+        let model = run(&data, solver, 6);
+        assert_eq!(model.header.solver.effective_terms, 2, "{solver:?}");
+        let err = rmse(&read_all(&ModelRows(&model)), data.data()) / scale;
+        assert!(err < 1e-5, "{solver:?}: {err:e}");
+    }
+}
+
+#[test]
+fn auto_resolves_by_kernel_and_budget() {
+    assert_eq!(Solver::Auto.resolve(441, 1 << 30), Solver::Gram);
+    assert_eq!(Solver::Auto.resolve(65536, 1 << 30), Solver::Subspace);
+    assert_eq!(Solver::Rank1.resolve(441, 1 << 30), Solver::Rank1);
+    let data = dataset();
+    let model = run(&data, Solver::Auto, 3);
+    assert_eq!(model.header.solver.name, "gram");
+    let _ = data.shape();
+}
