@@ -77,6 +77,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     let summary = json!({
         "input": a.input, "output": a.output, "shape": h.shape, "T": h.terms, "P": h.degree,
         "method": h.method, "solver": h.solver.name, "passes": stats.passes, "seconds": stats.seconds,
+        "solver_seconds": stats.solver_seconds, "fit_seconds": stats.fit_seconds,
         "bytes_read": stats.bytes_read, "throughput_gb_s": gbps,
         "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
         "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,

@@ -11,7 +11,7 @@ use ndarray::{Array3, Array5};
 use rayon::prelude::*;
 
 pub use header::{FitStats, Header};
-use reconstruct::{Terms, colour_row};
+use reconstruct::{RowScratch, Terms, colour_row};
 
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
@@ -244,19 +244,23 @@ impl Model {
         }
     }
 
-    /// Reconstructs row `row` (iy * W + ix) into `out` (`[dy][dx][c]`);
-    /// `mean` is scratch of KH * KW values.
-    pub fn reconstruct_row(&self, row: usize, mean: &mut [f64], out: &mut [f32]) {
+    /// Scratch for [`Model::reconstruct_row`].
+    pub fn scratch(&self) -> RowScratch {
+        RowScratch::new(self.shape().offsets(), self.header.degree)
+    }
+
+    /// Reconstructs row `row` (iy * W + ix) into `out` (`[dy][dx][c]`).
+    pub fn reconstruct_row(&self, row: usize, scratch: &mut RowScratch, out: &mut [f32]) {
         let t = self.header.terms;
         let c = self.shape().channels();
         let np = self.header.degree + 1;
-        self.terms.mean_row(&self.f[row * t..(row + 1) * t], mean);
+        self.terms.mean_row(&self.f[row * t..(row + 1) * t], &mut scratch.mean);
         colour_row(
             &self.aligner,
             self.row_align(row),
-            mean,
             &self.beta[row * c * np..(row + 1) * c * np],
             c,
+            scratch,
             out,
         );
     }
@@ -264,9 +268,8 @@ impl Model {
     /// The decoded row of light (iy, ix) as an array [KH, KW, C].
     pub fn decode_row(&self, iy: usize, ix: usize) -> Array3<f32> {
         let s = self.shape();
-        let mut mean = vec![0.0; s.offsets()];
         let mut out = vec![0.0f32; s.row_len()];
-        self.reconstruct_row(iy * s.w as usize + ix, &mut mean, &mut out);
+        self.reconstruct_row(iy * s.w as usize + ix, &mut self.scratch(), &mut out);
         Array3::from_shape_vec((s.kh as usize, s.kw as usize, s.channels()), out)
             .expect("row shape")
     }
@@ -308,9 +311,9 @@ impl Model {
         let sums: Vec<f32> = (0..s.rows())
             .into_par_iter()
             .map_init(
-                || (vec![0.0f64; s.offsets()], vec![0.0f32; s.row_len()]),
-                |(mean, row), r| {
-                    self.reconstruct_row(r, mean, row);
+                || (self.scratch(), vec![0.0f32; s.row_len()]),
+                |(scratch, row), r| {
+                    self.reconstruct_row(r, scratch, row);
                     let mut acc = vec![0.0f64; c];
                     for px in row.chunks_exact(c) {
                         for (a, v) in acc.iter_mut().zip(px) {
@@ -330,8 +333,8 @@ impl Model {
         let s = self.shape();
         let mut data = vec![0.0f32; s.rows() * s.row_len()];
         data.par_chunks_mut(s.row_len()).enumerate().for_each_init(
-            || vec![0.0f64; s.offsets()],
-            |mean, (r, out)| self.reconstruct_row(r, mean, out),
+            || self.scratch(),
+            |scratch, (r, out)| self.reconstruct_row(r, scratch, out),
         );
         Array5::from_shape_vec(
             (

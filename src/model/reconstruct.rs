@@ -2,7 +2,6 @@
 //! fitting stage (to measure its own error), `eval`, `decode`, the library's
 //! evaluation and albedo, so they all compute exactly the same numbers.
 
-use crate::fit::poly;
 use crate::preprocess::{Aligner, RowAlign};
 
 /// The term vectors of a model in the form reconstruction wants: h_j(d)
@@ -51,30 +50,65 @@ impl Terms {
     }
 }
 
+/// Scratch for reconstructing rows of one model: the aligned mean and the
+/// polynomial basis at every offset.
+#[derive(Clone, Debug)]
+pub struct RowScratch {
+    /// x(a), the reconstructed normalized mean in aligned order.
+    pub mean: Vec<f64>,
+    phi: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl RowScratch {
+    pub fn new(offsets: usize, degree: usize) -> Self {
+        RowScratch {
+            mean: vec![0.0; offsets],
+            phi: vec![0.0; (degree + 1) * offsets],
+            y: vec![0.0; offsets],
+        }
+    }
+}
+
 /// Writes the raw-order row (`[dy][dx][c]`) reconstructed from the aligned
-/// mean `mean` (see [`Terms::mean_row`]) and the row's colour coefficients
-/// `beta` (C x (P+1)). A zero row decodes as zeros.
-pub fn colour_row(
-    aligner: &Aligner,
-    align: RowAlign,
-    mean: &[f64],
-    beta: &[f32],
-    channels: usize,
-    out: &mut [f32],
-) {
+/// mean in `scratch.mean` (see [`Terms::mean_row`]) and the row's colour
+/// coefficients `beta` (C x (P+1)). A zero row decodes as zeros.
+///
+/// Works offset-parallel (vectorizable): phi_p(x) for every offset by the
+/// Chebyshev recurrence, then per channel y = sum_p phi_p (beta_p m) in order
+/// p = 0..P starting from 0, rounded to f32 (docs/format.md).
+pub fn colour_row(aligner: &Aligner, align: RowAlign, beta: &[f32], channels: usize, scratch: &mut RowScratch, out: &mut [f32]) {
     if align.is_zero() {
         out.fill(0.0);
         return;
     }
+    let k = scratch.mean.len();
     let np = beta.len() / channels;
     let scale = align.max as f64;
-    // scale folded into the coefficients once per row
-    let coef: Vec<f64> = beta.iter().map(|&b| b as f64 * scale).collect();
-    let mut phi = vec![0.0f64; np];
-    aligner.for_each_pair(align.shift, |k, o| {
-        poly::basis(mean[k], &mut phi);
-        for (c, cf) in coef.chunks_exact(np).enumerate() {
-            out[o * channels + c] = phi.iter().zip(cf).map(|(p, b)| p * b).sum::<f64>() as f32;
+    let phi = &mut scratch.phi[..np * k];
+    for p in 0..np {
+        let (done, rest) = phi.split_at_mut(p * k);
+        let cur = &mut rest[..k];
+        match p {
+            0 => cur.fill(1.0),
+            1 => cur.iter_mut().zip(&scratch.mean).for_each(|(c, &x)| *c = 2.0 * x - 1.0),
+            _ => {
+                let (prev2, prev1) = (&done[(p - 2) * k..(p - 1) * k], &done[(p - 1) * k..p * k]);
+                for (((c, &x), &a), &b) in cur.iter_mut().zip(&scratch.mean).zip(prev1).zip(prev2) {
+                    *c = 2.0 * (2.0 * x - 1.0) * a - b;
+                }
+            }
         }
-    });
+    }
+    for c in 0..channels {
+        let y = &mut scratch.y;
+        y.fill(0.0);
+        for p in 0..np {
+            let coef = beta[c * np + p] as f64 * scale;
+            for (yk, &ph) in y.iter_mut().zip(&phi[p * k..(p + 1) * k]) {
+                *yk += ph * coef;
+            }
+        }
+        aligner.for_each_pair(align.shift, |a, o| out[o * channels + c] = y[a] as f32);
+    }
 }

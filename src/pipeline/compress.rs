@@ -75,6 +75,10 @@ impl CompressOptions {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct CompressStats {
     pub seconds: f64,
+    /// Of which the solver's passes and dense work...
+    pub solver_seconds: f64,
+    /// ...and the fitting pass.
+    pub fit_seconds: f64,
     pub passes: usize,
     pub bytes_read: u64,
     /// Bytes kept resident for the model being built.
@@ -118,15 +122,21 @@ pub fn compress(
     let aligner = Aligner::new(&shape, opts.shift);
     let op = AlignedOperator::new(source, plan, aligner, progress.clone());
 
+    let solve_start = Instant::now();
     let factors = match solver {
         Solver::Rank1 => rank1::solve(&op, opts.terms, &opts.rank1)?,
         Solver::Gram => gram::solve(&op, opts.terms)?,
         _ => subspace::solve(&op, opts.terms, &opts.subspace)?,
     };
     progress.set_message("colour regression");
+    let solver_seconds = solve_start.elapsed().as_secs_f64();
+    let fit_start = Instant::now();
     let model = super::fit_pass::fit_colours(&op, factors, opts, source)?;
+    let fit_seconds = fit_start.elapsed().as_secs_f64();
     let stats = CompressStats {
         seconds: start.elapsed().as_secs_f64(),
+        solver_seconds,
+        fit_seconds,
         passes: op.passes(),
         bytes_read: op.bytes_read(),
         resident_bytes: resident,

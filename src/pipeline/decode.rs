@@ -25,8 +25,8 @@ impl RowSource for ModelRows<'_> {
         out.par_chunks_mut(shape.row_len())
             .enumerate()
             .for_each_init(
-                || vec![0.0f64; shape.offsets()],
-                |mean, (i, row)| self.0.reconstruct_row(first + i, mean, row),
+                || self.0.scratch(),
+                |scratch, (i, row)| self.0.reconstruct_row(first + i, scratch, row),
             );
         Ok(())
     }

@@ -65,10 +65,10 @@ pub fn evaluate(
         progress,
         |chunk| {
             let mut s = ErrorSums::default();
-            let mut mean = vec![0.0f64; shape.offsets()];
+            let mut scratch = model.scratch();
             let mut recon = vec![0.0f32; row_len];
             for (row, raw) in chunk.iter() {
-                model.reconstruct_row(row, &mut mean, &mut recon);
+                model.reconstruct_row(row, &mut scratch, &mut recon);
                 s.add_row(raw, &recon);
             }
             Ok(s)

@@ -11,7 +11,7 @@ use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
-use crate::model::reconstruct::{Terms, colour_row};
+use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Model};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients};
@@ -68,7 +68,7 @@ pub fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOp
                 errors: ErrorSums::default(),
                 zero_rows: 0,
             };
-            let mut mean = vec![0.0f64; k];
+            let mut scratch = RowScratch::new(k, opts.degree);
             let mut targets = vec![0.0f64; k * c];
             let mut recon = vec![0.0f32; k * c];
             let mut fitter = RowFitter::new(k, c, opts.degree);
@@ -88,19 +88,19 @@ pub fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOp
                         Some(f) => &f[row * t..(row + 1) * t],
                         None => &out.f[r * t..(r + 1) * t],
                     };
-                    terms.mean_row(f_row, &mut mean);
+                    terms.mean_row(f_row, &mut scratch.mean);
                     let inv = 1.0 / align.max as f64;
                     aligner.for_each_pair(align.shift, |a, o| {
                         for ch in 0..c {
                             targets[a * c + ch] = raw[o * c + ch] as f64 * inv;
                         }
                     });
-                    fitter.fit(&mean, &targets, &mut fitted)?;
+                    fitter.fit(&scratch.mean, &targets, &mut fitted)?;
                     for (dst, src) in b.iter_mut().zip(&fitted) {
                         *dst = *src as f32;
                     }
                 }
-                colour_row(&aligner, align, &mean, b, c, &mut recon);
+                colour_row(&aligner, align, b, c, &mut scratch, &mut recon);
                 out.errors.add_row(raw, &recon);
             }
             Ok(out)
