@@ -40,6 +40,20 @@ impl RowAlign {
     }
 }
 
+/// mean[d] = (1/C) sum_c raw[d C + c], with C known at compile time so the
+/// common cases (1 and 3 channels) unroll.
+#[inline]
+fn channel_mean<const C: usize>(raw: &[f32], mean: &mut [f64]) {
+    let inv_c = 1.0 / C as f64;
+    for (m, px) in mean.iter_mut().zip(raw.chunks_exact(C)) {
+        let mut s = 0.0f64;
+        for &v in px {
+            s += v as f64;
+        }
+        *m = s * inv_c;
+    }
+}
+
 /// Aligns rows of a given shape.
 #[derive(Clone, Copy, Debug)]
 pub struct Aligner {
@@ -75,15 +89,16 @@ impl Aligner {
         out: &mut [f64],
     ) -> Result<RowAlign> {
         let c = self.channels;
-        let inv_c = 1.0 / c as f64;
-        let mut all_finite = true;
-        for (m, px) in mean.iter_mut().zip(raw.chunks_exact(c)) {
-            let mut s = 0.0f64;
-            for &v in px {
-                all_finite &= v.is_finite();
-                s += v as f64;
+        let all_finite = raw.iter().fold(true, |ok, v| ok & v.is_finite());
+        match c {
+            1 => channel_mean::<1>(raw, mean),
+            3 => channel_mean::<3>(raw, mean),
+            _ => {
+                let inv_c = 1.0 / c as f64;
+                for (m, px) in mean.iter_mut().zip(raw.chunks_exact(c)) {
+                    *m = px.iter().map(|&v| v as f64).sum::<f64>() * inv_c;
+                }
             }
-            *m = s * inv_c;
         }
         if !all_finite {
             let bad = raw
