@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::dataset::Layout;
 use crate::preprocess::ShiftMode;
 use crate::solve::Solver;
 
@@ -66,10 +67,24 @@ pub struct Budget {
     pub mem_budget: String,
 }
 
+/// How the input `.npy` lays out Rd.
+#[derive(Args, Debug)]
+pub struct InputLayout {
+    /// offset: (H, W, KH, KW, C), the usual Rd dataset; full: the full matrix
+    /// (H, W, H, W, C), cut to a --kernel window around each light on the fly.
+    #[arg(long, value_enum, default_value_t = Layout::Offset)]
+    pub layout: Layout,
+    /// Window for --layout full: K (square) or KHxKW, odd.
+    #[arg(long, value_name = "K")]
+    pub kernel: Option<String>,
+}
+
 #[derive(Args, Debug)]
 pub struct CompressArgs {
     /// The Rd dataset (.npy, (H, W, KH, KW, C), <f4, <f8 or <f2).
     pub input: PathBuf,
+    #[command(flatten)]
+    pub input_layout: InputLayout,
     /// The factored file to write.
     #[arg(short, long)]
     pub output: PathBuf,
@@ -134,6 +149,8 @@ pub struct EvalArgs {
     /// The dataset it was made from.
     #[arg(long)]
     pub against: PathBuf,
+    #[command(flatten)]
+    pub input_layout: InputLayout,
     #[command(flatten)]
     pub budget: Budget,
     /// Print rmse, psnr, relative_rmse, max_abs_err, compression_ratio,

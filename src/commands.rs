@@ -8,17 +8,18 @@ use std::time::Instant;
 use serde_json::json;
 
 use crate::budget::{self, human, parse_size};
+use crate::cli::InputLayout;
 use crate::cli::{
     Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs,
 };
-use crate::dataset::{NpyDataset, RowSource, write_npy};
+use crate::dataset::{FullWindow, Layout, NpyDataset, RowSource, write_npy};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::pipeline::{self, CompressOptions};
 use crate::progress::rows_bar;
 use crate::solve::rank1::Rank1Options;
 use crate::solve::subspace::SubspaceOptions;
-use crate::synth::{Layout, Synthetic};
+use crate::synth::{Pattern, Synthetic};
 
 /// Runs one parsed command line.
 pub fn run(cli: &Cli) -> Result<()> {
@@ -36,6 +37,29 @@ fn file_len(path: &Path) -> Result<u64> {
     std::fs::metadata(path)
         .map(|m| m.len())
         .map_err(|e| Error::io(path, e))
+}
+
+/// Opens an input dataset in the layout the command line names.
+fn open_input(path: &Path, layout: &InputLayout) -> Result<Box<dyn RowSource>> {
+    match (layout.layout, &layout.kernel) {
+        (Layout::Offset, None) => Ok(Box::new(NpyDataset::open(path)?)),
+        (Layout::Offset, Some(_)) => Err(Error::Option {
+            option: "--kernel",
+            reason: "applies to --layout full only (an offset dataset has its kernel in its shape)"
+                .into(),
+        }),
+        (Layout::Full, None) => Err(Error::Option {
+            option: "--kernel",
+            reason: "--layout full needs the window to cut, e.g. --kernel 31".into(),
+        }),
+        (Layout::Full, Some(k)) => {
+            let kernel = parse_pair(k, "--kernel")?;
+            Ok(Box::new(FullWindow::new(
+                NpyDataset::open_layout(path, Layout::Full)?,
+                kernel,
+            )?))
+        }
+    }
 }
 
 fn print_json(value: &serde_json::Value) {
@@ -64,9 +88,9 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     crate::output::check_destination(&a.output, a.force)?;
-    let data = NpyDataset::open(&a.input)?;
+    let data = open_input(&a.input, &a.input_layout)?;
     let bar = rows_bar(quiet || a.json);
-    let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
+    let (model, stats) = pipeline::compress(data.as_ref(), &opts, &bar)?;
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     bar.finish_and_clear();
@@ -320,10 +344,10 @@ fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
     let grid = parse_pair(&a.grid, "--grid")?;
     let kernel = parse_pair(&a.kernel, "--kernel")?;
     let layout = match a.layout.as_str() {
-        "uniform" => Layout::Uniform,
-        "veins" => Layout::Veins(24.0),
+        "uniform" => Pattern::Uniform,
+        "veins" => Pattern::Veins(24.0),
         s if s.starts_with("chessboard") => {
-            Layout::Chessboard(s["chessboard".len()..].parse().map_err(|_| Error::Option {
+            Pattern::Chessboard(s["chessboard".len()..].parse().map_err(|_| Error::Option {
                 option: "--layout",
                 reason: format!("'{s}': expected chessboardN, e.g. chessboard8"),
             })?)

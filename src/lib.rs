@@ -27,7 +27,7 @@
 //!
 //! ```
 //! use sssfactor::{pipeline, synth::Synthetic};
-//! let data = Synthetic::new((16, 16), (9, 9), 3, sssfactor::synth::Layout::Chessboard(2));
+//! let data = Synthetic::new((16, 16), (9, 9), 3, sssfactor::synth::Pattern::Chessboard(2));
 //! let opts = pipeline::CompressOptions { terms: 6, degree: 3, ..Default::default() };
 //! let bar = indicatif::ProgressBar::hidden();
 //! let (model, stats) = pipeline::compress(&data, &opts, &bar).unwrap();

@@ -66,6 +66,13 @@ impl ErrorSums {
 
     /// Statistics over `entries` values.
     pub fn stats(&self, entries: u64, zero_rows: u64) -> FitStats {
-        FitStats::from_sums(self.sse, self.sumsq, self.data_max, self.max_abs_err, entries.max(1) as f64, zero_rows)
+        FitStats::from_sums(
+            self.sse,
+            self.sumsq,
+            self.data_max,
+            self.max_abs_err,
+            entries.max(1) as f64,
+            zero_rows,
+        )
     }
 }

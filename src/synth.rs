@@ -32,7 +32,7 @@ pub const DARK: Material = Material {
 
 /// Which material sits where.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Layout {
+pub enum Pattern {
     Uniform,
     /// n x n cells alternating LIGHT and DARK.
     Chessboard(usize),
@@ -44,7 +44,7 @@ pub enum Layout {
 #[derive(Clone, Debug)]
 pub struct Synthetic {
     shape: Shape,
-    layout: Layout,
+    layout: Pattern,
 }
 
 impl Synthetic {
@@ -53,7 +53,7 @@ impl Synthetic {
         grid: (usize, usize),
         kernel: (usize, usize),
         channels: usize,
-        layout: Layout,
+        layout: Pattern,
     ) -> Self {
         Synthetic {
             shape: Shape::new(grid.0, grid.1, kernel.0, kernel.1, channels),
@@ -63,18 +63,18 @@ impl Synthetic {
 
     /// The demo's default: 48 x 48 points, 15 x 15 kernel, RGB, 4 x 4 chessboard.
     pub fn demo() -> Self {
-        Synthetic::new((48, 48), (15, 15), 3, Layout::Chessboard(4))
+        Synthetic::new((48, 48), (15, 15), 3, Pattern::Chessboard(4))
     }
 
     fn material(&self, y: usize, x: usize) -> &'static Material {
         match self.layout {
-            Layout::Uniform => &LIGHT,
-            Layout::Chessboard(n) => {
+            Pattern::Uniform => &LIGHT,
+            Pattern::Chessboard(n) => {
                 let cy = y * n / self.shape.h as usize;
                 let cx = x * n / self.shape.w as usize;
                 if (cy + cx) % 2 == 0 { &LIGHT } else { &DARK }
             }
-            Layout::Veins(period) => {
+            Pattern::Veins(period) => {
                 let t = ((x as f64 + 0.6 * y as f64) / period).fract();
                 if t < 0.2 { &DARK } else { &LIGHT }
             }

@@ -6,11 +6,11 @@ use common::*;
 use sssfactor::dataset::{MemoryDataset, NpyDataset, RowSource, Shape};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
-use sssfactor::synth::{Layout, Synthetic};
+use sssfactor::synth::{Pattern, Synthetic};
 
 /// The synthetic veins material with a little deterministic noise.
 fn noisy_veins(grid: usize, k: usize) -> MemoryDataset {
-    let synth = Synthetic::new((grid, grid), (k, k), 3, Layout::Veins(7.0));
+    let synth = Synthetic::new((grid, grid), (k, k), 3, Pattern::Veins(7.0));
     let mut data = read_all(&synth);
     let mut rng = Rng(3);
     for v in data.iter_mut() {
@@ -111,7 +111,7 @@ fn zero_dataset_round_trips_to_zeros() {
 
 #[test]
 fn one_row_dataset_round_trips() {
-    let full = Synthetic::new((1, 1), (7, 7), 3, Layout::Uniform);
+    let full = Synthetic::new((1, 1), (7, 7), 3, Pattern::Uniform);
     let data = MemoryDataset::new(full.shape(), read_all(&full)).unwrap();
     let out = round_trip(&data, 3, 2);
     let rel = rmse(&out, data.data()) / rmse(data.data(), &vec![0.0; out.len()]);

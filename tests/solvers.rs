@@ -9,10 +9,10 @@ use sssfactor::dataset::{MemoryDataset, RowSource};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
 use sssfactor::solve::Solver;
-use sssfactor::synth::{Layout, Synthetic};
+use sssfactor::synth::{Pattern, Synthetic};
 
 fn dataset() -> MemoryDataset {
-    let synth = Synthetic::new((22, 18), (9, 11), 3, Layout::Veins(6.0));
+    let synth = Synthetic::new((22, 18), (9, 11), 3, Pattern::Veins(6.0));
     let mut data = read_all(&synth);
     let mut rng = Rng(17);
     for v in data.iter_mut() {
@@ -29,7 +29,9 @@ fn aligned(data: &MemoryDataset) -> Mat<f64> {
     let mut a = Mat::<f64>::zeros(n, k);
     for i in 0..n {
         let row = &data.data()[i * k * c..(i + 1) * k * c];
-        let mean: Vec<f64> = (0..k).map(|d| (0..c).map(|ch| row[d * c + ch] as f64).sum::<f64>() / c as f64).collect();
+        let mean: Vec<f64> = (0..k)
+            .map(|d| (0..c).map(|ch| row[d * c + ch] as f64).sum::<f64>() / c as f64)
+            .collect();
         let best = (0..k).fold(0, |b, d| if mean[d] > mean[b] { d } else { b });
         let mx = mean[best] as f32 as f64;
         if mx <= 0.0 {
@@ -51,7 +53,9 @@ fn factorization_error(a: &Mat<f64>, model: &Model) -> f64 {
     let mut err = 0.0;
     for i in 0..n {
         for d in 0..k {
-            let x: f64 = (0..t).map(|j| model.g[j] * model.f[i * t + j] as f64 * model.h[j * k + d] as f64).sum();
+            let x: f64 = (0..t)
+                .map(|j| model.g[j] * model.f[i * t + j] as f64 * model.h[j * k + d] as f64)
+                .sum();
             err += (a[(i, d)] - x).powi(2);
         }
     }
@@ -65,7 +69,12 @@ fn optimal_error(a: &Mat<f64>, t: usize) -> f64 {
 }
 
 fn run(data: &MemoryDataset, solver: Solver, t: usize) -> Model {
-    let opts = CompressOptions { terms: t, degree: 3, solver, ..Default::default() };
+    let opts = CompressOptions {
+        terms: t,
+        degree: 3,
+        solver,
+        ..Default::default()
+    };
     pipeline::compress(data, &opts, &hidden()).unwrap().0
 }
 
@@ -75,11 +84,22 @@ fn each_solver_reaches_the_eckart_young_optimum() {
     let a = aligned(&data);
     for t in [1, 4, 10] {
         let best = optimal_error(&a, t);
-        for (solver, tol) in [(Solver::Gram, 1e-6), (Solver::Subspace, 1e-6), (Solver::Rank1, 1e-3)] {
+        for (solver, tol) in [
+            (Solver::Gram, 1e-6),
+            (Solver::Subspace, 1e-6),
+            (Solver::Rank1, 1e-3),
+        ] {
             let model = run(&data, solver, t);
             let err = factorization_error(&a, &model);
-            eprintln!("{solver:?} T={t}: excess {:e} passes {}", err / best - 1.0, model.header.passes);
-            assert!(err <= best * (1.0 + tol), "{solver:?} T={t}: {err:e} vs optimum {best:e}");
+            eprintln!(
+                "{solver:?} T={t}: excess {:e} passes {}",
+                err / best - 1.0,
+                model.header.passes
+            );
+            assert!(
+                err <= best * (1.0 + tol),
+                "{solver:?} T={t}: {err:e} vs optimum {best:e}"
+            );
             assert_eq!(model.header.solver.name, solver.name());
         }
     }
@@ -89,9 +109,16 @@ fn each_solver_reaches_the_eckart_young_optimum() {
 fn gram_and_subspace_take_the_passes_they_promise() {
     let data = dataset();
     let gram = run(&data, Solver::Gram, 10);
-    assert_eq!(gram.header.passes, 2, "gram: one Gram pass and one fitting pass");
+    assert_eq!(
+        gram.header.passes, 2,
+        "gram: one Gram pass and one fitting pass"
+    );
     let sub = run(&data, Solver::Subspace, 10);
-    assert!(sub.header.passes >= 3 && sub.header.passes <= 31, "{}", sub.header.passes);
+    assert!(
+        sub.header.passes >= 3 && sub.header.passes <= 31,
+        "{}",
+        sub.header.passes
+    );
     let rank1 = run(&data, Solver::Rank1, 10);
     assert!(rank1.header.passes > 10);
 }
@@ -106,7 +133,11 @@ fn all_solvers_decode_to_the_same_data() {
     let scale = rmse(data.data(), &vec![0.0; data.data().len()]);
     let truth = rmse(&decoded[0], data.data());
     for d in &decoded[1..] {
-        assert!(rmse(d, &decoded[0]) <= 1e-3 * scale, "solvers disagree by {:e}", rmse(d, &decoded[0]));
+        assert!(
+            rmse(d, &decoded[0]) <= 1e-3 * scale,
+            "solvers disagree by {:e}",
+            rmse(d, &decoded[0])
+        );
         assert!((rmse(d, data.data()) - truth).abs() <= 0.01 * truth);
     }
 }

@@ -8,9 +8,12 @@
 //! (an array already in memory, for tests and synthetic data). Both must give
 //! bit-identical results, and a test checks that they do.
 
+mod full;
 mod mapped;
 pub mod npy;
 mod writer;
+
+pub use full::FullWindow;
 
 pub use writer::write_npy;
 
@@ -20,6 +23,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 pub use npy::DType;
+
+/// How a `.npy` file lays out Rd (`../shared/spec/inputs.md` §2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Layout {
+    /// `rd[iy, ix, dy, dx, c]`: offsets in a window around each light.
+    #[default]
+    Offset,
+    /// `rd[iy, ix, yo, xo, c]`: the full matrix, one light per pixel; the
+    /// window is cut while streaming (`--kernel`).
+    Full,
+}
 
 /// Shape of an Rd dataset `rd[iy, ix, dy, dx, c]`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -64,6 +78,23 @@ impl Shape {
             return Err("more than 2^40 rows".into());
         }
         Ok(())
+    }
+    /// Checks a full-matrix shape (H, W, H, W, C).
+    pub fn validate_full(&self) -> std::result::Result<(), String> {
+        if self.h == 0 || self.w == 0 || self.c == 0 {
+            return Err("every dimension must be at least 1".into());
+        }
+        if self.kh != self.h || self.kw != self.w {
+            return Err("a full-matrix dataset has shape (H, W, H, W, C)".into());
+        }
+        match self
+            .h
+            .checked_mul(self.w)
+            .and_then(|n| n.checked_mul(self.c))
+        {
+            Some(r) if r <= (1u64 << 31) => Ok(()),
+            _ => Err("one row (H*W*C values) is larger than 2^31 values".into()),
+        }
     }
     /// Number of rows (illuminated points), H * W.
     pub fn rows(&self) -> usize {
@@ -231,6 +262,12 @@ pub struct NpyDataset {
 impl NpyDataset {
     /// Opens and validates `path`; nothing is read beyond the header.
     pub fn open(path: &Path) -> Result<Self> {
+        Self::open_layout(path, Layout::Offset)
+    }
+
+    /// Opens `path` holding the given layout. A full-matrix file is usually
+    /// wrapped in a [`FullWindow`] to be read as an offset dataset.
+    pub fn open_layout(path: &Path, layout: Layout) -> Result<Self> {
         let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
         let meta = file.metadata().map_err(|e| Error::io(path, e))?;
         if !meta.is_file() {
@@ -246,10 +283,11 @@ impl NpyDataset {
             });
         }
         let map = mapped::MappedFile::map(&file).map_err(|e| Error::io(path, e))?;
-        let header = npy::parse_header(map.bytes(), meta.len()).map_err(|reason| Error::Npy {
-            path: path.into(),
-            reason,
-        })?;
+        let header =
+            npy::parse_header(map.bytes(), meta.len(), layout).map_err(|reason| Error::Npy {
+                path: path.into(),
+                reason,
+            })?;
         map.advise_sequential();
         Ok(NpyDataset {
             path: path.into(),
@@ -263,6 +301,65 @@ impl NpyDataset {
     pub fn path(&self) -> &Path {
         &self.path
     }
+    /// Converts `out.len()` elements starting at byte `start` into `out`.
+    /// Fails with the index and value of a float64 beyond float32's range.
+    pub(crate) fn convert(
+        &self,
+        start: usize,
+        out: &mut [f32],
+    ) -> std::result::Result<(), (usize, f64)> {
+        let size = self.header.dtype.size();
+        let bytes = &self.map.bytes()[start..start + out.len() * size];
+        match self.header.dtype {
+            DType::F32 => {
+                for (o, b) in out.iter_mut().zip(bytes.chunks_exact(4)) {
+                    *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                }
+            }
+            DType::F16 => {
+                for (o, b) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                    *o = half::f16::from_bits(u16::from_le_bytes([b[0], b[1]])).to_f32();
+                }
+            }
+            DType::F64 => {
+                for (i, (o, b)) in out.iter_mut().zip(bytes.chunks_exact(8)).enumerate() {
+                    let v = f64::from_le_bytes(b.try_into().expect("8 bytes"));
+                    if v.is_finite() && v.abs() > f32::MAX as f64 {
+                        return Err((i, v));
+                    }
+                    *o = v as f32;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub(crate) fn out_of_range(
+        &self,
+        v: f64,
+        row: (usize, usize),
+        offset: (usize, usize),
+        channel: usize,
+    ) -> Error {
+        Error::BadValue {
+            source_name: self.name(),
+            what: format!("float64 value {v:e} beyond float32's range"),
+            iy: row.0,
+            ix: row.1,
+            dy: offset.0,
+            dx: offset.1,
+            channel,
+        }
+    }
+
+    pub(crate) fn data_offset(&self) -> usize {
+        self.header.data_offset
+    }
+
+    pub(crate) fn release_bytes(&self, start: usize, len: usize) {
+        self.map.release(start, len);
+    }
+
     fn row_bytes(&self) -> usize {
         self.header.shape.row_len() * self.header.dtype.size()
     }
@@ -280,45 +377,19 @@ impl RowSource for NpyDataset {
         self.path.display().to_string()
     }
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
-        let row_len = self.header.shape.row_len();
-        let count = out.len() / row_len;
-        let (start, len) = self.row_range(first, count);
-        let bytes = &self.map.bytes()[start..start + len];
-        match self.header.dtype {
-            DType::F32 => {
-                for (o, b) in out.iter_mut().zip(bytes.chunks_exact(4)) {
-                    *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                }
-            }
-            DType::F16 => {
-                for (o, b) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-                    *o = half::f16::from_bits(u16::from_le_bytes([b[0], b[1]])).to_f32();
-                }
-            }
-            DType::F64 => {
-                for (i, (o, b)) in out.iter_mut().zip(bytes.chunks_exact(8)).enumerate() {
-                    let v = f64::from_le_bytes(b.try_into().expect("8 bytes"));
-                    if v.is_finite() && v.abs() > f32::MAX as f64 {
-                        let shape = self.header.shape;
-                        let (iy, ix) = shape.row_coords(first + i / row_len);
-                        let within = i % row_len;
-                        let c = within % shape.channels();
-                        let d = within / shape.channels();
-                        return Err(Error::BadValue {
-                            source_name: self.name(),
-                            what: format!("float64 value {v:e} beyond float32's range"),
-                            iy,
-                            ix,
-                            dy: d / shape.kw as usize,
-                            dx: d % shape.kw as usize,
-                            channel: c,
-                        });
-                    }
-                    *o = v as f32;
-                }
-            }
-        }
-        Ok(())
+        let shape = self.header.shape;
+        let row_len = shape.row_len();
+        let (start, _) = self.row_range(first, out.len() / row_len);
+        self.convert(start, out).map_err(|(i, v)| {
+            let (iy, ix) = shape.row_coords(first + i / row_len);
+            let d = (i % row_len) / shape.channels();
+            self.out_of_range(
+                v,
+                (iy, ix),
+                (d / shape.kw as usize, d % shape.kw as usize),
+                i % shape.channels(),
+            )
+        })
     }
     fn will_need(&self, first: usize, count: usize) {
         let (start, len) = self.row_range(first, count);

@@ -6,7 +6,7 @@
 //! data (to memory-map it), float16 input, and a refusal *before any
 //! allocation* of shapes that overflow or exceed the file.
 
-use super::Shape;
+use super::{Layout, Shape};
 
 /// Element types accepted in a dataset; all are read as `f32`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -49,7 +49,7 @@ const MAX_HEADER_LEN: usize = 1 << 20;
 /// Parse the header at the start of `bytes` (which may be the whole file or
 /// only its beginning) for a file of `file_len` bytes. Errors are reasons,
 /// to be wrapped with the file name by the caller.
-pub fn parse_header(bytes: &[u8], file_len: u64) -> Result<NpyHeader, String> {
+pub fn parse_header(bytes: &[u8], file_len: u64, layout: Layout) -> Result<NpyHeader, String> {
     if bytes.len() < 10 || &bytes[..6] != MAGIC {
         return Err("missing the \\x93NUMPY magic (not a .npy file)".into());
     }
@@ -132,9 +132,11 @@ pub fn parse_header(bytes: &[u8], file_len: u64) -> Result<NpyHeader, String> {
         kw: dims[3],
         c: dims[4],
     };
-    shape
-        .validate()
-        .map_err(|e| format!("shape {}: {e}", fmt_dims(&dims)))?;
+    match layout {
+        Layout::Offset => shape.validate(),
+        Layout::Full => shape.validate_full(),
+    }
+    .map_err(|e| format!("shape {}: {e}", fmt_dims(&dims)))?;
     let data_bytes = shape
         .element_count()
         .and_then(|n| n.checked_mul(dtype.size() as u64))
@@ -352,7 +354,7 @@ mod tests {
         };
         let (h, len) = file_for(&shape);
         assert_eq!(h.len() % 64, 0);
-        let parsed = parse_header(&h, len).unwrap();
+        let parsed = parse_header(&h, len, Layout::Offset).unwrap();
         assert_eq!(parsed.shape, shape);
         assert_eq!(parsed.dtype, DType::F32);
         assert_eq!(parsed.data_offset, h.len());
@@ -368,12 +370,12 @@ mod tests {
             c: 1,
         };
         let (h, len) = file_for(&shape);
-        let err = parse_header(&h, len - 1).unwrap_err();
+        let err = parse_header(&h, len - 1, Layout::Offset).unwrap_err();
         assert!(err.contains("truncated"), "{err}");
         let mut be = h.clone();
         let at = be.windows(3).position(|w| w == b"<f4").unwrap();
         be[at] = b'>';
-        let err = parse_header(&be, len).unwrap_err();
+        let err = parse_header(&be, len, Layout::Offset).unwrap_err();
         assert!(err.contains("big-endian"), "{err}");
     }
 
@@ -383,7 +385,7 @@ mod tests {
         let mut h = b"\x93NUMPY\x01\x00".to_vec();
         h.extend_from_slice(&(dict.len() as u16).to_le_bytes());
         h.extend_from_slice(dict.as_bytes());
-        let err = parse_header(&h, h.len() as u64).unwrap_err();
+        let err = parse_header(&h, h.len() as u64, Layout::Offset).unwrap_err();
         assert!(err.contains("overflow"), "{err}");
     }
 }

@@ -254,7 +254,8 @@ impl Model {
         let t = self.header.terms;
         let c = self.shape().channels();
         let np = self.header.degree + 1;
-        self.terms.mean_row(&self.f[row * t..(row + 1) * t], &mut scratch.mean);
+        self.terms
+            .mean_row(&self.f[row * t..(row + 1) * t], &mut scratch.mean);
         colour_row(
             &self.aligner,
             self.row_align(row),

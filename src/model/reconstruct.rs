@@ -77,7 +77,14 @@ impl RowScratch {
 /// Works offset-parallel (vectorizable): phi_p(x) for every offset by the
 /// Chebyshev recurrence, then per channel y = sum_p phi_p (beta_p m) in order
 /// p = 0..P starting from 0, rounded to f32 (docs/format.md).
-pub fn colour_row(aligner: &Aligner, align: RowAlign, beta: &[f32], channels: usize, scratch: &mut RowScratch, out: &mut [f32]) {
+pub fn colour_row(
+    aligner: &Aligner,
+    align: RowAlign,
+    beta: &[f32],
+    channels: usize,
+    scratch: &mut RowScratch,
+    out: &mut [f32],
+) {
     if align.is_zero() {
         out.fill(0.0);
         return;
@@ -91,7 +98,10 @@ pub fn colour_row(aligner: &Aligner, align: RowAlign, beta: &[f32], channels: us
         let cur = &mut rest[..k];
         match p {
             0 => cur.fill(1.0),
-            1 => cur.iter_mut().zip(&scratch.mean).for_each(|(c, &x)| *c = 2.0 * x - 1.0),
+            1 => cur
+                .iter_mut()
+                .zip(&scratch.mean)
+                .for_each(|(c, &x)| *c = 2.0 * x - 1.0),
             _ => {
                 let (prev2, prev1) = (&done[(p - 2) * k..(p - 1) * k], &done[(p - 1) * k..p * k]);
                 for (((c, &x), &a), &b) in cur.iter_mut().zip(&scratch.mean).zip(prev1).zip(prev2) {

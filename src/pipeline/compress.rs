@@ -112,7 +112,10 @@ pub fn compress(
     let for_blocks = budget::for_blocks(
         opts.mem_budget,
         resident,
-        &format!("the model being built and the {} solver's state", solver.name()),
+        &format!(
+            "the model being built and the {} solver's state",
+            solver.name()
+        ),
     )?;
     let plan = BlockPlan::new(
         &shape,
@@ -145,4 +148,3 @@ pub fn compress(
     };
     Ok((model, stats))
 }
-

@@ -33,7 +33,6 @@ pub struct EvalReport {
     pub seconds: f64,
 }
 
-
 /// Measures `model` against `data`; `factored_bytes` is the model file's size.
 pub fn evaluate(
     model: &Model,

@@ -26,18 +26,33 @@ struct FitChunk {
 }
 
 /// Runs the fitting pass and assembles the model.
-pub fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOptions, source: &dyn RowSource) -> Result<Model> {
+pub fn fit_colours(
+    op: &AlignedOperator<'_>,
+    factors: Factors,
+    opts: &CompressOptions,
+    source: &dyn RowSource,
+) -> Result<Model> {
     faer::set_global_parallelism(Par::Seq);
     op.progress().set_message("colour regression");
     let shape = source.shape();
-    let (n, k, c, np, t) = (shape.rows(), shape.offsets(), shape.channels(), opts.degree + 1, opts.terms);
+    let (n, k, c, np, t) = (
+        shape.rows(),
+        shape.offsets(),
+        shape.channels(),
+        opts.degree + 1,
+        opts.terms,
+    );
     let stored: Option<Vec<f32>> = match factors.coefficients {
         RowCoefficients::Stored(f) => Some(f.iter().map(|&x| x as f32).collect()),
         RowCoefficients::Project => None,
     };
     let h32: Vec<f32> = factors.h.iter().map(|&x| x as f32).collect();
     let terms = Terms::new(t, k, &h32, &factors.g);
-    let inv_g: Vec<f64> = factors.g.iter().map(|&g| if g > 0.0 { 1.0 / g } else { 0.0 }).collect();
+    let inv_g: Vec<f64> = factors
+        .g
+        .iter()
+        .map(|&g| if g > 0.0 { 1.0 / g } else { 0.0 })
+        .collect();
     let h_mat = MatRef::from_row_major_slice(&factors.h, t, k);
     let aligner = *op.aligner();
     let mut f_out: Vec<f32> = Vec::with_capacity(if stored.is_some() { 0 } else { n * t });
@@ -56,7 +71,14 @@ pub fn fit_colours(op: &AlignedOperator<'_>, factors: Factors, opts: &CompressOp
                 let mut proj = vec![0.0f64; rows * t];
                 let a = MatRef::from_row_major_slice(&chunk.aligned, rows, k);
                 let p = MatMut::from_row_major_slice_mut(&mut proj, rows, t);
-                faer::linalg::matmul::matmul(p, Accum::Replace, a, h_mat.transpose(), 1.0, Par::Seq);
+                faer::linalg::matmul::matmul(
+                    p,
+                    Accum::Replace,
+                    a,
+                    h_mat.transpose(),
+                    1.0,
+                    Par::Seq,
+                );
                 proj.chunks_exact(t.max(1))
                     .flat_map(|r| r.iter().zip(&inv_g).map(|(p, ig)| (p * ig) as f32))
                     .collect()

@@ -2,9 +2,9 @@
 //! model, evaluate a model against data, decode a model into a dataset.
 
 mod compress;
-mod fit_pass;
 mod decode;
 mod evaluate;
+mod fit_pass;
 
 pub use compress::{CompressOptions, CompressStats, compress};
 pub use decode::{ModelRows, decode};

@@ -43,15 +43,23 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize) -> Result<Factors> {
         )?;
         tile.finish(&mut flush);
     }
-    let g_mat = Mat::<f64>::from_fn(k, k, |i, j| if i >= j { gram[j * k + i] } else { gram[i * k + j] });
+    let g_mat = Mat::<f64>::from_fn(k, k, |i, j| {
+        if i >= j {
+            gram[j * k + i]
+        } else {
+            gram[i * k + j]
+        }
+    });
     drop(gram);
     let trace: f64 = (0..k).map(|i| g_mat[(i, i)]).sum();
     let frob = trace.max(0.0).sqrt();
     op.progress().set_message("eigendecomposition");
-    let eig = g_mat.self_adjoint_eigen(Side::Lower).map_err(|e| Error::Numeric {
-        stage: "gram eigendecomposition",
-        detail: format!("{e:?}"),
-    })?;
+    let eig = g_mat
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| Error::Numeric {
+            stage: "gram eigendecomposition",
+            detail: format!("{e:?}"),
+        })?;
     let values = eig.S().column_vector();
     let vectors = eig.U();
     let floor = RANK_FLOOR * frob;
@@ -60,7 +68,11 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize) -> Result<Factors> {
     let mut reports = Vec::with_capacity(terms);
     for j in 0..terms {
         // eigenvalues ascend: term j is the (j+1)-th largest
-        let sigma = if j < k { values[k - 1 - j].max(0.0).sqrt() } else { 0.0 };
+        let sigma = if j < k {
+            values[k - 1 - j].max(0.0).sqrt()
+        } else {
+            0.0
+        };
         if sigma > floor && j < k {
             g[j] = sigma;
             let col = k - 1 - j;

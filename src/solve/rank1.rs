@@ -58,7 +58,6 @@ pub fn start_vector(len: usize, seed: u64, term: usize) -> Vec<f64> {
     v
 }
 
-
 struct ChunkSums {
     first_row: usize,
     u: Vec<f64>,

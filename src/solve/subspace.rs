@@ -58,7 +58,9 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
     let l = (terms + opts.oversampling).min(k).max(1);
     let start_passes = op.passes();
     let start = Mat::<f64>::from_fn(k, l, {
-        let cols: Vec<Vec<f64>> = (0..l).map(|j| start_vector(k, opts.seed ^ 0x5EED, j)).collect();
+        let cols: Vec<Vec<f64>> = (0..l)
+            .map(|j| start_vector(k, opts.seed ^ 0x5EED, j))
+            .collect();
         move |i, j| cols[j][i]
     });
     let mut z = orthonormalize(&start);
@@ -81,9 +83,23 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
                 w.par_chunks_mut(64 * l).enumerate().for_each(|(p, panel)| {
                     let rows = panel.len() / l;
                     let out = MatMut::from_row_major_slice_mut(panel, rows, l);
-                    faer::linalg::matmul::matmul(out, Accum::Add, t.subcols(p * 64, rows).transpose(), y.as_ref(), 1.0, Par::Seq);
+                    faer::linalg::matmul::matmul(
+                        out,
+                        Accum::Add,
+                        t.subcols(p * 64, rows).transpose(),
+                        y.as_ref(),
+                        1.0,
+                        Par::Seq,
+                    );
                 });
-                faer::linalg::matmul::matmul(m.as_mut(), Accum::Add, y.transpose(), y.as_ref(), 1.0, Par::Seq);
+                faer::linalg::matmul::matmul(
+                    m.as_mut(),
+                    Accum::Add,
+                    y.transpose(),
+                    y.as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
             };
             op.pass(
                 |chunk| {
@@ -98,11 +114,16 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
             )?;
             tile.finish(&mut flush);
         }
-        let eig = m.self_adjoint_eigen(Side::Lower).map_err(|e| Error::Numeric {
-            stage: "subspace Rayleigh-Ritz",
-            detail: format!("{e:?}"),
-        })?;
-        let vals: Vec<f64> = (0..l).rev().map(|i| eig.S().column_vector()[i].max(0.0)).collect();
+        let eig = m
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|e| Error::Numeric {
+                stage: "subspace Rayleigh-Ritz",
+                detail: format!("{e:?}"),
+            })?;
+        let vals: Vec<f64> = (0..l)
+            .rev()
+            .map(|i| eig.S().column_vector()[i].max(0.0))
+            .collect();
         let energy: f64 = vals.iter().take(terms).sum();
         let residual = (frob2 - energy).max(frob2 * 1e-15);
         let settled = passes >= 2 && (energy - prev_energy).abs() <= opts.tolerance * residual;
@@ -111,7 +132,14 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
             // Ritz vectors for the largest values first
             let mut ritz = Mat::<f64>::zeros(k, l);
             let v_desc = Mat::<f64>::from_fn(l, l, |i, j| v[(i, l - 1 - j)]);
-            faer::linalg::matmul::matmul(ritz.as_mut(), Accum::Replace, z.as_ref(), v_desc.as_ref(), 1.0, Par::Seq);
+            faer::linalg::matmul::matmul(
+                ritz.as_mut(),
+                Accum::Replace,
+                z.as_ref(),
+                v_desc.as_ref(),
+                1.0,
+                Par::Seq,
+            );
             break (vals, ritz, frob2);
         }
         prev_energy = energy;

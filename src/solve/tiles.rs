@@ -37,7 +37,8 @@ impl TileBuffer {
         while !aligned.is_empty() {
             let take = (TILE_ROWS - self.filled).min(aligned.len() / self.cols);
             let n = take * self.cols;
-            self.rows[self.filled * self.cols..self.filled * self.cols + n].copy_from_slice(&aligned[..n]);
+            self.rows[self.filled * self.cols..self.filled * self.cols + n]
+                .copy_from_slice(&aligned[..n]);
             self.filled += take;
             aligned = &aligned[n..];
             if self.filled == TILE_ROWS {
@@ -49,7 +50,11 @@ impl TileBuffer {
     /// Flushes a partial last tile.
     pub fn finish(&mut self, flush: &mut dyn FnMut(MatRef<'_, f64>)) {
         if self.filled > 0 {
-            flush(MatRef::from_row_major_slice(&self.rows[..self.filled * self.cols], self.filled, self.cols));
+            flush(MatRef::from_row_major_slice(
+                &self.rows[..self.filled * self.cols],
+                self.filled,
+                self.cols,
+            ));
             self.filled = 0;
         }
     }
@@ -59,20 +64,28 @@ impl TileBuffer {
 /// parallel over column panels of `dst`, each with a sequential kernel.
 /// With `lower_only`, each panel only computes rows from its first column
 /// down (the lower triangle of a symmetric result, plus the diagonal blocks).
-pub fn add_transpose_product(dst: &mut [f64], rows: usize, lhs: MatRef<'_, f64>, rhs: MatRef<'_, f64>, lower_only: bool) {
-    dst.par_chunks_mut(PANEL * rows).enumerate().for_each(|(p, panel)| {
-        let c0 = p * PANEL;
-        let width = panel.len() / rows;
-        let r0 = if lower_only { c0 } else { 0 };
-        let out = MatMut::from_column_major_slice_mut(panel, rows, width);
-        let out = out.subrows_mut(r0, rows - r0);
-        faer::linalg::matmul::matmul(
-            out,
-            Accum::Add,
-            lhs.subcols(r0, rows - r0).transpose(),
-            rhs.subcols(c0, width),
-            1.0,
-            Par::Seq,
-        );
-    });
+pub fn add_transpose_product(
+    dst: &mut [f64],
+    rows: usize,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    lower_only: bool,
+) {
+    dst.par_chunks_mut(PANEL * rows)
+        .enumerate()
+        .for_each(|(p, panel)| {
+            let c0 = p * PANEL;
+            let width = panel.len() / rows;
+            let r0 = if lower_only { c0 } else { 0 };
+            let out = MatMut::from_column_major_slice_mut(panel, rows, width);
+            let out = out.subrows_mut(r0, rows - r0);
+            faer::linalg::matmul::matmul(
+                out,
+                Accum::Add,
+                lhs.subcols(r0, rows - r0).transpose(),
+                rhs.subcols(c0, width),
+                1.0,
+                Par::Seq,
+            );
+        });
 }
