@@ -77,6 +77,16 @@ pub struct InputLayout {
     /// Window for --layout full: K (square) or KHxKW, odd.
     #[arg(long, value_name = "K")]
     pub kernel: Option<String>,
+    /// What a NaN or infinite input value does: error (stop, naming row,
+    /// offset and channel) or zero (read as 0, counted in the summary).
+    #[arg(long, value_enum, default_value_t = NonFinite::Error)]
+    pub nonfinite: NonFinite,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum NonFinite {
+    Error,
+    Zero,
 }
 
 #[derive(Args, Debug)]

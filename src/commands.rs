@@ -8,11 +8,11 @@ use std::time::Instant;
 use serde_json::json;
 
 use crate::budget::{self, human, parse_size};
-use crate::cli::InputLayout;
+use crate::cli::{InputLayout, NonFinite};
 use crate::cli::{
     Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs,
 };
-use crate::dataset::{FullWindow, Layout, NpyDataset, RowSource, write_npy};
+use crate::dataset::{FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite, write_npy};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::pipeline::{self, CompressOptions};
@@ -88,9 +88,14 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     crate::output::check_destination(&a.output, a.force)?;
-    let data = open_input(&a.input, &a.input_layout)?;
+    let opened = open_input(&a.input, &a.input_layout)?;
+    let zeroing = ZeroNonFinite::new(opened.as_ref());
+    let data: &dyn RowSource = match a.input_layout.nonfinite {
+        NonFinite::Error => opened.as_ref(),
+        NonFinite::Zero => &zeroing,
+    };
     let bar = rows_bar(quiet || a.json);
-    let (model, stats) = pipeline::compress(data.as_ref(), &opts, &bar)?;
+    let (model, stats) = pipeline::compress(data, &opts, &bar)?;
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     bar.finish_and_clear();
@@ -111,6 +116,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         "terms": h.solver.terms, "mem_budget": opts.mem_budget, "resident_bytes": stats.resident_bytes,
         "block_rows": stats.block_rows, "block_buffer_bytes": stats.block_buffer_bytes,
         "zero_rows": h.fit.zero_rows,
+        "nonfinite_replaced": zeroing.replaced_per_pass(),
     });
     if a.json {
         print_json(&summary);
@@ -148,6 +154,12 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             println!(
                 "  note: the data's aligned mean has rank {} < T = {}; the remaining terms are zero",
                 h.solver.effective_terms, h.terms
+            );
+        }
+        if zeroing.replaced_per_pass() > 0 {
+            println!(
+                "  note: {} NaN or infinite input values were read as 0 (--nonfinite zero)",
+                zeroing.replaced_per_pass()
             );
         }
     }

@@ -11,9 +11,11 @@
 mod full;
 mod mapped;
 pub mod npy;
+mod sanitize;
 mod writer;
 
 pub use full::FullWindow;
+pub use sanitize::ZeroNonFinite;
 
 pub use writer::write_npy;
 

@@ -45,10 +45,15 @@ impl RowFitter {
     /// One Householder QR of the augmented matrix [X | Y] gives
     /// R = [[R11, R12], [0, R22]] with R12 = Q1^T Y, so beta = R11^+ R12
     /// without forming Q. When R11's diagonal spans less than six orders of
-    /// magnitude, back-substitution solves it; otherwise R11^+ comes from the
-    /// SVD of the (P+1) x (P+1) factor, singular values below
-    /// `16 max(K, P+1) eps s_max` dropped (the minimum-norm solution of a
-    /// rank-deficient row).
+    /// magnitude and the solution survives being stored in f32 (its
+    /// rounding, amplified by ||R11||, stays under a tenth of the fit's own
+    /// residual or near the output's f32 rounding), back-substitution solves
+    /// it. Otherwise an SVD of the small factor gives a truncated-SVD
+    /// solution: directions with singular values below
+    /// `16 max(K, P+1) eps s_max` are dropped (rank deficiency), and of the
+    /// rest the leading r are kept that minimize the residual they leave
+    /// plus the f32 rounding they cost. For a rank-deficient row this is the
+    /// minimum-norm solution of the kept directions.
     pub fn fit(&mut self, x: &[f64], targets: &[f64], beta: &mut [f64]) -> Result<()> {
         let (c, np) = (self.channels, self.degree + 1);
         let k = x.len();
@@ -82,10 +87,27 @@ impl RowFitter {
         // rows only its first K rows exist.
         let m = k.min(np);
         beta.fill(0.0);
+        // Each stored coefficient is rounded to f32, which perturbs the
+        // fitted values by up to about eps32 * ||R11|| * ||beta||: a solution
+        // is only worth its condition number if that stays below what the
+        // fit itself misses (or below the output's own f32 rounding).
+        let r11_norm = (0..m)
+            .map(|i| (i..np).map(|j| self.aug[(i, j)].powi(2)).sum::<f64>())
+            .sum::<f64>()
+            .sqrt();
+        let channel_scales: Vec<(f64, f64)> = (0..c)
+            .map(|ch| {
+                let fitted: f64 = (0..m).map(|i| self.aug[(i, np + ch)].powi(2)).sum();
+                let resid: f64 = (np..(np + ch + 1).min(k)).map(|i| self.aug[(i, np + ch)].powi(2)).sum();
+                (resid.sqrt(), (fitted + resid).sqrt())
+            })
+            .collect();
+        let affordable = |ch: usize, coef_norm: f64| {
+            let (resid, total) = channel_scales[ch];
+            F32_ROUNDING * r11_norm * coef_norm <= (0.1 * resid).max(4.0 * F32_ROUNDING * total)
+        };
         let diag_max = (0..m).map(|i| self.aug[(i, i)].abs()).fold(0.0, f64::max);
-        let diag_min = (0..m)
-            .map(|i| self.aug[(i, i)].abs())
-            .fold(f64::INFINITY, f64::min);
+        let diag_min = (0..m).map(|i| self.aug[(i, i)].abs()).fold(f64::INFINITY, f64::min);
         if m == np && diag_min > diag_max * 1e-6 {
             // Well conditioned: back-substitution R11 beta = R12.
             for ch in 0..c {
@@ -97,16 +119,17 @@ impl RowFitter {
                     beta[ch * np + i] = acc / self.aug[(i, i)];
                 }
             }
-            return Ok(());
+            let fine = (0..c).all(|ch| {
+                let norm = beta[ch * np..(ch + 1) * np].iter().map(|b| b * b).sum::<f64>().sqrt();
+                affordable(ch, norm)
+            });
+            if fine {
+                return Ok(());
+            }
+            beta.fill(0.0);
         }
         let r11 = Mat::<f64>::from_fn(m, np, |i, j| if j >= i { self.aug[(i, j)] } else { 0.0 });
-        let r12 = Mat::<f64>::from_fn(m, c, |i, j| {
-            if np + j >= i {
-                self.aug[(i, np + j)]
-            } else {
-                0.0
-            }
-        });
+        let r12 = Mat::<f64>::from_fn(m, c, |i, j| self.aug[(i, np + j)]);
         let svd = r11.thin_svd().map_err(|e| Error::Numeric {
             stage: "colour regression",
             detail: format!("{e:?}"),
@@ -116,12 +139,25 @@ impl RowFitter {
         let cutoff = smax * (k.max(np) as f64) * f64::EPSILON * 16.0;
         let uty = svd.U().transpose() * &r12;
         let v = svd.V();
-        for (idx, sv) in s.iter().enumerate() {
-            if *sv <= cutoff || *sv == 0.0 {
-                continue;
+        let usable = s.iter().take_while(|&&sv| sv > cutoff && sv > 0.0).count();
+        for ch in 0..c {
+            // Truncated SVD: keep the r singular directions minimizing the
+            // fit error left out plus the f32 rounding the kept ones cost.
+            let mut best = (f64::INFINITY, 0usize);
+            let tail_total: f64 = (0..usable).map(|i| uty[(i, ch)].powi(2)).sum();
+            let (mut tail, mut coef2) = (tail_total, 0.0f64);
+            for r in 0..=usable {
+                if r > 0 {
+                    tail -= uty[(r - 1, ch)].powi(2);
+                    coef2 += (uty[(r - 1, ch)] / s[r - 1]).powi(2);
+                }
+                let cost = tail.max(0.0) + (F32_ROUNDING * smax).powi(2) * coef2;
+                if cost < best.0 {
+                    best = (cost, r);
+                }
             }
-            for ch in 0..c {
-                let coef = uty[(idx, ch)] / sv;
+            for idx in 0..best.1 {
+                let coef = uty[(idx, ch)] / s[idx];
                 for p in 0..np {
                     beta[ch * np + p] += v[(p, idx)] * coef;
                 }
@@ -130,6 +166,9 @@ impl RowFitter {
         Ok(())
     }
 }
+
+/// Unit roundoff of f32, the precision coefficients are stored in.
+const F32_ROUNDING: f64 = f32::EPSILON as f64 * 0.5;
 
 /// Fits one row with fresh scratch (see [`RowFitter::fit`]).
 pub fn fit_row(x: &[f64], targets: &[f64], channels: usize, degree: usize) -> Result<Vec<f64>> {
