@@ -8,10 +8,10 @@ use std::time::Instant;
 use serde_json::json;
 
 use crate::budget::{self, human, parse_size};
-use crate::cli::{InputLayout, NonFinite};
 use crate::cli::{
     Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs,
 };
+use crate::cli::{InputLayout, NonFinite};
 use crate::dataset::{FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite, write_npy};
 use crate::error::{Error, Result};
 use crate::model::Model;

@@ -23,21 +23,40 @@ fn check(name: &str, data: &MemoryDataset, t: usize, p: usize) -> Vec<f64> {
 
 /// [`check`] with an explicit factor.
 fn check_within(name: &str, data: &MemoryDataset, t: usize, p: usize, factor: f64) -> Vec<f64> {
-    let reference = rmse(&reference_model(&data.shape(), data.data(), t, p), data.data());
+    let reference = rmse(
+        &reference_model(&data.shape(), data.data(), t, p),
+        data.data(),
+    );
     let scale = rmse(data.data(), &vec![0.0; data.data().len()]);
     let mut out = Vec::new();
     for solver in SOLVERS {
-        let opts = CompressOptions { terms: t, degree: p, solver, ..Default::default() };
-        let (model, _) = pipeline::compress(data, &opts, &hidden()).unwrap_or_else(|e| panic!("{name}, {solver:?}: {e}"));
+        let opts = CompressOptions {
+            terms: t,
+            degree: p,
+            solver,
+            ..Default::default()
+        };
+        let (model, _) = pipeline::compress(data, &opts, &hidden())
+            .unwrap_or_else(|e| panic!("{name}, {solver:?}: {e}"));
         let decoded = read_all(&ModelRows(&model));
-        assert!(decoded.iter().all(|v| v.is_finite()), "{name}, {solver:?}: non-finite output");
+        assert!(
+            decoded.iter().all(|v| v.is_finite()),
+            "{name}, {solver:?}: non-finite output"
+        );
         let err = rmse(&decoded, data.data());
         assert!(
             err <= factor * reference + ABS * scale,
             "{name}, {solver:?}: RMSE {err:e} vs reference {reference:e} (scale {scale:e})"
         );
         assert!(model.header.fit.rmse.is_finite() && model.header.fit.psnr.is_finite());
-        eprintln!("case {name}: {solver:?} RMSE {err:.3e}, reference {reference:.3e}, ratio {:.4}", if reference > 0.0 { err / reference } else { 1.0 });
+        eprintln!(
+            "case {name}: {solver:?} RMSE {err:.3e}, reference {reference:.3e}, ratio {:.4}",
+            if reference > 0.0 {
+                err / reference
+            } else {
+                1.0
+            }
+        );
         out.push(err);
     }
     out
@@ -82,7 +101,12 @@ fn tied_maxima_constant_rows_and_single_entries() {
     // row 20: zero except one entry
     data[20 * len..21 * len].fill(0.0);
     data[20 * len + 7 * c + 1] = 2.0;
-    check("ties, constant rows, single entries", &dataset(shape, data), 5, 2);
+    check(
+        "ties, constant rows, single entries",
+        &dataset(shape, data),
+        5,
+        2,
+    );
 }
 
 #[test]
@@ -92,7 +116,9 @@ fn values_spanning_sixty_orders_of_magnitude_and_subnormals() {
     for r in 0..shape.rows() {
         // rows scaled from 1e-30 to 1e30
         let scale = 10f32.powf(-30.0 + 60.0 * r as f32 / (shape.rows() - 1) as f32);
-        data[r * len..(r + 1) * len].iter_mut().for_each(|v| *v *= scale);
+        data[r * len..(r + 1) * len]
+            .iter_mut()
+            .for_each(|v| *v *= scale);
     }
     check("1e-30 .. 1e30", &dataset(shape, data.clone()), 4, 3);
     let (shape, mut data) = base((5, 5), (3, 3), 3);
@@ -106,7 +132,8 @@ fn values_spanning_sixty_orders_of_magnitude_and_subnormals() {
 fn negative_noise_is_allowed() {
     let (shape, mut data) = base((8, 8), (7, 7), 3);
     let mut rng = Rng(99);
-    data.iter_mut().for_each(|v| *v += (rng.next() * 2e-3) as f32);
+    data.iter_mut()
+        .for_each(|v| *v += (rng.next() * 2e-3) as f32);
     assert!(data.iter().any(|&v| v < 0.0));
     check("negative noise", &dataset(shape, data), 6, 3);
 }
@@ -115,7 +142,12 @@ fn negative_noise_is_allowed() {
 fn more_terms_than_rank_offsets_or_rows() {
     let (shape, data) = base((3, 2), (3, 3), 3); // 6 rows, 9 offsets
     for t in [6, 9, 20] {
-        check(&format!("T = {t} with 6 rows, 9 offsets"), &dataset(shape, data.clone()), t, 2);
+        check(
+            &format!("T = {t} with 6 rows, 9 offsets"),
+            &dataset(shape, data.clone()),
+            t,
+            2,
+        );
     }
     let few = low_rank_dataset(6, 6, 5, 2); // rank 2
     check("T = 10 on rank-2 data", &few, 10, 2);
@@ -141,7 +173,12 @@ fn repeated_and_clustered_singular_values() {
         row[23] = 0.01 * (1.0 + (r % 3) as f32 * 1e-4);
         row[24] = 0.01 * (1.0 + (r % 5) as f32 * 1e-4);
     }
-    check("repeated and clustered singular values", &dataset(shape, data), 3, 1);
+    check(
+        "repeated and clustered singular values",
+        &dataset(shape, data),
+        3,
+        1,
+    );
 }
 
 /// High degrees: the reference keeps f64 coefficients, the file stores f32.
@@ -153,17 +190,40 @@ const HIGH_DEGREE_FACTOR: f64 = 1.10;
 #[test]
 fn high_degree_and_few_distinct_values() {
     let (shape, data) = base((6, 6), (7, 7), 3);
-    check_within("P = 12", &dataset(shape, data.clone()), 6, 12, HIGH_DEGREE_FACTOR);
+    check_within(
+        "P = 12",
+        &dataset(shape, data.clone()),
+        6,
+        12,
+        HIGH_DEGREE_FACTOR,
+    );
     check_within("P = 16", &dataset(shape, data), 6, 16, HIGH_DEGREE_FACTOR);
     // a 3x3 kernel with P = 12: 9 values per row for 13 coefficients
     let (shape, data) = base((6, 6), (3, 3), 3);
-    check_within("P = 12 on 9 offsets", &dataset(shape, data), 2, 12, HIGH_DEGREE_FACTOR);
+    check_within(
+        "P = 12 on 9 offsets",
+        &dataset(shape, data),
+        2,
+        12,
+        HIGH_DEGREE_FACTOR,
+    );
 }
 
 #[test]
 fn degenerate_kernels_and_channel_counts() {
-    for (kernel, channels) in [((1, 1), 3), ((1, 9), 3), ((9, 1), 3), ((5, 5), 1), ((5, 5), 8)] {
+    for (kernel, channels) in [
+        ((1, 1), 3),
+        ((1, 9), 3),
+        ((9, 1), 3),
+        ((5, 5), 1),
+        ((5, 5), 8),
+    ] {
         let (shape, data) = base((6, 5), kernel, channels);
-        check(&format!("kernel {kernel:?}, {channels} channels"), &dataset(shape, data), 3, 2);
+        check(
+            &format!("kernel {kernel:?}, {channels} channels"),
+            &dataset(shape, data),
+            3,
+            2,
+        );
     }
 }

@@ -32,13 +32,27 @@ fn full_matrix_input_gives_the_offset_dataset_model() {
     std::fs::write(&path, &bytes).unwrap();
     // an offset dataset's parser refuses it (even "kernel"), the full one takes it
     assert!(NpyDataset::open(&path).is_err());
-    let full = FullWindow::new(NpyDataset::open_layout(&path, Layout::Full).unwrap(), (5, 7)).unwrap();
+    let full = FullWindow::new(
+        NpyDataset::open_layout(&path, Layout::Full).unwrap(),
+        (5, 7),
+    )
+    .unwrap();
     let offset = Synthetic::new((h, w), (5, 7), c, Pattern::Chessboard(2));
     let direct = MemoryDataset::new(offset.shape(), read_all(&offset)).unwrap();
-    assert_eq!(read_all(&full), direct.data(), "the window cut from the full matrix");
+    assert_eq!(
+        read_all(&full),
+        direct.data(),
+        "the window cut from the full matrix"
+    );
     let (a, b) = (compress(&full, 4, 2), compress(&direct, 4, 2));
     assert_eq!((a.f, a.h, a.beta, a.row_max), (b.f, b.h, b.beta, b.row_max));
     // an even window is refused with the option named
-    let err = FullWindow::new(NpyDataset::open_layout(&path, Layout::Full).unwrap(), (4, 5)).err().unwrap().to_string();
+    let err = FullWindow::new(
+        NpyDataset::open_layout(&path, Layout::Full).unwrap(),
+        (4, 5),
+    )
+    .err()
+    .unwrap()
+    .to_string();
     assert!(err.contains("--kernel"), "{err}");
 }

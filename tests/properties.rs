@@ -7,7 +7,7 @@ mod common;
 use common::*;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
-use sssfactor::dataset::{MemoryDataset, Shape, npy};
+use sssfactor::dataset::{MemoryDataset, RowSource, Shape, npy};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
 use sssfactor::solve::Solver;
@@ -24,37 +24,53 @@ fn config(cases: u32) -> Config {
 /// A random dataset: Gaussian-like bumps with per-row scale, some zero rows,
 /// some noise.
 fn arbitrary_dataset() -> impl Strategy<Value = MemoryDataset> {
-    (1usize..6, 1usize..6, 0usize..3, 0usize..3, 1usize..5, any::<u64>()).prop_map(|(h, w, a, b, c, seed)| {
-        let (kh, kw) = (2 * a + 1, 2 * b + 1);
-        let shape = Shape::new(h, w, kh, kw, c);
-        let mut rng = Rng(seed);
-        let mut data = Vec::with_capacity(shape.rows() * shape.row_len());
-        for _ in 0..shape.rows() {
-            let zero = rng.next() > 0.8;
-            let scale = 10f64.powf(rng.next() * 6.0);
-            let width = 0.5 + rng.next().abs() * 2.0;
-            for d in 0..kh * kw {
-                let (dy, dx) = ((d / kw) as f64 - a as f64, (d % kw) as f64 - b as f64);
-                for ch in 0..c {
-                    let v = if zero {
-                        0.0
-                    } else {
-                        scale * ((-(dy * dy + dx * dx) / (width * width * (1.0 + ch as f64 * 0.3))).exp() + 0.01 * rng.next())
-                    };
-                    data.push(v as f32);
+    (
+        1usize..6,
+        1usize..6,
+        0usize..3,
+        0usize..3,
+        1usize..5,
+        any::<u64>(),
+    )
+        .prop_map(|(h, w, a, b, c, seed)| {
+            let (kh, kw) = (2 * a + 1, 2 * b + 1);
+            let shape = Shape::new(h, w, kh, kw, c);
+            let mut rng = Rng(seed);
+            let mut data = Vec::with_capacity(shape.rows() * shape.row_len());
+            for _ in 0..shape.rows() {
+                let zero = rng.next() > 0.8;
+                let scale = 10f64.powf(rng.next() * 6.0);
+                let width = 0.5 + rng.next().abs() * 2.0;
+                for d in 0..kh * kw {
+                    let (dy, dx) = ((d / kw) as f64 - a as f64, (d % kw) as f64 - b as f64);
+                    for ch in 0..c {
+                        let v = if zero {
+                            0.0
+                        } else {
+                            scale
+                                * ((-(dy * dy + dx * dx)
+                                    / (width * width * (1.0 + ch as f64 * 0.3)))
+                                    .exp()
+                                    + 0.01 * rng.next())
+                        };
+                        data.push(v as f32);
+                    }
                 }
             }
-        }
-        MemoryDataset::new(shape, data).unwrap()
-    })
+            MemoryDataset::new(shape, data).unwrap()
+        })
 }
 
 fn solver() -> impl Strategy<Value = Solver> {
-    prop_oneof![Just(Solver::Gram), Just(Solver::Subspace), Just(Solver::Rank1)]
+    prop_oneof![
+        Just(Solver::Gram),
+        Just(Solver::Subspace),
+        Just(Solver::Rank1)
+    ]
 }
 
 proptest! {
-    #![proptest_config(config(40))]
+    #![proptest_config(config(200))]
 
     #[test]
     fn any_dataset_compresses_to_a_finite_near_optimal_model(
@@ -67,7 +83,16 @@ proptest! {
         let err = rmse(&decoded, data.data());
         let reference = rmse(&reference_model(&data.shape(), data.data(), t, p), data.data());
         let scale = rmse(data.data(), &vec![0.0; decoded.len()]);
-        prop_assert!(err <= 1.02 * reference + 1e-6 * scale, "{:?}: {} vs {}", solver, err, reference);
+        // Near interpolation (fewer than 2 (P+1) offsets) the f64 reference
+        // fits noise between nearly equal x values with huge cancelling
+        // coefficients that f32 cannot store; there the bound is the f64
+        // reference at degree 1, which f32 can (docs/numerics.md).
+        let bound = if data.shape().offsets() >= 2 * (p + 1) {
+            reference
+        } else {
+            rmse(&reference_model(&data.shape(), data.data(), t, p.min(1)), data.data())
+        };
+        prop_assert!(err <= 1.02 * bound + 1e-6 * scale, "{:?}: {} vs {} (reference {})", solver, err, bound, reference);
     }
 
     #[test]
@@ -104,21 +129,26 @@ proptest! {
 fn mutated_model_files_are_refused_never_panic() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.sssf");
-    compress(&low_rank_dataset(4, 4, 3, 2), 2, 2).save(&path, false).unwrap();
+    compress(&low_rank_dataset(4, 4, 3, 2), 2, 2)
+        .save(&path, false)
+        .unwrap();
     let good = std::fs::read(&path).unwrap();
     let bad = dir.path().join("bad.sssf");
     let mut runner = proptest::test_runner::TestRunner::new(config(300));
     runner
-        .run(&(0..good.len(), any::<u8>(), 0..good.len() + 1), |(at, byte, cut)| {
-            let mut m = good.clone();
-            if m[at] == byte {
-                return Ok(());
-            }
-            m[at] = byte;
-            m.truncate(cut.max(1));
-            std::fs::write(&bad, &m).unwrap();
-            prop_assert!(Model::open(&bad).is_err());
-            Ok(())
-        })
+        .run(
+            &(0..good.len(), any::<u8>(), 0..good.len() + 1),
+            |(at, byte, cut)| {
+                let mut m = good.clone();
+                if m[at] == byte {
+                    return Ok(());
+                }
+                m[at] = byte;
+                m.truncate(cut.max(1));
+                std::fs::write(&bad, &m).unwrap();
+                prop_assert!(Model::open(&bad).is_err());
+                Ok(())
+            },
+        )
         .unwrap();
 }

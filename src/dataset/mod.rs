@@ -203,6 +203,12 @@ pub struct MemoryDataset {
     data: Vec<f32>,
 }
 
+impl std::fmt::Debug for MemoryDataset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "MemoryDataset {}", self.shape)
+    }
+}
+
 impl MemoryDataset {
     pub fn new(shape: Shape, data: Vec<f32>) -> Result<Self> {
         shape.validate().map_err(|reason| Error::Option {

@@ -27,7 +27,8 @@ impl<'a> ZeroNonFinite<'a> {
 
     /// Values replaced in one full pass over the data.
     pub fn replaced_per_pass(&self) -> u64 {
-        let passes = self.rows_read.load(Ordering::Relaxed) / self.inner.shape().rows().max(1) as u64;
+        let passes =
+            self.rows_read.load(Ordering::Relaxed) / self.inner.shape().rows().max(1) as u64;
         self.replaced.load(Ordering::Relaxed) / passes.max(1)
     }
 }
@@ -49,7 +50,10 @@ impl RowSource for ZeroNonFinite<'_> {
             }
         }
         self.replaced.fetch_add(n, Ordering::Relaxed);
-        self.rows_read.fetch_add((out.len() / self.inner.shape().row_len()) as u64, Ordering::Relaxed);
+        self.rows_read.fetch_add(
+            (out.len() / self.inner.shape().row_len()) as u64,
+            Ordering::Relaxed,
+        );
         Ok(())
     }
     fn will_need(&self, first: usize, count: usize) {

@@ -44,16 +44,19 @@ impl RowFitter {
     ///
     /// One Householder QR of the augmented matrix [X | Y] gives
     /// R = [[R11, R12], [0, R22]] with R12 = Q1^T Y, so beta = R11^+ R12
-    /// without forming Q. When R11's diagonal spans less than six orders of
-    /// magnitude and the solution survives being stored in f32 (its
-    /// rounding, amplified by ||R11||, stays under a tenth of the fit's own
-    /// residual or near the output's f32 rounding), back-substitution solves
-    /// it. Otherwise an SVD of the small factor gives a truncated-SVD
-    /// solution: directions with singular values below
-    /// `16 max(K, P+1) eps s_max` are dropped (rank deficiency), and of the
-    /// rest the leading r are kept that minimize the residual they leave
-    /// plus the f32 rounding they cost. For a rank-deficient row this is the
-    /// minimum-norm solution of the kept directions.
+    /// without forming Q. Coefficients are stored in f32, and because Q is
+    /// orthogonal the error of any stored b is exactly
+    /// ||R11 b - R12||^2 + ||R22||^2, cheap to evaluate. When R11's diagonal
+    /// spans less than six orders of magnitude and rounding its
+    /// back-substitution solution to f32 costs under 1% of the residual,
+    /// that solution is kept. Otherwise an SVD of the small factor gives the
+    /// truncated-SVD solutions with r = 0 ..= rank directions (singular
+    /// values below `16 max(K, P+1) eps s_max` count as zero; r = rank is
+    /// the minimum-norm solution) and the one that fits best after rounding
+    /// to f32 is kept, among those and the reduced-degree fits (degree
+    /// 0 .. P-1, from the leading blocks of the same R): an ill-conditioned
+    /// row gets the most accurate representable fit rather than huge
+    /// cancelling coefficients.
     pub fn fit(&mut self, x: &[f64], targets: &[f64], beta: &mut [f64]) -> Result<()> {
         let (c, np) = (self.channels, self.degree + 1);
         let k = x.len();
@@ -87,27 +90,34 @@ impl RowFitter {
         // rows only its first K rows exist.
         let m = k.min(np);
         beta.fill(0.0);
-        // Each stored coefficient is rounded to f32, which perturbs the
-        // fitted values by up to about eps32 * ||R11|| * ||beta||: a solution
-        // is only worth its condition number if that stays below what the
-        // fit itself misses (or below the output's own f32 rounding).
-        let r11_norm = (0..m)
-            .map(|i| (i..np).map(|j| self.aug[(i, j)].powi(2)).sum::<f64>())
-            .sum::<f64>()
-            .sqrt();
-        let channel_scales: Vec<(f64, f64)> = (0..c)
+        // The coefficients are stored in f32. Since Q is orthogonal, the
+        // error of stored coefficients b over the K offsets is exactly
+        // ||R11 b - R12_c||^2 + ||R22_c||^2, so candidate solutions are
+        // judged by that, after rounding, at (P+1)^2 cost each.
+        let rounded_misfit = |ch: usize, b: &[f64]| -> f64 {
+            (0..m)
+                .map(|i| {
+                    let fitted: f64 = (i..np)
+                        .map(|j| self.aug[(i, j)] * (b[j] as f32) as f64)
+                        .sum();
+                    (fitted - self.aug[(i, np + ch)]).powi(2)
+                })
+                .sum()
+        };
+        let channel_scale: Vec<(f64, f64)> = (0..c)
             .map(|ch| {
                 let fitted: f64 = (0..m).map(|i| self.aug[(i, np + ch)].powi(2)).sum();
-                let resid: f64 = (np..(np + ch + 1).min(k)).map(|i| self.aug[(i, np + ch)].powi(2)).sum();
-                (resid.sqrt(), (fitted + resid).sqrt())
+                let resid: f64 = (np..(np + ch + 1).min(k))
+                    .map(|i| self.aug[(i, np + ch)].powi(2))
+                    .sum();
+                (resid, fitted + resid)
             })
             .collect();
-        let affordable = |ch: usize, coef_norm: f64| {
-            let (resid, total) = channel_scales[ch];
-            F32_ROUNDING * r11_norm * coef_norm <= (0.1 * resid).max(4.0 * F32_ROUNDING * total)
-        };
         let diag_max = (0..m).map(|i| self.aug[(i, i)].abs()).fold(0.0, f64::max);
-        let diag_min = (0..m).map(|i| self.aug[(i, i)].abs()).fold(f64::INFINITY, f64::min);
+        let diag_min = (0..m)
+            .map(|i| self.aug[(i, i)].abs())
+            .fold(f64::INFINITY, f64::min);
+        let mut direct: Option<Vec<f64>> = None;
         if m == np && diag_min > diag_max * 1e-6 {
             // Well conditioned: back-substitution R11 beta = R12.
             for ch in 0..c {
@@ -119,13 +129,17 @@ impl RowFitter {
                     beta[ch * np + i] = acc / self.aug[(i, i)];
                 }
             }
+            // accepted if rounding costs under 1% of the residual, or stays
+            // at the level of the output's own f32 rounding
             let fine = (0..c).all(|ch| {
-                let norm = beta[ch * np..(ch + 1) * np].iter().map(|b| b * b).sum::<f64>().sqrt();
-                affordable(ch, norm)
+                let (resid, total) = channel_scale[ch];
+                rounded_misfit(ch, &beta[ch * np..(ch + 1) * np])
+                    <= 0.01 * resid + (4.0 * F32_ROUNDING).powi(2) * total
             });
             if fine {
                 return Ok(());
             }
+            direct = Some(beta.to_vec());
             beta.fill(0.0);
         }
         let r11 = Mat::<f64>::from_fn(m, np, |i, j| if j >= i { self.aug[(i, j)] } else { 0.0 });
@@ -140,26 +154,52 @@ impl RowFitter {
         let uty = svd.U().transpose() * &r12;
         let v = svd.V();
         let usable = s.iter().take_while(|&&sv| sv > cutoff && sv > 0.0).count();
+        let mut candidate = vec![0.0f64; np];
         for ch in 0..c {
-            // Truncated SVD: keep the r singular directions minimizing the
-            // fit error left out plus the f32 rounding the kept ones cost.
-            let mut best = (f64::INFINITY, 0usize);
-            let tail_total: f64 = (0..usable).map(|i| uty[(i, ch)].powi(2)).sum();
-            let (mut tail, mut coef2) = (tail_total, 0.0f64);
-            for r in 0..=usable {
-                if r > 0 {
-                    tail -= uty[(r - 1, ch)].powi(2);
-                    coef2 += (uty[(r - 1, ch)] / s[r - 1]).powi(2);
-                }
-                let cost = tail.max(0.0) + (F32_ROUNDING * smax).powi(2) * coef2;
-                if cost < best.0 {
-                    best = (cost, r);
-                }
-            }
-            for idx in 0..best.1 {
+            // Truncated SVD solutions with r = 0 ..= usable directions (the
+            // last is the minimum-norm least-squares solution), and the
+            // back-substitution one if there was one: keep whichever fits
+            // best once rounded to f32.
+            candidate.fill(0.0);
+            let out = &mut beta[ch * np..(ch + 1) * np];
+            let mut best = rounded_misfit(ch, &candidate);
+            for idx in 0..usable {
                 let coef = uty[(idx, ch)] / s[idx];
                 for p in 0..np {
-                    beta[ch * np + p] += v[(p, idx)] * coef;
+                    candidate[p] += v[(p, idx)] * coef;
+                }
+                let misfit = rounded_misfit(ch, &candidate);
+                if misfit < best {
+                    best = misfit;
+                    out.copy_from_slice(&candidate);
+                }
+            }
+            if let Some(d) = &direct {
+                let d = &d[ch * np..(ch + 1) * np];
+                if rounded_misfit(ch, d) < best {
+                    best = rounded_misfit(ch, d);
+                    out.copy_from_slice(d);
+                }
+            }
+            // Reduced degrees: Householder QR factors the columns in order,
+            // so R11's leading q x q block is the QR of phi_0 .. phi_{q-1}
+            // and back-substitution on it is the degree q-1 least-squares fit.
+            for q in 1..np.min(m) {
+                if (0..q).any(|i| self.aug[(i, i)].abs() <= diag_max * 1e-6) {
+                    break;
+                }
+                candidate.fill(0.0);
+                for i in (0..q).rev() {
+                    let mut acc = self.aug[(i, np + ch)];
+                    for j in i + 1..q {
+                        acc -= self.aug[(i, j)] * candidate[j];
+                    }
+                    candidate[i] = acc / self.aug[(i, i)];
+                }
+                let misfit = rounded_misfit(ch, &candidate);
+                if misfit < best {
+                    best = misfit;
+                    out.copy_from_slice(&candidate);
                 }
             }
         }
