@@ -184,14 +184,7 @@ fn float16_and_float64_inputs_are_read_as_float32() {
     let n = shape.element_count().unwrap() as usize;
     let values: Vec<f32> = (0..n).map(|i| (i % 17) as f32 * 0.25).collect();
     for (descr, size) in [("<f2", 2usize), ("<f8", 8)] {
-        let dict =
-            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': (3, 4, 3, 3, 2), }}");
-        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-        let pad = (64 - (10 + dict.len() + 1) % 64) % 64;
-        bytes.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
-        bytes.extend_from_slice(dict.as_bytes());
-        bytes.extend(std::iter::repeat_n(b' ', pad));
-        bytes.push(b'\n');
+        let mut bytes = Vec::new();
         for v in &values {
             match size {
                 2 => bytes.extend_from_slice(&half::f16::from_f32(*v).to_le_bytes()),
@@ -199,7 +192,7 @@ fn float16_and_float64_inputs_are_read_as_float32() {
             }
         }
         let path = dir.path().join(format!("d{size}.npy"));
-        std::fs::write(&path, &bytes).unwrap();
+        write_raw_npy(&path, descr, [3, 4, 3, 3, 2], &bytes);
         let src = NpyDataset::open(&path).unwrap();
         assert_eq!(read_all(&src), values, "{descr}");
     }

@@ -23,6 +23,23 @@ impl Rng {
     }
 }
 
+/// Writes a `.npy` file with the given dtype descriptor, shape and raw
+/// little-endian element bytes (for dtypes sssfactor itself never writes).
+pub fn write_raw_npy(path: &std::path::Path, descr: &str, dims: [usize; 5], data: &[u8]) {
+    let dict = format!(
+        "{{'descr': '{descr}', 'fortran_order': False, 'shape': ({}, {}, {}, {}, {}), }}",
+        dims[0], dims[1], dims[2], dims[3], dims[4]
+    );
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    let pad = (64 - (10 + dict.len() + 1) % 64) % 64;
+    bytes.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
+    bytes.extend_from_slice(dict.as_bytes());
+    bytes.extend(std::iter::repeat_n(b' ', pad));
+    bytes.push(b'\n');
+    bytes.extend_from_slice(data);
+    std::fs::write(path, bytes).unwrap();
+}
+
 /// Reads a whole source into memory.
 pub fn read_all(src: &dyn RowSource) -> Vec<f32> {
     let s = src.shape();
