@@ -52,8 +52,16 @@ fn check_within(name: &str, data: &MemoryDataset, t: usize, p: usize, factor: f6
         // CASES_OUT=FILE collects the measured table for docs/numerics.md
         if let Ok(path) = std::env::var("CASES_OUT") {
             use std::io::Write;
-            let ratio = if reference > 0.0 { err / reference } else { 1.0 };
-            let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).unwrap();
+            let ratio = if reference > 0.0 {
+                err / reference
+            } else {
+                1.0
+            };
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .unwrap();
             writeln!(f, "case {name}: {solver:?} RMSE {err:.3e}, reference {reference:.3e}, ratio {ratio:.4}").unwrap();
         }
         out.push(err);
@@ -235,7 +243,10 @@ fn float16_at_its_limits_and_float64_beyond_float32() {
     let peak = data.iter().cloned().fold(0.0f32, f32::max);
     // scale so the largest value is f16's largest finite value, 65504
     let scaled: Vec<f32> = data.iter().map(|v| v / peak * 65504.0).collect();
-    let mut bytes: Vec<u8> = scaled.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect();
+    let mut bytes: Vec<u8> = scaled
+        .iter()
+        .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
+        .collect();
     // and the smallest f16 subnormal in row 0
     bytes[..2].copy_from_slice(&half::f16::from_bits(1).to_le_bytes());
     let path = dir.path().join("f16.npy");
@@ -249,20 +260,40 @@ fn float16_at_its_limits_and_float64_beyond_float32() {
     // an f16 infinity is a non-finite value: an error naming it
     bytes[2 * 30..2 * 31].copy_from_slice(&half::f16::INFINITY.to_le_bytes());
     write_raw_npy(&path, "<f2", [4, 4, 3, 3, 3], &bytes);
-    let err = pipeline::compress(&NpyDataset::open(&path).unwrap(), &CompressOptions::default(), &hidden())
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("infinite") && err.contains("iy=0, ix=1"), "{err}");
+    let err = pipeline::compress(
+        &NpyDataset::open(&path).unwrap(),
+        &CompressOptions::default(),
+        &hidden(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("infinite") && err.contains("iy=0, ix=1"),
+        "{err}"
+    );
     // f64 beyond f32's range: an error naming the row, not an overflow to inf
-    let mut wide: Vec<u8> = data.iter().flat_map(|v| (*v as f64).to_le_bytes()).collect();
+    let mut wide: Vec<u8> = data
+        .iter()
+        .flat_map(|v| (*v as f64).to_le_bytes())
+        .collect();
     let at = 5 * 27 + 4 * 3 + 2; // row 5 = (1, 1), offset 4 = (1, 1), channel 2
     wide[at * 8..at * 8 + 8].copy_from_slice(&1e300f64.to_le_bytes());
     let path = dir.path().join("f64.npy");
     write_raw_npy(&path, "<f8", [4, 4, 3, 3, 3], &wide);
-    let err = pipeline::compress(&NpyDataset::open(&path).unwrap(), &CompressOptions::default(), &hidden())
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("beyond float32") && err.contains("iy=1, ix=1") && err.contains("dy=1, dx=1") && err.contains("channel 2"), "{err}");
+    let err = pipeline::compress(
+        &NpyDataset::open(&path).unwrap(),
+        &CompressOptions::default(),
+        &hidden(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("beyond float32")
+            && err.contains("iy=1, ix=1")
+            && err.contains("dy=1, dx=1")
+            && err.contains("channel 2"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -273,7 +304,16 @@ fn nonfinite_values_can_be_read_as_zero_and_counted() {
     data[100] = f32::NEG_INFINITY;
     let raw = dataset(shape, data);
     let zeroed = ZeroNonFinite::new(&raw);
-    let (model, _) = pipeline::compress(&zeroed, &CompressOptions { terms: 3, degree: 2, ..Default::default() }, &hidden()).unwrap();
+    let (model, _) = pipeline::compress(
+        &zeroed,
+        &CompressOptions {
+            terms: 3,
+            degree: 2,
+            ..Default::default()
+        },
+        &hidden(),
+    )
+    .unwrap();
     assert_eq!(zeroed.replaced_per_pass(), 2);
     assert!(read_all(&ModelRows(&model)).iter().all(|v| v.is_finite()));
 }

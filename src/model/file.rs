@@ -50,11 +50,22 @@ pub const CODEC_ZSTD: u8 = 1;
 /// compress far better once gathered.
 pub const CODEC_SHUFFLE_ZSTD: u8 = 2;
 
-/// A section's name, type and little-endian raw bytes.
-pub struct Section {
+/// A section's name, type and a producer of its little-endian raw bytes:
+/// sections are produced, checksummed and compressed one at a time, so only
+/// one section's raw bytes exist at once beside the model.
+pub struct Section<'a> {
     pub name: &'static str,
     pub elem: ElemType,
-    pub raw: Vec<u8>,
+    pub raw: Box<dyn FnOnce() -> Vec<u8> + 'a>,
+}
+
+struct Stored {
+    name: &'static str,
+    elem: ElemType,
+    codec: u8,
+    raw_len: u64,
+    raw_sum: u64,
+    bytes: Vec<u8>,
 }
 
 fn shuffle(raw: &[u8], size: usize) -> Vec<u8> {
@@ -85,40 +96,50 @@ fn unshuffle(data: &[u8], size: usize) -> Vec<u8> {
 pub fn write_container(
     w: &mut dyn Write,
     header_json: &[u8],
-    sections: &[Section],
+    sections: Vec<Section<'_>>,
 ) -> std::io::Result<()> {
-    let mut stored: Vec<(u8, Vec<u8>)> = Vec::with_capacity(sections.len());
+    let mut stored: Vec<Stored> = Vec::with_capacity(sections.len());
     for s in sections {
-        let (codec, input) = match s.elem {
-            ElemType::U32 => (CODEC_ZSTD, None),
-            _ => (CODEC_SHUFFLE_ZSTD, Some(shuffle(&s.raw, s.elem.size()))),
+        let raw = (s.raw)();
+        let (codec, bytes) = match s.elem {
+            ElemType::U32 => (CODEC_ZSTD, zstd::bulk::compress(&raw, 9)?),
+            _ => (
+                CODEC_SHUFFLE_ZSTD,
+                zstd::bulk::compress(&shuffle(&raw, s.elem.size()), 9)?,
+            ),
         };
-        let bytes = zstd::bulk::compress(input.as_deref().unwrap_or(&s.raw), 9)?;
-        stored.push((codec, bytes));
+        stored.push(Stored {
+            name: s.name,
+            elem: s.elem,
+            codec,
+            raw_len: raw.len() as u64,
+            raw_sum: xxh3_64(&raw),
+            bytes,
+        });
     }
-    let table_len = sections.len() * ENTRY_LEN;
+    let table_len = stored.len() * ENTRY_LEN;
     let mut offset = (PREAMBLE_LEN + header_json.len() + table_len) as u64;
     let mut table = Vec::with_capacity(table_len);
-    for (s, (codec, bytes)) in sections.iter().zip(&stored) {
+    for s in &stored {
         let mut name = [0u8; 16];
         name[..s.name.len()].copy_from_slice(s.name.as_bytes());
         table.extend_from_slice(&name);
         table.push(s.elem as u8);
-        table.push(*codec);
+        table.push(s.codec);
         table.extend_from_slice(&[0u8; 6]);
         table.extend_from_slice(&offset.to_le_bytes());
-        table.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
-        table.extend_from_slice(&(s.raw.len() as u64).to_le_bytes());
-        table.extend_from_slice(&xxh3_64(&s.raw).to_le_bytes());
-        table.extend_from_slice(&xxh3_64(bytes).to_le_bytes());
-        offset += bytes.len() as u64;
+        table.extend_from_slice(&(s.bytes.len() as u64).to_le_bytes());
+        table.extend_from_slice(&s.raw_len.to_le_bytes());
+        table.extend_from_slice(&s.raw_sum.to_le_bytes());
+        table.extend_from_slice(&xxh3_64(&s.bytes).to_le_bytes());
+        offset += s.bytes.len() as u64;
     }
     let mut pre = Vec::with_capacity(PREAMBLE_LEN);
     pre.extend_from_slice(&MAGIC);
     pre.extend_from_slice(&MAJOR.to_le_bytes());
     pre.extend_from_slice(&MINOR.to_le_bytes());
     pre.extend_from_slice(&(header_json.len() as u32).to_le_bytes());
-    pre.extend_from_slice(&(sections.len() as u32).to_le_bytes());
+    pre.extend_from_slice(&(stored.len() as u32).to_le_bytes());
     pre.extend_from_slice(&0u32.to_le_bytes());
     let mut hasher = xxhash_rust::xxh3::Xxh3::new();
     hasher.update(&pre);
@@ -128,8 +149,8 @@ pub fn write_container(
     w.write_all(&pre)?;
     w.write_all(header_json)?;
     w.write_all(&table)?;
-    for (_, bytes) in &stored {
-        w.write_all(bytes)?;
+    for s in &stored {
+        w.write_all(&s.bytes)?;
     }
     Ok(())
 }

@@ -121,45 +121,45 @@ impl Model {
     /// Writes the model to `path` atomically.
     pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
-        let shifts: Vec<u8> = self
-            .row_shift
-            .iter()
-            .flat_map(|s| s.iter().flat_map(|v| v.to_le_bytes()))
-            .collect();
         let sections = vec![
             Section {
                 name: "row_max",
                 elem: ElemType::F32,
-                raw: f32_bytes(&self.row_max),
+                raw: Box::new(|| f32_bytes(&self.row_max)),
             },
             Section {
                 name: "row_shift",
                 elem: ElemType::U32,
-                raw: shifts,
+                raw: Box::new(|| {
+                    self.row_shift
+                        .iter()
+                        .flat_map(|s| s.iter().flat_map(|v| v.to_le_bytes()))
+                        .collect()
+                }),
             },
             Section {
                 name: "f",
                 elem: ElemType::F32,
-                raw: f32_bytes(&self.f),
+                raw: Box::new(|| f32_bytes(&self.f)),
             },
             Section {
                 name: "g",
                 elem: ElemType::F64,
-                raw: self.g.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                raw: Box::new(|| self.g.iter().flat_map(|x| x.to_le_bytes()).collect()),
             },
             Section {
                 name: "h",
                 elem: ElemType::F32,
-                raw: f32_bytes(&self.h),
+                raw: Box::new(|| f32_bytes(&self.h)),
             },
             Section {
                 name: "beta",
                 elem: ElemType::F32,
-                raw: f32_bytes(&self.beta),
+                raw: Box::new(|| f32_bytes(&self.beta)),
             },
         ];
         crate::output::write_atomic(path, overwrite, |w| {
-            file::write_container(w, &header_json, &sections).map_err(|e| Error::io(path, e))
+            file::write_container(w, &header_json, sections).map_err(|e| Error::io(path, e))
         })
     }
 
