@@ -11,9 +11,8 @@
 
 use faer::{Mat, Side};
 
-use super::rank1::RANK_FLOOR;
 use super::tiles::{TileBuffer, add_transpose_product};
-use super::{AlignedOperator, Factors, RowCoefficients, SolverReport, TermReport, fix_sign};
+use super::{AlignedOperator, Factors, SolverReport, TermReport};
 use crate::error::{Error, Result};
 
 /// Bytes the solver keeps resident for `offsets` columns: G and the
@@ -62,49 +61,24 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize) -> Result<Factors> {
         })?;
     let values = eig.S().column_vector();
     let vectors = eig.U();
-    let floor = RANK_FLOOR * frob;
-    let mut g = vec![0.0f64; terms];
-    let mut h = vec![0.0f64; terms * k];
-    let mut reports = Vec::with_capacity(terms);
-    for j in 0..terms {
-        // eigenvalues ascend: term j is the (j+1)-th largest
-        let sigma = if j < k {
-            values[k - 1 - j].max(0.0).sqrt()
-        } else {
-            0.0
-        };
-        if sigma > floor && j < k {
-            g[j] = sigma;
-            let col = k - 1 - j;
-            for d in 0..k {
-                h[j * k + d] = vectors[(d, col)];
-            }
-            fix_sign(&mut h[j * k..(j + 1) * k]);
-        }
-        reports.push(TermReport {
-            iterations: 0,
-            converged: true,
-            sigma: g[j],
-            last_change: 0.0,
-        });
-    }
-    let effective_terms = g.iter().filter(|&&x| x > 0.0).count();
-    Ok(Factors {
+    // eigenvalues ascend: term j is the (j+1)-th largest
+    let sigmas: Vec<f64> = (0..k).rev().map(|i| values[i].max(0.0).sqrt()).collect();
+    let report = SolverReport {
+        name: "gram".into(),
+        passes: op.passes() - start_passes,
+        frobenius_norm: frob,
+        ..Default::default()
+    };
+    Ok(Factors::from_singular_pairs(
         terms,
-        rows: op.rows(),
-        offsets: k,
-        coefficients: RowCoefficients::Project,
-        g,
-        h,
-        report: SolverReport {
-            name: "gram".into(),
-            tolerance: 0.0,
-            max_iterations: 0,
-            seed: 0,
-            passes: op.passes() - start_passes,
-            effective_terms,
-            frobenius_norm: frob,
-            terms: reports,
+        op.rows(),
+        k,
+        &sigmas,
+        |j, d| vectors[(d, k - 1 - j)],
+        |_| TermReport {
+            converged: true,
+            ..Default::default()
         },
-    })
+        report,
+    ))
 }

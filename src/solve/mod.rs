@@ -81,6 +81,53 @@ pub struct Factors {
     pub report: SolverReport,
 }
 
+impl Factors {
+    /// Terms from singular pairs computed densely (gram, subspace):
+    /// `sigmas` in descending order, `vector(j, d)` the d-th entry of the
+    /// j-th right singular vector. Pairs below the rank floor
+    /// ([`rank1::RANK_FLOOR`] times `frobenius_norm`) give zero terms; signs
+    /// are fixed by [`fix_sign`]; row coefficients are projected.
+    pub(crate) fn from_singular_pairs(
+        terms: usize,
+        rows: usize,
+        offsets: usize,
+        sigmas: &[f64],
+        vector: impl Fn(usize, usize) -> f64,
+        term_report: impl Fn(usize) -> TermReport,
+        mut report: SolverReport,
+    ) -> Factors {
+        let floor = rank1::RANK_FLOOR * report.frobenius_norm;
+        let mut g = vec![0.0f64; terms];
+        let mut h = vec![0.0f64; terms * offsets];
+        for j in 0..terms.min(sigmas.len()) {
+            if sigmas[j] > floor {
+                g[j] = sigmas[j];
+                let hj = &mut h[j * offsets..(j + 1) * offsets];
+                hj.iter_mut()
+                    .enumerate()
+                    .for_each(|(d, x)| *x = vector(j, d));
+                fix_sign(hj);
+            }
+        }
+        report.terms = (0..terms)
+            .map(|j| TermReport {
+                sigma: g[j],
+                ..term_report(j)
+            })
+            .collect();
+        report.effective_terms = g.iter().filter(|&&x| x > 0.0).count();
+        Factors {
+            terms,
+            rows,
+            offsets,
+            coefficients: RowCoefficients::Project,
+            g,
+            h,
+            report,
+        }
+    }
+}
+
 /// Makes the sign of a singular vector deterministic: its entry of largest
 /// magnitude (the first, on ties) is positive.
 pub(crate) fn fix_sign(v: &mut [f64]) {

@@ -14,9 +14,9 @@
 use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 use rayon::prelude::*;
 
-use super::rank1::{RANK_FLOOR, start_vector};
+use super::rank1::start_vector;
 use super::tiles::TileBuffer;
-use super::{AlignedOperator, Factors, RowCoefficients, SolverReport, TermReport, fix_sign};
+use super::{AlignedOperator, Factors, SolverReport, TermReport};
 use crate::error::{Error, Result};
 
 /// Options, with the defaults in [`Default`].
@@ -146,44 +146,27 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
         let w_mat = Mat::<f64>::from_fn(k, l, |i, j| w[i * l + j]);
         z = orthonormalize(&w_mat);
     };
-    let frob = frob2.sqrt();
-    let floor = RANK_FLOOR * frob;
-    let mut g = vec![0.0f64; terms];
-    let mut h = vec![0.0f64; terms * k];
-    let mut reports = Vec::with_capacity(terms);
-    for j in 0..terms {
-        let sigma = values.get(j).map_or(0.0, |v| v.sqrt());
-        if sigma > floor {
-            g[j] = sigma;
-            for d in 0..k {
-                h[j * k + d] = ritz[(d, j)];
-            }
-            fix_sign(&mut h[j * k..(j + 1) * k]);
-        }
-        reports.push(TermReport {
+    let sigmas: Vec<f64> = values.iter().map(|v| v.sqrt()).collect();
+    let report = SolverReport {
+        name: "subspace".into(),
+        tolerance: opts.tolerance,
+        max_iterations: opts.max_passes,
+        seed: opts.seed,
+        passes: op.passes() - start_passes,
+        frobenius_norm: frob2.sqrt(),
+        ..Default::default()
+    };
+    Ok(Factors::from_singular_pairs(
+        terms,
+        op.rows(),
+        k,
+        &sigmas,
+        |j, d| ritz[(d, j)],
+        |_| TermReport {
             iterations: passes,
             converged: passes < opts.max_passes,
-            sigma: g[j],
-            last_change: 0.0,
-        });
-    }
-    let effective_terms = g.iter().filter(|&&x| x > 0.0).count();
-    Ok(Factors {
-        terms,
-        rows: op.rows(),
-        offsets: k,
-        coefficients: RowCoefficients::Project,
-        g,
-        h,
-        report: SolverReport {
-            name: "subspace".into(),
-            tolerance: opts.tolerance,
-            max_iterations: opts.max_passes,
-            seed: opts.seed,
-            passes: op.passes() - start_passes,
-            effective_terms,
-            frobenius_norm: frob,
-            terms: reports,
+            ..Default::default()
         },
-    })
+        report,
+    ))
 }
