@@ -123,11 +123,13 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     } else {
         println!("wrote {} ({})", a.output.display(), human(factored));
         println!(
-            "  {:.2} s, {} passes over the data ({} read, {:.2} GB/s)",
+            "  {:.2} s, {} passes over the data ({} read, {:.2} GB/s), solver {}{}",
             stats.seconds,
             stats.passes,
             human(stats.bytes_read),
-            gbps
+            gbps,
+            h.solver.name,
+            if opts.solver == crate::solve::Solver::Auto { " (auto)" } else { "" }
         );
         println!(
             "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
