@@ -129,7 +129,11 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             human(stats.bytes_read),
             gbps,
             h.solver.name,
-            if opts.solver == crate::solve::Solver::Auto { " (auto)" } else { "" }
+            if opts.solver == crate::solve::Solver::Auto {
+                " (auto)"
+            } else {
+                ""
+            }
         );
         println!(
             "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
