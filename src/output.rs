@@ -51,9 +51,20 @@ pub fn write_atomic(
     overwrite: bool,
     fill: impl FnOnce(&mut dyn Write) -> Result<()>,
 ) -> Result<()> {
+    write_atomic_via(path, overwrite, |file| Box::new(file), fill)
+}
+
+/// [`write_atomic`] with the temporary file seen through `wrap`: tests use
+/// it to make writes fail midway, as a full disk would.
+pub fn write_atomic_via(
+    path: &Path,
+    overwrite: bool,
+    wrap: impl for<'f> FnOnce(&'f mut std::fs::File) -> Box<dyn Write + 'f>,
+    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<()> {
     check_destination(path, overwrite)?;
     let dir = parent_dir(path);
-    let tmp = tempfile::Builder::new()
+    let mut tmp = tempfile::Builder::new()
         .prefix(&format!(
             ".{}.",
             path.file_name()
@@ -64,11 +75,12 @@ pub fn write_atomic(
         .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))
         .tempfile_in(&dir)
         .map_err(|e| Error::io(&dir, e))?;
-    let mut writer = BufWriter::with_capacity(1 << 20, tmp);
-    fill(&mut writer)?;
-    let tmp = writer
-        .into_inner()
-        .map_err(|e| Error::io(path, e.into_error()))?;
+    {
+        // on any error below, dropping `tmp` removes the temporary file
+        let mut writer = BufWriter::with_capacity(1 << 20, wrap(tmp.as_file_mut()));
+        fill(&mut writer)?;
+        writer.flush().map_err(|e| Error::io(path, e))?;
+    }
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     if overwrite {
         tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
@@ -80,4 +92,119 @@ pub fn write_atomic(
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A writer that fails once `room` bytes are written, as a full disk does.
+    struct FullDisk<'f> {
+        inner: &'f mut std::fs::File,
+        room: usize,
+    }
+
+    impl Write for FullDisk<'_> {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if buf.len() > self.room {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::StorageFull,
+                    "No space left on device",
+                ));
+            }
+            self.room -= buf.len();
+            self.inner.write(buf)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            self.inner.flush()
+        }
+    }
+
+    fn leftovers(dir: &Path) -> Vec<String> {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect()
+    }
+
+    #[test]
+    fn a_full_disk_leaves_the_destination_as_it_was() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("out.bin");
+        std::fs::write(&dest, b"previous result").unwrap();
+        let big = vec![7u8; 3 << 20];
+        let err = write_atomic_via(
+            &dest,
+            true,
+            |f| {
+                Box::new(FullDisk {
+                    inner: f,
+                    room: 1 << 20,
+                })
+            },
+            |w| w.write_all(&big).map_err(|e| Error::io(&dest, e)),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("out.bin") && err.contains("No space left"),
+            "{err}"
+        );
+        assert_eq!(std::fs::read(&dest).unwrap(), b"previous result");
+        assert_eq!(
+            leftovers(dir.path()),
+            ["out.bin"],
+            "the temporary file is removed"
+        );
+    }
+
+    #[test]
+    fn missing_parents_and_existing_outputs_are_refused_up_front() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = write_atomic(&dir.path().join("no/such/dir/out.bin"), false, |_| Ok(()))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("does not exist"), "{err}");
+        let dest = dir.path().join("out.bin");
+        write_atomic(&dest, false, |w| {
+            w.write_all(b"one").map_err(|e| Error::io(&dest, e))
+        })
+        .unwrap();
+        let err = write_atomic(&dest, false, |w| {
+            w.write_all(b"two").map_err(|e| Error::io(&dest, e))
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("--force"), "{err}");
+        assert_eq!(std::fs::read(&dest).unwrap(), b"one");
+    }
+
+    #[test]
+    fn racing_writers_without_overwrite_leave_one_complete_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("out.bin");
+        let results: Vec<bool> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..4u8)
+                .map(|i| {
+                    let dest = &dest;
+                    s.spawn(move || {
+                        write_atomic(dest, false, |w| {
+                            w.write_all(&vec![i; 1 << 20])
+                                .map_err(|e| Error::io(dest, e))
+                        })
+                        .is_ok()
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert!(results.iter().any(|&ok| ok));
+        let bytes = std::fs::read(&dest).unwrap();
+        assert_eq!(bytes.len(), 1 << 20);
+        assert!(
+            bytes.iter().all(|&b| b == bytes[0]),
+            "one writer's bytes, whole"
+        );
+        assert_eq!(leftovers(dir.path()), ["out.bin"]);
+    }
 }

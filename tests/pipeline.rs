@@ -225,25 +225,29 @@ fn truncated_or_corrupted_files_are_refused_with_a_reason() {
         .save(&path, false)
         .unwrap();
     let good = std::fs::read(&path).unwrap();
-    let bad = dir.path().join("bad.sssf");
-    let mut rng = Rng(5);
-    let mut cuts: Vec<usize> = (0..good.len()).step_by(good.len() / 97 + 1).collect();
-    cuts.extend([0, 7, 31, 32, good.len() - 1]);
-    for cut in cuts {
-        std::fs::write(&bad, &good[..cut]).unwrap();
-        let err = Model::open(&bad)
+    let name = std::path::Path::new("bad.sssf");
+    assert!(Model::from_bytes(name, &good).is_ok());
+    // every truncation
+    for cut in 0..good.len() {
+        let err = Model::from_bytes(name, &good[..cut])
             .expect_err("a truncated file must not open")
             .to_string();
         assert!(err.contains("bad.sssf"), "{err}");
     }
-    for _ in 0..300 {
-        let mut flipped = good.clone();
-        let at = (rng.next().abs() * good.len() as f64) as usize % good.len();
-        flipped[at] ^= 1 << ((rng.next().abs() * 8.0) as u32 % 8);
-        std::fs::write(&bad, &flipped).unwrap();
-        assert!(
-            Model::open(&bad).is_err(),
-            "a bit flip at byte {at} went unnoticed"
-        );
+    // every single-bit flip, anywhere
+    let mut flipped = good.clone();
+    for at in 0..good.len() {
+        for bit in 0..8 {
+            flipped[at] ^= 1 << bit;
+            assert!(
+                Model::from_bytes(name, &flipped).is_err(),
+                "a flip of bit {bit} of byte {at} went unnoticed"
+            );
+            flipped[at] ^= 1 << bit;
+        }
     }
+    // trailing bytes
+    let mut longer = good.clone();
+    longer.push(0);
+    assert!(Model::from_bytes(name, &longer).is_err());
 }

@@ -166,6 +166,12 @@ impl Model {
     /// Reads and verifies a `.sssf` file.
     pub fn open(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::from_bytes(path, &bytes)
+    }
+
+    /// Verifies and decodes the bytes of a `.sssf` file; `path` names it in
+    /// errors.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
         let bad = |reason: String| Error::Format {
             path: path.into(),
             reason,
@@ -180,7 +186,7 @@ impl Model {
                 .map(|(_, elem, len)| len.saturating_mul(elem.size() as u64))
                 .ok_or_else(|| "unknown section".to_string())
         };
-        let container = file::read_container(path, &bytes, &expected)?;
+        let container = file::read_container(path, bytes, &expected)?;
         let header: Header = serde_json::from_slice(&container.header_json)
             .map_err(|e| bad(format!("header: {e}")))?;
         validate_header(&header).map_err(bad)?;
