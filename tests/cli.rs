@@ -184,3 +184,110 @@ fn an_existing_output_is_kept_without_force() {
         .collect();
     assert!(leftovers.is_empty(), "temporary files left behind");
 }
+
+#[test]
+fn hostile_files_exit_with_one_and_leave_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    let s = |path: &Path| path.to_str().unwrap().to_string();
+    generate(&p("good.npy"), "6", "5");
+    let good = std::fs::read(p("good.npy")).unwrap();
+    assert!(
+        sssfactor(&[
+            "compress",
+            &s(&p("good.npy")),
+            "-o",
+            &s(&p("good.sssf")),
+            "-q"
+        ])
+        .status
+        .success()
+    );
+    let model = std::fs::read(p("good.sssf")).unwrap();
+    // datasets: truncated, wrong dtype, oversized shape, a model file, empty
+    let mut wrong_dtype = good.clone();
+    let at = wrong_dtype.windows(3).position(|w| w == b"<f4").unwrap();
+    wrong_dtype[at + 1..at + 3].copy_from_slice(b"i4");
+    let mut huge = good.clone();
+    let at = huge.windows(6).position(|w| w == b"(6, 6,").unwrap();
+    huge[at..at + 6].copy_from_slice(b"(9999,");
+    let datasets: Vec<(&str, Vec<u8>)> = vec![
+        ("truncated.npy", good[..good.len() - 7].to_vec()),
+        ("dtype.npy", wrong_dtype),
+        ("huge.npy", huge),
+        ("model-as-data.npy", model.clone()),
+        ("empty.npy", Vec::new()),
+    ];
+    // models: truncated, bit-flipped, a dataset, empty
+    let mut flipped = model.clone();
+    flipped[model.len() / 2] ^= 0x10;
+    let models: Vec<(&str, Vec<u8>)> = vec![
+        ("truncated.sssf", model[..model.len() / 3].to_vec()),
+        ("flipped.sssf", flipped),
+        ("data-as-model.sssf", good.clone()),
+        ("empty.sssf", Vec::new()),
+    ];
+    for (name, bytes) in datasets.iter().chain(&models) {
+        std::fs::write(p(name), bytes).unwrap();
+    }
+    let out = p("out.file");
+    let mut runs: Vec<Vec<String>> = Vec::new();
+    for (name, _) in &datasets {
+        runs.push(vec!["compress".into(), s(&p(name)), "-o".into(), s(&out)]);
+        runs.push(vec![
+            "eval".into(),
+            s(&p("good.sssf")),
+            "--against".into(),
+            s(&p(name)),
+        ]);
+    }
+    for (name, _) in &models {
+        runs.push(vec!["inspect".into(), s(&p(name))]);
+        runs.push(vec!["decode".into(), s(&p(name)), "-o".into(), s(&out)]);
+        runs.push(vec![
+            "eval".into(),
+            s(&p(name)),
+            "--against".into(),
+            s(&p("good.npy")),
+        ]);
+    }
+    for args in runs {
+        let argv: Vec<&str> = args.iter().map(|a| a.as_str()).collect();
+        let r = sssfactor(&argv);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{argv:?}: {err}");
+        assert!(
+            err.starts_with("error: ") && !err.contains("panicked"),
+            "{argv:?}: {err}"
+        );
+        assert!(!out.exists(), "{argv:?} left an output behind");
+    }
+    // an unwritable destination directory (even for root: /proc)
+    let r = sssfactor(&[
+        "compress",
+        &s(&p("good.npy")),
+        "-o",
+        "/proc/sssfactor-test.sssf",
+        "-q",
+    ]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("/proc"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    // a parent that is a file, not a directory
+    let r = sssfactor(&[
+        "decode",
+        &s(&p("good.sssf")),
+        "-o",
+        &s(&p("good.npy").join("x.npy")),
+    ]);
+    assert_eq!(r.status.code(), Some(1));
+    let stray: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(stray.is_empty(), "temporary files left behind");
+}
