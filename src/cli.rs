@@ -12,6 +12,21 @@ const EXIT_CODES: &str = "\
 Exit status: 0 success, 1 error (the message names the file, row or option), \
 2 usage error. A panic (101) is always a bug: please report it.";
 
+const COMPRESS_EXAMPLES: &str = "\
+Examples:
+  sssfactor compress marble.npy -o marble.sssf                 T = 15, P = 4, 1 GiB budget
+  sssfactor compress marble.npy -o small.sssf -T 8 -P 2        smaller file, larger error
+  sssfactor compress big.npy -o big.sssf --mem-budget 4G       a dataset larger than RAM
+  sssfactor compress full.npy --layout full --kernel 31 -o m.sssf
+  sssfactor compress marble.npy -o ref.sssf --solver rank1     the paper's solver (slow)
+
+Then: sssfactor eval marble.sssf --against marble.npy; sssfactor inspect marble.sssf.
+With --json the summary (passes, seconds, bytes_read, solver, rmse, psnr,
+compression_ratio, ...) is printed on stdout as JSON.
+
+Exit status: 0 success, 1 error (the message names the file, row or option), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
 /// Compress measured heterogeneous subsurface scattering (Rd datasets) into
 /// compact factored files, and measure what that costs.
 ///
@@ -40,7 +55,7 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Factor an Rd dataset into a .sssf file (the paper's Tucker model).
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = COMPRESS_EXAMPLES)]
     Compress(CompressArgs),
     /// Reconstruct the full Rd dataset (.npy) from a .sssf file.
     #[command(after_help = EXIT_CODES)]
