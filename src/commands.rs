@@ -202,11 +202,16 @@ fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
 
 fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
     let model = Model::open(&a.model)?;
-    let data = NpyDataset::open(&a.against)?;
+    let opened = open_input(&a.against, &a.input_layout)?;
+    let zeroing = ZeroNonFinite::new(opened.as_ref());
+    let data: &dyn RowSource = match a.input_layout.nonfinite {
+        NonFinite::Error => opened.as_ref(),
+        NonFinite::Zero => &zeroing,
+    };
     let bar = rows_bar(quiet || a.json);
     let report = pipeline::evaluate(
         &model,
-        &data,
+        data,
         file_len(&a.model)?,
         parse_size(&a.budget.mem_budget)?,
         &bar,
@@ -289,7 +294,7 @@ fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     let synth = Synthetic::demo();
     let bar = rows_bar(quiet);
     bar.set_message("generating demo.npy");
-    write_npy(&data_path, &synth, true, budget::DEFAULT_BUDGET, &bar)?;
+    write_npy(&data_path, &synth, true, budget::DEFAULT_BUDGET, 0, &bar)?;
     let data = NpyDataset::open(&data_path)?;
     println!(
         "demo dataset: {} ({}), a 4x4 chessboard of two materials, shape {}",
@@ -390,6 +395,7 @@ fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
         &synth,
         a.force,
         parse_size(&a.budget.mem_budget)?,
+        0,
         &bar,
     )?;
     bar.finish_and_clear();

@@ -251,3 +251,40 @@ fn truncated_or_corrupted_files_are_refused_with_a_reason() {
     longer.push(0);
     assert!(Model::from_bytes(name, &longer).is_err());
 }
+
+#[test]
+fn point_queries_equal_decoded_rows_bit_for_bit() {
+    let data = noisy_veins(7, 5);
+    let model = compress(&data, 4, 3);
+    let s = data.shape();
+    let (h, w, kh, kw, c) = (
+        s.h as usize,
+        s.w as usize,
+        s.kh as usize,
+        s.kw as usize,
+        s.channels(),
+    );
+    for iy in 0..h {
+        for ix in 0..w {
+            let row = model.decode_row(iy, ix);
+            for dy in 0..kh {
+                for dx in 0..kw {
+                    let xo = (
+                        iy as i64 + dy as i64 - (kh / 2) as i64,
+                        ix as i64 + dx as i64 - (kw / 2) as i64,
+                    );
+                    for ch in 0..c {
+                        assert_eq!(
+                            model.rd((iy, ix), xo, ch).to_bits(),
+                            row[[dy, dx, ch]].to_bits()
+                        );
+                    }
+                }
+            }
+        }
+    }
+    // outside the window, the grid or the channels: zero
+    assert_eq!(model.rd((0, 0), (0, 9), 0), 0.0);
+    assert_eq!(model.rd((h, 0), (h as i64, 0), 0), 0.0);
+    assert_eq!(model.rd((0, 0), (0, 0), c), 0.0);
+}

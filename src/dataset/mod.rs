@@ -230,7 +230,15 @@ impl MemoryDataset {
     /// Writes the dataset as a `.npy` file (atomically).
     pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
         let bar = indicatif::ProgressBar::hidden();
-        writer::write_npy(path, self, overwrite, crate::budget::DEFAULT_BUDGET, &bar).map(|_| ())
+        writer::write_npy(
+            path,
+            self,
+            overwrite,
+            crate::budget::DEFAULT_BUDGET,
+            0,
+            &bar,
+        )
+        .map(|_| ())
     }
 }
 

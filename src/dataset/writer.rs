@@ -9,17 +9,21 @@ use super::{RowSource, npy};
 use crate::error::{Error, Result};
 use crate::stream::{BlockPlan, run_pass};
 
-/// Streams every row of `source` into `path` within `budget` bytes of buffers.
+/// Streams every row of `source` into `path`; `budget` covers the block
+/// buffers plus `resident` bytes the caller keeps (e.g. the model a decode
+/// reconstructs from).
 pub fn write_npy(
     path: &Path,
     source: &dyn RowSource,
     overwrite: bool,
     budget: u64,
+    resident: u64,
     progress: &ProgressBar,
 ) -> Result<u64> {
     let shape = source.shape();
+    let for_blocks = crate::budget::for_blocks(budget, resident, "the rows being written")?;
     // each row is held once more as bytes on its way to the file
-    let plan = BlockPlan::new(&shape, budget, shape.row_len() as u64 * 4)?;
+    let plan = BlockPlan::new(&shape, for_blocks, shape.row_len() as u64 * 4)?;
     let mut written = 0u64;
     crate::output::write_atomic(path, overwrite, |w| {
         let io = |e| Error::io(path, e);

@@ -27,37 +27,9 @@ pub fn basis(x: f64, out: &mut [f64]) {
     }
 }
 
-/// sum_p coef[p] phi_p(x), by Clenshaw's recurrence.
-#[inline]
-pub fn evaluate(coef: &[f32], x: f64) -> f64 {
-    let t = 2.0 * x - 1.0;
-    let (mut b1, mut b2) = (0.0f64, 0.0f64);
-    for &c in coef.iter().skip(1).rev() {
-        let b0 = c as f64 + 2.0 * t * b1 - b2;
-        b2 = b1;
-        b1 = b0;
-    }
-    match coef.first() {
-        Some(&c0) => c0 as f64 + t * b1 - b2,
-        None => 0.0,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn clenshaw_matches_the_basis() {
-        let coef = [0.3f32, -1.25, 0.5, 2.0, -0.75, 0.125];
-        for i in 0..=20 {
-            let x = i as f64 / 20.0 * 1.2 - 0.1;
-            let mut phi = [0.0; 6];
-            basis(x, &mut phi);
-            let direct: f64 = phi.iter().zip(coef).map(|(p, c)| p * c as f64).sum();
-            assert!((direct - evaluate(&coef, x)).abs() < 1e-12);
-        }
-    }
 
     #[test]
     fn basis_is_chebyshev_on_unit_interval() {

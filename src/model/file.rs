@@ -268,8 +268,19 @@ pub fn read_container(
                 "section '{name}' is corrupted (stored checksum mismatch)"
             )));
         }
-        let decoded = zstd::bulk::decompress(data, raw_len as usize)
-            .map_err(|e| bad(format!("section '{name}' does not decompress: {e}")))?;
+        // Streamed, so memory grows with what the frame really holds, not
+        // with what a (possibly hostile) table claims; one byte more than
+        // claimed is read to notice an overlong section.
+        let mut decoded = Vec::new();
+        {
+            use std::io::Read;
+            let decoder = zstd::stream::read::Decoder::with_buffer(data)
+                .map_err(|e| bad(format!("section '{name}' does not decompress: {e}")))?;
+            decoder
+                .take(raw_len + 1)
+                .read_to_end(&mut decoded)
+                .map_err(|e| bad(format!("section '{name}' does not decompress: {e}")))?;
+        }
         if decoded.len() as u64 != raw_len {
             return Err(bad(format!(
                 "section '{name}' decompresses to {} bytes, expected {raw_len}",

@@ -118,6 +118,15 @@ impl Model {
         self.header.shape()
     }
 
+    /// Bytes the model occupies in memory (for memory budgets).
+    pub fn resident_bytes(&self) -> u64 {
+        let n = self.row_max.len() as u64;
+        n * 12
+            + (self.f.len() + self.beta.len()) as u64 * 4
+            + self.h.len() as u64 * 12
+            + self.g.len() as u64 * 16
+    }
+
     /// Writes the model to `path` atomically.
     pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
@@ -273,8 +282,17 @@ impl Model {
     }
 
     /// The decoded row of light (iy, ix) as an array [KH, KW, C].
+    ///
+    /// # Panics
+    /// If (iy, ix) lies outside the light grid.
     pub fn decode_row(&self, iy: usize, ix: usize) -> Array3<f32> {
         let s = self.shape();
+        assert!(
+            (iy as u64) < s.h && (ix as u64) < s.w,
+            "light ({iy}, {ix}) is outside the {}x{} light grid",
+            s.h,
+            s.w
+        );
         let mut out = vec![0.0f32; s.row_len()];
         self.reconstruct_row(iy * s.w as usize + ix, &mut self.scratch(), &mut out);
         Array3::from_shape_vec((s.kh as usize, s.kw as usize, s.channels()), out)
@@ -282,13 +300,16 @@ impl Model {
     }
 
     /// Rd(xi, xo) for channel `c`, with xi = (iy, ix) a light-grid point and
-    /// xo = (oy, ox) in the same grid; 0 outside the kernel window.
+    /// xo = (oy, ox) in the same grid; 0 outside the kernel window, outside
+    /// the light grid or beyond the channels. Equal, bit for bit, to the
+    /// corresponding value of [`Model::reconstruct_row`].
     pub fn rd(&self, xi: (usize, usize), xo: (i64, i64), c: usize) -> f32 {
         let s = self.shape();
         let (kh, kw) = (s.kh as i64, s.kw as i64);
         let dy = xo.0 - xi.0 as i64 + kh / 2;
         let dx = xo.1 - xi.1 as i64 + kw / 2;
-        if dy < 0 || dx < 0 || dy >= kh || dx >= kw || c >= s.channels() {
+        let outside = dy < 0 || dx < 0 || dy >= kh || dx >= kw;
+        if outside || c >= s.channels() || xi.0 as u64 >= s.h || xi.1 as u64 >= s.w {
             return 0.0;
         }
         let row = xi.0 * s.w as usize + xi.1;
@@ -307,7 +328,14 @@ impl Model {
         let np = self.header.degree + 1;
         let x = self.terms.mean_at(&self.f[row * t..(row + 1) * t], aligned);
         let beta = &self.beta[(row * s.channels() + c) * np..][..np];
-        (align.max as f64 * crate::fit::poly::evaluate(beta, x)) as f32
+        let mut phi = vec![0.0f64; np];
+        crate::fit::poly::basis(x, &mut phi);
+        let scale = align.max as f64;
+        let mut y = 0.0f64;
+        for (p, b) in phi.iter().zip(beta) {
+            y += p * (*b as f64 * scale);
+        }
+        y as f32
     }
 
     /// Albedo of every light point: the sum of Rd over the kernel window,

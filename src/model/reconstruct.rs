@@ -43,10 +43,16 @@ impl Terms {
     }
 
     /// x at one aligned offset.
+    /// (the same operations, in the same order, as [`Terms::mean_row`]).
     pub fn mean_at(&self, f_row: &[f32], aligned: usize) -> f64 {
-        (0..self.terms)
-            .map(|j| self.g[j] * f_row[j] as f64 * self.h[j * self.offsets + aligned])
-            .sum()
+        let mut x = 0.0f64;
+        for j in 0..self.terms {
+            let coef = self.g[j] * f_row[j] as f64;
+            if coef != 0.0 {
+                x += coef * self.h[j * self.offsets + aligned];
+            }
+        }
+        x
     }
 }
 

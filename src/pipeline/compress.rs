@@ -64,6 +64,9 @@ impl CompressOptions {
         if !(self.rank1.tolerance > 0.0 && self.rank1.tolerance < 1.0) {
             return bad("--tolerance", "must be in (0, 1)");
         }
+        if self.subspace.oversampling > 1000 {
+            return bad("--oversampling", "must be at most 1000");
+        }
         if self.rank1.max_iterations == 0 {
             return bad("--max-iterations", "must be at least 1");
         }
@@ -94,6 +97,10 @@ pub fn compress(
     progress: &ProgressBar,
 ) -> Result<(Model, CompressStats)> {
     opts.check()?;
+    // faer's dense routines (eigensolvers, QR) run sequentially: the rows are
+    // already parallel, and a sequential kernel gives the same bits for any
+    // number of threads.
+    faer::set_global_parallelism(faer::Par::Seq);
     let start = Instant::now();
     let shape = source.shape();
     let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
@@ -131,7 +138,6 @@ pub fn compress(
         Solver::Gram => gram::solve(&op, opts.terms)?,
         _ => subspace::solve(&op, opts.terms, &opts.subspace)?,
     };
-    progress.set_message("colour regression");
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
     let model = super::fit_pass::fit_colours(&op, factors, opts, source)?;

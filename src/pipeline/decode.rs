@@ -41,5 +41,12 @@ pub fn decode(
     progress: &ProgressBar,
 ) -> Result<u64> {
     progress.set_message("decode");
-    write_npy(path, &ModelRows(model), overwrite, mem_budget, progress)
+    write_npy(
+        path,
+        &ModelRows(model),
+        overwrite,
+        mem_budget,
+        model.resident_bytes(),
+        progress,
+    )
 }

@@ -53,7 +53,11 @@ pub fn evaluate(
     let row_len = shape.row_len();
     let plan = BlockPlan::new(
         &shape,
-        budget::for_blocks(mem_budget, 0, "eval")?,
+        budget::for_blocks(
+            mem_budget,
+            model.resident_bytes(),
+            "the model being evaluated",
+        )?,
         row_len as u64 * 4 + shape.offsets() as u64 * 8,
     )?;
     let mut acc = ErrorSums::default();

@@ -32,7 +32,6 @@ pub fn fit_colours(
     opts: &CompressOptions,
     source: &dyn RowSource,
 ) -> Result<Model> {
-    faer::set_global_parallelism(Par::Seq);
     op.progress().set_message("colour regression");
     let shape = source.shape();
     let (n, k, c, np, t) = (
@@ -140,8 +139,7 @@ pub fn fit_colours(
         },
     )?;
     let fit = errors.stats(shape.element_count().unwrap_or(1), zero_rows);
-    let mut report = factors.report;
-    report.passes = report.passes.min(op.passes());
+    let report = factors.report;
     let header = Header {
         format: "sssf".into(),
         method: "tucker".into(),

@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 /// Bytes the solver keeps resident for `offsets` columns: G and the
 /// eigendecomposition's matrices and workspace.
 pub fn resident_bytes(offsets: usize) -> u64 {
-    (offsets as u64).pow(2) * 8 * 4
+    (offsets as u64).pow(2) * 8 * 4 + (super::tiles::TILE_ROWS * offsets * 8) as u64
 }
 
 /// Runs the solver for `terms` terms.

@@ -45,7 +45,8 @@ impl Default for SubspaceOptions {
 /// Bytes resident for `offsets` columns and `terms` terms.
 pub fn resident_bytes(offsets: usize, terms: usize, opts: &SubspaceOptions) -> u64 {
     let l = (terms + opts.oversampling) as u64;
-    (offsets as u64) * l * 8 * 4 + l * l * 8 * 4
+    let tile = super::tiles::TILE_ROWS as u64;
+    (offsets as u64) * l * 8 * 4 + l * l * 8 * 4 + tile * (offsets as u64 + l) * 8
 }
 
 fn orthonormalize(m: &Mat<f64>) -> Mat<f64> {
@@ -66,7 +67,7 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
     let mut z = orthonormalize(&start);
     let mut prev_energy = f64::NAN;
     let mut passes = 0;
-    let (values, ritz, frob2) = loop {
+    let (values, ritz, frob2, converged) = loop {
         passes += 1;
         op.progress().set_message(format!("subspace pass {passes}"));
         // W = A^T A Z, row-major K x l so that row panels are contiguous
@@ -140,7 +141,7 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
                 1.0,
                 Par::Seq,
             );
-            break (vals, ritz, frob2);
+            break (vals, ritz, frob2, settled || frob2 == 0.0);
         }
         prev_energy = energy;
         let w_mat = Mat::<f64>::from_fn(k, l, |i, j| w[i * l + j]);
@@ -164,7 +165,7 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
         |j, d| ritz[(d, j)],
         |_| TermReport {
             iterations: passes,
-            converged: passes < opts.max_passes,
+            converged,
             ..Default::default()
         },
         report,
