@@ -7,9 +7,8 @@ use common::*;
 use sssfactor::dataset::{FullWindow, Layout, MemoryDataset, NpyDataset, RowSource, Shape, npy};
 use sssfactor::synth::{Pattern, Synthetic};
 
-#[test]
-fn full_matrix_input_gives_the_offset_dataset_model() {
-    let (h, w, c) = (10usize, 8usize, 3usize);
+/// Writes the full matrix (H, W, H, W, C) of the synthetic material.
+fn write_full_matrix(path: &std::path::Path, h: usize, w: usize, c: usize) {
     // Rd(xi, xo) for every pair, from a window covering the whole sample
     let wide = Synthetic::new((h, w), (2 * h - 1, 2 * w - 1), c, Pattern::Chessboard(2));
     let wide_rows = read_all(&wide);
@@ -27,9 +26,15 @@ fn full_matrix_input_gives_the_offset_dataset_model() {
             }
         }
     }
+    std::fs::write(path, &bytes).unwrap();
+}
+
+#[test]
+fn full_matrix_input_gives_the_offset_dataset_model() {
+    let (h, w, c) = (10usize, 8usize, 3usize);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("full.npy");
-    std::fs::write(&path, &bytes).unwrap();
+    write_full_matrix(&path, h, w, c);
     // an offset dataset's parser refuses it (even "kernel"), the full one takes it
     assert!(NpyDataset::open(&path).is_err());
     let full = FullWindow::new(
@@ -55,4 +60,44 @@ fn full_matrix_input_gives_the_offset_dataset_model() {
     .unwrap()
     .to_string();
     assert!(err.contains("--kernel"), "{err}");
+}
+
+#[test]
+fn compress_and_eval_take_the_full_layout_on_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let (full, model) = (dir.path().join("full.npy"), dir.path().join("m.sssf"));
+    write_full_matrix(&full, 9, 6, 3);
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_sssfactor"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let (f, m) = (full.to_str().unwrap(), model.to_str().unwrap());
+    let c = run(&[
+        "compress", f, "--layout", "full", "--kernel", "5", "-o", m, "-T", "3", "--json",
+    ]);
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let e = run(&[
+        "eval",
+        m,
+        "--against",
+        f,
+        "--layout",
+        "full",
+        "--kernel",
+        "5",
+        "--json",
+    ]);
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let (c, e): (serde_json::Value, serde_json::Value) = (
+        serde_json::from_slice(&c.stdout).unwrap(),
+        serde_json::from_slice(&e.stdout).unwrap(),
+    );
+    let (a, b) = (c["rmse"].as_f64().unwrap(), e["rmse"].as_f64().unwrap());
+    assert!((a - b).abs() <= 1e-9 * a.max(1e-30), "{a} vs {b}");
+    // without the window the full matrix is refused with the option named
+    let r = run(&["compress", f, "--layout", "full", "-o", m, "--force"]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--kernel"));
 }
