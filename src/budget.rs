@@ -32,7 +32,7 @@ pub fn parse_size(text: &str) -> Result<u64> {
         _ => return Err(bad("has an unknown unit")),
     };
     let bytes = value * unit as f64;
-    if !bytes.is_finite() || bytes < 1.0 || bytes > 1e18 {
+    if !bytes.is_finite() || !(1.0..=1e18).contains(&bytes) {
         return Err(bad("is out of range"));
     }
     Ok(bytes as u64)

@@ -72,7 +72,11 @@ impl Synthetic {
             Pattern::Chessboard(n) => {
                 let cy = y * n / self.shape.h as usize;
                 let cx = x * n / self.shape.w as usize;
-                if (cy + cx) % 2 == 0 { &LIGHT } else { &DARK }
+                if (cy + cx).is_multiple_of(2) {
+                    &LIGHT
+                } else {
+                    &DARK
+                }
             }
             Pattern::Veins(period) => {
                 let t = ((x as f64 + 0.6 * y as f64) / period).fract();

@@ -62,7 +62,7 @@ impl Shape {
         if self.h == 0 || self.w == 0 || self.kh == 0 || self.kw == 0 || self.c == 0 {
             return Err("every dimension must be at least 1".into());
         }
-        if self.kh % 2 == 0 || self.kw % 2 == 0 {
+        if self.kh.is_multiple_of(2) || self.kw.is_multiple_of(2) {
             return Err(format!(
                 "kernel {}x{} must have odd sides (the centre is xo = xi)",
                 self.kh, self.kw
