@@ -291,3 +291,32 @@ fn hostile_files_exit_with_one_and_leave_nothing_behind() {
         .collect();
     assert!(stray.is_empty(), "temporary files left behind");
 }
+
+#[test]
+fn the_file_is_the_same_bytes_for_any_threads_and_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let npy = dir.path().join("d.npy");
+    generate(&npy, "40x36", "9");
+    let mut files = Vec::new();
+    for (i, (threads, budget)) in [("1", "1G"), ("2", "1G"), ("2", "14M")]
+        .into_iter()
+        .enumerate()
+    {
+        let out = dir.path().join(format!("m{i}.sssf"));
+        let r = sssfactor(&[
+            "compress",
+            npy.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--threads",
+            threads,
+            "--mem-budget",
+            budget,
+            "-q",
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        files.push(std::fs::read(&out).unwrap());
+    }
+    assert_eq!(files[0], files[1], "--threads 1 and 2 differ");
+    assert_eq!(files[0], files[2], "--mem-budget changes the file");
+}
