@@ -317,19 +317,16 @@ impl Model {
         if align.is_zero() {
             return 0.0;
         }
-        let orig = (dy * kw + dx) as usize;
-        let mut aligned = 0;
-        self.aligner.for_each_pair(align.shift, |k, o| {
-            if o == orig {
-                aligned = k;
-            }
-        });
+        let aligned = self
+            .aligner
+            .aligned_index(align.shift, (dy * kw + dx) as usize);
         let t = self.header.terms;
         let np = self.header.degree + 1;
         let x = self.terms.mean_at(&self.f[row * t..(row + 1) * t], aligned);
         let beta = &self.beta[(row * s.channels() + c) * np..][..np];
-        let mut phi = vec![0.0f64; np];
-        crate::fit::poly::basis(x, &mut phi);
+        // P <= 64 (checked when the file is read): no allocation per query
+        let mut phi = [0.0f64; 65];
+        crate::fit::poly::basis(x, &mut phi[..np]);
         let scale = align.max as f64;
         let mut y = 0.0f64;
         for (p, b) in phi.iter().zip(beta) {

@@ -136,6 +136,21 @@ impl Aligner {
         Ok(RowAlign { max, shift })
     }
 
+    /// The aligned index of original offset `orig` (dy * KW + dx): the
+    /// inverse of [`Aligner::for_each_pair`] for one offset.
+    #[inline]
+    pub fn aligned_index(&self, shift: [u32; 2], orig: usize) -> usize {
+        let (kh, kw) = (self.kh, self.kw);
+        let (sy, sx) = (shift[0] as usize, shift[1] as usize);
+        match self.mode {
+            ShiftMode::TwoD => {
+                let (dy, dx) = (orig / kw, orig % kw);
+                ((dy + kh - sy) % kh) * kw + (dx + kw - sx) % kw
+            }
+            ShiftMode::Linear => (orig + kh * kw - (sy * kw + sx)) % (kh * kw),
+        }
+    }
+
     /// Calls `f(aligned_index, original_index)` for every offset, in aligned order.
     #[inline]
     pub fn for_each_pair(&self, shift: [u32; 2], mut f: impl FnMut(usize, usize)) {
@@ -196,9 +211,12 @@ mod tests {
             assert_eq!(r.max, 4.0);
             assert_eq!(r.shift, [1, 2]);
             assert_eq!(out[0], 1.0);
-            // every value is moved exactly once
+            // every value is moved exactly once, and aligned_index inverts it
             let mut seen = [false; 9];
-            a.for_each_pair(r.shift, |_, o| seen[o] = true);
+            a.for_each_pair(r.shift, |k, o| {
+                seen[o] = true;
+                assert_eq!(a.aligned_index(r.shift, o), k);
+            });
             assert!(seen.iter().all(|&s| s));
         }
     }
