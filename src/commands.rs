@@ -39,8 +39,17 @@ fn file_len(path: &Path) -> Result<u64> {
         .map_err(|e| Error::io(path, e))
 }
 
-/// Opens an input dataset in the layout the command line names.
-fn open_input(path: &Path, layout: &InputLayout) -> Result<Box<dyn RowSource>> {
+/// Opens an input dataset in the layout the command line names, reading
+/// non-finite values as zero if asked to.
+fn open_input(path: &Path, layout: &InputLayout) -> Result<ZeroNonFinite<'static>> {
+    let source = open_layout(path, layout)?;
+    Ok(ZeroNonFinite::new(
+        source,
+        layout.nonfinite == NonFinite::Zero,
+    ))
+}
+
+fn open_layout(path: &Path, layout: &InputLayout) -> Result<Box<dyn RowSource>> {
     match (layout.layout, &layout.kernel) {
         (Layout::Offset, None) => Ok(Box::new(NpyDataset::open(path)?)),
         (Layout::Offset, Some(_)) => Err(Error::Option {
@@ -88,14 +97,9 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     crate::output::check_destination(&a.output, a.force)?;
-    let opened = open_input(&a.input, &a.input_layout)?;
-    let zeroing = ZeroNonFinite::new(opened.as_ref());
-    let data: &dyn RowSource = match a.input_layout.nonfinite {
-        NonFinite::Error => opened.as_ref(),
-        NonFinite::Zero => &zeroing,
-    };
+    let data = open_input(&a.input, &a.input_layout)?;
     let bar = rows_bar(quiet || a.json);
-    let (model, stats) = pipeline::compress(data, &opts, &bar)?;
+    let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     bar.finish_and_clear();
@@ -116,7 +120,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         "terms": h.solver.terms, "mem_budget": opts.mem_budget, "resident_bytes": stats.resident_bytes,
         "block_rows": stats.block_rows, "block_buffer_bytes": stats.block_buffer_bytes,
         "zero_rows": h.fit.zero_rows,
-        "nonfinite_replaced": zeroing.replaced_per_pass(),
+        "nonfinite_replaced": data.replaced_per_pass(),
     });
     if a.json {
         print_json(&summary);
@@ -162,10 +166,10 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
                 h.solver.effective_terms, h.terms
             );
         }
-        if zeroing.replaced_per_pass() > 0 {
+        if data.replaced_per_pass() > 0 {
             println!(
                 "  note: {} NaN or infinite input values were read as 0 (--nonfinite zero)",
-                zeroing.replaced_per_pass()
+                data.replaced_per_pass()
             );
         }
     }
@@ -202,16 +206,11 @@ fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
 
 fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
     let model = Model::open(&a.model)?;
-    let opened = open_input(&a.against, &a.input_layout)?;
-    let zeroing = ZeroNonFinite::new(opened.as_ref());
-    let data: &dyn RowSource = match a.input_layout.nonfinite {
-        NonFinite::Error => opened.as_ref(),
-        NonFinite::Zero => &zeroing,
-    };
+    let data = open_input(&a.against, &a.input_layout)?;
     let bar = rows_bar(quiet || a.json);
     let report = pipeline::evaluate(
         &model,
-        data,
+        &data,
         file_len(&a.model)?,
         parse_size(&a.budget.mem_budget)?,
         &bar,

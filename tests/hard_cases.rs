@@ -302,8 +302,7 @@ fn nonfinite_values_can_be_read_as_zero_and_counted() {
     let (shape, mut data) = base((5, 5), (3, 3), 3);
     data[3] = f32::NAN;
     data[100] = f32::NEG_INFINITY;
-    let raw = dataset(shape, data);
-    let zeroed = ZeroNonFinite::new(&raw);
+    let zeroed = ZeroNonFinite::new(Box::new(dataset(shape, data)), true);
     let (model, _) = pipeline::compress(
         &zeroed,
         &CompressOptions {

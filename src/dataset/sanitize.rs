@@ -10,16 +10,20 @@ use crate::error::Result;
 
 /// Wraps a source; every pass reads every value once, so
 /// [`ZeroNonFinite::replaced_per_pass`] is the number of values replaced.
+/// When not `enabled` it passes rows through untouched (and counts nothing),
+/// so callers can wrap unconditionally.
 pub struct ZeroNonFinite<'a> {
-    inner: &'a dyn RowSource,
+    inner: Box<dyn RowSource + 'a>,
+    enabled: bool,
     replaced: AtomicU64,
     rows_read: AtomicU64,
 }
 
 impl<'a> ZeroNonFinite<'a> {
-    pub fn new(inner: &'a dyn RowSource) -> Self {
+    pub fn new(inner: Box<dyn RowSource + 'a>, enabled: bool) -> Self {
         ZeroNonFinite {
             inner,
+            enabled,
             replaced: AtomicU64::new(0),
             rows_read: AtomicU64::new(0),
         }
@@ -42,6 +46,9 @@ impl RowSource for ZeroNonFinite<'_> {
     }
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
         self.inner.read_rows(first, out)?;
+        if !self.enabled {
+            return Ok(());
+        }
         let mut n = 0u64;
         for v in out.iter_mut() {
             if !v.is_finite() {
