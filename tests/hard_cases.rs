@@ -235,6 +235,14 @@ fn degenerate_kernels_and_channel_counts() {
     }
 }
 
+/// The message of compressing the `.npy` at `path`, which must fail.
+fn compress_error(path: &std::path::Path) -> String {
+    let src = sssfactor::dataset::NpyDataset::open(path).unwrap();
+    pipeline::compress(&src, &CompressOptions::default(), &hidden())
+        .unwrap_err()
+        .to_string()
+}
+
 #[test]
 fn float16_at_its_limits_and_float64_beyond_float32() {
     use sssfactor::dataset::NpyDataset;
@@ -260,13 +268,7 @@ fn float16_at_its_limits_and_float64_beyond_float32() {
     // an f16 infinity is a non-finite value: an error naming it
     bytes[2 * 30..2 * 31].copy_from_slice(&half::f16::INFINITY.to_le_bytes());
     write_raw_npy(&path, "<f2", [4, 4, 3, 3, 3], &bytes);
-    let err = pipeline::compress(
-        &NpyDataset::open(&path).unwrap(),
-        &CompressOptions::default(),
-        &hidden(),
-    )
-    .unwrap_err()
-    .to_string();
+    let err = compress_error(&path);
     assert!(
         err.contains("infinite") && err.contains("iy=0, ix=1"),
         "{err}"
@@ -280,13 +282,7 @@ fn float16_at_its_limits_and_float64_beyond_float32() {
     wide[at * 8..at * 8 + 8].copy_from_slice(&1e300f64.to_le_bytes());
     let path = dir.path().join("f64.npy");
     write_raw_npy(&path, "<f8", [4, 4, 3, 3, 3], &wide);
-    let err = pipeline::compress(
-        &NpyDataset::open(&path).unwrap(),
-        &CompressOptions::default(),
-        &hidden(),
-    )
-    .unwrap_err()
-    .to_string();
+    let err = compress_error(&path);
     assert!(
         err.contains("beyond float32")
             && err.contains("iy=1, ix=1")

@@ -162,5 +162,4 @@ fn auto_resolves_by_kernel_and_budget() {
     let data = dataset();
     let model = run(&data, Solver::Auto, 3);
     assert_eq!(model.header.solver.name, "gram");
-    let _ = data.shape();
 }

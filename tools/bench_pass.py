@@ -14,14 +14,7 @@ Prints a Markdown table for docs/benchmarks.md and the raw JSON.
 """
 import argparse, json, os, statistics, subprocess, sys, time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BIN = os.path.join(ROOT, "target", "release", "sssfactor")
-
-def drop_cache(path):
-    fd = os.open(path, os.O_RDONLY)
-    os.fsync(fd)
-    os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
-    os.close(fd)
+from benchlib import BIN, build, dataset, drop_cache, warm
 
 def timed(cmd, stdout=subprocess.PIPE):
     t = time.perf_counter()
@@ -36,12 +29,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--iterations", type=int, default=8)
     a = ap.parse_args()
-    subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
-    os.makedirs(a.dir, exist_ok=True)
-    data = os.path.join(a.dir, f"bench-{a.grid}-{a.kernel}.npy")
-    if not os.path.exists(data):
-        subprocess.run([BIN, "generate", "-o", data, "--grid", str(a.grid), "--kernel", str(a.kernel),
-                        "--layout", "veins", "-q"], check=True)
+    build()
+    data = dataset(a.dir, a.grid, a.kernel)
     size = os.path.getsize(data)
     out = os.path.join(a.dir, "bench.sssf")
     def compress(iterations):
@@ -56,7 +45,7 @@ def main():
                 if cache == "cold":
                     drop_cache(data)
                 else:
-                    subprocess.run(["cat", data], stdout=subprocess.DEVNULL, check=True)
+                    warm(data)
                 secs, js = timed(compress(it))
                 runs.append(secs)
             if cache == "cold":

@@ -14,16 +14,7 @@ Prints JSON and a Markdown table for docs/benchmarks.md.
 """
 import argparse, json, os, statistics, subprocess, sys, time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BIN = os.path.join(ROOT, "target", "release", "sssfactor")
-
-def drop_cache(path):
-    fd = os.open(path, os.O_RDONLY)
-    os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
-    os.close(fd)
-
-def warm(path):
-    subprocess.run(["cat", path], stdout=subprocess.DEVNULL, check=True)
+from benchlib import BIN, build, dataset, drop_cache, warm
 
 def run_measured(cmd):
     """Runs cmd, returns (seconds, stdout JSON, peak RssAnon MiB)."""
@@ -57,12 +48,8 @@ def main():
     ap.add_argument("--mem-budget", default="1G")
     ap.add_argument("--skip-rank1", action="store_true")
     a = ap.parse_args()
-    subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
-    os.makedirs(a.dir, exist_ok=True)
-    data = os.path.join(a.dir, f"bench-{a.grid}-{a.kernel}.npy")
-    if not os.path.exists(data):
-        subprocess.run([BIN, "generate", "-o", data, "--grid", str(a.grid), "--kernel", str(a.kernel),
-                        "--layout", "veins", "-q"], check=True)
+    build()
+    data = dataset(a.dir, a.grid, a.kernel)
     size = os.path.getsize(data)
     out = os.path.join(a.dir, "solvers.sssf")
     def compress(solver):
@@ -75,7 +62,7 @@ def main():
         t = time.perf_counter()
         for _ in range(2):
             drop_cache(data)
-            subprocess.run(["cat", data], stdout=subprocess.DEVNULL, check=True)
+            warm(data)
         cats.append(time.perf_counter() - t)
     res["two_cold_cats_seconds"] = statistics.median(cats)
     for cache in ("cold", "warm"):
