@@ -185,20 +185,33 @@ impl Model {
             path: path.into(),
             reason,
         };
+        // the header is parsed and checked once, when the first section needs it
+        let parsed = std::cell::OnceCell::new();
         let expected = |json: &[u8], name: &str| -> std::result::Result<u64, String> {
-            let header: Header =
-                serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
-            validate_header(&header)?;
-            section_layout(&header)
+            let header: &std::result::Result<Header, String> = parsed.get_or_init(|| {
+                let header: Header =
+                    serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
+                validate_header(&header)?;
+                Ok(header)
+            });
+            let header = header.as_ref().map_err(|e| e.clone())?;
+            section_layout(header)
                 .into_iter()
                 .find(|(n, _, _)| *n == name)
                 .map(|(_, elem, len)| len.saturating_mul(elem.size() as u64))
                 .ok_or_else(|| "unknown section".to_string())
         };
         let container = file::read_container(path, bytes, &expected)?;
-        let header: Header = serde_json::from_slice(&container.header_json)
-            .map_err(|e| bad(format!("header: {e}")))?;
-        validate_header(&header).map_err(bad)?;
+        let header: Header = match parsed.into_inner() {
+            Some(Ok(header)) => header,
+            // no section asked for it (a file with no sections): parse here
+            _ => {
+                let header: Header = serde_json::from_slice(&container.header_json)
+                    .map_err(|e| bad(format!("header: {e}")))?;
+                validate_header(&header).map_err(bad)?;
+                header
+            }
+        };
         let layout = section_layout(&header);
         let names: Vec<&str> = container.sections.iter().map(|s| s.0.as_str()).collect();
         let want: Vec<&str> = layout.iter().map(|l| l.0).collect();
