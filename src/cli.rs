@@ -12,6 +12,10 @@ const EXIT_CODES: &str = "\
 Exit status: 0 success, 1 error (the message names the file, row or option), \
 2 usage error. A panic (101) is always a bug: please report it.";
 
+/// The exit status of a compression stopped by SIGINT or SIGTERM after
+/// saving its checkpoint (EX_TEMPFAIL: run it again with --resume).
+pub const EXIT_INTERRUPTED: i32 = 75;
+
 const COMPRESS_EXAMPLES: &str = "\
 Examples:
   sssfactor compress marble.npy -o marble.sssf                 T = 15, P = 4, 1 GiB budget
@@ -24,8 +28,15 @@ Then: sssfactor eval marble.sssf --against marble.npy; sssfactor inspect marble.
 With --json the summary (passes, seconds, bytes_read, solver, rmse, psnr,
 compression_ratio, ...) is printed on stdout as JSON.
 
+Interrupted runs: Ctrl-C (or SIGTERM) saves progress to OUTPUT.ckpt and exits
+with status 75; a second Ctrl-C quits at once (status 130). Continue with the
+same command plus --resume: the result is byte-identical to an uninterrupted
+run. After a crash or SIGKILL, --resume continues from the last checkpoint
+(at most --checkpoint-every seconds of work lost).
+
 Exit status: 0 success, 1 error (the message names the file, row or option), \
-2 usage error. A panic (101) is always a bug: please report it.";
+2 usage error, 75 interrupted with a checkpoint saved (resume with --resume).
+A panic (101) is always a bug: please report it.";
 
 /// Compress measured heterogeneous subsurface scattering (Rd datasets) into
 /// compact factored files, and measure what that costs.
@@ -143,7 +154,26 @@ pub struct CompressArgs {
     /// How a row is rotated to bring its maximum first.
     #[arg(long, value_enum, default_value_t = ShiftMode::TwoD)]
     pub shift: ShiftMode,
-    /// Overwrite OUTPUT if it exists.
+    /// Continue an interrupted run from its checkpoint. The input and every
+    /// option that affects the result must be those of the interrupted run
+    /// (--mem-budget and --threads may change); the file written is the one
+    /// an uninterrupted run writes. Without a checkpoint, starts afresh.
+    #[arg(long)]
+    pub resume: bool,
+    /// Where progress is saved [default: OUTPUT.ckpt]. Written at the end of
+    /// a block of rows once --checkpoint-every has passed, and on SIGINT or
+    /// SIGTERM; removed when the run succeeds.
+    #[arg(long, value_name = "PATH")]
+    pub checkpoint: Option<PathBuf>,
+    /// Seconds between checkpoints (at most about this much work is lost
+    /// to a crash); 0 saves after every block.
+    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    pub checkpoint_every: f64,
+    /// Keep no checkpoint (Ctrl-C still stops at the end of a block).
+    #[arg(long, conflicts_with_all = ["resume", "checkpoint"])]
+    pub no_checkpoint: bool,
+    /// Overwrite OUTPUT if it exists; without --resume, also discard an
+    /// earlier run's checkpoint and start over.
     #[arg(long)]
     pub force: bool,
     /// Print the summary as JSON on stdout.

@@ -2,12 +2,16 @@
 //! out (human text, or JSON with `--json`). Kept apart from `main.rs` so the
 //! binary only parses, runs and maps errors to exit codes.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use serde_json::json;
+use signal_hook::consts::{SIGINT, SIGTERM};
 
 use crate::budget::{self, human, parse_size};
+use crate::checkpoint::Checkpointer;
 use crate::cli::{
     Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs,
 };
@@ -78,6 +82,64 @@ fn print_json(value: &serde_json::Value) {
     );
 }
 
+/// The default checkpoint path: OUTPUT.ckpt.
+fn default_checkpoint(output: &Path) -> PathBuf {
+    let mut name = output.as_os_str().to_owned();
+    name.push(".ckpt");
+    PathBuf::from(name)
+}
+
+/// The run's checkpointer, its identity completed with what the command
+/// line adds (input layout, the input file's modification time), and
+/// SIGINT/SIGTERM turned into a stop at the end of the current block (a
+/// second signal exits at once).
+fn checkpointer(
+    a: &CompressArgs,
+    data: &dyn RowSource,
+    opts: &CompressOptions,
+) -> Result<Checkpointer> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
+        let registered =
+            signal_hook::flag::register_conditional_shutdown(signal, status, stop.clone())
+                .and_then(|_| signal_hook::flag::register(signal, stop.clone()));
+        if let Err(e) = registered {
+            eprintln!("warning: cannot handle signal {signal}: {e}");
+        }
+    }
+    if a.no_checkpoint {
+        return Ok(Checkpointer::disabled(stop));
+    }
+    if !(a.checkpoint_every >= 0.0 && a.checkpoint_every.is_finite()) {
+        return Err(Error::Option {
+            option: "--checkpoint-every",
+            reason: format!("{} is not a number of seconds >= 0", a.checkpoint_every),
+        });
+    }
+    let modified = std::fs::metadata(&a.input)
+        .and_then(|m| m.modified())
+        .map_err(|e| Error::io(&a.input, e))?;
+    let mtime_ns = modified
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    let mut identity = pipeline::identity(data, opts);
+    identity["input"]["mtime_ns"] = json!(mtime_ns);
+    identity["--layout"] = json!(format!("{:?}", a.input_layout.layout).to_lowercase());
+    identity["--kernel"] = json!(a.input_layout.kernel);
+    identity["--nonfinite"] = json!(format!("{:?}", a.input_layout.nonfinite).to_lowercase());
+    let path = a
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| default_checkpoint(&a.output));
+    Ok(Checkpointer::new(
+        path,
+        identity,
+        std::time::Duration::from_secs_f64(a.checkpoint_every),
+        stop,
+    ))
+}
+
 fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     let opts = CompressOptions {
         terms: a.terms,
@@ -98,10 +160,47 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     };
     crate::output::check_destination(&a.output, a.force)?;
     let data = open_input(&a.input, &a.input_layout)?;
+    let ckpt = checkpointer(a, &data, &opts)?;
+    let resume = match ckpt.path() {
+        Some(path) if path.exists() => {
+            if a.resume {
+                Some(ckpt.load()?)
+            } else if a.force {
+                ckpt.remove()?;
+                None
+            } else {
+                return Err(Error::CheckpointExists { path: path.into() });
+            }
+        }
+        Some(path) if a.resume => {
+            eprintln!(
+                "note: no checkpoint at {}: starting from the beginning",
+                path.display()
+            );
+            None
+        }
+        _ => None,
+    };
+    // temporary files of writes a killed run left (this run owns the names)
+    crate::output::remove_stale_temps(&a.output)?;
+    if let Some(path) = ckpt.path() {
+        crate::output::remove_stale_temps(path)?;
+    }
     let bar = rows_bar(quiet || a.json);
-    let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
+    let result = pipeline::compress_resumable(&data, &opts, &bar, &ckpt, resume);
+    let (model, stats) = match result {
+        Err(Error::Interrupted { checkpoint }) => {
+            bar.finish_and_clear();
+            if a.json {
+                print_json(&json!({"interrupted": true, "checkpoint": checkpoint}));
+            }
+            return Err(Error::Interrupted { checkpoint });
+        }
+        other => other?,
+    };
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
+    ckpt.remove()?;
     bar.finish_and_clear();
     let factored = file_len(&a.output)?;
     let h = &model.header;
@@ -121,6 +220,9 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         "block_rows": stats.block_rows, "block_buffer_bytes": stats.block_buffer_bytes,
         "zero_rows": h.fit.zero_rows,
         "nonfinite_replaced": data.replaced_per_pass(),
+        "resumed": stats.resumed_from.is_some(), "resumed_from": stats.resumed_from,
+        "checkpoint": ckpt.path(), "checkpoints_written": stats.checkpoints_written,
+        "checkpoint_seconds": stats.checkpoint_seconds,
     });
     if a.json {
         print_json(&summary);

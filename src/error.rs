@@ -61,6 +61,36 @@ pub enum Error {
         right: String,
     },
 
+    /// A checkpoint that cannot be used: unreadable, of another version, or
+    /// a run's state that does not fit this run.
+    #[error("{}: cannot resume from this checkpoint: {reason}", path.display())]
+    Checkpoint { path: PathBuf, reason: String },
+
+    /// A checkpoint of a different run: the input or an option changed.
+    #[error(
+        "{}: the checkpoint belongs to a different run ({differences}); \
+         rerun with the original input and options, or start over with --force",
+        path.display()
+    )]
+    CheckpointMismatch { path: PathBuf, differences: String },
+
+    /// A checkpoint of an earlier run of the same output exists, and this
+    /// run neither resumes it nor discards it.
+    #[error(
+        "{}: an interrupted run of this output left this checkpoint; \
+         add --resume to continue it, or --force to start over",
+        path.display()
+    )]
+    CheckpointExists { path: PathBuf },
+
+    /// The run stopped on request (SIGINT, SIGTERM) at the end of a unit of
+    /// work, after writing a checkpoint if it keeps them.
+    #[error("interrupted{}", match checkpoint {
+        Some(p) => format!("; progress saved in {}", p.display()),
+        None => " (no checkpoint: --no-checkpoint)".into(),
+    })]
+    Interrupted { checkpoint: Option<PathBuf> },
+
     /// A dense linear-algebra routine failed to converge.
     #[error("linear algebra failure in {stage}: {detail}")]
     Numeric { stage: &'static str, detail: String },

@@ -21,7 +21,9 @@
 //! 5. **Model** ([`model`]): the factored model, its `.sssf` file (written
 //!    atomically, every byte checksummed), and what renderers ask of it.
 //!
-//! [`pipeline`] strings the stages together for the commands.
+//! [`pipeline`] strings the stages together for the commands;
+//! [`checkpoint`] lets a compression stop at the end of any block of any
+//! pass and resume to the same bytes.
 //!
 //! # Example
 //!
@@ -42,6 +44,7 @@
 #![deny(unsafe_code)]
 
 pub mod budget;
+pub mod checkpoint;
 pub mod cli;
 pub mod commands;
 pub mod dataset;

@@ -1,7 +1,7 @@
 //! The `sssfactor` binary: parse, configure threads, run, exit code.
 
 use clap::Parser;
-use sssfactor::cli::Cli;
+use sssfactor::cli::{Cli, EXIT_INTERRUPTED};
 
 fn main() {
     let cli = Cli::parse();
@@ -15,8 +15,45 @@ fn main() {
             .build_global()
             .expect("the global thread pool is configured once, first");
     }
-    if let Err(e) = sssfactor::commands::run(&cli) {
-        eprintln!("error: {e}");
-        std::process::exit(1);
+    match sssfactor::commands::run(&cli) {
+        Ok(()) => {}
+        Err(
+            e @ sssfactor::Error::Interrupted {
+                checkpoint: Some(_),
+            },
+        ) => {
+            eprintln!("{e}");
+            eprintln!("resume with:\n  {}", resume_command());
+            std::process::exit(EXIT_INTERRUPTED);
+        }
+        Err(e @ sssfactor::Error::Interrupted { checkpoint: None }) => {
+            eprintln!("{e}");
+            std::process::exit(EXIT_INTERRUPTED);
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
     }
+}
+
+/// This command line with `--resume`, quoted for a POSIX shell.
+fn resume_command() -> String {
+    let mut args: Vec<String> = std::env::args().collect();
+    if !args.iter().any(|a| a == "--resume") {
+        args.push("--resume".into());
+    }
+    args.iter()
+        .map(|a| {
+            let plain = !a.is_empty()
+                && a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c));
+            if plain {
+                a.clone()
+            } else {
+                format!("'{}'", a.replace('\'', r"'\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }

@@ -65,12 +65,7 @@ pub fn write_atomic_via(
     check_destination(path, overwrite)?;
     let dir = parent_dir(path);
     let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(
-            ".{}.",
-            path.file_name()
-                .map(|n| n.to_string_lossy())
-                .unwrap_or_default()
-        ))
+        .prefix(&temp_prefix(path))
         .suffix(".tmp")
         .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))
         .tempfile_in(&dir)
@@ -81,6 +76,7 @@ pub fn write_atomic_via(
         fill(&mut writer)?;
         writer.flush().map_err(|e| Error::io(path, e))?;
     }
+    stall_for_tests();
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     if overwrite {
         tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
@@ -92,6 +88,54 @@ pub fn write_atomic_via(
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+/// The name prefix of the temporary files of writes to `path`.
+fn temp_prefix(path: &Path) -> String {
+    format!(
+        ".{}.",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default()
+    )
+}
+
+/// Removes temporary files that a killed write to `path` left behind
+/// (`.NAME.XXXXXX.tmp` in its directory). Only for callers that own `path`:
+/// a concurrent writer's file would be removed too.
+pub fn remove_stale_temps(path: &Path) -> Result<()> {
+    let dir = parent_dir(path);
+    let prefix = temp_prefix(path);
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        // tempfile's default: six random characters between prefix and suffix
+        if name.len() == prefix.len() + 6 + 4 && name.starts_with(&prefix) && name.ends_with(".tmp")
+        {
+            match std::fs::remove_file(entry.path()) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(Error::io(entry.path(), e));
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A testing aid: with `SSSFACTOR_STALL_WRITE_MS` set, every atomic write
+/// pauses that long between filling its temporary file and renaming it, so
+/// that tests can kill the process in the middle of a write.
+fn stall_for_tests() {
+    if let Some(ms) = std::env::var("SSSFACTOR_STALL_WRITE_MS")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    {
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
 }
 
 #[cfg(test)]

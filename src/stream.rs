@@ -104,6 +104,14 @@ impl<'a> Chunk<'a> {
     }
 }
 
+/// What a pass's fold receives: each chunk's result, in row order, and a
+/// marker after each block, where the fold's state is a consistent summary
+/// of rows `..next_row` (a point where a checkpoint can be taken).
+pub enum Step<P> {
+    Chunk(P),
+    BlockEnd { next_row: usize },
+}
+
 /// Reads every row of `source` once. `map` runs on chunks in parallel; `fold`
 /// receives its results in row order. Returns the bytes read (as f32).
 pub fn run_pass<P, M, F>(
@@ -118,11 +126,38 @@ where
     M: Fn(&Chunk<'_>) -> Result<P> + Sync,
     F: FnMut(P) -> Result<()>,
 {
+    run_pass_from(source, plan, 0, progress, map, |step| match step {
+        Step::Chunk(p) => fold(p),
+        Step::BlockEnd { .. } => Ok(()),
+    })
+}
+
+/// [`run_pass`] for rows `start_row..` only, with block markers: the rest
+/// of a pass that a checkpoint interrupted. `start_row` must be a multiple
+/// of the plan's chunk size (every block end is) or the end, so the chunks, and every
+/// sum folded over them, are those of an uninterrupted pass.
+pub fn run_pass_from<P, M, F>(
+    source: &dyn RowSource,
+    plan: &BlockPlan,
+    start_row: usize,
+    progress: &ProgressBar,
+    map: M,
+    mut fold: F,
+) -> Result<u64>
+where
+    P: Send,
+    M: Fn(&Chunk<'_>) -> Result<P> + Sync,
+    F: FnMut(Step<P>) -> Result<()>,
+{
     let rows = plan.rows;
     let row_len = plan.row_len;
+    assert!(
+        start_row == rows || (start_row < rows && start_row % plan.chunk_rows == 0),
+        "a pass resumes at a chunk boundary"
+    );
     progress.set_length(rows as u64);
-    progress.set_position(0);
-    let block_starts: Vec<usize> = (0..rows).step_by(plan.block_rows).collect();
+    progress.set_position(start_row as u64);
+    let block_starts: Vec<usize> = (start_row..rows).step_by(plan.block_rows).collect();
     let (free_tx, free_rx) = crossbeam_channel::bounded::<Vec<f32>>(BUFFERS);
     let (full_tx, full_rx) = crossbeam_channel::bounded::<Result<(usize, Vec<f32>)>>(1);
     for _ in 0..BUFFERS.min(block_starts.len()) {
@@ -166,11 +201,17 @@ where
                     })
                     .collect();
                 for r in results {
-                    fold(r?)?;
+                    fold(Step::Chunk(r?))?;
                 }
+                let count = buf.len() / row_len;
                 bytes += buf.len() as u64 * 4;
-                progress.inc((buf.len() / row_len) as u64);
+                // the reader may refill this buffer while the fold marks
+                // the block's end (a checkpoint write, say)
                 let _ = free_tx.send(buf);
+                progress.inc(count as u64);
+                fold(Step::BlockEnd {
+                    next_row: first + count,
+                })?;
             }
             Ok(bytes)
         })();

@@ -43,9 +43,12 @@ impl ElemType {
     }
 }
 
-/// How a section's bytes are stored.
+/// How a section's bytes are stored: as they are (checkpoints, written
+/// often and read once, skip compression)...
+pub const CODEC_RAW: u8 = 0;
+/// ...as one zstd frame...
 pub const CODEC_ZSTD: u8 = 1;
-/// Byte-shuffled (all first bytes of the elements, then all second bytes, ...)
+/// ...or byte-shuffled (all first bytes of the elements, then all second bytes, ...)
 /// before zstd: floats of similar magnitude share exponent bytes, which
 /// compress far better once gathered.
 pub const CODEC_SHUFFLE_ZSTD: u8 = 2;
@@ -90,20 +93,33 @@ fn unshuffle(data: &[u8], size: usize) -> Vec<u8> {
     out
 }
 
-/// Serializes a container to `w`. Sections are compressed first, so the
-/// table can hold their final offsets; the whole file is a few percent of
-/// the data it models.
+/// How [`write_container`] stores sections.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pack {
+    /// Compressed (codec 2 for floats, 1 for integers): factored files.
+    Archive,
+    /// Uncompressed (codec 0): checkpoints, where write speed matters.
+    Raw,
+}
+
+/// Serializes a container to `w`. Sections are encoded first, so the table
+/// can hold their final offsets; a factored file is a few percent of the
+/// data it models.
 pub fn write_container(
     w: &mut dyn Write,
     header_json: &[u8],
     sections: Vec<Section<'_>>,
+    pack: Pack,
 ) -> std::io::Result<()> {
     let mut stored: Vec<Stored> = Vec::with_capacity(sections.len());
     for s in sections {
         let raw = (s.raw)();
-        let (codec, bytes) = match s.elem {
-            ElemType::U32 => (CODEC_ZSTD, zstd::bulk::compress(&raw, 9)?),
-            _ => (
+        let raw_sum = xxh3_64(&raw);
+        let raw_len = raw.len() as u64;
+        let (codec, bytes) = match (pack, s.elem) {
+            (Pack::Raw, _) => (CODEC_RAW, raw),
+            (Pack::Archive, ElemType::U32) => (CODEC_ZSTD, zstd::bulk::compress(&raw, 9)?),
+            (Pack::Archive, _) => (
                 CODEC_SHUFFLE_ZSTD,
                 zstd::bulk::compress(&shuffle(&raw, s.elem.size()), 9)?,
             ),
@@ -112,8 +128,8 @@ pub fn write_container(
             name: s.name,
             elem: s.elem,
             codec,
-            raw_len: raw.len() as u64,
-            raw_sum: xxh3_64(&raw),
+            raw_len,
+            raw_sum,
             bytes,
         });
     }
@@ -268,28 +284,20 @@ pub fn read_container(
                 "section '{name}' is corrupted (stored checksum mismatch)"
             )));
         }
-        // Streamed, so memory grows with what the frame really holds, not
-        // with what a (possibly hostile) table claims; one byte more than
-        // claimed is read to notice an overlong section.
-        let mut decoded = Vec::new();
-        {
-            use std::io::Read;
-            let decoder = zstd::stream::read::Decoder::with_buffer(data)
-                .map_err(|e| bad(format!("section '{name}' does not decompress: {e}")))?;
-            decoder
-                .take(raw_len + 1)
-                .read_to_end(&mut decoded)
-                .map_err(|e| bad(format!("section '{name}' does not decompress: {e}")))?;
-        }
-        if decoded.len() as u64 != raw_len {
-            return Err(bad(format!(
-                "section '{name}' decompresses to {} bytes, expected {raw_len}",
-                decoded.len()
-            )));
-        }
         let raw = match codec {
-            CODEC_ZSTD => decoded,
-            CODEC_SHUFFLE_ZSTD => unshuffle(&decoded, elem.size()),
+            CODEC_RAW if stored_len == raw_len => data.to_vec(),
+            CODEC_RAW => {
+                return Err(bad(format!(
+                    "section '{name}' is stored raw in {stored_len} bytes, expected {raw_len}"
+                )));
+            }
+            CODEC_ZSTD => {
+                decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?
+            }
+            CODEC_SHUFFLE_ZSTD => unshuffle(
+                &decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?,
+                elem.size(),
+            ),
             other => return Err(bad(format!("section '{name}' has unknown codec {other}"))),
         };
         if xxh3_64(&raw) != raw_sum {
@@ -312,6 +320,28 @@ pub fn read_container(
         sections,
         stored_sizes,
     })
+}
+
+/// Decompresses one zstd frame that must hold exactly `raw_len` bytes.
+/// Streamed, so memory grows with what the frame really holds, not with
+/// what a (possibly hostile) table claims; one byte more than claimed is
+/// read to notice an overlong section.
+fn decompress(data: &[u8], raw_len: u64) -> std::result::Result<Vec<u8>, String> {
+    use std::io::Read;
+    let mut decoded = Vec::new();
+    let decoder = zstd::stream::read::Decoder::with_buffer(data)
+        .map_err(|e| format!("does not decompress: {e}"))?;
+    decoder
+        .take(raw_len + 1)
+        .read_to_end(&mut decoded)
+        .map_err(|e| format!("does not decompress: {e}"))?;
+    if decoded.len() as u64 != raw_len {
+        return Err(format!(
+            "decompresses to {} bytes, expected {raw_len}",
+            decoded.len()
+        ));
+    }
+    Ok(decoded)
 }
 
 #[cfg(test)]

@@ -5,11 +5,16 @@
 //! ([`super::fit_pass`]) that computes each row's colour coefficients and,
 //! with them, the model's exact error.
 
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use indicatif::ProgressBar;
+use serde_json::json;
 
+use super::fit_pass;
 use crate::budget;
+use crate::checkpoint::{Checkpointer, Resume};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::Model;
@@ -77,6 +82,13 @@ impl CompressOptions {
 /// How a compression ran.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct CompressStats {
+    /// The stage a resumed run continued (`gram`, `rank1`, `subspace`,
+    /// `fit`), or none.
+    pub resumed_from: Option<String>,
+    /// Checkpoints this process wrote, and the seconds it took.
+    pub checkpoints_written: usize,
+    pub checkpoint_seconds: f64,
+    /// This process's time (a resumed run's earlier time is not included).
     pub seconds: f64,
     /// Of which the solver's passes and dense work...
     pub solver_seconds: f64,
@@ -90,11 +102,59 @@ pub struct CompressStats {
     pub block_buffer_bytes: u64,
 }
 
+/// What makes a compression's result: the program version, the input's
+/// fingerprint and shape, and every option that can change the output (the
+/// memory budget and the thread count cannot, except through the solver
+/// `auto` picks, which is recorded). A checkpoint carries it; a resume must
+/// match it. Keys are the CLI's option names, so a refusal can name them.
+pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> serde_json::Value {
+    let shape = source.shape();
+    let solver = opts.solver.resolve(shape.offsets(), opts.mem_budget);
+    let mut id = json!({
+        "version": env!("CARGO_PKG_VERSION"),
+        "input": source.fingerprint(),
+        "shape": shape.as_array(),
+        "-T": opts.terms,
+        "-P": opts.degree,
+        "--shift": opts.shift,
+        "--solver": solver.name(),
+    });
+    match solver {
+        Solver::Rank1 => {
+            id["--tolerance"] = json!(opts.rank1.tolerance);
+            id["--max-iterations"] = json!(opts.rank1.max_iterations);
+            id["--seed"] = json!(opts.rank1.seed);
+        }
+        Solver::Subspace => {
+            id["--oversampling"] = json!(opts.subspace.oversampling);
+            id["--seed"] = json!(opts.subspace.seed);
+            id["subspace tolerance"] = json!(opts.subspace.tolerance);
+            id["subspace max passes"] = json!(opts.subspace.max_passes);
+        }
+        _ => {}
+    }
+    id
+}
+
 /// Compresses `source` into a model.
 pub fn compress(
     source: &dyn RowSource,
     opts: &CompressOptions,
     progress: &ProgressBar,
+) -> Result<(Model, CompressStats)> {
+    let never = Arc::new(AtomicBool::new(false));
+    compress_resumable(source, opts, progress, &Checkpointer::disabled(never), None)
+}
+
+/// [`compress`] with checkpoints through `ckpt`, continuing from `resume`
+/// if given (whose identity the caller has checked: see
+/// [`Checkpointer::load`]).
+pub fn compress_resumable(
+    source: &dyn RowSource,
+    opts: &CompressOptions,
+    progress: &ProgressBar,
+    ckpt: &Checkpointer,
+    resume: Option<Resume>,
 ) -> Result<(Model, CompressStats)> {
     opts.check()?;
     // faer's dense routines (eigensolvers, QR) run sequentially: the rows are
@@ -132,17 +192,43 @@ pub fn compress(
     let aligner = Aligner::new(&shape, opts.shift);
     let op = AlignedOperator::new(source, plan, aligner, progress.clone());
 
+    let mut resumed_stage = None;
+    let record = resume.map(|r| {
+        op.restore_counts(r.counts);
+        resumed_stage = Some(r.record.stage.clone());
+        r.record
+    });
     let solve_start = Instant::now();
-    let factors = match solver {
-        Solver::Rank1 => rank1::solve(&op, opts.terms, &opts.rank1)?,
-        Solver::Gram => gram::solve(&op, opts.terms)?,
-        _ => subspace::solve(&op, opts.terms, &opts.subspace)?,
+    let (factors, fit_resume) = match record {
+        Some(r) if r.stage == "fit" => {
+            let (factors, rest) = fit_pass::resume_factors(r, &op, opts, c as usize)?;
+            (factors, Some(rest))
+        }
+        Some(r) if r.stage != solver.name() => {
+            return Err(r.invalid(format!(
+                "it holds the state of stage '{}', but this run uses the {} solver",
+                r.stage,
+                solver.name()
+            )));
+        }
+        r => {
+            let factors = match solver {
+                Solver::Rank1 => rank1::solve(&op, opts.terms, &opts.rank1, ckpt, r)?,
+                Solver::Gram => gram::solve(&op, opts.terms, ckpt, r)?,
+                _ => subspace::solve(&op, opts.terms, &opts.subspace, ckpt, r)?,
+            };
+            (factors, None)
+        }
     };
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
-    let model = super::fit_pass::fit_colours(&op, factors, opts, source)?;
+    let model = fit_pass::fit_colours(&op, factors, opts, source, ckpt, fit_resume)?;
     let fit_seconds = fit_start.elapsed().as_secs_f64();
+    let (checkpoints_written, checkpoint_time) = ckpt.written();
     let stats = CompressStats {
+        resumed_from: resumed_stage,
+        checkpoints_written,
+        checkpoint_seconds: checkpoint_time.as_secs_f64(),
         seconds: start.elapsed().as_secs_f64(),
         solver_seconds,
         fit_seconds,

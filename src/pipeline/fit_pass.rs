@@ -4,9 +4,13 @@
 //! the f32 values the file will hold, fits the colour coefficients, and
 //! measures the stored model's error against the row.
 
+use std::borrow::Cow;
+
 use faer::{Accum, MatMut, MatRef, Par};
+use serde_json::json;
 
 use super::CompressOptions;
+use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::fit::RowFitter;
@@ -15,6 +19,7 @@ use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Model};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients};
+use crate::stream::Step;
 
 struct FitChunk {
     /// f rows computed in this pass (projected coefficients only).
@@ -25,12 +30,137 @@ struct FitChunk {
     zero_rows: u64,
 }
 
-/// Runs the fitting pass and assembles the model.
+/// What the fitting pass has produced for rows `..next_row`.
+struct Output {
+    next_row: usize,
+    /// Projected f (empty when the solver stored f).
+    f: Vec<f32>,
+    beta: Vec<f32>,
+    row_max: Vec<f32>,
+    row_shift: Vec<[u32; 2]>,
+    errors: ErrorSums,
+    zero_rows: u64,
+}
+
+impl Output {
+    fn new(n: usize, width: usize) -> Self {
+        Output {
+            next_row: 0,
+            f: Vec::new(),
+            beta: Vec::with_capacity(n * width),
+            row_max: Vec::with_capacity(n),
+            row_shift: Vec::with_capacity(n),
+            errors: ErrorSums::default(),
+            zero_rows: 0,
+        }
+    }
+}
+
+fn f64_array(v: &[f64]) -> Array<'_> {
+    Array::F64(Cow::Borrowed(v))
+}
+
+/// The fitting pass's record: the factors it works from and its output.
+fn record<'a>(factors: &'a Factors, out: &'a Output) -> Record<'a> {
+    let e = &out.errors;
+    let mut arrays = vec![
+        ("g", f64_array(&factors.g)),
+        ("h", f64_array(&factors.h)),
+        ("f", Array::F32(Cow::Borrowed(&out.f))),
+        ("beta", Array::F32(Cow::Borrowed(&out.beta))),
+        ("row_max", Array::F32(Cow::Borrowed(&out.row_max))),
+        (
+            "row_shift",
+            Array::U32(Cow::Owned(
+                out.row_shift.iter().flatten().copied().collect(),
+            )),
+        ),
+        (
+            "errors",
+            Array::F64(Cow::Owned(vec![e.sse, e.sumsq, e.data_max, e.max_abs_err])),
+        ),
+    ];
+    if let RowCoefficients::Stored(f) = &factors.coefficients {
+        arrays.push(("f_stored", f64_array(f)));
+    }
+    Record {
+        stage: "fit".into(),
+        meta: json!({
+            "next_row": out.next_row,
+            "zero_rows": out.zero_rows,
+            "stored": matches!(factors.coefficients, RowCoefficients::Stored(_)),
+            "report": factors.report,
+        }),
+        arrays,
+    }
+}
+
+/// Reads a record of stage `fit`: the factors, and the output so far.
+fn load(
+    mut r: Loaded,
+    op: &AlignedOperator<'_>,
+    opts: &CompressOptions,
+    channels: usize,
+) -> Result<(Factors, Output)> {
+    let (n, k, t) = (op.rows(), op.cols(), opts.terms);
+    let width = channels * (opts.degree + 1);
+    let next_row = r.row("next_row", n, op.chunk_rows())?;
+    let stored: bool = r.meta("stored")?;
+    let factors = Factors {
+        terms: t,
+        rows: n,
+        offsets: k,
+        coefficients: if stored {
+            RowCoefficients::Stored(r.f64s("f_stored", n * t)?)
+        } else {
+            RowCoefficients::Project
+        },
+        g: r.f64s("g", t)?,
+        h: r.f64s("h", t * k)?,
+        report: r.meta("report")?,
+    };
+    let e = r.f64s("errors", 4)?;
+    let shifts = r.u32s("row_shift", next_row * 2)?;
+    let mut out = Output::new(n, width);
+    out.next_row = next_row;
+    out.f = r.f32s("f", if stored { 0 } else { next_row * t })?;
+    out.beta = r.f32s("beta", next_row * width)?;
+    out.row_max = r.f32s("row_max", next_row)?;
+    out.row_shift = shifts.chunks_exact(2).map(|s| [s[0], s[1]]).collect();
+    out.errors = ErrorSums {
+        sse: e[0],
+        sumsq: e[1],
+        data_max: e[2],
+        max_abs_err: e[3],
+    };
+    out.zero_rows = r.meta("zero_rows")?;
+    Ok((factors, out))
+}
+
+/// The factors of a checkpoint taken in the fitting pass, and the rest of
+/// its record for [`fit_colours`].
+pub fn resume_factors(
+    r: Loaded,
+    op: &AlignedOperator<'_>,
+    opts: &CompressOptions,
+    channels: usize,
+) -> Result<(Factors, Resumed)> {
+    let (factors, out) = load(r, op, opts, channels)?;
+    Ok((factors, Resumed(out)))
+}
+
+/// The output of an interrupted fitting pass.
+pub struct Resumed(Output);
+
+/// Runs the fitting pass and assembles the model, checkpointing through
+/// `ckpt`, continuing `resumed` if given.
 pub fn fit_colours(
     op: &AlignedOperator<'_>,
     factors: Factors,
     opts: &CompressOptions,
     source: &dyn RowSource,
+    ckpt: &Checkpointer,
+    resumed: Option<Resumed>,
 ) -> Result<Model> {
     op.progress().set_message("colour regression");
     let shape = source.shape();
@@ -41,7 +171,7 @@ pub fn fit_colours(
         opts.degree + 1,
         opts.terms,
     );
-    let stored: Option<Vec<f32>> = match factors.coefficients {
+    let stored: Option<Vec<f32>> = match &factors.coefficients {
         RowCoefficients::Stored(f) => Some(f.iter().map(|&x| x as f32).collect()),
         RowCoefficients::Project => None,
     };
@@ -54,13 +184,17 @@ pub fn fit_colours(
         .collect();
     let h_mat = MatRef::from_row_major_slice(&factors.h, t, k);
     let aligner = *op.aligner();
-    let mut f_out: Vec<f32> = Vec::with_capacity(if stored.is_some() { 0 } else { n * t });
-    let mut beta = Vec::with_capacity(n * c * np);
-    let mut row_max = Vec::with_capacity(n);
-    let mut row_shift = Vec::with_capacity(n);
-    let mut errors = ErrorSums::default();
-    let mut zero_rows = 0u64;
-    op.pass(
+    let mut out = match resumed {
+        Some(Resumed(out)) => out,
+        None => {
+            let out = Output::new(n, c * np);
+            // the factorization is a unit of its own
+            ckpt.unit(op.counts(), || record(&factors, &out))?;
+            out
+        }
+    };
+    op.pass_from(
+        out.next_row,
         |chunk| {
             let rows = chunk.rows();
             // projections for the whole chunk at once: P = A H^T (rows x T)
@@ -126,19 +260,27 @@ pub fn fit_colours(
             }
             Ok(out)
         },
-        |chunk| {
-            f_out.extend_from_slice(&chunk.f);
-            beta.extend_from_slice(&chunk.beta);
-            for a in &chunk.align {
-                row_max.push(a.max);
-                row_shift.push(a.shift);
+        |step| match step {
+            Step::Chunk(chunk) => {
+                out.f.extend_from_slice(&chunk.f);
+                out.beta.extend_from_slice(&chunk.beta);
+                for a in &chunk.align {
+                    out.row_max.push(a.max);
+                    out.row_shift.push(a.shift);
+                }
+                out.errors.merge(&chunk.errors);
+                out.zero_rows += chunk.zero_rows;
+                Ok(())
             }
-            errors.merge(&chunk.errors);
-            zero_rows += chunk.zero_rows;
-            Ok(())
+            Step::BlockEnd { next_row } => {
+                out.next_row = next_row;
+                ckpt.unit(op.counts(), || record(&factors, &out))
+            }
         },
     )?;
-    let fit = errors.stats(shape.element_count().unwrap_or(1), zero_rows);
+    let fit = out
+        .errors
+        .stats(shape.element_count().unwrap_or(1), out.zero_rows);
     let report = factors.report;
     let header = Header {
         format: "sssf".into(),
@@ -154,6 +296,14 @@ pub fn fit_colours(
         created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
         solver: report,
     };
-    let f = stored.unwrap_or(f_out);
-    Model::from_parts(header, row_max, row_shift, f, factors.g, h32, beta)
+    let f = stored.unwrap_or(out.f);
+    Model::from_parts(
+        header,
+        out.row_max,
+        out.row_shift,
+        f,
+        factors.g,
+        h32,
+        out.beta,
+    )
 }

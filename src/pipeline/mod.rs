@@ -6,6 +6,6 @@ mod decode;
 mod evaluate;
 mod fit_pass;
 
-pub use compress::{CompressOptions, CompressStats, compress};
+pub use compress::{CompressOptions, CompressStats, compress, compress_resumable, identity};
 pub use decode::{ModelRows, decode};
 pub use evaluate::{EvalReport, evaluate};

@@ -11,9 +11,15 @@
 
 use faer::{Mat, Side};
 
+use std::borrow::Cow;
+
+use serde_json::json;
+
 use super::tiles::{TileBuffer, add_transpose_product};
 use super::{AlignedOperator, Factors, SolverReport, TermReport};
+use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::error::{Error, Result};
+use crate::stream::Step;
 
 /// Bytes the solver keeps resident for `offsets` columns: G and the
 /// eigendecomposition's matrices and workspace.
@@ -21,27 +27,56 @@ pub fn resident_bytes(offsets: usize) -> u64 {
     (offsets as u64).pow(2) * 8 * 4 + (super::tiles::TILE_ROWS * offsets * 8) as u64
 }
 
-/// Runs the solver for `terms` terms.
-pub fn solve(op: &AlignedOperator<'_>, terms: usize) -> Result<Factors> {
+/// Runs the solver for `terms` terms, checkpointing through `ckpt`, from
+/// the state `resume` if given (a record of stage `gram`).
+pub fn solve(
+    op: &AlignedOperator<'_>,
+    terms: usize,
+    ckpt: &Checkpointer,
+    resume: Option<Loaded>,
+) -> Result<Factors> {
     let k = op.cols();
-    let start_passes = op.passes();
-    let mut gram = vec![0.0f64; k * k];
-    let mut tile = TileBuffer::new(k);
-    {
-        let mut flush = |t: faer::MatRef<'_, f64>| add_transpose_product(&mut gram, k, t, t, true);
-        op.progress().set_message("gram pass");
-        op.pass(
-            |chunk| {
-                // zero rows are already all zeros in `aligned`
-                Ok(chunk.aligned)
-            },
-            |aligned| {
-                tile.push(&aligned, &mut flush);
+    let (first_pass, start_row, mut gram, mut tile) = match resume {
+        None => (op.passes(), 0, vec![0.0f64; k * k], TileBuffer::new(k)),
+        Some(mut r) => {
+            let first_pass = r.meta("first_pass")?;
+            let next = r.row("next_row", op.rows(), op.chunk_rows())?;
+            let pending: usize = r.meta("pending_rows")?;
+            if pending > super::tiles::TILE_ROWS || pending > next {
+                return Err(r.invalid(format!("{pending} pending rows cannot fill a tile")));
+            }
+            let gram = r.f64s("gram", k * k)?;
+            let tile = TileBuffer::resume(k, &r.f64s("tile", pending * k)?);
+            (first_pass, next, gram, tile)
+        }
+    };
+    op.progress().set_message("gram pass");
+    op.pass_from(
+        start_row,
+        // zero rows are already all zeros in `aligned`
+        |chunk| Ok(chunk.aligned),
+        |step| match step {
+            Step::Chunk(aligned) => {
+                tile.push(&aligned, &mut |t| {
+                    add_transpose_product(&mut gram, k, t, t, true)
+                });
                 Ok(())
-            },
-        )?;
-        tile.finish(&mut flush);
-    }
+            }
+            Step::BlockEnd { next_row } => ckpt.unit(op.counts(), || Record {
+                stage: "gram".into(),
+                meta: json!({
+                    "first_pass": first_pass,
+                    "next_row": next_row,
+                    "pending_rows": tile.pending().len() / k,
+                }),
+                arrays: vec![
+                    ("gram", Array::F64(Cow::Borrowed(&gram))),
+                    ("tile", Array::F64(Cow::Borrowed(tile.pending()))),
+                ],
+            }),
+        },
+    )?;
+    tile.finish(&mut |t| add_transpose_product(&mut gram, k, t, t, true));
     let g_mat = Mat::<f64>::from_fn(k, k, |i, j| {
         if i >= j {
             gram[j * k + i]
@@ -65,7 +100,7 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize) -> Result<Factors> {
     let sigmas: Vec<f64> = (0..k).rev().map(|i| values[i].max(0.0).sqrt()).collect();
     let report = SolverReport {
         name: "gram".into(),
-        passes: op.passes() - start_passes,
+        passes: op.passes() - first_pass,
         frobenius_norm: frob,
         ..Default::default()
     };

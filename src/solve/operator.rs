@@ -10,10 +10,11 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 use indicatif::ProgressBar;
 
+use crate::checkpoint::Counts;
 use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::preprocess::{Aligner, RowAlign};
-use crate::stream::{BlockPlan, Chunk, run_pass};
+use crate::stream::{BlockPlan, Chunk, Step, run_pass_from};
 
 /// Aligned rows of one chunk. `aligned` is owned, so a map may keep it.
 pub struct AlignedChunk<'a> {
@@ -79,6 +80,24 @@ impl<'a> AlignedOperator<'a> {
     pub fn progress(&self) -> &ProgressBar {
         &self.progress
     }
+    /// Rows per chunk: where a checkpointed pass may resume.
+    pub fn chunk_rows(&self) -> usize {
+        self.plan.chunk_rows
+    }
+
+    /// The counts a checkpoint records.
+    pub fn counts(&self) -> Counts {
+        Counts {
+            passes: self.passes(),
+            bytes_read: self.bytes_read(),
+        }
+    }
+
+    /// Continues the counts of an interrupted run (see [`crate::checkpoint`]).
+    pub fn restore_counts(&self, counts: Counts) {
+        self.passes.store(counts.passes, Ordering::Relaxed);
+        self.bytes.store(counts.bytes_read, Ordering::Relaxed);
+    }
 
     /// Scratch bytes per row a pass needs beyond the block buffers.
     pub fn scratch_per_row(offsets: usize) -> u64 {
@@ -86,18 +105,37 @@ impl<'a> AlignedOperator<'a> {
     }
 
     /// One pass over R''. `map` gets each chunk's aligned rows.
-    pub fn pass<P, M, F>(&self, map: M, fold: F) -> Result<()>
+    pub fn pass<P, M, F>(&self, map: M, mut fold: F) -> Result<()>
     where
         P: Send,
         M: Fn(AlignedChunk<'_>) -> Result<P> + Sync,
         F: FnMut(P) -> Result<()>,
     {
+        self.pass_from(0, map, |step| match step {
+            Step::Chunk(p) => fold(p),
+            Step::BlockEnd { .. } => Ok(()),
+        })
+    }
+
+    /// The rows `start_row..` of a pass, with block ends (the units of a
+    /// checkpoint) shown to `fold`. Bytes are counted block by block, so a
+    /// checkpoint taken at a block end records the bytes read so far; the
+    /// pass is counted when it completes.
+    pub fn pass_from<P, M, F>(&self, start_row: usize, map: M, mut fold: F) -> Result<()>
+    where
+        P: Send,
+        M: Fn(AlignedChunk<'_>) -> Result<P> + Sync,
+        F: FnMut(Step<P>) -> Result<()>,
+    {
         let k = self.cols();
         let shape = self.source.shape();
+        let row_bytes = shape.row_len() as u64 * 4;
         let name = || self.source.name();
-        let bytes = run_pass(
+        let mut counted = start_row;
+        run_pass_from(
             self.source,
             &self.plan,
+            start_row,
             &self.progress,
             |chunk: &Chunk<'_>| {
                 let n = chunk.rows();
@@ -120,10 +158,16 @@ impl<'a> AlignedOperator<'a> {
                     raw: chunk.data,
                 })
             },
-            fold,
+            |step| {
+                if let Step::BlockEnd { next_row } = step {
+                    let read = (next_row - counted) as u64 * row_bytes;
+                    self.bytes.fetch_add(read, Ordering::Relaxed);
+                    counted = next_row;
+                }
+                fold(step)
+            },
         )?;
         self.passes.fetch_add(1, Ordering::Relaxed);
-        self.bytes.fetch_add(bytes, Ordering::Relaxed);
         Ok(())
     }
 }

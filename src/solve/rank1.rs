@@ -12,9 +12,15 @@
 //! `RANK_FLOOR * ||R''||_F` is not fitted: the data's rank is exhausted, and
 //! it and all later terms are stored as zeros.
 
+use std::borrow::Cow;
+
+use serde_json::json;
+
 use super::{AlignedOperator, Factors, RowCoefficients, SolverReport, TermReport};
+use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::error::Result;
 use crate::kernels::{axpy, dot, norm, sum_sq};
+use crate::stream::Step;
 
 /// Relative singular-value floor below which the residual is treated as zero.
 pub const RANK_FLOOR: f64 = 1e-7;
@@ -66,155 +72,287 @@ struct ChunkSums {
     frob2: f64,
 }
 
-/// Runs the solver for `terms` terms.
-pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &Rank1Options) -> Result<Factors> {
-    let (n, k) = (op.rows(), op.cols());
-    let mut f = vec![0.0f64; n * terms];
-    let mut g = vec![0.0f64; terms];
-    let mut h = vec![0.0f64; terms * k];
-    let mut reports = Vec::with_capacity(terms);
-    let mut frob = f64::NAN;
-    let mut u = vec![0.0f64; n];
-    let start_passes = op.passes();
+/// The partial sums of one power iteration's pass, up to `next_row`.
+struct PassSums {
+    next_row: usize,
+    /// (E h)_i for rows before `next_row` (all rows once the pass is done).
+    u: Vec<f64>,
+    v: Vec<f64>,
+    w: Vec<f64>,
+    frob2: f64,
+}
 
-    'terms: for j in 0..terms {
-        let mut hj = start_vector(k, opts.seed, j);
-        let mut it = 0;
-        loop {
-            it += 1;
-            op.progress()
-                .set_message(format!("term {}/{terms}, iteration {it}", j + 1));
-            // c_l = g_l (h_l . h): the residual's correction for term l.
-            let c: Vec<f64> = (0..j)
-                .map(|l| g[l] * dot(&h[l * k..(l + 1) * k], &hj))
-                .collect();
-            let mut v = vec![0.0f64; k];
-            let mut w = vec![0.0f64; j];
-            let mut frob2 = 0.0f64;
-            let (f_ref, hj_ref, c_ref) = (&f, &hj, &c);
-            op.pass(
-                |chunk| {
-                    let rows = chunk.rows();
-                    let mut s = ChunkSums {
-                        first_row: chunk.first_row,
-                        u: vec![0.0; rows],
-                        v: vec![0.0; k],
-                        w: vec![0.0; j],
-                        frob2: 0.0,
-                    };
-                    for r in 0..rows {
-                        if chunk.align[r].is_zero() {
-                            continue;
-                        }
-                        let a = &chunk.aligned[r * k..(r + 1) * k];
-                        let fi = &f_ref[(chunk.first_row + r) * terms..][..j];
-                        let mut ui = dot(a, hj_ref);
-                        for l in 0..j {
-                            ui -= fi[l] * c_ref[l];
-                        }
-                        s.u[r] = ui;
-                        axpy(ui, a, &mut s.v);
-                        for l in 0..j {
-                            s.w[l] += fi[l] * ui;
-                        }
-                        s.frob2 += sum_sq(a);
+/// Everything the solver knows between two blocks.
+struct State {
+    first_pass: usize,
+    f: Vec<f64>,
+    g: Vec<f64>,
+    h: Vec<f64>,
+    reports: Vec<TermReport>,
+    /// ||R''||_F, known after the first pass.
+    frob: Option<f64>,
+    /// The term being fitted, its iteration (1-based) and current vector.
+    term: usize,
+    iteration: usize,
+    hj: Vec<f64>,
+    sums: PassSums,
+}
+
+impl State {
+    fn fresh(n: usize, k: usize, terms: usize, first_pass: usize, seed: u64) -> Self {
+        State {
+            first_pass,
+            f: vec![0.0; n * terms],
+            g: vec![0.0; terms],
+            h: vec![0.0; terms * k],
+            reports: Vec::with_capacity(terms),
+            frob: None,
+            term: 0,
+            iteration: 1,
+            hj: start_vector(k, seed, 0),
+            sums: PassSums::new(n, k, 0),
+        }
+    }
+
+    /// The record of this state, `s` being the pass in progress.
+    fn record<'a>(&'a self, s: &'a PassSums, next_row: usize) -> Record<'a> {
+        Record {
+            stage: "rank1".into(),
+            meta: json!({
+                "first_pass": self.first_pass,
+                "term": self.term,
+                "iteration": self.iteration,
+                "frob": self.frob,
+                "reports": self.reports,
+                "next_row": next_row,
+                "frob2": s.frob2,
+            }),
+            arrays: vec![
+                ("f", Array::F64(Cow::Borrowed(&self.f))),
+                ("g", Array::F64(Cow::Borrowed(&self.g))),
+                ("h", Array::F64(Cow::Borrowed(&self.h))),
+                ("hj", Array::F64(Cow::Borrowed(&self.hj))),
+                ("u", Array::F64(Cow::Borrowed(&s.u[..next_row]))),
+                ("v", Array::F64(Cow::Borrowed(&s.v))),
+                ("w", Array::F64(Cow::Borrowed(&s.w))),
+            ],
+        }
+    }
+
+    fn load(mut r: Loaded, op: &AlignedOperator<'_>, terms: usize) -> Result<Self> {
+        let (n, k) = (op.rows(), op.cols());
+        let term: usize = r.meta("term")?;
+        let reports: Vec<TermReport> = r.meta("reports")?;
+        if term >= terms || reports.len() != term {
+            return Err(r.invalid(format!(
+                "term {term} with {} reports does not fit {terms} terms",
+                reports.len()
+            )));
+        }
+        let next_row = r.row("next_row", n, op.chunk_rows())?;
+        let mut u = r.f64s("u", next_row)?;
+        u.resize(n, 0.0);
+        Ok(State {
+            first_pass: r.meta("first_pass")?,
+            frob: r.meta("frob")?,
+            iteration: r.meta("iteration")?,
+            sums: PassSums {
+                next_row,
+                u,
+                v: r.f64s("v", k)?,
+                w: r.f64s("w", term)?,
+                frob2: r.meta("frob2")?,
+            },
+            f: r.f64s("f", n * terms)?,
+            g: r.f64s("g", terms)?,
+            h: r.f64s("h", terms * k)?,
+            hj: r.f64s("hj", k)?,
+            reports,
+            term,
+        })
+    }
+
+    /// Ends the fit at term `self.term`: the data's rank is exhausted, it
+    /// and all later terms are zero.
+    fn exhausted(&mut self, report: TermReport, terms: usize) {
+        self.reports.push(report);
+        while self.reports.len() < terms {
+            self.reports.push(TermReport {
+                converged: true,
+                ..Default::default()
+            });
+        }
+    }
+}
+
+impl PassSums {
+    fn new(n: usize, k: usize, term: usize) -> Self {
+        PassSums {
+            next_row: 0,
+            u: vec![0.0; n],
+            v: vec![0.0; k],
+            w: vec![0.0; term],
+            frob2: 0.0,
+        }
+    }
+}
+
+/// Runs the solver for `terms` terms, checkpointing through `ckpt`, from
+/// the state `resume` if given (a record of stage `rank1`).
+pub fn solve(
+    op: &AlignedOperator<'_>,
+    terms: usize,
+    opts: &Rank1Options,
+    ckpt: &Checkpointer,
+    resume: Option<Loaded>,
+) -> Result<Factors> {
+    let (n, k) = (op.rows(), op.cols());
+    let mut st = match resume {
+        None => State::fresh(n, k, terms, op.passes(), opts.seed),
+        Some(r) => State::load(r, op, terms)?,
+    };
+    while st.term < terms {
+        let j = st.term;
+        op.progress().set_message(format!(
+            "term {}/{terms}, iteration {}",
+            j + 1,
+            st.iteration
+        ));
+        // c_l = g_l (h_l . h): the residual's correction for term l.
+        let c: Vec<f64> = (0..j)
+            .map(|l| st.g[l] * dot(&st.h[l * k..(l + 1) * k], &st.hj))
+            .collect();
+        let mut sums = std::mem::replace(&mut st.sums, PassSums::new(0, 0, 0));
+        {
+            let (f_ref, hj_ref, c_ref) = (&st.f, &st.hj, &c);
+            let map = |chunk: crate::solve::AlignedChunk<'_>| {
+                let rows = chunk.rows();
+                let mut s = ChunkSums {
+                    first_row: chunk.first_row,
+                    u: vec![0.0; rows],
+                    v: vec![0.0; k],
+                    w: vec![0.0; j],
+                    frob2: 0.0,
+                };
+                for r in 0..rows {
+                    if chunk.align[r].is_zero() {
+                        continue;
                     }
-                    Ok(s)
-                },
-                |s| {
-                    u[s.first_row..s.first_row + s.u.len()].copy_from_slice(&s.u);
-                    v.iter_mut().zip(&s.v).for_each(|(a, b)| *a += b);
-                    w.iter_mut().zip(&s.w).for_each(|(a, b)| *a += b);
-                    frob2 += s.frob2;
-                    Ok(())
-                },
-            )?;
-            if frob.is_nan() {
-                frob = frob2.sqrt();
-            }
-            for l in 0..j {
-                let coef = g[l] * w[l];
-                for (vk, hk) in v.iter_mut().zip(&h[l * k..(l + 1) * k]) {
-                    *vk -= coef * hk;
+                    let a = &chunk.aligned[r * k..(r + 1) * k];
+                    let fi = &f_ref[(chunk.first_row + r) * terms..][..j];
+                    let mut ui = dot(a, hj_ref);
+                    for l in 0..j {
+                        ui -= fi[l] * c_ref[l];
+                    }
+                    s.u[r] = ui;
+                    axpy(ui, a, &mut s.v);
+                    for l in 0..j {
+                        s.w[l] += fi[l] * ui;
+                    }
+                    s.frob2 += sum_sq(a);
                 }
+                Ok(s)
+            };
+            let result = op.pass_from(sums.next_row, map, |step| match step {
+                Step::Chunk(s) => {
+                    sums.u[s.first_row..s.first_row + s.u.len()].copy_from_slice(&s.u);
+                    sums.v.iter_mut().zip(&s.v).for_each(|(a, b)| *a += b);
+                    sums.w.iter_mut().zip(&s.w).for_each(|(a, b)| *a += b);
+                    sums.frob2 += s.frob2;
+                    Ok(())
+                }
+                Step::BlockEnd { next_row } => {
+                    sums.next_row = next_row;
+                    ckpt.unit(op.counts(), || st.record(&sums, next_row))
+                }
+            });
+            result?;
+        }
+        let PassSums {
+            u, mut v, w, frob2, ..
+        } = sums;
+        let frob = *st.frob.get_or_insert(frob2.sqrt());
+        for l in 0..j {
+            let coef = st.g[l] * w[l];
+            for (vk, hk) in v.iter_mut().zip(&st.h[l * k..(l + 1) * k]) {
+                *vk -= coef * hk;
             }
-            let floor = RANK_FLOOR * frob;
-            let norm_v = norm(&v);
-            let exhausted = norm_v == 0.0 || (it >= 3 && norm_v.sqrt() <= floor);
-            if exhausted {
-                reports.push(TermReport {
+        }
+        let floor = RANK_FLOOR * frob;
+        let norm_v = norm(&v);
+        let it = st.iteration;
+        if norm_v == 0.0 || (it >= 3 && norm_v.sqrt() <= floor) {
+            st.exhausted(
+                TermReport {
                     iterations: it,
                     converged: true,
                     sigma: 0.0,
                     last_change: 0.0,
-                });
-                for _ in j + 1..terms {
-                    reports.push(TermReport {
-                        converged: true,
-                        ..Default::default()
-                    });
-                }
-                break 'terms;
-            }
-            let h_new: Vec<f64> = v.iter().map(|x| x / norm_v).collect();
-            let change = h_new
-                .iter()
-                .zip(&hj)
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
-            let converged = change <= opts.tolerance;
-            if converged || it >= opts.max_iterations {
-                // u = E h for the h of this pass: the best f_j g_j for it.
-                let sigma = norm(&u);
-                if sigma <= floor {
-                    reports.push(TermReport {
+                },
+                terms,
+            );
+            break;
+        }
+        let h_new: Vec<f64> = v.iter().map(|x| x / norm_v).collect();
+        let change = h_new
+            .iter()
+            .zip(&st.hj)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        let converged = change <= opts.tolerance;
+        if converged || it >= opts.max_iterations {
+            // u = E h for the h of this pass: the best f_j g_j for it.
+            let sigma = norm(&u);
+            if sigma <= floor {
+                st.exhausted(
+                    TermReport {
                         iterations: it,
                         converged,
                         sigma: 0.0,
                         last_change: change,
-                    });
-                    for _ in j + 1..terms {
-                        reports.push(TermReport {
-                            converged: true,
-                            ..Default::default()
-                        });
-                    }
-                    break 'terms;
-                }
-                g[j] = sigma;
-                for i in 0..n {
-                    f[i * terms + j] = u[i] / sigma;
-                }
-                h[j * k..(j + 1) * k].copy_from_slice(&hj);
-                reports.push(TermReport {
-                    iterations: it,
-                    converged,
-                    sigma,
-                    last_change: change,
-                });
+                    },
+                    terms,
+                );
                 break;
             }
-            hj = h_new;
+            st.g[j] = sigma;
+            for i in 0..n {
+                st.f[i * terms + j] = u[i] / sigma;
+            }
+            st.h[j * k..(j + 1) * k].copy_from_slice(&st.hj);
+            st.reports.push(TermReport {
+                iterations: it,
+                converged,
+                sigma,
+                last_change: change,
+            });
+            st.term += 1;
+            st.iteration = 1;
+            st.hj = start_vector(k, opts.seed, st.term);
+        } else {
+            st.iteration += 1;
+            st.hj = h_new;
         }
+        st.sums = PassSums::new(n, k, st.term);
     }
-    let effective_terms = g.iter().filter(|&&x| x > 0.0).count();
+    let effective_terms = st.g.iter().filter(|&&x| x > 0.0).count();
     Ok(Factors {
         terms,
         rows: n,
         offsets: k,
-        coefficients: RowCoefficients::Stored(f),
-        g,
-        h,
+        coefficients: RowCoefficients::Stored(st.f),
+        g: st.g,
+        h: st.h,
         report: SolverReport {
             name: "rank1".into(),
             tolerance: opts.tolerance,
             max_iterations: opts.max_iterations,
             seed: opts.seed,
-            passes: op.passes() - start_passes,
+            passes: op.passes() - st.first_pass,
             effective_terms,
-            frobenius_norm: if frob.is_nan() { 0.0 } else { frob },
-            terms: reports,
+            frobenius_norm: st.frob.unwrap_or(0.0),
+            terms: st.reports,
         },
     })
 }

@@ -14,10 +14,16 @@
 use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 use rayon::prelude::*;
 
+use std::borrow::Cow;
+
+use serde_json::json;
+
 use super::rank1::start_vector;
 use super::tiles::TileBuffer;
 use super::{AlignedOperator, Factors, SolverReport, TermReport};
+use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::error::{Error, Result};
+use crate::stream::Step;
 
 /// Options, with the defaults in [`Default`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -53,68 +59,178 @@ fn orthonormalize(m: &Mat<f64>) -> Mat<f64> {
     m.qr().compute_thin_Q()
 }
 
-/// Runs the solver for `terms` terms.
-pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> Result<Factors> {
+/// Where the iteration stands: the block Z being multiplied.
+struct State {
+    first_pass: usize,
+    /// Passes of this solver, the one in progress included.
+    pass: usize,
+    prev_energy: Option<f64>,
+    z: Mat<f64>,
+}
+
+/// The partial sums of the pass in progress, up to `next_row`.
+struct PassSums {
+    next_row: usize,
+    /// W = A^T A Z so far, row-major K x l.
+    w: Vec<f64>,
+    m: Mat<f64>,
+    frob2: f64,
+    tile: TileBuffer,
+}
+
+impl PassSums {
+    fn new(k: usize, l: usize) -> Self {
+        PassSums {
+            next_row: 0,
+            w: vec![0.0; k * l],
+            m: Mat::zeros(l, l),
+            frob2: 0.0,
+            tile: TileBuffer::new(k),
+        }
+    }
+}
+
+fn col_major(m: &Mat<f64>) -> Vec<f64> {
+    (0..m.ncols())
+        .flat_map(|j| (0..m.nrows()).map(move |i| m[(i, j)]))
+        .collect()
+}
+
+impl State {
+    fn record<'a>(&'a self, s: &'a PassSums) -> Record<'a> {
+        let k = self.z.nrows();
+        Record {
+            stage: "subspace".into(),
+            meta: json!({
+                "first_pass": self.first_pass,
+                "pass": self.pass,
+                "prev_energy": self.prev_energy,
+                "next_row": s.next_row,
+                "frob2": s.frob2,
+                "pending_rows": s.tile.pending().len() / k,
+            }),
+            arrays: vec![
+                ("z", Array::F64(Cow::Owned(col_major(&self.z)))),
+                ("w", Array::F64(Cow::Borrowed(&s.w))),
+                ("m", Array::F64(Cow::Owned(col_major(&s.m)))),
+                ("tile", Array::F64(Cow::Borrowed(s.tile.pending()))),
+            ],
+        }
+    }
+
+    fn load(mut r: Loaded, op: &AlignedOperator<'_>, l: usize) -> Result<(Self, PassSums)> {
+        let k = op.cols();
+        let next_row = r.row("next_row", op.rows(), op.chunk_rows())?;
+        let pending: usize = r.meta("pending_rows")?;
+        if pending > super::tiles::TILE_ROWS || pending > next_row {
+            return Err(r.invalid(format!("{pending} pending rows cannot fill a tile")));
+        }
+        let z = r.f64s("z", k * l)?;
+        let m = r.f64s("m", l * l)?;
+        let state = State {
+            first_pass: r.meta("first_pass")?,
+            pass: r.meta("pass")?,
+            prev_energy: r.meta("prev_energy")?,
+            z: Mat::from_fn(k, l, |i, j| z[j * k + i]),
+        };
+        let sums = PassSums {
+            next_row,
+            w: r.f64s("w", k * l)?,
+            m: Mat::from_fn(l, l, |i, j| m[j * l + i]),
+            frob2: r.meta("frob2")?,
+            tile: TileBuffer::resume(k, &r.f64s("tile", pending * k)?),
+        };
+        Ok((state, sums))
+    }
+}
+
+/// Adds one tile's contribution to W and M.
+fn flush(w: &mut [f64], m: &mut Mat<f64>, z: MatRef<'_, f64>, t: MatRef<'_, f64>) {
+    let (n, l) = (t.nrows(), z.ncols());
+    let mut y = Mat::<f64>::zeros(n, l);
+    faer::linalg::matmul::matmul(y.as_mut(), Accum::Replace, t, z, 1.0, Par::Seq);
+    w.par_chunks_mut(64 * l).enumerate().for_each(|(p, panel)| {
+        let rows = panel.len() / l;
+        let out = MatMut::from_row_major_slice_mut(panel, rows, l);
+        faer::linalg::matmul::matmul(
+            out,
+            Accum::Add,
+            t.subcols(p * 64, rows).transpose(),
+            y.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+    });
+    faer::linalg::matmul::matmul(
+        m.as_mut(),
+        Accum::Add,
+        y.transpose(),
+        y.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+}
+
+/// Runs the solver for `terms` terms, checkpointing through `ckpt`, from
+/// the state `resume` if given (a record of stage `subspace`).
+pub fn solve(
+    op: &AlignedOperator<'_>,
+    terms: usize,
+    opts: &SubspaceOptions,
+    ckpt: &Checkpointer,
+    resume: Option<Loaded>,
+) -> Result<Factors> {
     let k = op.cols();
     let l = (terms + opts.oversampling).min(k).max(1);
-    let start_passes = op.passes();
-    let start = Mat::<f64>::from_fn(k, l, {
-        let cols: Vec<Vec<f64>> = (0..l)
-            .map(|j| start_vector(k, opts.seed ^ 0x5EED, j))
-            .collect();
-        move |i, j| cols[j][i]
-    });
-    let mut z = orthonormalize(&start);
-    let mut prev_energy = f64::NAN;
-    let mut passes = 0;
-    let (values, ritz, frob2, converged) = loop {
-        passes += 1;
-        op.progress().set_message(format!("subspace pass {passes}"));
-        // W = A^T A Z, row-major K x l so that row panels are contiguous
-        let mut w = vec![0.0f64; k * l];
-        let mut m = Mat::<f64>::zeros(l, l);
-        let mut frob2 = 0.0f64;
-        let mut tile = TileBuffer::new(k);
-        {
-            let zr = z.as_ref();
-            let mut flush = |t: MatRef<'_, f64>| {
-                let n = t.nrows();
-                let mut y = Mat::<f64>::zeros(n, l);
-                faer::linalg::matmul::matmul(y.as_mut(), Accum::Replace, t, zr, 1.0, Par::Seq);
-                w.par_chunks_mut(64 * l).enumerate().for_each(|(p, panel)| {
-                    let rows = panel.len() / l;
-                    let out = MatMut::from_row_major_slice_mut(panel, rows, l);
-                    faer::linalg::matmul::matmul(
-                        out,
-                        Accum::Add,
-                        t.subcols(p * 64, rows).transpose(),
-                        y.as_ref(),
-                        1.0,
-                        Par::Seq,
-                    );
-                });
-                faer::linalg::matmul::matmul(
-                    m.as_mut(),
-                    Accum::Add,
-                    y.transpose(),
-                    y.as_ref(),
-                    1.0,
-                    Par::Seq,
-                );
+    let (mut st, mut sums) = match resume {
+        Some(r) => State::load(r, op, l)?,
+        None => {
+            let start = Mat::<f64>::from_fn(k, l, {
+                let cols: Vec<Vec<f64>> = (0..l)
+                    .map(|j| start_vector(k, opts.seed ^ 0x5EED, j))
+                    .collect();
+                move |i, j| cols[j][i]
+            });
+            let state = State {
+                first_pass: op.passes(),
+                pass: 1,
+                prev_energy: None,
+                z: orthonormalize(&start),
             };
-            op.pass(
-                |chunk| {
-                    let f2: f64 = chunk.aligned.iter().map(|x| x * x).sum();
-                    Ok((chunk.aligned, f2))
-                },
-                |(aligned, f2)| {
-                    frob2 += f2;
-                    tile.push(&aligned, &mut flush);
-                    Ok(())
-                },
-            )?;
-            tile.finish(&mut flush);
+            (state, PassSums::new(k, l))
         }
+    };
+    let (values, ritz, frob2, converged) = loop {
+        op.progress()
+            .set_message(format!("subspace pass {}", st.pass));
+        let zr = st.z.as_ref();
+        op.pass_from(
+            sums.next_row,
+            |chunk| {
+                let f2: f64 = chunk.aligned.iter().map(|x| x * x).sum();
+                Ok((chunk.aligned, f2))
+            },
+            |step| match step {
+                Step::Chunk((aligned, f2)) => {
+                    sums.frob2 += f2;
+                    let PassSums { w, m, tile, .. } = &mut sums;
+                    tile.push(&aligned, &mut |t| flush(w, m, zr, t));
+                    Ok(())
+                }
+                Step::BlockEnd { next_row } => {
+                    sums.next_row = next_row;
+                    ckpt.unit(op.counts(), || st.record(&sums))
+                }
+            },
+        )?;
+        let PassSums {
+            mut w,
+            mut m,
+            frob2,
+            mut tile,
+            ..
+        } = std::mem::replace(&mut sums, PassSums::new(k, l));
+        tile.finish(&mut |t| flush(&mut w, &mut m, zr, t));
         let eig = m
             .self_adjoint_eigen(Side::Lower)
             .map_err(|e| Error::Numeric {
@@ -127,8 +243,11 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
             .collect();
         let energy: f64 = vals.iter().take(terms).sum();
         let residual = (frob2 - energy).max(frob2 * 1e-15);
-        let settled = passes >= 2 && (energy - prev_energy).abs() <= opts.tolerance * residual;
-        if settled || passes >= opts.max_passes || frob2 == 0.0 {
+        let settled = st.pass >= 2
+            && st
+                .prev_energy
+                .is_some_and(|prev| (energy - prev).abs() <= opts.tolerance * residual);
+        if settled || st.pass >= opts.max_passes || frob2 == 0.0 {
             let v = eig.U();
             // Ritz vectors for the largest values first
             let mut ritz = Mat::<f64>::zeros(k, l);
@@ -136,24 +255,26 @@ pub fn solve(op: &AlignedOperator<'_>, terms: usize, opts: &SubspaceOptions) -> 
             faer::linalg::matmul::matmul(
                 ritz.as_mut(),
                 Accum::Replace,
-                z.as_ref(),
+                st.z.as_ref(),
                 v_desc.as_ref(),
                 1.0,
                 Par::Seq,
             );
             break (vals, ritz, frob2, settled || frob2 == 0.0);
         }
-        prev_energy = energy;
+        st.prev_energy = Some(energy);
         let w_mat = Mat::<f64>::from_fn(k, l, |i, j| w[i * l + j]);
-        z = orthonormalize(&w_mat);
+        st.z = orthonormalize(&w_mat);
+        st.pass += 1;
     };
+    let passes = st.pass;
     let sigmas: Vec<f64> = values.iter().map(|v| v.sqrt()).collect();
     let report = SolverReport {
         name: "subspace".into(),
         tolerance: opts.tolerance,
         max_iterations: opts.max_passes,
         seed: opts.seed,
-        passes: op.passes() - start_passes,
+        passes: op.passes() - st.first_pass,
         frobenius_norm: frob2.sqrt(),
         ..Default::default()
     };

@@ -32,6 +32,19 @@ impl TileBuffer {
         }
     }
 
+    /// A buffer already holding `pending` rows (from [`TileBuffer::pending`]
+    /// of a checkpointed pass).
+    pub fn resume(cols: usize, pending: &[f64]) -> Self {
+        let mut tile = TileBuffer::new(cols);
+        tile.push(pending, &mut |_| unreachable!("a pending tile is partial"));
+        tile
+    }
+
+    /// The rows collected but not yet flushed.
+    pub fn pending(&self) -> &[f64] {
+        &self.rows[..self.filled * self.cols]
+    }
+
     /// Appends `aligned` (whole rows), calling `flush` on every full tile.
     pub fn push(&mut self, mut aligned: &[f64], flush: &mut dyn FnMut(MatRef<'_, f64>)) {
         while !aligned.is_empty() {

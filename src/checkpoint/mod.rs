@@ -1,0 +1,334 @@
+//! Checkpoints: exactly enough of an interrupted compression to finish it,
+//! writing the bytes an uninterrupted run writes.
+//!
+//! A compression is a sequence of passes over the data. The *unit* of work
+//! is one block of a pass (at most 8 MiB of input: milliseconds to a second
+//! of work), plus one unit when the factorization is complete. At the end of
+//! each unit, a stage (a solver, or the fitting pass) can describe its whole
+//! state as a [`Record`]: the partial sums of the pass in progress, the row
+//! it has reached, and whatever the earlier passes produced. Because passes
+//! fold their chunks in row order and a resumed pass starts at a chunk
+//! boundary, continuing from a record gives the same bits as never stopping.
+//!
+//! The [`Checkpointer`] decides when a record is written: when `every` has
+//! passed since the last one (30 s by default, so at most about that much
+//! work is lost to a crash), and always when a stop was requested (SIGINT,
+//! SIGTERM), after which the run ends with [`Error::Interrupted`]. Files are
+//! `.sssf` containers (raw sections) written atomically; their header
+//! carries the run's *identity* — input fingerprint, every option that
+//! affects the result, the program version — and a resume is refused,
+//! naming the differences, if the identity of the new run differs.
+
+mod record;
+
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+pub use record::{Array, Loaded, Record};
+
+use crate::error::{Error, Result};
+use crate::model::file::{self, Pack};
+
+/// The `format` of a checkpoint's header.
+pub const FORMAT: &str = "sssf-checkpoint";
+/// Version of the checkpoint layout; older or newer ones are refused.
+pub const VERSION: u64 = 1;
+/// Default time between checkpoints.
+pub const DEFAULT_EVERY: Duration = Duration::from_secs(30);
+
+/// Counters of the run that a checkpoint carries on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// Passes over the data completed.
+    pub passes: usize,
+    /// Bytes read so far, the pass in progress included.
+    pub bytes_read: u64,
+}
+
+/// A checkpoint read back for `--resume`.
+pub struct Resume {
+    pub record: Loaded,
+    pub counts: Counts,
+    /// How many checkpoints the run had written.
+    pub sequence: u64,
+}
+
+/// When and where a run's checkpoints go.
+pub struct Checkpointer {
+    path: Option<PathBuf>,
+    identity: Value,
+    every: Duration,
+    stop: Arc<AtomicBool>,
+    last: Cell<Instant>,
+    sequence: Cell<u64>,
+    written: Cell<usize>,
+    write_time: Cell<Duration>,
+    units: Cell<u64>,
+    stop_after: Option<u64>,
+}
+
+impl Checkpointer {
+    /// Checkpoints to `path` every `every`, and when `stop` becomes true.
+    pub fn new(path: PathBuf, identity: Value, every: Duration, stop: Arc<AtomicBool>) -> Self {
+        Checkpointer {
+            path: Some(path),
+            identity,
+            every,
+            stop,
+            last: Cell::new(Instant::now()),
+            sequence: Cell::new(0),
+            written: Cell::new(0),
+            write_time: Cell::new(Duration::ZERO),
+            units: Cell::new(0),
+            stop_after: None,
+        }
+    }
+
+    /// Requests a stop at the end of the `units`-th unit of this process,
+    /// as a signal arriving then would (a time-limited job's last unit;
+    /// tests use it to interrupt a run at an exact point).
+    pub fn stop_after(mut self, units: u64) -> Self {
+        self.stop_after = Some(units);
+        self
+    }
+
+    /// No checkpoints; a stop request still ends the run at a unit's end.
+    pub fn disabled(stop: Arc<AtomicBool>) -> Self {
+        Checkpointer {
+            path: None,
+            ..Checkpointer::new(PathBuf::new(), Value::Null, Duration::MAX, stop)
+        }
+    }
+
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
+    }
+
+    /// Checkpoints this process wrote, and the time it spent writing them.
+    pub fn written(&self) -> (usize, Duration) {
+        (self.written.get(), self.write_time.get())
+    }
+
+    /// Marks the end of a unit of work. Writes `make()` if a checkpoint is
+    /// due; if a stop was requested, returns [`Error::Interrupted`] after
+    /// writing it.
+    pub fn unit<'a>(&self, counts: Counts, make: impl FnOnce() -> Record<'a>) -> Result<()> {
+        self.units.set(self.units.get() + 1);
+        if self.stop_after.is_some_and(|n| self.units.get() >= n) {
+            self.stop.store(true, Ordering::SeqCst);
+        }
+        let stop = self.stop.load(Ordering::SeqCst);
+        if let Some(path) = &self.path
+            && (stop || self.last.get().elapsed() >= self.every)
+        {
+            let start = Instant::now();
+            self.write(path, counts, &make())?;
+            self.written.set(self.written.get() + 1);
+            self.write_time.set(self.write_time.get() + start.elapsed());
+            self.last.set(Instant::now());
+        }
+        if stop {
+            return Err(Error::Interrupted {
+                checkpoint: self.path.clone(),
+            });
+        }
+        Ok(())
+    }
+
+    fn write(&self, path: &Path, counts: Counts, record: &Record<'_>) -> Result<()> {
+        let sequence = self.sequence.get() + 1;
+        let sections: serde_json::Map<String, Value> = record
+            .arrays
+            .iter()
+            .map(|(name, a)| (name.to_string(), json!(a.byte_len())))
+            .collect();
+        let header = json!({
+            "format": FORMAT,
+            "version": VERSION,
+            "identity": self.identity,
+            "sequence": sequence,
+            "passes": counts.passes,
+            "bytes_read": counts.bytes_read,
+            "stage": record.stage,
+            "meta": record.meta,
+            "sections": sections,
+        });
+        let header_json = serde_json::to_vec(&header).expect("JSON values serialize");
+        crate::output::write_atomic(path, true, |w| {
+            file::write_container(w, &header_json, record.sections(), Pack::Raw)
+                .map_err(|e| Error::io(path, e))
+        })?;
+        self.sequence.set(sequence);
+        Ok(())
+    }
+
+    /// Reads the checkpoint for a resume and checks that it belongs to this
+    /// run: same format version and identity.
+    pub fn load(&self) -> Result<Resume> {
+        let path = self.path.as_deref().ok_or_else(|| Error::Option {
+            option: "--resume",
+            reason: "cannot be combined with --no-checkpoint".into(),
+        })?;
+        let (header, sections) = read(path)?;
+        let bad = |reason: String| Error::Checkpoint {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let diffs = differences(&header["identity"], &self.identity);
+        if !diffs.is_empty() {
+            return Err(Error::CheckpointMismatch {
+                path: path.to_path_buf(),
+                differences: diffs.join("; "),
+            });
+        }
+        let int = |key: &str| {
+            header[key]
+                .as_u64()
+                .ok_or_else(|| bad(format!("header lacks the count '{key}'")))
+        };
+        let counts = Counts {
+            passes: int("passes")? as usize,
+            bytes_read: int("bytes_read")?,
+        };
+        let sequence = int("sequence")?;
+        let stage = header["stage"]
+            .as_str()
+            .ok_or_else(|| bad("header lacks 'stage'".into()))?
+            .to_string();
+        self.sequence.set(sequence);
+        Ok(Resume {
+            record: Loaded::new(path, stage, header["meta"].clone(), sections),
+            counts,
+            sequence,
+        })
+    }
+
+    /// Removes the checkpoint (the run succeeded) and any temporary file a
+    /// killed write left beside it.
+    pub fn remove(&self) -> Result<()> {
+        if let Some(path) = &self.path {
+            crate::output::remove_stale_temps(path)?;
+            match std::fs::remove_file(path) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(Error::io(path, e));
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+type Sections = Vec<(String, file::ElemType, Vec<u8>)>;
+
+/// Reads and verifies a checkpoint file: its header and sections.
+fn read(path: &Path) -> Result<(Value, Sections)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bad = |reason: String| Error::Checkpoint {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let container = file::read_container(path, &bytes, &|json, name| {
+        let header: Value =
+            serde_json::from_slice(json).map_err(|e| format!("header is not JSON: {e}"))?;
+        header["sections"][name]
+            .as_u64()
+            .ok_or_else(|| "not listed in the header".to_string())
+    })?;
+    let header: Value = serde_json::from_slice(&container.header_json)
+        .map_err(|e| bad(format!("header is not JSON: {e}")))?;
+    if header["format"] != FORMAT {
+        return Err(bad(format!(
+            "not a checkpoint (format {}, expected \"{FORMAT}\")",
+            header["format"]
+        )));
+    }
+    if header["version"] != VERSION {
+        return Err(bad(format!(
+            "checkpoint version {}, this build reads version {VERSION}",
+            header["version"]
+        )));
+    }
+    Ok((header, container.sections))
+}
+
+/// The header of a checkpoint file, verified (for tools and tests).
+pub fn read_header(path: &Path) -> Result<Value> {
+    read(path).map(|(h, _)| h)
+}
+
+/// What differs between two identities, key by key, as "key: was A, now B".
+pub fn differences(saved: &Value, now: &Value) -> Vec<String> {
+    let mut out = Vec::new();
+    diff_into("", saved, now, &mut out);
+    out
+}
+
+fn diff_into(prefix: &str, saved: &Value, now: &Value, out: &mut Vec<String>) {
+    match (saved, now) {
+        (Value::Object(a), Value::Object(b)) => {
+            let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for key in keys {
+                let name = if prefix.is_empty() {
+                    key.clone()
+                } else {
+                    format!("{prefix} {key}")
+                };
+                let missing = Value::String("(absent)".into());
+                diff_into(
+                    &name,
+                    a.get(key).unwrap_or(&missing),
+                    b.get(key).unwrap_or(&missing),
+                    out,
+                );
+            }
+        }
+        (a, b) if a != b => out.push(format!("{prefix}: was {a}, now {b}")),
+        _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn differences_name_each_changed_key() {
+        let a = json!({"-T": 15, "input": {"bytes": 10, "mtime_ns": 1}, "--seed": 0});
+        let b = json!({"-T": 8, "input": {"bytes": 10, "mtime_ns": 2}, "--shift": "2d"});
+        assert_eq!(
+            differences(&a, &b),
+            vec![
+                "--seed: was 0, now \"(absent)\"",
+                "--shift: was \"(absent)\", now \"2d\"",
+                "-T: was 15, now 8",
+                "input mtime_ns: was 1, now 2",
+            ]
+        );
+        assert!(differences(&a, &a).is_empty());
+    }
+
+    #[test]
+    fn json_floats_round_trip_bit_for_bit() {
+        let mut state = 0x1234_5678_9abc_def0u64;
+        for _ in 0..10_000 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let x = f64::from_bits(state);
+            if !x.is_finite() {
+                continue;
+            }
+            let text = serde_json::to_string(&json!(x)).unwrap();
+            let back: f64 = serde_json::from_str(&text).unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{text}");
+        }
+    }
+}

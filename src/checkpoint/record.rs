@@ -1,0 +1,203 @@
+//! A stage's state as a record: small values as JSON, large arrays as raw
+//! sections of the `.sssf` container (codec 0), so a checkpoint costs one
+//! sequential write and every f64 comes back with the same bits.
+//!
+//! JSON numbers round-trip exactly (serde_json's `float_roundtrip`), but
+//! JSON has no NaN or infinity: a value that may be non-finite goes in an
+//! array.
+
+use std::borrow::Cow;
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+use crate::model::file::{ElemType, Section};
+
+/// An array of a record, borrowed while saving, owned once loaded.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Array<'a> {
+    F64(Cow<'a, [f64]>),
+    F32(Cow<'a, [f32]>),
+    U32(Cow<'a, [u32]>),
+}
+
+impl Array<'_> {
+    fn elem(&self) -> ElemType {
+        match self {
+            Array::F64(_) => ElemType::F64,
+            Array::F32(_) => ElemType::F32,
+            Array::U32(_) => ElemType::U32,
+        }
+    }
+
+    pub fn byte_len(&self) -> u64 {
+        let n = match self {
+            Array::F64(v) => v.len(),
+            Array::F32(v) => v.len(),
+            Array::U32(v) => v.len(),
+        };
+        (n * self.elem().size()) as u64
+    }
+
+    fn le_bytes(&self) -> Vec<u8> {
+        match self {
+            Array::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Array::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Array::U32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        }
+    }
+
+    fn from_le_bytes(elem: ElemType, raw: &[u8]) -> Array<'static> {
+        match elem {
+            ElemType::F64 => Array::F64(
+                raw.chunks_exact(8)
+                    .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+                    .collect(),
+            ),
+            ElemType::F32 => Array::F32(
+                raw.chunks_exact(4)
+                    .map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")))
+                    .collect(),
+            ),
+            ElemType::U32 => Array::U32(
+                raw.chunks_exact(4)
+                    .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")))
+                    .collect(),
+            ),
+        }
+    }
+}
+
+/// One stage's state: which stage, its small values, its arrays.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Record<'a> {
+    pub stage: String,
+    pub meta: Value,
+    pub arrays: Vec<(&'static str, Array<'a>)>,
+}
+
+/// The arrays of a loaded record, taken one by one by name, each checked
+/// against the length the stage expects: a checkpoint's own header cannot
+/// make a stage index out of bounds.
+pub struct Loaded {
+    path: std::path::PathBuf,
+    pub stage: String,
+    pub meta: Value,
+    arrays: Vec<(String, Array<'static>)>,
+}
+
+impl Record<'_> {
+    pub(super) fn sections(&self) -> Vec<Section<'_>> {
+        self.arrays
+            .iter()
+            .map(|(name, a)| Section {
+                name,
+                elem: a.elem(),
+                raw: Box::new(|| a.le_bytes()),
+            })
+            .collect()
+    }
+}
+
+impl Loaded {
+    pub(super) fn new(
+        path: &Path,
+        stage: String,
+        meta: Value,
+        sections: Vec<(String, ElemType, Vec<u8>)>,
+    ) -> Self {
+        Loaded {
+            path: path.to_path_buf(),
+            stage,
+            meta,
+            arrays: sections
+                .into_iter()
+                .map(|(name, elem, raw)| {
+                    let a = Array::from_le_bytes(elem, &raw);
+                    (name, a)
+                })
+                .collect(),
+        }
+    }
+
+    /// An error about this checkpoint.
+    pub fn invalid(&self, reason: impl Into<String>) -> Error {
+        Error::Checkpoint {
+            path: self.path.clone(),
+            reason: reason.into(),
+        }
+    }
+
+    fn take(&mut self, name: &str) -> Result<Array<'static>> {
+        let i = self
+            .arrays
+            .iter()
+            .position(|(n, _)| n == name)
+            .ok_or_else(|| {
+                self.invalid(format!("stage '{}' lacks section '{name}'", self.stage))
+            })?;
+        Ok(self.arrays.swap_remove(i).1)
+    }
+
+    fn check_len(&self, name: &str, got: usize, want: usize) -> Result<()> {
+        if got == want {
+            Ok(())
+        } else {
+            Err(self.invalid(format!(
+                "section '{name}' holds {got} values, the run needs {want}"
+            )))
+        }
+    }
+
+    pub fn f64s(&mut self, name: &str, len: usize) -> Result<Vec<f64>> {
+        match self.take(name)? {
+            Array::F64(v) => {
+                self.check_len(name, v.len(), len)?;
+                Ok(v.into_owned())
+            }
+            _ => Err(self.invalid(format!("section '{name}' is not f64"))),
+        }
+    }
+
+    pub fn f32s(&mut self, name: &str, len: usize) -> Result<Vec<f32>> {
+        match self.take(name)? {
+            Array::F32(v) => {
+                self.check_len(name, v.len(), len)?;
+                Ok(v.into_owned())
+            }
+            _ => Err(self.invalid(format!("section '{name}' is not f32"))),
+        }
+    }
+
+    pub fn u32s(&mut self, name: &str, len: usize) -> Result<Vec<u32>> {
+        match self.take(name)? {
+            Array::U32(v) => {
+                self.check_len(name, v.len(), len)?;
+                Ok(v.into_owned())
+            }
+            _ => Err(self.invalid(format!("section '{name}' is not u32"))),
+        }
+    }
+
+    /// A value of `meta`, deserialized.
+    pub fn meta<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T> {
+        let v = self
+            .meta
+            .get(key)
+            .ok_or_else(|| self.invalid(format!("stage '{}' lacks '{key}'", self.stage)))?;
+        T::deserialize(v).map_err(|e| self.invalid(format!("'{key}': {e}")))
+    }
+
+    /// `meta[key]` as a row index at most `rows` and a multiple of `chunk`
+    /// (a block end of some pass).
+    pub fn row(&self, key: &str, rows: usize, chunk: usize) -> Result<usize> {
+        let r: usize = self.meta(key)?;
+        if r > rows || (r % chunk != 0 && r != rows) {
+            return Err(self.invalid(format!(
+                "'{key}' = {r} is not a block end of a pass over {rows} rows"
+            )));
+        }
+        Ok(r)
+    }
+}
