@@ -109,6 +109,11 @@ impl Checkpointer {
         self.path.as_deref()
     }
 
+    /// Units of work this process completed.
+    pub fn units(&self) -> u64 {
+        self.units.get()
+    }
+
     /// Checkpoints this process wrote, and the time it spent writing them.
     pub fn written(&self) -> (usize, Duration) {
         (self.written.get(), self.write_time.get())

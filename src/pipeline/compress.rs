@@ -112,7 +112,11 @@ pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> serde_json::V
     let solver = opts.solver.resolve(shape.offsets(), opts.mem_budget);
     let mut id = json!({
         "version": env!("CARGO_PKG_VERSION"),
-        "input": source.fingerprint(),
+        // a source without a file (synthetic data) is known by its name
+        "input": match source.fingerprint() {
+            Some(f) => json!(f),
+            None => json!({ "name": source.name() }),
+        },
         "shape": shape.as_array(),
         "-T": opts.terms,
         "-P": opts.degree,

@@ -1,0 +1,294 @@
+//! Real processes, really killed: `compress` stopped by SIGKILL at many
+//! moments (between units, in the middle of checkpoint writes, while the
+//! output is written) and by SIGINT resumes to the bytes of an
+//! uninterrupted run, and never leaves a partial output behind.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::Duration;
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn ok(out: &Output) -> &Output {
+    assert!(
+        out.status.success(),
+        "failed ({:?}): {}",
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+struct Setup {
+    _dir: tempfile::TempDir,
+    dir: PathBuf,
+    input: String,
+}
+
+impl Setup {
+    fn new() -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().to_path_buf();
+        let input = path.join("d.npy").to_str().unwrap().to_string();
+        ok(&run(&[
+            "generate", "-o", &input, "--grid", "64x64", "--kernel", "15", "--layout", "veins",
+            "-q",
+        ]));
+        Setup {
+            _dir: dir,
+            dir: path,
+            input,
+        }
+    }
+
+    fn out(&self, name: &str) -> String {
+        self.dir.join(name).to_str().unwrap().to_string()
+    }
+
+    /// The compress command line for `output` (4096 rows, 16 MiB budget:
+    /// about 30 blocks a pass, each a unit of work).
+    fn args<'a>(&'a self, output: &'a str, solver: &'a str) -> Vec<&'a str> {
+        vec![
+            "compress",
+            &self.input,
+            "-o",
+            output,
+            "-T",
+            "8",
+            "-P",
+            "3",
+            "--solver",
+            solver,
+            "--max-iterations",
+            "6",
+            "--mem-budget",
+            "16M",
+            "--checkpoint-every",
+            "0",
+            "-q",
+        ]
+    }
+}
+
+fn spawn(args: &[&str], stall_ms: Option<u64>) -> Child {
+    let mut cmd = Command::new(BIN);
+    cmd.args(args).stdout(Stdio::piped()).stderr(Stdio::piped());
+    if let Some(ms) = stall_ms {
+        cmd.env("SSSFACTOR_STALL_WRITE_MS", ms.to_string());
+    }
+    cmd.spawn().expect("the binary starts")
+}
+
+/// The checkpoint's sequence number, if one can be read now.
+fn sequence(ckpt: &Path) -> Option<u64> {
+    sssfactor::checkpoint::read_header(ckpt).ok()?["sequence"].as_u64()
+}
+
+fn temp_of(path: &Path) -> Option<PathBuf> {
+    let prefix = format!(".{}.", path.file_name()?.to_str()?);
+    std::fs::read_dir(path.parent()?)
+        .ok()?
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                // tempfile's names: six random characters before ".tmp"
+                .is_some_and(|n| {
+                    n.len() == prefix.len() + 10 && n.starts_with(&prefix) && n.ends_with(".tmp")
+                })
+        })
+}
+
+/// Where to kill a run.
+#[derive(Clone, Copy, Debug)]
+enum Moment {
+    /// Once the checkpoint with this sequence number exists.
+    AfterCheckpoint(u64),
+    /// While a checkpoint write after this sequence number is in progress.
+    InCheckpointWrite(u64),
+    /// While the output file is being written.
+    InOutputWrite,
+}
+
+/// Kills a run at `moment`; returns false if the run ended first.
+fn kill_at(args: &[&str], output: &Path, moment: Moment) -> bool {
+    let ckpt = PathBuf::from(format!("{}.ckpt", output.display()));
+    let stall = match moment {
+        Moment::AfterCheckpoint(_) => None,
+        _ => Some(50),
+    };
+    let mut child = spawn(args, stall);
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return false;
+        }
+        assert!(
+            !output.exists(),
+            "the output appears only when the run is complete"
+        );
+        let due = match moment {
+            Moment::AfterCheckpoint(n) => sequence(&ckpt).is_some_and(|s| s >= n),
+            Moment::InCheckpointWrite(n) => {
+                sequence(&ckpt).is_some_and(|s| s >= n) && temp_of(&ckpt).is_some()
+            }
+            Moment::InOutputWrite => temp_of(output).is_some(),
+        };
+        if due {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            assert!(!output.exists(), "{moment:?}: no output after a kill");
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+fn uninterrupted(s: &Setup, solver: &str) -> (Vec<u8>, u64) {
+    let out = s.out(&format!("reference-{solver}.sssf"));
+    let mut args = s.args(&out, solver);
+    args.extend(["--json", "--force"]);
+    let summary: Value = serde_json::from_slice(&ok(&run(&args)).stdout).unwrap();
+    let units = summary["checkpoints_written"].as_u64().unwrap();
+    (std::fs::read(&out).unwrap(), units)
+}
+
+/// Kills a run at each moment, resumes it, and compares the result.
+fn kill_and_resume(s: &Setup, solver: &str, moments: &[Moment]) -> usize {
+    let (reference, _) = uninterrupted(s, solver);
+    let mut killed = 0;
+    for (i, &moment) in moments.iter().enumerate() {
+        let out = s.out(&format!("{solver}-{i}.sssf"));
+        let args = s.args(&out, solver);
+        if kill_at(&args, Path::new(&out), moment) {
+            killed += 1;
+        }
+        let mut resume = args.clone();
+        resume.push("--resume");
+        ok(&run(&resume));
+        assert!(
+            std::fs::read(&out).unwrap() == reference,
+            "{solver}: killed at {moment:?}, the resumed file differs"
+        );
+        let ckpt = PathBuf::from(format!("{out}.ckpt"));
+        assert!(!ckpt.exists(), "the checkpoint is removed on success");
+        assert!(temp_of(&ckpt).is_none() && temp_of(Path::new(&out)).is_none());
+    }
+    killed
+}
+
+#[test]
+fn sigkill_at_many_moments_resumes_to_identical_bytes() {
+    let s = Setup::new();
+    let (_, units) = uninterrupted(&s, "gram");
+    assert!(units >= 40, "only {units} units");
+    let mut moments: Vec<Moment> = (0..8)
+        .map(|i| Moment::AfterCheckpoint(1 + i * (units - 2) / 7))
+        .collect();
+    moments.extend([
+        Moment::InCheckpointWrite(0),
+        Moment::InCheckpointWrite(units / 3),
+        Moment::InCheckpointWrite(units * 2 / 3),
+        Moment::InOutputWrite,
+    ]);
+    let killed = kill_and_resume(&s, "gram", &moments);
+    assert!(
+        killed >= 10,
+        "only {killed} of {} kills landed",
+        moments.len()
+    );
+}
+
+#[test]
+fn sigkill_during_rank1_and_subspace_resumes_to_identical_bytes() {
+    let s = Setup::new();
+    for solver in ["rank1", "subspace"] {
+        let (_, units) = uninterrupted(&s, solver);
+        let moments = [
+            Moment::AfterCheckpoint(units / 4),
+            Moment::InCheckpointWrite(units / 2),
+            Moment::AfterCheckpoint(units * 3 / 4),
+        ];
+        let killed = kill_and_resume(&s, solver, &moments);
+        assert!(killed >= 2, "{solver}: only {killed} kills landed");
+    }
+}
+
+#[test]
+fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
+    let s = Setup::new();
+    let (reference, _) = uninterrupted(&s, "gram");
+    let out = s.out("int.sssf");
+    let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    let args = s.args(&out, "gram");
+    let child = spawn(&args, None);
+    while sequence(&ckpt).is_none_or(|n| n < 3) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let done = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(75), "{stderr}");
+    assert!(stderr.contains("progress saved in"), "{stderr}");
+    assert!(
+        stderr.contains("resume with:") && stderr.contains("--resume"),
+        "{stderr}"
+    );
+    assert!(ckpt.exists() && !Path::new(&out).exists());
+
+    // the input changed (touched): refused, naming what differs
+    let input_time = std::fs::metadata(&s.input).unwrap().modified().unwrap();
+    let file = std::fs::File::options().write(true).open(&s.input).unwrap();
+    file.set_modified(input_time + Duration::from_secs(5))
+        .unwrap();
+    let mut resume = args.clone();
+    resume.push("--resume");
+    let refused = run(&resume);
+    let msg = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(msg.contains("input mtime_ns: was"), "{msg}");
+    file.set_modified(input_time).unwrap();
+
+    // an option that matters changed: refused
+    let mut other = resume.clone();
+    other[7] = "7"; // -P 3 -> -P 7
+    let refused = run(&other);
+    let msg = String::from_utf8_lossy(&refused.stderr);
+    assert!(msg.contains("-P: was 3, now 7"), "{msg}");
+
+    // without --resume: told how to resume or start over
+    let refused = run(&args);
+    let msg = String::from_utf8_lossy(&refused.stderr);
+    assert!(msg.contains("--resume") && msg.contains("--force"), "{msg}");
+
+    ok(&run(&resume));
+    assert!(std::fs::read(&out).unwrap() == reference);
+    assert!(!ckpt.exists());
+}
+
+#[test]
+fn force_discards_a_checkpoint_and_starts_over() {
+    let s = Setup::new();
+    let (reference, _) = uninterrupted(&s, "gram");
+    let out = s.out("force.sssf");
+    let args = s.args(&out, "gram");
+    assert!(kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(5)));
+    let mut force = args.clone();
+    force.push("--force");
+    ok(&run(&force));
+    assert!(std::fs::read(&out).unwrap() == reference);
+    assert!(!PathBuf::from(format!("{out}.ckpt")).exists());
+}

@@ -1,0 +1,218 @@
+//! Interrupted compressions resume to the bytes of an uninterrupted run:
+//! every solver, interrupted at many units of work, once or repeatedly, and
+//! a checkpoint of another run, or a damaged one, is refused.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use sssfactor::Error;
+use sssfactor::checkpoint::Checkpointer;
+use sssfactor::dataset::RowSource;
+use sssfactor::pipeline::{self, CompressOptions};
+use sssfactor::solve::Solver;
+use sssfactor::synth::{Pattern, Synthetic};
+
+/// 40 x 40 lights, 15 x 15 window, RGB: with this budget, 9 blocks a pass.
+fn dataset() -> Synthetic {
+    Synthetic::new((40, 40), (15, 15), 3, Pattern::Veins(3.0))
+}
+
+fn options(solver: Solver) -> CompressOptions {
+    let mut opts = CompressOptions {
+        terms: 6,
+        degree: 3,
+        solver,
+        mem_budget: 16 << 20,
+        ..Default::default()
+    };
+    // keep the rank1 run short: a few dozen passes
+    opts.rank1.max_iterations = 12;
+    opts.rank1.tolerance = 1e-4;
+    opts
+}
+
+fn checkpointer(path: &Path, src: &dyn RowSource, opts: &CompressOptions) -> Checkpointer {
+    Checkpointer::new(
+        path.to_path_buf(),
+        pipeline::identity(src, opts),
+        Duration::ZERO,
+        Arc::new(AtomicBool::new(false)),
+    )
+}
+
+fn model_bytes(model: &sssfactor::model::Model, dir: &Path, name: &str) -> Vec<u8> {
+    let path = dir.join(name);
+    model.save(&path, true).unwrap();
+    std::fs::read(path).unwrap()
+}
+
+/// Runs to completion, stopping after every `stops[i]` units of each
+/// successive process-like attempt; returns the file bytes and how many
+/// times the run was interrupted.
+fn run_with_stops(solver: Solver, stops: &[u64], dir: &Path) -> (Vec<u8>, usize) {
+    let src = dataset();
+    let opts = options(solver);
+    let ckpt_path: PathBuf = dir.join("run.ckpt");
+    let _ = std::fs::remove_file(&ckpt_path);
+    let mut interruptions = 0;
+    let mut attempt = 0;
+    loop {
+        let mut ckpt = checkpointer(&ckpt_path, &src, &opts);
+        if let Some(&n) = stops.get(attempt) {
+            ckpt = ckpt.stop_after(n);
+        }
+        let resume = ckpt_path.exists().then(|| ckpt.load().unwrap());
+        attempt += 1;
+        match pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, resume) {
+            Ok((model, _)) => {
+                ckpt.remove().unwrap();
+                assert!(!ckpt_path.exists());
+                return (model_bytes(&model, dir, "resumed.sssf"), interruptions);
+            }
+            Err(Error::Interrupted { checkpoint }) => {
+                assert_eq!(checkpoint.as_deref(), Some(ckpt_path.as_path()));
+                assert!(ckpt_path.exists(), "an interruption leaves a checkpoint");
+                interruptions += 1;
+            }
+            Err(e) => panic!("{solver:?}: {e}"),
+        }
+    }
+}
+
+/// The uninterrupted file, and the number of units the run has.
+fn uninterrupted(solver: Solver, dir: &Path) -> (Vec<u8>, u64) {
+    let src = dataset();
+    let opts = options(solver);
+    let ckpt = checkpointer(&dir.join("plain.ckpt"), &src, &opts);
+    let (model, _) =
+        pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, None).unwrap();
+    let (plain, _) = pipeline::compress(&src, &opts, &common::hidden()).unwrap();
+    let bytes = model_bytes(&model, dir, "plain.sssf");
+    assert_eq!(
+        bytes,
+        model_bytes(&plain, dir, "plain-no-ckpt.sssf"),
+        "{solver:?}: writing checkpoints changes nothing"
+    );
+    (bytes, ckpt.units())
+}
+
+fn check_solver(solver: Solver) {
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, units) = uninterrupted(solver, dir.path());
+    assert!(units >= 15, "{solver:?}: only {units} units");
+    // one interruption at each of 12 points spread over the run, first and
+    // last unit included
+    for i in 0..12u64 {
+        let at = 1 + i * (units - 1) / 11;
+        let (bytes, interrupted) = run_with_stops(solver, &[at], dir.path());
+        assert_eq!(interrupted, 1, "{solver:?}: stop at unit {at}");
+        assert!(
+            bytes == reference,
+            "{solver:?}: resumed at unit {at} differs"
+        );
+    }
+    // interrupted again and again, every few units
+    let step = (units / 9).max(1);
+    let stops = vec![step; (units / step) as usize];
+    let (bytes, interrupted) = run_with_stops(solver, &stops, dir.path());
+    assert!(interrupted >= 8, "{solver:?}: {interrupted} interruptions");
+    assert!(
+        bytes == reference,
+        "{solver:?}: repeatedly resumed run differs"
+    );
+}
+
+#[test]
+fn gram_resumes_to_identical_bytes() {
+    check_solver(Solver::Gram);
+}
+
+#[test]
+fn rank1_resumes_to_identical_bytes() {
+    check_solver(Solver::Rank1);
+}
+
+#[test]
+fn subspace_resumes_to_identical_bytes() {
+    check_solver(Solver::Subspace);
+}
+
+#[test]
+fn a_resume_may_change_the_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, _) = uninterrupted(Solver::Gram, dir.path());
+    let src = dataset();
+    let opts = options(Solver::Gram);
+    let path = dir.path().join("budget.ckpt");
+    let ckpt = checkpointer(&path, &src, &opts).stop_after(5);
+    let err = pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, None);
+    assert!(matches!(err, Err(Error::Interrupted { .. })));
+    let bigger = CompressOptions {
+        mem_budget: 64 << 20,
+        ..opts.clone()
+    };
+    let ckpt = checkpointer(&path, &src, &bigger);
+    let resume = ckpt.load().unwrap();
+    let (model, _) =
+        pipeline::compress_resumable(&src, &bigger, &common::hidden(), &ckpt, Some(resume))
+            .unwrap();
+    assert!(model_bytes(&model, dir.path(), "b.sssf") == reference);
+}
+
+fn interrupted_checkpoint(dir: &Path) -> PathBuf {
+    let src = dataset();
+    let opts = options(Solver::Rank1);
+    let path = dir.join("x.ckpt");
+    let ckpt = checkpointer(&path, &src, &opts).stop_after(30);
+    let r = pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, None);
+    assert!(matches!(r, Err(Error::Interrupted { .. })));
+    path
+}
+
+#[test]
+fn a_different_run_is_refused_naming_what_changed() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = interrupted_checkpoint(dir.path());
+    let src = dataset();
+    let changed = CompressOptions {
+        terms: 5,
+        ..options(Solver::Rank1)
+    };
+    let msg = match checkpointer(&path, &src, &changed).load() {
+        Err(e @ Error::CheckpointMismatch { .. }) => e.to_string(),
+        other => panic!("expected a mismatch, got {:?}", other.err()),
+    };
+    assert!(msg.contains("-T: was 6, now 5"), "{msg}");
+    // another input: the fingerprint differs
+    let other = Synthetic::new((40, 40), (15, 15), 3, Pattern::Veins(4.0));
+    let opts = options(Solver::Rank1);
+    let msg = checkpointer(&path, &other, &opts)
+        .load()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(msg.contains("input"), "{msg}");
+}
+
+#[test]
+fn a_damaged_checkpoint_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = interrupted_checkpoint(dir.path());
+    let src = dataset();
+    let opts = options(Solver::Rank1);
+    let good = std::fs::read(&path).unwrap();
+    for at in [10, good.len() / 2, good.len() - 3] {
+        let mut bad = good.clone();
+        bad[at] ^= 0x40;
+        std::fs::write(&path, &bad).unwrap();
+        let err = checkpointer(&path, &src, &opts).load().err().unwrap();
+        assert!(err.to_string().contains("x.ckpt"), "{err}");
+    }
+    std::fs::write(&path, &good[..good.len() - 100]).unwrap();
+    let err = checkpointer(&path, &src, &opts).load().err().unwrap();
+    assert!(err.to_string().contains("truncated"), "{err}");
+}
