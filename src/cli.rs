@@ -166,7 +166,8 @@ pub struct CompressArgs {
     #[arg(long, value_name = "PATH")]
     pub checkpoint: Option<PathBuf>,
     /// Seconds between checkpoints (at most about this much work is lost
-    /// to a crash); 0 saves after every block.
+    /// to a crash), stretched if needed to 20 times a checkpoint's write
+    /// time so that saving costs under 5%; 0 saves after every block.
     #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
     pub checkpoint_every: f64,
     /// Keep no checkpoint (Ctrl-C still stops at the end of a block).

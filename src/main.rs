@@ -1,6 +1,14 @@
 //! The `sssfactor` binary: parse, configure threads, run, exit code.
 
 use clap::Parser;
+
+/// mimalloc rather than the system allocator: passes allocate per-chunk
+/// buffers of a few hundred KiB, which glibc serves by mmap and page faults
+/// or from its heap depending on its history (its dynamic mmap threshold),
+/// making runs 10-20% slower and their speed depend on earlier allocations
+/// (docs/benchmarks.md, "Allocator").
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use sssfactor::cli::{Cli, EXIT_INTERRUPTED};
 
 fn main() {

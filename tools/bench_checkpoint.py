@@ -9,6 +9,8 @@ Cases:
     31x31 window, RGB), T = 15, P = 4: --no-checkpoint, the default interval
     (30 s), --checkpoint-every 1, and --checkpoint-every 0 (after every 8 MiB
     block: the worst case, about 290 checkpoints);
+  * gram on the 4.04 GB dataset (592x592, 31x31): none, default, every 1 s
+    (the fitting pass's state, written at each checkpoint, grows with N);
   * rank1 (many passes, the largest state: F in f64) on a 128x128, 21x21
     dataset, --max-iterations 40: --no-checkpoint, default, every 1 s.
 For each: median wall seconds, overhead against --no-checkpoint, checkpoints
@@ -70,6 +72,10 @@ def main():
                  [("none", ["--no-checkpoint"]), ("default (30 s)", []),
                   ("every 1 s", ["--checkpoint-every", "1"]),
                   ("every block", ["--checkpoint-every", "0"])], a.repeats, out)
+    huge = dataset(a.dir, 592, 31)
+    rows += case("gram, 4.04 GB", huge, ["-T", "15", "-P", "4"],
+                 [("none", ["--no-checkpoint"]), ("default (30 s)", []),
+                  ("every 1 s", ["--checkpoint-every", "1"])], max(1, a.repeats - 2), out)
     small = dataset(a.dir, 128, 21)
     rows += case("rank1, 87 MB", small,
                  ["-T", "15", "-P", "4", "--solver", "rank1", "--max-iterations", "40"],

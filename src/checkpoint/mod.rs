@@ -12,8 +12,10 @@
 //!
 //! The [`Checkpointer`] decides when a record is written: when `every` has
 //! passed since the last one (30 s by default, so at most about that much
-//! work is lost to a crash), and always when a stop was requested (SIGINT,
-//! SIGTERM), after which the run ends with [`Error::Interrupted`]. Files are
+//! work is lost to a crash) and at least 20 times the last write's duration
+//! (so writing stays under 5% of the run even for a huge state), and always
+//! when a stop was requested (SIGINT, SIGTERM), after which the run ends
+//! with [`Error::Interrupted`]. Files are
 //! `.sssf` containers (raw sections) written atomically; their header
 //! carries the run's *identity* — input fingerprint, every option that
 //! affects the result, the program version — and a resume is refused,
@@ -40,6 +42,8 @@ pub const FORMAT: &str = "sssf-checkpoint";
 pub const VERSION: u64 = 1;
 /// Default time between checkpoints.
 pub const DEFAULT_EVERY: Duration = Duration::from_secs(30);
+/// Checkpoints are at least this many times their own write time apart.
+pub const COST_RATIO: u32 = 20;
 
 /// Counters of the run that a checkpoint carries on.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -68,6 +72,7 @@ pub struct Checkpointer {
     sequence: Cell<u64>,
     written: Cell<usize>,
     write_time: Cell<Duration>,
+    last_cost: Cell<Duration>,
     units: Cell<u64>,
     stop_after: Option<u64>,
 }
@@ -84,6 +89,7 @@ impl Checkpointer {
             sequence: Cell::new(0),
             written: Cell::new(0),
             write_time: Cell::new(Duration::ZERO),
+            last_cost: Cell::new(Duration::ZERO),
             units: Cell::new(0),
             stop_after: None,
         }
@@ -129,10 +135,11 @@ impl Checkpointer {
         }
         let stop = self.stop.load(Ordering::SeqCst);
         if let Some(path) = &self.path
-            && (stop || self.last.get().elapsed() >= self.every)
+            && (stop || self.last.get().elapsed() >= self.gap())
         {
             let start = Instant::now();
             self.write(path, counts, &make())?;
+            self.last_cost.set(start.elapsed());
             self.written.set(self.written.get() + 1);
             self.write_time.set(self.write_time.get() + start.elapsed());
             self.last.set(Instant::now());
@@ -143,6 +150,18 @@ impl Checkpointer {
             });
         }
         Ok(())
+    }
+
+    /// The time to wait after a checkpoint: `every`, but, unless `every` is
+    /// zero, at least [`COST_RATIO`] times what the last write took, so that
+    /// writing never takes more than about 5% of a run however large the
+    /// state grows.
+    fn gap(&self) -> Duration {
+        if self.every.is_zero() {
+            Duration::ZERO
+        } else {
+            self.every.max(self.last_cost.get() * COST_RATIO)
+        }
     }
 
     fn write(&self, path: &Path, counts: Counts, record: &Record<'_>) -> Result<()> {
