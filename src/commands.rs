@@ -110,12 +110,33 @@ fn checkpointer(
     if a.no_checkpoint {
         return Ok(Checkpointer::disabled(stop));
     }
-    if !(a.checkpoint_every >= 0.0 && a.checkpoint_every.is_finite()) {
-        return Err(Error::Option {
+    let every =
+        std::time::Duration::try_from_secs_f64(a.checkpoint_every).map_err(|_| Error::Option {
             option: "--checkpoint-every",
-            reason: format!("{} is not a number of seconds >= 0", a.checkpoint_every),
+            reason: format!("{:?} is not a number of seconds >= 0", a.checkpoint_every),
+        })?;
+    let path = a
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| default_checkpoint(&a.output));
+    // the checkpoint must not overwrite the input or the output
+    let same = |other: &Path| {
+        path == other
+            || matches!(
+                (std::fs::canonicalize(&path), std::fs::canonicalize(other)),
+                (Ok(p), Ok(o)) if p == o
+            )
+    };
+    if same(&a.input) || same(&a.output) {
+        return Err(Error::Option {
+            option: "--checkpoint",
+            reason: format!(
+                "{} is the input or the output; choose another path",
+                path.display()
+            ),
         });
     }
+    crate::output::check_destination(&path, true)?;
     let modified = std::fs::metadata(&a.input)
         .and_then(|m| m.modified())
         .map_err(|e| Error::io(&a.input, e))?;
@@ -128,16 +149,7 @@ fn checkpointer(
     identity["--layout"] = json!(format!("{:?}", a.input_layout.layout).to_lowercase());
     identity["--kernel"] = json!(a.input_layout.kernel);
     identity["--nonfinite"] = json!(format!("{:?}", a.input_layout.nonfinite).to_lowercase());
-    let path = a
-        .checkpoint
-        .clone()
-        .unwrap_or_else(|| default_checkpoint(&a.output));
-    Ok(Checkpointer::new(
-        path,
-        identity,
-        std::time::Duration::from_secs_f64(a.checkpoint_every),
-        stop,
-    ))
+    Ok(Checkpointer::new(path, identity, every, stop))
 }
 
 fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
@@ -339,8 +351,41 @@ fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
     Ok(())
 }
 
+/// `inspect` of a checkpoint: which run it belongs to and how far it got.
+fn inspect_checkpoint(a: &InspectArgs, header: &serde_json::Value) {
+    let view = json!({
+        "format": header["format"], "version": header["version"], "stage": header["stage"],
+        "sequence": header["sequence"], "passes": header["passes"],
+        "bytes_read": header["bytes_read"], "next_row": header["meta"]["next_row"],
+        "identity": header["identity"],
+    });
+    if a.json {
+        print_json(&view);
+    } else {
+        println!(
+            "{}: checkpoint of an interrupted compression",
+            a.model.display()
+        );
+        println!(
+            "  stage {}, row {} of the pass in progress, {} passes done, checkpoint {}",
+            header["stage"], header["meta"]["next_row"], header["passes"], header["sequence"]
+        );
+        println!("  run: {}", header["identity"]);
+    }
+}
+
 fn inspect(a: &InspectArgs) -> Result<()> {
-    let model = Model::open(&a.model)?;
+    let model = match Model::open(&a.model) {
+        Ok(model) => model,
+        Err(e) => {
+            // a checkpoint is a container too: say what it is rather than fail
+            if let Ok(header) = crate::checkpoint::read_header(&a.model) {
+                inspect_checkpoint(a, &header);
+                return Ok(());
+            }
+            return Err(e);
+        }
+    };
     let h = &model.header;
     let file_bytes = file_len(&a.model)?;
     if a.json {
