@@ -4,12 +4,28 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::capture::OnBadImage;
 use crate::dataset::Layout;
 use crate::preprocess::ShiftMode;
 use crate::solve::Solver;
 
 const EXIT_CODES: &str = "\
 Exit status: 0 success, 1 error (the message names the file, row or option), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
+const CONVERT_EXAMPLES: &str = "\
+Examples:
+  sssfactor convert capture/ -o marble.npy --kernel 31
+  sssfactor convert capture/ -o marble.npy --kernel 31 --on-bad-image zero --json
+  sssfactor compress capture/ -o marble.sssf --kernel 31 -T 15 -P 4     straight to a factored file
+
+Each image is cropped to a KxK window centred on its light position (rounded
+to the nearest pixel, ties to even); pixels past the image edge are 0. Rows
+follow the light grid (row iy, column ix). Images are decoded in parallel,
+a block of rows at a time, under --mem-budget; the dataset appears complete
+or not at all.
+
+Exit status: 0 success, 1 error (the message names the file or manifest key), \
 2 usage error. A panic (101) is always a bug: please report it.";
 
 /// The exit status of a compression stopped by SIGINT or SIGTERM after
@@ -68,6 +84,10 @@ pub enum Command {
     /// Factor an Rd dataset into a .sssf file (the paper's Tucker model).
     #[command(after_help = COMPRESS_EXAMPLES)]
     Compress(CompressArgs),
+    /// Convert a raw capture folder (capture.json + one EXR per light) into an
+    /// Rd dataset (.npy).
+    #[command(after_help = CONVERT_EXAMPLES)]
+    Convert(ConvertArgs),
     /// Reconstruct the full Rd dataset (.npy) from a .sssf file.
     #[command(after_help = EXIT_CODES)]
     Decode(DecodeArgs),
@@ -100,7 +120,8 @@ pub struct InputLayout {
     /// (H, W, H, W, C), cut to a --kernel window around each light on the fly.
     #[arg(long, value_enum, default_value_t = Layout::Offset)]
     pub layout: Layout,
-    /// Window for --layout full: K (square) or KHxKW, odd.
+    /// Window for --layout full, or cropped around each light of a capture
+    /// folder: K (square) or KHxKW, odd.
     #[arg(long, value_name = "K")]
     pub kernel: Option<String>,
     /// What a NaN or infinite input value does: error (stop, naming row,
@@ -117,10 +138,17 @@ pub enum NonFinite {
 
 #[derive(Args, Debug)]
 pub struct CompressArgs {
-    /// The Rd dataset (.npy, (H, W, KH, KW, C), <f4, <f8 or <f2).
+    /// The Rd dataset (.npy, (H, W, KH, KW, C), <f4, <f8 or <f2), or a raw
+    /// capture folder (capture.json + EXR images; needs --kernel).
     pub input: PathBuf,
     #[command(flatten)]
     pub input_layout: InputLayout,
+    #[command(flatten)]
+    pub capture: CaptureOptions,
+    /// For a capture folder: keep the converted dataset at PATH (default:
+    /// OUTPUT.dataset.npy, removed when the run succeeds).
+    #[arg(long, value_name = "PATH")]
+    pub keep_dataset: Option<PathBuf>,
     /// The factored file to write.
     #[arg(short, long)]
     pub output: PathBuf,
@@ -180,6 +208,39 @@ pub struct CompressArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ConvertArgs {
+    /// The capture folder: capture.json and the images it lists.
+    pub input: PathBuf,
+    /// The Rd dataset to write, (lights H, lights W, KH, KW, channels).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Window cropped around each light: K (square) or KHxKW, odd.
+    #[arg(long, value_name = "K")]
+    pub kernel: String,
+    #[command(flatten)]
+    pub capture: CaptureOptions,
+    #[command(flatten)]
+    pub budget: Budget,
+    /// Overwrite OUTPUT if it exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary (images, images_per_second, mb_per_second,
+    /// bad_images, ...) as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// How a capture folder is read.
+#[derive(Args, Debug)]
+pub struct CaptureOptions {
+    /// What an image that is missing, unreadable, of the wrong size, lacking
+    /// a channel or holding NaN/inf does: error (stop, naming the file) or
+    /// zero (record that light as a zero row and list it in bad_images).
+    #[arg(long, value_enum, default_value_t = OnBadImage::Error)]
+    pub on_bad_image: OnBadImage,
 }
 
 #[derive(Args, Debug)]

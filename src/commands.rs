@@ -11,12 +11,16 @@ use serde_json::json;
 use signal_hook::consts::{SIGINT, SIGTERM};
 
 use crate::budget::{self, human, parse_size};
+use crate::capture::{BadImage, Capture, OnBadImage};
 use crate::checkpoint::Checkpointer;
 use crate::cli::{
-    Cli, Command, CompressArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs, InspectArgs,
+    Cli, Command, CompressArgs, ConvertArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs,
+    InspectArgs,
 };
 use crate::cli::{InputLayout, NonFinite};
-use crate::dataset::{FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite, write_npy};
+use crate::dataset::{
+    Fingerprint, FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite, write_npy,
+};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::pipeline::{self, CompressOptions};
@@ -29,6 +33,7 @@ use crate::synth::{Pattern, Synthetic};
 pub fn run(cli: &Cli) -> Result<()> {
     match &cli.command {
         Command::Compress(a) => compress(a, cli.quiet),
+        Command::Convert(a) => convert(a, cli.quiet),
         Command::Decode(a) => decode(a, cli.quiet),
         Command::Eval(a) => eval(a, cli.quiet),
         Command::Inspect(a) => inspect(a),
@@ -82,6 +87,149 @@ fn print_json(value: &serde_json::Value) {
     );
 }
 
+/// A capture folder converted for `compress`.
+struct Converted {
+    dataset: PathBuf,
+    keep: bool,
+    /// The dataset of an interrupted run was there already.
+    reused: bool,
+    images: usize,
+    /// None when the dataset was reused (the conversion that made it knew).
+    bad_images: Option<Vec<BadImage>>,
+    seconds: f64,
+    fingerprint: Fingerprint,
+}
+
+/// Opens a capture folder as `convert` and `compress` read it.
+fn open_capture(dir: &Path, layout: &InputLayout, on_bad: OnBadImage) -> Result<Capture> {
+    if layout.layout != Layout::Offset {
+        return Err(Error::Option {
+            option: "--layout",
+            reason: "a capture folder is cropped around each light: leave --layout out".into(),
+        });
+    }
+    let kernel = layout.kernel.as_deref().ok_or_else(|| Error::Option {
+        option: "--kernel",
+        reason: "a capture folder needs the window to crop around each light, e.g. --kernel 31"
+            .into(),
+    })?;
+    Capture::open(dir, parse_pair(kernel, "--kernel")?, on_bad)
+}
+
+/// Decodes every image of `capture` once into the dataset `output`.
+fn convert_into(
+    capture: &Capture,
+    output: &Path,
+    overwrite: bool,
+    budget: u64,
+    quiet: bool,
+) -> Result<(u64, f64)> {
+    let bar = rows_bar(quiet);
+    bar.set_message("decoding images");
+    let start = Instant::now();
+    crate::output::remove_stale_temps(output)?;
+    let bytes = write_npy(output, capture, overwrite, budget, 0, &bar)?;
+    bar.finish_and_clear();
+    Ok((bytes, start.elapsed().as_secs_f64()))
+}
+
+/// `compress CAPTURE_DIR`: the folder is converted once into a working
+/// dataset (OUTPUT.dataset.npy, or --keep-dataset PATH), which the passes
+/// then read; a resumed run reuses the dataset its first run made.
+fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Converted> {
+    let capture = open_capture(&a.input, &a.input_layout, a.capture.on_bad_image)?;
+    let (dataset, keep) = match &a.keep_dataset {
+        Some(p) => (p.clone(), true),
+        None => {
+            let mut name = a.output.as_os_str().to_owned();
+            name.push(".dataset.npy");
+            (PathBuf::from(name), false)
+        }
+    };
+    let fingerprint = capture.fingerprint().expect("captures have fingerprints");
+    let images = capture.manifest().images.len();
+    let ckpt_exists = !a.no_checkpoint
+        && a.checkpoint
+            .clone()
+            .unwrap_or_else(|| default_checkpoint(&a.output))
+            .exists();
+    if a.resume && ckpt_exists && dataset.is_file() {
+        // the checkpoint's identity holds the capture's fingerprint: a
+        // changed folder is refused when the checkpoint is loaded
+        return Ok(Converted {
+            dataset,
+            keep,
+            reused: true,
+            images,
+            bad_images: None,
+            seconds: 0.0,
+            fingerprint,
+        });
+    }
+    let budget = parse_size(&a.budget.mem_budget)?;
+    let (_, seconds) = convert_into(
+        &capture,
+        &dataset,
+        !keep || a.force,
+        budget,
+        quiet || a.json,
+    )?;
+    Ok(Converted {
+        dataset,
+        keep,
+        reused: false,
+        images,
+        bad_images: Some(capture.bad_images()),
+        seconds,
+        fingerprint,
+    })
+}
+
+fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
+    let layout = InputLayout {
+        layout: Layout::Offset,
+        kernel: Some(a.kernel.clone()),
+        nonfinite: NonFinite::Error,
+    };
+    crate::output::check_destination(&a.output, a.force)?;
+    let capture = open_capture(&a.input, &layout, a.capture.on_bad_image)?;
+    let budget = parse_size(&a.budget.mem_budget)?;
+    let (bytes, seconds) = convert_into(&capture, &a.output, a.force, budget, quiet || a.json)?;
+    let images = capture.manifest().images.len();
+    let read = capture.fingerprint().map(|f| f.bytes).unwrap_or(0);
+    let bad = capture.bad_images();
+    let shape = capture.shape();
+    let summary = json!({
+        "input": a.input, "output": a.output, "shape": shape.as_array(), "images": images,
+        "bad_images": bad, "seconds": seconds,
+        "images_per_second": images as f64 / seconds.max(1e-9),
+        "image_bytes": read, "mb_per_second": read as f64 / seconds.max(1e-9) / 1e6,
+        "bytes_written": bytes,
+    });
+    if a.json {
+        print_json(&summary);
+    } else {
+        println!(
+            "wrote {} ({}, shape {}) from {images} images in {seconds:.2} s ({:.0} images/s, {:.1} MB/s of EXR)",
+            a.output.display(),
+            human(bytes),
+            shape,
+            images as f64 / seconds.max(1e-9),
+            read as f64 / seconds.max(1e-9) / 1e6
+        );
+        for b in &bad {
+            println!(
+                "  zero row for light [{}, {}]: {}: {}",
+                b.index[0],
+                b.index[1],
+                b.file.display(),
+                b.reason
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The default checkpoint path: OUTPUT.ckpt.
 fn default_checkpoint(output: &Path) -> PathBuf {
     let mut name = output.as_os_str().to_owned();
@@ -97,6 +245,7 @@ fn checkpointer(
     a: &CompressArgs,
     data: &dyn RowSource,
     opts: &CompressOptions,
+    capture: Option<&Converted>,
 ) -> Result<Checkpointer> {
     let stop = Arc::new(AtomicBool::new(false));
     for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
@@ -137,9 +286,14 @@ fn checkpointer(
         });
     }
     crate::output::check_destination(&path, true)?;
-    let modified = std::fs::metadata(&a.input)
+    // a capture folder changes when its manifest does
+    let stamped = match capture {
+        Some(_) => a.input.join("capture.json"),
+        None => a.input.clone(),
+    };
+    let modified = std::fs::metadata(&stamped)
         .and_then(|m| m.modified())
-        .map_err(|e| Error::io(&a.input, e))?;
+        .map_err(|e| Error::io(&stamped, e))?;
     let mtime_ns = modified
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
@@ -149,6 +303,10 @@ fn checkpointer(
     identity["--layout"] = json!(format!("{:?}", a.input_layout.layout).to_lowercase());
     identity["--kernel"] = json!(a.input_layout.kernel);
     identity["--nonfinite"] = json!(format!("{:?}", a.input_layout.nonfinite).to_lowercase());
+    if let Some(c) = capture {
+        identity["capture"] = json!(c.fingerprint);
+        identity["--on-bad-image"] = json!(format!("{:?}", a.capture.on_bad_image).to_lowercase());
+    }
     Ok(Checkpointer::new(path, identity, every, stop))
 }
 
@@ -171,8 +329,19 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     crate::output::check_destination(&a.output, a.force)?;
-    let data = open_input(&a.input, &a.input_layout)?;
-    let ckpt = checkpointer(a, &data, &opts)?;
+    let capture = if a.input.is_dir() {
+        Some(convert_for_compress(a, quiet)?)
+    } else {
+        None
+    };
+    let data = match &capture {
+        Some(c) => ZeroNonFinite::new(
+            Box::new(NpyDataset::open(&c.dataset)?),
+            a.input_layout.nonfinite == NonFinite::Zero,
+        ),
+        None => open_input(&a.input, &a.input_layout)?,
+    };
+    let ckpt = checkpointer(a, &data, &opts, capture.as_ref())?;
     let resume = match ckpt.path() {
         Some(path) if path.exists() => {
             if a.resume {
@@ -213,6 +382,10 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     ckpt.remove()?;
+    if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
+        // unlinking a mapped file is safe: the mapping keeps its pages
+        std::fs::remove_file(&c.dataset).map_err(|e| Error::io(&c.dataset, e))?;
+    }
     bar.finish_and_clear();
     let factored = file_len(&a.output)?;
     let h = &model.header;
@@ -236,6 +409,14 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         "checkpoint": ckpt.path(), "checkpoints_written": stats.checkpoints_written,
         "checkpoint_seconds": stats.checkpoint_seconds,
     });
+    let mut summary = summary;
+    if let Some(c) = &capture {
+        summary["capture"] = json!({
+            "images": c.images, "bad_images": c.bad_images, "convert_seconds": c.seconds,
+            "dataset": c.dataset, "dataset_kept": c.keep, "reused_dataset": c.reused,
+        });
+        summary["bad_images"] = json!(c.bad_images);
+    }
     if a.json {
         print_json(&summary);
     } else {

@@ -32,6 +32,11 @@ pub enum Error {
         channel: usize,
     },
 
+    /// A capture folder's manifest or image that cannot be used: the path
+    /// is the manifest (the reason names the key) or the image.
+    #[error("{}: {reason}", path.display())]
+    Capture { path: PathBuf, reason: String },
+
     /// A `.sssf` file that is truncated, corrupted or of an unknown version.
     #[error("{}: not a valid .sssf file: {reason}", path.display())]
     Format { path: PathBuf, reason: String },

@@ -5,7 +5,8 @@
 //!
 //! Data flows through five stages; each is a module:
 //!
-//! 1. **Row source** ([`dataset`]): an Rd dataset `rd[iy, ix, dy, dx, c]`
+//! 1. **Row source** ([`dataset`], [`capture`]): an Rd dataset
+//!    `rd[iy, ix, dy, dx, c]`, or a raw capture folder of EXR images,
 //!    yields *rows* (everything lit from one point xi). A `.npy` file is
 //!    memory-mapped ([`dataset::NpyDataset`]); [`stream`] cuts it into row
 //!    blocks under a memory budget, read ahead by a reader thread and handed
@@ -44,6 +45,7 @@
 #![deny(unsafe_code)]
 
 pub mod budget;
+pub mod capture;
 pub mod checkpoint;
 pub mod cli;
 pub mod commands;

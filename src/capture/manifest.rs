@@ -1,0 +1,303 @@
+//! `capture.json`: the manifest of a raw capture folder (the input spec,
+//! §1), read key by key so that every defect names its key.
+
+use std::path::{Component, Path, PathBuf};
+
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+
+/// The `format` a manifest must declare.
+pub const FORMAT: &str = "sss-capture";
+/// The newest manifest version this build reads.
+pub const VERSION: u64 = 1;
+
+/// One image of the capture: its file, its place in the light grid, and
+/// where the light hit the surface, in pixel coordinates.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageEntry {
+    pub file: PathBuf,
+    /// (ix, iy)
+    pub index: [usize; 2],
+    /// (x, y)
+    pub light: [f64; 2],
+}
+
+/// A validated manifest: every place of the light grid has exactly one image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Manifest {
+    pub width: usize,
+    pub height: usize,
+    pub channels: Vec<String>,
+    pub pixel_pitch_mm: Option<f64>,
+    /// (width, height) of the light grid.
+    pub lights: [usize; 2],
+    /// In light-grid order: row iy, then column ix.
+    pub images: Vec<ImageEntry>,
+}
+
+fn error(path: &Path, reason: String) -> Error {
+    Error::Capture {
+        path: path.to_path_buf(),
+        reason,
+    }
+}
+
+fn size(path: &Path, v: &Value, key: &str) -> Result<usize> {
+    match v.as_u64() {
+        Some(n) if n > 0 && n <= 1 << 20 => Ok(n as usize),
+        _ => Err(error(
+            path,
+            format!("key '{key}' must be a positive integer up to 2^20, found {v}"),
+        )),
+    }
+}
+
+impl Manifest {
+    /// Reads `dir/capture.json`.
+    pub fn read(dir: &Path) -> Result<Self> {
+        let path = dir.join("capture.json");
+        let text = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        let json: Value = serde_json::from_slice(&text)
+            .map_err(|e| error(&path, format!("not valid JSON: {e}")))?;
+        Self::from_json(&path, &json)
+    }
+
+    /// Validates a parsed manifest; `path` names it in errors.
+    pub fn from_json(path: &Path, json: &Value) -> Result<Self> {
+        let key = |k: &str| -> Result<&Value> {
+            json.get(k)
+                .ok_or_else(|| error(path, format!("key '{k}' is missing")))
+        };
+        if !json.is_object() {
+            return Err(error(path, "not a JSON object".into()));
+        }
+        match key("format")?.as_str() {
+            Some(FORMAT) => {}
+            _ => {
+                return Err(error(
+                    path,
+                    format!("key 'format' is {}, expected \"{FORMAT}\"", json["format"]),
+                ));
+            }
+        }
+        match key("version")?.as_u64() {
+            Some(v) if (1..=VERSION).contains(&v) => {}
+            Some(v) if v > VERSION => {
+                return Err(error(
+                    path,
+                    format!("key 'version' is {v}: newer than this build reads ({VERSION})"),
+                ));
+            }
+            _ => {
+                return Err(error(
+                    path,
+                    format!(
+                        "key 'version' must be a positive integer, found {}",
+                        json["version"]
+                    ),
+                ));
+            }
+        }
+        let width = size(path, key("width")?, "width")?;
+        let height = size(path, key("height")?, "height")?;
+        let channels: Vec<String> = match key("channels")?.as_array() {
+            Some(list) if !list.is_empty() && list.len() <= 64 => list
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    c.as_str().map(str::to_string).ok_or_else(|| {
+                        error(
+                            path,
+                            format!("key 'channels[{i}]' must be a string, found {c}"),
+                        )
+                    })
+                })
+                .collect::<Result<_>>()?,
+            _ => {
+                return Err(error(
+                    path,
+                    "key 'channels' must be a list of 1 to 64 channel names".into(),
+                ));
+            }
+        };
+        let pixel_pitch_mm = match json.get("pixel_pitch_mm") {
+            None | Some(Value::Null) => None,
+            Some(v) => match v.as_f64() {
+                Some(p) if p > 0.0 && p.is_finite() => Some(p),
+                _ => {
+                    return Err(error(
+                        path,
+                        format!("key 'pixel_pitch_mm' must be a positive number, found {v}"),
+                    ));
+                }
+            },
+        };
+        let lights = key("lights")?;
+        let lw = size(
+            path,
+            lights.get("width").unwrap_or(&Value::Null),
+            "lights.width",
+        )?;
+        let lh = size(
+            path,
+            lights.get("height").unwrap_or(&Value::Null),
+            "lights.height",
+        )?;
+        if lw.checked_mul(lh).is_none_or(|n| n > 1 << 26) {
+            return Err(error(path, format!("light grid {lw} x {lh} is too large")));
+        }
+        let list = key("images")?
+            .as_array()
+            .ok_or_else(|| error(path, "key 'images' must be a list".into()))?;
+        let mut slots: Vec<Option<ImageEntry>> = vec![None; lw * lh];
+        let mut first_at: Vec<usize> = vec![0; lw * lh];
+        for (i, item) in list.iter().enumerate() {
+            let k = |name: &str| format!("images[{i}].{name}");
+            let file = item
+                .get("file")
+                .and_then(Value::as_str)
+                .ok_or_else(|| error(path, format!("key '{}' must be a file name", k("file"))))?;
+            let file = PathBuf::from(file);
+            if file.as_os_str().is_empty()
+                || file
+                    .components()
+                    .any(|c| !matches!(c, Component::Normal(_)))
+            {
+                return Err(error(
+                    path,
+                    format!(
+                        "key '{}' = {:?} must be a path inside the capture folder",
+                        k("file"),
+                        file
+                    ),
+                ));
+            }
+            let pair = |name: &str| -> Option<&Vec<Value>> {
+                item.get(name)
+                    .and_then(Value::as_array)
+                    .filter(|a| a.len() == 2)
+            };
+            let index = pair("index")
+                .and_then(|a| Some([a[0].as_u64()? as usize, a[1].as_u64()? as usize]))
+                .ok_or_else(|| {
+                    error(
+                        path,
+                        format!(
+                            "key '{}' must be [ix, iy], two non-negative integers",
+                            k("index")
+                        ),
+                    )
+                })?;
+            let light = pair("light")
+                .and_then(|a| Some([a[0].as_f64()?, a[1].as_f64()?]))
+                .filter(|l| l.iter().all(|x| x.is_finite() && x.abs() < 1e9))
+                .ok_or_else(|| {
+                    error(
+                        path,
+                        format!("key '{}' must be [x, y], two finite numbers", k("light")),
+                    )
+                })?;
+            let [ix, iy] = index;
+            if ix >= lw || iy >= lh {
+                return Err(error(
+                    path,
+                    format!(
+                        "key '{}' = [{ix}, {iy}] lies outside the {lw} x {lh} light grid",
+                        k("index")
+                    ),
+                ));
+            }
+            let slot = iy * lw + ix;
+            if slots[slot].is_some() {
+                return Err(error(
+                    path,
+                    format!(
+                        "light-grid place [{ix}, {iy}] is given twice: images[{}] and images[{i}]",
+                        first_at[slot]
+                    ),
+                ));
+            }
+            first_at[slot] = i;
+            slots[slot] = Some(ImageEntry { file, index, light });
+        }
+        let missing: Vec<String> = slots
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.is_none())
+            .take(5)
+            .map(|(i, _)| format!("[{}, {}]", i % lw, i / lw))
+            .collect();
+        if !missing.is_empty() {
+            let count = slots.iter().filter(|s| s.is_none()).count();
+            return Err(error(
+                path,
+                format!(
+                    "key 'images': {count} light-grid place(s) have no image, e.g. [ix, iy] = {}",
+                    missing.join(", ")
+                ),
+            ));
+        }
+        Ok(Manifest {
+            width,
+            height,
+            channels,
+            pixel_pitch_mm,
+            lights: [lw, lh],
+            images: slots.into_iter().map(|s| s.expect("checked")).collect(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn manifest(images: Value) -> Value {
+        json!({"format": "sss-capture", "version": 1, "width": 8, "height": 6,
+               "channels": ["R", "G", "B"], "lights": {"width": 2, "height": 1},
+               "images": images})
+    }
+
+    fn err(json: &Value) -> String {
+        Manifest::from_json(Path::new("c/capture.json"), json)
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn a_valid_manifest_is_in_grid_order() {
+        let m = Manifest::from_json(
+            Path::new("x"),
+            &manifest(json!([
+                {"file": "b.exr", "index": [1, 0], "light": [5.5, 2.0]},
+                {"file": "a.exr", "index": [0, 0], "light": [1.0, 2.0], "extra": 1}
+            ])),
+        )
+        .unwrap();
+        assert_eq!(m.images[0].file, PathBuf::from("a.exr"));
+        assert_eq!(m.images[1].light, [5.5, 2.0]);
+    }
+
+    #[test]
+    fn each_defect_names_its_key() {
+        let one = |i: usize| json!({"file": format!("{i}.exr"), "index": [i, 0], "light": [0, 0]});
+        let mut m = manifest(json!([one(0), one(1)]));
+        m["format"] = json!("other");
+        assert!(err(&m).contains("key 'format'"));
+        let mut m = manifest(json!([one(0), one(1)]));
+        m["version"] = json!(2);
+        assert!(err(&m).contains("newer"));
+        let mut m = manifest(json!([one(0), one(1)]));
+        m.as_object_mut().unwrap().remove("width");
+        assert!(err(&m).contains("key 'width' is missing"));
+        assert!(err(&manifest(json!([one(0)]))).contains("[1, 0]"));
+        assert!(err(&manifest(json!([one(0), one(0)]))).contains("given twice"));
+        assert!(err(&manifest(json!([one(0), one(5)]))).contains("images[1].index"));
+        let bad = json!({"file": "../x.exr", "index": [1, 0], "light": [0, 0]});
+        assert!(err(&manifest(json!([one(0), bad]))).contains("images[1].file"));
+        let bad = json!({"file": "x.exr", "index": [1, 0], "light": [0]});
+        assert!(err(&manifest(json!([one(0), bad]))).contains("images[1].light"));
+    }
+}
