@@ -124,7 +124,7 @@ fn convert_into(
     budget: u64,
     quiet: bool,
 ) -> Result<(u64, f64)> {
-    let bar = rows_bar(quiet);
+    let bar = crate::progress::counting_bar(quiet, "images");
     bar.set_message("decoding images");
     let start = Instant::now();
     crate::output::remove_stale_temps(output)?;
