@@ -388,3 +388,81 @@ fn every_defect_is_named_and_writes_nothing() {
     let want = expected(5);
     assert_eq!(data[..2 * row], want[..2 * row]);
 }
+
+#[test]
+fn an_interrupted_folder_compression_resumes_and_refuses_a_changed_folder() {
+    let f = Folder::new();
+    let npy = f.out("d.npy");
+    ok(&run(&[
+        "convert",
+        f.dir(),
+        "-o",
+        &npy,
+        "--kernel",
+        "7",
+        "-q",
+    ]));
+    let opts = [
+        "-T",
+        "4",
+        "-P",
+        "2",
+        "--solver",
+        "rank1",
+        "--max-iterations",
+        "8",
+        "--mem-budget",
+        "13M",
+        "--checkpoint-every",
+        "0",
+        "-q",
+    ];
+    let reference = f.out("ref.sssf");
+    let mut args = vec!["compress", npy.as_str(), "-o", reference.as_str()];
+    args.extend(opts);
+    ok(&run(&args));
+    let out = f.out("folder.sssf");
+    let mut args = vec!["compress", f.dir(), "-o", out.as_str(), "--kernel", "7"];
+    args.extend(opts);
+    let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    let interrupt = |args: &[&str]| {
+        let mut child = Command::new(BIN).args(args).spawn().unwrap();
+        loop {
+            let seq = sssfactor::checkpoint::read_header(&ckpt)
+                .ok()
+                .and_then(|h| h["sequence"].as_u64());
+            if seq.is_some_and(|s| s >= 3) {
+                child.kill().unwrap();
+                child.wait().unwrap();
+                return true;
+            }
+            if child.try_wait().unwrap().is_some() {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    };
+    assert!(interrupt(&args), "the run was killed before it ended");
+    let dataset = PathBuf::from(format!("{out}.dataset.npy"));
+    assert!(
+        dataset.exists(),
+        "the working dataset is kept for the resume"
+    );
+    let mut resume = args.clone();
+    resume.push("--resume");
+    let summary = ok(&run(&[&resume[..], &["--json"]].concat()));
+    assert_eq!(summary["capture"]["reused_dataset"], true);
+    assert!(std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap());
+    assert!(!dataset.exists() && !ckpt.exists());
+
+    // interrupted again, then the folder changes: refused, naming it
+    std::fs::remove_file(&out).unwrap();
+    assert!(interrupt(&args));
+    let mut m = f.manifest.clone();
+    m["operator"] = json!("someone else");
+    std::fs::write(f.dir.join("capture.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+    let r = run(&resume);
+    let msg = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{msg}");
+    assert!(msg.contains("capture header_xxh3"), "{msg}");
+}

@@ -189,6 +189,18 @@ impl Loaded {
         T::deserialize(v).map_err(|e| self.invalid(format!("'{key}': {e}")))
     }
 
+    /// `meta[key]` as a pass number no later than `passes` (the passes the
+    /// checkpoint says are done).
+    pub fn pass_no_later_than(&self, key: &str, passes: usize) -> Result<usize> {
+        let p: usize = self.meta(key)?;
+        if p > passes {
+            return Err(self.invalid(format!(
+                "'{key}' = {p} is later than the {passes} passes done"
+            )));
+        }
+        Ok(p)
+    }
+
     /// `meta[key]` as a row index at most `rows` and a multiple of `chunk`
     /// (a block end of some pass).
     pub fn row(&self, key: &str, rows: usize, chunk: usize) -> Result<usize> {

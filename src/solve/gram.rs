@@ -39,7 +39,7 @@ pub fn solve(
     let (first_pass, start_row, mut gram, mut tile) = match resume {
         None => (op.passes(), 0, vec![0.0f64; k * k], TileBuffer::new(k)),
         Some(mut r) => {
-            let first_pass = r.meta("first_pass")?;
+            let first_pass = r.pass_no_later_than("first_pass", op.passes())?;
             let next = r.row("next_row", op.rows(), op.chunk_rows())?;
             let pending: usize = r.meta("pending_rows")?;
             if pending > super::tiles::TILE_ROWS || pending > next {

@@ -153,7 +153,7 @@ impl State {
         let mut u = r.f64s("u", next_row)?;
         u.resize(n, 0.0);
         Ok(State {
-            first_pass: r.meta("first_pass")?,
+            first_pass: r.pass_no_later_than("first_pass", op.passes())?,
             frob: r.meta("frob")?,
             iteration: r.meta("iteration")?,
             sums: PassSums {

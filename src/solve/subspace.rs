@@ -128,7 +128,7 @@ impl State {
         let z = r.f64s("z", k * l)?;
         let m = r.f64s("m", l * l)?;
         let state = State {
-            first_pass: r.meta("first_pass")?,
+            first_pass: r.pass_no_later_than("first_pass", op.passes())?,
             pass: r.meta("pass")?,
             prev_energy: r.meta("prev_energy")?,
             z: Mat::from_fn(k, l, |i, j| z[j * k + i]),
