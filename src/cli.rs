@@ -28,6 +28,23 @@ or not at all.
 Exit status: 0 success, 1 error (the message names the file or manifest key), \
 2 usage error. A panic (101) is always a bug: please report it.";
 
+const SIMULATE_EXAMPLES: &str = "\
+Examples:
+  sssfactor simulate --list
+  sssfactor simulate chessboard4 -o chess.npy
+  sssfactor simulate veined-marble -o marble.npy --grid 256 --kernel 31 --seed 2
+  sssfactor simulate --print marble > my-scene.toml     then edit, and:
+  sssfactor simulate my-scene.toml -o mine.npy --json
+
+A scene declares the sample ([sample] grid, pixel_pitch_mm, kernel), its
+materials ([materials.NAME] sigma_a, sigma_s_prime per channel in 1/mm, eta),
+a [layout] (uniform, chessboard, marble) and [effects]: diffusion (the
+dipole; required), veins, noise. Undeclared effects are not computed.
+See docs/simulate.md.
+
+Exit status: 0 success, 1 error (the message names the key and line), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
 /// The exit status of a compression stopped by SIGINT or SIGTERM after
 /// saving its checkpoint (EX_TEMPFAIL: run it again with --resume).
 pub const EXIT_INTERRUPTED: i32 = 75;
@@ -100,6 +117,10 @@ pub enum Command {
     /// Generate a small built-in dataset, compress it, evaluate, print a table.
     #[command(after_help = EXIT_CODES)]
     Demo(DemoArgs),
+    /// Simulate a heterogeneous translucent sample (a TOML scene or a preset)
+    /// as an Rd dataset with known truth.
+    #[command(after_help = SIMULATE_EXAMPLES)]
+    Simulate(SimulateArgs),
     /// Write a procedural two-material dataset of any size (for benchmarks).
     #[command(after_help = EXIT_CODES)]
     Generate(GenerateArgs),
@@ -289,6 +310,39 @@ pub struct DemoArgs {
     /// Directory for the demo's dataset and factored files.
     #[arg(short, long, default_value = "sssfactor-demo")]
     pub output: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// A scene file (TOML) or a preset name (see --list).
+    #[arg(required_unless_present_any = ["list", "print"])]
+    pub scene: Option<String>,
+    /// The Rd dataset to write (.npy).
+    #[arg(short, long, required_unless_present_any = ["list", "print"])]
+    pub output: Option<PathBuf>,
+    /// List the presets.
+    #[arg(long)]
+    pub list: bool,
+    /// Print a preset's TOML, as a start for a scene of one's own.
+    #[arg(long, value_name = "PRESET")]
+    pub print: Option<String>,
+    /// Override the light grid: HxW (or N for square).
+    #[arg(long)]
+    pub grid: Option<String>,
+    /// Override the window: K (square) or KHxKW, odd.
+    #[arg(long)]
+    pub kernel: Option<String>,
+    /// Override every seed of the scene (noise, veins, marble).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub budget: Budget,
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary (shape, effects_applied, effect_seconds, entries,
+    /// entries_per_second, ...) as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

@@ -15,7 +15,7 @@ use crate::capture::{BadImage, Capture, OnBadImage};
 use crate::checkpoint::Checkpointer;
 use crate::cli::{
     Cli, Command, CompressArgs, ConvertArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs,
-    InspectArgs,
+    InspectArgs, SimulateArgs,
 };
 use crate::cli::{InputLayout, NonFinite};
 use crate::dataset::{
@@ -34,6 +34,7 @@ pub fn run(cli: &Cli) -> Result<()> {
     match &cli.command {
         Command::Compress(a) => compress(a, cli.quiet),
         Command::Convert(a) => convert(a, cli.quiet),
+        Command::Simulate(a) => simulate(a, cli.quiet),
         Command::Decode(a) => decode(a, cli.quiet),
         Command::Eval(a) => eval(a, cli.quiet),
         Command::Inspect(a) => inspect(a),
@@ -226,6 +227,92 @@ fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
                 b.reason
             );
         }
+    }
+    Ok(())
+}
+
+fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
+    use crate::simulate::{self, Simulation};
+    if a.list {
+        for (name, text) in simulate::PRESETS {
+            let about = text.lines().next().unwrap_or("").trim_start_matches("# ");
+            println!("{name:<14} {about}");
+        }
+        return Ok(());
+    }
+    if let Some(name) = &a.print {
+        let text = simulate::preset(name).ok_or_else(|| Error::Option {
+            option: "--print",
+            reason: format!(
+                "no preset '{name}' (presets: {})",
+                simulate::PRESETS.map(|(n, _)| n).join(", ")
+            ),
+        })?;
+        print!("{text}");
+        return Ok(());
+    }
+    let (scene_arg, output) = match (&a.scene, &a.output) {
+        (Some(s), Some(o)) => (s, o),
+        _ => unreachable!("clap requires SCENE and --output without --list or --print"),
+    };
+    if output.extension().is_none_or(|e| e != "npy") {
+        return Err(Error::Option {
+            option: "--output",
+            reason: "only .npy output is implemented so far (capture folders: not yet)".into(),
+        });
+    }
+    crate::output::check_destination(output, a.force)?;
+    let (mut scene, name) = simulate::load(scene_arg)?;
+    if let Some(g) = &a.grid {
+        let (h, w) = parse_pair(g, "--grid")?;
+        scene.sample.grid = toml::Spanned::new(0..0, [h, w]);
+    }
+    if let Some(k) = &a.kernel {
+        let (kh, kw) = parse_pair(k, "--kernel")?;
+        scene.sample.kernel = toml::Spanned::new(0..0, simulate::scene::Kernel::Rect([kh, kw]));
+    }
+    if let Some(seed) = a.seed {
+        scene.set_seed(seed);
+    }
+    // the overrides are checked as the file's own values are
+    let scene = scene.revalidated(Path::new(&name))?;
+    let sim = Simulation::new(&scene, &name)?;
+    let shape = sim.shape();
+    let bar = rows_bar(quiet || a.json);
+    bar.set_message("simulating");
+    let start = Instant::now();
+    let bytes = write_npy(
+        output,
+        &sim,
+        a.force,
+        parse_size(&a.budget.mem_budget)?,
+        0,
+        &bar,
+    )?;
+    bar.finish_and_clear();
+    let seconds = start.elapsed().as_secs_f64();
+    let entries = shape.element_count().unwrap_or(0);
+    let effect_seconds: serde_json::Map<String, serde_json::Value> = sim
+        .effect_seconds()
+        .into_iter()
+        .map(|(e, s)| (e.to_string(), json!(s)))
+        .collect();
+    let summary = json!({
+        "scene": name, "output": output, "shape": shape.as_array(),
+        "effects_applied": sim.effects_applied(), "effect_seconds": effect_seconds,
+        "entries": entries, "seconds": seconds,
+        "entries_per_second": entries as f64 / seconds.max(1e-9), "bytes": bytes,
+    });
+    if a.json {
+        print_json(&summary);
+    } else {
+        println!(
+            "wrote {} ({}, shape {}) in {seconds:.2} s: {}",
+            output.display(),
+            human(bytes),
+            shape,
+            sim.effects_applied().join(", ")
+        );
     }
     Ok(())
 }

@@ -37,6 +37,11 @@ pub enum Error {
     #[error("{}: {reason}", path.display())]
     Capture { path: PathBuf, reason: String },
 
+    /// A scene (file or preset) that cannot be simulated; the reason names
+    /// the key and, where the file has it, the line.
+    #[error("{}: {reason}", path.display())]
+    Scene { path: PathBuf, reason: String },
+
     /// A `.sssf` file that is truncated, corrupted or of an unknown version.
     #[error("{}: not a valid .sssf file: {reason}", path.display())]
     Format { path: PathBuf, reason: String },

@@ -22,6 +22,7 @@
 //! 5. **Model** ([`model`]): the factored model, its `.sssf` file (written
 //!    atomically, every byte checksummed), and what renderers ask of it.
 //!
+//! [`simulate`] makes datasets with known truth from scenes;
 //! [`pipeline`] strings the stages together for the commands;
 //! [`checkpoint`] lets a compression stop at the end of any block of any
 //! pass and resume to the same bytes.
@@ -59,6 +60,7 @@ pub mod output;
 pub mod pipeline;
 pub mod preprocess;
 pub mod progress;
+pub mod simulate;
 pub mod solve;
 pub mod stream;
 pub mod synth;

@@ -1,0 +1,146 @@
+//! Where each material is, and where the veins run: per-pixel maps computed
+//! once per scene, so that a row costs table lookups only.
+
+use super::scene::{Layout, Veins};
+
+/// splitmix64: a seeded hash for procedural patterns.
+pub fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A uniform number in [0, 1) from a hash.
+pub fn unit(z: u64) -> f64 {
+    (mix(z) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Smooth value noise in about [-1, 1], summed over four octaves.
+fn turbulence(x: f64, y: f64, seed: u64) -> f64 {
+    let lattice = |ix: i64, iy: i64, octave: u64| {
+        let h = mix(seed ^ mix(ix as u64 ^ mix(iy as u64 ^ (octave << 56))));
+        (h >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let smooth = |t: f64| t * t * (3.0 - 2.0 * t);
+    let mut total = 0.0;
+    let mut amplitude = 0.5;
+    let mut frequency = 1.0;
+    for octave in 0..4u64 {
+        let (fx, fy) = (x * frequency, y * frequency);
+        let (x0, y0) = (fx.floor(), fy.floor());
+        let (tx, ty) = (smooth(fx - x0), smooth(fy - y0));
+        let (i, j) = (x0 as i64, y0 as i64);
+        let top = lattice(i, j, octave) * (1.0 - tx) + lattice(i + 1, j, octave) * tx;
+        let bottom = lattice(i, j + 1, octave) * (1.0 - tx) + lattice(i + 1, j + 1, octave) * tx;
+        total += amplitude * (top * (1.0 - ty) + bottom * ty);
+        amplitude *= 0.5;
+        frequency *= 2.0;
+    }
+    total
+}
+
+/// The material index (into `names`, the scene's materials in name order)
+/// of every pixel, row-major.
+pub fn material_map(
+    layout: &Layout,
+    names: &[String],
+    grid: (usize, usize),
+    pitch: f64,
+) -> Vec<u16> {
+    let (h, w) = grid;
+    let index = |name: &str| {
+        names
+            .iter()
+            .position(|n| n == name)
+            .expect("the scene checked every name") as u16
+    };
+    match layout {
+        Layout::Uniform { material } => vec![index(material); h * w],
+        Layout::Chessboard { materials, cells } => {
+            let (a, b) = (index(&materials[0]), index(&materials[1]));
+            (0..h * w)
+                .map(|p| {
+                    let (y, x) = (p / w, p % w);
+                    let (cy, cx) = (y * cells / h, x * cells / w);
+                    if (cy + cx) % 2 == 0 { a } else { b }
+                })
+                .collect()
+        }
+        Layout::Marble {
+            materials,
+            period_mm,
+            turbulence: amount,
+            fraction,
+            seed,
+        } => {
+            let (a, b) = (index(&materials[0]), index(&materials[1]));
+            // bands across a seeded direction, distorted by turbulence
+            let angle = unit(*seed ^ 0xA11CE) * std::f64::consts::PI;
+            let (dx, dy) = (angle.cos(), angle.sin());
+            (0..h * w)
+                .map(|p| {
+                    let (y, x) = ((p / w) as f64 * pitch, (p % w) as f64 * pitch);
+                    let t = (x * dx + y * dy) / period_mm
+                        + amount * turbulence(x / period_mm, y / period_mm, *seed);
+                    if t - t.floor() < *fraction { b } else { a }
+                })
+                .collect()
+        }
+    }
+}
+
+/// For each vein, each pixel's side of it, from 0 to 1 (a ramp across the
+/// vein's width, widened by its smoothness): a path from xi to xo crosses
+/// vein j by |side_j(xi) - side_j(xo)| and keeps 1 - strength times that.
+pub struct VeinSides {
+    pub strength: f64,
+    /// `count` maps of `h * w` values.
+    pub sides: Vec<Vec<f32>>,
+}
+
+impl VeinSides {
+    pub fn new(v: &Veins, grid: (usize, usize), pitch: f64) -> Self {
+        let (h, w) = grid;
+        let (size_y, size_x) = (h as f64 * pitch, w as f64 * pitch);
+        let sides = (0..v.count as u64)
+            .map(|j| {
+                let s = v.seed ^ mix(j + 1);
+                let angle = unit(s ^ 1) * std::f64::consts::PI;
+                let (nx, ny) = (angle.cos(), angle.sin());
+                let (px, py) = (unit(s ^ 2) * size_x, unit(s ^ 3) * size_y);
+                let wobble = v.width_mm * 2.0 * unit(s ^ 4);
+                let wavelength = (size_x.max(size_y) * (0.3 + unit(s ^ 5))).max(1e-9);
+                let ramp = v.width_mm * (1.0 + v.smoothness);
+                (0..h * w)
+                    .map(|p| {
+                        let (y, x) = ((p / w) as f64 * pitch, (p % w) as f64 * pitch);
+                        let (rx, ry) = (x - px, y - py);
+                        let along = -ny * rx + nx * ry;
+                        let across = nx * rx
+                            + ny * ry
+                            + wobble * (2.0 * std::f64::consts::PI * along / wavelength).sin();
+                        let t = (across / ramp + 0.5).clamp(0.0, 1.0);
+                        let t = if v.smoothness > 0.0 {
+                            t * t * (3.0 - 2.0 * t)
+                        } else {
+                            t
+                        };
+                        t as f32
+                    })
+                    .collect()
+            })
+            .collect();
+        VeinSides {
+            strength: v.strength,
+            sides,
+        }
+    }
+
+    /// The fraction of light kept on the path between pixels `a` and `b`.
+    pub fn transmission(&self, a: usize, b: usize) -> f64 {
+        self.sides.iter().fold(1.0, |t, side| {
+            t * (1.0 - self.strength * (side[a] - side[b]).abs() as f64)
+        })
+    }
+}

@@ -1,0 +1,209 @@
+//! The simulator against what it must be: the closed-form dipole for a
+//! uniform material, translation invariance, material boundaries, veins
+//! attenuating by their strength, seeded noise, and named scene errors.
+
+use std::path::Path;
+
+use sssfactor::dataset::RowSource;
+use sssfactor::simulate::{Scene, Simulation};
+
+fn scene(layout: &str, effects: &str) -> String {
+    format!(
+        r#"
+[sample]
+grid = [40, 40]
+pixel_pitch_mm = 0.5
+kernel = 11
+
+[materials.marble]
+sigma_a = [0.0021, 0.0041, 0.0071]
+sigma_s_prime = [2.19, 2.62, 3.00]
+eta = 1.3
+
+[materials.skin]
+sigma_a = [0.032, 0.17, 0.48]
+sigma_s_prime = [0.74, 0.88, 1.01]
+eta = 1.3
+
+[layout]
+{layout}
+
+[effects.diffusion]
+{effects}
+"#
+    )
+}
+
+fn rows(text: &str) -> (Simulation, Vec<f32>) {
+    let scene = Scene::parse(Path::new("test.toml"), text).unwrap();
+    let sim = Simulation::new(&scene, "test").unwrap();
+    let s = sim.shape();
+    let mut out = vec![0.0f32; s.rows() * s.row_len()];
+    sim.read_rows(0, &mut out).unwrap();
+    (sim, out)
+}
+
+/// Jensen et al. 2001, eq. 4-5, written out again here.
+fn dipole(sigma_a: f64, sigma_s: f64, eta: f64, r: f64) -> f64 {
+    let st = sigma_a + sigma_s;
+    let alpha = sigma_s / st;
+    let str_ = (3.0 * sigma_a * st).sqrt();
+    let fdr = -1.44 / eta.powi(2) + 0.71 / eta + 0.668 + 0.0636 * eta;
+    let zr = 1.0 / st;
+    let zv = zr + 4.0 / 3.0 * (1.0 + fdr) / (1.0 - fdr) * zr;
+    let dr = (r * r + zr * zr).sqrt();
+    let dv = (r * r + zv * zv).sqrt();
+    alpha / (4.0 * std::f64::consts::PI)
+        * (zr * (str_ * dr + 1.0) * (-str_ * dr).exp() / dr.powi(3)
+            + zv * (str_ * dv + 1.0) * (-str_ * dv).exp() / dv.powi(3))
+}
+
+const K: usize = 11;
+const ROW: usize = K * K * 3;
+
+fn row(data: &[f32], iy: usize, ix: usize) -> &[f32] {
+    &data[(iy * 40 + ix) * ROW..][..ROW]
+}
+
+#[test]
+fn a_uniform_material_is_the_closed_form_dipole() {
+    let (_, data) = rows(&scene("kind = \"uniform\"\nmaterial = \"marble\"", ""));
+    let (sa, ss) = ([0.0021, 0.0041, 0.0071], [2.19, 2.62, 3.00]);
+    let r = row(&data, 20, 17);
+    for dy in 0..K {
+        for dx in 0..K {
+            let d = ((dy as f64 - 5.0).powi(2) + (dx as f64 - 5.0).powi(2)).sqrt() * 0.5;
+            for c in 0..3 {
+                let want = dipole(sa[c], ss[c], 1.3, d) * 0.25;
+                let got = r[(dy * K + dx) * 3 + c] as f64;
+                assert!(
+                    (got - want).abs() <= 1e-6 * want,
+                    "offset ({dy}, {dx}) channel {c}: {got} vs {want}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_homogeneous_sample_is_translation_invariant_away_from_the_borders() {
+    let (_, data) = rows(&scene("kind = \"uniform\"\nmaterial = \"skin\"", ""));
+    let reference = row(&data, 5, 5).to_vec();
+    for (iy, ix) in [(5, 34), (34, 5), (20, 20), (12, 29)] {
+        assert!(
+            row(&data, iy, ix) == reference.as_slice(),
+            "row ({iy}, {ix})"
+        );
+    }
+    // near a border the window is cut: zeros past the edge
+    let edge = row(&data, 0, 20);
+    assert!(edge[..5 * K * 3].iter().all(|&v| v == 0.0));
+}
+
+#[test]
+fn chessboard_rows_differ_by_material() {
+    let (_, chess) = rows(&scene(
+        "kind = \"chessboard\"\nmaterials = [\"marble\", \"skin\"]\ncells = 2",
+        "",
+    ));
+    let (_, marble) = rows(&scene("kind = \"uniform\"\nmaterial = \"marble\"", ""));
+    let (_, skin) = rows(&scene("kind = \"uniform\"\nmaterial = \"skin\"", ""));
+    // cell (0, 0) is marble, (0, 1) skin; windows wholly inside one cell
+    assert!(row(&chess, 10, 10) == row(&marble, 10, 10));
+    assert!(row(&chess, 10, 30) == row(&skin, 10, 30));
+    assert!(row(&chess, 10, 10) != row(&chess, 10, 30));
+    // a window across the boundary mixes: the geometric mean of the two
+    let mixed = row(&chess, 10, 20);
+    let (a, b) = (row(&marble, 10, 20), row(&skin, 10, 20));
+    let centre = (5 * K + 5) * 3;
+    assert_eq!(mixed[centre], b[centre]); // xi = xo in the skin cell
+    let left = (5 * K + 2) * 3; // xo = (10, 17): marble
+    let want = ((a[left] as f64) * (b[left] as f64)).sqrt();
+    assert!((mixed[left] as f64 - want).abs() <= 1e-6 * want);
+}
+
+#[test]
+fn a_vein_lowers_the_response_across_it_by_its_strength() {
+    let layout = "kind = \"uniform\"\nmaterial = \"marble\"";
+    let (_, plain) = rows(&scene(layout, ""));
+    let veins = "[effects.veins]\ncount = 1\nwidth_mm = 0.2\nstrength = 0.6\nseed = 5\n";
+    let (sim, veined) = rows(&scene(layout, veins));
+    assert_eq!(sim.effects_applied(), vec!["diffusion", "veins"]);
+    let (mut kept, mut lowered) = (0, 0);
+    for (v, p) in veined.iter().zip(&plain) {
+        if *p == 0.0 {
+            continue;
+        }
+        let ratio = *v as f64 / *p as f64;
+        assert!((0.4 - 1e-6..=1.0 + 1e-6).contains(&ratio), "{ratio}");
+        if (ratio - 1.0).abs() < 1e-6 {
+            kept += 1;
+        }
+        if (ratio - 0.4).abs() < 1e-6 {
+            lowered += 1;
+        }
+    }
+    assert!(
+        kept > 1000 && lowered > 1000,
+        "kept {kept}, lowered {lowered}"
+    );
+}
+
+#[test]
+fn noise_follows_its_seed_and_is_absent_unless_declared() {
+    let layout = "kind = \"uniform\"\nmaterial = \"marble\"";
+    let noise = |seed: u64| format!("[effects.noise]\nphotons = 1e4\nread = 1e-5\nseed = {seed}\n");
+    let (_, plain) = rows(&scene(layout, ""));
+    let (sim, a) = rows(&scene(layout, &noise(1)));
+    assert_eq!(sim.effects_applied(), vec!["diffusion", "noise"]);
+    let (_, again) = rows(&scene(layout, &noise(1)));
+    let (_, other) = rows(&scene(layout, &noise(2)));
+    assert!(a == again);
+    assert!(a != other && a != plain);
+    // the noise is of the declared size: shot noise dominates near xi
+    let centre = (20 * 40 + 20) * ROW + (5 * K + 5) * 3;
+    let v = plain[centre] as f64;
+    let residual: f64 = (0..40 * 40)
+        .map(|r| {
+            (a[r * ROW + (5 * K + 5) * 3] as f64 - plain[r * ROW + (5 * K + 5) * 3] as f64).powi(2)
+        })
+        .sum::<f64>()
+        / 1600.0;
+    let expected = v / 1e4 + 1e-10;
+    assert!(
+        (residual / expected - 1.0).abs() < 0.2,
+        "{residual} vs {expected}"
+    );
+}
+
+#[test]
+fn bad_scenes_name_the_key_and_the_line() {
+    let err = |text: &str| {
+        Scene::parse(Path::new("s.toml"), text)
+            .err()
+            .expect("refused")
+            .to_string()
+    };
+    let good = scene("kind = \"uniform\"\nmaterial = \"marble\"", "");
+    let e = err(&good.replace("kernel = 11", "kernel = 10"));
+    assert!(e.contains("line 5") && e.contains("sample.kernel"), "{e}");
+    let e = err(&good.replace(
+        "sigma_s_prime = [0.74, 0.88, 1.01]",
+        "sigma_s_prime = [0.74, 0.88]",
+    ));
+    assert!(
+        e.contains("materials.skin.sigma_s_prime") && e.contains("line 14"),
+        "{e}"
+    );
+    let e = err(&good.replace("material = \"marble\"", "material = \"jade\""));
+    assert!(e.contains("'jade' is not declared"), "{e}");
+    let e = err(&good.replace("[effects.diffusion]", "[effects.diffusion]\n[effects.glow]"));
+    assert!(
+        e.contains("unknown field `glow`") && e.contains("line 2"),
+        "{e}"
+    );
+    let e = err(&good.replace("eta = 1.3", "eta = \"high\""));
+    assert!(e.contains("line 10"), "{e}");
+    let e = err("[sample\n");
+    assert!(e.contains("line 1"), "{e}");
+}
