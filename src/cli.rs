@@ -32,14 +32,16 @@ const SIMULATE_EXAMPLES: &str = "\
 Examples:
   sssfactor simulate --list
   sssfactor simulate chessboard4 -o chess.npy
+  sssfactor simulate veined-marble -o capture/            a capture folder, as a rig leaves
   sssfactor simulate veined-marble -o marble.npy --grid 256 --kernel 31 --seed 2
   sssfactor simulate --print marble > my-scene.toml     then edit, and:
   sssfactor simulate my-scene.toml -o mine.npy --json
 
 A scene declares the sample ([sample] grid, pixel_pitch_mm, kernel), its
 materials ([materials.NAME] sigma_a, sigma_s_prime per channel in 1/mm, eta),
-a [layout] (uniform, chessboard, marble) and [effects]: diffusion (the
-dipole; required), veins, noise. Undeclared effects are not computed.
+a [layout] (uniform, chessboard, marble) and [effects]: light_jitter,
+diffusion (the dipole; required), veins, blur, noise, applied in that order.
+Undeclared effects are not computed.
 See docs/simulate.md.
 
 Exit status: 0 success, 1 error (the message names the key and line), \
@@ -317,7 +319,8 @@ pub struct SimulateArgs {
     /// A scene file (TOML) or a preset name (see --list).
     #[arg(required_unless_present_any = ["list", "print"])]
     pub scene: Option<String>,
-    /// The Rd dataset to write (.npy).
+    /// What to write: an Rd dataset (OUT.npy) or, for any other name, a raw
+    /// capture folder (capture.json + one float EXR per light).
     #[arg(short, long, required_unless_present_any = ["list", "print"])]
     pub output: Option<PathBuf>,
     /// List the presets.

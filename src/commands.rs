@@ -255,13 +255,10 @@ fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
         (Some(s), Some(o)) => (s, o),
         _ => unreachable!("clap requires SCENE and --output without --list or --print"),
     };
-    if output.extension().is_none_or(|e| e != "npy") {
-        return Err(Error::Option {
-            option: "--output",
-            reason: "only .npy output is implemented so far (capture folders: not yet)".into(),
-        });
+    let to_npy = output.extension().is_some_and(|e| e == "npy");
+    if to_npy {
+        crate::output::check_destination(output, a.force)?;
     }
-    crate::output::check_destination(output, a.force)?;
     let (mut scene, name) = simulate::load(scene_arg)?;
     if let Some(g) = &a.grid {
         let (h, w) = parse_pair(g, "--grid")?;
@@ -278,27 +275,42 @@ fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
     let scene = scene.revalidated(Path::new(&name))?;
     let sim = Simulation::new(&scene, &name)?;
     let shape = sim.shape();
-    let bar = rows_bar(quiet || a.json);
-    bar.set_message("simulating");
     let start = Instant::now();
-    let bytes = write_npy(
-        output,
-        &sim,
-        a.force,
-        parse_size(&a.budget.mem_budget)?,
-        0,
-        &bar,
-    )?;
-    bar.finish_and_clear();
+    let bytes = if to_npy {
+        let bar = rows_bar(quiet || a.json);
+        bar.set_message("simulating");
+        let bytes = write_npy(
+            output,
+            &sim,
+            a.force,
+            parse_size(&a.budget.mem_budget)?,
+            0,
+            &bar,
+        )?;
+        bar.finish_and_clear();
+        bytes
+    } else {
+        let bar = crate::progress::counting_bar(quiet || a.json, "images");
+        bar.set_message("simulating images");
+        let bytes = simulate::capture_out::write_capture(&sim, output, a.force, &bar)?;
+        bar.finish_and_clear();
+        bytes
+    };
     let seconds = start.elapsed().as_secs_f64();
-    let entries = shape.element_count().unwrap_or(0);
+    let entries = if to_npy {
+        shape.element_count().unwrap_or(0)
+    } else {
+        let (h, w) = sim.grid();
+        shape.rows() as u64 * (h * w) as u64 * shape.c
+    };
     let effect_seconds: serde_json::Map<String, serde_json::Value> = sim
         .effect_seconds()
         .into_iter()
         .map(|(e, s)| (e.to_string(), json!(s)))
         .collect();
     let summary = json!({
-        "scene": name, "output": output, "shape": shape.as_array(),
+        "scene": name, "output": output, "kind": if to_npy { "dataset" } else { "capture" },
+        "shape": shape.as_array(),
         "effects_applied": sim.effects_applied(), "effect_seconds": effect_seconds,
         "entries": entries, "seconds": seconds,
         "entries_per_second": entries as f64 / seconds.max(1e-9), "bytes": bytes,
@@ -705,13 +717,15 @@ fn inspect(a: &InspectArgs) -> Result<()> {
 fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
     let data_path = a.output.join("demo.npy");
-    let synth = Synthetic::demo();
+    let (scene, name) = crate::simulate::load("chessboard4")?;
+    let sim = crate::simulate::Simulation::new(&scene, &name)?;
     let bar = rows_bar(quiet);
-    bar.set_message("generating demo.npy");
-    write_npy(&data_path, &synth, true, budget::DEFAULT_BUDGET, 0, &bar)?;
+    bar.set_message("simulating demo.npy");
+    write_npy(&data_path, &sim, true, budget::DEFAULT_BUDGET, 0, &bar)?;
+    bar.finish_and_clear();
     let data = NpyDataset::open(&data_path)?;
     println!(
-        "demo dataset: {} ({}), a 4x4 chessboard of two materials, shape {}",
+        "demo dataset: {} ({}), the chessboard4 preset (marble and skin, Jensen et al. 2001), shape {}",
         data_path.display(),
         human(data.shape().f32_bytes()),
         data.shape()

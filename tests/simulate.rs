@@ -207,3 +207,115 @@ fn bad_scenes_name_the_key_and_the_line() {
     let e = err("[sample\n");
     assert!(e.contains("line 1"), "{e}");
 }
+
+const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
+
+fn cli(args: &[&str]) -> serde_json::Value {
+    let out = std::process::Command::new(BIN).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null)
+}
+
+/// Every effect declared, on a small grid.
+fn everything(dir: &Path) -> String {
+    let text = scene(
+        "kind = \"chessboard\"\nmaterials = [\"marble\", \"skin\"]\ncells = 3",
+        "[effects.veins]\ncount = 2\nwidth_mm = 0.4\nstrength = 0.5\nsmoothness = 0.5\nseed = 2\n\
+         [effects.light_jitter]\nsigma_px = 0.25\nseed = 3\n\
+         [effects.blur]\nsigma_px = 0.7\n\
+         [effects.noise]\nphotons = 1e5\nread = 1e-6\nseed = 4\n",
+    )
+    .replace("grid = [40, 40]", "grid = [24, 20]");
+    let path = dir.join("all.toml");
+    std::fs::write(&path, text).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn a_capture_folder_and_the_dataset_of_one_scene_agree_after_conversion() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let scene_path = everything(d);
+    let p = |n: &str| d.join(n).to_str().unwrap().to_string();
+    let summary = cli(&["simulate", &scene_path, "-o", &p("folder"), "--json", "-q"]);
+    assert_eq!(
+        summary["effects_applied"],
+        serde_json::json!(["light_jitter", "diffusion", "veins", "blur", "noise"])
+    );
+    cli(&["simulate", &scene_path, "-o", &p("direct.npy"), "-q"]);
+    cli(&[
+        "convert",
+        &p("folder"),
+        "-o",
+        &p("converted.npy"),
+        "--kernel",
+        "11",
+        "-q",
+    ]);
+    let read = |path: &str| {
+        let d = sssfactor::dataset::NpyDataset::open(Path::new(path)).unwrap();
+        let s = d.shape();
+        let mut v = vec![0.0f32; s.rows() * s.row_len()];
+        d.read_rows(0, &mut v).unwrap();
+        (s, v)
+    };
+    let (shape, direct) = read(&p("direct.npy"));
+    let (shape2, converted) = read(&p("converted.npy"));
+    assert_eq!(shape, shape2);
+    assert!(
+        direct == converted,
+        "the folder converts to the dataset, bit for bit"
+    );
+    // the manifest records where the jittered lights really landed
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("folder/capture.json")).unwrap()).unwrap();
+    let images = manifest["images"].as_array().unwrap();
+    assert_eq!(images.len(), 24 * 20);
+    let mut moved = 0;
+    for img in images {
+        let (ix, iy) = (
+            img["index"][0].as_f64().unwrap(),
+            img["index"][1].as_f64().unwrap(),
+        );
+        let (x, y) = (
+            img["light"][0].as_f64().unwrap(),
+            img["light"][1].as_f64().unwrap(),
+        );
+        assert!((x - ix).abs() < 0.5 && (y - iy).abs() < 0.5);
+        if x != ix || y != iy {
+            moved += 1;
+        }
+    }
+    assert!(moved > images.len() / 2, "{moved} lights jittered");
+    // the same bytes whatever the thread count
+    cli(&[
+        "simulate",
+        &scene_path,
+        "-o",
+        &p("one.npy"),
+        "--threads",
+        "1",
+        "-q",
+    ]);
+    assert!(std::fs::read(p("one.npy")).unwrap() == std::fs::read(p("direct.npy")).unwrap());
+}
+
+#[test]
+fn blur_spreads_light_and_keeps_its_total_away_from_the_edges() {
+    let layout = "kind = \"uniform\"\nmaterial = \"skin\"";
+    let (_, sharp) = rows(&scene(layout, ""));
+    let (_, blurred) = rows(&scene(layout, "[effects.blur]\nsigma_px = 1.0\n"));
+    let (a, b) = (row(&sharp, 20, 20), row(&blurred, 20, 20));
+    let centre = (5 * K + 5) * 3;
+    assert!(b[centre] < a[centre], "the peak is lowered");
+    // within the window, most of the light stays: the sums are close
+    let (sa, sb): (f64, f64) = (
+        a.iter().map(|&v| v as f64).sum(),
+        b.iter().map(|&v| v as f64).sum(),
+    );
+    assert!((sb / sa - 1.0).abs() < 0.05, "{sa} vs {sb}");
+}

@@ -54,6 +54,9 @@ fn size(path: &Path, v: &Value, key: &str) -> Result<usize> {
 }
 
 impl Manifest {
+    /// The `format` value writers put in a manifest.
+    pub const FORMAT_NAME: &'static str = FORMAT;
+
     /// Reads `dir/capture.json`.
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join("capture.json");

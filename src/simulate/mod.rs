@@ -1,20 +1,26 @@
-//! `sssfactor simulate`: Rd datasets of heterogeneous translucent samples
-//! with known truth, from a scene (TOML, or a built-in preset).
+//! `sssfactor simulate`: Rd datasets and raw capture folders of
+//! heterogeneous translucent samples with known truth, from a scene (TOML,
+//! or a built-in preset).
 //!
-//! Light enters at surface pixel xi and leaves at xo. Effects, in order,
-//! each computed only if the scene declares it:
+//! For each light, the response is rendered over a rectangle of surface
+//! pixels xo (a `.npy` row's window, or a capture's whole image). Effects,
+//! in order, each computed only if the scene declares it:
 //!
-//! 1. `diffusion`: Rd(xi, xo) = sqrt(Rd_m(xi)(r) Rd_m(xo)(r)) x pitch^2, the
+//! 1. `light_jitter`: the light lands off its nominal pixel by a seeded
+//!    sub-pixel offset (recorded in `capture.json`);
+//! 2. `diffusion`: Rd(xi, xo) = sqrt(Rd_m(xi)(r) Rd_m(xo)(r)) x pitch^2, the
 //!    geometric mean of the dipole profiles ([`dipole`]) of the entry and
 //!    exit points' materials at r = |xo - xi| (a product of local profiles:
-//!    exactly the dipole when the material is uniform; see docs/simulate.md);
-//! 2. `veins`: times the light the path keeps crossing each vein;
-//! 3. `noise`: photon shot noise and read noise, seeded per row.
+//!    exactly the dipole when the material is uniform; docs/simulate.md);
+//! 3. `veins`: times the light the path keeps crossing each vein;
+//! 4. `blur`: the camera's Gaussian point spread (zero past the sample);
+//! 5. `noise`: photon shot noise and read noise, seeded per light and pixel.
 //!
-//! The profiles depend on r only, so they are tabulated per material and
-//! window offset once; a row is then a product of table entries. Rows are
-//! computed in parallel and written a block at a time ([`RowSource`]).
+//! Without jitter the profiles are tabulated per material and offset once.
+//! Every value depends only on its light and pixel, so a `.npy` row equals
+//! the crop of the capture image of the same light, bit for bit.
 
+pub mod capture_out;
 pub mod dipole;
 mod layout;
 pub mod scene;
@@ -29,6 +35,7 @@ pub use scene::Scene;
 
 use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
+use dipole::Medium;
 use layout::{VeinSides, material_map, mix};
 
 /// The built-in scenes: (name, TOML).
@@ -45,21 +52,55 @@ pub fn preset(name: &str) -> Option<&'static str> {
     PRESETS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
 }
 
-/// A scene, ready to produce rows.
-pub struct Simulation {
-    shape: Shape,
-    name: String,
-    map: Vec<u16>,
-    /// Per material: sqrt(pitch^2 Rd(r)) for each offset and channel.
-    roots: Vec<Vec<f64>>,
-    veins: Option<VeinSides>,
-    noise: Option<scene::Noise>,
-    /// Nanoseconds spent in each effect (summed over threads).
-    nanos: [AtomicU64; 3],
+/// The effects, in the order they apply.
+pub const EFFECTS: [&str; 5] = ["light_jitter", "diffusion", "veins", "blur", "noise"];
+
+/// Where one light lands.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// The pixel it rounds to (y, x): the window's centre, the entry material.
+    pub pixel: (usize, usize),
+    /// Its position (y, x) in pixel coordinates, pixel centres at integers.
+    pub pos: (f64, f64),
 }
 
-/// The effects, in the order they apply.
-pub const EFFECTS: [&str; 3] = ["diffusion", "veins", "noise"];
+/// A rectangle of pixels: first row and column (may lie outside the
+/// sample), height and width.
+#[derive(Clone, Copy, Debug)]
+struct Rect {
+    y0: i64,
+    x0: i64,
+    h: usize,
+    w: usize,
+}
+
+/// A scene, ready to render.
+pub struct Simulation {
+    shape: Shape,
+    grid: (usize, usize),
+    lights: (usize, usize),
+    pitch: f64,
+    name: String,
+    map: Vec<u16>,
+    media: Vec<Vec<Medium>>,
+    /// sqrt(pitch^2 Rd(r)) per material, for offsets |dy| <= ry, |dx| <= rx.
+    table: Vec<Vec<f64>>,
+    table_radius: (usize, usize),
+    veins: Option<VeinSides>,
+    jitter: Option<scene::LightJitter>,
+    /// The normalized Gaussian, taps -radius..=radius.
+    blur: Option<Vec<f64>>,
+    noise: Option<scene::Noise>,
+    nanos: [AtomicU64; 5],
+}
+
+fn gauss_pair(z: u64) -> f64 {
+    let a = mix(z);
+    let b = mix(a);
+    let u1 = ((a >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    let u2 = (b >> 11) as f64 / (1u64 << 53) as f64;
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
 
 impl Simulation {
     /// Prepares `scene` (`name` for messages).
@@ -73,21 +114,35 @@ impl Simulation {
             });
         }
         let [h, w] = *scene.sample.grid.get_ref();
+        let [lh, lw] = scene
+            .sample
+            .lights
+            .as_ref()
+            .map_or([h, w], |l| *l.get_ref());
         let (kh, kw) = scene.sample.kernel.get_ref().dims();
         let c = scene.channels();
         let pitch = *scene.sample.pixel_pitch_mm.get_ref();
-        let shape = Shape::new(h, w, kh, kw, c);
-        let media = scene.media();
+        let media: Vec<(String, Vec<Medium>)> = scene.media();
         let names: Vec<String> = media.iter().map(|(n, _)| n.clone()).collect();
-        let roots = media
+        let blur = scene.effects.blur.as_ref().map(|b| {
+            let sigma = b.get_ref().sigma_px;
+            let radius = (3.0 * sigma).ceil() as i64;
+            let taps: Vec<f64> = (-radius..=radius)
+                .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+                .collect();
+            let sum: f64 = taps.iter().sum();
+            taps.into_iter().map(|t| t / sum).collect::<Vec<f64>>()
+        });
+        let margin = blur.as_ref().map_or(0, |t| t.len() / 2);
+        let table_radius = (kh / 2 + margin, kw / 2 + margin);
+        let (ry, rx) = table_radius;
+        let table = media
             .iter()
             .map(|(_, channels)| {
-                let mut t = Vec::with_capacity(kh * kw * c);
-                for dy in 0..kh {
-                    for dx in 0..kw {
-                        let ry = (dy as f64 - (kh / 2) as f64) * pitch;
-                        let rx = (dx as f64 - (kw / 2) as f64) * pitch;
-                        let r = (rx * rx + ry * ry).sqrt();
+                let mut t = Vec::with_capacity((2 * ry + 1) * (2 * rx + 1) * c);
+                for dy in -(ry as i64)..=ry as i64 {
+                    for dx in -(rx as i64)..=rx as i64 {
+                        let r = ((dy * dy + dx * dx) as f64).sqrt() * pitch;
                         for m in channels {
                             t.push((m.rd(r) * pitch * pitch).sqrt());
                         }
@@ -97,23 +152,50 @@ impl Simulation {
             })
             .collect();
         Ok(Simulation {
-            shape,
+            shape: Shape::new(lh, lw, kh, kw, c),
+            grid: (h, w),
+            lights: (lh, lw),
+            pitch,
             name: format!("<simulated {name}>"),
             map: material_map(scene.layout.get_ref(), &names, (h, w), pitch),
-            roots,
+            media: media.into_iter().map(|(_, m)| m).collect(),
+            table,
+            table_radius,
             veins: scene
                 .effects
                 .veins
                 .as_ref()
                 .map(|v| VeinSides::new(v.get_ref(), (h, w), pitch)),
+            jitter: scene.effects.light_jitter.as_ref().map(|j| *j.get_ref()),
+            blur,
             noise: scene.effects.noise.as_ref().map(|n| *n.get_ref()),
             nanos: Default::default(),
         })
     }
 
+    /// The surface grid (height, width) in pixels.
+    pub fn grid(&self) -> (usize, usize) {
+        self.grid
+    }
+
+    /// The light grid (height, width).
+    pub fn light_grid(&self) -> (usize, usize) {
+        self.lights
+    }
+
+    pub fn pitch(&self) -> f64 {
+        self.pitch
+    }
+
     /// The effects this scene applies, in order.
     pub fn effects_applied(&self) -> Vec<&'static str> {
-        let declared = [true, self.veins.is_some(), self.noise.is_some()];
+        let declared = [
+            self.jitter.is_some(),
+            true,
+            self.veins.is_some(),
+            self.blur.is_some(),
+            self.noise.is_some(),
+        ];
         EFFECTS
             .iter()
             .zip(declared)
@@ -133,66 +215,177 @@ impl Simulation {
             .collect()
     }
 
-    fn timed(&self, effect: usize, f: impl FnOnce()) {
+    fn timed<T>(&self, effect: usize, f: impl FnOnce() -> T) -> T {
         let start = Instant::now();
-        f();
+        let out = f();
         self.nanos[effect].fetch_add(start.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        out
     }
 
-    fn row(&self, row: usize, out: &mut [f32]) {
-        let s = &self.shape;
-        let (h, w) = (s.h as i64, s.w as i64);
-        let (kh, kw, c) = (s.kh as i64, s.kw as i64, s.c as usize);
-        let (iy, ix) = ((row as i64) / w, (row as i64) % w);
-        let mi = &self.roots[self.map[row] as usize];
-        // each offset's exit pixel, or None past the sample's edge
-        let exit = |o: usize| {
-            let (dy, dx) = (o as i64 / kw, o as i64 % kw);
-            let (y, x) = (iy + dy - kh / 2, ix + dx - kw / 2);
-            ((0..h).contains(&y) && (0..w).contains(&x)).then(|| (y * w + x) as usize)
+    /// Where light `index` (row-major in the light grid) lands.
+    pub fn light(&self, index: usize) -> Light {
+        let (lh, lw) = self.lights;
+        let (h, w) = self.grid;
+        let (iy, ix) = (index / lw, index % lw);
+        let nominal = |i: usize, n: usize, l: usize| (i as f64 + 0.5) * (n as f64 / l as f64) - 0.5;
+        let (mut y, mut x) = (nominal(iy, h, lh), nominal(ix, w, lw));
+        let centre = |v: f64, n: usize| (v.round_ties_even().max(0.0) as usize).min(n - 1);
+        let pixel = (centre(y, h), centre(x, w));
+        if let Some(j) = &self.jitter {
+            self.timed(0, || {
+                let z = mix(j.seed ^ mix(index as u64 ^ 0x11));
+                let d = |k: u64| (j.sigma_px * gauss_pair(z ^ k)).clamp(-0.49, 0.49);
+                // stays within half a pixel of the pixel it was centred on
+                y = pixel.0 as f64 + (y - pixel.0 as f64 + d(1)).clamp(-0.49, 0.49);
+                x = pixel.1 as f64 + (x - pixel.1 as f64 + d(2)).clamp(-0.49, 0.49);
+            });
+        }
+        Light { pixel, pos: (y, x) }
+    }
+
+    /// Renders light `index` over `rect` (values, channels interleaved).
+    fn render(&self, index: usize, rect: Rect, out: &mut [f32]) {
+        let light = self.light(index);
+        let c = self.shape.c as usize;
+        let (h, w) = (self.grid.0 as i64, self.grid.1 as i64);
+        let margin = self.blur.as_ref().map_or(0, |t| t.len() / 2) as i64;
+        // the rectangle rendered before blurring
+        let big = Rect {
+            y0: rect.y0 - margin,
+            x0: rect.x0 - margin,
+            h: rect.h + 2 * margin as usize,
+            w: rect.w + 2 * margin as usize,
         };
-        self.timed(0, || {
-            for (o, px) in out.chunks_exact_mut(c).enumerate() {
-                match exit(o) {
-                    Some(p) => {
-                        let mo = &self.roots[self.map[p] as usize];
+        let mut v = vec![0.0f64; big.h * big.w * c];
+        let (ey, ex) = (light.pixel.0 as i64, light.pixel.1 as i64);
+        let entry = (ey * w + ex) as usize;
+        let on_grid = light.pos == (ey as f64, ex as f64);
+        let (ry, rx) = (self.table_radius.0 as i64, self.table_radius.1 as i64);
+        let mi = self.map[entry] as usize;
+        self.timed(1, || {
+            for by in 0..big.h {
+                let y = big.y0 + by as i64;
+                if !(0..h).contains(&y) {
+                    continue;
+                }
+                for bx in 0..big.w {
+                    let x = big.x0 + bx as i64;
+                    if !(0..w).contains(&x) {
+                        continue;
+                    }
+                    let mo = self.map[(y * w + x) as usize] as usize;
+                    let px = &mut v[(by * big.w + bx) * c..][..c];
+                    let (dy, dx) = (y - ey, x - ex);
+                    if on_grid && dy.abs() <= ry && dx.abs() <= rx {
+                        let o = (((dy + ry) * (2 * rx + 1) + dx + rx) as usize) * c;
+                        let (a, b) = (&self.table[mi][o..o + c], &self.table[mo][o..o + c]);
                         for ch in 0..c {
-                            px[ch] = (mi[o * c + ch] * mo[o * c + ch]) as f32;
+                            px[ch] = a[ch] * b[ch];
+                        }
+                    } else {
+                        let r = (y as f64 - light.pos.0).hypot(x as f64 - light.pos.1) * self.pitch;
+                        let area = self.pitch * self.pitch;
+                        for ch in 0..c {
+                            let (a, b) = (self.media[mi][ch].rd(r), self.media[mo][ch].rd(r));
+                            px[ch] = (a * b).sqrt() * area;
                         }
                     }
-                    None => px.fill(0.0),
                 }
             }
         });
         if let Some(veins) = &self.veins {
-            self.timed(1, || {
-                for (o, px) in out.chunks_exact_mut(c).enumerate() {
-                    if let Some(p) = exit(o) {
-                        let t = veins.transmission(row, p);
-                        px.iter_mut().for_each(|v| *v = (*v as f64 * t) as f32);
+            self.timed(2, || {
+                for by in 0..big.h {
+                    let y = big.y0 + by as i64;
+                    for bx in 0..big.w {
+                        let x = big.x0 + bx as i64;
+                        if (0..h).contains(&y) && (0..w).contains(&x) {
+                            let t = veins.transmission(entry, (y * w + x) as usize);
+                            v[(by * big.w + bx) * c..][..c]
+                                .iter_mut()
+                                .for_each(|p| *p *= t);
+                        }
                     }
                 }
             });
         }
+        let v = match &self.blur {
+            None => v,
+            Some(taps) => self.timed(3, || blur(&v, big.h, big.w, c, taps)),
+        };
+        // `v` now covers `rect` exactly; pixels past the sample hold 0 (the
+        // blur spreads light there, but no camera pixel sees it)
+        for (i, (o, x)) in out.chunks_exact_mut(c).zip(v.chunks_exact(c)).enumerate() {
+            let (y, xx) = (rect.y0 + (i / rect.w) as i64, rect.x0 + (i % rect.w) as i64);
+            if (0..h).contains(&y) && (0..w).contains(&xx) {
+                o.iter_mut().zip(x).for_each(|(o, x)| *o = *x as f32);
+            } else {
+                o.fill(0.0);
+            }
+        }
         if let Some(noise) = &self.noise {
-            self.timed(2, || {
-                // one generator per row: the same values whatever the threads
-                let mut state = mix(noise.seed ^ mix(row as u64));
-                let mut gauss = move || {
-                    state = mix(state);
-                    let u1 = ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
-                    state = mix(state);
-                    let u2 = (state >> 11) as f64 / (1u64 << 53) as f64;
-                    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-                };
-                for v in out.iter_mut() {
-                    let x = *v as f64;
-                    let sd = (x.max(0.0) / noise.photons + noise.read * noise.read).sqrt();
-                    *v = (x + sd * gauss()) as f32;
+            self.timed(4, || {
+                for ry_ in 0..rect.h {
+                    let y = rect.y0 + ry_ as i64;
+                    for rx_ in 0..rect.w {
+                        let x = rect.x0 + rx_ as i64;
+                        if !((0..h).contains(&y) && (0..w).contains(&x)) {
+                            continue;
+                        }
+                        // one stream per (light, pixel, channel): the same
+                        // value in a window and in the whole image
+                        let pixel = (y * w + x) as u64;
+                        let base = mix(noise.seed ^ mix(index as u64 ^ mix(pixel)));
+                        for ch in 0..c {
+                            let p = &mut out[(ry_ * rect.w + rx_) * c + ch];
+                            let val = *p as f64;
+                            let sd =
+                                (val.max(0.0) / noise.photons + noise.read * noise.read).sqrt();
+                            *p = (val + sd * gauss_pair(base ^ ch as u64)) as f32;
+                        }
+                    }
                 }
             });
         }
     }
+
+    /// The whole image of light `index`: (height, width, channels).
+    pub fn image(&self, index: usize, out: &mut [f32]) {
+        let (h, w) = self.grid;
+        self.render(index, Rect { y0: 0, x0: 0, h, w }, out);
+    }
+}
+
+/// Separable Gaussian blur of an (h, w, c) image, keeping its inner part
+/// (the taps' radius trimmed on every side).
+fn blur(v: &[f64], h: usize, w: usize, c: usize, taps: &[f64]) -> Vec<f64> {
+    let r = taps.len() / 2;
+    let (ow, oh) = (w - 2 * r, h - 2 * r);
+    let mut across = vec![0.0f64; h * ow * c];
+    for y in 0..h {
+        for x in 0..ow {
+            for ch in 0..c {
+                let mut s = 0.0;
+                for (t, tap) in taps.iter().enumerate() {
+                    s += tap * v[(y * w + x + t) * c + ch];
+                }
+                across[(y * ow + x) * c + ch] = s;
+            }
+        }
+    }
+    let mut out = vec![0.0f64; oh * ow * c];
+    for y in 0..oh {
+        for x in 0..ow {
+            for ch in 0..c {
+                let mut s = 0.0;
+                for (t, tap) in taps.iter().enumerate() {
+                    s += tap * across[((y + t) * ow + x) * c + ch];
+                }
+                out[(y * ow + x) * c + ch] = s;
+            }
+        }
+    }
+    out
 }
 
 impl RowSource for Simulation {
@@ -204,9 +397,17 @@ impl RowSource for Simulation {
     }
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
         let len = self.shape.row_len();
-        out.par_chunks_mut(len)
-            .enumerate()
-            .for_each(|(i, row)| self.row(first + i, row));
+        let (kh, kw) = (self.shape.kh as usize, self.shape.kw as usize);
+        out.par_chunks_mut(len).enumerate().for_each(|(i, row)| {
+            let light = self.light(first + i);
+            let rect = Rect {
+                y0: light.pixel.0 as i64 - (kh / 2) as i64,
+                x0: light.pixel.1 as i64 - (kw / 2) as i64,
+                h: kh,
+                w: kw,
+            };
+            self.render(first + i, rect, row);
+        });
         Ok(())
     }
 }

@@ -29,6 +29,10 @@ pub struct Sample {
     pub pixel_pitch_mm: Spanned<f64>,
     /// Window of the `.npy` output: K or [KH, KW], odd.
     pub kernel: Spanned<Kernel>,
+    /// [height, width] of the grid of lights, if sparser than the pixels:
+    /// spread evenly over the sample.
+    #[serde(default)]
+    pub lights: Option<Spanned<[usize; 2]>>,
 }
 
 #[derive(Clone, Copy, Debug, Deserialize)]
@@ -98,7 +102,27 @@ pub enum Layout {
 pub struct Effects {
     pub diffusion: Option<Diffusion>,
     pub veins: Option<Spanned<Veins>>,
+    pub light_jitter: Option<Spanned<LightJitter>>,
+    pub blur: Option<Spanned<Blur>>,
     pub noise: Option<Spanned<Noise>>,
+}
+
+/// Sub-pixel error of where the light lands (a rig's calibration): each
+/// light moves by a seeded Gaussian offset, clamped to less than half a
+/// pixel so that it still rounds to its nominal pixel.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LightJitter {
+    pub sigma_px: f64,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// The camera's point spread: a Gaussian of `sigma_px` pixels.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Blur {
+    pub sigma_px: f64,
 }
 
 /// Subsurface transport: the dipole of each material (no parameters).
@@ -300,6 +324,36 @@ impl Scene {
                 ));
             }
         }
+        if let Some(l) = &s.lights {
+            let [lh, lw] = *l.get_ref();
+            if lh == 0 || lw == 0 || lh > h || lw > w {
+                return Err(at(
+                    l.span(),
+                    "sample.lights",
+                    format!("[{lh}, {lw}] must be positive and at most the grid [{h}, {w}]"),
+                ));
+            }
+        }
+        if let Some(j) = &scene.effects.light_jitter {
+            let x = j.get_ref().sigma_px;
+            if !(x >= 0.0 && x.is_finite()) {
+                return Err(at(
+                    j.span(),
+                    "effects.light_jitter.sigma_px",
+                    format!("{x} must be >= 0"),
+                ));
+            }
+        }
+        if let Some(b) = &scene.effects.blur {
+            let x = b.get_ref().sigma_px;
+            if !(x > 0.0 && x <= 50.0) {
+                return Err(at(
+                    b.span(),
+                    "effects.blur.sigma_px",
+                    format!("{x} must be in (0, 50]"),
+                ));
+            }
+        }
         if let Some(n) = &scene.effects.noise {
             let x = n.get_ref();
             if !(x.photons > 0.0 && x.photons.is_finite()) || !(x.read >= 0.0 && x.read.is_finite())
@@ -324,6 +378,9 @@ impl Scene {
         }
         if let Some(n) = &mut self.effects.noise {
             n.get_mut().seed = seed;
+        }
+        if let Some(j) = &mut self.effects.light_jitter {
+            j.get_mut().seed = seed;
         }
     }
 
