@@ -319,3 +319,43 @@ fn blur_spreads_light_and_keeps_its_total_away_from_the_edges() {
     );
     assert!((sb / sa - 1.0).abs() < 0.05, "{sa} vs {sb}");
 }
+
+#[test]
+fn an_image_map_assigns_materials() {
+    let tmp = tempfile::tempdir().unwrap();
+    // left half black (marble), right half white (skin), 40 x 40
+    let write_png = |name: &str, w: u32| {
+        let file = std::fs::File::create(tmp.path().join(name)).unwrap();
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, 40);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header().unwrap();
+        let data: Vec<u8> = (0..w * 40)
+            .map(|p| if p % w < w / 2 { 0 } else { 255 })
+            .collect();
+        writer.write_image_data(&data).unwrap();
+    };
+    write_png("map.png", 40);
+    write_png("small.png", 30);
+    let text = |file: &str| {
+        scene(
+            &format!("kind = \"image\"\npath = \"{file}\"\nmaterials = [\"marble\", \"skin\"]"),
+            "",
+        )
+    };
+    let path = tmp.path().join("s.toml");
+    let parsed = Scene::parse(&path, &text("map.png")).unwrap();
+    let sim = Simulation::new(&parsed, "map").unwrap();
+    let mut mapped = vec![0.0f32; 40 * 40 * ROW];
+    sim.read_rows(0, &mut mapped).unwrap();
+    let (_, marble) = rows(&scene("kind = \"uniform\"\nmaterial = \"marble\"", ""));
+    let (_, skin) = rows(&scene("kind = \"uniform\"\nmaterial = \"skin\"", ""));
+    assert!(row(&mapped, 20, 8) == row(&marble, 20, 8));
+    assert!(row(&mapped, 20, 31) == row(&skin, 20, 31));
+    let parsed = Scene::parse(&path, &text("small.png")).unwrap();
+    let err = Simulation::new(&parsed, "map").err().unwrap().to_string();
+    assert!(
+        err.contains("small.png") && err.contains("30 x 40"),
+        "{err}"
+    );
+}

@@ -1,7 +1,10 @@
 //! Where each material is, and where the veins run: per-pixel maps computed
 //! once per scene, so that a row costs table lookups only.
 
+use std::path::Path;
+
 use super::scene::{Layout, Veins};
+use crate::error::{Error, Result};
 
 /// splitmix64: a seeded hash for procedural patterns.
 pub fn mix(mut z: u64) -> u64 {
@@ -40,14 +43,61 @@ fn turbulence(x: f64, y: f64, seed: u64) -> f64 {
     total
 }
 
+/// The first channel of an image map, in [0, 1]: (width, height, values).
+fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), String> {
+    let is_exr = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+    if is_exr {
+        use exr::prelude::*;
+        let image = read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .first_valid_layer()
+            .all_attributes()
+            .from_file(path)
+            .map_err(|e| format!("unreadable OpenEXR: {e}"))?;
+        let layer = &image.layer_data;
+        let first = layer
+            .channel_data
+            .list
+            .first()
+            .ok_or("the image has no channel")?;
+        let values = first.sample_data.values_as_f32().map(f64::from).collect();
+        return Ok((layer.size.width(), layer.size.height(), values));
+    }
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(png::Transformations::normalize_to_color8());
+    let mut reader = decoder
+        .read_info()
+        .map_err(|e| format!("unreadable PNG: {e}"))?;
+    let size = reader.output_buffer_size().ok_or("the PNG is too large")?;
+    let mut buf = vec![0u8; size];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| format!("unreadable PNG: {e}"))?;
+    let samples = info.color_type.samples();
+    let (w, h) = (info.width as usize, info.height as usize);
+    let values = (0..w * h)
+        .map(|p| {
+            let (y, x) = (p / w, p % w);
+            buf[y * info.line_size + x * samples] as f64 / 255.0
+        })
+        .collect();
+    Ok((w, h, values))
+}
+
 /// The material index (into `names`, the scene's materials in name order)
-/// of every pixel, row-major.
+/// of every pixel, row-major. `base` is the folder image maps are read from.
 pub fn material_map(
     layout: &Layout,
     names: &[String],
     grid: (usize, usize),
     pitch: f64,
-) -> Vec<u16> {
+    base: &Path,
+) -> Result<Vec<u16>> {
     let (h, w) = grid;
     let index = |name: &str| {
         names
@@ -55,8 +105,34 @@ pub fn material_map(
             .position(|n| n == name)
             .expect("the scene checked every name") as u16
     };
-    match layout {
+    Ok(match layout {
         Layout::Uniform { material } => vec![index(material); h * w],
+        Layout::Image { path, materials } => {
+            let file = base.join(path);
+            let bad = |reason: String| Error::Scene {
+                path: file.clone(),
+                reason: format!("layout.path: {reason}"),
+            };
+            let (iw, ih, values) = read_map(&file).map_err(bad)?;
+            if (ih, iw) != (h, w) {
+                return Err(bad(format!(
+                    "the map is {iw} x {ih} pixels, the grid is {w} x {h}"
+                )));
+            }
+            let n = materials.len();
+            let ids: Vec<u16> = materials.iter().map(|m| index(m)).collect();
+            values
+                .iter()
+                .map(|&v| {
+                    let v = if v.is_finite() {
+                        v.clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    ids[((v * n as f64) as usize).min(n - 1)]
+                })
+                .collect()
+        }
         Layout::Chessboard { materials, cells } => {
             let (a, b) = (index(&materials[0]), index(&materials[1]));
             (0..h * w)
@@ -87,7 +163,7 @@ pub fn material_map(
                 })
                 .collect()
         }
-    }
+    })
 }
 
 /// For each vein, each pixel's side of it, from 0 to 1 (a ramp across the

@@ -14,6 +14,9 @@ use crate::error::{Error, Result};
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
+    /// The folder relative paths in the scene are read from.
+    #[serde(skip)]
+    pub base_dir: std::path::PathBuf,
     pub sample: Sample,
     pub materials: BTreeMap<String, Material>,
     pub layout: Spanned<Layout>,
@@ -80,6 +83,13 @@ pub enum Layout {
     Chessboard {
         materials: [String; 2],
         cells: usize,
+    },
+    /// An image (PNG or OpenEXR, the grid's size) whose first channel, from
+    /// 0 to 1, picks material floor(value * n) of the n listed.
+    Image {
+        /// Relative to the scene file's folder.
+        path: String,
+        materials: Vec<String>,
     },
     /// Procedural marble: bands of the second material in the first,
     /// distorted by seeded value-noise turbulence.
@@ -176,6 +186,8 @@ impl Scene {
                 .unwrap_or_default();
             bad(format!("{line}{}", e.message()))
         })?;
+        let mut scene = scene;
+        scene.base_dir = name.parent().map(Path::to_path_buf).unwrap_or_default();
         Self::check(scene, name, text)
     }
 
@@ -289,6 +301,16 @@ impl Scene {
                         format!("{cells} must be between 1 and the grid size"),
                     ));
                 }
+            }
+            Layout::Image { materials, .. } => {
+                if materials.is_empty() || materials.len() > 1000 {
+                    return Err(at(
+                        layout_span.clone(),
+                        "layout.materials",
+                        "an image layout lists 1 to 1000 materials".into(),
+                    ));
+                }
+                materials.iter().try_for_each(|m| known(m))?;
             }
             Layout::Marble {
                 materials,
