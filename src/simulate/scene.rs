@@ -215,6 +215,26 @@ impl Scene {
                 format!("[{h}, {w}] must be positive and at most 65536"),
             ));
         }
+        // per-pixel maps (materials, vein sides) are held in memory
+        if h * w > 1 << 26 {
+            return Err(at(
+                s.grid.span(),
+                "sample.grid",
+                format!("[{h}, {w}] has more than 2^26 pixels (8192 x 8192)"),
+            ));
+        }
+        if let Some(v) = &scene.effects.veins
+            && v.get_ref().count.saturating_mul(h * w) > 1 << 29
+        {
+            return Err(at(
+                v.span(),
+                "effects.veins.count",
+                format!(
+                    "{} veins over {h} x {w} pixels need more than 2 GiB of vein maps",
+                    v.get_ref().count
+                ),
+            ));
+        }
         let pitch = *s.pixel_pitch_mm.get_ref();
         if !(pitch > 0.0 && pitch.is_finite()) {
             return Err(at(
