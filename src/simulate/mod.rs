@@ -249,9 +249,9 @@ impl Simulation {
         Light { pixel, pos: (y, x) }
     }
 
-    /// Renders light `index` over `rect` (values, channels interleaved).
-    fn render(&self, index: usize, rect: Rect, out: &mut [f32]) {
-        let light = self.light(index);
+    /// Renders light `index`, landed at `light`, over `rect` (values,
+    /// channels interleaved).
+    fn render(&self, index: usize, light: Light, rect: Rect, out: &mut [f32]) {
         let c = self.shape.c as usize;
         let (h, w) = (self.grid.0 as i64, self.grid.1 as i64);
         let margin = self.blur.as_ref().map_or(0, |t| t.len() / 2) as i64;
@@ -358,7 +358,7 @@ impl Simulation {
     /// The whole image of light `index`: (height, width, channels).
     pub fn image(&self, index: usize, out: &mut [f32]) {
         let (h, w) = self.grid;
-        self.render(index, Rect { y0: 0, x0: 0, h, w }, out);
+        self.render(index, self.light(index), Rect { y0: 0, x0: 0, h, w }, out);
     }
 }
 
@@ -412,7 +412,7 @@ impl RowSource for Simulation {
                 h: kh,
                 w: kw,
             };
-            self.render(first + i, rect, row);
+            self.render(first + i, light, rect, row);
         });
         Ok(())
     }
