@@ -320,6 +320,10 @@ fn every_defect_is_named_and_writes_nothing() {
     set(m);
     refused(&f, "have no image");
     let mut m = good.clone();
+    m["images"][3]["index"] = json!([9, 9]);
+    set(m);
+    refused(&f, "lies outside");
+    let mut m = good.clone();
     m["images"][3]["index"] = m["images"][4]["index"].clone();
     set(m);
     refused(&f, "given twice");

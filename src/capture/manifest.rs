@@ -153,6 +153,19 @@ impl Manifest {
         let list = key("images")?
             .as_array()
             .ok_or_else(|| error(path, "key 'images' must be a list".into()))?;
+        // one image per place; a grid far larger than the list is refused
+        // before anything is sized by it (a missing place is named below)
+        if list.len() > lw * lh || lw * lh > 4 * list.len() + 1024 {
+            return Err(error(
+                path,
+                format!(
+                    "key 'images' lists {} image(s) for the {lw} x {lh} light grid, which needs {} \
+                     (one per place)",
+                    list.len(),
+                    lw * lh
+                ),
+            ));
+        }
         let mut slots: Vec<Option<ImageEntry>> = vec![None; lw * lh];
         let mut first_at: Vec<usize> = vec![0; lw * lh];
         for (i, item) in list.iter().enumerate() {
@@ -296,6 +309,9 @@ mod tests {
         m.as_object_mut().unwrap().remove("width");
         assert!(err(&m).contains("key 'width' is missing"));
         assert!(err(&manifest(json!([one(0)]))).contains("[1, 0]"));
+        let mut huge = manifest(json!([one(0), one(1)]));
+        huge["lights"] = json!({"width": 8192, "height": 8192});
+        assert!(err(&huge).contains("lists 2 image(s)"));
         assert!(err(&manifest(json!([one(0), one(0)]))).contains("given twice"));
         assert!(err(&manifest(json!([one(0), one(5)]))).contains("images[1].index"));
         let bad = json!({"file": "../x.exr", "index": [1, 0], "light": [0, 0]});
