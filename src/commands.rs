@@ -147,13 +147,22 @@ fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Converted> {
             (PathBuf::from(name), false)
         }
     };
+    let checkpoint = a
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| default_checkpoint(&a.output));
+    if dataset == a.output || (!a.no_checkpoint && dataset == checkpoint) {
+        return Err(Error::Option {
+            option: "--keep-dataset",
+            reason: format!(
+                "{} is the output or the checkpoint; choose another path",
+                dataset.display()
+            ),
+        });
+    }
     let fingerprint = capture.fingerprint().expect("captures have fingerprints");
     let images = capture.manifest().images.len();
-    let ckpt_exists = !a.no_checkpoint
-        && a.checkpoint
-            .clone()
-            .unwrap_or_else(|| default_checkpoint(&a.output))
-            .exists();
+    let ckpt_exists = !a.no_checkpoint && checkpoint.exists();
     if a.resume && ckpt_exists && dataset.is_file() {
         // the checkpoint's identity holds the capture's fingerprint: a
         // changed folder is refused when the checkpoint is loaded
