@@ -437,6 +437,15 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     crate::output::check_destination(&a.output, a.force)?;
+    // before any work (a capture's conversion can be long): an earlier run's
+    // checkpoint is resumed or discarded, never silently overwritten
+    let early = a
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| default_checkpoint(&a.output));
+    if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
+        return Err(Error::CheckpointExists { path: early });
+    }
     let capture = if a.input.is_dir() {
         Some(convert_for_compress(a, quiet)?)
     } else {
