@@ -132,10 +132,12 @@ fn kill_at(args: &[&str], output: &Path, moment: Moment) -> bool {
         if child.try_wait().unwrap().is_some() {
             return false;
         }
-        assert!(
-            !output.exists(),
-            "the output appears only when the run is complete"
-        );
+        if output.exists() {
+            // renamed into place: the run is complete and about to exit
+            // (the caller compares its bytes)
+            assert!(child.wait().unwrap().success());
+            return false;
+        }
         let due = match moment {
             Moment::AfterCheckpoint(n) => sequence(&ckpt).is_some_and(|s| s >= n),
             Moment::InCheckpointWrite(n) => {
@@ -146,8 +148,8 @@ fn kill_at(args: &[&str], output: &Path, moment: Moment) -> bool {
         if due {
             child.kill().unwrap();
             child.wait().unwrap();
-            assert!(!output.exists(), "{moment:?}: no output after a kill");
-            return true;
+            // an output here was renamed complete just before the kill
+            return !output.exists();
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -174,14 +176,18 @@ fn kill_and_resume(s: &Setup, solver: &str, moments: &[Moment]) -> usize {
         }
         let mut resume = args.clone();
         resume.push("--resume");
-        ok(&run(&resume));
+        // (an output already there was completed just before the kill)
+        let resumed = !Path::new(&out).exists();
+        if resumed {
+            ok(&run(&resume));
+            let ckpt = PathBuf::from(format!("{out}.ckpt"));
+            assert!(!ckpt.exists(), "the checkpoint is removed on success");
+            assert!(temp_of(&ckpt).is_none() && temp_of(Path::new(&out)).is_none());
+        }
         assert!(
             std::fs::read(&out).unwrap() == reference,
-            "{solver}: killed at {moment:?}, the resumed file differs"
+            "{solver}: killed at {moment:?}, the file differs (resumed: {resumed})"
         );
-        let ckpt = PathBuf::from(format!("{out}.ckpt"));
-        assert!(!ckpt.exists(), "the checkpoint is removed on success");
-        assert!(temp_of(&ckpt).is_none() && temp_of(Path::new(&out)).is_none());
     }
     killed
 }
