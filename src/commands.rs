@@ -338,6 +338,71 @@ fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
     Ok(())
 }
 
+/// `--resume` of a run killed after its output was renamed into place but
+/// before its checkpoint was removed: outputs appear only complete, so if
+/// the output is what this command makes (same program version, input
+/// fingerprint, T, P, shift, solver: results are deterministic) and the
+/// checkpoint is of the same run, the run is done and the stale checkpoint
+/// goes. Otherwise the output is another run's, not overwritten without
+/// --force.
+fn finish_completed(a: &CompressArgs, opts: &CompressOptions, checkpoint: &Path) -> Result<()> {
+    let output = &a.output;
+    let exists = || {
+        Error::io(
+            output,
+            std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "already exists (pass --force to overwrite)",
+            ),
+        )
+    };
+    if a.input.is_dir() {
+        return Err(exists());
+    }
+    let (Ok(model), Ok(ckpt), Ok(data)) = (
+        Model::open(output),
+        crate::checkpoint::read_header(checkpoint),
+        open_input(&a.input, &a.input_layout),
+    ) else {
+        return Err(exists());
+    };
+    let mut now = pipeline::identity(&data, opts);
+    let saved = &ckpt["identity"];
+    // the file's own header must say it is this run's result...
+    let h = &model.header;
+    let made_by = json!({
+        "version": h.created_by.strip_prefix("sssfactor ").unwrap_or(""),
+        "input": h.input, "shape": h.shape, "-T": h.terms, "-P": h.degree,
+        "--shift": h.shift, "--solver": h.solver.name,
+    });
+    let header_matches = made_by
+        .as_object()
+        .expect("an object")
+        .iter()
+        .all(|(k, v)| now[k] == *v);
+    // ...and the checkpoint must be of this run (the mtime aside: the
+    // header has none, and the content fingerprint matched)
+    if let Some(m) = saved["input"].get("mtime_ns") {
+        now["input"]["mtime_ns"] = m.clone();
+    }
+    let ckpt_matches = now
+        .as_object()
+        .expect("an object")
+        .iter()
+        .all(|(k, v)| saved[k] == *v);
+    if !(header_matches && ckpt_matches) {
+        return Err(exists());
+    }
+    crate::output::remove_stale_temps(checkpoint)?;
+    std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
+    println!(
+        "{} is complete: the interrupted run finished writing it; removed its checkpoint {}",
+        output.display(),
+        checkpoint.display()
+    );
+    Ok(())
+}
+
 /// The default checkpoint path: OUTPUT.ckpt.
 fn default_checkpoint(output: &Path) -> PathBuf {
     let mut name = output.as_os_str().to_owned();
@@ -436,13 +501,16 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             ..Default::default()
         },
     };
-    crate::output::check_destination(&a.output, a.force)?;
-    // before any work (a capture's conversion can be long): an earlier run's
-    // checkpoint is resumed or discarded, never silently overwritten
     let early = a
         .checkpoint
         .clone()
         .unwrap_or_else(|| default_checkpoint(&a.output));
+    if a.resume && !a.force && a.output.exists() && early.exists() {
+        return finish_completed(a, &opts, &early);
+    }
+    crate::output::check_destination(&a.output, a.force)?;
+    // before any work (a capture's conversion can be long): an earlier run's
+    // checkpoint is resumed or discarded, never silently overwritten
     if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
         return Err(Error::CheckpointExists { path: early });
     }

@@ -298,3 +298,31 @@ fn force_discards_a_checkpoint_and_starts_over() {
     assert!(std::fs::read(&out).unwrap() == reference);
     assert!(!PathBuf::from(format!("{out}.ckpt")).exists());
 }
+
+#[test]
+fn a_run_killed_after_its_output_was_written_resumes_as_complete() {
+    let s = Setup::new();
+    let out = s.out("late.sssf");
+    let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    let args = s.args(&out, "gram");
+    assert!(kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(5)));
+    let stale = std::fs::read(&ckpt).unwrap();
+    let mut resume = args.clone();
+    resume.push("--resume");
+    ok(&run(&resume));
+    let done = std::fs::read(&out).unwrap();
+    // as if killed between writing the output and removing the checkpoint
+    std::fs::write(&ckpt, &stale).unwrap();
+    let again = run(&resume);
+    ok(&again);
+    assert!(String::from_utf8_lossy(&again.stdout).contains("is complete"));
+    assert!(!ckpt.exists() && std::fs::read(&out).unwrap() == done);
+    // an output made with other options is another run's: not touched
+    std::fs::write(&ckpt, &stale).unwrap();
+    let mut other = resume.clone();
+    other[5] = "7"; // -T 8 -> -T 7
+    let refused = run(&other);
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("already exists"));
+    assert!(std::fs::read(&out).unwrap() == done);
+}
