@@ -34,7 +34,7 @@ use serde_json::{Value, json};
 pub use record::{Array, Loaded, Record};
 
 use crate::error::{Error, Result};
-use crate::model::file::{self, Pack};
+use crate::model::file;
 
 /// The `format` of a checkpoint's header.
 pub const FORMAT: &str = "sssf-checkpoint";
@@ -184,7 +184,7 @@ impl Checkpointer {
         });
         let header_json = serde_json::to_vec(&header).expect("JSON values serialize");
         crate::output::write_atomic(path, true, |w| {
-            file::write_container(w, &header_json, record.sections(), Pack::Raw)
+            file::write_raw_container(w, &header_json, &record.sections())
                 .map_err(|e| Error::io(path, e))
         })?;
         self.sequence.set(sequence);

@@ -12,7 +12,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use crate::error::{Error, Result};
-use crate::model::file::{ElemType, Section};
+use crate::model::file::{ElemType, RawSection};
 
 /// An array of a record, borrowed while saving, owned once loaded.
 #[derive(Clone, Debug, PartialEq)]
@@ -40,11 +40,25 @@ impl Array<'_> {
         (n * self.elem().size()) as u64
     }
 
-    fn le_bytes(&self) -> Vec<u8> {
+    /// Hands the little-endian bytes to `sink` in pieces of 64 KiB.
+    fn feed(&self, sink: &mut dyn FnMut(&[u8]) -> std::io::Result<()>) -> std::io::Result<()> {
+        fn pieces<T: Copy, const N: usize>(
+            values: &[T],
+            bytes: impl Fn(T) -> [u8; N],
+            sink: &mut dyn FnMut(&[u8]) -> std::io::Result<()>,
+        ) -> std::io::Result<()> {
+            let mut buf = Vec::with_capacity(64 * 1024);
+            for chunk in values.chunks(64 * 1024 / N) {
+                buf.clear();
+                chunk.iter().for_each(|&x| buf.extend_from_slice(&bytes(x)));
+                sink(&buf)?;
+            }
+            Ok(())
+        }
         match self {
-            Array::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-            Array::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-            Array::U32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Array::F64(v) => pieces(v, f64::to_le_bytes, sink),
+            Array::F32(v) => pieces(v, f32::to_le_bytes, sink),
+            Array::U32(v) => pieces(v, u32::to_le_bytes, sink),
         }
     }
 
@@ -88,13 +102,15 @@ pub struct Loaded {
 }
 
 impl Record<'_> {
-    pub(super) fn sections(&self) -> Vec<Section<'_>> {
+    /// The arrays as raw sections, converted to bytes a piece at a time.
+    pub(super) fn sections(&self) -> Vec<RawSection<'_>> {
         self.arrays
             .iter()
-            .map(|(name, a)| Section {
+            .map(|(name, a)| RawSection {
                 name,
                 elem: a.elem(),
-                raw: Box::new(|| a.le_bytes()),
+                raw_len: a.byte_len(),
+                feed: Box::new(move |sink| a.feed(sink)),
             })
             .collect()
     }

@@ -62,15 +62,6 @@ pub struct Section<'a> {
     pub raw: Box<dyn FnOnce() -> Vec<u8> + 'a>,
 }
 
-struct Stored {
-    name: &'static str,
-    elem: ElemType,
-    codec: u8,
-    raw_len: u64,
-    raw_sum: u64,
-    bytes: Vec<u8>,
-}
-
 fn shuffle(raw: &[u8], size: usize) -> Vec<u8> {
     let n = raw.len() / size;
     let mut out = vec![0u8; raw.len()];
@@ -93,50 +84,24 @@ fn unshuffle(data: &[u8], size: usize) -> Vec<u8> {
     out
 }
 
-/// How [`write_container`] stores sections.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Pack {
-    /// Compressed (codec 2 for floats, 1 for integers): factored files.
-    Archive,
-    /// Uncompressed (codec 0): checkpoints, where write speed matters.
-    Raw,
+/// One table entry, as written.
+struct Entry {
+    name: &'static str,
+    elem: ElemType,
+    codec: u8,
+    stored_len: u64,
+    raw_len: u64,
+    raw_sum: u64,
+    stored_sum: u64,
 }
 
-/// Serializes a container to `w`. Sections are encoded first, so the table
-/// can hold their final offsets; a factored file is a few percent of the
-/// data it models.
-pub fn write_container(
-    w: &mut dyn Write,
-    header_json: &[u8],
-    sections: Vec<Section<'_>>,
-    pack: Pack,
-) -> std::io::Result<()> {
-    let mut stored: Vec<Stored> = Vec::with_capacity(sections.len());
-    for s in sections {
-        let raw = (s.raw)();
-        let raw_sum = xxh3_64(&raw);
-        let raw_len = raw.len() as u64;
-        let (codec, bytes) = match (pack, s.elem) {
-            (Pack::Raw, _) => (CODEC_RAW, raw),
-            (Pack::Archive, ElemType::U32) => (CODEC_ZSTD, zstd::bulk::compress(&raw, 9)?),
-            (Pack::Archive, _) => (
-                CODEC_SHUFFLE_ZSTD,
-                zstd::bulk::compress(&shuffle(&raw, s.elem.size()), 9)?,
-            ),
-        };
-        stored.push(Stored {
-            name: s.name,
-            elem: s.elem,
-            codec,
-            raw_len,
-            raw_sum,
-            bytes,
-        });
-    }
-    let table_len = stored.len() * ENTRY_LEN;
+/// The preamble, header and section table for `entries`, whose payloads
+/// follow in order.
+fn frame(header_json: &[u8], entries: &[Entry]) -> Vec<u8> {
+    let table_len = entries.len() * ENTRY_LEN;
     let mut offset = (PREAMBLE_LEN + header_json.len() + table_len) as u64;
     let mut table = Vec::with_capacity(table_len);
-    for s in &stored {
+    for s in entries {
         let mut name = [0u8; 16];
         name[..s.name.len()].copy_from_slice(s.name.as_bytes());
         table.extend_from_slice(&name);
@@ -144,29 +109,118 @@ pub fn write_container(
         table.push(s.codec);
         table.extend_from_slice(&[0u8; 6]);
         table.extend_from_slice(&offset.to_le_bytes());
-        table.extend_from_slice(&(s.bytes.len() as u64).to_le_bytes());
+        table.extend_from_slice(&s.stored_len.to_le_bytes());
         table.extend_from_slice(&s.raw_len.to_le_bytes());
         table.extend_from_slice(&s.raw_sum.to_le_bytes());
-        table.extend_from_slice(&xxh3_64(&s.bytes).to_le_bytes());
-        offset += s.bytes.len() as u64;
+        table.extend_from_slice(&s.stored_sum.to_le_bytes());
+        offset += s.stored_len;
     }
-    let mut pre = Vec::with_capacity(PREAMBLE_LEN);
-    pre.extend_from_slice(&MAGIC);
-    pre.extend_from_slice(&MAJOR.to_le_bytes());
-    pre.extend_from_slice(&MINOR.to_le_bytes());
-    pre.extend_from_slice(&(header_json.len() as u32).to_le_bytes());
-    pre.extend_from_slice(&(stored.len() as u32).to_le_bytes());
-    pre.extend_from_slice(&0u32.to_le_bytes());
+    let mut out = Vec::with_capacity(PREAMBLE_LEN + header_json.len() + table_len);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&MAJOR.to_le_bytes());
+    out.extend_from_slice(&MINOR.to_le_bytes());
+    out.extend_from_slice(&(header_json.len() as u32).to_le_bytes());
+    out.extend_from_slice(&(entries.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0u32.to_le_bytes());
     let mut hasher = xxhash_rust::xxh3::Xxh3::new();
-    hasher.update(&pre);
+    hasher.update(&out);
     hasher.update(header_json);
     hasher.update(&table);
-    pre.extend_from_slice(&hasher.digest().to_le_bytes());
-    w.write_all(&pre)?;
-    w.write_all(header_json)?;
-    w.write_all(&table)?;
-    for s in &stored {
-        w.write_all(&s.bytes)?;
+    out.extend_from_slice(&hasher.digest().to_le_bytes());
+    out.extend_from_slice(header_json);
+    out.extend_from_slice(&table);
+    out
+}
+
+/// Serializes a container to `w`, sections compressed (codec 2 for floats,
+/// 1 for integers). Sections are compressed first, so the table can hold
+/// their final offsets; a factored file is a few percent of the data it
+/// models.
+pub fn write_container(
+    w: &mut dyn Write,
+    header_json: &[u8],
+    sections: Vec<Section<'_>>,
+) -> std::io::Result<()> {
+    let mut entries = Vec::with_capacity(sections.len());
+    let mut payloads = Vec::with_capacity(sections.len());
+    for s in sections {
+        let raw = (s.raw)();
+        let (codec, bytes) = match s.elem {
+            ElemType::U32 => (CODEC_ZSTD, zstd::bulk::compress(&raw, 9)?),
+            _ => (
+                CODEC_SHUFFLE_ZSTD,
+                zstd::bulk::compress(&shuffle(&raw, s.elem.size()), 9)?,
+            ),
+        };
+        entries.push(Entry {
+            name: s.name,
+            elem: s.elem,
+            codec,
+            stored_len: bytes.len() as u64,
+            raw_len: raw.len() as u64,
+            raw_sum: xxh3_64(&raw),
+            stored_sum: xxh3_64(&bytes),
+        });
+        payloads.push(bytes);
+    }
+    w.write_all(&frame(header_json, &entries))?;
+    for p in &payloads {
+        w.write_all(p)?;
+    }
+    Ok(())
+}
+
+/// Feeds a section's little-endian bytes, in order, to a sink.
+pub type Feed<'a> =
+    Box<dyn Fn(&mut dyn FnMut(&[u8]) -> std::io::Result<()>) -> std::io::Result<()> + 'a>;
+
+/// A section stored raw (codec 0), produced piece by piece.
+pub struct RawSection<'a> {
+    pub name: &'static str,
+    pub elem: ElemType,
+    pub raw_len: u64,
+    /// Called twice: once to checksum, once to write.
+    pub feed: Feed<'a>,
+}
+
+/// Serializes a container of raw sections to `w` without holding a copy of
+/// any section: one pass over the sections' bytes computes the checksums
+/// the table needs, a second writes them (checkpoints, whose state can be
+/// as large as the model).
+pub fn write_raw_container(
+    w: &mut dyn Write,
+    header_json: &[u8],
+    sections: &[RawSection<'_>],
+) -> std::io::Result<()> {
+    let mut entries = Vec::with_capacity(sections.len());
+    for s in sections {
+        let mut hasher = xxhash_rust::xxh3::Xxh3::new();
+        let mut len = 0u64;
+        (s.feed)(&mut |bytes| {
+            hasher.update(bytes);
+            len += bytes.len() as u64;
+            Ok(())
+        })?;
+        if len != s.raw_len {
+            return Err(std::io::Error::other(format!(
+                "section '{}' fed {len} bytes, {} declared",
+                s.name, s.raw_len
+            )));
+        }
+        let sum = hasher.digest();
+        entries.push(Entry {
+            name: s.name,
+            elem: s.elem,
+            codec: CODEC_RAW,
+            stored_len: len,
+            raw_len: len,
+            raw_sum: sum,
+            stored_sum: sum,
+        });
+    }
+    w.write_all(&frame(header_json, &entries))?;
+    for s in sections {
+        (s.feed)(&mut |bytes| w.write_all(bytes))?;
     }
     Ok(())
 }

@@ -168,8 +168,7 @@ impl Model {
             },
         ];
         crate::output::write_atomic(path, overwrite, |w| {
-            file::write_container(w, &header_json, sections, file::Pack::Archive)
-                .map_err(|e| Error::io(path, e))
+            file::write_container(w, &header_json, sections).map_err(|e| Error::io(path, e))
         })
     }
 
