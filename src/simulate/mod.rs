@@ -94,12 +94,20 @@ pub struct Simulation {
     nanos: [AtomicU64; 5],
 }
 
-fn gauss_pair(z: u64) -> f64 {
+/// One standard normal from the stream `z` (Box-Muller: the cosine half).
+fn gauss_one(z: u64) -> f64 {
+    gauss_two(z).0
+}
+
+/// Two independent standard normals from the stream `z` (Box-Muller).
+fn gauss_two(z: u64) -> (f64, f64) {
     let a = mix(z);
     let b = mix(a);
     let u1 = ((a >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
     let u2 = (b >> 11) as f64 / (1u64 << 53) as f64;
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    let r = (-2.0 * u1.ln()).sqrt();
+    let (sin, cos) = (2.0 * std::f64::consts::PI * u2).sin_cos();
+    (r * cos, r * sin)
 }
 
 impl Simulation {
@@ -240,7 +248,7 @@ impl Simulation {
         if let Some(j) = &self.jitter {
             self.timed(0, || {
                 let z = mix(j.seed ^ mix(index as u64 ^ 0x11));
-                let d = |k: u64| (j.sigma_px * gauss_pair(z ^ k)).clamp(-0.49, 0.49);
+                let d = |k: u64| (j.sigma_px * gauss_one(z ^ k)).clamp(-0.49, 0.49);
                 // stays within half a pixel of the pixel it was centred on
                 y = pixel.0 as f64 + (y - pixel.0 as f64 + d(1)).clamp(-0.49, 0.49);
                 x = pixel.1 as f64 + (x - pixel.1 as f64 + d(2)).clamp(-0.49, 0.49);
@@ -342,12 +350,15 @@ impl Simulation {
                         // value in a window and in the whole image
                         let pixel = (y * w + x) as u64;
                         let base = mix(noise.seed ^ mix(index as u64 ^ mix(pixel)));
-                        for ch in 0..c {
-                            let p = &mut out[(ry_ * rect.w + rx_) * c + ch];
-                            let val = *p as f64;
-                            let sd =
-                                (val.max(0.0) / noise.photons + noise.read * noise.read).sqrt();
-                            *p = (val + sd * gauss_pair(base ^ ch as u64)) as f32;
+                        let px = &mut out[(ry_ * rect.w + rx_) * c..][..c];
+                        // two channels per Box-Muller draw
+                        for (k, pair) in px.chunks_mut(2).enumerate() {
+                            let (g0, g1) = gauss_two(base ^ k as u64);
+                            for (p, g) in pair.iter_mut().zip([g0, g1]) {
+                                let val = *p as f64;
+                                let var = val.max(0.0) / noise.photons + noise.read * noise.read;
+                                *p = (val + var.sqrt() * g) as f32;
+                            }
                         }
                     }
                 }
