@@ -147,10 +147,7 @@ fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Converted> {
             (PathBuf::from(name), false)
         }
     };
-    let checkpoint = a
-        .checkpoint
-        .clone()
-        .unwrap_or_else(|| default_checkpoint(&a.output));
+    let checkpoint = checkpoint_path(a);
     if dataset == a.output || (!a.no_checkpoint && dataset == checkpoint) {
         return Err(Error::Option {
             option: "--keep-dataset",
@@ -403,6 +400,13 @@ fn finish_completed(a: &CompressArgs, opts: &CompressOptions, checkpoint: &Path)
     Ok(())
 }
 
+/// The run's checkpoint: --checkpoint, or OUTPUT.ckpt.
+fn checkpoint_path(a: &CompressArgs) -> PathBuf {
+    a.checkpoint
+        .clone()
+        .unwrap_or_else(|| default_checkpoint(&a.output))
+}
+
 /// The default checkpoint path: OUTPUT.ckpt.
 fn default_checkpoint(output: &Path) -> PathBuf {
     let mut name = output.as_os_str().to_owned();
@@ -437,10 +441,7 @@ fn checkpointer(
             option: "--checkpoint-every",
             reason: format!("{:?} is not a number of seconds >= 0", a.checkpoint_every),
         })?;
-    let path = a
-        .checkpoint
-        .clone()
-        .unwrap_or_else(|| default_checkpoint(&a.output));
+    let path = checkpoint_path(a);
     // the checkpoint must not overwrite the input or the output
     let same = |other: &Path| {
         path == other
@@ -501,10 +502,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             ..Default::default()
         },
     };
-    let early = a
-        .checkpoint
-        .clone()
-        .unwrap_or_else(|| default_checkpoint(&a.output));
+    let early = checkpoint_path(a);
     if a.resume && !a.force && a.output.exists() && early.exists() {
         return finish_completed(a, &opts, &early);
     }

@@ -146,6 +146,21 @@ impl Folder {
             .into()
     }
 
+    /// The folder converted with a 7 x 7 window, as `d.npy` beside it.
+    fn converted_k7(&self) -> String {
+        let npy = self.out("d.npy");
+        ok(&run(&[
+            "convert",
+            self.dir(),
+            "-o",
+            &npy,
+            "--kernel",
+            "7",
+            "-q",
+        ]));
+        npy
+    }
+
     fn dir(&self) -> &str {
         self.dir.to_str().unwrap()
     }
@@ -229,16 +244,7 @@ fn convert_equals_a_direct_crop() {
 #[test]
 fn compressing_a_folder_equals_compressing_its_dataset() {
     let f = Folder::new();
-    let npy = f.out("d.npy");
-    ok(&run(&[
-        "convert",
-        f.dir(),
-        "-o",
-        &npy,
-        "--kernel",
-        "7",
-        "-q",
-    ]));
+    let npy = f.converted_k7();
     let (a, b) = (f.out("a.sssf"), f.out("b.sssf"));
     ok(&run(&[
         "compress", &npy, "-o", &a, "-T", "4", "-P", "2", "-q",
@@ -396,16 +402,7 @@ fn every_defect_is_named_and_writes_nothing() {
 #[test]
 fn an_interrupted_folder_compression_resumes_and_refuses_a_changed_folder() {
     let f = Folder::new();
-    let npy = f.out("d.npy");
-    ok(&run(&[
-        "convert",
-        f.dir(),
-        "-o",
-        &npy,
-        "--kernel",
-        "7",
-        "-q",
-    ]));
+    let npy = f.converted_k7();
     let opts = [
         "-T",
         "4",

@@ -197,9 +197,11 @@ fn bad_scenes_name_the_key_and_the_line() {
     );
     let e = err(&good.replace("material = \"marble\"", "material = \"jade\""));
     assert!(e.contains("'jade' is not declared"), "{e}");
-    let e = err(&good.replace("[effects.diffusion]", "[effects.diffusion]\n[effects.glow]"));
+    let glowing = good.replace("[effects.diffusion]", "[effects.diffusion]\n[effects.glow]");
+    let line = glowing.lines().position(|l| l == "[effects.glow]").unwrap() + 1;
+    let e = err(&glowing);
     assert!(
-        e.contains("unknown field `glow`") && e.contains("line 2"),
+        e.contains("unknown field `glow`") && e.contains(&format!("line {line}:")),
         "{e}"
     );
     let e = err(&good.replace("eta = 1.3", "eta = \"high\""));

@@ -6,6 +6,23 @@ use std::path::Path;
 
 use exr::prelude::*;
 
+/// The first valid layer of an OpenEXR file, full resolution, every
+/// channel. exr's own threads are off: callers decode images in parallel.
+pub fn read_first_layer(
+    path: &Path,
+) -> std::result::Result<Layer<AnyChannels<FlatSamples>>, String> {
+    read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .non_parallel()
+        .from_file(path)
+        .map(|image| image.layer_data)
+        .map_err(|e| format!("unreadable or truncated OpenEXR: {e}"))
+}
+
 /// Pixels `y * width + x`, channels interleaved in manifest order. Errors
 /// are reasons, without the path: the caller names the file.
 pub fn read_exr(
@@ -17,17 +34,7 @@ pub fn read_exr(
     if !path.is_file() {
         return Err("missing (no such file)".into());
     }
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        // images are decoded in parallel already, one per worker
-        .non_parallel()
-        .from_file(path)
-        .map_err(|e| format!("unreadable or truncated OpenEXR: {e}"))?;
-    let layer = &image.layer_data;
+    let layer = &read_first_layer(path)?;
     let (w, h) = (layer.size.width(), layer.size.height());
     if (w, h) != (width, height) {
         return Err(format!(

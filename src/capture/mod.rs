@@ -18,7 +18,7 @@ use std::sync::Mutex;
 use rayon::prelude::*;
 use serde::Serialize;
 
-pub use image::read_exr;
+pub use image::{read_exr, read_first_layer};
 pub use manifest::{ImageEntry, Manifest};
 
 use crate::dataset::{Fingerprint, RowSource, Shape};

@@ -129,10 +129,7 @@ impl Loaded {
             meta,
             arrays: sections
                 .into_iter()
-                .map(|(name, elem, raw)| {
-                    let a = Array::from_le_bytes(elem, &raw);
-                    (name, a)
-                })
+                .map(|(name, elem, raw)| (name, Array::from_le_bytes(elem, &raw)))
                 .collect(),
         }
     }
@@ -166,34 +163,40 @@ impl Loaded {
         }
     }
 
+    /// Section `name`, of the type `pick` accepts (`kind` names it), with
+    /// `len` values.
+    fn typed<T: Clone>(
+        &mut self,
+        name: &str,
+        len: usize,
+        kind: &str,
+        pick: impl FnOnce(Array<'static>) -> Option<Vec<T>>,
+    ) -> Result<Vec<T>> {
+        let values = pick(self.take(name)?)
+            .ok_or_else(|| self.invalid(format!("section '{name}' is not {kind}")))?;
+        self.check_len(name, values.len(), len)?;
+        Ok(values)
+    }
+
     pub fn f64s(&mut self, name: &str, len: usize) -> Result<Vec<f64>> {
-        match self.take(name)? {
-            Array::F64(v) => {
-                self.check_len(name, v.len(), len)?;
-                Ok(v.into_owned())
-            }
-            _ => Err(self.invalid(format!("section '{name}' is not f64"))),
-        }
+        self.typed(name, len, "f64", |a| match a {
+            Array::F64(v) => Some(v.into_owned()),
+            _ => None,
+        })
     }
 
     pub fn f32s(&mut self, name: &str, len: usize) -> Result<Vec<f32>> {
-        match self.take(name)? {
-            Array::F32(v) => {
-                self.check_len(name, v.len(), len)?;
-                Ok(v.into_owned())
-            }
-            _ => Err(self.invalid(format!("section '{name}' is not f32"))),
-        }
+        self.typed(name, len, "f32", |a| match a {
+            Array::F32(v) => Some(v.into_owned()),
+            _ => None,
+        })
     }
 
     pub fn u32s(&mut self, name: &str, len: usize) -> Result<Vec<u32>> {
-        match self.take(name)? {
-            Array::U32(v) => {
-                self.check_len(name, v.len(), len)?;
-                Ok(v.into_owned())
-            }
-            _ => Err(self.invalid(format!("section '{name}' is not u32"))),
-        }
+        self.typed(name, len, "u32", |a| match a {
+            Array::U32(v) => Some(v.into_owned()),
+            _ => None,
+        })
     }
 
     /// A value of `meta`, deserialized.

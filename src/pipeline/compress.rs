@@ -196,10 +196,9 @@ pub fn compress_resumable(
     let aligner = Aligner::new(&shape, opts.shift);
     let op = AlignedOperator::new(source, plan, aligner, progress.clone());
 
-    let mut resumed_stage = None;
+    let resumed_stage = resume.as_ref().map(|r| r.record.stage.clone());
     let record = resume.map(|r| {
         op.restore_counts(r.counts);
-        resumed_stage = Some(r.record.stage.clone());
         r.record
     });
     let solve_start = Instant::now();

@@ -49,16 +49,7 @@ fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), String
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
     if is_exr {
-        use exr::prelude::*;
-        let image = read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .first_valid_layer()
-            .all_attributes()
-            .from_file(path)
-            .map_err(|e| format!("unreadable OpenEXR: {e}"))?;
-        let layer = &image.layer_data;
+        let layer = crate::capture::read_first_layer(path)?;
         let first = layer
             .channel_data
             .list
