@@ -40,7 +40,8 @@ impl RowFitter {
     }
 
     /// Fits `targets` (K x C, row-major) as degree-P polynomials of `x`
-    /// (K values) into `beta` (C x (P+1), row-major).
+    /// (K values) into `beta` (C x (P+1), row-major); returns the squared
+    /// error of the stored (f32-rounded) coefficients over all K x C targets.
     ///
     /// One Householder QR of the augmented matrix [X | Y] gives
     /// R = [[R11, R12], [0, R22]] with R12 = Q1^T Y, so beta = R11^+ R12
@@ -57,7 +58,13 @@ impl RowFitter {
     /// 0 .. P-1, from the leading blocks of the same R): an ill-conditioned
     /// row gets the most accurate representable fit rather than huge
     /// cancelling coefficients.
-    pub fn fit(&mut self, x: &[f64], targets: &[f64], beta: &mut [f64]) -> Result<()> {
+    pub fn fit(&mut self, x: &[f64], targets: &[f64], beta: &mut [f64]) -> Result<f64> {
+        self.factor(x, targets);
+        self.solve(self.degree, beta)
+    }
+
+    /// The QR of [X | Y] at this fitter's degree, for [`RowFitter::solve`].
+    pub fn factor(&mut self, x: &[f64], targets: &[f64]) {
         let (c, np) = (self.channels, self.degree + 1);
         let k = x.len();
         // Column by column (faer matrices are column-major): the Chebyshev
@@ -86,6 +93,20 @@ impl RowFitter {
             MemStack::new(&mut self.buffer),
             Default::default(),
         );
+    }
+
+    /// The degree-`degree` fit (at most this fitter's degree) of the last
+    /// [`RowFitter::factor`] into `beta` (C x (degree+1)), and its squared
+    /// error. Householder QR factors the columns in order, so the leading
+    /// (degree+1) block of R is the QR of phi_0 .. phi_degree and the rows
+    /// below it in the target columns hold that fit's residual: one QR at
+    /// the highest degree serves every lower one (what `sweep` uses), with
+    /// the same numbers as a QR at that degree up to rounding.
+    pub fn solve(&self, degree: usize, beta: &mut [f64]) -> Result<f64> {
+        assert!(degree <= self.degree, "degree above the factored one");
+        let (c, np, top) = (self.channels, degree + 1, self.degree + 1);
+        let aug = &self.aug;
+        let k = aug.nrows();
         // R is the upper triangle of the factored matrix; with K < P + 1
         // rows only its first K rows exist.
         let m = k.min(np);
@@ -97,36 +118,39 @@ impl RowFitter {
         let rounded_misfit = |ch: usize, b: &[f64]| -> f64 {
             (0..m)
                 .map(|i| {
-                    let fitted: f64 = (i..np)
-                        .map(|j| self.aug[(i, j)] * (b[j] as f32) as f64)
-                        .sum();
-                    (fitted - self.aug[(i, np + ch)]).powi(2)
+                    let fitted: f64 = (i..np).map(|j| aug[(i, j)] * (b[j] as f32) as f64).sum();
+                    (fitted - aug[(i, top + ch)]).powi(2)
                 })
                 .sum()
         };
+        // (residual ||R22_c||^2, total ||Y_c||^2) per channel: below row
+        // top + ch the target column is zero.
         let channel_scale: Vec<(f64, f64)> = (0..c)
             .map(|ch| {
-                let fitted: f64 = (0..m).map(|i| self.aug[(i, np + ch)].powi(2)).sum();
-                let resid: f64 = (np..(np + ch + 1).min(k))
-                    .map(|i| self.aug[(i, np + ch)].powi(2))
+                let fitted: f64 = (0..m).map(|i| aug[(i, top + ch)].powi(2)).sum();
+                let resid: f64 = (m..(top + ch + 1).min(k))
+                    .map(|i| aug[(i, top + ch)].powi(2))
                     .sum();
                 (resid, fitted + resid)
             })
             .collect();
-        let diag_max = (0..m).map(|i| self.aug[(i, i)].abs()).fold(0.0, f64::max);
-        let diag_min = (0..m)
-            .map(|i| self.aug[(i, i)].abs())
-            .fold(f64::INFINITY, f64::min);
+        let error = |beta: &[f64]| -> f64 {
+            (0..c)
+                .map(|ch| rounded_misfit(ch, &beta[ch * np..(ch + 1) * np]) + channel_scale[ch].0)
+                .sum()
+        };
+        let diag_max = (0..m).map(|i| aug[(i, i)].abs()).fold(0.0, f64::max);
+        let diag_min = (0..m).map(|i| aug[(i, i)].abs()).fold(f64::INFINITY, f64::min);
         let mut direct: Option<Vec<f64>> = None;
         if m == np && diag_min > diag_max * 1e-6 {
             // Well conditioned: back-substitution R11 beta = R12.
             for ch in 0..c {
                 for i in (0..np).rev() {
-                    let mut acc = self.aug[(i, np + ch)];
+                    let mut acc = aug[(i, top + ch)];
                     for j in i + 1..np {
-                        acc -= self.aug[(i, j)] * beta[ch * np + j];
+                        acc -= aug[(i, j)] * beta[ch * np + j];
                     }
-                    beta[ch * np + i] = acc / self.aug[(i, i)];
+                    beta[ch * np + i] = acc / aug[(i, i)];
                 }
             }
             // accepted if rounding costs under 1% of the residual, or stays
@@ -137,13 +161,13 @@ impl RowFitter {
                     <= 0.01 * resid + (4.0 * F32_ROUNDING).powi(2) * total
             });
             if fine {
-                return Ok(());
+                return Ok(error(beta));
             }
             direct = Some(beta.to_vec());
             beta.fill(0.0);
         }
-        let r11 = Mat::<f64>::from_fn(m, np, |i, j| if j >= i { self.aug[(i, j)] } else { 0.0 });
-        let r12 = Mat::<f64>::from_fn(m, c, |i, j| self.aug[(i, np + j)]);
+        let r11 = Mat::<f64>::from_fn(m, np, |i, j| if j >= i { aug[(i, j)] } else { 0.0 });
+        let r12 = Mat::<f64>::from_fn(m, c, |i, j| aug[(i, top + j)]);
         let svd = r11.thin_svd().map_err(|e| Error::Numeric {
             stage: "colour regression",
             detail: format!("{e:?}"),
@@ -181,20 +205,20 @@ impl RowFitter {
                     out.copy_from_slice(d);
                 }
             }
-            // Reduced degrees: Householder QR factors the columns in order,
-            // so R11's leading q x q block is the QR of phi_0 .. phi_{q-1}
-            // and back-substitution on it is the degree q-1 least-squares fit.
+            // Reduced degrees: R11's leading q x q block is the QR of
+            // phi_0 .. phi_{q-1}, and back-substitution on it is the
+            // degree q-1 least-squares fit.
             for q in 1..np.min(m) {
-                if (0..q).any(|i| self.aug[(i, i)].abs() <= diag_max * 1e-6) {
+                if (0..q).any(|i| aug[(i, i)].abs() <= diag_max * 1e-6) {
                     break;
                 }
                 candidate.fill(0.0);
                 for i in (0..q).rev() {
-                    let mut acc = self.aug[(i, np + ch)];
+                    let mut acc = aug[(i, top + ch)];
                     for j in i + 1..q {
-                        acc -= self.aug[(i, j)] * candidate[j];
+                        acc -= aug[(i, j)] * candidate[j];
                     }
-                    candidate[i] = acc / self.aug[(i, i)];
+                    candidate[i] = acc / aug[(i, i)];
                 }
                 let misfit = rounded_misfit(ch, &candidate);
                 if misfit < best {
@@ -203,7 +227,7 @@ impl RowFitter {
                 }
             }
         }
-        Ok(())
+        Ok(error(beta))
     }
 }
 
@@ -239,6 +263,55 @@ mod tests {
             for p in 0..3 {
                 assert!((beta[c * 3 + p] - truth[c][p]).abs() < 1e-12, "{beta:?}");
             }
+        }
+    }
+
+    /// Squared error of f32-rounded `beta` against `targets`, computed
+    /// directly from the basis.
+    fn direct_error(x: &[f64], targets: &[f64], c: usize, beta: &[f64]) -> f64 {
+        let np = beta.len() / c;
+        let mut phi = vec![0.0; np];
+        let mut sse = 0.0;
+        for (i, &xi) in x.iter().enumerate() {
+            basis(xi, &mut phi);
+            for ch in 0..c {
+                let y: f64 = (0..np)
+                    .map(|p| phi[p] * (beta[ch * np + p] as f32) as f64)
+                    .sum();
+                sse += (y - targets[i * c + ch]).powi(2);
+            }
+        }
+        sse
+    }
+
+    #[test]
+    fn one_factorization_serves_every_lower_degree() {
+        // a smooth, non-polynomial target in three channels
+        let x: Vec<f64> = (0..61).map(|i| (i as f64 / 60.0).powf(1.5)).collect();
+        let c = 3;
+        let targets: Vec<f64> = x
+            .iter()
+            .flat_map(|&v| (0..c).map(move |ch| (v * (1.0 + ch as f64)).sin() + 0.1 * v.exp()))
+            .collect();
+        let mut top = RowFitter::new(x.len(), c, 7);
+        top.factor(&x, &targets);
+        let mut previous = f64::INFINITY;
+        for degree in 0..=7 {
+            let mut nested = vec![0.0; c * (degree + 1)];
+            let err = top.solve(degree, &mut nested).unwrap();
+            let mut alone = vec![0.0; c * (degree + 1)];
+            let err_alone = RowFitter::new(x.len(), c, degree)
+                .fit(&x, &targets, &mut alone)
+                .unwrap();
+            for (a, b) in nested.iter().zip(&alone) {
+                assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "{degree}: {a} vs {b}");
+            }
+            // the reported error is the stored coefficients' true error
+            let direct = direct_error(&x, &targets, c, &nested);
+            assert!((err - direct).abs() <= 1e-9 * direct.max(1e-20), "{err} vs {direct}");
+            assert!((err - err_alone).abs() <= 1e-9 * err.max(1e-20));
+            assert!(err <= previous * (1.0 + 1e-12), "error rose at degree {degree}");
+            previous = err;
         }
     }
 
