@@ -119,6 +119,9 @@ pub enum Command {
     /// Generate a small built-in dataset, compress it, evaluate, print a table.
     #[command(after_help = EXIT_CODES)]
     Demo(DemoArgs),
+    /// Accuracy, size and time for many (T, P) at once: CSV, JSON and plots.
+    #[command(after_help = SWEEP_EXAMPLES)]
+    Sweep(SweepArgs),
     /// Simulate a heterogeneous translucent sample (a TOML scene or a preset)
     /// as an Rd dataset with known truth.
     #[command(after_help = SIMULATE_EXAMPLES)]
@@ -183,28 +186,10 @@ pub struct CompressArgs {
     pub degree: usize,
     #[command(flatten)]
     pub budget: Budget,
-    /// Factorization solver. auto: gram when its K x K matrices fit a quarter
-    /// of --mem-budget, else subspace. rank1 is the paper's method (one pass
-    /// per power iteration); gram is exact in two passes; subspace is
-    /// randomized block iteration for very wide rows.
-    #[arg(long, value_enum, default_value_t = Solver::Auto)]
-    pub solver: Solver,
-    /// Subspace solver: columns beyond T in the iterated block.
-    #[arg(long, default_value_t = 10)]
-    pub oversampling: usize,
-    /// rank1 solver: a term stops when successive unit h vectors differ by at
-    /// most this.
-    #[arg(long, default_value_t = 1e-6)]
-    pub tolerance: f64,
-    /// rank1 solver: cap on power iterations (passes over the data) per term.
-    #[arg(long, default_value_t = 300)]
-    pub max_iterations: usize,
-    /// Seed of the rank1 and subspace solvers' start vectors.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// How a row is rotated to bring its maximum first.
-    #[arg(long, value_enum, default_value_t = ShiftMode::TwoD)]
-    pub shift: ShiftMode,
+    #[command(flatten)]
+    pub solver: SolverArgs,
+    #[command(flatten)]
+    pub target: TargetArgs,
     /// Continue an interrupted run from its checkpoint. The input and every
     /// option that affects the result must be those of the interrupted run
     /// (--mem-budget and --threads may change); the file written is the one
@@ -229,6 +214,108 @@ pub struct CompressArgs {
     #[arg(long)]
     pub force: bool,
     /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// How the factorization is computed.
+#[derive(Args, Debug)]
+pub struct SolverArgs {
+    /// Factorization solver. auto: gram when its K x K matrices fit a quarter
+    /// of --mem-budget, else subspace. rank1 is the paper's method (one pass
+    /// per power iteration); gram is exact in two passes; subspace is
+    /// randomized block iteration for very wide rows.
+    #[arg(long, value_enum, default_value_t = Solver::Auto)]
+    pub solver: Solver,
+    /// Subspace solver: columns beyond T in the iterated block.
+    #[arg(long, default_value_t = 10)]
+    pub oversampling: usize,
+    /// rank1 solver: a term stops when successive unit h vectors differ by at
+    /// most this.
+    #[arg(long, default_value_t = 1e-6)]
+    pub tolerance: f64,
+    /// rank1 solver: cap on power iterations (passes over the data) per term.
+    #[arg(long, default_value_t = 300)]
+    pub max_iterations: usize,
+    /// Seed of the rank1 and subspace solvers' start vectors.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// How a row is rotated to bring its maximum first.
+    #[arg(long, value_enum, default_value_t = ShiftMode::TwoD)]
+    pub shift: ShiftMode,
+}
+
+/// Let compress choose T and P (at most -T and -P) for an accuracy or a size.
+#[derive(Args, Debug)]
+#[group(multiple = false)]
+pub struct TargetArgs {
+    /// Choose the smallest file (every T up to -T, every P up to -P) whose
+    /// RMSE is at most X. Costs one pass more than a plain compress.
+    #[arg(long, value_name = "X")]
+    pub target_rmse: Option<f64>,
+    /// Choose the smallest file whose PSNR is at least DB.
+    #[arg(long, value_name = "DB")]
+    pub target_psnr: Option<f64>,
+    /// Choose the most accurate model whose file is at most SIZE (e.g. 2M).
+    #[arg(long, value_name = "SIZE")]
+    pub max_bytes: Option<String>,
+}
+
+const SWEEP_EXAMPLES: &str = "\
+Examples:
+  sssfactor sweep marble.npy -o sweep/                         T 1,2,4,8,15,25,40 x P 0,1,2,4,7
+  sssfactor sweep marble.npy -T 1,2,3,4,6,8 -P 1,2,3 -o sweep/ --json
+  sssfactor sweep marble.npy -o sweep/ --keep-models           also every model file
+  sssfactor compress marble.npy -o m.sssf --target-rmse 1e-3   let compress choose
+
+One factorization at the largest T serves every T (the terms are nested), and
+one QR per row and T serves every P: the sweep makes the solver's passes plus
+one. It writes DIR/sweep.csv and DIR/sweep.json (T, P, rmse, psnr,
+relative_rmse, max_abs_err, bytes, compression_ratio, compress_seconds,
+decode_seconds, pareto_bytes, pareto_seconds) and plots as PNG and SVG:
+rmse_vs_T, ratio_vs_T, rmse_vs_P, pareto_bytes, pareto_seconds.
+Errors and bytes are those of the files compress writes; times are modelled
+from the sweep's own measurements (see sweep.json's timing).
+
+Exit status: 0 success, 1 error (the message names the file or option), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
+#[derive(Args, Debug)]
+pub struct SweepArgs {
+    /// The Rd dataset (.npy, (H, W, KH, KW, C)).
+    pub input: PathBuf,
+    #[command(flatten)]
+    pub input_layout: InputLayout,
+    /// Numbers of terms to try, comma-separated.
+    #[arg(
+        short = 'T',
+        long = "terms",
+        value_delimiter = ',',
+        default_value = "1,2,4,8,15,25,40"
+    )]
+    pub terms: Vec<usize>,
+    /// Polynomial degrees to try, comma-separated.
+    #[arg(
+        short = 'P',
+        long = "degree",
+        value_delimiter = ',',
+        default_value = "0,1,2,4,7"
+    )]
+    pub degrees: Vec<usize>,
+    /// Directory for sweep.csv, sweep.json and the plots (created if absent).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Also write every candidate's model as DIR/models/T<T>_P<P>.sssf.
+    #[arg(long)]
+    pub keep_models: bool,
+    #[command(flatten)]
+    pub budget: Budget,
+    #[command(flatten)]
+    pub solver: SolverArgs,
+    /// Overwrite the sweep's files in DIR if they exist.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the sweep (points, passes, seconds, timing) as JSON on stdout.
     #[arg(long)]
     pub json: bool,
 }

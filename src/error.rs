@@ -32,6 +32,10 @@ pub enum Error {
         channel: usize,
     },
 
+    /// A chart that could not be drawn.
+    #[error("drawing a plot: {0}")]
+    Plot(String),
+
     /// A capture folder's manifest or image that cannot be used: the path
     /// is the manifest (the reason names the key) or the image.
     #[error("{}: {reason}", path.display())]

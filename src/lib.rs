@@ -58,6 +58,7 @@ pub mod metrics;
 pub mod model;
 pub mod output;
 pub mod pipeline;
+pub mod plot;
 pub mod preprocess;
 pub mod progress;
 pub mod simulate;

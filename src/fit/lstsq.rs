@@ -140,7 +140,9 @@ impl RowFitter {
                 .sum()
         };
         let diag_max = (0..m).map(|i| aug[(i, i)].abs()).fold(0.0, f64::max);
-        let diag_min = (0..m).map(|i| aug[(i, i)].abs()).fold(f64::INFINITY, f64::min);
+        let diag_min = (0..m)
+            .map(|i| aug[(i, i)].abs())
+            .fold(f64::INFINITY, f64::min);
         let mut direct: Option<Vec<f64>> = None;
         if m == np && diag_min > diag_max * 1e-6 {
             // Well conditioned: back-substitution R11 beta = R12.
@@ -304,13 +306,22 @@ mod tests {
                 .fit(&x, &targets, &mut alone)
                 .unwrap();
             for (a, b) in nested.iter().zip(&alone) {
-                assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "{degree}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                    "{degree}: {a} vs {b}"
+                );
             }
             // the reported error is the stored coefficients' true error
             let direct = direct_error(&x, &targets, c, &nested);
-            assert!((err - direct).abs() <= 1e-9 * direct.max(1e-20), "{err} vs {direct}");
+            assert!(
+                (err - direct).abs() <= 1e-9 * direct.max(1e-20),
+                "{err} vs {direct}"
+            );
             assert!((err - err_alone).abs() <= 1e-9 * err.max(1e-20));
-            assert!(err <= previous * (1.0 + 1e-12), "error rose at degree {degree}");
+            assert!(
+                err <= previous * (1.0 + 1e-12),
+                "error rose at degree {degree}"
+            );
             previous = err;
         }
     }

@@ -127,8 +127,8 @@ impl Model {
             + self.g.len() as u64 * 16
     }
 
-    /// Writes the model to `path` atomically.
-    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
+    /// Serializes the model (the bytes of its `.sssf` file) to `w`.
+    pub fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
         let sections = vec![
             Section {
@@ -167,8 +167,30 @@ impl Model {
                 raw: Box::new(|| f32_bytes(&self.beta)),
             },
         ];
+        file::write_container(w, &header_json, sections)
+    }
+
+    /// The size of the model's `.sssf` file, without writing it.
+    pub fn encoded_len(&self) -> std::io::Result<u64> {
+        struct Count(u64);
+        impl std::io::Write for Count {
+            fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+                self.0 += buf.len() as u64;
+                Ok(buf.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let mut count = Count(0);
+        self.write_to(&mut count)?;
+        Ok(count.0)
+    }
+
+    /// Writes the model to `path` atomically.
+    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
         crate::output::write_atomic(path, overwrite, |w| {
-            file::write_container(w, &header_json, sections).map_err(|e| Error::io(path, e))
+            self.write_to(w).map_err(|e| Error::io(path, e))
         })
     }
 

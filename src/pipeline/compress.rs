@@ -20,7 +20,7 @@ use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::preprocess::{Aligner, ShiftMode};
 use crate::solve::subspace::SubspaceOptions;
-use crate::solve::{AlignedOperator, Solver, gram, rank1, subspace};
+use crate::solve::{AlignedOperator, Factors, Solver, gram, rank1, subspace};
 use crate::stream::BlockPlan;
 
 /// Options of `compress`, with the defaults of the CLI.
@@ -160,41 +160,11 @@ pub fn compress_resumable(
     ckpt: &Checkpointer,
     resume: Option<Resume>,
 ) -> Result<(Model, CompressStats)> {
-    opts.check()?;
-    // faer's dense routines (eigensolvers, QR) run sequentially: the rows are
-    // already parallel, and a sequential kernel gives the same bits for any
-    // number of threads.
-    faer::set_global_parallelism(faer::Par::Seq);
     let start = Instant::now();
-    let shape = source.shape();
-    let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
-    let (t, np) = (opts.terms as u64, opts.degree as u64 + 1);
-    let solver = opts.solver.resolve(k as usize, opts.mem_budget);
-    // The model being built (f, colour coefficients, max and shift, h), plus
-    // what the solver keeps: F in f64 and E h for rank1, K x K matrices for
-    // gram, K x l blocks for subspace.
-    let model_bytes = n * (t * 4 + c * np * 4 + 12) + k * t * 16;
-    let solver_bytes = match solver {
-        Solver::Rank1 => n * (t * 8 + 8),
-        Solver::Gram => gram::resident_bytes(k as usize),
-        _ => subspace::resident_bytes(k as usize, opts.terms, &opts.subspace),
-    };
-    let resident = model_bytes + solver_bytes;
-    let for_blocks = budget::for_blocks(
-        opts.mem_budget,
-        resident,
-        &format!(
-            "the model being built and the {} solver's state",
-            solver.name()
-        ),
-    )?;
-    let plan = BlockPlan::new(
-        &shape,
-        for_blocks,
-        AlignedOperator::scratch_per_row(k as usize) + c * np * 4 + 64,
-    )?;
-    let aligner = Aligner::new(&shape, opts.shift);
-    let op = AlignedOperator::new(source, plan, aligner, progress.clone());
+    let setup = Setup::new(source, opts, 0, 0)?;
+    let (solver, resident, plan) = (setup.solver, setup.resident, setup.plan);
+    let op = AlignedOperator::new(source, plan, setup.aligner, progress.clone());
+    let c = source.shape().c;
 
     let resumed_stage = resume.as_ref().map(|r| r.record.stage.clone());
     let record = resume.map(|r| {
@@ -214,14 +184,7 @@ pub fn compress_resumable(
                 solver.name()
             )));
         }
-        r => {
-            let factors = match solver {
-                Solver::Rank1 => rank1::solve(&op, opts.terms, &opts.rank1, ckpt, r)?,
-                Solver::Gram => gram::solve(&op, opts.terms, ckpt, r)?,
-                _ => subspace::solve(&op, opts.terms, &opts.subspace, ckpt, r)?,
-            };
-            (factors, None)
-        }
+        r => (factor(&op, opts, solver, ckpt, r)?, None),
     };
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
@@ -242,4 +205,80 @@ pub fn compress_resumable(
         block_buffer_bytes: plan.buffer_bytes(),
     };
     Ok((model, stats))
+}
+
+/// How a run is laid out: the solver `auto` picks, the bytes kept resident
+/// for the model and the solver, and the row blocks the rest of the budget
+/// allows.
+pub(super) struct Setup {
+    pub solver: Solver,
+    pub resident: u64,
+    pub plan: BlockPlan,
+    pub aligner: Aligner,
+}
+
+impl Setup {
+    /// The layout of a compression of `source` with `opts`, for a caller
+    /// that keeps `extra_resident` bytes more and needs `extra_per_row`
+    /// bytes of scratch per row of a block (a sweep's candidates).
+    pub fn new(
+        source: &dyn RowSource,
+        opts: &CompressOptions,
+        extra_resident: u64,
+        extra_per_row: u64,
+    ) -> Result<Setup> {
+        opts.check()?;
+        // faer's dense routines (eigensolvers, QR) run sequentially: the rows
+        // are already parallel, and a sequential kernel gives the same bits
+        // for any number of threads.
+        faer::set_global_parallelism(faer::Par::Seq);
+        let shape = source.shape();
+        let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
+        let (t, np) = (opts.terms as u64, opts.degree as u64 + 1);
+        let solver = opts.solver.resolve(k as usize, opts.mem_budget);
+        // The model being built (f, colour coefficients, max and shift, h),
+        // plus what the solver keeps: F in f64 and E h for rank1, K x K
+        // matrices for gram, K x l blocks for subspace.
+        let model_bytes = n * (t * 4 + c * np * 4 + 12) + k * t * 16;
+        let solver_bytes = match solver {
+            Solver::Rank1 => n * (t * 8 + 8),
+            Solver::Gram => gram::resident_bytes(k as usize),
+            _ => subspace::resident_bytes(k as usize, opts.terms, &opts.subspace),
+        };
+        let resident = model_bytes + solver_bytes + extra_resident;
+        let for_blocks = budget::for_blocks(
+            opts.mem_budget,
+            resident,
+            &format!(
+                "the model being built and the {} solver's state",
+                solver.name()
+            ),
+        )?;
+        let plan = BlockPlan::new(
+            &shape,
+            for_blocks,
+            AlignedOperator::scratch_per_row(k as usize) + c * np * 4 + 64 + extra_per_row,
+        )?;
+        Ok(Setup {
+            solver,
+            resident,
+            plan,
+            aligner: Aligner::new(&shape, opts.shift),
+        })
+    }
+}
+
+/// Runs `solver` (resumed from `record` if given): the T terms.
+pub(super) fn factor(
+    op: &AlignedOperator<'_>,
+    opts: &CompressOptions,
+    solver: Solver,
+    ckpt: &Checkpointer,
+    record: Option<crate::checkpoint::Loaded>,
+) -> Result<Factors> {
+    match solver {
+        Solver::Rank1 => rank1::solve(op, opts.terms, &opts.rank1, ckpt, record),
+        Solver::Gram => gram::solve(op, opts.terms, ckpt, record),
+        _ => subspace::solve(op, opts.terms, &opts.subspace, ckpt, record),
+    }
 }

@@ -1,10 +1,14 @@
 //! The commands' work, as library functions: compress a row source into a
-//! model, evaluate a model against data, decode a model into a dataset.
+//! model, evaluate a model against data, decode a model into a dataset,
+//! sweep many (T, P) at once.
 
 mod compress;
 mod decode;
 mod evaluate;
 mod fit_pass;
+pub mod sweep;
+pub mod sweep_report;
+pub mod target;
 
 pub use compress::{CompressOptions, CompressStats, compress, compress_resumable, identity};
 pub use decode::{ModelRows, decode};

@@ -15,7 +15,7 @@ use crate::capture::{BadImage, Capture, OnBadImage};
 use crate::checkpoint::Checkpointer;
 use crate::cli::{
     Cli, Command, CompressArgs, ConvertArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs,
-    InspectArgs, SimulateArgs,
+    InspectArgs, SimulateArgs, SolverArgs,
 };
 use crate::cli::{InputLayout, NonFinite};
 use crate::dataset::{
@@ -29,6 +29,8 @@ use crate::solve::rank1::Rank1Options;
 use crate::solve::subspace::SubspaceOptions;
 use crate::synth::{Pattern, Synthetic};
 
+mod sweep;
+
 /// Runs one parsed command line.
 pub fn run(cli: &Cli) -> Result<()> {
     match &cli.command {
@@ -40,6 +42,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Inspect(a) => inspect(a),
         Command::Demo(a) => demo(a, cli.quiet),
         Command::Generate(a) => generate(a, cli.quiet),
+        Command::Sweep(a) => sweep::sweep(a, cli.quiet),
     }
 }
 
@@ -484,24 +487,37 @@ fn checkpointer(
     Ok(Checkpointer::new(path, identity, every, stop))
 }
 
-fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
-    let opts = CompressOptions {
-        terms: a.terms,
-        degree: a.degree,
-        mem_budget: parse_size(&a.budget.mem_budget)?,
-        shift: a.shift,
-        solver: a.solver,
+/// The library's options for the command line's -T, -P, budget and solver.
+fn compress_options(
+    terms: usize,
+    degree: usize,
+    mem_budget: &str,
+    s: &SolverArgs,
+) -> Result<CompressOptions> {
+    Ok(CompressOptions {
+        terms,
+        degree,
+        mem_budget: parse_size(mem_budget)?,
+        shift: s.shift,
+        solver: s.solver,
         rank1: Rank1Options {
-            tolerance: a.tolerance,
-            max_iterations: a.max_iterations,
-            seed: a.seed,
+            tolerance: s.tolerance,
+            max_iterations: s.max_iterations,
+            seed: s.seed,
         },
         subspace: SubspaceOptions {
-            oversampling: a.oversampling,
-            seed: a.seed,
+            oversampling: s.oversampling,
+            seed: s.seed,
             ..Default::default()
         },
-    };
+    })
+}
+
+fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
+    if a.target.is_set() {
+        return sweep::compress_to_target(a, quiet);
+    }
+    let opts = compress_options(a.terms, a.degree, &a.budget.mem_budget, &a.solver)?;
     let early = checkpoint_path(a);
     if a.resume && !a.force && a.output.exists() && early.exists() {
         return finish_completed(a, &opts, &early);

@@ -1,0 +1,278 @@
+//! `sweep`, and `compress --target-rmse | --target-psnr | --max-bytes`: both
+//! run [`pipeline::sweep`]; one reports every candidate, the other writes
+//! the one that meets the target.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde_json::json;
+
+use super::{compress_options, file_len, open_input, print_json};
+use crate::budget::{human, parse_size};
+use crate::cli::{CompressArgs, SweepArgs, TargetArgs};
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::pipeline::sweep::{Sweep, SweepOptions};
+use crate::pipeline::sweep_report::{self, RankedPoint};
+use crate::pipeline::target::{self, Target};
+use crate::pipeline::{self};
+use crate::progress::rows_bar;
+
+impl TargetArgs {
+    pub fn is_set(&self) -> bool {
+        self.target_rmse.is_some() || self.target_psnr.is_some() || self.max_bytes.is_some()
+    }
+}
+
+/// The target the command line names, checked.
+fn target(a: &TargetArgs) -> Result<Target> {
+    let bad = |option, reason: &str| Error::Option {
+        option,
+        reason: reason.into(),
+    };
+    if let Some(x) = a.target_rmse {
+        if !(x.is_finite() && x > 0.0) {
+            return Err(bad("--target-rmse", "must be a positive number, e.g. 1e-3"));
+        }
+        return Ok(Target::Rmse(x));
+    }
+    if let Some(db) = a.target_psnr {
+        if !db.is_finite() {
+            return Err(bad("--target-psnr", "must be a number of dB, e.g. 45"));
+        }
+        return Ok(Target::Psnr(db));
+    }
+    let size = a.max_bytes.as_deref().expect("a target is set");
+    Ok(Target::MaxBytes(parse_size(size).map_err(|_| {
+        bad(
+            "--max-bytes",
+            "must be a size: 2M, 1.5MiB or a number of bytes",
+        )
+    })?))
+}
+
+/// A temporary directory for the candidates' spilled coefficients, beside
+/// `near` (on the same disk as the output), removed when dropped.
+fn spill_dir(near: &Path) -> Result<tempfile::TempDir> {
+    let dir = crate::output::parent_dir(near);
+    tempfile::Builder::new()
+        .prefix(".sssfactor-sweep-")
+        .tempdir_in(&dir)
+        .map_err(|e| Error::io(&dir, e))
+}
+
+/// How many candidates' files may be encoded at once within the budget.
+fn encode_parallelism(sweep: &Sweep, budget: u64) -> usize {
+    let largest = (0..sweep.len())
+        .map(|i| sweep.model_bytes(i))
+        .max()
+        .unwrap_or(1);
+    ((budget / 2 / largest.max(1)) as usize).clamp(1, rayon::current_num_threads())
+}
+
+pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
+    let start = Instant::now();
+    let data = open_input(&a.input, &a.input_layout)?;
+    let mut copts = compress_options(1, 0, &a.budget.mem_budget, &a.solver)?;
+    copts.terms = *a.terms.iter().max().unwrap_or(&1);
+    let dir = &a.output;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let files: Vec<PathBuf> = ["sweep.csv", "sweep.json"]
+        .iter()
+        .map(|f| dir.join(f))
+        .collect();
+    for f in &files {
+        crate::output::check_destination(f, a.force)?;
+    }
+    let models_dir = dir.join("models");
+    if a.keep_models {
+        std::fs::create_dir_all(&models_dir).map_err(|e| Error::io(&models_dir, e))?;
+    }
+    let spill = spill_dir(&files[0])?;
+    let bar = rows_bar(quiet || a.json);
+    let opts = SweepOptions {
+        terms: a.terms.clone(),
+        degrees: a.degrees.clone(),
+        compress: copts.clone(),
+    };
+    let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
+    bar.set_message("encoding candidates");
+    let all: Vec<usize> = (0..sw.len()).collect();
+    let encode_start = Instant::now();
+    sw.measure_bytes(&all, encode_parallelism(&sw, copts.mem_budget))?;
+    let encode_seconds = encode_start.elapsed().as_secs_f64();
+    if a.keep_models {
+        for i in 0..sw.len() {
+            let (t, p) = sw.params(i);
+            let path = models_dir.join(format!("T{t}_P{p}.sssf"));
+            sw.model(i)?.save(&path, a.force)?;
+        }
+    }
+    let points = sweep_report::rank(all.iter().map(|&i| sw.point(i)).collect::<Result<_>>()?);
+    let title = a
+        .input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    bar.set_message("plots");
+    let charts = sweep_report::charts(&points, &title);
+    for (stem, chart) in &charts {
+        chart.write(&dir.join(stem), a.force)?;
+    }
+    bar.finish_and_clear();
+    let summary = json!({
+        "input": a.input, "output": dir, "shape": data.shape().as_array(),
+        "solver": sw.solver(), "passes": sw.passes, "bytes_read": sw.bytes_read,
+        "seconds": start.elapsed().as_secs_f64(), "solver_seconds": sw.solver_seconds,
+        "pass_seconds": sw.pass_seconds, "encode_seconds": encode_seconds,
+        "original_bytes": sw.original_bytes, "candidates": points.len(),
+        "timing": sw.timing, "points": points,
+        "files": files.iter().cloned().chain(charts.iter().flat_map(|(stem, _)| {
+            ["png", "svg"].map(|ext| dir.join(stem).with_extension(ext))
+        })).collect::<Vec<_>>(),
+    });
+    crate::output::write_atomic(&files[0], a.force, |w| {
+        w.write_all(sweep_report::csv(&points).as_bytes())
+            .map_err(|e| Error::io(&files[0], e))
+    })?;
+    let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
+    crate::output::write_atomic(&files[1], a.force, |w| {
+        w.write_all(text.as_bytes())
+            .map_err(|e| Error::io(&files[1], e))
+    })?;
+    if a.json {
+        print_json(&summary);
+    } else {
+        print_table(&points);
+        println!(
+            "{} candidates in {} passes over the data ({} read), {:.2} s; wrote {}/sweep.csv, \
+             sweep.json and {} plots",
+            points.len(),
+            sw.passes,
+            human(sw.bytes_read),
+            start.elapsed().as_secs_f64(),
+            dir.display(),
+            charts.len()
+        );
+    }
+    Ok(())
+}
+
+fn print_table(points: &[RankedPoint]) {
+    println!(
+        "{:>4} {:>3} {:>11} {:>8} {:>11} {:>8} {:>10} {:>10}  front",
+        "T", "P", "RMSE", "PSNR", "bytes", "ratio", "compress s", "decode s"
+    );
+    for r in points {
+        let p = &r.point;
+        println!(
+            "{:>4} {:>3} {:>11.4e} {:>8.2} {:>11} {:>8.1} {:>10.3} {:>10.3}  {}",
+            p.terms,
+            p.degree,
+            p.rmse,
+            p.psnr,
+            p.bytes,
+            p.compression_ratio,
+            p.compress_seconds,
+            p.decode_seconds,
+            match (r.pareto_bytes, r.pareto_seconds) {
+                (true, true) => "bytes, seconds",
+                (true, false) => "bytes",
+                (false, true) => "seconds",
+                _ => "",
+            }
+        );
+    }
+}
+
+/// `compress --target-*`: every T up to -T and every P up to -P in one sweep
+/// pass after the solver's, then the chosen candidate's model (already built
+/// by that pass) is written. Passes: those of a plain compress at -T.
+pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
+    let start = Instant::now();
+    let goal = target(&a.target)?;
+    if a.resume {
+        return Err(Error::Option {
+            option: "--resume",
+            reason: format!(
+                "{} runs are not checkpointed yet: run it again without --resume",
+                goal.option()
+            ),
+        });
+    }
+    if a.input.is_dir() {
+        return Err(Error::Option {
+            option: goal.option(),
+            reason: "reads a dataset: convert the capture folder first \
+                     (sssfactor convert DIR -o DATA.npy --kernel K)"
+                .into(),
+        });
+    }
+    crate::output::check_destination(&a.output, a.force)?;
+    let data = open_input(&a.input, &a.input_layout)?;
+    let copts = compress_options(a.terms, a.degree, &a.budget.mem_budget, &a.solver)?;
+    let opts = SweepOptions {
+        terms: (1..=a.terms.max(1)).collect(),
+        degrees: (0..=a.degree).collect(),
+        compress: copts.clone(),
+    };
+    let spill = spill_dir(&a.output)?;
+    let bar = rows_bar(quiet || a.json);
+    let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
+    bar.set_message("choosing");
+    let choice = target::choose(&sw, goal, encode_parallelism(&sw, copts.mem_budget))?;
+    bar.set_message("writing");
+    let model = sw.model(choice.index)?;
+    model.save(&a.output, a.force)?;
+    drop(spill);
+    bar.finish_and_clear();
+    let factored = file_len(&a.output)?;
+    let h = &model.header;
+    let original = data.shape().f32_bytes();
+    let seconds = start.elapsed().as_secs_f64();
+    let summary = json!({
+        "input": a.input, "output": a.output, "shape": h.shape, "T": h.terms, "P": h.degree,
+        "method": h.method, "solver": h.solver.name, "passes": sw.passes, "seconds": seconds,
+        "solver_seconds": sw.solver_seconds, "sweep_seconds": sw.pass_seconds,
+        "bytes_read": sw.bytes_read,
+        "throughput_gb_s": sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
+        "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
+        "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,
+        "original_bytes": original, "factored_bytes": factored,
+        "target": { "option": goal.option(), "value": match goal {
+            Target::Rmse(x) | Target::Psnr(x) => json!(x),
+            Target::MaxBytes(b) => json!(b),
+        }},
+        "candidates": sw.len(), "candidates_encoded": choice.encoded,
+        "max_T": a.terms, "max_P": a.degree, "checkpoint": null,
+    });
+    if a.json {
+        print_json(&summary);
+    } else {
+        println!(
+            "chose T = {}, P = {} for {} {}: wrote {} ({})",
+            h.terms,
+            h.degree,
+            goal.option(),
+            summary["target"]["value"],
+            a.output.display(),
+            human(factored)
+        );
+        println!(
+            "  {} candidates (T 1..={}, P 0..={}) in {} passes over the data, {:.2} s",
+            sw.len(),
+            a.terms,
+            a.degree,
+            sw.passes,
+            seconds
+        );
+        println!(
+            "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
+            h.fit.rmse,
+            h.fit.psnr,
+            h.fit.relative_rmse,
+            original as f64 / factored as f64
+        );
+    }
+    Ok(())
+}

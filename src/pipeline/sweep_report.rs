@@ -1,0 +1,227 @@
+//! What a sweep shows: its Pareto fronts, `sweep.csv`, and the charts.
+
+use super::sweep::SweepPoint;
+use crate::plot::{Chart, Series};
+
+/// For each (cost, error) point: whether no other point is at least as good
+/// in both and better in one (the Pareto front of error against cost).
+pub fn pareto(points: &[(f64, f64)]) -> Vec<bool> {
+    points
+        .iter()
+        .map(|&(c, e)| {
+            !points
+                .iter()
+                .any(|&(c2, e2)| c2 <= c && e2 <= e && (c2 < c || e2 < e))
+        })
+        .collect()
+}
+
+/// A swept point with its place on the two fronts.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RankedPoint {
+    #[serde(flatten)]
+    pub point: SweepPoint,
+    /// On the front of RMSE against file bytes.
+    pub pareto_bytes: bool,
+    /// On the front of RMSE against compression seconds.
+    pub pareto_seconds: bool,
+}
+
+/// The points with their fronts.
+pub fn rank(points: Vec<SweepPoint>) -> Vec<RankedPoint> {
+    let by_bytes = pareto(
+        &points
+            .iter()
+            .map(|p| (p.bytes as f64, p.rmse))
+            .collect::<Vec<_>>(),
+    );
+    let by_seconds = pareto(
+        &points
+            .iter()
+            .map(|p| (p.compress_seconds, p.rmse))
+            .collect::<Vec<_>>(),
+    );
+    points
+        .into_iter()
+        .zip(by_bytes.into_iter().zip(by_seconds))
+        .map(|(point, (pareto_bytes, pareto_seconds))| RankedPoint {
+            point,
+            pareto_bytes,
+            pareto_seconds,
+        })
+        .collect()
+}
+
+/// The columns of `sweep.csv`, in order.
+pub const CSV_COLUMNS: &str = "T,P,rmse,psnr,relative_rmse,max_abs_err,bytes,compression_ratio,\
+compress_seconds,decode_seconds,pareto_bytes,pareto_seconds";
+
+/// `sweep.csv`: a header row, then one row per point (numbers in full
+/// precision, so that the file round-trips).
+pub fn csv(points: &[RankedPoint]) -> String {
+    let mut out = String::from(CSV_COLUMNS);
+    out.push('\n');
+    for r in points {
+        let p = &r.point;
+        out.push_str(&format!(
+            "{},{},{:e},{},{:e},{:e},{},{},{},{},{},{}\n",
+            p.terms,
+            p.degree,
+            p.rmse,
+            p.psnr,
+            p.relative_rmse,
+            p.max_abs_err,
+            p.bytes,
+            p.compression_ratio,
+            p.compress_seconds,
+            p.decode_seconds,
+            r.pareto_bytes as u8,
+            r.pareto_seconds as u8
+        ));
+    }
+    out
+}
+
+/// Distinct values of `key`, sorted.
+fn distinct(points: &[RankedPoint], key: impl Fn(&SweepPoint) -> usize) -> Vec<usize> {
+    let mut v: Vec<usize> = points.iter().map(|r| key(&r.point)).collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// One series per value of `group`, x and y from the point, in x order.
+fn grouped(
+    points: &[RankedPoint],
+    group: impl Fn(&SweepPoint) -> usize,
+    name: &str,
+    xy: impl Fn(&SweepPoint) -> (f64, f64),
+) -> Vec<Series> {
+    distinct(points, &group)
+        .into_iter()
+        .map(|g| {
+            let mut pts: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|r| group(&r.point) == g)
+                .map(|r| xy(&r.point))
+                .collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            Series {
+                name: format!("{name} = {g}"),
+                points: pts,
+                ..Default::default()
+            }
+        })
+        .collect()
+}
+
+/// Every point in grey, and the front through them, each front point
+/// labelled with its (T, P).
+fn front(
+    points: &[RankedPoint],
+    on: impl Fn(&RankedPoint) -> bool,
+    x: impl Fn(&SweepPoint) -> f64,
+) -> Vec<Series> {
+    let all = Series {
+        name: "all (T, P)".into(),
+        points: points.iter().map(|r| (x(&r.point), r.point.rmse)).collect(),
+        scatter: true,
+        ..Default::default()
+    };
+    let mut best: Vec<&RankedPoint> = points.iter().filter(|r| on(r)).collect();
+    best.sort_by(|a, b| x(&a.point).total_cmp(&x(&b.point)));
+    let front = Series {
+        name: "Pareto front".into(),
+        points: best.iter().map(|r| (x(&r.point), r.point.rmse)).collect(),
+        labels: best
+            .iter()
+            .map(|r| format!("  T={} P={}", r.point.terms, r.point.degree))
+            .collect(),
+        scatter: false,
+    };
+    vec![all, front]
+}
+
+/// The sweep's charts, by file stem: RMSE against T (per P), compression
+/// ratio against T (per P), RMSE against P (per T), and the Pareto fronts
+/// of RMSE against bytes and against compression seconds.
+pub fn charts(points: &[RankedPoint], title: &str) -> Vec<(&'static str, Chart)> {
+    let t = |p: &SweepPoint| p.terms;
+    let pdeg = |p: &SweepPoint| p.degree;
+    vec![
+        (
+            "rmse_vs_T",
+            Chart {
+                title: format!("{title}: RMSE against T"),
+                x_label: "T (terms)".into(),
+                y_label: "RMSE".into(),
+                log_x: true,
+                log_y: true,
+                series: grouped(points, pdeg, "P", |p| (p.terms as f64, p.rmse)),
+            },
+        ),
+        (
+            "ratio_vs_T",
+            Chart {
+                title: format!("{title}: compression ratio against T"),
+                x_label: "T (terms)".into(),
+                y_label: "compression ratio (float32 data / file)".into(),
+                log_x: true,
+                log_y: true,
+                series: grouped(points, pdeg, "P", |p| (p.terms as f64, p.compression_ratio)),
+            },
+        ),
+        (
+            "rmse_vs_P",
+            Chart {
+                title: format!("{title}: RMSE against P"),
+                x_label: "P (polynomial degree)".into(),
+                y_label: "RMSE".into(),
+                log_x: false,
+                log_y: true,
+                series: grouped(points, t, "T", |p| (p.degree as f64, p.rmse)),
+            },
+        ),
+        (
+            "pareto_bytes",
+            Chart {
+                title: format!("{title}: RMSE against file size"),
+                x_label: "file bytes".into(),
+                y_label: "RMSE".into(),
+                log_x: true,
+                log_y: true,
+                series: front(points, |r| r.pareto_bytes, |p| p.bytes as f64),
+            },
+        ),
+        (
+            "pareto_seconds",
+            Chart {
+                title: format!("{title}: RMSE against compression time (modelled)"),
+                x_label: "compress seconds".into(),
+                y_label: "RMSE".into(),
+                log_x: true,
+                log_y: true,
+                series: front(points, |r| r.pareto_seconds, |p| p.compress_seconds),
+            },
+        ),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pareto_keeps_exactly_the_undominated() {
+        let pts = [
+            (1.0, 5.0),
+            (2.0, 3.0),
+            (2.0, 4.0),
+            (3.0, 3.0),
+            (4.0, 1.0),
+            (1.0, 5.0),
+        ];
+        // (2,4) is dominated by (2,3); (3,3) by (2,3); duplicates both stay
+        assert_eq!(pareto(&pts), vec![true, true, false, false, true, true]);
+    }
+}

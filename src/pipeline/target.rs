@@ -1,0 +1,148 @@
+//! Choosing (T, P) for a target: the smallest file meeting an RMSE or PSNR,
+//! or the most accurate one within a size.
+//!
+//! A sweep gives every candidate's error; sizes are measured by encoding,
+//! which costs a model's worth of compression each, so only the candidates
+//! that can win are encoded. That relies on one fact: at a fixed P a file
+//! grows with T (each term adds a column of f and a row of h, and nothing
+//! shrinks), so among the candidates of one P that meet an error target
+//! only the one with the fewest terms can be the smallest, and the ones that
+//! fit a size are those below a threshold T, found by bisection.
+
+use super::sweep::Sweep;
+use crate::error::{Error, Result};
+
+/// What `compress --target-*` asks for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Target {
+    /// RMSE at most this.
+    Rmse(f64),
+    /// PSNR (dB) at least this.
+    Psnr(f64),
+    /// File at most this many bytes.
+    MaxBytes(u64),
+}
+
+impl Target {
+    /// The command-line option it comes from.
+    pub fn option(self) -> &'static str {
+        match self {
+            Target::Rmse(_) => "--target-rmse",
+            Target::Psnr(_) => "--target-psnr",
+            Target::MaxBytes(_) => "--max-bytes",
+        }
+    }
+}
+
+/// The choice, and how many candidates' files were encoded to make it.
+#[derive(Clone, Debug)]
+pub struct Choice {
+    pub index: usize,
+    pub encoded: usize,
+}
+
+/// Chooses among the sweep's candidates, encoding up to `parallel` at once.
+pub fn choose(sweep: &Sweep, target: Target, parallel: usize) -> Result<Choice> {
+    let fail = |reason: String| Error::Option {
+        option: target.option(),
+        reason,
+    };
+    // candidates by P, each list in increasing T
+    let mut by_degree: Vec<(usize, Vec<usize>)> = Vec::new();
+    for i in 0..sweep.len() {
+        let (_, p) = sweep.params(i);
+        match by_degree.iter_mut().find(|(q, _)| *q == p) {
+            Some((_, list)) => list.push(i),
+            None => by_degree.push((p, vec![i])),
+        }
+    }
+    for (_, list) in &mut by_degree {
+        list.sort_by_key(|&i| sweep.params(i).0);
+    }
+    let largest = |i: usize| {
+        let (t, p) = sweep.params(i);
+        format!("T = {t}, P = {p}")
+    };
+    match target {
+        Target::Rmse(_) | Target::Psnr(_) => {
+            let meets = |i: usize| {
+                let fit = sweep.fit(i);
+                match target {
+                    Target::Rmse(x) => fit.rmse <= x,
+                    Target::Psnr(db) => fit.psnr >= db,
+                    Target::MaxBytes(_) => unreachable!(),
+                }
+            };
+            let firsts: Vec<usize> = by_degree
+                .iter()
+                .filter_map(|(_, list)| list.iter().copied().find(|&i| meets(i)))
+                .collect();
+            if firsts.is_empty() {
+                let best = (0..sweep.len())
+                    .min_by(|&a, &b| sweep.fit(a).rmse.total_cmp(&sweep.fit(b).rmse))
+                    .expect("a sweep has candidates");
+                let fit = sweep.fit(best);
+                return Err(fail(format!(
+                    "no candidate reaches it: the most accurate, {}, has RMSE {:.4e} \
+                     (PSNR {:.2} dB); raise -T or -P",
+                    largest(best),
+                    fit.rmse,
+                    fit.psnr
+                )));
+            }
+            sweep.measure_bytes(&firsts, parallel)?;
+            let mut best = firsts[0];
+            for &i in &firsts[1..] {
+                let (b, bb) = (sweep.bytes(i)?, sweep.bytes(best)?);
+                if b < bb || (b == bb && sweep.fit(i).rmse < sweep.fit(best).rmse) {
+                    best = i;
+                }
+            }
+            Ok(Choice {
+                index: best,
+                encoded: firsts.len(),
+            })
+        }
+        Target::MaxBytes(limit) => {
+            let mut encoded = 0;
+            let mut best: Option<usize> = None;
+            for (_, list) in &by_degree {
+                // the longest prefix of `list` (increasing T) whose files fit
+                let (mut lo, mut hi) = (0usize, list.len());
+                while lo < hi {
+                    let mid = (lo + hi) / 2;
+                    encoded += 1;
+                    if sweep.bytes(list[mid])? <= limit {
+                        lo = mid + 1;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                for &i in &list[..lo] {
+                    let better = best.is_none_or(|b| {
+                        let (e, eb) = (sweep.fit(i).rmse, sweep.fit(b).rmse);
+                        e < eb || (e == eb && sweep.bytes(i).ok() < sweep.bytes(b).ok())
+                    });
+                    if better {
+                        best = Some(i);
+                    }
+                }
+            }
+            match best {
+                Some(index) => Ok(Choice { index, encoded }),
+                None => {
+                    let smallest = by_degree
+                        .iter()
+                        .map(|(_, l)| l[0])
+                        .min_by_key(|&i| sweep.bytes(i).unwrap_or(u64::MAX))
+                        .expect("a sweep has candidates");
+                    Err(fail(format!(
+                        "no candidate fits in {limit} bytes: the smallest, {}, takes {} bytes",
+                        largest(smallest),
+                        sweep.bytes(smallest)?
+                    )))
+                }
+            }
+        }
+    }
+}
