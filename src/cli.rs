@@ -178,12 +178,14 @@ pub struct CompressArgs {
     /// The factored file to write.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Number of Tucker terms T (the rank of the mean's factorization).
-    #[arg(short = 'T', long = "terms", default_value_t = 15)]
-    pub terms: usize,
-    /// Degree P of the per-row, per-channel colour polynomials.
-    #[arg(short = 'P', long = "degree", default_value_t = 4)]
-    pub degree: usize,
+    /// Number of Tucker terms T (the rank of the mean's factorization)
+    /// [default: 15; with a --target-*, the largest T tried, default 40].
+    #[arg(short = 'T', long = "terms")]
+    pub terms: Option<usize>,
+    /// Degree P of the per-row, per-channel colour polynomials [default: 4;
+    /// with a --target-*, the largest P tried, default 7].
+    #[arg(short = 'P', long = "degree")]
+    pub degree: Option<usize>,
     #[command(flatten)]
     pub budget: Budget,
     #[command(flatten)]

@@ -487,6 +487,10 @@ fn checkpointer(
     Ok(Checkpointer::new(path, identity, every, stop))
 }
 
+/// compress's -T and -P when not given.
+const DEFAULT_TERMS: usize = 15;
+const DEFAULT_DEGREE: usize = 4;
+
 /// The library's options for the command line's -T, -P, budget and solver.
 fn compress_options(
     terms: usize,
@@ -517,7 +521,12 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     if a.target.is_set() {
         return sweep::compress_to_target(a, quiet);
     }
-    let opts = compress_options(a.terms, a.degree, &a.budget.mem_budget, &a.solver)?;
+    let opts = compress_options(
+        a.terms.unwrap_or(DEFAULT_TERMS),
+        a.degree.unwrap_or(DEFAULT_DEGREE),
+        &a.budget.mem_budget,
+        &a.solver,
+    )?;
     let early = checkpoint_path(a);
     if a.resume && !a.force && a.output.exists() && early.exists() {
         return finish_completed(a, &opts, &early);

@@ -12,6 +12,7 @@ use crate::budget::{human, parse_size};
 use crate::cli::{CompressArgs, SweepArgs, TargetArgs};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
+use crate::model::FitStats;
 use crate::pipeline::sweep::{Sweep, SweepOptions};
 use crate::pipeline::sweep_report::{self, RankedPoint};
 use crate::pipeline::target::{self, Target};
@@ -94,6 +95,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         terms: a.terms.clone(),
         degrees: a.degrees.clone(),
         compress: copts.clone(),
+        exact: true,
     };
     let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
     bar.set_message("encoding candidates");
@@ -185,6 +187,14 @@ fn print_table(points: &[RankedPoint]) {
     }
 }
 
+/// What a target run tries unless -T and -P say otherwise: every P up to 7
+/// and these T, a superset of `sweep`'s default grid (so a target that a
+/// default sweep shows reachable is reached, at no more bytes), dense where
+/// a term matters most. With -T, every T up to it.
+const TARGET_TERMS: [usize; 16] = [1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 30, 35, 40];
+const TARGET_MAX_TERMS: usize = 40;
+const TARGET_MAX_DEGREE: usize = 7;
+
 /// `compress --target-*`: every T up to -T and every P up to -P in one sweep
 /// pass after the solver's, then the chosen candidate's model (already built
 /// by that pass) is written. Passes: those of a plain compress at -T.
@@ -210,19 +220,66 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
     }
     crate::output::check_destination(&a.output, a.force)?;
     let data = open_input(&a.input, &a.input_layout)?;
-    let copts = compress_options(a.terms, a.degree, &a.budget.mem_budget, &a.solver)?;
+    let (max_t, max_p) = (
+        a.terms.unwrap_or(TARGET_MAX_TERMS),
+        a.degree.unwrap_or(TARGET_MAX_DEGREE),
+    );
+    let copts = compress_options(max_t, max_p, &a.budget.mem_budget, &a.solver)?;
+    let terms: Vec<usize> = match a.terms {
+        Some(t) => (1..=t.max(1)).collect(),
+        None => TARGET_TERMS.to_vec(),
+    };
     let opts = SweepOptions {
-        terms: (1..=a.terms.max(1)).collect(),
-        degrees: (0..=a.degree).collect(),
+        terms,
+        degrees: (0..=max_p).collect(),
         compress: copts.clone(),
+        exact: false,
     };
     let spill = spill_dir(&a.output)?;
     let bar = rows_bar(quiet || a.json);
     let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
-    bar.set_message("choosing");
-    let choice = target::choose(&sw, goal, encode_parallelism(&sw, copts.mem_budget))?;
+    // The sweep measured candidates by their residuals; the choice is
+    // measured exactly (one more pass) and, should rounding have put it past
+    // an error target, the next candidate is tried.
+    let parallel = encode_parallelism(&sw, copts.mem_budget);
+    let mut excluded = Vec::new();
+    let mut encoded = 0;
+    let (model, report) = loop {
+        bar.set_message("choosing");
+        let choice = target::choose(&sw, goal, parallel, &excluded)?;
+        encoded += choice.encoded;
+        let model = sw.model(choice.index)?;
+        bar.set_message("measuring the choice");
+        let report = pipeline::evaluate(
+            &model,
+            &data,
+            sw.bytes(choice.index)?,
+            copts.mem_budget,
+            &bar,
+        )?;
+        let met = match goal {
+            Target::Rmse(x) => report.rmse <= x,
+            Target::Psnr(db) => report.psnr >= db,
+            Target::MaxBytes(_) => true,
+        };
+        if met {
+            break (model, report);
+        }
+        excluded.push(choice.index);
+    };
+    let mut model = model;
+    let h = &mut model.header;
+    h.passes = sw.passes + excluded.len() + 1;
+    h.fit = FitStats {
+        rmse: report.rmse,
+        psnr: report.psnr,
+        relative_rmse: report.relative_rmse,
+        max_abs_err: report.max_abs_err,
+        data_max: report.data_max,
+        data_rms: report.data_rms,
+        zero_rows: h.fit.zero_rows,
+    };
     bar.set_message("writing");
-    let model = sw.model(choice.index)?;
     model.save(&a.output, a.force)?;
     drop(spill);
     bar.finish_and_clear();
@@ -232,9 +289,9 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
     let seconds = start.elapsed().as_secs_f64();
     let summary = json!({
         "input": a.input, "output": a.output, "shape": h.shape, "T": h.terms, "P": h.degree,
-        "method": h.method, "solver": h.solver.name, "passes": sw.passes, "seconds": seconds,
+        "method": h.method, "solver": h.solver.name, "passes": h.passes, "seconds": seconds,
         "solver_seconds": sw.solver_seconds, "sweep_seconds": sw.pass_seconds,
-        "bytes_read": sw.bytes_read,
+        "bytes_read": sw.bytes_read + report.entries * 4 * (excluded.len() as u64 + 1),
         "throughput_gb_s": sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
         "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
         "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,
@@ -243,8 +300,9 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
             Target::Rmse(x) | Target::Psnr(x) => json!(x),
             Target::MaxBytes(b) => json!(b),
         }},
-        "candidates": sw.len(), "candidates_encoded": choice.encoded,
-        "max_T": a.terms, "max_P": a.degree, "checkpoint": null,
+        "candidates": sw.len(), "candidates_encoded": encoded,
+        "candidates_measured_exactly": excluded.len() + 1,
+        "max_T": max_t, "max_P": max_p, "checkpoint": null,
     });
     if a.json {
         print_json(&summary);
@@ -259,11 +317,11 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
             human(factored)
         );
         println!(
-            "  {} candidates (T 1..={}, P 0..={}) in {} passes over the data, {:.2} s",
+            "  {} candidates (T up to {}, P up to {}) in {} passes over the data, {:.2} s",
             sw.len(),
-            a.terms,
-            a.degree,
-            sw.passes,
+            max_t,
+            max_p,
+            h.passes,
             seconds
         );
         println!(

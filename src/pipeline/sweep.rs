@@ -6,7 +6,8 @@
 //! ([`RowFitter::solve`]). So a sweep is the solver's passes at the largest T
 //! and one more pass that, for every row, builds the reconstructed mean term
 //! by term and, at each swept T, fits every swept P, reconstructs the row
-//! exactly as the file would decode it and accumulates its error. Each
+//! exactly as the file would decode it and accumulates its error (or, for
+//! a target run, takes the fit's least-squares residual). Each
 //! candidate's colour coefficients are spilled to a file in row order, so a
 //! candidate can afterwards be assembled into the very model `compress`
 //! would have written (its size measured by encoding it, or saved).
@@ -48,6 +49,12 @@ pub struct SweepOptions {
     pub terms: Vec<usize>,
     pub degrees: Vec<usize>,
     pub compress: CompressOptions,
+    /// Measure each candidate by reconstructing every row as its file
+    /// decodes (the numbers `eval` gives, to the bit), or, when false, by
+    /// the fit's least-squares residual (the same up to the rounding of
+    /// decoded values to f32, and no `max_abs_err`): the reconstruction is
+    /// most of a candidate's cost, and a target run re-measures its choice.
+    pub exact: bool,
 }
 
 /// One (T, P) of a sweep: the keys of `sweep.csv` and `sweep.json`.
@@ -222,6 +229,7 @@ pub fn sweep(
         factors: &factors,
         terms: &terms,
         degrees: &degrees,
+        exact: opts.exact,
     };
     let mut f_all: Vec<f32> = Vec::new();
     let mut row_max = Vec::with_capacity(n);
@@ -328,6 +336,7 @@ struct SweepPass<'a> {
     factors: &'a Factors,
     terms: &'a [usize],
     degrees: &'a [usize],
+    exact: bool,
 }
 
 impl SweepPass<'_> {
@@ -405,6 +414,13 @@ impl SweepPass<'_> {
                 continue;
             }
             let f_row = &f_chunk[r * t_max..(r + 1) * t_max];
+            let (row_sq, row_max) = if self.exact {
+                (0.0, 0.0)
+            } else {
+                let mut data = ErrorSums::default();
+                data.add_row(raw, raw);
+                (data.sumsq, data.data_max)
+            };
             let inv = 1.0 / align.max as f64;
             aligner.for_each_pair(align.shift, |a, o| {
                 for ch in 0..c {
@@ -431,19 +447,28 @@ impl SweepPass<'_> {
                 for &p in self.degrees {
                     let np = p + 1;
                     let b = &mut fitted[..c * np];
-                    fitter.solve(p, b)?;
+                    let misfit = fitter.solve(p, b)?;
                     let dst = &mut out.betas[cand][r * c * np..(r + 1) * c * np];
                     for (d, s) in dst.iter_mut().zip(b.iter()) {
                         *d = *s as f32;
                     }
-                    colour_row(aligner, align, dst, c, &mut scratch, &mut recon);
-                    out.errors[cand].add_row(raw, &recon);
+                    let e = &mut out.errors[cand];
+                    if self.exact {
+                        colour_row(aligner, align, dst, c, &mut scratch, &mut recon);
+                        e.add_row(raw, &recon);
+                    } else {
+                        // the residual is in units of the row maximum
+                        let scale = align.max as f64;
+                        e.sse += misfit * scale * scale;
+                        e.sumsq += row_sq;
+                        e.data_max = e.data_max.max(row_max);
+                    }
                     cand += 1;
                 }
             }
         }
         out.busy = busy_start.elapsed().as_secs_f64();
-        if chunk.first_row == 0 {
+        if chunk.first_row == 0 && self.exact {
             out.costs = Some(self.row_costs(chunk, &f_chunk, model_terms, c)?);
         }
         Ok(out)
@@ -529,7 +554,8 @@ impl Sweep {
         (self.candidates[i].terms, self.candidates[i].degree)
     }
 
-    /// The fit statistics of candidate `i`, as `eval` of its file reports them.
+    /// The fit statistics of candidate `i`, as `eval` of its file reports
+    /// them (exact sweeps; otherwise up to rounding, and `max_abs_err` is 0).
     pub fn fit(&self, i: usize) -> crate::model::FitStats {
         self.candidates[i]
             .errors

@@ -41,15 +41,21 @@ pub struct Choice {
     pub encoded: usize,
 }
 
-/// Chooses among the sweep's candidates, encoding up to `parallel` at once.
-pub fn choose(sweep: &Sweep, target: Target, parallel: usize) -> Result<Choice> {
+/// Chooses among the sweep's candidates but `excluded`, encoding up to
+/// `parallel` at once.
+pub fn choose(
+    sweep: &Sweep,
+    target: Target,
+    parallel: usize,
+    excluded: &[usize],
+) -> Result<Choice> {
     let fail = |reason: String| Error::Option {
         option: target.option(),
         reason,
     };
     // candidates by P, each list in increasing T
     let mut by_degree: Vec<(usize, Vec<usize>)> = Vec::new();
-    for i in 0..sweep.len() {
+    for i in (0..sweep.len()).filter(|i| !excluded.contains(i)) {
         let (_, p) = sweep.params(i);
         match by_degree.iter_mut().find(|(q, _)| *q == p) {
             Some((_, list)) => list.push(i),
@@ -73,12 +79,16 @@ pub fn choose(sweep: &Sweep, target: Target, parallel: usize) -> Result<Choice> 
                     Target::MaxBytes(_) => unreachable!(),
                 }
             };
+            if by_degree.is_empty() {
+                return Err(fail("no candidate left to try".into()));
+            }
             let firsts: Vec<usize> = by_degree
                 .iter()
                 .filter_map(|(_, list)| list.iter().copied().find(|&i| meets(i)))
                 .collect();
             if firsts.is_empty() {
                 let best = (0..sweep.len())
+                    .filter(|i| !excluded.contains(i))
                     .min_by(|&a, &b| sweep.fit(a).rmse.total_cmp(&sweep.fit(b).rmse))
                     .expect("a sweep has candidates");
                 let fit = sweep.fit(best);

@@ -1,0 +1,482 @@
+//! `sweep` against what it claims: each point's RMSE and bytes are those of
+//! `compress -T T -P P` followed by `eval`; RMSE does not rise with T; the
+//! CSV, JSON and plots are well formed; `compress --target-*` picks the
+//! cheapest candidate meeting the target, as the sweep ranks them.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn ok(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
+}
+
+fn refused(out: &Output, needle: &str) {
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(needle), "{needle:?} not in: {err}");
+}
+
+/// A small noisy veined marble (the simulator's preset, reduced).
+fn dataset(dir: &Path) -> String {
+    let path = dir.join("vm.npy").display().to_string();
+    let sim = [
+        "simulate",
+        "veined-marble",
+        "-o",
+        &path,
+        "--grid",
+        "20",
+        "--kernel",
+        "9",
+        "-q",
+    ];
+    ok(&run(&sim));
+    path
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn points(summary: &Value) -> Vec<Value> {
+    summary["points"].as_array().unwrap().clone()
+}
+
+fn find(points: &[Value], t: u64, p: u64) -> Value {
+    points
+        .iter()
+        .find(|x| x["T"] == t && x["P"] == p)
+        .cloned()
+        .unwrap_or_else(|| panic!("no point T={t} P={p}"))
+}
+
+#[test]
+fn sweep_points_are_what_compress_and_eval_give() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path());
+    let out = tmp.path().join("sweep");
+    let summary = ok(&run(&[
+        "sweep",
+        &data,
+        "-T",
+        "1,3,6,10",
+        "-P",
+        "0,1,3,5",
+        "-o",
+        &s(&out),
+        "--json",
+        "-q",
+    ]));
+    let pts = points(&summary);
+    assert_eq!(pts.len(), 16);
+    // gram: one pass for the Gram matrix, one for every candidate
+    assert_eq!(summary["passes"], 2);
+    for (t, p) in [(1, 0), (3, 1), (6, 3), (10, 5), (10, 0)] {
+        let file = tmp.path().join(format!("c{t}_{p}.sssf"));
+        let (ts, ps) = (t.to_string(), p.to_string());
+        let c = ok(&run(&[
+            "compress",
+            &data,
+            "-o",
+            &s(&file),
+            "-T",
+            &ts,
+            "-P",
+            &ps,
+            "--json",
+            "-q",
+        ]));
+        let e = ok(&run(&[
+            "eval",
+            &s(&file),
+            "--against",
+            &data,
+            "--json",
+            "-q",
+        ]));
+        let pt = find(&pts, t, p);
+        let (rs, re) = (pt["rmse"].as_f64().unwrap(), e["rmse"].as_f64().unwrap());
+        // the same model, reconstructed by the same code
+        assert!(
+            (rs - re).abs() <= 1e-9 * re,
+            "T={t} P={p}: sweep {rs} eval {re}"
+        );
+        assert!(
+            (pt["max_abs_err"].as_f64().unwrap() - e["max_abs_err"].as_f64().unwrap()).abs()
+                <= 1e-9 * e["max_abs_err"].as_f64().unwrap()
+        );
+        assert_eq!(pt["bytes"], c["factored_bytes"], "T={t} P={p}");
+        assert_eq!(
+            pt["bytes"].as_u64().unwrap(),
+            std::fs::metadata(&file).unwrap().len()
+        );
+    }
+    // RMSE does not rise with T at any P
+    for p in [0, 1, 3, 5] {
+        let mut last = f64::INFINITY;
+        for t in [1, 3, 6, 10] {
+            let r = find(&pts, t, p)["rmse"].as_f64().unwrap();
+            assert!(r <= last * (1.0 + 1e-9), "P={p}: RMSE rose to {r} at T={t}");
+            last = r;
+        }
+    }
+    // the paper's solver: its own sweep agrees with its own compress (1%)
+    let out1 = tmp.path().join("sweep-rank1");
+    let summary = ok(&run(&[
+        "sweep",
+        &data,
+        "-T",
+        "2,5",
+        "-P",
+        "2",
+        "-o",
+        &s(&out1),
+        "--json",
+        "-q",
+        "--solver",
+        "rank1",
+    ]));
+    let file = tmp.path().join("r5.sssf");
+    ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&file),
+        "-T",
+        "5",
+        "-P",
+        "2",
+        "--solver",
+        "rank1",
+        "-q",
+    ]));
+    let e = ok(&run(&[
+        "eval",
+        &s(&file),
+        "--against",
+        &data,
+        "--json",
+        "-q",
+    ]));
+    let r = find(&points(&summary), 5, 2)["rmse"].as_f64().unwrap();
+    let re = e["rmse"].as_f64().unwrap();
+    assert!((r - re).abs() <= 0.01 * re, "rank1: sweep {r}, eval {re}");
+}
+
+fn read_png(path: &Path) -> (u32, u32) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    // not blank: many distinct colours
+    let mut seen: Vec<&[u8]> = buf[..info.buffer_size()].chunks(3).collect();
+    seen.sort();
+    seen.dedup();
+    assert!(
+        seen.len() > 20,
+        "{}: {} colours",
+        path.display(),
+        seen.len()
+    );
+    (info.width, info.height)
+}
+
+#[test]
+fn sweep_writes_csv_json_plots_and_models() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path());
+    let out = tmp.path().join("sweep");
+    let args = [
+        "sweep",
+        &data,
+        "-T",
+        "1,2,4",
+        "-P",
+        "1,2",
+        "-o",
+        &s(&out),
+        "-q",
+        "--keep-models",
+    ];
+    let text = run(&args);
+    assert!(text.status.success(), "{text:?}");
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(stdout.contains("2 passes"), "{stdout}");
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "T",
+        "P",
+        "rmse",
+        "psnr",
+        "bytes",
+        "compression_ratio",
+        "compress_seconds",
+    ] {
+        assert!(header.contains(&col), "{col} missing from {header:?}");
+    }
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 6);
+    let json: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for (row, pt) in rows.iter().zip(points(&json)) {
+        assert_eq!(row[col("T")], pt["T"].as_f64().unwrap());
+        assert_eq!(row[col("rmse")], pt["rmse"].as_f64().unwrap());
+        assert!(row[col("compress_seconds")] > 0.0);
+        // every candidate's model was kept, and it is what the row describes
+        let model = out.join(format!("models/T{}_P{}.sssf", pt["T"], pt["P"]));
+        assert_eq!(
+            std::fs::metadata(&model).unwrap().len(),
+            pt["bytes"].as_u64().unwrap()
+        );
+        let e = ok(&run(&[
+            "eval",
+            &s(&model),
+            "--against",
+            &data,
+            "--json",
+            "-q",
+        ]));
+        assert!((e["rmse"].as_f64().unwrap() - row[col("rmse")]).abs() <= 1e-9 * row[col("rmse")]);
+    }
+    // at least the smallest file is on the bytes front
+    let smallest = rows
+        .iter()
+        .min_by(|a, b| a[col("bytes")].total_cmp(&b[col("bytes")]))
+        .unwrap();
+    assert_eq!(smallest[col("pareto_bytes")], 1.0);
+    for stem in [
+        "rmse_vs_T",
+        "ratio_vs_T",
+        "rmse_vs_P",
+        "pareto_bytes",
+        "pareto_seconds",
+    ] {
+        assert_eq!(read_png(&out.join(format!("{stem}.png"))), (900, 600));
+        let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert!(
+            svg.contains("RMSE") || svg.contains("compression ratio"),
+            "{stem}"
+        );
+    }
+    let svg = std::fs::read_to_string(out.join("rmse_vs_T.svg")).unwrap();
+    assert!(svg.contains("T (terms)") && svg.contains("P = 2"));
+    // a second sweep into the same directory is refused without --force
+    refused(&run(&args), "sweep.csv");
+}
+
+#[test]
+fn targets_pick_the_cheapest_candidate_that_meets_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path());
+    // the candidates of `compress -T 8 -P 3 --target-*`, swept exactly
+    let sweep = ok(&run(&[
+        "sweep",
+        &data,
+        "-T",
+        "1,2,3,4,5,6,7,8",
+        "-P",
+        "0,1,2,3",
+        "-o",
+        &s(&tmp.path().join("sw")),
+        "--json",
+        "-q",
+    ]));
+    let pts = points(&sweep);
+    let rmse = |p: &Value| p["rmse"].as_f64().unwrap();
+    let bytes = |p: &Value| p["bytes"].as_u64().unwrap();
+    let mut errors: Vec<f64> = pts.iter().map(rmse).collect();
+    errors.sort_by(f64::total_cmp);
+    for x in [errors[errors.len() / 2], errors[errors.len() / 5] * 1.0001] {
+        let file = tmp.path().join("t.sssf");
+        let xs = format!("{x:e}");
+        let c = ok(&run(&[
+            "compress",
+            &data,
+            "-o",
+            &s(&file),
+            "-T",
+            "8",
+            "-P",
+            "3",
+            "--target-rmse",
+            &xs,
+            "--json",
+            "-q",
+            "--force",
+        ]));
+        let e = ok(&run(&[
+            "eval",
+            &s(&file),
+            "--against",
+            &data,
+            "--json",
+            "-q",
+        ]));
+        assert!(e["rmse"].as_f64().unwrap() <= x);
+        let got = std::fs::metadata(&file).unwrap().len();
+        let cheapest = pts
+            .iter()
+            .filter(|p| rmse(p) <= x)
+            .map(bytes)
+            .min()
+            .unwrap();
+        assert_eq!(
+            got, cheapest,
+            "target {x}: chose {got} bytes, the sweep has {cheapest}"
+        );
+        // one pass more than a plain compress (gram: 2)
+        assert_eq!(c["passes"], 3);
+        assert_eq!(c["rmse"], e["rmse"], "the header's fit is the file's");
+    }
+    // PSNR
+    let db = pts[pts.len() / 2]["psnr"].as_f64().unwrap();
+    let file = tmp.path().join("p.sssf");
+    let dbs = format!("{db}");
+    ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&file),
+        "-T",
+        "8",
+        "-P",
+        "3",
+        "--target-psnr",
+        &dbs,
+        "-q",
+    ]));
+    let e = ok(&run(&[
+        "eval",
+        &s(&file),
+        "--against",
+        &data,
+        "--json",
+        "-q",
+    ]));
+    assert!(e["psnr"].as_f64().unwrap() >= db);
+    let cheapest = pts
+        .iter()
+        .filter(|p| p["psnr"].as_f64().unwrap() >= db)
+        .map(bytes)
+        .min()
+        .unwrap();
+    assert_eq!(std::fs::metadata(&file).unwrap().len(), cheapest);
+    // a size: the most accurate candidate that fits
+    let mut sizes: Vec<u64> = pts.iter().map(bytes).collect();
+    sizes.sort();
+    let limit = sizes[sizes.len() / 2];
+    let file = tmp.path().join("b.sssf");
+    let ls = limit.to_string();
+    ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&file),
+        "-T",
+        "8",
+        "-P",
+        "3",
+        "--max-bytes",
+        &ls,
+        "-q",
+    ]));
+    assert!(std::fs::metadata(&file).unwrap().len() <= limit);
+    let e = ok(&run(&[
+        "eval",
+        &s(&file),
+        "--against",
+        &data,
+        "--json",
+        "-q",
+    ]));
+    let best = pts
+        .iter()
+        .filter(|p| bytes(p) <= limit)
+        .map(rmse)
+        .fold(f64::INFINITY, f64::min);
+    assert!((e["rmse"].as_f64().unwrap() - best).abs() <= 1e-9 * best);
+    // unreachable targets are refused, naming the option, writing nothing
+    let none = tmp.path().join("none.sssf");
+    refused(
+        &run(&[
+            "compress",
+            &data,
+            "-o",
+            &s(&none),
+            "-T",
+            "2",
+            "-P",
+            "1",
+            "--target-psnr",
+            "200",
+            "-q",
+        ]),
+        "--target-psnr",
+    );
+    refused(
+        &run(&[
+            "compress",
+            &data,
+            "-o",
+            &s(&none),
+            "--max-bytes",
+            "100",
+            "-q",
+        ]),
+        "--max-bytes",
+    );
+    assert!(!none.exists());
+    let leftovers: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+#[test]
+fn bad_sweep_options_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path());
+    let out = s(&tmp.path().join("sw"));
+    refused(&run(&["sweep", &data, "-T", "0,2", "-o", &out, "-q"]), "-T");
+    refused(&run(&["sweep", &data, "-P", "40", "-o", &out, "-q"]), "-P");
+    let file = s(&tmp.path().join("x.sssf"));
+    refused(
+        &run(&["compress", &data, "-o", &file, "--target-rmse", "0", "-q"]),
+        "--target-rmse",
+    );
+    let both = run(&[
+        "compress",
+        &data,
+        "-o",
+        &file,
+        "--target-rmse",
+        "1e-3",
+        "--max-bytes",
+        "1M",
+    ]);
+    assert_eq!(both.status.code(), Some(2), "two targets are a usage error");
+}
