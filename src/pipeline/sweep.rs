@@ -467,10 +467,12 @@ impl SweepPass<'_> {
                 }
             }
         }
-        out.busy = busy_start.elapsed().as_secs_f64();
         if chunk.first_row == 0 && self.exact {
             out.costs = Some(self.row_costs(chunk, &f_chunk, model_terms, c)?);
         }
+        // candidate work, the cost measurement included: the rest of the
+        // pass is what any candidate's fitting pass pays
+        out.busy = busy_start.elapsed().as_secs_f64();
         Ok(out)
     }
 
