@@ -122,6 +122,10 @@ pub enum Command {
     /// Accuracy, size and time for many (T, P) at once: CSV, JSON and plots.
     #[command(after_help = SWEEP_EXAMPLES)]
     Sweep(SweepArgs),
+    /// Compare representations (tucker, peers, nmf) on one dataset: sizes,
+    /// RMSE, compression, decode and albedo times; the paper's two tables.
+    #[command(after_help = COMPARE_EXAMPLES)]
+    CompareMethods(CompareArgs),
     /// Simulate a heterogeneous translucent sample (a TOML scene or a preset)
     /// as an Rd dataset with known truth.
     #[command(after_help = SIMULATE_EXAMPLES)]
@@ -188,6 +192,13 @@ pub struct CompressArgs {
     pub degree: Option<usize>,
     #[command(flatten)]
     pub budget: Budget,
+    /// The representation: tucker (the paper's model), peers (Peers et al.
+    /// 2006: NMF of the remainder after a homogeneous profile, rank -T per
+    /// channel) or nmf (plain NMF of the data, rank -T per channel).
+    #[arg(long, value_enum, default_value_t = Method::Tucker)]
+    pub method: Method,
+    #[command(flatten)]
+    pub nmf: NmfArgs,
     #[command(flatten)]
     pub solver: SolverArgs,
     #[command(flatten)]
@@ -218,6 +229,40 @@ pub struct CompressArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Which representation `compress` builds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    Tucker,
+    Peers,
+    Nmf,
+}
+
+/// The loss of `--method peers`: the weight of offset d is profile(d)^a.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PeersWeight {
+    /// a = 0: the plain squared error of the remainder (Peers et al.).
+    None,
+    /// a = 1.
+    Profile,
+    /// a = 2: the data's squared error (then the same minimizers as nmf).
+    Profile2,
+}
+
+/// How `peers` and `nmf` are fitted (HALS, one pass per iteration).
+#[derive(Args, Debug)]
+pub struct NmfArgs {
+    /// peers: how the remainder's errors are weighted.
+    #[arg(long, value_enum, default_value_t = PeersWeight::None)]
+    pub peers_weight: PeersWeight,
+    /// peers, nmf: stop when an iteration lowers the loss by less than this
+    /// fraction.
+    #[arg(long, default_value_t = 1e-4)]
+    pub nmf_tolerance: f64,
+    /// peers, nmf: at most this many iterations (passes over the data).
+    #[arg(long, default_value_t = 200)]
+    pub nmf_iterations: usize,
 }
 
 /// How the factorization is computed.
@@ -281,6 +326,74 @@ from the sweep's own measurements (see sweep.json's timing).
 
 Exit status: 0 success, 1 error (the message names the file or option), \
 2 usage error. A panic (101) is always a bug: please report it.";
+
+const COMPARE_EXAMPLES: &str = "\
+Examples:
+  sssfactor compare-methods chess.npy -o compare/
+  sssfactor compare-methods marble.npy -o compare/ --ranks 1,2,4,8 -T 1,2,4,8,15 -P 2 --json
+
+For each method and parameter: a compress (tucker: every -T with every -P;
+peers and nmf: every --ranks K, per channel), then its file bytes, RMSE,
+PSNR, compression seconds, decode seconds (every entry reconstructed in
+memory) and albedo seconds. Then RMSE at matched size (at --sizes, default
+six sizes spread over the range all methods cover) and size and times at
+matched RMSE (six levels likewise), interpolated log-log along each
+method's front of RMSE against bytes (never extrapolated): DIR/tables.md,
+DIR/compare.json, DIR/rmse_vs_bytes.png and .svg.
+
+Exit status: 0 success, 1 error (the message names the file or option), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// The Rd dataset (.npy, (H, W, KH, KW, C)).
+    pub input: PathBuf,
+    #[command(flatten)]
+    pub input_layout: InputLayout,
+    /// Directory for tables.md, compare.json and the plot.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Methods to compare, comma-separated; the first is the reference of
+    /// the ratios.
+    #[arg(long, value_delimiter = ',', default_value = "tucker,peers,nmf")]
+    pub methods: Vec<Method>,
+    /// tucker: numbers of terms.
+    #[arg(
+        short = 'T',
+        long = "terms",
+        value_delimiter = ',',
+        default_value = "1,2,4,8,15,25"
+    )]
+    pub terms: Vec<usize>,
+    /// tucker: polynomial degrees.
+    #[arg(
+        short = 'P',
+        long = "degree",
+        value_delimiter = ',',
+        default_value = "1,2,4"
+    )]
+    pub degrees: Vec<usize>,
+    /// peers, nmf: ranks per channel.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16")]
+    pub ranks: Vec<usize>,
+    /// File sizes for the matched-size table (e.g. 100K,1M) [default: six
+    /// spread over the range every method covers].
+    #[arg(long, value_delimiter = ',')]
+    pub sizes: Vec<String>,
+    #[command(flatten)]
+    pub nmf: NmfArgs,
+    #[command(flatten)]
+    pub budget: Budget,
+    /// Timings are medians of this many runs.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Overwrite the files in DIR.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the points and tables as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
 
 #[derive(Args, Debug)]
 pub struct SweepArgs {

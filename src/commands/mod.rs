@@ -17,18 +17,19 @@ use crate::cli::{
     Cli, Command, CompressArgs, ConvertArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs,
     InspectArgs, SimulateArgs, SolverArgs,
 };
-use crate::cli::{InputLayout, NonFinite};
+use crate::cli::{InputLayout, Method, NonFinite};
 use crate::dataset::{
     Fingerprint, FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite, write_npy,
 };
 use crate::error::{Error, Result};
-use crate::model::Model;
+use crate::model::{AnyModel, Model, Representation};
 use crate::pipeline::{self, CompressOptions};
 use crate::progress::rows_bar;
 use crate::solve::rank1::Rank1Options;
 use crate::solve::subspace::SubspaceOptions;
 use crate::synth::{Pattern, Synthetic};
 
+mod baseline;
 mod sweep;
 
 /// Runs one parsed command line.
@@ -43,6 +44,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Demo(a) => demo(a, cli.quiet),
         Command::Generate(a) => generate(a, cli.quiet),
         Command::Sweep(a) => sweep::sweep(a, cli.quiet),
+        Command::CompareMethods(a) => baseline::compare_methods(a, cli.quiet),
     }
 }
 
@@ -488,7 +490,7 @@ fn checkpointer(
 }
 
 /// compress's -T and -P when not given.
-const DEFAULT_TERMS: usize = 15;
+pub(crate) const DEFAULT_TERMS: usize = 15;
 const DEFAULT_DEGREE: usize = 4;
 
 /// The library's options for the command line's -T, -P, budget and solver.
@@ -519,7 +521,16 @@ fn compress_options(
 
 fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     if a.target.is_set() {
+        if a.method != Method::Tucker {
+            return Err(Error::Option {
+                option: "--method",
+                reason: "--target-* choose T and P of the tucker method only".into(),
+            });
+        }
         return sweep::compress_to_target(a, quiet);
+    }
+    if a.method != Method::Tucker {
+        return baseline::compress_baseline(a, quiet);
     }
     let opts = compress_options(
         a.terms.unwrap_or(DEFAULT_TERMS),
@@ -681,7 +692,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
 
 fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
-    let model = Model::open(&a.model)?;
+    let model = AnyModel::open(&a.model)?;
     let bar = rows_bar(quiet || a.json);
     let bytes = pipeline::decode(
         &model,
@@ -694,7 +705,7 @@ fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
     let secs = start.elapsed().as_secs_f64();
     if a.json {
         print_json(
-            &json!({"output": a.output, "shape": model.header.shape, "bytes": bytes, "seconds": secs}),
+            &json!({"output": a.output, "shape": model.header().shape, "bytes": bytes, "seconds": secs}),
         );
     } else {
         println!(
@@ -708,7 +719,7 @@ fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
 }
 
 fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
-    let model = Model::open(&a.model)?;
+    let model = AnyModel::open(&a.model)?;
     let data = open_input(&a.against, &a.input_layout)?;
     let bar = rows_bar(quiet || a.json);
     let report = pipeline::evaluate(
@@ -764,7 +775,7 @@ fn inspect_checkpoint(a: &InspectArgs, header: &serde_json::Value) {
 }
 
 fn inspect(a: &InspectArgs) -> Result<()> {
-    let model = match Model::open(&a.model) {
+    let model = match AnyModel::open(&a.model) {
         Ok(model) => model,
         Err(e) => {
             // a checkpoint is a container too: say what it is rather than fail
@@ -775,7 +786,7 @@ fn inspect(a: &InspectArgs) -> Result<()> {
             return Err(e);
         }
     };
-    let h = &model.header;
+    let h = model.header();
     let file_bytes = file_len(&a.model)?;
     if a.json {
         print_json(&json!({
@@ -783,7 +794,7 @@ fn inspect(a: &InspectArgs) -> Result<()> {
             "method": h.method, "T": h.terms, "P": h.degree, "shape": h.shape, "shift": h.shift, "basis": h.basis,
             "solver": h.solver.name, "passes": h.passes, "solver_report": h.solver,
             "fit": h.fit, "input": h.input, "created_by": h.created_by,
-            "file_bytes": file_bytes, "sections": model.section_sizes,
+            "file_bytes": file_bytes, "sections": model.section_sizes(), "nmf": h.nmf,
         }));
     } else {
         println!(
@@ -792,14 +803,23 @@ fn inspect(a: &InspectArgs) -> Result<()> {
             file_bytes,
             h.created_by
         );
-        println!(
-            "  method {}  T {}  P {}  shape {}  shift {:?}",
-            h.method,
-            h.terms,
-            h.degree,
-            model.shape(),
-            h.shift
-        );
+        if h.nmf.is_some() {
+            println!(
+                "  method {}  K {} per channel  shape {}",
+                h.method,
+                h.terms,
+                model.shape()
+            );
+        } else {
+            println!(
+                "  method {}  T {}  P {}  shape {}  shift {:?}",
+                h.method,
+                h.terms,
+                h.degree,
+                model.shape(),
+                h.shift
+            );
+        }
         println!(
             "  solver {} (tolerance {:e}, max {} iterations), {} passes, {} effective terms",
             h.solver.name,
@@ -813,7 +833,19 @@ fn inspect(a: &InspectArgs) -> Result<()> {
             h.fit.rmse, h.fit.psnr, h.fit.relative_rmse
         );
         println!("  {:<10} {:>12} {:>12}", "section", "stored", "raw");
-        for s in &model.section_sizes {
+        if let Some(n) = &h.nmf {
+            println!(
+                "  HALS: {} iterations ({}), loss weight profile^{}",
+                n.iterations,
+                if n.converged {
+                    "converged"
+                } else {
+                    "stopped at --nmf-iterations"
+                },
+                n.weight_exponent
+            );
+        }
+        for s in model.section_sizes() {
             println!(
                 "  {:<10} {:>12} {:>12}",
                 s.name, s.stored_bytes, s.raw_bytes

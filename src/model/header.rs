@@ -43,6 +43,31 @@ pub struct Header {
     pub input: Option<Fingerprint>,
     pub fit: FitStats,
     pub created_by: String,
+    /// For methods `peers` and `nmf`: how the factorization was made
+    /// (absent for `tucker`; `T` is then the rank per channel).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nmf: Option<NmfInfo>,
+}
+
+/// How a non-negative factorization (`peers`, `nmf`) was fitted.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NmfInfo {
+    /// The loss's weight on offset d is profile(d)^weight_exponent:
+    /// 0 for Peers et al.'s plain squared error of the remainder, 2 for the
+    /// data's squared error (what RMSE measures).
+    pub weight_exponent: f64,
+    /// The homogeneous profile's radial bins (pixels), `peers` only.
+    pub profile_bins: usize,
+    /// HALS iterations (one pass over the data each) and whether the
+    /// relative decrease of the loss fell below `tolerance` before
+    /// `max_iterations`.
+    pub iterations: usize,
+    pub converged: bool,
+    pub tolerance: f64,
+    pub max_iterations: usize,
+    pub seed: u64,
+    /// The weighted loss after each iteration, relative to the first.
+    pub loss_history: Vec<f64>,
 }
 
 impl Header {

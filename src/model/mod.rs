@@ -3,15 +3,18 @@
 
 pub mod file;
 mod header;
+pub mod nmf;
 pub mod reconstruct;
+mod representation;
 
 use std::path::Path;
 
 use ndarray::{Array3, Array5};
-use rayon::prelude::*;
 
-pub use header::{FitStats, Header};
+pub use header::{FitStats, Header, NmfInfo};
+pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};
+pub use representation::{AnyModel, AnyScratch, Representation};
 
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
@@ -200,47 +203,36 @@ impl Model {
         Self::from_bytes(path, &bytes)
     }
 
-    /// Verifies and decodes the bytes of a `.sssf` file; `path` names it in
-    /// errors.
+    /// Verifies and decodes the bytes of a `.sssf` file of the Tucker
+    /// method; `path` names it in errors ([`AnyModel::from_bytes`] reads any
+    /// method).
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
+        let (header, sections, sizes) = read_file(path, bytes)?;
+        if header.method != "tucker" {
+            return Err(Error::Format {
+                path: path.into(),
+                reason: format!(
+                    "a '{}' model, not the Tucker model (open it as an AnyModel)",
+                    header.method
+                ),
+            });
+        }
+        let mut model = Model::from_sections(path, header, sections)?;
+        model.section_sizes = sizes;
+        Ok(model)
+    }
+
+    /// Decodes a Tucker file's sections (in layout order).
+    pub(crate) fn from_sections(
+        path: &Path,
+        header: Header,
+        sections: Vec<Vec<u8>>,
+    ) -> Result<Self> {
         let bad = |reason: String| Error::Format {
             path: path.into(),
             reason,
         };
-        // the header is parsed and checked once, when the first section needs it
-        let parsed = std::cell::OnceCell::new();
-        let expected = |json: &[u8], name: &str| -> std::result::Result<u64, String> {
-            let header: &std::result::Result<Header, String> = parsed.get_or_init(|| {
-                let header: Header =
-                    serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
-                validate_header(&header)?;
-                Ok(header)
-            });
-            let header = header.as_ref().map_err(|e| e.clone())?;
-            section_layout(header)
-                .into_iter()
-                .find(|(n, _, _)| *n == name)
-                .map(|(_, elem, len)| len.saturating_mul(elem.size() as u64))
-                .ok_or_else(|| "unknown section".to_string())
-        };
-        let container = file::read_container(path, bytes, &expected)?;
-        let header: Header = match parsed.into_inner() {
-            Some(Ok(header)) => header,
-            // no section asked for it (a file with no sections): parse here
-            _ => {
-                let header: Header = serde_json::from_slice(&container.header_json)
-                    .map_err(|e| bad(format!("header: {e}")))?;
-                validate_header(&header).map_err(bad)?;
-                header
-            }
-        };
-        let layout = section_layout(&header);
-        let names: Vec<&str> = container.sections.iter().map(|s| s.0.as_str()).collect();
-        let want: Vec<&str> = layout.iter().map(|l| l.0).collect();
-        if names != want {
-            return Err(bad(format!("sections {names:?}, expected {want:?}")));
-        }
-        let mut it = container.sections.into_iter().map(|s| s.2);
+        let mut it = sections.into_iter();
         let mut next = || it.next().expect("section count checked");
         let as_f32 = |b: Vec<u8>| -> Vec<f32> {
             b.chunks_exact(4)
@@ -274,17 +266,7 @@ impl Model {
                 shape.kh, shape.kw
             )));
         }
-        let mut model = Model::from_parts(header, row_max, row_shift, f, g, h, beta)?;
-        model.section_sizes = layout
-            .iter()
-            .zip(&container.stored_sizes)
-            .map(|((name, elem, len), &stored)| SectionSize {
-                name: name.to_string(),
-                stored_bytes: stored,
-                raw_bytes: len * elem.size() as u64,
-            })
-            .collect();
-        Ok(model)
+        Model::from_parts(header, row_max, row_shift, f, g, h, beta)
     }
 
     fn row_align(&self, row: usize) -> RowAlign {
@@ -321,17 +303,7 @@ impl Model {
     /// # Panics
     /// If (iy, ix) lies outside the light grid.
     pub fn decode_row(&self, iy: usize, ix: usize) -> Array3<f32> {
-        let s = self.shape();
-        assert!(
-            (iy as u64) < s.h && (ix as u64) < s.w,
-            "light ({iy}, {ix}) is outside the {}x{} light grid",
-            s.h,
-            s.w
-        );
-        let mut out = vec![0.0f32; s.row_len()];
-        self.reconstruct_row(iy * s.w as usize + ix, &mut self.scratch(), &mut out);
-        Array3::from_shape_vec((s.kh as usize, s.kw as usize, s.channels()), out)
-            .expect("row shape")
+        Representation::decode_row(self, iy, ix)
     }
 
     /// Rd(xi, xo) for channel `c`, with xi = (iy, ix) a light-grid point and
@@ -373,48 +345,79 @@ impl Model {
     /// Albedo of every light point: the sum of Rd over the kernel window,
     /// per channel, as [H, W, C] (multiply by the pixel area for physical units).
     pub fn albedo(&self) -> Array3<f32> {
-        let s = self.shape();
-        let c = s.channels();
-        let sums: Vec<f32> = (0..s.rows())
-            .into_par_iter()
-            .map_init(
-                || (self.scratch(), vec![0.0f32; s.row_len()]),
-                |(scratch, row), r| {
-                    self.reconstruct_row(r, scratch, row);
-                    let mut acc = vec![0.0f64; c];
-                    for px in row.chunks_exact(c) {
-                        for (a, v) in acc.iter_mut().zip(px) {
-                            *a += *v as f64;
-                        }
-                    }
-                    acc.into_iter().map(|a| a as f32).collect::<Vec<f32>>()
-                },
-            )
-            .flatten()
-            .collect();
-        Array3::from_shape_vec((s.h as usize, s.w as usize, c), sums).expect("albedo shape")
+        Representation::albedo(self)
     }
 
     /// Decodes everything into memory (small models only; `decode` streams).
     pub fn decode_all(&self) -> Array5<f32> {
-        let s = self.shape();
-        let mut data = vec![0.0f32; s.rows() * s.row_len()];
-        data.par_chunks_mut(s.row_len()).enumerate().for_each_init(
-            || self.scratch(),
-            |scratch, (r, out)| self.reconstruct_row(r, scratch, out),
-        );
-        Array5::from_shape_vec(
-            (
-                s.h as usize,
-                s.w as usize,
-                s.kh as usize,
-                s.kw as usize,
-                s.channels(),
-            ),
-            data,
-        )
-        .expect("dataset shape")
+        Representation::decode_all(self)
     }
+}
+
+/// The sections a file of `h`'s method holds.
+fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
+    if h.method == "tucker" {
+        section_layout(h)
+    } else {
+        nmf::section_layout(h)
+    }
+}
+
+/// Reads and verifies any `.sssf` file: its header (checked before
+/// anything is allocated from it) and its sections' raw bytes, in layout
+/// order, with their stored sizes.
+pub(crate) fn read_file(
+    path: &Path,
+    bytes: &[u8],
+) -> Result<(Header, Vec<Vec<u8>>, Vec<SectionSize>)> {
+    let bad = |reason: String| Error::Format {
+        path: path.into(),
+        reason,
+    };
+    // the header is parsed and checked once, when the first section needs it
+    let parsed = std::cell::OnceCell::new();
+    let expected = |json: &[u8], name: &str| -> std::result::Result<u64, String> {
+        let header: &std::result::Result<Header, String> = parsed.get_or_init(|| {
+            let header: Header =
+                serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
+            validate_header(&header)?;
+            Ok(header)
+        });
+        let header = header.as_ref().map_err(|e| e.clone())?;
+        layout_of(header)
+            .into_iter()
+            .find(|(n, _, _)| *n == name)
+            .map(|(_, elem, len)| len.saturating_mul(elem.size() as u64))
+            .ok_or_else(|| "unknown section".to_string())
+    };
+    let container = file::read_container(path, bytes, &expected)?;
+    let header: Header = match parsed.into_inner() {
+        Some(Ok(header)) => header,
+        // no section asked for it (a file with no sections): parse here
+        _ => {
+            let header: Header = serde_json::from_slice(&container.header_json)
+                .map_err(|e| bad(format!("header: {e}")))?;
+            validate_header(&header).map_err(bad)?;
+            header
+        }
+    };
+    let layout = layout_of(&header);
+    let names: Vec<&str> = container.sections.iter().map(|s| s.0.as_str()).collect();
+    let want: Vec<&str> = layout.iter().map(|l| l.0).collect();
+    if names != want {
+        return Err(bad(format!("sections {names:?}, expected {want:?}")));
+    }
+    let sizes = layout
+        .iter()
+        .zip(&container.stored_sizes)
+        .map(|((name, elem, len), &stored)| SectionSize {
+            name: name.to_string(),
+            stored_bytes: stored,
+            raw_bytes: len * elem.size() as u64,
+        })
+        .collect();
+    let sections = container.sections.into_iter().map(|s| s.2).collect();
+    Ok((header, sections, sizes))
 }
 
 /// Checks a header read from a file before anything is allocated from it.
@@ -422,13 +425,12 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
     if h.format != "sssf" {
         return Err(format!("header format is '{}', not 'sssf'", h.format));
     }
-    if h.method != "tucker" {
-        return Err(format!(
-            "method '{}' is not supported by this build",
-            h.method
-        ));
-    }
-    if h.basis != "chebyshev01" {
+    let tucker = match h.method.as_str() {
+        "tucker" => true,
+        "peers" | "nmf" => false,
+        other => return Err(format!("method '{other}' is not supported by this build")),
+    };
+    if tucker && h.basis != "chebyshev01" {
         return Err(format!("polynomial basis '{}' is unknown", h.basis));
     }
     h.shape().validate()?;
@@ -443,8 +445,12 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
     }
     let s = h.shape();
     let n = s.rows() as u128;
-    let total = n * (h.terms as u128 + 3 + s.c as u128 * (h.degree as u128 + 1)) * 4
-        + h.terms as u128 * s.offsets() as u128 * 4;
+    let (t, c, kd) = (h.terms as u128, s.c as u128, s.offsets() as u128);
+    let total = if tucker {
+        n * (t + 3 + c * (h.degree as u128 + 1)) * 4 + t * kd * 4
+    } else {
+        c * (n * t + t * kd + kd) * 4
+    };
     if total > 1u128 << 38 {
         return Err(format!(
             "the header's shape {s} would need {total} bytes of sections"

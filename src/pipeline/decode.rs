@@ -7,13 +7,13 @@ use rayon::prelude::*;
 
 use crate::dataset::{RowSource, Shape, write_npy};
 use crate::error::Result;
-use crate::model::Model;
+use crate::model::Representation;
 
 /// A model seen as a source of rows: rows are reconstructed on demand, in
 /// parallel, so that anything that reads datasets can read a model.
-pub struct ModelRows<'a>(pub &'a Model);
+pub struct ModelRows<'a, M: Representation>(pub &'a M);
 
-impl RowSource for ModelRows<'_> {
+impl<M: Representation> RowSource for ModelRows<'_, M> {
     fn shape(&self) -> Shape {
         self.0.shape()
     }
@@ -33,8 +33,8 @@ impl RowSource for ModelRows<'_> {
 }
 
 /// Writes the decoded dataset to `path`; returns the bytes written.
-pub fn decode(
-    model: &Model,
+pub fn decode<M: Representation>(
+    model: &M,
     path: &Path,
     overwrite: bool,
     mem_budget: u64,

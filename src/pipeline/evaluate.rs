@@ -9,7 +9,7 @@ use crate::budget;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
-use crate::model::Model;
+use crate::model::Representation;
 use crate::stream::{BlockPlan, run_pass};
 
 /// Accuracy of a model against a dataset (the JSON of `eval`).
@@ -34,8 +34,8 @@ pub struct EvalReport {
 }
 
 /// Measures `model` against `data`; `factored_bytes` is the model file's size.
-pub fn evaluate(
-    model: &Model,
+pub fn evaluate<M: Representation>(
+    model: &M,
     data: &dyn RowSource,
     factored_bytes: u64,
     mem_budget: u64,

@@ -294,6 +294,7 @@ pub fn fit_colours(
         input: source.fingerprint(),
         fit,
         created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
+        nmf: None,
         solver: report,
     };
     let f = stored.unwrap_or(out.f);

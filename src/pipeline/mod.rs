@@ -2,10 +2,12 @@
 //! model, evaluate a model against data, decode a model into a dataset,
 //! sweep many (T, P) at once.
 
+pub mod compare;
 mod compress;
 mod decode;
 mod evaluate;
 mod fit_pass;
+pub mod nmf_fit;
 pub mod sweep;
 pub mod sweep_report;
 pub mod target;

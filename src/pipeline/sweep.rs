@@ -297,6 +297,7 @@ pub fn sweep(
         input: source.fingerprint(),
         fit: Default::default(),
         created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
+        nmf: None,
         solver: factors.report.clone(),
     };
     Ok(Sweep {

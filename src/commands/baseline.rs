@@ -1,0 +1,284 @@
+//! `compress --method peers | nmf`, and `compare-methods`.
+
+use std::time::Instant;
+
+use serde_json::json;
+
+use super::{DEFAULT_TERMS, compress_options, file_len, open_input, print_json};
+use crate::budget::{human, parse_size};
+use crate::cli::{CompareArgs, CompressArgs, Method, NmfArgs, PeersWeight};
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::Representation;
+use crate::pipeline::compare::{self, MethodPoint};
+use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+use crate::pipeline::{self};
+use crate::progress::rows_bar;
+
+fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::Tucker => "tucker",
+        Method::Peers => "peers",
+        Method::Nmf => "nmf",
+    }
+}
+
+fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> NmfOptions {
+    NmfOptions {
+        method: if method == Method::Peers {
+            Baseline::Peers
+        } else {
+            Baseline::Nmf
+        },
+        rank,
+        weight_exponent: match a.peers_weight {
+            PeersWeight::None => 0.0,
+            PeersWeight::Profile => 1.0,
+            PeersWeight::Profile2 => 2.0,
+        },
+        tolerance: a.nmf_tolerance,
+        max_iterations: a.nmf_iterations,
+        mem_budget,
+        ..Default::default()
+    }
+}
+
+/// `compress --method peers | nmf`: -T is the rank per channel.
+pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
+    let name = method_name(a.method);
+    let refuse = |option, reason: String| Err(Error::Option { option, reason });
+    if a.resume {
+        return refuse(
+            "--resume",
+            format!("--method {name} runs are not checkpointed yet: run again without --resume"),
+        );
+    }
+    if a.input.is_dir() {
+        return refuse(
+            "--method",
+            format!("{name} reads a dataset: convert the capture folder first"),
+        );
+    }
+    if a.degree.is_some() {
+        return refuse("-P", format!("--method {name} has no colour polynomial"));
+    }
+    crate::output::check_destination(&a.output, a.force)?;
+    let data = open_input(&a.input, &a.input_layout)?;
+    let opts = nmf_options(
+        a.method,
+        a.terms.unwrap_or(DEFAULT_TERMS),
+        &a.nmf,
+        parse_size(&a.budget.mem_budget)?,
+    );
+    let bar = rows_bar(quiet || a.json);
+    let (model, stats) = nmf_fit::fit(&data, &opts, &bar)?;
+    bar.set_message("writing");
+    model.save(&a.output, a.force)?;
+    bar.finish_and_clear();
+    let factored = file_len(&a.output)?;
+    let h = &model.header;
+    let original = data.shape().f32_bytes();
+    let info = h.nmf.as_ref().expect("baselines record their fit");
+    let summary = json!({
+        "input": a.input, "output": a.output, "shape": h.shape, "method": h.method,
+        "T": h.terms, "K": h.terms, "weight_exponent": info.weight_exponent,
+        "solver": "hals", "passes": stats.passes, "iterations": stats.iterations,
+        "converged": stats.converged, "seconds": stats.seconds, "bytes_read": stats.bytes_read,
+        "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
+        "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,
+        "original_bytes": original, "factored_bytes": factored, "checkpoint": null,
+    });
+    if a.json {
+        print_json(&summary);
+    } else {
+        println!("wrote {} ({})", a.output.display(), human(factored));
+        println!(
+            "  {name}, rank {} per channel: {} HALS iterations ({}), {} passes, {:.2} s",
+            h.terms,
+            stats.iterations,
+            if stats.converged {
+                "converged"
+            } else {
+                "stopped at --nmf-iterations"
+            },
+            stats.passes,
+            stats.seconds
+        );
+        println!(
+            "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
+            h.fit.rmse,
+            h.fit.psnr,
+            h.fit.relative_rmse,
+            original as f64 / factored as f64
+        );
+    }
+    Ok(())
+}
+
+/// Bytes, error and times of one model.
+fn point<M: Representation>(
+    model: &M,
+    method: &str,
+    params: serde_json::Value,
+    label: String,
+    compress_seconds: f64,
+    passes: usize,
+    repeats: usize,
+) -> Result<MethodPoint> {
+    let fit = &model.header().fit;
+    Ok(MethodPoint {
+        method: method.into(),
+        params,
+        label,
+        bytes: model
+            .encoded_len()
+            .map_err(|e| Error::Plot(e.to_string()))?,
+        rmse: fit.rmse,
+        psnr: fit.psnr,
+        relative_rmse: fit.relative_rmse,
+        compress_seconds,
+        decode_seconds: compare::decode_seconds(model, repeats),
+        albedo_seconds: compare::albedo_seconds(model, repeats),
+        passes,
+    })
+}
+
+pub(super) fn compare_methods(a: &CompareArgs, quiet: bool) -> Result<()> {
+    let start = Instant::now();
+    let data = open_input(&a.input, &a.input_layout)?;
+    let budget = parse_size(&a.budget.mem_budget)?;
+    let dir = &a.output;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let files = ["tables.md", "compare.json"].map(|f| dir.join(f));
+    for f in &files {
+        crate::output::check_destination(f, a.force)?;
+    }
+    let mut methods: Vec<Method> = Vec::new();
+    for m in &a.methods {
+        if !methods.contains(m) {
+            methods.push(*m);
+        }
+    }
+    let names: Vec<String> = methods
+        .iter()
+        .map(|m| method_name(*m).to_string())
+        .collect();
+    let bar = rows_bar(quiet || a.json);
+    let mut points = Vec::new();
+    for &m in &methods {
+        match m {
+            Method::Tucker => {
+                let solver = crate::cli::SolverArgs {
+                    solver: crate::solve::Solver::Auto,
+                    oversampling: 10,
+                    tolerance: 1e-6,
+                    max_iterations: 300,
+                    seed: 0,
+                    shift: Default::default(),
+                };
+                for &t in &a.terms {
+                    for &p in &a.degrees {
+                        let opts = compress_options(t, p, &a.budget.mem_budget, &solver)?;
+                        let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
+                        points.push(point(
+                            &model,
+                            "tucker",
+                            json!({"T": t, "P": p}),
+                            format!("T={t} P={p}"),
+                            stats.seconds,
+                            stats.passes,
+                            a.repeats,
+                        )?);
+                    }
+                }
+            }
+            Method::Peers | Method::Nmf => {
+                for &k in &a.ranks {
+                    let opts = nmf_options(m, k, &a.nmf, budget);
+                    let (model, stats) = nmf_fit::fit(&data, &opts, &bar)?;
+                    let exponent = model.header.nmf.as_ref().map(|n| n.weight_exponent);
+                    points.push(point(
+                        &model,
+                        method_name(m),
+                        json!({"K": k, "weight_exponent": exponent,
+                               "iterations": stats.iterations, "converged": stats.converged}),
+                        format!("K={k}"),
+                        stats.seconds,
+                        stats.passes,
+                        a.repeats,
+                    )?);
+                }
+            }
+        }
+    }
+    bar.finish_and_clear();
+    // matched sizes: given, or six spread over the range every method
+    // covers; matched RMSE likewise
+    let sizes: Vec<f64> = if a.sizes.is_empty() {
+        compare::common_levels(&points, &names, |p| p.bytes as f64)
+    } else {
+        a.sizes
+            .iter()
+            .map(|s| parse_size(s).map(|b| b as f64))
+            .collect::<Result<_>>()?
+    };
+    let levels = compare::common_levels(&points, &names, |p| p.rmse);
+    let by_size = compare::at_sizes(&points, &names, &sizes);
+    let by_rmse = compare::at_rmse(&points, &names, &levels);
+    let title = a
+        .input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut tables = format!(
+        "## {title}: {} ({} MB as float32)\n\n",
+        data.shape(),
+        data.shape().f32_bytes() / 1_000_000
+    );
+    tables.push_str("| method | params | bytes | RMSE | PSNR dB | compress s | decode s | albedo s | passes |\n");
+    tables.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for p in &points {
+        tables.push_str(&format!(
+            "| {} | {} | {} | {:.3e} | {:.2} | {:.3} | {:.4} | {:.4} | {} |\n",
+            p.method,
+            p.label,
+            p.bytes,
+            p.rmse,
+            p.psnr,
+            p.compress_seconds,
+            p.decode_seconds,
+            p.albedo_seconds,
+            p.passes
+        ));
+    }
+    tables.push('\n');
+    tables.push_str(&compare::markdown(&by_size, &by_rmse, &names));
+    compare::chart(&points, &names, &title).write(&dir.join("rmse_vs_bytes"), a.force)?;
+    let summary = json!({
+        "input": a.input, "shape": data.shape().as_array(), "methods": names,
+        "points": points, "rmse_at_size": by_size, "size_at_rmse": by_rmse,
+        "seconds": start.elapsed().as_secs_f64(),
+        "files": [files[0].clone(), files[1].clone(), dir.join("rmse_vs_bytes.png"), dir.join("rmse_vs_bytes.svg")],
+    });
+    crate::output::write_atomic(&files[0], a.force, |w| {
+        w.write_all(tables.as_bytes())
+            .map_err(|e| Error::io(&files[0], e))
+    })?;
+    let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
+    crate::output::write_atomic(&files[1], a.force, |w| {
+        w.write_all(text.as_bytes())
+            .map_err(|e| Error::io(&files[1], e))
+    })?;
+    if a.json {
+        print_json(&summary);
+    } else {
+        print!("{tables}");
+        println!(
+            "\n{} points in {:.1} s; wrote {}",
+            points.len(),
+            start.elapsed().as_secs_f64(),
+            dir.display()
+        );
+    }
+    Ok(())
+}

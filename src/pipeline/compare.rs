@@ -1,0 +1,330 @@
+//! Comparing representations as the paper does: points of (bytes, RMSE,
+//! times) per method, RMSE at matched size, size and times at matched RMSE,
+//! and a chart of RMSE against bytes.
+//!
+//! Matching interpolates along each method's Pareto front (RMSE against
+//! bytes) linearly in log-log coordinates, between the two front points that
+//! bracket the size or RMSE asked for; outside a method's range there is no
+//! value (never an extrapolation).
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::sweep_report::pareto;
+use crate::model::Representation;
+use crate::plot::{Chart, Series};
+
+/// One model of one method (the keys of `compare-methods --json`).
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodPoint {
+    pub method: String,
+    /// `{"T", "P"}` for tucker, `{"K", "weight_exponent"}` for peers and nmf.
+    pub params: serde_json::Value,
+    /// A short label, e.g. `T=8 P=2` or `K=4`.
+    pub label: String,
+    pub bytes: u64,
+    pub rmse: f64,
+    pub psnr: f64,
+    pub relative_rmse: f64,
+    pub compress_seconds: f64,
+    /// Reconstructing every entry in memory (no writing).
+    pub decode_seconds: f64,
+    /// The albedo of every light point (the paper's Table 2 measures this).
+    pub albedo_seconds: f64,
+    pub passes: usize,
+}
+
+/// Median of `repeats` timings of `f`.
+fn median_seconds(repeats: usize, mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..repeats.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+/// Seconds to compute the model's albedo (median of `repeats`).
+pub fn albedo_seconds<M: Representation>(model: &M, repeats: usize) -> f64 {
+    median_seconds(repeats, || {
+        std::hint::black_box(model.albedo());
+    })
+}
+
+/// Seconds to reconstruct every row once, in parallel, into scratch
+/// (median of `repeats`).
+pub fn decode_seconds<M: Representation>(model: &M, repeats: usize) -> f64 {
+    let s = model.shape();
+    median_seconds(repeats, || {
+        let total: f64 = (0..s.rows())
+            .into_par_iter()
+            .map_init(
+                || (model.scratch(), vec![0.0f32; s.row_len()]),
+                |(scratch, row), r| {
+                    model.reconstruct_row(r, scratch, row);
+                    row[0] as f64
+                },
+            )
+            .sum();
+        std::hint::black_box(total);
+    })
+}
+
+/// Indices of `points` of `method` on its front of RMSE against bytes, by
+/// increasing bytes.
+fn front(points: &[MethodPoint], method: &str) -> Vec<usize> {
+    let idx: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].method == method)
+        .collect();
+    let on = pareto(
+        &idx.iter()
+            .map(|&i| (points[i].bytes as f64, points[i].rmse))
+            .collect::<Vec<_>>(),
+    );
+    let mut f: Vec<usize> = idx
+        .into_iter()
+        .zip(on)
+        .filter(|(_, on)| *on)
+        .map(|(i, _)| i)
+        .collect();
+    f.sort_by_key(|&i| points[i].bytes);
+    f.dedup_by_key(|i| points[*i].bytes);
+    f
+}
+
+/// Six values spread evenly (in log) over the range of `value` that the
+/// first method's front shares with the others' (the union of theirs):
+/// where each method's row of a matched table can have a value.
+pub fn common_levels(
+    points: &[MethodPoint],
+    methods: &[String],
+    value: impl Fn(&MethodPoint) -> f64,
+) -> Vec<f64> {
+    let range = |m: &String| {
+        front(points, m)
+            .iter()
+            .map(|&i| value(&points[i]))
+            .fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)))
+    };
+    let (a0, b0) = range(&methods[0]);
+    let (mut a1, mut b1) = (f64::INFINITY, 0.0f64);
+    for m in &methods[1..] {
+        let (a, b) = range(m);
+        a1 = a1.min(a);
+        b1 = b1.max(b);
+    }
+    if methods.len() == 1 {
+        (a1, b1) = (a0, b0);
+    }
+    let (lo, hi) = (a0.max(a1), b0.min(b1));
+    if !(lo > 0.0 && hi >= lo) {
+        return Vec::new();
+    }
+    let n = if hi > lo { 6 } else { 1 };
+    (0..n)
+        .map(|i| (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n.max(2) - 1) as f64).exp())
+        .collect()
+}
+
+/// Log-log interpolation of y at x along (x, y) pairs sorted by x; None
+/// outside their range.
+fn interpolate(pairs: &[(f64, f64)], x: f64) -> Option<f64> {
+    let pos = |v: f64| v > 0.0 && v.is_finite();
+    if !pos(x) {
+        return None;
+    }
+    for w in pairs.windows(2) {
+        let ((x0, y0), (x1, y1)) = (w[0], w[1]);
+        let (lo, hi) = (x0.min(x1), x0.max(x1));
+        if x >= lo && x <= hi && pos(x0) && pos(x1) && pos(y0) && pos(y1) {
+            if x1 == x0 {
+                return Some(y0);
+            }
+            let t = (x.ln() - x0.ln()) / (x1.ln() - x0.ln());
+            return Some((y0.ln() + t * (y1.ln() - y0.ln())).exp());
+        }
+    }
+    pairs.iter().find(|p| p.0 == x).map(|p| p.1)
+}
+
+/// One row of a matched table: the value asked for, and each method's
+/// interpolated values (None outside its range).
+#[derive(Clone, Debug, Serialize)]
+pub struct MatchedRow {
+    pub at: f64,
+    pub methods: Vec<MatchedValue>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct MatchedValue {
+    pub method: String,
+    pub rmse: Option<f64>,
+    pub bytes: Option<f64>,
+    pub compress_seconds: Option<f64>,
+    pub albedo_seconds: Option<f64>,
+}
+
+/// RMSE of each method at each size of `sizes`.
+pub fn at_sizes(points: &[MethodPoint], methods: &[String], sizes: &[f64]) -> Vec<MatchedRow> {
+    sizes
+        .iter()
+        .map(|&b| MatchedRow {
+            at: b,
+            methods: methods
+                .iter()
+                .map(|m| {
+                    let f = front(points, m);
+                    let along = |y: &dyn Fn(&MethodPoint) -> f64| {
+                        let pairs: Vec<(f64, f64)> = f
+                            .iter()
+                            .map(|&i| (points[i].bytes as f64, y(&points[i])))
+                            .collect();
+                        interpolate(&pairs, b)
+                    };
+                    MatchedValue {
+                        method: m.clone(),
+                        rmse: along(&|p| p.rmse),
+                        bytes: Some(b),
+                        compress_seconds: along(&|p| p.compress_seconds),
+                        albedo_seconds: along(&|p| p.albedo_seconds),
+                    }
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+/// Size and times of each method at each RMSE of `levels`.
+pub fn at_rmse(points: &[MethodPoint], methods: &[String], levels: &[f64]) -> Vec<MatchedRow> {
+    levels
+        .iter()
+        .map(|&e| MatchedRow {
+            at: e,
+            methods: methods
+                .iter()
+                .map(|m| {
+                    // along the front RMSE falls as bytes grow: interpolate
+                    // in RMSE, reversed so that it increases
+                    let mut f = front(points, m);
+                    f.reverse();
+                    let along = |y: &dyn Fn(&MethodPoint) -> f64| {
+                        let pairs: Vec<(f64, f64)> =
+                            f.iter().map(|&i| (points[i].rmse, y(&points[i]))).collect();
+                        interpolate(&pairs, e)
+                    };
+                    MatchedValue {
+                        method: m.clone(),
+                        rmse: Some(e),
+                        bytes: along(&|p| p.bytes as f64),
+                        compress_seconds: along(&|p| p.compress_seconds),
+                        albedo_seconds: along(&|p| p.albedo_seconds),
+                    }
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+fn cell(v: Option<f64>, fmt: impl Fn(f64) -> String) -> String {
+    v.map(fmt).unwrap_or_else(|| "–".into())
+}
+
+/// The two tables as Markdown: RMSE at matched size (with each method's
+/// RMSE relative to the first), and size and times at matched RMSE.
+pub fn markdown(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String]) -> String {
+    let mut out = String::new();
+    let first = &methods[0];
+    out.push_str("### RMSE at matched size\n\n| bytes |");
+    for m in methods {
+        out.push_str(&format!(" {m} RMSE |"));
+    }
+    for m in &methods[1..] {
+        out.push_str(&format!(" {m} / {first} |"));
+    }
+    out.push_str("\n|---|");
+    out.push_str(&"---|".repeat(2 * methods.len() - 1));
+    out.push('\n');
+    for row in sizes {
+        out.push_str(&format!("| {:.0} |", row.at));
+        for v in &row.methods {
+            out.push_str(&format!(" {} |", cell(v.rmse, |x| format!("{x:.3e}"))));
+        }
+        let base = row.methods[0].rmse;
+        for v in &row.methods[1..] {
+            let r = base.zip(v.rmse).map(|(b, x)| x / b);
+            out.push_str(&format!(" {} |", cell(r, |x| format!("{x:.2}"))));
+        }
+        out.push('\n');
+    }
+    out.push_str("\n### Size and times at matched RMSE\n\n| RMSE |");
+    for m in methods {
+        out.push_str(&format!(" {m} bytes | {m} compress s | {m} albedo s |"));
+    }
+    for m in &methods[1..] {
+        out.push_str(&format!(" {m} / {first} bytes |"));
+    }
+    out.push_str("\n|---|");
+    out.push_str(&"---|".repeat(4 * methods.len() - 1));
+    out.push('\n');
+    for row in levels {
+        out.push_str(&format!("| {:.3e} |", row.at));
+        for v in &row.methods {
+            out.push_str(&format!(
+                " {} | {} | {} |",
+                cell(v.bytes, |x| format!("{x:.0}")),
+                cell(v.compress_seconds, |x| format!("{x:.3}")),
+                cell(v.albedo_seconds, |x| format!("{x:.4}"))
+            ));
+        }
+        let base = row.methods[0].bytes;
+        for v in &row.methods[1..] {
+            let r = base.zip(v.bytes).map(|(b, x)| x / b);
+            out.push_str(&format!(" {} |", cell(r, |x| format!("{x:.2}"))));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// RMSE against bytes, one line per method (its points by size).
+pub fn chart(points: &[MethodPoint], methods: &[String], title: &str) -> Chart {
+    Chart {
+        title: format!("{title}: RMSE against file size"),
+        x_label: "file bytes".into(),
+        y_label: "RMSE".into(),
+        log_x: true,
+        log_y: true,
+        series: methods
+            .iter()
+            .map(|m| {
+                let mut pts: Vec<&MethodPoint> = points.iter().filter(|p| &p.method == m).collect();
+                pts.sort_by_key(|p| p.bytes);
+                Series {
+                    name: m.clone(),
+                    points: pts.iter().map(|p| (p.bytes as f64, p.rmse)).collect(),
+                    ..Default::default()
+                }
+            })
+            .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interpolation_is_log_log_and_never_extrapolates() {
+        let pairs = [(10.0, 1.0), (1000.0, 0.01)];
+        // halfway in log x is halfway in log y
+        assert!((interpolate(&pairs, 100.0).unwrap() - 0.1).abs() < 1e-12);
+        assert_eq!(interpolate(&pairs, 10.0), Some(1.0));
+        assert_eq!(interpolate(&pairs, 5.0), None);
+        assert_eq!(interpolate(&pairs, 2000.0), None);
+    }
+}

@@ -1,0 +1,512 @@
+//! The baselines: Peers et al. 2006 (`peers`) and plain NMF (`nmf`),
+//! fitted by streamed HALS (hierarchical alternating least squares,
+//! Cichocki and Phan 2009), one pass over the data per iteration.
+//!
+//! Per channel c, the matrix factored is M'(xi, d) = Rd(xi, d) s(d):
+//!
+//! * `peers`: the data divided by a homogeneous profile p(|d|) (the mean of
+//!   Rd over all rows, averaged in rings of one pixel around the light),
+//!   with the loss weighted by p(d)^a on offset d. A column-weighted
+//!   least-squares NMF is a plain one of the columns rescaled by the square
+//!   root of the weights, so s = p^(a/2 - 1): a = 0 is Peers et al.'s
+//!   squared error of the remainder (s = 1/p), a = 2 the data's squared
+//!   error (s = 1: the same minimizers as plain NMF, because H absorbs a
+//!   column scaling);
+//! * `nmf`: s = 1.
+//!
+//! Passes: one for the profile (and the start), one per iteration (each row's
+//! w updated against the current H, with W^T W and W^T M' accumulated for
+//! H's update at the pass's end), one final pass that updates W once more
+//! and measures the stored model's exact error. The stopping rule: the
+//! loss's relative decrease over an iteration falls below `tolerance`, or
+//! `max_iterations` passes. Chunks are fixed and folded in order, so results
+//! do not depend on the thread count.
+
+use std::time::Instant;
+
+use faer::{Accum, MatMut, MatRef, Par};
+use indicatif::ProgressBar;
+use serde::Serialize;
+
+use crate::budget;
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::metrics::ErrorSums;
+use crate::model::{Header, NmfInfo, NmfModel};
+use crate::solve::SolverReport;
+use crate::stream::{BlockPlan, run_pass};
+
+/// Which baseline.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Baseline {
+    /// Peers et al. 2006: the remainder after a homogeneous profile.
+    Peers,
+    /// Plain NMF of the data.
+    Nmf,
+}
+
+impl Baseline {
+    pub fn name(self) -> &'static str {
+        match self {
+            Baseline::Peers => "peers",
+            Baseline::Nmf => "nmf",
+        }
+    }
+}
+
+/// Options of a baseline fit.
+#[derive(Clone, Debug)]
+pub struct NmfOptions {
+    pub method: Baseline,
+    /// K, the rank per channel.
+    pub rank: usize,
+    /// `peers`: the loss weights offsets by profile^weight_exponent.
+    pub weight_exponent: f64,
+    pub tolerance: f64,
+    pub max_iterations: usize,
+    /// HALS sweeps per row (W) and per pass (H).
+    pub inner: usize,
+    pub seed: u64,
+    pub mem_budget: u64,
+}
+
+impl Default for NmfOptions {
+    fn default() -> Self {
+        NmfOptions {
+            method: Baseline::Peers,
+            rank: 8,
+            weight_exponent: 0.0,
+            tolerance: 1e-4,
+            max_iterations: 200,
+            inner: 2,
+            seed: 0,
+            mem_budget: budget::DEFAULT_BUDGET,
+        }
+    }
+}
+
+/// How a baseline fit ran.
+#[derive(Clone, Debug, Serialize)]
+pub struct NmfStats {
+    pub seconds: f64,
+    pub passes: usize,
+    pub bytes_read: u64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+/// Radial bins of the profile: ring r holds the offsets whose distance from
+/// the light rounds to r pixels.
+fn ring_of(dy: usize, dx: usize, kh: usize, kw: usize) -> usize {
+    let (y, x) = (dy as f64 - (kh / 2) as f64, dx as f64 - (kw / 2) as f64);
+    (y * y + x * x).sqrt().round() as usize
+}
+
+/// A seeded uniform number in [0, 1) for (seed, i): splitmix64.
+fn uniform(seed: u64, i: u64) -> f64 {
+    let mut z = seed.wrapping_add(i.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// HALS sweeps for one row's coefficients w (K) given b = H m and G = H H^T.
+fn update_w(w: &mut [f64], b: &[f64], g: &[f64], sweeps: usize) {
+    let k = w.len();
+    for _ in 0..sweeps {
+        for j in 0..k {
+            let gjj = g[j * k + j];
+            if gjj <= 0.0 {
+                w[j] = 0.0;
+                continue;
+            }
+            let gw: f64 = (0..k).map(|l| g[j * k + l] * w[l]).sum();
+            w[j] = (w[j] + (b[j] - gw) / gjj).max(0.0);
+        }
+    }
+}
+
+/// What one chunk contributes to an iteration, per channel.
+struct ChunkSums {
+    first_row: usize,
+    /// rows x K per channel (channel-major), the updated coefficients.
+    w: Vec<f32>,
+    /// W^T W (K x K) and W^T M' (K x KD) per channel.
+    a: Vec<f64>,
+    b: Vec<f64>,
+    loss: f64,
+    errors: ErrorSums,
+}
+
+/// Fits a baseline model of `source`.
+pub fn fit(
+    source: &dyn RowSource,
+    opts: &NmfOptions,
+    progress: &ProgressBar,
+) -> Result<(NmfModel, NmfStats)> {
+    let start = Instant::now();
+    let bad = |option, reason: &str| Error::Option {
+        option,
+        reason: reason.into(),
+    };
+    if opts.rank == 0 || opts.rank > 1000 {
+        return Err(bad("-T", "the rank per channel must be between 1 and 1000"));
+    }
+    if !(opts.tolerance > 0.0 && opts.tolerance < 1.0) {
+        return Err(bad("--nmf-tolerance", "must be in (0, 1)"));
+    }
+    if opts.max_iterations == 0 {
+        return Err(bad("--nmf-iterations", "must be at least 1"));
+    }
+    faer::set_global_parallelism(Par::Seq);
+    let shape = source.shape();
+    let (n, kd, c, k) = (shape.rows(), shape.offsets(), shape.channels(), opts.rank);
+    let (kh, kw) = (shape.kh as usize, shape.kw as usize);
+    let resident = (c * n * k * 4 + c * k * kd * 8 * 2 + c * kd * 8) as u64;
+    let plan = BlockPlan::new(
+        &shape,
+        budget::for_blocks(opts.mem_budget, resident, "the factors being fitted")?,
+        (kd * 8 + k * 16) as u64 * c as u64 + (c * k * (k + kd) * 8) as u64 / 64,
+    )?;
+    let row_bytes = shape.row_len() as u64 * 4;
+    let mut passes = 0usize;
+
+    // Pass 1: the mean of every offset and channel.
+    progress.set_message(format!("{}: profile", opts.method.name()));
+    let mut mean = vec![0.0f64; kd * c];
+    run_pass(
+        source,
+        &plan,
+        progress,
+        |chunk| {
+            let mut s = vec![0.0f64; kd * c];
+            for (_, row) in chunk.iter() {
+                for (a, v) in s.iter_mut().zip(row) {
+                    *a += *v as f64;
+                }
+            }
+            Ok(s)
+        },
+        |s| {
+            mean.iter_mut().zip(&s).for_each(|(a, b)| *a += b);
+            Ok(())
+        },
+    )?;
+    passes += 1;
+    mean.iter_mut().for_each(|m| *m /= n.max(1) as f64);
+    // the profile: ring averages of the mean, floored to stay positive
+    let rings = ring_of(0, 0, kh, kw) + 1;
+    let mut profile = vec![0.0f64; c * kd];
+    for ch in 0..c {
+        let (mut sum, mut count) = (vec![0.0f64; rings], vec![0usize; rings]);
+        for dy in 0..kh {
+            for dx in 0..kw {
+                let r = ring_of(dy, dx, kh, kw);
+                sum[r] += mean[(dy * kw + dx) * c + ch];
+                count[r] += 1;
+            }
+        }
+        let ring: Vec<f64> = sum
+            .iter()
+            .zip(&count)
+            .map(|(s, &n)| s / n.max(1) as f64)
+            .collect();
+        let top = ring.iter().cloned().fold(0.0, f64::max);
+        let floor = if top > 0.0 { top * 1e-6 } else { 1.0 };
+        for dy in 0..kh {
+            for dx in 0..kw {
+                profile[ch * kd + dy * kw + dx] = ring[ring_of(dy, dx, kh, kw)].max(floor);
+            }
+        }
+    }
+    let exponent = match opts.method {
+        Baseline::Peers => opts.weight_exponent,
+        Baseline::Nmf => 2.0,
+    };
+    // s(d) = p(d)^(a/2 - 1); exactly 1 for nmf
+    let s: Vec<f64> = profile
+        .iter()
+        .map(|&p| {
+            if exponent == 2.0 {
+                1.0
+            } else {
+                p.powf(exponent / 2.0 - 1.0)
+            }
+        })
+        .collect();
+
+    // The start: each H row the mean row of M' times a seeded factor in
+    // [0.5, 1.5); W starts at zero (the first sweep solves from there).
+    let mut h = vec![0.0f64; c * k * kd];
+    for ch in 0..c {
+        for j in 0..k {
+            for d in 0..kd {
+                let i = ((ch * k + j) * kd + d) as u64;
+                h[(ch * k + j) * kd + d] =
+                    (mean[d * c + ch] * s[ch * kd + d]).max(0.0) * (0.5 + uniform(opts.seed, i));
+            }
+        }
+    }
+    let mut w = vec![0.0f32; c * n * k];
+
+    // One pass: rows' w against the current H; sums for H's update; with
+    // `measure`, the exact error of the stored (f32) model instead.
+    let pass = |h: &[f64],
+                w_prev: &[f32],
+                measure: Option<(&[f32], &[f32])>,
+                progress: &ProgressBar|
+     -> Result<Vec<ChunkSums>> {
+        let mut gram = vec![0.0f64; c * k * k];
+        for ch in 0..c {
+            let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
+            let g = MatMut::from_row_major_slice_mut(&mut gram[ch * k * k..][..k * k], k, k);
+            faer::linalg::matmul::matmul(g, Accum::Replace, hm, hm.transpose(), 1.0, Par::Seq);
+        }
+        let mut out = Vec::new();
+        run_pass(
+            source,
+            &plan,
+            progress,
+            |chunk| {
+                let rows = chunk.data.len() / (kd * c);
+                let mut sums = ChunkSums {
+                    first_row: chunk.first_row,
+                    w: vec![0.0; c * rows * k],
+                    a: vec![0.0; c * k * k],
+                    b: vec![0.0; c * k * kd],
+                    loss: 0.0,
+                    errors: ErrorSums::default(),
+                };
+                let mut m = vec![0.0f64; rows * kd];
+                let mut bm = vec![0.0f64; rows * k];
+                let mut wc = vec![0.0f64; rows * k];
+                for ch in 0..c {
+                    for (r, row) in chunk.data.chunks_exact(kd * c).enumerate() {
+                        for d in 0..kd {
+                            m[r * kd + d] = row[d * c + ch] as f64 * s[ch * kd + d];
+                        }
+                    }
+                    let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
+                    let mm = MatRef::from_row_major_slice(&m, rows, kd);
+                    faer::linalg::matmul::matmul(
+                        MatMut::from_row_major_slice_mut(&mut bm, rows, k),
+                        Accum::Replace,
+                        mm,
+                        hm.transpose(),
+                        1.0,
+                        Par::Seq,
+                    );
+                    let g = &gram[ch * k * k..][..k * k];
+                    for r in 0..rows {
+                        let row = chunk.first_row + r;
+                        let wr = &mut wc[r * k..(r + 1) * k];
+                        for (x, p) in wr.iter_mut().zip(&w_prev[(ch * n + row) * k..][..k]) {
+                            *x = *p as f64;
+                        }
+                        let b = &bm[r * k..(r + 1) * k];
+                        update_w(
+                            wr,
+                            b,
+                            g,
+                            if measure.is_some() {
+                                2 * opts.inner
+                            } else {
+                                opts.inner
+                            },
+                        );
+                        for (dst, x) in sums.w[(ch * rows + r) * k..][..k].iter_mut().zip(wr.iter())
+                        {
+                            *dst = *x as f32;
+                        }
+                        // loss of (w, H): ||m||^2 - 2 w.b + w^T G w
+                        let mrow = &m[r * kd..(r + 1) * kd];
+                        let mm2: f64 = mrow.iter().map(|x| x * x).sum();
+                        let wb: f64 = wr.iter().zip(b).map(|(x, y)| x * y).sum();
+                        let wgw: f64 = (0..k)
+                            .map(|i| wr[i] * (0..k).map(|j| g[i * k + j] * wr[j]).sum::<f64>())
+                            .sum();
+                        sums.loss += mm2 - 2.0 * wb + wgw;
+                    }
+                    let wm = MatRef::from_row_major_slice(&wc, rows, k);
+                    faer::linalg::matmul::matmul(
+                        MatMut::from_row_major_slice_mut(&mut sums.a[ch * k * k..][..k * k], k, k),
+                        Accum::Replace,
+                        wm.transpose(),
+                        wm,
+                        1.0,
+                        Par::Seq,
+                    );
+                    faer::linalg::matmul::matmul(
+                        MatMut::from_row_major_slice_mut(
+                            &mut sums.b[ch * k * kd..][..k * kd],
+                            k,
+                            kd,
+                        ),
+                        Accum::Replace,
+                        wm.transpose(),
+                        mm,
+                        1.0,
+                        Par::Seq,
+                    );
+                }
+                if let Some((h32, scale32)) = measure {
+                    let mut acc = vec![0.0f64; kd];
+                    let mut recon = vec![0.0f32; kd * c];
+                    for (r, raw) in chunk.data.chunks_exact(kd * c).enumerate() {
+                        crate::model::nmf::reconstruct(
+                            |ch| &sums.w[(ch * rows + r) * k..][..k],
+                            h32,
+                            scale32,
+                            (k, kd, c),
+                            &mut acc,
+                            &mut recon,
+                        );
+                        sums.errors.add_row(raw, &recon);
+                    }
+                }
+                Ok(sums)
+            },
+            |sums| {
+                out.push(sums);
+                Ok(())
+            },
+        )?;
+        Ok(out)
+    };
+
+    let mut history = Vec::new();
+    let mut converged = false;
+    let mut iterations = 0;
+    let mut first_loss = None;
+    while iterations < opts.max_iterations {
+        progress.set_message(format!(
+            "{}: HALS iteration {} (K = {k})",
+            opts.method.name(),
+            iterations + 1
+        ));
+        let chunks = pass(&h, &w, None, progress)?;
+        passes += 1;
+        iterations += 1;
+        let mut a = vec![0.0f64; c * k * k];
+        let mut b = vec![0.0f64; c * k * kd];
+        let mut loss = 0.0;
+        for sums in &chunks {
+            let rows = sums.w.len() / (c * k);
+            for ch in 0..c {
+                let dst = &mut w[(ch * n + sums.first_row) * k..][..rows * k];
+                dst.copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
+            }
+            a.iter_mut().zip(&sums.a).for_each(|(x, y)| *x += y);
+            b.iter_mut().zip(&sums.b).for_each(|(x, y)| *x += y);
+            loss += sums.loss;
+        }
+        drop(chunks);
+        // H: HALS sweeps on each channel, then unit rows (W absorbs the norm)
+        for ch in 0..c {
+            let (aa, bb) = (&a[ch * k * k..][..k * k], &b[ch * k * kd..][..k * kd]);
+            let hh = &mut h[ch * k * kd..][..k * kd];
+            for _ in 0..opts.inner {
+                for j in 0..k {
+                    let ajj = aa[j * k + j];
+                    if ajj <= 0.0 {
+                        continue;
+                    }
+                    for d in 0..kd {
+                        let ah: f64 = (0..k).map(|l| aa[j * k + l] * hh[l * kd + d]).sum();
+                        hh[j * kd + d] = (hh[j * kd + d] + (bb[j * kd + d] - ah) / ajj).max(0.0);
+                    }
+                }
+            }
+            for j in 0..k {
+                let norm = hh[j * kd..(j + 1) * kd]
+                    .iter()
+                    .map(|x| x * x)
+                    .sum::<f64>()
+                    .sqrt();
+                if norm > 0.0 {
+                    hh[j * kd..(j + 1) * kd].iter_mut().for_each(|x| *x /= norm);
+                    for row in 0..n {
+                        let x = &mut w[(ch * n + row) * k + j];
+                        *x = (*x as f64 * norm) as f32;
+                    }
+                }
+            }
+        }
+        let loss = loss.max(0.0);
+        let base = *first_loss.get_or_insert(loss.max(f64::MIN_POSITIVE));
+        let previous = history.last().map(|r: &f64| r * base);
+        history.push(loss / base);
+        if let Some(prev) = previous
+            && prev > 0.0
+            && (prev - loss) / prev < opts.tolerance
+        {
+            converged = true;
+            break;
+        }
+    }
+
+    // Final pass: W once more against the final (stored) H, and the error.
+    progress.set_message(format!("{}: final pass", opts.method.name()));
+    let h32: Vec<f32> = h.iter().map(|&x| x as f32).collect();
+    let scale32: Vec<f32> = s.iter().map(|&x| (1.0 / x) as f32).collect();
+    let h_stored: Vec<f64> = h32.iter().map(|&x| x as f64).collect();
+    let chunks = pass(&h_stored, &w, Some((&h32, &scale32)), progress)?;
+    passes += 1;
+    let mut errors = ErrorSums::default();
+    for sums in &chunks {
+        let rows = sums.w.len() / (c * k);
+        for ch in 0..c {
+            w[(ch * n + sums.first_row) * k..][..rows * k]
+                .copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
+        }
+        errors.merge(&sums.errors);
+    }
+    let fit = errors.stats(shape.element_count().unwrap_or(1), 0);
+    let header = Header {
+        format: "sssf".into(),
+        method: opts.method.name().into(),
+        shape: shape.as_array(),
+        terms: k,
+        degree: 0,
+        shift: Default::default(),
+        basis: "none".into(),
+        solver: SolverReport {
+            name: "hals".into(),
+            tolerance: opts.tolerance,
+            max_iterations: opts.max_iterations,
+            seed: opts.seed,
+            passes,
+            effective_terms: k,
+            ..Default::default()
+        },
+        passes,
+        input: source.fingerprint(),
+        fit,
+        created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
+        nmf: Some(NmfInfo {
+            weight_exponent: exponent,
+            profile_bins: if opts.method == Baseline::Peers {
+                rings
+            } else {
+                0
+            },
+            iterations,
+            converged,
+            tolerance: opts.tolerance,
+            max_iterations: opts.max_iterations,
+            seed: opts.seed,
+            loss_history: history,
+        }),
+    };
+    let model = NmfModel::from_parts(header, w, h32, scale32)?;
+    let stats = NmfStats {
+        seconds: start.elapsed().as_secs_f64(),
+        passes,
+        bytes_read: passes as u64 * n as u64 * row_bytes,
+        iterations,
+        converged,
+    };
+    Ok((model, stats))
+}

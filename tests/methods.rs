@@ -1,0 +1,235 @@
+//! The baselines (`--method peers`, `--method nmf`) through the same
+//! interface as the paper's model: they round-trip through `decode` and
+//! `eval`, their factors are non-negative, their RMSE falls as K grows, the
+//! loss weighting behaves as documented, and `compare-methods` reports every
+//! method's points with the keys the issue names.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+use sssfactor::dataset::{NpyDataset, RowSource};
+use sssfactor::model::{AnyModel, Representation};
+
+const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn ok(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn dataset(dir: &Path, preset: &str) -> String {
+    let path = dir.join(format!("{preset}.npy")).display().to_string();
+    ok(&run(&[
+        "simulate", preset, "-o", &path, "--grid", "16", "--kernel", "9", "-q",
+    ]));
+    path
+}
+
+fn read(path: &str) -> Vec<f32> {
+    let d = NpyDataset::open(Path::new(path)).unwrap();
+    let s = d.shape();
+    let mut v = vec![0.0f32; s.rows() * s.row_len()];
+    d.read_rows(0, &mut v).unwrap();
+    v
+}
+
+#[test]
+fn baselines_round_trip_and_improve_with_rank() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path(), "veined-marble");
+    let original = read(&data);
+    for method in ["peers", "nmf"] {
+        let mut last = f64::INFINITY;
+        for k in [1, 2, 4, 8] {
+            let file = s(&tmp.path().join(format!("{method}{k}.sssf")));
+            let ks = k.to_string();
+            let c = ok(&run(&[
+                "compress", &data, "-o", &file, "--method", method, "-T", &ks, "--json", "-q",
+            ]));
+            assert_eq!(c["method"], method);
+            let rmse = c["rmse"].as_f64().unwrap();
+            assert!(
+                rmse < last,
+                "{method}: RMSE {rmse} at K={k} did not fall below {last}"
+            );
+            last = rmse;
+            // decode, and measure the decoded data independently
+            let decoded = s(&tmp.path().join("decoded.npy"));
+            ok(&run(&["decode", &file, "-o", &decoded, "--force", "-q"]));
+            let back = read(&decoded);
+            let sse: f64 = original
+                .iter()
+                .zip(&back)
+                .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+                .sum();
+            let independent = (sse / original.len() as f64).sqrt();
+            let e = ok(&run(&["eval", &file, "--against", &data, "--json", "-q"]));
+            let er = e["rmse"].as_f64().unwrap();
+            assert!(
+                (er - independent).abs() <= 1e-9 * independent,
+                "{er} vs {independent}"
+            );
+            assert!((er - rmse).abs() <= 1e-9 * rmse, "header {rmse}, eval {er}");
+            assert_eq!(
+                e["factored_bytes"].as_u64().unwrap(),
+                std::fs::metadata(&file).unwrap().len()
+            );
+            // the factors are non-negative; albedo is the window sum
+            let AnyModel::Nmf(model) = AnyModel::open(Path::new(&file)).unwrap() else {
+                panic!("{method} opened as another model");
+            };
+            assert!(model.w.iter().chain(&model.h).all(|&x| x >= 0.0));
+            assert!(model.scale.iter().all(|&x| x > 0.0));
+            let albedo = model.albedo();
+            let shape = model.shape();
+            let (kd, ch) = (shape.offsets(), shape.channels());
+            for row in [0, 37, shape.rows() - 1] {
+                for c in 0..ch {
+                    let sum: f64 = (0..kd)
+                        .map(|d| back[row * kd * ch + d * ch + c] as f64)
+                        .sum();
+                    let a = albedo[[row / shape.w as usize, row % shape.w as usize, c]] as f64;
+                    assert!(
+                        (a - sum).abs() <= 1e-5 * sum.abs().max(1e-12),
+                        "{a} vs {sum}"
+                    );
+                }
+            }
+            let info = ok(&run(&["inspect", &file, "--json"]));
+            assert_eq!(info["method"], method);
+            assert_eq!(info["T"], k);
+            assert!(info["nmf"]["iterations"].as_u64().unwrap() >= 1);
+        }
+    }
+}
+
+#[test]
+fn the_loss_weighting_is_what_the_docs_say() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path(), "chessboard4");
+    let rmse = |method: &str, weight: &str| -> f64 {
+        let file = s(&tmp.path().join("w.sssf"));
+        let mut args = vec![
+            "compress", &data, "-o", &file, "--method", method, "-T", "3", "--json", "-q",
+            "--force",
+        ];
+        if method == "peers" {
+            args.extend(["--peers-weight", weight]);
+        }
+        ok(&run(&args))["rmse"].as_f64().unwrap()
+    };
+    // weights profile^2 rescale columns only: the same problem as plain NMF
+    // (and the same start), so the same model, bit for bit
+    assert_eq!(rmse("peers", "profile2"), rmse("nmf", ""));
+    // the unweighted remainder spends its rank on the dim far field: a worse
+    // RMSE than weighting towards the data's own error
+    let (none, one, two) = (
+        rmse("peers", "none"),
+        rmse("peers", "profile"),
+        rmse("peers", "profile2"),
+    );
+    assert!(none > one && one > two, "{none} {one} {two}");
+}
+
+#[test]
+fn compare_methods_reports_every_method() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path(), "chessboard4");
+    let out = tmp.path().join("cmp");
+    let summary = ok(&run(&[
+        "compare-methods",
+        &data,
+        "-o",
+        &s(&out),
+        "--json",
+        "-q",
+        "-T",
+        "1,2,4",
+        "-P",
+        "2",
+        "--ranks",
+        "1,2,4",
+        "--repeats",
+        "1",
+    ]));
+    let points = summary["points"].as_array().unwrap();
+    assert_eq!(points.len(), 3 + 3 + 3);
+    for p in points {
+        for key in [
+            "method",
+            "params",
+            "bytes",
+            "rmse",
+            "compress_seconds",
+            "albedo_seconds",
+        ] {
+            assert!(!p[key].is_null(), "{key} missing from {p}");
+        }
+    }
+    for m in ["tucker", "peers", "nmf"] {
+        assert_eq!(points.iter().filter(|p| p["method"] == m).count(), 3);
+    }
+    // each point's bytes are a real file's: tucker T=2 P=2 against compress
+    let file = s(&tmp.path().join("t.sssf"));
+    let c = ok(&run(&[
+        "compress", &data, "-o", &file, "-T", "2", "-P", "2", "--json", "-q",
+    ]));
+    let p = points
+        .iter()
+        .find(|p| p["method"] == "tucker" && p["params"]["T"] == 2)
+        .unwrap();
+    assert_eq!(p["bytes"], c["factored_bytes"]);
+    assert_eq!(p["rmse"], c["rmse"]);
+    let tables = std::fs::read_to_string(out.join("tables.md")).unwrap();
+    assert!(tables.contains("RMSE at matched size") && tables.contains("matched RMSE"));
+    let png = std::fs::read(out.join("rmse_vs_bytes.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let svg = std::fs::read_to_string(out.join("rmse_vs_bytes.svg")).unwrap();
+    assert!(svg.contains("peers") && svg.contains("file bytes"));
+}
+
+#[test]
+fn baseline_options_are_checked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path(), "chessboard4");
+    let file = s(&tmp.path().join("x.sssf"));
+    let refused = |args: &[&str], needle: &str| {
+        let out = run(args);
+        assert_eq!(out.status.code(), Some(1), "{out:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{needle} not in {err}");
+    };
+    refused(
+        &[
+            "compress", &data, "-o", &file, "--method", "peers", "-P", "2",
+        ],
+        "-P",
+    );
+    refused(
+        &[
+            "compress", &data, "-o", &file, "--method", "nmf", "--resume",
+        ],
+        "--resume",
+    );
+    refused(
+        &["compress", &data, "-o", &file, "--method", "nmf", "-T", "0"],
+        "-T",
+    );
+    assert!(!Path::new(&file).exists());
+}
