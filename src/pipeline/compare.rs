@@ -125,9 +125,17 @@ pub fn common_levels(
     if !(lo > 0.0 && hi >= lo) {
         return Vec::new();
     }
-    let n = if hi > lo { 6 } else { 1 };
+    if hi == lo {
+        return vec![lo];
+    }
+    // the ends exactly (exp(ln x) need not be x, and the ends are front points)
+    let n = 6;
     (0..n)
-        .map(|i| (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n.max(2) - 1) as f64).exp())
+        .map(|i| match i {
+            0 => lo,
+            _ if i == n - 1 => hi,
+            _ => (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n - 1) as f64).exp(),
+        })
         .collect()
 }
 
@@ -291,7 +299,7 @@ pub fn markdown(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String])
     out
 }
 
-/// RMSE against bytes, one line per method (its points by size).
+/// RMSE against bytes: each method's front, its points labelled.
 pub fn chart(points: &[MethodPoint], methods: &[String], title: &str) -> Chart {
     Chart {
         title: format!("{title}: RMSE against file size"),
@@ -301,14 +309,17 @@ pub fn chart(points: &[MethodPoint], methods: &[String], title: &str) -> Chart {
         log_y: true,
         series: methods
             .iter()
-            .map(|m| {
-                let mut pts: Vec<&MethodPoint> = points.iter().filter(|p| &p.method == m).collect();
-                pts.sort_by_key(|p| p.bytes);
-                Series {
-                    name: m.clone(),
-                    points: pts.iter().map(|p| (p.bytes as f64, p.rmse)).collect(),
-                    ..Default::default()
-                }
+            .map(|m| Series {
+                name: format!("{m} (front)"),
+                points: front(points, m)
+                    .iter()
+                    .map(|&i| (points[i].bytes as f64, points[i].rmse))
+                    .collect(),
+                labels: front(points, m)
+                    .iter()
+                    .map(|&i| format!(" {}", points[i].label))
+                    .collect(),
+                ..Default::default()
             })
             .collect(),
     }

@@ -1,12 +1,12 @@
-//! The `.sssf` reader on arbitrary bytes: an error or a model, never a panic;
-//! a model that opens can be evaluated everywhere.
+//! The `.sssf` reader on arbitrary bytes, every method: an error or a model,
+//! never a panic; a model that opens can be evaluated everywhere.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use sssfactor::model::Model;
+use sssfactor::model::{AnyModel, Representation};
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(model) = Model::from_bytes(std::path::Path::new("fuzz.sssf"), data) {
+    if let Ok(model) = AnyModel::from_bytes(std::path::Path::new("fuzz.sssf"), data) {
         let s = model.shape();
         if s.rows() <= 4096 {
             let mut scratch = model.scratch();
@@ -14,6 +14,7 @@ fuzz_target!(|data: &[u8]| {
             for r in 0..s.rows() {
                 model.reconstruct_row(r, &mut scratch, &mut row);
             }
+            let _ = model.albedo();
         }
     }
 });
