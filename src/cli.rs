@@ -125,7 +125,19 @@ pub enum Command {
     /// Compare representations (tucker, peers, nmf) on one dataset: sizes,
     /// RMSE, compression, decode and albedo times; the paper's two tables.
     #[command(after_help = COMPARE_EXAMPLES)]
-    CompareMethods(CompareArgs),
+    CompareMethods(CompareMethodsArgs),
+    /// Render a material (a .sssf file of any method, or an Rd .npy) under
+    /// the lights of a scene: linear EXR, optional tone-mapped PNG.
+    #[command(after_help = RENDER_EXAMPLES)]
+    Render(RenderArgs),
+    /// Compare two renders (EXR): RMSE, PSNR, mean and max error, and a
+    /// false-colour difference image.
+    #[command(after_help = EXIT_CODES)]
+    Compare(ImageCompareArgs),
+    /// The albedo of every light point (Rd summed over its window, per
+    /// channel) as an EXR image.
+    #[command(after_help = EXIT_CODES)]
+    Albedo(AlbedoArgs),
     /// Simulate a heterogeneous translucent sample (a TOML scene or a preset)
     /// as an Rd dataset with known truth.
     #[command(after_help = SIMULATE_EXAMPLES)]
@@ -327,6 +339,90 @@ from the sweep's own measurements (see sweep.json's timing).
 Exit status: 0 success, 1 error (the message names the file or option), \
 2 usage error. A panic (101) is always a bug: please report it.";
 
+const RENDER_EXAMPLES: &str = "\
+Examples:
+  sssfactor render --example > spot.toml                       a complete scene to start from
+  sssfactor render spot.toml --material marble.npy -o ref.exr --png ref.png
+  sssfactor render spot.toml --material marble.sssf -o test.exr --png test.png --white 0.05
+  sssfactor compare ref.exr test.exr --diff diff.png --scale 5
+
+The image is the light grid seen from straight above: pixel (x, y) is light
+point (iy = y, ix = x), and Lo(xo) = sum over lit xi of E(xi) Rd(xi, xo) dA
+with xo = xi + (dx - KW//2, dy - KH//2). Only points with irradiance are
+read or reconstructed (--json: rows_evaluated, seconds). Scene positions are
+in sample widths, so one scene serves a material of any grid size.
+
+Exit status: 0 success, 1 error (the message names the file or key), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// The scene (TOML); see --example.
+    #[arg(required_unless_present = "example")]
+    pub scene: Option<PathBuf>,
+    /// What to render: a .sssf file (any method) or an Rd dataset (.npy).
+    #[arg(long, required_unless_present = "example")]
+    pub material: Option<PathBuf>,
+    /// The linear float image to write (OpenEXR).
+    #[arg(short, long, required_unless_present = "example")]
+    pub output: Option<PathBuf>,
+    /// Also a tone-mapped sRGB PNG.
+    #[arg(long, value_name = "PATH")]
+    pub png: Option<PathBuf>,
+    /// The PNG's white point: radiance mapped to 1 [default: the image's
+    /// largest value]. Give renders to be compared the same one.
+    #[arg(long, value_name = "W")]
+    pub white: Option<f64>,
+    /// Also the irradiance map E used (OpenEXR).
+    #[arg(long, value_name = "PATH")]
+    pub irradiance: Option<PathBuf>,
+    /// Print a complete example scene and exit.
+    #[arg(long)]
+    pub example: bool,
+    #[arg(long)]
+    pub force: bool,
+    /// Print rows_evaluated, seconds, peak, white, ... as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ImageCompareArgs {
+    /// The reference render (EXR).
+    pub reference: PathBuf,
+    /// The render to measure (EXR, same size and channels).
+    pub test: PathBuf,
+    /// Write the false-colour difference |test - ref| x --scale (viridis,
+    /// with a colour bar); the scale is added to the name (DIFF_x5.png).
+    #[arg(long, value_name = "PATH")]
+    pub diff: Option<PathBuf>,
+    /// Amplification of the difference image.
+    #[arg(long, default_value_t = 5.0)]
+    pub scale: f64,
+    /// Exit with status 1 when the RMSE exceeds this (for scripts).
+    #[arg(long, value_name = "RMSE")]
+    pub fail_above: Option<f64>,
+    #[arg(long)]
+    pub force: bool,
+    /// Print rmse, psnr, peak, mean_abs_err, max_abs_err, max_at as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct AlbedoArgs {
+    /// A .sssf file (any method) or an Rd dataset (.npy).
+    pub material: PathBuf,
+    /// The albedo image to write (OpenEXR, one pixel per light point).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[arg(long)]
+    pub force: bool,
+    /// Print seconds, shape, mean albedo per channel as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
 const COMPARE_EXAMPLES: &str = "\
 Examples:
   sssfactor compare-methods chess.npy -o compare/
@@ -345,7 +441,7 @@ Exit status: 0 success, 1 error (the message names the file or option), \
 2 usage error. A panic (101) is always a bug: please report it.";
 
 #[derive(Args, Debug)]
-pub struct CompareArgs {
+pub struct CompareMethodsArgs {
     /// The Rd dataset (.npy, (H, W, KH, KW, C)).
     pub input: PathBuf,
     #[command(flatten)]

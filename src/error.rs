@@ -32,6 +32,15 @@ pub enum Error {
         channel: usize,
     },
 
+    /// A measured value past the limit a script set (`compare --fail-above`).
+    #[error("{what} {value:e} exceeds {option} {limit:e}")]
+    Threshold {
+        what: &'static str,
+        option: &'static str,
+        value: f64,
+        limit: f64,
+    },
+
     /// A chart that could not be drawn.
     #[error("drawing a plot: {0}")]
     Plot(String),

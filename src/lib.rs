@@ -22,7 +22,9 @@
 //! 5. **Model** ([`model`]): the factored model, its `.sssf` file (written
 //!    atomically, every byte checksummed), and what renderers ask of it.
 //!
-//! [`simulate`] makes datasets with known truth from scenes;
+//! [`simulate`] makes datasets with known truth from scenes; [`render`]
+//! renders any material (a factored file or a dataset) under spot lights
+//! and compares images;
 //! [`pipeline`] strings the stages together for the commands;
 //! [`checkpoint`] lets a compression stop at the end of any block of any
 //! pass and resume to the same bytes.
@@ -61,6 +63,7 @@ pub mod pipeline;
 pub mod plot;
 pub mod preprocess;
 pub mod progress;
+pub mod render;
 pub mod simulate;
 pub mod solve;
 pub mod stream;

@@ -6,7 +6,7 @@ use serde_json::json;
 
 use super::{DEFAULT_TERMS, compress_options, file_len, open_input, print_json};
 use crate::budget::{human, parse_size};
-use crate::cli::{CompareArgs, CompressArgs, Method, NmfArgs, PeersWeight};
+use crate::cli::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::Representation;
@@ -143,7 +143,7 @@ fn point<M: Representation>(
     })
 }
 
-pub(super) fn compare_methods(a: &CompareArgs, quiet: bool) -> Result<()> {
+pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let data = open_input(&a.input, &a.input_layout)?;
     let budget = parse_size(&a.budget.mem_budget)?;

@@ -30,6 +30,7 @@ use crate::solve::subspace::SubspaceOptions;
 use crate::synth::{Pattern, Synthetic};
 
 mod baseline;
+mod render;
 mod sweep;
 
 /// Runs one parsed command line.
@@ -45,6 +46,9 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Generate(a) => generate(a, cli.quiet),
         Command::Sweep(a) => sweep::sweep(a, cli.quiet),
         Command::CompareMethods(a) => baseline::compare_methods(a, cli.quiet),
+        Command::Render(a) => render::render(a),
+        Command::Compare(a) => render::compare(a),
+        Command::Albedo(a) => render::albedo(a),
     }
 }
 

@@ -11,7 +11,7 @@ use std::path::Path;
 
 use ndarray::{Array3, Array5};
 
-pub use header::{FitStats, Header, NmfInfo};
+pub use header::{FitStats, Header, NmfInfo, psnr};
 pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};
 pub use representation::{AnyModel, AnyScratch, Representation};

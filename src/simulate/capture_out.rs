@@ -23,7 +23,8 @@ pub fn channel_names(c: usize) -> Vec<String> {
     }
 }
 
-fn write_exr(path: &Path, pixels: &[f32], w: usize, h: usize, names: &[String]) -> Result<()> {
+/// Writes interleaved float pixels as a ZIP-compressed OpenEXR file.
+pub fn write_exr(path: &Path, pixels: &[f32], w: usize, h: usize, names: &[String]) -> Result<()> {
     let c = names.len();
     let channels: Vec<AnyChannel<FlatSamples>> = names
         .iter()

@@ -44,7 +44,7 @@ fn turbulence(x: f64, y: f64, seed: u64) -> f64 {
 }
 
 /// The first channel of an image map, in [0, 1]: (width, height, values).
-fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), String> {
+pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), String> {
     let is_exr = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("exr"));

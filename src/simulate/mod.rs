@@ -22,7 +22,7 @@
 
 pub mod capture_out;
 pub mod dipole;
-mod layout;
+pub mod layout;
 pub mod scene;
 
 use std::path::Path;

@@ -1,0 +1,292 @@
+//! `render`, `compare`, `albedo` against what they must be: a dataset and a
+//! near-lossless model of it render alike; rendering is linear in the
+//! light and additive over lights; a spot visits about the rows it lights;
+//! `compare` equals an independent RMSE of the two images.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use exr::prelude::*;
+use serde_json::Value;
+use sssfactor::pipeline::{self, CompressOptions};
+
+const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn ok(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Every value of an EXR's first layer, read with the exr crate directly.
+fn pixels(path: &str) -> Vec<f32> {
+    let image = read_first_flat_layer_from_file(path).unwrap();
+    let mut out = Vec::new();
+    for ch in &image.layer_data.channel_data.list {
+        out.extend(ch.sample_data.values_as_f32());
+    }
+    out
+}
+
+fn spot(intensity: f64, x: f64, cone: f64) -> String {
+    format!(
+        "[[light]]\ntype = \"spot\"\nposition = [{x}, 0.5, 1.0]\ncone_angle_deg = {cone}\n\
+         falloff_deg = 1.0\nintensity = [{intensity}, {intensity}, {intensity}]\n"
+    )
+}
+
+fn scene(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    s(&p)
+}
+
+fn render(scene: &str, material: &str, out: &str) -> Value {
+    ok(&run(&[
+        "render",
+        scene,
+        "--material",
+        material,
+        "-o",
+        out,
+        "--json",
+        "--force",
+    ]))
+}
+
+#[test]
+fn a_dataset_and_its_near_lossless_model_render_alike() {
+    let tmp = tempfile::tempdir().unwrap();
+    // exactly rank 3 with quadratic colour: T = 3, P = 2 represents it
+    let data = common::low_rank_dataset(40, 40, 9, 3);
+    let npy = tmp.path().join("data.npy");
+    data.save(&npy, false).unwrap();
+    let opts = CompressOptions {
+        terms: 3,
+        degree: 2,
+        ..Default::default()
+    };
+    let (model, _) = pipeline::compress(&data, &opts, &common::hidden()).unwrap();
+    let sssf = tmp.path().join("m.sssf");
+    model.save(&sssf, false).unwrap();
+    let example = String::from_utf8(run(&["render", "--example"]).stdout).unwrap();
+    let sc = scene(tmp.path(), "spot.toml", &example);
+    let (a, b) = (s(&tmp.path().join("a.exr")), s(&tmp.path().join("b.exr")));
+    let ra = render(&sc, &s(&npy), &a);
+    let rb = render(&sc, &s(&sssf), &b);
+    assert_eq!(ra["rows_evaluated"], rb["rows_evaluated"]);
+    let c = ok(&run(&["compare", &a, &b, "--json"]));
+    let peak = c["peak"].as_f64().unwrap();
+    assert!(peak > 0.0);
+    assert!(c["rmse"].as_f64().unwrap() < 1e-5 * peak, "{c}");
+}
+
+#[test]
+fn rendering_is_linear_in_the_light_and_additive_over_lights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("vm.npy"));
+    ok(&run(&[
+        "simulate",
+        "veined-marble",
+        "-o",
+        &npy,
+        "--grid",
+        "32",
+        "--kernel",
+        "11",
+        "-q",
+    ]));
+    let one = scene(tmp.path(), "one.toml", &spot(1.0, 0.4, 15.0));
+    let two = scene(tmp.path(), "two.toml", &spot(2.0, 0.4, 15.0));
+    let other = scene(tmp.path(), "other.toml", &spot(1.0, 0.65, 15.0));
+    let both = scene(
+        tmp.path(),
+        "both.toml",
+        &format!("{}{}", spot(1.0, 0.4, 15.0), spot(1.0, 0.65, 15.0)),
+    );
+    let out = |n: &str| s(&tmp.path().join(n));
+    for (sc, o) in [
+        (&one, "1.exr"),
+        (&two, "2.exr"),
+        (&other, "o.exr"),
+        (&both, "b.exr"),
+    ] {
+        render(sc, &npy, &out(o));
+    }
+    let (p1, p2, po, pb) = (
+        pixels(&out("1.exr")),
+        pixels(&out("2.exr")),
+        pixels(&out("o.exr")),
+        pixels(&out("b.exr")),
+    );
+    assert!(p1.iter().any(|&v| v > 0.0));
+    // doubling is exact in floating point
+    assert!(p1.iter().zip(&p2).all(|(a, b)| 2.0 * a == *b));
+    let peak = pb.iter().cloned().fold(0.0f32, f32::max);
+    for ((a, b), ab) in p1.iter().zip(&po).zip(&pb) {
+        assert!((a + b - ab).abs() <= 1e-5 * peak, "{a} + {b} != {ab}");
+    }
+}
+
+#[test]
+fn a_spot_visits_about_the_rows_it_lights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("c.npy"));
+    ok(&run(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        &npy,
+        "--grid",
+        "96",
+        "--kernel",
+        "9",
+        "-q",
+    ]));
+    for cone in [6.0f64, 11.0, 20.0] {
+        let sc = scene(tmp.path(), "s.toml", &spot(1.0, 0.5, cone));
+        let r = render(&sc, &npy, &s(&tmp.path().join("s.exr")));
+        // the lit disc: radius tan(cone) sample widths at height 1
+        let expected = std::f64::consts::PI * (cone.to_radians().tan() * 96.0).powi(2);
+        let rows = r["rows_evaluated"].as_f64().unwrap();
+        assert!(
+            (rows - expected).abs() <= 0.1 * expected + 8.0,
+            "cone {cone}: {rows} rows evaluated, about {expected} lit"
+        );
+        assert_eq!(r["rows_total"], 96 * 96);
+    }
+    // the example's spot lights less than a quarter of the sample
+    let example = String::from_utf8(run(&["render", "--example"]).stdout).unwrap();
+    let sc = scene(tmp.path(), "e.toml", &example);
+    let r = render(&sc, &npy, &s(&tmp.path().join("e.exr")));
+    assert!(r["rows_evaluated"].as_u64().unwrap() * 4 < 96 * 96);
+}
+
+#[test]
+fn compare_equals_an_independent_rmse_and_writes_its_difference() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("c.npy"));
+    ok(&run(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        &npy,
+        "--grid",
+        "32",
+        "--kernel",
+        "9",
+        "-q",
+    ]));
+    let m = s(&tmp.path().join("m.sssf"));
+    ok(&run(&[
+        "compress", &npy, "-o", &m, "-T", "2", "-P", "1", "-q",
+    ]));
+    let sc = scene(tmp.path(), "s.toml", &spot(1.0, 0.5, 20.0));
+    let (a, b) = (s(&tmp.path().join("a.exr")), s(&tmp.path().join("b.exr")));
+    render(&sc, &npy, &a);
+    render(&sc, &m, &b);
+    let (pa, pb) = (pixels(&a), pixels(&b));
+    let sse: f64 = pa
+        .iter()
+        .zip(&pb)
+        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+        .sum();
+    let independent = (sse / pa.len() as f64).sqrt();
+    let diff = s(&tmp.path().join("diff.png"));
+    let c = ok(&run(&[
+        "compare", &a, &b, "--json", "--diff", &diff, "--scale", "5",
+    ]));
+    let rmse = c["rmse"].as_f64().unwrap();
+    assert!(rmse > 0.0 && (rmse - independent).abs() <= 1e-9 * independent);
+    let max: f64 = pa
+        .iter()
+        .zip(&pb)
+        .map(|(x, y)| (*x as f64 - *y as f64).abs())
+        .fold(0.0, f64::max);
+    assert_eq!(c["max_abs_err"].as_f64().unwrap(), max);
+    assert!(c["psnr"].as_f64().unwrap() > 0.0);
+    // the scale is in the file name
+    let written = tmp.path().join("diff_x5.png");
+    assert_eq!(c["diff"].as_str().unwrap(), s(&written));
+    let png = std::fs::read(&written).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    // --fail-above: exit 1 past the limit, 0 within it
+    let limit = format!("{:e}", rmse / 2.0);
+    let out = run(&["compare", &a, &b, "--fail-above", &limit]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--fail-above"));
+    let limit = format!("{:e}", rmse * 2.0);
+    assert!(
+        run(&["compare", &a, &b, "--fail-above", &limit])
+            .status
+            .success()
+    );
+    // albedo of the dataset and of the model: EXR, seconds reported
+    for (mat, name) in [(&npy, "ad.exr"), (&m, "am.exr")] {
+        let out = s(&tmp.path().join(name));
+        let r = ok(&run(&["albedo", mat, "-o", &out, "--json"]));
+        assert!(r["seconds"].as_f64().unwrap() >= 0.0);
+        assert_eq!(pixels(&out).len(), 32 * 32 * 3);
+    }
+}
+
+#[test]
+fn bad_scenes_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("c.npy"));
+    ok(&run(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        &npy,
+        "--grid",
+        "16",
+        "--kernel",
+        "5",
+        "-q",
+    ]));
+    let cases = [
+        (
+            "[[light]]\ntype = \"spot\"\nposition = [0.5, 0.5, 1]\ncone_angle = 10\n",
+            "cone_angle",
+        ),
+        (
+            "[[light]]\ntype = \"spot\"\nposition = [0.5, 0.5, 1]\ncone_angle_deg = 95\n",
+            "cone_angle_deg",
+        ),
+        ("[image]\nsupersample = 2\n", "no [[light]]"),
+        ("[[light]]\ntype = \"laser\"\n", "laser"),
+        (
+            "[[light]]\ntype = \"pattern\"\nimage = \"missing.png\"\n",
+            "missing.png",
+        ),
+    ];
+    for (text, needle) in cases {
+        let sc = scene(tmp.path(), "bad.toml", text);
+        let out_path = tmp.path().join("never.exr");
+        let out = run(&["render", &sc, "--material", &npy, "-o", &s(&out_path)]);
+        assert_eq!(out.status.code(), Some(1), "{text}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(needle) && err.contains("bad.toml") || err.contains("missing.png"),
+            "{needle}: {err}"
+        );
+        assert!(!out_path.exists());
+    }
+}
