@@ -906,6 +906,34 @@ fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
             stats.seconds
         );
     }
+    // the reference and the T = 15, P = 4 file under the example's spot
+    let scene = crate::render::RenderScene::parse(
+        &a.output.join("spot.toml"),
+        crate::render::scene::EXAMPLE,
+    )?;
+    std::fs::write(a.output.join("spot.toml"), crate::render::scene::EXAMPLE)
+        .map_err(|e| Error::io(a.output.join("spot.toml"), e))?;
+    let reference = crate::render::render(&crate::render::Material::Data(data), &scene)?;
+    let model = AnyModel::open(&a.output.join("demo-T15-P4.sssf"))?;
+    let test = crate::render::render(&crate::render::Material::Model(model), &scene)?;
+    use crate::render::image::{FloatImage, compare, diff_path, write_diff};
+    let image = |r: crate::render::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
+    let (ref_img, test_img) = (image(reference), image(test));
+    let white = ref_img.peak();
+    for (img, stem) in [(&ref_img, "render-reference"), (&test_img, "render-T15-P4")] {
+        img.write_exr(&a.output.join(format!("{stem}.exr")), true)?;
+        img.write_png(&a.output.join(format!("{stem}.png")), 0.0, white, true)?;
+    }
+    let diff = diff_path(&a.output.join("render-diff.png"), 20.0);
+    write_diff(&ref_img, &test_img, 20.0, &diff, true)?;
+    let cmp = compare(&ref_img, &test_img).map_err(|reason| Error::Plot(reason))?;
+    println!(
+        "rendered under a spot light (spot.toml): render-reference.png, render-T15-P4.png, {}: \
+         RMSE {:.3e}, PSNR {:.2} dB",
+        diff.file_name().unwrap_or_default().to_string_lossy(),
+        cmp.rmse,
+        cmp.psnr
+    );
     println!(
         "files are in {}; try: sssfactor inspect {}",
         a.output.display(),
