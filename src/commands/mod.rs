@@ -917,7 +917,8 @@ fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     let model = AnyModel::open(&a.output.join("demo-T15-P4.sssf"))?;
     let test = crate::render::render(&crate::render::Material::Model(model), &scene)?;
     use crate::render::image::{FloatImage, compare, diff_path, write_diff};
-    let image = |r: crate::render::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
+    let image =
+        |r: crate::render::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
     let (ref_img, test_img) = (image(reference), image(test));
     let white = ref_img.peak();
     for (img, stem) in [(&ref_img, "render-reference"), (&test_img, "render-T15-P4")] {
