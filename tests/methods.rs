@@ -232,4 +232,39 @@ fn baseline_options_are_checked() {
         "-T",
     );
     assert!(!Path::new(&file).exists());
+    let out = s(&tmp.path().join("cmp"));
+    refused(
+        &["compare-methods", &data, "-o", &out, "--ranks", "2,0"],
+        "--ranks",
+    );
+}
+
+#[test]
+fn hostile_baseline_files_are_refused() {
+    use sssfactor::model::NmfModel;
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path(), "chessboard4");
+    let file = s(&tmp.path().join("p.sssf"));
+    ok(&run(&[
+        "compress", &data, "-o", &file, "--method", "peers", "-T", "2", "-q",
+    ]));
+    let AnyModel::Nmf(model) = AnyModel::open(Path::new(&file)).unwrap() else {
+        panic!("not a baseline model");
+    };
+    // a negative coefficient, a zero scale: well-formed containers, refused
+    for (i, part) in ["w", "scale"].iter().enumerate() {
+        let (mut w, mut scale) = (model.w.clone(), model.scale.clone());
+        if i == 0 {
+            w[5] = -1.0;
+        } else {
+            scale[3] = 0.0;
+        }
+        let bad = NmfModel::from_parts(model.header.clone(), w, model.h.clone(), scale).unwrap();
+        let path = tmp.path().join(format!("bad-{part}.sssf"));
+        bad.save(&path, false).unwrap();
+        let err = AnyModel::open(&path).unwrap_err().to_string();
+        assert!(err.contains(&format!("section {part}")), "{err}");
+        let out = run(&["eval", &s(&path), "--against", &data]);
+        assert_eq!(out.status.code(), Some(1));
+    }
 }

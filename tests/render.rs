@@ -273,6 +273,10 @@ fn bad_scenes_are_named() {
         ("[image]\nsupersample = 2\n", "no [[light]]"),
         ("[[light]]\ntype = \"laser\"\n", "laser"),
         (
+            "[[light]]\ntype = \"directional\"\nintensity = [1, -1, 1]\n",
+            "intensity",
+        ),
+        (
             "[[light]]\ntype = \"pattern\"\nimage = \"missing.png\"\n",
             "missing.png",
         ),

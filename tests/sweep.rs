@@ -463,10 +463,40 @@ fn bad_sweep_options_are_named() {
     let out = s(&tmp.path().join("sw"));
     refused(&run(&["sweep", &data, "-T", "0,2", "-o", &out, "-q"]), "-T");
     refused(&run(&["sweep", &data, "-P", "40", "-o", &out, "-q"]), "-P");
+    // more candidates than spill files allowed: refused before any pass
+    let many: Vec<String> = (1..=130).map(|t| t.to_string()).collect();
+    refused(
+        &run(&[
+            "sweep",
+            &data,
+            "-T",
+            &many.join(","),
+            "-P",
+            "0,1,2,3",
+            "-o",
+            &out,
+            "-q",
+        ]),
+        "candidates",
+    );
     let file = s(&tmp.path().join("x.sssf"));
     refused(
         &run(&["compress", &data, "-o", &file, "--target-rmse", "0", "-q"]),
         "--target-rmse",
+    );
+    refused(
+        &run(&[
+            "compress",
+            &data,
+            "-o",
+            &file,
+            "--target-rmse",
+            "1",
+            "-T",
+            "0",
+            "-q",
+        ]),
+        "-T",
     );
     let both = run(&[
         "compress",

@@ -150,8 +150,24 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     let dir = &a.output;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let files = ["tables.md", "compare.json"].map(|f| dir.join(f));
-    for f in &files {
-        crate::output::check_destination(f, a.force)?;
+    for f in files
+        .iter()
+        .cloned()
+        .chain(["png", "svg"].map(|e| dir.join("rmse_vs_bytes").with_extension(e)))
+    {
+        crate::output::check_destination(&f, a.force)?;
+    }
+    if let Some(bad) = a.ranks.iter().find(|&&k| k == 0 || k > 1000) {
+        return Err(Error::Option {
+            option: "--ranks",
+            reason: format!("{bad}: each rank per channel must be between 1 and 1000"),
+        });
+    }
+    if let Some(bad) = a.terms.iter().find(|&&t| t == 0) {
+        return Err(Error::Option {
+            option: "-T",
+            reason: format!("{bad}: each number of terms must be at least 1"),
+        });
     }
     let mut methods: Vec<Method> = Vec::new();
     for m in &a.methods {
@@ -194,7 +210,8 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
             }
             Method::Peers | Method::Nmf => {
                 for &k in &a.ranks {
-                    let opts = nmf_options(m, k, &a.nmf, budget);
+                    let mut opts = nmf_options(m, k, &a.nmf, budget);
+                    opts.rank_option = "--ranks";
                     let (model, stats) = nmf_fit::fit(&data, &opts, &bar)?;
                     let exponent = model.header.nmf.as_ref().map(|n| n.weight_exponent);
                     points.push(point(

@@ -85,8 +85,33 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     for f in &files {
         crate::output::check_destination(f, a.force)?;
     }
+    for stem in [
+        "rmse_vs_T",
+        "ratio_vs_T",
+        "rmse_vs_P",
+        "pareto_bytes",
+        "pareto_seconds",
+    ] {
+        for ext in ["png", "svg"] {
+            crate::output::check_destination(&dir.join(stem).with_extension(ext), a.force)?;
+        }
+    }
     let models_dir = dir.join("models");
     if a.keep_models {
+        for t in &a.terms {
+            for p in &a.degrees {
+                let path = models_dir.join(format!("T{t}_P{p}.sssf"));
+                if !a.force && path.exists() {
+                    return Err(Error::io(
+                        &path,
+                        std::io::Error::new(
+                            std::io::ErrorKind::AlreadyExists,
+                            "already exists (pass --force to overwrite)",
+                        ),
+                    ));
+                }
+            }
+        }
         std::fs::create_dir_all(&models_dir).map_err(|e| Error::io(&models_dir, e))?;
     }
     let spill = spill_dir(&files[0])?;
@@ -195,9 +220,10 @@ const TARGET_TERMS: [usize; 16] = [1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 3
 const TARGET_MAX_TERMS: usize = 40;
 const TARGET_MAX_DEGREE: usize = 7;
 
-/// `compress --target-*`: every T up to -T and every P up to -P in one sweep
-/// pass after the solver's, then the chosen candidate's model (already built
-/// by that pass) is written. Passes: those of a plain compress at -T.
+/// `compress --target-*`: the candidates in one sweep pass after the
+/// solver's, the choice measured exactly in one more, then its model
+/// (built from the sweep's spill) written: one pass more than a plain
+/// compress.
 pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let goal = target(&a.target)?;
@@ -224,9 +250,15 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
         a.terms.unwrap_or(TARGET_MAX_TERMS),
         a.degree.unwrap_or(TARGET_MAX_DEGREE),
     );
+    if max_t == 0 {
+        return Err(Error::Option {
+            option: "-T",
+            reason: "the largest number of terms tried must be at least 1".into(),
+        });
+    }
     let copts = compress_options(max_t, max_p, &a.budget.mem_budget, &a.solver)?;
     let terms: Vec<usize> = match a.terms {
-        Some(t) => (1..=t.max(1)).collect(),
+        Some(t) => (1..=t).collect(),
         None => TARGET_TERMS.to_vec(),
     };
     let opts = SweepOptions {

@@ -5,7 +5,7 @@
 //! Rd_c(xi, d) = scale_c(d) * sum_k w_c(xi, k) h_c(k, d),
 //!
 //! with w, h >= 0. For `peers`, scale is the profile (times the loss
-//! weighting's rescaling, see `solve::nmf`); for `nmf` it is 1.
+//! weighting's rescaling, see `pipeline::nmf_fit`); for `nmf` it is 1.
 
 use std::path::Path;
 
@@ -42,7 +42,8 @@ pub fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
 }
 
 impl NmfModel {
-    /// Assembles a model, checking the parts' lengths and signs.
+    /// Assembles a model, checking the parts' lengths (a file's signs are
+    /// checked when it is read).
     pub fn from_parts(header: Header, w: Vec<f32>, h: Vec<f32>, scale: Vec<f32>) -> Result<Self> {
         for ((name, _, want), got) in
             section_layout(&header)
@@ -118,14 +119,34 @@ impl NmfModel {
                 .collect()
         };
         let [w, h, scale] = [&sections[0], &sections[1], &sections[2]].map(as_f32);
-        if let Some((name, i)) = [("w", &w), ("h", &h), ("scale", &scale)]
-            .iter()
-            .find_map(|(n, v)| v.iter().position(|x| !x.is_finite()).map(|i| (*n, i)))
-        {
-            return Err(Error::Format {
-                path: path.into(),
-                reason: format!("section {name} holds a non-finite value at index {i}"),
-            });
+        // w, h >= 0 and scale > 0, all finite (docs/format.md)
+        let checks: [(&str, &Vec<f32>, fn(f32) -> bool, &str); 3] = [
+            (
+                "w",
+                &w,
+                |x| x.is_finite() && x >= 0.0,
+                "a negative or non-finite",
+            ),
+            (
+                "h",
+                &h,
+                |x| x.is_finite() && x >= 0.0,
+                "a negative or non-finite",
+            ),
+            (
+                "scale",
+                &scale,
+                |x| x.is_finite() && x > 0.0,
+                "a non-positive or non-finite",
+            ),
+        ];
+        for (name, values, fine, what) in checks {
+            if let Some(i) = values.iter().position(|&x| !fine(x)) {
+                return Err(Error::Format {
+                    path: path.into(),
+                    reason: format!("section {name} holds {what} value at index {i}"),
+                });
+            }
         }
         NmfModel::from_parts(header, w, h, scale)
     }

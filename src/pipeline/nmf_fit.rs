@@ -69,6 +69,8 @@ pub struct NmfOptions {
     pub inner: usize,
     pub seed: u64,
     pub mem_budget: u64,
+    /// The option K comes from, for errors (`-T`, `--ranks`).
+    pub rank_option: &'static str,
 }
 
 impl Default for NmfOptions {
@@ -82,6 +84,7 @@ impl Default for NmfOptions {
             inner: 2,
             seed: 0,
             mem_budget: budget::DEFAULT_BUDGET,
+            rank_option: "-T",
         }
     }
 }
@@ -140,6 +143,15 @@ struct ChunkSums {
     errors: ErrorSums,
 }
 
+/// A pass's totals: W's new rows and the sums of every chunk.
+struct PassSums {
+    w: Vec<f32>,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    loss: f64,
+    errors: ErrorSums,
+}
+
 /// Fits a baseline model of `source`.
 pub fn fit(
     source: &dyn RowSource,
@@ -152,7 +164,10 @@ pub fn fit(
         reason: reason.into(),
     };
     if opts.rank == 0 || opts.rank > 1000 {
-        return Err(bad("-T", "the rank per channel must be between 1 and 1000"));
+        return Err(bad(
+            opts.rank_option,
+            "the rank per channel must be between 1 and 1000",
+        ));
     }
     if !(opts.tolerance > 0.0 && opts.tolerance < 1.0) {
         return Err(bad("--nmf-tolerance", "must be in (0, 1)"));
@@ -164,11 +179,14 @@ pub fn fit(
     let shape = source.shape();
     let (n, kd, c, k) = (shape.rows(), shape.offsets(), shape.channels(), opts.rank);
     let (kh, kw) = (shape.kh as usize, shape.kw as usize);
-    let resident = (c * n * k * 4 + c * k * kd * 8 * 2 + c * kd * 8) as u64;
+    // W twice (this pass's and the next), H and the totals for its update
+    let resident = (2 * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64;
+    let chunk_rows = BlockPlan::chunk_rows_for(shape.row_len());
     let plan = BlockPlan::new(
         &shape,
         budget::for_blocks(opts.mem_budget, resident, "the factors being fitted")?,
-        (kd * 8 + k * 16) as u64 * c as u64 + (c * k * (k + kd) * 8) as u64 / 64,
+        // per row: M', H M', W of the chunk; per chunk: its sums for H
+        (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64,
     )?;
     let row_bytes = shape.row_len() as u64 * 4;
     let mut passes = 0usize;
@@ -257,14 +275,21 @@ pub fn fit(
                 w_prev: &[f32],
                 measure: Option<(&[f32], &[f32])>,
                 progress: &ProgressBar|
-     -> Result<Vec<ChunkSums>> {
+     -> Result<PassSums> {
         let mut gram = vec![0.0f64; c * k * k];
         for ch in 0..c {
             let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
             let g = MatMut::from_row_major_slice_mut(&mut gram[ch * k * k..][..k * k], k, k);
             faer::linalg::matmul::matmul(g, Accum::Replace, hm, hm.transpose(), 1.0, Par::Seq);
         }
-        let mut out = Vec::new();
+        // folded as chunks arrive: W's new rows, the sums for H, the loss
+        let mut out = PassSums {
+            w: vec![0.0f32; c * n * k],
+            a: vec![0.0f64; c * k * k],
+            b: vec![0.0f64; c * k * kd],
+            loss: 0.0,
+            errors: ErrorSums::default(),
+        };
         run_pass(
             source,
             &plan,
@@ -369,7 +394,15 @@ pub fn fit(
                 Ok(sums)
             },
             |sums| {
-                out.push(sums);
+                let rows = sums.w.len() / (c * k);
+                for ch in 0..c {
+                    out.w[(ch * n + sums.first_row) * k..][..rows * k]
+                        .copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
+                }
+                out.a.iter_mut().zip(&sums.a).for_each(|(x, y)| *x += y);
+                out.b.iter_mut().zip(&sums.b).for_each(|(x, y)| *x += y);
+                out.loss += sums.loss;
+                out.errors.merge(&sums.errors);
                 Ok(())
             },
         )?;
@@ -386,23 +419,11 @@ pub fn fit(
             opts.method.name(),
             iterations + 1
         ));
-        let chunks = pass(&h, &w, None, progress)?;
+        let sums = pass(&h, &w, None, progress)?;
         passes += 1;
         iterations += 1;
-        let mut a = vec![0.0f64; c * k * k];
-        let mut b = vec![0.0f64; c * k * kd];
-        let mut loss = 0.0;
-        for sums in &chunks {
-            let rows = sums.w.len() / (c * k);
-            for ch in 0..c {
-                let dst = &mut w[(ch * n + sums.first_row) * k..][..rows * k];
-                dst.copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
-            }
-            a.iter_mut().zip(&sums.a).for_each(|(x, y)| *x += y);
-            b.iter_mut().zip(&sums.b).for_each(|(x, y)| *x += y);
-            loss += sums.loss;
-        }
-        drop(chunks);
+        let PassSums { a, b, loss, .. } = sums;
+        w = sums.w;
         // H: HALS sweeps on each channel, then unit rows (W absorbs the norm)
         for ch in 0..c {
             let (aa, bb) = (&a[ch * k * k..][..k * k], &b[ch * k * kd..][..k * kd]);
@@ -438,9 +459,9 @@ pub fn fit(
         let base = *first_loss.get_or_insert(loss.max(f64::MIN_POSITIVE));
         let previous = history.last().map(|r: &f64| r * base);
         history.push(loss / base);
-        if let Some(prev) = previous
-            && prev > 0.0
-            && (prev - loss) / prev < opts.tolerance
+        // an exact fit (loss 0) has nothing left to lower
+        if loss == 0.0
+            || previous.is_some_and(|prev| prev > 0.0 && (prev - loss) / prev < opts.tolerance)
         {
             converged = true;
             break;
@@ -452,17 +473,9 @@ pub fn fit(
     let h32: Vec<f32> = h.iter().map(|&x| x as f32).collect();
     let scale32: Vec<f32> = s.iter().map(|&x| (1.0 / x) as f32).collect();
     let h_stored: Vec<f64> = h32.iter().map(|&x| x as f64).collect();
-    let chunks = pass(&h_stored, &w, Some((&h32, &scale32)), progress)?;
+    let sums = pass(&h_stored, &w, Some((&h32, &scale32)), progress)?;
     passes += 1;
-    let mut errors = ErrorSums::default();
-    for sums in &chunks {
-        let rows = sums.w.len() / (c * k);
-        for ch in 0..c {
-            w[(ch * n + sums.first_row) * k..][..rows * k]
-                .copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
-        }
-        errors.merge(&sums.errors);
-    }
+    let (w, errors) = (sums.w, sums.errors);
     let fit = errors.stats(shape.element_count().unwrap_or(1), 0);
     let header = Header {
         format: "sssf".into(),

@@ -160,6 +160,10 @@ fn truncated(report: &SolverReport, t: usize) -> SolverReport {
     r
 }
 
+/// Candidates a sweep may hold (each has a spill file open).
+pub const MAX_CANDIDATES: usize = 512;
+const SPILL_BUFFER: usize = 1 << 16;
+
 /// Sample rows per candidate for the per-row costs.
 const SAMPLE_ROWS: usize = 64;
 
@@ -193,9 +197,26 @@ pub fn sweep(
     let shape = source.shape();
     let (n, k, c) = (shape.rows(), shape.offsets(), shape.channels());
     let ncand = terms.len() * degrees.len();
+    if ncand > MAX_CANDIDATES {
+        return Err(Error::Option {
+            option: "-T",
+            reason: format!(
+                "{} T x {} P = {ncand} candidates; a sweep takes at most {MAX_CANDIDATES} \
+                 (one spill file each): give fewer -T or -P values",
+                terms.len(),
+                degrees.len()
+            ),
+        });
+    }
     let sum_np: usize = degrees.iter().map(|p| p + 1).sum::<usize>() * terms.len();
     let per_row = (c * sum_np * 4 + ncand * 8 + k * (c * 8 + 16)) as u64;
-    let setup = Setup::new(source, &copts, ncand as u64 * 256, per_row)?;
+    // each candidate's spill writer buffers SPILL_BUFFER bytes
+    let setup = Setup::new(
+        source,
+        &copts,
+        ncand as u64 * (SPILL_BUFFER as u64 + 256),
+        per_row,
+    )?;
     let solver = setup.solver;
     let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress.clone());
 
@@ -212,7 +233,7 @@ pub fn sweep(
         for &p in &degrees {
             let path = spill_dir.join(format!("T{t}_P{p}.beta"));
             let file = File::create(&path).map_err(|e| Error::io(&path, e))?;
-            spills.push(BufWriter::with_capacity(1 << 16, file));
+            spills.push(BufWriter::with_capacity(SPILL_BUFFER, file));
             candidates.push(Candidate {
                 terms: t,
                 degree: p,

@@ -93,7 +93,7 @@ pub fn choose(
                     .expect("a sweep has candidates");
                 let fit = sweep.fit(best);
                 return Err(fail(format!(
-                    "no candidate reaches it: the most accurate, {}, has RMSE {:.4e} \
+                    "no candidate reaches it: the most accurate, {}, has RMSE about {:.4e} \
                      (PSNR {:.2} dB); raise -T or -P",
                     largest(best),
                     fit.rmse,
@@ -129,9 +129,15 @@ pub fn choose(
                     }
                 }
                 for &i in &list[..lo] {
+                    // equal RMSE: the one with fewer parameters (no
+                    // encoding needed to decide)
+                    let size = |i: usize| {
+                        let (t, p) = sweep.params(i);
+                        t + p
+                    };
                     let better = best.is_none_or(|b| {
                         let (e, eb) = (sweep.fit(i).rmse, sweep.fit(b).rmse);
-                        e < eb || (e == eb && sweep.bytes(i).ok() < sweep.bytes(b).ok())
+                        e < eb || (e == eb && size(i) < size(b))
                     });
                     if better {
                         best = Some(i);

@@ -124,6 +124,11 @@ fn finite3(v: &[f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// A light's intensity: finite and not negative (light is not removed).
+fn intensity_ok(v: &[f64; 3]) -> bool {
+    v.iter().all(|x| x.is_finite() && *x >= 0.0)
+}
+
 impl RenderScene {
     /// Reads and checks a scene; `base` resolves pattern image paths.
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
@@ -155,8 +160,10 @@ impl RenderScene {
                     falloff_deg,
                     intensity,
                 } => {
-                    if !finite3(position) || !finite3(direction) || !finite3(intensity) {
-                        return Err(at("position, direction and intensity must be finite"));
+                    if !finite3(position) || !finite3(direction) || !intensity_ok(intensity) {
+                        return Err(at(
+                            "position and direction must be finite, intensity finite and >= 0",
+                        ));
                     }
                     if !(*cone_angle_deg > 0.0 && *cone_angle_deg < 90.0) {
                         return Err(at("cone_angle_deg must be in (0, 90)"));
@@ -175,21 +182,25 @@ impl RenderScene {
                     position,
                     intensity,
                 } => {
-                    if !finite3(position) || !finite3(intensity) || position[2] <= 0.0 {
-                        return Err(at("position must be finite and above the surface (z > 0)"));
+                    if !finite3(position) || !intensity_ok(intensity) || position[2] <= 0.0 {
+                        return Err(at(
+                            "position must be finite and above the surface (z > 0), intensity >= 0",
+                        ));
                     }
                 }
                 Light::Directional {
                     direction,
                     intensity,
                 } => {
-                    if !finite3(direction) || !finite3(intensity) || direction[2] >= 0.0 {
-                        return Err(at("direction must be finite and point down (z < 0)"));
+                    if !finite3(direction) || !intensity_ok(intensity) || direction[2] >= 0.0 {
+                        return Err(at(
+                            "direction must be finite and point down (z < 0), intensity >= 0",
+                        ));
                     }
                 }
                 Light::Pattern { image, intensity } => {
-                    if !finite3(intensity) {
-                        return Err(at("intensity must be finite"));
+                    if !intensity_ok(intensity) {
+                        return Err(at("intensity must be finite and >= 0"));
                     }
                     if image.is_relative() {
                         *image = base.join(&*image);
