@@ -58,6 +58,8 @@ Examples:
   sssfactor compress big.npy -o big.sssf --mem-budget 4G       a dataset larger than RAM
   sssfactor compress full.npy --layout full --kernel 31 -o m.sssf
   sssfactor compress marble.npy -o ref.sssf --solver rank1     the paper's solver (slow)
+  sssfactor compress marble.npy -o m.sssf --target-rmse 1e-3   the smallest file meeting an RMSE
+  sssfactor compress marble.npy -o p.sssf --method peers -T 8  the Peers et al. 2006 baseline
 
 Then: sssfactor eval marble.sssf --against marble.npy; sssfactor inspect marble.sssf.
 With --json the summary (passes, seconds, bytes_read, solver, rmse, psnr,

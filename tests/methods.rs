@@ -222,12 +222,6 @@ fn baseline_options_are_checked() {
         "-P",
     );
     refused(
-        &[
-            "compress", &data, "-o", &file, "--method", "nmf", "--resume",
-        ],
-        "--resume",
-    );
-    refused(
         &["compress", &data, "-o", &file, "--method", "nmf", "-T", "0"],
         "-T",
     );
@@ -266,5 +260,84 @@ fn hostile_baseline_files_are_refused() {
         assert!(err.contains(&format!("section {part}")), "{err}");
         let out = run(&["eval", &s(&path), "--against", &data]);
         assert_eq!(out.status.code(), Some(1));
+    }
+}
+
+/// A HALS fit stopped after every few iterations and resumed, many times,
+/// writes the bytes of an uninterrupted fit; a checkpoint of another rank is
+/// refused naming -T.
+#[test]
+fn interrupted_baseline_fits_resume_to_the_same_bytes() {
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+    use std::time::Duration;
+
+    use sssfactor::checkpoint::Checkpointer;
+    use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+    use sssfactor::synth::{Pattern, Synthetic};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let src = Synthetic::new((24, 24), (9, 9), 3, Pattern::Veins(3.0));
+    let bar = indicatif::ProgressBar::hidden();
+    for method in [Baseline::Peers, Baseline::Nmf] {
+        let opts = NmfOptions {
+            method,
+            rank: 4,
+            max_iterations: 40,
+            tolerance: 1e-6,
+            mem_budget: 16 << 20,
+            ..Default::default()
+        };
+        let bytes = |m: &sssfactor::model::NmfModel, name: &str| {
+            let p = tmp.path().join(name);
+            m.save(&p, true).unwrap();
+            std::fs::read(p).unwrap()
+        };
+        let (whole, stats) = nmf_fit::fit(&src, &opts, &bar).unwrap();
+        assert!(stats.iterations >= 10, "{} iterations", stats.iterations);
+        let reference = bytes(&whole, "whole.sssf");
+        let ckpt_path = tmp.path().join("run.ckpt");
+        let _ = std::fs::remove_file(&ckpt_path);
+        let make = |o: &NmfOptions| {
+            Checkpointer::new(
+                ckpt_path.clone(),
+                nmf_fit::identity(&src, o),
+                Duration::ZERO,
+                Arc::new(AtomicBool::new(false)),
+            )
+        };
+        let mut interrupted = 0;
+        let result = loop {
+            let ckpt = make(&opts).stop_after(3);
+            let resume = if ckpt_path.exists() {
+                Some(ckpt.load().unwrap())
+            } else {
+                None
+            };
+            match nmf_fit::fit_resumable(&src, &opts, &bar, &ckpt, resume) {
+                Err(sssfactor::Error::Interrupted { .. }) => interrupted += 1,
+                Ok((m, _)) => break m,
+                Err(e) => panic!("{e}"),
+            }
+        };
+        assert!(interrupted >= 3, "only {interrupted} interruptions");
+        assert_eq!(bytes(&result, "resumed.sssf"), reference, "{method:?}");
+        // a checkpoint of this run does not fit a run of another rank
+        let _ = std::fs::remove_file(&ckpt_path);
+        let ckpt = make(&opts).stop_after(2);
+        assert!(matches!(
+            nmf_fit::fit_resumable(&src, &opts, &bar, &ckpt, None),
+            Err(sssfactor::Error::Interrupted { .. })
+        ));
+        let other = NmfOptions {
+            rank: 5,
+            ..opts.clone()
+        };
+        let Err(err) = make(&other).load() else {
+            panic!("a checkpoint of rank 4 was accepted for rank 5");
+        };
+        let err = err.to_string();
+        assert!(err.contains("-T"), "{err}");
+        let _ = std::fs::remove_file(&ckpt_path);
     }
 }

@@ -4,7 +4,10 @@ use std::time::Instant;
 
 use serde_json::json;
 
-use super::{DEFAULT_TERMS, compress_options, file_len, open_input, print_json};
+use super::{
+    DEFAULT_TERMS, checkpoint_path, checkpointer_for, compress_options, file_len, open_input,
+    print_json,
+};
 use crate::budget::{human, parse_size};
 use crate::cli::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
 use crate::dataset::RowSource;
@@ -43,16 +46,13 @@ fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> Nmf
     }
 }
 
-/// `compress --method peers | nmf`: -T is the rank per channel.
+/// `compress --method peers | nmf`: -T is the rank per channel. Checkpoints
+/// are taken after HALS iterations (at most one pass is lost to a crash; a
+/// signal stops at the end of the pass in progress), and `--resume`
+/// continues to the same file.
 pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     let name = method_name(a.method);
     let refuse = |option, reason: String| Err(Error::Option { option, reason });
-    if a.resume {
-        return refuse(
-            "--resume",
-            format!("--method {name} runs are not checkpointed yet: run again without --resume"),
-        );
-    }
     if a.input.is_dir() {
         return refuse(
             "--method",
@@ -62,7 +62,6 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     if a.degree.is_some() {
         return refuse("-P", format!("--method {name} has no colour polynomial"));
     }
-    crate::output::check_destination(&a.output, a.force)?;
     let data = open_input(&a.input, &a.input_layout)?;
     let opts = nmf_options(
         a.method,
@@ -70,10 +69,49 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         &a.nmf,
         parse_size(&a.budget.mem_budget)?,
     );
+    let early = checkpoint_path(a);
+    if a.resume && !a.force && a.output.exists() && early.exists() {
+        return finish_completed(a, &data, &opts, &early);
+    }
+    crate::output::check_destination(&a.output, a.force)?;
+    if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
+        return Err(Error::CheckpointExists { path: early });
+    }
+    let ckpt = checkpointer_for(a, nmf_fit::identity(&data, &opts), None)?;
+    let resume = match ckpt.path() {
+        Some(path) if path.exists() && a.resume => Some(ckpt.load()?),
+        Some(path) if path.exists() => {
+            ckpt.remove()?;
+            None
+        }
+        Some(path) if a.resume => {
+            eprintln!(
+                "note: no checkpoint at {}: starting from the beginning",
+                path.display()
+            );
+            None
+        }
+        _ => None,
+    };
+    crate::output::remove_stale_temps(&a.output)?;
+    if let Some(path) = ckpt.path() {
+        crate::output::remove_stale_temps(path)?;
+    }
+    let resumed = resume.is_some();
     let bar = rows_bar(quiet || a.json);
-    let (model, stats) = nmf_fit::fit(&data, &opts, &bar)?;
+    let (model, stats) = match nmf_fit::fit_resumable(&data, &opts, &bar, &ckpt, resume) {
+        Err(Error::Interrupted { checkpoint }) => {
+            bar.finish_and_clear();
+            if a.json {
+                print_json(&json!({"interrupted": true, "checkpoint": checkpoint}));
+            }
+            return Err(Error::Interrupted { checkpoint });
+        }
+        other => other?,
+    };
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
+    ckpt.remove()?;
     bar.finish_and_clear();
     let factored = file_len(&a.output)?;
     let h = &model.header;
@@ -86,7 +124,9 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         "converged": stats.converged, "seconds": stats.seconds, "bytes_read": stats.bytes_read,
         "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
         "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,
-        "original_bytes": original, "factored_bytes": factored, "checkpoint": null,
+        "original_bytes": original, "factored_bytes": factored,
+        "checkpoint": ckpt.path(), "resumed": resumed,
+        "checkpoints_written": ckpt.written().0,
     });
     if a.json {
         print_json(&summary);
@@ -112,6 +152,53 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
             original as f64 / factored as f64
         );
     }
+    Ok(())
+}
+
+/// `--resume` of a run killed after its output was renamed into place and
+/// before its checkpoint was removed: the output must be this run's.
+fn finish_completed(
+    a: &CompressArgs,
+    data: &dyn RowSource,
+    opts: &NmfOptions,
+    checkpoint: &std::path::Path,
+) -> Result<()> {
+    let exists = || {
+        Error::io(
+            &a.output,
+            std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "already exists (pass --force to overwrite)",
+            ),
+        )
+    };
+    let (Ok(model), Ok(saved)) = (
+        crate::model::AnyModel::open(&a.output),
+        crate::checkpoint::read_header(checkpoint),
+    ) else {
+        return Err(exists());
+    };
+    let h = model.header();
+    let mut now = nmf_fit::identity(data, opts);
+    if let Some(m) = saved["identity"]["input"].get("mtime_ns") {
+        now["input"]["mtime_ns"] = m.clone();
+    }
+    let ours = h.method == opts.method.name()
+        && h.terms == opts.rank
+        && json!(h.input) == nmf_fit::identity(data, opts)["input"]
+        && now
+            .as_object()
+            .expect("an object")
+            .iter()
+            .all(|(k, v)| saved["identity"][k] == *v);
+    if !ours {
+        return Err(exists());
+    }
+    std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
+    println!(
+        "{} is complete (the run finished before its checkpoint was removed)",
+        a.output.display()
+    );
     Ok(())
 }
 

@@ -433,6 +433,17 @@ fn checkpointer(
     opts: &CompressOptions,
     capture: Option<&Converted>,
 ) -> Result<Checkpointer> {
+    checkpointer_for(a, pipeline::identity(data, opts), capture)
+}
+
+/// The checkpointer of a compression whose result `identity` describes
+/// (the input's mtime and the layout options are added here); SIGINT and
+/// SIGTERM stop it at the next unit.
+fn checkpointer_for(
+    a: &CompressArgs,
+    mut identity: serde_json::Value,
+    capture: Option<&Converted>,
+) -> Result<Checkpointer> {
     let stop = Arc::new(AtomicBool::new(false));
     for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
         let registered =
@@ -481,7 +492,6 @@ fn checkpointer(
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(0);
-    let mut identity = pipeline::identity(data, opts);
     identity["input"]["mtime_ns"] = json!(mtime_ns);
     identity["--layout"] = json!(format!("{:?}", a.input_layout.layout).to_lowercase());
     identity["--kernel"] = json!(a.input_layout.kernel);

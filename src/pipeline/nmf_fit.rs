@@ -28,7 +28,14 @@ use faer::{Accum, MatMut, MatRef, Par};
 use indicatif::ProgressBar;
 use serde::Serialize;
 
+use std::borrow::Cow;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use serde_json::json;
+
 use crate::budget;
+use crate::checkpoint::{Array, Checkpointer, Counts, Record, Resume};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
@@ -152,11 +159,46 @@ struct PassSums {
     errors: ErrorSums,
 }
 
+/// What makes a baseline fit's result, for its checkpoints (see
+/// [`super::identity`]).
+pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> serde_json::Value {
+    json!({
+        "version": env!("CARGO_PKG_VERSION"),
+        "input": match source.fingerprint() {
+            Some(f) => json!(f),
+            None => json!({ "name": source.name() }),
+        },
+        "shape": source.shape().as_array(),
+        "--method": opts.method.name(),
+        "-T": opts.rank,
+        "--peers-weight": if opts.method == Baseline::Peers { opts.weight_exponent } else { 2.0 },
+        "--nmf-tolerance": opts.tolerance,
+        "--nmf-iterations": opts.max_iterations,
+        "inner sweeps": opts.inner,
+        "seed": opts.seed,
+    })
+}
+
 /// Fits a baseline model of `source`.
 pub fn fit(
     source: &dyn RowSource,
     opts: &NmfOptions,
     progress: &ProgressBar,
+) -> Result<(NmfModel, NmfStats)> {
+    let never = Arc::new(AtomicBool::new(false));
+    fit_resumable(source, opts, progress, &Checkpointer::disabled(never), None)
+}
+
+/// [`fit`] with a checkpoint after every HALS iteration through `ckpt`,
+/// continuing from `resume` if given (its identity checked by the caller):
+/// the state after an iteration (W, H, the loss history) is exact, so a
+/// resumed fit writes the same file as an uninterrupted one.
+pub fn fit_resumable(
+    source: &dyn RowSource,
+    opts: &NmfOptions,
+    progress: &ProgressBar,
+    ckpt: &Checkpointer,
+    resume: Option<Resume>,
 ) -> Result<(NmfModel, NmfStats)> {
     let start = Instant::now();
     let bad = |option, reason: &str| Error::Option {
@@ -191,83 +233,49 @@ pub fn fit(
     let row_bytes = shape.row_len() as u64 * 4;
     let mut passes = 0usize;
 
-    // Pass 1: the mean of every offset and channel.
-    progress.set_message(format!("{}: profile", opts.method.name()));
-    let mut mean = vec![0.0f64; kd * c];
-    run_pass(
-        source,
-        &plan,
-        progress,
-        |chunk| {
-            let mut s = vec![0.0f64; kd * c];
-            for (_, row) in chunk.iter() {
-                for (a, v) in s.iter_mut().zip(row) {
-                    *a += *v as f64;
-                }
-            }
-            Ok(s)
-        },
-        |s| {
-            mean.iter_mut().zip(&s).for_each(|(a, b)| *a += b);
-            Ok(())
-        },
-    )?;
-    passes += 1;
-    mean.iter_mut().for_each(|m| *m /= n.max(1) as f64);
-    // the profile: ring averages of the mean, floored to stay positive
+    let mut history = Vec::new();
+    let mut iterations = 0;
+    let mut first_loss = None;
     let rings = ring_of(0, 0, kh, kw) + 1;
-    let mut profile = vec![0.0f64; c * kd];
-    for ch in 0..c {
-        let (mut sum, mut count) = (vec![0.0f64; rings], vec![0usize; rings]);
-        for dy in 0..kh {
-            for dx in 0..kw {
-                let r = ring_of(dy, dx, kh, kw);
-                sum[r] += mean[(dy * kw + dx) * c + ch];
-                count[r] += 1;
-            }
-        }
-        let ring: Vec<f64> = sum
-            .iter()
-            .zip(&count)
-            .map(|(s, &n)| s / n.max(1) as f64)
-            .collect();
-        let top = ring.iter().cloned().fold(0.0, f64::max);
-        let floor = if top > 0.0 { top * 1e-6 } else { 1.0 };
-        for dy in 0..kh {
-            for dx in 0..kw {
-                profile[ch * kd + dy * kw + dx] = ring[ring_of(dy, dx, kh, kw)].max(floor);
-            }
-        }
-    }
     let exponent = match opts.method {
         Baseline::Peers => opts.weight_exponent,
         Baseline::Nmf => 2.0,
     };
-    // s(d) = p(d)^(a/2 - 1); exactly 1 for nmf
-    let s: Vec<f64> = profile
-        .iter()
-        .map(|&p| {
-            if exponent == 2.0 {
-                1.0
-            } else {
-                p.powf(exponent / 2.0 - 1.0)
+    let (s, mut h, mut w) = match resume {
+        Some(r) => {
+            let mut rec = r.record;
+            if rec.stage != "hals" {
+                return Err(rec.invalid(format!("stage '{}' is not a HALS fit's", rec.stage)));
             }
-        })
-        .collect();
-
-    // The start: each H row the mean row of M' times a seeded factor in
-    // [0.5, 1.5); W starts at zero (the first sweep solves from there).
-    let mut h = vec![0.0f64; c * k * kd];
-    for ch in 0..c {
-        for j in 0..k {
-            for d in 0..kd {
-                let i = ((ch * k + j) * kd + d) as u64;
-                h[(ch * k + j) * kd + d] =
-                    (mean[d * c + ch] * s[ch * kd + d]).max(0.0) * (0.5 + uniform(opts.seed, i));
+            passes = r.counts.passes;
+            iterations = rec.meta("iteration")?;
+            history = rec.meta("loss_history")?;
+            first_loss = rec.meta("first_loss")?;
+            if iterations == 0 || iterations > opts.max_iterations || history.len() != iterations {
+                return Err(rec.invalid(format!(
+                    "iteration {iterations} of a fit of at most {}",
+                    opts.max_iterations
+                )));
             }
+            let s = rec.f64s("scale", c * kd)?;
+            let h = rec.f64s("h", c * k * kd)?;
+            let w = rec.f32s("w", c * n * k)?;
+            (s, h, w)
         }
-    }
-    let mut w = vec![0.0f32; c * n * k];
+        None => {
+            let (s, h) = start_point(
+                source,
+                &plan,
+                progress,
+                opts,
+                (n, kd, c, k),
+                (kh, kw),
+                exponent,
+            )?;
+            passes += 1;
+            (s, h, vec![0.0f32; c * n * k])
+        }
+    };
 
     // One pass: rows' w against the current H; sums for H's update; with
     // `measure`, the exact error of the stored (f32) model instead.
@@ -409,11 +417,15 @@ pub fn fit(
         Ok(out)
     };
 
-    let mut history = Vec::new();
     let mut converged = false;
-    let mut iterations = 0;
-    let mut first_loss = None;
-    while iterations < opts.max_iterations {
+    // a fit resumed after its last iteration converged goes on to the final pass
+    if let (Some(&last), Some(base)) = (history.last(), first_loss) {
+        let prev = history.len().checked_sub(2).map(|i| history[i] * base);
+        let loss = last * base;
+        converged =
+            loss == 0.0 || prev.is_some_and(|p: f64| p > 0.0 && (p - loss) / p < opts.tolerance);
+    }
+    while iterations < opts.max_iterations && !converged {
         progress.set_message(format!(
             "{}: HALS iteration {} (K = {k})",
             opts.method.name(),
@@ -424,6 +436,7 @@ pub fn fit(
         iterations += 1;
         let PassSums { a, b, loss, .. } = sums;
         w = sums.w;
+        let loss = loss.max(0.0);
         // H: HALS sweeps on each channel, then unit rows (W absorbs the norm)
         for ch in 0..c {
             let (aa, bb) = (&a[ch * k * k..][..k * k], &b[ch * k * kd..][..k * kd]);
@@ -455,17 +468,30 @@ pub fn fit(
                 }
             }
         }
-        let loss = loss.max(0.0);
         let base = *first_loss.get_or_insert(loss.max(f64::MIN_POSITIVE));
         let previous = history.last().map(|r: &f64| r * base);
         history.push(loss / base);
         // an exact fit (loss 0) has nothing left to lower
-        if loss == 0.0
-            || previous.is_some_and(|prev| prev > 0.0 && (prev - loss) / prev < opts.tolerance)
-        {
-            converged = true;
-            break;
-        }
+        converged = loss == 0.0
+            || previous.is_some_and(|prev| prev > 0.0 && (prev - loss) / prev < opts.tolerance);
+        let counts = Counts {
+            passes,
+            bytes_read: passes as u64 * n as u64 * row_bytes,
+        };
+        ckpt.unit(counts, || Record {
+            stage: "hals".into(),
+            meta: json!({
+                "iteration": iterations,
+                "loss_history": history,
+                "first_loss": first_loss,
+                "next_row": 0,
+            }),
+            arrays: vec![
+                ("scale", Array::F64(Cow::Borrowed(&s))),
+                ("h", Array::F64(Cow::Borrowed(&h))),
+                ("w", Array::F32(Cow::Borrowed(&w))),
+            ],
+        })?;
     }
 
     // Final pass: W once more against the final (stored) H, and the error.
@@ -522,4 +548,87 @@ pub fn fit(
         converged,
     };
     Ok((model, stats))
+}
+
+/// The profile pass and the start: the scale s(d) of every channel and
+/// offset (module docs) and H's first rows, each the mean row of M' times a
+/// seeded factor in [0.5, 1.5) (W starts at zero: the first sweep solves
+/// from there).
+fn start_point(
+    source: &dyn RowSource,
+    plan: &BlockPlan,
+    progress: &ProgressBar,
+    opts: &NmfOptions,
+    (n, kd, c, k): (usize, usize, usize, usize),
+    (kh, kw): (usize, usize),
+    exponent: f64,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    progress.set_message(format!("{}: profile", opts.method.name()));
+    let mut mean = vec![0.0f64; kd * c];
+    run_pass(
+        source,
+        plan,
+        progress,
+        |chunk| {
+            let mut s = vec![0.0f64; kd * c];
+            for (_, row) in chunk.iter() {
+                for (a, v) in s.iter_mut().zip(row) {
+                    *a += *v as f64;
+                }
+            }
+            Ok(s)
+        },
+        |s| {
+            mean.iter_mut().zip(&s).for_each(|(a, b)| *a += b);
+            Ok(())
+        },
+    )?;
+    mean.iter_mut().for_each(|m| *m /= n.max(1) as f64);
+    // the profile: ring averages of the mean, floored to stay positive
+    let rings = ring_of(0, 0, kh, kw) + 1;
+    let mut profile = vec![0.0f64; c * kd];
+    for ch in 0..c {
+        let (mut sum, mut count) = (vec![0.0f64; rings], vec![0usize; rings]);
+        for dy in 0..kh {
+            for dx in 0..kw {
+                let r = ring_of(dy, dx, kh, kw);
+                sum[r] += mean[(dy * kw + dx) * c + ch];
+                count[r] += 1;
+            }
+        }
+        let ring: Vec<f64> = sum
+            .iter()
+            .zip(&count)
+            .map(|(s, &n)| s / n.max(1) as f64)
+            .collect();
+        let top = ring.iter().cloned().fold(0.0, f64::max);
+        let floor = if top > 0.0 { top * 1e-6 } else { 1.0 };
+        for dy in 0..kh {
+            for dx in 0..kw {
+                profile[ch * kd + dy * kw + dx] = ring[ring_of(dy, dx, kh, kw)].max(floor);
+            }
+        }
+    }
+    // s(d) = p(d)^(a/2 - 1); exactly 1 for nmf
+    let s: Vec<f64> = profile
+        .iter()
+        .map(|&p| {
+            if exponent == 2.0 {
+                1.0
+            } else {
+                p.powf(exponent / 2.0 - 1.0)
+            }
+        })
+        .collect();
+    let mut h = vec![0.0f64; c * k * kd];
+    for ch in 0..c {
+        for j in 0..k {
+            for d in 0..kd {
+                let i = ((ch * k + j) * kd + d) as u64;
+                h[(ch * k + j) * kd + d] =
+                    (mean[d * c + ch] * s[ch * kd + d]).max(0.0) * (0.5 + uniform(opts.seed, i));
+            }
+        }
+    }
+    Ok((s, h))
 }
