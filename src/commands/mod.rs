@@ -61,6 +61,14 @@ fn file_len(path: &Path) -> Result<u64> {
 /// Opens an input dataset in the layout the command line names, reading
 /// non-finite values as zero if asked to.
 fn open_input(path: &Path, layout: &InputLayout) -> Result<ZeroNonFinite<'static>> {
+    if path.join("capture.json").is_file() {
+        return Err(Error::Npy {
+            path: path.into(),
+            reason: "a capture folder, not a dataset: convert it first \
+                     (sssfactor convert DIR -o DATA.npy --kernel K)"
+                .into(),
+        });
+    }
     let source = open_layout(path, layout)?;
     Ok(ZeroNonFinite::new(
         source,
