@@ -83,6 +83,10 @@ A panic (101) is always a bug: please report it.";
 ///   sssfactor eval marble.sssf --against marble.npy
 ///   sssfactor inspect marble.sssf
 ///   sssfactor decode marble.sssf -o marble-decoded.npy
+///   sssfactor sweep marble.npy -o sweep/          (which T and P? CSV, JSON, plots)
+///   sssfactor compare-methods marble.npy -o cmp/  (against Peers et al. 2006 and NMF)
+///   sssfactor render --example > spot.toml
+///   sssfactor render spot.toml --material marble.sssf -o m.exr --png m.png
 ///
 /// Datasets are .npy files of shape (H, W, KH, KW, C): Rd from light point
 /// (iy, ix) to offset (dy, dx) in a KH x KW window, channel c. They are
@@ -118,7 +122,8 @@ pub enum Command {
     /// Show what a .sssf file holds: shape, T, P, solver, sections.
     #[command(after_help = EXIT_CODES)]
     Inspect(InspectArgs),
-    /// Generate a small built-in dataset, compress it, evaluate, print a table.
+    /// Generate a small built-in dataset, compress it, evaluate, print a
+    /// table, and render it under a spot light.
     #[command(after_help = EXIT_CODES)]
     Demo(DemoArgs),
     /// Accuracy, size and time for many (T, P) at once: CSV, JSON and plots.
@@ -381,6 +386,7 @@ pub struct RenderArgs {
     /// Print a complete example scene and exit.
     #[arg(long)]
     pub example: bool,
+    /// Overwrite outputs that exist.
     #[arg(long)]
     pub force: bool,
     /// Print rows_evaluated, seconds, peak, white, ... as JSON.
@@ -404,6 +410,7 @@ pub struct ImageCompareArgs {
     /// Exit with status 1 when the RMSE exceeds this (for scripts).
     #[arg(long, value_name = "RMSE")]
     pub fail_above: Option<f64>,
+    /// Overwrite outputs that exist.
     #[arg(long)]
     pub force: bool,
     /// Print rmse, psnr, peak, mean_abs_err, max_abs_err, max_at as JSON.
@@ -418,6 +425,7 @@ pub struct AlbedoArgs {
     /// The albedo image to write (OpenEXR, one pixel per light point).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Overwrite outputs that exist.
     #[arg(long)]
     pub force: bool,
     /// Print seconds, shape, mean albedo per channel as JSON.
