@@ -269,6 +269,9 @@ pub fn markdown(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String])
         }
         out.push('\n');
     }
+    if sizes.is_empty() {
+        out.push_str("\n(the methods' fronts share no range of sizes)\n");
+    }
     out.push_str("\n### Size and times at matched RMSE\n\n| RMSE |");
     for m in methods {
         out.push_str(&format!(" {m} bytes | {m} compress s | {m} albedo s |"));
@@ -295,6 +298,9 @@ pub fn markdown(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String])
             out.push_str(&format!(" {} |", cell(r, |x| format!("{x:.2}"))));
         }
         out.push('\n');
+    }
+    if levels.is_empty() {
+        out.push_str("\n(the methods' fronts share no range of RMSE)\n");
     }
     out
 }
