@@ -341,3 +341,60 @@ fn interrupted_baseline_fits_resume_to_the_same_bytes() {
         let _ = std::fs::remove_file(&ckpt_path);
     }
 }
+
+/// A capture folder goes straight to a baseline file (converted once into a
+/// working dataset, removed after): the bytes of compressing the converted
+/// dataset. Target runs take folders too.
+#[test]
+fn capture_folders_go_straight_to_baselines_and_targets() {
+    let tmp = tempfile::tempdir().unwrap();
+    let folder = s(&tmp.path().join("capture"));
+    ok(&run(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        &folder,
+        "--grid",
+        "10",
+        "--kernel",
+        "7",
+        "-q",
+    ]));
+    let npy = s(&tmp.path().join("converted.npy"));
+    ok(&run(&[
+        "convert", &folder, "-o", &npy, "--kernel", "5", "-q",
+    ]));
+    let (a, b) = (s(&tmp.path().join("a.sssf")), s(&tmp.path().join("b.sssf")));
+    ok(&run(&[
+        "compress", &folder, "--kernel", "5", "-o", &a, "--method", "nmf", "-T", "2", "-q",
+    ]));
+    ok(&run(&[
+        "compress", &npy, "-o", &b, "--method", "nmf", "-T", "2", "-q",
+    ]));
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let t = s(&tmp.path().join("t.sssf"));
+    let c = ok(&run(&[
+        "compress",
+        &folder,
+        "--kernel",
+        "5",
+        "-o",
+        &t,
+        "--target-psnr",
+        "20",
+        "-T",
+        "3",
+        "-P",
+        "2",
+        "--json",
+        "-q",
+    ]));
+    assert!(c["psnr"].as_f64().unwrap() >= 20.0);
+    let left: Vec<String> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("dataset") || n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}

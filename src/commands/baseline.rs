@@ -5,12 +5,14 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::{
-    DEFAULT_TERMS, checkpoint_path, checkpointer_for, compress_options, file_len, open_input,
-    print_json,
+    DEFAULT_TERMS, checkpoint_path, checkpointer_for, compress_options, convert_for_compress,
+    file_len, open_input, print_json,
 };
 use crate::budget::{human, parse_size};
+use crate::cli::NonFinite;
 use crate::cli::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
 use crate::dataset::RowSource;
+use crate::dataset::{NpyDataset, ZeroNonFinite};
 use crate::error::{Error, Result};
 use crate::model::Representation;
 use crate::pipeline::compare::{self, MethodPoint};
@@ -53,16 +55,22 @@ fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> Nmf
 pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     let name = method_name(a.method);
     let refuse = |option, reason: String| Err(Error::Option { option, reason });
-    if a.input.is_dir() {
-        return refuse(
-            "--method",
-            format!("{name} reads a dataset: convert the capture folder first"),
-        );
-    }
     if a.degree.is_some() {
         return refuse("-P", format!("--method {name} has no colour polynomial"));
     }
-    let data = open_input(&a.input, &a.input_layout)?;
+    // a capture folder is converted once into a working dataset, as for tucker
+    let capture = if a.input.is_dir() {
+        Some(convert_for_compress(a, quiet)?)
+    } else {
+        None
+    };
+    let data = match &capture {
+        Some(c) => ZeroNonFinite::new(
+            Box::new(NpyDataset::open(&c.dataset)?),
+            a.input_layout.nonfinite == NonFinite::Zero,
+        ),
+        None => open_input(&a.input, &a.input_layout)?,
+    };
     let opts = nmf_options(
         a.method,
         a.terms.unwrap_or(DEFAULT_TERMS),
@@ -70,14 +78,14 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         parse_size(&a.budget.mem_budget)?,
     );
     let early = checkpoint_path(a);
-    if a.resume && !a.force && a.output.exists() && early.exists() {
+    if a.resume && !a.force && a.output.exists() && early.exists() && capture.is_none() {
         return finish_completed(a, &data, &opts, &early);
     }
     crate::output::check_destination(&a.output, a.force)?;
     if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
         return Err(Error::CheckpointExists { path: early });
     }
-    let ckpt = checkpointer_for(a, nmf_fit::identity(&data, &opts), None)?;
+    let ckpt = checkpointer_for(a, nmf_fit::identity(&data, &opts), capture.as_ref())?;
     let resume = match ckpt.path() {
         Some(path) if path.exists() && a.resume => Some(ckpt.load()?),
         Some(path) if path.exists() => {
@@ -112,6 +120,10 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     ckpt.remove()?;
+    if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
+        // unlinking a mapped file is safe: the mapping keeps its pages
+        std::fs::remove_file(&c.dataset).map_err(|e| Error::io(&c.dataset, e))?;
+    }
     bar.finish_and_clear();
     let factored = file_len(&a.output)?;
     let h = &model.header;

@@ -236,16 +236,6 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
             ),
         });
     }
-    if a.input.is_dir() {
-        return Err(Error::Option {
-            option: goal.option(),
-            reason: "reads a dataset: convert the capture folder first \
-                     (sssfactor convert DIR -o DATA.npy --kernel K)"
-                .into(),
-        });
-    }
-    crate::output::check_destination(&a.output, a.force)?;
-    let data = open_input(&a.input, &a.input_layout)?;
     let (max_t, max_p) = (
         a.terms.unwrap_or(TARGET_MAX_TERMS),
         a.degree.unwrap_or(TARGET_MAX_DEGREE),
@@ -256,6 +246,37 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
             reason: "the largest number of terms tried must be at least 1".into(),
         });
     }
+    crate::output::check_destination(&a.output, a.force)?;
+    // a capture folder is converted once into a working dataset, removed
+    // again unless --keep-dataset (a target run does not resume)
+    let capture = if a.input.is_dir() {
+        Some(super::convert_for_compress(a, quiet)?)
+    } else {
+        None
+    };
+    let result = target_run(a, quiet, goal, capture.as_ref(), start, (max_t, max_p));
+    if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
+        let _ = std::fs::remove_file(&c.dataset);
+    }
+    result
+}
+
+/// The body of [`compress_to_target`], on an opened input.
+fn target_run(
+    a: &CompressArgs,
+    quiet: bool,
+    goal: Target,
+    capture: Option<&super::Converted>,
+    start: Instant,
+    (max_t, max_p): (usize, usize),
+) -> Result<()> {
+    let data = match capture {
+        Some(c) => crate::dataset::ZeroNonFinite::new(
+            Box::new(crate::dataset::NpyDataset::open(&c.dataset)?),
+            a.input_layout.nonfinite == crate::cli::NonFinite::Zero,
+        ),
+        None => open_input(&a.input, &a.input_layout)?,
+    };
     let copts = compress_options(max_t, max_p, &a.budget.mem_budget, &a.solver)?;
     let terms: Vec<usize> = match a.terms {
         Some(t) => (1..=t).collect(),
