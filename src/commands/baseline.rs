@@ -58,6 +58,23 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     if a.degree.is_some() {
         return refuse("-P", format!("--method {name} has no colour polynomial"));
     }
+    let opts = nmf_options(
+        a.method,
+        a.terms.unwrap_or(DEFAULT_TERMS),
+        &a.nmf,
+        parse_size(&a.budget.mem_budget)?,
+    );
+    let early = checkpoint_path(a);
+    if a.resume && !a.force && a.output.exists() && early.exists() && !a.input.is_dir() {
+        let data = open_input(&a.input, &a.input_layout)?;
+        return finish_completed(a, &data, &opts, &early);
+    }
+    // before any work: the output may be written, an old checkpoint is
+    // resumed or discarded, never silently overwritten
+    crate::output::check_destination(&a.output, a.force)?;
+    if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
+        return Err(Error::CheckpointExists { path: early });
+    }
     // a capture folder is converted once into a working dataset, as for tucker
     let capture = if a.input.is_dir() {
         Some(convert_for_compress(a, quiet)?)
@@ -71,20 +88,6 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         ),
         None => open_input(&a.input, &a.input_layout)?,
     };
-    let opts = nmf_options(
-        a.method,
-        a.terms.unwrap_or(DEFAULT_TERMS),
-        &a.nmf,
-        parse_size(&a.budget.mem_budget)?,
-    );
-    let early = checkpoint_path(a);
-    if a.resume && !a.force && a.output.exists() && early.exists() && capture.is_none() {
-        return finish_completed(a, &data, &opts, &early);
-    }
-    crate::output::check_destination(&a.output, a.force)?;
-    if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
-        return Err(Error::CheckpointExists { path: early });
-    }
     let ckpt = checkpointer_for(a, nmf_fit::identity(&data, &opts), capture.as_ref())?;
     let resume = match ckpt.path() {
         Some(path) if path.exists() && a.resume => Some(ckpt.load()?),
