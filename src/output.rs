@@ -57,6 +57,13 @@ pub fn write_atomic(
 
 /// [`write_atomic`] with the temporary file seen through `wrap`: tests use
 /// it to make writes fail midway, as a full disk would.
+/// [`write_atomic`] of bytes already in memory (a table, a plot, an image).
+pub fn write_file_atomic(path: &Path, overwrite: bool, bytes: &[u8]) -> Result<()> {
+    write_atomic(path, overwrite, |w| {
+        w.write_all(bytes).map_err(|e| Error::io(path, e))
+    })
+}
+
 pub fn write_atomic_via(
     path: &Path,
     overwrite: bool,

@@ -57,13 +57,8 @@ impl Chart {
         let svg = stem.with_extension("svg");
         let pixels = self.render_rgb()?;
         let encoded = encode_png(&pixels, SIZE).map_err(|e| Error::io(&png, e))?;
-        crate::output::write_atomic(&png, overwrite, |w| {
-            w.write_all(&encoded).map_err(|e| Error::io(&png, e))
-        })?;
-        let text = self.render_svg()?;
-        crate::output::write_atomic(&svg, overwrite, |w| {
-            w.write_all(text.as_bytes()).map_err(|e| Error::io(&svg, e))
-        })
+        crate::output::write_file_atomic(&png, overwrite, &encoded)?;
+        crate::output::write_file_atomic(&svg, overwrite, self.render_svg()?.as_bytes())
     }
 
     /// The chart as RGB pixels (SIZE).

@@ -4,21 +4,15 @@
 //! `compress FOLDER` writes the bytes `compress` of the converted dataset
 //! writes; every defect of a folder is an error naming it, writing nothing.
 
+mod common;
+
+use common::cli::{BIN, ok, run};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use exr::prelude::*;
 use serde_json::{Value, json};
 use sssfactor::dataset::{NpyDataset, RowSource};
-
-const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
 
 const W: usize = 20;
 const H: usize = 14;
@@ -204,15 +198,6 @@ fn read_npy(path: &str) -> (Vec<u64>, Vec<f32>) {
     let mut v = vec![0.0f32; s.rows() * s.row_len()];
     d.read_rows(0, &mut v).unwrap();
     (s.as_array().to_vec(), v)
-}
-
-fn ok(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
 }
 
 #[test]

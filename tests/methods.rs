@@ -4,34 +4,13 @@
 //! loss weighting behaves as documented, and `compare-methods` reports every
 //! method's points with the keys the issue names.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-use serde_json::Value;
+use common::cli::{ok, run, s};
+use std::path::Path;
+
 use sssfactor::dataset::{NpyDataset, RowSource};
 use sssfactor::model::{AnyModel, Representation};
-
-const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn ok(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
-}
 
 fn dataset(dir: &Path, preset: &str) -> String {
     let path = dir.join(format!("{preset}.npy")).display().to_string();

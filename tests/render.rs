@@ -5,34 +5,12 @@
 
 mod common;
 
+use common::cli::{ok, run, s};
 use std::path::Path;
-use std::process::{Command, Output};
 
 use exr::prelude::*;
 use serde_json::Value;
 use sssfactor::pipeline::{self, CompressOptions};
-
-const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn ok(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
-}
 
 /// Every value of an EXR's first layer, read with the exr crate directly.
 fn pixels(path: &str) -> Vec<f32> {

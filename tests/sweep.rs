@@ -3,34 +3,12 @@
 //! CSV, JSON and plots are well formed; `compress --target-*` picks the
 //! cheapest candidate meeting the target, as the sweep ranks them.
 
+mod common;
+
+use common::cli::{ok, refused, run, s};
 use std::path::Path;
-use std::process::{Command, Output};
 
 use serde_json::Value;
-
-const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn ok(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
-}
-
-fn refused(out: &Output, needle: &str) {
-    assert_eq!(out.status.code(), Some(1), "{out:?}");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(needle), "{needle:?} not in: {err}");
-}
 
 /// A small noisy veined marble (the simulator's preset, reduced).
 fn dataset(dir: &Path) -> String {
@@ -48,10 +26,6 @@ fn dataset(dir: &Path) -> String {
     ];
     ok(&run(&sim));
     path
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
 }
 
 fn points(summary: &Value) -> Vec<Value> {

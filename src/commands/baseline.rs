@@ -5,14 +5,12 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::{
-    DEFAULT_TERMS, checkpoint_path, checkpointer_for, compress_options, convert_for_compress,
-    file_len, open_input, print_json,
+    DEFAULT_TERMS, checkpoint_path, checkpointer_for, compress_input, compress_options,
+    convert_for_compress, file_len, open_input, print_json, reported, start_point,
 };
 use crate::budget::{human, parse_size};
-use crate::cli::NonFinite;
 use crate::cli::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
 use crate::dataset::RowSource;
-use crate::dataset::{NpyDataset, ZeroNonFinite};
 use crate::error::{Error, Result};
 use crate::model::Representation;
 use crate::pipeline::compare::{self, MethodPoint};
@@ -81,45 +79,13 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     } else {
         None
     };
-    let data = match &capture {
-        Some(c) => ZeroNonFinite::new(
-            Box::new(NpyDataset::open(&c.dataset)?),
-            a.input_layout.nonfinite == NonFinite::Zero,
-        ),
-        None => open_input(&a.input, &a.input_layout)?,
-    };
+    let data = compress_input(a, capture.as_ref())?;
     let ckpt = checkpointer_for(a, nmf_fit::identity(&data, &opts), capture.as_ref())?;
-    let resume = match ckpt.path() {
-        Some(path) if path.exists() && a.resume => Some(ckpt.load()?),
-        Some(path) if path.exists() => {
-            ckpt.remove()?;
-            None
-        }
-        Some(path) if a.resume => {
-            eprintln!(
-                "note: no checkpoint at {}: starting from the beginning",
-                path.display()
-            );
-            None
-        }
-        _ => None,
-    };
-    crate::output::remove_stale_temps(&a.output)?;
-    if let Some(path) = ckpt.path() {
-        crate::output::remove_stale_temps(path)?;
-    }
+    let resume = start_point(a, &ckpt)?;
     let resumed = resume.is_some();
     let bar = rows_bar(quiet || a.json);
-    let (model, stats) = match nmf_fit::fit_resumable(&data, &opts, &bar, &ckpt, resume) {
-        Err(Error::Interrupted { checkpoint }) => {
-            bar.finish_and_clear();
-            if a.json {
-                print_json(&json!({"interrupted": true, "checkpoint": checkpoint}));
-            }
-            return Err(Error::Interrupted { checkpoint });
-        }
-        other => other?,
-    };
+    let result = nmf_fit::fit_resumable(&data, &opts, &bar, &ckpt, resume);
+    let (model, stats) = reported(result, &bar, a.json)?;
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     ckpt.remove()?;
@@ -379,15 +345,9 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         "seconds": start.elapsed().as_secs_f64(),
         "files": [files[0].clone(), files[1].clone(), dir.join("rmse_vs_bytes.png"), dir.join("rmse_vs_bytes.svg")],
     });
-    crate::output::write_atomic(&files[0], a.force, |w| {
-        w.write_all(tables.as_bytes())
-            .map_err(|e| Error::io(&files[0], e))
-    })?;
     let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
-    crate::output::write_atomic(&files[1], a.force, |w| {
-        w.write_all(text.as_bytes())
-            .map_err(|e| Error::io(&files[1], e))
-    })?;
+    crate::output::write_file_atomic(&files[0], a.force, tables.as_bytes())?;
+    crate::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
     if a.json {
         print_json(&summary);
     } else {

@@ -541,6 +541,60 @@ fn compress_options(
     })
 }
 
+/// The dataset a compression reads: a capture folder's working dataset, or
+/// the input itself.
+fn compress_input(a: &CompressArgs, capture: Option<&Converted>) -> Result<ZeroNonFinite<'static>> {
+    match capture {
+        Some(c) => Ok(ZeroNonFinite::new(
+            Box::new(NpyDataset::open(&c.dataset)?),
+            a.input_layout.nonfinite == NonFinite::Zero,
+        )),
+        None => open_input(&a.input, &a.input_layout),
+    }
+}
+
+/// Where a checkpointed run starts: its checkpoint loaded (`--resume`) or
+/// discarded (`--force`), or the beginning; the temporary files of writes
+/// a killed run left are removed (this run owns their names).
+fn start_point(a: &CompressArgs, ckpt: &Checkpointer) -> Result<Option<crate::checkpoint::Resume>> {
+    let resume = match ckpt.path() {
+        Some(path) if path.exists() => {
+            if a.resume {
+                Some(ckpt.load()?)
+            } else if a.force {
+                ckpt.remove()?;
+                None
+            } else {
+                return Err(Error::CheckpointExists { path: path.into() });
+            }
+        }
+        Some(path) if a.resume => {
+            eprintln!(
+                "note: no checkpoint at {}: starting from the beginning",
+                path.display()
+            );
+            None
+        }
+        _ => None,
+    };
+    crate::output::remove_stale_temps(&a.output)?;
+    if let Some(path) = ckpt.path() {
+        crate::output::remove_stale_temps(path)?;
+    }
+    Ok(resume)
+}
+
+/// A run's result; an interruption is first reported on stdout with `--json`.
+fn reported<T>(result: Result<T>, bar: &indicatif::ProgressBar, json: bool) -> Result<T> {
+    if let Err(Error::Interrupted { checkpoint }) = &result {
+        bar.finish_and_clear();
+        if json {
+            print_json(&json!({"interrupted": true, "checkpoint": checkpoint}));
+        }
+    }
+    result
+}
+
 fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     if a.target.is_set() {
         if a.method != Method::Tucker {
@@ -575,51 +629,12 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     } else {
         None
     };
-    let data = match &capture {
-        Some(c) => ZeroNonFinite::new(
-            Box::new(NpyDataset::open(&c.dataset)?),
-            a.input_layout.nonfinite == NonFinite::Zero,
-        ),
-        None => open_input(&a.input, &a.input_layout)?,
-    };
+    let data = compress_input(a, capture.as_ref())?;
     let ckpt = checkpointer(a, &data, &opts, capture.as_ref())?;
-    let resume = match ckpt.path() {
-        Some(path) if path.exists() => {
-            if a.resume {
-                Some(ckpt.load()?)
-            } else if a.force {
-                ckpt.remove()?;
-                None
-            } else {
-                return Err(Error::CheckpointExists { path: path.into() });
-            }
-        }
-        Some(path) if a.resume => {
-            eprintln!(
-                "note: no checkpoint at {}: starting from the beginning",
-                path.display()
-            );
-            None
-        }
-        _ => None,
-    };
-    // temporary files of writes a killed run left (this run owns the names)
-    crate::output::remove_stale_temps(&a.output)?;
-    if let Some(path) = ckpt.path() {
-        crate::output::remove_stale_temps(path)?;
-    }
+    let resume = start_point(a, &ckpt)?;
     let bar = rows_bar(quiet || a.json);
     let result = pipeline::compress_resumable(&data, &opts, &bar, &ckpt, resume);
-    let (model, stats) = match result {
-        Err(Error::Interrupted { checkpoint }) => {
-            bar.finish_and_clear();
-            if a.json {
-                print_json(&json!({"interrupted": true, "checkpoint": checkpoint}));
-            }
-            return Err(Error::Interrupted { checkpoint });
-        }
-        other => other?,
-    };
+    let (model, stats) = reported(result, &bar, a.json)?;
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     ckpt.remove()?;

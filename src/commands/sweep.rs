@@ -158,15 +158,9 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
             ["png", "svg"].map(|ext| dir.join(stem).with_extension(ext))
         })).collect::<Vec<_>>(),
     });
-    crate::output::write_atomic(&files[0], a.force, |w| {
-        w.write_all(sweep_report::csv(&points).as_bytes())
-            .map_err(|e| Error::io(&files[0], e))
-    })?;
     let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
-    crate::output::write_atomic(&files[1], a.force, |w| {
-        w.write_all(text.as_bytes())
-            .map_err(|e| Error::io(&files[1], e))
-    })?;
+    crate::output::write_file_atomic(&files[0], a.force, sweep_report::csv(&points).as_bytes())?;
+    crate::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
     if a.json {
         print_json(&summary);
     } else {
@@ -270,13 +264,7 @@ fn target_run(
     start: Instant,
     (max_t, max_p): (usize, usize),
 ) -> Result<()> {
-    let data = match capture {
-        Some(c) => crate::dataset::ZeroNonFinite::new(
-            Box::new(crate::dataset::NpyDataset::open(&c.dataset)?),
-            a.input_layout.nonfinite == crate::cli::NonFinite::Zero,
-        ),
-        None => open_input(&a.input, &a.input_layout)?,
-    };
+    let data = super::compress_input(a, capture)?;
     let copts = compress_options(max_t, max_p, &a.budget.mem_budget, &a.solver)?;
     let terms: Vec<usize> = match a.terms {
         Some(t) => (1..=t).collect(),

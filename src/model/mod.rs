@@ -173,28 +173,9 @@ impl Model {
         file::write_container(w, &header_json, sections)
     }
 
-    /// The size of the model's `.sssf` file, without writing it.
-    pub fn encoded_len(&self) -> std::io::Result<u64> {
-        struct Count(u64);
-        impl std::io::Write for Count {
-            fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-                self.0 += buf.len() as u64;
-                Ok(buf.len())
-            }
-            fn flush(&mut self) -> std::io::Result<()> {
-                Ok(())
-            }
-        }
-        let mut count = Count(0);
-        self.write_to(&mut count)?;
-        Ok(count.0)
-    }
-
-    /// Writes the model to `path` atomically.
+    /// Writes the model to `path` atomically (as [`Representation::save`]).
     pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
-        crate::output::write_atomic(path, overwrite, |w| {
-            self.write_to(w).map_err(|e| Error::io(path, e))
-        })
+        Representation::save(self, path, overwrite)
     }
 
     /// Reads and verifies a `.sssf` file.

@@ -8,7 +8,7 @@
 //! by term and, at each swept T, fits every swept P, reconstructs the row
 //! exactly as the file would decode it and accumulates its error (or, for
 //! a target run, takes the fit's least-squares residual). Each
-//! candidate's colour coefficients are spilled to a file in row order, so a
+//! candidate's colour coefficients are spilled, chunk by chunk, to one file, so a
 //! candidate can afterwards be assembled into the very model `compress`
 //! would have written (its size measured by encoding it, or saved).
 //!
@@ -18,7 +18,7 @@
 //! candidate, measured on sample rows of the first chunk.
 
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Read, Write};
+use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::Instant;
@@ -36,7 +36,7 @@ use crate::error::{Error, Result};
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
-use crate::model::{Header, Model};
+use crate::model::{Header, Model, Representation};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients, SolverReport};
 use crate::stream::Step;
@@ -97,7 +97,6 @@ struct Candidate {
     terms: usize,
     degree: usize,
     errors: ErrorSums,
-    spill: PathBuf,
     /// Seconds per row of compress's fitting work, and of decode's.
     fit_cost: f64,
     decode_cost: f64,
@@ -117,6 +116,9 @@ pub struct Sweep {
     h: Vec<f32>,
     t_max: usize,
     candidates: Vec<Candidate>,
+    /// The spill file, and where each chunk's record starts and its rows.
+    spill: PathBuf,
+    spill_chunks: Vec<(u64, usize)>,
     zero_rows: u64,
     entries: u64,
     /// The solver's report at T_max.
@@ -160,9 +162,10 @@ fn truncated(report: &SolverReport, t: usize) -> SolverReport {
     r
 }
 
-/// Candidates a sweep may hold (each has a spill file open).
+/// Candidates a sweep may hold: every block in flight holds every
+/// candidate's coefficients for its rows.
 pub const MAX_CANDIDATES: usize = 512;
-const SPILL_BUFFER: usize = 1 << 16;
+const SPILL_BUFFER: usize = 1 << 20;
 
 /// Sample rows per candidate for the per-row costs.
 const SAMPLE_ROWS: usize = 64;
@@ -201,8 +204,8 @@ pub fn sweep(
         return Err(Error::Option {
             option: "-T",
             reason: format!(
-                "{} T x {} P = {ncand} candidates; a sweep takes at most {MAX_CANDIDATES} \
-                 (one spill file each): give fewer -T or -P values",
+                "{} T x {} P = {ncand} candidates; a sweep takes at most {MAX_CANDIDATES}: \
+                 give fewer -T or -P values",
                 terms.len(),
                 degrees.len()
             ),
@@ -210,11 +213,11 @@ pub fn sweep(
     }
     let sum_np: usize = degrees.iter().map(|p| p + 1).sum::<usize>() * terms.len();
     let per_row = (c * sum_np * 4 + ncand * 8 + k * (c * 8 + 16)) as u64;
-    // each candidate's spill writer buffers SPILL_BUFFER bytes
+    // the spill writer buffers SPILL_BUFFER bytes
     let setup = Setup::new(
         source,
         &copts,
-        ncand as u64 * (SPILL_BUFFER as u64 + 256),
+        SPILL_BUFFER as u64 + ncand as u64 * 256,
         per_row,
     )?;
     let solver = setup.solver;
@@ -228,23 +231,24 @@ pub fn sweep(
     let pass_start = Instant::now();
     progress.set_message(format!("sweep: {ncand} candidates"));
     let mut candidates = Vec::with_capacity(ncand);
-    let mut spills = Vec::with_capacity(ncand);
     for &t in &terms {
         for &p in &degrees {
-            let path = spill_dir.join(format!("T{t}_P{p}.beta"));
-            let file = File::create(&path).map_err(|e| Error::io(&path, e))?;
-            spills.push(BufWriter::with_capacity(SPILL_BUFFER, file));
             candidates.push(Candidate {
                 terms: t,
                 degree: p,
                 errors: ErrorSums::default(),
-                spill: path,
                 fit_cost: 0.0,
                 decode_cost: 0.0,
                 bytes: OnceLock::new(),
             });
         }
     }
+    // one spill file: per chunk, every candidate's coefficients in turn
+    let spill_path = spill_dir.join("betas.spill");
+    let file = File::create(&spill_path).map_err(|e| Error::io(&spill_path, e))?;
+    let mut spill = BufWriter::with_capacity(SPILL_BUFFER, file);
+    let mut spill_chunks: Vec<(u64, usize)> = Vec::new();
+    let mut spill_len = 0u64;
     let run = SweepPass {
         op: &op,
         factors: &factors,
@@ -270,16 +274,16 @@ pub fn sweep(
                 row_max.push(a.max);
                 row_shift.push(a.shift);
             }
-            for ((cand, spill), (e, b)) in candidates
-                .iter_mut()
-                .zip(&mut spills)
-                .zip(ch.errors.iter().zip(&ch.betas))
-            {
+            spill_chunks.push((spill_len, ch.align.len()));
+            for (cand, (e, b)) in candidates.iter_mut().zip(ch.errors.iter().zip(&ch.betas)) {
                 cand.errors.merge(e);
-                let bytes: Vec<u8> = b.iter().flat_map(|x| x.to_le_bytes()).collect();
-                spill
-                    .write_all(&bytes)
-                    .map_err(|e| Error::io(&cand.spill, e))?;
+                // straight into the writer's buffer: no copy of the chunk
+                for x in b {
+                    spill
+                        .write_all(&x.to_le_bytes())
+                        .map_err(|e| Error::io(&spill_path, e))?;
+                }
+                spill_len += b.len() as u64 * 4;
             }
             if let Some((rows, costs)) = ch.costs {
                 sample_rows = rows;
@@ -293,13 +297,9 @@ pub fn sweep(
             Ok(())
         },
     )?;
-    for (cand, spill) in candidates.iter().zip(spills) {
-        spill
-            .into_inner()
-            .map_err(|e| Error::io(&cand.spill, e.into_error()))?
-            .sync_all()
-            .ok();
-    }
+    spill
+        .into_inner()
+        .map_err(|e| Error::io(&spill_path, e.into_error()))?;
     let pass_seconds = pass_start.elapsed().as_secs_f64();
     let f = match factors.coefficients {
         RowCoefficients::Stored(ref f) => f.iter().map(|&x| x as f32).collect(),
@@ -330,6 +330,8 @@ pub fn sweep(
         h: h32,
         t_max,
         candidates,
+        spill: spill_path,
+        spill_chunks,
         zero_rows,
         entries: shape.element_count().unwrap_or(1),
         report: factors.report,
@@ -603,15 +605,24 @@ impl Sweep {
         let (t, np) = (cand.terms, cand.degree + 1);
         let shape = self.header.shape();
         let (n, k, c) = (shape.rows(), shape.offsets(), shape.channels());
-        let mut beta_bytes = Vec::with_capacity(n * c * np * 4);
-        File::open(&cand.spill)
-            .and_then(|f| BufReader::new(f).read_to_end(&mut beta_bytes))
-            .map_err(|e| Error::io(&cand.spill, e))?;
-        if beta_bytes.len() != n * c * np * 4 {
+        // candidate i's part of each chunk's record follows the parts of
+        // the candidates before it
+        let before: usize = self.candidates[..i].iter().map(|c| c.degree + 1).sum();
+        let mut beta_bytes = vec![0u8; n * c * np * 4];
+        let mut file = File::open(&self.spill).map_err(|e| Error::io(&self.spill, e))?;
+        let mut at = 0;
+        for &(offset, rows) in &self.spill_chunks {
+            let len = rows * c * np * 4;
+            file.seek(SeekFrom::Start(offset + (rows * c * before * 4) as u64))
+                .and_then(|_| file.read_exact(&mut beta_bytes[at..at + len]))
+                .map_err(|e| Error::io(&self.spill, e))?;
+            at += len;
+        }
+        if at != beta_bytes.len() {
             return Err(Error::Mismatch {
                 what: "sweep spill file",
-                left: format!("{} bytes in {}", beta_bytes.len(), cand.spill.display()),
-                right: format!("{} expected", n * c * np * 4),
+                left: format!("{at} bytes of rows in {}", self.spill.display()),
+                right: format!("{} expected", beta_bytes.len()),
             });
         }
         let beta: Vec<f32> = beta_bytes
@@ -650,7 +661,7 @@ impl Sweep {
         let b = self
             .model(i)?
             .encoded_len()
-            .map_err(|e| Error::io(&self.candidates[i].spill, e))?;
+            .map_err(|e| Error::io(&self.spill, e))?;
         let _ = self.candidates[i].bytes.set(b);
         Ok(b)
     }

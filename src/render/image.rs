@@ -126,9 +126,7 @@ fn srgb8(v: f64) -> u8 {
 fn write_png_rgb(path: &Path, rgb: &[u8], w: usize, h: usize, overwrite: bool) -> Result<()> {
     let encoded =
         crate::plot::encode_png(rgb, (w as u32, h as u32)).map_err(|e| Error::io(path, e))?;
-    crate::output::write_atomic(path, overwrite, |out| {
-        out.write_all(&encoded).map_err(|e| Error::io(path, e))
-    })
+    crate::output::write_file_atomic(path, overwrite, &encoded)
 }
 
 /// The numbers `compare` reports.

@@ -2,6 +2,8 @@
 //! dense f64 implementation of the paper's model to measure against.
 #![allow(dead_code)]
 
+pub mod cli;
+
 use faer::Mat;
 use sssfactor::dataset::{MemoryDataset, RowSource, Shape};
 use sssfactor::model::Model;
