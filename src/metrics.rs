@@ -28,32 +28,11 @@ impl Default for ErrorSums {
 impl ErrorSums {
     /// Adds one row: `data` against `recon`.
     pub fn add_row(&mut self, data: &[f32], recon: &[f32]) {
-        let mut sse = [0.0f64; 4];
-        let mut sq = [0.0f64; 4];
-        let mut mx = [f64::NEG_INFINITY; 4];
-        let mut me = [0.0f64; 4];
-        let (cd, cr) = (data.chunks_exact(4), recon.chunks_exact(4));
-        let (td, tr) = (cd.remainder(), cr.remainder());
-        for (x, y) in cd.zip(cr) {
-            for l in 0..4 {
-                let (xv, e) = (x[l] as f64, y[l] as f64 - x[l] as f64);
-                sse[l] += e * e;
-                sq[l] += xv * xv;
-                mx[l] = mx[l].max(xv);
-                me[l] = me[l].max(e.abs());
-            }
-        }
-        for (x, y) in td.iter().zip(tr) {
-            let (xv, e) = (*x as f64, *y as f64 - *x as f64);
-            sse[0] += e * e;
-            sq[0] += xv * xv;
-            mx[0] = mx[0].max(xv);
-            me[0] = me[0].max(e.abs());
-        }
-        self.sse += (sse[0] + sse[1]) + (sse[2] + sse[3]);
-        self.sumsq += (sq[0] + sq[1]) + (sq[2] + sq[3]);
-        self.data_max = self.data_max.max(mx[0].max(mx[1]).max(mx[2].max(mx[3])));
-        self.max_abs_err = self.max_abs_err.max(me[0].max(me[1]).max(me[2].max(me[3])));
+        let [sse, sq, mx, me] = row_sums(data, recon);
+        self.sse += sse;
+        self.sumsq += sq;
+        self.data_max = self.data_max.max(mx);
+        self.max_abs_err = self.max_abs_err.max(me);
     }
 
     /// Adds the sums of later rows.
@@ -75,4 +54,39 @@ impl ErrorSums {
             zero_rows,
         )
     }
+}
+
+/// (sum of squared errors, sum of squares, maximum, maximum |error|) of one
+/// row, in four fixed lanes; compiled for wide registers where the CPU has
+/// them (the same operations in the same order).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn row_sums(data: &[f32], recon: &[f32]) -> [f64; 4] {
+    let mut sse = [0.0f64; 4];
+    let mut sq = [0.0f64; 4];
+    let mut mx = [f64::NEG_INFINITY; 4];
+    let mut me = [0.0f64; 4];
+    let (cd, cr) = (data.chunks_exact(4), recon.chunks_exact(4));
+    let (td, tr) = (cd.remainder(), cr.remainder());
+    for (x, y) in cd.zip(cr) {
+        for l in 0..4 {
+            let (xv, e) = (x[l] as f64, y[l] as f64 - x[l] as f64);
+            sse[l] += e * e;
+            sq[l] += xv * xv;
+            mx[l] = mx[l].max(xv);
+            me[l] = me[l].max(e.abs());
+        }
+    }
+    for (x, y) in td.iter().zip(tr) {
+        let (xv, e) = (*x as f64, *y as f64 - *x as f64);
+        sse[0] += e * e;
+        sq[0] += xv * xv;
+        mx[0] = mx[0].max(xv);
+        me[0] = me[0].max(e.abs());
+    }
+    [
+        (sse[0] + sse[1]) + (sse[2] + sse[3]),
+        (sq[0] + sq[1]) + (sq[2] + sq[3]),
+        mx[0].max(mx[1]).max(mx[2].max(mx[3])),
+        me[0].max(me[1]).max(me[2].max(me[3])),
+    ]
 }

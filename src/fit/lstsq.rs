@@ -1,41 +1,32 @@
-//! One row's least-squares problem, solved stably: Householder QR (faer) of
-//! the design matrix with the targets appended, then an SVD of the small
-//! triangular factor for the minimum-norm solution when the design is rank
-//! deficient (a row whose reconstructed mean takes fewer than P + 1 distinct
-//! values). Never the normal equations.
+//! One row's least-squares problem, solved stably: Householder QR of the
+//! design matrix with the targets appended ([`super::householder`]), then an
+//! SVD (faer) of the small triangular factor for the minimum-norm solution
+//! when the design is rank deficient (a row whose reconstructed mean takes
+//! fewer than P + 1 distinct values). Never the normal equations.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::linalg::qr::no_pivoting::factor;
-use faer::{Mat, Par};
+use faer::Mat;
 
+use super::householder::TallQr;
 use crate::error::{Error, Result};
 
-/// Scratch for fitting many rows of one shape: the augmented matrix, the
-/// Householder coefficients and faer's workspace, allocated once.
-///
-/// The QR is faer's unblocked Householder (block size 1): on these tall,
-/// narrow matrices (K x (P+1+C), e.g. 961 x 8) it is about 4x faster than the
-/// blocked default, which pays for block reflectors it never amortizes
-/// (measured: 16 us against 58 us per row).
+/// Scratch for fitting many rows of one shape: the augmented matrix [X | Y]
+/// and its QR, allocated once.
 pub struct RowFitter {
     channels: usize,
     degree: usize,
-    aug: Mat<f64>,
-    coeff: Mat<f64>,
-    buffer: MemBuffer,
+    qr: TallQr,
+    /// Squared norms of the target columns below R (the residuals at the
+    /// factored degree).
+    tails: Vec<f64>,
 }
 
 impl RowFitter {
     pub fn new(offsets: usize, channels: usize, degree: usize) -> Self {
-        let ncols = degree + 1 + channels;
-        let scratch =
-            factor::qr_in_place_scratch::<f64>(offsets, ncols, 1, Par::Seq, Default::default());
         RowFitter {
             channels,
             degree,
-            aug: Mat::zeros(offsets, ncols),
-            coeff: Mat::zeros(1, offsets.min(ncols)),
-            buffer: MemBuffer::new(scratch),
+            qr: TallQr::new(offsets, degree + 1 + channels),
+            tails: vec![0.0; channels],
         }
     }
 
@@ -66,33 +57,33 @@ impl RowFitter {
     /// The QR of [X | Y] at this fitter's degree, for [`RowFitter::solve`].
     pub fn factor(&mut self, x: &[f64], targets: &[f64]) {
         let (c, np) = (self.channels, self.degree + 1);
-        let k = x.len();
-        // Column by column (faer matrices are column-major): the Chebyshev
-        // recurrence phi_p = 2 t phi_{p-1} - phi_{p-2}, then the targets.
-        for p in 0..np {
-            for i in 0..k {
-                let t = 2.0 * x[i] - 1.0;
-                let v = match p {
-                    0 => 1.0,
-                    1 => t,
-                    _ => 2.0 * t * self.aug[(i, p - 1)] - self.aug[(i, p - 2)],
-                };
-                self.aug[(i, p)] = v;
+        assert_eq!(x.len(), self.qr.rows(), "one value of x per offset");
+        // Row by row: the Chebyshev recurrence
+        // phi_p = 2 t phi_{p-1} - phi_{p-2}, then the targets.
+        for (i, (&xi, y)) in x.iter().zip(targets.chunks_exact(c)).enumerate() {
+            let row = self.qr.row_mut(i);
+            // in registers: through the row, each step would wait on the
+            // previous store
+            let t = 2.0 * xi - 1.0;
+            let (mut prev, mut cur) = (1.0, t);
+            row[0] = 1.0;
+            if np > 1 {
+                row[1] = t;
+            }
+            for r in row.iter_mut().take(np).skip(2) {
+                let next = 2.0 * t * cur - prev;
+                *r = next;
+                prev = cur;
+                cur = next;
+            }
+            for (dst, &v) in row[np..np + c].iter_mut().zip(y) {
+                *dst = v;
             }
         }
-        for ch in 0..c {
-            let col = self.aug.col_as_slice_mut(np + ch);
-            for (i, v) in col.iter_mut().enumerate() {
-                *v = targets[i * c + ch];
-            }
+        self.qr.factor(np);
+        for (ch, tail) in self.tails.iter_mut().enumerate() {
+            *tail = self.qr.tail_norm2(np + ch);
         }
-        factor::qr_in_place(
-            self.aug.as_mut(),
-            self.coeff.as_mut(),
-            Par::Seq,
-            MemStack::new(&mut self.buffer),
-            Default::default(),
-        );
     }
 
     /// The degree-`degree` fit (at most this fitter's degree) of the last
@@ -105,8 +96,8 @@ impl RowFitter {
     pub fn solve(&self, degree: usize, beta: &mut [f64]) -> Result<f64> {
         assert!(degree <= self.degree, "degree above the factored one");
         let (c, np, top) = (self.channels, degree + 1, self.degree + 1);
-        let aug = &self.aug;
-        let k = aug.nrows();
+        let qr = &self.qr;
+        let k = qr.rows();
         // R is the upper triangle of the factored matrix; with K < P + 1
         // rows only its first K rows exist.
         let m = k.min(np);
@@ -118,19 +109,20 @@ impl RowFitter {
         let rounded_misfit = |ch: usize, b: &[f64]| -> f64 {
             (0..m)
                 .map(|i| {
-                    let fitted: f64 = (i..np).map(|j| aug[(i, j)] * (b[j] as f32) as f64).sum();
-                    (fitted - aug[(i, top + ch)]).powi(2)
+                    let fitted: f64 = (i..np).map(|j| qr.r(i, j) * (b[j] as f32) as f64).sum();
+                    (fitted - qr.r(i, top + ch)).powi(2)
                 })
                 .sum()
         };
-        // (residual ||R22_c||^2, total ||Y_c||^2) per channel: below row
-        // top + ch the target column is zero.
+        // (residual, total ||Y_c||^2) per channel: the residual is R's rows
+        // m .. top of the target column plus its norm below R.
         let channel_scale: Vec<(f64, f64)> = (0..c)
             .map(|ch| {
-                let fitted: f64 = (0..m).map(|i| aug[(i, top + ch)].powi(2)).sum();
-                let resid: f64 = (m..(top + ch + 1).min(k))
-                    .map(|i| aug[(i, top + ch)].powi(2))
-                    .sum();
+                let fitted: f64 = (0..m).map(|i| qr.r(i, top + ch).powi(2)).sum();
+                let resid: f64 = (m..top.min(k))
+                    .map(|i| qr.r(i, top + ch).powi(2))
+                    .sum::<f64>()
+                    + self.tails[ch];
                 (resid, fitted + resid)
             })
             .collect();
@@ -139,20 +131,20 @@ impl RowFitter {
                 .map(|ch| rounded_misfit(ch, &beta[ch * np..(ch + 1) * np]) + channel_scale[ch].0)
                 .sum()
         };
-        let diag_max = (0..m).map(|i| aug[(i, i)].abs()).fold(0.0, f64::max);
+        let diag_max = (0..m).map(|i| qr.r(i, i).abs()).fold(0.0, f64::max);
         let diag_min = (0..m)
-            .map(|i| aug[(i, i)].abs())
+            .map(|i| qr.r(i, i).abs())
             .fold(f64::INFINITY, f64::min);
         let mut direct: Option<Vec<f64>> = None;
         if m == np && diag_min > diag_max * 1e-6 {
             // Well conditioned: back-substitution R11 beta = R12.
             for ch in 0..c {
                 for i in (0..np).rev() {
-                    let mut acc = aug[(i, top + ch)];
+                    let mut acc = qr.r(i, top + ch);
                     for j in i + 1..np {
-                        acc -= aug[(i, j)] * beta[ch * np + j];
+                        acc -= qr.r(i, j) * beta[ch * np + j];
                     }
-                    beta[ch * np + i] = acc / aug[(i, i)];
+                    beta[ch * np + i] = acc / qr.r(i, i);
                 }
             }
             // accepted if rounding costs under 1% of the residual, or stays
@@ -168,8 +160,8 @@ impl RowFitter {
             direct = Some(beta.to_vec());
             beta.fill(0.0);
         }
-        let r11 = Mat::<f64>::from_fn(m, np, |i, j| if j >= i { aug[(i, j)] } else { 0.0 });
-        let r12 = Mat::<f64>::from_fn(m, c, |i, j| aug[(i, top + j)]);
+        let r11 = Mat::<f64>::from_fn(m, np, |i, j| if j >= i { qr.r(i, j) } else { 0.0 });
+        let r12 = Mat::<f64>::from_fn(m, c, |i, j| qr.r(i, top + j));
         let svd = r11.thin_svd().map_err(|e| Error::Numeric {
             stage: "colour regression",
             detail: format!("{e:?}"),
@@ -211,16 +203,16 @@ impl RowFitter {
             // phi_0 .. phi_{q-1}, and back-substitution on it is the
             // degree q-1 least-squares fit.
             for q in 1..np.min(m) {
-                if (0..q).any(|i| aug[(i, i)].abs() <= diag_max * 1e-6) {
+                if (0..q).any(|i| qr.r(i, i).abs() <= diag_max * 1e-6) {
                     break;
                 }
                 candidate.fill(0.0);
                 for i in (0..q).rev() {
-                    let mut acc = aug[(i, top + ch)];
+                    let mut acc = qr.r(i, top + ch);
                     for j in i + 1..q {
-                        acc -= aug[(i, j)] * candidate[j];
+                        acc -= qr.r(i, j) * candidate[j];
                     }
-                    candidate[i] = acc / aug[(i, i)];
+                    candidate[i] = acc / qr.r(i, i);
                 }
                 let misfit = rounded_misfit(ch, &candidate);
                 if misfit < best {

@@ -27,19 +27,7 @@ impl Terms {
     /// x(d) = sum_j g_j f_j(xi) h_j(d), the reconstructed normalized mean in
     /// aligned order.
     pub fn mean_row(&self, f_row: &[f32], out: &mut [f64]) {
-        out.fill(0.0);
-        for j in 0..self.terms {
-            let coef = self.g[j] * f_row[j] as f64;
-            if coef == 0.0 {
-                continue;
-            }
-            for (o, &hk) in out
-                .iter_mut()
-                .zip(&self.h[j * self.offsets..(j + 1) * self.offsets])
-            {
-                *o += coef * hk;
-            }
-        }
+        sum_terms(&self.g[..self.terms], f_row, &self.h, self.offsets, out);
     }
 
     /// x at one aligned offset.
@@ -53,6 +41,23 @@ impl Terms {
             }
         }
         x
+    }
+}
+
+/// out = sum_j g_j f_j h_j (h term-major, `offsets` values per term),
+/// skipping zero coefficients; compiled for wide registers where the CPU
+/// has them (element by element the same operations in the same order).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn sum_terms(g: &[f64], f_row: &[f32], h: &[f64], offsets: usize, out: &mut [f64]) {
+    out.fill(0.0);
+    for (j, (&gj, &fj)) in g.iter().zip(f_row).enumerate() {
+        let coef = gj * fj as f64;
+        if coef == 0.0 {
+            continue;
+        }
+        for (o, &hk) in out.iter_mut().zip(&h[j * offsets..(j + 1) * offsets]) {
+            *o += coef * hk;
+        }
     }
 }
 
@@ -82,7 +87,9 @@ impl RowScratch {
 ///
 /// Works offset-parallel (vectorizable): phi_p(x) for every offset by the
 /// Chebyshev recurrence, then per channel y = sum_p phi_p (beta_p m) in order
-/// p = 0..P starting from 0, rounded to f32 (docs/format.md).
+/// p = 0..P starting from 0, rounded to f32 (docs/format.md). Compiled for
+/// wide registers where the CPU has them (the same operations per element).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub fn colour_row(
     aligner: &Aligner,
     align: RowAlign,
@@ -125,6 +132,11 @@ pub fn colour_row(
                 *yk += ph * coef;
             }
         }
-        aligner.for_each_pair(align.shift, |a, o| out[o * channels + c] = y[a] as f32);
+        aligner.for_each_run(align.shift, |a, o, len| {
+            let dst = out[o * channels..(o + len) * channels].iter_mut().skip(c);
+            for (d, &v) in dst.step_by(channels).zip(&y[a..a + len]) {
+                *d = v as f32;
+            }
+        });
     }
 }

@@ -245,9 +245,10 @@ pub fn fit_colours(
                     };
                     terms.mean_row(f_row, &mut scratch.mean);
                     let inv = 1.0 / align.max as f64;
-                    aligner.for_each_pair(align.shift, |a, o| {
-                        for ch in 0..c {
-                            targets[a * c + ch] = raw[o * c + ch] as f64 * inv;
+                    aligner.for_each_run(align.shift, |a, o, len| {
+                        let dst = &mut targets[a * c..(a + len) * c];
+                        for (t, &v) in dst.iter_mut().zip(&raw[o * c..(o + len) * c]) {
+                            *t = v as f64 * inv;
                         }
                     });
                     fitter.fit(&scratch.mean, &targets, &mut fitted)?;

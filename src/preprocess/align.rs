@@ -54,6 +54,22 @@ fn channel_mean<const C: usize>(raw: &[f32], mean: &mut [f64]) {
     }
 }
 
+/// The channel mean of every offset; compiled for wide registers where the
+/// CPU has them (the same operations per element).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn channel_means(raw: &[f32], c: usize, mean: &mut [f64]) {
+    match c {
+        1 => channel_mean::<1>(raw, mean),
+        3 => channel_mean::<3>(raw, mean),
+        _ => {
+            let inv_c = 1.0 / c as f64;
+            for (m, px) in mean.iter_mut().zip(raw.chunks_exact(c)) {
+                *m = px.iter().map(|&v| v as f64).sum::<f64>() * inv_c;
+            }
+        }
+    }
+}
+
 /// Aligns rows of a given shape.
 #[derive(Clone, Copy, Debug)]
 pub struct Aligner {
@@ -90,16 +106,7 @@ impl Aligner {
     ) -> Result<RowAlign> {
         let c = self.channels;
         let all_finite = raw.iter().fold(true, |ok, v| ok & v.is_finite());
-        match c {
-            1 => channel_mean::<1>(raw, mean),
-            3 => channel_mean::<3>(raw, mean),
-            _ => {
-                let inv_c = 1.0 / c as f64;
-                for (m, px) in mean.iter_mut().zip(raw.chunks_exact(c)) {
-                    *m = px.iter().map(|&v| v as f64).sum::<f64>() * inv_c;
-                }
-            }
-        }
+        channel_means(raw, c, mean);
         if !all_finite {
             let bad = raw
                 .iter()
@@ -132,7 +139,14 @@ impl Aligner {
             return Ok(RowAlign { max: 0.0, shift });
         }
         let inv = 1.0 / max as f64;
-        self.for_each_pair(shift, |aligned, orig| out[aligned] = mean[orig] * inv);
+        self.for_each_run(shift, |aligned, orig, len| {
+            for (o, &m) in out[aligned..aligned + len]
+                .iter_mut()
+                .zip(&mean[orig..orig + len])
+            {
+                *o = m * inv;
+            }
+        });
         Ok(RowAlign { max, shift })
     }
 
@@ -148,6 +162,36 @@ impl Aligner {
                 ((dy + kh - sy) % kh) * kw + (dx + kw - sx) % kw
             }
             ShiftMode::Linear => (orig + kh * kw - (sy * kw + sx)) % (kh * kw),
+        }
+    }
+
+    /// Calls `f(aligned_start, original_start, len)` for the runs of offsets
+    /// that stay contiguous under the shift (two per window row in 2-D, two
+    /// in all when linear), in aligned order: the same pairs as
+    /// [`Aligner::for_each_pair`], a run at a time.
+    #[inline]
+    pub fn for_each_run(&self, shift: [u32; 2], mut f: impl FnMut(usize, usize, usize)) {
+        let (kh, kw) = (self.kh, self.kw);
+        let (sy, sx) = (shift[0] as usize, shift[1] as usize);
+        match self.mode {
+            ShiftMode::TwoD => {
+                for ay in 0..kh {
+                    let base = ((ay + sy) % kh) * kw;
+                    let k = ay * kw;
+                    f(k, base + sx, kw - sx);
+                    if sx > 0 {
+                        f(k + kw - sx, base, sx);
+                    }
+                }
+            }
+            ShiftMode::Linear => {
+                let m = sy * kw + sx;
+                let n = kh * kw;
+                f(0, m, n - m);
+                if m > 0 {
+                    f(n - m, 0, m);
+                }
+            }
         }
     }
 
@@ -218,6 +262,13 @@ mod tests {
                 assert_eq!(a.aligned_index(r.shift, o), k);
             });
             assert!(seen.iter().all(|&s| s));
+            let mut pairs = Vec::new();
+            a.for_each_pair(r.shift, |k, o| pairs.push((k, o)));
+            let mut runs = Vec::new();
+            a.for_each_run(r.shift, |k, o, len| {
+                runs.extend((0..len).map(|i| (k + i, o + i)))
+            });
+            assert_eq!(pairs, runs);
         }
     }
 
