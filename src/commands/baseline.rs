@@ -6,7 +6,8 @@ use serde_json::json;
 
 use super::{
     DEFAULT_TERMS, checkpoint_path, checkpointer_for, compress_input, compress_options,
-    convert_for_compress, file_len, open_input, print_json, reported, start_point,
+    convert_for_compress, open_input, print_fit_line, print_json, reported, start_point,
+    write_output,
 };
 use crate::budget::{human, parse_size};
 use crate::cli::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
@@ -86,15 +87,7 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     let bar = rows_bar(quiet || a.json);
     let result = nmf_fit::fit_resumable(&data, &opts, &bar, &ckpt, resume);
     let (model, stats) = reported(result, &bar, a.json)?;
-    bar.set_message("writing");
-    model.save(&a.output, a.force)?;
-    ckpt.remove()?;
-    if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
-        // unlinking a mapped file is safe: the mapping keeps its pages
-        std::fs::remove_file(&c.dataset).map_err(|e| Error::io(&c.dataset, e))?;
-    }
-    bar.finish_and_clear();
-    let factored = file_len(&a.output)?;
+    let factored = write_output(a, &model, &ckpt, capture.as_ref(), &bar)?;
     let h = &model.header;
     let original = data.shape().f32_bytes();
     let info = h.nmf.as_ref().expect("baselines record their fit");
@@ -125,13 +118,7 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
             stats.passes,
             stats.seconds
         );
-        println!(
-            "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
-            h.fit.rmse,
-            h.fit.psnr,
-            h.fit.relative_rmse,
-            original as f64 / factored as f64
-        );
+        print_fit_line(h, original, factored);
     }
     Ok(())
 }

@@ -541,6 +541,38 @@ fn compress_options(
     })
 }
 
+/// Writes a compressed model, then removes what only the run needed: its
+/// checkpoint and the working dataset of a converted capture folder (unless
+/// kept). Returns the file's size.
+fn write_output(
+    a: &CompressArgs,
+    model: &impl Representation,
+    ckpt: &Checkpointer,
+    capture: Option<&Converted>,
+    bar: &indicatif::ProgressBar,
+) -> Result<u64> {
+    bar.set_message("writing");
+    model.save(&a.output, a.force)?;
+    ckpt.remove()?;
+    if let Some(c) = capture.filter(|c| !c.keep) {
+        // unlinking a mapped file is safe: the mapping keeps its pages
+        std::fs::remove_file(&c.dataset).map_err(|e| Error::io(&c.dataset, e))?;
+    }
+    bar.finish_and_clear();
+    file_len(&a.output)
+}
+
+/// The summary's accuracy line of a written model.
+fn print_fit_line(h: &crate::model::Header, original: u64, factored: u64) {
+    println!(
+        "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
+        h.fit.rmse,
+        h.fit.psnr,
+        h.fit.relative_rmse,
+        original as f64 / factored as f64
+    );
+}
+
 /// The dataset a compression reads: a capture folder's working dataset, or
 /// the input itself.
 fn compress_input(a: &CompressArgs, capture: Option<&Converted>) -> Result<ZeroNonFinite<'static>> {
@@ -635,15 +667,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     let bar = rows_bar(quiet || a.json);
     let result = pipeline::compress_resumable(&data, &opts, &bar, &ckpt, resume);
     let (model, stats) = reported(result, &bar, a.json)?;
-    bar.set_message("writing");
-    model.save(&a.output, a.force)?;
-    ckpt.remove()?;
-    if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
-        // unlinking a mapped file is safe: the mapping keeps its pages
-        std::fs::remove_file(&c.dataset).map_err(|e| Error::io(&c.dataset, e))?;
-    }
-    bar.finish_and_clear();
-    let factored = file_len(&a.output)?;
+    let factored = write_output(a, &model, &ckpt, capture.as_ref(), &bar)?;
     let h = &model.header;
     let original = data.shape().f32_bytes();
     let gbps = stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9;
@@ -690,13 +714,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
                 ""
             }
         );
-        println!(
-            "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
-            h.fit.rmse,
-            h.fit.psnr,
-            h.fit.relative_rmse,
-            original as f64 / factored as f64
-        );
+        print_fit_line(h, original, factored);
         let unconverged: Vec<usize> = h
             .solver
             .terms

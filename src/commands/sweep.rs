@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use serde_json::json;
 
-use super::{compress_options, file_len, open_input, print_json};
+use super::{compress_options, file_len, open_input, print_fit_line, print_json};
 use crate::budget::{human, parse_size};
 use crate::cli::{CompressArgs, SweepArgs, TargetArgs};
 use crate::dataset::RowSource;
@@ -365,13 +365,7 @@ fn target_run(
             h.passes,
             seconds
         );
-        println!(
-            "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
-            h.fit.rmse,
-            h.fit.psnr,
-            h.fit.relative_rmse,
-            original as f64 / factored as f64
-        );
+        print_fit_line(h, original, factored);
     }
     Ok(())
 }
