@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::cli::{ok, run, s};
+use common::cli::{ok, run, s, simulate};
 use std::path::Path;
 
 use sssfactor::dataset::{NpyDataset, RowSource};
@@ -14,9 +14,7 @@ use sssfactor::model::{AnyModel, Representation};
 
 fn dataset(dir: &Path, preset: &str) -> String {
     let path = dir.join(format!("{preset}.npy")).display().to_string();
-    ok(&run(&[
-        "simulate", preset, "-o", &path, "--grid", "16", "--kernel", "9", "-q",
-    ]));
+    simulate(preset, &path, 16, 9);
     path
 }
 
@@ -328,17 +326,7 @@ fn interrupted_baseline_fits_resume_to_the_same_bytes() {
 fn capture_folders_go_straight_to_baselines_and_targets() {
     let tmp = tempfile::tempdir().unwrap();
     let folder = s(&tmp.path().join("capture"));
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &folder,
-        "--grid",
-        "10",
-        "--kernel",
-        "7",
-        "-q",
-    ]));
+    simulate("chessboard4", &folder, 10, 7);
     let npy = s(&tmp.path().join("converted.npy"));
     ok(&run(&[
         "convert", &folder, "-o", &npy, "--kernel", "5", "-q",

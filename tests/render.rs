@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::cli::{ok, run, s};
+use common::cli::{ok, run, s, simulate};
 use std::path::Path;
 
 use exr::prelude::*;
@@ -79,17 +79,7 @@ fn a_dataset_and_its_near_lossless_model_render_alike() {
 fn rendering_is_linear_in_the_light_and_additive_over_lights() {
     let tmp = tempfile::tempdir().unwrap();
     let npy = s(&tmp.path().join("vm.npy"));
-    ok(&run(&[
-        "simulate",
-        "veined-marble",
-        "-o",
-        &npy,
-        "--grid",
-        "32",
-        "--kernel",
-        "11",
-        "-q",
-    ]));
+    simulate("veined-marble", &npy, 32, 11);
     let one = scene(tmp.path(), "one.toml", &spot(1.0, 0.4, 15.0));
     let two = scene(tmp.path(), "two.toml", &spot(2.0, 0.4, 15.0));
     let other = scene(tmp.path(), "other.toml", &spot(1.0, 0.65, 15.0));
@@ -126,17 +116,7 @@ fn rendering_is_linear_in_the_light_and_additive_over_lights() {
 fn a_spot_visits_about_the_rows_it_lights() {
     let tmp = tempfile::tempdir().unwrap();
     let npy = s(&tmp.path().join("c.npy"));
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &npy,
-        "--grid",
-        "96",
-        "--kernel",
-        "9",
-        "-q",
-    ]));
+    simulate("chessboard4", &npy, 96, 9);
     for cone in [6.0f64, 11.0, 20.0] {
         let sc = scene(tmp.path(), "s.toml", &spot(1.0, 0.5, cone));
         let r = render(&sc, &npy, &s(&tmp.path().join("s.exr")));
@@ -160,17 +140,7 @@ fn a_spot_visits_about_the_rows_it_lights() {
 fn compare_equals_an_independent_rmse_and_writes_its_difference() {
     let tmp = tempfile::tempdir().unwrap();
     let npy = s(&tmp.path().join("c.npy"));
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &npy,
-        "--grid",
-        "32",
-        "--kernel",
-        "9",
-        "-q",
-    ]));
+    simulate("chessboard4", &npy, 32, 9);
     let m = s(&tmp.path().join("m.sssf"));
     ok(&run(&[
         "compress", &npy, "-o", &m, "-T", "2", "-P", "1", "-q",
@@ -228,17 +198,7 @@ fn compare_equals_an_independent_rmse_and_writes_its_difference() {
 fn bad_scenes_are_named() {
     let tmp = tempfile::tempdir().unwrap();
     let npy = s(&tmp.path().join("c.npy"));
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &npy,
-        "--grid",
-        "16",
-        "--kernel",
-        "5",
-        "-q",
-    ]));
+    simulate("chessboard4", &npy, 16, 5);
     let cases = [
         (
             "[[light]]\ntype = \"spot\"\nposition = [0.5, 0.5, 1]\ncone_angle = 10\n",

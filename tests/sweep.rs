@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::cli::{ok, refused, run, s};
+use common::cli::{eval_json, ok, refused, run, s, simulate};
 use std::path::Path;
 
 use serde_json::Value;
@@ -13,18 +13,7 @@ use serde_json::Value;
 /// A small noisy veined marble (the simulator's preset, reduced).
 fn dataset(dir: &Path) -> String {
     let path = dir.join("vm.npy").display().to_string();
-    let sim = [
-        "simulate",
-        "veined-marble",
-        "-o",
-        &path,
-        "--grid",
-        "20",
-        "--kernel",
-        "9",
-        "-q",
-    ];
-    ok(&run(&sim));
+    simulate("veined-marble", &path, 20, 9);
     path
 }
 
@@ -76,14 +65,7 @@ fn sweep_points_are_what_compress_and_eval_give() {
             "--json",
             "-q",
         ]));
-        let e = ok(&run(&[
-            "eval",
-            &s(&file),
-            "--against",
-            &data,
-            "--json",
-            "-q",
-        ]));
+        let e = eval_json(&file, &data);
         let pt = find(&pts, t, p);
         let (rs, re) = (pt["rmse"].as_f64().unwrap(), e["rmse"].as_f64().unwrap());
         // the same model, reconstructed by the same code
@@ -140,14 +122,7 @@ fn sweep_points_are_what_compress_and_eval_give() {
         "rank1",
         "-q",
     ]));
-    let e = ok(&run(&[
-        "eval",
-        &s(&file),
-        "--against",
-        &data,
-        "--json",
-        "-q",
-    ]));
+    let e = eval_json(&file, &data);
     let r = find(&points(&summary), 5, 2)["rmse"].as_f64().unwrap();
     let re = e["rmse"].as_f64().unwrap();
     assert!((r - re).abs() <= 0.01 * re, "rank1: sweep {r}, eval {re}");
@@ -223,14 +198,7 @@ fn sweep_writes_csv_json_plots_and_models() {
             std::fs::metadata(&model).unwrap().len(),
             pt["bytes"].as_u64().unwrap()
         );
-        let e = ok(&run(&[
-            "eval",
-            &s(&model),
-            "--against",
-            &data,
-            "--json",
-            "-q",
-        ]));
+        let e = eval_json(&model, &data);
         assert!((e["rmse"].as_f64().unwrap() - row[col("rmse")]).abs() <= 1e-9 * row[col("rmse")]);
     }
     // at least the smallest file is on the bytes front
@@ -300,14 +268,7 @@ fn targets_pick_the_cheapest_candidate_that_meets_them() {
             "-q",
             "--force",
         ]));
-        let e = ok(&run(&[
-            "eval",
-            &s(&file),
-            "--against",
-            &data,
-            "--json",
-            "-q",
-        ]));
+        let e = eval_json(&file, &data);
         assert!(e["rmse"].as_f64().unwrap() <= x);
         let got = std::fs::metadata(&file).unwrap().len();
         let cheapest = pts
@@ -341,14 +302,7 @@ fn targets_pick_the_cheapest_candidate_that_meets_them() {
         &dbs,
         "-q",
     ]));
-    let e = ok(&run(&[
-        "eval",
-        &s(&file),
-        "--against",
-        &data,
-        "--json",
-        "-q",
-    ]));
+    let e = eval_json(&file, &data);
     assert!(e["psnr"].as_f64().unwrap() >= db);
     let cheapest = pts
         .iter()
@@ -377,14 +331,7 @@ fn targets_pick_the_cheapest_candidate_that_meets_them() {
         "-q",
     ]));
     assert!(std::fs::metadata(&file).unwrap().len() <= limit);
-    let e = ok(&run(&[
-        "eval",
-        &s(&file),
-        "--against",
-        &data,
-        "--json",
-        "-q",
-    ]));
+    let e = eval_json(&file, &data);
     let best = pts
         .iter()
         .filter(|p| bytes(p) <= limit)

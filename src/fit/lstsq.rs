@@ -15,9 +15,6 @@ pub struct RowFitter {
     channels: usize,
     degree: usize,
     qr: TallQr,
-    /// Squared norms of the target columns below R (the residuals at the
-    /// factored degree).
-    tails: Vec<f64>,
 }
 
 impl RowFitter {
@@ -26,7 +23,6 @@ impl RowFitter {
             channels,
             degree,
             qr: TallQr::new(offsets, degree + 1 + channels),
-            tails: vec![0.0; channels],
         }
     }
 
@@ -81,9 +77,6 @@ impl RowFitter {
             }
         }
         self.qr.factor(np);
-        for (ch, tail) in self.tails.iter_mut().enumerate() {
-            *tail = self.qr.tail_norm2(np + ch);
-        }
     }
 
     /// The degree-`degree` fit (at most this fitter's degree) of the last
@@ -122,7 +115,7 @@ impl RowFitter {
                 let resid: f64 = (m..top.min(k))
                     .map(|i| qr.r(i, top + ch).powi(2))
                     .sum::<f64>()
-                    + self.tails[ch];
+                    + qr.tail_norm2(top + ch);
                 (resid, fitted + resid)
             })
             .collect();

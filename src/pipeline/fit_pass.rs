@@ -245,12 +245,7 @@ pub fn fit_colours(
                     };
                     terms.mean_row(f_row, &mut scratch.mean);
                     let inv = 1.0 / align.max as f64;
-                    aligner.for_each_run(align.shift, |a, o, len| {
-                        let dst = &mut targets[a * c..(a + len) * c];
-                        for (t, &v) in dst.iter_mut().zip(&raw[o * c..(o + len) * c]) {
-                            *t = v as f64 * inv;
-                        }
-                    });
+                    aligner.gather_scaled(align.shift, raw, c, inv, &mut targets);
                     fitter.fit(&scratch.mean, &targets, &mut fitted)?;
                     for (dst, src) in b.iter_mut().zip(&fitted) {
                         *dst = *src as f32;

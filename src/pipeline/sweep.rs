@@ -446,11 +446,7 @@ impl SweepPass<'_> {
                 (data.sumsq, data.data_max)
             };
             let inv = 1.0 / align.max as f64;
-            aligner.for_each_pair(align.shift, |a, o| {
-                for ch in 0..c {
-                    targets[a * c + ch] = raw[o * c + ch] as f64 * inv;
-                }
-            });
+            aligner.gather_scaled(align.shift, raw, c, inv, &mut targets);
             // the mean built term by term: at each T, the very sums
             // `Terms::mean_row` makes with T terms
             scratch.mean.fill(0.0);
@@ -537,11 +533,7 @@ impl SweepPass<'_> {
                     let align = chunk.align[r];
                     terms.mean_row(&f_chunk[r * t_max..(r + 1) * t_max], &mut scratch.mean);
                     let inv = 1.0 / align.max as f64;
-                    aligner.for_each_pair(align.shift, |a, o| {
-                        for ch in 0..c {
-                            targets[a * c + ch] = raw[o * c + ch] as f64 * inv;
-                        }
-                    });
+                    aligner.gather_scaled(align.shift, raw, c, inv, &mut targets);
                     fitter.fit(&scratch.mean, &targets, &mut fitted)?;
                     for (d, s) in beta.iter_mut().zip(&fitted) {
                         *d = *s as f32;

@@ -195,6 +195,25 @@ impl Aligner {
         }
     }
 
+    /// `raw` (one row, `[dy][dx][c]` with `channels` values per offset) in
+    /// aligned order, each value times `scale`, into `out` (`[aligned][c]`).
+    pub fn gather_scaled(
+        &self,
+        shift: [u32; 2],
+        raw: &[f32],
+        channels: usize,
+        scale: f64,
+        out: &mut [f64],
+    ) {
+        let c = channels;
+        self.for_each_run(shift, |a, o, len| {
+            let dst = &mut out[a * c..(a + len) * c];
+            for (t, &v) in dst.iter_mut().zip(&raw[o * c..(o + len) * c]) {
+                *t = v as f64 * scale;
+            }
+        });
+    }
+
     /// Calls `f(aligned_index, original_index)` for every offset, in aligned order.
     #[inline]
     pub fn for_each_pair(&self, shift: [u32; 2], mut f: impl FnMut(usize, usize)) {

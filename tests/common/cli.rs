@@ -36,3 +36,25 @@ pub fn refused(out: &Output, needle: &str) {
 pub fn s(p: &Path) -> String {
     p.display().to_string()
 }
+
+/// `sssfactor eval MODEL --against DATA --json -q`, asserted to succeed: its
+/// JSON.
+pub fn eval_json(model: &Path, data: &str) -> Value {
+    ok(&run(&[
+        "eval",
+        &s(model),
+        "--against",
+        data,
+        "--json",
+        "-q",
+    ]))
+}
+
+/// `sssfactor simulate PRESET -o OUT --grid GRID --kernel KERNEL -q`,
+/// asserted to succeed.
+pub fn simulate(preset: &str, out: &str, grid: usize, kernel: usize) {
+    let (g, k) = (grid.to_string(), kernel.to_string());
+    ok(&run(&[
+        "simulate", preset, "-o", out, "--grid", &g, "--kernel", &k, "-q",
+    ]));
+}
