@@ -144,19 +144,37 @@ impl State {
     }
 }
 
+/// Rows of Y, and of W, each parallel task computes.
+const PANEL_ROWS: usize = 64;
+
 /// Adds one tile's contribution to W and M.
 fn flush(w: &mut [f64], m: &mut Mat<f64>, z: MatRef<'_, f64>, t: MatRef<'_, f64>) {
     let (n, l) = (t.nrows(), z.ncols());
-    let mut y = Mat::<f64>::zeros(n, l);
-    faer::linalg::matmul::matmul(y.as_mut(), Accum::Replace, t, z, 1.0, Par::Seq);
-    w.par_chunks_mut(64 * l).enumerate().for_each(|(p, panel)| {
+    // Y = T Z, by fixed panels of rows (the same split for any thread count)
+    let mut y_rows = vec![0.0f64; n * l];
+    y_rows
+        .par_chunks_mut(PANEL_ROWS * l)
+        .enumerate()
+        .for_each(|(p, panel)| {
+            let rows = panel.len() / l;
+            faer::linalg::matmul::matmul(
+                MatMut::from_row_major_slice_mut(panel, rows, l),
+                Accum::Replace,
+                t.subrows(p * PANEL_ROWS, rows),
+                z,
+                1.0,
+                Par::Seq,
+            );
+        });
+    let y = MatRef::from_row_major_slice(&y_rows, n, l);
+    w.par_chunks_mut(PANEL_ROWS * l).enumerate().for_each(|(p, panel)| {
         let rows = panel.len() / l;
         let out = MatMut::from_row_major_slice_mut(panel, rows, l);
         faer::linalg::matmul::matmul(
             out,
             Accum::Add,
-            t.subcols(p * 64, rows).transpose(),
-            y.as_ref(),
+            t.subcols(p * PANEL_ROWS, rows).transpose(),
+            y,
             1.0,
             Par::Seq,
         );
@@ -165,7 +183,7 @@ fn flush(w: &mut [f64], m: &mut Mat<f64>, z: MatRef<'_, f64>, t: MatRef<'_, f64>
         m.as_mut(),
         Accum::Add,
         y.transpose(),
-        y.as_ref(),
+        y,
         1.0,
         Par::Seq,
     );
