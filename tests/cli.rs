@@ -103,7 +103,10 @@ fn compress_eval_inspect_decode_report_the_documented_keys() {
     assert_eq!(i["T"], 5);
     assert_eq!(i["P"], 3);
     assert_eq!(i["shape"], serde_json::json!([24, 20, 9, 9, 3]));
-    assert_eq!(i["solver"], "gram", "auto picks gram for small kernels");
+    assert_eq!(
+        i["solver"], "krylov",
+        "auto keeps a small dataset's aligned means"
+    );
     assert!(i["passes"].as_u64().unwrap() >= 2);
     let names: Vec<&str> = i["sections"]
         .as_array()

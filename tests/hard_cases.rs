@@ -14,7 +14,12 @@ use sssfactor::synth::{Pattern, Synthetic};
 
 const FACTOR: f64 = 1.02;
 const ABS: f64 = 1e-6;
-const SOLVERS: [Solver; 3] = [Solver::Gram, Solver::Subspace, Solver::Rank1];
+const SOLVERS: [Solver; 4] = [
+    Solver::Gram,
+    Solver::Krylov,
+    Solver::Subspace,
+    Solver::Rank1,
+];
 
 /// Runs every solver on `data` and checks the bound; returns the RMSEs.
 fn check(name: &str, data: &MemoryDataset, t: usize, p: usize) -> Vec<f64> {

@@ -215,9 +215,9 @@ fn sigkill_at_many_moments_resumes_to_identical_bytes() {
 }
 
 #[test]
-fn sigkill_during_rank1_and_subspace_resumes_to_identical_bytes() {
+fn sigkill_during_rank1_subspace_and_krylov_resumes_to_identical_bytes() {
     let s = Setup::new();
-    for solver in ["rank1", "subspace"] {
+    for solver in ["rank1", "subspace", "krylov"] {
         let (_, units) = uninterrupted(&s, solver);
         let moments = [
             Moment::AfterCheckpoint(units / 4),

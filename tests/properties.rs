@@ -64,6 +64,7 @@ fn arbitrary_dataset() -> impl Strategy<Value = MemoryDataset> {
 fn solver() -> impl Strategy<Value = Solver> {
     prop_oneof![
         Just(Solver::Gram),
+        Just(Solver::Krylov),
         Just(Solver::Subspace),
         Just(Solver::Rank1)
     ]

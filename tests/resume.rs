@@ -141,6 +141,13 @@ fn subspace_resumes_to_identical_bytes() {
     check_solver(Solver::Subspace);
 }
 
+/// krylov's factorization is one unit (its checkpoint restarts it), so
+/// every interruption inside it starts it again, and still the bits match.
+#[test]
+fn krylov_resumes_to_identical_bytes() {
+    check_solver(Solver::Krylov);
+}
+
 #[test]
 fn a_resume_may_change_the_budget() {
     let dir = tempfile::tempdir().unwrap();

@@ -8,7 +8,8 @@ use faer::Mat;
 use sssfactor::dataset::{MemoryDataset, RowSource};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
-use sssfactor::solve::Solver;
+use sssfactor::solve::subspace::SubspaceOptions;
+use sssfactor::solve::{Solver, krylov};
 use sssfactor::synth::{Pattern, Synthetic};
 
 fn dataset() -> MemoryDataset {
@@ -86,6 +87,7 @@ fn each_solver_reaches_the_eckart_young_optimum() {
         let best = optimal_error(&a, t);
         for (solver, tol) in [
             (Solver::Gram, 1e-6),
+            (Solver::Krylov, 1e-6),
             (Solver::Subspace, 1e-6),
             (Solver::Rank1, 1e-3),
         ] {
@@ -106,13 +108,19 @@ fn each_solver_reaches_the_eckart_young_optimum() {
 }
 
 #[test]
-fn gram_and_subspace_take_the_passes_they_promise() {
+fn gram_krylov_and_subspace_take_the_passes_they_promise() {
     let data = dataset();
     let gram = run(&data, Solver::Gram, 10);
     assert_eq!(
         gram.header.passes, 2,
         "gram: one Gram pass and one fitting pass"
     );
+    let krylov = run(&data, Solver::Krylov, 10);
+    assert_eq!(
+        krylov.header.passes, 2,
+        "krylov: one pass keeping the aligned means, one fitting pass"
+    );
+    assert_eq!(krylov.header.solver.passes, 1);
     let sub = run(&data, Solver::Subspace, 10);
     assert!(
         sub.header.passes >= 3 && sub.header.passes <= 31,
@@ -126,10 +134,15 @@ fn gram_and_subspace_take_the_passes_they_promise() {
 #[test]
 fn all_solvers_decode_to_the_same_data() {
     let data = dataset();
-    let decoded: Vec<Vec<f32>> = [Solver::Gram, Solver::Subspace, Solver::Rank1]
-        .into_iter()
-        .map(|s| read_all(&ModelRows(&run(&data, s, 8))))
-        .collect();
+    let decoded: Vec<Vec<f32>> = [
+        Solver::Gram,
+        Solver::Krylov,
+        Solver::Subspace,
+        Solver::Rank1,
+    ]
+    .into_iter()
+    .map(|s| read_all(&ModelRows(&run(&data, s, 8))))
+    .collect();
     let scale = rmse(data.data(), &vec![0.0; data.data().len()]);
     let truth = rmse(&decoded[0], data.data());
     for d in &decoded[1..] {
@@ -146,7 +159,12 @@ fn all_solvers_decode_to_the_same_data() {
 fn exact_low_rank_data_is_recovered_by_every_solver() {
     let data = low_rank_dataset(10, 9, 7, 2);
     let scale = rmse(data.data(), &vec![0.0; data.data().len()]);
-    for solver in [Solver::Gram, Solver::Subspace, Solver::Rank1] {
+    for solver in [
+        Solver::Gram,
+        Solver::Krylov,
+        Solver::Subspace,
+        Solver::Rank1,
+    ] {
         let model = run(&data, solver, 6);
         assert_eq!(model.header.solver.effective_terms, 2, "{solver:?}");
         let err = rmse(&read_all(&ModelRows(&model)), data.data()) / scale;
@@ -155,11 +173,34 @@ fn exact_low_rank_data_is_recovered_by_every_solver() {
 }
 
 #[test]
-fn auto_resolves_by_kernel_and_budget() {
-    assert_eq!(Solver::Auto.resolve(441, 1 << 30), Solver::Gram);
-    assert_eq!(Solver::Auto.resolve(65536, 1 << 30), Solver::Subspace);
-    assert_eq!(Solver::Rank1.resolve(441, 1 << 30), Solver::Rank1);
+fn auto_resolves_by_size_kernel_and_budget() {
+    let o = SubspaceOptions::default();
+    let gib = 1u64 << 30;
+    // 350 464 rows of 961 offsets: 1.35 GB of aligned means
+    assert_eq!(
+        Solver::Auto.resolve(350_464, 961, 15, 4 * gib, &o),
+        Solver::Krylov
+    );
+    assert_eq!(
+        Solver::Auto.resolve(350_464, 961, 15, gib, &o),
+        Solver::Gram
+    );
+    assert_eq!(
+        Solver::Auto.resolve(1 << 20, 65536, 15, gib, &o),
+        Solver::Subspace
+    );
+    assert_eq!(Solver::Rank1.resolve(100, 441, 15, gib, &o), Solver::Rank1);
     let data = dataset();
     let model = run(&data, Solver::Auto, 3);
-    assert_eq!(model.header.solver.name, "gram");
+    assert_eq!(model.header.solver.name, "krylov");
+    // the rule's edge: the means and krylov's state at exactly half the budget
+    let need = krylov::resident_bytes(350_464, 961, 15, &o);
+    assert_eq!(
+        Solver::Auto.resolve(350_464, 961, 15, 2 * need, &o),
+        Solver::Krylov
+    );
+    assert_eq!(
+        Solver::Auto.resolve(350_464, 961, 15, 2 * need - 2, &o),
+        Solver::Gram
+    );
 }

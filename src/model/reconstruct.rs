@@ -213,7 +213,11 @@ fn colour_through_memory(
                 *yk += ph * coef;
             }
         }
-        for (d, &v) in scratch.aligned[c..].iter_mut().step_by(channels).zip(y.iter()) {
+        for (d, &v) in scratch.aligned[c..]
+            .iter_mut()
+            .step_by(channels)
+            .zip(y.iter())
+        {
             *d = v as f32;
         }
     }
@@ -250,8 +254,13 @@ mod tests {
             for degree in 0..8 {
                 let np = degree + 1;
                 let mut scratch = RowScratch::new(k, degree);
-                scratch.mean.iter_mut().for_each(|m| *m = next() * 1.2 - 0.1);
-                let beta: Vec<f32> = (0..channels * np).map(|_| (next() * 4.0 - 2.0) as f32).collect();
+                scratch
+                    .mean
+                    .iter_mut()
+                    .for_each(|m| *m = next() * 1.2 - 0.1);
+                let beta: Vec<f32> = (0..channels * np)
+                    .map(|_| (next() * 4.0 - 2.0) as f32)
+                    .collect();
                 let align = RowAlign {
                     max: 3.5,
                     shift: [2, 3],

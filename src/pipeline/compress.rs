@@ -20,7 +20,7 @@ use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::preprocess::{Aligner, ShiftMode};
 use crate::solve::subspace::SubspaceOptions;
-use crate::solve::{AlignedOperator, Factors, Solver, gram, rank1, subspace};
+use crate::solve::{AlignedOperator, Factors, Solver, gram, krylov, rank1, subspace};
 use crate::stream::BlockPlan;
 
 /// Options of `compress`, with the defaults of the CLI.
@@ -82,7 +82,7 @@ impl CompressOptions {
 /// How a compression ran.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct CompressStats {
-    /// The stage a resumed run continued (`gram`, `rank1`, `subspace`,
+    /// The stage a resumed run continued (`gram`, `krylov`, `rank1`, `subspace`,
     /// `fit`), or none.
     pub resumed_from: Option<String>,
     /// Checkpoints this process wrote, and the seconds it took.
@@ -109,7 +109,13 @@ pub struct CompressStats {
 /// match it. Keys are the CLI's option names, so a refusal can name them.
 pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> serde_json::Value {
     let shape = source.shape();
-    let solver = opts.solver.resolve(shape.offsets(), opts.mem_budget);
+    let solver = opts.solver.resolve(
+        shape.rows(),
+        shape.offsets(),
+        opts.terms,
+        opts.mem_budget,
+        &opts.subspace,
+    );
     let mut id = json!({
         "version": env!("CARGO_PKG_VERSION"),
         // a source without a file (synthetic data) is known by its name
@@ -129,7 +135,7 @@ pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> serde_json::V
             id["--max-iterations"] = json!(opts.rank1.max_iterations);
             id["--seed"] = json!(opts.rank1.seed);
         }
-        Solver::Subspace => {
+        Solver::Subspace | Solver::Krylov => {
             id["--oversampling"] = json!(opts.subspace.oversampling);
             id["--seed"] = json!(opts.subspace.seed);
             id["subspace tolerance"] = json!(opts.subspace.tolerance);
@@ -235,7 +241,13 @@ impl Setup {
         let shape = source.shape();
         let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
         let (t, np) = (opts.terms as u64, opts.degree as u64 + 1);
-        let solver = opts.solver.resolve(k as usize, opts.mem_budget);
+        let solver = opts.solver.resolve(
+            n as usize,
+            k as usize,
+            opts.terms,
+            opts.mem_budget,
+            &opts.subspace,
+        );
         // The model being built (f, colour coefficients, max and shift, h),
         // plus what the solver keeps: F in f64 and E h for rank1, K x K
         // matrices for gram, K x l blocks for subspace.
@@ -243,6 +255,9 @@ impl Setup {
         let solver_bytes = match solver {
             Solver::Rank1 => n * (t * 8 + 8),
             Solver::Gram => gram::resident_bytes(k as usize),
+            Solver::Krylov => {
+                krylov::resident_bytes(n as usize, k as usize, opts.terms, &opts.subspace)
+            }
             _ => subspace::resident_bytes(k as usize, opts.terms, &opts.subspace),
         };
         let resident = model_bytes + solver_bytes + extra_resident;
@@ -279,6 +294,7 @@ pub(super) fn factor(
     match solver {
         Solver::Rank1 => rank1::solve(op, opts.terms, &opts.rank1, ckpt, record),
         Solver::Gram => gram::solve(op, opts.terms, ckpt, record),
+        Solver::Krylov => krylov::solve(op, opts.terms, &opts.subspace, ckpt, record),
         _ => subspace::solve(op, opts.terms, &opts.subspace, ckpt, record),
     }
 }

@@ -7,13 +7,18 @@
 //!   time fitted to the residual by power iteration (one pass per iteration);
 //! * [`gram`]: the Gram matrix in one pass and its eigendecomposition: the
 //!   same terms, exactly, in two passes whatever T;
+//! * [`krylov`]: block Krylov iteration over the aligned means kept in
+//!   memory: one pass over the input whatever T, and a tenth of the Gram
+//!   matrix's flops per product for a 31 x 31 kernel;
 //! * [`subspace`]: randomized block subspace iteration, for rows so wide that
 //!   the K x K Gram matrix does not fit the memory budget.
 //!
-//! [`Solver::Auto`] picks gram when its K x K matrices fit a quarter of the
-//! budget, else subspace.
+//! [`Solver::Auto`] picks krylov when the aligned means and its state fit
+//! half the budget, else gram when its K x K matrices fit a quarter of it,
+//! else subspace.
 
 pub mod gram;
+pub mod krylov;
 pub mod operator;
 pub mod rank1;
 pub mod subspace;
@@ -27,21 +32,35 @@ pub use operator::{AlignedChunk, AlignedOperator};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Solver {
-    /// gram when its K x K matrices fit a quarter of --mem-budget, else subspace.
+    /// krylov when the aligned means fit half of --mem-budget, else gram when
+    /// its K x K matrices fit a quarter of it, else subspace.
     #[default]
     Auto,
     /// The paper's error-modelling power iteration: one pass per iteration.
     Rank1,
     /// Gram matrix + eigendecomposition: two passes, exact.
     Gram,
+    /// Block Krylov over the aligned means kept in memory: two passes.
+    Krylov,
     /// Randomized block subspace iteration: for very wide rows.
     Subspace,
 }
 
 impl Solver {
-    /// The solver `Auto` resolves to for rows of `offsets` values under `budget`.
-    pub fn resolve(self, offsets: usize, budget: u64) -> Solver {
+    /// The solver `Auto` resolves to for `rows` rows of `offsets` values
+    /// and `terms` terms under `budget`.
+    pub fn resolve(
+        self,
+        rows: usize,
+        offsets: usize,
+        terms: usize,
+        budget: u64,
+        opts: &subspace::SubspaceOptions,
+    ) -> Solver {
         match self {
+            Solver::Auto if krylov::resident_bytes(rows, offsets, terms, opts) <= budget / 2 => {
+                Solver::Krylov
+            }
             Solver::Auto if gram::resident_bytes(offsets) <= budget / 4 => Solver::Gram,
             Solver::Auto => Solver::Subspace,
             other => other,
@@ -52,6 +71,7 @@ impl Solver {
             Solver::Auto => "auto",
             Solver::Rank1 => "rank1",
             Solver::Gram => "gram",
+            Solver::Krylov => "krylov",
             Solver::Subspace => "subspace",
         }
     }

@@ -167,26 +167,21 @@ fn flush(w: &mut [f64], m: &mut Mat<f64>, z: MatRef<'_, f64>, t: MatRef<'_, f64>
             );
         });
     let y = MatRef::from_row_major_slice(&y_rows, n, l);
-    w.par_chunks_mut(PANEL_ROWS * l).enumerate().for_each(|(p, panel)| {
-        let rows = panel.len() / l;
-        let out = MatMut::from_row_major_slice_mut(panel, rows, l);
-        faer::linalg::matmul::matmul(
-            out,
-            Accum::Add,
-            t.subcols(p * PANEL_ROWS, rows).transpose(),
-            y,
-            1.0,
-            Par::Seq,
-        );
-    });
-    faer::linalg::matmul::matmul(
-        m.as_mut(),
-        Accum::Add,
-        y.transpose(),
-        y,
-        1.0,
-        Par::Seq,
-    );
+    w.par_chunks_mut(PANEL_ROWS * l)
+        .enumerate()
+        .for_each(|(p, panel)| {
+            let rows = panel.len() / l;
+            let out = MatMut::from_row_major_slice_mut(panel, rows, l);
+            faer::linalg::matmul::matmul(
+                out,
+                Accum::Add,
+                t.subcols(p * PANEL_ROWS, rows).transpose(),
+                y,
+                1.0,
+                Par::Seq,
+            );
+        });
+    faer::linalg::matmul::matmul(m.as_mut(), Accum::Add, y.transpose(), y, 1.0, Par::Seq);
 }
 
 /// Runs the solver for `terms` terms, checkpointing through `ckpt`, from
