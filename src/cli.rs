@@ -287,13 +287,15 @@ pub struct NmfArgs {
 /// How the factorization is computed.
 #[derive(Args, Debug)]
 pub struct SolverArgs {
-    /// Factorization solver. auto: gram when its K x K matrices fit a quarter
-    /// of --mem-budget, else subspace. rank1 is the paper's method (one pass
-    /// per power iteration); gram is exact in two passes; subspace is
-    /// randomized block iteration for very wide rows.
+    /// Factorization solver. auto: krylov when the aligned means (rows x K x 4
+    /// bytes) fit half of --mem-budget, else gram when its K x K matrices fit
+    /// a quarter of it, else subspace. rank1 is the paper's method (one pass
+    /// per power iteration); gram is exact in two passes; krylov is two passes
+    /// and a fraction of gram's arithmetic; subspace is randomized block
+    /// iteration for very wide rows.
     #[arg(long, value_enum, default_value_t = Solver::Auto)]
     pub solver: Solver,
-    /// Subspace solver: columns beyond T in the iterated block.
+    /// krylov and subspace solvers: columns beyond T in the iterated block.
     #[arg(long, default_value_t = 10)]
     pub oversampling: usize,
     /// rank1 solver: a term stops when successive unit h vectors differ by at
@@ -303,7 +305,8 @@ pub struct SolverArgs {
     /// rank1 solver: cap on power iterations (passes over the data) per term.
     #[arg(long, default_value_t = 300)]
     pub max_iterations: usize,
-    /// Seed of the rank1 and subspace solvers' start vectors.
+    /// Seed of the rank1 and subspace solvers' start vectors (and krylov's,
+    /// for a dataset with fewer rows than its block).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// How a row is rotated to bring its maximum first.

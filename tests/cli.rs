@@ -300,26 +300,34 @@ fn the_file_is_the_same_bytes_for_any_threads_and_budget() {
     let dir = tempfile::tempdir().unwrap();
     let npy = dir.path().join("d.npy");
     generate(&npy, "40x36", "9");
-    let mut files = Vec::new();
-    for (i, (threads, budget)) in [("1", "1G"), ("2", "1G"), ("2", "14M")]
-        .into_iter()
-        .enumerate()
-    {
-        let out = dir.path().join(format!("m{i}.sssf"));
-        let r = sssfactor(&[
-            "compress",
-            npy.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-            "--threads",
-            threads,
-            "--mem-budget",
-            budget,
-            "-q",
-        ]);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        files.push(std::fs::read(&out).unwrap());
+    // the small budget cuts the rows into several blocks
+    for solver in ["gram", "krylov"] {
+        let mut files = Vec::new();
+        for (i, (threads, budget)) in [("1", "1G"), ("2", "1G"), ("2", "16M")]
+            .into_iter()
+            .enumerate()
+        {
+            let out = dir.path().join(format!("{solver}{i}.sssf"));
+            let r = sssfactor(&[
+                "compress",
+                npy.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--solver",
+                solver,
+                "--threads",
+                threads,
+                "--mem-budget",
+                budget,
+                "-q",
+            ]);
+            assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+            files.push(std::fs::read(&out).unwrap());
+        }
+        assert_eq!(files[0], files[1], "{solver}: --threads 1 and 2 differ");
+        assert_eq!(
+            files[0], files[2],
+            "{solver}: --mem-budget changes the file"
+        );
     }
-    assert_eq!(files[0], files[1], "--threads 1 and 2 differ");
-    assert_eq!(files[0], files[2], "--mem-budget changes the file");
 }

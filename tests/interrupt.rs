@@ -55,7 +55,8 @@ impl Setup {
     }
 
     /// The compress command line for `output` (4096 rows, 16 MiB budget:
-    /// about 30 blocks a pass, each a unit of work).
+    /// about 30 blocks a pass, each a unit of work; 24 MiB for krylov,
+    /// which keeps the aligned means).
     fn args<'a>(&'a self, output: &'a str, solver: &'a str) -> Vec<&'a str> {
         vec![
             "compress",
@@ -71,7 +72,7 @@ impl Setup {
             "--max-iterations",
             "6",
             "--mem-budget",
-            "16M",
+            if solver == "krylov" { "24M" } else { "16M" },
             "--checkpoint-every",
             "0",
             "-q",

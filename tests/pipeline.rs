@@ -6,6 +6,7 @@ use common::*;
 use sssfactor::dataset::{MemoryDataset, NpyDataset, RowSource, Shape};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
+use sssfactor::solve::Solver;
 use sssfactor::synth::{Pattern, Synthetic};
 
 /// The synthetic veins material with a little deterministic noise.
@@ -142,39 +143,42 @@ fn mapped_and_in_memory_sources_give_identical_files_for_any_budget_and_threads(
     let npy = dir.path().join("d.npy");
     data.save(&npy, false).unwrap();
     let mapped = NpyDataset::open(&npy).unwrap();
-    let bytes_of = |src: &dyn RowSource, budget: u64, threads: usize, name: &str| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        let opts = CompressOptions {
-            terms: 4,
-            degree: 3,
-            mem_budget: budget,
-            ..Default::default()
+    for solver in [Solver::Gram, Solver::Krylov] {
+        let bytes_of = |src: &dyn RowSource, budget: u64, threads: usize, name: &str| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let opts = CompressOptions {
+                terms: 4,
+                degree: 3,
+                mem_budget: budget,
+                solver,
+                ..Default::default()
+            };
+            let (model, stats) = pool
+                .install(|| pipeline::compress(src, &opts, &hidden()))
+                .unwrap();
+            let path = dir.path().join(format!("{solver:?}-{name}"));
+            model.save(&path, false).unwrap();
+            (std::fs::read(&path).unwrap(), stats.block_rows)
         };
-        let (model, stats) = pool
-            .install(|| pipeline::compress(src, &opts, &hidden()))
-            .unwrap();
-        let path = dir.path().join(name);
-        model.save(&path, false).unwrap();
-        (std::fs::read(&path).unwrap(), stats.block_rows)
-    };
-    let (reference, big_blocks) = bytes_of(&data, 1 << 30, 2, "a.sssf");
-    let (mapped_bytes, _) = bytes_of(&mapped, 1 << 30, 2, "b.sssf");
-    assert_eq!(
-        reference, mapped_bytes,
-        "memory-mapped and in-memory sources differ"
-    );
-    let (small, small_blocks) = bytes_of(&mapped, 14 << 20, 1, "c.sssf");
-    assert!(
-        small_blocks < big_blocks,
-        "the small budget should split the data into more blocks"
-    );
-    assert_eq!(
-        reference, small,
-        "results depend on the block size or thread count"
-    );
+        let (reference, big_blocks) = bytes_of(&data, 1 << 30, 2, "a.sssf");
+        let (mapped_bytes, _) = bytes_of(&mapped, 1 << 30, 2, "b.sssf");
+        assert_eq!(
+            reference, mapped_bytes,
+            "memory-mapped and in-memory sources differ"
+        );
+        let (small, small_blocks) = bytes_of(&mapped, 15 << 20, 1, "c.sssf");
+        assert!(
+            small_blocks < big_blocks,
+            "{solver:?}: the small budget should split the data into more blocks"
+        );
+        assert_eq!(
+            reference, small,
+            "{solver:?}: results depend on the block size or thread count"
+        );
+    }
 }
 
 #[test]

@@ -13,7 +13,8 @@ use sssfactor::Error;
 use sssfactor::checkpoint::Checkpointer;
 use sssfactor::dataset::RowSource;
 use sssfactor::pipeline::{self, CompressOptions};
-use sssfactor::solve::Solver;
+use sssfactor::solve::subspace::SubspaceOptions;
+use sssfactor::solve::{Solver, gram, krylov};
 use sssfactor::synth::{Pattern, Synthetic};
 
 /// 40 x 40 lights, 15 x 15 window, RGB: with this budget, 9 blocks a pass.
@@ -26,7 +27,14 @@ fn options(solver: Solver) -> CompressOptions {
         terms: 6,
         degree: 3,
         solver,
-        mem_budget: 16 << 20,
+        // krylov keeps the aligned means and its basis: the same room for
+        // blocks as gram's (so as many units) on top of them
+        mem_budget: if solver == Solver::Krylov {
+            (16 << 20) - gram::resident_bytes(15 * 15)
+                + krylov::resident_bytes(40 * 40, 15 * 15, 6, &SubspaceOptions::default())
+        } else {
+            16 << 20
+        },
         ..Default::default()
     };
     // keep the rank1 run short: a few dozen passes

@@ -194,13 +194,13 @@ fn auto_resolves_by_size_kernel_and_budget() {
     let model = run(&data, Solver::Auto, 3);
     assert_eq!(model.header.solver.name, "krylov");
     // the rule's edge: the means and krylov's state at exactly half the budget
-    let need = krylov::resident_bytes(350_464, 961, 15, &o);
+    let need = krylov::resident_bytes(350_464, 961, 15, &o) * 2 + sssfactor::budget::BASELINE;
     assert_eq!(
-        Solver::Auto.resolve(350_464, 961, 15, 2 * need, &o),
+        Solver::Auto.resolve(350_464, 961, 15, need, &o),
         Solver::Krylov
     );
     assert_eq!(
-        Solver::Auto.resolve(350_464, 961, 15, 2 * need - 2, &o),
+        Solver::Auto.resolve(350_464, 961, 15, need - 2, &o),
         Solver::Gram
     );
 }

@@ -48,8 +48,10 @@ fn sweep_points_are_what_compress_and_eval_give() {
     ]));
     let pts = points(&summary);
     assert_eq!(pts.len(), 16);
-    // gram: one pass for the Gram matrix, one for every candidate
+    // auto takes gram for a sweep (exactly nested terms): one pass for the
+    // Gram matrix, one for every candidate
     assert_eq!(summary["passes"], 2);
+    assert_eq!(summary["solver"], "gram");
     for (t, p) in [(1, 0), (3, 1), (6, 3), (10, 5), (10, 0)] {
         let file = tmp.path().join(format!("c{t}_{p}.sssf"));
         let (ts, ps) = (t.to_string(), p.to_string());
@@ -62,6 +64,8 @@ fn sweep_points_are_what_compress_and_eval_give() {
             &ts,
             "-P",
             &ps,
+            "--solver",
+            "gram",
             "--json",
             "-q",
         ]));

@@ -38,7 +38,7 @@ use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Model, Representation};
 use crate::preprocess::RowAlign;
-use crate::solve::{AlignedOperator, Factors, RowCoefficients, SolverReport};
+use crate::solve::{AlignedOperator, Factors, RowCoefficients, Solver, SolverReport, gram};
 use crate::stream::Step;
 
 /// What to sweep: every T of `terms` with every P of `degrees`; the rest
@@ -198,6 +198,13 @@ pub fn sweep(
     copts.terms = t_max;
     copts.degree = p_max;
     let shape = source.shape();
+    // Only the Gram matrix's eigenvectors are exactly nested (its top T are
+    // the first T of its top T_max), so every candidate is bit for bit what
+    // `compress -T T` gives; auto takes gram here whenever it fits.
+    if copts.solver == Solver::Auto && gram::resident_bytes(shape.offsets()) <= copts.mem_budget / 4
+    {
+        copts.solver = Solver::Gram;
+    }
     let (n, k, c) = (shape.rows(), shape.offsets(), shape.channels());
     let ncand = terms.len() * degrees.len();
     if ncand > MAX_CANDIDATES {

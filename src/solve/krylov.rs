@@ -34,7 +34,6 @@ use serde_json::json;
 
 use super::rank1::start_vector;
 use super::subspace::SubspaceOptions;
-const TILE_ROWS: usize = 256;
 use super::{AlignedOperator, Factors, SolverReport, TermReport};
 use crate::checkpoint::{Checkpointer, Loaded, Record};
 use crate::error::{Error, Result};
@@ -43,6 +42,9 @@ use crate::stream::Step;
 /// Row slabs a product is split into (a fixed number, so the sums are the
 /// same for any thread count).
 const SLABS: usize = 16;
+
+/// Rows widened to f64 at a time in a product.
+const TILE_ROWS: usize = 64;
 
 /// A new direction whose norm, after the basis is projected out, is below
 /// this fraction of its image's norm is taken to lie in the basis already.
@@ -63,17 +65,17 @@ pub fn cache_bytes(rows: usize, offsets: usize) -> u64 {
 
 /// Bytes resident: the aligned means, the basis and its images (at most K
 /// columns each), the Rayleigh quotient and its eigenvectors, and each
-/// slab's partial product with a tile being widened.
+/// slab's partial product and widened tile (all slabs, whatever the number
+/// of threads, so that what `auto` picks never depends on it).
 pub fn resident_bytes(rows: usize, offsets: usize, terms: usize, opts: &SubspaceOptions) -> u64 {
     let k = offsets as u64;
     let l = block(offsets, terms, opts) as u64;
     let dim = (l * (opts.max_passes as u64 + 1)).min(k);
-    let workers = rayon::current_num_threads().min(SLABS) as u64;
     cache_bytes(rows, offsets)
         + 2 * k * dim * 8
         + 3 * dim * dim * 8
         + SLABS as u64 * k * l * 8
-        + workers * (TILE_ROWS as u64 * (k + l) * 8)
+        + SLABS as u64 * (TILE_ROWS as u64 * (k + l) * 8)
 }
 
 /// G q = A^T (A q) for the aligned means `cache` (rows x k, row-major).

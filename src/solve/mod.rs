@@ -14,7 +14,7 @@
 //!   the K x K Gram matrix does not fit the memory budget.
 //!
 //! [`Solver::Auto`] picks krylov when the aligned means and its state fit
-//! half the budget, else gram when its K x K matrices fit a quarter of it,
+//! half the budget (less the process's baseline), else gram when its K x K matrices fit a quarter of it,
 //! else subspace.
 
 pub mod gram;
@@ -58,7 +58,10 @@ impl Solver {
         opts: &subspace::SubspaceOptions,
     ) -> Solver {
         match self {
-            Solver::Auto if krylov::resident_bytes(rows, offsets, terms, opts) <= budget / 2 => {
+            Solver::Auto
+                if krylov::resident_bytes(rows, offsets, terms, opts)
+                    <= budget.saturating_sub(crate::budget::BASELINE) / 2 =>
+            {
                 Solver::Krylov
             }
             Solver::Auto if gram::resident_bytes(offsets) <= budget / 4 => Solver::Gram,
