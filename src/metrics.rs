@@ -56,19 +56,24 @@ impl ErrorSums {
     }
 }
 
+/// Independent accumulators per sum: enough that the adds and maxima of
+/// consecutive elements do not wait on each other.
+const LANES: usize = 16;
+
 /// (sum of squared errors, sum of squares, maximum, maximum |error|) of one
-/// row, in four fixed lanes; compiled for wide registers where the CPU has
-/// them (the same operations in the same order).
+/// row, in [`LANES`] fixed lanes combined pairwise; compiled for wide
+/// registers where the CPU has them (the same operations in the same
+/// order).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn row_sums(data: &[f32], recon: &[f32]) -> [f64; 4] {
-    let mut sse = [0.0f64; 4];
-    let mut sq = [0.0f64; 4];
-    let mut mx = [f64::NEG_INFINITY; 4];
-    let mut me = [0.0f64; 4];
-    let (cd, cr) = (data.chunks_exact(4), recon.chunks_exact(4));
+    let mut sse = [0.0f64; LANES];
+    let mut sq = [0.0f64; LANES];
+    let mut mx = [f64::NEG_INFINITY; LANES];
+    let mut me = [0.0f64; LANES];
+    let (cd, cr) = (data.chunks_exact(LANES), recon.chunks_exact(LANES));
     let (td, tr) = (cd.remainder(), cr.remainder());
     for (x, y) in cd.zip(cr) {
-        for l in 0..4 {
+        for l in 0..LANES {
             let (xv, e) = (x[l] as f64, y[l] as f64 - x[l] as f64);
             sse[l] += e * e;
             sq[l] += xv * xv;
@@ -76,17 +81,62 @@ fn row_sums(data: &[f32], recon: &[f32]) -> [f64; 4] {
             me[l] = me[l].max(e.abs());
         }
     }
-    for (x, y) in td.iter().zip(tr) {
+    for (l, (x, y)) in td.iter().zip(tr).enumerate() {
         let (xv, e) = (*x as f64, *y as f64 - *x as f64);
-        sse[0] += e * e;
-        sq[0] += xv * xv;
-        mx[0] = mx[0].max(xv);
-        me[0] = me[0].max(e.abs());
+        sse[l] += e * e;
+        sq[l] += xv * xv;
+        mx[l] = mx[l].max(xv);
+        me[l] = me[l].max(e.abs());
     }
     [
-        (sse[0] + sse[1]) + (sse[2] + sse[3]),
-        (sq[0] + sq[1]) + (sq[2] + sq[3]),
-        mx[0].max(mx[1]).max(mx[2].max(mx[3])),
-        me[0].max(me[1]).max(me[2].max(me[3])),
+        pairwise(sse, |a, b| a + b),
+        pairwise(sq, |a, b| a + b),
+        pairwise(mx, f64::max),
+        pairwise(me, f64::max),
     ]
+}
+
+/// Combines lanes pairwise: (0+1) + (2+3), ... in a fixed tree.
+#[inline(always)]
+fn pairwise(mut v: [f64; LANES], op: impl Fn(f64, f64) -> f64) -> f64 {
+    let mut n = LANES;
+    while n > 1 {
+        n /= 2;
+        for i in 0..n {
+            v[i] = op(v[2 * i], v[2 * i + 1]);
+        }
+    }
+    v[0]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Lane sums equal a plain f64 sum (to rounding) and the maxima are
+    /// exact, for lengths around and far from a whole number of lanes.
+    #[test]
+    fn row_sums_agree_with_a_plain_loop() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            ((state >> 11) as f64 / (1u64 << 53) as f64) as f32
+        };
+        for len in [0, 1, 5, 15, 16, 17, 31, 33, 2883] {
+            let data: Vec<f32> = (0..len).map(|_| next() * 2.0 - 0.5).collect();
+            let recon: Vec<f32> = data.iter().map(|&x| x + (next() - 0.5) * 1e-3).collect();
+            let [sse, sq, mx, me] = row_sums(&data, &recon);
+            let e = |i: usize| recon[i] as f64 - data[i] as f64;
+            let plain_sse: f64 = (0..len).map(|i| e(i) * e(i)).sum();
+            let plain_sq: f64 = data.iter().map(|&x| (x as f64).powi(2)).sum();
+            let plain_mx = data.iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x as f64));
+            let plain_me = (0..len).fold(0.0f64, |m, i| m.max(e(i).abs()));
+            assert!((sse - plain_sse).abs() <= 1e-12 * plain_sse, "len {len}");
+            assert!((sq - plain_sq).abs() <= 1e-12 * plain_sq, "len {len}");
+            assert_eq!(mx, plain_mx, "len {len}");
+            assert_eq!(me, plain_me, "len {len}");
+        }
+    }
 }
