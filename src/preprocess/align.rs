@@ -54,6 +54,23 @@ fn channel_mean<const C: usize>(raw: &[f32], mean: &mut [f64]) {
     }
 }
 
+/// The index of the first largest value of finite `v` (0 if empty): the
+/// maximum in eight independent lanes, then its first position (a scan
+/// keeping the first strict improvement waits on every comparison).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn first_argmax(v: &[f64]) -> usize {
+    let mut lanes = [f64::NEG_INFINITY; 8];
+    let chunks = v.chunks_exact(8);
+    let tail = chunks.remainder().iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+    for c in chunks {
+        for l in 0..8 {
+            lanes[l] = lanes[l].max(c[l]);
+        }
+    }
+    let max = lanes.iter().fold(tail, |a, &b| a.max(b));
+    v.iter().position(|&x| x == max).unwrap_or(0)
+}
+
 /// The channel mean of every offset; compiled for wide registers where the
 /// CPU has them (the same operations per element).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
@@ -126,12 +143,7 @@ impl Aligner {
                 channel: bad % c,
             });
         }
-        let mut best = 0usize;
-        for (i, &m) in mean.iter().enumerate() {
-            if m > mean[best] {
-                best = i;
-            }
-        }
+        let best = first_argmax(mean);
         let max = mean[best] as f32;
         let shift = [(best / self.kw) as u32, (best % self.kw) as u32];
         if max <= 0.0 || !max.is_finite() {
@@ -250,6 +262,37 @@ impl Aligner {
 
 #[cfg(test)]
 mod tests {
+
+    /// The lane maximum's first position is the first strict improvement
+    /// of a plain scan, ties, signed zeros and all.
+    #[test]
+    fn first_argmax_is_the_first_largest() {
+        let scan = |v: &[f64]| {
+            let mut best = 0;
+            for (i, &m) in v.iter().enumerate() {
+                if m > v[best] {
+                    best = i;
+                }
+            }
+            best
+        };
+        let mut cases: Vec<Vec<f64>> = vec![
+            vec![1.0],
+            vec![-0.0, 0.0, -0.0],
+            vec![0.0, -0.0],
+            vec![2.0; 19],
+            vec![-3.0, -1.0, -1.0, -2.0],
+        ];
+        for len in [7, 8, 9, 16, 961] {
+            cases.push((0..len).map(|i| ((i * 37 % 23) as f64).sin()).collect());
+            let mut ties: Vec<f64> = (0..len).map(|i| (i % 5) as f64).collect();
+            ties[len - 1] = 4.0;
+            cases.push(ties);
+        }
+        for v in &cases {
+            assert_eq!(first_argmax(v), scan(v), "{v:?}");
+        }
+    }
     use super::*;
 
     fn name() -> String {
