@@ -2,13 +2,16 @@
 """Issue 11's benchmark: --solver auto against --solver rank1 end to end on one
 generated dataset of at least 4 GB (T = 15, P = 4), beside `cat FILE > /dev/null`.
 
-Usage: tools/bench_solvers.py [--dir DIR] [--grid 592] [--kernel 31] [--repeats 3] [--skip-rank1]
+Usage: tools/bench_solvers.py [--dir DIR] [--grid 592] [--kernel 31] [--repeats 3]
+                              [--mem-budget 1G] [--solvers gram,krylov] [--skip-rank1]
 
 Measures, in one run:
   * cat FILE > /dev/null, cold (page cache dropped with posix_fadvise), twice
     in a row each time: "two sequential reads";
   * compress --solver auto, cold and warm (median of --repeats), with peak
     RssAnon (tools/peak_rss.py's method: /proc sampling every 20 ms);
+  * compress --solver S, warm (median of --repeats), for each S of --solvers
+    (the same budget), so the solvers auto chooses between are compared;
   * compress --solver rank1, warm, once (it makes hundreds of passes).
 Prints JSON and a Markdown table for docs/benchmarks.md.
 """
@@ -46,6 +49,7 @@ def main():
     ap.add_argument("--kernel", type=int, default=31)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--mem-budget", default="1G")
+    ap.add_argument("--solvers", default="gram,krylov")
     ap.add_argument("--skip-rank1", action="store_true")
     a = ap.parse_args()
     build()
@@ -76,6 +80,18 @@ def main():
                                 "passes": j["passes"], "solver": j["solver"], "rmse": j["rmse"],
                                 "solver_seconds": j["solver_seconds"], "fit_seconds": j["fit_seconds"],
                                 "peak_rss_anon_mib": max(r[2] for r in runs)}
+    for solver in [x for x in a.solvers.split(",") if x]:
+        runs = []
+        for _ in range(a.repeats):
+            warm(data)
+            runs.append(run_measured(compress(solver)))
+        j = runs[0][1]
+        secs = statistics.median(r[0] for r in runs)
+        res[f"{solver}_warm"] = {"seconds": secs, "all": [r[0] for r in runs], "gb_s": size / secs / 1e9,
+                                 "passes": j["passes"], "solver": j["solver"], "rmse": j["rmse"],
+                                 "solver_seconds": statistics.median(r[1]["solver_seconds"] for r in runs),
+                                 "fit_seconds": statistics.median(r[1]["fit_seconds"] for r in runs),
+                                 "peak_rss_anon_mib": max(r[2] for r in runs)}
     if not a.skip_rank1:
         warm(data)
         secs, j, peak = run_measured(compress("rank1"))
@@ -90,6 +106,9 @@ def main():
     print(f"| two cold `cat` | {res['two_cold_cats_seconds']:.1f} | 2 | {2 * size / res['two_cold_cats_seconds'] / 1e9:.2f} | | |")
     for name, r in (("auto, cold", ac), ("auto, warm", aw)):
         print(f"| {name} ({r['solver']}) | {r['seconds']:.1f} | {r['passes']} | {r['gb_s']:.2f} | {r['rmse']:.6e} | {r['peak_rss_anon_mib']:.0f} |")
+    for solver in [x for x in a.solvers.split(",") if x]:
+        r = res[f"{solver}_warm"]
+        print(f"| --solver {solver}, warm | {r['seconds']:.1f} | {r['passes']} | {r['gb_s']:.2f} | {r['rmse']:.6e} | {r['peak_rss_anon_mib']:.0f} |")
     if "rank1_warm" in res:
         r = res["rank1_warm"]
         print(f"| rank1, warm | {r['seconds']:.1f} | {r['passes']} | {r['gb_s']:.3f} | {r['rmse']:.6e} | {r['peak_rss_anon_mib']:.0f} |")
