@@ -61,7 +61,10 @@ fn channel_mean<const C: usize>(raw: &[f32], mean: &mut [f64]) {
 fn first_argmax(v: &[f64]) -> usize {
     let mut lanes = [f64::NEG_INFINITY; 8];
     let chunks = v.chunks_exact(8);
-    let tail = chunks.remainder().iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+    let tail = chunks
+        .remainder()
+        .iter()
+        .fold(f64::NEG_INFINITY, |a, &b| a.max(b));
     for c in chunks {
         for l in 0..8 {
             lanes[l] = lanes[l].max(c[l]);
