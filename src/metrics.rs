@@ -112,17 +112,16 @@ fn pairwise(mut v: [f64; LANES], op: impl Fn(f64, f64) -> f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simulate::layout::unit;
 
     /// Lane sums equal a plain f64 sum (to rounding) and the maxima are
     /// exact, for lengths around and far from a whole number of lanes.
     #[test]
     fn row_sums_agree_with_a_plain_loop() {
-        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut i = 0u64;
         let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            ((state >> 11) as f64 / (1u64 << 53) as f64) as f32
+            i += 1;
+            unit(i) as f32
         };
         for len in [0, 1, 5, 15, 16, 17, 31, 33, 2883] {
             let data: Vec<f32> = (0..len).map(|_| next() * 2.0 - 0.5).collect();

@@ -228,18 +228,17 @@ mod tests {
     use super::*;
     use crate::dataset::Shape;
     use crate::preprocess::ShiftMode;
+    use crate::simulate::layout::unit;
 
     /// The register path gives the bits of the through-memory path, for
     /// every channel count it serves, degrees 0..7 and a kernel whose
     /// offsets are not a whole number of lanes.
     #[test]
     fn lanes_equal_the_basis_through_memory() {
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut i = 0u64;
         let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
+            i += 1;
+            unit(i)
         };
         for channels in 1..=4 {
             let shape = Shape {

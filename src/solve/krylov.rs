@@ -28,11 +28,12 @@
 //! one unit: an interrupted run starts it again (its checkpoint says so)
 //! and reaches the same bits.
 
-use faer::{Accum, Mat, MatRef, Par, Side};
+use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
 use serde_json::json;
 
 use super::rank1::start_vector;
+use super::ritz::{self, Ritz};
 use super::subspace::SubspaceOptions;
 use super::{AlignedOperator, Factors, SolverReport, TermReport};
 use crate::checkpoint::{Checkpointer, Loaded, Record};
@@ -254,19 +255,9 @@ pub fn solve(
         let dim = basis.ncols();
         let q = basis.transpose() * &images;
         let m = Mat::<f64>::from_fn(dim, dim, |i, j| 0.5 * (q[(i, j)] + q[(j, i)]));
-        let eig = m
-            .self_adjoint_eigen(Side::Lower)
-            .map_err(|e| Error::Numeric {
-                stage: "krylov Rayleigh-Ritz",
-                detail: format!("{e:?}"),
-            })?;
-        let vals: Vec<f64> = (0..dim)
-            .rev()
-            .map(|i| eig.S().column_vector()[i].max(0.0))
-            .collect();
-        let energy: f64 = vals.iter().take(terms).sum();
-        let residual = (frob2 - energy).max(frob2 * 1e-15);
-        let settled = prev_energy.is_some_and(|p| (energy - p).abs() <= opts.tolerance * residual);
+        let ritz = Ritz::of(&m, "krylov Rayleigh-Ritz")?;
+        let energy = ritz.energy(terms);
+        let settled = ritz::settled(prev_energy, energy, frob2, opts.tolerance);
         let fresh = if settled || products >= opts.max_passes || frob2 == 0.0 {
             Mat::zeros(k, 0)
         } else {
@@ -278,12 +269,10 @@ pub fn solve(
         };
         if fresh.ncols() == 0 {
             let top = terms.min(dim);
-            let v = eig.U();
-            let v_desc = Mat::<f64>::from_fn(dim, top, |i, j| v[(i, dim - 1 - j)]);
             let exhausted = !settled && products < opts.max_passes;
             break (
-                vals[..top].to_vec(),
-                &basis * &v_desc,
+                ritz.values[..top].to_vec(),
+                &basis * ritz.top(top),
                 settled || exhausted || frob2 == 0.0,
             );
         }

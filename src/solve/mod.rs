@@ -21,6 +21,7 @@ pub mod gram;
 pub mod krylov;
 pub mod operator;
 pub mod rank1;
+mod ritz;
 pub mod subspace;
 mod tiles;
 

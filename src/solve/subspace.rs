@@ -11,7 +11,7 @@
 //! error squared), after at least two passes, or at `max_passes`. Memory is
 //! O(K l), never O(K^2).
 
-use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
 use std::borrow::Cow;
@@ -19,10 +19,11 @@ use std::borrow::Cow;
 use serde_json::json;
 
 use super::rank1::start_vector;
+use super::ritz::{self, Ritz};
 use super::tiles::TileBuffer;
 use super::{AlignedOperator, Factors, SolverReport, TermReport};
 use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::stream::Step;
 
 /// Options, with the defaults in [`Default`].
@@ -244,36 +245,21 @@ pub fn solve(
             ..
         } = std::mem::replace(&mut sums, PassSums::new(k, l));
         tile.finish(&mut |t| flush(&mut w, &mut m, zr, t));
-        let eig = m
-            .self_adjoint_eigen(Side::Lower)
-            .map_err(|e| Error::Numeric {
-                stage: "subspace Rayleigh-Ritz",
-                detail: format!("{e:?}"),
-            })?;
-        let vals: Vec<f64> = (0..l)
-            .rev()
-            .map(|i| eig.S().column_vector()[i].max(0.0))
-            .collect();
-        let energy: f64 = vals.iter().take(terms).sum();
-        let residual = (frob2 - energy).max(frob2 * 1e-15);
-        let settled = st.pass >= 2
-            && st
-                .prev_energy
-                .is_some_and(|prev| (energy - prev).abs() <= opts.tolerance * residual);
+        let pairs = Ritz::of(&m, "subspace Rayleigh-Ritz")?;
+        let energy = pairs.energy(terms);
+        let settled = st.pass >= 2 && ritz::settled(st.prev_energy, energy, frob2, opts.tolerance);
         if settled || st.pass >= opts.max_passes || frob2 == 0.0 {
-            let v = eig.U();
             // Ritz vectors for the largest values first
             let mut ritz = Mat::<f64>::zeros(k, l);
-            let v_desc = Mat::<f64>::from_fn(l, l, |i, j| v[(i, l - 1 - j)]);
             faer::linalg::matmul::matmul(
                 ritz.as_mut(),
                 Accum::Replace,
                 st.z.as_ref(),
-                v_desc.as_ref(),
+                pairs.top(l).as_ref(),
                 1.0,
                 Par::Seq,
             );
-            break (vals, ritz, frob2, settled || frob2 == 0.0);
+            break (pairs.values, ritz, frob2, settled || frob2 == 0.0);
         }
         st.prev_energy = Some(energy);
         let w_mat = Mat::<f64>::from_fn(k, l, |i, j| w[i * l + j]);
