@@ -35,7 +35,7 @@ use serde_json::json;
 use super::rank1::start_vector;
 use super::ritz::{self, Ritz};
 use super::subspace::SubspaceOptions;
-use super::{AlignedOperator, Factors, SolverReport, TermReport};
+use super::{AlignedOperator, Factors};
 use crate::checkpoint::{Checkpointer, Loaded, Record};
 use crate::error::{Error, Result};
 use crate::stream::Step;
@@ -284,27 +284,14 @@ pub fn solve(
         images = hcat(&images, &fresh_images);
     };
     drop(cache);
-    let sigmas: Vec<f64> = values.iter().map(|v| v.sqrt()).collect();
-    let report = SolverReport {
-        name: "krylov".into(),
-        tolerance: opts.tolerance,
-        max_iterations: opts.max_passes,
-        seed: opts.seed,
-        passes: op.passes() - first_pass,
-        frobenius_norm: frob2.sqrt(),
-        ..Default::default()
-    };
-    Ok(Factors::from_singular_pairs(
+    Ok(ritz::factors(
+        "krylov",
         terms,
         n,
-        k,
-        &sigmas,
-        |j, d| ritz[(d, j)],
-        |_| TermReport {
-            iterations: products,
-            converged,
-            ..Default::default()
-        },
-        report,
+        &values,
+        &ritz,
+        (products, converged),
+        (op.passes() - first_pass, frob2),
+        opts,
     ))
 }

@@ -3,6 +3,8 @@
 
 use faer::{Mat, Side};
 
+use super::subspace::SubspaceOptions;
+use super::{Factors, SolverReport, TermReport};
 use crate::error::{Error, Result};
 
 /// The eigenpairs of a symmetric `dim x dim` matrix M = Q^T G Q, largest
@@ -50,4 +52,44 @@ impl Ritz {
 pub fn settled(previous: Option<f64>, energy: f64, frob2: f64, tolerance: f64) -> bool {
     let residual = (frob2 - energy).max(frob2 * 1e-15);
     previous.is_some_and(|p| (energy - p).abs() <= tolerance * residual)
+}
+
+/// The factors of a block solver that stopped: Ritz values `values`
+/// (largest first) and vectors `vectors` (offsets x at least as many
+/// columns), after `iterations` passes or products. Every term reports the
+/// same iterations and convergence.
+#[allow(clippy::too_many_arguments)]
+pub fn factors(
+    name: &str,
+    terms: usize,
+    rows: usize,
+    values: &[f64],
+    vectors: &Mat<f64>,
+    (iterations, converged): (usize, bool),
+    (passes, frob2): (usize, f64),
+    opts: &SubspaceOptions,
+) -> Factors {
+    let sigmas: Vec<f64> = values.iter().map(|v| v.sqrt()).collect();
+    let report = SolverReport {
+        name: name.into(),
+        tolerance: opts.tolerance,
+        max_iterations: opts.max_passes,
+        seed: opts.seed,
+        passes,
+        frobenius_norm: frob2.sqrt(),
+        ..Default::default()
+    };
+    Factors::from_singular_pairs(
+        terms,
+        rows,
+        vectors.nrows(),
+        &sigmas,
+        |j, d| vectors[(d, j)],
+        |_| TermReport {
+            iterations,
+            converged,
+            ..Default::default()
+        },
+        report,
+    )
 }

@@ -21,7 +21,7 @@ use serde_json::json;
 use super::rank1::start_vector;
 use super::ritz::{self, Ritz};
 use super::tiles::TileBuffer;
-use super::{AlignedOperator, Factors, SolverReport, TermReport};
+use super::{AlignedOperator, Factors};
 use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::error::Result;
 use crate::stream::Step;
@@ -266,28 +266,14 @@ pub fn solve(
         st.z = orthonormalize(&w_mat);
         st.pass += 1;
     };
-    let passes = st.pass;
-    let sigmas: Vec<f64> = values.iter().map(|v| v.sqrt()).collect();
-    let report = SolverReport {
-        name: "subspace".into(),
-        tolerance: opts.tolerance,
-        max_iterations: opts.max_passes,
-        seed: opts.seed,
-        passes: op.passes() - st.first_pass,
-        frobenius_norm: frob2.sqrt(),
-        ..Default::default()
-    };
-    Ok(Factors::from_singular_pairs(
+    Ok(ritz::factors(
+        "subspace",
         terms,
         op.rows(),
-        k,
-        &sigmas,
-        |j, d| ritz[(d, j)],
-        |_| TermReport {
-            iterations: passes,
-            converged,
-            ..Default::default()
-        },
-        report,
+        &values,
+        &ritz,
+        (st.pass, converged),
+        (op.passes() - st.first_pass, frob2),
+        opts,
     ))
 }
