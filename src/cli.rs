@@ -287,9 +287,10 @@ pub struct NmfArgs {
 /// How the factorization is computed.
 #[derive(Args, Debug)]
 pub struct SolverArgs {
-    /// Factorization solver. auto: krylov when the aligned means (rows x K x 4
-    /// bytes) fit half of --mem-budget, else gram when its K x K matrices fit
-    /// a quarter of it, else subspace. rank1 is the paper's method (one pass
+    /// Factorization solver. auto: krylov when its state (the aligned means,
+    /// rows x K x 4 bytes, and its basis) and the model being built fit half
+    /// of --mem-budget, else gram when its K x K matrices fit a quarter of it,
+    /// else subspace. rank1 is the paper's method (one pass
     /// per power iteration); gram is exact in two passes; krylov is two passes
     /// and a fraction of gram's arithmetic; subspace is randomized block
     /// iteration for very wide rows.

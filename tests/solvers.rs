@@ -176,31 +176,34 @@ fn exact_low_rank_data_is_recovered_by_every_solver() {
 fn auto_resolves_by_size_kernel_and_budget() {
     let o = SubspaceOptions::default();
     let gib = 1u64 << 30;
+    let model = 30 << 20;
     // 350 464 rows of 961 offsets: 1.35 GB of aligned means
+    let resolve = |rows, k, model, budget| Solver::Auto.resolve(rows, k, 15, model, budget, &o);
+    assert_eq!(resolve(350_464, 961, model, 4 * gib), Solver::Krylov);
+    assert_eq!(resolve(350_464, 961, model, gib), Solver::Gram);
+    assert_eq!(resolve(1 << 20, 65536, model, gib), Solver::Subspace);
     assert_eq!(
-        Solver::Auto.resolve(350_464, 961, 15, 4 * gib, &o),
-        Solver::Krylov
+        Solver::Rank1.resolve(100, 441, 15, model, gib, &o),
+        Solver::Rank1
     );
-    assert_eq!(
-        Solver::Auto.resolve(350_464, 961, 15, gib, &o),
-        Solver::Gram
-    );
-    assert_eq!(
-        Solver::Auto.resolve(1 << 20, 65536, 15, gib, &o),
-        Solver::Subspace
-    );
-    assert_eq!(Solver::Rank1.resolve(100, 441, 15, gib, &o), Solver::Rank1);
     let data = dataset();
-    let model = run(&data, Solver::Auto, 3);
-    assert_eq!(model.header.solver.name, "krylov");
-    // the rule's edge: the means and krylov's state at exactly half the budget
-    let need = krylov::resident_bytes(350_464, 961, 15, &o) * 2 + sssfactor::budget::BASELINE;
-    assert_eq!(
-        Solver::Auto.resolve(350_464, 961, 15, need, &o),
-        Solver::Krylov
-    );
-    assert_eq!(
-        Solver::Auto.resolve(350_464, 961, 15, need - 2, &o),
-        Solver::Gram
-    );
+    let m = run(&data, Solver::Auto, 3);
+    assert_eq!(m.header.solver.name, "krylov");
+    // the rule's edge: krylov's state and the model at exactly half the
+    // budget left after the baseline
+    let need =
+        (krylov::resident_bytes(350_464, 961, 15, &o) + model) * 2 + sssfactor::budget::BASELINE;
+    assert_eq!(resolve(350_464, 961, model, need), Solver::Krylov);
+    assert_eq!(resolve(350_464, 961, model, need - 2), Solver::Gram);
+    // a small kernel with many rows: the model, larger than the means,
+    // decides (5 M rows of 5 x 5 offsets under 1 GiB)
+    let opts = CompressOptions {
+        terms: 15,
+        degree: 4,
+        ..Default::default()
+    };
+    let shape = sssfactor::dataset::Shape::new(2500, 2000, 5, 5, 3);
+    assert_eq!(opts.resolved_solver(&shape), Solver::Gram);
+    let small = sssfactor::dataset::Shape::new(250, 200, 5, 5, 3);
+    assert_eq!(opts.resolved_solver(&small), Solver::Krylov);
 }

@@ -15,7 +15,7 @@ use serde_json::json;
 use super::fit_pass;
 use crate::budget;
 use crate::checkpoint::{Checkpointer, Resume};
-use crate::dataset::RowSource;
+use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::preprocess::{Aligner, ShiftMode};
@@ -53,6 +53,26 @@ impl Default for CompressOptions {
 }
 
 impl CompressOptions {
+    /// Bytes of the model being built for `shape`: f, the colour
+    /// coefficients, maxima and shifts per row, and h.
+    pub fn model_bytes(&self, shape: &Shape) -> u64 {
+        let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
+        let (t, np) = (self.terms as u64, self.degree as u64 + 1);
+        n * (t * 4 + c * np * 4 + 12) + k * t * 16
+    }
+
+    /// The solver this run uses (`auto` resolved) for data of `shape`.
+    pub fn resolved_solver(&self, shape: &Shape) -> Solver {
+        self.solver.resolve(
+            shape.rows(),
+            shape.offsets(),
+            self.terms,
+            self.model_bytes(shape),
+            self.mem_budget,
+            &self.subspace,
+        )
+    }
+
     fn check(&self) -> Result<()> {
         let bad = |option, reason: &str| {
             Err(Error::Option {
@@ -109,13 +129,7 @@ pub struct CompressStats {
 /// match it. Keys are the CLI's option names, so a refusal can name them.
 pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> serde_json::Value {
     let shape = source.shape();
-    let solver = opts.solver.resolve(
-        shape.rows(),
-        shape.offsets(),
-        opts.terms,
-        opts.mem_budget,
-        &opts.subspace,
-    );
+    let solver = opts.resolved_solver(&shape);
     let mut id = json!({
         "version": env!("CARGO_PKG_VERSION"),
         // a source without a file (synthetic data) is known by its name
@@ -241,17 +255,11 @@ impl Setup {
         let shape = source.shape();
         let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
         let (t, np) = (opts.terms as u64, opts.degree as u64 + 1);
-        let solver = opts.solver.resolve(
-            n as usize,
-            k as usize,
-            opts.terms,
-            opts.mem_budget,
-            &opts.subspace,
-        );
-        // The model being built (f, colour coefficients, max and shift, h),
-        // plus what the solver keeps: F in f64 and E h for rank1, K x K
-        // matrices for gram, K x l blocks for subspace.
-        let model_bytes = n * (t * 4 + c * np * 4 + 12) + k * t * 16;
+        let solver = opts.resolved_solver(&shape);
+        // The model being built, plus what the solver keeps: F in f64 and
+        // E h for rank1, K x K matrices for gram, the aligned means and the
+        // Krylov basis for krylov, K x l blocks for subspace.
+        let model_bytes = opts.model_bytes(&shape);
         let solver_bytes = match solver {
             Solver::Rank1 => n * (t * 8 + 8),
             Solver::Gram => gram::resident_bytes(k as usize),

@@ -1,7 +1,8 @@
 //! A sweep: the model's accuracy, size and cost for many (T, P) at once.
 //!
 //! The terms are nested (the first T terms of a T_max factorization are a
-//! T-term factorization: gram and rank1 give them exactly, subspace nearly),
+//! T-term factorization: gram and rank1 give them exactly, krylov and
+//! subspace nearly, so auto takes gram here),
 //! and the colour polynomials of every degree come from one QR per row and T
 //! ([`RowFitter::solve`]). So a sweep is the solver's passes at the largest T
 //! and one more pass that, for every row, builds the reconstructed mean term
@@ -200,7 +201,8 @@ pub fn sweep(
     let shape = source.shape();
     // Only the Gram matrix's eigenvectors are exactly nested (its top T are
     // the first T of its top T_max), so every candidate is bit for bit what
-    // `compress -T T` gives; auto takes gram here whenever it fits.
+    // `compress -T T --solver gram` gives; auto takes gram here whenever it
+    // fits (a plain compress would take krylov where it fits).
     if copts.solver == Solver::Auto && gram::resident_bytes(shape.offsets()) <= copts.mem_budget / 4
     {
         copts.solver = Solver::Gram;

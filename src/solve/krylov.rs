@@ -48,8 +48,11 @@ const SLABS: usize = 16;
 const TILE_ROWS: usize = 64;
 
 /// A new direction whose norm, after the basis is projected out, is below
-/// this fraction of its image's norm is taken to lie in the basis already.
-const DROP: f64 = 1e-10;
+/// this fraction of the largest image's norm (the sigma^2 scale) is taken
+/// to lie in the basis already: a little above the rounding of the two
+/// projections (about 1e-15), so that directions down to sigma ~ 3e-7
+/// sigma_1 are still refined (the rank floor zeroes terms below 1e-7).
+const DROP: f64 = 1e-13;
 
 /// Rows sampled for the start block, per column of the block.
 const SAMPLE: usize = 8;
@@ -64,17 +67,22 @@ pub fn cache_bytes(rows: usize, offsets: usize) -> u64 {
     rows as u64 * offsets as u64 * 4
 }
 
-/// Bytes resident: the aligned means, the basis and its images (at most K
-/// columns each), the Rayleigh quotient and its eigenvectors, and each
-/// slab's partial product and widened tile (all slabs, whatever the number
-/// of threads, so that what `auto` picks never depends on it).
+/// Bytes resident: the aligned means; the basis and its images (at most K
+/// columns each), twice while a block is appended; the Rayleigh quotient,
+/// its eigenvectors and the Ritz vectors; the start block's row sample and
+/// its SVD; a new block's temporaries; and each slab's partial product and
+/// widened tile (all slabs, whatever the number of threads, so that what
+/// `auto` picks never depends on it).
 pub fn resident_bytes(rows: usize, offsets: usize, terms: usize, opts: &SubspaceOptions) -> u64 {
     let k = offsets as u64;
     let l = block(offsets, terms, opts) as u64;
     let dim = (l * (opts.max_passes as u64 + 1)).min(k);
+    let sample = (rows as u64).min(SAMPLE as u64 * l);
     cache_bytes(rows, offsets)
-        + 2 * k * dim * 8
-        + 3 * dim * dim * 8
+        + 4 * k * dim * 8
+        + 5 * dim * dim * 8
+        + (3 * sample * k + sample * sample) * 8
+        + 6 * k * l * 8
         + SLABS as u64 * k * l * 8
         + SLABS as u64 * (TILE_ROWS as u64 * (k + l) * 8)
 }

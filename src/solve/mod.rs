@@ -13,8 +13,8 @@
 //! * [`subspace`]: randomized block subspace iteration, for rows so wide that
 //!   the K x K Gram matrix does not fit the memory budget.
 //!
-//! [`Solver::Auto`] picks krylov when the aligned means and its state fit
-//! half the budget (less the process's baseline), else gram when its K x K matrices fit a quarter of it,
+//! [`Solver::Auto`] picks krylov when the aligned means and its state, with
+//! the model being built, fit half the budget (less the process's baseline), else gram when its K x K matrices fit a quarter of it,
 //! else subspace.
 
 pub mod gram;
@@ -33,8 +33,9 @@ pub use operator::{AlignedChunk, AlignedOperator};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Solver {
-    /// krylov when the aligned means fit half of --mem-budget, else gram when
-    /// its K x K matrices fit a quarter of it, else subspace.
+    /// krylov when its state (the aligned means and its basis) and the model
+    /// being built fit half of --mem-budget, else gram when its K x K matrices
+    /// fit a quarter of it, else subspace.
     #[default]
     Auto,
     /// The paper's error-modelling power iteration: one pass per iteration.
@@ -49,18 +50,20 @@ pub enum Solver {
 
 impl Solver {
     /// The solver `Auto` resolves to for `rows` rows of `offsets` values
-    /// and `terms` terms under `budget`.
+    /// and `terms` terms under `budget`, for a run that keeps `model` bytes
+    /// resident besides the solver (the model being built).
     pub fn resolve(
         self,
         rows: usize,
         offsets: usize,
         terms: usize,
+        model: u64,
         budget: u64,
         opts: &subspace::SubspaceOptions,
     ) -> Solver {
         match self {
             Solver::Auto
-                if krylov::resident_bytes(rows, offsets, terms, opts)
+                if krylov::resident_bytes(rows, offsets, terms, opts) + model
                     <= budget.saturating_sub(crate::budget::BASELINE) / 2 =>
             {
                 Solver::Krylov
