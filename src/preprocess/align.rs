@@ -166,7 +166,7 @@ impl Aligner {
     }
 
     /// The aligned index of original offset `orig` (dy * KW + dx): the
-    /// inverse of [`Aligner::for_each_pair`] for one offset.
+    /// inverse of [`Aligner::for_each_run`] for one offset.
     #[inline]
     pub fn aligned_index(&self, shift: [u32; 2], orig: usize) -> usize {
         let (kh, kw) = (self.kh, self.kw);
@@ -182,8 +182,8 @@ impl Aligner {
 
     /// Calls `f(aligned_start, original_start, len)` for the runs of offsets
     /// that stay contiguous under the shift (two per window row in 2-D, two
-    /// in all when linear), in aligned order: the same pairs as
-    /// [`Aligner::for_each_pair`], a run at a time.
+    /// in all when linear), in aligned order: run `(a, o, len)` maps aligned
+    /// offsets `a..a + len` to original offsets `o..o + len`.
     #[inline]
     pub fn for_each_run(&self, shift: [u32; 2], mut f: impl FnMut(usize, usize, usize)) {
         let (kh, kw) = (self.kh, self.kw);
@@ -228,43 +228,11 @@ impl Aligner {
             }
         });
     }
-
-    /// Calls `f(aligned_index, original_index)` for every offset, in aligned order.
-    #[inline]
-    pub fn for_each_pair(&self, shift: [u32; 2], mut f: impl FnMut(usize, usize)) {
-        let (kh, kw) = (self.kh, self.kw);
-        let (sy, sx) = (shift[0] as usize, shift[1] as usize);
-        match self.mode {
-            ShiftMode::TwoD => {
-                for ay in 0..kh {
-                    let base = ((ay + sy) % kh) * kw;
-                    let mut k = ay * kw;
-                    for ox in sx..kw {
-                        f(k, base + ox);
-                        k += 1;
-                    }
-                    for ox in 0..sx {
-                        f(k, base + ox);
-                        k += 1;
-                    }
-                }
-            }
-            ShiftMode::Linear => {
-                let m = sy * kw + sx;
-                let n = kh * kw;
-                for o in m..n {
-                    f(o - m, o);
-                }
-                for o in 0..m {
-                    f(n - m + o, o);
-                }
-            }
-        }
-    }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::*;
 
     /// The lane maximum's first position is the first strict improvement
     /// of a plain scan, ties, signed zeros and all.
@@ -296,7 +264,6 @@ mod tests {
             assert_eq!(first_argmax(v), scan(v), "{v:?}");
         }
     }
-    use super::*;
 
     fn name() -> String {
         "test".into()
@@ -320,19 +287,17 @@ mod tests {
             assert_eq!(r.max, 4.0);
             assert_eq!(r.shift, [1, 2]);
             assert_eq!(out[0], 1.0);
-            // every value is moved exactly once, and aligned_index inverts it
-            let mut seen = [false; 9];
-            a.for_each_pair(r.shift, |k, o| {
-                seen[o] = true;
-                assert_eq!(a.aligned_index(r.shift, o), k);
-            });
-            assert!(seen.iter().all(|&s| s));
-            let mut pairs = Vec::new();
-            a.for_each_pair(r.shift, |k, o| pairs.push((k, o)));
+            // the runs move every value exactly once, in aligned order, to
+            // where aligned_index (modular arithmetic per offset) puts it
             let mut runs = Vec::new();
             a.for_each_run(r.shift, |k, o, len| {
                 runs.extend((0..len).map(|i| (k + i, o + i)))
             });
+            let mut pairs: Vec<(usize, usize)> =
+                (0..9).map(|o| (a.aligned_index(r.shift, o), o)).collect();
+            pairs.sort();
+            let aligned: Vec<usize> = pairs.iter().map(|p| p.0).collect();
+            assert_eq!(aligned, (0..9).collect::<Vec<_>>(), "a permutation");
             assert_eq!(pairs, runs);
         }
     }
