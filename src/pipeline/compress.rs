@@ -254,21 +254,12 @@ impl Setup {
         faer::set_global_parallelism(faer::Par::Seq);
         let shape = source.shape();
         let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
-        let (t, np) = (opts.terms as u64, opts.degree as u64 + 1);
+        let np = opts.degree as u64 + 1;
         let solver = opts.resolved_solver(&shape);
-        // The model being built, plus what the solver keeps: F in f64 and
-        // E h for rank1, K x K matrices for gram, the aligned means and the
-        // Krylov basis for krylov, K x l blocks for subspace.
-        let model_bytes = opts.model_bytes(&shape);
-        let solver_bytes = match solver {
-            Solver::Rank1 => n * (t * 8 + 8),
-            Solver::Gram => gram::resident_bytes(k as usize),
-            Solver::Krylov => {
-                krylov::resident_bytes(n as usize, k as usize, opts.terms, &opts.subspace)
-            }
-            _ => subspace::resident_bytes(k as usize, opts.terms, &opts.subspace),
-        };
-        let resident = model_bytes + solver_bytes + extra_resident;
+        // the model being built, plus what the solver keeps
+        let resident = opts.model_bytes(&shape)
+            + solver.state_bytes(n as usize, k as usize, opts.terms, &opts.subspace)
+            + extra_resident;
         let for_blocks = budget::for_blocks(
             opts.mem_budget,
             resident,

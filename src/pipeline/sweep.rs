@@ -39,7 +39,7 @@ use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Model, Representation};
 use crate::preprocess::RowAlign;
-use crate::solve::{AlignedOperator, Factors, RowCoefficients, Solver, SolverReport, gram};
+use crate::solve::{AlignedOperator, Factors, RowCoefficients, SolverReport};
 use crate::stream::Step;
 
 /// What to sweep: every T of `terms` with every P of `degrees`; the rest
@@ -201,12 +201,11 @@ pub fn sweep(
     let shape = source.shape();
     // Only the Gram matrix's eigenvectors are exactly nested (its top T are
     // the first T of its top T_max), so every candidate is bit for bit what
-    // `compress -T T --solver gram` gives; auto takes gram here whenever it
-    // fits (a plain compress would take krylov where it fits).
-    if copts.solver == Solver::Auto && gram::resident_bytes(shape.offsets()) <= copts.mem_budget / 4
-    {
-        copts.solver = Solver::Gram;
-    }
+    // `compress -T T --solver gram` gives (a plain compress takes krylov
+    // where it fits).
+    copts.solver = copts
+        .solver
+        .for_nested_terms(shape.offsets(), copts.mem_budget);
     let (n, k, c) = (shape.rows(), shape.offsets(), shape.channels());
     let ncand = terms.len() * degrees.len();
     if ncand > MAX_CANDIDATES {

@@ -14,8 +14,9 @@
 //!   the K x K Gram matrix does not fit the memory budget.
 //!
 //! [`Solver::Auto`] picks krylov when the aligned means and its state, with
-//! the model being built, fit half the budget (less the process's baseline), else gram when its K x K matrices fit a quarter of it,
-//! else subspace.
+//! the model being built, fit half the budget (less the process's
+//! baseline), else gram when its K x K matrices fit a quarter of it, else
+//! subspace.
 
 pub mod gram;
 pub mod krylov;
@@ -63,14 +64,44 @@ impl Solver {
     ) -> Solver {
         match self {
             Solver::Auto
-                if krylov::resident_bytes(rows, offsets, terms, opts) + model
+                if Solver::Krylov.state_bytes(rows, offsets, terms, opts) + model
                     <= budget.saturating_sub(crate::budget::BASELINE) / 2 =>
             {
                 Solver::Krylov
             }
-            Solver::Auto if gram::resident_bytes(offsets) <= budget / 4 => Solver::Gram,
+            Solver::Auto if gram_fits(offsets, budget) => Solver::Gram,
             Solver::Auto => Solver::Subspace,
             other => other,
+        }
+    }
+
+    /// The solver for runs that take every T up to T_max from one
+    /// factorization (sweeps, target runs): `Auto` is gram whenever gram
+    /// fits (only the Gram matrix's eigenvectors are exactly nested), and
+    /// otherwise stays `Auto` for [`Solver::resolve`].
+    pub fn for_nested_terms(self, offsets: usize, budget: u64) -> Solver {
+        match self {
+            Solver::Auto if gram_fits(offsets, budget) => Solver::Gram,
+            other => other,
+        }
+    }
+
+    /// Bytes this solver (resolved) keeps resident for `rows` rows of
+    /// `offsets` values and `terms` terms: F in f64 and E h for rank1, the
+    /// K x K matrices for gram, the aligned means and the Krylov basis for
+    /// krylov, K x l blocks for subspace.
+    pub fn state_bytes(
+        self,
+        rows: usize,
+        offsets: usize,
+        terms: usize,
+        opts: &subspace::SubspaceOptions,
+    ) -> u64 {
+        match self {
+            Solver::Rank1 => rows as u64 * (terms as u64 * 8 + 8),
+            Solver::Gram => gram::resident_bytes(offsets),
+            Solver::Krylov => krylov::resident_bytes(rows, offsets, terms, opts),
+            Solver::Subspace | Solver::Auto => subspace::resident_bytes(offsets, terms, opts),
         }
     }
     pub fn name(self) -> &'static str {
@@ -82,6 +113,11 @@ impl Solver {
             Solver::Subspace => "subspace",
         }
     }
+}
+
+/// Whether the Gram solver's K x K matrices fit a quarter of `budget`.
+fn gram_fits(offsets: usize, budget: u64) -> bool {
+    gram::resident_bytes(offsets) <= budget / 4
 }
 
 /// Where each row's coefficients g_j f_j(xi) come from.
