@@ -35,8 +35,8 @@
 //! use sssfactor::{pipeline, synth::Synthetic};
 //! let data = Synthetic::new((16, 16), (9, 9), 3, sssfactor::synth::Pattern::Chessboard(2));
 //! let opts = pipeline::CompressOptions { terms: 6, degree: 3, ..Default::default() };
-//! let bar = indicatif::ProgressBar::hidden();
-//! let (model, stats) = pipeline::compress(&data, &opts, &bar).unwrap();
+//! sssfactor::threads::configure(None).unwrap(); // once, before any work
+//! let (model, stats) = pipeline::compress(&data, &opts, &sssfactor::progress::Quiet).unwrap();
 //! assert!(model.header.fit.relative_rmse < 0.2);
 //! let rd = model.rd((3, 4), (3, 5), 0); // Rd from xi = (3, 4) to xo = (3, 5), red
 //! assert!(rd > 0.0);
@@ -50,8 +50,6 @@
 pub mod budget;
 pub mod capture;
 pub mod checkpoint;
-pub mod cli;
-pub mod commands;
 pub mod dataset;
 pub mod error;
 pub mod fit;
@@ -68,5 +66,6 @@ pub mod simulate;
 pub mod solve;
 pub mod stream;
 pub mod synth;
+pub mod threads;
 
 pub use error::{Error, Result};

@@ -9,7 +9,10 @@ use clap::Parser;
 /// (docs/benchmarks.md, "Allocator").
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
-use sssfactor::cli::{Cli, EXIT_INTERRUPTED};
+
+mod cli;
+
+use cli::args::{Cli, EXIT_INTERRUPTED};
 
 fn main() {
     let cli = Cli::parse();
@@ -18,12 +21,10 @@ fn main() {
             eprintln!("error: --threads must be at least 1");
             std::process::exit(2);
         }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-            .expect("the global thread pool is configured once, first");
     }
-    match sssfactor::commands::run(&cli) {
+    sssfactor::threads::configure(cli.threads)
+        .expect("the thread pools are configured once, first");
+    match cli::commands::run(&cli) {
         Ok(()) => {}
         Err(
             e @ sssfactor::Error::Interrupted {

@@ -1,25 +1,26 @@
-//! Progress bars on stderr: one per command, reused by every pass. Hidden
-//! when stderr is not a terminal (indicatif's own check) or when asked.
+//! How long work reports how far it has got, without the library choosing a
+//! display: every long call takes a `&dyn Progress`, which the caller
+//! implements (the `sssfactor` binary draws indicatif bars on stderr; a
+//! library user may log, forward to a GUI, or pass [`Quiet`]).
+//!
+//! Every method has a no-op default, so an implementation needs only what it
+//! shows. Calls come from worker threads as well as the caller's, so
+//! implementations are `Send + Sync`; they must be cheap (one call per block
+//! of rows, never per value).
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-
-/// A bar counting rows, with the stage in its message.
-pub fn rows_bar(quiet: bool) -> ProgressBar {
-    counting_bar(quiet, "rows")
+/// A sink for progress reports.
+pub trait Progress: Send + Sync {
+    /// A new stage of the work begins, named for a person ("gram pass").
+    fn stage(&self, _name: &str) {}
+    /// The stage counts `total` items (rows, images), `done` of them already
+    /// (a resumed pass starts part way).
+    fn start(&self, _total: u64, _done: u64) {}
+    /// `n` more items are done.
+    fn advance(&self, _n: u64) {}
 }
 
-/// A bar counting `what` (rows, images), with a rate per second.
-pub fn counting_bar(quiet: bool, what: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr_with_hz(10));
-    let template =
-        format!("{{msg:<28}} [{{bar:30}}] {{pos}}/{{len}} {what} ({{per_sec}}, {{eta}})");
-    bar.set_style(
-        ProgressStyle::with_template(&template)
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
-    bar
-}
+/// Reports nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Quiet;
+
+impl Progress for Quiet {}

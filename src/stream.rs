@@ -11,7 +11,7 @@
 //! therefore every floating-point sum folded over them, is the same whatever
 //! the memory budget (block size) and the number of threads.
 
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use rayon::prelude::*;
 
 use crate::dataset::{RowSource, Shape};
@@ -117,7 +117,7 @@ pub enum Step<P> {
 pub fn run_pass<P, M, F>(
     source: &dyn RowSource,
     plan: &BlockPlan,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
     map: M,
     mut fold: F,
 ) -> Result<u64>
@@ -140,7 +140,7 @@ pub fn run_pass_from<P, M, F>(
     source: &dyn RowSource,
     plan: &BlockPlan,
     start_row: usize,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
     map: M,
     mut fold: F,
 ) -> Result<u64>
@@ -155,8 +155,7 @@ where
         start_row == rows || (start_row < rows && start_row % plan.chunk_rows == 0),
         "a pass resumes at a chunk boundary"
     );
-    progress.set_length(rows as u64);
-    progress.set_position(start_row as u64);
+    progress.start(rows as u64, start_row as u64);
     let block_starts: Vec<usize> = (start_row..rows).step_by(plan.block_rows).collect();
     let (free_tx, free_rx) = crossbeam_channel::bounded::<Vec<f32>>(BUFFERS);
     let (full_tx, full_rx) = crossbeam_channel::bounded::<Result<(usize, Vec<f32>)>>(1);
@@ -208,7 +207,7 @@ where
                 // the reader may refill this buffer while the fold marks
                 // the block's end (a checkpoint write, say)
                 let _ = free_tx.send(buf);
-                progress.inc(count as u64);
+                progress.advance(count as u64);
                 fold(Step::BlockEnd {
                     next_row: first + count,
                 })?;

@@ -255,7 +255,7 @@ fn interrupted_baseline_fits_resume_to_the_same_bytes() {
 
     let tmp = tempfile::tempdir().unwrap();
     let src = Synthetic::new((24, 24), (9, 9), 3, Pattern::Veins(3.0));
-    let bar = indicatif::ProgressBar::hidden();
+    let bar = common::hidden();
     for method in [Baseline::Peers, Baseline::Nmf] {
         let opts = NmfOptions {
             method,

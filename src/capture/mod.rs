@@ -25,7 +25,7 @@ use crate::dataset::{Fingerprint, RowSource, Shape};
 use crate::error::{Error, Result};
 
 /// What an image that cannot be used does.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OnBadImage {
     /// Stop with an error naming the file.
     Error,

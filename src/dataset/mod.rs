@@ -27,7 +27,7 @@ use crate::error::{Error, Result};
 pub use npy::DType;
 
 /// How a `.npy` file lays out Rd (`../shared/spec/inputs.md` §2).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Layout {
     /// `rd[iy, ix, dy, dx, c]`: offsets in a window around each light.
     #[default]
@@ -229,14 +229,13 @@ impl MemoryDataset {
     }
     /// Writes the dataset as a `.npy` file (atomically).
     pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
-        let bar = indicatif::ProgressBar::hidden();
         writer::write_npy(
             path,
             self,
             overwrite,
             crate::budget::DEFAULT_BUDGET,
             0,
-            &bar,
+            &crate::progress::Quiet,
         )
         .map(|_| ())
     }

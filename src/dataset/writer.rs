@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 
 use super::{RowSource, npy};
 use crate::error::{Error, Result};
@@ -18,7 +18,7 @@ pub fn write_npy(
     overwrite: bool,
     budget: u64,
     resident: u64,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<u64> {
     let shape = source.shape();
     let for_blocks = crate::budget::for_blocks(budget, resident, "the rows being written")?;

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use serde_json::json;
 
 use super::fit_pass;
@@ -164,7 +164,7 @@ pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> serde_json::V
 pub fn compress(
     source: &dyn RowSource,
     opts: &CompressOptions,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<(Model, CompressStats)> {
     let never = Arc::new(AtomicBool::new(false));
     compress_resumable(source, opts, progress, &Checkpointer::disabled(never), None)
@@ -176,14 +176,14 @@ pub fn compress(
 pub fn compress_resumable(
     source: &dyn RowSource,
     opts: &CompressOptions,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
     ckpt: &Checkpointer,
     resume: Option<Resume>,
 ) -> Result<(Model, CompressStats)> {
     let start = Instant::now();
     let setup = Setup::new(source, opts, 0, 0)?;
     let (solver, resident, plan) = (setup.solver, setup.resident, setup.plan);
-    let op = AlignedOperator::new(source, plan, setup.aligner, progress.clone());
+    let op = AlignedOperator::new(source, plan, setup.aligner, progress);
     let c = source.shape().c;
 
     let resumed_stage = resume.as_ref().map(|r| r.record.stage.clone());
@@ -248,10 +248,6 @@ impl Setup {
         extra_per_row: u64,
     ) -> Result<Setup> {
         opts.check()?;
-        // faer's dense routines (eigensolvers, QR) run sequentially: the rows
-        // are already parallel, and a sequential kernel gives the same bits
-        // for any number of threads.
-        faer::set_global_parallelism(faer::Par::Seq);
         let shape = source.shape();
         let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
         let np = opts.degree as u64 + 1;

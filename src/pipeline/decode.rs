@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use rayon::prelude::*;
 
 use crate::dataset::{RowSource, Shape, write_npy};
@@ -38,9 +38,9 @@ pub fn decode<M: Representation>(
     path: &Path,
     overwrite: bool,
     mem_budget: u64,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<u64> {
-    progress.set_message("decode");
+    progress.stage("decode");
     write_npy(
         path,
         &ModelRows(model),

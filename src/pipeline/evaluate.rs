@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use serde::Serialize;
 
 use crate::budget;
@@ -39,7 +39,7 @@ pub fn evaluate<M: Representation>(
     data: &dyn RowSource,
     factored_bytes: u64,
     mem_budget: u64,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<EvalReport> {
     let start = Instant::now();
     let shape = data.shape();
@@ -61,7 +61,7 @@ pub fn evaluate<M: Representation>(
         row_len as u64 * 4 + shape.offsets() as u64 * 8,
     )?;
     let mut acc = ErrorSums::default();
-    progress.set_message("eval");
+    progress.stage("eval");
     run_pass(
         data,
         &plan,

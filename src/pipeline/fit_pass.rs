@@ -162,7 +162,7 @@ pub fn fit_colours(
     ckpt: &Checkpointer,
     resumed: Option<Resumed>,
 ) -> Result<Model> {
-    op.progress().set_message("colour regression");
+    op.progress().stage("colour regression");
     let shape = source.shape();
     let (n, k, c, np, t) = (
         shape.rows(),

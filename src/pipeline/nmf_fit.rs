@@ -25,7 +25,7 @@
 use std::time::Instant;
 
 use faer::{Accum, MatMut, MatRef, Par};
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use serde::Serialize;
 
 use std::borrow::Cow;
@@ -44,7 +44,7 @@ use crate::solve::SolverReport;
 use crate::stream::{BlockPlan, run_pass};
 
 /// Which baseline.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Baseline {
     /// Peers et al. 2006: the remainder after a homogeneous profile.
@@ -183,7 +183,7 @@ pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> serde_json::Value 
 pub fn fit(
     source: &dyn RowSource,
     opts: &NmfOptions,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<(NmfModel, NmfStats)> {
     let never = Arc::new(AtomicBool::new(false));
     fit_resumable(source, opts, progress, &Checkpointer::disabled(never), None)
@@ -196,7 +196,7 @@ pub fn fit(
 pub fn fit_resumable(
     source: &dyn RowSource,
     opts: &NmfOptions,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
     ckpt: &Checkpointer,
     resume: Option<Resume>,
 ) -> Result<(NmfModel, NmfStats)> {
@@ -217,7 +217,6 @@ pub fn fit_resumable(
     if opts.max_iterations == 0 {
         return Err(bad("--nmf-iterations", "must be at least 1"));
     }
-    faer::set_global_parallelism(Par::Seq);
     let shape = source.shape();
     let (n, kd, c, k) = (shape.rows(), shape.offsets(), shape.channels(), opts.rank);
     let (kh, kw) = (shape.kh as usize, shape.kw as usize);
@@ -282,7 +281,7 @@ pub fn fit_resumable(
     let pass = |h: &[f64],
                 w_prev: &[f32],
                 measure: Option<(&[f32], &[f32])>,
-                progress: &ProgressBar|
+                progress: &dyn Progress|
      -> Result<PassSums> {
         let mut gram = vec![0.0f64; c * k * k];
         for ch in 0..c {
@@ -426,7 +425,7 @@ pub fn fit_resumable(
             loss == 0.0 || prev.is_some_and(|p: f64| p > 0.0 && (p - loss) / p < opts.tolerance);
     }
     while iterations < opts.max_iterations && !converged {
-        progress.set_message(format!(
+        progress.stage(&format!(
             "{}: HALS iteration {} (K = {k})",
             opts.method.name(),
             iterations + 1
@@ -495,7 +494,7 @@ pub fn fit_resumable(
     }
 
     // Final pass: W once more against the final (stored) H, and the error.
-    progress.set_message(format!("{}: final pass", opts.method.name()));
+    progress.stage(&format!("{}: final pass", opts.method.name()));
     let h32: Vec<f32> = h.iter().map(|&x| x as f32).collect();
     let scale32: Vec<f32> = s.iter().map(|&x| (1.0 / x) as f32).collect();
     let h_stored: Vec<f64> = h32.iter().map(|&x| x as f64).collect();
@@ -557,13 +556,13 @@ pub fn fit_resumable(
 fn start_point(
     source: &dyn RowSource,
     plan: &BlockPlan,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
     opts: &NmfOptions,
     (n, kd, c, k): (usize, usize, usize, usize),
     (kh, kw): (usize, usize),
     exponent: f64,
 ) -> Result<(Vec<f64>, Vec<f64>)> {
-    progress.set_message(format!("{}: profile", opts.method.name()));
+    progress.stage(&format!("{}: profile", opts.method.name()));
     let mut mean = vec![0.0f64; kd * c];
     run_pass(
         source,

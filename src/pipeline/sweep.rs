@@ -25,7 +25,7 @@ use std::sync::OnceLock;
 use std::time::Instant;
 
 use faer::{Accum, MatMut, MatRef, Par};
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -177,7 +177,7 @@ const SAMPLE_ROWS: usize = 64;
 pub fn sweep(
     source: &dyn RowSource,
     opts: &SweepOptions,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
     spill_dir: &Path,
 ) -> Result<Sweep> {
     let terms = normalized(opts.terms.clone());
@@ -229,7 +229,7 @@ pub fn sweep(
         per_row,
     )?;
     let solver = setup.solver;
-    let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress.clone());
+    let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
 
     let solve_start = Instant::now();
     let never = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -237,7 +237,7 @@ pub fn sweep(
     let solver_seconds = solve_start.elapsed().as_secs_f64();
 
     let pass_start = Instant::now();
-    progress.set_message(format!("sweep: {ncand} candidates"));
+    progress.stage(&format!("sweep: {ncand} candidates"));
     let mut candidates = Vec::with_capacity(ncand);
     for &t in &terms {
         for &p in &degrees {

@@ -12,12 +12,11 @@ use serde::{Deserialize, Serialize};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ShiftMode {
     /// Rotate the window in y and x so the maximum lands at (0, 0).
     #[default]
-    #[value(name = "2d")]
     #[serde(rename = "2d")]
     TwoD,
     /// Rotate the linearized row (the paper's wording).

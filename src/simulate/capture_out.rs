@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use exr::prelude::*;
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -53,7 +53,7 @@ pub fn write_capture(
     sim: &Simulation,
     dir: &Path,
     overwrite: bool,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<u64> {
     if dir.exists() {
         if !overwrite {
@@ -89,7 +89,7 @@ pub fn write_capture(
     let (lh, lw) = sim.light_grid();
     let names = channel_names(sim.shape().c as usize);
     let n = lh * lw;
-    progress.set_length(n as u64);
+    progress.start(n as u64, 0);
     let mut bytes = 0u64;
     for first in (0..n).step_by(64) {
         let written: Vec<Result<u64>> = (first..(first + 64).min(n))
@@ -107,7 +107,7 @@ pub fn write_capture(
         for r in written {
             bytes += r?;
         }
-        progress.inc((first + 64).min(n) as u64 - first as u64);
+        progress.advance((first + 64).min(n) as u64 - first as u64);
     }
     let images: Vec<serde_json::Value> = (0..n)
         .map(|i| {

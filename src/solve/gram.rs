@@ -50,7 +50,7 @@ pub fn solve(
             (first_pass, next, gram, tile)
         }
     };
-    op.progress().set_message("gram pass");
+    op.progress().stage("gram pass");
     op.pass_from(
         start_row,
         // zero rows are already all zeros in `aligned`
@@ -87,7 +87,7 @@ pub fn solve(
     drop(gram);
     let trace: f64 = (0..k).map(|i| g_mat[(i, i)]).sum();
     let frob = trace.max(0.0).sqrt();
-    op.progress().set_message("eigendecomposition");
+    op.progress().stage("eigendecomposition");
     let eig = g_mat
         .self_adjoint_eigen(Side::Lower)
         .map_err(|e| Error::Numeric {

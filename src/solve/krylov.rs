@@ -233,7 +233,7 @@ pub fn solve(
     })?;
     let mut frob2 = 0.0f64;
     op.progress()
-        .set_message("krylov: aligning rows into memory");
+        .stage("krylov: aligning rows into memory");
     op.pass_from(
         0,
         |chunk| {
@@ -253,7 +253,7 @@ pub fn solve(
 
     let l = block(k, terms, opts);
     let mut basis = start_block(&cache, k, l, opts.seed)?;
-    op.progress().set_message("krylov: products in memory");
+    op.progress().stage("krylov: products in memory");
     let mut images = apply(&cache, k, basis.as_ref());
 
     let mut newest = l;

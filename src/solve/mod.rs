@@ -31,7 +31,7 @@ use serde::{Deserialize, Serialize};
 pub use operator::{AlignedChunk, AlignedOperator};
 
 /// Which solver `compress` uses.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Solver {
     /// krylov when its state (the aligned means and its basis) and the model

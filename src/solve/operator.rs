@@ -8,7 +8,7 @@
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 
 use crate::checkpoint::Counts;
 use crate::dataset::RowSource;
@@ -38,7 +38,7 @@ pub struct AlignedOperator<'a> {
     source: &'a dyn RowSource,
     plan: BlockPlan,
     aligner: Aligner,
-    progress: ProgressBar,
+    progress: &'a dyn Progress,
     passes: AtomicUsize,
     bytes: AtomicU64,
 }
@@ -48,7 +48,7 @@ impl<'a> AlignedOperator<'a> {
         source: &'a dyn RowSource,
         plan: BlockPlan,
         aligner: Aligner,
-        progress: ProgressBar,
+        progress: &'a dyn Progress,
     ) -> Self {
         AlignedOperator {
             source,
@@ -77,8 +77,8 @@ impl<'a> AlignedOperator<'a> {
     pub fn bytes_read(&self) -> u64 {
         self.bytes.load(Ordering::Relaxed)
     }
-    pub fn progress(&self) -> &ProgressBar {
-        &self.progress
+    pub fn progress(&self) -> &dyn Progress {
+        self.progress
     }
     /// Rows per chunk: where a checkpointed pass may resume.
     pub fn chunk_rows(&self) -> usize {
@@ -136,7 +136,7 @@ impl<'a> AlignedOperator<'a> {
             self.source,
             &self.plan,
             start_row,
-            &self.progress,
+            self.progress,
             |chunk: &Chunk<'_>| {
                 let n = chunk.rows();
                 let mut aligned = vec![0.0f64; n * k];

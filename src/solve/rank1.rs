@@ -213,7 +213,7 @@ pub fn solve(
     };
     while st.term < terms {
         let j = st.term;
-        op.progress().set_message(format!(
+        op.progress().stage(&format!(
             "term {}/{terms}, iteration {}",
             j + 1,
             st.iteration

@@ -216,7 +216,7 @@ pub fn solve(
     };
     let (values, ritz, frob2, converged) = loop {
         op.progress()
-            .set_message(format!("subspace pass {}", st.pass));
+            .stage(&format!("subspace pass {}", st.pass));
         let zr = st.z.as_ref();
         op.pass_from(
             sums.next_row,

@@ -9,8 +9,11 @@ use sssfactor::dataset::{MemoryDataset, RowSource, Shape};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions};
 
-pub fn hidden() -> indicatif::ProgressBar {
-    indicatif::ProgressBar::hidden()
+/// No progress reports, and the threads configured as the binary does
+/// (sequential dense kernels), so library calls give the binary's bits.
+pub fn hidden() -> sssfactor::progress::Quiet {
+    sssfactor::threads::configure(None).expect("configuring dense kernels cannot fail");
+    sssfactor::progress::Quiet
 }
 
 /// Deterministic pseudo-random numbers in [-1, 1).

@@ -10,24 +10,24 @@ use std::time::Instant;
 use serde_json::json;
 use signal_hook::consts::{SIGINT, SIGTERM};
 
-use crate::budget::{self, human, parse_size};
-use crate::capture::{BadImage, Capture, OnBadImage};
-use crate::checkpoint::Checkpointer;
-use crate::cli::{
+use sssfactor::budget::{self, human, parse_size};
+use sssfactor::capture::{BadImage, Capture, OnBadImage};
+use sssfactor::checkpoint::Checkpointer;
+use crate::cli::args::{
     Cli, Command, CompressArgs, ConvertArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs,
     InspectArgs, SimulateArgs, SolverArgs,
 };
-use crate::cli::{InputLayout, Method, NonFinite};
-use crate::dataset::{
+use crate::cli::args::{InputLayout, Method, NonFinite};
+use sssfactor::dataset::{
     Fingerprint, FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite, write_npy,
 };
-use crate::error::{Error, Result};
-use crate::model::{AnyModel, Model, Representation};
-use crate::pipeline::{self, CompressOptions};
-use crate::progress::rows_bar;
-use crate::solve::rank1::Rank1Options;
-use crate::solve::subspace::SubspaceOptions;
-use crate::synth::{Pattern, Synthetic};
+use sssfactor::error::{Error, Result};
+use sssfactor::model::{AnyModel, Model, Representation};
+use sssfactor::pipeline::{self, CompressOptions};
+use crate::cli::bars::rows_bar;
+use sssfactor::solve::rank1::Rank1Options;
+use sssfactor::solve::subspace::SubspaceOptions;
+use sssfactor::synth::{Pattern, Synthetic};
 
 mod baseline;
 mod render;
@@ -142,10 +142,10 @@ fn convert_into(
     budget: u64,
     quiet: bool,
 ) -> Result<(u64, f64)> {
-    let bar = crate::progress::counting_bar(quiet, "images");
+    let bar = crate::cli::bars::counting_bar(quiet, "images");
     bar.set_message("decoding images");
     let start = Instant::now();
-    crate::output::remove_stale_temps(output)?;
+    sssfactor::output::remove_stale_temps(output)?;
     let bytes = write_npy(output, capture, overwrite, budget, 0, &bar)?;
     bar.finish_and_clear();
     Ok((bytes, start.elapsed().as_secs_f64()))
@@ -215,7 +215,7 @@ fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
         kernel: Some(a.kernel.clone()),
         nonfinite: NonFinite::Error,
     };
-    crate::output::check_destination(&a.output, a.force)?;
+    sssfactor::output::check_destination(&a.output, a.force)?;
     let capture = open_capture(&a.input, &layout, a.capture.on_bad_image)?;
     let budget = parse_size(&a.budget.mem_budget)?;
     let (bytes, seconds) = convert_into(&capture, &a.output, a.force, budget, quiet || a.json)?;
@@ -255,7 +255,7 @@ fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
 }
 
 fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
-    use crate::simulate::{self, Simulation};
+    use sssfactor::simulate::{self, Simulation};
     if a.list {
         for (name, text) in simulate::PRESETS {
             let about = text.lines().next().unwrap_or("").trim_start_matches("# ");
@@ -280,7 +280,7 @@ fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
     };
     let to_npy = output.extension().is_some_and(|e| e == "npy");
     if to_npy {
-        crate::output::check_destination(output, a.force)?;
+        sssfactor::output::check_destination(output, a.force)?;
     }
     let (mut scene, name) = simulate::load(scene_arg)?;
     if let Some(g) = &a.grid {
@@ -313,7 +313,7 @@ fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
         bar.finish_and_clear();
         bytes
     } else {
-        let bar = crate::progress::counting_bar(quiet || a.json, "images");
+        let bar = crate::cli::bars::counting_bar(quiet || a.json, "images");
         bar.set_message("simulating images");
         let bytes = simulate::capture_out::write_capture(&sim, output, a.force, &bar)?;
         bar.finish_and_clear();
@@ -375,7 +375,7 @@ fn finish_completed(a: &CompressArgs, opts: &CompressOptions, checkpoint: &Path)
     }
     let (Ok(model), Ok(ckpt), Ok(data)) = (
         Model::open(output),
-        crate::checkpoint::read_header(checkpoint),
+        sssfactor::checkpoint::read_header(checkpoint),
         open_input(&a.input, &a.input_layout),
     ) else {
         return Err(exists());
@@ -407,7 +407,7 @@ fn finish_completed(a: &CompressArgs, opts: &CompressOptions, checkpoint: &Path)
     if !(header_matches && ckpt_matches) {
         return Err(exists());
     }
-    crate::output::remove_stale_temps(checkpoint)?;
+    sssfactor::output::remove_stale_temps(checkpoint)?;
     std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
     println!(
         "{} is complete: the interrupted run finished writing it; removed its checkpoint {}",
@@ -487,7 +487,7 @@ fn checkpointer_for(
             ),
         });
     }
-    crate::output::check_destination(&path, true)?;
+    sssfactor::output::check_destination(&path, true)?;
     // a capture folder changes when its manifest does
     let stamped = match capture {
         Some(_) => a.input.join("capture.json"),
@@ -549,7 +549,7 @@ fn write_output(
     model: &impl Representation,
     ckpt: &Checkpointer,
     capture: Option<&Converted>,
-    bar: &indicatif::ProgressBar,
+    bar: &crate::cli::bars::Bar,
 ) -> Result<u64> {
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
@@ -563,7 +563,7 @@ fn write_output(
 }
 
 /// The summary's accuracy line of a written model.
-fn print_fit_line(h: &crate::model::Header, original: u64, factored: u64) {
+fn print_fit_line(h: &sssfactor::model::Header, original: u64, factored: u64) {
     println!(
         "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
         h.fit.rmse,
@@ -588,7 +588,7 @@ fn compress_input(a: &CompressArgs, capture: Option<&Converted>) -> Result<ZeroN
 /// Where a checkpointed run starts: its checkpoint loaded (`--resume`) or
 /// discarded (`--force`), or the beginning; the temporary files of writes
 /// a killed run left are removed (this run owns their names).
-fn start_point(a: &CompressArgs, ckpt: &Checkpointer) -> Result<Option<crate::checkpoint::Resume>> {
+fn start_point(a: &CompressArgs, ckpt: &Checkpointer) -> Result<Option<sssfactor::checkpoint::Resume>> {
     let resume = match ckpt.path() {
         Some(path) if path.exists() => {
             if a.resume {
@@ -609,15 +609,15 @@ fn start_point(a: &CompressArgs, ckpt: &Checkpointer) -> Result<Option<crate::ch
         }
         _ => None,
     };
-    crate::output::remove_stale_temps(&a.output)?;
+    sssfactor::output::remove_stale_temps(&a.output)?;
     if let Some(path) = ckpt.path() {
-        crate::output::remove_stale_temps(path)?;
+        sssfactor::output::remove_stale_temps(path)?;
     }
     Ok(resume)
 }
 
 /// A run's result; an interruption is first reported on stdout with `--json`.
-fn reported<T>(result: Result<T>, bar: &indicatif::ProgressBar, json: bool) -> Result<T> {
+fn reported<T>(result: Result<T>, bar: &crate::cli::bars::Bar, json: bool) -> Result<T> {
     if let Err(Error::Interrupted { checkpoint }) = &result {
         bar.finish_and_clear();
         if json {
@@ -650,7 +650,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     if a.resume && !a.force && a.output.exists() && early.exists() {
         return finish_completed(a, &opts, &early);
     }
-    crate::output::check_destination(&a.output, a.force)?;
+    sssfactor::output::check_destination(&a.output, a.force)?;
     // before any work (a capture's conversion can be long): an earlier run's
     // checkpoint is resumed or discarded, never silently overwritten
     if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
@@ -708,7 +708,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             human(stats.bytes_read),
             gbps,
             h.solver.name,
-            if opts.solver == crate::solve::Solver::Auto {
+            if opts.solver == sssfactor::solve::Solver::Auto {
                 " (auto)"
             } else {
                 ""
@@ -834,7 +834,7 @@ fn inspect(a: &InspectArgs) -> Result<()> {
         Ok(model) => model,
         Err(e) => {
             // a checkpoint is a container too: say what it is rather than fail
-            if let Ok(header) = crate::checkpoint::read_header(&a.model) {
+            if let Ok(header) = sssfactor::checkpoint::read_header(&a.model) {
                 inspect_checkpoint(a, &header);
                 return Ok(());
             }
@@ -845,7 +845,7 @@ fn inspect(a: &InspectArgs) -> Result<()> {
     let file_bytes = file_len(&a.model)?;
     if a.json {
         print_json(&json!({
-            "format": h.format, "format_version": format!("{}.{}", crate::model::file::MAJOR, crate::model::file::MINOR),
+            "format": h.format, "format_version": format!("{}.{}", sssfactor::model::file::MAJOR, sssfactor::model::file::MINOR),
             "method": h.method, "T": h.terms, "P": h.degree, "shape": h.shape, "shift": h.shift, "basis": h.basis,
             "solver": h.solver.name, "passes": h.passes, "solver_report": h.solver,
             "fit": h.fit, "input": h.input, "created_by": h.created_by,
@@ -913,8 +913,8 @@ fn inspect(a: &InspectArgs) -> Result<()> {
 fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
     let data_path = a.output.join("demo.npy");
-    let (scene, name) = crate::simulate::load("chessboard4")?;
-    let sim = crate::simulate::Simulation::new(&scene, &name)?;
+    let (scene, name) = sssfactor::simulate::load("chessboard4")?;
+    let sim = sssfactor::simulate::Simulation::new(&scene, &name)?;
     let bar = rows_bar(quiet);
     bar.set_message("simulating demo.npy");
     write_npy(&data_path, &sim, true, budget::DEFAULT_BUDGET, 0, &bar)?;
@@ -958,18 +958,18 @@ fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         );
     }
     // the reference and the T = 15, P = 4 file under the example's spot
-    let scene = crate::render::RenderScene::parse(
+    let scene = sssfactor::render::RenderScene::parse(
         &a.output.join("spot.toml"),
-        crate::render::scene::EXAMPLE,
+        sssfactor::render::scene::EXAMPLE,
     )?;
-    std::fs::write(a.output.join("spot.toml"), crate::render::scene::EXAMPLE)
+    std::fs::write(a.output.join("spot.toml"), sssfactor::render::scene::EXAMPLE)
         .map_err(|e| Error::io(a.output.join("spot.toml"), e))?;
-    let reference = crate::render::render(&crate::render::Material::Data(data), &scene)?;
+    let reference = sssfactor::render::render(&sssfactor::render::Material::Data(data), &scene)?;
     let model = AnyModel::open(&a.output.join("demo-T15-P4.sssf"))?;
-    let test = crate::render::render(&crate::render::Material::Model(model), &scene)?;
-    use crate::render::image::{FloatImage, compare, diff_path, write_diff};
+    let test = sssfactor::render::render(&sssfactor::render::Material::Model(model), &scene)?;
+    use sssfactor::render::image::{FloatImage, compare, diff_path, write_diff};
     let image =
-        |r: crate::render::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
+        |r: sssfactor::render::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
     let (ref_img, test_img) = (image(reference), image(test));
     let white = ref_img.peak();
     for (img, stem) in [(&ref_img, "render-reference"), (&test_img, "render-T15-P4")] {

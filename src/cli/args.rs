@@ -2,12 +2,13 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand};
+use clap::builder::{EnumValueParser, TypedValueParser};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 
-use crate::capture::OnBadImage;
-use crate::dataset::Layout;
-use crate::preprocess::ShiftMode;
-use crate::solve::Solver;
+use sssfactor::capture::OnBadImage;
+use sssfactor::dataset::Layout;
+use sssfactor::preprocess::ShiftMode;
+use sssfactor::solve::Solver;
 
 const EXIT_CODES: &str = "\
 Exit status: 0 success, 1 error (the message names the file, row or option), \
@@ -46,6 +47,85 @@ See docs/simulate.md.
 
 Exit status: 0 success, 1 error (the message names the key and line), \
 2 usage error. A panic (101) is always a bug: please report it.";
+
+/// The command line's spelling of a library enum: clap's `ValueEnum` on a
+/// mirror (so the library needs no clap), mapped into the library's type
+/// as the argument is parsed, so fields hold the library's own values.
+macro_rules! mirror_enum {
+    ($(#[$meta:meta])* $mirror:ident => $lib:ident { $($(#[$vmeta:meta])* $variant:ident,)* }) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+        pub enum $mirror {
+            $($(#[$vmeta])* $variant,)*
+        }
+        impl From<$mirror> for $lib {
+            fn from(value: $mirror) -> $lib {
+                match value {
+                    $($mirror::$variant => $lib::$variant,)*
+                }
+            }
+        }
+    };
+}
+
+/// Parses a mirror enum's names into the library's type.
+fn lib_enum<M, L>() -> impl TypedValueParser<Value = L>
+where
+    M: ValueEnum + Clone + Send + Sync + 'static,
+    L: From<M> + Clone + Send + Sync + 'static,
+{
+    EnumValueParser::<M>::new().map(L::from)
+}
+
+mirror_enum! {
+    /// `--layout`.
+    LayoutArg => Layout {
+        /// `rd[iy, ix, dy, dx, c]`: offsets in a window around each light.
+        Offset,
+        /// `rd[iy, ix, yo, xo, c]`: the full matrix, one light per pixel; the
+        /// window is cut while streaming (`--kernel`).
+        Full,
+    }
+}
+
+mirror_enum! {
+    /// `--solver`.
+    SolverArg => Solver {
+        /// krylov when its state (the aligned means and its basis) and the model
+        /// being built fit half of --mem-budget, else gram when its K x K matrices
+        /// fit a quarter of it, else subspace.
+        Auto,
+        /// The paper's error-modelling power iteration: one pass per iteration.
+        Rank1,
+        /// Gram matrix + eigendecomposition: two passes, exact.
+        Gram,
+        /// Block Krylov over the aligned means kept in memory: two passes.
+        Krylov,
+        /// Randomized block subspace iteration: for very wide rows.
+        Subspace,
+    }
+}
+
+mirror_enum! {
+    /// `--shift`.
+    ShiftArg => ShiftMode {
+        /// Rotate the window in y and x so the maximum lands at (0, 0).
+        #[value(name = "2d")]
+        TwoD,
+        /// Rotate the linearized row (the paper's wording).
+        Linear,
+    }
+}
+
+mirror_enum! {
+    /// `--on-bad-image`.
+    OnBadImageArg => OnBadImage {
+        /// Stop with an error naming the file.
+        Error,
+        /// Record the light as a zero row, and list it (`bad_images`).
+        Zero,
+    }
+}
 
 /// The exit status of a compression stopped by SIGINT or SIGTERM after
 /// saving its checkpoint (EX_TEMPFAIL: run it again with --resume).
@@ -167,7 +247,7 @@ pub struct Budget {
 pub struct InputLayout {
     /// offset: (H, W, KH, KW, C), the usual Rd dataset; full: the full matrix
     /// (H, W, H, W, C), cut to a --kernel window around each light on the fly.
-    #[arg(long, value_enum, default_value_t = Layout::Offset)]
+    #[arg(long, value_parser = lib_enum::<LayoutArg, Layout>(), default_value = "offset")]
     pub layout: Layout,
     /// Window for --layout full, or cropped around each light of a capture
     /// folder: K (square) or KHxKW, odd.
@@ -294,7 +374,7 @@ pub struct SolverArgs {
     /// per power iteration); gram is exact in two passes; krylov is two passes
     /// and a fraction of gram's arithmetic; subspace is randomized block
     /// iteration for very wide rows.
-    #[arg(long, value_enum, default_value_t = Solver::Auto)]
+    #[arg(long, value_parser = lib_enum::<SolverArg, Solver>(), default_value = "auto")]
     pub solver: Solver,
     /// krylov and subspace solvers: columns beyond T in the iterated block.
     #[arg(long, default_value_t = 10)]
@@ -311,7 +391,7 @@ pub struct SolverArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// How a row is rotated to bring its maximum first.
-    #[arg(long, value_enum, default_value_t = ShiftMode::TwoD)]
+    #[arg(long, value_parser = lib_enum::<ShiftArg, ShiftMode>(), default_value = "2d")]
     pub shift: ShiftMode,
 }
 
@@ -574,7 +654,7 @@ pub struct CaptureOptions {
     /// What an image that is missing, unreadable, of the wrong size, lacking
     /// a channel or holding NaN/inf does: error (stop, naming the file) or
     /// zero (record that light as a zero row and list it in bad_images).
-    #[arg(long, value_enum, default_value_t = OnBadImage::Error)]
+    #[arg(long, value_parser = lib_enum::<OnBadImageArg, OnBadImage>(), default_value = "error")]
     pub on_bad_image: OnBadImage,
 }
 

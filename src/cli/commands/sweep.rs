@@ -8,16 +8,16 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::{compress_options, file_len, open_input, print_fit_line, print_json};
-use crate::budget::{human, parse_size};
-use crate::cli::{CompressArgs, SweepArgs, TargetArgs};
-use crate::dataset::RowSource;
-use crate::error::{Error, Result};
-use crate::model::FitStats;
-use crate::pipeline::sweep::{Sweep, SweepOptions};
-use crate::pipeline::sweep_report::{self, RankedPoint};
-use crate::pipeline::target::{self, Target};
-use crate::pipeline::{self};
-use crate::progress::rows_bar;
+use sssfactor::budget::{human, parse_size};
+use crate::cli::args::{CompressArgs, SweepArgs, TargetArgs};
+use sssfactor::dataset::RowSource;
+use sssfactor::error::{Error, Result};
+use sssfactor::model::FitStats;
+use sssfactor::pipeline::sweep::{Sweep, SweepOptions};
+use sssfactor::pipeline::sweep_report::{self, RankedPoint};
+use sssfactor::pipeline::target::{self, Target};
+use sssfactor::pipeline::{self};
+use crate::cli::bars::rows_bar;
 
 impl TargetArgs {
     pub fn is_set(&self) -> bool {
@@ -55,7 +55,7 @@ fn target(a: &TargetArgs) -> Result<Target> {
 /// A temporary directory for the candidates' spilled coefficients, beside
 /// `near` (on the same disk as the output), removed when dropped.
 fn spill_dir(near: &Path) -> Result<tempfile::TempDir> {
-    let dir = crate::output::parent_dir(near);
+    let dir = sssfactor::output::parent_dir(near);
     tempfile::Builder::new()
         .prefix(".sssfactor-sweep-")
         .tempdir_in(&dir)
@@ -83,7 +83,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         .map(|f| dir.join(f))
         .collect();
     for f in &files {
-        crate::output::check_destination(f, a.force)?;
+        sssfactor::output::check_destination(f, a.force)?;
     }
     for stem in [
         "rmse_vs_T",
@@ -93,7 +93,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         "pareto_seconds",
     ] {
         for ext in ["png", "svg"] {
-            crate::output::check_destination(&dir.join(stem).with_extension(ext), a.force)?;
+            sssfactor::output::check_destination(&dir.join(stem).with_extension(ext), a.force)?;
         }
     }
     let models_dir = dir.join("models");
@@ -159,8 +159,8 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         })).collect::<Vec<_>>(),
     });
     let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
-    crate::output::write_file_atomic(&files[0], a.force, sweep_report::csv(&points).as_bytes())?;
-    crate::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
+    sssfactor::output::write_file_atomic(&files[0], a.force, sweep_report::csv(&points).as_bytes())?;
+    sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
     if a.json {
         print_json(&summary);
     } else {
@@ -240,7 +240,7 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
             reason: "the largest number of terms tried must be at least 1".into(),
         });
     }
-    crate::output::check_destination(&a.output, a.force)?;
+    sssfactor::output::check_destination(&a.output, a.force)?;
     // a capture folder is converted once into a working dataset, removed
     // again unless --keep-dataset (a target run does not resume)
     let capture = if a.input.is_dir() {

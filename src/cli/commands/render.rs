@@ -5,14 +5,14 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::print_json;
-use crate::cli::{AlbedoArgs, ImageCompareArgs, RenderArgs};
-use crate::error::{Error, Result};
-use crate::render::image::{self, FloatImage};
-use crate::render::{self as renderer, Material, RenderScene};
+use crate::cli::args::{AlbedoArgs, ImageCompareArgs, RenderArgs};
+use sssfactor::error::{Error, Result};
+use sssfactor::render::image::{self, FloatImage};
+use sssfactor::render::{self as renderer, Material, RenderScene};
 
 pub(super) fn render(a: &RenderArgs) -> Result<()> {
     if a.example {
-        print!("{}", crate::render::scene::EXAMPLE);
+        print!("{}", sssfactor::render::scene::EXAMPLE);
         return Ok(());
     }
     let (scene_path, material, output) = (
@@ -24,7 +24,7 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
         .into_iter()
         .flatten()
     {
-        crate::output::check_destination(p, a.force)?;
+        sssfactor::output::check_destination(p, a.force)?;
     }
     if let Some(w) = a.white
         && !(w.is_finite() && w > 0.0)
@@ -130,7 +130,7 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
 }
 
 pub(super) fn albedo(a: &AlbedoArgs) -> Result<()> {
-    crate::output::check_destination(&a.output, a.force)?;
+    sssfactor::output::check_destination(&a.output, a.force)?;
     let m = Material::open(&a.material)?;
     let s = m.shape();
     let start = Instant::now();

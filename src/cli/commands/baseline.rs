@@ -9,15 +9,15 @@ use super::{
     convert_for_compress, open_input, print_fit_line, print_json, reported, start_point,
     write_output,
 };
-use crate::budget::{human, parse_size};
-use crate::cli::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
-use crate::dataset::RowSource;
-use crate::error::{Error, Result};
-use crate::model::Representation;
-use crate::pipeline::compare::{self, MethodPoint};
-use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions};
-use crate::pipeline::{self};
-use crate::progress::rows_bar;
+use sssfactor::budget::{human, parse_size};
+use crate::cli::args::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
+use sssfactor::dataset::RowSource;
+use sssfactor::error::{Error, Result};
+use sssfactor::model::Representation;
+use sssfactor::pipeline::compare::{self, MethodPoint};
+use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+use sssfactor::pipeline::{self};
+use crate::cli::bars::rows_bar;
 
 fn method_name(m: Method) -> &'static str {
     match m {
@@ -70,7 +70,7 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     }
     // before any work: the output may be written, an old checkpoint is
     // resumed or discarded, never silently overwritten
-    crate::output::check_destination(&a.output, a.force)?;
+    sssfactor::output::check_destination(&a.output, a.force)?;
     if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
         return Err(Error::CheckpointExists { path: early });
     }
@@ -141,8 +141,8 @@ fn finish_completed(
         )
     };
     let (Ok(model), Ok(saved)) = (
-        crate::model::AnyModel::open(&a.output),
-        crate::checkpoint::read_header(checkpoint),
+        sssfactor::model::AnyModel::open(&a.output),
+        sssfactor::checkpoint::read_header(checkpoint),
     ) else {
         return Err(exists());
     };
@@ -210,7 +210,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         .cloned()
         .chain(["png", "svg"].map(|e| dir.join("rmse_vs_bytes").with_extension(e)))
     {
-        crate::output::check_destination(&f, a.force)?;
+        sssfactor::output::check_destination(&f, a.force)?;
     }
     if let Some(bad) = a.ranks.iter().find(|&&k| k == 0 || k > 1000) {
         return Err(Error::Option {
@@ -239,8 +239,8 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     for &m in &methods {
         match m {
             Method::Tucker => {
-                let solver = crate::cli::SolverArgs {
-                    solver: crate::solve::Solver::Auto,
+                let solver = crate::cli::args::SolverArgs {
+                    solver: sssfactor::solve::Solver::Auto,
                     oversampling: 10,
                     tolerance: 1e-6,
                     max_iterations: 300,
@@ -333,8 +333,8 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         "files": [files[0].clone(), files[1].clone(), dir.join("rmse_vs_bytes.png"), dir.join("rmse_vs_bytes.svg")],
     });
     let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
-    crate::output::write_file_atomic(&files[0], a.force, tables.as_bytes())?;
-    crate::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
+    sssfactor::output::write_file_atomic(&files[0], a.force, tables.as_bytes())?;
+    sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
     if a.json {
         print_json(&summary);
     } else {

@@ -1,0 +1,12 @@
+//! The `sssfactor` command line, owned by the binary: the library knows
+//! nothing of clap, indicatif or exit codes.
+//!
+//! - [`args`]: what the command line accepts (clap derive) and nothing else;
+//! - [`bars`]: progress bars on stderr, the library's `Progress` drawn with
+//!   indicatif;
+//! - [`commands`]: what each subcommand does with the library, and the
+//!   summary it prints (human text, or JSON with `--json`).
+
+pub mod args;
+pub mod bars;
+pub mod commands;
