@@ -16,12 +16,6 @@ use cli::args::{Cli, EXIT_INTERRUPTED};
 
 fn main() {
     let cli = Cli::parse();
-    if let Some(n) = cli.threads {
-        if n == 0 {
-            eprintln!("error: --threads must be at least 1");
-            std::process::exit(2);
-        }
-    }
     sssfactor::threads::configure(cli.threads)
         .expect("the thread pools are configured once, first");
     match cli::commands::run(&cli) {

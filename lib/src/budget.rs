@@ -12,11 +12,9 @@ pub const BASELINE: u64 = 12 << 20;
 
 /// Parses a size: a number with an optional binary suffix K, M, G, T (also
 /// KiB, MB, ...; all powers of 1024), e.g. `512M`, `2G`, `1.5G`, `1073741824`.
-pub fn parse_size(text: &str) -> Result<u64> {
-    let bad = |reason: &str| Error::Option {
-        option: "--mem-budget",
-        reason: format!("'{text}' {reason} (examples: 512M, 2G, 1073741824)"),
-    };
+/// The error says what is wrong with `text`, for the caller to attribute.
+pub fn parse_size(text: &str) -> std::result::Result<u64, String> {
+    let bad = |reason: &str| format!("'{text}' {reason} (examples: 512M, 2G, 1073741824)");
     let t = text.trim();
     let split = t
         .find(|c: char| !(c.is_ascii_digit() || c == '.'))

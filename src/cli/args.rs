@@ -1,6 +1,7 @@
 //! Command-line definitions (clap derive) and nothing else.
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use clap::builder::{EnumValueParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -9,6 +10,7 @@ use sssfactor::capture::OnBadImage;
 use sssfactor::dataset::Layout;
 use sssfactor::preprocess::ShiftMode;
 use sssfactor::solve::Solver;
+use sssfactor::synth::Pattern;
 
 const EXIT_CODES: &str = "\
 Exit status: 0 success, 1 error (the message names the file, row or option), \
@@ -177,7 +179,7 @@ pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
     /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long, global = true, value_name = "N")]
+    #[arg(long, global = true, value_name = "N", value_parser = at_least_one)]
     pub threads: Option<usize>,
     /// No progress bars.
     #[arg(long, short, global = true)]
@@ -238,8 +240,8 @@ pub enum Command {
 pub struct Budget {
     /// Memory the command may keep resident: row blocks plus the model being
     /// built. Accepts 512M, 2G, 1.5GiB or bytes.
-    #[arg(long, default_value = "1G", value_name = "SIZE")]
-    pub mem_budget: String,
+    #[arg(long, default_value = "1G", value_name = "SIZE", value_parser = size)]
+    pub mem_budget: u64,
 }
 
 /// How the input `.npy` lays out Rd.
@@ -251,8 +253,8 @@ pub struct InputLayout {
     pub layout: Layout,
     /// Window for --layout full, or cropped around each light of a capture
     /// folder: K (square) or KHxKW, odd.
-    #[arg(long, value_name = "K")]
-    pub kernel: Option<String>,
+    #[arg(long, value_name = "K", value_parser = pair)]
+    pub kernel: Option<(usize, usize)>,
     /// What a NaN or infinite input value does: error (stop, naming row,
     /// offset and channel) or zero (read as 0, counted in the summary).
     #[arg(long, value_enum, default_value_t = NonFinite::Error)]
@@ -316,8 +318,8 @@ pub struct CompressArgs {
     /// Seconds between checkpoints (at most about this much work is lost
     /// to a crash), stretched if needed to 20 times a checkpoint's write
     /// time so that saving costs under 5%; 0 saves after every block.
-    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
-    pub checkpoint_every: f64,
+    #[arg(long, default_value = "30", value_name = "SECONDS", value_parser = seconds)]
+    pub checkpoint_every: Duration,
     /// Keep no checkpoint (Ctrl-C still stops at the end of a block).
     #[arg(long, conflicts_with_all = ["resume", "checkpoint"])]
     pub no_checkpoint: bool,
@@ -407,8 +409,8 @@ pub struct TargetArgs {
     #[arg(long, value_name = "DB")]
     pub target_psnr: Option<f64>,
     /// Choose the most accurate model whose file is at most SIZE (e.g. 2M).
-    #[arg(long, value_name = "SIZE")]
-    pub max_bytes: Option<String>,
+    #[arg(long, value_name = "SIZE", value_parser = size)]
+    pub max_bytes: Option<u64>,
 }
 
 const SWEEP_EXAMPLES: &str = "\
@@ -568,8 +570,8 @@ pub struct CompareMethodsArgs {
     pub ranks: Vec<usize>,
     /// File sizes for the matched-size table (e.g. 100K,1M) [default: six
     /// spread over the range every method covers].
-    #[arg(long, value_delimiter = ',')]
-    pub sizes: Vec<String>,
+    #[arg(long, value_delimiter = ',', value_parser = size)]
+    pub sizes: Vec<u64>,
     #[command(flatten)]
     pub nmf: NmfArgs,
     #[command(flatten)]
@@ -633,8 +635,8 @@ pub struct ConvertArgs {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Window cropped around each light: K (square) or KHxKW, odd.
-    #[arg(long, value_name = "K")]
-    pub kernel: String,
+    #[arg(long, value_name = "K", value_parser = pair)]
+    pub kernel: (usize, usize),
     #[command(flatten)]
     pub capture: CaptureOptions,
     #[command(flatten)]
@@ -722,11 +724,11 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "PRESET")]
     pub print: Option<String>,
     /// Override the light grid: HxW (or N for square).
-    #[arg(long)]
-    pub grid: Option<String>,
+    #[arg(long, value_parser = pair)]
+    pub grid: Option<(usize, usize)>,
     /// Override the window: K (square) or KHxKW, odd.
-    #[arg(long)]
-    pub kernel: Option<String>,
+    #[arg(long, value_parser = pair)]
+    pub kernel: Option<(usize, usize)>,
     /// Override every seed of the scene (noise, veins, marble).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -746,19 +748,77 @@ pub struct GenerateArgs {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Light grid, H x W (e.g. 256x256, or 256 for square).
-    #[arg(long, default_value = "64x64")]
-    pub grid: String,
+    #[arg(long, default_value = "64x64", value_parser = pair)]
+    pub grid: (usize, usize),
     /// Kernel size, KH x KW (odd), or one number for square.
-    #[arg(long, default_value = "21")]
-    pub kernel: String,
+    #[arg(long, default_value = "21", value_parser = pair)]
+    pub kernel: (usize, usize),
     /// Channels (3 for RGB).
     #[arg(long, default_value_t = 3)]
     pub channels: usize,
     /// Material layout: uniform, chessboard<N> (e.g. chessboard8), veins.
-    #[arg(long, default_value = "chessboard4")]
-    pub layout: String,
+    #[arg(long, default_value = "chessboard4", value_parser = pattern)]
+    pub layout: Pattern,
     #[command(flatten)]
     pub budget: Budget,
     #[arg(long)]
     pub force: bool,
+}
+
+// Values are parsed into their types here, once: a malformed value is a
+// usage error (exit status 2) before any work starts, naming the option.
+
+/// A size such as 512M, 2G or 1073741824.
+fn size(text: &str) -> Result<u64, String> {
+    sssfactor::budget::parse_size(text)
+}
+
+/// N (square) or HxW.
+fn pair(text: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("'{text}' is not N or HxW");
+    let mut parts = text.split(['x', 'X']);
+    let mut next = || -> Result<Option<usize>, String> {
+        parts
+            .next()
+            .map(|p| p.trim().parse().map_err(|_| bad()))
+            .transpose()
+    };
+    let a = next()?.ok_or_else(bad)?;
+    let b = next()?.unwrap_or(a);
+    if next()?.is_some() {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+/// A number of seconds >= 0.
+fn seconds(text: &str) -> Result<Duration, String> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{text}' is not a number"))?;
+    Duration::try_from_secs_f64(value)
+        .map_err(|_| format!("{value:?} is not a number of seconds >= 0"))
+}
+
+/// A count of at least 1.
+fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("'{text}' is not a whole number")),
+    }
+}
+
+/// generate's material layout: uniform, chessboardN or veins.
+fn pattern(text: &str) -> Result<Pattern, String> {
+    match text {
+        "uniform" => Ok(Pattern::Uniform),
+        "veins" => Ok(Pattern::Veins(24.0)),
+        s if s.starts_with("chessboard") => s["chessboard".len()..]
+            .parse()
+            .map(Pattern::Chessboard)
+            .map_err(|_| format!("'{s}': expected chessboardN, e.g. chessboard8")),
+        s => Err(format!("'{s}' is not uniform, chessboardN or veins")),
+    }
 }

@@ -24,8 +24,8 @@
 
 use std::time::Instant;
 
-use faer::{Accum, MatMut, MatRef, Par};
 use crate::progress::Progress;
+use faer::{Accum, MatMut, MatRef, Par};
 use serde::Serialize;
 
 use std::borrow::Cow;

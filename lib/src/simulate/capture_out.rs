@@ -5,8 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
-use exr::prelude::*;
 use crate::progress::Progress;
+use exr::prelude::*;
 use rayon::prelude::*;
 use serde_json::json;
 

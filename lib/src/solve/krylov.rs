@@ -232,8 +232,7 @@ pub fn solve(
         what: "the aligned means of the krylov solver (could not allocate them)".into(),
     })?;
     let mut frob2 = 0.0f64;
-    op.progress()
-        .stage("krylov: aligning rows into memory");
+    op.progress().stage("krylov: aligning rows into memory");
     op.pass_from(
         0,
         |chunk| {

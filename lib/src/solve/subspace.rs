@@ -215,8 +215,7 @@ pub fn solve(
         }
     };
     let (values, ritz, frob2, converged) = loop {
-        op.progress()
-            .stage(&format!("subspace pass {}", st.pass));
+        op.progress().stage(&format!("subspace pass {}", st.pass));
         let zr = st.z.as_ref();
         op.pass_from(
             sums.next_row,

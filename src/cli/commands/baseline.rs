@@ -9,15 +9,15 @@ use super::{
     convert_for_compress, open_input, print_fit_line, print_json, reported, start_point,
     write_output,
 };
-use sssfactor::budget::{human, parse_size};
 use crate::cli::args::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
+use crate::cli::bars::rows_bar;
+use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::Representation;
 use sssfactor::pipeline::compare::{self, MethodPoint};
 use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions};
 use sssfactor::pipeline::{self};
-use crate::cli::bars::rows_bar;
 
 fn method_name(m: Method) -> &'static str {
     match m {
@@ -61,7 +61,7 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         a.method,
         a.terms.unwrap_or(DEFAULT_TERMS),
         &a.nmf,
-        parse_size(&a.budget.mem_budget)?,
+        a.budget.mem_budget,
     );
     let early = checkpoint_path(a);
     if a.resume && !a.force && a.output.exists() && early.exists() && !a.input.is_dir() {
@@ -201,7 +201,7 @@ fn point<M: Representation>(
 pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let data = open_input(&a.input, &a.input_layout)?;
-    let budget = parse_size(&a.budget.mem_budget)?;
+    let budget = a.budget.mem_budget;
     let dir = &a.output;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let files = ["tables.md", "compare.json"].map(|f| dir.join(f));
@@ -249,7 +249,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
                 };
                 for &t in &a.terms {
                     for &p in &a.degrees {
-                        let opts = compress_options(t, p, &a.budget.mem_budget, &solver)?;
+                        let opts = compress_options(t, p, a.budget.mem_budget, &solver)?;
                         let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
                         points.push(point(
                             &model,
@@ -289,10 +289,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     let sizes: Vec<f64> = if a.sizes.is_empty() {
         compare::common_levels(&points, &names, |p| p.bytes as f64)
     } else {
-        a.sizes
-            .iter()
-            .map(|s| parse_size(s).map(|b| b as f64))
-            .collect::<Result<_>>()?
+        a.sizes.iter().map(|&b| b as f64).collect()
     };
     let levels = compare::common_levels(&points, &names, |p| p.rmse);
     let by_size = compare::at_sizes(&points, &names, &sizes);

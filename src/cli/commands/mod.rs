@@ -10,24 +10,24 @@ use std::time::Instant;
 use serde_json::json;
 use signal_hook::consts::{SIGINT, SIGTERM};
 
-use sssfactor::budget::{self, human, parse_size};
-use sssfactor::capture::{BadImage, Capture, OnBadImage};
-use sssfactor::checkpoint::Checkpointer;
 use crate::cli::args::{
     Cli, Command, CompressArgs, ConvertArgs, DecodeArgs, DemoArgs, EvalArgs, GenerateArgs,
     InspectArgs, SimulateArgs, SolverArgs,
 };
 use crate::cli::args::{InputLayout, Method, NonFinite};
+use crate::cli::bars::rows_bar;
+use sssfactor::budget::{self, human};
+use sssfactor::capture::{BadImage, Capture, OnBadImage};
+use sssfactor::checkpoint::Checkpointer;
 use sssfactor::dataset::{
     Fingerprint, FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite, write_npy,
 };
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{AnyModel, Model, Representation};
 use sssfactor::pipeline::{self, CompressOptions};
-use crate::cli::bars::rows_bar;
 use sssfactor::solve::rank1::Rank1Options;
 use sssfactor::solve::subspace::SubspaceOptions;
-use sssfactor::synth::{Pattern, Synthetic};
+use sssfactor::synth::Synthetic;
 
 mod baseline;
 mod render;
@@ -88,13 +88,10 @@ fn open_layout(path: &Path, layout: &InputLayout) -> Result<Box<dyn RowSource>> 
             option: "--kernel",
             reason: "--layout full needs the window to cut, e.g. --kernel 31".into(),
         }),
-        (Layout::Full, Some(k)) => {
-            let kernel = parse_pair(k, "--kernel")?;
-            Ok(Box::new(FullWindow::new(
-                NpyDataset::open_layout(path, Layout::Full)?,
-                kernel,
-            )?))
-        }
+        (Layout::Full, Some(kernel)) => Ok(Box::new(FullWindow::new(
+            NpyDataset::open_layout(path, Layout::Full)?,
+            *kernel,
+        )?)),
     }
 }
 
@@ -126,12 +123,12 @@ fn open_capture(dir: &Path, layout: &InputLayout, on_bad: OnBadImage) -> Result<
             reason: "a capture folder is cropped around each light: leave --layout out".into(),
         });
     }
-    let kernel = layout.kernel.as_deref().ok_or_else(|| Error::Option {
+    let kernel = layout.kernel.ok_or_else(|| Error::Option {
         option: "--kernel",
         reason: "a capture folder needs the window to crop around each light, e.g. --kernel 31"
             .into(),
     })?;
-    Capture::open(dir, parse_pair(kernel, "--kernel")?, on_bad)
+    Capture::open(dir, kernel, on_bad)
 }
 
 /// Decodes every image of `capture` once into the dataset `output`.
@@ -190,12 +187,11 @@ fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Converted> {
             fingerprint,
         });
     }
-    let budget = parse_size(&a.budget.mem_budget)?;
     let (_, seconds) = convert_into(
         &capture,
         &dataset,
         !keep || a.force,
-        budget,
+        a.budget.mem_budget,
         quiet || a.json,
     )?;
     Ok(Converted {
@@ -212,13 +208,18 @@ fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Converted> {
 fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
     let layout = InputLayout {
         layout: Layout::Offset,
-        kernel: Some(a.kernel.clone()),
+        kernel: Some(a.kernel),
         nonfinite: NonFinite::Error,
     };
     sssfactor::output::check_destination(&a.output, a.force)?;
     let capture = open_capture(&a.input, &layout, a.capture.on_bad_image)?;
-    let budget = parse_size(&a.budget.mem_budget)?;
-    let (bytes, seconds) = convert_into(&capture, &a.output, a.force, budget, quiet || a.json)?;
+    let (bytes, seconds) = convert_into(
+        &capture,
+        &a.output,
+        a.force,
+        a.budget.mem_budget,
+        quiet || a.json,
+    )?;
     let images = capture.manifest().images.len();
     let read = capture.fingerprint().map(|f| f.bytes).unwrap_or(0);
     let bad = capture.bad_images();
@@ -283,12 +284,10 @@ fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
         sssfactor::output::check_destination(output, a.force)?;
     }
     let (mut scene, name) = simulate::load(scene_arg)?;
-    if let Some(g) = &a.grid {
-        let (h, w) = parse_pair(g, "--grid")?;
+    if let Some((h, w)) = a.grid {
         scene.sample.grid = toml::Spanned::new(0..0, [h, w]);
     }
-    if let Some(k) = &a.kernel {
-        let (kh, kw) = parse_pair(k, "--kernel")?;
+    if let Some((kh, kw)) = a.kernel {
         scene.sample.kernel = toml::Spanned::new(0..0, simulate::scene::Kernel::Rect([kh, kw]));
     }
     if let Some(seed) = a.seed {
@@ -302,14 +301,7 @@ fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
     let bytes = if to_npy {
         let bar = rows_bar(quiet || a.json);
         bar.set_message("simulating");
-        let bytes = write_npy(
-            output,
-            &sim,
-            a.force,
-            parse_size(&a.budget.mem_budget)?,
-            0,
-            &bar,
-        )?;
+        let bytes = write_npy(output, &sim, a.force, a.budget.mem_budget, 0, &bar)?;
         bar.finish_and_clear();
         bytes
     } else {
@@ -464,11 +456,7 @@ fn checkpointer_for(
     if a.no_checkpoint {
         return Ok(Checkpointer::disabled(stop));
     }
-    let every =
-        std::time::Duration::try_from_secs_f64(a.checkpoint_every).map_err(|_| Error::Option {
-            option: "--checkpoint-every",
-            reason: format!("{:?} is not a number of seconds >= 0", a.checkpoint_every),
-        })?;
+    let every = a.checkpoint_every;
     let path = checkpoint_path(a);
     // the checkpoint must not overwrite the input or the output
     let same = |other: &Path| {
@@ -519,13 +507,13 @@ const DEFAULT_DEGREE: usize = 4;
 fn compress_options(
     terms: usize,
     degree: usize,
-    mem_budget: &str,
+    mem_budget: u64,
     s: &SolverArgs,
 ) -> Result<CompressOptions> {
     Ok(CompressOptions {
         terms,
         degree,
-        mem_budget: parse_size(mem_budget)?,
+        mem_budget,
         shift: s.shift,
         solver: s.solver,
         rank1: Rank1Options {
@@ -588,7 +576,10 @@ fn compress_input(a: &CompressArgs, capture: Option<&Converted>) -> Result<ZeroN
 /// Where a checkpointed run starts: its checkpoint loaded (`--resume`) or
 /// discarded (`--force`), or the beginning; the temporary files of writes
 /// a killed run left are removed (this run owns their names).
-fn start_point(a: &CompressArgs, ckpt: &Checkpointer) -> Result<Option<sssfactor::checkpoint::Resume>> {
+fn start_point(
+    a: &CompressArgs,
+    ckpt: &Checkpointer,
+) -> Result<Option<sssfactor::checkpoint::Resume>> {
     let resume = match ckpt.path() {
         Some(path) if path.exists() => {
             if a.resume {
@@ -643,7 +634,7 @@ fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     let opts = compress_options(
         a.terms.unwrap_or(DEFAULT_TERMS),
         a.degree.unwrap_or(DEFAULT_DEGREE),
-        &a.budget.mem_budget,
+        a.budget.mem_budget,
         &a.solver,
     )?;
     let early = checkpoint_path(a);
@@ -749,13 +740,7 @@ fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let model = AnyModel::open(&a.model)?;
     let bar = rows_bar(quiet || a.json);
-    let bytes = pipeline::decode(
-        &model,
-        &a.output,
-        a.force,
-        parse_size(&a.budget.mem_budget)?,
-        &bar,
-    )?;
+    let bytes = pipeline::decode(&model, &a.output, a.force, a.budget.mem_budget, &bar)?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     if a.json {
@@ -781,7 +766,7 @@ fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
         &model,
         &data,
         file_len(&a.model)?,
-        parse_size(&a.budget.mem_budget)?,
+        a.budget.mem_budget,
         &bar,
     )?;
     bar.finish_and_clear();
@@ -962,8 +947,11 @@ fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         &a.output.join("spot.toml"),
         sssfactor::render::scene::EXAMPLE,
     )?;
-    std::fs::write(a.output.join("spot.toml"), sssfactor::render::scene::EXAMPLE)
-        .map_err(|e| Error::io(a.output.join("spot.toml"), e))?;
+    std::fs::write(
+        a.output.join("spot.toml"),
+        sssfactor::render::scene::EXAMPLE,
+    )
+    .map_err(|e| Error::io(a.output.join("spot.toml"), e))?;
     let reference = sssfactor::render::render(&sssfactor::render::Material::Data(data), &scene)?;
     let model = AnyModel::open(&a.output.join("demo-T15-P4.sssf"))?;
     let test = sssfactor::render::render(&sssfactor::render::Material::Model(model), &scene)?;
@@ -994,48 +982,8 @@ fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     Ok(())
 }
 
-fn parse_pair(text: &str, option: &'static str) -> Result<(usize, usize)> {
-    let bad = || Error::Option {
-        option,
-        reason: format!("'{text}' is not N or HxW"),
-    };
-    let mut parts = text.split(['x', 'X']);
-    let a: usize = parts
-        .next()
-        .ok_or_else(bad)?
-        .trim()
-        .parse()
-        .map_err(|_| bad())?;
-    let b: usize = match parts.next() {
-        Some(p) => p.trim().parse().map_err(|_| bad())?,
-        None => a,
-    };
-    if parts.next().is_some() {
-        return Err(bad());
-    }
-    Ok((a, b))
-}
-
 fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
-    let grid = parse_pair(&a.grid, "--grid")?;
-    let kernel = parse_pair(&a.kernel, "--kernel")?;
-    let layout = match a.layout.as_str() {
-        "uniform" => Pattern::Uniform,
-        "veins" => Pattern::Veins(24.0),
-        s if s.starts_with("chessboard") => {
-            Pattern::Chessboard(s["chessboard".len()..].parse().map_err(|_| Error::Option {
-                option: "--layout",
-                reason: format!("'{s}': expected chessboardN, e.g. chessboard8"),
-            })?)
-        }
-        s => {
-            return Err(Error::Option {
-                option: "--layout",
-                reason: format!("'{s}' is not uniform, chessboardN or veins"),
-            });
-        }
-    };
-    let synth = Synthetic::new(grid, kernel, a.channels, layout);
+    let synth = Synthetic::new(a.grid, a.kernel, a.channels, a.layout);
     synth.shape().validate().map_err(|reason| Error::Option {
         option: "--grid/--kernel/--channels",
         reason,
@@ -1043,14 +991,7 @@ fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
     let bar = rows_bar(quiet);
     bar.set_message("generating");
     let start = Instant::now();
-    let bytes = write_npy(
-        &a.output,
-        &synth,
-        a.force,
-        parse_size(&a.budget.mem_budget)?,
-        0,
-        &bar,
-    )?;
+    let bytes = write_npy(&a.output, &synth, a.force, a.budget.mem_budget, 0, &bar)?;
     bar.finish_and_clear();
     println!(
         "wrote {} ({}, shape {}) in {:.1} s",

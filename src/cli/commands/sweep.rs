@@ -8,8 +8,9 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::{compress_options, file_len, open_input, print_fit_line, print_json};
-use sssfactor::budget::{human, parse_size};
 use crate::cli::args::{CompressArgs, SweepArgs, TargetArgs};
+use crate::cli::bars::rows_bar;
+use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::FitStats;
@@ -17,7 +18,6 @@ use sssfactor::pipeline::sweep::{Sweep, SweepOptions};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::target::{self, Target};
 use sssfactor::pipeline::{self};
-use crate::cli::bars::rows_bar;
 
 impl TargetArgs {
     pub fn is_set(&self) -> bool {
@@ -43,13 +43,7 @@ fn target(a: &TargetArgs) -> Result<Target> {
         }
         return Ok(Target::Psnr(db));
     }
-    let size = a.max_bytes.as_deref().expect("a target is set");
-    Ok(Target::MaxBytes(parse_size(size).map_err(|_| {
-        bad(
-            "--max-bytes",
-            "must be a size: 2M, 1.5MiB or a number of bytes",
-        )
-    })?))
+    Ok(Target::MaxBytes(a.max_bytes.expect("a target is set")))
 }
 
 /// A temporary directory for the candidates' spilled coefficients, beside
@@ -74,7 +68,7 @@ fn encode_parallelism(sweep: &Sweep, budget: u64) -> usize {
 pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let data = open_input(&a.input, &a.input_layout)?;
-    let mut copts = compress_options(1, 0, &a.budget.mem_budget, &a.solver)?;
+    let mut copts = compress_options(1, 0, a.budget.mem_budget, &a.solver)?;
     copts.terms = *a.terms.iter().max().unwrap_or(&1);
     let dir = &a.output;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -159,7 +153,11 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         })).collect::<Vec<_>>(),
     });
     let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
-    sssfactor::output::write_file_atomic(&files[0], a.force, sweep_report::csv(&points).as_bytes())?;
+    sssfactor::output::write_file_atomic(
+        &files[0],
+        a.force,
+        sweep_report::csv(&points).as_bytes(),
+    )?;
     sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
     if a.json {
         print_json(&summary);
@@ -265,7 +263,7 @@ fn target_run(
     (max_t, max_p): (usize, usize),
 ) -> Result<()> {
     let data = super::compress_input(a, capture)?;
-    let copts = compress_options(max_t, max_p, &a.budget.mem_budget, &a.solver)?;
+    let copts = compress_options(max_t, max_p, a.budget.mem_budget, &a.solver)?;
     let terms: Vec<usize> = match a.terms {
         Some(t) => (1..=t).collect(),
         None => TARGET_TERMS.to_vec(),
