@@ -25,7 +25,8 @@ use crate::dataset::{Fingerprint, RowSource, Shape};
 use crate::error::{Error, Result};
 
 /// What an image that cannot be used does.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum OnBadImage {
     /// Stop with an error naming the file.
     Error,

@@ -29,6 +29,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 pub use record::{Array, Loaded, Record};
@@ -44,6 +45,52 @@ pub const VERSION: u64 = 1;
 pub const DEFAULT_EVERY: Duration = Duration::from_secs(30);
 /// Checkpoints are at least this many times their own write time apart.
 pub const COST_RATIO: u32 = 20;
+
+/// Which stage of a run a checkpoint's record belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    /// A solver's passes (the solver a tucker run resolved to).
+    Rank1,
+    Gram,
+    Krylov,
+    Subspace,
+    /// The fitting pass of a tucker run, after its factorization.
+    Fit,
+    /// The HALS iterations of a baseline (peers, nmf).
+    Hals,
+}
+
+impl Stage {
+    /// The stage of a solver's passes (`auto` resolves first).
+    pub fn of_solver(solver: crate::solve::Solver) -> Stage {
+        use crate::solve::Solver;
+        match solver {
+            Solver::Rank1 => Stage::Rank1,
+            Solver::Gram => Stage::Gram,
+            Solver::Krylov => Stage::Krylov,
+            Solver::Subspace => Stage::Subspace,
+            Solver::Auto => unreachable!("auto is resolved before a run starts"),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Rank1 => "rank1",
+            Stage::Gram => "gram",
+            Stage::Krylov => "krylov",
+            Stage::Subspace => "subspace",
+            Stage::Fit => "fit",
+            Stage::Hals => "hals",
+        }
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// Counters of the run that a checkpoint carries on.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -220,10 +267,8 @@ impl Checkpointer {
             bytes_read: int("bytes_read")?,
         };
         let sequence = int("sequence")?;
-        let stage = header["stage"]
-            .as_str()
-            .ok_or_else(|| bad("header lacks 'stage'".into()))?
-            .to_string();
+        let stage: Stage = serde_json::from_value(header["stage"].clone())
+            .map_err(|_| bad(format!("header's stage {} is not a stage", header["stage"])))?;
         self.sequence.set(sequence);
         Ok(Resume {
             record: Loaded::new(path, stage, header["meta"].clone(), sections),

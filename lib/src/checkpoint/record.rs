@@ -86,7 +86,7 @@ impl Array<'_> {
 /// One stage's state: which stage, its small values, its arrays.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Record<'a> {
-    pub stage: String,
+    pub stage: super::Stage,
     pub meta: Value,
     pub arrays: Vec<(&'static str, Array<'a>)>,
 }
@@ -96,7 +96,7 @@ pub struct Record<'a> {
 /// make a stage index out of bounds.
 pub struct Loaded {
     path: std::path::PathBuf,
-    pub stage: String,
+    pub stage: super::Stage,
     pub meta: Value,
     arrays: Vec<(String, Array<'static>)>,
 }
@@ -119,7 +119,7 @@ impl Record<'_> {
 impl Loaded {
     pub(super) fn new(
         path: &Path,
-        stage: String,
+        stage: super::Stage,
         meta: Value,
         sections: Vec<(String, ElemType, Vec<u8>)>,
     ) -> Self {

@@ -27,7 +27,8 @@ use crate::error::{Error, Result};
 pub use npy::DType;
 
 /// How a `.npy` file lays out Rd (`../shared/spec/inputs.md` §2).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Layout {
     /// `rd[iy, ix, dy, dx, c]`: offsets in a window around each light.
     #[default]

@@ -10,9 +10,9 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::progress::Progress;
-use serde_json::json;
 
 use super::fit_pass;
+use super::identity::{BlockParams, Identity, Input, ModelParams, Reading, SolverParams};
 use crate::budget;
 use crate::checkpoint::{Checkpointer, Resume};
 use crate::dataset::{RowSource, Shape};
@@ -104,7 +104,7 @@ impl CompressOptions {
 pub struct CompressStats {
     /// The stage a resumed run continued (`gram`, `krylov`, `rank1`, `subspace`,
     /// `fit`), or none.
-    pub resumed_from: Option<String>,
+    pub resumed_from: Option<crate::checkpoint::Stage>,
     /// Checkpoints this process wrote, and the seconds it took.
     pub checkpoints_written: usize,
     pub checkpoint_seconds: f64,
@@ -127,37 +127,37 @@ pub struct CompressStats {
 /// memory budget and the thread count cannot, except through the solver
 /// `auto` picks, which is recorded). A checkpoint carries it; a resume must
 /// match it. Keys are the CLI's option names, so a refusal can name them.
-pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> serde_json::Value {
+pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> Identity {
     let shape = source.shape();
-    let solver = opts.resolved_solver(&shape);
-    let mut id = json!({
-        "version": env!("CARGO_PKG_VERSION"),
-        // a source without a file (synthetic data) is known by its name
-        "input": match source.fingerprint() {
-            Some(f) => json!(f),
-            None => json!({ "name": source.name() }),
+    let block = || BlockParams {
+        oversampling: opts.subspace.oversampling,
+        seed: opts.subspace.seed,
+        tolerance: opts.subspace.tolerance,
+        max_passes: opts.subspace.max_passes,
+    };
+    let solver = match opts.resolved_solver(&shape) {
+        Solver::Rank1 => SolverParams::Rank1 {
+            tolerance: opts.rank1.tolerance,
+            max_iterations: opts.rank1.max_iterations,
+            seed: opts.rank1.seed,
         },
-        "shape": shape.as_array(),
-        "-T": opts.terms,
-        "-P": opts.degree,
-        "--shift": opts.shift,
-        "--solver": solver.name(),
-    });
-    match solver {
-        Solver::Rank1 => {
-            id["--tolerance"] = json!(opts.rank1.tolerance);
-            id["--max-iterations"] = json!(opts.rank1.max_iterations);
-            id["--seed"] = json!(opts.rank1.seed);
-        }
-        Solver::Subspace | Solver::Krylov => {
-            id["--oversampling"] = json!(opts.subspace.oversampling);
-            id["--seed"] = json!(opts.subspace.seed);
-            id["subspace tolerance"] = json!(opts.subspace.tolerance);
-            id["subspace max passes"] = json!(opts.subspace.max_passes);
-        }
-        _ => {}
+        Solver::Gram => SolverParams::Gram,
+        Solver::Krylov => SolverParams::Krylov(block()),
+        Solver::Subspace => SolverParams::Subspace(block()),
+        Solver::Auto => unreachable!("auto is resolved to a solver"),
+    };
+    Identity {
+        version: env!("CARGO_PKG_VERSION").into(),
+        input: Input::of(source),
+        shape: shape.as_array(),
+        model: ModelParams::Tucker {
+            terms: opts.terms,
+            degree: opts.degree,
+            shift: opts.shift,
+            solver,
+        },
+        reading: Reading::default(),
     }
-    id
 }
 
 /// Compresses `source` into a model.
@@ -186,18 +186,18 @@ pub fn compress_resumable(
     let op = AlignedOperator::new(source, plan, setup.aligner, progress);
     let c = source.shape().c;
 
-    let resumed_stage = resume.as_ref().map(|r| r.record.stage.clone());
+    let resumed_stage = resume.as_ref().map(|r| r.record.stage);
     let record = resume.map(|r| {
         op.restore_counts(r.counts);
         r.record
     });
     let solve_start = Instant::now();
     let (factors, fit_resume) = match record {
-        Some(r) if r.stage == "fit" => {
+        Some(r) if r.stage == crate::checkpoint::Stage::Fit => {
             let (factors, rest) = fit_pass::resume_factors(r, &op, opts, c as usize)?;
             (factors, Some(rest))
         }
-        Some(r) if r.stage != solver.name() => {
+        Some(r) if r.stage != crate::checkpoint::Stage::of_solver(solver) => {
             return Err(r.invalid(format!(
                 "it holds the state of stage '{}', but this run uses the {} solver",
                 r.stage,

@@ -84,7 +84,7 @@ fn record<'a>(factors: &'a Factors, out: &'a Output) -> Record<'a> {
         arrays.push(("f_stored", f64_array(f)));
     }
     Record {
-        stage: "fit".into(),
+        stage: crate::checkpoint::Stage::Fit,
         meta: json!({
             "next_row": out.next_row,
             "zero_rows": out.zero_rows,

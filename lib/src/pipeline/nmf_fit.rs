@@ -34,6 +34,7 @@ use std::sync::atomic::AtomicBool;
 
 use serde_json::json;
 
+use super::identity::{Identity, Input, ModelParams, NmfParams, Reading};
 use crate::budget;
 use crate::checkpoint::{Array, Checkpointer, Counts, Record, Resume};
 use crate::dataset::RowSource;
@@ -161,22 +162,30 @@ struct PassSums {
 
 /// What makes a baseline fit's result, for its checkpoints (see
 /// [`super::identity`]).
-pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> serde_json::Value {
-    json!({
-        "version": env!("CARGO_PKG_VERSION"),
-        "input": match source.fingerprint() {
-            Some(f) => json!(f),
-            None => json!({ "name": source.name() }),
+pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> Identity {
+    let params = NmfParams {
+        rank: opts.rank,
+        // plain NMF is the data's squared error: profile weights squared
+        weight_exponent: if opts.method == Baseline::Peers {
+            opts.weight_exponent
+        } else {
+            2.0
         },
-        "shape": source.shape().as_array(),
-        "--method": opts.method.name(),
-        "-T": opts.rank,
-        "--peers-weight": if opts.method == Baseline::Peers { opts.weight_exponent } else { 2.0 },
-        "--nmf-tolerance": opts.tolerance,
-        "--nmf-iterations": opts.max_iterations,
-        "inner sweeps": opts.inner,
-        "seed": opts.seed,
-    })
+        tolerance: opts.tolerance,
+        max_iterations: opts.max_iterations,
+        inner_sweeps: opts.inner,
+        seed: opts.seed,
+    };
+    Identity {
+        version: env!("CARGO_PKG_VERSION").into(),
+        input: Input::of(source),
+        shape: source.shape().as_array(),
+        model: match opts.method {
+            Baseline::Peers => ModelParams::Peers(params),
+            Baseline::Nmf => ModelParams::Nmf(params),
+        },
+        reading: Reading::default(),
+    }
 }
 
 /// Fits a baseline model of `source`.
@@ -243,7 +252,7 @@ pub fn fit_resumable(
     let (s, mut h, mut w) = match resume {
         Some(r) => {
             let mut rec = r.record;
-            if rec.stage != "hals" {
+            if rec.stage != crate::checkpoint::Stage::Hals {
                 return Err(rec.invalid(format!("stage '{}' is not a HALS fit's", rec.stage)));
             }
             passes = r.counts.passes;
@@ -478,7 +487,7 @@ pub fn fit_resumable(
             bytes_read: passes as u64 * n as u64 * row_bytes,
         };
         ckpt.unit(counts, || Record {
-            stage: "hals".into(),
+            stage: crate::checkpoint::Stage::Hals,
             meta: json!({
                 "iteration": iterations,
                 "loss_history": history,

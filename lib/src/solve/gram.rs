@@ -63,7 +63,7 @@ pub fn solve(
                 Ok(())
             }
             Step::BlockEnd { next_row } => ckpt.unit(op.counts(), || Record {
-                stage: "gram".into(),
+                stage: crate::checkpoint::Stage::Gram,
                 meta: json!({
                     "first_pass": first_pass,
                     "next_row": next_row,

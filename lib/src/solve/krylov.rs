@@ -221,7 +221,7 @@ pub fn solve(
     };
     let start_counts = op.counts();
     let record = || Record {
-        stage: "krylov".into(),
+        stage: crate::checkpoint::Stage::Krylov,
         meta: json!({ "first_pass": first_pass }),
         arrays: Vec::new(),
     };

@@ -117,7 +117,7 @@ impl State {
     /// The record of this state, `s` being the pass in progress.
     fn record<'a>(&'a self, s: &'a PassSums, next_row: usize) -> Record<'a> {
         Record {
-            stage: "rank1".into(),
+            stage: crate::checkpoint::Stage::Rank1,
             meta: json!({
                 "first_pass": self.first_pass,
                 "term": self.term,

@@ -101,7 +101,7 @@ impl State {
     fn record<'a>(&'a self, s: &'a PassSums) -> Record<'a> {
         let k = self.z.nrows();
         Record {
-            stage: "subspace".into(),
+            stage: crate::checkpoint::Stage::Subspace,
             meta: json!({
                 "first_pass": self.first_pass,
                 "pass": self.pass,

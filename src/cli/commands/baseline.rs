@@ -1,23 +1,26 @@
 //! `compress --method peers | nmf`, and `compare-methods`.
 
+use std::fmt;
+use std::path::Path;
 use std::time::Instant;
 
+use serde::Serialize;
 use serde_json::json;
 
-use super::{
-    DEFAULT_TERMS, checkpoint_path, checkpointer_for, compress_input, compress_options,
-    convert_for_compress, open_input, print_fit_line, print_json, reported, start_point,
-    write_output,
-};
+use super::driver::{self, Fit, Written};
+use super::{Accuracy, DEFAULT_TERMS, compress_options, emit, open_input, print_json};
 use crate::cli::args::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
+use sssfactor::checkpoint::{Checkpointer, Resume};
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
+use sssfactor::model::NmfModel;
 use sssfactor::model::Representation;
 use sssfactor::pipeline::compare::{self, MethodPoint};
-use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions};
-use sssfactor::pipeline::{self};
+use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions, NmfStats};
+use sssfactor::pipeline::{self, Identity};
+use sssfactor::progress::Progress;
 
 fn method_name(m: Method) -> &'static str {
     match m {
@@ -53,9 +56,11 @@ fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> Nmf
 /// continues to the same file.
 pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
     let name = method_name(a.method);
-    let refuse = |option, reason: String| Err(Error::Option { option, reason });
     if a.degree.is_some() {
-        return refuse("-P", format!("--method {name} has no colour polynomial"));
+        return Err(Error::Option {
+            option: "-P",
+            reason: format!("--method {name} has no colour polynomial"),
+        });
     }
     let opts = nmf_options(
         a.method,
@@ -63,111 +68,111 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         &a.nmf,
         a.budget.mem_budget,
     );
-    let early = checkpoint_path(a);
-    if a.resume && !a.force && a.output.exists() && early.exists() && !a.input.is_dir() {
-        let data = open_input(&a.input, &a.input_layout)?;
-        return finish_completed(a, &data, &opts, &early);
-    }
-    // before any work: the output may be written, an old checkpoint is
-    // resumed or discarded, never silently overwritten
-    sssfactor::output::check_destination(&a.output, a.force)?;
-    if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
-        return Err(Error::CheckpointExists { path: early });
-    }
-    // a capture folder is converted once into a working dataset, as for tucker
-    let capture = if a.input.is_dir() {
-        Some(convert_for_compress(a, quiet)?)
-    } else {
-        None
-    };
-    let data = compress_input(a, capture.as_ref())?;
-    let ckpt = checkpointer_for(a, nmf_fit::identity(&data, &opts), capture.as_ref())?;
-    let resume = start_point(a, &ckpt)?;
-    let resumed = resume.is_some();
-    let bar = rows_bar(quiet || a.json);
-    let result = nmf_fit::fit_resumable(&data, &opts, &bar, &ckpt, resume);
-    let (model, stats) = reported(result, &bar, a.json)?;
-    let factored = write_output(a, &model, &ckpt, capture.as_ref(), &bar)?;
-    let h = &model.header;
-    let original = data.shape().f32_bytes();
-    let info = h.nmf.as_ref().expect("baselines record their fit");
-    let summary = json!({
-        "input": a.input, "output": a.output, "shape": h.shape, "method": h.method,
-        "T": h.terms, "K": h.terms, "weight_exponent": info.weight_exponent,
-        "solver": "hals", "passes": stats.passes, "iterations": stats.iterations,
-        "converged": stats.converged, "seconds": stats.seconds, "bytes_read": stats.bytes_read,
-        "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
-        "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,
-        "original_bytes": original, "factored_bytes": factored,
-        "checkpoint": ckpt.path(), "resumed": resumed,
-        "checkpoints_written": ckpt.written().0,
-    });
-    if a.json {
-        print_json(&summary);
-    } else {
-        println!("wrote {} ({})", a.output.display(), human(factored));
-        println!(
-            "  {name}, rank {} per channel: {} HALS iterations ({}), {} passes, {:.2} s",
-            h.terms,
-            stats.iterations,
-            if stats.converged {
-                "converged"
-            } else {
-                "stopped at --nmf-iterations"
-            },
-            stats.passes,
-            stats.seconds
-        );
-        print_fit_line(h, original, factored);
+    if let Some(run) = driver::run(a, quiet, &Hals(opts))? {
+        emit(&Summary::new(a, name, &run), a.json);
     }
     Ok(())
 }
 
-/// `--resume` of a run killed after its output was renamed into place and
-/// before its checkpoint was removed: the output must be this run's.
-fn finish_completed(
-    a: &CompressArgs,
-    data: &dyn RowSource,
-    opts: &NmfOptions,
-    checkpoint: &std::path::Path,
-) -> Result<()> {
-    let exists = || {
-        Error::io(
-            &a.output,
-            std::io::Error::new(
-                std::io::ErrorKind::AlreadyExists,
-                "already exists (pass --force to overwrite)",
-            ),
-        )
-    };
-    let (Ok(model), Ok(saved)) = (
-        sssfactor::model::AnyModel::open(&a.output),
-        sssfactor::checkpoint::read_header(checkpoint),
-    ) else {
-        return Err(exists());
-    };
-    let h = model.header();
-    let mut now = nmf_fit::identity(data, opts);
-    if let Some(m) = saved["identity"]["input"].get("mtime_ns") {
-        now["input"]["mtime_ns"] = m.clone();
+/// A baseline as a checkpointed fit.
+struct Hals(NmfOptions);
+
+impl Fit for Hals {
+    type Model = NmfModel;
+    type Stats = NmfStats;
+    fn identity(&self, data: &dyn RowSource) -> Identity {
+        nmf_fit::identity(data, &self.0)
     }
-    let ours = h.method == opts.method.name()
-        && h.terms == opts.rank
-        && json!(h.input) == nmf_fit::identity(data, opts)["input"]
-        && now
-            .as_object()
-            .expect("an object")
-            .iter()
-            .all(|(k, v)| saved["identity"][k] == *v);
-    if !ours {
-        return Err(exists());
+    fn fit(
+        &self,
+        data: &dyn RowSource,
+        progress: &dyn Progress,
+        ckpt: &Checkpointer,
+        resume: Option<Resume>,
+    ) -> Result<(NmfModel, NmfStats)> {
+        nmf_fit::fit_resumable(data, &self.0, progress, ckpt, resume)
     }
-    std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
-    println!(
-        "{} is complete (the run finished before its checkpoint was removed)",
-        a.output.display()
-    );
-    Ok(())
+}
+
+/// What `compress --method peers | nmf` reports.
+#[derive(Serialize)]
+struct Summary<'a> {
+    input: &'a Path,
+    output: &'a Path,
+    shape: [u64; 5],
+    method: &'a str,
+    #[serde(rename = "T")]
+    terms: usize,
+    #[serde(rename = "K")]
+    rank: usize,
+    weight_exponent: f64,
+    solver: &'static str,
+    passes: usize,
+    iterations: usize,
+    converged: bool,
+    seconds: f64,
+    bytes_read: u64,
+    #[serde(flatten)]
+    accuracy: Accuracy,
+    checkpoint: Option<&'a Path>,
+    resumed: bool,
+    checkpoints_written: usize,
+    #[serde(skip)]
+    name: &'static str,
+}
+
+impl<'a> Summary<'a> {
+    fn new(a: &'a CompressArgs, name: &'static str, run: &'a Written<NmfModel, NmfStats>) -> Self {
+        let (h, stats) = (&run.model.header, &run.stats);
+        let info = h.nmf.as_ref().expect("baselines record their fit");
+        let original = run.data.shape().f32_bytes();
+        Summary {
+            input: &a.input,
+            output: &a.output,
+            shape: h.shape,
+            method: &h.method,
+            terms: h.terms,
+            rank: h.terms,
+            weight_exponent: info.weight_exponent,
+            solver: "hals",
+            passes: stats.passes,
+            iterations: stats.iterations,
+            converged: stats.converged,
+            seconds: stats.seconds,
+            bytes_read: stats.bytes_read,
+            accuracy: Accuracy::of(h, original, run.factored),
+            checkpoint: run.ckpt.path(),
+            resumed: run.resumed,
+            checkpoints_written: run.ckpt.written().0,
+            name,
+        }
+    }
+}
+
+impl fmt::Display for Summary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "wrote {} ({})",
+            self.output.display(),
+            human(self.accuracy.factored_bytes)
+        )?;
+        writeln!(
+            f,
+            "  {}, rank {} per channel: {} HALS iterations ({}), {} passes, {:.2} s",
+            self.name,
+            self.rank,
+            self.iterations,
+            if self.converged {
+                "converged"
+            } else {
+                "stopped at --nmf-iterations"
+            },
+            self.passes,
+            self.seconds
+        )?;
+        write!(f, "{}", self.accuracy)
+    }
 }
 
 /// Bytes, error and times of one model.

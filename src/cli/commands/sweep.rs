@@ -7,7 +7,8 @@ use std::time::Instant;
 
 use serde_json::json;
 
-use super::{compress_options, file_len, open_input, print_fit_line, print_json};
+use super::capture::{Converted, convert_for_compress};
+use super::{Accuracy, compress_options, driver, file_len, open_input, print_json};
 use crate::cli::args::{CompressArgs, SweepArgs, TargetArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
@@ -242,7 +243,7 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
     // a capture folder is converted once into a working dataset, removed
     // again unless --keep-dataset (a target run does not resume)
     let capture = if a.input.is_dir() {
-        Some(super::convert_for_compress(a, quiet)?)
+        Some(convert_for_compress(a, quiet)?)
     } else {
         None
     };
@@ -258,11 +259,11 @@ fn target_run(
     a: &CompressArgs,
     quiet: bool,
     goal: Target,
-    capture: Option<&super::Converted>,
+    capture: Option<&Converted>,
     start: Instant,
     (max_t, max_p): (usize, usize),
 ) -> Result<()> {
-    let data = super::compress_input(a, capture)?;
+    let data = driver::compress_input(a, capture)?;
     let copts = compress_options(max_t, max_p, a.budget.mem_budget, &a.solver)?;
     let terms: Vec<usize> = match a.terms {
         Some(t) => (1..=t).collect(),
@@ -363,7 +364,7 @@ fn target_run(
             h.passes,
             seconds
         );
-        print_fit_line(h, original, factored);
+        print!("{}", Accuracy::of(h, original, factored));
     }
     Ok(())
 }

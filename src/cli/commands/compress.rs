@@ -1,0 +1,231 @@
+//! `compress` with the paper's model (tucker); other methods and target
+//! runs are handed on from here.
+
+use std::fmt;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::capture::Converted;
+use super::driver::{self, Fit, Written};
+use super::{Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, baseline, compress_options, emit, sweep};
+use crate::cli::args::{CompressArgs, Method};
+use sssfactor::budget::human;
+use sssfactor::capture::BadImage;
+use sssfactor::checkpoint::{Checkpointer, Resume, Stage};
+use sssfactor::dataset::RowSource;
+use sssfactor::error::{Error, Result};
+use sssfactor::model::Model;
+use sssfactor::pipeline::{self, CompressOptions, CompressStats, Identity};
+use sssfactor::progress::Progress;
+use sssfactor::solve::{Solver, TermReport};
+
+pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
+    if a.target.is_set() {
+        if a.method != Method::Tucker {
+            return Err(Error::Option {
+                option: "--method",
+                reason: "--target-* choose T and P of the tucker method only".into(),
+            });
+        }
+        return sweep::compress_to_target(a, quiet);
+    }
+    if a.method != Method::Tucker {
+        return baseline::compress_baseline(a, quiet);
+    }
+    let opts = compress_options(
+        a.terms.unwrap_or(DEFAULT_TERMS),
+        a.degree.unwrap_or(DEFAULT_DEGREE),
+        a.budget.mem_budget,
+        &a.solver,
+    )?;
+    if let Some(run) = driver::run(a, quiet, &Tucker(opts.clone()))? {
+        emit(&Summary::new(a, &opts, &run), a.json);
+    }
+    Ok(())
+}
+
+/// The paper's model as a checkpointed fit.
+struct Tucker(CompressOptions);
+
+impl Fit for Tucker {
+    type Model = Model;
+    type Stats = CompressStats;
+    fn identity(&self, data: &dyn RowSource) -> Identity {
+        pipeline::identity(data, &self.0)
+    }
+    fn fit(
+        &self,
+        data: &dyn RowSource,
+        progress: &dyn Progress,
+        ckpt: &Checkpointer,
+        resume: Option<Resume>,
+    ) -> Result<(Model, CompressStats)> {
+        pipeline::compress_resumable(data, &self.0, progress, ckpt, resume)
+    }
+}
+
+/// What `compress` reports (docs/cli.md lists the keys).
+#[derive(Serialize)]
+struct Summary<'a> {
+    input: &'a Path,
+    output: &'a Path,
+    shape: [u64; 5],
+    #[serde(rename = "T")]
+    terms_count: usize,
+    #[serde(rename = "P")]
+    degree: usize,
+    method: &'a str,
+    solver: &'a str,
+    /// The solver was auto's choice.
+    #[serde(skip)]
+    auto: bool,
+    passes: usize,
+    seconds: f64,
+    solver_seconds: f64,
+    fit_seconds: f64,
+    bytes_read: u64,
+    throughput_gb_s: f64,
+    #[serde(flatten)]
+    accuracy: Accuracy,
+    effective_terms: usize,
+    all_terms_converged: bool,
+    terms: &'a [TermReport],
+    #[serde(skip)]
+    max_iterations: usize,
+    #[serde(skip)]
+    tolerance: f64,
+    mem_budget: u64,
+    resident_bytes: u64,
+    block_rows: usize,
+    block_buffer_bytes: u64,
+    zero_rows: u64,
+    nonfinite_replaced: u64,
+    resumed: bool,
+    resumed_from: Option<Stage>,
+    checkpoint: Option<&'a Path>,
+    checkpoints_written: usize,
+    checkpoint_seconds: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    capture: Option<CaptureSummary<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    bad_images: Option<Option<&'a [BadImage]>>,
+}
+
+/// How a capture folder given to `compress` was converted.
+#[derive(Serialize)]
+pub(super) struct CaptureSummary<'a> {
+    images: usize,
+    bad_images: Option<&'a [BadImage]>,
+    convert_seconds: f64,
+    dataset: &'a Path,
+    dataset_kept: bool,
+    reused_dataset: bool,
+}
+
+impl<'a> CaptureSummary<'a> {
+    pub(super) fn of(c: &'a Converted) -> Self {
+        CaptureSummary {
+            images: c.images,
+            bad_images: c.bad_images.as_deref(),
+            convert_seconds: c.seconds,
+            dataset: &c.dataset,
+            dataset_kept: c.keep,
+            reused_dataset: c.reused,
+        }
+    }
+}
+
+impl<'a> Summary<'a> {
+    fn new(
+        a: &'a CompressArgs,
+        opts: &CompressOptions,
+        run: &'a Written<Model, CompressStats>,
+    ) -> Self {
+        let (h, stats) = (&run.model.header, &run.stats);
+        let original = run.data.shape().f32_bytes();
+        Summary {
+            input: &a.input,
+            output: &a.output,
+            shape: h.shape,
+            terms_count: h.terms,
+            degree: h.degree,
+            method: &h.method,
+            solver: &h.solver.name,
+            auto: opts.solver == Solver::Auto,
+            passes: stats.passes,
+            seconds: stats.seconds,
+            solver_seconds: stats.solver_seconds,
+            fit_seconds: stats.fit_seconds,
+            bytes_read: stats.bytes_read,
+            throughput_gb_s: stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9,
+            accuracy: Accuracy::of(h, original, run.factored),
+            effective_terms: h.solver.effective_terms,
+            all_terms_converged: h.solver.terms.iter().all(|t| t.converged),
+            terms: &h.solver.terms,
+            max_iterations: h.solver.max_iterations,
+            tolerance: h.solver.tolerance,
+            mem_budget: opts.mem_budget,
+            resident_bytes: stats.resident_bytes,
+            block_rows: stats.block_rows,
+            block_buffer_bytes: stats.block_buffer_bytes,
+            zero_rows: h.fit.zero_rows,
+            nonfinite_replaced: run.data.replaced_per_pass(),
+            resumed: stats.resumed_from.is_some(),
+            resumed_from: stats.resumed_from,
+            checkpoint: run.ckpt.path(),
+            checkpoints_written: stats.checkpoints_written,
+            checkpoint_seconds: stats.checkpoint_seconds,
+            capture: run.capture.as_ref().map(CaptureSummary::of),
+            bad_images: run.capture.as_ref().map(|c| c.bad_images.as_deref()),
+        }
+    }
+}
+
+impl fmt::Display for Summary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "wrote {} ({})",
+            self.output.display(),
+            human(self.accuracy.factored_bytes)
+        )?;
+        writeln!(
+            f,
+            "  {:.2} s, {} passes over the data ({} read, {:.2} GB/s), solver {}{}",
+            self.seconds,
+            self.passes,
+            human(self.bytes_read),
+            self.throughput_gb_s,
+            self.solver,
+            if self.auto { " (auto)" } else { "" }
+        )?;
+        write!(f, "{}", self.accuracy)?;
+        let unconverged: Vec<usize> = (self.terms.iter().enumerate())
+            .filter(|(_, t)| !t.converged)
+            .map(|(j, _)| j + 1)
+            .collect();
+        if !unconverged.is_empty() {
+            writeln!(
+                f,
+                "  note: terms {unconverged:?} stopped at --max-iterations {} before --tolerance {:e}",
+                self.max_iterations, self.tolerance
+            )?;
+        }
+        if self.effective_terms < self.terms_count {
+            writeln!(
+                f,
+                "  note: the data's aligned mean has rank {} < T = {}; the remaining terms are zero",
+                self.effective_terms, self.terms_count
+            )?;
+        }
+        if self.nonfinite_replaced > 0 {
+            writeln!(
+                f,
+                "  note: {} NaN or infinite input values were read as 0 (--nonfinite zero)",
+                self.nonfinite_replaced
+            )?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,124 @@
+//! `simulate` (scenes and presets) and `generate` (procedural data of any size).
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde_json::json;
+
+use super::print_json;
+use crate::cli::args::{GenerateArgs, SimulateArgs};
+use crate::cli::bars::rows_bar;
+use sssfactor::budget::human;
+use sssfactor::dataset::{RowSource, write_npy};
+use sssfactor::error::{Error, Result};
+use sssfactor::synth::Synthetic;
+
+pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
+    use sssfactor::simulate::{self, Simulation};
+    if a.list {
+        for (name, text) in simulate::PRESETS {
+            let about = text.lines().next().unwrap_or("").trim_start_matches("# ");
+            println!("{name:<14} {about}");
+        }
+        return Ok(());
+    }
+    if let Some(name) = &a.print {
+        let text = simulate::preset(name).ok_or_else(|| Error::Option {
+            option: "--print",
+            reason: format!(
+                "no preset '{name}' (presets: {})",
+                simulate::PRESETS.map(|(n, _)| n).join(", ")
+            ),
+        })?;
+        print!("{text}");
+        return Ok(());
+    }
+    let (scene_arg, output) = match (&a.scene, &a.output) {
+        (Some(s), Some(o)) => (s, o),
+        _ => unreachable!("clap requires SCENE and --output without --list or --print"),
+    };
+    let to_npy = output.extension().is_some_and(|e| e == "npy");
+    if to_npy {
+        sssfactor::output::check_destination(output, a.force)?;
+    }
+    let (mut scene, name) = simulate::load(scene_arg)?;
+    if let Some((h, w)) = a.grid {
+        scene.sample.grid = toml::Spanned::new(0..0, [h, w]);
+    }
+    if let Some((kh, kw)) = a.kernel {
+        scene.sample.kernel = toml::Spanned::new(0..0, simulate::scene::Kernel::Rect([kh, kw]));
+    }
+    if let Some(seed) = a.seed {
+        scene.set_seed(seed);
+    }
+    // the overrides are checked as the file's own values are
+    let scene = scene.revalidated(Path::new(&name))?;
+    let sim = Simulation::new(&scene, &name)?;
+    let shape = sim.shape();
+    let start = Instant::now();
+    let bytes = if to_npy {
+        let bar = rows_bar(quiet || a.json);
+        bar.set_message("simulating");
+        let bytes = write_npy(output, &sim, a.force, a.budget.mem_budget, 0, &bar)?;
+        bar.finish_and_clear();
+        bytes
+    } else {
+        let bar = crate::cli::bars::counting_bar(quiet || a.json, "images");
+        bar.set_message("simulating images");
+        let bytes = simulate::capture_out::write_capture(&sim, output, a.force, &bar)?;
+        bar.finish_and_clear();
+        bytes
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    let entries = if to_npy {
+        shape.element_count().unwrap_or(0)
+    } else {
+        let (h, w) = sim.grid();
+        shape.rows() as u64 * (h * w) as u64 * shape.c
+    };
+    let effect_seconds: serde_json::Map<String, serde_json::Value> = sim
+        .effect_seconds()
+        .into_iter()
+        .map(|(e, s)| (e.to_string(), json!(s)))
+        .collect();
+    let summary = json!({
+        "scene": name, "output": output, "kind": if to_npy { "dataset" } else { "capture" },
+        "shape": shape.as_array(),
+        "effects_applied": sim.effects_applied(), "effect_seconds": effect_seconds,
+        "entries": entries, "seconds": seconds,
+        "entries_per_second": entries as f64 / seconds.max(1e-9), "bytes": bytes,
+    });
+    if a.json {
+        print_json(&summary);
+    } else {
+        println!(
+            "wrote {} ({}, shape {}) in {seconds:.2} s: {}",
+            output.display(),
+            human(bytes),
+            shape,
+            sim.effects_applied().join(", ")
+        );
+    }
+    Ok(())
+}
+
+pub(super) fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
+    let synth = Synthetic::new(a.grid, a.kernel, a.channels, a.layout);
+    synth.shape().validate().map_err(|reason| Error::Option {
+        option: "--grid/--kernel/--channels",
+        reason,
+    })?;
+    let bar = rows_bar(quiet);
+    bar.set_message("generating");
+    let start = Instant::now();
+    let bytes = write_npy(&a.output, &synth, a.force, a.budget.mem_budget, 0, &bar)?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {} ({}, shape {}) in {:.1} s",
+        a.output.display(),
+        human(bytes),
+        synth.shape(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
