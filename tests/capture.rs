@@ -450,5 +450,5 @@ fn an_interrupted_folder_compression_resumes_and_refuses_a_changed_folder() {
     let r = run(&resume);
     let msg = String::from_utf8_lossy(&r.stderr);
     assert_eq!(r.status.code(), Some(1), "{msg}");
-    assert!(msg.contains("capture header_xxh3"), "{msg}");
+    assert!(msg.contains("capture fingerprint header_xxh3"), "{msg}");
 }

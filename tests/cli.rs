@@ -150,7 +150,8 @@ fn bad_inputs_are_errors_naming_the_file_with_exit_code_one() {
         "-o",
         o,
     ]);
-    assert_eq!(r.status.code(), Some(1));
+    // a malformed value is a usage error, caught as the arguments are parsed
+    assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("--mem-budget"));
     let r = sssfactor(&["compress", "--no-such-flag"]);
     assert_eq!(r.status.code(), Some(2), "usage errors exit with 2");

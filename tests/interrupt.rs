@@ -266,7 +266,7 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
     let refused = run(&resume);
     let msg = String::from_utf8_lossy(&refused.stderr);
     assert_eq!(refused.status.code(), Some(1));
-    assert!(msg.contains("input mtime_ns: was"), "{msg}");
+    assert!(msg.contains("reading mtime_ns: was"), "{msg}");
     file.set_modified(input_time).unwrap();
 
     // an option that matters changed: refused
@@ -274,7 +274,7 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
     other[7] = "7"; // -P 3 -> -P 7
     let refused = run(&other);
     let msg = String::from_utf8_lossy(&refused.stderr);
-    assert!(msg.contains("-P: was 3, now 7"), "{msg}");
+    assert!(msg.contains("P: was 3, now 7"), "{msg}");
 
     // without --resume: told how to resume or start over
     let refused = run(&args);

@@ -278,7 +278,7 @@ fn interrupted_baseline_fits_resume_to_the_same_bytes() {
         let make = |o: &NmfOptions| {
             Checkpointer::new(
                 ckpt_path.clone(),
-                nmf_fit::identity(&src, o),
+                nmf_fit::identity(&src, o).to_json(),
                 Duration::ZERO,
                 Arc::new(AtomicBool::new(false)),
             )
@@ -314,7 +314,7 @@ fn interrupted_baseline_fits_resume_to_the_same_bytes() {
             panic!("a checkpoint of rank 4 was accepted for rank 5");
         };
         let err = err.to_string();
-        assert!(err.contains("-T"), "{err}");
+        assert!(err.contains("K: was 4, now 5"), "{err}");
         let _ = std::fs::remove_file(&ckpt_path);
     }
 }

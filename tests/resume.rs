@@ -46,7 +46,7 @@ fn options(solver: Solver) -> CompressOptions {
 fn checkpointer(path: &Path, src: &dyn RowSource, opts: &CompressOptions) -> Checkpointer {
     Checkpointer::new(
         path.to_path_buf(),
-        pipeline::identity(src, opts),
+        pipeline::identity(src, opts).to_json(),
         Duration::ZERO,
         Arc::new(AtomicBool::new(false)),
     )
@@ -201,7 +201,7 @@ fn a_different_run_is_refused_naming_what_changed() {
         Err(e @ Error::CheckpointMismatch { .. }) => e.to_string(),
         other => panic!("expected a mismatch, got {:?}", other.err()),
     };
-    assert!(msg.contains("-T: was 6, now 5"), "{msg}");
+    assert!(msg.contains("T: was 6, now 5"), "{msg}");
     // another input: the fingerprint differs
     let other = Synthetic::new((40, 40), (15, 15), 3, Pattern::Veins(4.0));
     let opts = options(Solver::Rank1);

@@ -62,6 +62,7 @@ pub mod plot;
 pub mod preprocess;
 pub mod progress;
 pub mod render;
+pub mod rng;
 pub mod simulate;
 pub mod solve;
 pub mod stream;

@@ -8,6 +8,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use sssfactor::capture::OnBadImage;
 use sssfactor::dataset::Layout;
+use sssfactor::model::Method;
 use sssfactor::preprocess::ShiftMode;
 use sssfactor::solve::Solver;
 use sssfactor::synth::Pattern;
@@ -296,7 +297,7 @@ pub struct CompressArgs {
     /// The representation: tucker (the paper's model), peers (Peers et al.
     /// 2006: NMF of the remainder after a homogeneous profile, rank -T per
     /// channel) or nmf (plain NMF of the data, rank -T per channel).
-    #[arg(long, value_enum, default_value_t = Method::Tucker)]
+    #[arg(long, value_parser = lib_enum::<MethodArg, Method>(), default_value = "tucker")]
     pub method: Method,
     #[command(flatten)]
     pub nmf: NmfArgs,
@@ -332,12 +333,13 @@ pub struct CompressArgs {
     pub json: bool,
 }
 
-/// Which representation `compress` builds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Method {
-    Tucker,
-    Peers,
-    Nmf,
+mirror_enum! {
+    /// `--method`, `--methods`: which representation.
+    MethodArg => Method {
+        Tucker,
+        Peers,
+        Nmf,
+    }
 }
 
 /// The loss of `--method peers`: the weight of offset d is profile(d)^a.
@@ -547,7 +549,12 @@ pub struct CompareMethodsArgs {
     pub output: PathBuf,
     /// Methods to compare, comma-separated; the first is the reference of
     /// the ratios.
-    #[arg(long, value_delimiter = ',', default_value = "tucker,peers,nmf")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "tucker,peers,nmf",
+        value_parser = lib_enum::<MethodArg, Method>()
+    )]
     pub methods: Vec<Method>,
     /// tucker: numbers of terms.
     #[arg(

@@ -22,12 +22,40 @@ pub struct FitStats {
     pub zero_rows: u64,
 }
 
+/// The representation a file holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// The paper's model: T Tucker terms of the aligned mean, degree-P
+    /// colour polynomials.
+    Tucker,
+    /// Peers et al. 2006: NMF of the remainder after a homogeneous profile.
+    Peers,
+    /// Plain NMF of the data, rank K per channel.
+    Nmf,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Tucker => "tucker",
+            Method::Peers => "peers",
+            Method::Nmf => "nmf",
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     /// Always "sssf".
     pub format: String,
-    /// "tucker": the paper's model.
-    pub method: String,
+    pub method: Method,
     /// [H, W, KH, KW, C].
     pub shape: [u64; 5],
     #[serde(rename = "T")]
@@ -71,6 +99,39 @@ pub struct NmfInfo {
 }
 
 impl Header {
+    /// The header of a model of `method` fitted to `shape` from `input`,
+    /// with everything a writer does not choose filled in: the format, the
+    /// program that wrote it, the polynomial basis (Chebyshev for tucker,
+    /// none for the baselines). `terms`, `degree`, `shift` and `nmf` are
+    /// the writer's to set (as `Header { terms, ..Header::new(..) }`).
+    pub fn new(
+        method: Method,
+        shape: Shape,
+        input: Option<Fingerprint>,
+        solver: SolverReport,
+        passes: usize,
+        fit: FitStats,
+    ) -> Header {
+        Header {
+            format: "sssf".into(),
+            method,
+            shape: shape.as_array(),
+            terms: 0,
+            degree: 0,
+            shift: ShiftMode::default(),
+            basis: match method {
+                Method::Tucker => "chebyshev01".into(),
+                Method::Peers | Method::Nmf => "none".into(),
+            },
+            solver,
+            passes,
+            input,
+            fit,
+            created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
+            nmf: None,
+        }
+    }
+
     pub fn shape(&self) -> Shape {
         let [h, w, kh, kw, c] = self.shape;
         Shape { h, w, kh, kw, c }

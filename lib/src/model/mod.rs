@@ -11,7 +11,7 @@ use std::path::Path;
 
 use ndarray::{Array3, Array5};
 
-pub use header::{FitStats, Header, NmfInfo, psnr};
+pub use header::{FitStats, Header, Method, NmfInfo, psnr};
 pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};
 pub use representation::{AnyModel, AnyScratch, Representation};
@@ -189,7 +189,7 @@ impl Model {
     /// method).
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
         let (header, sections, sizes) = read_file(path, bytes)?;
-        if header.method != "tucker" {
+        if header.method != Method::Tucker {
             return Err(Error::Format {
                 path: path.into(),
                 reason: format!(
@@ -337,7 +337,7 @@ impl Model {
 
 /// The sections a file of `h`'s method holds.
 fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
-    if h.method == "tucker" {
+    if h.method == Method::Tucker {
         section_layout(h)
     } else {
         nmf::section_layout(h)
@@ -406,11 +406,8 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
     if h.format != "sssf" {
         return Err(format!("header format is '{}', not 'sssf'", h.format));
     }
-    let tucker = match h.method.as_str() {
-        "tucker" => true,
-        "peers" | "nmf" => false,
-        other => return Err(format!("method '{other}' is not supported by this build")),
-    };
+    // an unknown method is refused when the header is parsed
+    let tucker = h.method == Method::Tucker;
     if tucker && h.basis != "chebyshev01" {
         return Err(format!("polynomial basis '{}' is unknown", h.basis));
     }

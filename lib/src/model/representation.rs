@@ -201,7 +201,7 @@ impl AnyModel {
     /// errors.
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
         let (header, sections, sizes) = super::read_file(path, bytes)?;
-        let mut model = if header.method == "tucker" {
+        let mut model = if header.method == super::Method::Tucker {
             AnyModel::Tucker(Model::from_sections(path, header, sections)?)
         } else {
             AnyModel::Nmf(NmfModel::from_sections(path, header, sections)?)
@@ -214,8 +214,8 @@ impl AnyModel {
     }
 
     /// The method that made it: `tucker`, `peers` or `nmf`.
-    pub fn method(&self) -> &str {
-        &self.header().method
+    pub fn method(&self) -> super::Method {
+        self.header().method
     }
 }
 

@@ -16,7 +16,7 @@ use crate::error::Result;
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
-use crate::model::{Header, Model};
+use crate::model::{Header, Method, Model};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients};
 use crate::stream::Step;
@@ -277,21 +277,18 @@ pub fn fit_colours(
     let fit = out
         .errors
         .stats(shape.element_count().unwrap_or(1), out.zero_rows);
-    let report = factors.report;
     let header = Header {
-        format: "sssf".into(),
-        method: "tucker".into(),
-        shape: shape.as_array(),
         terms: t,
         degree: opts.degree,
         shift: opts.shift,
-        basis: "chebyshev01".into(),
-        passes: op.passes(),
-        input: source.fingerprint(),
-        fit,
-        created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
-        nmf: None,
-        solver: report,
+        ..Header::new(
+            Method::Tucker,
+            shape,
+            source.fingerprint(),
+            factors.report,
+            op.passes(),
+            fit,
+        )
     };
     let f = stored.unwrap_or(out.f);
     Model::from_parts(

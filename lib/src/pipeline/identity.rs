@@ -11,8 +11,7 @@ use serde_json::Value;
 use crate::capture::OnBadImage;
 use crate::checkpoint::differences;
 use crate::dataset::{Fingerprint, Layout, RowSource};
-use crate::model::Header;
-use crate::pipeline::nmf_fit::Baseline;
+use crate::model::{Header, Method};
 use crate::preprocess::ShiftMode;
 
 /// What a run's result depends on.
@@ -130,12 +129,12 @@ impl Input {
 }
 
 impl ModelParams {
-    /// The method's name, as `.sssf` headers write it.
-    pub fn method(&self) -> &'static str {
+    /// The method, as `.sssf` headers record it.
+    pub fn method(&self) -> Method {
         match self {
-            ModelParams::Tucker { .. } => "tucker",
-            ModelParams::Peers(_) => Baseline::Peers.name(),
-            ModelParams::Nmf(_) => Baseline::Nmf.name(),
+            ModelParams::Tucker { .. } => Method::Tucker,
+            ModelParams::Peers(_) => Method::Peers,
+            ModelParams::Nmf(_) => Method::Nmf,
         }
     }
 }

@@ -40,7 +40,7 @@ use crate::checkpoint::{Array, Checkpointer, Counts, Record, Resume};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
-use crate::model::{Header, NmfInfo, NmfModel};
+use crate::model::{Header, Method, NmfInfo, NmfModel};
 use crate::solve::SolverReport;
 use crate::stream::{BlockPlan, run_pass};
 
@@ -56,9 +56,15 @@ pub enum Baseline {
 
 impl Baseline {
     pub fn name(self) -> &'static str {
-        match self {
-            Baseline::Peers => "peers",
-            Baseline::Nmf => "nmf",
+        Method::from(self).name()
+    }
+}
+
+impl From<Baseline> for Method {
+    fn from(b: Baseline) -> Method {
+        match b {
+            Baseline::Peers => Method::Peers,
+            Baseline::Nmf => Method::Nmf,
         }
     }
 }
@@ -114,13 +120,12 @@ fn ring_of(dy: usize, dx: usize, kh: usize, kw: usize) -> usize {
     (y * y + x * x).sqrt().round() as usize
 }
 
-/// A seeded uniform number in [0, 1) for (seed, i): splitmix64.
+/// A seeded uniform number in [0, 1) for (seed, i): the i-th output of the
+/// splitmix64 stream from `seed` (the 0-th being its output function of
+/// `seed` itself).
 fn uniform(seed: u64, i: u64) -> f64 {
-    let mut z = seed.wrapping_add(i.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    (z >> 11) as f64 / (1u64 << 53) as f64
+    use crate::rng::{GOLDEN, finalize, to_unit};
+    to_unit(finalize(seed.wrapping_add(i.wrapping_mul(GOLDEN))))
 }
 
 /// HALS sweeps for one row's coefficients w (K) given b = H m and G = H H^T.
@@ -511,27 +516,17 @@ pub fn fit_resumable(
     passes += 1;
     let (w, errors) = (sums.w, sums.errors);
     let fit = errors.stats(shape.element_count().unwrap_or(1), 0);
-    let header = Header {
-        format: "sssf".into(),
-        method: opts.method.name().into(),
-        shape: shape.as_array(),
-        terms: k,
-        degree: 0,
-        shift: Default::default(),
-        basis: "none".into(),
-        solver: SolverReport {
-            name: "hals".into(),
-            tolerance: opts.tolerance,
-            max_iterations: opts.max_iterations,
-            seed: opts.seed,
-            passes,
-            effective_terms: k,
-            ..Default::default()
-        },
+    let report = SolverReport {
+        name: "hals".into(),
+        tolerance: opts.tolerance,
+        max_iterations: opts.max_iterations,
+        seed: opts.seed,
         passes,
-        input: source.fingerprint(),
-        fit,
-        created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
+        effective_terms: k,
+        ..Default::default()
+    };
+    let header = Header {
+        terms: k,
         nmf: Some(NmfInfo {
             weight_exponent: exponent,
             profile_bins: if opts.method == Baseline::Peers {
@@ -546,6 +541,14 @@ pub fn fit_resumable(
             seed: opts.seed,
             loss_history: history,
         }),
+        ..Header::new(
+            opts.method.into(),
+            shape,
+            source.fingerprint(),
+            report,
+            passes,
+            fit,
+        )
     };
     let model = NmfModel::from_parts(header, w, h32, scale32)?;
     let stats = NmfStats {

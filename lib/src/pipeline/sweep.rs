@@ -37,7 +37,7 @@ use crate::error::{Error, Result};
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
-use crate::model::{Header, Model, Representation};
+use crate::model::{Header, Method, Model, Representation};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients, SolverReport};
 use crate::stream::Step;
@@ -315,19 +315,17 @@ pub fn sweep(
     };
     let threads = rayon::current_num_threads();
     let header = Header {
-        format: "sssf".into(),
-        method: "tucker".into(),
-        shape: shape.as_array(),
         terms: t_max,
         degree: p_max,
         shift: copts.shift,
-        basis: "chebyshev01".into(),
-        passes: op.passes(),
-        input: source.fingerprint(),
-        fit: Default::default(),
-        created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
-        nmf: None,
-        solver: factors.report.clone(),
+        ..Header::new(
+            Method::Tucker,
+            shape,
+            source.fingerprint(),
+            factors.report.clone(),
+            op.passes(),
+            Default::default(),
+        )
     };
     Ok(Sweep {
         header,

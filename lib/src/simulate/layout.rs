@@ -6,17 +6,11 @@ use std::path::Path;
 use super::scene::{Layout, Veins};
 use crate::error::{Error, Result};
 
-/// splitmix64: a seeded hash for procedural patterns.
-pub fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+pub use crate::rng::mix;
 
 /// A uniform number in [0, 1) from a hash.
 pub fn unit(z: u64) -> f64 {
-    (mix(z) >> 11) as f64 / (1u64 << 53) as f64
+    crate::rng::to_unit(mix(z))
 }
 
 /// Smooth value noise in about [-1, 1], summed over four octaves.

@@ -48,17 +48,9 @@ impl Default for Rank1Options {
 
 /// A deterministic unit start vector (splitmix64).
 pub fn start_vector(len: usize, seed: u64, term: usize) -> Vec<f64> {
-    let mut state =
-        seed ^ (term as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03;
-    let mut next = || {
-        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
-    let mut v: Vec<f64> = (0..len).map(|_| next()).collect();
+    use crate::rng::{GOLDEN, SplitMix64};
+    let mut stream = SplitMix64(seed ^ (term as u64).wrapping_mul(GOLDEN) ^ 0xD1B5_4A32_D192_ED03);
+    let mut v: Vec<f64> = (0..len).map(|_| stream.next_unit() * 2.0 - 1.0).collect();
     let n = norm(&v);
     v.iter_mut().for_each(|x| *x /= n);
     v

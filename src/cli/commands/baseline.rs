@@ -9,26 +9,18 @@ use serde_json::json;
 
 use super::driver::{self, Fit, Written};
 use super::{Accuracy, DEFAULT_TERMS, compress_options, emit, open_input, print_json};
-use crate::cli::args::{CompareMethodsArgs, CompressArgs, Method, NmfArgs, PeersWeight};
+use crate::cli::args::{CompareMethodsArgs, CompressArgs, NmfArgs, PeersWeight};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::checkpoint::{Checkpointer, Resume};
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
-use sssfactor::model::NmfModel;
 use sssfactor::model::Representation;
+use sssfactor::model::{Method, NmfModel};
 use sssfactor::pipeline::compare::{self, MethodPoint};
 use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions, NmfStats};
 use sssfactor::pipeline::{self, Identity};
 use sssfactor::progress::Progress;
-
-fn method_name(m: Method) -> &'static str {
-    match m {
-        Method::Tucker => "tucker",
-        Method::Peers => "peers",
-        Method::Nmf => "nmf",
-    }
-}
 
 fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> NmfOptions {
     NmfOptions {
@@ -55,7 +47,7 @@ fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> Nmf
 /// signal stops at the end of the pass in progress), and `--resume`
 /// continues to the same file.
 pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
-    let name = method_name(a.method);
+    let name = a.method.name();
     if a.degree.is_some() {
         return Err(Error::Option {
             option: "-P",
@@ -100,7 +92,7 @@ struct Summary<'a> {
     input: &'a Path,
     output: &'a Path,
     shape: [u64; 5],
-    method: &'a str,
+    method: Method,
     #[serde(rename = "T")]
     terms: usize,
     #[serde(rename = "K")]
@@ -130,7 +122,7 @@ impl<'a> Summary<'a> {
             input: &a.input,
             output: &a.output,
             shape: h.shape,
-            method: &h.method,
+            method: h.method,
             terms: h.terms,
             rank: h.terms,
             weight_exponent: info.weight_exponent,
@@ -235,10 +227,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
             methods.push(*m);
         }
     }
-    let names: Vec<String> = methods
-        .iter()
-        .map(|m| method_name(*m).to_string())
-        .collect();
+    let names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
     let bar = rows_bar(quiet || a.json);
     let mut points = Vec::new();
     for &m in &methods {
@@ -276,7 +265,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
                     let exponent = model.header.nmf.as_ref().map(|n| n.weight_exponent);
                     points.push(point(
                         &model,
-                        method_name(m),
+                        m.name(),
                         json!({"K": k, "weight_exponent": exponent,
                                "iterations": stats.iterations, "converged": stats.converged}),
                         format!("K={k}"),

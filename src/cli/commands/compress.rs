@@ -9,13 +9,13 @@ use serde::Serialize;
 use super::capture::Converted;
 use super::driver::{self, Fit, Written};
 use super::{Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, baseline, compress_options, emit, sweep};
-use crate::cli::args::{CompressArgs, Method};
+use crate::cli::args::CompressArgs;
 use sssfactor::budget::human;
 use sssfactor::capture::BadImage;
 use sssfactor::checkpoint::{Checkpointer, Resume, Stage};
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
-use sssfactor::model::Model;
+use sssfactor::model::{Method, Model};
 use sssfactor::pipeline::{self, CompressOptions, CompressStats, Identity};
 use sssfactor::progress::Progress;
 use sssfactor::solve::{Solver, TermReport};
@@ -75,7 +75,7 @@ struct Summary<'a> {
     terms_count: usize,
     #[serde(rename = "P")]
     degree: usize,
-    method: &'a str,
+    method: Method,
     solver: &'a str,
     /// The solver was auto's choice.
     #[serde(skip)]
@@ -150,7 +150,7 @@ impl<'a> Summary<'a> {
             shape: h.shape,
             terms_count: h.terms,
             degree: h.degree,
-            method: &h.method,
+            method: h.method,
             solver: &h.solver.name,
             auto: opts.solver == Solver::Auto,
             passes: stats.passes,
