@@ -13,7 +13,7 @@ use sssfactor::Error;
 use sssfactor::checkpoint::Checkpointer;
 use sssfactor::dataset::RowSource;
 use sssfactor::pipeline::{self, CompressOptions};
-use sssfactor::solve::subspace::SubspaceOptions;
+use sssfactor::solve::BlockOptions;
 use sssfactor::solve::{Solver, gram, krylov};
 use sssfactor::synth::{Pattern, Synthetic};
 
@@ -31,7 +31,7 @@ fn options(solver: Solver) -> CompressOptions {
         // blocks as gram's (so as many units) on top of them
         mem_budget: if solver == Solver::Krylov {
             (16 << 20) - gram::resident_bytes(15 * 15)
-                + krylov::resident_bytes(40 * 40, 15 * 15, 6, &SubspaceOptions::default())
+                + krylov::resident_bytes(40 * 40, 15 * 15, 6, &BlockOptions::default())
         } else {
             16 << 20
         },

@@ -8,7 +8,7 @@ use faer::Mat;
 use sssfactor::dataset::{MemoryDataset, RowSource};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
-use sssfactor::solve::subspace::SubspaceOptions;
+use sssfactor::solve::BlockOptions;
 use sssfactor::solve::{Solver, krylov};
 use sssfactor::synth::{Pattern, Synthetic};
 
@@ -174,7 +174,7 @@ fn exact_low_rank_data_is_recovered_by_every_solver() {
 
 #[test]
 fn auto_resolves_by_size_kernel_and_budget() {
-    let o = SubspaceOptions::default();
+    let o = BlockOptions::default();
     let gib = 1u64 << 30;
     let model = 30 << 20;
     // 350 464 rows of 961 offsets: 1.35 GB of aligned means

@@ -50,12 +50,14 @@
 pub mod budget;
 pub mod capture;
 pub mod checkpoint;
+pub mod container;
 pub mod dataset;
 pub mod error;
 pub mod fit;
 pub mod kernels;
 pub mod metrics;
 pub mod model;
+pub mod npy_out;
 pub mod output;
 pub mod pipeline;
 pub mod plot;

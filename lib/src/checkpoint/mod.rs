@@ -34,8 +34,8 @@ use serde_json::{Value, json};
 
 pub use record::{Array, Loaded, Record};
 
+use crate::container as file;
 use crate::error::{Error, Result};
-use crate::model::file;
 
 /// The `format` of a checkpoint's header.
 pub const FORMAT: &str = "sssf-checkpoint";
@@ -62,18 +62,6 @@ pub enum Stage {
 }
 
 impl Stage {
-    /// The stage of a solver's passes (`auto` resolves first).
-    pub fn of_solver(solver: crate::solve::Solver) -> Stage {
-        use crate::solve::Solver;
-        match solver {
-            Solver::Rank1 => Stage::Rank1,
-            Solver::Gram => Stage::Gram,
-            Solver::Krylov => Stage::Krylov,
-            Solver::Subspace => Stage::Subspace,
-            Solver::Auto => unreachable!("auto is resolved before a run starts"),
-        }
-    }
-
     pub fn name(self) -> &'static str {
         match self {
             Stage::Rank1 => "rank1",

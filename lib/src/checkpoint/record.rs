@@ -11,8 +11,8 @@ use std::path::Path;
 
 use serde_json::Value;
 
+use crate::container::{ElemType, RawSection};
 use crate::error::{Error, Result};
-use crate::model::file::{ElemType, RawSection};
 
 /// An array of a record, borrowed while saving, owned once loaded.
 #[derive(Clone, Debug, PartialEq)]

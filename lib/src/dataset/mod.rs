@@ -12,12 +12,9 @@ mod full;
 mod mapped;
 pub mod npy;
 mod sanitize;
-mod writer;
 
 pub use full::FullWindow;
 pub use sanitize::ZeroNonFinite;
-
-pub use writer::write_npy;
 
 use std::path::{Path, PathBuf};
 
@@ -227,18 +224,6 @@ impl MemoryDataset {
     }
     pub fn data(&self) -> &[f32] {
         &self.data
-    }
-    /// Writes the dataset as a `.npy` file (atomically).
-    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
-        writer::write_npy(
-            path,
-            self,
-            overwrite,
-            crate::budget::DEFAULT_BUDGET,
-            0,
-            &crate::progress::Quiet,
-        )
-        .map(|_| ())
     }
 }
 

@@ -1,7 +1,6 @@
 //! The factored model: what a `.sssf` file holds, and what a renderer asks of
 //! it (Rd for a pair of points, a decoded row, the albedo of every point).
 
-pub mod file;
 mod header;
 pub mod nmf;
 pub mod reconstruct;
@@ -16,10 +15,10 @@ pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};
 pub use representation::{AnyModel, AnyScratch, Representation};
 
+use crate::container::{self as file, ElemType, Section};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
 use crate::preprocess::{Aligner, RowAlign};
-use file::{ElemType, Section};
 
 /// A factored Rd model held in memory.
 #[derive(Clone, Debug)]
@@ -71,17 +70,29 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// The arrays of a [`Model`], by name (their meaning is [`Model`]'s).
+#[derive(Clone, Debug, Default)]
+pub struct Parts {
+    pub row_max: Vec<f32>,
+    pub row_shift: Vec<[u32; 2]>,
+    pub f: Vec<f32>,
+    pub g: Vec<f64>,
+    pub h: Vec<f32>,
+    pub beta: Vec<f32>,
+}
+
 impl Model {
-    /// Assembles a model from its parts, checking their lengths.
-    pub fn from_parts(
-        header: Header,
-        row_max: Vec<f32>,
-        row_shift: Vec<[u32; 2]>,
-        f: Vec<f32>,
-        g: Vec<f64>,
-        h: Vec<f32>,
-        beta: Vec<f32>,
-    ) -> Result<Self> {
+    /// Assembles a model from its header and arrays, checking that their
+    /// lengths are the header's.
+    pub fn from_parts(header: Header, parts: Parts) -> Result<Self> {
+        let Parts {
+            row_max,
+            row_shift,
+            f,
+            g,
+            h,
+            beta,
+        } = parts;
         let layout = section_layout(&header);
         let lens = [
             row_max.len() as u64,
@@ -247,7 +258,17 @@ impl Model {
                 shape.kh, shape.kw
             )));
         }
-        Model::from_parts(header, row_max, row_shift, f, g, h, beta)
+        Model::from_parts(
+            header,
+            Parts {
+                row_max,
+                row_shift,
+                f,
+                g,
+                h,
+                beta,
+            },
+        )
     }
 
     fn row_align(&self, row: usize) -> RowAlign {

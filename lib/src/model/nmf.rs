@@ -9,8 +9,8 @@
 
 use std::path::Path;
 
-use super::file::{ElemType, Section};
 use super::{Header, SectionSize};
+use crate::container::{ElemType, Section};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
 

@@ -163,7 +163,7 @@ impl Representation for NmfModel {
     }
     fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
-        super::file::write_container(w, &header_json, self.sections())
+        crate::container::write_container(w, &header_json, self.sections())
     }
     /// O(K) per row: the window sums of the terms are precomputed.
     fn albedo(&self) -> Array3<f32> {

@@ -19,7 +19,7 @@ use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::preprocess::{Aligner, ShiftMode};
-use crate::solve::subspace::SubspaceOptions;
+use crate::solve::BlockOptions;
 use crate::solve::{AlignedOperator, Factors, Solver, gram, krylov, rank1, subspace};
 use crate::stream::BlockPlan;
 
@@ -35,7 +35,7 @@ pub struct CompressOptions {
     pub shift: ShiftMode,
     pub solver: Solver,
     pub rank1: rank1::Rank1Options,
-    pub subspace: SubspaceOptions,
+    pub subspace: BlockOptions,
 }
 
 impl Default for CompressOptions {
@@ -47,7 +47,7 @@ impl Default for CompressOptions {
             shift: ShiftMode::TwoD,
             solver: Solver::Auto,
             rank1: rank1::Rank1Options::default(),
-            subspace: SubspaceOptions::default(),
+            subspace: BlockOptions::default(),
         }
     }
 }
@@ -197,7 +197,7 @@ pub fn compress_resumable(
             let (factors, rest) = fit_pass::resume_factors(r, &op, opts, c as usize)?;
             (factors, Some(rest))
         }
-        Some(r) if r.stage != crate::checkpoint::Stage::of_solver(solver) => {
+        Some(r) if r.stage != solver.stage() => {
             return Err(r.invalid(format!(
                 "it holds the state of stage '{}', but this run uses the {} solver",
                 r.stage,

@@ -5,9 +5,10 @@ use std::path::Path;
 use crate::progress::Progress;
 use rayon::prelude::*;
 
-use crate::dataset::{RowSource, Shape, write_npy};
+use crate::dataset::{RowSource, Shape};
 use crate::error::Result;
 use crate::model::Representation;
+use crate::npy_out::write_npy;
 
 /// A model seen as a source of rows: rows are reconstructed on demand, in
 /// parallel, so that anything that reads datasets can read a model.

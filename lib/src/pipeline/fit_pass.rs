@@ -16,7 +16,7 @@ use crate::error::Result;
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
-use crate::model::{Header, Method, Model};
+use crate::model::{Header, Method, Model, Parts};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients};
 use crate::stream::Step;
@@ -290,14 +290,15 @@ pub fn fit_colours(
             fit,
         )
     };
-    let f = stored.unwrap_or(out.f);
     Model::from_parts(
         header,
-        out.row_max,
-        out.row_shift,
-        f,
-        factors.g,
-        h32,
-        out.beta,
+        Parts {
+            row_max: out.row_max,
+            row_shift: out.row_shift,
+            f: stored.unwrap_or(out.f),
+            g: factors.g,
+            h: h32,
+            beta: out.beta,
+        },
     )
 }

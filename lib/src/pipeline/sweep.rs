@@ -37,7 +37,7 @@ use crate::error::{Error, Result};
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
-use crate::model::{Header, Method, Model, Representation};
+use crate::model::{Header, Method, Model, Parts, Representation};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients, SolverReport};
 use crate::stream::Step;
@@ -642,12 +642,14 @@ impl Sweep {
         };
         Model::from_parts(
             header,
-            self.row_max.clone(),
-            self.row_shift.clone(),
-            f,
-            self.g[..t].to_vec(),
-            self.h[..t * k].to_vec(),
-            beta,
+            Parts {
+                row_max: self.row_max.clone(),
+                row_shift: self.row_shift.clone(),
+                f,
+                g: self.g[..t].to_vec(),
+                h: self.h[..t * k].to_vec(),
+                beta,
+            },
         )
     }
 

@@ -32,9 +32,9 @@ use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
 use serde_json::json;
 
+use super::BlockOptions;
 use super::rank1::start_vector;
 use super::ritz::{self, Ritz};
-use super::subspace::SubspaceOptions;
 use super::{AlignedOperator, Factors};
 use crate::checkpoint::{Checkpointer, Loaded, Record};
 use crate::error::{Error, Result};
@@ -58,7 +58,7 @@ const DROP: f64 = 1e-13;
 const SAMPLE: usize = 8;
 
 /// The block size l for `terms` terms of rows of `offsets` values.
-fn block(offsets: usize, terms: usize, opts: &SubspaceOptions) -> usize {
+fn block(offsets: usize, terms: usize, opts: &BlockOptions) -> usize {
     (terms + opts.oversampling).min(offsets).max(1)
 }
 
@@ -73,7 +73,7 @@ pub fn cache_bytes(rows: usize, offsets: usize) -> u64 {
 /// its SVD; a new block's temporaries; and each slab's partial product and
 /// widened tile (all slabs, whatever the number of threads, so that what
 /// `auto` picks never depends on it).
-pub fn resident_bytes(rows: usize, offsets: usize, terms: usize, opts: &SubspaceOptions) -> u64 {
+pub fn resident_bytes(rows: usize, offsets: usize, terms: usize, opts: &BlockOptions) -> u64 {
     let k = offsets as u64;
     let l = block(offsets, terms, opts) as u64;
     let dim = (l * (opts.max_passes as u64 + 1)).min(k);
@@ -210,7 +210,7 @@ fn hcat(a: &Mat<f64>, b: &Mat<f64>) -> Mat<f64> {
 pub fn solve(
     op: &AlignedOperator<'_>,
     terms: usize,
-    opts: &SubspaceOptions,
+    opts: &BlockOptions,
     ckpt: &Checkpointer,
     resume: Option<Loaded>,
 ) -> Result<Factors> {

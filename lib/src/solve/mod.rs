@@ -30,6 +30,30 @@ use serde::{Deserialize, Serialize};
 
 pub use operator::{AlignedChunk, AlignedOperator};
 
+/// Options of the block iterations (the krylov and subspace solvers), with
+/// the defaults in [`Default`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BlockOptions {
+    /// Extra columns beyond T (Halko et al. recommend 5-10).
+    pub oversampling: usize,
+    /// Relative change of the captured energy, against the residual energy,
+    /// under which the iteration stops.
+    pub tolerance: f64,
+    pub max_passes: usize,
+    pub seed: u64,
+}
+
+impl Default for BlockOptions {
+    fn default() -> Self {
+        BlockOptions {
+            oversampling: 10,
+            tolerance: 1e-9,
+            max_passes: 30,
+            seed: 0,
+        }
+    }
+}
+
 /// Which solver `compress` uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -50,6 +74,18 @@ pub enum Solver {
 }
 
 impl Solver {
+    /// The checkpoint stage of this solver's passes (`auto` resolves first).
+    pub fn stage(self) -> crate::checkpoint::Stage {
+        use crate::checkpoint::Stage;
+        match self {
+            Solver::Rank1 => Stage::Rank1,
+            Solver::Gram => Stage::Gram,
+            Solver::Krylov => Stage::Krylov,
+            Solver::Subspace => Stage::Subspace,
+            Solver::Auto => unreachable!("auto is resolved before a run starts"),
+        }
+    }
+
     /// The solver `Auto` resolves to for `rows` rows of `offsets` values
     /// and `terms` terms under `budget`, for a run that keeps `model` bytes
     /// resident besides the solver (the model being built).
@@ -60,7 +96,7 @@ impl Solver {
         terms: usize,
         model: u64,
         budget: u64,
-        opts: &subspace::SubspaceOptions,
+        opts: &BlockOptions,
     ) -> Solver {
         match self {
             Solver::Auto
@@ -95,7 +131,7 @@ impl Solver {
         rows: usize,
         offsets: usize,
         terms: usize,
-        opts: &subspace::SubspaceOptions,
+        opts: &BlockOptions,
     ) -> u64 {
         match self {
             Solver::Rank1 => rows as u64 * (terms as u64 * 8 + 8),

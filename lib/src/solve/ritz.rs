@@ -3,7 +3,7 @@
 
 use faer::{Mat, Side};
 
-use super::subspace::SubspaceOptions;
+use super::BlockOptions;
 use super::{Factors, SolverReport, TermReport};
 use crate::error::{Error, Result};
 
@@ -67,7 +67,7 @@ pub fn factors(
     vectors: &Mat<f64>,
     (iterations, converged): (usize, bool),
     (passes, frob2): (usize, f64),
-    opts: &SubspaceOptions,
+    opts: &BlockOptions,
 ) -> Factors {
     let sigmas: Vec<f64> = values.iter().map(|v| v.sqrt()).collect();
     let report = SolverReport {

@@ -11,6 +11,7 @@
 //! error squared), after at least two passes, or at `max_passes`. Memory is
 //! O(K l), never O(K^2).
 
+use super::BlockOptions;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
@@ -26,31 +27,8 @@ use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::error::Result;
 use crate::stream::Step;
 
-/// Options, with the defaults in [`Default`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SubspaceOptions {
-    /// Extra columns beyond T (Halko et al. recommend 5-10).
-    pub oversampling: usize,
-    /// Relative change of the captured energy, against the residual energy,
-    /// under which the iteration stops.
-    pub tolerance: f64,
-    pub max_passes: usize,
-    pub seed: u64,
-}
-
-impl Default for SubspaceOptions {
-    fn default() -> Self {
-        SubspaceOptions {
-            oversampling: 10,
-            tolerance: 1e-9,
-            max_passes: 30,
-            seed: 0,
-        }
-    }
-}
-
 /// Bytes resident for `offsets` columns and `terms` terms.
-pub fn resident_bytes(offsets: usize, terms: usize, opts: &SubspaceOptions) -> u64 {
+pub fn resident_bytes(offsets: usize, terms: usize, opts: &BlockOptions) -> u64 {
     let l = (terms + opts.oversampling) as u64;
     let tile = super::tiles::TILE_ROWS as u64;
     (offsets as u64) * l * 8 * 4 + l * l * 8 * 4 + tile * (offsets as u64 + l) * 8
@@ -190,7 +168,7 @@ fn flush(w: &mut [f64], m: &mut Mat<f64>, z: MatRef<'_, f64>, t: MatRef<'_, f64>
 pub fn solve(
     op: &AlignedOperator<'_>,
     terms: usize,
-    opts: &SubspaceOptions,
+    opts: &BlockOptions,
     ckpt: &Checkpointer,
     resume: Option<Loaded>,
 ) -> Result<Factors> {

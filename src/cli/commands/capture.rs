@@ -10,8 +10,9 @@ use super::print_json;
 use crate::cli::args::{CompressArgs, ConvertArgs, InputLayout, NonFinite};
 use sssfactor::budget::human;
 use sssfactor::capture::{BadImage, Capture, OnBadImage};
-use sssfactor::dataset::{Fingerprint, Layout, RowSource, write_npy};
+use sssfactor::dataset::{Fingerprint, Layout, RowSource};
 use sssfactor::error::{Error, Result};
+use sssfactor::npy_out::write_npy;
 
 /// A capture folder converted for `compress`.
 pub(super) struct Converted {

@@ -5,9 +5,10 @@ use super::file_len;
 use crate::cli::args::DemoArgs;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::{self, human};
-use sssfactor::dataset::{NpyDataset, RowSource, write_npy};
+use sssfactor::dataset::{NpyDataset, RowSource};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{AnyModel, Model};
+use sssfactor::npy_out::write_npy;
 use sssfactor::pipeline::{self, CompressOptions};
 
 pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {

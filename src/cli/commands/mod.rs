@@ -18,8 +18,8 @@ use crate::cli::args::{Cli, Command, InputLayout, NonFinite, SolverArgs};
 use sssfactor::dataset::{FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite};
 use sssfactor::error::{Error, Result};
 use sssfactor::pipeline::CompressOptions;
+use sssfactor::solve::BlockOptions;
 use sssfactor::solve::rank1::Rank1Options;
-use sssfactor::solve::subspace::SubspaceOptions;
 
 mod baseline;
 mod capture;
@@ -123,7 +123,7 @@ pub(super) fn compress_options(
             max_iterations: s.max_iterations,
             seed: s.seed,
         },
-        subspace: SubspaceOptions {
+        subspace: BlockOptions {
             oversampling: s.oversampling,
             seed: s.seed,
             ..Default::default()

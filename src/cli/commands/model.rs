@@ -107,7 +107,7 @@ pub(super) fn inspect(a: &InspectArgs) -> Result<()> {
     let file_bytes = file_len(&a.model)?;
     if a.json {
         print_json(&json!({
-            "format": h.format, "format_version": format!("{}.{}", sssfactor::model::file::MAJOR, sssfactor::model::file::MINOR),
+            "format": h.format, "format_version": format!("{}.{}", sssfactor::container::MAJOR, sssfactor::container::MINOR),
             "method": h.method, "T": h.terms, "P": h.degree, "shape": h.shape, "shift": h.shift, "basis": h.basis,
             "solver": h.solver.name, "passes": h.passes, "solver_report": h.solver,
             "fit": h.fit, "input": h.input, "created_by": h.created_by,

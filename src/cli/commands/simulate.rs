@@ -9,8 +9,9 @@ use super::print_json;
 use crate::cli::args::{GenerateArgs, SimulateArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
-use sssfactor::dataset::{RowSource, write_npy};
+use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
+use sssfactor::npy_out::write_npy;
 use sssfactor::synth::Synthetic;
 
 pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {

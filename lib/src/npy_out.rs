@@ -1,12 +1,13 @@
 //! Writing datasets: any [`RowSource`] streamed into a float32 `.npy` file,
-//! row block by row block, atomically (see [`crate::output`]).
+//! row block by row block, atomically (see [`crate::output`]). Apart from
+//! [`crate::dataset`] (which only reads) because writing streams through
+//! [`crate::stream`], which reads datasets.
 
 use std::path::Path;
 
-use crate::progress::Progress;
-
-use super::{RowSource, npy};
+use crate::dataset::{MemoryDataset, RowSource, npy};
 use crate::error::{Error, Result};
+use crate::progress::Progress;
 use crate::stream::{BlockPlan, run_pass};
 
 /// Streams every row of `source` into `path`; `budget` covers the block
@@ -49,4 +50,19 @@ pub fn write_npy(
         Ok(())
     })?;
     Ok(written)
+}
+
+impl MemoryDataset {
+    /// Writes the dataset as a `.npy` file (atomically).
+    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
+        write_npy(
+            path,
+            self,
+            overwrite,
+            crate::budget::DEFAULT_BUDGET,
+            0,
+            &crate::progress::Quiet,
+        )
+        .map(|_| ())
+    }
 }
