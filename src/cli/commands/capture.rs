@@ -1,16 +1,17 @@
 //! `convert`, and the conversion `compress CAPTURE_DIR` makes first.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use serde_json::json;
+use serde::Serialize;
 
 use super::driver::checkpoint_path;
-use super::print_json;
+use super::emit;
 use crate::cli::args::{CompressArgs, ConvertArgs, InputLayout, NonFinite};
 use sssfactor::budget::human;
 use sssfactor::capture::{BadImage, Capture, OnBadImage};
-use sssfactor::dataset::{Fingerprint, Layout, RowSource};
+use sssfactor::dataset::{Fingerprint, Layout, RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::npy_out::write_npy;
 
@@ -137,36 +138,64 @@ pub(super) fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
         quiet || a.json,
     )?;
     let images = capture.manifest().images.len();
-    let read = capture.fingerprint().map(|f| f.bytes).unwrap_or(0);
-    let bad = capture.bad_images();
-    let shape = capture.shape();
-    let summary = json!({
-        "input": a.input, "output": a.output, "shape": shape.as_array(), "images": images,
-        "bad_images": bad, "seconds": seconds,
-        "images_per_second": images as f64 / seconds.max(1e-9),
-        "image_bytes": read, "mb_per_second": read as f64 / seconds.max(1e-9) / 1e6,
-        "bytes_written": bytes,
-    });
-    if a.json {
-        print_json(&summary);
-    } else {
-        println!(
-            "wrote {} ({}, shape {}) from {images} images in {seconds:.2} s ({:.0} images/s, {:.1} MB/s of EXR)",
-            a.output.display(),
-            human(bytes),
-            shape,
-            images as f64 / seconds.max(1e-9),
-            read as f64 / seconds.max(1e-9) / 1e6
-        );
-        for b in &bad {
-            println!(
+    let image_bytes = capture.fingerprint().map(|f| f.bytes).unwrap_or(0);
+    let per_second = |n: f64| n / seconds.max(1e-9);
+    let summary = ConvertSummary {
+        input: &a.input,
+        output: &a.output,
+        shape: capture.shape().as_array(),
+        images,
+        bad_images: capture.bad_images(),
+        seconds,
+        images_per_second: per_second(images as f64),
+        image_bytes,
+        mb_per_second: per_second(image_bytes as f64) / 1e6,
+        bytes_written: bytes,
+    };
+    emit(&summary, a.json);
+    Ok(())
+}
+
+/// What `convert` reports.
+#[derive(Serialize)]
+struct ConvertSummary<'a> {
+    input: &'a Path,
+    output: &'a Path,
+    shape: [u64; 5],
+    images: usize,
+    bad_images: Vec<BadImage>,
+    seconds: f64,
+    images_per_second: f64,
+    /// Bytes of EXR read.
+    image_bytes: u64,
+    mb_per_second: f64,
+    bytes_written: u64,
+}
+
+impl fmt::Display for ConvertSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let [h, w, kh, kw, c] = self.shape;
+        writeln!(
+            f,
+            "wrote {} ({}, shape {}) from {} images in {:.2} s ({:.0} images/s, {:.1} MB/s of EXR)",
+            self.output.display(),
+            human(self.bytes_written),
+            Shape { h, w, kh, kw, c },
+            self.images,
+            self.seconds,
+            self.images_per_second,
+            self.mb_per_second
+        )?;
+        for b in &self.bad_images {
+            writeln!(
+                f,
                 "  zero row for light [{}, {}]: {}: {}",
                 b.index[0],
                 b.index[1],
                 b.file.display(),
                 b.reason
-            );
+            )?;
         }
+        Ok(())
     }
-    Ok(())
 }

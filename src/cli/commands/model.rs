@@ -1,17 +1,24 @@
 //! `decode`, `eval` and `inspect`: what a `.sssf` file holds and how close
 //! it is to its data.
 
+use std::fmt;
+use std::path::Path;
 use std::time::Instant;
 
+use serde::Serialize;
 use serde_json::json;
 
-use super::{file_len, open_input, print_json};
+use super::{emit, file_len, open_input, print_json};
 use crate::cli::args::{DecodeArgs, EvalArgs, InspectArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
+use sssfactor::dataset::Fingerprint;
+use sssfactor::dataset::Shape;
 use sssfactor::error::Result;
-use sssfactor::model::{AnyModel, Representation};
-use sssfactor::pipeline;
+use sssfactor::model::{AnyModel, FitStats, Header, Method, NmfInfo, Representation, SectionSize};
+use sssfactor::pipeline::{self, EvalReport};
+use sssfactor::preprocess::ShiftMode;
+use sssfactor::solve::SolverReport;
 
 pub(super) fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
@@ -19,20 +26,41 @@ pub(super) fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
     let bar = rows_bar(quiet || a.json);
     let bytes = pipeline::decode(&model, &a.output, a.force, a.budget.mem_budget, &bar)?;
     bar.finish_and_clear();
-    let secs = start.elapsed().as_secs_f64();
-    if a.json {
-        print_json(
-            &json!({"output": a.output, "shape": model.header().shape, "bytes": bytes, "seconds": secs}),
-        );
-    } else {
-        println!(
-            "wrote {} ({}, shape {}) in {secs:.2} s",
-            a.output.display(),
-            human(bytes),
-            model.shape()
-        );
-    }
+    let summary = Written {
+        output: &a.output,
+        shape: model.shape(),
+        bytes,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    emit(&summary, a.json);
     Ok(())
+}
+
+/// What `decode` reports.
+#[derive(Serialize)]
+struct Written<'a> {
+    output: &'a Path,
+    #[serde(serialize_with = "shape_array")]
+    shape: Shape,
+    bytes: u64,
+    seconds: f64,
+}
+
+fn shape_array<S: serde::Serializer>(shape: &Shape, s: S) -> std::result::Result<S::Ok, S::Error> {
+    shape.as_array().serialize(s)
+}
+
+impl fmt::Display for Written<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "wrote {} ({}, shape {}) in {:.2} s",
+            self.output.display(),
+            human(self.bytes),
+            self.shape,
+            self.seconds
+        )
+    }
 }
 
 pub(super) fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
@@ -47,25 +75,52 @@ pub(super) fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
         &bar,
     )?;
     bar.finish_and_clear();
-    if a.json {
-        print_json(&serde_json::to_value(&report).expect("reports serialize"));
-    } else {
-        println!("{} against {}", a.model.display(), a.against.display());
-        println!("  RMSE           {:.6e}", report.rmse);
-        println!(
-            "  PSNR           {:.2} dB (peak {:.4e})",
-            report.psnr, report.data_max
-        );
-        println!("  relative RMSE  {:.6e}", report.relative_rmse);
-        println!("  max abs error  {:.6e}", report.max_abs_err);
-        println!(
-            "  compression    {:.1}x ({} -> {})",
-            report.compression_ratio,
-            human(report.original_bytes),
-            human(report.factored_bytes)
-        );
-    }
+    let summary = Evaluated {
+        report,
+        model: &a.model,
+        against: &a.against,
+    };
+    emit(&summary, a.json);
     Ok(())
+}
+
+/// What `eval` reports: the library's report (the JSON), with the files
+/// named in the text.
+#[derive(Serialize)]
+struct Evaluated<'a> {
+    #[serde(flatten)]
+    report: EvalReport,
+    #[serde(skip)]
+    model: &'a Path,
+    #[serde(skip)]
+    against: &'a Path,
+}
+
+impl fmt::Display for Evaluated<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = &self.report;
+        writeln!(
+            f,
+            "{} against {}",
+            self.model.display(),
+            self.against.display()
+        )?;
+        writeln!(f, "  RMSE           {:.6e}", r.rmse)?;
+        writeln!(
+            f,
+            "  PSNR           {:.2} dB (peak {:.4e})",
+            r.psnr, r.data_max
+        )?;
+        writeln!(f, "  relative RMSE  {:.6e}", r.relative_rmse)?;
+        writeln!(f, "  max abs error  {:.6e}", r.max_abs_err)?;
+        writeln!(
+            f,
+            "  compression    {:.1}x ({} -> {})",
+            r.compression_ratio,
+            human(r.original_bytes),
+            human(r.factored_bytes)
+        )
+    }
 }
 
 /// `inspect` of a checkpoint: which run it belongs to and how far it got.
@@ -103,55 +158,121 @@ pub(super) fn inspect(a: &InspectArgs) -> Result<()> {
             return Err(e);
         }
     };
-    let h = model.header();
-    let file_bytes = file_len(&a.model)?;
-    if a.json {
-        print_json(&json!({
-            "format": h.format, "format_version": format!("{}.{}", sssfactor::container::MAJOR, sssfactor::container::MINOR),
-            "method": h.method, "T": h.terms, "P": h.degree, "shape": h.shape, "shift": h.shift, "basis": h.basis,
-            "solver": h.solver.name, "passes": h.passes, "solver_report": h.solver,
-            "fit": h.fit, "input": h.input, "created_by": h.created_by,
-            "file_bytes": file_bytes, "sections": model.section_sizes(), "nmf": h.nmf,
-        }));
-    } else {
-        println!(
-            "{}: {} bytes, {}",
-            a.model.display(),
+    let summary = Inspected::new(
+        &a.model,
+        model.header(),
+        file_len(&a.model)?,
+        model.section_sizes(),
+    );
+    emit(&summary, a.json);
+    Ok(())
+}
+
+/// What `inspect` reports of a `.sssf` file: its header's fields, the
+/// container's version, and the sizes of the file and its sections.
+#[derive(Serialize)]
+struct Inspected<'a> {
+    #[serde(skip)]
+    path: &'a Path,
+    #[serde(skip)]
+    header: &'a Header,
+    format: &'a str,
+    format_version: String,
+    method: Method,
+    #[serde(rename = "T")]
+    terms: usize,
+    #[serde(rename = "P")]
+    degree: usize,
+    shape: [u64; 5],
+    shift: ShiftMode,
+    basis: &'a str,
+    solver: &'a str,
+    passes: usize,
+    solver_report: &'a SolverReport,
+    fit: &'a FitStats,
+    input: Option<&'a Fingerprint>,
+    created_by: &'a str,
+    file_bytes: u64,
+    sections: &'a [SectionSize],
+    nmf: Option<&'a NmfInfo>,
+}
+
+impl<'a> Inspected<'a> {
+    fn new(path: &'a Path, h: &'a Header, file_bytes: u64, sections: &'a [SectionSize]) -> Self {
+        Inspected {
+            path,
+            header: h,
+            format: &h.format,
+            format_version: format!(
+                "{}.{}",
+                sssfactor::container::MAJOR,
+                sssfactor::container::MINOR
+            ),
+            method: h.method,
+            terms: h.terms,
+            degree: h.degree,
+            shape: h.shape,
+            shift: h.shift,
+            basis: &h.basis,
+            solver: &h.solver.name,
+            passes: h.passes,
+            solver_report: &h.solver,
+            fit: &h.fit,
+            input: h.input.as_ref(),
+            created_by: &h.created_by,
             file_bytes,
+            sections,
+            nmf: h.nmf.as_ref(),
+        }
+    }
+}
+
+impl fmt::Display for Inspected<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let h = self.header;
+        writeln!(
+            f,
+            "{}: {} bytes, {}",
+            self.path.display(),
+            self.file_bytes,
             h.created_by
-        );
+        )?;
         if h.nmf.is_some() {
-            println!(
+            writeln!(
+                f,
                 "  method {}  K {} per channel  shape {}",
                 h.method,
                 h.terms,
-                model.shape()
-            );
+                h.shape()
+            )?;
         } else {
-            println!(
+            writeln!(
+                f,
                 "  method {}  T {}  P {}  shape {}  shift {:?}",
                 h.method,
                 h.terms,
                 h.degree,
-                model.shape(),
+                h.shape(),
                 h.shift
-            );
+            )?;
         }
-        println!(
+        writeln!(
+            f,
             "  solver {} (tolerance {:e}, max {} iterations), {} passes, {} effective terms",
             h.solver.name,
             h.solver.tolerance,
             h.solver.max_iterations,
             h.passes,
             h.solver.effective_terms
-        );
-        println!(
+        )?;
+        writeln!(
+            f,
             "  fit: RMSE {:.4e}  PSNR {:.2} dB  relative {:.4e}",
             h.fit.rmse, h.fit.psnr, h.fit.relative_rmse
-        );
-        println!("  {:<10} {:>12} {:>12}", "section", "stored", "raw");
+        )?;
         if let Some(n) = &h.nmf {
-            println!(
+            writeln!(
+                f,
                 "  HALS: {} iterations ({}), loss weight profile^{}",
                 n.iterations,
                 if n.converged {
@@ -160,14 +281,16 @@ pub(super) fn inspect(a: &InspectArgs) -> Result<()> {
                     "stopped at --nmf-iterations"
                 },
                 n.weight_exponent
-            );
+            )?;
         }
-        for s in model.section_sizes() {
-            println!(
+        writeln!(f, "  {:<10} {:>12} {:>12}", "section", "stored", "raw")?;
+        for s in self.sections {
+            writeln!(
+                f,
                 "  {:<10} {:>12} {:>12}",
                 s.name, s.stored_bytes, s.raw_bytes
-            );
+            )?;
         }
+        Ok(())
     }
-    Ok(())
 }

@@ -1,13 +1,15 @@
 //! `render`, `compare` and `albedo`.
 
+use std::fmt;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use serde_json::json;
+use serde::Serialize;
 
-use super::print_json;
+use super::emit;
 use crate::cli::args::{AlbedoArgs, ImageCompareArgs, RenderArgs};
 use sssfactor::error::{Error, Result};
-use sssfactor::render::image::{self, FloatImage};
+use sssfactor::render::image::{self, Comparison, FloatImage};
 use sssfactor::render::{self as renderer, Material, RenderScene};
 
 pub(super) fn render(a: &RenderArgs) -> Result<()> {
@@ -47,28 +49,57 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
     if let Some(path) = &a.irradiance {
         FloatImage::new(r.width, r.height, r.channels, r.irradiance).write_exr(path, a.force)?;
     }
-    let total = r.width * r.height;
-    let summary = json!({
-        "output": output, "png": a.png, "irradiance": a.irradiance, "material": material,
-        "width": r.width, "height": r.height, "channels": img.channels,
-        "rows_evaluated": r.rows_evaluated, "rows_total": total, "seconds": r.seconds,
-        "peak": peak, "white": white, "exposure": scene.image.exposure,
-    });
-    if a.json {
-        print_json(&summary);
-    } else {
-        println!(
-            "wrote {} ({}x{}): {} of {} light points lit, {:.3} s; peak {:.4e}",
-            output.display(),
-            r.width,
-            r.height,
-            r.rows_evaluated,
-            total,
-            r.seconds,
-            peak
-        );
-    }
+    let summary = RenderSummary {
+        output,
+        png: a.png.as_deref(),
+        irradiance: a.irradiance.as_deref(),
+        material,
+        width: r.width,
+        height: r.height,
+        channels: &img.channels,
+        rows_evaluated: r.rows_evaluated,
+        rows_total: r.width * r.height,
+        seconds: r.seconds,
+        peak,
+        white,
+        exposure: scene.image.exposure,
+    };
+    emit(&summary, a.json);
     Ok(())
+}
+
+/// What `render` reports.
+#[derive(Serialize)]
+struct RenderSummary<'a> {
+    output: &'a Path,
+    png: Option<&'a Path>,
+    irradiance: Option<&'a Path>,
+    material: &'a Path,
+    width: usize,
+    height: usize,
+    channels: &'a [String],
+    rows_evaluated: usize,
+    rows_total: usize,
+    seconds: f64,
+    peak: f64,
+    white: f64,
+    exposure: f64,
+}
+
+impl fmt::Display for RenderSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "wrote {} ({}x{}): {} of {} light points lit, {:.3} s; peak {:.4e}",
+            self.output.display(),
+            self.width,
+            self.height,
+            self.rows_evaluated,
+            self.rows_total,
+            self.seconds,
+            self.peak
+        )
+    }
 }
 
 pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
@@ -93,40 +124,65 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
         }
         None => None,
     };
-    let mut summary = serde_json::to_value(&cmp).expect("reports serialize");
-    summary["reference"] = json!(a.reference);
-    summary["test"] = json!(a.test);
-    summary["diff"] = json!(diff);
-    summary["scale"] = json!(a.scale);
-    if a.json {
-        print_json(&summary);
-    } else {
-        println!("{} against {}", a.test.display(), a.reference.display());
-        println!("  RMSE          {:.6e}", cmp.rmse);
-        println!(
-            "  PSNR          {:.2} dB (peak {:.4e}, the reference's largest value)",
-            cmp.psnr, cmp.peak
-        );
-        println!("  mean |error|  {:.6e}", cmp.mean_abs_err);
-        println!(
-            "  max |error|   {:.6e} at pixel (x={}, y={}), channel {}",
-            cmp.max_abs_err, cmp.max_at.0, cmp.max_at.1, cmp.max_channel
-        );
-        if let Some(d) = &diff {
-            println!("  difference x{} -> {}", a.scale, d.display());
-        }
-    }
+    let rmse = cmp.rmse;
+    let summary = CompareSummary {
+        cmp,
+        reference: &a.reference,
+        test: &a.test,
+        diff,
+        scale: a.scale,
+    };
+    emit(&summary, a.json);
     if let Some(limit) = a.fail_above
-        && cmp.rmse > limit
+        && rmse > limit
     {
         return Err(Error::Threshold {
             what: "RMSE",
             option: "--fail-above",
-            value: cmp.rmse,
+            value: rmse,
             limit,
         });
     }
     Ok(())
+}
+
+/// What `compare` reports: the comparison and what was compared.
+#[derive(Serialize)]
+struct CompareSummary<'a> {
+    #[serde(flatten)]
+    cmp: Comparison,
+    reference: &'a Path,
+    test: &'a Path,
+    diff: Option<PathBuf>,
+    scale: f64,
+}
+
+impl fmt::Display for CompareSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let cmp = &self.cmp;
+        writeln!(
+            f,
+            "{} against {}",
+            self.test.display(),
+            self.reference.display()
+        )?;
+        writeln!(f, "  RMSE          {:.6e}", cmp.rmse)?;
+        writeln!(
+            f,
+            "  PSNR          {:.2} dB (peak {:.4e}, the reference's largest value)",
+            cmp.psnr, cmp.peak
+        )?;
+        writeln!(f, "  mean |error|  {:.6e}", cmp.mean_abs_err)?;
+        writeln!(
+            f,
+            "  max |error|   {:.6e} at pixel (x={}, y={}), channel {}",
+            cmp.max_abs_err, cmp.max_at.0, cmp.max_at.1, cmp.max_channel
+        )?;
+        if let Some(d) = &self.diff {
+            writeln!(f, "  difference x{} -> {}", self.scale, d.display())?;
+        }
+        Ok(())
+    }
 }
 
 pub(super) fn albedo(a: &AlbedoArgs) -> Result<()> {
@@ -150,24 +206,49 @@ pub(super) fn albedo(a: &AlbedoArgs) -> Result<()> {
         .collect();
     FloatImage::new(s.w as usize, s.h as usize, c, values).write_exr(&a.output, a.force)?;
     let method = match &m {
-        Material::Model(model) => model.method().to_string(),
-        Material::Data(_) => "dataset".into(),
+        Material::Model(model) => model.method().name(),
+        Material::Data(_) => "dataset",
     };
-    let summary = json!({
-        "output": a.output, "material": a.material, "method": method,
-        "width": s.w, "height": s.h, "channels": c, "seconds": seconds, "mean": mean,
-    });
-    if a.json {
-        print_json(&summary);
-    } else {
-        println!(
-            "wrote {} ({}x{}, {method}) in {:.4} s; mean albedo {:?}",
-            a.output.display(),
-            s.w,
-            s.h,
-            seconds,
-            mean
-        );
-    }
+    let summary = AlbedoSummary {
+        output: &a.output,
+        material: &a.material,
+        method,
+        width: s.w,
+        height: s.h,
+        channels: c,
+        seconds,
+        mean,
+    };
+    emit(&summary, a.json);
     Ok(())
+}
+
+/// What `albedo` reports.
+#[derive(Serialize)]
+struct AlbedoSummary<'a> {
+    output: &'a Path,
+    material: &'a Path,
+    /// The file's method, or "dataset".
+    method: &'static str,
+    width: u64,
+    height: u64,
+    channels: usize,
+    seconds: f64,
+    /// Mean albedo per channel.
+    mean: Vec<f64>,
+}
+
+impl fmt::Display for AlbedoSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "wrote {} ({}x{}, {}) in {:.4} s; mean albedo {:?}",
+            self.output.display(),
+            self.width,
+            self.height,
+            self.method,
+            self.seconds,
+            self.mean
+        )
+    }
 }

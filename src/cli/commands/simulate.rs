@@ -1,15 +1,17 @@
 //! `simulate` (scenes and presets) and `generate` (procedural data of any size).
 
+use std::collections::BTreeMap;
+use std::fmt;
 use std::path::Path;
 use std::time::Instant;
 
-use serde_json::json;
+use serde::Serialize;
 
-use super::print_json;
+use super::emit;
 use crate::cli::args::{GenerateArgs, SimulateArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
-use sssfactor::dataset::RowSource;
+use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::npy_out::write_npy;
 use sssfactor::synth::Synthetic;
@@ -77,29 +79,19 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
         let (h, w) = sim.grid();
         shape.rows() as u64 * (h * w) as u64 * shape.c
     };
-    let effect_seconds: serde_json::Map<String, serde_json::Value> = sim
-        .effect_seconds()
-        .into_iter()
-        .map(|(e, s)| (e.to_string(), json!(s)))
-        .collect();
-    let summary = json!({
-        "scene": name, "output": output, "kind": if to_npy { "dataset" } else { "capture" },
-        "shape": shape.as_array(),
-        "effects_applied": sim.effects_applied(), "effect_seconds": effect_seconds,
-        "entries": entries, "seconds": seconds,
-        "entries_per_second": entries as f64 / seconds.max(1e-9), "bytes": bytes,
-    });
-    if a.json {
-        print_json(&summary);
-    } else {
-        println!(
-            "wrote {} ({}, shape {}) in {seconds:.2} s: {}",
-            output.display(),
-            human(bytes),
-            shape,
-            sim.effects_applied().join(", ")
-        );
-    }
+    let summary = SimulateSummary {
+        scene: &name,
+        output,
+        kind: if to_npy { "dataset" } else { "capture" },
+        shape: shape.as_array(),
+        effects_applied: sim.effects_applied(),
+        effect_seconds: sim.effect_seconds().into_iter().collect(),
+        entries,
+        seconds,
+        entries_per_second: entries as f64 / seconds.max(1e-9),
+        bytes,
+    };
+    emit(&summary, a.json);
     Ok(())
 }
 
@@ -122,4 +114,35 @@ pub(super) fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
         start.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// What `simulate` reports.
+#[derive(Serialize)]
+struct SimulateSummary<'a> {
+    scene: &'a str,
+    output: &'a Path,
+    /// "dataset" (a `.npy`) or "capture" (a folder).
+    kind: &'static str,
+    shape: [u64; 5],
+    effects_applied: Vec<&'static str>,
+    effect_seconds: BTreeMap<&'static str, f64>,
+    entries: u64,
+    seconds: f64,
+    entries_per_second: f64,
+    bytes: u64,
+}
+
+impl fmt::Display for SimulateSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let [h, w, kh, kw, c] = self.shape;
+        writeln!(
+            f,
+            "wrote {} ({}, shape {}) in {:.2} s: {}",
+            self.output.display(),
+            human(self.bytes),
+            Shape { h, w, kh, kw, c },
+            self.seconds,
+            self.effects_applied.join(", ")
+        )
+    }
 }
