@@ -29,7 +29,7 @@ fn value(light: usize, x: usize, y: usize, c: usize) -> f32 {
 /// (to even) and windows reaching past every edge.
 fn light_position(ix: usize, iy: usize) -> [f64; 2] {
     [
-        ix as f64 * 3.7 - 0.5 + if iy % 2 == 0 { 0.0 } else { 0.25 },
+        ix as f64 * 3.7 - 0.5 + if iy.is_multiple_of(2) { 0.0 } else { 0.25 },
         iy as f64 * 3.5,
     ]
 }
@@ -43,7 +43,7 @@ fn encoding(i: usize) -> (Encoding, bool) {
         Compression::PIZ,
         Compression::RLE,
     ][i % 6];
-    let blocks = if i % 2 == 0 {
+    let blocks = if i.is_multiple_of(2) {
         Blocks::ScanLines
     } else {
         Blocks::Tiles(Vec2(8, 8))

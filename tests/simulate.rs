@@ -180,8 +180,7 @@ fn noise_follows_its_seed_and_is_absent_unless_declared() {
 fn bad_scenes_name_the_key_and_the_line() {
     let err = |text: &str| {
         Scene::parse(Path::new("s.toml"), text)
-            .err()
-            .expect("refused")
+            .expect_err("refused")
             .to_string()
     };
     let good = scene("kind = \"uniform\"\nmaterial = \"marble\"", "");

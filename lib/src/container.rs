@@ -233,13 +233,17 @@ pub struct Container {
     pub stored_sizes: Vec<u64>,
 }
 
+/// Given a container's header JSON and a section's name, the byte length
+/// the section must have, or why it cannot.
+pub type ExpectedLen<'a> = dyn Fn(&[u8], &str) -> std::result::Result<u64, String> + 'a;
+
 /// Reads and verifies a container. `expected_raw` maps a section name to the
 /// byte length it must have (from the header), checked before decompressing
 /// so a hostile length is refused before any allocation.
 pub fn read_container(
     path: &Path,
     bytes: &[u8],
-    expected_raw: &dyn Fn(&[u8], &str) -> std::result::Result<u64, String>,
+    expected_raw: &ExpectedLen<'_>,
 ) -> Result<Container> {
     let bad = |reason: String| Error::Format {
         path: path.into(),

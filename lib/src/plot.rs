@@ -310,7 +310,7 @@ fn ticks(lo: f64, hi: f64, log: bool) -> Vec<f64> {
         unreachable!("the last multiples return")
     } else {
         let raw = (hi - lo) / 6.0;
-        if !(raw > 0.0) {
+        if raw.is_nan() || raw <= 0.0 {
             return vec![lo];
         }
         let mag = 10f64.powf(raw.log10().floor());

@@ -152,7 +152,7 @@ where
     let rows = plan.rows;
     let row_len = plan.row_len;
     assert!(
-        start_row == rows || (start_row < rows && start_row % plan.chunk_rows == 0),
+        start_row == rows || (start_row < rows && start_row.is_multiple_of(plan.chunk_rows)),
         "a pass resumes at a chunk boundary"
     );
     progress.start(rows as u64, start_row as u64);

@@ -224,7 +224,7 @@ impl Loaded {
     /// (a block end of some pass).
     pub fn row(&self, key: &str, rows: usize, chunk: usize) -> Result<usize> {
         let r: usize = self.meta(key)?;
-        if r > rows || (r % chunk != 0 && r != rows) {
+        if r > rows || (!r.is_multiple_of(chunk) && r != rows) {
             return Err(self.invalid(format!(
                 "'{key}' = {r} is not a block end of a pass over {rows} rows"
             )));

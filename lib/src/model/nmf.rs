@@ -120,7 +120,9 @@ impl NmfModel {
         };
         let [w, h, scale] = [&sections[0], &sections[1], &sections[2]].map(as_f32);
         // w, h >= 0 and scale > 0, all finite (docs/format.md)
-        let checks: [(&str, &Vec<f32>, fn(f32) -> bool, &str); 3] = [
+        // (section, values, what each must satisfy, what a violation is)
+        type Check<'a> = (&'a str, &'a Vec<f32>, fn(f32) -> bool, &'a str);
+        let checks: [Check; 3] = [
             (
                 "w",
                 &w,

@@ -95,7 +95,7 @@ const LANES: usize = 8;
 /// Per offset and channel, phi_p(x) by the Chebyshev recurrence and
 /// y = sum_p phi_p (beta_p m), summed in order p = 0..P starting from 0,
 /// rounded to f32 (docs/format.md). For up to four channels this runs
-/// through the row once, [`LANES`] offsets at a time with the recurrence
+/// through the row once, `LANES` offsets at a time with the recurrence
 /// and every channel's sum in registers, writes the row in aligned order
 /// and copies it to raw order run by run; more channels take the basis
 /// through memory. Both are the same operations on every element, compiled

@@ -166,7 +166,7 @@ struct PassSums {
 }
 
 /// What makes a baseline fit's result, for its checkpoints (see
-/// [`super::identity`]).
+/// [`super::identity()`]).
 pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> Identity {
     let params = NmfParams {
         rank: opts.rank,

@@ -24,6 +24,8 @@ use crate::model::{AnyModel, Representation};
 pub use scene::{Light, RenderScene};
 
 /// What can be rendered: a model, or a dataset (streamed from its file).
+/// (One is made per command, so the size of the model variant is no cost.)
+#[allow(clippy::large_enum_variant)]
 pub enum Material {
     Model(AnyModel),
     Data(NpyDataset),

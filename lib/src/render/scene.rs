@@ -145,7 +145,7 @@ impl RenderScene {
         if im.supersample == 0 || im.supersample > 16 {
             return Err(bad("image.supersample must be between 1 and 16".into()));
         }
-        if !im.exposure.is_finite() || !(im.cell_area.is_finite() && im.cell_area > 0.0) {
+        if !(im.exposure.is_finite() && im.cell_area.is_finite() && im.cell_area > 0.0) {
             return Err(bad(
                 "image.exposure must be finite and image.cell_area positive".into(),
             ));

@@ -340,9 +340,12 @@ impl Scene {
                 ..
             } => {
                 materials.iter().try_for_each(|m| known(m))?;
-                if !(*period_mm > 0.0 && period_mm.is_finite())
-                    || !(*turbulence >= 0.0 && turbulence.is_finite())
-                    || !(*fraction > 0.0 && *fraction < 1.0)
+                if !(*period_mm > 0.0
+                    && period_mm.is_finite()
+                    && *turbulence >= 0.0
+                    && turbulence.is_finite()
+                    && *fraction > 0.0
+                    && *fraction < 1.0)
                 {
                     return Err(at(
                         layout_span.clone(),
@@ -354,10 +357,12 @@ impl Scene {
         }
         if let Some(v) = &scene.effects.veins {
             let x = v.get_ref();
-            if !(x.width_mm > 0.0 && x.width_mm.is_finite())
-                || !(0.0..=1.0).contains(&x.strength)
-                || !(x.smoothness >= 0.0 && x.smoothness.is_finite())
-                || x.count > 1000
+            if !(x.width_mm > 0.0
+                && x.width_mm.is_finite()
+                && (0.0..=1.0).contains(&x.strength)
+                && x.smoothness >= 0.0
+                && x.smoothness.is_finite()
+                && x.count <= 1000)
             {
                 return Err(at(
                     v.span(),
@@ -398,8 +403,7 @@ impl Scene {
         }
         if let Some(n) = &scene.effects.noise {
             let x = n.get_ref();
-            if !(x.photons > 0.0 && x.photons.is_finite()) || !(x.read >= 0.0 && x.read.is_finite())
-            {
+            if !(x.photons > 0.0 && x.photons.is_finite() && x.read >= 0.0 && x.read.is_finite()) {
                 return Err(at(
                     n.span(),
                     "effects.noise",

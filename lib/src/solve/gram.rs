@@ -3,7 +3,7 @@
 //! fitting pass.
 //!
 //! G = sum_i a_i a_i^T (K x K, f64, lower triangle, tile by tile: see
-//! [`super::tiles`]). Its top T eigenpairs (lambda_j, h_j) give exactly the
+//! `solve::tiles`). Its top T eigenpairs (lambda_j, h_j) give exactly the
 //! truncated SVD of R'' that converged rank-1 deflation reaches:
 //! g_j = sqrt(lambda_j) and g_j f_j(xi) = a_i . h_j, computed per row in the
 //! fitting pass. Eigenvalues below (RANK_FLOOR ||R''||_F)^2 are the rank

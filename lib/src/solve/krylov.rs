@@ -11,7 +11,7 @@
 //! Q = [Q_0 | Q_1 | ...] is orthonormal, and every block's image W_i = G Q_i
 //! is kept, so the Rayleigh quotient M = Q^T G Q = Q^T W costs no product.
 //! Q_0 spans the top right singular vectors of a sample of rows (see
-//! [`start_block`]); Q_{i+1} is W_i with
+//! `start_block`); Q_{i+1} is W_i with
 //! the basis projected out (twice) and the directions already in it dropped
 //! (column-pivoted QR), so after s products the basis spans the Krylov space
 //! of G of degree s - 1, which holds the top singular vectors far more

@@ -82,7 +82,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     }
     let diff = diff_path(&a.output.join("render-diff.png"), 20.0);
     write_diff(&ref_img, &test_img, 20.0, &diff, true)?;
-    let cmp = compare(&ref_img, &test_img).map_err(|reason| Error::Plot(reason))?;
+    let cmp = compare(&ref_img, &test_img).map_err(Error::Plot)?;
     println!(
         "rendered under a spot light (spot.toml): render-reference.png, render-T15-P4.png, {}: \
          RMSE {:.3e}, PSNR {:.2} dB",
