@@ -1,0 +1,268 @@
+//! One HALS iteration: a pass that updates every row's w against the
+//! current H (accumulating W^T W and W^T M' for H), then H's update.
+
+use faer::{Accum, MatMut, MatRef, Par};
+
+use super::Dims;
+use crate::dataset::RowSource;
+use crate::error::Result;
+use crate::metrics::ErrorSums;
+use crate::progress::Progress;
+use crate::stream::{BlockPlan, Chunk, run_pass};
+
+/// What one chunk contributes to an iteration, per channel.
+struct ChunkSums {
+    first_row: usize,
+    /// rows x K per channel (channel-major), the updated coefficients.
+    w: Vec<f32>,
+    /// W^T W (K x K) and W^T M' (K x KD) per channel.
+    a: Vec<f64>,
+    b: Vec<f64>,
+    loss: f64,
+    errors: ErrorSums,
+}
+
+/// A pass's totals: W's new rows and the sums of every chunk.
+pub(super) struct PassSums {
+    pub w: Vec<f32>,
+    pub a: Vec<f64>,
+    pub b: Vec<f64>,
+    pub loss: f64,
+    pub errors: ErrorSums,
+}
+
+/// The stored (f32) model whose exact error a final pass measures.
+#[derive(Clone, Copy)]
+pub(super) struct Stored<'a> {
+    pub h: &'a [f32],
+    pub scale: &'a [f32],
+}
+
+/// A pass over the data with H fixed.
+pub(super) struct HalsPass<'a> {
+    pub source: &'a dyn RowSource,
+    pub plan: &'a BlockPlan,
+    /// s(d) per channel and offset.
+    pub s: &'a [f64],
+    pub dims: Dims,
+    /// HALS sweeps per row (doubled in the final pass).
+    pub inner: usize,
+}
+
+impl HalsPass<'_> {
+    /// Rows' w against `h`, starting from `w_prev`; the sums for H's
+    /// update; with `measure`, the exact error of the stored model too.
+    pub fn run(
+        &self,
+        h: &[f64],
+        w_prev: &[f32],
+        measure: Option<Stored<'_>>,
+        progress: &dyn Progress,
+    ) -> Result<PassSums> {
+        let Dims { n, kd, c, k } = self.dims;
+        let gram = grams(h, self.dims);
+        // folded as chunks arrive: W's new rows, the sums for H, the loss
+        let mut out = PassSums {
+            w: vec![0.0f32; c * n * k],
+            a: vec![0.0f64; c * k * k],
+            b: vec![0.0f64; c * k * kd],
+            loss: 0.0,
+            errors: ErrorSums::default(),
+        };
+        run_pass(
+            self.source,
+            self.plan,
+            progress,
+            |chunk| self.chunk(chunk, h, &gram, w_prev, measure),
+            |sums| {
+                let rows = sums.w.len() / (c * k);
+                for ch in 0..c {
+                    out.w[(ch * n + sums.first_row) * k..][..rows * k]
+                        .copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
+                }
+                out.a.iter_mut().zip(&sums.a).for_each(|(x, y)| *x += y);
+                out.b.iter_mut().zip(&sums.b).for_each(|(x, y)| *x += y);
+                out.loss += sums.loss;
+                out.errors.merge(&sums.errors);
+                Ok(())
+            },
+        )?;
+        Ok(out)
+    }
+
+    /// One chunk's rows, channel by channel: M' = raw x s, b = H m per row,
+    /// w updated, its loss, then W^T W and W^T M' of the chunk.
+    fn chunk(
+        &self,
+        chunk: &Chunk<'_>,
+        h: &[f64],
+        gram: &[f64],
+        w_prev: &[f32],
+        measure: Option<Stored<'_>>,
+    ) -> Result<ChunkSums> {
+        let Dims { n, kd, c, k } = self.dims;
+        let s = self.s;
+        let rows = chunk.data.len() / (kd * c);
+        let mut sums = ChunkSums {
+            first_row: chunk.first_row,
+            w: vec![0.0; c * rows * k],
+            a: vec![0.0; c * k * k],
+            b: vec![0.0; c * k * kd],
+            loss: 0.0,
+            errors: ErrorSums::default(),
+        };
+        let mut m = vec![0.0f64; rows * kd];
+        let mut bm = vec![0.0f64; rows * k];
+        let mut wc = vec![0.0f64; rows * k];
+        let sweeps = if measure.is_some() {
+            2 * self.inner
+        } else {
+            self.inner
+        };
+        for ch in 0..c {
+            for (r, row) in chunk.data.chunks_exact(kd * c).enumerate() {
+                for d in 0..kd {
+                    m[r * kd + d] = row[d * c + ch] as f64 * s[ch * kd + d];
+                }
+            }
+            let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
+            let mm = MatRef::from_row_major_slice(&m, rows, kd);
+            faer::linalg::matmul::matmul(
+                MatMut::from_row_major_slice_mut(&mut bm, rows, k),
+                Accum::Replace,
+                mm,
+                hm.transpose(),
+                1.0,
+                Par::Seq,
+            );
+            let g = &gram[ch * k * k..][..k * k];
+            for r in 0..rows {
+                let row = chunk.first_row + r;
+                let wr = &mut wc[r * k..(r + 1) * k];
+                for (x, p) in wr.iter_mut().zip(&w_prev[(ch * n + row) * k..][..k]) {
+                    *x = *p as f64;
+                }
+                let b = &bm[r * k..(r + 1) * k];
+                update_w(wr, b, g, sweeps);
+                for (dst, x) in sums.w[(ch * rows + r) * k..][..k].iter_mut().zip(wr.iter()) {
+                    *dst = *x as f32;
+                }
+                sums.loss += row_loss(&m[r * kd..(r + 1) * kd], wr, b, g);
+            }
+            let wm = MatRef::from_row_major_slice(&wc, rows, k);
+            faer::linalg::matmul::matmul(
+                MatMut::from_row_major_slice_mut(&mut sums.a[ch * k * k..][..k * k], k, k),
+                Accum::Replace,
+                wm.transpose(),
+                wm,
+                1.0,
+                Par::Seq,
+            );
+            faer::linalg::matmul::matmul(
+                MatMut::from_row_major_slice_mut(&mut sums.b[ch * k * kd..][..k * kd], k, kd),
+                Accum::Replace,
+                wm.transpose(),
+                mm,
+                1.0,
+                Par::Seq,
+            );
+        }
+        if let Some(stored) = measure {
+            let mut acc = vec![0.0f64; kd];
+            let mut recon = vec![0.0f32; kd * c];
+            for (r, raw) in chunk.data.chunks_exact(kd * c).enumerate() {
+                crate::model::nmf::reconstruct(
+                    |ch| &sums.w[(ch * rows + r) * k..][..k],
+                    stored.h,
+                    stored.scale,
+                    (k, kd, c),
+                    &mut acc,
+                    &mut recon,
+                );
+                sums.errors.add_row(raw, &recon);
+            }
+        }
+        Ok(sums)
+    }
+}
+
+/// G = H H^T per channel.
+fn grams(h: &[f64], Dims { kd, c, k, .. }: Dims) -> Vec<f64> {
+    let mut gram = vec![0.0f64; c * k * k];
+    for ch in 0..c {
+        let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
+        let g = MatMut::from_row_major_slice_mut(&mut gram[ch * k * k..][..k * k], k, k);
+        faer::linalg::matmul::matmul(g, Accum::Replace, hm, hm.transpose(), 1.0, Par::Seq);
+    }
+    gram
+}
+
+/// The loss of (w, H) on one row m: ||m||^2 - 2 w.b + w^T G w.
+fn row_loss(m: &[f64], w: &[f64], b: &[f64], g: &[f64]) -> f64 {
+    let k = w.len();
+    let mm2: f64 = m.iter().map(|x| x * x).sum();
+    let wb: f64 = w.iter().zip(b).map(|(x, y)| x * y).sum();
+    let wgw: f64 = (0..k)
+        .map(|i| w[i] * (0..k).map(|j| g[i * k + j] * w[j]).sum::<f64>())
+        .sum();
+    mm2 - 2.0 * wb + wgw
+}
+
+/// HALS sweeps for one row's coefficients w (K) given b = H m and G = H H^T.
+pub(super) fn update_w(w: &mut [f64], b: &[f64], g: &[f64], sweeps: usize) {
+    let k = w.len();
+    for _ in 0..sweeps {
+        for j in 0..k {
+            let gjj = g[j * k + j];
+            if gjj <= 0.0 {
+                w[j] = 0.0;
+                continue;
+            }
+            let gw: f64 = (0..k).map(|l| g[j * k + l] * w[l]).sum();
+            w[j] = (w[j] + (b[j] - gw) / gjj).max(0.0);
+        }
+    }
+}
+
+/// H's update from a pass's W^T W (`a`) and W^T M' (`b`): `inner` HALS
+/// sweeps on each channel, then unit rows, W absorbing each row's norm.
+pub(super) fn update_h(
+    h: &mut [f64],
+    w: &mut [f32],
+    a: &[f64],
+    b: &[f64],
+    dims: Dims,
+    inner: usize,
+) {
+    let Dims { n, kd, c, k } = dims;
+    for ch in 0..c {
+        let (aa, bb) = (&a[ch * k * k..][..k * k], &b[ch * k * kd..][..k * kd]);
+        let hh = &mut h[ch * k * kd..][..k * kd];
+        for _ in 0..inner {
+            for j in 0..k {
+                let ajj = aa[j * k + j];
+                if ajj <= 0.0 {
+                    continue;
+                }
+                for d in 0..kd {
+                    let ah: f64 = (0..k).map(|l| aa[j * k + l] * hh[l * kd + d]).sum();
+                    hh[j * kd + d] = (hh[j * kd + d] + (bb[j * kd + d] - ah) / ajj).max(0.0);
+                }
+            }
+        }
+        for j in 0..k {
+            let norm = hh[j * kd..(j + 1) * kd]
+                .iter()
+                .map(|x| x * x)
+                .sum::<f64>()
+                .sqrt();
+            if norm > 0.0 {
+                hh[j * kd..(j + 1) * kd].iter_mut().for_each(|x| *x /= norm);
+                for row in 0..n {
+                    let x = &mut w[(ch * n + row) * k + j];
+                    *x = (*x as f64 * norm) as f32;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,449 @@
+//! The baselines: Peers et al. 2006 (`peers`) and plain NMF (`nmf`),
+//! fitted by streamed HALS (hierarchical alternating least squares,
+//! Cichocki and Phan 2009), one pass over the data per iteration.
+//!
+//! Per channel c, the matrix factored is M'(xi, d) = Rd(xi, d) s(d):
+//!
+//! * `peers`: the data divided by a homogeneous profile p(|d|) (the mean of
+//!   Rd over all rows, averaged in rings of one pixel around the light),
+//!   with the loss weighted by p(d)^a on offset d. A column-weighted
+//!   least-squares NMF is a plain one of the columns rescaled by the square
+//!   root of the weights, so s = p^(a/2 - 1): a = 0 is Peers et al.'s
+//!   squared error of the remainder (s = 1/p), a = 2 the data's squared
+//!   error (s = 1: the same minimizers as plain NMF, because H absorbs a
+//!   column scaling);
+//! * `nmf`: s = 1.
+//!
+//! Passes: one for the profile (and the start), one per iteration (each row's
+//! w updated against the current H, with W^T W and W^T M' accumulated for
+//! H's update at the pass's end), one final pass that updates W once more
+//! and measures the stored model's exact error. The stopping rule: the
+//! loss's relative decrease over an iteration falls below `tolerance`, or
+//! `max_iterations` passes. Chunks are fixed and folded in order, so results
+//! do not depend on the thread count.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use std::borrow::Cow;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use serde_json::json;
+
+use super::identity::{Identity, Input, ModelParams, NmfParams, Reading};
+use crate::budget;
+use crate::checkpoint::{Array, Checkpointer, Counts, Record, Resume, Stage};
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::{Header, Method, NmfInfo, NmfModel};
+use crate::progress::Progress;
+use crate::solve::SolverReport;
+use crate::stream::BlockPlan;
+use hals::{HalsPass, Stored};
+
+mod hals;
+mod start;
+
+/// Which baseline.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Baseline {
+    /// Peers et al. 2006: the remainder after a homogeneous profile.
+    Peers,
+    /// Plain NMF of the data.
+    Nmf,
+}
+
+impl Baseline {
+    pub fn name(self) -> &'static str {
+        Method::from(self).name()
+    }
+}
+
+impl From<Baseline> for Method {
+    fn from(b: Baseline) -> Method {
+        match b {
+            Baseline::Peers => Method::Peers,
+            Baseline::Nmf => Method::Nmf,
+        }
+    }
+}
+
+/// Options of a baseline fit.
+#[derive(Clone, Debug)]
+pub struct NmfOptions {
+    pub method: Baseline,
+    /// K, the rank per channel.
+    pub rank: usize,
+    /// `peers`: the loss weights offsets by profile^weight_exponent.
+    pub weight_exponent: f64,
+    pub tolerance: f64,
+    pub max_iterations: usize,
+    /// HALS sweeps per row (W) and per pass (H).
+    pub inner: usize,
+    pub seed: u64,
+    pub mem_budget: u64,
+    /// The option K comes from, for errors (`-T`, `--ranks`).
+    pub rank_option: &'static str,
+}
+
+impl Default for NmfOptions {
+    fn default() -> Self {
+        NmfOptions {
+            method: Baseline::Peers,
+            rank: 8,
+            weight_exponent: 0.0,
+            tolerance: 1e-4,
+            max_iterations: 200,
+            inner: 2,
+            seed: 0,
+            mem_budget: budget::DEFAULT_BUDGET,
+            rank_option: "-T",
+        }
+    }
+}
+
+/// How a baseline fit ran.
+#[derive(Clone, Debug, Serialize)]
+pub struct NmfStats {
+    pub seconds: f64,
+    pub passes: usize,
+    pub bytes_read: u64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+/// What makes a baseline fit's result, for its checkpoints (see
+/// [`super::identity()`]).
+pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> Identity {
+    let params = NmfParams {
+        rank: opts.rank,
+        // plain NMF is the data's squared error: profile weights squared
+        weight_exponent: if opts.method == Baseline::Peers {
+            opts.weight_exponent
+        } else {
+            2.0
+        },
+        tolerance: opts.tolerance,
+        max_iterations: opts.max_iterations,
+        inner_sweeps: opts.inner,
+        seed: opts.seed,
+    };
+    Identity {
+        version: env!("CARGO_PKG_VERSION").into(),
+        input: Input::of(source),
+        shape: source.shape().as_array(),
+        model: match opts.method {
+            Baseline::Peers => ModelParams::Peers(params),
+            Baseline::Nmf => ModelParams::Nmf(params),
+        },
+        reading: Reading::default(),
+    }
+}
+
+/// Fits a baseline model of `source`.
+pub fn fit(
+    source: &dyn RowSource,
+    opts: &NmfOptions,
+    progress: &dyn Progress,
+) -> Result<(NmfModel, NmfStats)> {
+    let never = Arc::new(AtomicBool::new(false));
+    fit_resumable(source, opts, progress, &Checkpointer::disabled(never), None)
+}
+
+/// The sizes a fit works with: rows, offsets, channels, rank.
+#[derive(Clone, Copy, Debug)]
+struct Dims {
+    n: usize,
+    kd: usize,
+    c: usize,
+    k: usize,
+}
+
+/// Where a fit stands after an iteration: exactly what a checkpoint holds.
+struct State {
+    passes: usize,
+    iterations: usize,
+    /// The loss after each iteration, relative to `first_loss`.
+    history: Vec<f64>,
+    first_loss: Option<f64>,
+    /// s(d) per channel and offset, H (K x KD per channel), W (rows x K per
+    /// channel).
+    s: Vec<f64>,
+    h: Vec<f64>,
+    w: Vec<f32>,
+}
+
+/// [`fit`] with a checkpoint after every HALS iteration through `ckpt`,
+/// continuing from `resume` if given (its identity checked by the caller):
+/// the state after an iteration (W, H, the loss history) is exact, so a
+/// resumed fit writes the same file as an uninterrupted one.
+pub fn fit_resumable(
+    source: &dyn RowSource,
+    opts: &NmfOptions,
+    progress: &dyn Progress,
+    ckpt: &Checkpointer,
+    resume: Option<Resume>,
+) -> Result<(NmfModel, NmfStats)> {
+    let start = Instant::now();
+    check(opts)?;
+    let shape = source.shape();
+    let dims = Dims {
+        n: shape.rows(),
+        kd: shape.offsets(),
+        c: shape.channels(),
+        k: opts.rank,
+    };
+    let Dims { n, kd, c, k } = dims;
+    let (kh, kw) = (shape.kh as usize, shape.kw as usize);
+    // W twice (this pass's and the next), H and the totals for its update
+    let resident = (2 * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64;
+    let chunk_rows = BlockPlan::chunk_rows_for(shape.row_len());
+    let plan = BlockPlan::new(
+        &shape,
+        budget::for_blocks(opts.mem_budget, resident, "the factors being fitted")?,
+        // per row: M', H M', W of the chunk; per chunk: its sums for H
+        (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64,
+    )?;
+    let row_bytes = shape.row_len() as u64 * 4;
+    let exponent = match opts.method {
+        Baseline::Peers => opts.weight_exponent,
+        Baseline::Nmf => 2.0,
+    };
+    let mut state = match resume {
+        Some(r) => State::resumed(r, opts, dims)?,
+        None => {
+            let (s, h) =
+                start::start_point(source, &plan, progress, opts, dims, (kh, kw), exponent)?;
+            State {
+                passes: 1,
+                iterations: 0,
+                history: Vec::new(),
+                first_loss: None,
+                s,
+                h,
+                w: vec![0.0f32; c * n * k],
+            }
+        }
+    };
+    let s = state.s.clone();
+    let pass = HalsPass {
+        source,
+        plan: &plan,
+        s: &s,
+        dims,
+        inner: opts.inner,
+    };
+    // a fit resumed after its last iteration converged goes on to the final pass
+    let mut converged = state.resumed_converged(opts.tolerance);
+    while state.iterations < opts.max_iterations && !converged {
+        progress.stage(&format!(
+            "{}: HALS iteration {} (K = {k})",
+            opts.method.name(),
+            state.iterations + 1
+        ));
+        let sums = pass.run(&state.h, &state.w, None, progress)?;
+        state.passes += 1;
+        state.iterations += 1;
+        state.w = sums.w;
+        hals::update_h(
+            &mut state.h,
+            &mut state.w,
+            &sums.a,
+            &sums.b,
+            dims,
+            opts.inner,
+        );
+        let loss = sums.loss.max(0.0);
+        let base = *state.first_loss.get_or_insert(loss.max(f64::MIN_POSITIVE));
+        let previous = state.history.last().map(|r| r * base);
+        state.history.push(loss / base);
+        // the exact loss, not its stored ratio, decides here
+        converged = loss == 0.0
+            || previous.is_some_and(|prev| prev > 0.0 && (prev - loss) / prev < opts.tolerance);
+        let counts = Counts {
+            passes: state.passes,
+            bytes_read: state.passes as u64 * n as u64 * row_bytes,
+        };
+        ckpt.unit(counts, || state.record())?;
+    }
+
+    let profile_bins = if opts.method == Baseline::Peers {
+        start::ring_of(0, 0, kh, kw) + 1
+    } else {
+        0
+    };
+    let fit = Fitted {
+        state,
+        converged,
+        exponent,
+        profile_bins,
+    };
+    finish(&pass, opts, fit, progress, start)
+}
+
+/// The outcome of the iterations.
+struct Fitted {
+    state: State,
+    converged: bool,
+    exponent: f64,
+    profile_bins: usize,
+}
+
+/// The final pass: W once more against the stored (f32) H, and the stored
+/// model's exact error; then the model.
+fn finish(
+    pass: &HalsPass<'_>,
+    opts: &NmfOptions,
+    fitted: Fitted,
+    progress: &dyn Progress,
+    start: Instant,
+) -> Result<(NmfModel, NmfStats)> {
+    let Fitted {
+        state,
+        converged,
+        exponent,
+        profile_bins,
+    } = fitted;
+    let (source, k, n) = (pass.source, pass.dims.k, pass.dims.n);
+    let shape = source.shape();
+    let row_bytes = shape.row_len() as u64 * 4;
+    progress.stage(&format!("{}: final pass", opts.method.name()));
+    let h32: Vec<f32> = state.h.iter().map(|&x| x as f32).collect();
+    let scale32: Vec<f32> = pass.s.iter().map(|&x| (1.0 / x) as f32).collect();
+    let h_stored: Vec<f64> = h32.iter().map(|&x| x as f64).collect();
+    let stored = Stored {
+        h: &h32,
+        scale: &scale32,
+    };
+    let sums = pass.run(&h_stored, &state.w, Some(stored), progress)?;
+    let passes = state.passes + 1;
+    let fit = sums.errors.stats(shape.element_count().unwrap_or(1), 0);
+    let report = SolverReport {
+        name: "hals".into(),
+        tolerance: opts.tolerance,
+        max_iterations: opts.max_iterations,
+        seed: opts.seed,
+        passes,
+        effective_terms: k,
+        ..Default::default()
+    };
+    let iterations = state.iterations;
+    let header = Header {
+        terms: k,
+        nmf: Some(NmfInfo {
+            weight_exponent: exponent,
+            profile_bins,
+            iterations,
+            converged,
+            tolerance: opts.tolerance,
+            max_iterations: opts.max_iterations,
+            seed: opts.seed,
+            loss_history: state.history,
+        }),
+        ..Header::new(
+            opts.method.into(),
+            shape,
+            source.fingerprint(),
+            report,
+            passes,
+            fit,
+        )
+    };
+    let model = NmfModel::from_parts(header, sums.w, h32, scale32)?;
+    let stats = NmfStats {
+        seconds: start.elapsed().as_secs_f64(),
+        passes,
+        bytes_read: passes as u64 * n as u64 * row_bytes,
+        iterations,
+        converged,
+    };
+    Ok((model, stats))
+}
+
+/// Refuses options no fit can run with, naming the option.
+fn check(opts: &NmfOptions) -> Result<()> {
+    let bad = |option, reason: &str| {
+        Err(Error::Option {
+            option,
+            reason: reason.into(),
+        })
+    };
+    if opts.rank == 0 || opts.rank > 1000 {
+        return bad(
+            opts.rank_option,
+            "the rank per channel must be between 1 and 1000",
+        );
+    }
+    if !(opts.tolerance > 0.0 && opts.tolerance < 1.0) {
+        return bad("--nmf-tolerance", "must be in (0, 1)");
+    }
+    if opts.max_iterations == 0 {
+        return bad("--nmf-iterations", "must be at least 1");
+    }
+    Ok(())
+}
+
+impl State {
+    /// The state a checkpoint holds, checked against this fit's sizes.
+    fn resumed(r: Resume, opts: &NmfOptions, Dims { n, kd, c, k }: Dims) -> Result<State> {
+        let mut rec = r.record;
+        if rec.stage != Stage::Hals {
+            return Err(rec.invalid(format!("stage '{}' is not a HALS fit's", rec.stage)));
+        }
+        let iterations: usize = rec.meta("iteration")?;
+        let history: Vec<f64> = rec.meta("loss_history")?;
+        let first_loss = rec.meta("first_loss")?;
+        if iterations == 0 || iterations > opts.max_iterations || history.len() != iterations {
+            return Err(rec.invalid(format!(
+                "iteration {iterations} of a fit of at most {}",
+                opts.max_iterations
+            )));
+        }
+        Ok(State {
+            passes: r.counts.passes,
+            iterations,
+            history,
+            first_loss,
+            s: rec.f64s("scale", c * kd)?,
+            h: rec.f64s("h", c * k * kd)?,
+            w: rec.f32s("w", c * n * k)?,
+        })
+    }
+
+    /// Whether the fit had stopped when this state was saved: its last
+    /// iteration lowered the loss by less than `tolerance` of the one
+    /// before, or reached an exact fit (loss 0). (From the saved ratios;
+    /// a running fit decides on its exact loss.)
+    fn resumed_converged(&self, tolerance: f64) -> bool {
+        let (Some(&last), Some(base)) = (self.history.last(), self.first_loss) else {
+            return false;
+        };
+        let prev = self
+            .history
+            .len()
+            .checked_sub(2)
+            .map(|i| self.history[i] * base);
+        let loss = last * base;
+        loss == 0.0 || prev.is_some_and(|p: f64| p > 0.0 && (p - loss) / p < tolerance)
+    }
+
+    fn record(&self) -> Record<'_> {
+        Record {
+            stage: Stage::Hals,
+            meta: json!({
+                "iteration": self.iterations,
+                "loss_history": self.history,
+                "first_loss": self.first_loss,
+                "next_row": 0,
+            }),
+            arrays: vec![
+                ("scale", Array::F64(Cow::Borrowed(&self.s))),
+                ("h", Array::F64(Cow::Borrowed(&self.h))),
+                ("w", Array::F32(Cow::Borrowed(&self.w))),
+            ],
+        }
+    }
+}
