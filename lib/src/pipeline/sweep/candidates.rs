@@ -1,0 +1,169 @@
+//! What a finished sweep answers about each candidate: its fit, its model
+//! (assembled from the spilled coefficients), its bytes (encoded once) and
+//! its point on the fronts.
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+
+use rayon::prelude::*;
+
+use super::{Sweep, SweepPoint};
+use crate::error::{Error, Result};
+use crate::model::{Header, Model, Parts, Representation};
+use crate::solve::SolverReport;
+
+/// The first T terms of a solver report.
+fn truncated(report: &SolverReport, t: usize) -> SolverReport {
+    let mut r = report.clone();
+    r.terms.truncate(t);
+    r.effective_terms = r.terms.iter().filter(|x| x.sigma > 0.0).count();
+    r
+}
+
+impl Sweep {
+    /// Candidates, in (T, P) order.
+    pub fn len(&self) -> usize {
+        self.candidates.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.candidates.is_empty()
+    }
+
+    /// (T, P) of candidate `i`.
+    pub fn params(&self, i: usize) -> (usize, usize) {
+        (self.candidates[i].terms, self.candidates[i].degree)
+    }
+
+    /// The fit statistics of candidate `i`, as `eval` of its file reports
+    /// them (exact sweeps; otherwise up to rounding, and `max_abs_err` is 0).
+    pub fn fit(&self, i: usize) -> crate::model::FitStats {
+        self.candidates[i]
+            .errors
+            .stats(self.entries, self.zero_rows)
+    }
+
+    /// The solver's seconds a `compress -T T` would spend.
+    fn solver_seconds_at(&self, t: usize) -> f64 {
+        if self.report.name != "rank1" {
+            return self.solver_seconds;
+        }
+        let total: usize = self.report.terms.iter().map(|x| x.iterations).sum();
+        let upto: usize = self.report.terms.iter().take(t).map(|x| x.iterations).sum();
+        self.solver_seconds * upto as f64 / total.max(1) as f64
+    }
+
+    /// Candidate `i`'s model: the file `compress -T T -P P` would write
+    /// (its header's `passes` are this sweep's).
+    pub fn model(&self, i: usize) -> Result<Model> {
+        let cand = &self.candidates[i];
+        let (t, np) = (cand.terms, cand.degree + 1);
+        let shape = self.header.shape();
+        let (n, k, c) = (shape.rows(), shape.offsets(), shape.channels());
+        // candidate i's part of each chunk's record follows the parts of
+        // the candidates before it
+        let before: usize = self.candidates[..i].iter().map(|c| c.degree + 1).sum();
+        let mut beta_bytes = vec![0u8; n * c * np * 4];
+        let mut file = File::open(&self.spill).map_err(|e| Error::io(&self.spill, e))?;
+        let mut at = 0;
+        for &(offset, rows) in &self.spill_chunks {
+            let len = rows * c * np * 4;
+            file.seek(SeekFrom::Start(offset + (rows * c * before * 4) as u64))
+                .and_then(|_| file.read_exact(&mut beta_bytes[at..at + len]))
+                .map_err(|e| Error::io(&self.spill, e))?;
+            at += len;
+        }
+        if at != beta_bytes.len() {
+            return Err(Error::Mismatch {
+                what: "sweep spill file",
+                left: format!("{at} bytes of rows in {}", self.spill.display()),
+                right: format!("{} expected", beta_bytes.len()),
+            });
+        }
+        let beta: Vec<f32> = beta_bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        drop(beta_bytes);
+        let f: Vec<f32> = self
+            .f
+            .chunks_exact(self.t_max)
+            .flat_map(|row| row[..t].iter().copied())
+            .collect();
+        let header = Header {
+            terms: t,
+            degree: cand.degree,
+            fit: self.fit(i),
+            solver: truncated(&self.report, t),
+            ..self.header.clone()
+        };
+        Model::from_parts(
+            header,
+            Parts {
+                row_max: self.row_max.clone(),
+                row_shift: self.row_shift.clone(),
+                f,
+                g: self.g[..t].to_vec(),
+                h: self.h[..t * k].to_vec(),
+                beta,
+            },
+        )
+    }
+
+    /// The size of candidate `i`'s file (encoded once, then remembered).
+    pub fn bytes(&self, i: usize) -> Result<u64> {
+        if let Some(&b) = self.candidates[i].bytes.get() {
+            return Ok(b);
+        }
+        let b = self
+            .model(i)?
+            .encoded_len()
+            .map_err(|e| Error::io(&self.spill, e))?;
+        let _ = self.candidates[i].bytes.set(b);
+        Ok(b)
+    }
+
+    /// Measures the sizes of `which` candidates, `parallel` at a time at
+    /// most (each holds one model while it is encoded).
+    pub fn measure_bytes(&self, which: &[usize], parallel: usize) -> Result<()> {
+        which
+            .par_chunks(which.len().div_ceil(parallel.max(1)).max(1))
+            .try_for_each(|part| part.iter().try_for_each(|&i| self.bytes(i).map(|_| ())))
+    }
+
+    /// Bytes one candidate's model holds while it is assembled and encoded.
+    pub fn model_bytes(&self, i: usize) -> u64 {
+        let (t, np) = self.params(i);
+        let shape = self.header.shape();
+        let n = shape.rows() as u64;
+        // the model, the raw section being compressed and its output
+        n * (t as u64 * 4 + shape.c * (np as u64 + 1) * 4 + 12) * 3
+    }
+
+    /// Candidate `i` as a point (its bytes must have been measured).
+    pub fn point(&self, i: usize) -> Result<SweepPoint> {
+        let cand = &self.candidates[i];
+        let fit = self.fit(i);
+        let bytes = self.bytes(i)?;
+        let rows = self.row_max.len() as f64;
+        let threads = self.timing.threads as f64;
+        Ok(SweepPoint {
+            terms: cand.terms,
+            degree: cand.degree,
+            rmse: fit.rmse,
+            psnr: fit.psnr,
+            relative_rmse: fit.relative_rmse,
+            max_abs_err: fit.max_abs_err,
+            bytes,
+            compression_ratio: self.original_bytes as f64 / bytes.max(1) as f64,
+            compress_seconds: self.solver_seconds_at(cand.terms)
+                + self.timing.pass_base_seconds
+                + rows * cand.fit_cost / threads,
+            decode_seconds: rows * cand.decode_cost / threads,
+        })
+    }
+
+    /// The solver that ran (`auto` resolved).
+    pub fn solver(&self) -> &str {
+        &self.report.name
+    }
+}
