@@ -68,201 +68,245 @@ impl Manifest {
 
     /// Validates a parsed manifest; `path` names it in errors.
     pub fn from_json(path: &Path, json: &Value) -> Result<Self> {
-        let key = |k: &str| -> Result<&Value> {
-            json.get(k)
-                .ok_or_else(|| error(path, format!("key '{k}' is missing")))
-        };
         if !json.is_object() {
             return Err(error(path, "not a JSON object".into()));
         }
-        match key("format")?.as_str() {
-            Some(FORMAT) => {}
-            _ => {
-                return Err(error(
-                    path,
-                    format!("key 'format' is {}, expected \"{FORMAT}\"", json["format"]),
-                ));
-            }
-        }
-        match key("version")?.as_u64() {
-            Some(v) if (1..=VERSION).contains(&v) => {}
-            Some(v) if v > VERSION => {
-                return Err(error(
-                    path,
-                    format!("key 'version' is {v}: newer than this build reads ({VERSION})"),
-                ));
-            }
-            _ => {
-                return Err(error(
-                    path,
-                    format!(
-                        "key 'version' must be a positive integer, found {}",
-                        json["version"]
-                    ),
-                ));
-            }
-        }
+        let key = |k: &str| -> Result<&Value> { required(path, json, k) };
+        check_format(path, json)?;
         let width = size(path, key("width")?, "width")?;
         let height = size(path, key("height")?, "height")?;
-        let channels: Vec<String> = match key("channels")?.as_array() {
-            Some(list) if !list.is_empty() && list.len() <= 64 => list
-                .iter()
-                .enumerate()
-                .map(|(i, c)| {
-                    c.as_str().map(str::to_string).ok_or_else(|| {
-                        error(
-                            path,
-                            format!("key 'channels[{i}]' must be a string, found {c}"),
-                        )
-                    })
-                })
-                .collect::<Result<_>>()?,
-            _ => {
-                return Err(error(
-                    path,
-                    "key 'channels' must be a list of 1 to 64 channel names".into(),
-                ));
-            }
-        };
-        let pixel_pitch_mm = match json.get("pixel_pitch_mm") {
-            None | Some(Value::Null) => None,
-            Some(v) => match v.as_f64() {
-                Some(p) if p > 0.0 && p.is_finite() => Some(p),
-                _ => {
-                    return Err(error(
-                        path,
-                        format!("key 'pixel_pitch_mm' must be a positive number, found {v}"),
-                    ));
-                }
-            },
-        };
-        let lights = key("lights")?;
-        let lw = size(
-            path,
-            lights.get("width").unwrap_or(&Value::Null),
-            "lights.width",
-        )?;
-        let lh = size(
-            path,
-            lights.get("height").unwrap_or(&Value::Null),
-            "lights.height",
-        )?;
-        if lw.checked_mul(lh).is_none_or(|n| n > 1 << 26) {
-            return Err(error(path, format!("light grid {lw} x {lh} is too large")));
-        }
-        let list = key("images")?
-            .as_array()
-            .ok_or_else(|| error(path, "key 'images' must be a list".into()))?;
-        // one image per place; a grid far larger than the list is refused
-        // before anything is sized by it (a missing place is named below)
-        if list.len() > lw * lh || lw * lh > 4 * list.len() + 1024 {
-            return Err(error(
-                path,
-                format!(
-                    "key 'images' lists {} image(s) for the {lw} x {lh} light grid, which needs {} \
-                     (one per place)",
-                    list.len(),
-                    lw * lh
-                ),
-            ));
-        }
-        let mut slots: Vec<Option<ImageEntry>> = vec![None; lw * lh];
-        let mut first_at: Vec<usize> = vec![0; lw * lh];
-        for (i, item) in list.iter().enumerate() {
-            let k = |name: &str| format!("images[{i}].{name}");
-            let file = item
-                .get("file")
-                .and_then(Value::as_str)
-                .ok_or_else(|| error(path, format!("key '{}' must be a file name", k("file"))))?;
-            let file = PathBuf::from(file);
-            if file.as_os_str().is_empty()
-                || file
-                    .components()
-                    .any(|c| !matches!(c, Component::Normal(_)))
-            {
-                return Err(error(
-                    path,
-                    format!(
-                        "key '{}' = {:?} must be a path inside the capture folder",
-                        k("file"),
-                        file
-                    ),
-                ));
-            }
-            let pair = |name: &str| -> Option<&Vec<Value>> {
-                item.get(name)
-                    .and_then(Value::as_array)
-                    .filter(|a| a.len() == 2)
-            };
-            let index = pair("index")
-                .and_then(|a| Some([a[0].as_u64()? as usize, a[1].as_u64()? as usize]))
-                .ok_or_else(|| {
-                    error(
-                        path,
-                        format!(
-                            "key '{}' must be [ix, iy], two non-negative integers",
-                            k("index")
-                        ),
-                    )
-                })?;
-            let light = pair("light")
-                .and_then(|a| Some([a[0].as_f64()?, a[1].as_f64()?]))
-                .filter(|l| l.iter().all(|x| x.is_finite() && x.abs() < 1e9))
-                .ok_or_else(|| {
-                    error(
-                        path,
-                        format!("key '{}' must be [x, y], two finite numbers", k("light")),
-                    )
-                })?;
-            let [ix, iy] = index;
-            if ix >= lw || iy >= lh {
-                return Err(error(
-                    path,
-                    format!(
-                        "key '{}' = [{ix}, {iy}] lies outside the {lw} x {lh} light grid",
-                        k("index")
-                    ),
-                ));
-            }
-            let slot = iy * lw + ix;
-            if slots[slot].is_some() {
-                return Err(error(
-                    path,
-                    format!(
-                        "light-grid place [{ix}, {iy}] is given twice: images[{}] and images[{i}]",
-                        first_at[slot]
-                    ),
-                ));
-            }
-            first_at[slot] = i;
-            slots[slot] = Some(ImageEntry { file, index, light });
-        }
-        let missing: Vec<String> = slots
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| s.is_none())
-            .take(5)
-            .map(|(i, _)| format!("[{}, {}]", i % lw, i / lw))
-            .collect();
-        if !missing.is_empty() {
-            let count = slots.iter().filter(|s| s.is_none()).count();
-            return Err(error(
-                path,
-                format!(
-                    "key 'images': {count} light-grid place(s) have no image, e.g. [ix, iy] = {}",
-                    missing.join(", ")
-                ),
-            ));
-        }
+        let channels = channels(path, key("channels")?)?;
+        let pixel_pitch_mm = pixel_pitch(path, json)?;
+        let [lw, lh] = light_grid(path, key("lights")?)?;
+        let images = images(path, key("images")?, (lw, lh))?;
         Ok(Manifest {
             width,
             height,
             channels,
             pixel_pitch_mm,
             lights: [lw, lh],
-            images: slots.into_iter().map(|s| s.expect("checked")).collect(),
+            images,
         })
     }
+}
+
+/// `json[k]`, or an error naming the missing key.
+fn required<'a>(path: &Path, json: &'a Value, k: &str) -> Result<&'a Value> {
+    json.get(k)
+        .ok_or_else(|| error(path, format!("key '{k}' is missing")))
+}
+
+/// `format` and `version`: this format, a version this build reads.
+fn check_format(path: &Path, json: &Value) -> Result<()> {
+    let key = |k: &str| required(path, json, k);
+    match key("format")?.as_str() {
+        Some(FORMAT) => {}
+        _ => {
+            return Err(error(
+                path,
+                format!("key 'format' is {}, expected \"{FORMAT}\"", json["format"]),
+            ));
+        }
+    }
+    match key("version")?.as_u64() {
+        Some(v) if (1..=VERSION).contains(&v) => {}
+        Some(v) if v > VERSION => {
+            return Err(error(
+                path,
+                format!("key 'version' is {v}: newer than this build reads ({VERSION})"),
+            ));
+        }
+        _ => {
+            return Err(error(
+                path,
+                format!(
+                    "key 'version' must be a positive integer, found {}",
+                    json["version"]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `channels`: 1 to 64 names.
+fn channels(path: &Path, list: &Value) -> Result<Vec<String>> {
+    Ok(match list.as_array() {
+        Some(list) if !list.is_empty() && list.len() <= 64 => list
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                c.as_str().map(str::to_string).ok_or_else(|| {
+                    error(
+                        path,
+                        format!("key 'channels[{i}]' must be a string, found {c}"),
+                    )
+                })
+            })
+            .collect::<Result<_>>()?,
+        _ => {
+            return Err(error(
+                path,
+                "key 'channels' must be a list of 1 to 64 channel names".into(),
+            ));
+        }
+    })
+}
+
+/// `pixel_pitch_mm`: absent, null, or a positive number.
+fn pixel_pitch(path: &Path, json: &Value) -> Result<Option<f64>> {
+    Ok(match json.get("pixel_pitch_mm") {
+        None | Some(Value::Null) => None,
+        Some(v) => match v.as_f64() {
+            Some(p) if p > 0.0 && p.is_finite() => Some(p),
+            _ => {
+                return Err(error(
+                    path,
+                    format!("key 'pixel_pitch_mm' must be a positive number, found {v}"),
+                ));
+            }
+        },
+    })
+}
+
+/// `lights`: the light grid's width and height, of a size that can be held.
+fn light_grid(path: &Path, lights: &Value) -> Result<[usize; 2]> {
+    let lw = size(
+        path,
+        lights.get("width").unwrap_or(&Value::Null),
+        "lights.width",
+    )?;
+    let lh = size(
+        path,
+        lights.get("height").unwrap_or(&Value::Null),
+        "lights.height",
+    )?;
+    if lw.checked_mul(lh).is_none_or(|n| n > 1 << 26) {
+        return Err(error(path, format!("light grid {lw} x {lh} is too large")));
+    }
+    Ok([lw, lh])
+}
+
+/// `images`: exactly one image per light-grid place.
+fn images(path: &Path, list: &Value, (lw, lh): (usize, usize)) -> Result<Vec<ImageEntry>> {
+    let list = list
+        .as_array()
+        .ok_or_else(|| error(path, "key 'images' must be a list".into()))?;
+    // one image per place; a grid far larger than the list is refused
+    // before anything is sized by it (a missing place is named below)
+    if list.len() > lw * lh || lw * lh > 4 * list.len() + 1024 {
+        return Err(error(
+            path,
+            format!(
+                "key 'images' lists {} image(s) for the {lw} x {lh} light grid, which needs {} \
+                 (one per place)",
+                list.len(),
+                lw * lh
+            ),
+        ));
+    }
+    let mut slots: Vec<Option<ImageEntry>> = vec![None; lw * lh];
+    let mut first_at: Vec<usize> = vec![0; lw * lh];
+    for (i, item) in list.iter().enumerate() {
+        let entry = image_entry(path, i, item, (lw, lh))?;
+        let [ix, iy] = entry.index;
+        let slot = iy * lw + ix;
+        if slots[slot].is_some() {
+            return Err(error(
+                path,
+                format!(
+                    "light-grid place [{ix}, {iy}] is given twice: images[{}] and images[{i}]",
+                    first_at[slot]
+                ),
+            ));
+        }
+        first_at[slot] = i;
+        slots[slot] = Some(entry);
+    }
+    let missing: Vec<String> = slots
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.is_none())
+        .take(5)
+        .map(|(i, _)| format!("[{}, {}]", i % lw, i / lw))
+        .collect();
+    if !missing.is_empty() {
+        let count = slots.iter().filter(|s| s.is_none()).count();
+        return Err(error(
+            path,
+            format!(
+                "key 'images': {count} light-grid place(s) have no image, e.g. [ix, iy] = {}",
+                missing.join(", ")
+            ),
+        ));
+    }
+    Ok(slots.into_iter().map(|s| s.expect("checked")).collect())
+}
+
+/// `images[i]`: a file inside the folder, its place [ix, iy] on the grid,
+/// the light's position [x, y].
+fn image_entry(
+    path: &Path,
+    i: usize,
+    item: &Value,
+    (lw, lh): (usize, usize),
+) -> Result<ImageEntry> {
+    let k = |name: &str| format!("images[{i}].{name}");
+    let file = item
+        .get("file")
+        .and_then(Value::as_str)
+        .ok_or_else(|| error(path, format!("key '{}' must be a file name", k("file"))))?;
+    let file = PathBuf::from(file);
+    if file.as_os_str().is_empty()
+        || file
+            .components()
+            .any(|c| !matches!(c, Component::Normal(_)))
+    {
+        return Err(error(
+            path,
+            format!(
+                "key '{}' = {:?} must be a path inside the capture folder",
+                k("file"),
+                file
+            ),
+        ));
+    }
+    let pair = |name: &str| -> Option<&Vec<Value>> {
+        item.get(name)
+            .and_then(Value::as_array)
+            .filter(|a| a.len() == 2)
+    };
+    let index = pair("index")
+        .and_then(|a| Some([a[0].as_u64()? as usize, a[1].as_u64()? as usize]))
+        .ok_or_else(|| {
+            error(
+                path,
+                format!(
+                    "key '{}' must be [ix, iy], two non-negative integers",
+                    k("index")
+                ),
+            )
+        })?;
+    let light = pair("light")
+        .and_then(|a| Some([a[0].as_f64()?, a[1].as_f64()?]))
+        .filter(|l| l.iter().all(|x| x.is_finite() && x.abs() < 1e9))
+        .ok_or_else(|| {
+            error(
+                path,
+                format!("key '{}' must be [x, y], two finite numbers", k("light")),
+            )
+        })?;
+    let [ix, iy] = index;
+    if ix >= lw || iy >= lh {
+        return Err(error(
+            path,
+            format!(
+                "key '{}' = [{ix}, {iy}] lies outside the {lw} x {lh} light grid",
+                k("index")
+            ),
+        ));
+    }
+    Ok(ImageEntry { file, index, light })
 }
 
 #[cfg(test)]

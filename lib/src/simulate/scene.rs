@@ -192,225 +192,11 @@ impl Scene {
     }
 
     fn check(scene: Scene, name: &Path, text: &str) -> Result<Self> {
-        let bad = |reason: String| Error::Scene {
-            path: name.to_path_buf(),
-            reason,
-        };
-        let at = |span: std::ops::Range<usize>, key: &str, reason: String| {
-            if span.is_empty() || span.start >= text.len() {
-                bad(format!("key '{key}': {reason}"))
-            } else {
-                bad(format!(
-                    "line {}: key '{key}': {reason}",
-                    line_of(text, span.start)
-                ))
-            }
-        };
-        let s = &scene.sample;
-        let [h, w] = *s.grid.get_ref();
-        if h == 0 || w == 0 || h > 1 << 16 || w > 1 << 16 {
-            return Err(at(
-                s.grid.span(),
-                "sample.grid",
-                format!("[{h}, {w}] must be positive and at most 65536"),
-            ));
-        }
-        // per-pixel maps (materials, vein sides) are held in memory
-        if h * w > 1 << 26 {
-            return Err(at(
-                s.grid.span(),
-                "sample.grid",
-                format!("[{h}, {w}] has more than 2^26 pixels (8192 x 8192)"),
-            ));
-        }
-        if let Some(v) = &scene.effects.veins
-            && v.get_ref().count.saturating_mul(h * w) > 1 << 29
-        {
-            return Err(at(
-                v.span(),
-                "effects.veins.count",
-                format!(
-                    "{} veins over {h} x {w} pixels need more than 2 GiB of vein maps",
-                    v.get_ref().count
-                ),
-            ));
-        }
-        let pitch = *s.pixel_pitch_mm.get_ref();
-        if !(pitch > 0.0 && pitch.is_finite()) {
-            return Err(at(
-                s.pixel_pitch_mm.span(),
-                "sample.pixel_pitch_mm",
-                format!("{pitch} must be a positive number"),
-            ));
-        }
-        let (kh, kw) = s.kernel.get_ref().dims();
-        if kh % 2 == 0 || kw % 2 == 0 || kh > 1023 || kw > 1023 {
-            return Err(at(
-                s.kernel.span(),
-                "sample.kernel",
-                format!("{kh} x {kw} must be odd and at most 1023"),
-            ));
-        }
-        if scene.materials.is_empty() {
-            return Err(bad("key 'materials': the scene declares no material".into()));
-        }
-        let mut channels = None;
-        for (name, m) in &scene.materials {
-            for (key, v) in [("sigma_a", &m.sigma_a), ("sigma_s_prime", &m.sigma_s_prime)] {
-                let full = format!("materials.{name}.{key}");
-                let values = v.get_ref();
-                if values.is_empty() || values.len() > 64 {
-                    return Err(at(v.span(), &full, "needs 1 to 64 channels".into()));
-                }
-                if let Some(bad_v) = values.iter().find(|x| !(**x > 0.0 && x.is_finite())) {
-                    return Err(at(
-                        v.span(),
-                        &full,
-                        format!("{bad_v} is not a positive coefficient"),
-                    ));
-                }
-                match channels {
-                    None => channels = Some((values.len(), full)),
-                    Some((n, ref first)) if n != values.len() => {
-                        return Err(at(
-                            v.span(),
-                            &full,
-                            format!("has {} channels, {first} has {n}", values.len()),
-                        ));
-                    }
-                    _ => {}
-                }
-            }
-            let eta = *m.eta.get_ref();
-            if !(eta > 1.0 && eta < 3.0) {
-                return Err(at(
-                    m.eta.span(),
-                    &format!("materials.{name}.eta"),
-                    format!("{eta} must be in (1, 3)"),
-                ));
-            }
-        }
-        let layout_span = scene.layout.span();
-        let known = |m: &str| {
-            if scene.materials.contains_key(m) {
-                Ok(())
-            } else {
-                Err(at(
-                    layout_span.clone(),
-                    "layout",
-                    format!(
-                        "material '{m}' is not declared (declared: {})",
-                        scene
-                            .materials
-                            .keys()
-                            .cloned()
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                ))
-            }
-        };
-        match scene.layout.get_ref() {
-            Layout::Uniform { material } => known(material)?,
-            Layout::Chessboard { materials, cells } => {
-                materials.iter().try_for_each(|m| known(m))?;
-                if *cells == 0 || *cells > h.max(w) {
-                    return Err(at(
-                        layout_span.clone(),
-                        "layout.cells",
-                        format!("{cells} must be between 1 and the grid size"),
-                    ));
-                }
-            }
-            Layout::Image { materials, .. } => {
-                if materials.is_empty() || materials.len() > 1000 {
-                    return Err(at(
-                        layout_span.clone(),
-                        "layout.materials",
-                        "an image layout lists 1 to 1000 materials".into(),
-                    ));
-                }
-                materials.iter().try_for_each(|m| known(m))?;
-            }
-            Layout::Marble {
-                materials,
-                period_mm,
-                turbulence,
-                fraction,
-                ..
-            } => {
-                materials.iter().try_for_each(|m| known(m))?;
-                if !(*period_mm > 0.0
-                    && period_mm.is_finite()
-                    && *turbulence >= 0.0
-                    && turbulence.is_finite()
-                    && *fraction > 0.0
-                    && *fraction < 1.0)
-                {
-                    return Err(at(
-                        layout_span.clone(),
-                        "layout",
-                        "marble needs period_mm > 0, turbulence >= 0, 0 < fraction < 1".into(),
-                    ));
-                }
-            }
-        }
-        if let Some(v) = &scene.effects.veins {
-            let x = v.get_ref();
-            if !(x.width_mm > 0.0
-                && x.width_mm.is_finite()
-                && (0.0..=1.0).contains(&x.strength)
-                && x.smoothness >= 0.0
-                && x.smoothness.is_finite()
-                && x.count <= 1000)
-            {
-                return Err(at(
-                    v.span(),
-                    "effects.veins",
-                    "needs count <= 1000, width_mm > 0, 0 <= strength <= 1, smoothness >= 0".into(),
-                ));
-            }
-        }
-        if let Some(l) = &s.lights {
-            let [lh, lw] = *l.get_ref();
-            if lh == 0 || lw == 0 || lh > h || lw > w {
-                return Err(at(
-                    l.span(),
-                    "sample.lights",
-                    format!("[{lh}, {lw}] must be positive and at most the grid [{h}, {w}]"),
-                ));
-            }
-        }
-        if let Some(j) = &scene.effects.light_jitter {
-            let x = j.get_ref().sigma_px;
-            if !(x >= 0.0 && x.is_finite()) {
-                return Err(at(
-                    j.span(),
-                    "effects.light_jitter.sigma_px",
-                    format!("{x} must be >= 0"),
-                ));
-            }
-        }
-        if let Some(b) = &scene.effects.blur {
-            let x = b.get_ref().sigma_px;
-            if !(x > 0.0 && x <= 50.0) {
-                return Err(at(
-                    b.span(),
-                    "effects.blur.sigma_px",
-                    format!("{x} must be in (0, 50]"),
-                ));
-            }
-        }
-        if let Some(n) = &scene.effects.noise {
-            let x = n.get_ref();
-            if !(x.photons > 0.0 && x.photons.is_finite() && x.read >= 0.0 && x.read.is_finite()) {
-                return Err(at(
-                    n.span(),
-                    "effects.noise",
-                    "needs photons > 0 and read >= 0".into(),
-                ));
-            }
-        }
+        let sp = Spans { name, text };
+        let (h, w) = check_sample(&scene, &sp)?;
+        check_materials(&scene, &sp)?;
+        check_layout(&scene, &sp, (h, w))?;
+        check_effects(&scene, &sp, (h, w))?;
         Ok(scene)
     }
 
@@ -467,4 +253,259 @@ impl Scene {
             })
             .collect()
     }
+}
+
+/// Where a scene's errors point: its file, and its text for line numbers.
+struct Spans<'a> {
+    name: &'a Path,
+    text: &'a str,
+}
+
+impl Spans<'_> {
+    fn bad(&self, reason: String) -> Error {
+        Error::Scene {
+            path: self.name.to_path_buf(),
+            reason,
+        }
+    }
+
+    /// An error about `key`, naming its line when `span` is in the text.
+    fn at(&self, span: std::ops::Range<usize>, key: &str, reason: String) -> Error {
+        if span.is_empty() || span.start >= self.text.len() {
+            self.bad(format!("key '{key}': {reason}"))
+        } else {
+            self.bad(format!(
+                "line {}: key '{key}': {reason}",
+                line_of(self.text, span.start)
+            ))
+        }
+    }
+}
+
+/// `[sample]`: grid, pixel pitch, kernel (and what the grid makes the
+/// veins cost). Returns the grid.
+fn check_sample(scene: &Scene, sp: &Spans<'_>) -> Result<(usize, usize)> {
+    let s = &scene.sample;
+    let [h, w] = *s.grid.get_ref();
+    if h == 0 || w == 0 || h > 1 << 16 || w > 1 << 16 {
+        return Err(sp.at(
+            s.grid.span(),
+            "sample.grid",
+            format!("[{h}, {w}] must be positive and at most 65536"),
+        ));
+    }
+    // per-pixel maps (materials, vein sides) are held in memory
+    if h * w > 1 << 26 {
+        return Err(sp.at(
+            s.grid.span(),
+            "sample.grid",
+            format!("[{h}, {w}] has more than 2^26 pixels (8192 x 8192)"),
+        ));
+    }
+    if let Some(v) = &scene.effects.veins
+        && v.get_ref().count.saturating_mul(h * w) > 1 << 29
+    {
+        return Err(sp.at(
+            v.span(),
+            "effects.veins.count",
+            format!(
+                "{} veins over {h} x {w} pixels need more than 2 GiB of vein maps",
+                v.get_ref().count
+            ),
+        ));
+    }
+    let pitch = *s.pixel_pitch_mm.get_ref();
+    if !(pitch > 0.0 && pitch.is_finite()) {
+        return Err(sp.at(
+            s.pixel_pitch_mm.span(),
+            "sample.pixel_pitch_mm",
+            format!("{pitch} must be a positive number"),
+        ));
+    }
+    let (kh, kw) = s.kernel.get_ref().dims();
+    if kh % 2 == 0 || kw % 2 == 0 || kh > 1023 || kw > 1023 {
+        return Err(sp.at(
+            s.kernel.span(),
+            "sample.kernel",
+            format!("{kh} x {kw} must be odd and at most 1023"),
+        ));
+    }
+    Ok((h, w))
+}
+
+/// `[materials.*]`: coefficients per channel, the same channels in each,
+/// the index of refraction.
+fn check_materials(scene: &Scene, sp: &Spans<'_>) -> Result<()> {
+    if scene.materials.is_empty() {
+        return Err(sp.bad("key 'materials': the scene declares no material".into()));
+    }
+    let mut channels = None;
+    for (name, m) in &scene.materials {
+        for (key, v) in [("sigma_a", &m.sigma_a), ("sigma_s_prime", &m.sigma_s_prime)] {
+            let full = format!("materials.{name}.{key}");
+            let values = v.get_ref();
+            if values.is_empty() || values.len() > 64 {
+                return Err(sp.at(v.span(), &full, "needs 1 to 64 channels".into()));
+            }
+            if let Some(bad_v) = values.iter().find(|x| !(**x > 0.0 && x.is_finite())) {
+                return Err(sp.at(
+                    v.span(),
+                    &full,
+                    format!("{bad_v} is not a positive coefficient"),
+                ));
+            }
+            match channels {
+                None => channels = Some((values.len(), full)),
+                Some((n, ref first)) if n != values.len() => {
+                    return Err(sp.at(
+                        v.span(),
+                        &full,
+                        format!("has {} channels, {first} has {n}", values.len()),
+                    ));
+                }
+                _ => {}
+            }
+        }
+        let eta = *m.eta.get_ref();
+        if !(eta > 1.0 && eta < 3.0) {
+            return Err(sp.at(
+                m.eta.span(),
+                &format!("materials.{name}.eta"),
+                format!("{eta} must be in (1, 3)"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `[layout]`: declared materials and the layout's own parameters.
+fn check_layout(scene: &Scene, sp: &Spans<'_>, (h, w): (usize, usize)) -> Result<()> {
+    let layout_span = scene.layout.span();
+    let known = |m: &str| {
+        if scene.materials.contains_key(m) {
+            Ok(())
+        } else {
+            Err(sp.at(
+                layout_span.clone(),
+                "layout",
+                format!(
+                    "material '{m}' is not declared (declared: {})",
+                    scene
+                        .materials
+                        .keys()
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            ))
+        }
+    };
+    match scene.layout.get_ref() {
+        Layout::Uniform { material } => known(material)?,
+        Layout::Chessboard { materials, cells } => {
+            materials.iter().try_for_each(|m| known(m))?;
+            if *cells == 0 || *cells > h.max(w) {
+                return Err(sp.at(
+                    layout_span.clone(),
+                    "layout.cells",
+                    format!("{cells} must be between 1 and the grid size"),
+                ));
+            }
+        }
+        Layout::Image { materials, .. } => {
+            if materials.is_empty() || materials.len() > 1000 {
+                return Err(sp.at(
+                    layout_span.clone(),
+                    "layout.materials",
+                    "an image layout lists 1 to 1000 materials".into(),
+                ));
+            }
+            materials.iter().try_for_each(|m| known(m))?;
+        }
+        Layout::Marble {
+            materials,
+            period_mm,
+            turbulence,
+            fraction,
+            ..
+        } => {
+            materials.iter().try_for_each(|m| known(m))?;
+            if !(*period_mm > 0.0
+                && period_mm.is_finite()
+                && *turbulence >= 0.0
+                && turbulence.is_finite()
+                && *fraction > 0.0
+                && *fraction < 1.0)
+            {
+                return Err(sp.at(
+                    layout_span.clone(),
+                    "layout",
+                    "marble needs period_mm > 0, turbulence >= 0, 0 < fraction < 1".into(),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `[effects]` and `sample.lights`.
+fn check_effects(scene: &Scene, sp: &Spans<'_>, (h, w): (usize, usize)) -> Result<()> {
+    let s = &scene.sample;
+    if let Some(v) = &scene.effects.veins {
+        let x = v.get_ref();
+        if !(x.width_mm > 0.0
+            && x.width_mm.is_finite()
+            && (0.0..=1.0).contains(&x.strength)
+            && x.smoothness >= 0.0
+            && x.smoothness.is_finite()
+            && x.count <= 1000)
+        {
+            return Err(sp.at(
+                v.span(),
+                "effects.veins",
+                "needs count <= 1000, width_mm > 0, 0 <= strength <= 1, smoothness >= 0".into(),
+            ));
+        }
+    }
+    if let Some(l) = &s.lights {
+        let [lh, lw] = *l.get_ref();
+        if lh == 0 || lw == 0 || lh > h || lw > w {
+            return Err(sp.at(
+                l.span(),
+                "sample.lights",
+                format!("[{lh}, {lw}] must be positive and at most the grid [{h}, {w}]"),
+            ));
+        }
+    }
+    if let Some(j) = &scene.effects.light_jitter {
+        let x = j.get_ref().sigma_px;
+        if !(x >= 0.0 && x.is_finite()) {
+            return Err(sp.at(
+                j.span(),
+                "effects.light_jitter.sigma_px",
+                format!("{x} must be >= 0"),
+            ));
+        }
+    }
+    if let Some(b) = &scene.effects.blur {
+        let x = b.get_ref().sigma_px;
+        if !(x > 0.0 && x <= 50.0) {
+            return Err(sp.at(
+                b.span(),
+                "effects.blur.sigma_px",
+                format!("{x} must be in (0, 50]"),
+            ));
+        }
+    }
+    if let Some(n) = &scene.effects.noise {
+        let x = n.get_ref();
+        if !(x.photons > 0.0 && x.photons.is_finite() && x.read >= 0.0 && x.read.is_finite()) {
+            return Err(sp.at(
+                n.span(),
+                "effects.noise",
+                "needs photons > 0 and read >= 0".into(),
+            ));
+        }
+    }
+    Ok(())
 }
