@@ -27,7 +27,10 @@ from pathlib import Path
 
 # Each entry: (name, argv after the binary). Paths are relative to the
 # scratch folder, which is the working directory of every command.
-COMMANDS = [
+HELP = ["", "compress", "convert", "decode", "eval", "inspect", "demo", "sweep", "compare-methods",
+        "render", "compare", "albedo", "simulate", "generate"]
+
+COMMANDS = [(f"help-{c or 'main'}", [c, "--help"] if c else ["--help"]) for c in HELP] + [
     ("simulate-list", ["simulate", "--list"]),
     ("simulate-print", ["simulate", "--print", "marble"]),
     ("simulate-npy", ["simulate", "chessboard4", "-o", "chess.npy", "--grid", "16", "--kernel", "9", "--json"]),

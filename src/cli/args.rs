@@ -3,8 +3,13 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use clap::builder::{EnumValueParser, TypedValueParser};
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
+
+use super::help::*;
+use super::values::{
+    LayoutArg, MethodArg, OnBadImageArg, ShiftArg, SolverArg, at_least_one, lib_enum, pair,
+    pattern, seconds, size,
+};
 
 use sssfactor::capture::OnBadImage;
 use sssfactor::dataset::Layout;
@@ -13,150 +18,9 @@ use sssfactor::preprocess::ShiftMode;
 use sssfactor::solve::Solver;
 use sssfactor::synth::Pattern;
 
-const EXIT_CODES: &str = "\
-Exit status: 0 success, 1 error (the message names the file, row or option), \
-2 usage error. A panic (101) is always a bug: please report it.";
-
-const CONVERT_EXAMPLES: &str = "\
-Examples:
-  sssfactor convert capture/ -o marble.npy --kernel 31
-  sssfactor convert capture/ -o marble.npy --kernel 31 --on-bad-image zero --json
-  sssfactor compress capture/ -o marble.sssf --kernel 31 -T 15 -P 4     straight to a factored file
-
-Each image is cropped to a KxK window centred on its light position (rounded
-to the nearest pixel, ties to even); pixels past the image edge are 0. Rows
-follow the light grid (row iy, column ix). Images are decoded in parallel,
-a block of rows at a time, under --mem-budget; the dataset appears complete
-or not at all.
-
-Exit status: 0 success, 1 error (the message names the file or manifest key), \
-2 usage error. A panic (101) is always a bug: please report it.";
-
-const SIMULATE_EXAMPLES: &str = "\
-Examples:
-  sssfactor simulate --list
-  sssfactor simulate chessboard4 -o chess.npy
-  sssfactor simulate veined-marble -o capture/            a capture folder, as a rig leaves
-  sssfactor simulate veined-marble -o marble.npy --grid 256 --kernel 31 --seed 2
-  sssfactor simulate --print marble > my-scene.toml     then edit, and:
-  sssfactor simulate my-scene.toml -o mine.npy --json
-
-A scene declares the sample ([sample] grid, pixel_pitch_mm, kernel), its
-materials ([materials.NAME] sigma_a, sigma_s_prime per channel in 1/mm, eta),
-a [layout] (uniform, chessboard, marble) and [effects]: light_jitter,
-diffusion (the dipole; required), veins, blur, noise, applied in that order.
-Undeclared effects are not computed.
-See docs/simulate.md.
-
-Exit status: 0 success, 1 error (the message names the key and line), \
-2 usage error. A panic (101) is always a bug: please report it.";
-
-/// The command line's spelling of a library enum: clap's `ValueEnum` on a
-/// mirror (so the library needs no clap), mapped into the library's type
-/// as the argument is parsed, so fields hold the library's own values.
-macro_rules! mirror_enum {
-    ($(#[$meta:meta])* $mirror:ident => $lib:ident { $($(#[$vmeta:meta])* $variant:ident,)* }) => {
-        $(#[$meta])*
-        #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-        pub enum $mirror {
-            $($(#[$vmeta])* $variant,)*
-        }
-        impl From<$mirror> for $lib {
-            fn from(value: $mirror) -> $lib {
-                match value {
-                    $($mirror::$variant => $lib::$variant,)*
-                }
-            }
-        }
-    };
-}
-
-/// Parses a mirror enum's names into the library's type.
-fn lib_enum<M, L>() -> impl TypedValueParser<Value = L>
-where
-    M: ValueEnum + Clone + Send + Sync + 'static,
-    L: From<M> + Clone + Send + Sync + 'static,
-{
-    EnumValueParser::<M>::new().map(L::from)
-}
-
-mirror_enum! {
-    /// `--layout`.
-    LayoutArg => Layout {
-        /// `rd[iy, ix, dy, dx, c]`: offsets in a window around each light.
-        Offset,
-        /// `rd[iy, ix, yo, xo, c]`: the full matrix, one light per pixel; the
-        /// window is cut while streaming (`--kernel`).
-        Full,
-    }
-}
-
-mirror_enum! {
-    /// `--solver`.
-    SolverArg => Solver {
-        /// krylov when its state (the aligned means and its basis) and the model
-        /// being built fit half of --mem-budget, else gram when its K x K matrices
-        /// fit a quarter of it, else subspace.
-        Auto,
-        /// The paper's error-modelling power iteration: one pass per iteration.
-        Rank1,
-        /// Gram matrix + eigendecomposition: two passes, exact.
-        Gram,
-        /// Block Krylov over the aligned means kept in memory: two passes.
-        Krylov,
-        /// Randomized block subspace iteration: for very wide rows.
-        Subspace,
-    }
-}
-
-mirror_enum! {
-    /// `--shift`.
-    ShiftArg => ShiftMode {
-        /// Rotate the window in y and x so the maximum lands at (0, 0).
-        #[value(name = "2d")]
-        TwoD,
-        /// Rotate the linearized row (the paper's wording).
-        Linear,
-    }
-}
-
-mirror_enum! {
-    /// `--on-bad-image`.
-    OnBadImageArg => OnBadImage {
-        /// Stop with an error naming the file.
-        Error,
-        /// Record the light as a zero row, and list it (`bad_images`).
-        Zero,
-    }
-}
-
 /// The exit status of a compression stopped by SIGINT or SIGTERM after
 /// saving its checkpoint (EX_TEMPFAIL: run it again with --resume).
 pub const EXIT_INTERRUPTED: i32 = 75;
-
-const COMPRESS_EXAMPLES: &str = "\
-Examples:
-  sssfactor compress marble.npy -o marble.sssf                 T = 15, P = 4, 1 GiB budget
-  sssfactor compress marble.npy -o small.sssf -T 8 -P 2        smaller file, larger error
-  sssfactor compress big.npy -o big.sssf --mem-budget 4G       a dataset larger than RAM
-  sssfactor compress full.npy --layout full --kernel 31 -o m.sssf
-  sssfactor compress marble.npy -o ref.sssf --solver rank1     the paper's solver (slow)
-  sssfactor compress marble.npy -o m.sssf --target-rmse 1e-3   the smallest file meeting an RMSE
-  sssfactor compress marble.npy -o p.sssf --method peers -T 8  the Peers et al. 2006 baseline
-
-Then: sssfactor eval marble.sssf --against marble.npy; sssfactor inspect marble.sssf.
-With --json the summary (passes, seconds, bytes_read, solver, rmse, psnr,
-compression_ratio, ...) is printed on stdout as JSON.
-
-Interrupted runs: Ctrl-C (or SIGTERM) saves progress to OUTPUT.ckpt and exits
-with status 75; a second Ctrl-C quits at once (status 130). Continue with the
-same command plus --resume: the result is byte-identical to an uninterrupted
-run. After a crash or SIGKILL, --resume continues from the last checkpoint
-(at most --checkpoint-every seconds of work lost).
-
-Exit status: 0 success, 1 error (the message names the file, row or option), \
-2 usage error, 75 interrupted with a checkpoint saved (resume with --resume).
-A panic (101) is always a bug: please report it.";
 
 /// Compress measured heterogeneous subsurface scattering (Rd datasets) into
 /// compact factored files, and measure what that costs.
@@ -333,15 +197,6 @@ pub struct CompressArgs {
     pub json: bool,
 }
 
-mirror_enum! {
-    /// `--method`, `--methods`: which representation.
-    MethodArg => Method {
-        Tucker,
-        Peers,
-        Nmf,
-    }
-}
-
 /// The loss of `--method peers`: the weight of offset d is profile(d)^a.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum PeersWeight {
@@ -415,41 +270,6 @@ pub struct TargetArgs {
     pub max_bytes: Option<u64>,
 }
 
-const SWEEP_EXAMPLES: &str = "\
-Examples:
-  sssfactor sweep marble.npy -o sweep/                         T 1,2,4,8,15,25,40 x P 0,1,2,4,7
-  sssfactor sweep marble.npy -T 1,2,3,4,6,8 -P 1,2,3 -o sweep/ --json
-  sssfactor sweep marble.npy -o sweep/ --keep-models           also every model file
-  sssfactor compress marble.npy -o m.sssf --target-rmse 1e-3   let compress choose
-
-One factorization at the largest T serves every T (the terms are nested), and
-one QR per row and T serves every P: the sweep makes the solver's passes plus
-one. It writes DIR/sweep.csv and DIR/sweep.json (T, P, rmse, psnr,
-relative_rmse, max_abs_err, bytes, compression_ratio, compress_seconds,
-decode_seconds, pareto_bytes, pareto_seconds) and plots as PNG and SVG:
-rmse_vs_T, ratio_vs_T, rmse_vs_P, pareto_bytes, pareto_seconds.
-Errors and bytes are those of the files compress writes; times are modelled
-from the sweep's own measurements (see sweep.json's timing).
-
-Exit status: 0 success, 1 error (the message names the file or option), \
-2 usage error. A panic (101) is always a bug: please report it.";
-
-const RENDER_EXAMPLES: &str = "\
-Examples:
-  sssfactor render --example > spot.toml                       a complete scene to start from
-  sssfactor render spot.toml --material marble.npy -o ref.exr --png ref.png
-  sssfactor render spot.toml --material marble.sssf -o test.exr --png test.png --white 0.05
-  sssfactor compare ref.exr test.exr --diff diff.png --scale 5
-
-The image is the light grid seen from straight above: pixel (x, y) is light
-point (iy = y, ix = x), and Lo(xo) = sum over lit xi of E(xi) Rd(xi, xo) dA
-with xo = xi + (dx - KW//2, dy - KH//2). Only points with irradiance are
-read or reconstructed (--json: rows_evaluated, seconds). Scene positions are
-in sample widths, so one scene serves a material of any grid size.
-
-Exit status: 0 success, 1 error (the message names the file or key), \
-2 usage error. A panic (101) is always a bug: please report it.";
-
 #[derive(Args, Debug)]
 pub struct RenderArgs {
     /// The scene (TOML); see --example.
@@ -520,23 +340,6 @@ pub struct AlbedoArgs {
     #[arg(long)]
     pub json: bool,
 }
-
-const COMPARE_EXAMPLES: &str = "\
-Examples:
-  sssfactor compare-methods chess.npy -o compare/
-  sssfactor compare-methods marble.npy -o compare/ --ranks 1,2,4,8 -T 1,2,4,8,15 -P 2 --json
-
-For each method and parameter: a compress (tucker: every -T with every -P;
-peers and nmf: every --ranks K, per channel), then its file bytes, RMSE,
-PSNR, compression seconds, decode seconds (every entry reconstructed in
-memory) and albedo seconds. Then RMSE at matched size (at --sizes, default
-six sizes spread over the range all methods cover) and size and times at
-matched RMSE (six levels likewise), interpolated log-log along each
-method's front of RMSE against bytes (never extrapolated): DIR/tables.md,
-DIR/compare.json, DIR/rmse_vs_bytes.png and .svg.
-
-Exit status: 0 success, 1 error (the message names the file or option), \
-2 usage error. A panic (101) is always a bug: please report it.";
 
 #[derive(Args, Debug)]
 pub struct CompareMethodsArgs {
@@ -770,62 +573,4 @@ pub struct GenerateArgs {
     pub budget: Budget,
     #[arg(long)]
     pub force: bool,
-}
-
-// Values are parsed into their types here, once: a malformed value is a
-// usage error (exit status 2) before any work starts, naming the option.
-
-/// A size such as 512M, 2G or 1073741824.
-fn size(text: &str) -> Result<u64, String> {
-    sssfactor::budget::parse_size(text)
-}
-
-/// N (square) or HxW.
-fn pair(text: &str) -> Result<(usize, usize), String> {
-    let bad = || format!("'{text}' is not N or HxW");
-    let mut parts = text.split(['x', 'X']);
-    let mut next = || -> Result<Option<usize>, String> {
-        parts
-            .next()
-            .map(|p| p.trim().parse().map_err(|_| bad()))
-            .transpose()
-    };
-    let a = next()?.ok_or_else(bad)?;
-    let b = next()?.unwrap_or(a);
-    if next()?.is_some() {
-        return Err(bad());
-    }
-    Ok((a, b))
-}
-
-/// A number of seconds >= 0.
-fn seconds(text: &str) -> Result<Duration, String> {
-    let value: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("'{text}' is not a number"))?;
-    Duration::try_from_secs_f64(value)
-        .map_err(|_| format!("{value:?} is not a number of seconds >= 0"))
-}
-
-/// A count of at least 1.
-fn at_least_one(text: &str) -> Result<usize, String> {
-    match text.trim().parse::<usize>() {
-        Ok(0) => Err("must be at least 1".into()),
-        Ok(n) => Ok(n),
-        Err(_) => Err(format!("'{text}' is not a whole number")),
-    }
-}
-
-/// generate's material layout: uniform, chessboardN or veins.
-fn pattern(text: &str) -> Result<Pattern, String> {
-    match text {
-        "uniform" => Ok(Pattern::Uniform),
-        "veins" => Ok(Pattern::Veins(24.0)),
-        s if s.starts_with("chessboard") => s["chessboard".len()..]
-            .parse()
-            .map(Pattern::Chessboard)
-            .map_err(|_| format!("'{s}': expected chessboardN, e.g. chessboard8")),
-        s => Err(format!("'{s}' is not uniform, chessboardN or veins")),
-    }
 }

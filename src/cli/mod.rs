@@ -1,7 +1,9 @@
 //! The `sssfactor` command line, owned by the binary: the library knows
 //! nothing of clap, indicatif or exit codes.
 //!
-//! - [`args`]: what the command line accepts (clap derive) and nothing else;
+//! - [`args`]: what the command line accepts (clap derive), with its long
+//!   help in `help.rs` and its value parsers and enum mirrors in
+//!   `values.rs`;
 //! - [`bars`]: progress bars on stderr, the library's `Progress` drawn with
 //!   indicatif;
 //! - [`commands`]: what each subcommand does with the library, and the
@@ -10,3 +12,5 @@
 pub mod args;
 pub mod bars;
 pub mod commands;
+mod help;
+mod values;

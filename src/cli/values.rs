@@ -1,0 +1,161 @@
+//! How the command line spells values, parsed into the library's types as
+//! arguments are read: the library's enums through mirrors, sizes, windows,
+//! durations, counts and generate's layouts through parsers.
+
+use std::time::Duration;
+
+use clap::ValueEnum;
+use clap::builder::{EnumValueParser, TypedValueParser};
+
+use sssfactor::capture::OnBadImage;
+use sssfactor::dataset::Layout;
+use sssfactor::model::Method;
+use sssfactor::preprocess::ShiftMode;
+use sssfactor::solve::Solver;
+use sssfactor::synth::Pattern;
+
+/// The command line's spelling of a library enum: clap's `ValueEnum` on a
+/// mirror (so the library needs no clap), mapped into the library's type
+/// as the argument is parsed, so fields hold the library's own values.
+macro_rules! mirror_enum {
+    ($(#[$meta:meta])* $mirror:ident => $lib:ident { $($(#[$vmeta:meta])* $variant:ident,)* }) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+        pub enum $mirror {
+            $($(#[$vmeta])* $variant,)*
+        }
+        impl From<$mirror> for $lib {
+            fn from(value: $mirror) -> $lib {
+                match value {
+                    $($mirror::$variant => $lib::$variant,)*
+                }
+            }
+        }
+    };
+}
+
+mirror_enum! {
+    /// `--method`, `--methods`: which representation.
+    MethodArg => Method {
+        Tucker,
+        Peers,
+        Nmf,
+    }
+}
+
+/// Parses a mirror enum's names into the library's type.
+pub fn lib_enum<M, L>() -> impl TypedValueParser<Value = L>
+where
+    M: ValueEnum + Clone + Send + Sync + 'static,
+    L: From<M> + Clone + Send + Sync + 'static,
+{
+    EnumValueParser::<M>::new().map(L::from)
+}
+
+mirror_enum! {
+    /// `--layout`.
+    LayoutArg => Layout {
+        /// `rd[iy, ix, dy, dx, c]`: offsets in a window around each light.
+        Offset,
+        /// `rd[iy, ix, yo, xo, c]`: the full matrix, one light per pixel; the
+        /// window is cut while streaming (`--kernel`).
+        Full,
+    }
+}
+
+mirror_enum! {
+    /// `--solver`.
+    SolverArg => Solver {
+        /// krylov when its state (the aligned means and its basis) and the model
+        /// being built fit half of --mem-budget, else gram when its K x K matrices
+        /// fit a quarter of it, else subspace.
+        Auto,
+        /// The paper's error-modelling power iteration: one pass per iteration.
+        Rank1,
+        /// Gram matrix + eigendecomposition: two passes, exact.
+        Gram,
+        /// Block Krylov over the aligned means kept in memory: two passes.
+        Krylov,
+        /// Randomized block subspace iteration: for very wide rows.
+        Subspace,
+    }
+}
+
+mirror_enum! {
+    /// `--shift`.
+    ShiftArg => ShiftMode {
+        /// Rotate the window in y and x so the maximum lands at (0, 0).
+        #[value(name = "2d")]
+        TwoD,
+        /// Rotate the linearized row (the paper's wording).
+        Linear,
+    }
+}
+
+mirror_enum! {
+    /// `--on-bad-image`.
+    OnBadImageArg => OnBadImage {
+        /// Stop with an error naming the file.
+        Error,
+        /// Record the light as a zero row, and list it (`bad_images`).
+        Zero,
+    }
+}
+
+// A malformed value is a usage error (exit status 2) before any work
+// starts, naming the option.
+
+/// A size such as 512M, 2G or 1073741824.
+pub fn size(text: &str) -> Result<u64, String> {
+    sssfactor::budget::parse_size(text)
+}
+
+/// N (square) or HxW.
+pub fn pair(text: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("'{text}' is not N or HxW");
+    let mut parts = text.split(['x', 'X']);
+    let mut next = || -> Result<Option<usize>, String> {
+        parts
+            .next()
+            .map(|p| p.trim().parse().map_err(|_| bad()))
+            .transpose()
+    };
+    let a = next()?.ok_or_else(bad)?;
+    let b = next()?.unwrap_or(a);
+    if next()?.is_some() {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+/// A number of seconds >= 0.
+pub fn seconds(text: &str) -> Result<Duration, String> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{text}' is not a number"))?;
+    Duration::try_from_secs_f64(value)
+        .map_err(|_| format!("{value:?} is not a number of seconds >= 0"))
+}
+
+/// A count of at least 1.
+pub fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("'{text}' is not a whole number")),
+    }
+}
+
+/// generate's material layout: uniform, chessboardN or veins.
+pub fn pattern(text: &str) -> Result<Pattern, String> {
+    match text {
+        "uniform" => Ok(Pattern::Uniform),
+        "veins" => Ok(Pattern::Veins(24.0)),
+        s if s.starts_with("chessboard") => s["chessboard".len()..]
+            .parse()
+            .map(Pattern::Chessboard)
+            .map_err(|_| format!("'{s}': expected chessboardN, e.g. chessboard8")),
+        s => Err(format!("'{s}' is not uniform, chessboardN or veins")),
+    }
+}
