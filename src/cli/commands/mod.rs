@@ -3,7 +3,7 @@
 //! maps errors to exit codes.
 //!
 //! One file a command (or a family): `compress.rs` (tucker), `baseline.rs`
-//! (peers, nmf, compare-methods), `sweep.rs` (sweep, compress --target-*),
+//! (peers, nmf), `compare_methods.rs`, `sweep.rs` (sweep, compress --target-*),
 //! `capture.rs` (convert, and the conversion compress does), `model.rs`
 //! (decode, eval, inspect), `simulate.rs` (simulate, generate), `demo.rs`,
 //! `render.rs` (render, compare, albedo). `driver.rs` runs every
@@ -23,6 +23,7 @@ use sssfactor::solve::rank1::Rank1Options;
 
 mod baseline;
 mod capture;
+mod compare_methods;
 mod compress;
 mod demo;
 mod driver;
@@ -43,7 +44,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Demo(a) => demo::demo(a, cli.quiet),
         Command::Generate(a) => simulate::generate(a, cli.quiet),
         Command::Sweep(a) => sweep::sweep(a, cli.quiet),
-        Command::CompareMethods(a) => baseline::compare_methods(a, cli.quiet),
+        Command::CompareMethods(a) => compare_methods::compare_methods(a, cli.quiet),
         Command::Render(a) => render::render(a),
         Command::Compare(a) => render::compare(a),
         Command::Albedo(a) => render::albedo(a),

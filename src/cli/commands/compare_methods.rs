@@ -1,0 +1,212 @@
+//! `compare-methods`: tucker, peers and nmf on one dataset, every
+//! parameter, then the tables at matched size and matched RMSE.
+
+use std::time::Instant;
+
+use serde_json::json;
+
+use super::baseline::nmf_options;
+use super::{compress_options, open_input, print_json};
+use crate::cli::args::CompareMethodsArgs;
+use crate::cli::bars::{Bar, rows_bar};
+use sssfactor::dataset::{RowSource, Shape};
+use sssfactor::error::{Error, Result};
+use sssfactor::model::{Method, Representation};
+use sssfactor::pipeline::compare::{self, MethodPoint};
+use sssfactor::pipeline::{self, nmf_fit};
+
+pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
+    let start = Instant::now();
+    let data = open_input(&a.input, &a.input_layout)?;
+    let dir = &a.output;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let files = ["tables.md", "compare.json"].map(|f| dir.join(f));
+    for f in files
+        .iter()
+        .cloned()
+        .chain(["png", "svg"].map(|e| dir.join("rmse_vs_bytes").with_extension(e)))
+    {
+        sssfactor::output::check_destination(&f, a.force)?;
+    }
+    check_grid(a)?;
+    let mut methods: Vec<Method> = Vec::new();
+    for m in &a.methods {
+        if !methods.contains(m) {
+            methods.push(*m);
+        }
+    }
+    let names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
+    let bar = rows_bar(quiet || a.json);
+    let points = fit_points(a, &data, &methods, &bar)?;
+    bar.finish_and_clear();
+    // matched sizes: given, or six spread over the range every method
+    // covers; matched RMSE likewise
+    let sizes: Vec<f64> = if a.sizes.is_empty() {
+        compare::common_levels(&points, &names, |p| p.bytes as f64)
+    } else {
+        a.sizes.iter().map(|&b| b as f64).collect()
+    };
+    let levels = compare::common_levels(&points, &names, |p| p.rmse);
+    let by_size = compare::at_sizes(&points, &names, &sizes);
+    let by_rmse = compare::at_rmse(&points, &names, &levels);
+    let title = a
+        .input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut tables = points_table(&title, data.shape(), &points);
+    tables.push('\n');
+    tables.push_str(&compare::markdown(&by_size, &by_rmse, &names));
+    compare::chart(&points, &names, &title).write(&dir.join("rmse_vs_bytes"), a.force)?;
+    let summary = json!({
+        "input": a.input, "shape": data.shape().as_array(), "methods": names,
+        "points": points, "rmse_at_size": by_size, "size_at_rmse": by_rmse,
+        "seconds": start.elapsed().as_secs_f64(),
+        "files": [files[0].clone(), files[1].clone(), dir.join("rmse_vs_bytes.png"), dir.join("rmse_vs_bytes.svg")],
+    });
+    let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
+    sssfactor::output::write_file_atomic(&files[0], a.force, tables.as_bytes())?;
+    sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
+    if a.json {
+        print_json(&summary);
+    } else {
+        print!("{tables}");
+        println!(
+            "\n{} points in {:.1} s; wrote {}",
+            points.len(),
+            start.elapsed().as_secs_f64(),
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// The ranks and numbers of terms compared, checked before any fit.
+fn check_grid(a: &CompareMethodsArgs) -> Result<()> {
+    if let Some(bad) = a.ranks.iter().find(|&&k| k == 0 || k > 1000) {
+        return Err(Error::Option {
+            option: "--ranks",
+            reason: format!("{bad}: each rank per channel must be between 1 and 1000"),
+        });
+    }
+    if let Some(bad) = a.terms.iter().find(|&&t| t == 0) {
+        return Err(Error::Option {
+            option: "-T",
+            reason: format!("{bad}: each number of terms must be at least 1"),
+        });
+    }
+    Ok(())
+}
+
+/// Every method's fits at every parameter, each measured as a point.
+fn fit_points(
+    a: &CompareMethodsArgs,
+    data: &dyn RowSource,
+    methods: &[Method],
+    bar: &Bar,
+) -> Result<Vec<MethodPoint>> {
+    let budget = a.budget.mem_budget;
+    let mut points = Vec::new();
+    for &m in methods {
+        match m {
+            Method::Tucker => {
+                let solver = crate::cli::args::SolverArgs {
+                    solver: sssfactor::solve::Solver::Auto,
+                    oversampling: 10,
+                    tolerance: 1e-6,
+                    max_iterations: 300,
+                    seed: 0,
+                    shift: Default::default(),
+                };
+                for &t in &a.terms {
+                    for &p in &a.degrees {
+                        let opts = compress_options(t, p, a.budget.mem_budget, &solver)?;
+                        let (model, stats) = pipeline::compress(data, &opts, bar)?;
+                        points.push(point(
+                            &model,
+                            "tucker",
+                            json!({"T": t, "P": p}),
+                            format!("T={t} P={p}"),
+                            stats.seconds,
+                            stats.passes,
+                            a.repeats,
+                        )?);
+                    }
+                }
+            }
+            Method::Peers | Method::Nmf => {
+                for &k in &a.ranks {
+                    let mut opts = nmf_options(m, k, &a.nmf, budget);
+                    opts.rank_option = "--ranks";
+                    let (model, stats) = nmf_fit::fit(data, &opts, bar)?;
+                    let exponent = model.header.nmf.as_ref().map(|n| n.weight_exponent);
+                    points.push(point(
+                        &model,
+                        m.name(),
+                        json!({"K": k, "weight_exponent": exponent,
+                               "iterations": stats.iterations, "converged": stats.converged}),
+                        format!("K={k}"),
+                        stats.seconds,
+                        stats.passes,
+                        a.repeats,
+                    )?);
+                }
+            }
+        }
+    }
+    Ok(points)
+}
+
+/// The table of every point, under a heading naming the dataset.
+fn points_table(title: &str, shape: Shape, points: &[MethodPoint]) -> String {
+    let mut tables = format!(
+        "## {title}: {} ({} MB as float32)\n\n",
+        shape,
+        shape.f32_bytes() / 1_000_000
+    );
+    tables.push_str("| method | params | bytes | RMSE | PSNR dB | compress s | decode s | albedo s | passes |\n");
+    tables.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for p in points {
+        tables.push_str(&format!(
+            "| {} | {} | {} | {:.3e} | {:.2} | {:.3} | {:.4} | {:.4} | {} |\n",
+            p.method,
+            p.label,
+            p.bytes,
+            p.rmse,
+            p.psnr,
+            p.compress_seconds,
+            p.decode_seconds,
+            p.albedo_seconds,
+            p.passes
+        ));
+    }
+    tables
+}
+
+/// Bytes, error and times of one model.
+fn point<M: Representation>(
+    model: &M,
+    method: &str,
+    params: serde_json::Value,
+    label: String,
+    compress_seconds: f64,
+    passes: usize,
+    repeats: usize,
+) -> Result<MethodPoint> {
+    let fit = &model.header().fit;
+    Ok(MethodPoint {
+        method: method.into(),
+        params,
+        label,
+        bytes: model
+            .encoded_len()
+            .map_err(|e| Error::Plot(e.to_string()))?,
+        rmse: fit.rmse,
+        psnr: fit.psnr,
+        relative_rmse: fit.relative_rmse,
+        compress_seconds,
+        decode_seconds: compare::decode_seconds(model, repeats),
+        albedo_seconds: compare::albedo_seconds(model, repeats),
+        passes,
+    })
+}
