@@ -299,70 +299,16 @@ pub fn read_container(
     let mut stored_sizes = Vec::with_capacity(count as usize);
     let mut expected_offset = table_end as u64;
     for i in 0..count as usize {
-        let e = &bytes[table_start + i * ENTRY_LEN..][..ENTRY_LEN];
-        let name_end = e[..16].iter().position(|&b| b == 0).unwrap_or(16);
-        let name = std::str::from_utf8(&e[..name_end])
-            .map_err(|_| bad(format!("section {i} has a non-UTF-8 name")))?
-            .to_string();
-        let elem = ElemType::from_code(e[16]).ok_or_else(|| {
-            bad(format!(
-                "section '{name}' has unknown element type {}",
-                e[16]
-            ))
-        })?;
-        let codec = e[17];
-        let le = |r: std::ops::Range<usize>| u64::from_le_bytes(e[r].try_into().expect("8"));
-        let (offset, stored_len, raw_len) = (le(24..32), le(32..40), le(40..48));
-        let (raw_sum, stored_sum) = (le(48..56), le(56..64));
-        if offset != expected_offset {
-            return Err(bad(format!(
-                "section '{name}' starts at {offset}, expected {expected_offset}"
-            )));
-        }
-        let end = offset
-            .checked_add(stored_len)
-            .filter(|&end| end <= bytes.len() as u64)
-            .ok_or_else(|| {
-                bad(format!(
-                    "truncated: section '{name}' needs bytes {offset}..{} but the file has {}",
-                    offset.saturating_add(stored_len),
-                    bytes.len()
-                ))
-            })?;
-        let want_raw =
-            expected_raw(&header_json, &name).map_err(|r| bad(format!("section '{name}': {r}")))?;
-        if raw_len != want_raw {
-            return Err(bad(format!(
-                "section '{name}' holds {raw_len} bytes, the header's shape needs {want_raw}"
-            )));
-        }
-        let data = &bytes[offset as usize..end as usize];
-        if xxh3_64(data) != stored_sum {
-            return Err(bad(format!(
-                "section '{name}' is corrupted (stored checksum mismatch)"
-            )));
-        }
-        let raw = match codec {
-            CODEC_RAW if stored_len == raw_len => data.to_vec(),
-            CODEC_RAW => {
-                return Err(bad(format!(
-                    "section '{name}' is stored raw in {stored_len} bytes, expected {raw_len}"
-                )));
-            }
-            CODEC_ZSTD => {
-                decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?
-            }
-            CODEC_SHUFFLE_ZSTD => unshuffle(
-                &decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?,
-                elem.size(),
-            ),
-            other => return Err(bad(format!("section '{name}' has unknown codec {other}"))),
-        };
-        if xxh3_64(&raw) != raw_sum {
-            return Err(bad(format!(
-                "section '{name}' is corrupted (checksum mismatch)"
-            )));
-        }
+        let entry = &bytes[table_start + i * ENTRY_LEN..][..ENTRY_LEN];
+        let (name, elem, raw, stored_len, end) = read_section(
+            path,
+            bytes,
+            i,
+            entry,
+            expected_offset,
+            &header_json,
+            expected_raw,
+        )?;
         expected_offset = end;
         stored_sizes.push(stored_len);
         sections.push((name, elem, raw));
@@ -378,6 +324,88 @@ pub fn read_container(
         sections,
         stored_sizes,
     })
+}
+
+/// Section `i` of a container, from its table entry `e`: its name, element
+/// type, raw bytes (decompressed, every checksum and length verified), its
+/// stored length and where it ends (the next section's offset).
+fn read_section(
+    path: &Path,
+    bytes: &[u8],
+    i: usize,
+    e: &[u8],
+    expected_offset: u64,
+    header_json: &[u8],
+    expected_raw: &ExpectedLen<'_>,
+) -> Result<(String, ElemType, Vec<u8>, u64, u64)> {
+    let bad = |reason: String| Error::Format {
+        path: path.into(),
+        reason,
+    };
+    let name_end = e[..16].iter().position(|&b| b == 0).unwrap_or(16);
+    let name = std::str::from_utf8(&e[..name_end])
+        .map_err(|_| bad(format!("section {i} has a non-UTF-8 name")))?
+        .to_string();
+    let elem = ElemType::from_code(e[16]).ok_or_else(|| {
+        bad(format!(
+            "section '{name}' has unknown element type {}",
+            e[16]
+        ))
+    })?;
+    let codec = e[17];
+    let le = |r: std::ops::Range<usize>| u64::from_le_bytes(e[r].try_into().expect("8"));
+    let (offset, stored_len, raw_len) = (le(24..32), le(32..40), le(40..48));
+    let (raw_sum, stored_sum) = (le(48..56), le(56..64));
+    if offset != expected_offset {
+        return Err(bad(format!(
+            "section '{name}' starts at {offset}, expected {expected_offset}"
+        )));
+    }
+    let end = offset
+        .checked_add(stored_len)
+        .filter(|&end| end <= bytes.len() as u64)
+        .ok_or_else(|| {
+            bad(format!(
+                "truncated: section '{name}' needs bytes {offset}..{} but the file has {}",
+                offset.saturating_add(stored_len),
+                bytes.len()
+            ))
+        })?;
+    let want_raw =
+        expected_raw(header_json, &name).map_err(|r| bad(format!("section '{name}': {r}")))?;
+    if raw_len != want_raw {
+        return Err(bad(format!(
+            "section '{name}' holds {raw_len} bytes, the header's shape needs {want_raw}"
+        )));
+    }
+    let data = &bytes[offset as usize..end as usize];
+    if xxh3_64(data) != stored_sum {
+        return Err(bad(format!(
+            "section '{name}' is corrupted (stored checksum mismatch)"
+        )));
+    }
+    let raw = match codec {
+        CODEC_RAW if stored_len == raw_len => data.to_vec(),
+        CODEC_RAW => {
+            return Err(bad(format!(
+                "section '{name}' is stored raw in {stored_len} bytes, expected {raw_len}"
+            )));
+        }
+        CODEC_ZSTD => {
+            decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?
+        }
+        CODEC_SHUFFLE_ZSTD => unshuffle(
+            &decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?,
+            elem.size(),
+        ),
+        other => return Err(bad(format!("section '{name}' has unknown codec {other}"))),
+    };
+    if xxh3_64(&raw) != raw_sum {
+        return Err(bad(format!(
+            "section '{name}' is corrupted (checksum mismatch)"
+        )));
+    }
+    Ok((name, elem, raw, stored_len, end))
 }
 
 /// Decompresses one zstd frame that must hold exactly `raw_len` bytes.

@@ -86,6 +86,11 @@ impl RowFitter {
     /// below it in the target columns hold that fit's residual: one QR at
     /// the highest degree serves every lower one (what `sweep` uses), with
     /// the same numbers as a QR at that degree up to rounding.
+    ///
+    /// (One function of ~130 lines: the back substitution, the
+    /// rank-deficient fallback through the SVD of R and the residual read
+    /// off the same reflected columns share one view of the QR; split, each
+    /// part would re-derive it.)
     pub fn solve(&self, degree: usize, beta: &mut [f64]) -> Result<f64> {
         assert!(degree <= self.degree, "degree above the factored one");
         let (c, np, top) = (self.channels, degree + 1, self.degree + 1);

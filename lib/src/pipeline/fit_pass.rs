@@ -17,8 +17,8 @@ use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Method, Model, Parts};
-use crate::preprocess::RowAlign;
-use crate::solve::{AlignedOperator, Factors, RowCoefficients};
+use crate::preprocess::{Aligner, RowAlign};
+use crate::solve::{AlignedChunk, AlignedOperator, Factors, RowCoefficients};
 use crate::stream::Step;
 
 struct FitChunk {
@@ -193,69 +193,18 @@ pub fn fit_colours(
             out
         }
     };
+    let pass = FitPass {
+        terms: &terms,
+        inv_g: &inv_g,
+        h: h_mat,
+        aligner,
+        stored: stored.as_deref(),
+        dims: (k, c, t),
+        degree: opts.degree,
+    };
     op.pass_from(
         out.next_row,
-        |chunk| {
-            let rows = chunk.rows();
-            // projections for the whole chunk at once: P = A H^T (rows x T)
-            let f_chunk: Vec<f32> = if stored.is_some() {
-                Vec::new()
-            } else {
-                let mut proj = vec![0.0f64; rows * t];
-                let a = MatRef::from_row_major_slice(&chunk.aligned, rows, k);
-                let p = MatMut::from_row_major_slice_mut(&mut proj, rows, t);
-                faer::linalg::matmul::matmul(
-                    p,
-                    Accum::Replace,
-                    a,
-                    h_mat.transpose(),
-                    1.0,
-                    Par::Seq,
-                );
-                proj.chunks_exact(t.max(1))
-                    .flat_map(|r| r.iter().zip(&inv_g).map(|(p, ig)| (p * ig) as f32))
-                    .collect()
-            };
-            let mut out = FitChunk {
-                f: f_chunk,
-                beta: vec![0.0; rows * c * np],
-                align: chunk.align.to_vec(),
-                errors: ErrorSums::default(),
-                zero_rows: 0,
-            };
-            let mut scratch = RowScratch::new(k, opts.degree);
-            let mut targets = vec![0.0f64; k * c];
-            let mut recon = vec![0.0f32; k * c];
-            let mut fitter = RowFitter::new(k, c, opts.degree);
-            let mut fitted = vec![0.0f64; c * np];
-            for r in 0..rows {
-                let row = chunk.first_row + r;
-                let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
-                let align = chunk.align[r];
-                let b = &mut out.beta[r * c * np..(r + 1) * c * np];
-                if align.is_zero() {
-                    out.zero_rows += 1;
-                    if !out.f.is_empty() {
-                        out.f[r * t..(r + 1) * t].fill(0.0);
-                    }
-                } else {
-                    let f_row = match &stored {
-                        Some(f) => &f[row * t..(row + 1) * t],
-                        None => &out.f[r * t..(r + 1) * t],
-                    };
-                    terms.mean_row(f_row, &mut scratch.mean);
-                    let inv = 1.0 / align.max as f64;
-                    aligner.gather_scaled(align.shift, raw, c, inv, &mut targets);
-                    fitter.fit(&scratch.mean, &targets, &mut fitted)?;
-                    for (dst, src) in b.iter_mut().zip(&fitted) {
-                        *dst = *src as f32;
-                    }
-                }
-                colour_row(&aligner, align, b, c, &mut scratch, &mut recon);
-                out.errors.add_row(raw, &recon);
-            }
-            Ok(out)
-        },
+        |chunk| pass.chunk(&chunk),
         |step| match step {
             Step::Chunk(chunk) => {
                 out.f.extend_from_slice(&chunk.f);
@@ -301,4 +250,87 @@ pub fn fit_colours(
             beta: out.beta,
         },
     )
+}
+
+/// The fitting pass's per-chunk work, with what every chunk shares.
+struct FitPass<'a> {
+    terms: &'a Terms,
+    /// 1 / g_j (0 for a zero term), to turn projections into f.
+    inv_g: &'a [f64],
+    h: MatRef<'a, f64>,
+    aligner: Aligner,
+    /// f as the solver left it, or None: projected here.
+    stored: Option<&'a [f32]>,
+    /// (offsets, channels, terms)
+    dims: (usize, usize, usize),
+    degree: usize,
+}
+
+impl FitPass<'_> {
+    /// f of the chunk's rows: projections for the whole chunk at once,
+    /// P = A H^T (rows x T), scaled by 1/g; empty when f is stored.
+    fn projected(&self, chunk: &AlignedChunk<'_>) -> Vec<f32> {
+        let (k, _, t) = self.dims;
+        let rows = chunk.rows();
+        if self.stored.is_some() {
+            Vec::new()
+        } else {
+            let mut proj = vec![0.0f64; rows * t];
+            let a = MatRef::from_row_major_slice(&chunk.aligned, rows, k);
+            let p = MatMut::from_row_major_slice_mut(&mut proj, rows, t);
+            faer::linalg::matmul::matmul(p, Accum::Replace, a, self.h.transpose(), 1.0, Par::Seq);
+            proj.chunks_exact(t.max(1))
+                .flat_map(|r| r.iter().zip(self.inv_g).map(|(p, ig)| (p * ig) as f32))
+                .collect()
+        }
+    }
+
+    /// Every row of a chunk: its mean from the terms, the colour fit, the
+    /// row reconstructed as the file decodes it and its error.
+    fn chunk(&self, chunk: &AlignedChunk<'_>) -> Result<FitChunk> {
+        let (k, c, t) = self.dims;
+        let np = self.degree + 1;
+        let rows = chunk.rows();
+        let f_chunk = self.projected(chunk);
+        let mut out = FitChunk {
+            f: f_chunk,
+            beta: vec![0.0; rows * c * np],
+            align: chunk.align.to_vec(),
+            errors: ErrorSums::default(),
+            zero_rows: 0,
+        };
+        let mut scratch = RowScratch::new(k, self.degree);
+        let mut targets = vec![0.0f64; k * c];
+        let mut recon = vec![0.0f32; k * c];
+        let mut fitter = RowFitter::new(k, c, self.degree);
+        let mut fitted = vec![0.0f64; c * np];
+        for r in 0..rows {
+            let row = chunk.first_row + r;
+            let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
+            let align = chunk.align[r];
+            let b = &mut out.beta[r * c * np..(r + 1) * c * np];
+            if align.is_zero() {
+                out.zero_rows += 1;
+                if !out.f.is_empty() {
+                    out.f[r * t..(r + 1) * t].fill(0.0);
+                }
+            } else {
+                let f_row = match &self.stored {
+                    Some(f) => &f[row * t..(row + 1) * t],
+                    None => &out.f[r * t..(r + 1) * t],
+                };
+                self.terms.mean_row(f_row, &mut scratch.mean);
+                let inv = 1.0 / align.max as f64;
+                self.aligner
+                    .gather_scaled(align.shift, raw, c, inv, &mut targets);
+                fitter.fit(&scratch.mean, &targets, &mut fitted)?;
+                for (dst, src) in b.iter_mut().zip(&fitted) {
+                    *dst = *src as f32;
+                }
+            }
+            colour_row(&self.aligner, align, b, c, &mut scratch, &mut recon);
+            out.errors.add_row(raw, &recon);
+        }
+        Ok(out)
+    }
 }

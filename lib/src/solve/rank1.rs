@@ -214,52 +214,8 @@ pub fn solve(
         let c: Vec<f64> = (0..j)
             .map(|l| st.g[l] * dot(&st.h[l * k..(l + 1) * k], &st.hj))
             .collect();
-        let mut sums = std::mem::replace(&mut st.sums, PassSums::new(0, 0, 0));
-        {
-            let (f_ref, hj_ref, c_ref) = (&st.f, &st.hj, &c);
-            let map = |chunk: crate::solve::AlignedChunk<'_>| {
-                let rows = chunk.rows();
-                let mut s = ChunkSums {
-                    first_row: chunk.first_row,
-                    u: vec![0.0; rows],
-                    v: vec![0.0; k],
-                    w: vec![0.0; j],
-                    frob2: 0.0,
-                };
-                for r in 0..rows {
-                    if chunk.align[r].is_zero() {
-                        continue;
-                    }
-                    let a = &chunk.aligned[r * k..(r + 1) * k];
-                    let fi = &f_ref[(chunk.first_row + r) * terms..][..j];
-                    let mut ui = dot(a, hj_ref);
-                    for l in 0..j {
-                        ui -= fi[l] * c_ref[l];
-                    }
-                    s.u[r] = ui;
-                    axpy(ui, a, &mut s.v);
-                    for l in 0..j {
-                        s.w[l] += fi[l] * ui;
-                    }
-                    s.frob2 += sum_sq(a);
-                }
-                Ok(s)
-            };
-            let result = op.pass_from(sums.next_row, map, |step| match step {
-                Step::Chunk(s) => {
-                    sums.u[s.first_row..s.first_row + s.u.len()].copy_from_slice(&s.u);
-                    sums.v.iter_mut().zip(&s.v).for_each(|(a, b)| *a += b);
-                    sums.w.iter_mut().zip(&s.w).for_each(|(a, b)| *a += b);
-                    sums.frob2 += s.frob2;
-                    Ok(())
-                }
-                Step::BlockEnd { next_row } => {
-                    sums.next_row = next_row;
-                    ckpt.unit(op.counts(), || st.record(&sums, next_row))
-                }
-            });
-            result?;
-        }
+        let sums = std::mem::replace(&mut st.sums, PassSums::new(0, 0, 0));
+        let sums = power_pass(op, &st, &c, terms, ckpt, sums)?;
         let PassSums {
             u, mut v, w, frob2, ..
         } = sums;
@@ -347,4 +303,62 @@ pub fn solve(
             terms: st.reports,
         },
     })
+}
+
+/// One power-iteration pass for term j = `st.term`, continuing `sums` from
+/// its `next_row`: u = E h_j and v = E^T u over the aligned rows, with the
+/// sums w that correct both for the earlier terms (`c`), and the data's
+/// squared norm; checkpointed at every block's end.
+fn power_pass(
+    op: &AlignedOperator<'_>,
+    st: &State,
+    c: &[f64],
+    terms: usize,
+    ckpt: &Checkpointer,
+    mut sums: PassSums,
+) -> Result<PassSums> {
+    let (j, k) = (st.term, op.cols());
+    let (f_ref, hj_ref) = (&st.f, &st.hj);
+    let map = |chunk: crate::solve::AlignedChunk<'_>| {
+        let rows = chunk.rows();
+        let mut s = ChunkSums {
+            first_row: chunk.first_row,
+            u: vec![0.0; rows],
+            v: vec![0.0; k],
+            w: vec![0.0; j],
+            frob2: 0.0,
+        };
+        for r in 0..rows {
+            if chunk.align[r].is_zero() {
+                continue;
+            }
+            let a = &chunk.aligned[r * k..(r + 1) * k];
+            let fi = &f_ref[(chunk.first_row + r) * terms..][..j];
+            let mut ui = dot(a, hj_ref);
+            for l in 0..j {
+                ui -= fi[l] * c[l];
+            }
+            s.u[r] = ui;
+            axpy(ui, a, &mut s.v);
+            for l in 0..j {
+                s.w[l] += fi[l] * ui;
+            }
+            s.frob2 += sum_sq(a);
+        }
+        Ok(s)
+    };
+    op.pass_from(sums.next_row, map, |step| match step {
+        Step::Chunk(s) => {
+            sums.u[s.first_row..s.first_row + s.u.len()].copy_from_slice(&s.u);
+            sums.v.iter_mut().zip(&s.v).for_each(|(a, b)| *a += b);
+            sums.w.iter_mut().zip(&s.w).for_each(|(a, b)| *a += b);
+            sums.frob2 += s.frob2;
+            Ok(())
+        }
+        Step::BlockEnd { next_row } => {
+            sums.next_row = next_row;
+            ckpt.unit(op.counts(), || st.record(&sums, next_row))
+        }
+    })?;
+    Ok(sums)
 }

@@ -41,6 +41,11 @@ pub(super) struct SweepPass<'a> {
 }
 
 impl SweepPass<'_> {
+    /// One chunk of the sweep pass. (One function of ~130 lines: the
+    /// per-row loop builds the mean term by term and fits, reconstructs and
+    /// measures every candidate at each T from the same scratch buffers, in
+    /// the order that makes each candidate bit-identical to `compress`; the
+    /// per-row costs are in `row_costs`.)
     pub(super) fn chunk(
         &self,
         chunk: &AlignedChunk<'_>,
