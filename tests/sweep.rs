@@ -232,6 +232,23 @@ fn sweep_writes_csv_json_plots_and_models() {
     refused(&run(&args), "sweep.csv");
 }
 
+/// `compress -T 8 -P 3` with a target, into `file` (replaced): its summary.
+fn target_compress(data: &str, file: &Path, target: &[&str]) -> Value {
+    let mut args = vec![
+        "compress",
+        data,
+        "-o",
+        file.to_str().unwrap(),
+        "-T",
+        "8",
+        "-P",
+        "3",
+    ];
+    args.extend_from_slice(target);
+    args.extend_from_slice(&["--json", "-q", "--force"]);
+    ok(&run(&args))
+}
+
 #[test]
 fn targets_pick_the_cheapest_candidate_that_meets_them() {
     let tmp = tempfile::tempdir().unwrap();
@@ -252,38 +269,20 @@ fn targets_pick_the_cheapest_candidate_that_meets_them() {
     let pts = points(&sweep);
     let rmse = |p: &Value| p["rmse"].as_f64().unwrap();
     let bytes = |p: &Value| p["bytes"].as_u64().unwrap();
+    let file_bytes = |f: &Path| std::fs::metadata(f).unwrap().len();
+    let cheapest =
+        |meets: &dyn Fn(&Value) -> bool| pts.iter().filter(|p| meets(p)).map(bytes).min();
     let mut errors: Vec<f64> = pts.iter().map(rmse).collect();
     errors.sort_by(f64::total_cmp);
+    let file = tmp.path().join("t.sssf");
     for x in [errors[errors.len() / 2], errors[errors.len() / 5] * 1.0001] {
-        let file = tmp.path().join("t.sssf");
-        let xs = format!("{x:e}");
-        let c = ok(&run(&[
-            "compress",
-            &data,
-            "-o",
-            &s(&file),
-            "-T",
-            "8",
-            "-P",
-            "3",
-            "--target-rmse",
-            &xs,
-            "--json",
-            "-q",
-            "--force",
-        ]));
+        let c = target_compress(&data, &file, &["--target-rmse", &format!("{x:e}")]);
         let e = eval_json(&file, &data);
         assert!(e["rmse"].as_f64().unwrap() <= x);
-        let got = std::fs::metadata(&file).unwrap().len();
-        let cheapest = pts
-            .iter()
-            .filter(|p| rmse(p) <= x)
-            .map(bytes)
-            .min()
-            .unwrap();
+        let (got, want) = (file_bytes(&file), cheapest(&|p| rmse(p) <= x).unwrap());
         assert_eq!(
-            got, cheapest,
-            "target {x}: chose {got} bytes, the sweep has {cheapest}"
+            got, want,
+            "target {x}: chose {got} bytes, the sweep has {want}"
         );
         // one pass more than a plain compress (gram: 2)
         assert_eq!(c["passes"], 3);
@@ -291,58 +290,27 @@ fn targets_pick_the_cheapest_candidate_that_meets_them() {
     }
     // PSNR
     let db = pts[pts.len() / 2]["psnr"].as_f64().unwrap();
-    let file = tmp.path().join("p.sssf");
-    let dbs = format!("{db}");
-    ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &s(&file),
-        "-T",
-        "8",
-        "-P",
-        "3",
-        "--target-psnr",
-        &dbs,
-        "-q",
-    ]));
-    let e = eval_json(&file, &data);
-    assert!(e["psnr"].as_f64().unwrap() >= db);
-    let cheapest = pts
-        .iter()
-        .filter(|p| p["psnr"].as_f64().unwrap() >= db)
-        .map(bytes)
-        .min()
-        .unwrap();
-    assert_eq!(std::fs::metadata(&file).unwrap().len(), cheapest);
+    target_compress(&data, &file, &["--target-psnr", &format!("{db}")]);
+    assert!(eval_json(&file, &data)["psnr"].as_f64().unwrap() >= db);
+    let want = cheapest(&|p| p["psnr"].as_f64().unwrap() >= db).unwrap();
+    assert_eq!(file_bytes(&file), want);
     // a size: the most accurate candidate that fits
     let mut sizes: Vec<u64> = pts.iter().map(bytes).collect();
     sizes.sort();
     let limit = sizes[sizes.len() / 2];
-    let file = tmp.path().join("b.sssf");
-    let ls = limit.to_string();
-    ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &s(&file),
-        "-T",
-        "8",
-        "-P",
-        "3",
-        "--max-bytes",
-        &ls,
-        "-q",
-    ]));
-    assert!(std::fs::metadata(&file).unwrap().len() <= limit);
-    let e = eval_json(&file, &data);
-    let best = pts
-        .iter()
-        .filter(|p| bytes(p) <= limit)
+    target_compress(&data, &file, &["--max-bytes", &limit.to_string()]);
+    assert!(file_bytes(&file) <= limit);
+    let best = (pts.iter().filter(|p| bytes(p) <= limit))
         .map(rmse)
         .fold(f64::INFINITY, f64::min);
-    assert!((e["rmse"].as_f64().unwrap() - best).abs() <= 1e-9 * best);
-    // unreachable targets are refused, naming the option, writing nothing
+    let got = eval_json(&file, &data)["rmse"].as_f64().unwrap();
+    assert!((got - best).abs() <= 1e-9 * best);
+}
+
+#[test]
+fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path());
     let none = tmp.path().join("none.sssf");
     refused(
         &run(&[
