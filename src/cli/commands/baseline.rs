@@ -9,13 +9,10 @@ use super::driver::{self, Fit, Written};
 use super::{Accuracy, DEFAULT_TERMS, emit};
 use crate::cli::args::{CompressArgs, NmfArgs, PeersWeight};
 use sssfactor::budget::human;
-use sssfactor::checkpoint::{Checkpointer, Resume};
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, NmfModel};
-use sssfactor::pipeline::Identity;
 use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions, NmfStats};
-use sssfactor::progress::Progress;
 
 pub(super) fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> NmfOptions {
     NmfOptions {
@@ -55,30 +52,16 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         &a.nmf,
         a.budget.mem_budget,
     );
-    if let Some(run) = driver::run(a, quiet, &Hals(opts))? {
+    let fit = Fit {
+        identity: &|data| nmf_fit::identity(data, &opts),
+        fit: &|data, progress, ckpt, resume| {
+            nmf_fit::fit_resumable(data, &opts, progress, ckpt, resume)
+        },
+    };
+    if let Some(run) = driver::run(a, quiet, fit)? {
         emit(&Summary::new(a, name, &run), a.json);
     }
     Ok(())
-}
-
-/// A baseline as a checkpointed fit.
-struct Hals(NmfOptions);
-
-impl Fit for Hals {
-    type Model = NmfModel;
-    type Stats = NmfStats;
-    fn identity(&self, data: &dyn RowSource) -> Identity {
-        nmf_fit::identity(data, &self.0)
-    }
-    fn fit(
-        &self,
-        data: &dyn RowSource,
-        progress: &dyn Progress,
-        ckpt: &Checkpointer,
-        resume: Option<Resume>,
-    ) -> Result<(NmfModel, NmfStats)> {
-        nmf_fit::fit_resumable(data, &self.0, progress, ckpt, resume)
-    }
 }
 
 /// What `compress --method peers | nmf` reports.

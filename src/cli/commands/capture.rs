@@ -143,7 +143,7 @@ pub(super) fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
     let summary = ConvertSummary {
         input: &a.input,
         output: &a.output,
-        shape: capture.shape().as_array(),
+        shape: capture.shape(),
         images,
         bad_images: capture.bad_images(),
         seconds,
@@ -161,7 +161,8 @@ pub(super) fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
 struct ConvertSummary<'a> {
     input: &'a Path,
     output: &'a Path,
-    shape: [u64; 5],
+    #[serde(serialize_with = "super::shape_array")]
+    shape: Shape,
     images: usize,
     bad_images: Vec<BadImage>,
     seconds: f64,
@@ -174,13 +175,12 @@ struct ConvertSummary<'a> {
 
 impl fmt::Display for ConvertSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let [h, w, kh, kw, c] = self.shape;
         writeln!(
             f,
             "wrote {} ({}, shape {}) from {} images in {:.2} s ({:.0} images/s, {:.1} MB/s of EXR)",
             self.output.display(),
             human(self.bytes_written),
-            Shape { h, w, kh, kw, c },
+            self.shape,
             self.images,
             self.seconds,
             self.images_per_second,

@@ -12,12 +12,11 @@ use super::{Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, baseline, compress_options,
 use crate::cli::args::CompressArgs;
 use sssfactor::budget::human;
 use sssfactor::capture::BadImage;
-use sssfactor::checkpoint::{Checkpointer, Resume, Stage};
+use sssfactor::checkpoint::Stage;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Model};
-use sssfactor::pipeline::{self, CompressOptions, CompressStats, Identity};
-use sssfactor::progress::Progress;
+use sssfactor::pipeline::{self, CompressOptions, CompressStats};
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
@@ -39,30 +38,16 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         a.budget.mem_budget,
         &a.solver,
     )?;
-    if let Some(run) = driver::run(a, quiet, &Tucker(opts.clone()))? {
+    let fit = Fit {
+        identity: &|data| pipeline::identity(data, &opts),
+        fit: &|data, progress, ckpt, resume| {
+            pipeline::compress_resumable(data, &opts, progress, ckpt, resume)
+        },
+    };
+    if let Some(run) = driver::run(a, quiet, fit)? {
         emit(&Summary::new(a, &opts, &run), a.json);
     }
     Ok(())
-}
-
-/// The paper's model as a checkpointed fit.
-struct Tucker(CompressOptions);
-
-impl Fit for Tucker {
-    type Model = Model;
-    type Stats = CompressStats;
-    fn identity(&self, data: &dyn RowSource) -> Identity {
-        pipeline::identity(data, &self.0)
-    }
-    fn fit(
-        &self,
-        data: &dyn RowSource,
-        progress: &dyn Progress,
-        ckpt: &Checkpointer,
-        resume: Option<Resume>,
-    ) -> Result<(Model, CompressStats)> {
-        pipeline::compress_resumable(data, &self.0, progress, ckpt, resume)
-    }
 }
 
 /// What `compress` reports (docs/cli.md lists the keys).

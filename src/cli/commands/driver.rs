@@ -31,20 +31,14 @@ use sssfactor::pipeline::identity::{CaptureReading, Reading};
 use sssfactor::progress::Progress;
 
 /// What differs between the methods: the identity of their result and the
-/// fit itself.
-pub(super) trait Fit {
-    type Model: Representation;
-    type Stats;
+/// fit itself (the library's two calls for the method).
+pub(super) struct Fit<'a, M, S> {
     /// The identity of this fit of `data` (the library's part).
-    fn identity(&self, data: &dyn RowSource) -> Identity;
+    pub identity: &'a dyn Fn(&dyn RowSource) -> Identity,
     /// Fits `data`, checkpointing through `ckpt`, continuing from `resume`.
-    fn fit(
-        &self,
-        data: &dyn RowSource,
-        progress: &dyn Progress,
-        ckpt: &Checkpointer,
-        resume: Option<Resume>,
-    ) -> Result<(Self::Model, Self::Stats)>;
+    #[allow(clippy::type_complexity)]
+    pub fit:
+        &'a dyn Fn(&dyn RowSource, &dyn Progress, &Checkpointer, Option<Resume>) -> Result<(M, S)>,
 }
 
 /// A run that wrote its output.
@@ -63,14 +57,14 @@ pub(super) struct Written<M, S> {
 
 /// Runs `fit` as `compress` does. `None`: an interrupted run had already
 /// written this output, and only its checkpoint was left to remove.
-pub(super) fn run<F: Fit>(
+pub(super) fn run<M: Representation, S>(
     a: &CompressArgs,
     quiet: bool,
-    fit: &F,
-) -> Result<Option<Written<F::Model, F::Stats>>> {
+    fit: Fit<'_, M, S>,
+) -> Result<Option<Written<M, S>>> {
     let early = checkpoint_path(a);
     if a.resume && !a.force && a.output.exists() && early.exists() {
-        finish_completed(a, fit, &early)?;
+        finish_completed(a, fit.identity, &early)?;
         return Ok(None);
     }
     sssfactor::output::check_destination(&a.output, a.force)?;
@@ -85,12 +79,12 @@ pub(super) fn run<F: Fit>(
         None
     };
     let data = compress_input(a, capture.as_ref())?;
-    let identity = completed_identity(a, fit.identity(&data), capture.as_ref())?;
+    let identity = completed_identity(a, (fit.identity)(&data), capture.as_ref())?;
     let ckpt = checkpointer(a, identity)?;
     let resume = start_point(a, &ckpt)?;
     let resumed = resume.is_some();
     let bar = rows_bar(quiet || a.json);
-    let result = fit.fit(&data, &bar, &ckpt, resume);
+    let result = (fit.fit)(&data, &bar, &ckpt, resume);
     let (model, stats) = reported(result, &bar, a.json)?;
     let factored = write_output(a, &model, &ckpt, capture.as_ref(), &bar)?;
     Ok(Some(Written {
@@ -111,7 +105,11 @@ pub(super) fn run<F: Fit>(
 /// deterministic) and the checkpoint is this run's, the run is done and
 /// the stale checkpoint goes. Otherwise the output is another run's, not
 /// overwritten without --force.
-fn finish_completed<F: Fit>(a: &CompressArgs, fit: &F, checkpoint: &Path) -> Result<()> {
+fn finish_completed(
+    a: &CompressArgs,
+    identity: &dyn Fn(&dyn RowSource) -> Identity,
+    checkpoint: &Path,
+) -> Result<()> {
     let exists = || {
         Error::io(
             &a.output,
@@ -132,7 +130,7 @@ fn finish_completed<F: Fit>(a: &CompressArgs, fit: &F, checkpoint: &Path) -> Res
     ) else {
         return Err(exists());
     };
-    let now = completed_identity(a, fit.identity(&data), None)?;
+    let now = completed_identity(a, identity(&data), None)?;
     if !(now.made(model.header()) && now.same_run_but_mtime(&saved["identity"])) {
         return Err(exists());
     }

@@ -170,6 +170,14 @@ impl std::fmt::Display for Accuracy {
     }
 }
 
+/// A shape in a summary: [H, W, KH, KW, C].
+pub(super) fn shape_array<S: serde::Serializer>(
+    shape: &sssfactor::dataset::Shape,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    shape.as_array().serialize(s)
+}
+
 /// Prints a command's summary: as JSON on stdout with `--json` (keys in
 /// sorted order, as every summary has always printed them), else as the
 /// human text of its `Display`. One value behind both, so they agree.

@@ -40,14 +40,10 @@ pub(super) fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
 #[derive(Serialize)]
 struct Written<'a> {
     output: &'a Path,
-    #[serde(serialize_with = "shape_array")]
+    #[serde(serialize_with = "super::shape_array")]
     shape: Shape,
     bytes: u64,
     seconds: f64,
-}
-
-fn shape_array<S: serde::Serializer>(shape: &Shape, s: S) -> std::result::Result<S::Ok, S::Error> {
-    shape.as_array().serialize(s)
 }
 
 impl fmt::Display for Written<'_> {

@@ -83,7 +83,7 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
         scene: &name,
         output,
         kind: if to_npy { "dataset" } else { "capture" },
-        shape: shape.as_array(),
+        shape,
         effects_applied: sim.effects_applied(),
         effect_seconds: sim.effect_seconds().into_iter().collect(),
         entries,
@@ -123,7 +123,8 @@ struct SimulateSummary<'a> {
     output: &'a Path,
     /// "dataset" (a `.npy`) or "capture" (a folder).
     kind: &'static str,
-    shape: [u64; 5],
+    #[serde(serialize_with = "super::shape_array")]
+    shape: Shape,
     effects_applied: Vec<&'static str>,
     effect_seconds: BTreeMap<&'static str, f64>,
     entries: u64,
@@ -134,13 +135,12 @@ struct SimulateSummary<'a> {
 
 impl fmt::Display for SimulateSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let [h, w, kh, kw, c] = self.shape;
         writeln!(
             f,
             "wrote {} ({}, shape {}) in {:.2} s: {}",
             self.output.display(),
             human(self.bytes),
-            Shape { h, w, kh, kw, c },
+            self.shape,
             self.seconds,
             self.effects_applied.join(", ")
         )
