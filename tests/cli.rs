@@ -3,16 +3,10 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
+use common::cli::run as sssfactor;
 use serde_json::Value;
-
-fn sssfactor(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sssfactor"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
 
 fn json_of(out: &Output) -> Value {
     assert!(

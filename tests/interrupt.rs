@@ -3,20 +3,14 @@
 //! output is written) and by SIGINT resumes to the bytes of an
 //! uninterrupted run, and never leaves a partial output behind.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
 
+use common::cli::{BIN, run};
 use serde_json::Value;
-
-const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
 
 fn ok(out: &Output) -> &Output {
     assert!(

@@ -67,12 +67,7 @@ fn compress_and_eval_take_the_full_layout_on_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
     let (full, model) = (dir.path().join("full.npy"), dir.path().join("m.sssf"));
     write_full_matrix(&full, 9, 6, 3);
-    let run = |args: &[&str]| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_sssfactor"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
+    let run = common::cli::run;
     let (f, m) = (full.to_str().unwrap(), model.to_str().unwrap());
     let c = run(&[
         "compress", f, "--layout", "full", "--kernel", "5", "-o", m, "-T", "3", "--json",

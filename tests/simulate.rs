@@ -2,6 +2,8 @@
 //! uniform material, translation invariance, material boundaries, veins
 //! attenuating by their strength, seeded noise, and named scene errors.
 
+mod common;
+
 use std::path::Path;
 
 use sssfactor::dataset::RowSource;
@@ -209,16 +211,8 @@ fn bad_scenes_name_the_key_and_the_line() {
     assert!(e.contains("line 1"), "{e}");
 }
 
-const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
-
 fn cli(args: &[&str]) -> serde_json::Value {
-    let out = std::process::Command::new(BIN).args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null)
+    common::cli::ok(&common::cli::run(args))
 }
 
 /// Every effect declared, on a small grid.
