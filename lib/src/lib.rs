@@ -19,15 +19,28 @@
 //!    T terms g_j f_j(xi) h_j(d) (§4.2).
 //! 4. **Colour fit** ([`fit`]): per row and channel, a degree-P polynomial of
 //!    the reconstructed mean (§4.3).
-//! 5. **Model** ([`model`]): the factored model, its `.sssf` file (written
-//!    atomically, every byte checksummed), and what renderers ask of it.
+//! 5. **Model** ([`model`]): the factored model, its `.sssf` file (the
+//!    [`container`]: written atomically, every byte checksummed), and what
+//!    renderers ask of it.
 //!
 //! [`simulate`] makes datasets with known truth from scenes; [`render`]
 //! renders any material (a factored file or a dataset) under spot lights
 //! and compares images;
-//! [`pipeline`] strings the stages together for the commands;
-//! [`checkpoint`] lets a compression stop at the end of any block of any
-//! pass and resume to the same bytes.
+//! [`pipeline`] strings the stages together as library calls (compress,
+//! evaluate, decode, sweep, the baselines), each run known by its typed
+//! [`pipeline::Identity`]; [`checkpoint`] lets a compression stop at the end
+//! of any block of any pass and resume to the same bytes; [`npy_out`]
+//! writes any row source as a `.npy`.
+//!
+//! # What the caller owns
+//!
+//! The library has no command line, no progress bars and no global side
+//! effects: long calls report through a [`progress::Progress`] the caller
+//! implements (or [`progress::Quiet`]), and the caller configures threads
+//! once with [`threads::configure`] (without it, faer's dense kernels may
+//! split across threads and the last bits of a result then depend on their
+//! number). The `sssfactor` binary (package `sssfactor-cli`, the
+//! repository's root) is one such caller.
 //!
 //! # Example
 //!
@@ -72,3 +85,8 @@ pub mod synth;
 pub mod threads;
 
 pub use error::{Error, Result};
+
+// The README's library example, compiled by `cargo test`.
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+struct ReadmeDoctests;

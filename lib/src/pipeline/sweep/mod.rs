@@ -4,7 +4,7 @@
 //! T-term factorization: gram and rank1 give them exactly, krylov and
 //! subspace nearly, so auto takes gram here),
 //! and the colour polynomials of every degree come from one QR per row and T
-//! ([`RowFitter::solve`]). So a sweep is the solver's passes at the largest T
+//! ([`crate::fit::RowFitter::solve`]). So a sweep is the solver's passes at the largest T
 //! and one more pass that, for every row, builds the reconstructed mean term
 //! by term and, at each swept T, fits every swept P, reconstructs the row
 //! exactly as the file would decode it and accumulates its error (or, for
