@@ -112,7 +112,7 @@ fn pairwise(mut v: [f64; LANES], op: impl Fn(f64, f64) -> f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::simulate::layout::unit;
+    use crate::rng::unit;
 
     /// Lane sums equal a plain f64 sum (to rounding) and the maxima are
     /// exact, for lengths around and far from a whole number of lanes.

@@ -18,6 +18,11 @@ pub fn mix(z: u64) -> u64 {
     finalize(z.wrapping_add(GOLDEN))
 }
 
+/// A uniform number in [0, 1) hashed from `z`.
+pub fn unit(z: u64) -> f64 {
+    to_unit(mix(z))
+}
+
 /// The top 53 bits of `bits` as a uniform number in [0, 1).
 pub fn to_unit(bits: u64) -> f64 {
     (bits >> 11) as f64 / (1u64 << 53) as f64

@@ -40,7 +40,8 @@ use crate::error::{Error, Result};
 /// The `format` of a checkpoint's header.
 pub const FORMAT: &str = "sssf-checkpoint";
 /// Version of the checkpoint layout; older or newer ones are refused.
-pub const VERSION: u64 = 1;
+/// 2: the identity is `pipeline::Identity`'s JSON (1 keyed it by flags).
+pub const VERSION: u64 = 2;
 /// Default time between checkpoints.
 pub const DEFAULT_EVERY: Duration = Duration::from_secs(30);
 /// Checkpoints are at least this many times their own write time apart.

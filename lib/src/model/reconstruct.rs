@@ -228,7 +228,7 @@ mod tests {
     use super::*;
     use crate::dataset::Shape;
     use crate::preprocess::ShiftMode;
-    use crate::simulate::layout::unit;
+    use crate::rng::unit;
 
     /// The register path gives the bits of the through-memory path, for
     /// every channel count it serves, degrees 0..7 and a kernel whose

@@ -6,12 +6,7 @@ use std::path::Path;
 use super::scene::{Layout, Veins};
 use crate::error::{Error, Result};
 
-pub use crate::rng::mix;
-
-/// A uniform number in [0, 1) from a hash.
-pub fn unit(z: u64) -> f64 {
-    crate::rng::to_unit(mix(z))
-}
+pub use crate::rng::{mix, unit};
 
 /// Smooth value noise in about [-1, 1], summed over four octaves.
 fn turbulence(x: f64, y: f64, seed: u64) -> f64 {
