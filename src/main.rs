@@ -33,6 +33,12 @@ fn main() {
             eprintln!("{e}");
             std::process::exit(EXIT_INTERRUPTED);
         }
+        // the reader of stdout went away (`| head`): nothing left to tell
+        Err(sssfactor::Error::Io { source, .. })
+            if source.kind() == std::io::ErrorKind::BrokenPipe =>
+        {
+            std::process::exit(0);
+        }
         Err(e) => {
             eprintln!("error: {e}");
             std::process::exit(1);

@@ -326,3 +326,42 @@ fn the_file_is_the_same_bytes_for_any_threads_and_budget() {
         );
     }
 }
+
+#[test]
+fn a_full_stdout_is_an_error_and_a_closed_pipe_ends_quietly() {
+    use std::process::{Command, Stdio};
+    let full = || Stdio::from(std::fs::File::create("/dev/full").unwrap());
+    for args in [
+        &["simulate", "--list"][..],
+        &["render", "--example"],
+        &["simulate", "--print", "marble"],
+    ] {
+        let out = Command::new(common::cli::BIN)
+            .args(args)
+            .stdout(full())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("<stdout>") && !err.contains("panicked"),
+            "{err}"
+        );
+    }
+    // the reader closes its end at once: the write fails with EPIPE (or
+    // lands in the pipe's buffer first); either way no panic, status 0
+    let mut child = Command::new(common::cli::BIN)
+        .args(["simulate", "--print", "veined-marble"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

@@ -59,7 +59,7 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     if let Some(run) = driver::run(a, quiet, fit)? {
-        emit(&Summary::new(a, name, &run), a.json);
+        emit(&Summary::new(a, name, &run), a.json)?;
     }
     Ok(())
 }

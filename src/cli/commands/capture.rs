@@ -152,7 +152,7 @@ pub(super) fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
         mb_per_second: per_second(image_bytes as f64) / 1e6,
         bytes_written: bytes,
     };
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     Ok(())
 }
 

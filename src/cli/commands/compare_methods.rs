@@ -1,18 +1,22 @@
 //! `compare-methods`: tucker, peers and nmf on one dataset, every
 //! parameter, then the tables at matched size and matched RMSE.
 
+use std::fmt;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+use serde::Serialize;
 
 use serde_json::json;
 
 use super::baseline::nmf_options;
-use super::{compress_options, open_input, print_json};
+use super::{compress_options, emit, open_input};
 use crate::cli::args::CompareMethodsArgs;
 use crate::cli::bars::{Bar, rows_bar};
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Representation};
-use sssfactor::pipeline::compare::{self, MethodPoint};
+use sssfactor::pipeline::compare::{self, MatchedRow, MethodPoint};
 use sssfactor::pipeline::{self, nmf_fit};
 
 pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
@@ -58,27 +62,62 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     tables.push('\n');
     tables.push_str(&compare::markdown(&by_size, &by_rmse, &names));
     compare::chart(&points, &names, &title).write(&dir.join("rmse_vs_bytes"), a.force)?;
-    let summary = json!({
-        "input": a.input, "shape": data.shape().as_array(), "methods": names,
-        "points": points, "rmse_at_size": by_size, "size_at_rmse": by_rmse,
-        "seconds": start.elapsed().as_secs_f64(),
-        "files": [files[0].clone(), files[1].clone(), dir.join("rmse_vs_bytes.png"), dir.join("rmse_vs_bytes.svg")],
-    });
-    let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
+    let summary = CompareSummary {
+        input: &a.input,
+        shape: data.shape(),
+        methods: &names,
+        points: &points,
+        rmse_at_size: &by_size,
+        size_at_rmse: &by_rmse,
+        seconds: start.elapsed().as_secs_f64(),
+        files: vec![
+            files[0].clone(),
+            files[1].clone(),
+            dir.join("rmse_vs_bytes.png"),
+            dir.join("rmse_vs_bytes.svg"),
+        ],
+        tables: &tables,
+        output: dir,
+    };
+    let value = serde_json::to_value(&summary).expect("summaries serialize");
+    let text = serde_json::to_string_pretty(&value).expect("JSON values serialize");
     sssfactor::output::write_file_atomic(&files[0], a.force, tables.as_bytes())?;
     sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
-    if a.json {
-        print_json(&summary);
-    } else {
-        print!("{tables}");
-        println!(
-            "\n{} points in {:.1} s; wrote {}",
-            points.len(),
-            start.elapsed().as_secs_f64(),
-            dir.display()
-        );
-    }
+    emit(&summary, a.json)?;
     Ok(())
+}
+
+/// What `compare-methods` reports (and writes as compare.json).
+#[derive(Serialize)]
+struct CompareSummary<'a> {
+    input: &'a Path,
+    #[serde(serialize_with = "super::shape_array")]
+    shape: Shape,
+    methods: &'a [String],
+    points: &'a [MethodPoint],
+    rmse_at_size: &'a [MatchedRow],
+    size_at_rmse: &'a [MatchedRow],
+    seconds: f64,
+    /// tables.md, compare.json, the plot as PNG and SVG.
+    files: Vec<PathBuf>,
+    /// tables.md's text, the human summary.
+    #[serde(skip)]
+    tables: &'a str,
+    #[serde(skip)]
+    output: &'a Path,
+}
+
+impl fmt::Display for CompareSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.tables)?;
+        writeln!(
+            f,
+            "\n{} points in {:.1} s; wrote {}",
+            self.points.len(),
+            self.seconds,
+            self.output.display()
+        )
+    }
 }
 
 /// The ranks and numbers of terms compared, checked before any fit.

@@ -45,7 +45,7 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     if let Some(run) = driver::run(a, quiet, fit)? {
-        emit(&Summary::new(a, &opts, &run), a.json);
+        emit(&Summary::new(a, &opts, &run), a.json)?;
     }
     Ok(())
 }

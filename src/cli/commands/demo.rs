@@ -2,6 +2,7 @@
 //! tabulated and rendered.
 
 use super::file_len;
+use super::outln;
 use crate::cli::args::DemoArgs;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::{self, human};
@@ -21,16 +22,23 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     write_npy(&data_path, &sim, true, budget::DEFAULT_BUDGET, 0, &bar)?;
     bar.finish_and_clear();
     let data = NpyDataset::open(&data_path)?;
-    println!(
+    outln!(
         "demo dataset: {} ({}), the chessboard4 preset (marble and skin, Jensen et al. 2001), shape {}",
         data_path.display(),
         human(data.shape().f32_bytes()),
         data.shape()
-    );
-    println!(
+    )?;
+    outln!(
         "{:>3} {:>3} {:>11} {:>9} {:>11} {:>9} {:>7} {:>8}",
-        "T", "P", "file bytes", "ratio", "RMSE", "PSNR dB", "passes", "seconds"
-    );
+        "T",
+        "P",
+        "file bytes",
+        "ratio",
+        "RMSE",
+        "PSNR dB",
+        "passes",
+        "seconds"
+    )?;
     for (t, p) in [(1, 1), (4, 2), (8, 4), (15, 4)] {
         let opts = CompressOptions {
             terms: t,
@@ -48,7 +56,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
             &bar,
         )?;
         bar.finish_and_clear();
-        println!(
+        outln!(
             "{t:>3} {p:>3} {:>11} {:>9.1} {:>11.4e} {:>9.2} {:>7} {:>8.2}",
             report.factored_bytes,
             report.compression_ratio,
@@ -56,7 +64,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
             report.psnr,
             stats.passes,
             stats.seconds
-        );
+        )?;
     }
     // the reference and the T = 15, P = 4 file under the example's spot
     let scene = sssfactor::render::RenderScene::parse(
@@ -83,17 +91,17 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     let diff = diff_path(&a.output.join("render-diff.png"), 20.0);
     write_diff(&ref_img, &test_img, 20.0, &diff, true)?;
     let cmp = compare(&ref_img, &test_img).map_err(Error::Plot)?;
-    println!(
+    outln!(
         "rendered under a spot light (spot.toml): render-reference.png, render-T15-P4.png, {}: \
          RMSE {:.3e}, PSNR {:.2} dB",
         diff.file_name().unwrap_or_default().to_string_lossy(),
         cmp.rmse,
         cmp.psnr
-    );
-    println!(
+    )?;
+    outln!(
         "files are in {}; try: sssfactor inspect {}",
         a.output.display(),
         a.output.join("demo-T15-P4.sssf").display()
-    );
+    )?;
     Ok(())
 }

@@ -11,6 +11,7 @@
 //! files removed; the fit runs; the output is written and what only the run
 //! needed (checkpoint, working dataset) is removed.
 
+use super::outln;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -136,11 +137,11 @@ fn finish_completed(
     }
     sssfactor::output::remove_stale_temps(checkpoint)?;
     std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
-    println!(
+    outln!(
         "{} is complete: the interrupted run finished writing it; removed its checkpoint {}",
         a.output.display(),
         checkpoint.display()
-    );
+    )?;
     Ok(())
 }
 
@@ -278,7 +279,8 @@ fn reported<T>(result: Result<T>, bar: &Bar, json: bool) -> Result<T> {
     if let Err(Error::Interrupted { checkpoint }) = &result {
         bar.finish_and_clear();
         if json {
-            print_json(&json!({"interrupted": true, "checkpoint": checkpoint}));
+            // two keys and no text twin: the message is the error's, on stderr
+            print_json(&json!({"interrupted": true, "checkpoint": checkpoint}))?;
         }
     }
     result

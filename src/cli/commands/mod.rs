@@ -94,11 +94,29 @@ pub(super) fn open_layout(path: &Path, layout: &InputLayout) -> Result<Box<dyn R
     }
 }
 
-pub(super) fn print_json(value: &serde_json::Value) {
-    println!(
-        "{}",
-        serde_json::to_string_pretty(value).expect("JSON values serialize")
-    );
+pub(super) fn print_json(value: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).expect("JSON values serialize");
+    to_stdout(format_args!("{text}\n"))
+}
+
+/// `println!` that returns an error (see [`to_stdout`]) instead of
+/// panicking when stdout cannot be written.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::commands::to_stdout(format_args!("{}\n", format_args!($($arg)*)))
+    };
+}
+pub(super) use outln;
+
+/// Writes to stdout, a failure being an error (a closed pipe or a full
+/// disk is the reader's or the system's, never a panic: `main` exits
+/// quietly on a closed pipe and reports anything else).
+pub(crate) fn to_stdout(text: std::fmt::Arguments<'_>) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(text)
+        .and_then(|_| out.flush())
+        .map_err(|e| Error::io("<stdout>", e))
 }
 
 /// compress's -T and -P when not given.
@@ -181,10 +199,10 @@ pub(super) fn shape_array<S: serde::Serializer>(
 /// Prints a command's summary: as JSON on stdout with `--json` (keys in
 /// sorted order, as every summary has always printed them), else as the
 /// human text of its `Display`. One value behind both, so they agree.
-pub(super) fn emit(summary: &(impl Serialize + std::fmt::Display), json: bool) {
+pub(super) fn emit(summary: &(impl Serialize + std::fmt::Display), json: bool) -> Result<()> {
     if json {
-        print_json(&serde_json::to_value(summary).expect("summaries serialize"));
+        print_json(&serde_json::to_value(summary).expect("summaries serialize"))
     } else {
-        print!("{summary}");
+        to_stdout(format_args!("{summary}"))
     }
 }

@@ -6,9 +6,9 @@ use std::path::Path;
 use std::time::Instant;
 
 use serde::Serialize;
-use serde_json::json;
+use serde_json::Value;
 
-use super::{emit, file_len, open_input, print_json};
+use super::{emit, file_len, open_input};
 use crate::cli::args::{DecodeArgs, EvalArgs, InspectArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
@@ -32,7 +32,7 @@ pub(super) fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
         bytes,
         seconds: start.elapsed().as_secs_f64(),
     };
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     Ok(())
 }
 
@@ -76,7 +76,7 @@ pub(super) fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
         model: &a.model,
         against: &a.against,
     };
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     Ok(())
 }
 
@@ -119,26 +119,51 @@ impl fmt::Display for Evaluated<'_> {
     }
 }
 
-/// `inspect` of a checkpoint: which run it belongs to and how far it got.
-fn inspect_checkpoint(a: &InspectArgs, header: &serde_json::Value) {
-    let view = json!({
-        "format": header["format"], "version": header["version"], "stage": header["stage"],
-        "sequence": header["sequence"], "passes": header["passes"],
-        "bytes_read": header["bytes_read"], "next_row": header["meta"]["next_row"],
-        "identity": header["identity"],
-    });
-    if a.json {
-        print_json(&view);
-    } else {
-        println!(
+/// What `inspect` reports of a checkpoint: which run it belongs to and how
+/// far it got (values as its verified header holds them).
+#[derive(Serialize)]
+struct CheckpointView<'a> {
+    #[serde(skip)]
+    path: &'a Path,
+    format: &'a Value,
+    version: &'a Value,
+    stage: &'a Value,
+    sequence: &'a Value,
+    passes: &'a Value,
+    bytes_read: &'a Value,
+    next_row: &'a Value,
+    identity: &'a Value,
+}
+
+impl<'a> CheckpointView<'a> {
+    fn new(path: &'a Path, header: &'a Value) -> Self {
+        CheckpointView {
+            path,
+            format: &header["format"],
+            version: &header["version"],
+            stage: &header["stage"],
+            sequence: &header["sequence"],
+            passes: &header["passes"],
+            bytes_read: &header["bytes_read"],
+            next_row: &header["meta"]["next_row"],
+            identity: &header["identity"],
+        }
+    }
+}
+
+impl fmt::Display for CheckpointView<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
             "{}: checkpoint of an interrupted compression",
-            a.model.display()
-        );
-        println!(
+            self.path.display()
+        )?;
+        writeln!(
+            f,
             "  stage {}, row {} of the pass in progress, {} passes done, checkpoint {}",
-            header["stage"], header["meta"]["next_row"], header["passes"], header["sequence"]
-        );
-        println!("  run: {}", header["identity"]);
+            self.stage, self.next_row, self.passes, self.sequence
+        )?;
+        writeln!(f, "  run: {}", self.identity)
     }
 }
 
@@ -148,7 +173,7 @@ pub(super) fn inspect(a: &InspectArgs) -> Result<()> {
         Err(e) => {
             // a checkpoint is a container too: say what it is rather than fail
             if let Ok(header) = sssfactor::checkpoint::read_header(&a.model) {
-                inspect_checkpoint(a, &header);
+                emit(&CheckpointView::new(&a.model, &header), a.json)?;
                 return Ok(());
             }
             return Err(e);
@@ -160,7 +185,7 @@ pub(super) fn inspect(a: &InspectArgs) -> Result<()> {
         file_len(&a.model)?,
         model.section_sizes(),
     );
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     Ok(())
 }
 

@@ -14,7 +14,7 @@ use sssfactor::render::{self as renderer, Material, RenderScene};
 
 pub(super) fn render(a: &RenderArgs) -> Result<()> {
     if a.example {
-        print!("{}", sssfactor::render::scene::EXAMPLE);
+        super::to_stdout(format_args!("{}", sssfactor::render::scene::EXAMPLE))?;
         return Ok(());
     }
     let (scene_path, material, output) = (
@@ -64,7 +64,7 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
         white,
         exposure: scene.image.exposure,
     };
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     Ok(())
 }
 
@@ -132,7 +132,7 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
         diff,
         scale: a.scale,
     };
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     if let Some(limit) = a.fail_above
         && rmse > limit
     {
@@ -219,7 +219,7 @@ pub(super) fn albedo(a: &AlbedoArgs) -> Result<()> {
         seconds,
         mean,
     };
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     Ok(())
 }
 

@@ -1,5 +1,6 @@
 //! `simulate` (scenes and presets) and `generate` (procedural data of any size).
 
+use super::outln;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
@@ -21,7 +22,7 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
     if a.list {
         for (name, text) in simulate::PRESETS {
             let about = text.lines().next().unwrap_or("").trim_start_matches("# ");
-            println!("{name:<14} {about}");
+            outln!("{name:<14} {about}")?;
         }
         return Ok(());
     }
@@ -33,7 +34,7 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
                 simulate::PRESETS.map(|(n, _)| n).join(", ")
             ),
         })?;
-        print!("{text}");
+        super::to_stdout(format_args!("{text}"))?;
         return Ok(());
     }
     let (scene_arg, output) = match (&a.scene, &a.output) {
@@ -91,7 +92,7 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
         entries_per_second: entries as f64 / seconds.max(1e-9),
         bytes,
     };
-    emit(&summary, a.json);
+    emit(&summary, a.json)?;
     Ok(())
 }
 
@@ -106,13 +107,13 @@ pub(super) fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let bytes = write_npy(&a.output, &synth, a.force, a.budget.mem_budget, 0, &bar)?;
     bar.finish_and_clear();
-    println!(
+    outln!(
         "wrote {} ({}, shape {}) in {:.1} s",
         a.output.display(),
         human(bytes),
         synth.shape(),
         start.elapsed().as_secs_f64()
-    );
+    )?;
     Ok(())
 }
 

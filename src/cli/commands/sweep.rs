@@ -2,20 +2,22 @@
 //! run [`pipeline::sweep`]; one reports every candidate, the other writes
 //! the one that meets the target.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use serde::Serialize;
 use serde_json::json;
 
 use super::capture::{Converted, convert_for_compress};
-use super::{Accuracy, compress_options, driver, file_len, open_input, print_json};
+use super::{Accuracy, compress_options, driver, emit, file_len, open_input};
 use crate::cli::args::{CompressArgs, SweepArgs, TargetArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
-use sssfactor::dataset::RowSource;
+use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
-use sssfactor::model::FitStats;
-use sssfactor::pipeline::sweep::{Sweep, SweepOptions};
+use sssfactor::model::{FitStats, Method};
+use sssfactor::pipeline::sweep::{Sweep, SweepOptions, Timing};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::target::{self, Target};
 use sssfactor::pipeline::{self};
@@ -142,50 +144,51 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         chart.write(&dir.join(stem), a.force)?;
     }
     bar.finish_and_clear();
-    let summary = json!({
-        "input": a.input, "output": dir, "shape": data.shape().as_array(),
-        "solver": sw.solver(), "passes": sw.passes, "bytes_read": sw.bytes_read,
-        "seconds": start.elapsed().as_secs_f64(), "solver_seconds": sw.solver_seconds,
-        "pass_seconds": sw.pass_seconds, "encode_seconds": encode_seconds,
-        "original_bytes": sw.original_bytes, "candidates": points.len(),
-        "timing": sw.timing, "points": points,
-        "files": files.iter().cloned().chain(charts.iter().flat_map(|(stem, _)| {
-            ["png", "svg"].map(|ext| dir.join(stem).with_extension(ext))
-        })).collect::<Vec<_>>(),
-    });
-    let text = serde_json::to_string_pretty(&summary).expect("JSON values serialize");
+    let mut files: Vec<PathBuf> = files.to_vec();
+    files.extend(
+        (charts.iter())
+            .flat_map(|(stem, _)| ["png", "svg"].map(|ext| dir.join(stem).with_extension(ext))),
+    );
+    let summary = SweepSummary {
+        input: &a.input,
+        output: dir,
+        shape: data.shape(),
+        solver: sw.solver(),
+        passes: sw.passes,
+        bytes_read: sw.bytes_read,
+        seconds: start.elapsed().as_secs_f64(),
+        solver_seconds: sw.solver_seconds,
+        pass_seconds: sw.pass_seconds,
+        encode_seconds,
+        original_bytes: sw.original_bytes,
+        candidates: points.len(),
+        timing: &sw.timing,
+        points: &points,
+        files,
+        plots: charts.len(),
+    };
+    let value = serde_json::to_value(&summary).expect("summaries serialize");
+    let text = serde_json::to_string_pretty(&value).expect("JSON values serialize");
     sssfactor::output::write_file_atomic(
-        &files[0],
+        &summary.files[0],
         a.force,
         sweep_report::csv(&points).as_bytes(),
     )?;
-    sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
-    if a.json {
-        print_json(&summary);
-    } else {
-        print_table(&points);
-        println!(
-            "{} candidates in {} passes over the data ({} read), {:.2} s; wrote {}/sweep.csv, \
-             sweep.json and {} plots",
-            points.len(),
-            sw.passes,
-            human(sw.bytes_read),
-            start.elapsed().as_secs_f64(),
-            dir.display(),
-            charts.len()
-        );
-    }
+    sssfactor::output::write_file_atomic(&summary.files[1], a.force, text.as_bytes())?;
+    emit(&summary, a.json)?;
     Ok(())
 }
 
-fn print_table(points: &[RankedPoint]) {
-    println!(
+fn write_table(f: &mut fmt::Formatter<'_>, points: &[RankedPoint]) -> fmt::Result {
+    writeln!(
+        f,
         "{:>4} {:>3} {:>11} {:>8} {:>11} {:>8} {:>10} {:>10}  front",
         "T", "P", "RMSE", "PSNR", "bytes", "ratio", "compress s", "decode s"
-    );
+    )?;
     for r in points {
         let p = &r.point;
-        println!(
+        writeln!(
+            f,
             "{:>4} {:>3} {:>11.4e} {:>8.2} {:>11} {:>8.1} {:>10.3} {:>10.3}  {}",
             p.terms,
             p.degree,
@@ -201,8 +204,9 @@ fn print_table(points: &[RankedPoint]) {
                 (false, true) => "seconds",
                 _ => "",
             }
-        );
+        )?;
     }
+    Ok(())
 }
 
 /// What a target run tries unless -T and -P say otherwise: every P up to 7
@@ -327,44 +331,137 @@ fn target_run(
     let h = &model.header;
     let original = data.shape().f32_bytes();
     let seconds = start.elapsed().as_secs_f64();
-    let summary = json!({
-        "input": a.input, "output": a.output, "shape": h.shape, "T": h.terms, "P": h.degree,
-        "method": h.method, "solver": h.solver.name, "passes": h.passes, "seconds": seconds,
-        "solver_seconds": sw.solver_seconds, "sweep_seconds": sw.pass_seconds,
-        "bytes_read": sw.bytes_read + report.entries * 4 * (excluded.len() as u64 + 1),
-        "throughput_gb_s": sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
-        "rmse": h.fit.rmse, "psnr": h.fit.psnr, "relative_rmse": h.fit.relative_rmse,
-        "max_abs_err": h.fit.max_abs_err, "compression_ratio": original as f64 / factored as f64,
-        "original_bytes": original, "factored_bytes": factored,
-        "target": { "option": goal.option(), "value": match goal {
-            Target::Rmse(x) | Target::Psnr(x) => json!(x),
-            Target::MaxBytes(b) => json!(b),
-        }},
-        "candidates": sw.len(), "candidates_encoded": encoded,
-        "candidates_measured_exactly": excluded.len() + 1,
-        "max_T": max_t, "max_P": max_p, "checkpoint": null,
-    });
-    if a.json {
-        print_json(&summary);
-    } else {
-        println!(
-            "chose T = {}, P = {} for {} {}: wrote {} ({})",
-            h.terms,
-            h.degree,
-            goal.option(),
-            summary["target"]["value"],
-            a.output.display(),
-            human(factored)
-        );
-        println!(
-            "  {} candidates (T up to {}, P up to {}) in {} passes over the data, {:.2} s",
-            sw.len(),
-            max_t,
-            max_p,
-            h.passes,
-            seconds
-        );
-        print!("{}", Accuracy::of(h, original, factored));
-    }
+    let summary = TargetSummary {
+        input: &a.input,
+        output: &a.output,
+        shape: h.shape,
+        terms: h.terms,
+        degree: h.degree,
+        method: h.method,
+        solver: &h.solver.name,
+        passes: h.passes,
+        seconds,
+        solver_seconds: sw.solver_seconds,
+        sweep_seconds: sw.pass_seconds,
+        bytes_read: sw.bytes_read + report.entries * 4 * (excluded.len() as u64 + 1),
+        throughput_gb_s: sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
+        accuracy: Accuracy::of(h, original, factored),
+        target: TargetValue {
+            option: goal.option(),
+            value: match goal {
+                Target::Rmse(x) | Target::Psnr(x) => json!(x),
+                Target::MaxBytes(b) => json!(b),
+            },
+        },
+        candidates: sw.len(),
+        candidates_encoded: encoded,
+        candidates_measured_exactly: excluded.len() + 1,
+        max_terms: max_t,
+        max_degree: max_p,
+        checkpoint: None,
+    };
+    emit(&summary, a.json)?;
     Ok(())
+}
+
+/// What `sweep` reports (and writes as sweep.json).
+#[derive(Serialize)]
+struct SweepSummary<'a> {
+    input: &'a Path,
+    output: &'a Path,
+    #[serde(serialize_with = "super::shape_array")]
+    shape: Shape,
+    solver: &'a str,
+    passes: usize,
+    bytes_read: u64,
+    seconds: f64,
+    solver_seconds: f64,
+    pass_seconds: f64,
+    encode_seconds: f64,
+    original_bytes: u64,
+    candidates: usize,
+    /// How compress_seconds and decode_seconds are modelled.
+    timing: &'a Timing,
+    points: &'a [RankedPoint],
+    /// sweep.csv, sweep.json, then each plot as PNG and SVG.
+    files: Vec<PathBuf>,
+    #[serde(skip)]
+    plots: usize,
+}
+
+impl fmt::Display for SweepSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_table(f, self.points)?;
+        writeln!(
+            f,
+            "{} candidates in {} passes over the data ({} read), {:.2} s; wrote {}/sweep.csv, \
+             sweep.json and {} plots",
+            self.candidates,
+            self.passes,
+            human(self.bytes_read),
+            self.seconds,
+            self.output.display(),
+            self.plots
+        )
+    }
+}
+
+/// What `compress --target-*` reports.
+#[derive(Serialize)]
+struct TargetSummary<'a> {
+    input: &'a Path,
+    output: &'a Path,
+    shape: [u64; 5],
+    #[serde(rename = "T")]
+    terms: usize,
+    #[serde(rename = "P")]
+    degree: usize,
+    method: Method,
+    solver: &'a str,
+    passes: usize,
+    seconds: f64,
+    solver_seconds: f64,
+    sweep_seconds: f64,
+    bytes_read: u64,
+    throughput_gb_s: f64,
+    #[serde(flatten)]
+    accuracy: Accuracy,
+    target: TargetValue,
+    candidates: usize,
+    candidates_encoded: usize,
+    candidates_measured_exactly: usize,
+    #[serde(rename = "max_T")]
+    max_terms: usize,
+    #[serde(rename = "max_P")]
+    max_degree: usize,
+    /// Target runs are not checkpointed.
+    checkpoint: Option<&'a Path>,
+}
+
+/// The target given: its option and value.
+#[derive(Serialize)]
+struct TargetValue {
+    option: &'static str,
+    value: serde_json::Value,
+}
+
+impl fmt::Display for TargetSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "chose T = {}, P = {} for {} {}: wrote {} ({})",
+            self.terms,
+            self.degree,
+            self.target.option,
+            self.target.value,
+            self.output.display(),
+            human(self.accuracy.factored_bytes)
+        )?;
+        writeln!(
+            f,
+            "  {} candidates (T up to {}, P up to {}) in {} passes over the data, {:.2} s",
+            self.candidates, self.max_terms, self.max_degree, self.passes, self.seconds
+        )?;
+        write!(f, "{}", self.accuracy)
+    }
 }
