@@ -113,7 +113,8 @@ fn compress_eval_inspect_decode_report_the_documented_keys() {
     assert!(d.status.success());
     let decoded = common::read_all(&sssfactor::dataset::NpyDataset::open(&dec).unwrap());
     let original = common::read_all(&sssfactor::dataset::NpyDataset::open(&npy).unwrap());
-    assert!((common::rmse(&decoded, &original) - ev).abs() <= 0.01 * ev);
+    // the file decodes to the values eval measured (sums in another order)
+    assert!((common::rmse(&decoded, &original) - ev).abs() <= 1e-9 * ev);
 }
 
 #[test]
@@ -295,36 +296,71 @@ fn the_file_is_the_same_bytes_for_any_threads_and_budget() {
     let dir = tempfile::tempdir().unwrap();
     let npy = dir.path().join("d.npy");
     generate(&npy, "40x36", "9");
-    // the small budget cuts the rows into several blocks
-    for solver in ["gram", "krylov"] {
+    // the small budget cuts the rows into several blocks (and chunks)
+    let runs: [(&str, &[&str]); 6] = [
+        ("gram", &["--solver", "gram"]),
+        ("krylov", &["--solver", "krylov"]),
+        ("subspace", &["--solver", "subspace"]),
+        ("rank1", &["--solver", "rank1"]),
+        ("peers", &["--method", "peers"]),
+        ("nmf", &["--method", "nmf"]),
+    ];
+    for (name, method) in runs {
         let mut files = Vec::new();
         for (i, (threads, budget)) in [("1", "1G"), ("2", "1G"), ("2", "16M")]
             .into_iter()
             .enumerate()
         {
-            let out = dir.path().join(format!("{solver}{i}.sssf"));
-            let r = sssfactor(&[
-                "compress",
-                npy.to_str().unwrap(),
-                "-o",
-                out.to_str().unwrap(),
-                "--solver",
-                solver,
-                "--threads",
-                threads,
-                "--mem-budget",
-                budget,
-                "-q",
-            ]);
+            let out = dir.path().join(format!("{name}{i}.sssf"));
+            let (o, n) = (out.to_str().unwrap(), npy.to_str().unwrap());
+            let mut args = vec!["compress", n, "-o", o, "-T", "4", "-q"];
+            args.extend_from_slice(method);
+            args.extend_from_slice(&["--threads", threads, "--mem-budget", budget]);
+            let r = sssfactor(&args);
             assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
             files.push(std::fs::read(&out).unwrap());
         }
-        assert_eq!(files[0], files[1], "{solver}: --threads 1 and 2 differ");
-        assert_eq!(
-            files[0], files[2],
-            "{solver}: --mem-budget changes the file"
+        assert_eq!(files[0], files[1], "{name}: --threads 1 and 2 differ");
+        assert_eq!(files[0], files[2], "{name}: --mem-budget changes the file");
+    }
+    // a sweep's candidates likewise (its models, kept)
+    let mut models = Vec::new();
+    for (i, (threads, budget)) in [("1", "1G"), ("2", "16M")].into_iter().enumerate() {
+        let out = dir.path().join(format!("sweep{i}"));
+        let r = sssfactor(&[
+            "sweep",
+            npy.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "-T",
+            "1,3",
+            "-P",
+            "1,2",
+            "--keep-models",
+            "-q",
+            "--threads",
+            threads,
+            "--mem-budget",
+            budget,
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let mut names: Vec<_> = std::fs::read_dir(out.join("models"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        names.sort();
+        models.push(
+            names
+                .iter()
+                .map(|p| std::fs::read(p).unwrap())
+                .collect::<Vec<_>>(),
         );
     }
+    assert_eq!(models[0].len(), 4);
+    assert_eq!(
+        models[0], models[1],
+        "sweep: threads and budget change the models"
+    );
 }
 
 #[test]

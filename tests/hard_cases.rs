@@ -12,7 +12,9 @@ use sssfactor::pipeline::{self, CompressOptions, ModelRows};
 use sssfactor::solve::Solver;
 use sssfactor::synth::{Pattern, Synthetic};
 
-const FACTOR: f64 = 1.02;
+/// Measured 1.0000 in most cases; worst rank1 on clustered singular values,
+/// 1.0032 (docs/numerics.md).
+const FACTOR: f64 = 1.005;
 const ABS: f64 = 1e-6;
 const SOLVERS: [Solver; 4] = [
     Solver::Gram,
@@ -58,16 +60,20 @@ fn check_within(name: &str, data: &MemoryDataset, t: usize, p: usize, factor: f6
         if let Ok(path) = std::env::var("CASES_OUT") {
             use std::io::Write;
             let ratio = if reference > 0.0 {
-                err / reference
+                format!("{:.4}", err / reference)
             } else {
-                1.0
+                format!("exact (reference {reference:e})")
             };
             let mut f = std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(path)
                 .unwrap();
-            writeln!(f, "case {name}: {solver:?} RMSE {err:.3e}, reference {reference:.3e}, ratio {ratio:.4}").unwrap();
+            writeln!(
+                f,
+                "case {name}: {solver:?} RMSE {err:.3e}, reference {reference:.3e}, ratio {ratio}"
+            )
+            .unwrap();
         }
         out.push(err);
     }
@@ -133,6 +139,40 @@ fn values_spanning_sixty_orders_of_magnitude_and_subnormals() {
             .for_each(|v| *v *= scale);
     }
     check("1e-30 .. 1e30", &dataset(shape, data.clone()), 4, 3);
+    // The RMSE is the largest rows': check every row. Rows are normalized
+    // by their maximum before the factorization and the colour fit
+    // absorbs the scale, so each row's relative error is the unscaled
+    // row's, to rounding (zeroing the small rows would make theirs 1).
+    let (_, unscaled) = base((8, 8), (5, 5), 3);
+    let per_row = |values: &[f32]| -> Vec<f64> {
+        let opts = CompressOptions {
+            terms: 4,
+            degree: 3,
+            solver: Solver::Gram,
+            ..Default::default()
+        };
+        let data = dataset(shape, values.to_vec());
+        let (model, _) = pipeline::compress(&data, &opts, &hidden()).unwrap();
+        let decoded = read_all(&ModelRows(&model));
+        (decoded.chunks(len).zip(values.chunks(len)))
+            .map(|(d, x)| {
+                let err: f64 = d
+                    .iter()
+                    .zip(x)
+                    .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+                    .sum();
+                let norm: f64 = x.iter().map(|b| (*b as f64).powi(2)).sum();
+                (err / norm).sqrt()
+            })
+            .collect()
+    };
+    let (scaled, plain) = (per_row(&data), per_row(&unscaled));
+    for (r, (s, p)) in scaled.iter().zip(&plain).enumerate() {
+        assert!(
+            (s - p).abs() <= 0.01 * p + 1e-6,
+            "row {r}: relative error {s:e}, unscaled {p:e}"
+        );
+    }
     let (shape, mut data) = base((5, 5), (3, 3), 3);
     // every value subnormal (below 1.18e-38)
     data.iter_mut().for_each(|v| *v *= 1e-39);
@@ -196,8 +236,9 @@ fn repeated_and_clustered_singular_values() {
 /// High degrees: the reference keeps f64 coefficients, the file stores f32.
 /// Rounding the reference's own coefficients to f32 makes it 15x worse here
 /// (measured); sssfactor trades condition number for representability and
-/// stays within 10% of the unrounded optimum.
-const HIGH_DEGREE_FACTOR: f64 = 1.10;
+/// stays within 2.2% of the unrounded optimum (worst measured 1.0217, P =
+/// 12; the bound leaves rounding on other CPUs a little room).
+const HIGH_DEGREE_FACTOR: f64 = 1.03;
 
 #[test]
 fn high_degree_and_few_distinct_values() {

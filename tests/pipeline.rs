@@ -53,8 +53,9 @@ fn rmse_is_within_two_percent_of_an_exact_f64_implementation() {
             "T={t} P={p}: ours {ours:e} reference {reference:e} ratio {:.4}",
             ours / reference
         );
+        // docs/method.md: equal to four digits (measured ratios 1.0000)
         assert!(
-            ours <= 1.02 * reference,
+            (ours / reference - 1.0).abs() <= 1e-4,
             "T={t} P={p}: ours {ours:e} vs reference {reference:e}"
         );
         // and the header's measured RMSE is the decoded one
@@ -83,13 +84,14 @@ fn eval_agrees_with_an_independent_measurement_of_the_decoded_file() {
     let independent = rmse(&decoded, data.data());
     let bytes = std::fs::metadata(&sssf).unwrap().len();
     let report = pipeline::evaluate(&reopened, &src, bytes, 1 << 30, &hidden()).unwrap();
+    // the same f32 values summed in another order: equal to rounding
     assert!(
-        (report.rmse - independent).abs() <= 0.01 * independent,
+        (report.rmse - independent).abs() <= 1e-9 * independent,
         "{} vs {independent}",
         report.rmse
     );
     let peak = data.data().iter().cloned().fold(f32::MIN, f32::max) as f64;
-    assert!((report.psnr - 20.0 * (peak / independent).log10()).abs() < 0.05);
+    assert!((report.psnr - 20.0 * (peak / independent).log10()).abs() < 1e-7);
     assert_eq!(report.original_bytes, data.shape().f32_bytes());
     assert_eq!(report.factored_bytes, bytes);
 }

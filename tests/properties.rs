@@ -93,7 +93,8 @@ proptest! {
         } else {
             rmse(&reference_model(&data.shape(), data.data(), t, p.min(1)), data.data())
         };
-        prop_assert!(err <= 1.02 * bound + 1e-6 * scale, "{:?}: {} vs {} (reference {})", solver, err, bound, reference);
+        // hard_cases.rs measures at most 1.0032 for P < 12 (FACTOR there)
+        prop_assert!(err <= 1.005 * bound + 1e-6 * scale, "{:?}: {} vs {} (reference {})", solver, err, bound, reference);
     }
 
     #[test]

@@ -85,11 +85,14 @@ fn each_solver_reaches_the_eckart_young_optimum() {
     let a = aligned(&data);
     for t in [1, 4, 10] {
         let best = optimal_error(&a, t);
+        // 10x the excess docs/method.md states (measured 2026-12-15 on these
+        // data at T = 1, 4, 10: gram 3.3e-14, krylov 3.9e-14, subspace
+        // 8.3e-13, rank1 4.7e-13)
         for (solver, tol) in [
-            (Solver::Gram, 1e-6),
-            (Solver::Krylov, 1e-6),
-            (Solver::Subspace, 1e-6),
-            (Solver::Rank1, 1e-3),
+            (Solver::Gram, 4e-13),
+            (Solver::Krylov, 4e-13),
+            (Solver::Subspace, 1e-11),
+            (Solver::Rank1, 5e-12),
         ] {
             let model = run(&data, solver, t);
             let err = factorization_error(&a, &model);
@@ -122,8 +125,9 @@ fn gram_krylov_and_subspace_take_the_passes_they_promise() {
     );
     assert_eq!(krylov.header.solver.passes, 1);
     let sub = run(&data, Solver::Subspace, 10);
+    // docs/method.md: 5-9 passes on these data (9 at T = 10)
     assert!(
-        sub.header.passes >= 3 && sub.header.passes <= 31,
+        (5..=9).contains(&sub.header.passes),
         "{}",
         sub.header.passes
     );
