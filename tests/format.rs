@@ -1,0 +1,140 @@
+//! The `.sssf` format as documented: files decode to the same bits through
+//! an independent decoder written from docs/format.md alone
+//! (tools/sssf_decode.py), and the committed golden files of version 1.0
+//! keep decoding to the values they were written with.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::cli::{ok, run, s};
+use sssfactor::dataset::{NpyDataset, RowSource};
+use sssfactor::model::{AnyModel, Representation};
+use sssfactor::pipeline::ModelRows;
+
+/// Whether python3 can import what the independent decoder needs; says so
+/// visibly when it cannot (the test is then skipped, not passed silently).
+fn python_decoder_available() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import numpy, zstandard, xxhash"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        eprintln!(
+            "SKIPPED: python3 with numpy, zstandard and xxhash is not installed \
+             (pip install numpy zstandard xxhash); .ci/run installs them"
+        );
+    }
+    ok
+}
+
+fn python_decode(model: &Path, out: &Path) -> std::process::Output {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/sssf_decode.py");
+    Command::new("python3")
+        .arg(script)
+        .arg(model)
+        .arg(out)
+        .output()
+        .expect("python3 runs")
+}
+
+/// Every value of a `.npy` dataset, as bits.
+fn bits(path: &Path) -> Vec<u32> {
+    common::read_all(&NpyDataset::open(path).unwrap())
+        .iter()
+        .map(|x| x.to_bits())
+        .collect()
+}
+
+#[test]
+fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
+    if !python_decoder_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("d.npy"));
+    common::cli::simulate("veined-marble", &data, 10, 7);
+    let cases: [&[&str]; 7] = [
+        &["-T", "4", "-P", "2"],
+        &["-T", "3", "-P", "5", "--shift", "linear"],
+        &["-T", "2", "-P", "0"],
+        &["-T", "6", "-P", "3", "--solver", "rank1"],
+        &["-T", "5", "-P", "4", "--solver", "subspace"],
+        &["--method", "peers", "-T", "2"],
+        &["--method", "nmf", "-T", "3"],
+    ];
+    for (i, opts) in cases.iter().enumerate() {
+        let model = tmp.path().join(format!("m{i}.sssf"));
+        let mut args = vec!["compress", &data, "-o", model.to_str().unwrap(), "-q"];
+        args.extend_from_slice(opts);
+        ok(&run(&args));
+        let ours = tmp.path().join(format!("ours{i}.npy"));
+        ok(&run(&["decode", &s(&model), "-o", &s(&ours), "-q"]));
+        let theirs = tmp.path().join(format!("theirs{i}.npy"));
+        let out = python_decode(&model, &theirs);
+        assert!(
+            out.status.success(),
+            "{opts:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let (a, b) = (bits(&ours), bits(&theirs));
+        let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+        assert_eq!((a.len(), differ), (b.len(), 0), "{opts:?}: values differ");
+    }
+}
+
+#[test]
+fn the_independent_decoder_refuses_a_damaged_file_clearly() {
+    if !python_decoder_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
+    let mut bytes = std::fs::read(golden).unwrap();
+    let last = bytes.len() - 3;
+    bytes[last] ^= 0x40; // inside the last section's payload
+    let bad = tmp.path().join("bad.sssf");
+    std::fs::write(&bad, bytes).unwrap();
+    let out = python_decode(&bad, &tmp.path().join("x.npy"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("checksum"), "{err}");
+    assert!(!tmp.path().join("x.npy").exists());
+    // and sssfactor refuses it too
+    let r = run(&["decode", &s(&bad), "-o", &s(&tmp.path().join("y.npy"))]);
+    assert_eq!(r.status.code(), Some(1));
+}
+
+/// The committed golden files, the xxh3-64 of their decoded values (f32,
+/// little-endian, in (H, W, KH, KW, C) order) when they were written:
+/// `simulate veined-marble --grid 6 --kernel 5`, then `compress -T 3 -P 2`
+/// and `compress --method peers -T 2`, sssfactor 0.1.0, format 1.0.
+const GOLDEN: [(&str, u64); 2] = [
+    ("golden-v1.0-tucker.sssf", 0xc4b6_e660_8f47_3612),
+    ("golden-v1.0-peers.sssf", 0x3642_c903_9834_8279),
+];
+
+#[test]
+fn golden_version_1_0_files_decode_to_the_values_they_were_written_with() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let python = python_decoder_available();
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, want) in GOLDEN {
+        let path = dir.join(name);
+        let model = AnyModel::open(&path).unwrap();
+        let values = common::read_all(&ModelRows(&model));
+        assert_eq!(model.shape().as_array(), [6, 6, 5, 5, 3], "{name}");
+        let bytes: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
+        assert_eq!(
+            xxhash_rust::xxh3::xxh3_64(&bytes),
+            want,
+            "{name}: decodes to other values than it was written with"
+        );
+        if python {
+            let theirs = tmp.path().join(format!("{name}.npy"));
+            assert!(python_decode(&path, &theirs).status.success());
+            let ours: Vec<u32> = values.iter().map(|x| x.to_bits()).collect();
+            assert_eq!(ours, bits(&theirs), "{name}: the decoders disagree");
+        }
+    }
+}

@@ -1,0 +1,162 @@
+#!/usr/bin/env python3
+"""An independent decoder of `.sssf` files, written from docs/format.md alone.
+
+    python3 tools/sssf_decode.py MODEL.sssf OUT.npy
+
+Reads the container (checking the magic, versions, every checksum, every
+offset and length, as the document orders), then evaluates the model of
+any method (tucker, peers, nmf) for every row into a float32 array of shape
+(H, W, KH, KW, C), saved with numpy. It follows the document's evaluation
+order, so its output equals `sssfactor decode`'s bit for bit; tests/format.rs
+checks that. Needs numpy, zstandard and xxhash (PyPI).
+"""
+
+import json
+import struct
+import sys
+
+import numpy as np
+import xxhash
+import zstandard
+
+MAGIC = b"\x89SSSF\r\n\x1a"
+ELEM = {1: np.dtype("<f4"), 2: np.dtype("<f8"), 3: np.dtype("<u4")}
+
+
+class FormatError(Exception):
+    pass
+
+
+def read_container(data: bytes):
+    """(header dict, {name: numpy array}) of a verified container."""
+    if len(data) < 32:
+        raise FormatError(f"{len(data)} bytes: shorter than the 32-byte preamble")
+    if data[:8] != MAGIC:
+        raise FormatError("missing the magic")
+    major, minor, header_len, count, _reserved, checksum = struct.unpack_from("<HHIIIQ", data, 8)
+    if major != 1:
+        raise FormatError(f"format version {major}.{minor}")
+    if header_len > 16 << 20 or count > 64:
+        raise FormatError("header or section table too large")
+    table = 32 + header_len
+    end_of_table = table + 64 * count
+    if len(data) < end_of_table:
+        raise FormatError("truncated header or table")
+    h = xxhash.xxh3_64(data[:24])
+    h.update(data[32:end_of_table])
+    if h.intdigest() != checksum:
+        raise FormatError("preamble checksum mismatch")
+    header = json.loads(data[32:table].decode("utf-8"))
+    sections, expected_offset = {}, end_of_table
+    for i in range(count):
+        e = data[table + 64 * i : table + 64 * (i + 1)]
+        name = e[:16].rstrip(b"\0").decode("ascii")
+        elem, codec = e[16], e[17]
+        offset, stored_len, raw_len, raw_sum, stored_sum = struct.unpack_from("<QQQQQ", e, 24)
+        if offset != expected_offset:
+            raise FormatError(f"section {name} at {offset}, expected {expected_offset}")
+        if offset + stored_len > len(data):
+            raise FormatError(f"section {name} truncated")
+        payload = data[offset : offset + stored_len]
+        if xxhash.xxh3_64_intdigest(payload) != stored_sum:
+            raise FormatError(f"section {name}: stored checksum mismatch")
+        if elem not in ELEM:
+            raise FormatError(f"section {name}: element type {elem}")
+        size = ELEM[elem].itemsize
+        if codec == 0:
+            raw = payload
+        elif codec in (1, 2):
+            raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=raw_len)
+            if codec == 2:  # undo the byte shuffle: shuffled[b*n + i] = raw[i*s + b]
+                n = len(raw) // size
+                raw = np.frombuffer(raw, np.uint8).reshape(size, n).T.tobytes()
+        else:
+            raise FormatError(f"section {name}: codec {codec}")
+        if len(raw) != raw_len or xxhash.xxh3_64_intdigest(raw) != raw_sum:
+            raise FormatError(f"section {name}: raw length or checksum mismatch")
+        sections[name] = np.frombuffer(raw, ELEM[elem])
+        expected_offset = offset + stored_len
+    if expected_offset != len(data):
+        raise FormatError("bytes after the last section")
+    return header, sections
+
+
+def decode_tucker(header, s):
+    H, W, KH, KW, C = header["shape"]
+    T, P = header["T"], header["P"]
+    N, K = H * W, KH * KW
+    row_max = s["row_max"].astype(np.float64)
+    shift = s["row_shift"].reshape(N, 2).astype(np.int64)
+    f = s["f"].reshape(N, T).astype(np.float64)
+    g = s["g"]
+    h = s["h"].reshape(T, K).astype(np.float64)
+    beta = s["beta"].reshape(N, C, P + 1).astype(np.float64)
+    dy, dx = np.meshgrid(np.arange(KH), np.arange(KW), indexing="ij")
+    dy, dx = dy.reshape(-1), dx.reshape(-1)
+    sy, sx = shift[:, :1], shift[:, 1:]
+    # 1. the aligned index of every (row, offset in window order)
+    if header["shift"] == "2d":
+        a = ((dy - sy) % KH) * KW + (dx - sx) % KW
+    else:
+        a = (dy * KW + dx - (sy * KW + sx)) % K
+    # 2. x = sum_j (g_j f_rj) h_ja in f64, j in order, zero terms skipped
+    x = np.zeros((N, K))
+    for j in range(T):
+        coef = g[j] * f[:, j]
+        term = coef[:, None] * h[j][a]
+        x = np.where(coef[:, None] != 0.0, x + term, x)
+    # 3. Chebyshev on [0, 1]; Rd = sum_p phi_p (beta m) in f64
+    out = np.zeros((N, K, C))
+    prev2 = prev1 = None
+    for p in range(P + 1):
+        if p == 0:
+            phi = np.ones_like(x)
+        elif p == 1:
+            phi = 2.0 * x - 1.0
+        else:
+            phi = 2.0 * (2.0 * x - 1.0) * prev1 - prev2
+        b = beta[:, :, p] * row_max[:, None]
+        out += phi[:, :, None] * b[:, None, :]
+        prev2, prev1 = prev1, phi
+    out[row_max == 0.0] = 0.0
+    return out.astype(np.float32).reshape(H, W, KH, KW, C)
+
+
+def decode_nmf(header, s):
+    H, W, KH, KW, C = header["shape"]
+    K, N, D = header["T"], H * W, KH * KW
+    w = s["w"].reshape(C, N, K).astype(np.float64)
+    h = s["h"].reshape(C, K, D).astype(np.float64)
+    scale = s["scale"].reshape(C, D).astype(np.float64)
+    out = np.zeros((C, N, D))
+    for k in range(K):
+        out += w[:, :, k : k + 1] * h[:, k : k + 1, :]
+    out *= scale[:, None, :]
+    return out.astype(np.float32).transpose(1, 2, 0).reshape(H, W, KH, KW, C)
+
+
+def decode(path):
+    with open(path, "rb") as fh:
+        header, sections = read_container(fh.read())
+    if header.get("format") != "sssf":
+        raise FormatError("not an sssf model")
+    method = header["method"]
+    if method == "tucker":
+        return decode_tucker(header, sections)
+    if method in ("peers", "nmf"):
+        return decode_nmf(header, sections)
+    raise FormatError(f"method {method}")
+
+
+def main():
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    try:
+        rd = decode(sys.argv[1])
+    except (FormatError, KeyError, ValueError, zstandard.ZstdError) as e:
+        sys.exit(f"error: {sys.argv[1]}: {e}")
+    np.save(sys.argv[2], rd)
+
+
+if __name__ == "__main__":
+    main()
