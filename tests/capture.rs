@@ -413,7 +413,9 @@ fn an_interrupted_folder_compression_resumes_and_refuses_a_changed_folder() {
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let interrupt = |args: &[&str]| {
         let mut child = Command::new(BIN).args(args).spawn().unwrap();
+        let deadline = common::cli::Deadline::new("waiting for the third checkpoint");
         loop {
+            deadline.check(&mut child);
             let seq = sssfactor::checkpoint::read_header(&ckpt)
                 .ok()
                 .and_then(|h| h["sequence"].as_u64());

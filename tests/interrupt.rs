@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
 
-use common::cli::{BIN, run};
+use common::cli::{BIN, Deadline, run};
 use serde_json::Value;
 
 fn ok(out: &Output) -> &Output {
@@ -123,7 +123,9 @@ fn kill_at(args: &[&str], output: &Path, moment: Moment) -> bool {
         _ => Some(50),
     };
     let mut child = spawn(args, stall);
+    let deadline = Deadline::new("waiting for the moment to kill");
     loop {
+        deadline.check(&mut child);
         if child.try_wait().unwrap().is_some() {
             return false;
         }
@@ -159,15 +161,17 @@ fn uninterrupted(s: &Setup, solver: &str) -> (Vec<u8>, u64) {
     (std::fs::read(&out).unwrap(), units)
 }
 
-/// Kills a run at each moment, resumes it, and compares the result.
-fn kill_and_resume(s: &Setup, solver: &str, moments: &[Moment]) -> usize {
+/// Kills a run at each moment, resumes it, and compares the result;
+/// returns the moments the run finished before (printed, not hidden).
+fn kill_and_resume(s: &Setup, solver: &str, moments: &[Moment]) -> Vec<Moment> {
     let (reference, _) = uninterrupted(s, solver);
-    let mut killed = 0;
+    let mut missed = Vec::new();
     for (i, &moment) in moments.iter().enumerate() {
         let out = s.out(&format!("{solver}-{i}.sssf"));
         let args = s.args(&out, solver);
-        if kill_at(&args, Path::new(&out), moment) {
-            killed += 1;
+        if !kill_at(&args, Path::new(&out), moment) {
+            eprintln!("{solver}: the run ended before {moment:?}: not killed there");
+            missed.push(moment);
         }
         let mut resume = args.clone();
         resume.push("--resume");
@@ -184,7 +188,7 @@ fn kill_and_resume(s: &Setup, solver: &str, moments: &[Moment]) -> usize {
             "{solver}: killed at {moment:?}, the file differs (resumed: {resumed})"
         );
     }
-    killed
+    missed
 }
 
 #[test]
@@ -201,10 +205,11 @@ fn sigkill_at_many_moments_resumes_to_identical_bytes() {
         Moment::InCheckpointWrite(units * 2 / 3),
         Moment::InOutputWrite,
     ]);
-    let killed = kill_and_resume(&s, "gram", &moments);
+    let missed = kill_and_resume(&s, "gram", &moments);
     assert!(
-        killed >= 10,
-        "only {killed} of {} kills landed",
+        missed.len() <= 2,
+        "{} of {} kills missed: {missed:?}",
+        missed.len(),
         moments.len()
     );
 }
@@ -219,8 +224,8 @@ fn sigkill_during_rank1_subspace_and_krylov_resumes_to_identical_bytes() {
             Moment::InCheckpointWrite(units / 2),
             Moment::AfterCheckpoint(units * 3 / 4),
         ];
-        let killed = kill_and_resume(&s, solver, &moments);
-        assert!(killed >= 2, "{solver}: only {killed} kills landed");
+        let missed = kill_and_resume(&s, solver, &moments);
+        assert!(missed.len() <= 1, "{solver}: kills missed at {missed:?}");
     }
 }
 
@@ -231,8 +236,14 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
     let out = s.out("int.sssf");
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let args = s.args(&out, "gram");
-    let child = spawn(&args, None);
+    let mut child = spawn(&args, None);
+    let deadline = Deadline::new("waiting for the third checkpoint");
     while sequence(&ckpt).is_none_or(|n| n < 3) {
+        deadline.check(&mut child);
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before its third checkpoint"
+        );
         std::thread::sleep(Duration::from_millis(2));
     }
     let sent = Command::new("kill")

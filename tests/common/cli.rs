@@ -1,7 +1,8 @@
 //! Running the binary from a test: its output, its JSON, its refusals.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
@@ -57,4 +58,31 @@ pub fn simulate(preset: &str, out: &str, grid: usize, kernel: usize) {
     ok(&run(&[
         "simulate", preset, "-o", out, "--grid", &g, "--kernel", &k, "-q",
     ]));
+}
+
+/// How long a test waits on a child process before it gives up.
+pub const PATIENCE: Duration = Duration::from_secs(180);
+
+/// A bound on a test's wait for a child: `check` kills the child and fails
+/// the test once [`PATIENCE`] has passed, so no wait can hang the suite.
+pub struct Deadline {
+    start: Instant,
+    what: &'static str,
+}
+
+impl Deadline {
+    pub fn new(what: &'static str) -> Self {
+        Deadline {
+            start: Instant::now(),
+            what,
+        }
+    }
+
+    pub fn check(&self, child: &mut Child) {
+        if self.start.elapsed() > PATIENCE {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{}: nothing happened in {PATIENCE:?}", self.what);
+        }
+    }
 }
