@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 
 use common::cli::{ok, run, s};
-use sssfactor::dataset::{NpyDataset, RowSource};
+use sssfactor::dataset::NpyDataset;
 use sssfactor::model::{AnyModel, Representation};
 use sssfactor::pipeline::ModelRows;
 
