@@ -56,16 +56,26 @@ fn compress_eval_inspect_decode_report_the_documented_keys() {
         "3",
         "--json",
     ]));
-    for key in [
-        "passes",
-        "seconds",
-        "bytes_read",
-        "solver",
-        "rmse",
-        "compression_ratio",
-    ] {
-        assert!(c.get(key).is_some(), "compress --json lacks {key}");
-    }
+    // values, not only keys: krylov's two passes read the data twice
+    let data_bytes = 24 * 20 * 81 * 3 * 4;
+    assert_eq!(c["solver"], "krylov", "{c}");
+    assert_eq!(c["passes"], 2, "{c}");
+    assert_eq!(c["bytes_read"].as_u64(), Some(2 * data_bytes), "{c}");
+    assert!(
+        c["seconds"]
+            .as_f64()
+            .is_some_and(|x| x > 0.0 && x.is_finite())
+    );
+    let factored = std::fs::metadata(&sssf).unwrap().len();
+    assert_eq!(c["factored_bytes"].as_u64(), Some(factored));
+    assert_eq!(c["original_bytes"].as_u64(), Some(data_bytes));
+    let ratio = c["compression_ratio"].as_f64().unwrap();
+    assert!((ratio - data_bytes as f64 / factored as f64).abs() <= 1e-12 * ratio);
+    assert_eq!(
+        c["checkpoints_written"], 0,
+        "a short run writes no checkpoint"
+    );
+    assert_eq!(c["resumed"], false);
     let e = json_of(&sssfactor(&[
         "eval",
         &s(&sssf),
@@ -399,5 +409,165 @@ fn a_full_stdout_is_an_error_and_a_closed_pipe_ends_quietly() {
         Some(0),
         "{}",
         String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `sssfactor compress DATA -o OUT ARGS --json -q`, asserted to succeed.
+fn compress_json(data: &Path, out: &Path, args: &[&str]) -> Value {
+    let (d, o) = (data.to_str().unwrap(), out.to_str().unwrap());
+    let mut all = vec!["compress", d, "-o", o, "--json", "-q"];
+    all.extend_from_slice(args);
+    json_of(&sssfactor(&all))
+}
+
+#[test]
+fn documented_options_work_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    let npy = p("d.npy");
+    generate(&npy, "16x12", "7");
+    // --shift linear: recorded, and as accurate as its alignment allows
+    let lin = compress_json(&npy, &p("lin.sssf"), &["--shift", "linear", "-T", "4"]);
+    let two = compress_json(&npy, &p("2d.sssf"), &["-T", "4"]);
+    let i = json_of(&sssfactor(&[
+        "inspect",
+        p("lin.sssf").to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(i["shift"], "linear");
+    let (l, t) = (lin["rmse"].as_f64().unwrap(), two["rmse"].as_f64().unwrap());
+    assert!(
+        l.is_finite() && l > 0.0 && l < 10.0 * t,
+        "linear {l}, 2d {t}"
+    );
+    // --checkpoint PATH: written there (every unit), removed on success
+    let ck = p("my.ckpt");
+    let c = compress_json(
+        &npy,
+        &p("ck.sssf"),
+        &[
+            "--checkpoint",
+            ck.to_str().unwrap(),
+            "--checkpoint-every",
+            "0",
+            "--mem-budget",
+            "16M",
+        ],
+    );
+    assert_eq!(c["checkpoint"].as_str(), ck.to_str());
+    assert!(c["checkpoints_written"].as_u64().unwrap() >= 2, "{c}");
+    assert!(!ck.exists() && !p("ck.sssf.ckpt").exists());
+    // --no-checkpoint: none, whatever the interval
+    let c = compress_json(
+        &npy,
+        &p("no.sssf"),
+        &["--no-checkpoint", "--checkpoint-every", "0"],
+    );
+    assert_eq!(c["checkpoint"], Value::Null);
+    assert_eq!(c["checkpoints_written"], 0);
+    // all three give the file of a plain run
+    let plain = std::fs::read(p("2d.sssf")).unwrap();
+    let c4 = compress_json(&npy, &p("plain15.sssf"), &[]);
+    assert_eq!(c4["T"], 15);
+    assert_eq!(
+        std::fs::read(p("ck.sssf")).unwrap(),
+        std::fs::read(p("plain15.sssf")).unwrap()
+    );
+    assert_eq!(
+        std::fs::read(p("no.sssf")).unwrap(),
+        std::fs::read(p("plain15.sssf")).unwrap()
+    );
+    // --resume without a checkpoint: a note, and the plain run's file
+    let r = sssfactor(&[
+        "compress",
+        npy.to_str().unwrap(),
+        "-o",
+        p("r.sssf").to_str().unwrap(),
+        "-T",
+        "4",
+        "--resume",
+        "-q",
+    ]);
+    assert!(r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("no checkpoint at"));
+    assert_eq!(std::fs::read(p("r.sssf")).unwrap(), plain);
+    // rank1 stopped by --max-iterations says so, in JSON and text
+    let args = ["--solver", "rank1", "-T", "3", "--max-iterations", "1"];
+    let c = compress_json(&npy, &p("r1.sssf"), &args);
+    assert_eq!(c["all_terms_converged"], false, "{c}");
+    assert!(
+        c["terms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|t| t["converged"] == false)
+    );
+    let r1t = p("r1t.sssf");
+    let mut text_args = vec![
+        "compress",
+        npy.to_str().unwrap(),
+        "-o",
+        r1t.to_str().unwrap(),
+    ];
+    text_args.extend_from_slice(&args);
+    let out = sssfactor(&text_args);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("stopped at --max-iterations 1"));
+}
+
+#[test]
+fn nonfinite_zero_and_npy_versions_on_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    let dims = [4, 3, 3, 3, 2];
+    let n: usize = dims.iter().product();
+    let values: Vec<f32> = (0..n).map(|i| 1.0 / (1.0 + (i % 17) as f32)).collect();
+    let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    // the same data under .npy format versions 1.0, 2.0 and 3.0
+    let mut files = Vec::new();
+    for version in [1u8, 2, 3] {
+        let path = p(&format!("v{version}.npy"));
+        common::write_raw_npy_version(&path, version, "<f4", dims, &bytes(&values));
+        let out = p(&format!("v{version}.sssf"));
+        compress_json(&path, &out, &["-T", "2", "-P", "1"]);
+        // the same model (the header's input fingerprint differs: its
+        // headers do)
+        let m = sssfactor::model::Model::open(&out).unwrap();
+        files.push((m.f, m.g, m.h, m.beta, m.row_max, m.row_shift, m.header.fit));
+    }
+    assert!(files[0] == files[1], "a 2.0 header reads as 1.0's");
+    assert!(files[0] == files[2], "a 3.0 header reads as 1.0's");
+    // a NaN and an infinity: refused naming the row, or read as 0 and counted
+    let mut bad = values.clone();
+    bad[5] = f32::NAN;
+    bad[40] = f32::INFINITY;
+    let path = p("bad.npy");
+    common::write_raw_npy(&path, "<f4", dims, &bytes(&bad));
+    let r = sssfactor(&[
+        "compress",
+        path.to_str().unwrap(),
+        "-o",
+        p("x.sssf").to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("NaN value at row (iy=0, ix=0)"));
+    let c = compress_json(
+        &path,
+        &p("z.sssf"),
+        &["--nonfinite", "zero", "-T", "2", "-P", "1"],
+    );
+    assert_eq!(c["nonfinite_replaced"], 2, "{c}");
+    // ... exactly as if those values were 0
+    bad[5] = 0.0;
+    bad[40] = 0.0;
+    let zeroed = p("zeroed.npy");
+    common::write_raw_npy(&zeroed, "<f4", dims, &bytes(&bad));
+    compress_json(&zeroed, &p("zeroed.sssf"), &["-T", "2", "-P", "1"]);
+    let model = |name: &str| {
+        let m = sssfactor::model::Model::open(&p(name)).unwrap();
+        (m.f, m.g, m.h, m.beta, m.row_max, m.row_shift)
+    };
+    assert!(
+        model("z.sssf") == model("zeroed.sssf"),
+        "zero is not what was read"
     );
 }

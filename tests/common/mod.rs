@@ -31,13 +31,31 @@ impl Rng {
 /// Writes a `.npy` file with the given dtype descriptor, shape and raw
 /// little-endian element bytes (for dtypes sssfactor itself never writes).
 pub fn write_raw_npy(path: &std::path::Path, descr: &str, dims: [usize; 5], data: &[u8]) {
+    write_raw_npy_version(path, 1, descr, dims, data)
+}
+
+/// [`write_raw_npy`] with a header of format version 1.0 (u16 length),
+/// 2.0 (u32 length) or 3.0 (u32 length, UTF-8), as numpy writes them.
+pub fn write_raw_npy_version(
+    path: &std::path::Path,
+    version: u8,
+    descr: &str,
+    dims: [usize; 5],
+    data: &[u8],
+) {
     let dict = format!(
         "{{'descr': '{descr}', 'fortran_order': False, 'shape': ({}, {}, {}, {}, {}), }}",
         dims[0], dims[1], dims[2], dims[3], dims[4]
     );
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    let pad = (64 - (10 + dict.len() + 1) % 64) % 64;
-    bytes.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
+    let len_bytes = if version == 1 { 2 } else { 4 };
+    let mut bytes = vec![0x93, b'N', b'U', b'M', b'P', b'Y', version, 0];
+    let pad = (64 - (8 + len_bytes + dict.len() + 1) % 64) % 64;
+    let header_len = dict.len() + pad + 1;
+    if version == 1 {
+        bytes.extend_from_slice(&(header_len as u16).to_le_bytes());
+    } else {
+        bytes.extend_from_slice(&(header_len as u32).to_le_bytes());
+    }
     bytes.extend_from_slice(dict.as_bytes());
     bytes.extend(std::iter::repeat_n(b' ', pad));
     bytes.push(b'\n');
