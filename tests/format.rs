@@ -138,3 +138,90 @@ fn golden_version_1_0_files_decode_to_the_values_they_were_written_with() {
         }
     }
 }
+
+/// A file whose table was edited, resealed: the preamble checksum made
+/// valid again, so the reader's later checks are what refuse it.
+fn resealed(mut bytes: Vec<u8>) -> Vec<u8> {
+    let header_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let count = u32::from_le_bytes(bytes[16..20].try_into().unwrap()) as usize;
+    let end = 32 + header_len + 64 * count;
+    let mut h = xxhash_rust::xxh3::Xxh3::new();
+    h.update(&bytes[..24]);
+    h.update(&bytes[32..end]);
+    bytes[24..32].copy_from_slice(&h.digest().to_le_bytes());
+    bytes
+}
+
+/// Opens forged bytes; the error's text.
+fn refusal(dir: &Path, name: &str, bytes: Vec<u8>) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, bytes).unwrap();
+    match AnyModel::open(&path) {
+        Ok(_) => panic!("{name}: a forged file was accepted"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn forged_files_with_valid_checksums_reach_every_semantic_check() {
+    let tmp = tempfile::tempdir().unwrap();
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
+    let good = std::fs::read(golden).unwrap();
+    let header_len = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let entry = |i: usize| 32 + header_len + 64 * i;
+    let field = |bytes: &mut Vec<u8>, i: usize, at: usize, f: &dyn Fn(u64) -> u64| {
+        let o = entry(i) + at;
+        let v = u64::from_le_bytes(bytes[o..o + 8].try_into().unwrap());
+        bytes[o..o + 8].copy_from_slice(&f(v).to_le_bytes());
+    };
+    // the raw checksum of section 0 (row_max), the table resealed
+    let mut b = good.clone();
+    field(&mut b, 0, 48, &|v| v ^ 1);
+    let e = refusal(tmp.path(), "raw.sssf", resealed(b));
+    assert!(
+        e.contains("'row_max' is corrupted (checksum mismatch)"),
+        "{e}"
+    );
+    // a raw length the header's shape does not need
+    let mut b = good.clone();
+    field(&mut b, 0, 40, &|v| v + 4);
+    let e = refusal(tmp.path(), "len.sssf", resealed(b));
+    assert!(
+        e.contains("'row_max' holds") && e.contains("the header's shape needs"),
+        "{e}"
+    );
+    // a payload where the previous one does not end
+    let mut b = good.clone();
+    field(&mut b, 1, 24, &|v| v + 1);
+    let e = refusal(tmp.path(), "offset.sssf", resealed(b));
+    assert!(e.contains("'row_shift' starts at"), "{e}");
+    // a payload past the end of the file
+    let mut b = good.clone();
+    let last = u32::from_le_bytes(good[16..20].try_into().unwrap()) as usize - 1;
+    field(&mut b, last, 32, &|v| v + 1000);
+    let e = refusal(tmp.path(), "past.sssf", resealed(b));
+    assert!(e.contains("truncated"), "{e}");
+    // valid container, every checksum right, but a row's shift outside
+    // the window: written through the library's own writer
+    let m = sssfactor::model::Model::open(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf"),
+    )
+    .unwrap();
+    let mut parts = sssfactor::model::Parts {
+        row_max: m.row_max.clone(),
+        row_shift: m.row_shift.clone(),
+        f: m.f.clone(),
+        g: m.g.clone(),
+        h: m.h.clone(),
+        beta: m.beta.clone(),
+    };
+    parts.row_shift[7] = [5, 0]; // KH = 5
+    let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
+    let path = tmp.path().join("shift.sssf");
+    forged.save(&path, false).unwrap();
+    let e = AnyModel::open(&path).err().expect("refused").to_string();
+    assert!(
+        e.contains("row 7 has a shift outside the 5x5 kernel"),
+        "{e}"
+    );
+}
