@@ -217,9 +217,9 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
     };
     parts.row_shift[7] = [5, 0]; // KH = 5
     let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
-    let path = tmp.path().join("shift.sssf");
+    let path = tmp.path().join("shift-written.sssf");
     forged.save(&path, false).unwrap();
-    let e = AnyModel::open(&path).err().expect("refused").to_string();
+    let e = refusal(tmp.path(), "shift.sssf", std::fs::read(&path).unwrap());
     assert!(
         e.contains("row 7 has a shift outside the 5x5 kernel"),
         "{e}"
