@@ -232,3 +232,38 @@ fn bad_scenes_are_named() {
         assert!(!out_path.exists());
     }
 }
+
+#[test]
+fn the_albedo_of_every_method_is_the_sum_of_its_decoded_window() {
+    use sssfactor::model::{AnyModel, Representation};
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("a.npy"));
+    common::cli::simulate("chessboard4", &npy, 12, 7);
+    for (name, args) in [
+        ("tucker", &["-T", "6", "-P", "3"][..]),
+        ("peers", &["--method", "peers", "-T", "3"]),
+        ("nmf", &["--method", "nmf", "-T", "3"]),
+    ] {
+        let path = tmp.path().join(format!("{name}.sssf"));
+        let mut all = vec!["compress", npy.as_str(), "-o", path.to_str().unwrap(), "-q"];
+        all.extend_from_slice(args);
+        ok(&run(&all));
+        let model = AnyModel::open(&path).unwrap();
+        let shape = model.shape();
+        let (k, c) = (shape.offsets(), shape.channels());
+        let decoded = common::read_all(&sssfactor::pipeline::ModelRows(&model));
+        let albedo = model.albedo();
+        for (r, row) in decoded.chunks(k * c).enumerate() {
+            let (iy, ix) = (r / shape.w as usize, r % shape.w as usize);
+            for ch in 0..c {
+                // an independent sum in f64 of what the file decodes to
+                let sum: f64 = row.iter().skip(ch).step_by(c).map(|&x| x as f64).sum();
+                let got = albedo[[iy, ix, ch]] as f64;
+                assert!(
+                    (got - sum).abs() <= 1e-5 * sum.abs().max(1e-30),
+                    "{name}: row {r} channel {ch}: albedo {got}, sum {sum}"
+                );
+            }
+        }
+    }
+}
