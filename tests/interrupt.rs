@@ -332,3 +332,120 @@ fn a_run_killed_after_its_output_was_written_resumes_as_complete() {
     assert!(String::from_utf8_lossy(&refused.stderr).contains("already exists"));
     assert!(std::fs::read(&out).unwrap() == done);
 }
+
+/// Waits for checkpoint `n` of a running child, then sends it `signal`.
+fn signal_at(child: &mut Child, ckpt: &Path, n: u64, signal: &str) {
+    let deadline = Deadline::new("waiting for a checkpoint to signal at");
+    while sequence(ckpt).is_none_or(|s| s < n) {
+        deadline.check(child);
+        assert!(child.try_wait().unwrap().is_none(), "the run ended first");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let sent = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+}
+
+#[test]
+fn sigterm_reports_json_and_resumes_with_other_threads_to_the_same_bytes() {
+    let s = Setup::new();
+    let (reference, _) = uninterrupted(&s, "gram");
+    let out = s.out("term.sssf");
+    let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    let mut args = s.args(&out, "gram");
+    args.extend(["--json", "--threads", "1"]);
+    let mut child = spawn(&args, None);
+    signal_at(&mut child, &ckpt, 3, "-TERM");
+    let done = child.wait_with_output().unwrap();
+    assert_eq!(
+        done.status.code(),
+        Some(75),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let json: Value = serde_json::from_slice(&done.stdout).expect("stdout is JSON");
+    assert_eq!(json["interrupted"], true);
+    assert_eq!(json["checkpoint"].as_str(), ckpt.to_str());
+    // resumed with two threads instead of one: the same file
+    let mut resume = s.args(&out, "gram");
+    resume.extend(["--threads", "2", "--resume"]);
+    ok(&run(&resume));
+    assert!(std::fs::read(&out).unwrap() == reference);
+}
+
+#[test]
+fn a_second_signal_exits_at_once_keeping_the_last_checkpoint() {
+    let s = Setup::new();
+    let out = s.out("twice.sssf");
+    let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    let args = s.args(&out, "gram");
+    // each checkpoint write stalls 300 ms: the second signal lands while
+    // the first one's checkpoint is being written
+    let mut child = spawn(&args, Some(300));
+    signal_at(&mut child, &ckpt, 2, "-INT");
+    std::thread::sleep(Duration::from_millis(100));
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let done = child.wait_with_output().unwrap();
+    assert_eq!(
+        done.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    // the checkpoint is a complete one (the interrupted write left its
+    // temporary file, never a torn checkpoint) and resumes
+    assert!(sequence(&ckpt).is_some_and(|n| n >= 2));
+    assert!(!Path::new(&out).exists());
+    let mut resume = args.clone();
+    resume.push("--resume");
+    ok(&run(&resume));
+}
+
+#[test]
+fn sigkill_of_a_baseline_fit_resumes_to_identical_bytes() {
+    let s = Setup::new();
+    for method in ["peers", "nmf"] {
+        let out = s.out(&format!("{method}.sssf"));
+        let reference = s.out(&format!("{method}-ref.sssf"));
+        let base = |o: &'_ str| -> Vec<String> {
+            [
+                "compress",
+                &s.input,
+                "-o",
+                o,
+                "--method",
+                method,
+                "-T",
+                "3",
+                "--nmf-iterations",
+                "12",
+            ]
+            .iter()
+            .map(|x| x.to_string())
+            .chain(["--checkpoint-every", "0", "-q", "--mem-budget", "16M"].map(String::from))
+            .collect()
+        };
+        let r: Vec<String> = base(&reference);
+        ok(&run(&r.iter().map(String::as_str).collect::<Vec<_>>()));
+        let a: Vec<String> = base(&out);
+        let args: Vec<&str> = a.iter().map(String::as_str).collect();
+        if !kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(4)) {
+            eprintln!("{method}: the fit ended before checkpoint 4: not killed");
+        }
+        if !Path::new(&out).exists() {
+            let mut resume = args.clone();
+            resume.push("--resume");
+            ok(&run(&resume));
+        }
+        assert!(
+            std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(),
+            "{method}: the resumed fit's file differs"
+        );
+    }
+}
