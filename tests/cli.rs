@@ -147,6 +147,7 @@ fn bad_inputs_are_errors_naming_the_file_with_exit_code_one() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("/nonexistent/x.npy"));
     let r = sssfactor(&["inspect", junk.to_str().unwrap()]);
     assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("junk.npy"));
     let r = sssfactor(&[
         "compress",
         "--mem-budget",
@@ -240,27 +241,42 @@ fn hostile_files_exit_with_one_and_leave_nothing_behind() {
         std::fs::write(p(name), bytes).unwrap();
     }
     let out = p("out.file");
-    let mut runs: Vec<Vec<String>> = Vec::new();
+    // each run with the file its message must name
+    let mut runs: Vec<(Vec<String>, String)> = Vec::new();
     for (name, _) in &datasets {
-        runs.push(vec!["compress".into(), s(&p(name)), "-o".into(), s(&out)]);
-        runs.push(vec![
-            "eval".into(),
-            s(&p("good.sssf")),
-            "--against".into(),
-            s(&p(name)),
-        ]);
+        let culprit = s(&p(name));
+        runs.push((
+            vec!["compress".into(), culprit.clone(), "-o".into(), s(&out)],
+            culprit.clone(),
+        ));
+        runs.push((
+            vec![
+                "eval".into(),
+                s(&p("good.sssf")),
+                "--against".into(),
+                culprit.clone(),
+            ],
+            culprit,
+        ));
     }
     for (name, _) in &models {
-        runs.push(vec!["inspect".into(), s(&p(name))]);
-        runs.push(vec!["decode".into(), s(&p(name)), "-o".into(), s(&out)]);
-        runs.push(vec![
-            "eval".into(),
-            s(&p(name)),
-            "--against".into(),
-            s(&p("good.npy")),
-        ]);
+        let culprit = s(&p(name));
+        runs.push((vec!["inspect".into(), culprit.clone()], culprit.clone()));
+        runs.push((
+            vec!["decode".into(), culprit.clone(), "-o".into(), s(&out)],
+            culprit.clone(),
+        ));
+        runs.push((
+            vec![
+                "eval".into(),
+                culprit.clone(),
+                "--against".into(),
+                s(&p("good.npy")),
+            ],
+            culprit,
+        ));
     }
-    for args in runs {
+    for (args, culprit) in runs {
         let argv: Vec<&str> = args.iter().map(|a| a.as_str()).collect();
         let r = sssfactor(&argv);
         let err = String::from_utf8_lossy(&r.stderr);
@@ -268,6 +284,10 @@ fn hostile_files_exit_with_one_and_leave_nothing_behind() {
         assert!(
             err.starts_with("error: ") && !err.contains("panicked"),
             "{argv:?}: {err}"
+        );
+        assert!(
+            err.contains(&culprit),
+            "{argv:?}: the message does not name {culprit}: {err}"
         );
         assert!(!out.exists(), "{argv:?} left an output behind");
     }
@@ -570,4 +590,41 @@ fn nonfinite_zero_and_npy_versions_on_the_command_line() {
         model("z.sssf") == model("zeroed.sssf"),
         "zero is not what was read"
     );
+}
+
+#[test]
+fn demo_writes_its_table_files_and_renders() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let r = sssfactor(&["demo", "-o", out.to_str().unwrap(), "-q"]);
+    let text = String::from_utf8_lossy(&r.stdout);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // one table row per (T, P), RMSE falling as the model grows
+    let rmse: Vec<f64> = [(1, 1), (4, 2), (8, 4), (15, 4)]
+        .iter()
+        .map(|(t, p)| {
+            let row = (text.lines())
+                .find(|l| {
+                    l.split_whitespace()
+                        .take(2)
+                        .eq([t.to_string(), p.to_string()])
+                })
+                .unwrap_or_else(|| panic!("no row for T = {t}, P = {p}: {text}"));
+            row.split_whitespace().nth(4).unwrap().parse().unwrap()
+        })
+        .collect();
+    assert!(rmse.windows(2).all(|w| w[1] < w[0]), "{rmse:?}");
+    for f in [
+        "demo.npy",
+        "demo-T1-P1.sssf",
+        "demo-T15-P4.sssf",
+        "spot.toml",
+        "render-reference.exr",
+        "render-reference.png",
+        "render-T15-P4.png",
+        "render-diff_x20.png",
+    ] {
+        assert!(out.join(f).is_file(), "demo did not write {f}");
+    }
+    assert!(text.contains("PSNR") && text.contains("render-diff_x20.png"));
 }
