@@ -1,8 +1,6 @@
 //! Memory budgets: parsing `512M` / `2G` and splitting a budget between what
 //! a stage keeps resident and the row-block buffers that stream the data.
 
-use crate::error::{Error, Result};
-
 /// The default `--mem-budget`: 1 GiB.
 pub const DEFAULT_BUDGET: u64 = 1 << 30;
 
@@ -48,19 +46,6 @@ pub fn human(bytes: u64) -> String {
     } else {
         format!("{bytes} B")
     }
-}
-
-/// What is left for block buffers after `resident` bytes of stage state.
-pub fn for_blocks(budget: u64, resident: u64, what: &str) -> Result<u64> {
-    let reserved = resident + BASELINE;
-    budget
-        .checked_sub(reserved)
-        .filter(|&left| left > 0)
-        .ok_or_else(|| Error::Budget {
-            budget,
-            needed: reserved,
-            what: what.to_string(),
-        })
 }
 
 #[cfg(test)]

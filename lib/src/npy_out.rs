@@ -22,9 +22,15 @@ pub fn write_npy(
     progress: &dyn Progress,
 ) -> Result<u64> {
     let shape = source.shape();
-    let for_blocks = crate::budget::for_blocks(budget, resident, "the rows being written")?;
     // each row is held once more as bytes on its way to the file
-    let plan = BlockPlan::new(&shape, for_blocks, shape.row_len() as u64 * 4)?;
+    let row_bytes = shape.row_len() as u64 * 4;
+    let plan = BlockPlan::within(
+        &shape,
+        budget,
+        resident,
+        "the rows being written",
+        row_bytes,
+    )?;
     let mut written = 0u64;
     crate::output::write_atomic(path, overwrite, |w| {
         let io = |e| Error::io(path, e);

@@ -14,6 +14,7 @@
 use crate::progress::Progress;
 use rayon::prelude::*;
 
+use crate::budget;
 use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
 
@@ -43,6 +44,30 @@ impl BlockPlan {
         let target = (256 * 1024) / (row_len.max(1) * 4);
         let rows = target.clamp(1, 256);
         1 << (usize::BITS - 1 - rows.leading_zeros())
+    }
+
+    /// Plans blocks for a stage that keeps `resident` bytes (`what`) beside
+    /// them, under `budget` (less the process's [`budget::BASELINE`]). A
+    /// budget too small is refused with the total that is enough: the
+    /// resident bytes, the baseline and the buffers of one chunk.
+    pub fn within(
+        shape: &Shape,
+        budget: u64,
+        resident: u64,
+        what: &str,
+        scratch_per_row: u64,
+    ) -> Result<Self> {
+        let reserved = resident + budget::BASELINE;
+        let per_row = (shape.row_len() as u64 * 4) * BUFFERS as u64 + scratch_per_row;
+        let least = reserved + per_row * Self::chunk_rows_for(shape.row_len()) as u64;
+        if budget < least {
+            return Err(Error::Budget {
+                budget,
+                needed: least,
+                what: format!("{what}, and {BUFFERS} row buffers of one chunk"),
+            });
+        }
+        Self::new(shape, budget - reserved, scratch_per_row)
     }
 
     /// Plans blocks so that the [`BUFFERS`] block buffers, plus per-chunk

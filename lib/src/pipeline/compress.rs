@@ -256,17 +256,14 @@ impl Setup {
         let resident = opts.model_bytes(&shape)
             + solver.state_bytes(n as usize, k as usize, opts.terms, &opts.subspace)
             + extra_resident;
-        let for_blocks = budget::for_blocks(
+        let plan = BlockPlan::within(
+            &shape,
             opts.mem_budget,
             resident,
             &format!(
                 "the model being built and the {} solver's state",
                 solver.name()
             ),
-        )?;
-        let plan = BlockPlan::new(
-            &shape,
-            for_blocks,
             AlignedOperator::scratch_per_row(k as usize) + c * np * 4 + 64 + extra_per_row,
         )?;
         Ok(Setup {

@@ -5,7 +5,6 @@ use std::time::Instant;
 use crate::progress::Progress;
 use serde::Serialize;
 
-use crate::budget;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
@@ -51,13 +50,11 @@ pub fn evaluate<M: Representation>(
         });
     }
     let row_len = shape.row_len();
-    let plan = BlockPlan::new(
+    let plan = BlockPlan::within(
         &shape,
-        budget::for_blocks(
-            mem_budget,
-            model.resident_bytes(),
-            "the model being evaluated",
-        )?,
+        mem_budget,
+        model.resident_bytes(),
+        "the model being evaluated",
         row_len as u64 * 4 + shape.offsets() as u64 * 8,
     )?;
     let mut acc = ErrorSums::default();

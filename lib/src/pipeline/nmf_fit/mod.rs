@@ -201,9 +201,11 @@ pub fn fit_resumable(
     // W twice (this pass's and the next), H and the totals for its update
     let resident = (2 * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64;
     let chunk_rows = BlockPlan::chunk_rows_for(shape.row_len());
-    let plan = BlockPlan::new(
+    let plan = BlockPlan::within(
         &shape,
-        budget::for_blocks(opts.mem_budget, resident, "the factors being fitted")?,
+        opts.mem_budget,
+        resident,
+        "the factors being fitted",
         // per row: M', H M', W of the chunk; per chunk: its sums for H
         (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64,
     )?;

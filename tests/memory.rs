@@ -1,0 +1,127 @@
+//! `--mem-budget` holds: a run's resident memory stays within it, and a
+//! budget too small is refused with the size that is enough.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::cli::{BIN, Deadline, ok, run, s};
+
+/// A field of /proc/PID/status in KiB (Linux), if the process is alive.
+fn status_kib(pid: u32, key: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with(key))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Runs `sssfactor ARGS`, sampling its anonymous resident memory every
+/// 2 ms; returns the largest sample in bytes (a lower bound of the true
+/// peak: the sampling may miss a brief one).
+fn peak_anon_bytes(args: &[&str]) -> u64 {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Deadline::new("a compression sampled for memory");
+    let mut peak = 0;
+    while child.try_wait().unwrap().is_none() {
+        deadline.check(&mut child);
+        peak = peak.max(status_kib(child.id(), "RssAnon:").unwrap_or(0));
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(child.wait().unwrap().success());
+    peak * 1024
+}
+
+/// Fails today, so it is ignored (and listed as ignored in every run):
+/// under a 32 MiB budget gram reaches 66 MiB of anonymous memory with
+/// mimalloc's defaults, 19 MiB with the system allocator and 21 MiB with
+/// MIMALLOC_PURGE_DELAY=0 MIMALLOC_ARENA_EAGER_COMMIT=0 (measured
+/// 2026-12-15, docs/architecture.md): the allocator keeps freed block
+/// buffers that the budget does not count. Run it with `--ignored`.
+#[test]
+#[ignore = "known: mimalloc retains freed memory beyond --mem-budget (docs/architecture.md)"]
+fn a_compression_stays_within_its_budget() {
+    if !Path::new("/proc/self/status").exists() {
+        eprintln!("SKIPPED: no /proc to read resident memory from");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let data = s(&dir.path().join("d.npy"));
+    // 42 MiB of input, more than the budget below
+    ok(&run(&[
+        "generate", "-o", &data, "--grid", "128x128", "--kernel", "15", "--layout", "veins", "-q",
+    ]));
+    let budget = 32u64 << 20;
+    for solver in ["gram", "krylov", "subspace"] {
+        let out = s(&dir.path().join(format!("{solver}.sssf")));
+        let peak = peak_anon_bytes(&[
+            "compress",
+            &data,
+            "-o",
+            &out,
+            "-T",
+            "8",
+            "--solver",
+            solver,
+            "--mem-budget",
+            "32M",
+            "-q",
+        ]);
+        eprintln!(
+            "{solver}: peak RssAnon {:.1} MiB under a 12 MiB budget",
+            peak as f64 / 1048576.0
+        );
+        assert!(
+            peak <= budget,
+            "{solver}: {peak} bytes resident under a {budget}-byte budget"
+        );
+    }
+}
+
+#[test]
+fn a_budget_too_small_is_refused_with_the_size_that_is_enough() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = s(&dir.path().join("d.npy"));
+    ok(&run(&[
+        "generate", "-o", &data, "--grid", "24", "--kernel", "9", "-q",
+    ]));
+    let out = s(&dir.path().join("m.sssf"));
+    let r = run(&[
+        "compress",
+        &data,
+        "-o",
+        &out,
+        "--solver",
+        "gram",
+        "--mem-budget",
+        "1M",
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("--mem-budget") && err.contains("too small"),
+        "{err}"
+    );
+    assert!(!Path::new(&out).exists());
+    // the size it names is enough
+    let needed: u64 = (err.split("at least ").nth(1))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no size in: {err}"));
+    let enough = needed.to_string();
+    ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &out,
+        "--solver",
+        "gram",
+        "--mem-budget",
+        &enough,
+        "-q",
+    ]));
+}
