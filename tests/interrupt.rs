@@ -237,20 +237,7 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let args = s.args(&out, "gram");
     let mut child = spawn(&args, None);
-    let deadline = Deadline::new("waiting for the third checkpoint");
-    while sequence(&ckpt).is_none_or(|n| n < 3) {
-        deadline.check(&mut child);
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before its third checkpoint"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let sent = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
+    signal_at(&mut child, &ckpt, 3, "-INT");
     let done = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&done.stderr);
     assert_eq!(done.status.code(), Some(75), "{stderr}");
@@ -341,6 +328,11 @@ fn signal_at(child: &mut Child, ckpt: &Path, n: u64, signal: &str) {
         assert!(child.try_wait().unwrap().is_none(), "the run ended first");
         std::thread::sleep(Duration::from_millis(2));
     }
+    send(child, signal);
+}
+
+/// Sends `signal` (`-INT`, `-TERM`) to a running child.
+fn send(child: &Child, signal: &str) {
     let sent = Command::new("kill")
         .args([signal, &child.id().to_string()])
         .status()
@@ -386,11 +378,7 @@ fn a_second_signal_exits_at_once_keeping_the_last_checkpoint() {
     let mut child = spawn(&args, Some(300));
     signal_at(&mut child, &ckpt, 2, "-INT");
     std::thread::sleep(Duration::from_millis(100));
-    let sent = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
+    send(&child, "-INT");
     let done = child.wait_with_output().unwrap();
     assert_eq!(
         done.status.code(),
