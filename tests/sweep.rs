@@ -129,7 +129,9 @@ fn sweep_points_are_what_compress_and_eval_give() {
     let e = eval_json(&file, &data);
     let r = find(&points(&summary), 5, 2)["rmse"].as_f64().unwrap();
     let re = e["rmse"].as_f64().unwrap();
-    assert!((r - re).abs() <= 0.01 * re, "rank1: sweep {r}, eval {re}");
+    // greedy deflation: the first T terms of a T_max run are a T run's, so
+    // the sweep's candidate is the file compress writes (measured equal)
+    assert!((r - re).abs() <= 1e-9 * re, "rank1: sweep {r}, eval {re}");
 }
 
 fn read_png(path: &Path) -> (u32, u32) {
