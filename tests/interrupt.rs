@@ -111,6 +111,8 @@ enum Moment {
     AfterCheckpoint(u64),
     /// While a checkpoint write after this sequence number is in progress.
     InCheckpointWrite(u64),
+    /// While the first checkpoint is being written (none exists yet).
+    InFirstCheckpointWrite,
     /// While the output file is being written.
     InOutputWrite,
 }
@@ -140,6 +142,7 @@ fn kill_at(args: &[&str], output: &Path, moment: Moment) -> bool {
             Moment::InCheckpointWrite(n) => {
                 sequence(&ckpt).is_some_and(|s| s >= n) && temp_of(&ckpt).is_some()
             }
+            Moment::InFirstCheckpointWrite => !ckpt.exists() && temp_of(&ckpt).is_some(),
             Moment::InOutputWrite => temp_of(output).is_some(),
         };
         if due {
@@ -200,6 +203,7 @@ fn sigkill_at_many_moments_resumes_to_identical_bytes() {
         .map(|i| Moment::AfterCheckpoint(1 + i * (units - 2) / 7))
         .collect();
     moments.extend([
+        Moment::InFirstCheckpointWrite,
         Moment::InCheckpointWrite(0),
         Moment::InCheckpointWrite(units / 3),
         Moment::InCheckpointWrite(units * 2 / 3),
