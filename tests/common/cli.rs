@@ -26,6 +26,26 @@ pub fn ok(out: &Output) -> Value {
     serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
 }
 
+/// Asserts success (showing stderr if not); the JSON printed, which must
+/// be JSON.
+pub fn json_of(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
+}
+
+/// `sssfactor generate -o PATH --grid GRID --kernel KERNEL -q`, asserted
+/// to succeed.
+pub fn generate(path: &Path, grid: &str, kernel: &str) {
+    let p = path.to_str().unwrap();
+    ok(&run(&[
+        "generate", "-o", p, "--grid", grid, "--kernel", kernel, "-q",
+    ]));
+}
+
 /// Asserts exit status 1 with `needle` in the message.
 pub fn refused(out: &Output, needle: &str) {
     assert_eq!(out.status.code(), Some(1), "{out:?}");
