@@ -34,8 +34,10 @@ fn main() {
             std::process::exit(EXIT_INTERRUPTED);
         }
         // the reader of stdout went away (`| head`): nothing left to tell
-        Err(sssfactor::Error::Io { source, .. })
-            if source.kind() == std::io::ErrorKind::BrokenPipe =>
+        // (a closed pipe as an output file is an error like any other)
+        Err(sssfactor::Error::Io { path, source })
+            if path == std::path::Path::new(cli::commands::STDOUT)
+                && source.kind() == std::io::ErrorKind::BrokenPipe =>
         {
             std::process::exit(0);
         }

@@ -90,16 +90,20 @@ fn a_budget_too_small_is_refused_with_the_size_that_is_enough() {
         "generate", "-o", &data, "--grid", "24", "--kernel", "9", "-q",
     ]));
     let out = s(&dir.path().join("m.sssf"));
-    let r = run(&[
-        "compress",
-        &data,
-        "-o",
-        &out,
-        "--solver",
-        "gram",
-        "--mem-budget",
-        "1M",
-    ]);
+    let compress = |budget: &str| {
+        run(&[
+            "compress",
+            &data,
+            "-o",
+            &out,
+            "--solver",
+            "gram",
+            "--mem-budget",
+            budget,
+            "-q",
+        ])
+    };
+    let r = compress("1M");
     let err = String::from_utf8_lossy(&r.stderr);
     assert_eq!(r.status.code(), Some(1), "{err}");
     assert!(
@@ -112,16 +116,5 @@ fn a_budget_too_small_is_refused_with_the_size_that_is_enough() {
         .and_then(|rest| rest.split_whitespace().next())
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no size in: {err}"));
-    let enough = needed.to_string();
-    ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &out,
-        "--solver",
-        "gram",
-        "--mem-budget",
-        &enough,
-        "-q",
-    ]));
+    ok(&compress(&needed.to_string()));
 }

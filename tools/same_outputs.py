@@ -8,12 +8,17 @@ target modes, capture folders, render/compare/albedo, sweeps, errors) with
 each binary in its own scratch folder, then compares what each wrote:
 files byte for byte, stdout and stderr as text, exit status exactly.
 
-Timings are not reproducible, so the old binary runs every command twice:
-a file or a JSON key that differs between its own two runs is timing. Such
-JSON keys are dropped before comparing, such text has its numbers masked,
-and such binary files (plots of seconds) are listed as unchecked. Nothing
-else is excused. Prints one line per difference and exits 1 if there is
-any; exits 0 when the new binary's outputs are the old one's.
+Timings are not reproducible, so the old binary runs every command twice,
+and these are excused, nothing else:
+- JSON (on stdout, or a .json/.md/.csv file): keys whose values differ
+  between the old binary's two runs, and keys named for times (second,
+  throughput, per_sec), are dropped; the rest is compared as parsed values;
+- text: numbers are masked on lines that hold a time ("s", "seconds",
+  "/s", "ms") and on every line of a text whose two old runs differ, as is
+  the "seconds" mark of a front over times;
+- plots whose file name holds "seconds" are listed as unchecked.
+Prints one line per difference and exits 1 if there is any; exits 0 when
+the new binary's outputs are the old one's.
 """
 
 import json

@@ -1,5 +1,7 @@
-//! Memory budgets: parsing `512M` / `2G` and splitting a budget between what
-//! a stage keeps resident and the row-block buffers that stream the data.
+//! Memory budgets: parsing `512M` / `2G`, the default, and the baseline the
+//! process needs beyond any stage's accounting. How a budget is split
+//! between a stage's resident state and the row-block buffers is
+//! `stream::BlockPlan::within`.
 
 /// The default `--mem-budget`: 1 GiB.
 pub const DEFAULT_BUDGET: u64 = 1 << 30;

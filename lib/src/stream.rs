@@ -46,6 +46,17 @@ impl BlockPlan {
         1 << (usize::BITS - 1 - rows.leading_zeros())
     }
 
+    /// Bytes a row costs in flight: its copy in each of the [`BUFFERS`]
+    /// block buffers, and its share of a chunk's scratch.
+    fn bytes_per_row(row_len: usize, scratch_per_row: u64) -> u64 {
+        (row_len as u64 * 4) * BUFFERS as u64 + scratch_per_row
+    }
+
+    /// The least a pass can stream with: one chunk in every buffer.
+    fn least_bytes(row_len: usize, scratch_per_row: u64) -> u64 {
+        Self::bytes_per_row(row_len, scratch_per_row) * Self::chunk_rows_for(row_len) as u64
+    }
+
     /// Plans blocks for a stage that keeps `resident` bytes (`what`) beside
     /// them, under `budget` (less the process's [`budget::BASELINE`]). A
     /// budget too small is refused with the total that is enough: the
@@ -58,8 +69,7 @@ impl BlockPlan {
         scratch_per_row: u64,
     ) -> Result<Self> {
         let reserved = resident + budget::BASELINE;
-        let per_row = (shape.row_len() as u64 * 4) * BUFFERS as u64 + scratch_per_row;
-        let least = reserved + per_row * Self::chunk_rows_for(shape.row_len()) as u64;
+        let least = reserved + Self::least_bytes(shape.row_len(), scratch_per_row);
         if budget < least {
             return Err(Error::Budget {
                 budget,
@@ -77,8 +87,8 @@ impl BlockPlan {
         let row_len = shape.row_len();
         let rows = shape.rows();
         let chunk_rows = Self::chunk_rows_for(row_len);
-        let per_row = (row_len as u64 * 4) * BUFFERS as u64 + scratch_per_row;
-        let min_bytes = per_row * chunk_rows as u64;
+        let per_row = Self::bytes_per_row(row_len, scratch_per_row);
+        let min_bytes = Self::least_bytes(row_len, scratch_per_row);
         if budget < min_bytes {
             return Err(Error::Budget {
                 budget,

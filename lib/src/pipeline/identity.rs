@@ -1,7 +1,8 @@
 //! A run's identity: everything its result depends on. A checkpoint carries
 //! the identity of the run that wrote it (as JSON: the checkpoint layer
 //! stores it without knowing its type), and only a run with the same
-//! identity may resume it; a refused resume names each field that differs.
+//! identity may resume it; a refused resume names each field that differs
+//! (`checkpoint::differences` of the two JSON values).
 //! docs/checkpoints.md lists the keys. What it leaves out does not change
 //! the result: the memory budget and the thread count.
 
@@ -9,7 +10,6 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::capture::OnBadImage;
-use crate::checkpoint::differences;
 use crate::dataset::{Fingerprint, Layout, RowSource};
 use crate::model::{Header, Method};
 use crate::preprocess::ShiftMode;
@@ -156,12 +156,6 @@ impl Identity {
         serde_json::to_value(self).expect("identities serialize")
     }
 
-    /// What differs between the identity a checkpoint saved and this one,
-    /// field by field, as "field: was A, now B" (empty: the same run).
-    pub fn differences(&self, saved: &Value) -> Vec<String> {
-        differences(saved, &self.to_json())
-    }
-
     /// Whether `saved` is this run's identity but for the input's
     /// modification time (a file's header records no time; its content
     /// fingerprint matched).
@@ -251,7 +245,7 @@ mod tests {
         assert_eq!(v["reading"]["layout"], "offset");
         let gram = tucker(SolverParams::Gram);
         assert_eq!(
-            gram.differences(&v),
+            crate::checkpoint::differences(&v, &gram.to_json()),
             vec![
                 "max_passes: was 30, now \"(absent)\"",
                 "oversampling: was 10, now \"(absent)\"",

@@ -6,9 +6,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::driver::{self, Fit, Written};
-use super::{Accuracy, DEFAULT_TERMS, emit};
+use super::{Accuracy, DEFAULT_TERMS, Wrote, emit};
 use crate::cli::args::{CompressArgs, NmfArgs, PeersWeight};
-use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, NmfModel};
@@ -121,12 +120,12 @@ impl<'a> Summary<'a> {
 
 impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(
-            f,
-            "wrote {} ({})",
-            self.output.display(),
-            human(self.accuracy.factored_bytes)
-        )?;
+        let wrote = Wrote {
+            path: self.output,
+            bytes: self.accuracy.factored_bytes,
+            shape: None,
+        };
+        writeln!(f, "{wrote}")?;
         writeln!(
             f,
             "  {}, rank {} per channel: {} HALS iterations ({}), {} passes, {:.2} s",

@@ -7,9 +7,8 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::driver::checkpoint_path;
-use super::emit;
+use super::{Wrote, emit};
 use crate::cli::args::{CompressArgs, ConvertArgs, InputLayout, NonFinite};
-use sssfactor::budget::human;
 use sssfactor::capture::{BadImage, Capture, OnBadImage};
 use sssfactor::dataset::{Fingerprint, Layout, RowSource, Shape};
 use sssfactor::error::{Error, Result};
@@ -177,10 +176,12 @@ impl fmt::Display for ConvertSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "wrote {} ({}, shape {}) from {} images in {:.2} s ({:.0} images/s, {:.1} MB/s of EXR)",
-            self.output.display(),
-            human(self.bytes_written),
-            self.shape,
+            "{} from {} images in {:.2} s ({:.0} images/s, {:.1} MB/s of EXR)",
+            Wrote {
+                path: self.output,
+                bytes: self.bytes_written,
+                shape: Some(self.shape),
+            },
             self.images,
             self.seconds,
             self.images_per_second,

@@ -8,7 +8,9 @@ use serde::Serialize;
 
 use super::capture::Converted;
 use super::driver::{self, Fit, Written};
-use super::{Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, baseline, compress_options, emit, sweep};
+use super::{
+    Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, Wrote, baseline, compress_options, emit, sweep,
+};
 use crate::cli::args::CompressArgs;
 use sssfactor::budget::human;
 use sssfactor::capture::BadImage;
@@ -169,12 +171,12 @@ impl<'a> Summary<'a> {
 
 impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(
-            f,
-            "wrote {} ({})",
-            self.output.display(),
-            human(self.accuracy.factored_bytes)
-        )?;
+        let wrote = Wrote {
+            path: self.output,
+            bytes: self.accuracy.factored_bytes,
+            shape: None,
+        };
+        writeln!(f, "{wrote}")?;
         writeln!(
             f,
             "  {:.2} s, {} passes over the data ({} read, {:.2} GB/s), solver {}{}",

@@ -116,7 +116,29 @@ pub(crate) fn to_stdout(text: std::fmt::Arguments<'_>) -> Result<()> {
     let mut out = std::io::stdout().lock();
     out.write_fmt(text)
         .and_then(|_| out.flush())
-        .map_err(|e| Error::io("<stdout>", e))
+        .map_err(|e| Error::io(STDOUT, e))
+}
+
+/// The name stdout goes by in errors.
+pub const STDOUT: &str = "<stdout>";
+
+/// "wrote PATH (SIZE[, shape S])": how every summary of a written file
+/// begins.
+pub(super) struct Wrote<'a> {
+    pub path: &'a Path,
+    pub bytes: u64,
+    pub shape: Option<sssfactor::dataset::Shape>,
+}
+
+impl std::fmt::Display for Wrote<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let size = sssfactor::budget::human(self.bytes);
+        write!(f, "wrote {} ({size}", self.path.display())?;
+        if let Some(shape) = self.shape {
+            write!(f, ", shape {shape}")?;
+        }
+        f.write_str(")")
+    }
 }
 
 /// compress's -T and -P when not given.

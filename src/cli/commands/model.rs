@@ -8,7 +8,7 @@ use std::time::Instant;
 use serde::Serialize;
 use serde_json::Value;
 
-use super::{emit, file_len, open_input};
+use super::{Wrote, emit, file_len, open_input};
 use crate::cli::args::{DecodeArgs, EvalArgs, InspectArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
@@ -50,10 +50,12 @@ impl fmt::Display for Written<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "wrote {} ({}, shape {}) in {:.2} s",
-            self.output.display(),
-            human(self.bytes),
-            self.shape,
+            "{} in {:.2} s",
+            Wrote {
+                path: self.output,
+                bytes: self.bytes,
+                shape: Some(self.shape),
+            },
             self.seconds
         )
     }

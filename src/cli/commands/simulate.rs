@@ -8,10 +8,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::emit;
+use super::{Wrote, emit};
 use crate::cli::args::{GenerateArgs, SimulateArgs};
 use crate::cli::bars::rows_bar;
-use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::npy_out::write_npy;
@@ -107,13 +106,12 @@ pub(super) fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let bytes = write_npy(&a.output, &synth, a.force, a.budget.mem_budget, 0, &bar)?;
     bar.finish_and_clear();
-    outln!(
-        "wrote {} ({}, shape {}) in {:.1} s",
-        a.output.display(),
-        human(bytes),
-        synth.shape(),
-        start.elapsed().as_secs_f64()
-    )?;
+    let wrote = Wrote {
+        path: &a.output,
+        bytes,
+        shape: Some(synth.shape()),
+    };
+    outln!("{wrote} in {:.1} s", start.elapsed().as_secs_f64())?;
     Ok(())
 }
 
@@ -138,10 +136,12 @@ impl fmt::Display for SimulateSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "wrote {} ({}, shape {}) in {:.2} s: {}",
-            self.output.display(),
-            human(self.bytes),
-            self.shape,
+            "{} in {:.2} s: {}",
+            Wrote {
+                path: self.output,
+                bytes: self.bytes,
+                shape: Some(self.shape),
+            },
             self.seconds,
             self.effects_applied.join(", ")
         )
