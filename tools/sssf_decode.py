@@ -20,7 +20,15 @@ import xxhash
 import zstandard
 
 MAGIC = b"\x89SSSF\r\n\x1a"
-ELEM = {1: np.dtype("<f4"), 2: np.dtype("<f8"), 3: np.dtype("<u4")}
+ELEM = {
+    1: np.dtype("<f4"),
+    2: np.dtype("<f8"),
+    3: np.dtype("<u4"),
+    4: np.dtype("u1"),
+    5: np.dtype("<u2"),
+    6: np.dtype("<u8"),
+}
+PREDICTORS = ("none", "left", "lorenzo", "med")
 
 
 class FormatError(Exception):
@@ -28,13 +36,14 @@ class FormatError(Exception):
 
 
 def read_container(data: bytes):
-    """(header dict, {name: numpy array}) of a verified container."""
+    """(header dict, {name: numpy array}, {name: filter byte}, major) of a
+    verified container."""
     if len(data) < 32:
         raise FormatError(f"{len(data)} bytes: shorter than the 32-byte preamble")
     if data[:8] != MAGIC:
         raise FormatError("missing the magic")
     major, minor, header_len, count, _reserved, checksum = struct.unpack_from("<HHIIIQ", data, 8)
-    if major != 1:
+    if major not in (1, 2):
         raise FormatError(f"format version {major}.{minor}")
     if header_len > 16 << 20 or count > 64:
         raise FormatError("header or section table too large")
@@ -47,11 +56,11 @@ def read_container(data: bytes):
     if h.intdigest() != checksum:
         raise FormatError("preamble checksum mismatch")
     header = json.loads(data[32:table].decode("utf-8"))
-    sections, expected_offset = {}, end_of_table
+    sections, filters, expected_offset = {}, {}, end_of_table
     for i in range(count):
         e = data[table + 64 * i : table + 64 * (i + 1)]
         name = e[:16].rstrip(b"\0").decode("ascii")
-        elem, codec = e[16], e[17]
+        elem, codec, filters[name] = e[16], e[17], e[18]
         offset, stored_len, raw_len, raw_sum, stored_sum = struct.unpack_from("<QQQQQ", e, 24)
         if offset != expected_offset:
             raise FormatError(f"section {name} at {offset}, expected {expected_offset}")
@@ -78,7 +87,86 @@ def read_container(data: bytes):
         expected_offset = offset + stored_len
     if expected_offset != len(data):
         raise FormatError("bytes after the last section")
-    return header, sections
+    return header, sections, filters, major
+
+
+def unpredict(residuals, predictor, rows, cols, elems):
+    """The codes of a grid of rows x cols cells of elems codes, from their
+    zigzag-coded residuals under the predictor."""
+    z = residuals.astype(np.uint64)
+    if np.any(z >= np.uint64(1 << 40)):
+        raise FormatError("a residual beyond any code")
+    z = z.astype(np.int64)
+    r = ((z >> 1) ^ -(z & 1)).reshape(rows, cols, elems)
+    if predictor == "none":
+        q = r
+    elif predictor == "left":  # a, or b in the first column
+        q = np.cumsum(r, axis=1)
+        q += np.cumsum(r[:, :1, :], axis=0) - r[:, :1, :]
+    elif predictor == "lorenzo":  # a + b - c: the residuals are a 2-D difference
+        q = np.cumsum(np.cumsum(r, axis=0), axis=1)
+    elif predictor == "med":
+        q = np.zeros_like(r)
+        zero = np.zeros(elems, np.int64)
+        for i in range(rows):
+            for j in range(cols):
+                a = q[i, j - 1] if j > 0 else zero
+                b = q[i - 1, j] if i > 0 else zero
+                c = q[i - 1, j - 1] if i > 0 and j > 0 else zero
+                lo, hi = np.minimum(a, b), np.maximum(a, b)
+                pred = np.where(c >= hi, lo, np.where(c <= lo, hi, a + b - c))
+                q[i, j] = r[i, j] + pred
+    else:
+        raise FormatError(f"predictor {predictor}")
+    return q.reshape(-1)
+
+
+def dequantize_tucker(header, s, filters):
+    """The f32 sections a version-2 (quantized) file's codes stand for."""
+    H, W, KH, KW, C = header["shape"]
+    T, P = header["T"], header["P"]
+    q = header["quantization"]
+    if q["row_max_bits"] != 8:
+        raise FormatError("row maxima of other than 8 mantissa bits")
+    grids = {
+        "row_max": (H, W, 1),
+        "row_shift": (H, W, 2),
+        "f": (H, W, T),
+        "beta": (H, W, C * (P + 1)),
+        "h": (T * KH, KW, 1),
+    }
+    codes = {}
+    for name, grid in grids.items():
+        if filters[name] >= len(PREDICTORS):
+            raise FormatError(f"section {name}: predictor {filters[name]}")
+        codes[name] = unpredict(s[name], PREDICTORS[filters[name]], *grid)
+    # beta: channels after the first were stored as differences from the previous
+    codes["beta"] = np.cumsum(codes["beta"].reshape(H * W, C, P + 1), axis=1).reshape(-1)
+    for name in ("f", "h", "beta"):
+        if np.any(np.abs(codes[name]) > 1 << 30):
+            raise FormatError(f"section {name}: a code beyond 2^30")
+    m_code = codes["row_max"]
+    if np.any(m_code < 0) or np.any(m_code >= 0x7F800000 >> 15):
+        raise FormatError("a row maximum's code is not a finite f32's")
+    m = (m_code.astype(np.uint32) << np.uint32(15)).view(np.float32).astype(np.float64)
+    g = s["g"]
+    fq = codes["f"].reshape(H * W, T).astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (fq * q["f_step"]) / (m[:, None] * g[None, :])
+        bq = codes["beta"].reshape(H * W, C * (P + 1)).astype(np.float64)
+        beta = (bq * q["beta_step"]) / m[:, None]
+    f[(m[:, None] == 0.0) | (g[None, :] == 0.0)] = 0.0
+    beta[m == 0.0] = 0.0
+    steps = np.repeat(np.asarray(q["h_steps"], np.float64), KH * KW)
+    h = codes["h"].astype(np.float64) * steps
+    return {
+        "row_max": m.astype(np.float32),
+        "row_shift": codes["row_shift"],
+        "f": f.astype(np.float32).reshape(-1),
+        "g": g,
+        "h": h.astype(np.float32),
+        "beta": beta.astype(np.float32).reshape(-1),
+    }
 
 
 def decode_tucker(header, s):
@@ -137,10 +225,16 @@ def decode_nmf(header, s):
 
 def decode(path):
     with open(path, "rb") as fh:
-        header, sections = read_container(fh.read())
+        header, sections, filters, major = read_container(fh.read())
     if header.get("format") != "sssf":
         raise FormatError("not an sssf model")
     method = header["method"]
+    if (major == 2) != ("quantization" in header):
+        raise FormatError(f"version {major} with the header's quantization {'quantization' in header}")
+    if major == 2:
+        if method != "tucker":
+            raise FormatError(f"a quantized {method} file")
+        sections = dequantize_tucker(header, sections, filters)
     if method == "tucker":
         return decode_tucker(header, sections)
     if method in ("peers", "nmf"):

@@ -11,7 +11,10 @@ use xxhash_rust::xxh3::xxh3_64;
 use crate::error::{Error, Result};
 
 pub const MAGIC: [u8; 8] = *b"\x89SSSF\r\n\x1a";
+/// The major version of plain-float files (and checkpoints)...
 pub const MAJOR: u16 = 1;
+/// ...and of files whose sections hold quantized integer codes.
+pub const MAJOR_QUANTIZED: u16 = 2;
 pub const MINOR: u16 = 0;
 pub const PREAMBLE_LEN: usize = 32;
 pub const ENTRY_LEN: usize = 64;
@@ -24,20 +27,42 @@ pub enum ElemType {
     F32 = 1,
     F64 = 2,
     U32 = 3,
+    /// Unsigned integers of 1, 2 and 8 bytes: the zigzag-coded residuals
+    /// of quantized sections, as narrow as their largest value allows.
+    U8 = 4,
+    U16 = 5,
+    U64 = 6,
 }
 
 impl ElemType {
     pub fn size(self) -> usize {
         match self {
+            ElemType::U8 => 1,
+            ElemType::U16 => 2,
             ElemType::F32 | ElemType::U32 => 4,
-            ElemType::F64 => 8,
+            ElemType::F64 | ElemType::U64 => 8,
         }
     }
+    /// The type's name: f32, f64, u8, u16, u32, u64.
+    pub fn name(self) -> &'static str {
+        match self {
+            ElemType::F32 => "f32",
+            ElemType::F64 => "f64",
+            ElemType::U8 => "u8",
+            ElemType::U16 => "u16",
+            ElemType::U32 => "u32",
+            ElemType::U64 => "u64",
+        }
+    }
+
     fn from_code(c: u8) -> Option<Self> {
         match c {
             1 => Some(ElemType::F32),
             2 => Some(ElemType::F64),
             3 => Some(ElemType::U32),
+            4 => Some(ElemType::U8),
+            5 => Some(ElemType::U16),
+            6 => Some(ElemType::U64),
             _ => None,
         }
     }
@@ -59,7 +84,21 @@ pub const CODEC_SHUFFLE_ZSTD: u8 = 2;
 pub struct Section<'a> {
     pub name: &'static str,
     pub elem: ElemType,
+    /// A byte the container stores for the format's reader and does not
+    /// interpret (the predictor of a quantized section; 0 elsewhere).
+    pub filter: u8,
     pub raw: Box<dyn FnOnce() -> Vec<u8> + 'a>,
+}
+
+impl Section<'_> {
+    /// The codec a writer uses: plain zstd for `u32` (the shifts of a
+    /// version-1 file) and single bytes, byte-shuffled zstd for the rest.
+    fn codec(&self) -> u8 {
+        match self.elem {
+            ElemType::U32 | ElemType::U8 => CODEC_ZSTD,
+            _ => CODEC_SHUFFLE_ZSTD,
+        }
+    }
 }
 
 fn shuffle(raw: &[u8], size: usize) -> Vec<u8> {
@@ -89,6 +128,7 @@ struct Entry {
     name: &'static str,
     elem: ElemType,
     codec: u8,
+    filter: u8,
     stored_len: u64,
     raw_len: u64,
     raw_sum: u64,
@@ -97,7 +137,7 @@ struct Entry {
 
 /// The preamble, header and section table for `entries`, whose payloads
 /// follow in order.
-fn frame(header_json: &[u8], entries: &[Entry]) -> Vec<u8> {
+fn frame(major: u16, header_json: &[u8], entries: &[Entry]) -> Vec<u8> {
     let table_len = entries.len() * ENTRY_LEN;
     let mut offset = (PREAMBLE_LEN + header_json.len() + table_len) as u64;
     let mut table = Vec::with_capacity(table_len);
@@ -107,7 +147,8 @@ fn frame(header_json: &[u8], entries: &[Entry]) -> Vec<u8> {
         table.extend_from_slice(&name);
         table.push(s.elem as u8);
         table.push(s.codec);
-        table.extend_from_slice(&[0u8; 6]);
+        table.push(s.filter);
+        table.extend_from_slice(&[0u8; 5]);
         table.extend_from_slice(&offset.to_le_bytes());
         table.extend_from_slice(&s.stored_len.to_le_bytes());
         table.extend_from_slice(&s.raw_len.to_le_bytes());
@@ -117,7 +158,7 @@ fn frame(header_json: &[u8], entries: &[Entry]) -> Vec<u8> {
     }
     let mut out = Vec::with_capacity(PREAMBLE_LEN + header_json.len() + table_len);
     out.extend_from_slice(&MAGIC);
-    out.extend_from_slice(&MAJOR.to_le_bytes());
+    out.extend_from_slice(&major.to_le_bytes());
     out.extend_from_slice(&MINOR.to_le_bytes());
     out.extend_from_slice(&(header_json.len() as u32).to_le_bytes());
     out.extend_from_slice(&(entries.len() as u32).to_le_bytes());
@@ -132,30 +173,30 @@ fn frame(header_json: &[u8], entries: &[Entry]) -> Vec<u8> {
     out
 }
 
-/// Serializes a container to `w`, sections compressed (codec 2 for floats,
-/// 1 for integers). Sections are compressed first, so the table can hold
-/// their final offsets; a factored file is a few percent of the data it
-/// models.
+/// Serializes a container of format version `major` to `w`, sections
+/// compressed (see [`Section::codec`]). Sections are compressed first, so
+/// the table can hold their final offsets; a factored file is a few
+/// percent of the data it models.
 pub fn write_container(
     w: &mut dyn Write,
+    major: u16,
     header_json: &[u8],
     sections: Vec<Section<'_>>,
 ) -> std::io::Result<()> {
     let mut entries = Vec::with_capacity(sections.len());
     let mut payloads = Vec::with_capacity(sections.len());
     for s in sections {
+        let codec = s.codec();
         let raw = (s.raw)();
-        let (codec, bytes) = match s.elem {
-            ElemType::U32 => (CODEC_ZSTD, zstd::bulk::compress(&raw, 9)?),
-            _ => (
-                CODEC_SHUFFLE_ZSTD,
-                zstd::bulk::compress(&shuffle(&raw, s.elem.size()), 9)?,
-            ),
+        let bytes = match codec {
+            CODEC_ZSTD => zstd::bulk::compress(&raw, 9)?,
+            _ => zstd::bulk::compress(&shuffle(&raw, s.elem.size()), 9)?,
         };
         entries.push(Entry {
             name: s.name,
             elem: s.elem,
             codec,
+            filter: s.filter,
             stored_len: bytes.len() as u64,
             raw_len: raw.len() as u64,
             raw_sum: xxh3_64(&raw),
@@ -163,7 +204,7 @@ pub fn write_container(
         });
         payloads.push(bytes);
     }
-    w.write_all(&frame(header_json, &entries))?;
+    w.write_all(&frame(major, header_json, &entries))?;
     for p in &payloads {
         w.write_all(p)?;
     }
@@ -212,37 +253,52 @@ pub fn write_raw_container(
             name: s.name,
             elem: s.elem,
             codec: CODEC_RAW,
+            filter: 0,
             stored_len: len,
             raw_len: len,
             raw_sum: sum,
             stored_sum: sum,
         });
     }
-    w.write_all(&frame(header_json, &entries))?;
+    w.write_all(&frame(MAJOR, header_json, &entries))?;
     for s in sections {
         (s.feed)(&mut |bytes| w.write_all(bytes))?;
     }
     Ok(())
 }
 
+/// A section as read: its name, element type, filter byte (see
+/// [`Section::filter`]) and decoded bytes.
+pub struct ReadSection {
+    pub name: String,
+    pub elem: ElemType,
+    pub filter: u8,
+    pub raw: Vec<u8>,
+}
+
 /// A parsed container: the header JSON and the decoded sections.
 pub struct Container {
+    /// The format's major version (one of those the reader accepted).
+    pub major: u16,
     pub header_json: Vec<u8>,
-    pub sections: Vec<(String, ElemType, Vec<u8>)>,
+    pub sections: Vec<ReadSection>,
     /// Stored (compressed) size of each section, in table order.
     pub stored_sizes: Vec<u64>,
 }
 
-/// Given a container's header JSON and a section's name, the byte length
-/// the section must have, or why it cannot.
-pub type ExpectedLen<'a> = dyn Fn(&[u8], &str) -> std::result::Result<u64, String> + 'a;
+/// Given a container's major version, header JSON and a section's name and
+/// element type, the byte length the section must have, or why it cannot.
+pub type ExpectedLen<'a> =
+    dyn Fn(u16, &[u8], &str, ElemType) -> std::result::Result<u64, String> + 'a;
 
-/// Reads and verifies a container. `expected_raw` maps a section name to the
-/// byte length it must have (from the header), checked before decompressing
-/// so a hostile length is refused before any allocation.
+/// Reads and verifies a container of one of the major versions `majors`.
+/// `expected_raw` gives the byte length a section must have (from the
+/// header), checked before decompressing so a hostile length is refused
+/// before any allocation.
 pub fn read_container(
     path: &Path,
     bytes: &[u8],
+    majors: &[u16],
     expected_raw: &ExpectedLen<'_>,
 ) -> Result<Container> {
     let bad = |reason: String| Error::Format {
@@ -260,9 +316,11 @@ pub fn read_container(
     }
     let major = u16::from_le_bytes([bytes[8], bytes[9]]);
     let minor = u16::from_le_bytes([bytes[10], bytes[11]]);
-    if major != MAJOR {
+    if !majors.contains(&major) {
+        let known: Vec<String> = majors.iter().map(|m| format!("{m}.x")).collect();
         return Err(bad(format!(
-            "format version {major}.{minor}; this build reads version {MAJOR}.x"
+            "format version {major}.{minor}; this build reads version {}",
+            known.join(" and ")
         )));
     }
     let header_len = u32::from_le_bytes(bytes[12..16].try_into().expect("4"));
@@ -300,18 +358,18 @@ pub fn read_container(
     let mut expected_offset = table_end as u64;
     for i in 0..count as usize {
         let entry = &bytes[table_start + i * ENTRY_LEN..][..ENTRY_LEN];
-        let (name, elem, raw, stored_len, end) = read_section(
+        let (section, stored_len, end) = read_section(
             path,
             bytes,
             i,
             entry,
             expected_offset,
-            &header_json,
+            (major, &header_json),
             expected_raw,
         )?;
         expected_offset = end;
         stored_sizes.push(stored_len);
-        sections.push((name, elem, raw));
+        sections.push(section);
     }
     if expected_offset != bytes.len() as u64 {
         return Err(bad(format!(
@@ -320,24 +378,25 @@ pub fn read_container(
         )));
     }
     Ok(Container {
+        major,
         header_json,
         sections,
         stored_sizes,
     })
 }
 
-/// Section `i` of a container, from its table entry `e`: its name, element
-/// type, raw bytes (decompressed, every checksum and length verified), its
-/// stored length and where it ends (the next section's offset).
+/// Section `i` of a container, from its table entry `e` (raw bytes
+/// decompressed, every checksum and length verified), its stored length and
+/// where it ends (the next section's offset).
 fn read_section(
     path: &Path,
     bytes: &[u8],
     i: usize,
     e: &[u8],
     expected_offset: u64,
-    header_json: &[u8],
+    (major, header_json): (u16, &[u8]),
     expected_raw: &ExpectedLen<'_>,
-) -> Result<(String, ElemType, Vec<u8>, u64, u64)> {
+) -> Result<(ReadSection, u64, u64)> {
     let bad = |reason: String| Error::Format {
         path: path.into(),
         reason,
@@ -371,8 +430,8 @@ fn read_section(
                 bytes.len()
             ))
         })?;
-    let want_raw =
-        expected_raw(header_json, &name).map_err(|r| bad(format!("section '{name}': {r}")))?;
+    let want_raw = expected_raw(major, header_json, &name, elem)
+        .map_err(|r| bad(format!("section '{name}': {r}")))?;
     if raw_len != want_raw {
         return Err(bad(format!(
             "section '{name}' holds {raw_len} bytes, the header's shape needs {want_raw}"
@@ -405,7 +464,17 @@ fn read_section(
             "section '{name}' is corrupted (checksum mismatch)"
         )));
     }
-    Ok((name, elem, raw, stored_len, end))
+    let filter = e[18];
+    Ok((
+        ReadSection {
+            name,
+            elem,
+            filter,
+            raw,
+        },
+        stored_len,
+        end,
+    ))
 }
 
 /// Decompresses one zstd frame that must hold exactly `raw_len` bytes.

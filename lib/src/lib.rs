@@ -76,6 +76,7 @@ pub mod pipeline;
 pub mod plot;
 pub mod preprocess;
 pub mod progress;
+pub mod quant;
 pub mod render;
 pub mod rng;
 pub mod simulate;

@@ -8,7 +8,7 @@ use clap::{Args, Parser, Subcommand};
 use super::help::*;
 use super::values::{
     LayoutArg, MethodArg, OnBadImageArg, ShiftArg, SolverArg, at_least_one, lib_enum, pair,
-    pattern, seconds, size,
+    Quantize, pattern, quantize, seconds, size,
 };
 
 use sssfactor::capture::OnBadImage;
@@ -167,6 +167,15 @@ pub struct CompressArgs {
     pub nmf: NmfArgs,
     #[command(flatten)]
     pub solver: SolverArgs,
+    /// How the tucker model's sections are stored. auto: quantized to
+    /// integer codes and entropy-coded (format 2), with steps chosen so
+    /// that quantizing adds at most 2% to the model's mean squared error
+    /// (1% to its RMSE), measured; a number or percentage (0.05, 5%) sets
+    /// that budget; off: f32 sections (format 1, as older files).
+    /// [default: auto for tucker; --method peers/nmf and --target-* write
+    /// f32 sections]
+    #[arg(long, value_name = "off|auto|BUDGET", value_parser = quantize)]
+    pub quantize: Option<Quantize>,
     #[command(flatten)]
     pub target: TargetArgs,
     /// Continue an interrupted run from its checkpoint. The input and every

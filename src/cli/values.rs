@@ -138,6 +138,48 @@ pub fn seconds(text: &str) -> Result<Duration, String> {
         .map_err(|_| format!("{value:?} is not a number of seconds >= 0"))
 }
 
+/// How compress quantizes: "off" (f32 sections, format version 1), "auto"
+/// (the default budget), or a budget as a fraction or a percentage of the
+/// model's MSE ("0.05", "5%").
+pub fn quantize(text: &str) -> Result<Quantize, String> {
+    let t = text.trim();
+    let budget = match t {
+        "off" => return Ok(Quantize::Off),
+        "auto" => sssfactor::quant::DEFAULT_BUDGET,
+        _ => {
+            let (number, scale) = match t.strip_suffix('%') {
+                Some(n) => (n, 0.01),
+                None => (t, 1.0),
+            };
+            let v: f64 = number
+                .trim()
+                .parse()
+                .map_err(|_| format!("'{text}' is not off, auto, a fraction or a percentage"))?;
+            v * scale
+        }
+    };
+    if !(budget > 0.0 && budget <= 10.0) {
+        return Err(format!("a budget of {budget} is not a fraction in (0, 10]"));
+    }
+    Ok(Quantize::Budget(budget))
+}
+
+/// A parsed `--quantize`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Quantize {
+    Off,
+    Budget(f64),
+}
+
+impl Quantize {
+    pub fn budget(self) -> Option<f64> {
+        match self {
+            Quantize::Off => None,
+            Quantize::Budget(b) => Some(b),
+        }
+    }
+}
+
 /// A count of at least 1.
 pub fn at_least_one(text: &str) -> Result<usize, String> {
     match text.trim().parse::<usize>() {

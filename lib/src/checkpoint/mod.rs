@@ -291,7 +291,13 @@ fn read(path: &Path) -> Result<(Value, Sections)> {
         path: path.to_path_buf(),
         reason,
     };
-    let container = file::read_container(path, &bytes, &|json, name| {
+    let container = file::read_container(path, &bytes, &[file::MAJOR], &|_, json, name, elem| {
+        if !matches!(
+            elem,
+            file::ElemType::F32 | file::ElemType::F64 | file::ElemType::U32
+        ) {
+            return Err(format!("element type {elem:?} is not a checkpoint's"));
+        }
         let header: Value =
             serde_json::from_slice(json).map_err(|e| format!("header is not JSON: {e}"))?;
         header["sections"][name]
@@ -312,7 +318,12 @@ fn read(path: &Path) -> Result<(Value, Sections)> {
             header["version"]
         )));
     }
-    Ok((header, container.sections))
+    let sections = container
+        .sections
+        .into_iter()
+        .map(|s| (s.name, s.elem, s.raw))
+        .collect();
+    Ok((header, sections))
 }
 
 /// The header of a checkpoint file, verified (for tools and tests).

@@ -79,6 +79,9 @@ impl Array<'_> {
                     .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")))
                     .collect(),
             ),
+            ElemType::U8 | ElemType::U16 | ElemType::U64 => {
+                unreachable!("refused when the checkpoint is read")
+            }
         }
     }
 }

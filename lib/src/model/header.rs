@@ -75,6 +75,10 @@ pub struct Header {
     /// (absent for `tucker`; `T` is then the rank per channel).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub nmf: Option<NmfInfo>,
+    /// How the sections were quantized (format version 2): absent for a
+    /// file of f32 sections (version 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quantization: Option<crate::quant::Quantization>,
 }
 
 /// How a non-negative factorization (`peers`, `nmf`) was fitted.
@@ -129,6 +133,7 @@ impl Header {
             fit,
             created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
             nmf: None,
+            quantization: None,
         }
     }
 

@@ -3,6 +3,7 @@
 
 mod header;
 pub mod nmf;
+mod quantized;
 pub mod reconstruct;
 mod representation;
 
@@ -13,12 +14,14 @@ use ndarray::{Array3, Array5};
 pub use header::{FitStats, Header, Method, NmfInfo, psnr};
 pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};
+pub use quantized::values as quantized_values;
 pub use representation::{AnyModel, AnyScratch, Representation};
 
-use crate::container::{self as file, ElemType, Section};
+use crate::container::{self as file, ElemType, ReadSection, Section};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
 use crate::preprocess::{Aligner, RowAlign};
+use crate::quant::Codes;
 
 /// A factored Rd model held in memory.
 #[derive(Clone, Debug)]
@@ -36,6 +39,9 @@ pub struct Model {
     pub h: Vec<f32>,
     /// rows x C x (P+1), Chebyshev coefficients on [0, 1].
     pub beta: Vec<f32>,
+    /// The codes the values above stand for, in a quantized model (one
+    /// whose header has `quantization`).
+    pub codes: Option<Codes>,
     terms: Terms,
     aligner: Aligner,
     /// Stored bytes of each section, for `inspect`.
@@ -47,6 +53,12 @@ pub struct SectionSize {
     pub name: String,
     pub stored_bytes: u64,
     pub raw_bytes: u64,
+    /// The stored element type: f32, f64, u32, or, for the codes of a
+    /// quantized file, the residuals' u8, u16, u32 or u64.
+    pub element: &'static str,
+    /// A quantized section's predictor (docs/format.md).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub predictor: Option<crate::quant::Predictor>,
 }
 
 /// Names, element types and lengths (in elements) of the sections.
@@ -79,11 +91,14 @@ pub struct Parts {
     pub g: Vec<f64>,
     pub h: Vec<f32>,
     pub beta: Vec<f32>,
+    /// A quantized model's codes (None for f32 sections).
+    pub codes: Option<Codes>,
 }
 
 impl Model {
     /// Assembles a model from its header and arrays, checking that their
-    /// lengths are the header's.
+    /// lengths are the header's (and that a quantized header comes with
+    /// codes of the same lengths).
     pub fn from_parts(header: Header, parts: Parts) -> Result<Self> {
         let Parts {
             row_max,
@@ -92,7 +107,33 @@ impl Model {
             g,
             h,
             beta,
+            codes,
         } = parts;
+        let mismatch = |left: String, right: &str| Error::Mismatch {
+            what: "quantized model",
+            left,
+            right: right.into(),
+        };
+        match (&header.quantization, &codes) {
+            (Some(q), Some(c)) => {
+                if q.h_steps.len() != header.terms {
+                    return Err(mismatch(
+                        format!("{} h steps", q.h_steps.len()),
+                        "one per term",
+                    ));
+                }
+                let lens = [c.row_max.len(), c.f.len(), c.h.len(), c.beta.len()];
+                if lens != [row_max.len(), f.len(), h.len(), beta.len()] {
+                    return Err(mismatch(
+                        format!("codes of lengths {lens:?}"),
+                        "the lengths of row_max, f, h and beta",
+                    ));
+                }
+            }
+            (None, None) => {}
+            (Some(_), None) => return Err(mismatch("no codes".into(), "a quantized header")),
+            (None, Some(_)) => return Err(mismatch("codes".into(), "a header without quantization")),
+        }
         let layout = section_layout(&header);
         let lens = [
             row_max.len() as u64,
@@ -122,6 +163,7 @@ impl Model {
             g,
             h,
             beta,
+            codes,
             terms,
             aligner,
             section_sizes: Vec::new(),
@@ -139,20 +181,27 @@ impl Model {
             + (self.f.len() + self.beta.len()) as u64 * 4
             + self.h.len() as u64 * 12
             + self.g.len() as u64 * 16
+            + self.codes.as_ref().map_or(0, Codes::resident_bytes)
     }
 
     /// Serializes the model (the bytes of its `.sssf` file) to `w`.
     pub fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
+        if let Some(codes) = &self.codes {
+            let sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
+            return file::write_container(w, file::MAJOR_QUANTIZED, &header_json, sections);
+        }
         let sections = vec![
             Section {
                 name: "row_max",
                 elem: ElemType::F32,
+                filter: 0,
                 raw: Box::new(|| f32_bytes(&self.row_max)),
             },
             Section {
                 name: "row_shift",
                 elem: ElemType::U32,
+                filter: 0,
                 raw: Box::new(|| {
                     self.row_shift
                         .iter()
@@ -163,25 +212,29 @@ impl Model {
             Section {
                 name: "f",
                 elem: ElemType::F32,
+                filter: 0,
                 raw: Box::new(|| f32_bytes(&self.f)),
             },
             Section {
                 name: "g",
                 elem: ElemType::F64,
+                filter: 0,
                 raw: Box::new(|| self.g.iter().flat_map(|x| x.to_le_bytes()).collect()),
             },
             Section {
                 name: "h",
                 elem: ElemType::F32,
+                filter: 0,
                 raw: Box::new(|| f32_bytes(&self.h)),
             },
             Section {
                 name: "beta",
                 elem: ElemType::F32,
+                filter: 0,
                 raw: Box::new(|| f32_bytes(&self.beta)),
             },
         ];
-        file::write_container(w, &header_json, sections)
+        file::write_container(w, file::MAJOR, &header_json, sections)
     }
 
     /// Writes the model to `path` atomically (as [`Representation::save`]).
@@ -214,17 +267,22 @@ impl Model {
         Ok(model)
     }
 
-    /// Decodes a Tucker file's sections (in layout order).
+    /// Decodes a Tucker file's sections (in layout order): f32 values, or
+    /// the codes of a quantized file.
     pub(crate) fn from_sections(
         path: &Path,
         header: Header,
-        sections: Vec<Vec<u8>>,
+        sections: Vec<ReadSection>,
     ) -> Result<Self> {
+        if let Some(q) = &header.quantization {
+            let parts = quantized::decode(path, &header, q, sections)?;
+            return Model::from_parts(header, parts);
+        }
         let bad = |reason: String| Error::Format {
             path: path.into(),
             reason,
         };
-        let mut it = sections.into_iter();
+        let mut it = sections.into_iter().map(|s| s.raw);
         let mut next = || it.next().expect("section count checked");
         let as_f32 = |b: Vec<u8>| -> Vec<f32> {
             b.chunks_exact(4)
@@ -267,6 +325,7 @@ impl Model {
                 g,
                 h,
                 beta,
+                codes: None,
             },
         )
     }
@@ -366,60 +425,101 @@ fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
 }
 
 /// Reads and verifies any `.sssf` file: its header (checked before
-/// anything is allocated from it) and its sections' raw bytes, in layout
-/// order, with their stored sizes.
+/// anything is allocated from it) and its sections, in layout order, with
+/// their stored sizes.
 pub(crate) fn read_file(
     path: &Path,
     bytes: &[u8],
-) -> Result<(Header, Vec<Vec<u8>>, Vec<SectionSize>)> {
+) -> Result<(Header, Vec<ReadSection>, Vec<SectionSize>)> {
     let bad = |reason: String| Error::Format {
         path: path.into(),
         reason,
     };
     // the header is parsed and checked once, when the first section needs it
     let parsed = std::cell::OnceCell::new();
-    let expected = |json: &[u8], name: &str| -> std::result::Result<u64, String> {
+    let expected = |major: u16,
+                    json: &[u8],
+                    name: &str,
+                    elem: ElemType|
+     -> std::result::Result<u64, String> {
         let header: &std::result::Result<Header, String> = parsed.get_or_init(|| {
             let header: Header =
                 serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
             validate_header(&header)?;
+            check_version(major, &header)?;
             Ok(header)
         });
         let header = header.as_ref().map_err(|e| e.clone())?;
-        layout_of(header)
+        if header.quantization.is_some() {
+            return quantized::expected_len(header, name, elem);
+        }
+        let (_, want, len) = layout_of(header)
             .into_iter()
             .find(|(n, _, _)| *n == name)
-            .map(|(_, elem, len)| len.saturating_mul(elem.size() as u64))
-            .ok_or_else(|| "unknown section".to_string())
+            .ok_or_else(|| "unknown section".to_string())?;
+        if elem != want {
+            return Err(format!("element type {elem:?}, expected {want:?}"));
+        }
+        Ok(len.saturating_mul(elem.size() as u64))
     };
-    let container = file::read_container(path, bytes, &expected)?;
+    let container = file::read_container(
+        path,
+        bytes,
+        &[file::MAJOR, file::MAJOR_QUANTIZED],
+        &expected,
+    )?;
     let header: Header = match parsed.into_inner() {
         Some(Ok(header)) => header,
         // no section asked for it (a file with no sections): parse here
         _ => {
             let header: Header = serde_json::from_slice(&container.header_json)
                 .map_err(|e| bad(format!("header: {e}")))?;
-            validate_header(&header).map_err(bad)?;
+            validate_header(&header).map_err(&bad)?;
+            check_version(container.major, &header).map_err(&bad)?;
             header
         }
     };
     let layout = layout_of(&header);
-    let names: Vec<&str> = container.sections.iter().map(|s| s.0.as_str()).collect();
+    let names: Vec<&str> = container.sections.iter().map(|s| s.name.as_str()).collect();
     let want: Vec<&str> = layout.iter().map(|l| l.0).collect();
     if names != want {
         return Err(bad(format!("sections {names:?}, expected {want:?}")));
     }
-    let sizes = layout
+    let sizes = container
+        .sections
         .iter()
         .zip(&container.stored_sizes)
-        .map(|((name, elem, len), &stored)| SectionSize {
-            name: name.to_string(),
+        .map(|(s, &stored)| SectionSize {
+            name: s.name.clone(),
             stored_bytes: stored,
-            raw_bytes: len * elem.size() as u64,
+            raw_bytes: s.raw.len() as u64,
+            element: s.elem.name(),
+            predictor: match (&header.quantization, s.elem) {
+                (Some(_), ElemType::U8 | ElemType::U16 | ElemType::U32 | ElemType::U64) => {
+                    crate::quant::Predictor::ALL.get(s.filter as usize).copied()
+                }
+                _ => None,
+            },
         })
         .collect();
-    let sections = container.sections.into_iter().map(|s| s.2).collect();
-    Ok((header, sections, sizes))
+    Ok((header, container.sections, sizes))
+}
+
+/// A file's major version must be the one its header implies: 2 for a
+/// quantized model (codes), 1 for f32 sections.
+fn check_version(major: u16, h: &Header) -> std::result::Result<(), String> {
+    let want = if h.quantization.is_some() {
+        file::MAJOR_QUANTIZED
+    } else {
+        file::MAJOR
+    };
+    if major != want {
+        return Err(format!(
+            "format version {major}, but the header {} quantization (version {want})",
+            if h.quantization.is_some() { "has" } else { "has no" }
+        ));
+    }
+    Ok(())
 }
 
 /// Checks a header read from a file before anything is allocated from it.
@@ -441,6 +541,25 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
     }
     if h.solver.terms.len() > h.terms {
         return Err("more term reports than terms".into());
+    }
+    if let Some(q) = &h.quantization {
+        if !tucker {
+            return Err(format!("a quantized '{}' file (only tucker is)", h.method));
+        }
+        let step_ok = |s: f64| s.is_finite() && s > 0.0;
+        if !step_ok(q.f_step) || !step_ok(q.beta_step) || !q.h_steps.iter().all(|&s| step_ok(s)) {
+            return Err("a quantization step is not a positive finite number".into());
+        }
+        if q.h_steps.len() != h.terms {
+            return Err(format!("{} h steps for T = {}", q.h_steps.len(), h.terms));
+        }
+        if q.row_max_bits != crate::quant::ROW_MAX_BITS {
+            return Err(format!(
+                "row maxima of {} mantissa bits (this build reads {})",
+                q.row_max_bits,
+                crate::quant::ROW_MAX_BITS
+            ));
+        }
     }
     let s = h.shape();
     let n = s.rows() as u128;

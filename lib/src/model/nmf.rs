@@ -96,16 +96,19 @@ impl NmfModel {
             Section {
                 name: "w",
                 elem: ElemType::F32,
+                filter: 0,
                 raw: Box::new(move || bytes(&self.w)),
             },
             Section {
                 name: "h",
                 elem: ElemType::F32,
+                filter: 0,
                 raw: Box::new(move || bytes(&self.h)),
             },
             Section {
                 name: "scale",
                 elem: ElemType::F32,
+                filter: 0,
                 raw: Box::new(move || bytes(&self.scale)),
             },
         ]

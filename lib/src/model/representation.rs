@@ -163,7 +163,8 @@ impl Representation for NmfModel {
     }
     fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
-        crate::container::write_container(w, &header_json, self.sections())
+        let major = crate::container::MAJOR;
+        crate::container::write_container(w, major, &header_json, self.sections())
     }
     /// O(K) per row: the window sums of the terms are precomputed.
     fn albedo(&self) -> Array3<f32> {
@@ -204,7 +205,8 @@ impl AnyModel {
         let mut model = if header.method == super::Method::Tucker {
             AnyModel::Tucker(Model::from_sections(path, header, sections)?)
         } else {
-            AnyModel::Nmf(NmfModel::from_sections(path, header, sections)?)
+            let raw = sections.into_iter().map(|s| s.raw).collect();
+            AnyModel::Nmf(NmfModel::from_sections(path, header, raw)?)
         };
         match &mut model {
             AnyModel::Tucker(m) => m.section_sizes = sizes,

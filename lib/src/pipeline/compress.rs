@@ -23,7 +23,9 @@ use crate::solve::BlockOptions;
 use crate::solve::{AlignedOperator, Factors, Solver, gram, krylov, rank1, subspace};
 use crate::stream::BlockPlan;
 
-/// Options of `compress`, with the defaults of the CLI.
+/// Options of `compress`, with the defaults of the CLI but one: the
+/// library writes f32 sections unless `quantize` asks (the CLI's default is
+/// [`crate::quant::DEFAULT_BUDGET`]).
 #[derive(Clone, Debug)]
 pub struct CompressOptions {
     /// T, the number of Tucker terms.
@@ -36,6 +38,10 @@ pub struct CompressOptions {
     pub solver: Solver,
     pub rank1: rank1::Rank1Options,
     pub subspace: BlockOptions,
+    /// The quantization budget: the fraction of the unquantized model's
+    /// MSE that quantizing its sections may add (format version 2), or
+    /// None for f32 sections (version 1).
+    pub quantize: Option<f64>,
 }
 
 impl Default for CompressOptions {
@@ -48,17 +54,23 @@ impl Default for CompressOptions {
             solver: Solver::Auto,
             rank1: rank1::Rank1Options::default(),
             subspace: BlockOptions::default(),
+            quantize: None,
         }
     }
 }
 
 impl CompressOptions {
     /// Bytes of the model being built for `shape`: f, the colour
-    /// coefficients, maxima and shifts per row, and h.
+    /// coefficients, maxima and shifts per row, and h (and, quantizing,
+    /// the codes of all but the shifts beside them).
     pub fn model_bytes(&self, shape: &Shape) -> u64 {
         let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
         let (t, np) = (self.terms as u64, self.degree as u64 + 1);
-        n * (t * 4 + c * np * 4 + 12) + k * t * 16
+        let values = n * (t * 4 + c * np * 4 + 12) + k * t * 16;
+        match self.quantize {
+            Some(_) => values + n * (t + c * np + 1) * 4 + k * t * 4,
+            None => values,
+        }
     }
 
     /// The solver this run uses (`auto` resolved) for data of `shape`.
@@ -94,6 +106,11 @@ impl CompressOptions {
         }
         if self.rank1.max_iterations == 0 {
             return bad("--max-iterations", "must be at least 1");
+        }
+        if let Some(b) = self.quantize
+            && !(b > 0.0 && b <= 10.0)
+        {
+            return bad("--quantize", "the budget must be a fraction in (0, 10]");
         }
         Ok(())
     }
@@ -154,6 +171,7 @@ pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> Identity {
             terms: opts.terms,
             degree: opts.degree,
             shift: opts.shift,
+            quantize: opts.quantize,
             solver,
         },
         reading: Reading::default(),

@@ -3,6 +3,14 @@
 //! with one GEMM per chunk), reconstructs the normalized mean from exactly
 //! the f32 values the file will hold, fits the colour coefficients, and
 //! measures the stored model's error against the row.
+//!
+//! A quantized fit (format version 2) quantizes each row's coefficients
+//! and maximum first, fits the colours against the mean *those* values
+//! reconstruct, quantizes the colour coefficients, and measures the error
+//! of exactly what the file will hold; it fits the unquantized row too, so
+//! the cost of quantizing is measured, not estimated. If it exceeds the
+//! budget (the steps were chosen on a sample of rows:
+//! [`super::quantize`]), the pass is repeated with finer steps.
 
 use std::borrow::Cow;
 
@@ -18,16 +26,28 @@ use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Method, Model, Parts};
 use crate::preprocess::{Aligner, RowAlign};
+use crate::quant::{Codes, Quantization, dequant};
+use super::quantize::{Quantizer, Steps};
 use crate::solve::{AlignedChunk, AlignedOperator, Factors, RowCoefficients};
 use crate::stream::Step;
 
-struct FitChunk {
-    /// f rows computed in this pass (projected coefficients only).
-    f: Vec<f32>,
-    beta: Vec<f32>,
-    align: Vec<RowAlign>,
-    errors: ErrorSums,
-    zero_rows: u64,
+pub(super) struct FitChunk {
+    /// f rows computed in this pass (projected coefficients, or the
+    /// quantized values of every row's).
+    pub f: Vec<f32>,
+    pub beta: Vec<f32>,
+    /// Each row's maximum (as quantized) and shift.
+    pub align: Vec<RowAlign>,
+    /// The error of what the file holds...
+    pub errors: ErrorSums,
+    /// ...and, quantizing, of the same fit unquantized.
+    pub errors0: ErrorSums,
+    pub zero_rows: u64,
+    /// Quantizing: the codes of `align`'s maxima, of f and of beta...
+    pub codes: Codes,
+    /// ...and the largest magnitudes of f and beta in Rd units (the values
+    /// the codes round), to notice a code saturating.
+    pub extremes: [f64; 2],
 }
 
 /// What the fitting pass has produced for rows `..next_row`.
@@ -39,11 +59,16 @@ struct Output {
     row_max: Vec<f32>,
     row_shift: Vec<[u32; 2]>,
     errors: ErrorSums,
+    errors0: ErrorSums,
     zero_rows: u64,
+    codes: Codes,
+    extremes: [f64; 2],
+    /// Quantizing: the steps of this attempt, and the attempt (1, 2, ...).
+    quant: Option<(Steps, usize)>,
 }
 
 impl Output {
-    fn new(n: usize, width: usize) -> Self {
+    fn new(n: usize, width: usize, quant: Option<(Steps, usize)>) -> Self {
         Output {
             next_row: 0,
             f: Vec::new(),
@@ -51,9 +76,35 @@ impl Output {
             row_max: Vec::with_capacity(n),
             row_shift: Vec::with_capacity(n),
             errors: ErrorSums::default(),
+            errors0: ErrorSums::default(),
             zero_rows: 0,
+            codes: Codes::default(),
+            extremes: [0.0; 2],
+            quant,
         }
     }
+}
+
+fn sums(e: &ErrorSums) -> Vec<f64> {
+    vec![e.sse, e.sumsq, e.data_max, e.max_abs_err]
+}
+
+fn sums_from(e: &[f64]) -> ErrorSums {
+    ErrorSums {
+        sse: e[0],
+        sumsq: e[1],
+        data_max: e[2],
+        max_abs_err: e[3],
+    }
+}
+
+/// i32 codes as the u32 bit patterns a checkpoint array holds, and back.
+fn as_u32(v: &[i32]) -> Vec<u32> {
+    v.iter().map(|&q| q as u32).collect()
+}
+
+fn as_i32(v: Vec<u32>) -> Vec<i32> {
+    v.into_iter().map(|q| q as i32).collect()
 }
 
 fn f64_array(v: &[f64]) -> Array<'_> {
@@ -75,22 +126,31 @@ fn record<'a>(factors: &'a Factors, out: &'a Output) -> Record<'a> {
                 out.row_shift.iter().flatten().copied().collect(),
             )),
         ),
-        (
-            "errors",
-            Array::F64(Cow::Owned(vec![e.sse, e.sumsq, e.data_max, e.max_abs_err])),
-        ),
+        ("errors", Array::F64(Cow::Owned(sums(e)))),
     ];
     if let RowCoefficients::Stored(f) = &factors.coefficients {
         arrays.push(("f_stored", f64_array(f)));
     }
+    let mut meta = json!({
+        "next_row": out.next_row,
+        "zero_rows": out.zero_rows,
+        "stored": matches!(factors.coefficients, RowCoefficients::Stored(_)),
+        "report": factors.report,
+    });
+    if let Some((steps, attempt)) = &out.quant {
+        meta["steps"] = json!(steps);
+        meta["attempt"] = json!(attempt);
+        meta["extremes"] = json!(out.extremes);
+        arrays.extend([
+            ("errors0", Array::F64(Cow::Owned(sums(&out.errors0)))),
+            ("codes_row_max", Array::U32(Cow::Borrowed(&out.codes.row_max))),
+            ("codes_f", Array::U32(Cow::Owned(as_u32(&out.codes.f)))),
+            ("codes_beta", Array::U32(Cow::Owned(as_u32(&out.codes.beta)))),
+        ]);
+    }
     Record {
         stage: crate::checkpoint::Stage::Fit,
-        meta: json!({
-            "next_row": out.next_row,
-            "zero_rows": out.zero_rows,
-            "stored": matches!(factors.coefficients, RowCoefficients::Stored(_)),
-            "report": factors.report,
-        }),
+        meta,
         arrays,
     }
 }
@@ -121,18 +181,34 @@ fn load(
     };
     let e = r.f64s("errors", 4)?;
     let shifts = r.u32s("row_shift", next_row * 2)?;
-    let mut out = Output::new(n, width);
+    let quant = match opts.quantize {
+        None => None,
+        Some(_) => {
+            let steps: Steps = r.meta("steps")?;
+            if steps.h.len() != t {
+                return Err(r.invalid(format!("{} h steps for T = {t}", steps.h.len())));
+            }
+            Some((steps, r.meta("attempt")?))
+        }
+    };
+    let quantized = quant.is_some();
+    let mut out = Output::new(n, width, quant);
     out.next_row = next_row;
-    out.f = r.f32s("f", if stored { 0 } else { next_row * t })?;
+    out.f = r.f32s("f", if stored && !quantized { 0 } else { next_row * t })?;
     out.beta = r.f32s("beta", next_row * width)?;
     out.row_max = r.f32s("row_max", next_row)?;
     out.row_shift = shifts.chunks_exact(2).map(|s| [s[0], s[1]]).collect();
-    out.errors = ErrorSums {
-        sse: e[0],
-        sumsq: e[1],
-        data_max: e[2],
-        max_abs_err: e[3],
-    };
+    out.errors = sums_from(&e);
+    if quantized {
+        out.extremes = r.meta("extremes")?;
+        out.errors0 = sums_from(&r.f64s("errors0", 4)?);
+        out.codes = Codes {
+            row_max: r.u32s("codes_row_max", next_row)?,
+            f: as_i32(r.u32s("codes_f", next_row * t)?),
+            h: Vec::new(),
+            beta: as_i32(r.u32s("codes_beta", next_row * width)?),
+        };
+    }
     out.zero_rows = r.meta("zero_rows")?;
     Ok((factors, out))
 }
@@ -162,7 +238,6 @@ pub fn fit_colours(
     ckpt: &Checkpointer,
     resumed: Option<Resumed>,
 ) -> Result<Model> {
-    op.progress().stage("colour regression");
     let shape = source.shape();
     let (n, k, c, np, t) = (
         shape.rows(),
@@ -183,53 +258,125 @@ pub fn fit_colours(
         .map(|&g| if g > 0.0 { 1.0 / g } else { 0.0 })
         .collect();
     let h_mat = MatRef::from_row_major_slice(&factors.h, t, k);
-    let aligner = *op.aligner();
+    let pass = FitPass {
+        terms: &terms,
+        inv_g: &inv_g,
+        h: h_mat,
+        aligner: *op.aligner(),
+        stored: stored.as_deref(),
+        dims: (k, c, t),
+        degree: opts.degree,
+        quant: None,
+    };
     let mut out = match resumed {
         Some(Resumed(out)) => out,
         None => {
-            let out = Output::new(n, c * np);
+            let quant = match opts.quantize {
+                Some(budget) => {
+                    op.progress().stage("choosing quantization steps");
+                    Some((super::quantize::choose(&pass, source, &factors, budget, op.buffer_bytes())?, 1))
+                }
+                None => None,
+            };
+            let out = Output::new(n, c * np, quant);
             // the factorization is a unit of its own
             ckpt.unit(op.counts(), || record(&factors, &out))?;
             out
         }
     };
-    let pass = FitPass {
-        terms: &terms,
-        inv_g: &inv_g,
-        h: h_mat,
-        aligner,
-        stored: stored.as_deref(),
-        dims: (k, c, t),
-        degree: opts.degree,
-    };
-    op.pass_from(
-        out.next_row,
-        |chunk| pass.chunk(&chunk),
-        |step| match step {
-            Step::Chunk(chunk) => {
-                out.f.extend_from_slice(&chunk.f);
-                out.beta.extend_from_slice(&chunk.beta);
-                for a in &chunk.align {
-                    out.row_max.push(a.max);
-                    out.row_shift.push(a.shift);
+    op.progress().stage("colour regression");
+    loop {
+        let quantizer = out
+            .quant
+            .as_ref()
+            .map(|(steps, _)| Quantizer::new(steps.clone(), &factors));
+        let pass = FitPass {
+            quant: quantizer.as_ref(),
+            ..pass
+        };
+        op.pass_from(
+            out.next_row,
+            |chunk| pass.chunk(&chunk),
+            |step| match step {
+                Step::Chunk(chunk) => {
+                    out.f.extend_from_slice(&chunk.f);
+                    out.beta.extend_from_slice(&chunk.beta);
+                    for a in &chunk.align {
+                        out.row_max.push(a.max);
+                        out.row_shift.push(a.shift);
+                    }
+                    out.errors.merge(&chunk.errors);
+                    out.errors0.merge(&chunk.errors0);
+                    out.codes.row_max.extend_from_slice(&chunk.codes.row_max);
+                    out.codes.f.extend_from_slice(&chunk.codes.f);
+                    out.codes.beta.extend_from_slice(&chunk.codes.beta);
+                    for (e, c) in out.extremes.iter_mut().zip(chunk.extremes) {
+                        *e = e.max(c);
+                    }
+                    out.zero_rows += chunk.zero_rows;
+                    Ok(())
                 }
-                out.errors.merge(&chunk.errors);
-                out.zero_rows += chunk.zero_rows;
-                Ok(())
-            }
-            Step::BlockEnd { next_row } => {
-                out.next_row = next_row;
-                ckpt.unit(op.counts(), || record(&factors, &out))
-            }
-        },
-    )?;
-    let fit = out
-        .errors
-        .stats(shape.element_count().unwrap_or(1), out.zero_rows);
+                Step::BlockEnd { next_row } => {
+                    out.next_row = next_row;
+                    ckpt.unit(op.counts(), || record(&factors, &out))
+                }
+            },
+        )?;
+        let Some((steps, attempt)) = &out.quant else {
+            break;
+        };
+        let added = added_fraction(&out.errors, &out.errors0);
+        let budget = opts.quantize.expect("quantizing");
+        let saturated = steps.saturated(out.extremes);
+        if !saturated && (added <= budget || steps.precision_limited) || *attempt >= MAX_ATTEMPTS {
+            break;
+        }
+        // the sample misjudged: again, with steps no code saturates at, or
+        // finer ones
+        let next = if saturated {
+            steps.floored(out.extremes)
+        } else {
+            steps.finer()
+        };
+        let quant = Some((next, attempt + 1));
+        out = Output::new(n, c * np, quant);
+        ckpt.unit(op.counts(), || record(&factors, &out))?;
+    }
+    let entries = shape.element_count().unwrap_or(1);
+    let fit = out.errors.stats(entries, out.zero_rows);
+    let (quantization, codes, f, h, row_max) = match out.quant {
+        Some((steps, attempt)) => {
+            let q = Quantizer::new(steps, &factors);
+            let unquantized = out.errors0.stats(entries, out.zero_rows);
+            let info = Quantization {
+                budget: opts.quantize.expect("quantizing"),
+                f_step: q.steps.f,
+                beta_step: q.steps.beta,
+                h_steps: q.steps.h.clone(),
+                row_max_bits: crate::quant::ROW_MAX_BITS,
+                added_mse_fraction: added_fraction(&out.errors, &out.errors0),
+                unquantized,
+                limited_by: if q.steps.precision_limited {
+                    "precision".into()
+                } else {
+                    "budget".into()
+                },
+                attempts: attempt,
+                sample_rows: q.steps.sample_rows,
+            };
+            let codes = Codes {
+                h: q.h_codes.clone(),
+                ..out.codes
+            };
+            (Some(info), Some(codes), out.f, q.h, out.row_max)
+        }
+        None => (None, None, stored.unwrap_or(out.f), h32, out.row_max),
+    };
     let header = Header {
         terms: t,
         degree: opts.degree,
         shift: opts.shift,
+        quantization,
         ..Header::new(
             Method::Tucker,
             shape,
@@ -242,28 +389,56 @@ pub fn fit_colours(
     Model::from_parts(
         header,
         Parts {
-            row_max: out.row_max,
+            row_max,
             row_shift: out.row_shift,
-            f: stored.unwrap_or(out.f),
+            f,
             g: factors.g,
-            h: h32,
+            h,
             beta: out.beta,
+            codes,
         },
     )
 }
 
+/// Fitting passes a quantized fit makes at most to meet its budget.
+const MAX_ATTEMPTS: usize = 3;
+
+/// (SSE quantized) / (SSE unquantized) − 1; 0 when both are 0.
+pub(super) fn added_fraction(quantized: &ErrorSums, unquantized: &ErrorSums) -> f64 {
+    if unquantized.sse > 0.0 {
+        quantized.sse / unquantized.sse - 1.0
+    } else if quantized.sse > 0.0 {
+        f64::INFINITY
+    } else {
+        0.0
+    }
+}
+
 /// The fitting pass's per-chunk work, with what every chunk shares.
-struct FitPass<'a> {
-    terms: &'a Terms,
+#[derive(Clone, Copy)]
+pub(super) struct FitPass<'a> {
+    pub terms: &'a Terms,
     /// 1 / g_j (0 for a zero term), to turn projections into f.
-    inv_g: &'a [f64],
-    h: MatRef<'a, f64>,
-    aligner: Aligner,
+    pub inv_g: &'a [f64],
+    pub h: MatRef<'a, f64>,
+    pub aligner: Aligner,
     /// f as the solver left it, or None: projected here.
-    stored: Option<&'a [f32]>,
+    pub stored: Option<&'a [f32]>,
     /// (offsets, channels, terms)
-    dims: (usize, usize, usize),
-    degree: usize,
+    pub dims: (usize, usize, usize),
+    pub degree: usize,
+    /// Quantizing: the steps and the quantized terms.
+    pub quant: Option<&'a Quantizer>,
+}
+
+/// Per-row work space of the fitting pass.
+struct Work {
+    scratch: RowScratch,
+    targets: Vec<f64>,
+    recon: Vec<f32>,
+    fitter: RowFitter,
+    fitted: Vec<f64>,
+    f_q: Vec<f32>,
 }
 
 impl FitPass<'_> {
@@ -285,52 +460,185 @@ impl FitPass<'_> {
         }
     }
 
-    /// Every row of a chunk: its mean from the terms, the colour fit, the
-    /// row reconstructed as the file decodes it and its error.
+    /// Every row of a chunk of consecutive rows.
     fn chunk(&self, chunk: &AlignedChunk<'_>) -> Result<FitChunk> {
+        let first = chunk.first_row;
+        self.rows(chunk, &|r| first + r)
+    }
+
+    /// Every row of `chunk` (whose row `r` is the dataset's row `row_of(r)`):
+    /// its mean from the terms, the colour fit, the row reconstructed as
+    /// the file decodes it and its error; quantized, if quantizing.
+    pub(super) fn rows(
+        &self,
+        chunk: &AlignedChunk<'_>,
+        row_of: &dyn Fn(usize) -> usize,
+    ) -> Result<FitChunk> {
         let (k, c, t) = self.dims;
         let np = self.degree + 1;
         let rows = chunk.rows();
-        let f_chunk = self.projected(chunk);
+        let projected = self.projected(chunk);
         let mut out = FitChunk {
-            f: f_chunk,
+            f: Vec::new(),
             beta: vec![0.0; rows * c * np],
             align: chunk.align.to_vec(),
             errors: ErrorSums::default(),
+            errors0: ErrorSums::default(),
             zero_rows: 0,
+            codes: Codes::default(),
+            extremes: [0.0; 2],
         };
-        let mut scratch = RowScratch::new(k, self.degree);
-        let mut targets = vec![0.0f64; k * c];
-        let mut recon = vec![0.0f32; k * c];
-        let mut fitter = RowFitter::new(k, c, self.degree);
-        let mut fitted = vec![0.0f64; c * np];
+        let mut w = Work {
+            scratch: RowScratch::new(k, self.degree),
+            targets: vec![0.0f64; k * c],
+            recon: vec![0.0f32; k * c],
+            fitter: RowFitter::new(k, c, self.degree),
+            fitted: vec![0.0f64; c * np],
+            f_q: vec![0.0f32; t],
+        };
+        let mut beta0 = vec![0.0f32; c * np];
+        if self.quant.is_some() {
+            out.f = vec![0.0; rows * t];
+            out.codes.f = vec![0; rows * t];
+            out.codes.beta = vec![0; rows * c * np];
+            out.codes.row_max = vec![0; rows];
+        }
         for r in 0..rows {
-            let row = chunk.first_row + r;
             let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
             let align = chunk.align[r];
-            let b = &mut out.beta[r * c * np..(r + 1) * c * np];
             if align.is_zero() {
                 out.zero_rows += 1;
-                if !out.f.is_empty() {
-                    out.f[r * t..(r + 1) * t].fill(0.0);
+            }
+            let f_row: &[f32] = match (&self.stored, align.is_zero()) {
+                (_, true) => &[],
+                (Some(f), false) => &f[row_of(r) * t..(row_of(r) + 1) * t],
+                (None, false) => &projected[r * t..(r + 1) * t],
+            };
+            match self.quant {
+                None => {
+                    let b = &mut out.beta[r * c * np..(r + 1) * c * np];
+                    self.fit_row(raw, align, f_row, self.terms, &mut w, b)?;
+                    out.errors.add_row(raw, &w.recon);
                 }
-            } else {
-                let f_row = match &self.stored {
-                    Some(f) => &f[row * t..(row + 1) * t],
-                    None => &out.f[r * t..(r + 1) * t],
-                };
-                self.terms.mean_row(f_row, &mut scratch.mean);
-                let inv = 1.0 / align.max as f64;
-                self.aligner
-                    .gather_scaled(align.shift, raw, c, inv, &mut targets);
-                fitter.fit(&scratch.mean, &targets, &mut fitted)?;
-                for (dst, src) in b.iter_mut().zip(&fitted) {
-                    *dst = *src as f32;
+                Some(q) => {
+                    self.fit_row(raw, align, f_row, self.terms, &mut w, &mut beta0)?;
+                    out.errors0.add_row(raw, &w.recon);
+                    let rc = r * c * np..(r + 1) * c * np;
+                    let codes = RowCodes {
+                        max: &mut out.codes.row_max[r],
+                        f: &mut out.codes.f[r * t..(r + 1) * t],
+                        beta: &mut out.codes.beta[rc.clone()],
+                    };
+                    let (f_q, b_q) = (&mut out.f[r * t..(r + 1) * t], &mut out.beta[rc]);
+                    out.align[r] = self.fit_row_quantized(
+                        raw,
+                        align,
+                        f_row,
+                        q,
+                        &mut w,
+                        codes,
+                        (f_q, b_q),
+                        &mut out.extremes,
+                    )?;
+                    out.errors.add_row(raw, &w.recon);
                 }
             }
-            colour_row(&self.aligner, align, b, c, &mut scratch, &mut recon);
-            out.errors.add_row(raw, &recon);
+        }
+        if self.quant.is_none() && self.stored.is_none() {
+            out.f = projected;
+            for (r, a) in chunk.align.iter().enumerate() {
+                if a.is_zero() {
+                    out.f[r * t..(r + 1) * t].fill(0.0);
+                }
+            }
         }
         Ok(out)
     }
+
+    /// One row, unquantized: the colour coefficients into `beta`, the
+    /// reconstruction into `w.recon`.
+    fn fit_row(
+        &self,
+        raw: &[f32],
+        align: RowAlign,
+        f_row: &[f32],
+        terms: &Terms,
+        w: &mut Work,
+        beta: &mut [f32],
+    ) -> Result<()> {
+        let c = self.dims.1;
+        if !align.is_zero() {
+            terms.mean_row(f_row, &mut w.scratch.mean);
+            let inv = 1.0 / align.max as f64;
+            self.aligner
+                .gather_scaled(align.shift, raw, c, inv, &mut w.targets);
+            w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
+            for (dst, src) in beta.iter_mut().zip(&w.fitted) {
+                *dst = *src as f32;
+            }
+        } else {
+            beta.fill(0.0);
+        }
+        colour_row(&self.aligner, align, beta, c, &mut w.scratch, &mut w.recon);
+        Ok(())
+    }
+
+    /// One row, quantized: the maximum rounded to its code, f to its codes,
+    /// the colours fitted against the mean those reconstruct and rounded
+    /// to theirs; the values into `f_q` and `b_q`, the reconstruction into
+    /// `w.recon`. Returns the row's alignment with the quantized maximum.
+    #[allow(clippy::too_many_arguments)]
+    fn fit_row_quantized(
+        &self,
+        raw: &[f32],
+        align: RowAlign,
+        f_row: &[f32],
+        q: &Quantizer,
+        w: &mut Work,
+        codes: RowCodes<'_>,
+        (f_q, b_q): (&mut [f32], &mut [f32]),
+        extremes: &mut [f64; 2],
+    ) -> Result<RowAlign> {
+        let c = self.dims.1;
+        let steps = &q.steps;
+        *codes.max = dequant::row_max_code(align.max);
+        let m = dequant::row_max_value(*codes.max);
+        let qa = RowAlign {
+            max: m,
+            shift: align.shift,
+        };
+        if align.is_zero() {
+            codes.f.fill(0);
+            codes.beta.fill(0);
+            f_q.fill(0.0);
+            b_q.fill(0.0);
+        } else {
+            for (j, (&f, g)) in f_row.iter().zip(&q.terms.g).enumerate() {
+                let v = g * f as f64 * align.max as f64;
+                extremes[0] = extremes[0].max(v.abs());
+                let code = dequant::code(v, steps.f);
+                codes.f[j] = code;
+                f_q[j] = dequant::f_value(code, steps.f, m, *g);
+            }
+            w.f_q.copy_from_slice(f_q);
+            q.terms.mean_row(&w.f_q, &mut w.scratch.mean);
+            self.aligner
+                .gather_scaled(align.shift, raw, c, 1.0 / m as f64, &mut w.targets);
+            w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
+            for ((code, b), &v) in codes.beta.iter_mut().zip(b_q.iter_mut()).zip(&w.fitted) {
+                extremes[1] = extremes[1].max((v * m as f64).abs());
+                *code = dequant::code(v * m as f64, steps.beta);
+                *b = dequant::beta_value(*code, steps.beta, m);
+            }
+        }
+        colour_row(&self.aligner, qa, b_q, c, &mut w.scratch, &mut w.recon);
+        Ok(qa)
+    }
+}
+
+/// Where one row's codes go.
+struct RowCodes<'a> {
+    max: &'a mut u32,
+    f: &'a mut [i32],
+    beta: &'a mut [i32],
 }

@@ -49,6 +49,9 @@ pub enum ModelParams {
         #[serde(rename = "P")]
         degree: usize,
         shift: ShiftMode,
+        /// The quantization budget (a fraction of the MSE), or null: f32
+        /// sections.
+        quantize: Option<f64>,
         #[serde(flatten)]
         solver: SolverParams,
     },
@@ -180,6 +183,7 @@ impl Identity {
                     terms,
                     degree,
                     shift,
+                    quantize,
                     solver,
                 },
                 None,
@@ -187,6 +191,7 @@ impl Identity {
                 h.terms == *terms
                     && h.degree == *degree
                     && h.shift == *shift
+                    && h.quantization.as_ref().map(|q| q.budget) == *quantize
                     && h.solver.name == solver.name()
             }
             (ModelParams::Peers(p) | ModelParams::Nmf(p), Some(n)) => {
@@ -220,6 +225,7 @@ mod tests {
                 terms: 6,
                 degree: 2,
                 shift: ShiftMode::TwoD,
+                quantize: Some(0.02),
                 solver,
             },
             reading: Reading::default(),
@@ -239,6 +245,7 @@ mod tests {
         assert_eq!(v["T"], 6);
         assert_eq!(v["P"], 2);
         assert_eq!(v["shift"], "2d");
+        assert_eq!(v["quantize"], 0.02);
         assert_eq!(v["solver"], "krylov");
         assert_eq!(v["oversampling"], 10);
         assert_eq!(v["input"], json!({"name": "x"}));

@@ -7,6 +7,7 @@ mod compress;
 mod decode;
 mod evaluate;
 mod fit_pass;
+mod quantize;
 pub mod identity;
 pub mod nmf_fit;
 pub mod sweep;

@@ -85,6 +85,12 @@ impl<'a> AlignedOperator<'a> {
         self.plan.chunk_rows
     }
 
+    /// Bytes of the block buffers a pass holds (what a stage between
+    /// passes may use instead).
+    pub fn buffer_bytes(&self) -> u64 {
+        self.plan.buffer_bytes()
+    }
+
     /// The counts a checkpoint records.
     pub fn counts(&self) -> Counts {
         Counts {

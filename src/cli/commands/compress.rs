@@ -12,6 +12,8 @@ use super::{
     Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, Wrote, baseline, compress_options, emit, sweep,
 };
 use crate::cli::args::CompressArgs;
+use crate::cli::values::Quantize;
+use sssfactor::quant::Quantization;
 use sssfactor::budget::human;
 use sssfactor::capture::BadImage;
 use sssfactor::checkpoint::Stage;
@@ -22,6 +24,15 @@ use sssfactor::pipeline::{self, CompressOptions, CompressStats};
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
+    let explicit = a.quantize.and_then(Quantize::budget);
+    if explicit.is_some() && (a.target.is_set() || a.method != Method::Tucker) {
+        return Err(Error::Option {
+            option: "--quantize",
+            reason: "quantized sections are written by the tucker method without --target-* \
+                     (those write f32 sections)"
+                .into(),
+        });
+    }
     if a.target.is_set() {
         if a.method != Method::Tucker {
             return Err(Error::Option {
@@ -34,12 +45,18 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     if a.method != Method::Tucker {
         return baseline::compress_baseline(a, quiet);
     }
-    let opts = compress_options(
-        a.terms.unwrap_or(DEFAULT_TERMS),
-        a.degree.unwrap_or(DEFAULT_DEGREE),
-        a.budget.mem_budget,
-        &a.solver,
-    )?;
+    let opts = CompressOptions {
+        quantize: a
+            .quantize
+            .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
+            .budget(),
+        ..compress_options(
+            a.terms.unwrap_or(DEFAULT_TERMS),
+            a.degree.unwrap_or(DEFAULT_DEGREE),
+            a.budget.mem_budget,
+            &a.solver,
+        )?
+    };
     let fit = Fit {
         identity: &|data| pipeline::identity(data, &opts),
         fit: &|data, progress, ckpt, resume| {
@@ -75,6 +92,8 @@ struct Summary<'a> {
     throughput_gb_s: f64,
     #[serde(flatten)]
     accuracy: Accuracy,
+    /// How the sections were quantized (null: f32 sections).
+    quantization: Option<&'a Quantization>,
     effective_terms: usize,
     all_terms_converged: bool,
     terms: &'a [TermReport],
@@ -147,6 +166,7 @@ impl<'a> Summary<'a> {
             bytes_read: stats.bytes_read,
             throughput_gb_s: stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9,
             accuracy: Accuracy::of(h, original, run.factored),
+            quantization: h.quantization.as_ref(),
             effective_terms: h.solver.effective_terms,
             all_terms_converged: h.solver.terms.iter().all(|t| t.converged),
             terms: &h.solver.terms,
@@ -188,6 +208,9 @@ impl fmt::Display for Summary<'_> {
             if self.auto { " (auto)" } else { "" }
         )?;
         write!(f, "{}", self.accuracy)?;
+        if let Some(q) = self.quantization {
+            writeln!(f, "  {}", QuantizedLine(q))?;
+        }
         let unconverged: Vec<usize> = (self.terms.iter().enumerate())
             .filter(|(_, t)| !t.converged)
             .map(|(j, _)| j + 1)
@@ -212,6 +235,30 @@ impl fmt::Display for Summary<'_> {
                 "  note: {} NaN or infinite input values were read as 0 (--nonfinite zero)",
                 self.nonfinite_replaced
             )?;
+        }
+        Ok(())
+    }
+}
+
+/// One line on what quantizing cost: "quantized: +0.9% MSE (budget 2%),
+/// unquantized RMSE 3.8479e-4".
+pub(super) struct QuantizedLine<'a>(pub &'a Quantization);
+
+impl fmt::Display for QuantizedLine<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let q = self.0;
+        write!(
+            f,
+            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e}",
+            q.added_mse_fraction * 100.0,
+            q.budget * 100.0,
+            q.unquantized.rmse
+        )?;
+        if q.limited_by == "precision" {
+            f.write_str(", steps at f32 precision (the model is exact to rounding)")?;
+        }
+        if q.attempts > 1 {
+            write!(f, ", {} fitting passes", q.attempts)?;
         }
         Ok(())
     }

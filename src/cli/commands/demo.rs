@@ -43,6 +43,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         let opts = CompressOptions {
             terms: t,
             degree: p,
+            quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
             ..Default::default()
         };
         let out = a.output.join(format!("demo-T{t}-P{p}.sssf"));

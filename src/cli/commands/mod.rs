@@ -169,6 +169,7 @@ pub(super) fn compress_options(
             seed: s.seed,
             ..Default::default()
         },
+        quantize: None,
     })
 }
 

@@ -218,6 +218,8 @@ struct Inspected<'a> {
     file_bytes: u64,
     sections: &'a [SectionSize],
     nmf: Option<&'a NmfInfo>,
+    /// How the sections were quantized (null: f32 sections, version 1).
+    quantization: Option<&'a sssfactor::quant::Quantization>,
 }
 
 impl<'a> Inspected<'a> {
@@ -228,7 +230,11 @@ impl<'a> Inspected<'a> {
             format: &h.format,
             format_version: format!(
                 "{}.{}",
-                sssfactor::container::MAJOR,
+                if h.quantization.is_some() {
+                    sssfactor::container::MAJOR_QUANTIZED
+                } else {
+                    sssfactor::container::MAJOR
+                },
                 sssfactor::container::MINOR
             ),
             method: h.method,
@@ -246,6 +252,7 @@ impl<'a> Inspected<'a> {
             file_bytes,
             sections,
             nmf: h.nmf.as_ref(),
+            quantization: h.quantization.as_ref(),
         }
     }
 }
@@ -255,9 +262,10 @@ impl fmt::Display for Inspected<'_> {
         let h = self.header;
         writeln!(
             f,
-            "{}: {} bytes, {}",
+            "{}: {} bytes, format {}, {}",
             self.path.display(),
             self.file_bytes,
+            self.format_version,
             h.created_by
         )?;
         if h.nmf.is_some() {
@@ -306,12 +314,29 @@ impl fmt::Display for Inspected<'_> {
                 n.weight_exponent
             )?;
         }
-        writeln!(f, "  {:<10} {:>12} {:>12}", "section", "stored", "raw")?;
-        for s in self.sections {
+        if let Some(q) = &h.quantization {
+            writeln!(f, "  {}", super::compress::QuantizedLine(q))?;
             writeln!(
                 f,
-                "  {:<10} {:>12} {:>12}",
-                s.name, s.stored_bytes, s.raw_bytes
+                "  steps: f {:.3e}  beta {:.3e}  h {:.3e}..{:.3e} (Rd units; row maxima {} bits)",
+                q.f_step,
+                q.beta_step,
+                q.h_steps.iter().copied().fold(f64::INFINITY, f64::min),
+                q.h_steps.iter().copied().fold(0.0, f64::max),
+                q.row_max_bits
+            )?;
+        }
+        writeln!(
+            f,
+            "  {:<10} {:>12} {:>12}  {:<6} predictor",
+            "section", "stored", "raw", "type"
+        )?;
+        for s in self.sections {
+            let predictor = s.predictor.map_or("-".to_string(), |p| format!("{p:?}").to_lowercase());
+            writeln!(
+                f,
+                "  {:<10} {:>12} {:>12}  {:<6} {predictor}",
+                s.name, s.stored_bytes, s.raw_bytes, s.element
             )?;
         }
         Ok(())

@@ -105,6 +105,7 @@ impl Sweep {
                 g: self.g[..t].to_vec(),
                 h: self.h[..t * k].to_vec(),
                 beta,
+                codes: None,
             },
         )
     }

@@ -1,0 +1,244 @@
+//! The Tucker model's sections in a quantized file (format version 2): the
+//! codes of each section, predicted on the light grid and zigzag-coded
+//! ([`crate::quant::predict`]), and the values a reader computes from them
+//! ([`crate::quant::dequant`]). docs/format.md states both byte by byte.
+
+use std::path::Path;
+
+use super::{Header, Parts};
+use crate::container::{ElemType, ReadSection, Section};
+use crate::error::{Error, Result};
+use crate::quant::predict::{self, Grid, Predictor};
+use crate::quant::{CODE_LIMIT, Codes, Quantization, dequant};
+
+/// The grid each coded section's codes lie on, by name: per-row sections
+/// on the H x W light grid, `h` on (T·KH) x KW (each term's aligned
+/// window), `g` (f64 values, not codes) on none.
+fn grid(h: &Header, name: &str) -> Option<Grid> {
+    let s = h.shape();
+    let (rows, cols) = (s.h as usize, s.w as usize);
+    let per_row = |elems| {
+        Some(Grid {
+            rows,
+            cols,
+            elems,
+        })
+    };
+    match name {
+        "row_max" => per_row(1),
+        "row_shift" => per_row(2),
+        "f" => per_row(h.terms),
+        "beta" => per_row(s.channels() * (h.degree + 1)),
+        "h" => Some(Grid {
+            rows: h.terms * s.kh as usize,
+            cols: s.kw as usize,
+            elems: 1,
+        }),
+        _ => None,
+    }
+}
+
+/// The byte length section `name` must have in a version-2 file, for its
+/// element type `elem`.
+pub(super) fn expected_len(
+    h: &Header,
+    name: &str,
+    elem: ElemType,
+) -> std::result::Result<u64, String> {
+    match (name, grid(h, name)) {
+        ("g", _) if elem == ElemType::F64 => Ok(h.terms as u64 * 8),
+        ("g", _) => Err(format!("element type {elem:?}, expected F64")),
+        (_, Some(g)) if matches!(elem, ElemType::F32 | ElemType::F64) => Err(format!(
+            "element type {elem:?}: a quantized section holds integers ({})",
+            g.len()
+        )),
+        (_, Some(g)) => Ok(g.len() as u64 * elem.size() as u64),
+        _ => Err("unknown section".into()),
+    }
+}
+
+fn predictor_byte(p: Predictor) -> u8 {
+    Predictor::ALL.iter().position(|&q| q == p).expect("listed") as u8
+}
+
+/// The sections of a quantized model, coded.
+pub(super) fn sections<'a>(h: &Header, g: &'a [f64], codes: &'a Codes, shifts: &[[u32; 2]]) -> Vec<Section<'a>> {
+    let coded = |name: &'static str, values: Vec<i64>| {
+        let (p, elem, bytes) = predict::encode(&values, grid(h, name).expect("a coded section"));
+        Section {
+            name,
+            elem,
+            filter: predictor_byte(p),
+            raw: Box::new(move || bytes),
+        }
+    };
+    let wide = |v: &[i32]| v.iter().map(|&q| q as i64).collect::<Vec<i64>>();
+    vec![
+        coded("row_max", codes.row_max.iter().map(|&q| q as i64).collect()),
+        coded(
+            "row_shift",
+            shifts.iter().flatten().map(|&s| s as i64).collect(),
+        ),
+        coded("f", wide(&codes.f)),
+        Section {
+            name: "g",
+            elem: ElemType::F64,
+            filter: 0,
+            raw: Box::new(move || g.iter().flat_map(|x| x.to_le_bytes()).collect()),
+        },
+        coded("h", wide(&codes.h)),
+        coded("beta", channel_differences(&codes.beta, h.shape().channels(), h.degree + 1)),
+    ]
+}
+
+/// beta's codes with each channel after the first replaced by its
+/// difference from the channel before (colours of a material move
+/// together: measured, 8–11% fewer bytes of beta on the presets).
+fn channel_differences(codes: &[i32], channels: usize, np: usize) -> Vec<i64> {
+    let mut out: Vec<i64> = codes.iter().map(|&q| q as i64).collect();
+    for row in out.chunks_exact_mut((channels * np).max(1)) {
+        for c in (1..channels).rev() {
+            for p in 0..np {
+                row[c * np + p] -= row[(c - 1) * np + p];
+            }
+        }
+    }
+    out
+}
+
+/// The inverse of [`channel_differences`].
+fn channel_sums(mut codes: Vec<i64>, channels: usize, np: usize) -> Vec<i64> {
+    for row in codes.chunks_exact_mut((channels * np).max(1)) {
+        for c in 1..channels {
+            for p in 0..np {
+                row[c * np + p] = row[c * np + p].wrapping_add(row[(c - 1) * np + p]);
+            }
+        }
+    }
+    codes
+}
+
+/// The model's arrays from the sections of a version-2 file (in layout
+/// order: row_max, row_shift, f, g, h, beta), every code checked.
+pub(super) fn decode(
+    path: &Path,
+    header: &Header,
+    q: &Quantization,
+    sections: Vec<ReadSection>,
+) -> Result<Parts> {
+    let bad = |reason: String| Error::Format {
+        path: path.into(),
+        reason,
+    };
+    let codes_of = |s: &ReadSection| -> Result<Vec<i64>> {
+        let p = *Predictor::ALL.get(s.filter as usize).ok_or_else(|| {
+            bad(format!(
+                "section '{}' has unknown predictor {}",
+                s.name, s.filter
+            ))
+        })?;
+        Ok(predict::decode(
+            &s.raw,
+            s.elem,
+            p,
+            grid(header, &s.name).expect("a coded section"),
+        ))
+    };
+    let [row_max, row_shift, f, g, h, beta]: [ReadSection; 6] = sections
+        .try_into()
+        .map_err(|_| bad("a version-2 Tucker file has 6 sections".into()))?;
+    let as_i32 = |name: &str, v: Vec<i64>| -> Result<Vec<i32>> {
+        v.iter()
+            .position(|q| q.abs() > CODE_LIMIT)
+            .map_or(Ok(()), |i| {
+                Err(bad(format!(
+                    "section '{name}': code {i} is {}, beyond ±2^30",
+                    v[i]
+                )))
+            })?;
+        Ok(v.into_iter().map(|q| q as i32).collect())
+    };
+    let max_codes = codes_of(&row_max)?;
+    let infinite = f32::INFINITY.to_bits() >> (23 - crate::quant::ROW_MAX_BITS);
+    if let Some(i) = max_codes.iter().position(|&c| c < 0 || c >= infinite as i64) {
+        return Err(bad(format!(
+            "row {i}'s maximum has code {}, not that of a finite f32",
+            max_codes[i]
+        )));
+    }
+    let max_codes: Vec<u32> = max_codes.into_iter().map(|c| c as u32).collect();
+    let s = header.shape();
+    let shifts = codes_of(&row_shift)?;
+    if let Some(i) = shifts
+        .chunks_exact(2)
+        .position(|p| !(0..s.kh as i64).contains(&p[0]) || !(0..s.kw as i64).contains(&p[1]))
+    {
+        return Err(bad(format!(
+            "row {i} has a shift outside the {}x{} kernel",
+            s.kh, s.kw
+        )));
+    }
+    let g: Vec<f64> = g
+        .raw
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8")))
+        .collect();
+    let codes = Codes {
+        row_max: max_codes,
+        f: as_i32("f", codes_of(&f)?)?,
+        h: as_i32("h", codes_of(&h)?)?,
+        beta: as_i32(
+            "beta",
+            channel_sums(codes_of(&beta)?, s.channels(), header.degree + 1),
+        )?,
+    };
+    let mut parts = values(header, q, &g, &codes);
+    parts.row_shift = shifts
+        .chunks_exact(2)
+        .map(|p| [p[0] as u32, p[1] as u32])
+        .collect();
+    parts.g = g;
+    parts.codes = Some(codes);
+    Ok(parts)
+}
+
+/// The values a quantized model's codes stand for (docs/format.md), with
+/// `g` as given; shifts are left empty.
+pub fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts {
+    let t = header.terms;
+    let s = header.shape();
+    let per_row = s.channels() * (header.degree + 1);
+    let row_max: Vec<f32> = codes.row_max.iter().map(|&c| dequant::row_max_value(c)).collect();
+    let f = codes
+        .f
+        .chunks_exact(t.max(1))
+        .zip(&row_max)
+        .flat_map(|(row, &m)| {
+            row.iter()
+                .zip(g)
+                .map(move |(&c, &gj)| dequant::f_value(c, q.f_step, m, gj))
+        })
+        .collect();
+    let k = s.offsets();
+    let h = codes
+        .h
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| dequant::h_value(c, q.h_steps[i / k]))
+        .collect();
+    let beta = codes
+        .beta
+        .chunks_exact(per_row.max(1))
+        .zip(&row_max)
+        .flat_map(|(row, &m)| row.iter().map(move |&c| dequant::beta_value(c, q.beta_step, m)))
+        .collect();
+    Parts {
+        row_max,
+        row_shift: Vec::new(),
+        f,
+        g: Vec::new(),
+        h,
+        beta,
+        codes: None,
+    }
+}

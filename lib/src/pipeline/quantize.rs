@@ -1,0 +1,340 @@
+//! Choosing quantization steps from an error budget.
+//!
+//! Every code's rounding adds about step²/12 times its *weight* (the
+//! squared error one unit of it causes, summed over the values it
+//! touches) to the squared error. Spending bits where they buy the most
+//! error gives every code the same share D (reverse water-filling), so the
+//! steps follow from one number: step = sqrt(12 D / weight), with weights
+//!
+//! - f (a term coefficient, in Rd units): C, the channels it drives (each
+//!   at a colour slope near 1; h's rows have unit norm);
+//! - beta (in Rd units): K, the offsets each coefficient multiplies
+//!   (|phi_p| ≤ 1, near 1 where most of a window is dim);
+//! - h_j: C times the energy of term j's coefficients over all rows.
+//!
+//! D is then found by measuring: the fitting pass's own row code runs on
+//! an evenly spaced sample of rows, unquantized and quantized, and D is
+//! scaled until the sample's added error is 3/4 of the budget (added error
+//! grows about linearly with D). The full pass measures the real addition
+//! and, if the sample misjudged it, repeats with finer steps.
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::fit_pass::{FitChunk, FitPass, added_fraction};
+use crate::dataset::RowSource;
+use crate::error::Result;
+use crate::metrics::ErrorSums;
+use crate::model::reconstruct::Terms;
+use crate::quant::{CODE_LIMIT, dequant};
+use crate::solve::{AlignedChunk, Factors};
+
+/// The quantization steps of one fitting pass, with the floors below which
+/// a finer step would only keep bits f32 does not have.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Steps {
+    pub f: f64,
+    pub beta: f64,
+    /// One per term.
+    pub h: Vec<f64>,
+    pub f_floor: f64,
+    pub beta_floor: f64,
+    pub h_floor: Vec<f64>,
+    /// Whether every step sits on its floor.
+    pub precision_limited: bool,
+    pub sample_rows: usize,
+}
+
+impl Steps {
+    /// The steps half as large (a quarter of the added error), floors kept.
+    pub fn finer(&self) -> Steps {
+        let mut s = self.clone();
+        s.f = (s.f / 2.0).max(s.f_floor);
+        s.beta = (s.beta / 2.0).max(s.beta_floor);
+        for (h, floor) in s.h.iter_mut().zip(&s.h_floor) {
+            *h = (*h / 2.0).max(*floor);
+        }
+        s.precision_limited = s.at_floors();
+        s
+    }
+
+    /// Whether values of the largest magnitudes `extremes` (of f and beta,
+    /// in Rd units) saturate their codes.
+    pub fn saturated(&self, extremes: [f64; 2]) -> bool {
+        let limit = CODE_LIMIT as f64 - 1.0;
+        extremes[0] / self.f > limit || extremes[1] / self.beta > limit
+    }
+
+    /// The steps with their floors raised to what values of magnitudes
+    /// `extremes` need (the sample had seen none so large).
+    pub fn floored(&self, extremes: [f64; 2]) -> Steps {
+        let mut s = self.clone();
+        s.f_floor = s.f_floor.max(extremes[0] * PRECISION);
+        s.beta_floor = s.beta_floor.max(extremes[1] * PRECISION);
+        s.f = s.f.max(s.f_floor);
+        s.beta = s.beta.max(s.beta_floor);
+        s.precision_limited = s.at_floors();
+        s
+    }
+
+    fn at_floors(&self) -> bool {
+        self.f <= self.f_floor
+            && self.beta <= self.beta_floor
+            && self.h.iter().zip(&self.h_floor).all(|(h, f)| h <= f)
+    }
+}
+
+/// What a quantized fitting pass shares: the steps, h quantized, and the
+/// terms reconstruction uses (from the quantized h).
+pub struct Quantizer {
+    pub steps: Steps,
+    pub h_codes: Vec<i32>,
+    pub h: Vec<f32>,
+    pub terms: Terms,
+}
+
+impl Quantizer {
+    pub fn new(steps: Steps, factors: &Factors) -> Self {
+        let k = factors.offsets;
+        let h_codes: Vec<i32> = factors
+            .h
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| dequant::code(v, steps.h[i / k]))
+            .collect();
+        let h: Vec<f32> = h_codes
+            .iter()
+            .enumerate()
+            .map(|(i, &q)| dequant::h_value(q, steps.h[i / k]))
+            .collect();
+        let terms = Terms::new(factors.terms, k, &h, &factors.g);
+        Quantizer {
+            steps,
+            h_codes,
+            h,
+            terms,
+        }
+    }
+}
+
+/// Codes finer than this fraction of a section's largest magnitude would
+/// keep more bits than an f32 has.
+const PRECISION: f64 = 1.0 / (1u64 << 24) as f64;
+
+/// The part of the budget the sample aims at (the rest is margin for the
+/// sample's misjudging the whole).
+const AIM: f64 = 0.75;
+
+/// The most rows the sample holds.
+const MAX_SAMPLE: usize = 4096;
+
+/// Rows spread over the light grid, read again for each fit (a few
+/// thousand rows at most: re-reading costs less than holding them, and
+/// keeps the memory a fit needs to a few pieces of rows).
+struct Sample<'s> {
+    source: &'s dyn RowSource,
+    rows: Vec<usize>,
+    /// Pieces fitted at once.
+    parallel: usize,
+}
+
+/// Rows per piece of the sample.
+const PIECE: usize = 64;
+
+impl<'s> Sample<'s> {
+    /// `count` rows of `source`: row i·s mod N for a stride s near N/φ
+    /// that shares no factor with N (so the rows differ, and fall in every
+    /// column; a stride of N/count would see only a few columns of a
+    /// grid). At most `memory` bytes of pieces are fitted at once.
+    fn new(source: &'s dyn RowSource, count: usize, memory: u64) -> Self {
+        let shape = source.shape();
+        let n = shape.rows();
+        let gcd = |mut a: usize, mut b: usize| {
+            while b != 0 {
+                (a, b) = (b, a % b);
+            }
+            a
+        };
+        let mut stride = ((n as f64 * 0.618_033_988_749_895) as usize).max(1);
+        while gcd(stride, n) != 1 {
+            stride += 1;
+        }
+        let mut rows: Vec<usize> = (0..count).map(|i| i * stride % n).collect();
+        rows.sort_unstable();
+        let piece_bytes = (PIECE * (shape.row_len() * 4 + shape.offsets() * 24 + 64)) as u64;
+        let parallel = ((memory / piece_bytes.max(1)) as usize).clamp(1, rayon::current_num_threads());
+        Sample {
+            source,
+            rows,
+            parallel,
+        }
+    }
+
+    /// Reads and aligns one piece's rows, and fits them with `pass`.
+    fn fit_piece(&self, pass: &FitPass<'_>, piece: usize) -> Result<FitChunk> {
+        let shape = self.source.shape();
+        let (k, len) = (shape.offsets(), shape.row_len());
+        let rows = &self.rows[piece * PIECE..((piece + 1) * PIECE).min(self.rows.len())];
+        let mut raw = vec![0.0f32; rows.len() * len];
+        let mut aligned = vec![0.0f64; rows.len() * k];
+        let mut align = Vec::with_capacity(rows.len());
+        let mut mean = vec![0.0f64; k];
+        let name = || self.source.name();
+        for (i, &row) in rows.iter().enumerate() {
+            let out = &mut raw[i * len..(i + 1) * len];
+            self.source.read_rows(row, out)?;
+            align.push(pass.aligner.align(
+                &name,
+                shape.row_coords(row),
+                out,
+                &mut mean,
+                &mut aligned[i * k..(i + 1) * k],
+            )?);
+        }
+        let chunk = AlignedChunk {
+            first_row: 0,
+            aligned,
+            align: &align,
+            raw: &raw,
+        };
+        pass.rows(&chunk, &|r| rows[r])
+    }
+
+    /// The fit of every sample row by `pass`, piece by piece, `parallel`
+    /// pieces at a time, in order (so the sums depend on neither the
+    /// threads nor the memory).
+    fn fit(&self, pass: &FitPass<'_>) -> Result<Vec<FitChunk>> {
+        let pieces: Vec<usize> = (0..self.rows.len().div_ceil(PIECE)).collect();
+        let mut out = Vec::with_capacity(pieces.len());
+        for group in pieces.chunks(self.parallel) {
+            let fitted: Result<Vec<FitChunk>> = group
+                .par_iter()
+                .map(|&p| self.fit_piece(pass, p))
+                .collect();
+            out.extend(fitted?);
+        }
+        Ok(out)
+    }
+}
+
+fn merged(chunks: &[FitChunk], which: impl Fn(&FitChunk) -> &ErrorSums) -> ErrorSums {
+    let mut e = ErrorSums::default();
+    for c in chunks {
+        e.merge(which(c));
+    }
+    e
+}
+
+/// The steps for a fitting pass with `pass`'s terms over `source`, chosen
+/// on a sample of rows so that quantizing adds about [`AIM`] of `budget`
+/// to the mean squared error. `memory` bounds the sample's bytes.
+pub(super) fn choose(
+    pass: &FitPass<'_>,
+    source: &dyn RowSource,
+    factors: &Factors,
+    budget: f64,
+    memory: u64,
+) -> Result<Steps> {
+    let shape = source.shape();
+    let (n, k, c, t) = (
+        shape.rows(),
+        shape.offsets(),
+        shape.channels(),
+        factors.terms,
+    );
+    let np = pass.degree + 1;
+    let count = (n / 64).clamp(512, MAX_SAMPLE).min(n);
+    let sample = Sample::new(source, count, memory);
+
+    // unquantized: the error to compare with, and the codes' magnitudes
+    let plain = sample.fit(pass)?;
+    let sse0 = merged(&plain, |c| &c.errors).sse;
+    let (mut f_max, mut beta_max) = (0.0f64, 0.0f64);
+    let mut energy = vec![0.0f64; t];
+    let mut index = 0;
+    for chunk in &plain {
+        for (r, a) in chunk.align.iter().enumerate() {
+            let row = sample.rows[index];
+            index += 1;
+            if a.is_zero() {
+                continue;
+            }
+            let f_row = match pass.stored {
+                Some(f) => &f[row * t..(row + 1) * t],
+                None => &chunk.f[r * t..(r + 1) * t],
+            };
+            for (j, &f) in f_row.iter().enumerate() {
+                let v = factors.g[j] * f as f64 * a.max as f64;
+                f_max = f_max.max(v.abs());
+                energy[j] += v * v;
+            }
+            for &b in &chunk.beta[r * c * np..(r + 1) * c * np] {
+                beta_max = beta_max.max((b as f64 * a.max as f64).abs());
+            }
+        }
+    }
+    let floor = |max: f64| (max * PRECISION).max(f64::MIN_POSITIVE);
+    let h_floor: Vec<f64> = (0..t)
+        .map(|j| floor(factors.h[j * k..(j + 1) * k].iter().fold(0.0, |m, v| m.max(v.abs()))))
+        .collect();
+    let scale_up = n as f64 / count as f64;
+    let steps_for = |d: f64| {
+        let step = |weight: f64, floor: f64| {
+            if weight > 0.0 {
+                (12.0 * d / weight).sqrt().max(floor)
+            } else {
+                floor.max(1.0)
+            }
+        };
+        let mut s = Steps {
+            f: step(c as f64, floor(f_max)),
+            beta: step(k as f64 * std::env::var("SSSF_BW").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0), floor(beta_max)),
+            h: (0..t)
+                .map(|j| step(c as f64 * energy[j] * scale_up, h_floor[j]))
+                .collect(),
+            f_floor: floor(f_max),
+            beta_floor: floor(beta_max),
+            h_floor: h_floor.clone(),
+            precision_limited: false,
+            sample_rows: count,
+        };
+        s.precision_limited = s.at_floors();
+        s
+    };
+    let coefficients = count as f64 * (t + c * np) as f64;
+    let target = AIM * budget;
+    let mut d = target * sse0 / coefficients;
+    if !(d > 0.0 && d.is_finite()) {
+        // an exact model: no error to add a fraction of
+        return Ok(steps_for(0.0));
+    }
+    let mut best: Option<(f64, Steps)> = None;
+    let mut finest: Option<Steps> = None;
+    for _ in 0..8 {
+        let steps = steps_for(d);
+        let quantizer = Quantizer::new(steps.clone(), factors);
+        let quantized = sample.fit(&FitPass {
+            quant: Some(&quantizer),
+            ..*pass
+        })?;
+        let added = added_fraction(
+            &merged(&quantized, |c| &c.errors),
+            &merged(&quantized, |c| &c.errors0),
+        );
+        if added <= target && best.as_ref().is_none_or(|(bd, _)| d > *bd) {
+            best = Some((d, steps.clone()));
+        }
+        if finest.as_ref().is_none_or(|f| steps.f < f.f) {
+            finest = Some(steps.clone());
+        }
+        if steps.precision_limited || (added <= target && added >= 0.8 * target) {
+            break;
+        }
+        let ratio = if added > 0.0 { target / added } else { 8.0 };
+        d *= ratio.clamp(0.125, 8.0);
+    }
+    Ok(best
+        .map(|(_, s)| s)
+        .or(finest)
+        .expect("at least one try"))
+}

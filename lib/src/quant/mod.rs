@@ -1,0 +1,83 @@
+//! Quantization of a factored model's sections: integer codes in place of
+//! floats, and the lossless coding of those codes (format version 2).
+//!
+//! A quantized section holds integer *codes* q; the value a reader uses is
+//! fixed by a formula of q and the header's steps ([`dequant`]), so every
+//! reader computes the same f32 values and the model evaluates exactly as a
+//! version-1 file holding those values would. How the steps are chosen
+//! (an error budget, measured on the data) is the fitting pass's business
+//! (`pipeline::quantize`); this module only maps values to codes and back
+//! and codes them compactly ([`predict`]).
+
+pub mod dequant;
+pub mod predict;
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::FitStats;
+pub use predict::Predictor;
+
+/// How a quantized file was quantized: the steps its readers need, and what
+/// quantizing cost, measured by the fitting pass.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quantization {
+    /// The fraction of the unquantized model's mean squared error that
+    /// quantization was allowed to add.
+    pub budget: f64,
+    /// Step of the codes of `f`, in Rd units: the term coefficient
+    /// g_j f_j(x_r) times the row's maximum (see docs/format.md).
+    pub f_step: f64,
+    /// Step of the codes of `beta`, in Rd units: beta times the row's
+    /// maximum.
+    pub beta_step: f64,
+    /// Step of the codes of each term's `h` (T values).
+    pub h_steps: Vec<f64>,
+    /// Mantissa bits a row maximum keeps (of f32's 23).
+    pub row_max_bits: u32,
+    /// The error the same fit would have had with unquantized f32 sections
+    /// (measured in the same pass): `fit` is after quantization.
+    pub unquantized: FitStats,
+    /// (MSE after quantization) / (MSE without) − 1, measured.
+    pub added_mse_fraction: f64,
+    /// "budget" where the budget set the steps; "precision" where f32
+    /// precision did (the model was exact to rounding: a relative budget
+    /// of zero error cannot be met).
+    pub limited_by: String,
+    /// Fitting passes made to meet the budget (1 unless the first choice of
+    /// steps, made on a sample of rows, added more than the budget).
+    pub attempts: usize,
+    /// Rows of the sample the steps were chosen on.
+    pub sample_rows: usize,
+}
+
+/// Codes kept beside a quantized model's values, so that it is written
+/// exactly as it was fitted (and a file read is written back to the same
+/// bytes).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Codes {
+    /// N: the row maxima's codes ([`dequant::row_max_code`]).
+    pub row_max: Vec<u32>,
+    /// N x T.
+    pub f: Vec<i32>,
+    /// T x K.
+    pub h: Vec<i32>,
+    /// N x C x (P+1).
+    pub beta: Vec<i32>,
+}
+
+impl Codes {
+    pub fn resident_bytes(&self) -> u64 {
+        ((self.row_max.len() + self.f.len() + self.h.len() + self.beta.len()) * 4) as u64
+    }
+}
+
+/// The default budget: quantization may add 2% to the model's MSE (1% to
+/// its RMSE).
+pub const DEFAULT_BUDGET: f64 = 0.02;
+
+/// The mantissa bits a row maximum keeps.
+pub const ROW_MAX_BITS: u32 = 8;
+
+/// The largest code magnitude: steps never go below max|v| / 2^24 (finer
+/// codes than f32 holds would only cost bytes), and codes saturate here.
+pub const CODE_LIMIT: i64 = 1 << 30;

@@ -1,0 +1,217 @@
+//! Lossless coding of integer codes laid out on a grid (the light grid for
+//! per-row sections): each code predicted from its already-coded
+//! neighbours, the residual zigzag-coded into the narrowest unsigned type
+//! that holds them all. zstd (the container's) then codes the residuals:
+//! measured on the presets, it matched or beat an order-0 entropy coder per
+//! column (it also finds the repeats of tiled materials), so no arithmetic
+//! coder is needed.
+
+use serde::{Deserialize, Serialize};
+
+use crate::container::ElemType;
+
+/// How a code is predicted from its neighbours on the grid: `a` the one to
+/// the left, `b` the one above, `c` above-left (0 where the grid has none).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Predictor {
+    /// 0: the codes themselves.
+    #[default]
+    None,
+    /// a, or b in the first column.
+    Left,
+    /// a + b − c (the Lorenzo predictor).
+    Lorenzo,
+    /// The median edge detector of LOCO-I: min(a, b) if c ≥ max(a, b),
+    /// max(a, b) if c ≤ min(a, b), else a + b − c.
+    Med,
+}
+
+impl Predictor {
+    pub const ALL: [Predictor; 4] = [
+        Predictor::None,
+        Predictor::Left,
+        Predictor::Lorenzo,
+        Predictor::Med,
+    ];
+
+    fn predict(self, a: i64, b: i64, c: i64, first_column: bool) -> i64 {
+        match self {
+            Predictor::None => 0,
+            Predictor::Left if first_column => b,
+            Predictor::Left => a,
+            Predictor::Lorenzo => a + b - c,
+            Predictor::Med => {
+                if c >= a.max(b) {
+                    a.min(b)
+                } else if c <= a.min(b) {
+                    a.max(b)
+                } else {
+                    a + b - c
+                }
+            }
+        }
+    }
+}
+
+/// A grid of `rows` x `cols` cells of `elems` codes each, row-major (cell
+/// (i, j)'s codes at `(i * cols + j) * elems ..`); each code position is
+/// predicted from the same position of the neighbouring cells.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Grid {
+    pub rows: usize,
+    pub cols: usize,
+    pub elems: usize,
+}
+
+impl Grid {
+    pub fn len(&self) -> usize {
+        self.rows * self.cols * self.elems
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The residual of each code under `p`, zigzag-coded, in order.
+    fn residuals<'a>(
+        &self,
+        codes: &'a [i64],
+        p: Predictor,
+    ) -> impl Iterator<Item = u64> + 'a {
+        let (w, e) = (self.cols, self.elems);
+        codes.iter().enumerate().map(move |(idx, &q)| {
+            let (cell, k) = (idx / e, idx % e);
+            let (i, j) = (cell / w, cell % w);
+            let at = |i: usize, j: usize| codes[(i * w + j) * e + k];
+            let a = if j > 0 { at(i, j - 1) } else { 0 };
+            let b = if i > 0 { at(i - 1, j) } else { 0 };
+            let c = if i > 0 && j > 0 { at(i - 1, j - 1) } else { 0 };
+            zigzag(q - p.predict(a, b, c, j == 0))
+        })
+    }
+
+    /// The codes whose residuals under `p` are `residuals`.
+    fn codes(&self, residuals: &[u64], p: Predictor) -> Vec<i64> {
+        let (w, e) = (self.cols, self.elems);
+        let mut codes: Vec<i64> = Vec::with_capacity(residuals.len());
+        for (idx, &z) in residuals.iter().enumerate() {
+            let (cell, k) = (idx / e, idx % e);
+            let (i, j) = (cell / w, cell % w);
+            let at = |codes: &Vec<i64>, i: usize, j: usize| codes[(i * w + j) * e + k];
+            let a = if j > 0 { at(&codes, i, j - 1) } else { 0 };
+            let b = if i > 0 { at(&codes, i - 1, j) } else { 0 };
+            let c = if i > 0 && j > 0 {
+                at(&codes, i - 1, j - 1)
+            } else {
+                0
+            };
+            codes.push(unzigzag(z).wrapping_add(p.predict(a, b, c, j == 0)));
+        }
+        codes
+    }
+}
+
+fn zigzag(v: i64) -> u64 {
+    ((v << 1) ^ (v >> 63)) as u64
+}
+
+fn unzigzag(z: u64) -> i64 {
+    ((z >> 1) as i64) ^ -((z & 1) as i64)
+}
+
+/// An estimate of the bits residuals cost: the bit length of each.
+fn cost(residuals: impl Iterator<Item = u64>) -> u64 {
+    residuals.map(|z| 64 - z.leading_zeros() as u64).sum()
+}
+
+/// Codes a section: the predictor whose residuals cost the fewest bits
+/// (first of [`Predictor::ALL`] on ties), the residuals' element type, and
+/// their little-endian bytes.
+pub fn encode(codes: &[i64], grid: Grid) -> (Predictor, ElemType, Vec<u8>) {
+    assert_eq!(codes.len(), grid.len(), "codes fill the grid");
+    let p = Predictor::ALL
+        .into_iter()
+        .min_by_key(|&p| cost(grid.residuals(codes, p)))
+        .expect("predictors");
+    let residuals = || grid.residuals(codes, p);
+    let largest = residuals().max().unwrap_or(0);
+    let (elem, bytes): (ElemType, Vec<u8>) = if largest <= u8::MAX as u64 {
+        (ElemType::U8, residuals().map(|z| z as u8).collect())
+    } else if largest <= u16::MAX as u64 {
+        let b = residuals().flat_map(|z| (z as u16).to_le_bytes());
+        (ElemType::U16, b.collect())
+    } else if largest <= u32::MAX as u64 {
+        let b = residuals().flat_map(|z| (z as u32).to_le_bytes());
+        (ElemType::U32, b.collect())
+    } else {
+        (ElemType::U64, residuals().flat_map(|z| z.to_le_bytes()).collect())
+    };
+    (p, elem, bytes)
+}
+
+/// The codes of a section stored by [`encode`].
+pub fn decode(bytes: &[u8], elem: ElemType, p: Predictor, grid: Grid) -> Vec<i64> {
+    let residuals: Vec<u64> = match elem {
+        ElemType::U8 => bytes.iter().map(|&b| b as u64).collect(),
+        ElemType::U16 => bytes
+            .chunks_exact(2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]]) as u64)
+            .collect(),
+        ElemType::U32 => bytes
+            .chunks_exact(4)
+            .map(|b| u32::from_le_bytes(b.try_into().expect("4")) as u64)
+            .collect(),
+        ElemType::U64 => bytes
+            .chunks_exact(8)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8")))
+            .collect(),
+        ElemType::F32 | ElemType::F64 => unreachable!("codes are integers"),
+    };
+    grid.codes(&residuals, p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_predictor_round_trips() {
+        let grid = Grid {
+            rows: 5,
+            cols: 7,
+            elems: 3,
+        };
+        let mut rng = crate::rng::SplitMix64(7);
+        let codes: Vec<i64> = (0..grid.len())
+            .map(|i| (i as i64 % 11) * 1000 - 5000 + (rng.next_u64() % 50) as i64)
+            .collect();
+        for p in Predictor::ALL {
+            let r: Vec<u64> = grid.residuals(&codes, p).collect();
+            assert_eq!(grid.codes(&r, p), codes, "{p:?}");
+        }
+        let (p, elem, bytes) = encode(&codes, grid);
+        assert_eq!(decode(&bytes, elem, p, grid), codes);
+        let extreme = vec![i32::MIN as i64, i32::MAX as i64, 0, i32::MIN as i64];
+        let line = Grid {
+            rows: 1,
+            cols: 4,
+            elems: 1,
+        };
+        let (p, elem, bytes) = encode(&extreme, line);
+        assert_eq!(decode(&bytes, elem, p, line), extreme);
+    }
+
+    #[test]
+    fn a_smooth_grid_is_predicted() {
+        let grid = Grid {
+            rows: 16,
+            cols: 16,
+            elems: 1,
+        };
+        let codes: Vec<i64> = (0..256).map(|i| 1000 + (i / 16) * 3 + (i % 16) * 5).collect();
+        let (p, elem, _) = encode(&codes, grid);
+        assert_eq!(p, Predictor::Lorenzo);
+        assert_eq!(elem, ElemType::U16); // the first code, 1000, zigzags to 2000
+    }
+}

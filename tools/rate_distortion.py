@@ -1,0 +1,276 @@
+#!/usr/bin/env python3
+"""Rate-distortion fronts: sssfactor (every method, quantized and not)
+against SZ3 (pysz) and ZFP (zfpy), on the same datasets.
+
+    python3 tools/rate_distortion.py OUT_DIR [--big] [--datasets a,b,...]
+
+For each dataset (the presets chessboard4, chessboard8, marble and
+veined-marble, simulated here; with --big also a >= 1 GB `generate`
+dataset, tucker only), it runs
+
+- sssfactor compress, tucker, T in {1, 2, 4, 8, 15, 25, 40} x P in
+  {1, 2, 4}, once with `--quantize off` (f32 sections, format 1: the files
+  before quantization) and once with the default `--quantize auto`;
+- sssfactor compress --method nmf and --method peers, K in {1, 2, 4, 8, 16}
+  (presets only: HALS makes one pass per iteration);
+- SZ3 per channel on the (H, W, KH, KW) array with an absolute error bound,
+  and ZFP per channel in fixed-accuracy mode, over a range of bounds;
+
+and records bytes, RMSE (sssfactor: the header's, measured by the fitting
+pass; SZ3/ZFP: measured here after decompressing), compress and
+decompress seconds. Ratios at matched RMSE are interpolated (log-log,
+piecewise linear) along each front, only where both fronts reach: never
+extrapolated. Writes OUT_DIR/rate_distortion.json, OUT_DIR/tables.md
+(the tables docs/results.md quotes) and one log-log plot per dataset,
+OUT_DIR/<dataset>-rd.png (needs matplotlib).
+
+Needs numpy, pysz, zfpy (and matplotlib for plots) from PyPI and a release
+build of sssfactor (target/release/sssfactor).
+"""
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.path.join(ROOT, "target", "release", "sssfactor")
+PRESETS = ["chessboard4", "chessboard8", "marble", "veined-marble"]
+TERMS = [1, 2, 4, 8, 15, 25, 40]
+DEGREES = [1, 2, 4]
+RANKS = [1, 2, 4, 8, 16]
+
+
+def run(args):
+    out = subprocess.run([BIN, "-q", *args], check=True, capture_output=True, text=True)
+    return out.stdout
+
+
+def compress(npy, out, extra):
+    start = time.perf_counter()
+    summary = json.loads(
+        run(["compress", npy, "-o", out, "--force", "--no-checkpoint", "--json", *extra])
+    )
+    seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    run(["decode", out, "-o", out + ".decoded.npy", "--force"])
+    decode_seconds = time.perf_counter() - start
+    os.remove(out + ".decoded.npy")
+    return {
+        "bytes": os.path.getsize(out),
+        "rmse": summary["rmse"],
+        "compress_seconds": seconds,
+        "decompress_seconds": decode_seconds,
+    }
+
+
+def sssfactor_points(name, npy, work, big):
+    points = []
+    for t in TERMS:
+        for p in DEGREES:
+            for q in ["off", "auto"]:
+                out = os.path.join(work, f"{name}-T{t}-P{p}-{q}.sssf")
+                r = compress(npy, out, ["-T", str(t), "-P", str(p), "--quantize", q])
+                family = "tucker" if q == "off" else "tucker-quantized"
+                points.append({"family": family, "config": f"T={t} P={p}", **r})
+                os.remove(out)
+                print(f"  {family} T={t} P={p}: {r['bytes']} B, RMSE {r['rmse']:.4e}", flush=True)
+    if big:
+        return points
+    for method in ["nmf", "peers"]:
+        for k in RANKS:
+            out = os.path.join(work, f"{name}-{method}-K{k}.sssf")
+            r = compress(npy, out, ["--method", method, "-T", str(k)])
+            points.append({"family": method, "config": f"K={k}", **r})
+            os.remove(out)
+            print(f"  {method} K={k}: {r['bytes']} B, RMSE {r['rmse']:.4e}", flush=True)
+    return points
+
+
+def error_bounded_points(data, peak):
+    import pysz
+    import zfpy
+
+    points = []
+    n = data.size
+    for rel in np.geomspace(2e-4, 5e-2, 14):
+        eb = float(rel * peak)
+        for family in ["sz3", "zfp"]:
+            # ZFP's tolerance bounds the error far more loosely than it lands
+            bound = eb * (8.0 if family == "zfp" else 1.0)
+            nbytes, sse, tc, td = 0, 0.0, 0.0, 0.0
+            for c in range(data.shape[-1]):
+                x = np.ascontiguousarray(data[..., c])
+                start = time.perf_counter()
+                if family == "sz3":
+                    cfg = pysz.szConfig(x.shape)
+                    cfg.errorBoundMode = pysz.szErrorBoundMode.ABS
+                    cfg.absErrorBound = bound
+                    comp, _ = pysz.sz.compress(x, cfg)
+                    tc += time.perf_counter() - start
+                    start = time.perf_counter()
+                    y, _ = pysz.sz.decompress(comp, np.float32, x.shape)
+                    size = comp.nbytes
+                else:
+                    comp = zfpy.compress_numpy(x, tolerance=bound)
+                    tc += time.perf_counter() - start
+                    start = time.perf_counter()
+                    y = zfpy.decompress_numpy(comp)
+                    size = len(comp)
+                td += time.perf_counter() - start
+                nbytes += size
+                sse += float(((y.astype(np.float64) - x) ** 2).sum())
+            points.append(
+                {
+                    "family": family,
+                    "config": f"bound={bound:.3g}",
+                    "bytes": nbytes,
+                    "rmse": math.sqrt(sse / n),
+                    "compress_seconds": tc,
+                    "decompress_seconds": td,
+                }
+            )
+            print(f"  {family} bound {bound:.3g}: {nbytes} B, RMSE {points[-1]['rmse']:.4e}", flush=True)
+    return points
+
+
+def front(points):
+    """The Pareto front (fewest bytes for an RMSE), sorted by RMSE."""
+    pts = sorted(points, key=lambda p: (p["bytes"], p["rmse"]))
+    best, out = math.inf, []
+    for p in pts:
+        if p["rmse"] < best:
+            best = p["rmse"]
+            out.append(p)
+    return sorted(out, key=lambda p: p["rmse"])
+
+
+def bytes_at(fr, rmse):
+    """Bytes the front needs for `rmse`, interpolated in log-log between
+    its points; None outside its range."""
+    if not fr or rmse < fr[0]["rmse"] or rmse > fr[-1]["rmse"]:
+        return None
+    for a, b in zip(fr, fr[1:]):
+        if a["rmse"] <= rmse <= b["rmse"]:
+            if b["rmse"] == a["rmse"]:
+                return min(a["bytes"], b["bytes"])
+            w = (math.log(rmse) - math.log(a["rmse"])) / (math.log(b["rmse"]) - math.log(a["rmse"]))
+            return math.exp((1 - w) * math.log(a["bytes"]) + w * math.log(b["bytes"]))
+    return fr[-1]["bytes"]
+
+
+def plot(name, points, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("  (no matplotlib: no plot)")
+        return
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    styles = {
+        "tucker": ("tab:blue", "o", "tucker, f32 sections (format 1)"),
+        "tucker-quantized": ("tab:green", "s", "tucker, quantized (format 2)"),
+        "nmf": ("tab:orange", "^", "nmf"),
+        "peers": ("tab:red", "v", "peers (Peers et al. 2006)"),
+        "sz3": ("black", "x", "SZ3 (abs. bound, per channel)"),
+        "zfp": ("tab:gray", "+", "ZFP (accuracy, per channel)"),
+    }
+    for fam, (colour, marker, label) in styles.items():
+        pts = [p for p in points if p["family"] == fam]
+        if not pts:
+            continue
+        ax.scatter([p["bytes"] for p in pts], [p["rmse"] for p in pts], s=10, color=colour, marker=marker, alpha=0.35)
+        fr = front(pts)
+        ax.plot([p["bytes"] for p in fr], [p["rmse"] for p in fr], color=colour, marker=marker, ms=4, label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("file bytes")
+    ax.set_ylabel("RMSE")
+    ax.set_title(f"{name}: bytes against RMSE (fronts; faint: every file)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def tables(results):
+    lines = []
+    for name, r in results.items():
+        pts = r["points"]
+        fams = {f: front([p for p in pts if p["family"] == f]) for f in sorted({p["family"] for p in pts})}
+        best = front([p for p in pts if p["family"] in ("tucker-quantized", "nmf", "peers")])
+        lines.append(f"### {name} ({r['shape']}, {r['bytes']} bytes of data)\n")
+        lines.append("Bytes at matched RMSE, at each point of the f32 tucker front (today's files):\n")
+        cols = ["tucker-quantized", "nmf", "peers", "sz3", "zfp"]
+        cols = [c for c in cols if c in fams]
+        lines.append("| RMSE | tucker f32 | " + " | ".join(cols) + " | f32 / best sssfactor | best sssfactor / SZ3 |")
+        lines.append("|---|---|" + "---|" * len(cols) + "---|---|")
+        for p in fams.get("tucker", []):
+            rm = p["rmse"]
+            cells = []
+            for c in cols:
+                b = bytes_at(fams[c], rm)
+                cells.append("–" if b is None else f"{b:,.0f}")
+            b_best = bytes_at(best, rm)
+            b_sz = bytes_at(fams.get("sz3", []), rm)
+            ratio = "–" if b_best is None else f"{p['bytes'] / b_best:.2f}"
+            vs_sz = "–" if b_best is None or b_sz is None else f"{b_best / b_sz:.2f}"
+            lines.append(f"| {rm:.3e} | {p['bytes']:,} | " + " | ".join(cells) + f" | {ratio} | {vs_sz} |")
+        lines.append("")
+        lines.append("Median seconds over each family's files (compress, decompress whole):\n")
+        lines.append("| family | files | compress s | decompress s |")
+        lines.append("|---|---|---|---|")
+        for f in sorted({p["family"] for p in pts}):
+            fp = [p for p in pts if p["family"] == f]
+            c = float(np.median([p["compress_seconds"] for p in fp]))
+            d = float(np.median([p["decompress_seconds"] for p in fp]))
+            lines.append(f"| {f} | {len(fp)} | {c:.3f} | {d:.3f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("out")
+    ap.add_argument("--big", action="store_true", help="also a >= 1 GB generate dataset")
+    ap.add_argument("--datasets", default=",".join(PRESETS))
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    work = os.path.join(a.out, "work")
+    os.makedirs(work, exist_ok=True)
+    results = {}
+    names = [d for d in a.datasets.split(",") if d]
+    if a.big:
+        names.append("generate-1GB")
+    for name in names:
+        npy = os.path.join(work, f"{name}.npy")
+        if name == "generate-1GB":
+            run(["generate", "-o", npy, "--grid", "448", "--kernel", "21", "--layout", "veins", "--force"])
+        else:
+            run(["simulate", name, "-o", npy, "--force"])
+        data = np.load(npy, mmap_mode="r")
+        print(f"{name}: shape {data.shape}", flush=True)
+        big = name == "generate-1GB"
+        points = sssfactor_points(name, npy, work, big)
+        points += error_bounded_points(np.asarray(data), float(data.max()))
+        results[name] = {"shape": list(data.shape), "bytes": int(data.nbytes), "points": points}
+        plot(name, points, os.path.join(a.out, f"{name}-rd.png"))
+        del data
+        os.remove(npy)
+        with open(os.path.join(a.out, "rate_distortion.json"), "w") as fh:
+            json.dump(results, fh, indent=1)
+    with open(os.path.join(a.out, "tables.md"), "w") as fh:
+        fh.write(tables(results))
+    print(tables(results))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
