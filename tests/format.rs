@@ -55,8 +55,10 @@ fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
     let tmp = tempfile::tempdir().unwrap();
     let data = s(&tmp.path().join("d.npy"));
     common::cli::simulate("veined-marble", &data, 10, 7);
-    let cases: [&[&str]; 7] = [
+    let cases: [&[&str]; 9] = [
         &["-T", "4", "-P", "2"],
+        &["-T", "4", "-P", "2", "--quantize", "off"],
+        &["-T", "8", "-P", "3", "--quantize", "20%"],
         &["-T", "3", "-P", "5", "--shift", "linear"],
         &["-T", "2", "-P", "0"],
         &["-T", "6", "-P", "3", "--solver", "rank1"],
@@ -214,6 +216,7 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
         g: m.g.clone(),
         h: m.h.clone(),
         beta: m.beta.clone(),
+        codes: None,
     };
     parts.row_shift[7] = [5, 0]; // KH = 5
     let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
@@ -224,4 +227,108 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
         e.contains("row 7 has a shift outside the 5x5 kernel"),
         "{e}"
     );
+}
+
+/// A small quantized model (format 2), compressed through the library.
+fn quantized_model() -> sssfactor::model::Model {
+    let data = common::low_rank_dataset(6, 7, 5, 3);
+    let opts = sssfactor::pipeline::CompressOptions {
+        terms: 3,
+        degree: 2,
+        quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
+        ..Default::default()
+    };
+    sssfactor::pipeline::compress(&data, &opts, &common::hidden())
+        .unwrap()
+        .0
+}
+
+#[test]
+fn forged_version_2_files_reach_every_semantic_check() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = quantized_model();
+    let mut good = Vec::new();
+    m.write_to(&mut good).unwrap();
+    assert_eq!(u16::from_le_bytes([good[8], good[9]]), 2, "format 2");
+    assert!(AnyModel::from_bytes(Path::new("good"), &good).is_ok());
+    let header_len = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let entry = |i: usize| 32 + header_len + 64 * i;
+    // an unknown predictor byte (the entry's offset 18), resealed
+    let mut b = good.clone();
+    b[entry(2) + 18] = 9;
+    let e = refusal(tmp.path(), "predictor.sssf", resealed(b));
+    assert!(e.contains("section 'f' has unknown predictor 9"), "{e}");
+    // a major version that disagrees with the header
+    let mut b = good.clone();
+    b[8] = 1;
+    let e = refusal(tmp.path(), "major.sssf", resealed(b));
+    assert!(
+        e.contains("format version 1, but the header has quantization"),
+        "{e}"
+    );
+    // codes forged through the library's own writer, every checksum right
+    let forge = |name: &str, edit: &dyn Fn(&mut sssfactor::model::Parts)| -> String {
+        let mut parts = sssfactor::model::Parts {
+            row_max: m.row_max.clone(),
+            row_shift: m.row_shift.clone(),
+            f: m.f.clone(),
+            g: m.g.clone(),
+            h: m.h.clone(),
+            beta: m.beta.clone(),
+            codes: m.codes.clone(),
+        };
+        edit(&mut parts);
+        let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
+        let mut bytes = Vec::new();
+        forged.write_to(&mut bytes).unwrap();
+        refusal(tmp.path(), name, bytes)
+    };
+    let e = forge("shift.sssf", &|p| p.row_shift[7] = [0, 5]);
+    assert!(
+        e.contains("row 7 has a shift outside the 5x5 kernel"),
+        "{e}"
+    );
+    let e = forge("max.sssf", &|p| {
+        p.codes.as_mut().unwrap().row_max[3] = 0xFF00
+    });
+    assert!(
+        e.contains("row 3's maximum has code 65280, not that of a finite f32"),
+        "{e}"
+    );
+    let e = forge("beta.sssf", &|p| {
+        p.codes.as_mut().unwrap().beta[4] = i32::MAX
+    });
+    assert!(
+        e.contains("section 'beta': code 4 is 2147483647, beyond"),
+        "{e}"
+    );
+    let e = forge("f.sssf", &|p| p.codes.as_mut().unwrap().f[2] = i32::MIN);
+    assert!(
+        e.contains("section 'f': code 2 is -2147483648, beyond"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_version_2_file_decodes_to_what_was_fitted_and_rewrites_identically() {
+    let m = quantized_model();
+    let mut bytes = Vec::new();
+    m.write_to(&mut bytes).unwrap();
+    let read = sssfactor::model::Model::from_bytes(Path::new("q"), &bytes).unwrap();
+    assert_eq!(read.header, m.header);
+    for (a, b) in [
+        (&read.f, &m.f),
+        (&read.h, &m.h),
+        (&read.beta, &m.beta),
+        (&read.row_max, &m.row_max),
+    ] {
+        let (a, b): (Vec<u32>, Vec<u32>) = (
+            a.iter().map(|x| x.to_bits()).collect(),
+            b.iter().map(|x| x.to_bits()).collect(),
+        );
+        assert_eq!(a, b);
+    }
+    let mut again = Vec::new();
+    read.write_to(&mut again).unwrap();
+    assert!(again == bytes, "written back to other bytes");
 }

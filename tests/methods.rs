@@ -163,9 +163,21 @@ fn compare_methods_reports_every_method() {
         assert_eq!(points.iter().filter(|p| p["method"] == m).count(), 3);
     }
     // each point's bytes are a real file's: tucker T=2 P=2 against compress
+    // (compare-methods measures f32 sections, format 1)
     let file = s(&tmp.path().join("t.sssf"));
     let c = ok(&run(&[
-        "compress", &data, "-o", &file, "-T", "2", "-P", "2", "--json", "-q",
+        "compress",
+        &data,
+        "-o",
+        &file,
+        "-T",
+        "2",
+        "-P",
+        "2",
+        "--json",
+        "-q",
+        "--quantize",
+        "off",
     ]));
     let p = points
         .iter()

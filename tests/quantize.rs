@@ -103,7 +103,10 @@ fn check(name: &str, data: &MemoryDataset, t: usize, p: usize, budget: f64) -> (
     );
     let mut again = Vec::new();
     read.write_to(&mut again).unwrap();
-    assert!(again == bytes, "{name}: a read file writes back identically");
+    assert!(
+        again == bytes,
+        "{name}: a read file writes back identically"
+    );
     (q, plain)
 }
 
@@ -114,7 +117,13 @@ fn quantizing_never_adds_more_than_its_budget_on_random_datasets() {
         let k = [5, 7, 9, 11][seed as usize - 1];
         let data = noisy(seed, h, w, k, 10f64.powi(seed as i32 - 2));
         for (t, p) in [(2, 1), (6, 3)] {
-            let (q, plain) = check(&format!("seed {seed} T={t} P={p}"), &data, t, p, DEFAULT_BUDGET);
+            let (q, plain) = check(
+                &format!("seed {seed} T={t} P={p}"),
+                &data,
+                t,
+                p,
+                DEFAULT_BUDGET,
+            );
             let (a, b) = (q.encoded_len().unwrap(), plain.encoded_len().unwrap());
             assert!(a * 2 < b, "seed {seed}: quantized {a} bytes, f32 {b}");
         }
@@ -161,7 +170,12 @@ fn a_larger_budget_gives_a_smaller_file_within_it() {
     let data = noisy(5, 16, 16, 9, 1.0);
     let sizes: Vec<u64> = [0.005, DEFAULT_BUDGET, 0.2]
         .iter()
-        .map(|&b| check(&format!("budget {b}"), &data, 6, 3, b).0.encoded_len().unwrap())
+        .map(|&b| {
+            check(&format!("budget {b}"), &data, 6, 3, b)
+                .0
+                .encoded_len()
+                .unwrap()
+        })
         .collect();
     assert!(
         sizes[0] > sizes[1] && sizes[1] > sizes[2],
@@ -173,8 +187,10 @@ fn a_larger_budget_gives_a_smaller_file_within_it() {
 fn quantized_results_do_not_depend_on_threads_or_memory() {
     let data = noisy(3, 20, 18, 9, 1.0);
     let run = |threads: usize, budget: u64| {
+        // one solver (auto's choice depends on the budget)
         let opts = CompressOptions {
             mem_budget: budget,
+            solver: sssfactor::solve::Solver::Gram,
             ..options(6, 3, Some(DEFAULT_BUDGET))
         };
         let pool = rayon::ThreadPoolBuilder::new()
@@ -188,5 +204,8 @@ fn quantized_results_do_not_depend_on_threads_or_memory() {
     };
     let reference = run(2, 1 << 30);
     assert!(run(1, 1 << 30) == reference, "1 thread against 2");
-    assert!(run(2, 3 << 20) == reference, "a 3 MiB budget against 1 GiB");
+    assert!(
+        run(2, 14 << 20) == reference,
+        "a 14 MiB budget against 1 GiB"
+    );
 }

@@ -66,6 +66,8 @@ fn sweep_points_are_what_compress_and_eval_give() {
             &ps,
             "--solver",
             "gram",
+            "--quantize",
+            "off",
             "--json",
             "-q",
         ]));

@@ -195,7 +195,7 @@ def plot(name, points, path):
     ax.set_ylabel("RMSE")
     ax.set_title(f"{name}: bytes against RMSE (fronts; faint: every file)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -7,8 +7,8 @@ use clap::{Args, Parser, Subcommand};
 
 use super::help::*;
 use super::values::{
-    LayoutArg, MethodArg, OnBadImageArg, ShiftArg, SolverArg, at_least_one, lib_enum, pair,
-    Quantize, pattern, quantize, seconds, size,
+    LayoutArg, MethodArg, OnBadImageArg, Quantize, ShiftArg, SolverArg, at_least_one, lib_enum,
+    pair, pattern, quantize, seconds, size,
 };
 
 use sssfactor::capture::OnBadImage;

@@ -13,8 +13,8 @@ use ndarray::{Array3, Array5};
 
 pub use header::{FitStats, Header, Method, NmfInfo, psnr};
 pub use nmf::NmfModel;
-use reconstruct::{RowScratch, Terms, colour_row};
 pub use quantized::values as quantized_values;
+use reconstruct::{RowScratch, Terms, colour_row};
 pub use representation::{AnyModel, AnyScratch, Representation};
 
 use crate::container::{self as file, ElemType, ReadSection, Section};
@@ -132,7 +132,9 @@ impl Model {
             }
             (None, None) => {}
             (Some(_), None) => return Err(mismatch("no codes".into(), "a quantized header")),
-            (None, Some(_)) => return Err(mismatch("codes".into(), "a header without quantization")),
+            (None, Some(_)) => {
+                return Err(mismatch("codes".into(), "a header without quantization"));
+            }
         }
         let layout = section_layout(&header);
         let lens = [
@@ -437,31 +439,28 @@ pub(crate) fn read_file(
     };
     // the header is parsed and checked once, when the first section needs it
     let parsed = std::cell::OnceCell::new();
-    let expected = |major: u16,
-                    json: &[u8],
-                    name: &str,
-                    elem: ElemType|
-     -> std::result::Result<u64, String> {
-        let header: &std::result::Result<Header, String> = parsed.get_or_init(|| {
-            let header: Header =
-                serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
-            validate_header(&header)?;
-            check_version(major, &header)?;
-            Ok(header)
-        });
-        let header = header.as_ref().map_err(|e| e.clone())?;
-        if header.quantization.is_some() {
-            return quantized::expected_len(header, name, elem);
-        }
-        let (_, want, len) = layout_of(header)
-            .into_iter()
-            .find(|(n, _, _)| *n == name)
-            .ok_or_else(|| "unknown section".to_string())?;
-        if elem != want {
-            return Err(format!("element type {elem:?}, expected {want:?}"));
-        }
-        Ok(len.saturating_mul(elem.size() as u64))
-    };
+    let expected =
+        |major: u16, json: &[u8], name: &str, elem: ElemType| -> std::result::Result<u64, String> {
+            let header: &std::result::Result<Header, String> = parsed.get_or_init(|| {
+                let header: Header =
+                    serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
+                validate_header(&header)?;
+                check_version(major, &header)?;
+                Ok(header)
+            });
+            let header = header.as_ref().map_err(|e| e.clone())?;
+            if header.quantization.is_some() {
+                return quantized::expected_len(header, name, elem);
+            }
+            let (_, want, len) = layout_of(header)
+                .into_iter()
+                .find(|(n, _, _)| *n == name)
+                .ok_or_else(|| "unknown section".to_string())?;
+            if elem != want {
+                return Err(format!("element type {elem:?}, expected {want:?}"));
+            }
+            Ok(len.saturating_mul(elem.size() as u64))
+        };
     let container = file::read_container(
         path,
         bytes,
@@ -516,7 +515,11 @@ fn check_version(major: u16, h: &Header) -> std::result::Result<(), String> {
     if major != want {
         return Err(format!(
             "format version {major}, but the header {} quantization (version {want})",
-            if h.quantization.is_some() { "has" } else { "has no" }
+            if h.quantization.is_some() {
+                "has"
+            } else {
+                "has no"
+            }
         ));
     }
     Ok(())

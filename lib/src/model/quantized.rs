@@ -17,13 +17,7 @@ use crate::quant::{CODE_LIMIT, Codes, Quantization, dequant};
 fn grid(h: &Header, name: &str) -> Option<Grid> {
     let s = h.shape();
     let (rows, cols) = (s.h as usize, s.w as usize);
-    let per_row = |elems| {
-        Some(Grid {
-            rows,
-            cols,
-            elems,
-        })
-    };
+    let per_row = |elems| Some(Grid { rows, cols, elems });
     match name {
         "row_max" => per_row(1),
         "row_shift" => per_row(2),
@@ -62,7 +56,12 @@ fn predictor_byte(p: Predictor) -> u8 {
 }
 
 /// The sections of a quantized model, coded.
-pub(super) fn sections<'a>(h: &Header, g: &'a [f64], codes: &'a Codes, shifts: &[[u32; 2]]) -> Vec<Section<'a>> {
+pub(super) fn sections<'a>(
+    h: &Header,
+    g: &'a [f64],
+    codes: &'a Codes,
+    shifts: &[[u32; 2]],
+) -> Vec<Section<'a>> {
     let coded = |name: &'static str, values: Vec<i64>| {
         let (p, elem, bytes) = predict::encode(&values, grid(h, name).expect("a coded section"));
         Section {
@@ -87,7 +86,10 @@ pub(super) fn sections<'a>(h: &Header, g: &'a [f64], codes: &'a Codes, shifts: &
             raw: Box::new(move || g.iter().flat_map(|x| x.to_le_bytes()).collect()),
         },
         coded("h", wide(&codes.h)),
-        coded("beta", channel_differences(&codes.beta, h.shape().channels(), h.degree + 1)),
+        coded(
+            "beta",
+            channel_differences(&codes.beta, h.shape().channels(), h.degree + 1),
+        ),
     ]
 }
 
@@ -160,7 +162,10 @@ pub(super) fn decode(
     };
     let max_codes = codes_of(&row_max)?;
     let infinite = f32::INFINITY.to_bits() >> (23 - crate::quant::ROW_MAX_BITS);
-    if let Some(i) = max_codes.iter().position(|&c| c < 0 || c >= infinite as i64) {
+    if let Some(i) = max_codes
+        .iter()
+        .position(|&c| c < 0 || c >= infinite as i64)
+    {
         return Err(bad(format!(
             "row {i}'s maximum has code {}, not that of a finite f32",
             max_codes[i]
@@ -208,7 +213,11 @@ pub fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Pa
     let t = header.terms;
     let s = header.shape();
     let per_row = s.channels() * (header.degree + 1);
-    let row_max: Vec<f32> = codes.row_max.iter().map(|&c| dequant::row_max_value(c)).collect();
+    let row_max: Vec<f32> = codes
+        .row_max
+        .iter()
+        .map(|&c| dequant::row_max_value(c))
+        .collect();
     let f = codes
         .f
         .chunks_exact(t.max(1))
@@ -230,7 +239,10 @@ pub fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Pa
         .beta
         .chunks_exact(per_row.max(1))
         .zip(&row_max)
-        .flat_map(|(row, &m)| row.iter().map(move |&c| dequant::beta_value(c, q.beta_step, m)))
+        .flat_map(|(row, &m)| {
+            row.iter()
+                .map(move |&c| dequant::beta_value(c, q.beta_step, m))
+        })
         .collect();
     Parts {
         row_max,

@@ -18,6 +18,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use serde_json::json;
 
 use super::CompressOptions;
+use super::quantize::{Quantizer, Steps};
 use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::dataset::RowSource;
 use crate::error::Result;
@@ -27,7 +28,6 @@ use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Method, Model, Parts};
 use crate::preprocess::{Aligner, RowAlign};
 use crate::quant::{Codes, Quantization, dequant};
-use super::quantize::{Quantizer, Steps};
 use crate::solve::{AlignedChunk, AlignedOperator, Factors, RowCoefficients};
 use crate::stream::Step;
 
@@ -143,9 +143,15 @@ fn record<'a>(factors: &'a Factors, out: &'a Output) -> Record<'a> {
         meta["extremes"] = json!(out.extremes);
         arrays.extend([
             ("errors0", Array::F64(Cow::Owned(sums(&out.errors0)))),
-            ("codes_row_max", Array::U32(Cow::Borrowed(&out.codes.row_max))),
+            (
+                "codes_row_max",
+                Array::U32(Cow::Borrowed(&out.codes.row_max)),
+            ),
             ("codes_f", Array::U32(Cow::Owned(as_u32(&out.codes.f)))),
-            ("codes_beta", Array::U32(Cow::Owned(as_u32(&out.codes.beta)))),
+            (
+                "codes_beta",
+                Array::U32(Cow::Owned(as_u32(&out.codes.beta))),
+            ),
         ]);
     }
     Record {
@@ -194,7 +200,14 @@ fn load(
     let quantized = quant.is_some();
     let mut out = Output::new(n, width, quant);
     out.next_row = next_row;
-    out.f = r.f32s("f", if stored && !quantized { 0 } else { next_row * t })?;
+    out.f = r.f32s(
+        "f",
+        if stored && !quantized {
+            0
+        } else {
+            next_row * t
+        },
+    )?;
     out.beta = r.f32s("beta", next_row * width)?;
     out.row_max = r.f32s("row_max", next_row)?;
     out.row_shift = shifts.chunks_exact(2).map(|s| [s[0], s[1]]).collect();
@@ -274,7 +287,16 @@ pub fn fit_colours(
             let quant = match opts.quantize {
                 Some(budget) => {
                     op.progress().stage("choosing quantization steps");
-                    Some((super::quantize::choose(&pass, source, &factors, budget, op.buffer_bytes())?, 1))
+                    Some((
+                        super::quantize::choose(
+                            &pass,
+                            source,
+                            &factors,
+                            budget,
+                            op.buffer_bytes(),
+                        )?,
+                        1,
+                    ))
                 }
                 None => None,
             };

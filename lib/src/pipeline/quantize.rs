@@ -162,7 +162,8 @@ impl<'s> Sample<'s> {
         let mut rows: Vec<usize> = (0..count).map(|i| i * stride % n).collect();
         rows.sort_unstable();
         let piece_bytes = (PIECE * (shape.row_len() * 4 + shape.offsets() * 24 + 64)) as u64;
-        let parallel = ((memory / piece_bytes.max(1)) as usize).clamp(1, rayon::current_num_threads());
+        let parallel =
+            ((memory / piece_bytes.max(1)) as usize).clamp(1, rayon::current_num_threads());
         Sample {
             source,
             rows,
@@ -207,10 +208,8 @@ impl<'s> Sample<'s> {
         let pieces: Vec<usize> = (0..self.rows.len().div_ceil(PIECE)).collect();
         let mut out = Vec::with_capacity(pieces.len());
         for group in pieces.chunks(self.parallel) {
-            let fitted: Result<Vec<FitChunk>> = group
-                .par_iter()
-                .map(|&p| self.fit_piece(pass, p))
-                .collect();
+            let fitted: Result<Vec<FitChunk>> =
+                group.par_iter().map(|&p| self.fit_piece(pass, p)).collect();
             out.extend(fitted?);
         }
         Ok(out)
@@ -275,7 +274,13 @@ pub(super) fn choose(
     }
     let floor = |max: f64| (max * PRECISION).max(f64::MIN_POSITIVE);
     let h_floor: Vec<f64> = (0..t)
-        .map(|j| floor(factors.h[j * k..(j + 1) * k].iter().fold(0.0, |m, v| m.max(v.abs()))))
+        .map(|j| {
+            floor(
+                factors.h[j * k..(j + 1) * k]
+                    .iter()
+                    .fold(0.0, |m, v| m.max(v.abs())),
+            )
+        })
         .collect();
     let scale_up = n as f64 / count as f64;
     let steps_for = |d: f64| {
@@ -288,7 +293,7 @@ pub(super) fn choose(
         };
         let mut s = Steps {
             f: step(c as f64, floor(f_max)),
-            beta: step(k as f64 * std::env::var("SSSF_BW").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0), floor(beta_max)),
+            beta: step(k as f64, floor(beta_max)),
             h: (0..t)
                 .map(|j| step(c as f64 * energy[j] * scale_up, h_floor[j]))
                 .collect(),
@@ -333,8 +338,5 @@ pub(super) fn choose(
         let ratio = if added > 0.0 { target / added } else { 8.0 };
         d *= ratio.clamp(0.125, 8.0);
     }
-    Ok(best
-        .map(|(_, s)| s)
-        .or(finest)
-        .expect("at least one try"))
+    Ok(best.map(|(_, s)| s).or(finest).expect("at least one try"))
 }

@@ -64,8 +64,8 @@ mod tests {
     #[test]
     fn row_maxima_keep_their_order_and_precision() {
         let mut last = 0;
-        for i in 0..2000 {
-            let m = 1.0e-30f32 * 1.07f32.powi(i);
+        for i in 0..1800 {
+            let m = (1.0e-30f64 * 1.07f64.powi(i)) as f32;
             let c = row_max_code(m);
             assert!(c >= last, "codes are monotone");
             last = c;

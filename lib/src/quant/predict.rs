@@ -74,11 +74,7 @@ impl Grid {
     }
 
     /// The residual of each code under `p`, zigzag-coded, in order.
-    fn residuals<'a>(
-        &self,
-        codes: &'a [i64],
-        p: Predictor,
-    ) -> impl Iterator<Item = u64> + 'a {
+    fn residuals<'a>(&self, codes: &'a [i64], p: Predictor) -> impl Iterator<Item = u64> + 'a {
         let (w, e) = (self.cols, self.elems);
         codes.iter().enumerate().map(move |(idx, &q)| {
             let (cell, k) = (idx / e, idx % e);
@@ -145,7 +141,10 @@ pub fn encode(codes: &[i64], grid: Grid) -> (Predictor, ElemType, Vec<u8>) {
         let b = residuals().flat_map(|z| (z as u32).to_le_bytes());
         (ElemType::U32, b.collect())
     } else {
-        (ElemType::U64, residuals().flat_map(|z| z.to_le_bytes()).collect())
+        (
+            ElemType::U64,
+            residuals().flat_map(|z| z.to_le_bytes()).collect(),
+        )
     };
     (p, elem, bytes)
 }
@@ -209,7 +208,9 @@ mod tests {
             cols: 16,
             elems: 1,
         };
-        let codes: Vec<i64> = (0..256).map(|i| 1000 + (i / 16) * 3 + (i % 16) * 5).collect();
+        let codes: Vec<i64> = (0..256)
+            .map(|i| 1000 + (i / 16) * 3 + (i % 16) * 5)
+            .collect();
         let (p, elem, _) = encode(&codes, grid);
         assert_eq!(p, Predictor::Lorenzo);
         assert_eq!(elem, ElemType::U16); // the first code, 1000, zigzags to 2000

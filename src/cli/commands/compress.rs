@@ -13,7 +13,6 @@ use super::{
 };
 use crate::cli::args::CompressArgs;
 use crate::cli::values::Quantize;
-use sssfactor::quant::Quantization;
 use sssfactor::budget::human;
 use sssfactor::capture::BadImage;
 use sssfactor::checkpoint::Stage;
@@ -21,6 +20,7 @@ use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Model};
 use sssfactor::pipeline::{self, CompressOptions, CompressStats};
+use sssfactor::quant::Quantization;
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {

@@ -332,7 +332,9 @@ impl fmt::Display for Inspected<'_> {
             "section", "stored", "raw", "type"
         )?;
         for s in self.sections {
-            let predictor = s.predictor.map_or("-".to_string(), |p| format!("{p:?}").to_lowercase());
+            let predictor = s
+                .predictor
+                .map_or("-".to_string(), |p| format!("{p:?}").to_lowercase());
             writeln!(
                 f,
                 "  {:<10} {:>12} {:>12}  {:<6} {predictor}",
