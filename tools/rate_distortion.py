@@ -9,12 +9,13 @@ veined-marble, simulated here; with --big also a >= 1 GB `generate`
 dataset, tucker only), it runs
 
 - sssfactor compress, tucker, T in {1, 2, 4, 8, 15, 25, 40} x P in
-  {1, 2, 4}, once with `--quantize off` (f32 sections, format 1: the files
+  {1, 2, 4} (the large dataset: T up to 15, P in {2, 4}), once with `--quantize off` (f32 sections, format 1: the files
   before quantization) and once with the default `--quantize auto`;
 - sssfactor compress --method nmf and --method peers, K in {1, 2, 4, 8, 16}
   (presets only: HALS makes one pass per iteration);
 - SZ3 per channel on the (H, W, KH, KW) array with an absolute error bound,
-  and ZFP per channel in fixed-accuracy mode, over a range of bounds;
+  and ZFP per channel in fixed-accuracy mode, over a range of bounds (14;
+  8 on the large dataset);
 
 and records bytes, RMSE (sssfactor: the header's, measured by the fitting
 pass; SZ3/ZFP: measured here after decompressing), compress and
@@ -71,8 +72,9 @@ def compress(npy, out, extra):
 
 def sssfactor_points(name, npy, work, big):
     points = []
-    for t in TERMS:
-        for p in DEGREES:
+    # the large dataset: fewer files (each costs two passes over 1 GB)
+    for t in TERMS[:5] if big else TERMS:
+        for p in DEGREES[1:] if big else DEGREES:
             for q in ["off", "auto"]:
                 out = os.path.join(work, f"{name}-T{t}-P{p}-{q}.sssf")
                 r = compress(npy, out, ["-T", str(t), "-P", str(p), "--quantize", q])
@@ -92,13 +94,13 @@ def sssfactor_points(name, npy, work, big):
     return points
 
 
-def error_bounded_points(data, peak):
+def error_bounded_points(data, peak, big):
     import pysz
     import zfpy
 
     points = []
     n = data.size
-    for rel in np.geomspace(2e-4, 5e-2, 14):
+    for rel in np.geomspace(2e-4, 5e-2, 8 if big else 14):
         eb = float(rel * peak)
         for family in ["sz3", "zfp"]:
             # ZFP's tolerance bounds the error far more loosely than it lands
@@ -260,7 +262,7 @@ def main():
         print(f"{name}: shape {data.shape}", flush=True)
         big = name == "generate-1GB"
         points = sssfactor_points(name, npy, work, big)
-        points += error_bounded_points(np.asarray(data), float(data.max()))
+        points += error_bounded_points(np.asarray(data), float(data.max()), big)
         results[name] = {"shape": list(data.shape), "bytes": int(data.nbytes), "points": points}
         plot(name, points, os.path.join(a.out, f"{name}-rd.png"))
         del data

@@ -280,6 +280,7 @@ pub fn fit_colours(
         dims: (k, c, t),
         degree: opts.degree,
         quant: None,
+        unquantized_too: true,
     };
     let mut out = match resumed {
         Some(Resumed(out)) => out,
@@ -449,8 +450,11 @@ pub(super) struct FitPass<'a> {
     /// (offsets, channels, terms)
     pub dims: (usize, usize, usize),
     pub degree: usize,
-    /// Quantizing: the steps and the quantized terms.
+    /// Quantizing: the steps and the quantized terms...
     pub quant: Option<&'a Quantizer>,
+    /// ...and whether to fit each row unquantized too (to measure what
+    /// quantizing added: the full pass does, a sample's trial need not).
+    pub unquantized_too: bool,
 }
 
 /// Per-row work space of the fitting pass.
@@ -543,8 +547,10 @@ impl FitPass<'_> {
                     out.errors.add_row(raw, &w.recon);
                 }
                 Some(q) => {
-                    self.fit_row(raw, align, f_row, self.terms, &mut w, &mut beta0)?;
-                    out.errors0.add_row(raw, &w.recon);
+                    if self.unquantized_too {
+                        self.fit_row(raw, align, f_row, self.terms, &mut w, &mut beta0)?;
+                        out.errors0.add_row(raw, &w.recon);
+                    }
                     let rc = r * c * np..(r + 1) * c * np;
                     let codes = RowCodes {
                         max: &mut out.codes.row_max[r],

@@ -125,6 +125,10 @@ const PRECISION: f64 = 1.0 / (1u64 << 24) as f64;
 /// sample's misjudging the whole).
 const AIM: f64 = 0.75;
 
+/// Steps tried on the sample at most (added error is about linear in D,
+/// so two or three usually land in the aimed band).
+const MAX_TRIES: usize = 6;
+
 /// The most rows the sample holds.
 const MAX_SAMPLE: usize = 4096;
 
@@ -247,7 +251,8 @@ pub(super) fn choose(
 
     // unquantized: the error to compare with, and the codes' magnitudes
     let plain = sample.fit(pass)?;
-    let sse0 = merged(&plain, |c| &c.errors).sse;
+    let errors0 = merged(&plain, |c| &c.errors);
+    let sse0 = errors0.sse;
     let (mut f_max, mut beta_max) = (0.0f64, 0.0f64);
     let mut energy = vec![0.0f64; t];
     let mut index = 0;
@@ -315,17 +320,15 @@ pub(super) fn choose(
     }
     let mut best: Option<(f64, Steps)> = None;
     let mut finest: Option<Steps> = None;
-    for _ in 0..8 {
+    for _ in 0..MAX_TRIES {
         let steps = steps_for(d);
         let quantizer = Quantizer::new(steps.clone(), factors);
         let quantized = sample.fit(&FitPass {
             quant: Some(&quantizer),
+            unquantized_too: false,
             ..*pass
         })?;
-        let added = added_fraction(
-            &merged(&quantized, |c| &c.errors),
-            &merged(&quantized, |c| &c.errors0),
-        );
+        let added = added_fraction(&merged(&quantized, |c| &c.errors), &errors0);
         if added <= target && best.as_ref().is_none_or(|(bd, _)| d > *bd) {
             best = Some((d, steps.clone()));
         }
