@@ -126,6 +126,8 @@ fn sweep_points_are_what_compress_and_eval_give() {
         "2",
         "--solver",
         "rank1",
+        "--quantize",
+        "off",
         "-q",
     ]));
     let e = eval_json(&file, &data);
