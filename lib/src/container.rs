@@ -174,7 +174,7 @@ fn frame(major: u16, header_json: &[u8], entries: &[Entry]) -> Vec<u8> {
 }
 
 /// Serializes a container of format version `major` to `w`, sections
-/// compressed (see [`Section::codec`]). Sections are compressed first, so
+/// compressed (plain zstd for u32 and u8, byte-shuffled zstd for the rest). Sections are compressed first, so
 /// the table can hold their final offsets; a factored file is a few
 /// percent of the data it models.
 pub fn write_container(

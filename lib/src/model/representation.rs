@@ -180,6 +180,9 @@ impl Representation for NmfModel {
 
 /// A model of any method, as a `.sssf` file opens.
 #[derive(Clone, Debug)]
+// Both variants are several hundred bytes of vectors' headers; boxing one
+// would add an indirection to every query for nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum AnyModel {
     Tucker(Model),
     Nmf(NmfModel),
