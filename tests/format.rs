@@ -209,15 +209,7 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf"),
     )
     .unwrap();
-    let mut parts = sssfactor::model::Parts {
-        row_max: m.row_max.clone(),
-        row_shift: m.row_shift.clone(),
-        f: m.f.clone(),
-        g: m.g.clone(),
-        h: m.h.clone(),
-        beta: m.beta.clone(),
-        codes: None,
-    };
+    let mut parts = m.parts();
     parts.row_shift[7] = [5, 0]; // KH = 5
     let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
     let path = tmp.path().join("shift-written.sssf");
@@ -268,15 +260,7 @@ fn forged_version_2_files_reach_every_semantic_check() {
     );
     // codes forged through the library's own writer, every checksum right
     let forge = |name: &str, edit: &dyn Fn(&mut sssfactor::model::Parts)| -> String {
-        let mut parts = sssfactor::model::Parts {
-            row_max: m.row_max.clone(),
-            row_shift: m.row_shift.clone(),
-            f: m.f.clone(),
-            g: m.g.clone(),
-            h: m.h.clone(),
-            beta: m.beta.clone(),
-            codes: m.codes.clone(),
-        };
+        let mut parts = m.parts();
         edit(&mut parts);
         let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
         let mut bytes = Vec::new();

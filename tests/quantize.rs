@@ -8,7 +8,7 @@ use common::*;
 use sssfactor::dataset::{MemoryDataset, RowSource, Shape};
 use sssfactor::model::{Model, Representation};
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
-use sssfactor::quant::DEFAULT_BUDGET;
+use sssfactor::quant::{DEFAULT_BUDGET, LimitedBy};
 
 fn options(t: usize, p: usize, quantize: Option<f64>) -> CompressOptions {
     CompressOptions {
@@ -64,14 +64,14 @@ fn check(name: &str, data: &MemoryDataset, t: usize, p: usize, budget: f64) -> (
         "{name}: the quantized pass's unquantized fit"
     );
     // never more than the budget, unless f32 precision set the steps
-    if info.limited_by == "budget" {
+    if info.limited_by == LimitedBy::Budget {
         assert!(
             info.added_mse_fraction <= budget,
             "{name}: quantizing added {} of the MSE, budget {budget}",
             info.added_mse_fraction
         );
     } else {
-        assert_eq!(info.limited_by, "precision", "{name}");
+        assert_eq!(info.limited_by, LimitedBy::Precision, "{name}");
         let rms = q.header.fit.data_rms;
         assert!(
             q.header.fit.rmse <= plain.header.fit.rmse + 1e-6 * rms,

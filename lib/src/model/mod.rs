@@ -13,7 +13,6 @@ use ndarray::{Array3, Array5};
 
 pub use header::{FitStats, Header, Method, NmfInfo, psnr};
 pub use nmf::NmfModel;
-pub use quantized::values as quantized_values;
 use reconstruct::{RowScratch, Terms, colour_row};
 pub use representation::{AnyModel, AnyScratch, Representation};
 
@@ -174,6 +173,20 @@ impl Model {
 
     pub fn shape(&self) -> Shape {
         self.header.shape()
+    }
+
+    /// A copy of the model's arrays (to build an edited model with
+    /// [`Model::from_parts`]).
+    pub fn parts(&self) -> Parts {
+        Parts {
+            row_max: self.row_max.clone(),
+            row_shift: self.row_shift.clone(),
+            f: self.f.clone(),
+            g: self.g.clone(),
+            h: self.h.clone(),
+            beta: self.beta.clone(),
+            codes: self.codes.clone(),
+        }
     }
 
     /// Bytes the model occupies in memory (for memory budgets).

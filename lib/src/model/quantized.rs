@@ -209,7 +209,7 @@ pub(super) fn decode(
 
 /// The values a quantized model's codes stand for (docs/format.md), with
 /// `g` as given; shifts are left empty.
-pub fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts {
+fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts {
     let t = header.terms;
     let s = header.shape();
     let per_row = s.channels() * (header.degree + 1);

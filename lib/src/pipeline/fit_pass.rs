@@ -10,7 +10,9 @@
 //! of exactly what the file will hold; it fits the unquantized row too, so
 //! the cost of quantizing is measured, not estimated. If it exceeds the
 //! budget (the steps were chosen on a sample of rows:
-//! [`super::quantize`]), the pass is repeated with finer steps.
+//! [`super::quantize`]), the pass is repeated with finer steps; if a code
+//! saturated (a row brighter than any the sample saw), with steps that
+//! hold it.
 
 use std::borrow::Cow;
 
@@ -27,7 +29,7 @@ use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::model::{Header, Method, Model, Parts};
 use crate::preprocess::{Aligner, RowAlign};
-use crate::quant::{Codes, Quantization, dequant};
+use crate::quant::{Codes, LimitedBy, Quantization, dequant};
 use crate::solve::{AlignedChunk, AlignedOperator, Factors, RowCoefficients};
 use crate::stream::Step;
 
@@ -308,7 +310,7 @@ pub fn fit_colours(
         }
     };
     op.progress().stage("colour regression");
-    loop {
+    let quantizer = loop {
         let quantizer = out
             .quant
             .as_ref()
@@ -346,13 +348,13 @@ pub fn fit_colours(
             },
         )?;
         let Some((steps, attempt)) = &out.quant else {
-            break;
+            break quantizer;
         };
         let added = added_fraction(&out.errors, &out.errors0);
         let budget = opts.quantize.expect("quantizing");
         let saturated = steps.saturated(out.extremes);
         if !saturated && (added <= budget || steps.precision_limited) || *attempt >= MAX_ATTEMPTS {
-            break;
+            break quantizer;
         }
         // the sample misjudged: again, with steps no code saturates at, or
         // finer ones
@@ -364,36 +366,34 @@ pub fn fit_colours(
         let quant = Some((next, attempt + 1));
         out = Output::new(n, c * np, quant);
         ckpt.unit(op.counts(), || record(&factors, &out))?;
-    }
+    };
     let entries = shape.element_count().unwrap_or(1);
     let fit = out.errors.stats(entries, out.zero_rows);
-    let (quantization, codes, f, h, row_max) = match out.quant {
-        Some((steps, attempt)) => {
-            let q = Quantizer::new(steps, &factors);
-            let unquantized = out.errors0.stats(entries, out.zero_rows);
+    let (quantization, codes, f, h) = match (quantizer, out.quant) {
+        (Some(q), Some((_, attempt))) => {
             let info = Quantization {
                 budget: opts.quantize.expect("quantizing"),
                 f_step: q.steps.f,
                 beta_step: q.steps.beta,
-                h_steps: q.steps.h.clone(),
+                h_steps: q.steps.h,
                 row_max_bits: crate::quant::ROW_MAX_BITS,
                 added_mse_fraction: added_fraction(&out.errors, &out.errors0),
-                unquantized,
+                unquantized: out.errors0.stats(entries, out.zero_rows),
                 limited_by: if q.steps.precision_limited {
-                    "precision".into()
+                    LimitedBy::Precision
                 } else {
-                    "budget".into()
+                    LimitedBy::Budget
                 },
                 attempts: attempt,
                 sample_rows: q.steps.sample_rows,
             };
             let codes = Codes {
-                h: q.h_codes.clone(),
+                h: q.h_codes,
                 ..out.codes
             };
-            (Some(info), Some(codes), out.f, q.h, out.row_max)
+            (Some(info), Some(codes), out.f, q.h)
         }
-        None => (None, None, stored.unwrap_or(out.f), h32, out.row_max),
+        _ => (None, None, stored.unwrap_or(out.f), h32),
     };
     let header = Header {
         terms: t,
@@ -412,7 +412,7 @@ pub fn fit_colours(
     Model::from_parts(
         header,
         Parts {
-            row_max,
+            row_max: out.row_max,
             row_shift: out.row_shift,
             f,
             g: factors.g,
@@ -464,7 +464,6 @@ struct Work {
     recon: Vec<f32>,
     fitter: RowFitter,
     fitted: Vec<f64>,
-    f_q: Vec<f32>,
 }
 
 impl FitPass<'_> {
@@ -520,7 +519,6 @@ impl FitPass<'_> {
             recon: vec![0.0f32; k * c],
             fitter: RowFitter::new(k, c, self.degree),
             fitted: vec![0.0f64; c * np],
-            f_q: vec![0.0f32; t],
         };
         let mut beta0 = vec![0.0f32; c * np];
         if self.quant.is_some() {
@@ -543,31 +541,24 @@ impl FitPass<'_> {
             match self.quant {
                 None => {
                     let b = &mut out.beta[r * c * np..(r + 1) * c * np];
-                    self.fit_row(raw, align, f_row, self.terms, &mut w, b)?;
+                    self.fit_row(raw, align, f_row, &mut w, b)?;
                     out.errors.add_row(raw, &w.recon);
                 }
                 Some(q) => {
                     if self.unquantized_too {
-                        self.fit_row(raw, align, f_row, self.terms, &mut w, &mut beta0)?;
+                        self.fit_row(raw, align, f_row, &mut w, &mut beta0)?;
                         out.errors0.add_row(raw, &w.recon);
                     }
                     let rc = r * c * np..(r + 1) * c * np;
-                    let codes = RowCodes {
-                        max: &mut out.codes.row_max[r],
-                        f: &mut out.codes.f[r * t..(r + 1) * t],
-                        beta: &mut out.codes.beta[rc.clone()],
+                    let row = RowOut {
+                        max_code: &mut out.codes.row_max[r],
+                        f_codes: &mut out.codes.f[r * t..(r + 1) * t],
+                        beta_codes: &mut out.codes.beta[rc.clone()],
+                        f: &mut out.f[r * t..(r + 1) * t],
+                        beta: &mut out.beta[rc],
+                        extremes: &mut out.extremes,
                     };
-                    let (f_q, b_q) = (&mut out.f[r * t..(r + 1) * t], &mut out.beta[rc]);
-                    out.align[r] = self.fit_row_quantized(
-                        raw,
-                        align,
-                        f_row,
-                        q,
-                        &mut w,
-                        codes,
-                        (f_q, b_q),
-                        &mut out.extremes,
-                    )?;
+                    out.align[r] = self.fit_row_quantized(raw, align, f_row, q, &mut w, row)?;
                     out.errors.add_row(raw, &w.recon);
                 }
             }
@@ -590,13 +581,12 @@ impl FitPass<'_> {
         raw: &[f32],
         align: RowAlign,
         f_row: &[f32],
-        terms: &Terms,
         w: &mut Work,
         beta: &mut [f32],
     ) -> Result<()> {
         let c = self.dims.1;
         if !align.is_zero() {
-            terms.mean_row(f_row, &mut w.scratch.mean);
+            self.terms.mean_row(f_row, &mut w.scratch.mean);
             let inv = 1.0 / align.max as f64;
             self.aligner
                 .gather_scaled(align.shift, raw, c, inv, &mut w.targets);
@@ -613,9 +603,8 @@ impl FitPass<'_> {
 
     /// One row, quantized: the maximum rounded to its code, f to its codes,
     /// the colours fitted against the mean those reconstruct and rounded
-    /// to theirs; the values into `f_q` and `b_q`, the reconstruction into
+    /// to theirs; codes and values into `out`, the reconstruction into
     /// `w.recon`. Returns the row's alignment with the quantized maximum.
-    #[allow(clippy::too_many_arguments)]
     fn fit_row_quantized(
         &self,
         raw: &[f32],
@@ -623,50 +612,51 @@ impl FitPass<'_> {
         f_row: &[f32],
         q: &Quantizer,
         w: &mut Work,
-        codes: RowCodes<'_>,
-        (f_q, b_q): (&mut [f32], &mut [f32]),
-        extremes: &mut [f64; 2],
+        out: RowOut<'_>,
     ) -> Result<RowAlign> {
         let c = self.dims.1;
         let steps = &q.steps;
-        *codes.max = dequant::row_max_code(align.max);
-        let m = dequant::row_max_value(*codes.max);
+        *out.max_code = dequant::row_max_code(align.max);
+        let m = dequant::row_max_value(*out.max_code);
         let qa = RowAlign {
             max: m,
             shift: align.shift,
         };
         if align.is_zero() {
-            codes.f.fill(0);
-            codes.beta.fill(0);
-            f_q.fill(0.0);
-            b_q.fill(0.0);
+            out.f_codes.fill(0);
+            out.beta_codes.fill(0);
+            out.f.fill(0.0);
+            out.beta.fill(0.0);
         } else {
             for (j, (&f, g)) in f_row.iter().zip(&q.terms.g).enumerate() {
                 let v = g * f as f64 * align.max as f64;
-                extremes[0] = extremes[0].max(v.abs());
-                let code = dequant::code(v, steps.f);
-                codes.f[j] = code;
-                f_q[j] = dequant::f_value(code, steps.f, m, *g);
+                out.extremes[0] = out.extremes[0].max(v.abs());
+                out.f_codes[j] = dequant::code(v, steps.f);
+                out.f[j] = dequant::f_value(out.f_codes[j], steps.f, m, *g);
             }
-            w.f_q.copy_from_slice(f_q);
-            q.terms.mean_row(&w.f_q, &mut w.scratch.mean);
+            q.terms.mean_row(out.f, &mut w.scratch.mean);
             self.aligner
                 .gather_scaled(align.shift, raw, c, 1.0 / m as f64, &mut w.targets);
             w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
-            for ((code, b), &v) in codes.beta.iter_mut().zip(b_q.iter_mut()).zip(&w.fitted) {
-                extremes[1] = extremes[1].max((v * m as f64).abs());
+            let coded = out.beta_codes.iter_mut().zip(out.beta.iter_mut());
+            for ((code, b), &v) in coded.zip(&w.fitted) {
+                out.extremes[1] = out.extremes[1].max((v * m as f64).abs());
                 *code = dequant::code(v * m as f64, steps.beta);
                 *b = dequant::beta_value(*code, steps.beta, m);
             }
         }
-        colour_row(&self.aligner, qa, b_q, c, &mut w.scratch, &mut w.recon);
+        colour_row(&self.aligner, qa, out.beta, c, &mut w.scratch, &mut w.recon);
         Ok(qa)
     }
 }
 
-/// Where one row's codes go.
-struct RowCodes<'a> {
-    max: &'a mut u32,
-    f: &'a mut [i32],
-    beta: &'a mut [i32],
+/// Where one quantized row's codes and values go, and the largest
+/// magnitudes seen so far.
+struct RowOut<'a> {
+    max_code: &'a mut u32,
+    f_codes: &'a mut [i32],
+    beta_codes: &'a mut [i32],
+    f: &'a mut [f32],
+    beta: &'a mut [f32],
+    extremes: &'a mut [f64; 2],
 }

@@ -287,6 +287,7 @@ pub(super) fn choose(
             )
         })
         .collect();
+    let (f_floor, beta_floor) = (floor(f_max), floor(beta_max));
     let scale_up = n as f64 / count as f64;
     let steps_for = |d: f64| {
         let step = |weight: f64, floor: f64| {
@@ -297,13 +298,13 @@ pub(super) fn choose(
             }
         };
         let mut s = Steps {
-            f: step(c as f64, floor(f_max)),
-            beta: step(k as f64, floor(beta_max)),
+            f: step(c as f64, f_floor),
+            beta: step(k as f64, beta_floor),
             h: (0..t)
                 .map(|j| step(c as f64 * energy[j] * scale_up, h_floor[j]))
                 .collect(),
-            f_floor: floor(f_max),
-            beta_floor: floor(beta_max),
+            f_floor,
+            beta_floor,
             h_floor: h_floor.clone(),
             precision_limited: false,
             sample_rows: count,

@@ -39,15 +39,24 @@ pub struct Quantization {
     pub unquantized: FitStats,
     /// (MSE after quantization) / (MSE without) − 1, measured.
     pub added_mse_fraction: f64,
-    /// "budget" where the budget set the steps; "precision" where f32
-    /// precision did (the model was exact to rounding: a relative budget
-    /// of zero error cannot be met).
-    pub limited_by: String,
+    /// What set the steps.
+    pub limited_by: LimitedBy,
     /// Fitting passes made to meet the budget (1 unless the first choice of
     /// steps, made on a sample of rows, added more than the budget).
     pub attempts: usize,
     /// Rows of the sample the steps were chosen on.
     pub sample_rows: usize,
+}
+
+/// What set a quantized file's steps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LimitedBy {
+    /// The error budget.
+    Budget,
+    /// f32 precision: no step may be finer (the model was exact to
+    /// rounding, so a fraction of its error cannot be met).
+    Precision,
 }
 
 /// Codes kept beside a quantized model's values, so that it is written

@@ -254,7 +254,7 @@ impl fmt::Display for QuantizedLine<'_> {
             q.budget * 100.0,
             q.unquantized.rmse
         )?;
-        if q.limited_by == "precision" {
+        if q.limited_by == sssfactor::quant::LimitedBy::Precision {
             f.write_str(", steps at f32 precision (the model is exact to rounding)")?;
         }
         if q.attempts > 1 {
