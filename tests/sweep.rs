@@ -259,6 +259,12 @@ fn target_compress(data: &str, file: &Path, target: &[&str]) -> Value {
 fn targets_pick_the_cheapest_candidate_that_meets_them() {
     let tmp = tempfile::tempdir().unwrap();
     let data = dataset(tmp.path());
+    // f32 sections: the sweep's candidates are those files
+    let target_compress = |data: &str, file: &Path, target: &[&str]| {
+        let mut args = target.to_vec();
+        args.extend_from_slice(&["--quantize", "off"]);
+        target_compress(data, file, &args)
+    };
     // the candidates of `compress -T 8 -P 3 --target-*`, swept exactly
     let sweep = ok(&run(&[
         "sweep",
@@ -311,6 +317,93 @@ fn targets_pick_the_cheapest_candidate_that_meets_them() {
         .fold(f64::INFINITY, f64::min);
     let got = eval_json(&file, &data)["rmse"].as_f64().unwrap();
     assert!((got - best).abs() <= 1e-9 * best);
+}
+
+/// The data's peak (the PSNR's), from `eval` of any file.
+fn sweep_peak(data: &str) -> f64 {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("p.sssf");
+    ok(&run(&[
+        "compress",
+        data,
+        "-o",
+        &s(&f),
+        "-T",
+        "1",
+        "-P",
+        "0",
+        "-q",
+    ]));
+    eval_json(&f, data)["data_max"].as_f64().unwrap()
+}
+
+#[test]
+fn quantized_targets_are_met_by_smaller_files_measured_in_their_header() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path());
+    let (f32_file, q_file) = (tmp.path().join("f.sssf"), tmp.path().join("q.sssf"));
+    let file_bytes = |f: &Path| std::fs::metadata(f).unwrap().len();
+    let rmse = |v: &Value| v["rmse"].as_f64().unwrap();
+    // targets inside the candidates' range
+    let sweep = ok(&run(&[
+        "sweep",
+        &data,
+        "-T",
+        "1,2,4,8",
+        "-P",
+        "1,3",
+        "-o",
+        &s(&tmp.path().join("sw")),
+        "--json",
+        "-q",
+    ]));
+    let mut errors: Vec<f64> = points(&sweep).iter().map(rmse).collect();
+    errors.sort_by(f64::total_cmp);
+    let (loose, tight) = (
+        format!("{:e}", errors[errors.len() - 2]),
+        format!("{:e}", errors[1] * 1.05),
+    );
+    let db = format!(
+        "{}",
+        20.0 * (sweep_peak(&data) / errors[errors.len() / 2]).log10()
+    );
+    for target in [
+        ["--target-rmse", loose.as_str()],
+        ["--target-rmse", tight.as_str()],
+        ["--target-psnr", db.as_str()],
+    ] {
+        let off = [target[0], target[1], "--quantize", "off"];
+        target_compress(&data, &f32_file, &off);
+        let c = target_compress(&data, &q_file, &target);
+        let e = eval_json(&q_file, &data);
+        assert_eq!(
+            c["rmse"], e["rmse"],
+            "{target:?}: the header's fit is the file's"
+        );
+        let met = match target[0] {
+            "--target-rmse" => rmse(&e) <= target[1].parse::<f64>().unwrap(),
+            _ => e["psnr"].as_f64().unwrap() >= target[1].parse::<f64>().unwrap(),
+        };
+        assert!(met, "{target:?}: {e}");
+        let (q, f) = (file_bytes(&q_file), file_bytes(&f32_file));
+        assert!(q * 2 < f, "{target:?}: quantized {q} bytes, f32 {f}");
+        let info = &sssfactor::model::Model::open(&q_file).unwrap().header;
+        assert!(info.quantization.is_some(), "{target:?}: a quantized file");
+    }
+    // a size: within it, and at least as accurate as the f32 file within it
+    let limit = file_bytes(&f32_file).to_string();
+    target_compress(
+        &data,
+        &f32_file,
+        &["--max-bytes", &limit, "--quantize", "off"],
+    );
+    target_compress(&data, &q_file, &["--max-bytes", &limit]);
+    assert!(file_bytes(&q_file) <= limit.parse().unwrap());
+    let (q, f) = (eval_json(&q_file, &data), eval_json(&f32_file, &data));
+    assert!(
+        rmse(&q) <= rmse(&f),
+        "within {limit} bytes: {q} against {f}"
+    );
 }
 
 #[test]

@@ -25,11 +25,11 @@ use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
     let explicit = a.quantize.and_then(Quantize::budget);
-    if explicit.is_some() && (a.target.is_set() || a.method != Method::Tucker) {
+    if explicit.is_some() && a.method != Method::Tucker {
         return Err(Error::Option {
             option: "--quantize",
-            reason: "quantized sections are written by the tucker method without --target-* \
-                     (those write f32 sections)"
+            reason: "quantized sections are written by the tucker method \
+                     (--method peers and nmf write f32 sections)"
                 .into(),
         });
     }

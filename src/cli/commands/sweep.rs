@@ -13,10 +13,11 @@ use super::capture::{Converted, convert_for_compress};
 use super::{Accuracy, compress_options, driver, emit, file_len, open_input};
 use crate::cli::args::{CompressArgs, SweepArgs, TargetArgs};
 use crate::cli::bars::rows_bar;
+use crate::cli::values::Quantize;
 use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
-use sssfactor::model::{FitStats, Method};
+use sssfactor::model::{FitStats, Method, Model, Representation};
 use sssfactor::pipeline::sweep::{Sweep, SweepOptions, Timing};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::target::{self, Target};
@@ -286,6 +287,22 @@ fn target_run(
     // measured exactly (one more pass) and, should rounding have put it past
     // an error target, the next candidate is tried.
     let parallel = encode_parallelism(&sw, copts.mem_budget);
+    let quantize = a
+        .quantize
+        .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
+        .budget();
+    if let Some(budget) = quantize {
+        return quantized_target_run(
+            a,
+            goal,
+            &data,
+            &sw,
+            budget,
+            (start, bar, spill),
+            (max_t, max_p),
+            parallel,
+        );
+    }
     let mut excluded = Vec::new();
     let mut encoded = 0;
     let (model, report) = loop {
@@ -356,6 +373,115 @@ fn target_run(
         candidates: sw.len(),
         candidates_encoded: encoded,
         candidates_measured_exactly: excluded.len() + 1,
+        max_terms: max_t,
+        max_degree: max_p,
+        checkpoint: None,
+    };
+    emit(&summary, a.json)?;
+    Ok(())
+}
+
+/// [`target_run`] writing a quantized file. The sweep's candidates are
+/// f32 files; a quantized one of the same (T, P) has an MSE at most
+/// (1 + budget) times as large, and is several times smaller. So the
+/// choice is made on the sweep against the target tightened by that
+/// factor (for a size, loosened by the ratio of f32 to quantized bytes,
+/// 4 at first, then as measured), the chosen candidate is quantized (one
+/// fitting pass, which measures its error), and a candidate that misses
+/// is excluded and the next tried.
+#[allow(clippy::too_many_arguments)]
+fn quantized_target_run(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    (start, bar, spill): (Instant, crate::cli::bars::Bar, tempfile::TempDir),
+    (max_t, max_p): (usize, usize),
+    parallel: usize,
+) -> Result<()> {
+    let mut excluded = Vec::new();
+    let mut encoded = 0;
+    let mut ratio = 4.0f64;
+    let mut best: Option<Model> = None;
+    let tries = loop {
+        let tightened = match goal {
+            Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
+            Target::Psnr(db) => Target::Psnr(db + 10.0 * (1.0 + budget).log10()),
+            Target::MaxBytes(b) => Target::MaxBytes((b as f64 * ratio) as u64),
+        };
+        bar.set_message("choosing");
+        let choice = match target::choose(sw, tightened, parallel, &excluded) {
+            Ok(c) => c,
+            // a size target with a file already within it: keep that one
+            Err(_) if best.is_some() => break excluded.len(),
+            Err(e) => return Err(e),
+        };
+        encoded += choice.encoded;
+        bar.set_message("quantizing the choice");
+        let model = sw.quantized(choice.index, data, a.budget.mem_budget, budget, &bar)?;
+        let fit = &model.header.fit;
+        let meets = match goal {
+            Target::Rmse(x) => fit.rmse <= x,
+            Target::Psnr(db) => fit.psnr >= db,
+            Target::MaxBytes(b) => {
+                let bytes = model.encoded_len().map_err(|e| Error::io(&a.output, e))?;
+                ratio = sw.bytes(choice.index)? as f64 / bytes.max(1) as f64;
+                bytes <= b
+            }
+        };
+        excluded.push(choice.index);
+        if meets && best.as_ref().is_none_or(|m| m.header.fit.rmse > fit.rmse) {
+            best = Some(model);
+        }
+        // an error target: the first file meeting it; a size: a file within
+        // it and one more try, at the measured ratio, for a more accurate one
+        let enough = match goal {
+            Target::MaxBytes(_) => best.is_some() && excluded.len() >= 2,
+            _ => best.is_some(),
+        };
+        if enough {
+            break excluded.len();
+        }
+    };
+    let model = best.ok_or_else(|| Error::Option {
+        option: goal.option(),
+        reason: "no quantized candidate meets it".into(),
+    })?;
+    bar.set_message("writing");
+    model.save(&a.output, a.force)?;
+    drop(spill);
+    bar.finish_and_clear();
+    let factored = file_len(&a.output)?;
+    let h = &model.header;
+    let original = data.shape().f32_bytes();
+    let seconds = start.elapsed().as_secs_f64();
+    let pass_bytes = data.shape().f32_bytes();
+    let summary = TargetSummary {
+        input: &a.input,
+        output: &a.output,
+        shape: h.shape,
+        terms: h.terms,
+        degree: h.degree,
+        method: h.method,
+        solver: &h.solver.name,
+        passes: sw.passes + tries,
+        seconds,
+        solver_seconds: sw.solver_seconds,
+        sweep_seconds: sw.pass_seconds,
+        bytes_read: sw.bytes_read + pass_bytes * tries as u64,
+        throughput_gb_s: sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
+        accuracy: Accuracy::of(h, original, factored),
+        target: TargetValue {
+            option: goal.option(),
+            value: match goal {
+                Target::Rmse(x) | Target::Psnr(x) => json!(x),
+                Target::MaxBytes(b) => json!(b),
+            },
+        },
+        candidates: sw.len(),
+        candidates_encoded: encoded,
+        candidates_measured_exactly: tries,
         max_terms: max_t,
         max_degree: max_p,
         checkpoint: None,

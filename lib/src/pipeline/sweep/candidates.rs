@@ -7,10 +7,19 @@ use std::io::{Read, Seek, SeekFrom};
 
 use rayon::prelude::*;
 
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use super::super::CompressOptions;
+use super::super::compress::Setup;
+use super::super::fit_pass::fit_colours;
 use super::{Sweep, SweepPoint};
+use crate::checkpoint::Checkpointer;
+use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::{Header, Model, Parts, Representation};
-use crate::solve::SolverReport;
+use crate::progress::Progress;
+use crate::solve::{AlignedOperator, Factors, RowCoefficients, Solver, SolverReport};
 
 /// The first T terms of a solver report.
 fn truncated(report: &SolverReport, t: usize) -> SolverReport {
@@ -108,6 +117,62 @@ impl Sweep {
                 codes: None,
             },
         )
+    }
+
+    /// Candidate `i` quantized within `budget` (a fraction of its MSE, as
+    /// `compress --quantize`): one fitting pass over `source` from the
+    /// sweep's terms, so the header's errors are measured. Blocks are
+    /// planned within `mem_budget`; the result does not depend on it.
+    pub fn quantized(
+        &self,
+        i: usize,
+        source: &dyn RowSource,
+        mem_budget: u64,
+        budget: f64,
+        progress: &dyn Progress,
+    ) -> Result<Model> {
+        let cand = &self.candidates[i];
+        let (t, t_max) = (cand.terms, self.t_max);
+        let k = self.header.shape().offsets();
+        let opts = CompressOptions {
+            terms: t,
+            degree: cand.degree,
+            mem_budget,
+            shift: self.header.shift,
+            // the solver has run: gram only sizes the blocks (its K x K
+            // state is the smallest a plan reserves)
+            solver: Solver::Gram,
+            quantize: Some(budget),
+            ..CompressOptions::default()
+        };
+        // the sweep's f (f32, as its candidates store it), first t columns
+        let f: Vec<f64> = self
+            .f
+            .chunks_exact(t_max)
+            .flat_map(|row| row[..t].iter().map(|&x| x as f64))
+            .collect();
+        let factors = Factors {
+            terms: t,
+            rows: self.row_max.len(),
+            offsets: k,
+            coefficients: RowCoefficients::Stored(f),
+            g: self.g[..t].to_vec(),
+            h: self.h[..t * k].iter().map(|&x| x as f64).collect(),
+            report: truncated(&self.report, t),
+        };
+        let setup = Setup::new(source, &opts, 0, 0)?;
+        let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
+        let never = Arc::new(AtomicBool::new(false));
+        let mut model = fit_colours(
+            &op,
+            factors,
+            &opts,
+            source,
+            &Checkpointer::disabled(never),
+            None,
+        )?;
+        model.header.passes = self.passes + 1;
+        Ok(model)
     }
 
     /// The size of candidate `i`'s file (encoded once, then remembered).
