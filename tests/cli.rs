@@ -357,9 +357,14 @@ fn the_file_is_the_same_bytes_for_any_threads_and_budget() {
                 .collect::<Vec<_>>(),
         );
     }
-    assert_eq!(models[0].len(), 4);
+    // 4 f32 candidates, and the quantized ones of their front
+    assert!(
+        models[0].len() > 4 && models[0].len() <= 8,
+        "{}",
+        models[0].len()
+    );
     assert_eq!(
         models[0], models[1],
-        "sweep: threads and budget change the models"
+        "sweep: threads and budget change the models (f32 and quantized)"
     );
 }

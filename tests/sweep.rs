@@ -45,6 +45,8 @@ fn sweep_points_are_what_compress_and_eval_give() {
         &s(&out),
         "--json",
         "-q",
+        "--quantize",
+        "off",
     ]));
     let pts = points(&summary);
     assert_eq!(pts.len(), 16);
@@ -172,11 +174,14 @@ fn sweep_writes_csv_json_plots_and_models() {
         &s(&out),
         "-q",
         "--keep-models",
+        "--quantize",
+        "off",
     ];
     let text = run(&args);
     assert!(text.status.success(), "{text:?}");
     let stdout = String::from_utf8_lossy(&text.stdout);
     assert!(stdout.contains("2 passes"), "{stdout}");
+    assert!(!out.join("sweep_quantized.csv").exists());
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -335,6 +340,58 @@ fn sweep_peak(data: &str) -> f64 {
         "-q",
     ]));
     eval_json(&f, data)["data_max"].as_f64().unwrap()
+}
+
+#[test]
+fn a_sweep_quantizes_its_front_and_measures_each_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = dataset(tmp.path());
+    let out = tmp.path().join("sweep");
+    let summary = ok(&run(&[
+        "sweep",
+        &data,
+        "-T",
+        "1,2,4,8",
+        "-P",
+        "1,2,3",
+        "-o",
+        &s(&out),
+        "-q",
+        "--json",
+        "--keep-models",
+    ]));
+    let pts = points(&summary);
+    let quantized = summary["quantized_points"].as_array().unwrap();
+    let front: Vec<&Value> = pts.iter().filter(|p| p["pareto_bytes"] == true).collect();
+    assert_eq!(
+        quantized.len(),
+        front.len(),
+        "one quantized file per front candidate"
+    );
+    // one fitting pass each, after gram's and the sweep's
+    assert_eq!(summary["passes"], 2 + front.len());
+    for (q, f) in quantized.iter().zip(&front) {
+        assert_eq!((&q["T"], &q["P"]), (&f["T"], &f["P"]));
+        let (qr, fr) = (q["rmse"].as_f64().unwrap(), f["rmse"].as_f64().unwrap());
+        assert!(
+            qr <= fr * (1.02f64).sqrt(),
+            "{q}: RMSE {qr} against f32 {fr}"
+        );
+        assert!(
+            q["bytes"].as_u64().unwrap() * 2 < f["bytes"].as_u64().unwrap(),
+            "{q}"
+        );
+        // the kept file is the point: its bytes, and eval's RMSE
+        let model = out.join(format!("models/T{}_P{}.quantized.sssf", q["T"], q["P"]));
+        assert_eq!(
+            std::fs::metadata(&model).unwrap().len(),
+            q["bytes"].as_u64().unwrap()
+        );
+        let e = eval_json(&model, &data);
+        assert!((e["rmse"].as_f64().unwrap() - qr).abs() <= 1e-9 * qr);
+    }
+    let csv = std::fs::read_to_string(out.join("sweep_quantized.csv")).unwrap();
+    assert_eq!(csv.lines().count(), quantized.len() + 1);
 }
 
 #[test]

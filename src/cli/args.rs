@@ -431,9 +431,16 @@ pub struct SweepArgs {
     /// Directory for sweep.csv, sweep.json and the plots (created if absent).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Also write every candidate's model as DIR/models/T<T>_P<P>.sssf.
+    /// Also write every candidate's model as DIR/models/T<T>_P<P>.sssf
+    /// (and each quantized one as T<T>_P<P>.quantized.sssf).
     #[arg(long)]
     pub keep_models: bool,
+    /// Also quantize each candidate on the f32 front of RMSE against bytes
+    /// (one fitting pass each, which measures it) within this budget, as
+    /// compress does: quantized_points in sweep.json, sweep_quantized.csv,
+    /// and their front in pareto_bytes. off: f32 candidates only.
+    #[arg(long, value_name = "off|auto|BUDGET", value_parser = quantize, default_value = "auto")]
+    pub quantize: Quantize,
     #[command(flatten)]
     pub budget: Budget,
     #[command(flatten)]

@@ -145,7 +145,19 @@ fn front(
 /// The sweep's charts, by file stem: RMSE against T (per P), compression
 /// ratio against T (per P), RMSE against P (per T), and the Pareto fronts
 /// of RMSE against bytes and against compression seconds.
-pub fn charts(points: &[RankedPoint], title: &str) -> Vec<(&'static str, Chart)> {
+/// With `quantized` points (quantized candidates of the front), their
+/// front is a third series of the bytes chart.
+pub fn charts(
+    points: &[RankedPoint],
+    quantized: &[RankedPoint],
+    title: &str,
+) -> Vec<(&'static str, Chart)> {
+    let mut by_bytes = front(points, |r| r.pareto_bytes, |p| p.bytes as f64);
+    if !quantized.is_empty() {
+        let mut q = front(quantized, |r| r.pareto_bytes, |p| p.bytes as f64).remove(1);
+        q.name = "Pareto front, quantized".into();
+        by_bytes.push(q);
+    }
     let t = |p: &SweepPoint| p.terms;
     let pdeg = |p: &SweepPoint| p.degree;
     vec![
@@ -190,7 +202,7 @@ pub fn charts(points: &[RankedPoint], title: &str) -> Vec<(&'static str, Chart)>
                 y_label: "RMSE".into(),
                 log_x: true,
                 log_y: true,
-                series: front(points, |r| r.pareto_bytes, |p| p.bytes as f64),
+                series: by_bytes,
             },
         ),
         (

@@ -18,7 +18,7 @@ use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{FitStats, Method, Model, Representation};
-use sssfactor::pipeline::sweep::{Sweep, SweepOptions, Timing};
+use sssfactor::pipeline::sweep::{Sweep, SweepOptions, SweepPoint, Timing};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::target::{self, Target};
 use sssfactor::pipeline::{self};
@@ -76,7 +76,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     copts.terms = *a.terms.iter().max().unwrap_or(&1);
     let dir = &a.output;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let files: Vec<PathBuf> = ["sweep.csv", "sweep.json"]
+    let files: Vec<PathBuf> = ["sweep.csv", "sweep.json", "sweep_quantized.csv"]
         .iter()
         .map(|f| dir.join(f))
         .collect();
@@ -134,18 +134,58 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         }
     }
     let points = sweep_report::rank(all.iter().map(|&i| sw.point(i)).collect::<Result<_>>()?);
+    let quantize_start = Instant::now();
+    let quantized = match a.quantize.budget() {
+        Some(budget) => {
+            bar.set_message("quantizing the front");
+            let front: Vec<usize> = (0..sw.len()).filter(|&i| points[i].pareto_bytes).collect();
+            let mut q = Vec::with_capacity(front.len());
+            for i in front {
+                let start = Instant::now();
+                let model = sw.quantized(i, &data, a.budget.mem_budget, budget, &bar)?;
+                let bytes = model.encoded_len().map_err(|e| Error::io(dir, e))?;
+                if a.keep_models {
+                    let (t, p) = sw.params(i);
+                    model.save(
+                        &models_dir.join(format!("T{t}_P{p}.quantized.sssf")),
+                        a.force,
+                    )?;
+                }
+                let fit = &model.header.fit;
+                let f32_point = &points[i].point;
+                q.push(SweepPoint {
+                    rmse: fit.rmse,
+                    psnr: fit.psnr,
+                    relative_rmse: fit.relative_rmse,
+                    max_abs_err: fit.max_abs_err,
+                    bytes,
+                    compression_ratio: sw.original_bytes as f64 / bytes.max(1) as f64,
+                    // the candidate's modelled compress, and its quantized
+                    // fitting pass as measured
+                    compress_seconds: f32_point.compress_seconds + start.elapsed().as_secs_f64(),
+                    ..f32_point.clone()
+                });
+            }
+            sweep_report::rank(q)
+        }
+        None => Vec::new(),
+    };
+    let quantize_seconds = quantize_start.elapsed().as_secs_f64();
     let title = a
         .input
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     bar.set_message("plots");
-    let charts = sweep_report::charts(&points, &title);
+    let charts = sweep_report::charts(&points, &quantized, &title);
     for (stem, chart) in &charts {
         chart.write(&dir.join(stem), a.force)?;
     }
     bar.finish_and_clear();
     let mut files: Vec<PathBuf> = files.to_vec();
+    if quantized.is_empty() {
+        files.remove(2);
+    }
     files.extend(
         (charts.iter())
             .flat_map(|(stem, _)| ["png", "svg"].map(|ext| dir.join(stem).with_extension(ext))),
@@ -155,12 +195,15 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         output: dir,
         shape: data.shape(),
         solver: sw.solver(),
-        passes: sw.passes,
-        bytes_read: sw.bytes_read,
+        passes: sw.passes + quantized.len(),
+        bytes_read: sw.bytes_read + sw.original_bytes * quantized.len() as u64,
         seconds: start.elapsed().as_secs_f64(),
         solver_seconds: sw.solver_seconds,
         pass_seconds: sw.pass_seconds,
         encode_seconds,
+        quantize_seconds,
+        quantize_budget: a.quantize.budget(),
+        quantized_points: &quantized,
         original_bytes: sw.original_bytes,
         candidates: points.len(),
         timing: &sw.timing,
@@ -176,6 +219,13 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         sweep_report::csv(&points).as_bytes(),
     )?;
     sssfactor::output::write_file_atomic(&summary.files[1], a.force, text.as_bytes())?;
+    if !quantized.is_empty() {
+        sssfactor::output::write_file_atomic(
+            &summary.files[2],
+            a.force,
+            sweep_report::csv(&quantized).as_bytes(),
+        )?;
+    }
     emit(&summary, a.json)?;
     Ok(())
 }
@@ -504,6 +554,12 @@ struct SweepSummary<'a> {
     solver_seconds: f64,
     pass_seconds: f64,
     encode_seconds: f64,
+    /// Seconds of the quantized candidates' fitting passes.
+    quantize_seconds: f64,
+    quantize_budget: Option<f64>,
+    /// The f32 front's candidates quantized (empty with --quantize off),
+    /// with their own fronts.
+    quantized_points: &'a [RankedPoint],
     original_bytes: u64,
     candidates: usize,
     /// How compress_seconds and decode_seconds are modelled.
@@ -518,15 +574,28 @@ struct SweepSummary<'a> {
 impl fmt::Display for SweepSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write_table(f, self.points)?;
+        if !self.quantized_points.is_empty() {
+            writeln!(
+                f,
+                "quantized (budget {}%), the candidates of the bytes front:",
+                self.quantize_budget.unwrap_or(0.0) * 100.0
+            )?;
+            write_table(f, self.quantized_points)?;
+        }
         writeln!(
             f,
             "{} candidates in {} passes over the data ({} read), {:.2} s; wrote {}/sweep.csv, \
-             sweep.json and {} plots",
+             sweep.json{} and {} plots",
             self.candidates,
             self.passes,
             human(self.bytes_read),
             self.seconds,
             self.output.display(),
+            if self.quantized_points.is_empty() {
+                ""
+            } else {
+                ", sweep_quantized.csv"
+            },
             self.plots
         )
     }
