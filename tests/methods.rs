@@ -146,7 +146,8 @@ fn compare_methods_reports_every_method() {
         "1",
     ]));
     let points = summary["points"].as_array().unwrap();
-    assert_eq!(points.len(), 3 + 3 + 3);
+    // tucker's (T, P) twice: f32 and quantized (the default --quantize auto)
+    assert_eq!(points.len(), 3 + 3 + 3 + 3);
     for p in points {
         for key in [
             "method",
@@ -159,9 +160,20 @@ fn compare_methods_reports_every_method() {
             assert!(!p[key].is_null(), "{key} missing from {p}");
         }
     }
-    for m in ["tucker", "peers", "nmf"] {
+    for m in ["tucker", "tucker-quantized", "peers", "nmf"] {
         assert_eq!(points.iter().filter(|p| p["method"] == m).count(), 3);
     }
+    // each quantized point is compress's default file of its (T, P)
+    let q = points
+        .iter()
+        .find(|p| p["method"] == "tucker-quantized" && p["params"]["T"] == 2)
+        .unwrap();
+    let qfile = s(&tmp.path().join("q.sssf"));
+    let c = ok(&run(&[
+        "compress", &data, "-o", &qfile, "-T", "2", "-P", "2", "--json", "-q",
+    ]));
+    assert_eq!(q["bytes"], c["factored_bytes"]);
+    assert_eq!(q["rmse"], c["rmse"]);
     // each point's bytes are a real file's: tucker T=2 P=2 against compress
     // (compare-methods measures f32 sections, format 1)
     let file = s(&tmp.path().join("t.sssf"));

@@ -17,7 +17,7 @@ use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Representation};
 use sssfactor::pipeline::compare::{self, MatchedRow, MethodPoint};
-use sssfactor::pipeline::{self, nmf_fit};
+use sssfactor::pipeline::{self, CompressOptions, nmf_fit};
 
 pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
@@ -39,7 +39,12 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
             methods.push(*m);
         }
     }
-    let names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
+    let mut names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
+    if let Some(i) = names.iter().position(|n| n == "tucker")
+        && a.quantize.budget().is_some()
+    {
+        names.insert(i + 1, QUANTIZED.to_string());
+    }
     let bar = rows_bar(quiet || a.json);
     let points = fit_points(a, &data, &methods, &bar)?;
     bar.finish_and_clear();
@@ -160,16 +165,23 @@ fn fit_points(
                 for &t in &a.terms {
                     for &p in &a.degrees {
                         let opts = compress_options(t, p, a.budget.mem_budget, &solver)?;
-                        let (model, stats) = pipeline::compress(data, &opts, bar)?;
-                        points.push(point(
-                            &model,
-                            "tucker",
-                            json!({"T": t, "P": p}),
-                            format!("T={t} P={p}"),
-                            stats.seconds,
-                            stats.passes,
-                            a.repeats,
-                        )?);
+                        let quantized = a.quantize.budget().map(|b| CompressOptions {
+                            quantize: Some(b),
+                            ..opts.clone()
+                        });
+                        for (name, opts) in [("tucker", Some(opts)), (QUANTIZED, quantized)] {
+                            let Some(opts) = opts else { continue };
+                            let (model, stats) = pipeline::compress(data, &opts, bar)?;
+                            points.push(point(
+                                &model,
+                                name,
+                                json!({"T": t, "P": p}),
+                                format!("T={t} P={p}"),
+                                stats.seconds,
+                                stats.passes,
+                                a.repeats,
+                            )?);
+                        }
                     }
                 }
             }
@@ -195,6 +207,9 @@ fn fit_points(
     }
     Ok(points)
 }
+
+/// The method name of tucker's quantized files.
+const QUANTIZED: &str = "tucker-quantized";
 
 /// The table of every point, under a heading naming the dataset.
 fn points_table(title: &str, shape: Shape, points: &[MethodPoint]) -> String {
