@@ -246,7 +246,7 @@ pub(super) fn choose(
         factors.terms,
     );
     let np = pass.degree + 1;
-    let count = (n / 64).clamp(512, MAX_SAMPLE).min(n);
+    let count = (n / 64).clamp(256, MAX_SAMPLE).min(n);
     let sample = Sample::new(source, count, memory);
 
     // unquantized: the error to compare with, and the codes' magnitudes
