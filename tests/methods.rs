@@ -241,7 +241,17 @@ fn hostile_baseline_files_are_refused() {
     let data = dataset(tmp.path(), "chessboard4");
     let file = s(&tmp.path().join("p.sssf"));
     ok(&run(&[
-        "compress", &data, "-o", &file, "--method", "peers", "-T", "2", "-q",
+        "compress",
+        &data,
+        "-o",
+        &file,
+        "--method",
+        "peers",
+        "-T",
+        "2",
+        "-q",
+        "--quantize",
+        "off",
     ]));
     let AnyModel::Nmf(model) = AnyModel::open(Path::new(&file)).unwrap() else {
         panic!("not a baseline model");

@@ -209,3 +209,57 @@ fn quantized_results_do_not_depend_on_threads_or_memory() {
         "a 14 MiB budget against 1 GiB"
     );
 }
+
+#[test]
+fn quantized_baselines_hold_their_budget_and_decode_to_what_was_measured() {
+    use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+    let data = noisy(6, 40, 36, 9, 1.0);
+    for method in [Baseline::Nmf, Baseline::Peers] {
+        for rank in [2, 4] {
+            let name = format!("{method:?} K={rank}");
+            let opts = |quantize| NmfOptions {
+                method,
+                rank,
+                quantize,
+                ..Default::default()
+            };
+            let (q, _) = nmf_fit::fit(&data, &opts(Some(DEFAULT_BUDGET)), &hidden()).unwrap();
+            let (plain, _) = nmf_fit::fit(&data, &opts(None), &hidden()).unwrap();
+            let info = q.header.quantization.as_ref().expect("quantized");
+            assert_eq!(
+                info.unquantized, plain.header.fit,
+                "{name}: the f32 file's fit"
+            );
+            assert!(
+                info.limited_by == LimitedBy::Precision
+                    || info.added_mse_fraction <= DEFAULT_BUDGET,
+                "{name}: added {}",
+                info.added_mse_fraction
+            );
+            let mut bytes = Vec::new();
+            Representation::write_to(&q, &mut bytes).unwrap();
+            let read = sssfactor::model::AnyModel::from_bytes(std::path::Path::new(&name), &bytes)
+                .unwrap();
+            let decoded = read_all(&ModelRows(&read));
+            assert_eq!(
+                decoded,
+                read_all(&ModelRows(&q)),
+                "{name}: decoded as fitted"
+            );
+            let measured = rmse(&decoded, data.data());
+            assert!(
+                (measured - q.header.fit.rmse).abs() <= 1e-9 * measured,
+                "{name}"
+            );
+            let mut again = Vec::new();
+            read.write_to(&mut again).unwrap();
+            assert!(again == bytes, "{name}: written back identically");
+            let f32_bytes = plain.encoded_len().unwrap();
+            assert!(
+                bytes.len() as u64 * 2 < f32_bytes,
+                "{name}: {} against {f32_bytes}",
+                bytes.len()
+            );
+        }
+    }
+}

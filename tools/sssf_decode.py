@@ -169,6 +169,29 @@ def dequantize_tucker(header, s, filters):
     }
 
 
+def dequantize_nmf(header, s, filters):
+    """The f32 sections a version-2 peers/nmf file's codes stand for."""
+    H, W, KH, KW, C = header["shape"]
+    K, D = header["T"], KH * KW
+    q = header["quantization"]
+    out = {"scale": s["scale"]}
+    grids = {"w": (C * H, W, K), "h": (C * K * KH, KW, 1)}
+    for name, grid in grids.items():
+        if filters[name] >= len(PREDICTORS):
+            raise FormatError(f"section {name}: predictor {filters[name]}")
+        codes = unpredict(s[name], PREDICTORS[filters[name]], *grid)
+        if np.any(codes < 0) or np.any(codes > 1 << 30):
+            raise FormatError(f"section {name}: a code outside 0..2^30")
+        if name == "w":  # step of (channel, term): w is (C, N, K)
+            steps = np.asarray(q["w_steps"], np.float64).reshape(C, 1, K)
+            values = codes.reshape(C, H * W, K).astype(np.float64) * steps
+        else:  # h is (C, K, D)
+            steps = np.asarray(q["h_steps"], np.float64).reshape(C, K, 1)
+            values = codes.reshape(C, K, D).astype(np.float64) * steps
+        out[name] = values.astype(np.float32).reshape(-1)
+    return out
+
+
 def decode_tucker(header, s):
     H, W, KH, KW, C = header["shape"]
     T, P = header["T"], header["P"]
@@ -232,9 +255,10 @@ def decode(path):
     if (major == 2) != ("quantization" in header):
         raise FormatError(f"version {major} with the header's quantization {'quantization' in header}")
     if major == 2:
-        if method != "tucker":
-            raise FormatError(f"a quantized {method} file")
-        sections = dequantize_tucker(header, sections, filters)
+        if method == "tucker":
+            sections = dequantize_tucker(header, sections, filters)
+        else:
+            sections = dequantize_nmf(header, sections, filters)
     if method == "tucker":
         return decode_tucker(header, sections)
     if method in ("peers", "nmf"):

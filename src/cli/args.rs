@@ -172,8 +172,9 @@ pub struct CompressArgs {
     /// that quantizing adds at most 2% to the model's mean squared error
     /// (1% to its RMSE), measured; a number or percentage (0.05, 5%) sets
     /// that budget; off: f32 sections (format 1, as older files).
-    /// With a --target-*, the target is met by the quantized file.
-    /// [default: auto for tucker; --method peers/nmf write f32 sections]
+    /// With a --target-*, the target is met by the quantized file;
+    /// --method peers and nmf quantize w and h (one more pass). [default:
+    /// auto]
     #[arg(long, value_name = "off|auto|BUDGET", value_parser = quantize)]
     pub quantize: Option<Quantize>,
     #[command(flatten)]

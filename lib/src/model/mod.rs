@@ -559,17 +559,27 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
         return Err("more term reports than terms".into());
     }
     if let Some(q) = &h.quantization {
-        if !tucker {
-            return Err(format!("a quantized '{}' file (only tucker is)", h.method));
-        }
         let step_ok = |s: f64| s.is_finite() && s > 0.0;
-        if !step_ok(q.f_step) || !step_ok(q.beta_step) || !q.h_steps.iter().all(|&s| step_ok(s)) {
+        if !tucker {
+            let ck = h.shape().channels() * h.terms;
+            if q.w_steps.len() != ck || q.h_steps.len() != ck {
+                return Err(format!(
+                    "{} w and {} h steps for C x K = {ck}",
+                    q.w_steps.len(),
+                    q.h_steps.len()
+                ));
+            }
+            if !q.w_steps.iter().chain(&q.h_steps).all(|&s| step_ok(s)) {
+                return Err("a quantization step is not a positive finite number".into());
+            }
+        } else if !step_ok(q.f_step)
+            || !step_ok(q.beta_step)
+            || !q.h_steps.iter().all(|&s| step_ok(s))
+        {
             return Err("a quantization step is not a positive finite number".into());
-        }
-        if q.h_steps.len() != h.terms {
+        } else if q.h_steps.len() != h.terms {
             return Err(format!("{} h steps for T = {}", q.h_steps.len(), h.terms));
-        }
-        if q.row_max_bits != crate::quant::ROW_MAX_BITS {
+        } else if q.row_max_bits != crate::quant::ROW_MAX_BITS {
             return Err(format!(
                 "row maxima of {} mantissa bits (this build reads {})",
                 q.row_max_bits,

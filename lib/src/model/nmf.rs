@@ -10,9 +10,10 @@
 use std::path::Path;
 
 use super::{Header, SectionSize};
-use crate::container::{ElemType, Section};
+use crate::container::{ElemType, ReadSection, Section};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
+use crate::quant::NmfCodes;
 
 /// A `peers` or `nmf` model held in memory.
 #[derive(Clone, Debug)]
@@ -27,6 +28,9 @@ pub struct NmfModel {
     /// Per channel and term: sum over d of scale(d) h(k, d), for albedo.
     term_sums: Vec<f64>,
     pub section_sizes: Vec<SectionSize>,
+    /// The codes w and h stand for, in a quantized model (one whose header
+    /// has `quantization`).
+    pub codes: Option<NmfCodes>,
 }
 
 /// Names, types and lengths of the sections of a `peers` / `nmf` file.
@@ -42,9 +46,21 @@ pub fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
 }
 
 impl NmfModel {
-    /// Assembles a model, checking the parts' lengths (a file's signs are
-    /// checked when it is read).
+    /// Assembles a model of f32 sections, checking the parts' lengths (a
+    /// file's signs are checked when it is read); a quantized one is made
+    /// [`NmfModel::from_codes`].
     pub fn from_parts(header: Header, w: Vec<f32>, h: Vec<f32>, scale: Vec<f32>) -> Result<Self> {
+        if header.quantization.is_some() {
+            return Err(Error::Mismatch {
+                what: "model",
+                left: "f32 sections".into(),
+                right: "a quantized header (build it from its codes)".into(),
+            });
+        }
+        Self::assemble(header, w, h, scale)
+    }
+
+    fn assemble(header: Header, w: Vec<f32>, h: Vec<f32>, scale: Vec<f32>) -> Result<Self> {
         for ((name, _, want), got) in
             section_layout(&header)
                 .iter()
@@ -77,7 +93,40 @@ impl NmfModel {
             scale,
             term_sums,
             section_sizes: Vec::new(),
+            codes: None,
         })
+    }
+
+    /// A quantized model from its codes (whose values follow from the
+    /// header's steps, docs/format.md) and scale.
+    pub fn from_codes(header: Header, codes: NmfCodes, scale: Vec<f32>) -> Result<Self> {
+        let Some(q) = &header.quantization else {
+            return Err(Error::Mismatch {
+                what: "quantized model",
+                left: "codes".into(),
+                right: "a header without quantization".into(),
+            });
+        };
+        let s = header.shape();
+        let (ck, n, kd) = (s.channels() * header.terms, s.rows(), s.offsets());
+        if q.w_steps.len() != ck || q.h_steps.len() != ck {
+            return Err(Error::Mismatch {
+                what: "quantized model",
+                left: format!("{} w and {} h steps", q.w_steps.len(), q.h_steps.len()),
+                right: format!("C x K = {ck} each"),
+            });
+        }
+        if codes.w.len() != ck * n || codes.h.len() != ck * kd {
+            return Err(Error::Mismatch {
+                what: "quantized model",
+                left: format!("codes of lengths {} and {}", codes.w.len(), codes.h.len()),
+                right: format!("{} and {} from the header", ck * n, ck * kd),
+            });
+        }
+        let (w, h) = super::quantized::nmf_values(&header, q, &codes);
+        let mut model = Self::assemble(header, w, h, scale)?;
+        model.codes = Some(codes);
+        Ok(model)
     }
 
     pub fn shape(&self) -> Shape {
@@ -87,10 +136,25 @@ impl NmfModel {
     pub fn resident_bytes(&self) -> u64 {
         (self.w.len() + self.h.len() + self.scale.len()) as u64 * 4
             + self.term_sums.len() as u64 * 8
+            + self
+                .codes
+                .as_ref()
+                .map_or(0, |c| (c.w.len() + c.h.len()) as u64 * 4)
+    }
+
+    /// The container's major version this model is written as.
+    pub fn major(&self) -> u16 {
+        match self.codes {
+            Some(_) => crate::container::MAJOR_QUANTIZED,
+            None => crate::container::MAJOR,
+        }
     }
 
     /// The file's sections.
     pub fn sections(&self) -> Vec<Section<'_>> {
+        if let Some(codes) = &self.codes {
+            return super::quantized::nmf_sections(&self.header, codes, &self.scale);
+        }
         let bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
         vec![
             Section {
@@ -114,8 +178,19 @@ impl NmfModel {
         ]
     }
 
-    /// Decodes the sections read from `path` (in layout order).
-    pub fn from_sections(path: &Path, header: Header, sections: Vec<Vec<u8>>) -> Result<Self> {
+    /// Decodes the sections read from `path` (in layout order): f32
+    /// values, or the codes of a quantized file.
+    pub(crate) fn from_sections(
+        path: &Path,
+        header: Header,
+        sections: Vec<ReadSection>,
+    ) -> Result<Self> {
+        if header.quantization.is_some() {
+            let (scale, codes) = super::quantized::decode_nmf(path, &header, sections)?;
+            Self::check_scale(path, &scale)?;
+            return NmfModel::from_codes(header, codes, scale);
+        }
+        let sections: Vec<Vec<u8>> = sections.into_iter().map(|s| s.raw).collect();
         let as_f32 = |b: &Vec<u8>| -> Vec<f32> {
             b.chunks_exact(4)
                 .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
@@ -154,6 +229,19 @@ impl NmfModel {
             }
         }
         NmfModel::from_parts(header, w, h, scale)
+    }
+
+    /// A read file's scale: positive and finite (docs/format.md).
+    fn check_scale(path: &Path, scale: &[f32]) -> Result<()> {
+        match scale.iter().position(|&x| !(x.is_finite() && x > 0.0)) {
+            Some(i) => Err(Error::Format {
+                path: path.into(),
+                reason: format!(
+                    "section scale holds a non-positive or non-finite value at index {i}"
+                ),
+            }),
+            None => Ok(()),
+        }
     }
 
     /// Reconstructs row `row` into `out` (`[dy][dx][c]`).

@@ -1,23 +1,43 @@
-//! The Tucker model's sections in a quantized file (format version 2): the
-//! codes of each section, predicted on the light grid and zigzag-coded
+//! A model's sections in a quantized file (format version 2), for the
+//! Tucker model and for `peers`/`nmf`: the codes of each section,
+//! predicted on the light grid and zigzag-coded
 //! ([`crate::quant::predict`]), and the values a reader computes from them
 //! ([`crate::quant::dequant`]). docs/format.md states both byte by byte.
 
 use std::path::Path;
 
-use super::{Header, Parts};
+use super::{Header, Method, Parts};
 use crate::container::{ElemType, ReadSection, Section};
 use crate::error::{Error, Result};
 use crate::quant::predict::{self, Grid, Predictor};
-use crate::quant::{CODE_LIMIT, Codes, Quantization, dequant};
+use crate::quant::{CODE_LIMIT, Codes, NmfCodes, Quantization, dequant};
 
-/// The grid each coded section's codes lie on, by name: per-row sections
-/// on the H x W light grid, `h` on (T·KH) x KW (each term's aligned
-/// window), `g` (f64 values, not codes) on none.
+/// The grid each coded section's codes lie on, by name. Tucker: per-row
+/// sections on the H x W light grid, `h` on (T·KH) x KW (each term's
+/// aligned window), `g` (f64 values, not codes) on none. peers/nmf: `w` on
+/// (C·H) x W with K codes a cell (each channel's light grid), `h` on
+/// (C·K·KH) x KW (each channel's and term's window), `scale` (f32 values)
+/// on none.
 fn grid(h: &Header, name: &str) -> Option<Grid> {
     let s = h.shape();
     let (rows, cols) = (s.h as usize, s.w as usize);
     let per_row = |elems| Some(Grid { rows, cols, elems });
+    if h.method != Method::Tucker {
+        let c = s.channels();
+        return match name {
+            "w" => Some(Grid {
+                rows: c * rows,
+                cols,
+                elems: h.terms,
+            }),
+            "h" => Some(Grid {
+                rows: c * h.terms * s.kh as usize,
+                cols: s.kw as usize,
+                elems: 1,
+            }),
+            _ => None,
+        };
+    }
     match name {
         "row_max" => per_row(1),
         "row_shift" => per_row(2),
@@ -39,9 +59,13 @@ pub(super) fn expected_len(
     name: &str,
     elem: ElemType,
 ) -> std::result::Result<u64, String> {
+    let tucker = h.method == Method::Tucker;
+    let s = h.shape();
     match (name, grid(h, name)) {
-        ("g", _) if elem == ElemType::F64 => Ok(h.terms as u64 * 8),
-        ("g", _) => Err(format!("element type {elem:?}, expected F64")),
+        ("g", _) if tucker && elem == ElemType::F64 => Ok(h.terms as u64 * 8),
+        ("g", _) if tucker => Err(format!("element type {elem:?}, expected F64")),
+        ("scale", _) if !tucker && elem == ElemType::F32 => Ok(s.c * s.offsets() as u64 * 4),
+        ("scale", _) if !tucker => Err(format!("element type {elem:?}, expected F32")),
         (_, Some(g)) if matches!(elem, ElemType::F32 | ElemType::F64) => Err(format!(
             "element type {elem:?}: a quantized section holds integers ({})",
             g.len()
@@ -253,4 +277,97 @@ fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts 
         beta,
         codes: None,
     }
+}
+
+/// The sections of a quantized `peers`/`nmf` model: w's and h's codes,
+/// and scale as f32.
+pub(super) fn nmf_sections<'a>(h: &Header, codes: &NmfCodes, scale: &'a [f32]) -> Vec<Section<'a>> {
+    let coded = |name: &'static str, values: &[i32]| {
+        let wide: Vec<i64> = values.iter().map(|&q| q as i64).collect();
+        let (p, elem, bytes) = predict::encode(&wide, grid(h, name).expect("a coded section"));
+        Section {
+            name,
+            elem,
+            filter: predictor_byte(p),
+            raw: Box::new(move || bytes),
+        }
+    };
+    vec![
+        coded("w", &codes.w),
+        coded("h", &codes.h),
+        Section {
+            name: "scale",
+            elem: ElemType::F32,
+            filter: 0,
+            raw: Box::new(move || scale.iter().flat_map(|x| x.to_le_bytes()).collect()),
+        },
+    ]
+}
+
+/// The scale and the codes of w and h, from the sections of a version-2
+/// `peers`/`nmf` file (w, h, scale).
+pub(super) fn decode_nmf(
+    path: &Path,
+    header: &Header,
+    sections: Vec<ReadSection>,
+) -> Result<(Vec<f32>, NmfCodes)> {
+    let bad = |reason: String| Error::Format {
+        path: path.into(),
+        reason,
+    };
+    let [w, h, scale]: [ReadSection; 3] = sections
+        .try_into()
+        .map_err(|_| bad("a version-2 peers/nmf file has 3 sections".into()))?;
+    let codes_of = |s: &ReadSection| -> Result<Vec<i32>> {
+        let p = *Predictor::ALL.get(s.filter as usize).ok_or_else(|| {
+            bad(format!(
+                "section '{}' has unknown predictor {}",
+                s.name, s.filter
+            ))
+        })?;
+        let v = predict::decode(&s.raw, s.elem, p, grid(header, &s.name).expect("coded"));
+        if let Some(i) = v.iter().position(|&q| !(0..=CODE_LIMIT).contains(&q)) {
+            return Err(bad(format!(
+                "section '{}': code {i} is {}, not in 0..=2^30 (values are non-negative)",
+                s.name, v[i]
+            )));
+        }
+        Ok(v.into_iter().map(|q| q as i32).collect())
+    };
+    let codes = NmfCodes {
+        w: codes_of(&w)?,
+        h: codes_of(&h)?,
+    };
+    let scale = scale
+        .raw
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
+        .collect();
+    Ok((scale, codes))
+}
+
+/// w and h from their codes: q · step of the value's channel and term.
+pub(crate) fn nmf_values(
+    header: &Header,
+    q: &Quantization,
+    codes: &NmfCodes,
+) -> (Vec<f32>, Vec<f32>) {
+    let s = header.shape();
+    let (n, k, kd) = (s.rows(), header.terms, s.offsets());
+    let w = codes
+        .w
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            let (ch, j) = (i / (n * k), i % k);
+            dequant::h_value(c, q.w_steps[ch * k + j])
+        })
+        .collect();
+    let h = codes
+        .h
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| dequant::h_value(c, q.h_steps[i / kd]))
+        .collect();
+    (w, h)
 }

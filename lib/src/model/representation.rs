@@ -163,8 +163,7 @@ impl Representation for NmfModel {
     }
     fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
-        let major = crate::container::MAJOR;
-        crate::container::write_container(w, major, &header_json, self.sections())
+        crate::container::write_container(w, self.major(), &header_json, self.sections())
     }
     /// O(K) per row: the window sums of the terms are precomputed.
     fn albedo(&self) -> Array3<f32> {
@@ -208,8 +207,7 @@ impl AnyModel {
         let mut model = if header.method == super::Method::Tucker {
             AnyModel::Tucker(Model::from_sections(path, header, sections)?)
         } else {
-            let raw = sections.into_iter().map(|s| s.raw).collect();
-            AnyModel::Nmf(NmfModel::from_sections(path, header, raw)?)
+            AnyModel::Nmf(NmfModel::from_sections(path, header, sections)?)
         };
         match &mut model {
             AnyModel::Tucker(m) => m.section_sizes = sizes,

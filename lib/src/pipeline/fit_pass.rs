@@ -386,6 +386,7 @@ pub fn fit_colours(
                 },
                 attempts: attempt,
                 sample_rows: q.steps.sample_rows,
+                w_steps: Vec::new(),
             };
             let codes = Codes {
                 h: q.h_codes,

@@ -94,6 +94,8 @@ pub struct NmfParams {
     pub max_iterations: usize,
     pub inner_sweeps: usize,
     pub seed: u64,
+    /// The quantization budget, or null: f32 sections.
+    pub quantize: Option<f64>,
 }
 
 /// How the input was read into rows: filled in by whoever opened it.
@@ -200,6 +202,7 @@ impl Identity {
                     && n.tolerance == p.tolerance
                     && n.max_iterations == p.max_iterations
                     && n.seed == p.seed
+                    && h.quantization.as_ref().map(|q| q.budget) == p.quantize
             }
             _ => false,
         };

@@ -119,11 +119,11 @@ impl Quantizer {
 
 /// Codes finer than this fraction of a section's largest magnitude would
 /// keep more bits than an f32 has.
-const PRECISION: f64 = 1.0 / (1u64 << 24) as f64;
+pub(super) const PRECISION: f64 = 1.0 / (1u64 << 24) as f64;
 
 /// The part of the budget the sample aims at (the rest is margin for the
 /// sample's misjudging the whole).
-const AIM: f64 = 0.75;
+pub(super) const AIM: f64 = 0.75;
 
 /// Steps tried on the sample at most (added error is about linear in D,
 /// so two or three usually land in the aimed band).

@@ -24,16 +24,24 @@ pub struct Quantization {
     /// The fraction of the unquantized model's mean squared error that
     /// quantization was allowed to add.
     pub budget: f64,
-    /// Step of the codes of `f`, in Rd units: the term coefficient
-    /// g_j f_j(x_r) times the row's maximum (see docs/format.md).
+    /// tucker: step of the codes of `f`, in Rd units: the term
+    /// coefficient g_j f_j(x_r) times the row's maximum (see
+    /// docs/format.md).
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub f_step: f64,
-    /// Step of the codes of `beta`, in Rd units: beta times the row's
-    /// maximum.
+    /// tucker: step of the codes of `beta`, in Rd units: beta times the
+    /// row's maximum.
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub beta_step: f64,
-    /// Step of the codes of each term's `h` (T values).
+    /// Step of the codes of each term's `h`: T values (tucker), or C x K
+    /// (peers, nmf: channel c, term k at c·K + k).
     pub h_steps: Vec<f64>,
-    /// Mantissa bits a row maximum keeps (of f32's 23).
+    /// tucker: mantissa bits a row maximum keeps (of f32's 23).
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub row_max_bits: u32,
+    /// peers, nmf: step of the codes of `w`, per channel and term (C x K).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub w_steps: Vec<f64>,
     /// The error the same fit would have had with unquantized f32 sections
     /// (measured in the same pass): `fit` is after quantization.
     pub unquantized: FitStats,
@@ -46,6 +54,10 @@ pub struct Quantization {
     pub attempts: usize,
     /// Rows of the sample the steps were chosen on.
     pub sample_rows: usize,
+}
+
+fn is_zero<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 /// What set a quantized file's steps.
@@ -72,6 +84,14 @@ pub struct Codes {
     pub h: Vec<i32>,
     /// N x C x (P+1).
     pub beta: Vec<i32>,
+}
+
+/// A quantized `peers` or `nmf` model's codes: w (C x N x K) and h
+/// (C x K x D), as the values' layouts.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NmfCodes {
+    pub w: Vec<i32>,
+    pub h: Vec<i32>,
 }
 
 impl Codes {

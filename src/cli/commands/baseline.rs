@@ -8,6 +8,7 @@ use serde::Serialize;
 use super::driver::{self, Fit, Written};
 use super::{Accuracy, DEFAULT_TERMS, Wrote, emit};
 use crate::cli::args::{CompressArgs, NmfArgs, PeersWeight};
+use crate::cli::values::Quantize;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, NmfModel};
@@ -45,12 +46,18 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
             reason: format!("--method {name} has no colour polynomial"),
         });
     }
-    let opts = nmf_options(
-        a.method,
-        a.terms.unwrap_or(DEFAULT_TERMS),
-        &a.nmf,
-        a.budget.mem_budget,
-    );
+    let opts = NmfOptions {
+        quantize: a
+            .quantize
+            .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
+            .budget(),
+        ..nmf_options(
+            a.method,
+            a.terms.unwrap_or(DEFAULT_TERMS),
+            &a.nmf,
+            a.budget.mem_budget,
+        )
+    };
     let fit = Fit {
         identity: &|data| nmf_fit::identity(data, &opts),
         fit: &|data, progress, ckpt, resume| {
@@ -83,6 +90,8 @@ struct Summary<'a> {
     bytes_read: u64,
     #[serde(flatten)]
     accuracy: Accuracy,
+    /// How w and h were quantized (null: f32 sections).
+    quantization: Option<&'a sssfactor::quant::Quantization>,
     checkpoint: Option<&'a Path>,
     resumed: bool,
     checkpoints_written: usize,
@@ -110,6 +119,7 @@ impl<'a> Summary<'a> {
             seconds: stats.seconds,
             bytes_read: stats.bytes_read,
             accuracy: Accuracy::of(h, original, run.factored),
+            quantization: h.quantization.as_ref(),
             checkpoint: run.ckpt.path(),
             resumed: run.resumed,
             checkpoints_written: run.ckpt.written().0,
@@ -140,6 +150,10 @@ impl fmt::Display for Summary<'_> {
             self.passes,
             self.seconds
         )?;
-        write!(f, "{}", self.accuracy)
+        write!(f, "{}", self.accuracy)?;
+        if let Some(q) = self.quantization {
+            writeln!(f, "  {}", super::compress::QuantizedLine(q))?;
+        }
+        Ok(())
     }
 }

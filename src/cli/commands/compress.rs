@@ -24,15 +24,6 @@ use sssfactor::quant::Quantization;
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
-    let explicit = a.quantize.and_then(Quantize::budget);
-    if explicit.is_some() && a.method != Method::Tucker {
-        return Err(Error::Option {
-            option: "--quantize",
-            reason: "quantized sections are written by the tucker method \
-                     (--method peers and nmf write f32 sections)"
-                .into(),
-        });
-    }
     if a.target.is_set() {
         if a.method != Method::Tucker {
             return Err(Error::Option {

@@ -20,6 +20,8 @@ struct ChunkSums {
     b: Vec<f64>,
     loss: f64,
     errors: ErrorSums,
+    /// Quantizing: w's codes, laid out as `w`.
+    codes: Vec<i32>,
 }
 
 /// A pass's totals: W's new rows and the sums of every chunk.
@@ -29,6 +31,9 @@ pub(super) struct PassSums {
     pub b: Vec<f64>,
     pub loss: f64,
     pub errors: ErrorSums,
+    /// Quantizing: w's codes (C x N x K), w holding the values they stand
+    /// for.
+    pub codes: Vec<i32>,
 }
 
 /// The stored (f32) model whose exact error a final pass measures.
@@ -36,6 +41,9 @@ pub(super) struct PassSums {
 pub(super) struct Stored<'a> {
     pub h: &'a [f32],
     pub scale: &'a [f32],
+    /// Quantizing: the step of w's codes per channel and term (C x K);
+    /// each row's w is rounded to them before its error is measured.
+    pub w_steps: Option<&'a [f64]>,
 }
 
 /// A pass over the data with H fixed.
@@ -68,6 +76,10 @@ impl HalsPass<'_> {
             b: vec![0.0f64; c * k * kd],
             loss: 0.0,
             errors: ErrorSums::default(),
+            codes: match measure.and_then(|m| m.w_steps) {
+                Some(_) => vec![0; c * n * k],
+                None => Vec::new(),
+            },
         };
         run_pass(
             self.source,
@@ -79,6 +91,10 @@ impl HalsPass<'_> {
                 for ch in 0..c {
                     out.w[(ch * n + sums.first_row) * k..][..rows * k]
                         .copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
+                    if !sums.codes.is_empty() {
+                        out.codes[(ch * n + sums.first_row) * k..][..rows * k]
+                            .copy_from_slice(&sums.codes[ch * rows * k..][..rows * k]);
+                    }
                 }
                 out.a.iter_mut().zip(&sums.a).for_each(|(x, y)| *x += y);
                 out.b.iter_mut().zip(&sums.b).for_each(|(x, y)| *x += y);
@@ -110,6 +126,7 @@ impl HalsPass<'_> {
             b: vec![0.0; c * k * kd],
             loss: 0.0,
             errors: ErrorSums::default(),
+            codes: Vec::new(),
         };
         let mut m = vec![0.0f64; rows * kd];
         let mut bm = vec![0.0f64; rows * k];
@@ -166,6 +183,15 @@ impl HalsPass<'_> {
                 1.0,
                 Par::Seq,
             );
+        }
+        if let Some(steps) = measure.and_then(|m| m.w_steps) {
+            sums.codes = vec![0; sums.w.len()];
+            for (i, (code, w)) in sums.codes.iter_mut().zip(sums.w.iter_mut()).enumerate() {
+                // w is (channel, row, term) in this chunk
+                let step = steps[(i / (rows * k)) * k + i % k];
+                *code = crate::quant::dequant::code(*w as f64, step);
+                *w = crate::quant::dequant::h_value(*code, step);
+            }
         }
         if let Some(stored) = measure {
             let mut acc = vec![0.0f64; kd];

@@ -39,11 +39,13 @@ use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::{Header, Method, NmfInfo, NmfModel};
 use crate::progress::Progress;
+use crate::quant::{LimitedBy, Quantization};
 use crate::solve::SolverReport;
 use crate::stream::BlockPlan;
 use hals::{HalsPass, Stored};
 
 mod hals;
+mod quantize;
 mod start;
 
 /// Which baseline.
@@ -87,6 +89,9 @@ pub struct NmfOptions {
     pub mem_budget: u64,
     /// The option K comes from, for errors (`-T`, `--ranks`).
     pub rank_option: &'static str,
+    /// The quantization budget (a fraction of the MSE) of a quantized file,
+    /// or None: f32 sections.
+    pub quantize: Option<f64>,
 }
 
 impl Default for NmfOptions {
@@ -101,6 +106,7 @@ impl Default for NmfOptions {
             seed: 0,
             mem_budget: budget::DEFAULT_BUDGET,
             rank_option: "-T",
+            quantize: None,
         }
     }
 }
@@ -130,6 +136,7 @@ pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> Identity {
         max_iterations: opts.max_iterations,
         inner_sweeps: opts.inner,
         seed: opts.seed,
+        quantize: opts.quantize,
     };
     Identity {
         version: env!("CARGO_PKG_VERSION").into(),
@@ -155,15 +162,15 @@ pub fn fit(
 
 /// The sizes a fit works with: rows, offsets, channels, rank.
 #[derive(Clone, Copy, Debug)]
-struct Dims {
-    n: usize,
-    kd: usize,
-    c: usize,
-    k: usize,
+pub(super) struct Dims {
+    pub n: usize,
+    pub kd: usize,
+    pub c: usize,
+    pub k: usize,
 }
 
 /// Where a fit stands after an iteration: exactly what a checkpoint holds.
-struct State {
+pub(super) struct State {
     passes: usize,
     iterations: usize,
     /// The loss after each iteration, relative to `first_loss`.
@@ -172,8 +179,8 @@ struct State {
     /// s(d) per channel and offset, H (K x KD per channel), W (rows x K per
     /// channel).
     s: Vec<f64>,
-    h: Vec<f64>,
-    w: Vec<f32>,
+    pub h: Vec<f64>,
+    pub w: Vec<f32>,
 }
 
 /// [`fit`] with a checkpoint after every HALS iteration through `ckpt`,
@@ -319,10 +326,38 @@ fn finish(
     let stored = Stored {
         h: &h32,
         scale: &scale32,
+        w_steps: None,
     };
     let sums = pass.run(&h_stored, &state.w, Some(stored), progress)?;
-    let passes = state.passes + 1;
-    let fit = sums.errors.stats(shape.element_count().unwrap_or(1), 0);
+    let mut passes = state.passes + 1;
+    let entries = shape.element_count().unwrap_or(1);
+    let mut fit = sums.errors.stats(entries, 0);
+    let quantized = match opts.quantize {
+        Some(budget) => {
+            let q = quantize::quantize(pass, &state, &sums, &scale32, budget, progress)?;
+            passes += q.attempts;
+            fit = q.errors.stats(entries, 0);
+            let info = Quantization {
+                budget,
+                h_steps: q.steps.h.clone(),
+                w_steps: q.steps.w.clone(),
+                unquantized: sums.errors.stats(entries, 0),
+                added_mse_fraction: super::fit_pass::added_fraction(&q.errors, &sums.errors),
+                limited_by: if q.steps.precision_limited {
+                    LimitedBy::Precision
+                } else {
+                    LimitedBy::Budget
+                },
+                attempts: q.attempts,
+                sample_rows: 0,
+                f_step: 0.0,
+                beta_step: 0.0,
+                row_max_bits: 0,
+            };
+            Some((info, q))
+        }
+        None => None,
+    };
     let report = SolverReport {
         name: "hals".into(),
         tolerance: opts.tolerance,
@@ -354,7 +389,16 @@ fn finish(
             fit,
         )
     };
-    let model = NmfModel::from_parts(header, sums.w, h32, scale32)?;
+    let model = match quantized {
+        Some((info, q)) => {
+            let header = Header {
+                quantization: Some(info),
+                ..header
+            };
+            NmfModel::from_codes(header, q.codes, scale32)?
+        }
+        None => NmfModel::from_parts(header, sums.w, h32, scale32)?,
+    };
     let stats = NmfStats {
         seconds: start.elapsed().as_secs_f64(),
         passes,
