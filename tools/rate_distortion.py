@@ -11,8 +11,8 @@ dataset, tucker only), it runs
 - sssfactor compress, tucker, T in {1, 2, 4, 8, 15, 25, 40} x P in
   {1, 2, 4} (the large dataset: T up to 15, P in {2, 4}), once with `--quantize off` (f32 sections, format 1: the files
   before quantization) and once with the default `--quantize auto`;
-- sssfactor compress --method nmf and --method peers, K in {1, 2, 4, 8, 16}
-  (presets only: HALS makes one pass per iteration);
+- sssfactor compress --method nmf and --method peers, K in {1, 2, 4, 8, 16},
+  quantized and not (presets only: HALS makes one pass per iteration);
 - SZ3 per channel on the (H, W, KH, KW) array with an absolute error bound,
   and ZFP per channel in fixed-accuracy mode, over a range of bounds (14;
   8 on the large dataset);
@@ -86,11 +86,13 @@ def sssfactor_points(name, npy, work, big):
         return points
     for method in ["nmf", "peers"]:
         for k in RANKS:
-            out = os.path.join(work, f"{name}-{method}-K{k}.sssf")
-            r = compress(npy, out, ["--method", method, "-T", str(k)])
-            points.append({"family": method, "config": f"K={k}", **r})
-            os.remove(out)
-            print(f"  {method} K={k}: {r['bytes']} B, RMSE {r['rmse']:.4e}", flush=True)
+            for q in ["off", "auto"]:
+                out = os.path.join(work, f"{name}-{method}-K{k}-{q}.sssf")
+                r = compress(npy, out, ["--method", method, "-T", str(k), "--quantize", q])
+                family = method if q == "off" else f"{method}-quantized"
+                points.append({"family": family, "config": f"K={k}", **r})
+                os.remove(out)
+                print(f"  {family} K={k}: {r['bytes']} B, RMSE {r['rmse']:.4e}", flush=True)
     return points
 
 
@@ -179,8 +181,10 @@ def plot(name, points, path):
     styles = {
         "tucker": ("tab:blue", "o", "tucker, f32 sections (format 1)"),
         "tucker-quantized": ("tab:green", "s", "tucker, quantized (format 2)"),
-        "nmf": ("tab:orange", "^", "nmf"),
-        "peers": ("tab:red", "v", "peers (Peers et al. 2006)"),
+        "nmf": ("tab:orange", "^", "nmf, f32"),
+        "nmf-quantized": ("tab:brown", "^", "nmf, quantized"),
+        "peers": ("tab:red", "v", "peers (Peers et al. 2006), f32"),
+        "peers-quantized": ("tab:pink", "v", "peers, quantized"),
         "sz3": ("black", "x", "SZ3 (abs. bound, per channel)"),
         "zfp": ("tab:gray", "+", "ZFP (accuracy, per channel)"),
     }
@@ -208,10 +212,10 @@ def tables(results):
     for name, r in results.items():
         pts = r["points"]
         fams = {f: front([p for p in pts if p["family"] == f]) for f in sorted({p["family"] for p in pts})}
-        best = front([p for p in pts if p["family"] in ("tucker-quantized", "nmf", "peers")])
+        best = front([p for p in pts if p["family"] not in ("tucker", "sz3", "zfp")])
         lines.append(f"### {name} ({r['shape']}, {r['bytes']} bytes of data)\n")
         lines.append("Bytes at matched RMSE, at each point of the f32 tucker front (today's files):\n")
-        cols = ["tucker-quantized", "nmf", "peers", "sz3", "zfp"]
+        cols = ["tucker-quantized", "nmf", "nmf-quantized", "peers", "peers-quantized", "sz3", "zfp"]
         cols = [c for c in cols if c in fams]
         lines.append("| RMSE | tucker f32 | " + " | ".join(cols) + " | f32 / best sssfactor | best sssfactor / SZ3 |")
         lines.append("|---|---|" + "---|" * len(cols) + "---|---|")
