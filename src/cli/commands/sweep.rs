@@ -333,63 +333,17 @@ fn target_run(
     let spill = spill_dir(&a.output)?;
     let bar = rows_bar(quiet || a.json);
     let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
-    // The sweep measured candidates by their residuals; the choice is
-    // measured exactly (one more pass) and, should rounding have put it past
-    // an error target, the next candidate is tried.
     let parallel = encode_parallelism(&sw, copts.mem_budget);
     let quantize = a
         .quantize
         .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
         .budget();
-    if let Some(budget) = quantize {
-        return quantized_target_run(
-            a,
-            goal,
-            &data,
-            &sw,
-            budget,
-            (start, bar, spill),
-            (max_t, max_p),
-            parallel,
-        );
-    }
-    let mut excluded = Vec::new();
-    let mut encoded = 0;
-    let (model, report) = loop {
-        bar.set_message("choosing");
-        let choice = target::choose(&sw, goal, parallel, &excluded)?;
-        encoded += choice.encoded;
-        let model = sw.model(choice.index)?;
-        bar.set_message("measuring the choice");
-        let report = pipeline::evaluate(
-            &model,
-            &data,
-            sw.bytes(choice.index)?,
-            copts.mem_budget,
-            &bar,
-        )?;
-        let met = match goal {
-            Target::Rmse(x) => report.rmse <= x,
-            Target::Psnr(db) => report.psnr >= db,
-            Target::MaxBytes(_) => true,
-        };
-        if met {
-            break (model, report);
-        }
-        excluded.push(choice.index);
+    let chosen = match quantize {
+        Some(budget) => quantized_choice(a, goal, &data, &sw, budget, parallel, &bar)?,
+        None => f32_choice(goal, &data, &sw, copts.mem_budget, parallel, &bar)?,
     };
-    let mut model = model;
-    let h = &mut model.header;
-    h.passes = sw.passes + excluded.len() + 1;
-    h.fit = FitStats {
-        rmse: report.rmse,
-        psnr: report.psnr,
-        relative_rmse: report.relative_rmse,
-        max_abs_err: report.max_abs_err,
-        data_max: report.data_max,
-        data_rms: report.data_rms,
-        zero_rows: h.fit.zero_rows,
-    };
+    let mut model = chosen.model;
+    model.header.passes = sw.passes + chosen.measured;
     bar.set_message("writing");
     model.save(&a.output, a.force)?;
     drop(spill);
@@ -410,7 +364,7 @@ fn target_run(
         seconds,
         solver_seconds: sw.solver_seconds,
         sweep_seconds: sw.pass_seconds,
-        bytes_read: sw.bytes_read + report.entries * 4 * (excluded.len() as u64 + 1),
+        bytes_read: sw.bytes_read + original * chosen.measured as u64,
         throughput_gb_s: sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
         accuracy: Accuracy::of(h, original, factored),
         target: TargetValue {
@@ -421,8 +375,8 @@ fn target_run(
             },
         },
         candidates: sw.len(),
-        candidates_encoded: encoded,
-        candidates_measured_exactly: excluded.len() + 1,
+        candidates_encoded: chosen.encoded,
+        candidates_measured_exactly: chosen.measured,
         max_terms: max_t,
         max_degree: max_p,
         checkpoint: None,
@@ -431,30 +385,83 @@ fn target_run(
     Ok(())
 }
 
-/// [`target_run`] writing a quantized file. The sweep's candidates are
-/// f32 files; a quantized one of the same (T, P) has an MSE at most
+/// A target run's choice: its model, and how many candidates were
+/// measured (one pass each) and encoded to make it.
+struct Chosen {
+    model: Model,
+    measured: usize,
+    encoded: usize,
+}
+
+/// The choice among the sweep's f32 candidates. The sweep measured them by
+/// their residuals; the choice is measured exactly (one more pass) and,
+/// should rounding have put it past an error target, the next candidate is
+/// tried.
+fn f32_choice(
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    mem_budget: u64,
+    parallel: usize,
+    bar: &crate::cli::bars::Bar,
+) -> Result<Chosen> {
+    let mut excluded = Vec::new();
+    let mut encoded = 0;
+    loop {
+        bar.set_message("choosing");
+        let choice = target::choose(sw, goal, parallel, &excluded)?;
+        encoded += choice.encoded;
+        let mut model = sw.model(choice.index)?;
+        bar.set_message("measuring the choice");
+        let report = pipeline::evaluate(&model, data, sw.bytes(choice.index)?, mem_budget, bar)?;
+        let met = match goal {
+            Target::Rmse(x) => report.rmse <= x,
+            Target::Psnr(db) => report.psnr >= db,
+            Target::MaxBytes(_) => true,
+        };
+        excluded.push(choice.index);
+        if met {
+            let h = &mut model.header;
+            h.fit = FitStats {
+                rmse: report.rmse,
+                psnr: report.psnr,
+                relative_rmse: report.relative_rmse,
+                max_abs_err: report.max_abs_err,
+                data_max: report.data_max,
+                data_rms: report.data_rms,
+                zero_rows: h.fit.zero_rows,
+            };
+            return Ok(Chosen {
+                model,
+                measured: excluded.len(),
+                encoded,
+            });
+        }
+    }
+}
+
+/// The choice written as a quantized file. The sweep's candidates are f32
+/// files; a quantized one of the same (T, P) has an MSE at most
 /// (1 + budget) times as large, and is several times smaller. So the
 /// choice is made on the sweep against the target tightened by that
-/// factor (for a size, loosened by the ratio of f32 to quantized bytes,
-/// 4 at first, then as measured), the chosen candidate is quantized (one
-/// fitting pass, which measures its error), and a candidate that misses
-/// is excluded and the next tried.
-#[allow(clippy::too_many_arguments)]
-fn quantized_target_run(
+/// factor (for a size, loosened by the ratio of f32 to quantized bytes, 4
+/// at first, then as measured), the chosen candidate is quantized (one
+/// fitting pass, which measures its error), and a candidate that misses is
+/// excluded and the next tried.
+fn quantized_choice(
     a: &CompressArgs,
     goal: Target,
     data: &dyn RowSource,
     sw: &Sweep,
     budget: f64,
-    (start, bar, spill): (Instant, crate::cli::bars::Bar, tempfile::TempDir),
-    (max_t, max_p): (usize, usize),
     parallel: usize,
-) -> Result<()> {
+    bar: &crate::cli::bars::Bar,
+) -> Result<Chosen> {
     let mut excluded = Vec::new();
     let mut encoded = 0;
     let mut ratio = 4.0f64;
     let mut best: Option<Model> = None;
-    let tries = loop {
+    loop {
         let tightened = match goal {
             Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
             Target::Psnr(db) => Target::Psnr(db + 10.0 * (1.0 + budget).log10()),
@@ -464,12 +471,12 @@ fn quantized_target_run(
         let choice = match target::choose(sw, tightened, parallel, &excluded) {
             Ok(c) => c,
             // a size target with a file already within it: keep that one
-            Err(_) if best.is_some() => break excluded.len(),
+            Err(_) if best.is_some() => break,
             Err(e) => return Err(e),
         };
         encoded += choice.encoded;
         bar.set_message("quantizing the choice");
-        let model = sw.quantized(choice.index, data, a.budget.mem_budget, budget, &bar)?;
+        let model = sw.quantized(choice.index, data, a.budget.mem_budget, budget, bar)?;
         let fit = &model.header.fit;
         let meets = match goal {
             Target::Rmse(x) => fit.rmse <= x,
@@ -491,53 +498,14 @@ fn quantized_target_run(
             _ => best.is_some(),
         };
         if enough {
-            break excluded.len();
+            break;
         }
-    };
-    let model = best.ok_or_else(|| Error::Option {
-        option: goal.option(),
-        reason: "no quantized candidate meets it".into(),
-    })?;
-    bar.set_message("writing");
-    model.save(&a.output, a.force)?;
-    drop(spill);
-    bar.finish_and_clear();
-    let factored = file_len(&a.output)?;
-    let h = &model.header;
-    let original = data.shape().f32_bytes();
-    let seconds = start.elapsed().as_secs_f64();
-    let pass_bytes = data.shape().f32_bytes();
-    let summary = TargetSummary {
-        input: &a.input,
-        output: &a.output,
-        shape: h.shape,
-        terms: h.terms,
-        degree: h.degree,
-        method: h.method,
-        solver: &h.solver.name,
-        passes: sw.passes + tries,
-        seconds,
-        solver_seconds: sw.solver_seconds,
-        sweep_seconds: sw.pass_seconds,
-        bytes_read: sw.bytes_read + pass_bytes * tries as u64,
-        throughput_gb_s: sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
-        accuracy: Accuracy::of(h, original, factored),
-        target: TargetValue {
-            option: goal.option(),
-            value: match goal {
-                Target::Rmse(x) | Target::Psnr(x) => json!(x),
-                Target::MaxBytes(b) => json!(b),
-            },
-        },
-        candidates: sw.len(),
-        candidates_encoded: encoded,
-        candidates_measured_exactly: tries,
-        max_terms: max_t,
-        max_degree: max_p,
-        checkpoint: None,
-    };
-    emit(&summary, a.json)?;
-    Ok(())
+    }
+    Ok(Chosen {
+        model: best.expect("the loop ends with a file"),
+        measured: excluded.len(),
+        encoded,
+    })
 }
 
 /// What `sweep` reports (and writes as sweep.json).
