@@ -17,7 +17,9 @@
 //! Passes: one for the profile (and the start), one per iteration (each row's
 //! w updated against the current H, with W^T W and W^T M' accumulated for
 //! H's update at the pass's end), one final pass that updates W once more
-//! and measures the stored model's exact error. The stopping rule: the
+//! and measures the stored model's exact error, and, for a quantized file,
+//! one more that does the same against the rounded H and rounds W
+//! ([`quantize`]). The stopping rule: the
 //! loss's relative decrease over an iteration falls below `tolerance`, or
 //! `max_iterations` passes. Chunks are fixed and folded in order, so results
 //! do not depend on the thread count.
@@ -205,8 +207,11 @@ pub fn fit_resumable(
     };
     let Dims { n, kd, c, k } = dims;
     let (kh, kw) = (shape.kh as usize, shape.kw as usize);
-    // W twice (this pass's and the next), H and the totals for its update
-    let resident = (2 * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64;
+    // W twice (this pass's and the next), H and the totals for its update;
+    // quantizing, the final passes hold W three times more (the unquantized
+    // one, the quantized one and its codes)
+    let w_copies = if opts.quantize.is_some() { 5 } else { 2 };
+    let resident = (w_copies * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64;
     let chunk_rows = BlockPlan::chunk_rows_for(shape.row_len());
     let plan = BlockPlan::within(
         &shape,
