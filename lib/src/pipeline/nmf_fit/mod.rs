@@ -19,7 +19,7 @@
 //! H's update at the pass's end), one final pass that updates W once more
 //! and measures the stored model's exact error, and, for a quantized file,
 //! one more that does the same against the rounded H and rounds W
-//! ([`quantize`]). The stopping rule: the
+//! (`quantize.rs`). The stopping rule: the
 //! loss's relative decrease over an iteration falls below `tolerance`, or
 //! `max_iterations` passes. Chunks are fixed and folded in order, so results
 //! do not depend on the thread count.
