@@ -58,10 +58,17 @@ fn check(name: &str, data: &MemoryDataset, t: usize, p: usize, budget: f64) -> (
         .unwrap_or_else(|e| panic!("{name}: {e}"));
     let (plain, _) = pipeline::compress(data, &options(t, p, None), &hidden()).unwrap();
     let info = q.header.quantization.as_ref().expect("a quantized header");
-    // the unquantized fit measured in the pass is the f32 file's, exactly
-    assert_eq!(
-        info.unquantized, plain.header.fit,
-        "{name}: the quantized pass's unquantized fit"
+    // the unquantized fit measured in the pass is the f32 file's: the same
+    // coefficients' error in exact arithmetic, so it differs from the f32
+    // file's measured error by no more than the f32 rounding of the
+    // reconstruction (2^-24 of each value)
+    let fit = &plain.header.fit;
+    let rounding = (fit.data_rms + fit.rmse) / (1u64 << 24) as f64;
+    assert!(
+        (info.unquantized.rmse - fit.rmse).abs() <= 1.01 * rounding,
+        "{name}: the quantized pass's unquantized RMSE {} against the f32 file's {}",
+        info.unquantized.rmse,
+        fit.rmse
     );
     // never more than the budget, unless f32 precision set the steps
     if info.limited_by == LimitedBy::Budget {
@@ -227,7 +234,8 @@ fn quantized_baselines_hold_their_budget_and_decode_to_what_was_measured() {
             let (plain, _) = nmf_fit::fit(&data, &opts(None), &hidden()).unwrap();
             let info = q.header.quantization.as_ref().expect("quantized");
             assert_eq!(
-                info.unquantized, plain.header.fit,
+                info.unquantized,
+                plain.header.fit.clone().into(),
                 "{name}: the f32 file's fit"
             );
             assert!(

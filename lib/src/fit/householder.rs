@@ -63,9 +63,16 @@ impl TallQr {
     }
 
     /// Row `i` to fill (its first `cols` values; the padding stays zero).
-    #[inline]
+    #[cfg(test)]
     pub fn row_mut(&mut self, i: usize) -> &mut [f64] {
         &mut self.a[i * self.stride..i * self.stride + self.cols]
+    }
+
+    /// The whole matrix to fill, and its row stride: row i is
+    /// `a[i * stride..]`, its first `cols` values (the padding stays zero).
+    #[inline]
+    pub fn rows_mut(&mut self) -> (&mut [f64], usize) {
+        (&mut self.a, self.stride)
     }
 
     /// Triangularizes the first `reflectors` columns (at most the number of

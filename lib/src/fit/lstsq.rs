@@ -54,28 +54,8 @@ impl RowFitter {
     pub fn factor(&mut self, x: &[f64], targets: &[f64]) {
         let (c, np) = (self.channels, self.degree + 1);
         assert_eq!(x.len(), self.qr.rows(), "one value of x per offset");
-        // Row by row: the Chebyshev recurrence
-        // phi_p = 2 t phi_{p-1} - phi_{p-2}, then the targets.
-        for (i, (&xi, y)) in x.iter().zip(targets.chunks_exact(c)).enumerate() {
-            let row = self.qr.row_mut(i);
-            // in registers: through the row, each step would wait on the
-            // previous store
-            let t = 2.0 * xi - 1.0;
-            let (mut prev, mut cur) = (1.0, t);
-            row[0] = 1.0;
-            if np > 1 {
-                row[1] = t;
-            }
-            for r in row.iter_mut().take(np).skip(2) {
-                let next = 2.0 * t * cur - prev;
-                *r = next;
-                prev = cur;
-                cur = next;
-            }
-            for (dst, &v) in row[np..np + c].iter_mut().zip(y) {
-                *dst = v;
-            }
-        }
+        let (a, stride) = self.qr.rows_mut();
+        by_shape!(np, c, a, stride, x, targets);
         self.qr.factor(np);
     }
 
@@ -225,6 +205,98 @@ impl RowFitter {
 
 /// Unit roundoff of f32, the precision coefficients are stored in.
 const F32_ROUNDING: f64 = f32::EPSILON as f64 * 0.5;
+
+/// [`design`] for the shape at hand: fixed sizes for the common ones (up
+/// to degree 7 and four channels), so each row is straight-line code and
+/// consecutive rows overlap; any other shape through the general loop.
+macro_rules! by_shape {
+    ($np:expr, $c:expr, $($arg:expr),*) => {
+        match ($np, $c) {
+            (1, 1) => design::<1, 1>($($arg),*),
+            (1, 2) => design::<1, 2>($($arg),*),
+            (1, 3) => design::<1, 3>($($arg),*),
+            (1, 4) => design::<1, 4>($($arg),*),
+            (2, 1) => design::<2, 1>($($arg),*),
+            (2, 2) => design::<2, 2>($($arg),*),
+            (2, 3) => design::<2, 3>($($arg),*),
+            (2, 4) => design::<2, 4>($($arg),*),
+            (3, 1) => design::<3, 1>($($arg),*),
+            (3, 2) => design::<3, 2>($($arg),*),
+            (3, 3) => design::<3, 3>($($arg),*),
+            (3, 4) => design::<3, 4>($($arg),*),
+            (4, 1) => design::<4, 1>($($arg),*),
+            (4, 2) => design::<4, 2>($($arg),*),
+            (4, 3) => design::<4, 3>($($arg),*),
+            (4, 4) => design::<4, 4>($($arg),*),
+            (5, 1) => design::<5, 1>($($arg),*),
+            (5, 2) => design::<5, 2>($($arg),*),
+            (5, 3) => design::<5, 3>($($arg),*),
+            (5, 4) => design::<5, 4>($($arg),*),
+            (6, 1) => design::<6, 1>($($arg),*),
+            (6, 2) => design::<6, 2>($($arg),*),
+            (6, 3) => design::<6, 3>($($arg),*),
+            (6, 4) => design::<6, 4>($($arg),*),
+            (7, 1) => design::<7, 1>($($arg),*),
+            (7, 2) => design::<7, 2>($($arg),*),
+            (7, 3) => design::<7, 3>($($arg),*),
+            (7, 4) => design::<7, 4>($($arg),*),
+            (8, 1) => design::<8, 1>($($arg),*),
+            (8, 2) => design::<8, 2>($($arg),*),
+            (8, 3) => design::<8, 3>($($arg),*),
+            (8, 4) => design::<8, 4>($($arg),*),
+            (np, c) => design_any(np, c, $($arg),*),
+        }
+    };
+}
+use by_shape;
+
+/// Fills the augmented matrix [X | Y] (rows of `stride` values in `a`): per
+/// row i, the Chebyshev polynomials phi_0 .. phi_{NP-1} of t = 2 x_i - 1 by
+/// phi_p = 2 t phi_{p-1} - phi_{p-2}, then the row's C targets. The same
+/// operations as [`design_any`], in the same order.
+#[inline(always)]
+fn design<const NP: usize, const C: usize>(
+    a: &mut [f64],
+    stride: usize,
+    x: &[f64],
+    targets: &[f64],
+) {
+    let (targets, _) = targets.as_chunks::<C>();
+    for ((row, &xi), y) in a.chunks_exact_mut(stride).zip(x).zip(targets) {
+        let t = 2.0 * xi - 1.0;
+        let mut phi = [0.0f64; NP];
+        phi[0] = 1.0;
+        if NP > 1 {
+            phi[1] = t;
+        }
+        for p in 2..NP {
+            phi[p] = 2.0 * t * phi[p - 1] - phi[p - 2];
+        }
+        row[..NP].copy_from_slice(&phi);
+        row[NP..NP + C].copy_from_slice(y);
+    }
+}
+
+/// [`design`] for any shape.
+fn design_any(np: usize, c: usize, a: &mut [f64], stride: usize, x: &[f64], targets: &[f64]) {
+    for ((row, &xi), y) in a.chunks_exact_mut(stride).zip(x).zip(targets.chunks_exact(c)) {
+        // in registers: through the row, each step would wait on the
+        // previous store
+        let t = 2.0 * xi - 1.0;
+        let (mut prev, mut cur) = (1.0, t);
+        row[0] = 1.0;
+        if np > 1 {
+            row[1] = t;
+        }
+        for r in row.iter_mut().take(np).skip(2) {
+            let next = 2.0 * t * cur - prev;
+            *r = next;
+            prev = cur;
+            cur = next;
+        }
+        row[np..np + c].copy_from_slice(y);
+    }
+}
 
 /// Fits one row with fresh scratch (see [`RowFitter::fit`]).
 pub fn fit_row(x: &[f64], targets: &[f64], channels: usize, degree: usize) -> Result<Vec<f64>> {

@@ -378,7 +378,7 @@ pub fn fit_colours(
                 h_steps: q.steps.h,
                 row_max_bits: crate::quant::ROW_MAX_BITS,
                 added_mse_fraction: added_fraction(&out.errors, &out.errors0),
-                unquantized: out.errors0.stats(entries, out.zero_rows),
+                unquantized: out.errors0.stats(entries, out.zero_rows).into(),
                 limited_by: if q.steps.precision_limited {
                     LimitedBy::Precision
                 } else {
@@ -521,7 +521,6 @@ impl FitPass<'_> {
             fitter: RowFitter::new(k, c, self.degree),
             fitted: vec![0.0f64; c * np],
         };
-        let mut beta0 = vec![0.0f32; c * np];
         if self.quant.is_some() {
             out.f = vec![0.0; rows * t];
             out.codes.f = vec![0; rows * t];
@@ -546,10 +545,6 @@ impl FitPass<'_> {
                     out.errors.add_row(raw, &w.recon);
                 }
                 Some(q) => {
-                    if self.unquantized_too {
-                        self.fit_row(raw, align, f_row, &mut w, &mut beta0)?;
-                        out.errors0.add_row(raw, &w.recon);
-                    }
                     let rc = r * c * np..(r + 1) * c * np;
                     let row = RowOut {
                         max_code: &mut out.codes.row_max[r],
@@ -559,10 +554,16 @@ impl FitPass<'_> {
                         beta: &mut out.beta[rc],
                         extremes: &mut out.extremes,
                     };
-                    out.align[r] = self.fit_row_quantized(raw, align, f_row, q, &mut w, row)?;
+                    let (qa, sse0) = self.fit_row_quantized(raw, align, f_row, q, &mut w, row)?;
+                    out.align[r] = qa;
+                    out.errors0.sse += sse0;
                     out.errors.add_row(raw, &w.recon);
                 }
             }
+        }
+        if self.unquantized_too {
+            out.errors0.sumsq = out.errors.sumsq;
+            out.errors0.data_max = out.errors.data_max;
         }
         if self.quant.is_none() && self.stored.is_none() {
             out.f = projected;
@@ -605,7 +606,11 @@ impl FitPass<'_> {
     /// One row, quantized: the maximum rounded to its code, f to its codes,
     /// the colours fitted against the mean those reconstruct and rounded
     /// to theirs; codes and values into `out`, the reconstruction into
-    /// `w.recon`. Returns the row's alignment with the quantized maximum.
+    /// `w.recon`. Returns the row's alignment with the quantized maximum,
+    /// and (if [`FitPass::unquantized_too`]) the squared error of the same
+    /// row fitted unquantized, from that fit's least-squares residual
+    /// ([`RowFitter::fit`]: the error of its f32 coefficients, exactly), so
+    /// the unquantized row is never reconstructed.
     fn fit_row_quantized(
         &self,
         raw: &[f32],
@@ -614,7 +619,7 @@ impl FitPass<'_> {
         q: &Quantizer,
         w: &mut Work,
         out: RowOut<'_>,
-    ) -> Result<RowAlign> {
+    ) -> Result<(RowAlign, f64)> {
         let c = self.dims.1;
         let steps = &q.steps;
         *out.max_code = dequant::row_max_code(align.max);
@@ -623,12 +628,26 @@ impl FitPass<'_> {
             max: m,
             shift: align.shift,
         };
+        let mut sse0 = 0.0;
         if align.is_zero() {
+            if self.unquantized_too {
+                sse0 = raw.iter().map(|&v| (v as f64).powi(2)).sum();
+            }
             out.f_codes.fill(0);
             out.beta_codes.fill(0);
             out.f.fill(0.0);
             out.beta.fill(0.0);
         } else {
+            if self.unquantized_too {
+                // the f32 file's fit of this row, exactly: its mean, its
+                // targets, so its f32 coefficients
+                let max = align.max as f64;
+                self.terms.mean_row(f_row, &mut w.scratch.mean);
+                self.aligner
+                    .gather_scaled(align.shift, raw, c, 1.0 / max, &mut w.targets);
+                let misfit = w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
+                sse0 = misfit * max * max;
+            }
             for (j, (&f, g)) in f_row.iter().zip(&q.terms.g).enumerate() {
                 let v = g * f as f64 * align.max as f64;
                 out.extremes[0] = out.extremes[0].max(v.abs());
@@ -647,7 +666,7 @@ impl FitPass<'_> {
             }
         }
         colour_row(&self.aligner, qa, out.beta, c, &mut w.scratch, &mut w.recon);
-        Ok(qa)
+        Ok((qa, sse0))
     }
 }
 

@@ -42,9 +42,9 @@ pub struct Quantization {
     /// peers, nmf: step of the codes of `w`, per channel and term (C x K).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub w_steps: Vec<f64>,
-    /// The error the same fit would have had with unquantized f32 sections
-    /// (measured in the same pass): `fit` is after quantization.
-    pub unquantized: FitStats,
+    /// The error the same fit has with unquantized f32 sections, measured
+    /// in the same pass: `fit` is after quantization.
+    pub unquantized: Unquantized,
     /// (MSE after quantization) / (MSE without) − 1, measured.
     pub added_mse_fraction: f64,
     /// What set the steps.
@@ -54,6 +54,29 @@ pub struct Quantization {
     pub attempts: usize,
     /// Rows of the sample the steps were chosen on.
     pub sample_rows: usize,
+}
+
+/// The accuracy of a quantized model's fit without quantization: the
+/// figures the budget is a fraction of. A tucker fit measures it from each
+/// row's least-squares residual (the error of the f32 colour coefficients
+/// in exact arithmetic, equal to the f32 file's `fit` to rounding:
+/// reconstructing every row a second time would cost a fifth of the
+/// fitting pass); peers and nmf from the reconstruction.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Unquantized {
+    pub rmse: f64,
+    pub psnr: f64,
+    pub relative_rmse: f64,
+}
+
+impl From<FitStats> for Unquantized {
+    fn from(s: FitStats) -> Self {
+        Unquantized {
+            rmse: s.rmse,
+            psnr: s.psnr,
+            relative_rmse: s.relative_rmse,
+        }
+    }
 }
 
 fn is_zero<T: Default + PartialEq>(v: &T) -> bool {

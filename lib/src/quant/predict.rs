@@ -73,36 +73,74 @@ impl Grid {
         self.len() == 0
     }
 
-    /// The residual of each code under `p`, zigzag-coded, in order.
-    fn residuals<'a>(&self, codes: &'a [i64], p: Predictor) -> impl Iterator<Item = u64> + 'a {
+    /// Calls `visit(index, a, b, c, first_column)` for every code in
+    /// order, with its neighbours (0 where the grid has none): cell by
+    /// cell, without a division per code.
+    #[inline(always)]
+    fn for_each_neighbourhood(
+        &self,
+        codes: &[i64],
+        mut visit: impl FnMut(usize, i64, i64, i64, bool),
+    ) {
         let (w, e) = (self.cols, self.elems);
-        codes.iter().enumerate().map(move |(idx, &q)| {
-            let (cell, k) = (idx / e, idx % e);
-            let (i, j) = (cell / w, cell % w);
-            let at = |i: usize, j: usize| codes[(i * w + j) * e + k];
-            let a = if j > 0 { at(i, j - 1) } else { 0 };
-            let b = if i > 0 { at(i - 1, j) } else { 0 };
-            let c = if i > 0 && j > 0 { at(i - 1, j - 1) } else { 0 };
-            zigzag(q - p.predict(a, b, c, j == 0))
-        })
+        for i in 0..self.rows {
+            for j in 0..w {
+                let here = (i * w + j) * e;
+                for k in 0..e {
+                    let a = if j > 0 { codes[here - e + k] } else { 0 };
+                    let b = if i > 0 { codes[here - w * e + k] } else { 0 };
+                    let c = if i > 0 && j > 0 {
+                        codes[here - w * e - e + k]
+                    } else {
+                        0
+                    };
+                    visit(here + k, a, b, c, j == 0);
+                }
+            }
+        }
+    }
+
+    /// The residual of each code under `p`, zigzag-coded, in order.
+    fn residuals(&self, codes: &[i64], p: Predictor) -> Vec<u64> {
+        let mut out = vec![0u64; codes.len()];
+        self.for_each_neighbourhood(codes, |idx, a, b, c, first| {
+            out[idx] = zigzag(codes[idx] - p.predict(a, b, c, first));
+        });
+        out
+    }
+
+    /// The bits (bit lengths of the zigzag residuals) each predictor of
+    /// [`Predictor::ALL`] would cost, in one pass.
+    fn costs(&self, codes: &[i64]) -> [u64; 4] {
+        let mut bits = [0u64; 4];
+        self.for_each_neighbourhood(codes, |idx, a, b, c, first| {
+            for (n, p) in Predictor::ALL.into_iter().enumerate() {
+                let z = zigzag(codes[idx] - p.predict(a, b, c, first));
+                bits[n] += 64 - z.leading_zeros() as u64;
+            }
+        });
+        bits
     }
 
     /// The codes whose residuals under `p` are `residuals`.
     fn codes(&self, residuals: &[u64], p: Predictor) -> Vec<i64> {
         let (w, e) = (self.cols, self.elems);
-        let mut codes: Vec<i64> = Vec::with_capacity(residuals.len());
-        for (idx, &z) in residuals.iter().enumerate() {
-            let (cell, k) = (idx / e, idx % e);
-            let (i, j) = (cell / w, cell % w);
-            let at = |codes: &Vec<i64>, i: usize, j: usize| codes[(i * w + j) * e + k];
-            let a = if j > 0 { at(&codes, i, j - 1) } else { 0 };
-            let b = if i > 0 { at(&codes, i - 1, j) } else { 0 };
-            let c = if i > 0 && j > 0 {
-                at(&codes, i - 1, j - 1)
-            } else {
-                0
-            };
-            codes.push(unzigzag(z).wrapping_add(p.predict(a, b, c, j == 0)));
+        let mut codes = vec![0i64; residuals.len()];
+        for i in 0..self.rows {
+            for j in 0..w {
+                let here = (i * w + j) * e;
+                for k in 0..e {
+                    let a = if j > 0 { codes[here - e + k] } else { 0 };
+                    let b = if i > 0 { codes[here - w * e + k] } else { 0 };
+                    let c = if i > 0 && j > 0 {
+                        codes[here - w * e - e + k]
+                    } else {
+                        0
+                    };
+                    let z = residuals[here + k];
+                    codes[here + k] = unzigzag(z).wrapping_add(p.predict(a, b, c, j == 0));
+                }
+            }
         }
         codes
     }
@@ -116,35 +154,31 @@ fn unzigzag(z: u64) -> i64 {
     ((z >> 1) as i64) ^ -((z & 1) as i64)
 }
 
-/// An estimate of the bits residuals cost: the bit length of each.
-fn cost(residuals: impl Iterator<Item = u64>) -> u64 {
-    residuals.map(|z| 64 - z.leading_zeros() as u64).sum()
-}
-
 /// Codes a section: the predictor whose residuals cost the fewest bits
-/// (first of [`Predictor::ALL`] on ties), the residuals' element type, and
-/// their little-endian bytes.
+/// (the sum of their bit lengths; first of [`Predictor::ALL`] on ties), the
+/// residuals' element type, and their little-endian bytes.
 pub fn encode(codes: &[i64], grid: Grid) -> (Predictor, ElemType, Vec<u8>) {
     assert_eq!(codes.len(), grid.len(), "codes fill the grid");
+    let costs = grid.costs(codes);
     let p = Predictor::ALL
         .into_iter()
-        .min_by_key(|&p| cost(grid.residuals(codes, p)))
-        .expect("predictors");
-    let residuals = || grid.residuals(codes, p);
-    let largest = residuals().max().unwrap_or(0);
+        .zip(costs)
+        .min_by_key(|&(_, bits)| bits)
+        .expect("predictors")
+        .0;
+    let residuals = grid.residuals(codes, p);
+    let largest = residuals.iter().copied().max().unwrap_or(0);
     let (elem, bytes): (ElemType, Vec<u8>) = if largest <= u8::MAX as u64 {
-        (ElemType::U8, residuals().map(|z| z as u8).collect())
+        (ElemType::U8, residuals.iter().map(|&z| z as u8).collect())
     } else if largest <= u16::MAX as u64 {
-        let b = residuals().flat_map(|z| (z as u16).to_le_bytes());
+        let b = residuals.iter().flat_map(|&z| (z as u16).to_le_bytes());
         (ElemType::U16, b.collect())
     } else if largest <= u32::MAX as u64 {
-        let b = residuals().flat_map(|z| (z as u32).to_le_bytes());
+        let b = residuals.iter().flat_map(|&z| (z as u32).to_le_bytes());
         (ElemType::U32, b.collect())
     } else {
-        (
-            ElemType::U64,
-            residuals().flat_map(|z| z.to_le_bytes()).collect(),
-        )
+        let b = residuals.iter().flat_map(|&z| z.to_le_bytes());
+        (ElemType::U64, b.collect())
     };
     (p, elem, bytes)
 }
@@ -186,7 +220,7 @@ mod tests {
             .map(|i| (i as i64 % 11) * 1000 - 5000 + (rng.next_u64() % 50) as i64)
             .collect();
         for p in Predictor::ALL {
-            let r: Vec<u64> = grid.residuals(&codes, p).collect();
+            let r = grid.residuals(&codes, p);
             assert_eq!(grid.codes(&r, p), codes, "{p:?}");
         }
         let (p, elem, bytes) = encode(&codes, grid);

@@ -346,7 +346,7 @@ fn finish(
                 budget,
                 h_steps: q.steps.h.clone(),
                 w_steps: q.steps.w.clone(),
-                unquantized: sums.errors.stats(entries, 0),
+                unquantized: sums.errors.stats(entries, 0).into(),
                 added_mse_fraction: super::fit_pass::added_fraction(&q.errors, &sums.errors),
                 limited_by: if q.steps.precision_limited {
                     LimitedBy::Precision
