@@ -83,7 +83,7 @@ fn eval_agrees_with_an_independent_measurement_of_the_decoded_file() {
     let decoded = read_all(&NpyDataset::open(&out).unwrap());
     let independent = rmse(&decoded, data.data());
     let bytes = std::fs::metadata(&sssf).unwrap().len();
-    let report = pipeline::evaluate(&reopened, &src, bytes, 1 << 30, &hidden()).unwrap();
+    let report = pipeline::evaluate(&reopened, &src, bytes, 1 << 30, &[], &hidden()).unwrap();
     // the same f32 values summed in another order: equal to rounding
     assert!(
         (report.rmse - independent).abs() <= 1e-9 * independent,

@@ -267,3 +267,113 @@ fn the_albedo_of_every_method_is_the_sum_of_its_decoded_window() {
         }
     }
 }
+
+/// Each exit point's total over the entries whose window reaches it: the
+/// render under uniform unit irradiance, summed here in f64 from the
+/// values themselves (no renderer involved).
+fn exit_totals(values: &[f32], shape: sssfactor::dataset::Shape) -> Vec<f64> {
+    let (h, w, kh, kw, c) = (
+        shape.h as i64,
+        shape.w as i64,
+        shape.kh as i64,
+        shape.kw as i64,
+        shape.channels(),
+    );
+    let mut out = vec![0.0f64; (h * w) as usize * c];
+    for (r, row) in values.chunks(shape.row_len()).enumerate() {
+        let (iy, ix) = (r as i64 / w, r as i64 % w);
+        for dy in 0..kh {
+            for dx in 0..kw {
+                let (oy, ox) = (iy + dy - kh / 2, ix + dx - kw / 2);
+                if (0..h).contains(&oy) && (0..w).contains(&ox) {
+                    for ch in 0..c {
+                        out[(oy * w + ox) as usize * c + ch] +=
+                            row[((dy * kw + dx) as usize) * c + ch] as f64;
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn eval_reports_the_render_error_that_render_and_compare_give() {
+    use sssfactor::model::{AnyModel, Representation};
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("v.npy"));
+    simulate("veined-marble", &npy, 24, 9);
+    let sssf = tmp.path().join("m.sssf");
+    ok(&run(&["compress", &npy, "-o", &s(&sssf), "-T", "3", "-P", "2", "-q"]));
+    let report = common::cli::eval_json(&sssf, &npy);
+    let renders = report["renders"].as_array().unwrap();
+    let names: Vec<&str> = renders.iter().map(|r| r["scene"].as_str().unwrap()).collect();
+    assert_eq!(names, ["spot", "uniform"], "the built-in scenes by default");
+
+    // spot: `render` of the data and of the model, then an RMSE of the two
+    // images computed here
+    let example = String::from_utf8(run(&["render", "--example"]).stdout).unwrap();
+    let sc = scene(tmp.path(), "spot.toml", &example);
+    let (a, b) = (s(&tmp.path().join("a.exr")), s(&tmp.path().join("b.exr")));
+    let lit = render(&sc, &npy, &a)["rows_evaluated"].as_u64().unwrap();
+    render(&sc, &s(&sssf), &b);
+    let (pa, pb) = (pixels(&a), pixels(&b));
+    let sse: f64 = pa.iter().zip(&pb).map(|(x, y)| (*x as f64 - *y as f64).powi(2)).sum();
+    let rmse = (sse / pa.len() as f64).sqrt();
+    let peak = pa.iter().fold(0.0f64, |m, &v| m.max(v as f64));
+    let spot = &renders[0];
+    assert!(rmse > 0.0);
+    assert!(
+        (spot["rmse"].as_f64().unwrap() - rmse).abs() <= 1e-12 * rmse,
+        "spot: eval's {} against {rmse}",
+        spot["rmse"]
+    );
+    assert_eq!(spot["peak"].as_f64().unwrap(), peak);
+    let psnr = 20.0 * (peak / rmse).log10();
+    assert!((spot["psnr"].as_f64().unwrap() - psnr).abs() < 1e-9, "{spot}");
+    assert_eq!(spot["lit_points"].as_u64().unwrap(), lit);
+
+    // uniform: the exit totals of the data and of the decoded model
+    let data = sssfactor::dataset::NpyDataset::open(Path::new(&npy)).unwrap();
+    let model = AnyModel::open(&sssf).unwrap();
+    let shape = model.shape();
+    let reference = exit_totals(&common::read_all(&data), shape);
+    let test = exit_totals(&common::read_all(&sssfactor::pipeline::ModelRows(&model)), shape);
+    let sse: f64 = reference.iter().zip(&test).map(|(x, y)| (x - y).powi(2)).sum();
+    let rmse = (sse / reference.len() as f64).sqrt();
+    let peak = reference.iter().fold(0.0f64, |m, &v| m.max(v));
+    let uniform = &renders[1];
+    // the renders hold f32 pixels: agreement to their rounding
+    assert!(
+        (uniform["rmse"].as_f64().unwrap() - rmse).abs() <= 1e-6 * peak,
+        "uniform: eval's {} against {rmse}",
+        uniform["rmse"]
+    );
+    assert!((uniform["peak"].as_f64().unwrap() - peak).abs() <= 1e-6 * peak);
+    assert_eq!(uniform["lit_points"].as_u64().unwrap(), shape.rows() as u64);
+}
+
+#[test]
+fn eval_renders_the_scenes_it_is_given_and_names_a_bad_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("c.npy"));
+    simulate("chessboard4", &npy, 12, 7);
+    let sssf = s(&tmp.path().join("m.sssf"));
+    ok(&run(&["compress", &npy, "-o", &sssf, "-T", "2", "-P", "1", "-q"]));
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", &sssf, "--against", &npy, "--json", "-q"];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let none = ok(&eval(&["--no-render"]));
+    assert_eq!(none["renders"].as_array().unwrap().len(), 0);
+    let wide = scene(tmp.path(), "wide.toml", &spot(2.0, 0.5, 15.0));
+    let two = ok(&eval(&["--render", "uniform", "--render", &wide]));
+    let renders = two["renders"].as_array().unwrap();
+    assert_eq!(renders.len(), 2);
+    assert_eq!(renders[0]["scene"], "uniform");
+    assert_eq!(renders[1]["scene"].as_str().unwrap(), wide);
+    assert!(renders[1]["lit_points"].as_u64().unwrap() < 144, "a spot lights part");
+    let missing = s(&tmp.path().join("missing.toml"));
+    common::cli::refused(&eval(&["--render", &missing]), "missing.toml");
+}

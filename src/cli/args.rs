@@ -519,8 +519,17 @@ pub struct EvalArgs {
     pub input_layout: InputLayout,
     #[command(flatten)]
     pub budget: Budget,
+    /// Also measure the render under this scene: a scene file (TOML, as
+    /// `render` takes) or a built-in, `spot` or `uniform`. Repeatable.
+    /// Without it, eval measures both built-ins.
+    #[arg(long, value_name = "SCENE", conflicts_with = "no_render")]
+    pub render: Vec<PathBuf>,
+    /// Dataset figures only: no render error.
+    #[arg(long)]
+    pub no_render: bool,
     /// Print rmse, psnr, relative_rmse, max_abs_err, compression_ratio,
-    /// original_bytes, factored_bytes as JSON.
+    /// original_bytes, factored_bytes, renders (per scene: scene, rmse,
+    /// psnr, peak, mean_abs_err, max_abs_err, lit_points, seconds) as JSON.
     #[arg(long)]
     pub json: bool,
 }

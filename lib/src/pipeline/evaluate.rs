@@ -1,4 +1,6 @@
-//! `eval`: one pass over the data beside the model's reconstruction.
+//! `eval`: one pass over the data beside the model's reconstruction, and
+//! the render error under each scene asked for (each render reads only the
+//! rows its lights reach).
 
 use std::time::Instant;
 
@@ -9,6 +11,8 @@ use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
 use crate::model::Representation;
+use crate::render::RenderScene;
+use crate::render::measure::{RenderError, render_error};
 use crate::stream::{BlockPlan, run_pass};
 
 /// Accuracy of a model against a dataset (the JSON of `eval`).
@@ -30,14 +34,20 @@ pub struct EvalReport {
     pub entries: u64,
     pub passes: usize,
     pub seconds: f64,
+    /// Each scene's render of the model against the same render of the
+    /// data ([`crate::render::measure`]), in the order asked.
+    pub renders: Vec<RenderError>,
 }
 
-/// Measures `model` against `data`; `factored_bytes` is the model file's size.
+/// Measures `model` against `data`, and its render under each of `scenes`
+/// (name, scene) against the data's; `factored_bytes` is the model file's
+/// size.
 pub fn evaluate<M: Representation>(
     model: &M,
     data: &dyn RowSource,
     factored_bytes: u64,
     mem_budget: u64,
+    scenes: &[(String, RenderScene)],
     progress: &dyn Progress,
 ) -> Result<EvalReport> {
     let start = Instant::now();
@@ -80,6 +90,13 @@ pub fn evaluate<M: Representation>(
     )?;
     let entries = shape.element_count().unwrap_or(0);
     let stats = acc.stats(entries, 0);
+    if !scenes.is_empty() {
+        progress.stage("render error");
+    }
+    let renders = scenes
+        .iter()
+        .map(|(name, scene)| render_error(model, data, name, scene))
+        .collect::<Result<_>>()?;
     let original_bytes = shape.f32_bytes();
     Ok(EvalReport {
         rmse: stats.rmse,
@@ -94,5 +111,6 @@ pub fn evaluate<M: Representation>(
         entries,
         passes: 1,
         seconds: start.elapsed().as_secs_f64(),
+        renders,
     })
 }

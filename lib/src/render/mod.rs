@@ -11,6 +11,7 @@
 //! dataset read straight from its `.npy` (the reference).
 
 pub mod image;
+pub mod measure;
 pub mod scene;
 
 use std::path::Path;
@@ -285,11 +286,41 @@ const UNIT_ROWS: usize = 128;
 
 /// Renders `material` under `scene`.
 pub fn render(material: &Material, scene: &RenderScene) -> Result<Rendered> {
+    render_rows(&material.shape(), &|first, out| material.rows(first, out), scene)
+}
+
+/// Renders a model (of any method) under `scene`.
+pub fn render_model<M: Representation>(model: &M, scene: &RenderScene) -> Result<Rendered> {
+    let len = model.shape().row_len();
+    let rows = |first: usize, out: &mut [f32]| {
+        let mut scratch = model.scratch();
+        for (i, row) in out.chunks_exact_mut(len).enumerate() {
+            model.reconstruct_row(first + i, &mut scratch, row);
+        }
+        Ok(())
+    };
+    render_rows(&model.shape(), &rows, scene)
+}
+
+/// Renders a dataset, reading its lit rows from `data`.
+pub fn render_source(data: &dyn RowSource, scene: &RenderScene) -> Result<Rendered> {
+    render_rows(&data.shape(), &|first, out| data.read_rows(first, out), scene)
+}
+
+/// Units of lit rows rendered at once per thread: their bands are added
+/// into the image before the next group starts, so the bands held stay a
+/// few per thread however much of the sample is lit.
+const UNITS_PER_THREAD: usize = 4;
+
+/// Rows `first..first + out.len() / row_len` of what is being rendered.
+type Rows<'a> = dyn Fn(usize, &mut [f32]) -> Result<()> + Sync + 'a;
+
+/// Renders the material whose rows `rows` gives (of `shape`) under `scene`.
+fn render_rows(shape: &Shape, rows: &Rows<'_>, scene: &RenderScene) -> Result<Rendered> {
     let start = Instant::now();
-    let shape = material.shape();
     let (h, w, c) = (shape.h as usize, shape.w as usize, shape.channels());
     let (kh, kw) = (shape.kh as usize, shape.kw as usize);
-    let (e, spec) = irradiance(scene, &shape)?;
+    let (e, spec) = irradiance(scene, shape)?;
     let lit: Vec<usize> = (0..h * w)
         .filter(|&r| e[r * c..(r + 1) * c].iter().any(|&v| v > 0.0))
         .collect();
@@ -303,47 +334,50 @@ pub fn render(material: &Material, scene: &RenderScene) -> Result<Rendered> {
         }
     }
     let len = shape.row_len();
-    let bands: Vec<(usize, Vec<f64>)> = units
-        .par_iter()
-        .map(|&(first, n)| {
-            let mut rows = vec![0.0f32; n * len];
-            material.rows(first, &mut rows)?;
-            let (y0, y1) = (first / w, (first + n - 1) / w);
-            let top = y0.saturating_sub(kh / 2);
-            let bottom = (y1 + kh / 2).min(h - 1);
-            let mut band = vec![0.0f64; (bottom - top + 1) * w * c];
-            for (i, row) in rows.chunks_exact(len).enumerate() {
-                let r = first + i;
-                let (iy, ix) = (r / w, r % w);
-                let er = &e[r * c..(r + 1) * c];
-                for dy in 0..kh {
-                    let oy = iy as i64 + dy as i64 - (kh / 2) as i64;
-                    if oy < 0 || oy >= h as i64 {
+    let band = |&(first, n): &(usize, usize)| -> Result<(usize, Vec<f64>)> {
+        let mut block = vec![0.0f32; n * len];
+        rows(first, &mut block)?;
+        let (y0, y1) = (first / w, (first + n - 1) / w);
+        let top = y0.saturating_sub(kh / 2);
+        let bottom = (y1 + kh / 2).min(h - 1);
+        let mut band = vec![0.0f64; (bottom - top + 1) * w * c];
+        for (i, row) in block.chunks_exact(len).enumerate() {
+            let r = first + i;
+            let (iy, ix) = (r / w, r % w);
+            let er = &e[r * c..(r + 1) * c];
+            for dy in 0..kh {
+                let oy = iy as i64 + dy as i64 - (kh / 2) as i64;
+                if oy < 0 || oy >= h as i64 {
+                    continue;
+                }
+                for dx in 0..kw {
+                    let ox = ix as i64 + dx as i64 - (kw / 2) as i64;
+                    if ox < 0 || ox >= w as i64 {
                         continue;
                     }
-                    for dx in 0..kw {
-                        let ox = ix as i64 + dx as i64 - (kw / 2) as i64;
-                        if ox < 0 || ox >= w as i64 {
-                            continue;
-                        }
-                        let src = &row[(dy * kw + dx) * c..][..c];
-                        let dst = ((oy as usize - top) * w + ox as usize) * c;
-                        for ch in 0..c {
-                            band[dst + ch] += er[ch] * src[ch] as f64 * area;
-                        }
+                    let src = &row[(dy * kw + dx) * c..][..c];
+                    let dst = ((oy as usize - top) * w + ox as usize) * c;
+                    for ch in 0..c {
+                        band[dst + ch] += er[ch] * src[ch] as f64 * area;
                     }
                 }
             }
-            Ok((top, band))
-        })
-        .collect::<Result<_>>()?;
+        }
+        Ok((top, band))
+    };
+    // bands added in unit order (deterministic for any thread count), a
+    // group of units at a time
     let mut lo = vec![0.0f64; h * w * c];
-    for (top, band) in bands {
-        let at = top * w * c;
-        lo[at..at + band.len()]
-            .iter_mut()
-            .zip(&band)
-            .for_each(|(a, b)| *a += b);
+    let group = UNITS_PER_THREAD * rayon::current_num_threads().max(1);
+    for units in units.chunks(group) {
+        let bands: Vec<(usize, Vec<f64>)> = units.par_iter().map(band).collect::<Result<_>>()?;
+        for (top, band) in bands {
+            let at = top * w * c;
+            lo[at..at + band.len()]
+                .iter_mut()
+                .zip(&band)
+                .for_each(|(a, b)| *a += b);
+        }
     }
     let exit = scene
         .fresnel

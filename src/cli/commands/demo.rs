@@ -29,16 +29,21 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         data.shape()
     )?;
     outln!(
-        "{:>3} {:>3} {:>11} {:>9} {:>11} {:>9} {:>7} {:>8}",
+        "{:>3} {:>3} {:>11} {:>9} {:>11} {:>9} {:>9} {:>7} {:>8}",
         "T",
         "P",
         "file bytes",
         "ratio",
         "RMSE",
         "PSNR dB",
+        "spot dB",
         "passes",
         "seconds"
     )?;
+    let spot = [(
+        "spot".to_string(),
+        sssfactor::render::measure::builtin("spot").expect("a built-in scene"),
+    )];
     for (t, p) in [(1, 1), (4, 2), (8, 4), (15, 4)] {
         let opts = CompressOptions {
             terms: t,
@@ -54,15 +59,17 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
             &data,
             file_len(&out)?,
             budget::DEFAULT_BUDGET,
+            &spot,
             &bar,
         )?;
         bar.finish_and_clear();
         outln!(
-            "{t:>3} {p:>3} {:>11} {:>9.1} {:>11.4e} {:>9.2} {:>7} {:>8.2}",
+            "{t:>3} {p:>3} {:>11} {:>9.1} {:>11.4e} {:>9.2} {:>9.2} {:>7} {:>8.2}",
             report.factored_bytes,
             report.compression_ratio,
             report.rmse,
             report.psnr,
+            report.renders[0].psnr,
             stats.passes,
             stats.seconds
         )?;

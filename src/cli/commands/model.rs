@@ -18,6 +18,8 @@ use sssfactor::error::Result;
 use sssfactor::model::{AnyModel, FitStats, Header, Method, NmfInfo, Representation, SectionSize};
 use sssfactor::pipeline::{self, EvalReport};
 use sssfactor::preprocess::ShiftMode;
+use sssfactor::render::RenderScene;
+use sssfactor::render::measure;
 use sssfactor::solve::SolverReport;
 
 pub(super) fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
@@ -64,12 +66,14 @@ impl fmt::Display for Written<'_> {
 pub(super) fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
     let model = AnyModel::open(&a.model)?;
     let data = open_input(&a.against, &a.input_layout)?;
+    let scenes = eval_scenes(a)?;
     let bar = rows_bar(quiet || a.json);
     let report = pipeline::evaluate(
         &model,
         &data,
         file_len(&a.model)?,
         a.budget.mem_budget,
+        &scenes,
         &bar,
     )?;
     bar.finish_and_clear();
@@ -80,6 +84,31 @@ pub(super) fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
     };
     emit(&summary, a.json)?;
     Ok(())
+}
+
+/// The scenes `eval` renders: those named by `--render` (a built-in name
+/// unless a file of that name exists), both built-ins without it, none with
+/// `--no-render`. Scene files are read and checked before the pass.
+fn eval_scenes(a: &EvalArgs) -> Result<Vec<(String, RenderScene)>> {
+    if a.no_render {
+        return Ok(Vec::new());
+    }
+    if a.render.is_empty() {
+        return Ok(measure::BUILTIN
+            .iter()
+            .map(|&name| (name.to_string(), measure::builtin(name).expect("a built-in")))
+            .collect());
+    }
+    a.render
+        .iter()
+        .map(|path| {
+            let name = path.to_string_lossy().into_owned();
+            match measure::builtin(&name) {
+                Some(scene) if !path.exists() => Ok((name, scene)),
+                _ => Ok((name, RenderScene::open(path)?)),
+            }
+        })
+        .collect()
 }
 
 /// What `eval` reports: the library's report (the JSON), with the files
@@ -117,7 +146,15 @@ impl fmt::Display for Evaluated<'_> {
             r.compression_ratio,
             human(r.original_bytes),
             human(r.factored_bytes)
-        )
+        )?;
+        for e in &r.renders {
+            writeln!(
+                f,
+                "  render {}: PSNR {:.2} dB, RMSE {:.4e} (peak {:.4e}, max error {:.4e}; {} light points lit)",
+                e.scene, e.psnr, e.rmse, e.peak, e.max_abs_err, e.lit_points
+            )?;
+        }
+        Ok(())
     }
 }
 

@@ -413,7 +413,7 @@ fn f32_choice(
         encoded += choice.encoded;
         let mut model = sw.model(choice.index)?;
         bar.set_message("measuring the choice");
-        let report = pipeline::evaluate(&model, data, sw.bytes(choice.index)?, mem_budget, bar)?;
+        let report = pipeline::evaluate(&model, data, sw.bytes(choice.index)?, mem_budget, &[], bar)?;
         let met = match goal {
             Target::Rmse(x) => report.rmse <= x,
             Target::Psnr(db) => report.psnr >= db,

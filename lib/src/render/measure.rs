@@ -1,0 +1,97 @@
+//! Render error: how far a model's render is from the same render of the
+//! data it models. Dataset RMSE weighs every (xi, xo) pair alike, so a vein
+//! that fades costs it little; a render sums each exit point's light over
+//! every lit entry point, so the same fading shows. Both renders are made
+//! by [`super::render_rows`]'s code and compared as `compare` compares two
+//! EXR files, so the figures equal what a user gets from `render` twice
+//! and `compare`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use super::image::{FloatImage, compare};
+use super::scene::RenderScene;
+use super::{render_model, render_source};
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::Representation;
+
+/// The scenes every evaluation renders unless told otherwise.
+pub const BUILTIN: [&str; 2] = ["spot", "uniform"];
+
+/// A built-in scene by name: `spot`, the example of `render --example` (a
+/// spot lighting a disc of about a fifth of the sample's width: edges and
+/// the light's fall-off), or `uniform`, light straight down with unit
+/// irradiance on every point (each exit point's total: what a lit slab
+/// shows).
+pub fn builtin(name: &str) -> Option<RenderScene> {
+    let text = match name {
+        "spot" => super::scene::EXAMPLE,
+        "uniform" => UNIFORM,
+        _ => return None,
+    };
+    let scene = RenderScene::parse(Path::new(name), text).expect("built-in scenes parse");
+    Some(scene)
+}
+
+const UNIFORM: &str = r#"
+[[light]]
+type = "directional"
+direction = [0.0, 0.0, -1.0]
+intensity = [1.0, 1.0, 1.0]
+"#;
+
+/// One scene's render of a model against the same render of the data.
+#[derive(Clone, Debug, Serialize)]
+pub struct RenderError {
+    /// The scene: a built-in name or the scene file's path.
+    pub scene: String,
+    pub rmse: f64,
+    /// dB, with the data render's largest value as peak.
+    pub psnr: f64,
+    pub peak: f64,
+    pub mean_abs_err: f64,
+    pub max_abs_err: f64,
+    /// Light points with irradiance: the rows each render read or
+    /// reconstructed (the cost is in proportion to them).
+    pub lit_points: usize,
+    pub seconds: f64,
+}
+
+/// Renders `model` and `data` under `scene` and compares them.
+pub fn render_error<M: Representation>(
+    model: &M,
+    data: &dyn RowSource,
+    name: &str,
+    scene: &RenderScene,
+) -> Result<RenderError> {
+    let start = Instant::now();
+    if model.shape() != data.shape() {
+        return Err(Error::Mismatch {
+            what: "render error: dataset and model shapes",
+            left: format!("dataset {} ({})", data.shape(), data.name()),
+            right: format!("model {}", model.shape()),
+        });
+    }
+    let reference = render_source(data, scene)?;
+    let test = render_model(model, scene)?;
+    let image = |r: super::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
+    let lit_points = reference.rows_evaluated;
+    let c = compare(&image(reference), &image(test)).map_err(|reason| Error::Mismatch {
+        what: "render error: the two renders",
+        left: name.to_string(),
+        right: reason,
+    })?;
+    Ok(RenderError {
+        scene: name.to_string(),
+        rmse: c.rmse,
+        psnr: c.psnr,
+        peak: c.peak,
+        mean_abs_err: c.mean_abs_err,
+        max_abs_err: c.max_abs_err,
+        lit_points,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
