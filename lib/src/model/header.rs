@@ -79,6 +79,14 @@ pub struct Header {
     /// file of f32 sections (version 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub quantization: Option<crate::quant::Quantization>,
+    /// tucker: S, the exit terms added to the Tucker terms
+    /// ([`super::exit`]); absent for none (the paper's model).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub exit_terms: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 /// How a non-negative factorization (`peers`, `nmf`) was fitted.
@@ -134,6 +142,7 @@ impl Header {
             created_by: format!("sssfactor {}", env!("CARGO_PKG_VERSION")),
             nmf: None,
             quantization: None,
+            exit_terms: 0,
         }
     }
 

@@ -1,6 +1,7 @@
 //! The factored model: what a `.sssf` file holds, and what a renderer asks of
 //! it (Rd for a pair of points, a decoded row, the albedo of every point).
 
+pub mod exit;
 mod header;
 pub mod nmf;
 mod quantized;
@@ -21,6 +22,7 @@ use crate::dataset::Shape;
 use crate::error::{Error, Result};
 use crate::preprocess::{Aligner, RowAlign};
 use crate::quant::Codes;
+pub use exit::ExitTerms;
 
 /// A factored Rd model held in memory.
 #[derive(Clone, Debug)]
@@ -41,6 +43,8 @@ pub struct Model {
     /// The codes the values above stand for, in a quantized model (one
     /// whose header has `quantization`).
     pub codes: Option<Codes>,
+    /// The exit terms, when the header has `exit_terms`.
+    pub exit: Option<ExitTerms>,
     terms: Terms,
     aligner: Aligner,
     /// Stored bytes of each section, for `inspect`.
@@ -74,7 +78,12 @@ fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
         ("g", ElemType::F64, t),
         ("h", ElemType::F32, t * k),
         ("beta", ElemType::F32, n * s.c * np),
+        ("exit_u", ElemType::F32, n * h.exit_terms as u64),
+        ("exit_v", ElemType::F32, h.exit_terms as u64 * k * s.c),
     ]
+    .into_iter()
+    .filter(|(name, _, _)| h.exit_terms > 0 || !name.starts_with("exit_"))
+    .collect()
 }
 
 fn f32_bytes(v: &[f32]) -> Vec<u8> {
@@ -92,6 +101,10 @@ pub struct Parts {
     pub beta: Vec<f32>,
     /// A quantized model's codes (None for f32 sections).
     pub codes: Option<Codes>,
+    /// The exit terms' u (N x S) and v (S x K x C), stored as f32 in both
+    /// versions; empty for none.
+    pub exit_u: Vec<f32>,
+    pub exit_v: Vec<f32>,
 }
 
 impl Model {
@@ -107,6 +120,8 @@ impl Model {
             h,
             beta,
             codes,
+            exit_u,
+            exit_v,
         } = parts;
         let mismatch = |left: String, right: &str| Error::Mismatch {
             what: "quantized model",
@@ -154,6 +169,16 @@ impl Model {
             }
         }
         let shape = header.shape();
+        let exit = match header.exit_terms {
+            0 if exit_u.is_empty() && exit_v.is_empty() => None,
+            terms => Some(ExitTerms::new(&shape, terms, exit_u, exit_v).ok_or_else(|| {
+                Error::Mismatch {
+                    what: "model exit terms",
+                    left: "exit_u and exit_v".into(),
+                    right: format!("N x S and S x K x C values for S = {terms}"),
+                }
+            })?),
+        };
         let terms = Terms::new(header.terms, shape.offsets(), &h, &g);
         let aligner = Aligner::new(&shape, header.shift);
         Ok(Model {
@@ -165,6 +190,7 @@ impl Model {
             h,
             beta,
             codes,
+            exit,
             terms,
             aligner,
             section_sizes: Vec::new(),
@@ -186,6 +212,8 @@ impl Model {
             h: self.h.clone(),
             beta: self.beta.clone(),
             codes: self.codes.clone(),
+            exit_u: self.exit.as_ref().map_or_else(Vec::new, |e| e.u.clone()),
+            exit_v: self.exit.as_ref().map_or_else(Vec::new, |e| e.v.clone()),
         }
     }
 
@@ -197,16 +225,39 @@ impl Model {
             + self.h.len() as u64 * 12
             + self.g.len() as u64 * 16
             + self.codes.as_ref().map_or(0, Codes::resident_bytes)
+            + self.exit.as_ref().map_or(0, ExitTerms::resident_bytes)
+    }
+
+    /// The exit terms' sections (stored as f32 in either version).
+    fn exit_sections(&self) -> Vec<Section<'_>> {
+        match &self.exit {
+            None => Vec::new(),
+            Some(e) => vec![
+                Section {
+                    name: "exit_u",
+                    elem: ElemType::F32,
+                    filter: 0,
+                    raw: Box::new(|| f32_bytes(&e.u)),
+                },
+                Section {
+                    name: "exit_v",
+                    elem: ElemType::F32,
+                    filter: 0,
+                    raw: Box::new(|| f32_bytes(&e.v)),
+                },
+            ],
+        }
     }
 
     /// Serializes the model (the bytes of its `.sssf` file) to `w`.
     pub fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
         if let Some(codes) = &self.codes {
-            let sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
+            let mut sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
+            sections.extend(self.exit_sections());
             return file::write_container(w, file::MAJOR_QUANTIZED, &header_json, sections);
         }
-        let sections = vec![
+        let mut sections = vec![
             Section {
                 name: "row_max",
                 elem: ElemType::F32,
@@ -249,6 +300,7 @@ impl Model {
                 raw: Box::new(|| f32_bytes(&self.beta)),
             },
         ];
+        sections.extend(self.exit_sections());
         file::write_container(w, file::MAJOR, &header_json, sections)
     }
 
@@ -289,9 +341,30 @@ impl Model {
         header: Header,
         sections: Vec<ReadSection>,
     ) -> Result<Self> {
+        let mut sections = sections;
+        let as_f32 = |b: Vec<u8>| -> Vec<f32> {
+            b.chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
+                .collect()
+        };
+        // the exit terms' sections come last (their count checked)
+        let (exit_u, exit_v) = if header.exit_terms > 0 {
+            let v = sections.pop().expect("section count checked");
+            let u = sections.pop().expect("section count checked");
+            (as_f32(u.raw), as_f32(v.raw))
+        } else {
+            (Vec::new(), Vec::new())
+        };
         if let Some(q) = &header.quantization {
             let parts = quantized::decode(path, &header, q, sections)?;
-            return Model::from_parts(header, parts);
+            return Model::from_parts(
+                header,
+                Parts {
+                    exit_u,
+                    exit_v,
+                    ..parts
+                },
+            );
         }
         let bad = |reason: String| Error::Format {
             path: path.into(),
@@ -299,11 +372,6 @@ impl Model {
         };
         let mut it = sections.into_iter().map(|s| s.raw);
         let mut next = || it.next().expect("section count checked");
-        let as_f32 = |b: Vec<u8>| -> Vec<f32> {
-            b.chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().expect("4")))
-                .collect()
-        };
         let row_max = as_f32(next());
         let row_shift: Vec<[u32; 2]> = next()
             .chunks_exact(8)
@@ -341,6 +409,8 @@ impl Model {
                 h,
                 beta,
                 codes: None,
+                exit_u,
+                exit_v,
             },
         )
     }
@@ -372,6 +442,9 @@ impl Model {
             scratch,
             out,
         );
+        if let Some(e) = &self.exit {
+            e.add_to_row(row, out);
+        }
     }
 
     /// The decoded row of light (iy, ix) as an array [KH, KW, C].
@@ -397,8 +470,12 @@ impl Model {
         }
         let row = xi.0 * s.w as usize + xi.1;
         let align = self.row_align(row);
+        let exit = |paper: f32| match &self.exit {
+            Some(e) => (paper as f64 + e.value(row, dy as usize, dx as usize, c)) as f32,
+            None => paper,
+        };
         if align.is_zero() {
-            return 0.0;
+            return exit(0.0);
         }
         let aligned = self
             .aligner
@@ -415,7 +492,7 @@ impl Model {
         for (p, b) in phi.iter().zip(beta) {
             y += p * (*b as f64 * scale);
         }
-        y as f32
+        exit(y as f32)
     }
 
     /// Albedo of every light point: the sum of Rd over the kernel window,

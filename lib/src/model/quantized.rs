@@ -62,6 +62,15 @@ pub(super) fn expected_len(
     let tucker = h.method == Method::Tucker;
     let s = h.shape();
     match (name, grid(h, name)) {
+        ("exit_u" | "exit_v", _) if tucker && elem == ElemType::F32 => {
+            let per_term = if name == "exit_u" {
+                s.rows() as u64
+            } else {
+                s.offsets() as u64 * s.c
+            };
+            Ok(per_term * h.exit_terms as u64 * 4)
+        }
+        ("exit_u" | "exit_v", _) if tucker => Err(format!("element type {elem:?}, expected F32")),
         ("g", _) if tucker && elem == ElemType::F64 => Ok(h.terms as u64 * 8),
         ("g", _) if tucker => Err(format!("element type {elem:?}, expected F64")),
         ("scale", _) if !tucker && elem == ElemType::F32 => Ok(s.c * s.offsets() as u64 * 4),
@@ -276,6 +285,7 @@ fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts 
         h,
         beta,
         codes: None,
+        ..Default::default()
     }
 }
 

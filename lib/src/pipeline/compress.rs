@@ -3,7 +3,8 @@
 //! Stages, in passes over the data: the solver's passes (each one aligns the
 //! rows on the fly and multiplies), then one fitting pass
 //! ([`super::fit_pass`]) that computes each row's colour coefficients and,
-//! with them, the model's exact error.
+//! with them, the model's exact error; with exit terms, two passes more
+//! ([`super::exit_fit`]).
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -11,7 +12,7 @@ use std::time::Instant;
 
 use crate::progress::Progress;
 
-use super::fit_pass;
+use super::{exit_fit, fit_pass};
 use super::identity::{BlockParams, Identity, Input, ModelParams, Reading, SolverParams};
 use crate::budget;
 use crate::checkpoint::{Checkpointer, Resume};
@@ -42,6 +43,9 @@ pub struct CompressOptions {
     /// MSE that quantizing its sections may add (format version 2), or
     /// None for f32 sections (version 1).
     pub quantize: Option<f64>,
+    /// S, exit terms fitted after the Tucker terms ([`super::exit_fit`]):
+    /// 0 for the paper's model.
+    pub exit_terms: usize,
 }
 
 impl Default for CompressOptions {
@@ -55,6 +59,7 @@ impl Default for CompressOptions {
             rank1: rank1::Rank1Options::default(),
             subspace: BlockOptions::default(),
             quantize: None,
+            exit_terms: 0,
         }
     }
 }
@@ -172,6 +177,7 @@ pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> Identity {
             degree: opts.degree,
             shift: opts.shift,
             quantize: opts.quantize,
+            exit_terms: opts.exit_terms,
             solver,
         },
         reading: Reading::default(),
@@ -227,6 +233,7 @@ pub fn compress_resumable(
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
     let model = fit_pass::fit_colours(&op, factors, opts, source, ckpt, fit_resume)?;
+    let (model, exit) = exit_fit::fit(model, source, opts.exit_terms, opts.mem_budget, progress)?;
     let fit_seconds = fit_start.elapsed().as_secs_f64();
     let (checkpoints_written, checkpoint_time) = ckpt.written();
     let stats = CompressStats {
@@ -236,8 +243,8 @@ pub fn compress_resumable(
         seconds: start.elapsed().as_secs_f64(),
         solver_seconds,
         fit_seconds,
-        passes: op.passes(),
-        bytes_read: op.bytes_read(),
+        passes: op.passes() + exit.passes,
+        bytes_read: op.bytes_read() + exit.bytes_read,
         resident_bytes: resident,
         block_rows: plan.block_rows,
         block_buffer_bytes: plan.buffer_bytes(),

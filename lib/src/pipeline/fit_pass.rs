@@ -420,6 +420,7 @@ pub fn fit_colours(
             h,
             beta: out.beta,
             codes,
+            ..Default::default()
         },
     )
 }

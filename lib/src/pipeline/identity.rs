@@ -52,6 +52,9 @@ pub enum ModelParams {
         /// The quantization budget (a fraction of the MSE), or null: f32
         /// sections.
         quantize: Option<f64>,
+        /// S, the exit terms fitted after the Tucker terms (0: none).
+        #[serde(default, skip_serializing_if = "is_zero")]
+        exit_terms: usize,
         #[serde(flatten)]
         solver: SolverParams,
     },
@@ -133,6 +136,10 @@ impl Input {
     }
 }
 
+fn is_zero(v: &usize) -> bool {
+    *v == 0
+}
+
 impl ModelParams {
     /// The method, as `.sssf` headers record it.
     pub fn method(&self) -> Method {
@@ -186,11 +193,13 @@ impl Identity {
                     degree,
                     shift,
                     quantize,
+                    exit_terms,
                     solver,
                 },
                 None,
             ) => {
-                h.terms == *terms
+                h.exit_terms == *exit_terms
+                    && h.terms == *terms
                     && h.degree == *degree
                     && h.shift == *shift
                     && h.quantization.as_ref().map(|q| q.budget) == *quantize
@@ -229,6 +238,7 @@ mod tests {
                 degree: 2,
                 shift: ShiftMode::TwoD,
                 quantize: Some(0.02),
+                exit_terms: 0,
                 solver,
             },
             reading: Reading::default(),

@@ -6,6 +6,7 @@ pub mod compare;
 mod compress;
 mod decode;
 mod evaluate;
+pub mod exit_fit;
 mod fit_pass;
 pub mod identity;
 pub mod nmf_fit;

@@ -24,6 +24,14 @@ use sssfactor::quant::Quantization;
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
+    if a.exit_terms > 0 && (a.method != Method::Tucker || a.target.is_set()) {
+        return Err(Error::Option {
+            option: "--exit-terms",
+            reason: "exit terms extend the tucker model at a given -T, -P (not yet with --method \
+                     peers/nmf or a --target-*)"
+                .into(),
+        });
+    }
     if a.target.is_set() {
         if a.method != Method::Tucker {
             return Err(Error::Option {
@@ -41,6 +49,7 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             .quantize
             .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
             .budget(),
+        exit_terms: a.exit_terms,
         ..compress_options(
             a.terms.unwrap_or(DEFAULT_TERMS),
             a.degree.unwrap_or(DEFAULT_DEGREE),

@@ -170,6 +170,7 @@ pub(super) fn compress_options(
             ..Default::default()
         },
         quantize: None,
+        exit_terms: 0,
     })
 }
 

@@ -115,6 +115,7 @@ impl Sweep {
                 h: self.h[..t * k].to_vec(),
                 beta,
                 codes: None,
+                ..Default::default()
             },
         )
     }
