@@ -55,7 +55,7 @@ fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
     let tmp = tempfile::tempdir().unwrap();
     let data = s(&tmp.path().join("d.npy"));
     common::cli::simulate("veined-marble", &data, 10, 7);
-    let cases: [&[&str]; 9] = [
+    let cases: [&[&str]; 11] = [
         &["-T", "4", "-P", "2"],
         &["-T", "4", "-P", "2", "--quantize", "off"],
         &["-T", "8", "-P", "3", "--quantize", "20%"],
@@ -65,6 +65,8 @@ fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
         &["-T", "5", "-P", "4", "--solver", "subspace"],
         &["--method", "peers", "-T", "2"],
         &["--method", "nmf", "-T", "3"],
+        &["-T", "3", "-P", "2", "--exit-terms", "4"],
+        &["-T", "3", "-P", "2", "--exit-terms", "2", "--quantize", "off"],
     ];
     for (i, opts) in cases.iter().enumerate() {
         let model = tmp.path().join(format!("m{i}.sssf"));

@@ -166,6 +166,8 @@ def dequantize_tucker(header, s, filters):
         "g": g,
         "h": h.astype(np.float32),
         "beta": beta.astype(np.float32).reshape(-1),
+        # exit terms are f32 values in either version
+        **{name: s[name] for name in ("exit_u", "exit_v") if name in s},
     }
 
 
@@ -230,7 +232,23 @@ def decode_tucker(header, s):
         out += phi[:, :, None] * b[:, None, :]
         prev2, prev1 = prev1, phi
     out[row_max == 0.0] = 0.0
-    return out.astype(np.float32).reshape(H, W, KH, KW, C)
+    out = out.astype(np.float32)
+    S = header.get("exit_terms", 0)
+    if S:
+        # 4. exit terms: value = f32(value + sum_s u_s(xi + d) v_s(d, c)),
+        # the sum in f64 over s in order, where xi + d is on the grid
+        u = s["exit_u"].reshape(N, S).astype(np.float64)
+        v = s["exit_v"].reshape(S, K, C).astype(np.float64)
+        iy, ix = np.divmod(np.arange(N), W)
+        oy = iy[:, None] + dy[None, :] - KH // 2
+        ox = ix[:, None] + dx[None, :] - KW // 2
+        on = (oy >= 0) & (oy < H) & (ox >= 0) & (ox < W)
+        xo = np.where(on, oy * W + ox, 0)
+        e = np.zeros((N, K, C))
+        for t in range(S):
+            e = e + u[xo, t][:, :, None] * v[t][None, :, :]
+        out = np.where(on[:, :, None], (out.astype(np.float64) + e).astype(np.float32), out)
+    return out.reshape(H, W, KH, KW, C)
 
 
 def decode_nmf(header, s):

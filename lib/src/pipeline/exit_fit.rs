@@ -2,9 +2,9 @@
 //! the factorization of its remaining error seen from the exit point.
 //!
 //! 1. **Basis** (no pass): the error vectors r(xo)[d, c] = Rd − model at
-//!    entry xo − d, of every exit point when they fit a quarter of the
-//!    memory budget, else of square patches of exit points spread over the
-//!    grid (each patch reads the rows around it). v = their S leading right
+//!    entry xo − d, of every exit point whose window lies on the grid when
+//!    they fit a quarter of the memory budget, else of square patches of
+//!    them spread over the grid (each patch reads the rows around it). v = their S leading right
 //!    singular vectors, by randomized subspace iteration (seeded: the same
 //!    data gives the same bits).
 //! 2. **Projection** (one pass): every row's error is scattered onto the
@@ -26,6 +26,7 @@ use faer::Mat;
 use super::evaluate;
 use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
+use crate::metrics::ErrorSums;
 use crate::model::{Model, Parts};
 use crate::progress::Progress;
 use crate::stream::{BlockPlan, run_pass};
@@ -82,7 +83,8 @@ pub fn fit(
         "the model and its exit terms' projections",
         shape.row_len() as u64 * 8 + 64,
     )?;
-    let p = project(&model, source, &plan, &v, terms, progress)?;
+    let (p, paper) = project(&model, source, &plan, &v, terms, progress)?;
+    let paper_rmse = paper.stats(shape.element_count().unwrap_or(1), 0).rmse;
     stats.passes += 1;
     stats.bytes_read += shape.f32_bytes();
     let u = solve(&shape, &v, &p, terms);
@@ -107,7 +109,7 @@ pub fn fit(
     stats.passes += 1;
     stats.bytes_read += shape.f32_bytes();
     stats.seconds = start.elapsed().as_secs_f64();
-    if report.rmse >= model.header.fit.rmse {
+    if report.rmse >= paper_rmse {
         return Ok((model, stats));
     }
     let mut header = extended.header.clone();
@@ -129,26 +131,38 @@ struct Sample {
 }
 
 impl Sample {
-    /// Every exit point's vector if they fit in `memory` bytes, else those
-    /// of square patches spread over the grid by a golden-ratio stride.
+    /// The vectors of exit points whose whole window of entry points lies
+    /// on the grid (a vector near the border is cut off, so it would skew
+    /// the basis; its point still gets its least-squares u later): all of
+    /// them if they fit in `memory` bytes, else those of square patches
+    /// spread over that interior by a golden-ratio stride. A grid with no
+    /// such interior uses every point.
     fn of(model: &Model, source: &dyn RowSource, memory: u64) -> Result<Self> {
         let shape = source.shape();
         let (h, w) = (shape.h as usize, shape.w as usize);
+        let (kh, kw) = (shape.kh as usize, shape.kw as usize);
         let kc = shape.offsets() * shape.channels();
+        // exit rows oy whose entries oy - dy + ry are on the grid for every dy
+        let interior = |n: usize, k: usize| {
+            let (lo, hi) = (k - 1 - k / 2, n.saturating_sub(k / 2));
+            if lo < hi { (lo, hi) } else { (0, n) }
+        };
+        let ((y_lo, y_hi), (x_lo, x_hi)) = (interior(h, kh), interior(w, kw));
+        let (ih, iw) = (y_hi - y_lo, x_hi - x_lo);
         let fits = (memory / (kc as u64 * 8)).max(1) as usize;
-        let patches: Vec<(usize, usize, usize, usize)> = if h * w <= fits {
-            vec![(0, 0, h, w)]
+        let patches: Vec<(usize, usize, usize, usize)> = if ih * iw <= fits {
+            vec![(y_lo, x_lo, ih, iw)]
         } else {
-            let (ph, pw) = (PATCH.min(h), PATCH.min(w));
+            let (ph, pw) = (PATCH.min(ih), PATCH.min(iw));
             let count = (fits / (ph * pw)).max(1);
-            let (ny, nx) = (h - ph + 1, w - pw + 1);
+            let (ny, nx) = (ih - ph + 1, iw - pw + 1);
             let origins = ny * nx;
             let stride = ((origins as f64 * 0.618_033_988_749_895) as usize).max(1);
             let mut seen = std::collections::BTreeSet::new();
             (0..count.min(origins))
                 .map(|i| i * stride % origins)
                 .filter(|o| seen.insert(*o))
-                .map(|o| (o / nx, o % nx, ph, pw))
+                .map(|o| (y_lo + o / nx, x_lo + o % nx, ph, pw))
                 .collect()
         };
         let points: usize = patches.iter().map(|p| p.2 * p.3).sum();
@@ -243,7 +257,8 @@ fn basis(a: &[f64], points: usize, kc: usize, terms: usize) -> Result<Vec<f64>> 
 }
 
 /// p (N x S): each exit point's projections of the error onto v, summed
-/// over every row whose window reaches it.
+/// over every row whose window reaches it; and the error sums of `model`
+/// itself against `source`.
 fn project(
     model: &Model,
     source: &dyn RowSource,
@@ -251,13 +266,14 @@ fn project(
     v: &[f64],
     terms: usize,
     progress: &dyn Progress,
-) -> Result<Vec<f64>> {
+) -> Result<(Vec<f64>, ErrorSums)> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
     let (kh, kw, c) = (shape.kh as usize, shape.kw as usize, shape.channels());
     let (ry, rx) = (kh / 2, kw / 2);
     let len = shape.row_len();
     let mut p = vec![0.0f64; h * w * terms];
+    let mut paper = ErrorSums::default();
     run_pass(
         source,
         plan,
@@ -270,8 +286,10 @@ fn project(
             let mut band = vec![0.0f64; (bottom - top + 1) * w * terms];
             let mut recon = vec![0.0f32; len];
             let mut scratch = model.scratch();
+            let mut errors = ErrorSums::default();
             for (row, raw) in chunk.iter() {
                 model.reconstruct_row(row, &mut scratch, &mut recon);
+                errors.add_row(raw, &recon);
                 let (iy, ix) = (row / w, row % w);
                 for dy in 0..kh {
                     let oy = (iy + dy) as i64 - ry as i64;
@@ -299,9 +317,10 @@ fn project(
                     }
                 }
             }
-            Ok((top, band))
+            Ok((top, band, errors))
         },
-        |(top, band)| {
+        |(top, band, errors)| {
+            paper.merge(&errors);
             let at = top * w * terms;
             p[at..at + band.len()]
                 .iter_mut()
@@ -310,7 +329,7 @@ fn project(
             Ok(())
         },
     )?;
-    Ok(p)
+    Ok((p, paper))
 }
 
 /// u (N x S, f32): each exit point's least-squares coefficients, G^-1 p,

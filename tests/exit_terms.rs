@@ -1,0 +1,175 @@
+//! Exit terms (`compress --exit-terms S`): data made of a model plus exact
+//! exit structure is recovered to rounding, whether the basis comes from
+//! every exit point or from patches of them; the exit terms never make a
+//! model worse; files with them decode, answer point queries and report
+//! their error as `eval` measures it (tests/format.rs decodes them with
+//! the independent decoder too).
+
+mod common;
+
+use common::cli::{ok, run, s, simulate};
+use common::hidden;
+use sssfactor::dataset::MemoryDataset;
+use sssfactor::model::{AnyModel, Model};
+use sssfactor::pipeline::{self, CompressOptions, ModelRows, exit_fit};
+
+/// A dataset of `model`'s decoded values plus exact rank-`terms` exit
+/// structure: u sharp (a random sign pattern on the grid, as veins and
+/// borders are), v smooth and positive.
+fn with_exit_structure(model: &Model, terms: usize, size: f32) -> MemoryDataset {
+    let shape = model.shape();
+    let (h, w, kh, kw, c) = (
+        shape.h as i64,
+        shape.w as i64,
+        shape.kh as i64,
+        shape.kw as i64,
+        shape.channels(),
+    );
+    let mut rng = sssfactor::rng::SplitMix64(11);
+    let u: Vec<f64> = (0..h * w * terms as i64)
+        .map(|_| if rng.next_unit() < 0.5 { -1.0 } else { 1.0 })
+        .collect();
+    let mut data = common::read_all(&ModelRows(model));
+    for (r, row) in data.chunks_mut(shape.row_len()).enumerate() {
+        let (iy, ix) = (r as i64 / w, r as i64 % w);
+        for dy in 0..kh {
+            for dx in 0..kw {
+                let (oy, ox) = (iy + dy - kh / 2, ix + dx - kw / 2);
+                if !((0..h).contains(&oy) && (0..w).contains(&ox)) {
+                    continue;
+                }
+                let radius = ((dy - kh / 2).pow(2) + (dx - kw / 2).pow(2)) as f64;
+                for ch in 0..c {
+                    let mut e = 0.0;
+                    for s in 0..terms {
+                        let v = (-radius / (2.0 + 3.0 * s as f64)).exp() * (1.0 + 0.2 * ch as f64);
+                        e += u[((oy * w + ox) as usize) * terms + s] * v;
+                    }
+                    row[((dy * kw + dx) as usize) * c + ch] += size * e as f32;
+                }
+            }
+        }
+    }
+    MemoryDataset::new(shape, data).unwrap()
+}
+
+fn opts(t: usize, p: usize) -> CompressOptions {
+    CompressOptions {
+        terms: t,
+        degree: p,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn a_model_plus_exact_exit_structure_is_recovered_to_rounding() {
+    let base = common::low_rank_dataset(64, 64, 11, 3);
+    let (model, _) = pipeline::compress(&base, &opts(3, 2), &hidden()).unwrap();
+    let data = with_exit_structure(&model, 2, 0.01);
+    let rms = {
+        let all = common::read_all(&data);
+        (all.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / all.len() as f64).sqrt()
+    };
+    // a budget whose quarter holds every exit point's error vector, and
+    // one whose quarter does not (the basis then comes from patches)
+    for budget in [1u64 << 30, 32 << 20] {
+        let (fitted, stats) =
+            exit_fit::fit(model.clone(), &data, 2, budget, &hidden()).unwrap();
+        assert!(stats.kept, "budget {budget}");
+        // the exit points whose whole window of entries is on the grid
+        let interior = (64 - 10) * (64 - 10);
+        if budget < 1 << 30 {
+            assert!(stats.sample_points < interior, "patches: {}", stats.sample_points);
+        } else {
+            assert_eq!(stats.sample_points, interior);
+        }
+        let rmse = fitted.header.fit.rmse;
+        assert!(
+            rmse <= 1e-6 * rms,
+            "budget {budget}: RMSE {rmse} against data RMS {rms} (the paper's part alone: {})",
+            common::rmse(&common::read_all(&data), &common::read_all(&ModelRows(&model)))
+        );
+        assert_eq!(fitted.header.exit_terms, 2);
+    }
+}
+
+#[test]
+fn exit_terms_never_make_a_model_worse_and_report_what_eval_measures() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (preset, seed) in [("veined-marble", "1"), ("chessboard8", "2"), ("marble", "3")] {
+        let npy = s(&tmp.path().join(format!("{preset}.npy")));
+        ok(&run(&[
+            "simulate", preset, "-o", &npy, "--grid", "24", "--kernel", "9", "--seed", seed, "-q",
+        ]));
+        let data = sssfactor::dataset::NpyDataset::open(std::path::Path::new(&npy)).unwrap();
+        for (t, p, e) in [(2, 1, 1), (6, 3, 4)] {
+            let plain = common::compress(&data, t, p);
+            let (model, _) = pipeline::compress(
+                &data,
+                &CompressOptions {
+                    exit_terms: e,
+                    ..opts(t, p)
+                },
+                &hidden(),
+            )
+            .unwrap();
+            let (before, after) = (plain.header.fit.rmse, model.header.fit.rmse);
+            assert!(after <= before, "{preset} T={t} P={p} S={e}: {after} > {before}");
+            // what the header says is what the file decodes to
+            let decoded = common::read_all(&ModelRows(&model));
+            let measured = common::rmse(&common::read_all(&data), &decoded);
+            assert!(
+                (measured - after).abs() <= 1e-9 * after,
+                "{preset}: header {after}, measured {measured}"
+            );
+            if model.header.exit_terms > 0 {
+                assert!(after < 0.95 * before, "{preset} S={e}: {after} against {before}");
+            }
+        }
+    }
+}
+
+#[test]
+fn exit_term_files_round_trip_and_answer_point_queries_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("v.npy"));
+    simulate("veined-marble", &npy, 20, 7);
+    for quantize in ["off", "auto"] {
+        let sssf = tmp.path().join(format!("m-{quantize}.sssf"));
+        let out = ok(&run(&[
+            "compress", &npy, "-o", &s(&sssf), "-T", "4", "-P", "2", "--exit-terms", "3",
+            "--quantize", quantize, "--json", "-q",
+        ]));
+        assert_eq!(out["passes"], 4, "two passes more than the paper's model");
+        let model = AnyModel::open(&sssf).unwrap();
+        let AnyModel::Tucker(m) = &model else {
+            panic!("a tucker model")
+        };
+        assert_eq!(m.header.exit_terms, 3);
+        // a file read writes back to the same bytes
+        let mut bytes = Vec::new();
+        m.write_to(&mut bytes).unwrap();
+        assert_eq!(bytes, std::fs::read(&sssf).unwrap(), "{quantize}");
+        // point queries equal the decoded rows, bit for bit, border included
+        let shape = m.shape();
+        let (kh, kw, c) = (shape.kh as i64, shape.kw as i64, shape.channels());
+        for (iy, ix) in [(0usize, 0usize), (0, 19), (7, 3), (19, 19), (10, 10)] {
+            let row = m.decode_row(iy, ix);
+            for dy in 0..kh {
+                for dx in 0..kw {
+                    for ch in 0..c {
+                        let xo = (iy as i64 + dy - kh / 2, ix as i64 + dx - kw / 2);
+                        let got = m.rd((iy, ix), xo, ch);
+                        let want = row[[dy as usize, dx as usize, ch]];
+                        assert_eq!(got.to_bits(), want.to_bits(), "({iy},{ix}) {dy} {dx} {ch}");
+                    }
+                }
+            }
+        }
+        // eval measures the header's error
+        let report = common::cli::eval_json(&sssf, &npy);
+        let header = m.header.fit.rmse;
+        let rmse = report["rmse"].as_f64().unwrap();
+        assert!((rmse - header).abs() <= 1e-9 * header, "{quantize}: {rmse} against {header}");
+    }
+}
