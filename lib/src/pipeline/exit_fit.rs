@@ -34,6 +34,10 @@ use crate::stream::{BlockPlan, run_pass};
 /// Side of a square patch of exit points in a sample.
 const PATCH: usize = 32;
 
+/// Exit points a basis is chosen from at most: eight patches (their rows
+/// and margins, about 22 000 rows of a 21 x 21 window, are read twice).
+const MAX_SAMPLE: usize = 8 * PATCH * PATCH;
+
 /// Subspace iterations of the randomized SVD.
 const ITERATIONS: usize = 4;
 
@@ -70,7 +74,8 @@ pub fn fit(
         return Ok((model, stats));
     }
     progress.stage("exit terms: basis");
-    let sample = Sample::of(&model, source, (mem_budget / 4).min(1 << 28))?;
+    let sample_bytes = (MAX_SAMPLE * kc * 8) as u64;
+    let sample = Sample::of(&model, source, (mem_budget / 4).min(sample_bytes))?;
     stats.sample_points = sample.points;
     let v = basis(&sample.vectors, sample.points, kc, terms)?;
     drop(sample);

@@ -94,6 +94,9 @@ struct Summary<'a> {
     accuracy: Accuracy,
     /// How the sections were quantized (null: f32 sections).
     quantization: Option<&'a Quantization>,
+    /// S, the exit terms the file holds (0: the paper's model, also when
+    /// the ones asked for did not lower the error).
+    exit_terms: usize,
     effective_terms: usize,
     all_terms_converged: bool,
     terms: &'a [TermReport],
@@ -167,6 +170,7 @@ impl<'a> Summary<'a> {
             throughput_gb_s: stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9,
             accuracy: Accuracy::of(h, original, run.factored),
             quantization: h.quantization.as_ref(),
+            exit_terms: h.exit_terms,
             effective_terms: h.solver.effective_terms,
             all_terms_converged: h.solver.terms.iter().all(|t| t.converged),
             terms: &h.solver.terms,
@@ -211,6 +215,13 @@ impl fmt::Display for Summary<'_> {
         if let Some(q) = self.quantization {
             writeln!(f, "  {}", QuantizedLine(q))?;
         }
+        if self.exit_terms > 0 {
+            writeln!(
+                f,
+                "  exit terms: S = {} (the error seen from the exit point; 2 passes)",
+                self.exit_terms
+            )?;
+        }
         let unconverged: Vec<usize> = (self.terms.iter().enumerate())
             .filter(|(_, t)| !t.converged)
             .map(|(j, _)| j + 1)
@@ -241,7 +252,8 @@ impl fmt::Display for Summary<'_> {
 }
 
 /// One line on what quantizing cost: "quantized: +0.9% MSE (budget 2%),
-/// unquantized RMSE 3.8479e-4".
+/// unquantized RMSE 3.8479e-4" (of the Tucker terms, before any exit
+/// terms).
 pub(super) struct QuantizedLine<'a>(pub &'a Quantization);
 
 impl fmt::Display for QuantizedLine<'_> {
@@ -249,7 +261,7 @@ impl fmt::Display for QuantizedLine<'_> {
         let q = self.0;
         write!(
             f,
-            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e}",
+            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e} (Tucker terms)",
             q.added_mse_fraction * 100.0,
             q.budget * 100.0,
             q.unquantized.rmse
