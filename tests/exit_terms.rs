@@ -173,3 +173,48 @@ fn exit_term_files_round_trip_and_answer_point_queries_bit_for_bit() {
         assert!((rmse - header).abs() <= 1e-9 * header, "{quantize}: {rmse} against {header}");
     }
 }
+
+#[test]
+fn quantized_exit_terms_hold_their_budget_and_shrink_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("v.npy"));
+    simulate("veined-marble", &npy, 32, 9);
+    let data = sssfactor::dataset::NpyDataset::open(std::path::Path::new(&npy)).unwrap();
+    let fit = |quantize: Option<f64>| {
+        let (model, _) = pipeline::compress(
+            &data,
+            &CompressOptions {
+                exit_terms: 6,
+                quantize,
+                ..opts(8, 3)
+            },
+            &hidden(),
+        )
+        .unwrap();
+        let mut bytes = Vec::new();
+        model.write_to(&mut bytes).unwrap();
+        (model, bytes.len())
+    };
+    let budget = sssfactor::quant::DEFAULT_BUDGET;
+    let (plain, plain_bytes) = fit(None);
+    let (quantized, quantized_bytes) = fit(Some(budget));
+    assert_eq!(quantized.header.exit_terms, 6);
+    let q = quantized.header.quantization.as_ref().unwrap();
+    assert!(q.exit_u_step > 0.0 && q.exit_v_steps.len() == 6);
+    assert!(
+        q.exit_added_mse_fraction > 0.0 && q.exit_added_mse_fraction <= budget,
+        "u's rounding added {} of the MSE",
+        q.exit_added_mse_fraction
+    );
+    // the Tucker terms' and the exit terms' budgets together
+    let (a, b) = (quantized.header.fit.rmse, plain.header.fit.rmse);
+    assert!(a * a <= b * b * (1.0 + 2.5 * budget), "quantized {a} against f32 {b}");
+    assert!(
+        quantized_bytes * 3 < plain_bytes,
+        "{quantized_bytes} against {plain_bytes} bytes"
+    );
+    // and the header's error is the file's
+    let decoded = common::read_all(&ModelRows(&quantized));
+    let measured = common::rmse(&common::read_all(&data), &decoded);
+    assert!((measured - a).abs() <= 1e-9 * a);
+}

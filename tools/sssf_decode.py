@@ -135,6 +135,10 @@ def dequantize_tucker(header, s, filters):
         "beta": (H, W, C * (P + 1)),
         "h": (T * KH, KW, 1),
     }
+    S = header.get("exit_terms", 0)
+    if S:
+        grids["exit_u"] = (H, W, S)
+        grids["exit_v"] = (S * KH, KW, C)
     codes = {}
     for name, grid in grids.items():
         if filters[name] >= len(PREDICTORS):
@@ -166,8 +170,18 @@ def dequantize_tucker(header, s, filters):
         "g": g,
         "h": h.astype(np.float32),
         "beta": beta.astype(np.float32).reshape(-1),
-        # exit terms are f32 values in either version
-        **{name: s[name] for name in ("exit_u", "exit_v") if name in s},
+        # exit terms: u = q_u * exit_u_step, v = q_v * exit_v_steps[s]
+        **(
+            {
+                "exit_u": (codes["exit_u"].astype(np.float64) * q["exit_u_step"]).astype(np.float32),
+                "exit_v": (
+                    codes["exit_v"].reshape(S, -1).astype(np.float64)
+                    * np.asarray(q["exit_v_steps"], np.float64)[:, None]
+                ).astype(np.float32).reshape(-1),
+            }
+            if S
+            else {}
+        ),
     }
 
 

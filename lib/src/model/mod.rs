@@ -136,11 +136,26 @@ impl Model {
                         "one per term",
                     ));
                 }
-                let lens = [c.row_max.len(), c.f.len(), c.h.len(), c.beta.len()];
-                if lens != [row_max.len(), f.len(), h.len(), beta.len()] {
+                let lens = [
+                    c.row_max.len(),
+                    c.f.len(),
+                    c.h.len(),
+                    c.beta.len(),
+                    c.exit_u.len(),
+                    c.exit_v.len(),
+                ];
+                let want = [
+                    row_max.len(),
+                    f.len(),
+                    h.len(),
+                    beta.len(),
+                    exit_u.len(),
+                    exit_v.len(),
+                ];
+                if lens != want {
                     return Err(mismatch(
                         format!("codes of lengths {lens:?}"),
-                        "the lengths of row_max, f, h and beta",
+                        "the lengths of row_max, f, h, beta, exit_u and exit_v",
                     ));
                 }
             }
@@ -228,7 +243,8 @@ impl Model {
             + self.exit.as_ref().map_or(0, ExitTerms::resident_bytes)
     }
 
-    /// The exit terms' sections (stored as f32 in either version).
+    /// The exit terms' sections, as f32 (version 1; a version-2 file
+    /// codes them).
     fn exit_sections(&self) -> Vec<Section<'_>> {
         match &self.exit {
             None => Vec::new(),
@@ -253,8 +269,7 @@ impl Model {
     pub fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
         if let Some(codes) = &self.codes {
-            let mut sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
-            sections.extend(self.exit_sections());
+            let sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
             return file::write_container(w, file::MAJOR_QUANTIZED, &header_json, sections);
         }
         let mut sections = vec![
@@ -341,6 +356,10 @@ impl Model {
         header: Header,
         sections: Vec<ReadSection>,
     ) -> Result<Self> {
+        if let Some(q) = &header.quantization {
+            let parts = quantized::decode(path, &header, q, sections)?;
+            return Model::from_parts(header, parts);
+        }
         let mut sections = sections;
         let as_f32 = |b: Vec<u8>| -> Vec<f32> {
             b.chunks_exact(4)
@@ -355,17 +374,6 @@ impl Model {
         } else {
             (Vec::new(), Vec::new())
         };
-        if let Some(q) = &header.quantization {
-            let parts = quantized::decode(path, &header, q, sections)?;
-            return Model::from_parts(
-                header,
-                Parts {
-                    exit_u,
-                    exit_v,
-                    ..parts
-                },
-            );
-        }
         let bad = |reason: String| Error::Format {
             path: path.into(),
             reason,

@@ -48,6 +48,12 @@ fn grid(h: &Header, name: &str) -> Option<Grid> {
             cols: s.kw as usize,
             elems: 1,
         }),
+        "exit_u" => per_row(h.exit_terms),
+        "exit_v" => Some(Grid {
+            rows: h.exit_terms * s.kh as usize,
+            cols: s.kw as usize,
+            elems: s.channels(),
+        }),
         _ => None,
     }
 }
@@ -62,15 +68,6 @@ pub(super) fn expected_len(
     let tucker = h.method == Method::Tucker;
     let s = h.shape();
     match (name, grid(h, name)) {
-        ("exit_u" | "exit_v", _) if tucker && elem == ElemType::F32 => {
-            let per_term = if name == "exit_u" {
-                s.rows() as u64
-            } else {
-                s.offsets() as u64 * s.c
-            };
-            Ok(per_term * h.exit_terms as u64 * 4)
-        }
-        ("exit_u" | "exit_v", _) if tucker => Err(format!("element type {elem:?}, expected F32")),
         ("g", _) if tucker && elem == ElemType::F64 => Ok(h.terms as u64 * 8),
         ("g", _) if tucker => Err(format!("element type {elem:?}, expected F64")),
         ("scale", _) if !tucker && elem == ElemType::F32 => Ok(s.c * s.offsets() as u64 * 4),
@@ -124,6 +121,14 @@ pub(super) fn sections<'a>(
             channel_differences(&codes.beta, h.shape().channels(), h.degree + 1),
         ),
     ]
+    .into_iter()
+    .chain(
+        (h.exit_terms > 0)
+            .then(|| [coded("exit_u", wide(&codes.exit_u)), coded("exit_v", wide(&codes.exit_v))])
+            .into_iter()
+            .flatten(),
+    )
+    .collect()
 }
 
 /// beta's codes with each channel after the first replaced by its
@@ -179,9 +184,17 @@ pub(super) fn decode(
             grid(header, &s.name).expect("a coded section"),
         ))
     };
-    let [row_max, row_shift, f, g, h, beta]: [ReadSection; 6] = sections
-        .try_into()
-        .map_err(|_| bad("a version-2 Tucker file has 6 sections".into()))?;
+    let mut sections = sections;
+    let exit = if header.exit_terms > 0 && sections.len() == 8 {
+        let v = sections.pop().expect("8 sections");
+        let u = sections.pop().expect("8 sections");
+        Some((u, v))
+    } else {
+        None
+    };
+    let [row_max, row_shift, f, g, h, beta]: [ReadSection; 6] = sections.try_into().map_err(|_| {
+        bad("a version-2 Tucker file has 6 sections (8 with exit terms)".into())
+    })?;
     let as_i32 = |name: &str, v: Vec<i64>| -> Result<Vec<i32>> {
         v.iter()
             .position(|q| q.abs() > CODE_LIMIT)
@@ -221,6 +234,17 @@ pub(super) fn decode(
         .chunks_exact(8)
         .map(|c| f64::from_le_bytes(c.try_into().expect("8")))
         .collect();
+    let (exit_u, exit_v) = match &exit {
+        Some((u, v)) => (as_i32("exit_u", codes_of(u)?)?, as_i32("exit_v", codes_of(v)?)?),
+        None => (Vec::new(), Vec::new()),
+    };
+    if header.exit_terms > 0 && q.exit_v_steps.len() != header.exit_terms {
+        return Err(bad(format!(
+            "{} exit_v steps for S = {}",
+            q.exit_v_steps.len(),
+            header.exit_terms
+        )));
+    }
     let codes = Codes {
         row_max: max_codes,
         f: as_i32("f", codes_of(&f)?)?,
@@ -229,6 +253,8 @@ pub(super) fn decode(
             "beta",
             channel_sums(codes_of(&beta)?, s.channels(), header.degree + 1),
         )?,
+        exit_u,
+        exit_v,
     };
     let mut parts = values(header, q, &g, &codes);
     parts.row_shift = shifts
@@ -277,6 +303,18 @@ fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts 
                 .map(move |&c| dequant::beta_value(c, q.beta_step, m))
         })
         .collect();
+    let exit_u = codes
+        .exit_u
+        .iter()
+        .map(|&c| dequant::h_value(c, q.exit_u_step))
+        .collect();
+    let per_term = k * s.channels();
+    let exit_v = codes
+        .exit_v
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| dequant::h_value(c, q.exit_v_steps[i / per_term]))
+        .collect();
     Parts {
         row_max,
         row_shift: Vec::new(),
@@ -285,7 +323,8 @@ fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts 
         h,
         beta,
         codes: None,
-        ..Default::default()
+        exit_u,
+        exit_v,
     }
 }
 

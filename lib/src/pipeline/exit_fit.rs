@@ -29,6 +29,7 @@ use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
 use crate::model::{Model, Parts};
 use crate::progress::Progress;
+use crate::quant::dequant;
 use crate::stream::{BlockPlan, run_pass};
 
 /// Side of a square patch of exit points in a sample.
@@ -77,7 +78,7 @@ pub fn fit(
     let sample_bytes = (MAX_SAMPLE * kc * 8) as u64;
     let sample = Sample::of(&model, source, (mem_budget / 4).min(sample_bytes))?;
     stats.sample_points = sample.points;
-    let v = basis(&sample.vectors, sample.points, kc, terms)?;
+    let mut v = basis(&sample.vectors, sample.points, kc, terms)?;
     drop(sample);
     progress.stage("exit terms: projection");
     let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
@@ -88,11 +89,24 @@ pub fn fit(
         "the model and its exit terms' projections",
         shape.row_len() as u64 * 8 + 64,
     )?;
+    // quantizing: v is rounded first (fine steps: its values are few),
+    // so that u is fitted against the v the file holds
+    let budget = model.header.quantization.as_ref().map(|q| q.budget);
+    let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
     let (p, paper) = project(&model, source, &plan, &v, terms, progress)?;
-    let paper_rmse = paper.stats(shape.element_count().unwrap_or(1), 0).rmse;
+    let entries = shape.element_count().unwrap_or(1);
+    let paper_rmse = paper.stats(entries, 0).rmse;
     stats.passes += 1;
     stats.bytes_read += shape.f32_bytes();
-    let u = solve(&shape, &v, &p, terms);
+    let grams = Grams::new(&shape, &v, terms);
+    let mut u = solve(&grams, &p);
+    let u_codes = budget.map(|b| {
+        // the error with u unquantized: what the paper's model leaves, less
+        // what each exit point's least squares removes (p^T G^-1 p)
+        let removed: f64 = p.iter().zip(&u).map(|(a, b)| a * b).sum();
+        let sse = (paper.sse - removed).max(0.0);
+        quantize_u(&mut u, &grams, sse, b)
+    });
     let mut v32 = vec![0.0f32; terms * kc];
     for (i, row) in v.chunks_exact(terms).enumerate() {
         for (s, &x) in row.iter().enumerate() {
@@ -101,12 +115,22 @@ pub fn fit(
     }
     let mut header = model.header.clone();
     header.exit_terms = terms;
+    let mut parts = model.parts();
+    if let (Some((v_steps, v_codes)), Some(((u_step, added), u_codes))) = (v_codes, u_codes) {
+        let q = header.quantization.as_mut().expect("quantizing");
+        q.exit_u_step = u_step;
+        q.exit_v_steps = v_steps;
+        q.exit_added_mse_fraction = added;
+        let codes = parts.codes.as_mut().expect("a quantized model has codes");
+        codes.exit_u = u_codes;
+        codes.exit_v = v_codes;
+    }
     let extended = Model::from_parts(
         header,
         Parts {
-            exit_u: u,
+            exit_u: u.iter().map(|&x| x as f32).collect(),
             exit_v: v32,
-            ..model.parts()
+            ..parts
         },
     )?;
     progress.stage("exit terms: measure");
@@ -337,62 +361,160 @@ fn project(
     Ok((p, paper))
 }
 
-/// u (N x S, f32): each exit point's least-squares coefficients, G^-1 p,
-/// with G the Gram matrix of v over the offsets whose entry is on the grid
-/// (a rectangle of offsets: its sums come from 2-D prefix sums of each
-/// offset's outer products).
-fn solve(shape: &Shape, v: &[f64], p: &[f64], terms: usize) -> Vec<f32> {
-    let (h, w) = (shape.h as usize, shape.w as usize);
-    let (kh, kw, c) = (shape.kh as usize, shape.kw as usize, shape.channels());
-    let (ry, rx) = (kh / 2, kw / 2);
-    let s2 = terms * terms;
-    // prefix[(y, x)] = sum over dy < y, dx < x of the outer products
-    let mut prefix = vec![0.0f64; (kh + 1) * (kw + 1) * s2];
-    for dy in 0..kh {
-        for dx in 0..kw {
-            let d = dy * kw + dx;
-            let mut outer = vec![0.0f64; s2];
-            for ch in 0..c {
-                let vs = &v[(d * c + ch) * terms..][..terms];
-                for a in 0..terms {
-                    for b in 0..terms {
-                        outer[a * terms + b] += vs[a] * vs[b];
+/// The Gram matrix G(xo) of v over the offsets whose entry point is on the
+/// grid, for any exit point: those offsets form a rectangle, so G comes
+/// from 2-D prefix sums of each offset's outer products in O(S^2).
+struct Grams {
+    prefix: Vec<f64>,
+    terms: usize,
+    shape: Shape,
+}
+
+impl Grams {
+    fn new(shape: &Shape, v: &[f64], terms: usize) -> Self {
+        let (kh, kw, c) = (shape.kh as usize, shape.kw as usize, shape.channels());
+        let s2 = terms * terms;
+        // prefix[(y, x)] = sum over dy < y, dx < x of the outer products
+        let mut prefix = vec![0.0f64; (kh + 1) * (kw + 1) * s2];
+        let cell = |y: usize, x: usize| (y * (kw + 1) + x) * s2;
+        let mut outer = vec![0.0f64; s2];
+        for dy in 0..kh {
+            for dx in 0..kw {
+                let d = dy * kw + dx;
+                outer.fill(0.0);
+                for ch in 0..c {
+                    let vs = &v[(d * c + ch) * terms..][..terms];
+                    for a in 0..terms {
+                        for b in 0..terms {
+                            outer[a * terms + b] += vs[a] * vs[b];
+                        }
                     }
                 }
-            }
-            let cell = |y: usize, x: usize| (y * (kw + 1) + x) * s2;
-            for i in 0..s2 {
-                prefix[cell(dy + 1, dx + 1) + i] = outer[i] + prefix[cell(dy, dx + 1) + i]
-                    + prefix[cell(dy + 1, dx) + i]
-                    - prefix[cell(dy, dx) + i];
+                for i in 0..s2 {
+                    prefix[cell(dy + 1, dx + 1) + i] = outer[i] + prefix[cell(dy, dx + 1) + i]
+                        + prefix[cell(dy + 1, dx) + i]
+                        - prefix[cell(dy, dx) + i];
+                }
             }
         }
+        Grams {
+            prefix,
+            terms,
+            shape: *shape,
+        }
     }
-    let mut u = vec![0.0f32; h * w * terms];
-    let mut g = vec![0.0f64; s2];
-    let mut x = vec![0.0f64; terms];
-    for oy in 0..h {
+
+    /// G of exit point (oy, ox) into `g` (S x S).
+    fn at(&self, oy: usize, ox: usize, g: &mut [f64]) {
+        let (h, w) = (self.shape.h as usize, self.shape.w as usize);
+        let (kh, kw) = (self.shape.kh as usize, self.shape.kw as usize);
+        let (ry, rx) = (kh / 2, kw / 2);
+        let s2 = self.terms * self.terms;
         // offsets dy whose entry oy - dy + ry is on the grid
-        let dy0 = (oy + ry + 1).saturating_sub(h);
-        let dy1 = (oy + ry + 1).min(kh);
+        let (dy0, dy1) = ((oy + ry + 1).saturating_sub(h), (oy + ry + 1).min(kh));
+        let (dx0, dx1) = ((ox + rx + 1).saturating_sub(w), (ox + rx + 1).min(kw));
+        let cell = |y: usize, x: usize| (y * (kw + 1) + x) * s2;
+        for (i, gi) in g.iter_mut().enumerate().take(s2) {
+            *gi = self.prefix[cell(dy1, dx1) + i] - self.prefix[cell(dy0, dx1) + i]
+                - self.prefix[cell(dy1, dx0) + i]
+                + self.prefix[cell(dy0, dx0) + i];
+        }
+    }
+
+    /// Sum over exit points of dᵀ G d, with d(xo) = `delta`'s S values.
+    fn quadratic_sum(&self, delta: &[f64]) -> f64 {
+        let (h, w, s) = (self.shape.h as usize, self.shape.w as usize, self.terms);
+        let mut g = vec![0.0f64; s * s];
+        let mut sum = 0.0;
+        for oy in 0..h {
+            for ox in 0..w {
+                self.at(oy, ox, &mut g);
+                let d = &delta[(oy * w + ox) * s..][..s];
+                for a in 0..s {
+                    let row: f64 = (0..s).map(|b| g[a * s + b] * d[b]).sum();
+                    sum += d[a] * row;
+                }
+            }
+        }
+        sum
+    }
+}
+
+/// u (N x S): each exit point's least-squares coefficients, G(xo)^-1 p(xo).
+fn solve(grams: &Grams, p: &[f64]) -> Vec<f64> {
+    let (h, w, terms) = (grams.shape.h as usize, grams.shape.w as usize, grams.terms);
+    let mut u = vec![0.0f64; h * w * terms];
+    let mut g = vec![0.0f64; terms * terms];
+    for oy in 0..h {
         for ox in 0..w {
-            let dx0 = (ox + rx + 1).saturating_sub(w);
-            let dx1 = (ox + rx + 1).min(kw);
-            let cell = |y: usize, x: usize| (y * (kw + 1) + x) * s2;
-            for i in 0..s2 {
-                g[i] = prefix[cell(dy1, dx1) + i] - prefix[cell(dy0, dx1) + i]
-                    - prefix[cell(dy1, dx0) + i]
-                    + prefix[cell(dy0, dx0) + i];
-            }
+            grams.at(oy, ox, &mut g);
             let r = oy * w + ox;
+            let x = &mut u[r * terms..(r + 1) * terms];
             x.copy_from_slice(&p[r * terms..(r + 1) * terms]);
-            cholesky_solve(&mut g, &mut x, terms);
-            for (dst, &val) in u[r * terms..(r + 1) * terms].iter_mut().zip(&x) {
-                *dst = val as f32;
-            }
+            cholesky_solve(&mut g, x, terms);
         }
     }
     u
+}
+
+/// Bits below a term's largest |v| that v's step keeps: v has S·K·C
+/// values, few beside u's N·S, so it is stored finely and its rounding is
+/// absorbed by u's least squares.
+const V_BITS: u32 = 12;
+
+/// Rounds v (kc x S, offset-channel-major) to codes with one step per
+/// term: max |v_s| / 2^V_BITS. Returns the steps and the codes in the
+/// file's order (S x K x C).
+fn quantize_v(v: &mut [f64], kc: usize, terms: usize) -> (Vec<f64>, Vec<i32>) {
+    let steps: Vec<f64> = (0..terms)
+        .map(|s| {
+            let max = (0..kc).fold(0.0f64, |m, i| m.max(v[i * terms + s].abs()));
+            (max / (1u64 << V_BITS) as f64).max(f64::MIN_POSITIVE)
+        })
+        .collect();
+    let mut codes = vec![0i32; terms * kc];
+    for i in 0..kc {
+        for s in 0..terms {
+            let q = dequant::code(v[i * terms + s], steps[s]);
+            codes[s * kc + i] = q;
+            v[i * terms + s] = dequant::h_value(q, steps[s]) as f64;
+        }
+    }
+    (steps, codes)
+}
+
+/// Rounds u to codes of one step so that rounding adds about 3/4 of
+/// `budget` times `sse` (the error with u unquantized) and never more than
+/// `budget`: rounding a least-squares solution adds exactly δuᵀ G δu, which
+/// is measured for each step tried. Returns (step, added fraction) and the
+/// codes; u becomes the values the codes stand for.
+fn quantize_u(u: &mut [f64], grams: &Grams, sse: f64, budget: f64) -> ((f64, f64), Vec<i32>) {
+    let max = u.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let floor = (max / (1u64 << 24) as f64).max(f64::MIN_POSITIVE);
+    let target = 0.75 * budget * sse;
+    let mut step = ((12.0 * target / u.len().max(1) as f64).sqrt()).max(floor);
+    let round = |step: f64| -> (Vec<i32>, f64) {
+        let codes: Vec<i32> = u.iter().map(|&x| dequant::code(x, step)).collect();
+        let delta: Vec<f64> = codes
+            .iter()
+            .zip(u.iter())
+            .map(|(&q, &x)| dequant::h_value(q, step) as f64 - x)
+            .collect();
+        (codes, grams.quadratic_sum(&delta))
+    };
+    let (mut codes, mut added) = round(step);
+    for _ in 0..6 {
+        if added <= budget * sse || step <= floor {
+            break;
+        }
+        step = (step * (target / added).sqrt() * 0.9).max(floor);
+        (codes, added) = round(step);
+    }
+    for (x, &q) in u.iter_mut().zip(&codes) {
+        *x = dequant::h_value(q, step) as f64;
+    }
+    let fraction = if sse > 0.0 { added / sse } else { 0.0 };
+    ((step, fraction), codes)
 }
 
 /// Solves G x = b in place (G symmetric positive semi-definite, n x n),

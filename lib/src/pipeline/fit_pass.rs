@@ -222,6 +222,7 @@ fn load(
             f: as_i32(r.u32s("codes_f", next_row * t)?),
             h: Vec::new(),
             beta: as_i32(r.u32s("codes_beta", next_row * width)?),
+            ..Default::default()
         };
     }
     out.zero_rows = r.meta("zero_rows")?;
@@ -387,6 +388,9 @@ pub fn fit_colours(
                 attempts: attempt,
                 sample_rows: q.steps.sample_rows,
                 w_steps: Vec::new(),
+                exit_u_step: 0.0,
+                exit_v_steps: Vec::new(),
+                exit_added_mse_fraction: 0.0,
             };
             let codes = Codes {
                 h: q.h_codes,

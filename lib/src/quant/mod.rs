@@ -42,6 +42,20 @@ pub struct Quantization {
     /// peers, nmf: step of the codes of `w`, per channel and term (C x K).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub w_steps: Vec<f64>,
+    /// tucker with exit terms: the step of the codes of `exit_u` (one for
+    /// every term: the terms' v are orthonormal, so a unit of u costs the
+    /// same in each)...
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub exit_u_step: f64,
+    /// ...and of `exit_v`, per term (S).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub exit_v_steps: Vec<f64>,
+    /// (MSE with the exit terms' u quantized) / (MSE with u unquantized) −
+    /// 1, from each exit point's least-squares residual (exact in exact
+    /// arithmetic: u is the least-squares solution, so rounding it adds
+    /// δuᵀ G δu).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub exit_added_mse_fraction: f64,
     /// The error the same fit has with unquantized f32 sections, measured
     /// in the same pass: `fit` is after quantization.
     pub unquantized: Unquantized,
@@ -107,6 +121,9 @@ pub struct Codes {
     pub h: Vec<i32>,
     /// N x C x (P+1).
     pub beta: Vec<i32>,
+    /// With exit terms: N x S and S x K x C (empty without).
+    pub exit_u: Vec<i32>,
+    pub exit_v: Vec<i32>,
 }
 
 /// A quantized `peers` or `nmf` model's codes: w (C x N x K) and h
@@ -119,7 +136,13 @@ pub struct NmfCodes {
 
 impl Codes {
     pub fn resident_bytes(&self) -> u64 {
-        ((self.row_max.len() + self.f.len() + self.h.len() + self.beta.len()) * 4) as u64
+        ((self.row_max.len()
+            + self.f.len()
+            + self.h.len()
+            + self.beta.len()
+            + self.exit_u.len()
+            + self.exit_v.len())
+            * 4) as u64
     }
 }
 

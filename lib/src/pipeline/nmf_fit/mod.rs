@@ -358,6 +358,9 @@ fn finish(
                 f_step: 0.0,
                 beta_step: 0.0,
                 row_max_bits: 0,
+                exit_u_step: 0.0,
+                exit_v_steps: Vec::new(),
+                exit_added_mse_fraction: 0.0,
             };
             Some((info, q))
         }
