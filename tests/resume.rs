@@ -61,9 +61,9 @@ fn model_bytes(model: &sssfactor::model::Model, dir: &Path, name: &str) -> Vec<u
 /// Runs to completion, stopping after every `stops[i]` units of each
 /// successive process-like attempt; returns the file bytes and how many
 /// times the run was interrupted.
-fn run_with_stops(solver: Solver, stops: &[u64], dir: &Path) -> (Vec<u8>, usize) {
+fn run_with_stops(opts: &CompressOptions, stops: &[u64], dir: &Path) -> (Vec<u8>, usize) {
     let src = dataset();
-    let opts = options(solver);
+    let (opts, solver) = (opts.clone(), opts.solver);
     let ckpt_path: PathBuf = dir.join("run.ckpt");
     let _ = std::fs::remove_file(&ckpt_path);
     let mut interruptions = 0;
@@ -92,9 +92,9 @@ fn run_with_stops(solver: Solver, stops: &[u64], dir: &Path) -> (Vec<u8>, usize)
 }
 
 /// The uninterrupted file, and the number of units the run has.
-fn uninterrupted(solver: Solver, dir: &Path) -> (Vec<u8>, u64) {
+fn uninterrupted(opts: &CompressOptions, dir: &Path) -> (Vec<u8>, u64) {
     let src = dataset();
-    let opts = options(solver);
+    let (opts, solver) = (opts.clone(), opts.solver);
     let ckpt = checkpointer(&dir.join("plain.ckpt"), &src, &opts);
     let (model, _) =
         pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, None).unwrap();
@@ -109,14 +109,19 @@ fn uninterrupted(solver: Solver, dir: &Path) -> (Vec<u8>, u64) {
 }
 
 fn check_solver(solver: Solver) {
+    check_options(&options(solver));
+}
+
+fn check_options(opts: &CompressOptions) {
+    let solver = opts.solver;
     let dir = tempfile::tempdir().unwrap();
-    let (reference, units) = uninterrupted(solver, dir.path());
+    let (reference, units) = uninterrupted(opts, dir.path());
     assert!(units >= 15, "{solver:?}: only {units} units");
     // one interruption at each of 12 points spread over the run, first and
     // last unit included
     for i in 0..12u64 {
         let at = 1 + i * (units - 1) / 11;
-        let (bytes, interrupted) = run_with_stops(solver, &[at], dir.path());
+        let (bytes, interrupted) = run_with_stops(opts, &[at], dir.path());
         assert_eq!(interrupted, 1, "{solver:?}: stop at unit {at}");
         assert!(
             bytes == reference,
@@ -126,12 +131,23 @@ fn check_solver(solver: Solver) {
     // interrupted again and again, every few units
     let step = (units / 9).max(1);
     let stops = vec![step; (units / step) as usize];
-    let (bytes, interrupted) = run_with_stops(solver, &stops, dir.path());
+    let (bytes, interrupted) = run_with_stops(opts, &stops, dir.path());
     assert!(interrupted >= 8, "{solver:?}: {interrupted} interruptions");
     assert!(
         bytes == reference,
         "{solver:?}: repeatedly resumed run differs"
     );
+}
+
+#[test]
+fn a_quantized_run_with_exit_terms_resumes_to_identical_bytes() {
+    // the exit terms' stage follows the last checkpoint of the fitting
+    // pass: a resume from any unit refits them to the same bits
+    check_options(&CompressOptions {
+        quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
+        exit_terms: 4,
+        ..options(Solver::Krylov)
+    });
 }
 
 #[test]
@@ -159,7 +175,7 @@ fn krylov_resumes_to_identical_bytes() {
 #[test]
 fn a_resume_may_change_the_budget() {
     let dir = tempfile::tempdir().unwrap();
-    let (reference, _) = uninterrupted(Solver::Gram, dir.path());
+    let (reference, _) = uninterrupted(&options(Solver::Gram), dir.path());
     let src = dataset();
     let opts = options(Solver::Gram);
     let path = dir.path().join("budget.ckpt");

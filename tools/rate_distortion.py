@@ -11,6 +11,8 @@ dataset, tucker only), it runs
 - sssfactor compress, tucker, T in {1, 2, 4, 8, 15, 25, 40} x P in
   {1, 2, 4} (the large dataset: T up to 15, P in {2, 4}), once with `--quantize off` (f32 sections, format 1: the files
   before quantization) and once with the default `--quantize auto`;
+- sssfactor compress, tucker with exit terms (`--exit-terms S`, quantized),
+  at ten (T, P, S) from (4, 2, 4) to (40, 4, 64) (the large dataset: four);
 - sssfactor compress --method nmf and --method peers, K in {1, 2, 4, 8, 16},
   quantized and not (presets only: HALS makes one pass per iteration);
 - SZ3 per channel on the (H, W, KH, KW) array with an absolute error bound,
@@ -45,6 +47,9 @@ PRESETS = ["chessboard4", "chessboard8", "marble", "veined-marble"]
 TERMS = [1, 2, 4, 8, 15, 25, 40]
 DEGREES = [1, 2, 4]
 RANKS = [1, 2, 4, 8, 16]
+EXIT = [(4, 2, 4), (8, 2, 8), (8, 4, 16), (15, 4, 8), (15, 4, 16), (15, 4, 32), (25, 4, 16),
+        (25, 4, 32), (25, 4, 48), (40, 4, 64)]
+EXIT_BIG = [(4, 2, 4), (8, 4, 8), (15, 4, 8), (15, 4, 16)]
 
 
 def run(args):
@@ -82,6 +87,12 @@ def sssfactor_points(name, npy, work, big):
                 points.append({"family": family, "config": f"T={t} P={p}", **r})
                 os.remove(out)
                 print(f"  {family} T={t} P={p}: {r['bytes']} B, RMSE {r['rmse']:.4e}", flush=True)
+    for t, p, e in EXIT_BIG if big else EXIT:
+        out = os.path.join(work, f"{name}-T{t}-P{p}-S{e}.sssf")
+        r = compress(npy, out, ["-T", str(t), "-P", str(p), "--exit-terms", str(e)])
+        points.append({"family": "tucker-exit", "config": f"T={t} P={p} S={e}", **r})
+        os.remove(out)
+        print(f"  tucker-exit T={t} P={p} S={e}: {r['bytes']} B, RMSE {r['rmse']:.4e}", flush=True)
     if big:
         return points
     for method in ["nmf", "peers"]:
@@ -181,6 +192,7 @@ def plot(name, points, path):
     styles = {
         "tucker": ("tab:blue", "o", "tucker, f32 sections (format 1)"),
         "tucker-quantized": ("tab:green", "s", "tucker, quantized (format 2)"),
+        "tucker-exit": ("tab:purple", "D", "tucker + exit terms, quantized"),
         "nmf": ("tab:orange", "^", "nmf, f32"),
         "nmf-quantized": ("tab:brown", "^", "nmf, quantized"),
         "peers": ("tab:red", "v", "peers (Peers et al. 2006), f32"),
@@ -215,7 +227,7 @@ def tables(results):
         best = front([p for p in pts if p["family"] not in ("tucker", "sz3", "zfp")])
         lines.append(f"### {name} ({r['shape']}, {r['bytes']} bytes of data)\n")
         lines.append("Bytes at matched RMSE, at each point of the f32 tucker front (today's files):\n")
-        cols = ["tucker-quantized", "nmf", "nmf-quantized", "peers", "peers-quantized", "sz3", "zfp"]
+        cols = ["tucker-quantized", "tucker-exit", "nmf", "nmf-quantized", "peers", "peers-quantized", "sz3", "zfp"]
         cols = [c for c in cols if c in fams]
         lines.append("| RMSE | tucker f32 | " + " | ".join(cols) + " | f32 / best sssfactor | best sssfactor / SZ3 |")
         lines.append("|---|---|" + "---|" * len(cols) + "---|---|")
@@ -230,6 +242,17 @@ def tables(results):
             ratio = "–" if b_best is None else f"{p['bytes'] / b_best:.2f}"
             vs_sz = "–" if b_best is None or b_sz is None else f"{b_best / b_sz:.2f}"
             lines.append(f"| {rm:.3e} | {p['bytes']:,} | " + " | ".join(cells) + f" | {ratio} | {vs_sz} |")
+        lines.append("")
+        lines.append("Along the best sssfactor front (every file but f32 tucker), against SZ3:\n")
+        lines.append("| RMSE | best sssfactor file | bytes | SZ3 bytes | SZ3 / best |")
+        lines.append("|---|---|---|---|---|")
+        for p in best:
+            b_sz = bytes_at(fams.get("sz3", []), p["rmse"])
+            ratio = "–" if b_sz is None else f"{b_sz / p['bytes']:.2f}"
+            sz = "–" if b_sz is None else f"{b_sz:,.0f}"
+            lines.append(
+                f"| {p['rmse']:.3e} | {p['family']} {p['config']} | {p['bytes']:,} | {sz} | {ratio} |"
+            )
         lines.append("")
         lines.append("Median seconds over each family's files (compress, decompress whole):\n")
         lines.append("| family | files | compress s | decompress s |")
@@ -248,7 +271,15 @@ def main():
     ap.add_argument("out")
     ap.add_argument("--big", action="store_true", help="also a >= 1 GB generate dataset")
     ap.add_argument("--datasets", default=",".join(PRESETS))
+    ap.add_argument("--tables-from", metavar="JSON", help="only rewrite OUT/tables.md from a run's JSON")
     a = ap.parse_args()
+    if a.tables_from:
+        with open(a.tables_from) as fh:
+            results = json.load(fh)
+        with open(os.path.join(a.out, "tables.md"), "w") as fh:
+            fh.write(tables(results))
+        print(tables(results))
+        return
     os.makedirs(a.out, exist_ok=True)
     work = os.path.join(a.out, "work")
     os.makedirs(work, exist_ok=True)
