@@ -146,8 +146,8 @@ def dequantize_tucker(header, s, filters):
         codes[name] = unpredict(s[name], PREDICTORS[filters[name]], *grid)
     # beta: channels after the first were stored as differences from the previous
     codes["beta"] = np.cumsum(codes["beta"].reshape(H * W, C, P + 1), axis=1).reshape(-1)
-    for name in ("f", "h", "beta"):
-        if np.any(np.abs(codes[name]) > 1 << 30):
+    for name in ("f", "h", "beta", "exit_u", "exit_v"):
+        if name in codes and np.any(np.abs(codes[name]) > 1 << 30):
             raise FormatError(f"section {name}: a code beyond 2^30")
     m_code = codes["row_max"]
     if np.any(m_code < 0) or np.any(m_code >= 0x7F800000 >> 15):
