@@ -457,10 +457,12 @@ fn solve(grams: &Grams, p: &[f64]) -> Vec<f64> {
     u
 }
 
-/// Bits below a term's largest |v| that v's step keeps: v has S·K·C
-/// values, few beside u's N·S, so it is stored finely and its rounding is
-/// absorbed by u's least squares.
-const V_BITS: u32 = 12;
+/// Bits below a term's largest |v| that v's step keeps. v is rounded
+/// before u is fitted, so u's least squares absorbs most of its rounding:
+/// measured on marble at T = 40, S = 64, 8 bits add 0.008% to the MSE
+/// (12 bits: none visible, 6 bits: 0.28%) and save 40% of exit_v's bytes
+/// against 12.
+const V_BITS: u32 = 8;
 
 /// Rounds v (kc x S, offset-channel-major) to codes with one step per
 /// term: max |v_s| / 2^V_BITS. Returns the steps and the codes in the
