@@ -90,6 +90,11 @@ fn sweep_points_are_what_compress_and_eval_give() {
             pt["bytes"].as_u64().unwrap(),
             std::fs::metadata(&file).unwrap().len()
         );
+        // the spot render's PSNR is eval's for the same file
+        let spot = &e["renders"][0];
+        assert_eq!(spot["scene"], "spot");
+        let (ps, pe) = (pt["spot_psnr"].as_f64().unwrap(), spot["psnr"].as_f64().unwrap());
+        assert!((ps - pe).abs() <= 1e-9 * pe.abs(), "T={t} P={p}: sweep {ps} eval {pe}");
     }
     // RMSE does not rise with T at any P
     for p in [0, 1, 3, 5] {

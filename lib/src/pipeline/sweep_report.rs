@@ -54,7 +54,7 @@ pub fn rank(points: Vec<SweepPoint>) -> Vec<RankedPoint> {
 
 /// The columns of `sweep.csv`, in order.
 pub const CSV_COLUMNS: &str = "T,P,rmse,psnr,relative_rmse,max_abs_err,bytes,compression_ratio,\
-compress_seconds,decode_seconds,pareto_bytes,pareto_seconds";
+compress_seconds,decode_seconds,pareto_bytes,pareto_seconds,spot_psnr";
 
 /// `sweep.csv`: a header row, then one row per point (numbers in full
 /// precision, so that the file round-trips).
@@ -64,7 +64,7 @@ pub fn csv(points: &[RankedPoint]) -> String {
     for r in points {
         let p = &r.point;
         out.push_str(&format!(
-            "{},{},{:e},{},{:e},{:e},{},{},{},{},{},{}\n",
+            "{},{},{:e},{},{:e},{:e},{},{},{},{},{},{},{}\n",
             p.terms,
             p.degree,
             p.rmse,
@@ -76,7 +76,8 @@ pub fn csv(points: &[RankedPoint]) -> String {
             p.compress_seconds,
             p.decode_seconds,
             r.pareto_bytes as u8,
-            r.pareto_seconds as u8
+            r.pareto_seconds as u8,
+            p.spot_psnr.map_or(String::new(), |v| v.to_string())
         ));
     }
     out

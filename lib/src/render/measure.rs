@@ -67,31 +67,61 @@ pub fn render_error<M: Representation>(
     name: &str,
     scene: &RenderScene,
 ) -> Result<RenderError> {
-    let start = Instant::now();
-    if model.shape() != data.shape() {
-        return Err(Error::Mismatch {
-            what: "render error: dataset and model shapes",
-            left: format!("dataset {} ({})", data.shape(), data.name()),
-            right: format!("model {}", model.shape()),
-        });
+    Reference::new(data, name, scene)?.error(model)
+}
+
+/// The data's render under a scene, kept to measure many models against
+/// (a sweep's candidates) without rendering the data again.
+pub struct Reference {
+    name: String,
+    scene: RenderScene,
+    shape: crate::dataset::Shape,
+    image: FloatImage,
+    lit_points: usize,
+    seconds: f64,
+}
+
+impl Reference {
+    pub fn new(data: &dyn RowSource, name: &str, scene: &RenderScene) -> Result<Self> {
+        let start = Instant::now();
+        let r = render_source(data, scene)?;
+        let lit_points = r.rows_evaluated;
+        Ok(Reference {
+            name: name.to_string(),
+            scene: scene.clone(),
+            shape: data.shape(),
+            image: FloatImage::new(r.width, r.height, r.channels, r.pixels),
+            lit_points,
+            seconds: start.elapsed().as_secs_f64(),
+        })
     }
-    let reference = render_source(data, scene)?;
-    let test = render_model(model, scene)?;
-    let image = |r: super::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
-    let lit_points = reference.rows_evaluated;
-    let c = compare(&image(reference), &image(test)).map_err(|reason| Error::Mismatch {
-        what: "render error: the two renders",
-        left: name.to_string(),
-        right: reason,
-    })?;
-    Ok(RenderError {
-        scene: name.to_string(),
-        rmse: c.rmse,
-        psnr: c.psnr,
-        peak: c.peak,
-        mean_abs_err: c.mean_abs_err,
-        max_abs_err: c.max_abs_err,
-        lit_points,
-        seconds: start.elapsed().as_secs_f64(),
-    })
+
+    /// `model`'s render against the data's.
+    pub fn error<M: Representation>(&self, model: &M) -> Result<RenderError> {
+        let start = Instant::now();
+        if model.shape() != self.shape {
+            return Err(Error::Mismatch {
+                what: "render error: dataset and model shapes",
+                left: format!("dataset {}", self.shape),
+                right: format!("model {}", model.shape()),
+            });
+        }
+        let r = render_model(model, &self.scene)?;
+        let test = FloatImage::new(r.width, r.height, r.channels, r.pixels);
+        let c = compare(&self.image, &test).map_err(|reason| Error::Mismatch {
+            what: "render error: the two renders",
+            left: self.name.clone(),
+            right: reason,
+        })?;
+        Ok(RenderError {
+            scene: self.name.clone(),
+            rmse: c.rmse,
+            psnr: c.psnr,
+            peak: c.peak,
+            mean_abs_err: c.mean_abs_err,
+            max_abs_err: c.max_abs_err,
+            lit_points: self.lit_points,
+            seconds: self.seconds + start.elapsed().as_secs_f64(),
+        })
+    }
 }

@@ -18,6 +18,7 @@ use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{FitStats, Method, Model, Representation};
+use sssfactor::render::measure;
 use sssfactor::pipeline::sweep::{Sweep, SweepOptions, SweepPoint, Timing};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::target::{self, Target};
@@ -133,7 +134,17 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
             sw.model(i)?.save(&path, a.force)?;
         }
     }
-    let points = sweep_report::rank(all.iter().map(|&i| sw.point(i)).collect::<Result<_>>()?);
+    // every file's spot render against the data's (the data rendered once)
+    bar.set_message("rendering the spot scene");
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    let reference = measure::Reference::new(&data, "spot", &spot)?;
+    let mut swept = Vec::with_capacity(sw.len());
+    for &i in &all {
+        let mut point = sw.point(i)?;
+        point.spot_psnr = Some(reference.error(&sw.model(i)?)?.psnr);
+        swept.push(point);
+    }
+    let points = sweep_report::rank(swept);
     let quantize_start = Instant::now();
     let quantized = match a.quantize.budget() {
         Some(budget) => {
@@ -163,6 +174,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
                     // the candidate's modelled compress, and its quantized
                     // fitting pass as measured
                     compress_seconds: f32_point.compress_seconds + start.elapsed().as_secs_f64(),
+                    spot_psnr: Some(reference.error(&model)?.psnr),
                     ..f32_point.clone()
                 });
             }
@@ -233,18 +245,19 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
 fn write_table(f: &mut fmt::Formatter<'_>, points: &[RankedPoint]) -> fmt::Result {
     writeln!(
         f,
-        "{:>4} {:>3} {:>11} {:>8} {:>11} {:>8} {:>10} {:>10}  front",
-        "T", "P", "RMSE", "PSNR", "bytes", "ratio", "compress s", "decode s"
+        "{:>4} {:>3} {:>11} {:>8} {:>8} {:>11} {:>8} {:>10} {:>10}  front",
+        "T", "P", "RMSE", "PSNR", "spot dB", "bytes", "ratio", "compress s", "decode s"
     )?;
     for r in points {
         let p = &r.point;
         writeln!(
             f,
-            "{:>4} {:>3} {:>11.4e} {:>8.2} {:>11} {:>8.1} {:>10.3} {:>10.3}  {}",
+            "{:>4} {:>3} {:>11.4e} {:>8.2} {:>8} {:>11} {:>8.1} {:>10.3} {:>10.3}  {}",
             p.terms,
             p.degree,
             p.rmse,
             p.psnr,
+            p.spot_psnr.map_or("-".to_string(), |v| format!("{v:.2}")),
             p.bytes,
             p.compression_ratio,
             p.compress_seconds,

@@ -226,6 +226,7 @@ impl Sweep {
                 + self.timing.pass_base_seconds
                 + rows * cand.fit_cost / threads,
             decode_seconds: rows * cand.decode_cost / threads,
+            spot_psnr: None,
         })
     }
 

@@ -76,6 +76,11 @@ pub struct SweepPoint {
     /// Modelled (see [`Timing`]).
     pub compress_seconds: f64,
     pub decode_seconds: f64,
+    /// PSNR (dB) of the file's render under the built-in `spot` scene
+    /// against the same render of the data (the CLI's sweep measures it;
+    /// absent when not measured).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spot_psnr: Option<f64>,
 }
 
 /// How the sweep's times are modelled, with the measurements they use.
