@@ -28,6 +28,9 @@ pub struct MethodPoint {
     pub rmse: f64,
     pub psnr: f64,
     pub relative_rmse: f64,
+    /// PSNR (dB) of the model's render under the built-in `spot` scene
+    /// against the data's (as `eval` reports it).
+    pub spot_psnr: f64,
     pub compress_seconds: f64,
     /// Reconstructing every entry in memory (no writing).
     pub decode_seconds: f64,

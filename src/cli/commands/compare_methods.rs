@@ -16,6 +16,7 @@ use crate::cli::bars::{Bar, rows_bar};
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Representation};
+use sssfactor::render::measure;
 use sssfactor::pipeline::compare::{self, MatchedRow, MethodPoint};
 use sssfactor::pipeline::{self, CompressOptions, nmf_fit};
 
@@ -151,6 +152,8 @@ fn fit_points(
 ) -> Result<Vec<MethodPoint>> {
     let budget = a.budget.mem_budget;
     let mut points = Vec::new();
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    let reference = measure::Reference::new(data, "spot", &spot)?;
     for &m in methods {
         match m {
             Method::Tucker => {
@@ -177,9 +180,9 @@ fn fit_points(
                                 name,
                                 json!({"T": t, "P": p}),
                                 format!("T={t} P={p}"),
-                                stats.seconds,
-                                stats.passes,
+                                (stats.seconds, stats.passes),
                                 a.repeats,
+                                &reference,
                             )?);
                         }
                     }
@@ -197,9 +200,9 @@ fn fit_points(
                         json!({"K": k, "weight_exponent": exponent,
                                "iterations": stats.iterations, "converged": stats.converged}),
                         format!("K={k}"),
-                        stats.seconds,
-                        stats.passes,
+                        (stats.seconds, stats.passes),
                         a.repeats,
+                        &reference,
                     )?);
                 }
             }
@@ -218,16 +221,19 @@ fn points_table(title: &str, shape: Shape, points: &[MethodPoint]) -> String {
         shape,
         shape.f32_bytes() / 1_000_000
     );
-    tables.push_str("| method | params | bytes | RMSE | PSNR dB | compress s | decode s | albedo s | passes |\n");
-    tables.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    tables.push_str(
+        "| method | params | bytes | RMSE | PSNR dB | spot dB | compress s | decode s | albedo s | passes |\n",
+    );
+    tables.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for p in points {
         tables.push_str(&format!(
-            "| {} | {} | {} | {:.3e} | {:.2} | {:.3} | {:.4} | {:.4} | {} |\n",
+            "| {} | {} | {} | {:.3e} | {:.2} | {:.2} | {:.3} | {:.4} | {:.4} | {} |\n",
             p.method,
             p.label,
             p.bytes,
             p.rmse,
             p.psnr,
+            p.spot_psnr,
             p.compress_seconds,
             p.decode_seconds,
             p.albedo_seconds,
@@ -237,15 +243,16 @@ fn points_table(title: &str, shape: Shape, points: &[MethodPoint]) -> String {
     tables
 }
 
-/// Bytes, error and times of one model.
+/// Bytes, error, render error and times of one model, compressed in
+/// (seconds, passes).
 fn point<M: Representation>(
     model: &M,
     method: &str,
     params: serde_json::Value,
     label: String,
-    compress_seconds: f64,
-    passes: usize,
+    (compress_seconds, passes): (f64, usize),
     repeats: usize,
+    reference: &measure::Reference,
 ) -> Result<MethodPoint> {
     let fit = &model.header().fit;
     Ok(MethodPoint {
@@ -258,6 +265,7 @@ fn point<M: Representation>(
         rmse: fit.rmse,
         psnr: fit.psnr,
         relative_rmse: fit.relative_rmse,
+        spot_psnr: reference.error(model)?.psnr,
         compress_seconds,
         decode_seconds: compare::decode_seconds(model, repeats),
         albedo_seconds: compare::albedo_seconds(model, repeats),
