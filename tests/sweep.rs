@@ -564,3 +564,58 @@ fn bad_sweep_options_are_named() {
     ]);
     assert_eq!(both.status.code(), Some(2), "two targets are a usage error");
 }
+
+#[test]
+fn error_targets_use_exit_terms_where_the_paper_s_model_falls_short_or_is_larger() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("v.npy"));
+    common::cli::simulate("veined-marble", &data, 24, 9);
+    let target = |extra: &[&str], out: &str| {
+        let file = s(&tmp.path().join(out));
+        let mut args = vec!["compress", &data, "-o", &file, "-T", "12", "-P", "4", "--json", "-q"];
+        args.extend_from_slice(extra);
+        (file.clone(), run(&args))
+    };
+    // the most accurate paper model this sweep holds
+    let (_, best) = target(&["--target-rmse", "1e-9", "--exit-terms", "0"], "none.sssf");
+    common::cli::refused(&best, "--target-rmse");
+    let paper_best = {
+        let (_, out) = target(&["--target-psnr", "0", "--exit-terms", "0"], "any.sssf");
+        ok(&out);
+        let sweep = ok(&run(&[
+            "sweep", &data, "-o", &s(&tmp.path().join("sw")), "-T", "1,2,4,8,12", "-P", "0,1,2,3,4",
+            "--json", "-q", "--quantize", "off",
+        ]));
+        sweep["points"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["rmse"].as_f64().unwrap())
+            .fold(f64::INFINITY, f64::min)
+    };
+    // below it: met with exit terms
+    let goal = 0.8 * paper_best;
+    let (file, out) = target(&["--target-rmse", &goal.to_string()], "exit.sssf");
+    let summary = ok(&out);
+    assert!(summary["exit_terms"].as_u64().unwrap() > 0, "{summary}");
+    assert!(summary["rmse"].as_f64().unwrap() <= goal);
+    let e = common::cli::eval_json(std::path::Path::new(&file), &data);
+    let measured = e["rmse"].as_f64().unwrap();
+    assert!(measured <= goal * (1.0 + 1e-9), "eval {measured} against {goal}");
+    // with --exit-terms 0 the same target is refused, naming the option
+    let (_, out) = target(&["--target-rmse", &goal.to_string(), "--exit-terms", "0"], "no.sssf");
+    common::cli::refused(&out, "--target-rmse");
+    // a target the paper's model meets: the file is never larger than its
+    let goal = 1.3 * paper_best;
+    let (_, out) = target(&["--target-rmse", &goal.to_string()], "a.sssf");
+    let with = ok(&out);
+    let (_, out) = target(&["--target-rmse", &goal.to_string(), "--exit-terms", "0"], "b.sssf");
+    let without = ok(&out);
+    // (the same choice may differ by the digits of its header's pass count)
+    let (a, b) = (
+        with["factored_bytes"].as_u64().unwrap(),
+        without["factored_bytes"].as_u64().unwrap(),
+    );
+    assert!(a <= b + 8, "{a} bytes with exit terms tried, {b} without");
+    assert!(with["rmse"].as_f64().unwrap() <= goal);
+}

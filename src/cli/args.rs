@@ -160,10 +160,13 @@ pub struct CompressArgs {
     pub budget: Budget,
     /// S, exit terms added to the tucker model: a rank-S factorization of
     /// its remaining error seen from the exit point, which keeps veins and
-    /// material borders that the paper's coordinates blur (two passes more;
-    /// stored as f32). 0: the paper's model.
-    #[arg(long, value_name = "S", default_value_t = 0)]
-    pub exit_terms: usize,
+    /// material borders that the paper's coordinates blur (two passes
+    /// more). 0: the paper's model. [default: 0; with an error target
+    /// (--target-rmse, --target-psnr), exit terms are tried where the
+    /// paper's model cannot meet it or where they give a smaller file: give
+    /// 0 to keep the paper's model]
+    #[arg(long, value_name = "S")]
+    pub exit_terms: Option<usize>,
     /// The representation: tucker (the paper's model), peers (Peers et al.
     /// 2006: NMF of the remainder after a homogeneous profile, rank -T per
     /// channel) or nmf (plain NMF of the data, rank -T per channel).

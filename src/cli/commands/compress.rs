@@ -24,11 +24,12 @@ use sssfactor::quant::Quantization;
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
-    if a.exit_terms > 0 && (a.method != Method::Tucker || a.target.is_set()) {
+    let exit_terms = a.exit_terms.unwrap_or(0);
+    if exit_terms > 0 && (a.method != Method::Tucker || a.target.is_set()) {
         return Err(Error::Option {
             option: "--exit-terms",
-            reason: "exit terms extend the tucker model at a given -T, -P (not yet with --method \
-                     peers/nmf or a --target-*)"
+            reason: "exit terms extend the tucker model at a given -T, -P (not --method \
+                     peers/nmf); with a --target-* the run chooses them (0 keeps the paper's model)"
                 .into(),
         });
     }
@@ -49,7 +50,7 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             .quantize
             .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
             .budget(),
-        exit_terms: a.exit_terms,
+        exit_terms,
         ..compress_options(
             a.terms.unwrap_or(DEFAULT_TERMS),
             a.degree.unwrap_or(DEFAULT_DEGREE),

@@ -351,8 +351,20 @@ fn target_run(
         .quantize
         .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
         .budget();
+    // exit terms for error targets, unless --exit-terms 0
+    let exit_allowed = a.exit_terms.is_none() && !matches!(goal, Target::MaxBytes(_));
     let chosen = match quantize {
-        Some(budget) => quantized_choice(a, goal, &data, &sw, budget, parallel, &bar)?,
+        Some(budget) => match quantized_choice(a, goal, &data, &sw, budget, parallel, &bar) {
+            // an error target below the paper's model: exit terms on the
+            // most accurate candidate
+            Err(e @ Error::Option { .. }) if exit_allowed => {
+                exit_choice(a, goal, &data, &sw, budget, &bar, e)?
+            }
+            Ok(chosen) if exit_allowed => {
+                smaller_with_exit_terms(a, goal, &data, &sw, budget, &bar, chosen)?
+            }
+            other => other?,
+        },
         None => f32_choice(goal, &data, &sw, copts.mem_budget, parallel, &bar)?,
     };
     let mut model = chosen.model;
@@ -371,6 +383,7 @@ fn target_run(
         shape: h.shape,
         terms: h.terms,
         degree: h.degree,
+        exit_terms: h.exit_terms,
         method: h.method,
         solver: &h.solver.name,
         passes: h.passes,
@@ -521,6 +534,115 @@ fn quantized_choice(
     })
 }
 
+/// Exit terms a target run tries, in turn, on its most accurate candidate.
+const TARGET_EXIT_TERMS: [usize; 5] = [4, 8, 16, 32, 64];
+
+/// Whether `model` meets an error target.
+fn meets(goal: Target, model: &Model) -> bool {
+    let fit = &model.header.fit;
+    match goal {
+        Target::Rmse(x) => fit.rmse <= x,
+        Target::Psnr(db) => fit.psnr >= db,
+        Target::MaxBytes(_) => unreachable!("error targets only"),
+    }
+}
+
+/// The paper's choice for an error target, or a smaller file with exit
+/// terms that also meets it: candidates with a half and a quarter of the
+/// choice's terms, at its P or 4 if lower (exit terms take over what more
+/// colour coefficients would add), each with the fewest exit terms of
+/// [`TARGET_EXIT_TERMS`] that meet the target while the file stays smaller
+/// than the choice (one pass to quantize a candidate, two per exit-term
+/// fit).
+fn smaller_with_exit_terms(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    bar: &crate::cli::bars::Bar,
+    chosen: Chosen,
+) -> Result<Chosen> {
+    let size = |m: &Model| m.encoded_len().map_err(|e| Error::io(&a.output, e));
+    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree.min(4));
+    let mut best_bytes = size(&chosen.model)?;
+    let mut best = chosen;
+    let mut tried = Vec::new();
+    for t in [t0 / 2, t0 / 4] {
+        let Some(index) = (0..sw.len()).find(|&i| sw.params(i) == (t, p0)) else {
+            continue;
+        };
+        if t == 0 || tried.contains(&index) {
+            continue;
+        }
+        tried.push(index);
+        bar.set_message(format!("T = {t} with exit terms"));
+        let base = sw.quantized(index, data, a.budget.mem_budget, budget, bar)?;
+        best.measured += 1;
+        for terms in TARGET_EXIT_TERMS {
+            let (model, stats) =
+                pipeline::exit_fit::fit(base.clone(), data, terms, a.budget.mem_budget, bar)?;
+            best.measured += stats.passes;
+            let bytes = size(&model)?;
+            if bytes >= best_bytes {
+                break;
+            }
+            if model.header.exit_terms > 0 && meets(goal, &model) {
+                best_bytes = bytes;
+                best.model = model;
+                break;
+            }
+        }
+    }
+    Ok(best)
+}
+
+/// An error target no candidate of the paper's model meets: the most
+/// accurate candidate, quantized, with the fewest exit terms of
+/// [`TARGET_EXIT_TERMS`] that meet it (two passes each); `unreachable`
+/// (naming what the paper's model reaches) if none does.
+fn exit_choice(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    bar: &crate::cli::bars::Bar,
+    unreachable: Error,
+) -> Result<Chosen> {
+    let best = (0..sw.len())
+        .min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse))
+        .expect("a sweep has candidates");
+    bar.set_message("quantizing the most accurate candidate");
+    let base = sw.quantized(best, data, a.budget.mem_budget, budget, bar)?;
+    let mut measured = 1;
+    let mut reached = base.header.fit.rmse;
+    for terms in TARGET_EXIT_TERMS {
+        bar.set_message(format!("{terms} exit terms"));
+        let (model, stats) =
+            pipeline::exit_fit::fit(base.clone(), data, terms, a.budget.mem_budget, bar)?;
+        measured += stats.passes;
+        reached = reached.min(model.header.fit.rmse);
+        if meets(goal, &model) && model.header.exit_terms > 0 {
+            return Ok(Chosen {
+                model,
+                measured,
+                encoded: 0,
+            });
+        }
+    }
+    match unreachable {
+        Error::Option { option, reason } => Err(Error::Option {
+            option,
+            reason: format!(
+                "{reason}; with up to {} exit terms the most accurate candidate reaches RMSE {reached:.4e}",
+                TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1]
+            ),
+        }),
+        other => Err(other),
+    }
+}
+
 /// What `sweep` reports (and writes as sweep.json).
 #[derive(Serialize)]
 struct SweepSummary<'a> {
@@ -592,6 +714,9 @@ struct TargetSummary<'a> {
     terms: usize,
     #[serde(rename = "P")]
     degree: usize,
+    /// S, exit terms the choice holds (0 unless the paper's model could
+    /// not meet an error target).
+    exit_terms: usize,
     method: Method,
     solver: &'a str,
     passes: usize,
@@ -623,9 +748,13 @@ struct TargetValue {
 
 impl fmt::Display for TargetSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let exit = match self.exit_terms {
+            0 => String::new(),
+            s => format!(", S = {s} exit terms"),
+        };
         writeln!(
             f,
-            "chose T = {}, P = {} for {} {}: wrote {} ({})",
+            "chose T = {}, P = {}{exit} for {} {}: wrote {} ({})",
             self.terms,
             self.degree,
             self.target.option,
