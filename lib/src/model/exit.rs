@@ -90,12 +90,27 @@ impl ExitTerms {
 
     /// Adds the exit terms to row `row`'s values `out` (`[dy][dx][c]`):
     /// each value becomes (value + E) rounded to f32, E summed in f64 over
-    /// s in order (the operations of [`ExitTerms::value`]).
+    /// s in order (the operations of [`ExitTerms::value`]; the channels of
+    /// an offset are summed side by side, so their chains overlap).
     pub fn add_to_row(&self, row: usize, out: &mut [f32]) {
         let g = self.geometry;
-        if self.terms == 0 {
+        let s = self.terms;
+        if s == 0 {
             return;
         }
+        match g.c {
+            1 => self.add_lanes::<1>(row, out),
+            2 => self.add_lanes::<2>(row, out),
+            3 => self.add_lanes::<3>(row, out),
+            4 => self.add_lanes::<4>(row, out),
+            _ => self.add_any(row, out),
+        }
+    }
+
+    /// [`ExitTerms::add_to_row`] for `C` channels, the sums in registers.
+    fn add_lanes<const C: usize>(&self, row: usize, out: &mut [f32]) {
+        let g = self.geometry;
+        let s = self.terms;
         let (iy, ix) = (row as i64 / g.w, row as i64 % g.w);
         for dy in 0..g.kh {
             let oy = iy + dy - g.kh / 2;
@@ -108,10 +123,38 @@ impl ExitTerms {
                     continue;
                 }
                 let d = (dy * g.kw + dx) as usize;
+                let u = &self.u[(oy * g.w + ox) as usize * s..][..s];
+                let v = &self.vt[d * C * s..][..C * s];
+                let mut e = [0.0f64; C];
+                for (t, &a) in u.iter().enumerate() {
+                    let a = a as f64;
+                    for ch in 0..C {
+                        e[ch] += a * v[ch * s + t];
+                    }
+                }
+                let dst = &mut out[d * C..(d + 1) * C];
+                for ch in 0..C {
+                    dst[ch] = (dst[ch] as f64 + e[ch]) as f32;
+                }
+            }
+        }
+    }
+
+    /// [`ExitTerms::add_to_row`] for any number of channels.
+    fn add_any(&self, row: usize, out: &mut [f32]) {
+        let g = self.geometry;
+        for dy in 0..g.kh as usize {
+            for dx in 0..g.kw as usize {
+                let (oy, ox) = (
+                    row as i64 / g.w + dy as i64 - g.kh / 2,
+                    row as i64 % g.w + dx as i64 - g.kw / 2,
+                );
+                if oy < 0 || ox < 0 || oy >= g.h || ox >= g.w {
+                    continue;
+                }
                 for c in 0..g.c {
-                    let e = self.value(row, dy as usize, dx as usize, c);
-                    let at = d * g.c + c;
-                    out[at] = (out[at] as f64 + e) as f32;
+                    let at = (dy * g.kw as usize + dx) * g.c + c;
+                    out[at] = (out[at] as f64 + self.value(row, dy, dx, c)) as f32;
                 }
             }
         }
