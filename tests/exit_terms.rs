@@ -73,13 +73,16 @@ fn a_model_plus_exact_exit_structure_is_recovered_to_rounding() {
     // a budget whose quarter holds every exit point's error vector, and
     // one whose quarter does not (the basis then comes from patches)
     for budget in [1u64 << 30, 32 << 20] {
-        let (fitted, stats) =
-            exit_fit::fit(model.clone(), &data, 2, budget, &hidden()).unwrap();
+        let (fitted, stats) = exit_fit::fit(model.clone(), &data, 2, budget, &hidden()).unwrap();
         assert!(stats.kept, "budget {budget}");
         // the exit points whose whole window of entries is on the grid
         let interior = (64 - 10) * (64 - 10);
         if budget < 1 << 30 {
-            assert!(stats.sample_points < interior, "patches: {}", stats.sample_points);
+            assert!(
+                stats.sample_points < interior,
+                "patches: {}",
+                stats.sample_points
+            );
         } else {
             assert_eq!(stats.sample_points, interior);
         }
@@ -87,7 +90,10 @@ fn a_model_plus_exact_exit_structure_is_recovered_to_rounding() {
         assert!(
             rmse <= 1e-6 * rms,
             "budget {budget}: RMSE {rmse} against data RMS {rms} (the paper's part alone: {})",
-            common::rmse(&common::read_all(&data), &common::read_all(&ModelRows(&model)))
+            common::rmse(
+                &common::read_all(&data),
+                &common::read_all(&ModelRows(&model))
+            )
         );
         assert_eq!(fitted.header.exit_terms, 2);
     }
@@ -96,7 +102,11 @@ fn a_model_plus_exact_exit_structure_is_recovered_to_rounding() {
 #[test]
 fn exit_terms_never_make_a_model_worse_and_report_what_eval_measures() {
     let tmp = tempfile::tempdir().unwrap();
-    for (preset, seed) in [("veined-marble", "1"), ("chessboard8", "2"), ("marble", "3")] {
+    for (preset, seed) in [
+        ("veined-marble", "1"),
+        ("chessboard8", "2"),
+        ("marble", "3"),
+    ] {
         let npy = s(&tmp.path().join(format!("{preset}.npy")));
         ok(&run(&[
             "simulate", preset, "-o", &npy, "--grid", "24", "--kernel", "9", "--seed", seed, "-q",
@@ -114,7 +124,10 @@ fn exit_terms_never_make_a_model_worse_and_report_what_eval_measures() {
             )
             .unwrap();
             let (before, after) = (plain.header.fit.rmse, model.header.fit.rmse);
-            assert!(after <= before, "{preset} T={t} P={p} S={e}: {after} > {before}");
+            assert!(
+                after <= before,
+                "{preset} T={t} P={p} S={e}: {after} > {before}"
+            );
             // what the header says is what the file decodes to
             let decoded = common::read_all(&ModelRows(&model));
             let measured = common::rmse(&common::read_all(&data), &decoded);
@@ -123,7 +136,10 @@ fn exit_terms_never_make_a_model_worse_and_report_what_eval_measures() {
                 "{preset}: header {after}, measured {measured}"
             );
             if model.header.exit_terms > 0 {
-                assert!(after < 0.95 * before, "{preset} S={e}: {after} against {before}");
+                assert!(
+                    after < 0.95 * before,
+                    "{preset} S={e}: {after} against {before}"
+                );
             }
         }
     }
@@ -137,8 +153,20 @@ fn exit_term_files_round_trip_and_answer_point_queries_bit_for_bit() {
     for quantize in ["off", "auto"] {
         let sssf = tmp.path().join(format!("m-{quantize}.sssf"));
         let out = ok(&run(&[
-            "compress", &npy, "-o", &s(&sssf), "-T", "4", "-P", "2", "--exit-terms", "3",
-            "--quantize", quantize, "--json", "-q",
+            "compress",
+            &npy,
+            "-o",
+            &s(&sssf),
+            "-T",
+            "4",
+            "-P",
+            "2",
+            "--exit-terms",
+            "3",
+            "--quantize",
+            quantize,
+            "--json",
+            "-q",
         ]));
         assert_eq!(out["passes"], 4, "two passes more than the paper's model");
         let model = AnyModel::open(&sssf).unwrap();
@@ -170,7 +198,10 @@ fn exit_term_files_round_trip_and_answer_point_queries_bit_for_bit() {
         let report = common::cli::eval_json(&sssf, &npy);
         let header = m.header.fit.rmse;
         let rmse = report["rmse"].as_f64().unwrap();
-        assert!((rmse - header).abs() <= 1e-9 * header, "{quantize}: {rmse} against {header}");
+        assert!(
+            (rmse - header).abs() <= 1e-9 * header,
+            "{quantize}: {rmse} against {header}"
+        );
     }
 }
 
@@ -208,7 +239,10 @@ fn quantized_exit_terms_hold_their_budget_and_shrink_the_file() {
     );
     // the Tucker terms' and the exit terms' budgets together
     let (a, b) = (quantized.header.fit.rmse, plain.header.fit.rmse);
-    assert!(a * a <= b * b * (1.0 + 2.5 * budget), "quantized {a} against f32 {b}");
+    assert!(
+        a * a <= b * b * (1.0 + 2.5 * budget),
+        "quantized {a} against f32 {b}"
+    );
     assert!(
         quantized_bytes * 3 < plain_bytes,
         "{quantized_bytes} against {plain_bytes} bytes"

@@ -66,7 +66,16 @@ fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
         &["--method", "peers", "-T", "2"],
         &["--method", "nmf", "-T", "3"],
         &["-T", "3", "-P", "2", "--exit-terms", "4"],
-        &["-T", "3", "-P", "2", "--exit-terms", "2", "--quantize", "off"],
+        &[
+            "-T",
+            "3",
+            "-P",
+            "2",
+            "--exit-terms",
+            "2",
+            "--quantize",
+            "off",
+        ],
     ];
     for (i, opts) in cases.iter().enumerate() {
         let model = tmp.path().join(format!("m{i}.sssf"));

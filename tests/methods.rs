@@ -177,8 +177,14 @@ fn compare_methods_reports_every_method() {
     // and its spot render's PSNR is what eval reports for that file
     let e = common::cli::eval_json(std::path::Path::new(&qfile), &data);
     assert_eq!(e["renders"][0]["scene"], "spot");
-    let (pq, pe) = (q["spot_psnr"].as_f64().unwrap(), e["renders"][0]["psnr"].as_f64().unwrap());
-    assert!((pq - pe).abs() <= 1e-9 * pe.abs(), "compare-methods {pq}, eval {pe}");
+    let (pq, pe) = (
+        q["spot_psnr"].as_f64().unwrap(),
+        e["renders"][0]["psnr"].as_f64().unwrap(),
+    );
+    assert!(
+        (pq - pe).abs() <= 1e-9 * pe.abs(),
+        "compare-methods {pq}, eval {pe}"
+    );
     // each point's bytes are a real file's: tucker T=2 P=2 against compress
     // (compare-methods measures f32 sections, format 1)
     let file = s(&tmp.path().join("t.sssf"));

@@ -304,10 +304,23 @@ fn eval_reports_the_render_error_that_render_and_compare_give() {
     let npy = s(&tmp.path().join("v.npy"));
     simulate("veined-marble", &npy, 24, 9);
     let sssf = tmp.path().join("m.sssf");
-    ok(&run(&["compress", &npy, "-o", &s(&sssf), "-T", "3", "-P", "2", "-q"]));
+    ok(&run(&[
+        "compress",
+        &npy,
+        "-o",
+        &s(&sssf),
+        "-T",
+        "3",
+        "-P",
+        "2",
+        "-q",
+    ]));
     let report = common::cli::eval_json(&sssf, &npy);
     let renders = report["renders"].as_array().unwrap();
-    let names: Vec<&str> = renders.iter().map(|r| r["scene"].as_str().unwrap()).collect();
+    let names: Vec<&str> = renders
+        .iter()
+        .map(|r| r["scene"].as_str().unwrap())
+        .collect();
     assert_eq!(names, ["spot", "uniform"], "the built-in scenes by default");
 
     // spot: `render` of the data and of the model, then an RMSE of the two
@@ -318,7 +331,11 @@ fn eval_reports_the_render_error_that_render_and_compare_give() {
     let lit = render(&sc, &npy, &a)["rows_evaluated"].as_u64().unwrap();
     render(&sc, &s(&sssf), &b);
     let (pa, pb) = (pixels(&a), pixels(&b));
-    let sse: f64 = pa.iter().zip(&pb).map(|(x, y)| (*x as f64 - *y as f64).powi(2)).sum();
+    let sse: f64 = pa
+        .iter()
+        .zip(&pb)
+        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+        .sum();
     let rmse = (sse / pa.len() as f64).sqrt();
     let peak = pa.iter().fold(0.0f64, |m, &v| m.max(v as f64));
     let spot = &renders[0];
@@ -330,7 +347,10 @@ fn eval_reports_the_render_error_that_render_and_compare_give() {
     );
     assert_eq!(spot["peak"].as_f64().unwrap(), peak);
     let psnr = 20.0 * (peak / rmse).log10();
-    assert!((spot["psnr"].as_f64().unwrap() - psnr).abs() < 1e-9, "{spot}");
+    assert!(
+        (spot["psnr"].as_f64().unwrap() - psnr).abs() < 1e-9,
+        "{spot}"
+    );
     assert_eq!(spot["lit_points"].as_u64().unwrap(), lit);
 
     // uniform: the exit totals of the data and of the decoded model
@@ -338,8 +358,15 @@ fn eval_reports_the_render_error_that_render_and_compare_give() {
     let model = AnyModel::open(&sssf).unwrap();
     let shape = model.shape();
     let reference = exit_totals(&common::read_all(&data), shape);
-    let test = exit_totals(&common::read_all(&sssfactor::pipeline::ModelRows(&model)), shape);
-    let sse: f64 = reference.iter().zip(&test).map(|(x, y)| (x - y).powi(2)).sum();
+    let test = exit_totals(
+        &common::read_all(&sssfactor::pipeline::ModelRows(&model)),
+        shape,
+    );
+    let sse: f64 = reference
+        .iter()
+        .zip(&test)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum();
     let rmse = (sse / reference.len() as f64).sqrt();
     let peak = reference.iter().fold(0.0f64, |m, &v| m.max(v));
     let uniform = &renders[1];
@@ -359,7 +386,9 @@ fn eval_renders_the_scenes_it_is_given_and_names_a_bad_one() {
     let npy = s(&tmp.path().join("c.npy"));
     simulate("chessboard4", &npy, 12, 7);
     let sssf = s(&tmp.path().join("m.sssf"));
-    ok(&run(&["compress", &npy, "-o", &sssf, "-T", "2", "-P", "1", "-q"]));
+    ok(&run(&[
+        "compress", &npy, "-o", &sssf, "-T", "2", "-P", "1", "-q",
+    ]));
     let eval = |extra: &[&str]| {
         let mut args = vec!["eval", &sssf, "--against", &npy, "--json", "-q"];
         args.extend_from_slice(extra);
@@ -373,7 +402,10 @@ fn eval_renders_the_scenes_it_is_given_and_names_a_bad_one() {
     assert_eq!(renders.len(), 2);
     assert_eq!(renders[0]["scene"], "uniform");
     assert_eq!(renders[1]["scene"].as_str().unwrap(), wide);
-    assert!(renders[1]["lit_points"].as_u64().unwrap() < 144, "a spot lights part");
+    assert!(
+        renders[1]["lit_points"].as_u64().unwrap() < 144,
+        "a spot lights part"
+    );
     let missing = s(&tmp.path().join("missing.toml"));
     common::cli::refused(&eval(&["--render", &missing]), "missing.toml");
 }

@@ -93,8 +93,14 @@ fn sweep_points_are_what_compress_and_eval_give() {
         // the spot render's PSNR is eval's for the same file
         let spot = &e["renders"][0];
         assert_eq!(spot["scene"], "spot");
-        let (ps, pe) = (pt["spot_psnr"].as_f64().unwrap(), spot["psnr"].as_f64().unwrap());
-        assert!((ps - pe).abs() <= 1e-9 * pe.abs(), "T={t} P={p}: sweep {ps} eval {pe}");
+        let (ps, pe) = (
+            pt["spot_psnr"].as_f64().unwrap(),
+            spot["psnr"].as_f64().unwrap(),
+        );
+        assert!(
+            (ps - pe).abs() <= 1e-9 * pe.abs(),
+            "T={t} P={p}: sweep {ps} eval {pe}"
+        );
     }
     // RMSE does not rise with T at any P
     for p in [0, 1, 3, 5] {
@@ -572,7 +578,9 @@ fn error_targets_use_exit_terms_where_the_paper_s_model_falls_short_or_is_larger
     common::cli::simulate("veined-marble", &data, 24, 9);
     let target = |extra: &[&str], out: &str| {
         let file = s(&tmp.path().join(out));
-        let mut args = vec!["compress", &data, "-o", &file, "-T", "12", "-P", "4", "--json", "-q"];
+        let mut args = vec![
+            "compress", &data, "-o", &file, "-T", "12", "-P", "4", "--json", "-q",
+        ];
         args.extend_from_slice(extra);
         (file.clone(), run(&args))
     };
@@ -583,8 +591,18 @@ fn error_targets_use_exit_terms_where_the_paper_s_model_falls_short_or_is_larger
         let (_, out) = target(&["--target-psnr", "0", "--exit-terms", "0"], "any.sssf");
         ok(&out);
         let sweep = ok(&run(&[
-            "sweep", &data, "-o", &s(&tmp.path().join("sw")), "-T", "1,2,4,8,12", "-P", "0,1,2,3,4",
-            "--json", "-q", "--quantize", "off",
+            "sweep",
+            &data,
+            "-o",
+            &s(&tmp.path().join("sw")),
+            "-T",
+            "1,2,4,8,12",
+            "-P",
+            "0,1,2,3,4",
+            "--json",
+            "-q",
+            "--quantize",
+            "off",
         ]));
         sweep["points"]
             .as_array()
@@ -601,15 +619,24 @@ fn error_targets_use_exit_terms_where_the_paper_s_model_falls_short_or_is_larger
     assert!(summary["rmse"].as_f64().unwrap() <= goal);
     let e = common::cli::eval_json(std::path::Path::new(&file), &data);
     let measured = e["rmse"].as_f64().unwrap();
-    assert!(measured <= goal * (1.0 + 1e-9), "eval {measured} against {goal}");
+    assert!(
+        measured <= goal * (1.0 + 1e-9),
+        "eval {measured} against {goal}"
+    );
     // with --exit-terms 0 the same target is refused, naming the option
-    let (_, out) = target(&["--target-rmse", &goal.to_string(), "--exit-terms", "0"], "no.sssf");
+    let (_, out) = target(
+        &["--target-rmse", &goal.to_string(), "--exit-terms", "0"],
+        "no.sssf",
+    );
     common::cli::refused(&out, "--target-rmse");
     // a target the paper's model meets: the file is never larger than its
     let goal = 1.3 * paper_best;
     let (_, out) = target(&["--target-rmse", &goal.to_string()], "a.sssf");
     let with = ok(&out);
-    let (_, out) = target(&["--target-rmse", &goal.to_string(), "--exit-terms", "0"], "b.sssf");
+    let (_, out) = target(
+        &["--target-rmse", &goal.to_string(), "--exit-terms", "0"],
+        "b.sssf",
+    );
     let without = ok(&out);
     // (the same choice may differ by the digits of its header's pass count)
     let (a, b) = (

@@ -279,7 +279,11 @@ fn design<const NP: usize, const C: usize>(
 
 /// [`design`] for any shape.
 fn design_any(np: usize, c: usize, a: &mut [f64], stride: usize, x: &[f64], targets: &[f64]) {
-    for ((row, &xi), y) in a.chunks_exact_mut(stride).zip(x).zip(targets.chunks_exact(c)) {
+    for ((row, &xi), y) in a
+        .chunks_exact_mut(stride)
+        .zip(x)
+        .zip(targets.chunks_exact(c))
+    {
         // in registers: through the row, each step would wait on the
         // previous store
         let t = 2.0 * xi - 1.0;

@@ -183,7 +183,9 @@ mod tests {
         let (n, k, c, s) = (35, 15, 2, 3);
         let mut rng = crate::rng::SplitMix64(3);
         let u: Vec<f32> = (0..n * s).map(|_| rng.next_unit() as f32 - 0.5).collect();
-        let v: Vec<f32> = (0..s * k * c).map(|_| rng.next_unit() as f32 - 0.5).collect();
+        let v: Vec<f32> = (0..s * k * c)
+            .map(|_| rng.next_unit() as f32 - 0.5)
+            .collect();
         let e = ExitTerms::new(&shape, s, u.clone(), v.clone()).unwrap();
         for row in 0..n {
             let mut out = vec![1.0f32; k * c];
@@ -196,13 +198,19 @@ mod tests {
                         let want: f64 = if (0..5).contains(&oy) && (0..7).contains(&ox) {
                             let xo = (oy * 7 + ox) as usize;
                             (0..s)
-                                .map(|t| u[xo * s + t] as f64 * v[t * k * c + (dy * 5 + dx) * c + ch] as f64)
+                                .map(|t| {
+                                    u[xo * s + t] as f64
+                                        * v[t * k * c + (dy * 5 + dx) * c + ch] as f64
+                                })
                                 .sum()
                         } else {
                             0.0
                         };
                         let got = out[(dy * 5 + dx) * c + ch] as f64 - 1.0;
-                        assert!((got - want).abs() < 1e-6, "row {row} {dy} {dx} {ch}: {got} {want}");
+                        assert!(
+                            (got - want).abs() < 1e-6,
+                            "row {row} {dy} {dx} {ch}: {got} {want}"
+                        );
                         let one = (1.0 + e.value(row, dy, dx, ch)) as f32;
                         assert_eq!(one, out[(dy * 5 + dx) * c + ch], "value() is add_to_row's");
                     }

@@ -186,13 +186,13 @@ impl Model {
         let shape = header.shape();
         let exit = match header.exit_terms {
             0 if exit_u.is_empty() && exit_v.is_empty() => None,
-            terms => Some(ExitTerms::new(&shape, terms, exit_u, exit_v).ok_or_else(|| {
-                Error::Mismatch {
+            terms => Some(
+                ExitTerms::new(&shape, terms, exit_u, exit_v).ok_or_else(|| Error::Mismatch {
                     what: "model exit terms",
                     left: "exit_u and exit_v".into(),
                     right: format!("N x S and S x K x C values for S = {terms}"),
-                }
-            })?),
+                })?,
+            ),
         };
         let terms = Terms::new(header.terms, shape.offsets(), &h, &g);
         let aligner = Aligner::new(&shape, header.shift);

@@ -124,7 +124,12 @@ pub(super) fn sections<'a>(
     .into_iter()
     .chain(
         (h.exit_terms > 0)
-            .then(|| [coded("exit_u", wide(&codes.exit_u)), coded("exit_v", wide(&codes.exit_v))])
+            .then(|| {
+                [
+                    coded("exit_u", wide(&codes.exit_u)),
+                    coded("exit_v", wide(&codes.exit_v)),
+                ]
+            })
             .into_iter()
             .flatten(),
     )
@@ -192,9 +197,9 @@ pub(super) fn decode(
     } else {
         None
     };
-    let [row_max, row_shift, f, g, h, beta]: [ReadSection; 6] = sections.try_into().map_err(|_| {
-        bad("a version-2 Tucker file has 6 sections (8 with exit terms)".into())
-    })?;
+    let [row_max, row_shift, f, g, h, beta]: [ReadSection; 6] = sections
+        .try_into()
+        .map_err(|_| bad("a version-2 Tucker file has 6 sections (8 with exit terms)".into()))?;
     let as_i32 = |name: &str, v: Vec<i64>| -> Result<Vec<i32>> {
         v.iter()
             .position(|q| q.abs() > CODE_LIMIT)
@@ -235,7 +240,10 @@ pub(super) fn decode(
         .map(|c| f64::from_le_bytes(c.try_into().expect("8")))
         .collect();
     let (exit_u, exit_v) = match &exit {
-        Some((u, v)) => (as_i32("exit_u", codes_of(u)?)?, as_i32("exit_v", codes_of(v)?)?),
+        Some((u, v)) => (
+            as_i32("exit_u", codes_of(u)?)?,
+            as_i32("exit_v", codes_of(v)?)?,
+        ),
         None => (Vec::new(), Vec::new()),
     };
     if header.exit_terms > 0 && q.exit_v_steps.len() != header.exit_terms {

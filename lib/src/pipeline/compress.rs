@@ -12,8 +12,8 @@ use std::time::Instant;
 
 use crate::progress::Progress;
 
-use super::{exit_fit, fit_pass};
 use super::identity::{BlockParams, Identity, Input, ModelParams, Reading, SolverParams};
+use super::{exit_fit, fit_pass};
 use crate::budget;
 use crate::checkpoint::{Checkpointer, Resume};
 use crate::dataset::{RowSource, Shape};

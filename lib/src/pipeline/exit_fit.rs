@@ -391,9 +391,9 @@ impl Grams {
                     }
                 }
                 for i in 0..s2 {
-                    prefix[cell(dy + 1, dx + 1) + i] = outer[i] + prefix[cell(dy, dx + 1) + i]
-                        + prefix[cell(dy + 1, dx) + i]
-                        - prefix[cell(dy, dx) + i];
+                    prefix[cell(dy + 1, dx + 1) + i] =
+                        outer[i] + prefix[cell(dy, dx + 1) + i] + prefix[cell(dy + 1, dx) + i]
+                            - prefix[cell(dy, dx) + i];
                 }
             }
         }
@@ -415,7 +415,8 @@ impl Grams {
         let (dx0, dx1) = ((ox + rx + 1).saturating_sub(w), (ox + rx + 1).min(kw));
         let cell = |y: usize, x: usize| (y * (kw + 1) + x) * s2;
         for (i, gi) in g.iter_mut().enumerate().take(s2) {
-            *gi = self.prefix[cell(dy1, dx1) + i] - self.prefix[cell(dy0, dx1) + i]
+            *gi = self.prefix[cell(dy1, dx1) + i]
+                - self.prefix[cell(dy0, dx1) + i]
                 - self.prefix[cell(dy1, dx0) + i]
                 + self.prefix[cell(dy0, dx0) + i];
         }

@@ -286,7 +286,11 @@ const UNIT_ROWS: usize = 128;
 
 /// Renders `material` under `scene`.
 pub fn render(material: &Material, scene: &RenderScene) -> Result<Rendered> {
-    render_rows(&material.shape(), &|first, out| material.rows(first, out), scene)
+    render_rows(
+        &material.shape(),
+        &|first, out| material.rows(first, out),
+        scene,
+    )
 }
 
 /// Renders a model (of any method) under `scene`.
@@ -304,7 +308,11 @@ pub fn render_model<M: Representation>(model: &M, scene: &RenderScene) -> Result
 
 /// Renders a dataset, reading its lit rows from `data`.
 pub fn render_source(data: &dyn RowSource, scene: &RenderScene) -> Result<Rendered> {
-    render_rows(&data.shape(), &|first, out| data.read_rows(first, out), scene)
+    render_rows(
+        &data.shape(),
+        &|first, out| data.read_rows(first, out),
+        scene,
+    )
 }
 
 /// Units of lit rows rendered at once per thread: their bands are added

@@ -16,9 +16,9 @@ use crate::cli::bars::{Bar, rows_bar};
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Representation};
-use sssfactor::render::measure;
 use sssfactor::pipeline::compare::{self, MatchedRow, MethodPoint};
 use sssfactor::pipeline::{self, CompressOptions, nmf_fit};
+use sssfactor::render::measure;
 
 pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();

@@ -96,7 +96,12 @@ fn eval_scenes(a: &EvalArgs) -> Result<Vec<(String, RenderScene)>> {
     if a.render.is_empty() {
         return Ok(measure::BUILTIN
             .iter()
-            .map(|&name| (name.to_string(), measure::builtin(name).expect("a built-in")))
+            .map(|&name| {
+                (
+                    name.to_string(),
+                    measure::builtin(name).expect("a built-in"),
+                )
+            })
             .collect());
     }
     a.render

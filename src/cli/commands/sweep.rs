@@ -18,11 +18,11 @@ use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{FitStats, Method, Model, Representation};
-use sssfactor::render::measure;
 use sssfactor::pipeline::sweep::{Sweep, SweepOptions, SweepPoint, Timing};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::target::{self, Target};
 use sssfactor::pipeline::{self};
+use sssfactor::render::measure;
 
 impl TargetArgs {
     pub fn is_set(&self) -> bool {
@@ -439,7 +439,8 @@ fn f32_choice(
         encoded += choice.encoded;
         let mut model = sw.model(choice.index)?;
         bar.set_message("measuring the choice");
-        let report = pipeline::evaluate(&model, data, sw.bytes(choice.index)?, mem_budget, &[], bar)?;
+        let report =
+            pipeline::evaluate(&model, data, sw.bytes(choice.index)?, mem_budget, &[], bar)?;
         let met = match goal {
             Target::Rmse(x) => report.rmse <= x,
             Target::Psnr(db) => report.psnr >= db,
