@@ -2,9 +2,10 @@
 //! data it models. Dataset RMSE weighs every (xi, xo) pair alike, so a vein
 //! that fades costs it little; a render sums each exit point's light over
 //! every lit entry point, so the same fading shows. Both renders are made
-//! by [`super::render_rows`]'s code and compared as `compare` compares two
-//! EXR files, so the figures equal what a user gets from `render` twice
-//! and `compare`.
+//! by the renderer's code ([`super::render_model`],
+//! [`super::render_source`]) and compared as `compare` compares two EXR
+//! files, so the figures equal what a user gets from `render` twice and
+//! `compare`.
 
 use std::path::Path;
 use std::time::Instant;
