@@ -640,6 +640,13 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
             h.terms, h.degree
         ));
     }
+    let kc = h.shape().offsets() as u64 * h.shape().c;
+    if h.exit_terms as u64 > kc || (h.exit_terms > 0 && !tucker) {
+        return Err(format!(
+            "{} exit terms: at most K x C = {kc}, and for the tucker method only",
+            h.exit_terms
+        ));
+    }
     if h.solver.terms.len() > h.terms {
         return Err("more term reports than terms".into());
     }

@@ -78,7 +78,7 @@ pub fn fit(
     let sample_bytes = (MAX_SAMPLE * kc * 8) as u64;
     let sample = Sample::of(&model, source, (mem_budget / 4).min(sample_bytes))?;
     stats.sample_points = sample.points;
-    let mut v = basis(&sample.vectors, sample.points, kc, terms)?;
+    let mut v = basis(&sample.vectors, terms)?;
     drop(sample);
     progress.stage("exit terms: projection");
     let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
@@ -139,6 +139,9 @@ pub fn fit(
     stats.bytes_read += shape.f32_bytes();
     stats.seconds = start.elapsed().as_secs_f64();
     if report.rmse >= paper_rmse {
+        // the paper's model, as it was, with the passes this stage made
+        let mut model = model;
+        model.header.passes += stats.passes;
         return Ok((model, stats));
     }
     let mut header = extended.header.clone();
@@ -155,7 +158,7 @@ pub fn fit(
 /// Error vectors of exit points: `points` rows of K·C values, r(xo)[d, c]
 /// (0 where the entry xo − d is off the grid).
 struct Sample {
-    vectors: Vec<f64>,
+    vectors: Mat<f64>,
     points: usize,
 }
 
@@ -195,11 +198,10 @@ impl Sample {
                 .collect()
         };
         let points: usize = patches.iter().map(|p| p.2 * p.3).sum();
-        let mut vectors = vec![0.0f64; points * kc];
+        let mut vectors = Mat::<f64>::zeros(points, kc);
         let mut at = 0;
         for &(y0, x0, ph, pw) in &patches {
-            let patch = &mut vectors[at * kc..(at + ph * pw) * kc];
-            patch_vectors(model, source, (y0, x0, ph, pw), patch)?;
+            patch_vectors(model, source, (y0, x0, ph, pw), &mut vectors, at)?;
             at += ph * pw;
         }
         Ok(Sample { vectors, points })
@@ -207,19 +209,20 @@ impl Sample {
 }
 
 /// The error vectors of the exit points (y0.., x0..) of a ph x pw patch,
-/// into `out` (row-major over the patch), reading the rows around it.
+/// into rows `first..` of `out` (row-major over the patch), reading the
+/// rows around it.
 fn patch_vectors(
     model: &Model,
     source: &dyn RowSource,
     (y0, x0, ph, pw): (usize, usize, usize, usize),
-    out: &mut [f64],
+    out: &mut Mat<f64>,
+    first: usize,
 ) -> Result<()> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
     let (kh, kw, c) = (shape.kh as usize, shape.kw as usize, shape.channels());
     let (ry, rx) = (kh / 2, kw / 2);
     let len = shape.row_len();
-    let kc = kh * kw * c;
     // entry rows iy in ey0..ey1, ix in ex0..ex1 reach the patch
     let (ey0, ey1) = (y0.saturating_sub(kh - 1 - ry), (y0 + ph + ry).min(h));
     let (ex0, ex1) = (x0.saturating_sub(kw - 1 - rx), (x0 + pw + rx).min(w));
@@ -245,7 +248,7 @@ fn patch_vectors(
                     let d = dy * kw + dx;
                     for ch in 0..c {
                         let e = row[d * c + ch] as f64 - recon[d * c + ch] as f64;
-                        out[point * kc + d * c + ch] = e;
+                        out[(first + point, d * c + ch)] = e;
                     }
                 }
             }
@@ -254,22 +257,22 @@ fn patch_vectors(
     Ok(())
 }
 
-/// The S leading right singular vectors of the `points` x `kc` matrix
-/// `a`, as kc x S (row-major: offset-channel i's S values at i·S), by
+/// The S leading right singular vectors of the points x kc matrix `a`,
+/// as kc x S (row-major: offset-channel i's S values at i·S), by
 /// randomized subspace iteration from a seeded start.
-fn basis(a: &[f64], points: usize, kc: usize, terms: usize) -> Result<Vec<f64>> {
-    let a = Mat::<f64>::from_fn(points, kc, |i, j| a[i * kc + j]);
+fn basis(a: &Mat<f64>, terms: usize) -> Result<Vec<f64>> {
+    let (points, kc) = (a.nrows(), a.ncols());
     let width = (terms + OVERSAMPLE).min(kc).min(points.max(1));
     let mut rng = crate::rng::SplitMix64(0x5eed_e417);
     let start = Mat::<f64>::from_fn(kc, width, |_, _| rng.next_unit() - 0.5);
     let orth = |m: Mat<f64>| m.qr().compute_thin_Q();
     let mut z = orth(start);
     for _ in 0..ITERATIONS {
-        let y = orth(&a * &z);
+        let y = orth(a * &z);
         z = orth(a.transpose() * &y);
     }
     // the subspace's singular directions: SVD of A Z (points x width)
-    let small = &a * &z;
+    let small = a * &z;
     let svd = small.thin_svd().map_err(|e| Error::Numeric {
         stage: "exit terms",
         detail: format!("{e:?}"),
