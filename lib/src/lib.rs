@@ -3,7 +3,7 @@
 //!
 //! # Stages
 //!
-//! Data flows through five stages; each is a module:
+//! Data flows through these stages; each is a module:
 //!
 //! 1. **Row source** ([`dataset`], [`capture`]): an Rd dataset
 //!    `rd[iy, ix, dy, dx, c]`, or a raw capture folder of EXR images,
@@ -19,13 +19,20 @@
 //!    T terms g_j f_j(xi) h_j(d) (§4.2).
 //! 4. **Colour fit** ([`fit`]): per row and channel, a degree-P polynomial of
 //!    the reconstructed mean (§4.3).
-//! 5. **Model** ([`model`]): the factored model, its `.sssf` file (the
+//! 5. **Exit terms** (optional, beyond the paper: [`pipeline::exit_fit`],
+//!    [`model::exit`]): a rank-S factorization of the remaining error seen
+//!    from the exit point, which keeps veins and borders sharp there.
+//! 6. **Quantization** ([`quant`], within the colour fit and the exit
+//!    terms): sections stored as integer codes, each fit made against the
+//!    codes it will be stored as (format 2).
+//! 7. **Model** ([`model`]): the factored model, its `.sssf` file (the
 //!    [`container`]: written atomically, every byte checksummed), and what
 //!    renderers ask of it.
 //!
 //! [`simulate`] makes datasets with known truth from scenes; [`render`]
 //! renders any material (a factored file or a dataset) under spot lights
-//! and compares images;
+//! and compares images, and measures a model's render error
+//! ([`render::measure`]);
 //! [`pipeline`] strings the stages together as library calls (compress,
 //! evaluate, decode, sweep, the baselines), each run known by its typed
 //! [`pipeline::Identity`]; [`checkpoint`] lets a compression stop at the end
