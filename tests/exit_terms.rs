@@ -73,7 +73,8 @@ fn a_model_plus_exact_exit_structure_is_recovered_to_rounding() {
     // a budget whose quarter holds every exit point's error vector, and
     // one whose quarter does not (the basis then comes from patches)
     for budget in [1u64 << 30, 32 << 20] {
-        let (fitted, stats) = exit_fit::fit(model.clone(), &data, 2, budget, &hidden()).unwrap();
+        let (fitted, stats) =
+            exit_fit::fit(model.clone(), &data, 2, budget, &hidden(), &|| Ok(())).unwrap();
         assert!(stats.kept, "budget {budget}");
         // the exit points whose whole window of entries is on the grid
         let interior = (64 - 10) * (64 - 10);
@@ -251,4 +252,30 @@ fn quantized_exit_terms_hold_their_budget_and_shrink_the_file() {
     let decoded = common::read_all(&ModelRows(&quantized));
     let measured = common::rmse(&common::read_all(&data), &decoded);
     assert!((measured - a).abs() <= 1e-9 * a);
+}
+
+#[test]
+fn a_stop_request_ends_the_exit_stage_with_its_error() {
+    let base = common::low_rank_dataset(24, 24, 7, 2);
+    let (model, _) = pipeline::compress(&base, &opts(2, 1), &hidden()).unwrap();
+    let data = with_exit_structure(&model, 1, 0.01);
+    // asked between stages and chunks: stop at each of the first asks (the
+    // basis, the projection's chunk, before and after the measuring pass)
+    for at in [1, 2, 3, 4] {
+        let asked = std::cell::Cell::new(0);
+        let stop = || {
+            asked.set(asked.get() + 1);
+            if asked.get() >= at {
+                Err(sssfactor::Error::Interrupted { checkpoint: None })
+            } else {
+                Ok(())
+            }
+        };
+        let out = exit_fit::fit(model.clone(), &data, 1, 1 << 30, &hidden(), &stop);
+        assert!(
+            matches!(out, Err(sssfactor::Error::Interrupted { .. })),
+            "stop at ask {at}: {:?}",
+            out.map(|(m, _)| m.header.exit_terms)
+        );
+    }
 }

@@ -188,6 +188,18 @@ impl Checkpointer {
         Ok(())
     }
 
+    /// [`Error::Interrupted`] if a stop was requested, for work after the
+    /// last unit (a stage that writes no checkpoint of its own: a resume
+    /// redoes it from the last one written, named if there is one).
+    pub fn interrupted(&self) -> Result<()> {
+        if self.stop.load(Ordering::SeqCst) {
+            return Err(Error::Interrupted {
+                checkpoint: self.path.clone().filter(|p| p.exists()),
+            });
+        }
+        Ok(())
+    }
+
     /// The time to wait after a checkpoint: `every`, but, unless `every` is
     /// zero, at least [`COST_RATIO`] times what the last write took, so that
     /// writing never takes more than about 5% of a run however large the

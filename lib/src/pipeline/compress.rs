@@ -233,7 +233,15 @@ pub fn compress_resumable(
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
     let model = fit_pass::fit_colours(&op, factors, opts, source, ckpt, fit_resume)?;
-    let (model, exit) = exit_fit::fit(model, source, opts.exit_terms, opts.mem_budget, progress)?;
+    let stop = || ckpt.interrupted();
+    let (model, exit) = exit_fit::fit(
+        model,
+        source,
+        opts.exit_terms,
+        opts.mem_budget,
+        progress,
+        &stop,
+    )?;
     let fit_seconds = fit_start.elapsed().as_secs_f64();
     let (checkpoints_written, checkpoint_time) = ckpt.written();
     let stats = CompressStats {

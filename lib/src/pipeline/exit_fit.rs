@@ -59,12 +59,15 @@ pub struct ExitStats {
 
 /// `model` with `terms` exit terms fitted to `source` (the data it was
 /// fitted to), measured; or `model` itself if they do not lower its error.
+/// `stop` is asked between chunks and stages whether to give up (an
+/// interrupted compression: its error is returned).
 pub fn fit(
     model: Model,
     source: &dyn RowSource,
     terms: usize,
     mem_budget: u64,
     progress: &dyn Progress,
+    stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Model, ExitStats)> {
     let start = Instant::now();
     let shape = source.shape();
@@ -80,6 +83,7 @@ pub fn fit(
     stats.sample_points = sample.points;
     let mut v = basis(&sample.vectors, terms)?;
     drop(sample);
+    stop()?;
     progress.stage("exit terms: projection");
     let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
     let plan = BlockPlan::within(
@@ -93,7 +97,7 @@ pub fn fit(
     // so that u is fitted against the v the file holds
     let budget = model.header.quantization.as_ref().map(|q| q.budget);
     let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
-    let (p, paper) = project(&model, source, &plan, &v, terms, progress)?;
+    let (p, paper) = project(&model, source, &plan, &v, terms, progress, stop)?;
     let entries = shape.element_count().unwrap_or(1);
     let paper_rmse = paper.stats(entries, 0).rmse;
     stats.passes += 1;
@@ -133,8 +137,10 @@ pub fn fit(
             ..parts
         },
     )?;
+    stop()?;
     progress.stage("exit terms: measure");
     let report = evaluate::evaluate(&extended, source, 0, mem_budget, &[], progress)?;
+    stop()?;
     stats.passes += 1;
     stats.bytes_read += shape.f32_bytes();
     stats.seconds = start.elapsed().as_secs_f64();
@@ -298,6 +304,7 @@ fn project(
     v: &[f64],
     terms: usize,
     progress: &dyn Progress,
+    stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Vec<f64>, ErrorSums)> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
@@ -352,6 +359,7 @@ fn project(
             Ok((top, band, errors))
         },
         |(top, band, errors)| {
+            stop()?;
             paper.merge(&errors);
             let at = top * w * terms;
             p[at..at + band.len()]

@@ -581,8 +581,14 @@ fn smaller_with_exit_terms(
         let base = sw.quantized(index, data, a.budget.mem_budget, budget, bar)?;
         best.measured += 1;
         for terms in TARGET_EXIT_TERMS {
-            let (model, stats) =
-                pipeline::exit_fit::fit(base.clone(), data, terms, a.budget.mem_budget, bar)?;
+            let (model, stats) = pipeline::exit_fit::fit(
+                base.clone(),
+                data,
+                terms,
+                a.budget.mem_budget,
+                bar,
+                &|| Ok(()),
+            )?;
             best.measured += stats.passes;
             let bytes = size(&model)?;
             if bytes >= best_bytes {
@@ -621,7 +627,9 @@ fn exit_choice(
     for terms in TARGET_EXIT_TERMS {
         bar.set_message(format!("{terms} exit terms"));
         let (model, stats) =
-            pipeline::exit_fit::fit(base.clone(), data, terms, a.budget.mem_budget, bar)?;
+            pipeline::exit_fit::fit(base.clone(), data, terms, a.budget.mem_budget, bar, &|| {
+                Ok(())
+            })?;
         measured += stats.passes;
         reached = reached.min(model.header.fit.rmse);
         if meets(goal, &model) && model.header.exit_terms > 0 {
