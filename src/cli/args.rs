@@ -528,7 +528,7 @@ pub struct EvalArgs {
     pub input_layout: InputLayout,
     #[command(flatten)]
     pub budget: Budget,
-    /// Also measure the render under this scene: a scene file (TOML, as
+    /// Measure the render error under this scene: a scene file (TOML, as
     /// `render` takes) or a built-in, `spot` or `uniform`. Repeatable.
     /// Without it, eval measures both built-ins.
     #[arg(long, value_name = "SCENE", conflicts_with = "no_render")]
