@@ -150,15 +150,16 @@ pub fn fit(
         model.header.passes += stats.passes;
         return Ok((model, stats));
     }
-    let mut header = extended.header.clone();
-    header.fit.rmse = report.rmse;
-    header.fit.psnr = report.psnr;
-    header.fit.relative_rmse = report.relative_rmse;
-    header.fit.max_abs_err = report.max_abs_err;
-    header.passes += stats.passes;
+    drop(model);
+    let mut extended = extended;
+    let h = &mut extended.header;
+    h.fit.rmse = report.rmse;
+    h.fit.psnr = report.psnr;
+    h.fit.relative_rmse = report.relative_rmse;
+    h.fit.max_abs_err = report.max_abs_err;
+    h.passes += stats.passes;
     stats.kept = true;
-    let parts = extended.parts();
-    Ok((Model::from_parts(header, parts)?, stats))
+    Ok((extended, stats))
 }
 
 /// Error vectors of exit points: `points` rows of K·C values, r(xo)[d, c]
