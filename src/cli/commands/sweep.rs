@@ -569,13 +569,18 @@ fn smaller_with_exit_terms(
     let mut best_bytes = size(&chosen.model)?;
     let mut best = chosen;
     let mut tried = Vec::new();
-    for t in [t0 / 2, t0 / 4] {
-        let Some(index) = (0..sw.len()).find(|&i| sw.params(i) == (t, p0)) else {
+    for want in [t0 / 2, t0 / 4] {
+        // the sweep's candidate of P = p0 with the most terms up to `want`
+        let Some(index) = (0..sw.len())
+            .filter(|&i| sw.params(i).1 == p0 && (1..=want).contains(&sw.params(i).0))
+            .max_by_key(|&i| sw.params(i).0)
+        else {
             continue;
         };
-        if t == 0 || tried.contains(&index) {
+        if tried.contains(&index) {
             continue;
         }
+        let t = sw.params(index).0;
         tried.push(index);
         bar.set_message(format!("T = {t} with exit terms"));
         let base = sw.quantized(index, data, a.budget.mem_budget, budget, bar)?;
