@@ -279,3 +279,80 @@ fn a_stop_request_ends_the_exit_stage_with_its_error() {
         );
     }
 }
+
+#[test]
+fn hard_cases_stay_finite_and_never_worse_with_exit_terms() {
+    use sssfactor::dataset::RowSource;
+    use sssfactor::synth::{Pattern, Synthetic};
+    let s = Synthetic::new((10, 9), (5, 5), 3, Pattern::Chessboard(2));
+    let (shape, data) = (s.shape(), common::read_all(&s));
+    let len = shape.row_len();
+    let mut cases: Vec<(&str, Vec<f32>)> = vec![("zeros", vec![0.0; data.len()])];
+    let mut one = vec![0.0f32; data.len()];
+    one[17 * len..18 * len].copy_from_slice(&data[17 * len..18 * len]);
+    cases.push(("a single bright row", one));
+    let mut constant = data.clone();
+    for r in 5..20 {
+        constant[r * len..(r + 1) * len].fill(0.25);
+    }
+    cases.push(("constant rows", constant));
+    for scale in [1e-30f32, 1e30] {
+        cases.push((
+            if scale < 1.0 {
+                "scale 1e-30"
+            } else {
+                "scale 1e30"
+            },
+            data.iter().map(|&v| v * scale).collect(),
+        ));
+    }
+    let mut spread = data.clone();
+    for r in 0..shape.rows() {
+        let k = 10f32.powf(-30.0 + 60.0 * r as f32 / shape.rows() as f32);
+        spread[r * len..(r + 1) * len]
+            .iter_mut()
+            .for_each(|v| *v *= k);
+    }
+    cases.push(("rows from 1e-30 to 1e30", spread));
+    for (name, values) in cases {
+        let d = MemoryDataset::new(shape, values).unwrap();
+        for quantize in [None, Some(sssfactor::quant::DEFAULT_BUDGET)] {
+            let (plain, _) = pipeline::compress(
+                &d,
+                &CompressOptions {
+                    quantize,
+                    ..opts(3, 2)
+                },
+                &hidden(),
+            )
+            .unwrap();
+            let (model, _) = pipeline::compress(
+                &d,
+                &CompressOptions {
+                    exit_terms: 3,
+                    quantize,
+                    ..opts(3, 2)
+                },
+                &hidden(),
+            )
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let decoded = common::read_all(&ModelRows(&model));
+            let umax = model
+                .exit
+                .as_ref()
+                .map_or(0.0, |e| e.u.iter().fold(0.0f32, |m, x| m.max(x.abs())));
+            let bad = decoded.iter().filter(|v| !v.is_finite()).count();
+            assert!(
+                bad == 0,
+                "{name} {quantize:?}: {bad} non-finite values (largest |u| {umax}, S = {}, paper {})",
+                model.header.exit_terms,
+                common::read_all(&ModelRows(&plain)).iter().all(|v| v.is_finite())
+            );
+            let (a, b) = (model.header.fit.rmse, plain.header.fit.rmse);
+            assert!(
+                a.is_finite() && a <= b,
+                "{name} {quantize:?}: {a} against {b}"
+            );
+        }
+    }
+}

@@ -465,6 +465,11 @@ fn solve(grams: &Grams, p: &[f64]) -> Vec<f64> {
             let x = &mut u[r * terms..(r + 1) * terms];
             x.copy_from_slice(&p[r * terms..(r + 1) * terms]);
             cholesky_solve(&mut g, x, terms);
+            // a point whose solution f32 cannot hold (errors near f32's
+            // range over offsets G hardly sees) keeps no exit terms
+            if !x.iter().all(|v| v.is_finite() && v.abs() <= f32::MAX as f64 / 4.0) {
+                x.fill(0.0);
+            }
         }
     }
     u
