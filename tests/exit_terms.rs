@@ -346,7 +346,9 @@ fn hard_cases_stay_finite_and_never_worse_with_exit_terms() {
                 bad == 0,
                 "{name} {quantize:?}: {bad} non-finite values (largest |u| {umax}, S = {}, paper {})",
                 model.header.exit_terms,
-                common::read_all(&ModelRows(&plain)).iter().all(|v| v.is_finite())
+                common::read_all(&ModelRows(&plain))
+                    .iter()
+                    .all(|v| v.is_finite())
             );
             let (a, b) = (model.header.fit.rmse, plain.header.fit.rmse);
             assert!(

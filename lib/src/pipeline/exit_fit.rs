@@ -467,7 +467,10 @@ fn solve(grams: &Grams, p: &[f64]) -> Vec<f64> {
             cholesky_solve(&mut g, x, terms);
             // a point whose solution f32 cannot hold (errors near f32's
             // range over offsets G hardly sees) keeps no exit terms
-            if !x.iter().all(|v| v.is_finite() && v.abs() <= f32::MAX as f64 / 4.0) {
+            if !x
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= f32::MAX as f64 / 4.0)
+            {
                 x.fill(0.0);
             }
         }
