@@ -623,6 +623,12 @@ fn error_targets_use_exit_terms_where_the_paper_s_model_falls_short_or_is_larger
         measured <= goal * (1.0 + 1e-9),
         "eval {measured} against {goal}"
     );
+    // the summary's render error is eval's
+    let (ps, pe) = (
+        summary["spot_psnr"].as_f64().unwrap(),
+        e["renders"][0]["psnr"].as_f64().unwrap(),
+    );
+    assert!((ps - pe).abs() <= 1e-9 * pe.abs(), "target {ps}, eval {pe}");
     // with --exit-terms 0 the same target is refused, naming the option
     let (_, out) = target(
         &["--target-rmse", &goal.to_string(), "--exit-terms", "0"],

@@ -374,6 +374,9 @@ fn target_run(
     drop(spill);
     bar.finish_and_clear();
     let factored = file_len(&a.output)?;
+    // the chosen file's spot render against the data's, as eval reports it
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    let spot_psnr = measure::render_error(&model, &data, "spot", &spot)?.psnr;
     let h = &model.header;
     let original = data.shape().f32_bytes();
     let seconds = start.elapsed().as_secs_f64();
@@ -393,6 +396,7 @@ fn target_run(
         bytes_read: sw.bytes_read + original * chosen.measured as u64,
         throughput_gb_s: sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
         accuracy: Accuracy::of(h, original, factored),
+        spot_psnr,
         target: TargetValue {
             option: goal.option(),
             value: match goal {
@@ -745,6 +749,9 @@ struct TargetSummary<'a> {
     candidates: usize,
     candidates_encoded: usize,
     candidates_measured_exactly: usize,
+    /// PSNR (dB) of the chosen file's render under the built-in spot scene
+    /// against the data's (as `eval` reports it).
+    spot_psnr: f64,
     #[serde(rename = "max_T")]
     max_terms: usize,
     #[serde(rename = "max_P")]
@@ -781,6 +788,11 @@ impl fmt::Display for TargetSummary<'_> {
             "  {} candidates (T up to {}, P up to {}) in {} passes over the data, {:.2} s",
             self.candidates, self.max_terms, self.max_degree, self.passes, self.seconds
         )?;
-        write!(f, "{}", self.accuracy)
+        write!(f, "{}", self.accuracy)?;
+        writeln!(
+            f,
+            "  spot render: PSNR {:.2} dB against the data's",
+            self.spot_psnr
+        )
     }
 }
