@@ -19,8 +19,6 @@
 //! Two passes more than the paper's model; the model is kept only if the
 //! exit terms lower its error.
 
-use std::time::Instant;
-
 use faer::Mat;
 
 use super::evaluate;
@@ -52,7 +50,6 @@ pub struct ExitStats {
     pub sample_points: usize,
     pub passes: usize,
     pub bytes_read: u64,
-    pub seconds: f64,
     /// Whether the exit terms were kept (they lowered the error).
     pub kept: bool,
 }
@@ -69,7 +66,6 @@ pub fn fit(
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Model, ExitStats)> {
-    let start = Instant::now();
     let shape = source.shape();
     let (n, kc) = (shape.rows(), shape.offsets() * shape.channels());
     let terms = terms.min(kc);
@@ -80,7 +76,7 @@ pub fn fit(
     progress.stage("exit terms: basis");
     let sample_bytes = (MAX_SAMPLE * kc * 8) as u64;
     let sample = Sample::of(&model, source, (mem_budget / 4).min(sample_bytes))?;
-    stats.sample_points = sample.points;
+    stats.sample_points = sample.vectors.nrows();
     let mut v = basis(&sample.vectors, terms)?;
     drop(sample);
     stop()?;
@@ -143,7 +139,6 @@ pub fn fit(
     stop()?;
     stats.passes += 1;
     stats.bytes_read += shape.f32_bytes();
-    stats.seconds = start.elapsed().as_secs_f64();
     if report.rmse >= paper_rmse {
         // the paper's model, as it was, with the passes this stage made
         let mut model = model;
@@ -162,11 +157,10 @@ pub fn fit(
     Ok((extended, stats))
 }
 
-/// Error vectors of exit points: `points` rows of K·C values, r(xo)[d, c]
-/// (0 where the entry xo − d is off the grid).
+/// Error vectors of exit points: a row of K·C values per point,
+/// r(xo)[d, c] (0 where the entry xo − d is off the grid).
 struct Sample {
     vectors: Mat<f64>,
-    points: usize,
 }
 
 impl Sample {
@@ -211,7 +205,7 @@ impl Sample {
             patch_vectors(model, source, (y0, x0, ph, pw), &mut vectors, at)?;
             at += ph * pw;
         }
-        Ok(Sample { vectors, points })
+        Ok(Sample { vectors })
     }
 }
 

@@ -73,31 +73,41 @@ impl Grid {
         self.len() == 0
     }
 
-    /// Calls `visit(index, a, b, c, first_column)` for every code in
-    /// order, with its neighbours (0 where the grid has none): cell by
-    /// cell, without a division per code.
+    /// Calls `visit(index, left, above, above_left, first_column)` for
+    /// every code in order, with the indices of its neighbours (None where
+    /// the grid has none): cell by cell, without a division per code.
+    /// Encoding reads them from the codes, decoding from the codes decoded
+    /// so far (every neighbour comes earlier).
     #[inline(always)]
-    fn for_each_neighbourhood(
+    fn walk(
         &self,
-        codes: &[i64],
-        mut visit: impl FnMut(usize, i64, i64, i64, bool),
+        mut visit: impl FnMut(usize, Option<usize>, Option<usize>, Option<usize>, bool),
     ) {
         let (w, e) = (self.cols, self.elems);
         for i in 0..self.rows {
             for j in 0..w {
                 let here = (i * w + j) * e;
                 for k in 0..e {
-                    let a = if j > 0 { codes[here - e + k] } else { 0 };
-                    let b = if i > 0 { codes[here - w * e + k] } else { 0 };
-                    let c = if i > 0 && j > 0 {
-                        codes[here - w * e - e + k]
-                    } else {
-                        0
-                    };
-                    visit(here + k, a, b, c, j == 0);
+                    let at = here + k;
+                    let left = (j > 0).then(|| at - e);
+                    let above = (i > 0).then(|| at - w * e);
+                    let diagonal = (i > 0 && j > 0).then(|| at - w * e - e);
+                    visit(at, left, above, diagonal, j == 0);
                 }
             }
         }
+    }
+
+    /// [`Grid::walk`] with the neighbours' values in `codes` (0 where the
+    /// grid has none).
+    #[inline(always)]
+    fn for_each_neighbourhood(
+        &self,
+        codes: &[i64],
+        mut visit: impl FnMut(usize, i64, i64, i64, bool),
+    ) {
+        let value = |i: Option<usize>| i.map_or(0, |i| codes[i]);
+        self.walk(|at, l, u, d, first| visit(at, value(l), value(u), value(d), first));
     }
 
     /// The residual of each code under `p`, zigzag-coded, in order.
@@ -124,24 +134,12 @@ impl Grid {
 
     /// The codes whose residuals under `p` are `residuals`.
     fn codes(&self, residuals: &[u64], p: Predictor) -> Vec<i64> {
-        let (w, e) = (self.cols, self.elems);
         let mut codes = vec![0i64; residuals.len()];
-        for i in 0..self.rows {
-            for j in 0..w {
-                let here = (i * w + j) * e;
-                for k in 0..e {
-                    let a = if j > 0 { codes[here - e + k] } else { 0 };
-                    let b = if i > 0 { codes[here - w * e + k] } else { 0 };
-                    let c = if i > 0 && j > 0 {
-                        codes[here - w * e - e + k]
-                    } else {
-                        0
-                    };
-                    let z = residuals[here + k];
-                    codes[here + k] = unzigzag(z).wrapping_add(p.predict(a, b, c, j == 0));
-                }
-            }
-        }
+        self.walk(|at, l, u, d, first| {
+            let value = |i: Option<usize>| i.map_or(0, |i| codes[i]);
+            let prediction = p.predict(value(l), value(u), value(d), first);
+            codes[at] = unzigzag(residuals[at]).wrapping_add(prediction);
+        });
         codes
     }
 }
