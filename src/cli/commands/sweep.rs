@@ -508,18 +508,17 @@ fn quantized_choice(
         encoded += choice.encoded;
         bar.set_message("quantizing the choice");
         let model = sw.quantized(choice.index, data, a.budget.mem_budget, budget, bar)?;
-        let fit = &model.header.fit;
-        let meets = match goal {
-            Target::Rmse(x) => fit.rmse <= x,
-            Target::Psnr(db) => fit.psnr >= db,
+        let within = match goal {
             Target::MaxBytes(b) => {
                 let bytes = model.encoded_len().map_err(|e| Error::io(&a.output, e))?;
                 ratio = sw.bytes(choice.index)? as f64 / bytes.max(1) as f64;
                 bytes <= b
             }
+            _ => meets(goal, &model),
         };
         excluded.push(choice.index);
-        if meets && best.as_ref().is_none_or(|m| m.header.fit.rmse > fit.rmse) {
+        let rmse = model.header.fit.rmse;
+        if within && best.as_ref().is_none_or(|m| m.header.fit.rmse > rmse) {
             best = Some(model);
         }
         // an error target: the first file meeting it; a size: a file within
@@ -542,7 +541,8 @@ fn quantized_choice(
 /// Exit terms a target run tries, in turn, on its most accurate candidate.
 const TARGET_EXIT_TERMS: [usize; 5] = [4, 8, 16, 32, 64];
 
-/// Whether `model` meets an error target.
+/// Whether `model` meets an error target (`--max-bytes` is a file's
+/// matter, not its header's).
 fn meets(goal: Target, model: &Model) -> bool {
     let fit = &model.header.fit;
     match goal {
