@@ -16,9 +16,8 @@ use cli::args::{Cli, EXIT_INTERRUPTED};
 
 fn main() {
     let cli = Cli::parse();
-    sssfactor::threads::configure(cli.threads)
-        .expect("the thread pools are configured once, first");
-    match cli::commands::run(&cli) {
+    let result = sssfactor::threads::configure(cli.threads).and_then(|()| cli::commands::run(&cli));
+    match result {
         Ok(()) => {}
         Err(
             e @ sssfactor::Error::Interrupted {

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::cli::{eval_json, ok, refused, run, s, simulate};
+use common::cli::{eval_json, ok, refused, run, s, simulate, usage_error};
 use std::path::Path;
 
 use serde_json::Value;
@@ -540,7 +540,7 @@ fn bad_sweep_options_are_named() {
         "candidates",
     );
     let file = s(&tmp.path().join("x.sssf"));
-    refused(
+    usage_error(
         &run(&["compress", &data, "-o", &file, "--target-rmse", "0", "-q"]),
         "--target-rmse",
     );

@@ -291,16 +291,48 @@ pub struct Container {
 pub type ExpectedLen<'a> =
     dyn Fn(u16, &[u8], &str, ElemType) -> std::result::Result<u64, String> + 'a;
 
-/// Reads and verifies a container of one of the major versions `majors`.
-/// `expected_raw` gives the byte length a section must have (from the
-/// header), checked before decompressing so a hostile length is refused
-/// before any allocation.
-pub fn read_container(
+/// A container's preamble, header and section table, verified (the
+/// header checksum; every section's offset, bounds, declared length and
+/// stored checksum), nothing decompressed: what header-only readers need,
+/// and what tells a reader the memory the sections will take.
+pub struct Table {
+    pub major: u16,
+    pub header_json: Vec<u8>,
+    pub entries: Vec<TableEntry>,
+}
+
+/// One verified section table entry.
+#[derive(Clone, Debug)]
+pub struct TableEntry {
+    pub name: String,
+    pub elem: ElemType,
+    pub codec: u8,
+    pub filter: u8,
+    pub offset: u64,
+    pub stored_len: u64,
+    pub raw_len: u64,
+    raw_sum: u64,
+}
+
+impl Table {
+    /// The bytes the sections decode to, together.
+    pub fn raw_bytes(&self) -> u64 {
+        self.entries
+            .iter()
+            .fold(0u64, |sum, e| sum.saturating_add(e.raw_len))
+    }
+}
+
+/// Reads and verifies a container's table (see [`Table`]) for one of the
+/// major versions `majors`. `expected_raw` gives the byte length a section
+/// must have (from the header), so a hostile length is refused here,
+/// before anything is allocated from it.
+pub fn read_table(
     path: &Path,
     bytes: &[u8],
     majors: &[u16],
     expected_raw: &ExpectedLen<'_>,
-) -> Result<Container> {
+) -> Result<Table> {
     let bad = |reason: String| Error::Format {
         path: path.into(),
         reason,
@@ -353,23 +385,21 @@ pub fn read_container(
         ));
     }
     let header_json = bytes[PREAMBLE_LEN..table_start].to_vec();
-    let mut sections = Vec::with_capacity(count as usize);
-    let mut stored_sizes = Vec::with_capacity(count as usize);
+    let mut entries = Vec::with_capacity(count as usize);
     let mut expected_offset = table_end as u64;
     for i in 0..count as usize {
-        let entry = &bytes[table_start + i * ENTRY_LEN..][..ENTRY_LEN];
-        let (section, stored_len, end) = read_section(
+        let raw_entry = &bytes[table_start + i * ENTRY_LEN..][..ENTRY_LEN];
+        let entry = read_entry(
             path,
             bytes,
             i,
-            entry,
+            raw_entry,
             expected_offset,
             (major, &header_json),
             expected_raw,
         )?;
-        expected_offset = end;
-        stored_sizes.push(stored_len);
-        sections.push(section);
+        expected_offset = entry.offset + entry.stored_len;
+        entries.push(entry);
     }
     if expected_offset != bytes.len() as u64 {
         return Err(bad(format!(
@@ -377,18 +407,50 @@ pub fn read_container(
             bytes.len() as u64 - expected_offset
         )));
     }
-    Ok(Container {
+    Ok(Table {
         major,
         header_json,
+        entries,
+    })
+}
+
+/// Reads and verifies a whole container (its [`Table`], then every section
+/// decompressed and checked), refusing before any decompression if the
+/// sections would decode to more than `max_raw` bytes.
+pub fn read_container(
+    path: &Path,
+    bytes: &[u8],
+    majors: &[u16],
+    expected_raw: &ExpectedLen<'_>,
+    max_raw: u64,
+) -> Result<Container> {
+    let table = read_table(path, bytes, majors, expected_raw)?;
+    let raw = table.raw_bytes();
+    if raw > max_raw {
+        return Err(Error::Budget {
+            budget: max_raw,
+            needed: raw,
+            what: format!(
+                "the sections of {} decode to {}",
+                path.display(),
+                crate::budget::human(raw)
+            ),
+        });
+    }
+    let sections = decode_sections(path, bytes, &table)?;
+    let stored_sizes = table.entries.iter().map(|e| e.stored_len).collect();
+    Ok(Container {
+        major: table.major,
+        header_json: table.header_json,
         sections,
         stored_sizes,
     })
 }
 
-/// Section `i` of a container, from its table entry `e` (raw bytes
-/// decompressed, every checksum and length verified), its stored length and
-/// where it ends (the next section's offset).
-fn read_section(
+/// Section `i`'s table entry `e`, verified: its offset (the end of the
+/// previous section), its bounds, its declared length against what the
+/// header implies, and its stored checksum.
+fn read_entry(
     path: &Path,
     bytes: &[u8],
     i: usize,
@@ -396,7 +458,7 @@ fn read_section(
     expected_offset: u64,
     (major, header_json): (u16, &[u8]),
     expected_raw: &ExpectedLen<'_>,
-) -> Result<(ReadSection, u64, u64)> {
+) -> Result<TableEntry> {
     let bad = |reason: String| Error::Format {
         path: path.into(),
         reason,
@@ -430,8 +492,7 @@ fn read_section(
                 bytes.len()
             ))
         })?;
-    let want_raw = expected_raw(major, header_json, &name, elem)
-        .map_err(|r| bad(format!("section '{name}': {r}")))?;
+    let want_raw = expected_raw(major, header_json, &name, elem).map_err(&bad)?;
     if raw_len != want_raw {
         return Err(bad(format!(
             "section '{name}' holds {raw_len} bytes, the header's shape needs {want_raw}"
@@ -443,38 +504,66 @@ fn read_section(
             "section '{name}' is corrupted (stored checksum mismatch)"
         )));
     }
-    let raw = match codec {
-        CODEC_RAW if stored_len == raw_len => data.to_vec(),
-        CODEC_RAW => {
-            return Err(bad(format!(
-                "section '{name}' is stored raw in {stored_len} bytes, expected {raw_len}"
-            )));
-        }
-        CODEC_ZSTD => {
-            decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?
-        }
-        CODEC_SHUFFLE_ZSTD => unshuffle(
-            &decompress(data, raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?,
-            elem.size(),
-        ),
-        other => return Err(bad(format!("section '{name}' has unknown codec {other}"))),
+    if !matches!(codec, CODEC_RAW | CODEC_ZSTD | CODEC_SHUFFLE_ZSTD) {
+        return Err(bad(format!("section '{name}' has unknown codec {codec}")));
+    }
+    if codec == CODEC_RAW && stored_len != raw_len {
+        return Err(bad(format!(
+            "section '{name}' is stored raw in {stored_len} bytes, expected {raw_len}"
+        )));
+    }
+    Ok(TableEntry {
+        name,
+        elem,
+        codec,
+        filter: e[18],
+        offset,
+        stored_len,
+        raw_len,
+        raw_sum,
+    })
+}
+
+/// The sections of a verified table, decompressed and checked, in table
+/// order.
+pub fn decode_sections(path: &Path, bytes: &[u8], table: &Table) -> Result<Vec<ReadSection>> {
+    table
+        .entries
+        .iter()
+        .map(|e| decode_section(path, bytes, e))
+        .collect()
+}
+
+/// A verified entry's section, decompressed and checked against its raw
+/// checksum.
+fn decode_section(path: &Path, bytes: &[u8], e: &TableEntry) -> Result<ReadSection> {
+    let bad = |reason: String| Error::Format {
+        path: path.into(),
+        reason,
     };
-    if xxh3_64(&raw) != raw_sum {
+    let name = &e.name;
+    let data = &bytes[e.offset as usize..(e.offset + e.stored_len) as usize];
+    let raw = match e.codec {
+        CODEC_RAW => data.to_vec(),
+        CODEC_ZSTD => {
+            decompress(data, e.raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?
+        }
+        _ => unshuffle(
+            &decompress(data, e.raw_len).map_err(|r| bad(format!("section '{name}' {r}")))?,
+            e.elem.size(),
+        ),
+    };
+    if xxh3_64(&raw) != e.raw_sum {
         return Err(bad(format!(
             "section '{name}' is corrupted (checksum mismatch)"
         )));
     }
-    let filter = e[18];
-    Ok((
-        ReadSection {
-            name,
-            elem,
-            filter,
-            raw,
-        },
-        stored_len,
-        end,
-    ))
+    Ok(ReadSection {
+        name: name.clone(),
+        elem: e.elem,
+        filter: e.filter,
+        raw,
+    })
 }
 
 /// Decompresses one zstd frame that must hold exactly `raw_len` bytes.

@@ -14,6 +14,15 @@ pub enum Error {
         source: std::io::Error,
     },
 
+    /// An output that is one of the command's own inputs (the same file,
+    /// through any path or link).
+    #[error(
+        "{}: {}: an output never replaces a file the command reads, even with \
+         --force; choose another output",
+        output.display(), same_file(output, input)
+    )]
+    InputAsOutput { output: PathBuf, input: PathBuf },
+
     /// A `.npy` file whose header or size is not an Rd dataset we can read.
     #[error("{}: not a readable Rd dataset: {reason}", path.display())]
     Npy { path: PathBuf, reason: String },
@@ -117,6 +126,15 @@ pub enum Error {
     /// A dense linear-algebra routine failed to converge.
     #[error("linear algebra failure in {stage}: {detail}")]
     Numeric { stage: &'static str, detail: String },
+}
+
+/// "is an input of this command", or which input it is the same file as.
+fn same_file(output: &std::path::Path, input: &std::path::Path) -> String {
+    if output == input {
+        "is an input of this command".into()
+    } else {
+        format!("is the same file as the input {}", input.display())
+    }
 }
 
 impl Error {

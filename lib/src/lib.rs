@@ -37,7 +37,8 @@
 //! evaluate, decode, sweep, the baselines), each run known by its typed
 //! [`pipeline::Identity`]; [`checkpoint`] lets a compression stop at the end
 //! of any block of any pass and resume to the same bytes; [`npy_out`]
-//! writes any row source as a `.npy`.
+//! writes any row source as a `.npy`; [`input`] opens every file read
+//! and [`output`] writes every file written.
 //!
 //! # What the caller owns
 //!
@@ -46,7 +47,8 @@
 //! implements (or [`progress::Quiet`]), and the caller configures threads
 //! once with [`threads::configure`] (without it, faer's dense kernels may
 //! split across threads and the last bits of a result then depend on their
-//! number). The `sssfactor` binary (package `sssfactor-cli`, the
+//! number). One piece of state is process-wide: the files read so far
+//! ([`input`]), which no write of the process may replace. The `sssfactor` binary (package `sssfactor-cli`, the
 //! repository's root) is one such caller.
 //!
 //! # Example
@@ -74,6 +76,7 @@ pub mod container;
 pub mod dataset;
 pub mod error;
 pub mod fit;
+pub mod input;
 pub mod kernels;
 pub mod metrics;
 pub mod model;

@@ -21,9 +21,11 @@ pub fn parent_dir(path: &Path) -> PathBuf {
     }
 }
 
-/// Refuses early if `path` exists and may not be overwritten, or if its
-/// directory does not exist.
+/// Refuses early if `path` exists and may not be overwritten, if it is a
+/// file this process reads (see [`crate::input`]: never, whatever
+/// `overwrite` says), or if its directory does not exist.
 pub fn check_destination(path: &Path, overwrite: bool) -> Result<()> {
+    not_an_input(path)?;
     let dir = parent_dir(path);
     if !dir.is_dir() {
         return Err(Error::io(
@@ -44,6 +46,16 @@ pub fn check_destination(path: &Path, overwrite: bool) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+fn not_an_input(path: &Path) -> Result<()> {
+    match crate::input::recorded_as(path) {
+        Some(input) => Err(Error::InputAsOutput {
+            output: path.into(),
+            input,
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Writes `path` through `fill`, atomically (see the module docs).
@@ -75,9 +87,14 @@ pub fn write_atomic_via(
     let mut tmp = tempfile::Builder::new()
         .prefix(&temp_prefix(path))
         .suffix(".tmp")
-        .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))
+        .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
         .tempfile_in(&dir)
         .map_err(|e| Error::io(&dir, e))?;
+    // held until the file is renamed or removed: a live write's temporary
+    // file is locked, a killed one's is not (see remove_stale_temps)
+    tmp.as_file()
+        .try_lock()
+        .map_err(|e| Error::io(tmp.path(), std::io::Error::other(e.to_string())))?;
     {
         // on any error below, dropping `tmp` removes the temporary file
         let mut writer = BufWriter::with_capacity(1 << 20, wrap(tmp.as_file_mut()));
@@ -86,6 +103,8 @@ pub fn write_atomic_via(
     }
     stall_for_tests();
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
+    // again at the rename: an input may have been opened since the check
+    not_an_input(path)?;
     if overwrite {
         tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
     } else {
@@ -109,8 +128,11 @@ fn temp_prefix(path: &Path) -> String {
 }
 
 /// Removes temporary files that a killed write to `path` left behind
-/// (`.NAME.XXXXXX.tmp` in its directory). Only for callers that own `path`:
-/// a concurrent writer's file would be removed too.
+/// (`.NAME.XXXXXX.tmp` in its directory). A file is stale when nobody holds
+/// its lock: every write holds an exclusive lock on its temporary file from
+/// creation to rename, and the kernel drops a killed process's locks, so a
+/// concurrent run's file in flight is left alone. (The only window is the
+/// microseconds between a writer creating its file and locking it.)
 pub fn remove_stale_temps(path: &Path) -> Result<()> {
     let dir = parent_dir(path);
     let prefix = temp_prefix(path);
@@ -123,6 +145,15 @@ pub fn remove_stale_temps(path: &Path) -> Result<()> {
         // tempfile's default: six random characters between prefix and suffix
         if name.len() == prefix.len() + 6 + 4 && name.starts_with(&prefix) && name.ends_with(".tmp")
         {
+            if !entry.file_type().is_ok_and(|t| t.is_file()) {
+                continue;
+            }
+            let Ok(file) = std::fs::File::open(entry.path()) else {
+                continue;
+            };
+            if file.try_lock().is_err() {
+                continue; // a live write's
+            }
             match std::fs::remove_file(entry.path()) {
                 Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
                     return Err(Error::io(entry.path(), e));

@@ -13,6 +13,15 @@
 
 use crate::error::{Error, Result};
 
+/// `--threads` may ask for at most this many threads per core: more only
+/// costs memory (each thread's stack and buffers) and time to start.
+pub const MAX_PER_CORE: usize = 4;
+
+/// The cores this process may run on.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// Uses `threads` worker threads for rows (all cores when `None`) and
 /// sequential dense kernels. Call it once, before the first compression;
 /// a second call with `Some` fails (rayon's pool is built once).
@@ -24,12 +33,22 @@ pub fn configure(threads: Option<usize>) -> Result<()> {
                 reason: "must be at least 1".into(),
             });
         }
+        let most = MAX_PER_CORE * cores();
+        if n > most {
+            return Err(Error::Option {
+                option: "--threads",
+                reason: format!(
+                    "{n} is more than {MAX_PER_CORE} per core ({most} on this machine's {} cores)",
+                    cores()
+                ),
+            });
+        }
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build_global()
             .map_err(|e| Error::Option {
                 option: "--threads",
-                reason: format!("the thread pool is already configured: {e}"),
+                reason: format!("cannot start {n} worker threads: {e}"),
             })?;
     }
     faer::set_global_parallelism(faer::Par::Seq);

@@ -7,8 +7,8 @@ use clap::{Args, Parser, Subcommand};
 
 use super::help::*;
 use super::values::{
-    LayoutArg, MethodArg, OnBadImageArg, Quantize, ShiftArg, SolverArg, at_least_one, lib_enum,
-    pair, pattern, quantize, seconds, size,
+    LayoutArg, MethodArg, OnBadImageArg, Quantize, ShiftArg, SolverArg, at_least_one, finite,
+    finite_nonnegative, finite_positive, lib_enum, pair, pattern, quantize, seconds, size,
 };
 
 use sssfactor::capture::OnBadImage;
@@ -43,7 +43,8 @@ pub const EXIT_INTERRUPTED: i32 = 75;
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
-    /// Worker threads (default: all cores). Results do not depend on it.
+    /// Worker threads (default: all cores; at most 4 per core). Results do
+    /// not depend on it.
     #[arg(long, global = true, value_name = "N", value_parser = at_least_one)]
     pub threads: Option<usize>,
     /// No progress bars.
@@ -235,7 +236,7 @@ pub struct NmfArgs {
     pub peers_weight: PeersWeight,
     /// peers, nmf: stop when an iteration lowers the loss by less than this
     /// fraction.
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = 1e-4, value_parser = finite_nonnegative)]
     pub nmf_tolerance: f64,
     /// peers, nmf: at most this many iterations (passes over the data).
     #[arg(long, default_value_t = 200)]
@@ -259,7 +260,7 @@ pub struct SolverArgs {
     pub oversampling: usize,
     /// rank1 solver: a term stops when successive unit h vectors differ by at
     /// most this.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, default_value_t = 1e-6, value_parser = finite_nonnegative)]
     pub tolerance: f64,
     /// rank1 solver: cap on power iterations (passes over the data) per term.
     #[arg(long, default_value_t = 300)]
@@ -279,10 +280,10 @@ pub struct SolverArgs {
 pub struct TargetArgs {
     /// Choose the smallest file (every T up to -T, every P up to -P) whose
     /// RMSE is at most X. Costs one pass more than a plain compress.
-    #[arg(long, value_name = "X")]
+    #[arg(long, value_name = "X", value_parser = finite_positive)]
     pub target_rmse: Option<f64>,
     /// Choose the smallest file whose PSNR is at least DB.
-    #[arg(long, value_name = "DB")]
+    #[arg(long, value_name = "DB", value_parser = finite)]
     pub target_psnr: Option<f64>,
     /// Choose the most accurate model whose file is at most SIZE (e.g. 2M).
     #[arg(long, value_name = "SIZE", value_parser = size)]
@@ -305,7 +306,7 @@ pub struct RenderArgs {
     pub png: Option<PathBuf>,
     /// The PNG's white point: radiance mapped to 1 [default: the image's
     /// largest value]. Give renders to be compared the same one.
-    #[arg(long, value_name = "W")]
+    #[arg(long, value_name = "W", value_parser = finite_positive)]
     pub white: Option<f64>,
     /// Also the irradiance map E used (OpenEXR).
     #[arg(long, value_name = "PATH")]
@@ -313,6 +314,8 @@ pub struct RenderArgs {
     /// Print a complete example scene and exit.
     #[arg(long)]
     pub example: bool,
+    #[command(flatten)]
+    pub budget: Budget,
     /// Overwrite outputs that exist.
     #[arg(long)]
     pub force: bool,
@@ -332,10 +335,10 @@ pub struct ImageCompareArgs {
     #[arg(long, value_name = "PATH")]
     pub diff: Option<PathBuf>,
     /// Amplification of the difference image.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = finite_positive)]
     pub scale: f64,
     /// Exit with status 1 when the RMSE exceeds this (for scripts).
-    #[arg(long, value_name = "RMSE")]
+    #[arg(long, value_name = "RMSE", value_parser = finite_nonnegative)]
     pub fail_above: Option<f64>,
     /// Overwrite outputs that exist.
     #[arg(long)]
@@ -352,6 +355,8 @@ pub struct AlbedoArgs {
     /// The albedo image to write (OpenEXR, one pixel per light point).
     #[arg(short, long)]
     pub output: PathBuf,
+    #[command(flatten)]
+    pub budget: Budget,
     /// Overwrite outputs that exist.
     #[arg(long)]
     pub force: bool,

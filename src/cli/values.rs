@@ -181,6 +181,34 @@ impl Quantize {
 }
 
 /// A count of at least 1.
+/// A finite number ≥ 0 (a tolerance, an error threshold): `nan` and
+/// `inf` are refused, as a threshold of NaN passes every comparison.
+pub fn finite_nonnegative(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number >= 0")),
+        Err(_) => Err(format!("'{text}' is not a number")),
+    }
+}
+
+/// A finite number > 0 (a scale, a white point).
+pub fn finite_positive(text: &str) -> Result<f64, String> {
+    match finite_nonnegative(text) {
+        Ok(v) if v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number > 0")),
+        Err(e) => Err(e.replace(">= 0", "> 0")),
+    }
+}
+
+/// Any finite number (a PSNR in dB).
+pub fn finite(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{v} is not a finite number")),
+        Err(_) => Err(format!("'{text}' is not a number")),
+    }
+}
+
 pub fn at_least_one(text: &str) -> Result<usize, String> {
     match text.trim().parse::<usize>() {
         Ok(0) => Err("must be at least 1".into()),

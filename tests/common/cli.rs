@@ -53,6 +53,14 @@ pub fn refused(out: &Output, needle: &str) {
     assert!(err.contains(needle), "{needle:?} not in: {err}");
 }
 
+/// Asserts exit status 2 (a usage error, refused by the parser) with
+/// `needle` in the message.
+pub fn usage_error(out: &Output, needle: &str) {
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(needle), "{needle:?} not in: {err}");
+}
+
 /// A path as a command-line argument.
 pub fn s(p: &Path) -> String {
     p.display().to_string()

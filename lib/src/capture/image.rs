@@ -6,11 +6,58 @@ use std::path::Path;
 
 use exr::prelude::*;
 
+/// What an image must be, checked on its header before a pixel is
+/// decoded: an EXR's data window is a claim (an 870-byte file may claim
+/// 20000 x 20000 pixels), not a size.
+#[derive(Clone, Copy, Debug)]
+pub enum Expect {
+    /// Exactly this many pixels, width x height (a capture's manifest says).
+    Size(usize, usize),
+    /// At most this many bytes of decoded f32 samples.
+    AtMost(u64),
+}
+
+/// The most a standalone image (a render to compare, a layout map) may
+/// decode to: 4 GiB of f32 samples, a 16k x 16k RGBA image.
+pub const MAX_IMAGE_BYTES: u64 = 4 << 30;
+
 /// The first valid layer of an OpenEXR file, full resolution, every
-/// channel. exr's own threads are off: callers decode images in parallel.
+/// channel, once its header passed `expect`. exr's own threads are off:
+/// callers decode images in parallel.
 pub fn read_first_layer(
     path: &Path,
+    expect: Expect,
 ) -> std::result::Result<Layer<AnyChannels<FlatSamples>>, String> {
+    use std::io::{Seek, SeekFrom};
+    let file = crate::input::open(path).map_err(|e| crate::input::reason(&e))?;
+    let mut reader = std::io::BufReader::new(file);
+    let meta = exr::meta::MetaData::read_from_buffered(&mut reader, false)
+        .map_err(|e| format!("unreadable or truncated OpenEXR: {e}"))?;
+    for header in meta.headers.iter() {
+        let (w, h) = (header.layer_size.width(), header.layer_size.height());
+        let samples = (w as u64)
+            .saturating_mul(h as u64)
+            .saturating_mul(header.channels.list.len() as u64);
+        match expect {
+            Expect::Size(width, height) if (w, h) != (width, height) => {
+                return Err(format!(
+                    "is {w} x {h} pixels, the manifest says {width} x {height}"
+                ));
+            }
+            Expect::AtMost(limit) if samples.saturating_mul(4) > limit => {
+                return Err(format!(
+                    "claims {w} x {h} pixels of {} channels ({}), more than the {} an image may hold",
+                    header.channels.list.len(),
+                    crate::budget::human(samples.saturating_mul(4)),
+                    crate::budget::human(limit)
+                ));
+            }
+            _ => {}
+        }
+    }
+    reader
+        .seek(SeekFrom::Start(0))
+        .map_err(|e| format!("cannot read: {e}"))?;
     read()
         .no_deep_data()
         .largest_resolution_level()
@@ -18,7 +65,7 @@ pub fn read_first_layer(
         .first_valid_layer()
         .all_attributes()
         .non_parallel()
-        .from_file(path)
+        .from_buffered(reader)
         .map(|image| image.layer_data)
         .map_err(|e| format!("unreadable or truncated OpenEXR: {e}"))
 }
@@ -31,10 +78,7 @@ pub fn read_exr(
     width: usize,
     height: usize,
 ) -> std::result::Result<Vec<f32>, String> {
-    if !path.is_file() {
-        return Err("missing (no such file)".into());
-    }
-    let layer = &read_first_layer(path)?;
+    let layer = &read_first_layer(path, Expect::Size(width, height))?;
     let (w, h) = (layer.size.width(), layer.size.height());
     if (w, h) != (width, height) {
         return Err(format!(

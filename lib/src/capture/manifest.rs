@@ -60,7 +60,7 @@ impl Manifest {
     /// Reads `dir/capture.json`.
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join("capture.json");
-        let text = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        let text = crate::input::read(&path, crate::input::TEXT_LIMIT, "a capture manifest")?;
         let json: Value = serde_json::from_slice(&text)
             .map_err(|e| error(&path, format!("not valid JSON: {e}")))?;
         Self::from_json(&path, &json)

@@ -18,7 +18,7 @@ use std::sync::Mutex;
 use rayon::prelude::*;
 use serde::Serialize;
 
-pub use image::{read_exr, read_first_layer};
+pub use image::{Expect, MAX_IMAGE_BYTES, read_exr, read_first_layer};
 pub use manifest::{ImageEntry, Manifest};
 
 use crate::dataset::{Fingerprint, RowSource, Shape};
@@ -46,6 +46,8 @@ pub struct BadImage {
 /// A capture folder as rows of an Rd dataset.
 pub struct Capture {
     dir: PathBuf,
+    /// `dir` with every symlink resolved: images must resolve inside it.
+    real_dir: PathBuf,
     manifest: Manifest,
     shape: Shape,
     on_bad: OnBadImage,
@@ -71,8 +73,11 @@ impl Capture {
         })?;
         // the manifest's bytes and every image's size (a missing image
         // counts as size 0: it is reported when read)
-        let manifest_bytes =
-            std::fs::read(dir.join("capture.json")).map_err(|e| Error::io(dir, e))?;
+        let manifest_bytes = crate::input::read(
+            &dir.join("capture.json"),
+            crate::input::TEXT_LIMIT,
+            "a capture manifest",
+        )?;
         let mut sizes = xxhash_rust::xxh3::Xxh3::new();
         let mut total = manifest_bytes.len() as u64;
         for entry in &manifest.images {
@@ -89,6 +94,7 @@ impl Capture {
         };
         Ok(Capture {
             dir: dir.to_path_buf(),
+            real_dir: std::fs::canonicalize(dir).map_err(|e| Error::io(dir, e))?,
             manifest,
             shape,
             on_bad,
@@ -99,6 +105,53 @@ impl Capture {
 
     pub fn manifest(&self) -> &Manifest {
         &self.manifest
+    }
+
+    /// The memory decoding one image takes (its f32 samples as decoded,
+    /// and interleaved): what a conversion holds per image in flight.
+    pub fn image_bytes(&self) -> u64 {
+        let m = &self.manifest;
+        (m.width as u64)
+            .saturating_mul(m.height as u64)
+            .saturating_mul(m.channels.len() as u64)
+            .saturating_mul(8)
+    }
+
+    /// Refuses a conversion whose `threads` images decoded at once (each
+    /// as large as the manifest says) would not fit `budget`: checked
+    /// before a pixel is read, so a manifest claiming 20000 x 20000
+    /// images is an error, not a 9 GB allocation.
+    pub fn check_budget(&self, budget: u64, threads: usize) -> Result<()> {
+        let needed = self.image_bytes().saturating_mul(threads.max(1) as u64);
+        if needed > budget {
+            let m = &self.manifest;
+            return Err(Error::Budget {
+                budget,
+                needed,
+                what: format!(
+                    "decoding {threads} images of {} x {} pixels, {} channels, at once",
+                    m.width,
+                    m.height,
+                    m.channels.len()
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// The image of light `row`, which must resolve inside the folder (a
+    /// symlink out of it is refused, whatever the manifest's text says).
+    fn image_path(&self, row: usize) -> std::result::Result<PathBuf, String> {
+        let path = self.dir.join(&self.manifest.images[row].file);
+        match std::fs::canonicalize(&path) {
+            Err(_) => Err("missing (no such file)".into()),
+            Ok(real) if !real.starts_with(&self.real_dir) => Err(format!(
+                "resolves to {}, outside the capture folder (through a symlink): \
+                 images must lie inside the folder",
+                real.display()
+            )),
+            Ok(_) => Ok(path),
+        }
     }
 
     /// Images recorded as zero rows so far, in light-grid order.
@@ -114,7 +167,10 @@ impl Capture {
         let m = &self.manifest;
         let entry = &m.images[row];
         let path = self.dir.join(&entry.file);
-        let pixels = match read_exr(&path, &m.channels, m.width, m.height) {
+        let read = self
+            .image_path(row)
+            .and_then(|p| read_exr(&p, &m.channels, m.width, m.height));
+        let pixels = match read {
             Ok(p) => p,
             Err(reason) => {
                 if self.on_bad == OnBadImage::Zero {

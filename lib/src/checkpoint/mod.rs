@@ -296,26 +296,62 @@ impl Checkpointer {
 
 type Sections = Vec<(String, file::ElemType, Vec<u8>)>;
 
+/// Whether `path` is a checkpoint: a container whose header says it is
+/// one (its preamble and header read, nothing else; whether it is intact
+/// is for [`Checkpointer::load`] to say). Only such a file may be resumed,
+/// refused as an earlier run's, or removed: any other file at a
+/// checkpoint's path is the user's.
+pub fn is_checkpoint(path: &Path) -> bool {
+    use std::io::Read;
+    let Ok(file) = crate::input::open_unrecorded(path) else {
+        return false;
+    };
+    let mut reader = file.take(file::PREAMBLE_LEN as u64);
+    let mut preamble = Vec::new();
+    if reader.read_to_end(&mut preamble).is_err()
+        || preamble.len() < file::PREAMBLE_LEN
+        || preamble[..8] != file::MAGIC
+    {
+        return false;
+    }
+    let header_len = u32::from_le_bytes(preamble[12..16].try_into().expect("4"));
+    let mut header = Vec::new();
+    let mut file = reader.into_inner();
+    if header_len > 1 << 20
+        || (&mut file)
+            .take(header_len as u64)
+            .read_to_end(&mut header)
+            .is_err()
+    {
+        return false;
+    }
+    serde_json::from_slice::<Value>(&header).is_ok_and(|h| h["format"] == FORMAT)
+}
+
 /// Reads and verifies a checkpoint file: its header and sections.
 fn read(path: &Path) -> Result<(Value, Sections)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    // not recorded as an input: the run that resumes it replaces it
+    let bytes = crate::input::read_unrecorded(path, u64::MAX, "a checkpoint")?;
     let bad = |reason: String| Error::Checkpoint {
         path: path.to_path_buf(),
         reason,
     };
-    let container = file::read_container(path, &bytes, &[file::MAJOR], &|_, json, name, elem| {
+    let expected = |_, json: &[u8], name: &str, elem| {
         if !matches!(
             elem,
             file::ElemType::F32 | file::ElemType::F64 | file::ElemType::U32
         ) {
-            return Err(format!("element type {elem:?} is not a checkpoint's"));
+            return Err(format!(
+                "section '{name}': element type {elem:?} is not a checkpoint's"
+            ));
         }
         let header: Value =
             serde_json::from_slice(json).map_err(|e| format!("header is not JSON: {e}"))?;
         header["sections"][name]
             .as_u64()
-            .ok_or_else(|| "not listed in the header".to_string())
-    })?;
+            .ok_or_else(|| format!("section '{name}' is not listed in the header"))
+    };
+    let container = file::read_container(path, &bytes, &[file::MAJOR], &expected, u64::MAX)?;
     let header: Value = serde_json::from_slice(&container.header_json)
         .map_err(|e| bad(format!("header is not JSON: {e}")))?;
     if header["format"] != FORMAT {

@@ -269,14 +269,8 @@ impl NpyDataset {
     /// Opens `path` holding the given layout. A full-matrix file is usually
     /// wrapped in a [`FullWindow`] to be read as an offset dataset.
     pub fn open_layout(path: &Path, layout: Layout) -> Result<Self> {
-        let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        let file = crate::input::open(path)?;
         let meta = file.metadata().map_err(|e| Error::io(path, e))?;
-        if !meta.is_file() {
-            return Err(Error::Npy {
-                path: path.into(),
-                reason: "not a regular file".into(),
-            });
-        }
         if meta.len() == 0 {
             return Err(Error::Npy {
                 path: path.into(),

@@ -326,7 +326,7 @@ impl Model {
 
     /// Reads and verifies a `.sssf` file.
     pub fn open(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::input::read(path, u64::MAX, "a .sssf model")?;
         Self::from_bytes(path, &bytes)
     }
 
@@ -334,7 +334,7 @@ impl Model {
     /// method; `path` names it in errors ([`AnyModel::from_bytes`] reads any
     /// method).
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
-        let (header, sections, sizes) = read_file(path, bytes)?;
+        let (header, sections, sizes) = read_file(path, bytes, u64::MAX)?;
         if header.method != Method::Tucker {
             return Err(Error::Format {
                 path: path.into(),
@@ -356,6 +356,55 @@ impl Model {
         header: Header,
         sections: Vec<ReadSection>,
     ) -> Result<Self> {
+        let model = Self::sections_to_model(path, header, sections)?;
+        model.check_values(path)?;
+        Ok(model)
+    }
+
+    /// Refuses values no writer makes (docs/format.md): a non-finite value
+    /// in any section, a negative row maximum or g. One pass over the
+    /// sections at open, so a forged file is an error naming its section,
+    /// not NaN renders with exit status 0.
+    fn check_values(&self, path: &Path) -> Result<()> {
+        let bad = |name: &str, i: usize, v: f64, what: &str| Error::Format {
+            path: path.into(),
+            reason: format!("section '{name}' holds {what} ({v}) at element {i}"),
+        };
+        let finite = |name: &str, values: &[f32]| -> Result<()> {
+            match values.iter().position(|v| !v.is_finite()) {
+                Some(i) => Err(bad(name, i, values[i] as f64, "a non-finite value")),
+                None => Ok(()),
+            }
+        };
+        finite("row_max", &self.row_max)?;
+        if let Some(i) = self.row_max.iter().position(|&v| v < 0.0) {
+            return Err(bad(
+                "row_max",
+                i,
+                self.row_max[i] as f64,
+                "a negative row maximum",
+            ));
+        }
+        finite("f", &self.f)?;
+        if let Some(i) = self.g.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(bad(
+                "g",
+                i,
+                self.g[i],
+                "a negative or non-finite term weight",
+            ));
+        }
+        finite("h", &self.h)?;
+        finite("beta", &self.beta)?;
+        if let Some(e) = &self.exit {
+            finite("exit_u", &e.u)?;
+            finite("exit_v", &e.v)?;
+        }
+        Ok(())
+    }
+
+    /// The model of a file's sections, before [`Model::check_values`].
+    fn sections_to_model(path: &Path, header: Header, sections: Vec<ReadSection>) -> Result<Self> {
         if let Some(q) = &header.quantization {
             let parts = quantized::decode(path, &header, q, sections)?;
             return Model::from_parts(header, parts);
@@ -524,13 +573,10 @@ fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
     }
 }
 
-/// Reads and verifies any `.sssf` file: its header (checked before
-/// anything is allocated from it) and its sections, in layout order, with
-/// their stored sizes.
-pub(crate) fn read_file(
-    path: &Path,
-    bytes: &[u8],
-) -> Result<(Header, Vec<ReadSection>, Vec<SectionSize>)> {
+/// Reads and verifies any `.sssf` file's header and section table (see
+/// [`file::Table`]): the header checked before anything is allocated from
+/// it, the sections' names and lengths against it, nothing decompressed.
+fn read_table(path: &Path, bytes: &[u8]) -> Result<(Header, file::Table)> {
     let bad = |reason: String| Error::Format {
         path: path.into(),
         reason,
@@ -547,19 +593,22 @@ pub(crate) fn read_file(
                 Ok(header)
             });
             let header = header.as_ref().map_err(|e| e.clone())?;
+            let in_section = |r: String| format!("section '{name}': {r}");
             if header.quantization.is_some() {
-                return quantized::expected_len(header, name, elem);
+                return quantized::expected_len(header, name, elem).map_err(in_section);
             }
             let (_, want, len) = layout_of(header)
                 .into_iter()
                 .find(|(n, _, _)| *n == name)
-                .ok_or_else(|| "unknown section".to_string())?;
+                .ok_or_else(|| in_section("unknown section".to_string()))?;
             if elem != want {
-                return Err(format!("element type {elem:?}, expected {want:?}"));
+                return Err(in_section(format!(
+                    "element type {elem:?}, expected {want:?}"
+                )));
             }
             Ok(len.saturating_mul(elem.size() as u64))
         };
-    let container = file::read_container(
+    let table = file::read_table(
         path,
         bytes,
         &[file::MAJOR, file::MAJOR_QUANTIZED],
@@ -569,27 +618,41 @@ pub(crate) fn read_file(
         Some(Ok(header)) => header,
         // no section asked for it (a file with no sections): parse here
         _ => {
-            let header: Header = serde_json::from_slice(&container.header_json)
+            let header: Header = serde_json::from_slice(&table.header_json)
                 .map_err(|e| bad(format!("header: {e}")))?;
             validate_header(&header).map_err(&bad)?;
-            check_version(container.major, &header).map_err(&bad)?;
+            check_version(table.major, &header).map_err(&bad)?;
             header
         }
     };
-    let layout = layout_of(&header);
-    let names: Vec<&str> = container.sections.iter().map(|s| s.name.as_str()).collect();
-    let want: Vec<&str> = layout.iter().map(|l| l.0).collect();
+    let names: Vec<&str> = table.entries.iter().map(|s| s.name.as_str()).collect();
+    let want: Vec<&str> = layout_of(&header).iter().map(|l| l.0).collect();
     if names != want {
         return Err(bad(format!("sections {names:?}, expected {want:?}")));
     }
-    let sizes = container
-        .sections
+    Ok((header, table))
+}
+
+/// The header of a `.sssf` file of any method and its sections' sizes,
+/// verified as far as that needs (the header and table checksums, every
+/// section's bounds, declared length and stored checksum) without
+/// decompressing a section: what `inspect` shows, whatever size the
+/// header claims.
+pub fn read_header(path: &Path) -> Result<(Header, Vec<SectionSize>)> {
+    let bytes = crate::input::read(path, u64::MAX, "a .sssf model")?;
+    let (header, table) = read_table(path, &bytes)?;
+    let sizes = section_sizes(&header, &table);
+    Ok((header, sizes))
+}
+
+fn section_sizes(header: &Header, table: &file::Table) -> Vec<SectionSize> {
+    table
+        .entries
         .iter()
-        .zip(&container.stored_sizes)
-        .map(|(s, &stored)| SectionSize {
+        .map(|s| SectionSize {
             name: s.name.clone(),
-            stored_bytes: stored,
-            raw_bytes: s.raw.len() as u64,
+            stored_bytes: s.stored_len,
+            raw_bytes: s.raw_len,
             element: s.elem.name(),
             predictor: match (&header.quantization, s.elem) {
                 (Some(_), ElemType::U8 | ElemType::U16 | ElemType::U32 | ElemType::U64) => {
@@ -598,8 +661,34 @@ pub(crate) fn read_file(
                 _ => None,
             },
         })
-        .collect();
-    Ok((header, container.sections, sizes))
+        .collect()
+}
+
+/// Reads and verifies any `.sssf` file: its header and table
+/// ([`read_table`]), then its sections, in layout order, with their stored
+/// sizes. Refused before any decompression if the sections decode to more
+/// than `max_raw` bytes.
+pub(crate) fn read_file(
+    path: &Path,
+    bytes: &[u8],
+    max_raw: u64,
+) -> Result<(Header, Vec<ReadSection>, Vec<SectionSize>)> {
+    let (header, table) = read_table(path, bytes)?;
+    let raw = table.raw_bytes();
+    if raw > max_raw {
+        return Err(Error::Budget {
+            budget: max_raw,
+            needed: raw,
+            what: format!(
+                "{}: its sections decode to {}",
+                path.display(),
+                crate::budget::human(raw)
+            ),
+        });
+    }
+    let sizes = section_sizes(&header, &table);
+    let sections = file::decode_sections(path, bytes, &table)?;
+    Ok((header, sections, sizes))
 }
 
 /// A file's major version must be the one its header implies: 2 for a

@@ -196,14 +196,27 @@ pub enum AnyScratch {
 impl AnyModel {
     /// Reads and verifies a `.sssf` file of any method.
     pub fn open(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        Self::from_bytes(path, &bytes)
+        Self::open_within(path, u64::MAX)
+    }
+
+    /// [`AnyModel::open`] refused, before a section is decompressed, when
+    /// the file and its decoded sections (held twice while the model is
+    /// built from them) would not fit `budget` bytes: a 40 KB file may
+    /// claim gigabytes of zero sections.
+    pub fn open_within(path: &Path, budget: u64) -> Result<Self> {
+        let bytes = crate::input::read(path, budget, "a .sssf model within --mem-budget")?;
+        let max_raw = budget.saturating_sub(bytes.len() as u64) / 2;
+        Self::decode(path, &bytes, max_raw)
     }
 
     /// Verifies and decodes the bytes of a `.sssf` file; `path` names it in
     /// errors.
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
-        let (header, sections, sizes) = super::read_file(path, bytes)?;
+        Self::decode(path, bytes, u64::MAX)
+    }
+
+    fn decode(path: &Path, bytes: &[u8], max_raw: u64) -> Result<Self> {
+        let (header, sections, sizes) = super::read_file(path, bytes, max_raw)?;
         let mut model = if header.method == super::Method::Tucker {
             AnyModel::Tucker(Model::from_sections(path, header, sections)?)
         } else {

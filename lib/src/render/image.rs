@@ -12,7 +12,7 @@ use plotters::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::simulate::capture_out::{channel_names, write_exr};
+use crate::simulate::capture_out::{channel_names, encode_exr};
 
 /// An image of linear float pixels, channels interleaved.
 #[derive(Clone, Debug)]
@@ -33,24 +33,13 @@ impl FloatImage {
         }
     }
 
-    /// Writes a ZIP-compressed float OpenEXR file, atomically.
+    /// Writes a ZIP-compressed float OpenEXR file, atomically (through
+    /// [`crate::output`], as every output).
     pub fn write_exr(&self, path: &Path, overwrite: bool) -> Result<()> {
         crate::output::check_destination(path, overwrite)?;
-        let dir = crate::output::parent_dir(path);
-        let tmp = tempfile::Builder::new()
-            .prefix(".sssfactor-")
-            .suffix(".exr")
-            .tempfile_in(&dir)
-            .map_err(|e| Error::io(&dir, e))?;
-        write_exr(
-            tmp.path(),
-            &self.pixels,
-            self.width,
-            self.height,
-            &self.channels,
-        )?;
-        tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
-        Ok(())
+        let bytes = encode_exr(&self.pixels, self.width, self.height, &self.channels)
+            .map_err(|e| Error::io(path, std::io::Error::other(e)))?;
+        crate::output::write_file_atomic(path, overwrite, &bytes)
     }
 
     /// Reads the first layer of an OpenEXR file, every channel.
@@ -59,10 +48,11 @@ impl FloatImage {
             path: path.into(),
             reason,
         };
-        if !path.is_file() {
-            return Err(bad("missing (no such file)".into()));
-        }
-        let layer = crate::capture::read_first_layer(path).map_err(bad)?;
+        let layer = crate::capture::read_first_layer(
+            path,
+            crate::capture::Expect::AtMost(crate::capture::MAX_IMAGE_BYTES),
+        )
+        .map_err(bad)?;
         let (w, h) = (layer.size.width(), layer.size.height());
         let list = &layer.channel_data.list;
         let c = list.len();

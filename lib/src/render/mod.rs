@@ -35,13 +35,19 @@ pub enum Material {
 impl Material {
     /// A `.npy` path opens as a dataset, anything else as a model.
     pub fn open(path: &Path) -> Result<Self> {
+        Self::open_within(path, u64::MAX)
+    }
+
+    /// [`Material::open`], a model refused if it would not fit `budget`
+    /// (see [`AnyModel::open_within`]; a dataset is streamed).
+    pub fn open_within(path: &Path, budget: u64) -> Result<Self> {
         let npy = path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
         Ok(if npy {
             Material::Data(NpyDataset::open(path)?)
         } else {
-            Material::Model(AnyModel::open(path)?)
+            Material::Model(AnyModel::open_within(path, budget)?)
         })
     }
 

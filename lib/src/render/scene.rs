@@ -227,7 +227,8 @@ impl RenderScene {
     }
 
     pub fn open(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::input::read_to_string(path, crate::input::TEXT_LIMIT, "a render scene (TOML)")?;
         Self::parse(path, &text)
     }
 }

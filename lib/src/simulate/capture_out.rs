@@ -23,8 +23,21 @@ pub fn channel_names(c: usize) -> Vec<String> {
     }
 }
 
-/// Writes interleaved float pixels as a ZIP-compressed OpenEXR file.
+/// Writes interleaved float pixels as a ZIP-compressed OpenEXR file (in
+/// place: for the files of a folder built under a temporary name).
 pub fn write_exr(path: &Path, pixels: &[f32], w: usize, h: usize, names: &[String]) -> Result<()> {
+    let bytes =
+        encode_exr(pixels, w, h, names).map_err(|e| Error::io(path, std::io::Error::other(e)))?;
+    std::fs::write(path, bytes).map_err(|e| Error::io(path, e))
+}
+
+/// Interleaved float pixels as the bytes of a ZIP-compressed OpenEXR file.
+pub fn encode_exr(
+    pixels: &[f32],
+    w: usize,
+    h: usize,
+    names: &[String],
+) -> std::result::Result<Vec<u8>, String> {
     let c = names.len();
     let channels: Vec<AnyChannel<FlatSamples>> = names
         .iter()
@@ -40,11 +53,13 @@ pub fn write_exr(path: &Path, pixels: &[f32], w: usize, h: usize, names: &[Strin
         Encoding::SMALL_LOSSLESS,
         AnyChannels::sort(SmallVec::from_vec(channels)),
     );
+    let mut out = std::io::Cursor::new(Vec::new());
     Image::from_layer(layer)
         .write()
         .non_parallel()
-        .to_file(path)
-        .map_err(|e| Error::io(path, std::io::Error::other(e.to_string())))
+        .to_buffered(&mut out)
+        .map_err(|e| e.to_string())?;
+    Ok(out.into_inner())
 }
 
 /// Writes every light's image into the folder `dir`; returns the images'

@@ -38,7 +38,10 @@ pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), St
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
     if is_exr {
-        let layer = crate::capture::read_first_layer(path)?;
+        let layer = crate::capture::read_first_layer(
+            path,
+            crate::capture::Expect::AtMost(crate::capture::MAX_IMAGE_BYTES),
+        )?;
         let first = layer
             .channel_data
             .list
@@ -47,7 +50,7 @@ pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), St
         let values = first.sample_data.values_as_f32().map(f64::from).collect();
         return Ok((layer.size.width(), layer.size.height(), values));
     }
-    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let file = crate::input::open(path).map_err(|e| e.to_string())?;
     let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
     decoder.set_transformations(png::Transformations::normalize_to_color8());
     let mut reader = decoder

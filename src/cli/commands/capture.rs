@@ -59,6 +59,7 @@ fn convert_into(
     bar.set_message("decoding images");
     let start = Instant::now();
     sssfactor::output::remove_stale_temps(output)?;
+    capture.check_budget(budget, rayon::current_num_threads())?;
     let bytes = write_npy(output, capture, overwrite, budget, 0, &bar)?;
     bar.finish_and_clear();
     Ok((bytes, start.elapsed().as_secs_f64()))
@@ -101,6 +102,21 @@ pub(super) fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Conv
             bad_images: None,
             seconds: 0.0,
             fingerprint,
+        });
+    }
+    // the working dataset's name is the run's only while its checkpoint
+    // says an earlier run of this output made it: any other file there is
+    // the user's, never overwritten (and then removed) as a working file
+    let ours = !a.no_checkpoint && sssfactor::checkpoint::is_checkpoint(&checkpoint);
+    if !keep && dataset.exists() && !ours {
+        return Err(Error::Option {
+            option: "--keep-dataset",
+            reason: format!(
+                "{} exists: compress would use that name for its working dataset \
+                 (converted from the capture, removed when done); move the file, \
+                 or name another path with --keep-dataset",
+                dataset.display()
+            ),
         });
     }
     let (_, seconds) = convert_into(

@@ -64,6 +64,16 @@ pub(super) fn run<M: Representation, S>(
     fit: Fit<'_, M, S>,
 ) -> Result<Option<Written<M, S>>> {
     let early = checkpoint_path(a);
+    if !a.no_checkpoint && early.exists() && !sssfactor::checkpoint::is_checkpoint(&early) {
+        return Err(Error::Option {
+            option: "--checkpoint",
+            reason: format!(
+                "{} exists and is not a checkpoint; it is never resumed, \
+                 replaced or removed, --force or not: choose another --checkpoint path",
+                early.display()
+            ),
+        });
+    }
     if a.resume && !a.force && a.output.exists() && early.exists() {
         finish_completed(a, fit.identity, &early)?;
         return Ok(None);

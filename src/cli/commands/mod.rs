@@ -10,7 +10,7 @@
 //! checkpointed compression: signals, checkpoints, resume, temporary files,
 //! the output.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
@@ -34,6 +34,11 @@ mod sweep;
 
 /// Runs one parsed command line.
 pub fn run(cli: &Cli) -> Result<()> {
+    // before any output is checked: no output may replace one of these
+    for path in inputs(&cli.command) {
+        sssfactor::input::record(path);
+        sssfactor::input::record(&path.join("capture.json"));
+    }
     match &cli.command {
         Command::Compress(a) => compress::compress(a, cli.quiet),
         Command::Convert(a) => capture::convert(a, cli.quiet),
@@ -49,6 +54,35 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Compare(a) => render::compare(a),
         Command::Albedo(a) => render::albedo(a),
     }
+}
+
+/// The files and folders a command line names to be read.
+fn inputs(command: &Command) -> Vec<&Path> {
+    let mut paths: Vec<&Path> = match command {
+        Command::Compress(a) => vec![&a.input],
+        Command::Convert(a) => vec![&a.input],
+        Command::Simulate(a) => a.scene.iter().map(Path::new).collect(),
+        Command::Decode(a) => vec![&a.model],
+        Command::Eval(a) => {
+            let mut v: Vec<&Path> = vec![&a.model, &a.against];
+            v.extend(a.render.iter().map(PathBuf::as_path));
+            v
+        }
+        Command::Inspect(a) => vec![&a.model],
+        Command::Demo(_) | Command::Generate(_) => vec![],
+        Command::Sweep(a) => vec![&a.input],
+        Command::CompareMethods(a) => vec![&a.input],
+        Command::Render(a) => a
+            .scene
+            .iter()
+            .chain(&a.material)
+            .map(PathBuf::as_path)
+            .collect(),
+        Command::Compare(a) => vec![&a.reference, &a.test],
+        Command::Albedo(a) => vec![&a.material],
+    };
+    paths.retain(|p| !p.as_os_str().is_empty());
+    paths
 }
 
 pub(super) fn file_len(path: &Path) -> Result<u64> {

@@ -24,7 +24,7 @@ use sssfactor::solve::SolverReport;
 
 pub(super) fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
-    let model = AnyModel::open(&a.model)?;
+    let model = AnyModel::open_within(&a.model, a.budget.mem_budget)?;
     let bar = rows_bar(quiet || a.json);
     let bytes = pipeline::decode(&model, &a.output, a.force, a.budget.mem_budget, &bar)?;
     bar.finish_and_clear();
@@ -64,7 +64,7 @@ impl fmt::Display for Written<'_> {
 }
 
 pub(super) fn eval(a: &EvalArgs, quiet: bool) -> Result<()> {
-    let model = AnyModel::open(&a.model)?;
+    let model = AnyModel::open_within(&a.model, a.budget.mem_budget)?;
     let data = open_input(&a.against, &a.input_layout)?;
     let scenes = eval_scenes(a)?;
     let bar = rows_bar(quiet || a.json);
@@ -212,8 +212,10 @@ impl fmt::Display for CheckpointView<'_> {
 }
 
 pub(super) fn inspect(a: &InspectArgs) -> Result<()> {
-    let model = match AnyModel::open(&a.model) {
-        Ok(model) => model,
+    // the header and table only: nothing is decompressed, whatever the
+    // header claims
+    let (header, sections) = match sssfactor::model::read_header(&a.model) {
+        Ok(read) => read,
         Err(e) => {
             // a checkpoint is a container too: say what it is rather than fail
             if let Ok(header) = sssfactor::checkpoint::read_header(&a.model) {
@@ -223,12 +225,7 @@ pub(super) fn inspect(a: &InspectArgs) -> Result<()> {
             return Err(e);
         }
     };
-    let summary = Inspected::new(
-        &a.model,
-        model.header(),
-        file_len(&a.model)?,
-        model.section_sizes(),
-    );
+    let summary = Inspected::new(&a.model, &header, file_len(&a.model)?, &sections);
     emit(&summary, a.json)?;
     Ok(())
 }

@@ -37,7 +37,7 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
         });
     }
     let scene = RenderScene::open(scene_path)?;
-    let m = Material::open(material)?;
+    let m = Material::open_within(material, a.budget.mem_budget)?;
     let r = renderer::render(&m, &scene)?;
     let img = FloatImage::new(r.width, r.height, r.channels, r.pixels);
     img.write_exr(output, a.force)?;
@@ -187,7 +187,7 @@ impl fmt::Display for CompareSummary<'_> {
 
 pub(super) fn albedo(a: &AlbedoArgs) -> Result<()> {
     sssfactor::output::check_destination(&a.output, a.force)?;
-    let m = Material::open(&a.material)?;
+    let m = Material::open_within(&a.material, a.budget.mem_budget)?;
     let s = m.shape();
     let start = Instant::now();
     let values = m.albedo()?;
