@@ -108,8 +108,20 @@ pub fn write_atomic_via(
     if overwrite {
         tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
     } else {
-        tmp.persist_noclobber(path)
-            .map_err(|e| Error::io(path, e.error))?;
+        tmp.persist_noclobber(path).map_err(|e| {
+            if e.error.kind() == std::io::ErrorKind::AlreadyExists {
+                Error::io(
+                    path,
+                    std::io::Error::new(
+                        std::io::ErrorKind::AlreadyExists,
+                        "appeared while this command ran (another run wrote it); \
+                         it is left as it is (pass --force to overwrite)",
+                    ),
+                )
+            } else {
+                Error::io(path, e.error)
+            }
+        })?;
     }
     if let Ok(d) = std::fs::File::open(&dir) {
         let _ = d.sync_all();

@@ -8,7 +8,8 @@ use clap::{Args, Parser, Subcommand};
 use super::help::*;
 use super::values::{
     LayoutArg, MethodArg, OnBadImageArg, Quantize, ShiftArg, SolverArg, at_least_one, finite,
-    finite_nonnegative, finite_positive, lib_enum, pair, pattern, quantize, seconds, size,
+    finite_nonnegative, finite_positive, lib_enum, pair, pattern, positive_size, quantize, seconds,
+    size,
 };
 
 use sssfactor::capture::OnBadImage;
@@ -409,7 +410,7 @@ pub struct CompareMethodsArgs {
     pub quantize: Quantize,
     /// File sizes for the matched-size table (e.g. 100K,1M) [default: six
     /// spread over the range every method covers].
-    #[arg(long, value_delimiter = ',', value_parser = size)]
+    #[arg(long, value_delimiter = ',', value_parser = positive_size)]
     pub sizes: Vec<u64>,
     #[command(flatten)]
     pub nmf: NmfArgs,

@@ -111,6 +111,14 @@ pub fn size(text: &str) -> Result<u64, String> {
 }
 
 /// N (square) or HxW.
+/// A size of at least one byte.
+pub fn positive_size(text: &str) -> Result<u64, String> {
+    match size(text)? {
+        0 => Err("must be at least 1 byte".into()),
+        n => Ok(n),
+    }
+}
+
 pub fn pair(text: &str) -> Result<(usize, usize), String> {
     let bad = || format!("'{text}' is not N or HxW");
     let mut parts = text.split(['x', 'X']);

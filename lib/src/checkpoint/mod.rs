@@ -258,10 +258,16 @@ impl Checkpointer {
                 differences: diffs.join("; "),
             });
         }
+        // no run counts this far; a larger count is forged, and would wrap
+        const MOST: u64 = 1 << 48;
         let int = |key: &str| {
-            header[key]
+            let n = header[key]
                 .as_u64()
-                .ok_or_else(|| bad(format!("header lacks the count '{key}'")))
+                .ok_or_else(|| bad(format!("header lacks the count '{key}'")))?;
+            if n > MOST {
+                return Err(bad(format!("the count '{key}' = {n} is beyond any run's")));
+            }
+            Ok(n)
         };
         let counts = Counts {
             passes: int("passes")? as usize,

@@ -181,18 +181,34 @@ impl Loaded {
         Ok(values)
     }
 
+    /// Refuses a non-finite value: no run saves one (its state would have
+    /// failed before), so it is a damaged or forged checkpoint, named here
+    /// rather than minutes later by a linear-algebra routine.
+    fn finite<T: Copy + Into<f64>>(&self, name: &str, values: &[T]) -> Result<()> {
+        match values.iter().position(|&v| !v.into().is_finite()) {
+            Some(i) => Err(self.invalid(format!(
+                "section '{name}' holds a non-finite value at element {i}"
+            ))),
+            None => Ok(()),
+        }
+    }
+
     pub fn f64s(&mut self, name: &str, len: usize) -> Result<Vec<f64>> {
-        self.typed(name, len, "f64", |a| match a {
+        let values = self.typed(name, len, "f64", |a| match a {
             Array::F64(v) => Some(v.into_owned()),
             _ => None,
-        })
+        })?;
+        self.finite(name, &values)?;
+        Ok(values)
     }
 
     pub fn f32s(&mut self, name: &str, len: usize) -> Result<Vec<f32>> {
-        self.typed(name, len, "f32", |a| match a {
+        let values = self.typed(name, len, "f32", |a| match a {
             Array::F32(v) => Some(v.into_owned()),
             _ => None,
-        })
+        })?;
+        self.finite(name, &values)?;
+        Ok(values)
     }
 
     pub fn u32s(&mut self, name: &str, len: usize) -> Result<Vec<u32>> {

@@ -260,6 +260,11 @@ pub struct NpyDataset {
     header: npy::NpyHeader,
 }
 
+/// The largest magnitude a dataset value may have: 2^120, 2^8 below
+/// float32's largest, so that a model's reconstruction (which may
+/// overshoot the data) and its statistics never overflow float32.
+pub const MAX_VALUE: f32 = f32::from_bits((127 + 120) << 23);
+
 impl NpyDataset {
     /// Opens and validates `path`; nothing is read beyond the header.
     pub fn open(path: &Path) -> Result<Self> {
@@ -297,7 +302,9 @@ impl NpyDataset {
         &self.path
     }
     /// Converts `out.len()` elements starting at byte `start` into `out`.
-    /// Fails with the index and value of a float64 beyond float32's range.
+    /// Fails with the index and value of a finite value beyond
+    /// ±[`MAX_VALUE`] (non-finite values are the aligner's, or
+    /// `--nonfinite zero`'s, to handle).
     pub(crate) fn convert(
         &self,
         start: usize,
@@ -310,6 +317,17 @@ impl NpyDataset {
                 for (o, b) in out.iter_mut().zip(bytes.chunks_exact(4)) {
                     *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
                 }
+                // one vectorized sweep (NaN is ignored by max), the search
+                // only when it found something
+                let largest = out.iter().fold(0f32, |m, v| m.max(v.abs()));
+                if largest > MAX_VALUE {
+                    if let Some(i) = out
+                        .iter()
+                        .position(|v| v.is_finite() && v.abs() > MAX_VALUE)
+                    {
+                        return Err((i, out[i] as f64));
+                    }
+                }
             }
             DType::F16 => {
                 for (o, b) in out.iter_mut().zip(bytes.chunks_exact(2)) {
@@ -319,7 +337,7 @@ impl NpyDataset {
             DType::F64 => {
                 for (i, (o, b)) in out.iter_mut().zip(bytes.chunks_exact(8)).enumerate() {
                     let v = f64::from_le_bytes(b.try_into().expect("8 bytes"));
-                    if v.is_finite() && v.abs() > f32::MAX as f64 {
+                    if v.is_finite() && v.abs() > MAX_VALUE as f64 {
                         return Err((i, v));
                     }
                     *o = v as f32;
@@ -338,7 +356,10 @@ impl NpyDataset {
     ) -> Error {
         Error::BadValue {
             source_name: self.name(),
-            what: format!("float64 value {v:e} beyond float32's range"),
+            what: format!(
+                "value {v:e} beyond ±{MAX_VALUE:e} (2^120), the largest the model's \
+                 float32 values reconstruct without overflow (Rd is linear: scale the data down)"
+            ),
             iy: row.0,
             ix: row.1,
             dy: offset.0,

@@ -237,6 +237,22 @@ impl Cursor<'_> {
         }
         std::str::from_utf8(&self.s[start..self.pos]).unwrap_or("")
     }
+    /// What stands at the cursor, for a message about a value that is not
+    /// a word: up to the next delimiter, at most 24 characters, or "the end".
+    fn token(&mut self) -> String {
+        self.skip_ws();
+        let rest = &self.s[self.pos..];
+        let end = rest
+            .iter()
+            .position(|&b| matches!(b, b',' | b')' | b'}') || b.is_ascii_whitespace())
+            .unwrap_or(rest.len())
+            .clamp(rest.len().min(1), 24);
+        if rest.is_empty() {
+            "the end".into()
+        } else {
+            format!("'{}'", String::from_utf8_lossy(&rest[..end]))
+        }
+    }
     fn tuple(&mut self) -> Result<Vec<u64>, String> {
         self.expect(b'(')?;
         let mut dims = Vec::new();
@@ -245,11 +261,17 @@ impl Cursor<'_> {
                 self.pos += 1;
                 return Ok(dims);
             }
+            let at = self.pos;
             let w = self.word().to_string();
             let w = w.strip_suffix('L').unwrap_or(&w);
-            let d: u64 = w
-                .parse()
-                .map_err(|_| format!("header: shape entry '{w}' is not a non-negative integer"))?;
+            let d: u64 = w.parse().map_err(|_| {
+                let shown = if w.is_empty() {
+                    self.token()
+                } else {
+                    format!("'{w}'")
+                };
+                format!("header: shape entry {shown} at byte {at} is not a non-negative integer")
+            })?;
             if dims.len() >= 32 {
                 return Err("header: shape has more than 32 dimensions".into());
             }
@@ -285,13 +307,18 @@ fn parse_dict(text: &str) -> Result<Dict, String> {
         match key.as_str() {
             "descr" => dict.descr = Some(cur.string()?),
             "fortran_order" => {
+                let at = cur.pos;
                 dict.fortran_order = Some(match cur.word() {
                     "True" => true,
                     "False" => false,
                     other => {
-                        return Err(format!(
-                            "header: fortran_order is '{other}', not True/False"
-                        ));
+                        let shown = if other.is_empty() {
+                            cur.pos = at;
+                            cur.token()
+                        } else {
+                            format!("'{other}'")
+                        };
+                        return Err(format!("header: fortran_order is {shown}, not True/False"));
                     }
                 })
             }

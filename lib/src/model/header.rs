@@ -10,16 +10,29 @@ use crate::solve::SolverReport;
 /// measured by the fitting pass itself.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FitStats {
+    #[serde(deserialize_with = "f64_or_null")]
     pub rmse: f64,
+    #[serde(deserialize_with = "f64_or_null")]
     pub psnr: f64,
+    #[serde(deserialize_with = "f64_or_null")]
     pub relative_rmse: f64,
+    #[serde(deserialize_with = "f64_or_null")]
     pub max_abs_err: f64,
     /// Largest value in the data (the PSNR peak).
+    #[serde(deserialize_with = "f64_or_null")]
     pub data_max: f64,
     /// Root mean square of the data.
+    #[serde(deserialize_with = "f64_or_null")]
     pub data_rms: f64,
     /// Rows whose channel mean has no positive value.
     pub zero_rows: u64,
+}
+
+/// A statistic as JSON stores it: a number, or `null` for a value JSON
+/// cannot hold (NaN or infinite, which serde_json writes as `null`), read
+/// back as NaN, so that every header written reads back.
+pub fn f64_or_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The representation a file holds.
@@ -178,9 +191,12 @@ impl FitStats {
 }
 
 /// PSNR in dB with `peak` as the signal peak; capped at 999 dB for an exact fit
-/// (JSON has no infinity), 0 when there is no positive peak.
+/// (JSON has no infinity), 0 when there is no positive peak, NaN when the
+/// error is NaN (never a perfect score for an unmeasurable fit).
 pub fn psnr(peak: f64, rmse: f64) -> f64 {
-    if peak <= 0.0 {
+    if rmse.is_nan() || peak.is_nan() {
+        f64::NAN
+    } else if peak <= 0.0 {
         0.0
     } else if rmse <= peak * 1e-50 {
         999.0

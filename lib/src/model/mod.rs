@@ -12,7 +12,7 @@ use std::path::Path;
 
 use ndarray::{Array3, Array5};
 
-pub use header::{FitStats, Header, Method, NmfInfo, psnr};
+pub use header::{FitStats, Header, Method, NmfInfo, f64_or_null, psnr};
 pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};
 pub use representation::{AnyModel, AnyScratch, Representation};
@@ -586,8 +586,7 @@ fn read_table(path: &Path, bytes: &[u8]) -> Result<(Header, file::Table)> {
     let expected =
         |major: u16, json: &[u8], name: &str, elem: ElemType| -> std::result::Result<u64, String> {
             let header: &std::result::Result<Header, String> = parsed.get_or_init(|| {
-                let header: Header =
-                    serde_json::from_slice(json).map_err(|e| format!("header: {e}"))?;
+                let header: Header = parse_header(json)?;
                 validate_header(&header)?;
                 check_version(major, &header)?;
                 Ok(header)
@@ -618,8 +617,7 @@ fn read_table(path: &Path, bytes: &[u8]) -> Result<(Header, file::Table)> {
         Some(Ok(header)) => header,
         // no section asked for it (a file with no sections): parse here
         _ => {
-            let header: Header = serde_json::from_slice(&table.header_json)
-                .map_err(|e| bad(format!("header: {e}")))?;
+            let header: Header = parse_header(&table.header_json).map_err(&bad)?;
             validate_header(&header).map_err(&bad)?;
             check_version(table.major, &header).map_err(&bad)?;
             header
@@ -689,6 +687,23 @@ pub(crate) fn read_file(
     let sizes = section_sizes(&header, &table);
     let sections = file::decode_sections(path, bytes, &table)?;
     Ok((header, sections, sizes))
+}
+
+/// A model's header from its JSON; a checkpoint's (the same container)
+/// is named as one.
+fn parse_header(json: &[u8]) -> std::result::Result<Header, String> {
+    serde_json::from_slice(json).map_err(|e| {
+        let format = serde_json::from_slice::<serde_json::Value>(json)
+            .ok()
+            .and_then(|v| v["format"].as_str().map(str::to_string));
+        if format.as_deref() == Some(crate::checkpoint::FORMAT) {
+            "a checkpoint of an interrupted compression, not a model: continue it with \
+             `compress ... --resume`, or see which run it is with `inspect`"
+                .to_string()
+        } else {
+            format!("header: {e}")
+        }
+    })
 }
 
 /// A file's major version must be the one its header implies: 2 for a

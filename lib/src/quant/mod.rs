@@ -78,8 +78,11 @@ pub struct Quantization {
 /// fitting pass); peers and nmf from the reconstruction.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Unquantized {
+    #[serde(deserialize_with = "crate::model::f64_or_null")]
     pub rmse: f64,
+    #[serde(deserialize_with = "crate::model::f64_or_null")]
     pub psnr: f64,
+    #[serde(deserialize_with = "crate::model::f64_or_null")]
     pub relative_rmse: f64,
 }
 

@@ -131,7 +131,12 @@ impl State {
         }
     }
 
-    fn load(mut r: Loaded, op: &AlignedOperator<'_>, terms: usize) -> Result<Self> {
+    fn load(
+        mut r: Loaded,
+        op: &AlignedOperator<'_>,
+        terms: usize,
+        max_iterations: usize,
+    ) -> Result<Self> {
         let (n, k) = (op.rows(), op.cols());
         let term: usize = r.meta("term")?;
         let reports: Vec<TermReport> = r.meta("reports")?;
@@ -141,13 +146,19 @@ impl State {
                 reports.len()
             )));
         }
+        let iteration: usize = r.meta("iteration")?;
+        if iteration == 0 || iteration > max_iterations {
+            return Err(r.invalid(format!(
+                "iteration {iteration} of a term of at most {max_iterations}"
+            )));
+        }
         let next_row = r.row("next_row", n, op.chunk_rows())?;
         let mut u = r.f64s("u", next_row)?;
         u.resize(n, 0.0);
         Ok(State {
             first_pass: r.pass_no_later_than("first_pass", op.passes())?,
             frob: r.meta("frob")?,
-            iteration: r.meta("iteration")?,
+            iteration,
             sums: PassSums {
                 next_row,
                 u,
@@ -201,7 +212,7 @@ pub fn solve(
     let (n, k) = (op.rows(), op.cols());
     let mut st = match resume {
         None => State::fresh(n, k, terms, op.passes(), opts.seed),
-        Some(r) => State::load(r, op, terms)?,
+        Some(r) => State::load(r, op, terms, opts.max_iterations)?,
     };
     while st.term < terms {
         let j = st.term;

@@ -97,8 +97,19 @@ impl State {
         }
     }
 
-    fn load(mut r: Loaded, op: &AlignedOperator<'_>, l: usize) -> Result<(Self, PassSums)> {
+    fn load(
+        mut r: Loaded,
+        op: &AlignedOperator<'_>,
+        l: usize,
+        max_passes: usize,
+    ) -> Result<(Self, PassSums)> {
         let k = op.cols();
+        let pass: usize = r.meta("pass")?;
+        if pass > max_passes {
+            return Err(r.invalid(format!(
+                "subspace pass {pass} of a fit of at most {max_passes}"
+            )));
+        }
         let next_row = r.row("next_row", op.rows(), op.chunk_rows())?;
         let pending: usize = r.meta("pending_rows")?;
         if pending > super::tiles::TILE_ROWS || pending > next_row {
@@ -108,7 +119,7 @@ impl State {
         let m = r.f64s("m", l * l)?;
         let state = State {
             first_pass: r.pass_no_later_than("first_pass", op.passes())?,
-            pass: r.meta("pass")?,
+            pass,
             prev_energy: r.meta("prev_energy")?,
             z: Mat::from_fn(k, l, |i, j| z[j * k + i]),
         };
@@ -175,7 +186,7 @@ pub fn solve(
     let k = op.cols();
     let l = (terms + opts.oversampling).min(k).max(1);
     let (mut st, mut sums) = match resume {
-        Some(r) => State::load(r, op, l)?,
+        Some(r) => State::load(r, op, l, opts.max_passes)?,
         None => {
             let start = Mat::<f64>::from_fn(k, l, {
                 let cols: Vec<Vec<f64>> = (0..l)

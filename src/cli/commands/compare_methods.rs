@@ -23,8 +23,8 @@ use sssfactor::render::measure;
 pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let data = open_input(&a.input, &a.input_layout)?;
-    let dir = &a.output;
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let out_dir = super::OutputDir::create(&a.output)?;
+    let dir = out_dir.path();
     let files = ["tables.md", "compare.json"].map(|f| dir.join(f));
     for f in files
         .iter()

@@ -75,8 +75,8 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     let data = open_input(&a.input, &a.input_layout)?;
     let mut copts = compress_options(1, 0, a.budget.mem_budget, &a.solver)?;
     copts.terms = *a.terms.iter().max().unwrap_or(&1);
-    let dir = &a.output;
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let out_dir = super::OutputDir::create(&a.output)?;
+    let dir = out_dir.path();
     let files: Vec<PathBuf> = ["sweep.csv", "sweep.json", "sweep_quantized.csv"]
         .iter()
         .map(|f| dir.join(f))
