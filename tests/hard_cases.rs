@@ -330,7 +330,7 @@ fn float16_at_its_limits_and_float64_beyond_float32() {
     write_raw_npy(&path, "<f8", [4, 4, 3, 3, 3], &wide);
     let err = compress_error(&path);
     assert!(
-        err.contains("beyond float32")
+        err.contains("1e300 beyond")
             && err.contains("iy=1, ix=1")
             && err.contains("dy=1, dx=1")
             && err.contains("channel 2"),

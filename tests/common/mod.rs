@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod cli;
+pub mod forge;
 
 use faer::Mat;
 use sssfactor::dataset::{MemoryDataset, RowSource, Shape};

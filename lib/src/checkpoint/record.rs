@@ -202,6 +202,19 @@ impl Loaded {
         Ok(values)
     }
 
+    /// [`Loaded::f64s`] of a section whose infinities are meaningful (a
+    /// running maximum starts at -inf); NaN is still refused.
+    pub fn f64s_or_infinite(&mut self, name: &str, len: usize) -> Result<Vec<f64>> {
+        let values = self.typed(name, len, "f64", |a| match a {
+            Array::F64(v) => Some(v.into_owned()),
+            _ => None,
+        })?;
+        if let Some(i) = values.iter().position(|v| v.is_nan()) {
+            return Err(self.invalid(format!("section '{name}' holds NaN at element {i}")));
+        }
+        Ok(values)
+    }
+
     pub fn f32s(&mut self, name: &str, len: usize) -> Result<Vec<f32>> {
         let values = self.typed(name, len, "f32", |a| match a {
             Array::F32(v) => Some(v.into_owned()),

@@ -320,13 +320,12 @@ impl NpyDataset {
                 // one vectorized sweep (NaN is ignored by max), the search
                 // only when it found something
                 let largest = out.iter().fold(0f32, |m, v| m.max(v.abs()));
-                if largest > MAX_VALUE {
-                    if let Some(i) = out
+                if largest > MAX_VALUE
+                    && let Some(i) = out
                         .iter()
                         .position(|v| v.is_finite() && v.abs() > MAX_VALUE)
-                    {
-                        return Err((i, out[i] as f64));
-                    }
+                {
+                    return Err((i, out[i] as f64));
                 }
             }
             DType::F16 => {
@@ -354,10 +353,16 @@ impl NpyDataset {
         offset: (usize, usize),
         channel: usize,
     ) -> Error {
+        // a float32 value as float32 prints it (3.4e38, not 3.3999999521443642e38)
+        let shown = if (v as f32) as f64 == v {
+            format!("{:e}", v as f32)
+        } else {
+            format!("{v:e}")
+        };
         Error::BadValue {
             source_name: self.name(),
             what: format!(
-                "value {v:e} beyond ±{MAX_VALUE:e} (2^120), the largest the model's \
+                "value {shown} beyond ±{MAX_VALUE:e} (2^120), the largest the model's \
                  float32 values reconstruct without overflow (Rd is linear: scale the data down)"
             ),
             iy: row.0,

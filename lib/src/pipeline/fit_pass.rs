@@ -187,7 +187,7 @@ fn load(
         h: r.f64s("h", t * k)?,
         report: r.meta("report")?,
     };
-    let e = r.f64s("errors", 4)?;
+    let e = r.f64s_or_infinite("errors", 4)?;
     let shifts = r.u32s("row_shift", next_row * 2)?;
     let quant = match opts.quantize {
         None => None,
@@ -216,7 +216,7 @@ fn load(
     out.errors = sums_from(&e);
     if quantized {
         out.extremes = r.meta("extremes")?;
-        out.errors0 = sums_from(&r.f64s("errors0", 4)?);
+        out.errors0 = sums_from(&r.f64s_or_infinite("errors0", 4)?);
         out.codes = Codes {
             row_max: r.u32s("codes_row_max", next_row)?,
             f: as_i32(r.u32s("codes_f", next_row * t)?),
