@@ -21,6 +21,8 @@ struct Measured {
 }
 
 /// Runs `sssfactor ARGS` (stdout discarded), waiting at most PATIENCE.
+// reaped by wait4 below (which also gives its peak memory), not Child::wait
+#[allow(clippy::zombie_processes)]
 fn measured(args: &[&str]) -> Measured {
     let child = Command::new(BIN)
         .args(args)
@@ -506,7 +508,7 @@ fn claiming(model: &Path, h: u64, w: u64) -> Vec<u8> {
         };
         // per-row sections grow with the rows; g and h do not
         let len = b.len() as u64;
-        if len % old_n == 0 && !["g", "h"].contains(&sec.name.as_str()) {
+        if len.is_multiple_of(old_n) && !["g", "h"].contains(&sec.name.as_str()) {
             sec.raw = Raw::Zeros(len / old_n * n);
         }
     }
