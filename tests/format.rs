@@ -327,3 +327,40 @@ fn a_version_2_file_decodes_to_what_was_fitted_and_rewrites_identically() {
     read.write_to(&mut again).unwrap();
     assert!(again == bytes, "written back to other bytes");
 }
+
+#[test]
+fn forged_values_no_writer_makes_are_refused_at_open_naming_the_section() {
+    let tmp = tempfile::tempdir().unwrap();
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
+    let m = sssfactor::model::Model::open(&golden).unwrap();
+    // each forged through the library's own writer: every checksum right
+    let forge = |name: &str, edit: &dyn Fn(&mut sssfactor::model::Parts)| -> String {
+        let mut parts = m.parts();
+        edit(&mut parts);
+        let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
+        let mut bytes = Vec::new();
+        forged.write_to(&mut bytes).unwrap();
+        refusal(tmp.path(), name, bytes)
+    };
+    let cases: [(&str, &dyn Fn(&mut sssfactor::model::Parts), &str); 7] = [
+        ("max-nan.sssf", &|p| p.row_max[3] = f32::NAN, "'row_max'"),
+        (
+            "max-neg.sssf",
+            &|p| p.row_max[3] = -1.0,
+            "negative row maximum",
+        ),
+        ("f-inf.sssf", &|p| p.f[5] = f32::INFINITY, "'f'"),
+        ("g-neg.sssf", &|p| p.g[0] = -0.5, "'g'"),
+        ("g-nan.sssf", &|p| p.g[1] = f64::NAN, "'g'"),
+        ("h-nan.sssf", &|p| p.h[2] = f32::NAN, "'h'"),
+        (
+            "beta-inf.sssf",
+            &|p| p.beta[9] = f32::NEG_INFINITY,
+            "'beta'",
+        ),
+    ];
+    for (name, edit, needle) in cases {
+        let e = forge(name, edit);
+        assert!(e.contains(name) && e.contains(needle), "{name}: {e}");
+    }
+}

@@ -247,3 +247,54 @@ fn a_damaged_checkpoint_is_refused() {
     let err = checkpointer(&path, &src, &opts).load().err().unwrap();
     assert!(err.to_string().contains("truncated"), "{err}");
 }
+
+#[test]
+fn forged_checkpoints_with_valid_checksums_are_refused_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = interrupted_checkpoint(dir.path());
+    let src = dataset();
+    let opts = options(Solver::Rank1);
+    let good = common::forge::Container::parse(&std::fs::read(&path).unwrap());
+    assert!(good.header["meta"]["iteration"].is_u64(), "{}", good.header);
+    let resumed = |edit: &dyn Fn(&mut common::forge::Container)| -> String {
+        let mut c = common::forge::Container::parse(&std::fs::read(&path).unwrap());
+        edit(&mut c);
+        let forged = dir.path().join("forged.ckpt");
+        std::fs::write(&forged, c.build(true)).unwrap();
+        let ckpt = checkpointer(&forged, &src, &opts);
+        let err = match ckpt.load() {
+            Err(e) => e,
+            Ok(resume) => {
+                pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, Some(resume))
+                    .err()
+                    .expect("a forged checkpoint was resumed")
+            }
+        };
+        let msg = err.to_string();
+        assert!(msg.contains("forged.ckpt"), "{msg}");
+        msg
+    };
+    // the forge itself: an unedited rebuild resumes
+    let c = common::forge::Container::parse(&std::fs::read(&path).unwrap());
+    std::fs::write(dir.path().join("same.ckpt"), c.build(true)).unwrap();
+    let ckpt = checkpointer(&dir.path().join("same.ckpt"), &src, &opts);
+    let resume = ckpt.load().unwrap();
+    pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, Some(resume)).unwrap();
+    // counts no run reaches (u64::MAX would wrap the pass count)
+    let msg = resumed(&|c| c.header["passes"] = u64::MAX.into());
+    assert!(msg.contains("'passes'"), "{msg}");
+    let msg = resumed(&|c| c.header["bytes_read"] = (1u64 << 60).into());
+    assert!(msg.contains("'bytes_read'"), "{msg}");
+    // an iteration past the cap
+    let msg = resumed(&|c| c.header["meta"]["iteration"] = 1_000_000_000u64.into());
+    assert!(msg.contains("iteration 1000000000"), "{msg}");
+    // a NaN in the solver's state, named before any work
+    let msg = resumed(&|c| {
+        let h = c.section_mut("h");
+        h[8..16].copy_from_slice(&f64::NAN.to_le_bytes());
+    });
+    assert!(
+        msg.contains("section 'h'") && msg.contains("non-finite"),
+        "{msg}"
+    );
+}
