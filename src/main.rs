@@ -10,12 +10,62 @@ use clap::Parser;
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// Below this `--mem-budget`, freed memory goes back to the system at once
+/// (mimalloc keeps it some milliseconds by default, and commits arenas
+/// eagerly): the tens of MiB it would hold are then a large part of the
+/// budget. At once costs about 10% in time (docs/architecture.md), so
+/// larger budgets, where those MiB do not matter, keep the defaults.
+const PROMPT_PURGE_BELOW: u64 = 512 << 20;
+
+/// mimalloc's option numbers (mimalloc.h, `mi_option_e`, the same in its
+/// v2 and v3): not exported as constants by libmimalloc-sys.
+const MI_OPTION_ARENA_EAGER_COMMIT: libmimalloc_sys::mi_option_t = 4;
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// The environment mimalloc reads when it starts, for the same options.
+const PROMPT_PURGE_ENV: [(&str, &str); 2] = [
+    ("MIMALLOC_PURGE_DELAY", "0"),
+    ("MIMALLOC_ARENA_EAGER_COMMIT", "0"),
+];
+
+/// Makes the allocator return freed memory at once when the budget is
+/// small. mimalloc commits its first arena as it starts, before `main`,
+/// so the options take full effect only from the environment: the
+/// process replaces itself (same pid, arguments and descriptors) with
+/// them set, once. If that fails the options are set here, which holds
+/// the budget less tightly (measured in docs/architecture.md).
+fn hold_small_budgets(budget: Option<u64>) {
+    if !budget.is_some_and(|b| b < PROMPT_PURGE_BELOW) {
+        return;
+    }
+    if std::env::var_os(PROMPT_PURGE_ENV[0].0).is_none()
+        && let Ok(exe) = std::env::current_exe()
+    {
+        use std::os::unix::process::CommandExt;
+        let mut again = std::process::Command::new(exe);
+        again.args(std::env::args_os().skip(1));
+        again.arg0(std::env::args_os().next().unwrap_or_default());
+        for (k, v) in PROMPT_PURGE_ENV {
+            again.env(k, v);
+        }
+        // returns only if the exec failed
+        let _ = again.exec();
+    }
+    // SAFETY: sets two integer options, before any thread is started
+    // (mimalloc's option calls are not thread-safe)
+    unsafe {
+        libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, 0);
+        libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_EAGER_COMMIT, 0);
+    }
+}
+
 mod cli;
 
 use cli::args::{Cli, EXIT_INTERRUPTED};
 
 fn main() {
     let cli = Cli::parse();
+    hold_small_budgets(cli.command.mem_budget());
     let result = sssfactor::threads::configure(cli.threads).and_then(|()| cli::commands::run(&cli));
     match result {
         Ok(()) => {}

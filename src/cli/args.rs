@@ -103,6 +103,26 @@ pub enum Command {
     Generate(GenerateArgs),
 }
 
+impl Command {
+    /// The command's --mem-budget, if it has one.
+    pub fn mem_budget(&self) -> Option<u64> {
+        let b = match self {
+            Command::Compress(a) => &a.budget,
+            Command::CompareMethods(a) => &a.budget,
+            Command::Sweep(a) => &a.budget,
+            Command::Convert(a) => &a.budget,
+            Command::Decode(a) => &a.budget,
+            Command::Eval(a) => &a.budget,
+            Command::Simulate(a) => &a.budget,
+            Command::Generate(a) => &a.budget,
+            Command::Render(a) => &a.budget,
+            Command::Albedo(a) => &a.budget,
+            Command::Demo(_) | Command::Inspect(_) | Command::Compare(_) => return None,
+        };
+        Some(b.mem_budget)
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct Budget {
     /// Memory the command may keep resident: row blocks plus the model being
