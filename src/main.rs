@@ -35,7 +35,7 @@ const PROMPT_PURGE_ENV: [(&str, &str); 2] = [
 /// them set, once. If that fails the options are set here, which holds
 /// the budget less tightly (measured in docs/architecture.md).
 fn hold_small_budgets(budget: Option<u64>) {
-    if !budget.is_some_and(|b| b < PROMPT_PURGE_BELOW) {
+    if budget.is_none_or(|b| b >= PROMPT_PURGE_BELOW) {
         return;
     }
     if std::env::var_os(PROMPT_PURGE_ENV[0].0).is_none()

@@ -342,7 +342,8 @@ fn forged_values_no_writer_makes_are_refused_at_open_naming_the_section() {
         forged.write_to(&mut bytes).unwrap();
         refusal(tmp.path(), name, bytes)
     };
-    let cases: [(&str, &dyn Fn(&mut sssfactor::model::Parts), &str); 7] = [
+    type Edit<'a> = &'a dyn Fn(&mut sssfactor::model::Parts);
+    let cases: [(&str, Edit, &str); 7] = [
         ("max-nan.sssf", &|p| p.row_max[3] = f32::NAN, "'row_max'"),
         (
             "max-neg.sssf",

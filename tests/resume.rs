@@ -265,9 +265,16 @@ fn forged_checkpoints_with_valid_checksums_are_refused_naming_the_file() {
         let err = match ckpt.load() {
             Err(e) => e,
             Ok(resume) => {
-                pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, Some(resume))
-                    .err()
-                    .expect("a forged checkpoint was resumed")
+                match pipeline::compress_resumable(
+                    &src,
+                    &opts,
+                    &common::hidden(),
+                    &ckpt,
+                    Some(resume),
+                ) {
+                    Err(e) => e,
+                    Ok(_) => panic!("a forged checkpoint was resumed"),
+                }
             }
         };
         let msg = err.to_string();
