@@ -694,3 +694,69 @@ fn values_beyond_what_float32_reconstructs_are_refused_by_position() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn messages_say_what_a_file_is_and_show_the_bad_token() {
+    let dir = tempfile::tempdir().unwrap();
+    // a checkpoint where a model is wanted
+    let src = sssfactor::synth::Synthetic::new(
+        (40, 40),
+        (15, 15),
+        3,
+        sssfactor::synth::Pattern::Veins(3.0),
+    );
+    let opts = sssfactor::pipeline::CompressOptions {
+        terms: 4,
+        degree: 2,
+        solver: sssfactor::solve::Solver::Gram,
+        mem_budget: 16 << 20,
+        ..Default::default()
+    };
+    let ckpt_path = dir.path().join("run.ckpt");
+    let ckpt = sssfactor::checkpoint::Checkpointer::new(
+        ckpt_path.clone(),
+        sssfactor::pipeline::identity(&src, &opts).to_json(),
+        Duration::ZERO,
+        std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+    )
+    .stop_after(2);
+    let r = sssfactor::pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, None);
+    assert!(
+        matches!(r, Err(sssfactor::Error::Interrupted { .. })),
+        "{:?}",
+        r.err()
+    );
+    let out = s(&dir.path().join("x.npy"));
+    for args in [
+        vec!["decode", &s(&ckpt_path), "-o", &out],
+        vec!["albedo", &s(&ckpt_path), "-o", &out],
+    ] {
+        let m = measured(&args);
+        refused_within(
+            &m,
+            1,
+            &["run.ckpt", "a checkpoint of an interrupted compression"],
+        );
+    }
+    // .npy headers: the offending token, not an empty one
+    let npy = dir.path().join("bad.npy");
+    for (dict, token) in [
+        (
+            "{'descr': '<f4', 'fortran_order': False, 'shape': (2, -3, 3, 3, 1), }",
+            "'-3'",
+        ),
+        (
+            "{'descr': '<f4', 'fortran_order': 'no', 'shape': (2, 3, 3, 3, 1), }",
+            "''no''",
+        ),
+    ] {
+        let mut bytes = vec![0x93, b'N', b'U', b'M', b'P', b'Y', 1, 0];
+        let text = format!("{dict:<118}\n");
+        bytes.extend_from_slice(&(text.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(text.as_bytes());
+        bytes.extend_from_slice(&[0u8; 2 * 3 * 3 * 3 * 4]);
+        std::fs::write(&npy, bytes).unwrap();
+        let m = measured(&["compress", &s(&npy), "-o", &s(&dir.path().join("y.sssf"))]);
+        refused_within(&m, 1, &["bad.npy", token]);
+    }
+}

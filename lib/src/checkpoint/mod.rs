@@ -312,26 +312,28 @@ pub fn is_checkpoint(path: &Path) -> bool {
     let Ok(file) = crate::input::open_unrecorded(path) else {
         return false;
     };
-    let mut reader = file.take(file::PREAMBLE_LEN as u64);
-    let mut preamble = Vec::new();
-    if reader.read_to_end(&mut preamble).is_err()
-        || preamble.len() < file::PREAMBLE_LEN
-        || preamble[..8] != file::MAGIC
+    // the preamble and at most a MiB of header
+    let mut prefix = Vec::new();
+    if file
+        .take(file::PREAMBLE_LEN as u64 + (1 << 20))
+        .read_to_end(&mut prefix)
+        .is_err()
     {
         return false;
     }
-    let header_len = u32::from_le_bytes(preamble[12..16].try_into().expect("4"));
-    let mut header = Vec::new();
-    let mut file = reader.into_inner();
-    if header_len > 1 << 20
-        || (&mut file)
-            .take(header_len as u64)
-            .read_to_end(&mut header)
-            .is_err()
-    {
+    looks_like_checkpoint(&prefix)
+}
+
+/// [`is_checkpoint`] of a file's first bytes (its preamble and header).
+pub fn looks_like_checkpoint(prefix: &[u8]) -> bool {
+    if prefix.len() < file::PREAMBLE_LEN || prefix[..8] != file::MAGIC {
         return false;
     }
-    serde_json::from_slice::<Value>(&header).is_ok_and(|h| h["format"] == FORMAT)
+    let header_len = u32::from_le_bytes(prefix[12..16].try_into().expect("4")) as usize;
+    let Some(header) = prefix.get(file::PREAMBLE_LEN..file::PREAMBLE_LEN + header_len) else {
+        return false;
+    };
+    serde_json::from_slice::<Value>(header).is_ok_and(|h| h["format"] == FORMAT)
 }
 
 /// Reads and verifies a checkpoint file: its header and sections.

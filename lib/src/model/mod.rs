@@ -638,7 +638,12 @@ fn read_table(path: &Path, bytes: &[u8]) -> Result<(Header, file::Table)> {
 /// header claims.
 pub fn read_header(path: &Path) -> Result<(Header, Vec<SectionSize>)> {
     let bytes = crate::input::read(path, u64::MAX, "a .sssf model")?;
-    let (header, table) = read_table(path, &bytes)?;
+    header_from_bytes(path, &bytes)
+}
+
+/// [`read_header`] of a file's bytes; `path` names it in errors.
+pub fn header_from_bytes(path: &Path, bytes: &[u8]) -> Result<(Header, Vec<SectionSize>)> {
+    let (header, table) = read_table(path, bytes)?;
     let sizes = section_sizes(&header, &table);
     Ok((header, sizes))
 }
