@@ -662,6 +662,17 @@ fn bounds_on_threads_thresholds_and_sizes_are_usage_or_option_errors() {
         "0",
     ]);
     refused_within(&r, 2, &["--sizes"]);
+    // refused after the folder was made: it goes again
+    let r = measured(&[
+        "compare-methods",
+        &f.p("d.npy"),
+        "-o",
+        &s(&dir),
+        "--ranks",
+        "0",
+    ]);
+    refused_within(&r, 1, &["--ranks"]);
+    assert!(!dir.exists(), "an option error left {}", dir.display());
     let r = measured(&["sweep", &f.p("d.npy"), "-o", &s(&dir), "-T", "0"]);
     assert!(matches!(r.code, Some(1 | 2)), "{}", r.stderr);
     assert!(!dir.exists(), "an option error left {}", dir.display());
@@ -759,4 +770,32 @@ fn messages_say_what_a_file_is_and_show_the_bad_token() {
         let m = measured(&["compress", &s(&npy), "-o", &s(&dir.path().join("y.sssf"))]);
         refused_within(&m, 1, &["bad.npy", token]);
     }
+    // a header error is the header's, not the first section's
+    let model = dir.path().join("m.sssf");
+    ok(&run(&[
+        "generate",
+        "-o",
+        &s(&dir.path().join("d.npy")),
+        "--grid",
+        "6",
+        "--kernel",
+        "3",
+        "-q",
+    ]));
+    ok(&run(&[
+        "compress",
+        &s(&dir.path().join("d.npy")),
+        "-o",
+        &s(&model),
+        "-T",
+        "1",
+        "-q",
+    ]));
+    let mut c = Container::parse(&std::fs::read(&model).unwrap());
+    c.header.as_object_mut().unwrap().remove("method");
+    let forged = dir.path().join("nomethod.sssf");
+    std::fs::write(&forged, c.build(false)).unwrap();
+    let m = measured(&["inspect", &s(&forged)]);
+    refused_within(&m, 1, &["nomethod.sssf", "header: missing field `method`"]);
+    assert!(!m.stderr.contains("section '"), "{}", m.stderr);
 }
