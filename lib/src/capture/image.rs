@@ -18,8 +18,9 @@ pub enum Expect {
 }
 
 /// The most a standalone image (a render to compare, a layout map) may
-/// decode to: 4 GiB of f32 samples, a 16k x 16k RGBA image.
-pub const MAX_IMAGE_BYTES: u64 = 4 << 30;
+/// decode to: 256 MiB of f32 samples, a 4096 x 4096 RGBA image (renders
+/// have a pixel per light point; a hostile header may claim anything).
+pub const MAX_IMAGE_BYTES: u64 = 256 << 20;
 
 /// The first valid layer of an OpenEXR file, full resolution, every
 /// channel, once its header passed `expect`. exr's own threads are off:

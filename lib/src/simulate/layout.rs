@@ -56,7 +56,17 @@ pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), St
     let mut reader = decoder
         .read_info()
         .map_err(|e| format!("unreadable PNG: {e}"))?;
-    let size = reader.output_buffer_size().ok_or("the PNG is too large")?;
+    // the header's size is a claim: checked before the buffer is made
+    let size = reader
+        .output_buffer_size()
+        .filter(|&n| n as u64 <= crate::capture::MAX_IMAGE_BYTES)
+        .ok_or_else(|| {
+            let info = reader.info();
+            format!(
+                "the PNG claims {} x {} pixels, more than an image map may hold",
+                info.width, info.height
+            )
+        })?;
     let mut buf = vec![0u8; size];
     let info = reader
         .next_frame(&mut buf)
