@@ -125,12 +125,18 @@ pub fn record(path: &Path) {
     }
 }
 
-/// The input that `path` is the same file as, if it is one.
+/// The input that `path` is the same file as, if it is one. An entry
+/// whose path no longer names the file it was read as (deleted, or
+/// replaced) is stale and dropped: its inode may have been reused by a new
+/// file (a long-running process, such as a test harness, reads and
+/// deletes many files).
 pub fn recorded_as(path: &Path) -> Option<PathBuf> {
     let meta = std::fs::metadata(path).ok()?;
-    let read = READ.lock().unwrap_or_else(|e| e.into_inner());
+    let same = |m: &Metadata, dev: u64, ino: u64| m.dev() == dev && m.ino() == ino;
+    let mut read = READ.lock().unwrap_or_else(|e| e.into_inner());
+    read.retain(|(dev, ino, p)| std::fs::metadata(p).is_ok_and(|m| same(&m, *dev, *ino)));
     read.iter()
-        .find(|(dev, ino, _)| *dev == meta.dev() && *ino == meta.ino())
+        .find(|(dev, ino, _)| same(&meta, *dev, *ino))
         .map(|(_, _, p)| p.clone())
 }
 
@@ -258,5 +264,15 @@ mod tests {
         let other = dir.path().join("d.txt");
         std::fs::write(&other, b"y").unwrap();
         assert_eq!(recorded_as(&other), None);
+        // an entry whose path no longer names its file is stale (once
+        // deleted, an inode may be reused by a new file): here the inode
+        // lives on under another name, which the entry no longer claims
+        let gone = dir.path().join("e.txt");
+        std::fs::write(&gone, b"z").unwrap();
+        read(&gone, 10, "a test").unwrap();
+        assert!(recorded_as(&gone).is_some());
+        let moved = dir.path().join("f.txt");
+        std::fs::rename(&gone, &moved).unwrap();
+        assert_eq!(recorded_as(&moved), None);
     }
 }
