@@ -211,7 +211,8 @@ fn hostile_files_exit_with_one_and_leave_nothing_behind() {
     for (name, bytes) in datasets.iter().chain(&models) {
         std::fs::write(p(name), bytes).unwrap();
     }
-    let out = p("out.file");
+    let out = p("out.sssf");
+    let out_data = p("out.npy");
     // each run with the file its message must name
     let mut runs: Vec<(Vec<String>, String)> = Vec::new();
     for (name, _) in &datasets {
@@ -234,7 +235,7 @@ fn hostile_files_exit_with_one_and_leave_nothing_behind() {
         let culprit = s(&p(name));
         runs.push((vec!["inspect".into(), culprit.clone()], culprit.clone()));
         runs.push((
-            vec!["decode".into(), culprit.clone(), "-o".into(), s(&out)],
+            vec!["decode".into(), culprit.clone(), "-o".into(), s(&out_data)],
             culprit.clone(),
         ));
         runs.push((
@@ -260,7 +261,10 @@ fn hostile_files_exit_with_one_and_leave_nothing_behind() {
             err.contains(&culprit),
             "{argv:?}: the message does not name {culprit}: {err}"
         );
-        assert!(!out.exists(), "{argv:?} left an output behind");
+        assert!(
+            !out.exists() && !out_data.exists(),
+            "{argv:?} left an output behind"
+        );
     }
     // an unwritable destination directory (even for root: /proc)
     let r = sssfactor(&[
@@ -367,4 +371,119 @@ fn the_file_is_the_same_bytes_for_any_threads_and_budget() {
         models[0], models[1],
         "sweep: threads and budget change the models (f32 and quantized)"
     );
+}
+
+/// Asserts a usage error (exit 2) whose message holds every needle.
+fn usage(args: &[&str], needles: &[&str]) {
+    let r = sssfactor(args);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: {n:?} not in {err}");
+    }
+}
+
+#[test]
+fn outputs_are_named_as_what_is_written_and_bad_values_are_usage_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    generate(&dir.path().join("d.npy"), "6", "5");
+    let (d, m) = (p("d.npy"), p("m.sssf"));
+    // a name that says another format than the one written
+    usage(
+        &["compress", &d, "-o", &p("x.npy")],
+        &["a .sssf model", "x.sssf"],
+    );
+    usage(
+        &["compress", &d, "-o", &m, "--keep-dataset", &p("k.json")],
+        &["k.npy"],
+    );
+    json_of(&sssfactor(&["compress", &d, "-o", &m, "-T", "2", "--json"]));
+    usage(
+        &["decode", &m, "-o", &p("y.exr")],
+        &["an Rd dataset", "y.npy"],
+    );
+    usage(&["albedo", &m, "-o", &p("a.png")], &["OpenEXR", "a.exr"]);
+    usage(&["generate", "-o", &p("g.sssf")], &["g.npy"]);
+    usage(
+        &["convert", &p("cap"), "-o", &p("c.sssf"), "--kernel", "5"],
+        &["c.npy"],
+    );
+    let scene = p("spot.toml");
+    std::fs::write(&scene, sssfactor(&["render", "--example"]).stdout).unwrap();
+    usage(
+        &["render", &scene, "--material", &m, "-o", &p("r.png")],
+        &["--png", "r.exr"],
+    );
+    usage(
+        &[
+            "render",
+            &scene,
+            "--material",
+            &m,
+            "-o",
+            &p("r.exr"),
+            "--png",
+            &p("r.jpg"),
+        ],
+        &["r.png"],
+    );
+    for gone in [
+        "x.npy", "k.json", "y.exr", "a.png", "g.sssf", "c.sssf", "r.png", "r.exr",
+    ] {
+        assert!(!dir.path().join(gone).exists(), "{gone} was written");
+    }
+    // extensions compare without case
+    json_of(&sssfactor(&["decode", &m, "-o", &p("UP.NPY"), "--json"]));
+    let sim = p("v.NPY");
+    sssfactor(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        &sim,
+        "--grid",
+        "4",
+        "--kernel",
+        "5",
+        "-q",
+    ]);
+    assert!(
+        Path::new(&sim).is_file(),
+        "v.NPY is a dataset, not a capture folder"
+    );
+    // compare --diff writes exactly the name given
+    let r = p("r.exr");
+    json_of(&sssfactor(&[
+        "render",
+        &scene,
+        "--material",
+        &m,
+        "-o",
+        &r,
+        "--json",
+    ]));
+    let diff = p("diff.png");
+    let c = json_of(&sssfactor(&[
+        "compare", &r, &r, "--diff", &diff, "--scale", "5", "--json",
+    ]));
+    assert_eq!(c["diff"].as_str(), Some(diff.as_str()));
+    assert!(Path::new(&diff).is_file());
+    // values the parser can judge alone are usage errors
+    usage(
+        &["compress", &d, "-o", &p("t0.sssf"), "-T", "0"],
+        &["--terms"],
+    );
+    usage(
+        &["convert", &p("cap"), "-o", &p("c.npy"), "--kernel", "14"],
+        &["odd", "15x15"],
+    );
+    usage(
+        &["generate", "-o", &p("g.npy"), "--kernel", "4x5"],
+        &["odd"],
+    );
+    // the top-level help lists every exit status
+    let help = String::from_utf8_lossy(&sssfactor(&["--help"]).stdout).into_owned();
+    for status in ["0 success", "1 error", "2 usage error", "75", "130/143"] {
+        assert!(help.contains(status), "{status} not in --help");
+    }
 }

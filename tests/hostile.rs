@@ -138,7 +138,17 @@ impl Fixture {
         ]));
         std::fs::write(f.path("spot.toml"), run(&["render", "--example"]).stdout).unwrap();
         std::os::unix::fs::symlink("d.npy", f.path("link.npy")).unwrap();
-        std::fs::hard_link(f.path("d.npy"), f.path("hard.npy")).unwrap();
+        // the inputs again under names an output of another kind may have
+        for (input, alias) in [
+            ("d.npy", "d-as.sssf"),
+            ("d.npy", "d-as.png"),
+            ("m.sssf", "m-as.npy"),
+            ("m.sssf", "m-as.exr"),
+            ("spot.toml", "spot-as.exr"),
+        ] {
+            std::fs::hard_link(f.path(input), f.path(alias)).unwrap();
+        }
+        std::os::unix::fs::symlink("d.npy", f.path("d-link-as.sssf")).unwrap();
         f
     }
     fn path(&self, name: &str) -> PathBuf {
@@ -152,51 +162,72 @@ impl Fixture {
 #[test]
 fn no_output_ever_replaces_a_file_the_command_reads() {
     let f = Fixture::new();
-    let (d, m, link, hard) = (
-        f.p("d.npy"),
-        f.p("m.sssf"),
-        f.p("link.npy"),
-        f.p("hard.npy"),
-    );
+    let (d, m, link) = (f.p("d.npy"), f.p("m.sssf"), f.p("link.npy"));
     let scene = f.p("spot.toml");
     let before = snapshot(f.dir.path());
+    // the same file under an output's name: a hard link, a symlink, or
+    // reached through a symlinked input
+    let (d_sssf, d_link_sssf, d_png) = (f.p("d-as.sssf"), f.p("d-link-as.sssf"), f.p("d-as.png"));
+    let (m_npy, m_exr, scene_exr) = (f.p("m-as.npy"), f.p("m-as.exr"), f.p("spot-as.exr"));
+    let r_exr = f.p("r.exr");
     let cases: Vec<Vec<&str>> = vec![
-        vec!["compress", &d, "-o", &d, "--force", "-T", "2", "-q"],
-        vec!["compress", &link, "-o", &d, "--force", "-T", "2", "-q"],
-        vec!["compress", &d, "-o", &hard, "--force", "-T", "2", "-q"],
-        vec!["compress", &d, "-o", &link, "--force", "-T", "2", "-q"],
-        vec!["decode", &m, "-o", &m, "--force", "-q"],
-        vec!["render", &scene, "--material", &m, "-o", &scene, "--force"],
+        vec!["compress", &d, "-o", &d_sssf, "--force", "-T", "2", "-q"],
+        vec!["compress", &link, "-o", &d_sssf, "--force", "-T", "2", "-q"],
+        vec![
+            "compress",
+            &d,
+            "-o",
+            &d_link_sssf,
+            "--force",
+            "-T",
+            "2",
+            "-q",
+        ],
+        vec![
+            "compress", &d, "-o", &d_sssf, "--force", "--method", "nmf", "-T", "2", "-q",
+        ],
+        vec!["decode", &m, "-o", &m_npy, "--force", "-q"],
+        vec![
+            "render",
+            &scene,
+            "--material",
+            &m,
+            "-o",
+            &scene_exr,
+            "--force",
+        ],
         vec![
             "render",
             &scene,
             "--material",
             &d,
             "-o",
-            "r.exr",
+            &r_exr,
             "--png",
-            &hard,
+            &d_png,
             "--force",
         ],
-        vec!["albedo", &m, "-o", &m, "--force"],
-        vec![
-            "eval",
-            &m,
-            "--against",
-            &d,
-            "--render",
-            &scene,
-            "--no-render",
-        ],
+        vec!["albedo", &m, "-o", &m_exr, "--force"],
     ];
-    for args in &cases[..cases.len() - 1] {
+    for args in &cases {
         let out = measured(args);
         assert_eq!(out.code, Some(1), "{args:?}: {}", out.stderr);
         refused_within(&out, 1, &["never replaces a file the command reads"]);
         assert_eq!(snapshot(f.dir.path()), before, "{args:?} changed a file");
     }
+    // the same name: refused already by the parser, as a name that says
+    // another format
+    for args in [
+        vec!["compress", &d, "-o", &d, "--force", "-q"],
+        vec!["decode", &m, "-o", &m, "--force", "-q"],
+        vec!["albedo", &m, "-o", &m, "--force"],
+    ] {
+        let out = measured(&args);
+        refused_within(&out, 2, &["this writes"]);
+        assert_eq!(snapshot(f.dir.path()), before, "{args:?} changed a file");
+    }
     // a checkpoint path that is the input or the output
-    let out = measured(&["compress", &d, "-o", &f.p("x.sssf"), "--checkpoint", &hard]);
+    let out = measured(&["compress", &d, "-o", &f.p("x.sssf"), "--checkpoint", &link]);
     refused_within(&out, 1, &["--checkpoint"]);
     assert_eq!(snapshot(f.dir.path()), before);
 }
@@ -216,8 +247,11 @@ fn a_capture_folder_s_files_are_never_outputs_or_working_files() {
         "5",
         "-q",
     ]));
-    let manifest = s(&f.path("cap/capture.json"));
-    let image = s(&f.path("cap/img_00001.exr"));
+    // the manifest and an image under the names of a dataset output
+    std::fs::hard_link(f.path("cap/capture.json"), f.path("cap/manifest.npy")).unwrap();
+    std::fs::hard_link(f.path("cap/img_00001.exr"), f.path("cap/image.npy")).unwrap();
+    let manifest = s(&f.path("cap/manifest.npy"));
+    let image = s(&f.path("cap/image.npy"));
     let out_model = f.p("x.sssf");
     // a user's file where compress would put its working dataset
     std::fs::write(f.path("x.sssf.dataset.npy"), b"precious").unwrap();
@@ -252,7 +286,7 @@ fn a_capture_folder_s_files_are_never_outputs_or_working_files() {
                 "--force",
                 "-q",
             ],
-            "capture.json",
+            "manifest.npy",
         ),
         (
             vec![
@@ -269,19 +303,19 @@ fn a_capture_folder_s_files_are_never_outputs_or_working_files() {
                 "--force",
                 "-q",
             ],
-            "img_00001.exr",
+            "image.npy",
         ),
         (
             vec![
                 "convert", &cap, "-o", &manifest, "--kernel", "5", "--force", "-q",
             ],
-            "capture.json",
+            "manifest.npy",
         ),
         (
             vec![
                 "convert", &cap, "-o", &image, "--kernel", "5", "--force", "-q",
             ],
-            "img_00001.exr",
+            "image.npy",
         ),
     ] {
         let out = measured(&args);
@@ -543,6 +577,7 @@ fn a_file_claiming_a_huge_shape_is_refused_before_it_is_decoded() {
     assert_eq!(shown["shape"][0], 6000);
     // everything that decodes checks the budget first
     let out = f.p("out.npy");
+    let out_exr = f.p("out.exr");
     let (m_, d) = (s(&forged), f.p("d.npy"));
     let scene = f.p("spot.toml");
     for args in [
@@ -555,11 +590,11 @@ fn a_file_claiming_a_huge_shape_is_refused_before_it_is_decoded() {
             "--material",
             &m_,
             "-o",
-            &out,
+            &out_exr,
             "--mem-budget",
             "64M",
         ],
-        vec!["albedo", &m_, "-o", &out, "--mem-budget", "64M"],
+        vec!["albedo", &m_, "-o", &out_exr, "--mem-budget", "64M"],
     ] {
         let m = measured(&args);
         refused_within(&m, 1, &["--mem-budget", "huge.sssf"]);
@@ -738,9 +773,10 @@ fn messages_say_what_a_file_is_and_show_the_bad_token() {
         r.err()
     );
     let out = s(&dir.path().join("x.npy"));
+    let out_exr = s(&dir.path().join("x.exr"));
     for args in [
         vec!["decode", &s(&ckpt_path), "-o", &out],
-        vec!["albedo", &s(&ckpt_path), "-o", &out],
+        vec!["albedo", &s(&ckpt_path), "-o", &out_exr],
     ] {
         let m = measured(&args);
         refused_within(

@@ -233,10 +233,10 @@ fn baseline_options_are_checked() {
         ],
         "-P",
     );
-    refused(
-        &["compress", &data, "-o", &file, "--method", "nmf", "-T", "0"],
-        "-T",
-    );
+    // a usage error (2), refused by the parser
+    let out = run(&["compress", &data, "-o", &file, "--method", "nmf", "-T", "0"]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--terms"));
     assert!(!Path::new(&file).exists());
     let out = s(&tmp.path().join("cmp"));
     refused(

@@ -169,8 +169,8 @@ fn compare_equals_an_independent_rmse_and_writes_its_difference() {
         .fold(0.0, f64::max);
     assert_eq!(c["max_abs_err"].as_f64().unwrap(), max);
     assert!(c["psnr"].as_f64().unwrap() > 0.0);
-    // the scale is in the file name
-    let written = tmp.path().join("diff_x5.png");
+    // written under exactly the name given
+    let written = tmp.path().join("diff.png");
     assert_eq!(c["diff"].as_str().unwrap(), s(&written));
     let png = std::fs::read(&written).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");

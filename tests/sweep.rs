@@ -521,7 +521,10 @@ fn bad_sweep_options_are_named() {
     let tmp = tempfile::tempdir().unwrap();
     let data = dataset(tmp.path());
     let out = s(&tmp.path().join("sw"));
-    refused(&run(&["sweep", &data, "-T", "0,2", "-o", &out, "-q"]), "-T");
+    usage_error(
+        &run(&["sweep", &data, "-T", "0,2", "-o", &out, "-q"]),
+        "--terms",
+    );
     refused(&run(&["sweep", &data, "-P", "40", "-o", &out, "-q"]), "-P");
     // more candidates than spill files allowed: refused before any pass
     let many: Vec<String> = (1..=130).map(|t| t.to_string()).collect();
@@ -544,7 +547,7 @@ fn bad_sweep_options_are_named() {
         &run(&["compress", &data, "-o", &file, "--target-rmse", "0", "-q"]),
         "--target-rmse",
     );
-    refused(
+    usage_error(
         &run(&[
             "compress",
             &data,
@@ -556,7 +559,7 @@ fn bad_sweep_options_are_named() {
             "0",
             "-q",
         ]),
-        "-T",
+        "--terms",
     );
     let both = run(&[
         "compress",

@@ -32,7 +32,7 @@ for preset in chessboard8 veined-marble; do
     r=$("$bin" render "$work/spot.toml" --material "$model" -o "$work/$preset-$method.exr" \
       --png "$out/$preset-$method.png" --white "$white" --json --force)
     cmp=$("$bin" compare "$work/$preset-ref.exr" "$work/$preset-$method.exr" --json \
-      --diff "$out/$preset-$method-diff.png" --scale 5 --force)
+      --diff "$out/$preset-$method-diff_x5.png" --scale 5 --force)
     python3 - "$preset" "$method" "$args" "$c" "$r" "$cmp" <<'PY'
 import json, sys
 preset, method, args, c, r, cmp = sys.argv[1], sys.argv[2], sys.argv[3], *map(json.loads, sys.argv[4:])

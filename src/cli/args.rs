@@ -7,9 +7,9 @@ use clap::{Args, Parser, Subcommand};
 
 use super::help::*;
 use super::values::{
-    LayoutArg, MethodArg, OnBadImageArg, Quantize, ShiftArg, SolverArg, at_least_one, finite,
-    finite_nonnegative, finite_positive, lib_enum, pair, pattern, positive_size, quantize, seconds,
-    size,
+    LayoutArg, MethodArg, OnBadImageArg, Quantize, ShiftArg, SolverArg, at_least_one, exr_out,
+    finite, finite_nonnegative, finite_positive, kernel, lib_enum, npy_out, pair, pattern, png_out,
+    positive_size, quantize, seconds, size, sssf_out,
 };
 
 use sssfactor::capture::OnBadImage;
@@ -140,7 +140,7 @@ pub struct InputLayout {
     pub layout: Layout,
     /// Window for --layout full, or cropped around each light of a capture
     /// folder: K (square) or KHxKW, odd.
-    #[arg(long, value_name = "K", value_parser = pair)]
+    #[arg(long, value_name = "K", value_parser = kernel)]
     pub kernel: Option<(usize, usize)>,
     /// What a NaN or infinite input value does: error (stop, naming row,
     /// offset and channel) or zero (read as 0, counted in the summary).
@@ -165,14 +165,14 @@ pub struct CompressArgs {
     pub capture: CaptureOptions,
     /// For a capture folder: keep the converted dataset at PATH (default:
     /// OUTPUT.dataset.npy, removed when the run succeeds).
-    #[arg(long, value_name = "PATH")]
+    #[arg(long, value_name = "PATH", value_parser = npy_out)]
     pub keep_dataset: Option<PathBuf>,
-    /// The factored file to write.
-    #[arg(short, long)]
+    /// The factored file to write (.sssf).
+    #[arg(short, long, value_parser = sssf_out)]
     pub output: PathBuf,
     /// Number of Tucker terms T (the rank of the mean's factorization)
     /// [default: 15; with a --target-*, the largest T tried, default 40].
-    #[arg(short = 'T', long = "terms")]
+    #[arg(short = 'T', long = "terms", value_parser = at_least_one)]
     pub terms: Option<usize>,
     /// Degree P of the per-row, per-channel colour polynomials [default: 4;
     /// with a --target-*, the largest P tried, default 7].
@@ -319,18 +319,18 @@ pub struct RenderArgs {
     /// What to render: a .sssf file (any method) or an Rd dataset (.npy).
     #[arg(long, required_unless_present = "example")]
     pub material: Option<PathBuf>,
-    /// The linear float image to write (OpenEXR).
-    #[arg(short, long, required_unless_present = "example")]
+    /// The linear float image to write (OpenEXR, .exr).
+    #[arg(short, long, required_unless_present = "example", value_parser = exr_out)]
     pub output: Option<PathBuf>,
     /// Also a tone-mapped sRGB PNG.
-    #[arg(long, value_name = "PATH")]
+    #[arg(long, value_name = "PATH", value_parser = png_out)]
     pub png: Option<PathBuf>,
     /// The PNG's white point: radiance mapped to 1 [default: the image's
     /// largest value]. Give renders to be compared the same one.
     #[arg(long, value_name = "W", value_parser = finite_positive)]
     pub white: Option<f64>,
     /// Also the irradiance map E used (OpenEXR).
-    #[arg(long, value_name = "PATH")]
+    #[arg(long, value_name = "PATH", value_parser = exr_out)]
     pub irradiance: Option<PathBuf>,
     /// Print a complete example scene and exit.
     #[arg(long)]
@@ -352,8 +352,8 @@ pub struct ImageCompareArgs {
     /// The render to measure (EXR, same size and channels).
     pub test: PathBuf,
     /// Write the false-colour difference |test - ref| x --scale (viridis,
-    /// with a colour bar); the scale is added to the name (DIFF_x5.png).
-    #[arg(long, value_name = "PATH")]
+    /// with a colour bar) to this PNG, under exactly this name.
+    #[arg(long, value_name = "PATH", value_parser = png_out)]
     pub diff: Option<PathBuf>,
     /// Amplification of the difference image.
     #[arg(long, default_value_t = 5.0, value_parser = finite_positive)]
@@ -374,7 +374,7 @@ pub struct AlbedoArgs {
     /// A .sssf file (any method) or an Rd dataset (.npy).
     pub material: PathBuf,
     /// The albedo image to write (OpenEXR, one pixel per light point).
-    #[arg(short, long)]
+    #[arg(short, long, value_parser = exr_out)]
     pub output: PathBuf,
     #[command(flatten)]
     pub budget: Budget,
@@ -409,7 +409,8 @@ pub struct CompareMethodsArgs {
         short = 'T',
         long = "terms",
         value_delimiter = ',',
-        default_value = "1,2,4,8,15,25"
+        default_value = "1,2,4,8,15,25",
+        value_parser = at_least_one
     )]
     pub terms: Vec<usize>,
     /// tucker: polynomial degrees.
@@ -458,7 +459,8 @@ pub struct SweepArgs {
         short = 'T',
         long = "terms",
         value_delimiter = ',',
-        default_value = "1,2,4,8,15,25,40"
+        default_value = "1,2,4,8,15,25,40",
+        value_parser = at_least_one
     )]
     pub terms: Vec<usize>,
     /// Polynomial degrees to try, comma-separated.
@@ -499,10 +501,10 @@ pub struct ConvertArgs {
     /// The capture folder: capture.json and the images it lists.
     pub input: PathBuf,
     /// The Rd dataset to write, (lights H, lights W, KH, KW, channels).
-    #[arg(short, long)]
+    #[arg(short, long, value_parser = npy_out)]
     pub output: PathBuf,
     /// Window cropped around each light: K (square) or KHxKW, odd.
-    #[arg(long, value_name = "K", value_parser = pair)]
+    #[arg(long, value_name = "K", value_parser = kernel)]
     pub kernel: (usize, usize),
     #[command(flatten)]
     pub capture: CaptureOptions,
@@ -532,7 +534,7 @@ pub struct DecodeArgs {
     /// The factored file.
     pub model: PathBuf,
     /// The .npy dataset to write (same shape as the original, float32).
-    #[arg(short, long)]
+    #[arg(short, long, value_parser = npy_out)]
     pub output: PathBuf,
     #[command(flatten)]
     pub budget: Budget,
@@ -603,7 +605,7 @@ pub struct SimulateArgs {
     #[arg(long, value_parser = pair)]
     pub grid: Option<(usize, usize)>,
     /// Override the window: K (square) or KHxKW, odd.
-    #[arg(long, value_parser = pair)]
+    #[arg(long, value_parser = kernel)]
     pub kernel: Option<(usize, usize)>,
     /// Override every seed of the scene (noise, veins, marble).
     #[arg(long)]
@@ -621,13 +623,13 @@ pub struct SimulateArgs {
 #[derive(Args, Debug)]
 pub struct GenerateArgs {
     /// The .npy dataset to write.
-    #[arg(short, long)]
+    #[arg(short, long, value_parser = npy_out)]
     pub output: PathBuf,
     /// Light grid, H x W (e.g. 256x256, or 256 for square).
     #[arg(long, default_value = "64x64", value_parser = pair)]
     pub grid: (usize, usize),
     /// Kernel size, KH x KW (odd), or one number for square.
-    #[arg(long, default_value = "21", value_parser = pair)]
+    #[arg(long, default_value = "21", value_parser = kernel)]
     pub kernel: (usize, usize),
     /// Channels (3 for RGB).
     #[arg(long, default_value_t = 3)]

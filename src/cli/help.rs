@@ -3,7 +3,9 @@
 
 pub const EXIT_CODES: &str = "\
 Exit status: 0 success, 1 error (the message names the file, row or option), \
-2 usage error. A panic (101) is always a bug: please report it.";
+2 usage error, 75 a compression interrupted by SIGINT/SIGTERM with its checkpoint \
+saved (continue with --resume), 130/143 a second signal. A panic (101) is always \
+a bug: please report it.";
 
 pub const CONVERT_EXAMPLES: &str = "\
 Examples:

@@ -111,6 +111,58 @@ pub fn size(text: &str) -> Result<u64, String> {
 }
 
 /// N (square) or HxW.
+/// An output path whose extension, if it has one, is `ext` in any case:
+/// a name that says another format than the one written is a usage error
+/// (`compress -o x.npy` would write a `.sssf` file under a `.npy` name).
+fn named(text: &str, ext: &str, what: &str) -> Result<std::path::PathBuf, String> {
+    let path = std::path::PathBuf::from(text);
+    match path.extension().map(|e| e.to_string_lossy()) {
+        Some(e) if !e.eq_ignore_ascii_case(ext) => Err(format!(
+            "this writes {what}, not .{e}: name it {}",
+            path.with_extension(ext).display()
+        )),
+        _ => Ok(path),
+    }
+}
+
+/// A `.sssf` output.
+pub fn sssf_out(text: &str) -> Result<std::path::PathBuf, String> {
+    named(text, "sssf", "a .sssf model")
+}
+
+/// A `.npy` output.
+pub fn npy_out(text: &str) -> Result<std::path::PathBuf, String> {
+    named(text, "npy", "an Rd dataset (.npy)")
+}
+
+/// An OpenEXR output.
+pub fn exr_out(text: &str) -> Result<std::path::PathBuf, String> {
+    named(
+        text,
+        "exr",
+        "a linear float OpenEXR image (.exr; --png adds a PNG)",
+    )
+}
+
+/// A PNG output.
+pub fn png_out(text: &str) -> Result<std::path::PathBuf, String> {
+    named(text, "png", "a PNG image")
+}
+
+/// A window, K or KHxKW: both sides odd (the window is centred on the
+/// light) and at least 1.
+pub fn kernel(text: &str) -> Result<(usize, usize), String> {
+    let (kh, kw) = pair(text)?;
+    if kh % 2 == 0 || kw % 2 == 0 {
+        return Err(format!(
+            "{kh}x{kw}: a window's sides must be odd (centred on the light), e.g. {}x{}",
+            kh | 1,
+            kw | 1
+        ));
+    }
+    Ok((kh, kw))
+}
+
 /// A size of at least one byte.
 pub fn positive_size(text: &str) -> Result<u64, String> {
     match size(text)? {

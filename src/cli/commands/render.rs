@@ -118,9 +118,8 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
     }
     let diff = match &a.diff {
         Some(p) => {
-            let path = image::diff_path(p, a.scale);
-            image::write_diff(&reference, &test, a.scale, &path, a.force)?;
-            Some(path)
+            image::write_diff(&reference, &test, a.scale, p, a.force)?;
+            Some(p.clone())
         }
         None => None,
     };

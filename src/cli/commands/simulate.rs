@@ -40,7 +40,9 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
         (Some(s), Some(o)) => (s, o),
         _ => unreachable!("clap requires SCENE and --output without --list or --print"),
     };
-    let to_npy = output.extension().is_some_and(|e| e == "npy");
+    let to_npy = output
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
     if to_npy {
         sssfactor::output::check_destination(output, a.force)?;
     }
