@@ -487,3 +487,100 @@ fn outputs_are_named_as_what_is_written_and_bad_values_are_usage_errors() {
         assert!(help.contains(status), "{status} not in --help");
     }
 }
+
+#[test]
+fn small_things_read_as_a_person_expects() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    generate(&dir.path().join("d.npy"), "6", "5");
+    let (d, m) = (p("d.npy"), p("m.sssf"));
+    json_of(&sssfactor(&["compress", &d, "-o", &m, "-T", "2", "--json"]));
+    // inspect names the shift as the command line does
+    let text = String::from_utf8_lossy(&sssfactor(&["inspect", &m]).stdout).into_owned();
+    assert!(text.contains("shift 2d"), "{text}");
+    // simulate --list: whole sentences
+    let list = String::from_utf8_lossy(&sssfactor(&["simulate", "--list"]).stdout).into_owned();
+    for line in list.lines() {
+        assert!(line.trim_end().ends_with('.'), "cut mid-sentence: {line}");
+    }
+    assert!(list.contains("(the paper's synthetic two-material case): marble and skin."));
+    // a file where a capture folder is wanted, and the reverse
+    let r = sssfactor(&["convert", &d, "-o", &p("c.npy"), "--kernel", "5"]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("not a capture folder") && err.contains("needs no conversion"),
+        "{err}"
+    );
+    let cap = p("cap");
+    sssfactor(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        &cap,
+        "--grid",
+        "4",
+        "--kernel",
+        "5",
+        "-q",
+    ]);
+    for args in [
+        vec!["inspect", &cap],
+        vec!["albedo", &cap, "-o", &p("a.exr")],
+    ] {
+        let r = sssfactor(&args);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains("is a capture folder") && err.contains("sssfactor convert"),
+            "{err}"
+        );
+    }
+    // channels in R, G, B order in compare's JSON, as in render's
+    let scene = p("spot.toml");
+    std::fs::write(&scene, sssfactor(&["render", "--example"]).stdout).unwrap();
+    let r = p("r.exr");
+    let rendered = json_of(&sssfactor(&[
+        "render",
+        &scene,
+        "--material",
+        &m,
+        "-o",
+        &r,
+        "--json",
+    ]));
+    let compared = json_of(&sssfactor(&["compare", &r, &r, "--json"]));
+    assert_eq!(rendered["channels"], serde_json::json!(["R", "G", "B"]));
+    assert_eq!(compared["channels"], rendered["channels"]);
+    // every --force says what it does
+    for cmd in [
+        "compress",
+        "convert",
+        "decode",
+        "sweep",
+        "compare-methods",
+        "render",
+        "compare",
+        "albedo",
+        "simulate",
+        "generate",
+    ] {
+        let help = String::from_utf8_lossy(&sssfactor(&[cmd, "--help"]).stdout).into_owned();
+        // the text follows on the option's line, or on the next
+        let lines: Vec<&str> = help.lines().collect();
+        let at = lines
+            .iter()
+            .position(|l| l.contains("--force"))
+            .expect("a --force");
+        let after = lines[at].split("--force").nth(1).unwrap_or("").trim();
+        // (a next line that is another option is not help text)
+        let next = lines
+            .get(at + 1)
+            .map_or("", |l| l.trim())
+            .trim_start_matches(|c: char| c != '-' && c.is_whitespace());
+        assert!(
+            !after.is_empty() || (!next.is_empty() && !next.starts_with('-')),
+            "{cmd}: --force has no help"
+        );
+    }
+}

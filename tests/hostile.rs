@@ -835,3 +835,36 @@ fn messages_say_what_a_file_is_and_show_the_bad_token() {
     refused_within(&m, 1, &["nomethod.sssf", "header: missing field `method`"]);
     assert!(!m.stderr.contains("section '"), "{}", m.stderr);
 }
+
+#[test]
+fn every_output_honours_the_umask() {
+    use std::os::unix::fs::PermissionsExt;
+    let f = Fixture::new();
+    let (d, m, scene) = (f.p("d.npy"), f.p("m.sssf"), f.p("spot.toml"));
+    for (mask, want) in [("022", 0o644), ("027", 0o640), ("077", 0o600)] {
+        let outs = [
+            f.p(&format!("m{mask}.sssf")),
+            f.p(&format!("r{mask}.exr")),
+            f.p(&format!("r{mask}.png")),
+            f.p(&format!("a{mask}.exr")),
+            f.p(&format!("d{mask}.npy")),
+        ];
+        let script = format!(
+            "umask {mask} && {bin} compress {d} -o {o0} -T 2 -q && \
+             {bin} render {scene} --material {m} -o {o1} --png {o2} && \
+             {bin} albedo {m} -o {o3} && {bin} decode {m} -o {o4} -q",
+            bin = BIN,
+            o0 = outs[0],
+            o1 = outs[1],
+            o2 = outs[2],
+            o3 = outs[3],
+            o4 = outs[4],
+        );
+        let r = Command::new("sh").arg("-c").arg(&script).output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        for o in &outs {
+            let mode = std::fs::metadata(o).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, want, "{o} under umask {mask}: {mode:o}");
+        }
+    }
+}

@@ -29,7 +29,7 @@ use std::sync::Mutex;
 use crate::error::{Error, Result};
 
 /// The most a text input read whole may hold (a capture manifest, a
-/// scene): 64 MiB, some hundred times a 256 x 256-light manifest.
+/// scene): 64 MiB, about ten times the manifest of a 256 x 256-light capture.
 pub const TEXT_LIMIT: u64 = 64 << 20;
 
 /// The files read so far: (device, inode) and the path they were read as.
@@ -155,6 +155,15 @@ fn regular(path: &Path, meta: &Metadata) -> Result<()> {
     let t = meta.file_type();
     let kind = if t.is_file() {
         return Ok(());
+    } else if t.is_dir() && path.join("capture.json").is_file() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "is a capture folder, where a file was wanted: convert it into a dataset \
+                 first (sssfactor convert DIR -o DATA.npy --kernel K)",
+            ),
+        ));
     } else if t.is_dir() {
         "a directory"
     } else if t.is_char_device() {

@@ -612,6 +612,7 @@ pub struct SimulateArgs {
     pub seed: Option<u64>,
     #[command(flatten)]
     pub budget: Budget,
+    /// Overwrite OUTPUT if it exists.
     #[arg(long)]
     pub force: bool,
     /// Print the summary (shape, effects_applied, effect_seconds, entries,
@@ -639,6 +640,7 @@ pub struct GenerateArgs {
     pub layout: Pattern,
     #[command(flatten)]
     pub budget: Budget,
+    /// Overwrite OUTPUT if it exists.
     #[arg(long)]
     pub force: bool,
 }

@@ -59,6 +59,24 @@ impl Manifest {
 
     /// Reads `dir/capture.json`.
     pub fn read(dir: &Path) -> Result<Self> {
+        if dir.exists() && !dir.is_dir() {
+            return Err(error(
+                dir,
+                format!(
+                    "is {}, not a capture folder (a folder holding capture.json and one EXR \
+                     per light){}",
+                    crate::input::describe(dir),
+                    if dir
+                        .extension()
+                        .is_some_and(|e| e.eq_ignore_ascii_case("npy"))
+                    {
+                        "; an .npy dataset needs no conversion"
+                    } else {
+                        ""
+                    }
+                ),
+            ));
+        }
         let path = dir.join("capture.json");
         let text = crate::input::read(&path, crate::input::TEXT_LIMIT, "a capture manifest")?;
         let json: Value = serde_json::from_slice(&text)

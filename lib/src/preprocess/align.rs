@@ -23,6 +23,22 @@ pub enum ShiftMode {
     Linear,
 }
 
+impl ShiftMode {
+    /// The name the command line and the file header use: `2d`, `linear`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ShiftMode::TwoD => "2d",
+            ShiftMode::Linear => "linear",
+        }
+    }
+}
+
+impl std::fmt::Display for ShiftMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// What alignment keeps of a row: its maximum and where it was.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RowAlign {

@@ -54,11 +54,15 @@ impl FloatImage {
         )
         .map_err(bad)?;
         let (w, h) = (layer.size.width(), layer.size.height());
-        let list = &layer.channel_data.list;
+        // EXR lists channels by name (B, G, R); every output of the
+        // program orders them R, G, B, then the rest by name
+        let mut list: Vec<_> = layer.channel_data.list.iter().collect();
+        let rank = |name: &str| ["R", "G", "B"].iter().position(|&x| x == name).unwrap_or(3);
+        list.sort_by_key(|ch| rank(&ch.name.to_string()));
         let c = list.len();
         let mut pixels = vec![0.0f32; w * h * c];
         let mut channels = Vec::new();
-        for (ch, channel) in list.iter().enumerate() {
+        for (ch, channel) in list.into_iter().enumerate() {
             if channel.sample_data.len() != w * h {
                 return Err(bad(format!("channel '{}' is subsampled", channel.name)));
             }

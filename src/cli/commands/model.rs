@@ -318,7 +318,7 @@ impl fmt::Display for Inspected<'_> {
         } else {
             writeln!(
                 f,
-                "  method {}  T {}  P {}  shape {}  shift {:?}",
+                "  method {}  T {}  P {}  shape {}  shift {}",
                 h.method,
                 h.terms,
                 h.degree,

@@ -16,12 +16,27 @@ use sssfactor::error::{Error, Result};
 use sssfactor::npy_out::write_npy;
 use sssfactor::synth::Synthetic;
 
+/// A preset's first sentence: its leading comment lines joined (a
+/// description is never cut mid-sentence).
+fn about(text: &str) -> String {
+    let joined = text
+        .lines()
+        .map_while(|l| l.strip_prefix('#'))
+        .map(str::trim)
+        .take_while(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ");
+    match joined.find(". ") {
+        Some(end) => joined[..=end].to_string(),
+        None => joined,
+    }
+}
+
 pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
     use sssfactor::simulate::{self, Simulation};
     if a.list {
         for (name, text) in simulate::PRESETS {
-            let about = text.lines().next().unwrap_or("").trim_start_matches("# ");
-            outln!("{name:<14} {about}")?;
+            outln!("{name:<14} {}", about(text))?;
         }
         return Ok(());
     }

@@ -705,13 +705,14 @@ impl fmt::Display for SweepSummary<'_> {
         }
         writeln!(
             f,
-            "{} candidates in {} passes over the data ({} read), {:.2} s; wrote {}/sweep.csv, \
+            "{} candidates in {} passes over the data ({} read), {:.2} s; wrote {}, \
              sweep.json{} and {} plots",
             self.candidates,
             self.passes,
             human(self.bytes_read),
             self.seconds,
-            self.output.display(),
+            // joined as a path: `-o sweep/` gives sweep/sweep.csv, not sweep//sweep.csv
+            self.output.join("sweep.csv").display(),
             if self.quantized_points.is_empty() {
                 ""
             } else {
