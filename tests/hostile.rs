@@ -256,18 +256,40 @@ fn a_capture_folder_s_files_are_never_outputs_or_working_files() {
     // a user's file where compress would put its working dataset
     std::fs::write(f.path("x.sssf.dataset.npy"), b"precious").unwrap();
     let before = snapshot(f.dir.path());
-    for args in [
-        vec![
-            "compress", &cap, "-o", &out_model, "--kernel", "5", "-T", "2", "-q",
-        ],
-        vec![
-            "compress", &cap, "-o", &out_model, "--kernel", "5", "-T", "2", "--force", "-q",
-        ],
-    ] {
-        let out = measured(&args);
-        refused_within(&out, 1, &["x.sssf.dataset.npy", "working dataset"]);
-        assert_eq!(snapshot(f.dir.path()), before);
-    }
+    let plain = [
+        "compress", &cap, "-o", &out_model, "--kernel", "5", "-T", "2", "-q",
+    ];
+    let out = measured(&plain);
+    refused_within(
+        &out,
+        1,
+        &["x.sssf.dataset.npy", "working dataset", "--force"],
+    );
+    assert_eq!(snapshot(f.dir.path()), before);
+    // a failed run removes the working dataset it made, so a retry is not
+    // refused because of it
+    // (--max-iterations 0 is refused by the solver, after the conversion)
+    let failing = [
+        "compress",
+        &cap,
+        "-o",
+        &out_model,
+        "--kernel",
+        "5",
+        "-T",
+        "2",
+        "--force",
+        "--solver",
+        "rank1",
+        "--max-iterations",
+        "0",
+        "-q",
+    ];
+    std::fs::remove_file(f.path("x.sssf.dataset.npy")).unwrap();
+    let out = measured(&failing);
+    assert_eq!(out.code, Some(1), "{}", out.stderr);
+    assert!(!f.path("x.sssf.dataset.npy").exists(), "{}", out.stderr);
+    std::fs::write(f.path("x.sssf.dataset.npy"), b"precious").unwrap();
     std::fs::remove_file(f.path("x.sssf.dataset.npy")).unwrap();
     let before = snapshot(f.dir.path());
     for (args, needle) in [
@@ -867,4 +889,38 @@ fn every_output_honours_the_umask() {
             assert_eq!(mode, want, "{o} under umask {mask}: {mode:o}");
         }
     }
+}
+
+#[test]
+fn a_folder_replaced_as_a_whole_never_holds_the_command_s_input() {
+    let f = Fixture::new();
+    let cap = f.path("cap");
+    ok(&run(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        &s(&cap),
+        "--grid",
+        "4",
+        "--kernel",
+        "5",
+        "-q",
+    ]));
+    let scene = cap.join("scene.toml");
+    std::fs::write(&scene, run(&["simulate", "--print", "chessboard4"]).stdout).unwrap();
+    let before = snapshot(f.dir.path());
+    let m = measured(&[
+        "simulate",
+        &s(&scene),
+        "-o",
+        &s(&cap),
+        "--grid",
+        "4",
+        "--kernel",
+        "5",
+        "--force",
+        "-q",
+    ]);
+    refused_within(&m, 1, &["scene.toml", "never replaces"]);
+    assert_eq!(snapshot(f.dir.path()), before);
 }

@@ -287,6 +287,19 @@ fn forged_checkpoints_with_valid_checksums_are_refused_naming_the_file() {
     let ckpt = checkpointer(&dir.path().join("same.ckpt"), &src, &opts);
     let resume = ckpt.load().unwrap();
     pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, Some(resume)).unwrap();
+    // compressed sections, which could claim any decoded size
+    let c = common::forge::Container::parse(&std::fs::read(&path).unwrap());
+    let zipped = dir.path().join("zipped.ckpt");
+    std::fs::write(&zipped, c.build(false)).unwrap();
+    let err = checkpointer(&zipped, &src, &opts)
+        .load()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("zipped.ckpt") && err.contains("compressed"),
+        "{err}"
+    );
     // counts no run reaches (u64::MAX would wrap the pass count)
     let msg = resumed(&|c| c.header["passes"] = u64::MAX.into());
     assert!(msg.contains("'passes'"), "{msg}");

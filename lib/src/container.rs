@@ -576,7 +576,7 @@ fn decompress(data: &[u8], raw_len: u64) -> std::result::Result<Vec<u8>, String>
     let decoder = zstd::stream::read::Decoder::with_buffer(data)
         .map_err(|e| format!("does not decompress: {e}"))?;
     decoder
-        .take(raw_len + 1)
+        .take(raw_len.saturating_add(1))
         .read_to_end(&mut decoded)
         .map_err(|e| format!("does not decompress: {e}"))?;
     if decoded.len() as u64 != raw_len {

@@ -20,6 +20,7 @@
 //!   piece of process-wide state the library keeps; it only ever refuses a
 //!   write.
 
+use std::collections::HashMap;
 use std::fs::{File, Metadata};
 use std::io::Read;
 use std::os::unix::fs::{FileTypeExt, MetadataExt, OpenOptionsExt};
@@ -33,7 +34,7 @@ use crate::error::{Error, Result};
 pub const TEXT_LIMIT: u64 = 64 << 20;
 
 /// The files read so far: (device, inode) and the path they were read as.
-static READ: Mutex<Vec<(u64, u64, PathBuf)>> = Mutex::new(Vec::new());
+static READ: Mutex<Option<HashMap<(u64, u64), PathBuf>>> = Mutex::new(None);
 
 /// Opens an input file for reading (see the module docs) and records it.
 pub fn open(path: &Path) -> Result<File> {
@@ -132,22 +133,34 @@ pub fn record(path: &Path) {
 /// deletes many files).
 pub fn recorded_as(path: &Path) -> Option<PathBuf> {
     let meta = std::fs::metadata(path).ok()?;
-    let same = |m: &Metadata, dev: u64, ino: u64| m.dev() == dev && m.ino() == ino;
+    let key = (meta.dev(), meta.ino());
     let mut read = READ.lock().unwrap_or_else(|e| e.into_inner());
-    read.retain(|(dev, ino, p)| std::fs::metadata(p).is_ok_and(|m| same(&m, *dev, *ino)));
-    read.iter()
-        .find(|(dev, ino, _)| same(&meta, *dev, *ino))
-        .map(|(_, _, p)| p.clone())
+    let map = read.as_mut()?;
+    let input = map.get(&key)?.clone();
+    if std::fs::metadata(&input).is_ok_and(|m| (m.dev(), m.ino()) == key) {
+        Some(input)
+    } else {
+        map.remove(&key);
+        None
+    }
+}
+
+/// A recorded input inside the folder `dir` (which a command is about to
+/// replace as a whole), if there is one.
+pub fn recorded_under(dir: &Path) -> Option<PathBuf> {
+    let dir = std::fs::canonicalize(dir).ok()?;
+    let read = READ.lock().unwrap_or_else(|e| e.into_inner());
+    read.as_ref()?
+        .values()
+        .find(|p| std::fs::canonicalize(p).is_ok_and(|r| r.starts_with(&dir)))
+        .cloned()
 }
 
 fn remember(meta: &Metadata, path: &Path) {
     let mut read = READ.lock().unwrap_or_else(|e| e.into_inner());
-    if !read
-        .iter()
-        .any(|(dev, ino, _)| *dev == meta.dev() && *ino == meta.ino())
-    {
-        read.push((meta.dev(), meta.ino(), path.to_path_buf()));
-    }
+    read.get_or_insert_with(HashMap::new)
+        .entry((meta.dev(), meta.ino()))
+        .or_insert_with(|| path.to_path_buf());
 }
 
 /// Refuses what is not a regular file, saying what it is.

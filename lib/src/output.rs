@@ -92,9 +92,9 @@ pub fn write_atomic_via(
         .map_err(|e| Error::io(&dir, e))?;
     // held until the file is renamed or removed: a live write's temporary
     // file is locked, a killed one's is not (see remove_stale_temps)
-    tmp.as_file()
-        .try_lock()
-        .map_err(|e| Error::io(tmp.path(), std::io::Error::other(e.to_string())))?;
+    // (a file system without locks, or one our own file is locked on by a
+    // racing cleaner, writes on unlocked: the rename is still atomic)
+    let _ = tmp.as_file().try_lock();
     {
         // on any error below, dropping `tmp` removes the temporary file
         let mut writer = BufWriter::with_capacity(1 << 20, wrap(tmp.as_file_mut()));

@@ -11,11 +11,18 @@ use exr::prelude::*;
 /// 20000 x 20000 pixels), not a size.
 #[derive(Clone, Copy, Debug)]
 pub enum Expect {
-    /// Exactly this many pixels, width x height (a capture's manifest says).
-    Size(usize, usize),
+    /// Exactly this many pixels, width x height, and at most
+    /// [`EXTRA_CHANNELS`] channels beyond the count given (a capture's
+    /// manifest says).
+    Size(usize, usize, usize),
     /// At most this many bytes of decoded f32 samples.
     AtMost(u64),
 }
+
+/// Channels a capture image may have beyond those its manifest names
+/// (alpha, depth, ...): more would decode to more than the budget allowed
+/// for, since every channel of the file is decoded.
+pub const EXTRA_CHANNELS: usize = 8;
 
 /// The most a standalone image (a render to compare, a layout map) may
 /// decode to: 256 MiB of f32 samples, a 4096 x 4096 RGBA image (renders
@@ -40,9 +47,16 @@ pub fn read_first_layer(
             .saturating_mul(h as u64)
             .saturating_mul(header.channels.list.len() as u64);
         match expect {
-            Expect::Size(width, height) if (w, h) != (width, height) => {
+            Expect::Size(width, height, _) if (w, h) != (width, height) => {
                 return Err(format!(
                     "is {w} x {h} pixels, the manifest says {width} x {height}"
+                ));
+            }
+            Expect::Size(_, _, c) if header.channels.list.len() > c + EXTRA_CHANNELS => {
+                return Err(format!(
+                    "has {} channels; the manifest names {c}, and an image may have at most \
+                     {EXTRA_CHANNELS} more",
+                    header.channels.list.len()
                 ));
             }
             Expect::AtMost(limit) if samples.saturating_mul(4) > limit => {
@@ -79,7 +93,7 @@ pub fn read_exr(
     width: usize,
     height: usize,
 ) -> std::result::Result<Vec<f32>, String> {
-    let layer = &read_first_layer(path, Expect::Size(width, height))?;
+    let layer = &read_first_layer(path, Expect::Size(width, height, channels.len()))?;
     let (w, h) = (layer.size.width(), layer.size.height());
     if (w, h) != (width, height) {
         return Err(format!(

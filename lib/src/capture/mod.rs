@@ -81,6 +81,8 @@ impl Capture {
         let mut sizes = xxhash_rust::xxh3::Xxh3::new();
         let mut total = manifest_bytes.len() as u64;
         for entry in &manifest.images {
+            // inputs from now on: no output may replace one
+            crate::input::record(&dir.join(&entry.file));
             let len = std::fs::metadata(dir.join(&entry.file))
                 .map(|m| m.len())
                 .unwrap_or(0);
@@ -111,10 +113,12 @@ impl Capture {
     /// and interleaved): what a conversion holds per image in flight.
     pub fn image_bytes(&self) -> u64 {
         let m = &self.manifest;
+        let channels = (m.channels.len() + image::EXTRA_CHANNELS) as u64;
+        // as decoded (every channel of the file) and interleaved (those named)
         (m.width as u64)
             .saturating_mul(m.height as u64)
-            .saturating_mul(m.channels.len() as u64)
-            .saturating_mul(8)
+            .saturating_mul(channels + m.channels.len() as u64)
+            .saturating_mul(4)
     }
 
     /// Refuses a conversion whose `threads` images decoded at once (each
@@ -129,7 +133,8 @@ impl Capture {
                 budget,
                 needed,
                 what: format!(
-                    "decoding {threads} images of {} x {} pixels, {} channels, at once",
+                    "decoding {threads} images of {} x {} pixels, {} channels, at once; \
+                     raise --mem-budget or lower --threads",
                     m.width,
                     m.height,
                     m.channels.len()

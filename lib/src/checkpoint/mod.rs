@@ -359,7 +359,17 @@ fn read(path: &Path) -> Result<(Value, Sections)> {
             .as_u64()
             .ok_or_else(|| format!("section '{name}' is not listed in the header"))
     };
-    let container = file::read_container(path, &bytes, &[file::MAJOR], &expected, u64::MAX)?;
+    // a checkpoint's sections are stored raw (write_raw_container): a
+    // compressed one is forged, and could claim any decoded size
+    let table = file::read_table(path, &bytes, &[file::MAJOR], &expected)?;
+    if let Some(e) = table.entries.iter().find(|e| e.codec != file::CODEC_RAW) {
+        return Err(bad(format!(
+            "section '{}' is compressed (codec {}); checkpoints store sections raw",
+            e.name, e.codec
+        )));
+    }
+    let container =
+        file::read_container(path, &bytes, &[file::MAJOR], &expected, bytes.len() as u64)?;
     let header: Value = serde_json::from_slice(&container.header_json)
         .map_err(|e| bad(format!("header is not JSON: {e}")))?;
     if header["format"] != FORMAT {

@@ -144,6 +144,13 @@ pub fn write_capture(
     )
     .map_err(|e| Error::io(&manifest_path, e))?;
     if dir.exists() {
+        // replaced as a whole: never with a file this command reads inside
+        if let Some(input) = crate::input::recorded_under(dir) {
+            return Err(Error::InputAsOutput {
+                output: dir.to_path_buf(),
+                input,
+            });
+        }
         std::fs::remove_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     let built = tmp.keep();

@@ -108,13 +108,13 @@ pub(super) fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Conv
     // says an earlier run of this output made it: any other file there is
     // the user's, never overwritten (and then removed) as a working file
     let ours = !a.no_checkpoint && sssfactor::checkpoint::is_checkpoint(&checkpoint);
-    if !keep && dataset.exists() && !ours {
+    if !keep && dataset.exists() && !ours && !a.force {
         return Err(Error::Option {
             option: "--keep-dataset",
             reason: format!(
                 "{} exists: compress would use that name for its working dataset \
                  (converted from the capture, removed when done); move the file, \
-                 or name another path with --keep-dataset",
+                 name another path with --keep-dataset, or pass --force to replace it",
                 dataset.display()
             ),
         });

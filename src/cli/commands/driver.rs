@@ -89,24 +89,51 @@ pub(super) fn run<M: Representation, S>(
     } else {
         None
     };
-    let data = compress_input(a, capture.as_ref())?;
-    let identity = completed_identity(a, (fit.identity)(&data), capture.as_ref())?;
+    match fit_and_write(a, quiet, &fit, capture.as_ref()) {
+        Ok((model, stats, data, factored, ckpt, resumed)) => Ok(Some(Written {
+            model,
+            stats,
+            data,
+            factored,
+            capture,
+            ckpt,
+            resumed,
+        })),
+        Err(e) => {
+            // a failed run's working dataset goes, unless a checkpoint will
+            // resume it (or it was asked to be kept)
+            let resumable = matches!(
+                e,
+                Error::Interrupted {
+                    checkpoint: Some(_)
+                }
+            );
+            if let Some(c) = capture.filter(|c| !c.keep && !resumable) {
+                let _ = std::fs::remove_file(&c.dataset);
+            }
+            Err(e)
+        }
+    }
+}
+
+/// The part of [`run`] after the capture's conversion.
+#[allow(clippy::type_complexity)]
+fn fit_and_write<M: Representation, S>(
+    a: &CompressArgs,
+    quiet: bool,
+    fit: &Fit<'_, M, S>,
+    capture: Option<&Converted>,
+) -> Result<(M, S, ZeroNonFinite<'static>, u64, Checkpointer, bool)> {
+    let data = compress_input(a, capture)?;
+    let identity = completed_identity(a, (fit.identity)(&data), capture)?;
     let ckpt = checkpointer(a, identity)?;
     let resume = start_point(a, &ckpt)?;
     let resumed = resume.is_some();
     let bar = rows_bar(quiet || a.json);
     let result = (fit.fit)(&data, &bar, &ckpt, resume);
     let (model, stats) = reported(result, &bar, a.json)?;
-    let factored = write_output(a, &model, &ckpt, capture.as_ref(), &bar)?;
-    Ok(Some(Written {
-        model,
-        stats,
-        data,
-        factored,
-        capture,
-        ckpt,
-        resumed,
-    }))
+    let factored = write_output(a, &model, &ckpt, capture, &bar)?;
+    Ok((model, stats, data, factored, ckpt, resumed))
 }
 
 /// `--resume` of a run killed after its output was renamed into place but
