@@ -18,7 +18,7 @@ use std::sync::Mutex;
 use rayon::prelude::*;
 use serde::Serialize;
 
-pub use image::{Expect, MAX_IMAGE_BYTES, read_exr, read_first_layer};
+pub use image::{EXTRA_CHANNELS, Expect, MAX_IMAGE_BYTES, read_exr, read_first_layer};
 pub use manifest::{ImageEntry, Manifest};
 
 use crate::dataset::{Fingerprint, RowSource, Shape};
