@@ -4,7 +4,7 @@ mod common;
 
 use std::path::Path;
 
-use common::cli::{generate, json_of, run as sssfactor};
+use common::cli::{example_scene, generate, json_of, run as sssfactor, simulate};
 
 #[test]
 fn compress_eval_inspect_decode_report_the_documented_keys() {
@@ -387,8 +387,8 @@ fn usage(args: &[&str], needles: &[&str]) {
 fn outputs_are_named_as_what_is_written_and_bad_values_are_usage_errors() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
-    generate(&dir.path().join("d.npy"), "6", "5");
     let (d, m) = (p("d.npy"), p("m.sssf"));
+    generate(Path::new(&d), "6", "5");
     // a name that says another format than the one written
     usage(
         &["compress", &d, "-o", &p("x.npy")],
@@ -410,7 +410,7 @@ fn outputs_are_named_as_what_is_written_and_bad_values_are_usage_errors() {
         &["c.npy"],
     );
     let scene = p("spot.toml");
-    std::fs::write(&scene, sssfactor(&["render", "--example"]).stdout).unwrap();
+    example_scene(Path::new(&scene));
     usage(
         &["render", &scene, "--material", &m, "-o", &p("r.png")],
         &["--png", "r.exr"],
@@ -436,17 +436,7 @@ fn outputs_are_named_as_what_is_written_and_bad_values_are_usage_errors() {
     // extensions compare without case
     json_of(&sssfactor(&["decode", &m, "-o", &p("UP.NPY"), "--json"]));
     let sim = p("v.NPY");
-    sssfactor(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &sim,
-        "--grid",
-        "4",
-        "--kernel",
-        "5",
-        "-q",
-    ]);
+    simulate("chessboard4", &sim, 4, 5);
     assert!(
         Path::new(&sim).is_file(),
         "v.NPY is a dataset, not a capture folder"
@@ -492,8 +482,8 @@ fn outputs_are_named_as_what_is_written_and_bad_values_are_usage_errors() {
 fn small_things_read_as_a_person_expects() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
-    generate(&dir.path().join("d.npy"), "6", "5");
     let (d, m) = (p("d.npy"), p("m.sssf"));
+    generate(Path::new(&d), "6", "5");
     json_of(&sssfactor(&["compress", &d, "-o", &m, "-T", "2", "--json"]));
     // inspect names the shift as the command line does
     let text = String::from_utf8_lossy(&sssfactor(&["inspect", &m]).stdout).into_owned();
@@ -513,17 +503,7 @@ fn small_things_read_as_a_person_expects() {
         "{err}"
     );
     let cap = p("cap");
-    sssfactor(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &cap,
-        "--grid",
-        "4",
-        "--kernel",
-        "5",
-        "-q",
-    ]);
+    simulate("chessboard4", &cap, 4, 5);
     for args in [
         vec!["inspect", &cap],
         vec!["albedo", &cap, "-o", &p("a.exr")],
@@ -538,7 +518,7 @@ fn small_things_read_as_a_person_expects() {
     }
     // channels in R, G, B order in compare's JSON, as in render's
     let scene = p("spot.toml");
-    std::fs::write(&scene, sssfactor(&["render", "--example"]).stdout).unwrap();
+    example_scene(Path::new(&scene));
     let r = p("r.exr");
     let rendered = json_of(&sssfactor(&[
         "render",

@@ -175,6 +175,22 @@ fn refusal(dir: &Path, name: &str, bytes: Vec<u8>) -> String {
     }
 }
 
+/// `m` with `edit` applied to its parts, written through the library's
+/// own writer (every checksum right), opened: the error's text.
+fn forged_refusal(
+    m: &sssfactor::model::Model,
+    dir: &Path,
+    name: &str,
+    edit: &dyn Fn(&mut sssfactor::model::Parts),
+) -> String {
+    let mut parts = m.parts();
+    edit(&mut parts);
+    let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
+    let mut bytes = Vec::new();
+    forged.write_to(&mut bytes).unwrap();
+    refusal(dir, name, bytes)
+}
+
 #[test]
 fn forged_files_with_valid_checksums_reach_every_semantic_check() {
     let tmp = tempfile::tempdir().unwrap();
@@ -270,13 +286,8 @@ fn forged_version_2_files_reach_every_semantic_check() {
         "{e}"
     );
     // codes forged through the library's own writer, every checksum right
-    let forge = |name: &str, edit: &dyn Fn(&mut sssfactor::model::Parts)| -> String {
-        let mut parts = m.parts();
-        edit(&mut parts);
-        let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
-        let mut bytes = Vec::new();
-        forged.write_to(&mut bytes).unwrap();
-        refusal(tmp.path(), name, bytes)
+    let forge = |name: &str, edit: &dyn Fn(&mut sssfactor::model::Parts)| {
+        forged_refusal(&m, tmp.path(), name, edit)
     };
     let e = forge("shift.sssf", &|p| p.row_shift[7] = [0, 5]);
     assert!(
@@ -334,13 +345,8 @@ fn forged_values_no_writer_makes_are_refused_at_open_naming_the_section() {
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
     let m = sssfactor::model::Model::open(&golden).unwrap();
     // each forged through the library's own writer: every checksum right
-    let forge = |name: &str, edit: &dyn Fn(&mut sssfactor::model::Parts)| -> String {
-        let mut parts = m.parts();
-        edit(&mut parts);
-        let forged = sssfactor::model::Model::from_parts(m.header.clone(), parts).unwrap();
-        let mut bytes = Vec::new();
-        forged.write_to(&mut bytes).unwrap();
-        refusal(tmp.path(), name, bytes)
+    let forge = |name: &str, edit: &dyn Fn(&mut sssfactor::model::Parts)| {
+        forged_refusal(&m, tmp.path(), name, edit)
     };
     type Edit<'a> = &'a dyn Fn(&mut sssfactor::model::Parts);
     let cases: [(&str, Edit, &str); 7] = [

@@ -136,7 +136,7 @@ impl Fixture {
             "1",
             "-q",
         ]));
-        std::fs::write(f.path("spot.toml"), run(&["render", "--example"]).stdout).unwrap();
+        common::cli::example_scene(&f.path("spot.toml"));
         std::os::unix::fs::symlink("d.npy", f.path("link.npy")).unwrap();
         // the inputs again under names an output of another kind may have
         for (input, alias) in [
@@ -150,6 +150,12 @@ impl Fixture {
         }
         std::os::unix::fs::symlink("d.npy", f.path("d-link-as.sssf")).unwrap();
         f
+    }
+    /// A 4 x 4-light chessboard capture folder, `cap`, in the fixture.
+    fn capture(&self) -> PathBuf {
+        let cap = self.path("cap");
+        common::cli::simulate("chessboard4", &s(&cap), 4, 5);
+        cap
     }
     fn path(&self, name: &str) -> PathBuf {
         self.dir.path().join(name)
@@ -226,27 +232,20 @@ fn no_output_ever_replaces_a_file_the_command_reads() {
         refused_within(&out, 2, &["this writes"]);
         assert_eq!(snapshot(f.dir.path()), before, "{args:?} changed a file");
     }
-    // a checkpoint path that is the input or the output
+    // a checkpoint path that is the input (a file, but not a checkpoint)
     let out = measured(&["compress", &d, "-o", &f.p("x.sssf"), "--checkpoint", &link]);
-    refused_within(&out, 1, &["--checkpoint"]);
+    refused_within(&out, 1, &["--checkpoint", "is not a checkpoint"]);
+    // or the output, which does not exist yet: the identity check says so
+    let x = f.p("x.sssf");
+    let out = measured(&["compress", &d, "-o", &x, "--checkpoint", &x]);
+    refused_within(&out, 1, &["--checkpoint", "is the input or the output"]);
     assert_eq!(snapshot(f.dir.path()), before);
 }
 
 #[test]
 fn a_capture_folder_s_files_are_never_outputs_or_working_files() {
     let f = Fixture::new();
-    let cap = f.p("cap");
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &cap,
-        "--grid",
-        "4",
-        "--kernel",
-        "5",
-        "-q",
-    ]));
+    let cap = s(&f.capture());
     // the manifest and an image under the names of a dataset output
     std::fs::hard_link(f.path("cap/capture.json"), f.path("cap/manifest.npy")).unwrap();
     std::fs::hard_link(f.path("cap/img_00001.exr"), f.path("cap/image.npy")).unwrap();
@@ -480,18 +479,7 @@ fn inputs_that_are_not_regular_files_are_refused_by_what_they_are() {
         assert!(!f.path("out").exists(), "{args:?} wrote an output");
     }
     // a capture folder whose manifest is a device, or whose image is a folder
-    let cap = f.path("cap");
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &s(&cap),
-        "--grid",
-        "4",
-        "--kernel",
-        "5",
-        "-q",
-    ]));
+    let cap = f.capture();
     let manifest = cap.join("capture.json");
     let text = std::fs::read_to_string(&manifest).unwrap();
     std::fs::remove_file(&manifest).unwrap();
@@ -508,18 +496,7 @@ fn inputs_that_are_not_regular_files_are_refused_by_what_they_are() {
 #[test]
 fn capture_images_must_resolve_inside_the_folder() {
     let f = Fixture::new();
-    let cap = f.path("cap");
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &s(&cap),
-        "--grid",
-        "4",
-        "--kernel",
-        "5",
-        "-q",
-    ]));
+    let cap = f.capture();
     let outside = f.path("outside");
     std::fs::create_dir(&outside).unwrap();
     std::fs::rename(cap.join("img_00003.exr"), outside.join("img_00003.exr")).unwrap();
@@ -641,18 +618,7 @@ fn exr_claiming(image: &[u8], w: i32, h: i32) -> Vec<u8> {
 #[test]
 fn images_claiming_huge_sizes_are_refused_before_their_pixels() {
     let f = Fixture::new();
-    let cap = f.path("cap");
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &s(&cap),
-        "--grid",
-        "4",
-        "--kernel",
-        "5",
-        "-q",
-    ]));
+    let cap = f.capture();
     let manifest = cap.join("capture.json");
     let mut m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
@@ -894,18 +860,7 @@ fn every_output_honours_the_umask() {
 #[test]
 fn a_folder_replaced_as_a_whole_never_holds_the_command_s_input() {
     let f = Fixture::new();
-    let cap = f.path("cap");
-    ok(&run(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        &s(&cap),
-        "--grid",
-        "4",
-        "--kernel",
-        "5",
-        "-q",
-    ]));
+    let cap = f.capture();
     let scene = cap.join("scene.toml");
     std::fs::write(&scene, run(&["simulate", "--print", "chessboard4"]).stdout).unwrap();
     let before = snapshot(f.dir.path());

@@ -276,16 +276,6 @@ pub struct ReadSection {
     pub raw: Vec<u8>,
 }
 
-/// A parsed container: the header JSON and the decoded sections.
-pub struct Container {
-    /// The format's major version (one of those the reader accepted).
-    pub major: u16,
-    pub header_json: Vec<u8>,
-    pub sections: Vec<ReadSection>,
-    /// Stored (compressed) size of each section, in table order.
-    pub stored_sizes: Vec<u64>,
-}
-
 /// Given a container's major version, header JSON and a section's name and
 /// element type, the byte length the section must have, or why it cannot.
 pub type ExpectedLen<'a> =
@@ -414,39 +404,6 @@ pub fn read_table(
     })
 }
 
-/// Reads and verifies a whole container (its [`Table`], then every section
-/// decompressed and checked), refusing before any decompression if the
-/// sections would decode to more than `max_raw` bytes.
-pub fn read_container(
-    path: &Path,
-    bytes: &[u8],
-    majors: &[u16],
-    expected_raw: &ExpectedLen<'_>,
-    max_raw: u64,
-) -> Result<Container> {
-    let table = read_table(path, bytes, majors, expected_raw)?;
-    let raw = table.raw_bytes();
-    if raw > max_raw {
-        return Err(Error::Budget {
-            budget: max_raw,
-            needed: raw,
-            what: format!(
-                "the sections of {} decode to {}",
-                path.display(),
-                crate::budget::human(raw)
-            ),
-        });
-    }
-    let sections = decode_sections(path, bytes, &table)?;
-    let stored_sizes = table.entries.iter().map(|e| e.stored_len).collect();
-    Ok(Container {
-        major: table.major,
-        header_json: table.header_json,
-        sections,
-        stored_sizes,
-    })
-}
-
 /// Section `i`'s table entry `e`, verified: its offset (the end of the
 /// previous section), its bounds, its declared length against what the
 /// header implies, and its stored checksum.
@@ -525,8 +482,26 @@ fn read_entry(
 }
 
 /// The sections of a verified table, decompressed and checked, in table
-/// order.
-pub fn decode_sections(path: &Path, bytes: &[u8], table: &Table) -> Result<Vec<ReadSection>> {
+/// order; refused before any decompression if they would decode to more
+/// than `max_raw` bytes (a file of a few KB may declare gigabytes).
+pub fn decode_sections(
+    path: &Path,
+    bytes: &[u8],
+    table: &Table,
+    max_raw: u64,
+) -> Result<Vec<ReadSection>> {
+    let raw = table.raw_bytes();
+    if raw > max_raw {
+        return Err(Error::Budget {
+            budget: max_raw,
+            needed: raw,
+            what: format!(
+                "{}: its sections decode to {}",
+                path.display(),
+                crate::budget::human(raw)
+            ),
+        });
+    }
     table
         .entries
         .iter()

@@ -166,36 +166,22 @@ fn remember(meta: &Metadata, path: &Path) {
 /// Refuses what is not a regular file, saying what it is.
 fn regular(path: &Path, meta: &Metadata) -> Result<()> {
     let t = meta.file_type();
-    let kind = if t.is_file() {
+    if t.is_file() {
         return Ok(());
-    } else if t.is_dir() && path.join("capture.json").is_file() {
-        return Err(Error::io(
-            path,
-            std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                "is a capture folder, where a file was wanted: convert it into a dataset \
-                 first (sssfactor convert DIR -o DATA.npy --kernel K)",
-            ),
-        ));
-    } else if t.is_dir() {
-        "a directory"
-    } else if t.is_char_device() {
-        "a character device"
-    } else if t.is_block_device() {
-        "a block device"
-    } else if t.is_fifo() {
-        "a FIFO (named pipe)"
-    } else if t.is_socket() {
-        "a socket"
+    }
+    let reason = if t.is_dir() && path.join("capture.json").is_file() {
+        "is a capture folder, where a file was wanted: convert it into a dataset \
+         first (sssfactor convert DIR -o DATA.npy --kernel K)"
+            .to_string()
     } else {
-        "not a regular file"
+        format!(
+            "is {}, not a regular file: sssfactor reads inputs only from files",
+            kind(t)
+        )
     };
     Err(Error::io(
         path,
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            format!("is {kind}, not a regular file: sssfactor reads inputs only from files"),
-        ),
+        std::io::Error::new(std::io::ErrorKind::InvalidInput, reason),
     ))
 }
 
@@ -214,24 +200,25 @@ pub fn reason(e: &Error) -> String {
 /// What a path names, in words ("a directory", "a regular file", "missing"),
 /// for messages that say what a command was given.
 pub fn describe(path: &Path) -> &'static str {
-    match std::fs::metadata(path) {
-        Err(_) => "missing",
-        Ok(m) => {
-            let t = m.file_type();
-            if t.is_file() {
-                "a regular file"
-            } else if t.is_dir() {
-                "a directory"
-            } else if t.is_char_device() {
-                "a character device"
-            } else if t.is_block_device() {
-                "a block device"
-            } else if t.is_fifo() {
-                "a FIFO (named pipe)"
-            } else {
-                "a socket"
-            }
-        }
+    std::fs::metadata(path).map_or("missing", |m| kind(m.file_type()))
+}
+
+/// A file type in words.
+fn kind(t: std::fs::FileType) -> &'static str {
+    if t.is_file() {
+        "a regular file"
+    } else if t.is_dir() {
+        "a directory"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a regular file"
     }
 }
 

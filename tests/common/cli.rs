@@ -88,6 +88,13 @@ pub fn simulate(preset: &str, out: &str, grid: usize, kernel: usize) {
     ]));
 }
 
+/// `render --example`'s scene, written to `path`.
+pub fn example_scene(path: &Path) {
+    let out = run(&["render", "--example"]);
+    assert!(out.status.success(), "render --example failed");
+    std::fs::write(path, &out.stdout).unwrap();
+}
+
 /// How long a test waits on a child process before it gives up.
 pub const PATIENCE: Duration = Duration::from_secs(180);
 

@@ -368,9 +368,9 @@ fn read(path: &Path) -> Result<(Value, Sections)> {
             e.name, e.codec
         )));
     }
-    let container =
-        file::read_container(path, &bytes, &[file::MAJOR], &expected, bytes.len() as u64)?;
-    let header: Value = serde_json::from_slice(&container.header_json)
+    // raw sections decode to no more than the file holds
+    let sections = file::decode_sections(path, &bytes, &table, bytes.len() as u64)?;
+    let header: Value = serde_json::from_slice(&table.header_json)
         .map_err(|e| bad(format!("header is not JSON: {e}")))?;
     if header["format"] != FORMAT {
         return Err(bad(format!(
@@ -384,8 +384,7 @@ fn read(path: &Path) -> Result<(Value, Sections)> {
             header["version"]
         )));
     }
-    let sections = container
-        .sections
+    let sections = sections
         .into_iter()
         .map(|s| (s.name, s.elem, s.raw))
         .collect();

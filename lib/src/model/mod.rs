@@ -677,20 +677,8 @@ pub(crate) fn read_file(
     max_raw: u64,
 ) -> Result<(Header, Vec<ReadSection>, Vec<SectionSize>)> {
     let (header, table) = read_table(path, bytes)?;
-    let raw = table.raw_bytes();
-    if raw > max_raw {
-        return Err(Error::Budget {
-            budget: max_raw,
-            needed: raw,
-            what: format!(
-                "{}: its sections decode to {}",
-                path.display(),
-                crate::budget::human(raw)
-            ),
-        });
-    }
+    let sections = file::decode_sections(path, bytes, &table, max_raw)?;
     let sizes = section_sizes(&header, &table);
-    let sections = file::decode_sections(path, bytes, &table)?;
     Ok((header, sections, sizes))
 }
 
