@@ -239,9 +239,10 @@ fn demo_writes_its_table_files_and_renders() {
         "render-reference.exr",
         "render-reference.png",
         "render-T15-P4.png",
-        "render-diff_x20.png",
+        "render-diff.png",
+        "report.html",
     ] {
         assert!(out.join(f).is_file(), "demo did not write {f}");
     }
-    assert!(text.contains("PSNR") && text.contains("render-diff_x20.png"));
+    assert!(text.contains("PSNR") && text.contains("render-diff.png"));
 }

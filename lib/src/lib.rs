@@ -32,7 +32,7 @@
 //! [`simulate`] makes datasets with known truth from scenes; [`render`]
 //! renders any material (a factored file or a dataset) under spot lights
 //! and compares images, and measures a model's render error
-//! ([`render::measure`]);
+//! ([`render::measure`]); [`report`] writes a run's one-page HTML report;
 //! [`pipeline`] strings the stages together as library calls (compress,
 //! evaluate, decode, sweep, the baselines), each run known by its typed
 //! [`pipeline::Identity`]; [`checkpoint`] lets a compression stop at the end
@@ -88,6 +88,7 @@ pub mod preprocess;
 pub mod progress;
 pub mod quant;
 pub mod render;
+pub mod report;
 pub mod rng;
 pub mod simulate;
 pub mod solve;

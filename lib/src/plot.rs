@@ -48,7 +48,8 @@ pub struct Chart {
     pub series: Vec<Series>,
 }
 
-const SIZE: (u32, u32) = (900, 600);
+/// Every chart's size in pixels (PNG) or user units (SVG).
+pub const SIZE: (u32, u32) = (900, 600);
 
 impl Chart {
     /// Writes `STEM.png` and `STEM.svg`.

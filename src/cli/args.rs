@@ -8,8 +8,8 @@ use clap::{Args, Parser, Subcommand};
 use super::help::*;
 use super::values::{
     LayoutArg, MethodArg, OnBadImageArg, Quantize, ShiftArg, SolverArg, at_least_one, exr_out,
-    finite, finite_nonnegative, finite_positive, kernel, lib_enum, npy_out, pair, pattern, png_out,
-    positive_size, quantize, seconds, size, sssf_out,
+    finite, finite_nonnegative, finite_positive, html_out, kernel, lib_enum, npy_out, pair,
+    pattern, png_out, png_scale, positive_size, quantize, seconds, size, sssf_out,
 };
 
 use sssfactor::capture::OnBadImage;
@@ -329,6 +329,13 @@ pub struct RenderArgs {
     /// largest value]. Give renders to be compared the same one.
     #[arg(long, value_name = "W", value_parser = finite_positive)]
     pub white: Option<f64>,
+    /// Draw each pixel of the PNG as an N x N block (1 to 64) [default:
+    /// the least N giving the longer side 512 px or more].
+    #[arg(long, value_name = "N", value_parser = png_scale)]
+    pub png_scale: Option<usize>,
+    /// Also a one-page HTML report: the render, the scene and the numbers.
+    #[arg(long, value_name = "PATH", value_parser = html_out)]
+    pub report: Option<PathBuf>,
     /// Also the irradiance map E used (OpenEXR).
     #[arg(long, value_name = "PATH", value_parser = exr_out)]
     pub irradiance: Option<PathBuf>,
@@ -351,13 +358,26 @@ pub struct ImageCompareArgs {
     pub reference: PathBuf,
     /// The render to measure (EXR, same size and channels).
     pub test: PathBuf,
-    /// Write the false-colour difference |test - ref| x --scale (viridis,
-    /// with a colour bar) to this PNG, under exactly this name.
+    /// Write the false-colour difference |test - ref| (viridis, a colour
+    /// bar labelled in unscaled error) to this PNG, under exactly this name.
     #[arg(long, value_name = "PATH", value_parser = png_out)]
     pub diff: Option<PathBuf>,
-    /// Amplification of the difference image.
+    /// Amplification of the difference image: its brightest colour is the
+    /// reference's peak / SCALE.
     #[arg(long, default_value_t = 5.0, value_parser = finite_positive)]
     pub scale: f64,
+    /// Also both renders as PNGs, tone-mapped with one white point (the
+    /// reference's peak), so they can be compared by eye.
+    #[arg(long, value_names = ["REF_PNG", "TEST_PNG"], num_args = 2, value_parser = png_out)]
+    pub png: Vec<PathBuf>,
+    /// Draw each pixel of the PNGs as an N x N block [default: the least N
+    /// giving the longer side 512 px or more].
+    #[arg(long, value_name = "N", value_parser = png_scale)]
+    pub png_scale: Option<usize>,
+    /// Also a one-page HTML report (the numbers, the renders side by side
+    /// and the difference, images inlined).
+    #[arg(long, value_name = "PATH", value_parser = html_out)]
+    pub report: Option<PathBuf>,
     /// Exit with status 1 when the RMSE exceeds this (for scripts).
     #[arg(long, value_name = "RMSE", value_parser = finite_nonnegative)]
     pub fail_above: Option<f64>,

@@ -110,7 +110,6 @@ pub fn size(text: &str) -> Result<u64, String> {
     sssfactor::budget::parse_size(text)
 }
 
-/// N (square) or HxW.
 /// An output path whose extension, if it has one, is `ext` in any case:
 /// a name that says another format than the one written is a usage error
 /// (`compress -o x.npy` would write a `.sssf` file under a `.npy` name).
@@ -149,6 +148,11 @@ pub fn png_out(text: &str) -> Result<std::path::PathBuf, String> {
     named(text, "png", "a PNG image")
 }
 
+/// An HTML output.
+pub fn html_out(text: &str) -> Result<std::path::PathBuf, String> {
+    named(text, "html", "an HTML page")
+}
+
 /// A window, K or KHxKW: both sides odd (the window is centred on the
 /// light) and at least 1.
 pub fn kernel(text: &str) -> Result<(usize, usize), String> {
@@ -171,6 +175,7 @@ pub fn positive_size(text: &str) -> Result<u64, String> {
     }
 }
 
+/// N (square) or HxW.
 pub fn pair(text: &str) -> Result<(usize, usize), String> {
     let bad = || format!("'{text}' is not N or HxW");
     let mut parts = text.split(['x', 'X']);
@@ -274,6 +279,15 @@ pub fn at_least_one(text: &str) -> Result<usize, String> {
         Ok(0) => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
         Err(_) => Err(format!("'{text}' is not a whole number")),
+    }
+}
+
+/// A PNG enlargement: a whole factor from 1 to 64.
+pub fn png_scale(text: &str) -> Result<usize, String> {
+    let max = sssfactor::render::image::MAX_PNG_SCALE;
+    match at_least_one(text)? {
+        n if n > max => Err(format!("{n}: at most {max}")),
+        n => Ok(n),
     }
 }
 

@@ -245,67 +245,114 @@ fn cell(v: Option<f64>, fmt: impl Fn(f64) -> String) -> String {
     v.map(fmt).unwrap_or_else(|| "–".into())
 }
 
-/// The two tables as Markdown: RMSE at matched size (with each method's
-/// RMSE relative to the first), and size and times at matched RMSE.
-pub fn markdown(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String]) -> String {
-    let mut out = String::new();
+/// A table of text cells: a title, a header row, rows.
+#[derive(Clone, Debug)]
+pub struct Table {
+    pub title: String,
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+    /// Said under the table when it has no rows.
+    pub empty: &'static str,
+}
+
+impl Table {
+    /// As Markdown, under a level-3 heading.
+    pub fn markdown(&self) -> String {
+        let mut out = format!("### {}\n\n|", self.title);
+        for h in &self.header {
+            out.push_str(&format!(" {h} |"));
+        }
+        out.push_str("\n|");
+        out.push_str(&"---|".repeat(self.header.len()));
+        out.push('\n');
+        for row in &self.rows {
+            out.push('|');
+            for c in row {
+                out.push_str(&format!(" {c} |"));
+            }
+            out.push('\n');
+        }
+        if self.rows.is_empty() {
+            out.push_str(&format!("\n({})\n", self.empty));
+        }
+        out
+    }
+}
+
+/// The two matched tables: RMSE at matched size (with each method's RMSE
+/// relative to the first), and size and times at matched RMSE (with each
+/// method's bytes relative to the first).
+pub fn tables(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String]) -> [Table; 2] {
     let first = &methods[0];
-    out.push_str("### RMSE at matched size\n\n| bytes |");
+    let mut header = vec!["bytes".to_string()];
+    header.extend(methods.iter().map(|m| format!("{m} RMSE")));
+    header.extend(methods[1..].iter().map(|m| format!("{m} / {first}")));
+    let rows = sizes
+        .iter()
+        .map(|row| {
+            let mut r = vec![format!("{:.0}", row.at)];
+            r.extend(
+                row.methods
+                    .iter()
+                    .map(|v| cell(v.rmse, |x| format!("{x:.3e}"))),
+            );
+            let base = row.methods[0].rmse;
+            r.extend(
+                row.methods[1..]
+                    .iter()
+                    .map(|v| cell(base.zip(v.rmse).map(|(b, x)| x / b), |x| format!("{x:.2}"))),
+            );
+            r
+        })
+        .collect();
+    let by_size = Table {
+        title: "RMSE at matched size".into(),
+        header,
+        rows,
+        empty: "the methods' fronts share no range of sizes",
+    };
+    let mut header = vec!["RMSE".to_string()];
     for m in methods {
-        out.push_str(&format!(" {m} RMSE |"));
+        header.extend([
+            format!("{m} bytes"),
+            format!("{m} compress s"),
+            format!("{m} albedo s"),
+        ]);
     }
-    for m in &methods[1..] {
-        out.push_str(&format!(" {m} / {first} |"));
-    }
-    out.push_str("\n|---|");
-    out.push_str(&"---|".repeat(2 * methods.len() - 1));
-    out.push('\n');
-    for row in sizes {
-        out.push_str(&format!("| {:.0} |", row.at));
-        for v in &row.methods {
-            out.push_str(&format!(" {} |", cell(v.rmse, |x| format!("{x:.3e}"))));
-        }
-        let base = row.methods[0].rmse;
-        for v in &row.methods[1..] {
-            let r = base.zip(v.rmse).map(|(b, x)| x / b);
-            out.push_str(&format!(" {} |", cell(r, |x| format!("{x:.2}"))));
-        }
-        out.push('\n');
-    }
-    if sizes.is_empty() {
-        out.push_str("\n(the methods' fronts share no range of sizes)\n");
-    }
-    out.push_str("\n### Size and times at matched RMSE\n\n| RMSE |");
-    for m in methods {
-        out.push_str(&format!(" {m} bytes | {m} compress s | {m} albedo s |"));
-    }
-    for m in &methods[1..] {
-        out.push_str(&format!(" {m} / {first} bytes |"));
-    }
-    out.push_str("\n|---|");
-    out.push_str(&"---|".repeat(4 * methods.len() - 1));
-    out.push('\n');
-    for row in levels {
-        out.push_str(&format!("| {:.3e} |", row.at));
-        for v in &row.methods {
-            out.push_str(&format!(
-                " {} | {} | {} |",
-                cell(v.bytes, |x| format!("{x:.0}")),
-                cell(v.compress_seconds, |x| format!("{x:.3}")),
-                cell(v.albedo_seconds, |x| format!("{x:.4}"))
-            ));
-        }
-        let base = row.methods[0].bytes;
-        for v in &row.methods[1..] {
-            let r = base.zip(v.bytes).map(|(b, x)| x / b);
-            out.push_str(&format!(" {} |", cell(r, |x| format!("{x:.2}"))));
-        }
-        out.push('\n');
-    }
-    if levels.is_empty() {
-        out.push_str("\n(the methods' fronts share no range of RMSE)\n");
-    }
-    out
+    header.extend(methods[1..].iter().map(|m| format!("{m} / {first} bytes")));
+    let rows = levels
+        .iter()
+        .map(|row| {
+            let mut r = vec![format!("{:.3e}", row.at)];
+            for v in &row.methods {
+                r.extend([
+                    cell(v.bytes, |x| format!("{x:.0}")),
+                    cell(v.compress_seconds, |x| format!("{x:.3}")),
+                    cell(v.albedo_seconds, |x| format!("{x:.4}")),
+                ]);
+            }
+            let base = row.methods[0].bytes;
+            r.extend(
+                row.methods[1..]
+                    .iter()
+                    .map(|v| cell(base.zip(v.bytes).map(|(b, x)| x / b), |x| format!("{x:.2}"))),
+            );
+            r
+        })
+        .collect();
+    let by_rmse = Table {
+        title: "Size and times at matched RMSE".into(),
+        header,
+        rows,
+        empty: "the methods' fronts share no range of RMSE",
+    };
+    [by_size, by_rmse]
+}
+
+/// The two tables of [`tables`] as Markdown.
+pub fn markdown(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String]) -> String {
+    let [a, b] = tables(sizes, levels, methods);
+    format!("{}\n{}", a.markdown(), b.markdown())
 }
 
 /// RMSE against bytes: each method's front, its points labelled.

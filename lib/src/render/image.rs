@@ -4,9 +4,13 @@
 //! Tone mapping (PNG only): v' = v * 2^exposure / white, clamped to [0, 1],
 //! then the sRGB transfer curve, 8 bits. `white` defaults to the image's
 //! largest value (so nothing clips); renders to be compared should share
-//! one `white` (`render --white`).
+//! one `white` (`render --white`; `compare` and the reports use the
+//! reference's). A PNG is enlarged by a whole factor, each pixel a block
+//! (nearest neighbour), by default until its longer side is at least
+//! [`MIN_PNG_SIDE`] pixels; a difference image is drawn at the same factor
+//! as the renders it compares.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use plotters::prelude::*;
 use serde::Serialize;
@@ -84,26 +88,87 @@ impl FloatImage {
         self.pixels.iter().fold(0.0f64, |m, &v| m.max(v as f64))
     }
 
-    /// The tone-mapped PNG (module docs), written atomically.
-    pub fn write_png(&self, path: &Path, exposure: f64, white: f64, overwrite: bool) -> Result<()> {
+    /// The tone-mapped sRGB pixels (module docs), 3 bytes a pixel, one
+    /// pixel per image pixel.
+    pub fn tone_mapped(&self, exposure: f64, white: f64) -> Vec<u8> {
         let c = self.channels.len();
         let scale = 2f64.powf(exposure) / if white > 0.0 { white } else { 1.0 };
-        let rgb: Vec<u8> = self
-            .pixels
-            .chunks_exact(c)
-            .flat_map(|p| {
-                // RGB from R, G, B (alphabetical in EXR: B, G, R) or grey
-                let pick = |name: &str, i: usize| {
-                    self.channels
-                        .iter()
-                        .position(|n| n == name)
-                        .map_or(p[i.min(c - 1)], |j| p[j])
-                };
-                [pick("R", 0), pick("G", 1), pick("B", 2)].map(|v| srgb8(v as f64 * scale))
-            })
-            .collect();
-        write_png_rgb(path, &rgb, self.width, self.height, overwrite)
+        // RGB from R, G, B (alphabetical in EXR: B, G, R) or grey
+        let at = |name: &str, i: usize| {
+            self.channels
+                .iter()
+                .position(|n| n == name)
+                .unwrap_or(i.min(c.saturating_sub(1)))
+        };
+        let rgb = [at("R", 0), at("G", 1), at("B", 2)];
+        self.pixels
+            .chunks_exact(c.max(1))
+            .flat_map(|p| rgb.map(|j| srgb8(p[j] as f64 * scale)))
+            .collect()
     }
+
+    /// The tone-mapped image as PNG bytes, each pixel a `scale` × `scale`
+    /// block (nearest neighbour: one light point stays one visible square).
+    pub fn encode_png(&self, exposure: f64, white: f64, scale: usize) -> std::io::Result<Vec<u8>> {
+        let s = scale.max(1);
+        let big = enlarge(
+            &self.tone_mapped(exposure, white),
+            self.width,
+            self.height,
+            s,
+        );
+        crate::plot::encode_png(&big, ((self.width * s) as u32, (self.height * s) as u32))
+    }
+
+    /// The tone-mapped PNG (module docs), enlarged `scale` times, written
+    /// atomically.
+    pub fn write_png(
+        &self,
+        path: &Path,
+        exposure: f64,
+        white: f64,
+        scale: usize,
+        overwrite: bool,
+    ) -> Result<()> {
+        let encoded = self
+            .encode_png(exposure, white, scale)
+            .map_err(|e| Error::io(path, e))?;
+        crate::output::write_file_atomic(path, overwrite, &encoded)
+    }
+}
+
+/// The longer side a PNG gets by default: a light grid of 48 × 48 points
+/// is drawn 528 px wide, large enough to see each point.
+pub const MIN_PNG_SIDE: usize = 512;
+
+/// The largest enlargement `--png-scale` takes.
+pub const MAX_PNG_SCALE: usize = 64;
+
+/// The default enlargement of a `width` × `height` image: the smallest
+/// whole factor giving the longer side at least [`MIN_PNG_SIDE`] pixels
+/// (1 for images that large already).
+pub fn default_png_scale(width: usize, height: usize) -> usize {
+    MIN_PNG_SIDE
+        .div_ceil(width.max(height).max(1))
+        .clamp(1, MAX_PNG_SCALE)
+}
+
+/// Each pixel of an RGB8 image repeated as an `s` × `s` block.
+fn enlarge(rgb: &[u8], w: usize, h: usize, s: usize) -> Vec<u8> {
+    if s == 1 {
+        return rgb.to_vec();
+    }
+    let mut out = Vec::with_capacity(rgb.len() * s * s);
+    for y in 0..h {
+        let row: Vec<u8> = rgb[y * w * 3..(y + 1) * w * 3]
+            .chunks_exact(3)
+            .flat_map(|p| std::iter::repeat_n(p, s).flatten().copied())
+            .collect();
+        for _ in 0..s {
+            out.extend_from_slice(&row);
+        }
+    }
+    out
 }
 
 /// The sRGB transfer curve of a linear value, as 8 bits.
@@ -115,12 +180,6 @@ fn srgb8(v: f64) -> u8 {
         1.055 * v.powf(1.0 / 2.4) - 0.055
     };
     (s * 255.0).round() as u8
-}
-
-fn write_png_rgb(path: &Path, rgb: &[u8], w: usize, h: usize, overwrite: bool) -> Result<()> {
-    let encoded =
-        crate::plot::encode_png(rgb, (w as u32, h as u32)).map_err(|e| Error::io(path, e))?;
-    crate::output::write_file_atomic(path, overwrite, &encoded)
 }
 
 /// The numbers `compare` reports.
@@ -187,70 +246,73 @@ pub fn compare(
     })
 }
 
-/// The path of a difference image for `scale`: `DIFF_x5.png` unless the
-/// name already says it.
-pub fn diff_path(path: &Path, scale: f64) -> PathBuf {
-    let tag = format!("x{}", trim(scale));
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    if stem.contains(&tag) {
-        return path.to_path_buf();
-    }
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().into_owned())
-        .unwrap_or("png".into());
-    path.with_file_name(format!("{stem}_{tag}.{ext}"))
-}
+/// Width of the colour-bar strip right of a difference map.
+const BAR: usize = 280;
+/// A difference image's least height, so that its colour bar's labels fit
+/// (a shorter map is padded below).
+pub const DIFF_MIN_HEIGHT: usize = 300;
 
-fn trim(v: f64) -> String {
-    let s = format!("{v}");
-    s.strip_suffix(".0").map(str::to_string).unwrap_or(s)
-}
-
-/// Width of the colour bar strip beside the difference image.
-const BAR: usize = 110;
-
-/// The false-colour difference image: per pixel the mean over channels of
-/// |test - ref|, times `scale`, over the reference's peak, through viridis
-/// (0 dark, 1 yellow); a colour bar on the right gives the scale.
-pub fn write_diff(
+/// The false-colour difference image as PNG bytes: per pixel the mean over
+/// channels of |test - reference|, through viridis from 0 (dark) to
+/// `peak / amplification` (yellow; larger errors clip), with `peak` the
+/// reference's largest value. Each pixel is a `scale` × `scale` block, so
+/// the map has the size of the renders it compares drawn at the same
+/// scale. A strip right of the map holds the colour bar, labelled with the
+/// error itself (unscaled radiance) and the amplification said once.
+pub fn encode_diff(
     reference: &FloatImage,
     test: &FloatImage,
-    scale: f64,
-    path: &Path,
-    overwrite: bool,
-) -> Result<()> {
+    amplification: f64,
+    scale: usize,
+) -> Result<Vec<u8>> {
+    if (reference.width, reference.height, reference.channels.len())
+        != (test.width, test.height, test.channels.len())
+    {
+        return Err(Error::Plot(format!(
+            "a difference image needs images of one size: {}x{}x{} and {}x{}x{}",
+            reference.width,
+            reference.height,
+            reference.channels.len(),
+            test.width,
+            test.height,
+            test.channels.len()
+        )));
+    }
     let (w, h, c) = (reference.width, reference.height, reference.channels.len());
+    let s = scale.max(1);
     let peak = reference.peak().max(f64::MIN_POSITIVE);
-    // small images are enlarged so the bar's text fits
-    let zoom = (256 / h.max(1)).max(1);
-    let (iw, ih) = (w * zoom + BAR, (h * zoom).max(160));
+    let full = peak / amplification;
+    let (mw, mh) = (w * s, h * s);
+    let (iw, ih) = (mw + BAR, mh.max(DIFF_MIN_HEIGHT));
     let mut rgb = vec![255u8; iw * ih * 3];
     let colour = |t: f64| {
         let col = colorous::VIRIDIS.eval_continuous(t.clamp(0.0, 1.0));
         [col.r, col.g, col.b]
     };
-    for y in 0..h * zoom {
-        for x in 0..w * zoom {
-            let p = (y / zoom) * w + x / zoom;
-            let d: f64 = (0..c)
+    for y in 0..h {
+        for x in 0..w {
+            let p = y * w + x;
+            let d = (0..c)
                 .map(|ch| {
                     (test.pixels[p * c + ch] as f64 - reference.pixels[p * c + ch] as f64).abs()
                 })
                 .sum::<f64>()
-                / c as f64;
-            let at = (y * iw + x) * 3;
-            rgb[at..at + 3].copy_from_slice(&colour(d * scale / peak));
+                / c.max(1) as f64;
+            let px = colour(d / full);
+            for yy in y * s..(y + 1) * s {
+                for xx in x * s..(x + 1) * s {
+                    let at = (yy * iw + xx) * 3;
+                    rgb[at..at + 3].copy_from_slice(&px);
+                }
+            }
         }
     }
-    // the bar: 20 px wide, full range top (1) to bottom (0)
-    let (bx, top, bottom) = (w * zoom + 12, 20usize, ih - 20);
+    // the bar: 22 px wide, full scale at the top, 0 at the bottom
+    let (bx, top, bottom) = (mw + 14, 46usize, ih - 76);
+    let span = (bottom - top - 1).max(1) as f64;
     for y in top..bottom {
-        let t = 1.0 - (y - top) as f64 / (bottom - top - 1).max(1) as f64;
-        for x in bx..bx + 20 {
+        let t = 1.0 - (y - top) as f64 / span;
+        for x in bx..bx + 22 {
             let at = (y * iw + x) * 3;
             rgb[at..at + 3].copy_from_slice(&colour(t));
         }
@@ -258,17 +320,51 @@ pub fn write_diff(
     {
         crate::plot::register_font();
         let root = BitMapBackend::with_buffer(&mut rgb, (iw as u32, ih as u32)).into_drawing_area();
-        let style = ("sans-serif", 12).into_font().color(&BLACK);
-        let label = |v: f64| format!("{:.2e}", v);
+        let style = ("sans-serif", 20).into_font().color(&BLACK);
         let draw = |text: String, x: usize, y: usize| {
             root.draw(&Text::new(text, (x as i32, y as i32), style.clone()))
                 .map_err(|e| Error::Plot(e.to_string()))
         };
-        draw(label(peak / scale), bx + 24, top)?;
-        draw("0".into(), bx + 24, bottom - 12)?;
-        draw(format!("|diff| x{}", trim(scale)), bx - 4, 4)?;
-        draw(format!("of peak {:.2e}", peak), bx - 4, bottom + 4)?;
+        draw("|test - reference|".into(), mw + 8, 10)?;
+        for q in [0.0, 0.25, 0.5, 0.75, 1.0] {
+            let y = top + ((1.0 - q) * span) as usize;
+            root.draw(&PathElement::new(
+                vec![((bx + 22) as i32, y as i32), ((bx + 28) as i32, y as i32)],
+                BLACK,
+            ))
+            .map_err(|e| Error::Plot(e.to_string()))?;
+            let label = if q == 0.0 {
+                "0".to_string()
+            } else {
+                format!("{:.2e}", q * full)
+            };
+            draw(label, bx + 32, y.saturating_sub(10))?;
+        }
+        draw(
+            format!("top = peak/{}", trim(amplification)),
+            mw + 8,
+            bottom + 16,
+        )?;
+        draw(format!("peak {peak:.3e}"), mw + 8, bottom + 44)?;
         root.present().map_err(|e| Error::Plot(e.to_string()))?;
     }
-    write_png_rgb(path, &rgb, iw, ih, overwrite)
+    crate::plot::encode_png(&rgb, (iw as u32, ih as u32)).map_err(|e| Error::Plot(e.to_string()))
+}
+
+/// [`encode_diff`], written atomically to `path`.
+pub fn write_diff(
+    reference: &FloatImage,
+    test: &FloatImage,
+    amplification: f64,
+    scale: usize,
+    path: &Path,
+    overwrite: bool,
+) -> Result<()> {
+    let encoded = encode_diff(reference, test, amplification, scale)?;
+    crate::output::write_file_atomic(path, overwrite, &encoded)
+}
+
+fn trim(v: f64) -> String {
+    let s = format!("{v}");
+    s.strip_suffix(".0").map(str::to_string).unwrap_or(s)
 }

@@ -97,8 +97,18 @@ impl Reference {
         })
     }
 
+    /// The data's render.
+    pub fn image(&self) -> &FloatImage {
+        &self.image
+    }
+
     /// `model`'s render against the data's.
     pub fn error<M: Representation>(&self, model: &M) -> Result<RenderError> {
+        Ok(self.render(model)?.0)
+    }
+
+    /// `model`'s render against the data's, and the render.
+    pub fn render<M: Representation>(&self, model: &M) -> Result<(RenderError, FloatImage)> {
         let start = Instant::now();
         if model.shape() != self.shape {
             return Err(Error::Mismatch {
@@ -114,7 +124,7 @@ impl Reference {
             left: self.name.clone(),
             right: reason,
         })?;
-        Ok(RenderError {
+        let error = RenderError {
             scene: self.name.clone(),
             rmse: c.rmse,
             psnr: c.psnr,
@@ -123,6 +133,7 @@ impl Reference {
             max_abs_err: c.max_abs_err,
             lit_points: self.lit_points,
             seconds: self.seconds + start.elapsed().as_secs_f64(),
-        })
+        };
+        Ok((error, test))
     }
 }

@@ -10,14 +10,16 @@ use serde::Serialize;
 use serde_json::json;
 
 use super::baseline::nmf_options;
-use super::{compress_options, emit, open_input};
+use super::{compress_options, emit, open_input, report};
 use crate::cli::args::CompareMethodsArgs;
 use crate::cli::bars::{Bar, rows_bar};
+use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Representation};
 use sssfactor::pipeline::compare::{self, MatchedRow, MethodPoint};
 use sssfactor::pipeline::{self, CompressOptions, nmf_fit};
+use sssfactor::render::image::FloatImage;
 use sssfactor::render::measure;
 
 pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
@@ -25,7 +27,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     let data = open_input(&a.input, &a.input_layout)?;
     let out_dir = super::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
-    let files = ["tables.md", "compare.json"].map(|f| dir.join(f));
+    let files = ["tables.md", "compare.json", "report.html"].map(|f| dir.join(f));
     for f in files
         .iter()
         .cloned()
@@ -47,7 +49,9 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         names.insert(i + 1, QUANTIZED.to_string());
     }
     let bar = rows_bar(quiet || a.json);
-    let points = fit_points(a, &data, &methods, &bar)?;
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    let reference = measure::Reference::new(&data, "spot", &spot)?;
+    let (points, images) = fit_points(a, &data, &methods, &reference, &bar)?;
     bar.finish_and_clear();
     // matched sizes: given, or six spread over the range every method
     // covers; matched RMSE likewise
@@ -67,7 +71,8 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     let mut tables = points_table(&title, data.shape(), &points);
     tables.push('\n');
     tables.push_str(&compare::markdown(&by_size, &by_rmse, &names));
-    compare::chart(&points, &names, &title).write(&dir.join("rmse_vs_bytes"), a.force)?;
+    let chart = compare::chart(&points, &names, &title);
+    chart.write(&dir.join("rmse_vs_bytes"), a.force)?;
     let summary = CompareSummary {
         input: &a.input,
         shape: data.shape(),
@@ -81,6 +86,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
             files[1].clone(),
             dir.join("rmse_vs_bytes.png"),
             dir.join("rmse_vs_bytes.svg"),
+            files[2].clone(),
         ],
         tables: &tables,
         output: dir,
@@ -89,8 +95,126 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     let text = serde_json::to_string_pretty(&value).expect("JSON values serialize");
     sssfactor::output::write_file_atomic(&files[0], a.force, tables.as_bytes())?;
     sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
+    let shown = at_matched_size(&points, images, &names, &sizes);
+    let page = compare_page(
+        &summary,
+        &title,
+        [&by_size, &by_rmse],
+        &chart,
+        reference.image(),
+        &shown,
+    )?;
+    page.write(&files[2], a.force)?;
     emit(&summary, a.json)?;
     Ok(())
+}
+
+/// The renders a report shows: for each method, its most accurate point
+/// of at most the middle matched size (its smallest when none is that
+/// small), so the methods are seen at about equal bytes.
+fn at_matched_size(
+    points: &[MethodPoint],
+    mut images: Vec<Option<FloatImage>>,
+    methods: &[String],
+    sizes: &[f64],
+) -> Vec<report::Shown> {
+    let middle = sizes.get(sizes.len() / 2).copied().unwrap_or(f64::INFINITY);
+    let mut shown = Vec::new();
+    for m in methods {
+        let mine: Vec<usize> = (0..points.len())
+            .filter(|&i| &points[i].method == m)
+            .collect();
+        let within = mine
+            .iter()
+            .copied()
+            .filter(|&i| points[i].bytes as f64 <= middle)
+            .min_by(|&i, &j| points[i].rmse.total_cmp(&points[j].rmse));
+        let pick = within.or_else(|| mine.iter().copied().min_by_key(|&i| points[i].bytes));
+        if let Some(i) = pick
+            && let Some(image) = images[i].take()
+        {
+            let p = &points[i];
+            shown.push(report::Shown {
+                label: format!("{} {}, {}", p.method, p.label, human(p.bytes)),
+                image,
+                psnr: p.spot_psnr,
+            });
+        }
+    }
+    shown
+}
+
+/// compare-methods' report.html.
+fn compare_page(
+    s: &CompareSummary<'_>,
+    title: &str,
+    matched: [&[MatchedRow]; 2],
+    chart: &sssfactor::plot::Chart,
+    reference: &FloatImage,
+    shown: &[report::Shown],
+) -> Result<sssfactor::report::Page> {
+    let mut page = report::page(
+        &format!("sssfactor compare-methods: {title}"),
+        &format!(
+            "The methods {} fitted to one dataset at every parameter given, each file measured \
+             against the data, then compared at matched file size and at matched RMSE along \
+             each method's front.",
+            s.methods.join(", ")
+        ),
+    );
+    let mut facts = report::dataset_facts(s.input, s.shape);
+    facts.push(("time", format!("{:.2} s in all", s.seconds)));
+    page.heading(2, "Run").facts(&facts);
+    page.heading(2, "Every file").paragraph(
+        "The numbers of compare.json. RMSE and PSNR over the whole dataset; spot dB is the \
+         render's PSNR against the data's; compress seconds and passes as measured, decode and \
+         albedo seconds the median of the repeats.",
+    );
+    let header = [
+        "method",
+        "params",
+        "bytes",
+        "RMSE",
+        "PSNR dB",
+        "spot dB",
+        "compress s",
+        "decode s",
+        "albedo s",
+        "passes",
+    ];
+    let rows: Vec<Vec<String>> = s
+        .points
+        .iter()
+        .map(|p| {
+            vec![
+                p.method.clone(),
+                p.label.clone(),
+                p.bytes.to_string(),
+                format!("{:.3e}", p.rmse),
+                format!("{:.2}", p.psnr),
+                format!("{:.2}", p.spot_psnr),
+                format!("{:.3}", p.compress_seconds),
+                format!("{:.4}", p.decode_seconds),
+                format!("{:.4}", p.albedo_seconds),
+                p.passes.to_string(),
+            ]
+        })
+        .collect();
+    page.table("points", &header, &rows);
+    let [by_size, by_rmse] = compare::tables(matched[0], matched[1], s.methods);
+    for (id, t) in [("rmse_at_size", by_size), ("size_at_rmse", by_rmse)] {
+        page.heading(2, &t.title);
+        if t.rows.is_empty() {
+            page.paragraph(&format!("({})", t.empty));
+        } else {
+            let header: Vec<&str> = t.header.iter().map(String::as_str).collect();
+            page.table(id, &header, &t.rows);
+        }
+    }
+    page.heading(2, "Plot");
+    page.figures(&[report::chart(chart, "rmse_vs_bytes.png")?]);
+    report::renders(&mut page, "spot", reference, shown)?;
+    Ok(page)
 }
 
 /// What `compare-methods` reports (and writes as compare.json).
@@ -104,7 +228,7 @@ struct CompareSummary<'a> {
     rmse_at_size: &'a [MatchedRow],
     size_at_rmse: &'a [MatchedRow],
     seconds: f64,
-    /// tables.md, compare.json, the plot as PNG and SVG.
+    /// tables.md, compare.json, the plot as PNG and SVG, report.html.
     files: Vec<PathBuf>,
     /// tables.md's text, the human summary.
     #[serde(skip)]
@@ -144,16 +268,16 @@ fn check_grid(a: &CompareMethodsArgs) -> Result<()> {
 }
 
 /// Every method's fits at every parameter, each measured as a point.
+/// Each point's render under the spot scene is kept for the report.
 fn fit_points(
     a: &CompareMethodsArgs,
     data: &dyn RowSource,
     methods: &[Method],
+    reference: &measure::Reference,
     bar: &Bar,
-) -> Result<Vec<MethodPoint>> {
+) -> Result<(Vec<MethodPoint>, Vec<Option<FloatImage>>)> {
     let budget = a.budget.mem_budget;
     let mut points = Vec::new();
-    let spot = measure::builtin("spot").expect("a built-in scene");
-    let reference = measure::Reference::new(data, "spot", &spot)?;
     for &m in methods {
         match m {
             Method::Tucker => {
@@ -182,7 +306,7 @@ fn fit_points(
                                 format!("T={t} P={p}"),
                                 (stats.seconds, stats.passes),
                                 a.repeats,
-                                &reference,
+                                reference,
                             )?);
                         }
                     }
@@ -202,13 +326,13 @@ fn fit_points(
                         format!("K={k}"),
                         (stats.seconds, stats.passes),
                         a.repeats,
-                        &reference,
+                        reference,
                     )?);
                 }
             }
         }
     }
-    Ok(points)
+    Ok(points.into_iter().map(|(p, img)| (p, Some(img))).unzip())
 }
 
 /// The method name of tucker's quantized files.
@@ -253,9 +377,10 @@ fn point<M: Representation>(
     (compress_seconds, passes): (f64, usize),
     repeats: usize,
     reference: &measure::Reference,
-) -> Result<MethodPoint> {
+) -> Result<(MethodPoint, FloatImage)> {
     let fit = &model.header().fit;
-    Ok(MethodPoint {
+    let (error, image) = reference.render(model)?;
+    let point = MethodPoint {
         method: method.into(),
         params,
         label,
@@ -265,10 +390,11 @@ fn point<M: Representation>(
         rmse: fit.rmse,
         psnr: fit.psnr,
         relative_rmse: fit.relative_rmse,
-        spot_psnr: reference.error(model)?.psnr,
+        spot_psnr: error.psnr,
         compress_seconds,
         decode_seconds: compare::decode_seconds(model, repeats),
         albedo_seconds: compare::albedo_seconds(model, repeats),
         passes,
-    })
+    };
+    Ok((point, image))
 }

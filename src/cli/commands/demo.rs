@@ -1,16 +1,72 @@
 //! `demo`: the built-in dataset compressed at several (T, P), evaluated,
-//! tabulated and rendered.
+//! tabulated, rendered, and written up as report.html.
 
 use super::file_len;
 use super::outln;
+use super::report::{self, DIFF_AMPLIFICATION, Shown};
 use crate::cli::args::DemoArgs;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::{self, human};
 use sssfactor::dataset::{NpyDataset, RowSource};
 use sssfactor::error::{Error, Result};
-use sssfactor::model::{AnyModel, Model};
+use sssfactor::model::Model;
 use sssfactor::npy_out::write_npy;
 use sssfactor::pipeline::{self, CompressOptions};
+use sssfactor::render::image::{compare, default_png_scale, write_diff};
+use sssfactor::render::measure;
+
+/// One row of the demo's table.
+struct Row {
+    terms: usize,
+    degree: usize,
+    bytes: u64,
+    ratio: f64,
+    rmse: f64,
+    psnr: f64,
+    spot_psnr: f64,
+    passes: usize,
+    seconds: f64,
+}
+
+const HEADER: [&str; 9] = [
+    "T",
+    "P",
+    "file bytes",
+    "ratio",
+    "RMSE",
+    "PSNR dB",
+    "spot dB",
+    "passes",
+    "seconds",
+];
+
+impl Row {
+    fn cells(&self) -> Vec<String> {
+        vec![
+            self.terms.to_string(),
+            self.degree.to_string(),
+            self.bytes.to_string(),
+            format!("{:.1}", self.ratio),
+            format!("{:.4e}", self.rmse),
+            format!("{:.2}", self.psnr),
+            format!("{:.2}", self.spot_psnr),
+            self.passes.to_string(),
+            format!("{:.2}", self.seconds),
+        ]
+    }
+}
+
+/// The printed table's column widths.
+const WIDTHS: [usize; 9] = [3, 3, 11, 9, 11, 9, 9, 7, 8];
+
+fn line(cells: &[String]) -> String {
+    cells
+        .iter()
+        .zip(WIDTHS)
+        .map(|(c, w)| format!("{c:>w$}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
 
 pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
@@ -22,28 +78,23 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     write_npy(&data_path, &sim, true, budget::DEFAULT_BUDGET, 0, &bar)?;
     bar.finish_and_clear();
     let data = NpyDataset::open(&data_path)?;
+    let about = format!(
+        "the chessboard4 preset (marble and skin, Jensen et al. 2001), shape {}",
+        data.shape()
+    );
     outln!(
-        "demo dataset: {} ({}), the chessboard4 preset (marble and skin, Jensen et al. 2001), shape {}",
+        "demo dataset: {} ({}), {about}",
         data_path.display(),
         human(data.shape().f32_bytes()),
-        data.shape()
     )?;
-    outln!(
-        "{:>3} {:>3} {:>11} {:>9} {:>11} {:>9} {:>9} {:>7} {:>8}",
-        "T",
-        "P",
-        "file bytes",
-        "ratio",
-        "RMSE",
-        "PSNR dB",
-        "spot dB",
-        "passes",
-        "seconds"
-    )?;
-    let spot = [(
-        "spot".to_string(),
-        sssfactor::render::measure::builtin("spot").expect("a built-in scene"),
-    )];
+    outln!("{}", line(&HEADER.map(String::from)))?;
+    // the example's spot scene (spot.toml), the data rendered once
+    let scene_text = sssfactor::render::scene::EXAMPLE;
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    sssfactor::output::write_file_atomic(&a.output.join("spot.toml"), true, scene_text.as_bytes())?;
+    let reference = measure::Reference::new(&data, "spot", &spot)?;
+    let mut rows = Vec::new();
+    let mut shown = Vec::new();
     for (t, p) in [(1, 1), (4, 2), (8, 4), (15, 4)] {
         let opts = CompressOptions {
             terms: t,
@@ -54,61 +105,84 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         let out = a.output.join(format!("demo-T{t}-P{p}.sssf"));
         let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
         model.save(&out, true)?;
-        let report = pipeline::evaluate(
-            &Model::open(&out)?,
-            &data,
-            file_len(&out)?,
-            budget::DEFAULT_BUDGET,
-            &spot,
-            &bar,
-        )?;
+        let model = Model::open(&out)?;
+        let bytes = file_len(&out)?;
+        let eval = pipeline::evaluate(&model, &data, bytes, budget::DEFAULT_BUDGET, &[], &bar)?;
+        let (error, image) = reference.render(&model)?;
         bar.finish_and_clear();
-        outln!(
-            "{t:>3} {p:>3} {:>11} {:>9.1} {:>11.4e} {:>9.2} {:>9.2} {:>7} {:>8.2}",
-            report.factored_bytes,
-            report.compression_ratio,
-            report.rmse,
-            report.psnr,
-            report.renders[0].psnr,
-            stats.passes,
-            stats.seconds
+        let row = Row {
+            terms: t,
+            degree: p,
+            bytes: eval.factored_bytes,
+            ratio: eval.compression_ratio,
+            rmse: eval.rmse,
+            psnr: eval.psnr,
+            spot_psnr: error.psnr,
+            passes: stats.passes,
+            seconds: stats.seconds,
+        };
+        outln!("{}", line(&row.cells()))?;
+        rows.push(row);
+        shown.push(Shown {
+            label: format!("T={t} P={p}, {}", human(bytes)),
+            image,
+            psnr: error.psnr,
+        });
+    }
+    // the reference and the T = 15, P = 4 file as images, one white point
+    let (ref_img, test) = (reference.image(), &shown[shown.len() - 1]);
+    let (white, scale) = (
+        ref_img.peak(),
+        default_png_scale(ref_img.width, ref_img.height),
+    );
+    for (img, stem) in [
+        (ref_img, "render-reference"),
+        (&test.image, "render-T15-P4"),
+    ] {
+        img.write_exr(&a.output.join(format!("{stem}.exr")), true)?;
+        img.write_png(
+            &a.output.join(format!("{stem}.png")),
+            0.0,
+            white,
+            scale,
+            true,
         )?;
     }
-    // the reference and the T = 15, P = 4 file under the example's spot
-    let scene = sssfactor::render::RenderScene::parse(
-        &a.output.join("spot.toml"),
-        sssfactor::render::scene::EXAMPLE,
-    )?;
-    std::fs::write(
-        a.output.join("spot.toml"),
-        sssfactor::render::scene::EXAMPLE,
-    )
-    .map_err(|e| Error::io(a.output.join("spot.toml"), e))?;
-    let reference = sssfactor::render::render(&sssfactor::render::Material::Data(data), &scene)?;
-    let model = AnyModel::open(&a.output.join("demo-T15-P4.sssf"))?;
-    let test = sssfactor::render::render(&sssfactor::render::Material::Model(model), &scene)?;
-    use sssfactor::render::image::{FloatImage, compare, diff_path, write_diff};
-    let image =
-        |r: sssfactor::render::Rendered| FloatImage::new(r.width, r.height, r.channels, r.pixels);
-    let (ref_img, test_img) = (image(reference), image(test));
-    let white = ref_img.peak();
-    for (img, stem) in [(&ref_img, "render-reference"), (&test_img, "render-T15-P4")] {
-        img.write_exr(&a.output.join(format!("{stem}.exr")), true)?;
-        img.write_png(&a.output.join(format!("{stem}.png")), 0.0, white, true)?;
-    }
-    let diff = diff_path(&a.output.join("render-diff.png"), 20.0);
-    write_diff(&ref_img, &test_img, 20.0, &diff, true)?;
-    let cmp = compare(&ref_img, &test_img).map_err(Error::Plot)?;
+    let diff = a.output.join("render-diff.png");
+    write_diff(ref_img, &test.image, DIFF_AMPLIFICATION, scale, &diff, true)?;
+    let cmp = compare(ref_img, &test.image).map_err(Error::Plot)?;
     outln!(
-        "rendered under a spot light (spot.toml): render-reference.png, render-T15-P4.png, {}: \
+        "rendered under a spot light (spot.toml): render-reference.png, render-T15-P4.png, \
+         render-diff.png (|T15-P4 - reference|, brightest at peak/{DIFF_AMPLIFICATION}): \
          RMSE {:.3e}, PSNR {:.2} dB",
-        diff.file_name().unwrap_or_default().to_string_lossy(),
         cmp.rmse,
         cmp.psnr
     )?;
+    let mut page = report::page(
+        "sssfactor demo",
+        &format!(
+            "A simulated dataset, {about}, compressed at four (T, P) with quantized factors, \
+             each file measured against the data and rendered under a spot light."
+        ),
+    );
+    page.heading(2, "Dataset")
+        .facts(&report::dataset_facts(&data_path, data.shape()));
+    page.heading(2, "Files").paragraph(
+        "RMSE and PSNR over the whole dataset; spot dB is the PSNR of the file's render \
+         against the data's; passes over the data and seconds as measured.",
+    );
+    page.table(
+        "files",
+        &HEADER,
+        &rows.iter().map(Row::cells).collect::<Vec<_>>(),
+    );
+    report::renders(&mut page, "spot (spot.toml)", ref_img, &shown)?;
+    let report_path = a.output.join("report.html");
+    page.write(&report_path, true)?;
     outln!(
-        "files are in {}; try: sssfactor inspect {}",
+        "files are in {}; open {} in a browser; try: sssfactor inspect {}",
         a.output.display(),
+        report_path.display(),
         a.output.join("demo-T15-P4.sssf").display()
     )?;
     Ok(())

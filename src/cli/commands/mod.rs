@@ -6,7 +6,8 @@
 //! (peers, nmf), `compare_methods.rs`, `sweep.rs` (sweep, compress --target-*),
 //! `capture.rs` (convert, and the conversion compress does), `model.rs`
 //! (decode, eval, inspect), `simulate.rs` (simulate, generate), `demo.rs`,
-//! `render.rs` (render, compare, albedo). `driver.rs` runs every
+//! `render.rs` (render, compare, albedo), `report.rs` (what every HTML report
+//! shares). `driver.rs` runs every
 //! checkpointed compression: signals, checkpoints, resume, temporary files,
 //! the output.
 
@@ -29,6 +30,7 @@ mod demo;
 mod driver;
 mod model;
 mod render;
+mod report;
 mod simulate;
 mod sweep;
 

@@ -6,11 +6,12 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::emit;
+use super::{emit, report};
 use crate::cli::args::{AlbedoArgs, ImageCompareArgs, RenderArgs};
 use sssfactor::error::{Error, Result};
 use sssfactor::render::image::{self, Comparison, FloatImage};
 use sssfactor::render::{self as renderer, Material, RenderScene};
+use sssfactor::report::Figure;
 
 pub(super) fn render(a: &RenderArgs) -> Result<()> {
     if a.example {
@@ -22,9 +23,14 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
         a.material.as_ref().expect("clap requires it"),
         a.output.as_ref().expect("clap requires it"),
     );
-    for p in [Some(output), a.png.as_ref(), a.irradiance.as_ref()]
-        .into_iter()
-        .flatten()
+    for p in [
+        Some(output),
+        a.png.as_ref(),
+        a.irradiance.as_ref(),
+        a.report.as_ref(),
+    ]
+    .into_iter()
+    .flatten()
     {
         sssfactor::output::check_destination(p, a.force)?;
     }
@@ -43,8 +49,11 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
     img.write_exr(output, a.force)?;
     let peak = img.peak();
     let white = a.white.unwrap_or(peak);
+    let scale = a
+        .png_scale
+        .unwrap_or_else(|| image::default_png_scale(img.width, img.height));
     if let Some(png) = &a.png {
-        img.write_png(png, scene.image.exposure, white, a.force)?;
+        img.write_png(png, scene.image.exposure, white, scale, a.force)?;
     }
     if let Some(path) = &a.irradiance {
         FloatImage::new(r.width, r.height, r.channels, r.irradiance).write_exr(path, a.force)?;
@@ -63,9 +72,52 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
         peak,
         white,
         exposure: scene.image.exposure,
+        png_scale: scale,
+        report: a.report.as_deref(),
     };
+    if let Some(path) = &a.report {
+        let mut page = report::page(
+            &format!("sssfactor render: {}", material.display()),
+            "The material rendered under the scene below, one pixel per light point.",
+        );
+        page.heading(2, "Render").facts(&[
+            ("material", material.display().to_string()),
+            ("scene", scene_path.display().to_string()),
+            (
+                "image",
+                format!("{}x{}, {}", r.width, r.height, img.channels.join(", ")),
+            ),
+            (
+                "light points lit",
+                format!("{} of {}", r.rows_evaluated, r.width * r.height),
+            ),
+            ("seconds", format!("{:.3}", r.seconds)),
+            ("peak", format!("{peak:.4e}")),
+            (
+                "PNG",
+                format!(
+                    "white {white:.4e}, exposure {}, each pixel {scale}x{scale}",
+                    scene.image.exposure
+                ),
+            ),
+        ]);
+        page.figures(&[Figure {
+            png: img
+                .encode_png(scene.image.exposure, white, scale)
+                .map_err(|e| Error::io(path, e))?,
+            caption: output.display().to_string(),
+            height: None,
+        }]);
+        page.heading(2, "Scene").code(&scene_text(scene_path)?);
+        page.write(path, a.force)?;
+    }
     emit(&summary, a.json)?;
     Ok(())
+}
+
+/// The scene file's text, for a report (it was read and parsed already).
+fn scene_text(path: &Path) -> Result<String> {
+    sssfactor::input::read_to_string(path, sssfactor::input::TEXT_LIMIT, "scene")
 }
 
 /// What `render` reports.
@@ -84,6 +136,9 @@ struct RenderSummary<'a> {
     peak: f64,
     white: f64,
     exposure: f64,
+    /// Each PNG pixel is a png_scale x png_scale block.
+    png_scale: usize,
+    report: Option<&'a Path>,
 }
 
 impl fmt::Display for RenderSummary<'_> {
@@ -116,13 +171,28 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
             reason: "must be a positive number".into(),
         });
     }
+    for p in a.diff.iter().chain(&a.png).chain(&a.report) {
+        sssfactor::output::check_destination(p, a.force)?;
+    }
+    let scale = a
+        .png_scale
+        .unwrap_or_else(|| image::default_png_scale(reference.width, reference.height));
+    // both renders tone-mapped with the reference's white point
+    let white = reference.peak();
+    if let [ref_png, test_png] = &a.png[..] {
+        reference.write_png(ref_png, 0.0, white, scale, a.force)?;
+        test.write_png(test_png, 0.0, white, scale, a.force)?;
+    }
     let diff = match &a.diff {
         Some(p) => {
-            image::write_diff(&reference, &test, a.scale, p, a.force)?;
+            image::write_diff(&reference, &test, a.scale, scale, p, a.force)?;
             Some(p.clone())
         }
         None => None,
     };
+    if let Some(path) = &a.report {
+        compare_page(a, &cmp, &reference, &test, scale)?.write(path, a.force)?;
+    }
     let rmse = cmp.rmse;
     let summary = CompareSummary {
         cmp,
@@ -130,6 +200,9 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
         test: &a.test,
         diff,
         scale: a.scale,
+        png: &a.png,
+        png_scale: scale,
+        report: a.report.as_deref(),
     };
     emit(&summary, a.json)?;
     if let Some(limit) = a.fail_above
@@ -154,6 +227,11 @@ struct CompareSummary<'a> {
     test: &'a Path,
     diff: Option<PathBuf>,
     scale: f64,
+    /// The PNGs of both renders (one white point: the reference's peak),
+    /// if asked for.
+    png: &'a [PathBuf],
+    png_scale: usize,
+    report: Option<&'a Path>,
 }
 
 impl fmt::Display for CompareSummary<'_> {
@@ -182,6 +260,77 @@ impl fmt::Display for CompareSummary<'_> {
         }
         Ok(())
     }
+}
+
+/// `compare --report`: the numbers and the two renders beside their
+/// difference.
+fn compare_page(
+    a: &ImageCompareArgs,
+    cmp: &Comparison,
+    reference: &FloatImage,
+    test: &FloatImage,
+    scale: usize,
+) -> Result<sssfactor::report::Page> {
+    let mut page = report::page(
+        &format!(
+            "sssfactor compare: {} against {}",
+            a.test.display(),
+            a.reference.display()
+        ),
+        "Two renders compared pixel by pixel, over every channel.",
+    );
+    page.heading(2, "Numbers").facts(&[
+        ("reference", a.reference.display().to_string()),
+        ("test", a.test.display().to_string()),
+        (
+            "image",
+            format!("{}x{}, {}", cmp.width, cmp.height, cmp.channels.join(", ")),
+        ),
+        ("RMSE", format!("{:.6e}", cmp.rmse)),
+        (
+            "PSNR",
+            format!(
+                "{:.2} dB (peak {:.4e}, the reference's largest value)",
+                cmp.psnr, cmp.peak
+            ),
+        ),
+        ("mean |error|", format!("{:.6e}", cmp.mean_abs_err)),
+        (
+            "max |error|",
+            format!(
+                "{:.6e} at pixel (x={}, y={}), channel {}",
+                cmp.max_abs_err, cmp.max_at.0, cmp.max_at.1, cmp.max_channel
+            ),
+        ),
+    ]);
+    let white = reference.peak();
+    let png = |img: &FloatImage| {
+        img.encode_png(0.0, white, scale)
+            .map_err(|e| Error::Plot(e.to_string()))
+    };
+    page.heading(2, "Images").paragraph(&format!(
+        "Both renders tone-mapped with the reference's peak ({white:.3e}) as white, each pixel \
+         drawn {scale}x{scale}; the difference map's brightest colour is peak/{}.",
+        a.scale
+    ));
+    page.figures(&[
+        Figure {
+            png: png(reference)?,
+            caption: format!("reference: {}", a.reference.display()),
+            height: Some(report::RENDER_HEIGHT),
+        },
+        Figure {
+            png: png(test)?,
+            caption: format!("test: {}, PSNR {:.2} dB", a.test.display(), cmp.psnr),
+            height: Some(report::RENDER_HEIGHT),
+        },
+        Figure {
+            png: image::encode_diff(reference, test, a.scale, scale)?,
+            caption: "|test - reference|".into(),
+            height: Some(report::diff_height(reference.height * scale)),
+        },
+    ]);
+    Ok(page)
 }
 
 pub(super) fn albedo(a: &AlbedoArgs) -> Result<()> {

@@ -10,7 +10,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use super::capture::{Converted, convert_for_compress};
-use super::{Accuracy, compress_options, driver, emit, file_len, open_input};
+use super::{Accuracy, compress_options, driver, emit, file_len, open_input, report};
 use crate::cli::args::{CompressArgs, SweepArgs, TargetArgs};
 use crate::cli::bars::rows_bar;
 use crate::cli::values::Quantize;
@@ -77,10 +77,15 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     copts.terms = *a.terms.iter().max().unwrap_or(&1);
     let out_dir = super::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
-    let files: Vec<PathBuf> = ["sweep.csv", "sweep.json", "sweep_quantized.csv"]
-        .iter()
-        .map(|f| dir.join(f))
-        .collect();
+    let files: Vec<PathBuf> = [
+        "sweep.csv",
+        "sweep.json",
+        "sweep_quantized.csv",
+        "report.html",
+    ]
+    .iter()
+    .map(|f| dir.join(f))
+    .collect();
     for f in &files {
         sssfactor::output::check_destination(f, a.force)?;
     }
@@ -146,12 +151,13 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     }
     let points = sweep_report::rank(swept);
     let quantize_start = Instant::now();
+    let mut quantized_renders = Vec::new();
     let quantized = match a.quantize.budget() {
         Some(budget) => {
             bar.set_message("quantizing the front");
             let front: Vec<usize> = (0..sw.len()).filter(|&i| points[i].pareto_bytes).collect();
             let mut q = Vec::with_capacity(front.len());
-            for i in front {
+            for &i in &front {
                 let start = Instant::now();
                 let model = sw.quantized(i, &data, a.budget.mem_budget, budget, &bar)?;
                 let bytes = model.encoded_len().map_err(|e| Error::io(dir, e))?;
@@ -174,9 +180,12 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
                     // the candidate's modelled compress, and its quantized
                     // fitting pass as measured
                     compress_seconds: f32_point.compress_seconds + start.elapsed().as_secs_f64(),
-                    spot_psnr: Some(reference.error(&model)?.psnr),
+                    spot_psnr: None,
                     ..f32_point.clone()
                 });
+                let (error, image) = reference.render(&model)?;
+                q.last_mut().expect("pushed").spot_psnr = Some(error.psnr);
+                quantized_renders.push((i, image));
             }
             sweep_report::rank(q)
         }
@@ -193,8 +202,28 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     for (stem, chart) in &charts {
         chart.write(&dir.join(stem), a.force)?;
     }
+    bar.set_message("report");
+    let mut shown = Vec::new();
+    for i in report::front_to_render(&points) {
+        let (error, image) = reference.render(&sw.model(i)?)?;
+        let p = &points[i].point;
+        shown.push(report::Shown {
+            label: format!("T={} P={}, {}", p.terms, p.degree, human(p.bytes)),
+            image,
+            psnr: error.psnr,
+        });
+        if let Some(at) = quantized_renders.iter().position(|(j, _)| *j == i) {
+            let q = &quantized[at].point;
+            shown.push(report::Shown {
+                label: format!("T={} P={} quantized, {}", q.terms, q.degree, human(q.bytes)),
+                image: quantized_renders.swap_remove(at).1,
+                psnr: q.spot_psnr.unwrap_or(f64::NAN),
+            });
+        }
+    }
     bar.finish_and_clear();
     let mut files: Vec<PathBuf> = files.to_vec();
+    let report_path = files.remove(3);
     if quantized.is_empty() {
         files.remove(2);
     }
@@ -202,6 +231,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         (charts.iter())
             .flat_map(|(stem, _)| ["png", "svg"].map(|ext| dir.join(stem).with_extension(ext))),
     );
+    files.push(report_path.clone());
     let summary = SweepSummary {
         input: &a.input,
         output: dir,
@@ -238,8 +268,70 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
             sweep_report::csv(&quantized).as_bytes(),
         )?;
     }
+    sweep_page(&summary, &title, &charts, reference.image(), &shown)?
+        .write(&report_path, a.force)?;
     emit(&summary, a.json)?;
     Ok(())
+}
+
+/// The sweep's report.html.
+fn sweep_page(
+    s: &SweepSummary<'_>,
+    title: &str,
+    charts: &[(&str, sssfactor::plot::Chart)],
+    reference: &sssfactor::render::image::FloatImage,
+    shown: &[report::Shown],
+) -> Result<sssfactor::report::Page> {
+    let mut page = report::page(
+        &format!("sssfactor sweep: {title}"),
+        "Every (T, P) of the grid was fitted in one pass after the solver's; each candidate's \
+         file was encoded for its size, its dataset RMSE measured exactly, and its render under \
+         the built-in spot scene compared with the same render of the data.",
+    );
+    let mut facts = report::dataset_facts(s.input, s.shape);
+    facts.extend([
+        ("solver", s.solver.to_string()),
+        ("candidates", s.candidates.to_string()),
+        (
+            "passes over the data",
+            format!("{} ({} read)", s.passes, human(s.bytes_read)),
+        ),
+        (
+            "time",
+            format!(
+                "{:.2} s in all: solver {:.2} s, sweep pass {:.2} s, encoding {:.2} s, \
+                 quantizing {:.2} s",
+                s.seconds, s.solver_seconds, s.pass_seconds, s.encode_seconds, s.quantize_seconds
+            ),
+        ),
+    ]);
+    page.heading(2, "Run").facts(&facts);
+    page.heading(2, "Candidates");
+    page.paragraph(&format!(
+        "The numbers of sweep.json. RMSE and PSNR are measured over the whole dataset; spot dB \
+         is the render's PSNR; the front marks files no other candidate beats in both RMSE and \
+         bytes (or seconds). Times are modelled, not measured: {}",
+        s.timing.model
+    ));
+    report::sweep_table(&mut page, "points", s.points);
+    if !s.quantized_points.is_empty() {
+        page.heading(2, "Quantized front");
+        page.paragraph(&format!(
+            "The candidates of the bytes front written as quantized files (an MSE budget of {}%), \
+             each fitted against its codes and measured after quantization \
+             (sweep_quantized.csv).",
+            s.quantize_budget.unwrap_or(0.0) * 100.0
+        ));
+        report::sweep_table(&mut page, "quantized", s.quantized_points);
+    }
+    page.heading(2, "Plots");
+    let figures = charts
+        .iter()
+        .map(|(stem, chart)| report::chart(chart, &format!("{stem}.png")))
+        .collect::<Result<Vec<_>>>()?;
+    page.figures(&figures);
+    report::renders(&mut page, "spot", reference, shown)?;
+    Ok(page)
 }
 
 fn write_table(f: &mut fmt::Formatter<'_>, points: &[RankedPoint]) -> fmt::Result {
@@ -686,7 +778,8 @@ struct SweepSummary<'a> {
     /// How compress_seconds and decode_seconds are modelled.
     timing: &'a Timing,
     points: &'a [RankedPoint],
-    /// sweep.csv, sweep.json, then each plot as PNG and SVG.
+    /// sweep.csv, sweep.json (sweep_quantized.csv), each plot as PNG and
+    /// SVG, report.html.
     files: Vec<PathBuf>,
     #[serde(skip)]
     plots: usize,
