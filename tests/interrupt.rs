@@ -277,7 +277,30 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
     let msg = String::from_utf8_lossy(&refused.stderr);
     assert!(msg.contains("--resume") && msg.contains("--force"), "{msg}");
 
-    ok(&run(&resume));
+    // resumed without -q: it says where it resumed, and in a pipe its
+    // progress comes as plain lines (every one, as asked)
+    let loud: Vec<&str> = resume.iter().copied().filter(|a| *a != "-q").collect();
+    let done = Command::new(BIN)
+        .args(&loud)
+        .env("SSSFACTOR_PROGRESS_EVERY", "0")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    assert!(done.status.success(), "{stderr}");
+    let first = stderr.lines().next().unwrap_or_default();
+    assert!(
+        first.starts_with(&format!(
+            "resuming from {}: stage gram, row ",
+            ckpt.display()
+        )) && first.contains("after 0 passes over the data"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("sssfactor: [")
+            && stderr.contains("colour regression: ")
+            && stderr.contains(" rows, pass 2 of 2"),
+        "{stderr}"
+    );
     assert!(std::fs::read(&out).unwrap() == reference);
     assert!(!ckpt.exists());
 }

@@ -98,6 +98,35 @@ pub struct Resume {
     pub sequence: u64,
 }
 
+impl Resume {
+    /// Where the run resumes, for a person: the stage and the place in it
+    /// ("stage rank1, term 5, iteration 36, row 1024, after 40 passes").
+    pub fn position(&self) -> String {
+        let meta = &self.record.meta;
+        let get = |key: &str| meta.get(key).and_then(Value::as_u64);
+        let mut parts = vec![format!("stage {}", self.record.stage.name())];
+        // rank1 counts its terms from 0
+        if let Some(t) = get("term") {
+            parts.push(format!("term {}", t + 1));
+        }
+        if let Some(i) = get("iteration") {
+            parts.push(format!("iteration {i}"));
+        }
+        if let Some(p) = get("pass") {
+            parts.push(format!("pass {p}"));
+        }
+        if let Some(r) = get("next_row") {
+            parts.push(format!("row {r}"));
+        }
+        parts.push(format!(
+            "after {} pass{} over the data",
+            self.counts.passes,
+            if self.counts.passes == 1 { "" } else { "es" }
+        ));
+        parts.join(", ")
+    }
+}
+
 /// When and where a run's checkpoints go.
 pub struct Checkpointer {
     path: Option<PathBuf>,

@@ -215,6 +215,16 @@ pub fn compress_resumable(
         op.restore_counts(r.counts);
         r.record
     });
+    // the passes from here: the solver's (exact, or at most its cap), the
+    // colour fit's, and two for exit terms
+    let exit = if opts.exit_terms > 0 { 2 } else { 0 };
+    let (solver_passes, at_most) = match (resumed_stage, solver) {
+        (Some(crate::checkpoint::Stage::Fit), _) => (0, false),
+        (_, Solver::Rank1) => ((opts.terms * opts.rank1.max_iterations) as u64, true),
+        (_, Solver::Subspace) => (opts.subspace.max_passes as u64, true),
+        _ => (1, false),
+    };
+    progress.plan(solver_passes + 1 + exit, op.rows() as u64, at_most);
     let solve_start = Instant::now();
     let (factors, fit_resume) = match record {
         Some(r) if r.stage == crate::checkpoint::Stage::Fit => {

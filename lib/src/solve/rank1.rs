@@ -217,9 +217,10 @@ pub fn solve(
     while st.term < terms {
         let j = st.term;
         op.progress().stage(&format!(
-            "term {}/{terms}, iteration {}",
+            "term {}/{terms}, iteration {} (at most {})",
             j + 1,
-            st.iteration
+            st.iteration,
+            opts.max_iterations
         ));
         // c_l = g_l (h_l . h): the residual's correction for term l.
         let c: Vec<f64> = (0..j)

@@ -129,6 +129,9 @@ fn fit_and_write<M: Representation, S>(
     let ckpt = checkpointer(a, identity)?;
     let resume = start_point(a, &ckpt)?;
     let resumed = resume.is_some();
+    if let (Some(r), Some(path), false) = (&resume, ckpt.path(), quiet) {
+        eprintln!("resuming from {}: {}", path.display(), r.position());
+    }
     let bar = rows_bar(quiet || a.json);
     let result = (fit.fit)(&data, &bar, &ckpt, resume);
     let (model, stats) = reported(result, &bar, a.json)?;
