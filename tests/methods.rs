@@ -213,7 +213,7 @@ fn compare_methods_reports_every_method() {
     let png = std::fs::read(out.join("rmse_vs_bytes.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let svg = std::fs::read_to_string(out.join("rmse_vs_bytes.svg")).unwrap();
-    assert!(svg.contains("peers") && svg.contains("file bytes"));
+    assert!(svg.contains("peers") && svg.contains("file size") && svg.contains(" KB"));
 }
 
 #[test]

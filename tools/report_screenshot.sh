@@ -16,9 +16,11 @@ shot() { # PAGE PNG HEIGHT
     --user-data-dir="$work/profile" --window-size="1280,$3" --screenshot="$2" \
     "file://$1" 2>/dev/null
 }
-"$bin" demo -o "$work/demo" -q > /dev/null
+# relative names, so the pages show the commands as a user types them
+cd "$work"
+"$bin" demo -o demo -q > /dev/null
 shot "$work/demo/report.html" "$out/demo.png" 1500
-"$bin" simulate veined-marble -o "$work/v.npy" --grid 64 --kernel 15 -q
-"$bin" sweep "$work/v.npy" -T 1,2,4,8,15 -P 1,2,4 -o "$work/sweep" -q > /dev/null
+"$bin" simulate veined-marble -o veined-marble.npy --grid 64 --kernel 15 -q
+"$bin" sweep veined-marble.npy -T 1,2,4,8,15 -P 1,2,4 -o sweep -q > /dev/null
 shot "$work/sweep/report.html" "$out/sweep.png" 3200
 ls -l "$out"

@@ -2,7 +2,8 @@
 """Sweeps of the simulator's presets, for docs/accuracy.md.
 
 For each preset: simulate it (default --grid 128 --kernel 21), run
-`sssfactor sweep` with the default grid, copy three of its plots into
+`sssfactor sweep` with the default T and P 0,1,2,4,7 (the grid of the
+committed figures; the default P leaves 0 out), copy three of its plots into
 docs/img/accuracy/, and check the sweep's modelled times against real runs:
 `compress -T T -P P` and `decode` for a few points, timed here (medians of
 --repeats runs). Prints Markdown tables (points on the bytes front, and
@@ -60,7 +61,7 @@ def main():
             run(["simulate", preset, "-o", data, "--grid", a.grid, "--kernel", a.kernel])
             out = os.path.join(tmp, preset)
             start = time.perf_counter()
-            summary = json.loads(run(["sweep", data, "-o", out, "--json"]))
+            summary = json.loads(run(["sweep", data, "-P", "0,1,2,4,7", "-o", out, "--json"]))
             wall = time.perf_counter() - start
             for stem in PLOTS:
                 shutil.copy(os.path.join(out, f"{stem}.png"),
@@ -99,7 +100,7 @@ def main():
                      "--no-checkpoint"])
                 run(["eval", model, "--against", data, "--json"])
         naive = time.perf_counter() - start
-        swept = timed(["sweep", data, "-o", out, "--force"], a.repeats)
+        swept = timed(["sweep", data, "-P", "0,1,2,4,7", "-o", out, "--force"], a.repeats)
         target = timed(["compress", data, "-o", os.path.join(tmp, "t.sssf"), "--force",
                         "--target-rmse", "4e-4"], a.repeats)
         plain = timed(["compress", data, "-o", os.path.join(tmp, "p.sssf"), "--force",

@@ -45,7 +45,19 @@ pub struct Chart {
     pub y_label: String,
     pub log_x: bool,
     pub log_y: bool,
+    /// What the x values count, for their tick labels.
+    pub x_unit: Unit,
     pub series: Vec<Series>,
+}
+
+/// What an axis's values count.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Unit {
+    /// Plain numbers.
+    #[default]
+    Plain,
+    /// Bytes: ticks read 500 B, 20 KB, 1.5 MB (decimal units).
+    Bytes,
 }
 
 /// Every chart's size in pixels (PNG) or user units (SVG).
@@ -104,10 +116,17 @@ impl Chart {
             .collect();
         let (x0, x1) = padded(all.iter().map(|p| p.0), self.log_x);
         let (y0, y1) = padded(all.iter().map(|p| p.1), self.log_y);
+        // the legend goes right of the plot, where it covers nothing
+        let named: Vec<&Series> = self.series.iter().filter(|s| !s.name.is_empty()).collect();
+        let legend_width = named
+            .iter()
+            .map(|s| text_width(root, &s.name, 14))
+            .max()
+            .map_or(0, |w| w + 44);
         let mut chart = ChartBuilder::on(root)
             .caption(&self.title, (FAMILY, 22))
             .margin(16)
-            .margin_right(64)
+            .margin_right(32 + legend_width)
             .x_label_area_size(48)
             .y_label_area_size(80)
             .build_cartesian_2d(
@@ -115,8 +134,15 @@ impl Chart {
                 Axis::new(y0..y1, ticks(y0, y1, self.log_y)),
             )
             .map_err(plot_error)?;
-        let fmt = |log: bool| move |v: &f64| short(if log { 10f64.powf(*v) } else { *v });
-        let (fx, fy) = (fmt(self.log_x), fmt(self.log_y));
+        let unit = self.x_unit;
+        let fx = move |v: &f64| {
+            let x = if self.log_x { 10f64.powf(*v) } else { *v };
+            match unit {
+                Unit::Plain => short(x),
+                Unit::Bytes => bytes(x),
+            }
+        };
+        let fy = |v: &f64| short(if self.log_y { 10f64.powf(*v) } else { *v });
         chart
             .configure_mesh()
             .x_desc(&self.x_label)
@@ -129,6 +155,13 @@ impl Chart {
             .draw()
             .map_err(plot_error)?;
         let mut colour = 0;
+        let mut styles = Vec::new();
+        // labels placed so far, as pixel boxes: a label that would overprint
+        // one (or leave the plot) moves to another side of its point, or is
+        // left out
+        let (px_range, py_range) = chart.plotting_area().get_pixel_range();
+        let mut placed: Vec<[i32; 4]> = Vec::new();
+        let mut labels: Vec<(String, (i32, i32))> = Vec::new();
         for s in &self.series {
             let pts: Vec<(usize, (f64, f64))> = s
                 .points
@@ -144,8 +177,9 @@ impl Chart {
                 colour += 1;
                 c
             };
+            styles.push(style);
             let xy = pts.iter().map(|p| p.1);
-            let drawn = if s.scatter {
+            if s.scatter {
                 chart.draw_series(xy.map(|p| Circle::new(p, 3, style.filled())))
             } else {
                 chart
@@ -154,71 +188,83 @@ impl Chart {
                 chart.draw_series(xy.map(|p| Circle::new(p, 4, style.filled())))
             }
             .map_err(plot_error)?;
-            if !s.name.is_empty() {
-                drawn.label(&s.name).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], style.stroke_width(3))
-                });
-            }
-            if !s.labels.is_empty() {
-                // a label too close to the last one drawn would overprint it
-                let (dx, dy) = ((x1 - x0) * 0.05, (y1 - y0) * 0.04);
-                let mut last: Option<(f64, f64)> = None;
-                let mut shown = Vec::new();
-                for &(i, p) in &pts {
-                    if last.is_none_or(|l| (p.0 - l.0).abs() > dx || (p.1 - l.1).abs() > dy) {
-                        shown.push((i, p));
-                        last = Some(p);
-                    }
+            for &(i, p) in pts.iter().filter(|_| !s.labels.is_empty()) {
+                let text = s.labels[i].trim().to_string();
+                let (w, h) = (text_width(root, &text, 13), 14);
+                let (cx, cy) = chart.backend_coord(&p);
+                let sides = [(6, -h - 4), (6, 4), (-w - 6, -h - 4), (-w - 6, 4)];
+                let free = sides
+                    .iter()
+                    .map(|&(dx, dy)| [cx + dx, cy + dy, cx + dx + w, cy + dy + h])
+                    .find(|b| {
+                        b[0] >= px_range.start
+                            && b[2] <= px_range.end
+                            && b[1] >= py_range.start
+                            && b[3] <= py_range.end
+                            && !placed
+                                .iter()
+                                .any(|o| b[0] < o[2] && o[0] < b[2] && b[1] < o[3] && o[1] < b[3])
+                    });
+                if let Some(b) = free {
+                    placed.push(b);
+                    labels.push((text, (b[0], b[1])));
                 }
-                chart
-                    .draw_series(shown.iter().map(|&(i, p)| {
-                        Text::new(
-                            s.labels[i].clone(),
-                            p,
-                            (FAMILY, 13).into_font().color(&BLACK),
-                        )
-                    }))
-                    .map_err(plot_error)?;
             }
         }
-        if self.series.iter().any(|s| !s.name.is_empty()) {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FAMILY, 14))
-                .position(legend_corner(&all, (x0, x1), (y0, y1)))
-                .draw()
+        let font = (FAMILY, 13).into_font().color(&BLACK);
+        for (text, at) in labels {
+            root.draw(&Text::new(text, at, font.clone()))
                 .map_err(plot_error)?;
+        }
+        // the legend: a swatch and the name of each named series
+        let (lx, mut ly) = (px_range.end + 16, py_range.start + 8);
+        for (s, style) in self.series.iter().zip(&styles) {
+            if s.name.is_empty() {
+                continue;
+            }
+            if s.scatter {
+                root.draw(&Circle::new((lx + 9, ly + 7), 3, style.filled()))
+            } else {
+                root.draw(&PathElement::new(
+                    vec![(lx, ly + 7), (lx + 18, ly + 7)],
+                    style.stroke_width(3),
+                ))
+            }
+            .map_err(plot_error)?;
+            root.draw(&Text::new(
+                s.name.clone(),
+                (lx + 26, ly),
+                (FAMILY, 14).into_font().color(&BLACK),
+            ))
+            .map_err(plot_error)?;
+            ly += 22;
         }
         Ok(())
     }
 }
 
-/// The corner of the plot with the fewest points, for the legend.
-fn legend_corner(points: &[(f64, f64)], x: (f64, f64), y: (f64, f64)) -> SeriesLabelPosition {
-    let fx = |v: f64| (v - x.0) / (x.1 - x.0);
-    let fy = |v: f64| (v - y.0) / (y.1 - y.0);
-    let corners = [
-        (SeriesLabelPosition::UpperRight, true, true),
-        (SeriesLabelPosition::LowerLeft, false, false),
-        (SeriesLabelPosition::UpperLeft, false, true),
-        (SeriesLabelPosition::LowerRight, true, false),
-    ];
-    let crowd = |right: bool, upper: bool| {
-        points
-            .iter()
-            .filter(|&&(px, py)| {
-                let (u, v) = (fx(px), fy(py));
-                (if right { u > 0.6 } else { u < 0.4 }) && (if upper { v > 0.6 } else { v < 0.4 })
-            })
-            .count()
+/// The width in pixels of `text` at `size` (an estimate where the
+/// backend cannot measure).
+fn text_width<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, text: &str, size: u32) -> i32 {
+    root.estimate_text_size(text, &TextStyle::from((FAMILY, size).into_font()))
+        .map_or(
+            text.chars().count() as i32 * size as i32 * 6 / 10,
+            |(w, _)| w as i32,
+        )
+}
+
+/// A byte count for a tick: 500 B, 20 KB, 1.5 MB, 2 GB (decimal units).
+fn bytes(v: f64) -> String {
+    let (scaled, unit) = if v >= 1e9 {
+        (v / 1e9, "GB")
+    } else if v >= 1e6 {
+        (v / 1e6, "MB")
+    } else if v >= 1e3 {
+        (v / 1e3, "KB")
+    } else {
+        (v, "B")
     };
-    corners
-        .into_iter()
-        .min_by_key(|&(_, r, u)| crowd(r, u))
-        .map(|(pos, _, _)| pos)
-        .expect("four corners")
+    format!("{} {unit}", short(scaled))
 }
 
 /// A linear axis with the tick positions given (plotters' own decorator
@@ -304,8 +350,20 @@ fn ticks(lo: f64, hi: f64, log: bool) -> Vec<f64> {
                     }
                 }
             }
-            if out.len() >= 3 && out.len() <= 12 || mults.len() == 9 {
+            if out.len() >= 3 && out.len() <= 12 {
                 return out;
+            }
+            if mults.len() == 9 {
+                if out.len() >= 3 {
+                    return out;
+                }
+                // less than a decade between two of its integers: round
+                // numbers of the values themselves
+                return ticks(10f64.powf(lo), 10f64.powf(hi), false)
+                    .into_iter()
+                    .filter(|v| *v > 0.0)
+                    .map(f64::log10)
+                    .collect();
             }
         }
         unreachable!("the last multiples return")
@@ -377,6 +435,7 @@ mod tests {
             y_label: "RMSE".into(),
             log_x: true,
             log_y: true,
+            x_unit: Unit::Plain,
             series: vec![
                 Series {
                     name: "P = 2".into(),
@@ -438,5 +497,13 @@ mod tests {
         assert_eq!(short(37.64), "37.6");
         let lin = ticks(0.0, 7.0, false);
         assert_eq!(lin, vec![0.0, 2.0, 4.0, 6.0]);
+        // narrower than 1 to 2: round values, at least three
+        assert_eq!(
+            labels(4.1e-4, 4.9e-4),
+            ["4.2e-4", "4.4e-4", "4.6e-4", "4.8e-4"]
+        );
+        assert_eq!(bytes(2e4), "20 KB");
+        assert_eq!(bytes(1.5e6), "1.5 MB");
+        assert_eq!(bytes(500.0), "500 B");
     }
 }

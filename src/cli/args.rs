@@ -483,12 +483,14 @@ pub struct SweepArgs {
         value_parser = at_least_one
     )]
     pub terms: Vec<usize>,
-    /// Polynomial degrees to try, comma-separated.
+    /// Polynomial degrees to try, comma-separated. P = 0 may be asked for,
+    /// but the default leaves it out: it scales each channel of the row's
+    /// peak by a constant, whatever T, so its RMSE is the same for every T.
     #[arg(
         short = 'P',
         long = "degree",
         value_delimiter = ',',
-        default_value = "0,1,2,4,7"
+        default_value = "1,2,4,7"
     )]
     pub degrees: Vec<usize>,
     /// Directory for sweep.csv, sweep.json and the plots (created if absent).

@@ -359,10 +359,11 @@ pub fn markdown(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String])
 pub fn chart(points: &[MethodPoint], methods: &[String], title: &str) -> Chart {
     Chart {
         title: format!("{title}: RMSE against file size"),
-        x_label: "file bytes".into(),
+        x_label: "file size".into(),
         y_label: "RMSE".into(),
         log_x: true,
         log_y: true,
+        x_unit: crate::plot::Unit::Bytes,
         series: methods
             .iter()
             .map(|m| Series {

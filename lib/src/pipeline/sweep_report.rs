@@ -1,7 +1,7 @@
 //! What a sweep shows: its Pareto fronts, `sweep.csv`, and the charts.
 
 use super::sweep::SweepPoint;
-use crate::plot::{Chart, Series};
+use crate::plot::{Chart, Series, Unit};
 
 /// For each (cost, error) point: whether no other point is at least as good
 /// in both and better in one (the Pareto front of error against cost).
@@ -170,6 +170,7 @@ pub fn charts(
                 y_label: "RMSE".into(),
                 log_x: true,
                 log_y: true,
+                x_unit: Unit::Plain,
                 series: grouped(points, pdeg, "P", |p| (p.terms as f64, p.rmse)),
             },
         ),
@@ -181,6 +182,7 @@ pub fn charts(
                 y_label: "compression ratio (float32 data / file)".into(),
                 log_x: true,
                 log_y: true,
+                x_unit: Unit::Plain,
                 series: grouped(points, pdeg, "P", |p| (p.terms as f64, p.compression_ratio)),
             },
         ),
@@ -192,6 +194,7 @@ pub fn charts(
                 y_label: "RMSE".into(),
                 log_x: false,
                 log_y: true,
+                x_unit: Unit::Plain,
                 series: grouped(points, t, "T", |p| (p.degree as f64, p.rmse)),
             },
         ),
@@ -199,10 +202,11 @@ pub fn charts(
             "pareto_bytes",
             Chart {
                 title: format!("{title}: RMSE against file size"),
-                x_label: "file bytes".into(),
+                x_label: "file size".into(),
                 y_label: "RMSE".into(),
                 log_x: true,
                 log_y: true,
+                x_unit: Unit::Bytes,
                 series: by_bytes,
             },
         ),
@@ -210,10 +214,11 @@ pub fn charts(
             "pareto_seconds",
             Chart {
                 title: format!("{title}: RMSE against compression time (modelled)"),
-                x_label: "compress seconds".into(),
+                x_label: "compress seconds (modelled from the sweep's pass)".into(),
                 y_label: "RMSE".into(),
                 log_x: true,
                 log_y: true,
+                x_unit: Unit::Plain,
                 series: front(points, |r| r.pareto_seconds, |p| p.compress_seconds),
             },
         ),

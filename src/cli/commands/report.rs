@@ -67,10 +67,11 @@ pub(super) fn chart(chart: &Chart, caption: &str) -> Result<Figure> {
     let (w, h) = sssfactor::plot::SIZE;
     let rgb = chart.render_rgb()?;
     let png = sssfactor::plot::encode_png(&rgb, (w, h)).map_err(|e| Error::Plot(e.to_string()))?;
+    // two to a row on a wide page
     Ok(Figure {
         png,
         caption: caption.to_string(),
-        height: None,
+        height: Some(h * 2 / 3),
     })
 }
 
