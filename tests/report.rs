@@ -500,3 +500,80 @@ fn pngs_are_enlarged_compared_renders_share_a_white_point_and_reports_open() {
         "name it",
     );
 }
+
+#[test]
+fn compress_reports_say_what_was_chosen_and_show_the_render() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |name: &str| s(&tmp.path().join(name));
+    common::cli::simulate("chessboard4", &p("c.npy"), 24, 9);
+    // a target run: the page holds its summary, which says why
+    let report = p("target.html");
+    let out = run(&[
+        "compress",
+        &p("c.npy"),
+        "-o",
+        &p("t.sssf"),
+        "--target-rmse",
+        "2e-3",
+        "--report",
+        &report,
+        "-q",
+    ]);
+    let text = String::from_utf8_lossy(&ok_text(&out)).into_owned();
+    assert!(
+        text.contains("why: the smallest file meeting the target"),
+        "{text}"
+    );
+    check_report(Path::new(&report), 3, |html| {
+        let first = text.lines().next().unwrap();
+        assert!(html.contains(first), "the summary is on the page: {first}");
+    });
+    // a plain compression and a baseline write one too
+    for (name, extra) in [
+        ("plain", &["-T", "3"][..]),
+        ("nmf", &["--method", "nmf", "-T", "2"][..]),
+    ] {
+        let report = p(&format!("{name}.html"));
+        let data = p("c.npy");
+        let mut args = vec!["compress", &data];
+        let output = p(&format!("{name}.sssf"));
+        args.extend(["-o", &output, "--report", &report, "-q"]);
+        args.extend_from_slice(extra);
+        ok(&run(&args));
+        check_report(Path::new(&report), 3, |html| {
+            assert!(html.contains("render PSNR"));
+        });
+    }
+    // inspect describes a baseline's quantization in its own terms
+    let shown = run(&["inspect", &p("nmf.sssf")]);
+    let shown = String::from_utf8_lossy(&ok_text(&shown)).into_owned();
+    assert!(
+        shown.contains("steps: w ") && !shown.contains("beta") && !shown.contains("Tucker"),
+        "{shown}"
+    );
+    // the report is an output like any: it exists, so it is refused
+    let again = run(&[
+        "compress",
+        &p("c.npy"),
+        "-o",
+        &p("other.sssf"),
+        "--report",
+        &report,
+        "-q",
+    ]);
+    common::cli::refused(&again, "target.html");
+    assert!(
+        !tmp.path().join("other.sssf").exists(),
+        "refused before any work"
+    );
+}
+
+/// Asserts success; stdout.
+fn ok_text(out: &std::process::Output) -> Vec<u8> {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout.clone()
+}

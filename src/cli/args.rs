@@ -229,6 +229,10 @@ pub struct CompressArgs {
     /// Keep no checkpoint (Ctrl-C still stops at the end of a block).
     #[arg(long, conflicts_with_all = ["resume", "checkpoint"])]
     pub no_checkpoint: bool,
+    /// Also a one-page HTML report: the summary (with a --target-*, what
+    /// was chosen and why) and the file's spot render beside the data's.
+    #[arg(long, value_name = "PATH", value_parser = html_out)]
+    pub report: Option<PathBuf>,
     /// Overwrite OUTPUT if it exists; without --resume, also discard an
     /// earlier run's checkpoint and start over.
     #[arg(long)]

@@ -65,7 +65,14 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     if let Some(run) = driver::run(a, quiet, fit)? {
-        emit(&Summary::new(a, name, &run), a.json)?;
+        let summary = Summary::new(a, name, &run);
+        let label = format!(
+            "{name} K={}, {}",
+            run.model.header.terms,
+            sssfactor::budget::human(run.factored)
+        );
+        super::compress::write_report(a, &summary, &run.data, &run.model, &label)?;
+        emit(&summary, a.json)?;
     }
     Ok(())
 }
@@ -152,7 +159,7 @@ impl fmt::Display for Summary<'_> {
         )?;
         write!(f, "{}", self.accuracy)?;
         if let Some(q) = self.quantization {
-            writeln!(f, "  {}", super::compress::QuantizedLine(q))?;
+            writeln!(f, "  {}", super::compress::QuantizedLine(q, 0))?;
         }
         Ok(())
     }

@@ -24,6 +24,9 @@ use sssfactor::quant::Quantization;
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
+    if let Some(path) = &a.report {
+        sssfactor::output::check_destination(path, a.force)?;
+    }
     let exit_terms = a.exit_terms.unwrap_or(0);
     if exit_terms > 0 && (a.method != Method::Tucker || a.target.is_set()) {
         return Err(Error::Option {
@@ -65,9 +68,32 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         },
     };
     if let Some(run) = driver::run(a, quiet, fit)? {
-        emit(&Summary::new(a, &opts, &run), a.json)?;
+        let summary = Summary::new(a, &opts, &run);
+        let h = &run.model.header;
+        let label = format!(
+            "T={} P={} S={}, {}",
+            h.terms,
+            h.degree,
+            h.exit_terms,
+            human(run.factored)
+        );
+        write_report(a, &summary, &run.data, &run.model, &label)?;
+        emit(&summary, a.json)?;
     }
     Ok(())
+}
+
+/// `--report`: the page of a compression, its summary and render.
+pub(super) fn write_report<M: sssfactor::model::Representation>(
+    a: &CompressArgs,
+    summary: &dyn fmt::Display,
+    data: &dyn RowSource,
+    model: &M,
+    label: &str,
+) -> Result<()> {
+    let Some(path) = &a.report else { return Ok(()) };
+    let title = format!("sssfactor compress: {}", a.output.display());
+    super::report::compressed(&title, summary, &a.input, data, model, label)?.write(path, a.force)
 }
 
 /// What `compress` reports (docs/cli.md lists the keys).
@@ -214,7 +240,7 @@ impl fmt::Display for Summary<'_> {
         )?;
         write!(f, "{}", self.accuracy)?;
         if let Some(q) = self.quantization {
-            writeln!(f, "  {}", QuantizedLine(q))?;
+            writeln!(f, "  {}", QuantizedLine(q, self.exit_terms))?;
         }
         if self.exit_terms > 0 {
             writeln!(
@@ -255,17 +281,24 @@ impl fmt::Display for Summary<'_> {
 /// One line on what quantizing cost: "quantized: +0.9% MSE (budget 2%),
 /// unquantized RMSE 3.8479e-4" (of the Tucker terms, before any exit
 /// terms).
-pub(super) struct QuantizedLine<'a>(pub &'a Quantization);
+/// A file's quantization in one line; with the number of exit terms the
+/// file holds (the unquantized error is measured before them).
+pub(super) struct QuantizedLine<'a>(pub &'a Quantization, pub usize);
 
 impl fmt::Display for QuantizedLine<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let q = self.0;
         write!(
             f,
-            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e} (Tucker terms)",
+            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e}{}",
             q.added_mse_fraction * 100.0,
             q.budget * 100.0,
-            q.unquantized.rmse
+            q.unquantized.rmse,
+            if self.1 > 0 {
+                " (the Tucker terms, before exit terms)"
+            } else {
+                ""
+            }
         )?;
         if q.limited_by == sssfactor::quant::LimitedBy::Precision {
             f.write_str(", steps at f32 precision (the model is exact to rounding)")?;

@@ -354,16 +354,27 @@ impl fmt::Display for Inspected<'_> {
             )?;
         }
         if let Some(q) = &h.quantization {
-            writeln!(f, "  {}", super::compress::QuantizedLine(q))?;
-            writeln!(
-                f,
-                "  steps: f {:.3e}  beta {:.3e}  h {:.3e}..{:.3e} (Rd units; row maxima {} bits)",
-                q.f_step,
-                q.beta_step,
-                q.h_steps.iter().copied().fold(f64::INFINITY, f64::min),
-                q.h_steps.iter().copied().fold(0.0, f64::max),
-                q.row_max_bits
-            )?;
+            writeln!(f, "  {}", super::compress::QuantizedLine(q, h.exit_terms))?;
+            let range = |v: &[f64]| {
+                (
+                    v.iter().copied().fold(f64::INFINITY, f64::min),
+                    v.iter().copied().fold(0.0, f64::max),
+                )
+            };
+            let (h0, h1) = range(&q.h_steps);
+            if h.nmf.is_some() {
+                let (w0, w1) = range(&q.w_steps);
+                writeln!(
+                    f,
+                    "  steps: w {w0:.3e}..{w1:.3e}  h {h0:.3e}..{h1:.3e} (per channel and term)"
+                )?;
+            } else {
+                writeln!(
+                    f,
+                    "  steps: f {:.3e}  beta {:.3e}  h {h0:.3e}..{h1:.3e} (Rd units; row maxima {} bits)",
+                    q.f_step, q.beta_step, q.row_max_bits
+                )?;
+            }
         }
         writeln!(
             f,

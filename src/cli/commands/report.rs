@@ -5,11 +5,13 @@
 use std::path::Path;
 
 use sssfactor::budget::human;
-use sssfactor::dataset::Shape;
+use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
+use sssfactor::model::Representation;
 use sssfactor::pipeline::sweep_report::RankedPoint;
 use sssfactor::plot::Chart;
 use sssfactor::render::image::{FloatImage, default_png_scale, encode_diff};
+use sssfactor::render::measure;
 use sssfactor::report::{Figure, Page};
 
 /// The amplification of every report's difference maps (one for all, so
@@ -140,6 +142,39 @@ pub(super) fn renders(
 pub(super) fn diff_height(height: usize) -> u32 {
     let h = height.max(sssfactor::render::image::DIFF_MIN_HEIGHT);
     (RENDER_HEIGHT as f64 * h as f64 / height.max(1) as f64).round() as u32
+}
+
+/// `compress --report`: the summary as printed, and the file's spot render
+/// beside the data's.
+pub(super) fn compressed<M: Representation>(
+    title: &str,
+    summary: &dyn std::fmt::Display,
+    input: &Path,
+    data: &dyn RowSource,
+    model: &M,
+    label: &str,
+) -> Result<Page> {
+    let mut page = page(
+        title,
+        "A dataset compressed into a factored file, measured against the data and rendered.",
+    );
+    page.heading(2, "Dataset")
+        .facts(&dataset_facts(input, data.shape()));
+    page.heading(2, "Summary").code(&summary.to_string());
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    let reference = measure::Reference::new(data, "spot", &spot)?;
+    let (error, image) = reference.render(model)?;
+    renders(
+        &mut page,
+        "spot",
+        reference.image(),
+        &[Shown {
+            label: label.to_string(),
+            image,
+            psnr: error.psnr,
+        }],
+    )?;
+    Ok(page)
 }
 
 /// A sweep's table: every candidate, the numbers of sweep.json.

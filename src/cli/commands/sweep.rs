@@ -503,6 +503,14 @@ fn target_run(
         max_degree: max_p,
         checkpoint: None,
     };
+    let label = format!(
+        "T={} P={} S={}, {}",
+        h.terms,
+        h.degree,
+        h.exit_terms,
+        human(factored)
+    );
+    super::compress::write_report(a, &summary, &data, &model, &label)?;
     emit(&summary, a.json)?;
     Ok(())
 }
@@ -881,6 +889,17 @@ impl fmt::Display for TargetSummary<'_> {
             f,
             "  {} candidates (T up to {}, P up to {}) in {} passes over the data, {:.2} s",
             self.candidates, self.max_terms, self.max_degree, self.passes, self.seconds
+        )?;
+        let why = if self.target.option == "--max-bytes" {
+            "the most accurate file within the size"
+        } else {
+            "the smallest file meeting the target"
+        };
+        writeln!(
+            f,
+            "  why: {why}; {} candidates encoded for their size, {} measured exactly \
+             (the choice's error is measured, not estimated)",
+            self.candidates_encoded, self.candidates_measured_exactly
         )?;
         write!(f, "{}", self.accuracy)?;
         writeln!(
