@@ -138,6 +138,9 @@ fn the_package_reads_every_method_as_the_command_line_does() {
     }
 }
 
+/// A way to damage a file's bytes.
+type Damage = fn(&mut Vec<u8>);
+
 #[test]
 fn the_package_refuses_damaged_and_foreign_files_clearly() {
     if !available() {
@@ -147,30 +150,18 @@ fn the_package_refuses_damaged_and_foreign_files_clearly() {
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
     let bytes = std::fs::read(&golden).unwrap();
     let open = "import sys, sssfactor\ntry:\n    sssfactor.open(sys.argv[1])\nexcept sssfactor.FormatError as e:\n    print('\"' + str(e).replace('\"', \"'\") + '\"')\nelse:\n    print('\"opened\"')\n";
-    let cases: [(&str, Box<dyn Fn(&mut Vec<u8>)>, &str); 4] = [
+    let cases: [(&str, Damage, &str); 4] = [
         (
             "payload.sssf",
-            Box::new(|b: &mut Vec<u8>| {
+            |b| {
                 let n = b.len();
                 b[n - 3] ^= 0x40
-            }),
+            },
             "checksum",
         ),
-        (
-            "short.sssf",
-            Box::new(|b: &mut Vec<u8>| b.truncate(b.len() / 2)),
-            "truncated",
-        ),
-        (
-            "magic.sssf",
-            Box::new(|b: &mut Vec<u8>| b[1] = b'X'),
-            "magic",
-        ),
-        (
-            "tiny.sssf",
-            Box::new(|b: &mut Vec<u8>| b.truncate(10)),
-            "shorter than",
-        ),
+        ("short.sssf", |b| b.truncate(b.len() / 2), "truncated"),
+        ("magic.sssf", |b| b[1] = b'X', "magic"),
+        ("tiny.sssf", |b| b.truncate(10), "shorter than"),
     ];
     for (name, damage, needle) in cases {
         let mut b = bytes.clone();
