@@ -29,6 +29,8 @@
 //!    [`container`]: written atomically, every byte checksummed), and what
 //!    renderers ask of it.
 //!
+//! [`export`] fits a standard diffusion profile to every point for
+//! renderers that take per-point parameters (pbrt, Mitsuba, Cycles).
 //! [`simulate`] makes datasets with known truth from scenes; [`render`]
 //! renders any material (a factored file or a dataset) under spot lights
 //! and compares images, and measures a model's render error
@@ -75,6 +77,7 @@ pub mod checkpoint;
 pub mod container;
 pub mod dataset;
 pub mod error;
+pub mod export;
 pub mod fit;
 pub mod input;
 pub mod kernels;

@@ -94,6 +94,10 @@ pub enum Command {
     /// channel) as an EXR image.
     #[command(after_help = EXIT_CODES)]
     Albedo(AlbedoArgs),
+    /// Fit a standard diffusion profile to every point and write its
+    /// parameters as maps, with scenes for pbrt-v4, Mitsuba 3 and Blender.
+    #[command(after_help = EXPORT_EXAMPLES)]
+    Export(ExportArgs),
     /// Simulate a heterogeneous translucent sample (a TOML scene or a preset)
     /// as an Rd dataset with known truth.
     #[command(after_help = SIMULATE_EXAMPLES)]
@@ -117,6 +121,7 @@ impl Command {
             Command::Generate(a) => &a.budget,
             Command::Render(a) => &a.budget,
             Command::Albedo(a) => &a.budget,
+            Command::Export(a) => &a.budget,
             Command::Demo(_) | Command::Inspect(_) | Command::Compare(_) => return None,
         };
         Some(b.mem_budget)
@@ -406,6 +411,51 @@ pub struct AlbedoArgs {
     #[arg(long)]
     pub force: bool,
     /// Print seconds, shape, mean albedo per channel as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Which files `export` writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExportTarget {
+    /// albedo, mfp, fit_error (EXR, and PNGs to look at).
+    Maps,
+    /// scene.pbrt for pbrt-v4.
+    Pbrt,
+    /// scene.xml with albedo.vol and sigma_t.vol for Mitsuba 3.
+    Mitsuba,
+    /// scene.py for `blender -b -P scene.py` (Cycles).
+    Cycles,
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// A .sssf file (any method) or an Rd dataset (.npy).
+    pub material: PathBuf,
+    /// The folder to write into (created if absent).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// What to write, comma-separated; the maps come with every scene.
+    #[arg(
+        long = "for",
+        value_delimiter = ',',
+        default_value = "maps,pbrt,mitsuba,cycles"
+    )]
+    pub targets: Vec<ExportTarget>,
+    /// A pixel's side (one light point), in the unit the mean free paths
+    /// and the scenes are written in (e.g. 0.5 for 0.5 mm pixels).
+    #[arg(long, default_value_t = 1.0, value_name = "LENGTH", value_parser = finite_positive)]
+    pub pixel_size: f64,
+    /// The material's relative index of refraction, for the profile's
+    /// boundary and the scenes.
+    #[arg(long, default_value_t = 1.3, value_parser = finite_positive)]
+    pub eta: f64,
+    #[command(flatten)]
+    pub budget: Budget,
+    /// Overwrite the files in OUTPUT if they exist.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the files written and the fit's summary as JSON.
     #[arg(long)]
     pub json: bool,
 }

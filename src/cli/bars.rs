@@ -96,7 +96,8 @@ impl Bar {
             plan: None,
             run_rows: 0,
             run_start: now,
-            last_line: None,
+            // the first plain line comes one interval in: a short run is quiet
+            last_line: Some(now),
         });
         let (draw, every) = if quiet {
             (None, None)

@@ -84,6 +84,24 @@ from the sweep's own measurements (see sweep.json's timing).
 Exit status: 0 success, 1 error (the message names the file or option), \
 2 usage error. A panic (101) is always a bug: please report it.";
 
+pub const EXPORT_EXAMPLES: &str = "\
+Examples:
+  sssfactor export marble.sssf -o marble-export/ --pixel-size 0.5
+  sssfactor export marble.npy -o maps/ --for maps
+  cd marble-export && pbrt scene.pbrt          # pbrt-v4
+  cd marble-export && mitsuba scene.xml        # Mitsuba 3
+  blender -b -P marble-export/scene.py         # Blender Cycles
+
+Each light point's row is fitted, channel by channel, with the classical
+dipole (Jensen et al. 2001) sampled at the window's pixel centres; the maps
+are H x W, RGB, float EXR: albedo.exr the fitted profile's total diffuse
+reflectance, mfp.exr its mean free path 1/sigma_t' in --pixel-size units,
+reduced_albedo.exr sigma_s'/sigma_t', fit_error.exr |fit - row| / |row|
+(what one homogeneous profile per point cannot represent: veins, borders).
+
+Exit status: 0 success, 1 error (the message names the file or key), \
+2 usage error. A panic (101) is always a bug: please report it.";
+
 pub const RENDER_EXAMPLES: &str = "\
 Examples:
   sssfactor render --example > spot.toml                       a complete scene to start from

@@ -368,3 +368,25 @@ fn trim(v: f64) -> String {
     let s = format!("{v}");
     s.strip_suffix(".0").map(str::to_string).unwrap_or(s)
 }
+
+/// A map of one value per pixel as false colour (viridis, 0 dark to `top`
+/// yellow, larger values clipped), each pixel a `scale` × `scale` block,
+/// as PNG bytes.
+pub fn encode_false_colour(
+    values: &[f64],
+    (width, height): (usize, usize),
+    top: f64,
+    scale: usize,
+) -> std::io::Result<Vec<u8>> {
+    let top = if top > 0.0 { top } else { 1.0 };
+    let rgb: Vec<u8> = values
+        .iter()
+        .flat_map(|&v| {
+            let c = colorous::VIRIDIS.eval_continuous((v / top).clamp(0.0, 1.0));
+            [c.r, c.g, c.b]
+        })
+        .collect();
+    let s = scale.max(1);
+    let big = enlarge(&rgb, width, height, s);
+    crate::plot::encode_png(&big, ((width * s) as u32, (height * s) as u32))
+}

@@ -6,7 +6,7 @@
 //! (peers, nmf), `compare_methods.rs`, `sweep.rs` (sweep, compress --target-*),
 //! `capture.rs` (convert, and the conversion compress does), `model.rs`
 //! (decode, eval, inspect), `simulate.rs` (simulate, generate), `demo.rs`,
-//! `render.rs` (render, compare, albedo), `report.rs` (what every HTML report
+//! `render.rs` (render, compare, albedo), `export.rs`, `report.rs` (what every HTML report
 //! shares). `driver.rs` runs every
 //! checkpointed compression: signals, checkpoints, resume, temporary files,
 //! the output.
@@ -28,6 +28,7 @@ mod compare_methods;
 mod compress;
 mod demo;
 mod driver;
+mod export;
 mod model;
 mod render;
 mod report;
@@ -55,6 +56,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Render(a) => render::render(a),
         Command::Compare(a) => render::compare(a),
         Command::Albedo(a) => render::albedo(a),
+        Command::Export(a) => export::export(a, cli.quiet),
     }
 }
 
@@ -82,6 +84,7 @@ fn inputs(command: &Command) -> Vec<&Path> {
             .collect(),
         Command::Compare(a) => vec![&a.reference, &a.test],
         Command::Albedo(a) => vec![&a.material],
+        Command::Export(a) => vec![&a.material],
     };
     paths.retain(|p| !p.as_os_str().is_empty());
     paths

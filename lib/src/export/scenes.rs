@@ -1,0 +1,276 @@
+//! Scenes that render exported maps in other renderers, each the framing
+//! of sssfactor's own renders: the sample as a W × H rectangle (one pixel
+//! per light point, `pixel` scene units a side) at z = 0, seen straight
+//! down by an orthographic camera of W × H pixels, lit by a spot light
+//! above its centre. The maps are referred to by file name, beside the
+//! scene, so a folder can be moved anywhere.
+//!
+//! - pbrt-v4: the `subsurface` material with `reflectance` and `mfp` image
+//!   textures (pbrt converts them through its own diffusion tables);
+//! - Mitsuba 3 (no BSSRDF plugin): a dielectric slab holding a
+//!   `heterogeneous` medium whose `albedo` and `sigma_t` are grid volumes
+//!   (`.vol`, written by [`vol`]) made from the maps, isotropic phase
+//!   (similarity: σs = σs', σt = σa + σs'), rendered with `volpath`;
+//! - Blender Cycles: a script for `blender -b -P scene.py` that builds the
+//!   plane with a Principled BSDF (random walk) whose base colour is the
+//!   reflectance and whose subsurface radius is the mean free path.
+
+/// What every scene needs to know of the sample.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame {
+    /// The light grid's width and height (the image's pixels).
+    pub width: usize,
+    pub height: usize,
+    /// A pixel's side in scene units (`--pixel-size`).
+    pub pixel: f64,
+    /// The material's relative index of refraction.
+    pub eta: f64,
+}
+
+impl Frame {
+    fn half(&self) -> (f64, f64) {
+        (
+            self.width as f64 * self.pixel / 2.0,
+            self.height as f64 * self.pixel / 2.0,
+        )
+    }
+
+    /// Height of the camera and the light above the sample: well above its
+    /// larger side.
+    fn above(&self) -> f64 {
+        4.0 * self.width.max(self.height) as f64 * self.pixel
+    }
+
+    /// The spot's cone half-angle (degrees): a disc of a fifth of the
+    /// sample's width, as the built-in spot scene.
+    fn cone(&self) -> f64 {
+        let radius = 0.1 * self.width as f64 * self.pixel;
+        (radius / self.above()).atan().to_degrees()
+    }
+}
+
+/// The pbrt-v4 scene (`pbrt scene.pbrt` writes pbrt.exr).
+pub fn pbrt(f: &Frame) -> String {
+    let (hx, hy) = f.half();
+    let z = f.above();
+    format!(
+        "# written by sssfactor export: the sample's maps on a quad, seen straight down\n\
+         LookAt 0 0 {z} 0 0 0 0 1 0\n\
+         Camera \"orthographic\" \"float screenwindow\" [ {nx} {hx} {ny} {hy} ]\n\
+         Film \"rgb\" \"integer xresolution\" [ {w} ] \"integer yresolution\" [ {h} ]\n    \
+             \"string filename\" [ \"pbrt.exr\" ]\n\
+         Sampler \"zsobol\" \"integer pixelsamples\" [ 256 ]\n\
+         Integrator \"volpath\" \"integer maxdepth\" [ 64 ]\n\
+         WorldBegin\n\
+         LightSource \"spot\" \"point3 from\" [ 0 0 {z} ] \"point3 to\" [ 0 0 0 ]\n    \
+             \"float coneangle\" [ {cone} ] \"float conedeltaangle\" [ {delta} ] \"rgb I\" [ 1 1 1 ]\n\
+         Texture \"reflectance\" \"spectrum\" \"imagemap\" \"string filename\" [ \"albedo.exr\" ]\n\
+         Texture \"mfp\" \"spectrum\" \"imagemap\" \"string filename\" [ \"mfp.exr\" ]\n\
+         Material \"subsurface\" \"texture reflectance\" [ \"reflectance\" ] \"texture mfp\" [ \"mfp\" ]\n    \
+             \"float eta\" [ {eta} ]\n\
+         Shape \"bilinearmesh\" \"point3 P\" [ {nx} {ny} 0 {hx} {ny} 0 {nx} {hy} 0 {hx} {hy} 0 ]\n    \
+             \"point2 uv\" [ 0 0 1 0 0 1 1 1 ]\n",
+        nx = -hx,
+        ny = -hy,
+        w = f.width,
+        h = f.height,
+        cone = f.cone(),
+        delta = f.cone() / 10.0,
+        eta = f.eta,
+    )
+}
+
+/// The slab's thickness in pixels: deep enough that light leaving the
+/// bottom is negligible for the mean free paths of the maps.
+pub fn slab_depth(max_mfp_pixels: f64) -> f64 {
+    (20.0 * max_mfp_pixels).max(4.0)
+}
+
+/// The Mitsuba 3 scene (`mitsuba scene.xml` writes scene.exr); `depth`
+/// is the slab's thickness in pixels.
+pub fn mitsuba(f: &Frame, depth: f64) -> String {
+    let (hx, hy) = f.half();
+    let z = f.above();
+    let d = depth * f.pixel;
+    let grid = |name: &str, file: &str| {
+        format!(
+            "      <volume type=\"gridvolume\" name=\"{name}\">\n\
+             \x20       <string name=\"filename\" value=\"{file}\"/>\n\
+             \x20       <transform name=\"to_world\">\n\
+             \x20         <scale x=\"{sx}\" y=\"{sy}\" z=\"{d}\"/>\n\
+             \x20         <translate x=\"{nx}\" y=\"{ny}\" z=\"{nd}\"/>\n\
+             \x20       </transform>\n\
+             \x20     </volume>\n",
+            sx = 2.0 * hx,
+            sy = 2.0 * hy,
+            nx = -hx,
+            ny = -hy,
+            nd = -d,
+        )
+    };
+    format!(
+        "<!-- written by sssfactor export: a dielectric slab holding the maps as a heterogeneous medium -->\n\
+         <scene version=\"3.0.0\">\n\
+         \x20 <integrator type=\"volpath\">\n\
+         \x20   <integer name=\"max_depth\" value=\"-1\"/>\n\
+         \x20 </integrator>\n\
+         \x20 <sensor type=\"orthographic\">\n\
+         \x20   <transform name=\"to_world\">\n\
+         \x20     <scale x=\"{hx}\" y=\"{hy}\"/>\n\
+         \x20     <lookat origin=\"0, 0, {z}\" target=\"0, 0, 0\" up=\"0, 1, 0\"/>\n\
+         \x20   </transform>\n\
+         \x20   <sampler type=\"independent\">\n\
+         \x20     <integer name=\"sample_count\" value=\"256\"/>\n\
+         \x20   </sampler>\n\
+         \x20   <film type=\"hdrfilm\">\n\
+         \x20     <integer name=\"width\" value=\"{w}\"/>\n\
+         \x20     <integer name=\"height\" value=\"{h}\"/>\n\
+         \x20     <rfilter type=\"box\"/>\n\
+         \x20   </film>\n\
+         \x20 </sensor>\n\
+         \x20 <emitter type=\"spot\">\n\
+         \x20   <transform name=\"to_world\">\n\
+         \x20     <lookat origin=\"0, 0, {z}\" target=\"0, 0, 0\" up=\"0, 1, 0\"/>\n\
+         \x20   </transform>\n\
+         \x20   <rgb name=\"intensity\" value=\"1, 1, 1\"/>\n\
+         \x20   <float name=\"cutoff_angle\" value=\"{cone}\"/>\n\
+         \x20   <float name=\"beam_width\" value=\"{beam}\"/>\n\
+         \x20 </emitter>\n\
+         \x20 <shape type=\"cube\">\n\
+         \x20   <transform name=\"to_world\">\n\
+         \x20     <scale x=\"{hx}\" y=\"{hy}\" z=\"{hd}\"/>\n\
+         \x20     <translate z=\"{nhd}\"/>\n\
+         \x20   </transform>\n\
+         \x20   <bsdf type=\"dielectric\">\n\
+         \x20     <float name=\"int_ior\" value=\"{eta}\"/>\n\
+         \x20     <float name=\"ext_ior\" value=\"1\"/>\n\
+         \x20   </bsdf>\n\
+         \x20   <medium type=\"heterogeneous\" name=\"interior\">\n\
+         \x20     <phase type=\"isotropic\"/>\n\
+         {albedo}{sigma_t}\
+         \x20     <float name=\"scale\" value=\"1\"/>\n\
+         \x20   </medium>\n\
+         \x20 </shape>\n\
+         </scene>\n",
+        w = f.width,
+        h = f.height,
+        cone = f.cone(),
+        beam = f.cone() * 0.9,
+        hd = d / 2.0,
+        nhd = -d / 2.0,
+        eta = f.eta,
+        albedo = grid("albedo", "albedo.vol"),
+        sigma_t = grid("sigma_t", "sigma_t.vol"),
+    )
+}
+
+/// A Mitsuba grid volume (`.vol`, version 3, float32): `values` of
+/// `channels` per voxel over width × height × depth voxels, x fastest,
+/// spanning the unit cube (the scene's transform places it).
+pub fn vol(
+    values: &[f32],
+    (width, height, depth): (usize, usize, usize),
+    channels: usize,
+) -> Vec<u8> {
+    let mut out = Vec::with_capacity(48 + values.len() * 4);
+    out.extend_from_slice(b"VOL");
+    out.push(3);
+    for v in [
+        1i32,
+        width as i32,
+        height as i32,
+        depth as i32,
+        channels as i32,
+    ] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    for b in [0f32, 0.0, 0.0, 1.0, 1.0, 1.0] {
+        out.extend_from_slice(&b.to_le_bytes());
+    }
+    for v in values {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// The Blender script: `blender -b -P scene.py` builds the scene beside
+/// the maps and renders cycles.png with Cycles.
+pub fn blender(f: &Frame) -> String {
+    let (hx, hy) = f.half();
+    format!(
+        r#""""Written by sssfactor export. Run: blender -b -P scene.py
+Builds the sample as a plane with a Principled BSDF (random-walk subsurface
+scattering; base colour: albedo.exr, subsurface radius: mfp.exr), an
+orthographic camera straight above it and a spot light, and renders
+cycles.png beside this file with Cycles."""
+import os
+
+import bpy
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+WIDTH, HEIGHT, PIXEL = {w}, {h}, {pixel}
+ABOVE = {above}
+
+bpy.ops.wm.read_factory_settings(use_empty=True)
+scene = bpy.context.scene
+scene.render.engine = "CYCLES"
+scene.cycles.samples = 256
+scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
+scene.render.resolution_percentage = 100
+scene.render.filepath = os.path.join(HERE, "cycles.png")
+
+bpy.ops.mesh.primitive_plane_add(size=1.0)
+plane = bpy.context.active_object
+plane.scale = ({sx}, {sy}, 1.0)
+
+material = bpy.data.materials.new("sssfactor")
+material.use_nodes = True
+nodes, links = material.node_tree.nodes, material.node_tree.links
+bsdf = nodes["Principled BSDF"]
+inputs = bsdf.inputs
+
+
+def image(name):
+    node = nodes.new("ShaderNodeTexImage")
+    node.image = bpy.data.images.load(os.path.join(HERE, name))
+    node.image.colorspace_settings.is_data = True  # linear values, as written
+    node.interpolation = "Closest"
+    return node
+
+
+links.new(image("albedo.exr").outputs["Color"], inputs["Base Color"])
+links.new(image("mfp.exr").outputs["Color"], inputs["Subsurface Radius"])
+# Blender 4 names the weight "Subsurface Weight"; Blender 3, "Subsurface"
+inputs["Subsurface Weight" if "Subsurface Weight" in inputs else "Subsurface"].default_value = 1.0
+if "Subsurface Scale" in inputs:
+    inputs["Subsurface Scale"].default_value = PIXEL
+if "Subsurface IOR" in inputs:
+    inputs["Subsurface IOR"].default_value = {eta}
+bsdf.subsurface_method = "RANDOM_WALK"
+plane.data.materials.append(material)
+
+camera = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+camera.data.type = "ORTHO"
+camera.data.ortho_scale = max(WIDTH, HEIGHT) * PIXEL
+camera.location = (0.0, 0.0, ABOVE)
+scene.collection.objects.link(camera)
+scene.camera = camera
+
+light = bpy.data.objects.new("spot", bpy.data.lights.new("spot", "SPOT"))
+light.data.spot_size = {cone_rad}
+light.data.energy = 1.0
+light.location = (0.0, 0.0, ABOVE)
+scene.collection.objects.link(light)
+
+bpy.ops.render.render(write_still=True)
+"#,
+        w = f.width,
+        h = f.height,
+        pixel = f.pixel,
+        above = f.above(),
+        sx = 2.0 * hx,
+        sy = 2.0 * hy,
+        eta = f.eta,
+        cone_rad = 2.0 * f.cone().to_radians(),
+    )
+}
