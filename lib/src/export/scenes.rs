@@ -1,14 +1,14 @@
 //! Scenes that render exported maps in other renderers, each the framing
 //! of sssfactor's own renders: the sample as a W × H rectangle (one pixel
 //! per light point, `pixel` scene units a side) at z = 0, seen straight
-//! down by an orthographic camera of W × H pixels, lit by a spot light
-//! above its centre. The maps are referred to by file name, beside the
+//! down by an orthographic camera of W × H pixels, lit by the built-in
+//! spot scene's light: one sample width above the centre, an 11° cone. The maps are referred to by file name, beside the
 //! scene, so a folder can be moved anywhere.
 //!
 //! - pbrt-v4: the `subsurface` material with `reflectance` and `mfp` image
 //!   textures (pbrt converts them through its own diffusion tables);
-//! - Mitsuba 3 (no BSSRDF plugin): a dielectric slab holding a
-//!   `heterogeneous` medium whose `albedo` and `sigma_t` are grid volumes
+//! - Mitsuba 3 (no BSSRDF plugin): a slab with an index-matched (`null`)
+//!   boundary holding a `heterogeneous` medium whose `albedo` and `sigma_t` are grid volumes
 //!   (`.vol`, written by [`vol`]) made from the maps, isotropic phase
 //!   (similarity: σs = σs', σt = σa + σs'), rendered with `volpath`;
 //! - Blender Cycles: a script for `blender -b -P scene.py` that builds the
@@ -35,17 +35,17 @@ impl Frame {
         )
     }
 
-    /// Height of the camera and the light above the sample: well above its
-    /// larger side.
+    /// Height of the camera and the light above the sample: one sample
+    /// width, as the built-in spot scene's light.
     fn above(&self) -> f64 {
-        4.0 * self.width.max(self.height) as f64 * self.pixel
+        self.width as f64 * self.pixel
     }
 
-    /// The spot's cone half-angle (degrees): a disc of a fifth of the
-    /// sample's width, as the built-in spot scene.
-    fn cone(&self) -> f64 {
-        let radius = 0.1 * self.width as f64 * self.pixel;
-        (radius / self.above()).atan().to_degrees()
+    /// The spot's cone half-angle and its soft edge (degrees): the
+    /// built-in spot scene's (`sssfactor render --example`), lighting a
+    /// disc of radius tan(11°) ≈ 0.19 sample widths.
+    fn cone(&self) -> (f64, f64) {
+        (11.0, 2.0)
     }
 }
 
@@ -74,8 +74,8 @@ pub fn pbrt(f: &Frame) -> String {
         ny = -hy,
         w = f.width,
         h = f.height,
-        cone = f.cone(),
-        delta = f.cone() / 10.0,
+        cone = f.cone().0,
+        delta = f.cone().1,
         eta = f.eta,
     )
 }
@@ -87,7 +87,9 @@ pub fn slab_depth(max_mfp_pixels: f64) -> f64 {
 }
 
 /// The Mitsuba 3 scene (`mitsuba scene.xml` writes scene.exr); `depth`
-/// is the slab's thickness in pixels.
+/// is the slab's thickness in pixels. The boundary is index-matched: a
+/// smooth dielectric would hide the spot (a delta light) from every
+/// next-event estimate inside, and the slab would render black.
 pub fn mitsuba(f: &Frame, depth: f64) -> String {
     let (hx, hy) = f.half();
     let z = f.above();
@@ -109,7 +111,7 @@ pub fn mitsuba(f: &Frame, depth: f64) -> String {
         )
     };
     format!(
-        "<!-- written by sssfactor export: a dielectric slab holding the maps as a heterogeneous medium -->\n\
+        "<!-- written by sssfactor export: an index-matched slab holding the maps as a heterogeneous medium -->\n\
          <scene version=\"3.0.0\">\n\
          \x20 <integrator type=\"volpath\">\n\
          \x20   <integer name=\"max_depth\" value=\"-1\"/>\n\
@@ -141,10 +143,7 @@ pub fn mitsuba(f: &Frame, depth: f64) -> String {
          \x20     <scale x=\"{hx}\" y=\"{hy}\" z=\"{hd}\"/>\n\
          \x20     <translate z=\"{nhd}\"/>\n\
          \x20   </transform>\n\
-         \x20   <bsdf type=\"dielectric\">\n\
-         \x20     <float name=\"int_ior\" value=\"{eta}\"/>\n\
-         \x20     <float name=\"ext_ior\" value=\"1\"/>\n\
-         \x20   </bsdf>\n\
+         \x20   <bsdf type=\"null\"/>\n\
          \x20   <medium type=\"heterogeneous\" name=\"interior\">\n\
          \x20     <phase type=\"isotropic\"/>\n\
          {albedo}{sigma_t}\
@@ -154,11 +153,10 @@ pub fn mitsuba(f: &Frame, depth: f64) -> String {
          </scene>\n",
         w = f.width,
         h = f.height,
-        cone = f.cone(),
-        beam = f.cone() * 0.9,
+        cone = f.cone().0,
+        beam = f.cone().0 - f.cone().1,
         hd = d / 2.0,
         nhd = -d / 2.0,
-        eta = f.eta,
         albedo = grid("albedo", "albedo.vol"),
         sigma_t = grid("sigma_t", "sigma_t.vol"),
     )
@@ -258,6 +256,7 @@ scene.camera = camera
 
 light = bpy.data.objects.new("spot", bpy.data.lights.new("spot", "SPOT"))
 light.data.spot_size = {cone_rad}
+light.data.spot_blend = {blend}
 light.data.energy = 1.0
 light.location = (0.0, 0.0, ABOVE)
 scene.collection.objects.link(light)
@@ -271,6 +270,7 @@ bpy.ops.render.render(write_still=True)
         sx = 2.0 * hx,
         sy = 2.0 * hy,
         eta = f.eta,
-        cone_rad = 2.0 * f.cone().to_radians(),
+        cone_rad = 2.0 * f.cone().0.to_radians(),
+        blend = f.cone().1 / f.cone().0,
     )
 }

@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""Renders `sssfactor export`'s Mitsuba 3 scenes and compares them with
+sssfactor's own render of the data, for docs/rendering.md.
+
+For each preset (chessboard4, veined-marble; 48 x 48 points, 15 x 15
+window, 0.5 mm pixels): simulate it, compress it (the default T, P), render
+the data and the file under the built-in spot scene, export the file, and
+render the export's scene.xml with Mitsuba 3 (scalar_rgb, volpath). The
+renderers' light units differ (sssfactor's spot is in sample units), so the
+Mitsuba image is scaled by the one factor that best fits it to the data's
+render (least squares) before RMSE and PSNR are taken; its orientation is
+the one of the four flips that fits best on 4 x 4 block means (the
+registration). Writes PNGs
+into docs/img/export/ and prints a Markdown table.
+
+    cargo build --release
+    python3 -m venv /tmp/mi && /tmp/mi/bin/pip install mitsuba numpy
+    /tmp/mi/bin/python tools/render_exports.py [--spp 256]
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import mitsuba as mi
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.path.join(ROOT, "target", "release", "sssfactor")
+
+
+def run(args):
+    subprocess.run([BIN, *args], check=True, stdout=subprocess.DEVNULL)
+
+
+def exr(path):
+    return np.array(mi.Bitmap(path))[..., :3].astype(np.float64)
+
+
+def psnr(ref, img):
+    rmse = float(np.sqrt(np.mean((img - ref) ** 2)))
+    return rmse, 20 * np.log10(ref.max() / rmse) if rmse > 0 else float("inf")
+
+
+def png(path, img, white, scale=11):
+    """sRGB PNG, white at `white`, each pixel a scale x scale block (as
+    sssfactor's own PNGs of a 48 x 48 grid)."""
+    big = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
+    mi.Bitmap(np.clip(big / white, 0, 1).astype(np.float32)).convert(
+        mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True
+    ).write(path)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--spp", type=int, default=256)
+    p.add_argument("--out", default=os.path.join(ROOT, "docs", "img", "export"))
+    a = p.parse_args()
+    mi.set_variant("scalar_rgb")
+    os.makedirs(a.out, exist_ok=True)
+    print("| material | render | RMSE | PSNR dB | seconds |")
+    print("|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory(prefix="sssf-export-") as tmp:
+        spot = os.path.join(tmp, "spot.toml")
+        with open(spot, "w") as f:
+            subprocess.run([BIN, "render", "--example"], check=True, stdout=f)
+        for preset in ("chessboard4", "veined-marble"):
+            data = os.path.join(tmp, f"{preset}.npy")
+            model = os.path.join(tmp, f"{preset}.sssf")
+            run(["simulate", preset, "-o", data, "--grid", "48", "--kernel", "15", "-q"])
+            run(["compress", data, "-o", model, "-q"])
+            for name, material in (("data", data), ("sssf", model)):
+                run(["render", spot, "--material", material, "-o", os.path.join(tmp, f"{preset}-{name}.exr"), "-q"])
+            out = os.path.join(tmp, f"{preset}-export")
+            run(["export", model, "-o", out, "--pixel-size", "0.5", "-q"])
+            ref, own = exr(os.path.join(tmp, f"{preset}-data.exr")), exr(os.path.join(tmp, f"{preset}-sssf.exr"))
+            start = time.time()
+            img = np.array(mi.render(mi.load_file(os.path.join(out, "scene.xml")), spp=a.spp))[..., :3]
+            seconds = time.time() - start
+            # the flip chosen on 4 x 4 block means (robust to the noise)
+            def blocks(x):
+                return x.reshape(12, 4, 12, 4, 3).mean(axis=(1, 3))
+
+            best = None
+            for flip in ((), (0,), (1,), (0, 1)):
+                cand = np.flip(img, flip) if flip else img
+                k = float((cand * ref).sum() / max((cand * cand).sum(), 1e-30))
+                fit = float(np.mean((blocks(k * cand) - blocks(ref)) ** 2))
+                if best is None or fit < best[0]:
+                    best = (fit, k * cand, flip)
+            _, scaled, flip = best
+            rmse_mi, db_mi = psnr(ref, scaled)
+            rmse_own, db_own = psnr(ref, own)
+            print(f"| {preset} | sssfactor, the .sssf file | {rmse_own:.3e} | {db_own:.2f} | |")
+            print(f"| {preset} | Mitsuba 3, the export ({a.spp} spp; flip {flip}) | "
+                  f"{rmse_mi:.3e} | {db_mi:.2f} | {seconds:.1f} |")
+            white = ref.max()
+            for name, im in (("data", ref), ("sssf", own), ("mitsuba", scaled)):
+                png(os.path.join(a.out, f"{preset}-{name}.png"), im, white)
+            for name in ("mfp.png", "fit_error.png"):
+                with open(os.path.join(out, name), "rb") as src, open(
+                    os.path.join(a.out, f"{preset}-{name}"), "wb"
+                ) as dst:
+                    dst.write(src.read())
+
+
+if __name__ == "__main__":
+    sys.exit(main())
