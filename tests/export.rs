@@ -4,7 +4,8 @@
 //! free path within 5% of 1/(σa + σs')); on a chessboard each square shows
 //! its material; a compressed file exports as its dataset does; and the
 //! scenes parse (pbrt-v4's syntax by a small tokenizer here; the Mitsuba
-//! XML and the Blender script by python3, and by Mitsuba where installed).
+//! XML and the Blender script by python3, and by Mitsuba and Blender where
+//! they are installed).
 
 mod common;
 
@@ -234,6 +235,35 @@ fn a_compressed_file_exports_as_its_data_and_the_scenes_parse() {
          mi.set_variant('scalar_rgb'); mi.load_file(sys.argv[1]); print('loaded')",
         &s(&out.join("scene.xml")),
     );
+    // the script runs in Blender where it is installed, and renders light
+    let blender = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join("blender"))
+            .find(|b| b.is_file())
+    });
+    match blender {
+        None => eprintln!("skipped: Blender is not installed; the script was parsed"),
+        Some(b) => {
+            let done = Command::new(b)
+                .args(["-b", "-P"])
+                .arg(out.join("scene.py"))
+                .output()
+                .unwrap();
+            assert!(
+                done.status.success(),
+                "{}",
+                String::from_utf8_lossy(&done.stderr)
+            );
+            let img = FloatImage::read_exr(&out.join("cycles.exr")).unwrap();
+            assert_eq!((img.width, img.height), (24, 24));
+            let lit = img.pixels.iter().filter(|&&v| v > 0.0).count();
+            assert!(
+                lit * 10 > img.pixels.len(),
+                "{lit} of {} values lit",
+                img.pixels.len()
+            );
+        }
+    }
     if said.trim() == "no mitsuba" {
         eprintln!("skipped: Mitsuba 3 is not installed (pip install mitsuba); the XML was checked");
     } else {

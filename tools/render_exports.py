@@ -5,7 +5,8 @@ sssfactor's own render of the data, for docs/rendering.md.
 For each preset (chessboard4, veined-marble; 48 x 48 points, 15 x 15
 window, 0.5 mm pixels): simulate it, compress it (the default T, P), render
 the data and the file under the built-in spot scene, export the file, and
-render the export's scene.xml with Mitsuba 3 (scalar_rgb, volpath). The
+render the export's scene.xml with Mitsuba 3 (scalar_rgb, volpath) and,
+where `blender` is on the PATH (Debian's), its scene.py with Cycles. The
 renderers' light units differ (sssfactor's spot is in sample units), so the
 Mitsuba image is scaled by the one factor that best fits it to the data's
 render (least squares) before RMSE and PSNR are taken; its orientation is
@@ -20,6 +21,7 @@ into docs/img/export/ and prints a Markdown table.
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -43,6 +45,24 @@ def exr(path):
 def psnr(ref, img):
     rmse = float(np.sqrt(np.mean((img - ref) ** 2)))
     return rmse, 20 * np.log10(ref.max() / rmse) if rmse > 0 else float("inf")
+
+
+def register(img, ref):
+    """`img` scaled by the least-squares factor onto `ref` and flipped the
+    way of the four that fits best on 4 x 4 block means (robust to noise)."""
+
+    def blocks(x):
+        h, w = x.shape[:2]
+        return x.reshape(h // 4, 4, w // 4, 4, 3).mean(axis=(1, 3))
+
+    best = None
+    for flip in ((), (0,), (1,), (0, 1)):
+        cand = np.flip(img, flip) if flip else img
+        k = float((cand * ref).sum() / max((cand * cand).sum(), 1e-30))
+        fit = float(np.mean((blocks(k * cand) - blocks(ref)) ** 2))
+        if best is None or fit < best[0]:
+            best = (fit, k * cand, flip)
+    return best[1], best[2]
 
 
 def png(path, img, white, scale=11):
@@ -80,25 +100,25 @@ def main():
             start = time.time()
             img = np.array(mi.render(mi.load_file(os.path.join(out, "scene.xml")), spp=a.spp))[..., :3]
             seconds = time.time() - start
-            # the flip chosen on 4 x 4 block means (robust to the noise)
-            def blocks(x):
-                return x.reshape(12, 4, 12, 4, 3).mean(axis=(1, 3))
-
-            best = None
-            for flip in ((), (0,), (1,), (0, 1)):
-                cand = np.flip(img, flip) if flip else img
-                k = float((cand * ref).sum() / max((cand * cand).sum(), 1e-30))
-                fit = float(np.mean((blocks(k * cand) - blocks(ref)) ** 2))
-                if best is None or fit < best[0]:
-                    best = (fit, k * cand, flip)
-            _, scaled, flip = best
+            scaled, flip = register(img, ref)
             rmse_mi, db_mi = psnr(ref, scaled)
             rmse_own, db_own = psnr(ref, own)
+            renders = [("Mitsuba 3", "mitsuba", scaled, flip, rmse_mi, db_mi, seconds)]
+            if shutil.which("blender"):
+                start = time.time()
+                subprocess.run(["blender", "-b", "-P", os.path.join(out, "scene.py")],
+                               check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                b_seconds = time.time() - start
+                img_b = exr(os.path.join(out, "cycles.exr"))
+                b_scaled, b_flip = register(img_b, ref)
+                renders.append(("Blender Cycles", "cycles", b_scaled, b_flip, *psnr(ref, b_scaled), b_seconds))
             print(f"| {preset} | sssfactor, the .sssf file | {rmse_own:.3e} | {db_own:.2f} | |")
-            print(f"| {preset} | Mitsuba 3, the export ({a.spp} spp; flip {flip}) | "
-                  f"{rmse_mi:.3e} | {db_mi:.2f} | {seconds:.1f} |")
+            for label, _, _, fl, rmse, db, secs in renders:
+                print(f"| {preset} | {label}, the export (flip {fl}) | {rmse:.3e} | {db:.2f} | {secs:.1f} |")
             white = ref.max()
-            for name, im in (("data", ref), ("sssf", own), ("mitsuba", scaled)):
+            for name, im in (("data", ref), ("sssf", own)):
+                png(os.path.join(a.out, f"{preset}-{name}.png"), im, white)
+            for _, name, im, *_ in renders:
                 png(os.path.join(a.out, f"{preset}-{name}.png"), im, white)
             for name in ("mfp.png", "fit_error.png"):
                 with open(os.path.join(out, name), "rb") as src, open(

@@ -96,7 +96,8 @@ Each light point's row is fitted, channel by channel, with the classical
 dipole (Jensen et al. 2001) sampled at the window's pixel centres; the maps
 are H x W, RGB, float EXR: albedo.exr the fitted profile's total diffuse
 reflectance, mfp.exr its mean free path 1/sigma_t' in --pixel-size units,
-reduced_albedo.exr sigma_s'/sigma_t', fit_error.exr |fit - row| / |row|
+reduced_albedo.exr sigma_s'/sigma_t', diffusion_length.exr 1/sigma_tr (how
+far light spreads), fit_error.exr |fit - row| / |row|
 (what one homogeneous profile per point cannot represent: veins, borders).
 
 Exit status: 0 success, 1 error (the message names the file or key), \

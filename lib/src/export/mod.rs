@@ -30,6 +30,8 @@ pub struct Maps {
     pub reflectance: Vec<f32>,
     /// Mean free path 1/σt', in pixels.
     pub mfp: Vec<f32>,
+    /// Diffusion length 1/σtr, in pixels.
+    pub diffusion_length: Vec<f32>,
     /// Reduced (single-scattering) albedo σs'/σt'.
     pub albedo: Vec<f32>,
     /// ‖fit − row‖ / ‖row‖ over the window.
@@ -88,6 +90,7 @@ pub fn fit_maps(source: &dyn RowSource, eta: f64, progress: &dyn Progress) -> Re
         channels: c,
         reflectance: map(&|f| f.reflectance),
         mfp: map(&|f| f.mfp()),
+        diffusion_length: map(&|f| f.diffusion_length()),
         albedo: map(&|f| f.albedo),
         fit_error: map(&|f| f.relative_error),
     })

@@ -35,6 +35,13 @@ impl Fit {
             0.0
         }
     }
+
+    /// The diffusion length 1/σtr = 1/(σt' √(3 (1 − α'))), in pixels: how
+    /// far light spreads (what Cycles' subsurface radius stands for).
+    pub fn diffusion_length(&self) -> f64 {
+        let s = self.sigma_t * (3.0 * (1.0 - self.albedo)).max(0.0).sqrt();
+        if s > 0.0 { 1.0 / s } else { 0.0 }
+    }
 }
 
 /// The grid the fit starts from: logit α' and ln σt' (1/pixel).

@@ -12,8 +12,8 @@
 //!   (`.vol`, written by [`vol`]) made from the maps, isotropic phase
 //!   (similarity: σs = σs', σt = σa + σs'), rendered with `volpath`;
 //! - Blender Cycles: a script for `blender -b -P scene.py` that builds the
-//!   plane with a Principled BSDF (random walk) whose base colour is the
-//!   reflectance and whose subsurface radius is the mean free path.
+//!   slab with a Principled BSDF (random walk) whose base colour is the
+//!   reflectance and whose subsurface radius is the diffusion length.
 
 /// What every scene needs to know of the sample.
 #[derive(Clone, Copy, Debug)]
@@ -192,15 +192,16 @@ pub fn vol(
 }
 
 /// The Blender script: `blender -b -P scene.py` builds the scene beside
-/// the maps and renders cycles.png with Cycles.
-pub fn blender(f: &Frame) -> String {
+/// the maps and renders cycles.exr with Cycles.
+pub fn blender(f: &Frame, depth: f64) -> String {
     let (hx, hy) = f.half();
     format!(
         r#""""Written by sssfactor export. Run: blender -b -P scene.py
-Builds the sample as a plane with a Principled BSDF (random-walk subsurface
-scattering; base colour: albedo.exr, subsurface radius: mfp.exr), an
+Builds the sample as a slab with a Principled BSDF (random-walk subsurface
+scattering; base colour: albedo.exr, subsurface radius:
+diffusion_length.exr), an
 orthographic camera straight above it and a spot light, and renders
-cycles.png beside this file with Cycles."""
+cycles.exr (linear float) beside this file with Cycles."""
 import os
 
 import bpy
@@ -213,13 +214,21 @@ bpy.ops.wm.read_factory_settings(use_empty=True)
 scene = bpy.context.scene
 scene.render.engine = "CYCLES"
 scene.cycles.samples = 256
+# no denoiser: the render is a measurement (and some builds have none)
+scene.cycles.use_denoising = False
+# every light sample counts (the default threshold drops faint ones)
+scene.cycles.light_sampling_threshold = 0.0
+scene.view_settings.view_transform = "Standard"
 scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
 scene.render.resolution_percentage = 100
-scene.render.filepath = os.path.join(HERE, "cycles.png")
+scene.render.image_settings.file_format = "OPEN_EXR"
+scene.render.image_settings.color_depth = "32"
+scene.render.filepath = os.path.join(HERE, "cycles.exr")
 
-bpy.ops.mesh.primitive_plane_add(size=1.0)
+# a closed slab, its top face at z = 0 (a random walk needs an inside)
+bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.0, 0.0, -{depth} / 2.0))
 plane = bpy.context.active_object
-plane.scale = ({sx}, {sy}, 1.0)
+plane.scale = ({sx}, {sy}, {depth})
 
 material = bpy.data.materials.new("sssfactor")
 material.use_nodes = True
@@ -228,20 +237,32 @@ bsdf = nodes["Principled BSDF"]
 inputs = bsdf.inputs
 
 
+# the maps span the slab's top face: generated coordinates run 0..1 over
+# its bounding box (a cube's own UVs would show a piece of each map)
+coords = nodes.new("ShaderNodeTexCoord")
+
+
 def image(name):
     node = nodes.new("ShaderNodeTexImage")
     node.image = bpy.data.images.load(os.path.join(HERE, name))
     node.image.colorspace_settings.is_data = True  # linear values, as written
     node.interpolation = "Closest"
+    links.new(coords.outputs["Generated"], node.inputs["Vector"])
     return node
 
 
-links.new(image("albedo.exr").outputs["Color"], inputs["Base Color"])
-links.new(image("mfp.exr").outputs["Color"], inputs["Subsurface Radius"])
+albedo = image("albedo.exr")
+links.new(albedo.outputs["Color"], inputs["Base Color"])
+# Blender 3 takes the subsurface colour from its own input
+if "Subsurface Color" in inputs:
+    links.new(albedo.outputs["Color"], inputs["Subsurface Color"])
+# Cycles' radius is how far light spreads: the diffusion length
+links.new(image("diffusion_length.exr").outputs["Color"], inputs["Subsurface Radius"])
 # Blender 4 names the weight "Subsurface Weight"; Blender 3, "Subsurface"
 inputs["Subsurface Weight" if "Subsurface Weight" in inputs else "Subsurface"].default_value = 1.0
+# the map is in scene units already (--pixel-size units)
 if "Subsurface Scale" in inputs:
-    inputs["Subsurface Scale"].default_value = PIXEL
+    inputs["Subsurface Scale"].default_value = 1.0
 if "Subsurface IOR" in inputs:
     inputs["Subsurface IOR"].default_value = {eta}
 bsdf.subsurface_method = "RANDOM_WALK"
@@ -257,7 +278,7 @@ scene.camera = camera
 light = bpy.data.objects.new("spot", bpy.data.lights.new("spot", "SPOT"))
 light.data.spot_size = {cone_rad}
 light.data.spot_blend = {blend}
-light.data.energy = 1.0
+light.data.energy = 1000.0
 light.location = (0.0, 0.0, ABOVE)
 scene.collection.objects.link(light)
 
@@ -270,6 +291,7 @@ bpy.ops.render.render(write_still=True)
         sx = 2.0 * hx,
         sy = 2.0 * hy,
         eta = f.eta,
+        depth = depth * f.pixel,
         cone_rad = 2.0 * f.cone().0.to_radians(),
         blend = f.cone().1 / f.cone().0,
     )

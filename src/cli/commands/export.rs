@@ -26,6 +26,7 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
         "albedo.exr",
         "mfp.exr",
         "reduced_albedo.exr",
+        "diffusion_length.exr",
         "fit_error.exr",
         "albedo.png",
         "mfp.png",
@@ -64,9 +65,9 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
     if want(ExportTarget::Pbrt) {
         write_file_atomic(&at("scene.pbrt"), a.force, scenes::pbrt(&frame).as_bytes())?;
     }
+    let largest = maps.mfp.iter().fold(0f32, |m, &v| m.max(v)) as f64;
+    let depth = scenes::slab_depth(largest);
     if want(ExportTarget::Mitsuba) {
-        let largest = maps.mfp.iter().fold(0f32, |m, &v| m.max(v)) as f64;
-        let depth = scenes::slab_depth(largest);
         write_file_atomic(
             &at("scene.xml"),
             a.force,
@@ -101,7 +102,11 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
         )?;
     }
     if want(ExportTarget::Cycles) {
-        write_file_atomic(&at("scene.py"), a.force, scenes::blender(&frame).as_bytes())?;
+        write_file_atomic(
+            &at("scene.py"),
+            a.force,
+            scenes::blender(&frame, depth).as_bytes(),
+        )?;
     }
     let c = maps.channels;
     let per_channel = |v: &[f32], f: &dyn Fn(&mut dyn Iterator<Item = f64>) -> f64| -> Vec<f64> {
@@ -146,6 +151,12 @@ fn write_maps(maps: &Maps, pixel: f64, at: &dyn Fn(&str) -> PathBuf, force: bool
     reflectance.write_exr(&at("albedo.exr"), force)?;
     image(mfp.clone()).write_exr(&at("mfp.exr"), force)?;
     image(maps.albedo.clone()).write_exr(&at("reduced_albedo.exr"), force)?;
+    let length: Vec<f32> = maps
+        .diffusion_length
+        .iter()
+        .map(|&m| (m as f64 * pixel) as f32)
+        .collect();
+    image(length).write_exr(&at("diffusion_length.exr"), force)?;
     image(maps.fit_error.clone()).write_exr(&at("fit_error.exr"), force)?;
     let scale = default_png_scale(w, h);
     reflectance.write_png(&at("albedo.png"), 0.0, 1.0, scale, force)?;
