@@ -364,3 +364,39 @@ fn pbrt_parses(text: &str) {
         assert!(seen.iter().any(|s| s == d), "no {d}");
     }
 }
+
+#[test]
+fn bad_export_options_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("m.npy");
+    slab(&data, MARBLE);
+    let out = s(&tmp.path().join("e"));
+    common::cli::refused(
+        &run(&["export", &s(&data), "-o", &out, "--eta", "0.5"]),
+        "--eta",
+    );
+    common::cli::usage_error(
+        &run(&["export", &s(&data), "-o", &out, "--pixel-size", "0"]),
+        "--pixel-size",
+    );
+    common::cli::usage_error(
+        &run(&["export", &s(&data), "-o", &out, "--for", "arnold"]),
+        "arnold",
+    );
+    // nothing was written by the refused runs; a second export is refused
+    // without --force, naming the file
+    assert!(!tmp.path().join("e").exists());
+    ok(&run(&[
+        "export",
+        &s(&data),
+        "-o",
+        &out,
+        "--for",
+        "maps",
+        "-q",
+    ]));
+    common::cli::refused(
+        &run(&["export", &s(&data), "-o", &out, "--for", "maps"]),
+        "albedo.exr",
+    );
+}

@@ -20,6 +20,15 @@ use sssfactor::render::image::{FloatImage, default_png_scale, encode_false_colou
 
 pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
+    if !(1.0..=3.0).contains(&a.eta) {
+        return Err(Error::Option {
+            option: "--eta",
+            reason: format!(
+                "{}: a relative index of refraction between 1 and 3 (the dipole's boundary term)",
+                a.eta
+            ),
+        });
+    }
     let targets = &a.targets;
     let want = |t: ExportTarget| targets.contains(&t);
     let mut names: Vec<&str> = vec![
