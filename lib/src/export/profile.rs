@@ -7,7 +7,7 @@
 //! dipole's Rd scales as σ², so a pixel of side p and σ in 1/mm give the
 //! same values as σ·p per pixel).
 //!
-//! The fit starts at the best of a coarse grid of (α', σt') and is refined
+//! The fit starts at the best of a 16 × 16 grid of (α', σt') and is refined
 //! by Levenberg–Marquardt in (logit α', ln σt'). Offsets whose exit point
 //! lies off the sample are left out (no light is measured there).
 
@@ -47,16 +47,19 @@ impl Fit {
 /// The grid the fit starts from: logit α' and ln σt' (1/pixel).
 const LOGIT_RANGE: (f64, f64) = (-2.0, 11.5);
 const LN_SIGMA_RANGE: (f64, f64) = (-4.6, 3.0);
-const GRID: usize = 28;
+const GRID: usize = 16;
 
 /// A window's offsets from its centre, in pixels.
 #[derive(Clone, Debug)]
 pub struct Window {
     pub kh: usize,
     pub kw: usize,
-    /// The distance of each offset (window order) from the centre.
+    /// The distinct distances of the offsets from the centre (a window's
+    /// symmetry makes them several times fewer than the offsets)...
     radius: Vec<f64>,
-    /// Model windows on the starting grid, GRID x GRID, each kh * kw.
+    /// ...and which of them each offset (window order) is at.
+    which: Vec<usize>,
+    /// The dipole at each distance, on the starting grid (GRID x GRID).
     grid: Vec<Vec<f64>>,
     eta: f64,
 }
@@ -78,19 +81,27 @@ fn grid_value(i: usize, range: (f64, f64)) -> f64 {
 impl Window {
     /// The window of `kh` × `kw` offsets, for material of index `eta`.
     pub fn new(kh: usize, kw: usize, eta: f64) -> Self {
-        let radius: Vec<f64> = (0..kh * kw)
+        // squared distances are integers: the distinct ones, exactly
+        let squared: Vec<i64> = (0..kh * kw)
             .map(|i| {
-                let (dy, dx) = (
-                    (i / kw) as f64 - (kh / 2) as f64,
-                    (i % kw) as f64 - (kw / 2) as f64,
-                );
-                dy.hypot(dx)
+                let dy = (i / kw) as i64 - (kh / 2) as i64;
+                let dx = (i % kw) as i64 - (kw / 2) as i64;
+                dy * dy + dx * dx
             })
             .collect();
+        let mut distinct = squared.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        let which = squared
+            .iter()
+            .map(|d| distinct.binary_search(d).expect("listed"))
+            .collect();
+        let radius = distinct.iter().map(|&d| (d as f64).sqrt()).collect();
         let mut w = Window {
             kh,
             kw,
             radius,
+            which,
             grid: Vec::new(),
             eta,
         };
@@ -106,7 +117,7 @@ impl Window {
         w
     }
 
-    /// The dipole's window for (logit α', ln σt').
+    /// The dipole at each distinct distance, for (logit α', ln σt').
     fn model(&self, logit: f64, ln_sigma: f64) -> Vec<f64> {
         let m = medium(logit, ln_sigma, self.eta);
         self.radius.iter().map(|&r| m.rd(r)).collect()
@@ -124,13 +135,14 @@ impl Window {
         if norm2 <= 0.0 {
             return Fit::default();
         }
+        let which = &self.which;
         let sse = |model: &[f64]| -> f64 {
-            model
+            values
                 .iter()
-                .zip(values)
                 .zip(valid)
-                .filter(|(_, v)| **v)
-                .map(|((m, x), _)| (m - x) * (m - x))
+                .zip(which)
+                .filter(|((_, v), _)| **v)
+                .map(|((x, _), &k)| (model[k] - x) * (model[k] - x))
                 .sum()
         };
         let start = (0..self.grid.len())
@@ -142,24 +154,25 @@ impl Window {
         ];
         let mut current = sse(&self.model(p[0], p[1]));
         let mut lambda = 1e-3;
-        for _ in 0..60 {
+        for _ in 0..40 {
             let base = self.model(p[0], p[1]);
             let h = 1e-6;
             let jac: Vec<[f64; 2]> = {
                 let da = self.model(p[0] + h, p[1]);
                 let db = self.model(p[0], p[1] + h);
                 (0..base.len())
-                    .map(|i| [(da[i] - base[i]) / h, (db[i] - base[i]) / h])
+                    .map(|k| [(da[k] - base[k]) / h, (db[k] - base[k]) / h])
                     .collect()
             };
             // normal equations of the valid offsets
             let (mut a, mut g) = ([[0.0f64; 2]; 2], [0.0f64; 2]);
-            for i in (0..base.len()).filter(|&i| valid[i]) {
-                let r = base[i] - values[i];
+            for i in (0..values.len()).filter(|&i| valid[i]) {
+                let k = which[i];
+                let r = base[k] - values[i];
                 for u in 0..2 {
-                    g[u] += jac[i][u] * r;
+                    g[u] += jac[k][u] * r;
                     for v in 0..2 {
-                        a[u][v] += jac[i][u] * jac[i][v];
+                        a[u][v] += jac[k][u] * jac[k][v];
                     }
                 }
             }
@@ -181,11 +194,13 @@ impl Window {
                 ];
                 let e = sse(&self.model(q[0], q[1]));
                 if e < current {
+                    // converged: the error or the parameters stopped moving
                     let gain = (current - e) / current.max(f64::MIN_POSITIVE);
+                    let moved = (q[0] - p[0]).abs().max((q[1] - p[1]).abs());
                     p = q;
                     current = e;
                     lambda = (lambda / 10.0).max(1e-12);
-                    improved = gain > 1e-14;
+                    improved = gain > 1e-12 && moved > 1e-9;
                     break;
                 }
                 lambda *= 10.0;
@@ -229,7 +244,7 @@ mod tests {
                 sigma_s_prime: ss,
                 eta: 1.3,
             };
-            let values: Vec<f64> = w.radius.iter().map(|&r| m.rd(r)).collect();
+            let values: Vec<f64> = w.which.iter().map(|&k| m.rd(w.radius[k])).collect();
             let fit = w.fit(&values, &vec![true; values.len()]);
             let (albedo, st) = (ss / (sa + ss), sa + ss);
             assert!(
