@@ -60,7 +60,8 @@ def register(img, ref):
         cand = np.flip(img, flip) if flip else img
         k = float((cand * ref).sum() / max((cand * cand).sum(), 1e-30))
         fit = float(np.mean((blocks(k * cand) - blocks(ref)) ** 2))
-        if best is None or fit < best[0]:
+        # a flip must fit clearly better (a symmetric image ties)
+        if best is None or fit < 0.99 * best[0]:
             best = (fit, k * cand, flip)
     return best[1], best[2]
 
