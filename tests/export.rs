@@ -236,11 +236,7 @@ fn a_compressed_file_exports_as_its_data_and_the_scenes_parse() {
         &s(&out.join("scene.xml")),
     );
     // the script runs in Blender where it is installed, and renders light
-    let blender = std::env::var_os("PATH").and_then(|p| {
-        std::env::split_paths(&p)
-            .map(|d| d.join("blender"))
-            .find(|b| b.is_file())
-    });
+    let blender = common::on_path("blender");
     match blender {
         None => eprintln!("skipped: Blender is not installed; the script was parsed"),
         Some(b) => {

@@ -13,22 +13,6 @@ use sssfactor::dataset::NpyDataset;
 use sssfactor::model::{AnyModel, Representation};
 use sssfactor::pipeline::ModelRows;
 
-/// Whether python3 can import what the independent decoder needs; says so
-/// visibly when it cannot (the test is then skipped, not passed silently).
-fn python_decoder_available() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import numpy, zstandard, xxhash"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        eprintln!(
-            "SKIPPED: python3 with numpy, zstandard and xxhash is not installed \
-             (pip install numpy zstandard xxhash); .ci/run installs them"
-        );
-    }
-    ok
-}
-
 fn python_decode(model: &Path, out: &Path) -> std::process::Output {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/sssf_decode.py");
     Command::new("python3")
@@ -49,7 +33,7 @@ fn bits(path: &Path) -> Vec<u32> {
 
 #[test]
 fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
-    if !python_decoder_available() {
+    if !common::python_decoder_available() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
@@ -99,7 +83,7 @@ fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
 
 #[test]
 fn the_independent_decoder_refuses_a_damaged_file_clearly() {
-    if !python_decoder_available() {
+    if !common::python_decoder_available() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
@@ -130,7 +114,7 @@ const GOLDEN: [(&str, u64); 2] = [
 #[test]
 fn golden_version_1_0_files_decode_to_the_values_they_were_written_with() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
-    let python = python_decoder_available();
+    let python = common::python_decoder_available();
     let tmp = tempfile::tempdir().unwrap();
     for (name, want) in GOLDEN {
         let path = dir.join(name);

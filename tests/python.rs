@@ -32,15 +32,13 @@ fn python(script: &str, args: &[&str]) -> Result<Value, String> {
     Ok(serde_json::from_slice(&out.stdout).expect("the script prints JSON"))
 }
 
-fn available() -> bool {
-    let ok = python("import json, numpy, zstandard, xxhash; print('{}')", &[]).is_ok();
-    if !ok {
-        eprintln!(
-            "SKIPPED: python3 with numpy, zstandard and xxhash is not installed \
-             (pip install ./python); .ci/run installs them"
-        );
-    }
-    ok
+/// A JSON array of whole numbers (f32 bits).
+fn u64s(v: &Value) -> Vec<u64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap())
+        .collect()
 }
 
 /// What the script reports of a model: its shape and method, row (3, 4)
@@ -66,7 +64,7 @@ print(json.dumps({
 
 #[test]
 fn the_package_reads_every_method_as_the_command_line_does() {
-    if !available() {
+    if !common::python_decoder_available() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
@@ -97,25 +95,10 @@ fn the_package_reads_every_method_as_the_command_line_does() {
         let mut row = vec![0f32; d.shape().row_len()];
         d.read_rows(3 * 10 + 4, &mut row).unwrap();
         let bits: Vec<u64> = row.iter().map(|v| v.to_bits() as u64).collect();
-        let theirs: Vec<u64> = got["row"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_u64().unwrap())
-            .collect();
-        assert_eq!(bits, theirs, "{opts:?}: row (3, 4)");
+        assert_eq!(bits, u64s(&got["row"]), "{opts:?}: row (3, 4)");
         // xo = (4, 6) from xi = (3, 4): offset (1, 2) from the centre (3, 3)
         let at = ((3 + 1) * 7 + (3 + 2)) * 3;
-        assert_eq!(
-            got["rd"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_u64().unwrap())
-                .collect::<Vec<_>>(),
-            bits[at..at + 3].to_vec(),
-            "{opts:?}: rd"
-        );
+        assert_eq!(u64s(&got["rd"]), bits[at..at + 3], "{opts:?}: rd");
         assert_eq!(got["outside"], serde_json::json!([0.0, 0.0, 0.0]));
         // the albedo: the command's, to f32 rounding of different sums
         let img = sssfactor::render::image::FloatImage::read_exr(Path::new(&albedo)).unwrap();
@@ -143,7 +126,7 @@ type Damage = fn(&mut Vec<u8>);
 
 #[test]
 fn the_package_refuses_damaged_and_foreign_files_clearly() {
-    if !available() {
+    if !common::python_decoder_available() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();

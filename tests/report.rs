@@ -21,11 +21,9 @@ fn browser() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("SSSFACTOR_CHROMIUM") {
         return Some(PathBuf::from(p));
     }
-    let path = std::env::var_os("PATH")?;
     ["chromium", "chromium-browser", "google-chrome"]
         .iter()
-        .flat_map(|name| std::env::split_paths(&path).map(move |dir| dir.join(name)))
-        .find(|p| p.is_file())
+        .find_map(|name| common::on_path(name))
 }
 
 /// The browser, or None after saying why the browser checks are skipped
@@ -136,12 +134,8 @@ fn attribute(dom: &str, name: &str) -> Option<String> {
 }
 
 fn decode_png(path: &Path) -> (Vec<u8>, usize) {
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
-    let mut reader = decoder.read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-    let info = reader.next_frame(&mut buf).unwrap();
-    buf.truncate(info.buffer_size());
-    (buf, info.color_type.samples())
+    let (pixels, c, _) = common::read_png(path);
+    (pixels, c)
 }
 
 /// The rows of the table with `id` (header row excluded), each a list of
@@ -372,10 +366,7 @@ fn demo_sweep_and_compare_methods_reports_show_their_numbers_in_a_browser() {
 
 /// The size of a PNG file.
 fn png_size(path: &Path) -> (u32, u32) {
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
-    let info = decoder.read_info().unwrap();
-    let i = info.info();
-    (i.width, i.height)
+    common::read_png(path).2
 }
 
 #[test]

@@ -152,12 +152,9 @@ fn sweep_points_are_what_compress_and_eval_give() {
 }
 
 fn read_png(path: &Path) -> (u32, u32) {
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
-    let mut reader = decoder.read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-    let info = reader.next_frame(&mut buf).unwrap();
+    let (buf, c, size) = common::read_png(path);
     // not blank: many distinct colours
-    let mut seen: Vec<&[u8]> = buf[..info.buffer_size()].chunks(3).collect();
+    let mut seen: Vec<&[u8]> = buf.chunks(c).collect();
     seen.sort();
     seen.dedup();
     assert!(
@@ -166,7 +163,7 @@ fn read_png(path: &Path) -> (u32, u32) {
         path.display(),
         seen.len()
     );
-    (info.width, info.height)
+    size
 }
 
 #[test]

@@ -17,10 +17,10 @@ pub trait Progress: Send + Sync {
     fn start(&self, _total: u64, _done: u64) {}
     /// `n` more items are done.
     fn advance(&self, _n: u64) {}
-    /// The run will make `passes` passes over the data of `rows` rows each
-    /// from here on, the current one included (at most that many when
-    /// `at_most`: an iterative solver may converge sooner), for an estimate
-    /// of the whole run's time. Said again when the plan changes.
+    /// `passes` passes over the data of `rows` rows each will start from
+    /// here on (at most that many when `at_most`: an iterative solver may
+    /// converge sooner), for an estimate of the whole run's time. Said
+    /// again when the plan changes.
     fn plan(&self, _passes: u64, _rows: u64, _at_most: bool) {}
 }
 

@@ -30,7 +30,7 @@ struct State {
     position: u64,
     pass_start: Instant,
     pass_first: u64,
-    /// Passes still to start, of `rows` rows, per the last plan.
+    /// The last plan: passes of `rows` rows.
     plan: Option<Plan>,
     /// Rows done since the plan, and when it was made.
     run_rows: u64,
@@ -40,12 +40,18 @@ struct State {
 
 #[derive(Clone, Copy)]
 struct Plan {
-    remaining: u64,
     rows: u64,
     at_most: bool,
     /// The passes planned, and how many of them have started.
     passes: u64,
     started: u64,
+}
+
+impl Plan {
+    /// Passes planned that have not started.
+    fn remaining(&self) -> u64 {
+        self.passes.saturating_sub(self.started)
+    }
 }
 
 impl Progress for Bar {
@@ -59,7 +65,6 @@ impl Progress for Bar {
         (st.total, st.position, st.pass_first) = (total, done, done);
         st.pass_start = Instant::now();
         if let Some(p) = st.plan.as_mut() {
-            p.remaining = p.remaining.saturating_sub(1);
             p.started += 1;
         }
         self.show(&mut st);
@@ -73,7 +78,6 @@ impl Progress for Bar {
     fn plan(&self, passes: u64, rows: u64, at_most: bool) {
         let mut st = self.state.lock().unwrap_or_else(|e| e.into_inner());
         st.plan = Some(Plan {
-            remaining: passes,
             rows,
             at_most,
             passes,
@@ -198,7 +202,7 @@ impl Bar {
                 // the whole run at the run's rate since the plan
                 Some(p) if !p.at_most && st.run_rows > 0 => {
                     let run_rate = st.run_rows as f64 / run_seconds.max(1e-9);
-                    let rows = in_pass + p.rows * p.remaining;
+                    let rows = in_pass + p.rows * p.remaining();
                     parts.push(format!("{} left", duration(rows as f64 / run_rate)));
                 }
                 _ => parts.push(format!(

@@ -216,3 +216,39 @@ pub fn reference_model(shape: &Shape, data: &[f32], t: usize, p: usize) -> Vec<f
     }
     out
 }
+
+/// Whether python3 has what the package in python/ needs (numpy,
+/// zstandard, xxhash); says so visibly when not (the caller then skips,
+/// it does not pass silently).
+pub fn python_decoder_available() -> bool {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", "import numpy, zstandard, xxhash"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        eprintln!(
+            "SKIPPED: python3 with numpy, zstandard and xxhash is not installed \
+             (pip install ./python); .ci/run installs them"
+        );
+    }
+    ok
+}
+
+/// The first file named `name` in a folder of the PATH.
+pub fn on_path(name: &str) -> Option<std::path::PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|dir| dir.join(name))
+        .find(|p| p.is_file())
+}
+
+/// A PNG file's samples, samples per pixel, and (width, height).
+pub fn read_png(path: &std::path::Path) -> (Vec<u8>, usize, (u32, u32)) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let decoder = png::Decoder::new(std::io::BufReader::new(file));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    buf.truncate(info.buffer_size());
+    (buf, info.color_type.samples(), (info.width, info.height))
+}

@@ -66,8 +66,8 @@ pub fn fit_maps(source: &dyn RowSource, eta: f64, progress: &dyn Progress) -> Re
             .par_chunks_mut(c)
             .enumerate()
             .for_each(|(i, out)| {
-                let r = first + i;
-                let (iy, ix) = ((r / w) as i64, (r % w) as i64);
+                let (iy, ix) = shape.row_coords(first + i);
+                let (iy, ix) = (iy as i64, ix as i64);
                 let valid: Vec<bool> = (0..kh * kw)
                     .map(|d| {
                         let oy = iy + (d / kw) as i64 - (kh / 2) as i64;

@@ -27,6 +27,19 @@ pub struct RankedPoint {
     pub pareto_seconds: bool,
 }
 
+impl RankedPoint {
+    /// The fronts the point is on, as a table says it: "bytes, seconds",
+    /// "bytes", "seconds" or "".
+    pub fn fronts(&self) -> &'static str {
+        match (self.pareto_bytes, self.pareto_seconds) {
+            (true, true) => "bytes, seconds",
+            (true, false) => "bytes",
+            (false, true) => "seconds",
+            _ => "",
+        }
+    }
+}
+
 /// The points with their fronts.
 pub fn rank(points: Vec<SweepPoint>) -> Vec<RankedPoint> {
     let by_bytes = pareto(

@@ -285,10 +285,7 @@ pub fn encode_diff(
     let (mw, mh) = (w * s, h * s);
     let (iw, ih) = (mw + BAR, mh.max(DIFF_MIN_HEIGHT));
     let mut rgb = vec![255u8; iw * ih * 3];
-    let colour = |t: f64| {
-        let col = colorous::VIRIDIS.eval_continuous(t.clamp(0.0, 1.0));
-        [col.r, col.g, col.b]
-    };
+    let colour = viridis;
     for y in 0..h {
         for x in 0..w {
             let p = y * w + x;
@@ -379,14 +376,14 @@ pub fn encode_false_colour(
     scale: usize,
 ) -> std::io::Result<Vec<u8>> {
     let top = if top > 0.0 { top } else { 1.0 };
-    let rgb: Vec<u8> = values
-        .iter()
-        .flat_map(|&v| {
-            let c = colorous::VIRIDIS.eval_continuous((v / top).clamp(0.0, 1.0));
-            [c.r, c.g, c.b]
-        })
-        .collect();
+    let rgb: Vec<u8> = values.iter().flat_map(|&v| viridis(v / top)).collect();
     let s = scale.max(1);
     let big = enlarge(&rgb, width, height, s);
     crate::plot::encode_png(&big, ((width * s) as u32, (height * s) as u32))
+}
+
+/// The false colour of `t` in [0, 1] (clamped): viridis, dark to yellow.
+fn viridis(t: f64) -> [u8; 3] {
+    let c = colorous::VIRIDIS.eval_continuous(t.clamp(0.0, 1.0));
+    [c.r, c.g, c.b]
 }

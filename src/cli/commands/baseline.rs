@@ -71,7 +71,7 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
             run.model.header.terms,
             sssfactor::budget::human(run.factored)
         );
-        super::compress::write_report(a, &summary, &run.data, &run.model, &label)?;
+        super::compress::write_report(a, &summary, &run.data, &run.model, &label, None)?;
         emit(&summary, a.json)?;
     }
     Ok(())

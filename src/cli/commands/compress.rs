@@ -21,6 +21,8 @@ use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Model};
 use sssfactor::pipeline::{self, CompressOptions, CompressStats};
 use sssfactor::quant::Quantization;
+use sssfactor::render::image::FloatImage;
+use sssfactor::render::measure::{self, RenderError};
 use sssfactor::solve::{Solver, TermReport};
 
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
@@ -77,23 +79,42 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             h.exit_terms,
             human(run.factored)
         );
-        write_report(a, &summary, &run.data, &run.model, &label)?;
+        write_report(a, &summary, &run.data, &run.model, &label, None)?;
         emit(&summary, a.json)?;
     }
     Ok(())
 }
 
-/// `--report`: the page of a compression, its summary and render.
+/// `--report`: the page of a compression, its summary and the file's
+/// spot render beside the data's; `rendered` holds both where the run
+/// made them already (a target run measures its choice's render error).
 pub(super) fn write_report<M: sssfactor::model::Representation>(
     a: &CompressArgs,
     summary: &dyn fmt::Display,
     data: &dyn RowSource,
     model: &M,
     label: &str,
+    rendered: Option<(&measure::Reference, RenderError, FloatImage)>,
 ) -> Result<()> {
     let Some(path) = &a.report else { return Ok(()) };
+    let made;
+    let (reference, error, image) = match rendered {
+        Some(r) => r,
+        None => {
+            let spot = measure::builtin("spot").expect("a built-in scene");
+            made = measure::Reference::new(data, "spot", &spot)?;
+            let (error, image) = made.render(model)?;
+            (&made, error, image)
+        }
+    };
+    let shown = super::report::Shown {
+        label: label.to_string(),
+        image,
+        psnr: error.psnr,
+    };
     let title = format!("sssfactor compress: {}", a.output.display());
-    super::report::compressed(&title, summary, &a.input, data, model, label)?.write(path, a.force)
+    super::report::compressed(&title, summary, &a.input, data.shape(), reference, shown)?
+        .write(path, a.force)
 }
 
 /// What `compress` reports (docs/cli.md lists the keys).

@@ -88,11 +88,6 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
             let row = maps.width * maps.channels;
             v.chunks_exact(row).rev().flatten().copied().collect()
         };
-        write_file_atomic(
-            &at("albedo.vol"),
-            a.force,
-            &scenes::vol(&flip(&maps.albedo), grid, maps.channels),
-        )?;
         let sigma_t: Vec<f32> = maps
             .mfp
             .iter()
@@ -104,11 +99,10 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
                 }
             })
             .collect();
-        write_file_atomic(
-            &at("sigma_t.vol"),
-            a.force,
-            &scenes::vol(&flip(&sigma_t), grid, maps.channels),
-        )?;
+        for (name, values) in [("albedo.vol", &maps.albedo), ("sigma_t.vol", &sigma_t)] {
+            let bytes = scenes::vol(&flip(values), grid, maps.channels);
+            write_file_atomic(&at(name), a.force, &bytes)?;
+        }
     }
     if want(ExportTarget::Cycles) {
         write_file_atomic(
@@ -118,14 +112,6 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
         )?;
     }
     let c = maps.channels;
-    let per_channel = |v: &[f32], f: &dyn Fn(&mut dyn Iterator<Item = f64>) -> f64| -> Vec<f64> {
-        (0..c)
-            .map(|ch| f(&mut v.iter().skip(ch).step_by(c).map(|&x| x as f64)))
-            .collect()
-    };
-    let n = (maps.width * maps.height).max(1) as f64;
-    let mean = |it: &mut dyn Iterator<Item = f64>| it.sum::<f64>() / n;
-    let max = |it: &mut dyn Iterator<Item = f64>| it.fold(0.0, f64::max);
     let summary = ExportSummary {
         material: &a.material,
         output: dir,
@@ -133,18 +119,31 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
         pixel_size: a.pixel_size,
         eta: a.eta,
         profile: "dipole (Jensen et al. 2001), sampled at pixel centres",
-        reflectance_mean: per_channel(&maps.reflectance, &mean),
-        mfp_mean: per_channel(&maps.mfp, &mean)
+        reflectance_mean: per_channel(&maps.reflectance, c).0,
+        mfp_mean: (per_channel(&maps.mfp, c).0)
             .into_iter()
             .map(|m| m * a.pixel_size)
             .collect(),
-        reduced_albedo_mean: per_channel(&maps.albedo, &mean),
-        fit_error_mean: per_channel(&maps.fit_error, &mean),
-        fit_error_max: per_channel(&maps.fit_error, &max),
+        reduced_albedo_mean: per_channel(&maps.albedo, c).0,
+        fit_error_mean: per_channel(&maps.fit_error, c).0,
+        fit_error_max: per_channel(&maps.fit_error, c).1,
         seconds: start.elapsed().as_secs_f64(),
         files,
     };
     emit(&summary, a.json)
+}
+
+/// Each channel's mean and largest value of a map of `c` channels.
+fn per_channel(values: &[f32], c: usize) -> (Vec<f64>, Vec<f64>) {
+    let (mut sum, mut max) = (vec![0.0f64; c], vec![0.0f64; c]);
+    for px in values.chunks_exact(c) {
+        for (ch, &v) in px.iter().enumerate() {
+            sum[ch] += v as f64;
+            max[ch] = max[ch].max(v as f64);
+        }
+    }
+    let n = (values.len() / c.max(1)).max(1) as f64;
+    (sum.into_iter().map(|s| s / n).collect(), max)
 }
 
 /// The maps as EXR (mfp scaled to --pixel-size units) and PNGs to look at.

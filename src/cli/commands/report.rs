@@ -5,9 +5,8 @@
 use std::path::Path;
 
 use sssfactor::budget::human;
-use sssfactor::dataset::{RowSource, Shape};
+use sssfactor::dataset::Shape;
 use sssfactor::error::{Error, Result};
-use sssfactor::model::Representation;
 use sssfactor::pipeline::sweep_report::RankedPoint;
 use sssfactor::plot::Chart;
 use sssfactor::render::image::{FloatImage, default_png_scale, encode_diff};
@@ -144,36 +143,24 @@ pub(super) fn diff_height(height: usize) -> u32 {
     (RENDER_HEIGHT as f64 * h as f64 / height.max(1) as f64).round() as u32
 }
 
-/// `compress --report`: the summary as printed, and the file's spot render
-/// beside the data's.
-pub(super) fn compressed<M: Representation>(
+/// `compress --report`: the summary as printed, and the file's render
+/// (`shown`) beside the data's (`reference`).
+pub(super) fn compressed(
     title: &str,
     summary: &dyn std::fmt::Display,
     input: &Path,
-    data: &dyn RowSource,
-    model: &M,
-    label: &str,
+    shape: Shape,
+    reference: &measure::Reference,
+    shown: Shown,
 ) -> Result<Page> {
     let mut page = page(
         title,
         "A dataset compressed into a factored file, measured against the data and rendered.",
     );
     page.heading(2, "Dataset")
-        .facts(&dataset_facts(input, data.shape()));
+        .facts(&dataset_facts(input, shape));
     page.heading(2, "Summary").code(&summary.to_string());
-    let spot = measure::builtin("spot").expect("a built-in scene");
-    let reference = measure::Reference::new(data, "spot", &spot)?;
-    let (error, image) = reference.render(model)?;
-    renders(
-        &mut page,
-        "spot",
-        reference.image(),
-        &[Shown {
-            label: label.to_string(),
-            image,
-            psnr: error.psnr,
-        }],
-    )?;
+    renders(&mut page, "spot", reference.image(), &[shown])?;
     Ok(page)
 }
 
@@ -205,13 +192,7 @@ pub(super) fn sweep_table(page: &mut Page, id: &str, points: &[RankedPoint]) {
                 p.spot_psnr.map_or("-".into(), |v| format!("{v:.2}")),
                 format!("{:.3}", p.compress_seconds),
                 format!("{:.3}", p.decode_seconds),
-                match (r.pareto_bytes, r.pareto_seconds) {
-                    (true, true) => "bytes, seconds",
-                    (true, false) => "bytes",
-                    (false, true) => "seconds",
-                    _ => "",
-                }
-                .into(),
+                r.fronts().into(),
             ]
         })
         .collect();

@@ -77,16 +77,12 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     copts.terms = *a.terms.iter().max().unwrap_or(&1);
     let out_dir = super::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
-    let files: Vec<PathBuf> = [
-        "sweep.csv",
-        "sweep.json",
-        "sweep_quantized.csv",
-        "report.html",
-    ]
-    .iter()
-    .map(|f| dir.join(f))
-    .collect();
-    for f in &files {
+    let files: Vec<PathBuf> = ["sweep.csv", "sweep.json", "sweep_quantized.csv"]
+        .iter()
+        .map(|f| dir.join(f))
+        .collect();
+    let report_path = dir.join("report.html");
+    for f in files.iter().chain([&report_path]) {
         sssfactor::output::check_destination(f, a.force)?;
     }
     for stem in [
@@ -143,13 +139,19 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     bar.set_message("rendering the spot scene");
     let spot = measure::builtin("spot").expect("a built-in scene");
     let reference = measure::Reference::new(&data, "spot", &spot)?;
-    let mut swept = Vec::with_capacity(sw.len());
+    // the fronts need no render: ranked first, the renders the report shows
+    // are kept as they are made (each candidate's model built and rendered
+    // once)
+    let mut points = sweep_report::rank((0..sw.len()).map(|i| sw.point(i)).collect::<Result<_>>()?);
+    let show = report::front_to_render(&points);
+    let mut kept = Vec::with_capacity(show.len());
     for &i in &all {
-        let mut point = sw.point(i)?;
-        point.spot_psnr = Some(reference.error(&sw.model(i)?)?.psnr);
-        swept.push(point);
+        let (error, image) = reference.render(&sw.model(i)?)?;
+        points[i].point.spot_psnr = Some(error.psnr);
+        if show.contains(&i) {
+            kept.push((i, image));
+        }
     }
-    let points = sweep_report::rank(swept);
     let quantize_start = Instant::now();
     let mut quantized_renders = Vec::new();
     let quantized = match a.quantize.budget() {
@@ -202,28 +204,27 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     for (stem, chart) in &charts {
         chart.write(&dir.join(stem), a.force)?;
     }
-    bar.set_message("report");
+    // the front's files in order of size, each beside its quantized file
+    kept.sort_by_key(|(i, _)| show.iter().position(|j| j == i));
     let mut shown = Vec::new();
-    for i in report::front_to_render(&points) {
-        let (error, image) = reference.render(&sw.model(i)?)?;
+    for (i, image) in kept {
         let p = &points[i].point;
         shown.push(report::Shown {
             label: format!("T={} P={}, {}", p.terms, p.degree, human(p.bytes)),
             image,
-            psnr: error.psnr,
+            psnr: p.spot_psnr.unwrap_or(f64::NAN),
         });
-        if let Some(at) = quantized_renders.iter().position(|(j, _)| *j == i) {
-            let q = &quantized[at].point;
+        if let Some(k) = quantized_renders.iter().position(|(j, _)| *j == i) {
+            let q = &quantized[k].point;
             shown.push(report::Shown {
                 label: format!("T={} P={} quantized, {}", q.terms, q.degree, human(q.bytes)),
-                image: quantized_renders.swap_remove(at).1,
+                image: quantized_renders[k].1.clone(),
                 psnr: q.spot_psnr.unwrap_or(f64::NAN),
             });
         }
     }
     bar.finish_and_clear();
     let mut files: Vec<PathBuf> = files.to_vec();
-    let report_path = files.remove(3);
     if quantized.is_empty() {
         files.remove(2);
     }
@@ -354,12 +355,7 @@ fn write_table(f: &mut fmt::Formatter<'_>, points: &[RankedPoint]) -> fmt::Resul
             p.compression_ratio,
             p.compress_seconds,
             p.decode_seconds,
-            match (r.pareto_bytes, r.pareto_seconds) {
-                (true, true) => "bytes, seconds",
-                (true, false) => "bytes",
-                (false, true) => "seconds",
-                _ => "",
-            }
+            r.fronts()
         )?;
     }
     Ok(())
@@ -468,7 +464,9 @@ fn target_run(
     let factored = file_len(&a.output)?;
     // the chosen file's spot render against the data's, as eval reports it
     let spot = measure::builtin("spot").expect("a built-in scene");
-    let spot_psnr = measure::render_error(&model, &data, "spot", &spot)?.psnr;
+    let reference = measure::Reference::new(&data, "spot", &spot)?;
+    let (spot_error, spot_image) = reference.render(&model)?;
+    let spot_psnr = spot_error.psnr;
     let h = &model.header;
     let original = data.shape().f32_bytes();
     let seconds = start.elapsed().as_secs_f64();
@@ -510,7 +508,14 @@ fn target_run(
         h.exit_terms,
         human(factored)
     );
-    super::compress::write_report(a, &summary, &data, &model, &label)?;
+    super::compress::write_report(
+        a,
+        &summary,
+        &data,
+        &model,
+        &label,
+        Some((&reference, spot_error, spot_image)),
+    )?;
     emit(&summary, a.json)?;
     Ok(())
 }
