@@ -6,9 +6,8 @@
 
 mod common;
 
-use common::cli::{BIN, ok, run};
+use common::cli::{ok, run};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use exr::prelude::*;
 use serde_json::{Value, json};
@@ -411,26 +410,16 @@ fn an_interrupted_folder_compression_resumes_and_refuses_a_changed_folder() {
     let mut args = vec!["compress", f.dir(), "-o", out.as_str(), "--kernel", "7"];
     args.extend(opts);
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    // held just after its third checkpoint, and killed there
     let interrupt = |args: &[&str]| {
-        let mut child = Command::new(BIN).args(args).spawn().unwrap();
-        let deadline = common::cli::Deadline::new("waiting for the third checkpoint");
-        loop {
-            deadline.check(&mut child);
-            let seq = sssfactor::checkpoint::read_header(&ckpt)
-                .ok()
-                .and_then(|h| h["sequence"].as_u64());
-            if seq.is_some_and(|s| s >= 3) {
-                child.kill().unwrap();
-                child.wait().unwrap();
-                return true;
-            }
-            if child.try_wait().unwrap().is_some() {
-                return false;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
+        let mark = PathBuf::from(format!("{out}.pause"));
+        let point = "written:folder.sssf.ckpt#3";
+        let mut child = common::cli::held(args, point, &mark);
+        child.kill().unwrap();
+        child.wait().unwrap();
+        assert!(!Path::new(&out).exists(), "killed before its output");
     };
-    assert!(interrupt(&args), "the run was killed before it ended");
+    interrupt(&args);
     let dataset = PathBuf::from(format!("{out}.dataset.npy"));
     assert!(
         dataset.exists(),
@@ -445,7 +434,7 @@ fn an_interrupted_folder_compression_resumes_and_refuses_a_changed_folder() {
 
     // interrupted again, then the folder changes: refused, naming it
     std::fs::remove_file(&out).unwrap();
-    assert!(interrupt(&args));
+    interrupt(&args);
     let mut m = f.manifest.clone();
     m["operator"] = json!("someone else");
     std::fs::write(f.dir.join("capture.json"), serde_json::to_vec(&m).unwrap()).unwrap();

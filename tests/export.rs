@@ -210,10 +210,7 @@ fn a_compressed_file_exports_as_its_data_and_the_scenes_parse() {
     assert_eq!(first, reduced.pixels[23 * 24 * 3]);
     // XML and Python by python3; the scene by Mitsuba where it is installed
     let check = |script: &str, file: &str| {
-        let out = Command::new("python3")
-            .args(["-c", script, file])
-            .output()
-            .expect("python3 runs");
+        let out = common::cli::output(Command::new("python3").args(["-c", script, file]));
         assert!(
             out.status.success(),
             "{file}: {}",
@@ -240,11 +237,8 @@ fn a_compressed_file_exports_as_its_data_and_the_scenes_parse() {
     match blender {
         None => eprintln!("skipped: Blender is not installed; the script was parsed"),
         Some(b) => {
-            let done = Command::new(b)
-                .args(["-b", "-P"])
-                .arg(out.join("scene.py"))
-                .output()
-                .unwrap();
+            let done =
+                common::cli::output(Command::new(b).args(["-b", "-P"]).arg(out.join("scene.py")));
             assert!(
                 done.status.success(),
                 "{}",

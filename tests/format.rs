@@ -15,12 +15,7 @@ use sssfactor::pipeline::ModelRows;
 
 fn python_decode(model: &Path, out: &Path) -> std::process::Output {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/sssf_decode.py");
-    Command::new("python3")
-        .arg(script)
-        .arg(model)
-        .arg(out)
-        .output()
-        .expect("python3 runs")
+    common::cli::output(Command::new("python3").arg(script).arg(model).arg(out))
 }
 
 /// Every value of a `.npy` dataset, as bits.

@@ -848,7 +848,7 @@ fn every_output_honours_the_umask() {
             o3 = outs[3],
             o4 = outs[4],
         );
-        let r = Command::new("sh").arg("-c").arg(&script).output().unwrap();
+        let r = common::cli::output(Command::new("sh").arg("-c").arg(&script));
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         for o in &outs {
             let mode = std::fs::metadata(o).unwrap().permissions().mode() & 0o777;

@@ -1,15 +1,17 @@
 //! Real processes, really killed: `compress` stopped by SIGKILL at many
 //! moments (between units, in the middle of checkpoint writes, while the
-//! output is written) and by SIGINT resumes to the bytes of an
-//! uninterrupted run, and never leaves a partial output behind.
+//! output is written, between krylov products) and by SIGINT and SIGTERM
+//! resumes to the bytes of an uninterrupted run, and never leaves a partial
+//! output behind. Every run is held at its moment (lib/src/pause.rs), so
+//! every kill lands where it is named.
 
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Output};
 use std::time::Duration;
 
-use common::cli::{BIN, Deadline, run};
+use common::cli::{BIN, finish, held, run, send};
 use serde_json::Value;
 
 fn ok(out: &Output) -> &Output {
@@ -74,15 +76,6 @@ impl Setup {
     }
 }
 
-fn spawn(args: &[&str], stall_ms: Option<u64>) -> Child {
-    let mut cmd = Command::new(BIN);
-    cmd.args(args).stdout(Stdio::piped()).stderr(Stdio::piped());
-    if let Some(ms) = stall_ms {
-        cmd.env("SSSFACTOR_STALL_WRITE_MS", ms.to_string());
-    }
-    cmd.spawn().expect("the binary starts")
-}
-
 /// The checkpoint's sequence number, if one can be read now.
 fn sequence(ckpt: &Path) -> Option<u64> {
     sssfactor::checkpoint::read_header(ckpt).ok()?["sequence"].as_u64()
@@ -104,55 +97,63 @@ fn temp_of(path: &Path) -> Option<PathBuf> {
         })
 }
 
-/// Where to kill a run.
+/// Where to stop a run: a point the run is held at (lib/src/pause.rs), so
+/// that every kill and signal lands exactly there.
 #[derive(Clone, Copy, Debug)]
 enum Moment {
-    /// Once the checkpoint with this sequence number exists.
+    /// Just after the n-th checkpoint is in place.
     AfterCheckpoint(u64),
-    /// While a checkpoint write after this sequence number is in progress.
+    /// In the middle of the n-th checkpoint write (the first: while no
+    /// checkpoint exists yet).
     InCheckpointWrite(u64),
-    /// While the first checkpoint is being written (none exists yet).
-    InFirstCheckpointWrite,
-    /// While the output file is being written.
+    /// In the middle of writing the output.
     InOutputWrite,
+    /// Before the krylov solver's n-th product over the means in memory.
+    BeforeKrylovProduct(u64),
 }
 
-/// Kills a run at `moment`; returns false if the run ended first.
-fn kill_at(args: &[&str], output: &Path, moment: Moment) -> bool {
-    let ckpt = PathBuf::from(format!("{}.ckpt", output.display()));
-    let stall = match moment {
-        Moment::AfterCheckpoint(_) => None,
-        _ => Some(50),
-    };
-    let mut child = spawn(args, stall);
-    let deadline = Deadline::new("waiting for the moment to kill");
-    loop {
-        deadline.check(&mut child);
-        if child.try_wait().unwrap().is_some() {
-            return false;
+impl Moment {
+    /// The pause point of this moment in a run writing `output`.
+    fn point(self, output: &Path) -> String {
+        let name = output.file_name().unwrap().to_str().unwrap();
+        match self {
+            Moment::AfterCheckpoint(n) => format!("written:{name}.ckpt#{n}"),
+            Moment::InCheckpointWrite(n) => format!("write:{name}.ckpt#{n}"),
+            Moment::InOutputWrite => format!("write:{name}"),
+            Moment::BeforeKrylovProduct(n) => format!("krylov:product#{n}"),
         }
-        if output.exists() {
-            // renamed into place: the run is complete and about to exit
-            // (the caller compares its bytes)
-            assert!(child.wait().unwrap().success());
-            return false;
-        }
-        let due = match moment {
-            Moment::AfterCheckpoint(n) => sequence(&ckpt).is_some_and(|s| s >= n),
-            Moment::InCheckpointWrite(n) => {
-                sequence(&ckpt).is_some_and(|s| s >= n) && temp_of(&ckpt).is_some()
-            }
-            Moment::InFirstCheckpointWrite => !ckpt.exists() && temp_of(&ckpt).is_some(),
-            Moment::InOutputWrite => temp_of(output).is_some(),
-        };
-        if due {
-            child.kill().unwrap();
-            child.wait().unwrap();
-            // an output here was renamed complete just before the kill
-            return !output.exists();
-        }
-        std::thread::sleep(Duration::from_millis(2));
     }
+}
+
+/// A run of `args` (writing `output`) held at `moment`, and the mark whose
+/// removal lets it go on; asserts that the files on disk are those of that
+/// moment.
+fn hold(args: &[&str], output: &Path, moment: Moment) -> (Child, PathBuf) {
+    let mark = PathBuf::from(format!("{}.pause", output.display()));
+    let child = held(args, &moment.point(output), &mark);
+    let ckpt = PathBuf::from(format!("{}.ckpt", output.display()));
+    assert!(!output.exists(), "{moment:?}: the output is not there yet");
+    match moment {
+        Moment::AfterCheckpoint(n) => {
+            assert_eq!(sequence(&ckpt), Some(n), "{moment:?}");
+            assert!(temp_of(&ckpt).is_none(), "{moment:?}");
+        }
+        Moment::InCheckpointWrite(n) => {
+            assert_eq!(sequence(&ckpt), (n > 1).then(|| n - 1), "{moment:?}");
+            assert!(temp_of(&ckpt).is_some(), "{moment:?}");
+        }
+        Moment::InOutputWrite => assert!(temp_of(output).is_some(), "{moment:?}"),
+        Moment::BeforeKrylovProduct(_) => assert!(ckpt.exists(), "{moment:?}"),
+    }
+    (child, mark)
+}
+
+/// Kills a run of `args` at `moment`.
+fn kill_at(args: &[&str], output: &Path, moment: Moment) {
+    let (mut child, _mark) = hold(args, output, moment);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!output.exists(), "{moment:?}: killed before its output");
 }
 
 fn uninterrupted(s: &Setup, solver: &str) -> (Vec<u8>, u64) {
@@ -164,72 +165,59 @@ fn uninterrupted(s: &Setup, solver: &str) -> (Vec<u8>, u64) {
     (std::fs::read(&out).unwrap(), units)
 }
 
-/// Kills a run at each moment, resumes it, and compares the result;
-/// returns the moments the run finished before (printed, not hidden).
-fn kill_and_resume(s: &Setup, solver: &str, moments: &[Moment]) -> Vec<Moment> {
-    let (reference, _) = uninterrupted(s, solver);
-    let mut missed = Vec::new();
+/// Kills a run at each moment, resumes it, and compares the result with
+/// `reference`, the uninterrupted run's bytes.
+fn kill_and_resume(s: &Setup, solver: &str, reference: &[u8], moments: &[Moment]) {
     for (i, &moment) in moments.iter().enumerate() {
         let out = s.out(&format!("{solver}-{i}.sssf"));
         let args = s.args(&out, solver);
-        if !kill_at(&args, Path::new(&out), moment) {
-            eprintln!("{solver}: the run ended before {moment:?}: not killed there");
-            missed.push(moment);
-        }
+        kill_at(&args, Path::new(&out), moment);
         let mut resume = args.clone();
         resume.push("--resume");
-        // (an output already there was completed just before the kill)
-        let resumed = !Path::new(&out).exists();
-        if resumed {
-            ok(&run(&resume));
-            let ckpt = PathBuf::from(format!("{out}.ckpt"));
-            assert!(!ckpt.exists(), "the checkpoint is removed on success");
-            assert!(temp_of(&ckpt).is_none() && temp_of(Path::new(&out)).is_none());
-        }
+        ok(&run(&resume));
+        let ckpt = PathBuf::from(format!("{out}.ckpt"));
+        assert!(!ckpt.exists(), "the checkpoint is removed on success");
+        assert!(temp_of(&ckpt).is_none() && temp_of(Path::new(&out)).is_none());
         assert!(
             std::fs::read(&out).unwrap() == reference,
-            "{solver}: killed at {moment:?}, the file differs (resumed: {resumed})"
+            "{solver}: killed at {moment:?}, the resumed file differs"
         );
     }
-    missed
 }
 
 #[test]
 fn sigkill_at_many_moments_resumes_to_identical_bytes() {
     let s = Setup::new();
-    let (_, units) = uninterrupted(&s, "gram");
+    let (reference, units) = uninterrupted(&s, "gram");
     assert!(units >= 40, "only {units} units");
     let mut moments: Vec<Moment> = (0..8)
         .map(|i| Moment::AfterCheckpoint(1 + i * (units - 2) / 7))
         .collect();
     moments.extend([
-        Moment::InFirstCheckpointWrite,
-        Moment::InCheckpointWrite(0),
+        Moment::InCheckpointWrite(1),
         Moment::InCheckpointWrite(units / 3),
         Moment::InCheckpointWrite(units * 2 / 3),
         Moment::InOutputWrite,
     ]);
-    let missed = kill_and_resume(&s, "gram", &moments);
-    assert!(
-        missed.len() <= 2,
-        "{} of {} kills missed: {missed:?}",
-        missed.len(),
-        moments.len()
-    );
+    kill_and_resume(&s, "gram", &reference, &moments);
 }
 
 #[test]
 fn sigkill_during_rank1_subspace_and_krylov_resumes_to_identical_bytes() {
     let s = Setup::new();
     for solver in ["rank1", "subspace", "krylov"] {
-        let (_, units) = uninterrupted(&s, solver);
-        let moments = [
+        let (reference, units) = uninterrupted(&s, solver);
+        let mut moments = vec![
             Moment::AfterCheckpoint(units / 4),
             Moment::InCheckpointWrite(units / 2),
             Moment::AfterCheckpoint(units * 3 / 4),
         ];
-        let missed = kill_and_resume(&s, solver, &moments);
-        assert!(missed.len() <= 1, "{solver}: kills missed at {missed:?}");
+        if solver == "krylov" {
+            // in the products over the means in memory, after every
+            // checkpoint of the aligning pass
+            moments.push(Moment::BeforeKrylovProduct(2));
+        }
+        kill_and_resume(&s, solver, &reference, &moments);
     }
 }
 
@@ -240,9 +228,7 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
     let out = s.out("int.sssf");
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let args = s.args(&out, "gram");
-    let mut child = spawn(&args, None);
-    signal_at(&mut child, &ckpt, 3, "-INT");
-    let done = child.wait_with_output().unwrap();
+    let done = signal_at(&args, Path::new(&out), Moment::AfterCheckpoint(3), "-INT");
     let stderr = String::from_utf8_lossy(&done.stderr);
     assert_eq!(done.status.code(), Some(75), "{stderr}");
     assert!(stderr.contains("progress saved in"), "{stderr}");
@@ -250,7 +236,9 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
         stderr.contains("resume with:") && stderr.contains("--resume"),
         "{stderr}"
     );
-    assert!(ckpt.exists() && !Path::new(&out).exists());
+    // the stop came at the end of the unit after the third checkpoint
+    assert_eq!(sequence(&ckpt), Some(4));
+    assert!(!Path::new(&out).exists());
 
     // the input changed (touched): refused, naming what differs
     let input_time = std::fs::metadata(&s.input).unwrap().modified().unwrap();
@@ -280,11 +268,11 @@ fn sigint_saves_a_checkpoint_and_prints_the_resume_command() {
     // resumed without -q: it says where it resumed, and in a pipe its
     // progress comes as plain lines (every one, as asked)
     let loud: Vec<&str> = resume.iter().copied().filter(|a| *a != "-q").collect();
-    let done = Command::new(BIN)
-        .args(&loud)
-        .env("SSSFACTOR_PROGRESS_EVERY", "0")
-        .output()
-        .unwrap();
+    let done = common::cli::output(
+        Command::new(BIN)
+            .args(&loud)
+            .env("SSSFACTOR_PROGRESS_EVERY", "0"),
+    );
     let stderr = String::from_utf8_lossy(&done.stderr);
     assert!(done.status.success(), "{stderr}");
     let first = stderr.lines().next().unwrap_or_default();
@@ -311,7 +299,7 @@ fn force_discards_a_checkpoint_and_starts_over() {
     let (reference, _) = uninterrupted(&s, "gram");
     let out = s.out("force.sssf");
     let args = s.args(&out, "gram");
-    assert!(kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(5)));
+    kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(5));
     let mut force = args.clone();
     force.push("--force");
     ok(&run(&force));
@@ -325,7 +313,7 @@ fn a_run_killed_after_its_output_was_written_resumes_as_complete() {
     let out = s.out("late.sssf");
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let args = s.args(&out, "gram");
-    assert!(kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(5)));
+    kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(5));
     let stale = std::fs::read(&ckpt).unwrap();
     let mut resume = args.clone();
     resume.push("--resume");
@@ -347,24 +335,13 @@ fn a_run_killed_after_its_output_was_written_resumes_as_complete() {
     assert!(std::fs::read(&out).unwrap() == done);
 }
 
-/// Waits for checkpoint `n` of a running child, then sends it `signal`.
-fn signal_at(child: &mut Child, ckpt: &Path, n: u64, signal: &str) {
-    let deadline = Deadline::new("waiting for a checkpoint to signal at");
-    while sequence(ckpt).is_none_or(|s| s < n) {
-        deadline.check(child);
-        assert!(child.try_wait().unwrap().is_none(), "the run ended first");
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    send(child, signal);
-}
-
-/// Sends `signal` (`-INT`, `-TERM`) to a running child.
-fn send(child: &Child, signal: &str) {
-    let sent = Command::new("kill")
-        .args([signal, &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
+/// Holds a run of `args` at `moment`, sends it `signal`, lets it go on and
+/// waits for its end.
+fn signal_at(args: &[&str], output: &Path, moment: Moment, signal: &str) -> Output {
+    let (mut child, mark) = hold(args, output, moment);
+    send(&mut child, signal);
+    std::fs::remove_file(&mark).unwrap();
+    finish(child, "a signalled run")
 }
 
 #[test]
@@ -375,9 +352,7 @@ fn sigterm_reports_json_and_resumes_with_other_threads_to_the_same_bytes() {
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let mut args = s.args(&out, "gram");
     args.extend(["--json", "--threads", "1"]);
-    let mut child = spawn(&args, None);
-    signal_at(&mut child, &ckpt, 3, "-TERM");
-    let done = child.wait_with_output().unwrap();
+    let done = signal_at(&args, Path::new(&out), Moment::AfterCheckpoint(3), "-TERM");
     assert_eq!(
         done.status.code(),
         Some(75),
@@ -395,31 +370,60 @@ fn sigterm_reports_json_and_resumes_with_other_threads_to_the_same_bytes() {
 }
 
 #[test]
+fn a_signal_during_krylov_products_stops_before_the_next_and_resumes() {
+    let s = Setup::new();
+    let (reference, _) = uninterrupted(&s, "krylov");
+    let out = s.out("krylov-int.sssf");
+    let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    let mut args = s.args(&out, "krylov");
+    args.push("--json");
+    let done = signal_at(
+        &args,
+        Path::new(&out),
+        Moment::BeforeKrylovProduct(2),
+        "-INT",
+    );
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(75), "{stderr}");
+    let json: Value = serde_json::from_slice(&done.stdout).expect("stdout is JSON");
+    assert_eq!(json["interrupted"], true, "{json}");
+    assert_eq!(json["checkpoint"].as_str(), ckpt.to_str());
+    assert!(!Path::new(&out).exists());
+    // stopped in the factorization, not at the fitting pass's first unit
+    let header = sssfactor::checkpoint::read_header(&ckpt).unwrap();
+    assert_eq!(header["stage"], "krylov", "{header}");
+    let mut resume = s.args(&out, "krylov");
+    resume.push("--resume");
+    ok(&run(&resume));
+    assert!(std::fs::read(&out).unwrap() == reference);
+}
+
+#[test]
 fn a_second_signal_exits_at_once_keeping_the_last_checkpoint() {
     let s = Setup::new();
     let out = s.out("twice.sssf");
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let args = s.args(&out, "gram");
-    // each checkpoint write stalls 300 ms: the second signal lands while
-    // the first one's checkpoint is being written
-    let mut child = spawn(&args, Some(300));
-    signal_at(&mut child, &ckpt, 2, "-INT");
-    std::thread::sleep(Duration::from_millis(100));
-    send(&child, "-INT");
-    let done = child.wait_with_output().unwrap();
+    // held in the middle of the third checkpoint write: the first signal
+    // asks for a stop, the second ends the process at once
+    let (mut child, _mark) = hold(&args, Path::new(&out), Moment::InCheckpointWrite(3));
+    send(&mut child, "-INT");
+    send(&mut child, "-INT");
+    let done = finish(child, "a run signalled twice");
     assert_eq!(
         done.status.code(),
         Some(130),
         "{}",
         String::from_utf8_lossy(&done.stderr)
     );
-    // the checkpoint is a complete one (the interrupted write left its
-    // temporary file, never a torn checkpoint) and resumes
-    assert!(sequence(&ckpt).is_some_and(|n| n >= 2));
-    assert!(!Path::new(&out).exists());
+    // the checkpoint is the last complete one (the interrupted write left
+    // its temporary file, never a torn checkpoint) and resumes
+    assert_eq!(sequence(&ckpt), Some(2));
+    assert!(temp_of(&ckpt).is_some() && !Path::new(&out).exists());
     let mut resume = args.clone();
     resume.push("--resume");
     ok(&run(&resume));
+    assert!(temp_of(&ckpt).is_none(), "the resume removed the leftover");
 }
 
 #[test]
@@ -450,14 +454,10 @@ fn sigkill_of_a_baseline_fit_resumes_to_identical_bytes() {
         ok(&run(&r.iter().map(String::as_str).collect::<Vec<_>>()));
         let a: Vec<String> = base(&out);
         let args: Vec<&str> = a.iter().map(String::as_str).collect();
-        if !kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(4)) {
-            eprintln!("{method}: the fit ended before checkpoint 4: not killed");
-        }
-        if !Path::new(&out).exists() {
-            let mut resume = args.clone();
-            resume.push("--resume");
-            ok(&run(&resume));
-        }
+        kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(4));
+        let mut resume = args.clone();
+        resume.push("--resume");
+        ok(&run(&resume));
         assert!(
             std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(),
             "{method}: the resumed fit's file differs"

@@ -19,11 +19,13 @@ fn a_full_stdout_is_an_error_and_a_closed_pipe_ends_quietly() {
         &["render", "--example"],
         &["simulate", "--print", "marble"],
     ] {
-        let out = Command::new(common::cli::BIN)
+        let child = Command::new(common::cli::BIN)
             .args(args)
             .stdout(full())
-            .output()
+            .stderr(Stdio::piped())
+            .spawn()
             .unwrap();
+        let out = common::cli::finish(child, "a run writing to /dev/full");
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
         assert!(
@@ -40,7 +42,7 @@ fn a_full_stdout_is_an_error_and_a_closed_pipe_ends_quietly() {
         .spawn()
         .unwrap();
     drop(child.stdout.take());
-    let out = child.wait_with_output().unwrap();
+    let out = common::cli::finish(child, "a run whose reader left");
     assert_eq!(
         out.status.code(),
         Some(0),

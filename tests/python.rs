@@ -19,13 +19,13 @@ use sssfactor::dataset::RowSource;
 /// repository's python/ when it is not installed; its stdout as JSON.
 fn python(script: &str, args: &[&str]) -> Result<Value, String> {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("python");
-    let out = Command::new("python3")
-        .arg("-c")
-        .arg(script)
-        .args(args)
-        .env("PYTHONPATH", &repo)
-        .output()
-        .expect("python3 runs");
+    let out = common::cli::output(
+        Command::new("python3")
+            .arg("-c")
+            .arg(script)
+            .args(args)
+            .env("PYTHONPATH", &repo),
+    );
     if !out.status.success() {
         return Err(String::from_utf8_lossy(&out.stderr).into_owned());
     }

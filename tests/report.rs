@@ -10,9 +10,8 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Duration;
 
-use common::cli::{Deadline, ok, run, s, usage_error};
+use common::cli::{ok, run, s, usage_error};
 use serde_json::Value;
 
 /// The browser: $SSSFACTOR_CHROMIUM, or chromium / chromium-browser /
@@ -44,7 +43,7 @@ fn browser_or_skip() -> Option<PathBuf> {
 /// [`common::cli::PATIENCE`].
 fn chromium(browser: &Path, profile: &Path, args: &[&str], page: &Path) -> String {
     let url = format!("file://{}", page.canonicalize().unwrap().display());
-    let mut child = Command::new(browser)
+    let child = Command::new(browser)
         .args([
             "--headless",
             "--no-sandbox",
@@ -59,18 +58,7 @@ fn chromium(browser: &Path, profile: &Path, args: &[&str], page: &Path) -> Strin
         .stderr(Stdio::null())
         .spawn()
         .expect("the browser starts");
-    let deadline = Deadline::new("chromium");
-    let mut stdout = child.stdout.take().unwrap();
-    let reader = std::thread::spawn(move || {
-        let mut text = String::new();
-        std::io::Read::read_to_string(&mut stdout, &mut text).unwrap();
-        text
-    });
-    while child.try_wait().unwrap().is_none() {
-        deadline.check(&mut child);
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    reader.join().unwrap()
+    String::from_utf8(common::cli::finish(child, "chromium").stdout).expect("the DOM is text")
 }
 
 /// What the browser saw of a page after loading it.

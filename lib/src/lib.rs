@@ -40,7 +40,8 @@
 //! [`pipeline::Identity`]; [`checkpoint`] lets a compression stop at the end
 //! of any block of any pass and resume to the same bytes; [`npy_out`]
 //! writes any row source as a `.npy`; [`input`] opens every file read
-//! and [`output`] writes every file written.
+//! and [`output`] writes every file written; [`pause`] holds a run at a
+//! named point for tests that kill it there.
 //!
 //! # What the caller owns
 //!
@@ -85,6 +86,7 @@ pub mod metrics;
 pub mod model;
 pub mod npy_out;
 pub mod output;
+pub mod pause;
 pub mod pipeline;
 pub mod plot;
 pub mod preprocess;

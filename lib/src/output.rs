@@ -101,7 +101,11 @@ pub fn write_atomic_via(
         fill(&mut writer)?;
         writer.flush().map_err(|e| Error::io(path, e))?;
     }
-    stall_for_tests();
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default();
+    crate::pause::at("write", name);
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     // again at the rename: an input may have been opened since the check
     not_an_input(path)?;
@@ -126,6 +130,7 @@ pub fn write_atomic_via(
     if let Ok(d) = std::fs::File::open(&dir) {
         let _ = d.sync_all();
     }
+    crate::pause::at("written", name);
     Ok(())
 }
 
@@ -175,18 +180,6 @@ pub fn remove_stale_temps(path: &Path) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// A testing aid: with `SSSFACTOR_STALL_WRITE_MS` set, every atomic write
-/// pauses that long between filling its temporary file and renaming it, so
-/// that tests can kill the process in the middle of a write.
-fn stall_for_tests() {
-    if let Some(ms) = std::env::var("SSSFACTOR_STALL_WRITE_MS")
-        .ok()
-        .and_then(|v| v.parse::<u64>().ok())
-    {
-        std::thread::sleep(std::time::Duration::from_millis(ms));
-    }
 }
 
 #[cfg(test)]

@@ -1,19 +1,57 @@
 //! Running the binary from a test: its output, its JSON, its refusals.
 
+use std::io::Read;
 use std::path::Path;
-use std::process::{Child, Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_sssfactor");
 
-/// Runs `sssfactor ARGS`.
+/// Runs `sssfactor ARGS`, waiting at most [`PATIENCE`].
 pub fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .output()
-        .expect("the binary runs")
+    output(Command::new(BIN).args(args))
+}
+
+/// Runs `cmd` to its end as [`Command::output`] does (stdout and stderr
+/// captured), but failing the test if it takes longer than [`PATIENCE`].
+pub fn output(cmd: &mut Command) -> Output {
+    let child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the program starts");
+    finish(child, "a child process")
+}
+
+/// Waits for `child` to end, reading whatever of its stdout and stderr is
+/// piped, for at most [`PATIENCE`] (then kills it and fails the test,
+/// naming `what`).
+pub fn finish(mut child: Child, what: &'static str) -> Output {
+    fn drain(pipe: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+        std::thread::spawn(move || {
+            let mut bytes = Vec::new();
+            if let Some(mut p) = pipe {
+                let _ = p.read_to_end(&mut bytes);
+            }
+            bytes
+        })
+    }
+    let (stdout, stderr) = (drain(child.stdout.take()), drain(child.stderr.take()));
+    let deadline = Deadline::new(what);
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("the child can be waited on") {
+            break status;
+        }
+        deadline.check(&mut child);
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    Output {
+        status,
+        stdout: stdout.join().expect("stdout is read"),
+        stderr: stderr.join().expect("stderr is read"),
+    }
 }
 
 /// Asserts success (showing stderr if not); the JSON printed, or null.
@@ -119,5 +157,73 @@ impl Deadline {
             let _ = child.wait();
             panic!("{}: nothing happened in {PATIENCE:?}", self.what);
         }
+    }
+}
+
+/// Starts `sssfactor ARGS` to be held at `point` (see lib/src/pause.rs);
+/// returns once the run waits there. Removing `mark` lets it go on.
+/// Fails the test, with the run's stderr, if the run ends first.
+pub fn held(args: &[&str], point: &str, mark: &Path) -> Child {
+    // a mark left by an earlier held run (killed while held) is not this one's
+    match std::fs::remove_file(mark) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => panic!("{}: {e}", mark.display()),
+        _ => {}
+    }
+    let mut child = Command::new(BIN)
+        .args(args)
+        .env("SSSFACTOR_PAUSE_AT", point)
+        .env("SSSFACTOR_PAUSE_MARK", mark)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary starts");
+    let deadline = Deadline::new("waiting for a run to reach its pause point");
+    while !mark.exists() {
+        if child
+            .try_wait()
+            .expect("the child can be waited on")
+            .is_some()
+        {
+            let out = finish(child, "a run that ended");
+            panic!(
+                "the run ended ({}) before reaching {point}: {}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        deadline.check(&mut child);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child
+}
+
+/// Sends `signal` (`-INT`, `-TERM`, ...) to `child` and waits until the
+/// process has taken it (it is no longer pending in /proc), so that a
+/// second signal of the same kind is a second one, not merged with it.
+pub fn send(child: &mut Child, signal: &str) {
+    let number: u32 = match signal {
+        "-INT" => 2,
+        "-TERM" => 15,
+        _ => panic!("no signal number for {signal}"),
+    };
+    let sent = output(Command::new("kill").args([signal, &child.id().to_string()]));
+    assert!(sent.status.success(), "kill {signal} failed");
+    let status = format!("/proc/{}/status", child.id());
+    let pending = |text: &str, key: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|mask| u64::from_str_radix(mask.trim(), 16).ok())
+            .is_some_and(|mask| mask & (1 << (number - 1)) != 0)
+    };
+    let deadline = Deadline::new("waiting for a signal to be taken");
+    loop {
+        let Ok(text) = std::fs::read_to_string(&status) else {
+            return; // the process has ended
+        };
+        if !pending(&text, "SigPnd:") && !pending(&text, "ShdPnd:") {
+            return;
+        }
+        deadline.check(child);
+        std::thread::sleep(Duration::from_millis(1));
     }
 }

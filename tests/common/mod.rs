@@ -221,10 +221,12 @@ pub fn reference_model(shape: &Shape, data: &[f32], t: usize, p: usize) -> Vec<f
 /// zstandard, xxhash); says so visibly when not (the caller then skips,
 /// it does not pass silently).
 pub fn python_decoder_available() -> bool {
-    let ok = std::process::Command::new("python3")
-        .args(["-c", "import numpy, zstandard, xxhash"])
-        .output()
-        .is_ok_and(|o| o.status.success());
+    let ok = on_path("python3").is_some()
+        && cli::output(
+            std::process::Command::new("python3").args(["-c", "import numpy, zstandard, xxhash"]),
+        )
+        .status
+        .success();
     if !ok {
         eprintln!(
             "SKIPPED: python3 with numpy, zstandard and xxhash is not installed \

@@ -25,8 +25,9 @@
 //! slab tile by tile with sequential kernels, the slabs in row order, so the
 //! result is the same bit for bit for any block size and thread count. The
 //! copy in memory cannot be checkpointed cheaply, so the factorization is
-//! one unit: an interrupted run starts it again (its checkpoint says so)
-//! and reaches the same bits.
+//! one unit: a run interrupted during the products stops before the next
+//! one, and its resume starts the factorization again (its checkpoint says
+//! so) and reaches the same bits.
 
 use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
@@ -253,7 +254,15 @@ pub fn solve(
     let l = block(k, terms, opts);
     let mut basis = start_block(&cache, k, l, opts.seed)?;
     op.progress().stage("krylov: products in memory");
-    let mut images = apply(&cache, k, basis.as_ref());
+    // a stop requested during the products ends the run before the next
+    // one (each may take seconds on a large input); the resume redoes the
+    // factorization from the last checkpoint of the aligning pass
+    let product = |q: MatRef<'_, f64>| -> Result<Mat<f64>> {
+        crate::pause::at("krylov", "product");
+        ckpt.interrupted()?;
+        Ok(apply(&cache, k, q))
+    };
+    let mut images = product(basis.as_ref())?;
 
     let mut newest = l;
     let mut products = 1;
@@ -284,7 +293,7 @@ pub fn solve(
             );
         }
         prev_energy = Some(energy);
-        let fresh_images = apply(&cache, k, fresh.as_ref());
+        let fresh_images = product(fresh.as_ref())?;
         products += 1;
         newest = fresh.ncols();
         basis = hcat(&basis, &fresh);
