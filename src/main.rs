@@ -1,6 +1,6 @@
 //! The `sssfactor` binary: parse, configure threads, run, exit code.
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
 
 /// mimalloc rather than the system allocator: passes allocate per-chunk
 /// buffers of a few hundred KiB, which glibc serves by mmap and page faults
@@ -64,7 +64,16 @@ mod cli;
 use cli::args::{Cli, EXIT_INTERRUPTED};
 
 fn main() {
-    let cli = Cli::parse();
+    // `--version` also names the kernels this CPU runs (the same bits
+    // whichever, but not the same speed)
+    let long_version = format!(
+        "{} (kernels: {})",
+        env!("CARGO_PKG_VERSION"),
+        sssfactor::kernels::dispatched()
+    );
+    let long_version: &'static str = Box::leak(long_version.into_boxed_str());
+    let matches = Cli::command().long_version(long_version).get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     hold_small_budgets(cli.command.mem_budget());
     let result = sssfactor::threads::configure(cli.threads).and_then(|()| cli::commands::run(&cli));
     match result {

@@ -41,6 +41,28 @@ pub fn norm(v: &[f64]) -> f64 {
     sum_sq(v).sqrt()
 }
 
+/// The clone that the runtime dispatch of the per-row kernels (the
+/// functions marked `multiversion` with these same targets: the colour
+/// fit's QR, mean reconstruction, colour evaluation, error sums, channel
+/// means) takes on this CPU: `avx512`, `avx2+fma` or `baseline` (plain
+/// x86-64, SSE2). Every clone performs the same operations in the same
+/// order, so their results are the same bits (tests/portable.rs runs the
+/// baseline under an emulated CPU without AVX).
+pub fn dispatched() -> &'static str {
+    ["avx512", "avx2+fma", "baseline"][clone_index()]
+}
+
+/// The index of the clone taken, in [`dispatched`]'s order (an index: the
+/// macro cannot return a `&'static` value).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn clone_index() -> usize {
+    multiversion::target::match_target! {
+        "x86_64+avx512f+avx512vl+avx2+fma" => 0,
+        "x86_64+avx2+fma" => 1,
+        _ => 2,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
