@@ -347,12 +347,15 @@ fn signal_at(args: &[&str], output: &Path, moment: Moment, signal: &str) -> Outp
 #[test]
 fn sigterm_reports_json_and_resumes_with_other_threads_to_the_same_bytes() {
     let s = Setup::new();
-    let (reference, _) = uninterrupted(&s, "gram");
+    let (reference, units) = uninterrupted(&s, "gram");
     let out = s.out("term.sssf");
     let ckpt = PathBuf::from(format!("{out}.ckpt"));
     let mut args = s.args(&out, "gram");
     args.extend(["--json", "--threads", "1"]);
-    let done = signal_at(&args, Path::new(&out), Moment::AfterCheckpoint(3), "-TERM");
+    // late in the fitting pass: both passes' sums are split between the
+    // two processes
+    let late = Moment::AfterCheckpoint(units - 4);
+    let done = signal_at(&args, Path::new(&out), late, "-TERM");
     assert_eq!(
         done.status.code(),
         Some(75),
@@ -362,6 +365,8 @@ fn sigterm_reports_json_and_resumes_with_other_threads_to_the_same_bytes() {
     let json: Value = serde_json::from_slice(&done.stdout).expect("stdout is JSON");
     assert_eq!(json["interrupted"], true);
     assert_eq!(json["checkpoint"].as_str(), ckpt.to_str());
+    let header = sssfactor::checkpoint::read_header(&ckpt).unwrap();
+    assert_eq!(header["stage"], "fit", "{header}");
     // resumed with two threads instead of one: the same file
     let mut resume = s.args(&out, "gram");
     resume.extend(["--threads", "2", "--resume"]);
