@@ -6,7 +6,9 @@ against SZ3 (pysz) and ZFP (zfpy), on the same datasets.
 
 For each dataset (the presets chessboard4, chessboard8, marble and
 veined-marble, simulated here; with --big also a >= 1 GB `generate`
-dataset, tucker only), it runs
+dataset, tucker only; a `--datasets` entry ending in .npy is that file,
+named by its file name: captures converted with `sssfactor convert`, such
+as those tools/mitsuba_captures.py renders), it runs
 
 - sssfactor compress, tucker, T in {1, 2, 4, 8, 15, 25, 40} x P in
   {1, 2, 4} (the large dataset: T up to 15, P in {2, 4}), once with `--quantize off` (f32 sections, format 1: the files
@@ -287,9 +289,14 @@ def main():
     names = [d for d in a.datasets.split(",") if d]
     if a.big:
         names.append("generate-1GB")
-    for name in names:
-        npy = os.path.join(work, f"{name}.npy")
-        if name == "generate-1GB":
+    for entry in names:
+        # a preset's name, generate-1GB, or a dataset file of one's own
+        given = entry.endswith(".npy")
+        name = os.path.basename(entry)[:-4] if given else entry
+        npy = entry if given else os.path.join(work, f"{name}.npy")
+        if given:
+            pass
+        elif name == "generate-1GB":
             run(["generate", "-o", npy, "--grid", "448", "--kernel", "21", "--layout", "veins", "--force"])
         else:
             run(["simulate", name, "-o", npy, "--force"])
@@ -301,7 +308,8 @@ def main():
         results[name] = {"shape": list(data.shape), "bytes": int(data.nbytes), "points": points}
         plot(name, points, os.path.join(a.out, f"{name}-rd.png"))
         del data
-        os.remove(npy)
+        if not given:
+            os.remove(npy)
         with open(os.path.join(a.out, "rate_distortion.json"), "w") as fh:
             json.dump(results, fh, indent=1)
     with open(os.path.join(a.out, "tables.md"), "w") as fh:

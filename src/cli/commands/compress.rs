@@ -9,7 +9,7 @@ use serde::Serialize;
 use super::capture::Converted;
 use super::driver::{self, Fit, Written};
 use super::{
-    Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, Wrote, baseline, compress_options, emit, sweep,
+    Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, Wrote, baseline, compress_options, emit, target,
 };
 use crate::cli::args::CompressArgs;
 use crate::cli::values::Quantize;
@@ -45,7 +45,7 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
                 reason: "--target-* choose T and P of the tucker method only".into(),
             });
         }
-        return sweep::compress_to_target(a, quiet);
+        return target::compress_to_target(a, quiet);
     }
     if a.method != Method::Tucker {
         return baseline::compress_baseline(a, quiet);

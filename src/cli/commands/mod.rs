@@ -34,6 +34,7 @@ mod render;
 mod report;
 mod simulate;
 mod sweep;
+mod target;
 
 /// Runs one parsed command line.
 pub fn run(cli: &Cli) -> Result<()> {

@@ -1,0 +1,544 @@
+//! `compress --target-rmse | --target-psnr | --max-bytes`: the smallest
+//! file meeting an error, or the most accurate within a size, chosen among
+//! the tucker model's (T, P) (run as a [`pipeline::sweep`]), its exit terms,
+//! and plain NMF's ranks, and said what was chosen and why.
+
+use std::fmt;
+use std::path::Path;
+use std::time::Instant;
+
+use serde::Serialize;
+use serde_json::json;
+
+use super::capture::{Converted, convert_for_compress};
+use super::sweep::{encode_parallelism, spill_dir};
+use super::{Accuracy, compress_options, driver, emit, file_len};
+use crate::cli::args::{CompressArgs, TargetArgs};
+use crate::cli::bars::rows_bar;
+use crate::cli::values::Quantize;
+use sssfactor::budget::human;
+use sssfactor::dataset::RowSource;
+use sssfactor::error::{Error, Result};
+use sssfactor::model::{FitStats, Method, Model, Representation};
+use sssfactor::pipeline::sweep::{Sweep, SweepOptions};
+use sssfactor::pipeline::target::{self, Target};
+use sssfactor::pipeline::{self};
+use sssfactor::render::measure;
+
+impl TargetArgs {
+    pub fn is_set(&self) -> bool {
+        self.target_rmse.is_some() || self.target_psnr.is_some() || self.max_bytes.is_some()
+    }
+}
+
+/// The target the command line names, checked.
+fn target(a: &TargetArgs) -> Result<Target> {
+    let bad = |option, reason: &str| Error::Option {
+        option,
+        reason: reason.into(),
+    };
+    if let Some(x) = a.target_rmse {
+        if !(x.is_finite() && x > 0.0) {
+            return Err(bad("--target-rmse", "must be a positive number, e.g. 1e-3"));
+        }
+        return Ok(Target::Rmse(x));
+    }
+    if let Some(db) = a.target_psnr {
+        if !db.is_finite() {
+            return Err(bad("--target-psnr", "must be a number of dB, e.g. 45"));
+        }
+        return Ok(Target::Psnr(db));
+    }
+    Ok(Target::MaxBytes(a.max_bytes.expect("a target is set")))
+}
+
+/// What a target run tries unless -T and -P say otherwise: every P up to 7
+/// and these T, a superset of `sweep`'s default grid (so a target that a
+/// default sweep shows reachable is reached, at no more bytes), dense where
+/// a term matters most. With -T, every T up to it.
+const TARGET_TERMS: [usize; 16] = [1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 30, 35, 40];
+const TARGET_MAX_TERMS: usize = 40;
+const TARGET_MAX_DEGREE: usize = 7;
+
+/// `compress --target-*`: the candidates in one sweep pass after the
+/// solver's, the choice measured exactly in one more, then its model
+/// (built from the sweep's spill) written: one pass more than a plain
+/// compress.
+pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
+    let start = Instant::now();
+    let goal = target(&a.target)?;
+    if a.resume {
+        return Err(Error::Option {
+            option: "--resume",
+            reason: format!(
+                "{} runs are not checkpointed yet: run it again without --resume",
+                goal.option()
+            ),
+        });
+    }
+    let (max_t, max_p) = (
+        a.terms.unwrap_or(TARGET_MAX_TERMS),
+        a.degree.unwrap_or(TARGET_MAX_DEGREE),
+    );
+    if max_t == 0 {
+        return Err(Error::Option {
+            option: "-T",
+            reason: "the largest number of terms tried must be at least 1".into(),
+        });
+    }
+    sssfactor::output::check_destination(&a.output, a.force)?;
+    // a capture folder is converted once into a working dataset, removed
+    // again unless --keep-dataset (a target run does not resume)
+    let capture = if a.input.is_dir() {
+        Some(convert_for_compress(a, quiet)?)
+    } else {
+        None
+    };
+    let result = target_run(a, quiet, goal, capture.as_ref(), start, (max_t, max_p));
+    if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
+        let _ = std::fs::remove_file(&c.dataset);
+    }
+    result
+}
+
+/// The body of [`compress_to_target`], on an opened input.
+fn target_run(
+    a: &CompressArgs,
+    quiet: bool,
+    goal: Target,
+    capture: Option<&Converted>,
+    start: Instant,
+    (max_t, max_p): (usize, usize),
+) -> Result<()> {
+    let data = driver::compress_input(a, capture)?;
+    let copts = compress_options(max_t, max_p, a.budget.mem_budget, &a.solver)?;
+    let terms: Vec<usize> = match a.terms {
+        Some(t) => (1..=t).collect(),
+        None => TARGET_TERMS.to_vec(),
+    };
+    let opts = SweepOptions {
+        terms,
+        degrees: (0..=max_p).collect(),
+        compress: copts.clone(),
+        exact: false,
+    };
+    let spill = spill_dir(&a.output)?;
+    let bar = rows_bar(quiet || a.json);
+    let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
+    let parallel = encode_parallelism(&sw, copts.mem_budget);
+    let quantize = a
+        .quantize
+        .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
+        .budget();
+    // exit terms for error targets, unless --exit-terms 0
+    let exit_allowed = a.exit_terms.is_none() && !matches!(goal, Target::MaxBytes(_));
+    let chosen = match quantize {
+        Some(budget) => match quantized_choice(a, goal, &data, &sw, budget, parallel, &bar) {
+            // an error target below the paper's model: exit terms on the
+            // most accurate candidate
+            Err(e @ Error::Option { .. }) if exit_allowed => {
+                exit_choice(a, goal, &data, &sw, budget, &bar, e)?
+            }
+            Ok(chosen) if exit_allowed => {
+                smaller_with_exit_terms(a, goal, &data, &sw, budget, &bar, chosen)?
+            }
+            other => other?,
+        },
+        None => f32_choice(goal, &data, &sw, copts.mem_budget, parallel, &bar)?,
+    };
+    let mut model = chosen.model;
+    model.header.passes = sw.passes + chosen.measured;
+    bar.set_message("writing");
+    model.save(&a.output, a.force)?;
+    drop(spill);
+    bar.finish_and_clear();
+    let factored = file_len(&a.output)?;
+    // the chosen file's spot render against the data's, as eval reports it
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    let reference = measure::Reference::new(&data, "spot", &spot)?;
+    let (spot_error, spot_image) = reference.render(&model)?;
+    let spot_psnr = spot_error.psnr;
+    let h = &model.header;
+    let original = data.shape().f32_bytes();
+    let seconds = start.elapsed().as_secs_f64();
+    let summary = TargetSummary {
+        input: &a.input,
+        output: &a.output,
+        shape: h.shape,
+        terms: h.terms,
+        degree: h.degree,
+        exit_terms: h.exit_terms,
+        method: h.method,
+        solver: &h.solver.name,
+        passes: h.passes,
+        seconds,
+        solver_seconds: sw.solver_seconds,
+        sweep_seconds: sw.pass_seconds,
+        bytes_read: sw.bytes_read + original * chosen.measured as u64,
+        throughput_gb_s: sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
+        accuracy: Accuracy::of(h, original, factored),
+        spot_psnr,
+        target: TargetValue {
+            option: goal.option(),
+            value: match goal {
+                Target::Rmse(x) | Target::Psnr(x) => json!(x),
+                Target::MaxBytes(b) => json!(b),
+            },
+        },
+        candidates: sw.len(),
+        candidates_encoded: chosen.encoded,
+        candidates_measured_exactly: chosen.measured,
+        max_terms: max_t,
+        max_degree: max_p,
+        checkpoint: None,
+    };
+    let label = format!(
+        "T={} P={} S={}, {}",
+        h.terms,
+        h.degree,
+        h.exit_terms,
+        human(factored)
+    );
+    super::compress::write_report(
+        a,
+        &summary,
+        &data,
+        &model,
+        &label,
+        Some((&reference, spot_error, spot_image)),
+    )?;
+    emit(&summary, a.json)?;
+    Ok(())
+}
+
+/// A target run's choice: its model, and how many candidates were
+/// measured (one pass each) and encoded to make it.
+struct Chosen {
+    model: Model,
+    measured: usize,
+    encoded: usize,
+}
+
+/// The choice among the sweep's f32 candidates. The sweep measured them by
+/// their residuals; the choice is measured exactly (one more pass) and,
+/// should rounding have put it past an error target, the next candidate is
+/// tried.
+fn f32_choice(
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    mem_budget: u64,
+    parallel: usize,
+    bar: &crate::cli::bars::Bar,
+) -> Result<Chosen> {
+    let mut excluded = Vec::new();
+    let mut encoded = 0;
+    loop {
+        bar.set_message("choosing");
+        let choice = target::choose(sw, goal, parallel, &excluded)?;
+        encoded += choice.encoded;
+        let mut model = sw.model(choice.index)?;
+        bar.set_message("measuring the choice");
+        let report =
+            pipeline::evaluate(&model, data, sw.bytes(choice.index)?, mem_budget, &[], bar)?;
+        let met = match goal {
+            Target::Rmse(x) => report.rmse <= x,
+            Target::Psnr(db) => report.psnr >= db,
+            Target::MaxBytes(_) => true,
+        };
+        excluded.push(choice.index);
+        if met {
+            let h = &mut model.header;
+            h.fit = FitStats {
+                rmse: report.rmse,
+                psnr: report.psnr,
+                relative_rmse: report.relative_rmse,
+                max_abs_err: report.max_abs_err,
+                data_max: report.data_max,
+                data_rms: report.data_rms,
+                zero_rows: h.fit.zero_rows,
+            };
+            return Ok(Chosen {
+                model,
+                measured: excluded.len(),
+                encoded,
+            });
+        }
+    }
+}
+
+/// The choice written as a quantized file. The sweep's candidates are f32
+/// files; a quantized one of the same (T, P) has an MSE at most
+/// (1 + budget) times as large, and is several times smaller. So the
+/// choice is made on the sweep against the target tightened by that
+/// factor (for a size, loosened by the ratio of f32 to quantized bytes, 4
+/// at first, then as measured), the chosen candidate is quantized (one
+/// fitting pass, which measures its error), and a candidate that misses is
+/// excluded and the next tried.
+fn quantized_choice(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    parallel: usize,
+    bar: &crate::cli::bars::Bar,
+) -> Result<Chosen> {
+    let mut excluded = Vec::new();
+    let mut encoded = 0;
+    let mut ratio = 4.0f64;
+    let mut best: Option<Model> = None;
+    loop {
+        let tightened = match goal {
+            Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
+            Target::Psnr(db) => Target::Psnr(db + 10.0 * (1.0 + budget).log10()),
+            Target::MaxBytes(b) => Target::MaxBytes((b as f64 * ratio) as u64),
+        };
+        bar.set_message("choosing");
+        let choice = match target::choose(sw, tightened, parallel, &excluded) {
+            Ok(c) => c,
+            // a size target with a file already within it: keep that one
+            Err(_) if best.is_some() => break,
+            Err(e) => return Err(e),
+        };
+        encoded += choice.encoded;
+        bar.set_message("quantizing the choice");
+        let model = sw.quantized(choice.index, data, a.budget.mem_budget, budget, bar)?;
+        let within = match goal {
+            Target::MaxBytes(b) => {
+                let bytes = model.encoded_len().map_err(|e| Error::io(&a.output, e))?;
+                ratio = sw.bytes(choice.index)? as f64 / bytes.max(1) as f64;
+                bytes <= b
+            }
+            _ => meets(goal, &model),
+        };
+        excluded.push(choice.index);
+        let rmse = model.header.fit.rmse;
+        if within && best.as_ref().is_none_or(|m| m.header.fit.rmse > rmse) {
+            best = Some(model);
+        }
+        // an error target: the first file meeting it; a size: a file within
+        // it and one more try, at the measured ratio, for a more accurate one
+        let enough = match goal {
+            Target::MaxBytes(_) => best.is_some() && excluded.len() >= 2,
+            _ => best.is_some(),
+        };
+        if enough {
+            break;
+        }
+    }
+    Ok(Chosen {
+        model: best.expect("the loop ends with a file"),
+        measured: excluded.len(),
+        encoded,
+    })
+}
+
+/// Exit terms a target run tries, in turn, on its most accurate candidate.
+const TARGET_EXIT_TERMS: [usize; 5] = [4, 8, 16, 32, 64];
+
+/// Whether `model` meets an error target (`--max-bytes` is a file's
+/// matter, not its header's).
+fn meets(goal: Target, model: &Model) -> bool {
+    let fit = &model.header.fit;
+    match goal {
+        Target::Rmse(x) => fit.rmse <= x,
+        Target::Psnr(db) => fit.psnr >= db,
+        Target::MaxBytes(_) => unreachable!("error targets only"),
+    }
+}
+
+/// The paper's choice for an error target, or a smaller file with exit
+/// terms that also meets it: candidates with a half and a quarter of the
+/// choice's terms, at its P or 4 if lower (exit terms take over what more
+/// colour coefficients would add), each with the fewest exit terms of
+/// [`TARGET_EXIT_TERMS`] that meet the target while the file stays smaller
+/// than the choice (one pass to quantize a candidate, two per exit-term
+/// fit).
+fn smaller_with_exit_terms(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    bar: &crate::cli::bars::Bar,
+    chosen: Chosen,
+) -> Result<Chosen> {
+    let size = |m: &Model| m.encoded_len().map_err(|e| Error::io(&a.output, e));
+    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree.min(4));
+    let mut best_bytes = size(&chosen.model)?;
+    let mut best = chosen;
+    let mut tried = Vec::new();
+    for want in [t0 / 2, t0 / 4] {
+        // the sweep's candidate of P = p0 with the most terms up to `want`
+        let Some(index) = (0..sw.len())
+            .filter(|&i| sw.params(i).1 == p0 && (1..=want).contains(&sw.params(i).0))
+            .max_by_key(|&i| sw.params(i).0)
+        else {
+            continue;
+        };
+        if tried.contains(&index) {
+            continue;
+        }
+        let t = sw.params(index).0;
+        tried.push(index);
+        bar.set_message(format!("T = {t} with exit terms"));
+        let base = sw.quantized(index, data, a.budget.mem_budget, budget, bar)?;
+        best.measured += 1;
+        for terms in TARGET_EXIT_TERMS {
+            let (model, stats) = pipeline::exit_fit::fit(
+                base.clone(),
+                data,
+                terms,
+                a.budget.mem_budget,
+                bar,
+                &|| Ok(()),
+            )?;
+            best.measured += stats.passes;
+            let bytes = size(&model)?;
+            if bytes >= best_bytes {
+                break;
+            }
+            if model.header.exit_terms > 0 && meets(goal, &model) {
+                best_bytes = bytes;
+                best.model = model;
+                break;
+            }
+        }
+    }
+    Ok(best)
+}
+
+/// An error target no candidate of the paper's model meets: the most
+/// accurate candidate, quantized, with the fewest exit terms of
+/// [`TARGET_EXIT_TERMS`] that meet it (two passes each); `unreachable`
+/// (naming what the paper's model reaches) if none does.
+fn exit_choice(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    bar: &crate::cli::bars::Bar,
+    unreachable: Error,
+) -> Result<Chosen> {
+    let best = (0..sw.len())
+        .min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse))
+        .expect("a sweep has candidates");
+    bar.set_message("quantizing the most accurate candidate");
+    let base = sw.quantized(best, data, a.budget.mem_budget, budget, bar)?;
+    let mut measured = 1;
+    let mut reached = base.header.fit.rmse;
+    for terms in TARGET_EXIT_TERMS {
+        bar.set_message(format!("{terms} exit terms"));
+        let (model, stats) =
+            pipeline::exit_fit::fit(base.clone(), data, terms, a.budget.mem_budget, bar, &|| {
+                Ok(())
+            })?;
+        measured += stats.passes;
+        reached = reached.min(model.header.fit.rmse);
+        if meets(goal, &model) && model.header.exit_terms > 0 {
+            return Ok(Chosen {
+                model,
+                measured,
+                encoded: 0,
+            });
+        }
+    }
+    match unreachable {
+        Error::Option { option, reason } => Err(Error::Option {
+            option,
+            reason: format!(
+                "{reason}; with up to {} exit terms the most accurate candidate reaches RMSE {reached:.4e}",
+                TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1]
+            ),
+        }),
+        other => Err(other),
+    }
+}
+
+/// What `compress --target-*` reports.
+#[derive(Serialize)]
+struct TargetSummary<'a> {
+    input: &'a Path,
+    output: &'a Path,
+    shape: [u64; 5],
+    #[serde(rename = "T")]
+    terms: usize,
+    #[serde(rename = "P")]
+    degree: usize,
+    /// S, exit terms the choice holds (0 unless the paper's model could
+    /// not meet an error target).
+    exit_terms: usize,
+    method: Method,
+    solver: &'a str,
+    passes: usize,
+    seconds: f64,
+    solver_seconds: f64,
+    sweep_seconds: f64,
+    bytes_read: u64,
+    throughput_gb_s: f64,
+    #[serde(flatten)]
+    accuracy: Accuracy,
+    target: TargetValue,
+    candidates: usize,
+    candidates_encoded: usize,
+    candidates_measured_exactly: usize,
+    /// PSNR (dB) of the chosen file's render under the built-in spot scene
+    /// against the data's (as `eval` reports it).
+    spot_psnr: f64,
+    #[serde(rename = "max_T")]
+    max_terms: usize,
+    #[serde(rename = "max_P")]
+    max_degree: usize,
+    /// Target runs are not checkpointed.
+    checkpoint: Option<&'a Path>,
+}
+
+/// The target given: its option and value.
+#[derive(Serialize)]
+struct TargetValue {
+    option: &'static str,
+    value: serde_json::Value,
+}
+
+impl fmt::Display for TargetSummary<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let exit = match self.exit_terms {
+            0 => String::new(),
+            s => format!(", S = {s} exit terms"),
+        };
+        writeln!(
+            f,
+            "chose T = {}, P = {}{exit} for {} {}: wrote {} ({})",
+            self.terms,
+            self.degree,
+            self.target.option,
+            self.target.value,
+            self.output.display(),
+            human(self.accuracy.factored_bytes)
+        )?;
+        writeln!(
+            f,
+            "  {} candidates (T up to {}, P up to {}) in {} passes over the data, {:.2} s",
+            self.candidates, self.max_terms, self.max_degree, self.passes, self.seconds
+        )?;
+        let why = if self.target.option == "--max-bytes" {
+            "the most accurate file within the size"
+        } else {
+            "the smallest file meeting the target"
+        };
+        writeln!(
+            f,
+            "  why: {why}; {} candidates encoded for their size, {} measured exactly \
+             (the choice's error is measured, not estimated)",
+            self.candidates_encoded, self.candidates_measured_exactly
+        )?;
+        write!(f, "{}", self.accuracy)?;
+        writeln!(
+            f,
+            "  spot render: PSNR {:.2} dB against the data's",
+            self.spot_psnr
+        )
+    }
+}
