@@ -252,6 +252,8 @@ fn sweep_writes_csv_json_plots_and_models() {
 }
 
 /// `compress -T 8 -P 3` with a target, into `file` (replaced): its summary.
+/// `compress --target-*` within the tucker model (the choice among methods
+/// is tested on its own).
 fn target_compress(data: &str, file: &Path, target: &[&str]) -> Value {
     let mut args = vec![
         "compress",
@@ -262,6 +264,8 @@ fn target_compress(data: &str, file: &Path, target: &[&str]) -> Value {
         "8",
         "-P",
         "3",
+        "--method",
+        "tucker",
     ];
     args.extend_from_slice(target);
     args.extend_from_slice(&["--json", "-q", "--force"]);
@@ -651,4 +655,136 @@ fn error_targets_use_exit_terms_where_the_paper_s_model_falls_short_or_is_larger
     );
     assert!(a <= b + 8, "{a} bytes with exit terms tried, {b} without");
     assert!(with["rmse"].as_f64().unwrap() <= goal);
+}
+
+#[test]
+fn targets_choose_between_tucker_and_nmf_by_the_file_they_make() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("m.npy"));
+    ok(&run(&[
+        "simulate", "marble", "-o", &data, "--grid", "32", "--kernel", "15", "-q",
+    ]));
+    let file = |name: &str| tmp.path().join(name);
+    let bytes = |f: &Path| std::fs::metadata(f).unwrap().len();
+    let target = |out: &Path, extra: &[&str]| -> Value {
+        let mut args = vec!["compress", &data, "-o", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--json", "-q", "--force"]);
+        ok(&run(&args))
+    };
+    let rmse = |v: &Value| v["rmse"].as_f64().unwrap();
+    let tried = |v: &Value, k: u64| {
+        v["ranks_tried"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r["K"] == k)
+    };
+
+    // a loose error target: nmf rank 1 meets it in fewer bytes than any
+    // tucker file does
+    let loose = ["--target-rmse", "3e-3"];
+    let both = target(&file("both.sssf"), &loose);
+    let tucker = target(
+        &file("tucker.sssf"),
+        &[&loose[..], &["--method", "tucker"]].concat(),
+    );
+    assert_eq!(both["methods_tried"], serde_json::json!(["tucker", "nmf"]));
+    assert_eq!(tucker["methods_tried"], serde_json::json!(["tucker"]));
+    assert_eq!(tucker["ranks_tried"], serde_json::json!([]));
+    assert_eq!(both["method"], "nmf", "{both}");
+    assert!(tried(&both, both["T"].as_u64().unwrap()));
+    assert!(
+        both["why_method"]
+            .as_str()
+            .unwrap()
+            .contains("smaller file")
+    );
+    assert!(bytes(&file("both.sssf")) < bytes(&file("tucker.sssf")));
+    let e = eval_json(&file("both.sssf"), &data);
+    assert!(rmse(&e) <= 3e-3 && e["rmse"] == both["rmse"], "{e}");
+    // the same rank compressed on its own: the same error and size
+    let k = both["T"].as_u64().unwrap().to_string();
+    let alone = file("nmf-alone.sssf");
+    ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        alone.to_str().unwrap(),
+        "--method",
+        "nmf",
+        "-T",
+        &k,
+        "-q",
+    ]));
+    assert_eq!(eval_json(&alone, &data)["rmse"], e["rmse"]);
+    // (the files differ in their headers' pass counts only)
+    let decoded = |f: &Path, out: &str| {
+        ok(&run(&["decode", &s(f), "-o", &s(&file(out)), "-q"]));
+        std::fs::read(file(out)).unwrap()
+    };
+    assert!(decoded(&alone, "alone.npy") == decoded(&file("both.sssf"), "both.npy"));
+    // its passes: the tucker run's and every rank's fit
+    assert!(both["passes"].as_u64().unwrap() > tucker["passes"].as_u64().unwrap());
+
+    // a tight one: nmf's low ranks miss it, tucker is chosen
+    let tight = target(&file("tight.sssf"), &["--target-rmse", "5e-4"]);
+    assert_eq!(tight["method"], "tucker", "{tight}");
+    assert!(!tight["ranks_tried"].as_array().unwrap().is_empty());
+    assert!(tight["why_method"].as_str().unwrap().contains("tucker"));
+    assert!(rmse(&tight) <= 5e-4);
+
+    // a size no tucker file fits in: nmf's most accurate rank within it
+    let small = file("small.sssf");
+    let within = target(&small, &["--max-bytes", "3000"]);
+    assert_eq!(within["method"], "nmf", "{within}");
+    assert!(bytes(&small) <= 3000);
+    assert!(
+        within["why_method"]
+            .as_str()
+            .unwrap()
+            .contains("no tucker file")
+    );
+    // and with tucker alone it is refused, naming the option
+    let refused = run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&file("no.sssf")),
+        "--max-bytes",
+        "3000",
+        "--method",
+        "tucker",
+    ]);
+    common::cli::refused(&refused, "--max-bytes");
+
+    // --method nmf: its ranks alone, up to -T
+    let only = target(
+        &file("only.sssf"),
+        &["--target-rmse", "1e-3", "--method", "nmf", "-T", "8"],
+    );
+    assert_eq!(only["methods_tried"], serde_json::json!(["nmf"]));
+    assert_eq!(only["method"], "nmf");
+    assert!(rmse(&only) <= 1e-3);
+    assert!(
+        only["ranks_tried"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|r| r["K"].as_u64().unwrap() <= 8)
+    );
+    // a target it cannot reach names what its ranks reached
+    let out = run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&file("x.sssf")),
+        "--target-rmse",
+        "1e-7",
+        "--method",
+        "nmf",
+        "-T",
+        "2",
+    ]);
+    common::cli::refused(&out, "K = 2: RMSE");
 }

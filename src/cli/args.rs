@@ -197,8 +197,12 @@ pub struct CompressArgs {
     /// The representation: tucker (the paper's model), peers (Peers et al.
     /// 2006: NMF of the remainder after a homogeneous profile, rank -T per
     /// channel) or nmf (plain NMF of the data, rank -T per channel).
-    #[arg(long, value_parser = lib_enum::<MethodArg, Method>(), default_value = "tucker")]
-    pub method: Method,
+    /// [default: tucker; with a --target-*, tucker or nmf, whichever makes
+    /// the smaller file (the more accurate within --max-bytes): nmf's ranks
+    /// 1, 2 and 4 are tried beside tucker; name a method to choose within
+    /// it alone]
+    #[arg(long, value_parser = lib_enum::<MethodArg, Method>())]
+    pub method: Option<Method>,
     #[command(flatten)]
     pub nmf: NmfArgs,
     #[command(flatten)]
@@ -308,8 +312,10 @@ pub struct SolverArgs {
 #[derive(Args, Debug)]
 #[group(multiple = false)]
 pub struct TargetArgs {
-    /// Choose the smallest file (every T up to -T, every P up to -P) whose
-    /// RMSE is at most X. Costs one pass more than a plain compress.
+    /// Choose the smallest file whose RMSE is at most X: among the tucker
+    /// model's T up to -T and P up to -P (one pass more than a plain
+    /// compress) and, unless --method names one, nmf's ranks 1, 2, 4 (a
+    /// HALS fit each, one pass per iteration).
     #[arg(long, value_name = "X", value_parser = finite_positive)]
     pub target_rmse: Option<f64>,
     /// Choose the smallest file whose PSNR is at least DB.

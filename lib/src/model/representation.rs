@@ -194,6 +194,15 @@ pub enum AnyScratch {
 }
 
 impl AnyModel {
+    /// The header, to amend before the model is written (what the run that
+    /// made it did: passes, times).
+    pub fn header_mut(&mut self) -> &mut Header {
+        match self {
+            AnyModel::Tucker(m) => &mut m.header,
+            AnyModel::Nmf(m) => &mut m.header,
+        }
+    }
+
     /// Reads and verifies a `.sssf` file of any method.
     pub fn open(path: &Path) -> Result<Self> {
         Self::open_within(path, u64::MAX)

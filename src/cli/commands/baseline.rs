@@ -38,8 +38,8 @@ pub(super) fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: 
 /// are taken after HALS iterations (at most one pass is lost to a crash; a
 /// signal stops at the end of the pass in progress), and `--resume`
 /// continues to the same file.
-pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
-    let name = a.method.name();
+pub(super) fn compress_baseline(a: &CompressArgs, method: Method, quiet: bool) -> Result<()> {
+    let name = method.name();
     if a.degree.is_some() {
         return Err(Error::Option {
             option: "-P",
@@ -52,7 +52,7 @@ pub(super) fn compress_baseline(a: &CompressArgs, quiet: bool) -> Result<()> {
             .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
             .budget(),
         ..nmf_options(
-            a.method,
+            method,
             a.terms.unwrap_or(DEFAULT_TERMS),
             &a.nmf,
             a.budget.mem_budget,

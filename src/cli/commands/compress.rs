@@ -30,7 +30,8 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         sssfactor::output::check_destination(path, a.force)?;
     }
     let exit_terms = a.exit_terms.unwrap_or(0);
-    if exit_terms > 0 && (a.method != Method::Tucker || a.target.is_set()) {
+    let method = a.method.unwrap_or(Method::Tucker);
+    if exit_terms > 0 && (method != Method::Tucker || a.target.is_set()) {
         return Err(Error::Option {
             option: "--exit-terms",
             reason: "exit terms extend the tucker model at a given -T, -P (not --method \
@@ -39,16 +40,16 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
         });
     }
     if a.target.is_set() {
-        if a.method != Method::Tucker {
+        if method != Method::Tucker && a.degree.is_some() {
             return Err(Error::Option {
-                option: "--method",
-                reason: "--target-* choose T and P of the tucker method only".into(),
+                option: "-P",
+                reason: format!("--method {} has no colour polynomial", method.name()),
             });
         }
         return target::compress_to_target(a, quiet);
     }
-    if a.method != Method::Tucker {
-        return baseline::compress_baseline(a, quiet);
+    if method != Method::Tucker {
+        return baseline::compress_baseline(a, method, quiet);
     }
     let opts = CompressOptions {
         quantize: a

@@ -19,7 +19,8 @@ use crate::cli::values::Quantize;
 use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
-use sssfactor::model::{FitStats, Method, Model, Representation};
+use sssfactor::model::{AnyModel, FitStats, Header, Method, Model, NmfModel, Representation};
+use sssfactor::pipeline::nmf_fit::{self, Baseline};
 use sssfactor::pipeline::sweep::{Sweep, SweepOptions};
 use sssfactor::pipeline::target::{self, Target};
 use sssfactor::pipeline::{self};
@@ -101,6 +102,78 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
     result
 }
 
+/// Plain NMF's ranks a target run tries: where its few codes per light
+/// point can make the smallest file (docs/results.md: ranks 1-4 beat the
+/// quantized tucker file on the presets at their RMSE, from rank 8 up
+/// tucker is as small or smaller), or, with `--method nmf`, up to -T.
+const BASELINE_RANKS: [usize; 5] = [1, 2, 4, 8, 16];
+const RANKS_BESIDE_TUCKER: usize = 4;
+
+/// What a target run chooses among: the tucker model (with its exit
+/// terms), and a baseline's ranks up to a largest.
+struct Methods {
+    tucker: bool,
+    baseline: Option<(Baseline, usize)>,
+}
+
+impl Methods {
+    /// `--method` unset: tucker and nmf; set: that method alone.
+    /// The methods' names, as `methods_tried` lists them.
+    fn names(&self) -> Vec<&'static str> {
+        let mut names = Vec::new();
+        if self.tucker {
+            names.push("tucker");
+        }
+        if let Some((b, _)) = self.baseline {
+            names.push(b.name());
+        }
+        names
+    }
+
+    fn of(a: &CompressArgs) -> Self {
+        let alone = |b| Some((b, a.terms.unwrap_or(16)));
+        match a.method {
+            None => Methods {
+                tucker: true,
+                baseline: Some((
+                    Baseline::Nmf,
+                    a.terms.unwrap_or(16).min(RANKS_BESIDE_TUCKER),
+                )),
+            },
+            Some(Method::Tucker) => Methods {
+                tucker: true,
+                baseline: None,
+            },
+            Some(Method::Nmf) => Methods {
+                tucker: false,
+                baseline: alone(Baseline::Nmf),
+            },
+            Some(Method::Peers) => Methods {
+                tucker: false,
+                baseline: alone(Baseline::Peers),
+            },
+        }
+    }
+}
+
+/// The tucker half of a target run: its choice, and what it cost.
+struct TuckerRun {
+    model: Model,
+    stats: TuckerStats,
+}
+
+struct TuckerStats {
+    /// Passes over the data and bytes read: the sweep's, and one pass per
+    /// candidate measured exactly.
+    passes: usize,
+    bytes_read: u64,
+    solver_seconds: f64,
+    sweep_seconds: f64,
+    candidates: usize,
+    encoded: usize,
+    measured: usize,
+}
+
 /// The body of [`compress_to_target`], on an opened input.
 fn target_run(
     a: &CompressArgs,
@@ -111,6 +184,181 @@ fn target_run(
     (max_t, max_p): (usize, usize),
 ) -> Result<()> {
     let data = driver::compress_input(a, capture)?;
+    let bar = rows_bar(quiet || a.json);
+    let quantize = a
+        .quantize
+        .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
+        .budget();
+    let methods = Methods::of(a);
+    let tucker = if methods.tucker {
+        match tucker_choice(a, goal, &data, quantize, (max_t, max_p), &bar) {
+            Ok(run) => Some(Ok(run)),
+            // no tucker file meets the target: a baseline may
+            Err(e @ Error::Option { .. }) if methods.baseline.is_some() => Some(Err(e)),
+            Err(e) => return Err(e),
+        }
+    } else {
+        None
+    };
+    let baseline = match methods.baseline {
+        Some((method, most)) => {
+            let ranks: Vec<usize> = BASELINE_RANKS
+                .iter()
+                .copied()
+                .filter(|&k| k <= most)
+                .collect();
+            // an error target's tucker file: no larger baseline file can win
+            let beat = match (&tucker, goal) {
+                (Some(Ok(run)), Target::Rmse(_) | Target::Psnr(_)) => Some(size_of(a, &run.model)?),
+                _ => None,
+            };
+            let search = BaselineSearch {
+                method,
+                ranks,
+                quantize,
+                beat,
+            };
+            Some(baseline_choice(a, goal, &data, &search, &bar)?)
+        }
+        None => None,
+    };
+    let (baseline_passes, baseline_bytes, ranks_tried) =
+        baseline.as_ref().map_or((0, 0, Vec::new()), |b| {
+            (b.passes, b.bytes_read, b.tried.clone())
+        });
+    // the better of the two: for an error target the smaller file, for a
+    // size the lower error
+    let better = |b: &NmfModel, t: &Model| -> Result<bool> {
+        Ok(match goal {
+            Target::MaxBytes(_) => b.header.fit.rmse < t.header.fit.rmse,
+            _ => {
+                let (bb, tb) = (size_of(a, b)?, size_of(a, t)?);
+                bb < tb || (bb == tb && b.header.fit.rmse < t.header.fit.rmse)
+            }
+        })
+    };
+    let (mut model, tucker_run, why_method): (AnyModel, _, String) = match (tucker, baseline) {
+        (Some(Ok(run)), Some(BaselineRun { model: Some(b), .. })) if better(&b, &run.model)? => {
+            let why = format!(
+                "{} rank {} makes {} than the best tucker one",
+                b.header.method.name(),
+                b.header.terms,
+                match goal {
+                    Target::MaxBytes(_) => "a more accurate file within the size",
+                    _ => "a smaller file meeting the target",
+                }
+            );
+            (b.into(), Some(run.stats), why)
+        }
+        (Some(Ok(run)), baseline) => {
+            let why = match baseline {
+                Some(b) => format!(
+                    "the best tucker file beats {}'s ranks tried",
+                    b.method.name()
+                ),
+                None => String::new(),
+            };
+            (run.model.into(), Some(run.stats), why)
+        }
+        (tucker, Some(BaselineRun { model: Some(b), .. })) => {
+            let why = match tucker {
+                Some(_) => match goal {
+                    Target::MaxBytes(_) => "no tucker file fits in the size".to_string(),
+                    _ => "no tucker file meets the target".to_string(),
+                },
+                None => String::new(),
+            };
+            (b.into(), None, why)
+        }
+        (Some(Err(e)), Some(b)) => return Err(unmet(e, goal, &b)),
+        (None, Some(b)) => return Err(unmet(unmet_alone(goal), goal, &b)),
+        (Some(Err(e)), None) => return Err(e),
+        (None, None) => unreachable!("a target run chooses among some method"),
+    };
+    let (tucker_passes, tucker_bytes) = tucker_run
+        .as_ref()
+        .map_or((0, 0), |r| (r.passes, r.bytes_read));
+    model.header_mut().passes = tucker_passes + baseline_passes;
+    bar.set_message("writing");
+    model.save(&a.output, a.force)?;
+    bar.finish_and_clear();
+    let factored = file_len(&a.output)?;
+    // the chosen file's spot render against the data's, as eval reports it
+    let spot = measure::builtin("spot").expect("a built-in scene");
+    let reference = measure::Reference::new(&data, "spot", &spot)?;
+    let (spot_error, spot_image) = reference.render(&model)?;
+    let spot_psnr = spot_error.psnr;
+    let h = model.header();
+    let original = data.shape().f32_bytes();
+    let seconds = start.elapsed().as_secs_f64();
+    let bytes_read = tucker_bytes + baseline_bytes;
+    let summary = TargetSummary {
+        input: &a.input,
+        output: &a.output,
+        shape: h.shape,
+        terms: h.terms,
+        degree: h.degree,
+        exit_terms: h.exit_terms,
+        method: h.method,
+        solver: &h.solver.name,
+        passes: h.passes,
+        seconds,
+        solver_seconds: tucker_run.as_ref().map_or(0.0, |r| r.solver_seconds),
+        sweep_seconds: tucker_run.as_ref().map_or(0.0, |r| r.sweep_seconds),
+        bytes_read,
+        throughput_gb_s: bytes_read as f64 / seconds.max(1e-9) / 1e9,
+        accuracy: Accuracy::of(h, original, factored),
+        spot_psnr,
+        target: TargetValue {
+            option: goal.option(),
+            value: match goal {
+                Target::Rmse(x) | Target::Psnr(x) => json!(x),
+                Target::MaxBytes(b) => json!(b),
+            },
+        },
+        candidates: tucker_run.as_ref().map_or(0, |r| r.candidates),
+        candidates_encoded: tucker_run.as_ref().map_or(0, |r| r.encoded),
+        candidates_measured_exactly: tucker_run.as_ref().map_or(0, |r| r.measured),
+        methods_tried: methods.names(),
+        ranks_tried,
+        why_method,
+        max_terms: max_t,
+        max_degree: max_p,
+        checkpoint: None,
+    };
+    let label = match h.method {
+        Method::Tucker => format!(
+            "T={} P={} S={}, {}",
+            h.terms,
+            h.degree,
+            h.exit_terms,
+            human(factored)
+        ),
+        m => format!("{} K={}, {}", m.name(), h.terms, human(factored)),
+    };
+    super::compress::write_report(
+        a,
+        &summary,
+        &data,
+        &model,
+        &label,
+        Some((&reference, spot_error, spot_image)),
+    )?;
+    emit(&summary, a.json)?;
+    Ok(())
+}
+
+/// The tucker model's choice: every (T, P) in one sweep, the choice
+/// quantized (or measured exactly), with exit terms for error targets where
+/// they meet it or make a smaller file.
+fn tucker_choice(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    quantize: Option<f64>,
+    (max_t, max_p): (usize, usize),
+    bar: &crate::cli::bars::Bar,
+) -> Result<TuckerRun> {
     let copts = compress_options(max_t, max_p, a.budget.mem_budget, &a.solver)?;
     let terms: Vec<usize> = match a.terms {
         Some(t) => (1..=t).collect(),
@@ -123,92 +371,167 @@ fn target_run(
         exact: false,
     };
     let spill = spill_dir(&a.output)?;
-    let bar = rows_bar(quiet || a.json);
-    let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
+    let sw = pipeline::sweep::sweep(data, &opts, bar, spill.path())?;
     let parallel = encode_parallelism(&sw, copts.mem_budget);
-    let quantize = a
-        .quantize
-        .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
-        .budget();
     // exit terms for error targets, unless --exit-terms 0
     let exit_allowed = a.exit_terms.is_none() && !matches!(goal, Target::MaxBytes(_));
     let chosen = match quantize {
-        Some(budget) => match quantized_choice(a, goal, &data, &sw, budget, parallel, &bar) {
+        Some(budget) => match quantized_choice(a, goal, data, &sw, budget, parallel, bar) {
             // an error target below the paper's model: exit terms on the
             // most accurate candidate
             Err(e @ Error::Option { .. }) if exit_allowed => {
-                exit_choice(a, goal, &data, &sw, budget, &bar, e)?
+                exit_choice(a, goal, data, &sw, budget, bar, e)?
             }
             Ok(chosen) if exit_allowed => {
-                smaller_with_exit_terms(a, goal, &data, &sw, budget, &bar, chosen)?
+                smaller_with_exit_terms(a, goal, data, &sw, budget, bar, chosen)?
             }
             other => other?,
         },
-        None => f32_choice(goal, &data, &sw, copts.mem_budget, parallel, &bar)?,
+        None => f32_choice(goal, data, &sw, copts.mem_budget, parallel, bar)?,
     };
-    let mut model = chosen.model;
-    model.header.passes = sw.passes + chosen.measured;
-    bar.set_message("writing");
-    model.save(&a.output, a.force)?;
-    drop(spill);
-    bar.finish_and_clear();
-    let factored = file_len(&a.output)?;
-    // the chosen file's spot render against the data's, as eval reports it
-    let spot = measure::builtin("spot").expect("a built-in scene");
-    let reference = measure::Reference::new(&data, "spot", &spot)?;
-    let (spot_error, spot_image) = reference.render(&model)?;
-    let spot_psnr = spot_error.psnr;
-    let h = &model.header;
     let original = data.shape().f32_bytes();
-    let seconds = start.elapsed().as_secs_f64();
-    let summary = TargetSummary {
-        input: &a.input,
-        output: &a.output,
-        shape: h.shape,
-        terms: h.terms,
-        degree: h.degree,
-        exit_terms: h.exit_terms,
-        method: h.method,
-        solver: &h.solver.name,
-        passes: h.passes,
-        seconds,
-        solver_seconds: sw.solver_seconds,
-        sweep_seconds: sw.pass_seconds,
-        bytes_read: sw.bytes_read + original * chosen.measured as u64,
-        throughput_gb_s: sw.bytes_read as f64 / seconds.max(1e-9) / 1e9,
-        accuracy: Accuracy::of(h, original, factored),
-        spot_psnr,
-        target: TargetValue {
-            option: goal.option(),
-            value: match goal {
-                Target::Rmse(x) | Target::Psnr(x) => json!(x),
-                Target::MaxBytes(b) => json!(b),
-            },
+    Ok(TuckerRun {
+        model: chosen.model,
+        stats: TuckerStats {
+            passes: sw.passes + chosen.measured,
+            bytes_read: sw.bytes_read + original * chosen.measured as u64,
+            solver_seconds: sw.solver_seconds,
+            sweep_seconds: sw.pass_seconds,
+            candidates: sw.len(),
+            encoded: chosen.encoded,
+            measured: chosen.measured,
         },
-        candidates: sw.len(),
-        candidates_encoded: chosen.encoded,
-        candidates_measured_exactly: chosen.measured,
-        max_terms: max_t,
-        max_degree: max_p,
-        checkpoint: None,
+    })
+}
+
+/// A baseline's fits for a target: the ranks fitted, with their RMSE and
+/// bytes, and the best that meets it (None if none does).
+struct BaselineRun {
+    method: Baseline,
+    model: Option<NmfModel>,
+    tried: Vec<RankTried>,
+    passes: usize,
+    bytes_read: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct RankTried {
+    #[serde(rename = "K")]
+    rank: usize,
+    rmse: f64,
+    bytes: u64,
+}
+
+/// What [`baseline_choice`] searches: a method's ranks (increasing), the
+/// files' quantization budget, and, for an error target, the bytes of the
+/// file to beat.
+struct BaselineSearch {
+    method: Baseline,
+    ranks: Vec<usize>,
+    quantize: Option<f64>,
+    beat: Option<u64>,
+}
+
+/// A baseline's rank for a target, by bisection over `ranks` (a file's
+/// error falls and its size grows with the rank): for an error target the
+/// lowest rank meeting it (the smallest file that does), for a size the
+/// highest rank within it (the most accurate). Each probe is one fit,
+/// quantized like the file (HALS: one pass per iteration). For an error
+/// target, a rank that misses it with a file of `beat` bytes or more ends
+/// the search (higher ranks make larger files still).
+fn baseline_choice(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    search: &BaselineSearch,
+    bar: &crate::cli::bars::Bar,
+) -> Result<BaselineRun> {
+    let BaselineSearch {
+        method,
+        ref ranks,
+        quantize,
+        beat,
+    } = *search;
+    let mut run = BaselineRun {
+        method,
+        model: None,
+        tried: Vec::new(),
+        passes: 0,
+        bytes_read: 0,
     };
-    let label = format!(
-        "T={} P={} S={}, {}",
-        h.terms,
-        h.degree,
-        h.exit_terms,
-        human(factored)
-    );
-    super::compress::write_report(
-        a,
-        &summary,
-        &data,
-        &model,
-        &label,
-        Some((&reference, spot_error, spot_image)),
-    )?;
-    emit(&summary, a.json)?;
-    Ok(())
+    let (mut lo, mut hi) = (0, ranks.len());
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        let k = ranks[mid];
+        bar.set_message(format!("{} rank {k}", method.name()));
+        let mut opts = super::baseline::nmf_options(method.into(), k, &a.nmf, a.budget.mem_budget);
+        opts.quantize = quantize;
+        let (model, stats) = nmf_fit::fit(data, &opts, bar)?;
+        run.passes += stats.passes;
+        run.bytes_read += stats.bytes_read;
+        let bytes = size_of(a, &model)?;
+        run.tried.push(RankTried {
+            rank: k,
+            rmse: model.header.fit.rmse,
+            bytes,
+        });
+        let ok = match goal {
+            Target::MaxBytes(limit) => bytes <= limit,
+            _ => meets(goal, &model.header),
+        };
+        // error: the first rank that meets it; size: the last that fits
+        match (goal, ok) {
+            (Target::MaxBytes(_), true) => {
+                lo = mid + 1;
+                run.model = Some(model);
+            }
+            (Target::MaxBytes(_), false) => hi = mid,
+            (_, true) => {
+                hi = mid;
+                run.model = Some(model);
+            }
+            (_, false) if beat.is_some_and(|b| bytes >= b) => break,
+            (_, false) => lo = mid + 1,
+        }
+    }
+    Ok(run)
+}
+
+/// The bytes `model`'s file takes.
+fn size_of<M: Representation>(a: &CompressArgs, model: &M) -> Result<u64> {
+    model.encoded_len().map_err(|e| Error::io(&a.output, e))
+}
+
+/// A baseline run's error for a target no method met: `tucker`'s message
+/// (or the baseline's own) with what the baseline's ranks reached.
+fn unmet(tucker: Error, goal: Target, b: &BaselineRun) -> Error {
+    let reached = b
+        .tried
+        .iter()
+        .map(|t| match goal {
+            Target::MaxBytes(_) => format!("K = {}: {} bytes", t.rank, t.bytes),
+            _ => format!("K = {}: RMSE {:.4e}", t.rank, t.rmse),
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    match tucker {
+        Error::Option { option, reason } => Error::Option {
+            option,
+            reason: format!("{reason}; {} reached {reached}", b.method.name()),
+        },
+        other => other,
+    }
+}
+
+/// The error of a baseline-only target run that no rank met.
+fn unmet_alone(goal: Target) -> Error {
+    Error::Option {
+        option: goal.option(),
+        reason: match goal {
+            Target::MaxBytes(_) => "no rank tried fits in that size".into(),
+            _ => "no rank tried reaches it (raise -T)".into(),
+        },
+    }
 }
 
 /// A target run's choice: its model, and how many candidates were
@@ -310,7 +633,7 @@ fn quantized_choice(
                 ratio = sw.bytes(choice.index)? as f64 / bytes.max(1) as f64;
                 bytes <= b
             }
-            _ => meets(goal, &model),
+            _ => meets(goal, &model.header),
         };
         excluded.push(choice.index);
         let rmse = model.header.fit.rmse;
@@ -339,8 +662,8 @@ const TARGET_EXIT_TERMS: [usize; 5] = [4, 8, 16, 32, 64];
 
 /// Whether `model` meets an error target (`--max-bytes` is a file's
 /// matter, not its header's).
-fn meets(goal: Target, model: &Model) -> bool {
-    let fit = &model.header.fit;
+fn meets(goal: Target, header: &Header) -> bool {
+    let fit = &header.fit;
     match goal {
         Target::Rmse(x) => fit.rmse <= x,
         Target::Psnr(db) => fit.psnr >= db,
@@ -399,7 +722,7 @@ fn smaller_with_exit_terms(
             if bytes >= best_bytes {
                 break;
             }
-            if model.header.exit_terms > 0 && meets(goal, &model) {
+            if model.header.exit_terms > 0 && meets(goal, &model.header) {
                 best_bytes = bytes;
                 best.model = model;
                 break;
@@ -437,7 +760,7 @@ fn exit_choice(
             })?;
         measured += stats.passes;
         reached = reached.min(model.header.fit.rmse);
-        if meets(goal, &model) && model.header.exit_terms > 0 {
+        if meets(goal, &model.header) && model.header.exit_terms > 0 {
             return Ok(Chosen {
                 model,
                 measured,
@@ -484,6 +807,13 @@ struct TargetSummary<'a> {
     candidates: usize,
     candidates_encoded: usize,
     candidates_measured_exactly: usize,
+    /// The methods chosen among: tucker (its T, P and exit terms) and nmf
+    /// (its ranks), or the one `--method` names.
+    methods_tried: Vec<&'static str>,
+    /// The baseline's ranks fitted, with their RMSE and bytes.
+    ranks_tried: Vec<RankTried>,
+    /// Why this method (empty when only one was tried).
+    why_method: String,
     /// PSNR (dB) of the chosen file's render under the built-in spot scene
     /// against the data's (as `eval` reports it).
     spot_psnr: f64,
@@ -508,32 +838,63 @@ impl fmt::Display for TargetSummary<'_> {
             0 => String::new(),
             s => format!(", S = {s} exit terms"),
         };
+        let chose = match self.method {
+            Method::Tucker => format!("T = {}, P = {}{exit}", self.terms, self.degree),
+            m => format!("{}, rank K = {}", m.name(), self.terms),
+        };
         writeln!(
             f,
-            "chose T = {}, P = {}{exit} for {} {}: wrote {} ({})",
-            self.terms,
-            self.degree,
+            "chose {chose} for {} {}: wrote {} ({})",
             self.target.option,
             self.target.value,
             self.output.display(),
             human(self.accuracy.factored_bytes)
         )?;
+        let mut tried = Vec::new();
+        if self.candidates > 0 {
+            tried.push(format!(
+                "{} tucker candidates (T up to {}, P up to {})",
+                self.candidates, self.max_terms, self.max_degree
+            ));
+        }
+        if !self.ranks_tried.is_empty() {
+            let ranks: Vec<String> = self
+                .ranks_tried
+                .iter()
+                .map(|r| r.rank.to_string())
+                .collect();
+            let name = self.methods_tried.last().copied().unwrap_or("nmf");
+            tried.push(format!("{name} ranks {}", ranks.join(", ")));
+        }
         writeln!(
             f,
-            "  {} candidates (T up to {}, P up to {}) in {} passes over the data, {:.2} s",
-            self.candidates, self.max_terms, self.max_degree, self.passes, self.seconds
+            "  {} in {} passes over the data, {:.2} s",
+            tried.join(" and "),
+            self.passes,
+            self.seconds
         )?;
+        if !self.why_method.is_empty() {
+            writeln!(f, "  method: {}", self.why_method)?;
+        }
         let why = if self.target.option == "--max-bytes" {
             "the most accurate file within the size"
         } else {
             "the smallest file meeting the target"
         };
-        writeln!(
-            f,
-            "  why: {why}; {} candidates encoded for their size, {} measured exactly \
-             (the choice's error is measured, not estimated)",
-            self.candidates_encoded, self.candidates_measured_exactly
-        )?;
+        if self.method == Method::Tucker {
+            writeln!(
+                f,
+                "  why: {why}; {} candidates encoded for their size, {} measured exactly \
+                 (the choice's error is measured, not estimated)",
+                self.candidates_encoded, self.candidates_measured_exactly
+            )?;
+        } else {
+            writeln!(
+                f,
+                "  why: {why}; {} ranks fitted, each measured exactly",
+                self.ranks_tried.len()
+            )?;
+        }
         write!(f, "{}", self.accuracy)?;
         writeln!(
             f,
