@@ -373,6 +373,10 @@ fn bad_export_options_are_named() {
         &run(&["export", &s(&data), "-o", &out, "--for", "arnold"]),
         "arnold",
     );
+    // the fits and maps must fit the budget: refused up front, naming what
+    let small = run(&["export", &s(&data), "-o", &out, "--mem-budget", "64K"]);
+    common::cli::refused(&small, "the per-point fits and maps of the export");
+    common::cli::refused(&small, "--mem-budget");
     // nothing was written by the refused runs; a second export is refused
     // without --force, naming the file
     assert!(!tmp.path().join("e").exists());

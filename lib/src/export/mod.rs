@@ -15,8 +15,8 @@ pub mod scenes;
 
 use rayon::prelude::*;
 
-use crate::dataset::RowSource;
-use crate::error::Result;
+use crate::dataset::{RowSource, Shape};
+use crate::error::{Error, Result};
 use crate::progress::Progress;
 
 /// The fitted parameters of every point and channel, each H × W × C
@@ -42,9 +42,39 @@ pub struct Maps {
 /// large and the memory small).
 const BLOCK_ROWS: usize = 256;
 
-/// Fits every row of `source` for material of index `eta`.
-pub fn fit_maps(source: &dyn RowSource, eta: f64, progress: &dyn Progress) -> Result<Maps> {
+/// Bytes [`fit_maps`] keeps resident for `shape`: every point's fit, the
+/// five maps made from them, and a block of rows.
+pub fn resident_bytes(shape: &Shape) -> u64 {
+    let entries = shape.h * shape.w * shape.c;
+    let fits = entries * std::mem::size_of::<profile::Fit>() as u64;
+    let maps = entries * 5 * 4;
+    fits + maps + (BLOCK_ROWS * shape.row_len()) as u64 * 4
+}
+
+/// Refuses a fit of `shape` whose [`resident_bytes`], with `held` bytes
+/// already resident (a model being read), would not fit `mem_budget`.
+pub fn check_budget(shape: &Shape, held: u64, mem_budget: u64) -> Result<()> {
+    let needed = held + resident_bytes(shape);
+    if needed > mem_budget {
+        return Err(Error::Budget {
+            budget: mem_budget,
+            needed,
+            what: "the per-point fits and maps of the export".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Fits every row of `source` for material of index `eta`, within
+/// `mem_budget` bytes with `held` already resident.
+pub fn fit_maps(
+    source: &dyn RowSource,
+    eta: f64,
+    (held, mem_budget): (u64, u64),
+    progress: &dyn Progress,
+) -> Result<Maps> {
     let shape = source.shape();
+    check_budget(&shape, held, mem_budget)?;
     let (h, w, kh, kw, c) = (
         shape.h as usize,
         shape.w as usize,

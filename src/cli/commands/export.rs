@@ -51,6 +51,13 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
         names.push("scene.py");
     }
     let material = Material::open_within(&a.material, a.budget.mem_budget)?;
+    // refused before anything is written
+    let held = match &material {
+        Material::Data(_) => 0,
+        Material::Model(m) => sssfactor::model::Representation::resident_bytes(m),
+    };
+    let budget = (held, a.budget.mem_budget);
+    sssfactor::export::check_budget(&material.shape(), held, a.budget.mem_budget)?;
     let out_dir = super::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
     let files: Vec<PathBuf> = names.iter().map(|n| dir.join(n)).collect();
@@ -59,8 +66,8 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
     }
     let bar = rows_bar(quiet || a.json);
     let maps = match &material {
-        Material::Data(d) => fit_maps(d, a.eta, &bar)?,
-        Material::Model(m) => fit_maps(&ModelRows(m), a.eta, &bar)?,
+        Material::Data(d) => fit_maps(d, a.eta, budget, &bar)?,
+        Material::Model(m) => fit_maps(&ModelRows(m), a.eta, budget, &bar)?,
     };
     bar.finish_and_clear();
     let at = |name: &str| dir.join(name);
