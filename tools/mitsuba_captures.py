@@ -33,6 +33,12 @@ Materials (sigma_t per pixel, single-scattering albedo R G B):
 
 Needs `pip install mitsuba numpy`. Deterministic for a given --seed (each
 light's render is seeded with its index).
+
+    python3 tools/mitsuba_captures.py NOISE_DIR --material M --seed 2 --first 64 --noise-of OUT_DIR
+
+renders only the first 64 lights again with another seed (no capture.json)
+and prints the Monte Carlo noise of OUT_DIR's capture: the RMSE of the two
+renders' difference over the windows, divided by sqrt 2 (the noise of one).
 """
 
 import argparse
@@ -87,6 +93,8 @@ def main():
     ap.add_argument("--spp", type=int, default=2048)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--variant", default="scalar_rgb")
+    ap.add_argument("--first", type=int, help="render only the first N lights (no capture.json)")
+    ap.add_argument("--noise-of", metavar="DIR", help="with --first: the noise of DIR's capture")
     a = ap.parse_args()
 
     import mitsuba as mi
@@ -135,9 +143,13 @@ def main():
     images = []
     start = time.time()
     h = k // 2
+    count = n * n if a.first is None else min(a.first, n * n)
+    sq, entries = 0.0, 0
     for iy in range(n):
         for ix in range(n):
             index = iy * n + ix
+            if index >= count:
+                break
             # the light at pixel centre (ix, iy) of the capture's coordinates
             params["light.position"] = mi.ScalarPoint3f(ix + 0.5, iy + 0.5, LIGHT_HEIGHT)
             # film rows run from world y = n down; the crop is the window
@@ -151,11 +163,20 @@ def main():
             image[y0:y0 + k, x0:x0 + k] = np.flipud(crop)
             name = f"img_{index:05d}.exr"
             mi.Bitmap(image, mi.Bitmap.PixelFormat.RGB).write(os.path.join(a.out, name))
+            if a.noise_of:
+                other = np.array(mi.Bitmap(os.path.join(a.noise_of, name)))[:, :, :3]
+                diff = (image - other)[y0:y0 + k, x0:x0 + k]
+                sq += float((diff.astype(np.float64) ** 2).sum())
+                entries += diff.size
             images.append({"file": name, "index": [ix, iy], "light": [float(ix), float(iy)]})
             if index % 64 == 63:
                 done = index + 1
                 left = (time.time() - start) / done * (n * n - done)
                 print(f"{done}/{n * n} lights, {left:.0f} s left", flush=True)
+    if a.first is not None:
+        if a.noise_of:
+            print(f"noise of {a.noise_of} over {count} windows: RMSE {math.sqrt(sq / entries / 2):.4e}")
+        return
     manifest = {
         "format": "sss-capture", "version": 1, "width": n, "height": n,
         "channels": ["R", "G", "B"], "lights": {"width": n, "height": n}, "images": images,
