@@ -117,7 +117,6 @@ struct Methods {
 }
 
 impl Methods {
-    /// `--method` unset: tucker and nmf; set: that method alone.
     /// The methods' names, as `methods_tried` lists them.
     fn names(&self) -> Vec<&'static str> {
         let mut names = Vec::new();
@@ -130,15 +129,15 @@ impl Methods {
         names
     }
 
+    /// `--method` unset: tucker and nmf's low ranks; set: that method
+    /// alone (a baseline's ranks up to -T).
     fn of(a: &CompressArgs) -> Self {
-        let alone = |b| Some((b, a.terms.unwrap_or(16)));
+        let most = a.terms.unwrap_or(BASELINE_RANKS[BASELINE_RANKS.len() - 1]);
+        let alone = |b| Some((b, most));
         match a.method {
             None => Methods {
                 tucker: true,
-                baseline: Some((
-                    Baseline::Nmf,
-                    a.terms.unwrap_or(16).min(RANKS_BESIDE_TUCKER),
-                )),
+                baseline: Some((Baseline::Nmf, most.min(RANKS_BESIDE_TUCKER))),
             },
             Some(Method::Tucker) => Methods {
                 tucker: true,
