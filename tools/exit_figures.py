@@ -6,6 +6,9 @@ with their difference from the data's render.
     python3 tools/exit_figures.py OUT_DIR [--presets veined-marble,chessboard4]
         [--tps 15,4,16 ...] [--sssfactor BIN]
 
+(a --presets entry ending in .npy is that dataset, e.g. a capture that
+tools/mitsuba_captures.py rendered and `sssfactor convert` made a dataset)
+
 Writes OUT_DIR/<preset>-renders.png and OUT_DIR/exit_figures.json (bytes,
 dataset RMSE and spot PSNR of each). Needs numpy, pysz, matplotlib and the
 OpenEXR bindings (PyPI).
@@ -118,11 +121,15 @@ def main():
     with open(scene, "w") as f:
         f.write(run(binary, "render", "--example"))
     results = {}
-    for preset in a.presets.split(","):
+    for entry in a.presets.split(","):
+        # a preset's name, or a dataset file of one's own (a converted capture)
+        given = entry.endswith(".npy")
+        preset = os.path.basename(entry)[:-4] if given else entry
         folder = os.path.join(a.out, preset)
         os.makedirs(folder, exist_ok=True)
-        npy = os.path.join(folder, "data.npy")
-        run(binary, "simulate", preset, "-o", npy, "--force")
+        npy = entry if given else os.path.join(folder, "data.npy")
+        if not given:
+            run(binary, "simulate", preset, "-o", npy, "--force")
         data = np.load(npy)
 
         def rendered(material, name):
