@@ -95,19 +95,12 @@ fn the_baseline_kernels_give_the_bits_of_the_wide_ones() {
         )
     };
 
+    let input = s(&data);
+    let compress = |solver| ["compress", &input, "-T", "6", "-P", "3", "--solver", solver];
+
     // compression with the solver that uses only sssfactor's own kernels
     // (the alignment, the colour fit's QR, the error sums): the same file
-    let compress = [
-        "compress",
-        &s(&data),
-        "-T",
-        "6",
-        "-P",
-        "3",
-        "--solver",
-        "rank1",
-    ];
-    let (a, b) = both(&compress, "rank1.sssf");
+    let (a, b) = both(&compress("rank1"), "rank1.sssf");
     assert!(a == b, "rank1: the file differs on a CPU without AVX");
 
     // one model decoded, evaluated and rendered on either CPU: the same
@@ -126,17 +119,7 @@ fn the_baseline_kernels_give_the_bits_of_the_wide_ones() {
 
     // the solvers built on faer's dense kernels (which fuse multiply-adds
     // where the CPU has FMA): equal but for the last bits, as documented
-    let gram = [
-        "compress",
-        &s(&data),
-        "-T",
-        "6",
-        "-P",
-        "3",
-        "--solver",
-        "gram",
-    ];
-    both(&gram, "gram.sssf");
+    both(&compress("gram"), "gram.sssf");
     let rmse = |file: &str| {
         let e = json_of(&run(&[
             "eval",
