@@ -32,7 +32,7 @@ Materials (sigma_t per pixel, single-scattering albedo R G B):
   (sigma_t 2.0, albedo 0.60 0.45 0.40) about 1.5 px wide.
 
 Needs `pip install mitsuba numpy`. Deterministic for a given --seed (each
-light's render is seeded with its index).
+light's render is seeded with its index) and --material-seed (the veins).
 
     python3 tools/mitsuba_captures.py NOISE_DIR --material M --seed 2 --first 64 --noise-of OUT_DIR
 
@@ -91,7 +91,8 @@ def main():
     ap.add_argument("--lights", type=int, default=32, help="N: an N x N light grid, one per pixel")
     ap.add_argument("--kernel", type=int, default=15, help="the window rendered around each light")
     ap.add_argument("--spp", type=int, default=2048)
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=1, help="the renders' seed")
+    ap.add_argument("--material-seed", type=int, default=1, help="the veined marble's pattern")
     ap.add_argument("--variant", default="scalar_rgb")
     ap.add_argument("--first", type=int, help="render only the first N lights (no capture.json)")
     ap.add_argument("--noise-of", metavar="DIR", help="with --first: the noise of DIR's capture")
@@ -105,7 +106,7 @@ def main():
     if a.material == "chessboard4":
         sigma, albedo = chessboard(n)
     else:
-        sigma, albedo = veined_marble(n, a.seed)
+        sigma, albedo = veined_marble(n, a.material_seed)
     # grids are [z, y, x, channel]; the volume's unit cube maps onto the slab
     sigma_grid = mi.VolumeGrid(sigma[None, :, :, None].astype(np.float32))
     albedo_grid = mi.VolumeGrid(albedo[None, :, :, :].astype(np.float32))
@@ -181,7 +182,7 @@ def main():
         "format": "sss-capture", "version": 1, "width": n, "height": n,
         "channels": ["R", "G", "B"], "lights": {"width": n, "height": n}, "images": images,
         "renderer": f"Mitsuba {mi.__version__} {a.variant}, volpath, {a.spp} spp",
-        "material": a.material, "seed": a.seed,
+        "material": a.material, "seed": a.seed, "material_seed": a.material_seed,
     }
     with open(os.path.join(a.out, "capture.json"), "w") as fh:
         json.dump(manifest, fh, indent=1)
