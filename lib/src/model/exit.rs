@@ -16,9 +16,6 @@
 
 use crate::dataset::Shape;
 
-/// Offsets whose exit sums [`ExitTerms::add_to_row`] computes side by side.
-const LANES: usize = 4;
-
 /// The exit terms of a model of `shape`: u (N x S, row-major: exit point
 /// r's S values at r·S) and v (S x K x C, term-major).
 #[derive(Clone, Debug, PartialEq)]
@@ -110,57 +107,35 @@ impl ExitTerms {
         }
     }
 
-    /// [`ExitTerms::add_to_row`] for `C` channels, the sums in registers:
-    /// [`LANES`] neighbouring offsets of a window row at once, so that
-    /// LANES x C chains of additions overlap (each is still summed over s
-    /// in order, so the values are those of [`ExitTerms::value`]).
+    /// [`ExitTerms::add_to_row`] for `C` channels, the sums in registers.
     fn add_lanes<const C: usize>(&self, row: usize, out: &mut [f32]) {
         let g = self.geometry;
         let s = self.terms;
         let (iy, ix) = (row as i64 / g.w, row as i64 % g.w);
-        // the offsets dx whose exit column is on the grid: one run
-        let dx_lo = (g.kw / 2 - ix).max(0);
-        let dx_hi = (g.w - ix + g.kw / 2).min(g.kw);
         for dy in 0..g.kh {
             let oy = iy + dy - g.kh / 2;
-            if oy < 0 || oy >= g.h || dx_lo >= dx_hi {
+            if oy < 0 || oy >= g.h {
                 continue;
             }
-            let mut dx = dx_lo;
-            while dx < dx_hi {
-                let lanes = LANES.min((dx_hi - dx) as usize);
-                let d0 = (dy * g.kw + dx) as usize;
-                let x0 = (oy * g.w + ix + dx - g.kw / 2) as usize;
-                let mut e = [[0.0f64; C]; LANES];
-                if lanes == LANES {
-                    for t in 0..s {
-                        for (j, ej) in e.iter_mut().enumerate() {
-                            let a = self.u[(x0 + j) * s + t] as f64;
-                            let v = &self.vt[(d0 + j) * C * s..];
-                            for ch in 0..C {
-                                ej[ch] += a * v[ch * s + t];
-                            }
-                        }
-                    }
-                } else {
-                    for (j, ej) in e.iter_mut().enumerate().take(lanes) {
-                        let u = &self.u[(x0 + j) * s..][..s];
-                        let v = &self.vt[(d0 + j) * C * s..][..C * s];
-                        for (t, &a) in u.iter().enumerate() {
-                            let a = a as f64;
-                            for ch in 0..C {
-                                ej[ch] += a * v[ch * s + t];
-                            }
-                        }
-                    }
+            for dx in 0..g.kw {
+                let ox = ix + dx - g.kw / 2;
+                if ox < 0 || ox >= g.w {
+                    continue;
                 }
-                for (j, ej) in e.iter().enumerate().take(lanes) {
-                    let dst = &mut out[(d0 + j) * C..(d0 + j + 1) * C];
+                let d = (dy * g.kw + dx) as usize;
+                let u = &self.u[(oy * g.w + ox) as usize * s..][..s];
+                let v = &self.vt[d * C * s..][..C * s];
+                let mut e = [0.0f64; C];
+                for (t, &a) in u.iter().enumerate() {
+                    let a = a as f64;
                     for ch in 0..C {
-                        dst[ch] = (dst[ch] as f64 + ej[ch]) as f32;
+                        e[ch] += a * v[ch * s + t];
                     }
                 }
-                dx += lanes as i64;
+                let dst = &mut out[d * C..(d + 1) * C];
+                for ch in 0..C {
+                    dst[ch] = (dst[ch] as f64 + e[ch]) as f32;
+                }
             }
         }
     }
