@@ -199,6 +199,10 @@ fn target_run(
     } else {
         None
     };
+    let tucker_bytes = match &tucker {
+        Some(Ok(run)) => Some(size_of(a, &run.model)?),
+        _ => None,
+    };
     let baseline = match methods.baseline {
         Some((method, most)) => {
             let ranks: Vec<usize> = BASELINE_RANKS
@@ -207,9 +211,9 @@ fn target_run(
                 .filter(|&k| k <= most)
                 .collect();
             // an error target's tucker file: no larger baseline file can win
-            let beat = match (&tucker, goal) {
-                (Some(Ok(run)), Target::Rmse(_) | Target::Psnr(_)) => Some(size_of(a, &run.model)?),
-                _ => None,
+            let beat = match goal {
+                Target::Rmse(_) | Target::Psnr(_) => tucker_bytes,
+                Target::MaxBytes(_) => None,
             };
             let search = BaselineSearch {
                 method,
@@ -227,17 +231,20 @@ fn target_run(
         });
     // the better of the two: for an error target the smaller file, for a
     // size the lower error
-    let better = |b: &NmfModel, t: &Model| -> Result<bool> {
-        Ok(match goal {
-            Target::MaxBytes(_) => b.header.fit.rmse < t.header.fit.rmse,
+    let better = |b: &BaselineRun, t: &Model| {
+        let rmse = |m: Option<&NmfModel>| m.map_or(f64::INFINITY, |m| m.header.fit.rmse);
+        let (br, tr) = (rmse(b.model.as_ref()), t.header.fit.rmse);
+        match goal {
+            Target::MaxBytes(_) => br < tr,
             _ => {
-                let (bb, tb) = (size_of(a, b)?, size_of(a, t)?);
-                bb < tb || (bb == tb && b.header.fit.rmse < t.header.fit.rmse)
+                let tb = tucker_bytes.expect("a tucker file");
+                b.bytes < tb || (b.bytes == tb && br < tr)
             }
-        })
+        }
     };
     let (mut model, tucker_run, why_method): (AnyModel, _, String) = match (tucker, baseline) {
-        (Some(Ok(run)), Some(BaselineRun { model: Some(b), .. })) if better(&b, &run.model)? => {
+        (Some(Ok(run)), Some(b @ BaselineRun { model: Some(_), .. })) if better(&b, &run.model) => {
+            let b = b.model.expect("matched");
             let why = format!(
                 "{} rank {} makes {} than the best tucker one",
                 b.header.method.name(),
@@ -408,6 +415,8 @@ fn tucker_choice(
 struct BaselineRun {
     method: Baseline,
     model: Option<NmfModel>,
+    /// The bytes of `model`'s file.
+    bytes: u64,
     tried: Vec<RankTried>,
     passes: usize,
     bytes_read: u64,
@@ -454,6 +463,7 @@ fn baseline_choice(
     let mut run = BaselineRun {
         method,
         model: None,
+        bytes: 0,
         tried: Vec::new(),
         passes: 0,
         bytes_read: 0,
@@ -483,11 +493,13 @@ fn baseline_choice(
             (Target::MaxBytes(_), true) => {
                 lo = mid + 1;
                 run.model = Some(model);
+                run.bytes = bytes;
             }
             (Target::MaxBytes(_), false) => hi = mid,
             (_, true) => {
                 hi = mid;
                 run.model = Some(model);
+                run.bytes = bytes;
             }
             (_, false) if beat.is_some_and(|b| bytes >= b) => break,
             (_, false) => lo = mid + 1,
