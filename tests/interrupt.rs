@@ -344,6 +344,18 @@ fn signal_at(args: &[&str], output: &Path, moment: Moment, signal: &str) -> Outp
     finish(child, "a signalled run")
 }
 
+/// Asserts that a `--json` run stopped by a signal exited 75, said so in
+/// its JSON naming `ckpt`, and left a checkpoint of stage `stage`.
+fn stopped_with_json(done: &Output, ckpt: &Path, stage: &str) {
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(75), "{stderr}");
+    let json: Value = serde_json::from_slice(&done.stdout).expect("stdout is JSON");
+    assert_eq!(json["interrupted"], true, "{json}");
+    assert_eq!(json["checkpoint"].as_str(), ckpt.to_str());
+    let header = sssfactor::checkpoint::read_header(ckpt).unwrap();
+    assert_eq!(header["stage"], stage, "{header}");
+}
+
 #[test]
 fn sigterm_reports_json_and_resumes_with_other_threads_to_the_same_bytes() {
     let s = Setup::new();
@@ -356,17 +368,7 @@ fn sigterm_reports_json_and_resumes_with_other_threads_to_the_same_bytes() {
     // two processes
     let late = Moment::AfterCheckpoint(units - 4);
     let done = signal_at(&args, Path::new(&out), late, "-TERM");
-    assert_eq!(
-        done.status.code(),
-        Some(75),
-        "{}",
-        String::from_utf8_lossy(&done.stderr)
-    );
-    let json: Value = serde_json::from_slice(&done.stdout).expect("stdout is JSON");
-    assert_eq!(json["interrupted"], true);
-    assert_eq!(json["checkpoint"].as_str(), ckpt.to_str());
-    let header = sssfactor::checkpoint::read_header(&ckpt).unwrap();
-    assert_eq!(header["stage"], "fit", "{header}");
+    stopped_with_json(&done, &ckpt, "fit");
     // resumed with two threads instead of one: the same file
     let mut resume = s.args(&out, "gram");
     resume.extend(["--threads", "2", "--resume"]);
@@ -388,15 +390,9 @@ fn a_signal_during_krylov_products_stops_before_the_next_and_resumes() {
         Moment::BeforeKrylovProduct(2),
         "-INT",
     );
-    let stderr = String::from_utf8_lossy(&done.stderr);
-    assert_eq!(done.status.code(), Some(75), "{stderr}");
-    let json: Value = serde_json::from_slice(&done.stdout).expect("stdout is JSON");
-    assert_eq!(json["interrupted"], true, "{json}");
-    assert_eq!(json["checkpoint"].as_str(), ckpt.to_str());
-    assert!(!Path::new(&out).exists());
     // stopped in the factorization, not at the fitting pass's first unit
-    let header = sssfactor::checkpoint::read_header(&ckpt).unwrap();
-    assert_eq!(header["stage"], "krylov", "{header}");
+    stopped_with_json(&done, &ckpt, "krylov");
+    assert!(!Path::new(&out).exists());
     let mut resume = s.args(&out, "krylov");
     resume.push("--resume");
     ok(&run(&resume));

@@ -18,7 +18,7 @@ to half 0.2 px from the centre); an orthographic camera looking straight
 down, one pixel per film pixel; `volpath` with unlimited depth. (Mitsuba
 3.9's disk and rectangle emitters lit this slab unevenly in our trials: a
 light 0.5 px inside the right edge gave half what one inside the left edge
-gave; the point light is symmetric to 0.1%.) Only the K x K window around
+gave; a point light gave the same to 0.5% from both edges.) Only the K x K window around
 the light is rendered (a film crop; sssfactor reads nothing else), the rest
 of the image is 0.
 

@@ -107,6 +107,7 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
 /// quantized tucker file on the presets at their RMSE, from rank 8 up
 /// tucker is as small or smaller), or, with `--method nmf`, up to -T.
 const BASELINE_RANKS: [usize; 5] = [1, 2, 4, 8, 16];
+/// The largest of [`BASELINE_RANKS`] tried beside tucker.
 const RANKS_BESIDE_TUCKER: usize = 4;
 
 /// What a target run chooses among: the tucker model (with its exit
