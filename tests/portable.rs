@@ -103,9 +103,16 @@ fn the_baseline_kernels_give_the_bits_of_the_wide_ones() {
     let (a, b) = both(&compress("rank1"), "rank1.sssf");
     assert!(a == b, "rank1: the file differs on a CPU without AVX");
 
-    // one model decoded, evaluated and rendered on either CPU: the same
-    // values, bit for bit (reconstruction, colour evaluation, error sums)
-    let model = path("native-rank1.sssf");
+    // one model with exit terms, decoded, evaluated and rendered on either
+    // CPU: the same values, bit for bit (reconstruction, colour evaluation,
+    // exit terms, error sums). A 9-wide window on a 24-wide grid takes
+    // every width of block the exit terms' kernel has.
+    let model = path("native-exit.sssf");
+    ok(&run(&[
+        &compress("rank1")[..],
+        &["--exit-terms", "4", "-o", &model, "-q"],
+    ]
+    .concat()));
     let (a, b) = both(&["decode", &model], "decoded.npy");
     assert!(a == b, "decode differs on a CPU without AVX");
     let eval = ["eval", &model, "--against", &s(&data), "--json"];

@@ -41,6 +41,16 @@ pub fn norm(v: &[f64]) -> f64 {
     sum_sq(v).sqrt()
 }
 
+/// A row stride of at least `n` elements of `size` bytes for arrays whose
+/// rows are read side by side (one term of many at a time): rows a
+/// multiple of 4 KiB apart fall in the same sets of an 8-way L1 cache, so
+/// sixteen of them evict each other on every access; this stride puts
+/// consecutive rows 64 bytes (one cache line) further along the sets.
+pub fn spread_stride(n: usize, size: usize) -> usize {
+    let page = 4096 / size;
+    n.div_ceil(page) * page + 64 / size
+}
+
 /// The clone that the runtime dispatch of the per-row kernels (the
 /// functions marked `multiversion` with these same targets: the colour
 /// fit's QR, mean reconstruction, colour evaluation, error sums, channel

@@ -23,8 +23,15 @@ pub struct ExitTerms {
     pub terms: usize,
     pub u: Vec<f32>,
     pub v: Vec<f32>,
-    /// v as f64, offset- and channel-major: (d·C + c)·S + s.
+    /// v as f64, offset- and channel-major: (d·C + c)·S + s (one value's
+    /// terms side by side, for random access).
     vt: Vec<f64>,
+    /// u term-major: u_s(xo) at s·stride + xo (neighbouring exit points
+    /// side by side, for whole rows; the stride is
+    /// [`crate::kernels::spread_stride`]).
+    ut: Vec<f32>,
+    /// v as f64, term- and channel-major: (s·C + c)·K + d.
+    vd: Vec<f64>,
     geometry: Geometry,
 }
 
@@ -47,9 +54,19 @@ impl ExitTerms {
             return None;
         }
         let mut vt = vec![0.0f64; v.len()];
+        let mut vd = vec![0.0f64; v.len()];
         for s in 0..terms {
             for (i, &x) in v[s * k * c..(s + 1) * k * c].iter().enumerate() {
                 vt[i * terms + s] = x as f64;
+                let (d, ch) = (i / c, i % c);
+                vd[(s * c + ch) * k + d] = x as f64;
+            }
+        }
+        let stride = crate::kernels::spread_stride(n, 4);
+        let mut ut = vec![0.0f32; stride * terms];
+        for (xo, us) in u.chunks_exact(terms.max(1)).enumerate() {
+            for (s, &x) in us.iter().enumerate() {
+                ut[s * stride + xo] = x;
             }
         }
         Some(ExitTerms {
@@ -57,6 +74,8 @@ impl ExitTerms {
             u,
             v,
             vt,
+            ut,
+            vd,
             geometry: Geometry {
                 h: shape.h as i64,
                 w: shape.w as i64,
@@ -90,53 +109,26 @@ impl ExitTerms {
 
     /// Adds the exit terms to row `row`'s values `out` (`[dy][dx][c]`):
     /// each value becomes (value + E) rounded to f32, E summed in f64 over
-    /// s in order (the operations of [`ExitTerms::value`]; the channels of
-    /// an offset are summed side by side, so their chains overlap).
+    /// s in order from 0 (the operations of [`ExitTerms::value`]). The sums
+    /// of neighbouring offsets run side by side, every channel's in
+    /// registers, reading u and v term-major; compiled for wide registers
+    /// where the CPU has them.
     pub fn add_to_row(&self, row: usize, out: &mut [f32]) {
-        let g = self.geometry;
-        let s = self.terms;
-        if s == 0 {
+        if self.terms == 0 {
             return;
         }
-        match g.c {
-            1 => self.add_lanes::<1>(row, out),
-            2 => self.add_lanes::<2>(row, out),
-            3 => self.add_lanes::<3>(row, out),
-            4 => self.add_lanes::<4>(row, out),
+        let tables = Tables {
+            ut: &self.ut,
+            vd: &self.vd,
+            terms: self.terms,
+            g: self.geometry,
+        };
+        match self.geometry.c {
+            1 => add_row::<1>(&tables, row, out),
+            2 => add_row::<2>(&tables, row, out),
+            3 => add_row::<3>(&tables, row, out),
+            4 => add_row::<4>(&tables, row, out),
             _ => self.add_any(row, out),
-        }
-    }
-
-    /// [`ExitTerms::add_to_row`] for `C` channels, the sums in registers.
-    fn add_lanes<const C: usize>(&self, row: usize, out: &mut [f32]) {
-        let g = self.geometry;
-        let s = self.terms;
-        let (iy, ix) = (row as i64 / g.w, row as i64 % g.w);
-        for dy in 0..g.kh {
-            let oy = iy + dy - g.kh / 2;
-            if oy < 0 || oy >= g.h {
-                continue;
-            }
-            for dx in 0..g.kw {
-                let ox = ix + dx - g.kw / 2;
-                if ox < 0 || ox >= g.w {
-                    continue;
-                }
-                let d = (dy * g.kw + dx) as usize;
-                let u = &self.u[(oy * g.w + ox) as usize * s..][..s];
-                let v = &self.vt[d * C * s..][..C * s];
-                let mut e = [0.0f64; C];
-                for (t, &a) in u.iter().enumerate() {
-                    let a = a as f64;
-                    for ch in 0..C {
-                        e[ch] += a * v[ch * s + t];
-                    }
-                }
-                let dst = &mut out[d * C..(d + 1) * C];
-                for ch in 0..C {
-                    dst[ch] = (dst[ch] as f64 + e[ch]) as f32;
-                }
-            }
         }
     }
 
@@ -162,7 +154,100 @@ impl ExitTerms {
 
     /// Bytes held in memory.
     pub fn resident_bytes(&self) -> u64 {
-        (self.u.len() * 4 + self.v.len() * 12) as u64
+        ((self.u.len() + self.ut.len()) * 4 + self.v.len() * 20) as u64
+    }
+}
+
+/// What [`add_row`] reads of the exit terms.
+struct Tables<'a> {
+    ut: &'a [f32],
+    vd: &'a [f64],
+    terms: usize,
+    g: Geometry,
+}
+
+/// Offsets whose sums run side by side: for three channels, six 4-lane
+/// registers of chains, enough to hide the adds' latency.
+const BLOCK: usize = 8;
+
+/// [`ExitTerms::add_to_row`] for `C` channels: along each window row dy,
+/// the offsets whose exit point is on the grid form one run (consecutive
+/// exit points); it is covered by blocks of `BLOCK` offsets (of 4 where
+/// the run is shorter, of 1 where it is shorter than 4), the last block
+/// ending at the run's end: it overlaps the one before, computes the
+/// values they share again the same way and does not write them twice.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn add_row<const C: usize>(t: &Tables, row: usize, out: &mut [f32]) {
+    let g = t.g;
+    let (iy, ix) = (row as i64 / g.w, row as i64 % g.w);
+    let (ry, rx) = (g.kh / 2, g.kw / 2);
+    // dx with 0 <= ix + dx - rx < w
+    let lo = (rx - ix).max(0) as usize;
+    let hi = (g.w + rx - ix).min(g.kw).max(0) as usize;
+    if lo >= hi {
+        return;
+    }
+    let len = hi - lo;
+    for dy in 0..g.kh {
+        let oy = iy + dy - ry;
+        if oy < 0 || oy >= g.h {
+            continue;
+        }
+        // offset d and exit point xo of dx = lo
+        let d0 = (dy * g.kw) as usize + lo;
+        let xo0 = (oy * g.w + ix - rx + lo as i64) as usize;
+        let mut done = 0;
+        while done < len {
+            let left = len - done;
+            let width = if len >= BLOCK {
+                BLOCK
+            } else if len >= 4 {
+                4
+            } else {
+                1
+            };
+            // the block starts where it still fits in the run
+            let start = if left >= width { done } else { len - width };
+            let skip = done - start;
+            match width {
+                BLOCK => add_block::<C, BLOCK>(t, xo0 + start, d0 + start, skip, out),
+                4 => add_block::<C, 4>(t, xo0 + start, d0 + start, skip, out),
+                _ => add_block::<C, 1>(t, xo0 + start, d0 + start, skip, out),
+            }
+            done = start + width;
+        }
+    }
+}
+
+/// The exit terms of `B` consecutive offsets d.. (exit points xo..) added
+/// to `out`, but for the first `skip` (already written).
+#[inline(always)]
+fn add_block<const C: usize, const B: usize>(
+    t: &Tables,
+    xo: usize,
+    d: usize,
+    skip: usize,
+    out: &mut [f32],
+) {
+    let k = (t.g.kh * t.g.kw) as usize;
+    let stride = t.ut.len() / t.terms;
+    let mut e = [[0.0f64; B]; C];
+    for s in 0..t.terms {
+        let u: &[f32; B] = t.ut[s * stride + xo..][..B].try_into().expect("B values");
+        for (ch, e) in e.iter_mut().enumerate() {
+            let v: &[f64; B] = t.vd[(s * C + ch) * k + d..][..B]
+                .try_into()
+                .expect("B values");
+            for j in 0..B {
+                e[j] += u[j] as f64 * v[j];
+            }
+        }
+    }
+    for j in skip..B {
+        let dst = &mut out[(d + j) * C..(d + j + 1) * C];
+        for ch in 0..C {
+            dst[ch] = (dst[ch] as f64 + e[ch][j]) as f32;
+        }
     }
 }
 
@@ -170,9 +255,67 @@ impl ExitTerms {
 mod tests {
     use super::*;
 
-    /// Every value equals the sum written out from the definition.
+    /// Every value equals the sum written out from the definition, and
+    /// is the bits of [`ExitTerms::value`]: windows narrower and wider than
+    /// the grid (runs of exit points of every length the blocks cover:
+    /// 1-3, 4-7, 8 and more), one to five channels.
     #[test]
     fn values_are_the_sum_over_terms_at_the_exit_point() {
+        let cases = [
+            (5, 7, 3, 5, 2, 3),
+            (6, 30, 3, 21, 3, 16),
+            (4, 10, 5, 13, 1, 4),
+            (3, 3, 3, 21, 4, 5),
+            (2, 6, 1, 11, 3, 1),
+            (9, 12, 7, 9, 5, 2),
+        ];
+        let mut rng = crate::rng::SplitMix64(3);
+        for (h, w, kh, kw, c, s) in cases {
+            let shape = Shape { h, w, kh, kw, c };
+            let (n, k, c) = ((h * w) as usize, (kh * kw) as usize, c as usize);
+            let (h, w, kh, kw) = (h as i64, w as i64, kh as usize, kw as usize);
+            let u: Vec<f32> = (0..n * s).map(|_| rng.next_unit() as f32 - 0.5).collect();
+            let v: Vec<f32> = (0..s * k * c)
+                .map(|_| rng.next_unit() as f32 - 0.5)
+                .collect();
+            let e = ExitTerms::new(&shape, s, u.clone(), v.clone()).unwrap();
+            for row in 0..n {
+                let before: Vec<f32> = (0..k * c).map(|_| rng.next_unit() as f32).collect();
+                let mut out = before.clone();
+                e.add_to_row(row, &mut out);
+                let (iy, ix) = (row as i64 / w, row as i64 % w);
+                for dy in 0..kh {
+                    for dx in 0..kw {
+                        for ch in 0..c {
+                            let oy = iy + dy as i64 - (kh / 2) as i64;
+                            let ox = ix + dx as i64 - (kw / 2) as i64;
+                            let want: f64 = if (0..h).contains(&oy) && (0..w).contains(&ox) {
+                                let xo = (oy * w + ox) as usize;
+                                (0..s)
+                                    .map(|t| {
+                                        u[xo * s + t] as f64
+                                            * v[t * k * c + (dy * kw + dx) * c + ch] as f64
+                                    })
+                                    .sum()
+                            } else {
+                                0.0
+                            };
+                            let at = (dy * kw + dx) * c + ch;
+                            let got = out[at] as f64 - before[at] as f64;
+                            assert!(
+                                (got - want).abs() < 1e-6,
+                                "{shape:?} row {row} {dy} {dx} {ch}: {got} {want}"
+                            );
+                            let one = (before[at] as f64 + e.value(row, dy, dx, ch)) as f32;
+                            assert_eq!(
+                                one, out[at],
+                                "{shape:?} row {row}: value() is add_to_row's"
+                            );
+                        }
+                    }
+                }
+            }
+        }
         let shape = Shape {
             h: 5,
             w: 7,
@@ -180,43 +323,7 @@ mod tests {
             kw: 5,
             c: 2,
         };
-        let (n, k, c, s) = (35, 15, 2, 3);
-        let mut rng = crate::rng::SplitMix64(3);
-        let u: Vec<f32> = (0..n * s).map(|_| rng.next_unit() as f32 - 0.5).collect();
-        let v: Vec<f32> = (0..s * k * c)
-            .map(|_| rng.next_unit() as f32 - 0.5)
-            .collect();
-        let e = ExitTerms::new(&shape, s, u.clone(), v.clone()).unwrap();
-        for row in 0..n {
-            let mut out = vec![1.0f32; k * c];
-            e.add_to_row(row, &mut out);
-            let (iy, ix) = ((row / 7) as i64, (row % 7) as i64);
-            for dy in 0..3 {
-                for dx in 0..5 {
-                    for ch in 0..c {
-                        let (oy, ox) = (iy + dy as i64 - 1, ix + dx as i64 - 2);
-                        let want: f64 = if (0..5).contains(&oy) && (0..7).contains(&ox) {
-                            let xo = (oy * 7 + ox) as usize;
-                            (0..s)
-                                .map(|t| {
-                                    u[xo * s + t] as f64
-                                        * v[t * k * c + (dy * 5 + dx) * c + ch] as f64
-                                })
-                                .sum()
-                        } else {
-                            0.0
-                        };
-                        let got = out[(dy * 5 + dx) * c + ch] as f64 - 1.0;
-                        assert!(
-                            (got - want).abs() < 1e-6,
-                            "row {row} {dy} {dx} {ch}: {got} {want}"
-                        );
-                        let one = (1.0 + e.value(row, dy, dx, ch)) as f32;
-                        assert_eq!(one, out[(dy * 5 + dx) * c + ch], "value() is add_to_row's");
-                    }
-                }
-            }
-        }
-        assert!(ExitTerms::new(&shape, s, u, vec![0.0; 3]).is_none());
+        let u = vec![0.0f32; 35 * 3];
+        assert!(ExitTerms::new(&shape, 3, u, vec![0.0; 3]).is_none());
     }
 }
