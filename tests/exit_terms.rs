@@ -195,6 +195,20 @@ fn exit_term_files_round_trip_and_answer_point_queries_bit_for_bit() {
                 }
             }
         }
+        // many rows at once (decode, eval) are each row's bits, from any row
+        let (len, w) = (shape.row_len(), shape.w as usize);
+        for (first, count) in [(0, shape.rows()), (5, 37)] {
+            let mut many = vec![0.0f32; count * len];
+            m.reconstruct_rows(first, &mut m.scratch(), &mut many);
+            for (i, got) in many.chunks_exact(len).enumerate() {
+                let want = m.decode_row((first + i) / w, (first + i) % w);
+                let same = got
+                    .iter()
+                    .zip(want.iter())
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "row {} of rows from {first}", first + i);
+            }
+        }
         // eval measures the header's error
         let report = common::cli::eval_json(&sssf, &npy);
         let header = m.header.fit.rmse;

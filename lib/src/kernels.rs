@@ -53,8 +53,8 @@ pub fn spread_stride(n: usize, size: usize) -> usize {
 
 /// The clone that the runtime dispatch of the per-row kernels (the
 /// functions marked `multiversion` with these same targets: the colour
-/// fit's QR, mean reconstruction, colour evaluation, error sums, channel
-/// means) takes on this CPU: `avx512`, `avx2+fma` or `baseline` (plain
+/// fit's QR, mean reconstruction, colour evaluation, exit terms and the
+/// exit fit's scatter, error sums, channel means) takes on this CPU: `avx512`, `avx2+fma` or `baseline` (plain
 /// x86-64, SSE2). Every clone performs the same operations in the same
 /// order, so their results are the same bits (tests/portable.rs runs the
 /// baseline under an emulated CPU without AVX).

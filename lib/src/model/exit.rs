@@ -109,26 +109,53 @@ impl ExitTerms {
 
     /// Adds the exit terms to row `row`'s values `out` (`[dy][dx][c]`):
     /// each value becomes (value + E) rounded to f32, E summed in f64 over
-    /// s in order from 0 (the operations of [`ExitTerms::value`]). The sums
+    /// s in order from 0 (the operations of [`ExitTerms::value`]).
+    pub fn add_to_row(&self, row: usize, out: &mut [f32]) {
+        self.add_to_rows(row, out);
+    }
+
+    /// [`ExitTerms::add_to_row`] for consecutive rows `first..`, whose
+    /// values `out` holds one row after another (the same bits). Rows of a
+    /// light row are taken [`GROUP`] at a time window row by window row,
+    /// so the part of v a window row needs is read once for them; the sums
     /// of neighbouring offsets run side by side, every channel's in
     /// registers, reading u and v term-major; compiled for wide registers
     /// where the CPU has them.
-    pub fn add_to_row(&self, row: usize, out: &mut [f32]) {
-        if self.terms == 0 {
+    pub fn add_to_rows(&self, first: usize, out: &mut [f32]) {
+        let g = self.geometry;
+        let len = (g.kh * g.kw) as usize * g.c;
+        if self.terms == 0 || len == 0 {
             return;
         }
         let tables = Tables {
             ut: &self.ut,
             vd: &self.vd,
             terms: self.terms,
-            g: self.geometry,
+            stride: self.ut.len() / self.terms,
+            offsets: (g.kh * g.kw) as usize,
+            g,
         };
-        match self.geometry.c {
-            1 => add_row::<1>(&tables, row, out),
-            2 => add_row::<2>(&tables, row, out),
-            3 => add_row::<3>(&tables, row, out),
-            4 => add_row::<4>(&tables, row, out),
-            _ => self.add_any(row, out),
+        let rows = out.len() / len;
+        let mut start = 0;
+        while start < rows {
+            // up to GROUP rows of one light row
+            let row = first + start;
+            let count = (rows - start)
+                .min(GROUP)
+                .min(g.w as usize - row % g.w as usize);
+            let out = &mut out[start * len..(start + count) * len];
+            match g.c {
+                1 => add_rows::<1>(&tables, row, out),
+                2 => add_rows::<2>(&tables, row, out),
+                3 => add_rows::<3>(&tables, row, out),
+                4 => add_rows::<4>(&tables, row, out),
+                _ => {
+                    for (i, out) in out.chunks_exact_mut(len).enumerate() {
+                        self.add_any(row + i, out);
+                    }
+                }
+            }
+            start += count;
         }
     }
 
@@ -158,11 +185,15 @@ impl ExitTerms {
     }
 }
 
-/// What [`add_row`] reads of the exit terms.
+/// What [`add_rows`] reads of the exit terms.
 struct Tables<'a> {
     ut: &'a [f32],
     vd: &'a [f64],
     terms: usize,
+    /// ut's row stride.
+    stride: usize,
+    /// K.
+    offsets: usize,
     g: Geometry,
 }
 
@@ -170,35 +201,39 @@ struct Tables<'a> {
 /// registers of chains, enough to hide the adds' latency.
 const BLOCK: usize = 8;
 
-/// [`ExitTerms::add_to_row`] for `C` channels: along each window row dy,
-/// the offsets whose exit point is on the grid form one run (consecutive
-/// exit points); it is covered by blocks of `BLOCK` offsets (of 4 where
-/// the run is shorter, of 1 where it is shorter than 4), the last block
-/// ending at the run's end: it overlaps the one before, computes the
-/// values they share again the same way and does not write them twice.
+/// Rows of one light row whose exit terms are added together.
+pub const GROUP: usize = 8;
+
+/// [`ExitTerms::add_to_rows`] for `C` channels and rows `first..` of one
+/// light row (`out` one row after another). Along each window row dy, the
+/// offsets whose exit point is on the grid form one run (consecutive exit
+/// points); it is covered by blocks of `BLOCK` offsets (of 4 where the run
+/// is shorter, of 1 where it is shorter than 4), the last block ending at
+/// the run's end: it overlaps the one before, computes the values they
+/// share again the same way and does not write them twice.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn add_row<const C: usize>(t: &Tables, row: usize, out: &mut [f32]) {
+fn add_rows<const C: usize>(t: &Tables, first: usize, out: &mut [f32]) {
     let g = t.g;
-    let (iy, ix) = (row as i64 / g.w, row as i64 % g.w);
     let (ry, rx) = (g.kh / 2, g.kw / 2);
-    // dx with 0 <= ix + dx - rx < w
-    let lo = (rx - ix).max(0) as usize;
-    let hi = (g.w + rx - ix).min(g.kw).max(0) as usize;
-    if lo >= hi {
-        return;
-    }
-    let len = hi - lo;
+    let row_len = (g.kh * g.kw) as usize * C;
+    let iy = first as i64 / g.w;
     for dy in 0..g.kh {
         let oy = iy + dy - ry;
         if oy < 0 || oy >= g.h {
             continue;
         }
-        // offset d and exit point xo of dx = lo
-        let d0 = (dy * g.kw) as usize + lo;
-        let xo0 = (oy * g.w + ix - rx + lo as i64) as usize;
-        let mut done = 0;
-        while done < len {
-            let left = len - done;
+        for (i, out) in out.chunks_exact_mut(row_len).enumerate() {
+            let ix = (first + i) as i64 % g.w;
+            // dx with 0 <= ix + dx - rx < w
+            let lo = (rx - ix).max(0) as usize;
+            let hi = (g.w + rx - ix).min(g.kw).max(0) as usize;
+            if lo >= hi {
+                continue;
+            }
+            let len = hi - lo;
+            // offset d and exit point xo of dx = lo
+            let d0 = (dy * g.kw) as usize + lo;
+            let xo0 = (oy * g.w + ix - rx + lo as i64) as usize;
             let width = if len >= BLOCK {
                 BLOCK
             } else if len >= 4 {
@@ -206,15 +241,23 @@ fn add_row<const C: usize>(t: &Tables, row: usize, out: &mut [f32]) {
             } else {
                 1
             };
-            // the block starts where it still fits in the run
-            let start = if left >= width { done } else { len - width };
-            let skip = done - start;
-            match width {
-                BLOCK => add_block::<C, BLOCK>(t, xo0 + start, d0 + start, skip, out),
-                4 => add_block::<C, 4>(t, xo0 + start, d0 + start, skip, out),
-                _ => add_block::<C, 1>(t, xo0 + start, d0 + start, skip, out),
+            let mut done = 0;
+            while done < len {
+                // the block starts where it still fits in the run
+                let start = if len - done >= width {
+                    done
+                } else {
+                    len - width
+                };
+                let skip = done - start;
+                let (xo, d) = (xo0 + start, d0 + start);
+                match width {
+                    BLOCK => add_block::<C, BLOCK>(t, xo, d, skip, out),
+                    4 => add_block::<C, 4>(t, xo, d, skip, out),
+                    _ => add_block::<C, 1>(t, xo, d, skip, out),
+                }
+                done = start + width;
             }
-            done = start + width;
         }
     }
 }
@@ -229,17 +272,19 @@ fn add_block<const C: usize, const B: usize>(
     skip: usize,
     out: &mut [f32],
 ) {
-    let k = (t.g.kh * t.g.kw) as usize;
-    let stride = t.ut.len() / t.terms;
+    let (k, stride) = (t.offsets, t.stride);
     let mut e = [[0.0f64; B]; C];
     for s in 0..t.terms {
-        let u: &[f32; B] = t.ut[s * stride + xo..][..B].try_into().expect("B values");
+        let u = &t.ut[s * stride + xo..][..B];
+        let mut a = [0.0f64; B];
+        for j in 0..B {
+            a[j] = u[j] as f64;
+        }
+        let vs = &t.vd[s * C * k..(s + 1) * C * k];
         for (ch, e) in e.iter_mut().enumerate() {
-            let v: &[f64; B] = t.vd[(s * C + ch) * k + d..][..B]
-                .try_into()
-                .expect("B values");
+            let v = &vs[ch * k + d..][..B];
             for j in 0..B {
-                e[j] += u[j] as f64 * v[j];
+                e[j] += a[j] * v[j];
             }
         }
     }
@@ -314,6 +359,18 @@ mod tests {
                         }
                     }
                 }
+            }
+            // consecutive rows at once, from any row (groups end at a light
+            // row's end and after GROUP rows): the bits of one at a time
+            let before: Vec<f32> = (0..n * k * c).map(|_| rng.next_unit() as f32).collect();
+            let mut one = before.clone();
+            for (row, out) in one.chunks_exact_mut(k * c).enumerate() {
+                e.add_to_row(row, out);
+            }
+            for first in [0, 1, n / 2, n - 1] {
+                let mut many = before[first * k * c..].to_vec();
+                e.add_to_rows(first, &mut many);
+                assert!(many == one[first * k * c..], "{shape:?}: rows from {first}");
             }
         }
         let shape = Shape {

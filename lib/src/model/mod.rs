@@ -486,6 +486,28 @@ impl Model {
 
     /// Reconstructs row `row` (iy * W + ix) into `out` (`[dy][dx][c]`).
     pub fn reconstruct_row(&self, row: usize, scratch: &mut RowScratch, out: &mut [f32]) {
+        self.paper_row(row, scratch, out);
+        if let Some(e) = &self.exit {
+            e.add_to_row(row, out);
+        }
+    }
+
+    /// Reconstructs consecutive rows `first..` into `out`, one row after
+    /// another: the bits of [`Model::reconstruct_row`] on each, with the
+    /// exit terms added to several rows at once ([`ExitTerms::add_to_rows`]).
+    pub fn reconstruct_rows(&self, first: usize, scratch: &mut RowScratch, out: &mut [f32]) {
+        let len = self.shape().row_len();
+        for (i, row) in out.chunks_exact_mut(len).enumerate() {
+            self.paper_row(first + i, scratch, row);
+        }
+        if let Some(e) = &self.exit {
+            e.add_to_rows(first, out);
+        }
+    }
+
+    /// Row `row` of the paper's model: the Tucker mean and the colour
+    /// polynomials, without exit terms.
+    fn paper_row(&self, row: usize, scratch: &mut RowScratch, out: &mut [f32]) {
         let t = self.header.terms;
         let c = self.shape().channels();
         let np = self.header.degree + 1;
@@ -499,9 +521,6 @@ impl Model {
             scratch,
             out,
         );
-        if let Some(e) = &self.exit {
-            e.add_to_row(row, out);
-        }
     }
 
     /// The decoded row of light (iy, ix) as an array [KH, KW, C].

@@ -27,6 +27,15 @@ pub trait Representation: Sync {
     fn scratch(&self) -> Self::Scratch;
     /// Reconstructs row `row` (iy * W + ix) into `out` (`[dy][dx][c]`).
     fn reconstruct_row(&self, row: usize, scratch: &mut Self::Scratch, out: &mut [f32]);
+    /// Reconstructs consecutive rows `first..` into `out`, one row after
+    /// another: the bits of [`Representation::reconstruct_row`] on each
+    /// (a model may share work between neighbouring rows).
+    fn reconstruct_rows(&self, first: usize, scratch: &mut Self::Scratch, out: &mut [f32]) {
+        let len = self.shape().row_len();
+        for (i, row) in out.chunks_exact_mut(len).enumerate() {
+            self.reconstruct_row(first + i, scratch, row);
+        }
+    }
     /// Stored bytes of each section (of a model read from a file).
     fn section_sizes(&self) -> &[SectionSize];
     /// Serializes the model (the bytes of its `.sssf` file).
@@ -135,6 +144,9 @@ impl Representation for Model {
     }
     fn reconstruct_row(&self, row: usize, scratch: &mut RowScratch, out: &mut [f32]) {
         Model::reconstruct_row(self, row, scratch, out)
+    }
+    fn reconstruct_rows(&self, first: usize, scratch: &mut RowScratch, out: &mut [f32]) {
+        Model::reconstruct_rows(self, first, scratch, out)
     }
     fn section_sizes(&self) -> &[SectionSize] {
         &self.section_sizes
@@ -280,6 +292,15 @@ impl Representation for AnyModel {
         match (self, scratch) {
             (AnyModel::Tucker(m), AnyScratch::Tucker(s)) => m.reconstruct_row(row, s, out),
             (AnyModel::Nmf(m), AnyScratch::Nmf(s)) => m.reconstruct_row(row, s, out),
+            _ => unreachable!("scratch of another model"),
+        }
+    }
+    fn reconstruct_rows(&self, first: usize, scratch: &mut AnyScratch, out: &mut [f32]) {
+        match (self, scratch) {
+            (AnyModel::Tucker(m), AnyScratch::Tucker(s)) => m.reconstruct_rows(first, s, out),
+            (AnyModel::Nmf(m), AnyScratch::Nmf(s)) => {
+                Representation::reconstruct_rows(m, first, s, out)
+            }
             _ => unreachable!("scratch of another model"),
         }
     }

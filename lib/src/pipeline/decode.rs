@@ -10,6 +10,9 @@ use crate::error::Result;
 use crate::model::Representation;
 use crate::npy_out::write_npy;
 
+/// Rows reconstructed by one call: a multiple of the exit terms' group.
+const ROWS_TOGETHER: usize = 4 * crate::model::exit::GROUP;
+
 /// A model seen as a source of rows: rows are reconstructed on demand, in
 /// parallel, so that anything that reads datasets can read a model.
 pub struct ModelRows<'a, M: Representation>(pub &'a M);
@@ -22,12 +25,17 @@ impl<M: Representation> RowSource for ModelRows<'_, M> {
         "<decoded model>".into()
     }
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
-        let shape = self.0.shape();
-        out.par_chunks_mut(shape.row_len())
+        // runs of ROWS_TOGETHER rows (a model may share work between
+        // neighbouring rows), in parallel
+        let len = self.0.shape().row_len();
+        out.par_chunks_mut(len * ROWS_TOGETHER)
             .enumerate()
             .for_each_init(
                 || self.0.scratch(),
-                |scratch, (i, row)| self.0.reconstruct_row(first + i, scratch, row),
+                |scratch, (i, rows)| {
+                    self.0
+                        .reconstruct_rows(first + i * ROWS_TOGETHER, scratch, rows)
+                },
             );
         Ok(())
     }

@@ -76,10 +76,14 @@ pub fn evaluate<M: Representation>(
         |chunk| {
             let mut s = ErrorSums::default();
             let mut scratch = model.scratch();
-            let mut recon = vec![0.0f32; row_len];
-            for (row, raw) in chunk.iter() {
-                model.reconstruct_row(row, &mut scratch, &mut recon);
-                s.add_row(raw, &recon);
+            let mut recon = vec![0.0f32; chunk.data.len()];
+            model.reconstruct_rows(chunk.first_row, &mut scratch, &mut recon);
+            for (raw, recon) in chunk
+                .data
+                .chunks_exact(row_len)
+                .zip(recon.chunks_exact(row_len))
+            {
+                s.add_row(raw, recon);
             }
             Ok(s)
         },
