@@ -355,6 +355,78 @@ fn pbrt_parses(text: &str) {
     }
 }
 
+/// `--scale F` fits the values times F: the maps of data exported with
+/// `--scale 2` are those of the data doubled, bit for bit (doubling is
+/// exact); twice the light is fitted with a higher albedo (measured on
+/// skin: 0.44, 0.23, 0.13 become 1.00, 0.58, 0.29) and a shorter mean free
+/// path, so a capture's calibration matters for both maps.
+#[test]
+fn the_scale_multiplies_the_values_before_the_fit() {
+    use sssfactor::dataset::{MemoryDataset, NpyDataset, RowSource};
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("m.npy");
+    slab(&data, SKIN);
+    let source = NpyDataset::open(&data).unwrap();
+    let shape = source.shape();
+    let mut values = vec![0.0f32; shape.element_count().unwrap() as usize];
+    source.read_rows(0, &mut values).unwrap();
+    let doubled: Vec<f32> = values.iter().map(|v| v * 2.0).collect();
+    let twice = tmp.path().join("twice.npy");
+    let memory = MemoryDataset::new(shape, doubled).unwrap();
+    sssfactor::npy_out::write_npy(
+        &twice,
+        &memory,
+        false,
+        1 << 30,
+        0,
+        &sssfactor::progress::Quiet,
+    )
+    .unwrap();
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    let scaled = export(&s(&data), &a, &["--for", "maps", "--scale", "2"]);
+    assert_eq!(scaled["scale"], 2.0);
+    export(&s(&twice), &b, &["--for", "maps"]);
+    for map in [
+        "albedo.exr",
+        "mfp.exr",
+        "reduced_albedo.exr",
+        "fit_error.exr",
+    ] {
+        let (x, y) = (
+            FloatImage::read_exr(&a.join(map)).unwrap(),
+            FloatImage::read_exr(&b.join(map)).unwrap(),
+        );
+        assert!(
+            x.pixels == y.pixels,
+            "{map}: --scale 2 is not the data doubled"
+        );
+    }
+    let plain = export(&s(&data), &c, &["--for", "maps"]);
+    for ch in 0..3 {
+        let (m1, m2) = (
+            floats(&plain["mfp_mean"])[ch],
+            floats(&scaled["mfp_mean"])[ch],
+        );
+        let (r1, r2) = (
+            floats(&plain["reflectance_mean"])[ch],
+            floats(&scaled["reflectance_mean"])[ch],
+        );
+        assert!(
+            r2 > r1 * 1.2,
+            "channel {ch}: reflectance {r1} then {r2} at twice the light"
+        );
+        // a dipole brighter over the window is also narrower
+        assert!(
+            m2 < m1,
+            "channel {ch}: mfp {m1} then {m2} at twice the light"
+        );
+    }
+}
+
 #[test]
 fn bad_export_options_are_named() {
     let tmp = tempfile::tempdir().unwrap();
@@ -369,6 +441,12 @@ fn bad_export_options_are_named() {
         &run(&["export", &s(&data), "-o", &out, "--pixel-size", "0"]),
         "--pixel-size",
     );
+    for bad in ["0", "-1", "nan"] {
+        common::cli::usage_error(
+            &run(&["export", &s(&data), "-o", &out, &format!("--scale={bad}")]),
+            "--scale",
+        );
+    }
     common::cli::usage_error(
         &run(&["export", &s(&data), "-o", &out, "--for", "arnold"]),
         "arnold",

@@ -456,6 +456,15 @@ pub struct ExportArgs {
     /// boundary and the scenes.
     #[arg(long, default_value_t = 1.3, value_parser = finite_positive)]
     pub eta: f64,
+    /// What one unit of the material's values is, as the fraction of the
+    /// light's power that leaves through one pixel: the values are
+    /// multiplied by it before fitting. Rd from `simulate` needs none. A
+    /// capture folder's images are radiance in the renderer's or camera's
+    /// units, so the albedo map is only as right as this calibration: for
+    /// a point light of intensity I over the sample and light leaving
+    /// diffusely, 1/(2 I) (docs/rendering.md).
+    #[arg(long, default_value_t = 1.0, value_name = "FACTOR", value_parser = finite_positive)]
+    pub scale: f64,
     #[command(flatten)]
     pub budget: Budget,
     /// Overwrite the files in OUTPUT if they exist.

@@ -65,11 +65,13 @@ pub fn check_budget(shape: &Shape, held: u64, mem_budget: u64) -> Result<()> {
     Ok(())
 }
 
-/// Fits every row of `source` for material of index `eta`, within
-/// `mem_budget` bytes with `held` already resident.
+/// Fits every row of `source`, its values multiplied by `scale` (what one
+/// unit is as a fraction of the light's power per pixel), for material of
+/// index `eta`, within `mem_budget` bytes with `held` already resident.
 pub fn fit_maps(
     source: &dyn RowSource,
     eta: f64,
+    scale: f64,
     (held, mem_budget): (u64, u64),
     progress: &dyn Progress,
 ) -> Result<Maps> {
@@ -107,7 +109,9 @@ pub fn fit_maps(
                     .collect();
                 let row = &buf[i * len..(i + 1) * len];
                 for (ch, fit) in out.iter_mut().enumerate() {
-                    let values: Vec<f64> = (0..kh * kw).map(|d| row[d * c + ch] as f64).collect();
+                    let values: Vec<f64> = (0..kh * kw)
+                        .map(|d| row[d * c + ch] as f64 * scale)
+                        .collect();
                     *fit = window.fit(&values, &valid);
                 }
             });

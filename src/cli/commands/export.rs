@@ -66,8 +66,8 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
     }
     let bar = rows_bar(quiet || a.json);
     let maps = match &material {
-        Material::Data(d) => fit_maps(d, a.eta, budget, &bar)?,
-        Material::Model(m) => fit_maps(&ModelRows(m), a.eta, budget, &bar)?,
+        Material::Data(d) => fit_maps(d, a.eta, a.scale, budget, &bar)?,
+        Material::Model(m) => fit_maps(&ModelRows(m), a.eta, a.scale, budget, &bar)?,
     };
     bar.finish_and_clear();
     let at = |name: &str| dir.join(name);
@@ -125,6 +125,7 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
         shape: material.shape().as_array(),
         pixel_size: a.pixel_size,
         eta: a.eta,
+        scale: a.scale,
         profile: "dipole (Jensen et al. 2001), sampled at pixel centres",
         reflectance_mean: per_channel(&maps.reflectance, c).0,
         mfp_mean: (per_channel(&maps.mfp, c).0)
@@ -202,6 +203,8 @@ struct ExportSummary<'a> {
     shape: [u64; 5],
     pixel_size: f64,
     eta: f64,
+    /// What the material's values were multiplied by before fitting.
+    scale: f64,
     /// The profile fitted to each point.
     profile: &'static str,
     /// Per channel, over the points: the fitted profiles' total diffuse
