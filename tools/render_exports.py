@@ -17,6 +17,12 @@ into docs/img/export/ and prints a Markdown table.
     cargo build --release
     python3 -m venv /tmp/mi && /tmp/mi/bin/pip install mitsuba numpy
     /tmp/mi/bin/python tools/render_exports.py [--spp 256]
+        [--captures mitsuba-chessboard4.npy:0.5,mitsuba-chessboard4.npy:1]
+
+`--captures NPY:SCALE,...` measures Rd datasets made elsewhere (those of
+`tools/mitsuba_captures.py`, converted) the same way, in pixel units with an
+index-matched boundary (`--pixel-size 1 --eta 1`), exported with `--scale
+SCALE`; it prints their rows and writes no PNGs.
 """
 
 import argparse
@@ -79,6 +85,8 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--spp", type=int, default=256)
     p.add_argument("--out", default=os.path.join(ROOT, "docs", "img", "export"))
+    p.add_argument("--captures", help="NPY:SCALE,... datasets made elsewhere, in pixel units")
+    p.add_argument("--skip-presets", action="store_true", help="only the --captures")
     a = p.parse_args()
     mi.set_variant("scalar_rgb")
     os.makedirs(a.out, exist_ok=True)
@@ -88,45 +96,59 @@ def main():
         spot = os.path.join(tmp, "spot.toml")
         with open(spot, "w") as f:
             subprocess.run([BIN, "render", "--example"], check=True, stdout=f)
-        for preset in ("chessboard4", "veined-marble"):
+        for preset in () if a.skip_presets else ("chessboard4", "veined-marble"):
             data = os.path.join(tmp, f"{preset}.npy")
-            model = os.path.join(tmp, f"{preset}.sssf")
             run(["simulate", preset, "-o", data, "--grid", "48", "--kernel", "15", "-q"])
-            run(["compress", data, "-o", model, "-q"])
-            for name, material in (("data", data), ("sssf", model)):
-                run(["render", spot, "--material", material, "-o", os.path.join(tmp, f"{preset}-{name}.exr"), "-q"])
-            out = os.path.join(tmp, f"{preset}-export")
-            run(["export", model, "-o", out, "--pixel-size", "0.5", "-q"])
-            ref, own = exr(os.path.join(tmp, f"{preset}-data.exr")), exr(os.path.join(tmp, f"{preset}-sssf.exr"))
-            start = time.time()
-            img = np.array(mi.render(mi.load_file(os.path.join(out, "scene.xml")), spp=a.spp))[..., :3]
-            seconds = time.time() - start
-            scaled, flip = register(img, ref)
-            rmse_mi, db_mi = psnr(ref, scaled)
-            rmse_own, db_own = psnr(ref, own)
-            renders = [("Mitsuba 3", "mitsuba", scaled, flip, rmse_mi, db_mi, seconds)]
-            if shutil.which("blender"):
-                start = time.time()
-                subprocess.run(["blender", "-b", "-P", os.path.join(out, "scene.py")],
-                               check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                b_seconds = time.time() - start
-                img_b = exr(os.path.join(out, "cycles.exr"))
-                b_scaled, b_flip = register(img_b, ref)
-                renders.append(("Blender Cycles", "cycles", b_scaled, b_flip, *psnr(ref, b_scaled), b_seconds))
-            print(f"| {preset} | sssfactor, the .sssf file | {rmse_own:.3e} | {db_own:.2f} | |")
-            for label, _, _, fl, rmse, db, secs in renders:
-                print(f"| {preset} | {label}, the export (flip {fl}) | {rmse:.3e} | {db:.2f} | {secs:.1f} |")
-            white = ref.max()
-            for name, im in (("data", ref), ("sssf", own)):
-                png(os.path.join(a.out, f"{preset}-{name}.png"), im, white)
-            for _, name, im, *_ in renders:
-                png(os.path.join(a.out, f"{preset}-{name}.png"), im, white)
-            for name in ("mfp.png", "fit_error.png"):
-                with open(os.path.join(out, name), "rb") as src, open(
-                    os.path.join(a.out, f"{preset}-{name}"), "wb"
-                ) as dst:
-                    dst.write(src.read())
+            measure(a, tmp, spot, preset, data, ["--pixel-size", "0.5"], pngs=True)
+        for i, item in enumerate(x for x in (a.captures or "").split(",") if x):
+            path, scale = item.rsplit(":", 1)
+            label = f"{os.path.basename(path)} --scale {scale}"
+            export = ["--pixel-size", "1", "--eta", "1", "--scale", scale]
+            measure(a, tmp, spot, label, path, export, pngs=False, name=f"capture{i}")
 
+
+def measure(a, tmp, spot, label, data, export_args, pngs, name=None):
+    """Compresses `data`, renders it and the file under the spot scene,
+    exports the file and renders the export with Mitsuba 3 (and Cycles);
+    prints the rows of `label`."""
+    preset = name or label
+    model = os.path.join(tmp, f"{preset}.sssf")
+    run(["compress", data, "-o", model, "-q"])
+    for kind, material in (("data", data), ("sssf", model)):
+        run(["render", spot, "--material", material, "-o", os.path.join(tmp, f"{preset}-{kind}.exr"), "-q"])
+    out = os.path.join(tmp, f"{preset}-export")
+    run(["export", model, "-o", out, *export_args, "-q"])
+    ref, own = exr(os.path.join(tmp, f"{preset}-data.exr")), exr(os.path.join(tmp, f"{preset}-sssf.exr"))
+    start = time.time()
+    img = np.array(mi.render(mi.load_file(os.path.join(out, "scene.xml")), spp=a.spp))[..., :3]
+    seconds = time.time() - start
+    scaled, flip = register(img, ref)
+    rmse_mi, db_mi = psnr(ref, scaled)
+    rmse_own, db_own = psnr(ref, own)
+    renders = [("Mitsuba 3", "mitsuba", scaled, flip, rmse_mi, db_mi, seconds)]
+    if shutil.which("blender"):
+        start = time.time()
+        subprocess.run(["blender", "-b", "-P", os.path.join(out, "scene.py")],
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        b_seconds = time.time() - start
+        img_b = exr(os.path.join(out, "cycles.exr"))
+        b_scaled, b_flip = register(img_b, ref)
+        renders.append(("Blender Cycles", "cycles", b_scaled, b_flip, *psnr(ref, b_scaled), b_seconds))
+    print(f"| {label} | sssfactor, the .sssf file | {rmse_own:.3e} | {db_own:.2f} | |")
+    for title, _, _, fl, rmse, db, secs in renders:
+        print(f"| {label} | {title}, the export (flip {fl}) | {rmse:.3e} | {db:.2f} | {secs:.1f} |")
+    if not pngs:
+        return
+    white = ref.max()
+    for kind, im in (("data", ref), ("sssf", own)):
+        png(os.path.join(a.out, f"{preset}-{kind}.png"), im, white)
+    for _, kind, im, *_ in renders:
+        png(os.path.join(a.out, f"{preset}-{kind}.png"), im, white)
+    for kind in ("mfp.png", "fit_error.png"):
+        with open(os.path.join(out, kind), "rb") as src, open(
+            os.path.join(a.out, f"{preset}-{kind}"), "wb"
+        ) as dst:
+            dst.write(src.read())
 
 if __name__ == "__main__":
     sys.exit(main())
