@@ -201,7 +201,9 @@ struct Tables<'a> {
 /// registers of chains, enough to hide the adds' latency.
 const BLOCK: usize = 8;
 
-/// Rows of one light row whose exit terms are added together.
+/// Rows of one light row whose exit terms are added together (and whose
+/// errors the exit fit's projection scatters together): v's part for a
+/// window row is read once for them.
 pub const GROUP: usize = 8;
 
 /// [`ExitTerms::add_to_rows`] for `C` channels and rows `first..` of one

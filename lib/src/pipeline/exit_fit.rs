@@ -25,6 +25,7 @@ use super::evaluate;
 use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
+use crate::model::exit::GROUP;
 use crate::model::{Model, Parts};
 use crate::progress::Progress;
 use crate::quant::dequant;
@@ -370,15 +371,12 @@ fn project(
     Ok((p, paper))
 }
 
-/// Rows of one light row whose errors are scattered together.
-const GROUP: usize = 8;
-
 /// Scatters the errors of consecutive rows (iy, ix..) of one light row
-/// onto the exit points their windows reach: band(xo)[s] += sum_c v_s(d, c)
-/// e(d, c) for each offset d whose exit point xo is on the grid; `band`
-/// holds S values per exit point of light rows `top..` and columns
-/// `left..left + band_w`. A value receives
-/// the rows in order and each row's channels in order, as from a loop over
+/// (up to [`GROUP`] of them) onto the exit points their windows reach:
+/// band(xo)[s] += sum_c v_s(d, c) e(d, c) for each offset d whose exit
+/// point xo is on the grid; `band` holds S values per exit point of light
+/// rows `top..` and columns `left..left + band_w`. A value receives the
+/// rows in order and each row's channels in order, as from a loop over
 /// rows; the loop runs window row by window row over all the rows, so the
 /// part of v it reads (K·C·S values in all) is read once for them.
 /// Compiled for wide registers where the CPU has them (the same
