@@ -460,7 +460,7 @@ pub struct ExportArgs {
     /// light's power that leaves through one pixel: the values are
     /// multiplied by it before fitting. Rd from `simulate` needs none. A
     /// capture folder's images are radiance in the renderer's or camera's
-    /// units, so the albedo map is only as right as this calibration: for
+    /// units, so the maps are only as right as this calibration: for
     /// a point light of intensity I over the sample and light leaving
     /// diffusely, 1/(2 I) (docs/rendering.md).
     #[arg(long, default_value_t = 1.0, value_name = "FACTOR", value_parser = finite_positive)]
