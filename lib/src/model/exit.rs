@@ -23,9 +23,6 @@ pub struct ExitTerms {
     pub terms: usize,
     pub u: Vec<f32>,
     pub v: Vec<f32>,
-    /// v as f64, offset- and channel-major: (d·C + c)·S + s (one value's
-    /// terms side by side, for random access).
-    vt: Vec<f64>,
     /// u term-major: u_s(xo) at s·stride + xo (neighbouring exit points
     /// side by side, for whole rows; the stride is
     /// [`crate::kernels::spread_stride`]).
@@ -53,11 +50,9 @@ impl ExitTerms {
         if u.len() != n * terms || v.len() != terms * k * c {
             return None;
         }
-        let mut vt = vec![0.0f64; v.len()];
         let mut vd = vec![0.0f64; v.len()];
         for s in 0..terms {
             for (i, &x) in v[s * k * c..(s + 1) * k * c].iter().enumerate() {
-                vt[i * terms + s] = x as f64;
                 let (d, ch) = (i / c, i % c);
                 vd[(s * c + ch) * k + d] = x as f64;
             }
@@ -73,7 +68,6 @@ impl ExitTerms {
             terms,
             u,
             v,
-            vt,
             ut,
             vd,
             geometry: Geometry {
@@ -97,12 +91,13 @@ impl ExitTerms {
         if s == 0 || oy < 0 || ox < 0 || oy >= g.h || ox >= g.w {
             return 0.0;
         }
+        // u of the exit point side by side; v term by term, K·C apart
         let u = &self.u[(oy * g.w + ox) as usize * s..][..s];
-        let d = dy * g.kw as usize + dx;
-        let v = &self.vt[(d * g.c + c) * s..][..s];
+        let at = (dy * g.kw as usize + dx) * g.c + c;
+        let kc = self.v.len() / s;
         let mut e = 0.0f64;
-        for (a, b) in u.iter().zip(v) {
-            e += *a as f64 * b;
+        for (t, a) in u.iter().enumerate() {
+            e += *a as f64 * self.v[t * kc + at] as f64;
         }
         e
     }
@@ -181,7 +176,7 @@ impl ExitTerms {
 
     /// Bytes held in memory.
     pub fn resident_bytes(&self) -> u64 {
-        ((self.u.len() + self.ut.len()) * 4 + self.v.len() * 20) as u64
+        ((self.u.len() + self.ut.len()) * 4 + self.v.len() * 12) as u64
     }
 }
 

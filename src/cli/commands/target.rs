@@ -641,7 +641,7 @@ fn quantized_choice(
         let model = sw.quantized(choice.index, data, a.budget.mem_budget, budget, bar)?;
         let within = match goal {
             Target::MaxBytes(b) => {
-                let bytes = model.encoded_len().map_err(|e| Error::io(&a.output, e))?;
+                let bytes = size_of(a, &model)?;
                 ratio = sw.bytes(choice.index)? as f64 / bytes.max(1) as f64;
                 bytes <= b
             }
@@ -699,7 +699,7 @@ fn smaller_with_exit_terms(
     bar: &crate::cli::bars::Bar,
     chosen: Chosen,
 ) -> Result<Chosen> {
-    let size = |m: &Model| m.encoded_len().map_err(|e| Error::io(&a.output, e));
+    let size = |m: &Model| size_of(a, m);
     let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree.min(4));
     let mut best_bytes = size(&chosen.model)?;
     let mut best = chosen;
