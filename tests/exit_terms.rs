@@ -70,22 +70,20 @@ fn a_model_plus_exact_exit_structure_is_recovered_to_rounding() {
         let all = common::read_all(&data);
         (all.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / all.len() as f64).sqrt()
     };
-    // a budget whose quarter holds every exit point's error vector, and
-    // one whose quarter does not (the basis then comes from patches)
+    // the basis sample is the same under any budget, and so is the model
+    let mut first: Option<Vec<u8>> = None;
     for budget in [1u64 << 30, 32 << 20] {
         let (fitted, stats) =
-            exit_fit::fit(model.clone(), &data, 2, budget, &hidden(), &|| Ok(())).unwrap();
+            exit_fit::fit(model.clone(), &data, 2, None, budget, &hidden(), &|| Ok(())).unwrap();
         assert!(stats.kept, "budget {budget}");
         // the exit points whose whole window of entries is on the grid
         let interior = (64 - 10) * (64 - 10);
-        if budget < 1 << 30 {
-            assert!(
-                stats.sample_points < interior,
-                "patches: {}",
-                stats.sample_points
-            );
-        } else {
-            assert_eq!(stats.sample_points, interior);
+        assert_eq!(stats.sample_points, interior, "budget {budget}");
+        let mut bytes = Vec::new();
+        fitted.write_to(&mut bytes).unwrap();
+        match &first {
+            None => first = Some(bytes),
+            Some(b) => assert!(*b == bytes, "the file differs under budget {budget}"),
         }
         let rmse = fitted.header.fit.rmse;
         assert!(
@@ -285,7 +283,7 @@ fn a_stop_request_ends_the_exit_stage_with_its_error() {
                 Ok(())
             }
         };
-        let out = exit_fit::fit(model.clone(), &data, 1, 1 << 30, &hidden(), &stop);
+        let out = exit_fit::fit(model.clone(), &data, 1, None, 1 << 30, &hidden(), &stop);
         assert!(
             matches!(out, Err(sssfactor::Error::Interrupted { .. })),
             "stop at ask {at}: {:?}",

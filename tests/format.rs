@@ -229,9 +229,11 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
 
 /// A small quantized model (format 2), compressed through the library.
 fn quantized_model() -> sssfactor::model::Model {
+    // rank 3 with T = 2: a model with an error (an exact one cannot be
+    // quantized within a fraction of none, and is written with f32 sections)
     let data = common::low_rank_dataset(6, 7, 5, 3);
     let opts = sssfactor::pipeline::CompressOptions {
-        terms: 3,
+        terms: 2,
         degree: 2,
         quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
         ..Default::default()

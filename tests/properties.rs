@@ -109,6 +109,58 @@ proptest! {
     }
 }
 
+/// A dataset of several stream chunks: rows of 15 x 15 x 3 values stream
+/// 64 to a chunk, and the grid holds 81 to 196 rows.
+fn many_chunks_dataset() -> impl Strategy<Value = MemoryDataset> {
+    (9usize..15, any::<u64>()).prop_map(|(side, seed)| {
+        let (k, c) = (15usize, 3usize);
+        let shape = Shape::new(side, side, k, k, c);
+        let mut rng = Rng(seed);
+        let mut data = Vec::with_capacity(shape.rows() * shape.row_len());
+        for _ in 0..shape.rows() {
+            let scale = 10f64.powf(rng.next() * 3.0);
+            let width = 1.0 + rng.next().abs() * 3.0;
+            for d in 0..k * k {
+                let (dy, dx) = ((d / k) as f64 - 7.0, (d % k) as f64 - 7.0);
+                for ch in 0..c {
+                    let r2 = (dy * dy + dx * dx) / (width * width * (1.0 + ch as f64 * 0.4));
+                    data.push((scale * ((-r2).exp() + 0.003 * rng.next())) as f32);
+                }
+            }
+        }
+        MemoryDataset::new(shape, data).unwrap()
+    })
+}
+
+proptest! {
+    #![proptest_config(config(6))]
+
+    /// Quantized, with exit terms, over several chunks: one and two
+    /// threads write the same file.
+    #[test]
+    fn files_over_many_chunks_do_not_depend_on_threads(data in many_chunks_dataset(), t in 2usize..6, exit in 0usize..3, solver in solver()) {
+        prop_assume!(solver != Solver::Rank1);
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let opts = CompressOptions {
+                terms: t,
+                degree: 3,
+                solver,
+                quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
+                exit_terms: exit * 2,
+                ..Default::default()
+            };
+            let model = pool.install(|| pipeline::compress(&data, &opts, &hidden())).unwrap().0;
+            let mut bytes = Vec::new();
+            model.write_to(&mut bytes).unwrap();
+            bytes
+        };
+        let rows = data.shape().rows();
+        prop_assert!(rows > 64, "{rows} rows: more than one chunk");
+        prop_assert!(run(1) == run(2));
+    }
+}
+
 proptest! {
     #![proptest_config(config(400))]
 

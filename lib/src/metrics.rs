@@ -27,12 +27,15 @@ impl Default for ErrorSums {
 
 impl ErrorSums {
     /// Adds one row: `data` against `recon`.
-    pub fn add_row(&mut self, data: &[f32], recon: &[f32]) {
+    /// Adds one row's sums; returns the row's (squared error, sum of
+    /// squares).
+    pub fn add_row(&mut self, data: &[f32], recon: &[f32]) -> (f64, f64) {
         let [sse, sq, mx, me] = row_sums(data, recon);
         self.sse += sse;
         self.sumsq += sq;
         self.data_max = self.data_max.max(mx);
         self.max_abs_err = self.max_abs_err.max(me);
+        (sse, sq)
     }
 
     /// Adds the sums of later rows.

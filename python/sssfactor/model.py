@@ -21,6 +21,9 @@ def dequantize_tucker(header, s, filters):
         "beta": (H, W, C * (P + 1)),
         "h": (T * KH, KW, 1),
     }
+    refined = q.get("refined_rows", 0)
+    if refined:
+        grids["row_exp"] = (H, W, 1)
     S = header.get("exit_terms", 0)
     if S:
         grids["exit_u"] = (H, W, S)
@@ -39,12 +42,23 @@ def dequantize_tucker(header, s, filters):
     if np.any(m_code < 0) or np.any(m_code >= 0x7F800000 >> 15):
         raise FormatError("a row maximum's code is not a finite f32's")
     m = (m_code.astype(np.uint32) << np.uint32(15)).view(np.float32).astype(np.float64)
+    # each row's steps: the file's times 2^-e_r (exact)
+    if refined:
+        e = codes["row_exp"].reshape(-1)
+        if np.any(e < 0) or np.any(e > 255):
+            raise FormatError("section row_exp: a step exponent outside 0..=255")
+        if int(np.count_nonzero(e)) != refined:
+            raise FormatError("section row_exp: the count of refined rows disagrees with the header")
+    else:
+        e = np.zeros(H * W, np.int64)
+    f_step = np.ldexp(float(q["f_step"]), -e.astype(np.int32))
+    beta_step = np.ldexp(float(q["beta_step"]), -e.astype(np.int32))
     g = s["g"]
     fq = codes["f"].reshape(H * W, T).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = (fq * q["f_step"]) / (m[:, None] * g[None, :])
+        f = (fq * f_step[:, None]) / (m[:, None] * g[None, :])
         bq = codes["beta"].reshape(H * W, C * (P + 1)).astype(np.float64)
-        beta = (bq * q["beta_step"]) / m[:, None]
+        beta = (bq * beta_step[:, None]) / m[:, None]
     f[(m[:, None] == 0.0) | (g[None, :] == 0.0)] = 0.0
     beta[m == 0.0] = 0.0
     steps = np.repeat(np.asarray(q["h_steps"], np.float64), KH * KW)

@@ -109,8 +109,12 @@ pub fn fit_maps(
                     .collect();
                 let row = &buf[i * len..(i + 1) * len];
                 for (ch, fit) in out.iter_mut().enumerate() {
+                    // a profile is never negative: a negative value (noise
+                    // in a capture, a quantized model's rounding in the
+                    // dim tails) says no light, and would pull the fit
+                    // towards a flat profile
                     let values: Vec<f64> = (0..kh * kw)
-                        .map(|d| row[d * c + ch] as f64 * scale)
+                        .map(|d| (row[d * c + ch] as f64 * scale).max(0.0))
                         .collect();
                     *fit = window.fit(&values, &valid);
                 }

@@ -50,6 +50,24 @@ impl RowFitter {
         self.solve(self.degree, beta)
     }
 
+    /// [`RowFitter::fit`] for coefficients stored as `round` rounds them
+    /// (a quantized file's codes): the candidates are judged after that
+    /// rounding, and the back-substitution solution is kept only while
+    /// rounding it costs at most `tolerance` of the residual. Returns the
+    /// squared error of the coefficients as `round` leaves them, and
+    /// leaves the unrounded chosen coefficients in `beta`.
+    pub fn fit_rounded(
+        &mut self,
+        x: &[f64],
+        targets: &[f64],
+        beta: &mut [f64],
+        round: &dyn Fn(f64) -> f64,
+        tolerance: f64,
+    ) -> Result<f64> {
+        self.factor(x, targets);
+        self.solve_with(self.degree, beta, round, tolerance)
+    }
+
     /// The QR of [X | Y] at this fitter's degree, for [`RowFitter::solve`].
     pub fn factor(&mut self, x: &[f64], targets: &[f64]) {
         let (c, np) = (self.channels, self.degree + 1);
@@ -72,6 +90,19 @@ impl RowFitter {
     /// off the same reflected columns share one view of the QR; split, each
     /// part would re-derive it.)
     pub fn solve(&self, degree: usize, beta: &mut [f64]) -> Result<f64> {
+        self.solve_with(degree, beta, &|b| b as f32 as f64, 0.01)
+    }
+
+    /// [`RowFitter::solve`] with coefficients stored as `round` leaves
+    /// them, the direct solution kept while rounding costs at most
+    /// `tolerance` of the residual.
+    fn solve_with(
+        &self,
+        degree: usize,
+        beta: &mut [f64],
+        round: &dyn Fn(f64) -> f64,
+        tolerance: f64,
+    ) -> Result<f64> {
         assert!(degree <= self.degree, "degree above the factored one");
         let (c, np, top) = (self.channels, degree + 1, self.degree + 1);
         let qr = &self.qr;
@@ -87,7 +118,7 @@ impl RowFitter {
         let rounded_misfit = |ch: usize, b: &[f64]| -> f64 {
             (0..m)
                 .map(|i| {
-                    let fitted: f64 = (i..np).map(|j| qr.r(i, j) * (b[j] as f32) as f64).sum();
+                    let fitted: f64 = (i..np).map(|j| qr.r(i, j) * round(b[j])).sum();
                     (fitted - qr.r(i, top + ch)).powi(2)
                 })
                 .sum()
@@ -130,7 +161,7 @@ impl RowFitter {
             let fine = (0..c).all(|ch| {
                 let (resid, total) = channel_scale[ch];
                 rounded_misfit(ch, &beta[ch * np..(ch + 1) * np])
-                    <= 0.01 * resid + (4.0 * F32_ROUNDING).powi(2) * total
+                    <= tolerance * resid + (4.0 * F32_ROUNDING).powi(2) * total
             });
             if fine {
                 return Ok(error(beta));

@@ -78,11 +78,15 @@ fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
         ("g", ElemType::F64, t),
         ("h", ElemType::F32, t * k),
         ("beta", ElemType::F32, n * s.c * np),
+        ("row_exp", ElemType::U32, n),
         ("exit_u", ElemType::F32, n * h.exit_terms as u64),
         ("exit_v", ElemType::F32, h.exit_terms as u64 * k * s.c),
     ]
     .into_iter()
     .filter(|(name, _, _)| h.exit_terms > 0 || !name.starts_with("exit_"))
+    .filter(|(name, _, _)| {
+        *name != "row_exp" || h.quantization.as_ref().is_some_and(|q| q.refined_rows > 0)
+    })
     .collect()
 }
 

@@ -48,6 +48,7 @@ fn grid(h: &Header, name: &str) -> Option<Grid> {
             cols: s.kw as usize,
             elems: 1,
         }),
+        "row_exp" => per_row(1),
         "exit_u" => per_row(h.exit_terms),
         "exit_v" => Some(Grid {
             rows: h.exit_terms * s.kh as usize,
@@ -123,6 +124,12 @@ pub(super) fn sections<'a>(
     ]
     .into_iter()
     .chain(
+        h.quantization
+            .as_ref()
+            .is_some_and(|q| q.refined_rows > 0)
+            .then(|| coded("row_exp", codes.row_exp.iter().map(|&e| e as i64).collect())),
+    )
+    .chain(
         (h.exit_terms > 0)
             .then(|| {
                 [
@@ -190,12 +197,45 @@ pub(super) fn decode(
         ))
     };
     let mut sections = sections;
-    let exit = if header.exit_terms > 0 && sections.len() == 8 {
-        let v = sections.pop().expect("8 sections");
-        let u = sections.pop().expect("8 sections");
+    let refined = q.refined_rows > 0;
+    let want = 6 + refined as usize + 2 * (header.exit_terms > 0) as usize;
+    if sections.len() != want {
+        return Err(bad(format!(
+            "a version-2 Tucker file has 6 sections, 1 more with refined rows and 2 with \
+             exit terms: this one has {}",
+            sections.len()
+        )));
+    }
+    let exit = if header.exit_terms > 0 {
+        let v = sections.pop().expect("counted");
+        let u = sections.pop().expect("counted");
         Some((u, v))
     } else {
         None
+    };
+    let row_exp = if refined {
+        let e = codes_of(&sections.pop().expect("counted"))?;
+        if let Some(i) = e
+            .iter()
+            .position(|&e| !(0..=crate::quant::ROW_EXP_LIMIT as i64).contains(&e))
+        {
+            return Err(bad(format!(
+                "row {i}'s step exponent is {}, not in 0..={}",
+                e[i],
+                crate::quant::ROW_EXP_LIMIT
+            )));
+        }
+        let e: Vec<u32> = e.into_iter().map(|e| e as u32).collect();
+        let count = e.iter().filter(|&&e| e > 0).count() as u64;
+        if count != q.refined_rows {
+            return Err(bad(format!(
+                "{count} rows have a step exponent, the header says {}",
+                q.refined_rows
+            )));
+        }
+        e
+    } else {
+        Vec::new()
     };
     let [row_max, row_shift, f, g, h, beta]: [ReadSection; 6] = sections
         .try_into()
@@ -263,6 +303,7 @@ pub(super) fn decode(
         )?,
         exit_u,
         exit_v,
+        row_exp,
     };
     let mut parts = values(header, q, &g, &codes);
     parts.row_shift = shifts
@@ -285,14 +326,18 @@ fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts 
         .iter()
         .map(|&c| dequant::row_max_value(c))
         .collect();
+    // each row's steps: the file's, or finer by its exponent
+    let exponent = |r: usize| codes.row_exp.get(r).copied().unwrap_or(0);
     let f = codes
         .f
         .chunks_exact(t.max(1))
         .zip(&row_max)
-        .flat_map(|(row, &m)| {
+        .enumerate()
+        .flat_map(|(r, (row, &m))| {
+            let step = dequant::refined(q.f_step, exponent(r));
             row.iter()
                 .zip(g)
-                .map(move |(&c, &gj)| dequant::f_value(c, q.f_step, m, gj))
+                .map(move |(&c, &gj)| dequant::f_value(c, step, m, gj))
         })
         .collect();
     let k = s.offsets();
@@ -306,9 +351,10 @@ fn values(header: &Header, q: &Quantization, g: &[f64], codes: &Codes) -> Parts 
         .beta
         .chunks_exact(per_row.max(1))
         .zip(&row_max)
-        .flat_map(|(row, &m)| {
-            row.iter()
-                .map(move |&c| dequant::beta_value(c, q.beta_step, m))
+        .enumerate()
+        .flat_map(|(r, (row, &m))| {
+            let step = dequant::refined(q.beta_step, exponent(r));
+            row.iter().map(move |&c| dequant::beta_value(c, step, m))
         })
         .collect();
     let exit_u = codes

@@ -242,16 +242,47 @@ pub fn compress_resumable(
     };
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
-    let model = fit_pass::fit_colours(&op, factors, opts, source, ckpt, fit_resume)?;
     let stop = || ckpt.interrupted();
-    let (model, exit) = exit_fit::fit(
-        model,
-        source,
-        opts.exit_terms,
-        opts.mem_budget,
-        progress,
-        &stop,
-    )?;
+    let mut round = match &fit_resume {
+        Some(r) => r.round(),
+        None => first_round(opts),
+    };
+    let mut fit_resume = fit_resume;
+    let mut exit = exit_fit::ExitStats::default();
+    let model = loop {
+        let model = fit_pass::fit_colours(
+            &op,
+            factors.clone(),
+            opts,
+            round,
+            source,
+            ckpt,
+            fit_resume.take(),
+        )?;
+        let (model, stats) = exit_fit::fit(
+            model,
+            source,
+            opts.exit_terms,
+            opts.quantize.map(|b| b * EXIT_U_SHARE),
+            opts.mem_budget,
+            progress,
+            &stop,
+        )?;
+        exit.passes += stats.passes;
+        exit.bytes_read += stats.bytes_read;
+        exit.sample_points = stats.sample_points;
+        exit.kept = stats.kept;
+        match next_round(opts, round, &model, &stats) {
+            None => break model,
+            Some(next) => round = next,
+        }
+    };
+    // the budget the file keeps is the caller's (a round with exit terms
+    // quantizes the Tucker terms to a share of it)
+    let mut model = model;
+    if let (Some(b), Some(q)) = (opts.quantize, model.header.quantization.as_mut()) {
+        q.budget = b;
+    }
     let fit_seconds = fit_start.elapsed().as_secs_f64();
     let (checkpoints_written, checkpoint_time) = ckpt.written();
     let stats = CompressStats {
@@ -268,6 +299,65 @@ pub fn compress_resumable(
         block_buffer_bytes: plan.buffer_bytes(),
     };
     Ok((model, stats))
+}
+
+/// The share of the file's budget that rounding the exit terms' u may
+/// take; the Tucker terms' quantization takes the rest.
+pub const EXIT_U_SHARE: f64 = 0.5;
+
+/// What the first fitting pass of a compression quantizes to: the file's
+/// budget, or with exit terms the Tucker terms' share of it measured
+/// against the *final* error, which the exit terms lower: first guessed
+/// at [`FIRST_EXIT_GAIN`] of the Tucker terms' own error.
+pub(crate) fn first_round(opts: &CompressOptions) -> fit_pass::Round {
+    let budget = opts.quantize.map(|b| {
+        if opts.exit_terms > 0 {
+            tucker_share(b)
+        } else {
+            b
+        }
+    });
+    fit_pass::Round { number: 1, budget }
+}
+
+/// The budget a file's Tucker terms are first quantized to when exit
+/// terms will follow, for a file budget of `budget` (the first fitting
+/// round of a compression with exit terms: docs/guarantees.md).
+pub fn tucker_share(budget: f64) -> f64 {
+    budget * (1.0 - EXIT_U_SHARE) * FIRST_EXIT_GAIN
+}
+
+/// The ratio of the final error (with exit terms) to the Tucker terms'
+/// error that the first round assumes (the presets measure 0.3–0.6).
+const FIRST_EXIT_GAIN: f64 = 0.5;
+
+/// After a round with exit terms: whether the file kept its budget (the
+/// quantized Tucker terms' added error plus the exit terms' rounding,
+/// against the final error without them: `exit_fit::fit` measures it), and
+/// if not, the next round: the Tucker terms' share from the gain the exit
+/// terms showed (10% under it), then f32 sections. A file is never
+/// written over its budget.
+fn next_round(
+    opts: &CompressOptions,
+    round: fit_pass::Round,
+    model: &Model,
+    stats: &exit_fit::ExitStats,
+) -> Option<fit_pass::Round> {
+    let budget = opts.quantize?;
+    let q = model.header.quantization.as_ref()?;
+    if !stats.kept || q.added_mse_fraction <= budget {
+        return None;
+    }
+    let next = match round.number {
+        1 => stats
+            .gain
+            .map(|gain| budget * (1.0 - EXIT_U_SHARE) * gain * 0.9),
+        _ => None,
+    };
+    Some(fit_pass::Round {
+        number: round.number + 1,
+        budget: next,
+    })
 }
 
 /// How a run is laid out: the solver `auto` picks, the bytes kept resident

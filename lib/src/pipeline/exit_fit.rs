@@ -53,6 +53,9 @@ pub struct ExitStats {
     pub bytes_read: u64,
     /// Whether the exit terms were kept (they lowered the error).
     pub kept: bool,
+    /// Quantized and kept: the final error without quantization (as
+    /// estimated: see [`fit`]) over the Tucker terms' error without it.
+    pub gain: Option<f64>,
 }
 
 /// `model` with `terms` exit terms fitted to `source` (the data it was
@@ -63,6 +66,7 @@ pub fn fit(
     model: Model,
     source: &dyn RowSource,
     terms: usize,
+    u_budget: Option<f64>,
     mem_budget: u64,
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
@@ -75,8 +79,23 @@ pub fn fit(
         return Ok((model, stats));
     }
     progress.stage("exit terms: basis");
-    let sample_bytes = (MAX_SAMPLE * kc * 8) as u64;
-    let sample = Sample::of(&model, source, (mem_budget / 4).min(sample_bytes))?;
+    // the sample is the same for any budget (so is the file); a budget
+    // that cannot hold it beside the model is refused
+    let patches = Sample::patches(&shape);
+    let points: usize = patches.iter().map(|p| p.2 * p.3).sum();
+    let sample_bytes = (points * kc * 8) as u64;
+    let needed = model.resident_bytes() + sample_bytes + crate::budget::BASELINE;
+    if mem_budget < needed {
+        return Err(Error::Budget {
+            budget: mem_budget,
+            needed,
+            what: format!(
+                "the model and the exit terms' basis sample ({points} exit points of {kc} \
+                 values)"
+            ),
+        });
+    }
+    let sample = Sample::of(&model, source, &patches)?;
     stats.sample_points = sample.vectors.nrows();
     let mut v = basis(&sample.vectors, terms)?;
     drop(sample);
@@ -92,7 +111,7 @@ pub fn fit(
     )?;
     // quantizing: v is rounded first (fine steps: its values are few),
     // so that u is fitted against the v the file holds
-    let budget = model.header.quantization.as_ref().map(|q| q.budget);
+    let budget = model.header.quantization.as_ref().and(u_budget);
     let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
     let (p, paper) = project(&model, source, &plan, &v, terms, progress, stop)?;
     let entries = shape.element_count().unwrap_or(1);
@@ -101,13 +120,11 @@ pub fn fit(
     stats.bytes_read += shape.f32_bytes();
     let grams = Grams::new(&shape, &v, terms);
     let mut u = solve(&grams, &p);
-    let u_codes = budget.map(|b| {
-        // the error with u unquantized: what the paper's model leaves, less
-        // what each exit point's least squares removes (p^T G^-1 p)
-        let removed: f64 = p.iter().zip(&u).map(|(a, b)| a * b).sum();
-        let sse = (paper.sse - removed).max(0.0);
-        quantize_u(&mut u, &grams, sse, b)
-    });
+    // the error with u unquantized: what the paper's model leaves, less
+    // what each exit point's least squares removes (p^T G^-1 p)
+    let removed: f64 = p.iter().zip(&u).map(|(a, b)| a * b).sum();
+    let before_u = (paper.sse - removed).max(0.0);
+    let u_codes = budget.map(|b| quantize_u(&mut u, &grams, before_u, b));
     let mut v32 = vec![0.0f32; terms * kc];
     for (i, row) in v.chunks_exact(terms).enumerate() {
         for (s, &x) in row.iter().enumerate() {
@@ -155,7 +172,63 @@ pub fn fit(
     h.fit.max_abs_err = report.max_abs_err;
     h.passes += stats.passes;
     stats.kept = true;
+    if let Some(q) = h.quantization.as_mut() {
+        let final_sse = report.rmse * report.rmse * entries as f64;
+        stats.gain = Some(whole_budget(
+            q, &h.fit, final_sse, before_u, entries, u_budget,
+        ));
+    }
     Ok((extended, stats))
+}
+
+/// Restates a quantized file's budget for the whole model, exit terms
+/// included, and returns the gain (final error without quantization over
+/// the Tucker terms' error without it).
+///
+/// Quantizing added A = (the Tucker terms' quantized error − their
+/// unquantized error) and U (rounding u, exact from each exit point's
+/// least squares: `exit_added_mse_fraction` × the error before it). The
+/// same model unquantized would end near final − A − U: the exit terms,
+/// fitted to the quantized terms' error, can only have removed some of A,
+/// so this estimate is low, and the fraction (A + U) / (final − A − U)
+/// that becomes `added_mse_fraction` is, if anything, high. `unquantized`
+/// becomes that estimate; `tucker_added_mse_fraction` keeps the Tucker
+/// terms' own figure, and `budget` becomes the file's (`u_budget` was its
+/// share for u).
+fn whole_budget(
+    q: &mut crate::quant::Quantization,
+    fit: &crate::model::FitStats,
+    final_sse: f64,
+    before_u: f64,
+    entries: u64,
+    u_budget: Option<f64>,
+) -> f64 {
+    let n = entries.max(1) as f64;
+    let base_q = fit_sse(q.unquantized.rmse, n) * (1.0 + q.added_mse_fraction);
+    let base_u = fit_sse(q.unquantized.rmse, n);
+    let added_tucker = base_q - base_u;
+    let added_u = q.exit_added_mse_fraction * before_u;
+    let unquantized = (final_sse - added_tucker - added_u).max(f64::MIN_POSITIVE);
+    q.tucker_added_mse_fraction = Some(q.added_mse_fraction);
+    q.added_mse_fraction = (final_sse - unquantized) / unquantized;
+    let rmse = (unquantized / n).sqrt();
+    q.unquantized = crate::quant::Unquantized {
+        rmse,
+        psnr: 20.0 * (fit.data_max / rmse).log10(),
+        relative_rmse: rmse / fit.data_rms,
+    };
+    if let Some(b) = u_budget {
+        q.budget = b / super::compress::EXIT_U_SHARE;
+    }
+    if base_u > 0.0 {
+        unquantized / base_u
+    } else {
+        1.0
+    }
+}
+
+fn fit_sse(rmse: f64, entries: f64) -> f64 {
+    rmse * rmse * entries
 }
 
 /// Error vectors of exit points: a row of K·C values per point,
@@ -165,17 +238,17 @@ struct Sample {
 }
 
 impl Sample {
-    /// The vectors of exit points whose whole window of entry points lies
-    /// on the grid (a vector near the border is cut off, so it would skew
-    /// the basis; its point still gets its least-squares u later): all of
-    /// them if they fit in `memory` bytes, else those of square patches
+    /// The exit points whose error vectors choose the basis, as patches
+    /// (y0, x0, height, width): those whose whole window of entry points
+    /// lies on the grid (a vector near the border is cut off, so it would
+    /// skew the basis; its point still gets its least-squares u later):
+    /// all of them if they are at most [`MAX_SAMPLE`], else square patches
     /// spread over that interior by a golden-ratio stride. A grid with no
-    /// such interior uses every point.
-    fn of(model: &Model, source: &dyn RowSource, memory: u64) -> Result<Self> {
-        let shape = source.shape();
+    /// such interior uses every point. The same for any memory budget, so
+    /// that the file is.
+    fn patches(shape: &Shape) -> Vec<(usize, usize, usize, usize)> {
         let (h, w) = (shape.h as usize, shape.w as usize);
         let (kh, kw) = (shape.kh as usize, shape.kw as usize);
-        let kc = shape.offsets() * shape.channels();
         // exit rows oy whose entries oy - dy + ry are on the grid for every dy
         let interior = |n: usize, k: usize| {
             let (lo, hi) = (k - 1 - k / 2, n.saturating_sub(k / 2));
@@ -183,8 +256,8 @@ impl Sample {
         };
         let ((y_lo, y_hi), (x_lo, x_hi)) = (interior(h, kh), interior(w, kw));
         let (ih, iw) = (y_hi - y_lo, x_hi - x_lo);
-        let fits = (memory / (kc as u64 * 8)).max(1) as usize;
-        let patches: Vec<(usize, usize, usize, usize)> = if ih * iw <= fits {
+        let fits = MAX_SAMPLE;
+        if ih * iw <= fits {
             vec![(y_lo, x_lo, ih, iw)]
         } else {
             let (ph, pw) = (PATCH.min(ih), PATCH.min(iw));
@@ -198,11 +271,21 @@ impl Sample {
                 .filter(|o| seen.insert(*o))
                 .map(|o| (y_lo + o / nx, x_lo + o % nx, ph, pw))
                 .collect()
-        };
+        }
+    }
+
+    /// The error vectors of the points of `patches`.
+    fn of(
+        model: &Model,
+        source: &dyn RowSource,
+        patches: &[(usize, usize, usize, usize)],
+    ) -> Result<Self> {
+        let shape = source.shape();
+        let kc = shape.offsets() * shape.channels();
         let points: usize = patches.iter().map(|p| p.2 * p.3).sum();
         let mut vectors = Mat::<f64>::zeros(points, kc);
         let mut at = 0;
-        for &(y0, x0, ph, pw) in &patches {
+        for &(y0, x0, ph, pw) in patches {
             patch_vectors(model, source, (y0, x0, ph, pw), &mut vectors, at)?;
             at += ph * pw;
         }

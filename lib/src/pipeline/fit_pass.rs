@@ -50,6 +50,16 @@ pub(super) struct FitChunk {
     /// ...and the largest magnitudes of f and beta in Rd units (the values
     /// the codes round), to notice a code saturating.
     pub extremes: [f64; 2],
+    /// Quantizing: rows given finer steps than the file's, and rows whose
+    /// error no step of theirs brought within the budget.
+    pub refined: u64,
+    pub unmet: u64,
+    /// Unquantized: each row's (squared error, sum of squares), and with
+    /// [`FitPass::slopes`] the mean square slope of its colours in x
+    /// ([`crate::fit::poly::mean_square_slope`]), for the choice of steps
+    /// on a sample.
+    pub row_errors: Vec<(f64, f64)>,
+    pub row_slopes: Vec<f64>,
 }
 
 /// What the fitting pass has produced for rows `..next_row`.
@@ -65,6 +75,8 @@ struct Output {
     zero_rows: u64,
     codes: Codes,
     extremes: [f64; 2],
+    refined: u64,
+    unmet: u64,
     /// Quantizing: the steps of this attempt, and the attempt (1, 2, ...).
     quant: Option<(Steps, usize)>,
 }
@@ -82,6 +94,8 @@ impl Output {
             zero_rows: 0,
             codes: Codes::default(),
             extremes: [0.0; 2],
+            refined: 0,
+            unmet: 0,
             quant,
         }
     }
@@ -114,7 +128,7 @@ fn f64_array(v: &[f64]) -> Array<'_> {
 }
 
 /// The fitting pass's record: the factors it works from and its output.
-fn record<'a>(factors: &'a Factors, out: &'a Output) -> Record<'a> {
+fn record<'a>(factors: &'a Factors, out: &'a Output, round: Round) -> Record<'a> {
     let e = &out.errors;
     let mut arrays = vec![
         ("g", f64_array(&factors.g)),
@@ -139,7 +153,13 @@ fn record<'a>(factors: &'a Factors, out: &'a Output) -> Record<'a> {
         "stored": matches!(factors.coefficients, RowCoefficients::Stored(_)),
         "report": factors.report,
     });
+    // null: f32 sections (not quantizing, or quantizing could not meet
+    // its budget)
+    meta["steps"] = serde_json::Value::Null;
+    meta["round"] = json!(round);
     if let Some((steps, attempt)) = &out.quant {
+        meta["refined"] = json!(out.refined);
+        meta["unmet"] = json!(out.unmet);
         meta["steps"] = json!(steps);
         meta["attempt"] = json!(attempt);
         meta["extremes"] = json!(out.extremes);
@@ -153,6 +173,10 @@ fn record<'a>(factors: &'a Factors, out: &'a Output) -> Record<'a> {
             (
                 "codes_beta",
                 Array::U32(Cow::Owned(as_u32(&out.codes.beta))),
+            ),
+            (
+                "codes_row_exp",
+                Array::U32(Cow::Borrowed(&out.codes.row_exp)),
             ),
         ]);
     }
@@ -189,15 +213,19 @@ fn load(
     };
     let e = r.f64s_or_infinite("errors", 4)?;
     let shifts = r.u32s("row_shift", next_row * 2)?;
+    // a quantized fit's record has its steps, or null where quantizing
+    // gave way to f32 sections
     let quant = match opts.quantize {
         None => None,
-        Some(_) => {
-            let steps: Steps = r.meta("steps")?;
-            if steps.h.len() != t {
-                return Err(r.invalid(format!("{} h steps for T = {t}", steps.h.len())));
+        Some(_) => match r.meta::<Option<Steps>>("steps")? {
+            None => None,
+            Some(steps) => {
+                if steps.h.len() != t {
+                    return Err(r.invalid(format!("{} h steps for T = {t}", steps.h.len())));
+                }
+                Some((steps, r.meta("attempt")?))
             }
-            Some((steps, r.meta("attempt")?))
-        }
+        },
     };
     let quantized = quant.is_some();
     let mut out = Output::new(n, width, quant);
@@ -222,8 +250,19 @@ fn load(
             f: as_i32(r.u32s("codes_f", next_row * t)?),
             h: Vec::new(),
             beta: as_i32(r.u32s("codes_beta", next_row * width)?),
+            row_exp: r.u32s("codes_row_exp", next_row)?,
             ..Default::default()
         };
+        if let Some(i) = out
+            .codes
+            .row_exp
+            .iter()
+            .position(|&e| e > crate::quant::ROW_EXP_LIMIT)
+        {
+            return Err(r.invalid(format!("row {i}'s step exponent is out of range")));
+        }
+        out.refined = r.meta("refined")?;
+        out.unmet = r.meta("unmet")?;
     }
     out.zero_rows = r.meta("zero_rows")?;
     Ok((factors, out))
@@ -237,12 +276,31 @@ pub fn resume_factors(
     opts: &CompressOptions,
     channels: usize,
 ) -> Result<(Factors, Resumed)> {
+    let round: Round = r.meta("round")?;
     let (factors, out) = load(r, op, opts, channels)?;
-    Ok((factors, Resumed(out)))
+    Ok((factors, Resumed(out, round)))
 }
 
-/// The output of an interrupted fitting pass.
-pub struct Resumed(Output);
+/// The output of an interrupted fitting pass, and its round.
+pub struct Resumed(Output, Round);
+
+impl Resumed {
+    /// Which round of fitting the interrupted pass was.
+    pub fn round(&self) -> Round {
+        self.1
+    }
+}
+
+/// Which fitting pass of a compression this is and the budget it fits
+/// the Tucker terms' quantization to: with exit terms, a share of the
+/// file's budget that the exit terms' gain decides, and a second round
+/// where the first one's share proved too large (`pipeline::compress`);
+/// None where the sections are f32.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Round {
+    pub number: usize,
+    pub budget: Option<f64>,
+}
 
 /// Runs the fitting pass and assembles the model, checkpointing through
 /// `ckpt`, continuing `resumed` if given.
@@ -250,6 +308,7 @@ pub fn fit_colours(
     op: &AlignedOperator<'_>,
     factors: Factors,
     opts: &CompressOptions,
+    round: Round,
     source: &dyn RowSource,
     ckpt: &Checkpointer,
     resumed: Option<Resumed>,
@@ -283,12 +342,15 @@ pub fn fit_colours(
         dims: (k, c, t),
         degree: opts.degree,
         quant: None,
-        unquantized_too: true,
+        // each row's bound is the file's budget (with exit terms the
+        // Tucker terms' own share is smaller: `round.budget`)
+        budget: opts.quantize.unwrap_or(0.0),
+        slopes: false,
     };
     let mut out = match resumed {
-        Some(Resumed(out)) => out,
+        Some(Resumed(out, _)) => out,
         None => {
-            let quant = match opts.quantize {
+            let quant = match round.budget {
                 Some(budget) => {
                     op.progress().stage("choosing quantization steps");
                     Some((
@@ -306,11 +368,12 @@ pub fn fit_colours(
             };
             let out = Output::new(n, c * np, quant);
             // the factorization is a unit of its own
-            ckpt.unit(op.counts(), || record(&factors, &out))?;
+            ckpt.unit(op.counts(), || record(&factors, &out, round))?;
             out
         }
     };
     op.progress().stage("colour regression");
+    let budget = round.budget;
     let quantizer = loop {
         let quantizer = out
             .quant
@@ -336,44 +399,52 @@ pub fn fit_colours(
                     out.codes.row_max.extend_from_slice(&chunk.codes.row_max);
                     out.codes.f.extend_from_slice(&chunk.codes.f);
                     out.codes.beta.extend_from_slice(&chunk.codes.beta);
+                    out.codes.row_exp.extend_from_slice(&chunk.codes.row_exp);
                     for (e, c) in out.extremes.iter_mut().zip(chunk.extremes) {
                         *e = e.max(c);
                     }
                     out.zero_rows += chunk.zero_rows;
+                    out.refined += chunk.refined;
+                    out.unmet += chunk.unmet;
                     Ok(())
                 }
                 Step::BlockEnd { next_row } => {
                     out.next_row = next_row;
-                    ckpt.unit(op.counts(), || record(&factors, &out))
+                    ckpt.unit(op.counts(), || record(&factors, &out, round))
                 }
             },
         )?;
         let Some((steps, attempt)) = &out.quant else {
             break quantizer;
         };
+        let budget = budget.expect("quantizing");
         let added = added_fraction(&out.errors, &out.errors0);
-        let budget = opts.quantize.expect("quantizing");
         let saturated = steps.saturated(out.extremes);
-        if !saturated && (added <= budget || steps.precision_limited) || *attempt >= MAX_ATTEMPTS {
+        if !saturated && added <= budget {
             break quantizer;
         }
-        // the sample misjudged: again, with steps no code saturates at, or
-        // finer ones
-        let next = if saturated {
-            steps.floored(out.extremes)
+        let next = if *attempt >= MAX_ATTEMPTS {
+            // no steps met the budget: the file is written with f32
+            // sections (a file is never written over its budget)
+            None
+        } else if saturated {
+            // a code saturated (a row brighter than the sample's): steps
+            // that hold it
+            Some((steps.floored(out.extremes), attempt + 1))
         } else {
-            steps.finer()
+            // rows no step of their own could bring within the budget
+            // (the shared h costs them): finer steps everywhere
+            Some((steps.finer(), attempt + 1))
         };
-        let quant = Some((next, attempt + 1));
-        out = Output::new(n, c * np, quant);
-        ckpt.unit(op.counts(), || record(&factors, &out))?;
+        out = Output::new(n, c * np, next);
+        ckpt.unit(op.counts(), || record(&factors, &out, round))?;
     };
     let entries = shape.element_count().unwrap_or(1);
     let fit = out.errors.stats(entries, out.zero_rows);
     let (quantization, codes, f, h) = match (quantizer, out.quant) {
         (Some(q), Some((_, attempt))) => {
             let info = Quantization {
-                budget: opts.quantize.expect("quantizing"),
+                budget: budget.expect("quantizing"),
                 f_step: q.steps.f,
                 beta_step: q.steps.beta,
                 h_steps: q.steps.h,
@@ -391,11 +462,16 @@ pub fn fit_colours(
                 exit_u_step: 0.0,
                 exit_v_steps: Vec::new(),
                 exit_added_mse_fraction: 0.0,
+                tucker_added_mse_fraction: None,
+                refined_rows: out.refined,
             };
-            let codes = Codes {
+            let mut codes = Codes {
                 h: q.h_codes,
                 ..out.codes
             };
+            if out.refined == 0 {
+                codes.row_exp = Vec::new();
+            }
             (Some(info), Some(codes), out.f, q.h)
         }
         _ => (None, None, stored.unwrap_or(out.f), h32),
@@ -432,7 +508,10 @@ pub fn fit_colours(
 /// Fitting passes a quantized fit makes at most to meet its budget.
 const MAX_ATTEMPTS: usize = 3;
 
-/// (SSE quantized) / (SSE unquantized) − 1; 0 when both are 0.
+/// (SSE quantized) / (SSE unquantized) − 1: what quantizing added, as a
+/// fraction. 0 when neither has an error; infinite when only the
+/// quantized model has one (an exact model cannot be quantized within a
+/// fraction of no error: such a fit is written with f32 sections).
 pub(super) fn added_fraction(quantized: &ErrorSums, unquantized: &ErrorSums) -> f64 {
     if unquantized.sse > 0.0 {
         quantized.sse / unquantized.sse - 1.0
@@ -458,9 +537,11 @@ pub(super) struct FitPass<'a> {
     pub degree: usize,
     /// Quantizing: the steps and the quantized terms...
     pub quant: Option<&'a Quantizer>,
-    /// ...and whether to fit each row unquantized too (to measure what
-    /// quantizing added: the full pass does, a sample's trial need not).
-    pub unquantized_too: bool,
+    /// ...and the fraction of each row's unquantized error its
+    /// quantization may add.
+    pub budget: f64,
+    /// Unquantized: whether to measure each row's colour slopes.
+    pub slopes: bool,
 }
 
 /// Per-row work space of the fitting pass.
@@ -518,6 +599,10 @@ impl FitPass<'_> {
             zero_rows: 0,
             codes: Codes::default(),
             extremes: [0.0; 2],
+            refined: 0,
+            unmet: 0,
+            row_errors: Vec::new(),
+            row_slopes: Vec::new(),
         };
         let mut w = Work {
             scratch: RowScratch::new(k, self.degree),
@@ -531,6 +616,7 @@ impl FitPass<'_> {
             out.codes.f = vec![0; rows * t];
             out.codes.beta = vec![0; rows * c * np];
             out.codes.row_max = vec![0; rows];
+            out.codes.row_exp = vec![0; rows];
         }
         for r in 0..rows {
             let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
@@ -547,26 +633,38 @@ impl FitPass<'_> {
                 None => {
                     let b = &mut out.beta[r * c * np..(r + 1) * c * np];
                     self.fit_row(raw, align, f_row, &mut w, b)?;
-                    out.errors.add_row(raw, &w.recon);
+                    let sums = out.errors.add_row(raw, &w.recon);
+                    out.row_errors.push(sums);
+                    if self.slopes {
+                        let slope = if align.is_zero() {
+                            0.0
+                        } else {
+                            crate::fit::poly::mean_square_slope(&w.scratch.mean, b, c)
+                        };
+                        out.row_slopes.push(slope);
+                    }
                 }
                 Some(q) => {
                     let rc = r * c * np..(r + 1) * c * np;
                     let row = RowOut {
                         max_code: &mut out.codes.row_max[r],
+                        exponent: &mut out.codes.row_exp[r],
                         f_codes: &mut out.codes.f[r * t..(r + 1) * t],
                         beta_codes: &mut out.codes.beta[rc.clone()],
                         f: &mut out.f[r * t..(r + 1) * t],
                         beta: &mut out.beta[rc],
                         extremes: &mut out.extremes,
                     };
-                    let (qa, sse0) = self.fit_row_quantized(raw, align, f_row, q, &mut w, row)?;
-                    out.align[r] = qa;
-                    out.errors0.sse += sse0;
+                    let fitted = self.fit_row_quantized(raw, align, f_row, q, &mut w, row)?;
+                    out.align[r] = fitted.align;
+                    out.errors0.sse += fitted.sse0;
+                    out.refined += (out.codes.row_exp[r] > 0) as u64;
+                    out.unmet += (!fitted.met) as u64;
                     out.errors.add_row(raw, &w.recon);
                 }
             }
         }
-        if self.unquantized_too {
+        if self.quant.is_some() {
             out.errors0.sumsq = out.errors.sumsq;
             out.errors0.data_max = out.errors.data_max;
         }
@@ -611,11 +709,23 @@ impl FitPass<'_> {
     /// One row, quantized: the maximum rounded to its code, f to its codes,
     /// the colours fitted against the mean those reconstruct and rounded
     /// to theirs; codes and values into `out`, the reconstruction into
-    /// `w.recon`. Returns the row's alignment with the quantized maximum,
-    /// and (if [`FitPass::unquantized_too`]) the squared error of the same
-    /// row fitted unquantized, from that fit's least-squares residual
-    /// ([`RowFitter::fit`]: the error of its f32 coefficients, exactly), so
-    /// the unquantized row is never reconstructed.
+    /// `w.recon`.
+    ///
+    /// The row keeps a promise of its own: the same row fitted
+    /// unquantized has squared error sse0 (from that fit's least-squares
+    /// residual, [`RowFitter::fit`]: the error of its f32 coefficients,
+    /// exactly, so the unquantized row is never reconstructed), and the
+    /// quantized row may add at most [`ROW_SLACK`] × `budget` × (sse0 +
+    /// the f32 rounding floor of its values, [`FLOOR`]; and at least a
+    /// sixteenth of the sample's median relative error,
+    /// `Steps::row_relative_floor`). Where the
+    /// file's steps add more, the row's steps are made finer by a power
+    /// of two, 2^-e (its exponent e, the file's `row_exp`), with the
+    /// smallest e that meets the bound: e = 1, 2, 4, ... then bisection,
+    /// up to the e at which its codes hold 2^-24 of its largest value
+    /// (finer keeps no more than f32 has). A row that no e brings within
+    /// its bound (the shared h costs it) is counted as unmet. The file's
+    /// total is the pass's business ([`fit_colours`]).
     fn fit_row_quantized(
         &self,
         raw: &[f32],
@@ -624,61 +734,222 @@ impl FitPass<'_> {
         q: &Quantizer,
         w: &mut Work,
         out: RowOut<'_>,
-    ) -> Result<(RowAlign, f64)> {
+    ) -> Result<RowFitted> {
         let c = self.dims.1;
-        let steps = &q.steps;
         *out.max_code = dequant::row_max_code(align.max);
         let m = dequant::row_max_value(*out.max_code);
         let qa = RowAlign {
             max: m,
             shift: align.shift,
         };
-        let mut sse0 = 0.0;
+        *out.exponent = 0;
         if align.is_zero() {
-            if self.unquantized_too {
-                sse0 = raw.iter().map(|&v| (v as f64).powi(2)).sum();
-            }
             out.f_codes.fill(0);
             out.beta_codes.fill(0);
             out.f.fill(0.0);
             out.beta.fill(0.0);
-        } else {
-            if self.unquantized_too {
-                // the f32 file's fit of this row, exactly: its mean, its
-                // targets, so its f32 coefficients
-                let max = align.max as f64;
-                self.terms.mean_row(f_row, &mut w.scratch.mean);
-                self.aligner
-                    .gather_scaled(align.shift, raw, c, 1.0 / max, &mut w.targets);
-                let misfit = w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
-                sse0 = misfit * max * max;
-            }
-            for (j, (&f, g)) in f_row.iter().zip(&q.terms.g).enumerate() {
-                let v = g * f as f64 * align.max as f64;
-                out.extremes[0] = out.extremes[0].max(v.abs());
-                out.f_codes[j] = dequant::code(v, steps.f);
-                out.f[j] = dequant::f_value(out.f_codes[j], steps.f, m, *g);
-            }
-            q.terms.mean_row(out.f, &mut w.scratch.mean);
-            self.aligner
-                .gather_scaled(align.shift, raw, c, 1.0 / m as f64, &mut w.targets);
-            w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
-            let coded = out.beta_codes.iter_mut().zip(out.beta.iter_mut());
-            for ((code, b), &v) in coded.zip(&w.fitted) {
-                out.extremes[1] = out.extremes[1].max((v * m as f64).abs());
-                *code = dequant::code(v * m as f64, steps.beta);
-                *b = dequant::beta_value(*code, steps.beta, m);
-            }
+            colour_row(&self.aligner, qa, out.beta, c, &mut w.scratch, &mut w.recon);
+            let sse0 = raw.iter().map(|&v| (v as f64).powi(2)).sum();
+            return Ok(RowFitted {
+                align: qa,
+                sse0,
+                met: true,
+            });
         }
-        colour_row(&self.aligner, qa, out.beta, c, &mut w.scratch, &mut w.recon);
-        Ok((qa, sse0))
+        // the f32 file's fit of this row, exactly: its mean, its targets,
+        // so its f32 coefficients
+        let max = align.max as f64;
+        self.terms.mean_row(f_row, &mut w.scratch.mean);
+        self.aligner
+            .gather_scaled(align.shift, raw, c, 1.0 / max, &mut w.targets);
+        let misfit = w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
+        let sse0 = misfit * max * max;
+        let sumsq: f64 = raw.iter().map(|&v| (v as f64).powi(2)).sum();
+        let own = sse0.max(q.steps.row_relative_floor * sumsq) + sumsq * FLOOR;
+        let bound = sse0 + ROW_SLACK * self.budget * own;
+        let mut row = out;
+        let sse = self.quantize_row_at(0, raw, align, f_row, m, q, w, &mut row, true)?;
+        if sse <= bound {
+            return Ok(RowFitted {
+                align: qa,
+                sse0,
+                met: true,
+            });
+        }
+        // finer steps for this row alone
+        let top = self.finest_exponent(f_row, align, m, q, &w.fitted);
+        let mut best = (sse, 0u32);
+        let mut failed = 0u32;
+        let mut passed: Option<u32> = None;
+        let mut e = 1u32;
+        while e <= top {
+            let sse = self.quantize_row_at(e, raw, align, f_row, m, q, w, &mut row, false)?;
+            if sse < best.0 {
+                best = (sse, e);
+            }
+            if sse <= bound {
+                passed = Some(e);
+                break;
+            }
+            failed = e;
+            e = if e == top { top + 1 } else { (e * 2).min(top) };
+        }
+        if let Some(mut hi) = passed {
+            // the smallest passing exponent between the last failing one
+            // and the first passing one
+            let mut lo = failed;
+            while hi - lo > 1 {
+                let mid = lo + (hi - lo) / 2;
+                let sse = self.quantize_row_at(mid, raw, align, f_row, m, q, w, &mut row, false)?;
+                if sse <= bound {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            best = (0.0, hi);
+        }
+        // the chosen exponent's codes and reconstruction (the last one
+        // computed may be another)
+        self.quantize_row_at(best.1, raw, align, f_row, m, q, w, &mut row, false)?;
+        Ok(RowFitted {
+            align: qa,
+            sse0,
+            met: passed.is_some(),
+        })
     }
+
+    /// The exponent beyond which a row's finer steps keep nothing f32
+    /// does not: its f and beta codes then hold 2^-24 of the row's largest
+    /// f and beta (in Rd units; `beta` the unquantized fit's).
+    fn finest_exponent(
+        &self,
+        f_row: &[f32],
+        align: RowAlign,
+        m: f32,
+        q: &Quantizer,
+        beta: &[f64],
+    ) -> u32 {
+        let f_max = f_row
+            .iter()
+            .zip(&q.terms.g)
+            .map(|(&f, g)| (g * f as f64 * align.max as f64).abs())
+            .fold(0.0, f64::max);
+        let b_max = beta
+            .iter()
+            .map(|b| (b * m as f64).abs())
+            .fold(0.0, f64::max);
+        let exponent = |step: f64, max: f64| {
+            let floor = max * super::quantize::PRECISION;
+            if floor > 0.0 && step > floor {
+                (step / floor).log2().ceil() as u32
+            } else {
+                0
+            }
+        };
+        exponent(q.steps.f, f_max)
+            .max(exponent(q.steps.beta, b_max))
+            .clamp(1, crate::quant::ROW_EXP_LIMIT)
+    }
+
+    /// Quantizes one row with its f and beta steps 2^-e of the file's:
+    /// f to its codes, the colours fitted against the mean they
+    /// reconstruct (judged after rounding to beta's codes:
+    /// [`RowFitter::fit_rounded`]) and rounded; codes and values into
+    /// `row`, the reconstruction into `w.recon`. Returns the row's squared
+    /// error. `record` notes the magnitudes the codes round (at the file's
+    /// own steps, e = 0).
+    #[allow(clippy::too_many_arguments)]
+    fn quantize_row_at(
+        &self,
+        e: u32,
+        raw: &[f32],
+        align: RowAlign,
+        f_row: &[f32],
+        m: f32,
+        q: &Quantizer,
+        w: &mut Work,
+        row: &mut RowOut<'_>,
+        record: bool,
+    ) -> Result<f64> {
+        let c = self.dims.1;
+        let f_step = dequant::refined(q.steps.f, e);
+        let beta_step = dequant::refined(q.steps.beta, e);
+        *row.exponent = e;
+        for (j, (&f, g)) in f_row.iter().zip(&q.terms.g).enumerate() {
+            let v = g * f as f64 * align.max as f64;
+            if record {
+                row.extremes[0] = row.extremes[0].max(v.abs());
+            }
+            row.f_codes[j] = dequant::code(v, f_step);
+            row.f[j] = dequant::f_value(row.f_codes[j], f_step, m, *g);
+        }
+        q.terms.mean_row(row.f, &mut w.scratch.mean);
+        self.aligner
+            .gather_scaled(align.shift, raw, c, 1.0 / m as f64, &mut w.targets);
+        let mf = m as f64;
+        let round =
+            |b: f64| dequant::beta_value(dequant::code(b * mf, beta_step), beta_step, m) as f64;
+        w.fitter.fit_rounded(
+            &w.scratch.mean,
+            &w.targets,
+            &mut w.fitted,
+            &round,
+            self.budget,
+        )?;
+        let coded = row.beta_codes.iter_mut().zip(row.beta.iter_mut());
+        for ((code, b), &v) in coded.zip(&w.fitted) {
+            if record {
+                row.extremes[1] = row.extremes[1].max((v * mf).abs());
+            }
+            *code = dequant::code(v * mf, beta_step);
+            *b = dequant::beta_value(*code, beta_step, m);
+        }
+        let qa = RowAlign {
+            max: m,
+            shift: align.shift,
+        };
+        colour_row(&self.aligner, qa, row.beta, c, &mut w.scratch, &mut w.recon);
+        Ok(raw
+            .iter()
+            .zip(&w.recon)
+            .map(|(&x, &y)| (y as f64 - x as f64).powi(2))
+            .sum())
+    }
+}
+
+/// How many times the budget one row may add of its own error: its RMSE
+/// then stays within sqrt(1 + 8 · budget) of its unquantized fit's (1.08×
+/// at the default 2%). Rows' added errors scatter about the file's, so a
+/// bound at the budget itself would give a third of a file's rows finer
+/// steps (the chessboard4 preset's file grew by 15%, at 8 by 4%); the
+/// file's own total is held to the budget by the pass's measurement, and
+/// the per-row bound is there for the rows the file's steps would ruin
+/// (dim rows of data spanning 1e-30 to 1e30 keep their per-row error
+/// within 1.04× of the f32 file's on average).
+pub(super) const ROW_SLACK: f64 = 8.0;
+
+/// The f32 rounding floor of a row's values, as a fraction of their sum
+/// of squares: 2^-46 (each f32 value is within 2^-24 of its own
+/// magnitude; twice that, squared). A row fitted exactly is held to this,
+/// not to 0.
+pub(super) const FLOOR: f64 = 1.0 / (1u64 << 46) as f64;
+
+/// What one quantized row's fit reports.
+struct RowFitted {
+    /// Its alignment with the quantized maximum.
+    align: RowAlign,
+    /// The squared error of the same row fitted unquantized.
+    sse0: f64,
+    /// Whether its error met the budget.
+    met: bool,
 }
 
 /// Where one quantized row's codes and values go, and the largest
 /// magnitudes seen so far.
 struct RowOut<'a> {
     max_code: &'a mut u32,
+    exponent: &'a mut u32,
     f_codes: &'a mut [i32],
     beta_codes: &'a mut [i32],
     f: &'a mut [f32],

@@ -15,7 +15,10 @@ pub mod sweep;
 pub mod sweep_report;
 pub mod target;
 
-pub use compress::{CompressOptions, CompressStats, compress, compress_resumable, identity};
+pub use compress::{
+    CompressOptions, CompressStats, EXIT_U_SHARE, compress, compress_resumable, identity,
+    tucker_share,
+};
 pub use decode::{ModelRows, decode};
 pub use evaluate::{EvalReport, evaluate};
 pub use identity::Identity;

@@ -21,7 +21,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::fit_pass::{FitChunk, FitPass, added_fraction};
+use super::fit_pass::{FLOOR, FitChunk, FitPass, added_fraction};
 use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::metrics::ErrorSums;
@@ -43,6 +43,12 @@ pub struct Steps {
     /// Whether every step sits on its floor.
     pub precision_limited: bool,
     pub sample_rows: usize,
+    /// The least relative error (squared error over sum of squares) a
+    /// row's own bound is measured against: a sixteenth of the sample's
+    /// median, so that rows fitted far better than the rest are not
+    /// priced as if each were the file (see `fit_pass::ROW_SLACK`).
+    #[serde(default)]
+    pub row_relative_floor: f64,
 }
 
 impl Steps {
@@ -220,6 +226,51 @@ impl<'s> Sample<'s> {
     }
 }
 
+/// The largest share D that h's steps may take (below the one every code
+/// takes) so that rounding h, which every row shares, costs each row at
+/// most a quarter of the budget of its own error. In units of a row's
+/// maximum, rounding term j's K values by steps s_j moves the row's mean
+/// x by about Σ_j (g_j f_j)² s_j² / 12 (squared, at each offset), and its
+/// colours by that times their squared slope in x: K · S_r · Σ_j
+/// (g_j f_j)² s_j² / 12 in all, S_r the row's mean square slope summed
+/// over channels (about C for smooth colours, far more for the cancelling
+/// high-degree fits of rows whose mean takes few values). h's steps are
+/// sqrt(12 D / w_j), w_j = C · energy_j, so row r allows D ≤ budget/4 ·
+/// e_r / (K · S_r / C · Σ_j (g_j f_j)² / energy_j), e_r its error (with
+/// its f32 floor). The cap is the 1st percentile of the sample's rows (one
+/// freak row does not price every file; the rows it leaves out are still
+/// held to their bound by finer steps of their own where f and beta can
+/// make up for it). Dim rows are why it exists: h's steps follow the
+/// energy of the bright rows, while the relative error h's rounding causes
+/// is the same in every row.
+fn h_cap(
+    rows: &[(f64, f64, Vec<f64>)],
+    energy: &[f64],
+    scale_up: f64,
+    k_per_c: f64,
+    budget: f64,
+) -> f64 {
+    let mut caps: Vec<f64> = rows
+        .iter()
+        .filter_map(|(error, slope, coefficients)| {
+            let cost: f64 = coefficients
+                .iter()
+                .zip(energy)
+                .filter(|(_, e)| **e > 0.0)
+                .map(|(a, e)| a / (e * scale_up))
+                .sum::<f64>()
+                * k_per_c
+                * slope;
+            (cost > 0.0).then(|| budget / 4.0 * error / cost)
+        })
+        .collect();
+    if caps.is_empty() {
+        return f64::INFINITY;
+    }
+    caps.sort_by(f64::total_cmp);
+    caps[caps.len() / 100]
+}
+
 fn merged(chunks: &[FitChunk], which: impl Fn(&FitChunk) -> &ErrorSums) -> ErrorSums {
     let mut e = ErrorSums::default();
     for c in chunks {
@@ -250,12 +301,19 @@ pub(super) fn choose(
     let sample = Sample::new(source, count, memory);
 
     // unquantized: the error to compare with, and the codes' magnitudes
-    let plain = sample.fit(pass)?;
+    let plain = sample.fit(&FitPass {
+        slopes: true,
+        ..*pass
+    })?;
     let errors0 = merged(&plain, |c| &c.errors);
     let sse0 = errors0.sse;
     let (mut f_max, mut beta_max) = (0.0f64, 0.0f64);
     let mut energy = vec![0.0f64; t];
     let mut index = 0;
+    // per sample row: its unquantized error and its terms' coefficients,
+    // both in units of its maximum (for the cap on h's steps below)
+    let mut rows_seen: Vec<(f64, f64, Vec<f64>)> = Vec::with_capacity(count);
+    let mut relative: Vec<f64> = Vec::with_capacity(count);
     for chunk in &plain {
         for (r, a) in chunk.align.iter().enumerate() {
             let row = sample.rows[index];
@@ -267,6 +325,21 @@ pub(super) fn choose(
                 Some(f) => &f[row * t..(row + 1) * t],
                 None => &chunk.f[r * t..(r + 1) * t],
             };
+            let m2 = (a.max as f64).powi(2);
+            let (sse, sumsq) = chunk.row_errors[r];
+            if sumsq > 0.0 {
+                relative.push(sse / sumsq);
+            }
+            let coefficients = f_row
+                .iter()
+                .zip(&factors.g)
+                .map(|(&f, g)| (g * f as f64).powi(2))
+                .collect();
+            rows_seen.push((
+                (sse + FLOOR * sumsq) / m2,
+                chunk.row_slopes[r],
+                coefficients,
+            ));
             for (j, &f) in f_row.iter().enumerate() {
                 let v = factors.g[j] * f as f64 * a.max as f64;
                 f_max = f_max.max(v.abs());
@@ -289,6 +362,9 @@ pub(super) fn choose(
         .collect();
     let (f_floor, beta_floor) = (floor(f_max), floor(beta_max));
     let scale_up = n as f64 / count as f64;
+    relative.sort_by(f64::total_cmp);
+    let row_relative_floor = relative.get(relative.len() / 2).map_or(0.0, |m| m / 16.0);
+    let h_cap = h_cap(&rows_seen, &energy, scale_up, k as f64 / c as f64, budget);
     let steps_for = |d: f64| {
         let step = |weight: f64, floor: f64| {
             if weight > 0.0 {
@@ -301,13 +377,21 @@ pub(super) fn choose(
             f: step(c as f64, f_floor),
             beta: step(k as f64, beta_floor),
             h: (0..t)
-                .map(|j| step(c as f64 * energy[j] * scale_up, h_floor[j]))
+                .map(|j| {
+                    let weight = c as f64 * energy[j] * scale_up;
+                    if weight > 0.0 {
+                        (12.0 * d.min(h_cap) / weight).sqrt().max(h_floor[j])
+                    } else {
+                        h_floor[j].max(1.0)
+                    }
+                })
                 .collect(),
             f_floor,
             beta_floor,
             h_floor: h_floor.clone(),
             precision_limited: false,
             sample_rows: count,
+            row_relative_floor,
         };
         s.precision_limited = s.at_floors();
         s
@@ -326,7 +410,6 @@ pub(super) fn choose(
         let quantizer = Quantizer::new(steps.clone(), factors);
         let quantized = sample.fit(&FitPass {
             quant: Some(&quantizer),
-            unquantized_too: false,
             ..*pass
         })?;
         let added = added_fraction(&merged(&quantized, |c| &c.errors), &errors0);

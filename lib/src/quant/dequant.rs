@@ -52,6 +52,12 @@ pub fn beta_value(q: i32, beta_step: f64, m: f32) -> f32 {
     }
 }
 
+/// A row's step: the file's `step` times 2^-e (exact: a power of two, for
+/// any e ≤ [`super::ROW_EXP_LIMIT`] and step ≥ 2^-700).
+pub fn refined(step: f64, e: u32) -> f64 {
+    step * f64::from_bits(((1023 - e as u64) & 0x7ff) << 52)
+}
+
 /// h_j(a) from its code: q · step_j.
 pub fn h_value(q: i32, step: f64) -> f32 {
     (q as f64 * step) as f32
@@ -75,6 +81,14 @@ mod tests {
         assert_eq!(row_max_code(0.0), 0);
         assert!(row_max_value(row_max_code(f32::MAX)).is_finite());
         assert!(row_max_value(row_max_code(f32::from_bits(1))) > 0.0);
+    }
+
+    #[test]
+    fn refined_steps_are_exact_powers_of_two() {
+        for e in [0u32, 1, 7, 52, 200, 255] {
+            let s = refined(3.0e-7, e);
+            assert_eq!(s, 3.0e-7 / 2f64.powi(e as i32), "e = {e}");
+        }
     }
 
     #[test]

@@ -54,12 +54,25 @@ pub struct Quantization {
     /// 1, from each exit point's least-squares residual (exact in exact
     /// arithmetic: u is the least-squares solution, so rounding it adds
     /// δuᵀ G δu).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(
+        default,
+        skip_serializing_if = "is_zero",
+        deserialize_with = "crate::model::f64_or_null"
+    )]
     pub exit_added_mse_fraction: f64,
     /// The error the same fit has with unquantized f32 sections, measured
-    /// in the same pass: `fit` is after quantization.
+    /// in the same pass: `fit` is after quantization. With exit terms,
+    /// of the whole model, estimated from the Tucker terms' and the exit
+    /// terms' measured additions (`pipeline::exit_fit`).
     pub unquantized: Unquantized,
-    /// (MSE after quantization) / (MSE without) − 1, measured.
+    /// With exit terms: what quantizing added to the Tucker terms' own
+    /// error (`added_mse_fraction` is then the whole model's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tucker_added_mse_fraction: Option<f64>,
+    /// (MSE after quantization) / (MSE without) − 1, measured (always
+    /// finite in a file this build writes; read as NaN where an older one
+    /// wrote null).
+    #[serde(deserialize_with = "crate::model::f64_or_null")]
     pub added_mse_fraction: f64,
     /// What set the steps.
     pub limited_by: LimitedBy,
@@ -68,6 +81,12 @@ pub struct Quantization {
     pub attempts: usize,
     /// Rows of the sample the steps were chosen on.
     pub sample_rows: usize,
+    /// tucker: rows whose f and beta codes use a finer step than the
+    /// file's, s · 2^-e_r (their exponents e_r are the `row_exp` section,
+    /// present exactly when this is not 0): rows that would otherwise
+    /// have lost more than the budget of their own error.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub refined_rows: u64,
 }
 
 /// The accuracy of a quantized model's fit without quantization: the
@@ -127,6 +146,9 @@ pub struct Codes {
     /// With exit terms: N x S and S x K x C (empty without).
     pub exit_u: Vec<i32>,
     pub exit_v: Vec<i32>,
+    /// N: each row's step exponent e_r (its f and beta steps are the
+    /// file's times 2^-e_r); empty when every row's is 0.
+    pub row_exp: Vec<u32>,
 }
 
 /// A quantized `peers` or `nmf` model's codes: w (C x N x K) and h
@@ -144,7 +166,8 @@ impl Codes {
             + self.h.len()
             + self.beta.len()
             + self.exit_u.len()
-            + self.exit_v.len())
+            + self.exit_v.len()
+            + self.row_exp.len())
             * 4) as u64
     }
 }
@@ -155,6 +178,11 @@ pub const DEFAULT_BUDGET: f64 = 0.02;
 
 /// The mantissa bits a row maximum keeps.
 pub const ROW_MAX_BITS: u32 = 8;
+
+/// The largest step exponent of a row (its steps 2^-255 of the file's:
+/// finer than any f32 value needs, since rows' maxima span at most 2^277
+/// and a row's own steps stop at 2^-24 of its largest value).
+pub const ROW_EXP_LIMIT: u32 = 255;
 
 /// The largest code magnitude: steps never go below max|v| / 2^24 (finer
 /// codes than f32 holds would only cost bytes), and codes saturate here.

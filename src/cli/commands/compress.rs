@@ -143,6 +143,11 @@ struct Summary<'a> {
     accuracy: Accuracy,
     /// How the sections were quantized (null: f32 sections).
     quantization: Option<&'a Quantization>,
+    /// The budget quantizing was asked to keep, where it could not and
+    /// the file holds f32 sections instead (a file is never written over
+    /// its budget); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    quantize_unmet_budget: Option<f64>,
     /// S, the exit terms the file holds (0: the paper's model, also when
     /// the ones asked for did not lower the error).
     exit_terms: usize,
@@ -219,6 +224,7 @@ impl<'a> Summary<'a> {
             throughput_gb_s: stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9,
             accuracy: Accuracy::of(h, original, run.factored),
             quantization: h.quantization.as_ref(),
+            quantize_unmet_budget: opts.quantize.filter(|_| h.quantization.is_none()),
             exit_terms: h.exit_terms,
             effective_terms: h.solver.effective_terms,
             all_terms_converged: h.solver.terms.iter().all(|t| t.converged),
@@ -263,6 +269,14 @@ impl fmt::Display for Summary<'_> {
         write!(f, "{}", self.accuracy)?;
         if let Some(q) = self.quantization {
             writeln!(f, "  {}", QuantizedLine(q, self.exit_terms))?;
+        }
+        if let Some(budget) = self.quantize_unmet_budget {
+            writeln!(
+                f,
+                "  not quantized: no steps kept the added error within the {}% budget, so the \
+                 sections are f32 (format 1)",
+                budget * 100.0
+            )?;
         }
         if self.exit_terms > 0 {
             writeln!(
@@ -312,21 +326,29 @@ impl fmt::Display for QuantizedLine<'_> {
         let q = self.0;
         write!(
             f,
-            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e}{}",
+            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e}",
             q.added_mse_fraction * 100.0,
             q.budget * 100.0,
             q.unquantized.rmse,
-            if self.1 > 0 {
-                " (the Tucker terms, before exit terms)"
-            } else {
-                ""
-            }
         )?;
+        match q.tucker_added_mse_fraction {
+            // a file of this build: the whole model's figures
+            Some(tucker) => write!(
+                f,
+                " (the whole model; the Tucker terms alone {:+.2}%)",
+                tucker * 100.0
+            )?,
+            None if self.1 > 0 => f.write_str(" (the Tucker terms, before exit terms)")?,
+            None => {}
+        }
         if q.limited_by == sssfactor::quant::LimitedBy::Precision {
             f.write_str(", steps at f32 precision (the model is exact to rounding)")?;
         }
         if q.attempts > 1 {
             write!(f, ", {} fitting passes", q.attempts)?;
+        }
+        if q.refined_rows > 0 {
+            write!(f, ", {} rows with finer steps of their own", q.refined_rows)?;
         }
         Ok(())
     }

@@ -718,13 +718,16 @@ fn smaller_with_exit_terms(
         let t = sw.params(index).0;
         tried.push(index);
         bar.set_message(format!("T = {t} with exit terms"));
-        let base = sw.quantized(index, data, a.budget.mem_budget, budget, bar)?;
+        // quantized to the Tucker terms' share of the budget
+        let share = pipeline::tucker_share(budget);
+        let base = sw.quantized(index, data, a.budget.mem_budget, share, bar)?;
         best.measured += 1;
         for terms in TARGET_EXIT_TERMS {
             let (model, stats) = pipeline::exit_fit::fit(
                 base.clone(),
                 data,
                 terms,
+                Some(budget * pipeline::EXIT_U_SHARE),
                 a.budget.mem_budget,
                 bar,
                 &|| Ok(()),
@@ -734,7 +737,7 @@ fn smaller_with_exit_terms(
             if bytes >= best_bytes {
                 break;
             }
-            if model.header.exit_terms > 0 && meets(goal, &model.header) {
+            if model.header.exit_terms > 0 && meets(goal, &model.header) && within(budget, &model) {
                 best_bytes = bytes;
                 best.model = model;
                 break;
@@ -742,6 +745,17 @@ fn smaller_with_exit_terms(
         }
     }
     Ok(best)
+}
+
+/// Whether a candidate with exit terms keeps the quantization budget as
+/// a whole (its Tucker terms were quantized to the budget alone: a file is
+/// never written over its budget, so one that is not is not chosen).
+fn within(budget: f64, model: &Model) -> bool {
+    model
+        .header
+        .quantization
+        .as_ref()
+        .is_none_or(|q| q.added_mse_fraction <= budget)
 }
 
 /// An error target no candidate of the paper's model meets: the most
@@ -761,16 +775,26 @@ fn exit_choice(
         .min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse))
         .expect("a sweep has candidates");
     bar.set_message("quantizing the most accurate candidate");
-    let base = sw.quantized(best, data, a.budget.mem_budget, budget, bar)?;
+    // quantized to the Tucker terms' share of the budget
+    let share = pipeline::tucker_share(budget);
+    let base = sw.quantized(best, data, a.budget.mem_budget, share, bar)?;
     let mut measured = 1;
     let mut reached = base.header.fit.rmse;
     for terms in TARGET_EXIT_TERMS {
         bar.set_message(format!("{terms} exit terms"));
-        let (model, stats) =
-            pipeline::exit_fit::fit(base.clone(), data, terms, a.budget.mem_budget, bar, &|| {
-                Ok(())
-            })?;
+        let (model, stats) = pipeline::exit_fit::fit(
+            base.clone(),
+            data,
+            terms,
+            Some(budget * pipeline::EXIT_U_SHARE),
+            a.budget.mem_budget,
+            bar,
+            &|| Ok(()),
+        )?;
         measured += stats.passes;
+        if !within(budget, &model) {
+            continue;
+        }
         reached = reached.min(model.header.fit.rmse);
         if meets(goal, &model.header) && model.header.exit_terms > 0 {
             return Ok(Chosen {

@@ -339,30 +339,35 @@ fn finish(
     let mut fit = sums.errors.stats(entries, 0);
     let quantized = match opts.quantize {
         Some(budget) => {
-            let q = quantize::quantize(pass, &state, &sums, &scale32, budget, progress)?;
-            passes += q.attempts;
-            fit = q.errors.stats(entries, 0);
-            let info = Quantization {
-                budget,
-                h_steps: q.steps.h.clone(),
-                w_steps: q.steps.w.clone(),
-                unquantized: sums.errors.stats(entries, 0).into(),
-                added_mse_fraction: super::fit_pass::added_fraction(&q.errors, &sums.errors),
-                limited_by: if q.steps.precision_limited {
-                    LimitedBy::Precision
-                } else {
-                    LimitedBy::Budget
-                },
-                attempts: q.attempts,
-                sample_rows: 0,
-                f_step: 0.0,
-                beta_step: 0.0,
-                row_max_bits: 0,
-                exit_u_step: 0.0,
-                exit_v_steps: Vec::new(),
-                exit_added_mse_fraction: 0.0,
-            };
-            Some((info, q))
+            let (attempts, q) =
+                quantize::quantize(pass, &state, &sums, &scale32, budget, progress)?;
+            passes += attempts;
+            q.map(|q| {
+                fit = q.errors.stats(entries, 0);
+                let info = Quantization {
+                    budget,
+                    h_steps: q.steps.h.clone(),
+                    w_steps: q.steps.w.clone(),
+                    unquantized: sums.errors.stats(entries, 0).into(),
+                    added_mse_fraction: super::fit_pass::added_fraction(&q.errors, &sums.errors),
+                    limited_by: if q.steps.precision_limited {
+                        LimitedBy::Precision
+                    } else {
+                        LimitedBy::Budget
+                    },
+                    attempts: q.attempts,
+                    sample_rows: 0,
+                    f_step: 0.0,
+                    beta_step: 0.0,
+                    row_max_bits: 0,
+                    exit_u_step: 0.0,
+                    exit_v_steps: Vec::new(),
+                    exit_added_mse_fraction: 0.0,
+                    tucker_added_mse_fraction: None,
+                    refined_rows: 0,
+                };
+                (info, q)
+            })
         }
         None => None,
     };

@@ -48,7 +48,7 @@ pub(super) fn quantize(
     scale: &[f32],
     budget: f64,
     progress: &dyn Progress,
-) -> Result<Quantized> {
+) -> Result<(usize, Option<Quantized>)> {
     let Dims { n, kd, c, k } = pass.dims;
     let h32: Vec<f32> = state.h.iter().map(|&x| x as f32).collect();
     let (mut w_weight, mut h_weight) = (vec![0.0f64; c * k], vec![0.0f64; c * k]);
@@ -112,16 +112,24 @@ pub(super) fn quantize(
         };
         let sums = pass.run(&h64, &state.w, Some(stored), progress)?;
         let added = added_fraction(&sums.errors, &plain.errors);
-        if added <= budget || steps.precision_limited || attempts >= MAX_ATTEMPTS {
-            return Ok(Quantized {
-                steps,
+        if added <= budget {
+            return Ok((
                 attempts,
-                errors: sums.errors,
-                codes: NmfCodes {
-                    w: sums.codes,
-                    h: h_codes,
-                },
-            });
+                Some(Quantized {
+                    steps,
+                    attempts,
+                    errors: sums.errors,
+                    codes: NmfCodes {
+                        w: sums.codes,
+                        h: h_codes,
+                    },
+                }),
+            ));
+        }
+        if steps.precision_limited || attempts >= MAX_ATTEMPTS {
+            // no steps met the budget: the model keeps its f32 sections
+            // (a file is never written over its budget)
+            return Ok((attempts, None));
         }
         // finer steps: a quarter of the added error
         let halve = |s: &mut Vec<f64>, max: &[f64]| {

@@ -168,6 +168,7 @@ impl Sweep {
             &op,
             factors,
             &opts,
+            crate::pipeline::compress::first_round(&opts),
             source,
             &Checkpointer::disabled(never),
             None,
