@@ -112,6 +112,20 @@ fn pairwise(mut v: [f64; LANES], op: impl Fn(f64, f64) -> f64) -> f64 {
     v[0]
 }
 
+/// (SSE quantized) / (SSE unquantized) − 1: what quantizing added, as a
+/// fraction. 0 when neither has an error; infinite when only the
+/// quantized model has one (an exact model cannot be quantized within a
+/// fraction of no error: such a fit is written with f32 sections).
+pub fn added_fraction(quantized: &ErrorSums, unquantized: &ErrorSums) -> f64 {
+    if unquantized.sse > 0.0 {
+        quantized.sse / unquantized.sse - 1.0
+    } else if quantized.sse > 0.0 {
+        f64::INFINITY
+    } else {
+        0.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -349,7 +349,7 @@ fn finish(
                     h_steps: q.steps.h.clone(),
                     w_steps: q.steps.w.clone(),
                     unquantized: sums.errors.stats(entries, 0).into(),
-                    added_mse_fraction: super::fit_pass::added_fraction(&q.errors, &sums.errors),
+                    added_mse_fraction: crate::metrics::added_fraction(&q.errors, &sums.errors),
                     limited_by: if q.steps.precision_limited {
                         LimitedBy::Precision
                     } else {

@@ -14,8 +14,9 @@ use super::hals::{HalsPass, PassSums, Stored};
 use super::{Dims, State};
 use crate::error::Result;
 use crate::metrics::ErrorSums;
-use crate::pipeline::fit_pass::added_fraction;
-use crate::pipeline::quantize::{AIM, PRECISION};
+use crate::metrics::added_fraction;
+use crate::pipeline::quantize::AIM;
+use crate::pipeline::steps::PRECISION;
 use crate::progress::Progress;
 use crate::quant::{NmfCodes, dequant};
 
