@@ -723,15 +723,7 @@ fn smaller_with_exit_terms(
         let base = sw.quantized(index, data, a.budget.mem_budget, share, bar)?;
         best.measured += 1;
         for terms in TARGET_EXIT_TERMS {
-            let (model, stats) = pipeline::exit_fit::fit(
-                base.clone(),
-                data,
-                terms,
-                Some(budget * pipeline::EXIT_U_SHARE),
-                a.budget.mem_budget,
-                bar,
-                &|| Ok(()),
-            )?;
+            let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
             best.measured += stats.passes;
             let bytes = size(&model)?;
             if bytes >= best_bytes {
@@ -745,6 +737,27 @@ fn smaller_with_exit_terms(
         }
     }
     Ok(best)
+}
+
+/// `base` with `terms` exit terms, u rounded within its share of the
+/// quantization `budget` (two passes).
+fn with_exit_terms(
+    a: &CompressArgs,
+    data: &dyn RowSource,
+    base: &Model,
+    terms: usize,
+    budget: f64,
+    bar: &crate::cli::bars::Bar,
+) -> Result<(Model, pipeline::exit_fit::ExitStats)> {
+    pipeline::exit_fit::fit(
+        base.clone(),
+        data,
+        terms,
+        Some(budget * pipeline::EXIT_U_SHARE),
+        a.budget.mem_budget,
+        bar,
+        &|| Ok(()),
+    )
 }
 
 /// Whether a candidate with exit terms keeps the quantization budget as
@@ -782,15 +795,7 @@ fn exit_choice(
     let mut reached = base.header.fit.rmse;
     for terms in TARGET_EXIT_TERMS {
         bar.set_message(format!("{terms} exit terms"));
-        let (model, stats) = pipeline::exit_fit::fit(
-            base.clone(),
-            data,
-            terms,
-            Some(budget * pipeline::EXIT_U_SHARE),
-            a.budget.mem_budget,
-            bar,
-            &|| Ok(()),
-        )?;
+        let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
         measured += stats.passes;
         if !within(budget, &model) {
             continue;
