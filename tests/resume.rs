@@ -318,3 +318,59 @@ fn forged_checkpoints_with_valid_checksums_are_refused_naming_the_file() {
         "{msg}"
     );
 }
+
+/// With exit terms that gain more than the first round assumes, the run
+/// fits the Tucker terms twice (docs/guarantees.md); an interruption in
+/// either round, resumed under another budget, writes the uninterrupted
+/// file's bytes.
+#[test]
+fn exit_term_rounds_resume_to_the_same_bytes_under_another_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dataset();
+    let opts = CompressOptions {
+        // one term of degree 0: exit terms gain far more than the first
+        // round guesses
+        terms: 1,
+        degree: 0,
+        exit_terms: 8,
+        quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
+        ..options(Solver::Gram)
+    };
+    let (reference, _) = pipeline::compress(&src, &opts, &common::hidden()).unwrap();
+    let q = reference.header.quantization.clone().unwrap();
+    assert_eq!(q.rounds, 2, "this case needs a second round");
+    assert!(q.added_mse_fraction <= q.budget);
+    let reference = model_bytes(&reference, dir.path(), "ref.sssf");
+    let other = CompressOptions {
+        mem_budget: 64 << 20,
+        ..opts.clone()
+    };
+    let (mut stops, mut in_round_two) = (0, 0);
+    for after in (1..).step_by(3) {
+        let path = dir.path().join(format!("r{after}.ckpt"));
+        let ckpt = checkpointer(&path, &src, &opts).stop_after(after);
+        match pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, None) {
+            Err(Error::Interrupted { .. }) => {}
+            Ok(_) => break,
+            Err(e) => panic!("stopped after {after} units: {e}"),
+        }
+        stops += 1;
+        let ckpt = checkpointer(&path, &src, &other);
+        let resume = ckpt.load().unwrap();
+        if resume.record.meta["round"]["number"] == 2 {
+            in_round_two += 1;
+        }
+        let (model, _) =
+            pipeline::compress_resumable(&src, &other, &common::hidden(), &ckpt, Some(resume))
+                .unwrap();
+        assert!(
+            model_bytes(&model, dir.path(), "resumed.sssf") == reference,
+            "stopped after {after} units"
+        );
+    }
+    assert!(stops >= 4, "{stops} interruptions tried");
+    assert!(
+        in_round_two >= 1,
+        "none of {stops} interruptions fell in the second round"
+    );
+}

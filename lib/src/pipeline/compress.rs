@@ -282,6 +282,9 @@ pub fn compress_resumable(
     let mut model = model;
     if let (Some(b), Some(q)) = (opts.quantize, model.header.quantization.as_mut()) {
         q.budget = b;
+        if model.header.exit_terms > 0 {
+            q.rounds = round.number;
+        }
     }
     let fit_seconds = fit_start.elapsed().as_secs_f64();
     let (checkpoints_written, checkpoint_time) = ckpt.written();

@@ -435,6 +435,7 @@ pub fn fit_colours(
                 exit_v_steps: Vec::new(),
                 exit_added_mse_fraction: 0.0,
                 tucker_added_mse_fraction: None,
+                rounds: 0,
                 refined_rows: out.refined,
             };
             let mut codes = Codes {

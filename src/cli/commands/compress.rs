@@ -347,6 +347,9 @@ impl fmt::Display for QuantizedLine<'_> {
         if q.attempts > 1 {
             write!(f, ", {} fitting passes", q.attempts)?;
         }
+        if q.rounds > 1 {
+            write!(f, ", {} rounds (the exit terms' gain measured)", q.rounds)?;
+        }
         if q.refined_rows > 0 {
             write!(f, ", {} rows with finer steps of their own", q.refined_rows)?;
         }

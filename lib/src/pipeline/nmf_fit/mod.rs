@@ -364,6 +364,7 @@ fn finish(
                     exit_v_steps: Vec::new(),
                     exit_added_mse_fraction: 0.0,
                     tucker_added_mse_fraction: None,
+                    rounds: 0,
                     refined_rows: 0,
                 };
                 (info, q)
