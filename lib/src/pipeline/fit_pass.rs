@@ -437,6 +437,7 @@ pub fn fit_colours(
                 tucker_added_mse_fraction: None,
                 rounds: 0,
                 refined_rows: out.refined,
+                unmet_rows: out.unmet,
             };
             let mut codes = Codes {
                 h: q.h_codes,

@@ -345,7 +345,7 @@ impl FitPass<'_> {
 
     /// The exponent beyond which a row's finer steps keep nothing f32
     /// does not: its f and beta codes then hold 2^-24 of the row's largest
-    /// f and beta (in Rd units; `beta` the unquantized fit's).
+    /// f and beta (in Rd units; `beta` the row's last fit).
     fn finest_exponent(
         &self,
         f_row: &[f32],

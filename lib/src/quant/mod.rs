@@ -87,6 +87,10 @@ pub struct Quantization {
     /// have lost more than the budget of their own error.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub refined_rows: u64,
+    /// tucker: rows that no finer step of their own brought within their
+    /// own bound (docs/guarantees.md), informational.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub unmet_rows: u64,
     /// With exit terms: the fitting rounds made to keep the whole model's
     /// budget (2 when the first round's share for the Tucker terms proved
     /// too large; docs/guarantees.md).

@@ -366,6 +366,7 @@ fn finish(
                     tucker_added_mse_fraction: None,
                     rounds: 0,
                     refined_rows: 0,
+                    unmet_rows: 0,
                 };
                 (info, q)
             })
