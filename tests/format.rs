@@ -76,6 +76,46 @@ fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
     }
 }
 
+/// A file with rows of their own steps (`row_exp`, docs/format.md): rows
+/// spanning 1e-30 to 1e30 make them.
+#[test]
+fn the_independent_decoder_reads_rows_with_finer_steps_of_their_own() {
+    if !common::python_decoder_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let base = tmp.path().join("base.npy");
+    common::cli::simulate("veined-marble", &s(&base), 12, 7);
+    let src = sssfactor::dataset::NpyDataset::open(&base).unwrap();
+    let rows = common::read_all(&src);
+    let mut rng = common::Rng(11);
+    let len = 7 * 7 * 3;
+    let wide: Vec<u8> = rows
+        .chunks(len)
+        .flat_map(|row| {
+            let scale = 10f64.powf(30.0 * rng.next());
+            row.iter()
+                .flat_map(move |&v| ((v as f64 * scale) as f32).to_le_bytes())
+                .collect::<Vec<u8>>()
+        })
+        .collect();
+    let data = tmp.path().join("wide.npy");
+    common::write_raw_npy(&data, "<f4", [12, 12, 7, 7, 3], &wide);
+    let model = tmp.path().join("wide.sssf");
+    ok(&run(&["compress", &s(&data), "-o", &s(&model), "-q"]));
+    let header = ok(&run(&["inspect", &s(&model), "--json"]));
+    let refined = header["quantization"]["refined_rows"].as_u64().unwrap_or(0);
+    assert!(refined > 0, "no row was refined: {}", header["quantization"]);
+    let ours = tmp.path().join("ours.npy");
+    ok(&run(&["decode", &s(&model), "-o", &s(&ours), "-q"]));
+    let theirs = tmp.path().join("theirs.npy");
+    let out = python_decode(&model, &theirs);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (a, b) = (bits(&ours), bits(&theirs));
+    let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+    assert_eq!((a.len(), differ), (b.len(), 0), "values differ");
+}
+
 #[test]
 fn the_independent_decoder_refuses_a_damaged_file_clearly() {
     if !common::python_decoder_available() {
