@@ -105,12 +105,20 @@ fn the_independent_decoder_reads_rows_with_finer_steps_of_their_own() {
     ok(&run(&["compress", &s(&data), "-o", &s(&model), "-q"]));
     let header = ok(&run(&["inspect", &s(&model), "--json"]));
     let refined = header["quantization"]["refined_rows"].as_u64().unwrap_or(0);
-    assert!(refined > 0, "no row was refined: {}", header["quantization"]);
+    assert!(
+        refined > 0,
+        "no row was refined: {}",
+        header["quantization"]
+    );
     let ours = tmp.path().join("ours.npy");
     ok(&run(&["decode", &s(&model), "-o", &s(&ours), "-q"]));
     let theirs = tmp.path().join("theirs.npy");
     let out = python_decode(&model, &theirs);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let (a, b) = (bits(&ours), bits(&theirs));
     let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
     assert_eq!((a.len(), differ), (b.len(), 0), "values differ");

@@ -788,3 +788,49 @@ fn targets_choose_between_tucker_and_nmf_by_the_file_they_make() {
     ]);
     common::cli::refused(&out, "K = 2: RMSE");
 }
+
+/// `--max-bytes` considers exit terms: within the same bytes, a file of
+/// fewer Tucker terms with exit terms where it is more accurate than the
+/// paper's model (measured on veined-marble 64²: RMSE 3.9e-4 against
+/// 4.8e-4 at 60 KiB), and never a less accurate one.
+#[test]
+fn size_targets_use_exit_terms_where_they_are_more_accurate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("v.npy"));
+    common::cli::simulate("veined-marble", &data, 64, 21);
+    let target = |extra: &[&str], out: &str| {
+        let file = tmp.path().join(out);
+        let mut args = vec![
+            "compress",
+            &data,
+            "-o",
+            file.to_str().unwrap(),
+            "--max-bytes",
+            "60K",
+            "--method",
+            "tucker",
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        ok(&run(&args));
+        let bytes = std::fs::metadata(&file).unwrap().len();
+        assert!(bytes <= 60 * 1024, "{extra:?}: {bytes} bytes");
+        let eval = common::cli::eval_json(&file, &data);
+        // the header has no exit_terms key without them
+        let exit = ok(&run(&["inspect", &s(&file), "--json"]))["exit_terms"]
+            .as_u64()
+            .unwrap_or(0);
+        (eval["rmse"].as_f64().unwrap(), exit)
+    };
+    let (paper, paper_exit) = target(&["--exit-terms", "0"], "paper.sssf");
+    let (any, any_exit) = target(&[], "any.sssf");
+    assert_eq!(paper_exit, 0);
+    assert!(
+        any_exit > 0,
+        "no exit terms chosen (RMSE {any} against {paper})"
+    );
+    assert!(
+        any <= 0.9 * paper,
+        "with exit terms RMSE {any}, the paper's model alone {paper}"
+    );
+}

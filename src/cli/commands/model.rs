@@ -259,6 +259,8 @@ struct Inspected<'a> {
     nmf: Option<&'a NmfInfo>,
     /// How the sections were quantized (null: f32 sections, version 1).
     quantization: Option<&'a sssfactor::quant::Quantization>,
+    /// S, the exit terms the file holds (0: the paper's model).
+    exit_terms: usize,
 }
 
 impl<'a> Inspected<'a> {
@@ -292,6 +294,7 @@ impl<'a> Inspected<'a> {
             sections,
             nmf: h.nmf.as_ref(),
             quantization: h.quantization.as_ref(),
+            exit_terms: h.exit_terms,
         }
     }
 }

@@ -383,6 +383,12 @@ fn tucker_choice(
     // exit terms for error targets, unless --exit-terms 0
     let exit_allowed = a.exit_terms.is_none() && !matches!(goal, Target::MaxBytes(_));
     let chosen = match quantize {
+        // a size target: the paper's choice, or a more accurate file of
+        // fewer terms and exit terms within the same bytes
+        Some(budget) if matches!(goal, Target::MaxBytes(_)) && a.exit_terms.is_none() => {
+            let chosen = quantized_choice(a, goal, data, &sw, budget, parallel, bar)?;
+            more_accurate_with_exit_terms(a, goal, data, &sw, budget, bar, chosen)?
+        }
         Some(budget) => match quantized_choice(a, goal, data, &sw, budget, parallel, bar) {
             // an error target below the paper's model: exit terms on the
             // most accurate candidate
@@ -733,6 +739,63 @@ fn smaller_with_exit_terms(
                 best_bytes = bytes;
                 best.model = model;
                 break;
+            }
+        }
+    }
+    Ok(best)
+}
+
+/// The paper's choice for a size target, or a more accurate file within
+/// the same bytes with exit terms: candidates with the choice's terms, a
+/// half and a quarter of them, at its P or 4 if lower, each with the exit
+/// terms of [`TARGET_EXIT_TERMS`] in turn while the file stays within the
+/// bytes (one pass to quantize a candidate, two per exit-term fit).
+fn more_accurate_with_exit_terms(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    bar: &crate::cli::bars::Bar,
+    chosen: Chosen,
+) -> Result<Chosen> {
+    let Target::MaxBytes(max_bytes) = goal else {
+        unreachable!("a size target")
+    };
+    let size = |m: &Model| size_of(a, m);
+    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree.min(4));
+    let mut best = chosen;
+    let mut tried = Vec::new();
+    for want in [t0, t0 / 2, t0 / 4] {
+        let Some(index) = (0..sw.len())
+            .filter(|&i| sw.params(i).1 == p0 && (1..=want).contains(&sw.params(i).0))
+            .max_by_key(|&i| sw.params(i).0)
+        else {
+            continue;
+        };
+        if tried.contains(&index) {
+            continue;
+        }
+        let t = sw.params(index).0;
+        tried.push(index);
+        bar.set_message(format!("T = {t} with exit terms"));
+        let share = pipeline::tucker_share(budget);
+        let base = sw.quantized(index, data, a.budget.mem_budget, share, bar)?;
+        best.measured += 1;
+        if size(&base)? > max_bytes {
+            continue;
+        }
+        for terms in TARGET_EXIT_TERMS {
+            let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
+            best.measured += stats.passes;
+            if size(&model)? > max_bytes {
+                break;
+            }
+            if model.header.exit_terms > 0
+                && within(budget, &model)
+                && model.header.fit.rmse < best.model.header.fit.rmse
+            {
+                best.model = model;
             }
         }
     }
