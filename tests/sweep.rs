@@ -834,3 +834,69 @@ fn size_targets_use_exit_terms_where_they_are_more_accurate() {
         "with exit terms RMSE {any}, the paper's model alone {paper}"
     );
 }
+
+/// The target modes against a grid of (T, P, S) built one by one with
+/// `compress`: at an RMSE a grid file meets, the target's file is at most
+/// 5% larger than the smallest grid file meeting it; within the bytes of a
+/// grid file, its RMSE at most 5% above the most accurate grid file's.
+#[test]
+fn target_modes_are_no_worse_than_a_grid_of_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("v.npy"));
+    common::cli::simulate("veined-marble", &data, 64, 21);
+    let compress = |extra: &[&str], out: &str| {
+        let file = s(&tmp.path().join(out));
+        let mut args = vec!["compress", &data, "-o", &file, "-q", "--json", "--force"];
+        args.extend_from_slice(extra);
+        let j = ok(&run(&args));
+        (
+            j["factored_bytes"].as_u64().unwrap(),
+            j["rmse"].as_f64().unwrap(),
+        )
+    };
+    let mut grid = Vec::new();
+    for t in ["4", "8", "15", "25"] {
+        for p in ["2", "4"] {
+            for e in ["0", "8"] {
+                let point = compress(&["-T", t, "-P", p, "--exit-terms", e], "g.sssf");
+                grid.push(((t, p, e), point));
+            }
+        }
+    }
+    let at = |t, p, e| grid.iter().find(|g| g.0 == (t, p, e)).unwrap().1;
+    for (t, p, e) in [("15", "2", "8"), ("25", "2", "8")] {
+        let goal = at(t, p, e).1 * 1.001;
+        let best = grid
+            .iter()
+            .filter(|g| g.1.1 <= goal)
+            .map(|g| g.1.0)
+            .min()
+            .unwrap();
+        let rmse = format!("{goal:e}");
+        let (bytes, got) = compress(&["--target-rmse", &rmse, "--method", "tucker"], "t.sssf");
+        assert!(got <= goal, "--target-rmse {rmse}: RMSE {got}");
+        assert!(
+            bytes as f64 <= 1.05 * best as f64,
+            "--target-rmse {rmse}: {bytes} bytes, the grid meets it in {best}"
+        );
+    }
+    // a target's candidates come from one factorization at the largest T
+    // (the sweep's), whose leading terms differ in their last bits from a
+    // factorization at T alone: its file of the same (T, P, S) is a few
+    // hundred bytes either way, so the limit is 2% above the grid file's
+    for (t, p, e) in [("4", "2", "8"), ("25", "2", "8")] {
+        let limit = (at(t, p, e).0 as f64 * 1.02) as u64;
+        let best = grid
+            .iter()
+            .filter(|g| g.1.0 <= at(t, p, e).0)
+            .map(|g| g.1.1)
+            .fold(f64::INFINITY, f64::min);
+        let max = limit.to_string();
+        let (bytes, got) = compress(&["--max-bytes", &max, "--method", "tucker"], "b.sssf");
+        assert!(bytes <= limit, "--max-bytes {max}: {bytes} bytes");
+        assert!(
+            got <= 1.05 * best,
+            "--max-bytes {max}: RMSE {got}, the grid reaches {best} within it"
+        );
+    }
+}

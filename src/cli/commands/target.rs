@@ -675,8 +675,9 @@ fn quantized_choice(
     })
 }
 
-/// Exit terms a target run tries, in turn, on its most accurate candidate.
-const TARGET_EXIT_TERMS: [usize; 5] = [4, 8, 16, 32, 64];
+/// Exit terms a target run tries on a candidate, in turn (the fewest that
+/// meet an error target; as many as fit a size target).
+const TARGET_EXIT_TERMS: [usize; 9] = [4, 6, 8, 12, 16, 24, 32, 48, 64];
 
 /// Whether `model` meets an error target (`--max-bytes` is a file's
 /// matter, not its header's).
@@ -689,13 +690,89 @@ fn meets(goal: Target, header: &Header) -> bool {
     }
 }
 
+/// The sweep's candidates an exit-term search starts from, near a choice
+/// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = 2 (exit terms
+/// take over what more colour coefficients would add), every candidate
+/// with t0/4 to t0 terms, most terms first; for an error target only
+/// those whose own RMSE is within [`EXIT_GAIN_AT_MOST`] of it (no more is
+/// asked of exit terms).
+fn exit_bases(sw: &Sweep, t0: usize, p0: usize, goal: Target) -> Vec<usize> {
+    let reachable = |i: usize| match goal {
+        Target::Rmse(x) => sw.fit(i).rmse <= EXIT_GAIN_AT_MOST * x,
+        Target::Psnr(db) => sw.fit(i).psnr >= db - 20.0 * EXIT_GAIN_AT_MOST.log10(),
+        Target::MaxBytes(_) => true,
+    };
+    let mut bases = Vec::new();
+    for p in [p0.min(4), p0.min(2)] {
+        let mut at_p: Vec<usize> = (0..sw.len())
+            .filter(|&i| {
+                let (t, q) = sw.params(i);
+                q == p && (t0 / 4..=t0).contains(&t) && t >= 1 && reachable(i)
+            })
+            .filter(|i| !bases.contains(i))
+            .collect();
+        at_p.sort_by_key(|&i| std::cmp::Reverse(sw.params(i).0));
+        bases.extend(at_p);
+    }
+    bases
+}
+
+/// The most an exit-term search asks exit terms to lower a candidate's
+/// RMSE by (measured on the presets: 16 exit terms lower it 1.3–1.8×).
+const EXIT_GAIN_AT_MOST: f64 = 2.0;
+
+/// The smallest file with exit terms that meets an error target, from
+/// `bases` (each quantized to the Tucker terms' share of the budget, one
+/// pass, then the fewest exit terms of [`TARGET_EXIT_TERMS`] that meet
+/// the target, two passes each, while the file stays smaller than
+/// `smaller_than`); and the lowest RMSE any reached.
+fn smallest_with_exit_terms(
+    a: &CompressArgs,
+    goal: Target,
+    data: &dyn RowSource,
+    sw: &Sweep,
+    budget: f64,
+    bar: &crate::cli::bars::Bar,
+    bases: &[usize],
+    smaller_than: u64,
+) -> Result<(Option<(u64, Model)>, usize, f64)> {
+    let size = |m: &Model| size_of(a, m);
+    let mut best: Option<(u64, Model)> = None;
+    let (mut measured, mut reached) = (0, f64::INFINITY);
+    for &index in bases {
+        let (t, p) = sw.params(index);
+        bar.set_message(format!("T = {t}, P = {p} with exit terms"));
+        let share = pipeline::tucker_share(budget);
+        let base = sw.quantized(index, data, a.budget.mem_budget, share, bar)?;
+        measured += 1;
+        reached = reached.min(base.header.fit.rmse);
+        let limit = best.as_ref().map_or(smaller_than, |b| b.0);
+        if size(&base)? >= limit {
+            continue;
+        }
+        for terms in TARGET_EXIT_TERMS {
+            let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
+            measured += stats.passes;
+            if !within(budget, &model) {
+                continue;
+            }
+            reached = reached.min(model.header.fit.rmse);
+            let bytes = size(&model)?;
+            if bytes >= best.as_ref().map_or(smaller_than, |b| b.0) {
+                break;
+            }
+            if model.header.exit_terms > 0 && meets(goal, &model.header) {
+                best = Some((bytes, model));
+                break;
+            }
+        }
+    }
+    Ok((best, measured, reached))
+}
+
 /// The paper's choice for an error target, or a smaller file with exit
-/// terms that also meets it: candidates with a half and a quarter of the
-/// choice's terms, at its P or 4 if lower (exit terms take over what more
-/// colour coefficients would add), each with the fewest exit terms of
-/// [`TARGET_EXIT_TERMS`] that meet the target while the file stays smaller
-/// than the choice (one pass to quantize a candidate, two per exit-term
-/// fit).
+/// terms that also meets it, from the candidates near the choice
+/// ([`exit_bases`], [`smallest_with_exit_terms`]).
 fn smaller_with_exit_terms(
     a: &CompressArgs,
     goal: Target,
@@ -705,51 +782,24 @@ fn smaller_with_exit_terms(
     bar: &crate::cli::bars::Bar,
     chosen: Chosen,
 ) -> Result<Chosen> {
-    let size = |m: &Model| size_of(a, m);
-    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree.min(4));
-    let mut best_bytes = size(&chosen.model)?;
+    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
+    let bytes = size_of(a, &chosen.model)?;
+    let bases = exit_bases(sw, t0, p0, goal);
+    let (found, measured, _) =
+        smallest_with_exit_terms(a, goal, data, sw, budget, bar, &bases, bytes)?;
     let mut best = chosen;
-    let mut tried = Vec::new();
-    for want in [t0 / 2, t0 / 4] {
-        // the sweep's candidate of P = p0 with the most terms up to `want`
-        let Some(index) = (0..sw.len())
-            .filter(|&i| sw.params(i).1 == p0 && (1..=want).contains(&sw.params(i).0))
-            .max_by_key(|&i| sw.params(i).0)
-        else {
-            continue;
-        };
-        if tried.contains(&index) {
-            continue;
-        }
-        let t = sw.params(index).0;
-        tried.push(index);
-        bar.set_message(format!("T = {t} with exit terms"));
-        // quantized to the Tucker terms' share of the budget
-        let share = pipeline::tucker_share(budget);
-        let base = sw.quantized(index, data, a.budget.mem_budget, share, bar)?;
-        best.measured += 1;
-        for terms in TARGET_EXIT_TERMS {
-            let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
-            best.measured += stats.passes;
-            let bytes = size(&model)?;
-            if bytes >= best_bytes {
-                break;
-            }
-            if model.header.exit_terms > 0 && meets(goal, &model.header) && within(budget, &model) {
-                best_bytes = bytes;
-                best.model = model;
-                break;
-            }
-        }
+    best.measured += measured;
+    if let Some((_, model)) = found {
+        best.model = model;
     }
     Ok(best)
 }
 
 /// The paper's choice for a size target, or a more accurate file within
-/// the same bytes with exit terms: candidates with the choice's terms, a
-/// half and a quarter of them, at its P or 4 if lower, each with the exit
-/// terms of [`TARGET_EXIT_TERMS`] in turn while the file stays within the
-/// bytes (one pass to quantize a candidate, two per exit-term fit).
+/// the same bytes with exit terms: the candidates near the choice
+/// ([`exit_bases`]), each with the exit terms of [`TARGET_EXIT_TERMS`] in
+/// turn while the file stays within the bytes (one pass to quantize a
+/// candidate, two per exit-term fit).
 fn more_accurate_with_exit_terms(
     a: &CompressArgs,
     goal: Target,
@@ -763,22 +813,11 @@ fn more_accurate_with_exit_terms(
         unreachable!("a size target")
     };
     let size = |m: &Model| size_of(a, m);
-    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree.min(4));
+    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
     let mut best = chosen;
-    let mut tried = Vec::new();
-    for want in [t0, t0 / 2, t0 / 4] {
-        let Some(index) = (0..sw.len())
-            .filter(|&i| sw.params(i).1 == p0 && (1..=want).contains(&sw.params(i).0))
-            .max_by_key(|&i| sw.params(i).0)
-        else {
-            continue;
-        };
-        if tried.contains(&index) {
-            continue;
-        }
-        let t = sw.params(index).0;
-        tried.push(index);
-        bar.set_message(format!("T = {t} with exit terms"));
+    for index in exit_bases(sw, t0, p0, goal) {
+        let (t, p) = sw.params(index);
+        bar.set_message(format!("T = {t}, P = {p} with exit terms"));
         let share = pipeline::tucker_share(budget);
         let base = sw.quantized(index, data, a.budget.mem_budget, share, bar)?;
         best.measured += 1;
@@ -834,10 +873,11 @@ fn within(budget: f64, model: &Model) -> bool {
         .is_none_or(|q| q.added_mse_fraction <= budget)
 }
 
-/// An error target no candidate of the paper's model meets: the most
-/// accurate candidate, quantized, with the fewest exit terms of
-/// [`TARGET_EXIT_TERMS`] that meet it (two passes each); `unreachable`
-/// (naming what the paper's model reaches) if none does.
+/// An error target no candidate of the paper's model meets: the smallest
+/// file with exit terms that does, from the candidates near the most
+/// accurate one ([`exit_bases`], [`smallest_with_exit_terms`]);
+/// `unreachable` (naming what the paper's model and the exit terms reach)
+/// if none does.
 fn exit_choice(
     a: &CompressArgs,
     goal: Target,
@@ -847,36 +887,30 @@ fn exit_choice(
     bar: &crate::cli::bars::Bar,
     unreachable: Error,
 ) -> Result<Chosen> {
-    let best = (0..sw.len())
+    let most = (0..sw.len())
         .min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse))
         .expect("a sweep has candidates");
-    bar.set_message("quantizing the most accurate candidate");
-    // quantized to the Tucker terms' share of the budget
-    let share = pipeline::tucker_share(budget);
-    let base = sw.quantized(best, data, a.budget.mem_budget, share, bar)?;
-    let mut measured = 1;
-    let mut reached = base.header.fit.rmse;
-    for terms in TARGET_EXIT_TERMS {
-        bar.set_message(format!("{terms} exit terms"));
-        let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
-        measured += stats.passes;
-        if !within(budget, &model) {
-            continue;
-        }
-        reached = reached.min(model.header.fit.rmse);
-        if meets(goal, &model.header) && model.header.exit_terms > 0 {
-            return Ok(Chosen {
-                model,
-                measured,
-                encoded: 0,
-            });
-        }
+    let (t0, p0) = sw.params(most);
+    let mut bases = vec![most];
+    bases.extend(
+        exit_bases(sw, t0, p0, goal)
+            .into_iter()
+            .filter(|&i| i != most),
+    );
+    let (found, measured, reached) =
+        smallest_with_exit_terms(a, goal, data, sw, budget, bar, &bases, u64::MAX)?;
+    if let Some((_, model)) = found {
+        return Ok(Chosen {
+            model,
+            measured,
+            encoded: 0,
+        });
     }
     match unreachable {
         Error::Option { option, reason } => Err(Error::Option {
             option,
             reason: format!(
-                "{reason}; with up to {} exit terms the most accurate candidate reaches RMSE {reached:.4e}",
+                "{reason}; with up to {} exit terms the candidates reach RMSE {reached:.4e}",
                 TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1]
             ),
         }),
