@@ -726,6 +726,7 @@ const EXIT_GAIN_AT_MOST: f64 = 2.0;
 /// pass, then the fewest exit terms of [`TARGET_EXIT_TERMS`] that meet
 /// the target, two passes each, while the file stays smaller than
 /// `smaller_than`); and the lowest RMSE any reached.
+#[allow(clippy::too_many_arguments)]
 fn smallest_with_exit_terms(
     a: &CompressArgs,
     goal: Target,
@@ -735,7 +736,7 @@ fn smallest_with_exit_terms(
     bar: &crate::cli::bars::Bar,
     bases: &[usize],
     smaller_than: u64,
-) -> Result<(Option<(u64, Model)>, usize, f64)> {
+) -> Result<ExitFound> {
     let size = |m: &Model| size_of(a, m);
     let mut best: Option<(u64, Model)> = None;
     let (mut measured, mut reached) = (0, f64::INFINITY);
@@ -767,7 +768,19 @@ fn smallest_with_exit_terms(
             }
         }
     }
-    Ok((best, measured, reached))
+    Ok(ExitFound {
+        best,
+        measured,
+        reached,
+    })
+}
+
+/// What an exit-term search found: the smallest file meeting the target
+/// (with its bytes), the passes it measured, the lowest RMSE reached.
+struct ExitFound {
+    best: Option<(u64, Model)>,
+    measured: usize,
+    reached: f64,
 }
 
 /// The paper's choice for an error target, or a smaller file with exit
@@ -785,11 +798,10 @@ fn smaller_with_exit_terms(
     let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
     let bytes = size_of(a, &chosen.model)?;
     let bases = exit_bases(sw, t0, p0, goal);
-    let (found, measured, _) =
-        smallest_with_exit_terms(a, goal, data, sw, budget, bar, &bases, bytes)?;
+    let found = smallest_with_exit_terms(a, goal, data, sw, budget, bar, &bases, bytes)?;
     let mut best = chosen;
-    best.measured += measured;
-    if let Some((_, model)) = found {
+    best.measured += found.measured;
+    if let Some((_, model)) = found.best {
         best.model = model;
     }
     Ok(best)
@@ -897,12 +909,12 @@ fn exit_choice(
             .into_iter()
             .filter(|&i| i != most),
     );
-    let (found, measured, reached) =
-        smallest_with_exit_terms(a, goal, data, sw, budget, bar, &bases, u64::MAX)?;
-    if let Some((_, model)) = found {
+    let found = smallest_with_exit_terms(a, goal, data, sw, budget, bar, &bases, u64::MAX)?;
+    let reached = found.reached;
+    if let Some((_, model)) = found.best {
         return Ok(Chosen {
             model,
-            measured,
+            measured: found.measured,
             encoded: 0,
         });
     }
