@@ -172,6 +172,7 @@ struct TuckerStats {
     candidates: usize,
     encoded: usize,
     measured: usize,
+    exit_fits: usize,
 }
 
 /// The body of [`compress_to_target`], on an opened input.
@@ -326,6 +327,7 @@ fn target_run(
         candidates: tucker_run.as_ref().map_or(0, |r| r.candidates),
         candidates_encoded: tucker_run.as_ref().map_or(0, |r| r.encoded),
         candidates_measured_exactly: tucker_run.as_ref().map_or(0, |r| r.measured),
+        exit_term_fits: tucker_run.as_ref().map_or(0, |r| r.exit_fits),
         methods_tried: methods.names(),
         ranks_tried,
         why_method,
@@ -413,6 +415,7 @@ fn tucker_choice(
             candidates: sw.len(),
             encoded: chosen.encoded,
             measured: chosen.measured,
+            exit_fits: chosen.exit_fits,
         },
     })
 }
@@ -558,6 +561,8 @@ struct Chosen {
     model: Model,
     measured: usize,
     encoded: usize,
+    /// Files with exit terms fitted in the search (each two passes).
+    exit_fits: usize,
 }
 
 /// The choice among the sweep's f32 candidates. The sweep measured them by
@@ -603,6 +608,7 @@ fn f32_choice(
                 model,
                 measured: excluded.len(),
                 encoded,
+                exit_fits: 0,
             });
         }
     }
@@ -672,6 +678,7 @@ fn quantized_choice(
         model: best.expect("the loop ends with a file"),
         measured: excluded.len(),
         encoded,
+        exit_fits: 0,
     })
 }
 
@@ -739,7 +746,7 @@ fn smallest_with_exit_terms(
 ) -> Result<ExitFound> {
     let size = |m: &Model| size_of(a, m);
     let mut best: Option<(u64, Model)> = None;
-    let (mut measured, mut reached) = (0, f64::INFINITY);
+    let (mut measured, mut reached, mut fits) = (0, f64::INFINITY, 0);
     for &index in bases {
         let (t, p) = sw.params(index);
         bar.set_message(format!("T = {t}, P = {p} with exit terms"));
@@ -754,6 +761,7 @@ fn smallest_with_exit_terms(
         for terms in TARGET_EXIT_TERMS {
             let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
             measured += stats.passes;
+            fits += 1;
             if !within(budget, &model) {
                 continue;
             }
@@ -772,6 +780,7 @@ fn smallest_with_exit_terms(
         best,
         measured,
         reached,
+        fits,
     })
 }
 
@@ -781,6 +790,7 @@ struct ExitFound {
     best: Option<(u64, Model)>,
     measured: usize,
     reached: f64,
+    fits: usize,
 }
 
 /// The paper's choice for an error target, or a smaller file with exit
@@ -801,6 +811,7 @@ fn smaller_with_exit_terms(
     let found = smallest_with_exit_terms(a, goal, data, sw, budget, bar, &bases, bytes)?;
     let mut best = chosen;
     best.measured += found.measured;
+    best.exit_fits += found.fits;
     if let Some((_, model)) = found.best {
         best.model = model;
     }
@@ -839,6 +850,7 @@ fn more_accurate_with_exit_terms(
         for terms in TARGET_EXIT_TERMS {
             let (model, stats) = with_exit_terms(a, data, &base, terms, budget, bar)?;
             best.measured += stats.passes;
+            best.exit_fits += 1;
             if size(&model)? > max_bytes {
                 break;
             }
@@ -916,6 +928,7 @@ fn exit_choice(
             model,
             measured: found.measured,
             encoded: 0,
+            exit_fits: found.fits,
         });
     }
     match unreachable {
@@ -957,6 +970,9 @@ struct TargetSummary<'a> {
     candidates: usize,
     candidates_encoded: usize,
     candidates_measured_exactly: usize,
+    /// Files with exit terms the search fitted (quantized candidates with
+    /// 4 to 64 exit terms, docs/guarantees.md).
+    exit_term_fits: usize,
     /// The methods chosen among: tucker (its T, P and exit terms) and nmf
     /// (its ranks), or the one `--method` names.
     methods_tried: Vec<&'static str>,
@@ -1006,6 +1022,9 @@ impl fmt::Display for TargetSummary<'_> {
                 "{} tucker candidates (T up to {}, P up to {})",
                 self.candidates, self.max_terms, self.max_degree
             ));
+        }
+        if self.exit_term_fits > 0 {
+            tried.push(format!("{} with exit terms", self.exit_term_fits));
         }
         if !self.ranks_tried.is_empty() {
             let ranks: Vec<String> = self
