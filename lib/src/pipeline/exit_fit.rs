@@ -61,7 +61,10 @@ pub struct ExitStats {
 /// `model` with `terms` exit terms fitted to `source` (the data it was
 /// fitted to), measured; or `model` itself if they do not lower its error.
 /// `stop` is asked between chunks and stages whether to give up (an
-/// interrupted compression: its error is returned).
+/// interrupted compression: its error is returned). A quantized model's
+/// u is rounded within `u_budget` of the final error (its share of the
+/// file's budget, `pipeline::EXIT_U_SHARE`; the model's own budget if
+/// None), and its header then states the budget of the whole model.
 pub fn fit(
     model: Model,
     source: &dyn RowSource,
@@ -111,7 +114,13 @@ pub fn fit(
     )?;
     // quantizing: v is rounded first (fine steps: its values are few),
     // so that u is fitted against the v the file holds
-    let budget = model.header.quantization.as_ref().and(u_budget);
+    // a quantized model's exit terms are quantized too: within `u_budget`,
+    // or (a caller that gives none) the model's own budget
+    let budget = model
+        .header
+        .quantization
+        .as_ref()
+        .map(|q| u_budget.unwrap_or(q.budget));
     let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
     let (p, paper) = project(&model, source, &plan, &v, terms, progress, stop)?;
     let entries = shape.element_count().unwrap_or(1);
