@@ -45,6 +45,14 @@ fn row_errors(model: &Path, data: &Path, len: usize) -> (Vec<f64>, Vec<f64>) {
     (sse, norm)
 }
 
+/// `compress DATA -o OUT -q --force OPTS...`, asserted to succeed.
+fn compress(data: &Path, out: &Path, opts: &[&str]) {
+    let (d, o) = (s(data), s(out));
+    let mut args = vec!["compress", &d, "-o", &o, "-q", "--force"];
+    args.extend_from_slice(opts);
+    ok(&run(&args));
+}
+
 struct Pair {
     quantized: PathBuf,
     f32: PathBuf,
@@ -55,15 +63,8 @@ struct Pair {
 fn pair(dir: &Path, name: &str, data: &Path, opts: &[&str]) -> Pair {
     let quantized = dir.join(format!("{name}-q.sssf"));
     let f32 = dir.join(format!("{name}-f.sssf"));
-    for (out, extra) in [(&quantized, &[][..]), (&f32, &["--quantize", "off"][..])] {
-        let mut args = vec!["compress", data.to_str().unwrap(), "-o"];
-        let o = s(out);
-        args.push(&o);
-        args.extend_from_slice(&["-q", "--json"]);
-        args.extend_from_slice(opts);
-        args.extend_from_slice(extra);
-        ok(&run(&args));
-    }
+    compress(data, &quantized, opts);
+    compress(data, &f32, &[opts, &["--quantize", "off"][..]].concat());
     let shape = NpyDataset::open(data).unwrap().shape();
     Pair {
         quantized,
@@ -187,14 +188,7 @@ fn tiny_constants_write_files_their_own_readers_take() {
     for c in [1e-35f32, 1e-38, 0.0] {
         let data = npy(dir, "c.npy", [4, 4, 3, 3, 3], &[c; 4 * 4 * 27]);
         let out = dir.join("c.sssf");
-        ok(&run(&[
-            "compress",
-            &s(&data),
-            "-o",
-            &s(&out),
-            "-q",
-            "--force",
-        ]));
+        compress(&data, &out, &[]);
         let inspect = ok(&run(&["inspect", &s(&out), "--json"]));
         // every number of the header is a number (JSON has no NaN: a
         // non-finite value would be null)
@@ -246,12 +240,7 @@ fn exit_terms_give_the_same_bytes_for_any_budget_and_threads() {
     let mut files = Vec::new();
     for (budget, threads) in [("1G", "2"), ("64M", "2"), ("1G", "1"), ("40M", "1")] {
         let out = dir.join(format!("vm-{budget}-{threads}.sssf"));
-        ok(&run(&[
-            "compress",
-            &s(&data),
-            "-o",
-            &s(&out),
-            "-q",
+        let opts = [
             "-T",
             "8",
             "-P",
@@ -260,11 +249,12 @@ fn exit_terms_give_the_same_bytes_for_any_budget_and_threads() {
             "4",
             "--solver",
             "gram",
-            "--mem-budget",
-            budget,
-            "--threads",
-            threads,
-        ]));
+        ];
+        compress(
+            &data,
+            &out,
+            &[&opts[..], &["--mem-budget", budget, "--threads", threads]].concat(),
+        );
         files.push((budget, threads, std::fs::read(&out).unwrap()));
     }
     let m = AnyModel::open(&dir.join("vm-1G-2.sssf")).unwrap();
@@ -285,12 +275,7 @@ fn exit_terms_render_veins_sharper_under_the_spot_light() {
     simulate("veined-marble", &s(&data), 48, 15);
     let spot = |opts: &[&str], name: &str| {
         let out = dir.join(name);
-        let mut args = vec!["compress", data.to_str().unwrap(), "-o"];
-        let o = s(&out);
-        args.push(&o);
-        args.push("-q");
-        args.extend_from_slice(opts);
-        ok(&run(&args));
+        compress(&data, &out, opts);
         let eval = common::cli::eval_json(&out, &s(&data));
         let renders = eval["renders"].as_array().unwrap().clone();
         let spot = renders.iter().find(|r| r["scene"] == "spot").unwrap();

@@ -250,15 +250,8 @@ pub fn compress_resumable(
     let mut fit_resume = fit_resume;
     let mut exit = exit_fit::ExitStats::default();
     let model = loop {
-        let model = fit_pass::fit_colours(
-            &op,
-            factors.clone(),
-            opts,
-            round,
-            source,
-            ckpt,
-            fit_resume.take(),
-        )?;
+        let model =
+            fit_pass::fit_colours(&op, &factors, opts, round, source, ckpt, fit_resume.take())?;
         let (model, stats) = exit_fit::fit(
             model,
             source,

@@ -278,7 +278,7 @@ pub struct Round {
 /// `ckpt`, continuing `resumed` if given.
 pub fn fit_colours(
     op: &AlignedOperator<'_>,
-    factors: Factors,
+    factors: &Factors,
     opts: &CompressOptions,
     round: Round,
     source: &dyn RowSource,
@@ -317,7 +317,7 @@ pub fn fit_colours(
         // each row's bound is the file's budget (with exit terms the
         // Tucker terms' own share is smaller: `round.budget`)
         budget: opts.quantize.unwrap_or(0.0),
-        slopes: false,
+        per_row: false,
     };
     let mut out = match resumed {
         Some(Resumed(out, _)) => out,
@@ -326,13 +326,7 @@ pub fn fit_colours(
                 Some(budget) => {
                     op.progress().stage("choosing quantization steps");
                     Some((
-                        super::quantize::choose(
-                            &pass,
-                            source,
-                            &factors,
-                            budget,
-                            op.buffer_bytes(),
-                        )?,
+                        super::quantize::choose(&pass, source, factors, budget, op.buffer_bytes())?,
                         1,
                     ))
                 }
@@ -340,7 +334,7 @@ pub fn fit_colours(
             };
             let out = Output::new(n, c * np, quant);
             // the factorization is a unit of its own
-            ckpt.unit(op.counts(), || record(&factors, &out, round))?;
+            ckpt.unit(op.counts(), || record(factors, &out, round))?;
             out
         }
     };
@@ -350,7 +344,7 @@ pub fn fit_colours(
         let quantizer = out
             .quant
             .as_ref()
-            .map(|(steps, _)| Quantizer::new(steps.clone(), &factors));
+            .map(|(steps, _)| Quantizer::new(steps.clone(), factors));
         let pass = FitPass {
             quant: quantizer.as_ref(),
             ..pass
@@ -382,7 +376,7 @@ pub fn fit_colours(
                 }
                 Step::BlockEnd { next_row } => {
                     out.next_row = next_row;
-                    ckpt.unit(op.counts(), || record(&factors, &out, round))
+                    ckpt.unit(op.counts(), || record(factors, &out, round))
                 }
             },
         )?;
@@ -409,7 +403,7 @@ pub fn fit_colours(
             Some((steps.finer(), attempt + 1))
         };
         out = Output::new(n, c * np, next);
-        ckpt.unit(op.counts(), || record(&factors, &out, round))?;
+        ckpt.unit(op.counts(), || record(factors, &out, round))?;
     };
     let entries = shape.element_count().unwrap_or(1);
     let fit = out.errors.stats(entries, out.zero_rows);
@@ -459,7 +453,7 @@ pub fn fit_colours(
             Method::Tucker,
             shape,
             source.fingerprint(),
-            factors.report,
+            factors.report.clone(),
             op.passes(),
             fit,
         )
@@ -470,7 +464,7 @@ pub fn fit_colours(
             row_max: out.row_max,
             row_shift: out.row_shift,
             f,
-            g: factors.g,
+            g: factors.g.clone(),
             h,
             beta: out.beta,
             codes,

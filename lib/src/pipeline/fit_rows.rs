@@ -38,8 +38,8 @@ pub(super) struct FitChunk {
     /// error no step of theirs brought within the budget.
     pub refined: u64,
     pub unmet: u64,
-    /// Unquantized: each row's (squared error, sum of squares), and with
-    /// [`FitPass::slopes`] the mean square slope of its colours in x
+    /// Unquantized, with [`FitPass::per_row`]: each row's (squared error,
+    /// sum of squares) and the mean square slope of its colours in x
     /// ([`crate::fit::poly::mean_square_slope`]), for the choice of steps
     /// on a sample.
     pub row_errors: Vec<(f64, f64)>,
@@ -64,8 +64,9 @@ pub(super) struct FitPass<'a> {
     /// ...and the fraction of each row's unquantized error its
     /// quantization may add.
     pub budget: f64,
-    /// Unquantized: whether to measure each row's colour slopes.
-    pub slopes: bool,
+    /// Unquantized: whether to keep each row's figures (`row_errors`,
+    /// `row_slopes`: the step chooser's sample wants them, the pass not).
+    pub per_row: bool,
 }
 
 /// Per-row work space of the fitting pass.
@@ -158,8 +159,8 @@ impl FitPass<'_> {
                     let b = &mut out.beta[r * c * np..(r + 1) * c * np];
                     self.fit_row(raw, align, f_row, &mut w, b)?;
                     let sums = out.errors.add_row(raw, &w.recon);
-                    out.row_errors.push(sums);
-                    if self.slopes {
+                    if self.per_row {
+                        out.row_errors.push(sums);
                         let slope = if align.is_zero() {
                             0.0
                         } else {

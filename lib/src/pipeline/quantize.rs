@@ -203,7 +203,7 @@ pub(super) fn choose(
 
     // unquantized: the error to compare with, and the codes' magnitudes
     let plain = sample.fit(&FitPass {
-        slopes: true,
+        per_row: true,
         ..*pass
     })?;
     let errors0 = merged(&plain, |c| &c.errors);

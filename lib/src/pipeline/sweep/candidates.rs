@@ -166,7 +166,7 @@ impl Sweep {
         let never = Arc::new(AtomicBool::new(false));
         let mut model = fit_colours(
             &op,
-            factors,
+            &factors,
             &opts,
             crate::pipeline::compress::first_round(&opts),
             source,
