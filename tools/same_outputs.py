@@ -58,6 +58,12 @@ COMMANDS = [(f"help-{c or 'main'}", [c, "--help"] if c else ["--help"]) for c in
     ("compress-target-rmse", ["compress", "chess.npy", "-o", "target.sssf", "--target-rmse", "2e-3", "-T", "8", "-P", "3", "--json"]),
     ("compress-target-psnr", ["compress", "veins.npy", "-o", "target-psnr.sssf", "--target-psnr", "40", "-T", "6", "-P", "2"]),
     ("compress-max-bytes", ["compress", "chess.npy", "-o", "maxb.sssf", "--max-bytes", "20K", "-T", "8", "-P", "3", "--json"]),
+    ("compress-target-nmf", ["compress", "chess.npy", "-o", "target-nmf.sssf", "--method", "nmf", "--target-rmse", "5e-3", "-T", "4", "--json"]),
+    ("compress-target-f32", ["compress", "chess.npy", "-o", "target-f32.sssf", "--target-rmse", "2e-3", "-T", "6", "-P", "2", "--quantize", "off", "--json"]),
+    ("compress-target-exit", ["compress", "veins.npy", "-o", "target-exit.sssf", "--target-psnr", "46", "-T", "6", "-P", "2", "--json"]),
+    ("compress-target-size", ["compress", "veins.npy", "-o", "target-size.sssf", "--max-bytes", "12K", "-T", "8", "-P", "2", "--report", "target-size.html"]),
+    ("compress-target-noexit", ["compress", "veins.npy", "-o", "target-noexit.sssf", "--max-bytes", "12K", "-T", "8", "-P", "2", "--exit-terms", "0", "--json"]),
+    ("err-target-noexit", ["compress", "veins.npy", "-o", "x.sssf", "--target-psnr", "46", "-T", "6", "-P", "2", "--exit-terms", "0"]),
     ("compress-capture", ["compress", "cap", "-o", "capf.sssf", "--kernel", "7", "-T", "4", "--json"]),
     ("compress-capture-keep", ["compress", "cap", "-o", "capk.sssf", "--kernel", "7", "-T", "4", "--keep-dataset", "capk.npy"]),
     ("compress-nonfinite", ["compress", "bad.npy", "-o", "nf.sssf", "-T", "2", "--nonfinite", "zero", "--json"]),
@@ -165,8 +171,14 @@ TIMING_TEXT = re.compile(r"\d s\b|\ds\b|seconds|/s\b|\bms\b|µs")
 TIMING_KEY = re.compile(r"second|throughput|per_sec|gb_s|mb_s")
 
 
+# an HTML page's embedded plot of times (its file twin is unchecked too)
+TIME_PLOT = re.compile(r'data:image/png;base64,[A-Za-z0-9+/=]*(?=" alt="[^"]*seconds)')
+
+
 def masked(text):
-    """Numbers masked, and the 'seconds' mark of a front over times."""
+    """Numbers masked, embedded plots of times dropped, and the 'seconds'
+    mark of a front over times."""
+    text = TIME_PLOT.sub("data:image/png;base64,", text)
     return NUMBER.sub("#", re.sub(r"(,\s*)?\bseconds\b", "", text))
 
 
@@ -218,6 +230,11 @@ def main():
     if root.exists():
         shutil.rmtree(root)
     runs = {}
+    # both binaries under one name (help and reports print the program's name)
+    for label, binary in [("old", old), ("new", new)]:
+        (root / f"bin-{label}").mkdir(parents=True)
+        shutil.copy2(binary, root / f"bin-{label}" / "sssfactor")
+    old, new = (str(root / f"bin-{label}" / "sssfactor") for label in ("old", "new"))
     for label, binary in [("old1", old), ("old2", old), ("new", new)]:
         print(f"running {len(COMMANDS)} commands with {label}: {binary}", flush=True)
         runs[label] = (run_all(binary, root / label), files_of(root / label))

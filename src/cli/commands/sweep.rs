@@ -15,7 +15,7 @@ use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::Representation;
-use sssfactor::pipeline::sweep::{Sweep, SweepOptions, SweepPoint, Timing};
+use sssfactor::pipeline::sweep::{SweepOptions, SweepPoint, Timing};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::{self};
 use sssfactor::render::measure;
@@ -28,15 +28,6 @@ pub(super) fn spill_dir(near: &Path) -> Result<tempfile::TempDir> {
         .prefix(".sssfactor-sweep-")
         .tempdir_in(&dir)
         .map_err(|e| Error::io(&dir, e))
-}
-
-/// How many candidates' files may be encoded at once within the budget.
-pub(super) fn encode_parallelism(sweep: &Sweep, budget: u64) -> usize {
-    let largest = (0..sweep.len())
-        .map(|i| sweep.model_bytes(i))
-        .max()
-        .unwrap_or(1);
-    ((budget / 2 / largest.max(1)) as usize).clamp(1, rayon::current_num_threads())
 }
 
 pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
@@ -95,7 +86,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     bar.set_message("encoding candidates");
     let all: Vec<usize> = (0..sw.len()).collect();
     let encode_start = Instant::now();
-    sw.measure_bytes(&all, encode_parallelism(&sw, copts.mem_budget))?;
+    sw.measure_bytes(&all, sw.encode_parallelism(copts.mem_budget))?;
     let encode_seconds = encode_start.elapsed().as_secs_f64();
     if a.keep_models {
         for i in 0..sw.len() {

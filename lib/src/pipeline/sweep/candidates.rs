@@ -198,6 +198,16 @@ impl Sweep {
             .try_for_each(|part| part.iter().try_for_each(|&i| self.bytes(i).map(|_| ())))
     }
 
+    /// How many candidates' files may be encoded at once within
+    /// `mem_budget` (half of it; each holds [`Self::model_bytes`]).
+    pub fn encode_parallelism(&self, mem_budget: u64) -> usize {
+        let largest = (0..self.len())
+            .map(|i| self.model_bytes(i))
+            .max()
+            .unwrap_or(1);
+        ((mem_budget / 2 / largest.max(1)) as usize).clamp(1, rayon::current_num_threads())
+    }
+
     /// Bytes one candidate's model holds while it is assembled and encoded.
     pub fn model_bytes(&self, i: usize) -> u64 {
         let (t, np) = self.params(i);

@@ -1,4 +1,4 @@
-//! Choosing (T, P) for a target: the smallest file meeting an RMSE or PSNR,
+//! Choosing among a sweep's (T, P) for a target: the smallest file meeting an RMSE or PSNR,
 //! or the most accurate one within a size.
 //!
 //! A sweep gives every candidate's error; sizes are measured by encoding,
@@ -9,30 +9,9 @@
 //! only the one with the fewest terms can be the smallest, and the ones that
 //! fit a size are those below a threshold T, found by bisection.
 
-use super::sweep::Sweep;
+use super::Target;
 use crate::error::{Error, Result};
-
-/// What `compress --target-*` asks for.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Target {
-    /// RMSE at most this.
-    Rmse(f64),
-    /// PSNR (dB) at least this.
-    Psnr(f64),
-    /// File at most this many bytes.
-    MaxBytes(u64),
-}
-
-impl Target {
-    /// The command-line option it comes from.
-    pub fn option(self) -> &'static str {
-        match self {
-            Target::Rmse(_) => "--target-rmse",
-            Target::Psnr(_) => "--target-psnr",
-            Target::MaxBytes(_) => "--max-bytes",
-        }
-    }
-}
+use crate::pipeline::sweep::Sweep;
 
 /// The choice, and how many candidates' files were encoded to make it.
 #[derive(Clone, Debug)]

@@ -1,0 +1,148 @@
+//! A baseline's part of a search: a bisection over its ranks (a file's
+//! error falls and its size grows with the rank), each probe one fit.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::{Target, meets, size_of};
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::NmfModel;
+use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+use crate::progress::Progress;
+
+/// A baseline's fits for a target: the ranks fitted, with their RMSE and
+/// bytes, and the best that meets it (None if none does).
+pub(super) struct Run {
+    pub method: Baseline,
+    pub model: Option<NmfModel>,
+    /// The bytes of `model`'s file.
+    pub bytes: u64,
+    pub tried: Vec<RankTried>,
+    pub passes: usize,
+    pub bytes_read: u64,
+}
+
+/// One rank a search fitted: its RMSE and its file's bytes.
+#[derive(Clone, Debug, Serialize)]
+pub struct RankTried {
+    #[serde(rename = "K")]
+    pub rank: usize,
+    pub rmse: f64,
+    pub bytes: u64,
+}
+
+/// What [`choice`] searches: a method's ranks (increasing), the files'
+/// quantization budget, and, for an error target, the bytes of the file to
+/// beat.
+pub(super) struct Search {
+    pub method: Baseline,
+    pub ranks: Vec<usize>,
+    pub quantize: Option<f64>,
+    pub beat: Option<u64>,
+}
+
+/// A baseline's rank for a target, by bisection over `ranks`: for an
+/// error target the lowest rank meeting it (the smallest file that does),
+/// for a size the highest rank within it (the most accurate). Each probe
+/// is one fit, quantized like the file (HALS: one pass per iteration). For
+/// an error target, a rank that misses it with a file of `beat` bytes or
+/// more ends the search (higher ranks make larger files still).
+pub(super) fn choice(
+    data: &dyn RowSource,
+    goal: Target,
+    template: &NmfOptions,
+    search: &Search,
+    spill: &Path,
+    progress: &dyn Progress,
+) -> Result<Run> {
+    let Search {
+        method,
+        ref ranks,
+        quantize,
+        beat,
+    } = *search;
+    let mut run = Run {
+        method,
+        model: None,
+        bytes: 0,
+        tried: Vec::new(),
+        passes: 0,
+        bytes_read: 0,
+    };
+    let (mut lo, mut hi) = (0, ranks.len());
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        let k = ranks[mid];
+        progress.stage(&format!("{} rank {k}", method.name()));
+        let opts = NmfOptions {
+            method,
+            rank: k,
+            quantize,
+            ..template.clone()
+        };
+        let (model, stats) = nmf_fit::fit(data, &opts, progress)?;
+        run.passes += stats.passes;
+        run.bytes_read += stats.bytes_read;
+        let bytes = size_of(spill, &model)?;
+        run.tried.push(RankTried {
+            rank: k,
+            rmse: model.header.fit.rmse,
+            bytes,
+        });
+        let ok = match goal {
+            Target::MaxBytes(limit) => bytes <= limit,
+            _ => meets(goal, &model.header.fit),
+        };
+        // error: the first rank that meets it; size: the last that fits
+        match (goal, ok) {
+            (Target::MaxBytes(_), true) => {
+                lo = mid + 1;
+                run.model = Some(model);
+                run.bytes = bytes;
+            }
+            (Target::MaxBytes(_), false) => hi = mid,
+            (_, true) => {
+                hi = mid;
+                run.model = Some(model);
+                run.bytes = bytes;
+            }
+            (_, false) if beat.is_some_and(|b| bytes >= b) => break,
+            (_, false) => lo = mid + 1,
+        }
+    }
+    Ok(run)
+}
+
+/// A search's error for a target no method met: `tucker`'s message (or
+/// the baseline's own) with what the baseline's ranks reached.
+pub(super) fn unmet(tucker: Error, goal: Target, b: &Run) -> Error {
+    let reached = b
+        .tried
+        .iter()
+        .map(|t| match goal {
+            Target::MaxBytes(_) => format!("K = {}: {} bytes", t.rank, t.bytes),
+            _ => format!("K = {}: RMSE {:.4e}", t.rank, t.rmse),
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    match tucker {
+        Error::Option { option, reason } => Error::Option {
+            option,
+            reason: format!("{reason}; {} reached {reached}", b.method.name()),
+        },
+        other => other,
+    }
+}
+
+/// The error of a baseline-only search that no rank met.
+pub(super) fn unmet_alone(goal: Target) -> Error {
+    Error::Option {
+        option: goal.option(),
+        reason: match goal {
+            Target::MaxBytes(_) => "no rank tried fits in that size".into(),
+            _ => "no rank tried reaches it (raise -T)".into(),
+        },
+    }
+}

@@ -1,0 +1,223 @@
+//! The tucker model's part of a search: every (T, P) in one sweep, the
+//! choice measured exactly (quantized, or re-measured as f32), with exit
+//! terms where they meet an error target or make a better file.
+
+use std::path::Path;
+
+use super::{SearchStats, Target, TargetOptions, choose, exit, meets, size_of};
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::{FitStats, Model};
+use crate::pipeline::sweep::{self, Sweep, SweepOptions};
+use crate::pipeline::{CompressOptions, evaluate};
+use crate::progress::Progress;
+
+/// The tucker half of a search: its choice, and what it cost.
+pub(super) struct Run {
+    pub model: Model,
+    pub stats: SearchStats,
+}
+
+/// A choice: its model, and how many candidates were measured (one pass
+/// each) and encoded to make it.
+pub(super) struct Chosen {
+    pub model: Model,
+    pub measured: usize,
+    pub encoded: usize,
+    /// Files with exit terms fitted in the search (each two passes).
+    pub exit_fits: usize,
+}
+
+/// What each stage of the tucker search works on: the data, the sweep,
+/// the options, where errors point and the progress sink.
+pub(super) struct Ctx<'a> {
+    pub data: &'a dyn RowSource,
+    pub sweep: &'a Sweep,
+    pub goal: Target,
+    pub mem_budget: u64,
+    pub spill: &'a Path,
+    pub progress: &'a dyn Progress,
+}
+
+impl Ctx<'_> {
+    pub fn size(&self, model: &Model) -> Result<u64> {
+        size_of(self.spill, model)
+    }
+}
+
+/// The tucker model's choice: every (T, P) in one sweep, the choice
+/// quantized (or measured exactly), with exit terms for error targets where
+/// they meet it or make a smaller file, and for a size where they make a
+/// more accurate one.
+pub(super) fn choice(
+    data: &dyn RowSource,
+    opts: &TargetOptions,
+    spill: &Path,
+    progress: &dyn Progress,
+) -> Result<Run> {
+    let copts = CompressOptions {
+        quantize: None,
+        exit_terms: 0,
+        ..opts.compress.clone()
+    };
+    let sweep_opts = SweepOptions {
+        terms: opts.terms.clone(),
+        degrees: (0..=copts.degree).collect(),
+        compress: copts.clone(),
+        exact: false,
+    };
+    let sw = sweep::sweep(data, &sweep_opts, progress, spill)?;
+    let parallel = sw.encode_parallelism(copts.mem_budget);
+    let goal = opts.target;
+    let cx = Ctx {
+        data,
+        sweep: &sw,
+        goal,
+        mem_budget: copts.mem_budget,
+        spill,
+        progress,
+    };
+    let chosen = match opts.compress.quantize {
+        // a size target: the paper's choice, or a more accurate file of
+        // fewer terms and exit terms within the same bytes
+        Some(budget) if !goal.is_error() && opts.exit_terms => {
+            let chosen = quantized_choice(&cx, budget, parallel)?;
+            exit::more_accurate(&cx, budget, chosen)?
+        }
+        Some(budget) => match quantized_choice(&cx, budget, parallel) {
+            // an error target below the paper's model: exit terms on the
+            // most accurate candidate
+            Err(e @ Error::Option { .. }) if opts.exit_terms && goal.is_error() => {
+                exit::choice(&cx, budget, e)?
+            }
+            Ok(chosen) if opts.exit_terms && goal.is_error() => exit::smaller(&cx, budget, chosen)?,
+            other => other?,
+        },
+        None => f32_choice(&cx, parallel)?,
+    };
+    let original = data.shape().f32_bytes();
+    Ok(Run {
+        model: chosen.model,
+        stats: SearchStats {
+            passes: sw.passes + chosen.measured,
+            bytes_read: sw.bytes_read + original * chosen.measured as u64,
+            solver_seconds: sw.solver_seconds,
+            sweep_seconds: sw.pass_seconds,
+            candidates: sw.len(),
+            encoded: chosen.encoded,
+            measured: chosen.measured,
+            exit_fits: chosen.exit_fits,
+            ranks_tried: Vec::new(),
+        },
+    })
+}
+
+/// The choice among the sweep's f32 candidates. The sweep measured them by
+/// their residuals; the choice is measured exactly (one more pass) and,
+/// should rounding have put it past an error target, the next candidate is
+/// tried.
+fn f32_choice(cx: &Ctx<'_>, parallel: usize) -> Result<Chosen> {
+    let (sw, goal) = (cx.sweep, cx.goal);
+    let mut excluded = Vec::new();
+    let mut encoded = 0;
+    loop {
+        cx.progress.stage("choosing");
+        let choice = choose(sw, goal, parallel, &excluded)?;
+        encoded += choice.encoded;
+        let mut model = sw.model(choice.index)?;
+        cx.progress.stage("measuring the choice");
+        let report = evaluate(
+            &model,
+            cx.data,
+            sw.bytes(choice.index)?,
+            cx.mem_budget,
+            &[],
+            cx.progress,
+        )?;
+        let met = match goal {
+            Target::Rmse(x) => report.rmse <= x,
+            Target::Psnr(db) => report.psnr >= db,
+            Target::MaxBytes(_) => true,
+        };
+        excluded.push(choice.index);
+        if met {
+            let h = &mut model.header;
+            h.fit = FitStats {
+                rmse: report.rmse,
+                psnr: report.psnr,
+                relative_rmse: report.relative_rmse,
+                max_abs_err: report.max_abs_err,
+                data_max: report.data_max,
+                data_rms: report.data_rms,
+                zero_rows: h.fit.zero_rows,
+            };
+            return Ok(Chosen {
+                model,
+                measured: excluded.len(),
+                encoded,
+                exit_fits: 0,
+            });
+        }
+    }
+}
+
+/// The choice written as a quantized file. The sweep's candidates are f32
+/// files; a quantized one of the same (T, P) has an MSE at most
+/// (1 + budget) times as large, and is several times smaller. So the
+/// choice is made on the sweep against the target tightened by that
+/// factor (for a size, loosened by the ratio of f32 to quantized bytes, 4
+/// at first, then as measured), the chosen candidate is quantized (one
+/// fitting pass, which measures its error), and a candidate that misses is
+/// excluded and the next tried.
+fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen> {
+    let (sw, goal) = (cx.sweep, cx.goal);
+    let mut excluded = Vec::new();
+    let mut encoded = 0;
+    let mut ratio = 4.0f64;
+    let mut best: Option<Model> = None;
+    loop {
+        let tightened = match goal {
+            Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
+            Target::Psnr(db) => Target::Psnr(db + 10.0 * (1.0 + budget).log10()),
+            Target::MaxBytes(b) => Target::MaxBytes((b as f64 * ratio) as u64),
+        };
+        cx.progress.stage("choosing");
+        let choice = match choose(sw, tightened, parallel, &excluded) {
+            Ok(c) => c,
+            // a size target with a file already within it: keep that one
+            Err(_) if best.is_some() => break,
+            Err(e) => return Err(e),
+        };
+        encoded += choice.encoded;
+        cx.progress.stage("quantizing the choice");
+        let model = sw.quantized(choice.index, cx.data, cx.mem_budget, budget, cx.progress)?;
+        let within = match goal {
+            Target::MaxBytes(b) => {
+                let bytes = cx.size(&model)?;
+                ratio = sw.bytes(choice.index)? as f64 / bytes.max(1) as f64;
+                bytes <= b
+            }
+            _ => meets(goal, &model.header.fit),
+        };
+        excluded.push(choice.index);
+        let rmse = model.header.fit.rmse;
+        if within && best.as_ref().is_none_or(|m| m.header.fit.rmse > rmse) {
+            best = Some(model);
+        }
+        // an error target: the first file meeting it; a size: a file within
+        // it and one more try, at the measured ratio, for a more accurate one
+        let enough = match goal {
+            Target::MaxBytes(_) => best.is_some() && excluded.len() >= 2,
+            _ => best.is_some(),
+        };
+        if enough {
+            break;
+        }
+    }
+    Ok(Chosen {
+        model: best.expect("the loop ends with a file"),
+        measured: excluded.len(),
+        encoded,
+        exit_fits: 0,
+    })
+}
