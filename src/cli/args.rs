@@ -137,7 +137,7 @@ pub struct Budget {
 }
 
 /// How the input `.npy` lays out Rd.
-#[derive(Args, Debug)]
+#[derive(Args, Clone, Debug)]
 pub struct InputLayout {
     /// offset: (H, W, KH, KW, C), the usual Rd dataset; full: the full matrix
     /// (H, W, H, W, C), cut to a --kernel window around each light on the fly.

@@ -5,74 +5,29 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::driver::{self, Fit, Written};
-use super::{Accuracy, DEFAULT_TERMS, Wrote, emit};
-use crate::cli::args::{CompressArgs, NmfArgs, PeersWeight};
-use crate::cli::values::Quantize;
+use super::driver::{self, Written};
+use super::job::Job;
+use super::summary::{Accuracy, QuantizedLine, Wrote, emit, write_report};
 use sssfactor::dataset::RowSource;
-use sssfactor::error::{Error, Result};
+use sssfactor::error::Result;
 use sssfactor::model::{Method, NmfModel};
-use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions, NmfStats};
-
-pub(super) fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: u64) -> NmfOptions {
-    NmfOptions {
-        method: if method == Method::Peers {
-            Baseline::Peers
-        } else {
-            Baseline::Nmf
-        },
-        rank,
-        weight_exponent: match a.peers_weight {
-            PeersWeight::None => 0.0,
-            PeersWeight::Profile => 1.0,
-            PeersWeight::Profile2 => 2.0,
-        },
-        tolerance: a.nmf_tolerance,
-        max_iterations: a.nmf_iterations,
-        mem_budget,
-        ..Default::default()
-    }
-}
+use sssfactor::pipeline::nmf_fit::{NmfOptions, NmfStats};
 
 /// `compress --method peers | nmf`: -T is the rank per channel. Checkpoints
 /// are taken after HALS iterations (at most one pass is lost to a crash; a
 /// signal stops at the end of the pass in progress), and `--resume`
 /// continues to the same file.
-pub(super) fn compress_baseline(a: &CompressArgs, method: Method, quiet: bool) -> Result<()> {
-    let name = method.name();
-    if a.degree.is_some() {
-        return Err(Error::Option {
-            option: "-P",
-            reason: format!("--method {name} has no colour polynomial"),
-        });
-    }
-    let opts = NmfOptions {
-        quantize: a
-            .quantize
-            .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
-            .budget(),
-        ..nmf_options(
-            method,
-            a.terms.unwrap_or(DEFAULT_TERMS),
-            &a.nmf,
-            a.budget.mem_budget,
-        )
-    };
-    let fit = Fit {
-        identity: &|data| nmf_fit::identity(data, &opts),
-        fit: &|data, progress, ckpt, resume| {
-            nmf_fit::fit_resumable(data, &opts, progress, ckpt, resume)
-        },
-    };
-    if let Some(run) = driver::run(a, quiet, fit)? {
-        let summary = Summary::new(a, name, &run);
+pub(super) fn compress_baseline(job: &Job, opts: &NmfOptions) -> Result<()> {
+    let name = Method::from(opts.method).name();
+    if let Some(run) = driver::run(job, opts)? {
+        let summary = Summary::new(job, name, &run);
         let label = format!(
             "{name} K={}, {}",
             run.model.header.terms,
             sssfactor::budget::human(run.factored)
         );
-        super::compress::write_report(a, &summary, &run.data, &run.model, &label, None)?;
-        emit(&summary, a.json)?;
+        write_report(job, &summary, &run.data, &run.model, &label, None)?;
+        emit(&summary, job.json)?;
     }
     Ok(())
 }
@@ -107,13 +62,13 @@ struct Summary<'a> {
 }
 
 impl<'a> Summary<'a> {
-    fn new(a: &'a CompressArgs, name: &'static str, run: &'a Written<NmfModel, NmfStats>) -> Self {
+    fn new(job: &'a Job, name: &'static str, run: &'a Written<NmfModel, NmfStats>) -> Self {
         let (h, stats) = (&run.model.header, &run.stats);
         let info = h.nmf.as_ref().expect("baselines record their fit");
         let original = run.data.shape().f32_bytes();
         Summary {
-            input: &a.input,
-            output: &a.output,
+            input: &job.input,
+            output: &job.paths.output,
             shape: h.shape,
             method: h.method,
             terms: h.terms,
@@ -159,7 +114,7 @@ impl fmt::Display for Summary<'_> {
         )?;
         write!(f, "{}", self.accuracy)?;
         if let Some(q) = self.quantization {
-            writeln!(f, "  {}", super::compress::QuantizedLine(q, 0))?;
+            writeln!(f, "  {}", QuantizedLine(q, 0))?;
         }
         Ok(())
     }

@@ -6,9 +6,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::driver::checkpoint_path;
-use super::{Wrote, emit};
-use crate::cli::args::{CompressArgs, ConvertArgs, InputLayout, NonFinite};
+use super::job::Job;
+use super::summary::{Wrote, emit};
+use crate::cli::args::{ConvertArgs, InputLayout, NonFinite};
 use sssfactor::capture::{BadImage, Capture, OnBadImage};
 use sssfactor::dataset::{Fingerprint, Layout, RowSource, Shape};
 use sssfactor::error::{Error, Result};
@@ -68,18 +68,12 @@ fn convert_into(
 /// `compress CAPTURE_DIR`: the folder is converted once into a working
 /// dataset (OUTPUT.dataset.npy, or --keep-dataset PATH), which the passes
 /// then read; a resumed run reuses the dataset its first run made.
-pub(super) fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Converted> {
-    let capture = open_capture(&a.input, &a.input_layout, a.capture.on_bad_image)?;
-    let (dataset, keep) = match &a.keep_dataset {
-        Some(p) => (p.clone(), true),
-        None => {
-            let mut name = a.output.as_os_str().to_owned();
-            name.push(".dataset.npy");
-            (PathBuf::from(name), false)
-        }
-    };
-    let checkpoint = checkpoint_path(a);
-    if dataset == a.output || (!a.no_checkpoint && dataset == checkpoint) {
+pub(super) fn convert_for_compress(job: &Job) -> Result<Converted> {
+    let capture = open_capture(&job.input, &job.layout, job.on_bad_image)?;
+    let paths = &job.paths;
+    let (dataset, keep) = (paths.dataset.clone(), paths.keep_dataset);
+    let checkpoint = &paths.checkpoint;
+    if dataset == paths.output || (paths.checkpointing && dataset == *checkpoint) {
         return Err(Error::Option {
             option: "--keep-dataset",
             reason: format!(
@@ -90,8 +84,8 @@ pub(super) fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Conv
     }
     let fingerprint = capture.fingerprint().expect("captures have fingerprints");
     let images = capture.manifest().images.len();
-    let ckpt_exists = !a.no_checkpoint && checkpoint.exists();
-    if a.resume && ckpt_exists && dataset.is_file() {
+    let ckpt_exists = paths.checkpointing && checkpoint.exists();
+    if job.resume && ckpt_exists && dataset.is_file() {
         // the checkpoint's identity holds the capture's fingerprint: a
         // changed folder is refused when the checkpoint is loaded
         return Ok(Converted {
@@ -107,8 +101,8 @@ pub(super) fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Conv
     // the working dataset's name is the run's only while its checkpoint
     // says an earlier run of this output made it: any other file there is
     // the user's, never overwritten (and then removed) as a working file
-    let ours = !a.no_checkpoint && sssfactor::checkpoint::is_checkpoint(&checkpoint);
-    if !keep && dataset.exists() && !ours && !a.force {
+    let ours = paths.checkpointing && sssfactor::checkpoint::is_checkpoint(checkpoint);
+    if !keep && dataset.exists() && !ours && !job.force {
         return Err(Error::Option {
             option: "--keep-dataset",
             reason: format!(
@@ -122,9 +116,9 @@ pub(super) fn convert_for_compress(a: &CompressArgs, quiet: bool) -> Result<Conv
     let (_, seconds) = convert_into(
         &capture,
         &dataset,
-        !keep || a.force,
-        a.budget.mem_budget,
-        quiet || a.json,
+        !keep || job.force,
+        job.mem_budget,
+        job.silent(),
     )?;
     Ok(Converted {
         dataset,
@@ -176,7 +170,7 @@ pub(super) fn convert(a: &ConvertArgs, quiet: bool) -> Result<()> {
 struct ConvertSummary<'a> {
     input: &'a Path,
     output: &'a Path,
-    #[serde(serialize_with = "super::shape_array")]
+    #[serde(serialize_with = "super::summary::shape_array")]
     shape: Shape,
     images: usize,
     bad_images: Vec<BadImage>,

@@ -9,8 +9,11 @@ use serde::Serialize;
 
 use serde_json::json;
 
-use super::baseline::nmf_options;
-use super::{compress_options, emit, open_input, report};
+use super::files::open_input;
+use super::job::compress_options;
+use super::job::nmf_options;
+use super::report;
+use super::summary::emit;
 use crate::cli::args::CompareMethodsArgs;
 use crate::cli::bars::{Bar, rows_bar};
 use sssfactor::budget::human;
@@ -25,7 +28,7 @@ use sssfactor::render::measure;
 pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     let data = open_input(&a.input, &a.input_layout)?;
-    let out_dir = super::OutputDir::create(&a.output)?;
+    let out_dir = super::files::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
     let files = ["tables.md", "compare.json", "report.html"].map(|f| dir.join(f));
     for f in files
@@ -221,7 +224,7 @@ fn compare_page(
 #[derive(Serialize)]
 struct CompareSummary<'a> {
     input: &'a Path,
-    #[serde(serialize_with = "super::shape_array")]
+    #[serde(serialize_with = "super::summary::shape_array")]
     shape: Shape,
     methods: &'a [String],
     points: &'a [MethodPoint],

@@ -6,72 +6,35 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::capture::Converted;
-use super::driver::{self, Fit, Written};
-use super::{
-    Accuracy, DEFAULT_DEGREE, DEFAULT_TERMS, Wrote, baseline, compress_options, emit, target,
-};
+use super::driver::{self, Written};
+use super::job::{Job, Plan};
+use super::summary::{Accuracy, CaptureSummary, QuantizedLine, Wrote, emit, write_report};
+use super::{baseline, target};
 use crate::cli::args::CompressArgs;
-use crate::cli::values::Quantize;
 use sssfactor::budget::human;
 use sssfactor::capture::BadImage;
 use sssfactor::checkpoint::Stage;
 use sssfactor::dataset::RowSource;
-use sssfactor::error::{Error, Result};
+use sssfactor::error::Result;
 use sssfactor::model::{Method, Model};
-use sssfactor::pipeline::{self, CompressOptions, CompressStats};
+use sssfactor::pipeline::{CompressOptions, CompressStats};
 use sssfactor::quant::Quantization;
-use sssfactor::render::image::FloatImage;
-use sssfactor::render::measure::{self, RenderError};
 use sssfactor::solve::{Solver, TermReport};
 
+/// `compress`: the command line checked into a job, run by its plan.
 pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
-    if let Some(path) = &a.report {
-        sssfactor::output::check_destination(path, a.force)?;
+    let job = Job::new(a, quiet)?;
+    match &job.plan {
+        Plan::Target(opts) => target::compress_to_target(&job, opts),
+        Plan::Baseline(opts) => baseline::compress_baseline(&job, opts),
+        Plan::Tucker(opts) => compress_tucker(&job, opts),
     }
-    let exit_terms = a.exit_terms.unwrap_or(0);
-    let method = a.method.unwrap_or(Method::Tucker);
-    if exit_terms > 0 && (method != Method::Tucker || a.target.is_set()) {
-        return Err(Error::Option {
-            option: "--exit-terms",
-            reason: "exit terms extend the tucker model at a given -T, -P (not --method \
-                     peers/nmf); with a --target-* the run chooses them (0 keeps the paper's model)"
-                .into(),
-        });
-    }
-    if a.target.is_set() {
-        if method != Method::Tucker && a.degree.is_some() {
-            return Err(Error::Option {
-                option: "-P",
-                reason: format!("--method {} has no colour polynomial", method.name()),
-            });
-        }
-        return target::compress_to_target(a, quiet);
-    }
-    if method != Method::Tucker {
-        return baseline::compress_baseline(a, method, quiet);
-    }
-    let opts = CompressOptions {
-        quantize: a
-            .quantize
-            .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
-            .budget(),
-        exit_terms,
-        ..compress_options(
-            a.terms.unwrap_or(DEFAULT_TERMS),
-            a.degree.unwrap_or(DEFAULT_DEGREE),
-            a.budget.mem_budget,
-            &a.solver,
-        )?
-    };
-    let fit = Fit {
-        identity: &|data| pipeline::identity(data, &opts),
-        fit: &|data, progress, ckpt, resume| {
-            pipeline::compress_resumable(data, &opts, progress, ckpt, resume)
-        },
-    };
-    if let Some(run) = driver::run(a, quiet, fit)? {
-        let summary = Summary::new(a, &opts, &run);
+}
+
+/// The paper's model at the job's -T and -P.
+fn compress_tucker(job: &Job, opts: &CompressOptions) -> Result<()> {
+    if let Some(run) = driver::run(job, opts)? {
+        let summary = Summary::new(job, opts, &run);
         let h = &run.model.header;
         let label = format!(
             "T={} P={} S={}, {}",
@@ -80,42 +43,10 @@ pub(super) fn compress(a: &CompressArgs, quiet: bool) -> Result<()> {
             h.exit_terms,
             human(run.factored)
         );
-        write_report(a, &summary, &run.data, &run.model, &label, None)?;
-        emit(&summary, a.json)?;
+        write_report(job, &summary, &run.data, &run.model, &label, None)?;
+        emit(&summary, job.json)?;
     }
     Ok(())
-}
-
-/// `--report`: the page of a compression, its summary and the file's
-/// spot render beside the data's; `rendered` holds both where the run
-/// made them already (a target run measures its choice's render error).
-pub(super) fn write_report<M: sssfactor::model::Representation>(
-    a: &CompressArgs,
-    summary: &dyn fmt::Display,
-    data: &dyn RowSource,
-    model: &M,
-    label: &str,
-    rendered: Option<(&measure::Reference, RenderError, FloatImage)>,
-) -> Result<()> {
-    let Some(path) = &a.report else { return Ok(()) };
-    let made;
-    let (reference, error, image) = match rendered {
-        Some(r) => r,
-        None => {
-            let spot = measure::builtin("spot").expect("a built-in scene");
-            made = measure::Reference::new(data, "spot", &spot)?;
-            let (error, image) = made.render(model)?;
-            (&made, error, image)
-        }
-    };
-    let shown = super::report::Shown {
-        label: label.to_string(),
-        image,
-        psnr: error.psnr,
-    };
-    let title = format!("sssfactor compress: {}", a.output.display());
-    super::report::compressed(&title, summary, &a.input, data.shape(), reference, shown)?
-        .write(path, a.force)
 }
 
 /// What `compress` reports (docs/cli.md lists the keys).
@@ -175,41 +106,13 @@ struct Summary<'a> {
     bad_images: Option<Option<&'a [BadImage]>>,
 }
 
-/// How a capture folder given to `compress` was converted.
-#[derive(Serialize)]
-pub(super) struct CaptureSummary<'a> {
-    images: usize,
-    bad_images: Option<&'a [BadImage]>,
-    convert_seconds: f64,
-    dataset: &'a Path,
-    dataset_kept: bool,
-    reused_dataset: bool,
-}
-
-impl<'a> CaptureSummary<'a> {
-    pub(super) fn of(c: &'a Converted) -> Self {
-        CaptureSummary {
-            images: c.images,
-            bad_images: c.bad_images.as_deref(),
-            convert_seconds: c.seconds,
-            dataset: &c.dataset,
-            dataset_kept: c.keep,
-            reused_dataset: c.reused,
-        }
-    }
-}
-
 impl<'a> Summary<'a> {
-    fn new(
-        a: &'a CompressArgs,
-        opts: &CompressOptions,
-        run: &'a Written<Model, CompressStats>,
-    ) -> Self {
+    fn new(job: &'a Job, opts: &CompressOptions, run: &'a Written<Model, CompressStats>) -> Self {
         let (h, stats) = (&run.model.header, &run.stats);
         let original = run.data.shape().f32_bytes();
         Summary {
-            input: &a.input,
-            output: &a.output,
+            input: &job.input,
+            output: &job.paths.output,
             shape: h.shape,
             terms_count: h.terms,
             degree: h.degree,
@@ -309,49 +212,6 @@ impl fmt::Display for Summary<'_> {
                 "  note: {} NaN or infinite input values were read as 0 (--nonfinite zero)",
                 self.nonfinite_replaced
             )?;
-        }
-        Ok(())
-    }
-}
-
-/// One line on what quantizing cost: "quantized: +0.9% MSE (budget 2%),
-/// unquantized RMSE 3.8479e-4" (of the Tucker terms, before any exit
-/// terms).
-/// A file's quantization in one line; with the number of exit terms the
-/// file holds (the unquantized error is measured before them).
-pub(super) struct QuantizedLine<'a>(pub &'a Quantization, pub usize);
-
-impl fmt::Display for QuantizedLine<'_> {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let q = self.0;
-        write!(
-            f,
-            "quantized: {:+.2}% MSE (budget {}%), unquantized RMSE {:.4e}",
-            q.added_mse_fraction * 100.0,
-            q.budget * 100.0,
-            q.unquantized.rmse,
-        )?;
-        match q.tucker_added_mse_fraction {
-            // a file of this build: the whole model's figures
-            Some(tucker) => write!(
-                f,
-                " (the whole model; the Tucker terms alone {:+.2}%)",
-                tucker * 100.0
-            )?,
-            None if self.1 > 0 => f.write_str(" (the Tucker terms, before exit terms)")?,
-            None => {}
-        }
-        if q.limited_by == sssfactor::quant::LimitedBy::Precision {
-            f.write_str(", steps at f32 precision (the model is exact to rounding)")?;
-        }
-        if q.attempts > 1 {
-            write!(f, ", {} fitting passes", q.attempts)?;
-        }
-        if q.rounds > 1 {
-            write!(f, ", {} rounds (the exit terms' gain measured)", q.rounds)?;
-        }
-        if q.refined_rows > 0 {
-            write!(f, ", {} rows with finer steps of their own", q.refined_rows)?;
         }
         Ok(())
     }

@@ -1,9 +1,9 @@
 //! `demo`: the built-in dataset compressed at several (T, P), evaluated,
 //! tabulated, rendered, and written up as report.html.
 
-use super::file_len;
-use super::outln;
+use super::files::file_len;
 use super::report::{self, DIFF_AMPLIFICATION, Shown};
+use super::summary::outln;
 use crate::cli::args::DemoArgs;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::{self, human};

@@ -11,8 +11,7 @@
 //! files removed; the fit runs; the output is written and what only the run
 //! needed (checkpoint, working dataset) is removed.
 
-use super::outln;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
@@ -20,26 +19,72 @@ use serde_json::json;
 use signal_hook::consts::{SIGINT, SIGTERM};
 
 use super::capture::{Converted, convert_for_compress};
-use super::{file_len, open_input, print_json};
-use crate::cli::args::{CompressArgs, NonFinite};
+use super::files::{file_len, open_input};
+use super::job::Job;
+use super::summary::{outln, print_json};
+use crate::cli::args::NonFinite;
 use crate::cli::bars::{Bar, rows_bar};
 use sssfactor::checkpoint::{Checkpointer, Resume};
 use sssfactor::dataset::{NpyDataset, RowSource, ZeroNonFinite};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{AnyModel, Representation};
-use sssfactor::pipeline::Identity;
+use sssfactor::model::{Model, NmfModel};
 use sssfactor::pipeline::identity::{CaptureReading, Reading};
+use sssfactor::pipeline::nmf_fit::{self, NmfOptions, NmfStats};
+use sssfactor::pipeline::{self, CompressOptions, CompressStats, Identity};
 use sssfactor::progress::Progress;
 
-/// What differs between the methods: the identity of their result and the
-/// fit itself (the library's two calls for the method).
-pub(super) struct Fit<'a, M, S> {
+/// A checkpointed fit: what differs between the methods (the library's
+/// two calls for each), the rest of a run being the driver's.
+pub(super) trait CheckpointedFit {
+    type Model: Representation;
+    type Stats;
     /// The identity of this fit of `data` (the library's part).
-    pub identity: &'a dyn Fn(&dyn RowSource) -> Identity,
+    fn identity(&self, data: &dyn RowSource) -> Identity;
     /// Fits `data`, checkpointing through `ckpt`, continuing from `resume`.
-    #[allow(clippy::type_complexity)]
-    pub fit:
-        &'a dyn Fn(&dyn RowSource, &dyn Progress, &Checkpointer, Option<Resume>) -> Result<(M, S)>,
+    fn fit(
+        &self,
+        data: &dyn RowSource,
+        progress: &dyn Progress,
+        ckpt: &Checkpointer,
+        resume: Option<Resume>,
+    ) -> Result<(Self::Model, Self::Stats)>;
+}
+
+/// The tucker model.
+impl CheckpointedFit for CompressOptions {
+    type Model = Model;
+    type Stats = CompressStats;
+    fn identity(&self, data: &dyn RowSource) -> Identity {
+        pipeline::identity(data, self)
+    }
+    fn fit(
+        &self,
+        data: &dyn RowSource,
+        progress: &dyn Progress,
+        ckpt: &Checkpointer,
+        resume: Option<Resume>,
+    ) -> Result<(Model, CompressStats)> {
+        pipeline::compress_resumable(data, self, progress, ckpt, resume)
+    }
+}
+
+/// The baselines, peers and nmf.
+impl CheckpointedFit for NmfOptions {
+    type Model = NmfModel;
+    type Stats = NmfStats;
+    fn identity(&self, data: &dyn RowSource) -> Identity {
+        nmf_fit::identity(data, self)
+    }
+    fn fit(
+        &self,
+        data: &dyn RowSource,
+        progress: &dyn Progress,
+        ckpt: &Checkpointer,
+        resume: Option<Resume>,
+    ) -> Result<(NmfModel, NmfStats)> {
+        nmf_fit::fit_resumable(data, self, progress, ckpt, resume)
+    }
 }
 
 /// A run that wrote its output.
@@ -58,13 +103,13 @@ pub(super) struct Written<M, S> {
 
 /// Runs `fit` as `compress` does. `None`: an interrupted run had already
 /// written this output, and only its checkpoint was left to remove.
-pub(super) fn run<M: Representation, S>(
-    a: &CompressArgs,
-    quiet: bool,
-    fit: Fit<'_, M, S>,
-) -> Result<Option<Written<M, S>>> {
-    let early = checkpoint_path(a);
-    if !a.no_checkpoint && early.exists() && !sssfactor::checkpoint::is_checkpoint(&early) {
+pub(super) fn run<F: CheckpointedFit>(
+    job: &Job,
+    fit: &F,
+) -> Result<Option<Written<F::Model, F::Stats>>> {
+    let paths = &job.paths;
+    let early = paths.checkpoint.clone();
+    if paths.checkpointing && early.exists() && !sssfactor::checkpoint::is_checkpoint(&early) {
         return Err(Error::Option {
             option: "--checkpoint",
             reason: format!(
@@ -74,22 +119,22 @@ pub(super) fn run<M: Representation, S>(
             ),
         });
     }
-    if a.resume && !a.force && a.output.exists() && early.exists() {
-        finish_completed(a, fit.identity, &early)?;
+    if job.resume && !job.force && paths.output.exists() && early.exists() {
+        finish_completed(job, fit, &early)?;
         return Ok(None);
     }
-    sssfactor::output::check_destination(&a.output, a.force)?;
+    sssfactor::output::check_destination(&paths.output, job.force)?;
     // before any work (a capture's conversion can be long): an earlier run's
     // checkpoint is resumed or discarded, never silently overwritten
-    if !a.no_checkpoint && !a.resume && !a.force && early.exists() {
+    if paths.checkpointing && !job.resume && !job.force && early.exists() {
         return Err(Error::CheckpointExists { path: early });
     }
-    let capture = if a.input.is_dir() {
-        Some(convert_for_compress(a, quiet)?)
+    let capture = if job.is_capture() {
+        Some(convert_for_compress(job)?)
     } else {
         None
     };
-    match fit_and_write(a, quiet, &fit, capture.as_ref()) {
+    match fit_and_write(job, fit, capture.as_ref()) {
         Ok((model, stats, data, factored, ckpt, resumed)) => Ok(Some(Written {
             model,
             stats,
@@ -118,24 +163,30 @@ pub(super) fn run<M: Representation, S>(
 
 /// The part of [`run`] after the capture's conversion.
 #[allow(clippy::type_complexity)]
-fn fit_and_write<M: Representation, S>(
-    a: &CompressArgs,
-    quiet: bool,
-    fit: &Fit<'_, M, S>,
+fn fit_and_write<F: CheckpointedFit>(
+    job: &Job,
+    fit: &F,
     capture: Option<&Converted>,
-) -> Result<(M, S, ZeroNonFinite<'static>, u64, Checkpointer, bool)> {
-    let data = compress_input(a, capture)?;
-    let identity = completed_identity(a, (fit.identity)(&data), capture)?;
-    let ckpt = checkpointer(a, identity)?;
-    let resume = start_point(a, &ckpt)?;
+) -> Result<(
+    F::Model,
+    F::Stats,
+    ZeroNonFinite<'static>,
+    u64,
+    Checkpointer,
+    bool,
+)> {
+    let data = compress_input(job, capture)?;
+    let identity = completed_identity(job, fit.identity(&data), capture)?;
+    let ckpt = checkpointer(job, identity)?;
+    let resume = start_point(job, &ckpt)?;
     let resumed = resume.is_some();
-    if let (Some(r), Some(path), false) = (&resume, ckpt.path(), quiet) {
+    if let (Some(r), Some(path), false) = (&resume, ckpt.path(), job.quiet) {
         eprintln!("resuming from {}: {}", path.display(), r.position());
     }
-    let bar = rows_bar(quiet || a.json);
-    let result = (fit.fit)(&data, &bar, &ckpt, resume);
-    let (model, stats) = reported(result, &bar, a.json)?;
-    let factored = write_output(a, &model, &ckpt, capture, &bar)?;
+    let bar = rows_bar(job.silent());
+    let result = fit.fit(&data, &bar, &ckpt, resume);
+    let (model, stats) = reported(result, &bar, job.json)?;
+    let factored = write_output(job, &model, &ckpt, capture, &bar)?;
     Ok((model, stats, data, factored, ckpt, resumed))
 }
 
@@ -146,14 +197,11 @@ fn fit_and_write<M: Representation, S>(
 /// deterministic) and the checkpoint is this run's, the run is done and
 /// the stale checkpoint goes. Otherwise the output is another run's, not
 /// overwritten without --force.
-fn finish_completed(
-    a: &CompressArgs,
-    identity: &dyn Fn(&dyn RowSource) -> Identity,
-    checkpoint: &Path,
-) -> Result<()> {
+fn finish_completed(job: &Job, fit: &impl CheckpointedFit, checkpoint: &Path) -> Result<()> {
+    let output = &job.paths.output;
     let exists = || {
         Error::io(
-            &a.output,
+            output,
             std::io::Error::new(
                 std::io::ErrorKind::AlreadyExists,
                 "already exists (pass --force to overwrite)",
@@ -161,17 +209,17 @@ fn finish_completed(
         )
     };
     // a capture folder's run read a working dataset this run has not made
-    if a.input.is_dir() {
+    if job.is_capture() {
         return Err(exists());
     }
     let (Ok(model), Ok(saved), Ok(data)) = (
-        AnyModel::open(&a.output),
+        AnyModel::open(output),
         sssfactor::checkpoint::read_header(checkpoint),
-        open_input(&a.input, &a.input_layout),
+        open_input(&job.input, &job.layout),
     ) else {
         return Err(exists());
     };
-    let now = completed_identity(a, identity(&data), None)?;
+    let now = completed_identity(job, fit.identity(&data), None)?;
     if !(now.made(model.header()) && now.same_run_but_mtime(&saved["identity"])) {
         return Err(exists());
     }
@@ -179,32 +227,23 @@ fn finish_completed(
     std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
     outln!(
         "{} is complete: the interrupted run finished writing it; removed its checkpoint {}",
-        a.output.display(),
+        output.display(),
         checkpoint.display()
     )?;
     Ok(())
 }
 
-/// The run's checkpoint: --checkpoint, or OUTPUT.ckpt.
-pub(super) fn checkpoint_path(a: &CompressArgs) -> PathBuf {
-    a.checkpoint.clone().unwrap_or_else(|| {
-        let mut name = a.output.as_os_str().to_owned();
-        name.push(".ckpt");
-        PathBuf::from(name)
-    })
-}
-
 /// `identity` with how this command line read its input: layout, window,
 /// non-finite values, the capture folder, the input's modification time.
 fn completed_identity(
-    a: &CompressArgs,
+    job: &Job,
     mut identity: Identity,
     capture: Option<&Converted>,
 ) -> Result<Identity> {
     // a capture folder changes when its manifest does
     let stamped = match capture {
-        Some(_) => a.input.join("capture.json"),
-        None => a.input.clone(),
+        Some(_) => job.input.join("capture.json"),
+        None => job.input.clone(),
     };
     let modified = std::fs::metadata(&stamped)
         .and_then(|m| m.modified())
@@ -214,12 +253,12 @@ fn completed_identity(
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(0);
     identity.reading = Reading {
-        layout: a.input_layout.layout,
-        kernel: a.input_layout.kernel,
-        nonfinite_as_zero: a.input_layout.nonfinite == NonFinite::Zero,
+        layout: job.layout.layout,
+        kernel: job.layout.kernel,
+        nonfinite_as_zero: job.layout.nonfinite == NonFinite::Zero,
         capture: capture.map(|c| CaptureReading {
             fingerprint: c.fingerprint.clone(),
-            on_bad_image: a.capture.on_bad_image,
+            on_bad_image: job.on_bad_image,
         }),
         mtime_ns,
     };
@@ -228,7 +267,7 @@ fn completed_identity(
 
 /// The run's checkpointer, with SIGINT and SIGTERM turned into a stop at
 /// the end of the current unit of work (a second signal exits at once).
-fn checkpointer(a: &CompressArgs, identity: Identity) -> Result<Checkpointer> {
+fn checkpointer(job: &Job, identity: Identity) -> Result<Checkpointer> {
     let stop = Arc::new(AtomicBool::new(false));
     for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
         let registered =
@@ -238,19 +277,18 @@ fn checkpointer(a: &CompressArgs, identity: Identity) -> Result<Checkpointer> {
             eprintln!("warning: cannot handle signal {signal}: {e}");
         }
     }
-    if a.no_checkpoint {
+    let Some(path) = job.paths.checkpoint() else {
         return Ok(Checkpointer::disabled(stop));
-    }
-    let path = checkpoint_path(a);
+    };
     // the checkpoint must not overwrite the input or the output
     let same = |other: &Path| {
         path == other
             || matches!(
-                (std::fs::canonicalize(&path), std::fs::canonicalize(other)),
+                (std::fs::canonicalize(path), std::fs::canonicalize(other)),
                 (Ok(p), Ok(o)) if p == o
             )
     };
-    if same(&a.input) || same(&a.output) {
+    if same(&job.input) || same(&job.paths.output) {
         return Err(Error::Option {
             option: "--checkpoint",
             reason: format!(
@@ -259,11 +297,11 @@ fn checkpointer(a: &CompressArgs, identity: Identity) -> Result<Checkpointer> {
             ),
         });
     }
-    sssfactor::output::check_destination(&path, true)?;
+    sssfactor::output::check_destination(path, true)?;
     Ok(Checkpointer::new(
-        path,
+        path.to_path_buf(),
         identity.to_json(),
-        a.checkpoint_every,
+        job.checkpoint_every,
         stop,
     ))
 }
@@ -271,34 +309,34 @@ fn checkpointer(a: &CompressArgs, identity: Identity) -> Result<Checkpointer> {
 /// The dataset a compression reads: a capture folder's working dataset, or
 /// the input itself.
 pub(super) fn compress_input(
-    a: &CompressArgs,
+    job: &Job,
     capture: Option<&Converted>,
 ) -> Result<ZeroNonFinite<'static>> {
     match capture {
         Some(c) => Ok(ZeroNonFinite::new(
             Box::new(NpyDataset::open(&c.dataset)?),
-            a.input_layout.nonfinite == NonFinite::Zero,
+            job.layout.nonfinite == NonFinite::Zero,
         )),
-        None => open_input(&a.input, &a.input_layout),
+        None => open_input(&job.input, &job.layout),
     }
 }
 
 /// Where a checkpointed run starts: its checkpoint loaded (`--resume`) or
 /// discarded (`--force`), or the beginning; the temporary files of writes
 /// a killed run left are removed (this run owns their names).
-fn start_point(a: &CompressArgs, ckpt: &Checkpointer) -> Result<Option<Resume>> {
+fn start_point(job: &Job, ckpt: &Checkpointer) -> Result<Option<Resume>> {
     let resume = match ckpt.path() {
         Some(path) if path.exists() => {
-            if a.resume {
+            if job.resume {
                 Some(ckpt.load()?)
-            } else if a.force {
+            } else if job.force {
                 ckpt.remove()?;
                 None
             } else {
                 return Err(Error::CheckpointExists { path: path.into() });
             }
         }
-        Some(path) if a.resume => {
+        Some(path) if job.resume => {
             eprintln!(
                 "note: no checkpoint at {}: starting from the beginning",
                 path.display()
@@ -307,7 +345,7 @@ fn start_point(a: &CompressArgs, ckpt: &Checkpointer) -> Result<Option<Resume>> 
         }
         _ => None,
     };
-    sssfactor::output::remove_stale_temps(&a.output)?;
+    sssfactor::output::remove_stale_temps(&job.paths.output)?;
     if let Some(path) = ckpt.path() {
         sssfactor::output::remove_stale_temps(path)?;
     }
@@ -330,19 +368,20 @@ fn reported<T>(result: Result<T>, bar: &Bar, json: bool) -> Result<T> {
 /// checkpoint and the working dataset of a converted capture folder (unless
 /// kept). Returns the file's size.
 fn write_output(
-    a: &CompressArgs,
+    job: &Job,
     model: &impl Representation,
     ckpt: &Checkpointer,
     capture: Option<&Converted>,
     bar: &Bar,
 ) -> Result<u64> {
+    let output = &job.paths.output;
     bar.set_message("writing");
-    model.save(&a.output, a.force)?;
+    model.save(output, job.force)?;
     ckpt.remove()?;
     if let Some(c) = capture.filter(|c| !c.keep) {
         // unlinking a mapped file is safe: the mapping keeps its pages
         std::fs::remove_file(&c.dataset).map_err(|e| Error::io(&c.dataset, e))?;
     }
     bar.finish_and_clear();
-    file_len(&a.output)
+    file_len(output)
 }

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::emit;
+use super::summary::emit;
 use crate::cli::args::{ExportArgs, ExportTarget};
 use crate::cli::bars::rows_bar;
 use sssfactor::error::{Error, Result};
@@ -58,7 +58,7 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
     };
     let budget = (held, a.budget.mem_budget);
     sssfactor::export::check_budget(&material.shape(), held, a.budget.mem_budget)?;
-    let out_dir = super::OutputDir::create(&a.output)?;
+    let out_dir = super::files::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
     let files: Vec<PathBuf> = names.iter().map(|n| dir.join(n)).collect();
     for f in &files {

@@ -1,26 +1,22 @@
 //! What each subcommand does: validated options in, library calls, a summary
 //! out (human text, or JSON with `--json`). `main.rs` only parses, runs and
-//! maps errors to exit codes.
+//! maps errors to exit codes; this file only dispatches.
 //!
 //! One file a command (or a family): `compress.rs` (tucker), `baseline.rs`
-//! (peers, nmf), `compare_methods.rs`, `sweep.rs` (sweep, compress --target-*),
-//! `capture.rs` (convert, and the conversion compress does), `model.rs`
-//! (decode, eval, inspect), `simulate.rs` (simulate, generate), `demo.rs`,
-//! `render.rs` (render, compare, albedo), `export.rs`, `report.rs` (what every HTML report
-//! shares). `driver.rs` runs every
-//! checkpointed compression: signals, checkpoints, resume, temporary files,
-//! the output.
+//! (peers, nmf), `target.rs` (compress --target-*), `compare_methods.rs`,
+//! `sweep.rs`, `capture.rs` (convert, and the conversion compress does),
+//! `model.rs` (decode, eval, inspect), `simulate.rs` (simulate, generate),
+//! `demo.rs`, `render.rs` (render, compare, albedo), `export.rs`. Shared by
+//! them: `job.rs` (a compress command line checked once into a typed job),
+//! `driver.rs` (every checkpointed compression: signals, checkpoints,
+//! resume, temporary files, the output), `summary.rs` (what every summary
+//! shares, and the compress family's report), `report.rs` (what every HTML
+//! report shares), `files.rs` (opening inputs, making output folders).
 
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
-
-use crate::cli::args::{Cli, Command, InputLayout, NonFinite, SolverArgs};
-use sssfactor::dataset::{FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite};
-use sssfactor::error::{Error, Result};
-use sssfactor::pipeline::CompressOptions;
-use sssfactor::solve::BlockOptions;
-use sssfactor::solve::rank1::Rank1Options;
+use crate::cli::args::{Cli, Command};
+use sssfactor::error::Result;
 
 mod baseline;
 mod capture;
@@ -29,12 +25,17 @@ mod compress;
 mod demo;
 mod driver;
 mod export;
+mod files;
+mod job;
 mod model;
 mod render;
 mod report;
 mod simulate;
+mod summary;
 mod sweep;
 mod target;
+
+pub use summary::STDOUT;
 
 /// Runs one parsed command line.
 pub fn run(cli: &Cli) -> Result<()> {
@@ -89,225 +90,4 @@ fn inputs(command: &Command) -> Vec<&Path> {
     };
     paths.retain(|p| !p.as_os_str().is_empty());
     paths
-}
-
-/// An output folder a command makes: removed again when the command ends
-/// with it still empty (an option refused after it was made leaves nothing
-/// behind); a folder that existed before is left as it was.
-pub(super) struct OutputDir {
-    path: PathBuf,
-    made: Vec<PathBuf>,
-}
-
-impl OutputDir {
-    pub fn create(path: &Path) -> Result<Self> {
-        // the folders this call makes, outermost first
-        let mut made = Vec::new();
-        let mut p = Some(path);
-        while let Some(dir) = p.filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
-            made.push(dir.to_path_buf());
-            p = dir.parent();
-        }
-        made.reverse();
-        std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
-        Ok(OutputDir {
-            path: path.to_path_buf(),
-            made,
-        })
-    }
-
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-}
-
-impl Drop for OutputDir {
-    fn drop(&mut self) {
-        // innermost first; remove_dir refuses a folder that is not empty
-        for dir in self.made.iter().rev() {
-            if std::fs::remove_dir(dir).is_err() {
-                break;
-            }
-        }
-    }
-}
-
-pub(super) fn file_len(path: &Path) -> Result<u64> {
-    std::fs::metadata(path)
-        .map(|m| m.len())
-        .map_err(|e| Error::io(path, e))
-}
-
-/// Opens an input dataset in the layout the command line names, reading
-/// non-finite values as zero if asked to.
-pub(super) fn open_input(path: &Path, layout: &InputLayout) -> Result<ZeroNonFinite<'static>> {
-    if path.join("capture.json").is_file() {
-        return Err(Error::Npy {
-            path: path.into(),
-            reason: "a capture folder, not a dataset: convert it first \
-                     (sssfactor convert DIR -o DATA.npy --kernel K)"
-                .into(),
-        });
-    }
-    let source = open_layout(path, layout)?;
-    Ok(ZeroNonFinite::new(
-        source,
-        layout.nonfinite == NonFinite::Zero,
-    ))
-}
-
-pub(super) fn open_layout(path: &Path, layout: &InputLayout) -> Result<Box<dyn RowSource>> {
-    match (layout.layout, &layout.kernel) {
-        (Layout::Offset, None) => Ok(Box::new(NpyDataset::open(path)?)),
-        (Layout::Offset, Some(_)) => Err(Error::Option {
-            option: "--kernel",
-            reason: "applies to --layout full only (an offset dataset has its kernel in its shape)"
-                .into(),
-        }),
-        (Layout::Full, None) => Err(Error::Option {
-            option: "--kernel",
-            reason: "--layout full needs the window to cut, e.g. --kernel 31".into(),
-        }),
-        (Layout::Full, Some(kernel)) => Ok(Box::new(FullWindow::new(
-            NpyDataset::open_layout(path, Layout::Full)?,
-            *kernel,
-        )?)),
-    }
-}
-
-pub(super) fn print_json(value: &serde_json::Value) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).expect("JSON values serialize");
-    to_stdout(format_args!("{text}\n"))
-}
-
-/// `println!` that returns an error (see [`to_stdout`]) instead of
-/// panicking when stdout cannot be written.
-macro_rules! outln {
-    ($($arg:tt)*) => {
-        $crate::cli::commands::to_stdout(format_args!("{}\n", format_args!($($arg)*)))
-    };
-}
-pub(super) use outln;
-
-/// Writes to stdout, a failure being an error (a closed pipe or a full
-/// disk is the reader's or the system's, never a panic: `main` exits
-/// quietly on a closed pipe and reports anything else).
-pub(crate) fn to_stdout(text: std::fmt::Arguments<'_>) -> Result<()> {
-    use std::io::Write;
-    let mut out = std::io::stdout().lock();
-    out.write_fmt(text)
-        .and_then(|_| out.flush())
-        .map_err(|e| Error::io(STDOUT, e))
-}
-
-/// The name stdout goes by in errors.
-pub const STDOUT: &str = "<stdout>";
-
-/// "wrote PATH (SIZE[, shape S])": how every summary of a written file
-/// begins.
-pub(super) struct Wrote<'a> {
-    pub path: &'a Path,
-    pub bytes: u64,
-    pub shape: Option<sssfactor::dataset::Shape>,
-}
-
-impl std::fmt::Display for Wrote<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let size = sssfactor::budget::human(self.bytes);
-        write!(f, "wrote {} ({size}", self.path.display())?;
-        if let Some(shape) = self.shape {
-            write!(f, ", shape {shape}")?;
-        }
-        f.write_str(")")
-    }
-}
-
-/// compress's -T and -P when not given.
-pub(super) const DEFAULT_TERMS: usize = 15;
-
-pub(super) const DEFAULT_DEGREE: usize = 4;
-
-/// The library's options for the command line's -T, -P, budget and solver.
-pub(super) fn compress_options(
-    terms: usize,
-    degree: usize,
-    mem_budget: u64,
-    s: &SolverArgs,
-) -> Result<CompressOptions> {
-    Ok(CompressOptions {
-        terms,
-        degree,
-        mem_budget,
-        shift: s.shift,
-        solver: s.solver,
-        rank1: Rank1Options {
-            tolerance: s.tolerance,
-            max_iterations: s.max_iterations,
-            seed: s.seed,
-        },
-        subspace: BlockOptions {
-            oversampling: s.oversampling,
-            seed: s.seed,
-            ..Default::default()
-        },
-        quantize: None,
-        exit_terms: 0,
-    })
-}
-
-/// A written model's accuracy and size, in every compression's summary.
-#[derive(Serialize)]
-pub(super) struct Accuracy {
-    pub rmse: f64,
-    pub psnr: f64,
-    pub relative_rmse: f64,
-    pub max_abs_err: f64,
-    pub compression_ratio: f64,
-    pub original_bytes: u64,
-    pub factored_bytes: u64,
-}
-
-impl Accuracy {
-    /// The accuracy a model's header records, and its file's size against
-    /// the data's as float32.
-    pub fn of(h: &sssfactor::model::Header, original: u64, factored: u64) -> Self {
-        Accuracy {
-            rmse: h.fit.rmse,
-            psnr: h.fit.psnr,
-            relative_rmse: h.fit.relative_rmse,
-            max_abs_err: h.fit.max_abs_err,
-            compression_ratio: original as f64 / factored as f64,
-            original_bytes: original,
-            factored_bytes: factored,
-        }
-    }
-}
-
-impl std::fmt::Display for Accuracy {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(
-            f,
-            "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
-            self.rmse, self.psnr, self.relative_rmse, self.compression_ratio
-        )
-    }
-}
-
-/// A shape in a summary: [H, W, KH, KW, C].
-pub(super) fn shape_array<S: serde::Serializer>(
-    shape: &sssfactor::dataset::Shape,
-    s: S,
-) -> std::result::Result<S::Ok, S::Error> {
-    shape.as_array().serialize(s)
-}
-
-/// Prints a command's summary: as JSON on stdout with `--json` (keys in
-/// sorted order, as every summary has always printed them), else as the
-/// human text of its `Display`. One value behind both, so they agree.
-pub(super) fn emit(summary: &(impl Serialize + std::fmt::Display), json: bool) -> Result<()> {
-    if json {
-        print_json(&serde_json::to_value(summary).expect("summaries serialize"))
-    } else {
-        to_stdout(format_args!("{summary}"))
-    }
 }

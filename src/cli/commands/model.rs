@@ -8,7 +8,8 @@ use std::time::Instant;
 use serde::Serialize;
 use serde_json::Value;
 
-use super::{Wrote, emit, file_len, open_input};
+use super::files::{file_len, open_input};
+use super::summary::{Wrote, emit};
 use crate::cli::args::{DecodeArgs, EvalArgs, InspectArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
@@ -42,7 +43,7 @@ pub(super) fn decode(a: &DecodeArgs, quiet: bool) -> Result<()> {
 #[derive(Serialize)]
 struct Written<'a> {
     output: &'a Path,
-    #[serde(serialize_with = "super::shape_array")]
+    #[serde(serialize_with = "super::summary::shape_array")]
     shape: Shape,
     bytes: u64,
     seconds: f64,
@@ -357,7 +358,7 @@ impl fmt::Display for Inspected<'_> {
             )?;
         }
         if let Some(q) = &h.quantization {
-            writeln!(f, "  {}", super::compress::QuantizedLine(q, h.exit_terms))?;
+            writeln!(f, "  {}", super::summary::QuantizedLine(q, h.exit_terms))?;
             let range = |v: &[f64]| {
                 (
                     v.iter().copied().fold(f64::INFINITY, f64::min),

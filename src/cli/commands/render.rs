@@ -6,7 +6,8 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::{emit, report};
+use super::report;
+use super::summary::emit;
 use crate::cli::args::{AlbedoArgs, ImageCompareArgs, RenderArgs};
 use sssfactor::error::{Error, Result};
 use sssfactor::render::image::{self, Comparison, FloatImage};
@@ -15,7 +16,7 @@ use sssfactor::report::Figure;
 
 pub(super) fn render(a: &RenderArgs) -> Result<()> {
     if a.example {
-        super::to_stdout(format_args!("{}", sssfactor::render::scene::EXAMPLE))?;
+        super::summary::to_stdout(format_args!("{}", sssfactor::render::scene::EXAMPLE))?;
         return Ok(());
     }
     let (scene_path, material, output) = (

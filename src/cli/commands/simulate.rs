@@ -1,6 +1,6 @@
 //! `simulate` (scenes and presets) and `generate` (procedural data of any size).
 
-use super::outln;
+use super::summary::outln;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::{Wrote, emit};
+use super::summary::{Wrote, emit};
 use crate::cli::args::{GenerateArgs, SimulateArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::dataset::{RowSource, Shape};
@@ -48,7 +48,7 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
                 simulate::PRESETS.map(|(n, _)| n).join(", ")
             ),
         })?;
-        super::to_stdout(format_args!("{text}"))?;
+        super::summary::to_stdout(format_args!("{text}"))?;
         return Ok(());
     }
     let (scene_arg, output) = match (&a.scene, &a.output) {
@@ -139,7 +139,7 @@ struct SimulateSummary<'a> {
     output: &'a Path,
     /// "dataset" (a `.npy`) or "capture" (a folder).
     kind: &'static str,
-    #[serde(serialize_with = "super::shape_array")]
+    #[serde(serialize_with = "super::summary::shape_array")]
     shape: Shape,
     effects_applied: Vec<&'static str>,
     effect_seconds: BTreeMap<&'static str, f64>,

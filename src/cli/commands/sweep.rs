@@ -8,7 +8,10 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::{compress_options, emit, open_input, report};
+use super::files::open_input;
+use super::job::compress_options;
+use super::report;
+use super::summary::emit;
 use crate::cli::args::SweepArgs;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
@@ -35,7 +38,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     let data = open_input(&a.input, &a.input_layout)?;
     let mut copts = compress_options(1, 0, a.budget.mem_budget, &a.solver)?;
     copts.terms = *a.terms.iter().max().unwrap_or(&1);
-    let out_dir = super::OutputDir::create(&a.output)?;
+    let out_dir = super::files::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
     let files: Vec<PathBuf> = ["sweep.csv", "sweep.json", "sweep_quantized.csv"]
         .iter()
@@ -326,7 +329,7 @@ fn write_table(f: &mut fmt::Formatter<'_>, points: &[RankedPoint]) -> fmt::Resul
 struct SweepSummary<'a> {
     input: &'a Path,
     output: &'a Path,
-    #[serde(serialize_with = "super::shape_array")]
+    #[serde(serialize_with = "super::summary::shape_array")]
     shape: Shape,
     solver: &'a str,
     passes: usize,

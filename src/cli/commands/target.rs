@@ -11,81 +11,34 @@ use serde::Serialize;
 use serde_json::json;
 
 use super::capture::{Converted, convert_for_compress};
+use super::driver;
+use super::files::file_len;
+use super::job::Job;
+use super::summary::{Accuracy, emit, write_report};
 use super::sweep::spill_dir;
-use super::{Accuracy, compress_options, driver, emit, file_len};
-use crate::cli::args::{CompressArgs, TargetArgs};
 use crate::cli::bars::rows_bar;
-use crate::cli::values::Quantize;
 use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
-use sssfactor::error::{Error, Result};
+use sssfactor::error::Result;
 use sssfactor::model::{Method, Representation};
-use sssfactor::pipeline::CompressOptions;
 use sssfactor::pipeline::target::{self, RankTried, Target, TargetOptions};
 use sssfactor::render::measure;
-
-impl TargetArgs {
-    pub fn is_set(&self) -> bool {
-        self.target_rmse.is_some() || self.target_psnr.is_some() || self.max_bytes.is_some()
-    }
-}
-
-/// The target the command line names, checked.
-fn target(a: &TargetArgs) -> Result<Target> {
-    let bad = |option, reason: &str| Error::Option {
-        option,
-        reason: reason.into(),
-    };
-    if let Some(x) = a.target_rmse {
-        if !(x.is_finite() && x > 0.0) {
-            return Err(bad("--target-rmse", "must be a positive number, e.g. 1e-3"));
-        }
-        return Ok(Target::Rmse(x));
-    }
-    if let Some(db) = a.target_psnr {
-        if !db.is_finite() {
-            return Err(bad("--target-psnr", "must be a number of dB, e.g. 45"));
-        }
-        return Ok(Target::Psnr(db));
-    }
-    Ok(Target::MaxBytes(a.max_bytes.expect("a target is set")))
-}
 
 /// `compress --target-*`: the candidates in one sweep pass after the
 /// solver's, the choice measured exactly in one more, then its model
 /// (built from the sweep's spill) written: one pass more than a plain
 /// compress.
-pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
+pub(super) fn compress_to_target(job: &Job, opts: &TargetOptions) -> Result<()> {
     let start = Instant::now();
-    let goal = target(&a.target)?;
-    if a.resume {
-        return Err(Error::Option {
-            option: "--resume",
-            reason: format!(
-                "{} runs are not checkpointed yet: run it again without --resume",
-                goal.option()
-            ),
-        });
-    }
-    let (max_t, max_p) = (
-        a.terms.unwrap_or(target::TARGET_MAX_TERMS),
-        a.degree.unwrap_or(target::TARGET_MAX_DEGREE),
-    );
-    if max_t == 0 {
-        return Err(Error::Option {
-            option: "-T",
-            reason: "the largest number of terms tried must be at least 1".into(),
-        });
-    }
-    sssfactor::output::check_destination(&a.output, a.force)?;
+    sssfactor::output::check_destination(&job.paths.output, job.force)?;
     // a capture folder is converted once into a working dataset, removed
     // again unless --keep-dataset (a target run does not resume)
-    let capture = if a.input.is_dir() {
-        Some(convert_for_compress(a, quiet)?)
+    let capture = if job.is_capture() {
+        Some(convert_for_compress(job)?)
     } else {
         None
     };
-    let result = target_run(a, quiet, goal, capture.as_ref(), start, (max_t, max_p));
+    let result = target_run(job, opts, capture.as_ref(), start);
     if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
         let _ = std::fs::remove_file(&c.dataset);
     }
@@ -94,34 +47,22 @@ pub(super) fn compress_to_target(a: &CompressArgs, quiet: bool) -> Result<()> {
 
 /// The body of [`compress_to_target`], on an opened input.
 fn target_run(
-    a: &CompressArgs,
-    quiet: bool,
-    goal: Target,
+    job: &Job,
+    opts: &TargetOptions,
     capture: Option<&Converted>,
     start: Instant,
-    (max_t, max_p): (usize, usize),
 ) -> Result<()> {
-    let data = driver::compress_input(a, capture)?;
-    let bar = rows_bar(quiet || a.json);
-    let compress = CompressOptions {
-        quantize: a
-            .quantize
-            .unwrap_or(Quantize::Budget(sssfactor::quant::DEFAULT_BUDGET))
-            .budget(),
-        ..compress_options(max_t, max_p, a.budget.mem_budget, &a.solver)?
-    };
-    let nmf = super::baseline::nmf_options(Method::Nmf, 1, &a.nmf, a.budget.mem_budget);
-    let mut opts = TargetOptions::new(goal, a.method, (a.terms, a.degree), compress, nmf);
-    // --exit-terms 0 keeps the paper's model
-    opts.exit_terms = a.exit_terms.is_none();
-    let spill = spill_dir(&a.output)?;
-    let found = target::search(&data, &opts, spill.path(), &bar)?;
+    let data = driver::compress_input(job, capture)?;
+    let bar = rows_bar(job.silent());
+    let output = &job.paths.output;
+    let spill = spill_dir(output)?;
+    let found = target::search(&data, opts, spill.path(), &bar)?;
     drop(spill);
     let (model, stats) = (found.model, found.stats);
     bar.set_message("writing");
-    model.save(&a.output, a.force)?;
+    model.save(output, job.force)?;
     bar.finish_and_clear();
-    let factored = file_len(&a.output)?;
+    let factored = file_len(output)?;
     // the chosen file's spot render against the data's, as eval reports it
     let spot = measure::builtin("spot").expect("a built-in scene");
     let reference = measure::Reference::new(&data, "spot", &spot)?;
@@ -131,9 +72,10 @@ fn target_run(
     let original = data.shape().f32_bytes();
     let seconds = start.elapsed().as_secs_f64();
     let bytes_read = stats.bytes_read;
+    let goal = opts.target;
     let summary = TargetSummary {
-        input: &a.input,
-        output: &a.output,
+        input: &job.input,
+        output,
         shape: h.shape,
         terms: h.terms,
         degree: h.degree,
@@ -162,8 +104,8 @@ fn target_run(
         methods_tried: opts.methods.names(),
         ranks_tried: stats.ranks_tried,
         why_method: found.why.to_string(),
-        max_terms: max_t,
-        max_degree: max_p,
+        max_terms: opts.compress.terms,
+        max_degree: opts.compress.degree,
         checkpoint: None,
     };
     let label = match h.method {
@@ -176,15 +118,15 @@ fn target_run(
         ),
         m => format!("{} K={}, {}", m.name(), h.terms, human(factored)),
     };
-    super::compress::write_report(
-        a,
+    write_report(
+        job,
         &summary,
         &data,
         &model,
         &label,
         Some((&reference, spot_error, spot_image)),
     )?;
-    emit(&summary, a.json)?;
+    emit(&summary, job.json)?;
     Ok(())
 }
 
