@@ -227,7 +227,7 @@ fn whole_budget(
         relative_rmse: rmse / fit.data_rms,
     };
     if let Some(b) = u_budget {
-        q.budget = b / super::compress::EXIT_U_SHARE;
+        q.budget = b / super::options::EXIT_U_SHARE;
     }
     if base_u > 0.0 {
         unquantized / base_u

@@ -11,16 +11,15 @@ mod fit_pass;
 mod fit_rows;
 pub mod identity;
 pub mod nmf_fit;
+mod options;
 mod quantize;
 mod steps;
 pub mod sweep;
 pub mod sweep_report;
 pub mod target;
 
-pub use compress::{
-    CompressOptions, CompressStats, EXIT_U_SHARE, compress, compress_resumable, identity,
-    tucker_share,
-};
+pub use compress::{CompressStats, compress, compress_resumable, identity};
 pub use decode::{ModelRows, decode};
 pub use evaluate::{EvalReport, evaluate};
 pub use identity::Identity;
+pub use options::{CompressOptions, EXIT_U_SHARE, tucker_share};

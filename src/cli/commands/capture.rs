@@ -210,3 +210,27 @@ impl fmt::Display for ConvertSummary<'_> {
         Ok(())
     }
 }
+
+/// How a capture folder given to `compress` was converted.
+#[derive(Serialize)]
+pub(super) struct CaptureSummary<'a> {
+    images: usize,
+    bad_images: Option<&'a [BadImage]>,
+    convert_seconds: f64,
+    dataset: &'a Path,
+    dataset_kept: bool,
+    reused_dataset: bool,
+}
+
+impl<'a> CaptureSummary<'a> {
+    pub(super) fn of(c: &'a Converted) -> Self {
+        CaptureSummary {
+            images: c.images,
+            bad_images: c.bad_images.as_deref(),
+            convert_seconds: c.seconds,
+            dataset: &c.dataset,
+            dataset_kept: c.keep,
+            reused_dataset: c.reused,
+        }
+    }
+}

@@ -6,9 +6,10 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::capture::CaptureSummary;
 use super::driver::{self, Written};
 use super::job::{Job, Plan};
-use super::summary::{Accuracy, CaptureSummary, QuantizedLine, Wrote, emit, write_report};
+use super::summary::{Accuracy, QuantizedLine, Wrote, emit, write_report};
 use super::{baseline, target};
 use crate::cli::args::CompressArgs;
 use sssfactor::budget::human;

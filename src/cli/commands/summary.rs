@@ -8,9 +8,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::capture::Converted;
 use super::job::Job;
-use sssfactor::capture::BadImage;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::quant::Quantization;
@@ -118,30 +116,6 @@ pub(crate) fn emit(summary: &(impl Serialize + std::fmt::Display), json: bool) -
         print_json(&serde_json::to_value(summary).expect("summaries serialize"))
     } else {
         to_stdout(format_args!("{summary}"))
-    }
-}
-
-/// How a capture folder given to `compress` was converted.
-#[derive(Serialize)]
-pub(crate) struct CaptureSummary<'a> {
-    images: usize,
-    bad_images: Option<&'a [BadImage]>,
-    convert_seconds: f64,
-    dataset: &'a Path,
-    dataset_kept: bool,
-    reused_dataset: bool,
-}
-
-impl<'a> CaptureSummary<'a> {
-    pub(crate) fn of(c: &'a Converted) -> Self {
-        CaptureSummary {
-            images: c.images,
-            bad_images: c.bad_images.as_deref(),
-            convert_seconds: c.seconds,
-            dataset: &c.dataset,
-            dataset_kept: c.keep,
-            reused_dataset: c.reused,
-        }
     }
 }
 

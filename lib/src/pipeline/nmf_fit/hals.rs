@@ -3,7 +3,7 @@
 
 use faer::{Accum, MatMut, MatRef, Par};
 
-use super::Dims;
+use super::options::Dims;
 use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::metrics::ErrorSums;

@@ -28,18 +28,14 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use std::borrow::Cow;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use serde_json::json;
-
 use super::identity::{Identity, Input, ModelParams, NmfParams, Reading};
-use crate::budget;
-use crate::checkpoint::{Array, Checkpointer, Counts, Record, Resume, Stage};
+use crate::checkpoint::{Checkpointer, Counts, Resume};
 use crate::dataset::RowSource;
-use crate::error::{Error, Result};
-use crate::model::{Header, Method, NmfInfo, NmfModel};
+use crate::error::Result;
+use crate::model::{Header, NmfInfo, NmfModel};
 use crate::progress::Progress;
 use crate::quant::{LimitedBy, Quantization};
 use crate::solve::SolverReport;
@@ -47,73 +43,15 @@ use crate::stream::BlockPlan;
 use hals::{HalsPass, Stored};
 
 mod hals;
+mod options;
 mod quantize;
 mod start;
+mod state;
 
-/// Which baseline.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Baseline {
-    /// Peers et al. 2006: the remainder after a homogeneous profile.
-    Peers,
-    /// Plain NMF of the data.
-    Nmf,
-}
+pub use options::{Baseline, NmfOptions};
+use options::{Dims, check};
+use state::State;
 
-impl Baseline {
-    pub fn name(self) -> &'static str {
-        Method::from(self).name()
-    }
-}
-
-impl From<Baseline> for Method {
-    fn from(b: Baseline) -> Method {
-        match b {
-            Baseline::Peers => Method::Peers,
-            Baseline::Nmf => Method::Nmf,
-        }
-    }
-}
-
-/// Options of a baseline fit.
-#[derive(Clone, Debug)]
-pub struct NmfOptions {
-    pub method: Baseline,
-    /// K, the rank per channel.
-    pub rank: usize,
-    /// `peers`: the loss weights offsets by profile^weight_exponent.
-    pub weight_exponent: f64,
-    pub tolerance: f64,
-    pub max_iterations: usize,
-    /// HALS sweeps per row (W) and per pass (H).
-    pub inner: usize,
-    pub seed: u64,
-    pub mem_budget: u64,
-    /// The option K comes from, for errors (`-T`, `--ranks`).
-    pub rank_option: &'static str,
-    /// The quantization budget (a fraction of the MSE) of a quantized file,
-    /// or None: f32 sections.
-    pub quantize: Option<f64>,
-}
-
-impl Default for NmfOptions {
-    fn default() -> Self {
-        NmfOptions {
-            method: Baseline::Peers,
-            rank: 8,
-            weight_exponent: 0.0,
-            tolerance: 1e-4,
-            max_iterations: 200,
-            inner: 2,
-            seed: 0,
-            mem_budget: budget::DEFAULT_BUDGET,
-            rank_option: "-T",
-            quantize: None,
-        }
-    }
-}
-
-/// How a baseline fit ran.
 #[derive(Clone, Debug, Serialize)]
 pub struct NmfStats {
     pub seconds: f64,
@@ -160,29 +98,6 @@ pub fn fit(
 ) -> Result<(NmfModel, NmfStats)> {
     let never = Arc::new(AtomicBool::new(false));
     fit_resumable(source, opts, progress, &Checkpointer::disabled(never), None)
-}
-
-/// The sizes a fit works with: rows, offsets, channels, rank.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct Dims {
-    pub n: usize,
-    pub kd: usize,
-    pub c: usize,
-    pub k: usize,
-}
-
-/// Where a fit stands after an iteration: exactly what a checkpoint holds.
-pub(super) struct State {
-    passes: usize,
-    iterations: usize,
-    /// The loss after each iteration, relative to `first_loss`.
-    history: Vec<f64>,
-    first_loss: Option<f64>,
-    /// s(d) per channel and offset, H (K x KD per channel), W (rows x K per
-    /// channel).
-    s: Vec<f64>,
-    pub h: Vec<f64>,
-    pub w: Vec<f32>,
 }
 
 /// [`fit`] with a checkpoint after every HALS iteration through `ckpt`,
@@ -422,89 +337,4 @@ fn finish(
         converged,
     };
     Ok((model, stats))
-}
-
-/// Refuses options no fit can run with, naming the option.
-fn check(opts: &NmfOptions) -> Result<()> {
-    let bad = |option, reason: &str| {
-        Err(Error::Option {
-            option,
-            reason: reason.into(),
-        })
-    };
-    if opts.rank == 0 || opts.rank > 1000 {
-        return bad(
-            opts.rank_option,
-            "the rank per channel must be between 1 and 1000",
-        );
-    }
-    if !(opts.tolerance > 0.0 && opts.tolerance < 1.0) {
-        return bad("--nmf-tolerance", "must be in (0, 1)");
-    }
-    if opts.max_iterations == 0 {
-        return bad("--nmf-iterations", "must be at least 1");
-    }
-    Ok(())
-}
-
-impl State {
-    /// The state a checkpoint holds, checked against this fit's sizes.
-    fn resumed(r: Resume, opts: &NmfOptions, Dims { n, kd, c, k }: Dims) -> Result<State> {
-        let mut rec = r.record;
-        if rec.stage != Stage::Hals {
-            return Err(rec.invalid(format!("stage '{}' is not a HALS fit's", rec.stage)));
-        }
-        let iterations: usize = rec.meta("iteration")?;
-        let history: Vec<f64> = rec.meta("loss_history")?;
-        let first_loss = rec.meta("first_loss")?;
-        if iterations == 0 || iterations > opts.max_iterations || history.len() != iterations {
-            return Err(rec.invalid(format!(
-                "iteration {iterations} of a fit of at most {}",
-                opts.max_iterations
-            )));
-        }
-        Ok(State {
-            passes: r.counts.passes,
-            iterations,
-            history,
-            first_loss,
-            s: rec.f64s("scale", c * kd)?,
-            h: rec.f64s("h", c * k * kd)?,
-            w: rec.f32s("w", c * n * k)?,
-        })
-    }
-
-    /// Whether the fit had stopped when this state was saved: its last
-    /// iteration lowered the loss by less than `tolerance` of the one
-    /// before, or reached an exact fit (loss 0). (From the saved ratios;
-    /// a running fit decides on its exact loss.)
-    fn resumed_converged(&self, tolerance: f64) -> bool {
-        let (Some(&last), Some(base)) = (self.history.last(), self.first_loss) else {
-            return false;
-        };
-        let prev = self
-            .history
-            .len()
-            .checked_sub(2)
-            .map(|i| self.history[i] * base);
-        let loss = last * base;
-        loss == 0.0 || prev.is_some_and(|p: f64| p > 0.0 && (p - loss) / p < tolerance)
-    }
-
-    fn record(&self) -> Record<'_> {
-        Record {
-            stage: Stage::Hals,
-            meta: json!({
-                "iteration": self.iterations,
-                "loss_history": self.history,
-                "first_loss": self.first_loss,
-                "next_row": 0,
-            }),
-            arrays: vec![
-                ("scale", Array::F64(Cow::Borrowed(&self.s))),
-                ("h", Array::F64(Cow::Borrowed(&self.h))),
-                ("w", Array::F32(Cow::Borrowed(&self.w))),
-            ],
-        }
-    }
 }

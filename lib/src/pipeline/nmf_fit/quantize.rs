@@ -11,7 +11,8 @@
 //! and steps half as large are tried if that exceeds the budget.
 
 use super::hals::{HalsPass, PassSums, Stored};
-use super::{Dims, State};
+use super::options::Dims;
+use super::state::State;
 use crate::error::Result;
 use crate::metrics::ErrorSums;
 use crate::metrics::added_fraction;

@@ -1,8 +1,7 @@
 //! The profile pass and the start of a HALS fit: the scale s(d) of every
 //! channel and offset (the parent module's docs) and H's first rows.
 
-use super::Dims;
-use super::NmfOptions;
+use super::options::{Dims, NmfOptions};
 use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::progress::Progress;

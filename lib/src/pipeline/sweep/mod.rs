@@ -151,9 +151,6 @@ fn normalized(mut v: Vec<usize>) -> Vec<usize> {
 pub const MAX_CANDIDATES: usize = 512;
 const SPILL_BUFFER: usize = 1 << 20;
 
-/// Sample rows per candidate for the per-row costs.
-const SAMPLE_ROWS: usize = 64;
-
 /// Runs the sweep: the solver at the largest T, then one pass evaluating
 /// every (T, P). Candidates' colour coefficients go to files in `spill_dir`
 /// (removed with the directory by the caller).

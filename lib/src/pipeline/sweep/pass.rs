@@ -8,13 +8,15 @@ use std::time::Instant;
 
 use faer::{Accum, MatMut, MatRef, Par};
 
-use super::SAMPLE_ROWS;
 use crate::error::Result;
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedChunk, AlignedOperator, Factors, RowCoefficients};
+
+/// Sample rows per candidate for the per-row costs.
+const SAMPLE_ROWS: usize = 64;
 
 /// What one chunk contributes, per candidate in (T, P) order.
 pub(super) struct SweepChunk {

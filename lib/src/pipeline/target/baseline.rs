@@ -3,9 +3,7 @@
 
 use std::path::Path;
 
-use serde::Serialize;
-
-use super::{Target, meets, size_of};
+use super::options::{RankTried, Target, meets, size_of};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::NmfModel;
@@ -22,15 +20,6 @@ pub(super) struct Run {
     pub tried: Vec<RankTried>,
     pub passes: usize,
     pub bytes_read: u64,
-}
-
-/// One rank a search fitted: its RMSE and its file's bytes.
-#[derive(Clone, Debug, Serialize)]
-pub struct RankTried {
-    #[serde(rename = "K")]
-    pub rank: usize,
-    pub rmse: f64,
-    pub bytes: u64,
 }
 
 /// What [`choice`] searches: a method's ranks (increasing), the files'

@@ -9,7 +9,7 @@
 //! only the one with the fewest terms can be the smallest, and the ones that
 //! fit a size are those below a threshold T, found by bisection.
 
-use super::Target;
+use super::options::Target;
 use crate::error::{Error, Result};
 use crate::pipeline::sweep::Sweep;
 

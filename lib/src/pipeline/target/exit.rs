@@ -4,8 +4,8 @@
 //! smaller file meeting an error target, a more accurate file within a
 //! size, or reach an error target the paper's model cannot.
 
-use super::tucker::{Chosen, Ctx};
-use super::{Target, meets};
+use super::options::{Target, meets};
+use super::stage::{Chosen, Ctx};
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::pipeline::exit_fit::{self, ExitStats};

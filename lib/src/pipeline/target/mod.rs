@@ -25,6 +25,8 @@
 mod baseline;
 mod choose;
 mod exit;
+mod options;
+mod stage;
 mod tucker;
 
 use std::fmt;
@@ -32,176 +34,19 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::CompressOptions;
-use super::nmf_fit::{Baseline, NmfOptions};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
-use crate::model::{AnyModel, Method, NmfModel, Representation};
+use crate::model::{AnyModel, Method, NmfModel};
+use crate::pipeline::nmf_fit::Baseline;
 use crate::progress::Progress;
 
-pub use baseline::RankTried;
 pub use choose::{Choice, choose};
 pub use exit::TARGET_EXIT_TERMS;
-
-/// What a target search asks for.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Target {
-    /// RMSE at most this.
-    Rmse(f64),
-    /// PSNR (dB) at least this.
-    Psnr(f64),
-    /// File at most this many bytes.
-    MaxBytes(u64),
-}
-
-impl Target {
-    /// The command-line option it comes from.
-    pub fn option(self) -> &'static str {
-        match self {
-            Target::Rmse(_) => "--target-rmse",
-            Target::Psnr(_) => "--target-psnr",
-            Target::MaxBytes(_) => "--max-bytes",
-        }
-    }
-
-    /// An error target (RMSE or PSNR), not a size.
-    pub fn is_error(self) -> bool {
-        !matches!(self, Target::MaxBytes(_))
-    }
-}
-
-/// The tucker terms a search tries unless told otherwise: a superset of
-/// `sweep`'s default grid (so a target that a default sweep shows
-/// reachable is reached, at no more bytes), dense where a term matters
-/// most.
-pub const TARGET_TERMS: [usize; 16] = [1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 15, 20, 25, 30, 35, 40];
-/// The largest T a search tries unless told otherwise.
-pub const TARGET_MAX_TERMS: usize = 40;
-/// The largest P a search tries unless told otherwise (every P up to it).
-pub const TARGET_MAX_DEGREE: usize = 7;
-
-/// Plain NMF's ranks a search tries: where its few codes per light point
-/// can make the smallest file (docs/results.md: ranks 1-4 beat the
-/// quantized tucker file on the presets at their RMSE, from rank 8 up
-/// tucker is as small or smaller), or, for a baseline alone, up to the
-/// largest rank asked for.
-pub const BASELINE_RANKS: [usize; 5] = [1, 2, 4, 8, 16];
-/// The largest of [`BASELINE_RANKS`] tried beside tucker.
-pub const RANKS_BESIDE_TUCKER: usize = 4;
-
-/// What a search chooses among: the tucker model (with its exit terms),
-/// and a baseline's ranks up to a largest.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Methods {
-    pub tucker: bool,
-    pub baseline: Option<(Baseline, usize)>,
-}
-
-impl Methods {
-    /// No method named: tucker and nmf's low ranks; a method named: that
-    /// method alone (a baseline's ranks up to `most`, default the largest
-    /// of [`BASELINE_RANKS`]).
-    pub fn of(method: Option<Method>, most: Option<usize>) -> Self {
-        let most = most.unwrap_or(BASELINE_RANKS[BASELINE_RANKS.len() - 1]);
-        let alone = |b| Some((b, most));
-        match method {
-            None => Methods {
-                tucker: true,
-                baseline: Some((Baseline::Nmf, most.min(RANKS_BESIDE_TUCKER))),
-            },
-            Some(Method::Tucker) => Methods {
-                tucker: true,
-                baseline: None,
-            },
-            Some(Method::Nmf) => Methods {
-                tucker: false,
-                baseline: alone(Baseline::Nmf),
-            },
-            Some(Method::Peers) => Methods {
-                tucker: false,
-                baseline: alone(Baseline::Peers),
-            },
-        }
-    }
-
-    /// The methods' names, as `methods_tried` lists them.
-    pub fn names(&self) -> Vec<&'static str> {
-        let mut names = Vec::new();
-        if self.tucker {
-            names.push("tucker");
-        }
-        if let Some((b, _)) = self.baseline {
-            names.push(b.name());
-        }
-        names
-    }
-}
-
-/// A search's options.
-#[derive(Clone, Debug)]
-pub struct TargetOptions {
-    pub target: Target,
-    /// The tucker model's options: `terms` and `degree` are the largest T
-    /// and P tried, `quantize` the files' budget (None: f32 files);
-    /// `exit_terms` is not read (see `exit_terms`).
-    pub compress: CompressOptions,
-    /// The T the sweep tries (every one at most `compress.terms`).
-    pub terms: Vec<usize>,
-    pub methods: Methods,
-    /// A baseline fit's options (its method and rank are the search's).
-    pub nmf: NmfOptions,
-    /// Whether the search may add exit terms to the tucker model.
-    pub exit_terms: bool,
-}
-
-impl TargetOptions {
-    /// The search a command line asks for: `terms` and `degree` the largest
-    /// T and P tried (default [`TARGET_MAX_TERMS`], every T of
-    /// [`TARGET_TERMS`], and [`TARGET_MAX_DEGREE`]; with `terms`, every T
-    /// up to it), among the methods [`Methods::of`] names.
-    pub fn new(
-        target: Target,
-        method: Option<Method>,
-        (terms, degree): (Option<usize>, Option<usize>),
-        compress: CompressOptions,
-        nmf: NmfOptions,
-    ) -> Self {
-        TargetOptions {
-            target,
-            compress: CompressOptions {
-                terms: terms.unwrap_or(TARGET_MAX_TERMS),
-                degree: degree.unwrap_or(TARGET_MAX_DEGREE),
-                ..compress
-            },
-            terms: match terms {
-                Some(t) => (1..=t).collect(),
-                None => TARGET_TERMS.to_vec(),
-            },
-            methods: Methods::of(method, terms),
-            nmf,
-            exit_terms: true,
-        }
-    }
-}
-
-/// What a search cost and tried.
-#[derive(Clone, Debug, Default)]
-pub struct SearchStats {
-    /// Passes over the data and bytes read, in all.
-    pub passes: usize,
-    pub bytes_read: u64,
-    /// The tucker sweep's solver and pass seconds.
-    pub solver_seconds: f64,
-    pub sweep_seconds: f64,
-    /// Tucker candidates swept, encoded for their size, measured exactly.
-    pub candidates: usize,
-    pub encoded: usize,
-    pub measured: usize,
-    /// Files with exit terms fitted.
-    pub exit_fits: usize,
-    /// The baseline's ranks fitted, with their RMSE and bytes.
-    pub ranks_tried: Vec<RankTried>,
-}
+use options::size_of;
+pub use options::{
+    BASELINE_RANKS, Methods, RANKS_BESIDE_TUCKER, RankTried, SearchStats, TARGET_MAX_DEGREE,
+    TARGET_MAX_TERMS, TARGET_TERMS, Target, TargetOptions,
+};
 
 /// Why a search chose the method it did.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -367,39 +212,4 @@ pub fn search(
     };
     model.header_mut().passes = stats.passes;
     Ok(Found { model, why, stats })
-}
-
-impl SearchStats {
-    fn add_tucker(&mut self, t: &SearchStats) {
-        self.passes += t.passes;
-        self.bytes_read += t.bytes_read;
-        self.solver_seconds = t.solver_seconds;
-        self.sweep_seconds = t.sweep_seconds;
-        self.candidates = t.candidates;
-        self.encoded = t.encoded;
-        self.measured = t.measured;
-        self.exit_fits = t.exit_fits;
-    }
-
-    fn add_baseline(&mut self, passes: usize, bytes_read: u64, tried: Vec<RankTried>) {
-        self.passes += passes;
-        self.bytes_read += bytes_read;
-        self.ranks_tried = tried;
-    }
-}
-
-/// The bytes `model`'s file takes (errors name the spill folder: the
-/// search writes nothing else).
-fn size_of<M: Representation>(spill: &Path, model: &M) -> Result<u64> {
-    model.encoded_len().map_err(|e| Error::io(spill, e))
-}
-
-/// Whether a model's header meets an error target (a size is a file's
-/// matter, not its header's).
-fn meets(goal: Target, fit: &crate::model::FitStats) -> bool {
-    match goal {
-        Target::Rmse(x) => fit.rmse <= x,
-        Target::Psnr(db) => fit.psnr >= db,
-        Target::MaxBytes(_) => unreachable!("error targets only"),
-    }
 }

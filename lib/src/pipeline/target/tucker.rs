@@ -4,11 +4,14 @@
 
 use std::path::Path;
 
-use super::{SearchStats, Target, TargetOptions, choose, exit, meets, size_of};
+use super::choose::choose;
+use super::exit;
+use super::options::{SearchStats, Target, TargetOptions, meets};
+use super::stage::{Chosen, Ctx};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::{FitStats, Model};
-use crate::pipeline::sweep::{self, Sweep, SweepOptions};
+use crate::pipeline::sweep::{self, SweepOptions};
 use crate::pipeline::{CompressOptions, evaluate};
 use crate::progress::Progress;
 
@@ -16,33 +19,6 @@ use crate::progress::Progress;
 pub(super) struct Run {
     pub model: Model,
     pub stats: SearchStats,
-}
-
-/// A choice: its model, and how many candidates were measured (one pass
-/// each) and encoded to make it.
-pub(super) struct Chosen {
-    pub model: Model,
-    pub measured: usize,
-    pub encoded: usize,
-    /// Files with exit terms fitted in the search (each two passes).
-    pub exit_fits: usize,
-}
-
-/// What each stage of the tucker search works on: the data, the sweep,
-/// the options, where errors point and the progress sink.
-pub(super) struct Ctx<'a> {
-    pub data: &'a dyn RowSource,
-    pub sweep: &'a Sweep,
-    pub goal: Target,
-    pub mem_budget: u64,
-    pub spill: &'a Path,
-    pub progress: &'a dyn Progress,
-}
-
-impl Ctx<'_> {
-    pub fn size(&self, model: &Model) -> Result<u64> {
-        size_of(self.spill, model)
-    }
 }
 
 /// The tucker model's choice: every (T, P) in one sweep, the choice

@@ -1,0 +1,38 @@
+//! What the stages of the tucker search share: the data, the sweep and the
+//! target they work on, and a choice with what it cost.
+
+use std::path::Path;
+
+use super::options::{Target, size_of};
+use crate::dataset::RowSource;
+use crate::error::Result;
+use crate::model::Model;
+use crate::pipeline::sweep::Sweep;
+use crate::progress::Progress;
+
+/// A choice: its model, and how many candidates were measured (one pass
+/// each) and encoded to make it.
+pub(super) struct Chosen {
+    pub model: Model,
+    pub measured: usize,
+    pub encoded: usize,
+    /// Files with exit terms fitted in the search (each two passes).
+    pub exit_fits: usize,
+}
+
+/// What each stage of the tucker search works on: the data, the sweep,
+/// the options, where errors point and the progress sink.
+pub(super) struct Ctx<'a> {
+    pub data: &'a dyn RowSource,
+    pub sweep: &'a Sweep,
+    pub goal: Target,
+    pub mem_budget: u64,
+    pub spill: &'a Path,
+    pub progress: &'a dyn Progress,
+}
+
+impl Ctx<'_> {
+    pub fn size(&self, model: &Model) -> Result<u64> {
+        size_of(self.spill, model)
+    }
+}
