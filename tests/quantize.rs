@@ -6,9 +6,10 @@ mod common;
 
 use common::*;
 use sssfactor::dataset::{MemoryDataset, RowSource, Shape};
+use sssfactor::model::LimitedBy;
 use sssfactor::model::{Model, Representation};
 use sssfactor::pipeline::{self, CompressOptions, ModelRows};
-use sssfactor::quant::{DEFAULT_BUDGET, LimitedBy};
+use sssfactor::quant::DEFAULT_BUDGET;
 
 fn options(t: usize, p: usize, quantize: Option<f64>) -> CompressOptions {
     CompressOptions {

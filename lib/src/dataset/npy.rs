@@ -6,7 +6,7 @@
 //! data (to memory-map it), float16 input, and a refusal *before any
 //! allocation* of shapes that overflow or exceed the file.
 
-use super::{Layout, Shape};
+use super::shape::{Layout, Shape};
 
 /// Element types accepted in a dataset; all are read as `f32`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -9,7 +9,8 @@
 
 use std::path::Path;
 
-use super::{Header, SectionSize};
+use super::header::Header;
+use super::sections::SectionSize;
 use crate::container::{ElemType, ReadSection, Section};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};

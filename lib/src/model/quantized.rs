@@ -6,11 +6,12 @@
 
 use std::path::Path;
 
-use super::{Header, Method, Parts};
+use super::header::{Header, Method, Quantization};
+use super::sections::Parts;
 use crate::container::{ElemType, ReadSection, Section};
 use crate::error::{Error, Result};
 use crate::quant::predict::{self, Grid, Predictor};
-use crate::quant::{CODE_LIMIT, Codes, NmfCodes, Quantization, dequant};
+use crate::quant::{CODE_LIMIT, Codes, NmfCodes, dequant};
 
 /// The grid each coded section's codes lie on, by name. Tucker: per-row
 /// sections on the H x W light grid, `h` on (T·KH) x KW (each term's

@@ -205,7 +205,7 @@ pub fn fit(
 /// terms' own figure, and `budget` becomes the file's (`u_budget` was its
 /// share for u).
 fn whole_budget(
-    q: &mut crate::quant::Quantization,
+    q: &mut crate::model::Quantization,
     fit: &crate::model::FitStats,
     final_sse: f64,
     before_u: f64,
@@ -221,7 +221,7 @@ fn whole_budget(
     q.tucker_added_mse_fraction = Some(q.added_mse_fraction);
     q.added_mse_fraction = (final_sse - unquantized) / unquantized;
     let rmse = (unquantized / n).sqrt();
-    q.unquantized = crate::quant::Unquantized {
+    q.unquantized = crate::model::Unquantized {
         rmse,
         psnr: 20.0 * (fit.data_max / rmse).log10(),
         relative_rmse: rmse / fit.data_rms,

@@ -30,7 +30,8 @@ use crate::metrics::ErrorSums;
 use crate::metrics::added_fraction;
 use crate::model::reconstruct::Terms;
 use crate::model::{Header, Method, Model, Parts};
-use crate::quant::{Codes, LimitedBy, Quantization};
+use crate::model::{LimitedBy, Quantization};
+use crate::quant::Codes;
 use crate::solve::{AlignedOperator, Factors, RowCoefficients};
 use crate::stream::Step;
 

@@ -22,8 +22,7 @@ use crate::error::Result;
 use crate::kernels::{axpy, dot, norm, sum_sq};
 use crate::stream::Step;
 
-/// Relative singular-value floor below which the residual is treated as zero.
-pub const RANK_FLOOR: f64 = 1e-7;
+pub use super::factors::RANK_FLOOR;
 
 /// Options of the rank-1 solver, with their defaults in [`Default`].
 #[derive(Clone, Copy, Debug, PartialEq)]

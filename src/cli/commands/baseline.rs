@@ -53,7 +53,7 @@ struct Summary<'a> {
     #[serde(flatten)]
     accuracy: Accuracy,
     /// How w and h were quantized (null: f32 sections).
-    quantization: Option<&'a sssfactor::quant::Quantization>,
+    quantization: Option<&'a sssfactor::model::Quantization>,
     checkpoint: Option<&'a Path>,
     resumed: bool,
     checkpoints_written: usize,

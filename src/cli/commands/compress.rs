@@ -17,9 +17,9 @@ use sssfactor::capture::BadImage;
 use sssfactor::checkpoint::Stage;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
+use sssfactor::model::Quantization;
 use sssfactor::model::{Method, Model};
 use sssfactor::pipeline::{CompressOptions, CompressStats};
-use sssfactor::quant::Quantization;
 use sssfactor::solve::{Solver, TermReport};
 
 /// `compress`: the command line checked into a job, run by its plan.

@@ -259,7 +259,7 @@ struct Inspected<'a> {
     sections: &'a [SectionSize],
     nmf: Option<&'a NmfInfo>,
     /// How the sections were quantized (null: f32 sections, version 1).
-    quantization: Option<&'a sssfactor::quant::Quantization>,
+    quantization: Option<&'a sssfactor::model::Quantization>,
     /// S, the exit terms the file holds (0: the paper's model).
     exit_terms: usize,
 }

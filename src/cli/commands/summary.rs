@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::job::Job;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
-use sssfactor::quant::Quantization;
+use sssfactor::model::Quantization;
 use sssfactor::render::image::FloatImage;
 use sssfactor::render::measure::{self, RenderError};
 
@@ -144,7 +144,7 @@ impl fmt::Display for QuantizedLine<'_> {
             None if self.1 > 0 => f.write_str(" (the Tucker terms, before exit terms)")?,
             None => {}
         }
-        if q.limited_by == sssfactor::quant::LimitedBy::Precision {
+        if q.limited_by == sssfactor::model::LimitedBy::Precision {
             f.write_str(", steps at f32 precision (the model is exact to rounding)")?;
         }
         if q.attempts > 1 {
