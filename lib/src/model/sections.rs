@@ -3,7 +3,8 @@
 
 use crate::quant::Codes;
 
-/// The arrays of a [`Model`], by name (their meaning is [`Model`]'s).
+/// The arrays of a [`Model`](super::Model), by name (their meaning is
+/// [`Model`](super::Model)'s).
 #[derive(Clone, Debug, Default)]
 pub struct Parts {
     pub row_max: Vec<f32>,

@@ -8,15 +8,15 @@
 //! 1. **sweep** every tucker (T, P) in one pass after the solver's
 //!    ([`super::sweep`]), each candidate's error from its residuals;
 //! 2. **choose** among the candidates, encoding only those that can win
-//!    ([`choose`]);
+//!    ([`choose`], `choose.rs`);
 //! 3. **quantize** the choice, one fitting pass that measures its error,
 //!    and try the next candidate where rounding put it past the target
-//!    ([`tucker`]);
+//!    (`tucker.rs`);
 //! 4. **exit terms**: near the choice, fewer Tucker terms with exit terms,
 //!    where they make a smaller file meeting the target or a more accurate
-//!    one within the size ([`exit`]);
+//!    one within the size (`exit.rs`);
 //! 5. **baselines**: a bisection over plain NMF's (or peers') ranks, each a
-//!    fit ([`baseline`]);
+//!    fit (`baseline.rs`);
 //! 6. the better of the tucker and the baseline file ([`search`], here).
 //!
 //! Every file it returns keeps the quantization budget it was asked for,
