@@ -1,0 +1,165 @@
+//! Stage 1, the basis (no pass): the error vectors of a sample of exit
+//! points (every one when they fit, else square patches spread over the
+//! grid, the same whatever the memory budget), and v, their S leading
+//! right singular vectors by seeded randomized subspace iteration.
+
+use faer::Mat;
+
+use crate::dataset::{RowSource, Shape};
+use crate::error::{Error, Result};
+use crate::model::Model;
+
+/// Side of a square patch of exit points in a sample.
+pub(super) const PATCH: usize = 32;
+
+/// Exit points a basis is chosen from at most: eight patches (their rows
+/// and margins, about 22 000 rows of a 21 x 21 window, are read twice).
+pub(super) const MAX_SAMPLE: usize = 8 * PATCH * PATCH;
+
+/// Subspace iterations of the randomized SVD.
+pub(super) const ITERATIONS: usize = 4;
+
+/// Extra directions the randomized SVD carries beyond S.
+pub(super) const OVERSAMPLE: usize = 8;
+
+/// Error vectors of exit points: a row of K·C values per point,
+/// r(xo)[d, c] (0 where the entry xo − d is off the grid).
+pub(super) struct Sample {
+    pub vectors: Mat<f64>,
+}
+
+impl Sample {
+    /// The exit points whose error vectors choose the basis, as patches
+    /// (y0, x0, height, width): those whose whole window of entry points
+    /// lies on the grid (a vector near the border is cut off, so it would
+    /// skew the basis; its point still gets its least-squares u later):
+    /// all of them if they are at most [`MAX_SAMPLE`], else square patches
+    /// spread over that interior by a golden-ratio stride. A grid with no
+    /// such interior uses every point. The same for any memory budget, so
+    /// that the file is.
+    pub(super) fn patches(shape: &Shape) -> Vec<(usize, usize, usize, usize)> {
+        let (h, w) = (shape.h as usize, shape.w as usize);
+        let (kh, kw) = (shape.kh as usize, shape.kw as usize);
+        // exit rows oy whose entries oy - dy + ry are on the grid for every dy
+        let interior = |n: usize, k: usize| {
+            let (lo, hi) = (k - 1 - k / 2, n.saturating_sub(k / 2));
+            if lo < hi { (lo, hi) } else { (0, n) }
+        };
+        let ((y_lo, y_hi), (x_lo, x_hi)) = (interior(h, kh), interior(w, kw));
+        let (ih, iw) = (y_hi - y_lo, x_hi - x_lo);
+        let fits = MAX_SAMPLE;
+        if ih * iw <= fits {
+            vec![(y_lo, x_lo, ih, iw)]
+        } else {
+            let (ph, pw) = (PATCH.min(ih), PATCH.min(iw));
+            let count = (fits / (ph * pw)).max(1);
+            let (ny, nx) = (ih - ph + 1, iw - pw + 1);
+            let origins = ny * nx;
+            let stride = ((origins as f64 * 0.618_033_988_749_895) as usize).max(1);
+            let mut seen = std::collections::BTreeSet::new();
+            (0..count.min(origins))
+                .map(|i| i * stride % origins)
+                .filter(|o| seen.insert(*o))
+                .map(|o| (y_lo + o / nx, x_lo + o % nx, ph, pw))
+                .collect()
+        }
+    }
+
+    /// The error vectors of the points of `patches`.
+    pub(super) fn of(
+        model: &Model,
+        source: &dyn RowSource,
+        patches: &[(usize, usize, usize, usize)],
+    ) -> Result<Self> {
+        let shape = source.shape();
+        let kc = shape.offsets() * shape.channels();
+        let points: usize = patches.iter().map(|p| p.2 * p.3).sum();
+        let mut vectors = Mat::<f64>::zeros(points, kc);
+        let mut at = 0;
+        for &(y0, x0, ph, pw) in patches {
+            patch_vectors(model, source, (y0, x0, ph, pw), &mut vectors, at)?;
+            at += ph * pw;
+        }
+        Ok(Sample { vectors })
+    }
+}
+
+/// The error vectors of the exit points (y0.., x0..) of a ph x pw patch,
+/// into rows `first..` of `out` (row-major over the patch), reading the
+/// rows around it.
+pub(super) fn patch_vectors(
+    model: &Model,
+    source: &dyn RowSource,
+    (y0, x0, ph, pw): (usize, usize, usize, usize),
+    out: &mut Mat<f64>,
+    first: usize,
+) -> Result<()> {
+    let shape = source.shape();
+    let (h, w) = (shape.h as usize, shape.w as usize);
+    let (kh, kw, c) = (shape.kh as usize, shape.kw as usize, shape.channels());
+    let (ry, rx) = (kh / 2, kw / 2);
+    let len = shape.row_len();
+    // entry rows iy in ey0..ey1, ix in ex0..ex1 reach the patch
+    let (ey0, ey1) = (y0.saturating_sub(kh - 1 - ry), (y0 + ph + ry).min(h));
+    let (ex0, ex1) = (x0.saturating_sub(kw - 1 - rx), (x0 + pw + rx).min(w));
+    let mut raw = vec![0.0f32; (ex1 - ex0) * len];
+    let mut recon = vec![0.0f32; len];
+    let mut scratch = model.scratch();
+    for iy in ey0..ey1 {
+        source.read_rows(iy * w + ex0, &mut raw)?;
+        for ix in ex0..ex1 {
+            let row = &raw[(ix - ex0) * len..(ix - ex0 + 1) * len];
+            model.reconstruct_row(iy * w + ix, &mut scratch, &mut recon);
+            for dy in 0..kh {
+                let oy = (iy + dy) as i64 - ry as i64;
+                if oy < y0 as i64 || oy >= (y0 + ph) as i64 {
+                    continue;
+                }
+                for dx in 0..kw {
+                    let ox = (ix + dx) as i64 - rx as i64;
+                    if ox < x0 as i64 || ox >= (x0 + pw) as i64 {
+                        continue;
+                    }
+                    let point = (oy as usize - y0) * pw + (ox as usize - x0);
+                    let d = dy * kw + dx;
+                    for ch in 0..c {
+                        let e = row[d * c + ch] as f64 - recon[d * c + ch] as f64;
+                        out[(first + point, d * c + ch)] = e;
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The S leading right singular vectors of the points x kc matrix `a`,
+/// as kc x S (row-major: offset-channel i's S values at i·S), by
+/// randomized subspace iteration from a seeded start.
+pub(super) fn basis(a: &Mat<f64>, terms: usize) -> Result<Vec<f64>> {
+    let (points, kc) = (a.nrows(), a.ncols());
+    let width = (terms + OVERSAMPLE).min(kc).min(points.max(1));
+    let mut rng = crate::rng::SplitMix64(0x5eed_e417);
+    let start = Mat::<f64>::from_fn(kc, width, |_, _| rng.next_unit() - 0.5);
+    let orth = |m: Mat<f64>| m.qr().compute_thin_Q();
+    let mut z = orth(start);
+    for _ in 0..ITERATIONS {
+        let y = orth(a * &z);
+        z = orth(a.transpose() * &y);
+    }
+    // the subspace's singular directions: SVD of A Z (points x width)
+    let small = a * &z;
+    let svd = small.thin_svd().map_err(|e| Error::Numeric {
+        stage: "exit terms",
+        detail: format!("{e:?}"),
+    })?;
+    let directions = &z * svd.V();
+    let s = terms.min(directions.ncols());
+    let mut v = vec![0.0f64; kc * terms];
+    for i in 0..kc {
+        for t in 0..s {
+            v[i * terms + t] = directions[(i, t)];
+        }
+    }
+    Ok(v)
+}

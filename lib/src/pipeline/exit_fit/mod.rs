@@ -1,0 +1,231 @@
+//! Fitting exit terms ([`crate::model::exit`]) to a finished Tucker model:
+//! the factorization of its remaining error seen from the exit point.
+//!
+//! 1. **Basis** (no pass): the error vectors r(xo)[d, c] = Rd − model at
+//!    entry xo − d, of every exit point whose window lies on the grid when
+//!    they fit a quarter of the memory budget, else of square patches of
+//!    them spread over the grid (each patch reads the rows around it). v = their S leading right
+//!    singular vectors, by randomized subspace iteration (seeded: the same
+//!    data gives the same bits).
+//! 2. **Projection** (one pass): every row's error is scattered onto the
+//!    exit points its window reaches, p_s(xo) = sum_{d, c} v_s(d, c) r.
+//!    Chunks scatter into bands of their own, added in row order.
+//! 3. **Solve** (no pass): u(xo) = G(xo)^-1 p(xo), with G the Gram matrix
+//!    of v over the offsets whose entry point is on the grid (all of them
+//!    away from the border): the least-squares u of each exit point.
+//! 4. **Measure** (one pass): the model with its exit terms, against the
+//!    data, as `eval` measures it: the header's `fit`.
+//!
+//! Two passes more than the paper's model; the model is kept only if the
+//! exit terms lower its error.
+
+mod basis;
+mod project;
+mod solve;
+
+use basis::{Sample, basis};
+use project::project;
+use solve::{Grams, quantize_u, quantize_v, solve};
+
+use super::evaluate;
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::{Model, Parts};
+use crate::progress::Progress;
+use crate::stream::BlockPlan;
+
+/// What the exit stage did.
+#[derive(Clone, Debug, Default)]
+pub struct ExitStats {
+    /// Exit points whose error vectors chose the basis.
+    pub sample_points: usize,
+    pub passes: usize,
+    pub bytes_read: u64,
+    /// Whether the exit terms were kept (they lowered the error).
+    pub kept: bool,
+    /// Quantized and kept: the final error without quantization (as
+    /// estimated: see [`fit`]) over the Tucker terms' error without it.
+    pub gain: Option<f64>,
+}
+
+/// `model` with `terms` exit terms fitted to `source` (the data it was
+/// fitted to), measured; or `model` itself if they do not lower its error.
+/// `stop` is asked between chunks and stages whether to give up (an
+/// interrupted compression: its error is returned). A quantized model's
+/// u is rounded within `u_budget` of the final error (its share of the
+/// file's budget, `pipeline::EXIT_U_SHARE`; the model's own budget if
+/// None), and its header then states the budget of the whole model.
+pub fn fit(
+    model: Model,
+    source: &dyn RowSource,
+    terms: usize,
+    u_budget: Option<f64>,
+    mem_budget: u64,
+    progress: &dyn Progress,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<(Model, ExitStats)> {
+    let shape = source.shape();
+    let (n, kc) = (shape.rows(), shape.offsets() * shape.channels());
+    let terms = terms.min(kc);
+    let mut stats = ExitStats::default();
+    if terms == 0 {
+        return Ok((model, stats));
+    }
+    progress.stage("exit terms: basis");
+    // the sample is the same for any budget (so is the file); a budget
+    // that cannot hold it beside the model is refused
+    let patches = Sample::patches(&shape);
+    let points: usize = patches.iter().map(|p| p.2 * p.3).sum();
+    let sample_bytes = (points * kc * 8) as u64;
+    let needed = model.resident_bytes() + sample_bytes + crate::budget::BASELINE;
+    if mem_budget < needed {
+        return Err(Error::Budget {
+            budget: mem_budget,
+            needed,
+            what: format!(
+                "the model and the exit terms' basis sample ({points} exit points of {kc} \
+                 values)"
+            ),
+        });
+    }
+    let sample = Sample::of(&model, source, &patches)?;
+    stats.sample_points = sample.vectors.nrows();
+    let mut v = basis(&sample.vectors, terms)?;
+    drop(sample);
+    stop()?;
+    progress.stage("exit terms: projection");
+    let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
+    let plan = BlockPlan::within(
+        &shape,
+        mem_budget,
+        resident,
+        "the model and its exit terms' projections",
+        shape.row_len() as u64 * 8 + 64,
+    )?;
+    // quantizing: v is rounded first (fine steps: its values are few),
+    // so that u is fitted against the v the file holds
+    // a quantized model's exit terms are quantized too: within `u_budget`,
+    // or (a caller that gives none) the model's own budget
+    let budget = model
+        .header
+        .quantization
+        .as_ref()
+        .map(|q| u_budget.unwrap_or(q.budget));
+    let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
+    let (p, paper) = project(&model, source, &plan, &v, terms, progress, stop)?;
+    let entries = shape.element_count().unwrap_or(1);
+    let paper_rmse = paper.stats(entries, 0).rmse;
+    stats.passes += 1;
+    stats.bytes_read += shape.f32_bytes();
+    let grams = Grams::new(&shape, &v, terms);
+    let mut u = solve(&grams, &p);
+    // the error with u unquantized: what the paper's model leaves, less
+    // what each exit point's least squares removes (p^T G^-1 p)
+    let removed: f64 = p.iter().zip(&u).map(|(a, b)| a * b).sum();
+    let before_u = (paper.sse - removed).max(0.0);
+    let u_codes = budget.map(|b| quantize_u(&mut u, &grams, before_u, b));
+    let mut v32 = vec![0.0f32; terms * kc];
+    for (i, row) in v.chunks_exact(terms).enumerate() {
+        for (s, &x) in row.iter().enumerate() {
+            v32[s * kc + i] = x as f32;
+        }
+    }
+    let mut header = model.header.clone();
+    header.exit_terms = terms;
+    let mut parts = model.parts();
+    if let (Some((v_steps, v_codes)), Some(((u_step, added), u_codes))) = (v_codes, u_codes) {
+        let q = header.quantization.as_mut().expect("quantizing");
+        q.exit_u_step = u_step;
+        q.exit_v_steps = v_steps;
+        q.exit_added_mse_fraction = added;
+        let codes = parts.codes.as_mut().expect("a quantized model has codes");
+        codes.exit_u = u_codes;
+        codes.exit_v = v_codes;
+    }
+    let extended = Model::from_parts(
+        header,
+        Parts {
+            exit_u: u.iter().map(|&x| x as f32).collect(),
+            exit_v: v32,
+            ..parts
+        },
+    )?;
+    stop()?;
+    progress.stage("exit terms: measure");
+    let report = evaluate::evaluate(&extended, source, 0, mem_budget, &[], progress)?;
+    stop()?;
+    stats.passes += 1;
+    stats.bytes_read += shape.f32_bytes();
+    if report.rmse >= paper_rmse {
+        // the paper's model, as it was, with the passes this stage made
+        let mut model = model;
+        model.header.passes += stats.passes;
+        return Ok((model, stats));
+    }
+    drop(model);
+    let mut extended = extended;
+    let h = &mut extended.header;
+    h.fit.rmse = report.rmse;
+    h.fit.psnr = report.psnr;
+    h.fit.relative_rmse = report.relative_rmse;
+    h.fit.max_abs_err = report.max_abs_err;
+    h.passes += stats.passes;
+    stats.kept = true;
+    if let Some(q) = h.quantization.as_mut() {
+        let final_sse = report.rmse * report.rmse * entries as f64;
+        stats.gain = Some(whole_budget(
+            q, &h.fit, final_sse, before_u, entries, u_budget,
+        ));
+    }
+    Ok((extended, stats))
+}
+
+/// Restates a quantized file's budget for the whole model, exit terms
+/// included, and returns the gain (final error without quantization over
+/// the Tucker terms' error without it).
+///
+/// Quantizing added A = (the Tucker terms' quantized error − their
+/// unquantized error) and U (rounding u, exact from each exit point's
+/// least squares: `exit_added_mse_fraction` × the error before it). The
+/// same model unquantized would end near final − A − U: the exit terms,
+/// fitted to the quantized terms' error, can only have removed some of A,
+/// so this estimate is low, and the fraction (A + U) / (final − A − U)
+/// that becomes `added_mse_fraction` is, if anything, high. `unquantized`
+/// becomes that estimate; `tucker_added_mse_fraction` keeps the Tucker
+/// terms' own figure, and `budget` becomes the file's (`u_budget` was its
+/// share for u).
+fn whole_budget(
+    q: &mut crate::model::Quantization,
+    fit: &crate::model::FitStats,
+    final_sse: f64,
+    before_u: f64,
+    entries: u64,
+    u_budget: Option<f64>,
+) -> f64 {
+    let n = entries.max(1) as f64;
+    let base_q = fit_sse(q.unquantized.rmse, n) * (1.0 + q.added_mse_fraction);
+    let base_u = fit_sse(q.unquantized.rmse, n);
+    let added_tucker = base_q - base_u;
+    let added_u = q.exit_added_mse_fraction * before_u;
+    let unquantized = (final_sse - added_tucker - added_u).max(f64::MIN_POSITIVE);
+    q.tucker_added_mse_fraction = Some(q.added_mse_fraction);
+    q.added_mse_fraction = (final_sse - unquantized) / unquantized;
+    let rmse = (unquantized / n).sqrt();
+    q.unquantized = crate::model::Unquantized {
+        rmse,
+        psnr: 20.0 * (fit.data_max / rmse).log10(),
+        relative_rmse: rmse / fit.data_rms,
+    };
+    if let Some(b) = u_budget {
+        q.budget = b / super::options::EXIT_U_SHARE;
+    }
+    if base_u > 0.0 {
+        unquantized / base_u
+    } else {
+        1.0
+    }
+}
+
+fn fit_sse(rmse: f64, entries: f64) -> f64 {
+    rmse * rmse * entries
+}

@@ -1,0 +1,126 @@
+//! `compress`: its inputs, the model, the run (checkpoints, resume) and
+//! the target modes.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+
+use crate::cli::values::{
+    MethodArg, Quantize, at_least_one, finite, finite_positive, html_out, lib_enum, npy_out,
+    quantize, seconds, size, sssf_out,
+};
+
+use sssfactor::model::Method;
+
+use super::common::*;
+
+#[derive(Args, Debug)]
+pub struct CompressArgs {
+    /// The Rd dataset (.npy, (H, W, KH, KW, C), <f4, <f8 or <f2), or a raw
+    /// capture folder (capture.json + EXR images; needs --kernel).
+    pub input: PathBuf,
+    #[command(flatten)]
+    pub input_layout: InputLayout,
+    #[command(flatten)]
+    pub capture: CaptureOptions,
+    /// For a capture folder: keep the converted dataset at PATH (default:
+    /// OUTPUT.dataset.npy, removed when the run succeeds).
+    #[arg(long, value_name = "PATH", value_parser = npy_out)]
+    pub keep_dataset: Option<PathBuf>,
+    /// The factored file to write (.sssf).
+    #[arg(short, long, value_parser = sssf_out)]
+    pub output: PathBuf,
+    /// Number of Tucker terms T (the rank of the mean's factorization)
+    /// [default: 15; with a --target-*, the largest T tried, default 40].
+    #[arg(short = 'T', long = "terms", value_parser = at_least_one)]
+    pub terms: Option<usize>,
+    /// Degree P of the per-row, per-channel colour polynomials [default: 4;
+    /// with a --target-*, the largest P tried, default 7].
+    #[arg(short = 'P', long = "degree")]
+    pub degree: Option<usize>,
+    #[command(flatten)]
+    pub budget: Budget,
+    /// S, exit terms added to the tucker model: a rank-S factorization of
+    /// its remaining error seen from the exit point, which keeps veins and
+    /// material borders that the paper's coordinates blur (two passes
+    /// more). 0: the paper's model. [default: 0; with an error target
+    /// (--target-rmse, --target-psnr), exit terms are tried where the
+    /// paper's model cannot meet it or where they give a smaller file: give
+    /// 0 to keep the paper's model]
+    #[arg(long, value_name = "S")]
+    pub exit_terms: Option<usize>,
+    /// The representation: tucker (the paper's model), peers (Peers et al.
+    /// 2006: NMF of the remainder after a homogeneous profile, rank -T per
+    /// channel) or nmf (plain NMF of the data, rank -T per channel).
+    /// [default: tucker; with a --target-*, tucker or nmf, whichever makes
+    /// the smaller file (the more accurate within --max-bytes): nmf's ranks
+    /// 1, 2 and 4 are tried beside tucker; name a method to choose within
+    /// it alone]
+    #[arg(long, value_parser = lib_enum::<MethodArg, Method>())]
+    pub method: Option<Method>,
+    #[command(flatten)]
+    pub nmf: NmfArgs,
+    #[command(flatten)]
+    pub solver: SolverArgs,
+    /// How the tucker model's sections are stored. auto: quantized to
+    /// integer codes and entropy-coded (format 2), with steps chosen so
+    /// that quantizing adds at most 2% to the model's mean squared error
+    /// (1% to its RMSE), measured; a number or percentage (0.05, 5%) sets
+    /// that budget; off: f32 sections (format 1, as older files).
+    /// With a --target-*, the target is met by the quantized file;
+    /// --method peers and nmf quantize w and h (one more pass). [default:
+    /// auto]
+    #[arg(long, value_name = "off|auto|BUDGET", value_parser = quantize)]
+    pub quantize: Option<Quantize>,
+    #[command(flatten)]
+    pub target: TargetArgs,
+    /// Continue an interrupted run from its checkpoint. The input and every
+    /// option that affects the result must be those of the interrupted run
+    /// (--mem-budget and --threads may change); the file written is the one
+    /// an uninterrupted run writes. Without a checkpoint, starts afresh.
+    #[arg(long)]
+    pub resume: bool,
+    /// Where progress is saved [default: OUTPUT.ckpt]. Written at the end of
+    /// a block of rows once --checkpoint-every has passed, and on SIGINT or
+    /// SIGTERM; removed when the run succeeds.
+    #[arg(long, value_name = "PATH")]
+    pub checkpoint: Option<PathBuf>,
+    /// Seconds between checkpoints (at most about this much work is lost
+    /// to a crash), stretched if needed to 20 times a checkpoint's write
+    /// time so that saving costs under 5%; 0 saves after every block.
+    #[arg(long, default_value = "30", value_name = "SECONDS", value_parser = seconds)]
+    pub checkpoint_every: Duration,
+    /// Keep no checkpoint (Ctrl-C still stops at the end of a block).
+    #[arg(long, conflicts_with_all = ["resume", "checkpoint"])]
+    pub no_checkpoint: bool,
+    /// Also a one-page HTML report: the summary (with a --target-*, what
+    /// was chosen and why) and the file's spot render beside the data's.
+    #[arg(long, value_name = "PATH", value_parser = html_out)]
+    pub report: Option<PathBuf>,
+    /// Overwrite OUTPUT if it exists; without --resume, also discard an
+    /// earlier run's checkpoint and start over.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Let compress choose T and P (at most -T and -P) for an accuracy or a size.
+#[derive(Args, Debug)]
+#[group(multiple = false)]
+pub struct TargetArgs {
+    /// Choose the smallest file whose RMSE is at most X: among the tucker
+    /// model's T up to -T and P up to -P (one pass more than a plain
+    /// compress) and, unless --method names one, nmf's ranks 1, 2, 4 (a
+    /// HALS fit each, one pass per iteration).
+    #[arg(long, value_name = "X", value_parser = finite_positive)]
+    pub target_rmse: Option<f64>,
+    /// Choose the smallest file whose PSNR is at least DB.
+    #[arg(long, value_name = "DB", value_parser = finite)]
+    pub target_psnr: Option<f64>,
+    /// Choose the most accurate model whose file is at most SIZE (e.g. 2M).
+    #[arg(long, value_name = "SIZE", value_parser = size)]
+    pub max_bytes: Option<u64>,
+}
