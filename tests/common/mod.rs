@@ -4,6 +4,8 @@
 
 pub mod cli;
 pub mod forge;
+pub mod hostile;
+pub mod sweeps;
 
 use faer::Mat;
 use sssfactor::dataset::{MemoryDataset, RowSource, Shape};
