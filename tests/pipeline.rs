@@ -86,14 +86,14 @@ fn eval_agrees_with_an_independent_measurement_of_the_decoded_file() {
     let report = pipeline::evaluate(&reopened, &src, bytes, 1 << 30, &[], &hidden()).unwrap();
     // the same f32 values summed in another order: equal to rounding
     assert!(
-        (report.rmse - independent).abs() <= 1e-9 * independent,
+        (report.accuracy.rmse - independent).abs() <= 1e-9 * independent,
         "{} vs {independent}",
-        report.rmse
+        report.accuracy.rmse
     );
     let peak = data.data().iter().cloned().fold(f32::MIN, f32::max) as f64;
-    assert!((report.psnr - 20.0 * (peak / independent).log10()).abs() < 1e-7);
-    assert_eq!(report.original_bytes, data.shape().f32_bytes());
-    assert_eq!(report.factored_bytes, bytes);
+    assert!((report.accuracy.psnr - 20.0 * (peak / independent).log10()).abs() < 1e-7);
+    assert_eq!(report.size.original_bytes, data.shape().f32_bytes());
+    assert_eq!(report.size.factored_bytes, bytes);
 }
 
 fn round_trip(data: &MemoryDataset, t: usize, p: usize) -> Vec<f32> {

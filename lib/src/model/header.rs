@@ -161,7 +161,70 @@ impl Header {
     }
 }
 
+/// How close a model's values are to the data's: the figures every summary
+/// reports, whoever measured them (the fitting pass into the header's
+/// [`FitStats`], `eval` into its report, a target search of its choice).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Accuracy {
+    /// Over all entries (xi, d, channel).
+    pub rmse: f64,
+    /// dB, with the data's maximum as peak ([`psnr`]).
+    pub psnr: f64,
+    /// RMSE / RMS of the data.
+    pub relative_rmse: f64,
+    pub max_abs_err: f64,
+}
+
+/// A model file's size against the data's as float32.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FileSize {
+    /// `original_bytes` / `factored_bytes`.
+    pub compression_ratio: f64,
+    pub original_bytes: u64,
+    pub factored_bytes: u64,
+}
+
+impl FileSize {
+    pub fn new(original_bytes: u64, factored_bytes: u64) -> Self {
+        FileSize {
+            compression_ratio: original_bytes as f64 / factored_bytes.max(1) as f64,
+            original_bytes,
+            factored_bytes,
+        }
+    }
+}
+
 impl FitStats {
+    /// The accuracy the header records.
+    pub fn accuracy(&self) -> Accuracy {
+        Accuracy {
+            rmse: self.rmse,
+            psnr: self.psnr,
+            relative_rmse: self.relative_rmse,
+            max_abs_err: self.max_abs_err,
+        }
+    }
+
+    /// The header's record of a measured `accuracy`, with the data's
+    /// maximum and RMS and the zero rows the fit found.
+    pub fn measured(accuracy: Accuracy, data_max: f64, data_rms: f64, zero_rows: u64) -> Self {
+        let Accuracy {
+            rmse,
+            psnr,
+            relative_rmse,
+            max_abs_err,
+        } = accuracy;
+        FitStats {
+            rmse,
+            psnr,
+            relative_rmse,
+            max_abs_err,
+            data_max,
+            data_rms,
+            zero_rows,
+        }
+    }
+
     /// Statistics from the sums of one pass: squared error, squared data,
     /// data maximum, largest absolute error, number of entries.
     pub fn from_sums(

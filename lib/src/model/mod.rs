@@ -18,7 +18,8 @@ pub(crate) use codec::read_file;
 use codec::section_layout;
 pub use codec::{header_from_bytes, read_header};
 pub use header::{
-    FitStats, Header, LimitedBy, Method, NmfInfo, Quantization, Unquantized, f64_or_null, psnr,
+    Accuracy, FileSize, FitStats, Header, LimitedBy, Method, NmfInfo, Quantization, Unquantized,
+    f64_or_null, psnr,
 };
 pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};

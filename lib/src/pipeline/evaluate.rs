@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::metrics::ErrorSums;
-use crate::model::Representation;
+use crate::model::{Accuracy, FileSize, Representation};
 use crate::render::RenderScene;
 use crate::render::measure::{RenderError, render_error};
 use crate::stream::{BlockPlan, run_pass};
@@ -18,17 +18,11 @@ use crate::stream::{BlockPlan, run_pass};
 /// Accuracy of a model against a dataset (the JSON of `eval`).
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
-    /// Over all entries (xi, d, channel).
-    pub rmse: f64,
-    /// dB, with the dataset's maximum as peak.
-    pub psnr: f64,
-    /// RMSE / RMS of the data.
-    pub relative_rmse: f64,
-    pub max_abs_err: f64,
-    /// Bytes of the data as float32 / bytes of the file.
-    pub compression_ratio: f64,
-    pub original_bytes: u64,
-    pub factored_bytes: u64,
+    #[serde(flatten)]
+    pub accuracy: Accuracy,
+    /// The file's bytes against the data's as float32.
+    #[serde(flatten)]
+    pub size: FileSize,
     pub data_max: f64,
     pub data_rms: f64,
     pub entries: u64,
@@ -103,13 +97,8 @@ pub fn evaluate<M: Representation>(
         .collect::<Result<_>>()?;
     let original_bytes = shape.f32_bytes();
     Ok(EvalReport {
-        rmse: stats.rmse,
-        psnr: stats.psnr,
-        relative_rmse: stats.relative_rmse,
-        max_abs_err: stats.max_abs_err,
-        compression_ratio: original_bytes as f64 / factored_bytes.max(1) as f64,
-        original_bytes,
-        factored_bytes,
+        accuracy: stats.accuracy(),
+        size: FileSize::new(original_bytes, factored_bytes),
         data_max: stats.data_max,
         data_rms: stats.data_rms,
         entries,

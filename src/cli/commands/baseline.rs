@@ -7,10 +7,10 @@ use serde::Serialize;
 
 use super::driver::{self, Written};
 use super::job::Job;
-use super::summary::{Accuracy, QuantizedLine, Wrote, emit, write_report};
+use super::summary::{AccuracyLine, QuantizedLine, Wrote, emit, write_report};
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
-use sssfactor::model::{Method, NmfModel};
+use sssfactor::model::{Accuracy, FileSize, Method, NmfModel};
 use sssfactor::pipeline::nmf_fit::{NmfOptions, NmfStats};
 
 /// `compress --method peers | nmf`: -T is the rank per channel. Checkpoints
@@ -52,6 +52,8 @@ struct Summary<'a> {
     bytes_read: u64,
     #[serde(flatten)]
     accuracy: Accuracy,
+    #[serde(flatten)]
+    size: FileSize,
     /// How w and h were quantized (null: f32 sections).
     quantization: Option<&'a sssfactor::model::Quantization>,
     checkpoint: Option<&'a Path>,
@@ -80,7 +82,8 @@ impl<'a> Summary<'a> {
             converged: stats.converged,
             seconds: stats.seconds,
             bytes_read: stats.bytes_read,
-            accuracy: Accuracy::of(h, original, run.factored),
+            accuracy: h.fit.accuracy(),
+            size: FileSize::new(original, run.factored),
             quantization: h.quantization.as_ref(),
             checkpoint: run.ckpt.path(),
             resumed: run.resumed,
@@ -94,7 +97,7 @@ impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let wrote = Wrote {
             path: self.output,
-            bytes: self.accuracy.factored_bytes,
+            bytes: self.size.factored_bytes,
             shape: None,
         };
         writeln!(f, "{wrote}")?;
@@ -112,7 +115,7 @@ impl fmt::Display for Summary<'_> {
             self.passes,
             self.seconds
         )?;
-        write!(f, "{}", self.accuracy)?;
+        write!(f, "{}", AccuracyLine(&self.accuracy, &self.size))?;
         if let Some(q) = self.quantization {
             writeln!(f, "  {}", QuantizedLine(q, 0))?;
         }

@@ -9,7 +9,7 @@ use serde::Serialize;
 use super::capture::CaptureSummary;
 use super::driver::{self, Written};
 use super::job::{Job, Plan};
-use super::summary::{Accuracy, QuantizedLine, Wrote, emit, write_report};
+use super::summary::{AccuracyLine, QuantizedLine, Wrote, emit, write_report};
 use super::{baseline, target};
 use crate::cli::args::CompressArgs;
 use sssfactor::budget::human;
@@ -18,7 +18,7 @@ use sssfactor::checkpoint::Stage;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
 use sssfactor::model::Quantization;
-use sssfactor::model::{Method, Model};
+use sssfactor::model::{Accuracy, FileSize, Method, Model};
 use sssfactor::pipeline::{CompressOptions, CompressStats};
 use sssfactor::solve::{Solver, TermReport};
 
@@ -73,6 +73,8 @@ struct Summary<'a> {
     throughput_gb_s: f64,
     #[serde(flatten)]
     accuracy: Accuracy,
+    #[serde(flatten)]
+    size: FileSize,
     /// How the sections were quantized (null: f32 sections).
     quantization: Option<&'a Quantization>,
     /// The budget quantizing was asked to keep, where it could not and
@@ -126,7 +128,8 @@ impl<'a> Summary<'a> {
             fit_seconds: stats.fit_seconds,
             bytes_read: stats.bytes_read,
             throughput_gb_s: stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9,
-            accuracy: Accuracy::of(h, original, run.factored),
+            accuracy: h.fit.accuracy(),
+            size: FileSize::new(original, run.factored),
             quantization: h.quantization.as_ref(),
             quantize_unmet_budget: opts.quantize.filter(|_| h.quantization.is_none()),
             exit_terms: h.exit_terms,
@@ -156,7 +159,7 @@ impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let wrote = Wrote {
             path: self.output,
-            bytes: self.accuracy.factored_bytes,
+            bytes: self.size.factored_bytes,
             shape: None,
         };
         writeln!(f, "{wrote}")?;
@@ -170,7 +173,7 @@ impl fmt::Display for Summary<'_> {
             self.solver,
             if self.auto { " (auto)" } else { "" }
         )?;
-        write!(f, "{}", self.accuracy)?;
+        write!(f, "{}", AccuracyLine(&self.accuracy, &self.size))?;
         if let Some(q) = self.quantization {
             writeln!(f, "  {}", QuantizedLine(q, self.exit_terms))?;
         }

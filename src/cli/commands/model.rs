@@ -138,20 +138,20 @@ impl fmt::Display for Evaluated<'_> {
             self.model.display(),
             self.against.display()
         )?;
-        writeln!(f, "  RMSE           {:.6e}", r.rmse)?;
+        writeln!(f, "  RMSE           {:.6e}", r.accuracy.rmse)?;
         writeln!(
             f,
             "  PSNR           {:.2} dB (peak {:.4e})",
-            r.psnr, r.data_max
+            r.accuracy.psnr, r.data_max
         )?;
-        writeln!(f, "  relative RMSE  {:.6e}", r.relative_rmse)?;
-        writeln!(f, "  max abs error  {:.6e}", r.max_abs_err)?;
+        writeln!(f, "  relative RMSE  {:.6e}", r.accuracy.relative_rmse)?;
+        writeln!(f, "  max abs error  {:.6e}", r.accuracy.max_abs_err)?;
         writeln!(
             f,
             "  compression    {:.1}x ({} -> {})",
-            r.compression_ratio,
-            human(r.original_bytes),
-            human(r.factored_bytes)
+            r.size.compression_ratio,
+            human(r.size.original_bytes),
+            human(r.size.factored_bytes)
         )?;
         for e in &r.renders {
             writeln!(

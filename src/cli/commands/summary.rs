@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::job::Job;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
-use sssfactor::model::Quantization;
+use sssfactor::model::{Accuracy, FileSize, Quantization};
 use sssfactor::render::image::FloatImage;
 use sssfactor::render::measure::{self, RenderError};
 
@@ -62,40 +62,17 @@ impl std::fmt::Display for Wrote<'_> {
     }
 }
 
-/// A written model's accuracy and size, in every compression's summary.
-#[derive(Serialize)]
-pub(crate) struct Accuracy {
-    pub rmse: f64,
-    pub psnr: f64,
-    pub relative_rmse: f64,
-    pub max_abs_err: f64,
-    pub compression_ratio: f64,
-    pub original_bytes: u64,
-    pub factored_bytes: u64,
-}
+/// The line every compression's summary gives of its file: accuracy and
+/// compression ratio.
+pub(crate) struct AccuracyLine<'a>(pub &'a Accuracy, pub &'a FileSize);
 
-impl Accuracy {
-    /// The accuracy a model's header records, and its file's size against
-    /// the data's as float32.
-    pub fn of(h: &sssfactor::model::Header, original: u64, factored: u64) -> Self {
-        Accuracy {
-            rmse: h.fit.rmse,
-            psnr: h.fit.psnr,
-            relative_rmse: h.fit.relative_rmse,
-            max_abs_err: h.fit.max_abs_err,
-            compression_ratio: original as f64 / factored as f64,
-            original_bytes: original,
-            factored_bytes: factored,
-        }
-    }
-}
-
-impl std::fmt::Display for Accuracy {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl fmt::Display for AccuracyLine<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let AccuracyLine(a, size) = self;
         writeln!(
             f,
             "  RMSE {:.4e}  PSNR {:.2} dB  relative RMSE {:.4e}  compression ratio {:.1}",
-            self.rmse, self.psnr, self.relative_rmse, self.compression_ratio
+            a.rmse, a.psnr, a.relative_rmse, size.compression_ratio
         )
     }
 }

@@ -8,19 +8,18 @@ use std::path::Path;
 use std::time::Instant;
 
 use serde::Serialize;
-use serde_json::json;
 
 use super::capture::{Converted, convert_for_compress};
 use super::driver;
 use super::files::file_len;
 use super::job::Job;
-use super::summary::{Accuracy, emit, write_report};
+use super::summary::{AccuracyLine, emit, write_report};
 use super::sweep::spill_dir;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
-use sssfactor::model::{Method, Representation};
+use sssfactor::model::{Accuracy, FileSize, Method, Representation};
 use sssfactor::pipeline::target::{self, RankTried, Target, TargetOptions};
 use sssfactor::render::measure;
 
@@ -88,13 +87,14 @@ fn target_run(
         sweep_seconds: stats.sweep_seconds,
         bytes_read,
         throughput_gb_s: bytes_read as f64 / seconds.max(1e-9) / 1e9,
-        accuracy: Accuracy::of(h, original, factored),
+        accuracy: h.fit.accuracy(),
+        size: FileSize::new(original, factored),
         spot_psnr,
         target: TargetValue {
             option: goal.option(),
             value: match goal {
-                Target::Rmse(x) | Target::Psnr(x) => json!(x),
-                Target::MaxBytes(b) => json!(b),
+                Target::Rmse(x) | Target::Psnr(x) => TargetNumber::Error(x),
+                Target::MaxBytes(b) => TargetNumber::Bytes(b),
             },
         },
         candidates: stats.candidates,
@@ -153,6 +153,8 @@ struct TargetSummary<'a> {
     throughput_gb_s: f64,
     #[serde(flatten)]
     accuracy: Accuracy,
+    #[serde(flatten)]
+    size: FileSize,
     target: TargetValue,
     candidates: usize,
     candidates_encoded: usize,
@@ -182,7 +184,22 @@ struct TargetSummary<'a> {
 #[derive(Serialize)]
 struct TargetValue {
     option: &'static str,
-    value: serde_json::Value,
+    value: TargetNumber,
+}
+
+/// A target's value: an RMSE or PSNR, or bytes.
+#[derive(Clone, Copy, Serialize)]
+#[serde(untagged)]
+enum TargetNumber {
+    Error(f64),
+    Bytes(u64),
+}
+
+/// As JSON writes it (46.0, 0.002, 12288), in the text as in `--json`.
+impl fmt::Display for TargetNumber {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&serde_json::to_string(self).map_err(|_| fmt::Error)?)
+    }
 }
 
 impl fmt::Display for TargetSummary<'_> {
@@ -201,7 +218,7 @@ impl fmt::Display for TargetSummary<'_> {
             self.target.option,
             self.target.value,
             self.output.display(),
-            human(self.accuracy.factored_bytes)
+            human(self.size.factored_bytes)
         )?;
         let mut tried = Vec::new();
         if self.candidates > 0 {
@@ -251,7 +268,7 @@ impl fmt::Display for TargetSummary<'_> {
                 self.ranks_tried.len()
             )?;
         }
-        write!(f, "{}", self.accuracy)?;
+        write!(f, "{}", AccuracyLine(&self.accuracy, &self.size))?;
         writeln!(
             f,
             "  spot render: PSNR {:.2} dB against the data's",

@@ -30,7 +30,7 @@ use solve::{Grams, quantize_u, quantize_v, solve};
 use super::evaluate;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
-use crate::model::{Model, Parts};
+use crate::model::{FitStats, Model, Parts};
 use crate::progress::Progress;
 use crate::stream::BlockPlan;
 
@@ -156,7 +156,7 @@ pub fn fit(
     stop()?;
     stats.passes += 1;
     stats.bytes_read += shape.f32_bytes();
-    if report.rmse >= paper_rmse {
+    if report.accuracy.rmse >= paper_rmse {
         // the paper's model, as it was, with the passes this stage made
         let mut model = model;
         model.header.passes += stats.passes;
@@ -165,14 +165,17 @@ pub fn fit(
     drop(model);
     let mut extended = extended;
     let h = &mut extended.header;
-    h.fit.rmse = report.rmse;
-    h.fit.psnr = report.psnr;
-    h.fit.relative_rmse = report.relative_rmse;
-    h.fit.max_abs_err = report.max_abs_err;
+    // the data's figures are the fitting pass's (the same data)
+    h.fit = FitStats::measured(
+        report.accuracy,
+        h.fit.data_max,
+        h.fit.data_rms,
+        h.fit.zero_rows,
+    );
     h.passes += stats.passes;
     stats.kept = true;
     if let Some(q) = h.quantization.as_mut() {
-        let final_sse = report.rmse * report.rmse * entries as f64;
+        let final_sse = report.accuracy.rmse * report.accuracy.rmse * entries as f64;
         stats.gain = Some(whole_budget(
             q, &h.fit, final_sse, before_u, entries, u_budget,
         ));

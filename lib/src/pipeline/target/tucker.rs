@@ -111,22 +111,19 @@ fn f32_choice(cx: &Ctx<'_>, parallel: usize) -> Result<Chosen> {
             cx.progress,
         )?;
         let met = match goal {
-            Target::Rmse(x) => report.rmse <= x,
-            Target::Psnr(db) => report.psnr >= db,
+            Target::Rmse(x) => report.accuracy.rmse <= x,
+            Target::Psnr(db) => report.accuracy.psnr >= db,
             Target::MaxBytes(_) => true,
         };
         excluded.push(choice.index);
         if met {
             let h = &mut model.header;
-            h.fit = FitStats {
-                rmse: report.rmse,
-                psnr: report.psnr,
-                relative_rmse: report.relative_rmse,
-                max_abs_err: report.max_abs_err,
-                data_max: report.data_max,
-                data_rms: report.data_rms,
-                zero_rows: h.fit.zero_rows,
-            };
+            h.fit = FitStats::measured(
+                report.accuracy,
+                report.data_max,
+                report.data_rms,
+                h.fit.zero_rows,
+            );
             return Ok(Chosen {
                 model,
                 measured: excluded.len(),
