@@ -10,8 +10,11 @@
 //! fit — what a per-point homogeneous profile cannot represent (veins and
 //! borders show there).
 
+mod files;
 pub mod profile;
 pub mod scenes;
+
+pub use files::{Scenes, names, write};
 
 use rayon::prelude::*;
 

@@ -10,6 +10,7 @@ pub mod exit_fit;
 mod fit_pass;
 mod fit_rows;
 pub mod identity;
+pub mod methods;
 pub mod nmf_fit;
 mod options;
 mod quantize;

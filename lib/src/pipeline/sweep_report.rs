@@ -1,7 +1,15 @@
 //! What a sweep shows: its Pareto fronts, `sweep.csv`, and the charts.
 
-use super::sweep::SweepPoint;
+use std::time::Instant;
+
+use super::sweep::{Sweep, SweepPoint};
+use crate::dataset::RowSource;
+use crate::error::{Error, Result};
+use crate::model::{Model, Representation};
 use crate::plot::{Chart, Series, Unit};
+use crate::progress::Progress;
+use crate::render::image::FloatImage;
+use crate::render::measure::Reference;
 
 /// For each (cost, error) point: whether no other point is at least as good
 /// in both and better in one (the Pareto front of error against cost).
@@ -255,4 +263,47 @@ mod tests {
         // (2,4) is dominated by (2,3); (3,3) by (2,3); duplicates both stay
         assert_eq!(pareto(&pts), vec![true, true, false, false, true, true]);
     }
+}
+
+/// The quantized files of a sweep's size front: each f32 candidate on it
+/// (`points[i].pareto_bytes`) quantized within `budget` (one fitting pass
+/// each, which measures it), ranked, with its render under `reference`'s
+/// scene (candidate index, image). `keep` sees each quantized model (to
+/// save it). A point's compress time is its candidate's modelled one plus
+/// its quantized fitting pass as measured.
+#[allow(clippy::too_many_arguments)]
+pub fn quantized_front(
+    sw: &Sweep,
+    points: &[RankedPoint],
+    data: &dyn RowSource,
+    (mem_budget, budget): (u64, f64),
+    reference: &Reference,
+    progress: &dyn Progress,
+    keep: &mut dyn FnMut(usize, &Model) -> Result<()>,
+) -> Result<(Vec<RankedPoint>, Vec<(usize, FloatImage)>)> {
+    let front: Vec<usize> = (0..sw.len()).filter(|&i| points[i].pareto_bytes).collect();
+    let mut q = Vec::with_capacity(front.len());
+    let mut renders = Vec::with_capacity(front.len());
+    for &i in &front {
+        let start = Instant::now();
+        let model = sw.quantized(i, data, mem_budget, budget, progress)?;
+        let bytes = model.encoded_len().map_err(|e| Error::io(sw.spill(), e))?;
+        keep(i, &model)?;
+        let fit = &model.header.fit;
+        let f32_point = &points[i].point;
+        let (error, image) = reference.render(&model)?;
+        q.push(SweepPoint {
+            rmse: fit.rmse,
+            psnr: fit.psnr,
+            relative_rmse: fit.relative_rmse,
+            max_abs_err: fit.max_abs_err,
+            bytes,
+            compression_ratio: sw.original_bytes as f64 / bytes.max(1) as f64,
+            compress_seconds: f32_point.compress_seconds + start.elapsed().as_secs_f64(),
+            spot_psnr: Some(error.psnr),
+            ..f32_point.clone()
+        });
+        renders.push((i, image));
+    }
+    Ok((rank(q), renders))
 }

@@ -7,21 +7,19 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use serde_json::json;
-
 use super::files::open_input;
-use super::job::compress_options;
 use super::job::nmf_options;
 use super::report;
 use super::summary::emit;
 use crate::cli::args::CompareMethodsArgs;
-use crate::cli::bars::{Bar, rows_bar};
+use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
-use sssfactor::model::{Method, Representation};
+use sssfactor::model::Method;
 use sssfactor::pipeline::compare::{self, MatchedRow, MethodPoint};
-use sssfactor::pipeline::{self, CompressOptions, nmf_fit};
+use sssfactor::pipeline::methods::{self, MethodGrid};
+use sssfactor::pipeline::nmf_fit::NmfOptions;
 use sssfactor::render::image::FloatImage;
 use sssfactor::render::measure;
 
@@ -45,16 +43,25 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
             methods.push(*m);
         }
     }
-    let mut names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
-    if let Some(i) = names.iter().position(|n| n == "tucker")
-        && a.quantize.budget().is_some()
-    {
-        names.insert(i + 1, QUANTIZED.to_string());
-    }
+    let grid = MethodGrid {
+        methods,
+        terms: a.terms.clone(),
+        degrees: a.degrees.clone(),
+        ranks: a.ranks.clone(),
+        quantize: a.quantize.budget(),
+        nmf: NmfOptions {
+            rank_option: "--ranks",
+            ..nmf_options(Method::Nmf, 1, &a.nmf, a.budget.mem_budget)
+        },
+        mem_budget: a.budget.mem_budget,
+        repeats: a.repeats,
+    };
+    let names = grid.names();
     let bar = rows_bar(quiet || a.json);
     let spot = measure::builtin("spot").expect("a built-in scene");
     let reference = measure::Reference::new(&data, "spot", &spot)?;
-    let (points, images) = fit_points(a, &data, &methods, &reference, &bar)?;
+    let (points, images) = methods::fit_points(&data, &grid, &reference, &bar)?;
+    let mut images: Vec<Option<FloatImage>> = images.into_iter().map(Some).collect();
     bar.finish_and_clear();
     // matched sizes: given, or six spread over the range every method
     // covers; matched RMSE likewise
@@ -71,7 +78,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let mut tables = points_table(&title, data.shape(), &points);
+    let mut tables = methods::points_table(&title, data.shape(), &points);
     tables.push('\n');
     tables.push_str(&compare::markdown(&by_size, &by_rmse, &names));
     let chart = compare::chart(&points, &names, &title);
@@ -98,7 +105,17 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     let text = serde_json::to_string_pretty(&value).expect("JSON values serialize");
     sssfactor::output::write_file_atomic(&files[0], a.force, tables.as_bytes())?;
     sssfactor::output::write_file_atomic(&files[1], a.force, text.as_bytes())?;
-    let shown = at_matched_size(&points, images, &names, &sizes);
+    let shown: Vec<report::Shown> = methods::at_matched_size(&points, &names, &sizes)
+        .into_iter()
+        .map(|i| {
+            let p = &points[i];
+            report::Shown {
+                label: format!("{} {}, {}", p.method, p.label, human(p.bytes)),
+                image: images[i].take().expect("a point is shown once"),
+                psnr: p.spot_psnr,
+            }
+        })
+        .collect();
     let page = compare_page(
         &summary,
         &title,
@@ -110,41 +127,6 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     page.write(&files[2], a.force)?;
     emit(&summary, a.json)?;
     Ok(())
-}
-
-/// The renders a report shows: for each method, its most accurate point
-/// of at most the middle matched size (its smallest when none is that
-/// small), so the methods are seen at about equal bytes.
-fn at_matched_size(
-    points: &[MethodPoint],
-    mut images: Vec<Option<FloatImage>>,
-    methods: &[String],
-    sizes: &[f64],
-) -> Vec<report::Shown> {
-    let middle = sizes.get(sizes.len() / 2).copied().unwrap_or(f64::INFINITY);
-    let mut shown = Vec::new();
-    for m in methods {
-        let mine: Vec<usize> = (0..points.len())
-            .filter(|&i| &points[i].method == m)
-            .collect();
-        let within = mine
-            .iter()
-            .copied()
-            .filter(|&i| points[i].bytes as f64 <= middle)
-            .min_by(|&i, &j| points[i].rmse.total_cmp(&points[j].rmse));
-        let pick = within.or_else(|| mine.iter().copied().min_by_key(|&i| points[i].bytes));
-        if let Some(i) = pick
-            && let Some(image) = images[i].take()
-        {
-            let p = &points[i];
-            shown.push(report::Shown {
-                label: format!("{} {}, {}", p.method, p.label, human(p.bytes)),
-                image,
-                psnr: p.spot_psnr,
-            });
-        }
-    }
-    shown
 }
 
 /// compare-methods' report.html.
@@ -268,136 +250,4 @@ fn check_grid(a: &CompareMethodsArgs) -> Result<()> {
         });
     }
     Ok(())
-}
-
-/// Every method's fits at every parameter, each measured as a point.
-/// Each point's render under the spot scene is kept for the report.
-fn fit_points(
-    a: &CompareMethodsArgs,
-    data: &dyn RowSource,
-    methods: &[Method],
-    reference: &measure::Reference,
-    bar: &Bar,
-) -> Result<(Vec<MethodPoint>, Vec<Option<FloatImage>>)> {
-    let budget = a.budget.mem_budget;
-    let mut points = Vec::new();
-    for &m in methods {
-        match m {
-            Method::Tucker => {
-                let solver = crate::cli::args::SolverArgs {
-                    solver: sssfactor::solve::Solver::Auto,
-                    oversampling: 10,
-                    tolerance: 1e-6,
-                    max_iterations: 300,
-                    seed: 0,
-                    shift: Default::default(),
-                };
-                for &t in &a.terms {
-                    for &p in &a.degrees {
-                        let opts = compress_options(t, p, a.budget.mem_budget, &solver)?;
-                        let quantized = a.quantize.budget().map(|b| CompressOptions {
-                            quantize: Some(b),
-                            ..opts.clone()
-                        });
-                        for (name, opts) in [("tucker", Some(opts)), (QUANTIZED, quantized)] {
-                            let Some(opts) = opts else { continue };
-                            let (model, stats) = pipeline::compress(data, &opts, bar)?;
-                            points.push(point(
-                                &model,
-                                name,
-                                json!({"T": t, "P": p}),
-                                format!("T={t} P={p}"),
-                                (stats.seconds, stats.passes),
-                                a.repeats,
-                                reference,
-                            )?);
-                        }
-                    }
-                }
-            }
-            Method::Peers | Method::Nmf => {
-                for &k in &a.ranks {
-                    let mut opts = nmf_options(m, k, &a.nmf, budget);
-                    opts.rank_option = "--ranks";
-                    let (model, stats) = nmf_fit::fit(data, &opts, bar)?;
-                    let exponent = model.header.nmf.as_ref().map(|n| n.weight_exponent);
-                    points.push(point(
-                        &model,
-                        m.name(),
-                        json!({"K": k, "weight_exponent": exponent,
-                               "iterations": stats.iterations, "converged": stats.converged}),
-                        format!("K={k}"),
-                        (stats.seconds, stats.passes),
-                        a.repeats,
-                        reference,
-                    )?);
-                }
-            }
-        }
-    }
-    Ok(points.into_iter().map(|(p, img)| (p, Some(img))).unzip())
-}
-
-/// The method name of tucker's quantized files.
-const QUANTIZED: &str = "tucker-quantized";
-
-/// The table of every point, under a heading naming the dataset.
-fn points_table(title: &str, shape: Shape, points: &[MethodPoint]) -> String {
-    let mut tables = format!(
-        "## {title}: {} ({} MB as float32)\n\n",
-        shape,
-        shape.f32_bytes() / 1_000_000
-    );
-    tables.push_str(
-        "| method | params | bytes | RMSE | PSNR dB | spot dB | compress s | decode s | albedo s | passes |\n",
-    );
-    tables.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
-    for p in points {
-        tables.push_str(&format!(
-            "| {} | {} | {} | {:.3e} | {:.2} | {:.2} | {:.3} | {:.4} | {:.4} | {} |\n",
-            p.method,
-            p.label,
-            p.bytes,
-            p.rmse,
-            p.psnr,
-            p.spot_psnr,
-            p.compress_seconds,
-            p.decode_seconds,
-            p.albedo_seconds,
-            p.passes
-        ));
-    }
-    tables
-}
-
-/// Bytes, error, render error and times of one model, compressed in
-/// (seconds, passes).
-fn point<M: Representation>(
-    model: &M,
-    method: &str,
-    params: serde_json::Value,
-    label: String,
-    (compress_seconds, passes): (f64, usize),
-    repeats: usize,
-    reference: &measure::Reference,
-) -> Result<(MethodPoint, FloatImage)> {
-    let fit = &model.header().fit;
-    let (error, image) = reference.render(model)?;
-    let point = MethodPoint {
-        method: method.into(),
-        params,
-        label,
-        bytes: model
-            .encoded_len()
-            .map_err(|e| Error::Plot(e.to_string()))?,
-        rmse: fit.rmse,
-        psnr: fit.psnr,
-        relative_rmse: fit.relative_rmse,
-        spot_psnr: error.psnr,
-        compress_seconds,
-        decode_seconds: compare::decode_seconds(model, repeats),
-        albedo_seconds: compare::albedo_seconds(model, repeats),
-        passes,
-    };
-    Ok((point, image))
 }

@@ -17,21 +17,11 @@ use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
-use sssfactor::model::Representation;
-use sssfactor::pipeline::sweep::{SweepOptions, SweepPoint, Timing};
+use sssfactor::model::Model;
+use sssfactor::pipeline::sweep::{SweepOptions, Timing};
 use sssfactor::pipeline::sweep_report::{self, RankedPoint};
 use sssfactor::pipeline::{self};
 use sssfactor::render::measure;
-
-/// A temporary directory for the candidates' spilled coefficients, beside
-/// `near` (on the same disk as the output), removed when dropped.
-pub(super) fn spill_dir(near: &Path) -> Result<tempfile::TempDir> {
-    let dir = sssfactor::output::parent_dir(near);
-    tempfile::Builder::new()
-        .prefix(".sssfactor-sweep-")
-        .tempdir_in(&dir)
-        .map_err(|e| Error::io(&dir, e))
-}
 
 pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
@@ -77,7 +67,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         }
         std::fs::create_dir_all(&models_dir).map_err(|e| Error::io(&models_dir, e))?;
     }
-    let spill = spill_dir(&files[0])?;
+    let spill = pipeline::sweep::spill_dir(&files[0])?;
     let bar = rows_bar(quiet || a.json);
     let opts = SweepOptions {
         terms: a.terms.clone(),
@@ -116,45 +106,23 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         }
     }
     let quantize_start = Instant::now();
-    let mut quantized_renders = Vec::new();
-    let quantized = match a.quantize.budget() {
+    let (quantized, quantized_renders) = match a.quantize.budget() {
         Some(budget) => {
             bar.set_message("quantizing the front");
-            let front: Vec<usize> = (0..sw.len()).filter(|&i| points[i].pareto_bytes).collect();
-            let mut q = Vec::with_capacity(front.len());
-            for &i in &front {
-                let start = Instant::now();
-                let model = sw.quantized(i, &data, a.budget.mem_budget, budget, &bar)?;
-                let bytes = model.encoded_len().map_err(|e| Error::io(dir, e))?;
-                if a.keep_models {
-                    let (t, p) = sw.params(i);
-                    model.save(
-                        &models_dir.join(format!("T{t}_P{p}.quantized.sssf")),
-                        a.force,
-                    )?;
+            let mut keep = |i: usize, model: &Model| {
+                if !a.keep_models {
+                    return Ok(());
                 }
-                let fit = &model.header.fit;
-                let f32_point = &points[i].point;
-                q.push(SweepPoint {
-                    rmse: fit.rmse,
-                    psnr: fit.psnr,
-                    relative_rmse: fit.relative_rmse,
-                    max_abs_err: fit.max_abs_err,
-                    bytes,
-                    compression_ratio: sw.original_bytes as f64 / bytes.max(1) as f64,
-                    // the candidate's modelled compress, and its quantized
-                    // fitting pass as measured
-                    compress_seconds: f32_point.compress_seconds + start.elapsed().as_secs_f64(),
-                    spot_psnr: None,
-                    ..f32_point.clone()
-                });
-                let (error, image) = reference.render(&model)?;
-                q.last_mut().expect("pushed").spot_psnr = Some(error.psnr);
-                quantized_renders.push((i, image));
-            }
-            sweep_report::rank(q)
+                let (t, p) = sw.params(i);
+                let path = models_dir.join(format!("T{t}_P{p}.quantized.sssf"));
+                model.save(&path, a.force)
+            };
+            let budgets = (a.budget.mem_budget, budget);
+            sweep_report::quantized_front(
+                &sw, &points, &data, budgets, &reference, &bar, &mut keep,
+            )?
         }
-        None => Vec::new(),
+        None => (Vec::new(), Vec::new()),
     };
     let quantize_seconds = quantize_start.elapsed().as_secs_f64();
     let title = a

@@ -14,7 +14,6 @@ use super::driver;
 use super::files::file_len;
 use super::job::Job;
 use super::summary::{AccuracyLine, emit, write_report};
-use super::sweep::spill_dir;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
@@ -54,7 +53,7 @@ fn target_run(
     let data = driver::compress_input(job, capture)?;
     let bar = rows_bar(job.silent());
     let output = &job.paths.output;
-    let spill = spill_dir(output)?;
+    let spill = sssfactor::pipeline::sweep::spill_dir(output)?;
     let found = target::search(&data, opts, spill.path(), &bar)?;
     drop(spill);
     let (model, stats) = (found.model, found.stats);

@@ -241,6 +241,11 @@ impl Sweep {
         })
     }
 
+    /// The file the candidates' coefficients spill to (errors name it).
+    pub fn spill(&self) -> &std::path::Path {
+        &self.spill
+    }
+
     /// The solver that ran (`auto` resolved).
     pub fn solver(&self) -> &str {
         &self.report.name

@@ -151,6 +151,16 @@ fn normalized(mut v: Vec<usize>) -> Vec<usize> {
 pub const MAX_CANDIDATES: usize = 512;
 const SPILL_BUFFER: usize = 1 << 20;
 
+/// A temporary folder for a sweep's spilled coefficients beside `near` (on
+/// the disk of the output), removed when dropped.
+pub fn spill_dir(near: &Path) -> Result<tempfile::TempDir> {
+    let dir = crate::output::parent_dir(near);
+    tempfile::Builder::new()
+        .prefix(".sssfactor-sweep-")
+        .tempdir_in(&dir)
+        .map_err(|e| Error::io(&dir, e))
+}
+
 /// Runs the sweep: the solver at the largest T, then one pass evaluating
 /// every (T, P). Candidates' colour coefficients go to files in `spill_dir`
 /// (removed with the directory by the caller).
