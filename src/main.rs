@@ -100,7 +100,7 @@ fn main() {
             std::process::exit(0);
         }
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {}", cli::words::describe(&e));
             std::process::exit(1);
         }
     }

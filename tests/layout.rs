@@ -51,15 +51,24 @@ fn full_matrix_input_gives_the_offset_dataset_model() {
     );
     let (a, b) = (compress(&full, 4, 2), compress(&direct, 4, 2));
     assert_eq!((a.f, a.h, a.beta, a.row_max), (b.f, b.h, b.beta, b.row_max));
-    // an even window is refused with the option named
+    // an even window is refused naming the setting (the binary's --kernel
+    // parser refuses it before: tests/cli.rs)
     let err = FullWindow::new(
         NpyDataset::open_layout(&path, Layout::Full).unwrap(),
         (4, 5),
     )
     .err()
-    .unwrap()
-    .to_string();
-    assert!(err.contains("--kernel"), "{err}");
+    .unwrap();
+    assert!(
+        matches!(
+            err,
+            sssfactor::Error::Option {
+                option: sssfactor::Setting::Kernel,
+                ..
+            }
+        ),
+        "{err}"
+    );
 }
 
 #[test]

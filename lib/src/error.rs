@@ -68,16 +68,15 @@ pub enum Error {
     #[error("{}: not a valid .sssf file: {reason}", path.display())]
     Format { path: PathBuf, reason: String },
 
-    /// An option value that cannot be used.
+    /// An option value that cannot be used, and the setting it is (a
+    /// caller words it: the `sssfactor` binary as its flag).
     #[error("invalid {option}: {reason}")]
-    Option {
-        option: &'static str,
-        reason: String,
-    },
+    Option { option: Setting, reason: String },
 
     /// The memory budget cannot hold what a stage must keep resident.
     #[error(
-        "--mem-budget {budget} bytes is too small: this stage needs at least {needed} bytes ({what})"
+        "a memory budget of {budget} bytes is too small: this stage needs at least {needed} \
+         bytes ({what})"
     )]
     Budget {
         budget: u64,
@@ -148,3 +147,66 @@ impl Error {
 
 /// The library's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// A setting an [`Error::Option`] is about, in the library's own terms; a
+/// caller words it as its own (the `sssfactor` binary as the flag that
+/// sets it: `-T`, `--quantize`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Setting {
+    /// T, the number of Tucker terms (or the T a sweep or search tries).
+    Terms,
+    /// P, the degree of the colour polynomials (or the P tried).
+    Degree,
+    /// The rank1 solver's tolerance.
+    Tolerance,
+    /// The rank1 solver's iteration limit.
+    MaxIterations,
+    /// The block solvers' oversampling.
+    Oversampling,
+    /// The quantization budget.
+    Quantize,
+    /// A baseline's rank per channel.
+    Rank,
+    /// A baseline fit's tolerance.
+    NmfTolerance,
+    /// A baseline fit's iteration limit.
+    NmfIterations,
+    /// The number of worker threads.
+    Threads,
+    /// The window cut from a full matrix or cropped around each light.
+    Kernel,
+    /// Continuing from a checkpoint.
+    Resume,
+    /// A target RMSE.
+    TargetRmse,
+    /// A target PSNR.
+    TargetPsnr,
+    /// A target file size.
+    MaxBytes,
+    /// A setting only the caller has, named as the caller names it (the
+    /// library never makes one).
+    Caller(&'static str),
+}
+
+impl std::fmt::Display for Setting {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Setting::Terms => "number of terms T",
+            Setting::Degree => "polynomial degree P",
+            Setting::Tolerance => "solver tolerance",
+            Setting::MaxIterations => "solver iteration limit",
+            Setting::Oversampling => "oversampling",
+            Setting::Quantize => "quantization budget",
+            Setting::Rank => "rank per channel",
+            Setting::NmfTolerance => "baseline tolerance",
+            Setting::NmfIterations => "baseline iteration limit",
+            Setting::Threads => "number of threads",
+            Setting::Kernel => "window",
+            Setting::Resume => "resume",
+            Setting::TargetRmse => "target RMSE",
+            Setting::TargetPsnr => "target PSNR",
+            Setting::MaxBytes => "largest file size",
+            Setting::Caller(name) => name,
+        })
+    }
+}

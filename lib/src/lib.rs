@@ -101,7 +101,7 @@ pub mod stream;
 pub mod synth;
 pub mod threads;
 
-pub use error::{Error, Result};
+pub use error::{Error, Result, Setting};
 
 // The README's library example, compiled by `cargo test`.
 #[cfg(doctest)]

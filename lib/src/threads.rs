@@ -11,7 +11,7 @@
 //! sequential (the rows around them are already parallel), which is what
 //! makes the results bit-identical for any `--threads`.
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 
 /// `--threads` may ask for at most this many threads per core: more only
 /// costs memory (each thread's stack and buffers) and time to start.
@@ -29,14 +29,14 @@ pub fn configure(threads: Option<usize>) -> Result<()> {
     if let Some(n) = threads {
         if n == 0 {
             return Err(Error::Option {
-                option: "--threads",
+                option: Setting::Threads,
                 reason: "must be at least 1".into(),
             });
         }
         let most = MAX_PER_CORE * cores();
         if n > most {
             return Err(Error::Option {
-                option: "--threads",
+                option: Setting::Threads,
                 reason: format!(
                     "{n} is more than {MAX_PER_CORE} per core ({most} on this machine's {} cores)",
                     cores()
@@ -47,7 +47,7 @@ pub fn configure(threads: Option<usize>) -> Result<()> {
             .num_threads(n)
             .build_global()
             .map_err(|e| Error::Option {
-                option: "--threads",
+                option: Setting::Threads,
                 reason: format!("cannot start {n} worker threads: {e}"),
             })?;
     }

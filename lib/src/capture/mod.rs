@@ -22,7 +22,7 @@ pub use image::{EXTRA_CHANNELS, Expect, MAX_IMAGE_BYTES, read_exr, read_first_la
 pub use manifest::{ImageEntry, Manifest};
 
 use crate::dataset::{Fingerprint, RowSource, Shape};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 
 /// What an image that cannot be used does.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -68,7 +68,7 @@ impl Capture {
             manifest.channels.len(),
         );
         shape.validate().map_err(|reason| Error::Option {
-            option: "--kernel",
+            option: Setting::Kernel,
             reason,
         })?;
         // the manifest's bytes and every image's size (a missing image

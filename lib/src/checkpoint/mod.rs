@@ -35,7 +35,7 @@ use serde_json::{Value, json};
 pub use record::{Array, Loaded, Record};
 
 use crate::container as file;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 
 /// The `format` of a checkpoint's header.
 pub const FORMAT: &str = "sssf-checkpoint";
@@ -272,7 +272,7 @@ impl Checkpointer {
     /// run: same format version and identity.
     pub fn load(&self) -> Result<Resume> {
         let path = self.path.as_deref().ok_or_else(|| Error::Option {
-            option: "--resume",
+            option: Setting::Resume,
             reason: "cannot be combined with --no-checkpoint".into(),
         })?;
         let (header, sections) = read(path)?;

@@ -6,7 +6,7 @@
 //! Only the window is read of each full row: KH segments of KW * C values.
 
 use super::{NpyDataset, RowSource, Shape};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 
 /// A full-matrix dataset seen through a KH x KW window around each light.
 pub struct FullWindow {
@@ -20,7 +20,7 @@ impl FullWindow {
         let f = full.shape();
         let shape = Shape::new(f.h as usize, f.w as usize, kernel.0, kernel.1, f.c as usize);
         shape.validate().map_err(|reason| Error::Option {
-            option: "--kernel",
+            option: Setting::Kernel,
             reason,
         })?;
         Ok(FullWindow { full, shape })

@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 pub use npy::DType;
 
 /// What identifies an input's content: its size as a `.npy` file, a hash of
@@ -93,7 +93,7 @@ impl std::fmt::Debug for MemoryDataset {
 impl MemoryDataset {
     pub fn new(shape: Shape, data: Vec<f32>) -> Result<Self> {
         shape.validate().map_err(|reason| Error::Option {
-            option: "shape",
+            option: Setting::Caller("shape"),
             reason,
         })?;
         if shape.element_count() != Some(data.len() as u64) {

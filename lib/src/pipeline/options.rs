@@ -4,7 +4,7 @@
 
 use crate::budget;
 use crate::dataset::Shape;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::preprocess::ShiftMode;
 use crate::solve::{BlockOptions, Solver, rank1};
 
@@ -82,24 +82,30 @@ impl CompressOptions {
             })
         };
         if self.terms == 0 || self.terms > 10_000 {
-            return bad("-T", "the number of terms must be between 1 and 10000");
+            return bad(
+                Setting::Terms,
+                "the number of terms must be between 1 and 10000",
+            );
         }
         if self.degree > 32 {
-            return bad("-P", "the polynomial degree must be at most 32");
+            return bad(Setting::Degree, "the polynomial degree must be at most 32");
         }
         if !(self.rank1.tolerance > 0.0 && self.rank1.tolerance < 1.0) {
-            return bad("--tolerance", "must be in (0, 1)");
+            return bad(Setting::Tolerance, "must be in (0, 1)");
         }
         if self.subspace.oversampling > 1000 {
-            return bad("--oversampling", "must be at most 1000");
+            return bad(Setting::Oversampling, "must be at most 1000");
         }
         if self.rank1.max_iterations == 0 {
-            return bad("--max-iterations", "must be at least 1");
+            return bad(Setting::MaxIterations, "must be at least 1");
         }
         if let Some(b) = self.quantize
             && !(b > 0.0 && b <= 10.0)
         {
-            return bad("--quantize", "the budget must be a fraction in (0, 10]");
+            return bad(
+                Setting::Quantize,
+                "the budget must be a fraction in (0, 10]",
+            );
         }
         Ok(())
     }

@@ -246,29 +246,18 @@ pub fn charts(
     ]
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn pareto_keeps_exactly_the_undominated() {
-        let pts = [
-            (1.0, 5.0),
-            (2.0, 3.0),
-            (2.0, 4.0),
-            (3.0, 3.0),
-            (4.0, 1.0),
-            (1.0, 5.0),
-        ];
-        // (2,4) is dominated by (2,3); (3,3) by (2,3); duplicates both stay
-        assert_eq!(pareto(&pts), vec![true, true, false, false, true, true]);
-    }
+/// A sweep's quantized front: its points ranked, and each one's render
+/// (the f32 candidate's index, the image).
+#[derive(Default)]
+pub struct QuantizedFront {
+    pub points: Vec<RankedPoint>,
+    pub renders: Vec<(usize, FloatImage)>,
 }
 
 /// The quantized files of a sweep's size front: each f32 candidate on it
 /// (`points[i].pareto_bytes`) quantized within `budget` (one fitting pass
 /// each, which measures it), ranked, with its render under `reference`'s
-/// scene (candidate index, image). `keep` sees each quantized model (to
+/// scene. `keep` sees each quantized model (to
 /// save it). A point's compress time is its candidate's modelled one plus
 /// its quantized fitting pass as measured.
 #[allow(clippy::too_many_arguments)]
@@ -280,7 +269,7 @@ pub fn quantized_front(
     reference: &Reference,
     progress: &dyn Progress,
     keep: &mut dyn FnMut(usize, &Model) -> Result<()>,
-) -> Result<(Vec<RankedPoint>, Vec<(usize, FloatImage)>)> {
+) -> Result<QuantizedFront> {
     let front: Vec<usize> = (0..sw.len()).filter(|&i| points[i].pareto_bytes).collect();
     let mut q = Vec::with_capacity(front.len());
     let mut renders = Vec::with_capacity(front.len());
@@ -305,5 +294,27 @@ pub fn quantized_front(
         });
         renders.push((i, image));
     }
-    Ok((rank(q), renders))
+    Ok(QuantizedFront {
+        points: rank(q),
+        renders,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pareto_keeps_exactly_the_undominated() {
+        let pts = [
+            (1.0, 5.0),
+            (2.0, 3.0),
+            (2.0, 4.0),
+            (3.0, 3.0),
+            (4.0, 1.0),
+            (1.0, 5.0),
+        ];
+        // (2,4) is dominated by (2,3); (3,3) by (2,3); duplicates both stay
+        assert_eq!(pareto(&pts), vec![true, true, false, false, true, true]);
+    }
 }

@@ -22,6 +22,28 @@ use crate::model::Representation;
 /// The scenes every evaluation renders unless told otherwise.
 pub const BUILTIN: [&str; 2] = ["spot", "uniform"];
 
+/// The scenes an evaluation measures: every built-in when `named` is
+/// empty, else each one named (a built-in's name, unless a file of that
+/// name exists, or a scene file), named as given.
+pub fn scenes(named: &[std::path::PathBuf]) -> Result<Vec<(String, RenderScene)>> {
+    if named.is_empty() {
+        return Ok(BUILTIN
+            .iter()
+            .map(|&name| (name.to_string(), builtin(name).expect("a built-in")))
+            .collect());
+    }
+    named
+        .iter()
+        .map(|path| {
+            let name = path.to_string_lossy().into_owned();
+            match builtin(&name) {
+                Some(scene) if !path.exists() => Ok((name, scene)),
+                _ => Ok((name, RenderScene::open(path)?)),
+            }
+        })
+        .collect()
+}
+
 /// A built-in scene by name: `spot`, the example of `render --example` (a
 /// spot lighting a disc of about a fifth of the sample's width: edges and
 /// the light's fall-off), or `uniform`, light straight down with unit

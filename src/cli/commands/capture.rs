@@ -11,7 +11,7 @@ use super::summary::{Wrote, emit};
 use crate::cli::args::{ConvertArgs, InputLayout, NonFinite};
 use sssfactor::capture::{BadImage, Capture, OnBadImage};
 use sssfactor::dataset::{Fingerprint, Layout, RowSource, Shape};
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::npy_out::write_npy;
 
 /// A capture folder converted for `compress`.
@@ -35,12 +35,12 @@ pub(super) fn open_capture(
 ) -> Result<Capture> {
     if layout.layout != Layout::Offset {
         return Err(Error::Option {
-            option: "--layout",
+            option: Setting::Caller("--layout"),
             reason: "a capture folder is cropped around each light: leave --layout out".into(),
         });
     }
     let kernel = layout.kernel.ok_or_else(|| Error::Option {
-        option: "--kernel",
+        option: Setting::Kernel,
         reason: "a capture folder needs the window to crop around each light, e.g. --kernel 31"
             .into(),
     })?;
@@ -75,7 +75,7 @@ pub(super) fn convert_for_compress(job: &Job) -> Result<Converted> {
     let checkpoint = &paths.checkpoint;
     if dataset == paths.output || (paths.checkpointing && dataset == *checkpoint) {
         return Err(Error::Option {
-            option: "--keep-dataset",
+            option: Setting::Caller("--keep-dataset"),
             reason: format!(
                 "{} is the output or the checkpoint; choose another path",
                 dataset.display()
@@ -104,7 +104,7 @@ pub(super) fn convert_for_compress(job: &Job) -> Result<Converted> {
     let ours = paths.checkpointing && sssfactor::checkpoint::is_checkpoint(checkpoint);
     if !keep && dataset.exists() && !ours && !job.force {
         return Err(Error::Option {
-            option: "--keep-dataset",
+            option: Setting::Caller("--keep-dataset"),
             reason: format!(
                 "{} exists: compress would use that name for its working dataset \
                  (converted from the capture, removed when done); move the file, \

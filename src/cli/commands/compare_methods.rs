@@ -15,7 +15,7 @@ use crate::cli::args::CompareMethodsArgs;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::dataset::{RowSource, Shape};
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::model::Method;
 use sssfactor::pipeline::compare::{self, MatchedRow, MethodPoint};
 use sssfactor::pipeline::methods::{self, MethodGrid};
@@ -50,7 +50,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         ranks: a.ranks.clone(),
         quantize: a.quantize.budget(),
         nmf: NmfOptions {
-            rank_option: "--ranks",
+            rank_setting: Setting::Caller("--ranks"),
             ..nmf_options(Method::Nmf, 1, &a.nmf, a.budget.mem_budget)
         },
         mem_budget: a.budget.mem_budget,
@@ -239,13 +239,13 @@ impl fmt::Display for CompareSummary<'_> {
 fn check_grid(a: &CompareMethodsArgs) -> Result<()> {
     if let Some(bad) = a.ranks.iter().find(|&&k| k == 0 || k > 1000) {
         return Err(Error::Option {
-            option: "--ranks",
+            option: Setting::Caller("--ranks"),
             reason: format!("{bad}: each rank per channel must be between 1 and 1000"),
         });
     }
     if let Some(bad) = a.terms.iter().find(|&&t| t == 0) {
         return Err(Error::Option {
-            option: "-T",
+            option: Setting::Terms,
             reason: format!("{bad}: each number of terms must be at least 1"),
         });
     }

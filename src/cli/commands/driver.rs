@@ -26,7 +26,7 @@ use crate::cli::args::NonFinite;
 use crate::cli::bars::{Bar, rows_bar};
 use sssfactor::checkpoint::{Checkpointer, Resume};
 use sssfactor::dataset::{NpyDataset, RowSource, ZeroNonFinite};
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::model::{AnyModel, Representation};
 use sssfactor::model::{Model, NmfModel};
 use sssfactor::pipeline::identity::{CaptureReading, Reading};
@@ -111,7 +111,7 @@ pub(super) fn run<F: CheckpointedFit>(
     let early = paths.checkpoint.clone();
     if paths.checkpointing && early.exists() && !sssfactor::checkpoint::is_checkpoint(&early) {
         return Err(Error::Option {
-            option: "--checkpoint",
+            option: Setting::Caller("--checkpoint"),
             reason: format!(
                 "{} exists and is not a checkpoint; it is never resumed, \
                  replaced or removed, --force or not: choose another --checkpoint path",
@@ -290,7 +290,7 @@ fn checkpointer(job: &Job, identity: Identity) -> Result<Checkpointer> {
     };
     if same(&job.input) || same(&job.paths.output) {
         return Err(Error::Option {
-            option: "--checkpoint",
+            option: Setting::Caller("--checkpoint"),
             reason: format!(
                 "{} is the input or the output; choose another path",
                 path.display()

@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::summary::emit;
 use crate::cli::args::{ExportArgs, ExportTarget};
 use crate::cli::bars::rows_bar;
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::export::{Scenes, fit_maps, names};
 use sssfactor::pipeline::ModelRows;
 use sssfactor::render::Material;
@@ -20,7 +20,7 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
     let start = Instant::now();
     if !(1.0..=3.0).contains(&a.eta) {
         return Err(Error::Option {
-            option: "--eta",
+            option: Setting::Caller("--eta"),
             reason: format!(
                 "{}: a relative index of refraction between 1 and 3 (the dipole's boundary term)",
                 a.eta

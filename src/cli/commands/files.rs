@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use crate::cli::args::{InputLayout, NonFinite};
 use sssfactor::dataset::{FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite};
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 
 /// An output folder a command makes: removed again when the command ends
 /// with it still empty (an option refused after it was made leaves nothing
@@ -77,12 +77,12 @@ pub(crate) fn open_layout(path: &Path, layout: &InputLayout) -> Result<Box<dyn R
     match (layout.layout, &layout.kernel) {
         (Layout::Offset, None) => Ok(Box::new(NpyDataset::open(path)?)),
         (Layout::Offset, Some(_)) => Err(Error::Option {
-            option: "--kernel",
+            option: Setting::Kernel,
             reason: "applies to --layout full only (an offset dataset has its kernel in its shape)"
                 .into(),
         }),
         (Layout::Full, None) => Err(Error::Option {
-            option: "--kernel",
+            option: Setting::Kernel,
             reason: "--layout full needs the window to cut, e.g. --kernel 31".into(),
         }),
         (Layout::Full, Some(kernel)) => Ok(Box::new(FullWindow::new(

@@ -14,7 +14,7 @@ use std::time::Duration;
 use crate::cli::args::{CompressArgs, InputLayout, NmfArgs, PeersWeight, SolverArgs, TargetArgs};
 use crate::cli::values::Quantize;
 use sssfactor::capture::OnBadImage;
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::model::Method;
 use sssfactor::pipeline::CompressOptions;
 use sssfactor::pipeline::nmf_fit::{Baseline, NmfOptions};
@@ -75,7 +75,7 @@ impl Job {
         let targeted = is_set(&a.target);
         if exit_terms > 0 && (method != Method::Tucker || targeted) {
             return Err(Error::Option {
-                option: "--exit-terms",
+                option: Setting::Caller("--exit-terms"),
                 reason: "exit terms extend the tucker model at a given -T, -P (not --method \
                          peers/nmf); with a --target-* the run chooses them (0 keeps the paper's \
                          model)"
@@ -84,7 +84,7 @@ impl Job {
         }
         if method != Method::Tucker && a.degree.is_some() {
             return Err(Error::Option {
-                option: "-P",
+                option: Setting::Degree,
                 reason: format!("--method {} has no colour polynomial", method.name()),
             });
         }
@@ -175,16 +175,16 @@ fn target_options(a: &CompressArgs, quantize: Option<f64>) -> Result<TargetOptio
     let goal = target_of(&a.target)?;
     if a.resume {
         return Err(Error::Option {
-            option: "--resume",
+            option: Setting::Resume,
             reason: format!(
                 "{} runs are not checkpointed yet: run it again without --resume",
-                goal.option()
+                crate::cli::words::flag(goal.setting())
             ),
         });
     }
     if a.terms == Some(0) {
         return Err(Error::Option {
-            option: "-T",
+            option: Setting::Terms,
             reason: "the largest number of terms tried must be at least 1".into(),
         });
     }
@@ -211,13 +211,16 @@ fn target_of(a: &TargetArgs) -> Result<Target> {
     };
     if let Some(x) = a.target_rmse {
         if !(x.is_finite() && x > 0.0) {
-            return Err(bad("--target-rmse", "must be a positive number, e.g. 1e-3"));
+            return Err(bad(
+                Setting::TargetRmse,
+                "must be a positive number, e.g. 1e-3",
+            ));
         }
         return Ok(Target::Rmse(x));
     }
     if let Some(db) = a.target_psnr {
         if !db.is_finite() {
-            return Err(bad("--target-psnr", "must be a number of dB, e.g. 45"));
+            return Err(bad(Setting::TargetPsnr, "must be a number of dB, e.g. 45"));
         }
         return Ok(Target::Psnr(db));
     }

@@ -94,27 +94,7 @@ fn eval_scenes(a: &EvalArgs) -> Result<Vec<(String, RenderScene)>> {
     if a.no_render {
         return Ok(Vec::new());
     }
-    if a.render.is_empty() {
-        return Ok(measure::BUILTIN
-            .iter()
-            .map(|&name| {
-                (
-                    name.to_string(),
-                    measure::builtin(name).expect("a built-in"),
-                )
-            })
-            .collect());
-    }
-    a.render
-        .iter()
-        .map(|path| {
-            let name = path.to_string_lossy().into_owned();
-            match measure::builtin(&name) {
-                Some(scene) if !path.exists() => Ok((name, scene)),
-                _ => Ok((name, RenderScene::open(path)?)),
-            }
-        })
-        .collect()
+    measure::scenes(&a.render)
 }
 
 /// What `eval` reports: the library's report (the JSON), with the files

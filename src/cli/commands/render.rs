@@ -9,7 +9,7 @@ use serde::Serialize;
 use super::report;
 use super::summary::emit;
 use crate::cli::args::{AlbedoArgs, ImageCompareArgs, RenderArgs};
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::render::image::{self, Comparison, FloatImage};
 use sssfactor::render::{self as renderer, Material, RenderScene};
 use sssfactor::report::Figure;
@@ -39,7 +39,7 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
         && !(w.is_finite() && w > 0.0)
     {
         return Err(Error::Option {
-            option: "--white",
+            option: Setting::Caller("--white"),
             reason: "must be a positive radiance".into(),
         });
     }
@@ -168,7 +168,7 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
     })?;
     if !(a.scale.is_finite() && a.scale > 0.0) {
         return Err(Error::Option {
-            option: "--scale",
+            option: Setting::Caller("--scale"),
             reason: "must be a positive number".into(),
         });
     }

@@ -12,7 +12,7 @@ use super::summary::{Wrote, emit};
 use crate::cli::args::{GenerateArgs, SimulateArgs};
 use crate::cli::bars::rows_bar;
 use sssfactor::dataset::{RowSource, Shape};
-use sssfactor::error::{Error, Result};
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::npy_out::write_npy;
 use sssfactor::synth::Synthetic;
 
@@ -42,7 +42,7 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
     }
     if let Some(name) = &a.print {
         let text = simulate::preset(name).ok_or_else(|| Error::Option {
-            option: "--print",
+            option: Setting::Caller("--print"),
             reason: format!(
                 "no preset '{name}' (presets: {})",
                 simulate::PRESETS.map(|(n, _)| n).join(", ")
@@ -115,7 +115,7 @@ pub(super) fn simulate(a: &SimulateArgs, quiet: bool) -> Result<()> {
 pub(super) fn generate(a: &GenerateArgs, quiet: bool) -> Result<()> {
     let synth = Synthetic::new(a.grid, a.kernel, a.channels, a.layout);
     synth.shape().validate().map_err(|reason| Error::Option {
-        option: "--grid/--kernel/--channels",
+        option: Setting::Caller("--grid/--kernel/--channels"),
         reason,
     })?;
     let bar = rows_bar(quiet);

@@ -19,7 +19,7 @@ use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::Model;
 use sssfactor::pipeline::sweep::{SweepOptions, Timing};
-use sssfactor::pipeline::sweep_report::{self, RankedPoint};
+use sssfactor::pipeline::sweep_report::{self, QuantizedFront, RankedPoint};
 use sssfactor::pipeline::{self};
 use sssfactor::render::measure;
 
@@ -106,7 +106,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         }
     }
     let quantize_start = Instant::now();
-    let (quantized, quantized_renders) = match a.quantize.budget() {
+    let front = match a.quantize.budget() {
         Some(budget) => {
             bar.set_message("quantizing the front");
             let mut keep = |i: usize, model: &Model| {
@@ -122,8 +122,9 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
                 &sw, &points, &data, budgets, &reference, &bar, &mut keep,
             )?
         }
-        None => (Vec::new(), Vec::new()),
+        None => QuantizedFront::default(),
     };
+    let (quantized, quantized_renders) = (front.points, front.renders);
     let quantize_seconds = quantize_start.elapsed().as_secs_f64();
     let title = a
         .input

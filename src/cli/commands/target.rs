@@ -90,7 +90,7 @@ fn target_run(
         size: FileSize::new(original, factored),
         spot_psnr,
         target: TargetValue {
-            option: goal.option(),
+            option: crate::cli::words::flag(goal.setting()),
             value: match goal {
                 Target::Rmse(x) | Target::Psnr(x) => TargetNumber::Error(x),
                 Target::MaxBytes(b) => TargetNumber::Bytes(b),

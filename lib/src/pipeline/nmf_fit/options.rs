@@ -5,7 +5,7 @@
 use serde::Serialize;
 
 use crate::budget;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::model::Method;
 
 /// Which baseline.
@@ -47,8 +47,9 @@ pub struct NmfOptions {
     pub inner: usize,
     pub seed: u64,
     pub mem_budget: u64,
-    /// The option K comes from, for errors (`-T`, `--ranks`).
-    pub rank_option: &'static str,
+    /// The setting K is, for errors ([`Setting::Rank`] unless the caller
+    /// names its own).
+    pub rank_setting: Setting,
     /// The quantization budget (a fraction of the MSE) of a quantized file,
     /// or None: f32 sections.
     pub quantize: Option<f64>,
@@ -65,7 +66,7 @@ impl Default for NmfOptions {
             inner: 2,
             seed: 0,
             mem_budget: budget::DEFAULT_BUDGET,
-            rank_option: "-T",
+            rank_setting: Setting::Rank,
             quantize: None,
         }
     }
@@ -91,15 +92,15 @@ pub(super) fn check(opts: &NmfOptions) -> Result<()> {
     };
     if opts.rank == 0 || opts.rank > 1000 {
         return bad(
-            opts.rank_option,
+            opts.rank_setting,
             "the rank per channel must be between 1 and 1000",
         );
     }
     if !(opts.tolerance > 0.0 && opts.tolerance < 1.0) {
-        return bad("--nmf-tolerance", "must be in (0, 1)");
+        return bad(Setting::NmfTolerance, "must be in (0, 1)");
     }
     if opts.max_iterations == 0 {
-        return bad("--nmf-iterations", "must be at least 1");
+        return bad(Setting::NmfIterations, "must be at least 1");
     }
     Ok(())
 }

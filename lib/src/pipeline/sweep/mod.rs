@@ -30,7 +30,7 @@ use super::CompressOptions;
 use super::compress::{Setup, factor};
 use crate::checkpoint::Checkpointer;
 use crate::dataset::RowSource;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::metrics::ErrorSums;
 use crate::model::reconstruct::Terms;
 use crate::model::{Header, Method};
@@ -283,20 +283,20 @@ fn grid(opts: &SweepOptions) -> Result<(Vec<usize>, Vec<usize>)> {
     let degrees = normalized(opts.degrees.clone());
     if terms.is_empty() || terms[0] == 0 {
         return Err(Error::Option {
-            option: "-T",
+            option: Setting::Terms,
             reason: "give one or more numbers of terms, each at least 1 (e.g. -T 1,2,4,8)".into(),
         });
     }
     if degrees.is_empty() {
         return Err(Error::Option {
-            option: "-P",
+            option: Setting::Degree,
             reason: "give one or more polynomial degrees (e.g. -P 0,1,2,4)".into(),
         });
     }
     let ncand = terms.len() * degrees.len();
     if ncand > MAX_CANDIDATES {
         return Err(Error::Option {
-            option: "-T",
+            option: Setting::Terms,
             reason: format!(
                 "{} T x {} P = {ncand} candidates; a sweep takes at most {MAX_CANDIDATES}: \
                  give fewer -T or -P values",

@@ -128,7 +128,7 @@ pub(super) fn unmet(tucker: Error, goal: Target, b: &Run) -> Error {
 /// The error of a baseline-only search that no rank met.
 pub(super) fn unmet_alone(goal: Target) -> Error {
     Error::Option {
-        option: goal.option(),
+        option: goal.setting(),
         reason: match goal {
             Target::MaxBytes(_) => "no rank tried fits in that size".into(),
             _ => "no rank tried reaches it (raise -T)".into(),

@@ -29,7 +29,7 @@ pub fn choose(
     excluded: &[usize],
 ) -> Result<Choice> {
     let fail = |reason: String| Error::Option {
-        option: target.option(),
+        option: target.setting(),
         reason,
     };
     // candidates by P, each list in increasing T

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, Setting};
 use crate::model::{FitStats, Method, Representation};
 use crate::pipeline::CompressOptions;
 use crate::pipeline::nmf_fit::{Baseline, NmfOptions};
@@ -22,12 +22,12 @@ pub enum Target {
 }
 
 impl Target {
-    /// The command-line option it comes from.
-    pub fn option(self) -> &'static str {
+    /// The setting it is, as errors name it.
+    pub fn setting(self) -> Setting {
         match self {
-            Target::Rmse(_) => "--target-rmse",
-            Target::Psnr(_) => "--target-psnr",
-            Target::MaxBytes(_) => "--max-bytes",
+            Target::Rmse(_) => Setting::TargetRmse,
+            Target::Psnr(_) => Setting::TargetPsnr,
+            Target::MaxBytes(_) => Setting::MaxBytes,
         }
     }
 
