@@ -36,8 +36,10 @@
 //! and compares images, and measures a model's render error
 //! ([`render::measure`]); [`report`] writes a run's one-page HTML report;
 //! [`pipeline`] strings the stages together as library calls (compress,
-//! evaluate, decode, sweep, the baselines), each run known by its typed
-//! [`pipeline::Identity`]; [`checkpoint`] lets a compression stop at the end
+//! evaluate, decode, sweep, the baselines, every method at every parameter,
+//! and the target search: the smallest file meeting an RMSE or PSNR, or
+//! the most accurate within a size, [`pipeline::target::search`]), each
+//! run known by its typed [`pipeline::Identity`]; [`checkpoint`] lets a compression stop at the end
 //! of any block of any pass and resume to the same bytes; [`npy_out`]
 //! writes any row source as a `.npy`; [`input`] opens every file read
 //! and [`output`] writes every file written; [`pause`] holds a run at a
@@ -46,7 +48,8 @@
 //! # What the caller owns
 //!
 //! The library has no command line, no progress bars and no global side
-//! effects: long calls report through a [`progress::Progress`] the caller
+//! effects and names no flag (a refused option is an [`Error::Option`]
+//! naming a typed [`Setting`], which a caller words): long calls report through a [`progress::Progress`] the caller
 //! implements (or [`progress::Quiet`]), and the caller configures threads
 //! once with [`threads::configure`] (without it, faer's dense kernels may
 //! split across threads and the last bits of a result then depend on their
