@@ -1,16 +1,15 @@
 //! `compress --method peers | nmf`: the baselines as checkpointed fits.
 
 use std::fmt;
-use std::path::Path;
 
 use serde::Serialize;
 
 use super::driver::{self, Written};
 use super::job::Job;
-use super::summary::{AccuracyLine, QuantizedLine, Wrote, emit, write_report};
+use super::summary::{Compressed, Cost, QuantizedLine, emit, write_report};
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
-use sssfactor::model::{Accuracy, FileSize, Method, NmfModel};
+use sssfactor::model::{Method, NmfModel};
 use sssfactor::pipeline::nmf_fit::{NmfOptions, NmfStats};
 
 /// `compress --method peers | nmf`: -T is the rank per channel. Checkpoints
@@ -35,28 +34,15 @@ pub(super) fn compress_baseline(job: &Job, opts: &NmfOptions) -> Result<()> {
 /// What `compress --method peers | nmf` reports.
 #[derive(Serialize)]
 struct Summary<'a> {
-    input: &'a Path,
-    output: &'a Path,
-    shape: [u64; 5],
-    method: Method,
-    #[serde(rename = "T")]
-    terms: usize,
+    #[serde(flatten)]
+    run: Compressed<'a>,
     #[serde(rename = "K")]
     rank: usize,
     weight_exponent: f64,
-    solver: &'static str,
-    passes: usize,
     iterations: usize,
     converged: bool,
-    seconds: f64,
-    bytes_read: u64,
-    #[serde(flatten)]
-    accuracy: Accuracy,
-    #[serde(flatten)]
-    size: FileSize,
     /// How w and h were quantized (null: f32 sections).
     quantization: Option<&'a sssfactor::model::Quantization>,
-    checkpoint: Option<&'a Path>,
     resumed: bool,
     checkpoints_written: usize,
     #[serde(skip)]
@@ -68,24 +54,25 @@ impl<'a> Summary<'a> {
         let (h, stats) = (&run.model.header, &run.stats);
         let info = h.nmf.as_ref().expect("baselines record their fit");
         let original = run.data.shape().f32_bytes();
-        Summary {
-            input: &job.input,
-            output: &job.paths.output,
-            shape: h.shape,
-            method: h.method,
-            terms: h.terms,
-            rank: h.terms,
-            weight_exponent: info.weight_exponent,
-            solver: "hals",
+        let cost = Cost {
             passes: stats.passes,
-            iterations: stats.iterations,
-            converged: stats.converged,
             seconds: stats.seconds,
             bytes_read: stats.bytes_read,
-            accuracy: h.fit.accuracy(),
-            size: FileSize::new(original, run.factored),
+        };
+        Summary {
+            run: Compressed::new(
+                job,
+                h,
+                "hals",
+                (original, run.factored),
+                cost,
+                run.ckpt.path(),
+            ),
+            rank: h.terms,
+            weight_exponent: info.weight_exponent,
+            iterations: stats.iterations,
+            converged: stats.converged,
             quantization: h.quantization.as_ref(),
-            checkpoint: run.ckpt.path(),
             resumed: run.resumed,
             checkpoints_written: run.ckpt.written().0,
             name,
@@ -95,12 +82,7 @@ impl<'a> Summary<'a> {
 
 impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let wrote = Wrote {
-            path: self.output,
-            bytes: self.size.factored_bytes,
-            shape: None,
-        };
-        writeln!(f, "{wrote}")?;
+        writeln!(f, "{}", self.run.wrote())?;
         writeln!(
             f,
             "  {}, rank {} per channel: {} HALS iterations ({}), {} passes, {:.2} s",
@@ -112,10 +94,10 @@ impl fmt::Display for Summary<'_> {
             } else {
                 "stopped at --nmf-iterations"
             },
-            self.passes,
-            self.seconds
+            self.run.passes,
+            self.run.seconds
         )?;
-        write!(f, "{}", AccuracyLine(&self.accuracy, &self.size))?;
+        write!(f, "{}", self.run.accuracy_line())?;
         if let Some(q) = self.quantization {
             writeln!(f, "  {}", QuantizedLine(q, 0))?;
         }

@@ -2,14 +2,13 @@
 //! runs are handed on from here.
 
 use std::fmt;
-use std::path::Path;
 
 use serde::Serialize;
 
 use super::capture::CaptureSummary;
 use super::driver::{self, Written};
 use super::job::{Job, Plan};
-use super::summary::{AccuracyLine, QuantizedLine, Wrote, emit, write_report};
+use super::summary::{Compressed, Cost, QuantizedLine, emit, write_report};
 use super::{baseline, target};
 use crate::cli::args::CompressArgs;
 use sssfactor::budget::human;
@@ -17,8 +16,8 @@ use sssfactor::capture::BadImage;
 use sssfactor::checkpoint::Stage;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
+use sssfactor::model::Model;
 use sssfactor::model::Quantization;
-use sssfactor::model::{Accuracy, FileSize, Method, Model};
 use sssfactor::pipeline::{CompressOptions, CompressStats};
 use sssfactor::solve::{Solver, TermReport};
 
@@ -53,28 +52,16 @@ fn compress_tucker(job: &Job, opts: &CompressOptions) -> Result<()> {
 /// What `compress` reports (docs/cli.md lists the keys).
 #[derive(Serialize)]
 struct Summary<'a> {
-    input: &'a Path,
-    output: &'a Path,
-    shape: [u64; 5],
-    #[serde(rename = "T")]
-    terms_count: usize,
+    #[serde(flatten)]
+    run: Compressed<'a>,
     #[serde(rename = "P")]
     degree: usize,
-    method: Method,
-    solver: &'a str,
     /// The solver was auto's choice.
     #[serde(skip)]
     auto: bool,
-    passes: usize,
-    seconds: f64,
     solver_seconds: f64,
     fit_seconds: f64,
-    bytes_read: u64,
     throughput_gb_s: f64,
-    #[serde(flatten)]
-    accuracy: Accuracy,
-    #[serde(flatten)]
-    size: FileSize,
     /// How the sections were quantized (null: f32 sections).
     quantization: Option<&'a Quantization>,
     /// The budget quantizing was asked to keep, where it could not and
@@ -100,7 +87,6 @@ struct Summary<'a> {
     nonfinite_replaced: u64,
     resumed: bool,
     resumed_from: Option<Stage>,
-    checkpoint: Option<&'a Path>,
     checkpoints_written: usize,
     checkpoint_seconds: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -113,23 +99,26 @@ impl<'a> Summary<'a> {
     fn new(job: &'a Job, opts: &CompressOptions, run: &'a Written<Model, CompressStats>) -> Self {
         let (h, stats) = (&run.model.header, &run.stats);
         let original = run.data.shape().f32_bytes();
-        Summary {
-            input: &job.input,
-            output: &job.paths.output,
-            shape: h.shape,
-            terms_count: h.terms,
-            degree: h.degree,
-            method: h.method,
-            solver: &h.solver.name,
-            auto: opts.solver == Solver::Auto,
+        let cost = Cost {
             passes: stats.passes,
             seconds: stats.seconds,
+            bytes_read: stats.bytes_read,
+        };
+        let compressed = Compressed::new(
+            job,
+            h,
+            &h.solver.name,
+            (original, run.factored),
+            cost,
+            run.ckpt.path(),
+        );
+        Summary {
+            throughput_gb_s: compressed.throughput_gb_s(),
+            run: compressed,
+            degree: h.degree,
+            auto: opts.solver == Solver::Auto,
             solver_seconds: stats.solver_seconds,
             fit_seconds: stats.fit_seconds,
-            bytes_read: stats.bytes_read,
-            throughput_gb_s: stats.bytes_read as f64 / stats.seconds.max(1e-9) / 1e9,
-            accuracy: h.fit.accuracy(),
-            size: FileSize::new(original, run.factored),
             quantization: h.quantization.as_ref(),
             quantize_unmet_budget: opts.quantize.filter(|_| h.quantization.is_none()),
             exit_terms: h.exit_terms,
@@ -146,7 +135,6 @@ impl<'a> Summary<'a> {
             nonfinite_replaced: run.data.replaced_per_pass(),
             resumed: stats.resumed_from.is_some(),
             resumed_from: stats.resumed_from,
-            checkpoint: run.ckpt.path(),
             checkpoints_written: stats.checkpoints_written,
             checkpoint_seconds: stats.checkpoint_seconds,
             capture: run.capture.as_ref().map(CaptureSummary::of),
@@ -157,23 +145,19 @@ impl<'a> Summary<'a> {
 
 impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let wrote = Wrote {
-            path: self.output,
-            bytes: self.size.factored_bytes,
-            shape: None,
-        };
-        writeln!(f, "{wrote}")?;
+        let run = &self.run;
+        writeln!(f, "{}", run.wrote())?;
         writeln!(
             f,
             "  {:.2} s, {} passes over the data ({} read, {:.2} GB/s), solver {}{}",
-            self.seconds,
-            self.passes,
-            human(self.bytes_read),
+            run.seconds,
+            run.passes,
+            human(run.bytes_read),
             self.throughput_gb_s,
-            self.solver,
+            run.solver,
             if self.auto { " (auto)" } else { "" }
         )?;
-        write!(f, "{}", AccuracyLine(&self.accuracy, &self.size))?;
+        write!(f, "{}", run.accuracy_line())?;
         if let Some(q) = self.quantization {
             writeln!(f, "  {}", QuantizedLine(q, self.exit_terms))?;
         }
@@ -203,11 +187,11 @@ impl fmt::Display for Summary<'_> {
                 self.max_iterations, self.tolerance
             )?;
         }
-        if self.effective_terms < self.terms_count {
+        if self.effective_terms < self.run.terms {
             writeln!(
                 f,
                 "  note: the data's aligned mean has rank {} < T = {}; the remaining terms are zero",
-                self.effective_terms, self.terms_count
+                self.effective_terms, self.run.terms
             )?;
         }
         if self.nonfinite_replaced > 0 {

@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::job::Job;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
-use sssfactor::model::{Accuracy, FileSize, Quantization};
+use sssfactor::model::{Accuracy, FileSize, Header, Method, Quantization};
 use sssfactor::render::image::FloatImage;
 use sssfactor::render::measure::{self, RenderError};
 
@@ -59,6 +59,83 @@ impl std::fmt::Display for Wrote<'_> {
             write!(f, ", shape {shape}")?;
         }
         f.write_str(")")
+    }
+}
+
+/// What every compression's summary holds (compress, its baselines and its
+/// target runs; each adds its own keys beside these): the files, the
+/// model's shape, T and method, what the run cost, the file's accuracy and
+/// size, its checkpoint.
+#[derive(Serialize)]
+pub(crate) struct Compressed<'a> {
+    pub input: &'a Path,
+    pub output: &'a Path,
+    pub shape: [u64; 5],
+    #[serde(rename = "T")]
+    pub terms: usize,
+    pub method: Method,
+    pub solver: &'a str,
+    pub passes: usize,
+    pub seconds: f64,
+    pub bytes_read: u64,
+    #[serde(flatten)]
+    pub accuracy: Accuracy,
+    #[serde(flatten)]
+    pub size: FileSize,
+    pub checkpoint: Option<&'a Path>,
+}
+
+/// What a run cost: passes over the data, seconds, bytes read.
+pub(crate) struct Cost {
+    pub passes: usize,
+    pub seconds: f64,
+    pub bytes_read: u64,
+}
+
+impl<'a> Compressed<'a> {
+    /// A job's file of header `h` (`factored` bytes; the data `original`
+    /// bytes as float32), fitted by `solver` at `cost`.
+    pub fn new(
+        job: &'a Job,
+        h: &Header,
+        solver: &'a str,
+        (original, factored): (u64, u64),
+        cost: Cost,
+        checkpoint: Option<&'a Path>,
+    ) -> Self {
+        Compressed {
+            input: &job.input,
+            output: &job.paths.output,
+            shape: h.shape,
+            terms: h.terms,
+            method: h.method,
+            solver,
+            passes: cost.passes,
+            seconds: cost.seconds,
+            bytes_read: cost.bytes_read,
+            accuracy: h.fit.accuracy(),
+            size: FileSize::new(original, factored),
+            checkpoint,
+        }
+    }
+
+    /// "wrote PATH (SIZE)".
+    pub fn wrote(&self) -> Wrote<'_> {
+        Wrote {
+            path: self.output,
+            bytes: self.size.factored_bytes,
+            shape: None,
+        }
+    }
+
+    /// The accuracy line.
+    pub fn accuracy_line(&self) -> AccuracyLine<'_> {
+        AccuracyLine(&self.accuracy, &self.size)
+    }
+
+    /// GB/s read over the run.
+    pub fn throughput_gb_s(&self) -> f64 {
+        self.bytes_read as f64 / self.seconds.max(1e-9) / 1e9
     }
 }
 

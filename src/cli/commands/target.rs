@@ -4,7 +4,6 @@
 //! and plain NMF's ranks, and said what was chosen and why.
 
 use std::fmt;
-use std::path::Path;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -13,12 +12,12 @@ use super::capture::{Converted, convert_for_compress};
 use super::driver;
 use super::files::file_len;
 use super::job::Job;
-use super::summary::{AccuracyLine, emit, write_report};
+use super::summary::{Compressed, Cost, emit, write_report};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
-use sssfactor::model::{Accuracy, FileSize, Method, Representation};
+use sssfactor::model::{Method, Representation};
 use sssfactor::pipeline::target::{self, RankTried, Target, TargetOptions};
 use sssfactor::render::measure;
 
@@ -69,25 +68,20 @@ fn target_run(
     let h = model.header();
     let original = data.shape().f32_bytes();
     let seconds = start.elapsed().as_secs_f64();
-    let bytes_read = stats.bytes_read;
     let goal = opts.target;
-    let summary = TargetSummary {
-        input: &job.input,
-        output,
-        shape: h.shape,
-        terms: h.terms,
-        degree: h.degree,
-        exit_terms: h.exit_terms,
-        method: h.method,
-        solver: &h.solver.name,
+    let cost = Cost {
         passes: h.passes,
         seconds,
+        bytes_read: stats.bytes_read,
+    };
+    let run = Compressed::new(job, h, &h.solver.name, (original, factored), cost, None);
+    let summary = TargetSummary {
+        throughput_gb_s: run.throughput_gb_s(),
+        run,
+        degree: h.degree,
+        exit_terms: h.exit_terms,
         solver_seconds: stats.solver_seconds,
         sweep_seconds: stats.sweep_seconds,
-        bytes_read,
-        throughput_gb_s: bytes_read as f64 / seconds.max(1e-9) / 1e9,
-        accuracy: h.fit.accuracy(),
-        size: FileSize::new(original, factored),
         spot_psnr,
         target: TargetValue {
             option: crate::cli::words::flag(goal.setting()),
@@ -105,7 +99,6 @@ fn target_run(
         why_method: found.why.to_string(),
         max_terms: opts.compress.terms,
         max_degree: opts.compress.degree,
-        checkpoint: None,
     };
     let label = match h.method {
         Method::Tucker => format!(
@@ -132,28 +125,16 @@ fn target_run(
 /// What `compress --target-*` reports.
 #[derive(Serialize)]
 struct TargetSummary<'a> {
-    input: &'a Path,
-    output: &'a Path,
-    shape: [u64; 5],
-    #[serde(rename = "T")]
-    terms: usize,
+    #[serde(flatten)]
+    run: Compressed<'a>,
     #[serde(rename = "P")]
     degree: usize,
     /// S, exit terms the choice holds (0 unless the paper's model could
     /// not meet an error target).
     exit_terms: usize,
-    method: Method,
-    solver: &'a str,
-    passes: usize,
-    seconds: f64,
     solver_seconds: f64,
     sweep_seconds: f64,
-    bytes_read: u64,
     throughput_gb_s: f64,
-    #[serde(flatten)]
-    accuracy: Accuracy,
-    #[serde(flatten)]
-    size: FileSize,
     target: TargetValue,
     candidates: usize,
     candidates_encoded: usize,
@@ -175,8 +156,6 @@ struct TargetSummary<'a> {
     max_terms: usize,
     #[serde(rename = "max_P")]
     max_degree: usize,
-    /// Target runs are not checkpointed.
-    checkpoint: Option<&'a Path>,
 }
 
 /// The target given: its option and value.
@@ -207,17 +186,17 @@ impl fmt::Display for TargetSummary<'_> {
             0 => String::new(),
             s => format!(", S = {s} exit terms"),
         };
-        let chose = match self.method {
-            Method::Tucker => format!("T = {}, P = {}{exit}", self.terms, self.degree),
-            m => format!("{}, rank K = {}", m.name(), self.terms),
+        let chose = match self.run.method {
+            Method::Tucker => format!("T = {}, P = {}{exit}", self.run.terms, self.degree),
+            m => format!("{}, rank K = {}", m.name(), self.run.terms),
         };
         writeln!(
             f,
             "chose {chose} for {} {}: wrote {} ({})",
             self.target.option,
             self.target.value,
-            self.output.display(),
-            human(self.size.factored_bytes)
+            self.run.output.display(),
+            human(self.run.size.factored_bytes)
         )?;
         let mut tried = Vec::new();
         if self.candidates > 0 {
@@ -242,8 +221,8 @@ impl fmt::Display for TargetSummary<'_> {
             f,
             "  {} in {} passes over the data, {:.2} s",
             tried.join(" and "),
-            self.passes,
-            self.seconds
+            self.run.passes,
+            self.run.seconds
         )?;
         if !self.why_method.is_empty() {
             writeln!(f, "  method: {}", self.why_method)?;
@@ -253,7 +232,7 @@ impl fmt::Display for TargetSummary<'_> {
         } else {
             "the smallest file meeting the target"
         };
-        if self.method == Method::Tucker {
+        if self.run.method == Method::Tucker {
             writeln!(
                 f,
                 "  why: {why}; {} candidates encoded for their size, {} measured exactly \
@@ -267,7 +246,7 @@ impl fmt::Display for TargetSummary<'_> {
                 self.ranks_tried.len()
             )?;
         }
-        write!(f, "{}", AccuracyLine(&self.accuracy, &self.size))?;
+        write!(f, "{}", self.run.accuracy_line())?;
         writeln!(
             f,
             "  spot render: PSNR {:.2} dB against the data's",
