@@ -294,3 +294,90 @@ fn point_queries_equal_decoded_rows_bit_for_bit() {
     assert_eq!(model.rd((h, 0), (h as i64, 0), 0), 0.0);
     assert_eq!(model.rd((0, 0), (0, 0), c), 0.0);
 }
+
+/// A library user asks the search directly for the smallest file at an
+/// RMSE: it returns the very file `compress --target-rmse` writes, and
+/// that file meets the target, measured here from its decoded values.
+#[test]
+fn the_library_s_search_is_the_one_compress_runs() {
+    use sssfactor::dataset::NpyDataset;
+    use sssfactor::model::Representation;
+    use sssfactor::pipeline::CompressOptions;
+    use sssfactor::pipeline::nmf_fit::NmfOptions;
+    use sssfactor::pipeline::target::{Target, TargetOptions, search};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("vm.npy").display().to_string();
+    common::cli::simulate("veined-marble", &data, 20, 9);
+    // a target between the files of T = 2 and T = 6 at P = 2
+    let probe = tmp.path().join("probe.sssf");
+    common::cli::ok(&common::cli::run(&[
+        "compress",
+        &data,
+        "-o",
+        &common::cli::s(&probe),
+        "-T",
+        "4",
+        "-P",
+        "2",
+        "-q",
+    ]));
+    let x = common::cli::eval_json(&probe, &data)["rmse"]
+        .as_f64()
+        .unwrap();
+    let cli = tmp.path().join("cli.sssf");
+    common::cli::ok(&common::cli::run(&[
+        "compress",
+        &data,
+        "-o",
+        &common::cli::s(&cli),
+        "--target-rmse",
+        &format!("{x:e}"),
+        "-T",
+        "6",
+        "-P",
+        "3",
+        "-q",
+    ]));
+
+    let _quiet = common::hidden();
+    let source = NpyDataset::open(std::path::Path::new(&data)).unwrap();
+    let compress = CompressOptions {
+        quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
+        ..CompressOptions::default()
+    };
+    let opts = TargetOptions::new(
+        Target::Rmse(x),
+        None,
+        (Some(6), Some(3)),
+        compress,
+        NmfOptions::default(),
+    );
+    let spill = tempfile::tempdir_in(tmp.path()).unwrap();
+    let found = search(&source, &opts, spill.path(), &sssfactor::progress::Quiet).unwrap();
+    let lib = tmp.path().join("lib.sssf");
+    found.model.save(&lib, false).unwrap();
+    assert_eq!(
+        std::fs::read(&lib).unwrap(),
+        std::fs::read(&cli).unwrap(),
+        "the library's choice ({:?}) is not the file compress wrote",
+        found.why
+    );
+    // the target met, from the decoded values against the data's
+    let decoded = tmp.path().join("decoded.npy");
+    common::cli::ok(&common::cli::run(&[
+        "decode",
+        &common::cli::s(&lib),
+        "-o",
+        &common::cli::s(&decoded),
+        "-q",
+    ]));
+    let got = common::rmse(
+        &common::read_all(&NpyDataset::open(&decoded).unwrap()),
+        &common::read_all(&source),
+    );
+    assert!(
+        got <= x * (1.0 + 1e-6),
+        "RMSE {got:e} over the target {x:e}"
+    );
+}
