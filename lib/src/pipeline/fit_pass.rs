@@ -21,7 +21,7 @@ use faer::MatRef;
 use serde_json::json;
 
 use super::CompressOptions;
-use super::fit_rows::FitPass;
+use super::fit_rows::{FitChunk, FitPass};
 use super::steps::{Quantizer, Steps};
 use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
 use crate::dataset::RowSource;
@@ -55,6 +55,83 @@ struct Output {
 }
 
 impl Output {
+    /// One chunk of the pass added, in row order.
+    fn absorb(&mut self, chunk: &FitChunk) {
+        self.f.extend_from_slice(&chunk.f);
+        self.beta.extend_from_slice(&chunk.beta);
+        for a in &chunk.align {
+            self.row_max.push(a.max);
+            self.row_shift.push(a.shift);
+        }
+        self.errors.merge(&chunk.errors);
+        self.errors0.merge(&chunk.errors0);
+        self.codes.row_max.extend_from_slice(&chunk.codes.row_max);
+        self.codes.f.extend_from_slice(&chunk.codes.f);
+        self.codes.beta.extend_from_slice(&chunk.codes.beta);
+        self.codes.row_exp.extend_from_slice(&chunk.codes.row_exp);
+        for (e, c) in self.extremes.iter_mut().zip(chunk.extremes) {
+            *e = e.max(c);
+        }
+        self.zero_rows += chunk.zero_rows;
+        self.refined += chunk.refined;
+        self.unmet += chunk.unmet;
+    }
+
+    /// After a quantized pass over every row: None if it kept `budget` (or
+    /// was not quantized), else the next attempt's steps, or Some(None)
+    /// for f32 sections once [`MAX_ATTEMPTS`] passes have missed it (a
+    /// file is never written over its budget).
+    #[allow(clippy::option_option)]
+    fn next_attempt(&self, budget: Option<f64>) -> Option<Option<(Steps, usize)>> {
+        let (steps, attempt) = self.quant.as_ref()?;
+        let budget = budget.expect("quantizing");
+        let added = added_fraction(&self.errors, &self.errors0);
+        let saturated = steps.saturated(self.extremes);
+        if !saturated && added <= budget {
+            return None;
+        }
+        Some(if *attempt >= MAX_ATTEMPTS {
+            None
+        } else if saturated {
+            // a code saturated (a row brighter than the sample's): steps
+            // that hold it
+            Some((steps.floored(self.extremes), attempt + 1))
+        } else {
+            // rows no step of their own could bring within the budget
+            // (the shared h costs them): finer steps everywhere
+            Some((steps.finer(), attempt + 1))
+        })
+    }
+
+    /// The header's record of a quantized pass that kept `budget` with
+    /// `q`'s steps at `attempt` (the exit stage adds its own figures).
+    fn record_of(&self, q: &Quantizer, budget: f64, attempt: usize, entries: u64) -> Quantization {
+        Quantization {
+            budget,
+            f_step: q.steps.f,
+            beta_step: q.steps.beta,
+            h_steps: q.steps.h.clone(),
+            row_max_bits: crate::quant::ROW_MAX_BITS,
+            added_mse_fraction: added_fraction(&self.errors, &self.errors0),
+            unquantized: self.errors0.stats(entries, self.zero_rows).into(),
+            limited_by: if q.steps.precision_limited {
+                LimitedBy::Precision
+            } else {
+                LimitedBy::Budget
+            },
+            attempts: attempt,
+            sample_rows: q.steps.sample_rows,
+            w_steps: Vec::new(),
+            exit_u_step: 0.0,
+            exit_v_steps: Vec::new(),
+            exit_added_mse_fraction: 0.0,
+            tucker_added_mse_fraction: None,
+            rounds: 0,
+            refined_rows: self.refined,
+            unmet_rows: self.unmet,
+        }
+    }
+
     fn new(n: usize, width: usize, quant: Option<(Steps, usize)>) -> Self {
         Output {
             next_row: 0,
@@ -355,24 +432,7 @@ pub fn fit_colours(
             |chunk| pass.chunk(&chunk),
             |step| match step {
                 Step::Chunk(chunk) => {
-                    out.f.extend_from_slice(&chunk.f);
-                    out.beta.extend_from_slice(&chunk.beta);
-                    for a in &chunk.align {
-                        out.row_max.push(a.max);
-                        out.row_shift.push(a.shift);
-                    }
-                    out.errors.merge(&chunk.errors);
-                    out.errors0.merge(&chunk.errors0);
-                    out.codes.row_max.extend_from_slice(&chunk.codes.row_max);
-                    out.codes.f.extend_from_slice(&chunk.codes.f);
-                    out.codes.beta.extend_from_slice(&chunk.codes.beta);
-                    out.codes.row_exp.extend_from_slice(&chunk.codes.row_exp);
-                    for (e, c) in out.extremes.iter_mut().zip(chunk.extremes) {
-                        *e = e.max(c);
-                    }
-                    out.zero_rows += chunk.zero_rows;
-                    out.refined += chunk.refined;
-                    out.unmet += chunk.unmet;
+                    out.absorb(&chunk);
                     Ok(())
                 }
                 Step::BlockEnd { next_row } => {
@@ -381,59 +441,17 @@ pub fn fit_colours(
                 }
             },
         )?;
-        let Some((steps, attempt)) = &out.quant else {
+        let Some(next) = out.next_attempt(budget) else {
             break quantizer;
-        };
-        let budget = budget.expect("quantizing");
-        let added = added_fraction(&out.errors, &out.errors0);
-        let saturated = steps.saturated(out.extremes);
-        if !saturated && added <= budget {
-            break quantizer;
-        }
-        let next = if *attempt >= MAX_ATTEMPTS {
-            // no steps met the budget: the file is written with f32
-            // sections (a file is never written over its budget)
-            None
-        } else if saturated {
-            // a code saturated (a row brighter than the sample's): steps
-            // that hold it
-            Some((steps.floored(out.extremes), attempt + 1))
-        } else {
-            // rows no step of their own could bring within the budget
-            // (the shared h costs them): finer steps everywhere
-            Some((steps.finer(), attempt + 1))
         };
         out = Output::new(n, c * np, next);
         ckpt.unit(op.counts(), || record(factors, &out, round))?;
     };
     let entries = shape.element_count().unwrap_or(1);
     let fit = out.errors.stats(entries, out.zero_rows);
-    let (quantization, codes, f, h) = match (quantizer, out.quant) {
-        (Some(q), Some((_, attempt))) => {
-            let info = Quantization {
-                budget: budget.expect("quantizing"),
-                f_step: q.steps.f,
-                beta_step: q.steps.beta,
-                h_steps: q.steps.h,
-                row_max_bits: crate::quant::ROW_MAX_BITS,
-                added_mse_fraction: added_fraction(&out.errors, &out.errors0),
-                unquantized: out.errors0.stats(entries, out.zero_rows).into(),
-                limited_by: if q.steps.precision_limited {
-                    LimitedBy::Precision
-                } else {
-                    LimitedBy::Budget
-                },
-                attempts: attempt,
-                sample_rows: q.steps.sample_rows,
-                w_steps: Vec::new(),
-                exit_u_step: 0.0,
-                exit_v_steps: Vec::new(),
-                exit_added_mse_fraction: 0.0,
-                tucker_added_mse_fraction: None,
-                rounds: 0,
-                refined_rows: out.refined,
-                unmet_rows: out.unmet,
-            };
+    let (quantization, codes, f, h) = match (quantizer, out.quant.as_ref()) {
+        (Some(q), Some(&(_, attempt))) => {
+            let info = out.record_of(&q, budget.expect("quantizing"), attempt, entries);
             let mut codes = Codes {
                 h: q.h_codes,
                 ..out.codes

@@ -21,6 +21,7 @@ use sssfactor::model::Model;
 use sssfactor::pipeline::sweep::{SweepOptions, Timing};
 use sssfactor::pipeline::sweep_report::{self, QuantizedFront, RankedPoint};
 use sssfactor::pipeline::{self};
+use sssfactor::render::image::FloatImage;
 use sssfactor::render::measure;
 
 pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
@@ -30,43 +31,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     copts.terms = *a.terms.iter().max().unwrap_or(&1);
     let out_dir = super::files::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
-    let files: Vec<PathBuf> = ["sweep.csv", "sweep.json", "sweep_quantized.csv"]
-        .iter()
-        .map(|f| dir.join(f))
-        .collect();
-    let report_path = dir.join("report.html");
-    for f in files.iter().chain([&report_path]) {
-        sssfactor::output::check_destination(f, a.force)?;
-    }
-    for stem in [
-        "rmse_vs_T",
-        "ratio_vs_T",
-        "rmse_vs_P",
-        "pareto_bytes",
-        "pareto_seconds",
-    ] {
-        for ext in ["png", "svg"] {
-            sssfactor::output::check_destination(&dir.join(stem).with_extension(ext), a.force)?;
-        }
-    }
-    let models_dir = dir.join("models");
-    if a.keep_models {
-        for t in &a.terms {
-            for p in &a.degrees {
-                let path = models_dir.join(format!("T{t}_P{p}.sssf"));
-                if !a.force && path.exists() {
-                    return Err(Error::io(
-                        &path,
-                        std::io::Error::new(
-                            std::io::ErrorKind::AlreadyExists,
-                            "already exists (pass --force to overwrite)",
-                        ),
-                    ));
-                }
-            }
-        }
-        std::fs::create_dir_all(&models_dir).map_err(|e| Error::io(&models_dir, e))?;
-    }
+    let (files, report_path, models_dir) = destinations(a, dir)?;
     let spill = pipeline::sweep::spill_dir(&files[0])?;
     let bar = rows_bar(quiet || a.json);
     let opts = SweepOptions {
@@ -136,25 +101,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     for (stem, chart) in &charts {
         chart.write(&dir.join(stem), a.force)?;
     }
-    // the front's files in order of size, each beside its quantized file
-    kept.sort_by_key(|(i, _)| show.iter().position(|j| j == i));
-    let mut shown = Vec::new();
-    for (i, image) in kept {
-        let p = &points[i].point;
-        shown.push(report::Shown {
-            label: format!("T={} P={}, {}", p.terms, p.degree, human(p.bytes)),
-            image,
-            psnr: p.spot_psnr.unwrap_or(f64::NAN),
-        });
-        if let Some(k) = quantized_renders.iter().position(|(j, _)| *j == i) {
-            let q = &quantized[k].point;
-            shown.push(report::Shown {
-                label: format!("T={} P={} quantized, {}", q.terms, q.degree, human(q.bytes)),
-                image: quantized_renders[k].1.clone(),
-                psnr: q.spot_psnr.unwrap_or(f64::NAN),
-            });
-        }
-    }
+    let shown = shown(&points, &show, kept, &quantized, quantized_renders);
     bar.finish_and_clear();
     let mut files: Vec<PathBuf> = files.to_vec();
     if quantized.is_empty() {
@@ -205,6 +152,80 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         .write(&report_path, a.force)?;
     emit(&summary, a.json)?;
     Ok(())
+}
+
+/// The files a sweep writes into `dir` (sweep.csv, sweep.json,
+/// sweep_quantized.csv), its report and its models' folder, each checked
+/// before any work (the models' folder made with --keep-models).
+fn destinations(a: &SweepArgs, dir: &Path) -> Result<(Vec<PathBuf>, PathBuf, PathBuf)> {
+    let files: Vec<PathBuf> = ["sweep.csv", "sweep.json", "sweep_quantized.csv"]
+        .iter()
+        .map(|f| dir.join(f))
+        .collect();
+    let report_path = dir.join("report.html");
+    for f in files.iter().chain([&report_path]) {
+        sssfactor::output::check_destination(f, a.force)?;
+    }
+    for stem in [
+        "rmse_vs_T",
+        "ratio_vs_T",
+        "rmse_vs_P",
+        "pareto_bytes",
+        "pareto_seconds",
+    ] {
+        for ext in ["png", "svg"] {
+            sssfactor::output::check_destination(&dir.join(stem).with_extension(ext), a.force)?;
+        }
+    }
+    let models_dir = dir.join("models");
+    if a.keep_models {
+        for t in &a.terms {
+            for p in &a.degrees {
+                let path = models_dir.join(format!("T{t}_P{p}.sssf"));
+                if !a.force && path.exists() {
+                    return Err(Error::io(
+                        &path,
+                        std::io::Error::new(
+                            std::io::ErrorKind::AlreadyExists,
+                            "already exists (pass --force to overwrite)",
+                        ),
+                    ));
+                }
+            }
+        }
+        std::fs::create_dir_all(&models_dir).map_err(|e| Error::io(&models_dir, e))?;
+    }
+    Ok((files, report_path, models_dir))
+}
+
+/// The renders the report shows: the front's files in order of size
+/// (`show`), each beside its quantized file.
+fn shown(
+    points: &[RankedPoint],
+    show: &[usize],
+    mut kept: Vec<(usize, FloatImage)>,
+    quantized: &[RankedPoint],
+    quantized_renders: Vec<(usize, FloatImage)>,
+) -> Vec<report::Shown> {
+    kept.sort_by_key(|(i, _)| show.iter().position(|j| j == i));
+    let mut shown = Vec::new();
+    for (i, image) in kept {
+        let p = &points[i].point;
+        shown.push(report::Shown {
+            label: format!("T={} P={}, {}", p.terms, p.degree, human(p.bytes)),
+            image,
+            psnr: p.spot_psnr.unwrap_or(f64::NAN),
+        });
+        if let Some(k) = quantized_renders.iter().position(|(j, _)| *j == i) {
+            let q = &quantized[k].point;
+            shown.push(report::Shown {
+                label: format!("T={} P={} quantized, {}", q.terms, q.degree, human(q.bytes)),
+                image: quantized_renders[k].1.clone(),
+                psnr: q.spot_psnr.unwrap_or(f64::NAN),
+            });
+        }
+    }
+    shown
 }
 
 /// The sweep's report.html.
