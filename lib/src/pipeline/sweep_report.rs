@@ -300,6 +300,57 @@ pub fn quantized_front(
     })
 }
 
+/// A sweep's table in a results page: every candidate, the numbers of
+/// sweep.json.
+pub fn html_table(page: &mut crate::report::Page, id: &str, points: &[RankedPoint]) {
+    let header = [
+        "T",
+        "P",
+        "bytes",
+        "ratio",
+        "RMSE",
+        "PSNR dB",
+        "spot dB",
+        "compress s (modelled)",
+        "decode s (modelled)",
+        "front",
+    ];
+    let rows: Vec<Vec<String>> = points
+        .iter()
+        .map(|r| {
+            let p = &r.point;
+            vec![
+                p.terms.to_string(),
+                p.degree.to_string(),
+                p.bytes.to_string(),
+                format!("{:.1}", p.compression_ratio),
+                format!("{:.4e}", p.rmse),
+                format!("{:.2}", p.psnr),
+                p.spot_psnr.map_or("-".into(), |v| format!("{v:.2}")),
+                format!("{:.3}", p.compress_seconds),
+                format!("{:.3}", p.decode_seconds),
+                r.fronts().into(),
+            ]
+        })
+        .collect();
+    page.table(id, &header, &rows);
+}
+
+/// Which of a sweep's points to render: the bytes front's smallest, middle
+/// and largest file (fewer when the front is shorter), by index.
+pub fn front_to_render(points: &[RankedPoint]) -> Vec<usize> {
+    let mut front: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].pareto_bytes)
+        .collect();
+    front.sort_by_key(|&i| points[i].point.bytes);
+    let mut picked: Vec<usize> = match front.len() {
+        0 => vec![],
+        n => vec![front[0], front[n / 2], front[n - 1]],
+    };
+    picked.dedup();
+    picked
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -318,17 +318,19 @@ fn compare_page(
         Figure {
             png: png(reference)?,
             caption: format!("reference: {}", a.reference.display()),
-            height: Some(report::RENDER_HEIGHT),
+            height: Some(sssfactor::report::results::RENDER_HEIGHT),
         },
         Figure {
             png: png(test)?,
             caption: format!("test: {}, PSNR {:.2} dB", a.test.display(), cmp.psnr),
-            height: Some(report::RENDER_HEIGHT),
+            height: Some(sssfactor::report::results::RENDER_HEIGHT),
         },
         Figure {
             png: image::encode_diff(reference, test, a.scale, scale)?,
             caption: "|test - reference|".into(),
-            height: Some(report::diff_height(reference.height * scale)),
+            height: Some(sssfactor::report::results::diff_height(
+                reference.height * scale,
+            )),
         },
     ]);
     Ok(page)

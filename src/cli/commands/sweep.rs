@@ -61,7 +61,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     // are kept as they are made (each candidate's model built and rendered
     // once)
     let mut points = sweep_report::rank((0..sw.len()).map(|i| sw.point(i)).collect::<Result<_>>()?);
-    let show = report::front_to_render(&points);
+    let show = sweep_report::front_to_render(&points);
     let mut kept = Vec::with_capacity(show.len());
     for &i in &all {
         let (error, image) = reference.render(&sw.model(i)?)?;
@@ -267,7 +267,7 @@ fn sweep_page(
          bytes (or seconds). Times are modelled, not measured: {}",
         s.timing.model
     ));
-    report::sweep_table(&mut page, "points", s.points);
+    sweep_report::html_table(&mut page, "points", s.points);
     if !s.quantized_points.is_empty() {
         page.heading(2, "Quantized front");
         page.paragraph(&format!(
@@ -276,7 +276,7 @@ fn sweep_page(
              (sweep_quantized.csv).",
             s.quantize_budget.unwrap_or(0.0) * 100.0
         ));
-        report::sweep_table(&mut page, "quantized", s.quantized_points);
+        sweep_report::html_table(&mut page, "quantized", s.quantized_points);
     }
     page.heading(2, "Plots");
     let figures = charts

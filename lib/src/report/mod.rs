@@ -9,6 +9,8 @@
 //! numbers are formatted by the caller, from the same values the command
 //! writes as JSON, so a table and its JSON agree.
 
+pub mod results;
+
 use std::fmt::Write as _;
 use std::path::Path;
 
