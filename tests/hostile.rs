@@ -426,3 +426,151 @@ fn a_folder_replaced_as_a_whole_never_holds_the_command_s_input() {
     refused_within(&m, 1, &["scene.toml", "never replaces"]);
     assert_eq!(snapshot(f.dir.path()), before);
 }
+
+/// `simulate --force` over an earlier capture replaces only that capture's
+/// files (its manifest and the images it lists): the user's other files
+/// stay, a folder whose manifest is not one is refused untouched, and so
+/// is a foreign file under a name the new capture writes.
+#[test]
+fn a_replaced_capture_keeps_the_user_s_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("cap");
+    let c = s(&cap);
+    common::cli::simulate("chessboard4", &c, 4, 5);
+    std::fs::write(cap.join("notes.txt"), "mine").unwrap();
+    std::fs::create_dir(cap.join("sub")).unwrap();
+    std::fs::write(cap.join("sub/y.txt"), "mine too").unwrap();
+    let again = |grid: &str| {
+        measured(&[
+            "simulate",
+            "chessboard4",
+            "-o",
+            &c,
+            "--grid",
+            grid,
+            "--kernel",
+            "5",
+            "-q",
+            "--force",
+        ])
+    };
+    assert_eq!(again("6").code, Some(0));
+    let images = std::fs::read_dir(&cap)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with(".exr")
+        })
+        .count();
+    assert_eq!(images, 36, "the new capture's images, and no earlier one");
+    assert_eq!(
+        std::fs::read_to_string(cap.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    assert_eq!(
+        std::fs::read_to_string(cap.join("sub/y.txt")).unwrap(),
+        "mine too"
+    );
+    // a foreign file under a name the new capture writes: refused, untouched
+    std::fs::write(cap.join("img_00050.exr"), "not an image").unwrap();
+    let before = snapshot(dir.path());
+    refused_within(&again("8"), 1, &["img_00050.exr", "not overwritten"]);
+    assert_eq!(snapshot(dir.path()), before);
+    // a manifest that is not one: nothing in the folder can be told ours
+    std::fs::write(cap.join("capture.json"), "not json at all").unwrap();
+    let before = snapshot(dir.path());
+    refused_within(&again("6"), 1, &["capture.json", "not overwritten"]);
+    assert_eq!(snapshot(dir.path()), before);
+}
+
+/// One command never names one file as two of its outputs (one would
+/// replace the other), and `demo` replaces an earlier demo only with
+/// --force: each refused before anything is written.
+#[test]
+fn a_command_s_outputs_are_distinct_and_never_silently_replaced() {
+    let f = Fixture::new();
+    let (scene, m) = (f.p("spot.toml"), f.p("m.sssf"));
+    ok(&run(&[
+        "render",
+        &scene,
+        "--material",
+        &m,
+        "-o",
+        &f.p("r.exr"),
+        "-q",
+    ]));
+    let before = snapshot(f.dir.path());
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "render",
+                &scene,
+                "--material",
+                &m,
+                "-o",
+                &f.p("z.exr"),
+                "--irradiance",
+                &f.p("z.exr"),
+            ]
+            .into_iter()
+            .map(String::from)
+            .collect(),
+            "-o and --irradiance",
+        ),
+        (
+            vec![
+                "compare",
+                &f.p("r.exr"),
+                &f.p("r.exr"),
+                "--png",
+                &f.p("p.png"),
+                &f.p("./p.png"),
+            ]
+            .into_iter()
+            .map(String::from)
+            .collect(),
+            "--png and --png",
+        ),
+        (
+            vec![
+                "compare",
+                &f.p("r.exr"),
+                &f.p("r.exr"),
+                "--diff",
+                &f.p("d.png"),
+                "--png",
+                &f.p("d.png"),
+                &f.p("e.png"),
+            ]
+            .into_iter()
+            .map(String::from)
+            .collect(),
+            "--diff and --png",
+        ),
+    ];
+    for (args, names) in &cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        refused_within(&measured(&args), 1, &["named as two outputs", names]);
+        assert_eq!(snapshot(f.dir.path()), before, "{args:?}");
+    }
+    // demo: an earlier demo's files are replaced with --force only
+    let demo = f.p("demo");
+    ok(&run(&["demo", "-o", &demo, "-q"]));
+    std::fs::write(f.path("demo/report.html"), "my edits").unwrap();
+    let before = snapshot(f.dir.path());
+    refused_within(
+        &measured(&["demo", "-o", &demo, "-q"]),
+        1,
+        &["already exists", "--force"],
+    );
+    assert_eq!(snapshot(f.dir.path()), before);
+    ok(&run(&["demo", "-o", &demo, "-q", "--force"]));
+    assert!(
+        std::fs::read_to_string(f.path("demo/report.html"))
+            .unwrap()
+            .contains("<html")
+    );
+}

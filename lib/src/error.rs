@@ -23,6 +23,18 @@ pub enum Error {
     )]
     InputAsOutput { output: PathBuf, input: PathBuf },
 
+    /// One file named as two of a command's outputs (one would replace the
+    /// other): refused before anything is written.
+    #[error(
+        "{}: named as two outputs ({first} and {second}): each output needs a name of its own",
+        path.display()
+    )]
+    OutputTwice {
+        path: PathBuf,
+        first: String,
+        second: String,
+    },
+
     /// A `.npy` file whose header or size is not an Rd dataset we can read.
     #[error("{}: not a readable Rd dataset: {reason}", path.display())]
     Npy { path: PathBuf, reason: String },

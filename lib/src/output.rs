@@ -48,6 +48,44 @@ pub fn check_destination(path: &Path, overwrite: bool) -> Result<()> {
     Ok(())
 }
 
+/// [`check_destination`] of each of a command's outputs, named as the
+/// caller names them (`("-o", path)`), and that no two are one file
+/// (through any spelling or link): all checked before anything is written.
+pub fn check_destinations(outputs: &[(&str, &Path)], overwrite: bool) -> Result<()> {
+    for (i, (name, path)) in outputs.iter().enumerate() {
+        if let Some((other, _)) = outputs[..i]
+            .iter()
+            .find(|(_, earlier)| same_destination(earlier, path))
+        {
+            return Err(Error::OutputTwice {
+                path: path.to_path_buf(),
+                first: other.to_string(),
+                second: name.to_string(),
+            });
+        }
+    }
+    for (_, path) in outputs {
+        check_destination(path, overwrite)?;
+    }
+    Ok(())
+}
+
+/// Whether two output paths name one file: the same canonical folder and
+/// name, or one existing file through a link.
+pub fn same_destination(a: &Path, b: &Path) -> bool {
+    let place = |p: &Path| {
+        let dir = std::fs::canonicalize(parent_dir(p)).unwrap_or_else(|_| parent_dir(p));
+        dir.join(p.file_name().unwrap_or_default())
+    };
+    if place(a) == place(b) {
+        return true;
+    }
+    matches!(
+        (std::fs::canonicalize(a), std::fs::canonicalize(b)),
+        (Ok(x), Ok(y)) if x == y
+    )
+}
+
 fn not_an_input(path: &Path) -> Result<()> {
     match crate::input::recorded_as(path) {
         Some(input) => Err(Error::InputAsOutput {

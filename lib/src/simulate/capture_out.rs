@@ -86,6 +86,8 @@ pub fn write_capture(
                 std::io::Error::other("exists and is not a capture folder: not overwritten"),
             ));
         }
+        // what an earlier capture put there, before any work
+        earlier_capture(dir)?;
     }
     let parent = match dir.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -151,12 +153,109 @@ pub fn write_capture(
                 input,
             });
         }
-        std::fs::remove_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        replace_capture(dir, tmp, &parent, &name)?;
+    } else {
+        let built = tmp.keep();
+        std::fs::rename(&built, dir).map_err(|e| Error::io(dir, e))?;
     }
-    let built = tmp.keep();
-    std::fs::rename(&built, dir).map_err(|e| Error::io(dir, e))?;
     if let Ok(d) = std::fs::File::open(&parent) {
         let _ = d.sync_all();
     }
     Ok(bytes)
+}
+
+/// The entries of the capture folder `dir` that an earlier capture wrote:
+/// its manifest and the images it lists (plain names in the folder). A
+/// folder whose manifest is not one is refused: what in it is the user's
+/// cannot be told, so nothing is replaced.
+fn earlier_capture(dir: &Path) -> Result<Vec<std::ffi::OsString>> {
+    // read as an output's (not recorded as an input: it is replaced)
+    use std::io::Read;
+    let path = dir.join("capture.json");
+    let mut text = String::new();
+    std::fs::File::open(&path)
+        .and_then(|f| f.take(crate::input::TEXT_LIMIT).read_to_string(&mut text))
+        .map_err(|e| Error::io(&path, e))?;
+    let refused = |why: &str| {
+        Error::io(
+            dir,
+            std::io::Error::other(format!(
+                "{why}: what in it is an earlier capture's cannot be told, so it is not \
+                 overwritten; choose another output folder"
+            )),
+        )
+    };
+    let manifest: serde_json::Value =
+        serde_json::from_str(&text).map_err(|_| refused("capture.json is not JSON"))?;
+    if manifest["format"] != crate::capture::Manifest::FORMAT_NAME {
+        return Err(refused("capture.json is not a capture manifest"));
+    }
+    let mut ours = vec![std::ffi::OsString::from("capture.json")];
+    for image in manifest["images"].as_array().into_iter().flatten() {
+        if let Some(file) = image["file"].as_str() {
+            let plain = Path::new(file);
+            if plain.components().count() == 1 && plain.file_name().is_some() {
+                ours.push(file.into());
+            }
+        }
+    }
+    Ok(ours)
+}
+
+/// Replaces the earlier capture in `dir` with the one built in `tmp`,
+/// keeping every other entry of the folder (the user's files move into the
+/// new folder first; a name both want is refused before anything moves),
+/// then swaps the folders and removes the earlier capture's files.
+fn replace_capture(dir: &Path, tmp: tempfile::TempDir, parent: &Path, name: &str) -> Result<()> {
+    let ours = earlier_capture(dir)?;
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut foreign = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let n = entry.file_name();
+        if !ours.contains(&n) {
+            if tmp.path().join(&n).exists() {
+                return Err(Error::io(
+                    dir.join(&n),
+                    std::io::Error::new(
+                        std::io::ErrorKind::AlreadyExists,
+                        "not the earlier capture's, and the new capture writes that name: \
+                         not overwritten; move it or choose another output folder",
+                    ),
+                ));
+            }
+            foreign.push(n);
+        }
+    }
+    let mut moved = Vec::new();
+    for n in &foreign {
+        if let Err(e) = std::fs::rename(dir.join(n), tmp.path().join(n)) {
+            // put back what moved: the folder stays as it was
+            for m in &moved {
+                let _ = std::fs::rename(tmp.path().join(m), dir.join(m));
+            }
+            return Err(Error::io(dir.join(n), e));
+        }
+        moved.push(n.clone());
+    }
+    let old = tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".old")
+        .tempdir_in(parent)
+        .map_err(|e| Error::io(parent, e))?;
+    let old_path = old.path().join("capture");
+    std::fs::rename(dir, &old_path).map_err(|e| Error::io(dir, e))?;
+    let built = tmp.keep();
+    if let Err(e) = std::fs::rename(&built, dir) {
+        // the earlier folder back, with the user's files
+        let _ = std::fs::rename(&old_path, dir);
+        for m in &moved {
+            let _ = std::fs::rename(built.join(m), dir.join(m));
+        }
+        let _ = std::fs::remove_dir_all(&built);
+        return Err(Error::io(dir, e));
+    }
+    // `old` (the earlier capture's files only) goes when dropped
+    drop(old);
+    Ok(())
 }

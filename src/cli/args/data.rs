@@ -89,6 +89,10 @@ pub struct DemoArgs {
     /// Directory for the demo's dataset and factored files.
     #[arg(short, long, default_value = "sssfactor-demo")]
     pub output: PathBuf,
+    /// Replace the files of an earlier demo in the directory (nothing else
+    /// there is touched).
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Args, Debug)]

@@ -1,6 +1,8 @@
 //! `demo`: the built-in dataset compressed at several (T, P), evaluated,
 //! tabulated, rendered, and written up as report.html.
 
+use std::path::{Path, PathBuf};
+
 use super::files::file_len;
 use super::report::{self, DIFF_AMPLIFICATION, Shown};
 use super::summary::outln;
@@ -68,14 +70,37 @@ fn line(cells: &[String]) -> String {
         .join(" ")
 }
 
+/// The (T, P) the demo compresses at.
+const CONFIGS: [(usize, usize); 4] = [(1, 1), (4, 2), (8, 4), (15, 4)];
+
+/// The files a demo writes into its folder.
+fn outputs() -> Vec<String> {
+    let mut names: Vec<String> = ["demo.npy", "spot.toml"].map(String::from).to_vec();
+    names.extend(CONFIGS.iter().map(|(t, p)| format!("demo-T{t}-P{p}.sssf")));
+    for stem in ["render-reference", "render-T15-P4"] {
+        names.extend([format!("{stem}.exr"), format!("{stem}.png")]);
+    }
+    names.extend(["render-diff.png", "report.html"].map(String::from));
+    names
+}
+
 pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
-    std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
+    let out_dir = super::files::OutputDir::create(&a.output)?;
+    let names = outputs();
+    let paths: Vec<PathBuf> = names.iter().map(|n| out_dir.path().join(n)).collect();
+    let named: Vec<(&str, &Path)> = names
+        .iter()
+        .zip(&paths)
+        .map(|(n, p)| (n.as_str(), p.as_path()))
+        .collect();
+    sssfactor::output::check_destinations(&named, a.force)?;
+    let force = a.force;
     let data_path = a.output.join("demo.npy");
     let (scene, name) = sssfactor::simulate::load("chessboard4")?;
     let sim = sssfactor::simulate::Simulation::new(&scene, &name)?;
     let bar = rows_bar(quiet);
     bar.set_message("simulating demo.npy");
-    write_npy(&data_path, &sim, true, budget::DEFAULT_BUDGET, 0, &bar)?;
+    write_npy(&data_path, &sim, force, budget::DEFAULT_BUDGET, 0, &bar)?;
     bar.finish_and_clear();
     let data = NpyDataset::open(&data_path)?;
     let about = format!(
@@ -91,11 +116,15 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     // the example's spot scene (spot.toml), the data rendered once
     let scene_text = sssfactor::render::scene::EXAMPLE;
     let spot = measure::builtin("spot").expect("a built-in scene");
-    sssfactor::output::write_file_atomic(&a.output.join("spot.toml"), true, scene_text.as_bytes())?;
+    sssfactor::output::write_file_atomic(
+        &a.output.join("spot.toml"),
+        force,
+        scene_text.as_bytes(),
+    )?;
     let reference = measure::Reference::new(&data, "spot", &spot)?;
     let mut rows = Vec::new();
     let mut shown = Vec::new();
-    for (t, p) in [(1, 1), (4, 2), (8, 4), (15, 4)] {
+    for (t, p) in CONFIGS {
         let opts = CompressOptions {
             terms: t,
             degree: p,
@@ -104,7 +133,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         };
         let out = a.output.join(format!("demo-T{t}-P{p}.sssf"));
         let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
-        model.save(&out, true)?;
+        model.save(&out, force)?;
         let model = Model::open(&out)?;
         let bytes = file_len(&out)?;
         let eval = pipeline::evaluate(&model, &data, bytes, budget::DEFAULT_BUDGET, &[], &bar)?;
@@ -139,17 +168,24 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         (ref_img, "render-reference"),
         (&test.image, "render-T15-P4"),
     ] {
-        img.write_exr(&a.output.join(format!("{stem}.exr")), true)?;
+        img.write_exr(&a.output.join(format!("{stem}.exr")), force)?;
         img.write_png(
             &a.output.join(format!("{stem}.png")),
             0.0,
             white,
             scale,
-            true,
+            force,
         )?;
     }
     let diff = a.output.join("render-diff.png");
-    write_diff(ref_img, &test.image, DIFF_AMPLIFICATION, scale, &diff, true)?;
+    write_diff(
+        ref_img,
+        &test.image,
+        DIFF_AMPLIFICATION,
+        scale,
+        &diff,
+        force,
+    )?;
     let cmp = compare(ref_img, &test.image).map_err(Error::Plot)?;
     outln!(
         "rendered under a spot light (spot.toml): render-reference.png, render-T15-P4.png, \
@@ -178,7 +214,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     );
     report::renders(&mut page, "spot (spot.toml)", ref_img, &shown)?;
     let report_path = a.output.join("report.html");
-    page.write(&report_path, true)?;
+    page.write(&report_path, force)?;
     outln!(
         "files are in {}; open {} in a browser; try: sssfactor inspect {}",
         a.output.display(),

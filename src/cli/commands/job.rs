@@ -112,11 +112,23 @@ impl Job {
                 )?
             })
         };
+        let paths = RunPaths::of(a);
+        if let Some(report) = &paths.report {
+            for (name, other) in [("-o", &paths.output), ("--checkpoint", &paths.checkpoint)] {
+                if sssfactor::output::same_destination(other, report) {
+                    return Err(Error::OutputTwice {
+                        path: report.clone(),
+                        first: name.into(),
+                        second: "--report".into(),
+                    });
+                }
+            }
+        }
         Ok(Job {
             input: a.input.clone(),
             layout: a.input_layout.clone(),
             on_bad_image: a.capture.on_bad_image,
-            paths: RunPaths::of(a),
+            paths,
             plan,
             mem_budget,
             checkpoint_every: a.checkpoint_every,

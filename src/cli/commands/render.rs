@@ -24,17 +24,16 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
         a.material.as_ref().expect("clap requires it"),
         a.output.as_ref().expect("clap requires it"),
     );
-    for p in [
-        Some(output),
-        a.png.as_ref(),
-        a.irradiance.as_ref(),
-        a.report.as_ref(),
+    let outputs: Vec<(&str, &Path)> = [
+        ("-o", Some(output)),
+        ("--png", a.png.as_ref()),
+        ("--irradiance", a.irradiance.as_ref()),
+        ("--report", a.report.as_ref()),
     ]
     .into_iter()
-    .flatten()
-    {
-        sssfactor::output::check_destination(p, a.force)?;
-    }
+    .filter_map(|(name, p)| p.map(|p| (name, p.as_path())))
+    .collect();
+    sssfactor::output::check_destinations(&outputs, a.force)?;
     if let Some(w) = a.white
         && !(w.is_finite() && w > 0.0)
     {
@@ -172,9 +171,11 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
             reason: "must be a positive number".into(),
         });
     }
-    for p in a.diff.iter().chain(&a.png).chain(&a.report) {
-        sssfactor::output::check_destination(p, a.force)?;
-    }
+    let outputs: Vec<(&str, &Path)> = (a.diff.iter().map(|p| ("--diff", p.as_path())))
+        .chain(a.png.iter().map(|p| ("--png", p.as_path())))
+        .chain(a.report.iter().map(|p| ("--report", p.as_path())))
+        .collect();
+    sssfactor::output::check_destinations(&outputs, a.force)?;
     let scale = a
         .png_scale
         .unwrap_or_else(|| image::default_png_scale(reference.width, reference.height));
