@@ -75,6 +75,7 @@ fn main() {
     let matches = Cli::command().long_version(long_version).get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     hold_small_budgets(cli.command.mem_budget());
+    clean_up_on_signals(matches!(cli.command, cli::args::Command::Compress(_)));
     let result = sssfactor::threads::configure(cli.threads).and_then(|()| cli::commands::run(&cli));
     match result {
         Ok(()) => {}
@@ -104,6 +105,37 @@ fn main() {
             std::process::exit(1);
         }
     }
+}
+
+/// SIGINT and SIGTERM end the command without leaving a temporary file or
+/// folder behind (every write in flight removed: `output::remove_in_flight`),
+/// unless a checkpointed run holds them (it stops at the end of its unit of
+/// work and saves its checkpoint). A compression stopped before its first
+/// checkpoint (converting a capture folder) exits 75 like any interrupted
+/// one, naming the command to run again; other commands 130 and 143.
+fn clean_up_on_signals(compress: bool) {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
+        eprintln!("warning: cannot handle SIGINT and SIGTERM");
+        return;
+    };
+    std::thread::spawn(move || {
+        for signal in signals.forever() {
+            if cli::commands::signals_held() {
+                continue;
+            }
+            sssfactor::output::remove_in_flight();
+            if compress {
+                eprintln!(
+                    "interrupted before the first checkpoint: nothing was saved, and no file \
+                     is left half-written; run it again with:\n  {}",
+                    resume_command()
+                );
+                std::process::exit(EXIT_INTERRUPTED);
+            }
+            std::process::exit(128 + signal);
+        }
+    });
 }
 
 /// This command line with `--resume`, quoted for a POSIX shell.

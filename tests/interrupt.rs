@@ -465,3 +465,124 @@ fn sigkill_of_a_baseline_fit_resumes_to_identical_bytes() {
         );
     }
 }
+
+/// SIGINT or SIGTERM to a command that writes without a checkpoint
+/// (generate, convert, simulate, a compression still converting its capture
+/// folder) ends it with no output and no temporary file or folder left; a
+/// compression exits 75 naming the command to run again. A later write
+/// removes what a killed one left (an unlocked `.NAME.XXXXXX.tmp`).
+#[test]
+fn a_signal_leaves_no_temporary_file_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let s = |n: &str| p(n).display().to_string();
+    common::cli::simulate("chessboard4", &s("cap"), 4, 5);
+    let cases: [(Vec<String>, &str, &str, &str, i32); 4] = [
+        (
+            [
+                "generate",
+                "-o",
+                &s("g.npy"),
+                "--grid",
+                "24",
+                "--kernel",
+                "9",
+                "-q",
+            ]
+            .map(String::from)
+            .to_vec(),
+            "g.npy",
+            "write:g.npy",
+            "-TERM",
+            143,
+        ),
+        (
+            [
+                "convert",
+                &s("cap"),
+                "-o",
+                &s("c.npy"),
+                "--kernel",
+                "5",
+                "-q",
+            ]
+            .map(String::from)
+            .to_vec(),
+            "c.npy",
+            "write:c.npy",
+            "-INT",
+            130,
+        ),
+        (
+            [
+                "simulate",
+                "chessboard4",
+                "-o",
+                &s("sim"),
+                "--grid",
+                "12",
+                "--kernel",
+                "5",
+                "-q",
+            ]
+            .map(String::from)
+            .to_vec(),
+            "sim",
+            "write:sim",
+            "-TERM",
+            143,
+        ),
+        (
+            [
+                "compress",
+                &s("cap"),
+                "-o",
+                &s("x.sssf"),
+                "--kernel",
+                "5",
+                "-q",
+            ]
+            .map(String::from)
+            .to_vec(),
+            "x.sssf",
+            "write:x.sssf.dataset.npy",
+            "-TERM",
+            75,
+        ),
+    ];
+    for (args, output, point, signal, code) in &cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let mark = p(&format!("{output}.pause"));
+        let mut child = held(&args, point, &mark);
+        send(&mut child, signal);
+        let done = finish(child, "a signalled write");
+        let _ = std::fs::remove_file(&mark);
+        let stderr = String::from_utf8_lossy(&done.stderr);
+        assert_eq!(done.status.code(), Some(*code), "{args:?}: {stderr}");
+        assert!(!p(output).exists(), "{args:?}: no output");
+        let hidden: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with('.') || n.ends_with(".dataset.npy"))
+            .collect();
+        assert!(hidden.is_empty(), "{args:?}: left {hidden:?}");
+        if *code == 75 {
+            assert!(stderr.contains("run it again"), "{stderr}");
+        }
+    }
+    // what a killed write left is removed by the next write of that file
+    let stale = p(".g.npy.abcdef.tmp");
+    std::fs::write(&stale, "a killed write's").unwrap();
+    let out = run(&[
+        "generate",
+        "-o",
+        &s("g.npy"),
+        "--grid",
+        "8",
+        "--kernel",
+        "5",
+        "-q",
+    ]);
+    assert!(out.status.success());
+    assert!(!stale.exists(), "the stale temporary file is removed");
+}

@@ -96,6 +96,46 @@ fn not_an_input(path: &Path) -> Result<()> {
     }
 }
 
+/// The temporary files and folders of writes in flight (see [`InFlight`]).
+static IN_FLIGHT: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// A temporary file or folder a write holds until it is renamed into place:
+/// registered while it lives, so that a caller's signal handler can remove
+/// it before the process exits ([`remove_in_flight`]).
+pub struct InFlight(PathBuf);
+
+impl InFlight {
+    pub fn new(path: &Path) -> Self {
+        let mut live = IN_FLIGHT.lock().unwrap_or_else(|e| e.into_inner());
+        live.push(path.to_path_buf());
+        InFlight(path.to_path_buf())
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        let mut live = IN_FLIGHT.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = live.iter().position(|p| *p == self.0) {
+            live.swap_remove(i);
+        }
+    }
+}
+
+/// Removes the temporary file or folder of every write in flight: what a
+/// signal handler calls before it ends the process (those writes never
+/// finish). A write that has renamed its file into place has nothing left
+/// to remove.
+pub fn remove_in_flight() {
+    let live = std::mem::take(&mut *IN_FLIGHT.lock().unwrap_or_else(|e| e.into_inner()));
+    for path in live {
+        let _ = match std::fs::symlink_metadata(&path) {
+            Ok(m) if m.is_dir() => std::fs::remove_dir_all(&path),
+            Ok(_) => std::fs::remove_file(&path),
+            Err(_) => Ok(()),
+        };
+    }
+}
+
 /// Writes `path` through `fill`, atomically (see the module docs).
 pub fn write_atomic(
     path: &Path,
@@ -121,6 +161,8 @@ pub fn write_atomic_via(
     fill: impl FnOnce(&mut dyn Write) -> Result<()>,
 ) -> Result<()> {
     check_destination(path, overwrite)?;
+    // what a killed write to this path left (never a live one's: locked)
+    let _ = remove_stale_temps(path);
     let dir = parent_dir(path);
     let mut tmp = tempfile::Builder::new()
         .prefix(&temp_prefix(path))
@@ -128,6 +170,7 @@ pub fn write_atomic_via(
         .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
         .tempfile_in(&dir)
         .map_err(|e| Error::io(&dir, e))?;
+    let _in_flight = InFlight::new(tmp.path());
     // held until the file is renamed or removed: a live write's temporary
     // file is locked, a killed one's is not (see remove_stale_temps)
     // (a file system without locks, or one our own file is locked on by a

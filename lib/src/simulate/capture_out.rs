@@ -102,6 +102,8 @@ pub fn write_capture(
         .suffix(".tmp")
         .tempdir_in(&parent)
         .map_err(|e| Error::io(&parent, e))?;
+    // removed by a signal handler until the user's files may move in
+    let in_flight = crate::output::InFlight::new(tmp.path());
     let (h, w) = sim.grid();
     let (lh, lw) = sim.light_grid();
     let names = channel_names(sim.shape().c as usize);
@@ -125,6 +127,7 @@ pub fn write_capture(
             bytes += r?;
         }
         progress.advance((first + 64).min(n) as u64 - first as u64);
+        crate::pause::at("write", &name);
     }
     let images: Vec<serde_json::Value> = (0..n)
         .map(|i| {
@@ -145,6 +148,7 @@ pub fn write_capture(
         serde_json::to_vec_pretty(&manifest).expect("JSON values serialize"),
     )
     .map_err(|e| Error::io(&manifest_path, e))?;
+    drop(in_flight);
     if dir.exists() {
         // replaced as a whole: never with a file this command reads inside
         if let Some(input) = crate::input::recorded_under(dir) {

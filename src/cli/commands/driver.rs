@@ -265,10 +265,20 @@ fn completed_identity(
     Ok(identity)
 }
 
+/// Whether a checkpointed run holds SIGINT and SIGTERM (it stops at the
+/// end of a unit of work; main's handler then leaves them to it).
+static SIGNALS_HELD: AtomicBool = AtomicBool::new(false);
+
+/// Whether the signals are a checkpointed run's now.
+pub fn signals_held() -> bool {
+    SIGNALS_HELD.load(std::sync::atomic::Ordering::SeqCst)
+}
+
 /// The run's checkpointer, with SIGINT and SIGTERM turned into a stop at
 /// the end of the current unit of work (a second signal exits at once).
 fn checkpointer(job: &Job, identity: Identity) -> Result<Checkpointer> {
     let stop = Arc::new(AtomicBool::new(false));
+    SIGNALS_HELD.store(true, std::sync::atomic::Ordering::SeqCst);
     for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
         let registered =
             signal_hook::flag::register_conditional_shutdown(signal, status, stop.clone())

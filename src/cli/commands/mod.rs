@@ -35,6 +35,7 @@ mod summary;
 mod sweep;
 mod target;
 
+pub use driver::signals_held;
 pub use summary::STDOUT;
 
 /// Runs one parsed command line.

@@ -152,13 +152,32 @@ pub const MAX_CANDIDATES: usize = 512;
 const SPILL_BUFFER: usize = 1 << 20;
 
 /// A temporary folder for a sweep's spilled coefficients beside `near` (on
-/// the disk of the output), removed when dropped.
-pub fn spill_dir(near: &Path) -> Result<tempfile::TempDir> {
+/// the disk of the output), removed when dropped (and by a signal
+/// handler's [`crate::output::remove_in_flight`]).
+pub fn spill_dir(near: &Path) -> Result<SpillDir> {
     let dir = crate::output::parent_dir(near);
-    tempfile::Builder::new()
+    let tmp = tempfile::Builder::new()
         .prefix(".sssfactor-sweep-")
         .tempdir_in(&dir)
-        .map_err(|e| Error::io(&dir, e))
+        .map_err(|e| Error::io(&dir, e))?;
+    let in_flight = crate::output::InFlight::new(tmp.path());
+    Ok(SpillDir {
+        _in_flight: in_flight,
+        dir: tmp,
+    })
+}
+
+/// See [`spill_dir`].
+pub struct SpillDir {
+    // dropped before the folder goes
+    _in_flight: crate::output::InFlight,
+    dir: tempfile::TempDir,
+}
+
+impl SpillDir {
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
 }
 
 /// Runs the sweep: the solver at the largest T, then one pass evaluating
