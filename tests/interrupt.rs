@@ -586,3 +586,55 @@ fn a_signal_leaves_no_temporary_file_behind() {
     assert!(out.status.success());
     assert!(!stale.exists(), "the stale temporary file is removed");
 }
+
+/// A command's several files appear all or none: `export --force` over an
+/// earlier export, stopped by SIGTERM while writing its files (after its
+/// maps, before its last scene), leaves the earlier export byte for byte
+/// and no temporary file.
+#[test]
+fn an_interrupted_export_leaves_the_earlier_one_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("d.npy");
+    let out = dir.path().join("exp");
+    let (d, o) = (data.display().to_string(), out.display().to_string());
+    let generated = run(&["generate", "-o", &d, "--grid", "12", "--kernel", "7", "-q"]);
+    assert!(generated.status.success());
+    let first = run(&["export", &d, "-o", &o, "--pixel-size", "0.5", "-q"]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let files = |dir: &Path| -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .map(|p| {
+                (
+                    p.file_name().unwrap().to_string_lossy().into_owned(),
+                    std::fs::read(&p).unwrap(),
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let before = files(&out);
+    let mark = dir.path().join("export.pause");
+    let args = [
+        "export",
+        &d,
+        "-o",
+        &o,
+        "--pixel-size",
+        "0.25",
+        "--force",
+        "-q",
+    ];
+    let mut child = held(&args, "write:scene.py", &mark);
+    send(&mut child, "-TERM");
+    let done = finish(child, "a signalled export");
+    let _ = std::fs::remove_file(&mark);
+    assert_eq!(done.status.code(), Some(143));
+    assert_eq!(files(&out), before, "the earlier export, whole");
+}

@@ -31,6 +31,13 @@ pub fn write_npy(
         "the rows being written",
         row_bytes,
     )?;
+    let header_len = npy::write_header_f32(&shape).len() as u64;
+    let size = shape
+        .f32_bytes()
+        .checked_add(header_len)
+        .ok_or_else(|| Error::io(path, std::io::Error::other("its size overflows 64 bits")))?;
+    crate::output::check_destination(path, overwrite)?;
+    crate::output::check_room(path, size)?;
     let mut written = 0u64;
     crate::output::write_atomic(path, overwrite, |w| {
         let io = |e| Error::io(path, e);

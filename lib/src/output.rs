@@ -7,6 +7,12 @@
 //! `overwrite`, an existing destination is refused (checked up front, and
 //! again atomically at the rename), so two runs racing for one output never
 //! interleave bytes: one wins, the other gets an error.
+//!
+//! A command that writes several files writes them as one [`Batch`]: each
+//! is staged under its temporary name, and only when every one is written
+//! are they all renamed into place; a failure (a full disk, a refused
+//! name) removes them all, so the destinations hold all the new files or
+//! none of them.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -33,6 +39,15 @@ pub fn check_destination(path: &Path, overwrite: bool) -> Result<()> {
             std::io::Error::new(
                 std::io::ErrorKind::NotFound,
                 format!("directory {} does not exist", dir.display()),
+            ),
+        ));
+    }
+    if path.is_dir() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::IsADirectory,
+                "is a folder: an output file never replaces one",
             ),
         ));
     }
@@ -96,6 +111,38 @@ fn not_an_input(path: &Path) -> Result<()> {
     }
 }
 
+/// Outputs larger than this are checked against the free space of their
+/// disk before any byte is written.
+pub const ROOM_CHECKED_ABOVE: u64 = 1 << 30;
+
+/// Refuses, before it starts, a write of `bytes` to `path` larger than
+/// [`ROOM_CHECKED_ABOVE`] that its disk has no room for (a file system that
+/// cannot say is not refused).
+pub fn check_room(path: &Path, bytes: u64) -> Result<()> {
+    if bytes <= ROOM_CHECKED_ABOVE {
+        return Ok(());
+    }
+    let dir = parent_dir(path);
+    let Ok(fs) = rustix::fs::statvfs(&dir) else {
+        return Ok(());
+    };
+    let free = fs.f_bavail.saturating_mul(fs.f_frsize);
+    if bytes > free {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::StorageFull,
+                format!(
+                    "needs {} ({bytes} bytes) and its disk has {} free: nothing written",
+                    crate::budget::human(bytes),
+                    crate::budget::human(free)
+                ),
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The temporary files and folders of writes in flight (see [`InFlight`]).
 static IN_FLIGHT: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
@@ -136,6 +183,127 @@ pub fn remove_in_flight() {
     }
 }
 
+/// A file written and synced under its temporary name, waiting for its
+/// batch to commit.
+struct Staged {
+    file: std::fs::File,
+    tmp: tempfile::TempPath,
+    dest: PathBuf,
+    overwrite: bool,
+    _in_flight: InFlight,
+}
+
+/// The batch open in this process, if any (see [`Batch`]).
+static BATCH: std::sync::Mutex<Option<Vec<Staged>>> = std::sync::Mutex::new(None);
+
+/// Several outputs written as one: while a batch is open, every atomic
+/// write of the process is staged (written, synced, checked) instead of
+/// renamed into place; [`Batch::commit`] renames them all, and a batch
+/// dropped without committing (an error on the way) removes them all.
+/// One batch at a time: opening a second is refused.
+pub struct Batch {
+    committed: bool,
+}
+
+impl Batch {
+    pub fn open() -> Result<Batch> {
+        let mut open = BATCH.lock().unwrap_or_else(|e| e.into_inner());
+        if open.is_some() {
+            return Err(Error::io(
+                Path::new("."),
+                std::io::Error::other("a batch of outputs is open already"),
+            ));
+        }
+        *open = Some(Vec::new());
+        Ok(Batch { committed: false })
+    }
+
+    /// Renames every staged file into place, in the order written.
+    pub fn commit(mut self) -> Result<()> {
+        self.committed = true;
+        let staged = BATCH
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
+            .unwrap_or_default();
+        // what could refuse a rename, before any: all or none
+        for s in &staged {
+            not_an_input(&s.dest)?;
+            if s.dest.is_dir() || (!s.overwrite && s.dest.exists()) {
+                check_destination(&s.dest, s.overwrite)?;
+            }
+        }
+        let mut dirs: Vec<PathBuf> = Vec::new();
+        for s in staged {
+            not_an_input(&s.dest)?;
+            rename_into_place(s.tmp, &s.dest, s.overwrite)?;
+            drop(s.file);
+            let dir = parent_dir(&s.dest);
+            if !dirs.contains(&dir) {
+                dirs.push(dir);
+            }
+            let name = s
+                .dest
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or_default();
+            crate::pause::at("written", name);
+        }
+        for dir in dirs {
+            if let Ok(d) = std::fs::File::open(&dir) {
+                let _ = d.sync_all();
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Batch {
+    fn drop(&mut self) {
+        if !self.committed {
+            // the staged files' TempPaths remove them
+            BATCH.lock().unwrap_or_else(|e| e.into_inner()).take();
+        }
+    }
+}
+
+/// Renames a staged temporary file over `dest` (refusing an existing one
+/// that appeared meanwhile without `overwrite`).
+fn rename_into_place(tmp: tempfile::TempPath, dest: &Path, overwrite: bool) -> Result<()> {
+    let renamed = if overwrite {
+        tmp.persist(dest)
+    } else {
+        tmp.persist_noclobber(dest)
+    };
+    renamed.map_err(|e| persist_error(dest, e.error))
+}
+
+/// Renames a written temporary file over `dest`, its lock held through the
+/// rename.
+fn persist_file(tmp: tempfile::NamedTempFile, dest: &Path, overwrite: bool) -> Result<()> {
+    let renamed = if overwrite {
+        tmp.persist(dest).map(drop)
+    } else {
+        tmp.persist_noclobber(dest).map(drop)
+    };
+    renamed.map_err(|e| persist_error(dest, e.error))
+}
+
+fn persist_error(dest: &Path, e: std::io::Error) -> Error {
+    if e.kind() == std::io::ErrorKind::AlreadyExists {
+        Error::io(
+            dest,
+            std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "appeared while this command ran (another run wrote it); \
+                 it is left as it is (pass --force to overwrite)",
+            ),
+        )
+    } else {
+        Error::io(dest, e)
+    }
+}
+
 /// Writes `path` through `fill`, atomically (see the module docs).
 pub fn write_atomic(
     path: &Path,
@@ -170,7 +338,7 @@ pub fn write_atomic_via(
         .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
         .tempfile_in(&dir)
         .map_err(|e| Error::io(&dir, e))?;
-    let _in_flight = InFlight::new(tmp.path());
+    let in_flight = InFlight::new(tmp.path());
     // held until the file is renamed or removed: a live write's temporary
     // file is locked, a killed one's is not (see remove_stale_temps)
     // (a file system without locks, or one our own file is locked on by a
@@ -190,24 +358,23 @@ pub fn write_atomic_via(
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     // again at the rename: an input may have been opened since the check
     not_an_input(path)?;
-    if overwrite {
-        tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
-    } else {
-        tmp.persist_noclobber(path).map_err(|e| {
-            if e.error.kind() == std::io::ErrorKind::AlreadyExists {
-                Error::io(
-                    path,
-                    std::io::Error::new(
-                        std::io::ErrorKind::AlreadyExists,
-                        "appeared while this command ran (another run wrote it); \
-                         it is left as it is (pass --force to overwrite)",
-                    ),
-                )
-            } else {
-                Error::io(path, e.error)
-            }
-        })?;
+    {
+        let mut batch = BATCH.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(staged) = batch.as_mut() {
+            // the lock stays held with the file until the batch commits
+            let (file, tmp) = tmp.into_parts();
+            staged.push(Staged {
+                file,
+                tmp,
+                dest: path.to_path_buf(),
+                overwrite,
+                _in_flight: in_flight,
+            });
+            return Ok(());
+        }
     }
+    persist_file(tmp, path, overwrite)?;
+    drop(in_flight);
     if let Ok(d) = std::fs::File::open(&dir) {
         let _ = d.sync_all();
     }

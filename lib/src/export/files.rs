@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use super::Maps;
 use super::scenes::{self, Frame};
 use crate::error::{Error, Result};
-use crate::output::write_file_atomic;
+use crate::output::{Batch, write_file_atomic};
 use crate::render::image::{FloatImage, default_png_scale, encode_false_colour};
 
 /// The renderers' scenes an export writes beside its maps.
@@ -49,9 +49,21 @@ pub fn names(scenes: Scenes) -> Vec<&'static str> {
 }
 
 /// Writes the maps and `scenes` into `dir` for a pixel of side `pixel` and
-/// relative index of refraction `eta` (each file atomically; `force`
-/// replaces existing ones).
+/// relative index of refraction `eta`, as one batch: every file or none
+/// (`force` replaces existing ones).
 pub fn write(
+    maps: &Maps,
+    (pixel, eta): (f64, f64),
+    scenes: Scenes,
+    dir: &Path,
+    force: bool,
+) -> Result<()> {
+    let batch = Batch::open()?;
+    write_all(maps, (pixel, eta), scenes, dir, force)?;
+    batch.commit()
+}
+
+fn write_all(
     maps: &Maps,
     (pixel, eta): (f64, f64),
     scenes: Scenes,

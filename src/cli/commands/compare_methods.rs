@@ -37,6 +37,8 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         sssfactor::output::check_destination(&f, a.force)?;
     }
     check_grid(a)?;
+    // every file or none: staged until the report is written
+    let batch = sssfactor::output::Batch::open()?;
     let mut methods: Vec<Method> = Vec::new();
     for m in &a.methods {
         if !methods.contains(m) {
@@ -125,6 +127,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
         &shown,
     )?;
     page.write(&files[2], a.force)?;
+    batch.commit()?;
     emit(&summary, a.json)?;
     Ok(())
 }

@@ -32,6 +32,8 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     let out_dir = super::files::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
     let (files, report_path, models_dir) = destinations(a, dir)?;
+    // every file or none: staged until the report is written
+    let batch = sssfactor::output::Batch::open()?;
     let spill = pipeline::sweep::spill_dir(&files[0])?;
     let bar = rows_bar(quiet || a.json);
     let opts = SweepOptions {
@@ -150,6 +152,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     }
     sweep_page(&summary, &title, &charts, reference.image(), &shown)?
         .write(&report_path, a.force)?;
+    batch.commit()?;
     emit(&summary, a.json)?;
     Ok(())
 }
