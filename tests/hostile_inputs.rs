@@ -311,3 +311,75 @@ fn messages_say_what_a_file_is_and_show_the_bad_token() {
     refused_within(&m, 1, &["nomethod.sssf", "header: missing field `method`"]);
     assert!(!m.stderr.contains("section '"), "{}", m.stderr);
 }
+
+/// Forged steps behind valid checksums (finite codes, but steps so large
+/// that the values they make, or their products, overflow): whatever a
+/// command writes holds only finite values, and a command that would write
+/// a NaN or an infinity refuses, writing nothing and naming the file.
+#[test]
+fn no_output_holds_a_non_finite_value() {
+    use sssfactor::dataset::NpyDataset;
+    use sssfactor::render::image::FloatImage;
+    let f = Fixture::new();
+    let model = f.path("m.sssf");
+    let (scene, dec, exr) = (f.p("spot.toml"), f.p("dec.npy"), f.p("r.exr"));
+    let mut refused = 0;
+    for (key, value) in [
+        ("f_step", 1e15),
+        ("f_step", 1e30),
+        ("f_step", 1e36),
+        ("beta_step", 1e30),
+        ("beta_step", 1e37),
+    ] {
+        let mut c = Container::parse(&std::fs::read(&model).unwrap());
+        assert!(c.header["quantization"].get(key).is_some(), "{key}");
+        c.header["quantization"][key] = serde_json::json!(value);
+        let forged = f.path(&format!("forged-{key}-{value:e}.sssf"));
+        std::fs::write(&forged, c.build(false)).unwrap();
+        let forged = s(&forged);
+        let runs = [
+            vec!["decode", forged.as_str(), "-o", dec.as_str(), "--force"],
+            vec![
+                "render",
+                scene.as_str(),
+                "--material",
+                forged.as_str(),
+                "-o",
+                exr.as_str(),
+                "--force",
+            ],
+        ];
+        for (args, out) in runs.iter().zip([dec.as_str(), exr.as_str()]) {
+            let _ = std::fs::remove_file(out);
+            let m = measured(args);
+            match m.code {
+                Some(0) => {
+                    let values = if out.ends_with(".npy") {
+                        common::read_all(&NpyDataset::open(Path::new(out)).unwrap())
+                    } else {
+                        FloatImage::read_exr(Path::new(out)).unwrap().pixels
+                    };
+                    let bad = values.iter().filter(|v| !v.is_finite()).count();
+                    assert_eq!(
+                        bad, 0,
+                        "{key} {value:e}: {args:?} wrote {bad} non-finite values"
+                    );
+                }
+                Some(1) => {
+                    refused += 1;
+                    assert!(
+                        m.stderr.contains(out) || m.stderr.contains(&forged),
+                        "{key} {value:e}: {args:?}: {}",
+                        m.stderr
+                    );
+                    assert!(
+                        !Path::new(out).exists(),
+                        "{key} {value:e}: {args:?} wrote {out}"
+                    );
+                }
+                other => panic!("{key} {value:e}: {args:?}: {other:?} {}", m.stderr),
+            }
+        }
+    }
+    assert!(refused > 0, "some forgery overflows");
+}

@@ -38,6 +38,7 @@ pub fn write_npy(
         .ok_or_else(|| Error::io(path, std::io::Error::other("its size overflows 64 bits")))?;
     crate::output::check_destination(path, overwrite)?;
     crate::output::check_room(path, size)?;
+    let row_len = shape.row_len();
     let mut written = 0u64;
     crate::output::write_atomic(path, overwrite, |w| {
         let io = |e| Error::io(path, e);
@@ -49,6 +50,26 @@ pub fn write_npy(
             &plan,
             progress,
             |chunk| {
+                // every value written is one a dataset may hold (finite,
+                // within ±2^120: the file reads back): a source that
+                // computes another (a forged model) is refused, naming where
+                let holdable = |v: &f32| v.is_finite() && v.abs() <= crate::dataset::MAX_VALUE;
+                if let Some(i) = chunk.data.iter().position(|v| !holdable(v)) {
+                    let (row, within) = (i / row_len, i % row_len);
+                    let (iy, ix) = shape.row_coords(chunk.first_row + row);
+                    return Err(Error::io(
+                        path,
+                        std::io::Error::other(format!(
+                            "{} computes {:e} at light ({iy}, {ix}), offset {} of its window, \
+                             channel {}, beyond what a dataset holds (finite, within ±2^120): \
+                             nothing is written",
+                            source.name(),
+                            chunk.data[i],
+                            within / shape.c as usize,
+                            within % shape.c as usize
+                        )),
+                    ));
+                }
                 Ok(chunk
                     .data
                     .iter()

@@ -41,9 +41,31 @@ impl FloatImage {
     /// [`crate::output`], as every output).
     pub fn write_exr(&self, path: &Path, overwrite: bool) -> Result<()> {
         crate::output::check_destination(path, overwrite)?;
+        self.check_finite(path)?;
         let bytes = encode_exr(&self.pixels, self.width, self.height, &self.channels)
             .map_err(|e| Error::io(path, std::io::Error::other(e)))?;
         crate::output::write_file_atomic(path, overwrite, &bytes)
+    }
+
+    /// Refuses to write an image holding a NaN or an infinity (a forged
+    /// model's render), naming the pixel.
+    pub fn check_finite(&self, path: &Path) -> Result<()> {
+        match self.pixels.iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(i) => {
+                let px = i / self.channels.len().max(1);
+                Err(Error::io(
+                    path,
+                    std::io::Error::other(format!(
+                        "pixel ({}, {}) is {}: an image is written only of finite values \
+                         (a forged or corrupt material?); nothing is written",
+                        px % self.width.max(1),
+                        px / self.width.max(1),
+                        self.pixels[i]
+                    )),
+                ))
+            }
+        }
     }
 
     /// Reads the first layer of an OpenEXR file, every channel.
@@ -130,6 +152,7 @@ impl FloatImage {
         scale: usize,
         overwrite: bool,
     ) -> Result<()> {
+        self.check_finite(path)?;
         let encoded = self
             .encode_png(exposure, white, scale)
             .map_err(|e| Error::io(path, e))?;
