@@ -84,12 +84,12 @@ fn main() {
                 checkpoint: Some(_),
             },
         ) => {
-            eprintln!("{e}");
+            eprintln!("{}", cli::words::describe(&e));
             eprintln!("resume with:\n  {}", resume_command());
             std::process::exit(EXIT_INTERRUPTED);
         }
         Err(e @ sssfactor::Error::Interrupted { checkpoint: None }) => {
-            eprintln!("{e}");
+            eprintln!("{}", cli::words::describe(&e));
             std::process::exit(EXIT_INTERRUPTED);
         }
         // the reader of stdout went away (`| head`): nothing left to tell

@@ -383,3 +383,38 @@ fn no_output_holds_a_non_finite_value() {
     }
     assert!(refused > 0, "some forgery overflows");
 }
+
+/// Names from a capture manifest (files, channels) reach the terminal
+/// shown, never sent: an escape sequence in one cannot clear the screen or
+/// retitle the window of whoever reads the message.
+#[test]
+fn untrusted_names_never_reach_the_terminal_raw() {
+    let f = Fixture::new();
+    let cap = f.capture();
+    let manifest = cap.join("capture.json");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    let evil = "img\u{1b}[2J\u{1b}]0;PWNED\u{7}.exr";
+    m["images"][0]["file"] = serde_json::json!(evil);
+    m["channels"][0] = serde_json::json!("R\u{1b}[31m");
+    std::fs::write(&manifest, serde_json::to_vec(&m).unwrap()).unwrap();
+    for on_bad in ["error", "skip"] {
+        let out = run(&[
+            "convert",
+            &s(&cap),
+            "-o",
+            &f.p(&format!("c-{on_bad}.npy")),
+            "--kernel",
+            "5",
+            "--on-bad-image",
+            on_bad,
+        ]);
+        for text in [&out.stdout, &out.stderr] {
+            let text = String::from_utf8_lossy(text);
+            assert!(
+                !text.contains('\u{1b}') && !text.contains('\u{7}'),
+                "{on_bad}: {text:?}"
+            );
+        }
+    }
+}

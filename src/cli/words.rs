@@ -25,8 +25,28 @@ pub fn flag(setting: Setting) -> &'static str {
     }
 }
 
-/// `e` as this program says it.
+/// `text` safe for a terminal: control characters (an escape sequence in a
+/// file or channel name from a capture manifest would clear the screen or
+/// retitle the window of whoever reads the message) shown as `\u{1b}`;
+/// line breaks and tabs kept.
+pub fn printable(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() && c != '\n' && c != '\t' {
+            out.extend(c.escape_unicode());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// `e` as this program says it (printable: [`printable`]).
 pub fn describe(e: &Error) -> String {
+    printable(&worded(e))
+}
+
+fn worded(e: &Error) -> String {
     match e {
         Error::Option { option, reason } => format!("invalid {}: {reason}", flag(*option)),
         Error::Budget {
@@ -38,5 +58,19 @@ pub fn describe(e: &Error) -> String {
              ({what})"
         ),
         e => e.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::printable;
+
+    #[test]
+    fn control_characters_are_shown_not_sent() {
+        let name = "img\u{1b}[2J\u{1b}]0;PWNED\u{7}.exr";
+        let shown = printable(name);
+        assert!(!shown.chars().any(|c| c.is_control()), "{shown}");
+        assert!(shown.contains("\\u{1b}[2J"), "{shown}");
+        assert_eq!(printable("a\tb\nc é"), "a\tb\nc é");
     }
 }

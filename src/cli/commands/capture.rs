@@ -9,6 +9,7 @@ use serde::Serialize;
 use super::job::Job;
 use super::summary::{Wrote, emit};
 use crate::cli::args::{ConvertArgs, InputLayout, NonFinite};
+use crate::cli::words::printable;
 use sssfactor::capture::{BadImage, Capture, OnBadImage};
 use sssfactor::dataset::{Fingerprint, Layout, RowSource, Shape};
 use sssfactor::error::{Error, Result, Setting};
@@ -203,8 +204,8 @@ impl fmt::Display for ConvertSummary<'_> {
                 "  zero row for light [{}, {}]: {}: {}",
                 b.index[0],
                 b.index[1],
-                b.file.display(),
-                b.reason
+                printable(&b.file.display().to_string()),
+                printable(&b.reason)
             )?;
         }
         Ok(())
