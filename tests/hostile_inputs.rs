@@ -418,3 +418,69 @@ fn untrusted_names_never_reach_the_terminal_raw() {
         }
     }
 }
+
+/// A small-window model claiming many rows (4000 × 4000 lights, a 1 × 1
+/// window, one channel: 16 M rows of a few bytes each, zeros compressed to
+/// KB): under `--mem-budget 256M` every command that decodes it refuses
+/// before decompressing, under 300 MiB, naming the budget as given.
+#[test]
+fn a_file_claiming_many_small_rows_is_held_to_the_budget() {
+    let f = Fixture::new();
+    let data = f.path("k1.npy");
+    ok(&run(&[
+        "generate",
+        "-o",
+        &s(&data),
+        "--grid",
+        "8",
+        "--kernel",
+        "1",
+        "--channels",
+        "1",
+        "-q",
+    ]));
+    let small = f.path("k1.sssf");
+    ok(&run(&[
+        "compress",
+        &s(&data),
+        "-o",
+        &s(&small),
+        "-T",
+        "1",
+        "-P",
+        "0",
+        "--quantize",
+        "off",
+        "-q",
+    ]));
+    let forged = f.path("many.sssf");
+    std::fs::write(&forged, claiming(&small, 4000, 4000)).unwrap();
+    let (m_, out, out_exr, scene) = (s(&forged), f.p("out.npy"), f.p("out.exr"), f.p("spot.toml"));
+    // each command under a 256 MiB budget: refused, the budget named as
+    // given (the file and its sections twice need about 640 MB)
+    for mut args in [
+        vec!["decode", m_.as_str(), "-o", out.as_str()],
+        vec!["albedo", m_.as_str(), "-o", out_exr.as_str()],
+        vec![
+            "render",
+            scene.as_str(),
+            "--material",
+            m_.as_str(),
+            "-o",
+            out_exr.as_str(),
+        ],
+    ] {
+        args.extend(["--mem-budget", "256M"]);
+        let m = measured(&args);
+        assert!(
+            m.peak_bytes < MOST,
+            "{args:?}: {} MiB (exit {:?}: {})",
+            m.peak_bytes >> 20,
+            m.code,
+            m.stderr
+        );
+        refused_within(&m, 1, &["--mem-budget 268435456 bytes", "held twice"]);
+        let _ = std::fs::remove_file(&out);
+        let _ = std::fs::remove_file(&out_exr);
+    }
+}

@@ -225,9 +225,22 @@ impl AnyModel {
     /// built from them) would not fit `budget` bytes: a 40 KB file may
     /// claim gigabytes of zero sections.
     pub fn open_within(path: &Path, budget: u64) -> Result<Self> {
-        let bytes = crate::input::read(path, budget, "a .sssf model within --mem-budget")?;
+        let bytes = crate::input::read(path, budget, "a .sssf model within the memory budget")?;
         let max_raw = budget.saturating_sub(bytes.len() as u64) / 2;
-        Self::decode(path, &bytes, max_raw)
+        Self::decode(path, &bytes, max_raw).map_err(|e| match e {
+            // the whole budget and what the whole would need: the file, and
+            // its sections twice
+            Error::Budget { needed, .. } => Error::Budget {
+                budget,
+                needed: needed.saturating_mul(2).saturating_add(bytes.len() as u64),
+                what: format!(
+                    "{}: its sections decode to {}, held twice while the model is built",
+                    path.display(),
+                    crate::budget::human(needed)
+                ),
+            },
+            other => other,
+        })
     }
 
     /// Verifies and decodes the bytes of a `.sssf` file; `path` names it in
