@@ -422,7 +422,8 @@ fn untrusted_names_never_reach_the_terminal_raw() {
 /// A small-window model claiming many rows (4000 × 4000 lights, a 1 × 1
 /// window, one channel: 16 M rows of a few bytes each, zeros compressed to
 /// KB): under `--mem-budget 256M` every command that decodes it refuses
-/// before decompressing, under 300 MiB, naming the budget as given.
+/// before decompressing, under 300 MiB, naming the budget as given; under
+/// the default budget it is decoded within it.
 #[test]
 fn a_file_claiming_many_small_rows_is_held_to_the_budget() {
     let f = Fixture::new();
@@ -482,5 +483,20 @@ fn a_file_claiming_many_small_rows_is_held_to_the_budget() {
         refused_within(&m, 1, &["--mem-budget 268435456 bytes", "held twice"]);
         let _ = std::fs::remove_file(&out);
         let _ = std::fs::remove_file(&out_exr);
+    }
+    // under the default 1 GiB it fits (about 640 MB at its peak, while the
+    // model is built): held within the budget (albedo held a vector a row,
+    // 1.4 GB, before)
+    for args in [
+        vec!["decode", m_.as_str(), "-o", out.as_str()],
+        vec!["albedo", m_.as_str(), "-o", out_exr.as_str()],
+    ] {
+        let m = measured(&args);
+        assert_eq!(m.code, Some(0), "{args:?}: {}", m.stderr);
+        assert!(
+            m.peak_bytes < 1 << 30,
+            "{args:?}: {} MiB under a 1 GiB budget",
+            m.peak_bytes >> 20
+        );
     }
 }

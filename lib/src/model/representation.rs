@@ -50,23 +50,24 @@ pub trait Representation: Sync {
     fn albedo(&self) -> Array3<f32> {
         let s = self.shape();
         let c = s.channels();
-        let sums: Vec<f32> = (0..s.rows())
-            .into_par_iter()
-            .map_init(
-                || (self.scratch(), vec![0.0f32; s.row_len()]),
-                |(scratch, row), r| {
-                    self.reconstruct_row(r, scratch, row);
-                    let mut acc = vec![0.0f64; c];
-                    for px in row.chunks_exact(c) {
-                        for (a, v) in acc.iter_mut().zip(px) {
-                            *a += *v as f64;
-                        }
+        // into one array of N x C (not a vector a row: 16 M rows of a few
+        // bytes each would cost more in allocations than the model)
+        let mut sums = vec![0.0f32; s.rows() * c];
+        sums.par_chunks_mut(c).enumerate().for_each_init(
+            || (self.scratch(), vec![0.0f32; s.row_len()]),
+            |(scratch, row), (r, out)| {
+                self.reconstruct_row(r, scratch, row);
+                let mut acc = vec![0.0f64; c];
+                for px in row.chunks_exact(c) {
+                    for (a, v) in acc.iter_mut().zip(px) {
+                        *a += *v as f64;
                     }
-                    acc.into_iter().map(|a| a as f32).collect::<Vec<f32>>()
-                },
-            )
-            .flatten()
-            .collect();
+                }
+                for (o, a) in out.iter_mut().zip(acc) {
+                    *o = a as f32;
+                }
+            },
+        );
         Array3::from_shape_vec((s.h as usize, s.w as usize, c), sums).expect("albedo shape")
     }
 
