@@ -187,6 +187,8 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
         ]),
         "--target-psnr",
     );
+    // the size named is the one asked for (the choice is made against
+    // the candidates' f32 sizes, a few times the quantized ones)
     refused(
         &run(&[
             "compress",
@@ -197,7 +199,7 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
             "100",
             "-q",
         ]),
-        "--max-bytes",
+        "no candidate fits in 100 bytes",
     );
     assert!(!none.exists());
     let leftovers: Vec<_> = std::fs::read_dir(tmp.path())

@@ -159,6 +159,22 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
             Ok(c) => c,
             // a size target with a file already within it: keep that one
             Err(_) if best.is_some() => break,
+            // the choice was made against the f32 sizes, `ratio` times
+            // the quantized ones: say the size asked for
+            Err(Error::Option { option, reason }) => {
+                let reason = match (goal, tightened) {
+                    (Target::MaxBytes(b), Target::MaxBytes(t)) => reason.replacen(
+                        &format!("fits in {t} bytes: the smallest, "),
+                        &format!(
+                            "fits in {b} bytes (the sizes here are f32 files', about \
+                             {ratio:.1} times a quantized file's): the smallest, "
+                        ),
+                        1,
+                    ),
+                    _ => reason,
+                };
+                return Err(Error::Option { option, reason });
+            }
             Err(e) => return Err(e),
         };
         encoded += choice.encoded;
