@@ -311,7 +311,11 @@ fn image_entry(
         .ok_or_else(|| {
             error(
                 path,
-                format!("key '{}' must be [x, y], two finite numbers", k("light")),
+                format!(
+                    "key '{}' must be [x, y], two numbers of pixels within ±1e9 \
+                     (a light's position in its image)",
+                    k("light")
+                ),
             )
         })?;
     let [ix, iy] = index;
