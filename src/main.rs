@@ -75,7 +75,16 @@ fn main() {
     let matches = Cli::command().long_version(long_version).get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     hold_small_budgets(cli.command.mem_budget());
-    clean_up_on_signals(matches!(cli.command, cli::args::Command::Compress(_)));
+    // a compression resumes (with --resume); a target run starts over
+    let resumable = match &cli.command {
+        cli::args::Command::Compress(a) => {
+            a.target.target_rmse.is_none()
+                && a.target.target_psnr.is_none()
+                && a.target.max_bytes.is_none()
+        }
+        _ => false,
+    };
+    clean_up_on_signals(resumable);
     let result = sssfactor::threads::configure(cli.threads).and_then(|()| cli::commands::run(&cli));
     match result {
         Ok(()) => {}
@@ -112,8 +121,9 @@ fn main() {
 /// unless a checkpointed run holds them (it stops at the end of its unit of
 /// work and saves its checkpoint). A compression stopped before its first
 /// checkpoint (converting a capture folder) exits 75 like any interrupted
-/// one, naming the command to run again; other commands 130 and 143.
-fn clean_up_on_signals(compress: bool) {
+/// one, naming the command to run again; other commands (a target run
+/// too: it is not checkpointed) 130 and 143.
+fn clean_up_on_signals(resumable: bool) {
     use signal_hook::consts::{SIGINT, SIGTERM};
     let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
         eprintln!("warning: cannot handle SIGINT and SIGTERM");
@@ -125,7 +135,7 @@ fn clean_up_on_signals(compress: bool) {
                 continue;
             }
             sssfactor::output::remove_in_flight();
-            if compress {
+            if resumable {
                 eprintln!(
                     "interrupted before the first checkpoint: nothing was saved, and no file \
                      is left half-written; run it again with:\n  {}",
