@@ -500,3 +500,30 @@ fn a_file_claiming_many_small_rows_is_held_to_the_budget() {
         );
     }
 }
+
+/// A capture manifest padded with an unknown key of millions of empty
+/// arrays (45 MB of text, which as parsed values would take over 700 MB):
+/// the key is skipped as it is read, so the conversion stays small.
+#[test]
+fn an_unknown_manifest_key_is_never_held() {
+    let f = Fixture::new();
+    let cap = f.capture();
+    let manifest = cap.join("capture.json");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let body = text.trim_end().strip_suffix('}').unwrap();
+    let padding = "[],".repeat(15_000_000);
+    let padded = format!("{body}, \"notes\": [{}[]]}}", padding);
+    std::fs::write(&manifest, padded).unwrap();
+    let m = measured(&[
+        "convert",
+        &s(&cap),
+        "-o",
+        &f.p("c.npy"),
+        "--kernel",
+        "5",
+        "--mem-budget",
+        "64M",
+    ]);
+    assert_eq!(m.code, Some(0), "{}", m.stderr);
+    assert!(m.peak_bytes < MOST, "{} MiB", m.peak_bytes >> 20);
+}

@@ -39,7 +39,11 @@ pub fn parse_size(text: &str) -> std::result::Result<u64, String> {
 /// Human-readable size in binary units.
 pub fn human(bytes: u64) -> String {
     let b = bytes as f64;
-    if b >= (1u64 << 30) as f64 {
+    if b >= (1u64 << 50) as f64 {
+        format!("{:.2} PiB", b / (1u64 << 50) as f64)
+    } else if b >= (1u64 << 40) as f64 {
+        format!("{:.2} TiB", b / (1u64 << 40) as f64)
+    } else if b >= (1u64 << 30) as f64 {
         format!("{:.2} GiB", b / (1u64 << 30) as f64)
     } else if b >= (1 << 20) as f64 {
         format!("{:.1} MiB", b / (1 << 20) as f64)
@@ -53,6 +57,15 @@ pub fn human(bytes: u64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sizes_read_as_a_person_writes_them() {
+        assert_eq!(human(512), "512 B");
+        assert_eq!(human(3 << 20), "3.0 MiB");
+        assert_eq!(human(5 << 30), "5.00 GiB");
+        assert_eq!(human(3 << 40), "3.00 TiB");
+        assert_eq!(human(1_176_120_000_000_128), "1.04 PiB");
+    }
 
     #[test]
     fn sizes_parse() {

@@ -79,8 +79,7 @@ impl Manifest {
         }
         let path = dir.join("capture.json");
         let text = crate::input::read(&path, crate::input::TEXT_LIMIT, "a capture manifest")?;
-        let json: Value = serde_json::from_slice(&text)
-            .map_err(|e| error(&path, format!("not valid JSON: {e}")))?;
+        let json = known_keys(&path, &text)?;
         Self::from_json(&path, &json)
     }
 
@@ -106,6 +105,61 @@ impl Manifest {
             images,
         })
     }
+}
+
+/// The manifest's keys that this build reads, parsed; any other key is
+/// skipped as it is read, never held (a few MB of an unknown key's nested
+/// arrays would take a hundred times their text as parsed values).
+fn known_keys(path: &Path, text: &[u8]) -> Result<Value> {
+    // a key given as null is present (its check says what it must be)
+    fn present<'de, D: serde::Deserializer<'de>>(
+        d: D,
+    ) -> std::result::Result<Option<Value>, D::Error> {
+        serde::Deserialize::deserialize(d).map(Some)
+    }
+    #[derive(serde::Deserialize)]
+    struct Known {
+        #[serde(default, deserialize_with = "present")]
+        format: Option<Value>,
+        #[serde(default, deserialize_with = "present")]
+        version: Option<Value>,
+        #[serde(default, deserialize_with = "present")]
+        width: Option<Value>,
+        #[serde(default, deserialize_with = "present")]
+        height: Option<Value>,
+        #[serde(default, deserialize_with = "present")]
+        channels: Option<Value>,
+        #[serde(default, deserialize_with = "present")]
+        pixel_pitch_mm: Option<Value>,
+        #[serde(default, deserialize_with = "present")]
+        lights: Option<Value>,
+        #[serde(default, deserialize_with = "present")]
+        images: Option<Value>,
+    }
+    let known: Known = serde_json::from_slice(text).map_err(|e| {
+        let object = text.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'{');
+        match e.classify() {
+            serde_json::error::Category::Data if !object => error(path, "not a JSON object".into()),
+            serde_json::error::Category::Data => error(path, format!("not a manifest: {e}")),
+            _ => error(path, format!("not valid JSON: {e}")),
+        }
+    })?;
+    let fields = [
+        ("format", known.format),
+        ("version", known.version),
+        ("width", known.width),
+        ("height", known.height),
+        ("channels", known.channels),
+        ("pixel_pitch_mm", known.pixel_pitch_mm),
+        ("lights", known.lights),
+        ("images", known.images),
+    ];
+    Ok(Value::Object(
+        fields
+            .into_iter()
+            .filter_map(|(k, v)| v.map(|v| (k.to_string(), v)))
+            .collect(),
+    ))
 }
 
 /// `json[k]`, or an error naming the missing key.
