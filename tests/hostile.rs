@@ -503,7 +503,9 @@ fn a_command_s_outputs_are_distinct_and_never_silently_replaced() {
         "-q",
     ]));
     let before = snapshot(f.dir.path());
-    let cases: Vec<(Vec<String>, &str)> = vec![
+    let (z, r, png, dot_png) = (f.p("z.exr"), f.p("r.exr"), f.p("p.png"), f.p("./p.png"));
+    let (d, e) = (f.p("d.png"), f.p("e.png"));
+    let cases: [(Vec<&str>, &str); 3] = [
         (
             vec![
                 "render",
@@ -511,49 +513,23 @@ fn a_command_s_outputs_are_distinct_and_never_silently_replaced() {
                 "--material",
                 &m,
                 "-o",
-                &f.p("z.exr"),
+                &z,
                 "--irradiance",
-                &f.p("z.exr"),
-            ]
-            .into_iter()
-            .map(String::from)
-            .collect(),
+                &z,
+            ],
             "-o and --irradiance",
         ),
         (
-            vec![
-                "compare",
-                &f.p("r.exr"),
-                &f.p("r.exr"),
-                "--png",
-                &f.p("p.png"),
-                &f.p("./p.png"),
-            ]
-            .into_iter()
-            .map(String::from)
-            .collect(),
+            vec!["compare", &r, &r, "--png", &png, &dot_png],
             "--png and --png",
         ),
         (
-            vec![
-                "compare",
-                &f.p("r.exr"),
-                &f.p("r.exr"),
-                "--diff",
-                &f.p("d.png"),
-                "--png",
-                &f.p("d.png"),
-                &f.p("e.png"),
-            ]
-            .into_iter()
-            .map(String::from)
-            .collect(),
+            vec!["compare", &r, &r, "--diff", &d, "--png", &d, &e],
             "--diff and --png",
         ),
     ];
     for (args, names) in &cases {
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        refused_within(&measured(&args), 1, &["named as two outputs", names]);
+        refused_within(&measured(args), 1, &["named as two outputs", names]);
         assert_eq!(snapshot(f.dir.path()), before, "{args:?}");
     }
     // demo: an earlier demo's files are replaced with --force only

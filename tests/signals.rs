@@ -19,73 +19,41 @@ fn a_signal_leaves_no_temporary_file_behind() {
     let p = |n: &str| dir.path().join(n);
     let s = |n: &str| p(n).display().to_string();
     common::cli::simulate("chessboard4", &s("cap"), 4, 5);
-    let cases: [(Vec<String>, &str, &str, &str, i32); 4] = [
+    let (cap, g, c, sim, x) = (s("cap"), s("g.npy"), s("c.npy"), s("sim"), s("x.sssf"));
+    let cases: [(Vec<&str>, &str, &str, &str, i32); 4] = [
         (
-            [
-                "generate",
-                "-o",
-                &s("g.npy"),
-                "--grid",
-                "24",
-                "--kernel",
-                "9",
-                "-q",
-            ]
-            .map(String::from)
-            .to_vec(),
+            vec!["generate", "-o", &g, "--grid", "24", "--kernel", "9", "-q"],
             "g.npy",
             "write:g.npy",
             "-TERM",
             143,
         ),
         (
-            [
-                "convert",
-                &s("cap"),
-                "-o",
-                &s("c.npy"),
-                "--kernel",
-                "5",
-                "-q",
-            ]
-            .map(String::from)
-            .to_vec(),
+            vec!["convert", &cap, "-o", &c, "--kernel", "5", "-q"],
             "c.npy",
             "write:c.npy",
             "-INT",
             130,
         ),
         (
-            [
+            vec![
                 "simulate",
                 "chessboard4",
                 "-o",
-                &s("sim"),
+                &sim,
                 "--grid",
                 "12",
                 "--kernel",
                 "5",
                 "-q",
-            ]
-            .map(String::from)
-            .to_vec(),
+            ],
             "sim",
             "write:sim",
             "-TERM",
             143,
         ),
         (
-            [
-                "compress",
-                &s("cap"),
-                "-o",
-                &s("x.sssf"),
-                "--kernel",
-                "5",
-                "-q",
-            ]
-            .map(String::from)
-            .to_vec(),
+            vec!["compress", &cap, "-o", &x, "--kernel", "5", "-q"],
             "x.sssf",
             "write:x.sssf.dataset.npy",
             "-TERM",
@@ -93,9 +61,8 @@ fn a_signal_leaves_no_temporary_file_behind() {
         ),
     ];
     for (args, output, point, signal, code) in &cases {
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let mark = p(&format!("{output}.pause"));
-        let mut child = held(&args, point, &mark);
+        let mut child = held(args, point, &mark);
         send(&mut child, signal);
         let done = finish(child, "a signalled write");
         let _ = std::fs::remove_file(&mark);

@@ -11,8 +11,9 @@ than one node), exit status 1 if either has one:
 - files: every .rs file of lib/src and src; an edge A -> B is a path in A's
   code (a `use` tree, `crate::`, `super::`, `self::`, or a child module's
   name) that names an item B defines. Paths are followed through `pub use`
-  re-exports to the file that defines the item, so a module's front page
-  (its `pub use` lines) and its `mod` declarations are not edges.
+  re-exports to the file that defines the item; a module's front page (its
+  `pub use` lines) and its `mod` declarations are not edges, unless the
+  file's own code (outside comments and strings) names what it re-exports.
 
 Comment lines (starting with //) and unit-test modules are skipped; the binary's paths into the
 library (`sssfactor::`) cannot close a cycle (the library never names the
@@ -140,11 +141,16 @@ class Crate:
         graph = {f: set() for f in self.files.values()}
         for f, c in self.code.items():
             paths = []
-            for vis, tree in USE.findall(c):
-                if vis:  # a re-export: the module's front page
-                    continue
-                paths += expand(tree)
             body = USE.sub("", c)
+            # names in string literals are words, not uses
+            words_out = re.sub(r'"(?:[^"\\]|\\.)*"', '""', body)
+            for vis, tree in USE.findall(c):
+                for p in expand(tree):
+                    # a re-export is the module's front page, not a use,
+                    # unless the file's own code names what it re-exports
+                    name = p.split("::")[-1]
+                    if not vis or re.search(rf"\b{re.escape(name)}\b", words_out):
+                        paths.append(p)
             paths += PATH.findall(body)
             for child in self.children[f]:
                 paths += re.findall(rf"(?<![:\w]){child}(?:::[A-Za-z_][A-Za-z0-9_]*)+", body)

@@ -29,10 +29,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-pub use record::{Array, Loaded, Record};
+pub use record::{Array, Loaded, Record, Stage};
 
 use crate::container as file;
 use crate::error::{Error, Result, Setting};
@@ -46,40 +45,6 @@ pub const VERSION: u64 = 2;
 pub const DEFAULT_EVERY: Duration = Duration::from_secs(30);
 /// Checkpoints are at least this many times their own write time apart.
 pub const COST_RATIO: u32 = 20;
-
-/// Which stage of a run a checkpoint's record belongs to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Stage {
-    /// A solver's passes (the solver a tucker run resolved to).
-    Rank1,
-    Gram,
-    Krylov,
-    Subspace,
-    /// The fitting pass of a tucker run, after its factorization.
-    Fit,
-    /// The HALS iterations of a baseline (peers, nmf).
-    Hals,
-}
-
-impl Stage {
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Rank1 => "rank1",
-            Stage::Gram => "gram",
-            Stage::Krylov => "krylov",
-            Stage::Subspace => "subspace",
-            Stage::Fit => "fit",
-            Stage::Hals => "hals",
-        }
-    }
-}
-
-impl std::fmt::Display for Stage {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
 
 /// Counters of the run that a checkpoint carries on.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

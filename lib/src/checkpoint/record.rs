@@ -9,10 +9,45 @@
 use std::borrow::Cow;
 use std::path::Path;
 
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::container::{ElemType, RawSection};
 use crate::error::{Error, Result};
+
+/// Which stage of a run a checkpoint's record belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    /// A solver's passes (the solver a tucker run resolved to).
+    Rank1,
+    Gram,
+    Krylov,
+    Subspace,
+    /// The fitting pass of a tucker run, after its factorization.
+    Fit,
+    /// The HALS iterations of a baseline (peers, nmf).
+    Hals,
+}
+
+impl Stage {
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Rank1 => "rank1",
+            Stage::Gram => "gram",
+            Stage::Krylov => "krylov",
+            Stage::Subspace => "subspace",
+            Stage::Fit => "fit",
+            Stage::Hals => "hals",
+        }
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// An array of a record, borrowed while saving, owned once loaded.
 #[derive(Clone, Debug, PartialEq)]
@@ -89,7 +124,7 @@ impl Array<'_> {
 /// One stage's state: which stage, its small values, its arrays.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Record<'a> {
-    pub stage: super::Stage,
+    pub stage: Stage,
     pub meta: Value,
     pub arrays: Vec<(&'static str, Array<'a>)>,
 }
@@ -99,7 +134,7 @@ pub struct Record<'a> {
 /// make a stage index out of bounds.
 pub struct Loaded {
     path: std::path::PathBuf,
-    pub stage: super::Stage,
+    pub stage: Stage,
     pub meta: Value,
     arrays: Vec<(String, Array<'static>)>,
 }
@@ -122,7 +157,7 @@ impl Record<'_> {
 impl Loaded {
     pub(super) fn new(
         path: &Path,
-        stage: super::Stage,
+        stage: Stage,
         meta: Value,
         sections: Vec<(String, ElemType, Vec<u8>)>,
     ) -> Self {

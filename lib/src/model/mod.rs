@@ -12,8 +12,6 @@ mod sections;
 
 use std::path::Path;
 
-use ndarray::{Array3, Array5};
-
 pub(crate) use codec::read_file;
 use codec::section_layout;
 pub use codec::{header_from_bytes, read_header};
@@ -276,11 +274,6 @@ impl Model {
         file::write_container(w, file::MAJOR, &header_json, sections)
     }
 
-    /// Writes the model to `path` atomically (as [`Representation::save`]).
-    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
-        Representation::save(self, path, overwrite)
-    }
-
     /// Reads and verifies a `.sssf` file.
     pub fn open(path: &Path) -> Result<Self> {
         let bytes = crate::input::read(path, u64::MAX, "a .sssf model")?;
@@ -480,14 +473,6 @@ impl Model {
         );
     }
 
-    /// The decoded row of light (iy, ix) as an array [KH, KW, C].
-    ///
-    /// # Panics
-    /// If (iy, ix) lies outside the light grid.
-    pub fn decode_row(&self, iy: usize, ix: usize) -> Array3<f32> {
-        Representation::decode_row(self, iy, ix)
-    }
-
     /// Rd(xi, xo) for channel `c`, with xi = (iy, ix) a light-grid point and
     /// xo = (oy, ox) in the same grid; 0 outside the kernel window, outside
     /// the light grid or beyond the channels. Equal, bit for bit, to the
@@ -526,16 +511,5 @@ impl Model {
             y += p * (*b as f64 * scale);
         }
         exit(y as f32)
-    }
-
-    /// Albedo of every light point: the sum of Rd over the kernel window,
-    /// per channel, as [H, W, C] (multiply by the pixel area for physical units).
-    pub fn albedo(&self) -> Array3<f32> {
-        Representation::albedo(self)
-    }
-
-    /// Decodes everything into memory (small models only; `decode` streams).
-    pub fn decode_all(&self) -> Array5<f32> {
-        Representation::decode_all(self)
     }
 }

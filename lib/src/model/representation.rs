@@ -337,3 +337,31 @@ impl Representation for AnyModel {
         }
     }
 }
+
+/// The queries every representation answers, also as the Tucker model's
+/// own methods (no trait import needed to call them).
+impl Model {
+    /// Writes the model to `path` atomically (as [`Representation::save`]).
+    pub fn save(&self, path: &Path, overwrite: bool) -> Result<()> {
+        Representation::save(self, path, overwrite)
+    }
+
+    /// The decoded row of light (iy, ix) as an array [KH, KW, C].
+    ///
+    /// # Panics
+    /// If (iy, ix) lies outside the light grid.
+    pub fn decode_row(&self, iy: usize, ix: usize) -> Array3<f32> {
+        Representation::decode_row(self, iy, ix)
+    }
+
+    /// Albedo of every light point: the sum of Rd over the kernel window,
+    /// per channel, as [H, W, C] (multiply by the pixel area for physical units).
+    pub fn albedo(&self) -> Array3<f32> {
+        Representation::albedo(self)
+    }
+
+    /// Decodes everything into memory (small models only; `decode` streams).
+    pub fn decode_all(&self) -> Array5<f32> {
+        Representation::decode_all(self)
+    }
+}

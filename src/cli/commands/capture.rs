@@ -9,7 +9,6 @@ use serde::Serialize;
 use super::job::Job;
 use super::summary::{Wrote, emit};
 use crate::cli::args::{ConvertArgs, InputLayout, NonFinite};
-use crate::cli::words::printable;
 use sssfactor::capture::{BadImage, Capture, OnBadImage};
 use sssfactor::dataset::{Fingerprint, Layout, RowSource, Shape};
 use sssfactor::error::{Error, Result, Setting};
@@ -59,7 +58,6 @@ fn convert_into(
     let bar = crate::cli::bars::counting_bar(quiet, "images");
     bar.set_message("decoding images");
     let start = Instant::now();
-    sssfactor::output::remove_stale_temps(output)?;
     capture.check_budget(budget, rayon::current_num_threads())?;
     let bytes = write_npy(output, capture, overwrite, budget, 0, &bar)?;
     bar.finish_and_clear();
@@ -204,8 +202,8 @@ impl fmt::Display for ConvertSummary<'_> {
                 "  zero row for light [{}, {}]: {}: {}",
                 b.index[0],
                 b.index[1],
-                printable(&b.file.display().to_string()),
-                printable(&b.reason)
+                b.file.display(),
+                b.reason
             )?;
         }
         Ok(())

@@ -32,10 +32,14 @@ pub(crate) use outln;
 /// Writes to stdout, a failure being an error (a closed pipe or a full
 /// disk is the reader's or the system's, never a panic: `main` exits
 /// quietly on a closed pipe and reports anything else).
+///
+/// Every text goes out printable ([`crate::cli::words::printable`]): a name
+/// from an untrusted file cannot send a control sequence to the terminal.
 pub(crate) fn to_stdout(text: std::fmt::Arguments<'_>) -> Result<()> {
     use std::io::Write;
+    let text = crate::cli::words::printable(&text.to_string());
     let mut out = std::io::stdout().lock();
-    out.write_fmt(text)
+    out.write_all(text.as_bytes())
         .and_then(|_| out.flush())
         .map_err(|e| Error::io(STDOUT, e))
 }
