@@ -103,6 +103,7 @@ pub mod solve;
 pub mod stream;
 pub mod synth;
 pub mod threads;
+pub mod timing;
 
 pub use error::{Error, Result, Setting};
 

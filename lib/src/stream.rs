@@ -11,7 +11,10 @@
 //! therefore every floating-point sum folded over them, is the same whatever
 //! the memory budget (block size) and the number of threads.
 
+use std::time::Instant;
+
 use crate::progress::Progress;
+use crate::timing::PassClock;
 use rayon::prelude::*;
 
 use crate::budget;
@@ -161,7 +164,8 @@ where
     M: Fn(&Chunk<'_>) -> Result<P> + Sync,
     F: FnMut(P) -> Result<()>,
 {
-    run_pass_from(source, plan, 0, progress, map, |step| match step {
+    let clock = PassClock::default();
+    run_pass_from(source, plan, 0, progress, &clock, map, |step| match step {
         Step::Chunk(p) => fold(p),
         Step::BlockEnd { .. } => Ok(()),
     })
@@ -170,12 +174,14 @@ where
 /// [`run_pass`] for rows `start_row..` only, with block markers: the rest
 /// of a pass that a checkpoint interrupted. `start_row` must be a multiple
 /// of the plan's chunk size (every block end is) or the end, so the chunks, and every
-/// sum folded over them, are those of an uninterrupted pass.
+/// sum folded over them, are those of an uninterrupted pass. The reader's
+/// time and the time spent waiting for it are added to `clock`.
 pub fn run_pass_from<P, M, F>(
     source: &dyn RowSource,
     plan: &BlockPlan,
     start_row: usize,
     progress: &dyn Progress,
+    clock: &PassClock,
     map: M,
     mut fold: F,
 ) -> Result<u64>
@@ -208,9 +214,11 @@ where
                 if let Some(&next) = reader_blocks.get(b + 1) {
                     source.will_need(next, plan.block_rows.min(rows - next));
                 }
+                let start = Instant::now();
                 buf.resize(count * row_len, 0.0);
                 let read = source.read_rows(first, &mut buf);
                 source.done_with(first, count);
+                clock.add_read(start.elapsed());
                 let failed = read.is_err();
                 if full_tx.send(read.map(|()| (first, buf))).is_err() || failed {
                     return;
@@ -220,9 +228,11 @@ where
         let mut bytes = 0u64;
         let result = (|| {
             for _ in 0..block_starts.len() {
+                let waiting = Instant::now();
                 let (first, buf) = full_rx
                     .recv()
                     .expect("the reader sends one message per block or an error")?;
+                clock.add_stall(waiting.elapsed());
                 let results: Vec<Result<P>> = buf
                     .par_chunks(plan.chunk_rows * row_len)
                     .enumerate()

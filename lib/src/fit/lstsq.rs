@@ -1,29 +1,80 @@
-//! One row's least-squares problem, solved stably: Householder QR of the
-//! design matrix with the targets appended ([`super::householder`]), then an
-//! SVD (faer) of the small triangular factor for the minimum-norm solution
-//! when the design is rank deficient (a row whose reconstructed mean takes
-//! fewer than P + 1 distinct values). Never the normal equations.
+//! One row's least-squares problem, solved stably: the triangular factor
+//! R of the design matrix with the targets appended, from the normal
+//! equations where they are well conditioned ([`super::gram`]: the large
+//! majority of rows, at a third of the cost) and from a Householder QR
+//! where they are not ([`super::householder`]), then an SVD (faer) of the
+//! small triangular factor for the minimum-norm solution when the design
+//! is rank deficient (a row whose reconstructed mean takes fewer than
+//! P + 1 distinct values).
 
 use faer::Mat;
 
+use super::gram::GramFactor;
 use super::householder::TallQr;
 use crate::error::{Error, Result};
 
 /// Scratch for fitting many rows of one shape: the augmented matrix [X | Y]
-/// and its QR, allocated once.
+/// and its factor, allocated once.
 pub struct RowFitter {
     channels: usize,
     degree: usize,
     qr: TallQr,
+    gram: GramFactor,
+    /// The last [`RowFitter::factor`] went through the normal equations.
+    by_gram: bool,
+    /// Whether the normal equations may be used (the tests compare).
+    allow_gram: bool,
+}
+
+/// R of the last factorization, whichever way it was computed.
+#[derive(Clone, Copy)]
+enum Factor<'a> {
+    Qr(&'a TallQr),
+    Gram(&'a GramFactor),
+}
+
+impl Factor<'_> {
+    #[inline]
+    fn r(&self, i: usize, j: usize) -> f64 {
+        match self {
+            Factor::Qr(q) => q.r(i, j),
+            Factor::Gram(g) => g.r(i, j),
+        }
+    }
+
+    fn tail_norm2(&self, j: usize) -> f64 {
+        match self {
+            Factor::Qr(q) => q.tail_norm2(j),
+            Factor::Gram(g) => g.tail_norm2(j),
+        }
+    }
 }
 
 impl RowFitter {
     pub fn new(offsets: usize, channels: usize, degree: usize) -> Self {
+        let cols = degree + 1 + channels;
         RowFitter {
             channels,
             degree,
-            qr: TallQr::new(offsets, degree + 1 + channels),
+            qr: TallQr::new(offsets, cols),
+            gram: GramFactor::new(cols),
+            by_gram: false,
+            allow_gram: true,
         }
+    }
+
+    /// This fitter with every row through the QR.
+    pub fn qr_only(self) -> Self {
+        RowFitter {
+            allow_gram: false,
+            ..self
+        }
+    }
+
+    /// Whether the last factorization went through the normal equations
+    /// (else the QR).
+    pub fn used_normal_equations(&self) -> bool {
+        self.by_gram
     }
 
     /// Fits `targets` (K x C, row-major) as degree-P polynomials of `x`
@@ -74,7 +125,15 @@ impl RowFitter {
         assert_eq!(x.len(), self.qr.rows(), "one value of x per offset");
         let (a, stride) = self.qr.rows_mut();
         by_shape!(np, c, a, stride, x, targets);
-        self.qr.factor(np);
+        // the normal equations where they are exact enough: more rows than
+        // unknowns, and the guards of `GramFactor::factor`
+        self.by_gram = self.allow_gram
+            && GramFactor::fits(stride)
+            && x.len() > np
+            && self.gram.factor(a, stride, np);
+        if !self.by_gram {
+            self.qr.factor(np);
+        }
     }
 
     /// The degree-`degree` fit (at most this fitter's degree) of the last
@@ -105,8 +164,12 @@ impl RowFitter {
     ) -> Result<f64> {
         assert!(degree <= self.degree, "degree above the factored one");
         let (c, np, top) = (self.channels, degree + 1, self.degree + 1);
-        let qr = &self.qr;
-        let k = qr.rows();
+        let qr = if self.by_gram {
+            Factor::Gram(&self.gram)
+        } else {
+            Factor::Qr(&self.qr)
+        };
+        let k = self.qr.rows();
         // R is the upper triangle of the factored matrix; with K < P + 1
         // rows only its first K rows exist.
         let m = k.min(np);
@@ -421,6 +484,75 @@ mod tests {
             );
             previous = err;
         }
+    }
+
+    /// Rows as the fitting pass sees them: a normalized mean (mostly small
+    /// values, the kernel's tail; a peak of 1) and colours that are a
+    /// polynomial of it plus noise of relative size `noise`.
+    fn row(
+        rng: &mut crate::rng::SplitMix64,
+        k: usize,
+        c: usize,
+        noise: f64,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let spread = 1.0 + 20.0 * rng.next_unit();
+        let x: Vec<f64> = (0..k)
+            .map(|i| {
+                if i == 0 {
+                    1.0
+                } else {
+                    (-(spread * rng.next_unit())).exp()
+                }
+            })
+            .collect();
+        let coef: Vec<f64> = (0..c * 3).map(|_| rng.next_unit()).collect();
+        let targets = x
+            .iter()
+            .flat_map(|&v| {
+                let coef = &coef;
+                (0..c).map(move |ch| {
+                    coef[3 * ch] * v + coef[3 * ch + 1] * v * v + coef[3 * ch + 2] * v.sqrt()
+                })
+            })
+            .map(|y| y * (1.0 + noise * (rng.next_unit() - 0.5)))
+            .collect();
+        (x, targets)
+    }
+
+    #[test]
+    fn the_normal_equations_agree_with_the_qr_wherever_they_are_used() {
+        let mut rng = crate::rng::SplitMix64(11);
+        let (k, c) = (961, 3);
+        let mut used = 0;
+        for degree in [1, 2, 4, 7] {
+            let mut gram = RowFitter::new(k, c, degree);
+            let mut qr = RowFitter::new(k, c, degree).qr_only();
+            for (i, noise) in [1e-1, 1e-2, 1e-4, 1e-7, 0.0]
+                .into_iter()
+                .cycle()
+                .take(100)
+                .enumerate()
+            {
+                let (x, targets) = row(&mut rng, k, c, noise);
+                let (mut b1, mut b2) = (vec![0.0; c * (degree + 1)], vec![0.0; c * (degree + 1)]);
+                let e1 = gram.fit(&x, &targets, &mut b1).unwrap();
+                let e2 = qr.fit(&x, &targets, &mut b2).unwrap();
+                let direct = direct_error(&x, &targets, c, &b1);
+                // the reported error is the stored coefficients' own, and
+                // no worse than the QR's fit
+                assert!(
+                    (e1 - direct).abs() <= 1e-7 * direct + 1e-300,
+                    "{degree}/{i}: {e1} vs {direct}"
+                );
+                assert!(
+                    e1 <= e2 * (1.0 + 1e-6) + 1e-30,
+                    "{degree}/{i}: {e1} vs {e2}"
+                );
+                used += gram.used_normal_equations() as usize;
+            }
+        }
+        // the guard lets most rows through (not only the trivial ones)
+        assert!(used > 200, "{used} of 400 rows used the normal equations");
     }
 
     #[test]

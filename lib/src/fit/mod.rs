@@ -2,6 +2,7 @@
 //! channel, channel / row-maximum as a degree-P polynomial of the
 //! reconstructed normalized mean.
 
+mod gram;
 mod householder;
 mod lstsq;
 pub mod poly;

@@ -44,6 +44,30 @@ pub struct CompressStats {
     pub resident_bytes: u64,
     pub block_rows: usize,
     pub block_buffer_bytes: u64,
+    /// Where the time went, stage by stage.
+    pub stages: StageSeconds,
+}
+
+/// A compression's wall seconds by stage (every fitting round's and
+/// attempt's summed), and the work inside the solver's and the fitting
+/// passes in thread-seconds ([`crate::timing`]). docs/benchmarks.md reads
+/// them per row and per byte.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct StageSeconds {
+    /// The solver's passes and its dense work.
+    pub solve: f64,
+    /// Choosing the quantization steps on a sample of rows.
+    pub choose_steps: f64,
+    /// The fitting passes (colour regression, quantization, the error).
+    pub fit: f64,
+    pub fitting_passes: usize,
+    /// Exit terms: the basis from a sample, the projection pass, the
+    /// measuring pass.
+    pub exit_basis: f64,
+    pub exit_projection: f64,
+    pub exit_measure: f64,
+    #[serde(flatten)]
+    pub passes: crate::timing::PassTimes,
 }
 
 /// What makes a compression's result: the program version, the input's
@@ -151,9 +175,25 @@ pub fn compress_resumable(
     };
     let mut fit_resume = fit_resume;
     let mut exit = exit_fit::ExitStats::default();
+    let mut stages = StageSeconds {
+        solve: solver_seconds,
+        ..Default::default()
+    };
     let model = loop {
-        let model =
-            fit_pass::fit_colours(&op, &factors, opts, round, source, ckpt, fit_resume.take())?;
+        let fit_start = Instant::now();
+        let passes_before = op.passes();
+        let model = fit_pass::fit_colours(
+            &op,
+            &factors,
+            opts,
+            round,
+            source,
+            ckpt,
+            fit_resume.take(),
+            &mut stages.choose_steps,
+        )?;
+        stages.fit += fit_start.elapsed().as_secs_f64();
+        stages.fitting_passes += op.passes() - passes_before;
         let (model, stats) = exit_fit::fit(
             model,
             source,
@@ -167,6 +207,9 @@ pub fn compress_resumable(
         exit.bytes_read += stats.bytes_read;
         exit.sample_points = stats.sample_points;
         exit.kept = stats.kept;
+        stages.exit_basis += stats.basis_seconds;
+        stages.exit_projection += stats.projection_seconds;
+        stages.exit_measure += stats.measure_seconds;
         match next_round(opts, round, &model, &stats) {
             None => break model,
             Some(next) => round = next,
@@ -195,6 +238,11 @@ pub fn compress_resumable(
         resident_bytes: resident,
         block_rows: plan.block_rows,
         block_buffer_bytes: plan.buffer_bytes(),
+        stages: StageSeconds {
+            fit: stages.fit - stages.choose_steps,
+            passes: op.pass_times(),
+            ..stages
+        },
     };
     Ok((model, stats))
 }

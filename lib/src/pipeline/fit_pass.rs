@@ -353,7 +353,10 @@ pub struct Round {
 }
 
 /// Runs the fitting pass and assembles the model, checkpointing through
-/// `ckpt`, continuing `resumed` if given.
+/// `ckpt`, continuing `resumed` if given; adds the seconds spent choosing
+/// quantization steps (on a sample of rows, before the pass) to
+/// `choose_seconds`.
+#[allow(clippy::too_many_arguments)]
 pub fn fit_colours(
     op: &AlignedOperator<'_>,
     factors: &Factors,
@@ -362,6 +365,7 @@ pub fn fit_colours(
     source: &dyn RowSource,
     ckpt: &Checkpointer,
     resumed: Option<Resumed>,
+    choose_seconds: &mut f64,
 ) -> Result<Model> {
     let shape = source.shape();
     let (n, k, c, np, t) = (
@@ -403,10 +407,10 @@ pub fn fit_colours(
             let quant = match round.budget {
                 Some(budget) => {
                     op.progress().stage("choosing quantization steps");
-                    Some((
-                        super::quantize::choose(&pass, source, factors, budget, op.buffer_bytes())?,
-                        1,
-                    ))
+                    let steps = crate::timing::timed(choose_seconds, || {
+                        super::quantize::choose(&pass, source, factors, budget, op.buffer_bytes())
+                    })?;
+                    Some((steps, 1))
                 }
                 None => None,
             };

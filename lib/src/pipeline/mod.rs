@@ -19,7 +19,7 @@ pub mod sweep;
 pub mod sweep_report;
 pub mod target;
 
-pub use compress::{CompressStats, compress, compress_resumable, identity};
+pub use compress::{CompressStats, StageSeconds, compress, compress_resumable, identity};
 pub use decode::{ModelRows, decode};
 pub use evaluate::{EvalReport, evaluate};
 pub use identity::Identity;

@@ -7,6 +7,7 @@
 //! same way.
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::time::Instant;
 
 use crate::progress::Progress;
 
@@ -15,6 +16,7 @@ use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::preprocess::{Aligner, RowAlign};
 use crate::stream::{BlockPlan, Chunk, Step, run_pass_from};
+use crate::timing::{PassClock, PassTimes};
 
 /// Aligned rows of one chunk. `aligned` is owned, so a map may keep it.
 pub struct AlignedChunk<'a> {
@@ -41,6 +43,7 @@ pub struct AlignedOperator<'a> {
     progress: &'a dyn Progress,
     passes: AtomicUsize,
     bytes: AtomicU64,
+    clock: PassClock,
 }
 
 impl<'a> AlignedOperator<'a> {
@@ -57,6 +60,7 @@ impl<'a> AlignedOperator<'a> {
             progress,
             passes: AtomicUsize::new(0),
             bytes: AtomicU64::new(0),
+            clock: PassClock::default(),
         }
     }
 
@@ -76,6 +80,11 @@ impl<'a> AlignedOperator<'a> {
     }
     pub fn bytes_read(&self) -> u64 {
         self.bytes.load(Ordering::Relaxed)
+    }
+    /// The reader's, the alignment's and the waits' time in this
+    /// operator's passes so far.
+    pub fn pass_times(&self) -> PassTimes {
+        self.clock.times()
     }
     pub fn progress(&self) -> &dyn Progress {
         self.progress
@@ -143,7 +152,9 @@ impl<'a> AlignedOperator<'a> {
             &self.plan,
             start_row,
             self.progress,
+            &self.clock,
             |chunk: &Chunk<'_>| {
+                let started = Instant::now();
                 let n = chunk.rows();
                 let mut aligned = vec![0.0f64; n * k];
                 let mut mean = vec![0.0f64; k];
@@ -157,6 +168,7 @@ impl<'a> AlignedOperator<'a> {
                         out,
                     )?);
                 }
+                self.clock.add_align(started.elapsed());
                 map(AlignedChunk {
                     first_row: chunk.first_row,
                     aligned,

@@ -18,7 +18,7 @@ use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
 use sssfactor::model::Model;
 use sssfactor::model::Quantization;
-use sssfactor::pipeline::{CompressOptions, CompressStats};
+use sssfactor::pipeline::{CompressOptions, CompressStats, StageSeconds};
 use sssfactor::solve::{Solver, TermReport};
 
 /// `compress`: the command line checked into a job, run by its plan.
@@ -61,6 +61,8 @@ struct Summary<'a> {
     auto: bool,
     solver_seconds: f64,
     fit_seconds: f64,
+    /// Seconds by stage, the file's writing included.
+    stages: Stages<'a>,
     throughput_gb_s: f64,
     /// How the sections were quantized (null: f32 sections).
     quantization: Option<&'a Quantization>,
@@ -95,6 +97,14 @@ struct Summary<'a> {
     bad_images: Option<Option<&'a [BadImage]>>,
 }
 
+/// The library's stages and the CLI's own: encoding and writing the file.
+#[derive(Serialize)]
+struct Stages<'a> {
+    #[serde(flatten)]
+    run: &'a StageSeconds,
+    write: f64,
+}
+
 impl<'a> Summary<'a> {
     fn new(job: &'a Job, opts: &CompressOptions, run: &'a Written<Model, CompressStats>) -> Self {
         let (h, stats) = (&run.model.header, &run.stats);
@@ -119,6 +129,10 @@ impl<'a> Summary<'a> {
             auto: opts.solver == Solver::Auto,
             solver_seconds: stats.solver_seconds,
             fit_seconds: stats.fit_seconds,
+            stages: Stages {
+                run: &stats.stages,
+                write: run.write_seconds,
+            },
             quantization: h.quantization.as_ref(),
             quantize_unmet_budget: opts.quantize.filter(|_| h.quantization.is_none()),
             exit_terms: h.exit_terms,

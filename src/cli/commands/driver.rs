@@ -93,8 +93,9 @@ pub(super) struct Written<M, S> {
     pub stats: S,
     /// What the fit read (a capture folder's working dataset, or the input).
     pub data: ZeroNonFinite<'static>,
-    /// Bytes of the file written.
+    /// Bytes of the file written, and the seconds writing it took.
     pub factored: u64,
+    pub write_seconds: f64,
     pub capture: Option<Converted>,
     pub ckpt: Checkpointer,
     /// The run continued from a checkpoint.
@@ -135,11 +136,12 @@ pub(super) fn run<F: CheckpointedFit>(
         None
     };
     match fit_and_write(job, fit, capture.as_ref()) {
-        Ok((model, stats, data, factored, ckpt, resumed)) => Ok(Some(Written {
+        Ok((model, stats, data, (factored, write_seconds), ckpt, resumed)) => Ok(Some(Written {
             model,
             stats,
             data,
             factored,
+            write_seconds,
             capture,
             ckpt,
             resumed,
@@ -171,7 +173,7 @@ fn fit_and_write<F: CheckpointedFit>(
     F::Model,
     F::Stats,
     ZeroNonFinite<'static>,
-    u64,
+    (u64, f64),
     Checkpointer,
     bool,
 )> {
@@ -376,22 +378,25 @@ fn reported<T>(result: Result<T>, bar: &Bar, json: bool) -> Result<T> {
 
 /// Writes a compressed model, then removes what only the run needed: its
 /// checkpoint and the working dataset of a converted capture folder (unless
-/// kept). Returns the file's size.
+/// kept). Returns the file's size and the seconds encoding and writing
+/// it took.
 fn write_output(
     job: &Job,
     model: &impl Representation,
     ckpt: &Checkpointer,
     capture: Option<&Converted>,
     bar: &Bar,
-) -> Result<u64> {
+) -> Result<(u64, f64)> {
     let output = &job.paths.output;
     bar.set_message("writing");
+    let start = std::time::Instant::now();
     model.save(output, job.force)?;
+    let seconds = start.elapsed().as_secs_f64();
     ckpt.remove()?;
     if let Some(c) = capture.filter(|c| !c.keep) {
         // unlinking a mapped file is safe: the mapping keeps its pages
         std::fs::remove_file(&c.dataset).map_err(|e| Error::io(&c.dataset, e))?;
     }
     bar.finish_and_clear();
-    file_len(output)
+    Ok((file_len(output)?, seconds))
 }

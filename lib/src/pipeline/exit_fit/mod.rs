@@ -46,6 +46,11 @@ pub struct ExitStats {
     /// Quantized and kept: the final error without quantization (as
     /// estimated: see [`fit`]) over the Tucker terms' error without it.
     pub gain: Option<f64>,
+    /// Wall seconds of the stages: the basis (its sample read and its
+    /// SVD), the projection pass with the solve for u, the measuring pass.
+    pub basis_seconds: f64,
+    pub projection_seconds: f64,
+    pub measure_seconds: f64,
 }
 
 /// `model` with `terms` exit terms fitted to `source` (the data it was
@@ -72,6 +77,7 @@ pub fn fit(
         return Ok((model, stats));
     }
     progress.stage("exit terms: basis");
+    let clock = std::time::Instant::now();
     // the sample is the same for any budget (so is the file); a budget
     // that cannot hold it beside the model is refused
     let patches = Sample::patches(&shape);
@@ -93,6 +99,8 @@ pub fn fit(
     let mut v = basis(&sample.vectors, terms)?;
     drop(sample);
     stop()?;
+    stats.basis_seconds = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
     progress.stage("exit terms: projection");
     let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
     let plan = BlockPlan::within(
@@ -151,9 +159,12 @@ pub fn fit(
         },
     )?;
     stop()?;
+    stats.projection_seconds = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
     progress.stage("exit terms: measure");
     let report = evaluate::evaluate(&extended, source, 0, mem_budget, &[], progress)?;
     stop()?;
+    stats.measure_seconds = clock.elapsed().as_secs_f64();
     stats.passes += 1;
     stats.bytes_read += shape.f32_bytes();
     if report.accuracy.rmse >= paper_rmse {

@@ -172,6 +172,7 @@ impl Sweep {
             source,
             &Checkpointer::disabled(never),
             None,
+            &mut 0.0,
         )?;
         model.header.passes = self.passes + 1;
         Ok(model)
