@@ -370,3 +370,63 @@ fn hard_cases_stay_finite_and_never_worse_with_exit_terms() {
         }
     }
 }
+
+/// A round whose error the projection predicts over the file's budget is
+/// not measured (issue 34): the prediction is the error the file decodes
+/// to, computed here from decoded arrays.
+#[test]
+fn the_projection_predicts_the_error_a_quantized_file_decodes_to() {
+    let tmp = tempfile::tempdir().unwrap();
+    let npy = s(&tmp.path().join("v.npy"));
+    simulate("veined-marble", &npy, 32, 9);
+    let data = sssfactor::dataset::NpyDataset::open(std::path::Path::new(&npy)).unwrap();
+    let budget = sssfactor::quant::DEFAULT_BUDGET;
+    let (model, _) = pipeline::compress(
+        &data,
+        &CompressOptions {
+            quantize: Some(pipeline::tucker_share(budget)),
+            ..opts(8, 3)
+        },
+        &hidden(),
+    )
+    .unwrap();
+    let request = |file_budget| exit_fit::Request {
+        terms: 6,
+        u_budget: Some(budget * pipeline::EXIT_U_SHARE),
+        file_budget,
+        mem_budget: 1 << 30,
+    };
+    let fit = |file_budget| {
+        exit_fit::fit_with(
+            model.clone(),
+            &data,
+            &request(file_budget),
+            &hidden(),
+            &|| Ok(()),
+        )
+        .unwrap()
+    };
+    let (measured, stats) = fit(None);
+    assert!(stats.measured && stats.kept);
+    // a budget far below what any file reaches: predicted, not measured
+    let (predicted, stats) = fit(Some(1e-9));
+    assert!(!stats.measured && stats.kept);
+    assert_eq!(stats.passes, 1, "the projection only");
+    let (a, b) = (
+        measured.header.quantization.as_ref().unwrap(),
+        predicted.header.quantization.as_ref().unwrap(),
+    );
+    assert!(b.added_mse_fraction > 1e-9);
+    // the decoded file's own error against the data, and the model's
+    // error without quantizing as both state it
+    let decoded = common::read_all(&ModelRows(&measured));
+    let rmse = common::rmse(&common::read_all(&data), &decoded);
+    let n = decoded.len() as f64;
+    let predicted_sse = b.unquantized.rmse.powi(2) * n * (1.0 + b.added_mse_fraction);
+    let sse = rmse * rmse * n;
+    assert!(
+        (predicted_sse - sse).abs() <= 1e-5 * sse,
+        "predicted {predicted_sse}, decoded {sse}"
+    );
+    assert!((a.added_mse_fraction - b.added_mse_fraction).abs() <= 1e-4 * a.added_mse_fraction);
+}

@@ -194,24 +194,29 @@ pub fn compress_resumable(
         )?;
         stages.fit += fit_start.elapsed().as_secs_f64();
         stages.fitting_passes += op.passes() - passes_before;
-        let (model, stats) = exit_fit::fit(
-            model,
-            source,
-            opts.exit_terms,
-            opts.quantize.map(|b| b * EXIT_U_SHARE),
-            opts.mem_budget,
-            progress,
-            &stop,
-        )?;
+        // a round the projection already shows over the budget is not
+        // measured (each round chooses its own basis: a resumed round has
+        // only its own model to choose it from)
+        let request = exit_fit::Request {
+            terms: opts.exit_terms,
+            u_budget: opts.quantize.map(|b| b * EXIT_U_SHARE),
+            file_budget: opts.quantize,
+            mem_budget: opts.mem_budget,
+        };
+        let (model, stats) = exit_fit::fit_with(model, source, &request, progress, &stop)?;
         exit.passes += stats.passes;
         exit.bytes_read += stats.bytes_read;
-        exit.sample_points = stats.sample_points;
+        exit.sample_points = exit.sample_points.max(stats.sample_points);
         exit.kept = stats.kept;
+        let measured = stats.measured || opts.exit_terms == 0;
         stages.exit_basis += stats.basis_seconds;
         stages.exit_projection += stats.projection_seconds;
         stages.exit_measure += stats.measure_seconds;
         match next_round(opts, round, &model, &stats) {
-            None => break model,
+            None => {
+                debug_assert!(measured, "an unmeasured round is over its budget");
+                break model;
+            }
             Some(next) => round = next,
         }
     };

@@ -51,7 +51,33 @@ pub struct ExitStats {
     pub basis_seconds: f64,
     pub projection_seconds: f64,
     pub measure_seconds: f64,
+    /// Whether the measuring pass ran: not where the error the projection
+    /// predicts already puts the file over its budget (see [`Request`]).
+    pub measured: bool,
 }
+
+/// What [`fit_with`] is asked for beyond the model and the data.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Request {
+    /// S, the exit terms.
+    pub terms: usize,
+    /// u's share of the quantization budget (see [`fit`]).
+    pub u_budget: Option<f64>,
+    /// The file's quantization budget, where the caller refits a model
+    /// over it: the error with the exit terms is known exactly from the
+    /// projection (the paper's model's error, less what each exit point's
+    /// least squares removes, plus what rounding u adds), so a model that
+    /// it puts clearly over the budget (by more than [`CLEARLY_OVER`]) is
+    /// returned without the measuring pass, its header's figures the
+    /// projection's (`ExitStats::measured` false).
+    pub file_budget: Option<f64>,
+    pub mem_budget: u64,
+}
+
+/// How far over its budget (relatively) a predicted error must put a file
+/// for the measuring pass to be skipped: far above the prediction's own
+/// error (f32 rounding of the decoded values, about 1e-7).
+pub const CLEARLY_OVER: f64 = 1e-3;
 
 /// `model` with `terms` exit terms fitted to `source` (the data it was
 /// fitted to), measured; or `model` itself if they do not lower its error.
@@ -69,6 +95,24 @@ pub fn fit(
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Model, ExitStats)> {
+    let request = Request {
+        terms,
+        u_budget,
+        mem_budget,
+        ..Default::default()
+    };
+    fit_with(model, source, &request, progress, stop)
+}
+
+/// [`fit`] as `request` asks.
+pub fn fit_with(
+    model: Model,
+    source: &dyn RowSource,
+    request: &Request,
+    progress: &dyn Progress,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<(Model, ExitStats)> {
+    let (terms, u_budget, mem_budget) = (request.terms, request.u_budget, request.mem_budget);
     let shape = source.shape();
     let (n, kc) = (shape.rows(), shape.offsets() * shape.channels());
     let terms = terms.min(kc);
@@ -132,6 +176,8 @@ pub fn fit(
     let removed: f64 = p.iter().zip(&u).map(|(a, b)| a * b).sum();
     let before_u = (paper.sse - removed).max(0.0);
     let u_codes = budget.map(|b| quantize_u(&mut u, &grams, before_u, b));
+    // the final error, predicted: before_u plus what rounding u added
+    let predicted_sse = before_u * (1.0 + u_codes.as_ref().map_or(0.0, |((_, added), _)| *added));
     let mut v32 = vec![0.0f32; terms * kc];
     for (i, row) in v.chunks_exact(terms).enumerate() {
         for (s, &x) in row.iter().enumerate() {
@@ -160,6 +206,20 @@ pub fn fit(
     )?;
     stop()?;
     stats.projection_seconds = clock.elapsed().as_secs_f64();
+    if let Some(over) = clearly_over(&extended, request, predicted_sse, paper.sse, before_u) {
+        let mut extended = extended;
+        let h = &mut extended.header;
+        h.passes += stats.passes;
+        let q = h
+            .quantization
+            .as_mut()
+            .expect("a file budget is a quantized file's");
+        *q = over.quantization;
+        stats.kept = true;
+        stats.gain = Some(over.gain);
+        return Ok((extended, stats));
+    }
+    stats.measured = true;
     let clock = std::time::Instant::now();
     progress.stage("exit terms: measure");
     let report = evaluate::evaluate(&extended, source, 0, mem_budget, &[], progress)?;
@@ -192,6 +252,44 @@ pub fn fit(
         ));
     }
     Ok((extended, stats))
+}
+
+/// A model that the predicted error puts clearly over the file's budget:
+/// its quantization record as the prediction restates it, and the gain.
+struct Over {
+    quantization: crate::model::Quantization,
+    gain: f64,
+}
+
+/// Whether `model` (with its exit terms, unmeasured) is clearly over
+/// `request.file_budget` by its predicted error `predicted_sse` (the
+/// exit terms lowering the paper's `paper_sse`: otherwise they are not
+/// kept, and the measuring pass decides as always).
+fn clearly_over(
+    model: &Model,
+    request: &Request,
+    predicted_sse: f64,
+    paper_sse: f64,
+    before_u: f64,
+) -> Option<Over> {
+    let budget = request.file_budget?;
+    let mut q = model.header.quantization.clone()?;
+    if !(predicted_sse < paper_sse) {
+        return None;
+    }
+    let entries = model.header.shape().element_count().unwrap_or(1);
+    let gain = whole_budget(
+        &mut q,
+        &model.header.fit,
+        predicted_sse,
+        before_u,
+        entries,
+        request.u_budget,
+    );
+    (q.added_mse_fraction > budget * (1.0 + CLEARLY_OVER)).then_some(Over {
+        quantization: q,
+        gain,
+    })
 }
 
 /// Restates a quantized file's budget for the whole model, exit terms
