@@ -274,7 +274,8 @@ fn clearly_over(
 ) -> Option<Over> {
     let budget = request.file_budget?;
     let mut q = model.header.quantization.clone()?;
-    if !(predicted_sse < paper_sse) {
+    // (NaN compares false: not lowered)
+    if predicted_sse.partial_cmp(&paper_sse) != Some(std::cmp::Ordering::Less) {
         return None;
     }
     let entries = model.header.shape().element_count().unwrap_or(1);
