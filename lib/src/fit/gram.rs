@@ -63,7 +63,7 @@ impl GramFactor {
     pub fn factor(&mut self, a: &[f64], stride: usize, design: usize) -> bool {
         let cols = self.cols;
         debug_assert!(Self::fits(stride) && cols <= stride && design <= cols);
-        gram(a, stride, &mut self.gram);
+        gram(a, stride, cols, &mut self.gram);
         let g = |i: usize, j: usize| self.gram[i * stride + j];
         let r = &mut self.r;
         let (mut diag_max, mut diag_min) = (0.0f64, f64::INFINITY);
@@ -111,12 +111,15 @@ impl GramFactor {
     }
 }
 
-/// out (stride x stride, row-major) = a^T a for rows of `stride` values,
-/// by faer's matrix product (its register-blocked kernels; a loop over
-/// rows with 8 x 8 accumulators does not vectorize: measured 2x slower).
-fn gram(a: &[f64], stride: usize, out: &mut [f64]) {
-    let m = MatRef::from_row_major_slice(a, a.len() / stride, stride);
-    let o = MatMut::from_row_major_slice_mut(&mut out[..stride * stride], stride, stride);
+/// out (row-major, rows `stride` apart) = a^T a over the first `cols`
+/// values of rows of `stride` values, by faer's matrix product (its
+/// register-blocked kernels; a loop over rows with 8 x 8 accumulators does
+/// not vectorize: measured 2x slower). The padding is left out: at P = 7,
+/// RGB, 11 x 11 entries instead of 16 x 16.
+fn gram(a: &[f64], stride: usize, cols: usize, out: &mut [f64]) {
+    let rows = a.len() / stride;
+    let m = MatRef::from_row_major_slice_with_stride(a, rows, cols, stride);
+    let o = MatMut::from_row_major_slice_with_stride_mut(out, cols, cols, stride);
     matmul(o, Accum::Replace, m.transpose(), m, 1.0, Par::Seq);
 }
 
@@ -141,15 +144,19 @@ mod tests {
         let mut rng = crate::rng::SplitMix64(7);
         for s in [8, 16] {
             let a: Vec<f64> = (0..961 * s).map(|_| rng.next_unit() - 0.3).collect();
+            let cols = s - 3;
             let mut out = vec![f64::NAN; MAX_STRIDE * MAX_STRIDE];
-            gram(&a, s, &mut out);
+            gram(&a, s, cols, &mut out);
             let want = plain(&a, s);
             let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            for (i, (x, y)) in out[..s * s].iter().zip(&want).enumerate() {
-                assert!(
-                    (x - y).abs() <= 1e-13 * scale,
-                    "stride {s}, entry {i}: {x} vs {y}"
-                );
+            for i in 0..cols {
+                for j in 0..cols {
+                    let (x, y) = (out[i * s + j], want[i * s + j]);
+                    assert!(
+                        (x - y).abs() <= 1e-13 * scale,
+                        "stride {s}, ({i}, {j}): {x} vs {y}"
+                    );
+                }
             }
         }
     }

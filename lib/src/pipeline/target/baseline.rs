@@ -1,5 +1,6 @@
-//! A baseline's part of a search: a bisection over its ranks (a file's
-//! error falls and its size grows with the rank), each probe one fit.
+//! A baseline's part of a search over its ranks (a file's error falls and
+//! its size grows with the rank), each probe one fit: for an error target
+//! upwards from the lowest rank, for a size a bisection.
 
 use std::path::Path;
 
@@ -32,12 +33,16 @@ pub(super) struct Search {
     pub beat: Option<u64>,
 }
 
-/// A baseline's rank for a target, by bisection over `ranks`: for an
-/// error target the lowest rank meeting it (the smallest file that does),
-/// for a size the highest rank within it (the most accurate). Each probe
-/// is one fit, quantized like the file (HALS: one pass per iteration). For
-/// an error target, a rank that misses it with a file of `beat` bytes or
-/// more ends the search (higher ranks make larger files still).
+/// A baseline's rank for a target: for an error target the lowest rank
+/// meeting it (the smallest file that does), trying the ranks upwards; for
+/// a size the highest rank within it (the most accurate), by bisection.
+/// Each probe is one fit, quantized like the file (HALS: one pass per
+/// iteration). Upwards, because low ranks are the cheap fits (on the
+/// 720 MB benchmark dataset rank 1 converged in 4 iterations, rank 2 in
+/// 35) and an error target is usually met low: a bisection started at
+/// the middle rank paid for the expensive fit first. For an error target,
+/// a rank that misses it with a file of `beat` bytes or more ends the
+/// search (higher ranks make larger files still).
 pub(super) fn choice(
     data: &dyn RowSource,
     goal: Target,
@@ -60,10 +65,7 @@ pub(super) fn choice(
         passes: 0,
         bytes_read: 0,
     };
-    let (mut lo, mut hi) = (0, ranks.len());
-    while lo < hi {
-        let mid = (lo + hi) / 2;
-        let k = ranks[mid];
+    let probe = |k: usize, run: &mut Run| -> Result<(NmfModel, u64, bool)> {
         progress.stage(&format!("{} rank {k}", method.name()));
         let opts = NmfOptions {
             method,
@@ -84,21 +86,33 @@ pub(super) fn choice(
             Target::MaxBytes(limit) => bytes <= limit,
             _ => meets(goal, &model.header.fit),
         };
-        // error: the first rank that meets it; size: the last that fits
-        match (goal, ok) {
-            (Target::MaxBytes(_), true) => {
-                lo = mid + 1;
+        Ok((model, bytes, ok))
+    };
+    if goal.is_error() {
+        for &k in ranks {
+            let (model, bytes, ok) = probe(k, &mut run)?;
+            if ok {
                 run.model = Some(model);
                 run.bytes = bytes;
+                break;
             }
-            (Target::MaxBytes(_), false) => hi = mid,
-            (_, true) => {
-                hi = mid;
-                run.model = Some(model);
-                run.bytes = bytes;
+            if beat.is_some_and(|b| bytes >= b) {
+                break;
             }
-            (_, false) if beat.is_some_and(|b| bytes >= b) => break,
-            (_, false) => lo = mid + 1,
+        }
+        return Ok(run);
+    }
+    // a size: the last rank that fits
+    let (mut lo, mut hi) = (0, ranks.len());
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        let (model, bytes, ok) = probe(ranks[mid], &mut run)?;
+        if ok {
+            lo = mid + 1;
+            run.model = Some(model);
+            run.bytes = bytes;
+        } else {
+            hi = mid;
         }
     }
     Ok(run)
