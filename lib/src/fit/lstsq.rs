@@ -51,7 +51,10 @@ impl Factor<'_> {
 }
 
 impl RowFitter {
+    /// A fitter for rows of `offsets` values of `channels` channels at
+    /// `degree` (at most 32, as `CompressOptions` checks).
     pub fn new(offsets: usize, channels: usize, degree: usize) -> Self {
+        assert!(degree < MAX_COEFFICIENTS, "degree {degree} above 32");
         let cols = degree + 1 + channels;
         RowFitter {
             channels,
@@ -179,9 +182,14 @@ impl RowFitter {
         // ||R11 b - R12_c||^2 + ||R22_c||^2, so candidate solutions are
         // judged by that, after rounding, at (P+1)^2 cost each.
         let rounded_misfit = |ch: usize, b: &[f64]| -> f64 {
+            // each coefficient rounded once, not once per row of R
+            let mut rounded = [0.0f64; MAX_COEFFICIENTS];
+            for (r, &x) in rounded.iter_mut().zip(b) {
+                *r = round(x);
+            }
             (0..m)
                 .map(|i| {
-                    let fitted: f64 = (i..np).map(|j| qr.r(i, j) * round(b[j])).sum();
+                    let fitted: f64 = (i..np).map(|j| qr.r(i, j) * rounded[j]).sum();
                     (fitted - qr.r(i, top + ch)).powi(2)
                 })
                 .sum()
@@ -296,6 +304,9 @@ impl RowFitter {
         Ok(error(beta))
     }
 }
+
+/// Coefficients per channel at most: degree 32 (`CompressOptions::check`).
+const MAX_COEFFICIENTS: usize = 33;
 
 /// Unit roundoff of f32, the precision coefficients are stored in.
 const F32_ROUNDING: f64 = f32::EPSILON as f64 * 0.5;
