@@ -394,6 +394,7 @@ fn the_projection_predicts_the_error_a_quantized_file_decodes_to() {
         terms: 6,
         u_budget: Some(budget * pipeline::EXIT_U_SHARE),
         file_budget,
+        basis: None,
         mem_budget: 1 << 30,
     };
     let fit = |file_budget| {

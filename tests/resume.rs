@@ -319,10 +319,12 @@ fn forged_checkpoints_with_valid_checksums_are_refused_naming_the_file() {
     );
 }
 
-/// With exit terms that gain more than the first round assumes, the run
-/// fits the Tucker terms twice (docs/guarantees.md); an interruption in
-/// either round, resumed under another budget, writes the uninterrupted
-/// file's bytes.
+/// With exit terms the first round's share of the budget comes from the
+/// basis chosen before the fit (from the solver's factors: a resumed run
+/// chooses the same); an interruption anywhere, resumed under another
+/// budget, writes the uninterrupted file's bytes. The exit terms here gain
+/// far more than the old fixed guess (0.5) assumed, which took a second
+/// round; the prediction makes it one.
 #[test]
 fn exit_term_rounds_resume_to_the_same_bytes_under_another_budget() {
     let dir = tempfile::tempdir().unwrap();
@@ -338,14 +340,14 @@ fn exit_term_rounds_resume_to_the_same_bytes_under_another_budget() {
     };
     let (reference, _) = pipeline::compress(&src, &opts, &common::hidden()).unwrap();
     let q = reference.header.quantization.clone().unwrap();
-    assert_eq!(q.rounds, 2, "this case needs a second round");
+    assert_eq!(q.rounds, 1, "the predicted gain makes one round enough");
     assert!(q.added_mse_fraction <= q.budget);
     let reference = model_bytes(&reference, dir.path(), "ref.sssf");
     let other = CompressOptions {
         mem_budget: 64 << 20,
         ..opts.clone()
     };
-    let (mut stops, mut in_round_two) = (0, 0);
+    let mut stops = 0;
     for after in (1..).step_by(3) {
         let path = dir.path().join(format!("r{after}.ckpt"));
         let ckpt = checkpointer(&path, &src, &opts).stop_after(after);
@@ -357,9 +359,6 @@ fn exit_term_rounds_resume_to_the_same_bytes_under_another_budget() {
         stops += 1;
         let ckpt = checkpointer(&path, &src, &other);
         let resume = ckpt.load().unwrap();
-        if resume.record.meta["round"]["number"] == 2 {
-            in_round_two += 1;
-        }
         let (model, _) =
             pipeline::compress_resumable(&src, &other, &common::hidden(), &ckpt, Some(resume))
                 .unwrap();
@@ -369,8 +368,4 @@ fn exit_term_rounds_resume_to_the_same_bytes_under_another_budget() {
         );
     }
     assert!(stops >= 4, "{stops} interruptions tried");
-    assert!(
-        in_round_two >= 1,
-        "none of {stops} interruptions fell in the second round"
-    );
 }

@@ -169,14 +169,20 @@ pub fn compress_resumable(
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
     let stop = || ckpt.interrupted();
+    // the exit terms' basis, from the factors (so a resumed run chooses
+    // the same), and the gain it predicts for the first round's share
+    let early_start = Instant::now();
+    let early = exit_fit::early_basis(source, &factors, opts)?;
+    let early_seconds = early_start.elapsed().as_secs_f64();
     let mut round = match &fit_resume {
         Some(r) => r.round(),
-        None => first_round(opts),
+        None => first_round(opts, early.as_ref().map(|e| e.gain)),
     };
     let mut fit_resume = fit_resume;
     let mut exit = exit_fit::ExitStats::default();
     let mut stages = StageSeconds {
         solve: solver_seconds,
+        exit_basis: early_seconds,
         ..Default::default()
     };
     let model = loop {
@@ -201,6 +207,7 @@ pub fn compress_resumable(
             terms: opts.exit_terms,
             u_budget: opts.quantize.map(|b| b * EXIT_U_SHARE),
             file_budget: opts.quantize,
+            basis: early.as_ref().map(|e| e.v.as_slice()),
             mem_budget: opts.mem_budget,
         };
         let (model, stats) = exit_fit::fit_with(model, source, &request, progress, &stop)?;
@@ -254,18 +261,28 @@ pub fn compress_resumable(
 
 /// What the first fitting pass of a compression quantizes to: the file's
 /// budget, or with exit terms the Tucker terms' share of it measured
-/// against the *final* error, which the exit terms lower: first guessed
-/// at [`FIRST_EXIT_GAIN`] of the Tucker terms' own error.
-pub(crate) fn first_round(opts: &CompressOptions) -> fit_pass::Round {
+/// against the *final* error, which the exit terms lower by `gain` (as
+/// the early basis predicts it, [`exit_fit::early_basis`], at least
+/// [`LEAST_GAIN`]; the prediction runs low, so it is taken as it is,
+/// where a second round takes 90% of the measured gain), else as
+/// [`tucker_share`] guesses it.
+pub(crate) fn first_round(opts: &CompressOptions, gain: Option<f64>) -> fit_pass::Round {
     let budget = opts.quantize.map(|b| {
         if opts.exit_terms > 0 {
-            tucker_share(b)
+            match gain {
+                Some(gain) => b * (1.0 - EXIT_U_SHARE) * gain.max(LEAST_GAIN),
+                None => tucker_share(b),
+            }
         } else {
             b
         }
     });
     fit_pass::Round { number: 1, budget }
 }
+
+/// The least gain a first round assumes: a sample whose errors the exit
+/// terms almost remove would otherwise leave the Tucker terms no budget.
+const LEAST_GAIN: f64 = 0.05;
 
 /// After a round with exit terms: whether the file kept its budget (the
 /// quantized Tucker terms' added error plus the exit terms' rounding,

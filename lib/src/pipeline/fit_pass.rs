@@ -375,32 +375,8 @@ pub fn fit_colours(
         opts.degree + 1,
         opts.terms,
     );
-    let stored: Option<Vec<f32>> = match &factors.coefficients {
-        RowCoefficients::Stored(f) => Some(f.iter().map(|&x| x as f32).collect()),
-        RowCoefficients::Project => None,
-    };
-    let h32: Vec<f32> = factors.h.iter().map(|&x| x as f32).collect();
-    let terms = Terms::new(t, k, &h32, &factors.g);
-    let inv_g: Vec<f64> = factors
-        .g
-        .iter()
-        .map(|&g| if g > 0.0 { 1.0 / g } else { 0.0 })
-        .collect();
-    let h_mat = MatRef::from_row_major_slice(&factors.h, t, k);
-    let pass = FitPass {
-        terms: &terms,
-        inv_g: &inv_g,
-        h: h_mat,
-        aligner: *op.aligner(),
-        stored: stored.as_deref(),
-        dims: (k, c, t),
-        degree: opts.degree,
-        quant: None,
-        // each row's bound is the file's budget (with exit terms the
-        // Tucker terms' own share is smaller: `round.budget`)
-        budget: opts.quantize.unwrap_or(0.0),
-        per_row: false,
-    };
+    let work = RowWork::new(factors, k);
+    let pass = work.pass(factors, *op.aligner(), (k, c, t), opts);
     let mut out = match resumed {
         Some(Resumed(out, _)) => out,
         None => {
@@ -465,7 +441,7 @@ pub fn fit_colours(
             }
             (Some(info), Some(codes), out.f, q.h)
         }
-        _ => (None, None, stored.unwrap_or(out.f), h32),
+        _ => (None, None, work.stored.unwrap_or(out.f), work.h32),
     };
     let header = Header {
         terms: t,
@@ -494,6 +470,64 @@ pub fn fit_colours(
             ..Default::default()
         },
     )
+}
+
+/// What the row work of a fitting pass shares, made from the factors
+/// once: f as the solver stored it (or None: projected per chunk), h in
+/// f32 as the file holds it, the terms the mean is built from, and 1/g.
+pub(super) struct RowWork {
+    pub stored: Option<Vec<f32>>,
+    pub h32: Vec<f32>,
+    terms: Terms,
+    inv_g: Vec<f64>,
+}
+
+impl RowWork {
+    pub fn new(factors: &Factors, offsets: usize) -> Self {
+        let stored = match &factors.coefficients {
+            RowCoefficients::Stored(f) => Some(f.iter().map(|&x| x as f32).collect()),
+            RowCoefficients::Project => None,
+        };
+        let h32: Vec<f32> = factors.h.iter().map(|&x| x as f32).collect();
+        let terms = Terms::new(factors.terms, offsets, &h32, &factors.g);
+        let inv_g = factors
+            .g
+            .iter()
+            .map(|&g| if g > 0.0 { 1.0 / g } else { 0.0 })
+            .collect();
+        RowWork {
+            stored,
+            h32,
+            terms,
+            inv_g,
+        }
+    }
+
+    /// The unquantized row work of a fitting pass with `opts` over rows
+    /// of `dims` (offsets, channels, terms).
+    pub fn pass<'a>(
+        &'a self,
+        factors: &'a Factors,
+        aligner: crate::preprocess::Aligner,
+        dims: (usize, usize, usize),
+        opts: &CompressOptions,
+    ) -> FitPass<'a> {
+        FitPass {
+            terms: &self.terms,
+            inv_g: &self.inv_g,
+            h: MatRef::from_row_major_slice(&factors.h, factors.terms, dims.0),
+            aligner,
+            stored: self.stored.as_deref(),
+            dims,
+            degree: opts.degree,
+            quant: None,
+            // each row's bound is the file's budget (with exit terms the
+            // Tucker terms' own share is smaller: `round.budget`)
+            budget: opts.quantize.unwrap_or(0.0),
+            per_row: false,
+            keep_recon: false,
+        }
+    }
 }
 
 /// Fitting passes a quantized fit makes at most to meet its budget.

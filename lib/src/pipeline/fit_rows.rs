@@ -44,6 +44,9 @@ pub(super) struct FitChunk {
     /// on a sample.
     pub row_errors: Vec<(f64, f64)>,
     pub row_slopes: Vec<f64>,
+    /// With [`FitPass::keep_recon`]: every row as the file decodes it
+    /// (rows x K·C).
+    pub recon: Vec<f32>,
 }
 
 /// The fitting pass's per-chunk work, with what every chunk shares.
@@ -67,6 +70,9 @@ pub(super) struct FitPass<'a> {
     /// Unquantized: whether to keep each row's figures (`row_errors`,
     /// `row_slopes`: the step chooser's sample wants them, the pass not).
     pub per_row: bool,
+    /// Whether to keep every row's reconstruction (`recon`: the exit
+    /// terms' early basis wants it).
+    pub keep_recon: bool,
 }
 
 /// Per-row work space of the fitting pass.
@@ -128,6 +134,7 @@ impl FitPass<'_> {
             unmet: 0,
             row_errors: Vec::new(),
             row_slopes: Vec::new(),
+            recon: Vec::new(),
         };
         let mut w = Work {
             scratch: RowScratch::new(k, self.degree),
@@ -159,6 +166,9 @@ impl FitPass<'_> {
                     let b = &mut out.beta[r * c * np..(r + 1) * c * np];
                     self.fit_row(raw, align, f_row, &mut w, b)?;
                     let sums = out.errors.add_row(raw, &w.recon);
+                    if self.keep_recon {
+                        out.recon.extend_from_slice(&w.recon);
+                    }
                     if self.per_row {
                         out.row_errors.push(sums);
                         let slope = if align.is_zero() {
@@ -186,6 +196,9 @@ impl FitPass<'_> {
                     out.refined += (out.codes.row_exp[r] > 0) as u64;
                     out.unmet += (!fitted.met) as u64;
                     out.errors.add_row(raw, &w.recon);
+                    if self.keep_recon {
+                        out.recon.extend_from_slice(&w.recon);
+                    }
                 }
             }
         }

@@ -52,26 +52,31 @@ struct Sample<'s> {
 /// Rows per piece of the sample.
 const PIECE: usize = 64;
 
+/// `count` of the rows 0..n, sorted: row i·s mod n for a stride s near
+/// n/φ that shares no factor with n (so the rows differ, and fall in every
+/// column; a stride of n/count would see only a few columns of a grid).
+pub(super) fn spread_rows(n: usize, count: usize) -> Vec<usize> {
+    let gcd = |mut a: usize, mut b: usize| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    let mut stride = ((n as f64 * 0.618_033_988_749_895) as usize).max(1);
+    while gcd(stride, n) != 1 {
+        stride += 1;
+    }
+    let mut rows: Vec<usize> = (0..count.min(n)).map(|i| i * stride % n).collect();
+    rows.sort_unstable();
+    rows
+}
+
 impl<'s> Sample<'s> {
-    /// `count` rows of `source`: row i·s mod N for a stride s near N/φ
-    /// that shares no factor with N (so the rows differ, and fall in every
-    /// column; a stride of N/count would see only a few columns of a
-    /// grid). At most `memory` bytes of pieces are fitted at once.
+    /// `count` rows of `source` ([`spread_rows`]). At most `memory` bytes
+    /// of pieces are fitted at once.
     fn new(source: &'s dyn RowSource, count: usize, memory: u64) -> Self {
         let shape = source.shape();
-        let n = shape.rows();
-        let gcd = |mut a: usize, mut b: usize| {
-            while b != 0 {
-                (a, b) = (b, a % b);
-            }
-            a
-        };
-        let mut stride = ((n as f64 * 0.618_033_988_749_895) as usize).max(1);
-        while gcd(stride, n) != 1 {
-            stride += 1;
-        }
-        let mut rows: Vec<usize> = (0..count).map(|i| i * stride % n).collect();
-        rows.sort_unstable();
+        let rows = spread_rows(shape.rows(), count);
         let piece_bytes = (PIECE * (shape.row_len() * 4 + shape.offsets() * 24 + 64)) as u64;
         let parallel =
             ((memory / piece_bytes.max(1)) as usize).clamp(1, rayon::current_num_threads());
@@ -204,6 +209,7 @@ pub(super) fn choose(
     // unquantized: the error to compare with, and the codes' magnitudes
     let plain = sample.fit(&FitPass {
         per_row: true,
+        keep_recon: false,
         ..*pass
     })?;
     let errors0 = merged(&plain, |c| &c.errors);

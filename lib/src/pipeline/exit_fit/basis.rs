@@ -9,6 +9,10 @@ use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
 use crate::model::Model;
 
+/// Reconstructs the block of consecutive rows `first..` of one light row
+/// (their data the second argument) into the third.
+pub(super) type Reconstruct<'a> = dyn FnMut(usize, &[f32], &mut [f32]) -> Result<()> + 'a;
+
 /// Side of a square patch of exit points in a sample.
 pub(super) const PATCH: usize = 32;
 
@@ -65,11 +69,29 @@ impl Sample {
         }
     }
 
-    /// The error vectors of the points of `patches`.
+    /// The error vectors of the points of `patches`: `model`'s.
     pub(super) fn of(
         model: &Model,
         source: &dyn RowSource,
         patches: &[(usize, usize, usize, usize)],
+    ) -> Result<Self> {
+        let mut scratch = model.scratch();
+        let len = source.shape().row_len();
+        Self::from_rows(source, patches, &mut |first, _raw, recon| {
+            for (i, row) in recon.chunks_exact_mut(len).enumerate() {
+                model.reconstruct_row(first + i, &mut scratch, row);
+            }
+            Ok(())
+        })
+    }
+
+    /// The error vectors of the points of `patches`, each block of rows
+    /// (consecutive rows `first..` of one light row, their data `raw`)
+    /// reconstructed into `recon` by `reconstruct`.
+    pub(super) fn from_rows(
+        source: &dyn RowSource,
+        patches: &[(usize, usize, usize, usize)],
+        reconstruct: &mut Reconstruct<'_>,
     ) -> Result<Self> {
         let shape = source.shape();
         let kc = shape.offsets() * shape.channels();
@@ -77,7 +99,7 @@ impl Sample {
         let mut vectors = Mat::<f64>::zeros(points, kc);
         let mut at = 0;
         for &(y0, x0, ph, pw) in patches {
-            patch_vectors(model, source, (y0, x0, ph, pw), &mut vectors, at)?;
+            patch_vectors(source, (y0, x0, ph, pw), &mut vectors, at, reconstruct)?;
             at += ph * pw;
         }
         Ok(Sample { vectors })
@@ -86,13 +108,14 @@ impl Sample {
 
 /// The error vectors of the exit points (y0.., x0..) of a ph x pw patch,
 /// into rows `first..` of `out` (row-major over the patch), reading the
-/// rows around it.
+/// rows around it a light row at a time and reconstructing them with
+/// `reconstruct` (see [`Sample::from_rows`]).
 pub(super) fn patch_vectors(
-    model: &Model,
     source: &dyn RowSource,
     (y0, x0, ph, pw): (usize, usize, usize, usize),
     out: &mut Mat<f64>,
     first: usize,
+    reconstruct: &mut Reconstruct<'_>,
 ) -> Result<()> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
@@ -103,13 +126,13 @@ pub(super) fn patch_vectors(
     let (ey0, ey1) = (y0.saturating_sub(kh - 1 - ry), (y0 + ph + ry).min(h));
     let (ex0, ex1) = (x0.saturating_sub(kw - 1 - rx), (x0 + pw + rx).min(w));
     let mut raw = vec![0.0f32; (ex1 - ex0) * len];
-    let mut recon = vec![0.0f32; len];
-    let mut scratch = model.scratch();
+    let mut recon = vec![0.0f32; (ex1 - ex0) * len];
     for iy in ey0..ey1 {
         source.read_rows(iy * w + ex0, &mut raw)?;
+        reconstruct(iy * w + ex0, &raw, &mut recon)?;
         for ix in ex0..ex1 {
             let row = &raw[(ix - ex0) * len..(ix - ex0 + 1) * len];
-            model.reconstruct_row(iy * w + ix, &mut scratch, &mut recon);
+            let recon = &recon[(ix - ex0) * len..(ix - ex0 + 1) * len];
             for dy in 0..kh {
                 let oy = (iy + dy) as i64 - ry as i64;
                 if oy < y0 as i64 || oy >= (y0 + ph) as i64 {

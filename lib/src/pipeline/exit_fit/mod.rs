@@ -20,10 +20,12 @@
 //! exit terms lower its error.
 
 mod basis;
+mod early;
 mod project;
 mod solve;
 
 use basis::{Sample, basis};
+pub use early::{EarlyBasis, early_basis};
 use project::project;
 use solve::{Grams, quantize_u, quantize_v, solve};
 
@@ -58,7 +60,7 @@ pub struct ExitStats {
 
 /// What [`fit_with`] is asked for beyond the model and the data.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct Request {
+pub struct Request<'a> {
     /// S, the exit terms.
     pub terms: usize,
     /// u's share of the quantization budget (see [`fit`]).
@@ -71,6 +73,9 @@ pub struct Request {
     /// returned without the measuring pass, its header's figures the
     /// projection's (`ExitStats::measured` false).
     pub file_budget: Option<f64>,
+    /// v chosen before the fit ([`early_basis`]), used instead of
+    /// choosing it from this model's errors.
+    pub basis: Option<&'a [f64]>,
     pub mem_budget: u64,
 }
 
@@ -108,7 +113,7 @@ pub fn fit(
 pub fn fit_with(
     model: Model,
     source: &dyn RowSource,
-    request: &Request,
+    request: &Request<'_>,
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Model, ExitStats)> {
@@ -138,10 +143,23 @@ pub fn fit_with(
             ),
         });
     }
-    let sample = Sample::of(&model, source, &patches)?;
-    stats.sample_points = sample.vectors.nrows();
-    let mut v = basis(&sample.vectors, terms)?;
-    drop(sample);
+    let mut v = match request.basis {
+        Some(v) => {
+            if v.len() != kc * terms {
+                return Err(Error::Numeric {
+                    stage: "exit terms",
+                    detail: format!("a basis of {} values for {kc} x {terms}", v.len()),
+                });
+            }
+            stats.sample_points = points;
+            v.to_vec()
+        }
+        None => {
+            let sample = Sample::of(&model, source, &patches)?;
+            stats.sample_points = sample.vectors.nrows();
+            basis(&sample.vectors, terms)?
+        }
+    };
     stop()?;
     stats.basis_seconds = clock.elapsed().as_secs_f64();
     let clock = std::time::Instant::now();
@@ -267,7 +285,7 @@ struct Over {
 /// kept, and the measuring pass decides as always).
 fn clearly_over(
     model: &Model,
-    request: &Request,
+    request: &Request<'_>,
     predicted_sse: f64,
     paper_sse: f64,
     before_u: f64,

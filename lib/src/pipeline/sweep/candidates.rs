@@ -168,7 +168,7 @@ impl Sweep {
             &op,
             &factors,
             &opts,
-            crate::pipeline::compress::first_round(&opts),
+            crate::pipeline::compress::first_round(&opts, None),
             source,
             &Checkpointer::disabled(never),
             None,
