@@ -137,7 +137,7 @@ def main():
         cells = []
         for name in configs:
             v = medians[name]["stages"][k]
-            cells.append(f"{v:.3f} s, {v / rows * 1e6:.1f} us/row" + (f", {size / v / 1e9:.2f} GB/s" if v > 0 else ""))
+            cells.append("-" if v < 1e-3 else f"{v:.3f} s, {v / rows * 1e6:.1f} us/row, {size / v / 1e9:.2f} GB/s")
         print(f"| {k} | " + " | ".join(cells) + " |")
     print("| passes | " + " | ".join(str(medians[n]["passes"]) for n in configs) + " |")
     gemm = gemm_rate()
