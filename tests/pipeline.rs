@@ -381,3 +381,48 @@ fn the_library_s_search_is_the_one_compress_runs() {
         "RMSE {got:e} over the target {x:e}"
     );
 }
+
+/// `stages` accounts for the run: its stages' wall seconds add up to no
+/// more than the run's, the fitting passes are the passes after the
+/// solver's, a stage that did not run took no time, and the work inside
+/// the passes was counted.
+#[test]
+fn stage_times_account_for_the_run() {
+    let data = Synthetic::new((32, 32), (9, 9), 3, Pattern::Veins(3.0));
+    for exit_terms in [0, 4] {
+        let opts = CompressOptions {
+            terms: 4,
+            degree: 2,
+            exit_terms,
+            quantize: Some(0.02),
+            solver: Solver::Gram,
+            ..Default::default()
+        };
+        let (model, stats) = pipeline::compress(&data, &opts, &hidden()).unwrap();
+        let st = &stats.stages;
+        let parts = st.solve
+            + st.choose_steps
+            + st.fit
+            + st.exit_basis
+            + st.exit_projection
+            + st.exit_measure;
+        assert!(
+            parts <= stats.seconds * 1.001 + 1e-4,
+            "{parts} of {} s",
+            stats.seconds
+        );
+        // gram: one solver pass; the exit stage's passes after the fitting ones
+        let exit_passes = if model.header.exit_terms > 0 { 2 } else { 0 };
+        assert_eq!(
+            st.fitting_passes,
+            stats.passes - 1 - exit_passes,
+            "S = {exit_terms}"
+        );
+        assert!(st.fit > 0.0 && st.solve > 0.0 && st.passes.read_thread_seconds > 0.0);
+        if exit_terms == 0 {
+            assert_eq!(st.exit_projection + st.exit_measure, 0.0);
+        } else {
+            assert!(st.exit_projection > 0.0 && st.exit_measure > 0.0);
+        }
+    }
+}
