@@ -1,7 +1,7 @@
 //! The same triangular factor as [`super::householder`]'s QR of [X | Y],
-//! from the normal equations: the Gram matrix [X | Y]^T [X | Y] in one
-//! read of the matrix, then its Cholesky factorization over the design
-//! columns (R11, R12 = R11^-T X^T Y, and the residuals as the Schur
+//! from the normal equations: the Gram matrix [X | Y]^T [X | Y] (its own
+//! dot products: the same bits on any CPU), then its Cholesky
+//! factorization over the design columns (R11, R12 = R11^-T X^T Y, and the residuals as the Schur
 //! complement's diagonal). About a third of the QR's arithmetic and one
 //! pass over the rows instead of one per reflector.
 //!
@@ -17,8 +17,7 @@
 //! kappa^2 eps <= 1e-8 of its size and a residual by less than 1e-7 of
 //! itself: `tests` check both against the QR.
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
+use multiversion::multiversion;
 
 /// Least fraction of a design column's squared norm outside the span of
 /// the columns before it (a sine of 1e-4).
@@ -30,7 +29,8 @@ pub const SPREAD: f64 = 1e-4;
 /// Least ratio of a target's squared residual to its squared norm.
 pub const RESIDUAL: f64 = 1e-8;
 
-/// Rows of at most this many padded values have a Gram kernel.
+/// Designs of at most this many columns (targets included) go through
+/// the normal equations.
 pub const MAX_STRIDE: usize = 16;
 
 /// The factor of one matrix: R (cols x cols, row-major; rows below the
@@ -38,6 +38,8 @@ pub const MAX_STRIDE: usize = 16;
 pub struct GramFactor {
     cols: usize,
     gram: Vec<f64>,
+    /// The design's columns, contiguous (scratch).
+    columns: Vec<f64>,
     r: Vec<f64>,
     tails: Vec<f64>,
 }
@@ -46,25 +48,39 @@ impl GramFactor {
     pub fn new(cols: usize) -> Self {
         GramFactor {
             cols,
-            gram: vec![0.0; MAX_STRIDE * MAX_STRIDE],
+            gram: vec![0.0; cols * cols],
+            columns: Vec::new(),
             r: vec![0.0; cols * cols],
             tails: vec![0.0; cols],
         }
     }
 
-    /// Whether rows padded to `stride` values have a kernel here.
-    pub fn fits(stride: usize) -> bool {
-        stride == 8 || stride == 16
+    /// Whether a design of `cols` columns (targets included) is narrow
+    /// enough for the normal equations here.
+    pub fn fits(cols: usize) -> bool {
+        cols <= MAX_STRIDE
     }
 
-    /// Factors `a` (rows of `stride` values, the first `cols` used)
-    /// over its first `design` columns; false (nothing usable) where the
-    /// guards refuse, and the caller factors by QR.
-    pub fn factor(&mut self, a: &[f64], stride: usize, design: usize) -> bool {
+    /// Factors the Chebyshev design of `x` (np columns, as
+    /// `RowFitter`'s QR builds it) beside `targets` (K x c, row-major):
+    /// false (nothing usable) where the guards refuse, and the caller
+    /// factors by QR.
+    pub fn factor_design(&mut self, x: &[f64], targets: &[f64], np: usize, c: usize) -> bool {
         let cols = self.cols;
-        debug_assert!(Self::fits(stride) && cols <= stride && design <= cols);
-        gram(a, stride, cols, &mut self.gram);
-        let g = |i: usize, j: usize| self.gram[i * stride + j];
+        debug_assert_eq!(np + c, cols);
+        let rows = x.len();
+        if self.columns.len() != rows * cols {
+            self.columns = vec![0.0; rows * cols];
+        }
+        design_gram(x, targets, np, c, &mut self.columns, &mut self.gram);
+        self.cholesky(np)
+    }
+
+    /// The Cholesky factorization of the Gram matrix over its first
+    /// `design` columns, under the guards.
+    fn cholesky(&mut self, design: usize) -> bool {
+        let cols = self.cols;
+        let g = |i: usize, j: usize| self.gram[i * cols + j];
         let r = &mut self.r;
         let (mut diag_max, mut diag_min) = (0.0f64, f64::INFINITY);
         for i in 0..design {
@@ -111,16 +127,99 @@ impl GramFactor {
     }
 }
 
-/// out (row-major, rows `stride` apart) = a^T a over the first `cols`
-/// values of rows of `stride` values, by faer's matrix product (its
-/// register-blocked kernels; a loop over rows with 8 x 8 accumulators does
-/// not vectorize: measured 2x slower). The padding is left out: at P = 7,
-/// RGB, 11 x 11 entries instead of 16 x 16.
-fn gram(a: &[f64], stride: usize, cols: usize, out: &mut [f64]) {
-    let rows = a.len() / stride;
-    let m = MatRef::from_row_major_slice_with_stride(a, rows, cols, stride);
-    let o = MatMut::from_row_major_slice_with_stride_mut(out, cols, cols, stride);
-    matmul(o, Accum::Replace, m.transpose(), m, 1.0, Par::Seq);
+/// The design's columns into `columns` (the Chebyshev ones, then the
+/// targets'), and their Gram matrix into `out`. Compiled for wide
+/// registers where the CPU has them: the same operations.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn design_gram(
+    x: &[f64],
+    targets: &[f64],
+    np: usize,
+    c: usize,
+    columns: &mut [f64],
+    out: &mut [f64],
+) {
+    let rows = x.len();
+    chebyshev_columns(x, np, columns);
+    for ch in 0..c {
+        let col = &mut columns[(np + ch) * rows..(np + ch + 1) * rows];
+        for (v, y) in col.iter_mut().zip(targets.chunks_exact(c)) {
+            *v = y[ch];
+        }
+    }
+    gram(columns, rows, np + c, out);
+}
+
+/// The Chebyshev columns phi_0 .. phi_{np-1} of t = 2x - 1 into the
+/// first np columns of `columns` (each `x.len()` long), by the recursion
+/// phi_p = 2 t phi_{p-1} - phi_{p-2}: the values `RowFitter`'s design
+/// matrix holds.
+#[inline(always)]
+fn chebyshev_columns(x: &[f64], np: usize, columns: &mut [f64]) {
+    let rows = x.len();
+    for p in 0..np {
+        let (before, rest) = columns.split_at_mut(p * rows);
+        let col = &mut rest[..rows];
+        match p {
+            0 => col.fill(1.0),
+            1 => {
+                for (v, &xi) in col.iter_mut().zip(x) {
+                    *v = 2.0 * xi - 1.0;
+                }
+            }
+            _ => {
+                let prev = &before[(p - 1) * rows..p * rows];
+                let prev2 = &before[(p - 2) * rows..(p - 1) * rows];
+                for (i, v) in col.iter_mut().enumerate() {
+                    let t = 2.0 * x[i] - 1.0;
+                    *v = 2.0 * t * prev[i] - prev2[i];
+                }
+            }
+        }
+    }
+}
+
+/// out (cols x cols, row-major) = C^T C for the `cols` contiguous columns
+/// of `columns` (each `rows` long): each entry one dot product ([`dot`]).
+/// sssfactor's own kernel, not a BLAS product: its sums are the same
+/// sequence of operations on every CPU, so a file does not depend on the
+/// instruction set (tests/portable.rs runs the same binary on a CPU
+/// without AVX; faer's product, tried first, sums in another order there).
+#[inline(always)]
+fn gram(columns: &[f64], rows: usize, cols: usize, out: &mut [f64]) {
+    for j in 0..cols {
+        let cj = &columns[j * rows..(j + 1) * rows];
+        for l in j..cols {
+            let v = dot(cj, &columns[l * rows..(l + 1) * rows]);
+            out[j * cols + l] = v;
+            out[l * cols + j] = v;
+        }
+    }
+}
+
+/// sum_i a_i b_i as 16 running sums (element i into sum i mod 16, the tail
+/// the same way), added pairwise in a fixed order at the end.
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 16];
+    let (ah, at) = a.as_chunks::<16>();
+    let (bh, bt) = b.as_chunks::<16>();
+    for (x, y) in ah.iter().zip(bh) {
+        for l in 0..16 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    for (l, (x, y)) in at.iter().zip(bt).enumerate() {
+        acc[l] += x * y;
+    }
+    let mut width = 16;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            acc[l] += acc[l + width];
+        }
+    }
+    acc[0]
 }
 
 #[cfg(test)]
@@ -142,21 +241,22 @@ mod tests {
     #[test]
     fn the_product_is_the_plain_sums() {
         let mut rng = crate::rng::SplitMix64(7);
-        for s in [8, 16] {
-            let a: Vec<f64> = (0..961 * s).map(|_| rng.next_unit() - 0.3).collect();
-            let cols = s - 3;
-            let mut out = vec![f64::NAN; MAX_STRIDE * MAX_STRIDE];
-            gram(&a, s, cols, &mut out);
-            let want = plain(&a, s);
+        for cols in [5, 8, 11] {
+            let rows = 961;
+            let a: Vec<f64> = (0..rows * cols).map(|_| rng.next_unit() - 0.3).collect();
+            // row-major copy for the plain loop
+            let row_major: Vec<f64> = (0..rows * cols)
+                .map(|i| a[(i % cols) * rows + i / cols])
+                .collect();
+            let mut out = vec![f64::NAN; cols * cols];
+            gram(&a, rows, cols, &mut out);
+            let want = plain(&row_major, cols);
             let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            for i in 0..cols {
-                for j in 0..cols {
-                    let (x, y) = (out[i * s + j], want[i * s + j]);
-                    assert!(
-                        (x - y).abs() <= 1e-13 * scale,
-                        "stride {s}, ({i}, {j}): {x} vs {y}"
-                    );
-                }
+            for (i, (x, y)) in out.iter().zip(&want).enumerate() {
+                assert!(
+                    (x - y).abs() <= 1e-13 * scale,
+                    "{cols} columns, entry {i}: {x} vs {y}"
+                );
             }
         }
     }

@@ -126,15 +126,15 @@ impl RowFitter {
     pub fn factor(&mut self, x: &[f64], targets: &[f64]) {
         let (c, np) = (self.channels, self.degree + 1);
         assert_eq!(x.len(), self.qr.rows(), "one value of x per offset");
-        let (a, stride) = self.qr.rows_mut();
-        by_shape!(np, c, a, stride, x, targets);
         // the normal equations where they are exact enough: more rows than
-        // unknowns, and the guards of `GramFactor::factor`
+        // unknowns, and the guards of `GramFactor::factor_design`
         self.by_gram = self.allow_gram
-            && GramFactor::fits(stride)
             && x.len() > np
-            && self.gram.factor(a, stride, np);
+            && GramFactor::fits(np + c)
+            && self.gram.factor_design(x, targets, np, c);
         if !self.by_gram {
+            let (a, stride) = self.qr.rows_mut();
+            by_shape!(np, c, a, stride, x, targets);
             self.qr.factor(np);
         }
     }
