@@ -1,9 +1,10 @@
 //! The same triangular factor as [`super::householder`]'s QR of [X | Y],
 //! from the normal equations: the Gram matrix [X | Y]^T [X | Y] (its own
 //! dot products: the same bits on any CPU), then its Cholesky
-//! factorization over the design columns (R11, R12 = R11^-T X^T Y, and the residuals as the Schur
-//! complement's diagonal). About a third of the QR's arithmetic and one
-//! pass over the rows instead of one per reflector.
+//! factorization over the design columns (R11, R12 = R11^-T X^T Y, and
+//! the residuals as the Schur complement's diagonal): one read of the
+//! design instead of one per reflector (in a default compress's profile 20.6% of the CPU time
+//! against the QR's 24%: docs/benchmarks.md).
 //!
 //! The normal equations square the design's condition number, so the
 //! factor is used only where that cannot cost accuracy
@@ -31,7 +32,7 @@ pub const RESIDUAL: f64 = 1e-8;
 
 /// Designs of at most this many columns (targets included) go through
 /// the normal equations.
-pub const MAX_STRIDE: usize = 16;
+pub const MAX_COLUMNS: usize = 16;
 
 /// The factor of one matrix: R (cols x cols, row-major; rows below the
 /// design's are unused) and the targets' residuals.
@@ -58,7 +59,7 @@ impl GramFactor {
     /// Whether a design of `cols` columns (targets included) is narrow
     /// enough for the normal equations here.
     pub fn fits(cols: usize) -> bool {
-        cols <= MAX_STRIDE
+        cols <= MAX_COLUMNS
     }
 
     /// Factors the Chebyshev design of `x` (np columns, as

@@ -1,7 +1,7 @@
 //! One row's least-squares problem, solved stably: the triangular factor
 //! R of the design matrix with the targets appended, from the normal
 //! equations where they are well conditioned ([`super::gram`]: the large
-//! majority of rows, at a third of the cost) and from a Householder QR
+//! majority of rows) and from a Householder QR
 //! where they are not ([`super::householder`]), then an SVD (faer) of the
 //! small triangular factor for the minimum-norm solution when the design
 //! is rank deficient (a row whose reconstructed mean takes fewer than
