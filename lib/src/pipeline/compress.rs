@@ -172,6 +172,9 @@ pub fn compress_resumable(
     // the exit terms' basis, from the factors (so a resumed run chooses
     // the same), and the gain it predicts for the first round's share
     let early_start = Instant::now();
+    if opts.exit_terms > 0 {
+        progress.stage("exit terms: basis");
+    }
     let early = exit_fit::early_basis(source, &factors, opts)?;
     let early_seconds = early_start.elapsed().as_secs_f64();
     let mut round = match &fit_resume {
@@ -200,9 +203,8 @@ pub fn compress_resumable(
         )?;
         stages.fit += fit_start.elapsed().as_secs_f64();
         stages.fitting_passes += op.passes() - passes_before;
-        // a round the projection already shows over the budget is not
-        // measured (each round chooses its own basis: a resumed round has
-        // only its own model to choose it from)
+        // every round uses the basis chosen before the fit; a round the
+        // projection already shows over the budget is not measured
         let request = exit_fit::Request {
             terms: opts.exit_terms,
             u_budget: opts.quantize.map(|b| b * EXIT_U_SHARE),
