@@ -218,12 +218,17 @@ fn exit_term_files_round_trip_and_answer_point_queries_bit_for_bit() {
     }
 }
 
+/// The veined-marble preset simulated at 32 x 32 lights, 9 x 9, in `dir`.
+fn veined(dir: &std::path::Path) -> sssfactor::dataset::NpyDataset {
+    let npy = s(&dir.join("v.npy"));
+    simulate("veined-marble", &npy, 32, 9);
+    sssfactor::dataset::NpyDataset::open(std::path::Path::new(&npy)).unwrap()
+}
+
 #[test]
 fn quantized_exit_terms_hold_their_budget_and_shrink_the_file() {
     let tmp = tempfile::tempdir().unwrap();
-    let npy = s(&tmp.path().join("v.npy"));
-    simulate("veined-marble", &npy, 32, 9);
-    let data = sssfactor::dataset::NpyDataset::open(std::path::Path::new(&npy)).unwrap();
+    let data = veined(tmp.path());
     let fit = |quantize: Option<f64>| {
         let (model, _) = pipeline::compress(
             &data,
@@ -377,9 +382,7 @@ fn hard_cases_stay_finite_and_never_worse_with_exit_terms() {
 #[test]
 fn the_projection_predicts_the_error_a_quantized_file_decodes_to() {
     let tmp = tempfile::tempdir().unwrap();
-    let npy = s(&tmp.path().join("v.npy"));
-    simulate("veined-marble", &npy, 32, 9);
-    let data = sssfactor::dataset::NpyDataset::open(std::path::Path::new(&npy)).unwrap();
+    let data = veined(tmp.path());
     let budget = sssfactor::quant::DEFAULT_BUDGET;
     let (model, _) = pipeline::compress(
         &data,

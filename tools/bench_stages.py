@@ -144,8 +144,9 @@ def main():
     cat = cat_seconds(npy)
     summary = medians["default"]
     k = 31 * 31
-    l = summary["T"] + 10
-    products = sum(t["iterations"] for t in summary["terms"][:1])
+    l = summary["T"] + 10  # the block: T plus the default oversampling
+    # krylov's terms share its products: each reports their number
+    products = summary["terms"][0]["iterations"]
     solver_flops = products * 4 * rows * k * l
     print(f"\nLimits: two warm reads (cat) {2 * cat:.3f} s ({size / cat / 1e9:.1f} GB/s); "
           f"numpy f64 GEMM {gemm:.1f} GFLOP/s; the krylov solver's {products} products "

@@ -8,6 +8,7 @@
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::steps::Quantizer;
+use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::fit::RowFitter;
 use crate::metrics::ErrorSums;
@@ -101,6 +102,54 @@ impl FitPass<'_> {
                 .flat_map(|r| r.iter().zip(self.inv_g).map(|(p, ig)| (p * ig) as f32))
                 .collect()
         }
+    }
+
+    /// The rows `rows` of `source`, whose values are `raw` (in that
+    /// order), aligned and fitted: a sample's rows, outside a pass.
+    pub(super) fn fit_raw(
+        &self,
+        source: &dyn RowSource,
+        rows: &[usize],
+        raw: &[f32],
+    ) -> Result<FitChunk> {
+        let shape = source.shape();
+        let (k, len) = (shape.offsets(), shape.row_len());
+        let mut aligned = vec![0.0f64; rows.len() * k];
+        let mut align = Vec::with_capacity(rows.len());
+        let mut mean = vec![0.0f64; k];
+        let name = || source.name();
+        for (i, &row) in rows.iter().enumerate() {
+            align.push(self.aligner.align(
+                &name,
+                shape.row_coords(row),
+                &raw[i * len..(i + 1) * len],
+                &mut mean,
+                &mut aligned[i * k..(i + 1) * k],
+            )?);
+        }
+        let chunk = AlignedChunk {
+            first_row: 0,
+            aligned,
+            align: &align,
+            raw,
+        };
+        self.rows(&chunk, &|r| rows[r])
+    }
+
+    /// The rows `rows` of `source` read one by one, then [`FitPass::fit_raw`];
+    /// returns their values too.
+    pub(super) fn fit_read(
+        &self,
+        source: &dyn RowSource,
+        rows: &[usize],
+    ) -> Result<(Vec<f32>, FitChunk)> {
+        let len = source.shape().row_len();
+        let mut raw = vec![0.0f32; rows.len() * len];
+        for (i, &row) in rows.iter().enumerate() {
+            source.read_rows(row, &mut raw[i * len..(i + 1) * len])?;
+        }
+        let fitted = self.fit_raw(source, rows, &raw)?;
+        Ok((raw, fitted))
     }
 
     /// Every row of a chunk of consecutive rows.

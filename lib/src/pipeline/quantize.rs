@@ -26,7 +26,7 @@ use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::metrics::ErrorSums;
 use crate::metrics::added_fraction;
-use crate::solve::{AlignedChunk, Factors};
+use crate::solve::Factors;
 
 /// The part of the budget the sample aims at (the rest is margin for the
 /// sample's misjudging the whole).
@@ -89,32 +89,8 @@ impl<'s> Sample<'s> {
 
     /// Reads and aligns one piece's rows, and fits them with `pass`.
     fn fit_piece(&self, pass: &FitPass<'_>, piece: usize) -> Result<FitChunk> {
-        let shape = self.source.shape();
-        let (k, len) = (shape.offsets(), shape.row_len());
         let rows = &self.rows[piece * PIECE..((piece + 1) * PIECE).min(self.rows.len())];
-        let mut raw = vec![0.0f32; rows.len() * len];
-        let mut aligned = vec![0.0f64; rows.len() * k];
-        let mut align = Vec::with_capacity(rows.len());
-        let mut mean = vec![0.0f64; k];
-        let name = || self.source.name();
-        for (i, &row) in rows.iter().enumerate() {
-            let out = &mut raw[i * len..(i + 1) * len];
-            self.source.read_rows(row, out)?;
-            align.push(pass.aligner.align(
-                &name,
-                shape.row_coords(row),
-                out,
-                &mut mean,
-                &mut aligned[i * k..(i + 1) * k],
-            )?);
-        }
-        let chunk = AlignedChunk {
-            first_row: 0,
-            aligned,
-            align: &align,
-            raw: &raw,
-        };
-        pass.rows(&chunk, &|r| rows[r])
+        Ok(pass.fit_read(self.source, rows)?.1)
     }
 
     /// The fit of every sample row by `pass`, piece by piece, `parallel`

@@ -27,8 +27,8 @@ use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::pipeline::CompressOptions;
 use crate::pipeline::fit_pass::RowWork;
-use crate::preprocess::{Aligner, RowAlign};
-use crate::solve::{AlignedChunk, Factors};
+use crate::preprocess::Aligner;
+use crate::solve::Factors;
 
 /// The basis a compression's exit terms use, and what it predicts.
 #[derive(Clone, Debug)]
@@ -78,7 +78,6 @@ pub fn early_basis(
         keep_recon: true,
         ..work.pass(factors, aligner, (k, c, factors.terms), opts)
     };
-    let name = || source.name();
     let len = shape.row_len();
     let sample = Sample::from_rows(source, &patches, &mut |first, raw, recon| {
         // the block's rows in pieces, fitted in parallel (each row's fit
@@ -91,27 +90,8 @@ pub fn early_basis(
         let fitted: Result<Vec<Vec<f32>>> = pieces
             .par_iter()
             .map(|&(a, b)| {
-                let raw = &raw[a * len..b * len];
-                let mut aligned = vec![0.0f64; (b - a) * k];
-                let mut mean = vec![0.0f64; k];
-                let mut align: Vec<RowAlign> = Vec::with_capacity(b - a);
-                for (i, row) in raw.chunks_exact(len).enumerate() {
-                    let at = first + a + i;
-                    align.push(aligner.align(
-                        &name,
-                        shape.row_coords(at),
-                        row,
-                        &mut mean,
-                        &mut aligned[i * k..(i + 1) * k],
-                    )?);
-                }
-                let chunk = AlignedChunk {
-                    first_row: first + a,
-                    aligned,
-                    align: &align,
-                    raw,
-                };
-                Ok(pass.chunk(&chunk)?.recon)
+                let at: Vec<usize> = (first + a..first + b).collect();
+                Ok(pass.fit_raw(source, &at, &raw[a * len..b * len])?.recon)
             })
             .collect();
         for ((a, b), rows) in pieces.iter().zip(fitted?) {
@@ -128,7 +108,7 @@ pub fn early_basis(
     } else {
         1.0
     };
-    let off = off_grid_share(source, &pass, &aligner)?;
+    let off = off_grid_share(source, &pass)?;
     let gain = off + (1.0 - off) * on_grid_gain;
     Ok(Some(EarlyBasis {
         v,
@@ -149,39 +129,17 @@ const SPREAD_ROWS: usize = 2048;
 fn off_grid_share(
     source: &dyn RowSource,
     pass: &crate::pipeline::fit_rows::FitPass<'_>,
-    aligner: &Aligner,
 ) -> Result<f64> {
     let shape = source.shape();
     let (h, w) = (shape.h as i64, shape.w as i64);
     let (kh, kw, c) = (shape.kh as i64, shape.kw as i64, shape.channels());
-    let (k, len) = (shape.offsets(), shape.row_len());
+    let len = shape.row_len();
     let rows = crate::pipeline::quantize::spread_rows(shape.rows(), SPREAD_ROWS);
-    let name = || source.name();
     let sums: Result<Vec<(f64, f64)>> = rows
         .par_chunks(PIECE)
         .map(|piece| {
-            let mut raw = vec![0.0f32; piece.len() * len];
-            let mut aligned = vec![0.0f64; piece.len() * k];
-            let mut mean = vec![0.0f64; k];
-            let mut align: Vec<RowAlign> = Vec::with_capacity(piece.len());
-            for (i, &row) in piece.iter().enumerate() {
-                let out = &mut raw[i * len..(i + 1) * len];
-                source.read_rows(row, out)?;
-                align.push(aligner.align(
-                    &name,
-                    shape.row_coords(row),
-                    out,
-                    &mut mean,
-                    &mut aligned[i * k..(i + 1) * k],
-                )?);
-            }
-            let chunk = AlignedChunk {
-                first_row: 0,
-                aligned,
-                align: &align,
-                raw: &raw,
-            };
-            let recon = pass.rows(&chunk, &|r| piece[r])?.recon;
+            let (raw, fitted) = pass.fit_read(source, piece)?;
+            let recon = fitted.recon;
             let (mut off, mut on) = (0.0f64, 0.0f64);
             for (i, &row) in piece.iter().enumerate() {
                 let (iy, ix) = ((row / w as usize) as i64, (row % w as usize) as i64);
