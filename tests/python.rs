@@ -132,7 +132,7 @@ fn the_package_refuses_damaged_and_foreign_files_clearly() {
     let tmp = tempfile::tempdir().unwrap();
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
     let bytes = std::fs::read(&golden).unwrap();
-    let open = "import sys, sssfactor\ntry:\n    sssfactor.open(sys.argv[1])\nexcept sssfactor.FormatError as e:\n    print('\"' + str(e).replace('\"', \"'\") + '\"')\nelse:\n    print('\"opened\"')\n";
+    let open = "import json, sys, sssfactor\ntry:\n    sssfactor.open(sys.argv[1])\nexcept sssfactor.FormatError as e:\n    print(json.dumps(str(e)))\nelse:\n    print(json.dumps('opened'))\n";
     let cases: [(&str, Damage, &str); 4] = [
         (
             "payload.sssf",

@@ -19,7 +19,6 @@ import sys
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
 
 import numpy as np  # noqa: E402
-import zstandard  # noqa: E402
 
 import sssfactor  # noqa: E402
 
@@ -29,8 +28,8 @@ def main():
         sys.exit(__doc__)
     try:
         rd = sssfactor.open(sys.argv[1]).decode()
-    except (sssfactor.FormatError, KeyError, ValueError, zstandard.ZstdError) as e:
-        sys.exit(f"error: {sys.argv[1]}: {e}")
+    except sssfactor.FormatError as e:  # it names the file
+        sys.exit(f"error: {e}")
     np.save(sys.argv[2], rd)
 
 

@@ -1,111 +1,188 @@
-"""The `.sssf` container (docs/format.md, "Container"): the preamble, the
-JSON header, the section table, and each section verified and decoded
-(zstd, byte shuffle, the codes' predictors) into a numpy array."""
+"""The `.sssf` container (docs/format.md, "Container"): the file read with
+a bound, the preamble, the JSON header, the section table checked against
+the header before anything is decompressed, then each section
+decompressed (with a bound), checksummed and unshuffled into a numpy array.
+Every refusal is a FormatError naming the file."""
 
-import json
+import os
+import stat
 import struct
 
 import numpy as np
 import xxhash
 import zstandard
 
+from . import header as hdr
+from .errors import FormatError, TooLarge
+
 MAGIC = b"\x89SSSF\r\n\x1a"
-ELEM = {
-    1: np.dtype("<f4"),
-    2: np.dtype("<f8"),
-    3: np.dtype("<u4"),
-    4: np.dtype("u1"),
-    5: np.dtype("<u2"),
-    6: np.dtype("<u8"),
+MAX_HEADER_LEN = 16 << 20
+MAX_SECTIONS = 64
+DTYPES = {
+    hdr.F32: np.dtype("<f4"),
+    hdr.F64: np.dtype("<f8"),
+    hdr.U32: np.dtype("<u4"),
+    hdr.U8: np.dtype("u1"),
+    hdr.U16: np.dtype("<u2"),
+    hdr.U64: np.dtype("<u8"),
 }
-PREDICTORS = ("none", "left", "lorenzo", "med")
+TYPE_NAMES = {hdr.F32: "F32", hdr.F64: "F64", hdr.U32: "U32", hdr.U8: "U8", hdr.U16: "U16", hdr.U64: "U64"}
 
 
-class FormatError(Exception):
-    """A file that is not a valid `.sssf` file, with what is wrong."""
+def read_file(path, limit):
+    """The bytes of a regular file of at most `limit` bytes. A directory,
+    device, FIFO or socket is refused by name before a byte is read (so
+    /dev/zero cannot fill memory, nor a FIFO hang the open)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as e:
+        raise FormatError(path, e.strerror or str(e)) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+            raise FormatError(path, f"{kind} (a model is a regular .sssf file)")
+        if st.st_size > limit:
+            raise TooLarge(path, f"{st.st_size} bytes, more than max_memory ({limit} bytes)")
+        chunks, got = [], 0
+        while True:
+            chunk = os.read(fd, min(1 << 24, limit + 1 - got))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            got += len(chunk)
+            if got > limit:
+                raise TooLarge(path, f"grew past max_memory ({limit} bytes) while read")
+        return b"".join(chunks)
+    except OSError as e:
+        raise FormatError(path, e.strerror or str(e)) from None
+    finally:
+        os.close(fd)
 
 
-def read_container(data: bytes):
-    """(header dict, {name: numpy array}, {name: filter byte}, major) of a
-    verified container."""
+class Entry:
+    """A section table entry, verified up to its stored checksum."""
+
+    def __init__(self, name, elem, codec, filter, offset, stored_len, raw_len, raw_sum):
+        self.name, self.elem, self.codec, self.filter = name, elem, codec, filter
+        self.offset, self.stored_len, self.raw_len, self.raw_sum = offset, stored_len, raw_len, raw_sum
+
+
+def read_table(path, data):
+    """(header, shape, [Entry], major) of a container whose preamble,
+    header and table are verified and whose sections have the names, types
+    and lengths the header implies; nothing decompressed."""
     if len(data) < 32:
-        raise FormatError(f"{len(data)} bytes: shorter than the 32-byte preamble")
+        raise FormatError(path, f"file is {len(data)} bytes, shorter than the 32-byte preamble")
     if data[:8] != MAGIC:
-        raise FormatError("missing the magic")
+        raise FormatError(path, "missing the \\x89SSSF magic (not an .sssf file)")
     major, minor, header_len, count, _reserved, checksum = struct.unpack_from("<HHIIIQ", data, 8)
     if major not in (1, 2):
-        raise FormatError(f"format version {major}.{minor}")
-    if header_len > 16 << 20 or count > 64:
-        raise FormatError("header or section table too large")
+        raise FormatError(path, f"format version {major}.{minor}; this reader reads version 1.x and 2.x")
+    if header_len > MAX_HEADER_LEN:
+        raise FormatError(path, f"header length {header_len} exceeds {MAX_HEADER_LEN}")
+    if count > MAX_SECTIONS:
+        raise FormatError(path, f"{count} sections exceed the limit of {MAX_SECTIONS}")
     table = 32 + header_len
     end_of_table = table + 64 * count
     if len(data) < end_of_table:
-        raise FormatError("truncated header or table")
+        raise FormatError(
+            path, f"truncated: header and section table need {end_of_table} bytes, the file has {len(data)}"
+        )
     h = xxhash.xxh3_64(data[:24])
     h.update(data[32:end_of_table])
     if h.intdigest() != checksum:
-        raise FormatError("preamble checksum mismatch")
-    header = json.loads(data[32:table].decode("utf-8"))
-    sections, filters, expected_offset = {}, {}, end_of_table
+        raise FormatError(path, "header checksum mismatch (the preamble, header or section table is corrupted)")
+    header = hdr.parse(path, data[32:table])
+    shape = hdr.validate(path, header, major)
+    want = hdr.layout(header, shape)
+    entries, expected_offset = [], end_of_table
     for i in range(count):
         e = data[table + 64 * i : table + 64 * (i + 1)]
-        name = e[:16].rstrip(b"\0").decode("ascii")
-        elem, codec, filters[name] = e[16], e[17], e[18]
-        offset, stored_len, raw_len, raw_sum, stored_sum = struct.unpack_from("<QQQQQ", e, 24)
-        if offset != expected_offset:
-            raise FormatError(f"section {name} at {offset}, expected {expected_offset}")
-        if offset + stored_len > len(data):
-            raise FormatError(f"section {name} truncated")
-        payload = data[offset : offset + stored_len]
-        if xxhash.xxh3_64_intdigest(payload) != stored_sum:
-            raise FormatError(f"section {name}: stored checksum mismatch")
-        if elem not in ELEM:
-            raise FormatError(f"section {name}: element type {elem}")
-        size = ELEM[elem].itemsize
-        if codec == 0:
-            raw = payload
-        elif codec in (1, 2):
-            raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=raw_len)
-            if codec == 2:  # undo the byte shuffle: shuffled[b*n + i] = raw[i*s + b]
-                n = len(raw) // size
-                raw = np.frombuffer(raw, np.uint8).reshape(size, n).T.tobytes()
-        else:
-            raise FormatError(f"section {name}: codec {codec}")
-        if len(raw) != raw_len or xxhash.xxh3_64_intdigest(raw) != raw_sum:
-            raise FormatError(f"section {name}: raw length or checksum mismatch")
-        sections[name] = np.frombuffer(raw, ELEM[elem])
-        expected_offset = offset + stored_len
+        entry = _entry(path, data, i, e, expected_offset, want)
+        entries.append(entry)
+        expected_offset = entry.offset + entry.stored_len
     if expected_offset != len(data):
-        raise FormatError("bytes after the last section")
-    return header, sections, filters, major
+        raise FormatError(path, f"{len(data) - expected_offset} unexpected bytes after the last section")
+    names = [e.name for e in entries]
+    if names != [w[0] for w in want]:
+        raise FormatError(path, f"sections {names}, expected {[w[0] for w in want]}")
+    return header, shape, entries, major
 
 
-def unpredict(residuals, predictor, rows, cols, elems):
-    """The codes of a grid of rows x cols cells of elems codes, from their
-    zigzag-coded residuals under the predictor."""
-    z = residuals.astype(np.uint64)
-    if np.any(z >= np.uint64(1 << 40)):
-        raise FormatError("a residual beyond any code")
-    z = z.astype(np.int64)
-    r = ((z >> 1) ^ -(z & 1)).reshape(rows, cols, elems)
-    if predictor == "none":
-        q = r
-    elif predictor == "left":  # a, or b in the first column
-        q = np.cumsum(r, axis=1)
-        q += np.cumsum(r[:, :1, :], axis=0) - r[:, :1, :]
-    elif predictor == "lorenzo":  # a + b - c: the residuals are a 2-D difference
-        q = np.cumsum(np.cumsum(r, axis=0), axis=1)
-    elif predictor == "med":
-        q = np.zeros_like(r)
-        zero = np.zeros(elems, np.int64)
-        for i in range(rows):
-            for j in range(cols):
-                a = q[i, j - 1] if j > 0 else zero
-                b = q[i - 1, j] if i > 0 else zero
-                c = q[i - 1, j - 1] if i > 0 and j > 0 else zero
-                lo, hi = np.minimum(a, b), np.maximum(a, b)
-                pred = np.where(c >= hi, lo, np.where(c <= lo, hi, a + b - c))
-                q[i, j] = r[i, j] + pred
-    else:
-        raise FormatError(f"predictor {predictor}")
-    return q.reshape(-1)
+def _entry(path, data, i, e, expected_offset, want):
+    """Section i's table entry, checked in the Rust reader's order."""
+    raw_name = e[:16].split(b"\0", 1)[0]
+    try:
+        name = raw_name.decode("utf-8")
+    except UnicodeDecodeError:
+        raise FormatError(path, f"section {i} has a non-UTF-8 name") from None
+    elem, codec, filter_ = e[16], e[17], e[18]
+    if elem not in DTYPES:
+        raise FormatError(path, f"section {name!r} has unknown element type {elem}")
+    offset, stored_len, raw_len, raw_sum, stored_sum = struct.unpack_from("<QQQQQ", e, 24)
+    if offset != expected_offset:
+        raise FormatError(path, f"section {name!r} starts at {offset}, expected {expected_offset}")
+    if offset + stored_len > len(data):
+        raise FormatError(
+            path,
+            f"truncated: section {name!r} needs bytes {offset}..{offset + stored_len} but the file has {len(data)}",
+        )
+    layout = {w[0]: w for w in want}
+    if name not in layout:
+        raise FormatError(path, f"section {name!r}: unknown section")
+    _, want_elem, count = layout[name]
+    if want_elem is None and elem not in hdr.RESIDUALS:
+        raise FormatError(
+            path, f"section {name!r}: element type {TYPE_NAMES[elem]}: a quantized section holds integers"
+        )
+    if want_elem is not None and elem != want_elem:
+        raise FormatError(
+            path, f"section {name!r}: element type {TYPE_NAMES[elem]}, expected {TYPE_NAMES[want_elem]}"
+        )
+    want_raw = count * hdr.SIZE[elem]
+    if raw_len != want_raw:
+        raise FormatError(path, f"section {name!r} holds {raw_len} bytes, the header's shape needs {want_raw}")
+    if xxhash.xxh3_64_intdigest(data[offset : offset + stored_len]) != stored_sum:
+        raise FormatError(path, f"section {name!r} is corrupted (stored checksum mismatch)")
+    if codec not in (0, 1, 2):
+        raise FormatError(path, f"section {name!r} has unknown codec {codec}")
+    if codec == 0 and stored_len != raw_len:
+        raise FormatError(path, f"section {name!r} is stored raw in {stored_len} bytes, expected {raw_len}")
+    return Entry(name, elem, codec, filter_, offset, stored_len, raw_len, raw_sum)
+
+
+def decode_sections(path, data, entries):
+    """{name: numpy array} of the verified entries' sections."""
+    out = {}
+    for e in entries:
+        payload = data[e.offset : e.offset + e.stored_len]
+        raw = payload if e.codec == 0 else _decompress(path, e, payload)
+        if e.codec == 2:  # undo the byte shuffle: shuffled[b*n + i] = raw[i*s + b]
+            size = hdr.SIZE[e.elem]
+            raw = np.frombuffer(raw, np.uint8).reshape(size, -1).T.tobytes()
+        if xxhash.xxh3_64_intdigest(raw) != e.raw_sum:
+            raise FormatError(path, f"section {e.name!r} is corrupted (checksum mismatch)")
+        out[e.name] = np.frombuffer(raw, DTYPES[e.elem])
+    return out
+
+
+def _decompress(path, e, payload):
+    """One section's zstd frames, which must hold exactly raw_len bytes:
+    streamed, so memory follows what the frames really hold, never what
+    their headers claim; one byte more is asked for to notice an overlong
+    section."""
+    try:
+        reader = zstandard.ZstdDecompressor().stream_reader(payload, read_across_frames=True)
+        parts, got = [], 0
+        while got <= e.raw_len:
+            part = reader.read(min(1 << 24, e.raw_len + 1 - got))
+            if not part:
+                break
+            parts.append(part)
+            got += len(part)
+    except zstandard.ZstdError as err:
+        raise FormatError(path, f"section {e.name!r} does not decompress: {err}") from None
+    if got != e.raw_len:
+        raise FormatError(path, f"section {e.name!r} decompresses to {got} bytes or more, expected {e.raw_len}")
+    return b"".join(parts)

@@ -21,6 +21,13 @@ pub enum Raw {
     /// `n` zero bytes, compressed as they stream: a few KB on disk for
     /// gigabytes claimed.
     Zeros(u64),
+    /// A frame holding these bytes whose table entry claims only the first
+    /// `claimed` of them (raw length and checksum of those): a section
+    /// that decompresses to more than it says.
+    Overlong {
+        bytes: Vec<u8>,
+        claimed: usize,
+    },
 }
 
 pub struct Container {
@@ -78,14 +85,20 @@ impl Container {
             .unwrap_or_else(|| panic!("no section {name}"));
         match &mut s.raw {
             Raw::Bytes(b) => b,
-            Raw::Zeros(_) => panic!("{name} is zeros"),
+            _ => panic!("{name} is not plain bytes"),
         }
     }
 
     /// The container's bytes: sections stored raw (codec 0) when `raw`,
     /// else zstd (codec 1); every checksum computed.
     pub fn build(&self, raw: bool) -> Vec<u8> {
-        let header = serde_json::to_vec(&self.header).unwrap();
+        self.build_with_header(&serde_json::to_vec(&self.header).unwrap(), raw)
+    }
+
+    /// [`Container::build`] with `header` as the header's bytes, whatever
+    /// they are (text no JSON value holds: NaN, deep nesting, not UTF-8).
+    pub fn build_with_header(&self, header: &[u8], raw: bool) -> Vec<u8> {
+        let header = header.to_vec();
         let mut payloads = Vec::new();
         let mut entries = Vec::new();
         for s in &self.sections {
@@ -96,6 +109,12 @@ impl Container {
                     let (stored, sum) = zstd_zeros(*n);
                     (stored, *n, sum, 1u8)
                 }
+                Raw::Overlong { bytes, claimed } => (
+                    zstd_of(bytes),
+                    *claimed as u64,
+                    xxh3(&bytes[..*claimed]),
+                    1u8,
+                ),
             };
             entries.push((
                 s,

@@ -7,31 +7,40 @@ use std::time::{Duration, Instant};
 
 use super::cli::{BIN, PATIENCE, ok, run, s};
 
-/// What a run of the binary did: exit status, stderr, and its peak
-/// resident memory (the kernel's high-water mark, from wait4).
+/// What a run of the binary did: exit status, stdout and stderr, and its
+/// peak resident memory (the kernel's high-water mark, from wait4).
 pub struct Measured {
     pub code: Option<i32>,
+    pub stdout: String,
     pub stderr: String,
     pub peak_bytes: u64,
 }
 
-/// Runs `sssfactor ARGS` (stdout discarded), waiting at most PATIENCE.
+/// Runs `sssfactor ARGS`, waiting at most PATIENCE.
+pub fn measured(args: &[&str]) -> Measured {
+    measured_command(Command::new(BIN).args(args))
+}
+
+/// Runs `cmd` (stdout and stderr captured), waiting at most PATIENCE.
 // reaped by wait4 below (which also gives its peak memory), not Child::wait
 #[allow(clippy::zombie_processes)]
-pub fn measured(args: &[&str]) -> Measured {
-    let child = Command::new(BIN)
-        .args(args)
-        .stdout(Stdio::null())
+pub fn measured_command(cmd: &mut Command) -> Measured {
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let pid = child.id() as libc::pid_t;
-    let mut stderr = child.stderr.unwrap();
-    let reader = std::thread::spawn(move || {
-        let mut text = String::new();
-        std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
-        text
-    });
+    let drain = |mut pipe: Box<dyn std::io::Read + Send>| {
+        std::thread::spawn(move || {
+            let mut text = Vec::new();
+            pipe.read_to_end(&mut text).unwrap();
+            String::from_utf8_lossy(&text).into_owned()
+        })
+    };
+    let stdout = drain(Box::new(child.stdout.unwrap()));
+    let stderr = drain(Box::new(child.stderr.unwrap()));
     let start = Instant::now();
     let (status, usage) = loop {
         let mut status = 0;
@@ -51,13 +60,14 @@ pub fn measured(args: &[&str]) -> Measured {
             unsafe {
                 libc::kill(pid, libc::SIGKILL)
             };
-            panic!("{args:?} ran past {PATIENCE:?}");
+            panic!("{cmd:?} ran past {PATIENCE:?}");
         }
         std::thread::sleep(Duration::from_millis(5));
     };
     Measured {
         code: libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status)),
-        stderr: reader.join().unwrap(),
+        stdout: stdout.join().unwrap(),
+        stderr: stderr.join().unwrap(),
         peak_bytes: usage.ru_maxrss as u64 * 1024,
     }
 }

@@ -238,6 +238,17 @@ pub fn python_decoder_available() -> bool {
     ok
 }
 
+/// Fails the test where python3 lacks what the package in python/ needs
+/// (numpy, zstandard, xxhash): for tests that must run wherever the suite
+/// runs (.ci/run installs them).
+#[allow(dead_code)]
+pub fn require_python_decoder() {
+    assert!(
+        python_decoder_available(),
+        "python3 with numpy, zstandard and xxhash is required (pip install ./python)"
+    );
+}
+
 /// The first file named `name` in a folder of the PATH.
 pub fn on_path(name: &str) -> Option<std::path::PathBuf> {
     let path = std::env::var_os("PATH")?;

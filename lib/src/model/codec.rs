@@ -155,9 +155,71 @@ pub(crate) fn read_file(
     Ok((header, sections, sizes))
 }
 
+/// The deepest a header's JSON may nest (objects and arrays, the header
+/// itself the first level; writers nest 4 deep). serde_json limits the
+/// nesting of the keys it reads but not of unknown keys it skips, and a
+/// reader in another language may recurse: docs/format.md fixes one limit.
+pub const MAX_JSON_DEPTH: usize = 64;
+
+/// docs/format.md's limits on a header's JSON beyond the grammar, which
+/// serde_json enforces only for the keys it reads: nesting at most
+/// [`MAX_JSON_DEPTH`] deep, and no `\u` escape of a lone surrogate (every
+/// string, skipped or not, is Unicode text).
+fn json_limits(json: &[u8]) -> std::result::Result<(), String> {
+    let hex = |at: usize| -> Option<u32> {
+        let digits = std::str::from_utf8(json.get(at..at + 4)?).ok()?;
+        u32::from_str_radix(digits, 16).ok()
+    };
+    let (mut depth, mut in_string) = (0usize, false);
+    let mut i = 0;
+    while i < json.len() {
+        let b = json[i];
+        i += 1;
+        if in_string {
+            match b {
+                b'"' => in_string = false,
+                b'\\' if json.get(i) == Some(&b'u') => {
+                    let code = hex(i + 1);
+                    i += 5;
+                    if let Some(high @ 0xD800..=0xDBFF) = code {
+                        let pair = json.get(i..i + 2) == Some(&b"\\u"[..])
+                            && matches!(hex(i + 2), Some(0xDC00..=0xDFFF));
+                        if !pair {
+                            return Err(format!(
+                                "header: a lone surrogate \\u{high:04x} in a string"
+                            ));
+                        }
+                        i += 6;
+                    } else if let Some(low @ 0xDC00..=0xDFFF) = code {
+                        return Err(format!("header: a lone surrogate \\u{low:04x} in a string"));
+                    }
+                }
+                b'\\' => i += 1,
+                _ => {}
+            }
+            continue;
+        }
+        match b {
+            b'"' => in_string = true,
+            b'[' | b'{' => {
+                depth += 1;
+                if depth > MAX_JSON_DEPTH {
+                    return Err(format!(
+                        "header: JSON nested more than {MAX_JSON_DEPTH} deep"
+                    ));
+                }
+            }
+            b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// A model's header from its JSON; a checkpoint's (the same container)
 /// is named as one.
 fn parse_header(json: &[u8]) -> std::result::Result<Header, String> {
+    json_limits(json)?;
     serde_json::from_slice(json).map_err(|e| {
         let format = serde_json::from_slice::<serde_json::Value>(json)
             .ok()
@@ -247,6 +309,20 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
                 q.row_max_bits,
                 crate::quant::ROW_MAX_BITS
             ));
+        } else if h.exit_terms > 0 {
+            if q.exit_v_steps.len() != h.exit_terms {
+                return Err(format!(
+                    "{} exit_v steps for S = {}",
+                    q.exit_v_steps.len(),
+                    h.exit_terms
+                ));
+            }
+            let exit_steps = std::iter::once(&q.exit_u_step).chain(&q.exit_v_steps);
+            if !exit_steps.copied().all(step_ok) {
+                return Err(
+                    "an exit-term quantization step is not a positive finite number".into(),
+                );
+            }
         }
     }
     let s = h.shape();

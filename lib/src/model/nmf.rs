@@ -189,7 +189,10 @@ impl NmfModel {
         if header.quantization.is_some() {
             let (scale, codes) = super::quantized::decode_nmf(path, &header, sections)?;
             Self::check_scale(path, &scale)?;
-            return NmfModel::from_codes(header, codes, scale);
+            let model = NmfModel::from_codes(header, codes, scale)?;
+            // finite codes times a forged step may still overflow f32
+            Self::check_values(path, &model.w, &model.h, &model.scale)?;
+            return Ok(model);
         }
         let sections: Vec<Vec<u8>> = sections.into_iter().map(|s| s.raw).collect();
         let as_f32 = |b: &Vec<u8>| -> Vec<f32> {
@@ -198,25 +201,31 @@ impl NmfModel {
                 .collect()
         };
         let [w, h, scale] = [&sections[0], &sections[1], &sections[2]].map(as_f32);
-        // w, h >= 0 and scale > 0, all finite (docs/format.md)
+        Self::check_values(path, &w, &h, &scale)?;
+        NmfModel::from_parts(header, w, h, scale)
+    }
+
+    /// A read file's values: w, h >= 0 and scale > 0, all finite
+    /// (docs/format.md).
+    fn check_values(path: &Path, w: &[f32], h: &[f32], scale: &[f32]) -> Result<()> {
         // (section, values, what each must satisfy, what a violation is)
-        type Check<'a> = (&'a str, &'a Vec<f32>, fn(f32) -> bool, &'a str);
+        type Check<'a> = (&'a str, &'a [f32], fn(f32) -> bool, &'a str);
         let checks: [Check; 3] = [
             (
                 "w",
-                &w,
+                w,
                 |x| x.is_finite() && x >= 0.0,
                 "a negative or non-finite",
             ),
             (
                 "h",
-                &h,
+                h,
                 |x| x.is_finite() && x >= 0.0,
                 "a negative or non-finite",
             ),
             (
                 "scale",
-                &scale,
+                scale,
                 |x| x.is_finite() && x > 0.0,
                 "a non-positive or non-finite",
             ),
@@ -229,7 +238,7 @@ impl NmfModel {
                 });
             }
         }
-        NmfModel::from_parts(header, w, h, scale)
+        Ok(())
     }
 
     /// A read file's scale: positive and finite (docs/format.md).

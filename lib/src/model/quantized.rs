@@ -243,7 +243,7 @@ pub(super) fn decode(
         .map_err(|_| bad("a version-2 Tucker file has 6 sections (8 with exit terms)".into()))?;
     let as_i32 = |name: &str, v: Vec<i64>| -> Result<Vec<i32>> {
         v.iter()
-            .position(|q| q.abs() > CODE_LIMIT)
+            .position(|q| !(-CODE_LIMIT..=CODE_LIMIT).contains(q))
             .map_or(Ok(()), |i| {
                 Err(bad(format!(
                     "section '{name}': code {i} is {}, beyond ±2^30",

@@ -40,14 +40,16 @@ impl Predictor {
             Predictor::None => 0,
             Predictor::Left if first_column => b,
             Predictor::Left => a,
-            Predictor::Lorenzo => a + b - c,
+            // wrapping: a forged file's residuals may overflow (its codes
+            // are then refused); the same in debug and release builds
+            Predictor::Lorenzo => a.wrapping_add(b).wrapping_sub(c),
             Predictor::Med => {
                 if c >= a.max(b) {
                     a.min(b)
                 } else if c <= a.min(b) {
                     a.max(b)
                 } else {
-                    a + b - c
+                    a.wrapping_add(b).wrapping_sub(c)
                 }
             }
         }
