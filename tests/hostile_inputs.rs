@@ -527,3 +527,60 @@ fn an_unknown_manifest_key_is_never_held() {
     assert_eq!(m.code, Some(0), "{}", m.stderr);
     assert!(m.peak_bytes < MOST, "{} MiB", m.peak_bytes >> 20);
 }
+
+/// A grayscale PNG of `w` x `h` zero pixels, streamed (its samples never
+/// held whole).
+fn png_claiming(path: &Path, w: u32, h: u32) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut enc = png::Encoder::new(file, w, h);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().unwrap();
+    let mut stream = writer.stream_writer().unwrap();
+    let row = vec![0u8; w as usize];
+    for _ in 0..h {
+        std::io::Write::write_all(&mut stream, &row).unwrap();
+    }
+    stream.finish().unwrap();
+}
+
+#[test]
+fn scenes_and_image_maps_that_amplify_are_refused_within_300_mib() {
+    let f = Fixture::new();
+    let example = std::fs::read_to_string(f.path("spot.toml")).unwrap();
+    let (model, out) = (f.p("m.sssf"), f.p("r.exr"));
+    let render = |scene: &str| {
+        measured(&[
+            "render",
+            scene,
+            "--material",
+            &model,
+            "-o",
+            &out,
+            "--mem-budget",
+            "64M",
+        ])
+    };
+    // 2 MiB of empty arrays (a TOML tree is ~100x its text)
+    let arrays = f.p("arrays.toml");
+    std::fs::write(&arrays, format!("zz = [{}]\n{example}", "[],".repeat(700_000))).unwrap();
+    refused_within(&render(&arrays), 1, &["arrays.toml", "more than 1.0 MiB allows"]);
+    // many lights, in a scene small enough to parse
+    let point = "[[light]]\ntype = \"point\"\nposition = [0.5, 0.5, 1.0]\nintensity = [1, 1, 1]\n";
+    let lights = f.p("lights.toml");
+    std::fs::write(&lights, point.repeat(300)).unwrap();
+    refused_within(&render(&lights), 1, &["lights.toml", "300 lights"]);
+    std::fs::write(&lights, point.repeat(200)).unwrap();
+    assert_eq!(render(&lights).code, Some(0), "200 lights render");
+    std::fs::remove_file(&out).unwrap();
+    // a pattern whose PNG claims more pixels than a map may hold
+    png_claiming(&f.path("wide.png"), 1 << 24, 2);
+    let pattern = f.p("pattern.toml");
+    std::fs::write(
+        &pattern,
+        "[[light]]\ntype = \"pattern\"\nimage = \"wide.png\"\nintensity = [1, 1, 1]\n",
+    )
+    .unwrap();
+    refused_within(&render(&pattern), 1, &["wide.png", "16777216 x 2"]);
+    assert!(!Path::new(&out).exists());
+}

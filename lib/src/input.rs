@@ -33,6 +33,13 @@ use crate::error::{Error, Result};
 /// scene): 64 MiB, about ten times the manifest of a 256 x 256-light capture.
 pub const TEXT_LIMIT: u64 = 64 << 20;
 
+/// The most a scene file (TOML) may hold: 1 MiB. A TOML document is
+/// parsed whole into a tree about a hundred times its text (a 1 MiB scene
+/// of empty arrays peaks near 120 MB), so the limit of other text would
+/// let 60 MB of `[]` reach 5 GB; a scene of the most lights a scene may
+/// have ([`crate::render::scene::MAX_LIGHTS`]) is about 20 KB.
+pub const SCENE_LIMIT: u64 = 1 << 20;
+
 /// The files read so far: (device, inode) and the path they were read as.
 static READ: Mutex<Option<HashMap<(u64, u64), PathBuf>>> = Mutex::new(None);
 

@@ -129,6 +129,12 @@ fn intensity_ok(v: &[f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite() && *x >= 0.0)
 }
 
+/// The most lights a scene may hold. Rendering evaluates each at every
+/// supersample of every light point (a 2048 x 2048 material at the default
+/// supersampling, 256 lights: 4.3e9 evaluations, tens of seconds), so a
+/// scene of a million point lights is refused rather than run for hours.
+pub const MAX_LIGHTS: usize = 256;
+
 impl RenderScene {
     /// Reads and checks a scene; `base` resolves pattern image paths.
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
@@ -140,6 +146,13 @@ impl RenderScene {
         let base = path.parent().unwrap_or(Path::new("."));
         if scene.lights.is_empty() {
             return Err(bad("no [[light]]: the sample would be dark".into()));
+        }
+        if scene.lights.len() > MAX_LIGHTS {
+            return Err(bad(format!(
+                "{} lights, more than a scene may hold ({MAX_LIGHTS}): each is evaluated at \
+                 every supersample of every light point",
+                scene.lights.len()
+            )));
         }
         let im = &scene.image;
         if im.supersample == 0 || im.supersample > 16 {
@@ -228,7 +241,7 @@ impl RenderScene {
 
     pub fn open(path: &Path) -> Result<Self> {
         let text =
-            crate::input::read_to_string(path, crate::input::TEXT_LIMIT, "a render scene (TOML)")?;
+            crate::input::read_to_string(path, crate::input::SCENE_LIMIT, "a render scene (TOML)")?;
         Self::parse(path, &text)
     }
 }

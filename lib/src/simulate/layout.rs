@@ -32,6 +32,15 @@ fn turbulence(x: f64, y: f64, seed: u64) -> f64 {
     total
 }
 
+/// The most samples an image map (a layout's, a pattern light's) may
+/// decode to: 64 MiB (a 4096 x 4096 single-channel float EXR, an 8-bit
+/// RGBA PNG of 4096 x 4096). Its first channel is then held as f64, at
+/// most 16 Mi values (128 MiB): a map of 16777216 x 16 pixels in a
+/// 261 KB PNG took 2.47 GB under the 256 MiB limit of capture images.
+pub const MAX_MAP_BYTES: u64 = 64 << 20;
+/// The most pixels an image map may have.
+pub const MAX_MAP_PIXELS: u64 = 1 << 24;
+
 /// The first channel of an image map, in [0, 1]: (width, height, values).
 pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), String> {
     let is_exr = path
@@ -40,7 +49,7 @@ pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), St
     if is_exr {
         let layer = crate::capture::read_first_layer(
             path,
-            crate::capture::Expect::AtMost(crate::capture::MAX_IMAGE_BYTES),
+            crate::capture::Expect::AtMost(MAX_MAP_BYTES),
         )?;
         let first = layer
             .channel_data
@@ -59,12 +68,18 @@ pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), St
     // the header's size is a claim: checked before the buffer is made
     let size = reader
         .output_buffer_size()
-        .filter(|&n| n as u64 <= crate::capture::MAX_IMAGE_BYTES)
+        .filter(|&n| {
+            let info = reader.info();
+            n as u64 <= MAX_MAP_BYTES && info.width as u64 * info.height as u64 <= MAX_MAP_PIXELS
+        })
         .ok_or_else(|| {
             let info = reader.info();
             format!(
-                "the PNG claims {} x {} pixels, more than an image map may hold",
-                info.width, info.height
+                "the PNG claims {} x {} pixels, more than an image map may hold \
+                 ({MAX_MAP_PIXELS} pixels, {} of samples)",
+                info.width,
+                info.height,
+                crate::budget::human(MAX_MAP_BYTES)
             )
         })?;
     let mut buf = vec![0u8; size];

@@ -444,6 +444,6 @@ pub fn load(scene: &str) -> Result<(Scene, String)> {
             ),
         });
     }
-    let text = crate::input::read_to_string(path, crate::input::TEXT_LIMIT, "a scene (TOML)")?;
+    let text = crate::input::read_to_string(path, crate::input::SCENE_LIMIT, "a scene (TOML)")?;
     Ok((Scene::parse(path, &text)?, scene.to_string()))
 }

@@ -117,7 +117,7 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
 
 /// The scene file's text, for a report (it was read and parsed already).
 fn scene_text(path: &Path) -> Result<String> {
-    sssfactor::input::read_to_string(path, sssfactor::input::TEXT_LIMIT, "scene")
+    sssfactor::input::read_to_string(path, sssfactor::input::SCENE_LIMIT, "scene")
 }
 
 /// What `render` reports.
