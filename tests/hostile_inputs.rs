@@ -480,7 +480,11 @@ fn a_file_claiming_many_small_rows_is_held_to_the_budget() {
             m.code,
             m.stderr
         );
-        refused_within(&m, 1, &["--mem-budget 268435456 bytes", "held twice"]);
+        refused_within(
+            &m,
+            1,
+            &["--mem-budget 256.0 MiB is too small", "opened, it holds"],
+        );
         let _ = std::fs::remove_file(&out);
         let _ = std::fs::remove_file(&out_exr);
     }
@@ -563,8 +567,16 @@ fn scenes_and_image_maps_that_amplify_are_refused_within_300_mib() {
     };
     // 2 MiB of empty arrays (a TOML tree is ~100x its text)
     let arrays = f.p("arrays.toml");
-    std::fs::write(&arrays, format!("zz = [{}]\n{example}", "[],".repeat(700_000))).unwrap();
-    refused_within(&render(&arrays), 1, &["arrays.toml", "more than 1.0 MiB allows"]);
+    std::fs::write(
+        &arrays,
+        format!("zz = [{}]\n{example}", "[],".repeat(700_000)),
+    )
+    .unwrap();
+    refused_within(
+        &render(&arrays),
+        1,
+        &["arrays.toml", "more than 1.0 MiB allows"],
+    );
     // many lights, in a scene small enough to parse
     let point = "[[light]]\ntype = \"point\"\nposition = [0.5, 0.5, 1.0]\nintensity = [1, 1, 1]\n";
     let lights = f.p("lights.toml");

@@ -465,3 +465,37 @@ fn sigkill_of_a_baseline_fit_resumes_to_identical_bytes() {
         );
     }
 }
+
+#[test]
+fn a_live_run_s_checkpoint_is_neither_resumed_nor_discarded_by_another() {
+    let s = Setup::new();
+    let out = s.out("live.sssf");
+    let ckpt = PathBuf::from(format!("{out}.ckpt"));
+    let args = s.args(&out, "gram");
+    let (child, mark) = hold(&args, Path::new(&out), Moment::AfterCheckpoint(3));
+    let before = std::fs::read(&ckpt).unwrap();
+    // a second run of the same output, resuming, forcing or neither: each
+    // is told a live run is writing the checkpoint, which stays as it was
+    for extra in [&[][..], &["--resume"], &["--force"]] {
+        let mut again = args.clone();
+        again.extend_from_slice(extra);
+        let said = run(&again);
+        assert_eq!(said.status.code(), Some(1), "{extra:?}");
+        let err = String::from_utf8_lossy(&said.stderr);
+        assert!(
+            err.contains("a running compression of this output"),
+            "{extra:?}: {err}"
+        );
+        assert!(std::fs::read(&ckpt).unwrap() == before, "{extra:?}");
+        assert!(!Path::new(&out).exists());
+    }
+    // the live run goes on to its output
+    std::fs::remove_file(&mark).unwrap();
+    let done = common::cli::finish(child, "the held run");
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    assert!(Path::new(&out).exists() && !ckpt.exists());
+}

@@ -182,6 +182,8 @@ fn a_resume_may_change_the_budget() {
     let ckpt = checkpointer(&path, &src, &opts).stop_after(5);
     let err = pipeline::compress_resumable(&src, &opts, &common::hidden(), &ckpt, None);
     assert!(matches!(err, Err(Error::Interrupted { .. })));
+    // the interrupted run's checkpointer holds its file's lock while it lives
+    drop(ckpt);
     let bigger = CompressOptions {
         mem_budget: 64 << 20,
         ..opts.clone()
@@ -357,6 +359,7 @@ fn exit_term_rounds_resume_to_the_same_bytes_under_another_budget() {
             Err(e) => panic!("stopped after {after} units: {e}"),
         }
         stops += 1;
+        drop(ckpt);
         let ckpt = checkpointer(&path, &src, &other);
         let resume = ckpt.load().unwrap();
         let (model, _) =

@@ -126,6 +126,15 @@ pub enum Error {
     )]
     CheckpointExists { path: PathBuf },
 
+    /// The checkpoint of this output is being written by a live run (it
+    /// holds the file's lock).
+    #[error(
+        "{}: a running compression of this output is writing this checkpoint; wait for it \
+         to finish, or stop it (Ctrl-C) and continue with --resume",
+        path.display()
+    )]
+    CheckpointInUse { path: PathBuf },
+
     /// The run stopped on request (SIGINT, SIGTERM) at the end of a unit of
     /// work, after writing a checkpoint if it keeps them.
     #[error("interrupted{}", match checkpoint {

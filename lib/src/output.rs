@@ -280,11 +280,16 @@ fn rename_into_place(tmp: tempfile::TempPath, dest: &Path, overwrite: bool) -> R
 
 /// Renames a written temporary file over `dest`, its lock held through the
 /// rename.
-fn persist_file(tmp: tempfile::NamedTempFile, dest: &Path, overwrite: bool) -> Result<()> {
+/// Renames `tmp` to `dest`; the file, still open (and locked where it was).
+fn persist_file(
+    tmp: tempfile::NamedTempFile,
+    dest: &Path,
+    overwrite: bool,
+) -> Result<std::fs::File> {
     let renamed = if overwrite {
-        tmp.persist(dest).map(drop)
+        tmp.persist(dest)
     } else {
-        tmp.persist_noclobber(dest).map(drop)
+        tmp.persist_noclobber(dest)
     };
     renamed.map_err(|e| persist_error(dest, e.error))
 }
@@ -328,6 +333,28 @@ pub fn write_atomic_via(
     wrap: impl for<'f> FnOnce(&'f mut std::fs::File) -> Box<dyn Write + 'f>,
     fill: impl FnOnce(&mut dyn Write) -> Result<()>,
 ) -> Result<()> {
+    write_atomic_inner(path, overwrite, wrap, fill, false).map(drop)
+}
+
+/// [`write_atomic`] (never staged in a batch) returning the renamed file,
+/// still open and locked by this process: its lock, held from the
+/// temporary file's creation on, never lapses across the rename (a
+/// checkpoint's writer keeps it: [`crate::checkpoint::in_use`]).
+pub fn write_atomic_kept(
+    path: &Path,
+    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<std::fs::File> {
+    let kept = write_atomic_inner(path, true, |file| Box::new(file), fill, true)?;
+    Ok(kept.expect("a kept write returns its file"))
+}
+
+fn write_atomic_inner(
+    path: &Path,
+    overwrite: bool,
+    wrap: impl for<'f> FnOnce(&'f mut std::fs::File) -> Box<dyn Write + 'f>,
+    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
+    keep: bool,
+) -> Result<Option<std::fs::File>> {
     check_destination(path, overwrite)?;
     // what a killed write to this path left (never a live one's: locked)
     let _ = remove_stale_temps(path);
@@ -358,7 +385,7 @@ pub fn write_atomic_via(
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     // again at the rename: an input may have been opened since the check
     not_an_input(path)?;
-    {
+    if !keep {
         let mut batch = BATCH.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(staged) = batch.as_mut() {
             // the lock stays held with the file until the batch commits
@@ -370,16 +397,16 @@ pub fn write_atomic_via(
                 overwrite,
                 _in_flight: in_flight,
             });
-            return Ok(());
+            return Ok(None);
         }
     }
-    persist_file(tmp, path, overwrite)?;
+    let file = persist_file(tmp, path, overwrite)?;
     drop(in_flight);
     if let Ok(d) = std::fs::File::open(&dir) {
         let _ = d.sync_all();
     }
     crate::pause::at("written", name);
-    Ok(())
+    Ok(keep.then_some(file))
 }
 
 /// The name prefix of the temporary files of writes to `path`.

@@ -54,16 +54,40 @@ fn worded(e: &Error) -> String {
             needed,
             what,
         } => format!(
-            "--mem-budget {budget} bytes is too small: this stage needs at least {needed} bytes \
-             ({what})"
+            "--mem-budget {} is too small: this stage needs at least {needed} bytes, {} \
+             ({what}): run with --mem-budget {} or more",
+            sssfactor::budget::human(*budget),
+            sssfactor::budget::human(*needed),
+            enough(*needed)
         ),
         e => e.to_string(),
     }
 }
 
+/// A `--mem-budget` value of at least `bytes`, as a user would type it:
+/// whole MiB (`349M`), or whole GiB from 16 GiB.
+fn enough(bytes: u64) -> String {
+    const MIB: u64 = 1 << 20;
+    const GIB: u64 = 1 << 30;
+    if bytes >= 16 * GIB {
+        format!("{}G", bytes.div_ceil(GIB))
+    } else {
+        format!("{}M", bytes.div_ceil(MIB).max(1))
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::printable;
+    use super::{enough, printable};
+
+    #[test]
+    fn the_budget_suggested_is_enough_and_typed_as_a_user_would() {
+        assert_eq!(enough(15_716_364), "15M");
+        assert_eq!(enough(15 << 20), "15M");
+        assert_eq!(enough((15 << 20) + 1), "16M");
+        assert_eq!(enough(1), "1M");
+        assert_eq!(enough(20 << 30), "20G");
+    }
 
     #[test]
     fn control_characters_are_shown_not_sent() {

@@ -41,6 +41,15 @@ pub fn read_first_layer(
     let mut reader = std::io::BufReader::new(file);
     let meta = exr::meta::MetaData::read_from_buffered(&mut reader, false)
         .map_err(|e| format!("unreadable or truncated OpenEXR: {e}"))?;
+    // one image is one part: a second part's size is no claim about the
+    // image, and which part a reader would take is not the user's choice
+    if meta.headers.len() > 1 {
+        return Err(format!(
+            "is a multi-part OpenEXR of {} parts; an image here has one part \
+             (save the image alone, e.g. as a single-part EXR)",
+            meta.headers.len()
+        ));
+    }
     for header in meta.headers.iter() {
         let (w, h) = (header.layer_size.width(), header.layer_size.height());
         let samples = (w as u64)

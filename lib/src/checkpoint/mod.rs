@@ -105,6 +105,18 @@ pub struct Checkpointer {
     last_cost: Cell<Duration>,
     units: Cell<u64>,
     stop_after: Option<u64>,
+    /// The checkpoint file this run wrote or loaded last, locked (flock,
+    /// exclusive) while the run lives: another run of the same output sees
+    /// it is in use ([`in_use`]) rather than taking it for an interrupted
+    /// run's. The kernel drops the lock when the process ends, however.
+    held: std::cell::RefCell<Option<std::fs::File>>,
+}
+
+/// Whether a live process holds the checkpoint at `path` (its run is
+/// still writing it). False for a missing file or one nobody locks.
+pub fn in_use(path: &Path) -> bool {
+    std::fs::File::open(path)
+        .is_ok_and(|f| matches!(f.try_lock_shared(), Err(std::fs::TryLockError::WouldBlock)))
 }
 
 impl Checkpointer {
@@ -122,6 +134,23 @@ impl Checkpointer {
             last_cost: Cell::new(Duration::ZERO),
             units: Cell::new(0),
             stop_after: None,
+            held: std::cell::RefCell::new(None),
+        }
+    }
+
+    /// Locks the checkpoint file now at `path` for this run (see `held`);
+    /// refused if another live run holds it.
+    fn hold(&self, path: &Path) -> Result<()> {
+        let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        match file.try_lock() {
+            Ok(()) => {
+                *self.held.borrow_mut() = Some(file);
+                Ok(())
+            }
+            Err(std::fs::TryLockError::WouldBlock) => Err(Error::CheckpointInUse {
+                path: path.to_path_buf(),
+            }),
+            Err(std::fs::TryLockError::Error(e)) => Err(Error::io(path, e)),
         }
     }
 
@@ -225,11 +254,13 @@ impl Checkpointer {
             "sections": sections,
         });
         let header_json = serde_json::to_vec(&header).expect("JSON values serialize");
-        crate::output::write_atomic(path, true, |w| {
+        let kept = crate::output::write_atomic_kept(path, |w| {
             file::write_raw_container(w, &header_json, &record.sections())
                 .map_err(|e| Error::io(path, e))
         })?;
         self.sequence.set(sequence);
+        // the temporary file's lock, now the checkpoint's (see `held`)
+        *self.held.borrow_mut() = Some(kept);
         Ok(())
     }
 
@@ -270,6 +301,8 @@ impl Checkpointer {
         let sequence = int("sequence")?;
         let stage: Stage = serde_json::from_value(header["stage"].clone())
             .map_err(|_| bad(format!("header's stage {} is not a stage", header["stage"])))?;
+        // this run's from now on: another live run's is refused here
+        self.hold(path)?;
         self.sequence.set(sequence);
         Ok(Resume {
             record: Loaded::new(path, stage, header["meta"].clone(), sections),
@@ -282,6 +315,9 @@ impl Checkpointer {
     /// killed write left beside it.
     pub fn remove(&self) -> Result<()> {
         if let Some(path) = &self.path {
+            if self.held.borrow().is_none() && in_use(path) {
+                return Err(Error::CheckpointInUse { path: path.clone() });
+            }
             crate::output::remove_stale_temps(path)?;
             match std::fs::remove_file(path) {
                 Err(e) if e.kind() != std::io::ErrorKind::NotFound => {

@@ -46,6 +46,56 @@ pub(super) fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
     }
 }
 
+/// What opening a file holds beyond its own bytes, at most, from its
+/// verified table: its sections decompressed, and the model built from
+/// them. Version 1: each section as its f32 (or f64) values once more.
+/// Version 2: each code's value and the code itself kept (4 + 4 bytes),
+/// and, while the largest section is decoded, its codes as i64 and i32
+/// (12 bytes a code). For a 2048 x 2048-light `-T 2 -P 1` file of 5 KB
+/// that is 785 MB (measured peak of `decode` before this check: 594 MB).
+pub(crate) fn opening_bytes(header: &Header, table: &file::Table) -> u64 {
+    let raw = table.raw_bytes();
+    if header.quantization.is_none() {
+        return raw.saturating_mul(2);
+    }
+    let codes = |e: &file::TableEntry| match e.elem {
+        ElemType::F32 | ElemType::F64 => 0,
+        other => e.raw_len / other.size() as u64,
+    };
+    let all: u64 = table.entries.iter().map(codes).sum();
+    let largest = table.entries.iter().map(codes).max().unwrap_or(0);
+    raw.saturating_add(all.saturating_mul(8))
+        .saturating_add(largest.saturating_mul(12))
+}
+
+/// [`read_file`] of a file whose opening must fit `budget` bytes with its
+/// own: refused from the table's lengths ([`opening_bytes`]) before
+/// anything is decompressed.
+pub(crate) fn read_file_within(
+    path: &Path,
+    bytes: &[u8],
+    budget: u64,
+) -> Result<(Header, Vec<ReadSection>, Vec<SectionSize>)> {
+    let (header, table) = read_table(path, bytes)?;
+    let opening = opening_bytes(&header, &table);
+    let needed = (bytes.len() as u64).saturating_add(opening);
+    if needed > budget {
+        return Err(Error::Budget {
+            budget,
+            needed,
+            what: format!(
+                "{}: its sections decode to {} and, opened, it holds up to {}",
+                path.display(),
+                crate::budget::human(table.raw_bytes()),
+                crate::budget::human(opening)
+            ),
+        });
+    }
+    let sections = file::decode_sections(path, bytes, &table, u64::MAX)?;
+    let sizes = section_sizes(&header, &table);
+    Ok((header, sections, sizes))
+}
+
 /// Reads and verifies any `.sssf` file's header and section table (see
 /// [`file::Table`]): the header checked before anything is allocated from
 /// it, the sections' names and lengths against it, nothing decompressed.

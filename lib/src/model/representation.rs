@@ -227,21 +227,7 @@ impl AnyModel {
     /// claim gigabytes of zero sections.
     pub fn open_within(path: &Path, budget: u64) -> Result<Self> {
         let bytes = crate::input::read(path, budget, "a .sssf model within the memory budget")?;
-        let max_raw = budget.saturating_sub(bytes.len() as u64) / 2;
-        Self::decode(path, &bytes, max_raw).map_err(|e| match e {
-            // the whole budget and what the whole would need: the file, and
-            // its sections twice
-            Error::Budget { needed, .. } => Error::Budget {
-                budget,
-                needed: needed.saturating_mul(2).saturating_add(bytes.len() as u64),
-                what: format!(
-                    "{}: its sections decode to {}, held twice while the model is built",
-                    path.display(),
-                    crate::budget::human(needed)
-                ),
-            },
-            other => other,
-        })
+        Self::decode(path, &bytes, budget)
     }
 
     /// Verifies and decodes the bytes of a `.sssf` file; `path` names it in
@@ -250,8 +236,9 @@ impl AnyModel {
         Self::decode(path, bytes, u64::MAX)
     }
 
-    fn decode(path: &Path, bytes: &[u8], max_raw: u64) -> Result<Self> {
-        let (header, sections, sizes) = super::read_file(path, bytes, max_raw)?;
+    /// The model of a file's bytes, whose opening must fit `budget`.
+    fn decode(path: &Path, bytes: &[u8], budget: u64) -> Result<Self> {
+        let (header, sections, sizes) = super::codec::read_file_within(path, bytes, budget)?;
         let mut model = if header.method == super::Method::Tucker {
             AnyModel::Tucker(Model::from_sections(path, header, sections)?)
         } else {

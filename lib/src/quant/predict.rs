@@ -135,12 +135,12 @@ impl Grid {
     }
 
     /// The codes whose residuals under `p` are `residuals`.
-    fn codes(&self, residuals: &[u64], p: Predictor) -> Vec<i64> {
-        let mut codes = vec![0i64; residuals.len()];
+    fn codes(&self, residual: impl Fn(usize) -> u64, p: Predictor) -> Vec<i64> {
+        let mut codes = vec![0i64; self.len()];
         self.walk(|at, l, u, d, first| {
             let value = |i: Option<usize>| i.map_or(0, |i| codes[i]);
             let prediction = p.predict(value(l), value(u), value(d), first);
-            codes[at] = unzigzag(residuals[at]).wrapping_add(prediction);
+            codes[at] = unzigzag(residual(at)).wrapping_add(prediction);
         });
         codes
     }
@@ -185,23 +185,25 @@ pub fn encode(codes: &[i64], grid: Grid) -> (Predictor, ElemType, Vec<u8>) {
 
 /// The codes of a section stored by [`encode`].
 pub fn decode(bytes: &[u8], elem: ElemType, p: Predictor, grid: Grid) -> Vec<i64> {
-    let residuals: Vec<u64> = match elem {
-        ElemType::U8 => bytes.iter().map(|&b| b as u64).collect(),
-        ElemType::U16 => bytes
-            .chunks_exact(2)
-            .map(|b| u16::from_le_bytes([b[0], b[1]]) as u64)
-            .collect(),
-        ElemType::U32 => bytes
-            .chunks_exact(4)
-            .map(|b| u32::from_le_bytes(b.try_into().expect("4")) as u64)
-            .collect(),
-        ElemType::U64 => bytes
-            .chunks_exact(8)
-            .map(|b| u64::from_le_bytes(b.try_into().expect("8")))
-            .collect(),
-        ElemType::F32 | ElemType::F64 => unreachable!("codes are integers"),
+    // the residuals read where they lie: no copy of them is made (a
+    // section of u8 residuals would be 8 times its size as u64s)
+    assert_eq!(
+        bytes.len(),
+        grid.len() * elem.size(),
+        "one residual per code"
+    );
+    let word = |at: usize, n: usize| {
+        let mut b = [0u8; 8];
+        b[..n].copy_from_slice(&bytes[at * n..at * n + n]);
+        u64::from_le_bytes(b)
     };
-    grid.codes(&residuals, p)
+    match elem {
+        ElemType::U8 => grid.codes(|at| bytes[at] as u64, p),
+        ElemType::U16 => grid.codes(|at| word(at, 2), p),
+        ElemType::U32 => grid.codes(|at| word(at, 4), p),
+        ElemType::U64 => grid.codes(|at| word(at, 8), p),
+        ElemType::F32 | ElemType::F64 => unreachable!("codes are integers"),
+    }
 }
 
 #[cfg(test)]
@@ -221,7 +223,7 @@ mod tests {
             .collect();
         for p in Predictor::ALL {
             let r = grid.residuals(&codes, p);
-            assert_eq!(grid.codes(&r, p), codes, "{p:?}");
+            assert_eq!(grid.codes(|at| r[at], p), codes, "{p:?}");
         }
         let (p, elem, bytes) = encode(&codes, grid);
         assert_eq!(decode(&bytes, elem, p, grid), codes);

@@ -47,10 +47,8 @@ pub fn read_map(path: &Path) -> std::result::Result<(usize, usize, Vec<f64>), St
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
     if is_exr {
-        let layer = crate::capture::read_first_layer(
-            path,
-            crate::capture::Expect::AtMost(MAX_MAP_BYTES),
-        )?;
+        let layer =
+            crate::capture::read_first_layer(path, crate::capture::Expect::AtMost(MAX_MAP_BYTES))?;
         let first = layer
             .channel_data
             .list

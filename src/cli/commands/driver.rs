@@ -127,6 +127,9 @@ pub(super) fn run<F: CheckpointedFit>(
     sssfactor::output::check_destination(&paths.output, job.force)?;
     // before any work (a capture's conversion can be long): an earlier run's
     // checkpoint is resumed or discarded, never silently overwritten
+    if paths.checkpointing && sssfactor::checkpoint::in_use(&early) {
+        return Err(Error::CheckpointInUse { path: early });
+    }
     if paths.checkpointing && !job.resume && !job.force && early.exists() {
         return Err(Error::CheckpointExists { path: early });
     }
