@@ -499,3 +499,43 @@ fn a_live_run_s_checkpoint_is_neither_resumed_nor_discarded_by_another() {
     );
     assert!(Path::new(&out).exists() && !ckpt.exists());
 }
+
+#[test]
+fn a_resume_refuses_an_input_edited_in_place_with_its_time_put_back() {
+    let s = Setup::new();
+    let out = s.out("edited.sssf");
+    let args = s.args(&out, "gram");
+    kill_at(&args, Path::new(&out), Moment::AfterCheckpoint(5));
+    // a value of row 3 changed (between the fingerprint's first two
+    // sampled pieces, at the data's start and 176 KB on), the file's time
+    // put back
+    let input = Path::new(&s.input);
+    let when = std::fs::metadata(input).unwrap().modified().unwrap();
+    let mut bytes = std::fs::read(input).unwrap();
+    let header_len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let at = 10 + header_len + 8192;
+    let v = f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap());
+    bytes[at..at + 4].copy_from_slice(&(v + 1.0).to_le_bytes());
+    let file = std::fs::OpenOptions::new().write(true).open(input).unwrap();
+    std::io::Write::write_all(&mut &file, &bytes).unwrap();
+    file.set_modified(when).unwrap();
+    drop(file);
+    let mut resume = args.clone();
+    resume.push("--resume");
+    let refused = run(&resume);
+    assert_eq!(refused.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("input content") && err.contains("was changed"),
+        "{err}"
+    );
+    assert!(!Path::new(&out).exists());
+    // put back, the same checkpoint resumes
+    bytes[at..at + 4].copy_from_slice(&v.to_le_bytes());
+    std::fs::write(input, &bytes).unwrap();
+    let file = std::fs::File::options().write(true).open(input).unwrap();
+    file.set_modified(when).unwrap();
+    drop(file);
+    ok(&run(&resume));
+    assert!(Path::new(&out).exists());
+}

@@ -61,6 +61,11 @@ pub struct Resume {
     pub counts: Counts,
     /// How many checkpoints the run had written.
     pub sequence: u64,
+    /// What the interrupted run had read of its input, in order from the
+    /// first row, by content (absent for a source that cannot tell):
+    /// checked against the input before the run goes on
+    /// ([`crate::dataset::ReadDigest`]).
+    pub content: Option<crate::dataset::ContentRead>,
 }
 
 impl Resume {
@@ -110,6 +115,9 @@ pub struct Checkpointer {
     /// it is in use ([`in_use`]) rather than taking it for an interrupted
     /// run's. The kernel drops the lock when the process ends, however.
     held: std::cell::RefCell<Option<std::fs::File>>,
+    /// What the run has read of its input by content, recorded in each
+    /// checkpoint (`content`).
+    reading: Option<std::sync::Arc<crate::dataset::ReadDigest>>,
 }
 
 /// Whether a live process holds the checkpoint at `path` (its run is
@@ -135,7 +143,15 @@ impl Checkpointer {
             units: Cell::new(0),
             stop_after: None,
             held: std::cell::RefCell::new(None),
+            reading: None,
         }
+    }
+
+    /// Records in each checkpoint what `digest` says the run has read of
+    /// its input (a source that cannot say gives None: nothing recorded).
+    pub fn reading(mut self, digest: Option<std::sync::Arc<crate::dataset::ReadDigest>>) -> Self {
+        self.reading = digest;
+        self
     }
 
     /// Locks the checkpoint file now at `path` for this run (see `held`);
@@ -252,6 +268,10 @@ impl Checkpointer {
             "stage": record.stage,
             "meta": record.meta,
             "sections": sections,
+            "content": self.reading.as_ref().map(|d| {
+                let read = d.so_far();
+                json!({"rows": read.rows, "xxh3": format!("{:016x}", read.xxh3)})
+            }),
         });
         let header_json = serde_json::to_vec(&header).expect("JSON values serialize");
         let kept = crate::output::write_atomic_kept(path, |w| {
@@ -301,6 +321,22 @@ impl Checkpointer {
         let sequence = int("sequence")?;
         let stage: Stage = serde_json::from_value(header["stage"].clone())
             .map_err(|_| bad(format!("header's stage {} is not a stage", header["stage"])))?;
+        let content = match &header["content"] {
+            Value::Null => None,
+            c => {
+                let rows = c["rows"].as_u64().filter(|&n| n <= MOST);
+                let xxh3 = c["xxh3"]
+                    .as_str()
+                    .and_then(|h| u64::from_str_radix(h, 16).ok());
+                match (rows, xxh3) {
+                    (Some(rows), Some(xxh3)) => Some(crate::dataset::ContentRead {
+                        rows: rows as usize,
+                        xxh3,
+                    }),
+                    _ => return Err(bad(format!("header's content {c} is not rows and a hash"))),
+                }
+            }
+        };
         // this run's from now on: another live run's is refused here
         self.hold(path)?;
         self.sequence.set(sequence);
@@ -308,6 +344,7 @@ impl Checkpointer {
             record: Loaded::new(path, stage, header["meta"].clone(), sections),
             counts,
             sequence,
+            content,
         })
     }
 

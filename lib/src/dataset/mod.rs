@@ -8,12 +8,14 @@
 //! (an array already in memory, for tests and synthetic data). Both must give
 //! bit-identical results, and a test checks that they do.
 
+mod content;
 mod full;
 mod mapped;
 pub mod npy;
 mod sanitize;
 mod shape;
 
+pub use content::{ContentRead, ReadDigest};
 pub use full::FullWindow;
 pub use sanitize::ZeroNonFinite;
 pub use shape::{Layout, Shape};
@@ -74,6 +76,15 @@ pub trait RowSource: Sync {
     /// Hint: rows `first .. first + count` have been consumed.
     fn done_with(&self, _first: usize, _count: usize) {}
     fn fingerprint(&self) -> Option<Fingerprint> {
+        None
+    }
+    /// The digest of what has been read in order from the first row, for
+    /// a source whose content can be checked on resume (a `.npy` file).
+    fn read_digest(&self) -> Option<std::sync::Arc<ReadDigest>> {
+        None
+    }
+    /// The bytes of the first `rows` rows as stored, for such a source.
+    fn rows_bytes(&self, _rows: usize) -> Option<&[u8]> {
         None
     }
 }
@@ -141,6 +152,8 @@ pub struct NpyDataset {
     path: PathBuf,
     map: mapped::MappedFile,
     header: npy::NpyHeader,
+    /// What has been read in order ([`RowSource::read_digest`]).
+    digest: std::sync::Arc<ReadDigest>,
 }
 
 /// The largest magnitude a dataset value may have: 2^120, 2^8 below
@@ -176,6 +189,7 @@ impl NpyDataset {
             path: path.into(),
             map,
             header,
+            digest: Default::default(),
         })
     }
     pub fn dtype(&self) -> DType {
@@ -283,7 +297,12 @@ impl RowSource for NpyDataset {
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
         let shape = self.header.shape;
         let row_len = shape.row_len();
-        let (start, _) = self.row_range(first, out.len() / row_len);
+        let (start, len) = self.row_range(first, out.len() / row_len);
+        self.digest.read(
+            first,
+            out.len() / row_len,
+            &self.map.bytes()[start..start + len],
+        );
         self.convert(start, out).map_err(|(i, v)| {
             let (iy, ix) = shape.row_coords(first + i / row_len);
             let d = (i % row_len) / shape.channels();
@@ -302,6 +321,13 @@ impl RowSource for NpyDataset {
     fn done_with(&self, first: usize, count: usize) {
         let (start, len) = self.row_range(first, count);
         self.map.release(start, len);
+    }
+    fn read_digest(&self) -> Option<std::sync::Arc<ReadDigest>> {
+        Some(self.digest.clone())
+    }
+    fn rows_bytes(&self, rows: usize) -> Option<&[u8]> {
+        let (start, len) = self.row_range(0, rows.min(self.header.shape.rows()));
+        Some(&self.map.bytes()[start..start + len])
     }
     fn fingerprint(&self) -> Option<Fingerprint> {
         let bytes = self.map.bytes();

@@ -72,4 +72,10 @@ impl RowSource for ZeroNonFinite<'_> {
     fn fingerprint(&self) -> Option<Fingerprint> {
         self.inner.fingerprint()
     }
+    fn read_digest(&self) -> Option<std::sync::Arc<super::ReadDigest>> {
+        self.inner.read_digest()
+    }
+    fn rows_bytes(&self, rows: usize) -> Option<&[u8]> {
+        self.inner.rows_bytes(rows)
+    }
 }

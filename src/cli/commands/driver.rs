@@ -182,8 +182,11 @@ fn fit_and_write<F: CheckpointedFit>(
 )> {
     let data = compress_input(job, capture)?;
     let identity = completed_identity(job, fit.identity(&data), capture)?;
-    let ckpt = checkpointer(job, identity)?;
+    let ckpt = checkpointer(job, identity)?.reading(data.read_digest());
     let resume = start_point(job, &ckpt)?;
+    if let (Some(r), Some(path)) = (&resume, ckpt.path()) {
+        same_content(&data, r, path)?;
+    }
     let resumed = resume.is_some();
     if let (Some(r), Some(path), false) = (&resume, ckpt.path(), job.quiet) {
         eprintln!("resuming from {}: {}", path.display(), r.position());
@@ -193,6 +196,36 @@ fn fit_and_write<F: CheckpointedFit>(
     let (model, stats) = reported(result, &bar, job.json)?;
     let factored = write_output(job, &model, &ckpt, capture, &bar)?;
     Ok((model, stats, data, factored, ckpt, resumed))
+}
+
+/// Refuses to resume from a checkpoint whose run read other bytes of the
+/// input than the input holds now (an edit in place, its modification
+/// time put back): the first rows the interrupted run read in order are
+/// read and hashed again, and the run's digest goes on from there.
+fn same_content(data: &dyn RowSource, resume: &Resume, checkpoint: &Path) -> Result<()> {
+    let (Some(saved), Some(digest)) = (resume.content, data.read_digest()) else {
+        return Ok(());
+    };
+    let mismatch = |now: String| Error::CheckpointMismatch {
+        path: checkpoint.into(),
+        differences: format!(
+            "input content: rows 0..{} as the interrupted run read them had xxh3 {:016x}, {now} \
+             (the input was changed since)",
+            saved.rows, saved.xxh3
+        ),
+    };
+    if saved.rows > data.shape().rows() {
+        return Err(mismatch(format!(
+            "but the input has {} rows",
+            data.shape().rows()
+        )));
+    }
+    let bytes = data.rows_bytes(saved.rows).unwrap_or_default();
+    let now = digest.restart_at(saved.rows, bytes);
+    if now != saved {
+        return Err(mismatch(format!("now {:016x}", now.xxh3)));
+    }
+    Ok(())
 }
 
 /// `--resume` of a run killed after its output was renamed into place but
