@@ -596,3 +596,27 @@ fn scenes_and_image_maps_that_amplify_are_refused_within_300_mib() {
     refused_within(&render(&pattern), 1, &["wide.png", "16777216 x 2"]);
     assert!(!Path::new(&out).exists());
 }
+
+#[test]
+fn a_multi_part_exr_is_refused_as_such() {
+    use exr::prelude::*;
+    let f = Fixture::new();
+    let cap = f.capture();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cap.join("capture.json")).unwrap()).unwrap();
+    let first = cap.join(m["images"][0]["file"].as_str().unwrap());
+    let image = read_all_flat_layers_from_file(&first).unwrap();
+    let layer = image.layer_data[0].clone();
+    // the image twice over, as two parts; the second at another size
+    let small = Layer::new(
+        (2, 2),
+        LayerAttributes::named("second"),
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(vec![AnyChannel::new("Y", FlatSamples::F32(vec![0.0; 4]))].into()),
+    );
+    let two = Image::from_layers(image.attributes.clone(), vec![layer.clone(), small]);
+    two.write().to_file(&first).unwrap();
+    let r = measured(&["convert", &s(&cap), "-o", &f.p("c.npy"), "--kernel", "5"]);
+    refused_within(&r, 1, &["multi-part OpenEXR of 2 parts"]);
+    assert!(!f.path("c.npy").exists());
+}
