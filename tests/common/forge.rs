@@ -9,6 +9,7 @@ use serde_json::Value;
 
 /// A section: its table fields and its decoded bytes (or, for a section of
 /// zeros too large to hold, only its length).
+#[derive(Clone)]
 pub struct Section {
     pub name: String,
     pub elem: u8,
@@ -16,6 +17,7 @@ pub struct Section {
     pub raw: Raw,
 }
 
+#[derive(Clone)]
 pub enum Raw {
     Bytes(Vec<u8>),
     /// `n` zero bytes, compressed as they stream: a few KB on disk for
@@ -30,6 +32,7 @@ pub enum Raw {
     },
 }
 
+#[derive(Clone)]
 pub struct Container {
     pub major: u16,
     pub header: Value,
