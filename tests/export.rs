@@ -472,3 +472,26 @@ fn bad_export_options_are_named() {
         "albedo.exr",
     );
 }
+
+#[test]
+fn options_that_would_export_values_beyond_float32_are_refused_naming_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("vm.npy");
+    common::cli::simulate("veined-marble", &s(&data), 8, 7);
+    for (option, value) in [
+        ("--pixel-size", "1e-45"),
+        ("--pixel-size", "1e300"),
+        ("--scale", "1e300"),
+    ] {
+        let out = tmp.path().join(format!("ex{value}"));
+        let r = run(&["export", &s(&data), "-o", &s(&out), option, value, "-q"]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{option} {value}: {err}");
+        assert!(
+            err.contains(&format!("invalid {option}")),
+            "{option} {value}: {err}"
+        );
+        let left = std::fs::read_dir(&out).map_or(0, |d| d.count());
+        assert_eq!(left, 0, "{option} {value}: files were written");
+    }
+}

@@ -71,6 +71,7 @@ fn write_all(
     force: bool,
 ) -> Result<()> {
     let at = |name: &str| dir.join(name);
+    exportable(maps, pixel)?;
     write_maps(maps, pixel, &at, force)?;
     let frame = Frame {
         width: maps.width,
@@ -99,6 +100,60 @@ fn write_all(
             force,
             scenes::blender(&frame, depth).as_bytes(),
         )?;
+    }
+    Ok(())
+}
+
+/// Refuses, before any file, maps whose exported values would not all be
+/// finite float32: the mean free paths and diffusion lengths in `pixel`
+/// units, σt = 1 / (mfp × pixel), the scenes' extents, and the fitted
+/// maps themselves (the material's values times `--scale` out of float32's
+/// range make a fit of infinities). Each names the option that can put it
+/// right, and the light point.
+fn exportable(maps: &Maps, pixel: f64) -> Result<()> {
+    let (w, c) = (maps.width, maps.channels);
+    let at = |i: usize| (i / c / w, i / c % w, i % c);
+    let option = |name, reason: String| {
+        Err(Error::Option {
+            option: crate::error::Setting::Caller(name),
+            reason,
+        })
+    };
+    let holdable = |v: f64| v.is_finite() && v.abs() <= f32::MAX as f64;
+    for (name, values) in [
+        ("albedo", &maps.reflectance),
+        ("reduced albedo", &maps.albedo),
+        ("fit error", &maps.fit_error),
+        ("mean free path", &maps.mfp),
+    ] {
+        if let Some(i) = values.iter().position(|&v| !holdable(v as f64)) {
+            let (iy, ix, ch) = at(i);
+            return option(
+                "--scale",
+                format!(
+                    "the fitted {name} is {} at light ({iy}, {ix}), channel {ch}: the material's \
+                     values times --scale must stay well within float32 (or the material is \
+                     forged or corrupt)",
+                    values[i]
+                ),
+            );
+        }
+    }
+    for (i, &m) in maps.mfp.iter().enumerate() {
+        let length = m as f64 * pixel;
+        let sigma = if m > 0.0 { 1.0 / length } else { 0.0 };
+        let d = maps.diffusion_length[i] as f64 * pixel;
+        if !(holdable(length) && holdable(sigma) && holdable(d)) || (m > 0.0 && length == 0.0) {
+            let (iy, ix, ch) = at(i);
+            return option(
+                "--pixel-size",
+                format!(
+                    "{pixel:e} makes the mean free path {length:e} and sigma_t {sigma:e} at light \
+                     ({iy}, {ix}), channel {ch}, beyond float32: give the pixel's side in a unit \
+                     nearer the material's scale"
+                ),
+            );
+        }
     }
     Ok(())
 }
