@@ -5,8 +5,9 @@ bit. Rows are taken as an index array or, faster, a slice."""
 
 import numpy as np
 
-# the aligned-index table of every shift is kept where it is this small
-_TABLE_CELLS = 1 << 22
+# the aligned-index table of every shift (int32) is kept where it is this
+# small: 4 MiB, within the package's fixed work allowance
+_TABLE_CELLS = 1 << 20
 
 
 class Tucker:
@@ -26,7 +27,7 @@ class Tucker:
         self.table = None
         if K * K <= _TABLE_CELLS:  # the aligned index of every offset, per shift
             sy, sx = np.divmod(np.arange(K)[:, None], KW)
-            self.table = self._align(sy, sx)
+            self.table = self._align(sy, sx).astype(np.int32)
 
     def _align(self, sy, sx):
         """1. The aligned index of every offset (window order) for shifts

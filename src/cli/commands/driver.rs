@@ -120,6 +120,10 @@ pub(super) fn run<F: CheckpointedFit>(
             ),
         });
     }
+    // a live run's checkpoint is neither resumed, removed nor replaced
+    if paths.checkpointing && sssfactor::checkpoint::in_use(&early) {
+        return Err(Error::CheckpointInUse { path: early });
+    }
     if job.resume && !job.force && paths.output.exists() && early.exists() {
         finish_completed(job, fit, &early)?;
         return Ok(None);
@@ -127,9 +131,6 @@ pub(super) fn run<F: CheckpointedFit>(
     sssfactor::output::check_destination(&paths.output, job.force)?;
     // before any work (a capture's conversion can be long): an earlier run's
     // checkpoint is resumed or discarded, never silently overwritten
-    if paths.checkpointing && sssfactor::checkpoint::in_use(&early) {
-        return Err(Error::CheckpointInUse { path: early });
-    }
     if paths.checkpointing && !job.resume && !job.force && early.exists() {
         return Err(Error::CheckpointExists { path: early });
     }
