@@ -12,7 +12,7 @@ sections, 2.0 quantized), written from the repository's docs/format.md.
     m.header["fit"]["rmse"]    # the JSON header; m.sections the arrays
 
 Values equal `sssfactor decode`'s bit for bit. The reader refuses what the
-command line's refuses (docs/format.md's rules, every checksum, every value
+command line refuses (docs/format.md's rules, every checksum, every value
 finite), always with `sssfactor.FormatError`, whose message starts with
 the file's path; and it is bounded: `open(path, max_memory=1 << 30)` (the
 command line's default `--mem-budget`) refuses, before decompressing
@@ -34,10 +34,12 @@ __version__ = "0.2.0"
 #: What `open` may hold unless told otherwise: the command line's default
 #: `--mem-budget` (1 GiB).
 DEFAULT_MAX_MEMORY = 1 << 30
-#: What decoding adds beyond the model, at most: blocks of rows of about
-#: 16 MiB of f64 work each, a few arrays of that size at once.
+#: What decoding adds beyond the model, at most: blocks of rows whose f64
+#: values are about 8 MiB, with up to ten arrays of that size or of a
+#: channel's share of it at once (the sums, the Chebyshev terms, the exit
+#: terms).
 WORK_BYTES = 96 << 20
-_CHUNK_BYTES = 16 << 20
+_CHUNK_BYTES = 8 << 20
 #: The largest magnitude a decoded value may have, as for a dataset: 2^120.
 MAX_VALUE = np.float32(2.0**120)
 # bytes per code of decoding a version-2 section beyond its values: its
