@@ -52,7 +52,7 @@ pub(super) fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
 /// Version 2: each code's value and the code itself kept (4 + 4 bytes),
 /// and, while the largest section is decoded, its codes as i64 and i32
 /// (12 bytes a code). For a 2048 x 2048-light `-T 2 -P 1` file of 5 KB
-/// that is 785 MB (measured peak of `decode` before this check: 594 MB).
+/// that is 768 MB, 732 MiB (the measured peak of opening it: under 594 MB).
 pub(crate) fn opening_bytes(header: &Header, table: &file::Table) -> u64 {
     let raw = table.raw_bytes();
     if header.quantization.is_none() {
