@@ -98,3 +98,31 @@ fn a_multi_part_exr_is_refused_as_such() {
     refused_within(&r, 1, &["multi-part OpenEXR of 2 parts"]);
     assert!(!f.path("c.npy").exists());
 }
+
+#[test]
+fn a_scene_whose_numbers_overflow_the_render_is_named_for_them() {
+    let f = Fixture::new();
+    let example = std::fs::read_to_string(f.path("spot.toml")).unwrap();
+    let out = f.p("r.exr");
+    for (name, from, to) in [
+        ("area.toml", "cell_area = 1.0", "cell_area = 1e300"),
+        (
+            "bright.toml",
+            "intensity = [1.0, 1.0, 1.0]",
+            "intensity = [1e300, 1.0, 1.0]",
+        ),
+    ] {
+        assert!(example.contains(from));
+        std::fs::write(f.path(name), example.replace(from, to)).unwrap();
+        let r = measured(&[
+            "render",
+            &f.p(name),
+            "--material",
+            &f.p("m.sssf"),
+            "-o",
+            &out,
+        ]);
+        refused_within(&r, 1, &[name, "leave float32"]);
+        assert!(!Path::new(&out).exists());
+    }
+}
