@@ -28,9 +28,7 @@ fn bits(path: &Path) -> Vec<u32> {
 
 #[test]
 fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
-    if !common::python_decoder_available() {
-        return;
-    }
+    common::require_python_decoder();
     let tmp = tempfile::tempdir().unwrap();
     let data = s(&tmp.path().join("d.npy"));
     common::cli::simulate("veined-marble", &data, 10, 7);
@@ -80,9 +78,7 @@ fn the_independent_decoder_gives_decode_s_bits_for_every_method() {
 /// spanning 1e-30 to 1e30 make them.
 #[test]
 fn the_independent_decoder_reads_rows_with_finer_steps_of_their_own() {
-    if !common::python_decoder_available() {
-        return;
-    }
+    common::require_python_decoder();
     let tmp = tempfile::tempdir().unwrap();
     let base = tmp.path().join("base.npy");
     common::cli::simulate("veined-marble", &s(&base), 12, 7);
@@ -126,9 +122,7 @@ fn the_independent_decoder_reads_rows_with_finer_steps_of_their_own() {
 
 #[test]
 fn the_independent_decoder_refuses_a_damaged_file_clearly() {
-    if !common::python_decoder_available() {
-        return;
-    }
+    common::require_python_decoder();
     let tmp = tempfile::tempdir().unwrap();
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
     let mut bytes = std::fs::read(golden).unwrap();
@@ -157,7 +151,7 @@ const GOLDEN: [(&str, u64); 2] = [
 #[test]
 fn golden_version_1_0_files_decode_to_the_values_they_were_written_with() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
-    let python = common::python_decoder_available();
+    common::require_python_decoder();
     let tmp = tempfile::tempdir().unwrap();
     for (name, want) in GOLDEN {
         let path = dir.join(name);
@@ -170,26 +164,11 @@ fn golden_version_1_0_files_decode_to_the_values_they_were_written_with() {
             want,
             "{name}: decodes to other values than it was written with"
         );
-        if python {
-            let theirs = tmp.path().join(format!("{name}.npy"));
-            assert!(python_decode(&path, &theirs).status.success());
-            let ours: Vec<u32> = values.iter().map(|x| x.to_bits()).collect();
-            assert_eq!(ours, bits(&theirs), "{name}: the decoders disagree");
-        }
+        let theirs = tmp.path().join(format!("{name}.npy"));
+        assert!(python_decode(&path, &theirs).status.success());
+        let ours: Vec<u32> = values.iter().map(|x| x.to_bits()).collect();
+        assert_eq!(ours, bits(&theirs), "{name}: the decoders disagree");
     }
-}
-
-/// A file whose table was edited, resealed: the preamble checksum made
-/// valid again, so the reader's later checks are what refuse it.
-fn resealed(mut bytes: Vec<u8>) -> Vec<u8> {
-    let header_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-    let count = u32::from_le_bytes(bytes[16..20].try_into().unwrap()) as usize;
-    let end = 32 + header_len + 64 * count;
-    let mut h = xxhash_rust::xxh3::Xxh3::new();
-    h.update(&bytes[..24]);
-    h.update(&bytes[32..end]);
-    bytes[24..32].copy_from_slice(&h.digest().to_le_bytes());
-    bytes
 }
 
 /// Opens forged bytes; the error's text.
@@ -233,7 +212,7 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
     // the raw checksum of section 0 (row_max), the table resealed
     let mut b = good.clone();
     field(&mut b, 0, 48, &|v| v ^ 1);
-    let e = refusal(tmp.path(), "raw.sssf", resealed(b));
+    let e = refusal(tmp.path(), "raw.sssf", common::forge::resealed(b));
     assert!(
         e.contains("'row_max' is corrupted (checksum mismatch)"),
         "{e}"
@@ -241,7 +220,7 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
     // a raw length the header's shape does not need
     let mut b = good.clone();
     field(&mut b, 0, 40, &|v| v + 4);
-    let e = refusal(tmp.path(), "len.sssf", resealed(b));
+    let e = refusal(tmp.path(), "len.sssf", common::forge::resealed(b));
     assert!(
         e.contains("'row_max' holds") && e.contains("the header's shape needs"),
         "{e}"
@@ -249,13 +228,13 @@ fn forged_files_with_valid_checksums_reach_every_semantic_check() {
     // a payload where the previous one does not end
     let mut b = good.clone();
     field(&mut b, 1, 24, &|v| v + 1);
-    let e = refusal(tmp.path(), "offset.sssf", resealed(b));
+    let e = refusal(tmp.path(), "offset.sssf", common::forge::resealed(b));
     assert!(e.contains("'row_shift' starts at"), "{e}");
     // a payload past the end of the file
     let mut b = good.clone();
     let last = u32::from_le_bytes(good[16..20].try_into().unwrap()) as usize - 1;
     field(&mut b, last, 32, &|v| v + 1000);
-    let e = refusal(tmp.path(), "past.sssf", resealed(b));
+    let e = refusal(tmp.path(), "past.sssf", common::forge::resealed(b));
     assert!(e.contains("truncated"), "{e}");
     // valid container, every checksum right, but a row's shift outside
     // the window: written through the library's own writer
@@ -304,12 +283,12 @@ fn forged_version_2_files_reach_every_semantic_check() {
     // an unknown predictor byte (the entry's offset 18), resealed
     let mut b = good.clone();
     b[entry(2) + 18] = 9;
-    let e = refusal(tmp.path(), "predictor.sssf", resealed(b));
+    let e = refusal(tmp.path(), "predictor.sssf", common::forge::resealed(b));
     assert!(e.contains("section 'f' has unknown predictor 9"), "{e}");
     // a major version that disagrees with the header
     let mut b = good.clone();
     b[8] = 1;
-    let e = refusal(tmp.path(), "major.sssf", resealed(b));
+    let e = refusal(tmp.path(), "major.sssf", common::forge::resealed(b));
     assert!(
         e.contains("format version 1, but the header has quantization"),
         "{e}"

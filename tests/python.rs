@@ -64,9 +64,7 @@ print(json.dumps({
 
 #[test]
 fn the_package_reads_every_method_as_the_command_line_does() {
-    if !common::python_decoder_available() {
-        return;
-    }
+    common::require_python_decoder();
     let tmp = tempfile::tempdir().unwrap();
     let p = |name: &str| s(&tmp.path().join(name));
     common::cli::simulate("veined-marble", &p("d.npy"), 10, 7);
@@ -126,9 +124,7 @@ type Damage = fn(&mut Vec<u8>);
 
 #[test]
 fn the_package_refuses_damaged_and_foreign_files_clearly() {
-    if !common::python_decoder_available() {
-        return;
-    }
+    common::require_python_decoder();
     let tmp = tempfile::tempdir().unwrap();
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden-v1.0-tucker.sssf");
     let bytes = std::fs::read(&golden).unwrap();

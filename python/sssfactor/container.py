@@ -44,16 +44,18 @@ def read_file(path, limit):
             raise FormatError(path, f"{kind} (a model is a regular .sssf file)")
         if st.st_size > limit:
             raise TooLarge(path, f"{st.st_size} bytes, more than max_memory ({limit} bytes)")
-        chunks, got = [], 0
-        while True:
-            chunk = os.read(fd, min(1 << 24, limit + 1 - got))
-            if not chunk:
-                break
-            chunks.append(chunk)
-            got += len(chunk)
-            if got > limit:
-                raise TooLarge(path, f"grew past max_memory ({limit} bytes) while read")
-        return b"".join(chunks)
+        # one buffer of the size the file has, read into; a byte more means
+        # the file grew
+        data = bytearray(st.st_size)
+        view, got = memoryview(data), 0
+        while got < st.st_size:
+            n = os.readv(fd, [view[got:]])
+            if n == 0:
+                raise FormatError(path, f"shrank to {got} bytes while read")
+            got += n
+        if os.read(fd, 1):
+            raise TooLarge(path, "grew while read")
+        return data
     except OSError as e:
         raise FormatError(path, e.strerror or str(e)) from None
     finally:

@@ -162,6 +162,20 @@ impl Container {
     }
 }
 
+/// A container's bytes whose preamble fields or table were edited,
+/// resealed: the preamble checksum made valid again, so that the reader's
+/// later checks are what refuse them.
+pub fn resealed(mut b: Vec<u8>) -> Vec<u8> {
+    let header_len = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
+    let count = u32::from_le_bytes(b[16..20].try_into().unwrap()) as usize;
+    let end = (32 + header_len + 64 * count).min(b.len());
+    let mut h = xxhash_rust::xxh3::Xxh3::new();
+    h.update(&b[..24]);
+    h.update(&b[32..end]);
+    b[24..32].copy_from_slice(&h.digest().to_le_bytes());
+    b
+}
+
 fn xxh3(b: &[u8]) -> u64 {
     xxhash_rust::xxh3::xxh3_64(b)
 }

@@ -9,7 +9,7 @@ use std::collections::HashMap;
 
 use serde_json::{Value, json};
 
-use super::forge::{Container, Raw, Section};
+use super::forge::{Container, Raw, Section, resealed};
 
 /// (name, base, JSON pointer, new value as JSON text; "-" removes the key).
 const HEADER_EDITS: &[(&str, &str, &str, &str)] = &[
@@ -365,18 +365,6 @@ fn claiming(c: &Container, h: u64, w: u64) -> Vec<u8> {
     c.build(false)
 }
 
-/// The preamble's checksum made right again after an edit of its fields.
-fn rechecksum(mut b: Vec<u8>) -> Vec<u8> {
-    let header_len = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
-    let count = u32::from_le_bytes(b[16..20].try_into().unwrap()) as usize;
-    let end = (32 + header_len + 64 * count).min(b.len());
-    let mut h = xxhash_rust::xxh3::Xxh3::new();
-    h.update(&b[..24]);
-    h.update(&b[32..end]);
-    b[24..32].copy_from_slice(&h.digest().to_le_bytes());
-    b
-}
-
 /// Forgeries of a table entry or of the whole file's bytes.
 fn byte_forgeries(bases: &HashMap<&str, Container>) -> Vec<(String, Vec<u8>)> {
     let built = |base: &str| bases[base].build(false);
@@ -389,11 +377,11 @@ fn byte_forgeries(bases: &HashMap<&str, Container>) -> Vec<(String, Vec<u8>)> {
     let first_entry = |mut b: Vec<u8>, offset: usize, v: u8| {
         let header_len = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
         b[32 + header_len + offset] = v;
-        rechecksum(b)
+        resealed(b)
     };
     let sections = |mut b: Vec<u8>, n: u32| {
         b[16..20].copy_from_slice(&n.to_le_bytes());
-        rechecksum(b)
+        resealed(b)
     };
     let mut f = bases["v2t"].clone();
     let sec = section(&mut f, "f");

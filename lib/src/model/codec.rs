@@ -68,9 +68,11 @@ pub(crate) fn opening_bytes(header: &Header, table: &file::Table) -> u64 {
         .saturating_add(largest.saturating_mul(12))
 }
 
-/// [`read_file`] of a file whose opening must fit `budget` bytes with its
-/// own: refused from the table's lengths ([`opening_bytes`]) before
-/// anything is decompressed.
+/// Reads and verifies any `.sssf` file: its header and table
+/// ([`read_table`]), then its sections, in layout order, with their stored
+/// sizes; refused from the table's lengths ([`opening_bytes`]), before
+/// anything is decompressed, if opening it with its own bytes would need
+/// more than `budget`.
 pub(crate) fn read_file_within(
     path: &Path,
     bytes: &[u8],
@@ -188,21 +190,6 @@ fn section_sizes(header: &Header, table: &file::Table) -> Vec<SectionSize> {
             },
         })
         .collect()
-}
-
-/// Reads and verifies any `.sssf` file: its header and table
-/// ([`read_table`]), then its sections, in layout order, with their stored
-/// sizes. Refused before any decompression if the sections decode to more
-/// than `max_raw` bytes.
-pub(crate) fn read_file(
-    path: &Path,
-    bytes: &[u8],
-    max_raw: u64,
-) -> Result<(Header, Vec<ReadSection>, Vec<SectionSize>)> {
-    let (header, table) = read_table(path, bytes)?;
-    let sections = file::decode_sections(path, bytes, &table, max_raw)?;
-    let sizes = section_sizes(&header, &table);
-    Ok((header, sections, sizes))
 }
 
 /// The deepest a header's JSON may nest (objects and arrays, the header

@@ -12,7 +12,7 @@ mod sections;
 
 use std::path::Path;
 
-pub(crate) use codec::read_file;
+pub(crate) use codec::read_file_within;
 use codec::section_layout;
 pub use codec::{header_from_bytes, read_header};
 pub use header::{
@@ -284,7 +284,7 @@ impl Model {
     /// method; `path` names it in errors ([`AnyModel::from_bytes`] reads any
     /// method).
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
-        let (header, sections, sizes) = read_file(path, bytes, u64::MAX)?;
+        let (header, sections, sizes) = read_file_within(path, bytes, u64::MAX)?;
         if header.method != Method::Tucker {
             return Err(Error::Format {
                 path: path.into(),

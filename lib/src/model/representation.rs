@@ -238,7 +238,7 @@ impl AnyModel {
 
     /// The model of a file's bytes, whose opening must fit `budget`.
     fn decode(path: &Path, bytes: &[u8], budget: u64) -> Result<Self> {
-        let (header, sections, sizes) = super::codec::read_file_within(path, bytes, budget)?;
+        let (header, sections, sizes) = super::read_file_within(path, bytes, budget)?;
         let mut model = if header.method == super::Method::Tucker {
             AnyModel::Tucker(Model::from_sections(path, header, sections)?)
         } else {
