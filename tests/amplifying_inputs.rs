@@ -124,5 +124,15 @@ fn a_scene_whose_numbers_overflow_the_render_is_named_for_them() {
         ]);
         refused_within(&r, 1, &[name, "leave float32"]);
         assert!(!Path::new(&out).exists());
+        // a render error measured under it (eval), likewise: not NaN
+        let r = measured(&[
+            "eval",
+            &f.p("m.sssf"),
+            "--against",
+            &f.p("d.npy"),
+            "--render",
+            &f.p(name),
+        ]);
+        refused_within(&r, 1, &[name, "leave float32"]);
     }
 }

@@ -397,17 +397,36 @@ fn render_rows(shape: &Shape, rows: &Rows<'_>, scene: &RenderScene) -> Result<Re
         .fresnel
         .as_ref()
         .map_or(1.0, |f| 1.0 - schlick(f.eta, 1.0));
-    let pixels = lo
+    let pixels: Vec<f32> = lo
         .iter()
         .zip(&spec)
         .map(|(l, s)| (l * exit + s) as f32)
         .collect();
+    // a value no image holds comes of the scene's numbers (unless the
+    // material is forged): every render, and every measure of one, refuses
+    let irradiance: Vec<f32> = e.iter().map(|&v| v as f32).collect();
+    if let Some(i) = pixels
+        .iter()
+        .chain(&irradiance)
+        .position(|v| !v.is_finite())
+    {
+        let at = (i % pixels.len()) / c.max(1);
+        return Err(Error::Scene {
+            path: scene.source.clone(),
+            reason: format!(
+                "renders a non-finite value at pixel ({}, {}): its light intensities times \
+                 image.cell_area times the material's values leave float32; lower them",
+                at % w,
+                at / w
+            ),
+        });
+    }
     Ok(Rendered {
         width: w,
         height: h,
         channels: c,
         pixels,
-        irradiance: e.iter().map(|&v| v as f32).collect(),
+        irradiance,
         rows_evaluated: lit.len(),
         seconds: start.elapsed().as_secs_f64(),
     })

@@ -15,6 +15,9 @@ use crate::error::{Error, Result};
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RenderScene {
+    /// Where the scene was read from (a built-in's name): errors name it.
+    #[serde(skip)]
+    pub source: std::path::PathBuf,
     #[serde(default)]
     pub image: ImageOptions,
     #[serde(default, rename = "light")]
@@ -143,6 +146,7 @@ impl RenderScene {
             reason,
         };
         let mut scene: RenderScene = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+        scene.source = path.into();
         let base = path.parent().unwrap_or(Path::new("."));
         if scene.lights.is_empty() {
             return Err(bad("no [[light]]: the sample would be dark".into()));

@@ -45,25 +45,6 @@ pub(super) fn render(a: &RenderArgs) -> Result<()> {
     let scene = RenderScene::open(scene_path)?;
     let m = Material::open_within(material, a.budget.mem_budget)?;
     let r = renderer::render(&m, &scene)?;
-    // a value no image holds comes of the scene's numbers, unless the
-    // material is forged: say which, before any file
-    let overflow = r
-        .pixels
-        .iter()
-        .chain(&r.irradiance)
-        .position(|v| !v.is_finite());
-    if let Some(i) = overflow {
-        let at = (i % (r.width * r.height * r.channels)) / r.channels.max(1);
-        return Err(Error::Scene {
-            path: scene_path.into(),
-            reason: format!(
-                "renders a non-finite value at pixel ({}, {}): its light intensities times \
-                 image.cell_area times the material's values leave float32; lower them",
-                at % r.width,
-                at / r.width
-            ),
-        });
-    }
     let img = FloatImage::new(r.width, r.height, r.channels, r.pixels);
     img.write_exr(output, a.force)?;
     let peak = img.peak();
