@@ -77,11 +77,7 @@ fn main() {
     hold_small_budgets(cli.command.mem_budget());
     // a compression resumes (with --resume); a target run starts over
     let resumable = match &cli.command {
-        cli::args::Command::Compress(a) => {
-            a.target.target_rmse.is_none()
-                && a.target.target_psnr.is_none()
-                && a.target.max_bytes.is_none()
-        }
+        cli::args::Command::Compress(a) => !a.target.is_set(),
         _ => false,
     };
     clean_up_on_signals(resumable);

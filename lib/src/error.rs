@@ -202,6 +202,8 @@ pub enum Setting {
     TargetRmse,
     /// A target PSNR.
     TargetPsnr,
+    /// A target PSNR of a render.
+    TargetRenderPsnr,
     /// A target file size.
     MaxBytes,
     /// A setting only the caller has, named as the caller names it (the
@@ -226,6 +228,7 @@ impl std::fmt::Display for Setting {
             Setting::Resume => "resume",
             Setting::TargetRmse => "target RMSE",
             Setting::TargetPsnr => "target PSNR",
+            Setting::TargetRenderPsnr => "target render PSNR",
             Setting::MaxBytes => "largest file size",
             Setting::Caller(name) => name,
         })

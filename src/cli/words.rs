@@ -20,6 +20,7 @@ pub fn flag(setting: Setting) -> &'static str {
         Setting::Resume => "--resume",
         Setting::TargetRmse => "--target-rmse",
         Setting::TargetPsnr => "--target-psnr",
+        Setting::TargetRenderPsnr => "--target-render-psnr",
         Setting::MaxBytes => "--max-bytes",
         Setting::Caller(name) => name,
     }

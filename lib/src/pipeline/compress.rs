@@ -168,14 +168,56 @@ pub fn compress_resumable(
     };
     let solver_seconds = solve_start.elapsed().as_secs_f64();
     let fit_start = Instant::now();
+    let (model, exit, stages) = fit_from_factors(&op, &factors, opts, source, ckpt, fit_resume)?;
+    let stages = StageSeconds {
+        solve: solver_seconds,
+        ..stages
+    };
+    let fit_seconds = fit_start.elapsed().as_secs_f64();
+    let (checkpoints_written, checkpoint_time) = ckpt.written();
+    let stats = CompressStats {
+        resumed_from: resumed_stage,
+        checkpoints_written,
+        checkpoint_seconds: checkpoint_time.as_secs_f64(),
+        seconds: start.elapsed().as_secs_f64(),
+        solver_seconds,
+        fit_seconds,
+        passes: op.passes() + exit.passes,
+        bytes_read: op.bytes_read() + exit.bytes_read,
+        resident_bytes: resident,
+        block_rows: plan.block_rows,
+        block_buffer_bytes: plan.buffer_bytes(),
+        stages: StageSeconds {
+            fit: stages.fit - stages.choose_steps,
+            passes: op.pass_times(),
+            ..stages
+        },
+    };
+    Ok((model, stats))
+}
+
+/// A compression after its solver: the colour fit (rounds of it, with exit
+/// terms, until the file keeps its budget) and the exit terms, from
+/// `factors`, continuing a fitting pass from `fit_resume`. The model, the
+/// exit terms' passes and the stages' seconds (the solver's left 0). A
+/// target search builds its candidates with exit terms here, so that each
+/// is the file `compress` writes for its (T, P, S).
+pub(crate) fn fit_from_factors(
+    op: &AlignedOperator<'_>,
+    factors: &Factors,
+    opts: &CompressOptions,
+    source: &dyn RowSource,
+    ckpt: &Checkpointer,
+    fit_resume: Option<fit_pass::Resumed>,
+) -> Result<(Model, exit_fit::ExitStats, StageSeconds)> {
     let stop = || ckpt.interrupted();
     // the exit terms' basis, from the factors (so a resumed run chooses
     // the same), and the gain it predicts for the first round's share
     let early_start = Instant::now();
     if opts.exit_terms > 0 {
-        progress.stage("exit terms: basis");
+        op.progress().stage("exit terms: basis");
     }
-    let early = exit_fit::early_basis(source, &factors, opts)?;
+    let early = exit_fit::early_basis(source, factors, opts)?;
     let early_seconds = early_start.elapsed().as_secs_f64();
     let mut round = match &fit_resume {
         Some(r) => r.round(),
@@ -184,7 +226,6 @@ pub fn compress_resumable(
     let mut fit_resume = fit_resume;
     let mut exit = exit_fit::ExitStats::default();
     let mut stages = StageSeconds {
-        solve: solver_seconds,
         exit_basis: early_seconds,
         ..Default::default()
     };
@@ -192,8 +233,8 @@ pub fn compress_resumable(
         let fit_start = Instant::now();
         let passes_before = op.passes();
         let model = fit_pass::fit_colours(
-            &op,
-            &factors,
+            op,
+            factors,
             opts,
             round,
             source,
@@ -212,7 +253,7 @@ pub fn compress_resumable(
             basis: early.as_ref().map(|e| e.v.as_slice()),
             mem_budget: opts.mem_budget,
         };
-        let (model, stats) = exit_fit::fit_with(model, source, &request, progress, &stop)?;
+        let (model, stats) = exit_fit::fit_with(model, source, &request, op.progress(), &stop)?;
         exit.passes += stats.passes;
         exit.bytes_read += stats.bytes_read;
         exit.sample_points = exit.sample_points.max(stats.sample_points);
@@ -238,27 +279,7 @@ pub fn compress_resumable(
             q.rounds = round.number;
         }
     }
-    let fit_seconds = fit_start.elapsed().as_secs_f64();
-    let (checkpoints_written, checkpoint_time) = ckpt.written();
-    let stats = CompressStats {
-        resumed_from: resumed_stage,
-        checkpoints_written,
-        checkpoint_seconds: checkpoint_time.as_secs_f64(),
-        seconds: start.elapsed().as_secs_f64(),
-        solver_seconds,
-        fit_seconds,
-        passes: op.passes() + exit.passes,
-        bytes_read: op.bytes_read() + exit.bytes_read,
-        resident_bytes: resident,
-        block_rows: plan.block_rows,
-        block_buffer_bytes: plan.buffer_bytes(),
-        stages: StageSeconds {
-            fit: stages.fit - stages.choose_steps,
-            passes: op.pass_times(),
-            ..stages
-        },
-    };
-    Ok((model, stats))
+    Ok((model, exit, stages))
 }
 
 /// What the first fitting pass of a compression quantizes to: the file's

@@ -75,6 +75,10 @@ pub struct CompressArgs {
     pub quantize: Option<Quantize>,
     #[command(flatten)]
     pub target: TargetArgs,
+    /// The scene --target-render-psnr renders: a scene file (TOML, as
+    /// `render` takes) or a built-in, `spot` or `uniform`.
+    #[arg(long, value_name = "SCENE", requires = "target_render_psnr")]
+    pub scene: Option<PathBuf>,
     /// Continue an interrupted run from its checkpoint. The input and every
     /// option that affects the result must be those of the interrupted run
     /// (--mem-budget and --threads may change); the file written is the one
@@ -123,4 +127,20 @@ pub struct TargetArgs {
     /// Choose the most accurate model whose file is at most SIZE (e.g. 2M).
     #[arg(long, value_name = "SIZE", value_parser = size)]
     pub max_bytes: Option<u64>,
+    /// Choose the smallest file whose render under --scene (default: the
+    /// built-in spot, `render --example`) has a PSNR of at least DB against
+    /// the same render of the data, as `eval --render` measures it: renders
+    /// show the veins and edges that an RMSE averages away.
+    #[arg(long, value_name = "DB", value_parser = finite)]
+    pub target_render_psnr: Option<f64>,
+}
+
+impl TargetArgs {
+    /// Whether a `--target-*` (or `--max-bytes`) is given.
+    pub fn is_set(&self) -> bool {
+        self.target_rmse.is_some()
+            || self.target_psnr.is_some()
+            || self.max_bytes.is_some()
+            || self.target_render_psnr.is_some()
+    }
 }

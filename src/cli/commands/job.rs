@@ -72,7 +72,7 @@ impl Job {
         }
         let exit_terms = a.exit_terms.unwrap_or(0);
         let method = a.method.unwrap_or(Method::Tucker);
-        let targeted = is_set(&a.target);
+        let targeted = a.target.is_set();
         if exit_terms > 0 && (method != Method::Tucker || targeted) {
             return Err(Error::Option {
                 option: Setting::Caller("--exit-terms"),
@@ -177,11 +177,6 @@ impl RunPaths {
     }
 }
 
-/// Whether a `--target-*` is given.
-fn is_set(t: &TargetArgs) -> bool {
-    t.target_rmse.is_some() || t.target_psnr.is_some() || t.max_bytes.is_some()
-}
-
 /// The search a `--target-*` command line asks for, checked.
 fn target_options(a: &CompressArgs, quantize: Option<f64>) -> Result<TargetOptions> {
     let goal = target_of(&a.target)?;
@@ -212,6 +207,10 @@ fn target_options(a: &CompressArgs, quantize: Option<f64>) -> Result<TargetOptio
     let mut opts = TargetOptions::new(goal, a.method, (a.terms, a.degree), compress, nmf);
     // --exit-terms 0 keeps the paper's model
     opts.exit_terms = a.exit_terms.is_none();
+    if let Some(scene) = &a.scene {
+        let mut named = sssfactor::render::measure::scenes(std::slice::from_ref(scene))?;
+        opts.scene = named.pop().expect("one scene named");
+    }
     Ok(opts)
 }
 
@@ -235,6 +234,15 @@ fn target_of(a: &TargetArgs) -> Result<Target> {
             return Err(bad(Setting::TargetPsnr, "must be a number of dB, e.g. 45"));
         }
         return Ok(Target::Psnr(db));
+    }
+    if let Some(db) = a.target_render_psnr {
+        if !db.is_finite() {
+            return Err(bad(
+                Setting::TargetRenderPsnr,
+                "must be a number of dB, e.g. 50",
+            ));
+        }
+        return Ok(Target::RenderPsnr(db));
     }
     Ok(Target::MaxBytes(a.max_bytes.expect("a target is set")))
 }

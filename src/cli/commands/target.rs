@@ -65,10 +65,19 @@ fn target_run(
     let reference = measure::Reference::new(&data, "spot", &spot)?;
     let (spot_error, spot_image) = reference.render(&model)?;
     let spot_psnr = spot_error.psnr;
+    let goal = opts.target;
+    // a render target: the chosen file's render of its scene, measured as
+    // eval measures it
+    let render = match goal {
+        Target::RenderPsnr(_) => {
+            let (name, scene) = &opts.scene;
+            Some(measure::Reference::new(&data, name, scene)?.error(&model)?)
+        }
+        _ => None,
+    };
     let h = model.header();
     let original = data.shape().f32_bytes();
     let seconds = start.elapsed().as_secs_f64();
-    let goal = opts.target;
     let cost = Cost {
         passes: h.passes,
         seconds,
@@ -83,10 +92,11 @@ fn target_run(
         solver_seconds: stats.solver_seconds,
         sweep_seconds: stats.sweep_seconds,
         spot_psnr,
+        render,
         target: TargetValue {
             option: crate::cli::words::flag(goal.setting()),
             value: match goal {
-                Target::Rmse(x) | Target::Psnr(x) => TargetNumber::Error(x),
+                Target::Rmse(x) | Target::Psnr(x) | Target::RenderPsnr(x) => TargetNumber::Error(x),
                 Target::MaxBytes(b) => TargetNumber::Bytes(b),
             },
         },
@@ -152,6 +162,10 @@ struct TargetSummary<'a> {
     /// PSNR (dB) of the chosen file's render under the built-in spot scene
     /// against the data's (as `eval` reports it).
     spot_psnr: f64,
+    /// For --target-render-psnr, the chosen file's render error under the
+    /// target's scene (as `eval --render SCENE` reports it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    render: Option<measure::RenderError>,
     #[serde(rename = "max_T")]
     max_terms: usize,
     #[serde(rename = "max_P")]
@@ -247,6 +261,13 @@ impl fmt::Display for TargetSummary<'_> {
             )?;
         }
         write!(f, "{}", self.run.accuracy_line())?;
+        if let Some(r) = self.render.as_ref().filter(|r| r.scene != "spot") {
+            writeln!(
+                f,
+                "  render of {}: PSNR {:.2} dB against the data's",
+                r.scene, r.psnr
+            )?;
+        }
         writeln!(
             f,
             "  spot render: PSNR {:.2} dB against the data's",

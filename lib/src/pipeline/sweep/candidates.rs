@@ -132,6 +132,65 @@ impl Sweep {
         budget: f64,
         progress: &dyn Progress,
     ) -> Result<Model> {
+        let (opts, factors) = self.refit(i, mem_budget, Some(budget), 0);
+        let setup = Setup::new(source, &opts, 0, 0)?;
+        let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
+        let never = Arc::new(AtomicBool::new(false));
+        let mut model = fit_colours(
+            &op,
+            &factors,
+            &opts,
+            crate::pipeline::compress::first_round(&opts, None),
+            source,
+            &Checkpointer::disabled(never),
+            None,
+            &mut 0.0,
+        )?;
+        model.header.passes = self.passes + 1;
+        Ok(model)
+    }
+
+    /// Candidate `i` with `exit_terms` exit terms, quantized within
+    /// `budget` (None: f32): what `compress -T T -P P --exit-terms S`
+    /// makes from the sweep's terms (the colour fit in as many rounds as the
+    /// budget needs, and the exit terms' two passes), and the passes it
+    /// took. Blocks are planned within `mem_budget`; the result does not
+    /// depend on it.
+    pub fn with_exit_terms(
+        &self,
+        i: usize,
+        source: &dyn RowSource,
+        mem_budget: u64,
+        budget: Option<f64>,
+        exit_terms: usize,
+        progress: &dyn Progress,
+    ) -> Result<(Model, usize)> {
+        let (opts, factors) = self.refit(i, mem_budget, budget, exit_terms);
+        let setup = Setup::new(source, &opts, 0, 0)?;
+        let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
+        let never = Arc::new(AtomicBool::new(false));
+        let (mut model, exit, _) = crate::pipeline::compress::fit_from_factors(
+            &op,
+            &factors,
+            &opts,
+            source,
+            &Checkpointer::disabled(never),
+            None,
+        )?;
+        let passes = op.passes() + exit.passes;
+        model.header.passes = self.passes + passes;
+        Ok((model, passes))
+    }
+
+    /// The options and factors that refit candidate `i` as a compression
+    /// of its (T, P) would, from the sweep's terms.
+    fn refit(
+        &self,
+        i: usize,
+        mem_budget: u64,
+        quantize: Option<f64>,
+        exit_terms: usize,
+    ) -> (CompressOptions, Factors) {
         let cand = &self.candidates[i];
         let (t, t_max) = (cand.terms, self.t_max);
         let k = self.header.shape().offsets();
@@ -143,7 +202,8 @@ impl Sweep {
             // the solver has run: gram only sizes the blocks (its K x K
             // state is the smallest a plan reserves)
             solver: Solver::Gram,
-            quantize: Some(budget),
+            quantize,
+            exit_terms,
             ..CompressOptions::default()
         };
         // the sweep's f (f32, as its candidates store it), first t columns
@@ -161,21 +221,7 @@ impl Sweep {
             h: self.h[..t * k].iter().map(|&x| x as f64).collect(),
             report: truncated(&self.report, t),
         };
-        let setup = Setup::new(source, &opts, 0, 0)?;
-        let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
-        let never = Arc::new(AtomicBool::new(false));
-        let mut model = fit_colours(
-            &op,
-            &factors,
-            &opts,
-            crate::pipeline::compress::first_round(&opts, None),
-            source,
-            &Checkpointer::disabled(never),
-            None,
-            &mut 0.0,
-        )?;
-        model.header.passes = self.passes + 1;
-        Ok(model)
+        (opts, factors)
     }
 
     /// The size of candidate `i`'s file (encoded once, then remembered).

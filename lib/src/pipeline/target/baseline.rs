@@ -4,7 +4,8 @@
 
 use std::path::Path;
 
-use super::options::{RankTried, Target, meets, size_of};
+use super::judge::Judge;
+use super::options::{RankTried, Target, size_of};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::NmfModel;
@@ -45,7 +46,7 @@ pub(super) struct Search {
 /// search (higher ranks make larger files still).
 pub(super) fn choice(
     data: &dyn RowSource,
-    goal: Target,
+    judge: &Judge,
     template: &NmfOptions,
     search: &Search,
     spill: &Path,
@@ -57,6 +58,7 @@ pub(super) fn choice(
         quantize,
         beat,
     } = *search;
+    let goal = judge.goal();
     let mut run = Run {
         method,
         model: None,
@@ -77,14 +79,20 @@ pub(super) fn choice(
         run.passes += stats.passes;
         run.bytes_read += stats.bytes_read;
         let bytes = size_of(spill, &model)?;
+        let render_psnr = match judge.renders() {
+            true => Some(judge.render_psnr(&model)?),
+            false => None,
+        };
         run.tried.push(RankTried {
             rank: k,
             rmse: model.header.fit.rmse,
             bytes,
+            render_psnr,
         });
         let ok = match goal {
             Target::MaxBytes(limit) => bytes <= limit,
-            _ => meets(goal, &model.header.fit),
+            Target::RenderPsnr(db) => render_psnr.is_some_and(|r| r >= db),
+            _ => judge.meets(&model)?,
         };
         Ok((model, bytes, ok))
     };
@@ -126,6 +134,11 @@ pub(super) fn unmet(tucker: Error, goal: Target, b: &Run) -> Error {
         .iter()
         .map(|t| match goal {
             Target::MaxBytes(_) => format!("K = {}: {} bytes", t.rank, t.bytes),
+            Target::RenderPsnr(_) => format!(
+                "K = {}: render PSNR {:.2} dB",
+                t.rank,
+                t.render_psnr.unwrap_or(f64::NAN)
+            ),
             _ => format!("K = {}: RMSE {:.4e}", t.rank, t.rmse),
         })
         .collect::<Vec<_>>()

@@ -21,10 +21,12 @@ pub struct Choice {
 }
 
 /// Chooses among the sweep's candidates but `excluded`, encoding up to
-/// `parallel` at once.
+/// `parallel` at once. A render target needs `renders`, each candidate's
+/// render PSNR.
 pub fn choose(
     sweep: &Sweep,
     target: Target,
+    renders: Option<&[f64]>,
     parallel: usize,
     excluded: &[usize],
 ) -> Result<Choice> {
@@ -49,12 +51,14 @@ pub fn choose(
         format!("T = {t}, P = {p}")
     };
     match target {
-        Target::Rmse(_) | Target::Psnr(_) => {
+        Target::Rmse(_) | Target::Psnr(_) | Target::RenderPsnr(_) => {
+            let render = |i: usize| renders.expect("a render target's renders")[i];
             let meets = |i: usize| {
                 let fit = sweep.fit(i);
                 match target {
                     Target::Rmse(x) => fit.rmse <= x,
                     Target::Psnr(db) => fit.psnr >= db,
+                    Target::RenderPsnr(db) => render(i) >= db,
                     Target::MaxBytes(_) => unreachable!(),
                 }
             };
@@ -65,6 +69,18 @@ pub fn choose(
                 .iter()
                 .filter_map(|(_, list)| list.iter().copied().find(|&i| meets(i)))
                 .collect();
+            if firsts.is_empty() && matches!(target, Target::RenderPsnr(_)) {
+                let best = (0..sweep.len())
+                    .filter(|i| !excluded.contains(i))
+                    .max_by(|&a, &b| render(a).total_cmp(&render(b)))
+                    .expect("a sweep has candidates");
+                return Err(fail(format!(
+                    "no candidate reaches it: the best render, {}'s, has PSNR {:.2} dB; \
+                     raise -T or -P",
+                    largest(best),
+                    render(best)
+                )));
+            }
             if firsts.is_empty() {
                 let best = (0..sweep.len())
                     .filter(|i| !excluded.contains(i))

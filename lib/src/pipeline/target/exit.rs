@@ -1,16 +1,14 @@
 //! Exit terms in a search: near the paper's choice, candidates of fewer
-//! Tucker terms quantized to the Tucker terms' share of the budget, each
-//! with the exit terms of [`TARGET_EXIT_TERMS`] in turn, where they make a
-//! smaller file meeting an error target, a more accurate file within a
-//! size, or reach an error target the paper's model cannot.
+//! Tucker terms with the exit terms of [`TARGET_EXIT_TERMS`], each the
+//! file `compress` writes for its (T, P, S) (quantized in as many rounds
+//! as its budget needs), where they make a smaller file meeting an error
+//! target, a more accurate file within a size, or reach an error target
+//! the paper's model cannot.
 
-use super::options::{Target, meets};
+use super::options::Target;
 use super::stage::{Chosen, Ctx};
 use crate::error::{Error, Result};
 use crate::model::Model;
-use crate::pipeline::exit_fit::{self, ExitStats};
-use crate::pipeline::sweep::Sweep;
-use crate::pipeline::{EXIT_U_SHARE, tucker_share};
 
 /// Exit terms a search tries on a candidate, in turn (the fewest that
 /// meet an error target; as many as fit a size target).
@@ -20,24 +18,40 @@ pub const TARGET_EXIT_TERMS: [usize; 9] = [4, 6, 8, 12, 16, 24, 32, 48, 64];
 /// RMSE by (measured on the presets: 16 exit terms lower it 1.3–1.8×).
 const EXIT_GAIN_AT_MOST: f64 = 2.0;
 
+/// The most an exit-term search asks exit terms to raise a candidate's
+/// render PSNR by, in dB (measured: 7–16 dB under the spot scene on
+/// veined captures, docs/results.md).
+const EXIT_RENDER_GAIN_AT_MOST_DB: f64 = 20.0;
+
 /// The sweep's candidates an exit-term search starts from, near a choice
 /// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = 2 (exit terms
 /// take over what more colour coefficients would add), every candidate
-/// with t0/4 to t0 terms, most terms first; for an error target only
+/// with t0/4 (for a render target, 1) to t0 terms, most terms first; for an error target only
 /// those whose own RMSE is within [`EXIT_GAIN_AT_MOST`] of it (no more is
 /// asked of exit terms).
-fn bases(sw: &Sweep, t0: usize, p0: usize, goal: Target) -> Vec<usize> {
-    let reachable = |i: usize| match goal {
+fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
+    let sw = cx.sweep;
+    let reachable = |i: usize| match cx.goal {
         Target::Rmse(x) => sw.fit(i).rmse <= EXIT_GAIN_AT_MOST * x,
         Target::Psnr(db) => sw.fit(i).psnr >= db - 20.0 * EXIT_GAIN_AT_MOST.log10(),
+        Target::RenderPsnr(db) => {
+            cx.renders.expect("a render target's renders")[i] >= db - EXIT_RENDER_GAIN_AT_MOST_DB
+        }
         Target::MaxBytes(_) => true,
+    };
+    // a render gains more from exit terms than from Tucker terms (16 exit
+    // terms on four Tucker terms render better than 25 Tucker terms alone
+    // on veined-marble): every T down to 1
+    let fewest = match cx.goal {
+        Target::RenderPsnr(_) => 1,
+        _ => t0 / 4,
     };
     let mut bases = Vec::new();
     for p in [p0.min(4), p0.min(2)] {
         let mut at_p: Vec<usize> = (0..sw.len())
             .filter(|&i| {
                 let (t, q) = sw.params(i);
-                q == p && (t0 / 4..=t0).contains(&t) && t >= 1 && reachable(i)
+                q == p && (fewest..=t0).contains(&t) && t >= 1 && reachable(i)
             })
             .filter(|i| !bases.contains(i))
             .collect();
@@ -48,7 +62,8 @@ fn bases(sw: &Sweep, t0: usize, p0: usize, goal: Target) -> Vec<usize> {
 }
 
 /// What an exit-term search found: the smallest file meeting the target
-/// (with its bytes), the passes it measured, the lowest RMSE reached.
+/// (with its bytes), the passes it measured, the best figure reached (see
+/// [`super::judge::Judge::figure`]).
 struct Found {
     best: Option<(u64, Model)>,
     measured: usize,
@@ -56,51 +71,81 @@ struct Found {
     fits: usize,
 }
 
-/// Candidate `index` quantized to the Tucker terms' share of `budget`
-/// (one pass), as the base exit terms are added to.
-fn base(cx: &Ctx<'_>, index: usize, budget: f64) -> Result<Model> {
+/// Candidate `index` with `terms` exit terms: the file `compress -T T
+/// -P P --exit-terms S` writes (from the sweep's terms), and its passes.
+fn fitted(cx: &Ctx<'_>, index: usize, terms: usize, budget: f64) -> Result<(Model, usize)> {
     let (t, p) = cx.sweep.params(index);
     cx.progress
-        .stage(&format!("T = {t}, P = {p} with exit terms"));
-    cx.sweep.quantized(
+        .stage(&format!("T = {t}, P = {p}, S = {terms} exit terms"));
+    cx.sweep.with_exit_terms(
         index,
         cx.data,
         cx.mem_budget,
-        tucker_share(budget),
+        Some(budget),
+        terms,
         cx.progress,
     )
 }
 
+/// Per P, where in [`TARGET_EXIT_TERMS`] the next base of fewer terms
+/// starts (see [`smallest`]).
+#[derive(Default)]
+struct Stairs(Vec<(usize, usize)>);
+
+impl Stairs {
+    fn at(&mut self, p: usize) -> &mut usize {
+        let at = match self.0.iter().position(|s| s.0 == p) {
+            Some(at) => at,
+            None => {
+                self.0.push((p, 0));
+                self.0.len() - 1
+            }
+        };
+        &mut self.0[at].1
+    }
+}
+
 /// The smallest file with exit terms that meets an error target, from
-/// `bases` (each quantized, one pass, then the fewest exit terms of
-/// [`TARGET_EXIT_TERMS`] that meet the target, two passes each, while the
-/// file stays smaller than `smaller_than`); and the lowest RMSE any
-/// reached.
+/// `bases` (each with the fewest exit terms of [`TARGET_EXIT_TERMS`] that
+/// meet the target, a compression's fit each, while the file stays
+/// smaller than `smaller_than`); and the best figure any reached.
+///
+/// A base of fewer Tucker terms needs at least as many exit terms as one of
+/// more at the same P (its error is larger, and exit terms lower it in the
+/// same way), so the bases of one P, most terms first, walk a staircase:
+/// each starts at the exit terms where the one before it met the target
+/// or outgrew the size, and a search costs about as many fits as there are
+/// bases and exit-term counts together, not their product.
 fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Result<Found> {
+    let judge = cx.judge;
     let mut best: Option<(u64, Model)> = None;
-    let (mut measured, mut reached, mut fits) = (0, f64::INFINITY, 0);
+    let (mut measured, mut reached, mut fits) = (0, judge.worst(), 0);
+    let mut stairs = Stairs::default();
     for &index in bases {
-        let base = base(cx, index, budget)?;
-        measured += 1;
-        reached = reached.min(base.header.fit.rmse);
-        let limit = best.as_ref().map_or(smaller_than, |b| b.0);
-        if cx.size(&base)? >= limit {
-            continue;
-        }
-        for terms in TARGET_EXIT_TERMS {
-            let (model, stats) = with_exit_terms(cx, &base, terms, budget)?;
-            measured += stats.passes;
+        let (t, p) = cx.sweep.params(index);
+        let from = *stairs.at(p);
+        for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
+            let (model, passes) = fitted(cx, index, terms, budget)?;
+            measured += passes;
             fits += 1;
             if !within(budget, &model) {
                 continue;
             }
-            reached = reached.min(model.header.fit.rmse);
+            let figure = judge.figure(&model)?;
+            if judge.better(figure, reached) {
+                reached = figure;
+            }
             let bytes = cx.size(&model)?;
             if bytes >= best.as_ref().map_or(smaller_than, |b| b.0) {
+                *stairs.at(p) = k;
                 break;
             }
-            if model.header.exit_terms > 0 && meets(cx.goal, &model.header.fit) {
+            if model.header.exit_terms > 0 && judge.meets(&model)? {
+                cx.progress.stage(&format!(
+                    "T = {t}, P = {p}, S = {terms}: {bytes} bytes meet the target"
+                ));
                 best = Some((bytes, model));
+                *stairs.at(p) = k;
                 break;
             }
         }
@@ -118,7 +163,7 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
 pub(super) fn smaller(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chosen> {
     let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
     let bytes = cx.size(&chosen.model)?;
-    let near = bases(cx.sweep, t0, p0, cx.goal);
+    let near = bases(cx, t0, p0);
     let found = smallest(cx, budget, &near, bytes)?;
     let mut best = chosen;
     best.measured += found.measured;
@@ -131,28 +176,30 @@ pub(super) fn smaller(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chose
 
 /// The paper's choice for a size target, or a more accurate file within
 /// the same bytes with exit terms: the candidates near the choice, each
-/// with the exit terms of [`TARGET_EXIT_TERMS`] in turn while the file
-/// stays within the bytes (one pass to quantize a candidate, two per
-/// exit-term fit).
+/// with the most exit terms of [`TARGET_EXIT_TERMS`] that keep the file
+/// within the bytes (a compression's fit each). Exit terms lower the
+/// error, so of one base's files within the size the one with the most is
+/// the most accurate; a base of fewer Tucker terms leaves room for at
+/// least as many as one of more, so each base starts where the one before
+/// it (of the same P) last fitted.
 pub(super) fn more_accurate(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chosen> {
     let Target::MaxBytes(max_bytes) = cx.goal else {
         unreachable!("a size target")
     };
     let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
     let mut best = chosen;
-    for index in bases(cx.sweep, t0, p0, cx.goal) {
-        let base = base(cx, index, budget)?;
-        best.measured += 1;
-        if cx.size(&base)? > max_bytes {
-            continue;
-        }
-        for terms in TARGET_EXIT_TERMS {
-            let (model, stats) = with_exit_terms(cx, &base, terms, budget)?;
-            best.measured += stats.passes;
+    let mut stairs = Stairs::default();
+    for index in bases(cx, t0, p0) {
+        let p = cx.sweep.params(index).1;
+        let from = *stairs.at(p);
+        for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
+            let (model, passes) = fitted(cx, index, terms, budget)?;
+            best.measured += passes;
             best.exit_fits += 1;
             if cx.size(&model)? > max_bytes {
                 break;
             }
+            *stairs.at(p) = k;
             if model.header.exit_terms > 0
                 && within(budget, &model)
                 && model.header.fit.rmse < best.model.header.fit.rmse
@@ -166,20 +213,18 @@ pub(super) fn more_accurate(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result
 
 /// An error target no candidate of the paper's model meets: the smallest
 /// file with exit terms that does, from the candidates near the most
-/// accurate one; `unreachable` (naming what the paper's model and the exit
-/// terms reach) if none does.
+/// accurate one (for a render target, the best render); `unreachable`
+/// (naming what the paper's model and the exit terms reach) if none does.
 pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Chosen> {
     let sw = cx.sweep;
-    let most = (0..sw.len())
-        .min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse))
-        .expect("a sweep has candidates");
+    let most = match cx.renders {
+        Some(r) => (0..sw.len()).max_by(|&i, &j| r[i].total_cmp(&r[j])),
+        None => (0..sw.len()).min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse)),
+    }
+    .expect("a sweep has candidates");
     let (t0, p0) = sw.params(most);
     let mut near = vec![most];
-    near.extend(
-        bases(sw, t0, p0, cx.goal)
-            .into_iter()
-            .filter(|&i| i != most),
-    );
+    near.extend(bases(cx, t0, p0).into_iter().filter(|&i| i != most));
     let found = smallest(cx, budget, &near, u64::MAX)?;
     let reached = found.reached;
     if let Some((_, model)) = found.best {
@@ -194,31 +239,13 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
         Error::Option { option, reason } => Err(Error::Option {
             option,
             reason: format!(
-                "{reason}; with up to {} exit terms the candidates reach RMSE {reached:.4e}",
-                TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1]
+                "{reason}; with up to {} exit terms the candidates reach {}",
+                TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1],
+                cx.judge.describe(reached)
             ),
         }),
         other => Err(other),
     }
-}
-
-/// `base` with `terms` exit terms, u rounded within its share of the
-/// quantization `budget` (two passes).
-fn with_exit_terms(
-    cx: &Ctx<'_>,
-    base: &Model,
-    terms: usize,
-    budget: f64,
-) -> Result<(Model, ExitStats)> {
-    exit_fit::fit(
-        base.clone(),
-        cx.data,
-        terms,
-        Some(budget * EXIT_U_SHARE),
-        cx.mem_budget,
-        cx.progress,
-        &|| Ok(()),
-    )
 }
 
 /// Whether a candidate with exit terms keeps the quantization budget as

@@ -1,12 +1,13 @@
-//! The target search: the smallest file meeting an error (RMSE or PSNR), or
-//! the most accurate file within a size, chosen among every method's files
+//! The target search: the smallest file meeting an error (RMSE, PSNR, or
+//! the PSNR of a render), or the most accurate file within a size, chosen among every method's files
 //! and measured exactly, so that `compress --target-*`, `sweep` and a
 //! library user share one policy.
 //!
 //! Its stages, each in its own file:
 //!
 //! 1. **sweep** every tucker (T, P) in one pass after the solver's
-//!    ([`super::sweep`]), each candidate's error from its residuals;
+//!    ([`super::sweep`]), each candidate's error from its residuals (for
+//!    a render target, each candidate rendered, `judge.rs`);
 //! 2. **choose** among the candidates, encoding only those that can win
 //!    ([`choose`], `choose.rs`);
 //! 3. **quantize** the choice, one fitting pass that measures its error,
@@ -25,6 +26,7 @@
 mod baseline;
 mod choose;
 mod exit;
+mod judge;
 mod options;
 mod stage;
 mod tucker;
@@ -114,8 +116,9 @@ pub fn search(
 ) -> Result<Found> {
     let goal = opts.target;
     let quantize = opts.compress.quantize;
+    let judge = judge::Judge::new(goal, data, &opts.scene, progress)?;
     let tucker = if opts.methods.tucker {
-        match tucker::choice(data, opts, spill, progress) {
+        match tucker::choice(data, opts, &judge, spill, progress) {
             Ok(run) => Some(Ok(run)),
             // no tucker file meets the target: a baseline may
             Err(e @ Error::Option { .. }) if opts.methods.baseline.is_some() => Some(Err(e)),
@@ -143,7 +146,7 @@ pub fn search(
                 beat: tucker_bytes.filter(|_| goal.is_error()),
             };
             Some(baseline::choice(
-                data, goal, &opts.nmf, &search, spill, progress,
+                data, &judge, &opts.nmf, &search, spill, progress,
             )?)
         }
         None => None,

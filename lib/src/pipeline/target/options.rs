@@ -6,9 +6,10 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::error::{Error, Result, Setting};
-use crate::model::{FitStats, Method, Representation};
+use crate::model::{Method, Representation};
 use crate::pipeline::CompressOptions;
 use crate::pipeline::nmf_fit::{Baseline, NmfOptions};
+use crate::render::RenderScene;
 
 /// What a target search asks for.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -17,6 +18,9 @@ pub enum Target {
     Rmse(f64),
     /// PSNR (dB) at least this.
     Psnr(f64),
+    /// The PSNR (dB) of the file's render under the search's scene (see
+    /// [`TargetOptions::scene`]) against the data's render, at least this.
+    RenderPsnr(f64),
     /// File at most this many bytes.
     MaxBytes(u64),
 }
@@ -27,11 +31,12 @@ impl Target {
         match self {
             Target::Rmse(_) => Setting::TargetRmse,
             Target::Psnr(_) => Setting::TargetPsnr,
+            Target::RenderPsnr(_) => Setting::TargetRenderPsnr,
             Target::MaxBytes(_) => Setting::MaxBytes,
         }
     }
 
-    /// An error target (RMSE or PSNR), not a size.
+    /// An error target (RMSE, PSNR or a render's PSNR), not a size.
     pub fn is_error(self) -> bool {
         !matches!(self, Target::MaxBytes(_))
     }
@@ -119,6 +124,9 @@ pub struct TargetOptions {
     pub nmf: NmfOptions,
     /// Whether the search may add exit terms to the tucker model.
     pub exit_terms: bool,
+    /// The scene a render target renders (its name and the scene):
+    /// [`TargetOptions::new`] takes the built-in `spot`.
+    pub scene: (String, RenderScene),
 }
 
 impl TargetOptions {
@@ -147,6 +155,10 @@ impl TargetOptions {
             methods: Methods::of(method, terms),
             nmf,
             exit_terms: true,
+            scene: (
+                "spot".into(),
+                crate::render::measure::builtin("spot").expect("a built-in scene"),
+            ),
         }
     }
 }
@@ -195,16 +207,6 @@ pub(super) fn size_of<M: Representation>(spill: &Path, model: &M) -> Result<u64>
     model.encoded_len().map_err(|e| Error::io(spill, e))
 }
 
-/// Whether a model's header meets an error target (a size is a file's
-/// matter, not its header's).
-pub(super) fn meets(goal: Target, fit: &FitStats) -> bool {
-    match goal {
-        Target::Rmse(x) => fit.rmse <= x,
-        Target::Psnr(db) => fit.psnr >= db,
-        Target::MaxBytes(_) => unreachable!("error targets only"),
-    }
-}
-
 /// One rank a search fitted: its RMSE and its file's bytes.
 #[derive(Clone, Debug, Serialize)]
 pub struct RankTried {
@@ -212,4 +214,7 @@ pub struct RankTried {
     pub rank: usize,
     pub rmse: f64,
     pub bytes: u64,
+    /// Its render's PSNR, for a render target.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub render_psnr: Option<f64>,
 }

@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use super::judge::Judge;
 use super::options::{Target, size_of};
 use crate::dataset::RowSource;
 use crate::error::Result;
@@ -21,11 +22,15 @@ pub(super) struct Chosen {
 }
 
 /// What each stage of the tucker search works on: the data, the sweep,
-/// the options, where errors point and the progress sink.
+/// the target and its judge, where errors point and the progress sink.
 pub(super) struct Ctx<'a> {
     pub data: &'a dyn RowSource,
     pub sweep: &'a Sweep,
     pub goal: Target,
+    pub judge: &'a Judge,
+    /// For a render target, the render PSNR of each of the sweep's
+    /// candidates (as f32 files).
+    pub renders: Option<&'a [f64]>,
     pub mem_budget: u64,
     pub spill: &'a Path,
     pub progress: &'a dyn Progress,

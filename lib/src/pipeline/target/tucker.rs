@@ -6,7 +6,8 @@ use std::path::Path;
 
 use super::choose::choose;
 use super::exit;
-use super::options::{SearchStats, Target, TargetOptions, meets};
+use super::judge::Judge;
+use super::options::{SearchStats, Target, TargetOptions};
 use super::stage::{Chosen, Ctx};
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
@@ -28,6 +29,7 @@ pub(super) struct Run {
 pub(super) fn choice(
     data: &dyn RowSource,
     opts: &TargetOptions,
+    judge: &Judge,
     spill: &Path,
     progress: &dyn Progress,
 ) -> Result<Run> {
@@ -45,10 +47,24 @@ pub(super) fn choice(
     let sw = sweep::sweep(data, &sweep_opts, progress, spill)?;
     let parallel = sw.encode_parallelism(copts.mem_budget);
     let goal = opts.target;
+    // a render target: every candidate's render (its lit rows
+    // reconstructed; no pass over the data)
+    let renders = if judge.renders() {
+        progress.stage(&format!("rendering {} candidates", sw.len()));
+        let mut psnr = Vec::with_capacity(sw.len());
+        for i in 0..sw.len() {
+            psnr.push(judge.render_psnr(&sw.model(i)?)?);
+        }
+        Some(psnr)
+    } else {
+        None
+    };
     let cx = Ctx {
         data,
         sweep: &sw,
         goal,
+        judge,
+        renders: renders.as_deref(),
         mem_budget: copts.mem_budget,
         spill,
         progress,
@@ -98,7 +114,7 @@ fn f32_choice(cx: &Ctx<'_>, parallel: usize) -> Result<Chosen> {
     let mut encoded = 0;
     loop {
         cx.progress.stage("choosing");
-        let choice = choose(sw, goal, parallel, &excluded)?;
+        let choice = choose(sw, goal, cx.renders, parallel, &excluded)?;
         encoded += choice.encoded;
         let mut model = sw.model(choice.index)?;
         cx.progress.stage("measuring the choice");
@@ -113,6 +129,8 @@ fn f32_choice(cx: &Ctx<'_>, parallel: usize) -> Result<Chosen> {
         let met = match goal {
             Target::Rmse(x) => report.accuracy.rmse <= x,
             Target::Psnr(db) => report.accuracy.psnr >= db,
+            // the render is the model's own, exact
+            Target::RenderPsnr(_) => cx.judge.meets(&model)?,
             Target::MaxBytes(_) => true,
         };
         excluded.push(choice.index);
@@ -152,10 +170,11 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
         let tightened = match goal {
             Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
             Target::Psnr(db) => Target::Psnr(db + 10.0 * (1.0 + budget).log10()),
+            Target::RenderPsnr(db) => Target::RenderPsnr(db + 10.0 * (1.0 + budget).log10()),
             Target::MaxBytes(b) => Target::MaxBytes((b as f64 * ratio) as u64),
         };
         cx.progress.stage("choosing");
-        let choice = match choose(sw, tightened, parallel, &excluded) {
+        let choice = match choose(sw, tightened, cx.renders, parallel, &excluded) {
             Ok(c) => c,
             // a size target with a file already within it: keep that one
             Err(_) if best.is_some() => break,
@@ -186,7 +205,7 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
                 ratio = sw.bytes(choice.index)? as f64 / bytes.max(1) as f64;
                 bytes <= b
             }
-            _ => meets(goal, &model.header.fit),
+            _ => cx.judge.meets(&model)?,
         };
         excluded.push(choice.index);
         let rmse = model.header.fit.rmse;
