@@ -26,7 +26,8 @@ const EXIT_RENDER_GAIN_AT_MOST_DB: f64 = 20.0;
 /// The sweep's candidates an exit-term search starts from, near a choice
 /// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = 2 (exit terms
 /// take over what more colour coefficients would add), every candidate
-/// with t0/4 (for a render target, 1) to t0 terms, most terms first; for an error target only
+/// with t0/4 (for a render target, 1) to t0 terms, most terms first (for
+/// a render target, fewest first); for an error target only
 /// those whose own RMSE is within [`EXIT_GAIN_AT_MOST`] of it (no more is
 /// asked of exit terms).
 fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
@@ -47,7 +48,12 @@ fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
         _ => t0 / 4,
     };
     let mut bases = Vec::new();
-    for p in [p0.min(4), p0.min(2)] {
+    // a render target: P = 2 first, whose smaller files bound the others'
+    let degrees = match cx.goal {
+        Target::RenderPsnr(_) => [p0.min(2), p0.min(4)],
+        _ => [p0.min(4), p0.min(2)],
+    };
+    for p in degrees {
         let mut at_p: Vec<usize> = (0..sw.len())
             .filter(|&i| {
                 let (t, q) = sw.params(i);
@@ -55,7 +61,11 @@ fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
             })
             .filter(|i| !bases.contains(i))
             .collect();
-        at_p.sort_by_key(|&i| std::cmp::Reverse(sw.params(i).0));
+        // a render target: fewest terms first (see `smallest`)
+        match cx.goal {
+            Target::RenderPsnr(_) => at_p.sort_by_key(|&i| sw.params(i).0),
+            _ => at_p.sort_by_key(|&i| std::cmp::Reverse(sw.params(i).0)),
+        }
         bases.extend(at_p);
     }
     bases
@@ -110,20 +120,36 @@ impl Stairs {
 /// meet the target, a compression's fit each, while the file stays
 /// smaller than `smaller_than`); and the best figure any reached.
 ///
-/// A base of fewer Tucker terms needs at least as many exit terms as one of
-/// more at the same P (its error is larger, and exit terms lower it in the
-/// same way), so the bases of one P, most terms first, walk a staircase:
-/// each starts at the exit terms where the one before it met the target
-/// or outgrew the size, and a search costs about as many fits as there are
-/// bases and exit-term counts together, not their product.
+/// For an RMSE or PSNR, a base of fewer Tucker terms needs about as many
+/// exit terms as one of more at the same P, or more (its error is larger,
+/// and exit terms lower it in the same way), so the bases of one P, most
+/// terms first, walk a staircase: each starts a step below the exit terms
+/// where the one before it met the target or outgrew the size, and a
+/// search costs about as many fits as there are bases and exit-term
+/// counts together, not their product.
 fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Result<Found> {
     let judge = cx.judge;
     let mut best: Option<(u64, Model)> = None;
     let (mut measured, mut reached, mut fits) = (0, judge.worst(), 0);
     let mut stairs = Stairs::default();
+    // a render's PSNR is not monotone in T (on veined-marble 48², 4 Tucker
+    // terms with 8 exit terms render 1.8 dB better than 8 with 8): every
+    // base tries every count up to the size of the best file so far, the
+    // bases fewest terms first, and at a P whose base's first file is
+    // already no smaller than the best, no base of more terms is smaller
+    let staircase = !judge.renders();
+    let mut outgrown: Vec<usize> = Vec::new();
     for &index in bases {
         let (t, p) = cx.sweep.params(index);
-        let from = *stairs.at(p);
+        if outgrown.contains(&p) {
+            continue;
+        }
+        // a step below where the base before stopped (their errors are
+        // close to monotone, not exactly)
+        let from = match staircase {
+            true => stairs.at(p).saturating_sub(1),
+            false => 0,
+        };
         for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
             let (model, passes) = fitted(cx, index, terms, budget)?;
             measured += passes;
@@ -138,6 +164,9 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
             let bytes = cx.size(&model)?;
             if bytes >= best.as_ref().map_or(smaller_than, |b| b.0) {
                 *stairs.at(p) = k;
+                if !staircase && k == from {
+                    outgrown.push(p);
+                }
                 break;
             }
             if model.header.exit_terms > 0 && judge.meets(&model)? {
@@ -223,8 +252,13 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     }
     .expect("a sweep has candidates");
     let (t0, p0) = sw.params(most);
-    let mut near = vec![most];
-    near.extend(bases(cx, t0, p0).into_iter().filter(|&i| i != most));
+    // the most accurate first: its file bounds the others' (a render
+    // target's bases, fewest terms first, bound themselves; it comes last)
+    let mut near: Vec<usize> = bases(cx, t0, p0).into_iter().filter(|&i| i != most).collect();
+    match cx.judge.renders() {
+        true => near.push(most),
+        false => near.insert(0, most),
+    }
     let found = smallest(cx, budget, &near, u64::MAX)?;
     let reached = found.reached;
     if let Some((_, model)) = found.best {
