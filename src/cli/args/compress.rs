@@ -44,10 +44,10 @@ pub struct CompressArgs {
     /// S, exit terms added to the tucker model: a rank-S factorization of
     /// its remaining error seen from the exit point, which keeps veins and
     /// material borders that the paper's coordinates blur (two passes
-    /// more). 0: the paper's model. [default: 0; with an error target
-    /// (--target-rmse, --target-psnr), exit terms are tried where the
-    /// paper's model cannot meet it or where they give a smaller file: give
-    /// 0 to keep the paper's model]
+    /// more). 0: the paper's model. [default: 0; with a --target-*, exit
+    /// terms are tried where the paper's model cannot meet it or where they
+    /// give a smaller (within --max-bytes, a more accurate) file: give 0 to
+    /// keep the paper's model]
     #[arg(long, value_name = "S")]
     pub exit_terms: Option<usize>,
     /// The representation: tucker (the paper's model), peers (Peers et al.

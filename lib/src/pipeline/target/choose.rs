@@ -75,8 +75,8 @@ pub fn choose(
                     .max_by(|&a, &b| render(a).total_cmp(&render(b)))
                     .expect("a sweep has candidates");
                 return Err(fail(format!(
-                    "no candidate reaches it: the best render, {}'s, has PSNR {:.2} dB; \
-                     raise -T or -P",
+                    "no candidate reaches it: the best-rendering one, {}, renders at \
+                     {:.2} dB; raise -T or -P",
                     largest(best),
                     render(best)
                 )));

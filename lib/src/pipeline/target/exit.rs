@@ -254,7 +254,10 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     let (t0, p0) = sw.params(most);
     // the most accurate first: its file bounds the others' (a render
     // target's bases, fewest terms first, bound themselves; it comes last)
-    let mut near: Vec<usize> = bases(cx, t0, p0).into_iter().filter(|&i| i != most).collect();
+    let mut near: Vec<usize> = bases(cx, t0, p0)
+        .into_iter()
+        .filter(|&i| i != most)
+        .collect();
     match cx.judge.renders() {
         true => near.push(most),
         false => near.insert(0, most),
