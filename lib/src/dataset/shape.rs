@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// How a `.npy` file lays out Rd (`../shared/spec/inputs.md` §2).
+/// How a `.npy` file lays out Rd (docs/inputs.md).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Layout {
@@ -35,7 +35,7 @@ impl Shape {
             c: c as u64,
         }
     }
-    /// Checks the constraints of `../shared/spec/inputs.md` §2.
+    /// Checks the constraints of docs/inputs.md.
     pub fn validate(&self) -> std::result::Result<(), String> {
         if self.h == 0 || self.w == 0 || self.kh == 0 || self.kw == 0 || self.c == 0 {
             return Err("every dimension must be at least 1".into());
