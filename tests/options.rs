@@ -1,7 +1,7 @@
 //! Options and behaviours the documentation promises, driven end to end:
 //! shifts, checkpoint paths, resume without a checkpoint, stopped solvers,
 //! non-finite values, .npy header versions, stdout that cannot be written,
-//! the demo.
+//! the demo, and help that leads with what a newcomer needs.
 
 mod common;
 
@@ -188,7 +188,10 @@ fn nonfinite_zero_and_npy_versions_on_the_command_line() {
         p("x.sssf").to_str().unwrap(),
     ]);
     assert_eq!(r.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("NaN value at row (iy=0, ix=0)"));
+    let said = String::from_utf8_lossy(&r.stderr);
+    assert!(said.contains("NaN value at row (iy=0, ix=0)"), "{said}");
+    // ... and says what to do about it
+    assert!(said.contains("--nonfinite zero"), "{said}");
     let c = compress_json(
         &path,
         &p("z.sssf"),
@@ -247,4 +250,101 @@ fn demo_writes_its_table_files_and_renders() {
         assert!(out.join(f).is_file(), "demo did not write {f}");
     }
     assert!(text.contains("PSNR") && text.contains("render-diff.png"));
+}
+
+#[test]
+fn help_leads_with_the_essentials_and_says_only_what_applies() {
+    let help = |cmd: &str| {
+        let out = sssfactor(&[cmd, "--help"]);
+        assert!(out.status.success(), "{cmd} --help");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let compress = help("compress");
+    let at = |flag: &str| {
+        compress
+            .find(flag)
+            .unwrap_or_else(|| panic!("compress --help has no {flag}"))
+    };
+    // the output and the model come before the input's layout, the
+    // solver, checkpoints and the baselines
+    for essential in [
+        "--output",
+        "--terms",
+        "--degree",
+        "--exit-terms",
+        "--quantize",
+    ] {
+        for detail in [
+            "--layout",
+            "--nonfinite",
+            "--on-bad-image",
+            "--solver",
+            "--resume",
+        ] {
+            assert!(
+                at(essential) < at(detail),
+                "compress --help lists {detail} before {essential}"
+            );
+        }
+    }
+    // exit status 75 belongs to what keeps a checkpoint
+    assert!(compress.contains("75"));
+    for cmd in ["inspect", "decode", "compare", "eval", "albedo"] {
+        let h = help(cmd);
+        assert!(!h.contains("75"), "{cmd} --help mentions status 75:\n{h}");
+        assert!(h.contains("Exit status"), "{cmd} --help has no exit status");
+    }
+    // every --json says what it prints
+    for cmd in ["inspect", "decode"] {
+        let h = help(cmd);
+        let line = h.lines().position(|l| l.contains("--json")).unwrap();
+        let lines: Vec<&str> = h.lines().collect();
+        let text = format!("{} {}", lines[line], lines.get(line + 1).unwrap_or(&""));
+        assert!(
+            text.split("--json").nth(1).unwrap().trim().len() > 10,
+            "{cmd}: --json has no description: {text}"
+        );
+    }
+    // only compress builds a model beside its row blocks
+    for cmd in ["simulate", "render", "convert"] {
+        let h = help(cmd);
+        assert!(!h.contains("plus the model being"), "{cmd}: {h}");
+    }
+}
+
+#[test]
+fn a_capture_folder_without_a_window_says_kernel_is_needed() {
+    let dir = tempfile::tempdir().unwrap();
+    let capture = dir.path().join("cap");
+    let out = sssfactor(&[
+        "simulate",
+        "chessboard4",
+        "-o",
+        capture.to_str().unwrap(),
+        "--grid",
+        "8",
+        "--kernel",
+        "5",
+        "-q",
+    ]);
+    assert!(out.status.success());
+    let target = dir.path().join("c.sssf");
+    let r = sssfactor(&[
+        "compress",
+        capture.to_str().unwrap(),
+        "-o",
+        target.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(1));
+    let said = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        said.contains("--kernel is needed") && said.contains("capture folder"),
+        "{said}"
+    );
+    assert!(!said.contains("invalid"), "{said}");
+    assert!(!target.exists());
+    // convert reads only capture folders: clap asks for the option
+    let r = sssfactor(&["convert", capture.to_str().unwrap(), "-o", "c.npy"]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--kernel <K>"));
 }

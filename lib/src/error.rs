@@ -85,6 +85,10 @@ pub enum Error {
     #[error("invalid {option}: {reason}")]
     Option { option: Setting, reason: String },
 
+    /// A setting the input needs that was not given, and why it is needed.
+    #[error("{option} is needed: {reason}")]
+    Missing { option: Setting, reason: String },
+
     /// The memory budget cannot hold what a stage must keep resident.
     #[error(
         "a memory budget of {budget} bytes is too small: this stage needs at least {needed} \

@@ -7,6 +7,12 @@ Exit status: 0 success, 1 error (the message names the file, row or option), \
 saved (continue with --resume), 130/143 a second signal. A panic (101) is always \
 a bug: please report it.";
 
+/// The exit status of a command that keeps no checkpoint.
+pub const EXIT_STATUS: &str = "\
+Exit status: 0 success, 1 error (the message names the file, row or option), \
+2 usage error, 130/143 interrupted by SIGINT/SIGTERM (nothing half-written is \
+left). A panic (101) is always a bug: please report it.";
+
 pub const CONVERT_EXAMPLES: &str = "\
 Examples:
   sssfactor convert capture/ -o marble.npy --kernel 31
@@ -49,6 +55,7 @@ Examples:
   sssfactor compress full.npy --layout full --kernel 31 -o m.sssf
   sssfactor compress marble.npy -o ref.sssf --solver rank1     the paper's solver (slow)
   sssfactor compress marble.npy -o m.sssf --target-rmse 1e-3   the smallest file meeting an RMSE
+  sssfactor compress marble.npy -o r.sssf --target-render-psnr 48   ... whose spot render meets a PSNR
   sssfactor compress marble.npy -o p.sssf --method peers -T 8  the Peers et al. 2006 baseline
 
 Then: sssfactor eval marble.sssf --against marble.npy; sssfactor inspect marble.sssf.

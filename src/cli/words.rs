@@ -50,6 +50,7 @@ pub fn describe(e: &Error) -> String {
 fn worded(e: &Error) -> String {
     match e {
         Error::Option { option, reason } => format!("invalid {}: {reason}", flag(*option)),
+        Error::Missing { option, reason } => format!("{} is needed: {reason}", flag(*option)),
         Error::Budget {
             budget,
             needed,
@@ -61,6 +62,13 @@ fn worded(e: &Error) -> String {
             sssfactor::budget::human(*needed),
             enough(*needed)
         ),
+        // only the aligner, which every command with --nonfinite runs,
+        // meets a non-finite value
+        e @ Error::BadValue { what, .. }
+            if what.starts_with("NaN") || what.starts_with("infinite") =>
+        {
+            format!("{e} (--nonfinite zero reads NaN and infinite values as 0, and counts them)")
+        }
         e => e.to_string(),
     }
 }

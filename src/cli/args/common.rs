@@ -15,8 +15,9 @@ use sssfactor::solve::Solver;
 
 #[derive(Args, Debug)]
 pub struct Budget {
-    /// Memory the command may keep resident: row blocks plus the model being
-    /// built. Accepts 512M, 2G, 1.5GiB or bytes.
+    /// Memory the command may keep resident: the blocks of rows it streams
+    /// and what it builds (a model, an image, a dataset's rows). Accepts
+    /// 512M, 2G, 1.5GiB or bytes.
     #[arg(long, default_value = "1G", value_name = "SIZE", value_parser = size)]
     pub mem_budget: u64,
 }

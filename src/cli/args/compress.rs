@@ -20,14 +20,6 @@ pub struct CompressArgs {
     /// The Rd dataset (.npy, (H, W, KH, KW, C), <f4, <f8 or <f2), or a raw
     /// capture folder (capture.json + EXR images; needs --kernel).
     pub input: PathBuf,
-    #[command(flatten)]
-    pub input_layout: InputLayout,
-    #[command(flatten)]
-    pub capture: CaptureOptions,
-    /// For a capture folder: keep the converted dataset at PATH (default:
-    /// OUTPUT.dataset.npy, removed when the run succeeds).
-    #[arg(long, value_name = "PATH", value_parser = npy_out)]
-    pub keep_dataset: Option<PathBuf>,
     /// The factored file to write (.sssf).
     #[arg(short, long, value_parser = sssf_out)]
     pub output: PathBuf,
@@ -39,8 +31,6 @@ pub struct CompressArgs {
     /// with a --target-*, the largest P tried, default 7].
     #[arg(short = 'P', long = "degree")]
     pub degree: Option<usize>,
-    #[command(flatten)]
-    pub budget: Budget,
     /// S, exit terms added to the tucker model: a rank-S factorization of
     /// its remaining error seen from the exit point, which keeps veins and
     /// material borders that the paper's coordinates blur (two passes
@@ -59,10 +49,6 @@ pub struct CompressArgs {
     /// it alone]
     #[arg(long, value_parser = lib_enum::<MethodArg, Method>())]
     pub method: Option<Method>,
-    #[command(flatten)]
-    pub nmf: NmfArgs,
-    #[command(flatten)]
-    pub solver: SolverArgs,
     /// How the tucker model's sections are stored. auto: quantized to
     /// integer codes and entropy-coded (format 2), with steps chosen so
     /// that quantizing adds at most 2% to the model's mean squared error
@@ -74,30 +60,7 @@ pub struct CompressArgs {
     #[arg(long, value_name = "off|auto|BUDGET", value_parser = quantize)]
     pub quantize: Option<Quantize>,
     #[command(flatten)]
-    pub target: TargetArgs,
-    /// The scene --target-render-psnr renders: a scene file (TOML, as
-    /// `render` takes) or a built-in, `spot` or `uniform`.
-    #[arg(long, value_name = "SCENE", requires = "target_render_psnr")]
-    pub scene: Option<PathBuf>,
-    /// Continue an interrupted run from its checkpoint. The input and every
-    /// option that affects the result must be those of the interrupted run
-    /// (--mem-budget and --threads may change); the file written is the one
-    /// an uninterrupted run writes. Without a checkpoint, starts afresh.
-    #[arg(long)]
-    pub resume: bool,
-    /// Where progress is saved [default: OUTPUT.ckpt]. Written at the end of
-    /// a block of rows once --checkpoint-every has passed, and on SIGINT or
-    /// SIGTERM; removed when the run succeeds.
-    #[arg(long, value_name = "PATH")]
-    pub checkpoint: Option<PathBuf>,
-    /// Seconds between checkpoints (at most about this much work is lost
-    /// to a crash), stretched if needed to 20 times a checkpoint's write
-    /// time so that saving costs under 5%; 0 saves after every block.
-    #[arg(long, default_value = "30", value_name = "SECONDS", value_parser = seconds)]
-    pub checkpoint_every: Duration,
-    /// Keep no checkpoint (Ctrl-C still stops at the end of a block).
-    #[arg(long, conflicts_with_all = ["resume", "checkpoint"])]
-    pub no_checkpoint: bool,
+    pub budget: Budget,
     /// Also a one-page HTML report: the summary (with a --target-*, what
     /// was chosen and why) and the file's spot render beside the data's.
     #[arg(long, value_name = "PATH", value_parser = html_out)]
@@ -109,6 +72,48 @@ pub struct CompressArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten, next_help_heading = "Choosing T, P and S for a target")]
+    pub target: TargetArgs,
+    /// The scene --target-render-psnr renders: a scene file (TOML, as
+    /// `render` takes) or a built-in, `spot` or `uniform`.
+    #[arg(
+        help_heading = "Choosing T, P and S for a target",
+        long,
+        value_name = "SCENE",
+        requires = "target_render_psnr"
+    )]
+    pub scene: Option<PathBuf>,
+    #[command(flatten, next_help_heading = "Input")]
+    pub input_layout: InputLayout,
+    #[command(flatten, next_help_heading = "Input")]
+    pub capture: CaptureOptions,
+    /// For a capture folder: keep the converted dataset at PATH (default:
+    /// OUTPUT.dataset.npy, removed when the run succeeds).
+    #[arg(help_heading = "Input", long, value_name = "PATH", value_parser = npy_out)]
+    pub keep_dataset: Option<PathBuf>,
+    /// Continue an interrupted run from its checkpoint. The input and every
+    /// option that affects the result must be those of the interrupted run
+    /// (--mem-budget and --threads may change); the file written is the one
+    /// an uninterrupted run writes. Without a checkpoint, starts afresh.
+    #[arg(help_heading = "Checkpoints", long)]
+    pub resume: bool,
+    /// Where progress is saved [default: OUTPUT.ckpt]. Written at the end of
+    /// a block of rows once --checkpoint-every has passed, and on SIGINT or
+    /// SIGTERM; removed when the run succeeds.
+    #[arg(help_heading = "Checkpoints", long, value_name = "PATH")]
+    pub checkpoint: Option<PathBuf>,
+    /// Seconds between checkpoints (at most about this much work is lost
+    /// to a crash), stretched if needed to 20 times a checkpoint's write
+    /// time so that saving costs under 5%; 0 saves after every block.
+    #[arg(help_heading = "Checkpoints", long, default_value = "30", value_name = "SECONDS", value_parser = seconds)]
+    pub checkpoint_every: Duration,
+    /// Keep no checkpoint (Ctrl-C still stops at the end of a block).
+    #[arg(help_heading = "Checkpoints", long, conflicts_with_all = ["resume", "checkpoint"])]
+    pub no_checkpoint: bool,
+    #[command(flatten, next_help_heading = "Solver")]
+    pub solver: SolverArgs,
+    #[command(flatten, next_help_heading = "Baselines (--method peers, nmf)")]
+    pub nmf: NmfArgs,
 }
 
 /// Let compress choose T and P (at most -T and -P) for an accuracy or a size.

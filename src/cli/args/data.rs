@@ -46,6 +46,7 @@ pub struct DecodeArgs {
     /// Overwrite OUTPUT if it exists.
     #[arg(long)]
     pub force: bool,
+    /// Print output, shape, bytes and seconds as JSON on stdout.
     #[arg(long)]
     pub json: bool,
 }
@@ -78,8 +79,11 @@ pub struct EvalArgs {
 
 #[derive(Args, Debug)]
 pub struct InspectArgs {
-    /// The factored file.
+    /// The factored file (or a checkpoint: its stage and identity).
     pub model: PathBuf,
+    /// Print the header (format, method, T, P, shape, solver, fit,
+    /// quantization, exit_terms, ...) and each section's stored and raw
+    /// bytes as JSON on stdout.
     #[arg(long)]
     pub json: bool,
 }

@@ -64,17 +64,17 @@ pub enum Command {
     #[command(after_help = CONVERT_EXAMPLES)]
     Convert(ConvertArgs),
     /// Reconstruct the full Rd dataset (.npy) from a .sssf file.
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = EXIT_STATUS)]
     Decode(DecodeArgs),
     /// Measure a .sssf file's error against the dataset it models.
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = EXIT_STATUS)]
     Eval(EvalArgs),
     /// Show what a .sssf file holds: shape, T, P, solver, sections.
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = EXIT_STATUS)]
     Inspect(InspectArgs),
     /// Generate a small built-in dataset, compress it, evaluate, print a
     /// table, and render it under a spot light.
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = EXIT_STATUS)]
     Demo(DemoArgs),
     /// Accuracy, size and time for many (T, P) at once: CSV, JSON and plots.
     #[command(after_help = SWEEP_EXAMPLES)]
@@ -89,11 +89,11 @@ pub enum Command {
     Render(RenderArgs),
     /// Compare two renders (EXR): RMSE, PSNR, mean and max error, and a
     /// false-colour difference image.
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = EXIT_STATUS)]
     Compare(ImageCompareArgs),
     /// The albedo of every light point (Rd summed over its window, per
     /// channel) as an EXR image.
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = EXIT_STATUS)]
     Albedo(AlbedoArgs),
     /// Fit a standard diffusion profile to every point and write its
     /// parameters as maps, with scenes for pbrt-v4, Mitsuba 3 and Blender.
@@ -104,7 +104,7 @@ pub enum Command {
     #[command(after_help = SIMULATE_EXAMPLES)]
     Simulate(SimulateArgs),
     /// Write a procedural two-material dataset of any size (for benchmarks).
-    #[command(after_help = EXIT_CODES)]
+    #[command(after_help = EXIT_STATUS)]
     Generate(GenerateArgs),
 }
 

@@ -39,10 +39,14 @@ pub(super) fn open_capture(
             reason: "a capture folder is cropped around each light: leave --layout out".into(),
         });
     }
-    let kernel = layout.kernel.ok_or_else(|| Error::Option {
+    let kernel = layout.kernel.ok_or_else(|| Error::Missing {
         option: Setting::Kernel,
-        reason: "a capture folder needs the window to crop around each light, e.g. --kernel 31"
-            .into(),
+        reason: format!(
+            "{} is a capture folder, whose images are cropped to a window around each \
+             light: give its size in pixels, odd, e.g. --kernel 31 (wide enough to hold \
+             the light's spread; docs/capture.md)",
+            dir.display()
+        ),
     })?;
     Capture::open(dir, kernel, on_bad)
 }
