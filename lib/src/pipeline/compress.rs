@@ -311,8 +311,10 @@ const LEAST_GAIN: f64 = 0.05;
 /// quantized Tucker terms' added error plus the exit terms' rounding,
 /// against the final error without them: `exit_fit::fit` measures it), and
 /// if not, the next round: the Tucker terms' share from the gain the exit
-/// terms showed (10% under it), then f32 sections. A file is never
-/// written over its budget.
+/// terms showed (10% under it), then f32 sections; f32 sections at once
+/// where the error is too concentrated to measure the budget
+/// ([`exit_fit::MIN_SPREAD_ROWS`]). A file is never written over its
+/// budget.
 fn next_round(
     opts: &CompressOptions,
     round: fit_pass::Round,
@@ -321,6 +323,13 @@ fn next_round(
 ) -> Option<fit_pass::Round> {
     let budget = opts.quantize?;
     let q = model.header.quantization.as_ref()?;
+    if stats.kept && stats.concentrated {
+        // its budget cannot be measured: f32 sections
+        return Some(fit_pass::Round {
+            number: round.number + 1,
+            budget: None,
+        });
+    }
     if !stats.kept || q.added_mse_fraction <= budget {
         return None;
     }

@@ -160,7 +160,16 @@ impl<'a> Summary<'a> {
 impl fmt::Display for Summary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let run = &self.run;
-        writeln!(f, "{}", run.wrote())?;
+        let model = match (run.method, self.exit_terms) {
+            (sssfactor::model::Method::Tucker, 0) => {
+                format!("T = {}, P = {}", run.terms, self.degree)
+            }
+            (sssfactor::model::Method::Tucker, s) => {
+                format!("T = {}, P = {}, S = {s}", run.terms, self.degree)
+            }
+            (m, _) => format!("{} rank K = {}", m.name(), run.terms),
+        };
+        writeln!(f, "{}: {model}", run.wrote())?;
         writeln!(
             f,
             "  {:.2} s, {} passes over the data ({} read, {:.2} GB/s), solver {}{}",

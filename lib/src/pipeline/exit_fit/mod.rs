@@ -56,7 +56,22 @@ pub struct ExitStats {
     /// Whether the measuring pass ran: not where the error the projection
     /// predicts already puts the file over its budget (see [`Request`]).
     pub measured: bool,
+    /// Whether the paper's model's error is concentrated in fewer than
+    /// [`MIN_SPREAD_ROWS`] rows' worth, where the whole model's budget is
+    /// not measured reliably (a quantized model then gets f32 sections).
+    pub concentrated: bool,
 }
+
+/// The fewest rows' worth the paper's model's error must spread over,
+/// (sum of rows' squared errors)² / sum of their squares, for the whole
+/// model's budget to be measured as [`fit`] measures it. That measure
+/// assumes that the exit terms fitted to the quantized Tucker terms' error
+/// remove what they would from the unquantized terms' error, up to a
+/// cross term that averages out over many rows; where one row holds the
+/// error (rows spanning 1e-30 to 1e30: 1.2 rows' worth, against 0.4–0.9 of
+/// the rows on the presets and on 12² datasets) it does not, and a file
+/// measured at +0.07% was +7.5% over the f32 file.
+pub const MIN_SPREAD_ROWS: f64 = 16.0;
 
 /// What [`fit_with`] is asked for beyond the model and the data.
 #[derive(Clone, Copy, Debug, Default)]
@@ -182,7 +197,8 @@ pub fn fit_with(
         .as_ref()
         .map(|q| u_budget.unwrap_or(q.budget));
     let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
-    let (p, paper) = project(&model, source, &plan, &v, terms, progress, stop)?;
+    let (p, paper, row_sq) = project(&model, source, &plan, &v, terms, progress, stop)?;
+    stats.concentrated = row_sq > 0.0 && paper.sse * paper.sse < MIN_SPREAD_ROWS * row_sq;
     let entries = shape.element_count().unwrap_or(1);
     let paper_rmse = paper.stats(entries, 0).rmse;
     stats.passes += 1;

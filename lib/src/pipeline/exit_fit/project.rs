@@ -11,8 +11,10 @@ use crate::progress::Progress;
 use crate::stream::{BlockPlan, run_pass};
 
 /// p (N x S): each exit point's projections of the error onto v, summed
-/// over every row whose window reaches it; and the error sums of `model`
-/// itself against `source`.
+/// over every row whose window reaches it; the error sums of `model`
+/// itself against `source`; and the sum over rows of each row's squared
+/// error squared (how concentrated the error is: see
+/// [`super::MIN_SPREAD_ROWS`]).
 pub(super) fn project(
     model: &Model,
     source: &dyn RowSource,
@@ -21,7 +23,7 @@ pub(super) fn project(
     terms: usize,
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
-) -> Result<(Vec<f64>, ErrorSums)> {
+) -> Result<(Vec<f64>, ErrorSums, f64)> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
     let (kh, kw, c) = (shape.kh as usize, shape.kw as usize, shape.channels());
@@ -29,6 +31,8 @@ pub(super) fn project(
     let len = shape.row_len();
     let mut p = vec![0.0f64; h * w * terms];
     let mut paper = ErrorSums::default();
+    // the sum over rows of each row's squared error, squared
+    let mut row_sq = 0.0f64;
     run_pass(
         source,
         plan,
@@ -55,6 +59,7 @@ pub(super) fn project(
             let mut recon = vec![0.0f32; GROUP * len];
             let mut scratch = model.scratch();
             let mut errors = ErrorSums::default();
+            let mut squares = 0.0f64;
             let mut start = first;
             while start <= last {
                 // up to GROUP rows of one light row
@@ -67,17 +72,19 @@ pub(super) fn project(
                     .enumerate()
                 {
                     model.reconstruct_row(start + i, &mut scratch, recon);
-                    errors.add_row(raw, recon);
+                    let (sse, _) = errors.add_row(raw, recon);
+                    squares += sse * sse;
                 }
                 let at = (start / w, start % w, (top, left, band_w));
                 scatter_rows(raw, recon, v, terms, (h, w, kh, kw, c), at, &mut band);
                 start = end;
             }
-            Ok((top, left, band_w, band, errors))
+            Ok((top, left, band_w, band, errors, squares))
         },
-        |(top, left, band_w, band, errors)| {
+        |(top, left, band_w, band, errors, squares)| {
             stop()?;
             paper.merge(&errors);
+            row_sq += squares;
             for (y, band) in band.chunks_exact(band_w * terms).enumerate() {
                 let at = ((top + y) * w + left) * terms;
                 p[at..at + band.len()]
@@ -88,7 +95,7 @@ pub(super) fn project(
             Ok(())
         },
     )?;
-    Ok((p, paper))
+    Ok((p, paper, row_sq))
 }
 
 /// Scatters the errors of consecutive rows (iy, ix..) of one light row
