@@ -158,6 +158,22 @@ fn quantizing_adds_at_most_the_budget_on_hard_cases() {
         .map(|(i, &v)| (v as f64 / peak as f64 * scales[i / (7 * 7 * 3)]) as f32)
         .collect();
     let wide = npy(dir, "wide.npy", shape, &wide);
+    // with exit terms too: one row holds the error, where the whole
+    // model's budget is not measured but kept with f32 sections
+    for opts in [
+        &["--exit-terms", "8"][..],
+        &["-T", "15", "-P", "12", "--exit-terms", "4"],
+    ] {
+        let data = if opts.len() == 2 { &wide } else { &few };
+        let p = pair(dir, "exit", data, opts);
+        let a = added(&p, data);
+        assert!(
+            a <= DOCUMENTED_BUDGET,
+            "{opts:?} on {}: +{:.2}%",
+            data.display(),
+            a * 100.0
+        );
+    }
     let p = pair(dir, "wide", &wide, &[]);
     let a = added(&p, &wide);
     assert!(
