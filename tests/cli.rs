@@ -27,11 +27,13 @@ fn compress_eval_inspect_decode_report_the_documented_keys() {
         "3",
         "--json",
     ]));
-    // values, not only keys: krylov's two passes read the data twice
+    // values, not only keys: krylov's two passes and the default's exit
+    // terms' two read the data four times
     let data_bytes = 24 * 20 * 81 * 3 * 4;
     assert_eq!(c["solver"], "krylov", "{c}");
-    assert_eq!(c["passes"], 2, "{c}");
-    assert_eq!(c["bytes_read"].as_u64(), Some(2 * data_bytes), "{c}");
+    assert_eq!(c["exit_terms"], 8, "{c}");
+    assert_eq!(c["passes"], 4, "{c}");
+    assert_eq!(c["bytes_read"].as_u64(), Some(4 * data_bytes), "{c}");
     assert!(
         c["seconds"]
             .as_f64()
@@ -89,7 +91,20 @@ fn compress_eval_inspect_decode_report_the_documented_keys() {
         .iter()
         .map(|x| x["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["row_max", "row_shift", "f", "g", "h", "beta"]);
+    // the default's exit terms included
+    assert_eq!(
+        names,
+        [
+            "row_max",
+            "row_shift",
+            "f",
+            "g",
+            "h",
+            "beta",
+            "exit_u",
+            "exit_v"
+        ]
+    );
     let d = sssfactor(&["decode", &s(&sssf), "-o", &s(&dec), "-q"]);
     assert!(d.status.success());
     let decoded = common::read_all(&sssfactor::dataset::NpyDataset::open(&dec).unwrap());

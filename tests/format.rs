@@ -98,7 +98,17 @@ fn the_independent_decoder_reads_rows_with_finer_steps_of_their_own() {
     let data = tmp.path().join("wide.npy");
     common::write_raw_npy(&data, "<f4", [12, 12, 7, 7, 3], &wide);
     let model = tmp.path().join("wide.sssf");
-    ok(&run(&["compress", &s(&data), "-o", &s(&model), "-q"]));
+    // the paper's model: with exit terms, error held by one row gets f32
+    // sections (docs/guarantees.md)
+    ok(&run(&[
+        "compress",
+        &s(&data),
+        "-o",
+        &s(&model),
+        "--exit-terms",
+        "0",
+        "-q",
+    ]));
     let header = ok(&run(&["inspect", &s(&model), "--json"]));
     let refined = header["quantization"]["refined_rows"].as_u64().unwrap_or(0);
     assert!(

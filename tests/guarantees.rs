@@ -105,8 +105,10 @@ fn quantizing_adds_at_most_the_budget_on_the_presets() {
         let data = dir.join(format!("{preset}.npy"));
         simulate(preset, &s(&data), 32, 15);
         let mut runs: Vec<Vec<&str>> = vec![
-            vec!["-T", "15", "-P", "4"],
-            vec!["-T", "8", "-P", "7"],
+            // the default (T 15, P 2, 8 exit terms)
+            vec![],
+            vec!["-T", "15", "-P", "4", "--exit-terms", "0"],
+            vec!["-T", "8", "-P", "7", "--exit-terms", "0"],
             vec!["-T", "8", "-P", "3", "--exit-terms", "8"],
             vec!["-T", "4", "-P", "2", "--exit-terms", "8"],
         ];
@@ -300,7 +302,7 @@ fn exit_terms_render_veins_sharper_under_the_spot_light() {
             std::fs::metadata(&out).unwrap().len(),
         )
     };
-    let (plain, plain_bytes) = spot(&["-T", "8", "-P", "3"], "plain.sssf");
+    let (plain, plain_bytes) = spot(&["-T", "8", "-P", "3", "--exit-terms", "0"], "plain.sssf");
     let (exit, exit_bytes) = spot(&["-T", "8", "-P", "3", "--exit-terms", "8"], "exit.sssf");
     eprintln!("spot PSNR {plain:.2} dB ({plain_bytes} B) -> {exit:.2} dB ({exit_bytes} B)");
     // measured: 32.4 -> 45.2 dB for 46% more bytes

@@ -67,6 +67,10 @@ impl Setup {
             solver,
             "--max-iterations",
             "6",
+            // the paper's model: exit terms' basis sample would not fit
+            // budgets this small (tests/resume.rs interrupts exit terms)
+            "--exit-terms",
+            "0",
             "--mem-budget",
             if solver == "krylov" { "24M" } else { "16M" },
             "--checkpoint-every",

@@ -76,6 +76,10 @@ fn a_compression_stays_within_its_budget() {
             "10",
             "--mem-budget",
             "40M",
+            // the paper's model: the solvers' memory (the exit terms'
+            // sample is refused below its size, see below)
+            "--exit-terms",
+            "0",
             "-q",
         ]);
         eprintln!(

@@ -170,7 +170,18 @@ fn compare_methods_reports_every_method() {
         .unwrap();
     let qfile = s(&tmp.path().join("q.sssf"));
     let c = ok(&run(&[
-        "compress", &data, "-o", &qfile, "-T", "2", "-P", "2", "--json", "-q",
+        "compress",
+        &data,
+        "-o",
+        &qfile,
+        "-T",
+        "2",
+        "-P",
+        "2",
+        "--exit-terms",
+        "0",
+        "--json",
+        "-q",
     ]));
     assert_eq!(q["bytes"], c["factored_bytes"]);
     assert_eq!(q["rmse"], c["rmse"]);
@@ -201,6 +212,8 @@ fn compare_methods_reports_every_method() {
         "-q",
         "--quantize",
         "off",
+        "--exit-terms",
+        "0",
     ]));
     let p = points
         .iter()

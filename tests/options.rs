@@ -222,28 +222,37 @@ fn demo_writes_its_table_files_and_renders() {
     let text = String::from_utf8_lossy(&r.stdout);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     // one table row per (T, P), RMSE falling as the model grows
-    let rmse: Vec<f64> = [(1, 1), (4, 2), (8, 4), (15, 4)]
+    // each row: T, P, S, bytes, ratio, RMSE, PSNR, spot dB, ...
+    let rows: Vec<Vec<f64>> = [(1, 1, 0), (4, 2, 0), (15, 4, 0), (15, 2, 8)]
         .iter()
-        .map(|(t, p)| {
+        .map(|(t, p, e)| {
             let row = (text.lines())
                 .find(|l| {
                     l.split_whitespace()
-                        .take(2)
-                        .eq([t.to_string(), p.to_string()])
+                        .take(3)
+                        .eq([t.to_string(), p.to_string(), e.to_string()])
                 })
-                .unwrap_or_else(|| panic!("no row for T = {t}, P = {p}: {text}"));
-            row.split_whitespace().nth(4).unwrap().parse().unwrap()
+                .unwrap_or_else(|| panic!("no row for T = {t}, P = {p}, S = {e}: {text}"));
+            row.split_whitespace().map(|x| x.parse().unwrap()).collect()
         })
         .collect();
+    let rmse: Vec<f64> = rows.iter().map(|r| r[5]).collect();
     assert!(rmse.windows(2).all(|w| w[1] < w[0]), "{rmse:?}");
+    // the default (last) renders sharper than the paper's T = 15, P = 4
+    let (paper, default) = (rows[2][7], rows[3][7]);
+    assert!(
+        default > paper + 3.0,
+        "spot dB: the default {default}, T = 15, P = 4 {paper}"
+    );
     for f in [
         "demo.npy",
         "demo-T1-P1.sssf",
         "demo-T15-P4.sssf",
+        "demo-T15-P2-S8.sssf",
         "spot.toml",
         "render-reference.exr",
         "render-reference.png",
-        "render-T15-P4.png",
+        "render-T15-P2-S8.png",
         "render-diff.png",
         "report.html",
     ] {

@@ -99,8 +99,10 @@ fn the_baseline_kernels_give_the_bits_of_the_wide_ones() {
     let compress = |solver| ["compress", &input, "-T", "6", "-P", "3", "--solver", solver];
 
     // compression with the solver that uses only sssfactor's own kernels
-    // (the alignment, the colour fit's QR, the error sums): the same file
-    let (a, b) = both(&compress("rank1"), "rank1.sssf");
+    // (the alignment, the colour fit's QR, the error sums; no exit terms,
+    // whose basis comes from faer's SVD): the same file
+    let paper = [&compress("rank1")[..], &["--exit-terms", "0"]].concat();
+    let (a, b) = both(&paper, "rank1.sssf");
     assert!(a == b, "rank1: the file differs on a CPU without AVX");
 
     // one model with exit terms, decoded, evaluated and rendered on either

@@ -52,6 +52,8 @@ fn sweep_points_are_what_compress_and_eval_give() {
             "gram",
             "--quantize",
             "off",
+            "--exit-terms",
+            "0",
             "--json",
             "-q",
         ]));
@@ -123,6 +125,8 @@ fn sweep_points_are_what_compress_and_eval_give() {
         "rank1",
         "--quantize",
         "off",
+        "--exit-terms",
+        "0",
         "-q",
     ]));
     let e = eval_json(&file, &data);

@@ -49,7 +49,8 @@ Exit status: 0 success, 1 error (the message names the key and line), \
 
 pub const COMPRESS_EXAMPLES: &str = "\
 Examples:
-  sssfactor compress marble.npy -o marble.sssf                 T = 15, P = 4, 1 GiB budget
+  sssfactor compress marble.npy -o marble.sssf                 T = 15, P = 2, 8 exit terms, 1 GiB budget
+  sssfactor compress marble.npy -o paper.sssf -T 15 -P 4 --exit-terms 0   the paper's model
   sssfactor compress marble.npy -o small.sssf -T 8 -P 2        smaller file, larger error
   sssfactor compress big.npy -o big.sssf --mem-budget 4G       a dataset larger than RAM
   sssfactor compress full.npy --layout full --kernel 31 -o m.sssf
@@ -85,7 +86,8 @@ one. It writes DIR/sweep.csv and DIR/sweep.json (T, P, rmse, psnr,
 relative_rmse, max_abs_err, bytes, compression_ratio, compress_seconds,
 decode_seconds, pareto_bytes, pareto_seconds) and plots as PNG and SVG:
 rmse_vs_T, ratio_vs_T, rmse_vs_P, pareto_bytes, pareto_seconds.
-Errors and bytes are those of the files compress writes; times are modelled
+Errors and bytes are those of the files `compress -T T -P P --exit-terms 0`
+writes (the paper's model; compress's default adds 8 exit terms); times are modelled
 from the sweep's own measurements (see sweep.json's timing).
 
 Exit status: 0 success, 1 error (the message names the file or option), \

@@ -27,17 +27,18 @@ pub struct CompressArgs {
     /// [default: 15; with a --target-*, the largest T tried, default 40].
     #[arg(short = 'T', long = "terms", value_parser = at_least_one)]
     pub terms: Option<usize>,
-    /// Degree P of the per-row, per-channel colour polynomials [default: 4;
+    /// Degree P of the per-row, per-channel colour polynomials [default: 2;
     /// with a --target-*, the largest P tried, default 7].
     #[arg(short = 'P', long = "degree")]
     pub degree: Option<usize>,
     /// S, exit terms added to the tucker model: a rank-S factorization of
     /// its remaining error seen from the exit point, which keeps veins and
     /// material borders that the paper's coordinates blur (two passes
-    /// more). 0: the paper's model. [default: 0; with a --target-*, exit
-    /// terms are tried where the paper's model cannot meet it or where they
-    /// give a smaller (within --max-bytes, a more accurate) file: give 0 to
-    /// keep the paper's model]
+    /// more). 0: the paper's model. [default: 8 (with -T 15 -P 2: on the
+    /// size-error front of the files this tool makes, and veins kept; 0 for
+    /// --method peers and nmf); with a --target-*, exit terms are tried where
+    /// the paper's model cannot meet it or where they give a smaller (within
+    /// --max-bytes, a more accurate) file: give 0 to keep the paper's model]
     #[arg(long, value_name = "S")]
     pub exit_terms: Option<usize>,
     /// The representation: tucker (the paper's model), peers (Peers et al.

@@ -49,8 +49,8 @@ pub struct CompareMethodsArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16")]
     pub ranks: Vec<usize>,
     /// With tucker among the methods, also each (T, P) quantized within
-    /// this budget, as compress writes it by default: the method
-    /// "tucker-quantized". off: f32 tucker files only.
+    /// this budget, as `compress -T T -P P --exit-terms 0` writes it: the
+    /// method "tucker-quantized". off: f32 tucker files only.
     #[arg(long, value_name = "off|auto|BUDGET", value_parser = quantize, default_value = "auto")]
     pub quantize: Quantize,
     /// File sizes for the matched-size table (e.g. 100K,1M) [default: six

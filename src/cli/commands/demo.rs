@@ -1,5 +1,6 @@
-//! `demo`: the built-in dataset compressed at several (T, P), evaluated,
-//! tabulated, rendered, and written up as report.html.
+//! `demo`: the built-in dataset compressed at several (T, P, S), the
+//! default last, evaluated, tabulated, rendered, and written up as
+//! report.html.
 
 use std::path::{Path, PathBuf};
 
@@ -21,6 +22,7 @@ use sssfactor::render::measure;
 struct Row {
     terms: usize,
     degree: usize,
+    exit_terms: usize,
     bytes: u64,
     ratio: f64,
     rmse: f64,
@@ -30,9 +32,10 @@ struct Row {
     seconds: f64,
 }
 
-const HEADER: [&str; 9] = [
+const HEADER: [&str; 10] = [
     "T",
     "P",
+    "S",
     "file bytes",
     "ratio",
     "RMSE",
@@ -47,6 +50,7 @@ impl Row {
         vec![
             self.terms.to_string(),
             self.degree.to_string(),
+            self.exit_terms.to_string(),
             self.bytes.to_string(),
             format!("{:.1}", self.ratio),
             format!("{:.4e}", self.rmse),
@@ -59,7 +63,7 @@ impl Row {
 }
 
 /// The printed table's column widths.
-const WIDTHS: [usize; 9] = [3, 3, 11, 9, 11, 9, 9, 7, 8];
+const WIDTHS: [usize; 10] = [3, 3, 3, 11, 9, 11, 9, 9, 7, 8];
 
 fn line(cells: &[String]) -> String {
     cells
@@ -70,14 +74,32 @@ fn line(cells: &[String]) -> String {
         .join(" ")
 }
 
-/// The (T, P) the demo compresses at.
-const CONFIGS: [(usize, usize); 4] = [(1, 1), (4, 2), (8, 4), (15, 4)];
+/// The (T, P, S) the demo compresses at: small files, the paper's
+/// T = 15, P = 4, and compress's default (last, the one rendered).
+const CONFIGS: [(usize, usize, usize); 4] = [(1, 1, 0), (4, 2, 0), (15, 4, 0), (15, 2, 8)];
+
+/// A configuration's name in file names: T15-P2-S8 (no S without exit
+/// terms).
+fn stem((t, p, s): (usize, usize, usize)) -> String {
+    match s {
+        0 => format!("T{t}-P{p}"),
+        s => format!("T{t}-P{p}-S{s}"),
+    }
+}
+
+/// The default's name (the last configuration).
+fn default_stem() -> String {
+    stem(CONFIGS[CONFIGS.len() - 1])
+}
 
 /// The files a demo writes into its folder.
 fn outputs() -> Vec<String> {
     let mut names: Vec<String> = ["demo.npy", "spot.toml"].map(String::from).to_vec();
-    names.extend(CONFIGS.iter().map(|(t, p)| format!("demo-T{t}-P{p}.sssf")));
-    for stem in ["render-reference", "render-T15-P4"] {
+    names.extend(CONFIGS.iter().map(|&c| format!("demo-{}.sssf", stem(c))));
+    for stem in [
+        "render-reference".to_string(),
+        format!("render-{}", default_stem()),
+    ] {
         names.extend([format!("{stem}.exr"), format!("{stem}.png")]);
     }
     names.extend(["render-diff.png", "report.html"].map(String::from));
@@ -124,14 +146,15 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     let reference = measure::Reference::new(&data, "spot", &spot)?;
     let mut rows = Vec::new();
     let mut shown = Vec::new();
-    for (t, p) in CONFIGS {
+    for (t, p, s) in CONFIGS {
         let opts = CompressOptions {
             terms: t,
             degree: p,
+            exit_terms: s,
             quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
             ..Default::default()
         };
-        let out = a.output.join(format!("demo-T{t}-P{p}.sssf"));
+        let out = a.output.join(format!("demo-{}.sssf", stem((t, p, s))));
         let (model, stats) = pipeline::compress(&data, &opts, &bar)?;
         model.save(&out, force)?;
         let model = Model::open(&out)?;
@@ -142,6 +165,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         let row = Row {
             terms: t,
             degree: p,
+            exit_terms: s,
             bytes: eval.size.factored_bytes,
             ratio: eval.size.compression_ratio,
             rmse: eval.accuracy.rmse,
@@ -153,20 +177,24 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         outln!("{}", line(&row.cells()))?;
         rows.push(row);
         shown.push(Shown {
-            label: format!("T={t} P={p}, {}", human(bytes)),
+            label: match s {
+                0 => format!("T={t} P={p}, {}", human(bytes)),
+                s => format!("T={t} P={p} S={s}, {}", human(bytes)),
+            },
             image,
             psnr: error.psnr,
         });
     }
-    // the reference and the T = 15, P = 4 file as images, one white point
+    // the reference and the default's file as images, one white point
     let (ref_img, test) = (reference.image(), &shown[shown.len() - 1]);
     let (white, scale) = (
         ref_img.peak(),
         default_png_scale(ref_img.width, ref_img.height),
     );
+    let shown_stem = format!("render-{}", default_stem());
     for (img, stem) in [
         (ref_img, "render-reference"),
-        (&test.image, "render-T15-P4"),
+        (&test.image, shown_stem.as_str()),
     ] {
         img.write_exr(&a.output.join(format!("{stem}.exr")), force)?;
         img.write_png(
@@ -187,18 +215,20 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         force,
     )?;
     let cmp = compare(ref_img, &test.image).map_err(Error::Plot)?;
+    let d = default_stem();
     outln!(
-        "rendered under a spot light (spot.toml): render-reference.png, render-T15-P4.png, \
-         render-diff.png (|T15-P4 - reference|, brightest at peak/{DIFF_AMPLIFICATION}): \
-         RMSE {:.3e}, PSNR {:.2} dB",
+        "rendered under a spot light (spot.toml): render-reference.png, render-{d}.png \
+         (compress's default), render-diff.png (|{d} - reference|, brightest at \
+         peak/{DIFF_AMPLIFICATION}): RMSE {:.3e}, PSNR {:.2} dB",
         cmp.rmse,
         cmp.psnr
     )?;
     let mut page = report::page(
         "sssfactor demo",
         &format!(
-            "A simulated dataset, {about}, compressed at four (T, P) with quantized factors, \
-             each file measured against the data and rendered under a spot light."
+            "A simulated dataset, {about}, compressed at four (T, P, S) with quantized \
+             factors, compress's default last (T = 15, P = 2, S = 8 exit terms), each file \
+             measured against the data and rendered under a spot light."
         ),
     );
     page.heading(2, "Dataset")
@@ -219,7 +249,9 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         "files are in {}; open {} in a browser; try: sssfactor inspect {}",
         a.output.display(),
         report_path.display(),
-        a.output.join("demo-T15-P4.sssf").display()
+        a.output
+            .join(format!("demo-{}.sssf", default_stem()))
+            .display()
     )?;
     Ok(())
 }

@@ -103,7 +103,7 @@ impl Job {
         } else {
             Plan::Tucker(CompressOptions {
                 quantize,
-                exit_terms,
+                exit_terms: a.exit_terms.unwrap_or(DEFAULT_EXIT_TERMS),
                 ..compress_options(
                     a.terms.unwrap_or(DEFAULT_TERMS),
                     a.degree.unwrap_or(DEFAULT_DEGREE),
@@ -268,10 +268,17 @@ pub(super) fn nmf_options(method: Method, rank: usize, a: &NmfArgs, mem_budget: 
     }
 }
 
-/// compress's -T and -P when not given.
+/// compress's -T, -P and --exit-terms when not given: on the size-error
+/// front of every (T, P, S) the target modes build, and sharp under a
+/// spot light. On the presets (chessboard4, marble, veined-marble, 64²)
+/// `--target-rmse` at this file's RMSE writes a file 0.98–1.03 times its
+/// size, where the paper's T = 15, P = 4 is met by files 0.51–0.71 times
+/// its; the spot render is 48–54 dB against 35–40 (docs/accuracy.md).
 pub(crate) const DEFAULT_TERMS: usize = 15;
 
-pub(crate) const DEFAULT_DEGREE: usize = 4;
+pub(crate) const DEFAULT_DEGREE: usize = 2;
+
+pub(crate) const DEFAULT_EXIT_TERMS: usize = 8;
 
 /// The library's options for the command line's -T, -P, budget and solver.
 pub(crate) fn compress_options(
