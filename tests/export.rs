@@ -235,7 +235,10 @@ fn a_compressed_file_exports_as_its_data_and_the_scenes_parse() {
     // the script runs in Blender where it is installed, and renders light
     let blender = common::on_path("blender");
     match blender {
-        None => eprintln!("skipped: Blender is not installed; the script was parsed"),
+        None => common::skips::skipped(
+            "blender",
+            "the Cycles script run in Blender (not installed; the script was parsed)",
+        ),
         Some(b) => {
             let done =
                 common::cli::output(Command::new(b).args(["-b", "-P"]).arg(out.join("scene.py")));
@@ -255,7 +258,10 @@ fn a_compressed_file_exports_as_its_data_and_the_scenes_parse() {
         }
     }
     if said.trim() == "no mitsuba" {
-        eprintln!("skipped: Mitsuba 3 is not installed (pip install mitsuba); the XML was checked");
+        common::skips::skipped(
+            "mitsuba",
+            "the scene loaded by Mitsuba 3 (pip install mitsuba; the XML was checked)",
+        );
     } else {
         assert_eq!(said.trim(), "loaded");
     }

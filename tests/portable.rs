@@ -55,11 +55,10 @@ fn kernels(version: &std::process::Output) -> String {
 #[test]
 fn the_baseline_kernels_give_the_bits_of_the_wide_ones() {
     let Some(qemu) = common::on_path("qemu-x86_64") else {
-        assert!(
-            std::env::var_os("SSSFACTOR_REQUIRE_QEMU").is_none(),
-            "SSSFACTOR_REQUIRE_QEMU is set but qemu-x86_64 is not on PATH"
+        common::skips::skipped(
+            "qemu",
+            "the baseline kernels' bits (qemu-x86_64, Debian's qemu-user, is not installed)",
         );
-        eprintln!("SKIPPED: qemu-x86_64 (Debian's qemu-user) is not installed");
         return;
     };
     let native = kernels(&run(&["--version"]));

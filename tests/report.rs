@@ -30,11 +30,10 @@ fn browser() -> Option<PathBuf> {
 fn browser_or_skip() -> Option<PathBuf> {
     let found = browser();
     if found.is_none() {
-        assert!(
-            std::env::var_os("SSSFACTOR_REQUIRE_BROWSER").is_none(),
-            "SSSFACTOR_REQUIRE_BROWSER is set but no chromium was found"
+        common::skips::skipped(
+            "browser",
+            "the reports in a browser (checked without one); no chromium on the PATH",
         );
-        eprintln!("skipped: no chromium on the PATH, the reports were checked without a browser");
     }
     found
 }

@@ -6,6 +6,7 @@ pub mod cli;
 pub mod forge;
 pub mod forgeries;
 pub mod hostile;
+pub mod skips;
 pub mod sweeps;
 
 use faer::Mat;

@@ -29,7 +29,7 @@ pub(super) enum Plan {
     /// `--method peers | nmf`.
     Baseline(NmfOptions),
     /// `--target-rmse | --target-psnr | --max-bytes`.
-    Target(TargetOptions),
+    Target(Box<TargetOptions>),
 }
 
 /// Where a run reads and writes.
@@ -94,7 +94,7 @@ impl Job {
             .budget();
         let mem_budget = a.budget.mem_budget;
         let plan = if targeted {
-            Plan::Target(target_options(a, quantize)?)
+            Plan::Target(Box::new(target_options(a, quantize)?))
         } else if method != Method::Tucker {
             Plan::Baseline(NmfOptions {
                 quantize,
