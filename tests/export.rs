@@ -431,6 +431,44 @@ fn the_scale_multiplies_the_values_before_the_fit() {
             "channel {ch}: mfp {m1} then {m2} at twice the light"
         );
     }
+    // calibrated values: no fit at the dipole's albedo limit, no warning
+    assert!(
+        floats(&plain["saturated"]).iter().all(|&x| x < 0.05),
+        "{plain}"
+    );
+    let said = run(&[
+        "export",
+        &s(&data),
+        "-o",
+        &s(&c),
+        "--for",
+        "maps",
+        "--force",
+    ]);
+    assert!(!String::from_utf8_lossy(&said.stdout).contains("warning"));
+    // values a thousand times Rd (a capture's radiance per 1000 W): the
+    // brightest channel's fits all pinned at the limit (the others settle
+    // on narrow, poor fits), and the summary says so, pointing to --scale
+    let d = tmp.path().join("d");
+    let loud = export(&s(&data), &d, &["--for", "maps", "--scale", "1000"]);
+    let saturated = floats(&loud["saturated"]);
+    assert!(saturated.iter().any(|&x| x > 0.9), "{loud}");
+    let said = run(&[
+        "export",
+        &s(&data),
+        "-o",
+        &s(&d),
+        "--for",
+        "maps",
+        "--scale",
+        "1000",
+        "--force",
+    ]);
+    let text = String::from_utf8_lossy(&said.stdout);
+    assert!(
+        text.contains("warning") && text.contains("albedo limit") && text.contains("--scale"),
+        "{text}"
+    );
 }
 
 #[test]

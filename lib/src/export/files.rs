@@ -216,7 +216,28 @@ fn write_maps(maps: &Maps, pixel: f64, at: &dyn Fn(&str) -> PathBuf, force: bool
     Ok(())
 }
 
+/// A reduced albedo at or above this is the dipole's limit: its total
+/// reflectance cannot grow further (0.99978 at η = 1.3), so a fit there
+/// says the row holds more light than a dipole returns.
+pub const SATURATED_ALBEDO: f32 = 0.9999;
+
 impl Maps {
+    /// Each channel's share of points whose fit is at the dipole's albedo
+    /// limit ([`SATURATED_ALBEDO`]): values that are not Rd per unit of
+    /// incident power (a capture's radiance in a renderer's units) pin
+    /// every fit there.
+    pub fn saturated(&self) -> Vec<f64> {
+        let c = self.channels.max(1);
+        let mut count = vec![0usize; c];
+        for px in self.albedo.chunks_exact(c) {
+            for (ch, &a) in px.iter().enumerate() {
+                count[ch] += (a >= SATURATED_ALBEDO) as usize;
+            }
+        }
+        let n = (self.albedo.len() / c).max(1) as f64;
+        count.into_iter().map(|k| k as f64 / n).collect()
+    }
+
     /// Each channel's mean and largest value of one of the maps.
     pub fn per_channel(&self, values: &[f32]) -> (Vec<f64>, Vec<f64>) {
         let c = self.channels;

@@ -70,11 +70,17 @@ pub(super) fn export(a: &ExportArgs, quiet: bool) -> Result<()> {
         reduced_albedo_mean: maps.per_channel(&maps.albedo).0,
         fit_error_mean: maps.per_channel(&maps.fit_error).0,
         fit_error_max: maps.per_channel(&maps.fit_error).1,
+        saturated: maps.saturated(),
         seconds: start.elapsed().as_secs_f64(),
         files,
     };
     emit(&summary, a.json)
 }
+
+/// The share of saturated fits (in some channel) above which `export`
+/// warns that the values look uncalibrated: a few bright points of real
+/// data can reach the limit, most cannot.
+const SATURATION_WARNING: f64 = 0.05;
 
 /// What `export` reports.
 #[derive(Serialize)]
@@ -96,6 +102,10 @@ struct ExportSummary<'a> {
     reduced_albedo_mean: Vec<f64>,
     fit_error_mean: Vec<f64>,
     fit_error_max: Vec<f64>,
+    /// Per channel, the share of points whose fit is at the dipole's
+    /// albedo limit (the values are then likely not Rd per unit of incident
+    /// power: see --scale).
+    saturated: Vec<f64>,
     seconds: f64,
     files: Vec<PathBuf>,
 }
@@ -132,6 +142,21 @@ impl fmt::Display for ExportSummary<'_> {
             "  fit error |fit - row| / |row|        mean {}, largest {}",
             list(&self.fit_error_mean),
             list(&self.fit_error_max)
-        )
+        )?;
+        let most = self.saturated.iter().copied().fold(0.0, f64::max);
+        if most > SATURATION_WARNING {
+            writeln!(
+                f,
+                "  warning: {:.0}% of the points' fits are at the dipole's albedo limit \
+                 (more light leaves than a dipole can return): the values are likely not \
+                 Rd per unit of incident power, a capture's radiance in its renderer's units \
+                 for one; see the data's albedo with `sssfactor albedo {} -o albedo.exr` (its \
+                 mean is below 1 where calibrated) and give --scale FACTOR \
+                 (docs/rendering.md)",
+                most * 100.0,
+                self.material.display()
+            )?;
+        }
+        Ok(())
     }
 }
