@@ -175,6 +175,16 @@ fn sweep_writes_csv_json_plots_and_models() {
     assert!(text.status.success(), "{text:?}");
     let stdout = String::from_utf8_lossy(&text.stdout);
     assert!(stdout.contains("2 passes"), "{stdout}");
+    // the table says which files its sizes are, the last line every file
+    // written
+    assert!(stdout.contains("--exit-terms 0"), "{stdout}");
+    let last = stdout.lines().last().unwrap();
+    for name in ["sweep.csv", "sweep.json", "plots", "report.html"] {
+        assert!(last.contains(name), "{name} not in {last}");
+        if name.contains('.') {
+            assert!(out.join(name).is_file(), "{name} not written");
+        }
+    }
     assert!(!out.join("sweep_quantized.csv").exists());
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
     let mut lines = csv.lines();

@@ -75,7 +75,7 @@ A panic (101) is always a bug: please report it.";
 
 pub const SWEEP_EXAMPLES: &str = "\
 Examples:
-  sssfactor sweep marble.npy -o sweep/                         T 1,2,4,8,15,25,40 x P 0,1,2,4,7
+  sssfactor sweep marble.npy -o sweep/                         T 1,2,4,8,15,25,40 x P 1,2,4,7
   sssfactor sweep marble.npy -T 1,2,3,4,6,8 -P 1,2,3 -o sweep/ --json
   sssfactor sweep marble.npy -o sweep/ --keep-models           also every model file
   sssfactor compress marble.npy -o m.sssf --target-rmse 1e-3   let compress choose

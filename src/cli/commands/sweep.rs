@@ -351,11 +351,17 @@ struct SweepSummary<'a> {
 
 impl fmt::Display for SweepSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "every candidate as an f32 file (`compress -T T -P P --quantize off --exit-terms \
+             0`); times are modelled (sweep.json's timing):"
+        )?;
         write_table(f, self.points)?;
         if !self.quantized_points.is_empty() {
             writeln!(
                 f,
-                "quantized (budget {}%), the candidates of the bytes front:",
+                "the bytes front quantized (budget {}%), as `compress -T T -P P --exit-terms \
+                 0` writes it:",
                 self.quantize_budget.unwrap_or(0.0) * 100.0
             )?;
             write_table(f, self.quantized_points)?;
@@ -363,7 +369,7 @@ impl fmt::Display for SweepSummary<'_> {
         writeln!(
             f,
             "{} candidates in {} passes over the data ({} read), {:.2} s; wrote {}, \
-             sweep.json{} and {} plots",
+             sweep.json{}, {} plots and report.html",
             self.candidates,
             self.passes,
             human(self.bytes_read),

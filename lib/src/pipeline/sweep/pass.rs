@@ -17,6 +17,8 @@ use crate::solve::{AlignedChunk, AlignedOperator, Factors, RowCoefficients};
 
 /// Sample rows per candidate for the per-row costs.
 const SAMPLE_ROWS: usize = 64;
+/// Timings of each candidate's sample, the least kept.
+const TIMINGS: usize = 3;
 
 /// What one chunk contributes, per candidate in (T, P) order.
 pub(super) struct SweepChunk {
@@ -211,28 +213,34 @@ impl SweepPass<'_> {
                 let mut fitted = vec![0.0f64; c * (p + 1)];
                 let mut beta = vec![0.0f32; c * (p + 1)];
                 let mut sums = ErrorSums::default();
-                let start = Instant::now();
-                for &r in &sample {
-                    let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
-                    let align = chunk.align[r];
-                    terms.mean_row(&f_chunk[r * t_max..(r + 1) * t_max], &mut scratch.mean);
-                    let inv = 1.0 / align.max as f64;
-                    aligner.gather_scaled(align.shift, raw, c, inv, &mut targets);
-                    fitter.fit(&scratch.mean, &targets, &mut fitted)?;
-                    for (d, s) in beta.iter_mut().zip(&fitted) {
-                        *d = *s as f32;
+                // the least of a few timings: a run preempted once on a
+                // shared machine (one measured 87 times another) would
+                // otherwise rank the candidates by its noise
+                let (mut fit, mut decode) = (f64::INFINITY, f64::INFINITY);
+                for _ in 0..TIMINGS {
+                    let start = Instant::now();
+                    for &r in &sample {
+                        let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
+                        let align = chunk.align[r];
+                        terms.mean_row(&f_chunk[r * t_max..(r + 1) * t_max], &mut scratch.mean);
+                        let inv = 1.0 / align.max as f64;
+                        aligner.gather_scaled(align.shift, raw, c, inv, &mut targets);
+                        fitter.fit(&scratch.mean, &targets, &mut fitted)?;
+                        for (d, s) in beta.iter_mut().zip(&fitted) {
+                            *d = *s as f32;
+                        }
+                        colour_row(aligner, align, &beta, c, &mut scratch, &mut recon);
+                        sums.add_row(raw, &recon);
                     }
-                    colour_row(aligner, align, &beta, c, &mut scratch, &mut recon);
-                    sums.add_row(raw, &recon);
+                    fit = fit.min(start.elapsed().as_secs_f64());
+                    let start = Instant::now();
+                    for &r in &sample {
+                        terms.mean_row(&f_chunk[r * t_max..(r + 1) * t_max], &mut scratch.mean);
+                        colour_row(aligner, chunk.align[r], &beta, c, &mut scratch, &mut recon);
+                        std::hint::black_box(&recon);
+                    }
+                    decode = decode.min(start.elapsed().as_secs_f64());
                 }
-                let fit = start.elapsed().as_secs_f64();
-                let start = Instant::now();
-                for &r in &sample {
-                    terms.mean_row(&f_chunk[r * t_max..(r + 1) * t_max], &mut scratch.mean);
-                    colour_row(aligner, chunk.align[r], &beta, c, &mut scratch, &mut recon);
-                    std::hint::black_box(&recon);
-                }
-                let decode = start.elapsed().as_secs_f64();
                 std::hint::black_box(sums);
                 let m = sample.len().max(1) as f64;
                 costs.push((fit / m, decode / m));
