@@ -187,6 +187,23 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
         ]),
         "--target-psnr",
     );
+    // far past what exit terms can close: said at once, without their fits
+    refused(
+        &run(&[
+            "compress",
+            &data,
+            "-o",
+            &s(&none),
+            "-T",
+            "2",
+            "-P",
+            "1",
+            "--target-psnr",
+            "200",
+            "-q",
+        ]),
+        "exit terms were not tried",
+    );
     // the size named is the one asked for (the choice is made against
     // the candidates' f32 sizes, a few times the quantized ones)
     refused(

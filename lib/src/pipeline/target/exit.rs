@@ -30,16 +30,23 @@ const EXIT_RENDER_GAIN_AT_MOST_DB: f64 = 20.0;
 /// a render target, fewest first); for an error target only
 /// those whose own RMSE is within [`EXIT_GAIN_AT_MOST`] of it (no more is
 /// asked of exit terms).
-fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
+/// Whether candidate `i` is near enough an error target for exit terms to
+/// close the distance ([`EXIT_GAIN_AT_MOST`], [`EXIT_RENDER_GAIN_AT_MOST_DB`]).
+fn reachable(cx: &Ctx<'_>, i: usize) -> bool {
     let sw = cx.sweep;
-    let reachable = |i: usize| match cx.goal {
+    match cx.goal {
         Target::Rmse(x) => sw.fit(i).rmse <= EXIT_GAIN_AT_MOST * x,
         Target::Psnr(db) => sw.fit(i).psnr >= db - 20.0 * EXIT_GAIN_AT_MOST.log10(),
         Target::RenderPsnr(db) => {
             cx.renders.expect("a render target's renders")[i] >= db - EXIT_RENDER_GAIN_AT_MOST_DB
         }
         Target::MaxBytes(_) => true,
-    };
+    }
+}
+
+fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
+    let sw = cx.sweep;
+    let reachable = |i: usize| reachable(cx, i);
     // a render gains more from exit terms than from Tucker terms (16 exit
     // terms on four Tucker terms render better than 25 Tucker terms alone
     // on veined-marble): every T down to 1
@@ -251,6 +258,25 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
         None => (0..sw.len()).min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse)),
     }
     .expect("a sweep has candidates");
+    // farther than exit terms reach: said at once, no fit tried
+    if !reachable(cx, most) {
+        return Err(match unreachable {
+            Error::Option { option, reason } => Error::Option {
+                option,
+                reason: match cx.goal {
+                    Target::RenderPsnr(_) => format!(
+                        "{reason}; exit terms were not tried: they raise a candidate's render \
+                         PSNR at most about {EXIT_RENDER_GAIN_AT_MOST_DB} dB"
+                    ),
+                    _ => format!(
+                        "{reason}; exit terms were not tried: they lower a candidate's RMSE \
+                         at most about {EXIT_GAIN_AT_MOST}×"
+                    ),
+                },
+            },
+            other => other,
+        });
+    }
     let (t0, p0) = sw.params(most);
     // the most accurate first: its file bounds the others' (a render
     // target's bases, fewest terms first, bound themselves; it comes last)
