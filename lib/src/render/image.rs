@@ -281,12 +281,14 @@ pub const DIFF_MIN_HEIGHT: usize = 300;
 /// reference's largest value. Each pixel is a `scale` × `scale` block, so
 /// the map has the size of the renders it compares drawn at the same
 /// scale. A strip right of the map holds the colour bar, labelled with the
-/// error itself (unscaled radiance) and the amplification said once.
+/// error itself (unscaled radiance) and the amplification said once, and
+/// titled `label` (what the difference is of: `|file - data|`).
 pub fn encode_diff(
     reference: &FloatImage,
     test: &FloatImage,
     amplification: f64,
     scale: usize,
+    label: &str,
 ) -> Result<Vec<u8>> {
     if (reference.width, reference.height, reference.channels.len())
         != (test.width, test.height, test.channels.len())
@@ -328,7 +330,7 @@ pub fn encode_diff(
         }
     }
     // the bar: 22 px wide, full scale at the top, 0 at the bottom
-    let (bx, top, bottom) = (mw + 14, 46usize, ih - 76);
+    let (bx, top, bottom) = (mw + 14, 46usize, ih - 88);
     let span = (bottom - top - 1).max(1) as f64;
     for y in top..bottom {
         let t = 1.0 - (y - top) as f64 / span;
@@ -340,12 +342,14 @@ pub fn encode_diff(
     {
         crate::plot::register_font();
         let root = BitMapBackend::with_buffer(&mut rgb, (iw as u32, ih as u32)).into_drawing_area();
-        let style = ("sans-serif", 20).into_font().color(&BLACK);
+        // large enough to read where a report draws the map at a third of
+        // its size
+        let style = ("sans-serif", 26).into_font().color(&BLACK);
         let draw = |text: String, x: usize, y: usize| {
             root.draw(&Text::new(text, (x as i32, y as i32), style.clone()))
                 .map_err(|e| Error::Plot(e.to_string()))
         };
-        draw("|test - reference|".into(), mw + 8, 10)?;
+        draw(label.into(), mw + 8, 10)?;
         for q in [0.0, 0.25, 0.5, 0.75, 1.0] {
             let y = top + ((1.0 - q) * span) as usize;
             root.draw(&PathElement::new(
@@ -358,14 +362,14 @@ pub fn encode_diff(
             } else {
                 format!("{:.2e}", q * full)
             };
-            draw(label, bx + 32, y.saturating_sub(10))?;
+            draw(label, bx + 32, y.saturating_sub(13))?;
         }
         draw(
             format!("top = peak/{}", trim(amplification)),
             mw + 8,
-            bottom + 16,
+            bottom + 14,
         )?;
-        draw(format!("peak {peak:.3e}"), mw + 8, bottom + 44)?;
+        draw(format!("peak {peak:.3e}"), mw + 8, bottom + 50)?;
         root.present().map_err(|e| Error::Plot(e.to_string()))?;
     }
     crate::plot::encode_png(&rgb, (iw as u32, ih as u32)).map_err(|e| Error::Plot(e.to_string()))
@@ -375,12 +379,12 @@ pub fn encode_diff(
 pub fn write_diff(
     reference: &FloatImage,
     test: &FloatImage,
-    amplification: f64,
-    scale: usize,
+    (amplification, scale): (f64, usize),
+    label: &str,
     path: &Path,
     overwrite: bool,
 ) -> Result<()> {
-    let encoded = encode_diff(reference, test, amplification, scale)?;
+    let encoded = encode_diff(reference, test, amplification, scale, label)?;
     crate::output::write_file_atomic(path, overwrite, &encoded)
 }
 

@@ -153,8 +153,9 @@ table.data td { text-align: right; font-variant-numeric: tabular-nums; }
 table.data th { background: #f4f4f4; }
 table.facts th { text-align: left; font-weight: normal; color: #555; }
 .figures { display: flex; flex-wrap: wrap; gap: 1em; align-items: flex-start; }
-figure { margin: 0; } figure img { max-width: 100%; width: auto; image-rendering: pixelated; }
-figcaption { font-size: 0.9em; color: #444; max-width: 30em; }
+figure { margin: 0; display: table; }
+figure img { max-width: 100%; width: auto; image-rendering: pixelated; }
+figcaption { display: table-caption; caption-side: bottom; font-size: 0.9em; color: #444; }
 ";
 
 /// `text` with the five HTML-special characters escaped.

@@ -90,7 +90,13 @@ pub fn renders(
                 height: Some(RENDER_HEIGHT),
             },
             Figure {
-                png: encode_diff(reference, &s.image, DIFF_AMPLIFICATION, scale)?,
+                png: encode_diff(
+                    reference,
+                    &s.image,
+                    DIFF_AMPLIFICATION,
+                    scale,
+                    "|file - data|",
+                )?,
                 caption: format!("{}: |file - data|", s.label),
                 height: Some(diff_height(reference.height * scale)),
             },

@@ -209,8 +209,8 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
     write_diff(
         ref_img,
         &test.image,
-        DIFF_AMPLIFICATION,
-        scale,
+        (DIFF_AMPLIFICATION, scale),
+        "|file - data|",
         &diff,
         force,
     )?;

@@ -187,7 +187,8 @@ pub(super) fn compare(a: &ImageCompareArgs) -> Result<()> {
     }
     let diff = match &a.diff {
         Some(p) => {
-            image::write_diff(&reference, &test, a.scale, scale, p, a.force)?;
+            let label = "|test - reference|";
+            image::write_diff(&reference, &test, (a.scale, scale), label, p, a.force)?;
             Some(p.clone())
         }
         None => None,
@@ -327,7 +328,7 @@ fn compare_page(
             height: Some(sssfactor::report::results::RENDER_HEIGHT),
         },
         Figure {
-            png: image::encode_diff(reference, test, a.scale, scale)?,
+            png: image::encode_diff(reference, test, a.scale, scale, "|test - reference|")?,
             caption: "|test - reference|".into(),
             height: Some(sssfactor::report::results::diff_height(
                 reference.height * scale,
