@@ -223,7 +223,7 @@ pub const SATURATED_ALBEDO: f32 = 0.9999;
 
 impl Maps {
     /// Each channel's share of points whose fit is at the dipole's albedo
-    /// limit ([`SATURATED_ALBEDO`]): values that are not Rd per unit of
+    /// limit (`SATURATED_ALBEDO`): values that are not Rd per unit of
     /// incident power (a capture's radiance in a renderer's units) pin
     /// every fit there.
     pub fn saturated(&self) -> Vec<f64> {

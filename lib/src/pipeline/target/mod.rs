@@ -1,7 +1,7 @@
 //! The target search: the smallest file meeting an error (RMSE, PSNR, or
-//! the PSNR of a render), or the most accurate file within a size, chosen among every method's files
-//! and measured exactly, so that `compress --target-*`, `sweep` and a
-//! library user share one policy.
+//! the PSNR of a render), or the most accurate file within a size, chosen
+//! among every method's files and measured exactly, so that `compress
+//! --target-*`, `sweep` and a library user share one policy.
 //!
 //! Its stages, each in its own file:
 //!
