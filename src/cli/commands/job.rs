@@ -28,7 +28,7 @@ pub(super) enum Plan {
     Tucker(CompressOptions),
     /// `--method peers | nmf`.
     Baseline(NmfOptions),
-    /// `--target-rmse | --target-psnr | --max-bytes`.
+    /// `--target-rmse | --target-psnr | --target-render-psnr | --max-bytes`.
     Target(Box<TargetOptions>),
 }
 
