@@ -325,18 +325,7 @@ fn help_leads_with_the_essentials_and_says_only_what_applies() {
 fn a_capture_folder_without_a_window_says_kernel_is_needed() {
     let dir = tempfile::tempdir().unwrap();
     let capture = dir.path().join("cap");
-    let out = sssfactor(&[
-        "simulate",
-        "chessboard4",
-        "-o",
-        capture.to_str().unwrap(),
-        "--grid",
-        "8",
-        "--kernel",
-        "5",
-        "-q",
-    ]);
-    assert!(out.status.success());
+    common::cli::simulate("chessboard4", capture.to_str().unwrap(), 8, 5);
     let target = dir.path().join("c.sssf");
     let r = sssfactor(&[
         "compress",

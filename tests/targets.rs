@@ -171,39 +171,22 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let data = dataset(tmp.path());
     let none = tmp.path().join("none.sssf");
-    refused(
-        &run(&[
-            "compress",
-            &data,
-            "-o",
-            &s(&none),
-            "-T",
-            "2",
-            "-P",
-            "1",
-            "--target-psnr",
-            "200",
-            "-q",
-        ]),
+    let far = run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&none),
+        "-T",
+        "2",
+        "-P",
+        "1",
         "--target-psnr",
-    );
+        "200",
+        "-q",
+    ]);
+    refused(&far, "--target-psnr");
     // far past what exit terms can close: said at once, without their fits
-    refused(
-        &run(&[
-            "compress",
-            &data,
-            "-o",
-            &s(&none),
-            "-T",
-            "2",
-            "-P",
-            "1",
-            "--target-psnr",
-            "200",
-            "-q",
-        ]),
-        "exit terms were not tried",
-    );
+    refused(&far, "exit terms were not tried");
     // the size named is the one asked for (the choice is made against
     // the candidates' f32 sizes, a few times the quantized ones)
     refused(

@@ -55,7 +55,7 @@ fn target_run(
     let spill = sssfactor::pipeline::sweep::spill_dir(output)?;
     let found = target::search(&data, opts, spill.path(), &bar)?;
     drop(spill);
-    let (model, stats) = (found.model, found.stats);
+    let (model, stats, render) = (found.model, found.stats, found.render);
     bar.set_message("writing");
     model.save(output, job.force)?;
     bar.finish_and_clear();
@@ -66,15 +66,6 @@ fn target_run(
     let (spot_error, spot_image) = reference.render(&model)?;
     let spot_psnr = spot_error.psnr;
     let goal = opts.target;
-    // a render target: the chosen file's render of its scene, measured as
-    // eval measures it
-    let render = match goal {
-        Target::RenderPsnr(_) => {
-            let (name, scene) = &opts.scene;
-            Some(measure::Reference::new(&data, name, scene)?.error(&model)?)
-        }
-        _ => None,
-    };
     let h = model.header();
     let original = data.shape().f32_bytes();
     let seconds = start.elapsed().as_secs_f64();

@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::model::Representation;
 use crate::progress::Progress;
 use crate::render::RenderScene;
-use crate::render::measure::Reference;
+use crate::render::measure::{Reference, RenderError};
 
 /// A search's judge of files against its error target.
 pub(super) struct Judge {
@@ -52,6 +52,12 @@ impl Judge {
     pub fn render_psnr<M: Representation>(&self, model: &M) -> Result<f64> {
         let reference = self.reference.as_ref().expect("a render target");
         Ok(reference.error(model)?.psnr)
+    }
+
+    /// `model`'s render error under the target's scene; None but for a
+    /// render target.
+    pub fn error<M: Representation>(&self, model: &M) -> Result<Option<RenderError>> {
+        self.reference.as_ref().map(|r| r.error(model)).transpose()
     }
 
     /// The figure the target is on, for `model`: its RMSE (for an RMSE or

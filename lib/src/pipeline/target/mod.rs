@@ -102,6 +102,9 @@ pub struct Found {
     pub model: AnyModel,
     pub why: Why,
     pub stats: SearchStats,
+    /// For a render target, the chosen file's render against the data's
+    /// under the target's scene (as `eval --render` measures it).
+    pub render: Option<crate::render::measure::RenderError>,
 }
 
 /// Searches `data` for the file `opts` asks for. Candidates' coefficients
@@ -214,5 +217,11 @@ pub fn search(
         (None, None) => unreachable!("a target search chooses among some method"),
     };
     model.header_mut().passes = stats.passes;
-    Ok(Found { model, why, stats })
+    let render = judge.error(&model)?;
+    Ok(Found {
+        model,
+        why,
+        stats,
+        render,
+    })
 }
