@@ -10,6 +10,137 @@ use crate::model::exit::GROUP;
 use crate::progress::Progress;
 use crate::stream::{BlockPlan, run_pass};
 
+/// v and the grid it is scattered over: what every chunk's scatter
+/// shares.
+#[derive(Clone, Copy)]
+pub struct Projector<'a> {
+    /// kc x S row-major, as the file holds it.
+    pub v: &'a [f64],
+    pub terms: usize,
+    /// (h, w, kh, kw, c)
+    grid: (usize, usize, usize, usize, usize),
+}
+
+impl<'a> Projector<'a> {
+    pub fn new(shape: &crate::dataset::Shape, v: &'a [f64], terms: usize) -> Self {
+        let grid = (
+            shape.h as usize,
+            shape.w as usize,
+            shape.kh as usize,
+            shape.kw as usize,
+            shape.channels(),
+        );
+        Projector { v, terms, grid }
+    }
+
+    /// A scatter for the chunk of consecutive rows `first..` whose values
+    /// are `raw`.
+    pub fn chunk<'b>(&self, first: usize, raw: &'b [f32]) -> ChunkScatter<'a, 'b> {
+        let (h, w, kh, kw, c) = self.grid;
+        let len = kh * kw * c;
+        let rows = raw.len() / len;
+        let last = first + rows.max(1) - 1;
+        let ry = kh / 2;
+        // the exit points the chunk's windows reach: light rows
+        // top..=bottom, and columns left..=right if the chunk lies in one
+        // light row (a chunk is far narrower than a light row)
+        let top = (first / w).saturating_sub(ry);
+        let bottom = (last / w + (kh - 1 - ry)).min(h - 1);
+        let (left, right) = if first / w == last / w {
+            let rx = kw / 2;
+            (
+                (first % w).saturating_sub(rx),
+                (last % w + kw - 1 - rx).min(w - 1),
+            )
+        } else {
+            (0, w - 1)
+        };
+        let band_w = right - left + 1;
+        ChunkScatter {
+            projector: *self,
+            first,
+            raw,
+            group_start: first,
+            group: vec![0.0f32; GROUP * len],
+            band: Band {
+                top,
+                left,
+                band_w,
+                values: vec![0.0f64; (bottom - top + 1) * band_w * self.terms],
+                squares: 0.0,
+            },
+        }
+    }
+}
+
+/// One chunk's projections: S values per exit point of light rows `top..`
+/// and columns `left..left + band_w`, and the sum of its rows' squared
+/// errors squared.
+pub struct Band {
+    top: usize,
+    left: usize,
+    band_w: usize,
+    values: Vec<f64>,
+    pub squares: f64,
+}
+
+impl Band {
+    /// Adds the band into p (N x S) over a grid `w` points wide.
+    pub fn add_to(&self, p: &mut [f64], w: usize, terms: usize) {
+        for (y, band) in self.values.chunks_exact(self.band_w * terms).enumerate() {
+            let at = ((self.top + y) * w + self.left) * terms;
+            p[at..at + band.len()]
+                .iter_mut()
+                .zip(band)
+                .for_each(|(a, b)| *a += b);
+        }
+    }
+}
+
+/// A chunk's rows scattered as they are reconstructed: each row's
+/// reconstruction is kept until its group (up to [`GROUP`] rows of one
+/// light row, from the chunk's first row) is complete, and the group is
+/// scattered together, so v's part for a window row is read once per
+/// group and every chunk's sums are the same whichever pass makes them.
+pub struct ChunkScatter<'a, 'b> {
+    projector: Projector<'a>,
+    first: usize,
+    raw: &'b [f32],
+    group_start: usize,
+    group: Vec<f32>,
+    band: Band,
+}
+
+impl ChunkScatter<'_, '_> {
+    /// Row `row` of the chunk (the next one), reconstructed as `recon`,
+    /// with squared error `sse`.
+    pub fn push(&mut self, row: usize, recon: &[f32], sse: f64) {
+        let (_, w, _, _, _) = self.projector.grid;
+        let len = recon.len();
+        let last = self.first + self.raw.len() / len - 1;
+        let end = (self.group_start + GROUP)
+            .min(last + 1)
+            .min((self.group_start / w + 1) * w);
+        let slot = row - self.group_start;
+        self.group[slot * len..(slot + 1) * len].copy_from_slice(recon);
+        self.band.squares += sse * sse;
+        if row + 1 == end {
+            let (start, first) = (self.group_start, self.first);
+            let raw = &self.raw[(start - first) * len..(end - first) * len];
+            let recon = &self.group[..(end - start) * len];
+            let b = &mut self.band;
+            let at = (start / w, start % w, (b.top, b.left, b.band_w));
+            let p = &self.projector;
+            scatter_rows(raw, recon, p.v, p.terms, p.grid, at, &mut b.values);
+            self.group_start = end;
+        }
+    }
+
+    pub fn finish(self) -> Band {
+        self.band
+    }
+}
+
 /// p (N x S): each exit point's projections of the error onto v, summed
 /// over every row whose window reaches it; the error sums of `model`
 /// itself against `source`; and the sum over rows of each row's squared
@@ -26,9 +157,8 @@ pub(super) fn project(
 ) -> Result<(Vec<f64>, ErrorSums, f64)> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
-    let (kh, kw, c) = (shape.kh as usize, shape.kw as usize, shape.channels());
-    let ry = kh / 2;
     let len = shape.row_len();
+    let projector = Projector::new(&shape, v, terms);
     let mut p = vec![0.0f64; h * w * terms];
     let mut paper = ErrorSums::default();
     // the sum over rows of each row's squared error, squared
@@ -38,60 +168,23 @@ pub(super) fn project(
         plan,
         progress,
         |chunk| {
-            let rows = chunk.rows();
-            let (first, last) = (chunk.first_row, chunk.first_row + rows - 1);
-            // the exit points the chunk's windows reach: light rows
-            // top..=bottom, and columns left..=right if the chunk lies in
-            // one light row (a chunk is far narrower than a light row)
-            let top = (first / w).saturating_sub(ry);
-            let bottom = (last / w + (kh - 1 - ry)).min(h - 1);
-            let (left, right) = if first / w == last / w {
-                let rx = kw / 2;
-                (
-                    (first % w).saturating_sub(rx),
-                    (last % w + kw - 1 - rx).min(w - 1),
-                )
-            } else {
-                (0, w - 1)
-            };
-            let band_w = right - left + 1;
-            let mut band = vec![0.0f64; (bottom - top + 1) * band_w * terms];
-            let mut recon = vec![0.0f32; GROUP * len];
+            let mut recon = vec![0.0f32; len];
             let mut scratch = model.scratch();
             let mut errors = ErrorSums::default();
-            let mut squares = 0.0f64;
-            let mut start = first;
-            while start <= last {
-                // up to GROUP rows of one light row
-                let end = (start + GROUP).min(last + 1).min((start / w + 1) * w);
-                let raw = &chunk.data[(start - first) * len..(end - first) * len];
-                let recon = &mut recon[..(end - start) * len];
-                for (i, (raw, recon)) in raw
-                    .chunks_exact(len)
-                    .zip(recon.chunks_exact_mut(len))
-                    .enumerate()
-                {
-                    model.reconstruct_row(start + i, &mut scratch, recon);
-                    let (sse, _) = errors.add_row(raw, recon);
-                    squares += sse * sse;
-                }
-                let at = (start / w, start % w, (top, left, band_w));
-                scatter_rows(raw, recon, v, terms, (h, w, kh, kw, c), at, &mut band);
-                start = end;
+            let mut scatter = projector.chunk(chunk.first_row, chunk.data);
+            for (i, raw) in chunk.data.chunks_exact(len).enumerate() {
+                let row = chunk.first_row + i;
+                model.reconstruct_row(row, &mut scratch, &mut recon);
+                let (sse, _) = errors.add_row(raw, &recon);
+                scatter.push(row, &recon, sse);
             }
-            Ok((top, left, band_w, band, errors, squares))
+            Ok((scatter.finish(), errors))
         },
-        |(top, left, band_w, band, errors, squares)| {
+        |(band, errors)| {
             stop()?;
             paper.merge(&errors);
-            row_sq += squares;
-            for (y, band) in band.chunks_exact(band_w * terms).enumerate() {
-                let at = ((top + y) * w + left) * terms;
-                p[at..at + band.len()]
-                    .iter_mut()
-                    .zip(band)
-                    .for_each(|(a, b)| *a += b);
-            }
+            row_sq += band.squares;
+            band.add_to(&mut p, w, terms);
             Ok(())
         },
     )?;
