@@ -27,13 +27,15 @@ fn compress_eval_inspect_decode_report_the_documented_keys() {
         "3",
         "--json",
     ]));
-    // values, not only keys: krylov's two passes and the default's exit
-    // terms' two read the data four times
+    // values, not only keys: krylov's two passes (the fitting pass
+    // projects onto the exit terms) and the default's exit terms' measuring
+    // pass read the data three times
     let data_bytes = 24 * 20 * 81 * 3 * 4;
     assert_eq!(c["solver"], "krylov", "{c}");
     assert_eq!(c["exit_terms"], 8, "{c}");
-    assert_eq!(c["passes"], 4, "{c}");
-    assert_eq!(c["bytes_read"].as_u64(), Some(4 * data_bytes), "{c}");
+    assert_eq!(c["passes"], 3, "{c}");
+    assert_eq!(c["stages"]["exit_passes"], 1, "{c}");
+    assert_eq!(c["bytes_read"].as_u64(), Some(3 * data_bytes), "{c}");
     assert!(
         c["seconds"]
             .as_f64()

@@ -167,7 +167,10 @@ fn exit_term_files_round_trip_and_answer_point_queries_bit_for_bit() {
             "--json",
             "-q",
         ]));
-        assert_eq!(out["passes"], 4, "two passes more than the paper's model");
+        assert_eq!(
+            out["passes"], 3,
+            "one pass more than the paper's model (the fitting pass projects onto v)"
+        );
         let model = AnyModel::open(&sssf).unwrap();
         let AnyModel::Tucker(m) = &model else {
             panic!("a tucker model")
@@ -397,8 +400,8 @@ fn the_projection_predicts_the_error_a_quantized_file_decodes_to() {
         terms: 6,
         u_budget: Some(budget * pipeline::EXIT_U_SHARE),
         file_budget,
-        basis: None,
         mem_budget: 1 << 30,
+        ..Default::default()
     };
     let fit = |file_budget| {
         exit_fit::fit_with(

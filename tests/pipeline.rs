@@ -398,7 +398,7 @@ fn stage_times_account_for_the_run() {
             solver: Solver::Gram,
             ..Default::default()
         };
-        let (model, stats) = pipeline::compress(&data, &opts, &hidden()).unwrap();
+        let (_, stats) = pipeline::compress(&data, &opts, &hidden()).unwrap();
         let st = &stats.stages;
         let parts = st.solve
             + st.choose_steps
@@ -411,13 +411,15 @@ fn stage_times_account_for_the_run() {
             "{parts} of {} s",
             stats.seconds
         );
-        // gram: one solver pass; the exit stage's passes after the fitting ones
-        let exit_passes = if model.header.exit_terms > 0 { 2 } else { 0 };
+        // gram: one solver pass; the exit stage's own passes (its
+        // measuring pass: the fitting pass projects) after the fitting ones
         assert_eq!(
             st.fitting_passes,
-            stats.passes - 1 - exit_passes,
+            stats.passes - 1 - st.exit_passes,
             "S = {exit_terms}"
         );
+        assert_eq!(st.exit_passes > 0, exit_terms > 0, "S = {exit_terms}");
+        assert!(st.exit_passes <= st.fitting_passes, "S = {exit_terms}");
         assert!(st.fit > 0.0 && st.solve > 0.0 && st.passes.read_thread_seconds > 0.0);
         if exit_terms == 0 {
             assert_eq!(st.exit_projection + st.exit_measure, 0.0);

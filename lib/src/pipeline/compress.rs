@@ -3,8 +3,9 @@
 //! Stages, in passes over the data: the solver's passes (each one aligns the
 //! rows on the fly and multiplies), then one fitting pass
 //! ([`super::fit_pass`]) that computes each row's colour coefficients and,
-//! with them, the model's exact error; with exit terms, two passes more
-//! ([`super::exit_fit`]).
+//! with them, the model's exact error (and, with exit terms, projects
+//! that error onto their basis); with exit terms, one pass more that
+//! measures the model with them ([`super::exit_fit`]).
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -61,11 +62,13 @@ pub struct StageSeconds {
     /// The fitting passes (colour regression, quantization, the error).
     pub fit: f64,
     pub fitting_passes: usize,
-    /// Exit terms: the basis from a sample, the projection pass, the
-    /// measuring pass.
+    /// Exit terms: the basis from a sample, the projection (made by the
+    /// fitting pass) and the solve for u, the measuring pass; and the
+    /// passes over the data the exit stage made of its own.
     pub exit_basis: f64,
     pub exit_projection: f64,
     pub exit_measure: f64,
+    pub exit_passes: usize,
     #[serde(flatten)]
     pub passes: crate::timing::PassTimes,
 }
@@ -229,10 +232,23 @@ pub(crate) fn fit_from_factors(
         exit_basis: early_seconds,
         ..Default::default()
     };
+    let shape = source.shape();
+    let kc = shape.offsets() * shape.channels();
     let model = loop {
         let fit_start = Instant::now();
         let passes_before = op.passes();
-        let model = fit_pass::fit_colours(
+        // every round uses the basis chosen before the fit, as the
+        // round's file holds it (rounded where it is quantized); the
+        // fitting pass projects its rows' errors onto it
+        let v = early.as_ref().map(|e| {
+            let terms = e.v.len() / kc;
+            let (v, codes) = exit_fit::file_basis(&e.v, kc, terms, round.budget.is_some());
+            (v, codes, terms)
+        });
+        let projector = v
+            .as_ref()
+            .map(|(v, _, terms)| exit_fit::Projector::new(&shape, v, *terms));
+        let (model, projection) = fit_pass::fit_colours(
             op,
             factors,
             opts,
@@ -241,16 +257,19 @@ pub(crate) fn fit_from_factors(
             ckpt,
             fit_resume.take(),
             &mut stages.choose_steps,
+            projector,
         )?;
         stages.fit += fit_start.elapsed().as_secs_f64();
         stages.fitting_passes += op.passes() - passes_before;
-        // every round uses the basis chosen before the fit; a round the
-        // projection already shows over the budget is not measured
+        // a round the projection already shows over the budget is not
+        // measured
         let request = exit_fit::Request {
             terms: opts.exit_terms,
             u_budget: opts.quantize.map(|b| b * EXIT_U_SHARE),
             file_budget: opts.quantize,
-            basis: early.as_ref().map(|e| e.v.as_slice()),
+            basis: v.as_ref().map(|(v, _, _)| v.as_slice()),
+            projected: projection.as_ref(),
+            v_codes: v.as_ref().and_then(|(_, codes, _)| codes.as_ref()),
             mem_budget: opts.mem_budget,
         };
         let (model, stats) = exit_fit::fit_with(model, source, &request, op.progress(), &stop)?;
@@ -270,6 +289,7 @@ pub(crate) fn fit_from_factors(
             Some(next) => round = next,
         }
     };
+    stages.exit_passes = exit.passes;
     // the budget the file keeps is the caller's (a round with exit terms
     // quantizes the Tucker terms to a share of it)
     let mut model = model;
@@ -370,9 +390,16 @@ impl Setup {
         let (n, k, c) = (shape.rows() as u64, shape.offsets() as u64, shape.c);
         let np = opts.degree as u64 + 1;
         let solver = opts.resolved_solver(&shape);
+        // with exit terms, the fitting pass projects onto them
+        let exit_terms = opts.exit_terms.min(shape.row_len());
+        let (projection, projection_per_row) = match exit_terms {
+            0 => (0, 0),
+            s => exit_fit::Projector::bytes(&shape, s, BlockPlan::chunk_rows_for(shape.row_len())),
+        };
         // the model being built, plus what the solver keeps
         let resident = opts.model_bytes(&shape)
             + solver.state_bytes(n as usize, k as usize, opts.terms, &opts.subspace)
+            + projection
             + extra_resident;
         let plan = BlockPlan::within(
             &shape,
@@ -382,7 +409,11 @@ impl Setup {
                 "the model being built and the {} solver's state",
                 solver.name()
             ),
-            AlignedOperator::scratch_per_row(k as usize) + c * np * 4 + 64 + extra_per_row,
+            AlignedOperator::scratch_per_row(k as usize)
+                + c * np * 4
+                + 64
+                + projection_per_row
+                + extra_per_row,
         )?;
         Ok(Setup {
             solver,

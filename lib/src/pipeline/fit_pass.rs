@@ -21,6 +21,7 @@ use faer::MatRef;
 use serde_json::json;
 
 use super::CompressOptions;
+use super::exit_fit::{Projection, Projector};
 use super::fit_rows::{FitChunk, FitPass};
 use super::steps::{Quantizer, Steps};
 use crate::checkpoint::{Array, Checkpointer, Loaded, Record};
@@ -52,6 +53,19 @@ struct Output {
     unmet: u64,
     /// Quantizing: the steps of this attempt, and the attempt (1, 2, ...).
     quant: Option<(Steps, usize)>,
+    /// With exit terms: p (N x S), the rows' errors projected onto v so
+    /// far, and the sum of their squared errors squared.
+    exit: Option<ExitSums>,
+}
+
+/// The exit terms' projection made by the fitting pass.
+#[derive(Clone, Debug)]
+struct ExitSums {
+    /// The grid's width and S.
+    w: usize,
+    terms: usize,
+    p: Vec<f64>,
+    squares: f64,
 }
 
 impl Output {
@@ -75,6 +89,10 @@ impl Output {
         self.zero_rows += chunk.zero_rows;
         self.refined += chunk.refined;
         self.unmet += chunk.unmet;
+        if let (Some(sums), Some(band)) = (self.exit.as_mut(), chunk.exit.as_ref()) {
+            band.add_to(&mut sums.p, sums.w, sums.terms);
+            sums.squares += band.squares;
+        }
     }
 
     /// After a quantized pass over every row: None if it kept `budget` (or
@@ -132,8 +150,21 @@ impl Output {
         }
     }
 
-    fn new(n: usize, width: usize, quant: Option<(Steps, usize)>) -> Self {
+    /// An empty output for `n` rows of `width` colour coefficients; with
+    /// `exit` = (grid width, S), room for the exit terms' projection.
+    fn new(
+        n: usize,
+        width: usize,
+        quant: Option<(Steps, usize)>,
+        exit: Option<(usize, usize)>,
+    ) -> Self {
         Output {
+            exit: exit.map(|(w, terms)| ExitSums {
+                w,
+                terms,
+                p: vec![0.0; n * terms],
+                squares: 0.0,
+            }),
             next_row: 0,
             f: Vec::new(),
             beta: Vec::with_capacity(n * width),
@@ -197,6 +228,10 @@ fn record<'a>(factors: &'a Factors, out: &'a Output, round: Round) -> Record<'a>
     if let RowCoefficients::Stored(f) = &factors.coefficients {
         arrays.push(("f_stored", f64_array(f)));
     }
+    if let Some(exit) = &out.exit {
+        arrays.push(("exit_p", f64_array(&exit.p)));
+        arrays.push(("exit_squares", Array::F64(Cow::Owned(vec![exit.squares]))));
+    }
     let mut meta = json!({
         "next_row": out.next_row,
         "zero_rows": out.zero_rows,
@@ -207,6 +242,9 @@ fn record<'a>(factors: &'a Factors, out: &'a Output, round: Round) -> Record<'a>
     // its budget)
     meta["steps"] = serde_json::Value::Null;
     meta["round"] = json!(round);
+    if let Some(exit) = &out.exit {
+        meta["exit_w"] = json!(exit.w);
+    }
     if let Some((steps, attempt)) = &out.quant {
         meta["refined"] = json!(out.refined);
         meta["unmet"] = json!(out.unmet);
@@ -278,7 +316,23 @@ fn load(
         },
     };
     let quantized = quant.is_some();
-    let mut out = Output::new(n, width, quant);
+    // with exit terms, the fitting pass projected onto v: p's shape
+    let terms = opts.exit_terms.min(k * channels);
+    let exit = match terms {
+        0 => None,
+        _ => {
+            let w: usize = r.meta("exit_w")?;
+            if w == 0 || n % w != 0 {
+                return Err(r.invalid(format!("a grid {w} wide for {n} rows")));
+            }
+            Some((w, terms))
+        }
+    };
+    let mut out = Output::new(n, width, quant, exit);
+    if let Some(sums) = out.exit.as_mut() {
+        sums.p = r.f64s("exit_p", n * sums.terms)?;
+        sums.squares = r.f64s_or_infinite("exit_squares", 1)?[0];
+    }
     out.next_row = next_row;
     out.f = r.f32s(
         "f",
@@ -355,7 +409,9 @@ pub struct Round {
 /// Runs the fitting pass and assembles the model, checkpointing through
 /// `ckpt`, continuing `resumed` if given; adds the seconds spent choosing
 /// quantization steps (on a sample of rows, before the pass) to
-/// `choose_seconds`.
+/// `choose_seconds`. With `exit` (the exit terms' v, as the file will
+/// hold it), the pass also projects every row's error onto v, as the exit
+/// stage's projection pass would, and returns that projection.
 #[allow(clippy::too_many_arguments)]
 pub fn fit_colours(
     op: &AlignedOperator<'_>,
@@ -366,7 +422,8 @@ pub fn fit_colours(
     ckpt: &Checkpointer,
     resumed: Option<Resumed>,
     choose_seconds: &mut f64,
-) -> Result<Model> {
+    exit: Option<Projector<'_>>,
+) -> Result<(Model, Option<Projection>)> {
     let shape = source.shape();
     let (n, k, c, np, t) = (
         shape.rows(),
@@ -376,7 +433,11 @@ pub fn fit_colours(
         opts.terms,
     );
     let work = RowWork::new(factors, k);
-    let pass = work.pass(factors, *op.aligner(), (k, c, t), opts);
+    let pass = FitPass {
+        exit,
+        ..work.pass(factors, *op.aligner(), (k, c, t), opts)
+    };
+    let exit_dims = exit.map(|p| (shape.w as usize, p.terms));
     let mut out = match resumed {
         Some(Resumed(out, _)) => out,
         None => {
@@ -390,7 +451,7 @@ pub fn fit_colours(
                 }
                 None => None,
             };
-            let out = Output::new(n, c * np, quant);
+            let out = Output::new(n, c * np, quant, exit_dims);
             // the factorization is a unit of its own
             ckpt.unit(op.counts(), || record(factors, &out, round))?;
             out
@@ -424,7 +485,7 @@ pub fn fit_colours(
         let Some(next) = out.next_attempt(budget) else {
             break quantizer;
         };
-        out = Output::new(n, c * np, next);
+        out = Output::new(n, c * np, next, exit_dims);
         ckpt.unit(op.counts(), || record(factors, &out, round))?;
     };
     let entries = shape.element_count().unwrap_or(1);
@@ -457,7 +518,12 @@ pub fn fit_colours(
             fit,
         )
     };
-    Model::from_parts(
+    let projection = out.exit.map(|sums| Projection {
+        p: sums.p,
+        paper: out.errors,
+        row_sq: sums.squares,
+    });
+    let model = Model::from_parts(
         header,
         Parts {
             row_max: out.row_max,
@@ -469,7 +535,8 @@ pub fn fit_colours(
             codes,
             ..Default::default()
         },
-    )
+    )?;
+    Ok((model, projection))
 }
 
 /// What the row work of a fitting pass shares, made from the factors
@@ -526,6 +593,7 @@ impl RowWork {
             budget: opts.quantize.unwrap_or(0.0),
             per_row: false,
             keep_recon: false,
+            exit: None,
         }
     }
 }

@@ -7,6 +7,7 @@
 
 use faer::{Accum, MatMut, MatRef, Par};
 
+use super::exit_fit::{Band, Projector};
 use super::steps::Quantizer;
 use crate::dataset::RowSource;
 use crate::error::Result;
@@ -48,6 +49,9 @@ pub(super) struct FitChunk {
     /// With [`FitPass::keep_recon`]: every row as the file decodes it
     /// (rows x K·C).
     pub recon: Vec<f32>,
+    /// With [`FitPass::exit`]: the rows' errors scattered onto the exit
+    /// points their windows reach.
+    pub exit: Option<Band>,
 }
 
 /// The fitting pass's per-chunk work, with what every chunk shares.
@@ -74,6 +78,10 @@ pub(super) struct FitPass<'a> {
     /// Whether to keep every row's reconstruction (`recon`: the exit
     /// terms' early basis wants it).
     pub keep_recon: bool,
+    /// With exit terms: v, onto which the pass projects every row's error
+    /// as the exit terms' projection pass would (so that pass is not
+    /// made); only for a pass's chunks of consecutive rows.
+    pub exit: Option<Projector<'a>>,
 }
 
 /// Per-row work space of the fitting pass.
@@ -133,7 +141,12 @@ impl FitPass<'_> {
             align: &align,
             raw,
         };
-        self.rows(&chunk, &|r| rows[r])
+        // a sample's rows are not a pass's: nothing is projected
+        let pass = FitPass {
+            exit: None,
+            ..*self
+        };
+        pass.rows(&chunk, &|r| rows[r])
     }
 
     /// The rows `rows` of `source` read one by one, then [`FitPass::fit_raw`];
@@ -184,7 +197,9 @@ impl FitPass<'_> {
             row_errors: Vec::new(),
             row_slopes: Vec::new(),
             recon: Vec::new(),
+            exit: None,
         };
+        let mut scatter = self.exit.as_ref().map(|p| p.chunk(row_of(0), chunk.raw));
         let mut w = Work {
             scratch: RowScratch::new(k, self.degree),
             targets: vec![0.0f64; k * c],
@@ -215,6 +230,9 @@ impl FitPass<'_> {
                     let b = &mut out.beta[r * c * np..(r + 1) * c * np];
                     self.fit_row(raw, align, f_row, &mut w, b)?;
                     let sums = out.errors.add_row(raw, &w.recon);
+                    if let Some(scatter) = scatter.as_mut() {
+                        scatter.push(row_of(r), &w.recon, sums.0);
+                    }
                     if self.keep_recon {
                         out.recon.extend_from_slice(&w.recon);
                     }
@@ -244,13 +262,17 @@ impl FitPass<'_> {
                     out.errors0.sse += fitted.sse0;
                     out.refined += (out.codes.row_exp[r] > 0) as u64;
                     out.unmet += (!fitted.met) as u64;
-                    out.errors.add_row(raw, &w.recon);
+                    let (sse, _) = out.errors.add_row(raw, &w.recon);
+                    if let Some(scatter) = scatter.as_mut() {
+                        scatter.push(row_of(r), &w.recon, sse);
+                    }
                     if self.keep_recon {
                         out.recon.extend_from_slice(&w.recon);
                     }
                 }
             }
         }
+        out.exit = scatter.map(|s| s.finish());
         if self.quant.is_some() {
             out.errors0.sumsq = out.errors.sumsq;
             out.errors0.data_max = out.errors.data_max;

@@ -186,6 +186,7 @@ pub(super) fn choose(
     let plain = sample.fit(&FitPass {
         per_row: true,
         keep_recon: false,
+        exit: None,
         ..*pass
     })?;
     let errors0 = merged(&plain, |c| &c.errors);

@@ -193,10 +193,12 @@ impl fmt::Display for Summary<'_> {
             )?;
         }
         if self.exit_terms > 0 {
+            let passes = self.stages.run.exit_passes;
             writeln!(
                 f,
-                "  exit terms: S = {} (the error seen from the exit point; 2 passes)",
-                self.exit_terms
+                "  exit terms: S = {} (the error seen from the exit point; {passes} pass{} more)",
+                self.exit_terms,
+                if passes == 1 { "" } else { "es" }
             )?;
         }
         let unconverged: Vec<usize> = (self.terms.iter().enumerate())

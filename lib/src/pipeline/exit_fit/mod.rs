@@ -7,16 +7,20 @@
 //!    them spread over the grid (each patch reads the rows around it). v = their S leading right
 //!    singular vectors, by randomized subspace iteration (seeded: the same
 //!    data gives the same bits).
-//! 2. **Projection** (one pass): every row's error is scattered onto the
-//!    exit points its window reaches, p_s(xo) = sum_{d, c} v_s(d, c) r.
-//!    Chunks scatter into bands of their own, added in row order.
+//! 2. **Projection**: every row's error is scattered onto the exit points
+//!    its window reaches, p_s(xo) = sum_{d, c} v_s(d, c) r. Chunks scatter
+//!    into bands of their own, added in row order. Where v is known before
+//!    the fitting pass (compress chooses it from the solver's factors:
+//!    [`early_basis`]) that pass scatters each row as it fits it
+//!    ([`Request::projected`]); else a pass of its own.
 //! 3. **Solve** (no pass): u(xo) = G(xo)^-1 p(xo), with G the Gram matrix
 //!    of v over the offsets whose entry point is on the grid (all of them
 //!    away from the border): the least-squares u of each exit point.
 //! 4. **Measure** (one pass): the model with its exit terms, against the
 //!    data, as `eval` measures it: the header's `fit`.
 //!
-//! Two passes more than the paper's model; the model is kept only if the
+//! One pass more than the paper's model in a compression (two where the
+//! projection makes its own); the model is kept only if the
 //! exit terms lower its error.
 
 mod basis;
@@ -27,6 +31,7 @@ mod solve;
 use basis::{Sample, basis};
 pub use early::{EarlyBasis, early_basis};
 use project::project;
+pub use project::{Band, Projection, Projector};
 use solve::{Grams, quantize_u, quantize_v, solve};
 
 use super::evaluate;
@@ -91,7 +96,29 @@ pub struct Request<'a> {
     /// v chosen before the fit ([`early_basis`]), used instead of
     /// choosing it from this model's errors.
     pub basis: Option<&'a [f64]>,
+    /// The projection the fitting pass made onto `basis` (which is then v
+    /// as the file holds it, its codes `v_codes` where the model is
+    /// quantized: [`file_basis`]), so the stage makes no pass of its own
+    /// for it.
+    pub projected: Option<&'a Projection>,
+    pub v_codes: Option<&'a VCodes>,
     pub mem_budget: u64,
+}
+
+/// v's steps and codes in a quantized file.
+pub type VCodes = (Vec<f64>, Vec<i32>);
+
+/// v as a file holds it: `v` (kc x S) itself, or for a quantized model
+/// rounded to its codes, with its steps and codes.
+pub fn file_basis(
+    v: &[f64],
+    kc: usize,
+    terms: usize,
+    quantized: bool,
+) -> (Vec<f64>, Option<VCodes>) {
+    let mut v = v.to_vec();
+    let codes = quantized.then(|| quantize_v(&mut v, kc, terms));
+    (v, codes)
 }
 
 /// How far over its budget (relatively) a predicted error must put a file
@@ -179,16 +206,6 @@ pub fn fit_with(
     stats.basis_seconds = clock.elapsed().as_secs_f64();
     let clock = std::time::Instant::now();
     progress.stage("exit terms: projection");
-    let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
-    let plan = BlockPlan::within(
-        &shape,
-        mem_budget,
-        resident,
-        "the model and its exit terms' projections",
-        shape.row_len() as u64 * 8 + 64,
-    )?;
-    // quantizing: v is rounded first (fine steps: its values are few),
-    // so that u is fitted against the v the file holds
     // a quantized model's exit terms are quantized too: within `u_budget`,
     // or (a caller that gives none) the model's own budget
     let budget = model
@@ -196,13 +213,38 @@ pub fn fit_with(
         .quantization
         .as_ref()
         .map(|q| u_budget.unwrap_or(q.budget));
-    let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
-    let (p, paper, row_sq) = project(&model, source, &plan, &v, terms, progress, stop)?;
+    // the fitting pass's projection, onto v as the file holds it (a pass
+    // that fell back to f32 sections keeps v rounded, and holds it in f32)
+    let fused = request
+        .projected
+        .filter(|_| budget.is_none() || request.v_codes.is_some());
+    let (v_codes, projection) = match fused {
+        Some(projected) => (
+            request.v_codes.filter(|_| budget.is_some()).cloned(),
+            projected.clone(),
+        ),
+        None => {
+            let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
+            let plan = BlockPlan::within(
+                &shape,
+                mem_budget,
+                resident,
+                "the model and its exit terms' projections",
+                shape.row_len() as u64 * 8 + 64,
+            )?;
+            // quantizing: v is rounded first (fine steps: its values are
+            // few), so that u is fitted against the v the file holds
+            let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
+            let projection = project(&model, source, &plan, &v, terms, progress, stop)?;
+            stats.passes += 1;
+            stats.bytes_read += shape.f32_bytes();
+            (v_codes, projection)
+        }
+    };
+    let Projection { p, paper, row_sq } = projection;
     stats.concentrated = row_sq > 0.0 && paper.sse * paper.sse < MIN_SPREAD_ROWS * row_sq;
     let entries = shape.element_count().unwrap_or(1);
     let paper_rmse = paper.stats(entries, 0).rmse;
-    stats.passes += 1;
-    stats.bytes_read += shape.f32_bytes();
     let grams = Grams::new(&shape, &v, terms);
     let mut u = solve(&grams, &p);
     // the error with u unquantized: what the paper's model leaves, less

@@ -33,6 +33,26 @@ impl<'a> Projector<'a> {
         Projector { v, terms, grid }
     }
 
+    /// What a pass that projects onto S = `terms` exit terms keeps beyond
+    /// its rows, for data of `shape` streamed in chunks of `chunk_rows`:
+    /// p (resident), and per row of a chunk its share of the chunk's band
+    /// and group of reconstructions.
+    pub fn bytes(shape: &crate::dataset::Shape, terms: usize, chunk_rows: usize) -> (u64, u64) {
+        let (w, kh, kw) = (shape.w as usize, shape.kh as usize, shape.kw as usize);
+        let rows = chunk_rows.max(1);
+        let band = if rows < w {
+            kh * (rows + kw)
+        } else {
+            (rows / w + 1 + kh) * w
+        } * terms
+            * 8;
+        let group = GROUP * shape.row_len() * 4;
+        (
+            (shape.rows() * terms * 8) as u64,
+            ((band + group) / rows + 1) as u64,
+        )
+    }
+
     /// A scatter for the chunk of consecutive rows `first..` whose values
     /// are `raw`.
     pub fn chunk<'b>(&self, first: usize, raw: &'b [f32]) -> ChunkScatter<'a, 'b> {
@@ -141,6 +161,18 @@ impl ChunkScatter<'_, '_> {
     }
 }
 
+/// What the projection gives, whichever pass made it (its own, or the
+/// fitting pass's: `FitPass::exit`).
+#[derive(Clone, Debug)]
+pub struct Projection {
+    /// p (N x S), each exit point's projections of the error onto v.
+    pub p: Vec<f64>,
+    /// The model's errors (without exit terms) against the data.
+    pub paper: ErrorSums,
+    /// The sum over rows of each row's squared error squared.
+    pub row_sq: f64,
+}
+
 /// p (N x S): each exit point's projections of the error onto v, summed
 /// over every row whose window reaches it; the error sums of `model`
 /// itself against `source`; and the sum over rows of each row's squared
@@ -154,7 +186,7 @@ pub(super) fn project(
     terms: usize,
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
-) -> Result<(Vec<f64>, ErrorSums, f64)> {
+) -> Result<Projection> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
     let len = shape.row_len();
@@ -188,7 +220,7 @@ pub(super) fn project(
             Ok(())
         },
     )?;
-    Ok((p, paper, row_sq))
+    Ok(Projection { p, paper, row_sq })
 }
 
 /// Scatters the errors of consecutive rows (iy, ix..) of one light row

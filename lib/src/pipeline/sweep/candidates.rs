@@ -136,7 +136,7 @@ impl Sweep {
         let setup = Setup::new(source, &opts, 0, 0)?;
         let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
         let never = Arc::new(AtomicBool::new(false));
-        let mut model = fit_colours(
+        let (mut model, _) = fit_colours(
             &op,
             &factors,
             &opts,
@@ -145,6 +145,7 @@ impl Sweep {
             &Checkpointer::disabled(never),
             None,
             &mut 0.0,
+            None,
         )?;
         model.header.passes = self.passes + 1;
         Ok(model)
@@ -153,7 +154,8 @@ impl Sweep {
     /// Candidate `i` with `exit_terms` exit terms, quantized within
     /// `budget` (None: f32): what `compress -T T -P P --exit-terms S`
     /// makes from the sweep's terms (the colour fit in as many rounds as the
-    /// budget needs, and the exit terms' two passes), and the passes it
+    /// budget needs, projecting onto the exit terms, and their measuring
+    /// pass), and the passes it
     /// took. Blocks are planned within `mem_budget`; the result does not
     /// depend on it.
     pub fn with_exit_terms(

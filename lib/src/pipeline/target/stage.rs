@@ -17,7 +17,8 @@ pub(super) struct Chosen {
     pub model: Model,
     pub measured: usize,
     pub encoded: usize,
-    /// Files with exit terms fitted in the search (each two passes).
+    /// Files with exit terms fitted in the search (each a fitting pass and
+    /// a measuring pass).
     pub exit_fits: usize,
 }
 
