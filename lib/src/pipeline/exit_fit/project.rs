@@ -264,17 +264,51 @@ pub(super) fn scatter_rows(
                 let at = (cells + ox as usize - left) * terms;
                 let dst = &mut band[at..at + terms];
                 let d = dy * kw + dx;
-                for ch in 0..c {
-                    let e = raw[d * c + ch] as f64 - recon[d * c + ch] as f64;
-                    if e == 0.0 {
-                        continue;
-                    }
-                    let vs = &v[(d * c + ch) * terms..][..terms];
-                    for (o, &b) in dst.iter_mut().zip(vs) {
-                        *o += e * b;
-                    }
+                let (raw, recon) = (&raw[d * c..(d + 1) * c], &recon[d * c..(d + 1) * c]);
+                let vd = &v[d * c * terms..(d + 1) * c * terms];
+                match terms {
+                    4 => add_point::<4>(dst, vd, raw, recon),
+                    8 => add_point::<8>(dst, vd, raw, recon),
+                    16 => add_point::<16>(dst, vd, raw, recon),
+                    _ => add_point_any(dst, vd, raw, recon),
                 }
             }
+        }
+    }
+}
+
+/// One offset's errors (C channels) times v's rows for them, added to
+/// one exit point's S projections `dst`: each value receives the channels
+/// in order (a channel of error 0 adds nothing), kept in registers across
+/// them. S fixed, so the sum is straight-line vector code.
+#[inline(always)]
+fn add_point<const S: usize>(dst: &mut [f64], vd: &[f64], raw: &[f32], recon: &[f32]) {
+    let dst: &mut [f64; S] = dst.try_into().expect("S values");
+    let mut acc = *dst;
+    for (ch, (&x, &y)) in raw.iter().zip(recon).enumerate() {
+        let e = x as f64 - y as f64;
+        if e == 0.0 {
+            continue;
+        }
+        let vs: &[f64; S] = vd[ch * S..(ch + 1) * S].try_into().expect("S values");
+        for (a, &b) in acc.iter_mut().zip(vs) {
+            *a += e * b;
+        }
+    }
+    *dst = acc;
+}
+
+/// [`add_point`] for any S.
+#[inline(always)]
+fn add_point_any(dst: &mut [f64], vd: &[f64], raw: &[f32], recon: &[f32]) {
+    let terms = dst.len();
+    for (ch, (&x, &y)) in raw.iter().zip(recon).enumerate() {
+        let e = x as f64 - y as f64;
+        if e == 0.0 {
+            continue;
+        }
+        for (o, &b) in dst.iter_mut().zip(&vd[ch * terms..(ch + 1) * terms]) {
+            *o += e * b;
         }
     }
 }
