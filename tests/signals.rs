@@ -10,7 +10,8 @@ use common::cli::{finish, held, run, send};
 
 /// SIGINT or SIGTERM to a command that writes without a checkpoint
 /// (generate, convert, simulate, a compression still converting its capture
-/// folder) ends it with no output and no temporary file or folder left; a
+/// folder, a sweep) ends it with no output and no temporary file or folder
+/// left, not even the output folders it made; a
 /// compression exits 75 naming the command to run again. A later write
 /// removes what a killed one left (an unlocked `.NAME.XXXXXX.tmp`).
 #[test]
@@ -19,8 +20,10 @@ fn a_signal_leaves_no_temporary_file_behind() {
     let p = |n: &str| dir.path().join(n);
     let s = |n: &str| p(n).display().to_string();
     common::cli::simulate("chessboard4", &s("cap"), 4, 5);
+    common::cli::simulate("chessboard4", &s("d.npy"), 8, 5);
     let (cap, g, c, sim, x) = (s("cap"), s("g.npy"), s("c.npy"), s("sim"), s("x.sssf"));
-    let cases: [(Vec<&str>, &str, &str, &str, i32); 4] = [
+    let (d, sweep) = (s("d.npy"), s("sw/deep"));
+    let cases: [(Vec<&str>, &str, &str, &str, i32); 5] = [
         (
             vec!["generate", "-o", &g, "--grid", "24", "--kernel", "9", "-q"],
             "g.npy",
@@ -58,6 +61,14 @@ fn a_signal_leaves_no_temporary_file_behind() {
             "write:x.sssf.dataset.npy",
             "-TERM",
             75,
+        ),
+        // the output folders a sweep made (sw/deep) go with its files
+        (
+            vec!["sweep", &d, "-o", &sweep, "-T", "1,2", "-P", "1", "-q"],
+            "sw",
+            "write:sweep.csv",
+            "-TERM",
+            143,
         ),
     ];
     for (args, output, point, signal, code) in &cases {

@@ -85,6 +85,7 @@ pub mod export;
 pub mod fit;
 pub mod input;
 pub mod kernels;
+pub mod made_dirs;
 pub mod metrics;
 pub mod model;
 pub mod npy_out;

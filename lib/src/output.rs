@@ -181,6 +181,8 @@ pub fn remove_in_flight() {
             Err(_) => Ok(()),
         };
     }
+    // and the output folders a command made that are left empty
+    crate::made_dirs::remove_empty();
 }
 
 /// A file written and synced under its temporary name, waiting for its

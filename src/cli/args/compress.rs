@@ -33,8 +33,9 @@ pub struct CompressArgs {
     pub degree: Option<usize>,
     /// S, exit terms added to the tucker model: a rank-S factorization of
     /// its remaining error seen from the exit point, which keeps veins and
-    /// material borders that the paper's coordinates blur (two passes
-    /// more). 0: the paper's model. [default: 8 (with -T 15 -P 2: on the
+    /// material borders that the paper's coordinates blur (one pass more:
+    /// the fitting pass projects onto them, a last pass measures them). 0:
+    /// the paper's model. [default: 8 (with -T 15 -P 2: on the
     /// size-error front of the files this tool makes, and veins kept; 0 for
     /// --method peers and nmf); with a --target-*, exit terms are tried where
     /// the paper's model cannot meet it or where they give a smaller (within

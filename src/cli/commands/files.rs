@@ -7,45 +7,28 @@ use std::path::{Path, PathBuf};
 use crate::cli::args::{InputLayout, NonFinite};
 use sssfactor::dataset::{FullWindow, Layout, NpyDataset, RowSource, ZeroNonFinite};
 use sssfactor::error::{Error, Result, Setting};
+use sssfactor::made_dirs::MadeDirs;
 
 /// An output folder a command makes: removed again when the command ends
 /// with it still empty (an option refused after it was made leaves nothing
 /// behind); a folder that existed before is left as it was.
+/// (An interruption removes them too: `sssfactor::made_dirs`.)
 pub(crate) struct OutputDir {
     path: PathBuf,
-    made: Vec<PathBuf>,
+    _made: MadeDirs,
 }
 
 impl OutputDir {
     pub fn create(path: &Path) -> Result<Self> {
-        // the folders this call makes, outermost first
-        let mut made = Vec::new();
-        let mut p = Some(path);
-        while let Some(dir) = p.filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
-            made.push(dir.to_path_buf());
-            p = dir.parent();
-        }
-        made.reverse();
-        std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
+        let made = MadeDirs::create(path).map_err(|e| Error::io(path, e))?;
         Ok(OutputDir {
             path: path.to_path_buf(),
-            made,
+            _made: made,
         })
     }
 
     pub fn path(&self) -> &Path {
         &self.path
-    }
-}
-
-impl Drop for OutputDir {
-    fn drop(&mut self) {
-        // innermost first; remove_dir refuses a folder that is not empty
-        for dir in self.made.iter().rev() {
-            if std::fs::remove_dir(dir).is_err() {
-                break;
-            }
-        }
     }
 }
 
