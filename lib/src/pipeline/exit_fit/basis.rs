@@ -3,7 +3,9 @@
 //! grid, the same whatever the memory budget), and v, their S leading
 //! right singular vectors by seeded randomized subspace iteration.
 
-use faer::Mat;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
+use rayon::prelude::*;
 
 use crate::dataset::{RowSource, Shape};
 use crate::error::{Error, Result};
@@ -167,11 +169,11 @@ pub(super) fn basis(a: &Mat<f64>, terms: usize) -> Result<Vec<f64>> {
     let orth = |m: Mat<f64>| m.qr().compute_thin_Q();
     let mut z = orth(start);
     for _ in 0..ITERATIONS {
-        let y = orth(a * &z);
-        z = orth(a.transpose() * &y);
+        let y = orth(times(a, z.as_ref()));
+        z = orth(times_transposed(a, y.as_ref()));
     }
     // the subspace's singular directions: SVD of A Z (points x width)
-    let small = a * &z;
+    let small = times(a, z.as_ref());
     let svd = small.thin_svd().map_err(|e| Error::Numeric {
         stage: "exit terms",
         detail: format!("{e:?}"),
@@ -185,4 +187,51 @@ pub(super) fn basis(a: &Mat<f64>, terms: usize) -> Result<Vec<f64>> {
         }
     }
     Ok(v)
+}
+
+/// Slabs a product over the sample is cut into, computed in parallel: a
+/// fixed count, so the sums (and the file) are the same for any number of
+/// threads.
+const SLABS: usize = 8;
+
+/// `a` (points x kc) times `b` (kc x w), by slabs of `a`'s rows.
+pub(super) fn times(a: &Mat<f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    let (n, w) = (a.nrows(), b.ncols());
+    let slab = n.div_ceil(SLABS).max(1);
+    let parts: Vec<Mat<f64>> = (0..SLABS)
+        .into_par_iter()
+        .map(|s| {
+            let (start, end) = ((s * slab).min(n), ((s + 1) * slab).min(n));
+            let mut out = Mat::<f64>::zeros(end - start, w);
+            let rows = a.as_ref().subrows(start, end - start);
+            matmul(out.as_mut(), Accum::Replace, rows, b, 1.0, Par::Seq);
+            out
+        })
+        .collect();
+    Mat::from_fn(n, w, |i, j| parts[i / slab][(i % slab, j)])
+}
+
+/// `a`^T (kc x points) times `y` (points x w), by slabs of `a`'s columns
+/// (each output value's sum over the points is one slab's, in order).
+fn times_transposed(a: &Mat<f64>, y: MatRef<'_, f64>) -> Mat<f64> {
+    let (kc, w) = (a.ncols(), y.ncols());
+    let slab = kc.div_ceil(SLABS).max(1);
+    let parts: Vec<Mat<f64>> = (0..SLABS)
+        .into_par_iter()
+        .map(|s| {
+            let (start, end) = ((s * slab).min(kc), ((s + 1) * slab).min(kc));
+            let mut out = Mat::<f64>::zeros(end - start, w);
+            let cols = a.as_ref().subcols(start, end - start);
+            matmul(
+                out.as_mut(),
+                Accum::Replace,
+                cols.transpose(),
+                y,
+                1.0,
+                Par::Seq,
+            );
+            out
+        })
+        .collect();
+    Mat::from_fn(kc, w, |i, j| parts[i / slab][(i % slab, j)])
 }

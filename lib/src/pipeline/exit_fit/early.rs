@@ -102,7 +102,8 @@ pub fn early_basis(
     let v = basis(&sample.vectors, terms)?;
     let total = sample.vectors.squared_norm_l2();
     let captured =
-        (&sample.vectors * MatRef::from_row_major_slice(&v, kc, terms)).squared_norm_l2();
+        super::basis::times(&sample.vectors, MatRef::from_row_major_slice(&v, kc, terms))
+            .squared_norm_l2();
     let on_grid_gain = if total > 0.0 {
         (1.0 - captured / total).clamp(0.0, 1.0)
     } else {
