@@ -1,11 +1,12 @@
 """Compress against SZ3 on one large dataset, stage by stage (issue 34).
 
 Generates (once) the 720 MB benchmark dataset (256 x 256 lights, 31 x 31
-window, RGB, veins layout), compresses it with the default options and with
---exit-terms 8, finds for each file the SZ3 absolute error bound that gives
-the same RMSE (bisection, per channel 4-D arrays, in the dataset's axis
-order and offset-major), then times REPEATS interleaved rounds of the four
-runs (sssfactor default, sssfactor --exit-terms 8, SZ3 at each matched
+window, RGB, veins layout), compresses it with the default options (T 15,
+P 2, 8 exit terms) and with the paper's model (-P 4 --exit-terms 0), finds
+for each file the SZ3 absolute error bound that gives the same RMSE
+(bisection, per channel 4-D arrays, in the dataset's axis order and
+offset-major), then times REPEATS interleaved rounds of the runs
+(sssfactor default, sssfactor's paper model, SZ3 at each matched
 bound) and prints medians, ratios, the per-stage breakdown from
 `compress --json` (`stages`) in microseconds per row and GB/s, and the
 machine's limits: two warm reads of the file (`cat`) and the solver's and
@@ -98,7 +99,8 @@ def main():
     benchlib.warm(npy)
     data = np.load(npy)
     out = os.path.join(args.dir, "bench.sssf")
-    configs = {"default": [], "exit-terms 8": ["--exit-terms", "8"]}
+    configs = {"default (T 15, P 2, S 8)": [],
+               "paper's model (T 15, P 4, S 0)": ["-P", "4", "--exit-terms", "0"]}
     first = {name: compress(npy, out, extra)[1] for name, extra in configs.items()}
     bounds = {}
     for name, summary in first.items():
@@ -140,9 +142,10 @@ def main():
             cells.append("-" if v < 1e-3 else f"{v:.3f} s, {v / rows * 1e6:.1f} us/row, {size / v / 1e9:.2f} GB/s")
         print(f"| {k} | " + " | ".join(cells) + " |")
     print("| passes | " + " | ".join(str(medians[n]["passes"]) for n in configs) + " |")
+    print("| of which the exit stage's | " + " | ".join(str(medians[n]["stages"].get("exit_passes", 0)) for n in configs) + " |")
     gemm = gemm_rate()
     cat = cat_seconds(npy)
-    summary = medians["default"]
+    summary = medians[next(iter(configs))]
     k = 31 * 31
     l = summary["T"] + 10  # the block: T plus the default oversampling
     # krylov's terms share its products: each reports their number

@@ -199,11 +199,17 @@ impl Bar {
             parts.push(format!("{} {}/s", rate(r), self.what));
             let in_pass = st.total.saturating_sub(st.position);
             match st.plan {
-                // the whole run at the run's rate since the plan
-                Some(p) if !p.at_most && st.run_rows > 0 => {
+                // the whole run at the run's rate since the plan (an
+                // iterative solver's cap: at most that)
+                Some(p) if st.run_rows > 0 => {
                     let run_rate = st.run_rows as f64 / run_seconds.max(1e-9);
                     let rows = in_pass + p.rows * p.remaining();
-                    parts.push(format!("{} left", duration(rows as f64 / run_rate)));
+                    let left = duration(rows as f64 / run_rate);
+                    parts.push(if p.at_most {
+                        format!("at most {left} left")
+                    } else {
+                        format!("{left} left")
+                    });
                 }
                 _ => parts.push(format!(
                     "{} left in this pass",

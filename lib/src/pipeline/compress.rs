@@ -145,8 +145,9 @@ pub fn compress_resumable(
         r.record
     });
     // the passes from here: the solver's (exact, or at most its cap), the
-    // colour fit's, and two for exit terms
-    let exit = if opts.exit_terms > 0 { 2 } else { 0 };
+    // colour fit's (which projects onto the exit terms), and the exit
+    // terms' measuring pass
+    let exit = if opts.exit_terms > 0 { 1 } else { 0 };
     let (solver_passes, at_most) = match (resumed_stage, solver) {
         (Some(crate::checkpoint::Stage::Fit), _) => (0, false),
         (_, Solver::Rank1) => ((opts.terms * opts.rank1.max_iterations) as u64, true),
