@@ -196,6 +196,30 @@ fn a_compressed_file_exports_as_its_data_and_the_scenes_parse() {
         assert!(Path::new(f).is_file(), "{f} listed but not written");
     }
     pbrt_parses(&std::fs::read_to_string(out.join("scene.pbrt")).unwrap());
+    // the map to look at carries its colour bar: a uniform slab's mfp map
+    // is one colour (its top), and right of it the bar runs from viridis's
+    // dark end (0) to its yellow one
+    let (rgb, samples, (w, h)) = common::read_png(&out.join("mfp.png"));
+    let (w, h) = (w as usize, h as usize);
+    assert_eq!(samples, 3);
+    let px = |x: usize, y: usize| &rgb[(y * w + x) * 3..(y * w + x) * 3 + 3];
+    let edge = (0..w)
+        .find(|&x| px(x, 0) != px(0, 0))
+        .expect("something right of the map");
+    let near = |p: &[u8], c: [u8; 3]| (0..3).all(|i| (p[i] as i32 - c[i] as i32).abs() <= 12);
+    let found = |c: [u8; 3]| {
+        (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .filter(|&(x, y)| near(px(x, y), c))
+            .map(|(x, _)| x)
+            .collect::<Vec<_>>()
+    };
+    let (dark, yellow) = (found([68, 1, 84]), found([253, 231, 37]));
+    assert!(
+        !dark.is_empty() && dark.iter().all(|&x| x >= edge),
+        "mfp.png: the bar's dark end, right of the map (columns {edge}..{w})"
+    );
+    assert!(yellow.iter().any(|&x| x >= edge), "mfp.png: the bar's top");
     // the Mitsuba grids: header, size, and the reduced albedo map's values
     let vol = std::fs::read(out.join("albedo.vol")).unwrap();
     assert_eq!(&vol[..4], b"VOL\x03");

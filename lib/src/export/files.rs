@@ -207,10 +207,14 @@ fn write_maps(maps: &Maps, pixel: f64, at: &dyn Fn(&str) -> PathBuf, force: bool
         .chunks_exact(c)
         .map(|p| p.iter().fold(0f64, |m, &v| m.max(v as f64)))
         .collect();
-    for (name, values) in [("mfp.png", &mean), ("fit_error.png", &worst)] {
+    let maps = [
+        ("mfp.png", &mean, "mean free path", "mean of the channels"),
+        ("fit_error.png", &worst, "fit error", "largest channel's"),
+    ];
+    for (name, values, title, note) in maps {
         let top = values.iter().copied().fold(0.0, f64::max);
-        let png =
-            encode_false_colour(values, (w, h), top, scale).map_err(|e| Error::io(at(name), e))?;
+        let notes = [note.to_string(), format!("largest {top:.3e}")];
+        let png = encode_false_colour(values, (w, h), top, scale, (title, &notes))?;
         write_file_atomic(&at(name), force, &png)?;
     }
     Ok(())

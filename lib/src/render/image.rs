@@ -329,50 +329,63 @@ pub fn encode_diff(
             }
         }
     }
-    // the bar: 22 px wide, full scale at the top, 0 at the bottom
+    let notes = [
+        format!("top = peak/{}", trim(amplification)),
+        format!("peak {peak:.3e}"),
+    ];
+    draw_bar(&mut rgb, (iw, ih), mw, full, label, &notes)?;
+    crate::plot::encode_png(&rgb, (iw as u32, ih as u32)).map_err(|e| Error::Plot(e.to_string()))
+}
+
+/// The colour bar in the strip right of a map `mw` wide, in an image
+/// (`rgb`) `iw` x `ih`: viridis 22 px wide from 0 (bottom) to `full`
+/// (top), five ticks labelled with their values, `title` above it and up
+/// to two `notes` below.
+fn draw_bar(
+    rgb: &mut [u8],
+    (iw, ih): (usize, usize),
+    mw: usize,
+    full: f64,
+    title: &str,
+    notes: &[String],
+) -> Result<()> {
     let (bx, top, bottom) = (mw + 14, 46usize, ih - 88);
     let span = (bottom - top - 1).max(1) as f64;
     for y in top..bottom {
         let t = 1.0 - (y - top) as f64 / span;
         for x in bx..bx + 22 {
             let at = (y * iw + x) * 3;
-            rgb[at..at + 3].copy_from_slice(&colour(t));
+            rgb[at..at + 3].copy_from_slice(&viridis(t));
         }
     }
-    {
-        crate::plot::register_font();
-        let root = BitMapBackend::with_buffer(&mut rgb, (iw as u32, ih as u32)).into_drawing_area();
-        // large enough to read where a report draws the map at a third of
-        // its size
-        let style = ("sans-serif", 26).into_font().color(&BLACK);
-        let draw = |text: String, x: usize, y: usize| {
-            root.draw(&Text::new(text, (x as i32, y as i32), style.clone()))
-                .map_err(|e| Error::Plot(e.to_string()))
+    crate::plot::register_font();
+    let root = BitMapBackend::with_buffer(rgb, (iw as u32, ih as u32)).into_drawing_area();
+    // large enough to read where a report draws the map at a third of its
+    // size
+    let style = ("sans-serif", 26).into_font().color(&BLACK);
+    let draw = |text: String, x: usize, y: usize| {
+        root.draw(&Text::new(text, (x as i32, y as i32), style.clone()))
+            .map_err(|e| Error::Plot(e.to_string()))
+    };
+    draw(title.into(), mw + 8, 10)?;
+    for q in [0.0, 0.25, 0.5, 0.75, 1.0] {
+        let y = top + ((1.0 - q) * span) as usize;
+        root.draw(&PathElement::new(
+            vec![((bx + 22) as i32, y as i32), ((bx + 28) as i32, y as i32)],
+            BLACK,
+        ))
+        .map_err(|e| Error::Plot(e.to_string()))?;
+        let label = if q == 0.0 {
+            "0".to_string()
+        } else {
+            format!("{:.2e}", q * full)
         };
-        draw(label.into(), mw + 8, 10)?;
-        for q in [0.0, 0.25, 0.5, 0.75, 1.0] {
-            let y = top + ((1.0 - q) * span) as usize;
-            root.draw(&PathElement::new(
-                vec![((bx + 22) as i32, y as i32), ((bx + 28) as i32, y as i32)],
-                BLACK,
-            ))
-            .map_err(|e| Error::Plot(e.to_string()))?;
-            let label = if q == 0.0 {
-                "0".to_string()
-            } else {
-                format!("{:.2e}", q * full)
-            };
-            draw(label, bx + 32, y.saturating_sub(13))?;
-        }
-        draw(
-            format!("top = peak/{}", trim(amplification)),
-            mw + 8,
-            bottom + 14,
-        )?;
-        draw(format!("peak {peak:.3e}"), mw + 8, bottom + 50)?;
-        root.present().map_err(|e| Error::Plot(e.to_string()))?;
+        draw(label, bx + 32, y.saturating_sub(13))?;
     }
-    crate::plot::encode_png(&rgb, (iw as u32, ih as u32)).map_err(|e| Error::Plot(e.to_string()))
+    for (i, note) in notes.iter().take(2).enumerate() {
+        draw(note.clone(), mw + 8, bottom + 14 + 36 * i)?;
+    }
+    root.present().map_err(|e| Error::Plot(e.to_string()))
 }
 
 /// [`encode_diff`], written atomically to `path`.
@@ -395,18 +408,32 @@ fn trim(v: f64) -> String {
 
 /// A map of one value per pixel as false colour (viridis, 0 dark to `top`
 /// yellow, larger values clipped), each pixel a `scale` × `scale` block,
-/// as PNG bytes.
+/// with its colour bar right of it (titled `title`, the values labelled,
+/// `notes` below: what the value is), as PNG bytes.
 pub fn encode_false_colour(
     values: &[f64],
     (width, height): (usize, usize),
     top: f64,
     scale: usize,
-) -> std::io::Result<Vec<u8>> {
+    (title, notes): (&str, &[String]),
+) -> Result<Vec<u8>> {
     let top = if top > 0.0 { top } else { 1.0 };
-    let rgb: Vec<u8> = values.iter().flat_map(|&v| viridis(v / top)).collect();
     let s = scale.max(1);
-    let big = enlarge(&rgb, width, height, s);
-    crate::plot::encode_png(&big, ((width * s) as u32, (height * s) as u32))
+    let (mw, mh) = (width * s, height * s);
+    let (iw, ih) = (mw + BAR, mh.max(DIFF_MIN_HEIGHT));
+    let mut rgb = vec![255u8; iw * ih * 3];
+    for (p, &v) in values.iter().enumerate().take(width * height) {
+        let (x, y) = (p % width, p / width);
+        let px = viridis(v / top);
+        for yy in y * s..(y + 1) * s {
+            let at = (yy * iw + x * s) * 3;
+            for chunk in rgb[at..at + s * 3].chunks_exact_mut(3) {
+                chunk.copy_from_slice(&px);
+            }
+        }
+    }
+    draw_bar(&mut rgb, (iw, ih), mw, top, title, notes)?;
+    crate::plot::encode_png(&rgb, (iw as u32, ih as u32)).map_err(|e| Error::Plot(e.to_string()))
 }
 
 /// The false colour of `t` in [0, 1] (clamped): viridis, dark to yellow.
