@@ -225,9 +225,9 @@ fn demo_sweep_and_compare_methods_reports_show_their_numbers_in_a_browser() {
     let out = run(&["demo", "-o", &s(&demo), "-q"]);
     ok(&out);
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    // demo: its table is the one it prints; four rows of renders (the data,
-    // the file, the difference)
-    check_report(&demo.join("report.html"), 12, |html| {
+    // demo: its table is the one it prints; two plots of its files, and
+    // four rows of renders (the data, the file, the difference)
+    check_report(&demo.join("report.html"), 14, |html| {
         let rows = table(html, "files");
         assert_eq!(rows.len(), 4);
         for row in rows {

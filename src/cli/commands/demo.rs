@@ -62,6 +62,49 @@ impl Row {
     }
 }
 
+/// The report's plots: each file's bytes against its RMSE and against its
+/// spot render's PSNR, the files labelled by (T, P, S).
+fn charts(rows: &[Row]) -> Result<Vec<sssfactor::report::Figure>> {
+    use sssfactor::plot::{Chart, Series, Unit};
+    let series = |y: &dyn Fn(&Row) -> f64| {
+        vec![Series {
+            name: "demo files".into(),
+            points: rows.iter().map(|r| (r.bytes as f64, y(r))).collect(),
+            labels: rows
+                .iter()
+                .map(|r| stem((r.terms, r.degree, r.exit_terms)))
+                .collect(),
+            // marks: the files are points, not a front
+            scatter: true,
+        }]
+    };
+    let rmse = Chart {
+        title: "RMSE against file size".into(),
+        x_label: "file bytes".into(),
+        y_label: "RMSE".into(),
+        log_x: true,
+        log_y: true,
+        x_unit: Unit::Bytes,
+        series: series(&|r| r.rmse),
+    };
+    let spot = Chart {
+        title: "spot render PSNR against file size".into(),
+        x_label: "file bytes".into(),
+        y_label: "spot PSNR (dB)".into(),
+        log_x: true,
+        x_unit: Unit::Bytes,
+        series: series(&|r| r.spot_psnr),
+        ..Default::default()
+    };
+    Ok(vec![
+        sssfactor::report::results::chart(&rmse, "each file's RMSE over the dataset")?,
+        sssfactor::report::results::chart(
+            &spot,
+            "each file's render against the data's, spot light",
+        )?,
+    ])
+}
+
 /// The printed table's column widths.
 const WIDTHS: [usize; 10] = [3, 3, 3, 11, 9, 11, 9, 9, 7, 8];
 
@@ -242,6 +285,7 @@ pub(super) fn demo(a: &DemoArgs, quiet: bool) -> Result<()> {
         &HEADER,
         &rows.iter().map(Row::cells).collect::<Vec<_>>(),
     );
+    page.figures(&charts(&rows)?);
     report::renders(&mut page, "spot (spot.toml)", ref_img, &shown)?;
     let report_path = a.output.join("report.html");
     page.write(&report_path, force)?;
