@@ -171,6 +171,10 @@ pub fn compress_resumable(
         r => (factor(&op, opts, solver, ckpt, r)?, None),
     };
     let solver_seconds = solve_start.elapsed().as_secs_f64();
+    if at_most {
+        // the solver stopped where it converged: what is left is known
+        progress.plan(1 + exit, op.rows() as u64, false);
+    }
     let fit_start = Instant::now();
     let (model, exit, stages) = fit_from_factors(&op, &factors, opts, source, ckpt, fit_resume)?;
     let stages = StageSeconds {

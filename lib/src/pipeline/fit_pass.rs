@@ -439,7 +439,17 @@ pub fn fit_colours(
     };
     let exit_dims = exit.map(|p| (shape.w as usize, p.terms));
     let mut out = match resumed {
-        Some(Resumed(out, _)) => out,
+        Some(Resumed(out, _)) => {
+            // its projection is onto this grid's exit points, or the
+            // checkpoint is not this run's
+            if out.exit.as_ref().map(|e| (e.w, e.terms)) != exit_dims {
+                return Err(crate::error::Error::Checkpoint {
+                    path: ckpt.path().map(Into::into).unwrap_or_default(),
+                    reason: "its exit terms' projection is for another grid".into(),
+                });
+            }
+            out
+        }
         None => {
             let quant = match round.budget {
                 Some(budget) => {

@@ -218,10 +218,12 @@ pub fn fit_with(
     let fused = request
         .projected
         .filter(|_| budget.is_none() || request.v_codes.is_some());
+    // (borrowed, not copied: p is N x S)
+    let own;
     let (v_codes, projection) = match fused {
         Some(projected) => (
             request.v_codes.filter(|_| budget.is_some()).cloned(),
-            projected.clone(),
+            projected,
         ),
         None => {
             let resident = model.resident_bytes() + (n * terms * 8 + kc * terms * 8) as u64;
@@ -235,18 +237,19 @@ pub fn fit_with(
             // quantizing: v is rounded first (fine steps: its values are
             // few), so that u is fitted against the v the file holds
             let v_codes = budget.map(|_| quantize_v(&mut v, kc, terms));
-            let projection = project(&model, source, &plan, &v, terms, progress, stop)?;
+            own = project(&model, source, &plan, &v, terms, progress, stop)?;
             stats.passes += 1;
             stats.bytes_read += shape.f32_bytes();
-            (v_codes, projection)
+            (v_codes, &own)
         }
     };
     let Projection { p, paper, row_sq } = projection;
+    let (paper, row_sq) = (*paper, *row_sq);
     stats.concentrated = row_sq > 0.0 && paper.sse * paper.sse < MIN_SPREAD_ROWS * row_sq;
     let entries = shape.element_count().unwrap_or(1);
     let paper_rmse = paper.stats(entries, 0).rmse;
     let grams = Grams::new(&shape, &v, terms);
-    let mut u = solve(&grams, &p);
+    let mut u = solve(&grams, p);
     // the error with u unquantized: what the paper's model leaves, less
     // what each exit point's least squares removes (p^T G^-1 p)
     let removed: f64 = p.iter().zip(&u).map(|(a, b)| a * b).sum();

@@ -36,7 +36,10 @@ impl<'a> Projector<'a> {
     /// What a pass that projects onto S = `terms` exit terms keeps beyond
     /// its rows, for data of `shape` streamed in chunks of `chunk_rows`:
     /// p (resident), and per row of a chunk its share of the chunk's band
-    /// and group of reconstructions.
+    /// and group of reconstructions. A chunk narrower than a light row that
+    /// straddles two has a band of the grid's whole width: where chunks do
+    /// not tile light rows, one such band more is resident and each row
+    /// pays its share of one per light row.
     pub fn bytes(shape: &crate::dataset::Shape, terms: usize, chunk_rows: usize) -> (u64, u64) {
         let (w, kh, kw) = (shape.w as usize, shape.kh as usize, shape.kw as usize);
         let rows = chunk_rows.max(1);
@@ -46,10 +49,16 @@ impl<'a> Projector<'a> {
             (rows / w + 1 + kh) * w
         } * terms
             * 8;
+        let straddling = (1 + kh) * w * terms * 8;
+        let (extra, per_row) = if rows < w && w % rows != 0 {
+            (straddling, (1 + kh) * terms * 8)
+        } else {
+            (0, 0)
+        };
         let group = GROUP * shape.row_len() * 4;
         (
-            (shape.rows() * terms * 8) as u64,
-            ((band + group) / rows + 1) as u64,
+            (shape.rows() * terms * 8 + extra) as u64,
+            ((band + group) / rows + per_row + 1) as u64,
         )
     }
 
