@@ -9,6 +9,7 @@ mod evaluate;
 pub mod exit_fit;
 mod fit_pass;
 mod fit_rows;
+mod fit_state;
 pub mod identity;
 pub mod methods;
 pub mod nmf_fit;
