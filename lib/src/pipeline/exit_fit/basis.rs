@@ -194,44 +194,30 @@ pub(super) fn basis(a: &Mat<f64>, terms: usize) -> Result<Vec<f64>> {
 /// threads.
 const SLABS: usize = 8;
 
-/// `a` (points x kc) times `b` (kc x w), by slabs of `a`'s rows.
+/// `a` (points x kc) times `b` (kc x w).
 pub(super) fn times(a: &Mat<f64>, b: MatRef<'_, f64>) -> Mat<f64> {
-    let (n, w) = (a.nrows(), b.ncols());
+    by_slabs(a.as_ref(), b)
+}
+
+/// `a`^T (kc x points) times `y` (points x w): each output value's sum
+/// over the points is one slab's, in order.
+fn times_transposed(a: &Mat<f64>, y: MatRef<'_, f64>) -> Mat<f64> {
+    by_slabs(a.as_ref().transpose(), y)
+}
+
+/// `m` times `b`, by [`SLABS`] fixed slabs of `m`'s rows in parallel.
+fn by_slabs(m: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    let (n, w) = (m.nrows(), b.ncols());
     let slab = n.div_ceil(SLABS).max(1);
     let parts: Vec<Mat<f64>> = (0..SLABS)
         .into_par_iter()
         .map(|s| {
             let (start, end) = ((s * slab).min(n), ((s + 1) * slab).min(n));
             let mut out = Mat::<f64>::zeros(end - start, w);
-            let rows = a.as_ref().subrows(start, end - start);
+            let rows = m.subrows(start, end - start);
             matmul(out.as_mut(), Accum::Replace, rows, b, 1.0, Par::Seq);
             out
         })
         .collect();
     Mat::from_fn(n, w, |i, j| parts[i / slab][(i % slab, j)])
-}
-
-/// `a`^T (kc x points) times `y` (points x w), by slabs of `a`'s columns
-/// (each output value's sum over the points is one slab's, in order).
-fn times_transposed(a: &Mat<f64>, y: MatRef<'_, f64>) -> Mat<f64> {
-    let (kc, w) = (a.ncols(), y.ncols());
-    let slab = kc.div_ceil(SLABS).max(1);
-    let parts: Vec<Mat<f64>> = (0..SLABS)
-        .into_par_iter()
-        .map(|s| {
-            let (start, end) = ((s * slab).min(kc), ((s + 1) * slab).min(kc));
-            let mut out = Mat::<f64>::zeros(end - start, w);
-            let cols = a.as_ref().subcols(start, end - start);
-            matmul(
-                out.as_mut(),
-                Accum::Replace,
-                cols.transpose(),
-                y,
-                1.0,
-                Par::Seq,
-            );
-            out
-        })
-        .collect();
-    Mat::from_fn(kc, w, |i, j| parts[i / slab][(i % slab, j)])
 }

@@ -88,6 +88,7 @@ impl<'a> Projector<'a> {
         ChunkScatter {
             projector: *self,
             first,
+            last,
             raw,
             group_start: first,
             group: vec![0.0f32; GROUP * len],
@@ -133,7 +134,9 @@ impl Band {
 /// group and every chunk's sums are the same whichever pass makes them.
 pub struct ChunkScatter<'a, 'b> {
     projector: Projector<'a>,
+    /// The chunk's first and last rows, and their values.
     first: usize,
+    last: usize,
     raw: &'b [f32],
     group_start: usize,
     group: Vec<f32>,
@@ -146,9 +149,8 @@ impl ChunkScatter<'_, '_> {
     pub fn push(&mut self, row: usize, recon: &[f32], sse: f64) {
         let (_, w, _, _, _) = self.projector.grid;
         let len = recon.len();
-        let last = self.first + self.raw.len() / len - 1;
         let end = (self.group_start + GROUP)
-            .min(last + 1)
+            .min(self.last + 1)
             .min((self.group_start / w + 1) * w);
         let slot = row - self.group_start;
         self.group[slot * len..(slot + 1) * len].copy_from_slice(recon);
