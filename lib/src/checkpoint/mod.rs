@@ -123,8 +123,41 @@ pub struct Checkpointer {
 /// Whether a live process holds the checkpoint at `path` (its run is
 /// still writing it). False for a missing file or one nobody locks.
 pub fn in_use(path: &Path) -> bool {
-    std::fs::File::open(path)
-        .is_ok_and(|f| matches!(f.try_lock_shared(), Err(std::fs::TryLockError::WouldBlock)))
+    std::fs::File::open(path).is_ok_and(|f| {
+        matches!(
+            try_lock_patiently(&f, false),
+            Err(std::fs::TryLockError::WouldBlock)
+        )
+    })
+}
+
+/// How long a lock is tried again before the file counts as another
+/// run's: a process that forks (a test harness starting a command beside a
+/// run of its own) hands its child the locked descriptor until the child
+/// executes, so a lock released a moment ago may still be held for that
+/// moment.
+const FORK_GRACE: Duration = Duration::from_millis(250);
+
+/// `file.try_lock()` (exclusive) or `try_lock_shared()`, tried again for
+/// [`FORK_GRACE`] while it would block.
+fn try_lock_patiently(
+    file: &std::fs::File,
+    exclusive: bool,
+) -> std::result::Result<(), std::fs::TryLockError> {
+    let start = Instant::now();
+    loop {
+        let tried = if exclusive {
+            file.try_lock()
+        } else {
+            file.try_lock_shared()
+        };
+        match tried {
+            Err(std::fs::TryLockError::WouldBlock) if start.elapsed() < FORK_GRACE => {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            other => return other,
+        }
+    }
 }
 
 impl Checkpointer {
@@ -158,7 +191,7 @@ impl Checkpointer {
     /// refused if another live run holds it.
     fn hold(&self, path: &Path) -> Result<()> {
         let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        match file.try_lock() {
+        match try_lock_patiently(&file, true) {
             Ok(()) => {
                 *self.held.borrow_mut() = Some(file);
                 Ok(())
