@@ -227,6 +227,38 @@ fn compare_methods_reports_every_method() {
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let svg = std::fs::read_to_string(out.join("rmse_vs_bytes.svg")).unwrap();
     assert!(svg.contains("peers") && svg.contains("file size") && svg.contains(" KB"));
+    // the terminal's summary is narrow, and its matched RMSE are the JSON's
+    let plain = run(&[
+        "compare-methods",
+        &data,
+        "-o",
+        &s(&tmp.path().join("plain")),
+        "-q",
+        "-T",
+        "1,2,4",
+        "-P",
+        "2",
+        "--ranks",
+        "1,2,4",
+        "--repeats",
+        "1",
+    ]);
+    ok(&plain);
+    let text = String::from_utf8_lossy(&plain.stdout);
+    let widest = text.lines().map(|l| l.chars().count()).max().unwrap();
+    assert!(widest <= 100, "a line of {widest} characters in\n{text}");
+    let at_size = &summary["rmse_at_size"][0]["methods"];
+    let row = text
+        .lines()
+        .skip_while(|l| !l.starts_with("RMSE at matched size"))
+        .nth(2)
+        .unwrap_or_else(|| panic!("no matched-size row in\n{text}"));
+    for v in at_size.as_array().unwrap() {
+        if let Some(x) = v["rmse"].as_f64() {
+            let shown = format!("{x:.3e}");
+            assert!(row.contains(&shown), "{} {shown} not in {row}", v["method"]);
+        }
+    }
 }
 
 #[test]

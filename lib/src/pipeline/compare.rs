@@ -277,6 +277,37 @@ impl Table {
         }
         out
     }
+
+    /// As plain text for a terminal: the title, then columns padded to
+    /// their widest cell, two spaces apart.
+    pub fn aligned(&self) -> String {
+        let width = |i: usize| {
+            std::iter::once(&self.header)
+                .chain(&self.rows)
+                .filter_map(|r| r.get(i))
+                .map(|c| c.chars().count())
+                .max()
+                .unwrap_or(0)
+        };
+        let widths: Vec<usize> = (0..self.header.len()).map(width).collect();
+        let line = |r: &[String]| {
+            let cells: Vec<String> = r
+                .iter()
+                .zip(&widths)
+                .map(|(c, &w)| format!("{c:<w$}"))
+                .collect();
+            format!("{}\n", cells.join("  ").trim_end())
+        };
+        let mut out = format!("{}\n", self.title);
+        out.push_str(&line(&self.header));
+        for row in &self.rows {
+            out.push_str(&line(row));
+        }
+        if self.rows.is_empty() {
+            out.push_str(&format!("({})\n", self.empty));
+        }
+        out
+    }
 }
 
 /// The two matched tables: RMSE at matched size (with each method's RMSE
@@ -347,6 +378,103 @@ pub fn tables(sizes: &[MatchedRow], levels: &[MatchedRow], methods: &[String]) -
         empty: "the methods' fronts share no range of RMSE",
     };
     [by_size, by_rmse]
+}
+
+/// The two matched tables narrow enough for a terminal: one column per
+/// method, RMSE at matched size and bytes at matched RMSE, each method
+/// after the first with its ratio to the first in brackets (the times are
+/// in [`tables`]).
+pub fn narrow_tables(
+    sizes: &[MatchedRow],
+    levels: &[MatchedRow],
+    methods: &[String],
+) -> [Table; 2] {
+    let first = &methods[0];
+    let rows = |matched: &[MatchedRow],
+                at: &dyn Fn(f64) -> String,
+                value: &dyn Fn(&MatchedValue) -> Option<f64>,
+                show: &dyn Fn(f64) -> String| {
+        matched
+            .iter()
+            .map(|row| {
+                let base = value(&row.methods[0]);
+                let mut r = vec![at(row.at)];
+                r.extend(
+                    row.methods
+                        .iter()
+                        .enumerate()
+                        .map(|(i, v)| match (value(v), base) {
+                            (Some(x), Some(b)) if i > 0 => format!("{} ({:.2})", show(x), x / b),
+                            (x, _) => cell(x, show),
+                        }),
+                );
+                r
+            })
+            .collect::<Vec<_>>()
+    };
+    let header = |at: &str| {
+        let mut h = vec![at.to_string()];
+        h.extend(methods.iter().cloned());
+        h
+    };
+    let bytes = |x: f64| crate::budget::human(x.round() as u64);
+    let rmse = |x: f64| format!("{x:.3e}");
+    [
+        Table {
+            title: format!("RMSE at matched size (in brackets: against {first})"),
+            header: header("bytes"),
+            rows: rows(sizes, &bytes, &|v| v.rmse, &rmse),
+            empty: "the methods' fronts share no range of sizes",
+        },
+        Table {
+            title: format!("Bytes at matched RMSE (in brackets: against {first})"),
+            header: header("RMSE"),
+            rows: rows(levels, &rmse, &|v| v.bytes, &bytes),
+            empty: "the methods' fronts share no range of RMSE",
+        },
+    ]
+}
+
+/// Each method's points in a line: how many (and how many on its front),
+/// its range of sizes, its lowest RMSE and its best spot render.
+pub fn methods_table(points: &[MethodPoint], methods: &[String]) -> Table {
+    let rows = methods
+        .iter()
+        .map(|m| {
+            let mine: Vec<&MethodPoint> = points.iter().filter(|p| &p.method == m).collect();
+            let bytes = |pick: fn(u64, u64) -> u64| {
+                mine.iter()
+                    .map(|p| p.bytes)
+                    .reduce(pick)
+                    .map(crate::budget::human)
+            };
+            let rmse = mine.iter().map(|p| p.rmse).reduce(f64::min);
+            let spot = mine.iter().map(|p| p.spot_psnr).reduce(f64::max);
+            vec![
+                m.clone(),
+                format!("{} ({} on the front)", mine.len(), front(points, m).len()),
+                bytes(u64::min).unwrap_or_else(|| "–".into()),
+                bytes(u64::max).unwrap_or_else(|| "–".into()),
+                cell(rmse, |x| format!("{x:.3e}")),
+                cell(spot, |x| format!("{x:.2}")),
+            ]
+        })
+        .collect();
+    Table {
+        title: "Methods".into(),
+        header: [
+            "method",
+            "points",
+            "smallest",
+            "largest",
+            "lowest RMSE",
+            "best spot dB",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+        empty: "no method was fitted",
+    }
 }
 
 /// The two tables of [`tables`] as Markdown.

@@ -83,6 +83,17 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
     let mut tables = methods::points_table(&title, data.shape(), &points);
     tables.push('\n');
     tables.push_str(&compare::markdown(&by_size, &by_rmse, &names));
+    // the terminal's summary: narrow tables, the times left to tables.md
+    let mut terminal = format!(
+        "{title}: {} ({} MB as float32)\n\n{}",
+        data.shape(),
+        data.shape().f32_bytes() / 1_000_000,
+        compare::methods_table(&points, &names).aligned()
+    );
+    for t in compare::narrow_tables(&by_size, &by_rmse, &names) {
+        terminal.push('\n');
+        terminal.push_str(&t.aligned());
+    }
     let chart = compare::chart(&points, &names, &title);
     chart.write(&dir.join("rmse_vs_bytes"), a.force)?;
     let summary = CompareSummary {
@@ -100,7 +111,7 @@ pub(super) fn compare_methods(a: &CompareMethodsArgs, quiet: bool) -> Result<()>
             dir.join("rmse_vs_bytes.svg"),
             files[2].clone(),
         ],
-        tables: &tables,
+        terminal: &terminal,
         output: dir,
     };
     let value = serde_json::to_value(&summary).expect("summaries serialize");
@@ -218,19 +229,20 @@ struct CompareSummary<'a> {
     seconds: f64,
     /// tables.md, compare.json, the plot as PNG and SVG, report.html.
     files: Vec<PathBuf>,
-    /// tables.md's text, the human summary.
+    /// The human summary (tables.md has every point and the times).
     #[serde(skip)]
-    tables: &'a str,
+    terminal: &'a str,
     #[serde(skip)]
     output: &'a Path,
 }
 
 impl fmt::Display for CompareSummary<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}", self.tables)?;
+        write!(f, "{}", self.terminal)?;
         writeln!(
             f,
-            "\n{} points in {:.1} s; wrote {}",
+            "\n{} points in {:.1} s; wrote {}\n(every point with its times in \
+             tables.md, the plot and renders in report.html)",
             self.points.len(),
             self.seconds,
             self.output.display()

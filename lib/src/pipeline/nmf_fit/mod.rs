@@ -144,6 +144,8 @@ pub fn fit_resumable(
     let mut state = match resume {
         Some(r) => State::resumed(r, opts, dims)?,
         None => {
+            // the start point's pass, the iterations, the final pass
+            progress.plan(opts.max_iterations as u64 + 2, n as u64, true);
             let (s, h) =
                 start::start_point(source, &plan, progress, opts, dims, (kh, kw), exponent)?;
             State {
@@ -167,6 +169,8 @@ pub fn fit_resumable(
     };
     // a fit resumed after its last iteration converged goes on to the final pass
     let mut converged = state.resumed_converged(opts.tolerance);
+    let left = opts.max_iterations.saturating_sub(state.iterations) as u64;
+    progress.plan(if converged { 1 } else { left + 1 }, n as u64, !converged);
     while state.iterations < opts.max_iterations && !converged {
         progress.stage(&format!(
             "{}: HALS iteration {} (K = {k})",
@@ -199,6 +203,8 @@ pub fn fit_resumable(
         ckpt.unit(counts, || state.record())?;
     }
 
+    // the final pass is all that is left (quantizing may add attempts)
+    progress.plan(1, n as u64, false);
     let profile_bins = if opts.method == Baseline::Peers {
         start::ring_of(0, 0, kh, kw) + 1
     } else {
