@@ -187,6 +187,11 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
     refused(&far, "--target-psnr");
     // far past what exit terms can close: said at once, without their fits
     refused(&far, "exit terms were not tried");
+    // and of nmf's ranks beside tucker (up to -T) its highest alone, which
+    // misses, so not the lower ones (each a fit)
+    let said = String::from_utf8_lossy(&far.stderr);
+    assert!(said.contains("nmf reached K = 2: RMSE"), "{said}");
+    assert!(!said.contains("K = 1: "), "{said}");
     // the size named is the one asked for (the choice is made against
     // the candidates' f32 sizes, a few times the quantized ones)
     refused(

@@ -32,6 +32,10 @@ pub(super) struct Search {
     pub ranks: Vec<usize>,
     pub quantize: Option<f64>,
     pub beat: Option<u64>,
+    /// For an error target: probe the highest rank first, and stop there
+    /// if it misses (no tucker file met the target, so the target is
+    /// likely out of every method's reach: one fit says so, not all).
+    pub highest_first: bool,
 }
 
 /// A baseline's rank for a target: for an error target the lowest rank
@@ -43,7 +47,9 @@ pub(super) struct Search {
 /// 35) and an error target is usually met low: a bisection started at
 /// the middle rank paid for the expensive fit first. For an error target,
 /// a rank that misses it with a file of `beat` bytes or more ends the
-/// search (higher ranks make larger files still).
+/// search (higher ranks make larger files still); with `highest_first`
+/// the highest rank is fitted first and, if it misses, ends the search
+/// (a file's error falls with the rank).
 pub(super) fn choice(
     data: &dyn RowSource,
     judge: &Judge,
@@ -57,6 +63,7 @@ pub(super) fn choice(
         ref ranks,
         quantize,
         beat,
+        highest_first,
     } = *search;
     let goal = judge.goal();
     let mut run = Run {
@@ -97,7 +104,16 @@ pub(super) fn choice(
         Ok((model, bytes, ok))
     };
     if goal.is_error() {
-        for &k in ranks {
+        let mut upwards = &ranks[..];
+        if let Some((&top, below)) = ranks.split_last().filter(|_| highest_first) {
+            let (model, bytes, ok) = probe(top, &mut run)?;
+            if !ok {
+                return Ok(run);
+            }
+            // the lowest rank that meets it, as upwards from the start
+            (run.model, run.bytes, upwards) = (Some(model), bytes, below);
+        }
+        for &k in upwards {
             let (model, bytes, ok) = probe(k, &mut run)?;
             if ok {
                 run.model = Some(model);

@@ -147,6 +147,7 @@ pub fn search(
                 quantize,
                 // an error target's tucker file: no larger baseline file can win
                 beat: tucker_bytes.filter(|_| goal.is_error()),
+                highest_first: matches!(tucker, Some(Err(_))),
             };
             Some(baseline::choice(
                 data, &judge, &opts.nmf, &search, spill, progress,
