@@ -75,11 +75,8 @@ fn main() {
     let matches = Cli::command().long_version(long_version).get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     hold_small_budgets(cli.command.mem_budget());
-    // a compression resumes (with --resume); a target run starts over
-    let resumable = match &cli.command {
-        cli::args::Command::Compress(a) => !a.target.is_set(),
-        _ => false,
-    };
+    // a compression resumes (with --resume), a target run too
+    let resumable = matches!(&cli.command, cli::args::Command::Compress(_));
     clean_up_on_signals(resumable);
     let result = sssfactor::threads::configure(cli.threads).and_then(|()| cli::commands::run(&cli));
     match result {
@@ -117,8 +114,7 @@ fn main() {
 /// unless a checkpointed run holds them (it stops at the end of its unit of
 /// work and saves its checkpoint). A compression stopped before its first
 /// checkpoint (converting a capture folder) exits 75 like any interrupted
-/// one, naming the command to run again; other commands (a target run
-/// too: it is not checkpointed) 130 and 143.
+/// one, naming the command to run again; other commands 130 and 143.
 fn clean_up_on_signals(resumable: bool) {
     use signal_hook::consts::{SIGINT, SIGTERM};
     let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {

@@ -21,6 +21,7 @@
 //! affects the result, the program version — and a resume is refused,
 //! naming the differences, if the identity of the new run differs.
 
+pub mod journal;
 mod record;
 
 use std::cell::Cell;
@@ -221,6 +222,13 @@ impl Checkpointer {
 
     pub fn path(&self) -> Option<&Path> {
         self.path.as_deref()
+    }
+
+    /// The flag a stop request sets (SIGINT, SIGTERM): work that writes no
+    /// checkpoint of its own watches it through
+    /// [`Checkpointer::disabled`] of the same flag.
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        self.stop.clone()
     }
 
     /// Units of work this process completed.
@@ -447,7 +455,7 @@ fn read(path: &Path) -> Result<(Value, Sections)> {
     let expected = |_, json: &[u8], name: &str, elem| {
         if !matches!(
             elem,
-            file::ElemType::F32 | file::ElemType::F64 | file::ElemType::U32
+            file::ElemType::F32 | file::ElemType::F64 | file::ElemType::U32 | file::ElemType::U8
         ) {
             return Err(format!(
                 "section '{name}': element type {elem:?} is not a checkpoint's"

@@ -28,6 +28,9 @@ pub enum Stage {
     Fit,
     /// The HALS iterations of a baseline (peers, nmf).
     Hals,
+    /// The steps of a target search completed so far, each one's result
+    /// (a fitted file) kept (`checkpoint::journal`).
+    Search,
 }
 
 impl Stage {
@@ -39,6 +42,7 @@ impl Stage {
             Stage::Subspace => "subspace",
             Stage::Fit => "fit",
             Stage::Hals => "hals",
+            Stage::Search => "search",
         }
     }
 }
@@ -55,6 +59,8 @@ pub enum Array<'a> {
     F64(Cow<'a, [f64]>),
     F32(Cow<'a, [f32]>),
     U32(Cow<'a, [u32]>),
+    /// Bytes as they are (a search step's file).
+    U8(Cow<'a, [u8]>),
 }
 
 impl Array<'_> {
@@ -63,6 +69,7 @@ impl Array<'_> {
             Array::F64(_) => ElemType::F64,
             Array::F32(_) => ElemType::F32,
             Array::U32(_) => ElemType::U32,
+            Array::U8(_) => ElemType::U8,
         }
     }
 
@@ -71,6 +78,7 @@ impl Array<'_> {
             Array::F64(v) => v.len(),
             Array::F32(v) => v.len(),
             Array::U32(v) => v.len(),
+            Array::U8(v) => v.len(),
         };
         (n * self.elem().size()) as u64
     }
@@ -94,6 +102,7 @@ impl Array<'_> {
             Array::F64(v) => pieces(v, f64::to_le_bytes, sink),
             Array::F32(v) => pieces(v, f32::to_le_bytes, sink),
             Array::U32(v) => pieces(v, u32::to_le_bytes, sink),
+            Array::U8(v) => v.chunks(64 * 1024).try_for_each(sink),
         }
     }
 
@@ -114,7 +123,8 @@ impl Array<'_> {
                     .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")))
                     .collect(),
             ),
-            ElemType::U8 | ElemType::U16 | ElemType::U64 => {
+            ElemType::U8 => Array::U8(raw.to_vec().into()),
+            ElemType::U16 | ElemType::U64 => {
                 unreachable!("refused when the checkpoint is read")
             }
         }
@@ -262,6 +272,14 @@ impl Loaded {
     pub fn u32s(&mut self, name: &str, len: usize) -> Result<Vec<u32>> {
         self.typed(name, len, "u32", |a| match a {
             Array::U32(v) => Some(v.into_owned()),
+            _ => None,
+        })
+    }
+
+    /// Section `name` as bytes, `len` of them.
+    pub fn bytes(&mut self, name: &str, len: usize) -> Result<Vec<u8>> {
+        self.typed(name, len, "bytes", |a| match a {
+            Array::U8(v) => Some(v.into_owned()),
             _ => None,
         })
     }

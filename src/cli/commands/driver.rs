@@ -183,7 +183,7 @@ fn fit_and_write<F: CheckpointedFit>(
 )> {
     let data = compress_input(job, capture)?;
     let identity = completed_identity(job, fit.identity(&data), capture)?;
-    let ckpt = checkpointer(job, identity)?.reading(data.read_digest());
+    let ckpt = checkpointer(job, identity.to_json())?.reading(data.read_digest());
     let resume = start_point(job, &ckpt)?;
     if let (Some(r), Some(path)) = (&resume, ckpt.path()) {
         same_content(&data, r, path)?;
@@ -203,7 +203,7 @@ fn fit_and_write<F: CheckpointedFit>(
 /// input than the input holds now (an edit in place, its modification
 /// time put back): the first rows the interrupted run read in order are
 /// read and hashed again, and the run's digest goes on from there.
-fn same_content(data: &dyn RowSource, resume: &Resume, checkpoint: &Path) -> Result<()> {
+pub(super) fn same_content(data: &dyn RowSource, resume: &Resume, checkpoint: &Path) -> Result<()> {
     let (Some(saved), Some(digest)) = (resume.content, data.read_digest()) else {
         return Ok(());
     };
@@ -274,7 +274,7 @@ fn finish_completed(job: &Job, fit: &impl CheckpointedFit, checkpoint: &Path) ->
 
 /// `identity` with how this command line read its input: layout, window,
 /// non-finite values, the capture folder, the input's modification time.
-fn completed_identity(
+pub(super) fn completed_identity(
     job: &Job,
     mut identity: Identity,
     capture: Option<&Converted>,
@@ -315,7 +315,7 @@ pub fn signals_held() -> bool {
 
 /// The run's checkpointer, with SIGINT and SIGTERM turned into a stop at
 /// the end of the current unit of work (a second signal exits at once).
-fn checkpointer(job: &Job, identity: Identity) -> Result<Checkpointer> {
+pub(super) fn checkpointer(job: &Job, identity: serde_json::Value) -> Result<Checkpointer> {
     let stop = Arc::new(AtomicBool::new(false));
     SIGNALS_HELD.store(true, std::sync::atomic::Ordering::SeqCst);
     for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
@@ -349,7 +349,7 @@ fn checkpointer(job: &Job, identity: Identity) -> Result<Checkpointer> {
     sssfactor::output::check_destination(path, true)?;
     Ok(Checkpointer::new(
         path.to_path_buf(),
-        identity.to_json(),
+        identity,
         job.checkpoint_every,
         stop,
     ))
@@ -373,7 +373,7 @@ pub(super) fn compress_input(
 /// Where a checkpointed run starts: its checkpoint loaded (`--resume`) or
 /// discarded (`--force`), or the beginning; the temporary files of writes
 /// a killed run left are removed (this run owns their names).
-fn start_point(job: &Job, ckpt: &Checkpointer) -> Result<Option<Resume>> {
+pub(super) fn start_point(job: &Job, ckpt: &Checkpointer) -> Result<Option<Resume>> {
     let resume = match ckpt.path() {
         Some(path) if path.exists() => {
             if job.resume {
@@ -402,7 +402,7 @@ fn start_point(job: &Job, ckpt: &Checkpointer) -> Result<Option<Resume>> {
 }
 
 /// A run's result; an interruption is first reported on stdout with `--json`.
-fn reported<T>(result: Result<T>, bar: &Bar, json: bool) -> Result<T> {
+pub(super) fn reported<T>(result: Result<T>, bar: &Bar, json: bool) -> Result<T> {
     if let Err(Error::Interrupted { checkpoint }) = &result {
         bar.finish_and_clear();
         if json {

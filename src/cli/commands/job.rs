@@ -180,15 +180,6 @@ impl RunPaths {
 /// The search a `--target-*` command line asks for, checked.
 fn target_options(a: &CompressArgs, quantize: Option<f64>) -> Result<TargetOptions> {
     let goal = target_of(&a.target)?;
-    if a.resume {
-        return Err(Error::Option {
-            option: Setting::Resume,
-            reason: format!(
-                "{} runs are not checkpointed yet: run it again without --resume",
-                crate::cli::words::flag(goal.setting())
-            ),
-        });
-    }
     if a.terms == Some(0) {
         return Err(Error::Option {
             option: Setting::Terms,

@@ -15,8 +15,9 @@ use super::job::Job;
 use super::summary::{Compressed, Cost, emit, write_report};
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
+use sssfactor::checkpoint::journal::Journal;
 use sssfactor::dataset::RowSource;
-use sssfactor::error::Result;
+use sssfactor::error::{Error, Result, Setting};
 use sssfactor::model::{Method, Representation};
 use sssfactor::pipeline::target::{self, RankTried, Target, TargetOptions};
 use sssfactor::render::measure;
@@ -24,22 +25,111 @@ use sssfactor::render::measure;
 /// `compress --target-*`: the candidates in one sweep pass after the
 /// solver's, the choice measured exactly in one more, then its model
 /// (built from the sweep's spill) written: one pass more than a plain
-/// compress.
+/// compress. Checkpointed as a journal of its fits (OUTPUT.ckpt, after
+/// each one): SIGINT or SIGTERM stop it at the next unit of work, and
+/// `--resume` reads the finished fits back and writes the bytes an
+/// uninterrupted run writes.
 pub(super) fn compress_to_target(job: &Job, opts: &TargetOptions) -> Result<()> {
     let start = Instant::now();
-    sssfactor::output::check_destination(&job.paths.output, job.force)?;
+    let paths = &job.paths;
+    let early = &paths.checkpoint;
+    if paths.checkpointing && early.exists() && !sssfactor::checkpoint::is_checkpoint(early) {
+        return Err(Error::Option {
+            option: Setting::Caller("--checkpoint"),
+            reason: format!(
+                "{} exists and is not a checkpoint; it is never resumed, \
+                 replaced or removed, --force or not: choose another --checkpoint path",
+                early.display()
+            ),
+        });
+    }
+    if paths.checkpointing && sssfactor::checkpoint::in_use(early) {
+        return Err(Error::CheckpointInUse {
+            path: early.clone(),
+        });
+    }
+    if job.resume && !job.force && paths.output.exists() && early.exists() {
+        return finish_completed(job, opts);
+    }
+    sssfactor::output::check_destination(&paths.output, job.force)?;
+    if paths.checkpointing && !job.resume && !job.force && early.exists() {
+        return Err(Error::CheckpointExists {
+            path: early.clone(),
+        });
+    }
     // a capture folder is converted once into a working dataset, removed
-    // again unless --keep-dataset (a target run does not resume)
+    // again unless --keep-dataset or a checkpoint will resume it
     let capture = if job.is_capture() {
         Some(convert_for_compress(job)?)
     } else {
         None
     };
     let result = target_run(job, opts, capture.as_ref(), start);
-    if let Some(c) = capture.as_ref().filter(|c| !c.keep) {
+    let resumable = matches!(
+        result,
+        Err(Error::Interrupted {
+            checkpoint: Some(_)
+        })
+    );
+    if let Some(c) = capture.as_ref().filter(|c| !c.keep && !resumable) {
         let _ = std::fs::remove_file(&c.dataset);
     }
     result
+}
+
+/// A target run's identity: the tucker options' (the largest T and P),
+/// how the input was read, and what the search chooses among.
+fn identity(
+    job: &Job,
+    opts: &TargetOptions,
+    data: &dyn RowSource,
+    capture: Option<&Converted>,
+) -> Result<serde_json::Value> {
+    let tucker = sssfactor::pipeline::identity(data, &opts.compress);
+    let mut json = driver::completed_identity(job, tucker, capture)?.to_json();
+    json["search"] = opts.identity();
+    Ok(json)
+}
+
+/// `--resume` of a target run killed after its output was renamed into
+/// place but before its checkpoint was removed: the checkpoint is this
+/// run's (the same identity, but for the input's modification time), so
+/// the run is done and the checkpoint goes; otherwise the output is
+/// another run's, not overwritten without --force.
+fn finish_completed(job: &Job, opts: &TargetOptions) -> Result<()> {
+    let (output, checkpoint) = (&job.paths.output, &job.paths.checkpoint);
+    let exists = || {
+        Error::io(
+            output,
+            std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "already exists (pass --force to overwrite)",
+            ),
+        )
+    };
+    if job.is_capture() {
+        return Err(exists());
+    }
+    let (Ok(saved), Ok(data), Ok(_)) = (
+        sssfactor::checkpoint::read_header(checkpoint),
+        super::files::open_input(&job.input, &job.layout),
+        sssfactor::model::AnyModel::open(output),
+    ) else {
+        return Err(exists());
+    };
+    let mut now = identity(job, opts, &data, None)?;
+    now["reading"]["mtime_ns"] = saved["identity"]["reading"]["mtime_ns"].clone();
+    if now != saved["identity"] {
+        return Err(exists());
+    }
+    sssfactor::output::remove_stale_temps(checkpoint)?;
+    std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
+    super::summary::outln!(
+        "{} is complete: the interrupted run finished writing it; removed its checkpoint {}",
+        output.display(),
+        checkpoint.display()
+    )?;
+    Ok(())
 }
 
 /// The body of [`compress_to_target`], on an opened input.
@@ -50,14 +140,32 @@ fn target_run(
     start: Instant,
 ) -> Result<()> {
     let data = driver::compress_input(job, capture)?;
+    let ckpt = driver::checkpointer(job, identity(job, opts, &data, capture)?)?
+        .reading(data.read_digest());
+    let resume = driver::start_point(job, &ckpt)?;
+    if let (Some(r), Some(path)) = (&resume, ckpt.path()) {
+        driver::same_content(&data, r, path)?;
+    }
+    let journal = Journal::new(ckpt, resume)?;
+    if let (Some((steps, last)), Some(path), false) =
+        (journal.position(), job.paths.checkpoint(), job.quiet)
+    {
+        eprintln!(
+            "resuming from {}: {steps} fit{} done, the last {last}",
+            path.display(),
+            if steps == 1 { "" } else { "s" }
+        );
+    }
     let bar = rows_bar(job.silent());
     let output = &job.paths.output;
     let spill = sssfactor::pipeline::sweep::spill_dir(output)?;
-    let found = target::search(&data, opts, spill.path(), &bar)?;
+    let found = target::search_journaled(&data, opts, spill.path(), &bar, &journal);
     drop(spill);
+    let found = driver::reported(found, &bar, job.json)?;
     let (model, stats, render) = (found.model, found.stats, found.render);
     bar.set_message("writing");
     model.save(output, job.force)?;
+    journal.remove()?;
     bar.finish_and_clear();
     let factored = file_len(output)?;
     // the chosen file's spot render against the data's, as eval reports it

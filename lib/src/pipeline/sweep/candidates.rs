@@ -7,9 +7,6 @@ use std::io::{Read, Seek, SeekFrom};
 
 use rayon::prelude::*;
 
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-
 use super::super::CompressOptions;
 use super::super::compress::Setup;
 use super::super::fit_pass::fit_colours;
@@ -135,14 +132,13 @@ impl Sweep {
         let (opts, factors) = self.refit(i, mem_budget, Some(budget), 0);
         let setup = Setup::new(source, &opts, 0, 0)?;
         let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
-        let never = Arc::new(AtomicBool::new(false));
         let (mut model, _) = fit_colours(
             &op,
             &factors,
             &opts,
             crate::pipeline::compress::first_round(&opts, None),
             source,
-            &Checkpointer::disabled(never),
+            &Checkpointer::disabled(self.stop.clone()),
             None,
             &mut 0.0,
             None,
@@ -170,13 +166,12 @@ impl Sweep {
         let (opts, factors) = self.refit(i, mem_budget, budget, exit_terms);
         let setup = Setup::new(source, &opts, 0, 0)?;
         let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
-        let never = Arc::new(AtomicBool::new(false));
         let (mut model, exit, _) = crate::pipeline::compress::fit_from_factors(
             &op,
             &factors,
             &opts,
             source,
-            &Checkpointer::disabled(never),
+            &Checkpointer::disabled(self.stop.clone()),
             None,
         )?;
         let passes = op.passes() + exit.passes;

@@ -137,6 +137,9 @@ pub struct Sweep {
     pub timing: Timing,
     /// Bytes of the data as float32.
     pub original_bytes: u64,
+    /// The stop request the candidates' fits watch (see
+    /// [`sweep_stopped_by`]).
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 /// Sorted, without repeats.
@@ -189,6 +192,27 @@ pub fn sweep(
     progress: &dyn Progress,
     spill_dir: &Path,
 ) -> Result<Sweep> {
+    let never = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    sweep_stopped_by(
+        source,
+        opts,
+        progress,
+        spill_dir,
+        &Checkpointer::disabled(never),
+    )
+}
+
+/// [`sweep`], ended with [`Error::Interrupted`] at the next unit of work
+/// (of the solver's passes, of the sweep pass, and of the fits of the
+/// candidates it makes later) once `stop` asks for a stop; `stop` writes
+/// no checkpoint (a sweep is done again from its start).
+pub fn sweep_stopped_by(
+    source: &dyn RowSource,
+    opts: &SweepOptions,
+    progress: &dyn Progress,
+    spill_dir: &Path,
+    stop: &Checkpointer,
+) -> Result<Sweep> {
     let (terms, degrees) = grid(opts)?;
     let (t_max, p_max) = (*terms.last().unwrap(), *degrees.last().unwrap());
     let mut copts = opts.compress.clone();
@@ -217,8 +241,7 @@ pub fn sweep(
     let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
 
     let solve_start = Instant::now();
-    let never = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let factors = factor(&op, &copts, solver, &Checkpointer::disabled(never), None)?;
+    let factors = factor(&op, &copts, solver, stop, None)?;
     let solver_seconds = solve_start.elapsed().as_secs_f64();
 
     let pass_start = Instant::now();
@@ -237,7 +260,10 @@ pub fn sweep(
         0,
         |chunk| run.chunk(&chunk, &model_terms),
         |step| match step {
-            Step::Chunk(ch) => kept.take(ch),
+            Step::Chunk(ch) => {
+                kept.take(ch)?;
+                stop.interrupted()
+            }
             _ => Ok(()),
         },
     )?;
@@ -293,6 +319,7 @@ pub fn sweep(
                     included)",
         },
         original_bytes: shape.f32_bytes(),
+        stop: stop.stop_flag(),
     })
 }
 

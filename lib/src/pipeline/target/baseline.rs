@@ -6,6 +6,9 @@ use std::path::Path;
 
 use super::judge::Judge;
 use super::options::{RankTried, Target, size_of};
+use super::replay;
+use crate::checkpoint::Counts;
+use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::NmfModel;
@@ -57,6 +60,7 @@ pub(super) fn choice(
     search: &Search,
     spill: &Path,
     progress: &dyn Progress,
+    journal: &Journal,
 ) -> Result<Run> {
     let Search {
         method,
@@ -82,9 +86,17 @@ pub(super) fn choice(
             quantize,
             ..template.clone()
         };
-        let (model, stats) = nmf_fit::fit(data, &opts, progress)?;
-        run.passes += stats.passes;
-        run.bytes_read += stats.bytes_read;
+        let key = format!("{} rank {k} quantized within {quantize:?}", method.name());
+        let (model, counts) = replay::baseline(journal, &key, |ckpt| {
+            let (model, stats) = nmf_fit::fit_resumable(data, &opts, progress, ckpt, None)?;
+            let counts = Counts {
+                passes: stats.passes,
+                bytes_read: stats.bytes_read,
+            };
+            Ok((model, counts))
+        })?;
+        run.passes += counts.passes;
+        run.bytes_read += counts.bytes_read;
         let bytes = size_of(spill, &model)?;
         let render_psnr = match judge.renders() {
             true => Some(judge.render_psnr(&model)?),

@@ -94,14 +94,17 @@ fn fitted(cx: &Ctx<'_>, index: usize, terms: usize, budget: f64) -> Result<(Mode
     let (t, p) = cx.sweep.params(index);
     cx.progress
         .stage(&format!("T = {t}, P = {p}, S = {terms} exit terms"));
-    cx.sweep.with_exit_terms(
-        index,
-        cx.data,
-        cx.mem_budget,
-        Some(budget),
-        terms,
-        cx.progress,
-    )
+    let key = format!("T = {t}, P = {p}, S = {terms} quantized within {budget}");
+    super::replay::tucker(cx.journal, &key, cx.sweep.original_bytes, || {
+        cx.sweep.with_exit_terms(
+            index,
+            cx.data,
+            cx.mem_budget,
+            Some(budget),
+            terms,
+            cx.progress,
+        )
+    })
 }
 
 /// Per P, where in [`TARGET_EXIT_TERMS`] the next base of fewer terms

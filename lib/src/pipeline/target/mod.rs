@@ -28,6 +28,7 @@ mod choose;
 mod exit;
 mod judge;
 mod options;
+mod replay;
 mod stage;
 mod tucker;
 
@@ -36,6 +37,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::{AnyModel, Method, NmfModel};
@@ -117,11 +119,37 @@ pub fn search(
     spill: &Path,
     progress: &dyn Progress,
 ) -> Result<Found> {
+    let never = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    search_journaled(data, opts, spill, progress, &Journal::disabled(never))
+}
+
+/// [`search`] with each fit a step of `journal`: an interrupted search
+/// ([`Error::Interrupted`], at the next unit of work after a stop request)
+/// resumed with the journal's checkpoint reads its finished fits back and
+/// returns the model an uninterrupted one returns, to the bit.
+pub fn search_journaled(
+    data: &dyn RowSource,
+    opts: &TargetOptions,
+    spill: &Path,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<Found> {
+    journal.saved(search_steps(data, opts, spill, progress, journal))
+}
+
+/// The body of [`search_journaled`].
+fn search_steps(
+    data: &dyn RowSource,
+    opts: &TargetOptions,
+    spill: &Path,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<Found> {
     let goal = opts.target;
     let quantize = opts.compress.quantize;
     let judge = judge::Judge::new(goal, data, &opts.scene, progress)?;
     let tucker = if opts.methods.tucker {
-        match tucker::choice(data, opts, &judge, spill, progress) {
+        match tucker::choice(data, opts, &judge, spill, progress, journal) {
             Ok(run) => Some(Ok(run)),
             // no tucker file meets the target: a baseline may
             Err(e @ Error::Option { .. }) if opts.methods.baseline.is_some() => Some(Err(e)),
@@ -150,7 +178,7 @@ pub fn search(
                 highest_first: matches!(tucker, Some(Err(_))),
             };
             Some(baseline::choice(
-                data, &judge, &opts.nmf, &search, spill, progress,
+                data, &judge, &opts.nmf, &search, spill, progress, journal,
             )?)
         }
         None => None,

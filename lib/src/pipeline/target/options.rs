@@ -163,6 +163,38 @@ impl TargetOptions {
     }
 }
 
+impl TargetOptions {
+    /// What besides the tucker options decides a search's result, as a
+    /// checkpoint's identity records it (`search`): the target, the T
+    /// tried, the methods, exit terms, the scene and the baseline fit's
+    /// options.
+    pub fn identity(&self) -> serde_json::Value {
+        let (name, value) = match self.target {
+            Target::Rmse(x) => ("rmse", serde_json::json!(x)),
+            Target::Psnr(x) => ("psnr", serde_json::json!(x)),
+            Target::RenderPsnr(x) => ("render_psnr", serde_json::json!(x)),
+            Target::MaxBytes(b) => ("max_bytes", serde_json::json!(b)),
+        };
+        let n = &self.nmf;
+        serde_json::json!({
+            "target": { name: value },
+            "T": self.terms,
+            "tucker": self.methods.tucker,
+            "baseline": self.methods.baseline.map(|(b, most)| (b.name(), most)),
+            "exit_terms": self.exit_terms,
+            "scene": self.scene.0,
+            "scene_definition": format!("{:?}", self.scene.1),
+            "nmf": {
+                "weight_exponent": n.weight_exponent,
+                "tolerance": n.tolerance,
+                "max_iterations": n.max_iterations,
+                "inner": n.inner,
+                "seed": n.seed,
+            },
+        })
+    }
+}
+
 /// What a search cost and tried.
 #[derive(Clone, Debug, Default)]
 pub struct SearchStats {

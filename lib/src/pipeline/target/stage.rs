@@ -5,6 +5,7 @@ use std::path::Path;
 
 use super::judge::Judge;
 use super::options::{Target, size_of};
+use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::model::Model;
@@ -35,6 +36,8 @@ pub(super) struct Ctx<'a> {
     pub mem_budget: u64,
     pub spill: &'a Path,
     pub progress: &'a dyn Progress,
+    /// The search's journal: each fit is one of its steps.
+    pub journal: &'a Journal,
 }
 
 impl Ctx<'_> {

@@ -8,7 +8,9 @@ use super::choose::choose;
 use super::exit;
 use super::judge::Judge;
 use super::options::{SearchStats, Target, TargetOptions};
+use super::replay;
 use super::stage::{Chosen, Ctx};
+use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::{FitStats, Model};
@@ -32,6 +34,7 @@ pub(super) fn choice(
     judge: &Judge,
     spill: &Path,
     progress: &dyn Progress,
+    journal: &Journal,
 ) -> Result<Run> {
     let copts = CompressOptions {
         quantize: None,
@@ -44,7 +47,9 @@ pub(super) fn choice(
         compress: copts.clone(),
         exact: false,
     };
-    let sw = sweep::sweep(data, &sweep_opts, progress, spill)?;
+    // not a step of the journal: it is done again on resume (its spill is
+    // the size of many files), each fit after it read back
+    let sw = sweep::sweep_stopped_by(data, &sweep_opts, progress, spill, &journal.inner())?;
     let parallel = sw.encode_parallelism(copts.mem_budget);
     let goal = opts.target;
     // a render target: every candidate's render (its lit rows
@@ -68,6 +73,7 @@ pub(super) fn choice(
         mem_budget: copts.mem_budget,
         spill,
         progress,
+        journal,
     };
     let chosen = match opts.compress.quantize {
         // a size target: the paper's choice, or a more accurate file of
@@ -198,7 +204,12 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
         };
         encoded += choice.encoded;
         cx.progress.stage("quantizing the choice");
-        let model = sw.quantized(choice.index, cx.data, cx.mem_budget, budget, cx.progress)?;
+        let (t, p) = sw.params(choice.index);
+        let key = format!("T = {t}, P = {p} quantized within {budget}");
+        let (model, _) = replay::tucker(cx.journal, &key, sw.original_bytes, || {
+            let model = sw.quantized(choice.index, cx.data, cx.mem_budget, budget, cx.progress)?;
+            Ok((model, 1))
+        })?;
         let within = match goal {
             Target::MaxBytes(b) => {
                 let bytes = cx.size(&model)?;

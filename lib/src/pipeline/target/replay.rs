@@ -1,0 +1,89 @@
+//! A search's fits as steps of its journal ([`crate::checkpoint::journal`]):
+//! each fitted file kept as the bytes of its `.sssf` file, read back on
+//! resume instead of being fitted again.
+
+use std::path::Path;
+
+use serde_json::json;
+
+use crate::checkpoint::journal::Journal;
+use crate::checkpoint::{Checkpointer, Counts};
+use crate::error::Result;
+use crate::model::{AnyModel, Model, NmfModel, Representation};
+
+/// A file's bytes, as the journal keeps them.
+fn bytes_of(model: &impl Representation) -> Vec<u8> {
+    let mut bytes = Vec::new();
+    model
+        .write_to(&mut bytes)
+        .expect("writing to memory cannot fail");
+    bytes
+}
+
+/// A tucker file fitted in `passes` passes over the data (`data_bytes`
+/// each): the step `key`, fitted by `fit` or read back.
+pub(super) fn tucker(
+    journal: &Journal,
+    key: &str,
+    data_bytes: u64,
+    fit: impl FnOnce() -> Result<(Model, usize)>,
+) -> Result<(Model, usize)> {
+    journal.step(
+        key,
+        |_| {
+            let (model, passes) = fit()?;
+            let counts = Counts {
+                passes,
+                bytes_read: data_bytes * passes as u64,
+            };
+            Ok(((model, passes), counts))
+        },
+        |(model, passes)| (json!({ "passes": passes }), bytes_of(model)),
+        |meta, bytes| {
+            let passes = meta["passes"].as_u64().ok_or(NOT_ITS_OWN)? as usize;
+            let model = Model::from_bytes(Path::new(key), bytes).map_err(|e| e.to_string())?;
+            Ok((model, passes))
+        },
+    )
+}
+
+/// A baseline's file, its passes and bytes read: the step `key`, fitted by
+/// `fit` (given the checkpointer its passes stop at) or read back.
+pub(super) fn baseline(
+    journal: &Journal,
+    key: &str,
+    fit: impl FnOnce(&Checkpointer) -> Result<(NmfModel, Counts)>,
+) -> Result<(NmfModel, Counts)> {
+    journal.step(
+        key,
+        |ckpt| {
+            let (model, counts) = fit(ckpt)?;
+            Ok(((model, counts), counts))
+        },
+        |(model, counts)| {
+            (
+                json!({"passes": counts.passes, "bytes_read": counts.bytes_read}),
+                bytes_of(model),
+            )
+        },
+        |meta, bytes| {
+            let (Some(passes), Some(bytes_read)) =
+                (meta["passes"].as_u64(), meta["bytes_read"].as_u64())
+            else {
+                return Err(NOT_ITS_OWN.into());
+            };
+            match AnyModel::from_bytes(Path::new(key), bytes).map_err(|e| e.to_string())? {
+                AnyModel::Nmf(m) => Ok((
+                    m,
+                    Counts {
+                        passes: passes as usize,
+                        bytes_read,
+                    },
+                )),
+                AnyModel::Tucker(_) => Err(NOT_ITS_OWN.into()),
+            }
+        },
+    )
+}
+
+const NOT_ITS_OWN: &str = "its record is not a file of this step's kind";
