@@ -13,7 +13,9 @@
 //! - `written:NAME`: just after that rename;
 //! - `krylov:product`: before each of the krylov solver's products over
 //!   the aligned means in memory, and before the check for a stop request
-//!   that precedes it (`#2` is the second product).
+//!   that precedes it (`#2` is the second product);
+//! - `sweep:chunk`: after each chunk of a sweep's pass, before the check
+//!   for a stop request that follows it.
 //!
 //! Without the variables, as always outside tests, reaching a point costs a
 //! look at a value read once.

@@ -34,6 +34,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     let (files, report_path, models_dir) = destinations(a, dir)?;
     // every file or none: staged until the report is written
     let batch = sssfactor::output::Batch::open()?;
+    pipeline::sweep::remove_stale_spill_dirs(&files[0])?;
     let spill = pipeline::sweep::spill_dir(&files[0])?;
     let bar = rows_bar(quiet || a.json);
     let opts = SweepOptions {

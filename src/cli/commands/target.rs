@@ -143,6 +143,7 @@ fn target_run(
     let ckpt = driver::checkpointer(job, identity(job, opts, &data, capture)?)?
         .reading(data.read_digest());
     let resume = driver::start_point(job, &ckpt)?;
+    sssfactor::pipeline::sweep::remove_stale_spill_dirs(&job.paths.output)?;
     if let (Some(r), Some(path)) = (&resume, ckpt.path()) {
         driver::same_content(&data, r, path)?;
     }
@@ -161,6 +162,13 @@ fn target_run(
     let spill = sssfactor::pipeline::sweep::spill_dir(output)?;
     let found = target::search_journaled(&data, opts, spill.path(), &bar, &journal);
     drop(spill);
+    // a search that failed (a target no file meets) would fail again: its
+    // journal goes; an interrupted one's stays for --resume
+    if let Err(e) = &found
+        && !matches!(e, Error::Interrupted { .. })
+    {
+        journal.remove()?;
+    }
     let found = driver::reported(found, &bar, job.json)?;
     let (model, stats, render) = (found.model, found.stats, found.render);
     bar.set_message("writing");

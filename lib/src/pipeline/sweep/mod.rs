@@ -155,24 +155,72 @@ pub const MAX_CANDIDATES: usize = 512;
 const SPILL_BUFFER: usize = 1 << 20;
 
 /// A temporary folder for a sweep's spilled coefficients beside `near` (on
-/// the disk of the output), removed when dropped (and by a signal
-/// handler's [`crate::output::remove_in_flight`]).
+/// the disk of the output), named after it (`.NAME.sweep-XXXXXX`) and
+/// locked while it lives; removed when dropped (and by a signal handler's
+/// [`crate::output::remove_in_flight`]), or, after a SIGKILL, by the next
+/// run of the same output ([`remove_stale_spill_dirs`]).
 pub fn spill_dir(near: &Path) -> Result<SpillDir> {
     let dir = crate::output::parent_dir(near);
     let tmp = tempfile::Builder::new()
-        .prefix(".sssfactor-sweep-")
+        .prefix(&spill_prefix(near))
         .tempdir_in(&dir)
         .map_err(|e| Error::io(&dir, e))?;
+    let lock_path = tmp.path().join(SPILL_LOCK);
+    let lock = File::create(&lock_path).map_err(|e| Error::io(&lock_path, e))?;
+    lock.lock().map_err(|e| Error::io(&lock_path, e))?;
     let in_flight = crate::output::InFlight::new(tmp.path());
     Ok(SpillDir {
+        _lock: lock,
         _in_flight: in_flight,
         dir: tmp,
     })
 }
 
+/// The lock file of a live spill folder.
+const SPILL_LOCK: &str = "lock";
+
+fn spill_prefix(near: &Path) -> String {
+    let name = near.file_name().unwrap_or_default().to_string_lossy();
+    format!(".{name}.sweep-")
+}
+
+/// Removes the spill folders a killed run of the output `near` left beside
+/// it (those whose lock no live run holds).
+pub fn remove_stale_spill_dirs(near: &Path) -> Result<()> {
+    let dir = crate::output::parent_dir(near);
+    let prefix = spill_prefix(near);
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        // tempfile's default: six random characters after the prefix
+        if name.len() != prefix.len() + 6
+            || !name.starts_with(&prefix)
+            || !entry.file_type().is_ok_and(|t| t.is_dir())
+        {
+            continue;
+        }
+        let live = File::open(entry.path().join(SPILL_LOCK))
+            .is_ok_and(|f| matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock)));
+        if live {
+            continue;
+        }
+        match std::fs::remove_dir_all(entry.path()) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(Error::io(entry.path(), e));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// See [`spill_dir`].
 pub struct SpillDir {
     // dropped before the folder goes
+    _lock: File,
     _in_flight: crate::output::InFlight,
     dir: tempfile::TempDir,
 }
@@ -262,6 +310,7 @@ pub fn sweep_stopped_by(
         |step| match step {
             Step::Chunk(ch) => {
                 kept.take(ch)?;
+                crate::pause::at("sweep", "chunk");
                 stop.interrupted()
             }
             _ => Ok(()),
