@@ -67,7 +67,9 @@ Interrupted runs: Ctrl-C (or SIGTERM) saves progress to OUTPUT.ckpt and exits
 with status 75; a second Ctrl-C quits at once (status 130). Continue with the
 same command plus --resume: the result is byte-identical to an uninterrupted
 run. After a crash or SIGKILL, --resume continues from the last checkpoint
-(at most --checkpoint-every seconds of work lost).
+(at most --checkpoint-every seconds of work lost). A --target-* run keeps
+every finished fit in OUTPUT.ckpt and resumes the same way (its sweep and
+the fit in progress are done again).
 
 Exit status: 0 success, 1 error (the message names the file, row or option), \
 2 usage error, 75 interrupted with a checkpoint saved (resume with --resume).

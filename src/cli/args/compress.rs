@@ -101,7 +101,8 @@ pub struct CompressArgs {
     pub resume: bool,
     /// Where progress is saved [default: OUTPUT.ckpt]. Written at the end of
     /// a block of rows once --checkpoint-every has passed, and on SIGINT or
-    /// SIGTERM; removed when the run succeeds.
+    /// SIGTERM; removed when the run succeeds. A --target-* run writes it
+    /// after every file it fits (its finished fits, read back on resume).
     #[arg(help_heading = "Checkpoints", long, value_name = "PATH")]
     pub checkpoint: Option<PathBuf>,
     /// Seconds between checkpoints (at most about this much work is lost
