@@ -76,7 +76,10 @@ fn main() {
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     hold_small_budgets(cli.command.mem_budget());
     // a compression resumes (with --resume), a target run too
-    let resumable = matches!(&cli.command, cli::args::Command::Compress(_));
+    let resumable = matches!(
+        &cli.command,
+        cli::args::Command::Compress(_) | cli::args::Command::Sweep(_)
+    );
     clean_up_on_signals(resumable);
     let result = sssfactor::threads::configure(cli.threads).and_then(|()| cli::commands::run(&cli));
     match result {

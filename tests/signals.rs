@@ -23,7 +23,7 @@ fn a_signal_leaves_no_temporary_file_behind() {
     common::cli::simulate("chessboard4", &s("d.npy"), 8, 5);
     let (cap, g, c, sim, x) = (s("cap"), s("g.npy"), s("c.npy"), s("sim"), s("x.sssf"));
     let (d, sweep) = (s("d.npy"), s("sw/deep"));
-    let cases: [(Vec<&str>, &str, &str, &str, i32); 5] = [
+    let cases: [(Vec<&str>, &str, &str, &str, i32); 4] = [
         (
             vec!["generate", "-o", &g, "--grid", "24", "--kernel", "9", "-q"],
             "g.npy",
@@ -62,14 +62,6 @@ fn a_signal_leaves_no_temporary_file_behind() {
             "-TERM",
             75,
         ),
-        // the output folders a sweep made (sw/deep) go with its files
-        (
-            vec!["sweep", &d, "-o", &sweep, "-T", "1,2", "-P", "1", "-q"],
-            "sw",
-            "write:sweep.csv",
-            "-TERM",
-            143,
-        ),
     ];
     for (args, output, point, signal, code) in &cases {
         let mark = p(&format!("{output}.pause"));
@@ -90,6 +82,35 @@ fn a_signal_leaves_no_temporary_file_behind() {
             assert!(stderr.contains("run it again"), "{stderr}");
         }
     }
+    // a sweep holds the signals (it is checkpointed): stopped in its pass,
+    // it exits 75 and the folders it made hold its checkpoint alone
+    let args = ["sweep", &d, "-o", &sweep, "-T", "1,2", "-P", "1", "-q"];
+    let mark = p("sw.pause");
+    let mut child = held(&args, "sweep:chunk#1", &mark);
+    send(&mut child, "-TERM");
+    std::fs::remove_file(&mark).unwrap();
+    let done = finish(child, "a signalled sweep");
+    assert_eq!(done.status.code(), Some(75), "{done:?}");
+    let held_files: Vec<String> = std::fs::read_dir(p("sw/deep"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(held_files, ["sweep.ckpt"]);
+    // and signalled while it writes its files, it finishes them
+    let mut resume = args.to_vec();
+    resume.push("--resume");
+    let mut child = held(&resume, "write:sweep.csv", &mark);
+    send(&mut child, "-TERM");
+    std::fs::remove_file(&mark).unwrap();
+    let done = finish(child, "a sweep signalled while writing");
+    assert_eq!(done.status.code(), Some(0), "{done:?}");
+    assert!(p("sw/deep/report.html").exists() && !p("sw/deep/sweep.ckpt").exists());
+    let hidden: Vec<String> = std::fs::read_dir(p("sw/deep"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(hidden.is_empty(), "left {hidden:?}");
     // what a killed write left is removed by the next write of that file
     let stale = p(".g.npy.abcdef.tmp");
     std::fs::write(&stale, "a killed write's").unwrap();

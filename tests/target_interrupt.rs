@@ -1,9 +1,10 @@
-//! `compress --target-*` really interrupted: SIGTERM in its sweep (before
-//! any fit is kept) and between fits exits 75 naming the command that
-//! continues it; SIGKILL just after a fit is kept, in the middle of keeping
-//! one, and after the output is in place; each resumed (again and again)
-//! to the bytes of an uninterrupted run, with nothing left beside the
-//! output. Every run is held at its moment (lib/src/pause.rs).
+//! `compress --target-*` and `sweep` really interrupted: SIGTERM in the
+//! sweep's pass (before any fit is kept) and between fits exits 75 naming
+//! the command that continues it; SIGKILL just after a fit is kept, in the
+//! middle of keeping one, and after the output is in place; each resumed
+//! (again and again) to the bytes of an uninterrupted run, with nothing
+//! left beside the output. Every run is held at its moment
+//! (lib/src/pause.rs).
 
 mod common;
 
@@ -140,7 +141,7 @@ fn sigterm_in_the_sweep_and_between_fits_exits_75_and_resumes_to_the_same_bytes(
     setup.resume_to_the_reference(&out, "SIGTERM in the sweep");
     // after the third fit is kept
     let out = setup.out("fits.sssf");
-    terminate_at(&setup, &out, &format!("written:fits.sssf.ckpt#3"));
+    terminate_at(&setup, &out, "written:fits.sssf.ckpt#3");
     setup.resume_to_the_reference(&out, "SIGTERM after the third fit");
 }
 
@@ -159,9 +160,9 @@ fn sigkill_at_any_moment_resumes_to_the_same_bytes() {
     // killed again and again: each resumed run killed at its own second write
     let out = setup.out("again.sssf");
     kill_at(&setup, &out, "written:again.sssf.ckpt#2");
+    let mut args = setup.args(&out);
+    args.push("--resume");
     for _ in 0..3 {
-        let mut args = setup.args(&out);
-        args.push("--resume");
         let mut child = held(&args, "written:again.sssf.ckpt#2", &mark_of(&out));
         child.kill().unwrap();
         child.wait().unwrap();
@@ -182,4 +183,117 @@ fn sigkill_at_any_moment_resumes_to_the_same_bytes() {
         String::from_utf8_lossy(&said)
     );
     setup.nothing_left("killed after the output was written");
+}
+
+/// A sweep's files, keyed by name: its kept models' bytes, and sweep.json's
+/// points without their times (those are measured, never the same twice).
+fn sweep_result(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let models = dir.join("models");
+    let mut names: Vec<_> = std::fs::read_dir(&models)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    for name in names {
+        out.push((
+            name.to_string_lossy().into_owned(),
+            std::fs::read(models.join(&name)).unwrap(),
+        ));
+    }
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("sweep.json")).unwrap()).unwrap();
+    for key in ["points", "quantized_points"] {
+        for p in json[key].as_array().unwrap() {
+            let p = if p["point"].is_object() {
+                &p["point"]
+            } else {
+                p
+            };
+            let fields: Vec<String> = ["T", "P", "rmse", "max_abs_err", "bytes", "spot_psnr"]
+                .iter()
+                .map(|k| p[*k].to_string())
+                .collect();
+            out.push((key.to_string(), fields.join(" ").into_bytes()));
+        }
+    }
+    out
+}
+
+#[test]
+fn an_interrupted_sweep_resumes_to_the_same_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = s(&tmp.path().join("v.npy"));
+    common::cli::simulate("veined-marble", &input, 32, 9);
+    let args = |dir: &str| -> Vec<String> {
+        [
+            "sweep",
+            &input,
+            "-o",
+            dir,
+            "-T",
+            "1,2,4,8",
+            "-P",
+            "1,2,3",
+            "--keep-models",
+            "-q",
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let reference_dir = s(&tmp.path().join("reference"));
+    let a = args(&reference_dir);
+    ok(&run(&a.iter().map(String::as_str).collect::<Vec<_>>()));
+    let reference = sweep_result(Path::new(&reference_dir));
+    assert!(
+        reference
+            .iter()
+            .filter(|(k, _)| k == "quantized_points")
+            .count()
+            >= 4,
+        "too few quantized fits to interrupt"
+    );
+    let check = |dir: &str, what: &str| {
+        let mut resume = args(dir);
+        resume.push("--resume".into());
+        ok(&run(&resume.iter().map(String::as_str).collect::<Vec<_>>()));
+        assert!(
+            sweep_result(Path::new(dir)) == reference,
+            "{what}: the resumed sweep differs"
+        );
+        let left: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with('.') || n.ends_with(".ckpt"))
+            .collect();
+        assert!(left.is_empty(), "{what}: left behind {left:?}");
+    };
+    // SIGTERM after the second quantized fit: 75, and the command to continue
+    let dir = s(&tmp.path().join("term"));
+    let a = args(&dir);
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    let mark = tmp.path().join("term.pause");
+    let mut child = held(&a, "written:sweep.ckpt#2", &mark);
+    send(&mut child, "-TERM");
+    std::fs::remove_file(&mark).unwrap();
+    let out = finish(child, "a terminated sweep");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(75), "{said}");
+    assert!(said.contains("--resume"), "{said}");
+    check(&dir, "SIGTERM after the second fit");
+    // SIGKILL in the sweep's pass, and in the middle of a journal write
+    for (name, point) in [
+        ("kill-pass", "sweep:chunk#2"),
+        ("kill-write", "write:sweep.ckpt#3"),
+    ] {
+        let dir = s(&tmp.path().join(name));
+        let a = args(&dir);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let mark = tmp.path().join(format!("{name}.pause"));
+        let mut child = held(&a, point, &mark);
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let _ = std::fs::remove_file(&mark);
+        check(&dir, point);
+    }
 }

@@ -160,6 +160,13 @@ impl Journal {
         }
     }
 
+    /// [`Error::Interrupted`], the journal saved as [`Journal::saved`]
+    /// does, if a stop was requested since the last unit of work (work
+    /// after the last step that watches no stop request of its own).
+    pub fn stop_requested(&self) -> Result<()> {
+        self.saved(self.inner().interrupted())
+    }
+
     /// Removes the journal's checkpoint (the run succeeded).
     pub fn remove(&self) -> Result<()> {
         self.ckpt.remove()

@@ -15,6 +15,7 @@ pub mod methods;
 pub mod nmf_fit;
 mod options;
 mod quantize;
+mod replay;
 mod steps;
 pub mod sweep;
 pub mod sweep_report;

@@ -3,6 +3,7 @@
 use std::time::Instant;
 
 use super::sweep::{Sweep, SweepPoint};
+use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::{Model, Representation};
@@ -259,7 +260,8 @@ pub struct QuantizedFront {
 /// each, which measures it), ranked, with its render under `reference`'s
 /// scene. `keep` sees each quantized model (to
 /// save it). A point's compress time is its candidate's modelled one plus
-/// its quantized fitting pass as measured.
+/// its quantized fitting pass as measured. Each fit is a step of
+/// `journal` (read back on resume).
 #[allow(clippy::too_many_arguments)]
 pub fn quantized_front(
     sw: &Sweep,
@@ -268,6 +270,7 @@ pub fn quantized_front(
     (mem_budget, budget): (u64, f64),
     reference: &Reference,
     progress: &dyn Progress,
+    journal: &Journal,
     keep: &mut dyn FnMut(usize, &Model) -> Result<()>,
 ) -> Result<QuantizedFront> {
     let front: Vec<usize> = (0..sw.len()).filter(|&i| points[i].pareto_bytes).collect();
@@ -275,7 +278,11 @@ pub fn quantized_front(
     let mut renders = Vec::with_capacity(front.len());
     for &i in &front {
         let start = Instant::now();
-        let model = sw.quantized(i, data, mem_budget, budget, progress)?;
+        let (t, p) = sw.params(i);
+        let key = format!("T = {t}, P = {p} quantized within {budget}");
+        let (model, _) = super::replay::tucker(journal, &key, sw.original_bytes, || {
+            Ok((sw.quantized(i, data, mem_budget, budget, progress)?, 1))
+        })?;
         let bytes = model.encoded_len().map_err(|e| Error::io(sw.spill(), e))?;
         keep(i, &model)?;
         let fit = &model.header.fit;

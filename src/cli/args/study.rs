@@ -114,9 +114,16 @@ pub struct SweepArgs {
     pub budget: Budget,
     #[command(flatten)]
     pub solver: SolverArgs,
-    /// Overwrite the sweep's files in DIR if they exist.
+    /// Overwrite the sweep's files in DIR if they exist; without --resume,
+    /// also discard an interrupted sweep's checkpoint (DIR/sweep.ckpt).
     #[arg(long)]
     pub force: bool,
+    /// Continue an interrupted sweep (Ctrl-C or SIGTERM saved DIR/sweep.ckpt
+    /// and exited 75): its quantized files are read back, not fitted again;
+    /// the input and the options must be the interrupted run's. Without a
+    /// checkpoint, starts afresh.
+    #[arg(long)]
+    pub resume: bool,
     /// Print the sweep (points, passes, seconds, timing) as JSON on stdout.
     #[arg(long)]
     pub json: bool,

@@ -22,7 +22,7 @@ use super::capture::{Converted, convert_for_compress};
 use super::files::{file_len, open_input};
 use super::job::Job;
 use super::summary::{outln, print_json};
-use crate::cli::args::NonFinite;
+use crate::cli::args::{InputLayout, NonFinite};
 use crate::cli::bars::{Bar, rows_bar};
 use sssfactor::checkpoint::{Checkpointer, Resume};
 use sssfactor::dataset::{NpyDataset, RowSource, ZeroNonFinite};
@@ -279,10 +279,25 @@ pub(super) fn completed_identity(
     mut identity: Identity,
     capture: Option<&Converted>,
 ) -> Result<Identity> {
+    let capture = capture.map(|c| CaptureReading {
+        fingerprint: c.fingerprint.clone(),
+        on_bad_image: job.on_bad_image,
+    });
+    identity.reading = reading(&job.input, &job.layout, capture)?;
+    Ok(identity)
+}
+
+/// How `input` was read with `layout` (and, for a capture folder, as
+/// `capture` says), its modification time included.
+pub(super) fn reading(
+    input: &Path,
+    layout: &InputLayout,
+    capture: Option<CaptureReading>,
+) -> Result<Reading> {
     // a capture folder changes when its manifest does
     let stamped = match capture {
-        Some(_) => job.input.join("capture.json"),
-        None => job.input.clone(),
+        Some(_) => input.join("capture.json"),
+        None => input.to_path_buf(),
     };
     let modified = std::fs::metadata(&stamped)
         .and_then(|m| m.modified())
@@ -291,17 +306,30 @@ pub(super) fn completed_identity(
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(0);
-    identity.reading = Reading {
-        layout: job.layout.layout,
-        kernel: job.layout.kernel,
-        nonfinite_as_zero: job.layout.nonfinite == NonFinite::Zero,
-        capture: capture.map(|c| CaptureReading {
-            fingerprint: c.fingerprint.clone(),
-            on_bad_image: job.on_bad_image,
-        }),
+    Ok(Reading {
+        layout: layout.layout,
+        kernel: layout.kernel,
+        nonfinite_as_zero: layout.nonfinite == NonFinite::Zero,
+        capture,
         mtime_ns,
-    };
-    Ok(identity)
+    })
+}
+
+/// A flag SIGINT and SIGTERM set from now on, for a checkpointed run to
+/// stop at the end of its unit of work (a second signal exits at once,
+/// 130 or 143).
+pub(super) fn stop_on_signals() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    SIGNALS_HELD.store(true, std::sync::atomic::Ordering::SeqCst);
+    for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
+        let registered =
+            signal_hook::flag::register_conditional_shutdown(signal, status, stop.clone())
+                .and_then(|_| signal_hook::flag::register(signal, stop.clone()));
+        if let Err(e) = registered {
+            eprintln!("warning: cannot handle signal {signal}: {e}");
+        }
+    }
+    stop
 }
 
 /// Whether a checkpointed run holds SIGINT and SIGTERM (it stops at the
@@ -316,16 +344,7 @@ pub fn signals_held() -> bool {
 /// The run's checkpointer, with SIGINT and SIGTERM turned into a stop at
 /// the end of the current unit of work (a second signal exits at once).
 pub(super) fn checkpointer(job: &Job, identity: serde_json::Value) -> Result<Checkpointer> {
-    let stop = Arc::new(AtomicBool::new(false));
-    SIGNALS_HELD.store(true, std::sync::atomic::Ordering::SeqCst);
-    for (signal, status) in [(SIGINT, 130), (SIGTERM, 143)] {
-        let registered =
-            signal_hook::flag::register_conditional_shutdown(signal, status, stop.clone())
-                .and_then(|_| signal_hook::flag::register(signal, stop.clone()));
-        if let Err(e) = registered {
-            eprintln!("warning: cannot handle signal {signal}: {e}");
-        }
-    }
+    let stop = stop_on_signals();
     let Some(path) = job.paths.checkpoint() else {
         return Ok(Checkpointer::disabled(stop));
     };

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use super::driver;
 use super::files::open_input;
 use super::job::compress_options;
 use super::report;
@@ -15,6 +16,8 @@ use super::summary::emit;
 use crate::cli::args::SweepArgs;
 use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
+use sssfactor::checkpoint::Checkpointer;
+use sssfactor::checkpoint::journal::Journal;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::Model;
@@ -32,18 +35,20 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     let out_dir = super::files::OutputDir::create(&a.output)?;
     let dir = out_dir.path();
     let (files, report_path, models_dir) = destinations(a, dir)?;
-    // every file or none: staged until the report is written
-    let batch = sssfactor::output::Batch::open()?;
-    pipeline::sweep::remove_stale_spill_dirs(&files[0])?;
-    let spill = pipeline::sweep::spill_dir(&files[0])?;
-    let bar = rows_bar(quiet || a.json);
     let opts = SweepOptions {
         terms: a.terms.clone(),
         degrees: a.degrees.clone(),
         compress: copts.clone(),
         exact: true,
     };
-    let sw = pipeline::sweep::sweep(&data, &opts, &bar, spill.path())?;
+    let journal = journal(a, dir, &data, &opts)?;
+    // every file or none: staged until the report is written
+    let batch = sssfactor::output::Batch::open()?;
+    pipeline::sweep::remove_stale_spill_dirs(&files[0])?;
+    let spill = pipeline::sweep::spill_dir(&files[0])?;
+    let bar = rows_bar(quiet || a.json);
+    let sw = pipeline::sweep::sweep_stopped_by(&data, &opts, &bar, spill.path(), &journal.inner());
+    let sw = driver::reported(journal.saved(sw), &bar, a.json)?;
     bar.set_message("encoding candidates");
     let all: Vec<usize> = (0..sw.len()).collect();
     let encode_start = Instant::now();
@@ -86,9 +91,10 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
                 model.save(&path, a.force)
             };
             let budgets = (a.budget.mem_budget, budget);
-            sweep_report::quantized_front(
-                &sw, &points, &data, budgets, &reference, &bar, &mut keep,
-            )?
+            let front = sweep_report::quantized_front(
+                &sw, &points, &data, budgets, &reference, &bar, &journal, &mut keep,
+            );
+            driver::reported(journal.saved(front), &bar, a.json)?
         }
         None => QuantizedFront::default(),
     };
@@ -105,6 +111,9 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         chart.write(&dir.join(stem), a.force)?;
     }
     let shown = shown(&points, &show, kept, &quantized, quantized_renders);
+    // a stop asked for during the encodings, renders and plots; once the
+    // files are being written, the sweep finishes them
+    driver::reported(journal.stop_requested(), &bar, a.json)?;
     bar.finish_and_clear();
     let mut files: Vec<PathBuf> = files.to_vec();
     if quantized.is_empty() {
@@ -154,8 +163,65 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     sweep_page(&summary, &title, &charts, reference.image(), &shown)?
         .write(&report_path, a.force)?;
     batch.commit()?;
+    journal.remove()?;
     emit(&summary, a.json)?;
     Ok(())
+}
+
+/// The sweep's journal (DIR/sweep.ckpt: its quantized fits, read back on
+/// resume), with SIGINT and SIGTERM turned into a stop at the next unit of
+/// work; an earlier run's checkpoint resumed (`--resume`), discarded
+/// (`--force`) or refused.
+fn journal(
+    a: &SweepArgs,
+    dir: &Path,
+    data: &dyn RowSource,
+    opts: &SweepOptions,
+) -> Result<Journal> {
+    let path = dir.join("sweep.ckpt");
+    if path.exists() && !sssfactor::checkpoint::is_checkpoint(&path) {
+        return Err(Error::io(
+            &path,
+            std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "exists and is not a sweep's checkpoint: it is never replaced or removed",
+            ),
+        ));
+    }
+    if sssfactor::checkpoint::in_use(&path) {
+        return Err(Error::CheckpointInUse { path });
+    }
+    if path.exists() && !a.resume && !a.force {
+        return Err(Error::CheckpointExists { path });
+    }
+    let mut identity = sssfactor::pipeline::identity(data, &opts.compress);
+    identity.reading = driver::reading(&a.input, &a.input_layout, None)?;
+    let mut identity = identity.to_json();
+    identity["sweep"] = serde_json::json!({
+        "T": opts.terms,
+        "P": opts.degrees,
+        "quantize": a.quantize.budget(),
+    });
+    let ckpt = Checkpointer::new(
+        path.clone(),
+        identity,
+        std::time::Duration::ZERO,
+        driver::stop_on_signals(),
+    )
+    .reading(data.read_digest());
+    let resume = match path.exists() {
+        true if a.resume => Some(ckpt.load()?),
+        true => {
+            ckpt.remove()?;
+            None
+        }
+        false => None,
+    };
+    if let Some(r) = &resume {
+        driver::same_content(data, r, &path)?;
+    }
+    sssfactor::output::remove_stale_temps(&path)?;
+    Journal::new(ckpt, resume)
 }
 
 /// The files a sweep writes into `dir` (sweep.csv, sweep.json,

@@ -6,13 +6,13 @@ use std::path::Path;
 
 use super::judge::Judge;
 use super::options::{RankTried, Target, size_of};
-use super::replay;
 use crate::checkpoint::Counts;
 use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::NmfModel;
 use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+use crate::pipeline::replay;
 use crate::progress::Progress;
 
 /// A baseline's fits for a target: the ranks fitted, with their RMSE and

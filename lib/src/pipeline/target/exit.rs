@@ -95,7 +95,7 @@ fn fitted(cx: &Ctx<'_>, index: usize, terms: usize, budget: f64) -> Result<(Mode
     cx.progress
         .stage(&format!("T = {t}, P = {p}, S = {terms} exit terms"));
     let key = format!("T = {t}, P = {p}, S = {terms} quantized within {budget}");
-    super::replay::tucker(cx.journal, &key, cx.sweep.original_bytes, || {
+    crate::pipeline::replay::tucker(cx.journal, &key, cx.sweep.original_bytes, || {
         cx.sweep.with_exit_terms(
             index,
             cx.data,

@@ -28,7 +28,6 @@ mod choose;
 mod exit;
 mod judge;
 mod options;
-mod replay;
 mod stage;
 mod tucker;
 

@@ -1,6 +1,7 @@
-//! A search's fits as steps of its journal ([`crate::checkpoint::journal`]):
-//! each fitted file kept as the bytes of its `.sssf` file, read back on
-//! resume instead of being fitted again.
+//! Fits as steps of a journal ([`crate::checkpoint::journal`]: a target
+//! search's, a sweep's quantized front): each fitted file kept as the
+//! bytes of its `.sssf` file, read back on resume instead of being fitted
+//! again.
 
 use std::path::Path;
 
@@ -22,7 +23,7 @@ fn bytes_of(model: &impl Representation) -> Vec<u8> {
 
 /// A tucker file fitted in `passes` passes over the data (`data_bytes`
 /// each): the step `key`, fitted by `fit` or read back.
-pub(super) fn tucker(
+pub(crate) fn tucker(
     journal: &Journal,
     key: &str,
     data_bytes: u64,
@@ -49,7 +50,7 @@ pub(super) fn tucker(
 
 /// A baseline's file, its passes and bytes read: the step `key`, fitted by
 /// `fit` (given the checkpointer its passes stop at) or read back.
-pub(super) fn baseline(
+pub(crate) fn baseline(
     journal: &Journal,
     key: &str,
     fit: impl FnOnce(&Checkpointer) -> Result<(NmfModel, Counts)>,
