@@ -142,6 +142,13 @@ fn sigterm_in_the_sweep_and_between_fits_exits_75_and_resumes_to_the_same_bytes(
     // after the third fit is kept
     let out = setup.out("fits.sssf");
     terminate_at(&setup, &out, "written:fits.sssf.ckpt#3");
+    // another target's resume is refused, naming what differs
+    let mut other: Vec<&str> = setup.args(&out);
+    other[5] = "2e-3";
+    other.push("--resume");
+    common::cli::refused(&run(&other), "search target rmse: was 0.001, now 0.002");
+    // without --resume or --force, the journal is not overwritten
+    common::cli::refused(&run(&setup.args(&out)), "add --resume");
     setup.resume_to_the_reference(&out, "SIGTERM after the third fit");
 }
 
