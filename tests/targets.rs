@@ -187,11 +187,40 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
     refused(&far, "--target-psnr");
     // far past what exit terms can close: said at once, without their fits
     refused(&far, "exit terms were not tried");
-    // and of nmf's ranks beside tucker (up to -T) its highest alone, which
-    // misses, so not the lower ones (each a fit)
+    // and nmf's ranks beside tucker (up to -T) are not fitted: the data's
+    // spectrum rules them out, and its floor is under a real rank-2 file's
     let said = String::from_utf8_lossy(&far.stderr);
-    assert!(said.contains("nmf reached K = 2: RMSE"), "{said}");
-    assert!(!said.contains("K = 1: "), "{said}");
+    let needle = "nmf's K = 1, 2 not fitted: a file of rank 2 has PSNR at most ";
+    assert!(
+        said.contains(needle) && !said.contains("nmf reached"),
+        "{said}"
+    );
+    let most: f64 = said
+        .split(needle)
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let fitted = ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&tmp.path().join("k2.sssf")),
+        "--method",
+        "nmf",
+        "-T",
+        "2",
+        "--json",
+        "-q",
+    ]));
+    let psnr = fitted["psnr"].as_f64().unwrap();
+    assert!(
+        psnr <= most + 0.005,
+        "a rank-2 file at {psnr} dB, above its ceiling {most}"
+    );
     // the size named is the one asked for (the choice is made against
     // the candidates' f32 sizes, a few times the quantized ones)
     refused(
@@ -426,7 +455,38 @@ fn targets_choose_between_tucker_and_nmf_by_the_file_they_make() {
         "-T",
         "2",
     ]);
-    common::cli::refused(&out, "K = 2: RMSE");
+    // rank 1 fitted; rank 2 ruled out by the data's spectrum, its floor
+    // under the rank-2 file's RMSE
+    common::cli::refused(&out, "nmf reached K = 1: RMSE");
+    let said = String::from_utf8_lossy(&out.stderr);
+    let needle = "nmf's K = 2 not fitted: a file of rank 2 has RMSE at least ";
+    assert!(said.contains(needle), "{said}");
+    let least: f64 = said
+        .split(needle)
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let fitted = ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&file("k2.sssf")),
+        "--method",
+        "nmf",
+        "-T",
+        "2",
+        "--json",
+        "-q",
+    ]));
+    let rmse = fitted["rmse"].as_f64().unwrap();
+    assert!(
+        rmse >= least * (1.0 - 1e-4),
+        "a rank-2 file at RMSE {rmse}, under its floor {least}"
+    );
 }
 
 /// `--max-bytes` considers exit terms: within the same bytes, a file of

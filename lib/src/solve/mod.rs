@@ -25,7 +25,7 @@ pub mod operator;
 pub mod rank1;
 mod ritz;
 pub mod subspace;
-mod tiles;
+pub(crate) mod tiles;
 
 use serde::{Deserialize, Serialize};
 

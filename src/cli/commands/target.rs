@@ -19,7 +19,7 @@ use sssfactor::checkpoint::journal::Journal;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result, Setting};
 use sssfactor::model::{Method, Representation};
-use sssfactor::pipeline::target::{self, RankTried, Target, TargetOptions};
+use sssfactor::pipeline::target::{self, RankRuledOut, RankTried, Target, TargetOptions};
 use sssfactor::render::measure;
 
 /// `compress --target-*`: the candidates in one sweep pass after the
@@ -213,6 +213,7 @@ fn target_run(
         exit_term_fits: stats.exit_fits,
         methods_tried: opts.methods.names(),
         ranks_tried: stats.ranks_tried,
+        ranks_ruled_out: stats.ranks_ruled_out,
         why_method: found.why.to_string(),
         max_terms: opts.compress.terms,
         max_degree: opts.compress.degree,
@@ -264,6 +265,10 @@ struct TargetSummary<'a> {
     methods_tried: Vec<&'static str>,
     /// The baseline's ranks fitted, with their RMSE and bytes.
     ranks_tried: Vec<RankTried>,
+    /// The baseline's ranks not fitted: no file of that rank can meet the
+    /// target (its RMSE at least, its PSNR at most, from the data's
+    /// spectrum).
+    ranks_ruled_out: Vec<RankRuledOut>,
     /// Why this method (empty when only one was tried).
     why_method: String,
     /// PSNR (dB) of the chosen file's render under the built-in spot scene
@@ -337,6 +342,18 @@ impl fmt::Display for TargetSummary<'_> {
                 .collect();
             let name = self.methods_tried.last().copied().unwrap_or("nmf");
             tried.push(format!("{name} ranks {}", ranks.join(", ")));
+        }
+        if !self.ranks_ruled_out.is_empty() {
+            let ranks: Vec<String> = self
+                .ranks_ruled_out
+                .iter()
+                .map(|r| r.rank.to_string())
+                .collect();
+            let name = self.methods_tried.last().copied().unwrap_or("nmf");
+            tried.push(format!(
+                "{name} ranks {} ruled out by the data's spectrum",
+                ranks.join(", ")
+            ));
         }
         writeln!(
             f,

@@ -4,8 +4,9 @@
 
 use std::path::Path;
 
+use super::floors;
 use super::judge::Judge;
-use super::options::{RankTried, Target, size_of};
+use super::options::{RankRuledOut, RankTried, Target, size_of};
 use crate::checkpoint::Counts;
 use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
@@ -23,6 +24,8 @@ pub(super) struct Run {
     /// The bytes of `model`'s file.
     pub bytes: u64,
     pub tried: Vec<RankTried>,
+    /// Ranks not fitted: their floor misses the target ([`floors`]).
+    pub ruled_out: Vec<RankRuledOut>,
     pub passes: usize,
     pub bytes_read: u64,
 }
@@ -75,6 +78,7 @@ pub(super) fn choice(
         model: None,
         bytes: 0,
         tried: Vec::new(),
+        ruled_out: Vec::new(),
         passes: 0,
         bytes_read: 0,
     };
@@ -116,16 +120,53 @@ pub(super) fn choice(
         Ok((model, bytes, ok))
     };
     if goal.is_error() {
-        let mut upwards = &ranks[..];
-        if let Some((&top, below)) = ranks.split_last().filter(|_| highest_first) {
+        // the ranks whose floor meets an RMSE or PSNR target (all of them
+        // for a render's), in one pass
+        let floor_out = |from: &[usize], run: &mut Run| -> Result<Vec<usize>> {
+            if !matches!(goal, Target::Rmse(_) | Target::Psnr(_)) || from.is_empty() {
+                return Ok(from.to_vec());
+            }
+            let inner = journal.inner();
+            let (floors, read) = floors::floors(data, from, template.mem_budget, progress, &inner)?;
+            run.passes += 1;
+            run.bytes_read += read;
+            let mut kept = Vec::new();
+            for (k, f) in floors {
+                let can = match goal {
+                    Target::Rmse(x) => f.rmse <= x,
+                    Target::Psnr(db) => f.psnr >= db,
+                    _ => true,
+                };
+                if can {
+                    kept.push(k);
+                } else {
+                    run.ruled_out.push(RankRuledOut {
+                        rank: k,
+                        rmse_at_least: f.rmse,
+                        psnr_at_most: f.psnr,
+                    });
+                }
+            }
+            Ok(kept)
+        };
+        let mut upwards = ranks.clone();
+        if highest_first {
+            upwards = floor_out(&upwards, &mut run)?;
+            let Some((&top, below)) = upwards.split_last() else {
+                return Ok(run);
+            };
             let (model, bytes, ok) = probe(top, &mut run)?;
             if !ok {
                 return Ok(run);
             }
             // the lowest rank that meets it, as upwards from the start
-            (run.model, run.bytes, upwards) = (Some(model), bytes, below);
+            (run.model, run.bytes) = (Some(model), bytes);
+            upwards = below.to_vec();
         }
-        for &k in upwards {
+        let mut at = 0;
+        while at < upwards.len() {
+            let k = upwards[at];
+            at += 1;
             let (model, bytes, ok) = probe(k, &mut run)?;
             if ok {
                 run.model = Some(model);
@@ -134,6 +175,12 @@ pub(super) fn choice(
             }
             if beat.is_some_and(|b| bytes >= b) {
                 break;
+            }
+            // past the cheap first rank, the ranks the spectrum allows
+            if at == 1 && !highest_first {
+                let rest = floor_out(&upwards[1..], &mut run)?;
+                upwards.truncate(1);
+                upwards.extend(rest);
             }
         }
         return Ok(run);
@@ -171,10 +218,27 @@ pub(super) fn unmet(tucker: Error, goal: Target, b: &Run) -> Error {
         })
         .collect::<Vec<_>>()
         .join(", ");
+    let name = b.method.name();
+    let mut said = Vec::new();
+    if !reached.is_empty() {
+        said.push(format!("{name} reached {reached}"));
+    }
+    if let Some(top) = b.ruled_out.iter().max_by_key(|r| r.rank) {
+        let ranks: Vec<String> = b.ruled_out.iter().map(|r| r.rank.to_string()).collect();
+        let floor = match goal {
+            Target::Psnr(_) => format!("PSNR at most {:.2} dB", top.psnr_at_most),
+            _ => format!("RMSE at least {:.4e}", top.rmse_at_least),
+        };
+        said.push(format!(
+            "{name}'s K = {} not fitted: a file of rank {} has {floor} (the data's spectrum)",
+            ranks.join(", "),
+            top.rank
+        ));
+    }
     match tucker {
-        Error::Option { option, reason } => Error::Option {
+        Error::Option { option, reason } if !said.is_empty() => Error::Option {
             option,
-            reason: format!("{reason}; {} reached {reached}", b.method.name()),
+            reason: format!("{reason}; {}", said.join("; ")),
         },
         other => other,
     }

@@ -26,6 +26,7 @@
 mod baseline;
 mod choose;
 mod exit;
+mod floors;
 mod judge;
 mod options;
 mod stage;
@@ -47,8 +48,8 @@ pub use choose::{Choice, choose};
 pub use exit::TARGET_EXIT_TERMS;
 use options::size_of;
 pub use options::{
-    BASELINE_RANKS, Methods, RANKS_BESIDE_TUCKER, RankTried, SearchStats, TARGET_MAX_DEGREE,
-    TARGET_MAX_TERMS, TARGET_TERMS, Target, TargetOptions,
+    BASELINE_RANKS, Methods, RANKS_BESIDE_TUCKER, RankRuledOut, RankTried, SearchStats,
+    TARGET_MAX_DEGREE, TARGET_MAX_TERMS, TARGET_TERMS, Target, TargetOptions,
 };
 
 /// Why a search chose the method it did.
@@ -207,14 +208,14 @@ fn search_steps(
                 size_target,
             };
             stats.add_tucker(&run.stats);
-            stats.add_baseline(b.passes, b.bytes_read, b.tried);
+            stats.add_baseline(b.passes, b.bytes_read, (b.tried, b.ruled_out));
             (m.into(), why)
         }
         (Some(Ok(run)), baseline) => {
             let why = match baseline {
                 Some(b) => {
                     let why = Why::TuckerBetter { baseline: b.method };
-                    stats.add_baseline(b.passes, b.bytes_read, b.tried);
+                    stats.add_baseline(b.passes, b.bytes_read, (b.tried, b.ruled_out));
                     why
                 }
                 None => Why::Alone,
@@ -229,6 +230,7 @@ fn search_steps(
                 passes,
                 bytes_read,
                 tried,
+                ruled_out,
                 ..
             }),
         ) => {
@@ -236,7 +238,7 @@ fn search_steps(
                 Some(_) => Why::NoTucker { size_target },
                 None => Why::Alone,
             };
-            stats.add_baseline(passes, bytes_read, tried);
+            stats.add_baseline(passes, bytes_read, (tried, ruled_out));
             (m.into(), why)
         }
         (Some(Err(e)), Some(b)) => return Err(baseline::unmet(e, goal, &b)),

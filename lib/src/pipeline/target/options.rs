@@ -212,6 +212,9 @@ pub struct SearchStats {
     pub exit_fits: usize,
     /// The baseline's ranks fitted, with their RMSE and bytes.
     pub ranks_tried: Vec<RankTried>,
+    /// The baseline's ranks not fitted: the data's spectrum says no file
+    /// of that rank meets the target.
+    pub ranks_ruled_out: Vec<RankRuledOut>,
 }
 
 impl SearchStats {
@@ -226,10 +229,16 @@ impl SearchStats {
         self.exit_fits = t.exit_fits;
     }
 
-    pub(super) fn add_baseline(&mut self, passes: usize, bytes_read: u64, tried: Vec<RankTried>) {
+    pub(super) fn add_baseline(
+        &mut self,
+        passes: usize,
+        bytes_read: u64,
+        (tried, ruled_out): (Vec<RankTried>, Vec<RankRuledOut>),
+    ) {
         self.passes += passes;
         self.bytes_read += bytes_read;
         self.ranks_tried = tried;
+        self.ranks_ruled_out = ruled_out;
     }
 }
 
@@ -237,6 +246,16 @@ impl SearchStats {
 /// search writes nothing else).
 pub(super) fn size_of<M: Representation>(spill: &Path, model: &M) -> Result<u64> {
     model.encoded_len().map_err(|e| Error::io(spill, e))
+}
+
+/// A rank a search did not fit: the least RMSE (and the most PSNR) any
+/// file of that rank can have, from the data's spectrum, misses the target.
+#[derive(Clone, Debug, Serialize)]
+pub struct RankRuledOut {
+    #[serde(rename = "K")]
+    pub rank: usize,
+    pub rmse_at_least: f64,
+    pub psnr_at_most: f64,
 }
 
 /// One rank a search fitted: its RMSE and its file's bytes.

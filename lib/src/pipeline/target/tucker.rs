@@ -106,6 +106,7 @@ pub(super) fn choice(
             measured: chosen.measured,
             exit_fits: chosen.exit_fits,
             ranks_tried: Vec::new(),
+            ranks_ruled_out: Vec::new(),
         },
     })
 }
