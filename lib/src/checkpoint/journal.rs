@@ -96,10 +96,11 @@ impl Journal {
     }
 
     /// The step `key`: read back if the journal holds it (`load` of its
-    /// small values and bytes, or why they are not this step's), else done (`run`, which also says the
-    /// passes over the data and bytes it read) and recorded (`save`: its
-    /// small values and bytes), after which a stop request ends the run
-    /// with [`Error::Interrupted`], the step kept.
+    /// small values and bytes, or why they are not this step's), else done
+    /// (`run`, which also says the passes over the data and bytes it read)
+    /// and recorded (`save`: its small values and bytes), after which a
+    /// stop request ends the run with [`Error::Interrupted`], the step
+    /// kept.
     pub fn step<T>(
         &self,
         key: &str,
@@ -112,8 +113,8 @@ impl Journal {
         if let Some(done) = self.steps.borrow().get(at) {
             if done.key != key {
                 return Err(self.invalid(format!(
-                    "step {} of the search was '{}', this run's is '{key}' \
-                     (the checkpoint is another search's)",
+                    "step {} of the run was '{}', this run's is '{key}' \
+                     (the checkpoint is another run's)",
                     at + 1,
                     done.key
                 )));
@@ -165,6 +166,12 @@ impl Journal {
     /// after the last step that watches no stop request of its own).
     pub fn stop_requested(&self) -> Result<()> {
         self.saved(self.inner().interrupted())
+    }
+
+    /// Whether a stop was requested (SIGINT, SIGTERM): a run that fails
+    /// after one keeps its journal for `--resume`.
+    pub fn stop_was_requested(&self) -> bool {
+        self.ckpt.stop.load(std::sync::atomic::Ordering::SeqCst)
     }
 
     /// Removes the journal's checkpoint (the run succeeded).

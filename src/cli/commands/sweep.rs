@@ -42,6 +42,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         exact: true,
     };
     let journal = journal(a, dir, &data, &opts)?;
+    let _journal_goes = RemovedUnlessStopped(&journal);
     // every file or none: staged until the report is written
     let batch = sssfactor::output::Batch::open()?;
     pipeline::sweep::remove_stale_spill_dirs(&files[0])?;
@@ -166,6 +167,19 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
     journal.remove()?;
     emit(&summary, a.json)?;
     Ok(())
+}
+
+/// Removes a journal when it is dropped, unless a stop was requested: a
+/// sweep that failed (an error, not an interruption) would fail again,
+/// and one that succeeded has removed it already.
+struct RemovedUnlessStopped<'a>(&'a Journal);
+
+impl Drop for RemovedUnlessStopped<'_> {
+    fn drop(&mut self) {
+        if !self.0.stop_was_requested() {
+            let _ = self.0.remove();
+        }
+    }
 }
 
 /// The sweep's journal (DIR/sweep.ckpt: its quantized fits, read back on
