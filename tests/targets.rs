@@ -195,15 +195,7 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
         said.contains(needle) && !said.contains("nmf reached"),
         "{said}"
     );
-    let most: f64 = said
-        .split(needle)
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let most = number_after(&said, needle);
     let fitted = ok(&run(&[
         "compress",
         &data,
@@ -461,15 +453,7 @@ fn targets_choose_between_tucker_and_nmf_by_the_file_they_make() {
     let said = String::from_utf8_lossy(&out.stderr);
     let needle = "nmf's K = 2 not fitted: a file of rank 2 has RMSE at least ";
     assert!(said.contains(needle), "{said}");
-    let least: f64 = said
-        .split(needle)
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let least = number_after(&said, needle);
     let fitted = ok(&run(&[
         "compress",
         &data,
@@ -599,4 +583,13 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
             "--max-bytes {max}: RMSE {got}, the grid reaches {best} within it"
         );
     }
+}
+
+/// The number right after `needle` in `text`.
+fn number_after(text: &str, needle: &str) -> f64 {
+    let after = text
+        .split(needle)
+        .nth(1)
+        .unwrap_or_else(|| panic!("{needle} not in {text}"));
+    after.split(' ').next().unwrap().parse().unwrap()
 }
