@@ -311,3 +311,50 @@ fn exit_terms_render_veins_sharper_under_the_spot_light() {
         "exit terms: spot render {exit:.2} dB against {plain:.2} dB without"
     );
 }
+
+/// A file whose shared steps sit on their floors (one ill-conditioned row
+/// with colour coefficients in the thousands holds the β step) still
+/// quantizes: its rows are held tighter in the next pass, not the whole
+/// file given up to f32 sections. Measured from the decoded arrays.
+#[test]
+fn an_ill_conditioned_row_does_not_send_the_file_to_f32_sections() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("v.npy");
+    simulate("veined-marble", &s(&data), 64, 21);
+    let p = pair(
+        tmp.path(),
+        "p7",
+        &data,
+        &["-T", "25", "-P", "7", "--exit-terms", "0"],
+    );
+    let header = AnyModel::open(&p.quantized).unwrap().header().clone();
+    assert!(header.quantization.is_some(), "written with f32 sections");
+    let (q, f) = (file_len(&p.quantized), file_len(&p.f32));
+    assert!(q * 3 < f * 2, "{q} bytes quantized against {f} as f32");
+    let a = added(&p, &data);
+    assert!(a <= DOCUMENTED_BUDGET, "quantizing added {:.2}%", a * 100.0);
+    // and each row within its own bound: 1 + 8 × budget at most of its
+    // unquantized error (the f32 file's), or of its share of the floor
+    let (sq, norm) = row_errors(&p.quantized, &data, p.len);
+    let (sf, _) = row_errors(&p.f32, &data, p.len);
+    let median = {
+        let mut rel: Vec<f64> = sf
+            .iter()
+            .zip(&norm)
+            .map(|(e, n)| e / n.max(1e-300))
+            .collect();
+        rel.sort_by(f64::total_cmp);
+        rel[rel.len() / 2]
+    };
+    for (i, ((q, f), n)) in sq.iter().zip(&sf).zip(&norm).enumerate() {
+        let own = f.max(median / 16.0 * n) + n * 2f64.powi(-40);
+        assert!(
+            *q <= f + 8.0 * DOCUMENTED_BUDGET * own * 1.01,
+            "row {i}: {q} against {f}"
+        );
+    }
+}
+
+fn file_len(p: &Path) -> u64 {
+    std::fs::metadata(p).unwrap().len()
+}

@@ -375,7 +375,7 @@ impl FitPass<'_> {
         let sse0 = misfit * max * max;
         let sumsq: f64 = raw.iter().map(|&v| (v as f64).powi(2)).sum();
         let own = sse0.max(q.steps.row_relative_floor * sumsq) + sumsq * FLOOR;
-        let bound = sse0 + ROW_SLACK * self.budget * own;
+        let bound = sse0 + q.steps.row_slack * self.budget * own;
         let mut row = out;
         let sse = self.quantize_row_at(0, raw, align, f_row, m, q, w, &mut row, true)?;
         if sse <= bound {

@@ -29,10 +29,22 @@ pub struct Steps {
     /// priced as if each were the file (see `fit_pass::ROW_SLACK`).
     #[serde(default)]
     pub row_relative_floor: f64,
+    /// How many times the budget a row may add to its own error before its
+    /// steps are made finer (`fit_rows::ROW_SLACK` at first, a quarter of
+    /// it each finer attempt: where the shared steps sit on their floors,
+    /// the rows' own steps are what can still bring the file within its
+    /// budget).
+    #[serde(default = "first_slack")]
+    pub row_slack: f64,
+}
+
+fn first_slack() -> f64 {
+    super::fit_rows::ROW_SLACK
 }
 
 impl Steps {
-    /// The steps half as large (a quarter of the added error), floors kept.
+    /// The steps half as large (a quarter of the added error), floors kept,
+    /// and the rows held to a quarter of their slack.
     pub fn finer(&self) -> Steps {
         let mut s = self.clone();
         s.f = (s.f / 2.0).max(s.f_floor);
@@ -41,6 +53,7 @@ impl Steps {
             *h = (*h / 2.0).max(*floor);
         }
         s.precision_limited = s.at_floors();
+        s.row_slack /= 4.0;
         s
     }
 
