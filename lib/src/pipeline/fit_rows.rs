@@ -324,7 +324,8 @@ impl FitPass<'_> {
     /// unquantized has squared error sse0 (from that fit's least-squares
     /// residual, [`RowFitter::fit`]: the error of its f32 coefficients,
     /// exactly, so the unquantized row is never reconstructed), and the
-    /// quantized row may add at most [`ROW_SLACK`] × `budget` × (sse0 +
+    /// quantized row may add at most `Steps::row_slack` ([`ROW_SLACK`](super::steps::ROW_SLACK) in
+    /// a first pass) × `budget` × (sse0 +
     /// the f32 rounding floor of its values, [`FLOOR`]; and at least a
     /// sixteenth of the sample's median relative error,
     /// `Steps::row_relative_floor`). Where the
@@ -526,17 +527,6 @@ impl FitPass<'_> {
             .sum())
     }
 }
-
-/// How many times the budget one row may add of its own error: its RMSE
-/// then stays within sqrt(1 + 8 · budget) of its unquantized fit's (1.08×
-/// at the default 2%). Rows' added errors scatter about the file's, so a
-/// bound at the budget itself would give a third of a file's rows finer
-/// steps (the chessboard4 preset's file grew by 15%, at 8 by 4%); the
-/// file's own total is held to the budget by the pass's measurement, and
-/// the per-row bound is there for the rows the file's steps would ruin
-/// (dim rows of data spanning 1e-30 to 1e30 keep their per-row error
-/// within 1.04× of the f32 file's on average).
-pub(super) const ROW_SLACK: f64 = 8.0;
 
 /// The f32 rounding floor of a row's values, as a fraction of their sum
 /// of squares: 2^-46 (each f32 value is within 2^-24 of its own

@@ -276,7 +276,7 @@ pub(super) fn choose(
             precision_limited: false,
             sample_rows: count,
             row_relative_floor,
-            row_slack: super::fit_rows::ROW_SLACK,
+            row_slack: super::steps::ROW_SLACK,
         };
         s.precision_limited = s.at_floors();
         s

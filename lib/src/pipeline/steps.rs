@@ -26,11 +26,11 @@ pub struct Steps {
     /// The least relative error (squared error over sum of squares) a
     /// row's own bound is measured against: a sixteenth of the sample's
     /// median, so that rows fitted far better than the rest are not
-    /// priced as if each were the file (see `fit_pass::ROW_SLACK`).
+    /// priced as if each were the file (see [`ROW_SLACK`]).
     #[serde(default)]
     pub row_relative_floor: f64,
     /// How many times the budget a row may add to its own error before its
-    /// steps are made finer (`fit_rows::ROW_SLACK` at first, a quarter of
+    /// steps are made finer ([`ROW_SLACK`] at first, a quarter of
     /// it each finer attempt: where the shared steps sit on their floors,
     /// the rows' own steps are what can still bring the file within its
     /// budget).
@@ -39,8 +39,19 @@ pub struct Steps {
 }
 
 fn first_slack() -> f64 {
-    super::fit_rows::ROW_SLACK
+    ROW_SLACK
 }
+
+/// How many times the budget one row may add of its own error: its RMSE
+/// then stays within sqrt(1 + 8 · budget) of its unquantized fit's (1.08×
+/// at the default 2%). Rows' added errors scatter about the file's, so a
+/// bound at the budget itself would give a third of a file's rows finer
+/// steps (the chessboard4 preset's file grew by 15%, at 8 by 4%); the
+/// file's own total is held to the budget by the pass's measurement, and
+/// the per-row bound is there for the rows the file's steps would ruin
+/// (dim rows of data spanning 1e-30 to 1e30 keep their per-row error
+/// within 1.04× of the f32 file's on average).
+pub(super) const ROW_SLACK: f64 = 8.0;
 
 impl Steps {
     /// The steps half as large (a quarter of the added error), floors kept,

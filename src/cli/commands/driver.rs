@@ -110,20 +110,7 @@ pub(super) fn run<F: CheckpointedFit>(
 ) -> Result<Option<Written<F::Model, F::Stats>>> {
     let paths = &job.paths;
     let early = paths.checkpoint.clone();
-    if paths.checkpointing && early.exists() && !sssfactor::checkpoint::is_checkpoint(&early) {
-        return Err(Error::Option {
-            option: Setting::Caller("--checkpoint"),
-            reason: format!(
-                "{} exists and is not a checkpoint; it is never resumed, \
-                 replaced or removed, --force or not: choose another --checkpoint path",
-                early.display()
-            ),
-        });
-    }
-    // a live run's checkpoint is neither resumed, removed nor replaced
-    if paths.checkpointing && sssfactor::checkpoint::in_use(&early) {
-        return Err(Error::CheckpointInUse { path: early });
-    }
+    checkpoint_is_ours(job)?;
     if job.resume && !job.force && paths.output.exists() && early.exists() {
         finish_completed(job, fit, &early)?;
         return Ok(None);
@@ -165,6 +152,31 @@ pub(super) fn run<F: CheckpointedFit>(
             Err(e)
         }
     }
+}
+
+/// Refuses a file at the checkpoint's path that is not a checkpoint (the
+/// user's: never resumed, replaced or removed) and a checkpoint a live run
+/// is writing.
+pub(super) fn checkpoint_is_ours(job: &Job) -> Result<()> {
+    let paths = &job.paths;
+    let early = &paths.checkpoint;
+    if paths.checkpointing && early.exists() && !sssfactor::checkpoint::is_checkpoint(early) {
+        return Err(Error::Option {
+            option: Setting::Caller("--checkpoint"),
+            reason: format!(
+                "{} exists and is not a checkpoint; it is never resumed, \
+                 replaced or removed, --force or not: choose another --checkpoint path",
+                early.display()
+            ),
+        });
+    }
+    // a live run's checkpoint is neither resumed, removed nor replaced
+    if paths.checkpointing && sssfactor::checkpoint::in_use(early) {
+        return Err(Error::CheckpointInUse {
+            path: early.clone(),
+        });
+    }
+    Ok(())
 }
 
 /// The part of [`run`] after the capture's conversion.

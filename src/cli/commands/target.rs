@@ -17,7 +17,7 @@ use crate::cli::bars::rows_bar;
 use sssfactor::budget::human;
 use sssfactor::checkpoint::journal::Journal;
 use sssfactor::dataset::RowSource;
-use sssfactor::error::{Error, Result, Setting};
+use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Representation};
 use sssfactor::pipeline::target::{self, RankRuledOut, RankTried, Target, TargetOptions};
 use sssfactor::render::measure;
@@ -33,21 +33,7 @@ pub(super) fn compress_to_target(job: &Job, opts: &TargetOptions) -> Result<()> 
     let start = Instant::now();
     let paths = &job.paths;
     let early = &paths.checkpoint;
-    if paths.checkpointing && early.exists() && !sssfactor::checkpoint::is_checkpoint(early) {
-        return Err(Error::Option {
-            option: Setting::Caller("--checkpoint"),
-            reason: format!(
-                "{} exists and is not a checkpoint; it is never resumed, \
-                 replaced or removed, --force or not: choose another --checkpoint path",
-                early.display()
-            ),
-        });
-    }
-    if paths.checkpointing && sssfactor::checkpoint::in_use(early) {
-        return Err(Error::CheckpointInUse {
-            path: early.clone(),
-        });
-    }
+    driver::checkpoint_is_ours(job)?;
     if job.resume && !job.force && paths.output.exists() && early.exists() {
         return finish_completed(job, opts);
     }
