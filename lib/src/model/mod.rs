@@ -222,7 +222,7 @@ impl Model {
 
     /// Serializes the model (the bytes of its `.sssf` file) to `w`.
     pub fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
-        let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
+        let header_json = serde_json::to_vec(&self.header).expect("headers serialize");
         if let Some(codes) = &self.codes {
             let sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
             return file::write_container(w, file::MAJOR_QUANTIZED, &header_json, sections);

@@ -175,7 +175,7 @@ impl Representation for NmfModel {
         &self.section_sizes
     }
     fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
-        let header_json = serde_json::to_vec_pretty(&self.header).expect("headers serialize");
+        let header_json = serde_json::to_vec(&self.header).expect("headers serialize");
         crate::container::write_container(w, self.major(), &header_json, self.sections())
     }
     /// O(K) per row: the window sums of the terms are precomputed.
