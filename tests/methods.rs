@@ -129,22 +129,27 @@ fn compare_methods_reports_every_method() {
     let tmp = tempfile::tempdir().unwrap();
     let data = dataset(tmp.path(), "chessboard4");
     let out = tmp.path().join("cmp");
-    let summary = ok(&run(&[
-        "compare-methods",
-        &data,
-        "-o",
-        &s(&out),
-        "--json",
-        "-q",
-        "-T",
-        "1,2,4",
-        "-P",
-        "2",
-        "--ranks",
-        "1,2,4",
-        "--repeats",
-        "1",
-    ]));
+    let (out_s, plain_s) = (s(&out), s(&tmp.path().join("plain")));
+    let args = |dir: &str| {
+        let grid = [
+            "-T",
+            "1,2,4",
+            "-P",
+            "2",
+            "--ranks",
+            "1,2,4",
+            "--repeats",
+            "1",
+            "-q",
+        ];
+        let mut a = vec!["compare-methods", &data, "-o", dir];
+        a.extend(grid);
+        a.iter().map(|x| x.to_string()).collect::<Vec<String>>()
+    };
+    let run_of = |a: Vec<String>| run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut json = args(&out_s);
+    json.push("--json".into());
+    let summary = ok(&run_of(json));
     let points = summary["points"].as_array().unwrap();
     // tucker's (T, P) twice: f32 and quantized (the default --quantize auto)
     assert_eq!(points.len(), 3 + 3 + 3 + 3);
@@ -228,21 +233,7 @@ fn compare_methods_reports_every_method() {
     let svg = std::fs::read_to_string(out.join("rmse_vs_bytes.svg")).unwrap();
     assert!(svg.contains("peers") && svg.contains("file size") && svg.contains(" KB"));
     // the terminal's summary is narrow, and its matched RMSE are the JSON's
-    let plain = run(&[
-        "compare-methods",
-        &data,
-        "-o",
-        &s(&tmp.path().join("plain")),
-        "-q",
-        "-T",
-        "1,2,4",
-        "-P",
-        "2",
-        "--ranks",
-        "1,2,4",
-        "--repeats",
-        "1",
-    ]);
+    let plain = run_of(args(&plain_s));
     ok(&plain);
     let text = String::from_utf8_lossy(&plain.stdout);
     let widest = text.lines().map(|l| l.chars().count()).max().unwrap();

@@ -9,19 +9,8 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Output;
 
-use common::cli::{finish, held, run, s, send};
-
-fn ok(out: &Output) -> &Output {
-    assert!(
-        out.status.success(),
-        "failed ({:?}): {}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use common::cli::{finish, held, ok, run, s, send};
 
 struct Setup {
     _tmp: tempfile::TempDir,
@@ -48,7 +37,7 @@ impl Setup {
         let out = setup.out("reference.sssf");
         let mut args = setup.args(&out);
         args.push("--json");
-        let summary: serde_json::Value = serde_json::from_slice(&ok(&run(&args)).stdout).unwrap();
+        let summary = ok(&run(&args));
         assert!(
             summary["exit_term_fits"].as_u64().unwrap() >= 8
                 && !summary["ranks_tried"].as_array().unwrap().is_empty(),
@@ -183,7 +172,9 @@ fn sigkill_at_any_moment_resumes_to_the_same_bytes() {
     assert!(std::fs::read(&out).unwrap() == setup.reference);
     let mut args = setup.args(&out);
     args.push("--resume");
-    let said = ok(&run(&args)).stdout.clone();
+    let done = run(&args);
+    ok(&done);
+    let said = done.stdout;
     assert!(
         String::from_utf8_lossy(&said).contains("is complete"),
         "{}",

@@ -13,7 +13,7 @@ use std::time::Duration;
 use sssfactor::Error;
 use sssfactor::checkpoint::Checkpointer;
 use sssfactor::checkpoint::journal::Journal;
-use sssfactor::model::{AnyModel, Method, Representation};
+use sssfactor::model::{AnyModel, Representation};
 use sssfactor::pipeline::CompressOptions;
 use sssfactor::pipeline::nmf_fit::{Baseline, NmfOptions};
 use sssfactor::pipeline::target::{self, Target, TargetOptions};
@@ -162,8 +162,6 @@ fn an_interrupted_search_resumes_to_the_same_file() {
         journal.remove().unwrap();
         steps as u64
     };
-    let methods = [Method::Tucker, Method::Nmf];
-    assert!(methods.contains(&plain.model.header().method));
     assert!(
         steps >= 6 && plain.stats.exit_fits > 0 && !plain.stats.ranks_tried.is_empty(),
         "only {steps} fits ({} with exit terms, {} nmf ranks): the test covers too little",

@@ -196,18 +196,7 @@ fn unreachable_targets_are_refused_naming_the_option_writing_nothing() {
         "{said}"
     );
     let most = number_after(&said, needle);
-    let fitted = ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &s(&tmp.path().join("k2.sssf")),
-        "--method",
-        "nmf",
-        "-T",
-        "2",
-        "--json",
-        "-q",
-    ]));
+    let fitted = nmf_rank_2(&data, &tmp.path().join("k2.sssf"));
     let psnr = fitted["psnr"].as_f64().unwrap();
     assert!(
         psnr <= most + 0.005,
@@ -454,18 +443,7 @@ fn targets_choose_between_tucker_and_nmf_by_the_file_they_make() {
     let needle = "nmf's K = 2 not fitted: a file of rank 2 has RMSE at least ";
     assert!(said.contains(needle), "{said}");
     let least = number_after(&said, needle);
-    let fitted = ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &s(&file("k2.sssf")),
-        "--method",
-        "nmf",
-        "-T",
-        "2",
-        "--json",
-        "-q",
-    ]));
+    let fitted = nmf_rank_2(&data, &file("k2.sssf"));
     let rmse = fitted["rmse"].as_f64().unwrap();
     assert!(
         rmse >= least * (1.0 - 1e-4),
@@ -592,4 +570,20 @@ fn number_after(text: &str, needle: &str) -> f64 {
         .nth(1)
         .unwrap_or_else(|| panic!("{needle} not in {text}"));
     after.split(' ').next().unwrap().parse().unwrap()
+}
+
+/// `compress DATA -o OUT --method nmf -T 2`: its JSON summary.
+fn nmf_rank_2(data: &str, out: &Path) -> serde_json::Value {
+    ok(&run(&[
+        "compress",
+        data,
+        "-o",
+        &s(out),
+        "--method",
+        "nmf",
+        "-T",
+        "2",
+        "--json",
+        "-q",
+    ]))
 }

@@ -249,6 +249,21 @@ pub(super) fn same_content(data: &dyn RowSource, resume: &Resume, checkpoint: &P
 /// the stale checkpoint goes. Otherwise the output is another run's, not
 /// overwritten without --force.
 fn finish_completed(job: &Job, fit: &impl CheckpointedFit, checkpoint: &Path) -> Result<()> {
+    finish_completed_if(job, checkpoint, |model, saved, data| {
+        let now = completed_identity(job, fit.identity(data), None)?;
+        Ok(now.made(model.header()) && now.same_run_but_mtime(saved))
+    })
+}
+
+/// [`finish_completed`]'s mechanism, for any run that checkpoints: the
+/// output, the checkpoint's saved identity and the input opened, `is_ours`
+/// says whether the output is this run's; if so the checkpoint goes and
+/// the run is said complete, else the output is another run's.
+pub(super) fn finish_completed_if(
+    job: &Job,
+    checkpoint: &Path,
+    is_ours: impl FnOnce(&AnyModel, &serde_json::Value, &ZeroNonFinite<'static>) -> Result<bool>,
+) -> Result<()> {
     let output = &job.paths.output;
     let exists = || {
         Error::io(
@@ -270,8 +285,7 @@ fn finish_completed(job: &Job, fit: &impl CheckpointedFit, checkpoint: &Path) ->
     ) else {
         return Err(exists());
     };
-    let now = completed_identity(job, fit.identity(&data), None)?;
-    if !(now.made(model.header()) && now.same_run_but_mtime(&saved["identity"])) {
+    if !is_ours(&model, &saved["identity"], &data)? {
         return Err(exists());
     }
     sssfactor::output::remove_stale_temps(checkpoint)?;

@@ -83,39 +83,11 @@ fn identity(
 /// the run is done and the checkpoint goes; otherwise the output is
 /// another run's, not overwritten without --force.
 fn finish_completed(job: &Job, opts: &TargetOptions) -> Result<()> {
-    let (output, checkpoint) = (&job.paths.output, &job.paths.checkpoint);
-    let exists = || {
-        Error::io(
-            output,
-            std::io::Error::new(
-                std::io::ErrorKind::AlreadyExists,
-                "already exists (pass --force to overwrite)",
-            ),
-        )
-    };
-    if job.is_capture() {
-        return Err(exists());
-    }
-    let (Ok(saved), Ok(data), Ok(_)) = (
-        sssfactor::checkpoint::read_header(checkpoint),
-        super::files::open_input(&job.input, &job.layout),
-        sssfactor::model::AnyModel::open(output),
-    ) else {
-        return Err(exists());
-    };
-    let mut now = identity(job, opts, &data, None)?;
-    now["reading"]["mtime_ns"] = saved["identity"]["reading"]["mtime_ns"].clone();
-    if now != saved["identity"] {
-        return Err(exists());
-    }
-    sssfactor::output::remove_stale_temps(checkpoint)?;
-    std::fs::remove_file(checkpoint).map_err(|e| Error::io(checkpoint, e))?;
-    super::summary::outln!(
-        "{} is complete: the interrupted run finished writing it; removed its checkpoint {}",
-        output.display(),
-        checkpoint.display()
-    )?;
-    Ok(())
+    driver::finish_completed_if(job, &job.paths.checkpoint, |_, saved, data| {
+        let mut now = identity(job, opts, data, None)?;
+        now["reading"]["mtime_ns"] = saved["reading"]["mtime_ns"].clone();
+        Ok(now == *saved)
+    })
 }
 
 /// The body of [`compress_to_target`], on an opened input.
