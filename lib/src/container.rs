@@ -101,6 +101,27 @@ impl Section<'_> {
     }
 }
 
+/// A section's stored bytes: `raw` compressed as `codec` says.
+fn stored(codec: u8, elem: ElemType, raw: &[u8]) -> std::io::Result<Vec<u8>> {
+    match codec {
+        CODEC_ZSTD => zstd::bulk::compress(raw, 9),
+        _ => zstd::bulk::compress(&shuffle(raw, elem.size()), 9),
+    }
+}
+
+/// The bytes a section of `elem` values whose little-endian bytes are
+/// `raw` takes in a file that [`write_container`] writes (its table entry
+/// aside).
+pub fn stored_len(elem: ElemType, raw: &[u8]) -> std::io::Result<u64> {
+    let section = Section {
+        name: "",
+        elem,
+        filter: 0,
+        raw: Box::new(Vec::new),
+    };
+    Ok(stored(section.codec(), elem, raw)?.len() as u64)
+}
+
 fn shuffle(raw: &[u8], size: usize) -> Vec<u8> {
     let n = raw.len() / size;
     let mut out = vec![0u8; raw.len()];
@@ -188,10 +209,7 @@ pub fn write_container(
     for s in sections {
         let codec = s.codec();
         let raw = (s.raw)();
-        let bytes = match codec {
-            CODEC_ZSTD => zstd::bulk::compress(&raw, 9)?,
-            _ => zstd::bulk::compress(&shuffle(&raw, s.elem.size()), 9)?,
-        };
+        let bytes = stored(codec, s.elem, &raw)?;
         entries.push(Entry {
             name: s.name,
             elem: s.elem,

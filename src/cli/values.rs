@@ -10,6 +10,7 @@ use clap::builder::{EnumValueParser, TypedValueParser};
 use sssfactor::capture::OnBadImage;
 use sssfactor::dataset::Layout;
 use sssfactor::model::Method;
+use sssfactor::pipeline::sweep::SampleRows;
 use sssfactor::preprocess::ShiftMode;
 use sssfactor::solve::Solver;
 use sssfactor::synth::Pattern;
@@ -279,6 +280,21 @@ pub fn at_least_one(text: &str) -> Result<usize, String> {
         Ok(0) => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
         Err(_) => Err(format!("'{text}' is not a whole number")),
+    }
+}
+
+/// The rows a target run's sweep measures: auto, all, or a stride.
+pub fn sweep_rows(text: &str) -> Result<SampleRows, String> {
+    match text.trim() {
+        "auto" => Ok(SampleRows::Auto),
+        "all" => Ok(SampleRows::Every),
+        s => match at_least_one(s) {
+            Ok(1) => Ok(SampleRows::Every),
+            Ok(n) => Ok(SampleRows::Stride(n)),
+            Err(_) => Err(format!(
+                "'{text}': auto, all, or N (one row in every N), e.g. 8"
+            )),
+        },
     }
 }
 

@@ -8,10 +8,11 @@ use clap::Args;
 
 use crate::cli::values::{
     MethodArg, Quantize, at_least_one, finite, finite_positive, html_out, lib_enum, npy_out,
-    quantize, seconds, size, sssf_out,
+    quantize, seconds, size, sssf_out, sweep_rows,
 };
 
 use sssfactor::model::Method;
+use sssfactor::pipeline::sweep::SampleRows;
 
 use super::common::*;
 
@@ -85,6 +86,20 @@ pub struct CompressArgs {
         requires = "target_render_psnr"
     )]
     pub scene: Option<PathBuf>,
+    /// The rows a --target-* run measures every (T, P) on before it fits
+    /// its choice exactly: `auto` (about 8192 rows drawn evenly, on
+    /// datasets of 32768 rows or more; every row on smaller ones), `all`,
+    /// or N (one row drawn from every N). Quantized files and RMSE, PSNR
+    /// and size targets only: an f32 file or a render target measures
+    /// every row.
+    #[arg(
+        help_heading = "Choosing T, P and S for a target",
+        long,
+        value_name = "ROWS",
+        default_value = "auto",
+        value_parser = sweep_rows
+    )]
+    pub sweep_rows: SampleRows,
     #[command(flatten, next_help_heading = "Input")]
     pub input_layout: InputLayout,
     #[command(flatten, next_help_heading = "Input")]

@@ -21,7 +21,7 @@ use sssfactor::checkpoint::journal::Journal;
 use sssfactor::dataset::{RowSource, Shape};
 use sssfactor::error::{Error, Result};
 use sssfactor::model::Model;
-use sssfactor::pipeline::sweep::{SweepOptions, Timing};
+use sssfactor::pipeline::sweep::{SampleRows, SweepOptions, Timing};
 use sssfactor::pipeline::sweep_report::{self, QuantizedFront, RankedPoint};
 use sssfactor::pipeline::{self};
 use sssfactor::render::image::FloatImage;
@@ -40,6 +40,7 @@ pub(super) fn sweep(a: &SweepArgs, quiet: bool) -> Result<()> {
         degrees: a.degrees.clone(),
         compress: copts.clone(),
         exact: true,
+        rows: SampleRows::Every,
     };
     let journal = journal(a, dir, &data, &opts)?;
     let _journal_goes = RemovedUnlessStopped(&journal);

@@ -156,6 +156,10 @@ fn target_run(
         exit_terms: h.exit_terms,
         solver_seconds: stats.solver_seconds,
         sweep_seconds: stats.sweep_seconds,
+        sweep_rows: stats.sweep_rows,
+        choice_seconds: stats.choice_seconds,
+        exit_seconds: stats.exit_seconds,
+        baseline_seconds: stats.baseline_seconds,
         spot_psnr,
         render,
         target: TargetValue {
@@ -210,6 +214,13 @@ struct TargetSummary<'a> {
     exit_terms: usize,
     solver_seconds: f64,
     sweep_seconds: f64,
+    /// Rows the sweep measured each candidate on (`--sweep-rows`).
+    sweep_rows: usize,
+    /// Seconds of the tucker choice's own fits, of the fits with exit
+    /// terms, and of the baseline's ranks.
+    choice_seconds: f64,
+    exit_seconds: f64,
+    baseline_seconds: f64,
     throughput_gb_s: f64,
     target: TargetValue,
     candidates: usize,

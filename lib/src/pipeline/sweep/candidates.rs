@@ -41,11 +41,39 @@ impl Sweep {
     }
 
     /// The fit statistics of candidate `i`, as `eval` of its file reports
-    /// them (exact sweeps; otherwise up to rounding, and `max_abs_err` is 0).
+    /// them (exact sweeps; otherwise up to rounding, and `max_abs_err` is 0;
+    /// for a sample of rows, estimated: see [`Self::rmse_within`]).
     pub fn fit(&self, i: usize) -> crate::model::FitStats {
         self.candidates[i]
             .errors
             .stats(self.entries, self.zero_rows)
+    }
+
+    /// The rows the candidates were measured on.
+    pub fn sample(&self) -> super::RowSample {
+        self.sample
+    }
+
+    /// Candidate `i`'s RMSE, `z` standard errors of its estimate below and
+    /// above it (the RMSE itself twice where every row was measured). The
+    /// standard error is that of a simple random sample of the drawn rows,
+    /// sqrt(Σ w² × their errors' variance), which a stratified sample's
+    /// does not exceed where neighbouring rows' errors are alike.
+    pub fn rmse_within(&self, i: usize, z: f64) -> (f64, f64) {
+        let cand = &self.candidates[i];
+        let sse = cand.errors.sse;
+        let spread = match self.sample.is_all() {
+            true => 0.0,
+            false => {
+                let n = self.sample.len().max(2) as f64;
+                let [s1, s2] = cand.moments;
+                let variance = ((s2 - s1 * s1 / n) / (n - 1.0)).max(0.0);
+                (self.weight_sq * variance).sqrt()
+            }
+        };
+        let entries = self.entries.max(1) as f64;
+        let rmse = |x: f64| (x.max(0.0) / entries).sqrt();
+        (rmse(sse - z * spread), rmse(sse + z * spread))
     }
 
     /// The solver's seconds a `compress -T T` would spend.
@@ -59,12 +87,31 @@ impl Sweep {
     }
 
     /// Candidate `i`'s model: the file `compress -T T -P P` would write
-    /// (its header's `passes` are this sweep's).
+    /// (its header's `passes` are this sweep's). A sweep of a sample of
+    /// rows has none (its candidates hold the drawn rows' coefficients).
     pub fn model(&self, i: usize) -> Result<Model> {
+        if !self.sample.is_all() {
+            return Err(Error::Mismatch {
+                what: "sweep",
+                left: format!("candidates measured on {} sample rows", self.sample.len()),
+                right: "a whole model needs every row's coefficients".into(),
+            });
+        }
+        self.assemble(i, None)
+    }
+
+    /// Candidate `i`'s model of the sweep's rows (every row), or for a
+    /// sample the first `first` rows of its size sample, as a dataset of
+    /// one row of lights.
+    fn assemble(&self, i: usize, first: Option<usize>) -> Result<Model> {
         let cand = &self.candidates[i];
         let (t, np) = (cand.terms, cand.degree + 1);
         let shape = self.header.shape();
-        let (n, k, c) = (shape.rows(), shape.offsets(), shape.channels());
+        let (k, c) = (shape.offsets(), shape.channels());
+        let n = match self.sample.is_all() {
+            true => shape.rows(),
+            false => self.drawn.len(),
+        };
         // candidate i's part of each chunk's record follows the parts of
         // the candidates before it
         let before: usize = self.candidates[..i].iter().map(|c| c.degree + 1).sum();
@@ -85,28 +132,35 @@ impl Sweep {
                 right: format!("{} expected", beta_bytes.len()),
             });
         }
-        let beta: Vec<f32> = beta_bytes
+        let rows = first.unwrap_or(n).min(n);
+        let beta: Vec<f32> = beta_bytes[..rows * c * np * 4]
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect();
         drop(beta_bytes);
-        let f: Vec<f32> = self
-            .f
-            .chunks_exact(self.t_max)
-            .flat_map(|row| row[..t].iter().copied())
+        let kept: Vec<usize> = match self.sample.is_all() {
+            true => (0..rows).collect(),
+            false => self.drawn[..rows].to_vec(),
+        };
+        let f: Vec<f32> = kept
+            .iter()
+            .flat_map(|&r| self.f[r * self.t_max..r * self.t_max + t].iter().copied())
             .collect();
-        let header = Header {
+        let mut header = Header {
             terms: t,
             degree: cand.degree,
             fit: self.fit(i),
             solver: truncated(&self.report, t),
             ..self.header.clone()
         };
+        if !self.sample.is_all() {
+            header.shape = [1, rows as u64, shape.kh, shape.kw, shape.c];
+        }
         Model::from_parts(
             header,
             Parts {
-                row_max: self.row_max.clone(),
-                row_shift: self.row_shift.clone(),
+                row_max: kept.iter().map(|&r| self.row_max[r]).collect(),
+                row_shift: kept.iter().map(|&r| self.row_shift[r]).collect(),
                 f,
                 g: self.g[..t].to_vec(),
                 h: self.h[..t * k].to_vec(),
@@ -222,16 +276,90 @@ impl Sweep {
     }
 
     /// The size of candidate `i`'s file (encoded once, then remembered).
+    /// For a sample of rows, estimated ([`Self::estimated_bytes`]).
     pub fn bytes(&self, i: usize) -> Result<u64> {
         if let Some(&b) = self.candidates[i].bytes.get() {
             return Ok(b);
         }
-        let b = self
-            .model(i)?
-            .encoded_len()
-            .map_err(|e| Error::io(&self.spill, e))?;
+        let encoded = |first: Option<usize>| -> Result<u64> {
+            self.assemble(i, first)?
+                .encoded_len()
+                .map_err(|e| Error::io(&self.spill, e))
+        };
+        let b = match self.sample.is_all() {
+            true => encoded(None)?,
+            false => self.estimated_bytes(i)?,
+        };
         let _ = self.candidates[i].bytes.set(b);
         Ok(b)
+    }
+
+    /// Candidate `i`'s size from a sample of rows: the file of the size
+    /// sample's rows (runs of consecutive rows), with its row maxima,
+    /// shifts and f replaced by every row's (known exactly), and its colour
+    /// coefficients by an estimate of every row's: the sample's, and their
+    /// first half's, extrapolated along the line through the two to every
+    /// row, then scaled by how far that same extrapolation of f is from f's
+    /// exact size (a sample sees less of what neighbouring rows share: on
+    /// the benchmark, twice the bytes per row in runs of 1024 rows and four
+    /// times in runs of 32, alike for f and the colour coefficients; so
+    /// scaled, the estimates of its 128 candidates are 0.89 to 1.04 times
+    /// their files).
+    fn estimated_bytes(&self, i: usize) -> Result<u64> {
+        let io = |e| Error::io(&self.spill, e);
+        let (t, np) = (self.candidates[i].terms, self.candidates[i].degree + 1);
+        let c = self.header.shape().channels();
+        let m = self.drawn.len();
+        let half = m / 2;
+        let sample = self.assemble(i, Some(m))?;
+        let file = sample.encoded_len().map_err(io)?;
+        let parts = sample.parts();
+        let f32s = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let shifts = |v: &[[u32; 2]]| -> Vec<u8> {
+            v.iter()
+                .flat_map(|s| s.iter().flat_map(|x| x.to_le_bytes()))
+                .collect()
+        };
+        let len = |elem, raw: &[u8]| crate::container::stored_len(elem, raw).map_err(io);
+        use crate::container::ElemType::{F32, U32};
+        // the line through the sample's first half and the whole sample
+        let rest = self.row_max.len().saturating_sub(m) as f64;
+        let extrapolated = |whole: u64, first: u64| {
+            whole as f64 + whole.saturating_sub(first) as f64 / (m - half).max(1) as f64 * rest
+        };
+        let f_sample = len(F32, &f32s(&parts.f))?;
+        let f_half = len(F32, &f32s(&parts.f[..half * t]))?;
+        let beta_sample = len(F32, &f32s(&parts.beta))?;
+        let beta_half = len(F32, &f32s(&parts.beta[..half * c * np]))?;
+        let rows_sample = len(F32, &f32s(&parts.row_max))? + len(U32, &shifts(&parts.row_shift))?;
+        let rows_exact = match self.exact_rows.get() {
+            Some(&b) => b,
+            None => {
+                let b = len(F32, &f32s(&self.row_max))? + len(U32, &shifts(&self.row_shift))?;
+                *self.exact_rows.get_or_init(|| b)
+            }
+        };
+        let f_exact = match self.exact_f[t].get() {
+            Some(&b) => b,
+            None => {
+                let f: Vec<f32> = self
+                    .f
+                    .chunks_exact(self.t_max)
+                    .flat_map(|row| row[..t].iter().copied())
+                    .collect();
+                let b = len(F32, &f32s(&f))?;
+                *self.exact_f[t].get_or_init(|| b)
+            }
+        };
+        let f_guess = extrapolated(f_sample, f_half);
+        let bias = match f_guess > 0.0 {
+            true => f_exact as f64 / f_guess,
+            false => 1.0,
+        };
+        let beta = extrapolated(beta_sample, beta_half) * bias;
+        let sample_rows = rows_sample + f_sample + beta_sample;
+        let whole = file.saturating_sub(sample_rows) as f64 + (rows_exact + f_exact) as f64 + beta;
+        Ok(whole.round() as u64)
     }
 
     /// Measures the sizes of `which` candidates, `parallel` at a time at

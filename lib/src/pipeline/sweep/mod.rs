@@ -41,6 +41,9 @@ use pass::{SweepChunk, SweepPass};
 
 mod candidates;
 mod pass;
+mod sample;
+
+pub use sample::{RowSample, SAMPLE_ROWS, SampleRows};
 
 /// What to sweep: every T of `terms` with every P of `degrees`; the rest
 /// of the options as for `compress` (their `terms` and `degree` are
@@ -56,6 +59,10 @@ pub struct SweepOptions {
     /// decoded values to f32, and no `max_abs_err`): the reconstruction is
     /// most of a candidate's cost, and a target run re-measures its choice.
     pub exact: bool,
+    /// The rows whose residuals estimate each candidate's error and whose
+    /// coefficients its size ([`SampleRows::Every`] where `exact`; a
+    /// sample's candidates have no whole model: see [`Sweep::model`]).
+    pub rows: SampleRows,
 }
 
 /// One (T, P) of a sweep: the keys of `sweep.csv` and `sweep.json`.
@@ -103,6 +110,9 @@ struct Candidate {
     terms: usize,
     degree: usize,
     errors: ErrorSums,
+    /// The drawn rows' squared errors: their sum and the sum of their
+    /// squares (a sample's spread; unused where every row is measured).
+    moments: [f64; 2],
     /// Seconds per row of compress's fitting work, and of decode's.
     fit_cost: f64,
     decode_cost: f64,
@@ -140,6 +150,15 @@ pub struct Sweep {
     /// The stop request the candidates' fits watch (see
     /// [`sweep_stopped_by`]).
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// The rows the candidates were measured on, and (for a sample) the
+    /// drawn rows in order with the sum of their squared weights.
+    sample: RowSample,
+    drawn: Vec<usize>,
+    weight_sq: f64,
+    /// For a sample's size estimates, the exact stored bytes of every
+    /// row's maxima and shifts, and of every row's f at each T.
+    exact_rows: OnceLock<u64>,
+    exact_f: Vec<OnceLock<u64>>,
 }
 
 /// Sorted, without repeats.
@@ -293,13 +312,24 @@ pub fn sweep_stopped_by(
     let solver_seconds = solve_start.elapsed().as_secs_f64();
 
     let pass_start = Instant::now();
-    progress.stage(&format!("sweep: {ncand} candidates"));
+    let sample = match opts.exact {
+        true => RowSample::all(n),
+        false => opts.rows.of(n),
+    };
+    match sample.is_all() {
+        true => progress.stage(&format!("sweep: {ncand} candidates")),
+        false => progress.stage(&format!(
+            "sweep: {ncand} candidates, measured on {} sample rows",
+            sample.len()
+        )),
+    }
     let run = SweepPass {
         op: &op,
         factors: &factors,
         terms: &terms,
         degrees: &degrees,
         exact: opts.exact,
+        sample,
     };
     let mut kept = Kept::new(&terms, &degrees, n, spill_dir)?;
     let h32: Vec<f32> = factors.h.iter().map(|&x| x as f32).collect();
@@ -369,6 +399,11 @@ pub fn sweep_stopped_by(
         },
         original_bytes: shape.f32_bytes(),
         stop: stop.stop_flag(),
+        sample,
+        drawn: kept.drawn,
+        weight_sq: kept.weight_sq,
+        exact_rows: OnceLock::new(),
+        exact_f: (0..=t_max).map(|_| OnceLock::new()).collect(),
     })
 }
 
@@ -420,6 +455,9 @@ struct Kept {
     /// Seconds of candidate work, summed over chunks.
     busy: f64,
     sample_rows: usize,
+    /// The drawn rows, and the sum of their squared weights.
+    drawn: Vec<usize>,
+    weight_sq: f64,
 }
 
 impl Kept {
@@ -431,6 +469,7 @@ impl Kept {
                     terms: t,
                     degree: p,
                     errors: ErrorSums::default(),
+                    moments: [0.0; 2],
                     fit_cost: 0.0,
                     decode_cost: 0.0,
                     bytes: OnceLock::new(),
@@ -451,6 +490,8 @@ impl Kept {
             zero_rows: 0,
             busy: 0.0,
             sample_rows: 0,
+            drawn: Vec::new(),
+            weight_sq: 0.0,
         })
     }
 
@@ -460,13 +501,18 @@ impl Kept {
             self.row_max.push(a.max);
             self.row_shift.push(a.shift);
         }
-        self.spill_chunks.push((self.spill_len, ch.align.len()));
-        for (cand, (e, b)) in self
+        self.spill_chunks.push((self.spill_len, ch.drawn.len()));
+        self.drawn.extend_from_slice(&ch.drawn);
+        self.weight_sq += ch.weight_sq;
+        for ((cand, (e, b)), m) in self
             .candidates
             .iter_mut()
             .zip(ch.errors.iter().zip(&ch.betas))
+            .zip(&ch.moments)
         {
             cand.errors.merge(e);
+            cand.moments[0] += m[0];
+            cand.moments[1] += m[1];
             // straight into the writer's buffer: no copy of the chunk
             for x in b {
                 self.spill

@@ -1,8 +1,8 @@
 //! The sweep pass's per-chunk work: for every row, the mean built term by
 //! term; at each swept T one QR serving every swept P; each candidate's
 //! row reconstructed as its file decodes and its error summed (or, for a
-//! target run, the least-squares residual); per-row costs measured on the
-//! first chunk's sample rows.
+//! target run, the least-squares residual, on the rows of its
+//! [`RowSample`]); per-row costs measured on the first chunk's sample rows.
 
 use std::time::Instant;
 
@@ -15,6 +15,8 @@ use crate::model::reconstruct::{RowScratch, Terms, colour_row};
 use crate::preprocess::RowAlign;
 use crate::solve::{AlignedChunk, AlignedOperator, Factors, RowCoefficients};
 
+use super::sample::RowSample;
+
 /// Sample rows per candidate for the per-row costs.
 const SAMPLE_ROWS: usize = 64;
 /// Timings of each candidate's sample, the least kept.
@@ -24,8 +26,18 @@ const TIMINGS: usize = 3;
 pub(super) struct SweepChunk {
     pub f: Vec<f32>,
     pub align: Vec<RowAlign>,
+    /// Per candidate, the colour coefficients of the chunk's rows in the
+    /// size sample (every row where every row is measured).
     pub betas: Vec<Vec<f32>>,
+    /// Those rows (indices into the dataset), in order.
+    pub drawn: Vec<usize>,
+    /// Per candidate: the error sums (a drawn row's squared error counted
+    /// for its stratum), and the sum of the drawn rows' squared errors and
+    /// of their squares (for the estimate's spread).
     pub errors: Vec<ErrorSums>,
+    pub moments: Vec<[f64; 2]>,
+    /// The sum of the drawn rows' squared weights.
+    pub weight_sq: f64,
     pub zero_rows: u64,
     /// Seconds spent on candidate work (fits, reconstructions, errors).
     pub busy: f64,
@@ -42,6 +54,8 @@ pub(super) struct SweepPass<'a> {
     pub degrees: &'a [usize],
     /// Reconstruct and measure each candidate (else: its residual).
     pub exact: bool,
+    /// The rows whose candidates are fitted (every row where `exact`).
+    pub sample: RowSample,
 }
 
 impl SweepPass<'_> {
@@ -86,6 +100,16 @@ impl SweepPass<'_> {
             }
         };
         let ncand = self.terms.len() * self.degrees.len();
+        let weights: Vec<usize> = (0..rows)
+            .map(|r| self.sample.weight(chunk.first_row + r))
+            .collect();
+        let sized: Vec<bool> = (0..rows)
+            .map(|r| self.sample.sized(chunk.first_row + r))
+            .collect();
+        let drawn: Vec<usize> = (0..rows)
+            .filter(|&r| sized[r])
+            .map(|r| chunk.first_row + r)
+            .collect();
         let mut out = SweepChunk {
             f: match self.factors.coefficients {
                 RowCoefficients::Stored(_) => Vec::new(),
@@ -98,10 +122,13 @@ impl SweepPass<'_> {
                 .flat_map(|_| {
                     self.degrees
                         .iter()
-                        .map(|p| vec![0.0f32; rows * c * (p + 1)])
+                        .map(|p| vec![0.0f32; drawn.len() * c * (p + 1)])
                 })
                 .collect(),
+            drawn,
             errors: vec![ErrorSums::default(); ncand],
+            moments: vec![[0.0; 2]; ncand],
+            weight_sq: 0.0,
             zero_rows: 0,
             busy: 0.0,
             costs: None,
@@ -112,14 +139,37 @@ impl SweepPass<'_> {
         let mut recon = vec![0.0f32; k * c];
         let mut fitter = RowFitter::new(k, c, p_max);
         let mut fitted = vec![0.0f64; c * (p_max + 1)];
+        // where the drawn row's coefficients go in `betas`
+        let mut slot = 0;
         for r in 0..rows {
             let raw = &chunk.raw[r * k * c..(r + 1) * k * c];
             let align = chunk.align[r];
+            let (weight, sized) = (weights[r], sized[r]);
+            let at = slot;
+            slot += usize::from(sized);
+            if weight > 0 {
+                out.weight_sq += (weight * weight) as f64;
+            }
             if align.is_zero() {
+                // no coefficients, no fit: the row decodes to zeros
                 out.zero_rows += 1;
                 recon.fill(0.0);
-                for e in &mut out.errors {
-                    e.add_row(raw, &recon);
+                if self.sample.is_all() {
+                    for e in &mut out.errors {
+                        e.add_row(raw, &recon);
+                    }
+                    continue;
+                }
+                let mut row = ErrorSums::default();
+                let (row_sse, _) = row.add_row(raw, &recon);
+                for (e, m) in out.errors.iter_mut().zip(&mut out.moments) {
+                    e.sumsq += row.sumsq;
+                    e.data_max = e.data_max.max(row.data_max);
+                    if weight > 0 {
+                        e.sse += row_sse * weight as f64;
+                        m[0] += row_sse;
+                        m[1] += row_sse * row_sse;
+                    }
                 }
                 continue;
             }
@@ -131,6 +181,14 @@ impl SweepPass<'_> {
                 data.add_row(raw, raw);
                 (data.sumsq, data.data_max)
             };
+            if weight == 0 && !sized {
+                // not drawn: the data's sums are still every row's
+                for e in &mut out.errors {
+                    e.sumsq += row_sq;
+                    e.data_max = e.data_max.max(row_max);
+                }
+                continue;
+            }
             let inv = 1.0 / align.max as f64;
             aligner.gather_scaled(align.shift, raw, c, inv, &mut targets);
             // the mean built term by term: at each T, the very sums
@@ -154,18 +212,27 @@ impl SweepPass<'_> {
                     let np = p + 1;
                     let b = &mut fitted[..c * np];
                     let misfit = fitter.solve(p, b)?;
-                    let dst = &mut out.betas[cand][r * c * np..(r + 1) * c * np];
-                    for (d, s) in dst.iter_mut().zip(b.iter()) {
-                        *d = *s as f32;
+                    if sized {
+                        let dst = &mut out.betas[cand][at * c * np..(at + 1) * c * np];
+                        for (d, s) in dst.iter_mut().zip(b.iter()) {
+                            *d = *s as f32;
+                        }
                     }
                     let e = &mut out.errors[cand];
                     if self.exact {
+                        let dst = &out.betas[cand][at * c * np..(at + 1) * c * np];
                         colour_row(aligner, align, dst, c, &mut scratch, &mut recon);
                         e.add_row(raw, &recon);
                     } else {
                         // the residual is in units of the row maximum
                         let scale = align.max as f64;
-                        e.sse += misfit * scale * scale;
+                        let row_sse = misfit * scale * scale;
+                        if weight > 0 {
+                            e.sse += row_sse * weight as f64;
+                            let m = &mut out.moments[cand];
+                            m[0] += row_sse;
+                            m[1] += row_sse * row_sse;
+                        }
                         e.sumsq += row_sq;
                         e.data_max = e.data_max.max(row_max);
                     }

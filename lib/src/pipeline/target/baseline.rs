@@ -28,6 +28,8 @@ pub(super) struct Run {
     pub ruled_out: Vec<RankRuledOut>,
     pub passes: usize,
     pub bytes_read: u64,
+    /// Wall seconds of the search (set by the caller).
+    pub seconds: f64,
 }
 
 /// What [`choice`] searches: a method's ranks (increasing), the files'
@@ -81,6 +83,7 @@ pub(super) fn choice(
         ruled_out: Vec::new(),
         passes: 0,
         bytes_read: 0,
+        seconds: 0.0,
     };
     let probe = |k: usize, run: &mut Run| -> Result<(NmfModel, u64, bool)> {
         progress.stage(&format!("{} rank {k}", method.name()));

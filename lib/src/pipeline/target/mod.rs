@@ -177,9 +177,11 @@ fn search_steps(
                 beat: tucker_bytes.filter(|_| goal.is_error()),
                 highest_first: matches!(tucker, Some(Err(_))),
             };
-            Some(baseline::choice(
-                data, &judge, &opts.nmf, &search, spill, progress, journal,
-            )?)
+            let start = std::time::Instant::now();
+            let mut run =
+                baseline::choice(data, &judge, &opts.nmf, &search, spill, progress, journal)?;
+            run.seconds = start.elapsed().as_secs_f64();
+            Some(run)
         }
         None => None,
     };
@@ -208,14 +210,14 @@ fn search_steps(
                 size_target,
             };
             stats.add_tucker(&run.stats);
-            stats.add_baseline(b.passes, b.bytes_read, (b.tried, b.ruled_out));
+            stats.add_baseline(b.seconds, b.passes, b.bytes_read, (b.tried, b.ruled_out));
             (m.into(), why)
         }
         (Some(Ok(run)), baseline) => {
             let why = match baseline {
                 Some(b) => {
                     let why = Why::TuckerBetter { baseline: b.method };
-                    stats.add_baseline(b.passes, b.bytes_read, (b.tried, b.ruled_out));
+                    stats.add_baseline(b.seconds, b.passes, b.bytes_read, (b.tried, b.ruled_out));
                     why
                 }
                 None => Why::Alone,
@@ -231,6 +233,7 @@ fn search_steps(
                 bytes_read,
                 tried,
                 ruled_out,
+                seconds,
                 ..
             }),
         ) => {
@@ -238,7 +241,7 @@ fn search_steps(
                 Some(_) => Why::NoTucker { size_target },
                 None => Why::Alone,
             };
-            stats.add_baseline(passes, bytes_read, (tried, ruled_out));
+            stats.add_baseline(seconds, passes, bytes_read, (tried, ruled_out));
             (m.into(), why)
         }
         (Some(Err(e)), Some(b)) => return Err(baseline::unmet(e, goal, &b)),

@@ -9,6 +9,7 @@ use crate::error::{Error, Result, Setting};
 use crate::model::{Method, Representation};
 use crate::pipeline::CompressOptions;
 use crate::pipeline::nmf_fit::{Baseline, NmfOptions};
+use crate::pipeline::sweep::SampleRows;
 use crate::render::RenderScene;
 
 /// What a target search asks for.
@@ -127,6 +128,10 @@ pub struct TargetOptions {
     /// The scene a render target renders (its name and the scene):
     /// [`TargetOptions::new`] takes the built-in `spot`.
     pub scene: (String, RenderScene),
+    /// The rows the sweep measures its candidates on, where the choice is
+    /// fitted again (quantized files, an RMSE, PSNR or size target): every
+    /// row otherwise. [`TargetOptions::new`] takes [`SampleRows::Auto`].
+    pub sweep_rows: SampleRows,
 }
 
 impl TargetOptions {
@@ -159,6 +164,7 @@ impl TargetOptions {
                 "spot".into(),
                 crate::render::measure::builtin("spot").expect("a built-in scene"),
             ),
+            sweep_rows: SampleRows::Auto,
         }
     }
 }
@@ -184,6 +190,7 @@ impl TargetOptions {
             "exit_terms": self.exit_terms,
             "scene": self.scene.0,
             "scene_definition": format!("{:?}", self.scene.1),
+            "sweep_rows": format!("{:?}", self.sweep_rows),
             "nmf": {
                 "weight_exponent": n.weight_exponent,
                 "tolerance": n.tolerance,
@@ -204,6 +211,15 @@ pub struct SearchStats {
     /// The tucker sweep's solver and pass seconds.
     pub solver_seconds: f64,
     pub sweep_seconds: f64,
+    /// Rows the sweep measured its candidates on (every row, or a sample's:
+    /// [`crate::pipeline::sweep::RowSample`]).
+    pub sweep_rows: usize,
+    /// Seconds of the tucker choice's fits without exit terms (quantizing
+    /// or measuring the choice), of the fits with exit terms, and of the
+    /// baseline's ranks and floors.
+    pub choice_seconds: f64,
+    pub exit_seconds: f64,
+    pub baseline_seconds: f64,
     /// Tucker candidates swept, encoded for their size, measured exactly.
     pub candidates: usize,
     pub encoded: usize,
@@ -223,6 +239,9 @@ impl SearchStats {
         self.bytes_read += t.bytes_read;
         self.solver_seconds = t.solver_seconds;
         self.sweep_seconds = t.sweep_seconds;
+        self.sweep_rows = t.sweep_rows;
+        self.choice_seconds = t.choice_seconds;
+        self.exit_seconds = t.exit_seconds;
         self.candidates = t.candidates;
         self.encoded = t.encoded;
         self.measured = t.measured;
@@ -231,10 +250,12 @@ impl SearchStats {
 
     pub(super) fn add_baseline(
         &mut self,
+        seconds: f64,
         passes: usize,
         bytes_read: u64,
         (tried, ruled_out): (Vec<RankTried>, Vec<RankRuledOut>),
     ) {
+        self.baseline_seconds = seconds;
         self.passes += passes;
         self.bytes_read += bytes_read;
         self.ranks_tried = tried;

@@ -14,7 +14,7 @@ use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::{FitStats, Model};
 use crate::pipeline::replay;
-use crate::pipeline::sweep::{self, SweepOptions};
+use crate::pipeline::sweep::{self, SampleRows, SweepOptions};
 use crate::pipeline::{CompressOptions, evaluate};
 use crate::progress::Progress;
 
@@ -46,6 +46,14 @@ pub(super) fn choice(
         degrees: (0..=copts.degree).collect(),
         compress: copts.clone(),
         exact: false,
+        // the candidates' errors and sizes on a sample of rows where the
+        // choice is fitted again (a quantized file's fitting pass measures
+        // it); an f32 choice and a render target's candidates need their
+        // whole models
+        rows: match opts.compress.quantize.is_some() && !judge.renders() {
+            true => opts.sweep_rows,
+            false => SampleRows::Every,
+        },
     };
     // not a step of the journal: it is done again on resume (its spill is
     // the size of many files), each fit after it read back
@@ -75,24 +83,31 @@ pub(super) fn choice(
         progress,
         journal,
     };
-    let chosen = match opts.compress.quantize {
+    // the choice without exit terms, then exit terms on candidates near it
+    let start = std::time::Instant::now();
+    let exit_terms = opts.exit_terms && opts.compress.quantize.is_some();
+    let first = match opts.compress.quantize {
+        Some(budget) => quantized_choice(&cx, budget, parallel),
+        None => f32_choice(&cx, parallel),
+    };
+    let choice_seconds = start.elapsed().as_secs_f64();
+    let start = std::time::Instant::now();
+    let chosen = match (opts.compress.quantize, first) {
         // a size target: the paper's choice, or a more accurate file of
         // fewer terms and exit terms within the same bytes
-        Some(budget) if !goal.is_error() && opts.exit_terms => {
-            let chosen = quantized_choice(&cx, budget, parallel)?;
+        (Some(budget), Ok(chosen)) if exit_terms && !goal.is_error() => {
             exit::more_accurate(&cx, budget, chosen)?
         }
-        Some(budget) => match quantized_choice(&cx, budget, parallel) {
-            // an error target below the paper's model: exit terms on the
-            // most accurate candidate
-            Err(e @ Error::Option { .. }) if opts.exit_terms && goal.is_error() => {
-                exit::choice(&cx, budget, e)?
-            }
-            Ok(chosen) if opts.exit_terms && goal.is_error() => exit::smaller(&cx, budget, chosen)?,
-            other => other?,
-        },
-        None => f32_choice(&cx, parallel)?,
+        // an error target: a smaller file with exit terms
+        (Some(budget), Ok(chosen)) if exit_terms => exit::smaller(&cx, budget, chosen)?,
+        // an error target below the paper's model: exit terms on the most
+        // accurate candidate
+        (Some(budget), Err(e @ Error::Option { .. })) if exit_terms && goal.is_error() => {
+            exit::choice(&cx, budget, e)?
+        }
+        (_, other) => other?,
     };
+    let exit_seconds = start.elapsed().as_secs_f64();
     let original = data.shape().f32_bytes();
     Ok(Run {
         model: chosen.model,
@@ -101,6 +116,10 @@ pub(super) fn choice(
             bytes_read: sw.bytes_read + original * chosen.measured as u64,
             solver_seconds: sw.solver_seconds,
             sweep_seconds: sw.pass_seconds,
+            sweep_rows: sw.sample().len(),
+            choice_seconds,
+            exit_seconds,
+            baseline_seconds: 0.0,
             candidates: sw.len(),
             encoded: chosen.encoded,
             measured: chosen.measured,
@@ -172,7 +191,21 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
     let mut excluded = Vec::new();
     let mut encoded = 0;
     let mut ratio = 4.0f64;
-    let mut best: Option<Model> = None;
+    let mut best: Option<(usize, Model)> = None;
+    let quantized = |index: usize| -> Result<Model> {
+        cx.progress.stage("quantizing the choice");
+        let (t, p) = sw.params(index);
+        let key = format!("T = {t}, P = {p} quantized within {budget}");
+        let (model, _) = replay::tucker(cx.journal, &key, sw.original_bytes, || {
+            let model = sw.quantized(index, cx.data, cx.mem_budget, budget, cx.progress)?;
+            Ok((model, 1))
+        })?;
+        Ok(model)
+    };
+    let tightened_rmse = match goal {
+        Target::Rmse(x) => Some(x / (1.0 + budget).sqrt()),
+        _ => None,
+    };
     loop {
         let tightened = match goal {
             Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
@@ -204,13 +237,7 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
             Err(e) => return Err(e),
         };
         encoded += choice.encoded;
-        cx.progress.stage("quantizing the choice");
-        let (t, p) = sw.params(choice.index);
-        let key = format!("T = {t}, P = {p} quantized within {budget}");
-        let (model, _) = replay::tucker(cx.journal, &key, sw.original_bytes, || {
-            let model = sw.quantized(choice.index, cx.data, cx.mem_budget, budget, cx.progress)?;
-            Ok((model, 1))
-        })?;
+        let model = quantized(choice.index)?;
         let within = match goal {
             Target::MaxBytes(b) => {
                 let bytes = cx.size(&model)?;
@@ -221,8 +248,8 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
         };
         excluded.push(choice.index);
         let rmse = model.header.fit.rmse;
-        if within && best.as_ref().is_none_or(|m| m.header.fit.rmse > rmse) {
-            best = Some(model);
+        if within && best.as_ref().is_none_or(|(_, m)| m.header.fit.rmse > rmse) {
+            best = Some((choice.index, model));
         }
         // an error target: the first file meeting it; a size: a file within
         // it and one more try, at the measured ratio, for a more accurate one
@@ -234,10 +261,70 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
             break;
         }
     }
+    let (index, mut model) = best.expect("the loop ends with a file");
+    // a sample's estimates decide to within their spread: the smaller
+    // candidates that may meet the target after all are fitted too, the
+    // smallest first
+    if !sw.sample().is_all() && goal.is_error() {
+        let might_meet = |i: usize| {
+            let fit = sw.fit(i);
+            let limit = match (goal, tightened_rmse) {
+                (_, Some(x)) => x,
+                // the RMSE a PSNR asks for, from the candidate's own peak
+                (Target::Psnr(db), None) => {
+                    fit.rmse * 10f64.powf((fit.psnr - db - 10.0 * (1.0 + budget).log10()) / 20.0)
+                }
+                _ => return false,
+            };
+            sw.rmse_within(i, SAMPLE_SPREAD).0 <= limit
+        };
+        // at each P, the candidates of fewer terms than the first the
+        // estimates say meets the target that may meet it too (of one P,
+        // files grow with T)
+        let mut maybe: Vec<usize> = Vec::new();
+        let mut degrees: Vec<usize> = (0..sw.len()).map(|i| sw.params(i).1).collect();
+        degrees.sort_unstable();
+        degrees.dedup();
+        for p in degrees {
+            let mut at_p: Vec<usize> = (0..sw.len()).filter(|&i| sw.params(i).1 == p).collect();
+            at_p.sort_by_key(|&i| sw.params(i).0);
+            let estimated = |i: usize| match (goal, tightened_rmse) {
+                (_, Some(x)) => sw.fit(i).rmse <= x,
+                (Target::Psnr(db), None) => sw.fit(i).psnr >= db + 10.0 * (1.0 + budget).log10(),
+                _ => true,
+            };
+            maybe.extend(
+                at_p.into_iter()
+                    .take_while(|&i| !estimated(i))
+                    .filter(|&i| !excluded.contains(&i) && might_meet(i)),
+            );
+        }
+        sw.measure_bytes(&maybe, parallel)?;
+        encoded += maybe.len();
+        let chosen_bytes = sw.bytes(index)?;
+        maybe.retain(|&i| sw.bytes(i).is_ok_and(|b| b < chosen_bytes));
+        maybe.sort_by_key(|&i| (sw.bytes(i).unwrap_or(u64::MAX), i));
+        let bytes = cx.size(&model)?;
+        for i in maybe.into_iter().take(AMBIGUOUS_FITS) {
+            let other = quantized(i)?;
+            excluded.push(i);
+            if cx.judge.meets(&other)? && cx.size(&other)? < bytes {
+                model = other;
+                break;
+            }
+        }
+    }
     Ok(Chosen {
-        model: best.expect("the loop ends with a file"),
+        model,
         measured: excluded.len(),
         encoded,
         exit_fits: 0,
     })
 }
+
+/// Standard errors of a sampled candidate's estimate within which it may
+/// still meet a target it seems to miss.
+const SAMPLE_SPREAD: f64 = 3.0;
+
+/// The most candidates a sample's spread leaves in doubt that are fitted.
+const AMBIGUOUS_FITS: usize = 2;
