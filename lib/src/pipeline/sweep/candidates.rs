@@ -276,7 +276,7 @@ impl Sweep {
     }
 
     /// The size of candidate `i`'s file (encoded once, then remembered).
-    /// For a sample of rows, estimated ([`Self::estimated_bytes`]).
+    /// For a sample of rows, estimated (`estimated_bytes`).
     pub fn bytes(&self, i: usize) -> Result<u64> {
         if let Some(&b) = self.candidates[i].bytes.get() {
             return Ok(b);

@@ -78,7 +78,7 @@ impl RowSample {
     }
 
     /// One row of every `stride` consecutive ones of `rows`, and for sizes
-    /// runs of [`SIZE_RUN`] rows, half as many rows in all (at least one
+    /// runs of `SIZE_RUN` rows, half as many rows in all (at least one
     /// run).
     pub fn stratified(rows: usize, stride: usize) -> Self {
         let stride = stride.max(1);
@@ -131,7 +131,7 @@ impl RowSample {
         }
     }
 
-    /// Whether row `row` is in the size sample: runs of [`SIZE_RUN`] rows,
+    /// Whether row `row` is in the size sample: runs of `SIZE_RUN` rows,
     /// one drawn from each of its strata.
     pub fn sized(&self, row: usize) -> bool {
         if self.is_all() {
