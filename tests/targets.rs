@@ -511,16 +511,21 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
         let mut args = vec!["compress", &data, "-o", &file, "-q", "--json", "--force"];
         args.extend_from_slice(extra);
         let j = ok(&run(&args));
+        let fits = j["exit_term_fits"].as_u64().unwrap_or(0);
         (
-            j["factored_bytes"].as_u64().unwrap(),
-            j["rmse"].as_f64().unwrap(),
+            (
+                j["factored_bytes"].as_u64().unwrap(),
+                j["rmse"].as_f64().unwrap(),
+            ),
+            fits,
         )
     };
+    let compress_point = |extra: &[&str], out: &str| compress(extra, out).0;
     let mut grid = Vec::new();
     for t in ["4", "8", "15", "25"] {
         for p in ["2", "4"] {
             for e in ["0", "8"] {
-                let point = compress(&["-T", t, "-P", p, "--exit-terms", e], "g.sssf");
+                let point = compress_point(&["-T", t, "-P", p, "--exit-terms", e], "g.sssf");
                 grid.push(((t, p, e), point));
             }
         }
@@ -535,8 +540,16 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
             .min()
             .unwrap();
         let rmse = format!("{goal:e}");
-        let (bytes, got) = compress(&["--target-rmse", &rmse, "--method", "tucker"], "t.sssf");
+        let ((bytes, got), fits) =
+            compress(&["--target-rmse", &rmse, "--method", "tucker"], "t.sssf");
         assert!(got <= goal, "--target-rmse {rmse}: RMSE {got}");
+        // the forecast starts each base where it meets the target, and a
+        // base's ceiling ends a P's search (target/exit.rs): a handful of
+        // fits, where walking every base up from S = 4 took 13 and 23
+        assert!(
+            (1..=10).contains(&fits),
+            "--target-rmse {rmse}: {fits} files with exit terms fitted"
+        );
         assert!(
             bytes as f64 <= 1.05 * best as f64,
             "--target-rmse {rmse}: {bytes} bytes, the grid meets it in {best}"
@@ -554,7 +567,7 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
             .map(|g| g.1.1)
             .fold(f64::INFINITY, f64::min);
         let max = limit.to_string();
-        let (bytes, got) = compress(&["--max-bytes", &max, "--method", "tucker"], "b.sssf");
+        let (bytes, got) = compress_point(&["--max-bytes", &max, "--method", "tucker"], "b.sssf");
         assert!(bytes <= limit, "--max-bytes {max}: {bytes} bytes");
         assert!(
             got <= 1.05 * best,

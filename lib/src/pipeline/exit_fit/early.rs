@@ -37,6 +37,10 @@ pub struct EarlyBasis {
     pub v: Vec<f64>,
     /// The sample's error with exit terms over its error without them.
     pub gain: f64,
+    /// The same with only the first s + 1 of v's columns, for every s
+    /// (v's columns are orthonormal, so each adds its own captured
+    /// energy; the last is `gain`).
+    pub gains: Vec<f64>,
     /// Exit points in the sample.
     pub sample_points: usize,
 }
@@ -101,19 +105,27 @@ pub fn early_basis(
     })?;
     let v = basis(&sample.vectors, terms)?;
     let total = sample.vectors.squared_norm_l2();
-    let captured =
-        super::basis::times(&sample.vectors, MatRef::from_row_major_slice(&v, kc, terms))
-            .squared_norm_l2();
-    let on_grid_gain = if total > 0.0 {
-        (1.0 - captured / total).clamp(0.0, 1.0)
-    } else {
-        1.0
-    };
+    let av = super::basis::times(&sample.vectors, MatRef::from_row_major_slice(&v, kc, terms));
     let off = off_grid_share(source, &pass)?;
-    let gain = off + (1.0 - off) * on_grid_gain;
+    let gain_of = |captured: f64| {
+        let on_grid_gain = if total > 0.0 {
+            (1.0 - captured / total).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        off + (1.0 - off) * on_grid_gain
+    };
+    let mut captured = 0.0;
+    let gains: Vec<f64> = (0..terms)
+        .map(|s| {
+            captured += av.col(s).squared_norm_l2();
+            gain_of(captured)
+        })
+        .collect();
     Ok(Some(EarlyBasis {
         v,
-        gain,
+        gain: gain_of(av.squared_norm_l2()),
+        gains,
         sample_points: sample.vectors.nrows(),
     }))
 }

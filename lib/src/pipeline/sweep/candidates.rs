@@ -233,6 +233,23 @@ impl Sweep {
         Ok((model, passes))
     }
 
+    /// What `terms` exit terms would leave of candidate `i`'s error, for
+    /// every S up to `terms`: the early basis's prediction for the
+    /// sample's exit points ([`crate::pipeline::exit_fit::EarlyBasis`]'s
+    /// `gains`, S = s + 1 at s), from the rows around them fitted as
+    /// `compress` fits them; no pass over the data.
+    pub fn exit_gains(
+        &self,
+        i: usize,
+        source: &dyn RowSource,
+        mem_budget: u64,
+        terms: usize,
+    ) -> Result<Vec<f64>> {
+        let (opts, factors) = self.refit(i, mem_budget, None, terms);
+        let early = crate::pipeline::exit_fit::early_basis(source, &factors, &opts)?;
+        Ok(early.map_or_else(Vec::new, |e| e.gains))
+    }
+
     /// The options and factors that refit candidate `i` as a compression
     /// of its (T, P) would, from the sweep's terms.
     fn refit(

@@ -5,6 +5,7 @@
 //! target, a more accurate file within a size, or reach an error target
 //! the paper's model cannot.
 
+use super::forecast::Forecast;
 use super::options::Target;
 use super::stage::{Chosen, Ctx};
 use crate::error::{Error, Result};
@@ -137,8 +138,14 @@ impl Stairs {
 /// where the one before it met the target or outgrew the size, and a
 /// search costs about as many fits as there are bases and exit-term
 /// counts together, not their product.
+///
+/// An RMSE or PSNR target is searched by its forecast instead
+/// ([`forecast_smallest`]).
 fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Result<Found> {
     let judge = cx.judge;
+    if let Some(forecast) = Forecast::new(cx, budget).filter(|_| !judge.renders()) {
+        return forecast_smallest(cx, budget, bases, smaller_than, forecast);
+    }
     let mut best: Option<(u64, Model)> = None;
     let (mut measured, mut reached, mut fits) = (0, judge.worst(), 0);
     let mut stairs = Stairs::default();
@@ -186,6 +193,134 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
                 best = Some((bytes, model));
                 *stairs.at(p) = k;
                 break;
+            }
+        }
+    }
+    Ok(Found {
+        best,
+        measured,
+        reached,
+        fits,
+    })
+}
+
+/// What one fit of a base's search showed.
+enum Outcome {
+    Meets,
+    Misses,
+    /// No smaller than the best file so far.
+    Outgrown,
+}
+
+/// [`smallest`] for an RMSE or PSNR target. Files grow with T at one P
+/// and S, and with S: so where a base of T terms outgrew the best file
+/// with `TARGET_EXIT_TERMS[k]` exit terms, a base of more terms at the
+/// same P makes a smaller file with fewer exit terms only; where it met
+/// the target, with at most as many (files are close to monotone in T,
+/// not exactly: on the benchmark T = 5, P = 2, S = 4 was 0.6% smaller
+/// than T = 4). The bases of each P are searched fewest terms first, each
+/// below that ceiling, and where it reaches the fewest exit terms the P is
+/// done; the lower P first. Each base starts at the exit terms its forecast says meet the
+/// target (forecast.rs), up from there while its files miss it, down
+/// while they meet it and the forecast says the next may; a base whose
+/// calibrated forecast misses the target by far is not fitted.
+fn forecast_smallest(
+    cx: &Ctx<'_>,
+    budget: f64,
+    bases: &[usize],
+    smaller_than: u64,
+    mut forecast: Forecast,
+) -> Result<Found> {
+    let (sw, judge) = (cx.sweep, cx.judge);
+    let mut best: Option<(u64, Model)> = None;
+    let (mut measured, mut reached, mut fits) = (0, judge.worst(), 0);
+    // the lower P first: its smaller files bound the others' sooner
+    let mut degrees: Vec<usize> = bases.iter().map(|&i| sw.params(i).1).collect();
+    degrees.sort_unstable();
+    degrees.dedup();
+    for p in degrees {
+        let mut at_p: Vec<usize> = bases
+            .iter()
+            .copied()
+            .filter(|&i| sw.params(i).1 == p)
+            .collect();
+        at_p.sort_by_key(|&i| sw.params(i).0);
+        let mut ceiling = TARGET_EXIT_TERMS.len();
+        for index in at_p {
+            if ceiling == 0 {
+                break;
+            }
+            let t = sw.params(index).0;
+            // (below a ceiling of one count, the fewest: no forecast, which
+            // costs about a third of a fit, could move the start)
+            let base = match ceiling {
+                1 => None,
+                _ => Some(forecast.base(cx, index)?),
+            };
+            let start = match &base {
+                Some(b) => match forecast.start(b, ceiling) {
+                    Some(k) => k,
+                    None => continue,
+                },
+                None => 0,
+            };
+            let (mut k, mut down) = (start, false);
+            loop {
+                let terms = TARGET_EXIT_TERMS[k];
+                let (model, passes) = fitted(cx, index, terms, budget)?;
+                measured += passes;
+                fits += 1;
+                let outcome = if !within(budget, &model) {
+                    Outcome::Misses
+                } else {
+                    if let Some(b) = &base {
+                        forecast.measured(b, k, model.header.fit.rmse);
+                    }
+                    let figure = judge.figure(&model)?;
+                    if judge.better(figure, reached) {
+                        reached = figure;
+                    }
+                    let bytes = cx.size(&model)?;
+                    if bytes >= best.as_ref().map_or(smaller_than, |b| b.0) {
+                        Outcome::Outgrown
+                    } else if model.header.exit_terms > 0 && judge.meets(&model)? {
+                        cx.progress.stage(&format!(
+                            "T = {t}, P = {p}, S = {terms}: {bytes} bytes meet the target"
+                        ));
+                        best = Some((bytes, model));
+                        Outcome::Meets
+                    } else {
+                        Outcome::Misses
+                    }
+                };
+                match outcome {
+                    Outcome::Misses if !down => {
+                        k += 1;
+                        if k >= ceiling {
+                            break;
+                        }
+                    }
+                    Outcome::Meets => {
+                        // (with as many exit terms, more Tucker terms may
+                        // yet make a smaller file: quantized, files are
+                        // not quite monotone in T)
+                        ceiling = k + 1;
+                        // from the forecast's start: the S below may meet
+                        // too (up from it, the S below was fitted)
+                        let may = |b: &_| forecast.may_meet(b, k - 1);
+                        if !(k <= start && k > 0 && base.as_ref().is_some_and(may)) {
+                            break;
+                        }
+                        k -= 1;
+                        down = true;
+                    }
+                    Outcome::Outgrown => {
+                        ceiling = ceiling.min(k);
+                        break;
+                    }
+                    // walking down: the S above was the fewest that met
+                    Outcome::Misses => break,
+                }
             }
         }
     }

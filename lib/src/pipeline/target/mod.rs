@@ -27,6 +27,7 @@ mod baseline;
 mod choose;
 mod exit;
 mod floors;
+mod forecast;
 mod judge;
 mod options;
 mod stage;
