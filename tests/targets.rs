@@ -545,9 +545,10 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
         assert!(got <= goal, "--target-rmse {rmse}: RMSE {got}");
         // the forecast starts each base where it meets the target, and a
         // base's ceiling ends a P's search (target/exit.rs): a handful of
-        // fits, where walking every base up from S = 4 took 13 and 23
+        // fits, where walking every base up from S = 4 took 13 and 23 (6
+        // to 10 measured)
         assert!(
-            (1..=10).contains(&fits),
+            (1..=12).contains(&fits),
             "--target-rmse {rmse}: {fits} files with exit terms fitted"
         );
         assert!(

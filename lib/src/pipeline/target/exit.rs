@@ -238,6 +238,10 @@ fn forecast_smallest(
     let mut degrees: Vec<usize> = bases.iter().map(|&i| sw.params(i).1).collect();
     degrees.sort_unstable();
     degrees.dedup();
+    // what each base showed: (T, P, count, met): a base of at least T
+    // terms and P makes a smaller file with fewer exit terms only (at the
+    // same P, after a file that met the target, with at most as many)
+    let mut bounds: Vec<(usize, usize, usize, bool)> = Vec::new();
     for p in degrees {
         let mut at_p: Vec<usize> = bases
             .iter()
@@ -245,37 +249,42 @@ fn forecast_smallest(
             .filter(|&i| sw.params(i).1 == p)
             .collect();
         at_p.sort_by_key(|&i| sw.params(i).0);
-        let mut ceiling = TARGET_EXIT_TERMS.len();
         for index in at_p {
+            let t = sw.params(index).0;
+            let mut ceiling = bounds
+                .iter()
+                .filter(|b| b.0 <= t && b.1 <= p)
+                .map(|b| b.2 + usize::from(b.3 && b.1 == p))
+                .fold(TARGET_EXIT_TERMS.len(), usize::min);
             if ceiling == 0 {
                 break;
             }
-            let t = sw.params(index).0;
-            // (below a ceiling of one count, the fewest: no forecast, which
-            // costs about a third of a fit, could move the start)
-            let base = match ceiling {
-                1 => None,
-                _ => Some(forecast.base(cx, index)?),
+            // a base's forecast (about a third of a fit) is made where it
+            // can move the start: where its P's forecasts are calibrated
+            // and more than one count is left; else after its first file
+            // misses, which calibrates it
+            let mut base = match forecast.calibrated(p) && ceiling > 1 {
+                true => Some(forecast.base(cx, index)?),
+                false => None,
             };
-            let start = match &base {
+            let mut k = match &base {
                 Some(b) => match forecast.start(b, ceiling) {
                     Some(k) => k,
                     None => continue,
                 },
                 None => 0,
             };
-            let (mut k, mut down) = (start, false);
+            // the counts below `lo` missed the target; `down`: walking down
+            let (mut lo, mut down) = (0, false);
             loop {
                 let terms = TARGET_EXIT_TERMS[k];
                 let (model, passes) = fitted(cx, index, terms, budget)?;
                 measured += passes;
                 fits += 1;
-                let outcome = if !within(budget, &model) {
+                let (ok, rmse) = (within(budget, &model), model.header.fit.rmse);
+                let outcome = if !ok {
                     Outcome::Misses
                 } else {
-                    if let Some(b) = &base {
-                        forecast.measured(b, k, model.header.fit.rmse);
-                    }
                     let figure = judge.figure(&model)?;
                     if judge.better(figure, reached) {
                         reached = figure;
@@ -293,9 +302,25 @@ fn forecast_smallest(
                         Outcome::Misses
                     }
                 };
+                if ok {
+                    if base.is_none() && matches!(outcome, Outcome::Misses) && k + 1 < ceiling {
+                        base = Some(forecast.base(cx, index)?);
+                    }
+                    if let Some(b) = &base {
+                        forecast.measured(b, k, rmse);
+                    }
+                }
                 match outcome {
+                    // up: to where the calibrated forecast meets the target
                     Outcome::Misses if !down => {
-                        k += 1;
+                        lo = k + 1;
+                        k = match &base {
+                            Some(b) => match forecast.start(b, ceiling) {
+                                Some(s) => s.max(lo),
+                                None => break,
+                            },
+                            None => lo,
+                        };
                         if k >= ceiling {
                             break;
                         }
@@ -305,20 +330,20 @@ fn forecast_smallest(
                         // yet make a smaller file: quantized, files are
                         // not quite monotone in T)
                         ceiling = k + 1;
-                        // from the forecast's start: the S below may meet
-                        // too (up from it, the S below was fitted)
+                        bounds.push((t, p, k, true));
+                        // a count below that was not fitted may meet too
                         let may = |b: &_| forecast.may_meet(b, k - 1);
-                        if !(k <= start && k > 0 && base.as_ref().is_some_and(may)) {
+                        if !(k > lo && base.as_ref().is_some_and(may)) {
                             break;
                         }
                         k -= 1;
                         down = true;
                     }
                     Outcome::Outgrown => {
-                        ceiling = ceiling.min(k);
+                        bounds.push((t, p, k, false));
                         break;
                     }
-                    // walking down: the S above was the fewest that met
+                    // walking down: the count above was the fewest that met
                     Outcome::Misses => break,
                 }
             }

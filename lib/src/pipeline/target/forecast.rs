@@ -79,6 +79,11 @@ impl Forecast {
         })
     }
 
+    /// Whether a fit of P has calibrated its forecasts.
+    pub fn calibrated(&self, p: usize) -> bool {
+        self.ratio(p).is_some()
+    }
+
     /// The calibration of P's forecasts, if a fit of that P has been
     /// measured.
     fn ratio(&self, p: usize) -> Option<f64> {
@@ -111,7 +116,11 @@ impl Forecast {
         if ratio.is_some() && base.rmse[last] * r > self.rmse * (1.0 + FORECAST_MISS) {
             return None;
         }
-        Some((0..=last).find(|&k| base.rmse[k] * r <= self.rmse).unwrap_or(last))
+        Some(
+            (0..=last)
+                .find(|&k| base.rmse[k] * r <= self.rmse)
+                .unwrap_or(last),
+        )
     }
 
     /// Whether a fit of `base` with `TARGET_EXIT_TERMS[k]` exit terms,
