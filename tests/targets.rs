@@ -511,14 +511,11 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
         let mut args = vec!["compress", &data, "-o", &file, "-q", "--json", "--force"];
         args.extend_from_slice(extra);
         let j = ok(&run(&args));
-        let fits = j["exit_term_fits"].as_u64().unwrap_or(0);
-        (
-            (
-                j["factored_bytes"].as_u64().unwrap(),
-                j["rmse"].as_f64().unwrap(),
-            ),
-            fits,
-        )
+        let point = (
+            j["factored_bytes"].as_u64().unwrap(),
+            j["rmse"].as_f64().unwrap(),
+        );
+        (point, j["exit_term_fits"].as_u64().unwrap_or(0))
     };
     let compress_point = |extra: &[&str], out: &str| compress(extra, out).0;
     let mut grid = Vec::new();
@@ -543,14 +540,10 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
         let ((bytes, got), fits) =
             compress(&["--target-rmse", &rmse, "--method", "tucker"], "t.sssf");
         assert!(got <= goal, "--target-rmse {rmse}: RMSE {got}");
-        // the forecast starts each base where it meets the target, and a
-        // base's ceiling ends a P's search (target/exit.rs): a handful of
-        // fits, where walking every base up from S = 4 took 13 and 23 (6
-        // to 10 measured)
-        assert!(
-            (1..=12).contains(&fits),
-            "--target-rmse {rmse}: {fits} files with exit terms fitted"
-        );
+        // forecast starts and ceilings (target/exit.rs): a handful of fits
+        // (6 to 10 measured; walking every base up from S = 4 took 13, 23)
+        let fitted = format!("--target-rmse {rmse}: {fits} files with exit terms fitted");
+        assert!((1..=12).contains(&fits), "{fitted}");
         assert!(
             bytes as f64 <= 1.05 * best as f64,
             "--target-rmse {rmse}: {bytes} bytes, the grid meets it in {best}"

@@ -20,7 +20,8 @@ use crate::error::Result;
 
 /// How far (relatively) a calibrated forecast may lie above the target
 /// for the S below a meeting one still to be fitted; and how far above it
-/// the forecast at the most exit terms puts a base that is not tried.
+/// the forecast at the most exit terms under its ceiling puts a base that
+/// is not tried.
 pub const FORECAST_SLACK: f64 = 0.05;
 pub const FORECAST_MISS: f64 = 0.25;
 
