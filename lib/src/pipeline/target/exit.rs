@@ -7,13 +7,9 @@
 
 use super::forecast::Forecast;
 use super::options::Target;
-use super::stage::{Chosen, Ctx};
+use super::stage::{Chosen, Ctx, TARGET_EXIT_TERMS};
 use crate::error::{Error, Result};
 use crate::model::Model;
-
-/// Exit terms a search tries on a candidate, in turn (the fewest that
-/// meet an error target; as many as fit a size target).
-pub const TARGET_EXIT_TERMS: [usize; 9] = [4, 6, 8, 12, 16, 24, 32, 48, 64];
 
 /// The most an exit-term search asks exit terms to lower a candidate's
 /// RMSE by (measured on the presets: 16 exit terms lower it 1.3–1.8×).
@@ -219,11 +215,14 @@ enum Outcome {
 /// the target, with at most as many (files are close to monotone in T,
 /// not exactly: on the benchmark T = 5, P = 2, S = 4 was 0.6% smaller
 /// than T = 4). The bases of each P are searched fewest terms first, each
-/// below that ceiling, and where it reaches the fewest exit terms the P is
-/// done; the lower P first. Each base starts at the exit terms its forecast says meet the
-/// target (forecast.rs), up from there while its files miss it, down
-/// while they meet it and the forecast says the next may; a base whose
-/// calibrated forecast misses the target by far is not fitted.
+/// below that ceiling (also of the bases of lower P: files grow with P),
+/// and where it reaches the fewest exit terms the P is done; the lower P
+/// first. A base starts at S = 4, or where its P's forecast is
+/// calibrated at the exit terms the forecast says meet the target
+/// (forecast.rs); up from a file that misses to where the calibrated
+/// forecast meets it, down from one that meets while the forecast says
+/// the next may; a base whose calibrated forecast misses the target by far
+/// is not fitted.
 fn forecast_smallest(
     cx: &Ctx<'_>,
     budget: f64,

@@ -13,9 +13,8 @@
 //! its forecast). A forecast decides only which fits are made, never
 //! which file is chosen: every file chosen was fitted and measured.
 
-use super::exit::TARGET_EXIT_TERMS;
 use super::options::Target;
-use super::stage::Ctx;
+use super::stage::{Ctx, TARGET_EXIT_TERMS};
 use crate::error::Result;
 
 /// How far (relatively) a calibrated forecast may lie above the target

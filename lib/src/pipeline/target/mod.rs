@@ -46,12 +46,12 @@ use crate::pipeline::nmf_fit::Baseline;
 use crate::progress::Progress;
 
 pub use choose::{Choice, choose};
-pub use exit::TARGET_EXIT_TERMS;
 use options::size_of;
 pub use options::{
     BASELINE_RANKS, Methods, RANKS_BESIDE_TUCKER, RankRuledOut, RankTried, SearchStats,
     TARGET_MAX_DEGREE, TARGET_MAX_TERMS, TARGET_TERMS, Target, TargetOptions,
 };
+pub use stage::TARGET_EXIT_TERMS;
 
 /// Why a search chose the method it did.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

@@ -12,6 +12,10 @@ use crate::model::Model;
 use crate::pipeline::sweep::Sweep;
 use crate::progress::Progress;
 
+/// Exit terms a search tries on a candidate, in turn (the fewest that
+/// meet an error target; as many as fit a size target).
+pub const TARGET_EXIT_TERMS: [usize; 9] = [4, 6, 8, 12, 16, 24, 32, 48, 64];
+
 /// A choice: its model, and how many candidates were measured (one pass
 /// each) and encoded to make it.
 pub(super) struct Chosen {
