@@ -38,7 +38,9 @@ fn options() -> TargetOptions {
     TargetOptions::new(Target::Rmse(RMSE), None, (Some(6), Some(3)), compress, nmf)
 }
 
-const RMSE: f64 = 1.6e-3;
+// (at 1.6e-3 the forecast's search met it in one fit with exit terms: 1.2e-3
+// takes 6, up from S = 4 and down from the forecast's counts)
+const RMSE: f64 = 1.2e-3;
 
 /// Asks for a stop once `at` rows have been reported done (0: never).
 struct StopAt {
