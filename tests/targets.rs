@@ -541,7 +541,7 @@ fn target_modes_are_no_worse_than_a_grid_of_files() {
             compress(&["--target-rmse", &rmse, "--method", "tucker"], "t.sssf");
         assert!(got <= goal, "--target-rmse {rmse}: RMSE {got}");
         // forecast starts and ceilings (target/exit.rs): a handful of fits
-        // (6 to 10 measured; walking every base up from S = 4 took 13, 23)
+        // (6 to 11 measured; walking every base up from S = 4 took 13, 23)
         let fitted = format!("--target-rmse {rmse}: {fits} files with exit terms fitted");
         assert!((1..=12).contains(&fits), "{fitted}");
         assert!(

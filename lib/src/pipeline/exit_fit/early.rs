@@ -39,7 +39,7 @@ pub struct EarlyBasis {
     pub gain: f64,
     /// The same with only the first s + 1 of v's columns, for every s
     /// (v's columns are orthonormal, so each adds its own captured
-    /// energy; the last is `gain`).
+    /// energy; the last is `gain`, up to the order of its sums).
     pub gains: Vec<f64>,
     /// Exit points in the sample.
     pub sample_points: usize,

@@ -20,13 +20,6 @@ const EXIT_GAIN_AT_MOST: f64 = 2.0;
 /// veined captures, docs/results.md).
 const EXIT_RENDER_GAIN_AT_MOST_DB: f64 = 20.0;
 
-/// The sweep's candidates an exit-term search starts from, near a choice
-/// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = 2 (exit terms
-/// take over what more colour coefficients would add), every candidate
-/// with t0/4 (for a render target, 1) to t0 terms, most terms first (for
-/// a render target, fewest first); for an error target only
-/// those whose own RMSE is within [`EXIT_GAIN_AT_MOST`] of it (no more is
-/// asked of exit terms).
 /// Whether candidate `i` is near enough an error target for exit terms to
 /// close the distance ([`EXIT_GAIN_AT_MOST`], [`EXIT_RENDER_GAIN_AT_MOST_DB`]).
 fn reachable(cx: &Ctx<'_>, i: usize) -> bool {
@@ -41,6 +34,14 @@ fn reachable(cx: &Ctx<'_>, i: usize) -> bool {
     }
 }
 
+/// The sweep's candidates an exit-term search starts from, near a choice
+/// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = min(p0, 2) (exit terms
+/// take over what more colour coefficients would add), every candidate
+/// with t0/4 (for a render target, 1) to t0 terms, most terms first (for
+/// a render target, fewest first; an RMSE or PSNR target's search orders
+/// them itself, [`forecast_smallest`]); for an error target only
+/// those whose own RMSE is within [`EXIT_GAIN_AT_MOST`] of it (no more is
+/// asked of exit terms).
 fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
     let sw = cx.sweep;
     let reachable = |i: usize| reachable(cx, i);
@@ -127,16 +128,14 @@ impl Stairs {
 /// meet the target, a compression's fit each, while the file stays
 /// smaller than `smaller_than`); and the best figure any reached.
 ///
-/// For an RMSE or PSNR, a base of fewer Tucker terms needs about as many
-/// exit terms as one of more at the same P, or more (its error is larger,
-/// and exit terms lower it in the same way), so the bases of one P, most
-/// terms first, walk a staircase: each starts a step below the exit terms
-/// where the one before it met the target or outgrew the size, and a
-/// search costs about as many fits as there are bases and exit-term
-/// counts together, not their product.
-///
-/// An RMSE or PSNR target is searched by its forecast instead
-/// ([`forecast_smallest`]).
+/// An RMSE or PSNR target is searched by its forecast
+/// ([`forecast_smallest`]); this walk is a render target's, and an error
+/// target's where no forecast can be made (a target RMSE that is not a
+/// positive number). For an RMSE or PSNR, a base of fewer Tucker terms
+/// needs about as many exit terms as one of more at the same P, or more,
+/// so the bases of one P, most terms first, walk a staircase: each starts
+/// a step below the exit terms where the one before it met the target or
+/// outgrew the size.
 fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Result<Found> {
     let judge = cx.judge;
     if let Some(forecast) = Forecast::new(cx, budget).filter(|_| !judge.renders()) {
@@ -204,8 +203,8 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
 enum Outcome {
     Meets,
     Misses,
-    /// No smaller than the best file so far.
-    Outgrown,
+    /// No smaller than the best file so far: its bytes, and the best's.
+    Outgrown(u64, u64),
 }
 
 /// [`smallest`] for an RMSE or PSNR target. Files grow with T at one P
@@ -266,8 +265,11 @@ fn forecast_smallest(
                 true => Some(forecast.base(cx, index)?),
                 false => None,
             };
+            // a base forecast to miss by far is skipped only where a file
+            // meeting the target is known (else it is tried at its most)
+            let known = best.is_some() || smaller_than < u64::MAX;
             let mut k = match &base {
-                Some(b) => match forecast.start(b, ceiling) {
+                Some(b) => match forecast.start(b, ceiling, known) {
                     Some(k) => k,
                     None => continue,
                 },
@@ -289,8 +291,9 @@ fn forecast_smallest(
                         reached = figure;
                     }
                     let bytes = cx.size(&model)?;
-                    if bytes >= best.as_ref().map_or(smaller_than, |b| b.0) {
-                        Outcome::Outgrown
+                    let bound = best.as_ref().map_or(smaller_than, |b| b.0);
+                    if bytes >= bound {
+                        Outcome::Outgrown(bytes, bound)
                     } else if model.header.exit_terms > 0 && judge.meets(&model)? {
                         cx.progress.stage(&format!(
                             "T = {t}, P = {p}, S = {terms}: {bytes} bytes meet the target"
@@ -313,8 +316,9 @@ fn forecast_smallest(
                     // up: to where the calibrated forecast meets the target
                     Outcome::Misses if !down => {
                         lo = k + 1;
+                        let known = best.is_some() || smaller_than < u64::MAX;
                         k = match &base {
-                            Some(b) => match forecast.start(b, ceiling) {
+                            Some(b) => match forecast.start(b, ceiling, known) {
                                 Some(s) => s.max(lo),
                                 None => break,
                             },
@@ -338,11 +342,28 @@ fn forecast_smallest(
                         k -= 1;
                         down = true;
                     }
-                    Outcome::Outgrown => {
+                    Outcome::Outgrown(bytes, bound) => {
                         bounds.push((t, p, k, false));
-                        break;
+                        // a count below that was not fitted (the forecast
+                        // started or jumped past it) may be smaller and meet
+                        // (where, even were the whole file to shrink with
+                        // S, it would be under the best: exit terms' bytes
+                        // grow about as fast as S, the rest not at all)
+                        ceiling = k;
+                        let may = |b: &_| forecast.may_meet(b, k - 1);
+                        let shrunk = |k: usize| {
+                            bytes as f64 * TARGET_EXIT_TERMS[k - 1] as f64
+                                / (TARGET_EXIT_TERMS[k] as f64)
+                                < bound as f64
+                        };
+                        if !(k > lo && shrunk(k) && base.as_ref().is_some_and(may)) {
+                            break;
+                        }
+                        k -= 1;
+                        down = true;
                     }
                     // walking down: the count above was the fewest that met
+                    // (or none below the outgrown one meets)
                     Outcome::Misses => break,
                 }
             }
@@ -441,7 +462,8 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     }
     let (t0, p0) = sw.params(most);
     // the most accurate first: its file bounds the others' (a render
-    // target's bases, fewest terms first, bound themselves; it comes last)
+    // target's bases, fewest terms first, bound themselves; it comes last;
+    // an RMSE or PSNR target's search orders the bases itself)
     let mut near: Vec<usize> = bases(cx, t0, p0)
         .into_iter()
         .filter(|&i| i != most)

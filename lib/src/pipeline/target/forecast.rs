@@ -10,18 +10,21 @@
 //! sample, and of 1 + the quantization budget. It runs a little low or
 //! high, by a factor that is much the same for the bases of one P, so
 //! every fit calibrates the next forecasts of its P (its measured RMSE over
-//! its forecast). A forecast decides only which fits are made, never
-//! which file is chosen: every file chosen was fitted and measured.
+//! its forecast). A forecast decides which files are fitted (so a file
+//! it wrongly skips is not found); the file chosen is always one that was
+//! fitted and measured.
 
 use super::options::Target;
 use super::stage::{Ctx, TARGET_EXIT_TERMS};
 use crate::error::Result;
 
 /// How far (relatively) a calibrated forecast may lie above the target
-/// for the S below a meeting one still to be fitted; and how far above it
-/// the forecast at the most exit terms under its ceiling puts a base that
-/// is not tried.
+/// for a count below a fitted one still to be fitted.
 pub const FORECAST_SLACK: f64 = 0.05;
+
+/// How far above the target the calibrated forecast at the most exit terms
+/// under its ceiling puts a base that is not tried (where a file meeting
+/// the target is known).
 pub const FORECAST_MISS: f64 = 0.25;
 
 /// The forecasts of one search: the RMSE the target asks for, and each
@@ -56,8 +59,9 @@ impl Forecast {
     }
 
     /// Base `index`'s forecast for every S the search tries (from one early
-    /// basis of the most exit terms: its first S columns are the basis of
-    /// S, up to the randomized solver's last bits).
+    /// basis of the most exit terms: its first S columns stand in for the
+    /// basis a fit of S chooses, which its own sketch of S + 8 directions
+    /// finds a little differently; the calibration absorbs that).
     pub fn base(&self, cx: &Ctx<'_>, index: usize) -> Result<BaseForecast> {
         let sw = cx.sweep;
         let most = TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1];
@@ -106,14 +110,16 @@ impl Forecast {
 
     /// Where `base`'s search starts among the first `ceiling` exit-term
     /// counts: the fewest whose calibrated forecast meets the target (the
-    /// last, if none does); `None` where there are none, or where even the
-    /// last is forecast over the target by more than [`FORECAST_MISS`]
-    /// (calibrated forecasts only: the first base of a P is tried).
-    pub fn start(&self, base: &BaseForecast, ceiling: usize) -> Option<usize> {
+    /// last, if none does); `None` where there are none, or, where `may_skip`
+    /// (a file meeting the target is known, so a skip can lose at most a
+    /// smaller one), where even the last is forecast over the target by more
+    /// than [`FORECAST_MISS`] (calibrated forecasts only).
+    pub fn start(&self, base: &BaseForecast, ceiling: usize, may_skip: bool) -> Option<usize> {
         let last = ceiling.min(base.rmse.len()).checked_sub(1)?;
         let ratio = self.ratio(base.p);
         let r = ratio.unwrap_or(1.0);
-        if ratio.is_some() && base.rmse[last] * r > self.rmse * (1.0 + FORECAST_MISS) {
+        let far = base.rmse[last] * r > self.rmse * (1.0 + FORECAST_MISS);
+        if may_skip && ratio.is_some() && far {
             return None;
         }
         Some(
@@ -158,20 +164,20 @@ mod tests {
         let mut f = forecast(1.0);
         let b = base(2, &[1.4, 1.2, 1.05, 0.95, 0.9]);
         // uncalibrated: the first forecast to meet the target
-        assert_eq!(f.start(&b, 5), Some(3));
+        assert_eq!(f.start(&b, 5, true), Some(3));
         // under a ceiling: the last count below it, however far off
-        assert_eq!(f.start(&b, 2), Some(1));
-        assert_eq!(f.start(&b, 0), None);
+        assert_eq!(f.start(&b, 2, true), Some(1));
+        assert_eq!(f.start(&b, 0, true), None);
         assert!(f.may_meet(&b, 0), "uncalibrated, every count may meet");
         // a fit measured 10% over its forecast moves P = 2's start up
         f.measured(&b, 3, 0.95 * 1.1);
-        assert_eq!(f.start(&b, 5), Some(4));
+        assert_eq!(f.start(&b, 5, true), Some(4));
         // and decides which counts below a meeting one may meet
         assert!(f.may_meet(&b, 3), "1.045 is within 5% of the target");
         assert!(!f.may_meet(&b, 2), "1.155 is not");
         // another P is not calibrated by it
         let other = base(4, &[1.4, 1.2, 1.05, 0.95, 0.9]);
-        assert_eq!(f.start(&other, 5), Some(3));
+        assert_eq!(f.start(&other, 5, true), Some(3));
         assert!(f.may_meet(&other, 0));
     }
 
@@ -181,11 +187,13 @@ mod tests {
         let near = base(2, &[1.5, 1.3, 1.1]);
         f.measured(&near, 2, 1.1);
         // 1.1 at most: within FORECAST_MISS, tried at its last count
-        assert_eq!(f.start(&near, 3), Some(2));
+        assert_eq!(f.start(&near, 3, true), Some(2));
         let far = base(2, &[2.0, 1.8, 1.3]);
-        assert_eq!(f.start(&far, 3), None);
+        assert_eq!(f.start(&far, 3, true), None);
+        // with no file meeting the target known, it is tried at its most
+        assert_eq!(f.start(&far, 3, false), Some(2));
         // a forecast that is not a number decides nothing
         f.measured(&near, 0, f64::NAN);
-        assert_eq!(f.start(&far, 3), None);
+        assert_eq!(f.start(&far, 3, true), None);
     }
 }
