@@ -58,8 +58,16 @@ pub struct Model {
     pub section_sizes: Vec<SectionSize>,
 }
 
-fn f32_bytes(v: &[f32]) -> Vec<u8> {
+/// `v`'s little-endian bytes, as an f32 section holds them.
+pub(crate) fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Row shifts' little-endian bytes, as the `row_shift` section holds them.
+pub(crate) fn shift_bytes(v: &[[u32; 2]]) -> Vec<u8> {
+    v.iter()
+        .flat_map(|s| s.iter().flat_map(|x| x.to_le_bytes()))
+        .collect()
 }
 
 impl Model {
@@ -238,12 +246,7 @@ impl Model {
                 name: "row_shift",
                 elem: ElemType::U32,
                 filter: 0,
-                raw: Box::new(|| {
-                    self.row_shift
-                        .iter()
-                        .flat_map(|s| s.iter().flat_map(|v| v.to_le_bytes()))
-                        .collect()
-                }),
+                raw: Box::new(|| shift_bytes(&self.row_shift)),
             },
             Section {
                 name: "f",

@@ -331,12 +331,7 @@ impl Sweep {
         let sample = self.assemble(i, Some(m))?;
         let file = sample.encoded_len().map_err(io)?;
         let parts = sample.parts();
-        let f32s = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
-        let shifts = |v: &[[u32; 2]]| -> Vec<u8> {
-            v.iter()
-                .flat_map(|s| s.iter().flat_map(|x| x.to_le_bytes()))
-                .collect()
-        };
+        use crate::model::{f32_bytes as f32s, shift_bytes as shifts};
         let len = |elem, raw: &[u8]| crate::container::stored_len(elem, raw).map_err(io);
         use crate::container::ElemType::{F32, U32};
         // the line through the sample's first half and the whole sample

@@ -163,13 +163,7 @@ impl SweepPass<'_> {
                 let mut row = ErrorSums::default();
                 let (row_sse, _) = row.add_row(raw, &recon);
                 for (e, m) in out.errors.iter_mut().zip(&mut out.moments) {
-                    e.sumsq += row.sumsq;
-                    e.data_max = e.data_max.max(row.data_max);
-                    if weight > 0 {
-                        e.sse += row_sse * weight as f64;
-                        m[0] += row_sse;
-                        m[1] += row_sse * row_sse;
-                    }
+                    add_weighted(e, m, row_sse, weight, row.sumsq, row.data_max);
                 }
                 continue;
             }
@@ -183,9 +177,8 @@ impl SweepPass<'_> {
             };
             if weight == 0 && !sized {
                 // not drawn: the data's sums are still every row's
-                for e in &mut out.errors {
-                    e.sumsq += row_sq;
-                    e.data_max = e.data_max.max(row_max);
+                for (e, m) in out.errors.iter_mut().zip(&mut out.moments) {
+                    add_weighted(e, m, 0.0, 0, row_sq, row_max);
                 }
                 continue;
             }
@@ -227,14 +220,7 @@ impl SweepPass<'_> {
                         // the residual is in units of the row maximum
                         let scale = align.max as f64;
                         let row_sse = misfit * scale * scale;
-                        if weight > 0 {
-                            e.sse += row_sse * weight as f64;
-                            let m = &mut out.moments[cand];
-                            m[0] += row_sse;
-                            m[1] += row_sse * row_sse;
-                        }
-                        e.sumsq += row_sq;
-                        e.data_max = e.data_max.max(row_max);
+                        add_weighted(e, &mut out.moments[cand], row_sse, weight, row_sq, row_max);
                     }
                     cand += 1;
                 }
@@ -315,4 +301,25 @@ impl SweepPass<'_> {
         }
         Ok((sample.len(), costs))
     }
+}
+
+/// A row's squared error `row_sse` in a candidate's sums: where it was
+/// drawn, counted for its stratum's `weight` rows, with the drawn rows'
+/// moments (their spread); the data's sums of squares and maximum
+/// (`row_sq`, `row_max`) for every row.
+fn add_weighted(
+    e: &mut ErrorSums,
+    m: &mut [f64; 2],
+    row_sse: f64,
+    weight: usize,
+    row_sq: f64,
+    row_max: f64,
+) {
+    if weight > 0 {
+        e.sse += row_sse * weight as f64;
+        m[0] += row_sse;
+        m[1] += row_sse * row_sse;
+    }
+    e.sumsq += row_sq;
+    e.data_max = e.data_max.max(row_max);
 }

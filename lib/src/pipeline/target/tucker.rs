@@ -202,17 +202,14 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
         })?;
         Ok(model)
     };
-    let tightened_rmse = match goal {
-        Target::Rmse(x) => Some(x / (1.0 + budget).sqrt()),
-        _ => None,
+    let tighten = |ratio: f64| match goal {
+        Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
+        Target::Psnr(db) => Target::Psnr(db + 10.0 * (1.0 + budget).log10()),
+        Target::RenderPsnr(db) => Target::RenderPsnr(db + 10.0 * (1.0 + budget).log10()),
+        Target::MaxBytes(b) => Target::MaxBytes((b as f64 * ratio) as u64),
     };
     loop {
-        let tightened = match goal {
-            Target::Rmse(x) => Target::Rmse(x / (1.0 + budget).sqrt()),
-            Target::Psnr(db) => Target::Psnr(db + 10.0 * (1.0 + budget).log10()),
-            Target::RenderPsnr(db) => Target::RenderPsnr(db + 10.0 * (1.0 + budget).log10()),
-            Target::MaxBytes(b) => Target::MaxBytes((b as f64 * ratio) as u64),
-        };
+        let tightened = tighten(ratio);
         cx.progress.stage("choosing");
         let choice = match choose(sw, tightened, cx.renders, parallel, &excluded) {
             Ok(c) => c,
@@ -266,14 +263,14 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
     // candidates that may meet the target after all are fitted too, the
     // smallest first
     if !sw.sample().is_all() && goal.is_error() {
+        // (an error target's tightening does not depend on the ratio)
+        let tightened = tighten(ratio);
         let might_meet = |i: usize| {
             let fit = sw.fit(i);
-            let limit = match (goal, tightened_rmse) {
-                (_, Some(x)) => x,
+            let limit = match tightened {
+                Target::Rmse(x) => x,
                 // the RMSE a PSNR asks for, from the candidate's own peak
-                (Target::Psnr(db), None) => {
-                    fit.rmse * 10f64.powf((fit.psnr - db - 10.0 * (1.0 + budget).log10()) / 20.0)
-                }
+                Target::Psnr(db) => fit.rmse * 10f64.powf((fit.psnr - db) / 20.0),
                 _ => return false,
             };
             sw.rmse_within(i, SAMPLE_SPREAD).0 <= limit
@@ -288,9 +285,9 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
         for p in degrees {
             let mut at_p: Vec<usize> = (0..sw.len()).filter(|&i| sw.params(i).1 == p).collect();
             at_p.sort_by_key(|&i| sw.params(i).0);
-            let estimated = |i: usize| match (goal, tightened_rmse) {
-                (_, Some(x)) => sw.fit(i).rmse <= x,
-                (Target::Psnr(db), None) => sw.fit(i).psnr >= db + 10.0 * (1.0 + budget).log10(),
+            let estimated = |i: usize| match tightened {
+                Target::Rmse(x) => sw.fit(i).rmse <= x,
+                Target::Psnr(db) => sw.fit(i).psnr >= db,
                 _ => true,
             };
             maybe.extend(
