@@ -156,7 +156,7 @@ impl NmfModel {
         if let Some(codes) = &self.codes {
             return super::quantized::nmf_sections(&self.header, codes, &self.scale);
         }
-        let bytes = super::f32_bytes;
+        let bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
         vec![
             Section {
                 name: "w",
