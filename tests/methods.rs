@@ -446,3 +446,87 @@ fn capture_folders_go_straight_to_baselines_and_targets() {
         .collect();
     assert!(left.is_empty(), "left behind: {left:?}");
 }
+
+/// Ranks of 2 and more start their streamed iterations from HALS on a
+/// sketch of the data (lib/src/pipeline/nmf_fit/sketch.rs): the fit ends
+/// within 0.2% of the RMSE the streamed iterations from the mean row reach
+/// (each measured here from the decoded rows; NMF's local optima differ:
+/// 0.06% worse to 0.7% better on this data), in fewer passes, and the same
+/// bytes for any thread count.
+#[test]
+fn sketched_starts_fit_as_well_in_fewer_passes() {
+    use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+    use sssfactor::synth::{Pattern, Synthetic};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let src = Synthetic::new((40, 40), (9, 9), 3, Pattern::Veins(5.0));
+    let shape = src.shape();
+    let mut data = vec![0.0f32; shape.rows() * shape.row_len()];
+    src.read_rows(0, &mut data).unwrap();
+    let bar = common::hidden();
+    let decoded_rmse = |m: &sssfactor::model::NmfModel| -> f64 {
+        let mut row = vec![0.0f32; shape.row_len()];
+        let mut acc = vec![0.0f64; shape.offsets()];
+        let mut sse = 0.0f64;
+        for r in 0..shape.rows() {
+            m.reconstruct_row(r, &mut acc, &mut row);
+            let want = &data[r * shape.row_len()..][..shape.row_len()];
+            sse += want
+                .iter()
+                .zip(&row)
+                .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+                .sum::<f64>();
+        }
+        (sse / data.len() as f64).sqrt()
+    };
+    let bytes = |m: &sssfactor::model::NmfModel, name: &str| {
+        let p = tmp.path().join(name);
+        m.save(&p, true).unwrap();
+        std::fs::read(p).unwrap()
+    };
+    for (method, rank) in [(Baseline::Nmf, 2), (Baseline::Nmf, 4), (Baseline::Peers, 4)] {
+        let opts = NmfOptions {
+            method,
+            rank,
+            quantize: Some(0.02),
+            ..Default::default()
+        };
+        let streamed = NmfOptions {
+            sketch: false,
+            ..opts.clone()
+        };
+        let (a, sa) = nmf_fit::fit(&src, &opts, &bar).unwrap();
+        let (b, sb) = nmf_fit::fit(&src, &streamed, &bar).unwrap();
+        let (ra, rb) = (decoded_rmse(&a), decoded_rmse(&b));
+        assert!(
+            ra <= rb * 1.002,
+            "{method:?} K = {rank}: sketched {ra:e} against streamed {rb:e}"
+        );
+        assert!(
+            (ra - a.header.fit.rmse).abs() <= 1e-6 * ra,
+            "{method:?} K = {rank}: header {} decoded {ra}",
+            a.header.fit.rmse
+        );
+        assert!(
+            sa.sketch_iterations.is_some() && sb.sketch_iterations.is_none(),
+            "{:?} {:?}",
+            sa.sketch_iterations,
+            sb.sketch_iterations
+        );
+        assert!(
+            sa.passes < sb.passes,
+            "{method:?} K = {rank}: {} passes sketched, {} streamed",
+            sa.passes,
+            sb.passes
+        );
+        let reference = bytes(&a, "one.sssf");
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let (m, _) = pool.install(|| nmf_fit::fit(&src, &opts, &bar).unwrap());
+            assert_eq!(bytes(&m, "again.sssf"), reference, "{threads} threads");
+        }
+    }
+}

@@ -99,6 +99,8 @@ pub struct NmfParams {
     pub seed: u64,
     /// The quantization budget, or null: f32 sections.
     pub quantize: Option<f64>,
+    /// Whether ranks of 2 and more start on a sketch of the data.
+    pub sketch: bool,
 }
 
 /// How the input was read into rows: filled in by whoever opened it.

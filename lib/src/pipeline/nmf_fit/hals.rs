@@ -213,7 +213,7 @@ impl HalsPass<'_> {
 }
 
 /// G = H H^T per channel.
-fn grams(h: &[f64], Dims { kd, c, k, .. }: Dims) -> Vec<f64> {
+pub(super) fn grams(h: &[f64], Dims { kd, c, k, .. }: Dims) -> Vec<f64> {
     let mut gram = vec![0.0f64; c * k * k];
     for ch in 0..c {
         let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
@@ -262,28 +262,16 @@ pub(super) fn update_h(
 ) {
     let Dims { n, kd, c, k } = dims;
     for ch in 0..c {
-        let (aa, bb) = (&a[ch * k * k..][..k * k], &b[ch * k * kd..][..k * kd]);
         let hh = &mut h[ch * k * kd..][..k * kd];
-        for _ in 0..inner {
-            for j in 0..k {
-                let ajj = aa[j * k + j];
-                if ajj <= 0.0 {
-                    continue;
-                }
-                for d in 0..kd {
-                    let ah: f64 = (0..k).map(|l| aa[j * k + l] * hh[l * kd + d]).sum();
-                    hh[j * kd + d] = (hh[j * kd + d] + (bb[j * kd + d] - ah) / ajj).max(0.0);
-                }
-            }
-        }
-        for j in 0..k {
-            let norm = hh[j * kd..(j + 1) * kd]
-                .iter()
-                .map(|x| x * x)
-                .sum::<f64>()
-                .sqrt();
+        sweep_h(
+            hh,
+            &a[ch * k * k..][..k * k],
+            &b[ch * k * kd..][..k * kd],
+            k,
+            inner,
+        );
+        for (j, norm) in unit_rows(hh, k).into_iter().enumerate() {
             if norm > 0.0 {
-                hh[j * kd..(j + 1) * kd].iter_mut().for_each(|x| *x /= norm);
                 for row in 0..n {
                     let x = &mut w[(ch * n + row) * k + j];
                     *x = (*x as f64 * norm) as f32;
@@ -291,4 +279,38 @@ pub(super) fn update_h(
             }
         }
     }
+}
+
+/// `inner` HALS sweeps over one channel's H (K x KD) given W^T W (`aa`)
+/// and W^T M' (`bb`).
+pub(super) fn sweep_h(hh: &mut [f64], aa: &[f64], bb: &[f64], k: usize, inner: usize) {
+    let kd = hh.len() / k;
+    for _ in 0..inner {
+        for j in 0..k {
+            let ajj = aa[j * k + j];
+            if ajj <= 0.0 {
+                continue;
+            }
+            for d in 0..kd {
+                let ah: f64 = (0..k).map(|l| aa[j * k + l] * hh[l * kd + d]).sum();
+                hh[j * kd + d] = (hh[j * kd + d] + (bb[j * kd + d] - ah) / ajj).max(0.0);
+            }
+        }
+    }
+}
+
+/// Scales one channel's H rows to unit norm; returns the norms (0 for a
+/// row left at zero), which W's columns absorb.
+pub(super) fn unit_rows(hh: &mut [f64], k: usize) -> Vec<f64> {
+    let kd = hh.len() / k;
+    (0..k)
+        .map(|j| {
+            let row = &mut hh[j * kd..(j + 1) * kd];
+            let norm = row.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if norm > 0.0 {
+                row.iter_mut().for_each(|x| *x /= norm);
+            }
+            norm
+        })
+        .collect()
 }

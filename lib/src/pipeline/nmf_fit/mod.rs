@@ -45,6 +45,7 @@ use hals::{HalsPass, Stored};
 mod hals;
 mod options;
 mod quantize;
+mod sketch;
 mod start;
 mod state;
 
@@ -59,6 +60,11 @@ pub struct NmfStats {
     pub bytes_read: u64,
     pub iterations: usize,
     pub converged: bool,
+    /// Each channel's HALS iterations on the sketch of the data (ranks 2
+    /// and more, where the budget holds it; none for a fit resumed after
+    /// its first iteration), before the streamed `iterations`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sketch_iterations: Option<Vec<usize>>,
 }
 
 /// What makes a baseline fit's result, for its checkpoints (see
@@ -77,6 +83,7 @@ pub fn identity(source: &dyn RowSource, opts: &NmfOptions) -> Identity {
         inner_sweeps: opts.inner,
         seed: opts.seed,
         quantize: opts.quantize,
+        sketch: opts.sketch,
     };
     Identity {
         version: env!("CARGO_PKG_VERSION").into(),
@@ -128,14 +135,18 @@ pub fn fit_resumable(
     let w_copies = if opts.quantize.is_some() { 5 } else { 2 };
     let resident = (w_copies * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64;
     let chunk_rows = BlockPlan::chunk_rows_for(shape.row_len());
+    // per row: M', H M', W of the chunk; per chunk: its sums for H
+    let scratch =
+        (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64;
     let plan = BlockPlan::within(
         &shape,
         opts.mem_budget,
         resident,
         "the factors being fitted",
-        // per row: M', H M', W of the chunk; per chunk: its sums for H
-        (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64,
+        scratch,
     )?;
+    let streaming =
+        resident + crate::budget::BASELINE + plan.buffer_bytes() + scratch * plan.block_rows as u64;
     let row_bytes = shape.row_len() as u64 * 4;
     let exponent = match opts.method {
         Baseline::Peers => opts.weight_exponent,
@@ -159,6 +170,32 @@ pub fn fit_resumable(
             }
         }
     };
+    // rank 2 and more: the iterations start on a sketch of the data, where
+    // the budget holds it beside the factors (module sketch)
+    let mut sketched = None;
+    if state.iterations == 0
+        && opts.sketch
+        && k >= 2
+        && opts.mem_budget >= streaming + sketch::bytes(dims)
+    {
+        let s = state.s.clone();
+        let pass = HalsPass {
+            source,
+            plan: &plan,
+            s: &s,
+            dims,
+            inner: opts.inner,
+        };
+        let sk = sketch::Sketch::build(&pass, opts.seed, progress)?;
+        progress.stage(&format!(
+            "{}: HALS on the sketch (K = {k})",
+            opts.method.name()
+        ));
+        let out = sk.iterate(&mut state.h, dims, opts.inner, opts.tolerance);
+        state.w = out.w;
+        state.passes += sketch::PASSES;
+        sketched = Some(out.iterations);
+    }
     let s = state.s.clone();
     let pass = HalsPass {
         source,
@@ -215,6 +252,7 @@ pub fn fit_resumable(
         converged,
         exponent,
         profile_bins,
+        sketched,
     };
     finish(&pass, opts, fit, progress, start)
 }
@@ -225,6 +263,8 @@ struct Fitted {
     converged: bool,
     exponent: f64,
     profile_bins: usize,
+    /// Each channel's iterations on the sketch, if the fit started there.
+    sketched: Option<Vec<usize>>,
 }
 
 /// The final pass: W once more against the stored (f32) H, and the stored
@@ -241,6 +281,7 @@ fn finish(
         converged,
         exponent,
         profile_bins,
+        sketched,
     } = fitted;
     let (source, k, n) = (pass.source, pass.dims.k, pass.dims.n);
     let shape = source.shape();
@@ -341,6 +382,7 @@ fn finish(
         bytes_read: passes as u64 * n as u64 * row_bytes,
         iterations,
         converged,
+        sketch_iterations: sketched,
     };
     Ok((model, stats))
 }

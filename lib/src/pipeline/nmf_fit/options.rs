@@ -53,6 +53,10 @@ pub struct NmfOptions {
     /// The quantization budget (a fraction of the MSE) of a quantized file,
     /// or None: f32 sections.
     pub quantize: Option<f64>,
+    /// Ranks 2 and more: start the streamed iterations from HALS on a
+    /// sketch of the data (module `sketch`) where the budget holds it;
+    /// false starts them from the mean row, as before 2026-12-24.
+    pub sketch: bool,
 }
 
 impl Default for NmfOptions {
@@ -68,6 +72,7 @@ impl Default for NmfOptions {
             mem_budget: budget::DEFAULT_BUDGET,
             rank_setting: Setting::Rank,
             quantize: None,
+            sketch: true,
         }
     }
 }

@@ -1,0 +1,350 @@
+//! A sketched start for HALS fits of rank 2 and more (issue 34): the
+//! iterations run on a compressed copy of the data held in memory, and
+//! the streamed iterations only polish the result.
+//!
+//! From a start near the mean row, streamed HALS needs many passes to pull
+//! its K rows of H apart: rank 4 of the 720 MB benchmark took 90 (42 s).
+//! The data's range is caught first (a randomized range finder with one
+//! power iteration, Halko, Martinsson and Tropp 2011): per channel,
+//! Y = M' Ω (Ω seeded, KD x L), Q = orth(Y), Y = M' (M'^T Q), Q = orth(Y),
+//! and B = Q^T M' (L x KD), four passes with L = K + [`OVERSAMPLE`]. HALS
+//! then iterates on Q B instead of M' (the compressed HALS of Erichson et
+//! al. 2018): W's update needs M' H^T ≈ Q (B H^T), H's needs
+//! W^T M' ≈ (W^T Q) B, each O(N·K·L) per iteration instead of a pass over
+//! the N x KD data. Each channel iterates until an iteration lowers its
+//! loss by less than [`TOLERANCE_SHARE`] of the fit's tolerance, then the
+//! streamed iterations go on from its W and H with the fit's own stopping
+//! rule (two to four passes on the benchmark: the sketch's optimum is
+//! within a few 1e-4 of the data's). Rank 1 converges from the mean row in
+//! a few passes already and keeps that start.
+//!
+//! Everything is seeded and every sum runs in a fixed order (chunks folded
+//! in row order, each channel's iterations on one thread), so the file is
+//! the same for any thread count. No checkpoint is taken inside the
+//! sketch: a stop lands at the first streamed iteration, and a resumed fit
+//! starts from that iteration's state.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use super::hals::{HalsPass, grams, sweep_h, unit_rows};
+use super::options::Dims;
+use crate::error::Result;
+use crate::progress::Progress;
+use crate::stream::{Chunk, run_pass};
+
+/// Directions the range finder keeps beyond K.
+pub(super) const OVERSAMPLE: usize = 12;
+
+/// Passes the sketch makes over the data.
+pub(super) const PASSES: usize = 4;
+
+/// The sketched iterations stop where one lowers a channel's loss by less
+/// than this share of the fit's tolerance (they cost no pass, so they go
+/// further than the streamed ones would).
+pub(super) const TOLERANCE_SHARE: f64 = 0.25;
+
+/// Sketched iterations per channel at most.
+pub(super) const MAX_ITERATIONS: usize = 2000;
+
+/// Columns of the sketch for `dims`.
+pub(super) fn columns(Dims { n, kd, k, .. }: Dims) -> usize {
+    (k + OVERSAMPLE).min(kd).min(n).max(1)
+}
+
+/// Bytes the sketch holds at most: Y and Q (N x L per channel), and W and
+/// its products (N x K per channel) while it iterates, all f64.
+pub(super) fn bytes(dims: Dims) -> u64 {
+    let Dims { n, c, k, .. } = dims;
+    ((2 * columns(dims) + 2 * k) * c * n * 8) as u64
+}
+
+/// The compressed data: per channel, Q (N x L, orthonormal columns) and
+/// M'^T Q (KD x L, that is B transposed), and ||M'||².
+pub(super) struct Sketch {
+    l: usize,
+    q: Vec<f64>,
+    bt: Vec<f64>,
+    norm2: Vec<f64>,
+}
+
+/// What the sketched iterations leave: W (C x N x K, as the fit's state
+/// holds it), and the iterations each channel took.
+pub(super) struct Sketched {
+    pub w: Vec<f32>,
+    pub iterations: Vec<usize>,
+}
+
+/// One chunk's M' for channel `ch`: rows x KD, row-major, into `m`.
+fn channel(chunk: &Chunk<'_>, s: &[f64], ch: usize, (kd, c): (usize, usize), m: &mut [f64]) {
+    for (r, row) in chunk.data.chunks_exact(kd * c).enumerate() {
+        for d in 0..kd {
+            m[r * kd + d] = row[d * c + ch] as f64 * s[ch * kd + d];
+        }
+    }
+}
+
+impl Sketch {
+    /// The sketch of the data `pass` reads (its four passes).
+    pub(super) fn build(pass: &HalsPass<'_>, seed: u64, progress: &dyn Progress) -> Result<Self> {
+        let dims = pass.dims;
+        let Dims { kd, c, .. } = dims;
+        let l = columns(dims);
+        let mut rng = crate::rng::SplitMix64(seed ^ 0x5ce7_c4ed_0000_0001);
+        let omega: Vec<f64> = (0..c * kd * l).map(|_| rng.next_unit() - 0.5).collect();
+        progress.stage("nmf: sketch of the data, pass 1 of 4");
+        let (mut y, norm2) = times(pass, &omega, l, progress)?;
+        orthonormalize(&mut y, dims, l);
+        progress.stage("nmf: sketch of the data, pass 2 of 4");
+        let z = transposed_times(pass, &y, l, progress)?;
+        progress.stage("nmf: sketch of the data, pass 3 of 4");
+        let (mut q, _) = times(pass, &z, l, progress)?;
+        drop(y);
+        orthonormalize(&mut q, dims, l);
+        progress.stage("nmf: sketch of the data, pass 4 of 4");
+        let bt = transposed_times(pass, &q, l, progress)?;
+        Ok(Sketch { l, q, bt, norm2 })
+    }
+
+    /// HALS on the sketch from `h` (updated in place), W starting at zero.
+    pub(super) fn iterate(
+        &self,
+        h: &mut [f64],
+        dims: Dims,
+        inner: usize,
+        tolerance: f64,
+    ) -> Sketched {
+        let Dims { n, kd, k, c } = dims;
+        let l = self.l;
+        let mut out = Sketched {
+            w: Vec::with_capacity(c * n * k),
+            iterations: Vec::with_capacity(c),
+        };
+        for (ch, hh) in h.chunks_exact_mut(k * kd).enumerate() {
+            let q = &self.q[ch * n * l..][..n * l];
+            let bt = MatRef::from_row_major_slice(&self.bt[ch * kd * l..][..kd * l], kd, l);
+            let one = Dims { c: 1, ..dims };
+            let mut w = vec![0.0f64; n * k];
+            let mut hb = vec![0.0f64; k * l];
+            let mut wm = vec![0.0f64; k * kd];
+            let mut previous: Option<f64> = None;
+            let mut done = 0;
+            for it in 1..=MAX_ITERATIONS {
+                done = it;
+                let g = grams(hh, one);
+                // M' H^T ≈ Q (H M'^T Q)^T: H M'^T Q is K x L
+                let hm = MatRef::from_row_major_slice(hh, k, kd);
+                let hbm = MatMut::from_row_major_slice_mut(&mut hb, k, l);
+                matmul(hbm, Accum::Replace, hm, bt, 1.0, Par::Seq);
+                let sums = rows_update(q, &mut w, &hb, &g, (k, l), inner);
+                let (wb, wgw) = (inner_product(&hb, &sums.wq), inner_product(&g, &sums.a));
+                let loss = (self.norm2[ch] - 2.0 * wb + wgw).max(0.0);
+                // W^T M' ≈ (W^T Q) (M'^T Q)^T
+                let wqm = MatRef::from_row_major_slice(&sums.wq, k, l);
+                let wmm = MatMut::from_row_major_slice_mut(&mut wm, k, kd);
+                matmul(wmm, Accum::Replace, wqm, bt.transpose(), 1.0, Par::Seq);
+                sweep_h(hh, &sums.a, &wm, k, inner);
+                for (j, norm) in unit_rows(hh, k).into_iter().enumerate() {
+                    if norm > 0.0 {
+                        w.iter_mut().skip(j).step_by(k).for_each(|x| *x *= norm);
+                    }
+                }
+                let settled = loss == 0.0
+                    || previous.is_some_and(|p| p > 0.0 && (p - loss) / p < stop(tolerance));
+                previous = Some(loss);
+                if settled {
+                    break;
+                }
+            }
+            out.w.extend(w.iter().map(|&x| x as f32));
+            out.iterations.push(done);
+        }
+        out
+    }
+}
+
+/// Where the sketched iterations of a fit with `tolerance` stop.
+fn stop(tolerance: f64) -> f64 {
+    tolerance * TOLERANCE_SHARE
+}
+
+/// Slabs of rows a sketched iteration is cut into, in parallel: a fixed
+/// count, so its sums are the same for any thread count.
+const SLABS: usize = 16;
+
+/// One sketched iteration's sums over the rows: W^T W (K x K) and W^T Q
+/// (K x L). The loss's terms follow from them: Σ_r w_r^T G w_r is
+/// <G, W^T W>, and Σ_r w_r.b_r is <H M'^T Q, W^T Q>.
+struct RowSums {
+    a: Vec<f64>,
+    wq: Vec<f64>,
+}
+
+/// Every row's w updated against b_r = Q_r (H M'^T Q)^T (`hb`: K x L) and
+/// G, and the sums H's update needs, in one sweep over Q and W (fixed
+/// slabs, added in order).
+fn rows_update(
+    q: &[f64],
+    w: &mut [f64],
+    hb: &[f64],
+    g: &[f64],
+    (k, l): (usize, usize),
+    inner: usize,
+) -> RowSums {
+    let n = w.len() / k;
+    let slab = n.div_ceil(SLABS).max(1);
+    let hbm = MatRef::from_row_major_slice(hb, k, l);
+    // HALS divides by G's diagonal: its reciprocals, once
+    let inv: Vec<f64> = (0..k)
+        .map(|j| {
+            if g[j * k + j] > 0.0 {
+                1.0 / g[j * k + j]
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let parts: Vec<RowSums> = w
+        .par_chunks_mut(slab * k)
+        .zip(q.par_chunks(slab * l))
+        .map(|(w, q)| {
+            let rows = w.len() / k;
+            let qm = MatRef::from_row_major_slice(q, rows, l);
+            let mut b = vec![0.0f64; rows * k];
+            let bm = MatMut::from_row_major_slice_mut(&mut b, rows, k);
+            matmul(bm, Accum::Replace, qm, hbm.transpose(), 1.0, Par::Seq);
+            for (wr, br) in w.chunks_exact_mut(k).zip(b.chunks_exact(k)) {
+                for _ in 0..inner {
+                    for j in 0..k {
+                        let gw: f64 = (0..k).map(|i| g[j * k + i] * wr[i]).sum();
+                        wr[j] = (wr[j] + (br[j] - gw) * inv[j]).max(0.0);
+                    }
+                }
+            }
+            let wm = MatRef::from_row_major_slice(w, rows, k);
+            let mut sums = RowSums {
+                a: vec![0.0; k * k],
+                wq: vec![0.0; k * l],
+            };
+            let am = MatMut::from_row_major_slice_mut(&mut sums.a, k, k);
+            matmul(am, Accum::Replace, wm.transpose(), wm, 1.0, Par::Seq);
+            let wqm = MatMut::from_row_major_slice_mut(&mut sums.wq, k, l);
+            matmul(wqm, Accum::Replace, wm.transpose(), qm, 1.0, Par::Seq);
+            sums
+        })
+        .collect();
+    let mut total = RowSums {
+        a: vec![0.0; k * k],
+        wq: vec![0.0; k * l],
+    };
+    for p in parts {
+        total.a.iter_mut().zip(&p.a).for_each(|(x, y)| *x += y);
+        total.wq.iter_mut().zip(&p.wq).for_each(|(x, y)| *x += y);
+    }
+    total
+}
+
+/// <x, y>, the sum of their products.
+fn inner_product(x: &[f64], y: &[f64]) -> f64 {
+    x.iter().zip(y).map(|(a, b)| a * b).sum()
+}
+
+/// M' X per channel (X: C x KD x L, row-major per channel) as C x N x L,
+/// and ||M'||² per channel: one pass.
+fn times(
+    pass: &HalsPass<'_>,
+    x: &[f64],
+    l: usize,
+    progress: &dyn Progress,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let Dims { n, kd, c, .. } = pass.dims;
+    let mut y = vec![0.0f64; c * n * l];
+    let mut norm2 = vec![0.0f64; c];
+    run_pass(
+        pass.source,
+        pass.plan,
+        progress,
+        |chunk| {
+            let rows = chunk.rows();
+            let mut m = vec![0.0f64; rows * kd];
+            let mut out = vec![0.0f64; c * rows * l];
+            let mut sq = vec![0.0f64; c];
+            for ch in 0..c {
+                channel(chunk, pass.s, ch, (kd, c), &mut m);
+                sq[ch] = m.iter().map(|v| v * v).sum();
+                let xm = MatRef::from_row_major_slice(&x[ch * kd * l..][..kd * l], kd, l);
+                let mm = MatRef::from_row_major_slice(&m, rows, kd);
+                let o = MatMut::from_row_major_slice_mut(
+                    &mut out[ch * rows * l..][..rows * l],
+                    rows,
+                    l,
+                );
+                matmul(o, Accum::Replace, mm, xm, 1.0, Par::Seq);
+            }
+            Ok((chunk.first_row, rows, out, sq))
+        },
+        |(first, rows, out, sq)| {
+            for ch in 0..c {
+                y[(ch * n + first) * l..][..rows * l]
+                    .copy_from_slice(&out[ch * rows * l..][..rows * l]);
+                norm2[ch] += sq[ch];
+            }
+            Ok(())
+        },
+    )?;
+    Ok((y, norm2))
+}
+
+/// M'^T Q per channel (Q: C x N x L) as C x KD x L: one pass, the chunks'
+/// sums added in row order.
+fn transposed_times(
+    pass: &HalsPass<'_>,
+    q: &[f64],
+    l: usize,
+    progress: &dyn Progress,
+) -> Result<Vec<f64>> {
+    let Dims { n, kd, c, .. } = pass.dims;
+    let mut total = vec![0.0f64; c * kd * l];
+    run_pass(
+        pass.source,
+        pass.plan,
+        progress,
+        |chunk| {
+            let rows = chunk.rows();
+            let mut m = vec![0.0f64; rows * kd];
+            let mut out = vec![0.0f64; c * kd * l];
+            for ch in 0..c {
+                channel(chunk, pass.s, ch, (kd, c), &mut m);
+                let qm = MatRef::from_row_major_slice(
+                    &q[(ch * n + chunk.first_row) * l..][..rows * l],
+                    rows,
+                    l,
+                );
+                let mm = MatRef::from_row_major_slice(&m, rows, kd);
+                let o = MatMut::from_row_major_slice_mut(&mut out[ch * kd * l..][..kd * l], kd, l);
+                matmul(o, Accum::Replace, mm.transpose(), qm, 1.0, Par::Seq);
+            }
+            Ok(out)
+        },
+        |out| {
+            total.iter_mut().zip(&out).for_each(|(t, v)| *t += v);
+            Ok(())
+        },
+    )?;
+    Ok(total)
+}
+
+/// Replaces each channel's N x L block of `y` by an orthonormal basis of
+/// its columns (thin QR).
+fn orthonormalize(y: &mut [f64], Dims { n, .. }: Dims, l: usize) {
+    y.par_chunks_mut(n * l).for_each(|block| {
+        let m = Mat::<f64>::from_fn(n, l, |i, j| block[i * l + j]);
+        let q = m.qr().compute_thin_Q();
+        for i in 0..n {
+            for j in 0..l {
+                block[i * l + j] = q[(i, j)];
+            }
+        }
+    });
+}
