@@ -41,6 +41,9 @@ struct Summary<'a> {
     weight_exponent: f64,
     iterations: usize,
     converged: bool,
+    /// Each channel's HALS iterations on the sketch of the data before
+    /// the streamed ones (null: the fit started from the mean row).
+    sketch_iterations: Option<&'a [usize]>,
     /// How w and h were quantized (null: f32 sections).
     quantization: Option<&'a sssfactor::model::Quantization>,
     resumed: bool,
@@ -72,6 +75,7 @@ impl<'a> Summary<'a> {
             weight_exponent: info.weight_exponent,
             iterations: stats.iterations,
             converged: stats.converged,
+            sketch_iterations: stats.sketch_iterations.as_deref(),
             quantization: h.quantization.as_ref(),
             resumed: run.resumed,
             checkpoints_written: run.ckpt.written().0,
@@ -85,9 +89,19 @@ impl fmt::Display for Summary<'_> {
         writeln!(f, "{}", self.run.wrote())?;
         writeln!(
             f,
-            "  {}, rank {} per channel: {} HALS iterations ({}), {} passes, {:.2} s",
+            "  {}, rank {} per channel: {}{} HALS iterations ({}), {} passes, {:.2} s",
             self.name,
             self.rank,
+            match self.sketch_iterations {
+                Some(its) => format!(
+                    "{} iterations on a sketch of the data (per channel), then ",
+                    its.iter()
+                        .map(|i| i.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                None => String::new(),
+            },
             self.iterations,
             if self.converged {
                 "converged"

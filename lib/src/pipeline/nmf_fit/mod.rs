@@ -133,20 +133,30 @@ pub fn fit_resumable(
     // quantizing, the final passes hold W three times more (the unquantized
     // one, the quantized one and its codes)
     let w_copies = if opts.quantize.is_some() { 5 } else { 2 };
-    let resident = (w_copies * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64;
+    // ranks of 2 and more: the sketch too, whatever the budget (so that
+    // the file is the same for any budget; a budget that cannot hold it is
+    // refused with the total that is enough)
+    let sketched_start = opts.sketch && k >= 2;
+    let sketch_bytes = if sketched_start {
+        sketch::bytes(dims)
+    } else {
+        0
+    };
+    let resident =
+        (w_copies * c * n * k * 4 + c * k * kd * 8 * 3 + c * kd * 8) as u64 + sketch_bytes;
     let chunk_rows = BlockPlan::chunk_rows_for(shape.row_len());
-    // per row: M', H M', W of the chunk; per chunk: its sums for H
-    let scratch =
-        (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64;
     let plan = BlockPlan::within(
         &shape,
         opts.mem_budget,
         resident,
-        "the factors being fitted",
-        scratch,
+        if sketched_start {
+            "the factors being fitted and the sketch of the data they start from"
+        } else {
+            "the factors being fitted"
+        },
+        // per row: M', H M', W of the chunk; per chunk: its sums for H
+        (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64,
     )?;
-    let streaming =
-        resident + crate::budget::BASELINE + plan.buffer_bytes() + scratch * plan.block_rows as u64;
     let row_bytes = shape.row_len() as u64 * 4;
     let exponent = match opts.method {
         Baseline::Peers => opts.weight_exponent,
@@ -170,14 +180,10 @@ pub fn fit_resumable(
             }
         }
     };
-    // rank 2 and more: the iterations start on a sketch of the data, where
-    // the budget holds it beside the factors (module sketch)
+    // ranks of 2 and more: the iterations start on a sketch of the data
+    // (module sketch)
     let mut sketched = None;
-    if state.iterations == 0
-        && opts.sketch
-        && k >= 2
-        && opts.mem_budget >= streaming + sketch::bytes(dims)
-    {
+    if state.iterations == 0 && sketched_start {
         let s = state.s.clone();
         let pass = HalsPass {
             source,

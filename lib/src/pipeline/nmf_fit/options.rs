@@ -54,8 +54,9 @@ pub struct NmfOptions {
     /// or None: f32 sections.
     pub quantize: Option<f64>,
     /// Ranks 2 and more: start the streamed iterations from HALS on a
-    /// sketch of the data (module `sketch`) where the budget holds it;
-    /// false starts them from the mean row, as before 2026-12-24.
+    /// sketch of the data (module `sketch`; the budget must hold it beside
+    /// the factors); false starts them from the mean row, as before
+    /// 2026-12-24.
     pub sketch: bool,
 }
 
