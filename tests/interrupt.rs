@@ -449,6 +449,10 @@ fn sigkill_of_a_baseline_fit_resumes_to_identical_bytes() {
                 "3",
                 "--nmf-iterations",
                 "12",
+                // every iteration runs (from the sketch, rank 3 converges
+                // in a few): checkpoints enough to kill at the fourth
+                "--nmf-tolerance",
+                "1e-9",
             ]
             .iter()
             .map(|x| x.to_string())

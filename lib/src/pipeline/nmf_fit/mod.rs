@@ -60,9 +60,9 @@ pub struct NmfStats {
     pub bytes_read: u64,
     pub iterations: usize,
     pub converged: bool,
-    /// Each channel's HALS iterations on the sketch of the data (ranks 2
-    /// and more, where the budget holds it; none for a fit resumed after
-    /// its first iteration), before the streamed `iterations`.
+    /// Each channel's HALS iterations on the sketch of the data before
+    /// the streamed `iterations` (ranks of 2 and more; none for rank 1, a
+    /// fit with `sketch` off, or one resumed after its first iteration).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sketch_iterations: Option<Vec<usize>>,
 }
@@ -180,18 +180,18 @@ pub fn fit_resumable(
             }
         }
     };
+    let s = state.s.clone();
+    let pass = HalsPass {
+        source,
+        plan: &plan,
+        s: &s,
+        dims,
+        inner: opts.inner,
+    };
     // ranks of 2 and more: the iterations start on a sketch of the data
     // (module sketch)
     let mut sketched = None;
     if state.iterations == 0 && sketched_start {
-        let s = state.s.clone();
-        let pass = HalsPass {
-            source,
-            plan: &plan,
-            s: &s,
-            dims,
-            inner: opts.inner,
-        };
         let sk = sketch::Sketch::build(&pass, opts.seed, progress)?;
         progress.stage(&format!(
             "{}: HALS on the sketch (K = {k})",
@@ -202,14 +202,6 @@ pub fn fit_resumable(
         state.passes += sketch::PASSES;
         sketched = Some(out.iterations);
     }
-    let s = state.s.clone();
-    let pass = HalsPass {
-        source,
-        plan: &plan,
-        s: &s,
-        dims,
-        inner: opts.inner,
-    };
     // a fit resumed after its last iteration converged goes on to the final pass
     let mut converged = state.resumed_converged(opts.tolerance);
     let left = opts.max_iterations.saturating_sub(state.iterations) as u64;

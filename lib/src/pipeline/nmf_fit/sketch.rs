@@ -14,8 +14,8 @@
 //! the N x KD data. Each channel iterates until an iteration lowers its
 //! loss by less than [`TOLERANCE_SHARE`] of the fit's tolerance, then the
 //! streamed iterations go on from its W and H with the fit's own stopping
-//! rule (two to four passes on the benchmark: the sketch's optimum is
-//! within a few 1e-4 of the data's). Rank 1 converges from the mean row in
+//! rule (two on the benchmark, where the result's RMSE is 0.4% under
+//! that of 90 streamed iterations from the mean row). Rank 1 converges from the mean row in
 //! a few passes already and keeps that start.
 //!
 //! Everything is seeded and every sum runs in a fixed order (chunks folded
@@ -53,18 +53,22 @@ pub(super) fn columns(Dims { n, kd, k, .. }: Dims) -> usize {
     (k + OVERSAMPLE).min(kd).min(n).max(1)
 }
 
-/// Bytes the sketch holds at most: Y and Q (N x L per channel), and W and
-/// its products (N x K per channel) while it iterates, all f64.
+/// Bytes the sketch holds at most: Q (N x L per channel, f32), and
+/// beside it one channel's orthonormalization (two N x L f64 copies) or,
+/// while it iterates, one channel's W and its products (N x K f64 twice,
+/// Q's rows as f64) and the W it hands on (C x N x K f32).
 pub(super) fn bytes(dims: Dims) -> u64 {
     let Dims { n, c, k, .. } = dims;
-    ((2 * columns(dims) + 2 * k) * c * n * 8) as u64
+    let l = columns(dims);
+    (n * (c * l * 4 + 2 * l * 8 + 2 * k * 8 + c * k * 4)) as u64
 }
 
-/// The compressed data: per channel, Q (N x L, orthonormal columns) and
+/// The compressed data: per channel, Q (N x L, orthonormal columns, held
+/// as f32: the streamed iterations polish what its rounding costs) and
 /// M'^T Q (KD x L, that is B transposed), and ||M'||².
 pub(super) struct Sketch {
     l: usize,
-    q: Vec<f64>,
+    q: Vec<f32>,
     bt: Vec<f64>,
     norm2: Vec<f64>,
 }
@@ -98,9 +102,9 @@ impl Sketch {
         orthonormalize(&mut y, dims, l);
         progress.stage("nmf: sketch of the data, pass 2 of 4");
         let z = transposed_times(pass, &y, l, progress)?;
+        drop(y);
         progress.stage("nmf: sketch of the data, pass 3 of 4");
         let (mut q, _) = times(pass, &z, l, progress)?;
-        drop(y);
         orthonormalize(&mut q, dims, l);
         progress.stage("nmf: sketch of the data, pass 4 of 4");
         let bt = transposed_times(pass, &q, l, progress)?;
@@ -185,7 +189,7 @@ struct RowSums {
 /// G, and the sums H's update needs, in one sweep over Q and W (fixed
 /// slabs, added in order).
 fn rows_update(
-    q: &[f64],
+    q: &[f32],
     w: &mut [f64],
     hb: &[f64],
     g: &[f64],
@@ -210,7 +214,8 @@ fn rows_update(
         .zip(q.par_chunks(slab * l))
         .map(|(w, q)| {
             let rows = w.len() / k;
-            let qm = MatRef::from_row_major_slice(q, rows, l);
+            let q = widened(q);
+            let qm = MatRef::from_row_major_slice(&q, rows, l);
             let mut b = vec![0.0f64; rows * k];
             let bm = MatMut::from_row_major_slice_mut(&mut b, rows, k);
             matmul(bm, Accum::Replace, qm, hbm.transpose(), 1.0, Par::Seq);
@@ -257,9 +262,9 @@ fn times(
     x: &[f64],
     l: usize,
     progress: &dyn Progress,
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> Result<(Vec<f32>, Vec<f64>)> {
     let Dims { n, kd, c, .. } = pass.dims;
-    let mut y = vec![0.0f64; c * n * l];
+    let mut y = vec![0.0f32; c * n * l];
     let mut norm2 = vec![0.0f64; c];
     run_pass(
         pass.source,
@@ -286,8 +291,10 @@ fn times(
         },
         |(first, rows, out, sq)| {
             for ch in 0..c {
-                y[(ch * n + first) * l..][..rows * l]
-                    .copy_from_slice(&out[ch * rows * l..][..rows * l]);
+                let to = &mut y[(ch * n + first) * l..][..rows * l];
+                for (t, v) in to.iter_mut().zip(&out[ch * rows * l..][..rows * l]) {
+                    *t = *v as f32;
+                }
                 norm2[ch] += sq[ch];
             }
             Ok(())
@@ -300,7 +307,7 @@ fn times(
 /// sums added in row order.
 fn transposed_times(
     pass: &HalsPass<'_>,
-    q: &[f64],
+    q: &[f32],
     l: usize,
     progress: &dyn Progress,
 ) -> Result<Vec<f64>> {
@@ -316,11 +323,8 @@ fn transposed_times(
             let mut out = vec![0.0f64; c * kd * l];
             for ch in 0..c {
                 channel(chunk, pass.s, ch, (kd, c), &mut m);
-                let qm = MatRef::from_row_major_slice(
-                    &q[(ch * n + chunk.first_row) * l..][..rows * l],
-                    rows,
-                    l,
-                );
+                let qr = widened(&q[(ch * n + chunk.first_row) * l..][..rows * l]);
+                let qm = MatRef::from_row_major_slice(&qr, rows, l);
                 let mm = MatRef::from_row_major_slice(&m, rows, kd);
                 let o = MatMut::from_row_major_slice_mut(&mut out[ch * kd * l..][..kd * l], kd, l);
                 matmul(o, Accum::Replace, mm.transpose(), qm, 1.0, Par::Seq);
@@ -336,15 +340,21 @@ fn transposed_times(
 }
 
 /// Replaces each channel's N x L block of `y` by an orthonormal basis of
-/// its columns (thin QR).
-fn orthonormalize(y: &mut [f64], Dims { n, .. }: Dims, l: usize) {
-    y.par_chunks_mut(n * l).for_each(|block| {
-        let m = Mat::<f64>::from_fn(n, l, |i, j| block[i * l + j]);
+/// its columns (thin QR in f64, one channel at a time).
+fn orthonormalize(y: &mut [f32], Dims { n, .. }: Dims, l: usize) {
+    for block in y.chunks_exact_mut(n * l) {
+        let m = Mat::<f64>::from_fn(n, l, |i, j| block[i * l + j] as f64);
         let q = m.qr().compute_thin_Q();
+        drop(m);
         for i in 0..n {
             for j in 0..l {
-                block[i * l + j] = q[(i, j)];
+                block[i * l + j] = q[(i, j)] as f32;
             }
         }
-    });
+    }
+}
+
+/// Rows of Q as f64, for a product.
+fn widened(q: &[f32]) -> Vec<f64> {
+    q.iter().map(|&x| x as f64).collect()
 }
