@@ -4,7 +4,7 @@
 //! right singular vectors by seeded randomized subspace iteration.
 
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
 use crate::dataset::{RowSource, Shape};
@@ -12,8 +12,9 @@ use crate::error::{Error, Result};
 use crate::model::Model;
 
 /// Reconstructs the block of consecutive rows `first..` of one light row
-/// (their data the second argument) into the third.
-pub(super) type Reconstruct<'a> = dyn FnMut(usize, &[f32], &mut [f32]) -> Result<()> + 'a;
+/// (their data the second argument) into the third; called from several
+/// threads at once (one patch each).
+pub(super) type Reconstruct<'a> = dyn Fn(usize, &[f32], &mut [f32]) -> Result<()> + Sync + 'a;
 
 /// Side of a square patch of exit points in a sample.
 pub(super) const PATCH: usize = 32;
@@ -77,9 +78,9 @@ impl Sample {
         source: &dyn RowSource,
         patches: &[(usize, usize, usize, usize)],
     ) -> Result<Self> {
-        let mut scratch = model.scratch();
         let len = source.shape().row_len();
-        Self::from_rows(source, patches, &mut |first, _raw, recon| {
+        Self::from_rows(source, patches, &|first, _raw, recon| {
+            let mut scratch = model.scratch();
             for (i, row) in recon.chunks_exact_mut(len).enumerate() {
                 model.reconstruct_row(first + i, &mut scratch, row);
             }
@@ -89,35 +90,43 @@ impl Sample {
 
     /// The error vectors of the points of `patches`, each block of rows
     /// (consecutive rows `first..` of one light row, their data `raw`)
-    /// reconstructed into `recon` by `reconstruct`.
+    /// reconstructed into `recon` by `reconstruct`. The patches are read
+    /// and reconstructed in parallel, each into its own rows of the
+    /// sample (the same values for any thread count).
     pub(super) fn from_rows(
         source: &dyn RowSource,
         patches: &[(usize, usize, usize, usize)],
-        reconstruct: &mut Reconstruct<'_>,
+        reconstruct: &Reconstruct<'_>,
     ) -> Result<Self> {
         let shape = source.shape();
         let kc = shape.offsets() * shape.channels();
         let points: usize = patches.iter().map(|p| p.2 * p.3).sum();
         let mut vectors = Mat::<f64>::zeros(points, kc);
-        let mut at = 0;
-        for &(y0, x0, ph, pw) in patches {
-            patch_vectors(source, (y0, x0, ph, pw), &mut vectors, at, reconstruct)?;
-            at += ph * pw;
+        let mut views = Vec::with_capacity(patches.len());
+        let mut rest = vectors.as_mut();
+        for p in patches {
+            let (view, below) = rest.split_at_row_mut(p.2 * p.3);
+            views.push(view);
+            rest = below;
         }
+        views
+            .into_par_iter()
+            .zip(patches.par_iter())
+            .map(|(view, &patch)| patch_vectors(source, patch, view, reconstruct))
+            .collect::<Result<Vec<()>>>()?;
         Ok(Sample { vectors })
     }
 }
 
 /// The error vectors of the exit points (y0.., x0..) of a ph x pw patch,
-/// into rows `first..` of `out` (row-major over the patch), reading the
-/// rows around it a light row at a time and reconstructing them with
+/// into the rows of `out` (row-major over the patch), reading the rows
+/// around it a light row at a time and reconstructing them with
 /// `reconstruct` (see [`Sample::from_rows`]).
 pub(super) fn patch_vectors(
     source: &dyn RowSource,
     (y0, x0, ph, pw): (usize, usize, usize, usize),
-    out: &mut Mat<f64>,
-    first: usize,
-    reconstruct: &mut Reconstruct<'_>,
+    mut out: MatMut<'_, f64>,
+    reconstruct: &Reconstruct<'_>,
 ) -> Result<()> {
     let shape = source.shape();
     let (h, w) = (shape.h as usize, shape.w as usize);
@@ -149,7 +158,7 @@ pub(super) fn patch_vectors(
                     let d = dy * kw + dx;
                     for ch in 0..c {
                         let e = row[d * c + ch] as f64 - recon[d * c + ch] as f64;
-                        out[(first + point, d * c + ch)] = e;
+                        out[(point, d * c + ch)] = e;
                     }
                 }
             }

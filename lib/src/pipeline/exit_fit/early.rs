@@ -83,7 +83,7 @@ pub fn early_basis(
         ..work.pass(factors, aligner, (k, c, factors.terms), opts)
     };
     let len = shape.row_len();
-    let sample = Sample::from_rows(source, &patches, &mut |first, raw, recon| {
+    let sample = Sample::from_rows(source, &patches, &|first, raw, recon| {
         // the block's rows in pieces, fitted in parallel (each row's fit
         // is its own: the same for any split)
         let rows = raw.len() / len;
