@@ -15,12 +15,13 @@
 //! loss by less than [`TOLERANCE_SHARE`] of the fit's tolerance, then the
 //! streamed iterations go on from its W and H with the fit's own stopping
 //! rule (two on the benchmark, where the result's RMSE is 0.4% under
-//! that of 90 streamed iterations from the mean row). Rank 1 converges from the mean row in
-//! a few passes already and keeps that start.
+//! that of 90 streamed iterations from the mean row). Rank 1 converges
+//! from the mean row in a few passes already and keeps that start.
 //!
 //! Everything is seeded and every sum runs in a fixed order (chunks folded
-//! in row order, each channel's iterations on one thread), so the file is
-//! the same for any thread count. No checkpoint is taken inside the
+//! in row order; the channels one after another, each iteration's rows in
+//! [`SLABS`] fixed slabs added in order), so the file is the same for any
+//! thread count. No checkpoint is taken inside the
 //! sketch: a stop lands at the first streamed iteration, and a resumed fit
 //! starts from that iteration's state.
 
@@ -97,16 +98,16 @@ impl Sketch {
         let l = columns(dims);
         let mut rng = crate::rng::SplitMix64(seed ^ 0x5ce7_c4ed_0000_0001);
         let omega: Vec<f64> = (0..c * kd * l).map(|_| rng.next_unit() - 0.5).collect();
-        progress.stage("nmf: sketch of the data, pass 1 of 4");
+        progress.stage("HALS: a sketch of the data, pass 1 of 4");
         let (mut y, norm2) = times(pass, &omega, l, progress)?;
         orthonormalize(&mut y, dims, l);
-        progress.stage("nmf: sketch of the data, pass 2 of 4");
+        progress.stage("HALS: a sketch of the data, pass 2 of 4");
         let z = transposed_times(pass, &y, l, progress)?;
         drop(y);
-        progress.stage("nmf: sketch of the data, pass 3 of 4");
+        progress.stage("HALS: a sketch of the data, pass 3 of 4");
         let (mut q, _) = times(pass, &z, l, progress)?;
         orthonormalize(&mut q, dims, l);
-        progress.stage("nmf: sketch of the data, pass 4 of 4");
+        progress.stage("HALS: a sketch of the data, pass 4 of 4");
         let bt = transposed_times(pass, &q, l, progress)?;
         Ok(Sketch { l, q, bt, norm2 })
     }
