@@ -17,9 +17,12 @@ as those tools/mitsuba_captures.py renders), it runs
   at ten (T, P, S) from (4, 2, 4) to (40, 4, 64) (the large dataset: four);
 - sssfactor compress --method nmf and --method peers, K in {1, 2, 4, 8, 16},
   quantized and not (presets only: HALS makes one pass per iteration);
-- SZ3 per channel on the (H, W, KH, KW) array with an absolute error bound,
-  and ZFP per channel in fixed-accuracy mode, over a range of bounds (14;
-  8 on the large dataset);
+- SZ3 per channel with an absolute error bound and ZFP per channel in
+  fixed-accuracy mode, each on the 4-D array in the dataset's axis order
+  (iy, ix, dy, dx) and offset-major (dy, dx, iy, ix), and SPERR (through
+  hdf5plugin's filter, point-wise error) per channel on 3-D arrays in
+  three layouts (tools/error_bounded.py), over a range of bounds (14; 8
+  on the large dataset);
 
 and records bytes, RMSE (sssfactor: the header's, measured by the fitting
 pass; SZ3/ZFP: measured here after decompressing), compress and
@@ -29,8 +32,12 @@ extrapolated. Writes OUT_DIR/rate_distortion.json, OUT_DIR/tables.md
 (the tables docs/results.md quotes) and one log-log plot per dataset,
 OUT_DIR/<dataset>-rd.png (needs matplotlib).
 
-Needs numpy, pysz, zfpy (and matplotlib for plots) from PyPI and a release
-build of sssfactor (target/release/sssfactor).
+The tables compare against each outside compressor in its better layout
+at each RMSE, and list SZ3's front where its compression ratio is at
+least 20 with the best sssfactor file's bytes over SZ3's (issue 37).
+
+Needs numpy, pysz, zfpy, h5py, hdf5plugin (and matplotlib for plots) from
+PyPI and a release build of sssfactor (target/release/sssfactor).
 """
 
 import argparse
@@ -42,6 +49,9 @@ import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import error_bounded  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(ROOT, "target", "release", "sssfactor")
@@ -110,50 +120,8 @@ def sssfactor_points(name, npy, work, big):
 
 
 def error_bounded_points(data, peak, big):
-    import pysz
-    import zfpy
-
-    points = []
-    n = data.size
-    for rel in np.geomspace(2e-4, 5e-2, 8 if big else 14):
-        eb = float(rel * peak)
-        for family in ["sz3", "zfp"]:
-            # ZFP's tolerance bounds the error far more loosely than it lands
-            bound = eb * (8.0 if family == "zfp" else 1.0)
-            nbytes, sse, tc, td = 0, 0.0, 0.0, 0.0
-            for c in range(data.shape[-1]):
-                x = np.ascontiguousarray(data[..., c])
-                start = time.perf_counter()
-                if family == "sz3":
-                    cfg = pysz.szConfig(x.shape)
-                    cfg.errorBoundMode = pysz.szErrorBoundMode.ABS
-                    cfg.absErrorBound = bound
-                    comp, _ = pysz.sz.compress(x, cfg)
-                    tc += time.perf_counter() - start
-                    start = time.perf_counter()
-                    y, _ = pysz.sz.decompress(comp, np.float32, x.shape)
-                    size = comp.nbytes
-                else:
-                    comp = zfpy.compress_numpy(x, tolerance=bound)
-                    tc += time.perf_counter() - start
-                    start = time.perf_counter()
-                    y = zfpy.decompress_numpy(comp)
-                    size = len(comp)
-                td += time.perf_counter() - start
-                nbytes += size
-                sse += float(((y.astype(np.float64) - x) ** 2).sum())
-            points.append(
-                {
-                    "family": family,
-                    "config": f"bound={bound:.3g}",
-                    "bytes": nbytes,
-                    "rmse": math.sqrt(sse / n),
-                    "compress_seconds": tc,
-                    "decompress_seconds": td,
-                }
-            )
-            print(f"  {family} bound {bound:.3g}: {nbytes} B, RMSE {points[-1]['rmse']:.4e}", flush=True)
-    return points
+    """SZ3, ZFP and SPERR in every layout (tools/error_bounded.py)."""
+    return error_bounded.points(data, peak, np.geomspace(2e-4, 5e-2, 8 if big else 14))
 
 
 def front(points):
@@ -199,8 +167,13 @@ def plot(name, points, path):
         "nmf-quantized": ("tab:brown", "^", "nmf, quantized"),
         "peers": ("tab:red", "v", "peers (Peers et al. 2006), f32"),
         "peers-quantized": ("tab:pink", "v", "peers, quantized"),
-        "sz3": ("black", "x", "SZ3 (abs. bound, per channel)"),
+        "sz3": ("black", "x", "SZ3 (abs. bound, per channel), axis order"),
+        "sz3-om": ("dimgray", "x", "SZ3, offset-major"),
         "zfp": ("tab:gray", "+", "ZFP (accuracy, per channel)"),
+        "zfp-om": ("silver", "+", "ZFP, offset-major"),
+        "sperr-windows": ("tab:olive", "1", "SPERR (point-wise), windows"),
+        "sperr-offsets": ("tab:cyan", "1", "SPERR, light grid per offset"),
+        "sperr-flat": ("gold", "1", "SPERR, (iy, ix, d)"),
     }
     for fam, (colour, marker, label) in styles.items():
         pts = [p for p in points if p["family"] == fam]
@@ -226,30 +199,63 @@ def tables(results):
     for name, r in results.items():
         pts = r["points"]
         fams = {f: front([p for p in pts if p["family"] == f]) for f in sorted({p["family"] for p in pts})}
-        best = front([p for p in pts if p["family"] not in ("tucker", "sz3", "zfp")])
+        # each outside compressor in its better layout, point by point
+        outside = {}
+        for c in ["sz3", "zfp", "sperr"]:
+            members = [p for p in pts if error_bounded.best_family(p["family"]) == c]
+            if members:
+                outside[c] = front(members)
+        ours = [p for p in pts if error_bounded.best_family(p["family"]) is None]
+        best = front([p for p in ours if p["family"] != "tucker"])
         lines.append(f"### {name} ({r['shape']}, {r['bytes']} bytes of data)\n")
-        lines.append("Bytes at matched RMSE, at each point of the f32 tucker front (today's files):\n")
-        cols = ["tucker-quantized", "tucker-exit", "nmf", "nmf-quantized", "peers", "peers-quantized", "sz3", "zfp"]
-        cols = [c for c in cols if c in fams]
-        lines.append("| RMSE | tucker f32 | " + " | ".join(cols) + " | f32 / best sssfactor | best sssfactor / SZ3 |")
-        lines.append("|---|---|" + "---|" * len(cols) + "---|---|")
+        lines.append("Bytes at matched RMSE, at each point of the f32 tucker front (the files before "
+                     "quantization); SZ3, ZFP and SPERR each in its better layout:\n")
+        cols = [c for c in ["tucker-quantized", "tucker-exit", "nmf", "nmf-quantized", "peers",
+                            "peers-quantized"] if c in fams]
+        heads = cols + [f"{c.upper()} (better layout)" for c in outside]
+        lines.append("| RMSE | tucker f32 | " + " | ".join(heads) + " | f32 / best sssfactor | best sssfactor / SZ3 |")
+        lines.append("|---|---|" + "---|" * len(heads) + "---|---|")
         for p in fams.get("tucker", []):
             rm = p["rmse"]
             cells = []
-            for c in cols:
-                b = bytes_at(fams[c], rm)
+            for fr in [fams[c] for c in cols] + list(outside.values()):
+                b = bytes_at(fr, rm)
                 cells.append("–" if b is None else f"{b:,.0f}")
             b_best = bytes_at(best, rm)
-            b_sz = bytes_at(fams.get("sz3", []), rm)
+            b_sz = bytes_at(outside.get("sz3", []), rm)
             ratio = "–" if b_best is None else f"{p['bytes'] / b_best:.2f}"
             vs_sz = "–" if b_best is None or b_sz is None else f"{b_best / b_sz:.2f}"
             lines.append(f"| {rm:.3e} | {p['bytes']:,} | " + " | ".join(cells) + f" | {ratio} | {vs_sz} |")
         lines.append("")
+        lines.append("Along SZ3's front (its better layout at each point) where its compression ratio is "
+                     "at least 20, the best sssfactor file interpolated at SZ3's RMSE (issue 37 asks for "
+                     "at most 0.5):\n")
+        lines.append("| RMSE | SZ3 layout | SZ3 bytes | ratio | best sssfactor bytes | sssfactor / SZ3 | "
+                     "ZFP / SZ3 | SPERR / SZ3 |")
+        lines.append("|---|---|---|---|---|---|---|---|")
+        worst = None
+        for p in outside.get("sz3", []):
+            cr = r["bytes"] / p["bytes"]
+            if cr < 20:
+                continue
+            b_best = bytes_at(best, p["rmse"])
+            rel = lambda c: bytes_at(outside.get(c, []), p["rmse"])  # noqa: E731
+            cell = lambda b: "–" if b is None else f"{b / p['bytes']:.2f}"  # noqa: E731
+            if b_best is not None:
+                worst = max(worst or 0.0, b_best / p["bytes"])
+            lines.append(
+                f"| {p['rmse']:.3e} | {p['family']} | {p['bytes']:,} | {cr:.0f} | "
+                f"{'–' if b_best is None else f'{b_best:,.0f}'} | {cell(b_best)} | {cell(rel('zfp'))} | "
+                f"{cell(rel('sperr'))} |"
+            )
+        lines.append("")
+        if worst is not None:
+            lines.append(f"Worst sssfactor / SZ3 on that front: {worst:.2f}.\n")
         lines.append("Along the best sssfactor front (every file but f32 tucker), against SZ3:\n")
         lines.append("| RMSE | best sssfactor file | bytes | SZ3 bytes | SZ3 / best |")
         lines.append("|---|---|---|---|---|")
         for p in best:
-            b_sz = bytes_at(fams.get("sz3", []), p["rmse"])
+            b_sz = bytes_at(outside.get("sz3", []), p["rmse"])
             ratio = "–" if b_sz is None else f"{b_sz / p['bytes']:.2f}"
             sz = "–" if b_sz is None else f"{b_sz:,.0f}"
             lines.append(
