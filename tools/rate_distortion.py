@@ -230,7 +230,7 @@ def tables(results):
         lines.append("Along SZ3's front (its better layout at each point) where its compression ratio is "
                      "at least 20, the best sssfactor file interpolated at SZ3's RMSE (issue 37 asks for "
                      "at most 0.5):\n")
-        lines.append("| RMSE | SZ3 layout | SZ3 bytes | ratio | best sssfactor bytes | sssfactor / SZ3 | "
+        lines.append("| RMSE | SZ3 layout | SZ3 bytes | SZ3 compression ratio | best sssfactor bytes | sssfactor / SZ3 | "
                      "ZFP / SZ3 | SPERR / SZ3 |")
         lines.append("|---|---|---|---|---|---|---|---|")
         worst = None

@@ -57,7 +57,7 @@ pub(super) fn columns(Dims { n, kd, k, .. }: Dims) -> usize {
 /// Bytes the sketch holds at most: Q (N x L per channel, f32), and
 /// beside it one channel's orthonormalization (two N x L f64 copies) or,
 /// while it iterates, one channel's W and its products (N x K f64 twice,
-/// Q's rows as f64) and the W it hands on (C x N x K f32).
+/// its Q as f64) and the W it hands on (C x N x K f32).
 pub(super) fn bytes(dims: Dims) -> u64 {
     let Dims { n, c, k, .. } = dims;
     let l = columns(dims);
@@ -127,7 +127,8 @@ impl Sketch {
             iterations: Vec::with_capacity(c),
         };
         for (ch, hh) in h.chunks_exact_mut(k * kd).enumerate() {
-            let q = &self.q[ch * n * l..][..n * l];
+            // this channel's Q as f64, once for all its iterations
+            let q = widened(&self.q[ch * n * l..][..n * l]);
             let bt = MatRef::from_row_major_slice(&self.bt[ch * kd * l..][..kd * l], kd, l);
             let one = Dims { c: 1, ..dims };
             let mut w = vec![0.0f64; n * k];
@@ -142,7 +143,7 @@ impl Sketch {
                 let hm = MatRef::from_row_major_slice(hh, k, kd);
                 let hbm = MatMut::from_row_major_slice_mut(&mut hb, k, l);
                 matmul(hbm, Accum::Replace, hm, bt, 1.0, Par::Seq);
-                let sums = rows_update(q, &mut w, &hb, &g, (k, l), inner);
+                let sums = rows_update(&q, &mut w, &hb, &g, (k, l), inner);
                 let (wb, wgw) = (inner_product(&hb, &sums.wq), inner_product(&g, &sums.a));
                 let loss = (self.norm2[ch] - 2.0 * wb + wgw).max(0.0);
                 // W^T M' ≈ (W^T Q) (M'^T Q)^T
@@ -190,7 +191,7 @@ struct RowSums {
 /// G, and the sums H's update needs, in one sweep over Q and W (fixed
 /// slabs, added in order).
 fn rows_update(
-    q: &[f32],
+    q: &[f64],
     w: &mut [f64],
     hb: &[f64],
     g: &[f64],
@@ -215,8 +216,7 @@ fn rows_update(
         .zip(q.par_chunks(slab * l))
         .map(|(w, q)| {
             let rows = w.len() / k;
-            let q = widened(q);
-            let qm = MatRef::from_row_major_slice(&q, rows, l);
+            let qm = MatRef::from_row_major_slice(q, rows, l);
             let mut b = vec![0.0f64; rows * k];
             let bm = MatMut::from_row_major_slice_mut(&mut b, rows, k);
             matmul(bm, Accum::Replace, qm, hbm.transpose(), 1.0, Par::Seq);
