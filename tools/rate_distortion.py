@@ -10,11 +10,15 @@ dataset, tucker only; a `--datasets` entry ending in .npy is that file,
 named by its file name: captures converted with `sssfactor convert`, such
 as those tools/mitsuba_captures.py renders), it runs
 
-- sssfactor compress, tucker, T in {1, 2, 4, 8, 15, 25, 40} x P in
-  {1, 2, 4} (the large dataset: T up to 15, P in {2, 4}), once with `--quantize off` (f32 sections, format 1: the files
+- sssfactor compress, the paper's model (`--exit-terms 0`), T in {1, 2,
+  4, 8, 15, 25, 40} x P in {1, 2, 4} (the large dataset: T up to 15, P in
+  {2, 4}), once with `--quantize off` (f32 sections, format 1: the files
   before quantization) and once with the default `--quantize auto`;
-- sssfactor compress, tucker with exit terms (`--exit-terms S`, quantized),
-  at ten (T, P, S) from (4, 2, 4) to (40, 4, 64) (the large dataset: four);
+- sssfactor compress, tucker with exit terms (`--exit-terms S`, quantized):
+  every (T, P) above with compress's default S = 8, and thirteen (T, P, S)
+  from (4, 2, 4) to (40, 4, 64) (the large dataset: four);
+- `compress --target-rmse` at every RMSE of SZ3's front where it
+  compresses 20x or more (presets and files: the issue's acceptance);
 - sssfactor compress --method nmf and --method peers, K in {1, 2, 4, 8, 16},
   quantized and not (presets only: HALS makes one pass per iteration);
 - SZ3 per channel with an absolute error bound and ZFP per channel in
@@ -59,8 +63,8 @@ PRESETS = ["chessboard4", "chessboard8", "marble", "veined-marble"]
 TERMS = [1, 2, 4, 8, 15, 25, 40]
 DEGREES = [1, 2, 4]
 RANKS = [1, 2, 4, 8, 16]
-EXIT = [(4, 2, 4), (8, 2, 8), (8, 4, 16), (15, 4, 8), (15, 4, 16), (15, 4, 32), (25, 4, 16),
-        (25, 4, 32), (25, 4, 48), (40, 4, 64)]
+EXIT = [(4, 2, 4), (8, 2, 8), (8, 4, 16), (15, 2, 8), (15, 4, 8), (15, 4, 16), (15, 4, 32),
+        (25, 2, 16), (25, 4, 16), (25, 4, 32), (25, 4, 48), (40, 2, 32), (40, 4, 64)]
 EXIT_BIG = [(4, 2, 4), (8, 4, 8), (15, 4, 8), (15, 4, 16)]
 
 
@@ -92,14 +96,21 @@ def sssfactor_points(name, npy, work, big):
     # the large dataset: fewer files (each costs two passes over 1 GB)
     for t in TERMS[:5] if big else TERMS:
         for p in DEGREES[1:] if big else DEGREES:
+            # the paper's model (compress adds 8 exit terms by default)
             for q in ["off", "auto"]:
                 out = os.path.join(work, f"{name}-T{t}-P{p}-{q}.sssf")
-                r = compress(npy, out, ["-T", str(t), "-P", str(p), "--quantize", q])
+                r = compress(npy, out, ["-T", str(t), "-P", str(p), "--quantize", q, "--exit-terms", "0"])
                 family = "tucker" if q == "off" else "tucker-quantized"
                 points.append({"family": family, "config": f"T={t} P={p}", **r})
                 os.remove(out)
                 print(f"  {family} T={t} P={p}: {r['bytes']} B, RMSE {r['rmse']:.4e}", flush=True)
-    for t, p, e in EXIT_BIG if big else EXIT:
+    # every (T, P) with compress's default 8 exit terms too
+    exits = list(EXIT_BIG if big else EXIT)
+    for t in TERMS[:5] if big else TERMS:
+        for p in DEGREES[1:] if big else DEGREES:
+            if (t, p, 8) not in exits:
+                exits.append((t, p, 8))
+    for t, p, e in exits:
         out = os.path.join(work, f"{name}-T{t}-P{p}-S{e}.sssf")
         r = compress(npy, out, ["-T", str(t), "-P", str(p), "--exit-terms", str(e)])
         points.append({"family": "tucker-exit", "config": f"T={t} P={p} S={e}", **r})
@@ -119,6 +130,31 @@ def sssfactor_points(name, npy, work, big):
     return points
 
 
+def target_points(name, npy, work, points, original_bytes):
+    """`compress --target-rmse` at every RMSE of SZ3's front (its better
+    layout) where SZ3 compresses 20x or more: the file the issue's
+    acceptance compares (family `target`); a target sssfactor cannot
+    reach is recorded with bytes None."""
+    sz3 = front([p for p in points if error_bounded.best_family(p["family"]) == "sz3"])
+    out = []
+    for p in sz3:
+        if original_bytes / p["bytes"] < 20:
+            continue
+        rmse = float(f"{p['rmse']:.6e}")
+        path = os.path.join(work, f"{name}-target.sssf")
+        try:
+            r = compress(npy, path, ["--target-rmse", f"{rmse:.6e}"])
+        except subprocess.CalledProcessError:
+            print(f"  target {rmse:.4e}: not reached", flush=True)
+            out.append({"family": "target", "config": f"--target-rmse {rmse:.4e}", "target": rmse,
+                        "bytes": None, "rmse": None, "compress_seconds": None, "decompress_seconds": None})
+            continue
+        os.remove(path)
+        out.append({"family": "target", "config": f"--target-rmse {rmse:.4e}", "target": rmse, **r})
+        print(f"  target {rmse:.4e}: {r['bytes']} B, RMSE {r['rmse']:.4e}, {r['compress_seconds']:.1f} s", flush=True)
+    return out
+
+
 def error_bounded_points(data, peak, big):
     """SZ3, ZFP and SPERR in every layout (tools/error_bounded.py)."""
     return error_bounded.points(data, peak, np.geomspace(2e-4, 5e-2, 8 if big else 14))
@@ -126,7 +162,7 @@ def error_bounded_points(data, peak, big):
 
 def front(points):
     """The Pareto front (fewest bytes for an RMSE), sorted by RMSE."""
-    pts = sorted(points, key=lambda p: (p["bytes"], p["rmse"]))
+    pts = sorted((p for p in points if p["bytes"] is not None), key=lambda p: (p["bytes"], p["rmse"]))
     best, out = math.inf, []
     for p in pts:
         if p["rmse"] < best:
@@ -206,7 +242,8 @@ def tables(results):
             if members:
                 outside[c] = front(members)
         ours = [p for p in pts if error_bounded.best_family(p["family"]) is None]
-        best = front([p for p in ours if p["family"] != "tucker"])
+        best = front([p for p in ours if p["family"] not in ("tucker", "target")])
+        targets = {round(p["target"], 12): p for p in pts if p["family"] == "target"}
         lines.append(f"### {name} ({r['shape']}, {r['bytes']} bytes of data)\n")
         lines.append("Bytes at matched RMSE, at each point of the f32 tucker front (the files before "
                      "quantization); SZ3, ZFP and SPERR each in its better layout:\n")
@@ -231,8 +268,8 @@ def tables(results):
                      "at least 20, the best sssfactor file interpolated at SZ3's RMSE (issue 37 asks for "
                      "at most 0.5):\n")
         lines.append("| RMSE | SZ3 layout | SZ3 bytes | SZ3 compression ratio | best sssfactor bytes | sssfactor / SZ3 | "
-                     "ZFP / SZ3 | SPERR / SZ3 |")
-        lines.append("|---|---|---|---|---|---|---|---|")
+                     "`--target-rmse` file / SZ3 | ZFP / SZ3 | SPERR / SZ3 |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
         worst = None
         for p in outside.get("sz3", []):
             cr = r["bytes"] / p["bytes"]
@@ -243,10 +280,12 @@ def tables(results):
             cell = lambda b: "–" if b is None else f"{b / p['bytes']:.2f}"  # noqa: E731
             if b_best is not None:
                 worst = max(worst or 0.0, b_best / p["bytes"])
+            t = targets.get(round(float(f"{p['rmse']:.6e}"), 12))
+            tcell = "–" if t is None else ("not reached" if t["bytes"] is None else cell(t["bytes"]))
             lines.append(
                 f"| {p['rmse']:.3e} | {p['family']} | {p['bytes']:,} | {cr:.0f} | "
-                f"{'–' if b_best is None else f'{b_best:,.0f}'} | {cell(b_best)} | {cell(rel('zfp'))} | "
-                f"{cell(rel('sperr'))} |"
+                f"{'–' if b_best is None else f'{b_best:,.0f}'} | {cell(b_best)} | {tcell} | "
+                f"{cell(rel('zfp'))} | {cell(rel('sperr'))} |"
             )
         lines.append("")
         if worst is not None:
@@ -266,7 +305,9 @@ def tables(results):
         lines.append("| family | files | compress s | decompress s |")
         lines.append("|---|---|---|---|")
         for f in sorted({p["family"] for p in pts}):
-            fp = [p for p in pts if p["family"] == f]
+            fp = [p for p in pts if p["family"] == f and p["bytes"] is not None]
+            if not fp:
+                continue
             c = float(np.median([p["compress_seconds"] for p in fp]))
             d = float(np.median([p["decompress_seconds"] for p in fp]))
             lines.append(f"| {f} | {len(fp)} | {c:.3f} | {d:.3f} |")
@@ -311,6 +352,8 @@ def main():
         big = name == "generate-1GB"
         points = sssfactor_points(name, npy, work, big)
         points += error_bounded_points(np.asarray(data), float(data.max()), big)
+        if not big:
+            points += target_points(name, npy, work, points, int(data.nbytes))
         results[name] = {"shape": list(data.shape), "bytes": int(data.nbytes), "points": points}
         plot(name, points, os.path.join(a.out, f"{name}-rd.png"))
         del data

@@ -5,7 +5,7 @@
 //! target, a more accurate file within a size, or reach an error target
 //! the paper's model cannot.
 
-use super::forecast::Forecast;
+use super::forecast::{FORECAST_REACH, Forecast};
 use super::options::Target;
 use super::stage::{Chosen, Ctx, TARGET_EXIT_TERMS};
 use crate::error::{Error, Result};
@@ -21,12 +21,14 @@ const EXIT_GAIN_AT_MOST: f64 = 2.0;
 const EXIT_RENDER_GAIN_AT_MOST_DB: f64 = 20.0;
 
 /// Whether candidate `i` is near enough an error target for exit terms to
-/// close the distance ([`EXIT_GAIN_AT_MOST`], [`EXIT_RENDER_GAIN_AT_MOST_DB`]).
-fn reachable(cx: &Ctx<'_>, i: usize) -> bool {
+/// close the distance: its RMSE within `gain` of an RMSE or PSNR target
+/// (a search for a smaller file: [`EXIT_GAIN_AT_MOST`]), its render within
+/// [`EXIT_RENDER_GAIN_AT_MOST_DB`] of a render target's PSNR.
+fn reachable(cx: &Ctx<'_>, i: usize, gain: f64) -> bool {
     let sw = cx.sweep;
     match cx.goal {
-        Target::Rmse(x) => sw.fit(i).rmse <= EXIT_GAIN_AT_MOST * x,
-        Target::Psnr(db) => sw.fit(i).psnr >= db - 20.0 * EXIT_GAIN_AT_MOST.log10(),
+        Target::Rmse(x) => sw.fit(i).rmse <= gain * x,
+        Target::Psnr(db) => sw.fit(i).psnr >= db - 20.0 * gain.log10(),
         Target::RenderPsnr(db) => {
             cx.renders.expect("a render target's renders")[i] >= db - EXIT_RENDER_GAIN_AT_MOST_DB
         }
@@ -40,11 +42,11 @@ fn reachable(cx: &Ctx<'_>, i: usize) -> bool {
 /// with t0/4 (for a render target, 1) to t0 terms, most terms first (for
 /// a render target, fewest first; an RMSE or PSNR target's search orders
 /// them itself, [`forecast_smallest`]); for an error target only
-/// those whose own RMSE is within [`EXIT_GAIN_AT_MOST`] of it (no more is
-/// asked of exit terms).
-fn bases(cx: &Ctx<'_>, t0: usize, p0: usize) -> Vec<usize> {
+/// those whose own RMSE is within `gain` of it (no more is asked of exit
+/// terms).
+fn bases(cx: &Ctx<'_>, t0: usize, p0: usize, gain: f64) -> Vec<usize> {
     let sw = cx.sweep;
-    let reachable = |i: usize| reachable(cx, i);
+    let reachable = |i: usize| reachable(cx, i, gain);
     // a render gains more from exit terms than from Tucker terms (16 exit
     // terms on four Tucker terms render better than 25 Tucker terms alone
     // on veined-marble): every T down to 1
@@ -382,7 +384,7 @@ fn forecast_smallest(
 pub(super) fn smaller(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chosen> {
     let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
     let bytes = cx.size(&chosen.model)?;
-    let near = bases(cx, t0, p0);
+    let near = bases(cx, t0, p0, EXIT_GAIN_AT_MOST);
     let found = smallest(cx, budget, &near, bytes)?;
     let mut best = chosen;
     best.measured += found.measured;
@@ -408,7 +410,7 @@ pub(super) fn more_accurate(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result
     let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
     let mut best = chosen;
     let mut stairs = Stairs::default();
-    for index in bases(cx, t0, p0) {
+    for index in bases(cx, t0, p0, EXIT_GAIN_AT_MOST) {
         let p = cx.sweep.params(index).1;
         let from = *stairs.at(p);
         for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
@@ -441,8 +443,35 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
         None => (0..sw.len()).min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse)),
     }
     .expect("a sweep has candidates");
-    // farther than exit terms reach: said at once, no fit tried
-    if !reachable(cx, most) {
+    // farther than exit terms usually reach: the forecast of the most
+    // accurate candidate with the most exit terms (one early basis, no
+    // pass) says whether they may reach it here; if not, said at once
+    let mut gain = EXIT_GAIN_AT_MOST;
+    if !reachable(cx, most, gain) {
+        let forecast = match Forecast::new(cx, budget).filter(|_| !cx.judge.renders()) {
+            Some(f) => Some((f.base(cx, most)?, f.target_rmse())),
+            None => None,
+        };
+        let reach = forecast.as_ref().and_then(|(b, x)| {
+            let r = *b.rmse.last()?;
+            (r <= x * (1.0 + FORECAST_REACH)).then_some(r)
+        });
+        if let (Some(_), Some((_, x))) = (reach, &forecast) {
+            // the bases as far from the target as the most accurate one
+            gain = (sw.fit(most).rmse / x).max(EXIT_GAIN_AT_MOST) * (1.0 + 1e-9);
+        } else if let (Some((b, _)), Error::Option { option, reason }) = (&forecast, &unreachable) {
+            let most_terms = TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1];
+            return Err(Error::Option {
+                option: *option,
+                reason: format!(
+                    "{reason}; exit terms were not tried: with {most_terms} of them the most \
+                     accurate candidate is forecast at RMSE about {:.4e}",
+                    b.rmse.last().copied().unwrap_or(f64::NAN)
+                ),
+            });
+        }
+    }
+    if !reachable(cx, most, gain) {
         return Err(match unreachable {
             Error::Option { option, reason } => Error::Option {
                 option,
@@ -464,7 +493,7 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     // the most accurate first: its file bounds the others' (a render
     // target's bases, fewest terms first, bound themselves; it comes last;
     // an RMSE or PSNR target's search orders the bases itself)
-    let mut near: Vec<usize> = bases(cx, t0, p0)
+    let mut near: Vec<usize> = bases(cx, t0, p0, gain)
         .into_iter()
         .filter(|&i| i != most)
         .collect();

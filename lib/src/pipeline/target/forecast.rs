@@ -27,6 +27,12 @@ pub const FORECAST_SLACK: f64 = 0.05;
 /// the target is known).
 pub const FORECAST_MISS: f64 = 0.25;
 
+/// How far above the target the forecast of the most accurate candidate
+/// with the most exit terms may lie for a target the paper's model cannot
+/// meet to be searched for (uncalibrated forecasts measured 1.04–1.19 of
+/// the fitted files' RMSE on the benchmark).
+pub const FORECAST_REACH: f64 = 0.3;
+
 /// The forecasts of one search: the RMSE the target asks for, and each
 /// P's calibration (the last fit's measured RMSE over its forecast).
 pub(super) struct Forecast {
@@ -81,6 +87,11 @@ impl Forecast {
             p: sw.params(index).1,
             rmse,
         })
+    }
+
+    /// The RMSE the target asks for.
+    pub fn target_rmse(&self) -> f64 {
+        self.rmse
     }
 
     /// Whether a fit of P has calibrated its forecasts.
