@@ -456,9 +456,11 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
             let r = *b.rmse.last()?;
             (r <= x * (1.0 + FORECAST_REACH)).then_some(r)
         });
-        if let (Some(_), Some((_, x))) = (reach, &forecast) {
-            // the bases as far from the target as the most accurate one
-            gain = (sw.fit(most).rmse / x).max(EXIT_GAIN_AT_MOST) * (1.0 + 1e-9);
+        if let (Some(r), Some((_, x))) = (reach, &forecast) {
+            // the bases as far from the target as the forecast's 64 exit
+            // terms close (and at least the most accurate one)
+            let most_rmse = sw.fit(most).rmse;
+            gain = (most_rmse / x).max(most_rmse / r).max(EXIT_GAIN_AT_MOST) * (1.0 + 1e-9);
         } else if let (Some((b, _)), Error::Option { option, reason }) = (&forecast, &unreachable) {
             let most_terms = TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1];
             return Err(Error::Option {
