@@ -448,8 +448,14 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     // pass) says whether they may reach it here; if not, said at once
     let mut gain = EXIT_GAIN_AT_MOST;
     if !reachable(cx, most, gain) {
+        // (a budget too small for the forecast's sample leaves the refusal
+        // as it was)
         let forecast = match Forecast::new(cx, budget).filter(|_| !cx.judge.renders()) {
-            Some(f) => Some((f.base(cx, most)?, f.target_rmse())),
+            Some(f) => match f.base(cx, most) {
+                Ok(b) => Some((b, f.target_rmse())),
+                Err(Error::Budget { .. }) => None,
+                Err(e) => return Err(e),
+            },
             None => None,
         };
         let reach = forecast.as_ref().and_then(|(b, x)| {
