@@ -67,43 +67,66 @@ impl HalsPass<'_> {
         measure: Option<Stored<'_>>,
         progress: &dyn Progress,
     ) -> Result<PassSums> {
+        let mut sums = self.run_models(&[(h, measure)], w_prev, progress)?;
+        Ok(sums.pop().expect("one model, one result"))
+    }
+
+    /// [`run`](Self::run) for several models (H, and what to measure) in
+    /// one pass over the data: each model's sums as that run makes them.
+    pub fn run_models(
+        &self,
+        models: &[(&[f64], Option<Stored<'_>>)],
+        w_prev: &[f32],
+        progress: &dyn Progress,
+    ) -> Result<Vec<PassSums>> {
         let Dims { n, kd, c, k } = self.dims;
-        let gram = grams(h, self.dims);
+        let grams: Vec<Vec<f64>> = models.iter().map(|(h, _)| grams(h, self.dims)).collect();
         // folded as chunks arrive: W's new rows, the sums for H, the loss
-        let mut out = PassSums {
-            w: vec![0.0f32; c * n * k],
-            a: vec![0.0f64; c * k * k],
-            b: vec![0.0f64; c * k * kd],
-            loss: 0.0,
-            errors: ErrorSums::default(),
-            codes: match measure.and_then(|m| m.w_steps) {
-                Some(_) => vec![0; c * n * k],
-                None => Vec::new(),
-            },
-        };
+        let mut outs: Vec<PassSums> = models
+            .iter()
+            .map(|(_, measure)| PassSums {
+                w: vec![0.0f32; c * n * k],
+                a: vec![0.0f64; c * k * k],
+                b: vec![0.0f64; c * k * kd],
+                loss: 0.0,
+                errors: ErrorSums::default(),
+                codes: match measure.and_then(|m| m.w_steps) {
+                    Some(_) => vec![0; c * n * k],
+                    None => Vec::new(),
+                },
+            })
+            .collect();
         run_pass(
             self.source,
             self.plan,
             progress,
-            |chunk| self.chunk(chunk, h, &gram, w_prev, measure),
-            |sums| {
-                let rows = sums.w.len() / (c * k);
-                for ch in 0..c {
-                    out.w[(ch * n + sums.first_row) * k..][..rows * k]
-                        .copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
-                    if !sums.codes.is_empty() {
-                        out.codes[(ch * n + sums.first_row) * k..][..rows * k]
-                            .copy_from_slice(&sums.codes[ch * rows * k..][..rows * k]);
+            |chunk| {
+                models
+                    .iter()
+                    .zip(&grams)
+                    .map(|((h, measure), gram)| self.chunk(chunk, h, gram, w_prev, *measure))
+                    .collect::<Result<Vec<ChunkSums>>>()
+            },
+            |all| {
+                for (out, sums) in outs.iter_mut().zip(all) {
+                    let rows = sums.w.len() / (c * k);
+                    for ch in 0..c {
+                        out.w[(ch * n + sums.first_row) * k..][..rows * k]
+                            .copy_from_slice(&sums.w[ch * rows * k..][..rows * k]);
+                        if !sums.codes.is_empty() {
+                            out.codes[(ch * n + sums.first_row) * k..][..rows * k]
+                                .copy_from_slice(&sums.codes[ch * rows * k..][..rows * k]);
+                        }
                     }
+                    out.a.iter_mut().zip(&sums.a).for_each(|(x, y)| *x += y);
+                    out.b.iter_mut().zip(&sums.b).for_each(|(x, y)| *x += y);
+                    out.loss += sums.loss;
+                    out.errors.merge(&sums.errors);
                 }
-                out.a.iter_mut().zip(&sums.a).for_each(|(x, y)| *x += y);
-                out.b.iter_mut().zip(&sums.b).for_each(|(x, y)| *x += y);
-                out.loss += sums.loss;
-                out.errors.merge(&sums.errors);
                 Ok(())
             },
         )?;
-        Ok(out)
+        Ok(outs)
     }
 
     /// One chunk's rows, channel by channel: M' = raw x s, b = H m per row,

@@ -14,12 +14,15 @@
 //!   column scaling);
 //! * `nmf`: s = 1.
 //!
-//! Passes: one for the profile (and the start), one per iteration (each row's
-//! w updated against the current H, with W^T W and W^T M' accumulated for
-//! H's update at the pass's end), one final pass that updates W once more
-//! and measures the stored model's exact error, and, for a quantized file,
-//! one more that does the same against the rounded H and rounds W
-//! (`quantize.rs`). The stopping rule: the
+//! Passes: one for the profile (and the start), four for a sketch of the
+//! data where the rank is 2 or more (`sketch.rs`), one per iteration (each
+//! row's w updated against the current H, with W^T W and W^T M'
+//! accumulated for H's update at the pass's end), one final pass that
+//! updates W once more and measures the stored model's exact error, and,
+//! for a quantized file, the same against the rounded H, rounding W
+//! (`quantize.rs`): for plain NMF in the final pass itself, its steps
+//! planned from the last iteration (whose loss is the data's squared
+//! error), for `peers` in a pass of its own after it. The stopping rule: the
 //! loss's relative decrease over an iteration falls below `tolerance`, or
 //! `max_iterations` passes. Chunks are fixed and folded in order, so results
 //! do not depend on the thread count.
@@ -293,14 +296,58 @@ fn finish(
         scale: &scale32,
         w_steps: None,
     };
-    let sums = pass.run(&h_stored, &state.w, Some(stored), progress)?;
+    // plain NMF (s = 1, so the loss is the data's squared error):
+    // quantizing's first attempt rides on the final pass, its steps planned
+    // from the last iteration's W and loss; a weighted fit plans them from
+    // the final pass and makes its attempts after it
+    let merged = match (
+        opts.quantize,
+        exponent == 2.0,
+        state.history.last(),
+        state.first_loss,
+    ) {
+        (Some(budget), true, Some(&last), Some(base)) => {
+            let planned = quantize::plan(pass.dims, &h32, &state.w, last * base, &scale32, budget);
+            let (_, hq) = quantize::rounded_h(&h32, &planned.steps, pass.dims.kd);
+            let hq64: Vec<f64> = hq.iter().map(|&x| x as f64).collect();
+            let quantized = Stored {
+                h: &hq,
+                scale: &scale32,
+                w_steps: Some(&planned.steps.w),
+            };
+            let models = [(&h_stored[..], Some(stored)), (&hq64[..], Some(quantized))];
+            let mut both = pass.run_models(&models, &state.w, progress)?;
+            let first = both.pop().expect("two models");
+            Some((both.pop().expect("two models"), planned, first))
+        }
+        _ => None,
+    };
+    let (sums, first) = match merged {
+        Some((sums, planned, first)) => (sums, Some((planned, first))),
+        None => (pass.run(&h_stored, &state.w, Some(stored), progress)?, None),
+    };
     let mut passes = state.passes + 1;
     let entries = shape.element_count().unwrap_or(1);
     let mut fit = sums.errors.stats(entries, 0);
     let quantized = match opts.quantize {
         Some(budget) => {
-            let (attempts, q) =
-                quantize::quantize(pass, &state, &sums, &scale32, budget, progress)?;
+            let (attempts, q) = match first {
+                Some((planned, first)) => {
+                    let (attempts, q) = quantize::attempts(
+                        pass,
+                        &state,
+                        &sums.errors,
+                        &scale32,
+                        budget,
+                        planned,
+                        Some(first),
+                        progress,
+                    )?;
+                    // the first attempt was the final pass
+                    (attempts - 1, q)
+                }
+                None => quantize::quantize(pass, &state, &sums, &scale32, budget, progress)?,
+            };
             passes += attempts;
             q.map(|q| {
                 fit = q.errors.stats(entries, 0);

@@ -1,13 +1,15 @@
 //! A quantized `peers`/`nmf` file: h rounded to codes, W refitted against
-//! the rounded h and rounded in turn, in one more final pass that measures
-//! the file's error.
+//! the rounded h and rounded in turn, in a pass that measures the file's
+//! error (for plain NMF the final pass itself, beside the unquantized
+//! model's refit: `plan` then takes the last iteration's W and loss).
 //!
 //! The model is linear in each factor, so the error a step adds is known:
 //! rounding w_{c,r,k} adds about step²/12 · Σ_d (scale_cd h_ckd)² to the
 //! squared error, rounding h_{c,k,d} about step²/12 · scale_cd² Σ_r
 //! w_crk². Every code gets the same share D of the budget (as for the
-//! Tucker model, `pipeline::quantize`), D set from the unquantized final
-//! pass's measured error; the pass then measures what quantizing added,
+//! Tucker model, `pipeline::quantize`), D set from the unquantized model's
+//! error; the pass then measures what quantizing added against the final
+//! pass's exact unquantized error,
 //! and steps half as large are tried if that exceeds the budget.
 
 use super::hals::{HalsPass, PassSums, Stored};
@@ -41,18 +43,25 @@ pub(super) struct Quantized {
 /// Fitting passes at most to meet the budget.
 const MAX_ATTEMPTS: usize = 3;
 
-/// Quantizes the model whose unquantized final pass gave `plain` (W
-/// against the f32 H), within `budget` of its MSE.
-pub(super) fn quantize(
-    pass: &HalsPass<'_>,
-    state: &State,
-    plain: &PassSums,
+/// The steps that give every code the same share of `budget` of the
+/// squared error `sse`, from H (`h32`) and W (`w`, C x N x K), and each
+/// channel-term's largest |w| and |h| (the floors of their steps).
+pub(super) struct Planned {
+    pub steps: NmfSteps,
+    w_max: Vec<f64>,
+    h_max: Vec<f64>,
+}
+
+/// See [`Planned`].
+pub(super) fn plan(
+    dims: Dims,
+    h32: &[f32],
+    w: &[f32],
+    sse: f64,
     scale: &[f32],
     budget: f64,
-    progress: &dyn Progress,
-) -> Result<(usize, Option<Quantized>)> {
-    let Dims { n, kd, c, k } = pass.dims;
-    let h32: Vec<f32> = state.h.iter().map(|&x| x as f32).collect();
+) -> Planned {
+    let Dims { n, kd, c, k } = dims;
     let (mut w_weight, mut h_weight) = (vec![0.0f64; c * k], vec![0.0f64; c * k]);
     let (mut w_max, mut h_max) = (vec![0.0f64; c * k], vec![0.0f64; c * k]);
     for ch in 0..c {
@@ -69,7 +78,7 @@ pub(super) fn quantize(
             h_max[ck] = h.iter().fold(0.0, |m, &v| m.max(v as f64));
             let (mut energy, mut largest) = (0.0f64, 0.0f64);
             for r in 0..n {
-                let w = plain.w[(ch * n + r) * k + j] as f64;
+                let w = w[(ch * n + r) * k + j] as f64;
                 energy += w * w;
                 largest = largest.max(w);
             }
@@ -77,9 +86,8 @@ pub(super) fn quantize(
             w_max[ck] = largest;
         }
     }
-    let floor = |max: f64| (max * PRECISION).max(f64::MIN_POSITIVE);
     let coefficients = (c * n * k + c * k * kd) as f64;
-    let d = AIM * budget * plain.errors.sse / coefficients;
+    let d = AIM * budget * sse / coefficients;
     let d = if d > 0.0 && d.is_finite() { d } else { 0.0 };
     let step = |weight: f64, max: f64| {
         if weight > 0.0 {
@@ -88,32 +96,99 @@ pub(super) fn quantize(
             floor(max).max(1.0)
         }
     };
-    let mut steps = NmfSteps {
-        w: (0..c * k).map(|i| step(w_weight[i], w_max[i])).collect(),
-        h: (0..c * k).map(|i| step(h_weight[i], h_max[i])).collect(),
-        precision_limited: d == 0.0,
-    };
+    Planned {
+        steps: NmfSteps {
+            w: (0..c * k).map(|i| step(w_weight[i], w_max[i])).collect(),
+            h: (0..c * k).map(|i| step(h_weight[i], h_max[i])).collect(),
+            precision_limited: d == 0.0,
+        },
+        w_max,
+        h_max,
+    }
+}
+
+/// The smallest step a value of magnitude `max` keeps (2^-24 of it).
+fn floor(max: f64) -> f64 {
+    (max * PRECISION).max(f64::MIN_POSITIVE)
+}
+
+/// H rounded to `steps`: its codes, and the values they stand for.
+pub(super) fn rounded_h(h32: &[f32], steps: &NmfSteps, kd: usize) -> (Vec<i32>, Vec<f32>) {
+    let codes: Vec<i32> = h32
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| dequant::code(v as f64, steps.h[i / kd]))
+        .collect();
+    let values = codes
+        .iter()
+        .enumerate()
+        .map(|(i, &q)| dequant::h_value(q, steps.h[i / kd]))
+        .collect();
+    (codes, values)
+}
+
+/// Quantizes the model whose unquantized final pass gave `plain` (W
+/// against the f32 H), within `budget` of its MSE: steps planned from
+/// that pass's W and error, a pass per attempt.
+pub(super) fn quantize(
+    pass: &HalsPass<'_>,
+    state: &State,
+    plain: &PassSums,
+    scale: &[f32],
+    budget: f64,
+    progress: &dyn Progress,
+) -> Result<(usize, Option<Quantized>)> {
+    let h32: Vec<f32> = state.h.iter().map(|&x| x as f32).collect();
+    let planned = plan(pass.dims, &h32, &plain.w, plain.errors.sse, scale, budget);
+    attempts(
+        pass,
+        state,
+        &plain.errors,
+        scale,
+        budget,
+        planned,
+        None,
+        progress,
+    )
+}
+
+/// The attempts of [`quantize`] from `planned` steps; `first`: the first
+/// attempt's pass, made already (beside the final pass).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn attempts(
+    pass: &HalsPass<'_>,
+    state: &State,
+    plain: &ErrorSums,
+    scale: &[f32],
+    budget: f64,
+    planned: Planned,
+    mut first: Option<PassSums>,
+    progress: &dyn Progress,
+) -> Result<(usize, Option<Quantized>)> {
+    let kd = pass.dims.kd;
+    let h32: Vec<f32> = state.h.iter().map(|&x| x as f32).collect();
+    let Planned {
+        mut steps,
+        w_max,
+        h_max,
+    } = planned;
     let mut attempts = 0;
     loop {
         attempts += 1;
-        let h_codes: Vec<i32> = h32
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| dequant::code(v as f64, steps.h[i / kd]))
-            .collect();
-        let h: Vec<f32> = h_codes
-            .iter()
-            .enumerate()
-            .map(|(i, &q)| dequant::h_value(q, steps.h[i / kd]))
-            .collect();
-        let h64: Vec<f64> = h.iter().map(|&x| x as f64).collect();
-        let stored = Stored {
-            h: &h,
-            scale,
-            w_steps: Some(&steps.w),
+        let (h_codes, h) = rounded_h(&h32, &steps, kd);
+        let sums = match first.take() {
+            Some(sums) => sums,
+            None => {
+                let h64: Vec<f64> = h.iter().map(|&x| x as f64).collect();
+                let stored = Stored {
+                    h: &h,
+                    scale,
+                    w_steps: Some(&steps.w),
+                };
+                pass.run(&h64, &state.w, Some(stored), progress)?
+            }
         };
-        let sums = pass.run(&h64, &state.w, Some(stored), progress)?;
-        let added = added_fraction(&sums.errors, &plain.errors);
+        let added = added_fraction(&sums.errors, plain);
         if added <= budget {
             return Ok((
                 attempts,
