@@ -467,11 +467,5 @@ pub(crate) fn nmf_values(
             dequant::h_value(c, q.w_steps[ch * k + j])
         })
         .collect();
-    let h = codes
-        .h
-        .iter()
-        .enumerate()
-        .map(|(i, &c)| dequant::h_value(c, q.h_steps[i / kd]))
-        .collect();
-    (w, h)
+    (w, dequant::h_values(&codes.h, &q.h_steps, kd))
 }

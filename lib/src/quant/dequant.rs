@@ -63,6 +63,16 @@ pub fn h_value(q: i32, step: f64) -> f32 {
     (q as f64 * step) as f32
 }
 
+/// The values of an nmf H's codes (C·K rows of `kd`, row r's step
+/// `steps[r]`), as [`h_value`] gives each.
+pub fn h_values(codes: &[i32], steps: &[f64], kd: usize) -> Vec<f32> {
+    codes
+        .iter()
+        .enumerate()
+        .map(|(i, &q)| h_value(q, steps[i / kd]))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

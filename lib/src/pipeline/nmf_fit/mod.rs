@@ -43,7 +43,7 @@ use crate::model::{LimitedBy, Quantization};
 use crate::progress::Progress;
 use crate::solve::SolverReport;
 use crate::stream::BlockPlan;
-use hals::{HalsPass, Stored};
+use hals::{HalsPass, PassSums, Stored};
 
 mod hals;
 mod options;
@@ -300,7 +300,7 @@ fn finish(
     // quantizing's first attempt rides on the final pass, its steps planned
     // from the last iteration's W and loss; a weighted fit plans them from
     // the final pass and makes its attempts after it
-    let merged = match (
+    let (sums, first) = match (
         opts.quantize,
         exponent == 2.0,
         state.history.last(),
@@ -316,15 +316,14 @@ fn finish(
                 w_steps: Some(&planned.steps.w),
             };
             let models = [(&h_stored[..], Some(stored)), (&hq64[..], Some(quantized))];
-            let mut both = pass.run_models(&models, &state.w, progress)?;
-            let first = both.pop().expect("two models");
-            Some((both.pop().expect("two models"), planned, first))
+            let [plain, first]: [PassSums; 2] = pass
+                .run_models(&models, &state.w, progress)?
+                .try_into()
+                .map_err(|_| ())
+                .expect("two models, two results");
+            (plain, Some((planned, first)))
         }
-        _ => None,
-    };
-    let (sums, first) = match merged {
-        Some((sums, planned, first)) => (sums, Some((planned, first))),
-        None => (pass.run(&h_stored, &state.w, Some(stored), progress)?, None),
+        _ => (pass.run(&h_stored, &state.w, Some(stored), progress)?, None),
     };
     let mut passes = state.passes + 1;
     let entries = shape.element_count().unwrap_or(1);

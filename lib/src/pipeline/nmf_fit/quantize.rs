@@ -119,11 +119,7 @@ pub(super) fn rounded_h(h32: &[f32], steps: &NmfSteps, kd: usize) -> (Vec<i32>, 
         .enumerate()
         .map(|(i, &v)| dequant::code(v as f64, steps.h[i / kd]))
         .collect();
-    let values = codes
-        .iter()
-        .enumerate()
-        .map(|(i, &q)| dequant::h_value(q, steps.h[i / kd]))
-        .collect();
+    let values = dequant::h_values(&codes, &steps.h, kd);
     (codes, values)
 }
 

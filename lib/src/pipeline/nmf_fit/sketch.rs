@@ -81,12 +81,19 @@ pub(super) struct Sketched {
     pub iterations: Vec<usize>,
 }
 
-/// One chunk's M' for channel `ch`: rows x KD, row-major, into `m`.
-fn channel(chunk: &Chunk<'_>, s: &[f64], ch: usize, (kd, c): (usize, usize), m: &mut [f64]) {
-    for (r, row) in chunk.data.chunks_exact(kd * c).enumerate() {
-        for d in 0..kd {
-            m[r * kd + d] = row[d * c + ch] as f64 * s[ch * kd + d];
+/// Calls `each` with every channel of one chunk and that channel's M'
+/// (rows x KD, row-major), one buffer for all of them.
+fn channels(chunk: &Chunk<'_>, pass: &HalsPass<'_>, mut each: impl FnMut(usize, &[f64])) {
+    let Dims { kd, c, .. } = pass.dims;
+    let rows = chunk.rows();
+    let mut m = vec![0.0f64; rows * kd];
+    for ch in 0..c {
+        for (r, row) in chunk.data.chunks_exact(kd * c).enumerate() {
+            for d in 0..kd {
+                m[r * kd + d] = row[d * c + ch] as f64 * pass.s[ch * kd + d];
+            }
         }
+        each(ch, &m);
     }
 }
 
@@ -132,6 +139,8 @@ impl Sketch {
             let bt = MatRef::from_row_major_slice(&self.bt[ch * kd * l..][..kd * l], kd, l);
             let one = Dims { c: 1, ..dims };
             let mut w = vec![0.0f64; n * k];
+            // each row's b, the same buffer every iteration
+            let mut b = vec![0.0f64; n * k];
             let mut hb = vec![0.0f64; k * l];
             let mut wm = vec![0.0f64; k * kd];
             let mut previous: Option<f64> = None;
@@ -143,7 +152,7 @@ impl Sketch {
                 let hm = MatRef::from_row_major_slice(hh, k, kd);
                 let hbm = MatMut::from_row_major_slice_mut(&mut hb, k, l);
                 matmul(hbm, Accum::Replace, hm, bt, 1.0, Par::Seq);
-                let sums = rows_update(&q, &mut w, &hb, &g, (k, l), inner);
+                let sums = rows_update(&q, &mut w, &mut b, &hb, &g, (k, l), inner);
                 let (wb, wgw) = (inner_product(&hb, &sums.wq), inner_product(&g, &sums.a));
                 let loss = (self.norm2[ch] - 2.0 * wb + wgw).max(0.0);
                 // W^T M' ≈ (W^T Q) (M'^T Q)^T
@@ -187,12 +196,13 @@ struct RowSums {
     wq: Vec<f64>,
 }
 
-/// Every row's w updated against b_r = Q_r (H M'^T Q)^T (`hb`: K x L) and
-/// G, and the sums H's update needs, in one sweep over Q and W (fixed
-/// slabs, added in order).
+/// Every row's w updated against b_r = Q_r (H M'^T Q)^T (`hb`: K x L;
+/// `b`, N x K, holds them) and G, and the sums H's update needs, in one
+/// sweep over Q and W (fixed slabs, added in order).
 fn rows_update(
     q: &[f64],
     w: &mut [f64],
+    b: &mut [f64],
     hb: &[f64],
     g: &[f64],
     (k, l): (usize, usize),
@@ -213,12 +223,12 @@ fn rows_update(
         .collect();
     let parts: Vec<RowSums> = w
         .par_chunks_mut(slab * k)
+        .zip(b.par_chunks_mut(slab * k))
         .zip(q.par_chunks(slab * l))
-        .map(|(w, q)| {
+        .map(|((w, b), q)| {
             let rows = w.len() / k;
             let qm = MatRef::from_row_major_slice(q, rows, l);
-            let mut b = vec![0.0f64; rows * k];
-            let bm = MatMut::from_row_major_slice_mut(&mut b, rows, k);
+            let bm = MatMut::from_row_major_slice_mut(b, rows, k);
             matmul(bm, Accum::Replace, qm, hbm.transpose(), 1.0, Par::Seq);
             for (wr, br) in w.chunks_exact_mut(k).zip(b.chunks_exact(k)) {
                 for _ in 0..inner {
@@ -273,21 +283,19 @@ fn times(
         progress,
         |chunk| {
             let rows = chunk.rows();
-            let mut m = vec![0.0f64; rows * kd];
             let mut out = vec![0.0f64; c * rows * l];
             let mut sq = vec![0.0f64; c];
-            for ch in 0..c {
-                channel(chunk, pass.s, ch, (kd, c), &mut m);
+            channels(chunk, pass, |ch, m| {
                 sq[ch] = m.iter().map(|v| v * v).sum();
+                let mm = MatRef::from_row_major_slice(m, rows, kd);
                 let xm = MatRef::from_row_major_slice(&x[ch * kd * l..][..kd * l], kd, l);
-                let mm = MatRef::from_row_major_slice(&m, rows, kd);
                 let o = MatMut::from_row_major_slice_mut(
                     &mut out[ch * rows * l..][..rows * l],
                     rows,
                     l,
                 );
                 matmul(o, Accum::Replace, mm, xm, 1.0, Par::Seq);
-            }
+            });
             Ok((chunk.first_row, rows, out, sq))
         },
         |(first, rows, out, sq)| {
@@ -320,16 +328,14 @@ fn transposed_times(
         progress,
         |chunk| {
             let rows = chunk.rows();
-            let mut m = vec![0.0f64; rows * kd];
             let mut out = vec![0.0f64; c * kd * l];
-            for ch in 0..c {
-                channel(chunk, pass.s, ch, (kd, c), &mut m);
+            channels(chunk, pass, |ch, m| {
+                let mm = MatRef::from_row_major_slice(m, rows, kd);
                 let qr = widened(&q[(ch * n + chunk.first_row) * l..][..rows * l]);
                 let qm = MatRef::from_row_major_slice(&qr, rows, l);
-                let mm = MatRef::from_row_major_slice(&m, rows, kd);
                 let o = MatMut::from_row_major_slice_mut(&mut out[ch * kd * l..][..kd * l], kd, l);
                 matmul(o, Accum::Replace, mm.transpose(), qm, 1.0, Par::Seq);
-            }
+            });
             Ok(out)
         },
         |out| {

@@ -464,7 +464,9 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
         });
         if let (Some(r), Some((_, x))) = (reach, &forecast) {
             // the bases as far from the target as the forecast's 64 exit
-            // terms close (and at least the most accurate one)
+            // terms close (and at least the most accurate one: the 1e-9
+            // keeps its own RMSE over the target within the gain once
+            // rounded)
             let most_rmse = sw.fit(most).rmse;
             gain = (most_rmse / x).max(most_rmse / r).max(EXIT_GAIN_AT_MOST) * (1.0 + 1e-9);
         } else if let (Some((b, _)), Error::Option { option, reason }) = (&forecast, &unreachable) {
