@@ -87,6 +87,9 @@ pub struct Section<'a> {
     /// A byte the container stores for the format's reader and does not
     /// interpret (the predictor of a quantized section; 0 elsewhere).
     pub filter: u8,
+    /// The raw bytes are already compressed by the format (the correction
+    /// layer's independent zstd frames): stored as they are (codec 0).
+    pub precoded: bool,
     pub raw: Box<dyn FnOnce() -> Vec<u8> + 'a>,
 }
 
@@ -94,6 +97,9 @@ impl Section<'_> {
     /// The codec a writer uses: plain zstd for `u32` (the shifts of a
     /// version-1 file) and single bytes, byte-shuffled zstd for the rest.
     fn codec(&self) -> u8 {
+        if self.precoded {
+            return CODEC_RAW;
+        }
         match self.elem {
             ElemType::U32 | ElemType::U8 => CODEC_ZSTD,
             _ => CODEC_SHUFFLE_ZSTD,
@@ -104,6 +110,7 @@ impl Section<'_> {
 /// A section's stored bytes: `raw` compressed as `codec` says.
 fn stored(codec: u8, elem: ElemType, raw: &[u8]) -> std::io::Result<Vec<u8>> {
     match codec {
+        CODEC_RAW => Ok(raw.to_vec()),
         CODEC_ZSTD => zstd::bulk::compress(raw, 9),
         _ => zstd::bulk::compress(&shuffle(raw, elem.size()), 9),
     }
@@ -117,6 +124,7 @@ pub fn stored_len(elem: ElemType, raw: &[u8]) -> std::io::Result<u64> {
         name: "",
         elem,
         filter: 0,
+        precoded: false,
         raw: Box::new(Vec::new),
     };
     Ok(stored(section.codec(), elem, raw)?.len() as u64)

@@ -210,6 +210,8 @@ pub enum Setting {
     TargetRenderPsnr,
     /// A target file size.
     MaxBytes,
+    /// The point-wise error bound of a correction layer.
+    MaxAbsError,
     /// A setting only the caller has, named as the caller names it (the
     /// library never makes one).
     Caller(&'static str),
@@ -234,6 +236,7 @@ impl std::fmt::Display for Setting {
             Setting::TargetPsnr => "target PSNR",
             Setting::TargetRenderPsnr => "target render PSNR",
             Setting::MaxBytes => "largest file size",
+            Setting::MaxAbsError => "point-wise error bound",
             Setting::Caller(name) => name,
         })
     }

@@ -22,6 +22,7 @@ pub fn flag(setting: Setting) -> &'static str {
         Setting::TargetPsnr => "--target-psnr",
         Setting::TargetRenderPsnr => "--target-render-psnr",
         Setting::MaxBytes => "--max-bytes",
+        Setting::MaxAbsError => "--max-abs-error",
         Setting::Caller(name) => name,
     }
 }

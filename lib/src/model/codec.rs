@@ -39,10 +39,27 @@ pub(super) fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
 
 /// The sections a file of `h`'s method holds.
 pub(super) fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
-    if h.method == Method::Tucker {
+    let mut layout = if h.method == Method::Tucker {
         section_layout(h)
     } else {
         nmf::section_layout(h)
+    };
+    layout.extend(correction_layout(h));
+    layout
+}
+
+/// The correction layer's sections, last in a file whose header has
+/// `correction`: each block's frame length, and the frames.
+fn correction_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
+    match &h.correction {
+        None => Vec::new(),
+        Some(c) => {
+            let blocks = super::Correction::block_count(h.shape().rows(), c.block_rows as usize);
+            vec![
+                ("corr_index", ElemType::U64, blocks as u64),
+                ("corr_data", ElemType::U8, c.data_bytes),
+            ]
+        }
     }
 }
 
@@ -118,7 +135,8 @@ fn read_table(path: &Path, bytes: &[u8]) -> Result<(Header, file::Table)> {
             });
             let header = header.as_ref().map_err(|e| e.clone())?;
             let in_section = |r: String| format!("section '{name}': {r}");
-            if header.quantization.is_some() {
+            let corr = correction_layout(header);
+            if header.quantization.is_some() && !corr.iter().any(|(n, _, _)| *n == name) {
                 return quantized::expected_len(header, name, elem).map_err(in_section);
             }
             let (_, want, len) = layout_of(header)
@@ -292,6 +310,42 @@ fn check_version(major: u16, h: &Header) -> std::result::Result<(), String> {
     Ok(())
 }
 
+/// A correction layer's header record: a positive finite bound, a step
+/// within twice it (what keeps every value within the bound), blocks of at
+/// least one row, and no more frame bytes than any writer makes.
+fn validate_correction(
+    h: &Header,
+    c: &super::CorrectionInfo,
+) -> std::result::Result<(), String> {
+    let eps = c.max_abs_error;
+    if !(eps.is_finite() && eps > 0.0) {
+        return Err(format!("correction: max_abs_error {eps} is not a positive finite number"));
+    }
+    if !(c.step.is_finite() && c.step > 0.0 && c.step <= 2.0 * eps) {
+        return Err(format!(
+            "correction: step {} is not a positive number of at most twice max_abs_error {eps}",
+            c.step
+        ));
+    }
+    if h.method != Method::Tucker {
+        return Err("correction: a layer for the tucker method only".into());
+    }
+    if c.block_rows == 0 {
+        return Err("correction: blocks of 0 rows".into());
+    }
+    // a frame holds at most 1 + 4 bytes a code; zstd never expands that much
+    let most = (h.shape().rows() as u128 * h.shape().row_len() as u128 * 5)
+        .saturating_add(128 * h.shape().rows() as u128);
+    if c.data_bytes as u128 > most || c.data_bytes > 1u64 << 38 {
+        return Err(format!(
+            "correction: {} bytes of frames for {} rows",
+            c.data_bytes,
+            h.shape().rows()
+        ));
+    }
+    Ok(())
+}
+
 /// Checks a header read from a file before anything is allocated from it.
 fn validate_header(h: &Header) -> std::result::Result<(), String> {
     if h.format != "sssf" {
@@ -318,6 +372,9 @@ fn validate_header(h: &Header) -> std::result::Result<(), String> {
     }
     if h.solver.terms.len() > h.terms {
         return Err("more term reports than terms".into());
+    }
+    if let Some(c) = &h.correction {
+        validate_correction(h, c)?;
     }
     if let Some(q) = &h.quantization {
         let step_ok = |s: f64| s.is_finite() && s > 0.0;

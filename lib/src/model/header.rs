@@ -96,6 +96,33 @@ pub struct Header {
     /// ([`super::exit`]); absent for none (the paper's model).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub exit_terms: usize,
+    /// The correction layer (`compress --max-abs-error`): the residual after
+    /// the model, quantized so that every decoded value lies within a
+    /// bound of the data ([`super::correction`]); absent for none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub correction: Option<CorrectionInfo>,
+}
+
+/// What a reader needs of a file's correction layer, and what it cost.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionInfo {
+    /// ε: every decoded value lies within it of the data the file was
+    /// fitted to (checked value by value by the pass that built the layer).
+    pub max_abs_error: f64,
+    /// The step of the codes: a decoded value is
+    /// f32(model value + code x step), the sum in f64.
+    pub step: f64,
+    /// Rows of the light grid's row order per block (each block coded
+    /// alone: random access decodes one).
+    pub block_rows: u64,
+    /// Bytes of the `corr_data` section (the blocks' frames, one after
+    /// another).
+    pub data_bytes: u64,
+    /// Informational: values whose code is not 0, the largest code's
+    /// magnitude, and the model's own error before the layer.
+    pub nonzero: u64,
+    pub max_code: u64,
+    pub model_fit: FitStats,
 }
 
 /// How a non-negative factorization (`peers`, `nmf`) was fitted.
@@ -152,6 +179,7 @@ impl Header {
             nmf: None,
             quantization: None,
             exit_terms: 0,
+            correction: None,
         }
     }
 

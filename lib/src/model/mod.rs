@@ -2,6 +2,7 @@
 //! it (Rd for a pair of points, a decoded row, the albedo of every point).
 
 mod codec;
+pub mod correction;
 pub mod exit;
 mod header;
 pub mod nmf;
@@ -15,8 +16,9 @@ use std::path::Path;
 pub(crate) use codec::read_file_within;
 use codec::section_layout;
 pub use codec::{header_from_bytes, read_header};
+pub use correction::Correction;
 pub use header::{
-    Accuracy, FileSize, FitStats, Header, LimitedBy, Method, NmfInfo, Quantization, Unquantized,
+    Accuracy, CorrectionInfo, FileSize, FitStats, Header, LimitedBy, Method, NmfInfo, Quantization, Unquantized,
     f64_or_null, psnr,
 };
 pub use nmf::NmfModel;
@@ -52,6 +54,8 @@ pub struct Model {
     pub codes: Option<Codes>,
     /// The exit terms, when the header has `exit_terms`.
     pub exit: Option<ExitTerms>,
+    /// The correction layer, when the header has `correction`.
+    pub correction: Option<Correction>,
     terms: Terms,
     aligner: Aligner,
     /// Stored bytes of each section, for `inspect`.
@@ -169,6 +173,7 @@ impl Model {
             beta,
             codes,
             exit,
+            correction: None,
             terms,
             aligner,
             section_sizes: Vec::new(),
@@ -204,6 +209,22 @@ impl Model {
             + self.g.len() as u64 * 16
             + self.codes.as_ref().map_or(0, Codes::resident_bytes)
             + self.exit.as_ref().map_or(0, ExitTerms::resident_bytes)
+            + self.correction.as_ref().map_or(0, Correction::resident_bytes)
+    }
+
+    /// The model with a correction layer (`info` its header's record of it).
+    pub fn with_correction(mut self, layer: Correction, info: CorrectionInfo) -> Model {
+        self.header.correction = Some(info);
+        self.correction = Some(layer);
+        self
+    }
+
+    /// The correction layer's sections (they come last).
+    fn correction_sections(&self) -> Vec<Section<'_>> {
+        match &self.correction {
+            None => Vec::new(),
+            Some(c) => correction_sections(c),
+        }
     }
 
     /// The exit terms' sections, as f32 (version 1; a version-2 file
@@ -216,12 +237,14 @@ impl Model {
                     name: "exit_u",
                     elem: ElemType::F32,
                     filter: 0,
+                    precoded: false,
                     raw: Box::new(|| f32_bytes(&e.u)),
                 },
                 Section {
                     name: "exit_v",
                     elem: ElemType::F32,
                     filter: 0,
+                    precoded: false,
                     raw: Box::new(|| f32_bytes(&e.v)),
                 },
             ],
@@ -232,7 +255,8 @@ impl Model {
     pub fn write_to(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
         let header_json = serde_json::to_vec(&self.header).expect("headers serialize");
         if let Some(codes) = &self.codes {
-            let sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
+            let mut sections = quantized::sections(&self.header, &self.g, codes, &self.row_shift);
+            sections.extend(self.correction_sections());
             return file::write_container(w, file::MAJOR_QUANTIZED, &header_json, sections);
         }
         let mut sections = vec![
@@ -240,40 +264,47 @@ impl Model {
                 name: "row_max",
                 elem: ElemType::F32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(|| f32_bytes(&self.row_max)),
             },
             Section {
                 name: "row_shift",
                 elem: ElemType::U32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(|| shift_bytes(&self.row_shift)),
             },
             Section {
                 name: "f",
                 elem: ElemType::F32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(|| f32_bytes(&self.f)),
             },
             Section {
                 name: "g",
                 elem: ElemType::F64,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(|| self.g.iter().flat_map(|x| x.to_le_bytes()).collect()),
             },
             Section {
                 name: "h",
                 elem: ElemType::F32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(|| f32_bytes(&self.h)),
             },
             Section {
                 name: "beta",
                 elem: ElemType::F32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(|| f32_bytes(&self.beta)),
             },
         ];
         sections.extend(self.exit_sections());
+        sections.extend(self.correction_sections());
         file::write_container(w, file::MAJOR, &header_json, sections)
     }
 
@@ -358,6 +389,17 @@ impl Model {
 
     /// The model of a file's sections, before [`Model::check_values`].
     fn sections_to_model(path: &Path, header: Header, sections: Vec<ReadSection>) -> Result<Self> {
+        let mut sections = sections;
+        let layer = correction_of(path, &header, &mut sections)?;
+        let model = Self::model_sections(path, header, sections)?;
+        Ok(Model {
+            correction: layer,
+            ..model
+        })
+    }
+
+    /// The model of a file's sections less the correction layer's.
+    fn model_sections(path: &Path, header: Header, sections: Vec<ReadSection>) -> Result<Self> {
         if let Some(q) = &header.quantization {
             let parts = quantized::decode(path, &header, q, sections)?;
             return Model::from_parts(header, parts);
@@ -443,6 +485,9 @@ impl Model {
         if let Some(e) = &self.exit {
             e.add_to_row(row, out);
         }
+        if let Some(c) = &self.correction {
+            c.add_to_rows(row, out, &mut scratch.corr);
+        }
     }
 
     /// Reconstructs consecutive rows `first..` into `out`, one row after
@@ -455,6 +500,9 @@ impl Model {
         }
         if let Some(e) = &self.exit {
             e.add_to_rows(first, out);
+        }
+        if let Some(c) = &self.correction {
+            c.add_to_rows(first, out, &mut scratch.corr);
         }
     }
 
@@ -491,9 +539,16 @@ impl Model {
         }
         let row = xi.0 * s.w as usize + xi.1;
         let align = self.row_align(row);
-        let exit = |paper: f32| match &self.exit {
-            Some(e) => (paper as f64 + e.value(row, dy as usize, dx as usize, c)) as f32,
-            None => paper,
+        let at = (dy * kw + dx) as usize * s.channels() + c;
+        let exit = |paper: f32| {
+            let with_exit = match &self.exit {
+                Some(e) => (paper as f64 + e.value(row, dy as usize, dx as usize, c)) as f32,
+                None => paper,
+            };
+            match &self.correction {
+                Some(layer) => layer.value(row, at, with_exit),
+                None => with_exit,
+            }
         };
         if align.is_zero() {
             return exit(0.0);
@@ -515,4 +570,41 @@ impl Model {
         }
         exit(y as f32)
     }
+}
+
+/// A correction layer's sections: `corr_index` (each block's frame
+/// length, u64) and `corr_data` (the frames, stored as they are).
+pub(crate) fn correction_sections(c: &Correction) -> Vec<Section<'_>> {
+    vec![
+        Section {
+            name: "corr_index",
+            elem: ElemType::U64,
+            filter: 0,
+            precoded: false,
+            raw: Box::new(|| c.index_bytes()),
+        },
+        Section {
+            name: "corr_data",
+            elem: ElemType::U8,
+            filter: 0,
+            precoded: true,
+            raw: Box::new(|| c.data().to_vec()),
+        },
+    ]
+}
+
+/// Takes a file's correction sections (the last two, where the header has
+/// `correction`) off `sections` and decodes them.
+pub(crate) fn correction_of(
+    path: &Path,
+    header: &Header,
+    sections: &mut Vec<ReadSection>,
+) -> Result<Option<Correction>> {
+    let Some(info) = &header.correction else {
+        return Ok(None);
+    };
+    let data = sections.pop().expect("section count checked");
+    let index = sections.pop().expect("section count checked");
+    let s = header.shape();
+    Correction::from_sections(path, info, s.rows(), s.row_len(), &index.raw, data.raw).map(Some)
 }

@@ -162,18 +162,21 @@ impl NmfModel {
                 name: "w",
                 elem: ElemType::F32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(move || bytes(&self.w)),
             },
             Section {
                 name: "h",
                 elem: ElemType::F32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(move || bytes(&self.h)),
             },
             Section {
                 name: "scale",
                 elem: ElemType::F32,
                 filter: 0,
+                precoded: false,
                 raw: Box::new(move || bytes(&self.scale)),
             },
         ]

@@ -100,6 +100,7 @@ pub(super) fn sections<'a>(
             name,
             elem,
             filter: predictor_byte(p),
+            precoded: false,
             raw: Box::new(move || bytes),
         }
     };
@@ -115,6 +116,7 @@ pub(super) fn sections<'a>(
             name: "g",
             elem: ElemType::F64,
             filter: 0,
+            precoded: false,
             raw: Box::new(move || g.iter().flat_map(|x| x.to_le_bytes()).collect()),
         },
         coded("h", wide(&codes.h)),
@@ -393,6 +395,7 @@ pub(super) fn nmf_sections<'a>(h: &Header, codes: &NmfCodes, scale: &'a [f32]) -
             name,
             elem,
             filter: predictor_byte(p),
+            precoded: false,
             raw: Box::new(move || bytes),
         }
     };
@@ -403,6 +406,7 @@ pub(super) fn nmf_sections<'a>(h: &Header, codes: &NmfCodes, scale: &'a [f32]) -
             name: "scale",
             elem: ElemType::F32,
             filter: 0,
+            precoded: false,
             raw: Box::new(move || scale.iter().flat_map(|x| x.to_le_bytes()).collect()),
         },
     ]

@@ -72,6 +72,8 @@ pub struct RowScratch {
     aligned: Vec<f32>,
     phi: Vec<f64>,
     y: Vec<f64>,
+    /// The correction layer's last block decoded.
+    pub(crate) corr: super::correction::BlockCache,
 }
 
 impl RowScratch {
@@ -81,6 +83,7 @@ impl RowScratch {
             aligned: Vec::new(),
             phi: vec![0.0; (degree + 1) * offsets],
             y: vec![0.0; offsets],
+            corr: Default::default(),
         }
     }
 }

@@ -47,6 +47,8 @@ pub struct CompressStats {
     pub block_buffer_bytes: u64,
     /// Where the time went, stage by stage.
     pub stages: StageSeconds,
+    /// The correction pass, where `max_abs_error` asked for one.
+    pub correction: Option<super::correct::CorrectStats>,
 }
 
 /// A compression's wall seconds by stage (every fitting round's and
@@ -69,6 +71,8 @@ pub struct StageSeconds {
     pub exit_projection: f64,
     pub exit_measure: f64,
     pub exit_passes: usize,
+    /// The correction layer's pass ([`super::correct`]).
+    pub correct: f64,
     #[serde(flatten)]
     pub passes: crate::timing::PassTimes,
 }
@@ -107,6 +111,7 @@ pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> Identity {
             shift: opts.shift,
             quantize: opts.quantize,
             exit_terms: opts.exit_terms,
+            max_abs_error: opts.max_abs_error,
             solver,
         },
         reading: Reading::default(),
@@ -147,7 +152,7 @@ pub fn compress_resumable(
     // the passes from here: the solver's (exact, or at most its cap), the
     // colour fit's (which projects onto the exit terms), and the exit
     // terms' measuring pass
-    let exit = if opts.exit_terms > 0 { 1 } else { 0 };
+    let exit = if opts.exit_terms > 0 { 1 } else { 0 } + opts.max_abs_error.is_some() as u64;
     let (solver_passes, at_most) = match (resumed_stage, solver) {
         (Some(crate::checkpoint::Stage::Fit), _) => (0, false),
         (_, Solver::Rank1) => ((opts.terms * opts.rank1.max_iterations) as u64, true),
@@ -182,6 +187,16 @@ pub fn compress_resumable(
         ..stages
     };
     let fit_seconds = fit_start.elapsed().as_secs_f64();
+    let (model, correction) = match opts.max_abs_error {
+        None => (model, None),
+        Some(eps) => {
+            let stop = || ckpt.interrupted();
+            let (model, stats) =
+                super::correct::correct(model, source, eps, opts.mem_budget, progress, &stop)?;
+            (model, Some(stats))
+        }
+    };
+    let corrected = correction.as_ref().map_or((0, 0, 0.0), |c| (c.passes, c.bytes_read, c.seconds));
     let (checkpoints_written, checkpoint_time) = ckpt.written();
     let stats = CompressStats {
         resumed_from: resumed_stage,
@@ -190,16 +205,18 @@ pub fn compress_resumable(
         seconds: start.elapsed().as_secs_f64(),
         solver_seconds,
         fit_seconds,
-        passes: op.passes() + exit.passes,
-        bytes_read: op.bytes_read() + exit.bytes_read,
+        passes: op.passes() + exit.passes + corrected.0,
+        bytes_read: op.bytes_read() + exit.bytes_read + corrected.1,
         resident_bytes: resident,
         block_rows: plan.block_rows,
         block_buffer_bytes: plan.buffer_bytes(),
         stages: StageSeconds {
             fit: stages.fit - stages.choose_steps,
+            correct: corrected.2,
             passes: op.pass_times(),
             ..stages
         },
+        correction,
     };
     Ok((model, stats))
 }

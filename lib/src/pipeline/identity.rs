@@ -55,6 +55,9 @@ pub enum ModelParams {
         /// S, the exit terms fitted after the Tucker terms (0: none).
         #[serde(default, skip_serializing_if = "is_zero")]
         exit_terms: usize,
+        /// ε of the correction layer, or none.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        max_abs_error: Option<f64>,
         #[serde(flatten)]
         solver: SolverParams,
     },
@@ -196,11 +199,13 @@ impl Identity {
                     shift,
                     quantize,
                     exit_terms,
+                    max_abs_error,
                     solver,
                 },
                 None,
             ) => {
                 h.exit_terms == *exit_terms
+                    && h.correction.as_ref().map(|c| c.max_abs_error) == *max_abs_error
                     && h.terms == *terms
                     && h.degree == *degree
                     && h.shift == *shift
@@ -241,6 +246,7 @@ mod tests {
                 shift: ShiftMode::TwoD,
                 quantize: Some(0.02),
                 exit_terms: 0,
+                max_abs_error: None,
                 solver,
             },
             reading: Reading::default(),

@@ -4,6 +4,7 @@
 
 pub mod compare;
 mod compress;
+pub mod correct;
 mod decode;
 mod evaluate;
 pub mod exit_fit;

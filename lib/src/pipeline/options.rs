@@ -30,6 +30,9 @@ pub struct CompressOptions {
     /// S, exit terms fitted after the Tucker terms ([`super::exit_fit`]):
     /// 0 for the paper's model.
     pub exit_terms: usize,
+    /// ε of a correction layer ([`super::correct`]): every decoded value
+    /// within it of the data; None for the model alone.
+    pub max_abs_error: Option<f64>,
 }
 
 impl Default for CompressOptions {
@@ -44,6 +47,7 @@ impl Default for CompressOptions {
             subspace: BlockOptions::default(),
             quantize: None,
             exit_terms: 0,
+            max_abs_error: None,
         }
     }
 }

@@ -43,6 +43,13 @@ pub struct CompressArgs {
     /// --max-bytes, a more accurate) file: give 0 to keep the paper's model]
     #[arg(long, value_name = "S")]
     pub exit_terms: Option<usize>,
+    /// A point-wise bound: every decoded value within EPS of the data
+    /// (|decoded - data| <= EPS, in the data's units), checked value by
+    /// value. What the model leaves beyond EPS is stored in a correction
+    /// layer (one pass more; blocks of rows coded apart, so random access
+    /// decodes one block). E.g. 1e-3 of a dataset whose values reach 0.2.
+    #[arg(long, value_name = "EPS", value_parser = finite_positive)]
+    pub max_abs_error: Option<f64>,
     /// The representation: tucker (the paper's model), peers (Peers et al.
     /// 2006: NMF of the remainder after a homogeneous profile, rank -T per
     /// channel) or nmf (plain NMF of the data, rank -T per channel).

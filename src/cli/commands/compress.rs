@@ -17,7 +17,8 @@ use sssfactor::checkpoint::Stage;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::Result;
 use sssfactor::model::Model;
-use sssfactor::model::Quantization;
+use sssfactor::model::{CorrectionInfo, Quantization};
+use sssfactor::pipeline::correct::CorrectStats;
 use sssfactor::pipeline::{CompressOptions, CompressStats, StageSeconds};
 use sssfactor::solve::{Solver, TermReport};
 
@@ -74,6 +75,10 @@ struct Summary<'a> {
     /// S, the exit terms the file holds (0: the paper's model, also when
     /// the ones asked for did not lower the error).
     exit_terms: usize,
+    /// The correction layer (--max-abs-error): the header's record of it
+    /// and what its pass did; absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    correction: Option<CorrectionSummary<'a>>,
     effective_terms: usize,
     all_terms_converged: bool,
     terms: &'a [TermReport],
@@ -95,6 +100,15 @@ struct Summary<'a> {
     capture: Option<CaptureSummary<'a>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     bad_images: Option<Option<&'a [BadImage]>>,
+}
+
+/// A correction layer: the header's record and the pass's figures.
+#[derive(Serialize)]
+struct CorrectionSummary<'a> {
+    #[serde(flatten)]
+    info: &'a CorrectionInfo,
+    #[serde(flatten)]
+    pass: &'a CorrectStats,
 }
 
 /// The library's stages and the CLI's own: encoding and writing the file.
@@ -136,6 +150,11 @@ impl<'a> Summary<'a> {
             quantization: h.quantization.as_ref(),
             quantize_unmet_budget: opts.quantize.filter(|_| h.quantization.is_none()),
             exit_terms: h.exit_terms,
+            correction: h
+                .correction
+                .as_ref()
+                .zip(stats.correction.as_ref())
+                .map(|(info, pass)| CorrectionSummary { info, pass }),
             effective_terms: h.solver.effective_terms,
             all_terms_converged: h.solver.terms.iter().all(|t| t.converged),
             terms: &h.solver.terms,
@@ -199,6 +218,22 @@ impl fmt::Display for Summary<'_> {
                 "  exit terms: S = {} (the error seen from the exit point; {passes} pass{} more)",
                 self.exit_terms,
                 if passes == 1 { "" } else { "es" }
+            )?;
+        }
+        if let Some(c) = &self.correction {
+            writeln!(
+                f,
+                "  correction layer: every value within {:e} (measured: {:.3e}); {} of {} \
+                 blocks hold codes, {} ({} values not 0; the model alone: RMSE {:.4e}, \
+                 largest error {:.3e})",
+                c.info.max_abs_error,
+                self.run.accuracy.max_abs_err,
+                c.pass.blocks - c.pass.empty_blocks,
+                c.pass.blocks,
+                human(c.info.data_bytes),
+                c.info.nonzero,
+                c.info.model_fit.rmse,
+                c.info.model_fit.max_abs_err
             )?;
         }
         let unconverged: Vec<usize> = (self.terms.iter().enumerate())

@@ -82,6 +82,14 @@ impl Job {
                     .into(),
             });
         }
+        if a.max_abs_error.is_some() && (method != Method::Tucker || targeted) {
+            return Err(Error::Option {
+                option: Setting::MaxAbsError,
+                reason: "a correction layer extends the tucker model at a given -T, -P, \
+                         --exit-terms (not --method peers/nmf, nor a --target-* yet)"
+                    .into(),
+            });
+        }
         if method != Method::Tucker && a.degree.is_some() {
             return Err(Error::Option {
                 option: Setting::Degree,
@@ -104,6 +112,7 @@ impl Job {
             Plan::Tucker(CompressOptions {
                 quantize,
                 exit_terms: a.exit_terms.unwrap_or(DEFAULT_EXIT_TERMS),
+                max_abs_error: a.max_abs_error,
                 ..compress_options(
                     a.terms.unwrap_or(DEFAULT_TERMS),
                     a.degree.unwrap_or(DEFAULT_DEGREE),
@@ -297,5 +306,6 @@ pub(crate) fn compress_options(
         },
         quantize: None,
         exit_terms: 0,
+        max_abs_error: None,
     })
 }

@@ -1,0 +1,344 @@
+//! The correction layer: what the factored model leaves of the data,
+//! quantized with a step under 2ε so that every decoded value lies within ε
+//! of the data (`compress --max-abs-error`).
+//!
+//! The codes are cut into blocks of `block_rows` consecutive rows, each
+//! block one zstd frame of its own (docs/format.md, *The correction
+//! layer*): random access decodes one block, and a block whose codes are
+//! all 0 takes no byte at all. A decoded value is
+//! f32(model value + code · step), the sum in f64, so a code of 0 leaves
+//! the model's bits.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use super::header::CorrectionInfo;
+use crate::error::{Error, Result};
+
+/// The zstd level of a block. Measured on the marble preset's residuals at
+/// ε = 3e-4 (blocks of 2^18 codes): level 9 298 KB in 0.08 s, 12 291 KB
+/// in 0.35 s, 19 258 KB in 1.8 s; 9 keeps the pass near the speed of a
+/// read.
+const LEVEL: i32 = 9;
+
+/// The largest code magnitude a block holds: |code| · step stays within
+/// the data's range long before, and a zigzagged code fits a u32.
+pub const MAX_CODE: i64 = 1 << 30;
+
+/// A file's correction layer: the blocks' frames, decoded on demand.
+#[derive(Debug)]
+pub struct Correction {
+    pub step: f64,
+    pub block_rows: usize,
+    rows: usize,
+    row_len: usize,
+    /// Byte offset of each block's frame in `data`, and the end.
+    starts: Vec<usize>,
+    data: Vec<u8>,
+    /// Blocks [`Correction::value`] decoded, kept for the next query.
+    cache: Vec<OnceLock<Box<[i32]>>>,
+}
+
+impl Clone for Correction {
+    fn clone(&self) -> Self {
+        Correction {
+            step: self.step,
+            block_rows: self.block_rows,
+            rows: self.rows,
+            row_len: self.row_len,
+            cache: (0..self.blocks()).map(|_| OnceLock::new()).collect(),
+            data: self.data.clone(),
+            starts: self.starts.clone(),
+        }
+    }
+}
+
+impl Correction {
+    /// Blocks of `block_rows` rows for `rows` rows.
+    pub fn block_count(rows: usize, block_rows: usize) -> usize {
+        rows.div_ceil(block_rows.max(1))
+    }
+
+    /// A layer from its blocks' frames (in block order; empty for a block of
+    /// zeros), as the correction pass builds it.
+    pub fn from_frames(
+        step: f64,
+        block_rows: usize,
+        rows: usize,
+        row_len: usize,
+        frames: Vec<Vec<u8>>,
+    ) -> Self {
+        debug_assert_eq!(frames.len(), Self::block_count(rows, block_rows));
+        let mut starts = Vec::with_capacity(frames.len() + 1);
+        let mut data = Vec::with_capacity(frames.iter().map(Vec::len).sum());
+        for f in &frames {
+            starts.push(data.len());
+            data.extend_from_slice(f);
+        }
+        starts.push(data.len());
+        Correction {
+            step,
+            block_rows,
+            rows,
+            row_len,
+            cache: frames.iter().map(|_| OnceLock::new()).collect(),
+            starts,
+            data,
+        }
+    }
+
+    /// The layer of a file's `corr_index` (each block's frame length,
+    /// u64) and `corr_data` sections, every block decoded once to check it:
+    /// a forged frame is an error naming its block, not a panic later.
+    pub fn from_sections(
+        path: &Path,
+        info: &CorrectionInfo,
+        rows: usize,
+        row_len: usize,
+        index: &[u8],
+        data: Vec<u8>,
+    ) -> Result<Self> {
+        let bad = |reason: String| Error::Format {
+            path: path.into(),
+            reason,
+        };
+        let block_rows = info.block_rows as usize;
+        let count = Self::block_count(rows, block_rows);
+        if index.len() != count * 8 {
+            return Err(bad(format!(
+                "section 'corr_index' holds {} bytes, not 8 for each of {count} blocks",
+                index.len()
+            )));
+        }
+        let mut starts = Vec::with_capacity(count + 1);
+        let mut at = 0u64;
+        for c in index.chunks_exact(8) {
+            starts.push(at as usize);
+            let len = u64::from_le_bytes(c.try_into().expect("8"));
+            at = at.checked_add(len).filter(|&a| a <= data.len() as u64).ok_or_else(|| {
+                bad(format!(
+                    "section 'corr_index': block {} ends past corr_data's {} bytes",
+                    starts.len() - 1,
+                    data.len()
+                ))
+            })?;
+        }
+        if at != data.len() as u64 {
+            return Err(bad(format!(
+                "section 'corr_index' covers {at} bytes of corr_data's {}",
+                data.len()
+            )));
+        }
+        starts.push(at as usize);
+        let layer = Correction {
+            step: info.step,
+            block_rows,
+            rows,
+            row_len,
+            cache: (0..count).map(|_| OnceLock::new()).collect(),
+            starts,
+            data,
+        };
+        for b in 0..count {
+            layer
+                .decode_block(b)
+                .map_err(|e| bad(format!("section 'corr_data', block {b}: {e}")))?;
+        }
+        Ok(layer)
+    }
+
+    /// Blocks in the layer.
+    pub fn blocks(&self) -> usize {
+        self.starts.len() - 1
+    }
+
+    /// The `corr_index` section's bytes: each block's frame length.
+    pub fn index_bytes(&self) -> Vec<u8> {
+        self.starts
+            .windows(2)
+            .flat_map(|w| ((w[1] - w[0]) as u64).to_le_bytes())
+            .collect()
+    }
+
+    /// The `corr_data` section's bytes.
+    pub fn data(&self) -> &[u8] {
+        &self.data
+    }
+
+    /// Bytes the layer holds in memory, blocks decoded for queries aside.
+    pub fn resident_bytes(&self) -> u64 {
+        (self.data.len() + self.starts.len() * 8 + self.cache.len() * 16) as u64
+    }
+
+    /// Codes of block `b`'s rows: `rows_in_block x row_len`.
+    fn block_len(&self, b: usize) -> usize {
+        let first = b * self.block_rows;
+        self.block_rows.min(self.rows - first) * self.row_len
+    }
+
+    /// Decodes block `b`'s codes.
+    pub fn decode_block(&self, b: usize) -> std::result::Result<Vec<i32>, String> {
+        decode_frame(&self.data[self.starts[b]..self.starts[b + 1]], self.block_len(b))
+    }
+
+    /// Adds the layer to rows `first..` of `out` (whole rows, one after
+    /// another), each block decoded once; `cache` holds the last block
+    /// decoded, for the next call on the same thread.
+    pub fn add_to_rows(&self, first: usize, out: &mut [f32], cache: &mut BlockCache) {
+        let rows = out.len() / self.row_len;
+        let mut row = first;
+        while row < first + rows {
+            let b = row / self.block_rows;
+            let block_first = b * self.block_rows;
+            let end = (block_first + self.block_rows).min(first + rows);
+            let codes = cache.get(self, b);
+            let from = (row - block_first) * self.row_len;
+            let span = (end - row) * self.row_len;
+            let o = &mut out[(row - first) * self.row_len..][..span];
+            add_codes(o, &codes[from..from + span], self.step);
+            row = end;
+        }
+    }
+
+    /// The corrected value of element `at` (offset · C + channel) of row
+    /// `row`, whose model value is `base`; the block is decoded once and
+    /// kept (random access: a renderer's queries).
+    pub fn value(&self, row: usize, at: usize, base: f32) -> f32 {
+        let b = row / self.block_rows;
+        let codes = self.cache[b].get_or_init(|| {
+            self.decode_block(b)
+                .expect("every block is checked when the file is read")
+                .into_boxed_slice()
+        });
+        let i = (row - b * self.block_rows) * self.row_len + at;
+        corrected(base, codes[i], self.step)
+    }
+}
+
+/// The last block a thread decoded (part of a model's row scratch).
+#[derive(Clone, Debug, Default)]
+pub struct BlockCache {
+    block: Option<usize>,
+    codes: Vec<i32>,
+}
+
+impl BlockCache {
+    fn get(&mut self, layer: &Correction, b: usize) -> &[i32] {
+        if self.block != Some(b) {
+            self.codes = layer
+                .decode_block(b)
+                .expect("every block is checked when the file is read");
+            self.block = Some(b);
+        }
+        &self.codes
+    }
+}
+
+/// f32(base + code · step), the sum in f64: docs/format.md's formula.
+#[inline]
+pub fn corrected(base: f32, code: i32, step: f64) -> f32 {
+    if code == 0 {
+        base
+    } else {
+        (base as f64 + code as f64 * step) as f32
+    }
+}
+
+fn add_codes(out: &mut [f32], codes: &[i32], step: f64) {
+    for (o, &q) in out.iter_mut().zip(codes) {
+        *o = corrected(*o, q, step);
+    }
+}
+
+fn zigzag(q: i32) -> u32 {
+    ((q << 1) ^ (q >> 31)) as u32
+}
+
+fn unzigzag(z: u32) -> i32 {
+    ((z >> 1) as i32) ^ -((z & 1) as i32)
+}
+
+/// One block's frame: nothing for a block of zeros; else a zstd frame of a
+/// width byte w (1, 2 or 4: the narrowest that holds every zigzagged
+/// code) and the zigzagged codes as w-byte little-endian integers,
+/// byte-shuffled (all first bytes, then all second bytes, ...).
+pub fn encode_frame(codes: &[i32]) -> Vec<u8> {
+    let z: Vec<u32> = codes.iter().map(|&q| zigzag(q)).collect();
+    let top = z.iter().copied().max().unwrap_or(0);
+    if top == 0 {
+        return Vec::new();
+    }
+    let width = match top {
+        0..=0xFF => 1usize,
+        0x100..=0xFFFF => 2,
+        _ => 4,
+    };
+    let mut raw = Vec::with_capacity(1 + z.len() * width);
+    raw.push(width as u8);
+    for byte in 0..width {
+        raw.extend(z.iter().map(|&v| (v >> (8 * byte)) as u8));
+    }
+    zstd::bulk::compress(&raw, LEVEL).expect("zstd compresses into memory")
+}
+
+/// The `len` codes of a frame [`encode_frame`] wrote; an error says what
+/// is wrong with a forged one (its content is bounded by `len` before it
+/// is decompressed).
+pub fn decode_frame(frame: &[u8], len: usize) -> std::result::Result<Vec<i32>, String> {
+    if frame.is_empty() {
+        return Ok(vec![0; len]);
+    }
+    let raw = zstd::bulk::decompress(frame, 1 + len * 4)
+        .map_err(|e| format!("not a zstd frame of at most {} bytes ({e})", 1 + len * 4))?;
+    let width = raw.first().copied().unwrap_or(0) as usize;
+    if !matches!(width, 1 | 2 | 4) || raw.len() != 1 + len * width {
+        return Err(format!(
+            "{} bytes of width {width}, not 1 + {len} codes of width 1, 2 or 4",
+            raw.len()
+        ));
+    }
+    let planes = &raw[1..];
+    let mut out = Vec::with_capacity(len);
+    for i in 0..len {
+        let mut z = 0u32;
+        for byte in 0..width {
+            z |= (planes[byte * len + i] as u32) << (8 * byte);
+        }
+        let q = unzigzag(z);
+        if (q as i64).abs() > MAX_CODE {
+            return Err(format!("code {q} at {i} is beyond ±2^30"));
+        }
+        out.push(q);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_at_every_width() {
+        for top in [0i32, 3, 127, 128, 300, 40_000, (1 << 30) - 1] {
+            let codes: Vec<i32> = (0..1000)
+                .map(|i| if i % 7 == 0 { -top } else { (i % 5) * top / 5 })
+                .collect();
+            let frame = encode_frame(&codes);
+            assert_eq!(frame.is_empty(), top == 0);
+            assert_eq!(decode_frame(&frame, codes.len()).unwrap(), codes);
+            // a frame read as another length is refused, not misread
+            if top != 0 {
+                assert!(decode_frame(&frame, codes.len() - 1).is_err());
+                assert!(decode_frame(&frame, codes.len() + 1).is_err());
+            }
+        }
+    }
+
+    #[test]
+    fn a_code_of_zero_keeps_the_model_bits() {
+        for base in [0.0f32, -0.0, 1e-30, 0.3, f32::MAX] {
+            assert_eq!(corrected(base, 0, 1e-3).to_bits(), base.to_bits());
+        }
+        assert_eq!(corrected(0.5, 2, 0.25), 1.0);
+    }
+}
