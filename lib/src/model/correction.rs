@@ -13,6 +13,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use super::header::CorrectionInfo;
+use crate::dataset::Shape;
 use crate::error::{Error, Result};
 
 /// The zstd level of a block. Measured on the marble preset's residuals at
@@ -32,11 +33,13 @@ pub struct Correction {
     pub block_rows: usize,
     rows: usize,
     row_len: usize,
+    /// W, the light grid's width (a row's neighbour above is W rows back).
+    width: usize,
     /// Byte offset of each block's frame in `data`, and the end.
     starts: Vec<usize>,
     data: Vec<u8>,
     /// Blocks [`Correction::value`] decoded, kept for the next query.
-    cache: Vec<OnceLock<Box<[i32]>>>,
+    cache: Vec<OnceLock<BlockValues>>,
 }
 
 impl Clone for Correction {
@@ -46,6 +49,7 @@ impl Clone for Correction {
             block_rows: self.block_rows,
             rows: self.rows,
             row_len: self.row_len,
+            width: self.width,
             cache: (0..self.blocks()).map(|_| OnceLock::new()).collect(),
             data: self.data.clone(),
             starts: self.starts.clone(),
@@ -64,10 +68,10 @@ impl Correction {
     pub fn from_frames(
         step: f64,
         block_rows: usize,
-        rows: usize,
-        row_len: usize,
+        shape: &Shape,
         frames: Vec<Vec<u8>>,
     ) -> Self {
+        let (rows, row_len, width) = (shape.rows(), shape.row_len(), shape.w as usize);
         debug_assert_eq!(frames.len(), Self::block_count(rows, block_rows));
         let mut starts = Vec::with_capacity(frames.len() + 1);
         let mut data = Vec::with_capacity(frames.iter().map(Vec::len).sum());
@@ -81,6 +85,7 @@ impl Correction {
             block_rows,
             rows,
             row_len,
+            width,
             cache: frames.iter().map(|_| OnceLock::new()).collect(),
             starts,
             data,
@@ -93,8 +98,7 @@ impl Correction {
     pub fn from_sections(
         path: &Path,
         info: &CorrectionInfo,
-        rows: usize,
-        row_len: usize,
+        shape: &Shape,
         index: &[u8],
         data: Vec<u8>,
     ) -> Result<Self> {
@@ -102,6 +106,7 @@ impl Correction {
             path: path.into(),
             reason,
         };
+        let (rows, row_len, width) = (shape.rows(), shape.row_len(), shape.w as usize);
         let block_rows = info.block_rows as usize;
         let count = Self::block_count(rows, block_rows);
         if index.len() != count * 8 {
@@ -135,6 +140,7 @@ impl Correction {
             block_rows,
             rows,
             row_len,
+            width,
             cache: (0..count).map(|_| OnceLock::new()).collect(),
             starts,
             data,
@@ -170,32 +176,81 @@ impl Correction {
         (self.data.len() + self.starts.len() * 8 + self.cache.len() * 16) as u64
     }
 
-    /// Codes of block `b`'s rows: `rows_in_block x row_len`.
+    /// Values in block `b`: `rows_in_block x row_len`.
     fn block_len(&self, b: usize) -> usize {
-        let first = b * self.block_rows;
-        self.block_rows.min(self.rows - first) * self.row_len
+        self.block_span(b).1 * self.row_len
     }
 
-    /// Decodes block `b`'s codes.
-    pub fn decode_block(&self, b: usize) -> std::result::Result<Vec<i32>, String> {
+    /// Block `b`'s first row and its number of rows.
+    fn block_span(&self, b: usize) -> (usize, usize) {
+        let first = b * self.block_rows;
+        (first, self.block_rows.min(self.rows - first))
+    }
+
+    /// Decodes block `b`'s frame: its predictor and codes.
+    pub fn decode_block(&self, b: usize) -> std::result::Result<(Predictor, Vec<i32>), String> {
         decode_frame(&self.data[self.starts[b]..self.starts[b + 1]], self.block_len(b))
     }
 
+    /// Block `b` as a reader uses it: codes over the model's values, or
+    /// (a block predicted from its own decoded rows) the decoded values,
+    /// computed with `model` (the model's value of a row, `(row, out)`)
+    /// where a row has no neighbour in the block.
+    fn block_values(&self, b: usize, model: &dyn Fn(usize, &mut [f32])) -> BlockValues {
+        let (pred, codes) = self
+            .decode_block(b)
+            .expect("every block is checked when the file is read");
+        if pred == Predictor::Model {
+            return BlockValues::Codes(codes);
+        }
+        let (first, rows) = self.block_span(b);
+        let n = self.row_len;
+        let mut dec = vec![0.0f32; rows * n];
+        let mut own = vec![0.0f32; n];
+        let mut p = vec![0.0f64; n];
+        for i in 0..rows {
+            let neighbours = Neighbours::of(first, i, self.width);
+            if neighbours.none() {
+                model(first + i, &mut own);
+            }
+            predict_row(pred, i, neighbours, n, &dec, &own, &mut p);
+            let row = &mut dec[i * n..(i + 1) * n];
+            for ((d, &q), &pv) in row.iter_mut().zip(&codes[i * n..(i + 1) * n]).zip(&p) {
+                *d = decoded(pv, q, self.step);
+            }
+        }
+        BlockValues::Values(dec)
+    }
+
     /// Adds the layer to rows `first..` of `out` (whole rows, one after
-    /// another), each block decoded once; `cache` holds the last block
-    /// decoded, for the next call on the same thread.
-    pub fn add_to_rows(&self, first: usize, out: &mut [f32], cache: &mut BlockCache) {
+    /// another, holding the model's values), each block decoded once;
+    /// `cache` holds the last block decoded, for the next call on the same
+    /// thread; `model` computes a row the block needs that `out` lacks.
+    pub fn add_to_rows(
+        &self,
+        first: usize,
+        out: &mut [f32],
+        cache: &mut BlockCache,
+        model: &dyn Fn(usize, &mut [f32]),
+    ) {
         let rows = out.len() / self.row_len;
         let mut row = first;
         while row < first + rows {
             let b = row / self.block_rows;
             let block_first = b * self.block_rows;
             let end = (block_first + self.block_rows).min(first + rows);
-            let codes = cache.get(self, b);
+            let values = cache.get(self, b, model);
             let from = (row - block_first) * self.row_len;
             let span = (end - row) * self.row_len;
             let o = &mut out[(row - first) * self.row_len..][..span];
-            add_codes(o, &codes[from..from + span], self.step);
+            match values {
+                BlockValues::Codes(codes) => {
+                    for (o, &q) in o.iter_mut().zip(&codes[from..from + span]) {
+                        *o = corrected(*o, q, self.step);
+                    }
+                }
+                BlockValues::Values(v) => o.copy_from_slice(&v[from..from + span]),
+            }
             row = end;
         }
     }
@@ -203,34 +258,138 @@ impl Correction {
     /// The corrected value of element `at` (offset · C + channel) of row
     /// `row`, whose model value is `base`; the block is decoded once and
     /// kept (random access: a renderer's queries).
-    pub fn value(&self, row: usize, at: usize, base: f32) -> f32 {
+    pub fn value(
+        &self,
+        row: usize,
+        at: usize,
+        base: f32,
+        model: &dyn Fn(usize, &mut [f32]),
+    ) -> f32 {
         let b = row / self.block_rows;
-        let codes = self.cache[b].get_or_init(|| {
-            self.decode_block(b)
-                .expect("every block is checked when the file is read")
-                .into_boxed_slice()
-        });
+        let values = self.cache[b].get_or_init(|| self.block_values(b, model));
         let i = (row - b * self.block_rows) * self.row_len + at;
-        corrected(base, codes[i], self.step)
+        match values {
+            BlockValues::Codes(codes) => corrected(base, codes[i], self.step),
+            BlockValues::Values(v) => v[i],
+        }
     }
+}
+
+/// A block decoded: codes to add to the model's values, or the values.
+#[derive(Clone, Debug)]
+enum BlockValues {
+    Codes(Vec<i32>),
+    Values(Vec<f32>),
 }
 
 /// The last block a thread decoded (part of a model's row scratch).
 #[derive(Clone, Debug, Default)]
 pub struct BlockCache {
-    block: Option<usize>,
-    codes: Vec<i32>,
+    block: Option<(usize, BlockValues)>,
 }
 
 impl BlockCache {
-    fn get(&mut self, layer: &Correction, b: usize) -> &[i32] {
-        if self.block != Some(b) {
-            self.codes = layer
-                .decode_block(b)
-                .expect("every block is checked when the file is read");
-            self.block = Some(b);
+    fn get(
+        &mut self,
+        layer: &Correction,
+        b: usize,
+        model: &dyn Fn(usize, &mut [f32]),
+    ) -> &BlockValues {
+        if self.block.as_ref().is_none_or(|(at, _)| *at != b) {
+            self.block = Some((b, layer.block_values(b, model)));
         }
-        &self.codes
+        &self.block.as_ref().expect("just set").1
+    }
+}
+
+/// How a block predicts each value before its code corrects it
+/// (docs/format.md): from the model, or from the block's own decoded rows
+/// at the same offset and channel: the light to the left (ix − 1), above
+/// (iy − 1), both.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Predictor {
+    /// The model's value.
+    Model = 0,
+    /// The row to the left, else the row above, else the model.
+    Left = 1,
+    /// left + above − above-left where all three are in the block; else as
+    /// `Left`.
+    Lorenzo = 2,
+    /// (left + above) / 2 where both are in the block; else as `Left`.
+    Average = 3,
+}
+
+impl Predictor {
+    pub const ALL: [Predictor; 4] = [
+        Predictor::Model,
+        Predictor::Left,
+        Predictor::Lorenzo,
+        Predictor::Average,
+    ];
+}
+
+/// Which neighbours of a block's row `i` lie in the block: the row to the
+/// left (same light-grid row) and the row above.
+#[derive(Clone, Copy, Debug)]
+pub struct Neighbours {
+    left: bool,
+    up: Option<usize>,
+}
+
+impl Neighbours {
+    /// Row `i` of a block starting at row `first`, on a light grid `width`
+    /// wide.
+    pub fn of(first: usize, i: usize, width: usize) -> Neighbours {
+        let r = first + i;
+        Neighbours {
+            left: i >= 1 && r % width > 0,
+            up: (i >= width).then_some(width),
+        }
+    }
+
+    /// Neither neighbour: the row is predicted from the model.
+    pub fn none(self) -> bool {
+        !self.left && self.up.is_none()
+    }
+}
+
+/// The prediction of block row `i`'s `n` values into `p`, from the rows
+/// decoded before it (`dec`, the block's rows) or the model's row `model`
+/// (read only where the row has no neighbour).
+pub fn predict_row(
+    pred: Predictor,
+    i: usize,
+    nb: Neighbours,
+    n: usize,
+    dec: &[f32],
+    model: &[f32],
+    p: &mut [f64],
+) {
+    let left = nb.left.then(|| &dec[(i - 1) * n..i * n]);
+    let up = nb.up.map(|w| &dec[(i - w) * n..(i - w + 1) * n]);
+    match (pred, left, up) {
+        (Predictor::Model, _, _) | (_, None, None) => {
+            for (p, &m) in p.iter_mut().zip(model) {
+                *p = m as f64;
+            }
+        }
+        (Predictor::Lorenzo, Some(l), Some(u)) => {
+            let w = nb.up.expect("above");
+            let ul = &dec[(i - w - 1) * n..(i - w) * n];
+            for (((p, &l), &u), &ul) in p.iter_mut().zip(l).zip(u).zip(ul) {
+                *p = (u as f64 + l as f64) - ul as f64;
+            }
+        }
+        (Predictor::Average, Some(l), Some(u)) => {
+            for ((p, &l), &u) in p.iter_mut().zip(l).zip(u) {
+                *p = (u as f64 + l as f64) * 0.5;
+            }
+        }
+        (_, Some(one), _) | (_, None, Some(one)) => {
+            for (p, &v) in p.iter_mut().zip(one) {
+                *p = v as f64;
+            }
+        }
     }
 }
 
@@ -244,10 +403,10 @@ pub fn corrected(base: f32, code: i32, step: f64) -> f32 {
     }
 }
 
-fn add_codes(out: &mut [f32], codes: &[i32], step: f64) {
-    for (o, &q) in out.iter_mut().zip(codes) {
-        *o = corrected(*o, q, step);
-    }
+/// f32(prediction + code · step), the sum in f64.
+#[inline]
+pub fn decoded(prediction: f64, code: i32, step: f64) -> f32 {
+    (prediction + code as f64 * step) as f32
 }
 
 fn zigzag(q: i32) -> u32 {
@@ -258,14 +417,15 @@ fn unzigzag(z: u32) -> i32 {
     ((z >> 1) as i32) ^ -((z & 1) as i32)
 }
 
-/// One block's frame: nothing for a block of zeros; else a zstd frame of a
-/// width byte w (1, 2 or 4: the narrowest that holds every zigzagged
-/// code) and the zigzagged codes as w-byte little-endian integers,
-/// byte-shuffled (all first bytes, then all second bytes, ...).
-pub fn encode_frame(codes: &[i32]) -> Vec<u8> {
+/// One block's frame: nothing for a block of zeros predicted by the model;
+/// else a zstd frame of a width byte w (1, 2 or 4: the narrowest that
+/// holds every zigzagged code), the predictor's byte, and the zigzagged
+/// codes as w-byte little-endian integers, byte-shuffled (all first bytes,
+/// then all second bytes, ...).
+pub fn encode_frame(pred: Predictor, codes: &[i32]) -> Vec<u8> {
     let z: Vec<u32> = codes.iter().map(|&q| zigzag(q)).collect();
     let top = z.iter().copied().max().unwrap_or(0);
-    if top == 0 {
+    if top == 0 && pred == Predictor::Model {
         return Vec::new();
     }
     let width = match top {
@@ -273,31 +433,39 @@ pub fn encode_frame(codes: &[i32]) -> Vec<u8> {
         0x100..=0xFFFF => 2,
         _ => 4,
     };
-    let mut raw = Vec::with_capacity(1 + z.len() * width);
+    let mut raw = Vec::with_capacity(2 + z.len() * width);
     raw.push(width as u8);
+    raw.push(pred as u8);
     for byte in 0..width {
         raw.extend(z.iter().map(|&v| (v >> (8 * byte)) as u8));
     }
     zstd::bulk::compress(&raw, LEVEL).expect("zstd compresses into memory")
 }
 
-/// The `len` codes of a frame [`encode_frame`] wrote; an error says what
-/// is wrong with a forged one (its content is bounded by `len` before it
-/// is decompressed).
-pub fn decode_frame(frame: &[u8], len: usize) -> std::result::Result<Vec<i32>, String> {
+/// The predictor and `len` codes of a frame [`encode_frame`] wrote; an
+/// error says what is wrong with a forged one (its content is bounded by
+/// `len` before it is decompressed).
+pub fn decode_frame(
+    frame: &[u8],
+    len: usize,
+) -> std::result::Result<(Predictor, Vec<i32>), String> {
     if frame.is_empty() {
-        return Ok(vec![0; len]);
+        return Ok((Predictor::Model, vec![0; len]));
     }
-    let raw = zstd::bulk::decompress(frame, 1 + len * 4)
-        .map_err(|e| format!("not a zstd frame of at most {} bytes ({e})", 1 + len * 4))?;
+    let most = 2 + len * 4;
+    let raw = zstd::bulk::decompress(frame, most)
+        .map_err(|e| format!("not a zstd frame of at most {most} bytes ({e})"))?;
     let width = raw.first().copied().unwrap_or(0) as usize;
-    if !matches!(width, 1 | 2 | 4) || raw.len() != 1 + len * width {
+    if !matches!(width, 1 | 2 | 4) || raw.len() != 2 + len * width {
         return Err(format!(
-            "{} bytes of width {width}, not 1 + {len} codes of width 1, 2 or 4",
+            "{} bytes of width {width}, not 2 + {len} codes of width 1, 2 or 4",
             raw.len()
         ));
     }
-    let planes = &raw[1..];
+    let pred = *Predictor::ALL
+        .get(raw[1] as usize)
+        .ok_or_else(|| format!("unknown predictor {}", raw[1]))?;
+    let planes = &raw[2..];
     let mut out = Vec::with_capacity(len);
     for i in 0..len {
         let mut z = 0u32;
@@ -310,7 +478,7 @@ pub fn decode_frame(frame: &[u8], len: usize) -> std::result::Result<Vec<i32>, S
         }
         out.push(q);
     }
-    Ok(out)
+    Ok((pred, out))
 }
 
 #[cfg(test)]
@@ -323,9 +491,11 @@ mod tests {
             let codes: Vec<i32> = (0..1000)
                 .map(|i| if i % 7 == 0 { -top } else { (i % 5) * top / 5 })
                 .collect();
-            let frame = encode_frame(&codes);
+            let frame = encode_frame(Predictor::Model, &codes);
             assert_eq!(frame.is_empty(), top == 0);
-            assert_eq!(decode_frame(&frame, codes.len()).unwrap(), codes);
+            assert_eq!(decode_frame(&frame, codes.len()).unwrap(), (Predictor::Model, codes.clone()));
+            let frame = encode_frame(Predictor::Average, &codes);
+            assert_eq!(decode_frame(&frame, codes.len()).unwrap(), (Predictor::Average, codes.clone()));
             // a frame read as another length is refused, not misread
             if top != 0 {
                 assert!(decode_frame(&frame, codes.len() - 1).is_err());

@@ -486,7 +486,16 @@ impl Model {
             e.add_to_row(row, out);
         }
         if let Some(c) = &self.correction {
-            c.add_to_rows(row, out, &mut scratch.corr);
+            c.add_to_rows(row, out, &mut scratch.corr, &|r, o| self.model_row(r, o));
+        }
+    }
+
+    /// Row `row` of the model beneath a correction layer: the Tucker terms
+    /// and the exit terms.
+    fn model_row(&self, row: usize, out: &mut [f32]) {
+        self.paper_row(row, &mut self.scratch(), out);
+        if let Some(e) = &self.exit {
+            e.add_to_row(row, out);
         }
     }
 
@@ -502,7 +511,7 @@ impl Model {
             e.add_to_rows(first, out);
         }
         if let Some(c) = &self.correction {
-            c.add_to_rows(first, out, &mut scratch.corr);
+            c.add_to_rows(first, out, &mut scratch.corr, &|r, o| self.model_row(r, o));
         }
     }
 
@@ -546,7 +555,7 @@ impl Model {
                 None => paper,
             };
             match &self.correction {
-                Some(layer) => layer.value(row, at, with_exit),
+                Some(layer) => layer.value(row, at, with_exit, &|r, o| self.model_row(r, o)),
                 None => with_exit,
             }
         };
@@ -606,5 +615,5 @@ pub(crate) fn correction_of(
     let data = sections.pop().expect("section count checked");
     let index = sections.pop().expect("section count checked");
     let s = header.shape();
-    Correction::from_sections(path, info, s.rows(), s.row_len(), &index.raw, data.raw).map(Some)
+    Correction::from_sections(path, info, &s, &index.raw, data.raw).map(Some)
 }

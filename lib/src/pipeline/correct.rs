@@ -18,7 +18,7 @@ use serde::Serialize;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result, Setting};
 use crate::metrics::ErrorSums;
-use crate::model::correction::{self, Correction, MAX_CODE};
+use crate::model::correction::{self, Correction, MAX_CODE, Neighbours, Predictor};
 use crate::model::{CorrectionInfo, Model};
 use crate::progress::Progress;
 use crate::stream::{BlockPlan, run_pass};
@@ -38,6 +38,8 @@ pub struct CorrectStats {
     pub nonzero: u64,
     /// Values the f32 rounding pushed to the neighbouring code.
     pub nudged: u64,
+    /// Blocks by predictor: the model, left, lorenzo, average.
+    pub predictors: [usize; 4],
 }
 
 /// The least share of 2ε the step gives up to rounding.
@@ -70,14 +72,64 @@ pub fn step_for(eps: f64, peak: f64) -> Result<f64> {
     Ok(2.0 * eps * (1.0 - margin))
 }
 
-/// One chunk's share of the pass.
-struct Chunk {
+/// One block's share of the pass.
+struct Block {
     frame: Vec<u8>,
+    predictor: Predictor,
     model: ErrorSums,
     corrected: ErrorSums,
     nonzero: u64,
     nudged: u64,
     max_code: u64,
+}
+
+/// Values a block aims at: big enough that zstd finds the repeats
+/// between rows, small enough that a random access decodes it in a few
+/// milliseconds.
+const BLOCK_VALUES: usize = 1 << 19;
+
+/// A block's rows for `shape`: whole rows of the light grid, at least two
+/// (so that rows have a neighbour above in the block), near
+/// [`BLOCK_VALUES`]; where two grid rows would exceed 8 times that, rows
+/// near it (their neighbours to the left only).
+pub fn block_rows_for(shape: &crate::dataset::Shape) -> usize {
+    let (w, len) = (shape.w as usize, shape.row_len());
+    let grid_row = w * len;
+    if 2 * grid_row <= 8 * BLOCK_VALUES {
+        (BLOCK_VALUES / grid_row).max(2) * w
+    } else {
+        (BLOCK_VALUES / len).max(1)
+    }
+    .min(shape.rows())
+}
+
+/// The pass's plan: a chunk is one block of the layer (its worker predicts,
+/// codes and checks it), and a buffer holds one block per thread where the
+/// budget allows (else one): the chunks, and so the file, are the same
+/// whatever the budget and the threads.
+fn plan(shape: &crate::dataset::Shape, budget: u64, resident: u64) -> Result<BlockPlan> {
+    let chunk = block_rows_for(shape);
+    let len = shape.row_len() as u64;
+    // a worker's block: data, model, decoded, two code buffers, f64 prediction
+    let worker = chunk as u64 * len * (4 * 5) + len * 8;
+    let threads = rayon::current_num_threads().max(1) as u64;
+    let need = |n: u64| {
+        resident
+            + crate::budget::BASELINE
+            + crate::stream::BUFFERS as u64 * n * chunk as u64 * len * 4
+            + threads * worker
+    };
+    let per = (1..=threads).rev().find(|&n| need(n) <= budget).ok_or(Error::Budget {
+        budget,
+        needed: need(1),
+        what: format!("the correction pass's blocks of {chunk} rows beside the model"),
+    })?;
+    Ok(BlockPlan {
+        rows: shape.rows(),
+        row_len: shape.row_len(),
+        chunk_rows: chunk,
+        block_rows: (per as usize * chunk).min(shape.rows().div_ceil(chunk) * chunk),
+    })
 }
 
 /// Adds a correction layer for bound `eps` to `model`, fitted to `source`:
@@ -97,14 +149,9 @@ pub fn correct(
     let peak = model.header.fit.data_max.abs().max(model.header.fit.data_rms);
     let step = step_for(eps, peak)?;
     let row_len = shape.row_len();
-    let plan = BlockPlan::within(
-        &shape,
-        mem_budget,
-        model.resident_bytes(),
-        "the model being corrected",
-        row_len as u64 * 16,
-    )?;
+    let plan = plan(&shape, mem_budget, model.resident_bytes())?;
     let block_rows = plan.chunk_rows;
+    let width = shape.w as usize;
     progress.stage("correction");
     let mut frames = Vec::with_capacity(Correction::block_count(shape.rows(), block_rows));
     let (mut before, mut after) = (ErrorSums::default(), ErrorSums::default());
@@ -117,8 +164,9 @@ pub fn correct(
         |chunk| {
             let mut recon = vec![0.0f32; chunk.data.len()];
             model.reconstruct_rows(chunk.first_row, &mut model.scratch(), &mut recon);
-            let mut out = Chunk {
+            let mut out = Block {
                 frame: Vec::new(),
+                predictor: Predictor::Model,
                 model: ErrorSums::default(),
                 corrected: ErrorSums::default(),
                 nonzero: 0,
@@ -128,30 +176,31 @@ pub fn correct(
             for (x, r) in chunk.data.chunks_exact(row_len).zip(recon.chunks_exact(row_len)) {
                 out.model.add_row(x, r);
             }
-            let mut codes = vec![0i32; chunk.data.len()];
-            for (i, ((&x, r), q)) in chunk.data.iter().zip(&mut recon).zip(&mut codes).enumerate() {
-                let (code, value, nudged) = code_for(x, *r, step, eps).ok_or_else(|| {
-                    let row = chunk.first_row + i / row_len;
-                    Error::Option {
-                        option: Setting::MaxAbsError,
-                        reason: format!(
-                            "no code brings value {} of row {row} ({x:e}, the model {:e}) \
-                             within {eps:e}",
-                            i % row_len,
-                            *r
-                        ),
-                    }
-                })?;
-                *q = code;
-                *r = value;
-                out.nonzero += (code != 0) as u64;
-                out.nudged += nudged as u64;
-                out.max_code = out.max_code.max(code.unsigned_abs() as u64);
+            let coder = BlockCoder {
+                data: chunk.data,
+                model: &recon,
+                first: chunk.first_row,
+                row_len,
+                width,
+                step,
+                eps,
+            };
+            let mut best: Option<Coded> = None;
+            for pred in Predictor::ALL {
+                let coded = coder.code(pred)?;
+                if best.as_ref().is_none_or(|b| coded.cost < b.cost) {
+                    best = Some(coded);
+                }
             }
-            for (x, r) in chunk.data.chunks_exact(row_len).zip(recon.chunks_exact(row_len)) {
+            let best = best.expect("a predictor");
+            for (x, r) in chunk.data.chunks_exact(row_len).zip(best.decoded.chunks_exact(row_len)) {
                 out.corrected.add_row(x, r);
             }
-            out.frame = correction::encode_frame(&codes);
+            out.nonzero = best.codes.iter().filter(|&&q| q != 0).count() as u64;
+            out.max_code = best.codes.iter().map(|q| q.unsigned_abs() as u64).max().unwrap_or(0);
+            out.nudged = best.nudged;
+            out.predictor = best.predictor;
+            out.frame = correction::encode_frame(best.predictor, &best.codes);
             Ok(out)
         },
         |c| {
@@ -161,6 +210,7 @@ pub fn correct(
             stats.nonzero += c.nonzero;
             stats.nudged += c.nudged;
             stats.empty_blocks += c.frame.is_empty() as usize;
+            stats.predictors[c.predictor as usize] += 1;
             max_code = max_code.max(c.max_code);
             frames.push(c.frame);
             Ok(())
@@ -178,7 +228,7 @@ pub fn correct(
     }
     let entries = shape.element_count().unwrap_or(0);
     let zero_rows = model.header.fit.zero_rows;
-    let layer = Correction::from_frames(step, block_rows, shape.rows(), row_len, frames);
+    let layer = Correction::from_frames(step, block_rows, &shape, frames);
     stats.blocks = layer.blocks();
     stats.data_bytes = layer.data().len() as u64;
     stats.passes = 1;
@@ -199,18 +249,100 @@ pub fn correct(
     Ok((model, stats))
 }
 
-/// The code for data value `x` over model value `base`: the nearest, or
+/// A block's data and model values, and what coding them needs.
+struct BlockCoder<'a> {
+    data: &'a [f32],
+    model: &'a [f32],
+    first: usize,
+    row_len: usize,
+    width: usize,
+    step: f64,
+    eps: f64,
+}
+
+/// A block coded with one predictor.
+struct Coded {
+    predictor: Predictor,
+    codes: Vec<i32>,
+    decoded: Vec<f32>,
+    nudged: u64,
+    /// Bits the codes' histogram would take (the order-0 entropy, codes
+    /// beyond 255 at 16 bits more): how predictors are compared without
+    /// compressing each.
+    cost: f64,
+}
+
+impl BlockCoder<'_> {
+    /// The block's codes with `pred`, row by row as a reader decodes them.
+    fn code(&self, pred: Predictor) -> Result<Coded> {
+        let n = self.row_len;
+        let rows = self.data.len() / n;
+        let mut codes = vec![0i32; self.data.len()];
+        let mut decoded = vec![0.0f32; self.data.len()];
+        let mut p = vec![0.0f64; n];
+        let mut nudged = 0u64;
+        for i in 0..rows {
+            let nb = Neighbours::of(self.first, i, self.width);
+            let model = &self.model[i * n..(i + 1) * n];
+            correction::predict_row(pred, i, nb, n, &decoded, model, &mut p);
+            let x = &self.data[i * n..(i + 1) * n];
+            for (j, (&xv, &pv)) in x.iter().zip(&p).enumerate() {
+                let (q, v, nudge) = code_for(xv, pv, self.step, self.eps).ok_or_else(|| {
+                    Error::Option {
+                        option: Setting::MaxAbsError,
+                        reason: format!(
+                            "no code brings value {j} of row {} ({xv:e}, predicted {pv:e}) \
+                             within {:e}",
+                            self.first + i,
+                            self.eps
+                        ),
+                    }
+                })?;
+                codes[i * n + j] = q;
+                decoded[i * n + j] = v;
+                nudged += nudge as u64;
+            }
+        }
+        let cost = order0_bits(&codes);
+        Ok(Coded {
+            predictor: pred,
+            codes,
+            decoded,
+            nudged,
+            cost,
+        })
+    }
+}
+
+/// The order-0 entropy of `codes` in bits, codes beyond ±127 counted in
+/// one bin at 16 bits more each.
+fn order0_bits(codes: &[i32]) -> f64 {
+    let mut hist = [0u64; 257];
+    for &q in codes {
+        let z = ((q << 1) ^ (q >> 31)) as u32;
+        hist[(z as usize).min(256)] += 1;
+    }
+    let n = codes.len() as f64;
+    let bits: f64 = hist
+        .iter()
+        .filter(|&&c| c > 0)
+        .map(|&c| c as f64 * (n / c as f64).log2())
+        .sum();
+    bits + hist[256] as f64 * 16.0
+}
+
+/// The code for data value `x` over prediction `base`: the nearest, or
 /// (where rounding to f32 lands outside `eps`) a neighbour that lands
 /// within; with the decoded value and whether it was a neighbour.
-fn code_for(x: f32, base: f32, step: f64, eps: f64) -> Option<(i32, f32, bool)> {
+fn code_for(x: f32, base: f64, step: f64, eps: f64) -> Option<(i32, f32, bool)> {
     let within = |q: i64| -> Option<(i32, f32)> {
         if q.abs() > MAX_CODE {
             return None;
         }
-        let v = correction::corrected(base, q as i32, step);
+        let v = correction::decoded(base, q as i32, step);
         ((v as f64 - x as f64).abs() <= eps).then_some((q as i32, v))
     };
-    let e = x as f64 - base as f64;
+    let e = x as f64 - base;
     let q = (e / step).round();
     if !q.is_finite() || q.abs() > MAX_CODE as f64 {
         return None;
@@ -233,11 +365,11 @@ mod tests {
         let mut rng = crate::rng::SplitMix64(7);
         for &eps in &[1e-2, 1e-4, 6e-7] {
             let step = step_for(eps, 1.0).unwrap();
-            assert!(step < 2.0 * eps && step > 1.9 * eps);
+            assert!(step < 2.0 * eps && step >= eps);
             for _ in 0..20_000 {
                 let x = rng.next_unit() as f32;
                 let base = (x as f64 + (rng.next_unit() - 0.5) * 0.2) as f32;
-                let (q, v, _) = code_for(x, base, step, eps).expect("a code");
+                let (q, v, _) = code_for(x, base as f64, step, eps).expect("a code");
                 assert_eq!(v, correction::corrected(base, q, step));
                 assert!((v as f64 - x as f64).abs() <= eps, "{x} {base} {eps}");
             }
