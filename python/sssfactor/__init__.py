@@ -25,6 +25,7 @@ import numpy as np
 
 from . import container
 from .errors import FormatError, TooLarge
+from .correction import Correction
 from .evaluate import Nmf, Tucker
 from .values import values
 
@@ -48,6 +49,8 @@ MAX_VALUE = np.float32(2.0**120)
 _CODE_WORK = 24
 # bytes per row of the per-row arrays held while f and beta are decoded
 _ROW_WORK = 16
+# bytes per value of a correction block being decoded
+_CORRECTION_WORK = 40
 # numpy, blocks of rows and the like
 _FIXED_WORK = 32 << 20
 
@@ -64,13 +67,19 @@ def _needed(file_bytes, header, shape, entries, major):
         codes = [e.raw_len // container.hdr.SIZE[e.elem] for e in entries]
         rows = shape[0] * shape[1]
         need += 4 * sum(codes) + _CODE_WORK * max(codes, default=0) + _ROW_WORK * rows
+    c = header.get("correction")
+    if c is not None:
+        # one block decoded: its frame, int64 codes, its decoded values and
+        # their f64 work, twice (the cached block and the one being read)
+        block = min(c["block_rows"], shape[0] * shape[1]) * shape[2] * shape[3] * shape[4]
+        need += 2 * block * _CORRECTION_WORK
     return need
 
 
 class Model:
     """An opened `.sssf` file."""
 
-    def __init__(self, path, header, shape, sections, stored, major, max_memory):
+    def __init__(self, path, header, shape, sections, stored, major, max_memory, correction=None):
         self.path = path
         #: The file's JSON header, as a dict.
         self.header = header
@@ -86,6 +95,8 @@ class Model:
         #: What `decode()` may return at most (`open`'s max_memory).
         self.max_memory = max_memory
         self._eval = (Tucker if self.method == "tucker" else Nmf)(header, sections)
+        #: The correction layer (None where the header has no `correction`).
+        self.correction = correction
     def __repr__(self):
         return f"<sssfactor.Model {self.method} {self.shape} from {self.path!r}>"
 
@@ -109,6 +120,8 @@ class Model:
         value no dataset holds (non-finite, or beyond ±2^120: a forged
         file's steps can make one) as `sssfactor decode` does."""
         self._eval.rows(rows, out)
+        if self.correction is not None:
+            self.correction.apply(rows, out, self._model_row)
         flat = out.reshape(out.shape[0], -1)
         bad = ~(np.abs(flat) <= MAX_VALUE)
         if bad.any():
@@ -121,6 +134,13 @@ class Model:
                 f"computes {flat[at, i]} at light ({row // W}, {row % W}), offset {i // C} of its "
                 f"window, channel {i % C}, beyond what a dataset holds (finite, within ±2^120)",
             )
+
+    def _model_row(self, row):
+        """The model's row `row` beneath the correction layer, float32."""
+        H, W, KH, KW, C = self.shape
+        out = np.empty((1, KH * KW, C), np.float32)
+        self._eval.rows(np.array([row], np.int64), out)
+        return out.reshape(-1)
 
     def decode_row(self, iy, ix):
         """Everything lit from xi = (iy, ix): float32 (KH, KW, C), the
@@ -191,6 +211,10 @@ def open(path, max_memory=DEFAULT_MAX_MEMORY):
         )
     stored = container.decode_sections(path, data, entries)
     del data
+    correction = None
+    if header.get("correction") is not None:
+        corr_data, corr_index = stored.pop("corr_data"), stored.pop("corr_index")
+        correction = Correction(path, header, shape, corr_index, corr_data)
     filters = {e.name: e.filter for e in entries}
     sections = values(path, header, shape, stored, filters)
-    return Model(path, header, shape, sections, stored, major, max_memory)
+    return Model(path, header, shape, sections, stored, major, max_memory, correction)

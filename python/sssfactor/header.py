@@ -88,7 +88,25 @@ def validate(path, h, major):
         total = C * (N * T + T * K + K) * 4
     if total > MAX_MODEL_BYTES:
         bad(f"the header's shape {h['shape']} would need {total} bytes of sections")
+    c = h.get("correction")
+    if c is not None:
+        _correction(bad, c, tucker, N, K * C)
     return tuple(h["shape"])
+
+
+def _correction(bad, c, tucker, rows, row_len):
+    """Checks the `correction` object as the Rust reader does."""
+    eps, step = c["max_abs_error"], c["step"]
+    if not _positive(eps):
+        bad(f"correction: max_abs_error {eps} is not a positive finite number")
+    if not (_positive(step) and step <= 2.0 * eps):
+        bad(f"correction: step {step} is not a positive number of at most twice max_abs_error {eps}")
+    if not tucker:
+        bad("correction: a layer for the tucker method only")
+    if c["block_rows"] == 0:
+        bad("correction: blocks of 0 rows")
+    if c["data_bytes"] > min(rows * row_len * 5 + 128 * rows, 1 << 38):
+        bad(f"correction: {c['data_bytes']} bytes of frames for {rows} rows")
 
 
 def _positive(s):
@@ -141,6 +159,10 @@ def layout(h, shape):
         out.append(("row_exp", None, N))
     if S:
         out += [("exit_u", coded, N * S), ("exit_v", coded, S * K * C)]
+    c = h.get("correction")
+    if c is not None:
+        blocks = -(-N // c["block_rows"])
+        out += [("corr_index", U64, blocks), ("corr_data", U8, c["data_bytes"])]
     return out
 
 

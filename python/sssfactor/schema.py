@@ -90,6 +90,15 @@ QUANTIZATION = {
     "unmet_rows": ("u64", False),
     "rounds": ("u64", False),
 }
+CORRECTION = {
+    "max_abs_error": ("f64", True),
+    "step": ("f64", True),
+    "block_rows": ("u64", True),
+    "data_bytes": ("u64", True),
+    "nonzero": ("u64", True),
+    "max_code": ("u64", True),
+    "model_fit": (FIT, True),
+}
 HEADER = {
     "format": ("str", True),
     "method": (("enum", ("tucker", "peers", "nmf")), True),
@@ -106,6 +115,7 @@ HEADER = {
     "nmf": (("opt", NMF), False),
     "quantization": (("opt", QUANTIZATION), False),
     "exit_terms": ("u64", False),
+    "correction": (("opt", CORRECTION), False),
 }
 
 
