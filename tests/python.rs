@@ -68,12 +68,14 @@ fn the_package_reads_every_method_as_the_command_line_does() {
     let tmp = tempfile::tempdir().unwrap();
     let p = |name: &str| s(&tmp.path().join(name));
     common::cli::simulate("veined-marble", &p("d.npy"), 10, 7);
-    let cases: [&[&str]; 5] = [
+    let cases: [&[&str]; 7] = [
         &["-T", "4", "-P", "2"],
         &["-T", "4", "-P", "2", "--quantize", "off"],
         &["-T", "3", "-P", "2", "--exit-terms", "3"],
         &["--method", "peers", "-T", "2"],
         &["--method", "nmf", "-T", "3", "--quantize", "off"],
+        &["-T", "3", "-P", "2", "--max-abs-error", "1e-3"],
+        &["-T", "2", "-P", "1", "--quantize", "off", "--max-abs-error", "1e-5"],
     ];
     for (i, opts) in cases.iter().enumerate() {
         let model = p(&format!("m{i}.sssf"));

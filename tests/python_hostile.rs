@@ -67,7 +67,7 @@ fn the_package_refuses_exactly_what_the_command_line_refuses() {
     let p = |name: &str| tmp.path().join(name);
     common::cli::simulate("veined-marble", &s(&p("d.npy")), 10, 7);
     let data = s(&p("d.npy"));
-    let bases_opts: [(&str, &[&str]); 4] = [
+    let bases_opts: [(&str, &[&str]); 5] = [
         (
             "v1t",
             &[
@@ -84,6 +84,10 @@ fn the_package_refuses_exactly_what_the_command_line_refuses() {
         ("v2t", &["-T", "3", "-P", "2", "--exit-terms", "3"]),
         ("v1n", &["--method", "nmf", "-T", "2", "--quantize", "off"]),
         ("v2n", &["--method", "peers", "-T", "2"]),
+        (
+            "v2c",
+            &["-T", "3", "-P", "2", "--exit-terms", "3", "--max-abs-error", "2e-4"],
+        ),
     ];
     let mut files: Vec<(String, PathBuf)> = Vec::new();
     let mut bases = std::collections::HashMap::new();
@@ -95,7 +99,10 @@ fn the_package_refuses_exactly_what_the_command_line_refuses() {
         bases.insert(name, Container::parse(&std::fs::read(&model).unwrap()));
         files.push((name.to_string(), model));
     }
-    for (name, bytes) in common::forgeries::all(&bases) {
+    let forged = common::forgeries::all(&bases)
+        .into_iter()
+        .chain(common::correction_forgeries::all(&bases));
+    for (name, bytes) in forged {
         let path = p(&format!("{name}.sssf"));
         std::fs::write(&path, bytes).unwrap();
         files.push((name, path));
@@ -166,6 +173,13 @@ fn the_package_refuses_exactly_what_the_command_line_refuses() {
         "read by both: {opened:?}\nrefused by both: {} files",
         refused.len()
     );
+    // every forged correction layer is refused by both, the legal one read
+    for (name, _) in &files {
+        if name.starts_with("corr-") {
+            let read = opened.contains(&name.as_str());
+            assert_eq!(read, name == "corr-valid-left", "{name}: read {read}");
+        }
+    }
     // the suite reaches both outcomes, and most files are refused
     assert!(
         opened.len() >= 8 && refused.len() >= 90,

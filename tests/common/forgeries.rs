@@ -274,7 +274,7 @@ fn rows(c: &Container) -> usize {
 }
 
 /// The header edited at `pointer` ("" the whole header; "-" removes).
-fn edit_header(c: &mut Container, pointer: &str, value: &str) {
+pub fn edit_header(c: &mut Container, pointer: &str, value: &str) {
     if value == "-" {
         let (parent, key) = pointer.rsplit_once('/').unwrap();
         match c.header.pointer_mut(parent).unwrap() {

@@ -4,6 +4,7 @@
 
 pub mod cli;
 pub mod forge;
+pub mod correction_forgeries;
 pub mod forgeries;
 pub mod hostile;
 pub mod skips;

@@ -1,0 +1,201 @@
+//! `compress --max-abs-error EPS` (issue 37, docs/guarantees.md "The
+//! point-wise bound"): every decoded value lies within EPS of the data,
+//! measured here on the decoded arrays themselves, on presets, noise and
+//! hard numerical cases; random access (`Model::rd`) and decode agree bit
+//! for bit across blocks of every predictor; the bytes do not depend on
+//! the threads or the memory budget; a bound float32 cannot keep is
+//! refused naming the least one, and nothing is written.
+
+mod common;
+
+use std::path::Path;
+
+use common::cli::{ok, refused, run, s};
+use common::*;
+use sssfactor::dataset::{MemoryDataset, NpyDataset, Shape};
+use sssfactor::model::Model;
+use sssfactor::pipeline::{self, CompressOptions};
+
+/// The largest |decoded − data| over every value, in f64.
+fn worst(decoded: &[f32], data: &[f32]) -> f64 {
+    decoded
+        .iter()
+        .zip(data)
+        .map(|(a, b)| (*a as f64 - *b as f64).abs())
+        .fold(0.0, f64::max)
+}
+
+fn npy(path: &Path) -> Vec<f32> {
+    read_all(&NpyDataset::open(path).unwrap())
+}
+
+#[test]
+fn every_decoded_value_lies_within_the_bound() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |n: &str| s(&tmp.path().join(n));
+    for (preset, grid, kernel) in [("veined-marble", 24, 9), ("chessboard8", 32, 7)] {
+        let data = p(&format!("{preset}.npy"));
+        common::cli::simulate(preset, &data, grid, kernel);
+        let x = npy(Path::new(&data));
+        let peak = x.iter().fold(0.0f32, |a, b| a.max(b.abs())) as f64;
+        let mut sizes = Vec::new();
+        for rel in [1e-2, 1e-3, 1e-4] {
+            let eps = rel * peak;
+            let (model, decoded) = (p("m.sssf"), p("m.npy"));
+            let e = format!("{eps:e}");
+            let out = ok(&run(&[
+                "compress", &data, "-o", &model, "-q", "--json", "--force", "--max-abs-error", &e,
+            ]));
+            ok(&run(&["decode", &model, "-o", &decoded, "-q", "--force"]));
+            let got = worst(&npy(Path::new(&decoded)), &x);
+            assert!(got <= eps, "{preset} at {e}: decoded {got:e} from the data");
+            // the pass's own measurement is the decoded values'
+            assert_eq!(out["max_abs_err"].as_f64().unwrap(), got, "{preset} at {e}");
+            let eval = common::cli::eval_json(Path::new(&model), &data);
+            assert_eq!(eval["max_abs_err"].as_f64().unwrap(), got);
+            sizes.push(std::fs::metadata(&model).unwrap().len());
+        }
+        // a tighter bound costs bytes
+        assert!(sizes[0] < sizes[1] && sizes[1] < sizes[2], "{preset}: {sizes:?}");
+    }
+}
+
+/// A dataset of `shape` from `f(row, value index)`.
+fn dataset(shape: Shape, f: impl Fn(usize, usize) -> f32) -> MemoryDataset {
+    let n = shape.row_len();
+    let data = (0..shape.rows() * n).map(|i| f(i / n, i % n)).collect();
+    MemoryDataset::new(shape, data).unwrap()
+}
+
+#[test]
+fn hard_cases_keep_the_bound() {
+    let shape = Shape {
+        h: 12,
+        w: 10,
+        kh: 5,
+        kw: 7,
+        c: 3,
+    };
+    let mut rng = Rng(9);
+    let noise: Vec<f32> = (0..shape.rows() * shape.row_len())
+        .map(|_| rng.next() as f32)
+        .collect();
+    let n = shape.row_len();
+    let cases: Vec<(&str, MemoryDataset)> = vec![
+        // values the model cannot hold at all
+        ("white noise", dataset(shape, |r, i| noise[r * n + i])),
+        // ten decades in one dataset: the bound is absolute
+        (
+            "dynamic range",
+            dataset(shape, |r, i| 10f32.powi((r % 11) as i32 - 6) * (1.0 + (i % 5) as f32)),
+        ),
+        // zero rows beside bright ones
+        (
+            "zero rows",
+            dataset(shape, |r, i| if r % 3 == 0 { 0.0 } else { 0.2 / (1 + i % 9) as f32 }),
+        ),
+        // negative values and a constant
+        ("signed", dataset(shape, |r, i| ((r * 7 + i) % 13) as f32 * 0.1 - 0.6)),
+    ];
+    for (name, data) in &cases {
+        let x = read_all(data);
+        let peak = x.iter().fold(0.0f32, |a, b| a.max(b.abs())) as f64;
+        for eps in [1e-2 * peak, 1e-5 * peak] {
+            let opts = CompressOptions {
+                terms: 3,
+                degree: 2,
+                quantize: Some(0.02),
+                exit_terms: 2,
+                max_abs_error: Some(eps),
+                ..Default::default()
+            };
+            let (model, _) = pipeline::compress(data, &opts, &hidden())
+                .unwrap_or_else(|e| panic!("{name} at {eps:e}: {e}"));
+            let decoded = model.decode_all();
+            let got = worst(decoded.as_slice().unwrap(), &x);
+            assert!(got <= eps, "{name} at {eps:e}: {got:e}");
+            assert_eq!(model.header.fit.max_abs_err, got, "{name}");
+        }
+    }
+}
+
+#[test]
+fn random_access_and_reading_back_give_decode_bits_in_every_block() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |n: &str| s(&tmp.path().join(n));
+    // 64 x 64 lights of 21 x 21 x 3: several blocks of six light-grid rows
+    let data = p("d.npy");
+    common::cli::simulate("marble", &data, 64, 21);
+    let mut predictors = [0u64; 4];
+    for eps in ["1e-3", "1e-4", "2e-5"] {
+        let (model, decoded) = (p("m.sssf"), p("m.npy"));
+        let out = ok(&run(&[
+            "compress", &data, "-o", &model, "-q", "--json", "--force", "--max-abs-error", eps,
+        ]));
+        assert!(out["correction"]["blocks"].as_u64().unwrap() > 4);
+        for (n, c) in predictors.iter_mut().zip(out["correction"]["predictors"].as_array().unwrap()) {
+            *n += c.as_u64().unwrap();
+        }
+        ok(&run(&["decode", &model, "-o", &decoded, "-q", "--force"]));
+        let d = npy(Path::new(&decoded));
+        let m = Model::open(Path::new(&model)).unwrap();
+        let shape = m.shape();
+        assert_eq!(m.decode_all().as_slice().unwrap(), &d[..]);
+        let (kh, kw, c) = (shape.kh as i64, shape.kw as i64, shape.c as usize);
+        let mut rng = Rng(3);
+        for _ in 0..3000 {
+            let mut pick = |n: u64| ((rng.next() + 1.0) * 0.5 * n as f64) as usize % n as usize;
+            let (iy, ix) = (pick(shape.h), pick(shape.w));
+            let (dy, dx, ch) = (pick(shape.kh) as i64, pick(shape.kw) as i64, pick(shape.c));
+            let xo = (iy as i64 + dy - kh / 2, ix as i64 + dx - kw / 2);
+            let row = iy * shape.w as usize + ix;
+            let at = row * shape.row_len() + ((dy * kw + dx) as usize) * c + ch;
+            assert_eq!(m.rd((iy, ix), xo, ch).to_bits(), d[at].to_bits(), "{eps} ({iy}, {ix})");
+        }
+    }
+    // the blocks met the model's predictor and the neighbours'
+    assert!(predictors[0] > 0 && predictors[1..].iter().sum::<u64>() > 0, "{predictors:?}");
+}
+
+#[test]
+fn the_file_depends_on_neither_threads_nor_budget() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |n: &str| s(&tmp.path().join(n));
+    let data = p("d.npy");
+    common::cli::simulate("veined-marble", &data, 64, 11);
+    let mut files = Vec::new();
+    for (i, extra) in [["--threads", "1"], ["--threads", "2"], ["--mem-budget", "96M"]]
+        .iter()
+        .enumerate()
+    {
+        let model = p(&format!("m{i}.sssf"));
+        let mut args = vec!["compress", &data, "-o", &model, "-q", "--max-abs-error", "1e-4"];
+        args.extend_from_slice(extra);
+        ok(&run(&args));
+        files.push(std::fs::read(&model).unwrap());
+    }
+    assert!(files.windows(2).all(|w| w[0] == w[1]));
+}
+
+#[test]
+fn bounds_the_tool_cannot_keep_are_refused_and_nothing_is_written() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |n: &str| s(&tmp.path().join(n));
+    let data = p("d.npy");
+    common::cli::simulate("chessboard8", &data, 16, 7);
+    let model = p("m.sssf");
+    // below what float32 values near the data's peak can be placed at
+    let out = run(&["compress", &data, "-o", &model, "--max-abs-error", "1e-12"]);
+    refused(&out, "--max-abs-error");
+    refused(&out, "at least");
+    assert!(!Path::new(&model).exists());
+    for bad in ["0", "-1e-3", "nan"] {
+        let out = run(&["compress", &data, "-o", &model, "--max-abs-error", bad]);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {out:?}");
+    }
+    let out = run(&[
+        "compress", &data, "-o", &model, "--max-abs-error", "1e-3", "--method", "nmf",
+    ]);
+    refused(&out, "--max-abs-error");
+    assert!(!Path::new(&model).exists());
+}
