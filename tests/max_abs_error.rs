@@ -127,11 +127,16 @@ fn random_access_and_reading_back_give_decode_bits_in_every_block() {
     let data = p("d.npy");
     common::cli::simulate("marble", &data, 64, 21);
     let mut predictors = [0u64; 4];
-    for eps in ["1e-3", "1e-4", "2e-5"] {
+    // the default model kept at the loosest bound (its blocks predicted
+    // from the model), the run's choice at the others
+    let given: &[&str] = &["-T", "15", "-P", "2", "--exit-terms", "8"];
+    for (eps, opts) in [("1e-3", given), ("1e-4", &[][..]), ("2e-5", &[][..])] {
         let (model, decoded) = (p("m.sssf"), p("m.npy"));
-        let out = ok(&run(&[
+        let mut args = vec![
             "compress", &data, "-o", &model, "-q", "--json", "--force", "--max-abs-error", eps,
-        ]));
+        ];
+        args.extend_from_slice(opts);
+        let out = ok(&run(&args));
         assert!(out["correction"]["blocks"].as_u64().unwrap() > 4);
         for (n, c) in predictors.iter_mut().zip(out["correction"]["predictors"].as_array().unwrap()) {
             *n += c.as_u64().unwrap();

@@ -423,6 +423,16 @@ fn unzigzag(z: u32) -> i32 {
 /// codes as w-byte little-endian integers, byte-shuffled (all first bytes,
 /// then all second bytes, ...).
 pub fn encode_frame(pred: Predictor, codes: &[i32]) -> Vec<u8> {
+    encode_at(pred, codes, LEVEL)
+}
+
+/// The bytes of [`encode_frame`]'s frame at zstd's level 1 (a trial: how
+/// predictors are compared).
+pub fn trial_len(pred: Predictor, codes: &[i32]) -> usize {
+    encode_at(pred, codes, 1).len()
+}
+
+fn encode_at(pred: Predictor, codes: &[i32], level: i32) -> Vec<u8> {
     let z: Vec<u32> = codes.iter().map(|&q| zigzag(q)).collect();
     let top = z.iter().copied().max().unwrap_or(0);
     if top == 0 && pred == Predictor::Model {
@@ -439,7 +449,7 @@ pub fn encode_frame(pred: Predictor, codes: &[i32]) -> Vec<u8> {
     for byte in 0..width {
         raw.extend(z.iter().map(|&v| (v >> (8 * byte)) as u8));
     }
-    zstd::bulk::compress(&raw, LEVEL).expect("zstd compresses into memory")
+    zstd::bulk::compress(&raw, level).expect("zstd compresses into memory")
 }
 
 /// The predictor and `len` codes of a frame [`encode_frame`] wrote; an

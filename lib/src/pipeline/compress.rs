@@ -19,6 +19,7 @@ use super::{exit_fit, fit_pass};
 use crate::checkpoint::{Checkpointer, Resume};
 use crate::dataset::RowSource;
 use crate::error::Result;
+use super::correct::CorrectStats;
 use crate::model::Model;
 use crate::preprocess::Aligner;
 use crate::solve::{AlignedOperator, Factors, Solver, gram, krylov, rank1, subspace};
@@ -112,6 +113,7 @@ pub fn identity(source: &dyn RowSource, opts: &CompressOptions) -> Identity {
             quantize: opts.quantize,
             exit_terms: opts.exit_terms,
             max_abs_error: opts.max_abs_error,
+            shrink_model: opts.shrink_model && opts.max_abs_error.is_some(),
             solver,
         },
         reading: Reading::default(),
@@ -193,7 +195,7 @@ pub fn compress_resumable(
             let stop = || ckpt.interrupted();
             let (model, stats) =
                 super::correct::correct(model, source, eps, opts.mem_budget, progress, &stop)?;
-            (model, Some(stats))
+            smaller_base(model, stats, source, opts, progress, ckpt)?
         }
     };
     let corrected = correction.as_ref().map_or((0, 0, 0.0), |c| (c.passes, c.bytes_read, c.seconds));
@@ -322,6 +324,63 @@ pub(crate) fn fit_from_factors(
         }
     }
     Ok((model, exit, stages))
+}
+
+/// A corrected model, or (where `shrink_model` asks) a layer over the small
+/// model [`super::options::SMALL_BASE`] without exit terms, whichever file
+/// is smaller: where the layer predicts most blocks from their own rows the
+/// model's bytes buy little (on chessboard8 at 1% of the peak the model
+/// predicted some blocks, yet the small model's file was half the size).
+/// The second compression takes no checkpoint (it is a few passes of a
+/// rank-2 model) but stops as the first does.
+fn smaller_base(
+    model: Model,
+    stats: super::correct::CorrectStats,
+    source: &dyn RowSource,
+    opts: &CompressOptions,
+    progress: &dyn Progress,
+    ckpt: &Checkpointer,
+) -> Result<(Model, Option<super::correct::CorrectStats>)> {
+    use crate::model::Representation;
+    let (t, p) = super::options::SMALL_BASE;
+    let small = CompressOptions {
+        terms: t.min(opts.terms),
+        degree: p.min(opts.degree),
+        exit_terms: 0,
+        shrink_model: false,
+        ..opts.clone()
+    };
+    let already = (small.terms, small.degree, small.exit_terms)
+        == (opts.terms, opts.degree, opts.exit_terms);
+    if !opts.shrink_model || already {
+        return Ok((model, Some(stats)));
+    }
+    progress.stage("correction: a smaller model beneath");
+    let quiet = Checkpointer::disabled(ckpt.stop_flag());
+    let (other, other_stats) = compress_resumable(source, &small, progress, &quiet, None)?;
+    let len = |m: &Model| m.encoded_len().unwrap_or(u64::MAX);
+    let second = other_stats.correction.expect("a corrected run");
+    // the passes, bytes and seconds of both, whichever is kept
+    let (passes, bytes_read, seconds, rebuilt_passes) = (
+        stats.passes + other_stats.passes,
+        stats.bytes_read + other_stats.bytes_read,
+        stats.seconds + other_stats.seconds,
+        other_stats.passes - second.passes,
+    );
+    let both = |kept: CorrectStats| CorrectStats {
+        passes,
+        bytes_read,
+        seconds,
+        rebuilt_passes,
+        ..kept
+    };
+    if len(&other) < len(&model) {
+        let mut other = other;
+        other.header.passes += model.header.passes;
+        Ok((other, Some(both(second))))
+    } else {
+        Ok((model, Some(both(stats))))
+    }
 }
 
 /// What the first fitting pass of a compression quantizes to: the file's

@@ -40,6 +40,9 @@ pub struct CorrectStats {
     pub nudged: u64,
     /// Blocks by predictor: the model, left, lorenzo, average.
     pub predictors: [usize; 4],
+    /// Passes of the smaller model built beneath the layer where the first
+    /// predicted no block (`shrink_model`), its correction pass aside.
+    pub rebuilt_passes: usize,
 }
 
 /// The least share of 2ε the step gives up to rounding.
@@ -188,7 +191,7 @@ pub fn correct(
             let mut best: Option<Coded> = None;
             for pred in Predictor::ALL {
                 let coded = coder.code(pred)?;
-                if best.as_ref().is_none_or(|b| coded.cost < b.cost) {
+                if best.as_ref().is_none_or(|b| coded.trial < b.trial) {
                     best = Some(coded);
                 }
             }
@@ -266,10 +269,12 @@ struct Coded {
     codes: Vec<i32>,
     decoded: Vec<f32>,
     nudged: u64,
-    /// Bits the codes' histogram would take (the order-0 entropy, codes
-    /// beyond 255 at 16 bits more): how predictors are compared without
-    /// compressing each.
-    cost: f64,
+    /// The frame's bytes at zstd's fastest level: how predictors are
+    /// compared (on the presets it picks what the final level's sizes
+    /// would; the codes' order-0 entropy does not: zstd finds repeats
+    /// between rows, and picked the left predictor where the average made
+    /// 20% fewer bytes).
+    trial: usize,
 }
 
 impl BlockCoder<'_> {
@@ -303,32 +308,15 @@ impl BlockCoder<'_> {
                 nudged += nudge as u64;
             }
         }
-        let cost = order0_bits(&codes);
+        let trial = correction::trial_len(pred, &codes);
         Ok(Coded {
             predictor: pred,
             codes,
             decoded,
             nudged,
-            cost,
+            trial,
         })
     }
-}
-
-/// The order-0 entropy of `codes` in bits, codes beyond ±127 counted in
-/// one bin at 16 bits more each.
-fn order0_bits(codes: &[i32]) -> f64 {
-    let mut hist = [0u64; 257];
-    for &q in codes {
-        let z = ((q << 1) ^ (q >> 31)) as u32;
-        hist[(z as usize).min(256)] += 1;
-    }
-    let n = codes.len() as f64;
-    let bits: f64 = hist
-        .iter()
-        .filter(|&&c| c > 0)
-        .map(|&c| c as f64 * (n / c as f64).log2())
-        .sum();
-    bits + hist[256] as f64 * 16.0
 }
 
 /// The code for data value `x` over prediction `base`: the nearest, or

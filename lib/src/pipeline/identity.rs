@@ -58,6 +58,9 @@ pub enum ModelParams {
         /// ε of the correction layer, or none.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         max_abs_error: Option<f64>,
+        /// A correction layer also tried over a small model.
+        #[serde(default, skip_serializing_if = "is_false")]
+        shrink_model: bool,
         #[serde(flatten)]
         solver: SolverParams,
     },
@@ -201,6 +204,7 @@ impl Identity {
                     exit_terms,
                     max_abs_error,
                     solver,
+                    ..
                 },
                 None,
             ) => {
@@ -247,6 +251,7 @@ mod tests {
                 quantize: Some(0.02),
                 exit_terms: 0,
                 max_abs_error: None,
+                shrink_model: false,
                 solver,
             },
             reading: Reading::default(),
@@ -287,4 +292,8 @@ mod tests {
         assert!(id.same_run_but_mtime(&later));
         assert!(!gram.same_run_but_mtime(&later));
     }
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }

@@ -33,7 +33,15 @@ pub struct CompressOptions {
     /// ε of a correction layer ([`super::correct`]): every decoded value
     /// within it of the data; None for the model alone.
     pub max_abs_error: Option<f64>,
+    /// With `max_abs_error`: also build the layer over a model of
+    /// [`SMALL_BASE`] without exit terms, and keep the smaller file.
+    pub shrink_model: bool,
 }
+
+/// (T, P) of the small model a correction layer is also tried over (exit
+/// terms none): where blocks are predicted from their own rows, the model
+/// serves only the rows with no neighbour in their block.
+pub const SMALL_BASE: (usize, usize) = (2, 1);
 
 impl Default for CompressOptions {
     fn default() -> Self {
@@ -48,6 +56,7 @@ impl Default for CompressOptions {
             quantize: None,
             exit_terms: 0,
             max_abs_error: None,
+            shrink_model: false,
         }
     }
 }

@@ -113,6 +113,8 @@ impl Job {
                 quantize,
                 exit_terms: a.exit_terms.unwrap_or(DEFAULT_EXIT_TERMS),
                 max_abs_error: a.max_abs_error,
+                // the model's size is the run's to choose unless given
+                shrink_model: a.terms.is_none() && a.degree.is_none() && a.exit_terms.is_none(),
                 ..compress_options(
                     a.terms.unwrap_or(DEFAULT_TERMS),
                     a.degree.unwrap_or(DEFAULT_DEGREE),
@@ -307,5 +309,6 @@ pub(crate) fn compress_options(
         quantize: None,
         exit_terms: 0,
         max_abs_error: None,
+        shrink_model: false,
     })
 }
