@@ -1,8 +1,8 @@
 """`compress --max-abs-error` against the error-bounded compressors at the
 same point-wise bound (issue 37): for each dataset and each bound eps
-(relative to the data's peak), the bytes of sssfactor's file (the default
-model with its correction layer, and a small model beneath it, -T 2 -P 1
---exit-terms 0) against SZ3 and ZFP in the dataset's axis order and
+(relative to the data's peak), the bytes of sssfactor's file (the run's
+own choice of model beneath the layer, and the default model kept, -T 15
+-P 2 --exit-terms 8) against SZ3 and ZFP in the dataset's axis order and
 offset-major, and SPERR in three 3-D layouts (tools/error_bounded.py);
 every file's largest error measured here on its decoded values.
 
@@ -138,7 +138,7 @@ def table(rows):
         sperr = [v["bytes"] for k, v in t.items() if k.startswith("sperr")]
         lines.append(
             f"| {r['dataset']} | {r['bound']:.3g} ({r['relative_bound']:g}) | "
-            f"{o["chosen"]["bytes"]} / {o["default-model"]["bytes"]} | {best['predictors']} | {sz3} | "
+            f"{o['chosen']['bytes']} / {o['default-model']['bytes']} | {best['predictors']} | {sz3} | "
             f"{best['bytes'] / sz3:.2f} | {zfp / sz3:.2f} | "
             + (f"{min(sperr) / sz3:.2f}" if sperr else "-")
             + " |"

@@ -32,9 +32,11 @@ pub struct CorrectStats {
     /// Blocks of the layer, and those whose codes are all 0 (no bytes).
     pub blocks: usize,
     pub empty_blocks: usize,
-    /// Bytes of the blocks' frames.
+    /// Bytes of the blocks' frames (the header's `data_bytes`).
+    #[serde(skip)]
     pub data_bytes: u64,
-    /// Values whose code is not 0.
+    /// Values whose code is not 0 (the header's `nonzero`).
+    #[serde(skip)]
     pub nonzero: u64,
     /// Values the f32 rounding pushed to the neighbouring code.
     pub nudged: u64,

@@ -207,8 +207,9 @@ fn target_options(a: &CompressArgs, quantize: Option<f64>) -> Result<TargetOptio
     };
     let nmf = nmf_options(Method::Nmf, 1, &a.nmf, a.budget.mem_budget);
     let mut opts = TargetOptions::new(goal, a.method, (a.terms, a.degree), compress, nmf);
-    // --exit-terms 0 keeps the paper's model
+    // --exit-terms 0 keeps the paper's model (and no correction layer)
     opts.exit_terms = a.exit_terms.is_none();
+    opts.correction = a.exit_terms.is_none();
     opts.sweep_rows = a.sweep_rows;
     if let Some(scene) = &a.scene {
         let mut named = sssfactor::render::measure::scenes(std::slice::from_ref(scene))?;

@@ -242,6 +242,8 @@ struct Inspected<'a> {
     quantization: Option<&'a sssfactor::model::Quantization>,
     /// S, the exit terms the file holds (0: the paper's model).
     exit_terms: usize,
+    /// The correction layer (null: none).
+    correction: Option<&'a sssfactor::model::CorrectionInfo>,
 }
 
 impl<'a> Inspected<'a> {
@@ -276,6 +278,7 @@ impl<'a> Inspected<'a> {
             nmf: h.nmf.as_ref(),
             quantization: h.quantization.as_ref(),
             exit_terms: h.exit_terms,
+            correction: h.correction.as_ref(),
         }
     }
 }
@@ -335,6 +338,19 @@ impl fmt::Display for Inspected<'_> {
                     "stopped at --nmf-iterations"
                 },
                 n.weight_exponent
+            )?;
+        }
+        if let Some(c) = &h.correction {
+            writeln!(
+                f,
+                "  correction layer: every value within {:e} of the data; blocks of {} rows, \
+                 {} bytes, {} codes not 0 (the model alone: RMSE {:.4e}, largest error {:.3e})",
+                c.max_abs_error,
+                c.block_rows,
+                c.data_bytes,
+                c.nonzero,
+                c.model_fit.rmse,
+                c.model_fit.max_abs_err
             )?;
         }
         if let Some(q) = &h.quantization {

@@ -160,6 +160,8 @@ fn target_run(
         choice_seconds: stats.choice_seconds,
         exit_seconds: stats.exit_seconds,
         baseline_seconds: stats.baseline_seconds,
+        correction_seconds: stats.correction_seconds,
+        correction: h.correction.as_ref(),
         spot_psnr,
         render,
         target: TargetValue {
@@ -221,6 +223,11 @@ struct TargetSummary<'a> {
     choice_seconds: f64,
     exit_seconds: f64,
     baseline_seconds: f64,
+    /// Seconds of the correction layer's candidate (an RMSE or PSNR
+    /// target): its small model and layers.
+    correction_seconds: f64,
+    /// The chosen file's correction layer (the header's object), or null.
+    correction: Option<&'a sssfactor::model::CorrectionInfo>,
     throughput_gb_s: f64,
     target: TargetValue,
     candidates: usize,

@@ -18,13 +18,17 @@
 //!    one within the size (`exit.rs`);
 //! 5. **baselines**: a bisection over plain NMF's (or peers') ranks, each a
 //!    fit (`baseline.rs`);
-//! 6. the better of the tucker and the baseline file ([`search`], here).
+//! 6. the better of the tucker and the baseline file ([`search`], here);
+//! 7. **a correction layer** for an RMSE or PSNR target: the small model
+//!    with a layer whose bound meets it (`corrected.rs`), where it makes a
+//!    smaller file or no other file meets the target.
 //!
 //! Every file it returns keeps the quantization budget it was asked for,
 //! measured on the data (docs/guarantees.md).
 
 mod baseline;
 mod choose;
+mod corrected;
 mod exit;
 mod floors;
 mod forecast;
@@ -53,6 +57,54 @@ pub use options::{
 };
 pub use stage::TARGET_EXIT_TERMS;
 
+/// The search's choice, or a correction layer's file where that is smaller
+/// or the only one meeting an RMSE or PSNR target (`opts.correction`).
+fn with_layer(
+    chosen: Result<(AnyModel, Why)>,
+    data: &dyn RowSource,
+    opts: &TargetOptions,
+    spill: &Path,
+    progress: &dyn Progress,
+    journal: &Journal,
+    stats: &mut SearchStats,
+) -> Result<(AnyModel, Why)> {
+    let unmet = matches!(chosen, Err(Error::Option { .. }));
+    if !(opts.correction && opts.methods.tucker) || (chosen.is_err() && !unmet) {
+        return chosen;
+    }
+    let start = std::time::Instant::now();
+    let layered = corrected::candidate(data, opts.target, &opts.compress, progress, journal)?;
+    stats.correction_seconds = start.elapsed().as_secs_f64();
+    let Some((model, passes)) = layered else {
+        return chosen;
+    };
+    stats.passes += passes;
+    stats.bytes_read += passes as u64 * data.shape().f32_bytes();
+    let eps = model.header.correction.as_ref().map_or(0.0, |c| c.max_abs_error);
+    match chosen {
+        Ok((other, why)) => {
+            let theirs = size_of(spill, &other)?;
+            let ours = size_of(spill, &AnyModel::Tucker(model.clone()))?;
+            if ours < theirs {
+                let why = Why::Corrected {
+                    max_abs_error: eps,
+                    alone: false,
+                };
+                Ok((model.into(), why))
+            } else {
+                Ok((other, why))
+            }
+        }
+        Err(_) => Ok((
+            model.into(),
+            Why::Corrected {
+                max_abs_error: eps,
+                alone: true,
+            },
+        )),
+    }
+}
+
 /// Why a search chose the method it did.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -69,6 +121,9 @@ pub enum Why {
     TuckerBetter { baseline: Baseline },
     /// No tucker file met the target; the baseline's did.
     NoTucker { size_target: bool },
+    /// A correction layer over a small model made a smaller file meeting
+    /// the target (or the only one: `alone`).
+    Corrected { max_abs_error: f64, alone: bool },
 }
 
 impl fmt::Display for Why {
@@ -96,6 +151,19 @@ impl fmt::Display for Why {
             ),
             Why::NoTucker { size_target: true } => f.write_str("no tucker file fits in the size"),
             Why::NoTucker { size_target: false } => f.write_str("no tucker file meets the target"),
+            Why::Corrected {
+                max_abs_error,
+                alone,
+            } => write!(
+                f,
+                "a correction layer (every value within {max_abs_error:.3e}) over a small model \
+                 makes {}",
+                if alone {
+                    "the only file meeting the target"
+                } else {
+                    "a smaller file meeting the target"
+                }
+            ),
         }
     }
 }
@@ -200,7 +268,7 @@ fn search_steps(
     };
     let size_target = !goal.is_error();
     let mut stats = SearchStats::default();
-    let (mut model, why): (AnyModel, Why) = match (tucker, baseline) {
+    let chosen: Result<(AnyModel, Why)> = match (tucker, baseline) {
         (Some(Ok(run)), Some(b @ baseline::Run { model: Some(_), .. }))
             if better(&b, &run.model) =>
         {
@@ -212,7 +280,7 @@ fn search_steps(
             };
             stats.add_tucker(&run.stats);
             stats.add_baseline(b.seconds, b.passes, b.bytes_read, (b.tried, b.ruled_out));
-            (m.into(), why)
+            Ok((m.into(), why))
         }
         (Some(Ok(run)), baseline) => {
             let why = match baseline {
@@ -224,7 +292,7 @@ fn search_steps(
                 None => Why::Alone,
             };
             stats.add_tucker(&run.stats);
-            (run.model.into(), why)
+            Ok((run.model.into(), why))
         }
         (
             tucker,
@@ -243,13 +311,14 @@ fn search_steps(
                 None => Why::Alone,
             };
             stats.add_baseline(seconds, passes, bytes_read, (tried, ruled_out));
-            (m.into(), why)
+            Ok((m.into(), why))
         }
-        (Some(Err(e)), Some(b)) => return Err(baseline::unmet(e, goal, &b)),
-        (None, Some(b)) => return Err(baseline::unmet(baseline::unmet_alone(goal), goal, &b)),
-        (Some(Err(e)), None) => return Err(e),
+        (Some(Err(e)), Some(b)) => Err(baseline::unmet(e, goal, &b)),
+        (None, Some(b)) => Err(baseline::unmet(baseline::unmet_alone(goal), goal, &b)),
+        (Some(Err(e)), None) => Err(e),
         (None, None) => unreachable!("a target search chooses among some method"),
     };
+    let (mut model, why) = with_layer(chosen, data, opts, spill, progress, journal, &mut stats)?;
     model.header_mut().passes = stats.passes;
     let render = judge.error(&model)?;
     Ok(Found {

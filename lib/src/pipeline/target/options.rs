@@ -125,6 +125,9 @@ pub struct TargetOptions {
     pub nmf: NmfOptions,
     /// Whether the search may add exit terms to the tucker model.
     pub exit_terms: bool,
+    /// Whether an RMSE or PSNR target may be met by a correction layer over
+    /// a small model (where that file is smaller, or no other meets it).
+    pub correction: bool,
     /// The scene a render target renders (its name and the scene):
     /// [`TargetOptions::new`] takes the built-in `spot`.
     pub scene: (String, RenderScene),
@@ -160,6 +163,7 @@ impl TargetOptions {
             methods: Methods::of(method, terms),
             nmf,
             exit_terms: true,
+            correction: true,
             scene: (
                 "spot".into(),
                 crate::render::measure::builtin("spot").expect("a built-in scene"),
@@ -188,6 +192,7 @@ impl TargetOptions {
             "tucker": self.methods.tucker,
             "baseline": self.methods.baseline.map(|(b, most)| (b.name(), most)),
             "exit_terms": self.exit_terms,
+            "correction": self.correction,
             "scene": self.scene.0,
             "scene_definition": format!("{:?}", self.scene.1),
             "sweep_rows": format!("{:?}", self.sweep_rows),
@@ -220,6 +225,9 @@ pub struct SearchStats {
     pub choice_seconds: f64,
     pub exit_seconds: f64,
     pub baseline_seconds: f64,
+    /// Seconds of the correction layer's candidate (its small model and
+    /// layers).
+    pub correction_seconds: f64,
     /// Tucker candidates swept, encoded for their size, measured exactly.
     pub candidates: usize,
     pub encoded: usize,

@@ -120,6 +120,7 @@ pub(super) fn choice(
             choice_seconds,
             exit_seconds,
             baseline_seconds: 0.0,
+            correction_seconds: 0.0,
             candidates: sw.len(),
             encoded: chosen.encoded,
             measured: chosen.measured,

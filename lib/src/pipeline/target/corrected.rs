@@ -1,0 +1,104 @@
+//! An RMSE or PSNR target met by a correction layer
+//! ([`crate::pipeline::correct`]) over the small model
+//! [`crate::pipeline::SMALL_BASE`]: the candidate that reaches errors below
+//! every model's floor, and on smooth data the smallest file above it.
+//!
+//! The layer's RMSE is close to ε/√3 (its codes' errors spread evenly over
+//! ±step/2, and values it leaves at code 0 are nearer still), so the first
+//! bound tried is ε = √3 × the target; a layer whose measured RMSE misses
+//! is built again with ε scaled by target/RMSE (at most [`TRIES`] layers).
+//! Each layer is measured on the values a reader decodes.
+
+use crate::checkpoint::journal::Journal;
+use crate::dataset::RowSource;
+use crate::error::Result;
+use crate::model::Model;
+use crate::pipeline::{CompressOptions, SMALL_BASE, compress, correct};
+use crate::progress::Progress;
+
+use super::options::Target;
+
+/// Layers built at most before the candidate gives up.
+const TRIES: usize = 4;
+
+/// The smallest-bound layer's file meeting `target` (an RMSE or PSNR),
+/// with the passes it made, or None where no layer of [`TRIES`] met it or
+/// the target is not one a layer answers; a step of `journal` (the file's
+/// bytes kept for a resumed run).
+pub(super) fn candidate(
+    data: &dyn RowSource,
+    target: Target,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<Option<(Model, usize)>> {
+    if !matches!(target, Target::Rmse(_) | Target::Psnr(_)) {
+        return Ok(None);
+    }
+    let data_bytes = data.shape().f32_bytes();
+    let key = "correction layer";
+    let found = crate::pipeline::replay::tucker(journal, key, data_bytes, || {
+        build(data, target, base, progress, journal)
+    });
+    match found {
+        Ok((model, passes)) if model.header.correction.is_some() => Ok(Some((model, passes))),
+        Ok(_) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+/// The fit behind [`candidate`]: the small model, then its layers. A
+/// model without a layer says no layer met the target (a step must
+/// return a file).
+fn build(
+    data: &dyn RowSource,
+    target: Target,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<(Model, usize)> {
+    let (t, p) = SMALL_BASE;
+    let opts = CompressOptions {
+        terms: t.min(base.terms),
+        degree: p.min(base.degree),
+        exit_terms: 0,
+        max_abs_error: None,
+        shrink_model: false,
+        ..base.clone()
+    };
+    progress.stage("target: a correction layer");
+    let (model, stats) = compress(data, &opts, progress)?;
+    journal.stop_requested()?;
+    let mut passes = stats.passes;
+    let peak = model.header.fit.data_max;
+    let goal = match target {
+        Target::Rmse(r) => r,
+        Target::Psnr(db) => peak * 10f64.powf(-db / 20.0),
+        _ => unreachable!("checked by the caller"),
+    };
+    let meets = |m: &Model| match target {
+        Target::Rmse(r) => m.header.fit.rmse <= r,
+        Target::Psnr(db) => m.header.fit.psnr >= db,
+        _ => false,
+    };
+    if !(goal.is_finite() && goal > 0.0) {
+        return Ok((model, passes));
+    }
+    let mut eps = goal * 3f64.sqrt();
+    let stop = || journal.stop_requested();
+    for _ in 0..TRIES {
+        let built = correct::correct(model.clone(), data, eps, base.mem_budget, progress, &stop);
+        let (layered, s) = match built {
+            Ok(done) => done,
+            // a bound float32 cannot keep: no layer meets the target
+            Err(crate::Error::Option { .. }) => break,
+            Err(e) => return Err(e),
+        };
+        passes += s.passes;
+        if meets(&layered) {
+            return Ok((layered, passes));
+        }
+        eps *= (goal / layered.header.fit.rmse).min(0.99);
+    }
+    Ok((model, passes))
+}
