@@ -204,3 +204,38 @@ fn bounds_the_tool_cannot_keep_are_refused_and_nothing_is_written() {
     refused(&out, "--max-abs-error");
     assert!(!Path::new(&model).exists());
 }
+
+#[test]
+fn error_targets_below_every_model_are_met_by_a_correction_layer() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |n: &str| s(&tmp.path().join(n));
+    let data = p("d.npy");
+    common::cli::simulate("chessboard8", &data, 24, 9);
+    let x = npy(Path::new(&data));
+    // the most accurate file the models make here, without a layer
+    let far = run(&[
+        "compress", &data, "-o", &p("none.sssf"), "--no-correction", "--target-rmse", "1e-5",
+    ]);
+    refused(&far, "--target-rmse");
+    for (flag, value) in [("--target-rmse", "1e-5"), ("--target-psnr", "80")] {
+        let file = p("t.sssf");
+        let out = ok(&run(&[
+            "compress", &data, "-o", &file, "--json", "-q", "--force", flag, value,
+        ]));
+        assert!(out["correction"].is_object(), "{out}");
+        let eval = common::cli::eval_json(Path::new(&file), &data);
+        let decoded = p("t.npy");
+        ok(&run(&["decode", &file, "-o", &decoded, "-q", "--force"]));
+        let d = npy(Path::new(&decoded));
+        let sse: f64 = d.iter().zip(&x).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum();
+        let rmse = (sse / x.len() as f64).sqrt();
+        assert!((rmse - eval["rmse"].as_f64().unwrap()).abs() <= 1e-9 * rmse);
+        match flag {
+            "--target-rmse" => assert!(rmse <= 1e-5, "{rmse}"),
+            _ => assert!(eval["psnr"].as_f64().unwrap() >= 80.0, "{eval}"),
+        }
+        // and the layer's own bound holds
+        let eps = out["correction"]["max_abs_error"].as_f64().unwrap();
+        assert!(worst(&d, &x) <= eps);
+    }
+}

@@ -1,7 +1,8 @@
 //! An error target past twice what the paper's model reaches is searched
 //! for with exit terms where their forecast says they may reach it
 //! (lib/src/pipeline/target/exit.rs, `choice`), and refused at once,
-//! naming the forecast, where it says they cannot.
+//! naming the forecast, where it says they cannot (with `--no-correction`:
+//! a correction layer meets both, tests/max_abs_error.rs).
 
 mod common;
 
@@ -35,6 +36,7 @@ fn a_target_past_twice_the_paper_s_reach_is_searched_by_its_forecast() {
         &[
             "--method",
             "tucker",
+            "--no-correction",
             "--target-rmse",
             &format!("{target:e}"),
         ],
@@ -59,6 +61,7 @@ fn a_target_past_twice_the_paper_s_reach_is_searched_by_its_forecast() {
         &[
             "--method",
             "tucker",
+            "--no-correction",
             "--target-rmse",
             &format!("{:e}", paper_rmse / 5.0),
         ],

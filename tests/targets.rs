@@ -27,6 +27,9 @@ fn target_compress(data: &str, file: &Path, target: &[&str]) -> Value {
         "3",
         "--method",
         "tucker",
+        // the model search itself (a correction layer's candidate is
+        // tests/max_abs_error.rs's)
+        "--no-correction",
     ];
     args.extend_from_slice(target);
     args.extend_from_slice(&["--json", "-q", "--force"]);

@@ -50,6 +50,13 @@ pub struct CompressArgs {
     /// decodes one block). E.g. 1e-3 of a dataset whose values reach 0.2.
     #[arg(long, value_name = "EPS", value_parser = finite_positive)]
     pub max_abs_error: Option<f64>,
+    /// With --target-rmse or --target-psnr: keep to the factored model
+    /// alone (a renderer reading the model's terms gets what the file's
+    /// error says). Without it the target may be met by a correction layer
+    /// over a small model, where that file is smaller or no model reaches
+    /// the target (docs/guarantees.md).
+    #[arg(long)]
+    pub no_correction: bool,
     /// The representation: tucker (the paper's model), peers (Peers et al.
     /// 2006: NMF of the remainder after a homogeneous profile, rank -T per
     /// channel) or nmf (plain NMF of the data, rank -T per channel).

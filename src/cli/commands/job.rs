@@ -209,7 +209,7 @@ fn target_options(a: &CompressArgs, quantize: Option<f64>) -> Result<TargetOptio
     let mut opts = TargetOptions::new(goal, a.method, (a.terms, a.degree), compress, nmf);
     // --exit-terms 0 keeps the paper's model (and no correction layer)
     opts.exit_terms = a.exit_terms.is_none();
-    opts.correction = a.exit_terms.is_none();
+    opts.correction = a.exit_terms.is_none() && !a.no_correction;
     opts.sweep_rows = a.sweep_rows;
     if let Some(scene) = &a.scene {
         let mut named = sssfactor::render::measure::scenes(std::slice::from_ref(scene))?;
