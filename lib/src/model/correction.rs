@@ -13,6 +13,8 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use super::header::CorrectionInfo;
+use super::Header;
+use crate::container::{ElemType, ReadSection, Section};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
 
@@ -489,6 +491,43 @@ pub fn decode_frame(
         out.push(q);
     }
     Ok((pred, out))
+}
+
+/// A correction layer's sections: `corr_index` (each block's frame
+/// length, u64) and `corr_data` (the frames, stored as they are).
+pub(crate) fn correction_sections(c: &Correction) -> Vec<Section<'_>> {
+    vec![
+        Section {
+            name: "corr_index",
+            elem: ElemType::U64,
+            filter: 0,
+            precoded: false,
+            raw: Box::new(|| c.index_bytes()),
+        },
+        Section {
+            name: "corr_data",
+            elem: ElemType::U8,
+            filter: 0,
+            precoded: true,
+            raw: Box::new(|| c.data().to_vec()),
+        },
+    ]
+}
+
+/// Takes a file's correction sections (the last two, where the header has
+/// `correction`) off `sections` and decodes them.
+pub(crate) fn correction_of(
+    path: &Path,
+    header: &Header,
+    sections: &mut Vec<ReadSection>,
+) -> Result<Option<Correction>> {
+    let Some(info) = &header.correction else {
+        return Ok(None);
+    };
+    let data = sections.pop().expect("section count checked");
+    let index = sections.pop().expect("section count checked");
+    let s = header.shape();
+    Correction::from_sections(path, info, &s, &index.raw, data.raw).map(Some)
 }
 
 #[cfg(test)]
