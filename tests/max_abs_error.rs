@@ -239,3 +239,50 @@ fn error_targets_below_every_model_are_met_by_a_correction_layer() {
         assert!(worst(&d, &x) <= eps);
     }
 }
+
+#[test]
+fn blocks_that_do_not_start_a_light_grid_row_decode_alike() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("d.npy"));
+    common::cli::simulate("veined-marble", &data, 16, 7);
+    let source = NpyDataset::open(Path::new(&data)).unwrap();
+    let x = read_all(&source);
+    let opts = CompressOptions {
+        terms: 2,
+        degree: 1,
+        quantize: Some(0.02),
+        ..Default::default()
+    };
+    let (model, _) = pipeline::compress(&source, &opts, &hidden()).unwrap();
+    let never = || Ok(());
+    // blocks of 16 + 5 rows: rows with a left neighbour and one above but
+    // none above-left, blocks of one row, and one block
+    for (eps, rows) in [(1e-4, 21), (3e-5, 1), (1e-4, 256)] {
+        let (m, stats) = pipeline::correct::correct_in_blocks(
+            model.clone(),
+            &source,
+            eps,
+            rows,
+            1 << 30,
+            &hidden(),
+            &never,
+        )
+        .unwrap();
+        assert!(stats.predictors[1..].iter().sum::<usize>() > 0 || rows == 1, "{stats:?}");
+        let decoded = m.decode_all();
+        let d = decoded.as_slice().unwrap();
+        assert!(worst(d, &x) <= eps);
+        // read back, and single values, as decoded
+        let file = tmp.path().join(format!("m{rows}.sssf"));
+        sssfactor::model::Representation::save(&m, &file, true).unwrap();
+        let back = Model::open(&file).unwrap();
+        assert_eq!(back.decode_all().as_slice().unwrap(), d);
+        let shape = back.shape();
+        for row in (0..shape.rows()).step_by(7) {
+            let (iy, ix) = (row / 16, row % 16);
+            let at = row * shape.row_len() + (2 * 7 + 5) * 3 + 1;
+            let xo = (iy as i64 + 2 - 3, ix as i64 + 5 - 3);
+            assert_eq!(back.rd((iy, ix), xo, 1).to_bits(), d[at].to_bits());
+        }
+    }
+}

@@ -83,7 +83,7 @@ class Correction:
                 up = i >= W
                 if not left and not up:
                     p = model_row(first + i).astype(np.float64)
-                elif pred == LORENZO and left and up:
+                elif pred == LORENZO and left and i > W:
                     p = (dec[i - W].astype(np.float64) + dec[i - 1]) - dec[i - W - 1]
                 elif pred == AVERAGE and left and up:
                     p = (dec[i - W].astype(np.float64) + dec[i - 1]) * 0.5

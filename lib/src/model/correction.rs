@@ -314,8 +314,8 @@ pub enum Predictor {
     Model = 0,
     /// The row to the left, else the row above, else the model.
     Left = 1,
-    /// left + above − above-left where all three are in the block; else as
-    /// `Left`.
+    /// left + above − above-left where all three are in the block (a block
+    /// need not start a light-grid row); else as `Left`.
     Lorenzo = 2,
     /// (left + above) / 2 where both are in the block; else as `Left`.
     Average = 3,
@@ -336,6 +336,8 @@ impl Predictor {
 pub struct Neighbours {
     left: bool,
     up: Option<usize>,
+    /// The row above-left (r − W − 1) is in the block too.
+    up_left: bool,
 }
 
 impl Neighbours {
@@ -343,9 +345,11 @@ impl Neighbours {
     /// wide.
     pub fn of(first: usize, i: usize, width: usize) -> Neighbours {
         let r = first + i;
+        let left = i >= 1 && r % width > 0;
         Neighbours {
-            left: i >= 1 && r % width > 0,
+            left,
             up: (i >= width).then_some(width),
+            up_left: left && i > width,
         }
     }
 
@@ -375,7 +379,7 @@ pub fn predict_row(
                 *p = m as f64;
             }
         }
-        (Predictor::Lorenzo, Some(l), Some(u)) => {
+        (Predictor::Lorenzo, Some(l), Some(u)) if nb.up_left => {
             let w = nb.up.expect("above");
             let ul = &dec[(i - w - 1) * n..(i - w) * n];
             for (((p, &l), &u), &ul) in p.iter_mut().zip(l).zip(u).zip(ul) {

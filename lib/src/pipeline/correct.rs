@@ -112,8 +112,12 @@ pub fn block_rows_for(shape: &crate::dataset::Shape) -> usize {
 /// codes and checks it), and a buffer holds one block per thread where the
 /// budget allows (else one): the chunks, and so the file, are the same
 /// whatever the budget and the threads.
-fn plan(shape: &crate::dataset::Shape, budget: u64, resident: u64) -> Result<BlockPlan> {
-    let chunk = block_rows_for(shape);
+fn plan(
+    shape: &crate::dataset::Shape,
+    chunk: usize,
+    budget: u64,
+    resident: u64,
+) -> Result<BlockPlan> {
     let len = shape.row_len() as u64;
     // a worker's block: data, model, decoded, two code buffers, f64 prediction
     let worker = chunk as u64 * len * (4 * 5) + len * 8;
@@ -149,13 +153,28 @@ pub fn correct(
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Model, CorrectStats)> {
+    let rows = block_rows_for(&source.shape());
+    correct_in_blocks(model, source, eps, rows, mem_budget, progress, stop)
+}
+
+/// [`correct`] in blocks of `block_rows` rows (any number from 1: a block
+/// need not hold whole rows of the light grid).
+pub fn correct_in_blocks(
+    model: Model,
+    source: &dyn RowSource,
+    eps: f64,
+    block_rows: usize,
+    mem_budget: u64,
+    progress: &dyn Progress,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<(Model, CorrectStats)> {
     let start = Instant::now();
     let shape = source.shape();
+    let block_rows = block_rows.clamp(1, shape.rows());
     let peak = model.header.fit.data_max.abs().max(model.header.fit.data_rms);
     let step = step_for(eps, peak)?;
     let row_len = shape.row_len();
-    let plan = plan(&shape, mem_budget, model.resident_bytes())?;
-    let block_rows = plan.chunk_rows;
+    let plan = plan(&shape, block_rows, mem_budget, model.resident_bytes())?;
     let width = shape.w as usize;
     progress.stage("correction");
     let mut frames = Vec::with_capacity(Correction::block_count(shape.rows(), block_rows));
@@ -190,14 +209,19 @@ pub fn correct(
                 step,
                 eps,
             };
-            let mut best: Option<Coded> = None;
+            // each predictor's codes, compared by their frame at zstd's
+            // fastest level (docs/benchmarks.md: sampled trials were 2x
+            // faster and up to 16% larger)
+            let (mut best, mut other) = (Coded::default(), Coded::default());
+            let mut best_len = usize::MAX;
             for pred in Predictor::ALL {
-                let coded = coder.code(pred)?;
-                if best.as_ref().is_none_or(|b| coded.trial < b.trial) {
-                    best = Some(coded);
+                coder.code(pred, &mut other)?;
+                let len = correction::trial_len(pred, &other.codes);
+                if len < best_len {
+                    best_len = len;
+                    std::mem::swap(&mut best, &mut other);
                 }
             }
-            let best = best.expect("a predictor");
             for (x, r) in chunk.data.chunks_exact(row_len).zip(best.decoded.chunks_exact(row_len)) {
                 out.corrected.add_row(x, r);
             }
@@ -271,53 +295,78 @@ struct Coded {
     codes: Vec<i32>,
     decoded: Vec<f32>,
     nudged: u64,
-    /// The frame's bytes at zstd's fastest level: how predictors are
-    /// compared (on the presets it picks what the final level's sizes
-    /// would; the codes' order-0 entropy does not: zstd finds repeats
-    /// between rows, and picked the left predictor where the average made
-    /// 20% fewer bytes).
-    trial: usize,
+}
+
+impl Default for Coded {
+    fn default() -> Self {
+        Coded {
+            predictor: Predictor::Model,
+            codes: Vec::new(),
+            decoded: Vec::new(),
+            nudged: 0,
+        }
+    }
 }
 
 impl BlockCoder<'_> {
-    /// The block's codes with `pred`, row by row as a reader decodes them.
-    fn code(&self, pred: Predictor) -> Result<Coded> {
+    /// The block's codes with `pred`, row by row as a reader decodes them,
+    /// into `out`'s buffers.
+    fn code(&self, pred: Predictor, out: &mut Coded) -> Result<()> {
         let n = self.row_len;
         let rows = self.data.len() / n;
-        let mut codes = vec![0i32; self.data.len()];
-        let mut decoded = vec![0.0f32; self.data.len()];
+        out.predictor = pred;
+        out.codes.clear();
+        out.codes.resize(self.data.len(), 0);
+        out.decoded.clear();
+        out.decoded.resize(self.data.len(), 0.0);
+        out.nudged = 0;
         let mut p = vec![0.0f64; n];
-        let mut nudged = 0u64;
+        let (step, eps, inv) = (self.step, self.eps, 1.0 / self.step);
         for i in 0..rows {
             let nb = Neighbours::of(self.first, i, self.width);
             let model = &self.model[i * n..(i + 1) * n];
-            correction::predict_row(pred, i, nb, n, &decoded, model, &mut p);
+            correction::predict_row(pred, i, nb, n, &out.decoded, model, &mut p);
             let x = &self.data[i * n..(i + 1) * n];
+            let codes = &mut out.codes[i * n..(i + 1) * n];
+            let decoded = &mut out.decoded[i * n..(i + 1) * n];
             for (j, (&xv, &pv)) in x.iter().zip(&p).enumerate() {
-                let (q, v, nudge) = code_for(xv, pv, self.step, self.eps).ok_or_else(|| {
-                    Error::Option {
-                        option: Setting::MaxAbsError,
-                        reason: format!(
-                            "no code brings value {j} of row {} ({xv:e}, predicted {pv:e}) \
-                             within {:e}",
-                            self.first + i,
-                            self.eps
-                        ),
-                    }
-                })?;
-                codes[i * n + j] = q;
-                decoded[i * n + j] = v;
-                nudged += nudge as u64;
+                // the nearest code, and the value a reader decodes from it
+                let t = nearest((xv as f64 - pv) * inv);
+                let v = correction::decoded(pv, t as i32, step);
+                let (q, v) = if t.abs() <= MAX_CODE as f64 && (v as f64 - xv as f64).abs() <= eps
+                {
+                    (t as i32, v)
+                } else {
+                    let (q, v, nudged) = code_for(xv, pv, step, eps).ok_or_else(|| {
+                        Error::Option {
+                            option: Setting::MaxAbsError,
+                            reason: format!(
+                                "no code brings value {j} of row {} ({xv:e}, predicted {pv:e}) \
+                                 within {eps:e}",
+                                self.first + i
+                            ),
+                        }
+                    })?;
+                    out.nudged += nudged as u64;
+                    (q, v)
+                };
+                codes[j] = q;
+                decoded[j] = v;
             }
         }
-        let trial = correction::trial_len(pred, &codes);
-        Ok(Coded {
-            predictor: pred,
-            codes,
-            decoded,
-            nudged,
-            trial,
-        })
+        Ok(())
+    }
+}
+
+/// `t` rounded to the nearest integer (ties to even), exactly, for
+/// |t| < 2^51; beyond that, `t` itself (a caller refuses it as a code).
+#[inline(always)]
+fn nearest(t: f64) -> f64 {
+    const SHIFT: f64 = 6755399441055744.0; // 1.5 x 2^52
+    if t.abs() < (1u64 << 51) as f64 {
+        (t + SHIFT) - SHIFT
+    } else {
+        t
     }
 }
 
