@@ -44,7 +44,15 @@ fn every_decoded_value_lies_within_the_bound() {
             let (model, decoded) = (p("m.sssf"), p("m.npy"));
             let e = format!("{eps:e}");
             let out = ok(&run(&[
-                "compress", &data, "-o", &model, "-q", "--json", "--force", "--max-abs-error", &e,
+                "compress",
+                &data,
+                "-o",
+                &model,
+                "-q",
+                "--json",
+                "--force",
+                "--max-abs-error",
+                &e,
             ]));
             ok(&run(&["decode", &model, "-o", &decoded, "-q", "--force"]));
             let got = worst(&npy(Path::new(&decoded)), &x);
@@ -56,7 +64,10 @@ fn every_decoded_value_lies_within_the_bound() {
             sizes.push(std::fs::metadata(&model).unwrap().len());
         }
         // a tighter bound costs bytes
-        assert!(sizes[0] < sizes[1] && sizes[1] < sizes[2], "{preset}: {sizes:?}");
+        assert!(
+            sizes[0] < sizes[1] && sizes[1] < sizes[2],
+            "{preset}: {sizes:?}"
+        );
     }
 }
 
@@ -87,15 +98,26 @@ fn hard_cases_keep_the_bound() {
         // ten decades in one dataset: the bound is absolute
         (
             "dynamic range",
-            dataset(shape, |r, i| 10f32.powi((r % 11) as i32 - 6) * (1.0 + (i % 5) as f32)),
+            dataset(shape, |r, i| {
+                10f32.powi((r % 11) as i32 - 6) * (1.0 + (i % 5) as f32)
+            }),
         ),
         // zero rows beside bright ones
         (
             "zero rows",
-            dataset(shape, |r, i| if r % 3 == 0 { 0.0 } else { 0.2 / (1 + i % 9) as f32 }),
+            dataset(shape, |r, i| {
+                if r % 3 == 0 {
+                    0.0
+                } else {
+                    0.2 / (1 + i % 9) as f32
+                }
+            }),
         ),
         // negative values and a constant
-        ("signed", dataset(shape, |r, i| ((r * 7 + i) % 13) as f32 * 0.1 - 0.6)),
+        (
+            "signed",
+            dataset(shape, |r, i| ((r * 7 + i) % 13) as f32 * 0.1 - 0.6),
+        ),
     ];
     for (name, data) in &cases {
         let x = read_all(data);
@@ -133,12 +155,23 @@ fn random_access_and_reading_back_give_decode_bits_in_every_block() {
     for (eps, opts) in [("1e-3", given), ("1e-4", &[][..]), ("2e-5", &[][..])] {
         let (model, decoded) = (p("m.sssf"), p("m.npy"));
         let mut args = vec![
-            "compress", &data, "-o", &model, "-q", "--json", "--force", "--max-abs-error", eps,
+            "compress",
+            &data,
+            "-o",
+            &model,
+            "-q",
+            "--json",
+            "--force",
+            "--max-abs-error",
+            eps,
         ];
         args.extend_from_slice(opts);
         let out = ok(&run(&args));
         assert!(out["correction"]["blocks"].as_u64().unwrap() > 4);
-        for (n, c) in predictors.iter_mut().zip(out["correction"]["predictors"].as_array().unwrap()) {
+        for (n, c) in predictors
+            .iter_mut()
+            .zip(out["correction"]["predictors"].as_array().unwrap())
+        {
             *n += c.as_u64().unwrap();
         }
         ok(&run(&["decode", &model, "-o", &decoded, "-q", "--force"]));
@@ -155,11 +188,18 @@ fn random_access_and_reading_back_give_decode_bits_in_every_block() {
             let xo = (iy as i64 + dy - kh / 2, ix as i64 + dx - kw / 2);
             let row = iy * shape.w as usize + ix;
             let at = row * shape.row_len() + ((dy * kw + dx) as usize) * c + ch;
-            assert_eq!(m.rd((iy, ix), xo, ch).to_bits(), d[at].to_bits(), "{eps} ({iy}, {ix})");
+            assert_eq!(
+                m.rd((iy, ix), xo, ch).to_bits(),
+                d[at].to_bits(),
+                "{eps} ({iy}, {ix})"
+            );
         }
     }
     // the blocks met the model's predictor and the neighbours'
-    assert!(predictors[0] > 0 && predictors[1..].iter().sum::<u64>() > 0, "{predictors:?}");
+    assert!(
+        predictors[0] > 0 && predictors[1..].iter().sum::<u64>() > 0,
+        "{predictors:?}"
+    );
 }
 
 #[test]
@@ -169,12 +209,24 @@ fn the_file_depends_on_neither_threads_nor_budget() {
     let data = p("d.npy");
     common::cli::simulate("veined-marble", &data, 64, 11);
     let mut files = Vec::new();
-    for (i, extra) in [["--threads", "1"], ["--threads", "2"], ["--mem-budget", "96M"]]
-        .iter()
-        .enumerate()
+    for (i, extra) in [
+        ["--threads", "1"],
+        ["--threads", "2"],
+        ["--mem-budget", "96M"],
+    ]
+    .iter()
+    .enumerate()
     {
         let model = p(&format!("m{i}.sssf"));
-        let mut args = vec!["compress", &data, "-o", &model, "-q", "--max-abs-error", "1e-4"];
+        let mut args = vec![
+            "compress",
+            &data,
+            "-o",
+            &model,
+            "-q",
+            "--max-abs-error",
+            "1e-4",
+        ];
         args.extend_from_slice(extra);
         ok(&run(&args));
         files.push(std::fs::read(&model).unwrap());
@@ -199,7 +251,14 @@ fn bounds_the_tool_cannot_keep_are_refused_and_nothing_is_written() {
         assert_eq!(out.status.code(), Some(2), "{bad}: {out:?}");
     }
     let out = run(&[
-        "compress", &data, "-o", &model, "--max-abs-error", "1e-3", "--method", "nmf",
+        "compress",
+        &data,
+        "-o",
+        &model,
+        "--max-abs-error",
+        "1e-3",
+        "--method",
+        "nmf",
     ]);
     refused(&out, "--max-abs-error");
     assert!(!Path::new(&model).exists());
@@ -214,7 +273,13 @@ fn error_targets_below_every_model_are_met_by_a_correction_layer() {
     let x = npy(Path::new(&data));
     // the most accurate file the models make here, without a layer
     let far = run(&[
-        "compress", &data, "-o", &p("none.sssf"), "--no-correction", "--target-rmse", "1e-5",
+        "compress",
+        &data,
+        "-o",
+        &p("none.sssf"),
+        "--no-correction",
+        "--target-rmse",
+        "1e-5",
     ]);
     refused(&far, "--target-rmse");
     for (flag, value) in [("--target-rmse", "1e-5"), ("--target-psnr", "80")] {
@@ -227,7 +292,11 @@ fn error_targets_below_every_model_are_met_by_a_correction_layer() {
         let decoded = p("t.npy");
         ok(&run(&["decode", &file, "-o", &decoded, "-q", "--force"]));
         let d = npy(Path::new(&decoded));
-        let sse: f64 = d.iter().zip(&x).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum();
+        let sse: f64 = d
+            .iter()
+            .zip(&x)
+            .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+            .sum();
         let rmse = (sse / x.len() as f64).sqrt();
         assert!((rmse - eval["rmse"].as_f64().unwrap()).abs() <= 1e-9 * rmse);
         match flag {
@@ -268,7 +337,10 @@ fn blocks_that_do_not_start_a_light_grid_row_decode_alike() {
             &never,
         )
         .unwrap();
-        assert!(stats.predictors[1..].iter().sum::<usize>() > 0 || rows == 1, "{stats:?}");
+        assert!(
+            stats.predictors[1..].iter().sum::<usize>() > 0 || rows == 1,
+            "{stats:?}"
+        );
         let decoded = m.decode_all();
         let d = decoded.as_slice().unwrap();
         assert!(worst(d, &x) <= eps);

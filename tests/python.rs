@@ -75,7 +75,16 @@ fn the_package_reads_every_method_as_the_command_line_does() {
         &["--method", "peers", "-T", "2"],
         &["--method", "nmf", "-T", "3", "--quantize", "off"],
         &["-T", "3", "-P", "2", "--max-abs-error", "1e-3"],
-        &["-T", "2", "-P", "1", "--quantize", "off", "--max-abs-error", "1e-5"],
+        &[
+            "-T",
+            "2",
+            "-P",
+            "1",
+            "--quantize",
+            "off",
+            "--max-abs-error",
+            "1e-5",
+        ],
     ];
     for (i, opts) in cases.iter().enumerate() {
         let model = p(&format!("m{i}.sssf"));

@@ -86,7 +86,16 @@ fn the_package_refuses_exactly_what_the_command_line_refuses() {
         ("v2n", &["--method", "peers", "-T", "2"]),
         (
             "v2c",
-            &["-T", "3", "-P", "2", "--exit-terms", "3", "--max-abs-error", "2e-4"],
+            &[
+                "-T",
+                "3",
+                "-P",
+                "2",
+                "--exit-terms",
+                "3",
+                "--max-abs-error",
+                "2e-4",
+            ],
         ),
     ];
     let mut files: Vec<(String, PathBuf)> = Vec::new();

@@ -19,7 +19,11 @@ const HEADER_EDITS: &[(&str, &str, &str)] = &[
     ("corr-block-zero", "/correction/block_rows", "0"),
     ("corr-block-other", "/correction/block_rows", "7"),
     ("corr-bytes-more", "/correction/data_bytes", "1000000"),
-    ("corr-bytes-huge", "/correction/data_bytes", "18446744073709551615"),
+    (
+        "corr-bytes-huge",
+        "/correction/data_bytes",
+        "18446744073709551615",
+    ),
     ("corr-bytes-float", "/correction/data_bytes", "10.5"),
 ];
 
@@ -75,7 +79,9 @@ pub fn all(bases: &HashMap<&str, Container>) -> Vec<(String, Vec<u8>)> {
         index[..8].copy_from_slice(&n.to_le_bytes());
         *c.section_mut("corr_index") = index;
     });
-    forge("corr-bomb", &|c| with_frames(c, &[frame(&vec![0u8; 64 << 20])]));
+    forge("corr-bomb", &|c| {
+        with_frames(c, &[frame(&vec![0u8; 64 << 20])])
+    });
     forge("corr-short", &|c| {
         with_frames(c, &[frame(&planes(1, 0, values - 1))])
     });

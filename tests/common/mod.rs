@@ -3,8 +3,8 @@
 #![allow(dead_code)]
 
 pub mod cli;
-pub mod forge;
 pub mod correction_forgeries;
+pub mod forge;
 pub mod forgeries;
 pub mod hostile;
 pub mod skips;

@@ -313,13 +313,12 @@ fn check_version(major: u16, h: &Header) -> std::result::Result<(), String> {
 /// A correction layer's header record: a positive finite bound, a step
 /// within twice it (what keeps every value within the bound), blocks of at
 /// least one row, and no more frame bytes than any writer makes.
-fn validate_correction(
-    h: &Header,
-    c: &super::CorrectionInfo,
-) -> std::result::Result<(), String> {
+fn validate_correction(h: &Header, c: &super::CorrectionInfo) -> std::result::Result<(), String> {
     let eps = c.max_abs_error;
     if !(eps.is_finite() && eps > 0.0) {
-        return Err(format!("correction: max_abs_error {eps} is not a positive finite number"));
+        return Err(format!(
+            "correction: max_abs_error {eps} is not a positive finite number"
+        ));
     }
     if !(c.step.is_finite() && c.step > 0.0 && c.step <= 2.0 * eps) {
         return Err(format!(

@@ -12,8 +12,8 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
-use super::header::CorrectionInfo;
 use super::Header;
+use super::header::CorrectionInfo;
 use crate::container::{ElemType, ReadSection, Section};
 use crate::dataset::Shape;
 use crate::error::{Error, Result};
@@ -67,12 +67,7 @@ impl Correction {
 
     /// A layer from its blocks' frames (in block order; empty for a block of
     /// zeros), as the correction pass builds it.
-    pub fn from_frames(
-        step: f64,
-        block_rows: usize,
-        shape: &Shape,
-        frames: Vec<Vec<u8>>,
-    ) -> Self {
+    pub fn from_frames(step: f64, block_rows: usize, shape: &Shape, frames: Vec<Vec<u8>>) -> Self {
         let (rows, row_len, width) = (shape.rows(), shape.row_len(), shape.w as usize);
         debug_assert_eq!(frames.len(), Self::block_count(rows, block_rows));
         let mut starts = Vec::with_capacity(frames.len() + 1);
@@ -122,13 +117,16 @@ impl Correction {
         for c in index.chunks_exact(8) {
             starts.push(at as usize);
             let len = u64::from_le_bytes(c.try_into().expect("8"));
-            at = at.checked_add(len).filter(|&a| a <= data.len() as u64).ok_or_else(|| {
-                bad(format!(
-                    "section 'corr_index': block {} ends past corr_data's {} bytes",
-                    starts.len() - 1,
-                    data.len()
-                ))
-            })?;
+            at = at
+                .checked_add(len)
+                .filter(|&a| a <= data.len() as u64)
+                .ok_or_else(|| {
+                    bad(format!(
+                        "section 'corr_index': block {} ends past corr_data's {} bytes",
+                        starts.len() - 1,
+                        data.len()
+                    ))
+                })?;
         }
         if at != data.len() as u64 {
             return Err(bad(format!(
@@ -191,7 +189,10 @@ impl Correction {
 
     /// Decodes block `b`'s frame: its predictor and codes.
     pub fn decode_block(&self, b: usize) -> std::result::Result<(Predictor, Vec<i32>), String> {
-        decode_frame(&self.data[self.starts[b]..self.starts[b + 1]], self.block_len(b))
+        decode_frame(
+            &self.data[self.starts[b]..self.starts[b + 1]],
+            self.block_len(b),
+        )
     }
 
     /// Block `b` as a reader uses it: codes over the model's values, or
@@ -546,9 +547,15 @@ mod tests {
                 .collect();
             let frame = encode_frame(Predictor::Model, &codes);
             assert_eq!(frame.is_empty(), top == 0);
-            assert_eq!(decode_frame(&frame, codes.len()).unwrap(), (Predictor::Model, codes.clone()));
+            assert_eq!(
+                decode_frame(&frame, codes.len()).unwrap(),
+                (Predictor::Model, codes.clone())
+            );
             let frame = encode_frame(Predictor::Average, &codes);
-            assert_eq!(decode_frame(&frame, codes.len()).unwrap(), (Predictor::Average, codes.clone()));
+            assert_eq!(
+                decode_frame(&frame, codes.len()).unwrap(),
+                (Predictor::Average, codes.clone())
+            );
             // a frame read as another length is refused, not misread
             if top != 0 {
                 assert!(decode_frame(&frame, codes.len() - 1).is_err());

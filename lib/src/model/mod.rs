@@ -19,8 +19,8 @@ pub use codec::{header_from_bytes, read_header};
 pub use correction::Correction;
 use correction::{correction_of, correction_sections};
 pub use header::{
-    Accuracy, CorrectionInfo, FileSize, FitStats, Header, LimitedBy, Method, NmfInfo, Quantization, Unquantized,
-    f64_or_null, psnr,
+    Accuracy, CorrectionInfo, FileSize, FitStats, Header, LimitedBy, Method, NmfInfo, Quantization,
+    Unquantized, f64_or_null, psnr,
 };
 pub use nmf::NmfModel;
 use reconstruct::{RowScratch, Terms, colour_row};
@@ -210,7 +210,10 @@ impl Model {
             + self.g.len() as u64 * 16
             + self.codes.as_ref().map_or(0, Codes::resident_bytes)
             + self.exit.as_ref().map_or(0, ExitTerms::resident_bytes)
-            + self.correction.as_ref().map_or(0, Correction::resident_bytes)
+            + self
+                .correction
+                .as_ref()
+                .map_or(0, Correction::resident_bytes)
     }
 
     /// The model with a correction layer (`info` its header's record of it).

@@ -13,13 +13,13 @@ use std::time::Instant;
 
 use crate::progress::Progress;
 
+use super::correct::CorrectStats;
 use super::identity::{BlockParams, Identity, Input, ModelParams, Reading, SolverParams};
 use super::options::{CompressOptions, EXIT_U_SHARE, tucker_share};
 use super::{exit_fit, fit_pass};
 use crate::checkpoint::{Checkpointer, Resume};
 use crate::dataset::RowSource;
 use crate::error::Result;
-use super::correct::CorrectStats;
 use crate::model::Model;
 use crate::preprocess::Aligner;
 use crate::solve::{AlignedOperator, Factors, Solver, gram, krylov, rank1, subspace};
@@ -198,7 +198,9 @@ pub fn compress_resumable(
             smaller_base(model, stats, source, opts, progress, ckpt)?
         }
     };
-    let corrected = correction.as_ref().map_or((0, 0, 0.0), |c| (c.passes, c.bytes_read, c.seconds));
+    let corrected = correction
+        .as_ref()
+        .map_or((0, 0, 0.0), |c| (c.passes, c.bytes_read, c.seconds));
     let (checkpoints_written, checkpoint_time) = ckpt.written();
     let stats = CompressStats {
         resumed_from: resumed_stage,
@@ -350,14 +352,21 @@ fn smaller_base(
         shrink_model: false,
         ..opts.clone()
     };
-    let already = (small.terms, small.degree, small.exit_terms)
-        == (opts.terms, opts.degree, opts.exit_terms);
+    let already =
+        (small.terms, small.degree, small.exit_terms) == (opts.terms, opts.degree, opts.exit_terms);
     if !opts.shrink_model || already {
         return Ok((model, Some(stats)));
     }
     progress.stage("correction: a smaller model beneath");
     let quiet = Checkpointer::disabled(ckpt.stop_flag());
-    let (other, other_stats) = compress_resumable(source, &small, progress, &quiet, None)?;
+    let (other, other_stats) = match compress_resumable(source, &small, progress, &quiet, None) {
+        // a stop here is the run's: its own checkpoint (if any) resumes it
+        Err(crate::Error::Interrupted { .. }) => {
+            ckpt.interrupted()?;
+            unreachable!("a stop was requested")
+        }
+        other => other?,
+    };
     let len = |m: &Model| m.encoded_len().unwrap_or(u64::MAX);
     let second = other_stats.correction.expect("a corrected run");
     // the passes, bytes and seconds of both, whichever is kept

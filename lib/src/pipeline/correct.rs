@@ -3,13 +3,15 @@
 //! model leaves so that every decoded value lies within ε of the data
 //! ([`crate::model::correction`]), and checks it value by value.
 //!
-//! A value's code is the nearest integer to (data − model) / step, with the
-//! step 2ε(1 − δ): quantizing leaves at most ε(1 − δ), and δ ε covers the
-//! rounding of the decoded sum to f32 (at most 2^-24 of its magnitude).
-//! The pass decodes each value as a reader does and takes the neighbouring
-//! code where that rounding still lands outside; a value no code brings
-//! within ε is an error. Each chunk of the pass is one block of the layer,
-//! coded by the worker that read it.
+//! A value's code is the nearest integer to (data − prediction) / step, the
+//! prediction the model's value or the block's own decoded neighbours'
+//! (each block tries every [`Predictor`] and keeps the one whose frame is
+//! smallest), with the step 2ε(1 − δ): quantizing leaves at most ε(1 − δ),
+//! and δ ε covers the rounding of the decoded sum to f32 (at most 2^-24 of
+//! its magnitude). The pass decodes each value as a reader does and takes
+//! the neighbouring code where that rounding still lands outside; a value
+//! no code brings within ε is an error. Each chunk of the pass is one block
+//! of the layer, coded by the worker that read it.
 
 use std::time::Instant;
 
@@ -42,8 +44,8 @@ pub struct CorrectStats {
     pub nudged: u64,
     /// Blocks by predictor: the model, left, lorenzo, average.
     pub predictors: [usize; 4],
-    /// Passes of the smaller model built beneath the layer where the first
-    /// predicted no block (`shrink_model`), its correction pass aside.
+    /// Passes of the small model also built beneath a layer
+    /// (`shrink_model`), its correction pass aside.
     pub rebuilt_passes: usize,
 }
 
@@ -119,8 +121,10 @@ fn plan(
     resident: u64,
 ) -> Result<BlockPlan> {
     let len = shape.row_len() as u64;
-    // a worker's block: data, model, decoded, two code buffers, f64 prediction
-    let worker = chunk as u64 * len * (4 * 5) + len * 8;
+    // a worker's block: the model's values, two coded candidates (codes
+    // and decoded values), a frame's zigzagged codes and raw bytes; and a
+    // row's f64 prediction
+    let worker = chunk as u64 * len * 32 + len * 8;
     let threads = rayon::current_num_threads().max(1) as u64;
     let need = |n: u64| {
         resident
@@ -128,11 +132,14 @@ fn plan(
             + crate::stream::BUFFERS as u64 * n * chunk as u64 * len * 4
             + threads * worker
     };
-    let per = (1..=threads).rev().find(|&n| need(n) <= budget).ok_or(Error::Budget {
-        budget,
-        needed: need(1),
-        what: format!("the correction pass's blocks of {chunk} rows beside the model"),
-    })?;
+    let per = (1..=threads)
+        .rev()
+        .find(|&n| need(n) <= budget)
+        .ok_or(Error::Budget {
+            budget,
+            needed: need(1),
+            what: format!("the correction pass's blocks of {chunk} rows beside the model"),
+        })?;
     Ok(BlockPlan {
         rows: shape.rows(),
         row_len: shape.row_len(),
@@ -171,7 +178,12 @@ pub fn correct_in_blocks(
     let start = Instant::now();
     let shape = source.shape();
     let block_rows = block_rows.clamp(1, shape.rows());
-    let peak = model.header.fit.data_max.abs().max(model.header.fit.data_rms);
+    let peak = model
+        .header
+        .fit
+        .data_max
+        .abs()
+        .max(model.header.fit.data_rms);
     let step = step_for(eps, peak)?;
     let row_len = shape.row_len();
     let plan = plan(&shape, block_rows, mem_budget, model.resident_bytes())?;
@@ -197,7 +209,11 @@ pub fn correct_in_blocks(
                 nudged: 0,
                 max_code: 0,
             };
-            for (x, r) in chunk.data.chunks_exact(row_len).zip(recon.chunks_exact(row_len)) {
+            for (x, r) in chunk
+                .data
+                .chunks_exact(row_len)
+                .zip(recon.chunks_exact(row_len))
+            {
                 out.model.add_row(x, r);
             }
             let coder = BlockCoder {
@@ -222,11 +238,20 @@ pub fn correct_in_blocks(
                     std::mem::swap(&mut best, &mut other);
                 }
             }
-            for (x, r) in chunk.data.chunks_exact(row_len).zip(best.decoded.chunks_exact(row_len)) {
+            for (x, r) in chunk
+                .data
+                .chunks_exact(row_len)
+                .zip(best.decoded.chunks_exact(row_len))
+            {
                 out.corrected.add_row(x, r);
             }
             out.nonzero = best.codes.iter().filter(|&&q| q != 0).count() as u64;
-            out.max_code = best.codes.iter().map(|q| q.unsigned_abs() as u64).max().unwrap_or(0);
+            out.max_code = best
+                .codes
+                .iter()
+                .map(|q| q.unsigned_abs() as u64)
+                .max()
+                .unwrap_or(0);
             out.nudged = best.nudged;
             out.predictor = best.predictor;
             out.frame = correction::encode_frame(best.predictor, &best.codes);
@@ -333,20 +358,18 @@ impl BlockCoder<'_> {
                 // the nearest code, and the value a reader decodes from it
                 let t = nearest((xv as f64 - pv) * inv);
                 let v = correction::decoded(pv, t as i32, step);
-                let (q, v) = if t.abs() <= MAX_CODE as f64 && (v as f64 - xv as f64).abs() <= eps
-                {
+                let (q, v) = if t.abs() <= MAX_CODE as f64 && (v as f64 - xv as f64).abs() <= eps {
                     (t as i32, v)
                 } else {
-                    let (q, v, nudged) = code_for(xv, pv, step, eps).ok_or_else(|| {
-                        Error::Option {
+                    let (q, v, nudged) =
+                        code_for(xv, pv, step, eps).ok_or_else(|| Error::Option {
                             option: Setting::MaxAbsError,
                             reason: format!(
                                 "no code brings value {j} of row {} ({xv:e}, predicted {pv:e}) \
                                  within {eps:e}",
                                 self.first + i
                             ),
-                        }
-                    })?;
+                        })?;
                     out.nudged += nudged as u64;
                     (q, v)
                 };

@@ -80,7 +80,11 @@ fn with_layer(
     };
     stats.passes += passes;
     stats.bytes_read += passes as u64 * data.shape().f32_bytes();
-    let eps = model.header.correction.as_ref().map_or(0.0, |c| c.max_abs_error);
+    let eps = model
+        .header
+        .correction
+        .as_ref()
+        .map_or(0.0, |c| c.max_abs_error);
     match chosen {
         Ok((other, why)) => {
             let theirs = size_of(spill, &other)?;
