@@ -361,9 +361,8 @@ fn smaller_base(
     let quiet = Checkpointer::disabled(ckpt.stop_flag());
     let (other, other_stats) = match compress_resumable(source, &small, progress, &quiet, None) {
         // a stop here is the run's: its own checkpoint (if any) resumes it
-        Err(crate::Error::Interrupted { .. }) => {
-            ckpt.interrupted()?;
-            unreachable!("a stop was requested")
+        Err(e @ crate::Error::Interrupted { .. }) => {
+            return Err(ckpt.interrupted().err().unwrap_or(e));
         }
         other => other?,
     };
