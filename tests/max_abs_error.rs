@@ -324,28 +324,34 @@ fn blocks_that_do_not_start_a_light_grid_row_decode_alike() {
     };
     let (model, _) = pipeline::compress(&source, &opts, &hidden()).unwrap();
     let never = || Ok(());
-    // blocks of 16 + 5 rows: rows with a left neighbour and one above but
-    // none above-left, blocks of one row, and one block
-    for (eps, rows) in [(1e-4, 21), (3e-5, 1), (1e-4, 256)] {
+    // blocks of 16 + 5 rows (rows with a left neighbour and one above but
+    // none above-left), blocks of one row, and one block; each predictor
+    // alone
+    use sssfactor::model::correction::Predictor;
+    let cases = [(1e-4, 21), (3e-5, 1), (1e-4, 256)]
+        .into_iter()
+        .flat_map(|(e, r)| Predictor::ALL.map(|p| (e, r, p)));
+    for (eps, rows, pred) in cases {
+        let blocks = pipeline::correct::Blocks {
+            rows,
+            predictors: &[pred],
+        };
         let (m, stats) = pipeline::correct::correct_in_blocks(
             model.clone(),
             &source,
             eps,
-            rows,
+            blocks,
             1 << 30,
             &hidden(),
             &never,
         )
         .unwrap();
-        assert!(
-            stats.predictors[1..].iter().sum::<usize>() > 0 || rows == 1,
-            "{stats:?}"
-        );
+        assert_eq!(stats.predictors[pred as usize], stats.blocks, "{stats:?}");
         let decoded = m.decode_all();
         let d = decoded.as_slice().unwrap();
         assert!(worst(d, &x) <= eps);
         // read back, and single values, as decoded
-        let file = tmp.path().join(format!("m{rows}.sssf"));
+        let file = tmp.path().join(format!("m{rows}-{pred:?}.sssf"));
         sssfactor::model::Representation::save(&m, &file, true).unwrap();
         let back = Model::open(&file).unwrap();
         assert_eq!(back.decode_all().as_slice().unwrap(), d);

@@ -167,3 +167,57 @@ fn the_package_refuses_damaged_and_foreign_files_clearly() {
     let said = python(open, &[&s(&golden)]).unwrap();
     assert_eq!(said, "opened");
 }
+
+/// A correction layer whose blocks do not start a light-grid row (the
+/// library's `correct_in_blocks`; `compress` cuts whole grid rows), with
+/// each predictor alone: the package decodes it to the library's bits.
+#[test]
+fn the_package_reads_correction_blocks_of_any_size() {
+    common::require_python_decoder();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("d.npy"));
+    common::cli::simulate("chessboard8", &data, 12, 5);
+    let source = NpyDataset::open(Path::new(&data)).unwrap();
+    let opts = sssfactor::pipeline::CompressOptions {
+        terms: 2,
+        degree: 1,
+        quantize: Some(0.02),
+        ..Default::default()
+    };
+    let (model, _) = sssfactor::pipeline::compress(&source, &opts, &common::hidden()).unwrap();
+    let never = || Ok(());
+    use sssfactor::model::correction::Predictor;
+    for (rows, pred) in [1, 17, 40]
+        .into_iter()
+        .flat_map(|r| Predictor::ALL.map(|p| (r, p)))
+    {
+        let blocks = sssfactor::pipeline::correct::Blocks {
+            rows,
+            predictors: &[pred],
+        };
+        let (m, _) = sssfactor::pipeline::correct::correct_in_blocks(
+            model.clone(),
+            &source,
+            2e-5,
+            blocks,
+            1 << 30,
+            &common::hidden(),
+            &never,
+        )
+        .unwrap();
+        let file = tmp.path().join(format!("m{rows}-{pred:?}.sssf"));
+        sssfactor::model::Representation::save(&m, &file, true).unwrap();
+        let bits: Vec<u64> = sssfactor::model::Representation::decode_all(&m)
+            .iter()
+            .map(|v| v.to_bits() as u64)
+            .collect();
+        let got = python(
+            "import json, sys, numpy as np, sssfactor\n\
+             d = sssfactor.open(sys.argv[1]).decode()\n\
+             print(json.dumps(d.reshape(-1).view(np.uint32).tolist()))",
+            &[&s(&file)],
+        )
+        .unwrap();
+        assert_eq!(u64s(&got), bits, "blocks of {rows} rows, {pred:?}");
+    }
+}

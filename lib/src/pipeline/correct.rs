@@ -160,21 +160,34 @@ pub fn correct(
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Model, CorrectStats)> {
-    let rows = block_rows_for(&source.shape());
-    correct_in_blocks(model, source, eps, rows, mem_budget, progress, stop)
+    let blocks = Blocks {
+        rows: block_rows_for(&source.shape()),
+        predictors: &Predictor::ALL,
+    };
+    correct_in_blocks(model, source, eps, blocks, mem_budget, progress, stop)
 }
 
-/// [`correct`] in blocks of `block_rows` rows (any number from 1: a block
-/// need not hold whole rows of the light grid).
+/// How a layer is cut and predicted: [`correct`] takes
+/// [`block_rows_for`] and every predictor; a test may take any number of
+/// rows from 1 (a block need not hold whole rows of the light grid) and
+/// one predictor.
+#[derive(Clone, Copy, Debug)]
+pub struct Blocks<'a> {
+    pub rows: usize,
+    pub predictors: &'a [Predictor],
+}
+
+/// [`correct`] with the blocks and predictors `blocks` says.
 pub fn correct_in_blocks(
     model: Model,
     source: &dyn RowSource,
     eps: f64,
-    block_rows: usize,
+    blocks: Blocks<'_>,
     mem_budget: u64,
     progress: &dyn Progress,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<(Model, CorrectStats)> {
+    let block_rows = blocks.rows;
     let start = Instant::now();
     let shape = source.shape();
     let block_rows = block_rows.clamp(1, shape.rows());
@@ -230,7 +243,7 @@ pub fn correct_in_blocks(
             // faster and up to 16% larger)
             let (mut best, mut other) = (Coded::default(), Coded::default());
             let mut best_len = usize::MAX;
-            for pred in Predictor::ALL {
+            for &pred in blocks.predictors {
                 coder.code(pred, &mut other)?;
                 let len = correction::trial_len(pred, &other.codes);
                 if len < best_len {
