@@ -10,7 +10,7 @@
 //! the model's bits.
 
 use std::path::Path;
-use std::sync::OnceLock;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use super::Header;
 use super::header::CorrectionInfo;
@@ -42,7 +42,15 @@ pub struct Correction {
     data: Vec<u8>,
     /// Blocks [`Correction::value`] decoded, kept for the next query.
     cache: Vec<OnceLock<BlockValues>>,
+    /// The blocks the streaming readers (decode, albedo, eval) decoded
+    /// last, shared by their threads (each thread's scratch holds one
+    /// for its next call): at most [`RECENT`].
+    recent: Mutex<Vec<(usize, Arc<BlockValues>)>>,
 }
+
+/// Blocks the streaming readers share: enough for every thread's block
+/// and the next (decode's threads work on neighbouring rows).
+const RECENT: usize = 8;
 
 impl Clone for Correction {
     fn clone(&self) -> Self {
@@ -53,6 +61,7 @@ impl Clone for Correction {
             row_len: self.row_len,
             width: self.width,
             cache: (0..self.blocks()).map(|_| OnceLock::new()).collect(),
+            recent: Mutex::new(Vec::new()),
             data: self.data.clone(),
             starts: self.starts.clone(),
         }
@@ -84,6 +93,7 @@ impl Correction {
             row_len,
             width,
             cache: frames.iter().map(|_| OnceLock::new()).collect(),
+            recent: Mutex::new(Vec::new()),
             starts,
             data,
         }
@@ -142,6 +152,7 @@ impl Correction {
             row_len,
             width,
             cache: (0..count).map(|_| OnceLock::new()).collect(),
+            recent: Mutex::new(Vec::new()),
             starts,
             data,
         };
@@ -171,9 +182,16 @@ impl Correction {
         &self.data
     }
 
-    /// Bytes the layer holds in memory, blocks decoded for queries aside.
+    /// Bytes the layer holds in memory.
+    ///
+    /// The streaming readers' shared blocks are counted at their most
+    /// ([`RECENT`] blocks of 4-byte values, and one more being decoded per
+    /// thread); blocks random access keeps ([`Correction::value`]) are not.
     pub fn resident_bytes(&self) -> u64 {
+        let block = (self.block_rows.min(self.rows) * self.row_len * 4) as u64;
+        let threads = rayon::current_num_threads() as u64;
         (self.data.len() + self.starts.len() * 8 + self.cache.len() * 16) as u64
+            + block * (RECENT as u64 + 2 * threads)
     }
 
     /// Values in block `b`: `rows_in_block x row_len`.
@@ -285,10 +303,10 @@ enum BlockValues {
     Values(Vec<f32>),
 }
 
-/// The last block a thread decoded (part of a model's row scratch).
+/// The last block a thread used (part of a model's row scratch).
 #[derive(Clone, Debug, Default)]
 pub struct BlockCache {
-    block: Option<(usize, BlockValues)>,
+    block: Option<(usize, Arc<BlockValues>)>,
 }
 
 impl BlockCache {
@@ -299,9 +317,27 @@ impl BlockCache {
         model: &dyn Fn(usize, &mut [f32]),
     ) -> &BlockValues {
         if self.block.as_ref().is_none_or(|(at, _)| *at != b) {
-            self.block = Some((b, layer.block_values(b, model)));
+            self.block = Some((b, layer.shared_block(b, model)));
         }
         &self.block.as_ref().expect("just set").1
+    }
+}
+
+impl Correction {
+    /// Block `b` from the blocks the streaming readers share, decoded
+    /// (outside the lock) where none holds it; the oldest dropped past
+    /// [`RECENT`]. Two threads may decode the same block at once: both get
+    /// the same values.
+    fn shared_block(&self, b: usize, model: &dyn Fn(usize, &mut [f32])) -> Arc<BlockValues> {
+        let lock = || self.recent.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, v)) = lock().iter().find(|(at, _)| *at == b) {
+            return v.clone();
+        }
+        let values = Arc::new(self.block_values(b, model));
+        let mut recent = lock();
+        recent.insert(0, (b, values.clone()));
+        recent.truncate(RECENT);
+        values
     }
 }
 

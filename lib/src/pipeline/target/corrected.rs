@@ -3,16 +3,18 @@
 //! [`crate::pipeline::SMALL_BASE`]: the candidate that reaches errors below
 //! every model's floor, and on smooth data the smallest file above it.
 //!
-//! The layer's RMSE is close to ε/√3 (its codes' errors spread evenly over
-//! ±step/2, and values it leaves at code 0 are nearer still), so the first
-//! bound tried is ε = √3 × the target; a layer whose measured RMSE misses
-//! is built again with ε scaled by target/RMSE (at most [`TRIES`] layers).
-//! Each layer is measured on the values a reader decodes.
+//! The layer's RMSE is at most about ε/√3 (its codes' errors spread evenly
+//! over ±step/2, and values predicted within it are nearer still), so the
+//! first bound tried is ε = √3 × the target; each next layer scales ε by
+//! target/RMSE (0.99 of it: tighter where the last missed, looser where
+//! it was well within), at most [`TRIES`] layers, and the smallest file
+//! meeting the target is kept. Each layer is measured on the values a
+//! reader decodes.
 
 use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::Result;
-use crate::model::Model;
+use crate::model::{Model, Representation};
 use crate::pipeline::{CompressOptions, SMALL_BASE, compress, correct};
 use crate::progress::Progress;
 
@@ -86,6 +88,7 @@ fn build(
     }
     let mut eps = goal * 3f64.sqrt();
     let stop = || journal.stop_requested();
+    let mut best: Option<(Model, u64)> = None;
     for _ in 0..TRIES {
         let built = correct::correct(model.clone(), data, eps, base.mem_budget, progress, &stop);
         let (layered, s) = match built {
@@ -95,10 +98,21 @@ fn build(
             Err(e) => return Err(e),
         };
         passes += s.passes;
+        let rmse = layered.header.fit.rmse;
         if meets(&layered) {
-            return Ok((layered, passes));
+            let bytes = layered.encoded_len().unwrap_or(u64::MAX);
+            if best.as_ref().is_none_or(|(_, b)| bytes < *b) {
+                best = Some((layered, bytes));
+            }
+            // within 2% of the target: a looser bound gains little
+            if rmse >= 0.98 * goal {
+                break;
+            }
         }
-        eps *= (goal / layered.header.fit.rmse).min(0.99);
+        if !(rmse > 0.0) {
+            break;
+        }
+        eps *= 0.99 * goal / rmse;
     }
-    Ok((model, passes))
+    Ok((best.map_or(model, |(m, _)| m), passes))
 }
