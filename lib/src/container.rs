@@ -87,15 +87,13 @@ pub struct Section<'a> {
     /// A byte the container stores for the format's reader and does not
     /// interpret (the predictor of a quantized section; 0 elsewhere).
     pub filter: u8,
-    /// The raw bytes are already compressed by the format (the correction
-    /// layer's independent zstd frames): stored as they are (codec 0).
+    /// Bytes the format compressed itself (zstd frames): stored raw.
     pub precoded: bool,
     pub raw: Box<dyn FnOnce() -> Vec<u8> + 'a>,
 }
 
 impl Section<'_> {
-    /// The codec a writer uses: plain zstd for `u32` (the shifts of a
-    /// version-1 file) and single bytes, byte-shuffled zstd for the rest.
+    /// A writer's codec: raw where precoded, plain zstd for u32 and u8.
     fn codec(&self) -> u8 {
         if self.precoded {
             return CODEC_RAW;

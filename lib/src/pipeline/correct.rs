@@ -284,7 +284,7 @@ pub fn correct_in_blocks(
         },
     )?;
     // the guarantee, as measured on the decoded values themselves
-    if !(after.max_abs_err <= eps) {
+    if after.max_abs_err.is_nan() || after.max_abs_err > eps {
         return Err(Error::Option {
             option: Setting::MaxAbsError,
             reason: format!(

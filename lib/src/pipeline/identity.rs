@@ -234,6 +234,10 @@ impl Identity {
     }
 }
 
+fn is_false(v: &bool) -> bool {
+    !*v
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -292,8 +296,4 @@ mod tests {
         assert!(id.same_run_but_mtime(&later));
         assert!(!gram.same_run_but_mtime(&later));
     }
-}
-
-fn is_false(v: &bool) -> bool {
-    !*v
 }

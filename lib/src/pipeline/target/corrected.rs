@@ -109,7 +109,7 @@ fn build(
                 break;
             }
         }
-        if !(rmse > 0.0) {
+        if rmse.is_nan() || rmse <= 0.0 {
             break;
         }
         eps *= 0.99 * goal / rmse;
