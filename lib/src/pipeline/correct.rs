@@ -53,7 +53,7 @@ pub struct CorrectStats {
 const LEAST_MARGIN: f64 = 1.0 / 1024.0;
 
 /// The step for bound `eps` on data whose values reach `peak` in
-/// magnitude: 2ε(1 − δ) with δ at least [`LEAST_MARGIN`] and enough that
+/// magnitude: 2ε(1 − δ) with δ at least 2^-10 and enough that
 /// f32 rounding of any decoded value (at most 2^-24 of about peak + ε,
 /// taken twice over) fits in δ ε. A bound too small for that is refused,
 /// naming the least one the data allows.
@@ -97,7 +97,7 @@ const BLOCK_VALUES: usize = 1 << 19;
 
 /// A block's rows for `shape`: whole rows of the light grid, at least two
 /// (so that rows have a neighbour above in the block), near
-/// [`BLOCK_VALUES`]; where two grid rows would exceed 8 times that, rows
+/// 2^19 values; where two grid rows would exceed 8 times that, rows
 /// near it (their neighbours to the left only).
 pub fn block_rows_for(shape: &crate::dataset::Shape) -> usize {
     let (w, len) = (shape.w as usize, shape.row_len());

@@ -178,7 +178,7 @@ impl Correction {
     /// Bytes the layer holds in memory.
     ///
     /// The streaming readers' shared blocks are counted at their most
-    /// ([`RECENT`] blocks of 4-byte values, and one more being decoded per
+    /// (the eight blocks they share, of 4-byte values, and one more being decoded per
     /// thread); blocks random access keeps ([`Correction::value`]) are not.
     pub fn resident_bytes(&self) -> u64 {
         let block = (self.block_rows.min(self.rows) * self.row_len * 4) as u64;
