@@ -25,7 +25,11 @@
 //! 6. **Quantization** ([`quant`], within the colour fit and the exit
 //!    terms): sections stored as integer codes, each fit made against the
 //!    codes it will be stored as (format 2).
-//! 7. **Model** ([`model`]): the factored model, its `.sssf` file (the
+//! 7. **Correction layer** (optional, for a point-wise bound:
+//!    [`pipeline::correct`], [`model::correction`]): what the model leaves,
+//!    coded per value in blocks of rows so that every decoded value lies
+//!    within a bound of the data.
+//! 8. **Model** ([`model`]): the factored model, its `.sssf` file (the
 //!    [`container`]: written atomically, every byte checksummed), and what
 //!    renderers ask of it.
 //!

@@ -126,9 +126,15 @@ mod tests {
 
     #[test]
     fn frames_round_trip_at_every_width() {
-        for top in [0i32, 3, 127, 128, 300, 40_000, (1 << 30) - 1] {
+        for top in [0i32, 3, 127, 128, 300, 40_000, 1 << 30] {
             let codes: Vec<i32> = (0..1000)
-                .map(|i| if i % 7 == 0 { -top } else { (i % 5) * top / 5 })
+                .map(|i| {
+                    if i % 7 == 0 {
+                        -top
+                    } else {
+                        ((i % 5) as i64 * top as i64 / 5) as i32
+                    }
+                })
                 .collect();
             let frame = encode_frame(Predictor::Model, &codes);
             assert_eq!(frame.is_empty(), top == 0);
