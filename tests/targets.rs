@@ -319,8 +319,7 @@ fn targets_choose_between_tucker_and_nmf_by_the_file_they_make() {
     ]));
     let file = |name: &str| tmp.path().join(name);
     let bytes = |f: &Path| std::fs::metadata(f).unwrap().len();
-    // between the two methods' files (a correction layer, a third
-    // candidate, is tests/max_abs_error.rs's)
+    // the two methods' files (a correction layer: tests/max_abs_error.rs)
     let target = |out: &Path, extra: &[&str]| -> Value {
         let mut args = vec!["compress", &data, "-o", out.to_str().unwrap()];
         args.extend_from_slice(extra);

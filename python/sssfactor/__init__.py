@@ -64,7 +64,8 @@ def _needed(file_bytes, header, shape, entries, major):
     largest = max((e.raw_len for e in entries), default=0)
     need = file_bytes + raw + largest + _FIXED_WORK
     if major == 2:
-        codes = [e.raw_len // container.hdr.SIZE[e.elem] for e in entries]
+        # the correction layer's sections hold frames, not codes
+        codes = [e.raw_len // container.hdr.SIZE[e.elem] for e in entries if not e.name.startswith("corr_")]
         rows = shape[0] * shape[1]
         need += 4 * sum(codes) + _CODE_WORK * max(codes, default=0) + _ROW_WORK * rows
     c = header.get("correction")

@@ -75,7 +75,10 @@ pub(crate) fn opening_bytes(header: &Header, table: &file::Table) -> u64 {
     if header.quantization.is_none() {
         return raw.saturating_mul(2);
     }
+    // the correction layer's sections hold frames, not codes: their raw
+    // bytes are counted above, a block decoded at a time beside them
     let codes = |e: &file::TableEntry| match e.elem {
+        _ if e.name.starts_with("corr_") => 0,
         ElemType::F32 | ElemType::F64 => 0,
         other => e.raw_len / other.size() as u64,
     };
