@@ -151,6 +151,30 @@ fn a_quantized_run_with_exit_terms_resumes_to_identical_bytes() {
 }
 
 #[test]
+fn a_run_with_a_correction_layer_resumes_to_identical_bytes() {
+    // the layer's pass (and the small model's run beside it) follows the
+    // last checkpoint: a resume from any unit builds the same layer (its
+    // blocks of 760 rows need a larger budget than the other runs here,
+    // so a pass is fewer units)
+    let opts = CompressOptions {
+        quantize: Some(sssfactor::quant::DEFAULT_BUDGET),
+        exit_terms: 2,
+        max_abs_error: Some(1e-4),
+        shrink_model: true,
+        mem_budget: 64 << 20,
+        ..options(Solver::Krylov)
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, units) = uninterrupted(&opts, dir.path());
+    assert!(units >= 3, "only {units} units");
+    for at in 1..=units {
+        let (bytes, interrupted) = run_with_stops(&opts, &[at], dir.path());
+        assert_eq!(interrupted, 1, "stop at unit {at}");
+        assert!(bytes == reference, "resumed at unit {at} differs");
+    }
+}
+
+#[test]
 fn gram_resumes_to_identical_bytes() {
     check_solver(Solver::Gram);
 }

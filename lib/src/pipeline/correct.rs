@@ -130,7 +130,8 @@ fn plan(
         resident
             + crate::budget::BASELINE
             + crate::stream::BUFFERS as u64 * n * chunk as u64 * len * 4
-            + threads * worker
+            // a buffer's chunks are its only work in flight
+            + n.min(threads) * worker
     };
     let per = (1..=threads)
         .rev()
