@@ -12,6 +12,7 @@ use std::path::Path;
 
 use common::cli::{ok, refused, run, s};
 use common::*;
+use serde_json::Value;
 use sssfactor::dataset::{MemoryDataset, NpyDataset, Shape};
 use sssfactor::model::Model;
 use sssfactor::pipeline::{self, CompressOptions};
@@ -29,6 +30,32 @@ fn npy(path: &Path) -> Vec<f32> {
     read_all(&NpyDataset::open(path).unwrap())
 }
 
+/// `compress DATA -o MODEL --max-abs-error EPS` with `extra`, decoded into
+/// `decoded`: the summary and the decoded values.
+fn corrected(
+    data: &str,
+    model: &str,
+    decoded: &str,
+    eps: &str,
+    extra: &[&str],
+) -> (Value, Vec<f32>) {
+    let mut args = vec![
+        "compress",
+        data,
+        "-o",
+        model,
+        "-q",
+        "--json",
+        "--force",
+        "--max-abs-error",
+        eps,
+    ];
+    args.extend_from_slice(extra);
+    let out = ok(&run(&args));
+    ok(&run(&["decode", model, "-o", decoded, "-q", "--force"]));
+    (out, npy(Path::new(decoded)))
+}
+
 #[test]
 fn every_decoded_value_lies_within_the_bound() {
     let tmp = tempfile::tempdir().unwrap();
@@ -43,19 +70,8 @@ fn every_decoded_value_lies_within_the_bound() {
             let eps = rel * peak;
             let (model, decoded) = (p("m.sssf"), p("m.npy"));
             let e = format!("{eps:e}");
-            let out = ok(&run(&[
-                "compress",
-                &data,
-                "-o",
-                &model,
-                "-q",
-                "--json",
-                "--force",
-                "--max-abs-error",
-                &e,
-            ]));
-            ok(&run(&["decode", &model, "-o", &decoded, "-q", "--force"]));
-            let got = worst(&npy(Path::new(&decoded)), &x);
+            let (out, d) = corrected(&data, &model, &decoded, &e, &[]);
+            let got = worst(&d, &x);
             assert!(got <= eps, "{preset} at {e}: decoded {got:e} from the data");
             // the pass's own measurement is the decoded values'
             assert_eq!(out["max_abs_err"].as_f64().unwrap(), got, "{preset} at {e}");
@@ -154,19 +170,7 @@ fn random_access_and_reading_back_give_decode_bits_in_every_block() {
     let given: &[&str] = &["-T", "15", "-P", "2", "--exit-terms", "8"];
     for (eps, opts) in [("1e-3", given), ("1e-4", &[][..]), ("2e-5", &[][..])] {
         let (model, decoded) = (p("m.sssf"), p("m.npy"));
-        let mut args = vec![
-            "compress",
-            &data,
-            "-o",
-            &model,
-            "-q",
-            "--json",
-            "--force",
-            "--max-abs-error",
-            eps,
-        ];
-        args.extend_from_slice(opts);
-        let out = ok(&run(&args));
+        let (out, d) = corrected(&data, &model, &decoded, eps, opts);
         assert!(out["correction"]["blocks"].as_u64().unwrap() > 4);
         for (n, c) in predictors
             .iter_mut()
@@ -174,8 +178,6 @@ fn random_access_and_reading_back_give_decode_bits_in_every_block() {
         {
             *n += c.as_u64().unwrap();
         }
-        ok(&run(&["decode", &model, "-o", &decoded, "-q", "--force"]));
-        let d = npy(Path::new(&decoded));
         let m = Model::open(Path::new(&model)).unwrap();
         let shape = m.shape();
         assert_eq!(m.decode_all().as_slice().unwrap(), &d[..]);

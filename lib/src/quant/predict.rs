@@ -146,11 +146,12 @@ impl Grid {
     }
 }
 
-fn zigzag(v: i64) -> u64 {
+/// 2v for v ≥ 0, −2v − 1 below (docs/format.md).
+pub(crate) fn zigzag(v: i64) -> u64 {
     ((v << 1) ^ (v >> 63)) as u64
 }
 
-fn unzigzag(z: u64) -> i64 {
+pub(crate) fn unzigzag(z: u64) -> i64 {
     ((z >> 1) as i64) ^ -((z & 1) as i64)
 }
 

@@ -2,6 +2,8 @@
 //! codes zigzagged, in the narrowest width that holds them, byte-shuffled,
 //! one zstd frame; nothing at all for a block of zeros over the model.
 
+use crate::quant::predict::{unzigzag, zigzag};
+
 /// The largest code magnitude a block holds: |code| · step stays within
 /// the data's range long before, and a zigzagged code fits a u32.
 pub const MAX_CODE: i64 = 1 << 30;
@@ -33,18 +35,10 @@ impl Predictor {
 }
 
 /// The zstd level of a block. Measured on the marble preset's residuals at
-/// ε = 3e-4 (blocks of 2^18 codes): level 9 298 KB in 0.08 s, 12 291 KB
+/// ε = 3e-4 (blocks of 2^18 codes): level 9 305 KB in 0.08 s, 12 291 KB
 /// in 0.35 s, 19 258 KB in 1.8 s; 9 keeps the pass near the speed of a
 /// read.
 const LEVEL: i32 = 9;
-
-fn zigzag(q: i32) -> u32 {
-    ((q << 1) ^ (q >> 31)) as u32
-}
-
-fn unzigzag(z: u32) -> i32 {
-    ((z >> 1) as i32) ^ -((z & 1) as i32)
-}
 
 /// One block's frame: nothing for a block of zeros predicted by the model;
 /// else a zstd frame of a width byte w (1, 2 or 4: the narrowest that
@@ -62,7 +56,7 @@ pub fn trial_len(pred: Predictor, codes: &[i32]) -> usize {
 }
 
 fn encode_at(pred: Predictor, codes: &[i32], level: i32) -> Vec<u8> {
-    let z: Vec<u32> = codes.iter().map(|&q| zigzag(q)).collect();
+    let z: Vec<u32> = codes.iter().map(|&q| zigzag(q as i64) as u32).collect();
     let top = z.iter().copied().max().unwrap_or(0);
     if top == 0 && pred == Predictor::Model {
         return Vec::new();
@@ -111,11 +105,11 @@ pub fn decode_frame(
         for byte in 0..width {
             z |= (planes[byte * len + i] as u32) << (8 * byte);
         }
-        let q = unzigzag(z);
-        if (q as i64).abs() > MAX_CODE {
+        let q = unzigzag(z as u64);
+        if q.abs() > MAX_CODE {
             return Err(format!("code {q} at {i} is beyond ±2^30"));
         }
-        out.push(q);
+        out.push(q as i32);
     }
     Ok((pred, out))
 }
