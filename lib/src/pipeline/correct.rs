@@ -67,7 +67,7 @@ pub fn step_for(eps: f64, peak: f64) -> Result<f64> {
     let rounding = 2.0 * (peak.abs() + eps) / (1u64 << 24) as f64;
     let margin = LEAST_MARGIN.max(rounding / eps);
     if margin > 0.5 {
-        let least = 4.0 * peak.abs() / (1u64 << 24) as f64;
+        let least = least_bound(peak);
         return Err(Error::Option {
             option: Setting::MaxAbsError,
             reason: format!(
@@ -77,6 +77,19 @@ pub fn step_for(eps: f64, peak: f64) -> Result<f64> {
         });
     }
     Ok(2.0 * eps * (1.0 - margin))
+}
+
+/// The magnitude the data's values reach, as a layer over `model` sees it
+/// (its bound must be coarser than float32 spacing there).
+pub fn peak_of(model: &Model) -> f64 {
+    let fit = &model.header.fit;
+    fit.data_max.abs().max(fit.data_rms)
+}
+
+/// The least bound [`step_for`] accepts on data reaching `peak`: the f32
+/// rounding near the peak (2^-24 of it, twice over) takes at most half of ε.
+pub fn least_bound(peak: f64) -> f64 {
+    4.0 * peak.abs() / ((1u64 << 24) - 4) as f64
 }
 
 /// One block's share of the pass.
@@ -192,13 +205,7 @@ pub fn correct_in_blocks(
     let start = Instant::now();
     let shape = source.shape();
     let block_rows = block_rows.clamp(1, shape.rows());
-    let peak = model
-        .header
-        .fit
-        .data_max
-        .abs()
-        .max(model.header.fit.data_rms);
-    let step = step_for(eps, peak)?;
+    let step = step_for(eps, peak_of(&model))?;
     let row_len = shape.row_len();
     let plan = plan(&shape, block_rows, mem_budget, model.resident_bytes())?;
     let width = shape.w as usize;

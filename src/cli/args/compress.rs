@@ -53,11 +53,12 @@ pub struct CompressArgs {
     /// model buys little). E.g. 1e-3 of a dataset whose values reach 0.2.
     #[arg(long, value_name = "EPS", value_parser = finite_positive)]
     pub max_abs_error: Option<f64>,
-    /// With --target-rmse or --target-psnr: keep to the factored model
-    /// alone (a renderer reading the model's terms gets what the file's
-    /// error says). Without it the target may be met by a correction layer
-    /// over a small model, where that file is smaller or no model reaches
-    /// the target (docs/guarantees.md).
+    /// With --target-rmse, --target-psnr or --max-bytes: keep to the
+    /// factored model alone (a renderer reading the model's terms gets what
+    /// the file's error says). Without it the target may be met by a
+    /// correction layer over a small model, where that file is smaller or
+    /// no model reaches the target, or (--max-bytes) where it is more
+    /// accurate within the size (docs/guarantees.md).
     #[arg(long)]
     pub no_correction: bool,
     /// The representation: tucker (the paper's model), peers (Peers et al.

@@ -1,7 +1,9 @@
 //! An RMSE or PSNR target met by a correction layer
 //! ([`crate::pipeline::correct`]) over the small model
 //! [`crate::pipeline::SMALL_BASE`]: the candidate that reaches errors below
-//! every model's floor, and on smooth data the smallest file above it.
+//! every model's floor, and on smooth data the smallest file above it; and
+//! for a size target, the layer whose file fills the size, where it is
+//! more accurate than every model's file within it.
 //!
 //! The layer's RMSE is at most about ε/√3 (its codes' errors spread evenly
 //! over ±step/2, and values predicted within it are nearer still), so the
@@ -10,6 +12,18 @@
 //! it was well within), at most [`TRIES`] layers, and the smallest file
 //! meeting the target is kept. Each layer is measured on the values a
 //! reader decodes.
+//!
+//! A size B: a layer's bytes fall with ε about as a power of it (the codes'
+//! entropy drops by a bit per value where ε doubles), so each next ε
+//! follows the line through the last two layers' log bytes against log ε
+//! to B (the first step assumes bytes ∝ ε^-1/2), at most [`SIZE_TRIES`]
+//! layers; the most accurate file within B is kept where it beats the
+//! model search's RMSE (`beat`), and none is built where the small model
+//! alone takes more than half of B. The first bound is √3 × `beat`; no
+//! bound looser than the one whose RMSE would reach `beat` (the last
+//! layer's RMSE scaled with ε) is tried, and where that one is already
+//! over B the search ends: a layer that cannot win costs one or two
+//! passes.
 
 use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
@@ -23,24 +37,33 @@ use super::options::Target;
 /// Layers built at most before the candidate gives up.
 const TRIES: usize = 4;
 
+/// Layers built at most for a size target.
+const SIZE_TRIES: usize = 5;
+
 /// The smallest-bound layer's file meeting `target` (an RMSE or PSNR),
 /// with the passes it made, or None where no layer of [`TRIES`] met it or
-/// the target is not one a layer answers; a step of `journal` (the file's
-/// bytes kept for a resumed run).
+/// the target is not one a layer answers; for a size target, the most
+/// accurate layer's file within it whose RMSE is below `beat`; a step of
+/// `journal` (the file's bytes kept for a resumed run).
 pub(super) fn candidate(
     data: &dyn RowSource,
     target: Target,
+    beat: f64,
     base: &CompressOptions,
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<Option<(Model, usize)>> {
-    if !matches!(target, Target::Rmse(_) | Target::Psnr(_)) {
+    if matches!(target, Target::RenderPsnr(_)) {
         return Ok(None);
     }
     let data_bytes = data.shape().f32_bytes();
-    let key = "correction layer";
-    let found = crate::pipeline::replay::tucker(journal, key, data_bytes, || {
-        build(data, target, base, progress, journal)
+    let key = match target {
+        Target::MaxBytes(_) => format!("correction layer below RMSE {beat:e}"),
+        _ => "correction layer".to_string(),
+    };
+    let found = crate::pipeline::replay::tucker(journal, &key, data_bytes, || match target {
+        Target::MaxBytes(b) => within_size(data, b, beat, base, progress, journal),
+        _ => build(data, target, base, progress, journal),
     });
     match found {
         Ok((model, passes)) if model.header.correction.is_some() => Ok(Some((model, passes))),
@@ -59,19 +82,7 @@ fn build(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<(Model, usize)> {
-    let (t, p) = SMALL_BASE;
-    let opts = CompressOptions {
-        terms: t.min(base.terms),
-        degree: p.min(base.degree),
-        exit_terms: 0,
-        max_abs_error: None,
-        shrink_model: false,
-        ..base.clone()
-    };
-    progress.stage("target: a correction layer");
-    let (model, stats) = compress(data, &opts, progress)?;
-    journal.stop_requested()?;
-    let mut passes = stats.passes;
+    let (model, mut passes) = small_model(data, base, progress, journal)?;
     let peak = model.header.fit.data_max;
     let goal = match target {
         Target::Rmse(r) => r,
@@ -115,4 +126,108 @@ fn build(
         eps *= 0.99 * goal / rmse;
     }
     Ok((best.map_or(model, |(m, _)| m), passes))
+}
+
+/// The small model a layer goes over, and its passes.
+fn small_model(
+    data: &dyn RowSource,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<(Model, usize)> {
+    let (t, p) = SMALL_BASE;
+    let opts = CompressOptions {
+        terms: t.min(base.terms),
+        degree: p.min(base.degree),
+        exit_terms: 0,
+        max_abs_error: None,
+        shrink_model: false,
+        ..base.clone()
+    };
+    progress.stage("target: a correction layer");
+    let (model, stats) = compress(data, &opts, progress)?;
+    journal.stop_requested()?;
+    Ok((model, stats.passes))
+}
+
+/// The fit behind [`candidate`] for a size of `max_bytes`: the most
+/// accurate layer's file within it below RMSE `beat` (else the small model
+/// alone, which says none was).
+fn within_size(
+    data: &dyn RowSource,
+    max_bytes: u64,
+    beat: f64,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<(Model, usize)> {
+    let (model, mut passes) = small_model(data, base, progress, journal)?;
+    let own = model.encoded_len().unwrap_or(u64::MAX);
+    let rmse = model.header.fit.rmse;
+    // a layer worth its bytes needs room beside the model, and an error
+    // to beat that the model alone leaves
+    if own.saturating_mul(2) > max_bytes || !(beat.is_finite() && beat > 0.0 && rmse > 0.0) {
+        return Ok((model, passes));
+    }
+    let stop = || journal.stop_requested();
+    let goal = (max_bytes as f64).ln();
+    // the first bound: the error to beat, as the layer's RMSE (about ε/√3)
+    // (no finer than float32 allows near the peak)
+    let least = correct::least_bound(correct::peak_of(&model)) * (1.0 + 1e-9);
+    let mut eps = (beat * 3f64.sqrt()).max(least);
+    let mut last: Option<(f64, f64)> = None;
+    let mut best: Option<Model> = None;
+    for _ in 0..SIZE_TRIES {
+        let built = correct::correct(model.clone(), data, eps, base.mem_budget, progress, &stop);
+        let (layered, s) = match built {
+            Ok(done) => done,
+            Err(crate::Error::Option { .. }) => break,
+            Err(e) => return Err(e),
+        };
+        passes += s.passes;
+        let bytes = layered.encoded_len().unwrap_or(u64::MAX);
+        let fits = bytes <= max_bytes;
+        // the bound whose layer would just reach the error to beat (its RMSE
+        // grows about as ε): a looser one cannot win, and where even that
+        // one is over the size, no layer is worth another pass
+        let rmse = layered.header.fit.rmse;
+        let loosest = match rmse > 0.0 {
+            true => beat * eps / rmse,
+            false => f64::INFINITY,
+        };
+        let better = |m: &Model| {
+            best.as_ref()
+                .is_none_or(|b| m.header.fit.rmse < b.header.fit.rmse)
+        };
+        if fits && rmse < beat && better(&layered) {
+            best = Some(layered);
+        }
+        if !fits && eps >= 0.999 * loosest {
+            break;
+        }
+        // within 3% below the size: a tighter bound would not fit
+        if fits && bytes as f64 >= 0.97 * max_bytes as f64 {
+            break;
+        }
+        let here = (eps.ln(), (bytes.max(1) as f64).ln());
+        // the slope of log bytes in log ε: the last two layers', else −1/2
+        let slope = match last {
+            Some((le, lb)) if (here.0 - le).abs() > 1e-9 => {
+                ((here.1 - lb) / (here.0 - le)).clamp(-4.0, -0.05)
+            }
+            _ => -0.5,
+        };
+        last = Some(here);
+        // aim 1.5% under the size, so the next may fit; the finest bound
+        // tried and still within the size: nothing finer to try
+        if fits && eps <= least {
+            break;
+        }
+        let next = here.0 + (goal + (0.985f64).ln() - here.1) / slope;
+        eps = next.exp().min(loosest).max(least);
+        if !(eps.is_finite() && eps > 0.0) {
+            break;
+        }
+    }
+    Ok((best.unwrap_or(model), passes))
 }

@@ -15,6 +15,18 @@ use crate::model::Model;
 /// RMSE by (measured on the presets: 16 exit terms lower it 1.3–1.8×).
 const EXIT_GAIN_AT_MOST: f64 = 2.0;
 
+/// How far a size target's search trusts exit terms to lower a base's
+/// RMSE: a base whose own RMSE (the sweep's) is this many times the best
+/// file's is not fitted (measured on the presets: 16 exit terms lower it
+/// 1.3–1.8×, 64 at most 3.1×).
+const SIZE_GAIN_AT_MOST: f64 = 4.0;
+
+/// How much of the fewest bytes an exit term has added a size target's
+/// search counts on when it skips a count its bytes would put over the
+/// size (measured on veined-marble 64²: 2.7–3.4 KB a term, not monotone
+/// in S).
+const PER_TERM_SLACK: f64 = 0.8;
+
 /// The most an exit-term search asks exit terms to raise a candidate's
 /// render PSNR by, in dB (measured: 7–16 dB under the spot scene on
 /// veined captures, docs/results.md).
@@ -55,10 +67,15 @@ fn bases(cx: &Ctx<'_>, t0: usize, p0: usize, gain: f64) -> Vec<usize> {
         _ => t0 / 4,
     };
     let mut bases = Vec::new();
-    // a render target: P = 2 first, whose smaller files bound the others'
+    // a render target: P = 2 first, whose smaller files bound the others';
+    // a size target also at P = 1, whose colour coefficients leave the
+    // bytes of more exit terms (on veined-marble 64² within 40 000 bytes,
+    // T = 2, P = 1, S = 8 makes RMSE 6.13e-4 where P = 2 fits no exit
+    // term beside T = 2: 8.97e-4)
     let degrees = match cx.goal {
-        Target::RenderPsnr(_) => [p0.min(2), p0.min(4)],
-        _ => [p0.min(4), p0.min(2)],
+        Target::RenderPsnr(_) => vec![p0.min(2), p0.min(4)],
+        Target::MaxBytes(_) => vec![p0.min(4), p0.min(2), p0.min(1)],
+        _ => vec![p0.min(4), p0.min(2)],
     };
     for p in degrees {
         let mut at_p: Vec<usize> = (0..sw.len())
@@ -408,18 +425,68 @@ pub(super) fn more_accurate(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result
         unreachable!("a size target")
     };
     let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
+    let sw = cx.sweep;
+    // at a P below the choice's, more Tucker terms than its fit the size:
+    // those whose file is estimated within it (the sweep's f32 size over
+    // the choice's f32-to-quantized ratio)
+    let mut near = bases(cx, t0, p0, EXIT_GAIN_AT_MOST);
+    let at = (0..sw.len()).find(|&i| sw.params(i) == (t0, p0));
+    if let Some(at) = at {
+        let ratio = sw.bytes(at)? as f64 / cx.size(&chosen.model)?.max(1) as f64;
+        let degrees: Vec<usize> = near.iter().map(|&j| sw.params(j).1).collect();
+        for i in 0..sw.len() {
+            let (t, p) = sw.params(i);
+            let more = p < p0 && t > t0 && degrees.contains(&p);
+            if more && sw.bytes(i)? as f64 / ratio <= max_bytes as f64 {
+                near.push(i);
+            }
+        }
+    }
+    // per P in the order the bases came, most terms first (the stairs)
+    let order: Vec<usize> = near.iter().fold(Vec::new(), |mut o, &i| {
+        let p = sw.params(i).1;
+        if !o.contains(&p) {
+            o.push(p);
+        }
+        o
+    });
+    near.sort_by_key(|&i| {
+        let (t, p) = sw.params(i);
+        (order.iter().position(|&q| q == p), std::cmp::Reverse(t))
+    });
     let mut best = chosen;
     let mut stairs = Stairs::default();
-    for index in bases(cx, t0, p0, EXIT_GAIN_AT_MOST) {
+    // the fewest bytes one more exit term has added to a file so far
+    let mut per_term: Option<f64> = None;
+    for index in near {
         let p = cx.sweep.params(index).1;
+        // a base whose own error exit terms would have to lower more than
+        // [`SIZE_GAIN_AT_MOST`] times to beat the best file is not fitted
+        if cx.sweep.fit(index).rmse >= SIZE_GAIN_AT_MOST * best.model.header.fit.rmse {
+            continue;
+        }
         let from = *stairs.at(p);
+        let mut last: Option<(usize, u64)> = None;
         for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
+            // where this base's last file and the fewest bytes an exit term
+            // has added put this count over the size, it is not fitted
+            if let (Some((s, bytes)), Some(per)) = (last, per_term) {
+                if bytes as f64 + (terms - s) as f64 * per * PER_TERM_SLACK > max_bytes as f64 {
+                    break;
+                }
+            }
             let (model, passes) = fitted(cx, index, terms, budget)?;
             best.measured += passes;
             best.exit_fits += 1;
-            if cx.size(&model)? > max_bytes {
+            let bytes = cx.size(&model)?;
+            if let Some((s, before)) = last {
+                let per = bytes.saturating_sub(before) as f64 / (terms - s) as f64;
+                per_term = Some(per_term.map_or(per, |q: f64| q.min(per)));
+            }
+            if bytes > max_bytes {
                 break;
             }
+            last = Some((terms, bytes));
             *stairs.at(p) = k;
             if model.header.exit_terms > 0
                 && within(budget, &model)

@@ -19,9 +19,10 @@
 //! 5. **baselines**: a bisection over plain NMF's (or peers') ranks, each a
 //!    fit (`baseline.rs`);
 //! 6. the better of the tucker and the baseline file ([`search`], here);
-//! 7. **a correction layer** for an RMSE or PSNR target: the small model
+//! 7. **a correction layer**: for an RMSE or PSNR target, the small model
 //!    with a layer whose bound meets it (`corrected.rs`), where it makes a
-//!    smaller file or no other file meets the target.
+//!    smaller file or no other file meets the target; for a size, the layer
+//!    that fills it, where it is more accurate than the choice.
 //!
 //! Every file it returns keeps the quantization budget it was asked for,
 //! measured on the data (docs/guarantees.md).
@@ -45,7 +46,7 @@ use serde::Serialize;
 use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
-use crate::model::{AnyModel, Method, NmfModel};
+use crate::model::{AnyModel, Method, NmfModel, Representation};
 use crate::pipeline::nmf_fit::Baseline;
 use crate::progress::Progress;
 
@@ -73,7 +74,14 @@ fn with_layer(
         return chosen;
     }
     let start = std::time::Instant::now();
-    let layered = corrected::candidate(data, opts.target, &opts.compress, progress, journal)?;
+    // a size target: the layer must beat the choice's error
+    let size_target = matches!(opts.target, Target::MaxBytes(_));
+    let beat = match &chosen {
+        Ok((other, _)) if size_target => other.header().fit.rmse,
+        _ if size_target => return chosen,
+        _ => f64::INFINITY,
+    };
+    let layered = corrected::candidate(data, opts.target, beat, &opts.compress, progress, journal)?;
     stats.correction_seconds = start.elapsed().as_secs_f64();
     let Some((model, passes)) = layered else {
         return chosen;
@@ -89,10 +97,12 @@ fn with_layer(
         Ok((other, why)) => {
             let theirs = size_of(spill, &other)?;
             let ours = size_of(spill, &AnyModel::Tucker(model.clone()))?;
-            if ours < theirs {
+            // (a size target's layer is within the size and more accurate)
+            if size_target || ours < theirs {
                 let why = Why::Corrected {
                     max_abs_error: eps,
                     alone: false,
+                    size_target,
                 };
                 Ok((model.into(), why))
             } else {
@@ -104,6 +114,7 @@ fn with_layer(
             Why::Corrected {
                 max_abs_error: eps,
                 alone: true,
+                size_target,
             },
         )),
     }
@@ -126,8 +137,13 @@ pub enum Why {
     /// No tucker file met the target; the baseline's did.
     NoTucker { size_target: bool },
     /// A correction layer over a small model made a smaller file meeting
-    /// the target (or the only one: `alone`).
-    Corrected { max_abs_error: f64, alone: bool },
+    /// the target (or the only one: `alone`), or a more accurate one within
+    /// the size.
+    Corrected {
+        max_abs_error: f64,
+        alone: bool,
+        size_target: bool,
+    },
 }
 
 impl fmt::Display for Why {
@@ -158,14 +174,15 @@ impl fmt::Display for Why {
             Why::Corrected {
                 max_abs_error,
                 alone,
+                size_target,
             } => write!(
                 f,
                 "a correction layer (every value within {max_abs_error:.3e}) over a small model \
                  makes {}",
-                if alone {
-                    "the only file meeting the target"
-                } else {
-                    "a smaller file meeting the target"
+                match (alone, size_target) {
+                    (_, true) => "a more accurate file within the size",
+                    (true, false) => "the only file meeting the target",
+                    (false, false) => "a smaller file meeting the target",
                 }
             ),
         }
