@@ -470,10 +470,10 @@ pub(super) fn more_accurate(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result
         for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
             // where this base's last file and the fewest bytes an exit term
             // has added put this count over the size, it is not fitted
-            if let (Some((s, bytes)), Some(per)) = (last, per_term) {
-                if bytes as f64 + (terms - s) as f64 * per * PER_TERM_SLACK > max_bytes as f64 {
-                    break;
-                }
+            if let (Some((s, bytes)), Some(per)) = (last, per_term)
+                && bytes as f64 + (terms - s) as f64 * per * PER_TERM_SLACK > max_bytes as f64
+            {
+                break;
             }
             let (model, passes) = fitted(cx, index, terms, budget)?;
             best.measured += passes;
