@@ -287,7 +287,7 @@ pub fn correct_in_blocks(
             stats.empty_blocks += c.frame.is_empty() as usize;
             stats.predictors[c.predictor as usize] += 1;
             max_code = max_code.max(c.max_code);
-            frames.push(c.frame);
+            frames.push((c.frame, c.predictor));
             Ok(())
         },
     )?;

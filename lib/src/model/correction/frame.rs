@@ -99,18 +99,34 @@ pub fn decode_frame(
         .get(raw[1] as usize)
         .ok_or_else(|| format!("unknown predictor {}", raw[1]))?;
     let planes = &raw[2..];
-    let mut out = Vec::with_capacity(len);
-    for i in 0..len {
-        let mut z = 0u32;
-        for byte in 0..width {
-            z |= (planes[byte * len + i] as u32) << (8 * byte);
+    // one loop per width, each byte plane read in order (the compiler
+    // vectorizes them); only 4-byte codes can reach past MAX_CODE
+    let un = |z: u32| unzigzag(z as u64) as i32;
+    let out: Vec<i32> = match width {
+        1 => planes.iter().map(|&b| un(b as u32)).collect(),
+        2 => {
+            let (lo, hi) = planes.split_at(len);
+            lo.iter()
+                .zip(hi)
+                .map(|(&l, &h)| un(l as u32 | (h as u32) << 8))
+                .collect()
         }
-        let q = unzigzag(z as u64);
-        if q.abs() > MAX_CODE {
-            return Err(format!("code {q} at {i} is beyond ±2^30"));
+        _ => {
+            let (p0, rest) = planes.split_at(len);
+            let (p1, rest) = rest.split_at(len);
+            let (p2, p3) = rest.split_at(len);
+            let mut out = Vec::with_capacity(len);
+            for (i, (((&a, &b), &c), &d)) in p0.iter().zip(p1).zip(p2).zip(p3).enumerate() {
+                let z = u32::from_le_bytes([a, b, c, d]);
+                let q = unzigzag(z as u64);
+                if q.abs() > MAX_CODE {
+                    return Err(format!("code {q} at {i} is beyond ±2^30"));
+                }
+                out.push(q as i32);
+            }
+            out
         }
-        out.push(q as i32);
-    }
+    };
     Ok((pred, out))
 }
 

@@ -32,6 +32,10 @@ pub struct Correction {
     width: usize,
     /// Byte offset of each block's frame in `data`, and the end.
     starts: Vec<usize>,
+    /// Each block's predictor (known when the layer is built or checked):
+    /// a block predicted from its own rows needs no model row but those
+    /// without a neighbour in it.
+    predictors: Vec<Predictor>,
     data: Vec<u8>,
     /// Blocks [`Correction::value`] decoded, kept for the next query.
     cache: Vec<OnceLock<BlockValues>>,
@@ -57,6 +61,7 @@ impl Clone for Correction {
             recent: Mutex::new(Vec::new()),
             data: self.data.clone(),
             starts: self.starts.clone(),
+            predictors: self.predictors.clone(),
         }
     }
 }
@@ -67,17 +72,24 @@ impl Correction {
         rows.div_ceil(block_rows.max(1))
     }
 
-    /// A layer from its blocks' frames (in block order; empty for a block of
-    /// zeros), as the correction pass builds it.
-    pub fn from_frames(step: f64, block_rows: usize, shape: &Shape, frames: Vec<Vec<u8>>) -> Self {
+    /// A layer from its blocks' frames and their predictors (in block
+    /// order; an empty frame for a block of zeros), as the correction pass
+    /// builds it.
+    pub fn from_frames(
+        step: f64,
+        block_rows: usize,
+        shape: &Shape,
+        frames: Vec<(Vec<u8>, Predictor)>,
+    ) -> Self {
         let (rows, row_len, width) = (shape.rows(), shape.row_len(), shape.w as usize);
         debug_assert_eq!(frames.len(), Self::block_count(rows, block_rows));
         let mut starts = Vec::with_capacity(frames.len() + 1);
-        let mut data = Vec::with_capacity(frames.iter().map(Vec::len).sum());
-        for f in &frames {
+        let mut data = Vec::with_capacity(frames.iter().map(|f| f.0.len()).sum());
+        for (f, _) in &frames {
             starts.push(data.len());
             data.extend_from_slice(f);
         }
+        let predictors = frames.iter().map(|f| f.1).collect();
         starts.push(data.len());
         Correction {
             step,
@@ -89,6 +101,7 @@ impl Correction {
             recent: Mutex::new(Vec::new()),
             starts,
             data,
+            predictors,
         }
     }
 
@@ -138,7 +151,7 @@ impl Correction {
             )));
         }
         starts.push(at as usize);
-        let layer = Correction {
+        let mut layer = Correction {
             step: info.step,
             block_rows,
             rows,
@@ -148,13 +161,28 @@ impl Correction {
             recent: Mutex::new(Vec::new()),
             starts,
             data,
+            predictors: Vec::with_capacity(count),
         };
         for b in 0..count {
-            layer
+            let (pred, _) = layer
                 .decode_block(b)
                 .map_err(|e| bad(format!("section 'corr_data', block {b}: {e}")))?;
+            layer.predictors.push(pred);
         }
         Ok(layer)
+    }
+
+    /// Whether row `row`'s block predicts from its own decoded rows: the
+    /// layer then gives the row whole ([`Correction::add_to_rows`] writes
+    /// it over whatever `out` holds), and the model's value of it need not
+    /// be computed.
+    pub fn gives_whole(&self, row: usize) -> bool {
+        self.predictors[row / self.block_rows] != Predictor::Model
+    }
+
+    /// The first row after row `row`'s block.
+    pub fn block_end(&self, row: usize) -> usize {
+        ((row / self.block_rows + 1) * self.block_rows).min(self.rows)
     }
 
     /// Blocks in the layer.
