@@ -192,10 +192,8 @@ pub fn compress_resumable(
     let (model, correction) = match opts.max_abs_error {
         None => (model, None),
         Some(eps) => {
-            let stop = || ckpt.interrupted();
-            let (model, stats) =
-                super::correct::correct(model, source, eps, opts.mem_budget, progress, &stop)?;
-            smaller_base(model, stats, source, opts, progress, ckpt)?
+            let (model, stats) = layered(model, eps, source, opts, progress, ckpt)?;
+            (model, Some(stats))
         }
     };
     let corrected = correction
@@ -328,35 +326,52 @@ pub(crate) fn fit_from_factors(
     Ok((model, exit, stages))
 }
 
-/// A corrected model, or (where `shrink_model` asks) a layer over the small
-/// model [`super::options::SMALL_BASE`] without exit terms, whichever file
-/// is smaller: where the layer predicts most blocks from their own rows the
-/// model's bytes buy little (on chessboard8 at 1% of the peak the model
-/// predicted some blocks, yet the small model's file was half the size).
-/// The second compression takes no checkpoint (it is a few passes of a
-/// rank-2 model) but stops as the first does.
-fn smaller_base(
+/// How near two files' estimated bytes (a share of the smaller) are built
+/// both, the smaller kept, rather than trusting the estimate: on a 180 MB
+/// `generate` dataset at EPS 1e-4 the estimate from 16 of 64 blocks put
+/// the small model's file 1.5% under the default's, which was 1.5% the
+/// smaller.
+const ESTIMATE_CLOSE: f64 = 0.03;
+
+/// `model` with its correction layer for bound `eps`, or (where
+/// `shrink_model` asks) the small model [`super::options::SMALL_BASE`]
+/// without exit terms with its layer, whichever file is smaller: where the
+/// layer predicts most blocks from their own rows the model's bytes buy
+/// little (on chessboard8 at 1% of the peak the model predicted some
+/// blocks, yet the small model's file was half the size). A layer of up
+/// to 16 blocks is built over both models; a larger one's bytes are first
+/// estimated from a sample of its blocks over each
+/// ([`super::correct::estimate`], one block in eight), and only the
+/// chosen layer is built, unless the estimates are within
+/// [`ESTIMATE_CLOSE`] of each other. The second compression takes no checkpoint (it
+/// is a few passes of a rank-2 model) but stops as the first does.
+fn layered(
     model: Model,
-    stats: super::correct::CorrectStats,
+    eps: f64,
     source: &dyn RowSource,
     opts: &CompressOptions,
     progress: &dyn Progress,
     ckpt: &Checkpointer,
-) -> Result<(Model, Option<super::correct::CorrectStats>)> {
+) -> Result<(Model, CorrectStats)> {
+    use super::correct::{correct, estimate};
     use crate::model::Representation;
+    let stop = || ckpt.interrupted();
+    let layer = |m: Model| correct(m, source, eps, opts.mem_budget, progress, &stop);
     let (t, p) = super::options::SMALL_BASE;
     let small = CompressOptions {
         terms: t.min(opts.terms),
         degree: p.min(opts.degree),
         exit_terms: 0,
         shrink_model: false,
+        max_abs_error: None,
         ..opts.clone()
     };
     let already =
         (small.terms, small.degree, small.exit_terms) == (opts.terms, opts.degree, opts.exit_terms);
     if !opts.shrink_model || already {
-        return Ok((model, Some(stats)));
+        return layer(model);
     }
+    let start = Instant::now();
     progress.stage("correction: a smaller model beneath");
     let quiet = Checkpointer::disabled(ckpt.stop_flag());
     let (other, other_stats) = match compress_resumable(source, &small, progress, &quiet, None) {
@@ -366,29 +381,69 @@ fn smaller_base(
         }
         other => other?,
     };
-    let len = |m: &Model| m.encoded_len().unwrap_or(u64::MAX);
-    let second = other_stats.correction.expect("a corrected run");
-    // the passes, bytes and seconds of both, whichever is kept
-    let (passes, bytes_read, seconds, rebuilt_passes) = (
-        stats.passes + other_stats.passes,
-        stats.bytes_read + other_stats.bytes_read,
-        stats.seconds + other_stats.seconds,
-        other_stats.passes - second.passes,
+    let shape = source.shape();
+    let count = crate::model::correction::Correction::block_count(
+        shape.rows(),
+        super::correct::block_rows_for(&shape),
     );
-    let both = |kept: CorrectStats| CorrectStats {
-        passes,
-        bytes_read,
-        seconds,
-        rebuilt_passes,
-        ..kept
+    let len = |m: &Model| m.encoded_len().unwrap_or(u64::MAX);
+    // what the choice cost beside the kept layer's own pass
+    let mut spent = CorrectStats {
+        passes: other_stats.passes,
+        bytes_read: other_stats.bytes_read,
+        rebuilt_passes: other_stats.passes,
+        ..CorrectStats::default()
     };
-    if len(&other) < len(&model) {
-        let mut other = other;
-        other.header.passes += model.header.passes;
-        Ok((other, Some(both(second))))
-    } else {
-        Ok((model, Some(both(stats))))
-    }
+    // the two files' estimated bytes, where a sample of blocks decides
+    let estimated = match estimate::sampled(count).len() < count {
+        true => {
+            progress.stage("correction: each model's layer from a sample of blocks");
+            let file = |m: &Model| -> Result<(f64, estimate::Estimate)> {
+                let e = estimate::estimate(m, source, eps, opts.mem_budget, &stop)?;
+                Ok((len(m) as f64 + e.bytes, e))
+            };
+            let ((ours, sample), (theirs, _)) = (file(&model)?, file(&other)?);
+            spent.bytes_read += 2 * 4 * sample.values;
+            spent.estimated_blocks = sample.blocks;
+            Some((ours, theirs))
+        }
+        false => None,
+    };
+    let (kept, mut stats) = match estimated {
+        // far apart: only the smaller estimate's layer is built
+        Some((ours, theirs)) if (ours - theirs).abs() > ESTIMATE_CLOSE * ours.min(theirs) => {
+            match theirs < ours {
+                true => {
+                    let mut other = other;
+                    other.header.passes += model.header.passes;
+                    layer(other)?
+                }
+                false => layer(model)?,
+            }
+        }
+        // a few blocks, or estimates too close to tell: both layers
+        // built, the smaller file kept
+        _ => {
+            let (ours, s1) = layer(model)?;
+            let (mut theirs, s2) = layer(other)?;
+            if len(&theirs) < len(&ours) {
+                theirs.header.passes += ours.header.passes;
+                spent.passes += s1.passes;
+                spent.bytes_read += s1.bytes_read;
+                (theirs, s2)
+            } else {
+                spent.passes += s2.passes;
+                spent.bytes_read += s2.bytes_read;
+                (ours, s1)
+            }
+        }
+    };
+    stats.passes += spent.passes;
+    stats.bytes_read += spent.bytes_read;
+    stats.rebuilt_passes = spent.rebuilt_passes;
+    stats.estimated_blocks = spent.estimated_blocks;
+    stats.seconds = start.elapsed().as_secs_f64();
+    Ok((kept, stats))
 }
 
 /// What the first fitting pass of a compression quantizes to: the file's

@@ -513,8 +513,14 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     // farther than exit terms usually reach: the forecast of the most
     // accurate candidate with the most exit terms (one early basis, no
     // pass) says whether they may reach it here; if not, said at once
+    // (where it is within the fixed gain too: the bases as far as the
+    // forecast's exit terms reach are searched, not only those within 2×:
+    // on a path-traced chessboard the most accurate candidate was 1.92×
+    // a target of 3.65e-4 and the bases of P = 2 and 4, 2.2–2.8×, were left
+    // out, where T = 20, P = 2, S = 6 makes 40 KB against 130 KB)
     let mut gain = EXIT_GAIN_AT_MOST;
-    if !reachable(cx, most, gain) {
+    let near_enough = reachable(cx, most, gain);
+    {
         // (a budget too small for the forecast's sample leaves the refusal
         // as it was)
         let forecast = match Forecast::new(cx, budget).filter(|_| !cx.judge.renders()) {
@@ -536,6 +542,8 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
             // rounded)
             let most_rmse = sw.fit(most).rmse;
             gain = (most_rmse / x).max(most_rmse / r).max(EXIT_GAIN_AT_MOST) * (1.0 + 1e-9);
+        } else if near_enough {
+            // the fixed gain's bases
         } else if let (Some((b, _)), Error::Option { option, reason }) = (&forecast, &unreachable) {
             let most_terms = TARGET_EXIT_TERMS[TARGET_EXIT_TERMS.len() - 1];
             return Err(Error::Option {

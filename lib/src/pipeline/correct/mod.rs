@@ -25,6 +25,8 @@ use crate::model::{CorrectionInfo, Model};
 use crate::progress::Progress;
 use crate::stream::{BlockPlan, run_pass};
 
+pub mod estimate;
+
 /// What the correction pass did.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct CorrectStats {
@@ -47,6 +49,9 @@ pub struct CorrectStats {
     /// Passes of the small model also built beneath a layer
     /// (`shrink_model`), its correction pass aside.
     pub rebuilt_passes: usize,
+    /// Blocks coded for each model's estimate where the run chose the
+    /// model beneath the layer (`shrink_model`; [`estimate`]).
+    pub estimated_blocks: usize,
 }
 
 /// The least share of 2ε the step gives up to rounding.
@@ -219,64 +224,19 @@ pub fn correct_in_blocks(
         &plan,
         progress,
         |chunk| {
-            let mut recon = vec![0.0f32; chunk.data.len()];
-            model.reconstruct_rows(chunk.first_row, &mut model.scratch(), &mut recon);
-            let mut out = Block {
-                frame: Vec::new(),
-                predictor: Predictor::Model,
-                model: ErrorSums::default(),
-                corrected: ErrorSums::default(),
-                nonzero: 0,
-                nudged: 0,
-                max_code: 0,
-            };
-            for (x, r) in chunk
-                .data
-                .chunks_exact(row_len)
-                .zip(recon.chunks_exact(row_len))
-            {
-                out.model.add_row(x, r);
-            }
-            let coder = BlockCoder {
-                data: chunk.data,
-                model: &recon,
-                first: chunk.first_row,
+            let coding = Coding {
                 row_len,
                 width,
                 step,
                 eps,
             };
-            // each predictor's codes, compared by their frame at zstd's
-            // fastest level (docs/benchmarks.md: sampled trials were 2x
-            // faster and up to 16% larger)
-            let (mut best, mut other) = (Coded::default(), Coded::default());
-            let mut best_len = usize::MAX;
-            for &pred in blocks.predictors {
-                coder.code(pred, &mut other)?;
-                let len = correction::trial_len(pred, &other.codes);
-                if len < best_len {
-                    best_len = len;
-                    std::mem::swap(&mut best, &mut other);
-                }
-            }
-            for (x, r) in chunk
-                .data
-                .chunks_exact(row_len)
-                .zip(best.decoded.chunks_exact(row_len))
-            {
-                out.corrected.add_row(x, r);
-            }
-            out.nonzero = best.codes.iter().filter(|&&q| q != 0).count() as u64;
-            out.max_code = best
-                .codes
-                .iter()
-                .map(|q| q.unsigned_abs() as u64)
-                .max()
-                .unwrap_or(0);
-            out.nudged = best.nudged;
-            out.predictor = best.predictor;
-            out.frame = correction::encode_frame(best.predictor, &best.codes);
-            Ok(out)
+            code_block(
+                &model,
+                chunk.data,
+                chunk.first_row,
+                blocks.predictors,
+                coding,
+            )
         },
         |c| {
             stop()?;
@@ -322,6 +282,80 @@ pub fn correct_in_blocks(
     model.header.fit = after.stats(entries, zero_rows);
     model.header.passes += 1;
     Ok((model, stats))
+}
+
+/// What coding any block needs: its rows' length, the light grid's width,
+/// the step and the bound.
+#[derive(Clone, Copy)]
+struct Coding {
+    row_len: usize,
+    width: usize,
+    step: f64,
+    eps: f64,
+}
+
+/// Block `data` (rows `first..`) coded with each of `predictors`: the
+/// model's values reconstructed, every predictor's codes compared by
+/// their frame at zstd's fastest level (docs/benchmarks.md: sampled trials
+/// were 2x faster and up to 16% larger), the best one's frame.
+fn code_block(
+    model: &Model,
+    data: &[f32],
+    first: usize,
+    predictors: &[Predictor],
+    c: Coding,
+) -> Result<Block> {
+    let row_len = c.row_len;
+    let mut recon = vec![0.0f32; data.len()];
+    model.reconstruct_rows(first, &mut model.scratch(), &mut recon);
+    let mut out = Block {
+        frame: Vec::new(),
+        predictor: Predictor::Model,
+        model: ErrorSums::default(),
+        corrected: ErrorSums::default(),
+        nonzero: 0,
+        nudged: 0,
+        max_code: 0,
+    };
+    for (x, r) in data.chunks_exact(row_len).zip(recon.chunks_exact(row_len)) {
+        out.model.add_row(x, r);
+    }
+    let coder = BlockCoder {
+        data,
+        model: &recon,
+        first,
+        row_len,
+        width: c.width,
+        step: c.step,
+        eps: c.eps,
+    };
+    let (mut best, mut other) = (Coded::default(), Coded::default());
+    let mut best_len = usize::MAX;
+    for &pred in predictors {
+        coder.code(pred, &mut other)?;
+        let len = correction::trial_len(pred, &other.codes);
+        if len < best_len {
+            best_len = len;
+            std::mem::swap(&mut best, &mut other);
+        }
+    }
+    for (x, r) in data
+        .chunks_exact(row_len)
+        .zip(best.decoded.chunks_exact(row_len))
+    {
+        out.corrected.add_row(x, r);
+    }
+    out.nonzero = best.codes.iter().filter(|&&q| q != 0).count() as u64;
+    out.max_code = best
+        .codes
+        .iter()
+        .map(|q| q.unsigned_abs() as u64)
+        .max()
+        .unwrap_or(0);
+    out.nudged = best.nudged;
+    out.predictor = best.predictor;
+    out.frame = correction::encode_frame(best.predictor, &best.codes);
+    Ok(out)
 }
 
 /// A block's data and model values, and what coding them needs.

@@ -1,0 +1,109 @@
+//! A layer's bytes from a sample of its blocks: blocks are coded apart
+//! (each its own predictor and frame, predicted from its own rows or the
+//! model), so the frames of a few blocks, coded exactly as the pass codes
+//! them, estimate the whole layer's without a pass. `compress
+//! --max-abs-error` chooses the model beneath the layer by it, then builds
+//! the chosen layer alone.
+
+use super::{Coding, block_rows_for, code_block, peak_of, plan, step_for};
+use crate::dataset::RowSource;
+use crate::error::Result;
+use crate::model::Model;
+use crate::model::correction::{Correction, Predictor};
+use rayon::prelude::*;
+
+/// Layers of at most this many blocks are coded whole (the estimate is
+/// then their size).
+pub const WHOLE_UP_TO: usize = 16;
+
+/// Of a larger layer, one block in this many (evenly spread, at least
+/// [`WHOLE_UP_TO`]).
+pub const ONE_IN: usize = 8;
+
+/// The blocks an estimate codes, of `count`: every one up to
+/// [`WHOLE_UP_TO`], else about one in [`ONE_IN`], spread evenly.
+pub fn sampled(count: usize) -> Vec<usize> {
+    if count <= WHOLE_UP_TO {
+        return (0..count).collect();
+    }
+    let m = (count / ONE_IN).max(WHOLE_UP_TO);
+    (0..m).map(|i| i * count / m).collect()
+}
+
+/// A layer's estimated frame bytes: what the sampled blocks' frames take,
+/// scaled by values to the whole layer; and the blocks coded, and the
+/// values read.
+#[derive(Clone, Copy, Debug)]
+pub struct Estimate {
+    pub bytes: f64,
+    pub blocks: usize,
+    pub values: u64,
+}
+
+/// [`Estimate`] of the layer [`super::correct`] would build for bound
+/// `eps` over `model` on `source`, within `mem_budget` (as many blocks at
+/// once as the pass would hold). Deterministic: the same blocks and codes
+/// for any threads and budget.
+pub fn estimate(
+    model: &Model,
+    source: &dyn RowSource,
+    eps: f64,
+    mem_budget: u64,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<Estimate> {
+    let shape = source.shape();
+    let rows = shape.rows();
+    let row_len = shape.row_len();
+    let block_rows = block_rows_for(&shape).clamp(1, rows);
+    let step = step_for(eps, peak_of(model))?;
+    let at_once = plan(&shape, block_rows, mem_budget, model.resident_bytes())?;
+    let at_once = (at_once.block_rows / block_rows).max(1);
+    let coding = Coding {
+        row_len,
+        width: shape.w as usize,
+        step,
+        eps,
+    };
+    let blocks = sampled(Correction::block_count(rows, block_rows));
+    let (mut bytes, mut values) = (0u64, 0u64);
+    for group in blocks.chunks(at_once) {
+        stop()?;
+        let sizes: Vec<Result<(u64, u64)>> = group
+            .par_iter()
+            .map(|&b| {
+                let first = b * block_rows;
+                let n = block_rows.min(rows - first);
+                let mut data = vec![0.0f32; n * row_len];
+                source.read_rows(first, &mut data)?;
+                let coded = code_block(model, &data, first, &Predictor::ALL, coding)?;
+                Ok((coded.frame.len() as u64, data.len() as u64))
+            })
+            .collect();
+        for s in sizes {
+            let (b, v) = s?;
+            bytes += b;
+            values += v;
+        }
+    }
+    let total = (rows * row_len) as f64;
+    Ok(Estimate {
+        bytes: bytes as f64 * total / values.max(1) as f64,
+        blocks: blocks.len(),
+        values,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_spread_over_the_layer() {
+        assert_eq!(sampled(5), vec![0, 1, 2, 3, 4]);
+        let s = sampled(343);
+        assert_eq!(s.len(), 42);
+        assert_eq!(s[0], 0);
+        assert!(s.windows(2).all(|w| w[1] > w[0]) && *s.last().unwrap() < 343);
+        assert!(*s.last().unwrap() >= 343 - 343 / 42);
+    }
+}
