@@ -366,3 +366,33 @@ fn blocks_that_do_not_start_a_light_grid_row_decode_alike() {
         }
     }
 }
+
+#[test]
+fn a_layer_estimated_from_every_block_is_the_layer_s_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("c.npy"));
+    // three blocks of 16 light-grid rows
+    common::cli::simulate("chessboard8", &data, 48, 15);
+    let source = NpyDataset::open(Path::new(&data)).unwrap();
+    let opts = CompressOptions {
+        terms: 2,
+        degree: 1,
+        ..Default::default()
+    };
+    let (model, _) = pipeline::compress(&source, &opts, &hidden()).unwrap();
+    let never = || Ok(());
+    use pipeline::correct::{correct, estimate};
+    for eps in [1e-3, 1e-5] {
+        let e = estimate::estimate(&model, &source, eps, 1 << 30, &never).unwrap();
+        let (m, stats) = correct(model.clone(), &source, eps, 1 << 30, &hidden(), &never).unwrap();
+        assert_eq!(e.blocks, stats.blocks);
+        assert_eq!(e.values as usize, read_all(&source).len());
+        // the estimate codes each block as the pass does: its bytes are
+        // the layer's frames
+        let frames = m.header.correction.as_ref().unwrap().data_bytes;
+        assert_eq!(e.bytes, frames as f64, "at {eps:e}");
+        // and within any budget the pass accepts, the same
+        let small = estimate::estimate(&model, &source, eps, 96 << 20, &never).unwrap();
+        assert_eq!(small.bytes, e.bytes);
+    }
+}
