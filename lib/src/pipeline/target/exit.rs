@@ -13,19 +13,7 @@ use crate::model::Model;
 
 /// The most an exit-term search asks exit terms to lower a candidate's
 /// RMSE by (measured on the presets: 16 exit terms lower it 1.3–1.8×).
-const EXIT_GAIN_AT_MOST: f64 = 2.0;
-
-/// How far a size target's search trusts exit terms to lower a base's
-/// RMSE: a base whose own RMSE (the sweep's) is this many times the best
-/// file's is not fitted (measured on the presets: 16 exit terms lower it
-/// 1.3–1.8×, 64 at most 3.1×).
-const SIZE_GAIN_AT_MOST: f64 = 4.0;
-
-/// How much of the fewest bytes an exit term has added a size target's
-/// search counts on when it skips a count its bytes would put over the
-/// size (measured on veined-marble 64²: 2.7–3.4 KB a term, not monotone
-/// in S).
-const PER_TERM_SLACK: f64 = 0.8;
+pub(super) const EXIT_GAIN_AT_MOST: f64 = 2.0;
 
 /// The most an exit-term search asks exit terms to raise a candidate's
 /// render PSNR by, in dB (measured: 7–16 dB under the spot scene on
@@ -49,14 +37,15 @@ fn reachable(cx: &Ctx<'_>, i: usize, gain: f64) -> bool {
 }
 
 /// The sweep's candidates an exit-term search starts from, near a choice
-/// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = min(p0, 2) (exit terms
-/// take over what more colour coefficients would add), every candidate
+/// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = min(p0, 2), and
+/// for a size target also at P = min(p0, 1) (exit terms take over what
+/// more colour coefficients would add), every candidate
 /// with t0/4 (for a render target, 1) to t0 terms, most terms first (for
 /// a render target, fewest first; an RMSE or PSNR target's search orders
 /// them itself, [`forecast_smallest`]); for an error target only
 /// those whose own RMSE is within `gain` of it (no more is asked of exit
 /// terms).
-fn bases(cx: &Ctx<'_>, t0: usize, p0: usize, gain: f64) -> Vec<usize> {
+pub(super) fn bases(cx: &Ctx<'_>, t0: usize, p0: usize, gain: f64) -> Vec<usize> {
     let sw = cx.sweep;
     let reachable = |i: usize| reachable(cx, i, gain);
     // a render gains more from exit terms than from Tucker terms (16 exit
@@ -107,7 +96,12 @@ struct Found {
 
 /// Candidate `index` with `terms` exit terms: the file `compress -T T
 /// -P P --exit-terms S` writes (from the sweep's terms), and its passes.
-fn fitted(cx: &Ctx<'_>, index: usize, terms: usize, budget: f64) -> Result<(Model, usize)> {
+pub(super) fn fitted(
+    cx: &Ctx<'_>,
+    index: usize,
+    terms: usize,
+    budget: f64,
+) -> Result<(Model, usize)> {
     let (t, p) = cx.sweep.params(index);
     cx.progress
         .stage(&format!("T = {t}, P = {p}, S = {terms} exit terms"));
@@ -127,10 +121,10 @@ fn fitted(cx: &Ctx<'_>, index: usize, terms: usize, budget: f64) -> Result<(Mode
 /// Per P, where in [`TARGET_EXIT_TERMS`] the next base of fewer terms
 /// starts (see [`smallest`]).
 #[derive(Default)]
-struct Stairs(Vec<(usize, usize)>);
+pub(super) struct Stairs(Vec<(usize, usize)>);
 
 impl Stairs {
-    fn at(&mut self, p: usize) -> &mut usize {
+    pub(super) fn at(&mut self, p: usize) -> &mut usize {
         let at = match self.0.iter().position(|s| s.0 == p) {
             Some(at) => at,
             None => {
@@ -412,93 +406,6 @@ pub(super) fn smaller(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chose
     Ok(best)
 }
 
-/// The paper's choice for a size target, or a more accurate file within
-/// the same bytes with exit terms: the candidates near the choice, each
-/// with the most exit terms of [`TARGET_EXIT_TERMS`] that keep the file
-/// within the bytes (a compression's fit each). Exit terms lower the
-/// error, so of one base's files within the size the one with the most is
-/// the most accurate; a base of fewer Tucker terms leaves room for at
-/// least as many as one of more, so each base starts where the one before
-/// it (of the same P) last fitted.
-pub(super) fn more_accurate(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chosen> {
-    let Target::MaxBytes(max_bytes) = cx.goal else {
-        unreachable!("a size target")
-    };
-    let (t0, p0) = (chosen.model.header.terms, chosen.model.header.degree);
-    let sw = cx.sweep;
-    // at a P below the choice's, more Tucker terms than its fit the size:
-    // those whose file is estimated within it (the sweep's f32 size over
-    // the choice's f32-to-quantized ratio)
-    let mut near = bases(cx, t0, p0, EXIT_GAIN_AT_MOST);
-    let at = (0..sw.len()).find(|&i| sw.params(i) == (t0, p0));
-    if let Some(at) = at {
-        let ratio = sw.bytes(at)? as f64 / cx.size(&chosen.model)?.max(1) as f64;
-        let degrees: Vec<usize> = near.iter().map(|&j| sw.params(j).1).collect();
-        for i in 0..sw.len() {
-            let (t, p) = sw.params(i);
-            let more = p < p0 && t > t0 && degrees.contains(&p);
-            if more && sw.bytes(i)? as f64 / ratio <= max_bytes as f64 {
-                near.push(i);
-            }
-        }
-    }
-    // per P in the order the bases came, most terms first (the stairs)
-    let order: Vec<usize> = near.iter().fold(Vec::new(), |mut o, &i| {
-        let p = sw.params(i).1;
-        if !o.contains(&p) {
-            o.push(p);
-        }
-        o
-    });
-    near.sort_by_key(|&i| {
-        let (t, p) = sw.params(i);
-        (order.iter().position(|&q| q == p), std::cmp::Reverse(t))
-    });
-    let mut best = chosen;
-    let mut stairs = Stairs::default();
-    // the fewest bytes one more exit term has added to a file so far
-    let mut per_term: Option<f64> = None;
-    for index in near {
-        let p = cx.sweep.params(index).1;
-        // a base whose own error exit terms would have to lower more than
-        // [`SIZE_GAIN_AT_MOST`] times to beat the best file is not fitted
-        if cx.sweep.fit(index).rmse >= SIZE_GAIN_AT_MOST * best.model.header.fit.rmse {
-            continue;
-        }
-        let from = *stairs.at(p);
-        let mut last: Option<(usize, u64)> = None;
-        for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
-            // where this base's last file and the fewest bytes an exit term
-            // has added put this count over the size, it is not fitted
-            if let (Some((s, bytes)), Some(per)) = (last, per_term)
-                && bytes as f64 + (terms - s) as f64 * per * PER_TERM_SLACK > max_bytes as f64
-            {
-                break;
-            }
-            let (model, passes) = fitted(cx, index, terms, budget)?;
-            best.measured += passes;
-            best.exit_fits += 1;
-            let bytes = cx.size(&model)?;
-            if let Some((s, before)) = last {
-                let per = bytes.saturating_sub(before) as f64 / (terms - s) as f64;
-                per_term = Some(per_term.map_or(per, |q: f64| q.min(per)));
-            }
-            if bytes > max_bytes {
-                break;
-            }
-            last = Some((terms, bytes));
-            *stairs.at(p) = k;
-            if model.header.exit_terms > 0
-                && within(budget, &model)
-                && model.header.fit.rmse < best.model.header.fit.rmse
-            {
-                best.model = model;
-            }
-        }
-    }
-    Ok(best)
-}
-
 /// An error target no candidate of the paper's model meets: the smallest
 /// file with exit terms that does, from the candidates near the most
 /// accurate one (for a render target, the best render); `unreachable`
@@ -510,14 +417,13 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
         None => (0..sw.len()).min_by(|&i, &j| sw.fit(i).rmse.total_cmp(&sw.fit(j).rmse)),
     }
     .expect("a sweep has candidates");
-    // farther than exit terms usually reach: the forecast of the most
-    // accurate candidate with the most exit terms (one early basis, no
-    // pass) says whether they may reach it here; if not, said at once
-    // (where it is within the fixed gain too: the bases as far as the
-    // forecast's exit terms reach are searched, not only those within 2×:
-    // on a path-traced chessboard the most accurate candidate was 1.92×
-    // a target of 3.65e-4 and the bases of P = 2 and 4, 2.2–2.8×, were left
-    // out, where T = 20, P = 2, S = 6 makes 40 KB against 130 KB)
+    // the forecast of the most accurate candidate with the most exit terms
+    // (one early basis, no pass) says how far they may reach: the bases as
+    // far from the target as that are searched, also where the most
+    // accurate one is within the fixed 2× (on a path-traced chessboard it
+    // was 1.92× a target of 3.65e-4, the bases of P = 2 and 4 2.2–2.8×, and
+    // T = 20, P = 2, S = 6 makes 40 KB where the 2× alone found 130 KB);
+    // past 2×, a forecast that does not reach the target refuses it at once
     let mut gain = EXIT_GAIN_AT_MOST;
     let near_enough = reachable(cx, most, gain);
     {
@@ -612,7 +518,7 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
 /// Whether a candidate with exit terms keeps the quantization budget as
 /// a whole (its Tucker terms were quantized to the budget alone: a file is
 /// never written over its budget, so one that is not is not chosen).
-fn within(budget: f64, model: &Model) -> bool {
+pub(super) fn within(budget: f64, model: &Model) -> bool {
     model
         .header
         .quantization

@@ -15,7 +15,7 @@
 //!    (`tucker.rs`);
 //! 4. **exit terms**: near the choice, fewer Tucker terms with exit terms,
 //!    where they make a smaller file meeting the target or a more accurate
-//!    one within the size (`exit.rs`);
+//!    one within the size (`exit.rs`, `exit_size.rs`);
 //! 5. **baselines**: a bisection over plain NMF's (or peers') ranks, each a
 //!    fit (`baseline.rs`);
 //! 6. the better of the tucker and the baseline file ([`search`], here);
@@ -31,6 +31,7 @@ mod baseline;
 mod choose;
 mod corrected;
 mod exit;
+mod exit_size;
 mod floors;
 mod forecast;
 mod judge;

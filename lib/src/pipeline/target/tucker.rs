@@ -5,10 +5,10 @@
 use std::path::Path;
 
 use super::choose::choose;
-use super::exit;
 use super::judge::Judge;
 use super::options::{SearchStats, Target, TargetOptions};
 use super::stage::{Chosen, Ctx};
+use super::{exit, exit_size};
 use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
@@ -96,7 +96,7 @@ pub(super) fn choice(
         // a size target: the paper's choice, or a more accurate file of
         // fewer terms and exit terms within the same bytes
         (Some(budget), Ok(chosen)) if exit_terms && !goal.is_error() => {
-            exit::more_accurate(&cx, budget, chosen)?
+            exit_size::more_accurate(&cx, budget, chosen)?
         }
         // an error target: a smaller file with exit terms
         (Some(budget), Ok(chosen)) if exit_terms => exit::smaller(&cx, budget, chosen)?,
