@@ -31,7 +31,8 @@ impl Model {
 
     /// Reconstructs consecutive rows `first..` into `out`, one row after
     /// another: the bits of [`Model::reconstruct_row`] on each, with the
-    /// exit terms added to several rows at once ([`ExitTerms::add_to_rows`]).
+    /// exit terms added to several rows at once
+    /// ([`ExitTerms::add_to_rows`](super::ExitTerms::add_to_rows)).
     ///
     /// Under a correction layer, the rows of a block that the layer gives
     /// whole (predicted from the block's own rows) skip the model: the
