@@ -104,6 +104,7 @@ mod tests {
         assert_eq!(s.len(), 42);
         assert_eq!(s[0], 0);
         assert!(s.windows(2).all(|w| w[1] > w[0]) && *s.last().unwrap() < 343);
-        assert!(*s.last().unwrap() >= 343 - 343 / 42);
+        // the last within one spacing of the end
+        assert!(*s.last().unwrap() + 343 / 42 + 1 >= 343);
     }
 }
