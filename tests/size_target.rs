@@ -128,3 +128,27 @@ fn a_size_target_fills_its_bytes_with_a_correction_layer_where_that_is_more_accu
     let why = layered.json["why_method"].as_str().unwrap();
     assert!(why.contains("within the size"), "{why}");
 }
+
+#[test]
+fn a_budget_too_small_for_a_layer_keeps_the_model_search_s_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("c.npy"));
+    // blocks of 768 rows of 675 values: the layer's pass needs about 34 MB
+    common::cli::simulate("chessboard8", &data, 48, 15);
+    let x = npy(Path::new(&data));
+    for target in [["--max-bytes", "60000"], ["--target-rmse", "2e-4"]] {
+        let mut args = vec!["--mem-budget", "24M"];
+        args.extend_from_slice(&target);
+        let got = measured(tmp.path(), &data, &x, "b", &args);
+        assert!(got.json["correction"].is_null(), "{}", got.json);
+        let mut plain = args.clone();
+        plain.push("--no-correction");
+        let model = measured(tmp.path(), &data, &x, "m", &plain);
+        // the file the search makes without a layer, bit for bit the same
+        assert_eq!(
+            (got.bytes, got.rmse),
+            (model.bytes, model.rmse),
+            "{target:?}"
+        );
+    }
+}
