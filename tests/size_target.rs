@@ -1,6 +1,7 @@
 //! `compress --max-bytes B` (docs/guarantees.md, "The target modes"): the
 //! most accurate file within B, judged here on the decoded arrays. Its
-//! search reaches files of fewer colour coefficients with exit terms, and
+//! search (and an error target's) reaches files of fewer colour
+//! coefficients with exit terms, and
 //! a correction layer where that is more accurate than every model file;
 //! the layer's bound holds on every decoded value.
 
@@ -95,6 +96,34 @@ fn a_size_target_is_as_accurate_as_fewer_colour_coefficients_with_exit_terms() {
     }
     // the class of file the search once missed is among its choices
     assert!(lower_p >= 1, "no size target chose P = 1");
+    // an error target searches the same lower P (before: 40 464 bytes of
+    // T = 2, P = 2, S = 4 where T = 3, P = 1, S = 6 meets 6.5e-4 in 35 919)
+    let goal = grid.iter().find(|g| g.0 == ("3", "1", "6")).unwrap().2 * 1.001;
+    let smallest = grid
+        .iter()
+        .filter(|g| g.2 <= goal)
+        .map(|g| g.1)
+        .min()
+        .unwrap();
+    let rmse = format!("{goal:e}");
+    let args = [
+        "--target-rmse",
+        &rmse,
+        "--method",
+        "tucker",
+        "--no-correction",
+    ];
+    let got = measured(tmp.path(), &data, &x, "r", &args);
+    assert!(
+        got.rmse <= goal,
+        "--target-rmse {rmse}: RMSE {:e} measured",
+        got.rmse
+    );
+    assert!(
+        got.bytes as f64 <= 1.02 * smallest as f64,
+        "--target-rmse {rmse}: {} bytes, the grid meets it in {smallest}",
+        got.bytes
+    );
 }
 
 #[test]

@@ -101,14 +101,10 @@ fn build(
     let stop = || journal.stop_requested();
     let mut best: Option<(Model, u64)> = None;
     for _ in 0..TRIES {
-        let built = correct::correct(model.clone(), data, eps, base.mem_budget, progress, &stop);
-        let (layered, s) = match built {
-            Ok(done) => done,
-            // a bound float32 cannot keep: no layer meets the target
-            Err(crate::Error::Option { .. }) => break,
-            Err(e) => return Err(e),
+        let Some((layered, layer_passes)) = layer(&model, data, eps, base, progress, &stop)? else {
+            break;
         };
-        passes += s.passes;
+        passes += layer_passes;
         let rmse = layered.header.fit.rmse;
         if meets(&layered) {
             let bytes = layered.encoded_len().unwrap_or(u64::MAX);
@@ -126,6 +122,24 @@ fn build(
         eps *= 0.99 * goal / rmse;
     }
     Ok((best.map_or(model, |(m, _)| m), passes))
+}
+
+/// `model` with its layer for bound `eps`, and the layer's passes; None
+/// for a bound float32 cannot keep near the data's peak (no finer layer
+/// exists, so a search ends there).
+fn layer(
+    model: &Model,
+    data: &dyn RowSource,
+    eps: f64,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<Option<(Model, usize)>> {
+    match correct::correct(model.clone(), data, eps, base.mem_budget, progress, stop) {
+        Ok((layered, s)) => Ok(Some((layered, s.passes))),
+        Err(crate::Error::Option { .. }) => Ok(None),
+        Err(e) => Err(e),
+    }
 }
 
 /// The small model a layer goes over, and its passes.
@@ -163,10 +177,10 @@ fn within_size(
 ) -> Result<(Model, usize)> {
     let (model, mut passes) = small_model(data, base, progress, journal)?;
     let own = model.encoded_len().unwrap_or(u64::MAX);
-    let rmse = model.header.fit.rmse;
+    let own_rmse = model.header.fit.rmse;
     // a layer worth its bytes needs room beside the model, and an error
     // to beat that the model alone leaves
-    if own.saturating_mul(2) > max_bytes || !(beat.is_finite() && beat > 0.0 && rmse > 0.0) {
+    if own.saturating_mul(2) > max_bytes || !(beat.is_finite() && beat > 0.0 && own_rmse > 0.0) {
         return Ok((model, passes));
     }
     let stop = || journal.stop_requested();
@@ -178,13 +192,10 @@ fn within_size(
     let mut last: Option<(f64, f64)> = None;
     let mut best: Option<Model> = None;
     for _ in 0..SIZE_TRIES {
-        let built = correct::correct(model.clone(), data, eps, base.mem_budget, progress, &stop);
-        let (layered, s) = match built {
-            Ok(done) => done,
-            Err(crate::Error::Option { .. }) => break,
-            Err(e) => return Err(e),
+        let Some((layered, layer_passes)) = layer(&model, data, eps, base, progress, &stop)? else {
+            break;
         };
-        passes += s.passes;
+        passes += layer_passes;
         let bytes = layered.encoded_len().unwrap_or(u64::MAX);
         let fits = bytes <= max_bytes;
         // the bound whose layer would just reach the error to beat (its RMSE

@@ -38,7 +38,7 @@ fn reachable(cx: &Ctx<'_>, i: usize, gain: f64) -> bool {
 
 /// The sweep's candidates an exit-term search starts from, near a choice
 /// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = min(p0, 2), and
-/// for a size target also at P = min(p0, 1) (exit terms take over what
+/// but for a render target also at P = min(p0, 1) (exit terms take over what
 /// more colour coefficients would add), every candidate
 /// with t0/4 (for a render target, 1) to t0 terms, most terms first (for
 /// a render target, fewest first; an RMSE or PSNR target's search orders
@@ -57,14 +57,14 @@ pub(super) fn bases(cx: &Ctx<'_>, t0: usize, p0: usize, gain: f64) -> Vec<usize>
     };
     let mut bases = Vec::new();
     // a render target: P = 2 first, whose smaller files bound the others';
-    // a size target also at P = 1, whose colour coefficients leave the
-    // bytes of more exit terms (on veined-marble 64² within 40 000 bytes,
+    // the others also at P = 1, whose colour coefficients leave the bytes
+    // of more exit terms (on veined-marble 64² within 40 000 bytes,
     // T = 2, P = 1, S = 8 makes RMSE 6.13e-4 where P = 2 fits no exit
-    // term beside T = 2: 8.97e-4)
+    // term beside T = 2: 8.97e-4; at RMSE 6.5e-4, T = 3, P = 1, S = 6
+    // meets it in 35 919 bytes, T = 2, P = 2, S = 4 in 40 464)
     let degrees = match cx.goal {
         Target::RenderPsnr(_) => vec![p0.min(2), p0.min(4)],
-        Target::MaxBytes(_) => vec![p0.min(4), p0.min(2), p0.min(1)],
-        _ => vec![p0.min(4), p0.min(2)],
+        _ => vec![p0.min(4), p0.min(2), p0.min(1)],
     };
     for p in degrees {
         let mut at_p: Vec<usize> = (0..sw.len())
