@@ -29,6 +29,8 @@
 //! one, and its resume starts the factorization again (its checkpoint says
 //! so) and reaches the same bits.
 
+use std::sync::Mutex;
+
 use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
 use serde_json::json;
@@ -232,24 +234,40 @@ pub fn solve(
         needed: cache_bytes(n, k),
         what: "the aligned means of the krylov solver (could not allocate them)".into(),
     })?;
+    // touched first by every thread at once, not by the fold's copy: on a
+    // virtual machine that hands free memory back to its host, the first
+    // touch of a page is the costly part of this copy (252 MB: 0.6-0.8 s
+    // on one thread, 0.3 s on two; 0.02 s for memory touched before:
+    // docs/benchmarks.md, "Fresh memory")
+    cache.par_extend(rayon::iter::repeat_n(0.0f32, n * k));
     let mut frob2 = 0.0f64;
     op.progress().stage("krylov: aligning rows into memory");
+    let chunk_rows = op.chunk_rows();
+    // each chunk's rows of the copy, behind an uncontended lock (a pass
+    // maps every chunk once), so the maps write them in parallel
+    let slots: Vec<Mutex<&mut [f32]>> = cache.chunks_mut(chunk_rows * k).map(Mutex::new).collect();
     op.pass_from(
         0,
         |chunk| {
-            let kept: Vec<f32> = chunk.aligned.iter().map(|&x| x as f32).collect();
-            let f2: f64 = kept.iter().map(|&x| (x as f64) * (x as f64)).sum();
-            Ok((kept, f2))
+            let mut slot = slots[chunk.first_row / chunk_rows]
+                .lock()
+                .expect("a chunk's rows are written by its map alone");
+            let mut f2 = 0.0f64;
+            for (d, &x) in slot.iter_mut().zip(&chunk.aligned) {
+                *d = x as f32;
+                f2 += (*d as f64) * (*d as f64);
+            }
+            Ok(f2)
         },
         |step| match step {
-            Step::Chunk((kept, f2)) => {
-                cache.extend_from_slice(&kept);
+            Step::Chunk(f2) => {
                 frob2 += f2;
                 Ok(())
             }
             Step::BlockEnd { .. } => ckpt.unit(start_counts, record),
         },
     )?;
+    drop(slots);
 
     let l = block(k, terms, opts);
     let mut basis = start_block(&cache, k, l, opts.seed)?;
