@@ -151,6 +151,8 @@ impl RowSource for MemoryDataset {
 pub struct NpyDataset {
     path: PathBuf,
     map: mapped::MappedFile,
+    /// The same file, for reads of whole blocks (`read_rows`).
+    file: std::fs::File,
     header: npy::NpyHeader,
     /// What has been read in order ([`RowSource::read_digest`]).
     digest: std::sync::Arc<ReadDigest>,
@@ -188,6 +190,7 @@ impl NpyDataset {
         Ok(NpyDataset {
             path: path.into(),
             map,
+            file,
             header,
             digest: Default::default(),
         })
@@ -214,16 +217,7 @@ impl NpyDataset {
                 for (o, b) in out.iter_mut().zip(bytes.chunks_exact(4)) {
                     *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
                 }
-                // one vectorized sweep (NaN is ignored by max), the search
-                // only when it found something
-                let largest = out.iter().fold(0f32, |m, v| m.max(v.abs()));
-                if largest > MAX_VALUE
-                    && let Some(i) = out
-                        .iter()
-                        .position(|v| v.is_finite() && v.abs() > MAX_VALUE)
-                {
-                    return Err((i, out[i] as f64));
-                }
+                in_range(out)?;
             }
             DType::F16 => {
                 for (o, b) in out.iter_mut().zip(bytes.chunks_exact(2)) {
@@ -287,6 +281,21 @@ impl NpyDataset {
     }
 }
 
+/// The index and value of the first finite value of `out` beyond
+/// ±[`MAX_VALUE`], if any: one vectorized sweep (NaN is ignored by max),
+/// the search only when it found something.
+fn in_range(out: &[f32]) -> std::result::Result<(), (usize, f64)> {
+    let largest = out.iter().fold(0f32, |m, v| m.max(v.abs()));
+    if largest > MAX_VALUE
+        && let Some(i) = out
+            .iter()
+            .position(|v| v.is_finite() && v.abs() > MAX_VALUE)
+    {
+        return Err((i, out[i] as f64));
+    }
+    Ok(())
+}
+
 impl RowSource for NpyDataset {
     fn shape(&self) -> Shape {
         self.header.shape
@@ -298,12 +307,27 @@ impl RowSource for NpyDataset {
         let shape = self.header.shape;
         let row_len = shape.row_len();
         let (start, len) = self.row_range(first, out.len() / row_len);
-        self.digest.read(
-            first,
-            out.len() / row_len,
-            &self.map.bytes()[start..start + len],
-        );
-        self.convert(start, out).map_err(|(i, v)| {
+        if self.header.dtype == DType::F32 && cfg!(target_endian = "little") {
+            use std::os::unix::fs::FileExt;
+            let bytes: &mut [u8] = bytemuck::cast_slice_mut(out);
+            self.file
+                .read_exact_at(bytes, start as u64)
+                .map_err(|e| Error::io(&self.path, e))?;
+            self.digest
+                .read(first, out.len() / row_len, bytemuck::cast_slice(out));
+        } else {
+            self.digest.read(
+                first,
+                out.len() / row_len,
+                &self.map.bytes()[start..start + len],
+            );
+        }
+        let converted = if self.header.dtype == DType::F32 && cfg!(target_endian = "little") {
+            in_range(out)
+        } else {
+            self.convert(start, out)
+        };
+        converted.map_err(|(i, v)| {
             let (iy, ix) = shape.row_coords(first + i / row_len);
             let d = (i % row_len) / shape.channels();
             self.out_of_range(
