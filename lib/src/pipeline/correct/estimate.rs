@@ -31,13 +31,21 @@ pub fn sampled(count: usize) -> Vec<usize> {
 }
 
 /// A layer's estimated frame bytes: what the sampled blocks' frames take,
-/// scaled by values to the whole layer; and the blocks coded, and the
-/// values read.
+/// scaled by values to the whole layer; the blocks coded, the values read,
+/// and the squared error of those values as the layer decodes them.
 #[derive(Clone, Copy, Debug)]
 pub struct Estimate {
     pub bytes: f64,
     pub blocks: usize,
     pub values: u64,
+    pub sse: f64,
+}
+
+impl Estimate {
+    /// The sampled values' RMSE: the layer's, estimated.
+    pub fn rmse(&self) -> f64 {
+        (self.sse / self.values.max(1) as f64).sqrt()
+    }
 }
 
 /// [`Estimate`] of the layer [`super::correct`] would build for bound
@@ -65,10 +73,10 @@ pub fn estimate(
         eps,
     };
     let blocks = sampled(Correction::block_count(rows, block_rows));
-    let (mut bytes, mut values) = (0u64, 0u64);
+    let (mut bytes, mut values, mut sse) = (0u64, 0u64, 0.0f64);
     for group in blocks.chunks(at_once) {
         stop()?;
-        let sizes: Vec<Result<(u64, u64)>> = group
+        let sizes: Vec<Result<(u64, u64, f64)>> = group
             .par_iter()
             .map(|&b| {
                 let first = b * block_rows;
@@ -76,13 +84,18 @@ pub fn estimate(
                 let mut data = vec![0.0f32; n * row_len];
                 source.read_rows(first, &mut data)?;
                 let coded = code_block(model, &data, first, &Predictor::ALL, coding)?;
-                Ok((coded.frame.len() as u64, data.len() as u64))
+                Ok((
+                    coded.frame.len() as u64,
+                    data.len() as u64,
+                    coded.corrected.sse,
+                ))
             })
             .collect();
         for s in sizes {
-            let (b, v) = s?;
+            let (b, v, e) = s?;
             bytes += b;
             values += v;
+            sse += e;
         }
     }
     let total = (rows * row_len) as f64;
@@ -90,6 +103,7 @@ pub fn estimate(
         bytes: bytes as f64 * total / values.max(1) as f64,
         blocks: blocks.len(),
         values,
+        sse,
     })
 }
 

@@ -49,6 +49,7 @@ pub(super) fn candidate(
     data: &dyn RowSource,
     target: Target,
     beat: f64,
+    to_beat: Option<u64>,
     base: &CompressOptions,
     progress: &dyn Progress,
     journal: &Journal,
@@ -63,7 +64,7 @@ pub(super) fn candidate(
     };
     let found = crate::pipeline::replay::tucker(journal, &key, data_bytes, || match target {
         Target::MaxBytes(b) => within_size(data, b, beat, base, progress, journal),
-        _ => build(data, target, base, progress, journal),
+        _ => build(data, target, to_beat, base, progress, journal),
     });
     match found {
         Ok((model, passes)) if model.header.correction.is_some() => Ok(Some((model, passes))),
@@ -74,10 +75,13 @@ pub(super) fn candidate(
 
 /// The fit behind [`candidate`]: the small model, then its layers. A
 /// model without a layer says no layer met the target (a step must
-/// return a file).
+/// return a file). Where another file meets the target in `to_beat` bytes,
+/// no layer is built that the small model's bytes or a sample of the
+/// layer's blocks ([`hopeless`]) already put over them.
 fn build(
     data: &dyn RowSource,
     target: Target,
+    to_beat: Option<u64>,
     base: &CompressOptions,
     progress: &dyn Progress,
     journal: &Journal,
@@ -99,6 +103,12 @@ fn build(
     }
     let mut eps = goal * 3f64.sqrt();
     let stop = || journal.stop_requested();
+    if let Some(theirs) = to_beat {
+        let own = model.encoded_len().unwrap_or(u64::MAX);
+        if own >= theirs || hopeless(&model, data, goal, eps, theirs - own, base, &stop)? {
+            return Ok((model, passes));
+        }
+    }
     let mut best: Option<(Model, u64)> = None;
     for _ in 0..TRIES {
         let Some((layered, layer_passes)) = layer(&model, data, eps, base, progress, &stop)? else {
@@ -140,6 +150,61 @@ fn layer(
         Err(crate::Error::Option { .. }) => Ok(None),
         Err(e) => Err(e),
     }
+}
+
+/// A sampled layer's bytes may be this much over the whole layer's (the
+/// sample's blocks are a spread eighth of them; on the presets and the
+/// benchmark the estimates were within 3%).
+const ESTIMATE_SLACK: f64 = 0.8;
+
+/// Whether no layer over `model` can meet `goal` (an RMSE) in `room` bytes,
+/// judged from a sample of its blocks ([`correct::estimate`]): the layer at
+/// the first bound `eps`, and where its sample's RMSE is under the goal,
+/// at the looser bound the search would take next (`eps` scaled by the
+/// goal over that RMSE, as [`build`] scales it). A layer of a few blocks
+/// is built rather than estimated (its estimate would code every block).
+/// One eighth of a pass per estimate, where the layers cost up to
+/// [`TRIES`] passes: on the 720 MB benchmark, 13 s of a 21-31 s target
+/// run whose file was 5-45 KB.
+fn hopeless(
+    model: &Model,
+    data: &dyn RowSource,
+    goal: f64,
+    eps: f64,
+    room: u64,
+    base: &CompressOptions,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<bool> {
+    let shape = data.shape();
+    let blocks = crate::model::correction::Correction::block_count(
+        shape.rows(),
+        correct::block_rows_for(&shape).clamp(1, shape.rows().max(1)),
+    );
+    if correct::estimate::sampled(blocks).len() >= blocks {
+        return Ok(false);
+    }
+    let at = |eps: f64| match correct::estimate::estimate(model, data, eps, base.mem_budget, stop) {
+        Ok(e) => Ok(Some(e)),
+        // a bound float32 cannot hold: the search finds out itself
+        Err(crate::Error::Option { .. }) => Ok(None),
+        Err(e) => Err(e),
+    };
+    let Some(first) = at(eps)? else {
+        return Ok(false);
+    };
+    let over = |bytes: f64| ESTIMATE_SLACK * bytes >= room as f64;
+    if !over(first.bytes) {
+        return Ok(false);
+    }
+    let rmse = first.rmse();
+    if rmse > 0.0 && rmse < goal {
+        let looser = eps * 0.99 * goal / rmse;
+        return Ok(match at(looser)? {
+            Some(e) => over(e.bytes),
+            None => false,
+        });
+    }
+    Ok(true)
 }
 
 /// The small model a layer goes over, and its passes.

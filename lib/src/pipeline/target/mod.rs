@@ -82,15 +82,27 @@ fn with_layer(
         _ if size_target => return chosen,
         _ => f64::INFINITY,
     };
-    let layered =
-        match corrected::candidate(data, opts.target, beat, &opts.compress, progress, journal) {
-            // a budget too small for the layer's blocks (about 2^19 values per
-            // worker, whatever the budget: they are the file's) leaves the
-            // model search's file; where there is none, the budget is what to
-            // change
-            Err(Error::Budget { .. }) if chosen.is_ok() => None,
-            other => other?,
-        };
+    // an error target's layer must be smaller than the choice
+    let to_beat = match &chosen {
+        Ok((other, _)) if !size_target => Some(size_of(spill, other)?),
+        _ => None,
+    };
+    let layered = match corrected::candidate(
+        data,
+        opts.target,
+        beat,
+        to_beat,
+        &opts.compress,
+        progress,
+        journal,
+    ) {
+        // a budget too small for the layer's blocks (about 2^19 values per
+        // worker, whatever the budget: they are the file's) leaves the
+        // model search's file; where there is none, the budget is what to
+        // change
+        Err(Error::Budget { .. }) if chosen.is_ok() => None,
+        other => other?,
+    };
     stats.correction_seconds = start.elapsed().as_secs_f64();
     let Some((model, passes)) = layered else {
         return chosen;
