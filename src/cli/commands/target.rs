@@ -161,6 +161,7 @@ fn target_run(
         exit_seconds: stats.exit_seconds,
         baseline_seconds: stats.baseline_seconds,
         correction_seconds: stats.correction_seconds,
+        correction_passes: stats.correction_passes,
         correction: h.correction.as_ref(),
         spot_psnr,
         render,
@@ -224,8 +225,11 @@ struct TargetSummary<'a> {
     exit_seconds: f64,
     baseline_seconds: f64,
     /// Seconds of the correction layer's candidate (an RMSE or PSNR
-    /// target): its small model and layers.
+    /// target): its small model and layers; and its passes (the small
+    /// model's and one per layer built: a layer that a sample of its
+    /// blocks shows larger than the search's file is not built).
     correction_seconds: f64,
+    correction_passes: usize,
     /// The chosen file's correction layer (the header's object), or null.
     correction: Option<&'a sssfactor::model::CorrectionInfo>,
     throughput_gb_s: f64,

@@ -41,8 +41,8 @@ const TRIES: usize = 4;
 const SIZE_TRIES: usize = 5;
 
 /// The smallest-bound layer's file meeting `target` (an RMSE or PSNR),
-/// with the passes it made, or None where no layer of [`TRIES`] met it or
-/// the target is not one a layer answers; for a size target, the most
+/// or None where no layer of [`TRIES`] met it or the target is not one a
+/// layer answers, with the passes made either way; for a size target, the most
 /// accurate layer's file within it whose RMSE is below `beat`; a step of
 /// `journal` (the file's bytes kept for a resumed run).
 pub(super) fn candidate(
@@ -53,9 +53,9 @@ pub(super) fn candidate(
     base: &CompressOptions,
     progress: &dyn Progress,
     journal: &Journal,
-) -> Result<Option<(Model, usize)>> {
+) -> Result<(Option<Model>, usize)> {
     if matches!(target, Target::RenderPsnr(_)) {
-        return Ok(None);
+        return Ok((None, 0));
     }
     let data_bytes = data.shape().f32_bytes();
     let key = match target {
@@ -66,11 +66,8 @@ pub(super) fn candidate(
         Target::MaxBytes(b) => within_size(data, b, beat, base, progress, journal),
         _ => build(data, target, to_beat, base, progress, journal),
     });
-    match found {
-        Ok((model, passes)) if model.header.correction.is_some() => Ok(Some((model, passes))),
-        Ok(_) => Ok(None),
-        Err(e) => Err(e),
-    }
+    let (model, passes) = found?;
+    Ok((model.header.correction.is_some().then_some(model), passes))
 }
 
 /// The fit behind [`candidate`]: the small model, then its layers. A

@@ -100,15 +100,17 @@ fn with_layer(
         // worker, whatever the budget: they are the file's) leaves the
         // model search's file; where there is none, the budget is what to
         // change
-        Err(Error::Budget { .. }) if chosen.is_ok() => None,
+        Err(Error::Budget { .. }) if chosen.is_ok() => (None, 0),
         other => other?,
     };
     stats.correction_seconds = start.elapsed().as_secs_f64();
-    let Some((model, passes)) = layered else {
-        return chosen;
-    };
+    let (layered, passes) = layered;
+    stats.correction_passes = passes;
     stats.passes += passes;
     stats.bytes_read += passes as u64 * data.shape().f32_bytes();
+    let Some(model) = layered else {
+        return chosen;
+    };
     let eps = model
         .header
         .correction

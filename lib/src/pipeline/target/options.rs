@@ -226,8 +226,10 @@ pub struct SearchStats {
     pub exit_seconds: f64,
     pub baseline_seconds: f64,
     /// Seconds of the correction layer's candidate (its small model and
-    /// layers).
+    /// layers), and its passes (the small model's, and one per layer
+    /// built), whether or not its file was chosen.
     pub correction_seconds: f64,
+    pub correction_passes: usize,
     /// Tucker candidates swept, encoded for their size, measured exactly.
     pub candidates: usize,
     pub encoded: usize,

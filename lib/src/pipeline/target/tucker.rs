@@ -121,6 +121,7 @@ pub(super) fn choice(
             exit_seconds,
             baseline_seconds: 0.0,
             correction_seconds: 0.0,
+            correction_passes: 0,
             candidates: sw.len(),
             encoded: chosen.encoded,
             measured: chosen.measured,
