@@ -3,7 +3,9 @@
 //! blocks shows larger than the model search's file costs the small model
 //! and the sample, not up to four passes of layers; the file is the one the
 //! search without layers chooses, and a layer built here at the bound the
-//! search would start from is indeed larger.
+//! search would start from is indeed larger. Where the search's own file
+//! is no larger than the layer's small model could be, not even that model
+//! is built.
 
 mod common;
 
@@ -124,4 +126,49 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
         let rmse = layer["rmse"].as_f64().unwrap();
         eps = first * 0.99 * target / rmse;
     }
+}
+
+#[test]
+fn no_small_model_is_built_where_the_search_s_file_is_as_small() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = s(&tmp.path().join("g.npy"));
+    generate(Path::new(&data), "64", "31");
+    // a loose target: tucker's file has no more terms and colour
+    // coefficients than the layer's small model (T 2, P 1) and no exit
+    // terms, so no layer over that model can be smaller
+    let json = ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&tmp.path().join("t.sssf")),
+        "-q",
+        "--json",
+        "--method",
+        "tucker",
+        "--target-rmse",
+        "1e-3",
+    ]));
+    let (t, p, e) = (
+        json["T"].as_u64().unwrap(),
+        json["P"].as_u64().unwrap(),
+        json["exit_terms"].as_u64().unwrap(),
+    );
+    assert!(t <= 2 && p <= 1 && e == 0, "not a small file: {json}");
+    assert_eq!(json["correction_passes"], 0, "{json}");
+    // and the small model's file is indeed at least as large
+    let small = ok(&run(&[
+        "compress",
+        &data,
+        "-o",
+        &s(&tmp.path().join("small.sssf")),
+        "-q",
+        "--json",
+        "-T",
+        "2",
+        "-P",
+        "1",
+        "--exit-terms",
+        "0",
+    ]));
+    assert!(small["factored_bytes"].as_u64() >= json["factored_bytes"].as_u64());
 }

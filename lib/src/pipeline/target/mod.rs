@@ -60,9 +60,11 @@ pub use options::{
 pub use stage::TARGET_EXIT_TERMS;
 
 /// The search's choice, or a correction layer's file where that is smaller
-/// or the only one meeting an RMSE or PSNR target (`opts.correction`).
+/// or the only one meeting an RMSE or PSNR target (`opts.correction`);
+/// `small_floor`, bytes no layer's file is under where the search knows
+/// them (its tucker file, as small as the layer's model).
 fn with_layer(
-    chosen: Result<(AnyModel, Why)>,
+    (chosen, small_floor): (Result<(AnyModel, Why)>, Option<u64>),
     data: &dyn RowSource,
     opts: &TargetOptions,
     spill: &Path,
@@ -87,6 +89,11 @@ fn with_layer(
         Ok((other, _)) if !size_target => Some(size_of(spill, other)?),
         _ => None,
     };
+    if let (Some(floor), Some(theirs)) = (small_floor, to_beat)
+        && floor >= theirs
+    {
+        return chosen;
+    }
     let layered = match corrected::candidate(
         data,
         opts.target,
@@ -275,6 +282,19 @@ fn search_steps(
         Some(Ok(run)) => Some(size_of(spill, &run.model)?),
         _ => None,
     };
+    // a tucker file of no more terms and colour coefficients than the
+    // correction layer's small model, without exit terms: no layer's file
+    // (that model and more) is smaller
+    let small_floor = match &tucker {
+        Some(Ok(run)) => {
+            let h = &run.model.header;
+            let (t, p) = crate::pipeline::SMALL_BASE;
+            (h.terms <= t && h.degree <= p && h.exit_terms == 0)
+                .then_some(tucker_bytes)
+                .flatten()
+        }
+        _ => None,
+    };
     let baseline = match opts.methods.baseline {
         Some((method, most)) => {
             let ranks: Vec<usize> = BASELINE_RANKS
@@ -362,7 +382,15 @@ fn search_steps(
         (Some(Err(e)), None) => Err(e),
         (None, None) => unreachable!("a target search chooses among some method"),
     };
-    let (mut model, why) = with_layer(chosen, data, opts, spill, progress, journal, &mut stats)?;
+    let (mut model, why) = with_layer(
+        (chosen, small_floor),
+        data,
+        opts,
+        spill,
+        progress,
+        journal,
+        &mut stats,
+    )?;
     model.header_mut().passes = stats.passes;
     let render = judge.error(&model)?;
     Ok(Found {
