@@ -9,8 +9,9 @@
 //! f32(model value + code · step), the sum in f64, so a code of 0 leaves
 //! the model's bits.
 
+use std::collections::VecDeque;
 use std::path::Path;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex, RwLock};
 
 use super::Header;
 use super::header::CorrectionInfo;
@@ -37,8 +38,10 @@ pub struct Correction {
     /// without a neighbour in it.
     predictors: Vec<Predictor>,
     data: Vec<u8>,
-    /// Blocks [`Correction::value`] decoded, kept for the next query.
-    cache: Vec<OnceLock<BlockValues>>,
+    /// Blocks [`Correction::value`] decoded, kept for the next queries: at
+    /// most [`RANDOM`] at once (`kept`, oldest first, says which).
+    cache: Vec<RwLock<Option<Arc<BlockValues>>>>,
+    kept: Mutex<VecDeque<usize>>,
     /// The blocks the streaming readers (decode, albedo, eval) decoded
     /// last, shared by their threads (each thread's scratch holds one
     /// for its next call): at most [`RECENT`].
@@ -49,6 +52,17 @@ pub struct Correction {
 /// and the next (decode's threads work on neighbouring rows).
 const RECENT: usize = 8;
 
+/// Blocks random access keeps decoded at most (about 2^19 values each: 64
+/// MiB of 4-byte values); the first decoded is the first dropped. Before,
+/// every block queried stayed, so queries all over a large file held its
+/// whole layer decoded, four bytes a value.
+pub const RANDOM: usize = 32;
+
+/// Room for every block's kept values, none held.
+fn empty_cache(blocks: usize) -> Vec<RwLock<Option<Arc<BlockValues>>>> {
+    (0..blocks).map(|_| RwLock::new(None)).collect()
+}
+
 impl Clone for Correction {
     fn clone(&self) -> Self {
         Correction {
@@ -57,7 +71,8 @@ impl Clone for Correction {
             rows: self.rows,
             row_len: self.row_len,
             width: self.width,
-            cache: (0..self.blocks()).map(|_| OnceLock::new()).collect(),
+            cache: empty_cache(self.blocks()),
+            kept: Mutex::new(VecDeque::new()),
             recent: Mutex::new(Vec::new()),
             data: self.data.clone(),
             starts: self.starts.clone(),
@@ -97,7 +112,8 @@ impl Correction {
             rows,
             row_len,
             width,
-            cache: frames.iter().map(|_| OnceLock::new()).collect(),
+            cache: empty_cache(frames.len()),
+            kept: Mutex::new(VecDeque::new()),
             recent: Mutex::new(Vec::new()),
             starts,
             data,
@@ -157,7 +173,8 @@ impl Correction {
             rows,
             row_len,
             width,
-            cache: (0..count).map(|_| OnceLock::new()).collect(),
+            cache: empty_cache(count),
+            kept: Mutex::new(VecDeque::new()),
             recent: Mutex::new(Vec::new()),
             starts,
             data,
@@ -206,13 +223,20 @@ impl Correction {
     /// Bytes the layer holds in memory.
     ///
     /// The streaming readers' shared blocks are counted at their most
-    /// (the eight blocks they share, of 4-byte values, and one more being decoded per
-    /// thread); blocks random access keeps ([`Correction::value`]) are not.
+    /// (the eight blocks they share, of 4-byte values, and one more being
+    /// decoded per thread); the blocks random access keeps
+    /// ([`Correction::value`], at most [`RANDOM`]) are not: a stream does
+    /// not query values one by one.
     pub fn resident_bytes(&self) -> u64 {
         let block = (self.block_rows.min(self.rows) * self.row_len * 4) as u64;
         let threads = rayon::current_num_threads() as u64;
-        (self.data.len() + self.starts.len() * 8 + self.cache.len() * 16) as u64
+        (self.data.len() + self.starts.len() * 8 + self.cache.len() * 24) as u64
             + block * (RECENT as u64 + 2 * threads)
+    }
+
+    /// Blocks random access holds decoded now (at most [`RANDOM`]).
+    pub fn kept_blocks(&self) -> usize {
+        self.kept.lock().unwrap_or_else(|e| e.into_inner()).len()
     }
 
     /// Values in block `b`: `rows_in_block x row_len`.
@@ -298,8 +322,10 @@ impl Correction {
     }
 
     /// The corrected value of element `at` (offset · C + channel) of row
-    /// `row`, whose model value is `base`; the block is decoded once and
-    /// kept (random access: a renderer's queries).
+    /// `row`, whose model value is `base` (random access: a renderer's
+    /// queries). The block is decoded once and kept for the next queries,
+    /// at most [`RANDOM`] blocks at once, the first decoded dropped first;
+    /// two threads may decode the same block at once (the same values).
     pub fn value(
         &self,
         row: usize,
@@ -308,12 +334,30 @@ impl Correction {
         model: &dyn Fn(usize, &mut [f32]),
     ) -> f32 {
         let b = row / self.block_rows;
-        let values = self.cache[b].get_or_init(|| self.block_values(b, model));
         let i = (row - b * self.block_rows) * self.row_len + at;
-        match values {
+        let of = |values: &BlockValues| match values {
             BlockValues::Codes(codes) => corrected(base, codes[i], self.step),
             BlockValues::Values(v) => v[i],
+        };
+        let read = |b: usize| self.cache[b].read().unwrap_or_else(|e| e.into_inner());
+        let write = |b: usize| self.cache[b].write().unwrap_or_else(|e| e.into_inner());
+        if let Some(values) = read(b).as_ref() {
+            return of(values);
         }
+        let values = Arc::new(self.block_values(b, model));
+        let value = of(&values);
+        let mut kept = self.kept.lock().unwrap_or_else(|e| e.into_inner());
+        let mut slot = write(b);
+        if slot.is_none() {
+            *slot = Some(values);
+            kept.push_back(b);
+        }
+        drop(slot);
+        while kept.len() > RANDOM {
+            let oldest = kept.pop_front().expect("more than RANDOM");
+            *write(oldest) = None;
+        }
+        value
     }
 }
 
@@ -487,6 +531,29 @@ pub(crate) fn correction_of(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn random_access_keeps_a_bounded_number_of_blocks() {
+        // 80 blocks of two one-value rows, each row's code its row index
+        let shape = Shape::new(40, 4, 1, 1, 1);
+        let frames: Vec<(Vec<u8>, Predictor)> = (0..80)
+            .map(|b| {
+                let codes = [2 * b as i32, 2 * b as i32 + 1];
+                (encode_frame(Predictor::Model, &codes), Predictor::Model)
+            })
+            .collect();
+        let layer = Correction::from_frames(0.5, 2, &shape, frames);
+        let model = |_: usize, out: &mut [f32]| out.fill(0.0);
+        let mut most = 0;
+        // every row forwards, then backwards (blocks dropped are decoded
+        // again), each value the model's (1.0) plus its code times the step
+        for row in (0..160).chain((0..160).rev()) {
+            let v = layer.value(row, 0, 1.0, &model);
+            assert_eq!(v, 1.0 + 0.5 * row as f32, "row {row}");
+            most = most.max(layer.kept_blocks());
+        }
+        assert_eq!(most, RANDOM);
+    }
 
     #[test]
     fn a_code_of_zero_keeps_the_model_bits() {
