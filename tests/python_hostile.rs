@@ -182,11 +182,11 @@ fn the_package_refuses_exactly_what_the_command_line_refuses() {
         "read by both: {opened:?}\nrefused by both: {} files",
         refused.len()
     );
-    // every forged correction layer is refused by both, the legal one read
+    // every forged correction layer is refused by both, the legal ones read
     for (name, _) in &files {
         if name.starts_with("corr-") {
             let read = opened.contains(&name.as_str());
-            assert_eq!(read, name == "corr-valid-left", "{name}: read {read}");
+            assert_eq!(read, name.starts_with("corr-valid-"), "{name}: read {read}");
         }
     }
     // the suite reaches both outcomes, and most files are refused

@@ -11,6 +11,8 @@ from .errors import FormatError
 
 CODE_LIMIT = 1 << 30
 MODEL, LEFT, LORENZO, AVERAGE = 0, 1, 2, 3
+# how a frame orders its codes (the width byte's high nibble)
+ROWS, OFFSETS, SPARSE = 0, 1, 2
 
 
 class Correction:
@@ -47,23 +49,48 @@ class Correction:
         where = f"section 'corr_data', block {b}"
         if not frame:
             return MODEL, np.zeros((rows, self.row_len), np.int64)
+        most = 2 + 4 * n + (n + 7) // 8
         try:
-            raw = zstandard.ZstdDecompressor().decompress(frame, max_output_size=2 + 4 * n)
+            raw = zstandard.ZstdDecompressor().decompress(frame, max_output_size=most)
         except zstandard.ZstdError as e:
-            raise FormatError(self.path, f"{where}: not a zstd frame of at most {2 + 4 * n} bytes ({e})") from None
-        width = raw[0] if raw else 0
-        if width not in (1, 2, 4) or len(raw) != 2 + n * width:
-            raise FormatError(self.path, f"{where}: {len(raw)} bytes of width {width}, not 2 + {n} codes")
+            raise FormatError(self.path, f"{where}: not a zstd frame of at most {most} bytes ({e})") from None
+        head = raw[0] if raw else 0
+        width, layout = head & 0x0F, head >> 4
+        if layout not in (ROWS, OFFSETS, SPARSE):
+            raise FormatError(self.path, f"{where}: unknown layout {layout}")
+        if width not in (1, 2, 4) or len(raw) < 2:
+            raise FormatError(self.path, f"{where}: {len(raw)} bytes of width {width}, not 1, 2 or 4")
         pred = raw[1]
         if pred > AVERAGE:
             raise FormatError(self.path, f"{where}: unknown predictor {pred}")
-        planes = np.frombuffer(raw, np.uint8, offset=2).reshape(width, n).astype(np.uint32)
-        z = np.zeros(n, np.uint32)
+        body = np.frombuffer(raw, np.uint8, offset=2)
+        count, mask = n, None
+        if layout == SPARSE:
+            nbits = (n + 7) // 8
+            if len(body) < nbits:
+                raise FormatError(self.path, f"{where}: {len(raw)} bytes, fewer than a bitmap of {n} codes")
+            bits = np.unpackbits(body[:nbits], bitorder="little")
+            if bits[n:].any():
+                raise FormatError(self.path, f"{where}: the bitmap marks codes past the block's {n}")
+            mask = bits[:n].astype(bool)
+            count, body = int(mask.sum()), body[nbits:]
+        if len(body) != count * width:
+            raise FormatError(self.path, f"{where}: {len(raw)} bytes of width {width}, not {count} codes after the header")
+        planes = body.reshape(width, count).astype(np.uint32)
+        z = np.zeros(count, np.uint32)
         for byte in range(width):
             z |= planes[byte] << np.uint32(8 * byte)
-        q = (z >> 1).astype(np.int64) ^ -(z & 1).astype(np.int64)
-        if np.abs(q).max(initial=0) > CODE_LIMIT:
+        values = (z >> 1).astype(np.int64) ^ -(z & 1).astype(np.int64)
+        if np.abs(values).max(initial=0) > CODE_LIMIT:
             raise FormatError(self.path, f"{where}: a code beyond ±2^30")
+        if mask is not None:
+            q = np.zeros(n, np.int64)
+            q[mask] = values
+        else:
+            q = values
+        if layout != ROWS:
+            # offset-major: value k of every row, rows in order
+            q = q.reshape(self.row_len, rows).T
         return pred, q.reshape(rows, self.row_len)
 
     def _block(self, b, model_row):

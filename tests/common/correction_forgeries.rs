@@ -103,6 +103,36 @@ pub fn all(bases: &HashMap<&str, Container>) -> Vec<(String, Vec<u8>)> {
         raw[2 + values / 2] = 3;
         with_frames(c, &[frame(&raw)])
     });
+    // the layouts (the width byte's high nibble): an unknown one, a sparse
+    // frame with a code fewer than its bitmap marks, and legal frames of
+    // both offset-major layouts, read the same by both
+    forge("corr-layout-3", &|c| {
+        with_frames(c, &[frame(&planes(0x31, 0, values))])
+    });
+    let bitmap = |marked: &[usize]| {
+        let mut bits = vec![0u8; values.div_ceil(8)];
+        for &j in marked {
+            bits[j / 8] |= 1 << (j % 8);
+        }
+        bits
+    };
+    forge("corr-sparse-short", &|c| {
+        let mut raw = vec![0x21, 0];
+        raw.extend(bitmap(&[1, 5, values - 1]));
+        raw.extend([4, 6]);
+        with_frames(c, &[frame(&raw)])
+    });
+    forge("corr-valid-sparse", &|c| {
+        let mut raw = vec![0x21, 1];
+        raw.extend(bitmap(&[0, 7, values / 2, values - 1]));
+        raw.extend([3, 4, 5, 6]);
+        with_frames(c, &[frame(&raw)])
+    });
+    forge("corr-valid-offsets", &|c| {
+        let mut raw = planes(0x11, 2, values);
+        raw[2 + values / 3] = 5;
+        with_frames(c, &[frame(&raw)])
+    });
     // a layer on the nmf method (which has none)
     let mut c = bases["v2n"].clone();
     c.header["correction"] = base.header["correction"].clone();

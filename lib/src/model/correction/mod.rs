@@ -20,7 +20,7 @@ use crate::dataset::Shape;
 use crate::error::{Error, Result};
 
 mod frame;
-pub use frame::{MAX_CODE, Predictor, decode_frame, encode_frame, trial_len};
+pub use frame::{Layout, MAX_CODE, Predictor, decode_frame, encode_frame, trial_len};
 
 /// A file's correction layer: the blocks' frames, decoded on demand.
 #[derive(Debug)]
@@ -255,6 +255,7 @@ impl Correction {
         decode_frame(
             &self.data[self.starts[b]..self.starts[b + 1]],
             self.block_len(b),
+            self.row_len,
         )
     }
 
@@ -539,7 +540,7 @@ mod tests {
         let frames: Vec<(Vec<u8>, Predictor)> = (0..80)
             .map(|b| {
                 let codes = [2 * b as i32, 2 * b as i32 + 1];
-                (encode_frame(Predictor::Model, &codes), Predictor::Model)
+                (encode_frame(Predictor::Model, &codes, 1), Predictor::Model)
             })
             .collect();
         let layer = Correction::from_frames(0.5, 2, &shape, frames);

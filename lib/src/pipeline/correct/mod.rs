@@ -354,7 +354,7 @@ fn code_block(
         .unwrap_or(0);
     out.nudged = best.nudged;
     out.predictor = best.predictor;
-    out.frame = correction::encode_frame(best.predictor, &best.codes);
+    out.frame = correction::encode_frame(best.predictor, &best.codes, row_len);
     Ok(out)
 }
 
