@@ -67,62 +67,124 @@ impl Layout {
 /// One block's frame: nothing for a block of zeros predicted by the model;
 /// else a zstd frame of a width byte (w = 1, 2 or 4, the narrowest that
 /// holds every zigzagged code, plus 16 × the layout), the predictor's byte,
-/// and the codes in the layout (rows of `row_len` values) the smallest at a
-/// zstd level-1 trial: zigzagged, as w-byte little-endian integers,
-/// byte-shuffled (all first bytes, then all second bytes, ...), the sparse
-/// layout's after its bitmap.
+/// and the codes (rows of `row_len` values) zigzagged, as w-byte
+/// little-endian integers, byte-shuffled (all first bytes, then all second
+/// bytes, ...), the sparse layout's after its bitmap. The layout is the one
+/// whose frame is smallest at a zstd level-1 trial; where that is not row
+/// after row, the row-after-row frame is kept if it is no larger at the
+/// final level (so no block is larger than before the layouts).
 pub fn encode_frame(pred: Predictor, codes: &[i32], row_len: usize) -> Vec<u8> {
-    let layout = Layout::ALL
-        .into_iter()
-        .min_by_key(|&l| encode_at(pred, codes, row_len, l, 1).len())
+    let by_rows: Vec<u32> = codes.iter().map(|&q| zigzag(q as i64) as u32).collect();
+    let top = by_rows.iter().copied().max().unwrap_or(0);
+    if top == 0 && pred == Predictor::Model {
+        return Vec::new();
+    }
+    let by_offsets = transposed(&by_rows, row_len);
+    let raws = [
+        content(pred, top, &by_rows, Layout::Rows),
+        content(pred, top, &by_offsets, Layout::Offsets),
+        content(pred, top, &by_offsets, Layout::Sparse),
+    ];
+    let trial = |raw: &[u8]| compress(raw, 1).len();
+    let best = (0..raws.len())
+        .min_by_key(|&l| trial(&raws[l]))
         .expect("three layouts");
-    encode_at(pred, codes, row_len, layout, LEVEL)
+    let frame = compress(&raws[best], LEVEL);
+    if best == 0 {
+        return frame;
+    }
+    let rows = compress(&raws[0], LEVEL);
+    if rows.len() <= frame.len() {
+        rows
+    } else {
+        frame
+    }
 }
 
 /// The bytes of a row-after-row frame at zstd's level 1 (a trial: how
 /// predictors are compared).
 pub fn trial_len(pred: Predictor, codes: &[i32]) -> usize {
-    encode_at(pred, codes, codes.len().max(1), Layout::Rows, 1).len()
+    let z: Vec<u32> = codes.iter().map(|&q| zigzag(q as i64) as u32).collect();
+    let top = z.iter().copied().max().unwrap_or(0);
+    if top == 0 && pred == Predictor::Model {
+        return 0;
+    }
+    compress(&content(pred, top, &z, Layout::Rows), 1).len()
 }
 
-fn encode_at(pred: Predictor, codes: &[i32], row_len: usize, layout: Layout, level: i32) -> Vec<u8> {
-    let ordered: Vec<u32> = match layout {
-        Layout::Rows => codes.iter().map(|&q| zigzag(q as i64) as u32).collect(),
-        Layout::Offsets | Layout::Sparse => {
-            let rows = codes.len() / row_len.max(1);
-            (0..row_len)
-                .flat_map(|k| (0..rows).map(move |i| i * row_len + k))
-                .map(|at| zigzag(codes[at] as i64) as u32)
-                .collect()
+fn compress(raw: &[u8], level: i32) -> Vec<u8> {
+    zstd::bulk::compress(raw, level).expect("zstd compresses into memory")
+}
+
+/// `z` (rows of `row_len`) value-major: value k of every row, rows in
+/// order, for each k; by tiles, so that both sides stay in cache.
+fn transposed(z: &[u32], row_len: usize) -> Vec<u32> {
+    const TILE: usize = 32;
+    let row_len = row_len.max(1);
+    let rows = z.len() / row_len;
+    let mut out = vec![0u32; z.len()];
+    for i0 in (0..rows).step_by(TILE) {
+        for k0 in (0..row_len).step_by(TILE) {
+            for i in i0..(i0 + TILE).min(rows) {
+                for k in k0..(k0 + TILE).min(row_len) {
+                    out[k * rows + i] = z[i * row_len + k];
+                }
+            }
         }
-    };
-    let top = ordered.iter().copied().max().unwrap_or(0);
-    if top == 0 && pred == Predictor::Model {
-        return Vec::new();
     }
+    out
+}
+
+/// A frame's content before zstd: the width and layout byte, the
+/// predictor's, then `z` (the zigzagged codes in the layout's order; the
+/// sparse layout's bitmap, then its nonzero ones), byte-shuffled.
+fn content(pred: Predictor, top: u32, z: &[u32], layout: Layout) -> Vec<u8> {
     let width = match top {
         0..=0xFF => 1usize,
         0x100..=0xFFFF => 2,
         _ => 4,
     };
-    let mut raw = Vec::with_capacity(2 + ordered.len() * width);
+    let mut raw = Vec::with_capacity(2 + z.len() * width);
     raw.push(width as u8 | (layout as u8) << 4);
     raw.push(pred as u8);
+    let sparse: Vec<u32>;
     let values = match layout {
         Layout::Sparse => {
-            let mut bitmap = vec![0u8; ordered.len().div_ceil(8)];
-            for (j, _) in ordered.iter().enumerate().filter(|(_, z)| **z != 0) {
+            let mut bitmap = vec![0u8; z.len().div_ceil(8)];
+            for (j, _) in z.iter().enumerate().filter(|(_, v)| **v != 0) {
                 bitmap[j / 8] |= 1 << (j % 8);
             }
             raw.extend_from_slice(&bitmap);
-            ordered.into_iter().filter(|&z| z != 0).collect()
+            sparse = z.iter().copied().filter(|&v| v != 0).collect();
+            &sparse[..]
         }
-        _ => ordered,
+        _ => z,
     };
     for byte in 0..width {
         raw.extend(values.iter().map(|&v| (v >> (8 * byte)) as u8));
     }
-    zstd::bulk::compress(&raw, level).expect("zstd compresses into memory")
+    raw
+}
+
+/// A frame of one layout (the tests' way to reach each).
+#[cfg(test)]
+fn encode_at(
+    pred: Predictor,
+    codes: &[i32],
+    row_len: usize,
+    layout: Layout,
+    level: i32,
+) -> Vec<u8> {
+    let z: Vec<u32> = codes.iter().map(|&q| zigzag(q as i64) as u32).collect();
+    let top = z.iter().copied().max().unwrap_or(0);
+    if top == 0 && pred == Predictor::Model {
+        return Vec::new();
+    }
+    let ordered = match layout {
+        Layout::Rows => z,
+        _ => transposed(&z, row_len),
+    };
+    compress(&content(pred, top, &ordered, layout), level)
 }
 
 /// The predictor and `len` codes (rows of `row_len`) of a frame
@@ -147,7 +209,10 @@ pub fn decode_frame(
         .get(layout as usize)
         .ok_or_else(|| format!("unknown layout {layout} (width byte {first})"))?;
     if !matches!(width, 1 | 2 | 4) || raw.len() < 2 {
-        return Err(format!("{} bytes of width {width}, not 1, 2 or 4", raw.len()));
+        return Err(format!(
+            "{} bytes of width {width}, not 1, 2 or 4",
+            raw.len()
+        ));
     }
     let pred = *Predictor::ALL
         .get(raw[1] as usize)
@@ -155,7 +220,10 @@ pub fn decode_frame(
     let (count, planes, bitmap) = match layout {
         Layout::Sparse => {
             let Some((bitmap, planes)) = raw[2..].split_at_checked(bitmap_len) else {
-                return Err(format!("{} bytes, fewer than a bitmap of {len} codes", raw.len()));
+                return Err(format!(
+                    "{} bytes, fewer than a bitmap of {len} codes",
+                    raw.len()
+                ));
             };
             if len % 8 != 0 && bitmap[bitmap_len - 1] >> (len % 8) != 0 {
                 return Err(format!("the bitmap marks codes past the block's {len}"));
@@ -286,7 +354,9 @@ mod tests {
     fn the_smallest_layout_is_chosen() {
         // rows of one repeated code per offset: offset-major runs
         let row_len = 16;
-        let codes: Vec<i32> = (0..4096).map(|i| ((i % row_len) as i32 * 37) % 11 - 5).collect();
+        let codes: Vec<i32> = (0..4096)
+            .map(|i| ((i % row_len) as i32 * 37) % 11 - 5)
+            .collect();
         let chosen = encode_frame(Predictor::Model, &codes, row_len).len();
         let least = Layout::ALL
             .iter()
@@ -294,5 +364,8 @@ mod tests {
             .min()
             .unwrap();
         assert!(chosen <= least + least / 10, "{chosen} against {least}");
+        // and never larger than row after row at the final level
+        let rows = encode_at(Predictor::Model, &codes, row_len, Layout::Rows, LEVEL).len();
+        assert!(chosen <= rows, "{chosen} against {rows} row after row");
     }
 }
