@@ -334,17 +334,18 @@ pub(crate) fn fit_from_factors(
 const ESTIMATE_CLOSE: f64 = 0.03;
 
 /// `model` with its correction layer for bound `eps`, or (where
-/// `shrink_model` asks) the small model [`super::options::SMALL_BASE`]
-/// without exit terms with its layer, whichever file is smaller: where the
-/// layer predicts most blocks from their own rows the model's bytes buy
-/// little (on chessboard8 at 1% of the peak the model predicted some
-/// blocks, yet the small model's file was half the size). A layer of up
-/// to 16 blocks is built over both models; a larger one's bytes are first
-/// estimated from a sample of its blocks over each
-/// ([`super::correct::estimate`], one block in eight), and only the
-/// chosen layer is built, unless the estimates are within
-/// [`ESTIMATE_CLOSE`] of each other. The second compression takes no checkpoint (it
-/// is a few passes of a rank-2 model) but stops as the first does.
+/// `shrink_model` asks) the small models [`super::options::SMALL_BASE`]
+/// and [`super::options::TINY_BASE`] without exit terms with theirs,
+/// whichever file is smallest: where the layer predicts most blocks from
+/// their own rows the model's bytes buy little (on chessboard8 at 1% of
+/// the peak the model predicted some blocks, yet the small model's file
+/// was half the size). A layer of up to 16 blocks is built over every
+/// model; a larger one's bytes are first estimated from a sample of its
+/// blocks over each ([`super::correct::estimate`], one block in eight),
+/// and only the layers of the smallest estimate and of those within
+/// [`ESTIMATE_CLOSE`] of it are built. The smaller models' compressions
+/// take no checkpoint (each is a few passes of a rank-1 or rank-2 model)
+/// but stop as the first does.
 fn layered(
     model: Model,
     eps: f64,
@@ -357,87 +358,91 @@ fn layered(
     use crate::model::Representation;
     let stop = || ckpt.interrupted();
     let layer = |m: Model| correct(m, source, eps, opts.mem_budget, progress, &stop);
-    let (t, p) = super::options::SMALL_BASE;
-    let small = CompressOptions {
-        terms: t.min(opts.terms),
-        degree: p.min(opts.degree),
-        exit_terms: 0,
-        shrink_model: false,
-        max_abs_error: None,
-        ..opts.clone()
-    };
-    let already =
-        (small.terms, small.degree, small.exit_terms) == (opts.terms, opts.degree, opts.exit_terms);
-    if !opts.shrink_model || already {
+    let mut bases: Vec<CompressOptions> = Vec::new();
+    for (t, p) in [super::options::SMALL_BASE, super::options::TINY_BASE] {
+        let small = CompressOptions {
+            terms: t.min(opts.terms),
+            degree: p.min(opts.degree),
+            exit_terms: 0,
+            shrink_model: false,
+            max_abs_error: None,
+            ..opts.clone()
+        };
+        let key = |o: &CompressOptions| (o.terms, o.degree, o.exit_terms);
+        if key(&small) != key(opts) && bases.iter().all(|b| key(b) != key(&small)) {
+            bases.push(small);
+        }
+    }
+    if !opts.shrink_model || bases.is_empty() {
         return layer(model);
     }
     let start = Instant::now();
-    progress.stage("correction: a smaller model beneath");
-    let quiet = Checkpointer::disabled(ckpt.stop_flag());
-    let (other, other_stats) = match compress_resumable(source, &small, progress, &quiet, None) {
-        // a stop here is the run's: its own checkpoint (if any) resumes it
-        Err(e @ crate::Error::Interrupted { .. }) => {
-            return Err(ckpt.interrupted().err().unwrap_or(e));
-        }
-        other => other?,
-    };
+    // what the choice cost beside the kept layer's own pass
+    let mut spent = CorrectStats::default();
+    let mut candidates = vec![model];
+    for small in &bases {
+        progress.stage("correction: a smaller model beneath");
+        let quiet = Checkpointer::disabled(ckpt.stop_flag());
+        let (other, other_stats) = match compress_resumable(source, small, progress, &quiet, None) {
+            // a stop here is the run's: its own checkpoint (if any) resumes it
+            Err(e @ crate::Error::Interrupted { .. }) => {
+                return Err(ckpt.interrupted().err().unwrap_or(e));
+            }
+            other => other?,
+        };
+        spent.passes += other_stats.passes;
+        spent.bytes_read += other_stats.bytes_read;
+        spent.rebuilt_passes += other_stats.passes;
+        candidates.push(other);
+    }
     let shape = source.shape();
     let count = crate::model::correction::Correction::block_count(
         shape.rows(),
         super::correct::block_rows_for(&shape),
     );
     let len = |m: &Model| m.encoded_len().unwrap_or(u64::MAX);
-    // what the choice cost beside the kept layer's own pass
-    let mut spent = CorrectStats {
-        passes: other_stats.passes,
-        bytes_read: other_stats.bytes_read,
-        rebuilt_passes: other_stats.passes,
-        ..CorrectStats::default()
-    };
-    // the two files' estimated bytes, where a sample of blocks decides
-    let estimated = match estimate::sampled(count).len() < count {
+    // the files' estimated bytes where a sample of blocks decides: the
+    // layers built are the smallest estimate's and those near it
+    let build: Vec<bool> = match estimate::sampled(count).len() < count {
         true => {
             progress.stage("correction: each model's layer from a sample of blocks");
-            let file = |m: &Model| -> Result<(f64, estimate::Estimate)> {
+            let mut files = Vec::new();
+            for m in &candidates {
                 let e = estimate::estimate(m, source, eps, opts.mem_budget, &stop)?;
-                Ok((len(m) as f64 + e.bytes, e))
-            };
-            let ((ours, sample), (theirs, _)) = (file(&model)?, file(&other)?);
-            spent.bytes_read += 2 * 4 * sample.values;
-            spent.estimated_blocks = sample.blocks;
-            Some((ours, theirs))
-        }
-        false => None,
-    };
-    let (kept, mut stats) = match estimated {
-        // far apart: only the smaller estimate's layer is built
-        Some((ours, theirs)) if (ours - theirs).abs() > ESTIMATE_CLOSE * ours.min(theirs) => {
-            match theirs < ours {
-                true => {
-                    let mut other = other;
-                    other.header.passes += model.header.passes;
-                    layer(other)?
-                }
-                false => layer(model)?,
+                spent.bytes_read += 4 * e.values;
+                spent.estimated_blocks = e.blocks;
+                files.push(len(m) as f64 + e.bytes);
             }
+            let least = files.iter().copied().fold(f64::INFINITY, f64::min);
+            files
+                .iter()
+                .map(|&f| f - least <= ESTIMATE_CLOSE * least)
+                .collect()
         }
-        // a few blocks, or estimates too close to tell: both layers
-        // built, the smaller file kept
-        _ => {
-            let (ours, s1) = layer(model)?;
-            let (mut theirs, s2) = layer(other)?;
-            if len(&theirs) < len(&ours) {
-                theirs.header.passes += ours.header.passes;
-                spent.passes += s1.passes;
-                spent.bytes_read += s1.bytes_read;
-                (theirs, s2)
-            } else {
-                spent.passes += s2.passes;
-                spent.bytes_read += s2.bytes_read;
-                (ours, s1)
-            }
-        }
+        // a few blocks: every layer built
+        false => vec![true; candidates.len()],
     };
+    // every model's passes count in the kept file's header
+    let fitted: usize = candidates.iter().map(|m| m.header.passes).sum();
+    let mut kept: Option<(Model, CorrectStats)> = None;
+    for (m, built) in candidates.into_iter().zip(build) {
+        if !built {
+            continue;
+        }
+        let (layered, s) = layer(m)?;
+        let better = kept.as_ref().is_none_or(|(k, _)| len(&layered) < len(k));
+        let beaten = match better {
+            true => kept.replace((layered, s)),
+            false => Some((layered, s)),
+        };
+        if let Some((_, lost)) = beaten {
+            spent.passes += lost.passes;
+            spent.bytes_read += lost.bytes_read;
+        }
+    }
+    let (mut kept, mut stats) = kept.expect("the run's own model is always built or estimated");
+    let own_fit = kept.header.passes - stats.passes;
+    kept.header.passes += fitted - own_fit + (spent.passes - spent.rebuilt_passes);
     stats.passes += spent.passes;
     stats.bytes_read += spent.bytes_read;
     stats.rebuilt_passes = spent.rebuilt_passes;

@@ -33,8 +33,9 @@ pub struct CompressOptions {
     /// ε of a correction layer ([`super::correct`]): every decoded value
     /// within it of the data; None for the model alone.
     pub max_abs_error: Option<f64>,
-    /// With `max_abs_error`: also build the layer over a model of
-    /// [`SMALL_BASE`] without exit terms, and keep the smaller file.
+    /// With `max_abs_error`: also build the layer over models of
+    /// [`SMALL_BASE`] and [`TINY_BASE`] without exit terms, and keep the
+    /// smallest file.
     pub shrink_model: bool,
 }
 
@@ -42,6 +43,14 @@ pub struct CompressOptions {
 /// terms none): where blocks are predicted from their own rows, the model
 /// serves only the rows with no neighbour in their block.
 pub const SMALL_BASE: (usize, usize) = (2, 1);
+
+/// The smallest model `--max-abs-error` also tries beneath its layer
+/// (exit terms none): one term, one colour coefficient a channel. On the
+/// path-traced chessboard at 1% to 0.1% of the peak its file was 3-15%
+/// smaller than over [`SMALL_BASE`], on chessboard4 and marble at 0.1% and
+/// 0.01% 8-10% (and 10-15% larger at 1% on marble and veined-marble, where
+/// the choice keeps the other).
+pub const TINY_BASE: (usize, usize) = (1, 0);
 
 impl Default for CompressOptions {
     fn default() -> Self {
