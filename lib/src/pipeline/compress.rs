@@ -440,9 +440,9 @@ fn layered(
             spent.bytes_read += lost.bytes_read;
         }
     }
-    let (mut kept, mut stats) = kept.expect("the run's own model is always built or estimated");
-    let own_fit = kept.header.passes - stats.passes;
-    kept.header.passes += fitted - own_fit + (spent.passes - spent.rebuilt_passes);
+    let (mut kept, mut stats) = kept.expect("the smallest estimate's layer is built");
+    // every model's fit, the kept layer's pass and the layers not kept
+    kept.header.passes = fitted + stats.passes + (spent.passes - spent.rebuilt_passes);
     stats.passes += spent.passes;
     stats.bytes_read += spent.bytes_read;
     stats.rebuilt_passes = spent.rebuilt_passes;

@@ -26,4 +26,4 @@ pub use compress::{CompressStats, StageSeconds, compress, compress_resumable, id
 pub use decode::{ModelRows, decode};
 pub use evaluate::{EvalReport, evaluate};
 pub use identity::Identity;
-pub use options::{CompressOptions, EXIT_U_SHARE, SMALL_BASE, tucker_share};
+pub use options::{CompressOptions, EXIT_U_SHARE, SMALL_BASE, TINY_BASE, tucker_share};

@@ -225,7 +225,7 @@ pub fn decode_frame(
                     raw.len()
                 ));
             };
-            if len % 8 != 0 && bitmap[bitmap_len - 1] >> (len % 8) != 0 {
+            if !len.is_multiple_of(8) && bitmap[bitmap_len - 1] >> (len % 8) != 0 {
                 return Err(format!("the bitmap marks codes past the block's {len}"));
             }
             let count = bitmap.iter().map(|b| b.count_ones() as usize).sum();
@@ -260,7 +260,7 @@ pub fn decode_frame(
         match layout {
             Layout::Rows => ordered,
             _ => {
-                if row_len == 0 || len % row_len != 0 {
+                if row_len == 0 || !len.is_multiple_of(row_len) {
                     return Err(format!("{len} codes are not rows of {row_len}"));
                 }
                 let rows = len / row_len;

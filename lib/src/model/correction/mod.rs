@@ -537,9 +537,9 @@ mod tests {
     fn random_access_keeps_a_bounded_number_of_blocks() {
         // 80 blocks of two one-value rows, each row's code its row index
         let shape = Shape::new(40, 4, 1, 1, 1);
-        let frames: Vec<(Vec<u8>, Predictor)> = (0..80)
+        let frames: Vec<(Vec<u8>, Predictor)> = (0..80i32)
             .map(|b| {
-                let codes = [2 * b as i32, 2 * b as i32 + 1];
+                let codes = [2 * b, 2 * b + 1];
                 (encode_frame(Predictor::Model, &codes, 1), Predictor::Model)
             })
             .collect();
