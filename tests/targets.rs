@@ -233,25 +233,11 @@ fn error_targets_use_exit_terms_where_the_paper_s_model_falls_short_or_is_larger
     let tmp = tempfile::tempdir().unwrap();
     let data = s(&tmp.path().join("v.npy"));
     common::cli::simulate("veined-marble", &data, 24, 9);
-    // the model search alone: below the paper's reach a correction layer
-    // over a small model makes a smaller file here still (14 808 bytes since
-    // the frames' layouts), which tests/max_abs_error.rs and
-    // tests/target_layer_cost.rs hold
+    // the model search alone (a layer wins here: tests/target_layer_cost.rs)
     let target = |extra: &[&str], out: &str| {
         let file = s(&tmp.path().join(out));
-        let mut args = vec![
-            "compress",
-            &data,
-            "-o",
-            &file,
-            "-T",
-            "12",
-            "-P",
-            "4",
-            "--json",
-            "-q",
-            "--no-correction",
-        ];
+        let mut args = vec!["compress", &data, "-o", &file, "-T", "12", "-P", "4"];
+        args.extend_from_slice(&["--json", "-q", "--no-correction"]);
         args.extend_from_slice(extra);
         (file.clone(), run(&args))
     };
