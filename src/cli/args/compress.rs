@@ -47,11 +47,12 @@ pub struct CompressArgs {
     /// (|decoded - data| <= EPS, in the data's units), checked value by
     /// value. What the model leaves beyond EPS is stored in a correction
     /// layer (one pass more; blocks of rows coded apart, so random access
-    /// decodes one block). Without -T, -P or --exit-terms a T 2, P 1 model
-    /// is also tried beneath and the smaller file kept, judged on large
-    /// files from one block in eight of each layer (on smooth
-    /// data the layer predicts values from their neighbours, and a large
-    /// model buys little). E.g. 1e-3 of a dataset whose values reach 0.2.
+    /// decodes one block). Without -T, -P or --exit-terms models of T 2,
+    /// P 1 and T 1, P 0 are also tried beneath and the smallest file kept,
+    /// judged on large files from one block in eight of each layer (on
+    /// smooth data the layer predicts values from their neighbours, and a
+    /// large model buys little). E.g. 1e-3 of a dataset whose values reach
+    /// 0.2.
     #[arg(long, value_name = "EPS", value_parser = finite_positive)]
     pub max_abs_error: Option<f64>,
     /// With --target-rmse, --target-psnr or --max-bytes: keep to the
