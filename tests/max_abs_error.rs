@@ -394,5 +394,33 @@ fn a_layer_estimated_from_every_block_is_the_layer_s_frames() {
         // and within any budget the pass accepts, the same
         let small = estimate::estimate(&model, &source, eps, 96 << 20, &never).unwrap();
         assert_eq!(small.bytes, e.bytes);
+        // its RMSE is the decoded layer's, measured here
+        let x = read_all(&source);
+        let decoded = m.decode_all();
+        let measured = rmse(decoded.as_slice().unwrap(), &x);
+        assert!(
+            (e.rmse() - measured).abs() <= 1e-9 * measured,
+            "{} {measured}",
+            e.rmse()
+        );
     }
+    // several models from one read of each block: each model's own estimate
+    let tiny = CompressOptions {
+        terms: 1,
+        degree: 0,
+        ..Default::default()
+    };
+    let (other, _) = pipeline::compress(&source, &tiny, &hidden()).unwrap();
+    let both = estimate::estimate_each(&[&model, &other], &source, 1e-4, 1 << 30, &never).unwrap();
+    for (m, e) in [&model, &other].into_iter().zip(&both) {
+        let alone = estimate::estimate(m, &source, 1e-4, 1 << 30, &never).unwrap();
+        assert_eq!(
+            (e.bytes, e.sse, e.values),
+            (alone.bytes, alone.sse, alone.values)
+        );
+    }
+    assert_ne!(
+        both[0].bytes, both[1].bytes,
+        "the two models' layers differ"
+    );
 }

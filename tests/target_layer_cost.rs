@@ -12,80 +12,60 @@ mod common;
 use std::path::Path;
 
 use common::cli::{generate, ok, run, s};
+use serde_json::Value;
 
-fn bytes(path: &str) -> Vec<u8> {
-    std::fs::read(path).unwrap()
+/// 64 x 64 lights of a 31 x 31 window: 32 blocks of a layer, so the
+/// sample (16 of them) is not the whole layer.
+fn dataset(dir: &Path) -> String {
+    let data = s(&dir.join("g.npy"));
+    generate(Path::new(&data), "64", "31");
+    data
 }
+
+/// `compress data -o dir/name --json -q --force args…`: its JSON, and the
+/// file's size on disk.
+fn compressed(dir: &Path, data: &str, name: &str, args: &[&str]) -> (Value, u64) {
+    let file = s(&dir.join(name));
+    let mut all = vec!["compress", data, "-o", &file, "-q", "--json", "--force"];
+    all.extend_from_slice(args);
+    let json = ok(&run(&all));
+    (json, std::fs::metadata(&file).unwrap().len())
+}
+
+/// The T 2, P 1 model without exit terms a layer goes over.
+const SMALL: [&str; 6] = ["-T", "2", "-P", "1", "--exit-terms", "0"];
 
 #[test]
 fn a_layer_a_sample_shows_too_large_is_not_built() {
     let tmp = tempfile::tempdir().unwrap();
-    // 64 x 64 lights of a 31 x 31 window: 32 blocks of a layer, so the
-    // sample (16 of them) is not the whole layer
-    let data = s(&tmp.path().join("g.npy"));
-    generate(Path::new(&data), "64", "31");
-    let out = |name: &str| s(&tmp.path().join(name));
+    let dir = tmp.path();
+    let data = dataset(dir);
     let target = 3e-4f64;
     let t = target.to_string();
-    let with = out("with.sssf");
-    let json = ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &with,
-        "-q",
-        "--json",
-        "--method",
-        "tucker",
-        "--target-rmse",
-        &t,
-    ]));
-    let without = out("without.sssf");
-    ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &without,
-        "-q",
-        "--json",
-        "--method",
-        "tucker",
-        "--target-rmse",
-        &t,
-        "--no-correction",
-    ]));
+    let search = ["--method", "tucker", "--target-rmse", &t];
+    let (json, chosen) = compressed(dir, &data, "with.sssf", &search);
+    let mut alone = search.to_vec();
+    alone.push("--no-correction");
+    let (_, without) = compressed(dir, &data, "without.sssf", &alone);
     assert!(json["correction"].is_null(), "a layer was chosen: {json}");
     // the same model (the header's pass count aside): the same decoded
     // values, in as many bytes
-    let decoded = |file: &str, name: &str| {
-        let npy = out(name);
-        ok(&run(&["decode", file, "-o", &npy, "-q"]));
-        bytes(&npy)
+    let decoded = |name: &str| {
+        let npy = s(&dir.join(format!("{name}.npy")));
+        let file = s(&dir.join(format!("{name}.sssf")));
+        ok(&run(&["decode", &file, "-o", &npy, "-q"]));
+        std::fs::read(&npy).unwrap()
     };
     assert!(
-        decoded(&with, "with.npy") == decoded(&without, "without.npy"),
+        decoded("with") == decoded("without"),
         "the layer's attempt changed the file"
     );
-    let chosen = bytes(&with).len();
-    assert_eq!(chosen, bytes(&without).len());
+    assert_eq!(chosen, without);
 
     // the small model alone: the only passes the layer's attempt made
-    let small = ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &out("small.sssf"),
-        "-q",
-        "--json",
-        "-T",
-        "2",
-        "-P",
-        "1",
-        "--exit-terms",
-        "0",
-    ]));
+    let (small, small_bytes) = compressed(dir, &data, "small.sssf", &SMALL);
     assert!(
-        (small["factored_bytes"].as_u64().unwrap() as usize) < chosen,
+        small_bytes < chosen,
         "the small model alone is larger than the choice: the sample was not needed"
     );
     assert_eq!(
@@ -99,26 +79,10 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
     let first = target * 3f64.sqrt();
     let mut eps = first;
     for _ in 0..2 {
-        let layered = out("layer.sssf");
         let e = eps.to_string();
-        let layer = ok(&run(&[
-            "compress",
-            &data,
-            "-o",
-            &layered,
-            "-q",
-            "--json",
-            "--force",
-            "-T",
-            "2",
-            "-P",
-            "1",
-            "--exit-terms",
-            "0",
-            "--max-abs-error",
-            &e,
-        ]));
-        let size = bytes(&layered).len();
+        let mut args = SMALL.to_vec();
+        args.extend_from_slice(&["--max-abs-error", &e]);
+        let (layer, size) = compressed(dir, &data, "layer.sssf", &args);
         assert!(
             size > chosen,
             "the layer at EPS {eps:e} takes {size} bytes, the choice {chosen}"
@@ -131,44 +95,21 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
 #[test]
 fn no_small_model_is_built_where_the_search_s_file_is_as_small() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = s(&tmp.path().join("g.npy"));
-    generate(Path::new(&data), "64", "31");
+    let dir = tmp.path();
+    let data = dataset(dir);
     // a loose target: tucker's file has no more terms and colour
     // coefficients than the layer's small model (T 2, P 1) and no exit
     // terms, so no layer over that model can be smaller
-    let json = ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &s(&tmp.path().join("t.sssf")),
-        "-q",
-        "--json",
-        "--method",
-        "tucker",
-        "--target-rmse",
-        "1e-3",
-    ]));
-    let (t, p, e) = (
-        json["T"].as_u64().unwrap(),
-        json["P"].as_u64().unwrap(),
-        json["exit_terms"].as_u64().unwrap(),
-    );
+    let search = ["--method", "tucker", "--target-rmse", "1e-3"];
+    let (json, chosen) = compressed(dir, &data, "t.sssf", &search);
+    let count = |key: &str| json[key].as_u64().unwrap();
+    let (t, p, e) = (count("T"), count("P"), count("exit_terms"));
     assert!(t <= 2 && p <= 1 && e == 0, "not a small file: {json}");
     assert_eq!(json["correction_passes"], 0, "{json}");
     // and the small model's file is indeed at least as large
-    let small = ok(&run(&[
-        "compress",
-        &data,
-        "-o",
-        &s(&tmp.path().join("small.sssf")),
-        "-q",
-        "--json",
-        "-T",
-        "2",
-        "-P",
-        "1",
-        "--exit-terms",
-        "0",
-    ]));
-    assert!(small["factored_bytes"].as_u64() >= json["factored_bytes"].as_u64());
+    let (_, small) = compressed(dir, &data, "small.sssf", &SMALL);
+    assert!(
+        small >= chosen,
+        "{small} bytes against the choice's {chosen}"
+    );
 }

@@ -307,7 +307,9 @@ impl RowSource for NpyDataset {
         let shape = self.header.shape;
         let row_len = shape.row_len();
         let (start, len) = self.row_range(first, out.len() / row_len);
-        if self.header.dtype == DType::F32 && cfg!(target_endian = "little") {
+        // float32 in the host's byte order: read as it is stored
+        let direct = self.header.dtype == DType::F32 && cfg!(target_endian = "little");
+        if direct {
             use std::os::unix::fs::FileExt;
             let bytes: &mut [u8] = bytemuck::cast_slice_mut(out);
             self.file
@@ -322,7 +324,7 @@ impl RowSource for NpyDataset {
                 &self.map.bytes()[start..start + len],
             );
         }
-        let converted = if self.header.dtype == DType::F32 && cfg!(target_endian = "little") {
+        let converted = if direct {
             in_range(out)
         } else {
             self.convert(start, out)

@@ -395,24 +395,23 @@ fn layered(
         spent.rebuilt_passes += other_stats.passes;
         candidates.push(other);
     }
-    let shape = source.shape();
-    let count = crate::model::correction::Correction::block_count(
-        shape.rows(),
-        super::correct::block_rows_for(&shape),
-    );
     let len = |m: &Model| m.encoded_len().unwrap_or(u64::MAX);
     // the files' estimated bytes where a sample of blocks decides: the
     // layers built are the smallest estimate's and those near it
-    let build: Vec<bool> = match estimate::sampled(count).len() < count {
+    let build: Vec<bool> = match estimate::samples_a_part(&source.shape()) {
         true => {
             progress.stage("correction: each model's layer from a sample of blocks");
-            let mut files = Vec::new();
-            for m in &candidates {
-                let e = estimate::estimate(m, source, eps, opts.mem_budget, &stop)?;
+            let models: Vec<&Model> = candidates.iter().collect();
+            let each = estimate::estimate_each(&models, source, eps, opts.mem_budget, &stop)?;
+            if let Some(e) = each.first() {
                 spent.bytes_read += 4 * e.values;
                 spent.estimated_blocks = e.blocks;
-                files.push(len(m) as f64 + e.bytes);
             }
+            let files: Vec<f64> = candidates
+                .iter()
+                .zip(&each)
+                .map(|(m, e)| len(m) as f64 + e.bytes)
+                .collect();
             let least = files.iter().copied().fold(f64::INFINITY, f64::min);
             files
                 .iter()

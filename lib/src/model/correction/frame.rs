@@ -70,10 +70,17 @@ impl Layout {
 /// and the codes (rows of `row_len` values) zigzagged, as w-byte
 /// little-endian integers, byte-shuffled (all first bytes, then all second
 /// bytes, ...), the sparse layout's after its bitmap. The layout is the one
-/// whose frame is smallest at a zstd level-1 trial; where that is not row
-/// after row, the row-after-row frame is kept if it is no larger at the
-/// final level (so no block is larger than before the layouts).
-pub fn encode_frame(pred: Predictor, codes: &[i32], row_len: usize) -> Vec<u8> {
+/// whose frame is smallest at a zstd level-1 trial (`rows_trial`, the
+/// row-after-row one's where the caller has it from [`trial_len`]); where
+/// that is not row after row, the row-after-row frame is kept if it is no
+/// larger at the final level (so no block is larger than before the
+/// layouts).
+pub fn encode_frame(
+    pred: Predictor,
+    codes: &[i32],
+    row_len: usize,
+    rows_trial: Option<usize>,
+) -> Vec<u8> {
     let by_rows: Vec<u32> = codes.iter().map(|&q| zigzag(q as i64) as u32).collect();
     let top = by_rows.iter().copied().max().unwrap_or(0);
     if top == 0 && pred == Predictor::Model {
@@ -85,9 +92,12 @@ pub fn encode_frame(pred: Predictor, codes: &[i32], row_len: usize) -> Vec<u8> {
         content(pred, top, &by_offsets, Layout::Offsets),
         content(pred, top, &by_offsets, Layout::Sparse),
     ];
-    let trial = |raw: &[u8]| compress(raw, 1).len();
+    let trial = |l: usize| match (l, rows_trial) {
+        (0, Some(known)) => known,
+        _ => compress(&raws[l], 1).len(),
+    };
     let best = (0..raws.len())
-        .min_by_key(|&l| trial(&raws[l]))
+        .min_by_key(|&l| trial(l))
         .expect("three layouts");
     let frame = compress(&raws[best], LEVEL);
     if best == 0 {
@@ -340,7 +350,7 @@ mod tests {
                             assert!(decode_frame(&frame, codes.len() + row_len, row_len).is_err());
                         }
                     }
-                    let chosen = encode_frame(pred, &codes, row_len);
+                    let chosen = encode_frame(pred, &codes, row_len, None);
                     assert_eq!(
                         decode_frame(&chosen, codes.len(), row_len).unwrap(),
                         (pred, codes.clone())
@@ -357,7 +367,7 @@ mod tests {
         let codes: Vec<i32> = (0..4096)
             .map(|i| ((i % row_len) as i32 * 37) % 11 - 5)
             .collect();
-        let chosen = encode_frame(Predictor::Model, &codes, row_len).len();
+        let chosen = encode_frame(Predictor::Model, &codes, row_len, None).len();
         let least = Layout::ALL
             .iter()
             .map(|&l| encode_at(Predictor::Model, &codes, row_len, l, LEVEL).len())

@@ -540,7 +540,10 @@ mod tests {
         let frames: Vec<(Vec<u8>, Predictor)> = (0..80i32)
             .map(|b| {
                 let codes = [2 * b, 2 * b + 1];
-                (encode_frame(Predictor::Model, &codes, 1), Predictor::Model)
+                (
+                    encode_frame(Predictor::Model, &codes, 1, None),
+                    Predictor::Model,
+                )
             })
             .collect();
         let layer = Correction::from_frames(0.5, 2, &shape, frames);

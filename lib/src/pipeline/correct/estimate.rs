@@ -48,6 +48,20 @@ impl Estimate {
     }
 }
 
+/// Whether an estimate of a layer on data of `shape` codes a part of its
+/// blocks (more than [`WHOLE_UP_TO`] of them), so that it costs less than
+/// the layer itself.
+pub fn samples_a_part(shape: &crate::dataset::Shape) -> bool {
+    let count = layer_blocks(shape);
+    sampled(count).len() < count
+}
+
+/// The blocks of a layer on data of `shape`, of [`block_rows_for`] rows.
+fn layer_blocks(shape: &crate::dataset::Shape) -> usize {
+    let rows = shape.rows();
+    Correction::block_count(rows, block_rows_for(shape).clamp(1, rows.max(1)))
+}
+
 /// [`Estimate`] of the layer [`super::correct`] would build for bound
 /// `eps` over `model` on `source`, within `mem_budget` (as many blocks at
 /// once as the pass would hold). Deterministic: the same blocks and codes
@@ -59,52 +73,85 @@ pub fn estimate(
     mem_budget: u64,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<Estimate> {
+    let mut one = estimate_each(&[model], source, eps, mem_budget, stop)?;
+    Ok(one.pop().expect("one model, one estimate"))
+}
+
+/// A sampled block: its values, and per model its frame's bytes and its
+/// decoded values' squared error.
+type Sampled = (u64, Vec<(u64, f64)>);
+
+/// [`estimate`] of each of `models`' layers, every sampled block read once
+/// and coded over each model in turn (the values read are counted once).
+pub fn estimate_each(
+    models: &[&Model],
+    source: &dyn RowSource,
+    eps: f64,
+    mem_budget: u64,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<Vec<Estimate>> {
     let shape = source.shape();
     let rows = shape.rows();
     let row_len = shape.row_len();
     let block_rows = block_rows_for(&shape).clamp(1, rows);
-    let step = step_for(eps, peak_of(model))?;
-    let at_once = plan(&shape, block_rows, mem_budget, model.resident_bytes())?;
+    let codings = models
+        .iter()
+        .map(|m| {
+            Ok(Coding {
+                row_len,
+                width: shape.w as usize,
+                step: step_for(eps, peak_of(m))?,
+                eps,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let resident = models.iter().map(|m| m.resident_bytes()).sum();
+    let at_once = plan(&shape, block_rows, mem_budget, resident)?;
     let at_once = (at_once.block_rows / block_rows).max(1);
-    let coding = Coding {
-        row_len,
-        width: shape.w as usize,
-        step,
-        eps,
-    };
-    let blocks = sampled(Correction::block_count(rows, block_rows));
-    let (mut bytes, mut values, mut sse) = (0u64, 0u64, 0.0f64);
+    let blocks = sampled(layer_blocks(&shape));
+    let mut bytes = vec![0u64; models.len()];
+    let mut sse = vec![0.0f64; models.len()];
+    let mut values = 0u64;
     for group in blocks.chunks(at_once) {
         stop()?;
-        let sizes: Vec<Result<(u64, u64, f64)>> = group
+        let sizes: Vec<Result<Sampled>> = group
             .par_iter()
             .map(|&b| {
                 let first = b * block_rows;
                 let n = block_rows.min(rows - first);
                 let mut data = vec![0.0f32; n * row_len];
                 source.read_rows(first, &mut data)?;
-                let coded = code_block(model, &data, first, &Predictor::ALL, coding)?;
-                Ok((
-                    coded.frame.len() as u64,
-                    data.len() as u64,
-                    coded.corrected.sse,
-                ))
+                let each = models
+                    .iter()
+                    .zip(&codings)
+                    .map(|(m, &coding)| {
+                        let coded = code_block(m, &data, first, &Predictor::ALL, coding)?;
+                        Ok((coded.frame.len() as u64, coded.corrected.sse))
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                Ok((data.len() as u64, each))
             })
             .collect();
         for s in sizes {
-            let (b, v, e) = s?;
-            bytes += b;
+            let (v, each) = s?;
             values += v;
-            sse += e;
+            for (i, (b, e)) in each.into_iter().enumerate() {
+                bytes[i] += b;
+                sse[i] += e;
+            }
         }
     }
     let total = (rows * row_len) as f64;
-    Ok(Estimate {
-        bytes: bytes as f64 * total / values.max(1) as f64,
-        blocks: blocks.len(),
-        values,
-        sse,
-    })
+    Ok(bytes
+        .into_iter()
+        .zip(sse)
+        .map(|(b, sse)| Estimate {
+            bytes: b as f64 * total / values.max(1) as f64,
+            blocks: blocks.len(),
+            values,
+            sse,
+        })
+        .collect())
 }
 
 #[cfg(test)]

@@ -354,7 +354,7 @@ fn code_block(
         .unwrap_or(0);
     out.nudged = best.nudged;
     out.predictor = best.predictor;
-    out.frame = correction::encode_frame(best.predictor, &best.codes, row_len);
+    out.frame = correction::encode_frame(best.predictor, &best.codes, row_len, Some(best_len));
     Ok(out)
 }
 

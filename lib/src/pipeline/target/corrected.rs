@@ -172,12 +172,7 @@ fn hopeless(
     base: &CompressOptions,
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<bool> {
-    let shape = data.shape();
-    let blocks = crate::model::correction::Correction::block_count(
-        shape.rows(),
-        correct::block_rows_for(&shape).clamp(1, shape.rows().max(1)),
-    );
-    if correct::estimate::sampled(blocks).len() >= blocks {
+    if !correct::estimate::samples_a_part(&data.shape()) {
         return Ok(false);
     }
     let at = |eps: f64| match correct::estimate::estimate(model, data, eps, base.mem_budget, stop) {

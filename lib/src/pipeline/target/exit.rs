@@ -38,7 +38,7 @@ fn reachable(cx: &Ctx<'_>, i: usize, gain: f64) -> bool {
 
 /// The sweep's candidates an exit-term search starts from, near a choice
 /// of T = `t0` and P = `p0`: at P = min(p0, 4) and at P = min(p0, 2), and
-/// but for a render target also at P = min(p0, 1) (exit terms take over what
+/// except for a render target also at P = min(p0, 1) (exit terms take over what
 /// more colour coefficients would add), every candidate
 /// with t0/4 (for a render target, 1) to t0 terms, most terms first (for
 /// a render target, fewest first; an RMSE or PSNR target's search orders
