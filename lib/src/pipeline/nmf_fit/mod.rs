@@ -15,7 +15,9 @@
 //! * `nmf`: s = 1.
 //!
 //! Passes: one for the profile (and the start), four for a sketch of the
-//! data where the rank is 2 or more (`sketch.rs`), one per iteration (each
+//! data where the rank is 2 or more (`sketch.rs`; a plain NMF fit that a
+//! target search starts from the data's Gram matrices, [`SpectralStart`],
+//! makes one sketch pass and no profile pass), one per iteration (each
 //! row's w updated against the current H, with W^T W and W^T M'
 //! accumulated for H's update at the pass's end), one final pass that
 //! updates W once more and measures the stored model's exact error, and,
@@ -44,6 +46,19 @@ use crate::progress::Progress;
 use crate::solve::SolverReport;
 use crate::stream::BlockPlan;
 use hals::{HalsPass, PassSums, Stored};
+pub use sketch::SpectralStart;
+
+/// The columns of a rank-`rank` fit's sketch of `rows` rows of `offsets`
+/// offsets (what a [`SpectralStart`] for it holds at least).
+pub fn sketch_columns(rows: usize, offsets: usize, rank: usize) -> usize {
+    sketch::columns(Dims {
+        n: rows,
+        kd: offsets,
+        c: 1,
+        k: rank,
+    })
+}
+pub(crate) use start::{add_sums, column_sums};
 
 mod hals;
 mod options;
@@ -121,6 +136,20 @@ pub fn fit_resumable(
     ckpt: &Checkpointer,
     resume: Option<Resume>,
 ) -> Result<(NmfModel, NmfStats)> {
+    fit_resumable_from(source, opts, progress, ckpt, resume, None)
+}
+
+/// [`fit_resumable`], a plain NMF fit of rank 2 or more that starts
+/// afresh starting from `spectral` where given (its profile pass and
+/// three of its sketch's passes saved: [`SpectralStart`]).
+pub fn fit_resumable_from(
+    source: &dyn RowSource,
+    opts: &NmfOptions,
+    progress: &dyn Progress,
+    ckpt: &Checkpointer,
+    resume: Option<Resume>,
+    spectral: Option<&SpectralStart>,
+) -> Result<(NmfModel, NmfStats)> {
     let start = Instant::now();
     check(opts)?;
     let shape = source.shape();
@@ -165,8 +194,24 @@ pub fn fit_resumable(
         Baseline::Peers => opts.weight_exponent,
         Baseline::Nmf => 2.0,
     };
+    // (s = 1 only: the spectrum is the data's, not M''s)
+    let spectral = spectral.filter(|_| opts.method == Baseline::Nmf && sketched_start);
     let mut state = match resume {
         Some(r) => State::resumed(r, opts, dims)?,
+        None if spectral.is_some() => {
+            let sums = spectral.expect("a spectral start").sums.clone();
+            progress.plan(opts.max_iterations as u64 + 2, n as u64, true);
+            let (s, h) = start::start_from_sums(sums, opts, dims, (kh, kw), exponent);
+            State {
+                passes: 0,
+                iterations: 0,
+                history: Vec::new(),
+                first_loss: None,
+                s,
+                h,
+                w: vec![0.0f32; c * n * k],
+            }
+        }
         None => {
             // the start point's pass, the iterations, the final pass
             progress.plan(opts.max_iterations as u64 + 2, n as u64, true);
@@ -195,14 +240,26 @@ pub fn fit_resumable(
     // (module sketch)
     let mut sketched = None;
     if state.iterations == 0 && sketched_start {
-        let sk = sketch::Sketch::build(&pass, opts.seed, progress)?;
+        let from_spectrum = match spectral {
+            Some(sp) => sketch::Sketch::from_spectrum(&pass, sp, progress)?,
+            None => None,
+        };
+        let sk = match from_spectrum {
+            Some(sk) => {
+                state.passes += 1;
+                sk
+            }
+            None => {
+                state.passes += sketch::PASSES;
+                sketch::Sketch::build(&pass, opts.seed, progress)?
+            }
+        };
         progress.stage(&format!(
             "{}: HALS on the sketch (K = {k})",
             opts.method.name()
         ));
         let out = sk.iterate(&mut state.h, dims, opts.inner, opts.tolerance);
         state.w = out.w;
-        state.passes += sketch::PASSES;
         sketched = Some(out.iterations);
     }
     // a fit resumed after its last iteration converged goes on to the final pass

@@ -97,6 +97,33 @@ fn channels(chunk: &Chunk<'_>, pass: &HalsPass<'_>, mut each: impl FnMut(usize, 
     }
 }
 
+/// What a pass over the data's Gram matrices X_c^T X_c already knows
+/// (a target search's floors, `target/floors.rs`), from which a plain NMF
+/// fit (s = 1, so M' is the data) starts without its profile pass and with
+/// one sketch pass instead of [`PASSES`]: per channel the leading
+/// eigenvectors V of X_c^T X_c with their singular values, and the data's
+/// column sums as the profile pass sums them. The sketch is then
+/// Y = M' V, Q = Y Σ^-1 and B = Σ V^T, so that Q B = M' V V^T, the
+/// data's projection onto its leading right singular vectors (the range
+/// the randomized finder approximates).
+#[derive(Clone, Debug)]
+pub struct SpectralStart {
+    /// Per channel, KD x L row-major, eigenvector j in column j, the
+    /// largest eigenvalue's first.
+    pub vectors: Vec<Vec<f64>>,
+    /// Per channel, the L singular values σ_j = √λ_j.
+    pub sigmas: Vec<Vec<f64>>,
+    /// The data's column sums (KD x C, as its rows are laid out).
+    pub sums: Vec<f64>,
+}
+
+impl SpectralStart {
+    /// The columns it holds per channel.
+    pub fn columns(&self) -> usize {
+        self.sigmas.first().map_or(0, Vec::len)
+    }
+}
+
 impl Sketch {
     /// The sketch of the data `pass` reads (its four passes).
     pub(super) fn build(pass: &HalsPass<'_>, seed: u64, progress: &dyn Progress) -> Result<Self> {
@@ -117,6 +144,52 @@ impl Sketch {
         progress.stage("HALS: a sketch of the data, pass 4 of 4");
         let bt = transposed_times(pass, &q, l, progress)?;
         Ok(Sketch { l, q, bt, norm2 })
+    }
+
+    /// The sketch of the data `pass` reads from `start` (one pass: Y =
+    /// M' V); None where `start` holds fewer columns than the fit's sketch.
+    pub(super) fn from_spectrum(
+        pass: &HalsPass<'_>,
+        start: &SpectralStart,
+        progress: &dyn Progress,
+    ) -> Result<Option<Self>> {
+        let Dims { kd, c, .. } = pass.dims;
+        let l = columns(pass.dims);
+        if start.columns() < l || start.vectors.len() != c {
+            return Ok(None);
+        }
+        let top = start.columns();
+        let mut x = vec![0.0f64; c * kd * l];
+        let mut bt = vec![0.0f64; c * kd * l];
+        let mut inverse = vec![0.0f64; c * l];
+        for ch in 0..c {
+            let (v, sigma) = (&start.vectors[ch], &start.sigmas[ch]);
+            // a direction the data does not reach (σ at the eigenvalues'
+            // rounding) is left out: Q's column and B's row zero
+            let floor = sigma[0] * (kd as f64).sqrt() * f64::EPSILON.sqrt();
+            for j in 0..l {
+                let kept = sigma[j] > floor;
+                if kept {
+                    inverse[ch * l + j] = 1.0 / sigma[j];
+                }
+                for d in 0..kd {
+                    let at = (ch * kd + d) * l + j;
+                    x[at] = v[d * top + j];
+                    bt[at] = if kept { v[d * top + j] * sigma[j] } else { 0.0 };
+                }
+            }
+        }
+        progress.stage("HALS: a sketch of the data from its spectrum, 1 pass");
+        let (mut q, norm2) = times(pass, &x, l, progress)?;
+        let n = pass.dims.n;
+        for ch in 0..c {
+            for row in q[ch * n * l..][..n * l].chunks_exact_mut(l) {
+                for (y, inv) in row.iter_mut().zip(&inverse[ch * l..][..l]) {
+                    *y = (*y as f64 * inv) as f32;
+                }
+            }
+        }
+        Ok(Some(Sketch { l, q, bt, norm2 }))
     }
 
     /// HALS on the sketch from `h` (updated in place), W starting at zero.

@@ -31,30 +31,53 @@ pub(super) fn start_point(
     plan: &BlockPlan,
     progress: &dyn Progress,
     opts: &NmfOptions,
-    Dims { n, kd, c, k }: Dims,
-    (kh, kw): (usize, usize),
+    dims: Dims,
+    window: (usize, usize),
     exponent: f64,
 ) -> Result<(Vec<f64>, Vec<f64>)> {
     progress.stage(&format!("{}: profile", opts.method.name()));
-    let mut mean = vec![0.0f64; kd * c];
+    let Dims { kd, c, .. } = dims;
+    let mut sums = vec![0.0f64; kd * c];
     run_pass(
         source,
         plan,
         progress,
-        |chunk| {
-            let mut s = vec![0.0f64; kd * c];
-            for (_, row) in chunk.iter() {
-                for (a, v) in s.iter_mut().zip(row) {
-                    *a += *v as f64;
-                }
-            }
-            Ok(s)
-        },
+        |chunk| Ok(column_sums(chunk)),
         |s| {
-            mean.iter_mut().zip(&s).for_each(|(a, b)| *a += b);
+            add_sums(&mut sums, &s);
             Ok(())
         },
     )?;
+    Ok(start_from_sums(sums, opts, dims, window, exponent))
+}
+
+/// A chunk's column sums (KD x C, as its rows are laid out), row after
+/// row: with [`add_sums`] in chunk order, the sums [`start_from_sums`]
+/// takes, the same bits for any blocks and threads.
+pub(crate) fn column_sums(chunk: &crate::stream::Chunk<'_>) -> Vec<f64> {
+    let mut s = vec![0.0f64; chunk.row_len];
+    for (_, row) in chunk.iter() {
+        for (a, v) in s.iter_mut().zip(row) {
+            *a += *v as f64;
+        }
+    }
+    s
+}
+
+/// Adds a chunk's [`column_sums`] to the total.
+pub(crate) fn add_sums(total: &mut [f64], chunk: &[f64]) {
+    total.iter_mut().zip(chunk).for_each(|(a, b)| *a += b);
+}
+
+/// [`start_point`] from the data's column sums (the profile pass's).
+pub(super) fn start_from_sums(
+    sums: Vec<f64>,
+    opts: &NmfOptions,
+    Dims { n, kd, c, k }: Dims,
+    (kh, kw): (usize, usize),
+    exponent: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let mut mean = sums;
     mean.iter_mut().for_each(|m| *m /= n.max(1) as f64);
     // the profile: ring averages of the mean, floored to stay positive
     let rings = ring_of(0, 0, kh, kw) + 1;
@@ -102,5 +125,5 @@ pub(super) fn start_point(
             }
         }
     }
-    Ok((s, h))
+    (s, h)
 }

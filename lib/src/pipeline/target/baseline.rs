@@ -1,6 +1,10 @@
 //! A baseline's part of a search over its ranks (a file's error falls and
 //! its size grows with the rank), each probe one fit: for an error target
-//! upwards from the lowest rank, for a size a bisection.
+//! upwards from the lowest rank, for a size a bisection. A plain NMF fit
+//! of rank 2 or more after the floors' pass starts from that pass's Gram
+//! matrices ([`nmf_fit::SpectralStart`]: four passes fewer than the fit
+//! `compress --method nmf` makes, and so a file that may differ from that
+//! one in its last bits).
 
 use std::path::Path;
 
@@ -12,7 +16,7 @@ use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::NmfModel;
-use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions, SpectralStart};
 use crate::pipeline::replay;
 use crate::progress::Progress;
 
@@ -85,7 +89,13 @@ pub(super) fn choice(
         bytes_read: 0,
         seconds: 0.0,
     };
-    let probe = |k: usize, run: &mut Run| -> Result<(NmfModel, u64, bool)> {
+    // what the floors' pass leaves a plain NMF fit of rank 2 or more to
+    // start from (module docs)
+    let mut spectral: Option<SpectralStart> = None;
+    let probe = |k: usize,
+                 run: &mut Run,
+                 spectral: Option<&SpectralStart>|
+     -> Result<(NmfModel, u64, bool)> {
         progress.stage(&format!("{} rank {k}", method.name()));
         let opts = NmfOptions {
             method,
@@ -93,9 +103,19 @@ pub(super) fn choice(
             quantize,
             ..template.clone()
         };
-        let key = format!("{} rank {k} quantized within {quantize:?}", method.name());
+        let spectral = spectral.filter(|_| method == Baseline::Nmf && k >= 2 && opts.sketch);
+        let from = if spectral.is_some() {
+            " from the spectrum"
+        } else {
+            ""
+        };
+        let key = format!(
+            "{} rank {k} quantized within {quantize:?}{from}",
+            method.name()
+        );
         let (model, counts) = replay::baseline(journal, &key, |ckpt| {
-            let (model, stats) = nmf_fit::fit_resumable(data, &opts, progress, ckpt, None)?;
+            let (model, stats) =
+                nmf_fit::fit_resumable_from(data, &opts, progress, ckpt, None, spectral)?;
             let counts = Counts {
                 passes: stats.passes,
                 bytes_read: stats.bytes_read,
@@ -125,16 +145,24 @@ pub(super) fn choice(
     if goal.is_error() {
         // the ranks whose floor meets an RMSE or PSNR target (all of them
         // for a render's), in one pass
-        let floor_out = |from: &[usize], run: &mut Run| -> Result<Vec<usize>> {
+        let floor_out = |from: &[usize],
+                         run: &mut Run,
+                         spectral: &mut Option<SpectralStart>|
+         -> Result<Vec<usize>> {
             if !matches!(goal, Target::Rmse(_) | Target::Psnr(_)) || from.is_empty() {
                 return Ok(from.to_vec());
             }
             let inner = journal.inner();
-            let (floors, read) = floors::floors(data, from, template.mem_budget, progress, &inner)?;
+            // the Gram matrices a plain NMF fit of rank 2 or more starts
+            // from, kept beside the floors
+            let keep = method == Baseline::Nmf && template.sketch && from.iter().any(|&k| k >= 2);
+            let mut found =
+                floors::floors(data, from, keep, template.mem_budget, progress, &inner)?;
+            let read = found.read;
             run.passes += 1;
             run.bytes_read += read;
             let mut kept = Vec::new();
-            for (k, f) in floors {
+            for &(k, ref f) in &found.floors {
                 let can = match goal {
                     Target::Rmse(x) => f.rmse <= x,
                     Target::Psnr(db) => f.psnr >= db,
@@ -150,15 +178,22 @@ pub(super) fn choice(
                     });
                 }
             }
+            // the start of the highest rank's sketch, where one of 2 or
+            // more is left to fit
+            if let Some(&top) = kept.iter().max().filter(|&&k| k >= 2) {
+                let shape = data.shape();
+                let columns = nmf_fit::sketch_columns(shape.rows(), shape.offsets(), top);
+                *spectral = found.start(columns)?;
+            }
             Ok(kept)
         };
         let mut upwards = ranks.clone();
         if highest_first {
-            upwards = floor_out(&upwards, &mut run)?;
+            upwards = floor_out(&upwards, &mut run, &mut spectral)?;
             let Some((&top, below)) = upwards.split_last() else {
                 return Ok(run);
             };
-            let (model, bytes, ok) = probe(top, &mut run)?;
+            let (model, bytes, ok) = probe(top, &mut run, spectral.as_ref())?;
             if !ok {
                 return Ok(run);
             }
@@ -170,7 +205,7 @@ pub(super) fn choice(
         while at < upwards.len() {
             let k = upwards[at];
             at += 1;
-            let (model, bytes, ok) = probe(k, &mut run)?;
+            let (model, bytes, ok) = probe(k, &mut run, spectral.as_ref())?;
             if ok {
                 run.model = Some(model);
                 run.bytes = bytes;
@@ -181,7 +216,7 @@ pub(super) fn choice(
             }
             // past the cheap first rank, the ranks the spectrum allows
             if at == 1 && !highest_first {
-                let rest = floor_out(&upwards[1..], &mut run)?;
+                let rest = floor_out(&upwards[1..], &mut run, &mut spectral)?;
                 upwards.truncate(1);
                 upwards.extend(rest);
             }
@@ -192,7 +227,7 @@ pub(super) fn choice(
     let (mut lo, mut hi) = (0, ranks.len());
     while lo < hi {
         let mid = (lo + hi) / 2;
-        let (model, bytes, ok) = probe(ranks[mid], &mut run)?;
+        let (model, bytes, ok) = probe(ranks[mid], &mut run, None)?;
         if ok {
             lo = mid + 1;
             run.model = Some(model);
