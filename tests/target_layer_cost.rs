@@ -46,7 +46,7 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
     let (json, chosen) = compressed(dir, &data, "with.sssf", &search);
     let mut alone = search.to_vec();
     alone.push("--no-correction");
-    let (_, without) = compressed(dir, &data, "without.sssf", &alone);
+    let (alone_json, without) = compressed(dir, &data, "without.sssf", &alone);
     assert!(json["correction"].is_null(), "a layer was chosen: {json}");
     // the same model (the header's pass count aside): the same decoded
     // values, in as many bytes
@@ -60,7 +60,9 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
         decoded("with") == decoded("without"),
         "the layer's attempt changed the file"
     );
-    assert_eq!(chosen, without);
+    // (the pass counts' digits aside: the header holds them as text)
+    let digits = |j: &Value| j["passes"].as_u64().unwrap().to_string().len() as u64;
+    assert_eq!(chosen + digits(&alone_json), without + digits(&json));
 
     // the small model alone: the only passes the layer's attempt made
     let (small, small_bytes) = compressed(dir, &data, "small.sssf", &SMALL);

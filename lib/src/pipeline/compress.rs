@@ -183,7 +183,8 @@ pub fn compress_resumable(
         progress.plan(1 + exit, op.rows() as u64, false);
     }
     let fit_start = Instant::now();
-    let (model, exit, stages) = fit_from_factors(&op, &factors, opts, source, ckpt, fit_resume)?;
+    let (model, exit, stages) =
+        fit_from_factors(&op, &factors, opts, source, ckpt, fit_resume, None)?;
     let stages = StageSeconds {
         solve: solver_seconds,
         ..stages
@@ -228,7 +229,10 @@ pub fn compress_resumable(
 /// `factors`, continuing a fitting pass from `fit_resume`. The model, the
 /// exit terms' passes and the stages' seconds (the solver's left 0). A
 /// target search builds its candidates with exit terms here, so that each
-/// is the file `compress` writes for its (T, P, S).
+/// is the file `compress` writes for its (T, P, S): with `decided_near`
+/// its target RMSE, the last round's measuring pass is left pending where
+/// the projection's prediction decides (`exit_fit::Request::decided_near`;
+/// `exit_fit::finish` makes it).
 pub(crate) fn fit_from_factors(
     op: &AlignedOperator<'_>,
     factors: &Factors,
@@ -236,6 +240,7 @@ pub(crate) fn fit_from_factors(
     source: &dyn RowSource,
     ckpt: &Checkpointer,
     fit_resume: Option<fit_pass::Resumed>,
+    decided_near: Option<f64>,
 ) -> Result<(Model, exit_fit::ExitStats, StageSeconds)> {
     let stop = || ckpt.interrupted();
     // the exit terms' basis, from the factors (so a resumed run chooses
@@ -295,19 +300,24 @@ pub(crate) fn fit_from_factors(
             projected: projection.as_ref(),
             v_codes: v.as_ref().and_then(|(_, codes, _)| codes.as_ref()),
             mem_budget: opts.mem_budget,
+            decided_near,
         };
         let (model, stats) = exit_fit::fit_with(model, source, &request, op.progress(), &stop)?;
         exit.passes += stats.passes;
         exit.bytes_read += stats.bytes_read;
         exit.sample_points = exit.sample_points.max(stats.sample_points);
         exit.kept = stats.kept;
-        let measured = stats.measured || opts.exit_terms == 0;
+        exit.pending = stats.pending.clone();
+        let measured = stats.measured || stats.pending.is_some() || opts.exit_terms == 0;
         stages.exit_basis += stats.basis_seconds;
         stages.exit_projection += stats.projection_seconds;
         stages.exit_measure += stats.measure_seconds;
         match next_round(opts, round, &model, &stats) {
             None => {
-                debug_assert!(measured, "an unmeasured round is over its budget");
+                debug_assert!(
+                    measured,
+                    "an unmeasured round is over its budget or pending"
+                );
                 break model;
             }
             Some(next) => round = next,

@@ -11,6 +11,7 @@ use crate::checkpoint::journal::Journal;
 use crate::checkpoint::{Checkpointer, Counts};
 use crate::error::Result;
 use crate::model::{AnyModel, Model, NmfModel, Representation};
+use crate::pipeline::exit_fit::Pending;
 
 /// A file's bytes, as the journal keeps them.
 fn bytes_of(model: &impl Representation) -> Vec<u8> {
@@ -29,21 +30,44 @@ pub(crate) fn tucker(
     data_bytes: u64,
     fit: impl FnOnce() -> Result<(Model, usize)>,
 ) -> Result<(Model, usize)> {
+    let (model, passes, _) = tucker_pending(journal, key, data_bytes, || {
+        fit().map(|(model, passes)| (model, passes, None))
+    })?;
+    Ok((model, passes))
+}
+
+/// [`tucker`] for a file whose measuring pass may be left pending (its
+/// [`Pending`] kept beside it).
+pub(crate) fn tucker_pending(
+    journal: &Journal,
+    key: &str,
+    data_bytes: u64,
+    fit: impl FnOnce() -> Result<(Model, usize, Option<Pending>)>,
+) -> Result<(Model, usize, Option<Pending>)> {
     journal.step(
         key,
         |_| {
-            let (model, passes) = fit()?;
+            let (model, passes, pending) = fit()?;
             let counts = Counts {
                 passes,
                 bytes_read: data_bytes * passes as u64,
             };
-            Ok(((model, passes), counts))
+            Ok(((model, passes, pending), counts))
         },
-        |(model, passes)| (json!({ "passes": passes }), bytes_of(model)),
+        |(model, passes, pending)| {
+            (
+                json!({ "passes": passes, "pending": pending }),
+                bytes_of(model),
+            )
+        },
         |meta, bytes| {
             let passes = meta["passes"].as_u64().ok_or(NOT_ITS_OWN)? as usize;
+            let pending = match &meta["pending"] {
+                serde_json::Value::Null => None,
+                p => Some(serde_json::from_value(p.clone()).map_err(|e| e.to_string())?),
+            };
             let model = Model::from_bytes(Path::new(key), bytes).map_err(|e| e.to_string())?;
-            Ok((model, passes))
+            Ok((model, passes, pending))
         },
     )
 }

@@ -176,6 +176,7 @@ fn target_run(
         candidates_encoded: stats.encoded,
         candidates_measured_exactly: stats.measured,
         exit_term_fits: stats.exit_fits,
+        exit_fits_measured: stats.exit_measured,
         methods_tried: opts.methods.names(),
         ranks_tried: stats.ranks_tried,
         ranks_ruled_out: stats.ranks_ruled_out,
@@ -240,6 +241,10 @@ struct TargetSummary<'a> {
     /// Files with exit terms the search fitted (quantized candidates with
     /// 4 to 64 exit terms, docs/guarantees.md).
     exit_term_fits: usize,
+    /// Those of them measured, a measuring pass each: an RMSE or PSNR
+    /// search measures only the file it chooses and those its
+    /// prediction leaves in doubt (within 0.1% of the target).
+    exit_fits_measured: usize,
     /// The methods chosen among: tucker (its T, P and exit terms) and nmf
     /// (its ranks), or the one `--method` names.
     methods_tried: Vec<&'static str>,

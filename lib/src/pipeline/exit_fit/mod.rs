@@ -65,6 +65,27 @@ pub struct ExitStats {
     /// [`MIN_SPREAD_ROWS`] rows' worth, where the whole model's budget is
     /// not measured reliably (a quantized model then gets f32 sections).
     pub concentrated: bool,
+    /// Not measured because the prediction decided ([`Request::decided_near`]):
+    /// what [`finish`] measures the model with.
+    pub pending: Option<Pending>,
+}
+
+/// A model with exit terms whose figures are the projection's prediction
+/// (its `max_abs_err` NaN), left unmeasured because the prediction put it
+/// clearly on one side of a search's target ([`Request::decided_near`]):
+/// what [`finish`] needs to measure it as [`fit_with`] would have, so
+/// that the file it makes is the one `compress` writes.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Pending {
+    /// The paper's model's header (its file, were the exit terms not to
+    /// lower its error after all).
+    header: crate::model::Header,
+    /// The model's quantization record with its exit terms' steps, before
+    /// the figures for the whole model restate it.
+    quantization: Option<crate::model::Quantization>,
+    paper_rmse: f64,
+    before_u: f64,
+    u_budget: Option<f64>,
 }
 
 /// The fewest rows' worth the paper's model's error must spread over,
@@ -103,6 +124,13 @@ pub struct Request<'a> {
     pub projected: Option<&'a Projection>,
     pub v_codes: Option<&'a VCodes>,
     pub mem_budget: u64,
+    /// A search's target RMSE: where the projection's prediction puts the
+    /// model (its exit terms lowering the paper's error, and within
+    /// `file_budget`) clearly (by more than [`CLEARLY_OVER`]) on one side
+    /// of it, the measuring pass is left to [`finish`] (the search makes
+    /// it for the file it chooses: `ExitStats::pending`), the header's
+    /// figures the prediction's.
+    pub decided_near: Option<f64>,
 }
 
 /// v's steps and codes in a quantized file.
@@ -298,39 +326,154 @@ pub fn fit_with(
         stats.gain = Some(over.gain);
         return Ok((extended, stats));
     }
+    let pending = Pending {
+        header: model.header.clone(),
+        quantization: extended.header.quantization.clone(),
+        paper_rmse,
+        before_u,
+        u_budget,
+    };
+    let extended = match decided(extended, request, predicted_sse, paper.sse, before_u) {
+        Decision::Decided(Predicted { mut model, gain }) => {
+            model.header.passes += stats.passes;
+            stats.kept = true;
+            stats.gain = Some(gain);
+            stats.pending = Some(pending);
+            return Ok((model, stats));
+        }
+        Decision::Measure(extended) => extended,
+    };
+    let passes = model.header.passes + stats.passes + 1;
+    let (model, measured) = measure(
+        extended,
+        pending,
+        passes,
+        source,
+        progress,
+        mem_budget,
+        |_| Ok(model),
+    )?;
+    stop()?;
     stats.measured = true;
+    stats.measure_seconds = measured.seconds;
+    stats.passes += 1;
+    stats.bytes_read += shape.f32_bytes();
+    stats.kept = measured.kept;
+    stats.gain = measured.gain;
+    Ok((model, stats))
+}
+
+/// A pending model ([`Pending`]) measured: the file [`fit_with`] would
+/// have made (the paper's model, should the exit terms not lower its
+/// error), its header's passes one more, and what measuring it did: one
+/// pass over `source`.
+pub fn finish(
+    model: Model,
+    pending: Pending,
+    source: &dyn RowSource,
+    mem_budget: u64,
+    progress: &dyn Progress,
+) -> Result<(Model, Measured)> {
+    let header = pending.header.clone();
+    let passes = model.header.passes + 1;
+    // what the caller set on the record after the fit (a compression's
+    // budget and rounds) stays
+    let set = model.header.quantization.clone();
+    let (mut model, measured) = measure(
+        model,
+        pending,
+        passes,
+        source,
+        progress,
+        mem_budget,
+        |extended| without_exit_terms(extended, header),
+    )?;
+    let exit_terms = model.header.exit_terms > 0;
+    if let (Some(q), Some(set)) = (model.header.quantization.as_mut(), set) {
+        q.budget = set.budget;
+        if exit_terms {
+            q.rounds = set.rounds;
+        }
+    }
+    Ok((model, measured))
+}
+
+/// `model` without its exit terms, under the paper's model's `header`.
+fn without_exit_terms(model: Model, header: crate::model::Header) -> Result<Model> {
+    let mut parts = model.parts();
+    drop(model);
+    parts.exit_u = Vec::new();
+    parts.exit_v = Vec::new();
+    if let Some(codes) = parts.codes.as_mut() {
+        codes.exit_u = Vec::new();
+        codes.exit_v = Vec::new();
+    }
+    Model::from_parts(header, parts)
+}
+
+/// What [`finish`] did.
+#[derive(Clone, Debug)]
+pub struct Measured {
+    pub seconds: f64,
+    /// Whether the exit terms were kept (they lowered the error).
+    pub kept: bool,
+    /// See [`ExitStats::gain`].
+    pub gain: Option<f64>,
+}
+
+/// The measuring pass of `extended` (with exit terms, figures as predicted
+/// or not set), and its header's figures and quantization record from it,
+/// its passes `passes`; `paper` makes the paper's model from `extended`
+/// where the exit terms do not lower its error.
+fn measure(
+    extended: Model,
+    pending: Pending,
+    passes: usize,
+    source: &dyn RowSource,
+    progress: &dyn Progress,
+    mem_budget: u64,
+    paper: impl FnOnce(Model) -> Result<Model>,
+) -> Result<(Model, Measured)> {
     let clock = std::time::Instant::now();
     progress.stage("exit terms: measure");
     let report = evaluate::evaluate(&extended, source, 0, mem_budget, &[], progress)?;
-    stop()?;
-    stats.measure_seconds = clock.elapsed().as_secs_f64();
-    stats.passes += 1;
-    stats.bytes_read += shape.f32_bytes();
-    if report.accuracy.rmse >= paper_rmse {
+    let mut done = Measured {
+        seconds: clock.elapsed().as_secs_f64(),
+        kept: false,
+        gain: None,
+    };
+    if report.accuracy.rmse >= pending.paper_rmse {
         // the paper's model, as it was, with the passes this stage made
-        let mut model = model;
-        model.header.passes += stats.passes;
-        return Ok((model, stats));
+        let mut model = paper(extended)?;
+        model.header.passes = passes;
+        return Ok((model, done));
     }
-    drop(model);
     let mut extended = extended;
+    let entries = extended.header.shape().element_count().unwrap_or(1);
     let h = &mut extended.header;
+    let base = &pending.header.fit;
     // the data's figures are the fitting pass's (the same data)
     h.fit = FitStats::measured(
         report.accuracy,
-        h.fit.data_max,
-        h.fit.data_rms,
-        h.fit.zero_rows,
+        base.data_max,
+        base.data_rms,
+        base.zero_rows,
     );
-    h.passes += stats.passes;
-    stats.kept = true;
-    if let Some(q) = h.quantization.as_mut() {
+    h.passes = passes;
+    done.kept = true;
+    if let Some(mut q) = pending.quantization {
         let final_sse = report.accuracy.rmse * report.accuracy.rmse * entries as f64;
-        stats.gain = Some(whole_budget(
-            q, &h.fit, final_sse, before_u, entries, u_budget,
+        done.gain = Some(whole_budget(
+            &mut q,
+            &h.fit,
+            final_sse,
+            pending.before_u,
+            entries,
+            pending.u_budget,
         ));
+        h.quantization = Some(q);
     }
-    Ok((extended, stats))
+    Ok((extended, done))
 }
 
 /// A model that the predicted error puts clearly over the file's budget:
@@ -338,6 +481,71 @@ pub fn fit_with(
 struct Over {
     quantization: crate::model::Quantization,
     gain: f64,
+}
+
+/// A model the prediction decides for a search ([`decided`]), its
+/// figures the prediction's, and the gain.
+struct Predicted {
+    model: Model,
+    gain: f64,
+}
+
+/// `extended` (with exit terms, unmeasured) under its predicted figures,
+/// where a search's `request.decided_near` asks and the prediction
+/// `predicted_sse` lowers the paper's `paper_sse`, keeps the file's
+/// budget and puts the RMSE on one side of that target, each by more
+/// than [`CLEARLY_OVER`]; else None (the measuring pass decides).
+fn decided(
+    extended: Model,
+    request: &Request<'_>,
+    predicted_sse: f64,
+    paper_sse: f64,
+    before_u: f64,
+) -> Decision {
+    let Some(target) = request.decided_near else {
+        return Decision::Measure(extended);
+    };
+    let entries = extended.header.shape().element_count().unwrap_or(1);
+    let rmse = (predicted_sse / entries.max(1) as f64).sqrt();
+    // (NaN compares false: not decided)
+    let lowers = predicted_sse < paper_sse * (1.0 - CLEARLY_OVER);
+    if !(lowers && (rmse - target).abs() > CLEARLY_OVER * target) {
+        return Decision::Measure(extended);
+    }
+    let fit = extended.header.fit.clone();
+    let fit = FitStats {
+        rmse,
+        psnr: crate::model::psnr(fit.data_max, rmse),
+        relative_rmse: if fit.data_rms > 0.0 {
+            rmse / fit.data_rms
+        } else {
+            0.0
+        },
+        // not measured: a number only a measuring pass gives
+        max_abs_err: f64::NAN,
+        ..fit
+    };
+    let mut gain = 1.0;
+    let mut quantization = extended.header.quantization.clone();
+    if let Some(q) = quantization.as_mut() {
+        gain = whole_budget(q, &fit, predicted_sse, before_u, entries, request.u_budget);
+        let within = request
+            .file_budget
+            .is_none_or(|b| q.added_mse_fraction <= b * (1.0 - CLEARLY_OVER));
+        if !within {
+            return Decision::Measure(extended);
+        }
+    }
+    let mut model = extended;
+    model.header.fit = fit;
+    model.header.quantization = quantization;
+    Decision::Decided(Predicted { model, gain })
+}
+
+/// What [`decided`] found: the model under its prediction, or to measure.
+enum Decision {
+    Decided(Predicted),
+    Measure(Model),
 }
 
 /// Whether `model` (with its exit terms, unmeasured) is clearly over

@@ -26,6 +26,16 @@ fn truncated(report: &SolverReport, t: usize) -> SolverReport {
     r
 }
 
+/// What [`Sweep::with_exit_terms`] fits on a candidate: its quantization
+/// budget (None: f32), S, and a search's target RMSE that lets the
+/// prediction decide (`exit_fit::Request::decided_near`).
+#[derive(Clone, Copy, Debug)]
+pub struct ExitCandidate {
+    pub budget: Option<f64>,
+    pub terms: usize,
+    pub decided_near: Option<f64>,
+}
+
 impl Sweep {
     /// Candidates, in (T, P) order.
     pub fn len(&self) -> usize {
@@ -207,16 +217,23 @@ impl Sweep {
     /// budget needs, projecting onto the exit terms, and their measuring
     /// pass), and the passes it
     /// took. Blocks are planned within `mem_budget`; the result does not
-    /// depend on it.
+    /// depend on it. With `decided_near` (a search's target RMSE) the
+    /// measuring pass may be left pending (`exit_fit::Pending`: the
+    /// model's figures are then the prediction's, and
+    /// `exit_fit::finish` makes the file `compress` writes).
     pub fn with_exit_terms(
         &self,
         i: usize,
         source: &dyn RowSource,
         mem_budget: u64,
-        budget: Option<f64>,
-        exit_terms: usize,
+        fit: ExitCandidate,
         progress: &dyn Progress,
-    ) -> Result<(Model, usize)> {
+    ) -> Result<(Model, usize, Option<crate::pipeline::exit_fit::Pending>)> {
+        let ExitCandidate {
+            budget,
+            terms: exit_terms,
+            decided_near,
+        } = fit;
         let (opts, factors) = self.refit(i, mem_budget, budget, exit_terms);
         let setup = Setup::new(source, &opts, 0, 0)?;
         let op = AlignedOperator::new(source, setup.plan, setup.aligner, progress);
@@ -227,10 +244,11 @@ impl Sweep {
             source,
             &Checkpointer::disabled(self.stop.clone()),
             None,
+            decided_near,
         )?;
         let passes = op.passes() + exit.passes;
         model.header.passes = self.passes + passes;
-        Ok((model, passes))
+        Ok((model, passes, exit.pending))
     }
 
     /// What `terms` exit terms would leave of candidate `i`'s error, for

@@ -40,6 +40,7 @@ use crate::stream::Step;
 use pass::{SweepChunk, SweepPass};
 
 mod candidates;
+pub use candidates::ExitCandidate;
 mod pass;
 mod sample;
 

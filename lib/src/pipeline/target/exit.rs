@@ -10,6 +10,8 @@ use super::options::Target;
 use super::stage::{Chosen, Ctx, TARGET_EXIT_TERMS};
 use crate::error::{Error, Result};
 use crate::model::Model;
+use crate::pipeline::exit_fit::Pending;
+use crate::pipeline::sweep::ExitCandidate;
 
 /// The most an exit-term search asks exit terms to lower a candidate's
 /// RMSE by (measured on the presets: 16 exit terms lower it 1.3–1.8×).
@@ -88,34 +90,61 @@ pub(super) fn bases(cx: &Ctx<'_>, t0: usize, p0: usize, gain: f64) -> Vec<usize>
 /// (with its bytes), the passes it measured, the best figure reached (see
 /// [`super::judge::Judge::figure`]).
 struct Found {
-    best: Option<(u64, Model)>,
+    best: Option<(u64, Model, Option<Pending>)>,
     measured: usize,
     reached: f64,
     fits: usize,
+    /// Fits measured (no pending measuring pass).
+    fits_measured: usize,
 }
 
 /// Candidate `index` with `terms` exit terms: the file `compress -T T
-/// -P P --exit-terms S` writes (from the sweep's terms), and its passes.
+/// -P P --exit-terms S` writes (from the sweep's terms), and its passes;
+/// for an RMSE or PSNR target, its measuring pass left pending where the
+/// prediction decides against the target ([`settle`] makes it).
 pub(super) fn fitted(
     cx: &Ctx<'_>,
     index: usize,
     terms: usize,
     budget: f64,
-) -> Result<(Model, usize)> {
+) -> Result<(Model, usize, Option<Pending>)> {
     let (t, p) = cx.sweep.params(index);
     cx.progress
         .stage(&format!("T = {t}, P = {p}, S = {terms} exit terms"));
     let key = format!("T = {t}, P = {p}, S = {terms} quantized within {budget}");
-    crate::pipeline::replay::tucker(cx.journal, &key, cx.sweep.original_bytes, || {
-        cx.sweep.with_exit_terms(
-            index,
-            cx.data,
-            cx.mem_budget,
-            Some(budget),
+    let near = match cx.goal {
+        Target::Rmse(x) => Some(x),
+        Target::Psnr(db) => Some(cx.sweep.fit(0).data_max * 10f64.powf(-db / 20.0)),
+        Target::RenderPsnr(_) | Target::MaxBytes(_) => None,
+    };
+    crate::pipeline::replay::tucker_pending(cx.journal, &key, cx.sweep.original_bytes, || {
+        let fit = ExitCandidate {
+            budget: Some(budget),
             terms,
-            cx.progress,
-        )
+            decided_near: near,
+        };
+        cx.sweep
+            .with_exit_terms(index, cx.data, cx.mem_budget, fit, cx.progress)
     })
+}
+
+/// A search's choice `model` measured where its measuring pass was left
+/// pending (one pass more, counted in `passes`): the file `compress`
+/// writes for it; None should the measured file not meet the target (the
+/// prediction clears it by far more than its rounding, so it does).
+pub(super) fn settle(
+    cx: &Ctx<'_>,
+    model: Model,
+    pending: Option<Pending>,
+    passes: &mut usize,
+) -> Result<Option<Model>> {
+    let Some(pending) = pending else {
+        return Ok(Some(model));
+    };
+    let (model, _) =
+        crate::pipeline::exit_fit::finish(model, pending, cx.data, cx.mem_budget, cx.progress)?;
+    *passes += 1;
+    Ok(cx.judge.meets(&model)?.then_some(model))
 }
 
 /// Per P, where in [`TARGET_EXIT_TERMS`] the next base of fewer terms
@@ -154,8 +183,9 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
     if let Some(forecast) = Forecast::new(cx, budget).filter(|_| !judge.renders()) {
         return forecast_smallest(cx, budget, bases, smaller_than, forecast);
     }
-    let mut best: Option<(u64, Model)> = None;
+    let mut best: Option<(u64, Model, Option<Pending>)> = None;
     let (mut measured, mut reached, mut fits) = (0, judge.worst(), 0);
+    let mut fits_measured = 0;
     let mut stairs = Stairs::default();
     // a render's PSNR is not monotone in T (on veined-marble 48², 4 Tucker
     // terms with 8 exit terms render 1.8 dB better than 8 with 8): every
@@ -176,9 +206,10 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
             false => 0,
         };
         for (k, &terms) in TARGET_EXIT_TERMS.iter().enumerate().skip(from) {
-            let (model, passes) = fitted(cx, index, terms, budget)?;
+            let (model, passes, pending) = fitted(cx, index, terms, budget)?;
             measured += passes;
             fits += 1;
+            fits_measured += usize::from(pending.is_none());
             if !within(budget, &model) {
                 continue;
             }
@@ -198,7 +229,7 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
                 cx.progress.stage(&format!(
                     "T = {t}, P = {p}, S = {terms}: {bytes} bytes meet the target"
                 ));
-                best = Some((bytes, model));
+                best = Some((bytes, model, pending));
                 *stairs.at(p) = k;
                 break;
             }
@@ -209,6 +240,7 @@ fn smallest(cx: &Ctx<'_>, budget: f64, bases: &[usize], smaller_than: u64) -> Re
         measured,
         reached,
         fits,
+        fits_measured,
     })
 }
 
@@ -243,8 +275,9 @@ fn forecast_smallest(
     mut forecast: Forecast,
 ) -> Result<Found> {
     let (sw, judge) = (cx.sweep, cx.judge);
-    let mut best: Option<(u64, Model)> = None;
+    let mut best: Option<(u64, Model, Option<Pending>)> = None;
     let (mut measured, mut reached, mut fits) = (0, judge.worst(), 0);
+    let mut fits_measured = 0;
     // the lower P first: its smaller files bound the others' sooner
     let mut degrees: Vec<usize> = bases.iter().map(|&i| sw.params(i).1).collect();
     degrees.sort_unstable();
@@ -292,9 +325,10 @@ fn forecast_smallest(
             let (mut lo, mut down) = (0, false);
             loop {
                 let terms = TARGET_EXIT_TERMS[k];
-                let (model, passes) = fitted(cx, index, terms, budget)?;
+                let (model, passes, pending) = fitted(cx, index, terms, budget)?;
                 measured += passes;
                 fits += 1;
+                fits_measured += usize::from(pending.is_none());
                 let (ok, rmse) = (within(budget, &model), model.header.fit.rmse);
                 let outcome = if !ok {
                     Outcome::Misses
@@ -311,7 +345,7 @@ fn forecast_smallest(
                         cx.progress.stage(&format!(
                             "T = {t}, P = {p}, S = {terms}: {bytes} bytes meet the target"
                         ));
-                        best = Some((bytes, model));
+                        best = Some((bytes, model, pending));
                         Outcome::Meets
                     } else {
                         Outcome::Misses
@@ -387,6 +421,7 @@ fn forecast_smallest(
         measured,
         reached,
         fits,
+        fits_measured,
     })
 }
 
@@ -400,8 +435,12 @@ pub(super) fn smaller(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chose
     let mut best = chosen;
     best.measured += found.measured;
     best.exit_fits += found.fits;
-    if let Some((_, model)) = found.best {
-        best.model = model;
+    best.exit_measured += found.fits_measured;
+    if let Some((_, model, pending)) = found.best {
+        best.exit_measured += usize::from(pending.is_some());
+        if let Some(model) = settle(cx, model, pending, &mut best.measured)? {
+            best.model = model;
+        }
     }
     Ok(best)
 }
@@ -494,13 +533,18 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     }
     let found = smallest(cx, budget, &near, u64::MAX)?;
     let reached = found.reached;
-    if let Some((_, model)) = found.best {
-        return Ok(Chosen {
-            model,
-            measured: found.measured,
-            encoded: 0,
-            exit_fits: found.fits,
-        });
+    let mut measured = found.measured;
+    if let Some((_, model, pending)) = found.best {
+        let settled = usize::from(pending.is_some());
+        if let Some(model) = settle(cx, model, pending, &mut measured)? {
+            return Ok(Chosen {
+                model,
+                measured,
+                encoded: 0,
+                exit_fits: found.fits,
+                exit_measured: found.fits_measured + settled,
+            });
+        }
     }
     match unreachable {
         Error::Option { option, reason } => Err(Error::Option {

@@ -83,9 +83,10 @@ pub(super) fn more_accurate(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result
             {
                 break;
             }
-            let (model, passes) = fitted(cx, index, terms, budget)?;
+            let (model, passes, _) = fitted(cx, index, terms, budget)?;
             best.measured += passes;
             best.exit_fits += 1;
+            best.exit_measured += 1;
             let bytes = cx.size(&model)?;
             if let Some((s, before)) = last {
                 let per = bytes.saturating_sub(before) as f64 / (terms - s) as f64;

@@ -234,8 +234,10 @@ pub struct SearchStats {
     pub candidates: usize,
     pub encoded: usize,
     pub measured: usize,
-    /// Files with exit terms fitted.
+    /// Files with exit terms fitted, and those of them measured (a
+    /// measuring pass each).
     pub exit_fits: usize,
+    pub exit_measured: usize,
     /// The baseline's ranks fitted, with their RMSE and bytes.
     pub ranks_tried: Vec<RankTried>,
     /// The baseline's ranks not fitted: the data's spectrum says no file
@@ -256,6 +258,7 @@ impl SearchStats {
         self.encoded = t.encoded;
         self.measured = t.measured;
         self.exit_fits = t.exit_fits;
+        self.exit_measured = t.exit_measured;
     }
 
     pub(super) fn add_baseline(

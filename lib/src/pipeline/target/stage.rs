@@ -22,9 +22,12 @@ pub(super) struct Chosen {
     pub model: Model,
     pub measured: usize,
     pub encoded: usize,
-    /// Files with exit terms fitted in the search (each a fitting pass and
-    /// a measuring pass).
+    /// Files with exit terms fitted in the search (each a fitting pass and,
+    /// unless the prediction decided, a measuring pass).
     pub exit_fits: usize,
+    /// Those of `exit_fits` measured (a measuring pass each; the others'
+    /// figures were the projection's prediction: `exit_fit::Pending`).
+    pub exit_measured: usize,
 }
 
 /// What each stage of the tucker search works on: the data, the sweep,

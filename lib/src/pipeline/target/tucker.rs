@@ -126,6 +126,7 @@ pub(super) fn choice(
             encoded: chosen.encoded,
             measured: chosen.measured,
             exit_fits: chosen.exit_fits,
+            exit_measured: chosen.exit_measured,
             ranks_tried: Vec::new(),
             ranks_ruled_out: Vec::new(),
         },
@@ -175,6 +176,7 @@ fn f32_choice(cx: &Ctx<'_>, parallel: usize) -> Result<Chosen> {
                 measured: excluded.len(),
                 encoded,
                 exit_fits: 0,
+                exit_measured: 0,
             });
         }
     }
@@ -318,6 +320,7 @@ fn quantized_choice(cx: &Ctx<'_>, budget: f64, parallel: usize) -> Result<Chosen
         measured: excluded.len(),
         encoded,
         exit_fits: 0,
+        exit_measured: 0,
     })
 }
 
