@@ -100,7 +100,7 @@ fn channels(chunk: &Chunk<'_>, pass: &HalsPass<'_>, mut each: impl FnMut(usize, 
 /// What a pass over the data's Gram matrices X_c^T X_c already knows
 /// (a target search's floors, `target/floors.rs`), from which a plain NMF
 /// fit (s = 1, so M' is the data) starts without its profile pass and with
-/// one sketch pass instead of [`PASSES`]: per channel the leading
+/// one sketch pass instead of four: per channel the leading
 /// eigenvectors V of X_c^T X_c with their singular values, and the data's
 /// column sums as the profile pass sums them. The sketch is then
 /// Y = M' V, Q = Y Σ^-1 and B = Σ V^T, so that Q B = M' V V^T, the
