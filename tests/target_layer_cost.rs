@@ -115,3 +115,48 @@ fn no_small_model_is_built_where_the_search_s_file_is_as_small() {
         "{small} bytes against the choice's {chosen}"
     );
 }
+
+/// Where a layer over the tiny model (T 1, P 0) is smaller than one over
+/// the small model (T 2, P 1), an error target writes it: its file meets
+/// the target (measured here from the decoded values) in fewer bytes than
+/// every layer over the small model at the bounds the search walks (√3 ×
+/// the target, then scaled by the target over each layer's RMSE).
+#[test]
+fn a_layer_over_the_tiny_model_is_chosen_where_it_is_smaller() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let data = s(&dir.join("c.npy"));
+    common::cli::simulate("chessboard8", &data, 32, 7);
+    let target = 1e-4f64;
+    let t = target.to_string();
+    let (json, chosen) = compressed(dir, &data, "t.sssf", &["--target-rmse", &t]);
+    assert!(!json["correction"].is_null(), "no layer: {json}");
+    assert_eq!((json["T"].as_u64(), json["P"].as_u64()), (Some(1), Some(0)));
+    let file = s(&dir.join("t.sssf"));
+    let npy = s(&dir.join("t.npy"));
+    ok(&run(&["decode", &file, "-o", &npy, "-q"]));
+    let read =
+        |p: &str| common::read_all(&sssfactor::dataset::NpyDataset::open(Path::new(p)).unwrap());
+    let (d, x) = (read(&npy), read(&data));
+    let sse: f64 = d
+        .iter()
+        .zip(&x)
+        .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+        .sum();
+    assert!((sse / x.len() as f64).sqrt() <= target);
+    let mut eps = target * 3f64.sqrt();
+    for _ in 0..4 {
+        let e = eps.to_string();
+        let mut args = SMALL.to_vec();
+        args.extend_from_slice(&["--max-abs-error", &e]);
+        let (layer, size) = compressed(dir, &data, "small.sssf", &args);
+        let rmse = layer["rmse"].as_f64().unwrap();
+        if rmse <= target {
+            assert!(
+                size > chosen,
+                "over T 2, P 1 at EPS {eps:e}: {size} bytes, chosen {chosen}"
+            );
+        }
+        eps *= 0.99 * target / rmse;
+    }
+}

@@ -1,6 +1,7 @@
 //! An RMSE or PSNR target met by a correction layer
 //! ([`crate::pipeline::correct`]) over the small model
-//! [`crate::pipeline::SMALL_BASE`]: the candidate that reaches errors below
+//! [`crate::pipeline::SMALL_BASE`] (and, where its layers are worth
+//! building, the tiny model [`crate::pipeline::TINY_BASE`]): the candidate that reaches errors below
 //! every model's floor, and on smooth data the smallest file above it; and
 //! for a size target, the layer whose file fills the size, where it is
 //! more accurate than every model's file within it.
@@ -29,7 +30,7 @@ use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::Result;
 use crate::model::{Model, Representation};
-use crate::pipeline::{CompressOptions, SMALL_BASE, compress, correct};
+use crate::pipeline::{CompressOptions, SMALL_BASE, TINY_BASE, compress, correct};
 use crate::progress::Progress;
 
 use super::options::Target;
@@ -70,11 +71,18 @@ pub(super) fn candidate(
     Ok((model.header.correction.is_some().then_some(model), passes))
 }
 
-/// The fit behind [`candidate`]: the small model, then its layers. A
+/// The fit behind [`candidate`]: the small model, then its layers, and
+/// where those are worth building, the tiny model [`TINY_BASE`] and its
+/// layers too (the smaller file kept: on a path-traced chessboard at
+/// RMSE 9.4e-5 a layer over T 1, P 0 takes 141 477 bytes where one over
+/// T 2, P 1 took 151 316, as `--max-abs-error` found at its bounds). A
 /// model without a layer says no layer met the target (a step must
-/// return a file). Where another file meets the target in `to_beat` bytes,
-/// no layer is built that the small model's bytes or a sample of the
-/// layer's blocks ([`hopeless`]) already put over them.
+/// return a file). Where another file meets the target in `to_beat`
+/// bytes, no layer is built that the small model's bytes or a sample of
+/// the layer's blocks ([`hopeless`]) already put over them, and where the
+/// small model's layers are so judged, the tiny model is not built (on
+/// the 720 MB benchmark every target's layer was: a second model there
+/// would be a second or more of each run for nothing).
 fn build(
     data: &dyn RowSource,
     target: Target,
@@ -83,7 +91,65 @@ fn build(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<(Model, usize)> {
-    let (model, mut passes) = small_model(data, base, progress, journal)?;
+    let mut passes = 0;
+    let mut best: Option<(Model, u64)> = None;
+    let mut first = None;
+    for (i, shape) in [SMALL_BASE, TINY_BASE].into_iter().enumerate() {
+        let (model, made) = small_model(data, shape, base, progress, journal)?;
+        passes += made;
+        // a layer must beat the other file and the last base's layer
+        let room = match (to_beat, &best) {
+            (Some(a), Some((_, b))) => Some(a.min(*b)),
+            (a, b) => a.or(b.as_ref().map(|(_, b)| *b)),
+        };
+        let found = layers(&model, data, target, room, base, progress, journal)?;
+        let worth = found.worth;
+        passes += found.passes;
+        if let Some((m, bytes)) = found.best
+            && best.as_ref().is_none_or(|(_, b)| bytes < *b)
+        {
+            best = Some((m, bytes));
+        }
+        if i == 0 {
+            first = Some(model);
+        }
+        if !worth {
+            break;
+        }
+    }
+    let model = match best {
+        Some((m, _)) => m,
+        None => first.expect("the small model"),
+    };
+    Ok((model, passes))
+}
+
+/// What [`layers`] found over one model.
+struct Layers {
+    /// The smallest layered file meeting the target, with its bytes.
+    best: Option<(Model, u64)>,
+    passes: usize,
+    /// Whether layers were worth building (not judged hopeless).
+    worth: bool,
+}
+
+/// The layers over `model` for an RMSE or PSNR `target` (at most
+/// [`TRIES`]), none where `room` bytes are known and the model's own
+/// bytes or [`hopeless`] already put every layer over them.
+fn layers(
+    model: &Model,
+    data: &dyn RowSource,
+    target: Target,
+    room: Option<u64>,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<Layers> {
+    let mut out = Layers {
+        best: None,
+        passes: 0,
+        worth: false,
+    };
     let peak = model.header.fit.data_max;
     let goal = match target {
         Target::Rmse(r) => r,
@@ -96,27 +162,27 @@ fn build(
         _ => false,
     };
     if !(goal.is_finite() && goal > 0.0) {
-        return Ok((model, passes));
+        return Ok(out);
     }
     let mut eps = goal * 3f64.sqrt();
     let stop = || journal.stop_requested();
-    if let Some(theirs) = to_beat {
+    if let Some(theirs) = room {
         let own = model.encoded_len().unwrap_or(u64::MAX);
-        if own >= theirs || hopeless(&model, data, goal, eps, theirs - own, base, &stop)? {
-            return Ok((model, passes));
+        if own >= theirs || hopeless(model, data, goal, eps, theirs - own, base, &stop)? {
+            return Ok(out);
         }
     }
-    let mut best: Option<(Model, u64)> = None;
+    out.worth = true;
     for _ in 0..TRIES {
-        let Some((layered, layer_passes)) = layer(&model, data, eps, base, progress, &stop)? else {
+        let Some((layered, layer_passes)) = layer(model, data, eps, base, progress, &stop)? else {
             break;
         };
-        passes += layer_passes;
+        out.passes += layer_passes;
         let rmse = layered.header.fit.rmse;
         if meets(&layered) {
             let bytes = layered.encoded_len().unwrap_or(u64::MAX);
-            if best.as_ref().is_none_or(|(_, b)| bytes < *b) {
-                best = Some((layered, bytes));
+            if out.best.as_ref().is_none_or(|(_, b)| bytes < *b) {
+                out.best = Some((layered, bytes));
             }
             // within 2% of the target: a looser bound gains little
             if rmse >= 0.98 * goal {
@@ -128,7 +194,7 @@ fn build(
         }
         eps *= 0.99 * goal / rmse;
     }
-    Ok((best.map_or(model, |(m, _)| m), passes))
+    Ok(out)
 }
 
 /// `model` with its layer for bound `eps`, and the layer's passes; None
@@ -199,14 +265,15 @@ fn hopeless(
     Ok(true)
 }
 
-/// The small model a layer goes over, and its passes.
+/// The model of `(T, P)` a layer goes over (no exit terms), and its
+/// passes.
 fn small_model(
     data: &dyn RowSource,
+    (t, p): (usize, usize),
     base: &CompressOptions,
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<(Model, usize)> {
-    let (t, p) = SMALL_BASE;
     let opts = CompressOptions {
         terms: t.min(base.terms),
         degree: p.min(base.degree),
@@ -232,7 +299,7 @@ fn within_size(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<(Model, usize)> {
-    let (model, mut passes) = small_model(data, base, progress, journal)?;
+    let (model, mut passes) = small_model(data, SMALL_BASE, base, progress, journal)?;
     let own = model.encoded_len().unwrap_or(u64::MAX);
     let own_rmse = model.header.fit.rmse;
     // a layer worth its bytes needs room beside the model, and an error
