@@ -160,3 +160,52 @@ fn a_layer_over_the_tiny_model_is_chosen_where_it_is_smaller() {
         eps *= 0.99 * target / rmse;
     }
 }
+
+/// A size target's layer goes over the tiny model too where that is more
+/// accurate within the size: its file, within the size, has a lower RMSE
+/// (measured here from the decoded values) than every layer over the
+/// small model that fits it, on a grid of bounds.
+#[test]
+fn a_size_target_s_layer_over_the_tiny_model_is_more_accurate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let data = s(&dir.join("c.npy"));
+    common::cli::simulate("chessboard8", &data, 32, 7);
+    let size = 6000u64;
+    let b = size.to_string();
+    let (json, chosen) = compressed(dir, &data, "t.sssf", &["--max-bytes", &b]);
+    assert!(chosen <= size, "{chosen} bytes");
+    assert!(!json["correction"].is_null(), "no layer: {json}");
+    assert_eq!((json["T"].as_u64(), json["P"].as_u64()), (Some(1), Some(0)));
+    let file = s(&dir.join("t.sssf"));
+    let npy = s(&dir.join("t.npy"));
+    ok(&run(&["decode", &file, "-o", &npy, "-q"]));
+    let read =
+        |p: &str| common::read_all(&sssfactor::dataset::NpyDataset::open(Path::new(p)).unwrap());
+    let (d, x) = (read(&npy), read(&data));
+    let sse: f64 = d
+        .iter()
+        .zip(&x)
+        .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
+        .sum();
+    let rmse = (sse / x.len() as f64).sqrt();
+    let got = json["rmse"].as_f64().unwrap();
+    assert!((got - rmse).abs() <= 1e-6 * rmse, "{got} against {rmse}");
+    let (mut eps, mut fitting) = (1e-6f64, 0);
+    while eps < 1e-2 {
+        let e = eps.to_string();
+        let mut args = SMALL.to_vec();
+        args.extend_from_slice(&["--max-abs-error", &e]);
+        let (layer, bytes) = compressed(dir, &data, "small.sssf", &args);
+        if bytes <= size {
+            fitting += 1;
+            let theirs = layer["rmse"].as_f64().unwrap();
+            assert!(
+                rmse < theirs,
+                "over T 2, P 1 at EPS {eps:e}: RMSE {theirs:e}, chosen {rmse:e}"
+            );
+        }
+        eps *= 2.0;
+    }
+    assert!(fitting > 0, "no layer over T 2, P 1 fits {size} bytes on the grid");
+}

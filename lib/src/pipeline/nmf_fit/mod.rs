@@ -47,6 +47,7 @@ use crate::solve::SolverReport;
 use crate::stream::BlockPlan;
 use hals::{HalsPass, PassSums, Stored};
 pub use sketch::SpectralStart;
+pub(crate) use start::{add_sums, column_sums};
 
 /// The columns of a rank-`rank` fit's sketch of `rows` rows of `offsets`
 /// offsets (what a [`SpectralStart`] for it holds at least).
@@ -58,7 +59,6 @@ pub fn sketch_columns(rows: usize, offsets: usize, rank: usize) -> usize {
         k: rank,
     })
 }
-pub(crate) use start::{add_sums, column_sums};
 
 mod hals;
 mod options;
@@ -139,9 +139,9 @@ pub fn fit_resumable(
     fit_resumable_from(source, opts, progress, ckpt, resume, None)
 }
 
-/// [`fit_resumable`], a plain NMF fit of rank 2 or more that starts
-/// afresh starting from `spectral` where given (its profile pass and
-/// three of its sketch's passes saved: [`SpectralStart`]).
+/// [`fit_resumable`], starting from `spectral` where that is given and
+/// the fit is a plain NMF fit of rank 2 or more starting afresh (its
+/// profile pass and three of its sketch's passes saved: [`SpectralStart`]).
 pub fn fit_resumable_from(
     source: &dyn RowSource,
     opts: &NmfOptions,

@@ -1,8 +1,9 @@
 //! An RMSE or PSNR target met by a correction layer
 //! ([`crate::pipeline::correct`]) over the small model
 //! [`crate::pipeline::SMALL_BASE`] (and, where its layers are worth
-//! building, the tiny model [`crate::pipeline::TINY_BASE`]): the candidate that reaches errors below
-//! every model's floor, and on smooth data the smallest file above it; and
+//! building, the tiny model [`crate::pipeline::TINY_BASE`]): the
+//! candidate that reaches errors below every model's floor, and on smooth
+//! data the smallest file above it; and
 //! for a size target, the layer whose file fills the size, where it is
 //! more accurate than every model's file within it.
 //!
@@ -289,8 +290,10 @@ fn small_model(
 }
 
 /// The fit behind [`candidate`] for a size of `max_bytes`: the most
-/// accurate layer's file within it below RMSE `beat` (else the small model
-/// alone, which says none was).
+/// accurate layer's file within it below RMSE `beat`, over the small model
+/// and, where its layers were worth building, over the tiny model
+/// [`TINY_BASE`] too (its fewer bytes leave the layer more); else the
+/// small model alone, which says none was.
 fn within_size(
     data: &dyn RowSource,
     max_bytes: u64,
@@ -299,27 +302,65 @@ fn within_size(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<(Model, usize)> {
-    let (model, mut passes) = small_model(data, SMALL_BASE, base, progress, journal)?;
+    let mut passes = 0;
+    let (mut best, mut first): (Option<Model>, Option<Model>) = (None, None);
+    for (i, shape) in [SMALL_BASE, TINY_BASE].into_iter().enumerate() {
+        let (model, made) = small_model(data, shape, base, progress, journal)?;
+        passes += made;
+        let to_beat = best.as_ref().map_or(beat, |b| b.header.fit.rmse.min(beat));
+        let found = layers_within(&model, data, max_bytes, to_beat, base, progress, journal)?;
+        passes += found.passes;
+        if let Some((m, _)) = found.best {
+            best = Some(m);
+        }
+        if i == 0 {
+            first = Some(model);
+        }
+        if !found.worth {
+            break;
+        }
+    }
+    Ok((best.or(first).expect("the small model"), passes))
+}
+
+/// The most accurate layer over `model` within `max_bytes` below RMSE
+/// `beat` (at most [`SIZE_TRIES`]), none where the model alone takes more
+/// than half the size (not worth it).
+fn layers_within(
+    model: &Model,
+    data: &dyn RowSource,
+    max_bytes: u64,
+    beat: f64,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<Layers> {
+    let mut out = Layers {
+        best: None,
+        passes: 0,
+        worth: false,
+    };
     let own = model.encoded_len().unwrap_or(u64::MAX);
     let own_rmse = model.header.fit.rmse;
     // a layer worth its bytes needs room beside the model, and an error
     // to beat that the model alone leaves
     if own.saturating_mul(2) > max_bytes || !(beat.is_finite() && beat > 0.0 && own_rmse > 0.0) {
-        return Ok((model, passes));
+        return Ok(out);
     }
+    out.worth = true;
     let stop = || journal.stop_requested();
     let goal = (max_bytes as f64).ln();
     // the first bound: the error to beat, as the layer's RMSE (about ε/√3)
     // (no finer than float32 allows near the peak)
-    let least = correct::least_bound(correct::peak_of(&model)) * (1.0 + 1e-9);
+    let least = correct::least_bound(correct::peak_of(model)) * (1.0 + 1e-9);
     let mut eps = (beat * 3f64.sqrt()).max(least);
     let mut last: Option<(f64, f64)> = None;
-    let mut best: Option<Model> = None;
+    let mut best: Option<(Model, u64)> = None;
     for _ in 0..SIZE_TRIES {
-        let Some((layered, layer_passes)) = layer(&model, data, eps, base, progress, &stop)? else {
+        let Some((layered, layer_passes)) = layer(model, data, eps, base, progress, &stop)? else {
             break;
         };
-        passes += layer_passes;
+        out.passes += layer_passes;
         let bytes = layered.encoded_len().unwrap_or(u64::MAX);
         let fits = bytes <= max_bytes;
         // the bound whose layer would just reach the error to beat (its RMSE
@@ -332,10 +373,10 @@ fn within_size(
         };
         let better = |m: &Model| {
             best.as_ref()
-                .is_none_or(|b| m.header.fit.rmse < b.header.fit.rmse)
+                .is_none_or(|(b, _)| m.header.fit.rmse < b.header.fit.rmse)
         };
         if fits && rmse < beat && better(&layered) {
-            best = Some(layered);
+            best = Some((layered, bytes));
         }
         if !fits && eps >= 0.999 * loosest {
             break;
@@ -364,5 +405,6 @@ fn within_size(
             break;
         }
     }
-    Ok((best.unwrap_or(model), passes))
+    out.best = best;
+    Ok(out)
 }
