@@ -207,5 +207,8 @@ fn a_size_target_s_layer_over_the_tiny_model_is_more_accurate() {
         }
         eps *= 2.0;
     }
-    assert!(fitting > 0, "no layer over T 2, P 1 fits {size} bytes on the grid");
+    assert!(
+        fitting > 0,
+        "no layer over T 2, P 1 fits {size} bytes on the grid"
+    );
 }
