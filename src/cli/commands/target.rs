@@ -241,9 +241,11 @@ struct TargetSummary<'a> {
     /// Files with exit terms the search fitted (quantized candidates with
     /// 4 to 64 exit terms, docs/guarantees.md).
     exit_term_fits: usize,
-    /// Those of them measured, a measuring pass each: an RMSE or PSNR
-    /// search measures only the file it chooses and those its
-    /// prediction leaves in doubt (within 0.1% of the target).
+    /// Those of them judged by measured figures (the rest by the
+    /// projection's prediction alone): an RMSE or PSNR search measures
+    /// only the file it chooses and those its prediction leaves in doubt
+    /// (within 0.1% of the target); a candidate the prediction puts over
+    /// its budget is counted here though it makes no measuring pass.
     exit_fits_measured: usize,
     /// The methods chosen among: tucker (its T, P and exit terms) and nmf
     /// (its ranks), or the one `--method` names.

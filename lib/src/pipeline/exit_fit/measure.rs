@@ -204,9 +204,11 @@ pub(super) enum Decision {
     Measure(Model),
 }
 
-/// How far over its budget (relatively) a predicted error must put a file
-/// for the measuring pass to be skipped: far above the prediction's own
-/// error (f32 rounding of the decoded values, about 1e-7).
+/// How far (relatively) a predicted error must put a file over its budget,
+/// or on one side of a search's target (and under the paper's model's
+/// error, and its budget), for the measuring pass to be skipped: far
+/// above the prediction's own error (f32 rounding of the decoded values,
+/// about 1e-7).
 pub const CLEARLY_OVER: f64 = 1e-3;
 
 /// Restates a quantized file's budget for the whole model, exit terms

@@ -50,7 +50,8 @@ pub struct ExitStats {
     pub sample_points: usize,
     pub passes: usize,
     pub bytes_read: u64,
-    /// Whether the exit terms were kept (they lowered the error).
+    /// Whether the exit terms were kept (they lowered the error: as
+    /// measured, or for a file not measured as predicted).
     pub kept: bool,
     /// Quantized and kept: the final error without quantization (as
     /// estimated: see [`fit`]) over the Tucker terms' error without it.
@@ -61,7 +62,8 @@ pub struct ExitStats {
     pub projection_seconds: f64,
     pub measure_seconds: f64,
     /// Whether the measuring pass ran: not where the error the projection
-    /// predicts already puts the file over its budget (see [`Request`]).
+    /// predicts already puts the file over its budget, nor where it
+    /// decides a search's candidate (`pending`; see [`Request`]).
     pub measured: bool,
     /// Whether the paper's model's error is concentrated in fewer than
     /// [`MIN_SPREAD_ROWS`] rows' worth, where the whole model's budget is

@@ -95,7 +95,7 @@ fn build(
     let mut passes = 0;
     let mut best: Option<(Model, u64)> = None;
     let mut first = None;
-    for (i, shape) in [SMALL_BASE, TINY_BASE].into_iter().enumerate() {
+    for (i, shape) in bases(base).into_iter().enumerate() {
         let (model, made) = small_model(data, shape, base, progress, journal)?;
         passes += made;
         // a layer must beat the other file and the last base's layer
@@ -266,6 +266,18 @@ fn hopeless(
     Ok(true)
 }
 
+/// The models a layer goes over, in turn: [`SMALL_BASE`] and
+/// [`TINY_BASE`], each within the run's T and P (one, where those make
+/// them the same).
+fn bases(base: &CompressOptions) -> Vec<(usize, usize)> {
+    let within = |(t, p): (usize, usize)| (t.min(base.terms), p.min(base.degree));
+    let mut out = vec![within(SMALL_BASE)];
+    if within(TINY_BASE) != out[0] {
+        out.push(within(TINY_BASE));
+    }
+    out
+}
+
 /// The model of `(T, P)` a layer goes over (no exit terms), and its
 /// passes.
 fn small_model(
@@ -304,7 +316,7 @@ fn within_size(
 ) -> Result<(Model, usize)> {
     let mut passes = 0;
     let (mut best, mut first): (Option<Model>, Option<Model>) = (None, None);
-    for (i, shape) in [SMALL_BASE, TINY_BASE].into_iter().enumerate() {
+    for (i, shape) in bases(base).into_iter().enumerate() {
         let (model, made) = small_model(data, shape, base, progress, journal)?;
         passes += made;
         let to_beat = best.as_ref().map_or(beat, |b| b.header.fit.rmse.min(beat));

@@ -130,12 +130,17 @@ pub(super) fn fitted(
 
 /// A search's choice `model` measured where its measuring pass was left
 /// pending (one pass more, counted in `passes`): the file `compress`
-/// writes for it; None should the measured file not meet the target (the
-/// prediction clears it by far more than its rounding, so it does).
+/// writes for it; None should the measured file not meet the target or
+/// its `budget` (the prediction clears both by far more than its
+/// rounding, so it does), or not be smaller than `smaller_than` bytes. A
+/// pending file's header holds predicted figures (its largest error not
+/// yet a number), so its bytes were compared a few header bytes short:
+/// the measured file is compared again.
 pub(super) fn settle(
     cx: &Ctx<'_>,
     model: Model,
     pending: Option<Pending>,
+    (budget, smaller_than): (f64, u64),
     passes: &mut usize,
 ) -> Result<Option<Model>> {
     let Some(pending) = pending else {
@@ -144,7 +149,9 @@ pub(super) fn settle(
     let (model, _) =
         crate::pipeline::exit_fit::finish(model, pending, cx.data, cx.mem_budget, cx.progress)?;
     *passes += 1;
-    Ok(cx.judge.meets(&model)?.then_some(model))
+    let keeps =
+        within(budget, &model) && cx.judge.meets(&model)? && cx.size(&model)? < smaller_than;
+    Ok(keeps.then_some(model))
 }
 
 /// Per P, where in [`TARGET_EXIT_TERMS`] the next base of fewer terms
@@ -438,7 +445,7 @@ pub(super) fn smaller(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chose
     best.exit_measured += found.fits_measured;
     if let Some((_, model, pending)) = found.best {
         best.exit_measured += usize::from(pending.is_some());
-        if let Some(model) = settle(cx, model, pending, &mut best.measured)? {
+        if let Some(model) = settle(cx, model, pending, (budget, bytes), &mut best.measured)? {
             best.model = model;
         }
     }
@@ -536,7 +543,7 @@ pub(super) fn choice(cx: &Ctx<'_>, budget: f64, unreachable: Error) -> Result<Ch
     let mut measured = found.measured;
     if let Some((_, model, pending)) = found.best {
         let settled = usize::from(pending.is_some());
-        if let Some(model) = settle(cx, model, pending, &mut measured)? {
+        if let Some(model) = settle(cx, model, pending, (budget, u64::MAX), &mut measured)? {
             return Ok(Chosen {
                 model,
                 measured,

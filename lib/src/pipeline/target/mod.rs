@@ -284,7 +284,9 @@ fn search_steps(
     };
     // a tucker file of no more terms and colour coefficients than the
     // correction layer's small model, without exit terms: no layer's file
-    // (that model and more) is smaller
+    // over that model (that model and more) is smaller, and the tiny
+    // model's layers are tried only where the small model's are worth
+    // building (target/corrected.rs), so none is built
     let small_floor = match &tucker {
         Some(Ok(run)) => {
             let h = &run.model.header;

@@ -25,8 +25,9 @@ pub(super) struct Chosen {
     /// Files with exit terms fitted in the search (each a fitting pass and,
     /// unless the prediction decided, a measuring pass).
     pub exit_fits: usize,
-    /// Those of `exit_fits` measured (a measuring pass each; the others'
-    /// figures were the projection's prediction: `exit_fit::Pending`).
+    /// Those of `exit_fits` not left pending (judged by measured figures,
+    /// or by the prediction over their budget; the others by the
+    /// prediction alone: `exit_fit::Pending`), with the choice settled.
     pub exit_measured: usize,
 }
 
