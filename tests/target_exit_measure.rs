@@ -10,27 +10,14 @@ mod common;
 
 use std::path::Path;
 
-use common::cli::{ok, run, s};
-use common::read_all;
+use common::cli::{decoded, npy, ok, run, s};
 use serde_json::Value;
-use sssfactor::dataset::NpyDataset;
-
-fn npy(path: &str) -> Vec<f32> {
-    read_all(&NpyDataset::open(Path::new(path)).unwrap())
-}
 
 /// `compress data -o file --json -q --force args…` and its JSON.
 fn compress(data: &str, file: &str, args: &[&str]) -> Value {
     let mut all = vec!["compress", data, "-o", file, "-q", "--json", "--force"];
     all.extend_from_slice(args);
     ok(&run(&all))
-}
-
-/// `file` decoded.
-fn decoded(file: &str, dir: &Path, name: &str) -> Vec<f32> {
-    let out = s(&dir.join(name));
-    ok(&run(&["decode", file, "-o", &out, "-q", "--force"]));
-    npy(&out)
 }
 
 #[test]
@@ -64,14 +51,9 @@ fn exit_term_files_are_measured_only_where_they_decide() {
             fits >= 2 && measured < fits,
             "{target:?}: {measured} of {fits} fits measured"
         );
-        let d = decoded(&chosen, dir, "t.npy");
+        let d = decoded(&chosen, &s(&dir.join("t.npy")));
         // its figures measured, from the decoded values
-        let sse: f64 = d
-            .iter()
-            .zip(&x)
-            .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
-            .sum();
-        let rmse = (sse / x.len() as f64).sqrt();
+        let rmse = common::rmse(&d, &x);
         let worst = d
             .iter()
             .zip(&x)

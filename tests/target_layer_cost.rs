@@ -11,7 +11,7 @@ mod common;
 
 use std::path::Path;
 
-use common::cli::{generate, ok, run, s};
+use common::cli::{decoded, generate, npy, ok, run, s};
 use serde_json::Value;
 
 /// 64 x 64 lights of a 31 x 31 window: 32 blocks of a layer, so the
@@ -50,14 +50,14 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
     assert!(json["correction"].is_null(), "a layer was chosen: {json}");
     // the same model (the header's pass count aside): the same decoded
     // values, in as many bytes
-    let decoded = |name: &str| {
+    let decoded_file = |name: &str| {
         let npy = s(&dir.join(format!("{name}.npy")));
         let file = s(&dir.join(format!("{name}.sssf")));
         ok(&run(&["decode", &file, "-o", &npy, "-q"]));
         std::fs::read(&npy).unwrap()
     };
     assert!(
-        decoded("with") == decoded("without"),
+        decoded_file("with") == decoded_file("without"),
         "the layer's attempt changed the file"
     );
     // (the pass counts' digits aside: the header holds them as text)
@@ -132,18 +132,9 @@ fn a_layer_over_the_tiny_model_is_chosen_where_it_is_smaller() {
     let (json, chosen) = compressed(dir, &data, "t.sssf", &["--target-rmse", &t]);
     assert!(!json["correction"].is_null(), "no layer: {json}");
     assert_eq!((json["T"].as_u64(), json["P"].as_u64()), (Some(1), Some(0)));
-    let file = s(&dir.join("t.sssf"));
-    let npy = s(&dir.join("t.npy"));
-    ok(&run(&["decode", &file, "-o", &npy, "-q"]));
-    let read =
-        |p: &str| common::read_all(&sssfactor::dataset::NpyDataset::open(Path::new(p)).unwrap());
-    let (d, x) = (read(&npy), read(&data));
-    let sse: f64 = d
-        .iter()
-        .zip(&x)
-        .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
-        .sum();
-    assert!((sse / x.len() as f64).sqrt() <= target);
+    let d = decoded(&s(&dir.join("t.sssf")), &s(&dir.join("t.npy")));
+    let rmse = common::rmse(&d, &npy(&data));
+    assert!(rmse <= target, "{rmse} against {target}");
     let mut eps = target * 3f64.sqrt();
     for _ in 0..4 {
         let e = eps.to_string();
@@ -177,18 +168,8 @@ fn a_size_target_s_layer_over_the_tiny_model_is_more_accurate() {
     assert!(chosen <= size, "{chosen} bytes");
     assert!(!json["correction"].is_null(), "no layer: {json}");
     assert_eq!((json["T"].as_u64(), json["P"].as_u64()), (Some(1), Some(0)));
-    let file = s(&dir.join("t.sssf"));
-    let npy = s(&dir.join("t.npy"));
-    ok(&run(&["decode", &file, "-o", &npy, "-q"]));
-    let read =
-        |p: &str| common::read_all(&sssfactor::dataset::NpyDataset::open(Path::new(p)).unwrap());
-    let (d, x) = (read(&npy), read(&data));
-    let sse: f64 = d
-        .iter()
-        .zip(&x)
-        .map(|(a, b)| (*a as f64 - *b as f64).powi(2))
-        .sum();
-    let rmse = (sse / x.len() as f64).sqrt();
+    let d = decoded(&s(&dir.join("t.sssf")), &s(&dir.join("t.npy")));
+    let rmse = common::rmse(&d, &npy(&data));
     let got = json["rmse"].as_f64().unwrap();
     assert!((got - rmse).abs() <= 1e-6 * rmse, "{got} against {rmse}");
     let (mut eps, mut fitting) = (1e-6f64, 0);

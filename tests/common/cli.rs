@@ -117,6 +117,18 @@ pub fn eval_json(model: &Path, data: &str) -> Value {
     ]))
 }
 
+/// The values of the `.npy` file at `path`.
+pub fn npy(path: &str) -> Vec<f32> {
+    super::read_all(&sssfactor::dataset::NpyDataset::open(Path::new(path)).unwrap())
+}
+
+/// `sssfactor decode FILE -o OUT -q --force`, asserted to succeed: the
+/// decoded values.
+pub fn decoded(file: &str, out: &str) -> Vec<f32> {
+    ok(&run(&["decode", file, "-o", out, "-q", "--force"]));
+    npy(out)
+}
+
 /// `sssfactor simulate PRESET -o OUT --grid GRID --kernel KERNEL -q`,
 /// asserted to succeed.
 pub fn simulate(preset: &str, out: &str, grid: usize, kernel: usize) {

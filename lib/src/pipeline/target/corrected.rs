@@ -92,40 +92,59 @@ fn build(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<(Model, usize)> {
+    over_bases(data, base, progress, journal, |model, best| {
+        // a layer must beat the other file and the last base's layer
+        let room = match (to_beat, best) {
+            (Some(a), Some((_, b))) => Some(a.min(*b)),
+            (a, b) => a.or(b.map(|(_, b)| *b)),
+        };
+        let mut found = layers(model, data, target, room, base, progress, journal)?;
+        if let (Some((_, b)), Some((_, mine))) = (best, &found.best)
+            && mine >= b
+        {
+            found.best = None;
+        }
+        Ok(found)
+    })
+}
+
+/// The layer searches `search` makes over each of the models a layer goes
+/// over ([`bases`], each built here), given the best layered file so far:
+/// the best file any found (each search's is better than the one before),
+/// else the first model alone (which says none was), with the passes of
+/// all. The next model is tried only where the last one's layers were
+/// worth building.
+fn over_bases(
+    data: &dyn RowSource,
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+    mut search: impl FnMut(&Model, Option<&(Model, u64)>) -> Result<Layers>,
+) -> Result<(Model, usize)> {
     let mut passes = 0;
-    let mut best: Option<(Model, u64)> = None;
-    let mut first = None;
-    for (i, shape) in bases(base).into_iter().enumerate() {
+    let (mut best, mut first) = (None, None);
+    for shape in bases(base) {
         let (model, made) = small_model(data, shape, base, progress, journal)?;
         passes += made;
-        // a layer must beat the other file and the last base's layer
-        let room = match (to_beat, &best) {
-            (Some(a), Some((_, b))) => Some(a.min(*b)),
-            (a, b) => a.or(b.as_ref().map(|(_, b)| *b)),
-        };
-        let found = layers(&model, data, target, room, base, progress, journal)?;
-        let worth = found.worth;
+        let found = search(&model, best.as_ref())?;
         passes += found.passes;
-        if let Some((m, bytes)) = found.best
-            && best.as_ref().is_none_or(|(_, b)| bytes < *b)
-        {
-            best = Some((m, bytes));
+        if found.best.is_some() {
+            best = found.best;
         }
-        if i == 0 {
-            first = Some(model);
-        }
-        if !worth {
+        first.get_or_insert(model);
+        if !found.worth {
             break;
         }
     }
     let model = match best {
         Some((m, _)) => m,
-        None => first.expect("the small model"),
+        None => first.expect("a model a layer goes over"),
     };
     Ok((model, passes))
 }
 
 /// What [`layers`] found over one model.
+#[derive(Default)]
 struct Layers {
     /// The smallest layered file meeting the target, with its bytes.
     best: Option<(Model, u64)>,
@@ -146,11 +165,7 @@ fn layers(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<Layers> {
-    let mut out = Layers {
-        best: None,
-        passes: 0,
-        worth: false,
-    };
+    let mut out = Layers::default();
     let peak = model.header.fit.data_max;
     let goal = match target {
         Target::Rmse(r) => r,
@@ -314,25 +329,11 @@ fn within_size(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<(Model, usize)> {
-    let mut passes = 0;
-    let (mut best, mut first): (Option<Model>, Option<Model>) = (None, None);
-    for (i, shape) in bases(base).into_iter().enumerate() {
-        let (model, made) = small_model(data, shape, base, progress, journal)?;
-        passes += made;
-        let to_beat = best.as_ref().map_or(beat, |b| b.header.fit.rmse.min(beat));
-        let found = layers_within(&model, data, max_bytes, to_beat, base, progress, journal)?;
-        passes += found.passes;
-        if let Some((m, _)) = found.best {
-            best = Some(m);
-        }
-        if i == 0 {
-            first = Some(model);
-        }
-        if !found.worth {
-            break;
-        }
-    }
-    Ok((best.or(first).expect("the small model"), passes))
+    over_bases(data, base, progress, journal, |model, best| {
+        // more accurate than the model search's file and the last layer
+        let to_beat = best.map_or(beat, |(b, _)| b.header.fit.rmse.min(beat));
+        layers_within(model, data, max_bytes, to_beat, base, progress, journal)
+    })
 }
 
 /// The most accurate layer over `model` within `max_bytes` below RMSE
@@ -347,11 +348,7 @@ fn layers_within(
     progress: &dyn Progress,
     journal: &Journal,
 ) -> Result<Layers> {
-    let mut out = Layers {
-        best: None,
-        passes: 0,
-        worth: false,
-    };
+    let mut out = Layers::default();
     let own = model.encoded_len().unwrap_or(u64::MAX);
     let own_rmse = model.header.fit.rmse;
     // a layer worth its bytes needs room beside the model, and an error
