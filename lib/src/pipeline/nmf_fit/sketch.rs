@@ -216,7 +216,11 @@ impl Sketch {
             let mut b = vec![0.0f64; n * k];
             let mut hb = vec![0.0f64; k * l];
             let mut wm = vec![0.0f64; k * kd];
-            let mut previous: Option<f64> = None;
+            // the last accepted iterate (before extrapolation) and its loss
+            let mut kept = (w.clone(), hh.to_vec());
+            let mut best: Option<f64> = None;
+            let mut step = Extrapolation::new();
+            let mut calm = 0;
             let mut done = 0;
             for it in 1..=MAX_ITERATIONS {
                 done = it;
@@ -228,6 +232,14 @@ impl Sketch {
                 let sums = rows_update(&q, &mut w, &mut b, &hb, &g, (k, l), inner);
                 let (wb, wgw) = (inner_product(&hb, &sums.wq), inner_product(&g, &sums.a));
                 let loss = (self.norm2[ch] - 2.0 * wb + wgw).max(0.0);
+                if best.is_some_and(|b| loss > b) {
+                    // the extrapolation overshot: back to the last accepted
+                    // iterate, with a shorter step from there
+                    w.copy_from_slice(&kept.0);
+                    hh.copy_from_slice(&kept.1);
+                    step.overshot();
+                    continue;
+                }
                 // W^T M' ≈ (W^T Q) (M'^T Q)^T
                 let wqm = MatRef::from_row_major_slice(&sums.wq, k, l);
                 let wmm = MatMut::from_row_major_slice_mut(&mut wm, k, kd);
@@ -238,13 +250,26 @@ impl Sketch {
                         w.iter_mut().skip(j).step_by(k).for_each(|x| *x *= norm);
                     }
                 }
-                let settled = loss == 0.0
-                    || previous.is_some_and(|p| p > 0.0 && (p - loss) / p < stop(tolerance));
-                previous = Some(loss);
+                // two accepted iterations in a row under the share (one
+                // after an overshoot moves as plain HALS does, not further)
+                let small = best.is_some_and(|p| p > 0.0 && (p - loss) / p < stop(tolerance));
+                calm = if small { calm + 1 } else { 0 };
+                let settled = loss == 0.0 || calm >= 2;
+                // accepted: kept, and the next iteration starts beyond it
+                // (from the first, whose W was zero, it starts there)
+                let beta = match best {
+                    Some(_) => step.accepted(),
+                    None => 0.0,
+                };
+                best = Some(loss);
+                extrapolate(&mut w, &mut kept.0, beta);
+                extrapolate(hh, &mut kept.1, beta);
                 if settled {
                     break;
                 }
             }
+            let (w, h) = kept;
+            hh.copy_from_slice(&h);
             out.w.extend(w.iter().map(|&x| x as f32));
             out.iterations.push(done);
         }
@@ -255,6 +280,56 @@ impl Sketch {
 /// Where the sketched iterations of a fit with `tolerance` stop.
 fn stop(tolerance: f64) -> f64 {
     tolerance * TOLERANCE_SHARE
+}
+
+/// The step of the extrapolated iterations (Ang and Gillis 2019: HALS
+/// with extrapolation): each accepted iterate X is followed by
+/// max(0, X + β (X − X_before)) as the next iteration's start; β grows by
+/// [`GROW`] with each accepted iteration up to a ceiling, and where an
+/// iteration's loss rises the run goes back to the last accepted iterate,
+/// the ceiling drops to that β and β shrinks by [`SHRINK`].
+struct Extrapolation {
+    beta: f64,
+    ceiling: f64,
+}
+
+/// β's start, its growth per accepted iteration (and the ceiling's), and
+/// its shrinking where an iteration overshot.
+const START_BETA: f64 = 0.5;
+const GROW: f64 = 1.05;
+const CEILING_GROW: f64 = 1.01;
+const SHRINK: f64 = 1.5;
+
+impl Extrapolation {
+    fn new() -> Self {
+        Extrapolation {
+            beta: START_BETA,
+            ceiling: 1.0,
+        }
+    }
+
+    /// The β for the iterate just accepted, and the next one's.
+    fn accepted(&mut self) -> f64 {
+        let beta = self.beta;
+        self.beta = (self.beta * GROW).min(self.ceiling);
+        self.ceiling = (self.ceiling * CEILING_GROW).min(1.0);
+        beta
+    }
+
+    fn overshot(&mut self) {
+        self.ceiling = self.beta;
+        self.beta /= SHRINK;
+    }
+}
+
+/// `x` (an accepted iterate) kept in `before`'s place, and `x` moved on to
+/// max(0, x + β (x − before)).
+fn extrapolate(x: &mut [f64], before: &mut [f64], beta: f64) {
+    for (now, was) in x.iter_mut().zip(before.iter_mut()) {
+        let next = (*now + beta * (*now - *was)).max(0.0);
+        *was = *now;
+        *now = next;
+    }
 }
 
 /// Slabs of rows a sketched iteration is cut into, in parallel: a fixed
