@@ -19,7 +19,9 @@ use sssfactor::checkpoint::journal::Journal;
 use sssfactor::dataset::RowSource;
 use sssfactor::error::{Error, Result};
 use sssfactor::model::{Method, Representation};
-use sssfactor::pipeline::target::{self, RankRuledOut, RankTried, Target, TargetOptions};
+use sssfactor::pipeline::target::{
+    self, RankRuledOut, RankSampled, RankTried, Target, TargetOptions,
+};
 use sssfactor::render::measure;
 
 /// `compress --target-*`: the candidates in one sweep pass after the
@@ -180,6 +182,7 @@ fn target_run(
         methods_tried: opts.methods.names(),
         ranks_tried: stats.ranks_tried,
         ranks_ruled_out: stats.ranks_ruled_out,
+        ranks_sampled: stats.ranks_sampled,
         why_method: found.why.to_string(),
         max_terms: opts.compress.terms,
         max_degree: opts.compress.degree,
@@ -256,6 +259,10 @@ struct TargetSummary<'a> {
     /// target (its RMSE at least, its PSNR at most, from the data's
     /// spectrum).
     ranks_ruled_out: Vec<RankRuledOut>,
+    /// The baseline's ranks fitted to a sample of rows first (the sweep's
+    /// drawn rows), with their sample files' RMSE: only the lowest rank
+    /// within 3% of an RMSE or PSNR target is then fitted to every row.
+    ranks_sampled: Vec<RankSampled>,
     /// Why this method (empty when only one was tried).
     why_method: String,
     /// PSNR (dB) of the chosen file's render under the built-in spot scene

@@ -139,16 +139,26 @@ pub fn fit_resumable(
     fit_resumable_from(source, opts, progress, ckpt, resume, None)
 }
 
-/// [`fit_resumable`], starting from `spectral` where that is given and
-/// the fit is a plain NMF fit of rank 2 or more starting afresh (its
-/// profile pass and three of its sketch's passes saved: [`SpectralStart`]).
+/// Where a plain NMF fit of rank 2 or more that starts afresh can start
+/// instead of its profile pass and its sketch's range finder.
+#[derive(Clone, Copy, Debug)]
+pub enum Start<'a> {
+    /// Leading right singular vectors of the data (from its Gram
+    /// matrices, or a sample's): the profile pass and three of the
+    /// sketch's four saved ([`SpectralStart`]).
+    Spectral(&'a SpectralStart),
+}
+
+/// [`fit_resumable`], starting from `start` where that is given and the
+/// fit is a plain NMF fit starting afresh (a spectral start only for ranks
+/// of 2 and more).
 pub fn fit_resumable_from(
     source: &dyn RowSource,
     opts: &NmfOptions,
     progress: &dyn Progress,
     ckpt: &Checkpointer,
     resume: Option<Resume>,
-    spectral: Option<&SpectralStart>,
+    start_at: Option<Start<'_>>,
 ) -> Result<(NmfModel, NmfStats)> {
     let start = Instant::now();
     check(opts)?;
@@ -195,7 +205,10 @@ pub fn fit_resumable_from(
         Baseline::Nmf => 2.0,
     };
     // (s = 1 only: the spectrum is the data's, not M''s)
-    let spectral = spectral.filter(|_| opts.method == Baseline::Nmf && sketched_start);
+    let spectral = match start_at {
+        Some(Start::Spectral(sp)) if opts.method == Baseline::Nmf && sketched_start => Some(sp),
+        _ => None,
+    };
     let mut state = match resume {
         Some(r) => State::resumed(r, opts, dims)?,
         None if spectral.is_some() => {

@@ -10,13 +10,14 @@ use std::path::Path;
 
 use super::floors;
 use super::judge::Judge;
-use super::options::{RankRuledOut, RankTried, Target, size_of};
+use super::options::{RankRuledOut, RankSampled, RankTried, Target, size_of};
+use super::sampled;
 use crate::checkpoint::Counts;
 use crate::checkpoint::journal::Journal;
 use crate::dataset::RowSource;
 use crate::error::{Error, Result};
 use crate::model::NmfModel;
-use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions, SpectralStart};
+use crate::pipeline::nmf_fit::{self, Baseline, NmfOptions, SpectralStart, Start};
 use crate::pipeline::replay;
 use crate::progress::Progress;
 
@@ -30,6 +31,8 @@ pub(super) struct Run {
     pub tried: Vec<RankTried>,
     /// Ranks not fitted: their floor misses the target ([`floors`]).
     pub ruled_out: Vec<RankRuledOut>,
+    /// Ranks fitted to a sample of rows first ([`sampled`]).
+    pub sampled: Vec<RankSampled>,
     pub passes: usize,
     pub bytes_read: u64,
     /// Wall seconds of the search (set by the caller).
@@ -48,6 +51,10 @@ pub(super) struct Search {
     /// if it misses (no tucker file met the target, so the target is
     /// likely out of every method's reach: one fit says so, not all).
     pub highest_first: bool,
+    /// The data's largest value, where the search knows it (a PSNR
+    /// target's ranks are judged on a sample of rows, as an RMSE target's
+    /// are, where it does: [`sampled`]).
+    pub peak: Option<f64>,
 }
 
 /// A baseline's rank for a target: for an error target the lowest rank
@@ -77,6 +84,7 @@ pub(super) fn choice(
         quantize,
         beat,
         highest_first,
+        peak,
     } = *search;
     let goal = judge.goal();
     let mut run = Run {
@@ -85,6 +93,7 @@ pub(super) fn choice(
         bytes: 0,
         tried: Vec::new(),
         ruled_out: Vec::new(),
+        sampled: Vec::new(),
         passes: 0,
         bytes_read: 0,
         seconds: 0.0,
@@ -92,30 +101,27 @@ pub(super) fn choice(
     // what the floors' pass leaves a plain NMF fit of rank 2 or more to
     // start from (module docs)
     let mut spectral: Option<SpectralStart> = None;
-    let probe = |k: usize,
-                 run: &mut Run,
-                 spectral: Option<&SpectralStart>|
-     -> Result<(NmfModel, u64, bool)> {
+    let options = |k: usize| NmfOptions {
+        method,
+        rank: k,
+        quantize,
+        ..template.clone()
+    };
+    // a fit's start, and what its journal key says of it
+    type From<'a> = Option<(Start<'a>, &'static str)>;
+    let probe = |k: usize, run: &mut Run, start: From<'_>| -> Result<(NmfModel, u64, bool)> {
         progress.stage(&format!("{} rank {k}", method.name()));
-        let opts = NmfOptions {
-            method,
-            rank: k,
-            quantize,
-            ..template.clone()
-        };
-        let spectral = spectral.filter(|_| method == Baseline::Nmf && k >= 2 && opts.sketch);
-        let from = if spectral.is_some() {
-            " from the spectrum"
-        } else {
-            ""
-        };
+        let opts = options(k);
+        let start = start.filter(|_| method == Baseline::Nmf && k >= 2 && opts.sketch);
+        let from = start.map_or("", |(_, label)| label);
+        let start = start.map(|(s, _)| s);
         let key = format!(
             "{} rank {k} quantized within {quantize:?}{from}",
             method.name()
         );
         let (model, counts) = replay::baseline(journal, &key, |ckpt| {
             let (model, stats) =
-                nmf_fit::fit_resumable_from(data, &opts, progress, ckpt, None, spectral)?;
+                nmf_fit::fit_resumable_from(data, &opts, progress, ckpt, None, start)?;
             let counts = Counts {
                 passes: stats.passes,
                 bytes_read: stats.bytes_read,
@@ -142,6 +148,66 @@ pub(super) fn choice(
         };
         Ok((model, bytes, ok))
     };
+    // an RMSE or PSNR target's plain NMF ranks judged on a sample first
+    let samples = method == Baseline::Nmf && !highest_first;
+    if let Some(allowed) = sampled::allowed(goal, peak).filter(|_| samples)
+        && let Some(sample) = sampled::sample(data, template.mem_budget, progress)?
+    {
+        run.bytes_read += sample.bytes_read;
+        let rows = sample.data.shape().rows();
+        // the sample's spectrum: ranks it puts out of reach are not fitted
+        // even to the sample, and the first fitted to every row starts
+        // from its Gram matrices
+        let mut found =
+            sampled::sample_floors(&sample, ranks, template.mem_budget, &journal.inner())?;
+        let reach: Vec<bool> = found
+            .floors
+            .iter()
+            .map(|(_, f)| sampled::near(f.rmse, allowed))
+            .collect();
+        let mut at = 0;
+        while at < ranks.len() {
+            // the lowest rank from `at` whose sample file comes near the target
+            let mut near = None;
+            for (j, &k) in ranks.iter().enumerate().skip(at) {
+                if !reach[j] {
+                    continue;
+                }
+                let estimate = sampled::estimate(&sample, &options(k), progress)?;
+                run.sampled.push(RankSampled {
+                    rank: k,
+                    rmse_estimate: estimate.rmse,
+                    rows,
+                });
+                if sampled::near(estimate.rmse, allowed) {
+                    near = Some(j);
+                    break;
+                }
+            }
+            let Some(j) = near else {
+                break;
+            };
+            let k = ranks[j];
+            let spectral = match k >= 2 {
+                true => sampled::spectral_start(&mut found, &sample, data.shape().rows(), k)?,
+                false => None,
+            };
+            let start = spectral
+                .as_ref()
+                .map(|sp| (Start::Spectral(sp), " from a sample's spectrum"));
+            let (model, bytes, ok) = probe(k, &mut run, start)?;
+            if ok {
+                run.model = Some(model);
+                run.bytes = bytes;
+                break;
+            }
+            if beat.is_some_and(|b| bytes >= b) {
+                break;
+            }
+            at = j + 1;
+        }
+        return Ok(run);
+    }
     if goal.is_error() {
         // the ranks whose floor meets an RMSE or PSNR target (all of them
         // for a render's), in one pass
@@ -193,7 +259,7 @@ pub(super) fn choice(
             let Some((&top, below)) = upwards.split_last() else {
                 return Ok(run);
             };
-            let (model, bytes, ok) = probe(top, &mut run, spectral.as_ref())?;
+            let (model, bytes, ok) = probe(top, &mut run, spectral.as_ref().map(whole))?;
             if !ok {
                 return Ok(run);
             }
@@ -205,7 +271,7 @@ pub(super) fn choice(
         while at < upwards.len() {
             let k = upwards[at];
             at += 1;
-            let (model, bytes, ok) = probe(k, &mut run, spectral.as_ref())?;
+            let (model, bytes, ok) = probe(k, &mut run, spectral.as_ref().map(whole))?;
             if ok {
                 run.model = Some(model);
                 run.bytes = bytes;
@@ -237,6 +303,11 @@ pub(super) fn choice(
         }
     }
     Ok(run)
+}
+
+/// A start from the data's own spectrum, as the journal names it.
+fn whole(sp: &SpectralStart) -> (Start<'_>, &'static str) {
+    (Start::Spectral(sp), " from the spectrum")
 }
 
 /// A search's error for a target no method met: `tucker`'s message (or

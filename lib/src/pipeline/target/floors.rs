@@ -362,7 +362,15 @@ mod tests {
             };
             let fit = |spectral: Option<&SpectralStart>| {
                 let stop = Checkpointer::disabled(Arc::new(AtomicBool::new(false)));
-                nmf_fit::fit_resumable_from(&data, &opts, quiet, &stop, None, spectral).unwrap()
+                nmf_fit::fit_resumable_from(
+                    &data,
+                    &opts,
+                    quiet,
+                    &stop,
+                    None,
+                    spectral.map(nmf_fit::Start::Spectral),
+                )
+                .unwrap()
             };
             let (a, sa) = fit(Some(&start));
             let (b, sb) = fit(None);

@@ -36,6 +36,7 @@ mod floors;
 mod forecast;
 mod judge;
 mod options;
+mod sampled;
 mod stage;
 mod tucker;
 
@@ -54,8 +55,8 @@ use crate::progress::Progress;
 pub use choose::{Choice, choose};
 use options::size_of;
 pub use options::{
-    BASELINE_RANKS, Methods, RANKS_BESIDE_TUCKER, RankRuledOut, RankTried, SearchStats,
-    TARGET_MAX_DEGREE, TARGET_MAX_TERMS, TARGET_TERMS, Target, TargetOptions,
+    BASELINE_RANKS, Methods, RANKS_BESIDE_TUCKER, RankRuledOut, RankSampled, RankTried,
+    SearchStats, TARGET_MAX_DEGREE, TARGET_MAX_TERMS, TARGET_TERMS, Target, TargetOptions,
 };
 pub use stage::TARGET_EXIT_TERMS;
 
@@ -311,6 +312,10 @@ fn search_steps(
                 // an error target's tucker file: no larger baseline file can win
                 beat: tucker_bytes.filter(|_| goal.is_error()),
                 highest_first: matches!(tucker, Some(Err(_))),
+                peak: match &tucker {
+                    Some(Ok(run)) => Some(run.model.header.fit.data_max),
+                    _ => None,
+                },
             };
             let start = std::time::Instant::now();
             let mut run =
@@ -345,14 +350,24 @@ fn search_steps(
                 size_target,
             };
             stats.add_tucker(&run.stats);
-            stats.add_baseline(b.seconds, b.passes, b.bytes_read, (b.tried, b.ruled_out));
+            stats.add_baseline(
+                b.seconds,
+                b.passes,
+                b.bytes_read,
+                (b.tried, b.ruled_out, b.sampled),
+            );
             Ok((m.into(), why))
         }
         (Some(Ok(run)), baseline) => {
             let why = match baseline {
                 Some(b) => {
                     let why = Why::TuckerBetter { baseline: b.method };
-                    stats.add_baseline(b.seconds, b.passes, b.bytes_read, (b.tried, b.ruled_out));
+                    stats.add_baseline(
+                        b.seconds,
+                        b.passes,
+                        b.bytes_read,
+                        (b.tried, b.ruled_out, b.sampled),
+                    );
                     why
                 }
                 None => Why::Alone,
@@ -368,6 +383,7 @@ fn search_steps(
                 bytes_read,
                 tried,
                 ruled_out,
+                sampled,
                 seconds,
                 ..
             }),
@@ -376,7 +392,7 @@ fn search_steps(
                 Some(_) => Why::NoTucker { size_target },
                 None => Why::Alone,
             };
-            stats.add_baseline(seconds, passes, bytes_read, (tried, ruled_out));
+            stats.add_baseline(seconds, passes, bytes_read, (tried, ruled_out, sampled));
             Ok((m.into(), why))
         }
         (Some(Err(e)), Some(b)) => Err(baseline::unmet(e, goal, &b)),

@@ -243,6 +243,9 @@ pub struct SearchStats {
     /// The baseline's ranks not fitted: the data's spectrum says no file
     /// of that rank meets the target.
     pub ranks_ruled_out: Vec<RankRuledOut>,
+    /// The baseline's ranks fitted to a sample of rows, with the RMSE of
+    /// their sample files (target/sampled.rs).
+    pub ranks_sampled: Vec<RankSampled>,
 }
 
 impl SearchStats {
@@ -266,13 +269,14 @@ impl SearchStats {
         seconds: f64,
         passes: usize,
         bytes_read: u64,
-        (tried, ruled_out): (Vec<RankTried>, Vec<RankRuledOut>),
+        (tried, ruled_out, sampled): (Vec<RankTried>, Vec<RankRuledOut>, Vec<RankSampled>),
     ) {
         self.baseline_seconds = seconds;
         self.passes += passes;
         self.bytes_read += bytes_read;
         self.ranks_tried = tried;
         self.ranks_ruled_out = ruled_out;
+        self.ranks_sampled = sampled;
     }
 }
 
@@ -290,6 +294,16 @@ pub struct RankRuledOut {
     pub rank: usize,
     pub rmse_at_least: f64,
     pub psnr_at_most: f64,
+}
+
+/// One rank a search fitted to a sample of rows: its sample file's RMSE
+/// (an estimate of the whole file's) and the rows it was fitted to.
+#[derive(Clone, Debug, Serialize)]
+pub struct RankSampled {
+    #[serde(rename = "K")]
+    pub rank: usize,
+    pub rmse_estimate: f64,
+    pub rows: usize,
 }
 
 /// One rank a search fitted: its RMSE and its file's bytes.

@@ -129,6 +129,7 @@ pub(super) fn choice(
             exit_measured: chosen.exit_measured,
             ranks_tried: Vec::new(),
             ranks_ruled_out: Vec::new(),
+            ranks_sampled: Vec::new(),
         },
     })
 }

@@ -1,0 +1,167 @@
+//! A plain NMF rank judged on a sample of rows before it is fitted to
+//! every row (issue 34): for an RMSE or PSNR target, the ranks are fitted
+//! upwards to the same rows the sweep draws (one of each stratum of
+//! consecutive rows, [`RowSample::auto`]), held in memory, and only the
+//! first whose sample file's RMSE comes within [`MARGIN`] of the target is
+//! fitted to every row, its streamed iterations starting from the sample
+//! fit's H ([`nmf_fit::Start::Factors`]: no profile pass, no sketch, no
+//! floors' pass).
+//!
+//! On the 720 MB benchmark at `--target-rmse 2.5e-4` this replaced the
+//! whole-data fits of ranks 1 and 4 and the floors' Gram pass (12.6 s) by
+//! sample fits of ranks 1, 2 and 4 and one fit of rank 4 from the sample's
+//! H. A sample file's RMSE estimates the whole file's (the drawn rows'
+//! errors, as the sweep's are, about 1%): a rank whose estimate misses the
+//! target by more than the margin is taken to miss it, one within it is
+//! fitted, and where that fit misses, the next rank is fitted the same way.
+
+use crate::checkpoint::Checkpointer;
+use crate::dataset::{MemoryDataset, RowSource, Shape};
+use crate::error::Result;
+use crate::pipeline::nmf_fit::{self, NmfOptions, SpectralStart};
+use crate::pipeline::sweep::RowSample;
+use crate::progress::{Progress, Quiet};
+
+use super::floors::{self, Floors};
+use super::options::Target;
+
+/// How far over the target a sample file's RMSE may be and its rank still
+/// be fitted to every row (its estimate's standard error is about 1%).
+pub(super) const MARGIN: f64 = 0.03;
+
+/// The fewest rows worth a sample (below it the sample's budget share is
+/// too small for the estimate to mean much, and the whole-data fits are
+/// the search as before).
+const MIN_ROWS: usize = 1024;
+
+/// The rows drawn, held in memory, and what reading them cost.
+pub(super) struct Sample {
+    pub data: MemoryDataset,
+    pub bytes_read: u64,
+}
+
+/// The sample of `data` a rank is judged on: the sweep's error sample's
+/// rows, every other one dropped until they take at most a quarter of
+/// `mem_budget`; None where the data is small enough that the sweep
+/// measures every row, or too few rows fit.
+pub(super) fn sample(
+    data: &dyn RowSource,
+    mem_budget: u64,
+    progress: &dyn Progress,
+) -> Result<Option<Sample>> {
+    let shape = data.shape();
+    let (rows, row_len) = (shape.rows(), shape.row_len());
+    let drawn = RowSample::auto(rows);
+    if drawn.is_all() {
+        return Ok(None);
+    }
+    let picked: Vec<usize> = (0..rows).filter(|&r| drawn.weight(r) > 0).collect();
+    let fits = (mem_budget / 4 / (row_len as u64 * 4).max(1)) as usize;
+    let every = picked.len().div_ceil(fits.max(1)).max(1);
+    let picked: Vec<usize> = picked.into_iter().step_by(every).collect();
+    if picked.len() < MIN_ROWS {
+        return Ok(None);
+    }
+    progress.stage(&format!("nmf: reading {} sample rows", picked.len()));
+    let mut values = vec![0.0f32; picked.len() * row_len];
+    for (&r, out) in picked.iter().zip(values.chunks_exact_mut(row_len)) {
+        data.read_rows(r, out)?;
+    }
+    let shape = Shape::new(
+        1,
+        picked.len(),
+        shape.kh as usize,
+        shape.kw as usize,
+        shape.channels(),
+    );
+    let bytes_read = (values.len() * 4) as u64;
+    Ok(Some(Sample {
+        data: MemoryDataset::new(shape, values)?,
+        bytes_read,
+    }))
+}
+
+/// One rank's fit to the sample: its file's RMSE there.
+pub(super) struct Estimate {
+    pub rmse: f64,
+}
+
+/// Rank `opts.rank` fitted to `sample` as the file would be (quantized
+/// alike), within what of `opts.mem_budget` the sample leaves.
+pub(super) fn estimate(
+    sample: &Sample,
+    opts: &NmfOptions,
+    progress: &dyn Progress,
+) -> Result<Estimate> {
+    progress.stage(&format!(
+        "{} rank {} on {} sample rows",
+        opts.method.name(),
+        opts.rank,
+        sample.data.shape().rows()
+    ));
+    let opts = NmfOptions {
+        mem_budget: opts.mem_budget.saturating_sub(sample.bytes_read),
+        ..opts.clone()
+    };
+    let (model, _) = nmf_fit::fit(&sample.data, &opts, &Quiet)?;
+    Ok(Estimate {
+        rmse: model.header.fit.rmse,
+    })
+}
+
+/// Whether an RMSE (a sample file's, or a floor under one) is near enough
+/// the RMSE a target allows for its rank to be fitted further: within
+/// [`MARGIN`] of it.
+pub(super) fn near(rmse: f64, allowed: f64) -> bool {
+    rmse <= allowed * (1.0 + MARGIN)
+}
+
+/// The RMSE `target` allows: an RMSE target's own, a PSNR target's on
+/// data whose largest value is `peak` (where that is known); None for
+/// other targets, which a sample does not judge.
+pub(super) fn allowed(target: Target, peak: Option<f64>) -> Option<f64> {
+    match target {
+        Target::Rmse(x) => Some(x),
+        Target::Psnr(db) => peak.map(|p| p * 10f64.powf(-db / 20.0)),
+        _ => None,
+    }
+}
+
+/// The sample's floors under each of `ranks` ([`floors`]: the sample's
+/// spectrum, so estimates of the data's, not bounds on it), with its Gram
+/// matrices kept for a [`spectral_start`].
+pub(super) fn sample_floors(
+    sample: &Sample,
+    ranks: &[usize],
+    mem_budget: u64,
+    stop: &Checkpointer,
+) -> Result<Floors> {
+    let budget = mem_budget.saturating_sub(sample.bytes_read);
+    floors::floors(&sample.data, ranks, true, budget, &Quiet, stop)
+}
+
+/// A rank-`rank` fit's [`SpectralStart`] for data of `rows` rows from the
+/// sample's Gram matrices (`found`'s, taken): the sample's leading right
+/// singular vectors, its singular values and column sums scaled to the
+/// data's rows. The sketch M' V V^T it makes is a projection of the data
+/// whatever V's accuracy; only Q's scale is approximate.
+pub(super) fn spectral_start(
+    found: &mut Floors,
+    sample: &Sample,
+    rows: usize,
+    rank: usize,
+) -> Result<Option<SpectralStart>> {
+    let shape = sample.data.shape();
+    let columns = nmf_fit::sketch_columns(rows, shape.offsets(), rank);
+    let Some(mut start) = found.start(columns)? else {
+        return Ok(None);
+    };
+    let scale = rows as f64 / shape.rows().max(1) as f64;
+    start
+        .sigmas
+        .iter_mut()
+        .flatten()
+        .for_each(|s| *s *= scale.sqrt());
+    start.sums.iter_mut().for_each(|s| *s *= scale);
+    Ok(Some(start))
+}

@@ -1,0 +1,181 @@
+//! An RMSE target's nmf ranks judged on a sample of rows (the sweep's
+//! drawn rows) before one is fitted to every row: on data large enough to
+//! sample, the search fits only the rank it chooses to every row, that
+//! file meets the target (measured here from its decoded rows), the ranks
+//! below it miss the target when fitted to every row as `compress` fits
+//! them, and the file is the same for any thread count and after a stop at
+//! each of the search's steps.
+
+mod common;
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use sssfactor::Error;
+use sssfactor::checkpoint::Checkpointer;
+use sssfactor::checkpoint::journal::Journal;
+use sssfactor::dataset::RowSource;
+use sssfactor::model::{AnyModel, Method, NmfModel, Representation};
+use sssfactor::pipeline::CompressOptions;
+use sssfactor::pipeline::nmf_fit::{self, Baseline, NmfOptions};
+use sssfactor::pipeline::target::{self, Target, TargetOptions};
+use sssfactor::synth::{Pattern, Synthetic};
+
+/// 33 856 rows: four per row of the sample (its 8 192 rows at most).
+fn dataset() -> Synthetic {
+    Synthetic::new((184, 184), (5, 5), 3, Pattern::Veins(3.0))
+}
+
+fn nmf_options(rank: usize) -> NmfOptions {
+    NmfOptions {
+        method: Baseline::Nmf,
+        rank,
+        quantize: Some(0.02),
+        ..Default::default()
+    }
+}
+
+fn options(rmse: f64) -> TargetOptions {
+    let compress = CompressOptions {
+        quantize: Some(0.02),
+        ..Default::default()
+    };
+    TargetOptions::new(
+        Target::Rmse(rmse),
+        Some(Method::Nmf),
+        (Some(8), None),
+        compress,
+        nmf_options(1),
+    )
+}
+
+/// The RMSE of `model`'s decoded rows against the data's.
+fn decoded_rmse(data: &Synthetic, model: &NmfModel) -> f64 {
+    let shape = data.shape();
+    let (n, row_len) = (shape.rows(), shape.row_len());
+    let mut all = vec![0.0f32; n * row_len];
+    data.read_rows(0, &mut all).unwrap();
+    let mut decoded = vec![0.0f32; n * row_len];
+    let mut acc = vec![0.0f64; shape.offsets()];
+    for (r, out) in decoded.chunks_exact_mut(row_len).enumerate() {
+        model.reconstruct_row(r, &mut acc, out);
+    }
+    common::rmse(&all, &decoded)
+}
+
+fn bytes(found: &target::Found) -> Vec<u8> {
+    let mut out = Vec::new();
+    match &found.model {
+        AnyModel::Tucker(m) => m.write_to(&mut out),
+        AnyModel::Nmf(m) => m.write_to(&mut out),
+    }
+    .unwrap();
+    out
+}
+
+/// A journaled search stopped after `steps` of its steps (0: never),
+/// resumed from `ckpt_path` where that exists.
+fn attempt(dir: &Path, rmse: f64, steps: u64) -> sssfactor::Result<target::Found> {
+    let ckpt_path = dir.join("search.ckpt");
+    let stop = Arc::new(AtomicBool::new(false));
+    let identity = serde_json::json!({"test": "target_sampled", "rmse": rmse});
+    let mut ckpt = Checkpointer::new(ckpt_path.clone(), identity, Duration::from_secs(3600), stop);
+    if steps > 0 {
+        ckpt = ckpt.stop_after(steps);
+    }
+    let resume = ckpt_path.exists().then(|| ckpt.load().unwrap());
+    let journal = Journal::new(ckpt, resume).unwrap();
+    let found =
+        target::search_journaled(&dataset(), &options(rmse), dir, &common::hidden(), &journal);
+    if found.is_ok() {
+        journal.remove().unwrap();
+    }
+    found
+}
+
+#[test]
+fn only_the_rank_a_sample_puts_near_the_target_is_fitted_to_every_row() {
+    let data = dataset();
+    let quiet = common::hidden();
+    // ranks 2 and 4 fitted to every row as `compress --method nmf` fits
+    // them, and a target between their files' errors
+    let whole = |k: usize| nmf_fit::fit(&data, &nmf_options(k), &quiet).unwrap().0;
+    let (two, four) = (whole(2), whole(4));
+    let (r2, r4) = (decoded_rmse(&data, &two), decoded_rmse(&data, &four));
+    assert!(
+        r4 < r2 * 0.9,
+        "ranks 2 and 4 too close to judge: {r2:e}, {r4:e}"
+    );
+    let rmse = (r2 * r4).sqrt();
+
+    let dir = tempfile::tempdir().unwrap();
+    let found = target::search(&data, &options(rmse), dir.path(), &quiet).unwrap();
+    let AnyModel::Nmf(model) = &found.model else {
+        panic!("an nmf search chose {:?}", found.model.header().method);
+    };
+    assert_eq!(model.header.terms, 4, "rank chosen at RMSE {rmse:e}");
+    let measured = decoded_rmse(&data, model);
+    assert!(
+        measured <= rmse,
+        "the file misses its target: {measured:e} > {rmse:e}"
+    );
+    assert!(
+        (measured - model.header.fit.rmse).abs() <= 1e-6 * measured,
+        "the header's RMSE {:e} is not its decoded rows' {measured:e}",
+        model.header.fit.rmse
+    );
+    // within 1% of the whole-data fit of the same rank
+    assert!(
+        measured <= r4 * 1.01,
+        "{measured:e} against compress's {r4:e}"
+    );
+    // the ranks below were judged on the sample alone, and rank 4 was the
+    // only one fitted to every row
+    let stats = &found.stats;
+    let sampled: Vec<usize> = stats.ranks_sampled.iter().map(|s| s.rank).collect();
+    assert!(sampled.contains(&4), "ranks sampled: {sampled:?}");
+    assert!(
+        stats
+            .ranks_sampled
+            .iter()
+            .all(|s| s.rows == data.shape().rows() / 4)
+    );
+    let tried: Vec<usize> = stats.ranks_tried.iter().map(|t| t.rank).collect();
+    assert_eq!(tried, vec![4], "ranks fitted to every row");
+    // the sample's estimate of rank 4's error is within 3% of its file's
+    let estimate = stats.ranks_sampled.iter().find(|s| s.rank == 4).unwrap();
+    assert!(
+        (estimate.rmse_estimate / measured - 1.0).abs() < 0.03,
+        "sample {:e}, file {measured:e}",
+        estimate.rmse_estimate
+    );
+
+    // the same bytes for any thread count
+    let reference = bytes(&found);
+    for threads in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let again = pool.install(|| target::search(&data, &options(rmse), dir.path(), &quiet));
+        assert_eq!(bytes(&again.unwrap()), reference, "{threads} threads");
+    }
+    // and after a stop at each of its steps
+    for n in 1.. {
+        let _ = std::fs::remove_file(dir.path().join("search.ckpt"));
+        match attempt(dir.path(), rmse, n) {
+            Ok(found) => {
+                assert_eq!(bytes(&found), reference, "a journal that never stopped");
+                assert!(n > 1, "the search made no step");
+                break;
+            }
+            Err(Error::Interrupted { .. }) => {
+                let resumed = attempt(dir.path(), rmse, 0).unwrap();
+                assert_eq!(bytes(&resumed), reference, "stopped after step {n}");
+            }
+            Err(e) => panic!("step {n}: {e}"),
+        }
+    }
+}
