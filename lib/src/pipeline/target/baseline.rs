@@ -155,22 +155,34 @@ pub(super) fn choice(
     {
         run.bytes_read += sample.bytes_read;
         let rows = sample.data.shape().rows();
-        // the sample's spectrum: ranks it puts out of reach are not fitted
-        // even to the sample, and the first fitted to every row starts
-        // from its Gram matrices
-        let mut found =
-            sampled::sample_floors(&sample, ranks, template.mem_budget, &journal.inner())?;
-        let reach: Vec<bool> = found
-            .floors
-            .iter()
-            .map(|(_, f)| sampled::near(f.rmse, allowed))
-            .collect();
+        // the sample's spectrum, once a rank past the first is judged (the
+        // first fit to a sample is cheaper than it): ranks it puts out of
+        // reach are not fitted even to the sample, and the first fitted to
+        // every row starts from its Gram matrices
+        let mut found = None;
+        let spectrum = |found: &mut Option<floors::Floors>| -> Result<()> {
+            if found.is_none() {
+                let inner = journal.inner();
+                *found = Some(sampled::sample_floors(
+                    &sample,
+                    ranks,
+                    template.mem_budget,
+                    &inner,
+                )?);
+            }
+            Ok(())
+        };
         let mut at = 0;
         while at < ranks.len() {
             // the lowest rank from `at` whose sample file comes near the target
             let mut near = None;
             for (j, &k) in ranks.iter().enumerate().skip(at) {
-                if !reach[j] {
+                if j > 0 {
+                    spectrum(&mut found)?;
+                }
+                if let Some(f) = &found
+                    && !sampled::near(f.floors[j].1.rmse, allowed)
+                {
                     continue;
                 }
                 let estimate = sampled::estimate(&sample, &options(k), progress)?;
@@ -189,7 +201,11 @@ pub(super) fn choice(
             };
             let k = ranks[j];
             let spectral = match k >= 2 {
-                true => sampled::spectral_start(&mut found, &sample, data.shape().rows(), k)?,
+                true => {
+                    spectrum(&mut found)?;
+                    let found = found.as_mut().expect("the sample's spectrum");
+                    sampled::spectral_start(found, &sample, data.shape().rows(), k)?
+                }
                 false => None,
             };
             let start = spectral
