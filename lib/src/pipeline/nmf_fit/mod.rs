@@ -16,8 +16,9 @@
 //!
 //! Passes: one for the profile (and the start), four for a sketch of the
 //! data where the rank is 2 or more (`sketch.rs`; a plain NMF fit that a
-//! target search starts from the data's Gram matrices, [`SpectralStart`],
-//! makes one sketch pass and no profile pass), one per iteration (each
+//! target search starts from the Gram matrices of the data or of a sample
+//! of its rows, [`SpectralStart`], makes one sketch pass and no profile
+//! pass), one per iteration (each
 //! row's w updated against the current H, with W^T W and W^T M'
 //! accumulated for H's update at the pass's end), one final pass that
 //! updates W once more and measures the stored model's exact error, and,

@@ -11,7 +11,10 @@
 //! then iterates on Q B instead of M' (the compressed HALS of Erichson et
 //! al. 2018): W's update needs M' H^T ≈ Q (B H^T), H's needs
 //! W^T M' ≈ (W^T Q) B, each O(N·K·L) per iteration instead of a pass over
-//! the N x KD data. Each channel iterates until an iteration lowers its
+//! the N x KD data. The iterations extrapolate (Ang and Gillis 2019:
+//! each accepted iterate followed by max(0, X + β (X − X_before)), back to
+//! the last accepted one where the loss rises; `Extrapolation`), and
+//! each channel iterates until two accepted iterations in a row lower its
 //! loss by less than [`TOLERANCE_SHARE`] of the fit's tolerance, then the
 //! streamed iterations go on from its W and H with the fit's own stopping
 //! rule (two on the benchmark, where the result's RMSE is 0.4% under

@@ -150,79 +150,31 @@ pub(super) fn choice(
     };
     // an RMSE or PSNR target's plain NMF ranks judged on a sample first
     let samples = method == Baseline::Nmf && !highest_first;
-    if let Some(allowed) = sampled::allowed(goal, peak).filter(|_| samples)
-        && let Some(sample) = sampled::sample(data, template.mem_budget, progress)?
-    {
-        run.bytes_read += sample.bytes_read;
-        let rows = sample.data.shape().rows();
-        // the sample's spectrum, once a rank past the first is judged (the
-        // first fit to a sample is cheaper than it): ranks it puts out of
-        // reach are not fitted even to the sample, and the first fitted to
-        // every row starts from its Gram matrices
-        let mut found = None;
-        let spectrum = |found: &mut Option<floors::Floors>| -> Result<()> {
-            if found.is_none() {
-                let inner = journal.inner();
-                *found = Some(sampled::sample_floors(
-                    &sample,
-                    ranks,
-                    template.mem_budget,
-                    &inner,
-                )?);
-            }
-            Ok(())
-        };
-        let mut at = 0;
-        while at < ranks.len() {
-            // the lowest rank from `at` whose sample file comes near the target
-            let mut near = None;
-            for (j, &k) in ranks.iter().enumerate().skip(at) {
-                if j > 0 {
-                    spectrum(&mut found)?;
-                }
-                if let Some(f) = &found
-                    && !sampled::near(f.floors[j].1.rmse, allowed)
-                {
-                    continue;
-                }
-                let estimate = sampled::estimate(&sample, &options(k), progress)?;
-                run.sampled.push(RankSampled {
-                    rank: k,
-                    rmse_estimate: estimate.rmse,
-                    rows,
-                });
-                if sampled::near(estimate.rmse, allowed) {
-                    near = Some(j);
-                    break;
-                }
-            }
-            let Some(j) = near else {
-                break;
-            };
-            let k = ranks[j];
-            let spectral = match k >= 2 {
-                true => {
-                    spectrum(&mut found)?;
-                    let found = found.as_mut().expect("the sample's spectrum");
-                    sampled::spectral_start(found, &sample, data.shape().rows(), k)?
-                }
-                false => None,
-            };
-            let start = spectral
-                .as_ref()
-                .map(|sp| (Start::Spectral(sp), " from a sample's spectrum"));
+    if let Some(allowed) = sampled::allowed(goal, peak).filter(|_| samples) {
+        // a rank the sample put near the target, fitted to every row: true
+        // where the search ends there (it met the target, or its file is
+        // as large as the one to beat)
+        let mut fit = |k: usize, sp: Option<&SpectralStart>| -> Result<bool> {
+            let start = sp.map(|sp| (Start::Spectral(sp), " from a sample's spectrum"));
             let (model, bytes, ok) = probe(k, &mut run, start)?;
             if ok {
                 run.model = Some(model);
                 run.bytes = bytes;
-                break;
+                return Ok(true);
             }
-            if beat.is_some_and(|b| bytes >= b) {
-                break;
-            }
-            at = j + 1;
+            Ok(beat.is_some_and(|b| bytes >= b))
+        };
+        let judge = sampled::Judge {
+            ranks,
+            allowed,
+            options: &options,
+            mem_budget: template.mem_budget,
+        };
+        if let Some(judged) = sampled::search(data, &judge, progress, journal, &mut fit)? {
+            run.sampled = judged.sampled;
+            run.bytes_read += judged.bytes_read;
+            return Ok(run);
         }
-        return Ok(run);
     }
     if goal.is_error() {
         // the ranks whose floor meets an RMSE or PSNR target (all of them

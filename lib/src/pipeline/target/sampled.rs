@@ -1,21 +1,24 @@
 //! A plain NMF rank judged on a sample of rows before it is fitted to
-//! every row (issue 34): for an RMSE or PSNR target, the ranks are fitted
-//! upwards to the same rows the sweep draws (one of each stratum of
-//! consecutive rows, [`RowSample::auto`]), held in memory, and only the
-//! first whose sample file's RMSE comes within [`MARGIN`] of the target is
-//! fitted to every row, its streamed iterations starting from the sample
-//! fit's H ([`nmf_fit::Start::Factors`]: no profile pass, no sketch, no
-//! floors' pass).
+//! every row (issue 34). For an RMSE or PSNR target the ranks are judged
+//! upwards on the rows the sweep draws (one of each stratum of consecutive
+//! rows, [`RowSample::auto`]), held in memory: past the first rank, the
+//! sample's floors (its spectrum, [`floors`]) skip the ranks more than
+//! [`MARGIN`] over the target; the others are fitted to the sample until
+//! one's sample file comes within [`MARGIN`] of it, and only that rank is
+//! fitted to every row, from the sample's Gram matrices where it is 2 or
+//! more ([`spectral_start`]: one sketch pass, no profile pass, no floors'
+//! pass over the data). Where that file misses the target, the next rank
+//! is judged the same way.
 //!
 //! On the 720 MB benchmark at `--target-rmse 2.5e-4` this replaced the
 //! whole-data fits of ranks 1 and 4 and the floors' Gram pass (12.6 s) by
-//! sample fits of ranks 1, 2 and 4 and one fit of rank 4 from the sample's
-//! H. A sample file's RMSE estimates the whole file's (the drawn rows'
-//! errors, as the sweep's are, about 1%): a rank whose estimate misses the
-//! target by more than the margin is taken to miss it, one within it is
-//! fitted, and where that fit misses, the next rank is fitted the same way.
+//! the sample's read, floors and rank-4 fit (0.74 s) and one rank-4 fit
+//! (4.1 s). A sample file's RMSE estimates the whole file's (the drawn
+//! rows' errors, as the sweep's are, to about 1%), so a rank whose
+//! estimate misses the target by more than the margin is taken to miss it.
 
 use crate::checkpoint::Checkpointer;
+use crate::checkpoint::journal::Journal;
 use crate::dataset::{MemoryDataset, RowSource, Shape};
 use crate::error::Result;
 use crate::pipeline::nmf_fit::{self, NmfOptions, SpectralStart};
@@ -23,7 +26,7 @@ use crate::pipeline::sweep::RowSample;
 use crate::progress::{Progress, Quiet};
 
 use super::floors::{self, Floors};
-use super::options::Target;
+use super::options::{RankSampled, Target};
 
 /// How far over the target a sample file's RMSE may be and its rank still
 /// be fitted to every row (its estimate's standard error is about 1%).
@@ -164,4 +167,108 @@ pub(super) fn spectral_start(
         .for_each(|s| *s *= scale.sqrt());
     start.sums.iter_mut().for_each(|s| *s *= scale);
     Ok(Some(start))
+}
+
+/// What [`search`] judges: the ranks (increasing), the RMSE the target
+/// allows ([`allowed`]), each rank's fit options, and the memory budget.
+pub(super) struct Judge<'a> {
+    pub ranks: &'a [usize],
+    pub allowed: f64,
+    pub options: &'a dyn Fn(usize) -> NmfOptions,
+    pub mem_budget: u64,
+}
+
+/// What a sampled search did: the ranks fitted to the sample, with their
+/// estimates, and the bytes its reads of the sample took.
+pub(super) struct Judged {
+    pub sampled: Vec<RankSampled>,
+    pub bytes_read: u64,
+}
+
+/// The ranks of `judge` judged on a sample of `data` (module docs), each
+/// rank that comes near the target handed to `fit` with the start the
+/// sample gives it (for ranks of 2 and more), until `fit` says the search
+/// ends there; None where `data` is too small to sample (every row is the
+/// search's then). The sample is dropped while `fit` fits every row (it
+/// takes up to a quarter of the budget), and read again if another rank
+/// is to be judged.
+pub(super) fn search(
+    data: &dyn RowSource,
+    judge: &Judge<'_>,
+    progress: &dyn Progress,
+    journal: &Journal,
+    fit: &mut dyn FnMut(usize, Option<&SpectralStart>) -> Result<bool>,
+) -> Result<Option<Judged>> {
+    let Judge {
+        ranks,
+        allowed,
+        options,
+        mem_budget,
+    } = *judge;
+    let Some(first) = sample(data, mem_budget, progress)? else {
+        return Ok(None);
+    };
+    let mut judged = Judged {
+        sampled: Vec::new(),
+        bytes_read: first.bytes_read,
+    };
+    let mut held = Some(first);
+    // the sample's spectrum, once a rank past the first is judged (the
+    // first fit to a sample is cheaper than it): ranks it puts out of
+    // reach are not fitted even to the sample, and the first fitted to
+    // every row starts from its Gram matrices
+    let mut found: Option<Floors> = None;
+    let mut at = 0;
+    while at < ranks.len() {
+        if held.is_none() {
+            held = sample(data, mem_budget, progress)?;
+            judged.bytes_read += held.as_ref().map_or(0, |s| s.bytes_read);
+        }
+        let Some(sample) = held.as_ref() else {
+            break;
+        };
+        let rows = sample.data.shape().rows();
+        // the lowest rank from `at` whose sample file comes near the target
+        let mut chosen = None;
+        for (j, &k) in ranks.iter().enumerate().skip(at) {
+            if j > 0 && found.is_none() {
+                found = Some(sample_floors(sample, ranks, mem_budget, &journal.inner())?);
+            }
+            if let Some(f) = &found
+                && !near(f.floors[j].1.rmse, allowed)
+            {
+                continue;
+            }
+            let estimate = estimate(sample, &options(k), progress)?;
+            judged.sampled.push(RankSampled {
+                rank: k,
+                rmse_estimate: estimate.rmse,
+                rows,
+            });
+            if near(estimate.rmse, allowed) {
+                chosen = Some(j);
+                break;
+            }
+        }
+        let Some(j) = chosen else {
+            break;
+        };
+        let k = ranks[j];
+        let spectral = match k >= 2 {
+            true => {
+                if found.is_none() {
+                    found = Some(sample_floors(sample, ranks, mem_budget, &journal.inner())?);
+                }
+                let found = found.as_mut().expect("the sample's spectrum");
+                spectral_start(found, sample, data.shape().rows(), k)?
+            }
+            false => None,
+        };
+        held = None;
+        if fit(k, spectral.as_ref())? {
+            break;
+        }
+        at = j + 1;
+    }
+    Ok(Some(judged))
 }
