@@ -146,13 +146,31 @@ fn only_the_rank_a_sample_puts_near_the_target_is_fitted_to_every_row() {
     assert_eq!(tried, vec![4], "ranks fitted to every row");
     // the sample's estimate of rank 4's error is within 3% of its file's
     let estimate = stats.ranks_sampled.iter().find(|s| s.rank == 4).unwrap();
+    let guess = estimate.rmse_estimate.expect("rank 4 fitted to the sample");
     assert!(
-        (estimate.rmse_estimate / measured - 1.0).abs() < 0.03,
-        "sample {:e}, file {measured:e}",
-        estimate.rmse_estimate
+        (guess / measured - 1.0).abs() < 0.03,
+        "sample {guess:e}, file {measured:e}"
     );
+    // rank 2's sample said it misses: by its floor or its sample file
+    let two = stats.ranks_sampled.iter().find(|s| s.rank == 2).unwrap();
+    let said = two.rmse_estimate.or(two.rmse_floor).unwrap();
+    assert!(
+        said > rmse * 1.03,
+        "rank 2's sample {said:e} at target {rmse:e}"
+    );
+    // the floor under each rank is under its sample file's RMSE
+    for s in &stats.ranks_sampled {
+        if let (Some(f), Some(e)) = (s.rmse_floor, s.rmse_estimate) {
+            assert!(
+                f <= e * (1.0 + 1e-9),
+                "K = {}: floor {f:e}, file {e:e}",
+                s.rank
+            );
+        }
+    }
 
-    // the same bytes for any thread count
+    // the same bytes for any thread count and budget (the sample's rows
+    // are the shape's), and a budget too small for the sample refused
     let reference = bytes(&found);
     for threads in [1, 3] {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -161,6 +179,24 @@ fn only_the_rank_a_sample_puts_near_the_target_is_fitted_to_every_row() {
             .unwrap();
         let again = pool.install(|| target::search(&data, &options(rmse), dir.path(), &quiet));
         assert_eq!(bytes(&again.unwrap()), reference, "{threads} threads");
+    }
+    let within = |budget: u64| {
+        let mut opts = options(rmse);
+        opts.compress.mem_budget = budget;
+        opts.nmf.mem_budget = budget;
+        target::search(&data, &opts, dir.path(), &quiet)
+    };
+    assert_eq!(
+        bytes(&within(64 << 20).unwrap()),
+        reference,
+        "a 64 MiB budget"
+    );
+    match within(4 << 20) {
+        Err(Error::Budget { needed, .. }) => assert!(needed > 4 << 20),
+        other => panic!(
+            "a 4 MiB budget: {:?}",
+            other.map(|f| f.model.header().method)
+        ),
     }
     // and after a stop at each of its steps
     for n in 1.. {

@@ -14,7 +14,7 @@
 //! the N x KD data. The iterations extrapolate (Ang and Gillis 2019:
 //! each accepted iterate followed by max(0, X + β (X − X_before)), back to
 //! the last accepted one where the loss rises; `Extrapolation`), and
-//! each channel iterates until two accepted iterations in a row lower its
+//! each channel iterates until three accepted iterations in a row lower its
 //! loss by less than [`TOLERANCE_SHARE`] of the fit's tolerance, then the
 //! streamed iterations go on from its W and H with the fit's own stopping
 //! rule (two on the benchmark, where the result's RMSE is 0.4% under
@@ -224,6 +224,8 @@ impl Sketch {
             let mut best: Option<f64> = None;
             let mut step = Extrapolation::new();
             let mut calm = 0;
+            // whether this iteration starts from `kept` itself
+            let mut plain = true;
             let mut done = 0;
             for it in 1..=MAX_ITERATIONS {
                 done = it;
@@ -233,31 +235,44 @@ impl Sketch {
                 let hbm = MatMut::from_row_major_slice_mut(&mut hb, k, l);
                 matmul(hbm, Accum::Replace, hm, bt, 1.0, Par::Seq);
                 let sums = rows_update(&q, &mut w, &mut b, &hb, &g, (k, l), inner);
-                let (wb, wgw) = (inner_product(&hb, &sums.wq), inner_product(&g, &sums.a));
-                let loss = (self.norm2[ch] - 2.0 * wb + wgw).max(0.0);
-                if best.is_some_and(|b| loss > b) {
-                    // the extrapolation overshot: back to the last accepted
-                    // iterate, with a shorter step from there
-                    w.copy_from_slice(&kept.0);
-                    hh.copy_from_slice(&kept.1);
-                    step.overshot();
-                    continue;
-                }
                 // W^T M' ≈ (W^T Q) (M'^T Q)^T
                 let wqm = MatRef::from_row_major_slice(&sums.wq, k, l);
                 let wmm = MatMut::from_row_major_slice_mut(&mut wm, k, kd);
                 matmul(wmm, Accum::Replace, wqm, bt.transpose(), 1.0, Par::Seq);
                 sweep_h(hh, &sums.a, &wm, k, inner);
+                // the loss of the pair just made, the one kept if accepted:
+                // ||M'||² − 2 <W^T M', H> + <W^T W, H H^T>
+                let (wmh, wgw) = (
+                    inner_product(&wm, hh),
+                    inner_product(&grams(hh, one), &sums.a),
+                );
+                let loss = (self.norm2[ch] - 2.0 * wmh + wgw).max(0.0);
+                if best.is_some_and(|b| loss > b) {
+                    // back to the last accepted iterate; from it a plain
+                    // step lowers the loss but for rounding, so one that
+                    // does not ends the run
+                    w.copy_from_slice(&kept.0);
+                    hh.copy_from_slice(&kept.1);
+                    if plain {
+                        break;
+                    }
+                    // the extrapolation overshot: a shorter step from there
+                    step.overshot();
+                    plain = true;
+                    continue;
+                }
                 for (j, norm) in unit_rows(hh, k).into_iter().enumerate() {
                     if norm > 0.0 {
                         w.iter_mut().skip(j).step_by(k).for_each(|x| *x *= norm);
                     }
                 }
-                // two accepted iterations in a row under the share (one
-                // after an overshoot moves as plain HALS does, not further)
+                // three accepted iterations in a row under the share (one or
+                // two can fall in a slow stretch between extrapolated ones:
+                // two stopped a channel of the benchmark at 32 iterations,
+                // its loss 0.6% over three's at 65)
                 let small = best.is_some_and(|p| p > 0.0 && (p - loss) / p < stop(tolerance));
                 calm = if small { calm + 1 } else { 0 };
-                let settled = loss == 0.0 || calm >= 2;
+                let settled = loss == 0.0 || calm >= 3;
                 // accepted: kept, and the next iteration starts beyond it
                 // (from the first, whose W was zero, it starts there)
                 let beta = match best {
@@ -267,6 +282,7 @@ impl Sketch {
                 best = Some(loss);
                 extrapolate(&mut w, &mut kept.0, beta);
                 extrapolate(hh, &mut kept.1, beta);
+                plain = beta == 0.0;
                 if settled {
                     break;
                 }
@@ -289,11 +305,14 @@ fn stop(tolerance: f64) -> f64 {
 /// with extrapolation): each accepted iterate X is followed by
 /// max(0, X + β (X − X_before)) as the next iteration's start; β grows by
 /// [`GROW`] with each accepted iteration up to a ceiling, and where an
-/// iteration's loss rises the run goes back to the last accepted iterate,
-/// the ceiling drops to that β and β shrinks by [`SHRINK`].
+/// iteration's loss (of the pair it makes) rises the run goes back to the
+/// last accepted iterate, the ceiling drops to the β that overshot and β
+/// shrinks from it by [`SHRINK`].
 struct Extrapolation {
     beta: f64,
     ceiling: f64,
+    /// The β of the last step taken (the one an overshoot blames).
+    used: f64,
 }
 
 /// β's start, its growth per accepted iteration (and the ceiling's), and
@@ -308,20 +327,22 @@ impl Extrapolation {
         Extrapolation {
             beta: START_BETA,
             ceiling: 1.0,
+            used: 0.0,
         }
     }
 
     /// The β for the iterate just accepted, and the next one's.
     fn accepted(&mut self) -> f64 {
         let beta = self.beta;
+        self.used = beta;
         self.beta = (self.beta * GROW).min(self.ceiling);
         self.ceiling = (self.ceiling * CEILING_GROW).min(1.0);
         beta
     }
 
     fn overshot(&mut self) {
-        self.ceiling = self.beta;
-        self.beta /= SHRINK;
+        self.ceiling = self.used;
+        self.beta = self.used / SHRINK;
     }
 }
 

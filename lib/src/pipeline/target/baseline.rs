@@ -173,6 +173,17 @@ pub(super) fn choice(
         if let Some(judged) = sampled::search(data, &judge, progress, journal, &mut fit)? {
             run.sampled = judged.sampled;
             run.bytes_read += judged.bytes_read;
+            // no rank came near and no other method's file stands: the
+            // highest rank fitted to every row says whether any meets it
+            if run.tried.is_empty()
+                && beat.is_none()
+                && let Some(&top) = ranks.last()
+            {
+                let (model, bytes, ok) = probe(top, &mut run, None)?;
+                if ok {
+                    (run.model, run.bytes) = (Some(model), bytes);
+                }
+            }
             return Ok(run);
         }
     }
@@ -299,6 +310,21 @@ pub(super) fn unmet(tucker: Error, goal: Target, b: &Run) -> Error {
     let mut said = Vec::new();
     if !reached.is_empty() {
         said.push(format!("{name} reached {reached}"));
+    }
+    let guessed: Vec<String> = b
+        .sampled
+        .iter()
+        .map(|s| match (s.rmse_estimate, s.rmse_floor) {
+            (Some(e), _) => format!("K = {}: RMSE {e:.4e}", s.rank),
+            (None, Some(f)) => format!("K = {}: RMSE at least {f:.4e}", s.rank),
+            (None, None) => format!("K = {}", s.rank),
+        })
+        .collect();
+    if let Some(rows) = b.sampled.first().map(|s| s.rows) {
+        said.push(format!(
+            "{name} on {rows} sample rows reached {}",
+            guessed.join(", ")
+        ));
     }
     if let Some(top) = b.ruled_out.iter().max_by_key(|r| r.rank) {
         let ranks: Vec<String> = b.ruled_out.iter().map(|r| r.rank.to_string()).collect();

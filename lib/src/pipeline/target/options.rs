@@ -296,13 +296,17 @@ pub struct RankRuledOut {
     pub psnr_at_most: f64,
 }
 
-/// One rank a search fitted to a sample of rows: its sample file's RMSE
-/// (an estimate of the whole file's) and the rows it was fitted to.
+/// One rank a search judged on a sample of rows: the floor the sample's
+/// spectrum puts under its RMSE (where the sample's floors were taken:
+/// past the first rank), its sample file's RMSE (an estimate of the whole
+/// file's; None where the floor alone ruled it out), and the sample's
+/// rows.
 #[derive(Clone, Debug, Serialize)]
 pub struct RankSampled {
     #[serde(rename = "K")]
     pub rank: usize,
-    pub rmse_estimate: f64,
+    pub rmse_floor: Option<f64>,
+    pub rmse_estimate: Option<f64>,
     pub rows: usize,
 }
 

@@ -8,7 +8,10 @@
 //! fitted to every row, from the sample's Gram matrices where it is 2 or
 //! more ([`spectral_start`]: one sketch pass, no profile pass, no floors'
 //! pass over the data). Where that file misses the target, the next rank
-//! is judged the same way.
+//! is judged the same way (its fit then makes the range finder's sketch:
+//! the Gram matrices went into the first start). The sample's rows are
+//! the shape's alone (the sweep's drawn rows, thinned to [`SAMPLE_BYTES`]),
+//! so the file is the same for any budget.
 //!
 //! On the 720 MB benchmark at `--target-rmse 2.5e-4` this replaced the
 //! whole-data fits of ranks 1 and 4 and the floors' Gram pass (12.6 s) by
@@ -20,7 +23,7 @@
 use crate::checkpoint::Checkpointer;
 use crate::checkpoint::journal::Journal;
 use crate::dataset::{MemoryDataset, RowSource, Shape};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::pipeline::nmf_fit::{self, NmfOptions, SpectralStart};
 use crate::pipeline::sweep::RowSample;
 use crate::progress::{Progress, Quiet};
@@ -31,6 +34,10 @@ use super::options::{RankSampled, Target};
 /// How far over the target a sample file's RMSE may be and its rank still
 /// be fitted to every row (its estimate's standard error is about 1%).
 pub(super) const MARGIN: f64 = 0.03;
+
+/// The most bytes a sample holds (8 192 rows of up to 3 072 values: the
+/// 720 MB benchmark's 31 × 31 × 3 rows all).
+const SAMPLE_BYTES: u64 = 96 << 20;
 
 /// The fewest rows worth a sample (below it the sample's budget share is
 /// too small for the estimate to mean much, and the whole-data fits are
@@ -44,9 +51,10 @@ pub(super) struct Sample {
 }
 
 /// The sample of `data` a rank is judged on: the sweep's error sample's
-/// rows, every other one dropped until they take at most a quarter of
-/// `mem_budget`; None where the data is small enough that the sweep
-/// measures every row, or too few rows fit.
+/// rows, thinned to at most [`SAMPLE_BYTES`] (so the same rows for any
+/// budget: a budget under twice that is refused, naming what is enough);
+/// None where the data is small enough that the sweep measures every row,
+/// or too few rows are left.
 pub(super) fn sample(
     data: &dyn RowSource,
     mem_budget: u64,
@@ -59,11 +67,22 @@ pub(super) fn sample(
         return Ok(None);
     }
     let picked: Vec<usize> = (0..rows).filter(|&r| drawn.weight(r) > 0).collect();
-    let fits = (mem_budget / 4 / (row_len as u64 * 4).max(1)) as usize;
+    let fits = (SAMPLE_BYTES / (row_len as u64 * 4).max(1)) as usize;
     let every = picked.len().div_ceil(fits.max(1)).max(1);
     let picked: Vec<usize> = picked.into_iter().step_by(every).collect();
     if picked.len() < MIN_ROWS {
         return Ok(None);
+    }
+    let bytes = (picked.len() * row_len * 4) as u64;
+    if mem_budget < 2 * bytes {
+        return Err(Error::Budget {
+            budget: mem_budget,
+            needed: 2 * bytes,
+            what: format!(
+                "a sample of {} rows that nmf's ranks are judged on, and its fits",
+                picked.len()
+            ),
+        });
     }
     progress.stage(&format!("nmf: reading {} sample rows", picked.len()));
     let mut values = vec![0.0f32; picked.len() * row_len];
@@ -234,15 +253,21 @@ pub(super) fn search(
             if j > 0 && found.is_none() {
                 found = Some(sample_floors(sample, ranks, mem_budget, &journal.inner())?);
             }
-            if let Some(f) = &found
-                && !near(f.floors[j].1.rmse, allowed)
-            {
+            let floor = found.as_ref().map(|f| f.floors[j].1.rmse);
+            if floor.is_some_and(|f| !near(f, allowed)) {
+                judged.sampled.push(RankSampled {
+                    rank: k,
+                    rmse_floor: floor,
+                    rmse_estimate: None,
+                    rows,
+                });
                 continue;
             }
             let estimate = estimate(sample, &options(k), progress)?;
             judged.sampled.push(RankSampled {
                 rank: k,
-                rmse_estimate: estimate.rmse,
+                rmse_floor: floor,
+                rmse_estimate: Some(estimate.rmse),
                 rows,
             });
             if near(estimate.rmse, allowed) {
