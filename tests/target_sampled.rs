@@ -151,7 +151,8 @@ fn only_the_rank_a_sample_puts_near_the_target_is_fitted_to_every_row() {
         (guess / measured - 1.0).abs() < 0.03,
         "sample {guess:e}, file {measured:e}"
     );
-    // rank 2's sample said it misses: by its floor or its sample file
+    // rank 2's sample said it misses, by its floor or its sample file (so
+    // it was not fitted to every row, as `tried` says)
     let two = stats.ranks_sampled.iter().find(|s| s.rank == 2).unwrap();
     let said = two.rmse_estimate.or(two.rmse_floor).unwrap();
     assert!(
@@ -192,7 +193,12 @@ fn only_the_rank_a_sample_puts_near_the_target_is_fitted_to_every_row() {
         "a 64 MiB budget"
     );
     match within(4 << 20) {
-        Err(Error::Budget { needed, .. }) => assert!(needed > 4 << 20),
+        Err(Error::Budget { needed, what, .. }) => {
+            assert!(
+                needed > 4 << 20 && what.contains("sample"),
+                "{what}: {needed}"
+            )
+        }
         other => panic!(
             "a 4 MiB budget: {:?}",
             other.map(|f| f.model.header().method)

@@ -31,7 +31,8 @@ pub(super) struct Run {
     pub tried: Vec<RankTried>,
     /// Ranks not fitted: their floor misses the target ([`floors`]).
     pub ruled_out: Vec<RankRuledOut>,
-    /// Ranks fitted to a sample of rows first ([`sampled`]).
+    /// Ranks judged on a sample of rows first, by its floors or fits
+    /// ([`sampled`]).
     pub sampled: Vec<RankSampled>,
     pub passes: usize,
     pub bytes_read: u64,

@@ -268,6 +268,13 @@ fn search_steps(
 ) -> Result<Found> {
     let goal = opts.target;
     let quantize = opts.compress.quantize;
+    // a budget too small for the sample nmf's ranks may be judged on is
+    // refused before any work (target/sampled.rs)
+    if matches!(opts.methods.baseline, Some((Baseline::Nmf, _)))
+        && matches!(goal, Target::Rmse(_) | Target::Psnr(_))
+    {
+        sampled::within(&data.shape(), opts.nmf.mem_budget)?;
+    }
     let judge = judge::Judge::new(goal, data, &opts.scene, progress)?;
     let tucker = if opts.methods.tucker {
         match tucker::choice(data, opts, &judge, spill, progress, journal) {

@@ -39,9 +39,8 @@ pub(super) const MARGIN: f64 = 0.03;
 /// 720 MB benchmark's 31 × 31 × 3 rows all).
 const SAMPLE_BYTES: u64 = 96 << 20;
 
-/// The fewest rows worth a sample (below it the sample's budget share is
-/// too small for the estimate to mean much, and the whole-data fits are
-/// the search as before).
+/// The fewest rows worth a sample (below it the estimate means too little,
+/// and the whole-data fits are the search as before).
 const MIN_ROWS: usize = 1024;
 
 /// The rows drawn, held in memory, and what reading them cost.
@@ -61,29 +60,11 @@ pub(super) fn sample(
     progress: &dyn Progress,
 ) -> Result<Option<Sample>> {
     let shape = data.shape();
-    let (rows, row_len) = (shape.rows(), shape.row_len());
-    let drawn = RowSample::auto(rows);
-    if drawn.is_all() {
+    let row_len = shape.row_len();
+    let Some(picked) = rows_of(&shape) else {
         return Ok(None);
-    }
-    let picked: Vec<usize> = (0..rows).filter(|&r| drawn.weight(r) > 0).collect();
-    let fits = (SAMPLE_BYTES / (row_len as u64 * 4).max(1)) as usize;
-    let every = picked.len().div_ceil(fits.max(1)).max(1);
-    let picked: Vec<usize> = picked.into_iter().step_by(every).collect();
-    if picked.len() < MIN_ROWS {
-        return Ok(None);
-    }
-    let bytes = (picked.len() * row_len * 4) as u64;
-    if mem_budget < 2 * bytes {
-        return Err(Error::Budget {
-            budget: mem_budget,
-            needed: 2 * bytes,
-            what: format!(
-                "a sample of {} rows that nmf's ranks are judged on, and its fits",
-                picked.len()
-            ),
-        });
-    }
+    };
+    within(&shape, mem_budget)?;
     progress.stage(&format!("nmf: reading {} sample rows", picked.len()));
     let mut values = vec![0.0f32; picked.len() * row_len];
     for (&r, out) in picked.iter().zip(values.chunks_exact_mut(row_len)) {
@@ -101,6 +82,39 @@ pub(super) fn sample(
         data: MemoryDataset::new(shape, values)?,
         bytes_read,
     }))
+}
+
+/// The rows a sample of data of `shape` holds (module docs); None where it
+/// takes none.
+fn rows_of(shape: &Shape) -> Option<Vec<usize>> {
+    let (rows, row_len) = (shape.rows(), shape.row_len());
+    let drawn = RowSample::auto(rows);
+    if drawn.is_all() {
+        return None;
+    }
+    let picked: Vec<usize> = (0..rows).filter(|&r| drawn.weight(r) > 0).collect();
+    let fits = (SAMPLE_BYTES / (row_len as u64 * 4).max(1)) as usize;
+    let every = picked.len().div_ceil(fits.max(1)).max(1);
+    let picked: Vec<usize> = picked.into_iter().step_by(every).collect();
+    (picked.len() >= MIN_ROWS).then_some(picked)
+}
+
+/// Whether `mem_budget` holds the sample of data of `shape` and its fits
+/// (twice the sample), else the budget error naming what does: a search
+/// that may judge nmf's ranks on a sample asks before it does any work.
+pub(super) fn within(shape: &Shape, mem_budget: u64) -> Result<()> {
+    let Some(rows) = rows_of(shape).map(|r| r.len()) else {
+        return Ok(());
+    };
+    let needed = 2 * (rows * shape.row_len() * 4) as u64;
+    if mem_budget < needed {
+        return Err(Error::Budget {
+            budget: mem_budget,
+            needed,
+            what: format!("a sample of {rows} rows that nmf's ranks are judged on, and its fits"),
+        });
+    }
+    Ok(())
 }
 
 /// One rank's fit to the sample: its file's RMSE there.
@@ -209,8 +223,8 @@ pub(super) struct Judged {
 /// sample gives it (for ranks of 2 and more), until `fit` says the search
 /// ends there; None where `data` is too small to sample (every row is the
 /// search's then). The sample is dropped while `fit` fits every row (it
-/// takes up to a quarter of the budget), and read again if another rank
-/// is to be judged.
+/// takes up to half the budget), and read again if another rank is to be
+/// judged.
 pub(super) fn search(
     data: &dyn RowSource,
     judge: &Judge<'_>,
