@@ -13,7 +13,7 @@ use std::time::Duration;
 use sssfactor::Error;
 use sssfactor::checkpoint::Checkpointer;
 use sssfactor::checkpoint::journal::Journal;
-use sssfactor::model::{AnyModel, Representation};
+use sssfactor::model::Representation;
 use sssfactor::pipeline::CompressOptions;
 use sssfactor::pipeline::nmf_fit::{Baseline, NmfOptions};
 use sssfactor::pipeline::target::{self, Target, TargetOptions};
@@ -59,13 +59,7 @@ impl Progress for StopAt {
 }
 
 fn bytes(found: &target::Found) -> Vec<u8> {
-    let mut out = Vec::new();
-    match &found.model {
-        AnyModel::Tucker(m) => m.write_to(&mut out),
-        AnyModel::Nmf(m) => m.write_to(&mut out),
-    }
-    .unwrap();
-    out
+    common::file_bytes(&found.model)
 }
 
 /// One attempt of a run: a stop after `steps` steps (0: none) or at `rows`

@@ -55,8 +55,7 @@ fn options(rmse: f64) -> TargetOptions {
 fn decoded_rmse(data: &Synthetic, model: &NmfModel) -> f64 {
     let shape = data.shape();
     let (n, row_len) = (shape.rows(), shape.row_len());
-    let mut all = vec![0.0f32; n * row_len];
-    data.read_rows(0, &mut all).unwrap();
+    let all = common::read_all(data);
     let mut decoded = vec![0.0f32; n * row_len];
     let mut acc = vec![0.0f64; shape.offsets()];
     for (r, out) in decoded.chunks_exact_mut(row_len).enumerate() {
@@ -66,13 +65,7 @@ fn decoded_rmse(data: &Synthetic, model: &NmfModel) -> f64 {
 }
 
 fn bytes(found: &target::Found) -> Vec<u8> {
-    let mut out = Vec::new();
-    match &found.model {
-        AnyModel::Tucker(m) => m.write_to(&mut out),
-        AnyModel::Nmf(m) => m.write_to(&mut out),
-    }
-    .unwrap();
-    out
+    common::file_bytes(&found.model)
 }
 
 /// A journaled search stopped after `steps` of its steps (0: never),

@@ -69,6 +69,13 @@ pub fn write_raw_npy_version(
     std::fs::write(path, bytes).unwrap();
 }
 
+/// The bytes of `model`'s file, as it is written.
+pub fn file_bytes(model: &impl sssfactor::model::Representation) -> Vec<u8> {
+    let mut out = Vec::new();
+    model.write_to(&mut out).unwrap();
+    out
+}
+
 /// Reads a whole source into memory.
 pub fn read_all(src: &dyn RowSource) -> Vec<f32> {
     let s = src.shape();

@@ -263,28 +263,30 @@ pub(super) fn search(
         let rows = sample.data.shape().rows();
         // the lowest rank from `at` whose sample file comes near the target
         let mut chosen = None;
+        // the sample's floors, taken once (the first time they are asked for)
+        let spectrum = |found: &mut Option<Floors>| -> Result<()> {
+            if found.is_none() {
+                *found = Some(sample_floors(sample, ranks, mem_budget, &journal.inner())?);
+            }
+            Ok(())
+        };
         for (j, &k) in ranks.iter().enumerate().skip(at) {
-            if j > 0 && found.is_none() {
-                found = Some(sample_floors(sample, ranks, mem_budget, &journal.inner())?);
+            if j > 0 {
+                spectrum(&mut found)?;
             }
             let floor = found.as_ref().map(|f| f.floors[j].1.rmse);
-            if floor.is_some_and(|f| !near(f, allowed)) {
-                judged.sampled.push(RankSampled {
-                    rank: k,
-                    rmse_floor: floor,
-                    rmse_estimate: None,
-                    rows,
-                });
-                continue;
-            }
-            let estimate = estimate(sample, &options(k), progress)?;
+            // a floor out of reach rules the rank out without a fit
+            let rmse_estimate = match floor.is_some_and(|f| !near(f, allowed)) {
+                true => None,
+                false => Some(estimate(sample, &options(k), progress)?.rmse),
+            };
             judged.sampled.push(RankSampled {
                 rank: k,
                 rmse_floor: floor,
-                rmse_estimate: Some(estimate.rmse),
+                rmse_estimate,
                 rows,
             });
-            if near(estimate.rmse, allowed) {
+            if rmse_estimate.is_some_and(|e| near(e, allowed)) {
                 chosen = Some(j);
                 break;
             }
@@ -295,9 +297,7 @@ pub(super) fn search(
         let k = ranks[j];
         let spectral = match k >= 2 {
             true => {
-                if found.is_none() {
-                    found = Some(sample_floors(sample, ranks, mem_budget, &journal.inner())?);
-                }
+                spectrum(&mut found)?;
                 let found = found.as_mut().expect("the sample's spectrum");
                 spectral_start(found, sample, data.shape().rows(), k)?
             }
