@@ -1,11 +1,13 @@
 //! An error target builds a correction layer only where it can win
 //! (docs/guarantees.md, "The target modes"): a layer that a sample of its
-//! blocks shows larger than the model search's file costs the small model
-//! and the sample, not up to four passes of layers; the file is the one the
-//! search without layers chooses, and a layer built here at the bound the
-//! search would start from is indeed larger. Where the search's own file
-//! is no larger than the layer's small model could be, not even that model
-//! is built.
+//! blocks shows larger than the model search's file costs a small model
+//! fitted to the sample's rows and its layer coded there, not the small
+//! model over every row and up to four passes of layers; the file is the
+//! one the search without layers chooses, and a layer built here at the
+//! bound the search would start from is indeed larger. Where the sample
+//! says a layer can win, it is built and chosen. Where the search's own
+//! file is no larger than the layer's small model could be, not even the
+//! sample's model is built.
 
 mod common;
 
@@ -64,16 +66,20 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
     let digits = |j: &Value| j["passes"].as_u64().unwrap().to_string().len() as u64;
     assert_eq!(chosen + digits(&alone_json), without + digits(&json));
 
-    // the small model alone: the only passes the layer's attempt made
-    let (small, small_bytes) = compressed(dir, &data, "small.sssf", &SMALL);
+    // the small model alone is smaller than the choice (so the layer was
+    // the question), yet neither it nor a layer was built: the sample,
+    // (16 of the layer's 32 blocks here), judged
+    let (_, small_bytes) = compressed(dir, &data, "small.sssf", &SMALL);
     assert!(
         small_bytes < chosen,
         "the small model alone is larger than the choice: the sample was not needed"
     );
     assert_eq!(
-        json["correction_passes"], small["passes"],
-        "layers were built: {json}"
+        json["correction_passes"], 0,
+        "a model or layers were built: {json}"
     );
+    let rows = json["correction_sample_rows"].as_u64().expect("a sample");
+    assert!(rows > 0 && rows < 64 * 64, "{rows} sample rows");
 
     // what the sample judged: the layer at the first bound (√3 × the
     // target) and at the looser one its RMSE leads to, each larger than the
@@ -94,6 +100,34 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
     }
 }
 
+/// Where the sample says a layer can win, the layer is built over the
+/// small model (and the tiny one) and chosen: its decoded values (measured
+/// here) meet the target, in fewer bytes than the search's file without
+/// layers.
+#[test]
+fn a_layer_the_sample_says_can_win_is_built_and_chosen() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let data = dataset(dir);
+    let target = 5e-5f64;
+    let t = target.to_string();
+    let search = ["--method", "tucker", "--target-rmse", &t];
+    let (json, chosen) = compressed(dir, &data, "with.sssf", &search);
+    assert!(!json["correction"].is_null(), "no layer: {json}");
+    assert!(json["correction_sample_rows"].as_u64().is_some(), "{json}");
+    assert!(json["correction_passes"].as_u64().unwrap() > 0, "{json}");
+    let d = decoded(&s(&dir.join("with.sssf")), &s(&dir.join("with.npy")));
+    let rmse = common::rmse(&d, &npy(&data));
+    assert!(rmse <= target, "{rmse} against {target}");
+    let mut alone = search.to_vec();
+    alone.push("--no-correction");
+    let (_, without) = compressed(dir, &data, "without.sssf", &alone);
+    assert!(
+        chosen < without,
+        "{chosen} bytes with the layer, {without} without"
+    );
+}
+
 #[test]
 fn no_small_model_is_built_where_the_search_s_file_is_as_small() {
     let tmp = tempfile::tempdir().unwrap();
@@ -108,6 +142,7 @@ fn no_small_model_is_built_where_the_search_s_file_is_as_small() {
     let (t, p, e) = (count("T"), count("P"), count("exit_terms"));
     assert!(t <= 2 && p <= 1 && e == 0, "not a small file: {json}");
     assert_eq!(json["correction_passes"], 0, "{json}");
+    assert!(json["correction_sample_rows"].is_null(), "{json}");
     // and the small model's file is indeed at least as large
     let (_, small) = compressed(dir, &data, "small.sssf", &SMALL);
     assert!(

@@ -12,11 +12,13 @@ mod content;
 mod full;
 mod mapped;
 pub mod npy;
+mod ranges;
 mod sanitize;
 mod shape;
 
 pub use content::{ContentRead, ReadDigest};
 pub use full::FullWindow;
+pub use ranges::RowRanges;
 pub use sanitize::ZeroNonFinite;
 pub use shape::{Layout, Shape};
 

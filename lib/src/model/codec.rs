@@ -37,6 +37,16 @@ pub(super) fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
     .collect()
 }
 
+/// Whether a Tucker file's section `name` holds an entry per row (its
+/// bytes grow with the rows; [`section_layout`]'s lengths a multiple of
+/// them), not one for the whole file.
+pub fn per_row_section(name: &str) -> bool {
+    matches!(
+        name,
+        "row_max" | "row_shift" | "f" | "beta" | "row_exp" | "exit_u"
+    )
+}
+
 /// The sections a file of `h`'s method holds.
 pub(super) fn layout_of(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
     let mut layout = if h.method == Method::Tucker {

@@ -16,7 +16,7 @@ use std::path::Path;
 
 pub(crate) use codec::read_file_within;
 use codec::section_layout;
-pub use codec::{header_from_bytes, read_header};
+pub use codec::{header_from_bytes, per_row_section, read_header};
 pub use correction::Correction;
 use correction::{correction_of, correction_sections};
 pub use header::{

@@ -164,6 +164,7 @@ fn target_run(
         baseline_seconds: stats.baseline_seconds,
         correction_seconds: stats.correction_seconds,
         correction_passes: stats.correction_passes,
+        correction_sample_rows: stats.correction_sample_rows,
         correction: h.correction.as_ref(),
         spot_psnr,
         render,
@@ -234,6 +235,10 @@ struct TargetSummary<'a> {
     /// blocks shows larger than the search's file is not built).
     correction_seconds: f64,
     correction_passes: usize,
+    /// Where the correction layer was judged on a sample of its blocks
+    /// before its model was built, the sample's rows (a layer judged
+    /// unable to beat the search's file there is not built); else null.
+    correction_sample_rows: Option<usize>,
     /// The chosen file's correction layer (the header's object), or null.
     correction: Option<&'a sssfactor::model::CorrectionInfo>,
     throughput_gb_s: f64,

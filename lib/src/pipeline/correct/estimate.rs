@@ -81,6 +81,28 @@ pub fn estimate(
 /// decoded values' squared error.
 type Sampled = (u64, Vec<(u64, f64)>);
 
+/// The rows of the blocks an estimate codes on data of `shape`, as
+/// (first row, rows), where they are fewer than the layer's and each of
+/// whole light-grid rows (so that they make a dataset of their own:
+/// [`crate::dataset::RowRanges`], whose layer's blocks are these); else
+/// None.
+pub fn sampled_rows(shape: &crate::dataset::Shape) -> Option<Vec<(usize, usize)>> {
+    let rows = shape.rows();
+    let block_rows = block_rows_for(shape).clamp(1, rows.max(1));
+    if !samples_a_part(shape) || !block_rows.is_multiple_of(shape.w as usize) {
+        return None;
+    }
+    let ranges = sampled(layer_blocks(shape))
+        .into_iter()
+        .map(|b| (b * block_rows, block_rows.min(rows - b * block_rows)))
+        .collect::<Vec<_>>();
+    // a last, shorter block is of whole grid rows too (the rows are)
+    ranges
+        .iter()
+        .all(|&(_, n)| n.is_multiple_of(shape.w as usize))
+        .then_some(ranges)
+}
+
 /// [`estimate`] of each of `models`' layers, every sampled block read once
 /// and coded over each model in turn (the values read are counted once).
 pub fn estimate_each(
@@ -89,6 +111,34 @@ pub fn estimate_each(
     eps: f64,
     mem_budget: u64,
     stop: &dyn Fn() -> Result<()>,
+) -> Result<Vec<Estimate>> {
+    let blocks = sampled(layer_blocks(&source.shape()));
+    estimate_blocks(models, source, eps, mem_budget, stop, &blocks)
+}
+
+/// [`estimate`] of a layer over `model` from every block of it: its
+/// frames' bytes exactly (a layer's on a dataset of sampled blocks, whose
+/// values stand for a larger one's).
+pub fn estimate_whole(
+    model: &Model,
+    source: &dyn RowSource,
+    eps: f64,
+    mem_budget: u64,
+    stop: &dyn Fn() -> Result<()>,
+) -> Result<Estimate> {
+    let blocks: Vec<usize> = (0..layer_blocks(&source.shape())).collect();
+    let mut one = estimate_blocks(&[model], source, eps, mem_budget, stop, &blocks)?;
+    Ok(one.pop().expect("one model, one estimate"))
+}
+
+/// [`estimate_each`] from the blocks `blocks` of each layer.
+fn estimate_blocks(
+    models: &[&Model],
+    source: &dyn RowSource,
+    eps: f64,
+    mem_budget: u64,
+    stop: &dyn Fn() -> Result<()>,
+    blocks: &[usize],
 ) -> Result<Vec<Estimate>> {
     let shape = source.shape();
     let rows = shape.rows();
@@ -108,7 +158,6 @@ pub fn estimate_each(
     let resident = models.iter().map(|m| m.resident_bytes()).sum();
     let at_once = plan(&shape, block_rows, mem_budget, resident)?;
     let at_once = (at_once.block_rows / block_rows).max(1);
-    let blocks = sampled(layer_blocks(&shape));
     let mut bytes = vec![0u64; models.len()];
     let mut sse = vec![0.0f64; models.len()];
     let mut values = 0u64;

@@ -35,6 +35,7 @@ mod exit_size;
 mod floors;
 mod forecast;
 mod judge;
+mod layer_sample;
 mod options;
 mod sampled;
 mod stage;
@@ -94,6 +95,25 @@ fn with_layer(
         && floor >= theirs
     {
         return chosen;
+    }
+    // the layer judged on a sample of its blocks before its model is built
+    if let (Some(room), Ok((other, _))) = (to_beat, &chosen) {
+        let goal = match opts.target {
+            Target::Rmse(r) => r,
+            Target::Psnr(db) => other.header().fit.data_max * 10f64.powf(-db / 20.0),
+            _ => f64::NAN,
+        };
+        let stop = || journal.stop_requested();
+        if let Some(judged) =
+            layer_sample::judge(data, goal, room, &opts.compress, progress, &stop)?
+        {
+            stats.correction_sample_rows = Some(judged.rows);
+            stats.bytes_read += judged.bytes_read;
+            if judged.hopeless {
+                stats.correction_seconds = start.elapsed().as_secs_f64();
+                return chosen;
+            }
+        }
     }
     let layered = match corrected::candidate(
         data,

@@ -230,6 +230,9 @@ pub struct SearchStats {
     /// built), whether or not its file was chosen.
     pub correction_seconds: f64,
     pub correction_passes: usize,
+    /// The rows a correction layer was judged on before its model was
+    /// built (target/layer_sample.rs), where it was.
+    pub correction_sample_rows: Option<usize>,
     /// Tucker candidates swept, encoded for their size, measured exactly.
     pub candidates: usize,
     pub encoded: usize,

@@ -122,6 +122,7 @@ pub(super) fn choice(
             baseline_seconds: 0.0,
             correction_seconds: 0.0,
             correction_passes: 0,
+            correction_sample_rows: None,
             candidates: sw.len(),
             encoded: chosen.encoded,
             measured: chosen.measured,
