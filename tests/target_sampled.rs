@@ -214,3 +214,65 @@ fn only_the_rank_a_sample_puts_near_the_target_is_fitted_to_every_row() {
         }
     }
 }
+
+/// A PSNR target beside a tucker file (whose header gives the data's peak,
+/// so the target's RMSE) judges nmf's ranks on the sample too: the ranks
+/// fitted to every row are only those the sample put near the target, and
+/// the chosen file, whichever method, meets the PSNR measured here from
+/// its decoded rows against the data's own peak.
+#[test]
+fn a_psnr_target_beside_tucker_judges_nmf_ranks_on_the_sample() {
+    let data = dataset();
+    let quiet = common::hidden();
+    let all = common::read_all(&data);
+    let peak = all.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v as f64));
+    let psnr = |rmse: f64| 20.0 * (peak / rmse).log10();
+    let whole = |k: usize| nmf_fit::fit(&data, &nmf_options(k), &quiet).unwrap().0;
+    let (r2, r4) = (
+        decoded_rmse(&data, &whole(2)),
+        decoded_rmse(&data, &whole(4)),
+    );
+    let db = (psnr(r2) + psnr(r4)) / 2.0;
+    let compress = CompressOptions {
+        quantize: Some(0.02),
+        ..Default::default()
+    };
+    let opts = TargetOptions::new(
+        Target::Psnr(db),
+        None,
+        (Some(8), None),
+        compress,
+        nmf_options(1),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let found = target::search(&data, &opts, dir.path(), &quiet).unwrap();
+    let stats = &found.stats;
+    assert!(
+        !stats.ranks_sampled.is_empty(),
+        "no rank judged on the sample at PSNR {db}"
+    );
+    for tried in &stats.ranks_tried {
+        let s = stats
+            .ranks_sampled
+            .iter()
+            .find(|s| s.rank == tried.rank)
+            .unwrap_or_else(|| panic!("rank {} fitted unjudged", tried.rank));
+        let e = s
+            .rmse_estimate
+            .expect("a rank fitted to every row was fitted to the sample");
+        assert!(
+            psnr(e) >= db - 20.0 * 1.03f64.log10() - 1e-9,
+            "rank {} fitted at a sample PSNR of {}",
+            tried.rank,
+            psnr(e)
+        );
+    }
+    let shape = data.shape();
+    let mut decoded = vec![0.0f32; shape.rows() * shape.row_len()];
+    let mut scratch = found.model.scratch();
+    for (r, out) in decoded.chunks_exact_mut(shape.row_len()).enumerate() {
+        found.model.reconstruct_row(r, &mut scratch, out);
+    }
+    let measured = psnr(common::rmse(&all, &decoded));
+    assert!(measured >= db, "the file's PSNR {measured} misses {db}");
+}
