@@ -78,8 +78,20 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
         json["correction_passes"], 0,
         "a model or layers were built: {json}"
     );
-    let rows = json["correction_sample_rows"].as_u64().expect("a sample");
-    assert!(rows > 0 && rows < 64 * 64, "{rows} sample rows");
+    // 16 of the layer's 32 blocks of 128 rows
+    assert_eq!(json["correction_sample_rows"], 2048, "{json}");
+    // and so for the same target as a PSNR (the goal from the data's peak)
+    let peak = json["rmse"].as_f64().unwrap() * 10f64.powf(json["psnr"].as_f64().unwrap() / 20.0);
+    let db = (20.0 * (peak / target).log10()).to_string();
+    let (psnr_json, _) = compressed(
+        dir,
+        &data,
+        "psnr.sssf",
+        &["--method", "tucker", "--target-psnr", &db],
+    );
+    assert!(psnr_json["correction"].is_null(), "{psnr_json}");
+    assert_eq!(psnr_json["correction_passes"], 0, "{psnr_json}");
+    assert_eq!(psnr_json["correction_sample_rows"], 2048, "{psnr_json}");
 
     // what the sample judged: the layer at the first bound (√3 × the
     // target) and at the looser one its RMSE leads to, each larger than the

@@ -65,9 +65,10 @@ impl<'a> RowRanges<'a> {
     }
 
     /// Each piece of rows `first .. first + count` here, as (row in
-    /// `inner`, rows, offset in rows from `first`).
+    /// `inner`, rows, offset in rows from `first`); rows past the last
+    /// range are left out.
     fn pieces(&self, first: usize, count: usize, mut each: impl FnMut(usize, usize, usize)) {
-        let (mut row, end) = (first, first + count);
+        let (mut row, end) = (first, (first + count).min(self.shape.rows()));
         while row < end {
             let (start, len, at) = self.ranges[self.range_of(row)];
             let n = (at + len).min(end) - row;
@@ -92,6 +93,13 @@ impl RowSource for RowRanges<'_> {
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
         let len = self.shape.row_len();
         let count = out.len() / len.max(1);
+        if count * len != out.len() || first + count > self.shape.rows() {
+            return Err(Error::Mismatch {
+                what: "rows read from a dataset of row ranges",
+                left: format!("rows {first}.. ({} values)", out.len()),
+                right: format!("{} rows of {len} values", self.shape.rows()),
+            });
+        }
         let mut result = Ok(());
         self.pieces(first, count, |row, n, at| {
             if result.is_ok() {
@@ -130,5 +138,8 @@ mod tests {
         assert!(RowRanges::new(&data, &[(1, 2)]).is_err());
         assert!(RowRanges::new(&data, &[(4, 2), (2, 2)]).is_err());
         assert!(RowRanges::new(&data, &[(10, 4)]).is_err());
+        // past the last row: refused (and a hint there, ignored)
+        assert!(view.read_rows(5, &mut two).is_err());
+        view.will_need(4, 10);
     }
 }

@@ -38,8 +38,8 @@ pub(super) fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
 }
 
 /// Whether a Tucker file's section `name` holds an entry per row (its
-/// bytes grow with the rows; [`section_layout`]'s lengths a multiple of
-/// them), not one for the whole file.
+/// bytes grow with the rows: lengths a multiple of them in the file's
+/// layout), not one for the whole file.
 pub fn per_row_section(name: &str) -> bool {
     matches!(
         name,

@@ -39,6 +39,11 @@ pub struct Estimate {
     pub blocks: usize,
     pub values: u64,
     pub sse: f64,
+    /// The frame bytes of the blocks coded, and whether those were all the
+    /// estimate's blocks (not where it stopped at a limit of bytes:
+    /// [`estimate_whole`]).
+    pub coded: u64,
+    pub complete: bool,
 }
 
 impl Estimate {
@@ -113,25 +118,49 @@ pub fn estimate_each(
     stop: &dyn Fn() -> Result<()>,
 ) -> Result<Vec<Estimate>> {
     let blocks = sampled(layer_blocks(&source.shape()));
-    estimate_blocks(models, source, eps, mem_budget, stop, &blocks)
+    estimate_blocks(models, source, eps, mem_budget, stop, &blocks, None)
 }
 
 /// [`estimate`] of a layer over `model` from every block of it: its
 /// frames' bytes exactly (a layer's on a dataset of sampled blocks, whose
-/// values stand for a larger one's).
+/// values stand for a larger one's). The blocks are coded in an order
+/// spread over the layer (block i·s mod n, s near n/φ and prime to n),
+/// and with `until`, only up to the first block at which their frames
+/// reach `until` bytes (the whole layer's are then at least that): the
+/// same blocks for any threads and budget.
 pub fn estimate_whole(
     model: &Model,
     source: &dyn RowSource,
     eps: f64,
     mem_budget: u64,
     stop: &dyn Fn() -> Result<()>,
+    until: Option<u64>,
 ) -> Result<Estimate> {
-    let blocks: Vec<usize> = (0..layer_blocks(&source.shape())).collect();
-    let mut one = estimate_blocks(&[model], source, eps, mem_budget, stop, &blocks)?;
+    let count = layer_blocks(&source.shape());
+    let blocks = spread_order(count);
+    let mut one = estimate_blocks(&[model], source, eps, mem_budget, stop, &blocks, until)?;
     Ok(one.pop().expect("one model, one estimate"))
 }
 
-/// [`estimate_each`] from the blocks `blocks` of each layer.
+/// 0..n in the order i·s mod n, s the first stride from n/φ that shares no
+/// factor with n (so that every prefix spreads over the range).
+fn spread_order(n: usize) -> Vec<usize> {
+    let gcd = |mut a: usize, mut b: usize| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    let mut stride = ((n as f64 * 0.618_033_988_749_895) as usize).max(1);
+    while n > 1 && gcd(stride, n) != 1 {
+        stride += 1;
+    }
+    (0..n).map(|i| i * stride % n.max(1)).collect()
+}
+
+/// [`estimate_each`] from the blocks `blocks` of each layer, in that order;
+/// with `until`, up to the first block at which the first model's frames
+/// reach that many bytes.
 fn estimate_blocks(
     models: &[&Model],
     source: &dyn RowSource,
@@ -139,6 +168,7 @@ fn estimate_blocks(
     mem_budget: u64,
     stop: &dyn Fn() -> Result<()>,
     blocks: &[usize],
+    until: Option<u64>,
 ) -> Result<Vec<Estimate>> {
     let shape = source.shape();
     let rows = shape.rows();
@@ -161,7 +191,8 @@ fn estimate_blocks(
     let mut bytes = vec![0u64; models.len()];
     let mut sse = vec![0.0f64; models.len()];
     let mut values = 0u64;
-    for group in blocks.chunks(at_once) {
+    let (mut coded, mut complete) = (0usize, true);
+    'groups: for group in blocks.chunks(at_once) {
         stop()?;
         let sizes: Vec<Result<Sampled>> = group
             .par_iter()
@@ -184,9 +215,15 @@ fn estimate_blocks(
         for s in sizes {
             let (v, each) = s?;
             values += v;
+            coded += 1;
             for (i, (b, e)) in each.into_iter().enumerate() {
                 bytes[i] += b;
                 sse[i] += e;
+            }
+            // (the rest of the group, coded alongside, is left out)
+            if until.is_some_and(|u| bytes[0] >= u) && coded < blocks.len() {
+                complete = false;
+                break 'groups;
             }
         }
     }
@@ -196,9 +233,11 @@ fn estimate_blocks(
         .zip(sse)
         .map(|(b, sse)| Estimate {
             bytes: b as f64 * total / values.max(1) as f64,
-            blocks: blocks.len(),
+            blocks: coded,
             values,
             sse,
+            coded: b,
+            complete,
         })
         .collect())
 }
@@ -206,6 +245,20 @@ fn estimate_blocks(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_spread_order_visits_every_block_once() {
+        for n in [1, 2, 16, 17, 64, 343] {
+            let mut o = spread_order(n);
+            assert_eq!(o[0], 0);
+            if n > 4 {
+                // its first few blocks are spread, not the first few
+                assert!(o[1] > n / 4, "{n}: {o:?}");
+            }
+            o.sort_unstable();
+            assert_eq!(o, (0..n).collect::<Vec<_>>());
+        }
+    }
 
     #[test]
     fn samples_spread_over_the_layer() {

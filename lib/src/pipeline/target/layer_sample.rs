@@ -6,30 +6,39 @@
 //! whether any layer's file can come under the bytes of the file the
 //! search found. Where it cannot, neither the small model (a solve and a
 //! fitting pass over every row) nor the tiny one is built: on the 720 MB
-//! benchmark at `--target-rmse 2.5e-4` that was 2.1 s of the run for a
+//! benchmark that was 2.1–3.0 s of every error target's run, for a
 //! candidate ruled out by the same judgement afterwards
-//! (`corrected.rs`'s `hopeless`).
+//! (`corrected.rs`'s `hopeless`); the sample takes 0.4–0.6 s. An estimate
+//! stops at the first of its blocks (in a spread order) whose frames
+//! alone put the layer over the room.
 //!
-//! The judgement errs toward building: the model fitted to the sample's
-//! rows alone fits them at least as well as the whole data's terms would
-//! (so its layer is no larger), the layer's bytes are allowed the
-//! estimate's slack, and of the model's own bytes only those of its
-//! terms and header count (its per-row sections, scaled by rows, came
-//! out at twice the small model's on the benchmark: their light-grid
-//! predictors see strangers across the sample's blocks). Where the layer
-//! is near the room, the small model is built and judged again there.
+//! The judgement leans toward building: the model fitted to the sample's
+//! rows alone fits them about as well as the whole data's terms would, or
+//! better (so its layer is about as large, or smaller), the layer's bytes
+//! are allowed the estimate's slack, and of the model's own bytes only
+//! those of its terms and header count (its per-row sections, scaled by
+//! rows, came out at twice the small model's on the benchmark: their
+//! light-grid predictors see strangers across the sample's blocks). Where
+//! the layer may fit the room, the small model is built and judged again
+//! there.
 
 use std::path::Path;
 
 use crate::dataset::{RowRanges, RowSource};
 use crate::error::{Error, Result};
 use crate::model::{Model, per_row_section};
+use crate::pipeline::correct::estimate::Estimate;
 use crate::pipeline::{CompressOptions, SMALL_BASE, compress, correct};
 use crate::progress::Progress;
 
 /// A sampled layer's bytes may be this much over the whole one's: as
 /// `corrected.rs`'s estimate of a layer's blocks.
 const SLACK: f64 = 0.8;
+
+/// How much looser than the search's next bound the second estimate's is
+/// where the first stopped at its limit (its RMSE then that of a spread
+/// part of the sample's blocks).
+const PART_LOOSER: f64 = 1.25;
 
 /// What the sample said.
 #[derive(Clone, Copy, Debug)]
@@ -48,7 +57,10 @@ pub(super) struct Judged {
 /// sample's RMSE is under the goal, at the looser bound the search would
 /// take next. None where the data has too few blocks to sample a part of
 /// them, or they are not whole light-grid rows (the caller builds the
-/// model and judges it there).
+/// model and judges it there). The sample's model is solved by krylov
+/// whatever the budget, so the judgement is the same for any threads and
+/// any budget that holds it; a budget that does not is an
+/// [`Error::Budget`] (the caller then builds the small model as before).
 pub(super) fn judge(
     data: &dyn RowSource,
     goal: f64,
@@ -68,12 +80,17 @@ pub(super) fn judge(
     let rows = sample.shape().rows();
     let scale = shape.rows() as f64 / rows as f64;
     let (t, p) = SMALL_BASE;
+    // krylov whatever the budget (`auto` picks by it, and by the rows):
+    // the judgement, made again on resume, is the same for any budget
+    // that holds the sample's aligned means (8 192 rows of 961 offsets:
+    // 31 MB; gram's K x K products took 2.2 s where krylov takes 0.2 s)
     let opts = CompressOptions {
         terms: t.min(base.terms),
         degree: p.min(base.degree),
         exit_terms: 0,
         max_abs_error: None,
         shrink_model: false,
+        solver: crate::solve::Solver::Krylov,
         ..base.clone()
     };
     progress.stage(&format!(
@@ -83,7 +100,10 @@ pub(super) fn judge(
     stop()?;
     let read = std::cell::Cell::new(stats.bytes_read);
     let own = own_bytes(&model)?;
-    let over = |layer: f64| own + SLACK * layer * scale >= room as f64;
+    // a layer is over the room where its sample's frames (scaled by rows,
+    // allowed the slack) and the model's own bytes reach it: at `limit`
+    // frame bytes on the sample, so an estimate may stop there
+    let over = |e: &Estimate| !e.complete || own + SLACK * e.coded as f64 * scale >= room as f64;
     let judged = |hopeless| {
         Ok(Some(Judged {
             rows,
@@ -94,8 +114,11 @@ pub(super) fn judge(
     if own >= room as f64 {
         return judged(true);
     }
+    let limit = ((room as f64 - own) / (SLACK * scale)).ceil() as u64;
     let at = |eps: f64| {
-        match correct::estimate::estimate_whole(&model, &sample, eps, base.mem_budget, stop) {
+        let until = Some(limit);
+        match correct::estimate::estimate_whole(&model, &sample, eps, base.mem_budget, stop, until)
+        {
             Ok(e) => {
                 read.set(read.get() + e.values * 4);
                 Ok(Some(e))
@@ -109,22 +132,27 @@ pub(super) fn judge(
     let Some(first) = at(eps)? else {
         return judged(false);
     };
-    if !over(first.bytes) {
+    if !over(&first) {
         return judged(false);
     }
+    // the looser bound the search would take next, from the RMSE of the
+    // blocks coded (where the estimate stopped early, of a spread part of
+    // them: the bound is taken a quarter looser still, its layer smaller,
+    // and a part's RMSE a quarter over the goal still asks)
     let rmse = first.rmse();
-    if rmse > 0.0 && rmse < goal {
-        let looser = eps * 0.99 * goal / rmse;
+    let margin = if first.complete { 1.0 } else { PART_LOOSER };
+    if rmse > 0.0 && rmse < goal * margin {
+        let looser = eps * 0.99 * goal / rmse * margin;
         return match at(looser)? {
-            Some(e) => judged(over(e.bytes)),
+            Some(e) => judged(over(&e)),
             None => judged(false),
         };
     }
     judged(true)
 }
 
-/// `model`'s file bytes but its per-row sections: those of a file of the
-/// same model over more rows, at least.
+/// `model`'s file bytes but its per-row sections: about those of its terms
+/// and header in a file of the same model over more rows.
 fn own_bytes(model: &Model) -> Result<f64> {
     let mut bytes = Vec::new();
     model

@@ -104,9 +104,13 @@ fn with_layer(
             _ => f64::NAN,
         };
         let stop = || journal.stop_requested();
-        if let Some(judged) =
-            layer_sample::judge(data, goal, room, &opts.compress, progress, &stop)?
-        {
+        let judged = match layer_sample::judge(data, goal, room, &opts.compress, progress, &stop) {
+            // a budget too small for the sample's blocks: the candidate
+            // below says what it says of the layer's
+            Err(Error::Budget { .. }) => None,
+            other => other?,
+        };
+        if let Some(judged) = judged {
             stats.correction_sample_rows = Some(judged.rows);
             stats.bytes_read += judged.bytes_read;
             if judged.hopeless {
