@@ -80,14 +80,25 @@ fn a_layer_a_sample_shows_too_large_is_not_built() {
     );
     // 16 of the layer's 32 blocks of 128 rows
     assert_eq!(json["correction_sample_rows"], 2048, "{json}");
-    // and so for the same target as a PSNR (the goal from the data's peak)
+    // and so for the same target as a PSNR (the goal from the data's peak),
+    // on one thread within 64 MiB (the sample's judgement, and where its
+    // estimates stop, are the same for any)
     let peak = json["rmse"].as_f64().unwrap() * 10f64.powf(json["psnr"].as_f64().unwrap() / 20.0);
     let db = (20.0 * (peak / target).log10()).to_string();
     let (psnr_json, _) = compressed(
         dir,
         &data,
         "psnr.sssf",
-        &["--method", "tucker", "--target-psnr", &db],
+        &[
+            "--method",
+            "tucker",
+            "--target-psnr",
+            &db,
+            "--threads",
+            "1",
+            "--mem-budget",
+            "64M",
+        ],
     );
     assert!(psnr_json["correction"].is_null(), "{psnr_json}");
     assert_eq!(psnr_json["correction_passes"], 0, "{psnr_json}");

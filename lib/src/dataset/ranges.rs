@@ -68,7 +68,7 @@ impl<'a> RowRanges<'a> {
     /// `inner`, rows, offset in rows from `first`); rows past the last
     /// range are left out.
     fn pieces(&self, first: usize, count: usize, mut each: impl FnMut(usize, usize, usize)) {
-        let (mut row, end) = (first, (first + count).min(self.shape.rows()));
+        let (mut row, end) = (first, first.saturating_add(count).min(self.shape.rows()));
         while row < end {
             let (start, len, at) = self.ranges[self.range_of(row)];
             let n = (at + len).min(end) - row;
@@ -93,7 +93,7 @@ impl RowSource for RowRanges<'_> {
     fn read_rows(&self, first: usize, out: &mut [f32]) -> Result<()> {
         let len = self.shape.row_len();
         let count = out.len() / len.max(1);
-        if count * len != out.len() || first + count > self.shape.rows() {
+        if count * len != out.len() || first.saturating_add(count) > self.shape.rows() {
             return Err(Error::Mismatch {
                 what: "rows read from a dataset of row ranges",
                 left: format!("rows {first}.. ({} values)", out.len()),

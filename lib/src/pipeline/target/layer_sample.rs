@@ -8,7 +8,7 @@
 //! fitting pass over every row) nor the tiny one is built: on the 720 MB
 //! benchmark that was 2.1–3.0 s of every error target's run, for a
 //! candidate ruled out by the same judgement afterwards
-//! (`corrected.rs`'s `hopeless`); the sample takes 0.4–0.6 s. An estimate
+//! (`corrected.rs`'s `hopeless`); the sample takes 0.37–0.62 s. An estimate
 //! stops at the first of its blocks (in a spread order) whose frames
 //! alone put the layer over the room.
 //!
@@ -34,11 +34,6 @@ use crate::progress::Progress;
 /// A sampled layer's bytes may be this much over the whole one's: as
 /// `corrected.rs`'s estimate of a layer's blocks.
 const SLACK: f64 = 0.8;
-
-/// How much looser than the search's next bound the second estimate's is
-/// where the first stopped at its limit (its RMSE then that of a spread
-/// part of the sample's blocks).
-const PART_LOOSER: f64 = 1.25;
 
 /// What the sample said.
 #[derive(Clone, Copy, Debug)]
@@ -82,8 +77,10 @@ pub(super) fn judge(
     let (t, p) = SMALL_BASE;
     // krylov whatever the budget (`auto` picks by it, and by the rows):
     // the judgement, made again on resume, is the same for any budget
-    // that holds the sample's aligned means (8 192 rows of 961 offsets:
-    // 31 MB; gram's K x K products took 2.2 s where krylov takes 0.2 s)
+    // that holds krylov's state for the sample (its aligned means, 31 MB
+    // on the benchmark) and the estimate's blocks; gram's K x K products
+    // made the judgement 2.19 s there, against krylov's 1.95 s (both
+    // before estimates stopped early)
     let opts = CompressOptions {
         terms: t.min(base.terms),
         degree: p.min(base.degree),
@@ -103,7 +100,6 @@ pub(super) fn judge(
     // a layer is over the room where its sample's frames (scaled by rows,
     // allowed the slack) and the model's own bytes reach it: at `limit`
     // frame bytes on the sample, so an estimate may stop there
-    let over = |e: &Estimate| !e.complete || own + SLACK * e.coded as f64 * scale >= room as f64;
     let judged = |hopeless| {
         Ok(Some(Judged {
             rows,
@@ -115,6 +111,7 @@ pub(super) fn judge(
         return judged(true);
     }
     let limit = ((room as f64 - own) / (SLACK * scale)).ceil() as u64;
+    let over = |e: &Estimate| !e.complete || e.coded >= limit;
     let at = |eps: f64| {
         let until = Some(limit);
         match correct::estimate::estimate_whole(&model, &sample, eps, base.mem_budget, stop, until)
@@ -135,14 +132,18 @@ pub(super) fn judge(
     if !over(&first) {
         return judged(false);
     }
-    // the looser bound the search would take next, from the RMSE of the
-    // blocks coded (where the estimate stopped early, of a spread part of
-    // them: the bound is taken a quarter looser still, its layer smaller,
-    // and a part's RMSE a quarter over the goal still asks)
-    let rmse = first.rmse();
-    let margin = if first.complete { 1.0 } else { PART_LOOSER };
-    if rmse > 0.0 && rmse < goal * margin {
-        let looser = eps * 0.99 * goal / rmse * margin;
+    // the looser bound the search would take next, from the sample's RMSE;
+    // where the estimate stopped early, from the least RMSE the blocks
+    // coded allow (their squared error over every value of the sample:
+    // the rest might have none), so the bound is at least as loose as the
+    // search's and its layer no larger
+    let values = (rows * shape.row_len()) as f64;
+    let rmse = match first.complete {
+        true => first.rmse(),
+        false => (first.sse / values).sqrt(),
+    };
+    if rmse > 0.0 && rmse < goal {
+        let looser = eps * 0.99 * goal / rmse;
         return match at(looser)? {
             Some(e) => judged(over(&e)),
             None => judged(false),
