@@ -149,7 +149,9 @@ pub(super) fn judge(
             None => judged(false),
         };
     }
-    judged(true)
+    // (an exact layer ends the search's loosening, but the blocks coded
+    // being exact says nothing of the rest: build)
+    judged(first.complete || rmse > 0.0)
 }
 
 /// `model`'s file bytes but its per-row sections: about those of its terms
