@@ -56,6 +56,15 @@ const PIECE: usize = 64;
 /// n/φ that shares no factor with n (so the rows differ, and fall in every
 /// column; a stride of n/count would see only a few columns of a grid).
 pub(super) fn spread_rows(n: usize, count: usize) -> Vec<usize> {
+    let mut rows = spread_order(n, count);
+    rows.sort_unstable();
+    rows
+}
+
+/// The first `count` of 0..n in the order i·s mod n, s the first stride
+/// from n/φ that shares no factor with n: distinct, and every prefix
+/// spread over the range.
+pub(crate) fn spread_order(n: usize, count: usize) -> Vec<usize> {
     let gcd = |mut a: usize, mut b: usize| {
         while b != 0 {
             (a, b) = (b, a % b);
@@ -66,9 +75,7 @@ pub(super) fn spread_rows(n: usize, count: usize) -> Vec<usize> {
     while gcd(stride, n) != 1 {
         stride += 1;
     }
-    let mut rows: Vec<usize> = (0..count.min(n)).map(|i| i * stride % n).collect();
-    rows.sort_unstable();
-    rows
+    (0..count.min(n)).map(|i| i * stride % n).collect()
 }
 
 impl<'s> Sample<'s> {

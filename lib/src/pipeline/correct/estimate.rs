@@ -124,7 +124,8 @@ pub fn estimate_each(
 /// [`estimate`] of a layer over `model` from every block of it: its
 /// frames' bytes exactly (a layer's on a dataset of sampled blocks, whose
 /// values stand for a larger one's). The blocks are coded in an order
-/// spread over the layer (block i·s mod n, s near n/φ and prime to n),
+/// spread over the layer (`quantize::spread_order`: block i·s mod n, s
+/// near n/φ and prime to n),
 /// and with `until`, only up to the first block at which their frames
 /// reach `until` bytes (the whole layer's are then at least that): the
 /// same blocks for any threads and budget.
@@ -137,25 +138,9 @@ pub fn estimate_whole(
     until: Option<u64>,
 ) -> Result<Estimate> {
     let count = layer_blocks(&source.shape());
-    let blocks = spread_order(count);
+    let blocks = crate::pipeline::quantize::spread_order(count, count);
     let mut one = estimate_blocks(&[model], source, eps, mem_budget, stop, &blocks, until)?;
     Ok(one.pop().expect("one model, one estimate"))
-}
-
-/// 0..n in the order i·s mod n, s the first stride from n/φ that shares no
-/// factor with n (so that every prefix spreads over the range).
-fn spread_order(n: usize) -> Vec<usize> {
-    let gcd = |mut a: usize, mut b: usize| {
-        while b != 0 {
-            (a, b) = (b, a % b);
-        }
-        a
-    };
-    let mut stride = ((n as f64 * 0.618_033_988_749_895) as usize).max(1);
-    while n > 1 && gcd(stride, n) != 1 {
-        stride += 1;
-    }
-    (0..n).map(|i| i * stride % n.max(1)).collect()
 }
 
 /// [`estimate_each`] from the blocks `blocks` of each layer, in that order;
@@ -249,7 +234,7 @@ mod tests {
     #[test]
     fn the_spread_order_visits_every_block_once() {
         for n in [1, 2, 16, 17, 64, 343] {
-            let mut o = spread_order(n);
+            let mut o = crate::pipeline::quantize::spread_order(n, n);
             assert_eq!(o[0], 0);
             if n > 4 {
                 // its first few blocks are spread, not the first few

@@ -151,7 +151,8 @@ pub(super) fn choice(
     };
     // an RMSE or PSNR target's plain NMF ranks judged on a sample first
     let samples = method == Baseline::Nmf && !highest_first;
-    if let Some(allowed) = sampled::allowed(goal, peak).filter(|_| samples) {
+    // (a render or size target is not judged on a sample)
+    if let Some(allowed) = goal.allowed_rmse(peak).filter(|_| samples) {
         // a rank the sample put near the target, fitted to every row: true
         // where the search ends there (it met the target, or its file is
         // as large as the one to beat)

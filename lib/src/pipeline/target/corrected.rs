@@ -167,11 +167,9 @@ fn layers(
 ) -> Result<Layers> {
     let mut out = Layers::default();
     let peak = model.header.fit.data_max;
-    let goal = match target {
-        Target::Rmse(r) => r,
-        Target::Psnr(db) => peak * 10f64.powf(-db / 20.0),
-        _ => unreachable!("checked by the caller"),
-    };
+    let goal = target
+        .allowed_rmse(Some(peak))
+        .expect("an RMSE or PSNR target: checked by the caller");
     let meets = |m: &Model| match target {
         Target::Rmse(r) => m.header.fit.rmse <= r,
         Target::Psnr(db) => m.header.fit.psnr >= db,
@@ -293,23 +291,29 @@ fn bases(base: &CompressOptions) -> Vec<(usize, usize)> {
     out
 }
 
-/// The model of `(T, P)` a layer goes over (no exit terms), and its
-/// passes.
-fn small_model(
-    data: &dyn RowSource,
-    (t, p): (usize, usize),
-    base: &CompressOptions,
-    progress: &dyn Progress,
-    journal: &Journal,
-) -> Result<(Model, usize)> {
-    let opts = CompressOptions {
+/// The options of the model of `(T, P)` a layer goes over: `base`'s,
+/// within its T and P, without exit terms or a layer of its own.
+pub(super) fn base_options((t, p): (usize, usize), base: &CompressOptions) -> CompressOptions {
+    CompressOptions {
         terms: t.min(base.terms),
         degree: p.min(base.degree),
         exit_terms: 0,
         max_abs_error: None,
         shrink_model: false,
         ..base.clone()
-    };
+    }
+}
+
+/// The model of `(T, P)` a layer goes over ([`base_options`]), and its
+/// passes.
+fn small_model(
+    data: &dyn RowSource,
+    shape: (usize, usize),
+    base: &CompressOptions,
+    progress: &dyn Progress,
+    journal: &Journal,
+) -> Result<(Model, usize)> {
+    let opts = base_options(shape, base);
     progress.stage("target: a correction layer");
     let (model, stats) = compress(data, &opts, progress)?;
     journal.stop_requested()?;

@@ -112,11 +112,7 @@ pub(super) fn fitted(
     cx.progress
         .stage(&format!("T = {t}, P = {p}, S = {terms} exit terms"));
     let key = format!("T = {t}, P = {p}, S = {terms} quantized within {budget}");
-    let near = match cx.goal {
-        Target::Rmse(x) => Some(x),
-        Target::Psnr(db) => Some(cx.sweep.fit(0).data_max * 10f64.powf(-db / 20.0)),
-        Target::RenderPsnr(_) | Target::MaxBytes(_) => None,
-    };
+    let near = cx.goal.allowed_rmse(Some(cx.sweep.fit(0).data_max));
     crate::pipeline::replay::tucker_pending(cx.journal, &key, cx.sweep.original_bytes, || {
         let fit = ExitCandidate {
             budget: Some(budget),

@@ -14,7 +14,6 @@
 //! it wrongly skips is not found); the file chosen is always one that was
 //! fitted and measured.
 
-use super::options::Target;
 use super::stage::{Ctx, TARGET_EXIT_TERMS};
 use crate::error::Result;
 
@@ -52,11 +51,7 @@ impl Forecast {
     /// For an RMSE or PSNR target (`None` for a render or size target,
     /// whose searches are not forecast).
     pub fn new(cx: &Ctx<'_>, budget: f64) -> Option<Forecast> {
-        let rmse = match cx.goal {
-            Target::Rmse(x) => x,
-            Target::Psnr(db) => cx.sweep.fit(0).data_max * 10f64.powf(-db / 20.0),
-            Target::RenderPsnr(_) | Target::MaxBytes(_) => return None,
-        };
+        let rmse = cx.goal.allowed_rmse(Some(cx.sweep.fit(0).data_max))?;
         (rmse.is_finite() && rmse > 0.0).then_some(Forecast {
             rmse,
             budget,

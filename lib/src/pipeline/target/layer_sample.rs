@@ -74,7 +74,6 @@ pub(super) fn judge(
     let sample = RowRanges::new(data, &ranges)?;
     let rows = sample.shape().rows();
     let scale = shape.rows() as f64 / rows as f64;
-    let (t, p) = SMALL_BASE;
     // krylov whatever the budget (`auto` picks by it, and by the rows):
     // the judgement, made again on resume, is the same for any budget
     // that holds krylov's state for the sample (its aligned means, 31 MB
@@ -82,13 +81,8 @@ pub(super) fn judge(
     // made the judgement 2.19 s there, against krylov's 1.95 s (both
     // before estimates stopped early)
     let opts = CompressOptions {
-        terms: t.min(base.terms),
-        degree: p.min(base.degree),
-        exit_terms: 0,
-        max_abs_error: None,
-        shrink_model: false,
         solver: crate::solve::Solver::Krylov,
-        ..base.clone()
+        ..super::corrected::base_options(SMALL_BASE, base)
     };
     progress.stage(&format!(
         "target: a correction layer, judged on {rows} sampled rows"

@@ -98,11 +98,8 @@ fn with_layer(
     }
     // the layer judged on a sample of its blocks before its model is built
     if let (Some(room), Ok((other, _))) = (to_beat, &chosen) {
-        let goal = match opts.target {
-            Target::Rmse(r) => r,
-            Target::Psnr(db) => other.header().fit.data_max * 10f64.powf(-db / 20.0),
-            _ => f64::NAN,
-        };
+        let peak = other.header().fit.data_max;
+        let goal = opts.target.allowed_rmse(Some(peak)).unwrap_or(f64::NAN);
         let stop = || journal.stop_requested();
         let judged = match layer_sample::judge(data, goal, room, &opts.compress, progress, &stop) {
             // a budget too small for the sample's blocks: the candidate

@@ -41,6 +41,17 @@ impl Target {
     pub fn is_error(self) -> bool {
         !matches!(self, Target::MaxBytes(_))
     }
+
+    /// The RMSE it allows: an RMSE target's own, a PSNR target's on data
+    /// whose largest value is `peak` (where that is known); None for a
+    /// render or size target.
+    pub fn allowed_rmse(self, peak: Option<f64>) -> Option<f64> {
+        match self {
+            Target::Rmse(x) => Some(x),
+            Target::Psnr(db) => peak.map(|p| p * 10f64.powf(-db / 20.0)),
+            Target::RenderPsnr(_) | Target::MaxBytes(_) => None,
+        }
+    }
 }
 
 /// The tucker terms a search tries unless told otherwise: a superset of

@@ -29,7 +29,7 @@ use crate::pipeline::sweep::RowSample;
 use crate::progress::{Progress, Quiet};
 
 use super::floors::{self, Floors};
-use super::options::{RankSampled, Target};
+use super::options::RankSampled;
 
 /// How far over the target a sample file's RMSE may be and its rank still
 /// be fitted to every row (its estimate's standard error is about 1%).
@@ -150,17 +150,6 @@ pub(super) fn estimate(
 /// [`MARGIN`] of it.
 pub(super) fn near(rmse: f64, allowed: f64) -> bool {
     rmse <= allowed * (1.0 + MARGIN)
-}
-
-/// The RMSE `target` allows: an RMSE target's own, a PSNR target's on
-/// data whose largest value is `peak` (where that is known); None for
-/// other targets, which a sample does not judge.
-pub(super) fn allowed(target: Target, peak: Option<f64>) -> Option<f64> {
-    match target {
-        Target::Rmse(x) => Some(x),
-        Target::Psnr(db) => peak.map(|p| p * 10f64.powf(-db / 20.0)),
-        _ => None,
-    }
 }
 
 /// The sample's floors under each of `ranks` ([`floors`]: the sample's
