@@ -287,7 +287,7 @@ impl NpyDataset {
 /// ±[`MAX_VALUE`], if any: one vectorized sweep (NaN is ignored by max),
 /// the search only when it found something.
 fn in_range(out: &[f32]) -> std::result::Result<(), (usize, f64)> {
-    let largest = out.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let largest = largest_magnitude(out);
     if largest > MAX_VALUE
         && let Some(i) = out
             .iter()
@@ -296,6 +296,13 @@ fn in_range(out: &[f32]) -> std::result::Result<(), (usize, f64)> {
         return Err((i, out[i] as f64));
     }
     Ok(())
+}
+
+/// The largest |v| of `values` (NaN ignored), compiled for wide registers
+/// where the CPU has them: it runs over every value of every pass.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn largest_magnitude(values: &[f32]) -> f32 {
+    values.iter().fold(0f32, |m, v| m.max(v.abs()))
 }
 
 impl RowSource for NpyDataset {

@@ -287,6 +287,9 @@ impl NmfModel {
 /// One row from its coefficients (`w(ch)`: K values of channel ch), the
 /// terms h (C x K x KD) and the scale (C x KD), into `out` (`[d][c]`): the
 /// reconstruction of the file and of the fitting pass's error alike.
+/// Compiled for wide registers where the CPU has them (the same
+/// operations: the same bits).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub fn reconstruct<'a>(
     w: impl Fn(usize) -> &'a [f32],
     h: &[f32],

@@ -160,11 +160,7 @@ impl HalsPass<'_> {
             self.inner
         };
         for ch in 0..c {
-            for (r, row) in chunk.data.chunks_exact(kd * c).enumerate() {
-                for d in 0..kd {
-                    m[r * kd + d] = row[d * c + ch] as f64 * s[ch * kd + d];
-                }
-            }
+            channel_rows(chunk.data, ch, c, &s[ch * kd..][..kd], &mut m);
             let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
             let mm = MatRef::from_row_major_slice(&m, rows, kd);
             faer::linalg::matmul::matmul(
@@ -235,6 +231,37 @@ impl HalsPass<'_> {
     }
 }
 
+/// Channel `ch` of rows laid out `[d][c]` (`data`, C channels), scaled
+/// by that channel's `s` (KD values): M' into `m` (rows x KD, row-major).
+/// (Indexed through fixed-size pixels, so the loop has no bounds checks:
+/// with them it was most of a HALS pass's own time.)
+pub(super) fn channel_rows(data: &[f32], ch: usize, c: usize, s: &[f64], m: &mut [f64]) {
+    match c {
+        1 => pixels::<1>(data, ch, s, m),
+        3 => pixels::<3>(data, ch, s, m),
+        _ => {
+            let kd = s.len();
+            for (out, row) in m.chunks_exact_mut(kd).zip(data.chunks_exact(kd * c)) {
+                for ((x, px), &sd) in out.iter_mut().zip(row.chunks_exact(c)).zip(s) {
+                    *x = px[ch] as f64 * sd;
+                }
+            }
+        }
+    }
+}
+
+/// [`channel_rows`] for `C` channels.
+fn pixels<const C: usize>(data: &[f32], ch: usize, s: &[f64], m: &mut [f64]) {
+    assert!(ch < C, "channel {ch} of {C}");
+    let kd = s.len();
+    for (out, row) in m.chunks_exact_mut(kd).zip(data.chunks_exact(kd * C)) {
+        let (px, _) = row.as_chunks::<C>();
+        for ((x, p), &sd) in out.iter_mut().zip(px).zip(s) {
+            *x = p[ch] as f64 * sd;
+        }
+    }
+}
+
 /// G = H H^T per channel.
 pub(super) fn grams(h: &[f64], Dims { kd, c, k, .. }: Dims) -> Vec<f64> {
     let mut gram = vec![0.0f64; c * k * k];
@@ -249,7 +276,9 @@ pub(super) fn grams(h: &[f64], Dims { kd, c, k, .. }: Dims) -> Vec<f64> {
 /// The loss of (w, H) on one row m: ||m||^2 - 2 w.b + w^T G w.
 fn row_loss(m: &[f64], w: &[f64], b: &[f64], g: &[f64]) -> f64 {
     let k = w.len();
-    let mm2: f64 = m.iter().map(|x| x * x).sum();
+    // (four fixed lanes: a plain sum of KD squares was a third of a
+    // HALS pass's own time)
+    let mm2 = crate::kernels::sum_sq(m);
     let wb: f64 = w.iter().zip(b).map(|(x, y)| x * y).sum();
     let wgw: f64 = (0..k)
         .map(|i| w[i] * (0..k).map(|j| g[i * k + j] * w[j]).sum::<f64>())

@@ -64,6 +64,7 @@ pub fn sketch_columns(rows: usize, offsets: usize, rank: usize) -> usize {
 mod hals;
 mod options;
 mod quantize;
+mod row_sweeps;
 mod sketch;
 mod start;
 mod state;

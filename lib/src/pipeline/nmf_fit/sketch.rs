@@ -32,7 +32,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
-use super::hals::{HalsPass, grams, sweep_h, unit_rows};
+use super::hals::{HalsPass, channel_rows, grams, sweep_h, unit_rows};
 use super::options::Dims;
 use crate::error::Result;
 use crate::progress::Progress;
@@ -91,11 +91,7 @@ fn channels(chunk: &Chunk<'_>, pass: &HalsPass<'_>, mut each: impl FnMut(usize, 
     let rows = chunk.rows();
     let mut m = vec![0.0f64; rows * kd];
     for ch in 0..c {
-        for (r, row) in chunk.data.chunks_exact(kd * c).enumerate() {
-            for d in 0..kd {
-                m[r * kd + d] = row[d * c + ch] as f64 * pass.s[ch * kd + d];
-            }
-        }
+        channel_rows(chunk.data, ch, c, &pass.s[ch * kd..][..kd], &mut m);
         each(ch, &m);
     }
 }
@@ -402,14 +398,7 @@ fn rows_update(
             let qm = MatRef::from_row_major_slice(q, rows, l);
             let bm = MatMut::from_row_major_slice_mut(b, rows, k);
             matmul(bm, Accum::Replace, qm, hbm.transpose(), 1.0, Par::Seq);
-            for (wr, br) in w.chunks_exact_mut(k).zip(b.chunks_exact(k)) {
-                for _ in 0..inner {
-                    for j in 0..k {
-                        let gw: f64 = (0..k).map(|i| g[j * k + i] * wr[i]).sum();
-                        wr[j] = (wr[j] + (br[j] - gw) * inv[j]).max(0.0);
-                    }
-                }
-            }
+            super::row_sweeps::sweep_rows(w, b, g, &inv, inner);
             let wm = MatRef::from_row_major_slice(w, rows, k);
             let mut sums = RowSums {
                 a: vec![0.0; k * k],
@@ -458,7 +447,7 @@ fn times(
             let mut out = vec![0.0f64; c * rows * l];
             let mut sq = vec![0.0f64; c];
             channels(chunk, pass, |ch, m| {
-                sq[ch] = m.iter().map(|v| v * v).sum();
+                sq[ch] = crate::kernels::sum_sq(m);
                 let mm = MatRef::from_row_major_slice(m, rows, kd);
                 let xm = MatRef::from_row_major_slice(&x[ch * kd * l..][..kd * l], kd, l);
                 let o = MatMut::from_row_major_slice_mut(
