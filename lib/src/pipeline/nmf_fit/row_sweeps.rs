@@ -124,10 +124,7 @@ mod tests {
                 .all(|(x, y)| x.to_bits() == y.to_bits());
             assert!(same, "K = {k}: the lanes differ from the rows alone");
             assert_ne!(fast, w0, "K = {k}: the sweeps changed nothing");
-            assert!(
-                fast.iter().any(|&x| x == 0.0),
-                "K = {k}: no coefficient clipped"
-            );
+            assert!(fast.contains(&0.0), "K = {k}: no coefficient clipped");
         }
     }
 }
