@@ -99,6 +99,32 @@ fn row_sums(data: &[f32], recon: &[f32]) -> [f64; 4] {
     ]
 }
 
+/// The squared error of one row, `recon` against `data`: `row_sums`'s
+/// first figure (the same bits), for a caller that wants only it.
+pub fn squared_error(data: &[f32], recon: &[f32]) -> f64 {
+    row_sums(data, recon)[0]
+}
+
+/// The sum of squares of `values`, in 16 fixed lanes combined
+/// pairwise (a plain f64 sum waits on every addition: over a row of
+/// 2 883 values, a few µs); compiled for wide registers where the CPU has
+/// them (the same operations in the same order).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+pub fn sum_of_squares(values: &[f32]) -> f64 {
+    let mut sq = [0.0f64; LANES];
+    let chunks = values.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for x in chunks {
+        for l in 0..LANES {
+            sq[l] += x[l] as f64 * x[l] as f64;
+        }
+    }
+    for (l, x) in tail.iter().enumerate() {
+        sq[l] += *x as f64 * *x as f64;
+    }
+    pairwise(sq, |a, b| a + b)
+}
+
 /// Combines lanes pairwise: (0+1) + (2+3), ... in a fixed tree.
 #[inline(always)]
 fn pairwise(mut v: [f64; LANES], op: impl Fn(f64, f64) -> f64) -> f64 {
@@ -153,6 +179,9 @@ mod tests {
             assert!((sq - plain_sq).abs() <= 1e-12 * plain_sq, "len {len}");
             assert_eq!(mx, plain_mx, "len {len}");
             assert_eq!(me, plain_me, "len {len}");
+            // the single figures are the same sums
+            assert_eq!(squared_error(&data, &recon).to_bits(), sse.to_bits());
+            assert_eq!(sum_of_squares(&data).to_bits(), sq.to_bits(), "len {len}");
         }
     }
 }

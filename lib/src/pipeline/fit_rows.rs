@@ -359,7 +359,7 @@ impl FitPass<'_> {
             out.f.fill(0.0);
             out.beta.fill(0.0);
             colour_row(&self.aligner, qa, out.beta, c, &mut w.scratch, &mut w.recon);
-            let sse0 = raw.iter().map(|&v| (v as f64).powi(2)).sum();
+            let sse0 = crate::metrics::sum_of_squares(raw);
             return Ok(RowFitted {
                 align: qa,
                 sse0,
@@ -374,7 +374,7 @@ impl FitPass<'_> {
             .gather_scaled(align.shift, raw, c, 1.0 / max, &mut w.targets);
         let misfit = w.fitter.fit(&w.scratch.mean, &w.targets, &mut w.fitted)?;
         let sse0 = misfit * max * max;
-        let sumsq: f64 = raw.iter().map(|&v| (v as f64).powi(2)).sum();
+        let sumsq = crate::metrics::sum_of_squares(raw);
         let own = sse0.max(q.steps.row_relative_floor * sumsq) + sumsq * FLOOR;
         let bound = sse0 + q.steps.row_slack * self.budget * own;
         let mut row = out;
@@ -520,11 +520,7 @@ impl FitPass<'_> {
             shift: align.shift,
         };
         colour_row(&self.aligner, qa, row.beta, c, &mut w.scratch, &mut w.recon);
-        Ok(raw
-            .iter()
-            .zip(&w.recon)
-            .map(|(&x, &y)| (y as f64 - x as f64).powi(2))
-            .sum())
+        Ok(crate::metrics::squared_error(raw, &w.recon))
     }
 }
 
