@@ -251,6 +251,13 @@ fn a_psnr_target_beside_tucker_judges_nmf_ranks_on_the_sample() {
         !stats.ranks_sampled.is_empty(),
         "no rank judged on the sample at PSNR {db}"
     );
+    // (between ranks 2 and 4 on every row, some rank comes near enough
+    // on the sample to be fitted to every row: the loop below checks it)
+    assert!(
+        !stats.ranks_tried.is_empty(),
+        "no rank fitted to every row at PSNR {db}: {:?}",
+        stats.ranks_sampled
+    );
     for tried in &stats.ranks_tried {
         let s = stats
             .ranks_sampled

@@ -39,18 +39,15 @@ fn grid(h: &Header, name: &str) -> Option<Grid> {
             _ => None,
         };
     }
+    if let Some(values) = super::codec::per_row_values(h, name) {
+        return per_row(values);
+    }
     match name {
-        "row_max" => per_row(1),
-        "row_shift" => per_row(2),
-        "f" => per_row(h.terms),
-        "beta" => per_row(s.channels() * (h.degree + 1)),
         "h" => Some(Grid {
             rows: h.terms * s.kh as usize,
             cols: s.kw as usize,
             elems: 1,
         }),
-        "row_exp" => per_row(1),
-        "exit_u" => per_row(h.exit_terms),
         "exit_v" => Some(Grid {
             rows: h.exit_terms * s.kh as usize,
             cols: s.kw as usize,

@@ -158,7 +158,7 @@ fn own_bytes(model: &Model) -> Result<f64> {
     let (_, sizes) = crate::model::header_from_bytes(Path::new("<a sampled model>"), &bytes)?;
     let per_row: u64 = sizes
         .iter()
-        .filter(|s| per_row_section(&s.name))
+        .filter(|s| per_row_section(&model.header, &s.name))
         .map(|s| s.stored_bytes)
         .sum();
     Ok((bytes.len() as u64 - per_row) as f64)
