@@ -41,22 +41,7 @@ pub(super) fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
 /// bytes grow with the rows: lengths a multiple of them in the file's
 /// layout), not one for the whole file.
 pub fn per_row_section(h: &Header, name: &str) -> bool {
-    per_row_values(h, name).is_some()
-}
-
-/// The values each row holds in Tucker section `name` of a file with
-/// header `h`, where the section holds an entry per row (the one list of
-/// them: the codes' grid, `quantized::grid`, and [`per_row_section`]
-/// read it); None for a section of the whole file.
-pub(super) fn per_row_values(h: &Header, name: &str) -> Option<usize> {
-    match name {
-        "row_max" | "row_exp" => Some(1),
-        "row_shift" => Some(2),
-        "f" => Some(h.terms),
-        "beta" => Some(h.shape().channels() * (h.degree + 1)),
-        "exit_u" => Some(h.exit_terms),
-        _ => None,
-    }
+    quantized::per_row_values(h, name).is_some()
 }
 
 /// The sections a file of `h`'s method holds.

@@ -39,7 +39,7 @@ fn grid(h: &Header, name: &str) -> Option<Grid> {
             _ => None,
         };
     }
-    if let Some(values) = super::codec::per_row_values(h, name) {
+    if let Some(values) = per_row_values(h, name) {
         return per_row(values);
     }
     match name {
@@ -53,6 +53,21 @@ fn grid(h: &Header, name: &str) -> Option<Grid> {
             cols: s.kw as usize,
             elems: s.channels(),
         }),
+        _ => None,
+    }
+}
+
+/// The values each row holds in Tucker section `name` of a file with
+/// header `h`, where the section holds an entry per row (the one list of
+/// them: the codes' grid and `codec::per_row_section` read it); None for
+/// a section of the whole file.
+pub(super) fn per_row_values(h: &Header, name: &str) -> Option<usize> {
+    match name {
+        "row_max" | "row_exp" => Some(1),
+        "row_shift" => Some(2),
+        "f" => Some(h.terms),
+        "beta" => Some(h.shape().channels() * (h.degree + 1)),
+        "exit_u" => Some(h.exit_terms),
         _ => None,
     }
 }
