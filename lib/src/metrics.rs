@@ -99,9 +99,11 @@ fn row_sums(data: &[f32], recon: &[f32]) -> [f64; 4] {
     ]
 }
 
-/// The squared error of one row, `recon` against `data`: `row_sums`'s
-/// first figure (the same bits), for a caller that wants only it.
+/// The squared error of one row, `recon` against `data` (of the same
+/// length): `row_sums`'s first figure (the same bits), for a caller that
+/// wants only it.
 pub fn squared_error(data: &[f32], recon: &[f32]) -> f64 {
+    debug_assert_eq!(data.len(), recon.len(), "a row and its reconstruction");
     row_sums(data, recon)[0]
 }
 
@@ -180,7 +182,11 @@ mod tests {
             assert_eq!(mx, plain_mx, "len {len}");
             assert_eq!(me, plain_me, "len {len}");
             // the single figures are the same sums
-            assert_eq!(squared_error(&data, &recon).to_bits(), sse.to_bits());
+            assert_eq!(
+                squared_error(&data, &recon).to_bits(),
+                sse.to_bits(),
+                "len {len}"
+            );
             assert_eq!(sum_of_squares(&data).to_bits(), sq.to_bits(), "len {len}");
         }
     }

@@ -37,9 +37,9 @@ pub(super) fn section_layout(h: &Header) -> Vec<(&'static str, ElemType, u64)> {
     .collect()
 }
 
-/// Whether a Tucker file's section `name` holds an entry per row (its
-/// bytes grow with the rows: lengths a multiple of them in the file's
-/// layout), not one for the whole file.
+/// Whether section `name` of a Tucker file with header `h` holds an
+/// entry per row (its bytes grow with the rows: lengths a multiple of them
+/// in the file's layout), not one for the whole file.
 pub fn per_row_section(h: &Header, name: &str) -> bool {
     quantized::per_row_values(h, name).is_some()
 }

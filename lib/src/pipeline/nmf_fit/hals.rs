@@ -233,12 +233,14 @@ impl HalsPass<'_> {
 
 /// Channel `ch` of rows laid out `[d][c]` (`data`, C channels), scaled
 /// by that channel's `s` (KD values): M' into `m` (rows x KD, row-major).
-/// (Indexed through fixed-size pixels, so the loop has no bounds checks:
-/// with them it was most of a HALS pass's own time.)
+/// (For 1 to 4 channels indexed through fixed-size pixels, so the loop
+/// has no bounds checks: with them it was most of a HALS pass's own time.)
 pub(super) fn channel_rows(data: &[f32], ch: usize, c: usize, s: &[f64], m: &mut [f64]) {
     match c {
         1 => pixels::<1>(data, ch, s, m),
+        2 => pixels::<2>(data, ch, s, m),
         3 => pixels::<3>(data, ch, s, m),
+        4 => pixels::<4>(data, ch, s, m),
         _ => {
             let kd = s.len();
             for (out, row) in m.chunks_exact_mut(kd).zip(data.chunks_exact(kd * c)) {

@@ -12,7 +12,8 @@ const LANES: usize = 8;
 
 /// `inner` HALS sweeps of every row of `w` (rows x K, row-major) against
 /// its `b` (rows x K) and G (K x K), `inv` holding 1 / G's diagonal (0
-/// where that is not positive: the coefficient is then set to zero).
+/// where that is not positive: the coefficient then stays as it was, but
+/// for the clamp at zero).
 pub(super) fn sweep_rows(w: &mut [f64], b: &[f64], g: &[f64], inv: &[f64], inner: usize) {
     let k = inv.len();
     match k {
@@ -34,7 +35,7 @@ pub(super) fn sweep_rows(w: &mut [f64], b: &[f64], g: &[f64], inv: &[f64], inner
 /// One row's sweeps: w_j ← max(0, w_j + (b_j − Σ_i G_ji w_i) / G_jj),
 /// j = 0 .. K−1, `inner` times.
 #[inline(always)]
-pub(super) fn sweep_row(w: &mut [f64], b: &[f64], g: &[f64], inv: &[f64], inner: usize) {
+fn sweep_row(w: &mut [f64], b: &[f64], g: &[f64], inv: &[f64], inner: usize) {
     let k = w.len();
     for _ in 0..inner {
         for j in 0..k {
@@ -108,7 +109,13 @@ mod tests {
                         .sum()
                 })
                 .collect();
-            let inv: Vec<f64> = (0..k).map(|j| 1.0 / g[j * k + j]).collect();
+            // the last term's reciprocal 0, as for a row of H at zero
+            let inv: Vec<f64> = (0..k)
+                .map(|j| match j + 1 == k && k > 1 {
+                    true => 0.0,
+                    false => 1.0 / g[j * k + j],
+                })
+                .collect();
             let rows = 3 * LANES + 5;
             let b: Vec<f64> = (0..rows * k).map(|_| rng.next_unit() - 0.3).collect();
             let w0: Vec<f64> = (0..rows * k).map(|_| rng.next_unit()).collect();
