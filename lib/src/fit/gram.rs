@@ -148,7 +148,7 @@ fn design_gram(
             *v = y[ch];
         }
     }
-    gram(columns, rows, np + c, out);
+    gram(columns, rows, (np + c, np), out);
 }
 
 /// The Chebyshev columns phi_0 .. phi_{np-1} of t = 2x - 1 into the
@@ -186,11 +186,20 @@ fn chebyshev_columns(x: &[f64], np: usize, columns: &mut [f64]) {
 /// sequence of operations on every CPU, so a file does not depend on the
 /// instruction set (tests/portable.rs runs the same binary on a CPU
 /// without AVX; faer's product, tried first, sums in another order there).
+///
+/// Of the products of two target columns only each one's with itself is
+/// made (the factor reads no other: [`GramFactor::factor_design`]); the
+/// others, past the first `design` columns, are left NaN.
 #[inline(always)]
-fn gram(columns: &[f64], rows: usize, cols: usize, out: &mut [f64]) {
+fn gram(columns: &[f64], rows: usize, (cols, design): (usize, usize), out: &mut [f64]) {
     for j in 0..cols {
         let cj = &columns[j * rows..(j + 1) * rows];
         for l in j..cols {
+            if j >= design && l > j {
+                out[j * cols + l] = f64::NAN;
+                out[l * cols + j] = f64::NAN;
+                continue;
+            }
             let v = dot(cj, &columns[l * rows..(l + 1) * rows]);
             out[j * cols + l] = v;
             out[l * cols + j] = v;
@@ -250,7 +259,7 @@ mod tests {
                 .map(|i| a[(i % cols) * rows + i / cols])
                 .collect();
             let mut out = vec![f64::NAN; cols * cols];
-            gram(&a, rows, cols, &mut out);
+            gram(&a, rows, (cols, cols), &mut out);
             let want = plain(&row_major, cols);
             let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             for (i, (x, y)) in out.iter().zip(&want).enumerate() {
