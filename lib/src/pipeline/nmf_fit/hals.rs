@@ -10,7 +10,8 @@ use crate::metrics::ErrorSums;
 use crate::progress::Progress;
 use crate::stream::{BlockPlan, Chunk, run_pass};
 
-/// What one chunk contributes to an iteration, per channel.
+/// What one chunk contributes to an iteration, per channel (a measuring
+/// pass's: W's rows and the errors, its loss and H's sums left zero).
 struct ChunkSums {
     first_row: usize,
     /// rows x K per channel (channel-major), the updated coefficients.
@@ -24,7 +25,8 @@ struct ChunkSums {
     codes: Vec<i32>,
 }
 
-/// A pass's totals: W's new rows and the sums of every chunk.
+/// A pass's totals: W's new rows and the sums of every chunk (a
+/// measuring pass's loss, `a` and `b` zero: no H follows it).
 pub(super) struct PassSums {
     pub w: Vec<f32>,
     pub a: Vec<f64>,
@@ -183,7 +185,14 @@ impl HalsPass<'_> {
                 for (dst, x) in sums.w[(ch * rows + r) * k..][..k].iter_mut().zip(wr.iter()) {
                     *dst = *x as f32;
                 }
-                sums.loss += row_loss(&m[r * kd..(r + 1) * kd], wr, b, g);
+                if measure.is_none() {
+                    sums.loss += row_loss(&m[r * kd..(r + 1) * kd], wr, b, g);
+                }
+            }
+            // a measuring pass (the last, or a quantizing attempt) updates
+            // no H: its loss and H's sums are not made (`a`, `b` stay zero)
+            if measure.is_some() {
+                continue;
             }
             let wm = MatRef::from_row_major_slice(&wc, rows, k);
             faer::linalg::matmul::matmul(
