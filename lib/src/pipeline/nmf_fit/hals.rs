@@ -153,7 +153,8 @@ impl HalsPass<'_> {
             errors: ErrorSums::default(),
             codes: Vec::new(),
         };
-        let mut m = vec![0.0f64; rows * kd];
+        let mut all = vec![0.0f64; c * rows * kd];
+        split_channels(chunk.data, kd, &s[..c * kd], &mut all);
         let mut bm = vec![0.0f64; rows * k];
         let mut wc = vec![0.0f64; rows * k];
         let sweeps = if measure.is_some() {
@@ -162,9 +163,9 @@ impl HalsPass<'_> {
             self.inner
         };
         for ch in 0..c {
-            channel_rows(chunk.data, ch, c, &s[ch * kd..][..kd], &mut m);
+            let m = &all[ch * rows * kd..(ch + 1) * rows * kd];
             let hm = MatRef::from_row_major_slice(&h[ch * k * kd..][..k * kd], k, kd);
-            let mm = MatRef::from_row_major_slice(&m, rows, kd);
+            let mm = MatRef::from_row_major_slice(m, rows, kd);
             faer::linalg::matmul::matmul(
                 MatMut::from_row_major_slice_mut(&mut bm, rows, k),
                 Accum::Replace,
@@ -240,35 +241,54 @@ impl HalsPass<'_> {
     }
 }
 
-/// Channel `ch` of rows laid out `[d][c]` (`data`, C channels), scaled
-/// by that channel's `s` (KD values): M' into `m` (rows x KD, row-major).
-/// (For 1 to 4 channels indexed through fixed-size pixels, so the loop
-/// has no bounds checks: with them it was most of a HALS pass's own time.)
-pub(super) fn channel_rows(data: &[f32], ch: usize, c: usize, s: &[f64], m: &mut [f64]) {
-    match c {
-        1 => pixels::<1>(data, ch, s, m),
-        2 => pixels::<2>(data, ch, s, m),
-        3 => pixels::<3>(data, ch, s, m),
-        4 => pixels::<4>(data, ch, s, m),
-        _ => {
-            let kd = s.len();
-            for (out, row) in m.chunks_exact_mut(kd).zip(data.chunks_exact(kd * c)) {
-                for ((x, px), &sd) in out.iter_mut().zip(row.chunks_exact(c)).zip(s) {
-                    *x = px[ch] as f64 * sd;
+/// Every channel of rows laid out `[d][c]` (`data`, C = `s.len() / KD`
+/// channels of `kd` offsets), each scaled by its own `s` (C x KD): M' of
+/// channel ch into `m`'s block ch (C blocks of rows x KD, row-major), in
+/// one sweep over the rows. (For 1 to 4 channels indexed through
+/// fixed-size pixels, so the loop has no bounds checks: with them, and a
+/// sweep per channel, it was most of a HALS pass's own time.)
+pub(super) fn split_channels(data: &[f32], kd: usize, s: &[f64], m: &mut [f64]) {
+    match s.len() / kd.max(1) {
+        1 => pixels::<1>(data, kd, s, m),
+        2 => pixels::<2>(data, kd, s, m),
+        3 => pixels::<3>(data, kd, s, m),
+        4 => pixels::<4>(data, kd, s, m),
+        c => {
+            let rows = m.len() / (c * kd).max(1);
+            for (r, row) in data.chunks_exact(kd * c).enumerate() {
+                for (d, px) in row.chunks_exact(c).enumerate() {
+                    for (ch, &v) in px.iter().enumerate() {
+                        m[(ch * rows + r) * kd + d] = v as f64 * s[ch * kd + d];
+                    }
                 }
             }
         }
     }
 }
 
-/// [`channel_rows`] for `C` channels.
-fn pixels<const C: usize>(data: &[f32], ch: usize, s: &[f64], m: &mut [f64]) {
-    assert!(ch < C, "channel {ch} of {C}");
-    let kd = s.len();
-    for (out, row) in m.chunks_exact_mut(kd).zip(data.chunks_exact(kd * C)) {
+/// [`split_channels`] for `C` channels.
+fn pixels<const C: usize>(data: &[f32], kd: usize, s: &[f64], m: &mut [f64]) {
+    let rows = m.len() / (C * kd).max(1);
+    assert!(
+        data.len() >= rows * kd * C && s.len() == C * kd,
+        "rows of {C} channels"
+    );
+    let blocks: [&mut [f64]; C] = {
+        let mut rest = &mut m[..rows * kd * C];
+        std::array::from_fn(|_| {
+            let (block, tail) = std::mem::take(&mut rest).split_at_mut(rows * kd);
+            rest = tail;
+            block
+        })
+    };
+    let scales: [&[f64]; C] = std::array::from_fn(|ch| &s[ch * kd..(ch + 1) * kd]);
+    for (r, row) in data[..rows * kd * C].chunks_exact(kd * C).enumerate() {
         let (px, _) = row.as_chunks::<C>();
-        for ((x, p), &sd) in out.iter_mut().zip(px).zip(s) {
-            *x = p[ch] as f64 * sd;
+        for ch in 0..C {
+            let out = &mut blocks[ch][r * kd..(r + 1) * kd];
+            for ((x, p), &sd) in out.iter_mut().zip(px).zip(scales[ch]) {
+                *x = p[ch] as f64 * sd;
+            }
         }
     }
 }
@@ -376,4 +396,29 @@ pub(super) fn unit_rows(hh: &mut [f64], k: usize) -> Vec<f64> {
             norm
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn channels_split_as_one_at_a_time() {
+        let (rows, kd) = (5, 7);
+        for c in 1..=5 {
+            let data: Vec<f32> = (0..rows * kd * c).map(|i| i as f32 * 0.5 - 3.0).collect();
+            let s: Vec<f64> = (0..c * kd).map(|i| 1.0 + i as f64 * 0.25).collect();
+            let mut m = vec![f64::NAN; c * rows * kd];
+            split_channels(&data, kd, &s, &mut m);
+            for ch in 0..c {
+                for r in 0..rows {
+                    for d in 0..kd {
+                        let want = data[(r * kd + d) * c + ch] as f64 * s[ch * kd + d];
+                        let got = m[(ch * rows + r) * kd + d];
+                        assert_eq!(got.to_bits(), want.to_bits(), "C {c}: ({ch}, {r}, {d})");
+                    }
+                }
+            }
+        }
+    }
 }

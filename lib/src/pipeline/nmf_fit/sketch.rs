@@ -32,7 +32,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
-use super::hals::{HalsPass, channel_rows, grams, sweep_h, unit_rows};
+use super::hals::{HalsPass, grams, split_channels, sweep_h, unit_rows};
 use super::options::Dims;
 use crate::error::Result;
 use crate::progress::Progress;
@@ -89,10 +89,10 @@ pub(super) struct Sketched {
 fn channels(chunk: &Chunk<'_>, pass: &HalsPass<'_>, mut each: impl FnMut(usize, &[f64])) {
     let Dims { kd, c, .. } = pass.dims;
     let rows = chunk.rows();
-    let mut m = vec![0.0f64; rows * kd];
+    let mut all = vec![0.0f64; c * rows * kd];
+    split_channels(chunk.data, kd, &pass.s[..c * kd], &mut all);
     for ch in 0..c {
-        channel_rows(chunk.data, ch, c, &pass.s[ch * kd..][..kd], &mut m);
-        each(ch, &m);
+        each(ch, &all[ch * rows * kd..(ch + 1) * rows * kd]);
     }
 }
 
