@@ -255,7 +255,7 @@ pub(super) fn split_channels(data: &[f32], kd: usize, s: &[f64], m: &mut [f64]) 
         4 => pixels::<4>(data, kd, s, m),
         c => {
             let rows = m.len() / (c * kd).max(1);
-            for (r, row) in data.chunks_exact(kd * c).enumerate() {
+            for (r, row) in data[..rows * kd * c].chunks_exact(kd * c).enumerate() {
                 for (d, px) in row.chunks_exact(c).enumerate() {
                     for (ch, &v) in px.iter().enumerate() {
                         m[(ch * rows + r) * kd + d] = v as f64 * s[ch * kd + d];
