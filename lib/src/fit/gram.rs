@@ -8,7 +8,7 @@
 //!
 //! The normal equations square the design's condition number, so the
 //! factor is used only where that cannot cost accuracy
-//! ([`GramFactor::factor`] refuses, and the caller does the QR): every
+//! ([`GramFactor::factor_design`] refuses, and the caller does the QR): every
 //! design column must keep at least [`ANGLE`] of its norm outside the
 //! span of the columns before it, R11's diagonal must span at most
 //! [`SPREAD`], and every target's residual must be at least [`RESIDUAL`]

@@ -60,8 +60,9 @@ pub(super) struct HalsPass<'a> {
 }
 
 impl HalsPass<'_> {
-    /// Rows' w against `h`, starting from `w_prev`; the sums for H's
-    /// update; with `measure`, the exact error of the stored model too.
+    /// Rows' w against `h`, starting from `w_prev`; without `measure`,
+    /// the loss and the sums for H's update; with it, the exact error of
+    /// the stored model instead (no H update follows a measuring pass).
     pub fn run(
         &self,
         h: &[f64],
@@ -132,7 +133,8 @@ impl HalsPass<'_> {
     }
 
     /// One chunk's rows, channel by channel: M' = raw x s, b = H m per row,
-    /// w updated, its loss, then W^T W and W^T M' of the chunk.
+    /// w updated; then, but in a measuring pass, its loss and W^T W and
+    /// W^T M' of the chunk; in a measuring pass the stored model's error.
     fn chunk(
         &self,
         chunk: &Chunk<'_>,

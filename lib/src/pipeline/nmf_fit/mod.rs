@@ -198,8 +198,10 @@ pub fn fit_resumable_from(
         } else {
             "the factors being fitted"
         },
-        // per row: M', H M', W of the chunk; per chunk: its sums for H
-        (kd * 8 + k * 16 + c * k * 4) as u64 + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64,
+        // per row: M' of every channel, H M', W of the chunk; per chunk:
+        // its sums for H
+        (c * kd * 8 + k * 16 + c * k * 4) as u64
+            + (c * k * (k + kd) * 8 / chunk_rows.max(1)) as u64,
     )?;
     let row_bytes = shape.row_len() as u64 * 4;
     let exponent = match opts.method {
