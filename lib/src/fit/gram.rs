@@ -249,6 +249,26 @@ mod tests {
     }
 
     #[test]
+    fn a_design_skips_only_its_targets_cross_products() {
+        let mut rng = crate::rng::SplitMix64(9);
+        let (rows, cols, design) = (33, 6, 3);
+        let a: Vec<f64> = (0..rows * cols).map(|_| rng.next_unit() - 0.5).collect();
+        let (mut full, mut part) = (vec![0.0; cols * cols], vec![0.0; cols * cols]);
+        gram(&a, rows, (cols, cols), &mut full);
+        gram(&a, rows, (cols, design), &mut part);
+        for j in 0..cols {
+            for l in 0..cols {
+                let (x, y) = (part[j * cols + l], full[j * cols + l]);
+                if j >= design && l >= design && j != l {
+                    assert!(x.is_nan(), "({j}, {l}) made: {x}");
+                } else {
+                    assert_eq!(x.to_bits(), y.to_bits(), "({j}, {l}): {x} vs {y}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn the_product_is_the_plain_sums() {
         let mut rng = crate::rng::SplitMix64(7);
         for cols in [5, 8, 11] {

@@ -319,3 +319,29 @@ pub(super) fn choose(
     }
     Ok(best.map(|(_, s)| s).or(finest).expect("at least one try"))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_spread_order_visits_every_index_once() {
+        for n in [1, 2, 16, 17, 64, 343] {
+            let mut o = spread_order(n, n);
+            assert_eq!(o[0], 0);
+            if n > 4 {
+                // its first few blocks are spread, not the first few
+                assert!(o[1] > n / 4, "{n}: {o:?}");
+            }
+            o.sort_unstable();
+            assert_eq!(o, (0..n).collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn spread_rows_are_the_order_sorted() {
+        let mut order = spread_order(100, 30);
+        order.sort_unstable();
+        assert_eq!(spread_rows(100, 30), order);
+    }
+}

@@ -232,20 +232,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_spread_order_visits_every_block_once() {
-        for n in [1, 2, 16, 17, 64, 343] {
-            let mut o = crate::pipeline::quantize::spread_order(n, n);
-            assert_eq!(o[0], 0);
-            if n > 4 {
-                // its first few blocks are spread, not the first few
-                assert!(o[1] > n / 4, "{n}: {o:?}");
-            }
-            o.sort_unstable();
-            assert_eq!(o, (0..n).collect::<Vec<_>>());
-        }
-    }
-
-    #[test]
     fn samples_spread_over_the_layer() {
         assert_eq!(sampled(5), vec![0, 1, 2, 3, 4]);
         let s = sampled(343);
