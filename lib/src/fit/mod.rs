@@ -5,6 +5,7 @@
 mod gram;
 mod householder;
 mod lstsq;
+mod moments;
 pub mod poly;
 
 pub use lstsq::{RowFitter, fit_row};
