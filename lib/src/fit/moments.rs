@@ -22,7 +22,7 @@ pub const LANES: usize = 8;
 /// Chebyshev design of `x` beside `targets` (K x c, row-major) into
 /// `out`; of the products of two different target columns none is made
 /// (the factor reads none), and they are left NaN. `column` is scratch
-/// (one target channel, contiguous). Compiled for wide registers where the
+/// (the target channels, each contiguous). Compiled for wide registers where the
 /// CPU has them: the same operations.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub fn design_gram(
@@ -45,14 +45,13 @@ pub fn design_gram(
             out[j * cols + i] = v;
         }
     }
+    let k = x.len();
     column.clear();
-    column.resize(x.len(), 0.0);
+    column.resize(k * c, 0.0);
+    split_channels(targets, c, column);
     let mut d = [0.0f64; MOST_DESIGN];
     for ch in 0..c {
-        for (v, y) in column.iter_mut().zip(targets.chunks_exact(c)) {
-            *v = y[ch];
-        }
-        let norm2 = target_sums(x, column, &mut d[..np]);
+        let norm2 = target_sums(x, &column[ch * k..(ch + 1) * k], &mut d[..np]);
         let j = np + ch;
         for (i, &v) in d[..np].iter().enumerate() {
             out[i * cols + j] = v;
@@ -62,6 +61,46 @@ pub fn design_gram(
             out[j * cols + l] = f64::NAN;
         }
         out[j * cols + j] = norm2;
+    }
+}
+
+/// `targets` (K x c, row-major) as c contiguous columns of K in `out`,
+/// in one sweep (the common channel counts with fixed-size pixels).
+#[inline(always)]
+fn split_channels(targets: &[f64], c: usize, out: &mut [f64]) {
+    match c {
+        1 => out.copy_from_slice(targets),
+        2 => split_n::<2>(targets, out),
+        3 => split_n::<3>(targets, out),
+        4 => split_n::<4>(targets, out),
+        _ => {
+            let k = out.len() / c.max(1);
+            for (i, px) in targets.chunks_exact(c).enumerate() {
+                for (ch, &v) in px.iter().enumerate() {
+                    out[ch * k + i] = v;
+                }
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn split_n<const C: usize>(targets: &[f64], out: &mut [f64]) {
+    let (pixels, _) = targets.as_chunks::<C>();
+    let k = pixels.len();
+    let (first, rest) = out[..C * k].split_at_mut(k);
+    let (second, rest) = rest.split_at_mut(k);
+    // (C is 2, 3 or 4: the third and fourth columns, where there are)
+    let (third, fourth) = rest.split_at_mut(rest.len().min(k));
+    for (i, px) in pixels.iter().enumerate() {
+        first[i] = px[0];
+        second[i] = px[1];
+        if C > 2 {
+            third[i] = px[2];
+        }
+        if C > 3 {
+            fourth[i] = px[3];
+        }
     }
 }
 
