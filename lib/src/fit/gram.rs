@@ -32,12 +32,15 @@ pub const RESIDUAL: f64 = 1e-8;
 /// the normal equations.
 pub const MAX_COLUMNS: usize = 16;
 
+// every design the normal equations take has room in the moments' sums
+const _: () = assert!(MAX_COLUMNS <= super::moments::MOST_DESIGN);
+
 /// The factor of one matrix: R (cols x cols, row-major; rows below the
 /// design's are unused) and the targets' residuals.
 pub struct GramFactor {
     cols: usize,
     gram: Vec<f64>,
-    /// One target channel, contiguous (scratch).
+    /// The target channels, each contiguous (scratch).
     column: Vec<f64>,
     r: Vec<f64>,
     tails: Vec<f64>,

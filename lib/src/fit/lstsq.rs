@@ -535,7 +535,9 @@ mod tests {
         let mut rng = crate::rng::SplitMix64(11);
         let (k, c) = (961, 3);
         let mut used = 0;
-        for degree in [1, 2, 4, 7] {
+        // (12: the widest design the normal equations take with RGB, its
+        // Gram matrix from moments up to phi_24)
+        for degree in [1, 2, 4, 7, 12] {
             let mut gram = RowFitter::new(k, c, degree);
             let mut qr = RowFitter::new(k, c, degree).qr_only();
             for (i, noise) in [1e-1, 1e-2, 1e-4, 1e-7, 0.0]
@@ -563,7 +565,7 @@ mod tests {
             }
         }
         // the guard lets most rows through (not only the trivial ones)
-        assert!(used > 200, "{used} of 400 rows used the normal equations");
+        assert!(used > 200, "{used} of 500 rows used the normal equations");
     }
 
     #[test]

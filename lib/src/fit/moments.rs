@@ -45,8 +45,10 @@ pub fn design_gram(
             out[j * cols + i] = v;
         }
     }
+    if c == 0 {
+        return;
+    }
     let k = x.len();
-    column.clear();
     column.resize(k * c, 0.0);
     split_channels(targets, c, column);
     let mut d = [0.0f64; MOST_DESIGN];
@@ -104,10 +106,9 @@ fn split_n<const C: usize>(targets: &[f64], out: &mut [f64]) {
     }
 }
 
-/// The most design columns (np) a Gram matrix here holds: a colour
-/// design goes through the normal equations only up to
-/// [`super::gram::MAX_COLUMNS`] columns, targets included.
-pub const MOST_DESIGN: usize = super::gram::MAX_COLUMNS;
+/// The most design columns (np) a Gram matrix here holds (`gram.rs`
+/// sends no wider design here: it checks its own limit against this one).
+pub const MOST_DESIGN: usize = 16;
 
 /// `out[n]` = sum_k phi_n(2 x_k - 1), for n below `out.len()`.
 #[inline(always)]
@@ -144,18 +145,20 @@ fn moments_n<const N: usize>(x: &[f64], out: &mut [f64]) {
 }
 
 /// [`moments_n`] for a count with no registers of its own (the same sums).
+#[inline(always)]
 fn moments_any(x: &[f64], out: &mut [f64]) {
-    let mut acc = vec![[0.0f64; LANES]; out.len()];
+    let mut all = [[0.0f64; LANES]; 2 * MOST_DESIGN - 1];
+    let acc = &mut all[..out.len()];
     let (head, tail) = x.as_chunks::<LANES>();
     for xs in head {
-        add_moments(xs, &mut acc, LANES);
+        add_moments(xs, acc, LANES);
     }
     if !tail.is_empty() {
         let mut xs = [0.0f64; LANES];
         xs[..tail.len()].copy_from_slice(tail);
-        add_moments(&xs, &mut acc, tail.len());
+        add_moments(&xs, acc, tail.len());
     }
-    for (o, a) in out.iter_mut().zip(&acc) {
+    for (o, a) in out.iter_mut().zip(acc.iter()) {
         *o = reduce(a);
     }
 }
@@ -229,21 +232,23 @@ fn target_sums_n<const N: usize>(x: &[f64], y: &[f64], out: &mut [f64]) -> f64 {
 }
 
 /// [`target_sums_n`] for a count with no registers of its own.
+#[inline(always)]
 fn target_sums_any(x: &[f64], y: &[f64], out: &mut [f64]) -> f64 {
-    let mut acc = vec![[0.0f64; LANES]; out.len()];
+    let mut all = [[0.0f64; LANES]; MOST_DESIGN];
+    let acc = &mut all[..out.len()];
     let mut sq = [0.0f64; LANES];
     let (xh, xt) = x.as_chunks::<LANES>();
     let (yh, yt) = y.as_chunks::<LANES>();
     for (xs, ys) in xh.iter().zip(yh) {
-        add_target(xs, ys, &mut acc, &mut sq, LANES);
+        add_target(xs, ys, acc, &mut sq, LANES);
     }
     if !xt.is_empty() {
         let (mut xs, mut ys) = ([0.0f64; LANES], [0.0f64; LANES]);
         xs[..xt.len()].copy_from_slice(xt);
         ys[..yt.len()].copy_from_slice(yt);
-        add_target(&xs, &ys, &mut acc, &mut sq, xt.len());
+        add_target(&xs, &ys, acc, &mut sq, xt.len());
     }
-    for (o, a) in out.iter_mut().zip(&acc) {
+    for (o, a) in out.iter_mut().zip(acc.iter()) {
         *o = reduce(a);
     }
     reduce(&sq)

@@ -437,7 +437,7 @@ pub(super) fn smaller(cx: &Ctx<'_>, budget: f64, chosen: Chosen) -> Result<Chose
     // quantized to at most half the budget (compress.rs, `first_round`),
     // so at least as finely, and the exit terms' sections come on top (on
     // the benchmark T = 1, P = 1: 9 398 bytes, with S = 4 24 776), so
-    // that file is never the smaller one
+    // that file is not the smaller one
     let near: Vec<usize> = bases(cx, t0, p0, EXIT_GAIN_AT_MOST)
         .into_iter()
         .filter(|&i| cx.sweep.params(i) != (t0, p0))
