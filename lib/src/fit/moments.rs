@@ -2,10 +2,11 @@
 //! Y] without its columns: Chebyshev polynomials multiply as phi_i phi_j
 //! = (phi_{i+j} + phi_{|i-j|}) / 2, so the design's own block is read off
 //! the 2np - 1 moments sum_k phi_n(t_k), and the design-target block is
-//! np sums per channel. One sweep of the offsets per channel with every
-//! sum in registers, against one dot product per entry over columns
-//! built first: at the sweep's P = 7 and RGB, 15 + 24 + 3 sums of the
-//! 63 dot products, and no column written or read back.
+//! np sums per channel. One sweep of the offsets for the moments and one
+//! per channel, each with its sums in registers where the CPU has enough
+//! of them, against one dot product per entry over columns built first:
+//! at the sweep's P = 7 and RGB, 15 + 24 + 3 sums of the 63 dot
+//! products, and no design column written or read back.
 //!
 //! Each sum runs in [`LANES`] fixed lanes (offset k into lane k mod
 //! LANES) added pairwise in a fixed order, and the polynomials come from
@@ -90,18 +91,17 @@ fn split_channels(targets: &[f64], c: usize, out: &mut [f64]) {
 fn split_n<const C: usize>(targets: &[f64], out: &mut [f64]) {
     let (pixels, _) = targets.as_chunks::<C>();
     let k = pixels.len();
-    let (first, rest) = out[..C * k].split_at_mut(k);
-    let (second, rest) = rest.split_at_mut(k);
-    // (C is 2, 3 or 4: the third and fourth columns, where there are)
-    let (third, fourth) = rest.split_at_mut(rest.len().min(k));
+    let columns: [&mut [f64]; C] = {
+        let mut rest = &mut out[..C * k];
+        std::array::from_fn(|_| {
+            let (column, tail) = std::mem::take(&mut rest).split_at_mut(k);
+            rest = tail;
+            column
+        })
+    };
     for (i, px) in pixels.iter().enumerate() {
-        first[i] = px[0];
-        second[i] = px[1];
-        if C > 2 {
-            third[i] = px[2];
-        }
-        if C > 3 {
-            fourth[i] = px[3];
+        for ch in 0..C {
+            columns[ch][i] = px[ch];
         }
     }
 }
@@ -123,31 +123,16 @@ fn chebyshev_moments(x: &[f64], out: &mut [f64]) {
         11 => moments_n::<11>(x, out),
         13 => moments_n::<13>(x, out),
         15 => moments_n::<15>(x, out),
-        _ => moments_any(x, out),
+        _ => moments_n::<{ 2 * MOST_DESIGN - 1 }>(x, out),
     }
 }
 
+/// The moments into `out`, their sums in an array of `N` (`out.len()`
+/// of them used): N = `out.len()` keeps them in registers, a larger N
+/// serves any count (the same sums either way).
 #[inline(always)]
 fn moments_n<const N: usize>(x: &[f64], out: &mut [f64]) {
-    let mut acc = [[0.0f64; LANES]; N];
-    let (head, tail) = x.as_chunks::<LANES>();
-    for xs in head {
-        add_moments(xs, &mut acc, LANES);
-    }
-    if !tail.is_empty() {
-        let mut xs = [0.0f64; LANES];
-        xs[..tail.len()].copy_from_slice(tail);
-        add_moments(&xs, &mut acc, tail.len());
-    }
-    for (o, a) in out.iter_mut().zip(&acc) {
-        *o = reduce(a);
-    }
-}
-
-/// [`moments_n`] for a count with no registers of its own (the same sums).
-#[inline(always)]
-fn moments_any(x: &[f64], out: &mut [f64]) {
-    let mut all = [[0.0f64; LANES]; 2 * MOST_DESIGN - 1];
+    let mut all = [[0.0f64; LANES]; N];
     let acc = &mut all[..out.len()];
     let (head, tail) = x.as_chunks::<LANES>();
     for xs in head {
@@ -206,35 +191,15 @@ fn target_sums(x: &[f64], y: &[f64], out: &mut [f64]) -> f64 {
         6 => target_sums_n::<6>(x, y, out),
         7 => target_sums_n::<7>(x, y, out),
         8 => target_sums_n::<8>(x, y, out),
-        _ => target_sums_any(x, y, out),
+        _ => target_sums_n::<MOST_DESIGN>(x, y, out),
     }
 }
 
+/// The target sums into `out` and sum y^2, their sums in an array of
+/// `N` (`out.len()` of them used), as [`moments_n`]'s.
 #[inline(always)]
 fn target_sums_n<const N: usize>(x: &[f64], y: &[f64], out: &mut [f64]) -> f64 {
-    let mut acc = [[0.0f64; LANES]; N];
-    let mut sq = [0.0f64; LANES];
-    let (xh, xt) = x.as_chunks::<LANES>();
-    let (yh, yt) = y.as_chunks::<LANES>();
-    for (xs, ys) in xh.iter().zip(yh) {
-        add_target(xs, ys, &mut acc, &mut sq, LANES);
-    }
-    if !xt.is_empty() {
-        let (mut xs, mut ys) = ([0.0f64; LANES], [0.0f64; LANES]);
-        xs[..xt.len()].copy_from_slice(xt);
-        ys[..yt.len()].copy_from_slice(yt);
-        add_target(&xs, &ys, &mut acc, &mut sq, xt.len());
-    }
-    for (o, a) in out.iter_mut().zip(&acc) {
-        *o = reduce(a);
-    }
-    reduce(&sq)
-}
-
-/// [`target_sums_n`] for a count with no registers of its own.
-#[inline(always)]
-fn target_sums_any(x: &[f64], y: &[f64], out: &mut [f64]) -> f64 {
-    let mut all = [[0.0f64; LANES]; MOST_DESIGN];
+    let mut all = [[0.0f64; LANES]; N];
     let acc = &mut all[..out.len()];
     let mut sq = [0.0f64; LANES];
     let (xh, xt) = x.as_chunks::<LANES>();
@@ -388,12 +353,12 @@ mod tests {
         let y: Vec<f64> = (0..203).map(|_| rng.next_unit() - 0.5).collect();
         let (mut a, mut b) = ([0.0; 7], [0.0; 7]);
         moments_n::<7>(&x, &mut a);
-        moments_any(&x, &mut b);
+        moments_n::<{ 2 * MOST_DESIGN - 1 }>(&x, &mut b);
         assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
         let (mut a, mut b) = ([0.0; 5], [0.0; 5]);
         let (sa, sb) = (
             target_sums_n::<5>(&x, &y, &mut a),
-            target_sums_any(&x, &y, &mut b),
+            target_sums_n::<MOST_DESIGN>(&x, &y, &mut b),
         );
         assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
         assert_eq!(sa.to_bits(), sb.to_bits());
